@@ -1,0 +1,83 @@
+cmake_minimum_required(VERSION 3.22)
+project(sparsecast VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+option(SPARSECAST_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(SPARSECAST_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+
+# -Wno-missing-field-initializers: the Vulkan idiom `VkFooCreateInfo info{VK_STRUCTURE_TYPE_FOO}`
+# value-initialises (zeroes) every other member on purpose.
+add_compile_options(-Wall -Wextra -Wpedantic -Wno-missing-field-initializers)
+if(SPARSECAST_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(Vulkan REQUIRED)
+find_package(PkgConfig REQUIRED)
+find_package(PNG REQUIRED)
+find_package(TBB REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(fmt REQUIRED)
+find_program(GLSLANG_VALIDATOR glslangValidator REQUIRED)
+
+# --- Shaders: GLSL -> SPIR-V embedded as uint32_t arrays in generated headers. ---
+set(SHADER_DIR ${CMAKE_CURRENT_SOURCE_DIR}/shaders)
+set(SHADER_OUT ${CMAKE_CURRENT_BINARY_DIR}/shaders)
+file(MAKE_DIRECTORY ${SHADER_OUT})
+file(GLOB SHADER_SOURCES CONFIGURE_DEPENDS ${SHADER_DIR}/*.comp)
+file(GLOB SHADER_HEADERS CONFIGURE_DEPENDS ${SHADER_DIR}/*.h ${SHADER_DIR}/*.glsl)
+set(SPIRV_HEADERS)
+foreach(src ${SHADER_SOURCES})
+  get_filename_component(name ${src} NAME_WE)
+  set(out ${SHADER_OUT}/${name}_spv.h)
+  add_custom_command(
+    OUTPUT ${out}
+    COMMAND ${GLSLANG_VALIDATOR} -V --target-env vulkan1.2 -I${SHADER_DIR}
+            --vn ${name}_spv -o ${out} ${src}
+    DEPENDS ${src} ${SHADER_HEADERS}
+    COMMENT "glslang: ${name}.comp -> SPIR-V")
+  list(APPEND SPIRV_HEADERS ${out})
+endforeach()
+add_custom_target(sparsecast_shaders DEPENDS ${SPIRV_HEADERS})
+
+# --- Libraries, one per room (see docs/architecture.md). ---
+file(GLOB CORE_SOURCES CONFIGURE_DEPENDS src/core/*.cpp)
+add_library(sparsecast_core STATIC ${CORE_SOURCES})
+target_include_directories(sparsecast_core PUBLIC src ${SHADER_DIR})
+target_link_libraries(sparsecast_core PUBLIC PNG::PNG nlohmann_json::nlohmann_json fmt::fmt TBB::tbb)
+
+file(GLOB IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp)
+add_library(sparsecast_io STATIC ${IO_SOURCES})
+target_link_libraries(sparsecast_io PUBLIC sparsecast_core)
+
+file(GLOB GPU_SOURCES CONFIGURE_DEPENDS src/gpu/*.cpp)
+add_library(sparsecast_gpu STATIC ${GPU_SOURCES})
+target_link_libraries(sparsecast_gpu PUBLIC sparsecast_core Vulkan::Vulkan)
+
+file(GLOB REFERENCE_SOURCES CONFIGURE_DEPENDS src/reference/*.cpp)
+add_library(sparsecast_reference STATIC ${REFERENCE_SOURCES})
+target_link_libraries(sparsecast_reference PUBLIC sparsecast_core)
+
+file(GLOB RENDER_SOURCES CONFIGURE_DEPENDS src/render/*.cpp)
+add_library(sparsecast_render STATIC ${RENDER_SOURCES})
+add_dependencies(sparsecast_render sparsecast_shaders)
+target_include_directories(sparsecast_render PUBLIC ${SHADER_OUT})
+target_link_libraries(sparsecast_render PUBLIC sparsecast_gpu sparsecast_io)
+
+file(GLOB APP_SOURCES CONFIGURE_DEPENDS src/app/*.cpp)
+add_executable(sparsecast ${APP_SOURCES})
+target_link_libraries(sparsecast PRIVATE sparsecast_render CLI11::CLI11)
+
+if(SPARSECAST_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,108 @@
+// Shared pieces of the ray-cast shaders. Expects `params` (RayCastParams), `volumeTexture` and `lut`.
+
+struct RaySegment {
+  vec3 front;        // first sample position, texel space
+  vec3 step;         // Eqn 3 in texel units: (u_back - u_front) / (n - 1)
+  uint sampleCount;  // n of Eqn 2
+  float stepLength;  // length of one step in voxels, for the opacity correction
+};
+
+// Pixel centre -> ray in texel space. Row 0 is the top of the image.
+void generateRay(uvec2 pixel, out vec3 origin, out vec3 direction) {
+  const vec2 size = vec2(params.image_size.xy);
+  const vec2 ndc = vec2(2.0 * (float(pixel.x) + 0.5) / size.x - 1.0,
+                        1.0 - 2.0 * (float(pixel.y) + 0.5) / size.y);
+  if ((params.image_size.w & kFlagOrthographic) != 0u) {
+    origin = params.eye.xyz + ndc.x * params.right.xyz + ndc.y * params.up.xyz;
+    direction = params.forward.xyz;
+  } else {
+    origin = params.eye.xyz;
+    direction = params.forward.xyz + ndc.x * params.right.xyz + ndc.y * params.up.xyz;
+  }
+  direction = normalize(direction);
+}
+
+// Slab test against the box [0, d]. Why it is safe:
+// - Rays parallel to an axis: a direction component of +0, -0 or below 1e-20 in magnitude (which
+//   covers denormals, whether or not the device flushes them) takes the explicit branch: the ray
+//   is inside that slab for all s or for none. 1/0 is never formed, so no inf * 0 = NaN can reach
+//   the min/max below or the integer conversion of n.
+// - The direction is unit length, so s is a distance in texels and stays below ~1e5 for any
+//   volume up to 4096^3 seen from a sane distance.
+// - Grazing an edge or a corner gives far == near: zero length, zero samples.
+// - A camera inside the volume starts at s = 0.
+bool intersectVolume(vec3 origin, vec3 direction, out RaySegment seg) {
+  float sNear = 0.0;
+  float sFar = 3.0e38;
+  for (int j = 0; j < 3; ++j) {
+    if (abs(direction[j]) < 1.0e-20) {
+      if (origin[j] < 0.0 || origin[j] > params.dims[j]) return false;
+    } else {
+      const float inv = 1.0 / direction[j];
+      const float s0 = (0.0 - origin[j]) * inv;
+      const float s1 = (params.dims[j] - origin[j]) * inv;
+      sNear = max(sNear, min(s0, s1));
+      sFar = min(sFar, max(s0, s1));
+    }
+  }
+  if (!(sFar > sNear)) return false;
+  seg.front = origin + sNear * direction;
+  const vec3 back = origin + sFar * direction;
+  const vec3 span = back - seg.front;
+  // Eqn 2: n = ceil(max(d) * |t_back - t_front| * f), with t = u / d (Eqn 1).
+  const float steps = params.dims.w * length(span / params.dims.xyz) * params.value_map.z;
+  seg.sampleCount = steps > 0.0 ? uint(ceil(steps)) : 0u;
+  if (seg.sampleCount >= 2u) {
+    seg.step = span / float(seg.sampleCount - 1u);  // Eqn 3
+    seg.stepLength = length(seg.step);
+  } else {
+    // n = 1: Eqn 3 would divide by zero. One sample at the front stands for the whole (short)
+    // segment; its opacity is corrected for the segment's length, which may be tiny.
+    seg.step = vec3(0.0);
+    seg.stepLength = length(span);
+  }
+  return seg.sampleCount > 0u;
+}
+
+float fetchTexel(ivec3 p) { return texelFetch(volumeTexture, p, 0).r; }
+
+// Trilinear interpolation with clamp-to-edge, done by hand from eight texel fetches so that the
+// result has float precision on every device (hardware filtering may use 8-bit weights) and
+// matches the CPU oracle. Clamping u - 0.5 to [0, d - 1] keeps every fetch inside the image, also
+// for u a rounding error outside [0, d] and for dimensions of 1.
+float sampleVolume(vec3 u) {
+  const vec3 dimsMinusOne = params.dims.xyz - 1.0;
+  const vec3 x = clamp(u - 0.5, vec3(0.0), dimsMinusOne);
+  const vec3 base = floor(x);
+  const vec3 f = x - base;
+  const ivec3 i0 = ivec3(base);
+  const ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
+  const float c000 = fetchTexel(ivec3(i0.x, i0.y, i0.z));
+  const float c100 = fetchTexel(ivec3(i1.x, i0.y, i0.z));
+  const float c010 = fetchTexel(ivec3(i0.x, i1.y, i0.z));
+  const float c110 = fetchTexel(ivec3(i1.x, i1.y, i0.z));
+  const float c001 = fetchTexel(ivec3(i0.x, i0.y, i1.z));
+  const float c101 = fetchTexel(ivec3(i1.x, i0.y, i1.z));
+  const float c011 = fetchTexel(ivec3(i0.x, i1.y, i1.z));
+  const float c111 = fetchTexel(ivec3(i1.x, i1.y, i1.z));
+  const float c00 = mix(c000, c100, f.x);
+  const float c10 = mix(c010, c110, f.x);
+  const float c01 = mix(c001, c101, f.x);
+  const float c11 = mix(c011, c111, f.x);
+  const float c0 = mix(c00, c10, f.y);
+  const float c1 = mix(c01, c11, f.y);
+  return mix(c0, c1, f.z);
+}
+
+// Texel value -> LUT position -> linear interpolation between two entries.
+vec4 lookupTransferFunction(float value) {
+  const float x = clamp(value * params.value_map.x + params.value_map.y, 0.0, float(kLutSize - 1u));
+  const uint k = min(uint(x), kLutSize - 2u);
+  return mix(lut[k], lut[k + 1u], x - float(k));
+}
+
+// alpha' = 1 - (1 - alpha)^(step / 1 voxel). The base is kept >= 1e-7 so that pow never sees 0
+// (undefined for some exponents in GLSL); alpha = 1 then gives alpha' = 1 - 1e-7^step.
+float correctOpacity(float alpha, float stepLength) {
+  return 1.0 - pow(max(1.0 - alpha, 1.0e-7), stepLength);
+}

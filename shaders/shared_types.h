@@ -1,0 +1,64 @@
+// The one header that C++ and GLSL share: push-constant layout, binding numbers, specialisation-
+// constant ids and constants. tests/test_shared_layout.cpp checks that the member offsets the GLSL
+// compiler assigned (read back from the SPIR-V) equal the C++ offsetof values, so the two sides
+// cannot drift apart silently.
+#ifndef SPARSECAST_SHARED_TYPES_H
+#define SPARSECAST_SHARED_TYPES_H
+
+#ifdef __cplusplus
+#include <cstdint>
+namespace sparsecast::shader {
+struct vec4 { float x, y, z, w; };
+struct uvec4 { uint32_t x, y, z, w; };
+using uint = uint32_t;
+#define SC_CONST constexpr uint32_t
+#else
+#define SC_CONST const uint
+#endif
+
+// Compute workgroup shape of the ray caster (one invocation per pixel).
+SC_CONST kRayCastLocalSizeX = 8;
+SC_CONST kRayCastLocalSizeY = 8;
+
+// Number of entries of the transfer-function lookup table. Entry k holds the RGBA value of the
+// transfer function at data value lo + k * (hi - lo) / (kLutSize - 1).
+SC_CONST kLutSize = 4096;
+
+// Descriptor bindings of the ray-cast pipeline (set 0).
+SC_CONST kBindingVolume = 0;     // sampler3D, read with texelFetch (manual trilinear)
+SC_CONST kBindingLut = 1;        // storage buffer, kLutSize vec4 (r, g, b, alpha per voxel step)
+SC_CONST kBindingOutput = 2;     // storage image rgba32f, premultiplied colour over black
+SC_CONST kBindingCounters = 3;   // storage buffer of uint counters (stats variant only)
+
+// Specialisation-constant ids of the ray-cast pipeline.
+SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
+SC_CONST kSpecEarlyRayTermination = 1;  // bool
+
+// Flags in RayCastParams.image_size.w.
+SC_CONST kFlagOrthographic = 1u;
+
+// Counter slots in the counters buffer. Sample counts are 64-bit: low word plus a carry word
+// (a frame of 4096x4096 rays can take more than 2^32 samples).
+SC_CONST kCounterVolumeSamplesLow = 0;
+SC_CONST kCounterVolumeSamplesHigh = 1;
+SC_CONST kCounterRays = 2;
+SC_CONST kCounterCount = 4;
+
+// Push constants of the ray caster. Everything is in texel space of the volume: u in [0, d] per
+// axis, texel i centred at i + 0.5 (Vulkan's unnormalised-coordinate convention). The host turns
+// world coordinates (voxels times spacing) into texel space before filling this in.
+struct RayCastParams {
+  vec4 eye;        // xyz: ray origin of the centre pixel (perspective: camera position)
+  vec4 forward;    // xyz: view direction (unit length in world space, mapped to texel space)
+  vec4 right;      // xyz: offset from image centre to the right edge (direction or position)
+  vec4 up;         // xyz: offset from image centre to the top edge
+  vec4 dims;       // xyz: volume dimensions d; w: max(d), for Eqn 2
+  vec4 value_map;  // x, y: lut index = texel_value * x + y; z: sampling factor f; w: ERT threshold
+  uvec4 image_size;  // x: width, y: height, z: unused, w: flags (kFlag*)
+};
+
+#ifdef __cplusplus
+}  // namespace sparsecast::shader
+#endif
+#undef SC_CONST
+#endif

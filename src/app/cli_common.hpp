@@ -1,0 +1,19 @@
+#pragma once
+#include <CLI/CLI.hpp>
+#include <string>
+
+#include "core/vec.hpp"
+
+namespace sparsecast::app {
+
+// "X,Y,Z" -> finite vector; throws Error naming the option.
+Vec3 parse_vec3(const std::string& text, const char* option);
+// "WxH" -> image size within [1, 16384]; throws Error.
+void parse_image_size(const std::string& text, unsigned& width, unsigned& height);
+// "LO:HI" -> finite LO < HI; throws Error.
+void parse_range(const std::string& text, double& lo, double& hi);
+
+void add_render_command(CLI::App& app);
+void add_synth_command(CLI::App& app);
+
+}  // namespace sparsecast::app

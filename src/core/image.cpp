@@ -1,0 +1,79 @@
+#include "core/image.hpp"
+
+#include <png.h>
+
+#include <cmath>
+#include <cstdio>
+#include <memory>
+
+#include "core/atomic_file.hpp"
+#include "core/error.hpp"
+
+namespace sparsecast {
+
+uint8_t quantize_channel(float c) {
+  if (!(c > 0.0f)) return 0;  // also NaN
+  if (c >= 1.0f) return 255;
+  return uint8_t(std::lround(c * 255.0f));
+}
+
+void write_png(const ImageRGBA& image, const std::string& path) {
+  if (image.width == 0 || image.height == 0) throw Error("cannot write an empty image");
+  AtomicFile out(path);
+  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
+  png_infop info = png ? png_create_info_struct(png) : nullptr;
+  if (!png || !info) {
+    png_destroy_write_struct(&png, &info);
+    throw Error("libpng could not be initialised");
+  }
+  std::vector<uint8_t> row(size_t(image.width) * 3);
+  if (setjmp(png_jmpbuf(png))) {
+    png_destroy_write_struct(&png, &info);
+    throw Error("writing PNG '" + path + "' failed (partial output removed)");
+  }
+  png_init_io(png, out.handle());
+  png_set_IHDR(png, info, image.width, image.height, 8, PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
+               PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+  png_write_info(png, info);
+  for (unsigned y = 0; y < image.height; ++y) {
+    for (unsigned x = 0; x < image.width; ++x)
+      for (int c = 0; c < 3; ++c) row[size_t(x) * 3 + c] = quantize_channel(image.at(x, y)[c]);
+    png_write_row(png, row.data());
+  }
+  png_write_end(png, info);
+  png_destroy_write_struct(&png, &info);
+  out.commit();
+}
+
+std::vector<uint8_t> read_png_rgba8(const std::string& path, unsigned& width, unsigned& height) {
+  std::unique_ptr<FILE, int (*)(FILE*)> file(std::fopen(path.c_str(), "rb"), &std::fclose);
+  if (!file) throw Error("cannot open PNG '" + path + "'");
+  png_structp png = png_create_read_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
+  png_infop info = png ? png_create_info_struct(png) : nullptr;
+  if (!png || !info) {
+    png_destroy_read_struct(&png, &info, nullptr);
+    throw Error("libpng could not be initialised");
+  }
+  std::vector<uint8_t> pixels;
+  if (setjmp(png_jmpbuf(png))) {
+    png_destroy_read_struct(&png, &info, nullptr);
+    throw Error("'" + path + "' is not a readable PNG");
+  }
+  png_init_io(png, file.get());
+  png_read_info(png, info);
+  width = png_get_image_width(png, info);
+  height = png_get_image_height(png, info);
+  png_set_expand(png);
+  png_set_strip_16(png);
+  png_set_gray_to_rgb(png);
+  png_set_add_alpha(png, 0xff, PNG_FILLER_AFTER);
+  png_read_update_info(png, info);
+  pixels.resize(size_t(width) * height * 4);
+  std::vector<png_bytep> rows(height);
+  for (unsigned y = 0; y < height; ++y) rows[y] = &pixels[size_t(y) * width * 4];
+  png_read_image(png, rows.data());
+  png_destroy_read_struct(&png, &info, nullptr);
+  return pixels;
+}
+
+}  // namespace sparsecast

@@ -1,0 +1,28 @@
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace sparsecast {
+
+// An RGBA float image, row 0 at the top. Colours are premultiplied, composited over black.
+struct ImageRGBA {
+  unsigned width = 0, height = 0;
+  std::vector<float> pixels;  // 4 floats per pixel
+
+  ImageRGBA() = default;
+  ImageRGBA(unsigned w, unsigned h) : width(w), height(h), pixels(size_t(w) * h * 4, 0.0f) {}
+  float* at(unsigned x, unsigned y) { return &pixels[(size_t(y) * width + x) * 4]; }
+  const float* at(unsigned x, unsigned y) const { return &pixels[(size_t(y) * width + x) * 4]; }
+};
+
+// The 8-bit value a PNG stores for a colour channel: round(clamp(c, 0, 1) * 255).
+uint8_t quantize_channel(float c);
+
+// Writes RGB 8-bit PNG (the colour over black; alpha is dropped). Atomic: temp file + rename.
+void write_png(const ImageRGBA& image, const std::string& path);
+
+// Reads an 8-bit RGB or RGBA PNG into 8-bit RGBA bytes (tests, golden images).
+std::vector<uint8_t> read_png_rgba8(const std::string& path, unsigned& width, unsigned& height);
+
+}  // namespace sparsecast

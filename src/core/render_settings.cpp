@@ -1,0 +1,18 @@
+#include "core/render_settings.hpp"
+
+#include <cmath>
+
+#include "core/error.hpp"
+
+namespace sparsecast {
+
+void validate(const RenderSettings& s) {
+  if (s.width == 0 || s.height == 0) throw Error("image size must be at least 1x1");
+  if (s.width > 16384 || s.height > 16384) throw Error("image size is limited to 16384x16384");
+  if (!std::isfinite(s.sampling) || !(s.sampling > 0.0) || s.sampling > 1024.0)
+    throw Error("--sampling must be a finite number in (0, 1024]");
+  if (!std::isfinite(s.ert_threshold) || !(s.ert_threshold > 0.0) || s.ert_threshold > 1.0)
+    throw Error("ERT threshold must be in (0, 1]");
+}
+
+}  // namespace sparsecast

@@ -1,0 +1,50 @@
+#pragma once
+#include <array>
+#include <cstdint>
+#include <cstring>
+#include <utility>
+#include <vector>
+
+#include "core/vec.hpp"
+#include "core/voxel_type.hpp"
+
+namespace sparsecast {
+
+using Dims = std::array<uint32_t, 3>;
+
+struct VolumeInfo {
+  Dims dims{0, 0, 0};
+  VoxelType type = VoxelType::UInt8;
+  Vec3 spacing{1, 1, 1};
+
+  size_t voxel_count() const { return size_t(dims[0]) * dims[1] * dims[2]; }
+  size_t byte_size() const { return voxel_count() * voxel_size(type); }
+  Vec3 extent() const { return mul(Vec3{double(dims[0]), double(dims[1]), double(dims[2])}, spacing); }
+};
+
+// A whole volume in host memory, x fastest, little-endian voxels as in a raw file.
+struct DenseVolume {
+  VolumeInfo info;
+  std::vector<uint8_t> data;
+
+  // The raw value of voxel (x, y, z) as a double.
+  double raw(size_t x, size_t y, size_t z) const {
+    const size_t index = (z * info.dims[1] + y) * info.dims[0] + x;
+    switch (info.type) {
+      case VoxelType::UInt8: return data[index];
+      case VoxelType::UInt16: { uint16_t v; std::memcpy(&v, &data[index * 2], 2); return v; }
+      case VoxelType::Int16: { int16_t v; std::memcpy(&v, &data[index * 2], 2); return v; }
+      case VoxelType::Float32: { float v; std::memcpy(&v, &data[index * 4], 4); return v; }
+    }
+    return 0;
+  }
+};
+
+// Minimum and maximum finite value of the voxels.
+std::pair<double, double> value_range(const DenseVolume& volume);
+
+// "WxHxD" -> dims; throws Error for malformed or zero sizes.
+Dims parse_dims(const std::string& text);
+std::string format_dims(const Dims& dims);
+
+}  // namespace sparsecast

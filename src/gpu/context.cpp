@@ -1,0 +1,281 @@
+#include "gpu/context.hpp"
+
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <vector>
+
+#include "core/error.hpp"
+#include "gpu/vk_check.hpp"
+
+namespace sparsecast::gpu {
+namespace {
+
+constexpr const char* kValidationLayer = "VK_LAYER_KHRONOS_validation";
+constexpr const char* kSetupHint = "run tools/setup.sh to install Mesa's lavapipe";
+
+bool env_flag(const char* name, bool fallback) {
+  const char* value = std::getenv(name);
+  if (!value || !*value) return fallback;
+  return !(std::strcmp(value, "0") == 0 || std::strcmp(value, "off") == 0 ||
+           std::strcmp(value, "false") == 0);
+}
+
+bool layer_available(const char* name) {
+  uint32_t count = 0;
+  vkEnumerateInstanceLayerProperties(&count, nullptr);
+  std::vector<VkLayerProperties> layers(count);
+  vkEnumerateInstanceLayerProperties(&count, layers.data());
+  for (const auto& l : layers)
+    if (std::strcmp(l.layerName, name) == 0) return true;
+  return false;
+}
+
+bool is_gpu_type(VkPhysicalDeviceType type) {
+  return type == VK_PHYSICAL_DEVICE_TYPE_DISCRETE_GPU ||
+         type == VK_PHYSICAL_DEVICE_TYPE_INTEGRATED_GPU ||
+         type == VK_PHYSICAL_DEVICE_TYPE_VIRTUAL_GPU;
+}
+
+int gpu_rank(VkPhysicalDeviceType type) {
+  switch (type) {
+    case VK_PHYSICAL_DEVICE_TYPE_DISCRETE_GPU: return 3;
+    case VK_PHYSICAL_DEVICE_TYPE_INTEGRATED_GPU: return 2;
+    case VK_PHYSICAL_DEVICE_TYPE_VIRTUAL_GPU: return 1;
+    default: return 0;
+  }
+}
+
+}  // namespace
+
+DevicePreference parse_device_preference(const std::string& text) {
+  if (text == "auto") return DevicePreference::Auto;
+  if (text == "lavapipe" || text == "cpu") return DevicePreference::Lavapipe;
+  if (text == "gpu") return DevicePreference::Gpu;
+  throw Error("device must be auto, lavapipe or gpu (got '" + text + "')");
+}
+
+VKAPI_ATTR VkBool32 VKAPI_CALL Context::debug_callback(
+    VkDebugUtilsMessageSeverityFlagBitsEXT severity, VkDebugUtilsMessageTypeFlagsEXT,
+    const VkDebugUtilsMessengerCallbackDataEXT* data, void* user) {
+  auto* self = static_cast<Context*>(user);
+  if (severity >= VK_DEBUG_UTILS_MESSAGE_SEVERITY_ERROR_BIT_EXT) {
+    ++self->validation_errors_;
+    std::fprintf(stderr, "vulkan validation error: %s\n", data->pMessage);
+  } else if (severity >= VK_DEBUG_UTILS_MESSAGE_SEVERITY_WARNING_BIT_EXT) {
+    std::fprintf(stderr, "vulkan validation warning: %s\n", data->pMessage);
+  }
+  return VK_FALSE;
+}
+
+Context::Context(const ContextOptions& options) {
+  // init() may throw after creating some handles; release() destroys whatever exists.
+  try {
+    init(options);
+  } catch (...) {
+    release();
+    throw;
+  }
+}
+
+void Context::init(const ContextOptions& options) {
+#ifdef NDEBUG
+  const bool want_validation = env_flag("SPARSECAST_VALIDATION", false);
+#else
+  const bool want_validation = env_flag("SPARSECAST_VALIDATION", true);
+#endif
+  validation_enabled_ = want_validation && layer_available(kValidationLayer);
+  if (want_validation && !validation_enabled_ && !options.quiet)
+    std::fprintf(stderr, "note: validation requested but %s is not installed\n", kValidationLayer);
+
+  VkApplicationInfo app{VK_STRUCTURE_TYPE_APPLICATION_INFO};
+  app.pApplicationName = "sparsecast";
+  app.apiVersion = VK_API_VERSION_1_2;
+  std::vector<const char*> layers, extensions;
+  if (validation_enabled_) {
+    layers.push_back(kValidationLayer);
+    extensions.push_back(VK_EXT_DEBUG_UTILS_EXTENSION_NAME);
+  }
+  VkDebugUtilsMessengerCreateInfoEXT messenger_info{
+      VK_STRUCTURE_TYPE_DEBUG_UTILS_MESSENGER_CREATE_INFO_EXT};
+  messenger_info.messageSeverity = VK_DEBUG_UTILS_MESSAGE_SEVERITY_WARNING_BIT_EXT |
+                                   VK_DEBUG_UTILS_MESSAGE_SEVERITY_ERROR_BIT_EXT;
+  messenger_info.messageType = VK_DEBUG_UTILS_MESSAGE_TYPE_GENERAL_BIT_EXT |
+                               VK_DEBUG_UTILS_MESSAGE_TYPE_VALIDATION_BIT_EXT |
+                               VK_DEBUG_UTILS_MESSAGE_TYPE_PERFORMANCE_BIT_EXT;
+  messenger_info.pfnUserCallback = &Context::debug_callback;
+  messenger_info.pUserData = this;
+
+  VkInstanceCreateInfo instance_info{VK_STRUCTURE_TYPE_INSTANCE_CREATE_INFO};
+  instance_info.pApplicationInfo = &app;
+  instance_info.enabledLayerCount = uint32_t(layers.size());
+  instance_info.ppEnabledLayerNames = layers.data();
+  instance_info.enabledExtensionCount = uint32_t(extensions.size());
+  instance_info.ppEnabledExtensionNames = extensions.data();
+  if (validation_enabled_) instance_info.pNext = &messenger_info;
+  const VkResult created = vkCreateInstance(&instance_info, nullptr, &instance_);
+  if (created == VK_ERROR_INCOMPATIBLE_DRIVER)
+    throw Error(std::string("no Vulkan driver found (") + kSetupHint + ")");
+  check_vk(created, "vkCreateInstance");
+  if (validation_enabled_) {
+    auto create = reinterpret_cast<PFN_vkCreateDebugUtilsMessengerEXT>(
+        vkGetInstanceProcAddr(instance_, "vkCreateDebugUtilsMessengerEXT"));
+    if (create) create(instance_, &messenger_info, nullptr, &messenger_);
+  }
+
+  // --- Pick the device. An explicit option wins over SPARSECAST_DEVICE, which wins over auto.
+  DevicePreference preference = options.device;
+  if (preference == DevicePreference::Auto) {
+    if (const char* env = std::getenv("SPARSECAST_DEVICE"); env && *env)
+      preference = parse_device_preference(env);
+  }
+  uint32_t count = 0;
+  vkEnumeratePhysicalDevices(instance_, &count, nullptr);
+  std::vector<VkPhysicalDevice> devices(count);
+  vkEnumeratePhysicalDevices(instance_, &count, devices.data());
+  if (devices.empty()) {
+    throw Error(std::string("no Vulkan device found (") + kSetupHint + ")");
+  }
+  VkPhysicalDevice best_gpu = VK_NULL_HANDLE, cpu = VK_NULL_HANDLE;
+  int best_rank = 0;
+  for (VkPhysicalDevice d : devices) {
+    VkPhysicalDeviceProperties p;
+    vkGetPhysicalDeviceProperties(d, &p);
+    if (p.deviceType == VK_PHYSICAL_DEVICE_TYPE_CPU && !cpu) cpu = d;
+    if (is_gpu_type(p.deviceType) && gpu_rank(p.deviceType) > best_rank) {
+      best_rank = gpu_rank(p.deviceType);
+      best_gpu = d;
+    }
+  }
+  switch (preference) {
+    case DevicePreference::Lavapipe: physical_ = cpu; break;
+    case DevicePreference::Gpu: physical_ = best_gpu; break;
+    case DevicePreference::Auto: physical_ = best_gpu ? best_gpu : cpu; break;
+  }
+  if (!physical_) {
+    throw Error(preference == DevicePreference::Gpu
+                    ? "no GPU Vulkan device found (use --device lavapipe for the CPU renderer)"
+                    : std::string("no lavapipe (CPU) Vulkan device found (") + kSetupHint + ")");
+  }
+  vkGetPhysicalDeviceProperties(physical_, &properties_);
+  vkGetPhysicalDeviceMemoryProperties(physical_, &memory_properties_);
+
+  // --- One queue that can compute (and, where there is one, also bind sparse memory).
+  uint32_t family_count = 0;
+  vkGetPhysicalDeviceQueueFamilyProperties(physical_, &family_count, nullptr);
+  std::vector<VkQueueFamilyProperties> families(family_count);
+  vkGetPhysicalDeviceQueueFamilyProperties(physical_, &family_count, families.data());
+  int chosen = -1;
+  for (uint32_t i = 0; i < family_count; ++i) {
+    if (!(families[i].queueFlags & VK_QUEUE_COMPUTE_BIT)) continue;
+    if (chosen < 0 || (families[i].queueFlags & VK_QUEUE_SPARSE_BINDING_BIT)) {
+      const bool had_sparse =
+          chosen >= 0 && (families[chosen].queueFlags & VK_QUEUE_SPARSE_BINDING_BIT);
+      if (!had_sparse) chosen = int(i);
+    }
+  }
+  if (chosen < 0) {
+    throw Error(std::string("Vulkan device '") + properties_.deviceName + "' has no compute queue");
+  }
+  queue_family_ = uint32_t(chosen);
+  if (families[queue_family_].timestampValidBits == 0) {
+    throw Error(std::string("Vulkan device '") + properties_.deviceName +
+                "' has no timestamp queries on its compute queue");
+  }
+
+  VkPhysicalDeviceFeatures supported{};
+  vkGetPhysicalDeviceFeatures(physical_, &supported);
+  VkPhysicalDeviceFeatures enabled{};
+  sparse_enabled_ = supported.sparseBinding && supported.sparseResidencyImage3D &&
+                    supported.shaderResourceResidency &&
+                    (families[queue_family_].queueFlags & VK_QUEUE_SPARSE_BINDING_BIT);
+  if (sparse_enabled_) {
+    enabled.sparseBinding = VK_TRUE;
+    enabled.sparseResidencyImage3D = VK_TRUE;
+    enabled.shaderResourceResidency = VK_TRUE;
+  }
+  const float priority = 1.0f;
+  VkDeviceQueueCreateInfo queue_info{VK_STRUCTURE_TYPE_DEVICE_QUEUE_CREATE_INFO};
+  queue_info.queueFamilyIndex = queue_family_;
+  queue_info.queueCount = 1;
+  queue_info.pQueuePriorities = &priority;
+  VkDeviceCreateInfo device_info{VK_STRUCTURE_TYPE_DEVICE_CREATE_INFO};
+  device_info.queueCreateInfoCount = 1;
+  device_info.pQueueCreateInfos = &queue_info;
+  device_info.pEnabledFeatures = &enabled;
+  const VkResult device_created = vkCreateDevice(physical_, &device_info, nullptr, &device_);
+  check_vk(device_created, "vkCreateDevice");
+  vkGetDeviceQueue(device_, queue_family_, 0, &queue_);
+
+  VkCommandPoolCreateInfo pool_info{VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO};
+  pool_info.flags = VK_COMMAND_POOL_CREATE_RESET_COMMAND_BUFFER_BIT;
+  pool_info.queueFamilyIndex = queue_family_;
+  check_vk(vkCreateCommandPool(device_, &pool_info, nullptr, &command_pool_), "vkCreateCommandPool");
+
+  if (!options.quiet) {
+    std::fprintf(stderr, "device: %s (%s, Vulkan %u.%u%s)\n", properties_.deviceName,
+                 is_cpu_device() ? "lavapipe/CPU" : "GPU",
+                 VK_API_VERSION_MAJOR(properties_.apiVersion),
+                 VK_API_VERSION_MINOR(properties_.apiVersion),
+                 validation_enabled_ ? ", validation on" : "");
+  }
+}
+
+Context::~Context() { release(); }
+
+void Context::release() {
+  if (device_) {
+    vkDeviceWaitIdle(device_);
+    if (command_pool_) vkDestroyCommandPool(device_, command_pool_, nullptr);
+    vkDestroyDevice(device_, nullptr);
+    device_ = VK_NULL_HANDLE;
+  }
+  if (instance_) {
+    if (messenger_) {
+      auto destroy = reinterpret_cast<PFN_vkDestroyDebugUtilsMessengerEXT>(
+          vkGetInstanceProcAddr(instance_, "vkDestroyDebugUtilsMessengerEXT"));
+      if (destroy) destroy(instance_, messenger_, nullptr);
+      messenger_ = VK_NULL_HANDLE;
+    }
+    vkDestroyInstance(instance_, nullptr);
+    instance_ = VK_NULL_HANDLE;
+  }
+}
+
+uint32_t Context::find_memory_type(uint32_t type_bits, VkMemoryPropertyFlags required) const {
+  for (uint32_t i = 0; i < memory_properties_.memoryTypeCount; ++i)
+    if ((type_bits & (1u << i)) &&
+        (memory_properties_.memoryTypes[i].propertyFlags & required) == required)
+      return i;
+  throw Error("no Vulkan memory type with the required properties");
+}
+
+void Context::submit_and_wait(const std::function<void(VkCommandBuffer)>& record) const {
+  VkCommandBufferAllocateInfo alloc{VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
+  alloc.commandPool = command_pool_;
+  alloc.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
+  alloc.commandBufferCount = 1;
+  VkCommandBuffer cmd;
+  check_vk(vkAllocateCommandBuffers(device_, &alloc, &cmd), "vkAllocateCommandBuffers");
+  struct Free {
+    VkDevice d; VkCommandPool p; VkCommandBuffer c; VkFence f = VK_NULL_HANDLE;
+    ~Free() {
+      if (f) vkDestroyFence(d, f, nullptr);
+      vkFreeCommandBuffers(d, p, 1, &c);
+    }
+  } guard{device_, command_pool_, cmd};
+  VkCommandBufferBeginInfo begin{VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
+  begin.flags = VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
+  check_vk(vkBeginCommandBuffer(cmd, &begin), "vkBeginCommandBuffer");
+  record(cmd);
+  check_vk(vkEndCommandBuffer(cmd), "vkEndCommandBuffer");
+  VkFenceCreateInfo fence_info{VK_STRUCTURE_TYPE_FENCE_CREATE_INFO};
+  check_vk(vkCreateFence(device_, &fence_info, nullptr, &guard.f), "vkCreateFence");
+  VkSubmitInfo submit{VK_STRUCTURE_TYPE_SUBMIT_INFO};
+  submit.commandBufferCount = 1;
+  submit.pCommandBuffers = &cmd;
+  check_vk(vkQueueSubmit(queue_, 1, &submit, guard.f), "vkQueueSubmit");
+  check_vk(vkWaitForFences(device_, 1, &guard.f, VK_TRUE, UINT64_MAX), "vkWaitForFences");
+}
+
+}  // namespace sparsecast::gpu

@@ -1,0 +1,70 @@
+#pragma once
+#include <vulkan/vulkan.h>
+
+#include <atomic>
+#include <functional>
+#include <string>
+
+namespace sparsecast::gpu {
+
+enum class DevicePreference { Auto, Lavapipe, Gpu };
+// "auto", "lavapipe" (also "cpu"), "gpu"; throws Error otherwise.
+DevicePreference parse_device_preference(const std::string& text);
+
+struct ContextOptions {
+  // Auto lets SPARSECAST_DEVICE decide, then prefers a real GPU over lavapipe.
+  DevicePreference device = DevicePreference::Auto;
+  // Validation layer: SPARSECAST_VALIDATION=1/0 decides; otherwise on in builds without NDEBUG.
+  // Enabled only when the layer is installed (a note is printed when it is asked for but absent).
+  bool quiet = false;  // do not print the "device:" line
+};
+
+// Instance, physical device, logical device, one queue and a command pool. Knows nothing of
+// volumes. Sparse-binding features are enabled when the device has them (see has_sparse()).
+class Context {
+ public:
+  explicit Context(const ContextOptions& options = {});
+  ~Context();
+  Context(const Context&) = delete;
+  Context& operator=(const Context&) = delete;
+
+  VkDevice device() const { return device_; }
+  VkPhysicalDevice physical_device() const { return physical_; }
+  VkQueue queue() const { return queue_; }
+  uint32_t queue_family() const { return queue_family_; }
+  const VkPhysicalDeviceProperties& properties() const { return properties_; }
+  std::string device_name() const { return properties_.deviceName; }
+  bool is_cpu_device() const { return properties_.deviceType == VK_PHYSICAL_DEVICE_TYPE_CPU; }
+  bool has_sparse() const { return sparse_enabled_; }
+  bool validation_enabled() const { return validation_enabled_; }
+  // Validation messages of severity error seen so far (tests assert this stays 0).
+  uint32_t validation_errors() const { return validation_errors_.load(); }
+  double timestamp_period_ns() const { return properties_.limits.timestampPeriod; }
+
+  // Index of a memory type allowed by `type_bits` with all of `required` flags; throws Error.
+  uint32_t find_memory_type(uint32_t type_bits, VkMemoryPropertyFlags required) const;
+  // Records commands with `record` into a one-time command buffer, submits and waits.
+  void submit_and_wait(const std::function<void(VkCommandBuffer)>& record) const;
+
+ private:
+  void init(const ContextOptions& options);
+  void release();
+  static VKAPI_ATTR VkBool32 VKAPI_CALL debug_callback(
+      VkDebugUtilsMessageSeverityFlagBitsEXT severity, VkDebugUtilsMessageTypeFlagsEXT types,
+      const VkDebugUtilsMessengerCallbackDataEXT* data, void* user);
+
+  VkInstance instance_ = VK_NULL_HANDLE;
+  VkDebugUtilsMessengerEXT messenger_ = VK_NULL_HANDLE;
+  VkPhysicalDevice physical_ = VK_NULL_HANDLE;
+  VkDevice device_ = VK_NULL_HANDLE;
+  VkQueue queue_ = VK_NULL_HANDLE;
+  uint32_t queue_family_ = 0;
+  VkCommandPool command_pool_ = VK_NULL_HANDLE;
+  VkPhysicalDeviceProperties properties_{};
+  VkPhysicalDeviceMemoryProperties memory_properties_{};
+  bool sparse_enabled_ = false;
+  bool validation_enabled_ = false;
+  mutable std::atomic<uint32_t> validation_errors_{0};
+};
+
+}  // namespace sparsecast::gpu

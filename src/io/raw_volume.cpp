@@ -1,0 +1,83 @@
+#include "io/raw_volume.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <limits>
+#include <memory>
+#include <regex>
+
+#include "core/error.hpp"
+
+namespace sparsecast {
+
+std::optional<RawNameInfo> parse_raw_name(const std::string& path) {
+  const std::string name = std::filesystem::path(path).filename().string();
+  static const std::regex pattern("_([0-9]+)x([0-9]+)x([0-9]+)_(uint8|uint16|int16|float32)");
+  std::smatch match;
+  if (!std::regex_search(name, match, pattern)) return std::nullopt;
+  try {
+    RawNameInfo info;
+    info.dims = parse_dims(match[1].str() + "x" + match[2].str() + "x" + match[3].str());
+    info.type = parse_voxel_type(match[4].str());
+    return info;
+  } catch (const Error&) {
+    return std::nullopt;
+  }
+}
+
+DenseVolume read_raw_volume(const std::string& path, const RawReadOptions& options,
+                            size_t* replaced_non_finite) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec))
+    throw Error("input '" + path + "' does not exist or is not a file");
+  const auto from_name = parse_raw_name(path);
+  DenseVolume volume;
+  if (options.dims) {
+    volume.info.dims = *options.dims;
+  } else if (from_name) {
+    volume.info.dims = from_name->dims;
+  } else {
+    throw Error("raw input '" + path + "' needs --dims WxHxD (or a name like vol_256x256x256_uint8.raw)");
+  }
+  if (options.type) {
+    volume.info.type = *options.type;
+  } else if (from_name) {
+    volume.info.type = from_name->type;
+  } else {
+    throw Error("raw input '" + path + "' needs --type uint8|uint16|int16|float32");
+  }
+  volume.info.spacing = options.spacing;
+  const auto file_bytes = std::filesystem::file_size(path, ec);
+  if (ec) throw Error("cannot read the size of '" + path + "'");
+  const long double expected = (long double)volume.info.dims[0] * volume.info.dims[1] *
+                               volume.info.dims[2] * voxel_size(volume.info.type);
+  if ((long double)file_bytes != expected)
+    throw Error("'" + path + "' is " + std::to_string(file_bytes) + " bytes but " +
+                format_dims(volume.info.dims) + " " + std::string(voxel_type_name(volume.info.type)) +
+                " needs " + std::to_string((unsigned long long)expected) + " bytes");
+  std::unique_ptr<FILE, int (*)(FILE*)> file(std::fopen(path.c_str(), "rb"), &std::fclose);
+  if (!file) throw Error("cannot open '" + path + "'");
+  volume.data.resize(volume.info.byte_size());
+  if (std::fread(volume.data.data(), 1, volume.data.size(), file.get()) != volume.data.size())
+    throw Error("'" + path + "' is truncated or unreadable");
+
+  size_t replaced = 0;
+  if (volume.info.type == VoxelType::Float32) {
+    float* voxels = reinterpret_cast<float*>(volume.data.data());
+    const size_t n = volume.info.voxel_count();
+    float lo = std::numeric_limits<float>::infinity(), hi = -lo;
+    for (size_t i = 0; i < n; ++i)
+      if (std::isfinite(voxels[i])) lo = std::fmin(lo, voxels[i]), hi = std::fmax(hi, voxels[i]);
+    if (lo > hi) lo = hi = 0.0f;  // nothing finite at all
+    for (size_t i = 0; i < n; ++i) {
+      if (std::isfinite(voxels[i])) continue;
+      voxels[i] = (voxels[i] > 0) ? hi : lo;  // +Inf -> max; NaN, -Inf -> min
+      ++replaced;
+    }
+  }
+  if (replaced_non_finite) *replaced_non_finite = replaced;
+  return volume;
+}
+
+}  // namespace sparsecast

@@ -1,0 +1,30 @@
+#pragma once
+#include <optional>
+#include <string>
+
+#include "core/volume.hpp"
+
+namespace sparsecast {
+
+// Dims and type from a file name such as "name_256x256x178_uint8.raw" or
+// "osv_kingsnake_256x256x199_uint8_from_zfp.raw": the first "_WxHxD_TYPE" in the name.
+struct RawNameInfo {
+  Dims dims;
+  VoxelType type;
+};
+std::optional<RawNameInfo> parse_raw_name(const std::string& path);
+
+struct RawReadOptions {
+  std::optional<Dims> dims;       // overrides the name
+  std::optional<VoxelType> type;  // overrides the name
+  Vec3 spacing{1, 1, 1};
+};
+
+// Reads a whole raw volume. Checks that the file size equals dims * voxel size and says what it
+// expected otherwise. Float voxels that are NaN or +-Inf are replaced by a documented rule (see
+// docs/usage.md): NaN and -Inf become the smallest finite value, +Inf the largest; the count of
+// replaced voxels is returned in `replaced_non_finite`.
+DenseVolume read_raw_volume(const std::string& path, const RawReadOptions& options,
+                            size_t* replaced_non_finite = nullptr);
+
+}  // namespace sparsecast

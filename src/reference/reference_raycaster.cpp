@@ -1,0 +1,150 @@
+#include "reference/reference_raycaster.hpp"
+
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+
+#include "shared_types.h"
+
+namespace sparsecast {
+namespace {
+
+struct Segment {
+  Vec3 front, step;
+  uint64_t count = 0;
+  double step_length = 0;
+};
+
+class Oracle {
+ public:
+  Oracle(const DenseVolume& v, const std::vector<float>& lut, const ValueMapping& m,
+         const RenderSettings& s)
+      : volume_(v), lut_(lut), mapping_(m), settings_(s),
+        dims_{double(v.info.dims[0]), double(v.info.dims[1]), double(v.info.dims[2])} {}
+
+  // Mirrors intersectVolume() in shaders/raycast_common.glsl; see the safety notes there.
+  bool segment(Vec3 origin, Vec3 dir, Segment& seg) const {
+    double s_near = 0.0, s_far = 3.0e38;
+    for (int j = 0; j < 3; ++j) {
+      if (std::fabs(dir[j]) < 1.0e-20) {
+        if (origin[j] < 0.0 || origin[j] > dims_[j]) return false;
+      } else {
+        const double inv = 1.0 / dir[j];
+        const double s0 = (0.0 - origin[j]) * inv;
+        const double s1 = (dims_[j] - origin[j]) * inv;
+        s_near = std::max(s_near, std::min(s0, s1));
+        s_far = std::min(s_far, std::max(s0, s1));
+      }
+    }
+    if (!(s_far > s_near)) return false;
+    seg.front = origin + s_near * dir;
+    const Vec3 span = (origin + s_far * dir) - seg.front;
+    const double steps = max_component(dims_) * length(div(span, dims_)) * settings_.sampling;
+    seg.count = steps > 0.0 ? uint64_t(std::ceil(steps)) : 0;
+    if (seg.count >= 2) {
+      seg.step = span / double(seg.count - 1);
+      seg.step_length = length(seg.step);
+    } else {
+      seg.step = {0, 0, 0};
+      seg.step_length = length(span);
+    }
+    return seg.count > 0;
+  }
+
+  double texel(int64_t x, int64_t y, int64_t z) const {
+    return texel_value(volume_.info.type, volume_.raw(size_t(x), size_t(y), size_t(z)));
+  }
+
+  double sample(Vec3 u) const {
+    int64_t i0[3], i1[3];
+    double f[3];
+    for (int a = 0; a < 3; ++a) {
+      const double x = std::clamp(u[a] - 0.5, 0.0, dims_[a] - 1.0);
+      const double base = std::floor(x);
+      f[a] = x - base;
+      i0[a] = int64_t(base);
+      i1[a] = std::min<int64_t>(i0[a] + 1, int64_t(dims_[a]) - 1);
+    }
+    auto mix = [](double a, double b, double t) { return a * (1.0 - t) + b * t; };
+    const double c00 = mix(texel(i0[0], i0[1], i0[2]), texel(i1[0], i0[1], i0[2]), f[0]);
+    const double c10 = mix(texel(i0[0], i1[1], i0[2]), texel(i1[0], i1[1], i0[2]), f[0]);
+    const double c01 = mix(texel(i0[0], i0[1], i1[2]), texel(i1[0], i0[1], i1[2]), f[0]);
+    const double c11 = mix(texel(i0[0], i1[1], i1[2]), texel(i1[0], i1[1], i1[2]), f[0]);
+    return mix(mix(c00, c10, f[1]), mix(c01, c11, f[1]), f[2]);
+  }
+
+  void lookup(double value, double rgba[4]) const {
+    const double last = double(shader::kLutSize - 1);
+    const double x = std::clamp(value * mapping_.scale + mapping_.offset, 0.0, last);
+    const unsigned k = std::min(unsigned(x), shader::kLutSize - 2);
+    const double t = x - k;
+    for (int c = 0; c < 4; ++c)
+      rgba[c] = lut_[4 * k + c] * (1.0 - t) + lut_[4 * (k + 1) + c] * t;
+  }
+
+  // Returns the pixel's premultiplied RGBA; adds the samples taken to `samples`.
+  void trace(Vec3 origin, Vec3 dir, double out[4], uint64_t& samples) const {
+    out[0] = out[1] = out[2] = out[3] = 0.0;
+    Segment seg;
+    if (!segment(origin, dir, seg)) return;
+    for (uint64_t i = 0; i < seg.count; ++i) {
+      const Vec3 u = seg.front + double(i) * seg.step;
+      double rgba[4];
+      lookup(sample(u), rgba);
+      ++samples;
+      if (rgba[3] > 0.0) {
+        const double alpha = 1.0 - std::pow(std::max(1.0 - rgba[3], 1.0e-7), seg.step_length);
+        const double weight = (1.0 - out[3]) * alpha;
+        for (int c = 0; c < 3; ++c) out[c] += weight * rgba[c];
+        out[3] += weight;
+        if (settings_.early_ray_termination && out[3] >= settings_.ert_threshold) break;
+      }
+    }
+  }
+
+ private:
+  const DenseVolume& volume_;
+  const std::vector<float>& lut_;
+  ValueMapping mapping_;
+  RenderSettings settings_;
+  Vec3 dims_;
+};
+
+}  // namespace
+
+ReferenceResult reference_render(const DenseVolume& volume, const std::vector<float>& lut,
+                                 const ValueMapping& mapping, const ViewRays& rays,
+                                 const RenderSettings& settings) {
+  validate(settings);
+  Oracle oracle(volume, lut, mapping, settings);
+  ReferenceResult result;
+  result.image = ImageRGBA(settings.width, settings.height);
+  std::atomic<uint64_t> total{0};
+  tbb::parallel_for(0u, settings.height, [&](unsigned py) {
+    uint64_t samples = 0;
+    for (unsigned px = 0; px < settings.width; ++px) {
+      const double ndc_x = 2.0 * (px + 0.5) / settings.width - 1.0;
+      const double ndc_y = 1.0 - 2.0 * (py + 0.5) / settings.height;
+      Vec3 origin, dir;
+      if (rays.ortho) {
+        origin = rays.eye + ndc_x * rays.right + ndc_y * rays.up;
+        dir = rays.forward;
+      } else {
+        origin = rays.eye;
+        dir = rays.forward + ndc_x * rays.right + ndc_y * rays.up;
+      }
+      dir = normalize(dir);
+      double rgba[4];
+      oracle.trace(origin, dir, rgba, samples);
+      float* out = result.image.at(px, py);
+      for (int c = 0; c < 4; ++c) out[c] = float(rgba[c]);
+    }
+    total += samples;
+  });
+  result.samples = total;
+  return result;
+}
+
+}  // namespace sparsecast

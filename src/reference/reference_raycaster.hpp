@@ -1,0 +1,25 @@
+#pragma once
+#include <cstdint>
+#include <vector>
+
+#include "core/camera.hpp"
+#include "core/image.hpp"
+#include "core/render_settings.hpp"
+#include "core/transfer_function.hpp"
+#include "core/volume.hpp"
+
+namespace sparsecast {
+
+// The CPU oracle: a scalar, double-precision twin of shaders/raycast.comp (same ray generation,
+// slab test, Eqns 2-4, manual trilinear sampling, table lookup, opacity correction and
+// compositing). Tests compare the GPU against it; it is not meant to be fast.
+struct ReferenceResult {
+  ImageRGBA image;
+  uint64_t samples = 0;  // volume samples taken (as the GPU's stats variant counts them)
+};
+
+ReferenceResult reference_render(const DenseVolume& volume, const std::vector<float>& lut,
+                                 const ValueMapping& mapping, const ViewRays& rays,
+                                 const RenderSettings& settings);
+
+}  // namespace sparsecast

@@ -1,0 +1,29 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# Unit tests of the rooms without Vulkan.
+add_executable(unit_tests test_core.cpp test_io.cpp test_reference.cpp)
+target_link_libraries(unit_tests PRIVATE sparsecast_reference sparsecast_io GTest::gtest_main)
+target_compile_definitions(unit_tests PRIVATE SPARSECAST_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+gtest_discover_tests(unit_tests PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
+
+# The C++/GLSL shared header: offsets in the compiled SPIR-V must equal offsetof in C++.
+add_executable(layout_tests test_shared_layout.cpp)
+add_dependencies(layout_tests sparsecast_shaders)
+target_include_directories(layout_tests PRIVATE ${SHADER_OUT})
+target_link_libraries(layout_tests PRIVATE sparsecast_core GTest::gtest_main)
+gtest_discover_tests(layout_tests PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
+
+# GPU tests on the Vulkan device (lavapipe in CI), with the validation layer on.
+add_executable(gpu_tests test_gpu_oracle.cpp)
+target_link_libraries(gpu_tests PRIVATE sparsecast_render sparsecast_reference GTest::gtest_main)
+gtest_discover_tests(gpu_tests PROPERTIES LABELS "gpu" ENVIRONMENT "SPARSECAST_VALIDATION=1"
+                     DISCOVERY_TIMEOUT 60)
+
+# End-to-end tests of the sparsecast command.
+add_executable(cli_tests test_cli.cpp)
+target_compile_definitions(cli_tests PRIVATE SPARSECAST_EXE="$<TARGET_FILE:sparsecast>"
+                                             SPARSECAST_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
+add_dependencies(cli_tests sparsecast)
+target_link_libraries(cli_tests PRIVATE sparsecast_core nlohmann_json::nlohmann_json GTest::gtest_main)
+gtest_discover_tests(cli_tests PROPERTIES LABELS "cli" DISCOVERY_TIMEOUT 60)

@@ -1,0 +1,137 @@
+// End-to-end tests of the `sparsecast` command: what a user or a script sees.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "core/image.hpp"
+#include "test_helpers.hpp"
+
+namespace {
+
+struct CommandResult {
+  int exit_code = -1;
+  bool signalled = false;
+  std::string out, err;
+};
+
+std::string slurp(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+class Cli : public ::testing::Test {
+ protected:
+  CommandResult run(const std::string& args) {
+    const std::string out = dir_.file("stdout"), err = dir_.file("stderr");
+    const std::string command = std::string(SPARSECAST_EXE) + " " + args + " >" + out + " 2>" + err;
+    const int status = std::system(command.c_str());
+    CommandResult r;
+    r.signalled = WIFSIGNALED(status);
+    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    r.out = slurp(out);
+    r.err = slurp(err);
+    return r;
+  }
+  // A bad-input run: exit 1 or 2, no signal, and exactly one line on stderr that says "error".
+  void expect_clean_failure(const std::string& args) {
+    const CommandResult r = run(args);
+    EXPECT_FALSE(r.signalled) << args;
+    EXPECT_TRUE(r.exit_code == 1 || r.exit_code == 2) << args << " -> " << r.exit_code;
+    EXPECT_NE(r.err.find("error"), std::string::npos) << args << ": " << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << args << ": " << r.err;
+  }
+  std::string synth(const std::string& name, const std::string& args) {
+    const std::string path = dir_.file(name);
+    const CommandResult r = run("synth -o " + path + " " + args);
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    return path;
+  }
+  sparsecast::test_support::TempDir dir_;
+};
+
+}  // namespace
+
+TEST_F(Cli, RenderWritesPngAndStats) {
+  const std::string vol = synth("shells_48x40x32_uint8.raw", "--shape shells --dims 48x40x32");
+  const std::string png = dir_.file("out.png"), stats = dir_.file("stats.json");
+  const CommandResult r = run("render " + vol + " -o " + png + " --size 40x30 --frames 2 --stats " + stats +
+                    " --view +z --device lavapipe");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("device: "), std::string::npos) << "the device used is printed";
+  unsigned w = 0, h = 0;
+  const auto pixels = sparsecast::read_png_rgba8(png, w, h);
+  EXPECT_EQ(w, 40u);
+  EXPECT_EQ(h, 30u);
+  int bright = 0;
+  for (size_t i = 0; i < pixels.size(); i += 4) bright += pixels[i] > 32;
+  EXPECT_GT(bright, 50) << "the shells should be visible";
+  const auto j = nlohmann::json::parse(slurp(stats));
+  for (const char* key : {"device", "width", "height", "frames", "frame_ms_median", "frame_ms_min",
+                          "samples_per_frame"})
+    EXPECT_TRUE(j.contains(key)) << key;
+  EXPECT_EQ(j["width"], 40);
+  EXPECT_EQ(j["height"], 30);
+  EXPECT_EQ(j["frames"], 2);
+  EXPECT_GT(j["frame_ms_median"].get<double>(), 0.0);
+  EXPECT_LE(j["frame_ms_min"].get<double>(), j["frame_ms_median"].get<double>());
+  EXPECT_GT(j["samples_per_frame"].get<uint64_t>(), 0u);
+}
+
+TEST_F(Cli, RenderAcceptsTransferFunctionFileAndCamera) {
+  const std::string vol = synth("b.raw", "--shape blobs --dims 32x32x32 --type uint16 --occupancy 0.2");
+  const std::string tf = dir_.file("tf.json");
+  std::ofstream(tf) << R"({"points": [[0, 0, 0, 0, 0], [30000, 1, 0.5, 0, 0.4], [65535, 1, 1, 1, 1]]})";
+  const CommandResult r = run("render " + vol + " --dims 32x32x32 --type uint16 -o " + dir_.file("o.png") +
+                    " --tf " + tf + " --eye 16,16,-60 --at 16,16,16 --up 0,1,0 --fov 40 --size 24x24" +
+                    " --sampling 2 --ert off");
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_TRUE(std::filesystem::exists(dir_.file("o.png")));
+}
+
+TEST_F(Cli, BadInputFailsWithOneLine) {
+  const std::string vol = synth("v_16x16x16_uint8.raw", "--dims 16x16x16");
+  const std::string out = " -o " + dir_.file("x.png");
+  expect_clean_failure("render " + dir_.file("missing.raw") + out);
+  expect_clean_failure("render " + vol + " --dims 16x16x15" + out);  // size mismatch
+  expect_clean_failure("render " + vol + " --type int32" + out);
+  expect_clean_failure("render " + vol + " --size 0x10" + out);
+  expect_clean_failure("render " + vol + " --size 10" + out);
+  expect_clean_failure("render " + vol + " --sampling nan" + out);
+  expect_clean_failure("render " + vol + " --sampling 0" + out);
+  expect_clean_failure("render " + vol + " --eye nan,0,0" + out);
+  expect_clean_failure("render " + vol + " --eye 8,8,8 --at 8,8,8" + out);
+  expect_clean_failure("render " + vol + " --eye 1e300,0,0" + out);
+  expect_clean_failure("render " + vol + " --fov 0" + out);
+  expect_clean_failure("render " + vol + " --view +q" + out);
+  expect_clean_failure("render " + vol + " --tf ramp:9:1" + out);
+  expect_clean_failure("render " + vol + " --tf " + dir_.file("nothing.json") + out);
+  expect_clean_failure("render " + vol + " --ert maybe" + out);
+  expect_clean_failure("render " + vol + " --device quantum" + out);
+  expect_clean_failure("render " + vol + " --frames -3" + out);
+  expect_clean_failure("render " + vol + " -o " + dir_.file("no/such/dir/x.png"));
+  expect_clean_failure("render");
+  expect_clean_failure("frobnicate");
+  expect_clean_failure("synth -o " + dir_.file("s.raw") + " --dims 0x4x4");
+  expect_clean_failure("synth -o " + dir_.file("s.raw") + " --shape cube");
+  const std::string bad_tf = dir_.file("bad.json");
+  std::ofstream(bad_tf) << "{\"points\": [[0, 0, 0, 0]]}";
+  expect_clean_failure("render " + vol + " --tf " + bad_tf + out);
+  // Nothing half-written is left behind by the failures above.
+  for (const auto& entry : std::filesystem::directory_iterator(dir_.path()))
+    EXPECT_EQ(entry.path().string().find(".tmp-"), std::string::npos) << entry.path();
+  EXPECT_FALSE(std::filesystem::exists(dir_.file("x.png")));
+}
+
+TEST_F(Cli, RendersASharedVolumeWhenPresent) {
+  const std::string path = std::string(SPARSECAST_SHARED_DATA) +
+                           "/osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw";
+  if (!std::filesystem::exists(path)) GTEST_SKIP() << "shared data not found at " << path;
+  const CommandResult r = run("render " + path + " -o " + dir_.file("beetle.png") + " --view +z --size 104x52");
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+}

@@ -1,0 +1,218 @@
+// GPU ray caster against the double-precision CPU oracle. Tolerance: max 2/255 per channel of
+// the 8-bit image (and the measured maximum is printed). On failure the GPU image, the oracle
+// image and a diff (x16) are written to test_output/ beside the test binary's working directory.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+
+#include "core/synth.hpp"
+#include "reference/reference_raycaster.hpp"
+#include "render/volume_renderer.hpp"
+
+using namespace sparsecast;
+
+namespace {
+
+gpu::Context& shared_context() {
+  static std::unique_ptr<gpu::Context> context = [] {
+    gpu::ContextOptions o;
+    return std::make_unique<gpu::Context>(o);
+  }();
+  return *context;
+}
+
+struct Case {
+  DenseVolume volume;
+  TransferFunction tf;
+  Camera camera;
+  RenderSettings settings;
+  double lo = 0, hi = 0;  // value range; computed when lo == hi
+};
+
+struct Comparison {
+  int max_diff_8bit = 0;
+  double max_diff = 0;
+  uint64_t gpu_samples = 0, cpu_samples = 0;
+  ImageRGBA gpu, cpu;
+};
+
+void write_failure_images(const std::string& name, const Comparison& c) {
+  std::filesystem::create_directories("test_output");
+  write_png(c.gpu, "test_output/" + name + "_gpu.png");
+  write_png(c.cpu, "test_output/" + name + "_oracle.png");
+  ImageRGBA diff(c.gpu.width, c.gpu.height);
+  for (size_t i = 0; i < diff.pixels.size(); ++i)
+    diff.pixels[i] = 16.0f * std::fabs(c.gpu.pixels[i] - c.cpu.pixels[i]);
+  write_png(diff, "test_output/" + name + "_diff.png");
+}
+
+Comparison compare(Case& c) {
+  VolumeRenderer renderer(shared_context());
+  if (c.lo == c.hi) std::tie(c.lo, c.hi) = value_range(c.volume);
+  const auto mapping = make_value_mapping(c.volume.info.type, c.lo, c.hi, shader::kLutSize);
+  const auto lut = build_lut(c.tf, mapping, shader::kLutSize);
+  const auto rays = make_view_rays(c.camera, c.volume.info.spacing, c.settings.width, c.settings.height);
+  renderer.upload_volume(c.volume);
+  renderer.set_lut(lut);
+  Comparison out;
+  out.gpu = renderer.render(rays, mapping, c.settings);
+  out.gpu_samples = renderer.count_samples(rays, mapping, c.settings);
+  auto ref = reference_render(c.volume, lut, mapping, rays, c.settings);
+  out.cpu = std::move(ref.image);
+  out.cpu_samples = ref.samples;
+  for (size_t i = 0; i < out.gpu.pixels.size(); ++i) {
+    if ((i & 3) == 3) continue;  // alpha is not in the PNG
+    out.max_diff = std::fmax(out.max_diff, std::fabs(out.gpu.pixels[i] - out.cpu.pixels[i]));
+    out.max_diff_8bit = std::max(out.max_diff_8bit, std::abs(int(quantize_channel(out.gpu.pixels[i])) -
+                                                             int(quantize_channel(out.cpu.pixels[i]))));
+  }
+  return out;
+}
+
+void expect_matches_oracle(Case c, const std::string& name) {
+  const Comparison r = compare(c);
+  std::printf("[ oracle ] %-28s max |gpu - cpu| = %.5f (%d/255), samples gpu %llu cpu %llu\n",
+              name.c_str(), r.max_diff, r.max_diff_8bit, (unsigned long long)r.gpu_samples,
+              (unsigned long long)r.cpu_samples);
+  ::testing::Test::RecordProperty("max_diff_8bit", r.max_diff_8bit);
+  EXPECT_LE(r.max_diff_8bit, 2) << name;
+  // Eqn 2's ceil can differ between float and double on a ray whose sample count sits on an
+  // integer; such rays are rare, so the totals agree to well within 0.5 %.
+  EXPECT_NEAR(double(r.gpu_samples), double(r.cpu_samples), 0.005 * double(r.cpu_samples) + 2);
+  EXPECT_GT(r.cpu_samples, 0u);
+  if (::testing::Test::HasFailure()) write_failure_images(name, r);
+}
+
+DenseVolume synth(SynthShape shape, Dims dims, VoxelType type, double occupancy = 0.1) {
+  SynthOptions o;
+  o.shape = shape;
+  o.dims = dims;
+  o.type = type;
+  o.occupancy = occupancy;
+  return synth_volume(o);
+}
+
+TransferFunction colourful(double lo, double hi) {
+  const double w = hi - lo;
+  TransferFunction tf;
+  tf.points = {{lo + 0.2 * w, {0, 0, 1, 0}},   {lo + 0.35 * w, {0, 1, 0, 0.3}},
+               {lo + 0.5 * w, {1, 1, 0, 0.05}}, {lo + 0.7 * w, {1, 0, 0, 0.8}},
+               {lo + 0.9 * w, {1, 1, 1, 1}}};
+  return tf;
+}
+
+RenderSettings settings(unsigned w, unsigned h, double f = 1.0, bool ert = true) {
+  RenderSettings s;
+  s.width = w;
+  s.height = h;
+  s.sampling = f;
+  s.early_ray_termination = ert;
+  return s;
+}
+
+class GpuOracle : public ::testing::Test {
+ protected:
+  void TearDown() override {
+    EXPECT_EQ(shared_context().validation_errors(), 0u) << "Vulkan validation reported errors";
+  }
+};
+
+}  // namespace
+
+TEST_F(GpuOracle, ShellsPerspectiveRamp) {
+  Case c{synth(SynthShape::Shells, {64, 64, 64}, VoxelType::UInt8), TransferFunction::ramp(60, 255)};
+  c.camera = default_view(c.volume.info.extent());
+  c.settings = settings(96, 80);
+  expect_matches_oracle(std::move(c), "shells_perspective");
+}
+
+TEST_F(GpuOracle, BlobsUInt16AxisParallelRaysErtOff) {
+  for (const char* axis : {"+z", "-x", "+y"}) {
+    Case c{synth(SynthShape::Blobs, {48, 40, 36}, VoxelType::UInt16, 0.15), colourful(0, 65535)};
+    c.camera = axis_view(axis, c.volume.info.extent(), 64, 64);
+    c.settings = settings(64, 64, 1.0, false);
+    expect_matches_oracle(std::move(c), std::string("blobs_axis_") + (axis[0] == '+' ? "p" : "m") + axis[1]);
+  }
+}
+
+TEST_F(GpuOracle, NoiseFloat32OddDimsSamplingFactors) {
+  for (double f : {0.5, 2.5}) {
+    Case c{synth(SynthShape::Noise, {37, 29, 23}, VoxelType::Float32), colourful(0.2, 0.9)};
+    c.camera = default_view(c.volume.info.extent());
+    c.settings = settings(72, 56, f, true);
+    expect_matches_oracle(std::move(c), "noise_float_f" + std::to_string(int(f * 10)));
+  }
+}
+
+TEST_F(GpuOracle, Int16NegativeValues) {
+  Case c{synth(SynthShape::Shells, {40, 40, 40}, VoxelType::Int16), colourful(-1000, 3000)};
+  c.camera = default_view(c.volume.info.extent());
+  c.settings = settings(64, 64);
+  expect_matches_oracle(std::move(c), "int16_negative");
+}
+
+TEST_F(GpuOracle, CameraInsideTheVolume) {
+  Case c{synth(SynthShape::Blobs, {48, 48, 48}, VoxelType::UInt8, 0.2), colourful(0, 255)};
+  c.camera.eye = {24, 20, 22};
+  c.camera.at = {40, 30, 45};
+  c.camera.up = {0, 1, 0};
+  c.camera.fov_deg = 70;
+  c.settings = settings(64, 64, 1.0, false);
+  expect_matches_oracle(std::move(c), "camera_inside");
+}
+
+TEST_F(GpuOracle, RaysOnTheBoxFacesAndEdges) {
+  // Ortho height twice the extent: pixel centres fall exactly on x = 0, y = 0 and the far faces.
+  Case c{synth(SynthShape::Noise, {8, 8, 8}, VoxelType::UInt8), TransferFunction::ramp(0, 255)};
+  c.camera = axis_view("+z", c.volume.info.extent(), 32, 32);
+  c.camera.ortho_height = 16;
+  c.settings = settings(32, 32, 1.0, false);
+  expect_matches_oracle(std::move(c), "box_faces");
+}
+
+TEST_F(GpuOracle, SingleVoxelVolumeAndAnisotropicSpacing) {
+  Case c{synth(SynthShape::Noise, {1, 1, 1}, VoxelType::UInt8), TransferFunction::ramp(0, 10)};
+  c.lo = 0;
+  c.hi = 255;
+  c.camera = default_view(c.volume.info.extent());
+  c.settings = settings(16, 16, 1.0, false);
+  expect_matches_oracle(std::move(c), "single_voxel");
+  Case d{synth(SynthShape::Shells, {32, 32, 16}, VoxelType::UInt8), TransferFunction::ramp(60, 255)};
+  d.volume.info.spacing = {1, 1, 2};
+  d.camera = default_view(d.volume.info.extent());
+  d.settings = settings(48, 48);
+  expect_matches_oracle(std::move(d), "anisotropic_spacing");
+}
+
+TEST_F(GpuOracle, DeterministicBits) {
+  Case c{synth(SynthShape::Blobs, {40, 40, 40}, VoxelType::UInt8, 0.3), colourful(0, 255)};
+  const auto [lo, hi] = value_range(c.volume);
+  const auto mapping = make_value_mapping(VoxelType::UInt8, lo, hi, shader::kLutSize);
+  VolumeRenderer renderer(shared_context());
+  renderer.upload_volume(c.volume);
+  renderer.set_lut(build_lut(c.tf, mapping, shader::kLutSize));
+  const auto s = settings(64, 48);
+  const auto rays = make_view_rays(default_view(c.volume.info.extent()), {1, 1, 1}, 64, 48);
+  const ImageRGBA a = renderer.render(rays, mapping, s);
+  const ImageRGBA b = renderer.render(rays, mapping, s);
+  ASSERT_EQ(a.pixels.size(), b.pixels.size());
+  EXPECT_EQ(std::memcmp(a.pixels.data(), b.pixels.data(), a.pixels.size() * sizeof(float)), 0);
+  double sum = 0;
+  for (float p : a.pixels) sum += p;
+  EXPECT_GT(sum, 1.0) << "image is empty: the test would prove nothing";
+}
+
+TEST_F(GpuOracle, TimingReturnsOneDurationPerFrame) {
+  Case c{synth(SynthShape::Shells, {32, 32, 32}, VoxelType::UInt8), TransferFunction::ramp(60, 255)};
+  const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
+  VolumeRenderer renderer(shared_context());
+  renderer.upload_volume(c.volume);
+  renderer.set_lut(build_lut(c.tf, mapping, shader::kLutSize));
+  const auto rays = make_view_rays(default_view(c.volume.info.extent()), {1, 1, 1}, 32, 32);
+  const auto ms = renderer.time_frames(rays, mapping, settings(32, 32), 3);
+  ASSERT_EQ(ms.size(), 3u);
+  for (double t : ms) EXPECT_GT(t, 0.0);
+}

@@ -1,0 +1,59 @@
+// The push-constant struct is declared once in shaders/shared_types.h and compiled by both the
+// C++ compiler and glslang. This test reads the member offsets that glslang assigned back out of
+// the embedded SPIR-V and compares them with offsetof on the C++ side.
+#include <gtest/gtest.h>
+
+#include <cstddef>
+#include <cstring>
+#include <map>
+#include <span>
+#include <string>
+
+#include "raycast_spv.h"
+#include "shared_types.h"
+
+namespace {
+
+constexpr uint32_t kOpName = 5;
+constexpr uint32_t kOpMemberDecorate = 72;
+constexpr uint32_t kDecorationOffset = 35;
+
+// Member offsets of the struct type named `name` in a SPIR-V module.
+std::map<uint32_t, uint32_t> member_offsets(std::span<const uint32_t> words, const std::string& name) {
+  EXPECT_EQ(words[0], 0x07230203u) << "not SPIR-V";
+  uint32_t struct_id = 0;
+  for (size_t i = 5; i < words.size();) {
+    const uint32_t count = words[i] >> 16, opcode = words[i] & 0xffff;
+    if (count == 0) break;
+    if (opcode == kOpName) {
+      const char* text = reinterpret_cast<const char*>(&words[i + 2]);
+      if (name == std::string(text, strnlen(text, (count - 2) * 4))) struct_id = words[i + 1];
+    }
+    i += count;
+  }
+  std::map<uint32_t, uint32_t> offsets;
+  for (size_t i = 5; struct_id && i < words.size();) {
+    const uint32_t count = words[i] >> 16, opcode = words[i] & 0xffff;
+    if (count == 0) break;
+    if (opcode == kOpMemberDecorate && words[i + 1] == struct_id && words[i + 3] == kDecorationOffset)
+      offsets[words[i + 2]] = words[i + 4];
+    i += count;
+  }
+  return offsets;
+}
+
+}  // namespace
+
+TEST(SharedLayout, RayCastParamsOffsetsMatchGlsl) {
+  using sparsecast::shader::RayCastParams;
+  const auto offsets = member_offsets(std::span<const uint32_t>(raycast_spv, sizeof(raycast_spv) / 4),
+                                      "RayCastParams");
+  const std::map<uint32_t, uint32_t> expected = {
+      {0, offsetof(RayCastParams, eye)},       {1, offsetof(RayCastParams, forward)},
+      {2, offsetof(RayCastParams, right)},     {3, offsetof(RayCastParams, up)},
+      {4, offsetof(RayCastParams, dims)},      {5, offsetof(RayCastParams, value_map)},
+      {6, offsetof(RayCastParams, image_size)}};
+  EXPECT_EQ(offsets, expected);
+  EXPECT_EQ(sizeof(RayCastParams), offsets.rbegin()->second + 16u);
+  EXPECT_LE(sizeof(RayCastParams), 128u) << "push constants beyond the guaranteed 128 bytes";
+}
