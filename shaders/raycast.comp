@@ -1,7 +1,8 @@
 #version 460
 // Ray caster: one invocation per pixel, front-to-back compositing, manual trilinear sampling,
-// sampling per Deakin & Knackstedt Eqns 1-4. src/reference/reference_raycaster.cpp is the scalar
-// double-precision twin of this file; keep the two in step.
+// sampling per Deakin & Knackstedt Eqns 1-4, and (when specialised with skipping on) block or
+// Chebyshev empty-space skipping per Eqns 5-11. src/reference/reference_raycaster.cpp is the
+// scalar double-precision twin of the sampling and compositing; keep the two in step.
 #extension GL_GOOGLE_include_directive : require
 #include "shared_types.h"
 
@@ -9,15 +10,23 @@ layout(local_size_x = kRayCastLocalSizeX, local_size_y = kRayCastLocalSizeY, loc
 
 layout(constant_id = kSpecCountSamples) const bool kCountSamples = false;
 layout(constant_id = kSpecEarlyRayTermination) const bool kEarlyRayTermination = true;
+layout(constant_id = kSpecEmptySpaceSkipping) const bool kEmptySpaceSkipping = false;
 
 layout(set = 0, binding = kBindingVolume) uniform sampler3D volumeTexture;
 layout(std430, set = 0, binding = kBindingLut) readonly buffer LutBuffer { vec4 lut[]; };
 layout(set = 0, binding = kBindingOutput, rgba32f) uniform writeonly image2D outputImage;
 layout(std430, set = 0, binding = kBindingCounters) buffer CounterBuffer { uint counters[]; };
+layout(set = 0, binding = kBindingSkipMap) uniform usampler3D skipMap;
 
 layout(push_constant) uniform PushConstants { RayCastParams params; };
 
 #include "raycast_common.glsl"
+
+void addCounter(uint lowSlot, uint value) {
+  // Each atomicAdd is one indivisible addition, so its own wrap-around is detected exactly.
+  const uint before = atomicAdd(counters[lowSlot], value);
+  if (before + value < before) atomicAdd(counters[lowSlot + 1u], 1u);
+}
 
 void main() {
   const uvec2 pixel = gl_GlobalInvocationID.xy;
@@ -27,14 +36,36 @@ void main() {
   vec3 direction;
   generateRay(pixel, origin, direction);
 
-  vec4 accumulated = vec4(0.0);
-  uint samplesTaken = 0u;
+  precise vec4 accumulated = vec4(0.0);
+  uint samplesTaken = 0u, mapSamples = 0u, skippedSamples = 0u;
   RaySegment seg;
   if (intersectVolume(origin, direction, seg)) {
-    for (uint i = 0u; i < seg.sampleCount; ++i) {
+    const float blockSize = params.eye.w;
+    const vec3 stepInBlocks = seg.step / blockSize;  // Eqn 6: delta u_M = (d / B) delta t
+    const ivec3 mapMax = textureSize(skipMap, 0) - 1;
+    // Skipping resumes after transparent samples spanning this many voxels (1.5 B by default).
+    const uint resumeRun = uint(ceil(params.forward.w / max(seg.stepLength, 1.0e-6)));
+    bool skipping = kEmptySpaceSkipping;
+    uint transparentRun = 0u;
+    uint i = 0u;
+    while (i < seg.sampleCount) {
       // Eqn 4: the position comes from the index, never from an accumulated sum, so that every
-      // mode that visits sample i (with or without skipping) samples exactly the same point.
-      const vec3 u = seg.front + float(i) * seg.step;
+      // mode that visits sample i samples exactly the same point.
+      precise vec3 u = seg.front + float(i) * seg.step;
+      if (kEmptySpaceSkipping && skipping) {
+        const vec3 uBlocks = u / blockSize;
+        const ivec3 cell = blockOf(u, blockSize, mapMax);
+        const uint distance = texelFetch(skipMap, cell, 0).r;
+        if (kCountSamples) ++mapSamples;
+        if (distance > 0u) {
+          const uint skip = chebyshevSkip(seg, i, uBlocks, cell, stepInBlocks, distance, blockSize, mapMax);
+          if (kCountSamples) skippedSamples += skip;
+          i += skip;
+          continue;
+        }
+        skipping = false;
+        transparentRun = 0u;
+      }
       const float value = sampleVolume(u);
       if (kCountSamples) ++samplesTaken;
       const vec4 rgba = lookupTransferFunction(value);
@@ -42,18 +73,22 @@ void main() {
       // the code rather than of pow() rounding, which empty-space skipping relies on.
       if (rgba.a > 0.0) {
         const float alpha = correctOpacity(rgba.a, seg.stepLength);
-        const float weight = (1.0 - accumulated.a) * alpha;
+        precise float weight = (1.0 - accumulated.a) * alpha;
         accumulated.rgb += weight * rgba.rgb;
         accumulated.a += weight;
         if (kEarlyRayTermination && accumulated.a >= params.value_map.w) break;
+        transparentRun = 0u;
+      } else if (kEmptySpaceSkipping && ++transparentRun >= resumeRun) {
+        skipping = true;
       }
+      ++i;
     }
   }
   imageStore(outputImage, ivec2(pixel), accumulated);
   if (kCountSamples) {
-    // Each atomicAdd is one indivisible addition, so its own wrap-around is detected exactly.
-    const uint before = atomicAdd(counters[kCounterVolumeSamplesLow], samplesTaken);
-    if (before + samplesTaken < before) atomicAdd(counters[kCounterVolumeSamplesHigh], 1u);
+    addCounter(kCounterVolumeSamplesLow, samplesTaken);
+    addCounter(kCounterMapSamplesLow, mapSamples);
+    addCounter(kCounterSkippedLow, skippedSamples);
     atomicAdd(counters[kCounterRays], 1u);
   }
 }

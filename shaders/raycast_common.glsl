@@ -77,32 +77,95 @@ float sampleVolume(vec3 u) {
   const vec3 f = x - base;
   const ivec3 i0 = ivec3(base);
   const ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
-  const float c000 = fetchTexel(ivec3(i0.x, i0.y, i0.z));
-  const float c100 = fetchTexel(ivec3(i1.x, i0.y, i0.z));
-  const float c010 = fetchTexel(ivec3(i0.x, i1.y, i0.z));
-  const float c110 = fetchTexel(ivec3(i1.x, i1.y, i0.z));
-  const float c001 = fetchTexel(ivec3(i0.x, i0.y, i1.z));
-  const float c101 = fetchTexel(ivec3(i1.x, i0.y, i1.z));
-  const float c011 = fetchTexel(ivec3(i0.x, i1.y, i1.z));
-  const float c111 = fetchTexel(ivec3(i1.x, i1.y, i1.z));
-  const float c00 = mix(c000, c100, f.x);
-  const float c10 = mix(c010, c110, f.x);
-  const float c01 = mix(c001, c101, f.x);
-  const float c11 = mix(c011, c111, f.x);
-  const float c0 = mix(c00, c10, f.y);
-  const float c1 = mix(c01, c11, f.y);
-  return mix(c0, c1, f.z);
+  // `precise` (here and in the compositing) forbids the compiler to fuse or reorder these
+  // operations; otherwise shader variants (with and without skipping) may round differently
+  // and the bit-identical promise would depend on the optimiser's mood.
+  precise float c000 = fetchTexel(ivec3(i0.x, i0.y, i0.z));
+  precise float c100 = fetchTexel(ivec3(i1.x, i0.y, i0.z));
+  precise float c010 = fetchTexel(ivec3(i0.x, i1.y, i0.z));
+  precise float c110 = fetchTexel(ivec3(i1.x, i1.y, i0.z));
+  precise float c001 = fetchTexel(ivec3(i0.x, i0.y, i1.z));
+  precise float c101 = fetchTexel(ivec3(i1.x, i0.y, i1.z));
+  precise float c011 = fetchTexel(ivec3(i0.x, i1.y, i1.z));
+  precise float c111 = fetchTexel(ivec3(i1.x, i1.y, i1.z));
+  precise float c00 = mix(c000, c100, f.x);
+  precise float c10 = mix(c010, c110, f.x);
+  precise float c01 = mix(c001, c101, f.x);
+  precise float c11 = mix(c011, c111, f.x);
+  precise float c0 = mix(c00, c10, f.y);
+  precise float c1 = mix(c01, c11, f.y);
+  precise float value = mix(c0, c1, f.z);
+  return value;
 }
 
 // Texel value -> LUT position -> linear interpolation between two entries.
 vec4 lookupTransferFunction(float value) {
   const float x = clamp(value * params.value_map.x + params.value_map.y, 0.0, float(kLutSize - 1u));
   const uint k = min(uint(x), kLutSize - 2u);
-  return mix(lut[k], lut[k + 1u], x - float(k));
+  precise vec4 rgba = mix(lut[k], lut[k + 1u], x - float(k));
+  return rgba;
 }
 
 // alpha' = 1 - (1 - alpha)^(step / 1 voxel). The base is kept >= 1e-7 so that pow never sees 0
 // (undefined for some exponents in GLSL); alpha = 1 then gives alpha' = 1 - 1e-7^step.
 float correctOpacity(float alpha, float stepLength) {
-  return 1.0 - pow(max(1.0 - alpha, 1.0e-7), stepLength);
+  precise float corrected = 1.0 - pow(max(1.0 - alpha, 1.0e-7), stepLength);
+  return corrected;
+}
+
+// Block of the skip map that holds position u: u_M = u / B (Eqn 5 in unnormalised coordinates),
+// clamped to the last block, which also holds the d mod B remainder voxels (the map has
+// floor(d / B) blocks per axis). u >= 0 up to rounding, and int() truncates tiny negatives to 0.
+// B is 4, 8 or 16, so multiplying by 1 / B is exact and equals the division.
+ivec3 blockOf(vec3 u, float blockSize, ivec3 mapMax) {
+  return min(ivec3(u * (1.0 / blockSize)), mapMax);
+}
+
+// Eqn 11 (Eqn 8 when D = 1): the number of steps from sample i, in block `cell` with distance
+// D >= 1, to the first sample outside the cube of blocks within Chebyshev distance D - 1 of the
+// cell, all of which are empty. Per axis j with r = floor(u_M) - u_M in (-1, 0]:
+//   forward (du > 0): (D + r) / du        backward (du < 0): (1 - D + r) / du
+// Both are >= 0. The minimum over the axes is rounded up; at least one step is taken.
+// Why it is exact and safe:
+// - Axis-parallel rays (du_j = +0, -0 or below 1e-30, denormals included): that axis never
+//   leaves the cube and is left out of the minimum, so 0 * inf = NaN is never formed. At least
+//   one axis has |du_j| >= |du| / sqrt(3) > 0 whenever there is more than one sample.
+// - n = 1 (step 0): every axis is left out and the skip is all remaining samples (the one
+//   sample lies in an empty block).
+// - A sample exactly on a block boundary: r = 0; forward skips D blocks' worth, backward with
+//   D = 1 gives 0 and so the minimum step of 1 (the next sample is already in the next block).
+// - Rounding (positions near u = 4096 carry float errors of ~1e-3 voxels, and the quotient
+//   has its own): the estimate is then corrected against the very positions the samples use.
+//   No skipped sample may lie outside the cube: step back while the sample before the landing
+//   is outside (an overshoot). A landing still inside the cube (an undershoot) costs only one
+//   more map sample there, which skips on from it. Float positions are monotone in i along each axis, so every skipped
+//   sample lies, by the same blockOf() that the occupancy test trusts, in an empty block of the
+//   cube; its trilinear footprint lies in that block's apron, whose value range maps to table
+//   entries of zero opacity: it is exactly transparent. Every mode therefore enters sampling at
+//   the same first sample of an occupied block, so block and Chebyshev ESS take the same volume
+//   samples and images equal those without skipping bit for bit.
+// - The result is clamped to the remaining sample count before the integer conversion.
+bool insideCube(RaySegment seg, uint index, float blockSize, ivec3 mapMax, ivec3 lo, ivec3 hi) {
+  const ivec3 b = blockOf(seg.front + float(index) * seg.step, blockSize, mapMax);
+  return all(greaterThanEqual(b, lo)) && all(lessThanEqual(b, hi));
+}
+
+uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, ivec3 cell, vec3 stepInBlocks,
+                   uint distance, float blockSize, ivec3 mapMax) {
+  const uint remaining = seg.sampleCount - i;
+  const vec3 r = floor(uBlocks) - uBlocks;
+  const float d = float(distance);
+  float steps = 3.0e38;
+  for (int j = 0; j < 3; ++j) {
+    const float du = stepInBlocks[j];
+    if (abs(du) < 1.0e-30) continue;
+    const float numerator = du > 0.0 ? d + r[j] : 1.0 - d + r[j];
+    steps = min(steps, numerator / du);
+  }
+  const float rounded = ceil(steps);
+  uint skip = rounded < float(remaining) ? max(uint(rounded), 1u) : remaining;
+  const ivec3 lo = cell - int(distance - 1u), hi = cell + int(distance - 1u);
+  for (int k = 0; k < 4 && skip > 1u && !insideCube(seg, i + skip - 1u, blockSize, mapMax, lo, hi); ++k)
+    --skip;
+  return skip;
 }

@@ -29,10 +29,33 @@ SC_CONST kBindingVolume = 0;     // sampler3D, read with texelFetch (manual tril
 SC_CONST kBindingLut = 1;        // storage buffer, kLutSize vec4 (r, g, b, alpha per voxel step)
 SC_CONST kBindingOutput = 2;     // storage image rgba32f, premultiplied colour over black
 SC_CONST kBindingCounters = 3;   // storage buffer of uint counters (stats variant only)
+SC_CONST kBindingSkipMap = 4;    // usampler3D over blocks: the occupancy map (block ESS) or the
+                                 // Chebyshev distance map (Chebyshev ESS); see below
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
 SC_CONST kSpecEarlyRayTermination = 1;  // bool
+SC_CONST kSpecEmptySpaceSkipping = 2;   // bool: read the skip map and leap over empty blocks
+
+// Skip maps hold, per block of B^3 voxels, a Chebyshev distance D in blocks to the nearest
+// occupied block (0 = occupied). The occupancy map stores 0 (occupied) or 1 (empty): it is the
+// distance map clamped at 1, so that block ESS (Eqn 8) and Chebyshev ESS (Eqn 11) share one code
+// path, as the paper notes that the two equations agree for D = 1.
+SC_CONST kMaxDistance = 255;
+
+// Per-block value summaries: min and max over the block plus a one-voxel apron, quantised
+// conservatively (min rounded down, max up) to 16 bits over the value range [lo, hi]; packed as
+// min | max << 16 in one uint.
+SC_CONST kBlockValueLevels = 65535;
+
+// Workgroup shapes of the map passes.
+SC_CONST kOccupancyLocalSize = 4;   // 4x4x4 blocks per workgroup
+SC_CONST kDistanceLocalSize = 64;   // rows per workgroup
+SC_CONST kBindingOccMinMax = 0;     // occupancy pass: usampler3D block min/max
+SC_CONST kBindingOccPrefix = 1;     // occupancy pass: uint prefix[kLutSize + 1] of (alpha > 0)
+SC_CONST kBindingOccOutput = 2;     // occupancy pass: r8ui image
+SC_CONST kBindingDistInput = 0;     // distance pass: r8ui image read
+SC_CONST kBindingDistOutput = 1;    // distance pass: r8ui image written
 
 // Flags in RayCastParams.image_size.w.
 SC_CONST kFlagOrthographic = 1u;
@@ -41,20 +64,37 @@ SC_CONST kFlagOrthographic = 1u;
 // (a frame of 4096x4096 rays can take more than 2^32 samples).
 SC_CONST kCounterVolumeSamplesLow = 0;
 SC_CONST kCounterVolumeSamplesHigh = 1;
-SC_CONST kCounterRays = 2;
-SC_CONST kCounterCount = 4;
+SC_CONST kCounterMapSamplesLow = 2;
+SC_CONST kCounterMapSamplesHigh = 3;
+SC_CONST kCounterSkippedLow = 4;
+SC_CONST kCounterSkippedHigh = 5;
+SC_CONST kCounterRays = 6;
+SC_CONST kCounterCount = 8;
 
 // Push constants of the ray caster. Everything is in texel space of the volume: u in [0, d] per
 // axis, texel i centred at i + 0.5 (Vulkan's unnormalised-coordinate convention). The host turns
 // world coordinates (voxels times spacing) into texel space before filling this in.
 struct RayCastParams {
-  vec4 eye;        // xyz: ray origin of the centre pixel (perspective: camera position)
-  vec4 forward;    // xyz: view direction (unit length in world space, mapped to texel space)
+  vec4 eye;        // xyz: ray origin of the centre pixel (perspective: camera position);
+                   // w: block size B of the skip map
+  vec4 forward;    // xyz: view direction (unit length in world space, mapped to texel space);
+                   // w: length in voxels of a run of transparent samples that resumes skipping
   vec4 right;      // xyz: offset from image centre to the right edge (direction or position)
   vec4 up;         // xyz: offset from image centre to the top edge
   vec4 dims;       // xyz: volume dimensions d; w: max(d), for Eqn 2
   vec4 value_map;  // x, y: lut index = texel_value * x + y; z: sampling factor f; w: ERT threshold
   uvec4 image_size;  // x: width, y: height, z: unused, w: flags (kFlag*)
+};
+
+// Push constants of the occupancy pass.
+struct OccupancyParams {
+  uvec4 map_dims;  // xyz: block-grid dimensions
+};
+
+// Push constants of one separable pass of the Chebyshev distance transform.
+struct DistanceParams {
+  uvec4 map_dims;  // xyz: block-grid dimensions
+  uvec4 pass;      // x: axis (0, 1, 2); y: 1 if the input is the occupancy map (0/1 values)
 };
 
 #ifdef __cplusplus

@@ -11,18 +11,12 @@
 #include "core/synth.hpp"
 #include "reference/reference_raycaster.hpp"
 #include "render/volume_renderer.hpp"
+#include "gpu_test_support.hpp"
 
 using namespace sparsecast;
+using namespace sparsecast::test_support;
 
 namespace {
-
-gpu::Context& shared_context() {
-  static std::unique_ptr<gpu::Context> context = [] {
-    gpu::ContextOptions o;
-    return std::make_unique<gpu::Context>(o);
-  }();
-  return *context;
-}
 
 struct Case {
   DenseVolume volume;
@@ -55,11 +49,11 @@ Comparison compare(Case& c) {
   const auto mapping = make_value_mapping(c.volume.info.type, c.lo, c.hi, shader::kLutSize);
   const auto lut = build_lut(c.tf, mapping, shader::kLutSize);
   const auto rays = make_view_rays(c.camera, c.volume.info.spacing, c.settings.width, c.settings.height);
-  renderer.upload_volume(c.volume);
+  renderer.upload_volume(c.volume, mapping);
   renderer.set_lut(lut);
   Comparison out;
-  out.gpu = renderer.render(rays, mapping, c.settings);
-  out.gpu_samples = renderer.count_samples(rays, mapping, c.settings);
+  out.gpu = renderer.render(rays, c.settings);
+  out.gpu_samples = renderer.count(rays, c.settings).volume_samples;
   auto ref = reference_render(c.volume, lut, mapping, rays, c.settings);
   out.cpu = std::move(ref.image);
   out.cpu_samples = ref.samples;
@@ -86,39 +80,7 @@ void expect_matches_oracle(Case c, const std::string& name) {
   if (::testing::Test::HasFailure()) write_failure_images(name, r);
 }
 
-DenseVolume synth(SynthShape shape, Dims dims, VoxelType type, double occupancy = 0.1) {
-  SynthOptions o;
-  o.shape = shape;
-  o.dims = dims;
-  o.type = type;
-  o.occupancy = occupancy;
-  return synth_volume(o);
-}
-
-TransferFunction colourful(double lo, double hi) {
-  const double w = hi - lo;
-  TransferFunction tf;
-  tf.points = {{lo + 0.2 * w, {0, 0, 1, 0}},   {lo + 0.35 * w, {0, 1, 0, 0.3}},
-               {lo + 0.5 * w, {1, 1, 0, 0.05}}, {lo + 0.7 * w, {1, 0, 0, 0.8}},
-               {lo + 0.9 * w, {1, 1, 1, 1}}};
-  return tf;
-}
-
-RenderSettings settings(unsigned w, unsigned h, double f = 1.0, bool ert = true) {
-  RenderSettings s;
-  s.width = w;
-  s.height = h;
-  s.sampling = f;
-  s.early_ray_termination = ert;
-  return s;
-}
-
-class GpuOracle : public ::testing::Test {
- protected:
-  void TearDown() override {
-    EXPECT_EQ(shared_context().validation_errors(), 0u) << "Vulkan validation reported errors";
-  }
-};
+class GpuOracle : public GpuTest {};
 
 }  // namespace
 
@@ -192,12 +154,12 @@ TEST_F(GpuOracle, DeterministicBits) {
   const auto [lo, hi] = value_range(c.volume);
   const auto mapping = make_value_mapping(VoxelType::UInt8, lo, hi, shader::kLutSize);
   VolumeRenderer renderer(shared_context());
-  renderer.upload_volume(c.volume);
+  renderer.upload_volume(c.volume, mapping);
   renderer.set_lut(build_lut(c.tf, mapping, shader::kLutSize));
   const auto s = settings(64, 48);
   const auto rays = make_view_rays(default_view(c.volume.info.extent()), {1, 1, 1}, 64, 48);
-  const ImageRGBA a = renderer.render(rays, mapping, s);
-  const ImageRGBA b = renderer.render(rays, mapping, s);
+  const ImageRGBA a = renderer.render(rays, s);
+  const ImageRGBA b = renderer.render(rays, s);
   ASSERT_EQ(a.pixels.size(), b.pixels.size());
   EXPECT_EQ(std::memcmp(a.pixels.data(), b.pixels.data(), a.pixels.size() * sizeof(float)), 0);
   double sum = 0;
@@ -209,10 +171,10 @@ TEST_F(GpuOracle, TimingReturnsOneDurationPerFrame) {
   Case c{synth(SynthShape::Shells, {32, 32, 32}, VoxelType::UInt8), TransferFunction::ramp(60, 255)};
   const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
   VolumeRenderer renderer(shared_context());
-  renderer.upload_volume(c.volume);
+  renderer.upload_volume(c.volume, mapping);
   renderer.set_lut(build_lut(c.tf, mapping, shader::kLutSize));
   const auto rays = make_view_rays(default_view(c.volume.info.extent()), {1, 1, 1}, 32, 32);
-  const auto ms = renderer.time_frames(rays, mapping, settings(32, 32), 3);
+  const auto ms = renderer.time_frames(rays, settings(32, 32), 3);
   ASSERT_EQ(ms.size(), 3u);
   for (double t : ms) EXPECT_GT(t, 0.0);
 }

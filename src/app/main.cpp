@@ -13,6 +13,7 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", "sparsecast 0.1.0");
   sparsecast::app::add_render_command(app);
   sparsecast::app::add_synth_command(app);
+  sparsecast::app::add_bench_command(app);
   try {
     app.parse(argc, argv);
     return 0;

@@ -6,6 +6,22 @@
 
 namespace sparsecast {
 
+EssMode parse_ess_mode(const std::string& text) {
+  if (text == "none") return EssMode::None;
+  if (text == "block") return EssMode::Block;
+  if (text == "chebyshev") return EssMode::Chebyshev;
+  throw Error("--ess must be none, block or chebyshev (got '" + text + "')");
+}
+
+const char* ess_mode_name(EssMode mode) {
+  switch (mode) {
+    case EssMode::None: return "none";
+    case EssMode::Block: return "block";
+    case EssMode::Chebyshev: return "chebyshev";
+  }
+  return "?";
+}
+
 void validate(const RenderSettings& s) {
   if (s.width == 0 || s.height == 0) throw Error("image size must be at least 1x1");
   if (s.width > 16384 || s.height > 16384) throw Error("image size is limited to 16384x16384");
@@ -13,6 +29,8 @@ void validate(const RenderSettings& s) {
     throw Error("--sampling must be a finite number in (0, 1024]");
   if (!std::isfinite(s.ert_threshold) || !(s.ert_threshold > 0.0) || s.ert_threshold > 1.0)
     throw Error("ERT threshold must be in (0, 1]");
+  if (!std::isfinite(s.resume_voxels) || s.resume_voxels > 1e6)
+    throw Error("--resume must be a finite length in voxels");
 }
 
 }  // namespace sparsecast

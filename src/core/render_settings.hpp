@@ -1,6 +1,14 @@
 #pragma once
 
+#include <string>
+
 namespace sparsecast {
+
+// Empty-space skipping: none, block (Eqns 6-8, one block per occupancy-map sample) or
+// Chebyshev (Eqns 9-11, many blocks per distance-map sample).
+enum class EssMode { None, Block, Chebyshev };
+EssMode parse_ess_mode(const std::string& text);  // "none", "block", "chebyshev"; throws Error
+const char* ess_mode_name(EssMode mode);
 
 // Quality settings shared by the GPU renderer and the CPU oracle.
 struct RenderSettings {
@@ -8,6 +16,10 @@ struct RenderSettings {
   double sampling = 1.0;  // f of Eqn 2
   bool early_ray_termination = true;
   double ert_threshold = 0.99;  // rays stop once accumulated opacity reaches this
+  EssMode ess = EssMode::None;
+  // Skipping resumes after a run of transparent samples this long, in voxels; <= 0 means the
+  // paper's default of 1.5 times the block size.
+  double resume_voxels = 0.0;
 };
 
 // Checks ranges and finiteness; throws Error with a one-line reason.

@@ -98,9 +98,9 @@ void ComputePipeline::bind_buffer(uint32_t binding, VkBuffer buffer, VkDeviceSiz
   vkUpdateDescriptorSets(device_, 1, &write, 0, nullptr);
 }
 
-void ComputePipeline::bind_sampled_image(uint32_t binding, VkImageView view,
-                                         VkSampler sampler) const {
-  VkDescriptorImageInfo info{sampler, view, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL};
+void ComputePipeline::bind_sampled_image(uint32_t binding, VkImageView view, VkSampler sampler,
+                                         VkImageLayout layout) const {
+  VkDescriptorImageInfo info{sampler, view, layout};
   VkWriteDescriptorSet write{VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET};
   write.dstSet = set_;
   write.dstBinding = binding;

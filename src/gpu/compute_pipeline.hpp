@@ -30,7 +30,8 @@ class ComputePipeline {
   VkDescriptorSet descriptor_set() const { return set_; }
 
   void bind_buffer(uint32_t binding, VkBuffer buffer, VkDeviceSize size) const;
-  void bind_sampled_image(uint32_t binding, VkImageView view, VkSampler sampler) const;
+  void bind_sampled_image(uint32_t binding, VkImageView view, VkSampler sampler,
+                          VkImageLayout layout = VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL) const;
   void bind_storage_image(uint32_t binding, VkImageView view) const;
   // Binds pipeline + set and pushes constants.
   void record_bind(VkCommandBuffer cmd, const void* push_constants) const;

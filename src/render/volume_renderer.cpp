@@ -2,10 +2,13 @@
 
 #include <algorithm>
 #include <cstring>
+#include <functional>
 
 #include "core/error.hpp"
+#include "distance_pass_spv.h"
 #include "gpu/timestamp_pool.hpp"
 #include "gpu/vk_check.hpp"
+#include "occupancy_spv.h"
 #include "raycast_spv.h"
 
 namespace sparsecast {
@@ -21,16 +24,37 @@ VkFormat texture_format(VoxelType type) {
   return VK_FORMAT_R8_UNORM;
 }
 
-constexpr VkDescriptorType kBindings[] = {
+constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingVolume
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingLut
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOutput
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingCounters
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingSkipMap
 };
 static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
-              shader::kBindingOutput == 2 && shader::kBindingCounters == 3);
+              shader::kBindingOutput == 2 && shader::kBindingCounters == 3 &&
+              shader::kBindingSkipMap == 4);
+constexpr VkDescriptorType kOccupancyBindings[] = {
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingOccMinMax
+    VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingOccPrefix
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOccOutput
+};
+static_assert(shader::kBindingOccMinMax == 0 && shader::kBindingOccPrefix == 1 &&
+              shader::kBindingOccOutput == 2);
+constexpr VkDescriptorType kDistanceBindings[] = {
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,  // kBindingDistInput
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,  // kBindingDistOutput
+};
+static_assert(shader::kBindingDistInput == 0 && shader::kBindingDistOutput == 1);
+
+template <size_t N>
+std::span<const uint32_t> words(const uint32_t (&spirv)[N]) {
+  return {spirv, N};
+}
 
 shader::vec4 v4(Vec3 v, double w = 0.0) { return {float(v.x), float(v.y), float(v.z), float(w)}; }
+
+uint32_t groups(uint32_t n, uint32_t size) { return (n + size - 1) / size; }
 
 void compute_barrier(VkCommandBuffer cmd) {
   VkMemoryBarrier barrier{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
@@ -43,16 +67,46 @@ void compute_barrier(VkCommandBuffer cmd) {
                        0, 1, &barrier, 0, nullptr, 0, nullptr);
 }
 
+// Uploads a 3D image slab by slab through a staging buffer of at most ~64 MiB; fill(z0, count,
+// dst) writes `count` slices starting at z0. Leaves the image in `final_layout`.
+void upload_3d(const gpu::Context& context, const gpu::Image& image, size_t texel_bytes,
+               const std::function<void(uint32_t, uint32_t, void*)>& fill,
+               VkImageLayout final_layout) {
+  const VkExtent3D e = image.extent();
+  const size_t slice_bytes = size_t(e.width) * e.height * texel_bytes;
+  const uint32_t slab = uint32_t(std::clamp<size_t>((64u << 20) / slice_bytes, 1, e.depth));
+  gpu::Buffer staging(context, slice_bytes * slab, VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+  context.submit_and_wait([&](VkCommandBuffer cmd) {
+    image.transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL);
+  });
+  for (uint32_t z0 = 0; z0 < e.depth; z0 += slab) {
+    const uint32_t count = std::min(slab, e.depth - z0);
+    fill(z0, count, staging.mapped());
+    context.submit_and_wait([&](VkCommandBuffer cmd) {
+      VkBufferImageCopy region{};
+      region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+      region.imageOffset = {0, 0, int32_t(z0)};
+      region.imageExtent = {e.width, e.height, count};
+      vkCmdCopyBufferToImage(cmd, staging.handle(), image.handle(),
+                             VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, 1, &region);
+    });
+  }
+  context.submit_and_wait([&](VkCommandBuffer cmd) {
+    image.transition(cmd, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, final_layout);
+  });
+}
+
 }  // namespace
 
 shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRays& rays,
                                           const ValueMapping& mapping,
-                                          const RenderSettings& settings) {
+                                          const RenderSettings& settings, unsigned block_size) {
   validate(settings);
   shader::RayCastParams p{};
   const Vec3 dims{double(volume.dims[0]), double(volume.dims[1]), double(volume.dims[2])};
-  p.eye = v4(rays.eye);
-  p.forward = v4(rays.forward);
+  const double resume = settings.resume_voxels > 0 ? settings.resume_voxels : 1.5 * block_size;
+  p.eye = v4(rays.eye, block_size);
+  p.forward = v4(rays.forward, resume);
   p.right = v4(rays.right);
   p.up = v4(rays.up);
   p.dims = v4(dims, max_component(dims));
@@ -64,12 +118,15 @@ shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRa
 
 VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
   VkSamplerCreateInfo info{VK_STRUCTURE_TYPE_SAMPLER_CREATE_INFO};
-  info.magFilter = info.minFilter = VK_FILTER_NEAREST;  // texelFetch ignores it; kept explicit
+  info.magFilter = info.minFilter = VK_FILTER_NEAREST;  // every read is a texelFetch
   info.addressModeU = info.addressModeV = info.addressModeW = VK_SAMPLER_ADDRESS_MODE_CLAMP_TO_EDGE;
   gpu::check_vk(vkCreateSampler(context_.device(), &info, nullptr, &sampler_), "vkCreateSampler");
   lut_ = std::make_unique<gpu::Buffer>(context_, sizeof(float) * 4 * shader::kLutSize,
                                        VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
   std::memset(lut_->mapped(), 0, lut_->size());
+  prefix_ = std::make_unique<gpu::Buffer>(context_, sizeof(uint32_t) * (shader::kLutSize + 1),
+                                          VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
+  std::memset(prefix_->mapped(), 0, prefix_->size());
   counters_ = std::make_unique<gpu::Buffer>(context_, sizeof(uint32_t) * shader::kCounterCount,
                                             VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
 }
@@ -80,71 +137,150 @@ VolumeRenderer::~VolumeRenderer() {
   if (sampler_) vkDestroySampler(context_.device(), sampler_, nullptr);
 }
 
-void VolumeRenderer::upload_volume(const DenseVolume& volume) {
+void VolumeRenderer::upload_volume(const DenseVolume& volume, const ValueMapping& mapping,
+                                   unsigned block_size) {
   const auto& dims = volume.info.dims;
   const uint32_t limit = context_.properties().limits.maxImageDimension3D;
   if (dims[0] > limit || dims[1] > limit || dims[2] > limit)
     throw Error("volume " + format_dims(dims) + " exceeds the device's 3D image limit of " +
                 std::to_string(limit) + " per axis (brick files with sparse residency lift this)");
+  vkDeviceWaitIdle(context_.device());
+  pipelines_.clear();
   info_ = volume.info;
+  mapping_ = mapping;
+  grid_ = make_block_grid(dims, block_size);
+
   volume_ = std::make_unique<gpu::Image>(
       context_, VK_IMAGE_TYPE_3D, texture_format(volume.info.type),
       VkExtent3D{dims[0], dims[1], dims[2]},
       VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
-
-  // Upload slab by slab through a bounded staging buffer (at most ~64 MiB at a time).
-  const size_t slice_bytes = size_t(dims[0]) * dims[1] * voxel_size(volume.info.type);
-  const uint32_t slab = uint32_t(std::clamp<size_t>((64u << 20) / slice_bytes, 1, dims[2]));
-  gpu::Buffer staging(context_, slice_bytes * slab, VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
-  context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    volume_->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL);
-  });
-  for (uint32_t z0 = 0; z0 < dims[2]; z0 += slab) {
-    const uint32_t count = std::min(slab, dims[2] - z0);
+  const size_t texel = voxel_size(volume.info.type);
+  const size_t slice_bytes = size_t(dims[0]) * dims[1] * texel;
+  upload_3d(context_, *volume_, texel, [&](uint32_t z0, uint32_t count, void* dst) {
     const uint8_t* src = volume.data.data() + size_t(z0) * slice_bytes;
     const size_t bytes = size_t(count) * slice_bytes;
     if (volume.info.type == VoxelType::Int16) {
       // Stored biased by +32768 in R16_UNORM (see texel_value): flipping the sign bit does it.
-      auto* dst = static_cast<uint16_t*>(staging.mapped());
+      auto* d16 = static_cast<uint16_t*>(dst);
       const auto* s16 = reinterpret_cast<const uint16_t*>(src);
-      for (size_t i = 0; i < bytes / 2; ++i) dst[i] = uint16_t(s16[i] ^ 0x8000u);
+      for (size_t i = 0; i < bytes / 2; ++i) d16[i] = uint16_t(s16[i] ^ 0x8000u);
     } else {
-      std::memcpy(staging.mapped(), src, bytes);
+      std::memcpy(dst, src, bytes);
     }
-    context_.submit_and_wait([&](VkCommandBuffer cmd) {
-      VkBufferImageCopy region{};
-      region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
-      region.imageOffset = {0, 0, int32_t(z0)};
-      region.imageExtent = {dims[0], dims[1], count};
-      vkCmdCopyBufferToImage(cmd, staging.handle(), volume_->handle(),
-                             VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, 1, &region);
-    });
-  }
+  }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
+
+  // Block summaries and the three map images (occupancy, scratch, distance), kept in GENERAL.
+  block_ranges_ = compute_block_ranges(volume, grid_, mapping_);
+  const VkExtent3D map_extent{grid_.map[0], grid_.map[1], grid_.map[2]};
+  block_minmax_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32_UINT,
+                                               map_extent,
+                                               VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
+  const size_t map_slice = size_t(grid_.map[0]) * grid_.map[1];
+  upload_3d(context_, *block_minmax_, 4, [&](uint32_t z0, uint32_t count, void* dst) {
+    std::memcpy(dst, block_ranges_.data() + z0 * map_slice, count * map_slice * 4);
+  }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
+  const VkImageUsageFlags map_usage = VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_SAMPLED_BIT |
+                                      VK_IMAGE_USAGE_TRANSFER_SRC_BIT;
+  occupancy_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, map_extent, map_usage);
+  distance_scratch_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, map_extent, map_usage);
+  distance_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, map_extent, map_usage);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    volume_->transition(cmd, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL,
-                        VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
+    for (const auto* image : {occupancy_.get(), distance_scratch_.get(), distance_.get()})
+      image->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
   });
-  for (auto& [key, p] : pipelines_) p->bind_sampled_image(shader::kBindingVolume, volume_->view(), sampler_);
+
+  occupancy_pass_ = std::make_unique<gpu::ComputePipeline>(
+      context_, words(occupancy_spv), kOccupancyBindings, uint32_t(sizeof(shader::OccupancyParams)));
+  occupancy_pass_->bind_sampled_image(shader::kBindingOccMinMax, block_minmax_->view(), sampler_);
+  occupancy_pass_->bind_buffer(shader::kBindingOccPrefix, prefix_->handle(), prefix_->size());
+  occupancy_pass_->bind_storage_image(shader::kBindingOccOutput, occupancy_->view());
+  // Ping-pong so that the z pass ends in distance_: x: occupancy -> distance, y: distance ->
+  // scratch, z: scratch -> distance.
+  const gpu::Image* sources[3] = {occupancy_.get(), distance_.get(), distance_scratch_.get()};
+  const gpu::Image* targets[3] = {distance_.get(), distance_scratch_.get(), distance_.get()};
+  std::unique_ptr<gpu::ComputePipeline>* passes[3] = {&distance_pass_a_, &distance_pass_b_, &distance_pass_c_};
+  for (int axis = 0; axis < 3; ++axis) {
+    *passes[axis] = std::make_unique<gpu::ComputePipeline>(
+        context_, words(distance_pass_spv), kDistanceBindings, uint32_t(sizeof(shader::DistanceParams)));
+    (*passes[axis])->bind_storage_image(shader::kBindingDistInput, sources[axis]->view());
+    (*passes[axis])->bind_storage_image(shader::kBindingDistOutput, targets[axis]->view());
+  }
 }
 
-void VolumeRenderer::set_lut(const std::vector<float>& lut) {
+MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
   if (lut.size() != 4 * size_t(shader::kLutSize)) throw Error("transfer-function table has the wrong size");
+  if (!volume_) throw Error("no volume uploaded");
+  vkDeviceWaitIdle(context_.device());
   std::memcpy(lut_->mapped(), lut.data(), lut_->size());
+  const auto prefix = opacity_prefix(lut);
+  std::memcpy(prefix_->mapped(), prefix.data(), prefix_->size());
+
+  gpu::TimestampPool timestamps(context_, 4);
+  const shader::OccupancyParams occ{{grid_.map[0], grid_.map[1], grid_.map[2], 0}};
+  context_.submit_and_wait([&](VkCommandBuffer cmd) {
+    timestamps.record_reset(cmd);
+    timestamps.record(cmd, 0, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT);
+    occupancy_pass_->record_bind(cmd, &occ);
+    vkCmdDispatch(cmd, groups(grid_.map[0], shader::kOccupancyLocalSize),
+                  groups(grid_.map[1], shader::kOccupancyLocalSize),
+                  groups(grid_.map[2], shader::kOccupancyLocalSize));
+    compute_barrier(cmd);
+    timestamps.record(cmd, 1, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT);
+    timestamps.record(cmd, 2, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT);
+    const gpu::ComputePipeline* passes[3] = {distance_pass_a_.get(), distance_pass_b_.get(),
+                                             distance_pass_c_.get()};
+    for (uint32_t axis = 0; axis < 3; ++axis) {
+      const shader::DistanceParams dp{{grid_.map[0], grid_.map[1], grid_.map[2], 0},
+                                      {axis, axis == 0 ? 1u : 0u, 0, 0}};
+      const uint32_t rows = uint32_t(grid_.block_count() / grid_.map[axis]);
+      passes[axis]->record_bind(cmd, &dp);
+      vkCmdDispatch(cmd, groups(rows, shader::kDistanceLocalSize), 1, 1);
+      compute_barrier(cmd);
+    }
+    timestamps.record(cmd, 3, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT);
+  });
+  const auto ms = timestamps.read_pair_durations_ms();
+  return {ms[0], ms[1]};
 }
 
-const gpu::ComputePipeline& VolumeRenderer::pipeline(bool count_samples, bool ert) {
-  auto& slot = pipelines_[{count_samples, ert}];
+std::vector<uint8_t> VolumeRenderer::read_map(const gpu::Image& image) const {
+  gpu::Buffer buffer(context_, grid_.block_count(), VK_BUFFER_USAGE_TRANSFER_DST_BIT, true);
+  context_.submit_and_wait([&](VkCommandBuffer cmd) {
+    compute_barrier(cmd);
+    VkBufferImageCopy region{};
+    region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+    region.imageExtent = image.extent();
+    vkCmdCopyImageToBuffer(cmd, image.handle(), VK_IMAGE_LAYOUT_GENERAL, buffer.handle(), 1, &region);
+    compute_barrier(cmd);
+  });
+  const auto* bytes = static_cast<const uint8_t*>(buffer.mapped());
+  return {bytes, bytes + grid_.block_count()};
+}
+
+std::vector<uint8_t> VolumeRenderer::read_occupancy() const { return read_map(*occupancy_); }
+std::vector<uint8_t> VolumeRenderer::read_distance() const { return read_map(*distance_); }
+
+void VolumeRenderer::bind_raycast(const gpu::ComputePipeline& p, EssMode ess) const {
+  p.bind_buffer(shader::kBindingLut, lut_->handle(), lut_->size());
+  p.bind_buffer(shader::kBindingCounters, counters_->handle(), counters_->size());
+  p.bind_sampled_image(shader::kBindingVolume, volume_->view(), sampler_);
+  // Block ESS reads the occupancy map, Chebyshev ESS the distance map; without skipping the
+  // binding is unused but still valid.
+  const gpu::Image& map = ess == EssMode::Chebyshev ? *distance_ : *occupancy_;
+  p.bind_sampled_image(shader::kBindingSkipMap, map.view(), sampler_, VK_IMAGE_LAYOUT_GENERAL);
+  if (output_) p.bind_storage_image(shader::kBindingOutput, output_->view());
+}
+
+const gpu::ComputePipeline& VolumeRenderer::raycast_pipeline(bool count_samples, bool ert, EssMode ess) {
+  auto& slot = pipelines_[{count_samples, ert, ess}];
   if (!slot) {
     const gpu::SpecializationValue spec[] = {
         {shader::kSpecCountSamples, count_samples ? 1u : 0u},
-        {shader::kSpecEarlyRayTermination, ert ? 1u : 0u}};
-    slot = std::make_unique<gpu::ComputePipeline>(
-        context_, std::span<const uint32_t>(raycast_spv, sizeof(raycast_spv) / sizeof(uint32_t)),
-        kBindings, uint32_t(sizeof(shader::RayCastParams)), spec);
-    slot->bind_buffer(shader::kBindingLut, lut_->handle(), lut_->size());
-    slot->bind_buffer(shader::kBindingCounters, counters_->handle(), counters_->size());
-    if (volume_) slot->bind_sampled_image(shader::kBindingVolume, volume_->view(), sampler_);
-    if (output_) slot->bind_storage_image(shader::kBindingOutput, output_->view());
+        {shader::kSpecEarlyRayTermination, ert ? 1u : 0u},
+        {shader::kSpecEmptySpaceSkipping, ess != EssMode::None ? 1u : 0u}};
+    slot = std::make_unique<gpu::ComputePipeline>(context_, words(raycast_spv), kRaycastBindings,
+                                                  uint32_t(sizeof(shader::RayCastParams)), spec);
+    bind_raycast(*slot, ess);
   }
   return *slot;
 }
@@ -163,20 +299,23 @@ void VolumeRenderer::ensure_output(unsigned width, unsigned height) {
   for (auto& [key, p] : pipelines_) p->bind_storage_image(shader::kBindingOutput, output_->view());
 }
 
+shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const RenderSettings& s) const {
+  if (!volume_) throw Error("no volume uploaded");
+  return make_raycast_params(info_, rays, mapping_, s, grid_.block);
+}
+
 void VolumeRenderer::record_frame(VkCommandBuffer cmd, const gpu::ComputePipeline& p,
                                   const shader::RayCastParams& params) const {
   p.record_bind(cmd, &params);
-  vkCmdDispatch(cmd, (params.image_size.x + shader::kRayCastLocalSizeX - 1) / shader::kRayCastLocalSizeX,
-                (params.image_size.y + shader::kRayCastLocalSizeY - 1) / shader::kRayCastLocalSizeY, 1);
+  vkCmdDispatch(cmd, groups(params.image_size.x, shader::kRayCastLocalSizeX),
+                groups(params.image_size.y, shader::kRayCastLocalSizeY), 1);
   compute_barrier(cmd);
 }
 
-ImageRGBA VolumeRenderer::render(const ViewRays& rays, const ValueMapping& mapping,
-                                 const RenderSettings& s) {
-  if (!volume_) throw Error("no volume uploaded");
-  const auto params = make_raycast_params(info_, rays, mapping, s);
+ImageRGBA VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s) {
+  const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
-  const auto& p = pipeline(false, s.early_ray_termination);
+  const auto& p = raycast_pipeline(false, s.early_ray_termination, s.ess);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     record_frame(cmd, p, params);
     VkBufferImageCopy region{};
@@ -193,12 +332,11 @@ ImageRGBA VolumeRenderer::render(const ViewRays& rays, const ValueMapping& mappi
   return image;
 }
 
-std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const ValueMapping& mapping,
-                                                const RenderSettings& s, unsigned frames) {
-  if (!volume_) throw Error("no volume uploaded");
-  const auto params = make_raycast_params(info_, rays, mapping, s);
+std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const RenderSettings& s,
+                                                unsigned frames) {
+  const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
-  const auto& p = pipeline(false, s.early_ray_termination);
+  const auto& p = raycast_pipeline(false, s.early_ray_termination, s.ess);
   context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params); });  // warm-up
   gpu::TimestampPool timestamps(context_, 2 * frames);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
@@ -212,17 +350,20 @@ std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const Valu
   return timestamps.read_pair_durations_ms();
 }
 
-uint64_t VolumeRenderer::count_samples(const ViewRays& rays, const ValueMapping& mapping,
-                                       const RenderSettings& s) {
-  if (!volume_) throw Error("no volume uploaded");
-  const auto params = make_raycast_params(info_, rays, mapping, s);
+FrameCounters VolumeRenderer::count(const ViewRays& rays, const RenderSettings& s) {
+  const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
-  const auto& p = pipeline(true, s.early_ray_termination);
+  const auto& p = raycast_pipeline(true, s.early_ray_termination, s.ess);
   std::memset(counters_->mapped(), 0, counters_->size());
   context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params); });
-  const auto* counters = static_cast<const uint32_t*>(counters_->mapped());
-  return (uint64_t(counters[shader::kCounterVolumeSamplesHigh]) << 32) |
-         counters[shader::kCounterVolumeSamplesLow];
+  const auto* c = static_cast<const uint32_t*>(counters_->mapped());
+  const auto wide = [&](uint32_t low) { return (uint64_t(c[low + 1]) << 32) | c[low]; };
+  FrameCounters out;
+  out.volume_samples = wide(shader::kCounterVolumeSamplesLow);
+  out.map_samples = wide(shader::kCounterMapSamplesLow);
+  out.skipped_samples = wide(shader::kCounterSkippedLow);
+  out.rays = c[shader::kCounterRays];
+  return out;
 }
 
 }  // namespace sparsecast

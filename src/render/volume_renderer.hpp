@@ -1,8 +1,10 @@
 #pragma once
 #include <map>
 #include <memory>
+#include <tuple>
 #include <vector>
 
+#include "core/block_grid.hpp"
 #include "core/camera.hpp"
 #include "core/image.hpp"
 #include "core/render_settings.hpp"
@@ -19,41 +21,71 @@ namespace sparsecast {
 // Fills the push constants the ray-cast shader reads (texel space; see shared_types.h).
 shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRays& rays,
                                           const ValueMapping& mapping,
-                                          const RenderSettings& settings);
+                                          const RenderSettings& settings, unsigned block_size);
 
-// The GPU ray caster over a dense 3D texture: upload once, then render, time or count.
+struct MapBuildTimes {
+  double occupancy_ms = 0;  // occupancy pass (GPU timestamps)
+  double distance_ms = 0;   // the three distance-transform passes
+};
+
+struct FrameCounters {
+  uint64_t volume_samples = 0;  // trilinear volume samples
+  uint64_t map_samples = 0;     // occupancy/distance-map samples
+  uint64_t skipped_samples = 0; // sample positions leapt over
+  uint64_t rays = 0;            // rays (pixels) traced
+};
+
+// The GPU ray caster over a dense 3D texture, with the occupancy and Chebyshev distance maps
+// that empty-space skipping reads. Upload once; set_lut rebuilds the maps (one occupancy pass and
+// three distance passes on the GPU); then render, time or count.
 class VolumeRenderer {
  public:
   explicit VolumeRenderer(gpu::Context& context);
   ~VolumeRenderer();
 
-  void upload_volume(const DenseVolume& volume);
-  void set_lut(const std::vector<float>& lut);  // 4 * kLutSize floats
+  // Uploads the volume and its per-block value ranges (block + apron, quantised over the value
+  // range of `mapping`) for blocks of block_size^3 voxels.
+  void upload_volume(const DenseVolume& volume, const ValueMapping& mapping, unsigned block_size = 4);
+  // Uploads the transfer-function table (4 * kLutSize floats) and rebuilds the maps.
+  MapBuildTimes set_lut(const std::vector<float>& lut);
 
-  // One frame, read back.
-  ImageRGBA render(const ViewRays& rays, const ValueMapping& mapping, const RenderSettings& s);
+  ImageRGBA render(const ViewRays& rays, const RenderSettings& s);
   // One warm-up frame, then `frames` frames each timed with GPU timestamps (ms per frame).
-  std::vector<double> time_frames(const ViewRays& rays, const ValueMapping& mapping,
-                                  const RenderSettings& s, unsigned frames);
-  // Volume samples per frame, from the counting variant of the shader (never the timed one).
-  uint64_t count_samples(const ViewRays& rays, const ValueMapping& mapping,
-                         const RenderSettings& s);
+  std::vector<double> time_frames(const ViewRays& rays, const RenderSettings& s, unsigned frames);
+  // Per-frame counters from the counting variant of the shader (never the timed one).
+  FrameCounters count(const ViewRays& rays, const RenderSettings& s);
+
+  const BlockGrid& grid() const { return grid_; }
+  const std::vector<uint32_t>& block_ranges() const { return block_ranges_; }
+  std::vector<uint8_t> read_occupancy() const;  // 0 = occupied, 1 = empty
+  std::vector<uint8_t> read_distance() const;
 
  private:
-  const gpu::ComputePipeline& pipeline(bool count_samples, bool ert);
+  using PipelineKey = std::tuple<bool, bool, EssMode>;
+  const gpu::ComputePipeline& raycast_pipeline(bool count_samples, bool ert, EssMode ess);
+  void bind_raycast(const gpu::ComputePipeline& p, EssMode ess) const;
   void ensure_output(unsigned width, unsigned height);
   void record_frame(VkCommandBuffer cmd, const gpu::ComputePipeline& p,
                     const shader::RayCastParams& params) const;
+  std::vector<uint8_t> read_map(const gpu::Image& image) const;
+  shader::RayCastParams params_for(const ViewRays& rays, const RenderSettings& s) const;
 
   gpu::Context& context_;
   VolumeInfo info_{};
+  ValueMapping mapping_{};
+  BlockGrid grid_{};
+  std::vector<uint32_t> block_ranges_;
   std::unique_ptr<gpu::Image> volume_;
-  std::unique_ptr<gpu::Buffer> lut_;
+  std::unique_ptr<gpu::Image> block_minmax_;
+  std::unique_ptr<gpu::Image> occupancy_, distance_scratch_, distance_;
+  std::unique_ptr<gpu::Buffer> lut_, prefix_;
   std::unique_ptr<gpu::Buffer> counters_;
   std::unique_ptr<gpu::Image> output_;
   std::unique_ptr<gpu::Buffer> readback_;
   VkSampler sampler_ = VK_NULL_HANDLE;
-  std::map<std::pair<bool, bool>, std::unique_ptr<gpu::ComputePipeline>> pipelines_;
+  std::unique_ptr<gpu::ComputePipeline> occupancy_pass_;
+  std::unique_ptr<gpu::ComputePipeline> distance_pass_a_, distance_pass_b_, distance_pass_c_;
+  std::map<PipelineKey, std::unique_ptr<gpu::ComputePipeline>> pipelines_;
 };
 
 }  // namespace sparsecast

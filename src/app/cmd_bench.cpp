@@ -1,0 +1,123 @@
+// `sparsecast bench`: one volume, one transfer function, each skipping mode with ERT off (as in
+// the paper's Table 1) and on; prints a Table-1-style row and JSON.
+#include <cstdio>
+#include <cstring>
+#include <memory>
+#include <nlohmann/json.hpp>
+
+#include "app/cli_common.hpp"
+#include "app/render_setup.hpp"
+#include "core/atomic_file.hpp"
+#include "core/error.hpp"
+#include "render/volume_renderer.hpp"
+
+namespace sparsecast::app {
+namespace {
+
+struct BenchOptions {
+  SceneOptions scene;
+  std::string json, label;
+  unsigned frames = 5;
+};
+
+void run_bench(const BenchOptions& o) {
+  SceneOptions scene_options = o.scene;
+  if (scene_options.view.empty() && scene_options.eye.empty()) scene_options.view = "+z";
+  Scene scene = load_scene(scene_options, {o.json});
+  if (o.frames == 0) throw Error("--frames must be at least 1");
+  gpu::ContextOptions context_options;
+  context_options.device = scene.device;
+  gpu::Context context(context_options);
+  VolumeRenderer renderer(context);
+  renderer.upload_volume(scene.volume, scene.mapping, scene.block);
+  const MapBuildTimes maps = renderer.set_lut(scene.lut);
+  const auto occupancy = renderer.read_occupancy();
+  const double occupied_blocks =
+      double(std::count(occupancy.begin(), occupancy.end(), uint8_t(0))) / double(occupancy.size());
+  const double occupied_voxels = occupied_voxel_fraction(scene.volume, scene.lut, scene.mapping);
+
+  nlohmann::json result = {
+      {"label", o.label.empty() ? o.scene.input : o.label},
+      {"device", context.device_name()},
+      {"volume", o.scene.input},
+      {"dims", scene.volume.info.dims},
+      {"width", scene.settings.width},
+      {"height", scene.settings.height},
+      {"block", scene.block},
+      {"frames", o.frames},
+      {"occupied_voxel_fraction", occupied_voxels},
+      {"occupied_block_fraction", occupied_blocks},
+      {"distance_map_ms", maps.distance_ms},
+      {"occupancy_map_ms", maps.occupancy_ms},
+      {"runs", nlohmann::json::array()},
+  };
+  std::printf("%-28s %5s %9s %9s %11s %13s %15s %9s %9s\n", "volume", "ERT", "occ vox%", "occ blk%",
+              "none ms", "block ms (x)", "cheb ms (x)", "spr none", "spr cheb");
+  for (bool ert : {false, true}) {
+    RenderSettings s = scene.settings;
+    s.early_ray_termination = ert;
+    double baseline_ms = 0;
+    ImageRGBA baseline;
+    nlohmann::json row;
+    for (EssMode mode : {EssMode::None, EssMode::Block, EssMode::Chebyshev}) {
+      s.ess = mode;
+      const ImageRGBA image = renderer.render(scene.rays, s);
+      const auto ms = renderer.time_frames(scene.rays, s, o.frames);
+      const FrameCounters c = renderer.count(scene.rays, s);
+      const double med = median(ms);
+      bool identical = true;
+      if (mode == EssMode::None) {
+        baseline_ms = med;
+        baseline = image;
+      } else {
+        identical = std::memcmp(image.pixels.data(), baseline.pixels.data(),
+                                image.pixels.size() * sizeof(float)) == 0;
+      }
+      row[ess_mode_name(mode)] = {{"frame_ms_median", med},
+                                  {"frame_ms", ms},
+                                  {"speedup", baseline_ms / med},
+                                  {"samples_per_frame", c.volume_samples},
+                                  {"samples_per_ray", double(c.volume_samples) / double(c.rays)},
+                                  {"map_samples_per_ray", double(c.map_samples) / double(c.rays)},
+                                  {"skipped_per_ray", double(c.skipped_samples) / double(c.rays)},
+                                  {"bit_identical_to_none", identical}};
+      if (!identical)
+        std::fprintf(stderr, "warning: %s image differs from none (ERT %s)\n", ess_mode_name(mode),
+                     ert ? "on" : "off");
+    }
+    row["ert"] = ert;
+    result["runs"].push_back(row);
+    const std::string name = o.label.empty() ? o.scene.input.substr(o.scene.input.rfind('/') + 1) : o.label;
+    std::printf("%-28.28s %5s %9.3f %9.3f %11.1f %7.1f (%4.1fx) %8.1f (%4.1fx) %9.1f %9.1f\n",
+                name.c_str(), ert ? "on" : "off", 100 * occupied_voxels, 100 * occupied_blocks,
+                baseline_ms, row["block"]["frame_ms_median"].get<double>(),
+                row["block"]["speedup"].get<double>(), row["chebyshev"]["frame_ms_median"].get<double>(),
+                row["chebyshev"]["speedup"].get<double>(), row["none"]["samples_per_ray"].get<double>(),
+                row["chebyshev"]["samples_per_ray"].get<double>());
+  }
+  std::printf("distance map %ux%ux%u blocks: %.2f ms (occupancy pass %.2f ms)\n",
+              renderer.grid().map[0], renderer.grid().map[1], renderer.grid().map[2],
+              maps.distance_ms, maps.occupancy_ms);
+  if (!o.json.empty()) {
+    const std::string text = result.dump(2) + "\n";
+    AtomicFile out(o.json);
+    out.write(text.data(), text.size());
+    out.commit();
+  }
+}
+
+}  // namespace
+
+void add_bench_command(CLI::App& app) {
+  auto o = std::make_shared<BenchOptions>();
+  CLI::App* cmd = app.add_subcommand(
+      "bench", "Time every skipping mode (ERT off and on) on one volume: a Table-1-style row");
+  o->scene.size = "1200x1200";  // the paper's viewport
+  add_scene_options(*cmd, o->scene);
+  cmd->add_option("--frames", o->frames, "Timed frames per mode")->capture_default_str();
+  cmd->add_option("--json", o->json, "Write the results as JSON");
+  cmd->add_option("--label", o->label, "Name of the row");
+  cmd->callback([o] { run_bench(*o); });
+}
+
+}  // namespace sparsecast::app

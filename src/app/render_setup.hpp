@@ -1,0 +1,43 @@
+#pragma once
+#include <CLI/CLI.hpp>
+#include <string>
+#include <vector>
+
+#include "core/camera.hpp"
+#include "core/render_settings.hpp"
+#include "core/transfer_function.hpp"
+#include "core/volume.hpp"
+#include "gpu/context.hpp"
+
+namespace sparsecast::app {
+
+// Options shared by `render` and `bench`: what to draw and how.
+struct SceneOptions {
+  std::string input, dims, type, spacing, range, tf, size = "512x512", view;
+  std::string eye, at, up, ert = "on", device = "auto", ess = "none";
+  double fov = 30.0, sampling = 1.0, ert_threshold = 0.99, ortho_height = 0.0, resume = 0.0;
+  bool ortho = false;
+  unsigned block = 4;
+};
+void add_scene_options(CLI::App& cmd, SceneOptions& o);
+
+// Everything a renderer needs, checked and derived from the options.
+struct Scene {
+  DenseVolume volume;
+  double lo = 0, hi = 0;  // value range covered by the table
+  TransferFunction tf;
+  ValueMapping mapping;
+  std::vector<float> lut;
+  Camera camera;
+  ViewRays rays;
+  RenderSettings settings;
+  unsigned block = 4;
+  gpu::DevicePreference device = gpu::DevicePreference::Auto;
+};
+// Validates every option that needs neither the volume nor the device first (so that a typo
+// fails in milliseconds), then reads the volume. `outputs` are paths whose folder must exist.
+Scene load_scene(const SceneOptions& o, const std::vector<std::string>& outputs);
+
+double median(std::vector<double> v);
+
+}  // namespace sparsecast::app

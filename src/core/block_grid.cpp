@@ -1,0 +1,123 @@
+#include "core/block_grid.hpp"
+
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "core/error.hpp"
+#include "shared_types.h"
+
+namespace sparsecast {
+
+void BlockGrid::apron_range(int axis, uint32_t b, uint32_t& first, uint32_t& last) const {
+  const uint32_t d = volume[axis];
+  first = b * block == 0 ? 0 : b * block - 1;
+  last = b + 1 == map[axis] ? d - 1 : std::min<uint32_t>(d - 1, (b + 1) * block);
+}
+
+BlockGrid make_block_grid(const Dims& volume, unsigned block_size) {
+  if (block_size != 4 && block_size != 8 && block_size != 16)
+    throw Error("block size must be 4, 8 or 16 (got " + std::to_string(block_size) + ")");
+  BlockGrid g;
+  g.block = block_size;
+  g.volume = volume;
+  for (int a = 0; a < 3; ++a) g.map[a] = std::max<uint32_t>(1, volume[a] / block_size);
+  return g;
+}
+
+uint32_t pack_block_range(double min_raw, double max_raw, const ValueMapping& m) {
+  const double scale = shader::kBlockValueLevels / (m.hi - m.lo);
+  const double qmin = std::clamp(std::floor((min_raw - m.lo) * scale), 0.0, 65535.0);
+  const double qmax = std::clamp(std::ceil((max_raw - m.lo) * scale), 0.0, 65535.0);
+  return uint32_t(qmin) | (uint32_t(qmax) << 16);
+}
+
+std::vector<uint32_t> compute_block_ranges(const DenseVolume& volume, const BlockGrid& grid,
+                                           const ValueMapping& mapping) {
+  std::vector<uint32_t> ranges(grid.block_count());
+  tbb::parallel_for(uint32_t(0), grid.map[2], [&](uint32_t bz) {
+    uint32_t z0, z1;
+    grid.apron_range(2, bz, z0, z1);
+    for (uint32_t by = 0; by < grid.map[1]; ++by) {
+      uint32_t y0, y1;
+      grid.apron_range(1, by, y0, y1);
+      for (uint32_t bx = 0; bx < grid.map[0]; ++bx) {
+        uint32_t x0, x1;
+        grid.apron_range(0, bx, x0, x1);
+        double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+        for (uint32_t z = z0; z <= z1; ++z)
+          for (uint32_t y = y0; y <= y1; ++y)
+            for (uint32_t x = x0; x <= x1; ++x) {
+              const double v = volume.raw(x, y, z);
+              lo = std::min(lo, v);
+              hi = std::max(hi, v);
+            }
+        ranges[(size_t(bz) * grid.map[1] + by) * grid.map[0] + bx] = pack_block_range(lo, hi, mapping);
+      }
+    }
+  });
+  return ranges;
+}
+
+std::vector<uint32_t> opacity_prefix(const std::vector<float>& lut) {
+  std::vector<uint32_t> prefix(shader::kLutSize + 1, 0);
+  for (unsigned k = 0; k < shader::kLutSize; ++k) prefix[k + 1] = prefix[k] + (lut[4 * k + 3] > 0.0f);
+  return prefix;
+}
+
+std::vector<uint8_t> occupancy_map(const std::vector<uint32_t>& ranges,
+                                   const std::vector<uint32_t>& prefix) {
+  std::vector<uint8_t> occ(ranges.size());
+  // Same float arithmetic as shaders/occupancy.comp.
+  const float to_table = float(shader::kLutSize - 1u) / float(shader::kBlockValueLevels);
+  for (size_t i = 0; i < ranges.size(); ++i) {
+    const uint32_t qmin = ranges[i] & 0xffffu, qmax = ranges[i] >> 16;
+    const int lo = std::max(int(std::floor(float(qmin) * to_table)) - 1, 0);
+    const int hi = std::min(int(std::floor(float(qmax) * to_table)) + 2, int(shader::kLutSize) - 1);
+    occ[i] = prefix[hi + 1] - prefix[lo] > 0 ? 0 : 1;
+  }
+  return occ;
+}
+
+std::vector<uint8_t> chebyshev_distance_brute_force(const std::vector<uint8_t>& occupancy,
+                                                    const Dims& map) {
+  std::vector<int> occupied;
+  for (size_t i = 0; i < occupancy.size(); ++i)
+    if (occupancy[i] == 0) occupied.push_back(int(i));
+  std::vector<uint8_t> distance(occupancy.size(), shader::kMaxDistance);
+  tbb::parallel_for(size_t(0), occupancy.size(), [&](size_t i) {
+    const int x = int(i % map[0]), y = int(i / map[0] % map[1]), z = int(i / (size_t(map[0]) * map[1]));
+    int best = int(shader::kMaxDistance);
+    for (int o : occupied) {
+      const int ox = int(o % map[0]), oy = int(o / map[0] % map[1]), oz = int(o / (map[0] * map[1]));
+      best = std::min(best, std::max({std::abs(x - ox), std::abs(y - oy), std::abs(z - oz)}));
+    }
+    distance[i] = uint8_t(best);
+  });
+  return distance;
+}
+
+double occupied_voxel_fraction(const DenseVolume& volume, const std::vector<float>& lut,
+                               const ValueMapping& m) {
+  const size_t n = volume.info.voxel_count();
+  const size_t nx = volume.info.dims[0], ny = volume.info.dims[1];
+  const size_t occupied = tbb::parallel_reduce(
+      tbb::blocked_range<size_t>(0, n), size_t(0),
+      [&](const tbb::blocked_range<size_t>& r, size_t acc) {
+        for (size_t i = r.begin(); i < r.end(); ++i) {
+          const double t = texel_value(volume.info.type, volume.raw(i % nx, i / nx % ny, i / (nx * ny)));
+          const double x = std::clamp(t * m.scale + m.offset, 0.0, double(shader::kLutSize - 1));
+          const unsigned k = std::min(unsigned(x), shader::kLutSize - 2);
+          const double f = x - k;
+          acc += lut[4 * k + 3] * (1.0 - f) + lut[4 * (k + 1) + 3] * f > 0.0;
+        }
+        return acc;
+      },
+      std::plus<>());
+  return double(occupied) / double(n);
+}
+
+}  // namespace sparsecast

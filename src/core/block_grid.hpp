@@ -1,0 +1,48 @@
+#pragma once
+#include <cstdint>
+#include <vector>
+
+#include "core/transfer_function.hpp"
+#include "core/volume.hpp"
+
+namespace sparsecast {
+
+// The block grid of the occupancy and distance maps: d_M = max(1, floor(d / B)) per axis as in
+// the paper (the max keeps volumes smaller than one block mappable). The last block along an
+// axis also holds the d mod B remainder voxels, which is where Eqn 5's coordinate correction
+// sends them (u_M = u / B, clamped to the last block).
+struct BlockGrid {
+  unsigned block = 4;
+  Dims volume{};
+  Dims map{};
+  size_t block_count() const { return size_t(map[0]) * map[1] * map[2]; }
+  // Inclusive voxel range of block b along axis a, including the one-voxel apron that the
+  // trilinear footprint of any sample within half a voxel of the block can reach.
+  void apron_range(int axis, uint32_t b, uint32_t& first, uint32_t& last) const;
+};
+BlockGrid make_block_grid(const Dims& volume, unsigned block_size);  // throws for B not 4/8/16
+
+// Quantises a raw value range conservatively to 16 bits over [mapping.lo, mapping.hi].
+uint32_t pack_block_range(double min_raw, double max_raw, const ValueMapping& mapping);
+
+// Per-block min/max over block + apron, packed (see kBlockValueLevels), x fastest.
+std::vector<uint32_t> compute_block_ranges(const DenseVolume& volume, const BlockGrid& grid,
+                                           const ValueMapping& mapping);
+
+// prefix[k] = number of table entries below k with alpha > 0 (kLutSize + 1 values).
+std::vector<uint32_t> opacity_prefix(const std::vector<float>& lut);
+
+// CPU twin of shaders/occupancy.comp: 0 = occupied, 1 = empty.
+std::vector<uint8_t> occupancy_map(const std::vector<uint32_t>& block_ranges,
+                                   const std::vector<uint32_t>& prefix);
+
+// Brute-force Chebyshev distance (in blocks, clamped at 255) to the nearest occupied block, for
+// tests only: O(blocks * occupied blocks).
+std::vector<uint8_t> chebyshev_distance_brute_force(const std::vector<uint8_t>& occupancy,
+                                                    const Dims& map);
+
+// Fraction of voxels whose own value has non-zero opacity in the table.
+double occupied_voxel_fraction(const DenseVolume& volume, const std::vector<float>& lut,
+                               const ValueMapping& mapping);
+
+}  // namespace sparsecast

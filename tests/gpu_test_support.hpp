@@ -1,0 +1,56 @@
+#pragma once
+// Shared pieces of the GPU tests: one Vulkan context per test binary, and a fixture that fails
+// any test after which the validation layer has reported an error.
+#include <gtest/gtest.h>
+
+#include <memory>
+
+#include "core/render_settings.hpp"
+#include "core/synth.hpp"
+#include "core/transfer_function.hpp"
+#include "gpu/context.hpp"
+
+namespace sparsecast::test_support {
+
+inline gpu::Context& shared_context() {
+  static std::unique_ptr<gpu::Context> context = std::make_unique<gpu::Context>(gpu::ContextOptions{});
+  return *context;
+}
+
+class GpuTest : public ::testing::Test {
+ protected:
+  void TearDown() override {
+    EXPECT_EQ(shared_context().validation_errors(), 0u) << "Vulkan validation reported errors";
+  }
+};
+
+inline DenseVolume synth(SynthShape shape, Dims dims, VoxelType type, double occupancy = 0.1,
+                         uint64_t seed = 1) {
+  SynthOptions o;
+  o.shape = shape;
+  o.dims = dims;
+  o.type = type;
+  o.occupancy = occupancy;
+  o.seed = seed;
+  return synth_volume(o);
+}
+
+inline TransferFunction colourful(double lo, double hi) {
+  const double w = hi - lo;
+  TransferFunction tf;
+  tf.points = {{lo + 0.2 * w, {0, 0, 1, 0}},   {lo + 0.35 * w, {0, 1, 0, 0.3}},
+               {lo + 0.5 * w, {1, 1, 0, 0.05}}, {lo + 0.7 * w, {1, 0, 0, 0.8}},
+               {lo + 0.9 * w, {1, 1, 1, 1}}};
+  return tf;
+}
+
+inline RenderSettings settings(unsigned w, unsigned h, double f = 1.0, bool ert = true) {
+  RenderSettings s;
+  s.width = w;
+  s.height = h;
+  s.sampling = f;
+  s.early_ray_termination = ert;
+  return s;
+}
+
+}  // namespace sparsecast::test_support

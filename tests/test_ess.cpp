@@ -1,0 +1,300 @@
+// Empty-space skipping: the maps it reads, and the promise that skipping never changes a bit of
+// the image. Every case renders with --ess none, block and chebyshev and demands bit-identical
+// float images; the none image is also compared with the CPU oracle.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <random>
+
+#include "core/block_grid.hpp"
+#include "gpu_test_support.hpp"
+#include "reference/reference_raycaster.hpp"
+#include "render/volume_renderer.hpp"
+
+using namespace sparsecast;
+using namespace sparsecast::test_support;
+
+namespace {
+
+struct Scene {
+  DenseVolume volume;
+  TransferFunction tf;
+  ViewRays rays;
+  RenderSettings settings;
+  unsigned block = 4;
+};
+
+struct ModeRun {
+  ImageRGBA image;
+  FrameCounters counters;
+};
+
+int max_diff_8bit(const ImageRGBA& a, const ImageRGBA& b) {
+  int worst = 0;
+  for (size_t i = 0; i < a.pixels.size(); ++i)
+    if ((i & 3) != 3)
+      worst = std::max(worst, std::abs(int(quantize_channel(a.pixels[i])) - int(quantize_channel(b.pixels[i]))));
+  return worst;
+}
+
+// Renders every mode, checks bit identity, sample-count ordering and the oracle.
+void expect_exact(const Scene& sc, const std::string& name, bool check_oracle = true) {
+  const auto [lo, hi] = value_range(sc.volume);
+  const auto mapping = make_value_mapping(sc.volume.info.type, lo, hi, shader::kLutSize);
+  const auto lut = build_lut(sc.tf, mapping, shader::kLutSize);
+  VolumeRenderer renderer(shared_context());
+  renderer.upload_volume(sc.volume, mapping, sc.block);
+  renderer.set_lut(lut);
+  ModeRun runs[3];
+  const EssMode modes[3] = {EssMode::None, EssMode::Block, EssMode::Chebyshev};
+  for (int m = 0; m < 3; ++m) {
+    RenderSettings s = sc.settings;
+    s.ess = modes[m];
+    runs[m].image = renderer.render(sc.rays, s);
+    runs[m].counters = renderer.count(sc.rays, s);
+  }
+  const size_t bytes = runs[0].image.pixels.size() * sizeof(float);
+  EXPECT_EQ(std::memcmp(runs[0].image.pixels.data(), runs[1].image.pixels.data(), bytes), 0)
+      << name << ": block ESS changed the image (max 8-bit diff "
+      << max_diff_8bit(runs[0].image, runs[1].image) << ")";
+  EXPECT_EQ(std::memcmp(runs[0].image.pixels.data(), runs[2].image.pixels.data(), bytes), 0)
+      << name << ": Chebyshev ESS changed the image (max 8-bit diff "
+      << max_diff_8bit(runs[0].image, runs[2].image) << ")";
+  const auto& none = runs[0].counters;
+  const auto& block = runs[1].counters;
+  const auto& cheb = runs[2].counters;
+  // Both skipping modes enter sampling at the same first sample of each occupied block.
+  EXPECT_EQ(cheb.volume_samples, block.volume_samples) << name;
+  EXPECT_LE(block.volume_samples, none.volume_samples) << name;
+  EXPECT_LE(cheb.map_samples, block.map_samples) << name;
+  EXPECT_EQ(none.map_samples, 0u) << name;
+  if (check_oracle) {
+    const auto ref = reference_render(sc.volume, lut, mapping, sc.rays, sc.settings);
+    EXPECT_LE(max_diff_8bit(runs[0].image, ref.image), 2) << name;
+  }
+  std::printf("[ ess ] %-34s samples none %8llu block %8llu cheb %8llu | map block %7llu cheb %7llu\n",
+              name.c_str(), (unsigned long long)none.volume_samples,
+              (unsigned long long)block.volume_samples, (unsigned long long)cheb.volume_samples,
+              (unsigned long long)block.map_samples, (unsigned long long)cheb.map_samples);
+}
+
+ViewRays perspective(Vec3 eye, Vec3 at, Vec3 up, double fov, unsigned w, unsigned h) {
+  Camera c;
+  c.eye = eye;
+  c.at = at;
+  c.up = up;
+  c.fov_deg = fov;
+  return make_view_rays(c, {1, 1, 1}, w, h);
+}
+
+// A volume of zeros with `count` random voxels set to the maximum.
+DenseVolume sparse_points(Dims dims, double probability, uint64_t seed) {
+  DenseVolume v;
+  v.info.dims = dims;
+  v.data.assign(v.info.byte_size(), 0);
+  std::mt19937_64 rng(seed);
+  for (auto& b : v.data)
+    if (double(rng() >> 11) * 0x1.0p-53 < probability) b = 255;
+  v.data[0] = v.data[0];  // value range needs one non-zero voxel only when probability > 0
+  return v;
+}
+
+class Ess : public GpuTest {};
+
+}  // namespace
+
+TEST_F(Ess, OccupancyAndDistanceMapsMatchCpuAndBruteForce) {
+  struct MapCase { Dims dims; double p; unsigned block; };
+  const MapCase cases[] = {{{37, 29, 23}, 0.002, 4}, {{64, 64, 64}, 0.0002, 4},
+                           {{9, 130, 17}, 0.01, 4},  {{50, 40, 70}, 0.001, 8},
+                           {{80, 33, 49}, 0.0005, 16}, {{31, 31, 31}, 0.0, 4},
+                           {{24, 24, 24}, 1.0, 4},   {{3, 2, 1}, 0.5, 4}};
+  int index = 0;
+  for (const auto& c : cases) {
+    DenseVolume v = sparse_points(c.dims, c.p, 7 + index);
+    const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
+    const auto lut = build_lut(TransferFunction::ramp(128, 255), mapping, shader::kLutSize);
+    VolumeRenderer renderer(shared_context());
+    renderer.upload_volume(v, mapping, c.block);
+    renderer.set_lut(lut);
+    const auto occupancy = renderer.read_occupancy();
+    EXPECT_EQ(occupancy, occupancy_map(renderer.block_ranges(), opacity_prefix(lut))) << index;
+    EXPECT_EQ(renderer.read_distance(), chebyshev_distance_brute_force(occupancy, renderer.grid().map))
+        << "case " << index;
+    const size_t occupied = std::count(occupancy.begin(), occupancy.end(), 0);
+    if (c.p == 0.0) EXPECT_EQ(occupied, 0u);
+    if (c.p == 1.0) EXPECT_EQ(occupied, occupancy.size());
+    ++index;
+  }
+}
+
+TEST_F(Ess, SingleOccupiedBlockAndDistancesBeyond255) {
+  // 1100 x 4 x 8 voxels: 275 x 1 x 2 blocks; one bright voxel in block 0. Distances grow to 274
+  // and are clamped at 255; the apron makes no neighbour occupied (voxel 1 is inside block 0).
+  DenseVolume v;
+  v.info.dims = {1100, 4, 8};
+  v.data.assign(v.info.byte_size(), 0);
+  v.data[1 + 4 * 1100 * 1] = 255;  // x = 1, y = 0, z = 1
+  const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
+  const auto lut = build_lut(TransferFunction::ramp(128, 255), mapping, shader::kLutSize);
+  VolumeRenderer renderer(shared_context());
+  renderer.upload_volume(v, mapping, 4);
+  renderer.set_lut(lut);
+  const auto distance = renderer.read_distance();
+  ASSERT_EQ(distance.size(), 275u * 2u);
+  EXPECT_EQ(distance[0], 0);
+  EXPECT_EQ(distance[275], 1);        // block (0, 0, 1)
+  EXPECT_EQ(distance[100], 100);
+  EXPECT_EQ(distance[274], 255);      // 274 clamped
+  EXPECT_EQ(distance, chebyshev_distance_brute_force(renderer.read_occupancy(), renderer.grid().map));
+}
+
+TEST_F(Ess, BitIdenticalOnRandomVolumesTransferFunctionsAndCameras) {
+  std::mt19937_64 rng(2024);
+  auto uniform = [&](double a, double b) { return a + (b - a) * (double(rng() >> 11) * 0x1.0p-53); };
+  const SynthShape shapes[] = {SynthShape::Blobs, SynthShape::Noise, SynthShape::Shells};
+  const VoxelType types[] = {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Float32, VoxelType::Int16};
+  const unsigned blocks[] = {4, 8, 16};
+  for (int trial = 0; trial < 9; ++trial) {
+    Scene sc;
+    const Dims dims{uint32_t(uniform(20, 70)), uint32_t(uniform(20, 70)), uint32_t(uniform(20, 70))};
+    sc.volume = synth(shapes[trial % 3], dims, types[trial % 4], uniform(0.02, 0.3), 100 + trial);
+    const auto [lo, hi] = value_range(sc.volume);
+    const double a = uniform(0.1, 0.6), b = uniform(a + 0.05, 1.0);
+    sc.tf = trial % 2 ? colourful(lo, hi) : TransferFunction::ramp(lo + a * (hi - lo), lo + b * (hi - lo));
+    sc.block = blocks[trial % 3];
+    sc.settings = settings(48, 40, uniform(0.5, 3.0), trial % 2 == 0);
+    const Vec3 extent = sc.volume.info.extent();
+    const Vec3 centre = extent * 0.5;
+    const Vec3 dir = normalize(Vec3{uniform(-1, 1), uniform(-1, 1), uniform(-1, 1)});
+    if (trial % 3 == 2) {
+      sc.rays = make_view_rays(axis_view(trial % 2 ? "-y" : "+x", extent, 48, 40), {1, 1, 1}, 48, 40);
+    } else {
+      const double distance = trial % 3 == 0 ? 2.5 * length(extent) : 0.2 * length(extent);
+      sc.rays = perspective(centre + dir * distance, centre, {0, 0, 1}, 50, 48, 40);
+    }
+    expect_exact(sc, "random_" + std::to_string(trial));
+  }
+}
+
+TEST_F(Ess, HardCaseSignedZeroAndDenormalDirections) {
+  Scene sc;
+  sc.volume = synth(SynthShape::Blobs, {40, 36, 32}, VoxelType::UInt8, 0.1, 5);
+  sc.tf = colourful(0, 255);
+  sc.settings = settings(40, 36, 1.0, false);
+  const Camera base = axis_view("+z", sc.volume.info.extent(), 40, 36);
+  for (const Vec3 forward : {Vec3{0.0, 0.0, 1.0}, Vec3{-0.0, -0.0, 1.0}, Vec3{1e-40, -1e-40, 1.0},
+                             Vec3{-0.0, 1e-39, -1.0}}) {
+    sc.rays = make_view_rays(base, {1, 1, 1}, 40, 36);
+    sc.rays.forward = forward;
+    if (forward.z < 0) sc.rays.eye.z = 40;  // look back from behind the volume
+    expect_exact(sc, "signed_zero_denormal");
+  }
+}
+
+TEST_F(Ess, HardCaseRaysOnBlockBoundariesAndGrazing) {
+  Scene sc;
+  sc.volume = synth(SynthShape::Noise, {32, 32, 32}, VoxelType::UInt8, 0.1, 9);
+  sc.tf = TransferFunction::ramp(150, 255);
+  sc.settings = settings(64, 64, 1.0, false);
+  // Ortho height 64 over 64 pixels: ray centres at x = -16 + 0.5 + k... shifted so that many lie
+  // exactly on block boundaries (multiples of 4) and on the box faces x = 0 and x = 32.
+  Camera cam = axis_view("+z", sc.volume.info.extent(), 64, 64);
+  cam.ortho_height = 64;
+  sc.rays = make_view_rays(cam, {1, 1, 1}, 64, 64);
+  sc.rays.eye = sc.rays.eye + Vec3{-0.5, -0.5, 0};  // pixel centres now at integer x and y
+  expect_exact(sc, "block_boundary_rays");
+  // Perspective camera sitting exactly on a block corner inside the volume.
+  sc.rays = perspective({16, 16, 16}, {30, 27, 31}, {0, 0, 1}, 90, 64, 64);
+  expect_exact(sc, "eye_on_block_corner");
+  // Rays grazing the edge x = 32, y = 0 of the box and passing corners: short segments, n <= 1.
+  sc.rays = perspective({60, -28, 16}, {32, 0, 16}, {0, 0, 1}, 8, 64, 64);
+  expect_exact(sc, "grazing_edge");
+  sc.rays = perspective({-20, -20, -20}, {0, 0, 0}, {0, 0, 1}, 6, 64, 64);
+  expect_exact(sc, "grazing_corner");
+}
+
+TEST_F(Ess, HardCaseCameraInsideAnOccupiedBlock) {
+  Scene sc;
+  sc.volume = synth(SynthShape::Shells, {48, 48, 48}, VoxelType::UInt8);
+  sc.tf = TransferFunction::ramp(20, 255);
+  sc.settings = settings(48, 48, 1.5, true);
+  // The innermost shell passes radius 0.3 * 24 = 7.2 from the centre: stand in it.
+  sc.rays = perspective({24 + 7.2, 24, 24}, {48, 40, 30}, {0, 0, 1}, 80, 48, 48);
+  expect_exact(sc, "inside_occupied_block");
+  sc.rays = perspective({24, 24, 24}, {0, 10, 5}, {0, 0, 1}, 80, 48, 48);
+  expect_exact(sc, "inside_empty_centre");
+}
+
+TEST_F(Ess, HardCaseTinyAndUndividedVolumes) {
+  Scene sc;
+  sc.volume = synth(SynthShape::Noise, {1, 1, 1}, VoxelType::UInt8);
+  sc.volume.data[0] = 200;
+  sc.tf = TransferFunction::ramp(0, 255);
+  sc.settings = settings(16, 16, 1.0, false);
+  sc.rays = perspective({3, 2.5, -2}, {0.5, 0.5, 0.5}, {0, 1, 0}, 40, 16, 16);
+  expect_exact(sc, "one_voxel");
+  sc.volume = synth(SynthShape::Blobs, {37, 29, 23}, VoxelType::UInt16, 0.2);
+  sc.tf = colourful(0, 65535);
+  for (unsigned b : {4u, 8u, 16u}) {
+    sc.block = b;
+    sc.rays = perspective({80, 70, -50}, {18, 14, 11}, {0, 0, 1}, 30, 40, 40);
+    expect_exact(sc, "undivided_B" + std::to_string(b));
+  }
+}
+
+TEST_F(Ess, HardCaseCoordinatesNear4096) {
+  Scene sc;
+  sc.volume = synth(SynthShape::Blobs, {4096, 8, 8}, VoxelType::UInt8, 0.05, 3);
+  sc.tf = TransferFunction::ramp(100, 255);
+  sc.settings = settings(64, 8, 2.0, false);
+  // Rays along the 4096-voxel axis from both ends, and slightly oblique.
+  sc.rays = make_view_rays(axis_view("+x", sc.volume.info.extent(), 8, 8), {1, 1, 1}, 8, 8);
+  sc.settings = settings(8, 8, 2.0, false);
+  expect_exact(sc, "along_x_4096");
+  sc.rays = make_view_rays(axis_view("-x", sc.volume.info.extent(), 8, 8), {1, 1, 1}, 8, 8);
+  expect_exact(sc, "against_x_4096");
+  sc.settings = settings(64, 8, 1.0, false);
+  sc.rays = perspective({4200, 4, 6}, {0, 4, 4}, {0, 0, 1}, 0.3, 64, 8);
+  expect_exact(sc, "oblique_4096");
+}
+
+TEST_F(Ess, HardCaseAllEmptyAndAllOccupied) {
+  Scene sc;
+  sc.volume = synth(SynthShape::Noise, {40, 40, 40}, VoxelType::UInt8);
+  sc.settings = settings(32, 32, 1.0, false);
+  sc.rays = perspective({-30, -20, -40}, {20, 20, 20}, {0, 0, 1}, 40, 32, 32);
+  TransferFunction transparent;
+  transparent.points = {{0, {1, 1, 1, 0}}};
+  sc.tf = transparent;  // all empty: distance 255 everywhere, every sample skipped
+  expect_exact(sc, "all_empty");
+  TransferFunction opaque;
+  opaque.points = {{0, {0.5, 0.5, 0.5, 0.02}}};
+  sc.tf = opaque;  // all occupied: nothing can be skipped
+  expect_exact(sc, "all_occupied");
+}
+
+TEST_F(Ess, AllEmptyTakesNoSamplesAndAllOccupiedSkipsNothing) {
+  const DenseVolume v = synth(SynthShape::Noise, {40, 40, 40}, VoxelType::UInt8);
+  const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
+  VolumeRenderer renderer(shared_context());
+  renderer.upload_volume(v, mapping, 4);
+  TransferFunction tf;
+  tf.points = {{0, {1, 1, 1, 0}}};
+  renderer.set_lut(build_lut(tf, mapping, shader::kLutSize));
+  const auto distance = renderer.read_distance();
+  EXPECT_TRUE(std::all_of(distance.begin(), distance.end(), [](uint8_t d) { return d == 255; }));
+  RenderSettings s = settings(32, 32, 1.0, false);
+  s.ess = EssMode::Chebyshev;
+  const auto rays = perspective({-30, -20, -40}, {20, 20, 20}, {0, 0, 1}, 40, 32, 32);
+  EXPECT_EQ(renderer.count(rays, s).volume_samples, 0u);
+  tf.points = {{0, {1, 1, 1, 0.01}}};
+  renderer.set_lut(build_lut(tf, mapping, shader::kLutSize));
+  const auto none_samples = [&] {
+    RenderSettings n = s;
+    n.ess = EssMode::None;
+    return renderer.count(rays, n).volume_samples;
+  }();
+  EXPECT_EQ(renderer.count(rays, s).volume_samples, none_samples);
+}
