@@ -81,3 +81,7 @@ if(SPARSECAST_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()
+
+# Benchmark helpers (not installed, not part of the product).
+add_executable(sparsecast_upsample tools/upsample.cpp)
+target_link_libraries(sparsecast_upsample PRIVATE sparsecast_io)

@@ -94,6 +94,45 @@ TEST_F(Cli, RenderAcceptsTransferFunctionFileAndCamera) {
   EXPECT_TRUE(std::filesystem::exists(dir_.file("o.png")));
 }
 
+TEST_F(Cli, RenderStatsReportSkipping) {
+  const std::string vol = synth("b_40x40x40_uint8.raw", "--shape blobs --dims 40x40x40 --occupancy 0.05");
+  const std::string none = dir_.file("none.json"), cheb = dir_.file("cheb.json");
+  ASSERT_EQ(run("render " + vol + " -o " + dir_.file("n.png") + " --size 32x32 --stats " + none).exit_code, 0);
+  const CommandResult r = run("render " + vol + " -o " + dir_.file("c.png") +
+                              " --size 32x32 --ess chebyshev --block 8 --stats " + cheb);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(slurp(dir_.file("n.png")), slurp(dir_.file("c.png"))) << "skipping changed the PNG";
+  const auto n = nlohmann::json::parse(slurp(none));
+  const auto c = nlohmann::json::parse(slurp(cheb));
+  for (const char* key : {"ess", "samples_per_frame", "map_samples_per_frame", "distance_map_ms",
+                          "occupied_block_fraction", "occupied_voxel_fraction", "skipped_samples_per_frame"})
+    EXPECT_TRUE(c.contains(key)) << key;
+  EXPECT_EQ(c["ess"], "chebyshev");
+  EXPECT_EQ(c["block"], 8);
+  EXPECT_LT(c["samples_per_frame"].get<uint64_t>(), n["samples_per_frame"].get<uint64_t>());
+  EXPECT_GT(c["map_samples_per_frame"].get<uint64_t>(), 0u);
+  EXPECT_EQ(n["map_samples_per_frame"].get<uint64_t>(), 0u);
+  const double occupied = c["occupied_block_fraction"].get<double>();
+  EXPECT_GT(occupied, 0.0);
+  EXPECT_LT(occupied, 1.0);
+  EXPECT_GE(c["distance_map_ms"].get<double>(), 0.0);
+}
+
+TEST_F(Cli, BenchPrintsATableAndJson) {
+  const std::string vol = synth("s_32x32x32_uint8.raw", "--shape shells --dims 32x32x32");
+  const std::string json = dir_.file("bench.json");
+  const CommandResult r = run("bench " + vol + " --size 32x32 --frames 1 --tf ramp:60:255 --json " + json);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("cheb ms"), std::string::npos) << r.out;
+  const auto j = nlohmann::json::parse(slurp(json));
+  ASSERT_EQ(j["runs"].size(), 2u);
+  for (const auto& run : j["runs"])
+    for (const char* mode : {"block", "chebyshev"}) {
+      EXPECT_TRUE(run[mode]["bit_identical_to_none"].get<bool>()) << mode;
+      EXPECT_LE(run[mode]["samples_per_ray"].get<double>(), run["none"]["samples_per_ray"].get<double>());
+    }
+}
+
 TEST_F(Cli, BadInputFailsWithOneLine) {
   const std::string vol = synth("v_16x16x16_uint8.raw", "--dims 16x16x16");
   const std::string out = " -o " + dir_.file("x.png");
@@ -113,6 +152,10 @@ TEST_F(Cli, BadInputFailsWithOneLine) {
   expect_clean_failure("render " + vol + " --tf " + dir_.file("nothing.json") + out);
   expect_clean_failure("render " + vol + " --ert maybe" + out);
   expect_clean_failure("render " + vol + " --device quantum" + out);
+  expect_clean_failure("render " + vol + " --ess fast" + out);
+  expect_clean_failure("render " + vol + " --block 5" + out);
+  expect_clean_failure("render " + vol + " --resume -1" + out);
+  expect_clean_failure("bench " + vol + " --frames 0");
   expect_clean_failure("render " + vol + " --frames -3" + out);
   expect_clean_failure("render " + vol + " -o " + dir_.file("no/such/dir/x.png"));
   expect_clean_failure("render");

@@ -1,0 +1,104 @@
+#!/usr/bin/env bash
+# Table 1 of Deakin & Knackstedt on this machine: each volume and transfer function rendered at
+# 1200x1200, axis-aligned orthographic (+z), with --ess none, block and chebyshev, ERT off (as in
+# the paper) and on. Transfer functions are ramps whose lower end is chosen to hit the paper's
+# occupancies. Runs twice per volume family: on the shared previews as shipped, and on the
+# previews upsampled (trilinear) towards the paper's resolution, where blocks of 4^3 voxels are
+# as large relative to the features as in the paper. Not a test: takes ~30 minutes on 2 cores.
+# Writes out/bench/table1_*.json and replaces the Table 1 section of docs/benchmarks.md.
+#   tools/bench_table1.sh [FRAMES]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+FRAMES=${1:-3}
+DATA=../shared/data
+OUT=out/bench
+mkdir -p "$OUT"
+[ -x build/sparsecast ] && [ -x build/sparsecast_upsample ] || bash tools/build.sh
+
+ks=$DATA/osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw
+sb=$DATA/osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw
+ph=$DATA/osv_pig_heart/osv_pig_heart_256x256x164_int16_from_zfp.raw
+for f in "$ks" "$sb" "$ph"; do
+  [ -f "$f" ] || { echo "bench_table1: missing $f" >&2; exit 1; }
+done
+up() {  # upsample once, print the path
+  local name
+  name=$(basename "$1" | sed 's/_[0-9]*x[0-9]*x[0-9]*_.*//')
+  local existing
+  existing=$(ls "$OUT"/"${name}"_x"$2"_*.raw 2>/dev/null | head -1 || true)
+  if [ -n "$existing" ]; then echo "$existing"; else ./build/sparsecast_upsample "$1" "$2" "$OUT"; fi
+}
+ks4=$(up "$ks" 4)
+sb2=$(up "$sb" 2)
+ph2=$(up "$ph" 2)
+
+# label | volume | transfer function | paper row it matches
+CASES=(
+  "kingsnake 0.67%|$ks|ramp:106:255|King snake 0.670%"
+  "kingsnake 43.9%|$ks|ramp:26:255|King snake 43.90%"
+  "stag beetle 3.95%|$sb|ramp:172:3614|Stag beetle 3.95%"
+  "pig heart 7.23%|$ph|ramp:483:5008|(Present 7.23%)"
+  "pig heart 0.483%|$ph|ramp:665:5008|(Present 0.483%)"
+  "kingsnake x4 0.67%|$ks4|ramp:102:242|King snake 0.670%"
+  "kingsnake x4 43.9%|$ks4|ramp:34:242|King snake 43.90%"
+  "stag beetle x2 3.95%|$sb2|ramp:242:2654|Stag beetle 3.95%"
+  "pig heart x2 7.23%|$ph2|ramp:473:2546|(Present 7.23%)"
+  "pig heart x2 0.483%|$ph2|ramp:615:2546|(Present 0.483%)"
+)
+i=0
+for c in "${CASES[@]}"; do
+  IFS='|' read -r label vol tf paper <<<"$c"
+  echo "== $label ($vol, $tf)"
+  ./build/sparsecast bench "$vol" --tf "$tf" --view +z --size 1200x1200 --frames "$FRAMES" \
+    --device lavapipe --label "$label" --json "$OUT/table1_$i.json"
+  python3 - "$OUT/table1_$i.json" "$paper" "$vol" "$tf" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1])); j["paper_row"] = sys.argv[2]; j["volume"] = sys.argv[3]; j["tf"] = sys.argv[4]
+json.dump(j, open(sys.argv[1], "w"), indent=2)
+PY
+  i=$((i + 1))
+done
+
+python3 - "$OUT" "$FRAMES" <<'PY'
+import glob, json, os, platform, subprocess, sys
+out, frames = sys.argv[1], sys.argv[2]
+rows = [json.load(open(p)) for p in sorted(glob.glob(f"{out}/table1_*.json"), key=lambda p: int(p.rsplit('_', 1)[1].split('.')[0]))]
+def cpu():
+    for line in open('/proc/cpuinfo'):
+        if line.startswith('model name'): return line.split(':', 1)[1].strip()
+    return platform.processor()
+lines = ["<!-- table1:begin -->",
+         f"Machine: {os.cpu_count()} cores ({cpu()}), Mesa lavapipe `{rows[0]['device']}`; "
+         f"1200x1200, `--view +z`, B = 4, median of {frames} frames (GPU timestamps). "
+         "Command: `tools/bench_table1.sh`. Every skipping image was bit-identical to `--ess none` "
+         "(`bit_identical_to_none` in the JSON) unless marked.", "",
+         "| volume (dims) | paper row | occupied voxels | occupied blocks | ERT | none ms | block ms | block speed-up | Chebyshev ms | Chebyshev speed-up | samples/ray none / skipping | map samples/ray block / Chebyshev | distance map ms |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+speed = {False: {"block": [], "chebyshev": []}, True: {"block": [], "chebyshev": []}}
+for r in rows:
+    dims = "x".join(str(d) for d in r["dims"])
+    for run in r["runs"]:
+        n, b, c = run["none"], run["block"], run["chebyshev"]
+        same = "" if (b["bit_identical_to_none"] and c["bit_identical_to_none"]) else " (NOT identical)"
+        speed[run["ert"]]["block"].append(b["speedup"]); speed[run["ert"]]["chebyshev"].append(c["speedup"])
+        lines.append(f"| {r['label']} ({dims}) | {r['paper_row']} | {100*r['occupied_voxel_fraction']:.3f}% | "
+                     f"{100*r['occupied_block_fraction']:.2f}% | {'on' if run['ert'] else 'off'} | {n['frame_ms_median']:.0f} | "
+                     f"{b['frame_ms_median']:.0f} | {b['speedup']:.2f}x | {c['frame_ms_median']:.0f} | {c['speedup']:.2f}x{same} | "
+                     f"{n['samples_per_ray']:.1f} / {c['samples_per_ray']:.1f} | {b['map_samples_per_ray']:.1f} / {c['map_samples_per_ray']:.1f} | "
+                     f"{r['distance_map_ms']:.1f} |")
+def mean(v): return sum(v) / len(v) if v else 0
+half = len(rows) // 2
+lines += ["", "Average speed-ups (ERT off, the paper's setting): "
+          f"previews as shipped: block {mean(speed[False]['block'][:half]):.2f}x, Chebyshev {mean(speed[False]['chebyshev'][:half]):.2f}x; "
+          f"upsampled towards the paper's resolution: block {mean(speed[False]['block'][half:]):.2f}x, Chebyshev {mean(speed[False]['chebyshev'][half:]):.2f}x. "
+          "Paper (GTX 1070): block 3.2x, Chebyshev 5.3x.", "<!-- table1:end -->"]
+doc = open("docs/benchmarks.md").read()
+block = "\n".join(lines)
+if "<!-- table1:begin -->" in doc:
+    a = doc.index("<!-- table1:begin -->"); b = doc.index("<!-- table1:end -->") + len("<!-- table1:end -->")
+    doc = doc[:a] + block + doc[b:]
+else:
+    doc += "\n## Table 1: empty-space skipping\n\n" + block + "\n"
+open("docs/benchmarks.md", "w").write(doc)
+print(block)
+PY
