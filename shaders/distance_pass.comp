@@ -3,9 +3,10 @@
 // the manner of Saito and Toriwaki: g(y) = min over y' of max(|y - y'|, f(y')) along one axis.
 // Three passes (x, y, z) give D(b) = min over occupied o of max_j |b_j - o_j|, clamped at 255,
 // because the L-infinity norm is the max of per-axis distances and min/max compose axis by axis.
-// Each invocation sweeps one row forward and backward with a monotone deque of candidates
-// (positions with strictly increasing values, so at most 256 of them): the lower envelope of
-// the functions max(|y - y'|, f(y')) is found in linear time.
+// Each invocation sweeps one row forward and backward. The first (x) pass reads the binary
+// occupancy map and needs only running counters; the y and z passes keep a monotone deque of
+// candidates (positions with strictly increasing values, so at most 256 of them) and find the
+// lower envelope of the functions max(|y - y'|, f(y')) in linear time.
 #extension GL_GOOGLE_include_directive : require
 #include "shared_types.h"
 
@@ -16,8 +17,14 @@ layout(set = 0, binding = kBindingDistOutput, r8ui) uniform uimage3D outputMap;
 
 layout(push_constant) uniform PushConstants { DistanceParams params; };
 
-uint queuePos[256];
-uint queueVal[256];
+// Deque entries pack position (bits 8..31; rows are at most 4096 blocks) and value (bits 0..7)
+// into one word, so that each access is one private-memory access.
+uint queue[256];
+uint entryPos(uint e) { return e >> 8; }
+uint entryVal(uint e) { return e & 255u; }
+uint cost(uint e, uint t, bool forward) {
+  return max(forward ? t - entryPos(e) : entryPos(e) - t, entryVal(e));
+}
 
 ivec3 cellOf(uvec2 row, uint t) {
   const uint axis = params.pass.x;
@@ -26,10 +33,42 @@ ivec3 cellOf(uvec2 row, uint t) {
   return ivec3(row.x, row.y, t);
 }
 
-uint inputValue(ivec3 cell) {
-  const uint v = imageLoad(inputMap, cell).r;
-  if (params.pass.y != 0u) return v == 0u ? 0u : kMaxDistance;  // occupancy: 0 = occupied
-  return v;
+// 1D distance to the nearest occupied cell of the row (the first pass, on the occupancy map:
+// 0 = occupied, 1 = empty): two running counters, no deque needed for binary input.
+void binarySweeps(uvec2 row, uint length) {
+  uint run = kMaxDistance;
+  for (uint t = 0u; t < length; ++t) {
+    const ivec3 cell = cellOf(row, t);
+    run = imageLoad(inputMap, cell).r == 0u ? 0u : min(run + 1u, kMaxDistance);
+    imageStore(outputMap, cell, uvec4(run));
+  }
+  run = kMaxDistance;
+  for (uint k = 0u; k < length; ++k) {
+    const ivec3 cell = cellOf(row, length - 1u - k);
+    run = imageLoad(inputMap, cell).r == 0u ? 0u : min(run + 1u, kMaxDistance);
+    imageStore(outputMap, cell, uvec4(min(run, imageLoad(outputMap, cell).r)));
+  }
+}
+
+// One sweep of the lower envelope; forward: candidates y' <= y, backward: y' >= y. The deque
+// holds candidates with strictly increasing values (so at most 256); the cost of candidates
+// along it is first decreasing then increasing, so the best is at the front after popping.
+void envelopeSweep(uvec2 row, uint length, bool forward) {
+  uint head = 0u, tail = 0u;
+  for (uint k = 0u; k < length; ++k) {
+    const uint t = forward ? k : length - 1u - k;
+    const ivec3 cell = cellOf(row, t);
+    const uint f = imageLoad(inputMap, cell).r;
+    while (tail > head && cost(queue[(tail - 1u) & 255u], t, forward) >= f) --tail;
+    queue[tail & 255u] = (t << 8) | f;
+    ++tail;
+    while (tail - head >= 2u &&
+           cost(queue[head & 255u], t, forward) >= cost(queue[(head + 1u) & 255u], t, forward))
+      ++head;
+    uint best = min(cost(queue[head & 255u], t, forward), kMaxDistance);
+    if (!forward) best = min(best, imageLoad(outputMap, cell).r);
+    imageStore(outputMap, cell, uvec4(best));
+  }
 }
 
 void main() {
@@ -41,41 +80,10 @@ void main() {
   const uint rowIndex = gl_GlobalInvocationID.x;
   if (rowIndex >= rowsA * rowsB) return;
   const uvec2 row = uvec2(rowIndex % rowsA, rowIndex / rowsA);
-
-  // Forward sweep: candidates y' <= y.
-  uint head = 0u, tail = 0u;
-  for (uint t = 0u; t < length; ++t) {
-    const uint f = inputValue(cellOf(row, t));
-    while (tail > head && max(t - queuePos[(tail - 1u) & 255u], queueVal[(tail - 1u) & 255u]) >= f)
-      --tail;
-    queuePos[tail & 255u] = t;
-    queueVal[tail & 255u] = f;
-    ++tail;
-    while (tail - head >= 2u &&
-           max(t - queuePos[head & 255u], queueVal[head & 255u]) >=
-               max(t - queuePos[(head + 1u) & 255u], queueVal[(head + 1u) & 255u]))
-      ++head;
-    const uint best = max(t - queuePos[head & 255u], queueVal[head & 255u]);
-    imageStore(outputMap, cellOf(row, t), uvec4(min(best, kMaxDistance)));
-  }
-  // Backward sweep: candidates y' >= y; the result is the smaller of both sweeps.
-  head = 0u;
-  tail = 0u;
-  for (uint k = 0u; k < length; ++k) {
-    const uint t = length - 1u - k;
-    const uint f = inputValue(cellOf(row, t));
-    while (tail > head && max(queuePos[(tail - 1u) & 255u] - t, queueVal[(tail - 1u) & 255u]) >= f)
-      --tail;
-    queuePos[tail & 255u] = t;
-    queueVal[tail & 255u] = f;
-    ++tail;
-    while (tail - head >= 2u &&
-           max(queuePos[head & 255u] - t, queueVal[head & 255u]) >=
-               max(queuePos[(head + 1u) & 255u] - t, queueVal[(head + 1u) & 255u]))
-      ++head;
-    const uint best = max(queuePos[head & 255u] - t, queueVal[head & 255u]);
-    const ivec3 cell = cellOf(row, t);
-    const uint forward = imageLoad(outputMap, cell).r;
-    imageStore(outputMap, cell, uvec4(min(min(best, forward), kMaxDistance)));
+  if (params.pass.y != 0u) {
+    binarySweeps(row, length);
+  } else {
+    envelopeSweep(row, length, true);
+    envelopeSweep(row, length, false);
   }
 }

@@ -27,9 +27,11 @@ std::string slurp(const std::string& path) {
 
 class Cli : public ::testing::Test {
  protected:
-  CommandResult run(const std::string& args) {
+  CommandResult run(const std::string& args) { return run_env("", args); }
+  CommandResult run_env(const std::string& env, const std::string& args) {
     const std::string out = dir_.file("stdout"), err = dir_.file("stderr");
-    const std::string command = std::string(SPARSECAST_EXE) + " " + args + " >" + out + " 2>" + err;
+    const std::string command =
+        (env.empty() ? "" : "env " + env + " ") + SPARSECAST_EXE + " " + args + " >" + out + " 2>" + err;
     const int status = std::system(command.c_str());
     CommandResult r;
     r.signalled = WIFSIGNALED(status);
@@ -45,6 +47,14 @@ class Cli : public ::testing::Test {
     EXPECT_TRUE(r.exit_code == 1 || r.exit_code == 2) << args << " -> " << r.exit_code;
     EXPECT_NE(r.err.find("error"), std::string::npos) << args << ": " << r.err;
     EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << args << ": " << r.err;
+  }
+  void expect_clean_failure_env(const std::string& env, const std::string& args,
+                                const std::string& message) {
+    const CommandResult r = run_env(env, args);
+    EXPECT_FALSE(r.signalled) << args;
+    EXPECT_EQ(r.exit_code, 1) << env << " " << args << ": " << r.err;
+    EXPECT_NE(r.err.find(message), std::string::npos) << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
   }
   std::string synth(const std::string& name, const std::string& args) {
     const std::string path = dir_.file(name);
@@ -169,6 +179,19 @@ TEST_F(Cli, BadInputFailsWithOneLine) {
   for (const auto& entry : std::filesystem::directory_iterator(dir_.path()))
     EXPECT_EQ(entry.path().string().find(".tmp-"), std::string::npos) << entry.path();
   EXPECT_FALSE(std::filesystem::exists(dir_.file("x.png")));
+}
+
+TEST_F(Cli, MissingVulkanDriverOrGpuIsAClearError) {
+  const std::string vol = synth("v_8x8x8_uint8.raw", "--dims 8x8x8");
+  const std::string out = " -o " + dir_.file("x.png");
+  // No driver at all: the loader is pointed at a manifest that does not exist.
+  expect_clean_failure_env("VK_ICD_FILENAMES=/nonexistent/icd.json VK_DRIVER_FILES=/nonexistent/icd.json",
+                           "render " + vol + out, "no Vulkan");
+  expect_clean_failure_env("SPARSECAST_DEVICE=abacus", "render " + vol + out, "device must be");
+  const CommandResult gpu = run("render " + vol + out + " --device gpu");
+  if (gpu.exit_code == 0) GTEST_SKIP() << "a GPU is present, so --device gpu succeeded";
+  EXPECT_EQ(gpu.exit_code, 1);
+  EXPECT_NE(gpu.err.find("no GPU Vulkan device found"), std::string::npos) << gpu.err;
 }
 
 TEST_F(Cli, RendersASharedVolumeWhenPresent) {
