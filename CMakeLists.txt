@@ -27,6 +27,8 @@ find_package(TBB REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(fmt REQUIRED)
+find_package(ZLIB REQUIRED)
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 find_program(GLSLANG_VALIDATOR glslangValidator REQUIRED)
 
 # --- Shaders: GLSL -> SPIR-V embedded as uint32_t arrays in generated headers. ---
@@ -57,7 +59,11 @@ target_link_libraries(sparsecast_core PUBLIC PNG::PNG nlohmann_json::nlohmann_js
 
 file(GLOB IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp)
 add_library(sparsecast_io STATIC ${IO_SOURCES})
-target_link_libraries(sparsecast_io PUBLIC sparsecast_core)
+target_link_libraries(sparsecast_io PUBLIC sparsecast_core PkgConfig::ZSTD ZLIB::ZLIB)
+
+file(GLOB CONVERT_SOURCES CONFIGURE_DEPENDS src/convert/*.cpp)
+add_library(sparsecast_convert STATIC ${CONVERT_SOURCES})
+target_link_libraries(sparsecast_convert PUBLIC sparsecast_io)
 
 file(GLOB GPU_SOURCES CONFIGURE_DEPENDS src/gpu/*.cpp)
 add_library(sparsecast_gpu STATIC ${GPU_SOURCES})
@@ -75,7 +81,7 @@ target_link_libraries(sparsecast_render PUBLIC sparsecast_gpu sparsecast_io)
 
 file(GLOB APP_SOURCES CONFIGURE_DEPENDS src/app/*.cpp)
 add_executable(sparsecast ${APP_SOURCES})
-target_link_libraries(sparsecast PRIVATE sparsecast_render CLI11::CLI11)
+target_link_libraries(sparsecast PRIVATE sparsecast_render sparsecast_convert CLI11::CLI11)
 
 if(SPARSECAST_BUILD_TESTS)
   enable_testing()

@@ -194,6 +194,51 @@ TEST_F(Cli, MissingVulkanDriverOrGpuIsAClearError) {
   EXPECT_NE(gpu.err.find("no GPU Vulkan device found"), std::string::npos) << gpu.err;
 }
 
+TEST_F(Cli, ConvertInfoExportAndRenderFromBrickFile) {
+  const std::string vol = synth("n_70x50x33_int16.raw", "--shape noise --dims 70x50x33 --type int16");
+  const std::string scv = dir_.file("n.scv");
+  CommandResult r = run("convert " + vol + " -o " + scv);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("peak RSS"), std::string::npos) << r.out;
+  r = run("info " + scv + " --json --tf ramp:1500:3000");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["dims"], nlohmann::json({70, 50, 33}));
+  EXPECT_EQ(j["type"], "int16");
+  EXPECT_GT(j["compression_ratio"].get<double>(), 1.0);
+  EXPECT_LE(j["bricks_occupied"].get<uint64_t>(), j["levels"][0]["bricks"].get<uint64_t>());
+  EXPECT_LE(j["bytes_resident"].get<uint64_t>(), j["bytes_dense"].get<uint64_t>());
+  r = run("export " + scv + " -o " + dir_.file("back.raw"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(slurp(dir_.file("back.raw")), slurp(vol));
+  ASSERT_EQ(run("render " + vol + " -o " + dir_.file("raw.png") + " --size 48x40").exit_code, 0);
+  r = run("render " + scv + " -o " + dir_.file("scv.png") + " --size 48x40 --ess chebyshev");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(slurp(dir_.file("raw.png")), slurp(dir_.file("scv.png"))) << "brick file renders differently";
+  // Existing outputs are refused without --force, and accepted with it.
+  expect_clean_failure("convert " + vol + " -o " + scv);
+  EXPECT_EQ(run("convert " + vol + " -o " + scv + " --force").exit_code, 0);
+  expect_clean_failure("export " + scv + " -o " + dir_.file("back.raw"));
+  expect_clean_failure("export " + scv + " -o " + dir_.file("l9.raw") + " --level 9");
+  // Bad inputs to the brick-file commands.
+  expect_clean_failure("convert " + scv + " -o " + dir_.file("again.scv"));
+  expect_clean_failure("convert " + vol + " --dims 70x50x34 -o " + dir_.file("d.scv"));
+  expect_clean_failure("info " + vol);
+  std::string bytes = slurp(scv);
+  std::ofstream(dir_.file("cut.scv"), std::ios::binary).write(bytes.data(), std::streamsize(bytes.size() / 3));
+  expect_clean_failure("info " + dir_.file("cut.scv"));
+  expect_clean_failure("render " + dir_.file("cut.scv") + " -o " + dir_.file("cut.png"));
+  const size_t middle = bytes.size() / 2;  // brick payloads make up most of the file
+  bytes[middle] = char(bytes[middle] ^ 0x77);
+  std::ofstream(dir_.file("flip.scv"), std::ios::binary).write(bytes.data(), std::streamsize(bytes.size()));
+  r = run("export " + dir_.file("flip.scv") + " -o " + dir_.file("flip.raw"));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("brick ("), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir_.file("flip.raw"))) << "partial output left behind";
+  for (const auto& entry : std::filesystem::directory_iterator(dir_.path()))
+    EXPECT_EQ(entry.path().string().find(".tmp-"), std::string::npos) << entry.path();
+}
+
 TEST_F(Cli, RendersASharedVolumeWhenPresent) {
   const std::string path = std::string(SPARSECAST_SHARED_DATA) +
                            "/osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw";

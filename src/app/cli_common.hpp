@@ -16,5 +16,6 @@ void parse_range(const std::string& text, double& lo, double& hi);
 void add_render_command(CLI::App& app);
 void add_synth_command(CLI::App& app);
 void add_bench_command(CLI::App& app);
+void add_convert_commands(CLI::App& app);
 
 }  // namespace sparsecast::app

@@ -14,6 +14,7 @@ int main(int argc, char** argv) {
   sparsecast::app::add_render_command(app);
   sparsecast::app::add_synth_command(app);
   sparsecast::app::add_bench_command(app);
+  sparsecast::app::add_convert_commands(app);
   try {
     app.parse(argc, argv);
     return 0;

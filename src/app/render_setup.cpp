@@ -9,12 +9,13 @@
 #include "core/block_grid.hpp"
 #include "core/error.hpp"
 #include "io/raw_volume.hpp"
+#include "io/scv_reader.hpp"
 #include "shared_types.h"
 
 namespace sparsecast::app {
 
 void add_scene_options(CLI::App& cmd, SceneOptions& o) {
-  cmd.add_option("input", o.input, "Volume: raw file (dims/type from --dims/--type or the name)")->required();
+  cmd.add_option("input", o.input, "Volume: .scv brick file, or raw (dims/type from --dims/--type or the name)")->required();
   cmd.add_option("--dims", o.dims, "Raw dimensions WxHxD");
   cmd.add_option("--type", o.type, "Raw voxel type: uint8, uint16, int16, float32");
   cmd.add_option("--spacing", o.spacing, "Voxel spacing X,Y,Z (default 1,1,1)");
@@ -106,7 +107,15 @@ Scene load_scene(const SceneOptions& o, const std::vector<std::string>& outputs)
   }
 
   size_t replaced = 0;
-  scene.volume = read_raw_volume(o.input, raw, &replaced);
+  if (ScvReader::is_scv(o.input)) {
+    if (!o.dims.empty() || !o.type.empty()) throw Error("--dims and --type apply to raw input only");
+    const ScvReader reader(o.input);
+    scene.volume = reader.read_level(0);
+    if (!o.spacing.empty()) scene.volume.info.spacing = raw.spacing;
+    replaced = replace_non_finite(scene.volume);
+  } else {
+    scene.volume = read_raw_volume(o.input, raw, &replaced);
+  }
   if (replaced)
     std::fprintf(stderr, "warning: %zu NaN/Inf voxels replaced by the finite min/max\n", replaced);
   if (!o.range.empty()) {

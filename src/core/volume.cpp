@@ -30,6 +30,19 @@ std::pair<double, double> value_range(const DenseVolume& volume) {
   return {lo, hi};
 }
 
+size_t replace_non_finite(DenseVolume& volume) {
+  if (volume.info.type != VoxelType::Float32) return 0;
+  const auto [lo, hi] = value_range(volume);
+  float* voxels = reinterpret_cast<float*>(volume.data.data());
+  size_t replaced = 0;
+  for (size_t i = 0; i < volume.info.voxel_count(); ++i) {
+    if (std::isfinite(voxels[i])) continue;
+    voxels[i] = float(voxels[i] > 0 ? hi : lo);  // +Inf -> max; NaN, -Inf -> min
+    ++replaced;
+  }
+  return replaced;
+}
+
 Dims parse_dims(const std::string& text) {
   Dims dims{};
   size_t pos = 0;

@@ -40,6 +40,10 @@ struct DenseVolume {
   }
 };
 
+// The documented rule for float voxels that are NaN or +-Inf: NaN and -Inf become the smallest
+// finite value, +Inf the largest (0 when there is no finite value). Returns how many changed.
+size_t replace_non_finite(DenseVolume& volume);
+
 // Minimum and maximum finite value of the voxels.
 std::pair<double, double> value_range(const DenseVolume& volume);
 

@@ -62,20 +62,7 @@ DenseVolume read_raw_volume(const std::string& path, const RawReadOptions& optio
   if (std::fread(volume.data.data(), 1, volume.data.size(), file.get()) != volume.data.size())
     throw Error("'" + path + "' is truncated or unreadable");
 
-  size_t replaced = 0;
-  if (volume.info.type == VoxelType::Float32) {
-    float* voxels = reinterpret_cast<float*>(volume.data.data());
-    const size_t n = volume.info.voxel_count();
-    float lo = std::numeric_limits<float>::infinity(), hi = -lo;
-    for (size_t i = 0; i < n; ++i)
-      if (std::isfinite(voxels[i])) lo = std::fmin(lo, voxels[i]), hi = std::fmax(hi, voxels[i]);
-    if (lo > hi) lo = hi = 0.0f;  // nothing finite at all
-    for (size_t i = 0; i < n; ++i) {
-      if (std::isfinite(voxels[i])) continue;
-      voxels[i] = (voxels[i] > 0) ? hi : lo;  // +Inf -> max; NaN, -Inf -> min
-      ++replaced;
-    }
-  }
+  const size_t replaced = replace_non_finite(volume);
   if (replaced_non_finite) *replaced_non_finite = replaced;
   return volume;
 }

@@ -1,0 +1,236 @@
+// `convert`, `info` and `export`: the brick file (formats/scv.md) from the command line.
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <nlohmann/json.hpp>
+
+#include "app/cli_common.hpp"
+#include "convert/brick_converter.hpp"
+#include "core/atomic_file.hpp"
+#include "core/block_grid.hpp"
+#include "core/error.hpp"
+#include "core/transfer_function.hpp"
+#include "io/scv_reader.hpp"
+#include "shared_types.h"
+
+namespace sparsecast::app {
+namespace {
+
+double peak_rss_mib() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return usage.ru_maxrss / 1024.0;  // ru_maxrss is in KiB on Linux
+}
+
+void refuse_existing(const std::string& path, bool force) {
+  if (!force && std::filesystem::exists(path))
+    throw Error("output '" + path + "' exists (use --force to overwrite)");
+  const auto parent = std::filesystem::absolute(path).parent_path();
+  if (!std::filesystem::is_directory(parent))
+    throw Error("cannot write '" + path + "': directory '" + parent.string() + "' does not exist");
+}
+
+struct ConvertCli {
+  std::string input, output, dims, type, spacing;
+  bool force = false;
+  int level = 3;
+};
+
+void run_convert(const ConvertCli& o) {
+  if (o.output.empty()) throw Error("convert needs -o OUTPUT.scv");
+  refuse_existing(o.output, o.force);
+  if (o.level < 1 || o.level > 19) throw Error("--zstd-level must be 1..19");
+  RawReadOptions raw;
+  if (!o.dims.empty()) raw.dims = parse_dims(o.dims);
+  if (!o.type.empty()) raw.type = parse_voxel_type(o.type);
+  if (!o.spacing.empty()) {
+    raw.spacing = parse_vec3(o.spacing, "--spacing");
+    if (!(raw.spacing.x > 0 && raw.spacing.y > 0 && raw.spacing.z > 0)) throw Error("--spacing must be positive");
+  }
+  if (ScvReader::is_scv(o.input)) throw Error("'" + o.input + "' is already a brick file");
+  auto source = open_raw_source(o.input, raw);
+  const VolumeInfo info = source->info();
+  const bool tty = ::isatty(STDERR_FILENO);
+  const auto start = std::chrono::steady_clock::now();
+  int last_report = -1;
+  ConvertOptions options;
+  options.zstd_level = o.level;
+  options.progress = [&](uint32_t done, uint32_t total) {
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    const double fraction = double(done) / total;
+    const double mbps = seconds > 0 ? fraction * info.byte_size() / 1e6 / seconds : 0.0;
+    const double eta = fraction > 0 ? seconds * (1 - fraction) / fraction : 0.0;
+    const int percent = int(100 * fraction);
+    if (tty) {
+      if (percent != last_report || done == total)
+        std::fprintf(stderr, "\rconvert: %3d%% %8.1f MB/s  ETA %6.1f s ", percent, mbps, eta);
+    } else if (percent / 10 != last_report / 10 || done == total) {
+      std::fprintf(stderr, "convert: %d%% (%u of %u slices, %.1f MB/s)\n", percent, done, total, mbps);
+    }
+    last_report = percent;
+  };
+  const ConvertStats stats = convert_to_scv(*source, o.output, options);
+  if (tty) std::fprintf(stderr, "\n");
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::printf("wrote %s: %s %s, %u levels, %llu bricks (%llu empty), %.1f MiB -> %.1f MiB (ratio %.2f), "
+              "%.2f s, %.1f MB/s, peak RSS %.0f MiB\n",
+              o.output.c_str(), format_dims(info.dims).c_str(), std::string(voxel_type_name(info.type)).c_str(),
+              stats.levels, (unsigned long long)stats.bricks, (unsigned long long)stats.empty_bricks,
+              stats.input_bytes / 1048576.0, stats.output_bytes / 1048576.0,
+              double(stats.input_bytes) / double(stats.output_bytes), seconds,
+              seconds > 0 ? stats.input_bytes / 1e6 / seconds : 0.0, peak_rss_mib());
+}
+
+struct InfoCli {
+  std::string input, tf;
+  bool json = false;
+};
+
+void run_info(const InfoCli& o) {
+  const ScvReader reader(o.input);
+  const scv::Header& h = reader.header();
+  nlohmann::json j = {{"path", o.input},
+                      {"dims", h.dims},
+                      {"type", voxel_type_name(h.type)},
+                      {"brick_shape", h.brick},
+                      {"block_size", h.block_size},
+                      {"spacing", {h.spacing.x, h.spacing.y, h.spacing.z}},
+                      {"value_range", {h.value_min, h.value_max}},
+                      {"file_bytes", reader.file_bytes()},
+                      {"metadata", nlohmann::json::parse(reader.metadata(), nullptr, false)},
+                      {"levels", nlohmann::json::array()}};
+  uint64_t total_bricks = 0, empty_bricks = 0, raw = 0, compressed = 0;
+  for (uint32_t l = 0; l < reader.levels().size(); ++l) {
+    const auto& lv = reader.levels()[l];
+    uint64_t empty = 0;
+    for (const auto& b : reader.bricks(l)) empty += b.bytes == 0;
+    j["levels"].push_back({{"dims", lv.dims}, {"bricks", lv.brick_count()}, {"empty_bricks", empty},
+                           {"bytes", lv.raw_bytes}, {"compressed_bytes", lv.compressed_bytes}});
+    total_bricks += lv.brick_count();
+    empty_bricks += empty;
+    raw += lv.raw_bytes;
+    compressed += lv.compressed_bytes;
+  }
+  j["bricks_total"] = total_bricks;
+  j["bricks_empty"] = empty_bricks;
+  j["bytes_uncompressed"] = raw;
+  j["bytes_compressed"] = compressed;
+  j["compression_ratio"] = compressed ? double(raw) / double(compressed) : 0.0;
+  if (!o.tf.empty()) {
+    // Level-0 bricks that a non-transparent sample can touch: those overlapped by the apron range
+    // of an occupied block (the same occupancy test as the GPU pass).
+    const auto tf = TransferFunction::parse_option(o.tf);
+    const auto mapping = make_value_mapping(h.type, h.value_min, h.value_max, shader::kLutSize);
+    const auto lut = build_lut(tf, mapping, shader::kLutSize);
+    const auto summaries = reader.read_block_summaries(0);
+    std::vector<uint32_t> ranges(summaries.size());
+    for (size_t i = 0; i < ranges.size(); ++i)
+      ranges[i] = pack_block_range(summaries[i].first, summaries[i].second, mapping);
+    const auto occupancy = occupancy_map(ranges, opacity_prefix(lut));
+    const auto& lv = reader.levels()[0];
+    const BlockGrid grid = make_block_grid(lv.dims, h.block_size);
+    std::vector<uint8_t> needed(lv.brick_count(), 0);
+    for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+      for (uint32_t by = 0; by < grid.map[1]; ++by)
+        for (uint32_t bx = 0; bx < grid.map[0]; ++bx) {
+          if (occupancy[(size_t(bz) * grid.map[1] + by) * grid.map[0] + bx] != 0) continue;
+          uint32_t lo[3], hi[3];
+          const uint32_t b[3] = {bx, by, bz};
+          for (int a = 0; a < 3; ++a) {
+            grid.apron_range(a, b[a], lo[a], hi[a]);
+            lo[a] /= h.brick[a];
+            hi[a] /= h.brick[a];
+          }
+          for (uint32_t z = lo[2]; z <= hi[2]; ++z)
+            for (uint32_t y = lo[1]; y <= hi[1]; ++y)
+              for (uint32_t x = lo[0]; x <= hi[0]; ++x) needed[(size_t(z) * lv.bricks[1] + y) * lv.bricks[0] + x] = 1;
+        }
+    uint64_t resident = 0, resident_bytes = 0;
+    const size_t page = size_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
+    for (uint8_t n : needed) resident += n;
+    resident_bytes = resident * page;
+    j["tf"] = o.tf;
+    j["bricks_occupied"] = resident;
+    j["bytes_resident"] = resident_bytes;
+    j["bytes_dense"] = uint64_t(lv.brick_count()) * page;
+    j["occupied_block_fraction"] =
+        double(std::count(occupancy.begin(), occupancy.end(), uint8_t(0))) / double(occupancy.size());
+  }
+  if (o.json) {
+    std::printf("%s\n", j.dump(2).c_str());
+    return;
+  }
+  std::printf("%s: %s %s, spacing %g,%g,%g, values [%g, %g]\n", o.input.c_str(), format_dims(h.dims).c_str(),
+              std::string(voxel_type_name(h.type)).c_str(), h.spacing.x, h.spacing.y, h.spacing.z, h.value_min,
+              h.value_max);
+  std::printf("bricks %ux%ux%u, %zu levels:", h.brick[0], h.brick[1], h.brick[2], reader.levels().size());
+  for (const auto& lv : reader.levels()) std::printf(" %s", format_dims(lv.dims).c_str());
+  std::printf("\nbricks: %llu total, %llu empty; %.1f MiB uncompressed, %.1f MiB compressed, ratio %.2f\n",
+              (unsigned long long)total_bricks, (unsigned long long)empty_bricks, raw / 1048576.0,
+              compressed / 1048576.0, compressed ? double(raw) / double(compressed) : 0.0);
+  if (!o.tf.empty())
+    std::printf("under %s: %llu of %zu level-0 bricks resident, %.1f MiB of %.1f MiB dense (%.1f%%)\n", o.tf.c_str(),
+                (unsigned long long)j["bricks_occupied"].get<uint64_t>(), reader.levels()[0].brick_count(),
+                j["bytes_resident"].get<uint64_t>() / 1048576.0, j["bytes_dense"].get<uint64_t>() / 1048576.0,
+                100.0 * j["bytes_resident"].get<double>() / j["bytes_dense"].get<double>());
+}
+
+struct ExportCli {
+  std::string input, output;
+  uint32_t level = 0;
+  bool force = false;
+};
+
+void run_export(const ExportCli& o) {
+  if (o.output.empty()) throw Error("export needs -o OUTPUT.raw");
+  refuse_existing(o.output, o.force);
+  const ScvReader reader(o.input);
+  if (o.level >= reader.levels().size())
+    throw Error("level " + std::to_string(o.level) + " does not exist (the file has " +
+                std::to_string(reader.levels().size()) + ")");
+  AtomicFile out(o.output);
+  const auto& lv = reader.levels()[o.level];
+  for (uint32_t bz = 0; bz < lv.bricks[2]; ++bz) {
+    const auto slab = reader.read_brick_slab(o.level, bz);
+    out.write(slab.data(), slab.size());
+  }
+  out.commit();
+  std::printf("wrote %s (%s %s, level %u)\n", o.output.c_str(), format_dims(lv.dims).c_str(),
+              std::string(voxel_type_name(reader.header().type)).c_str(), o.level);
+}
+
+}  // namespace
+
+void add_convert_commands(CLI::App& app) {
+  auto c = std::make_shared<ConvertCli>();
+  CLI::App* convert = app.add_subcommand("convert", "Convert a raw volume to a bricked, compressed .scv file");
+  convert->add_option("input", c->input, "Input volume (raw)")->required();
+  convert->add_option("-o,--output", c->output, "Output .scv file")->required();
+  convert->add_option("--dims", c->dims, "Raw dimensions WxHxD");
+  convert->add_option("--type", c->type, "Raw voxel type");
+  convert->add_option("--spacing", c->spacing, "Voxel spacing X,Y,Z");
+  convert->add_option("--zstd-level", c->level, "zstd compression level")->capture_default_str();
+  convert->add_flag("--force", c->force, "Overwrite an existing output");
+  convert->callback([c] { run_convert(*c); });
+
+  auto i = std::make_shared<InfoCli>();
+  CLI::App* info = app.add_subcommand("info", "Describe a .scv file (and its residency under a transfer function)");
+  info->add_option("input", i->input, "Brick file")->required();
+  info->add_flag("--json", i->json, "JSON output");
+  info->add_option("--tf", i->tf, "Transfer function: bricks and bytes that would be resident");
+  info->callback([i] { run_info(*i); });
+
+  auto e = std::make_shared<ExportCli>();
+  CLI::App* exp = app.add_subcommand("export", "Write one level of a .scv file back as raw");
+  exp->add_option("input", e->input, "Brick file")->required();
+  exp->add_option("-o,--output", e->output, "Output raw file")->required();
+  exp->add_option("--level", e->level, "Pyramid level")->capture_default_str();
+  exp->add_flag("--force", e->force, "Overwrite an existing output");
+  exp->callback([e] { run_export(*e); });
+}
+
+}  // namespace sparsecast::app

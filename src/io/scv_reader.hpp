@@ -1,0 +1,52 @@
+#pragma once
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include "core/volume.hpp"
+#include "io/scv_format.hpp"
+
+namespace sparsecast {
+
+// Reads a .scv brick file (formats/scv.md). Opening validates the header, the directory and every
+// index against the file size; reading a brick verifies its size and CRC and names the brick on
+// failure.
+class ScvReader {
+ public:
+  explicit ScvReader(const std::string& path);
+  ~ScvReader();
+  ScvReader(const ScvReader&) = delete;
+  ScvReader& operator=(const ScvReader&) = delete;
+
+  static bool is_scv(const std::string& path);  // by the magic number
+
+  const scv::Header& header() const { return header_; }
+  const std::vector<scv::Level>& levels() const { return levels_; }
+  const std::vector<scv::BrickEntry>& bricks(uint32_t level) const { return bricks_.at(level); }
+  const std::string& metadata() const { return metadata_; }
+  uint64_t file_bytes() const { return file_bytes_; }
+
+  // Voxels of brick (bx, by, bz) of a level, clipped shape, x fastest.
+  std::vector<uint8_t> read_brick(uint32_t level, uint32_t bx, uint32_t by, uint32_t bz) const;
+  // The slices [bz * S.z, ...) of one z-row of bricks, full level width (x fastest).
+  std::vector<uint8_t> read_brick_slab(uint32_t level, uint32_t bz) const;
+  DenseVolume read_level(uint32_t level) const;
+  // Block summaries (min, max) per block of a level, as doubles, x fastest.
+  std::vector<std::pair<double, double>> read_block_summaries(uint32_t level) const;
+
+ private:
+  void read_at(uint64_t offset, void* dst, size_t bytes) const;
+  std::vector<uint8_t> decompress(uint64_t offset, uint32_t bytes, size_t expected, uint32_t crc,
+                                  const std::string& what) const;
+
+  std::string path_;
+  FILE* file_ = nullptr;
+  uint64_t file_bytes_ = 0;
+  scv::Header header_;
+  std::vector<scv::Level> levels_;
+  std::vector<std::vector<scv::BrickEntry>> bricks_;
+  std::vector<std::vector<scv::SummaryEntry>> summaries_;
+  std::string metadata_;
+};
+
+}  // namespace sparsecast

@@ -1,0 +1,60 @@
+#include "io/slab_source.hpp"
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+
+#include "core/error.hpp"
+
+namespace sparsecast {
+namespace {
+
+class RawSource : public SlabSource {
+ public:
+  RawSource(const std::string& path, const RawReadOptions& options) : path_(path) {
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(path, ec))
+      throw Error("input '" + path + "' does not exist or is not a file");
+    const auto from_name = parse_raw_name(path);
+    if (options.dims) info_.dims = *options.dims;
+    else if (from_name) info_.dims = from_name->dims;
+    else throw Error("raw input '" + path + "' needs --dims WxHxD (or a name like vol_256x256x256_uint8.raw)");
+    if (options.type) info_.type = *options.type;
+    else if (from_name) info_.type = from_name->type;
+    else throw Error("raw input '" + path + "' needs --type uint8|uint16|int16|float32");
+    info_.spacing = options.spacing;
+    const auto bytes = std::filesystem::file_size(path, ec);
+    if (ec) throw Error("cannot read the size of '" + path + "'");
+    if (bytes != info_.byte_size())
+      throw Error("'" + path + "' is " + std::to_string(bytes) + " bytes but " + format_dims(info_.dims) +
+                  " " + std::string(voxel_type_name(info_.type)) + " needs " +
+                  std::to_string(info_.byte_size()) + " bytes");
+    file_ = std::fopen(path.c_str(), "rb");
+    if (!file_) throw Error("cannot open '" + path + "': " + std::strerror(errno));
+  }
+  ~RawSource() override {
+    if (file_) std::fclose(file_);
+  }
+  const VolumeInfo& info() const override { return info_; }
+  std::string description() const override { return "raw " + path_; }
+  void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override {
+    const size_t slice = size_t(info_.dims[0]) * info_.dims[1] * voxel_size(info_.type);
+    if (fseeko(file_, off_t(slice * z), SEEK_SET) != 0 ||
+        std::fread(dst, 1, slice * count, file_) != slice * count)
+      throw Error("'" + path_ + "' is truncated or unreadable at slice " + std::to_string(z));
+  }
+
+ private:
+  std::string path_;
+  VolumeInfo info_;
+  FILE* file_ = nullptr;
+};
+
+}  // namespace
+
+std::unique_ptr<SlabSource> open_raw_source(const std::string& path, const RawReadOptions& options) {
+  return std::make_unique<RawSource>(path, options);
+}
+
+}  // namespace sparsecast

@@ -1,0 +1,23 @@
+#pragma once
+#include <memory>
+#include <string>
+
+#include "core/volume.hpp"
+#include "io/raw_volume.hpp"
+
+namespace sparsecast {
+
+// A volume read front to back, z-slice by z-slice, so that converters never hold it whole.
+class SlabSource {
+ public:
+  virtual ~SlabSource() = default;
+  virtual const VolumeInfo& info() const = 0;
+  // Reads slices [z, z + count) into dst (count * W * H voxels, x fastest); throws Error.
+  virtual void read_slices(uint32_t z, uint32_t count, uint8_t* dst) = 0;
+  virtual std::string description() const = 0;
+};
+
+// Raw files: dims and type from the options or the name; size checked up front.
+std::unique_ptr<SlabSource> open_raw_source(const std::string& path, const RawReadOptions& options);
+
+}  // namespace sparsecast

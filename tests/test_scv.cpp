@@ -1,0 +1,205 @@
+// The brick file: round trips, pyramid, summaries, and every way a file can be bad.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+
+#include "convert/brick_converter.hpp"
+#include "core/block_grid.hpp"
+#include "core/error.hpp"
+#include "core/synth.hpp"
+#include "io/scv_reader.hpp"
+#include "io/slab_source.hpp"
+#include "test_helpers.hpp"
+
+using namespace sparsecast;
+
+namespace {
+
+std::vector<uint8_t> slurp_bytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), {}};
+}
+
+void write_bytes(const std::string& path, const std::vector<uint8_t>& bytes) {
+  std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
+}
+
+// Writes a raw file named with its dims and type, converts it, returns the .scv path.
+std::string convert_volume(const test_support::TempDir& dir, const DenseVolume& v, const std::string& stem) {
+  const std::string raw = dir.file(stem + "_" + format_dims(v.info.dims) + "_" +
+                                   std::string(voxel_type_name(v.info.type)) + ".raw");
+  write_bytes(raw, v.data);
+  const std::string scv_path = dir.file(stem + ".scv");
+  auto source = open_raw_source(raw, {});
+  convert_to_scv(*source, scv_path, {});
+  return scv_path;
+}
+
+DenseVolume make(SynthShape shape, Dims dims, VoxelType type, double occupancy = 0.1) {
+  SynthOptions o;
+  o.shape = shape;
+  o.dims = dims;
+  o.type = type;
+  o.occupancy = occupancy;
+  return synth_volume(o);
+}
+
+}  // namespace
+
+TEST(Scv, RoundTripsEveryVoxelTypeOnOddDims) {
+  test_support::TempDir dir;
+  for (auto type : {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Int16, VoxelType::Float32}) {
+    const DenseVolume v = make(SynthShape::Blobs, {67, 45, 37}, type, 0.2);
+    const std::string path = convert_volume(dir, v, "v" + std::to_string(int(type)));
+    const ScvReader reader(path);
+    EXPECT_EQ(reader.header().dims, v.info.dims);
+    EXPECT_EQ(reader.header().brick, scv::brick_shape_for(type));
+    const DenseVolume back = reader.read_level(0);
+    EXPECT_EQ(back.data, v.data) << voxel_type_name(type);
+    const auto [lo, hi] = value_range(v);
+    EXPECT_EQ(reader.header().value_min, lo);
+    EXPECT_EQ(reader.header().value_max, hi);
+  }
+}
+
+TEST(Scv, PyramidLevelsAreTwoByTwoMeans) {
+  test_support::TempDir dir;
+  const DenseVolume v = make(SynthShape::Noise, {133, 70, 41}, VoxelType::UInt8);
+  const ScvReader reader(convert_volume(dir, v, "p"));
+  ASSERT_EQ(reader.levels().size(), scv::level_count_for(v.info.dims, {64, 32, 32}));
+  ASSERT_GE(reader.levels().size(), 3u);
+  const DenseVolume l1 = reader.read_level(1);
+  EXPECT_EQ(l1.info.dims, (Dims{67, 35, 21}));
+  EXPECT_EQ(l1.info.spacing.x, 2.0);
+  for (auto [i, j, k] : {std::array<uint32_t, 3>{0, 0, 0}, {10, 7, 3}, {66, 34, 20}, {33, 0, 20}}) {
+    double sum = 0;
+    for (uint32_t dz = 0; dz < 2; ++dz)
+      for (uint32_t dy = 0; dy < 2; ++dy)
+        for (uint32_t dx = 0; dx < 2; ++dx)
+          sum += v.raw(std::min(2 * i + dx, 132u), std::min(2 * j + dy, 69u), std::min(2 * k + dz, 40u));
+    EXPECT_EQ(l1.raw(i, j, k), std::lround(sum / 8)) << i << "," << j << "," << k;
+  }
+  const auto& last = reader.levels().back();
+  EXPECT_LE(last.dims[0], 64u);
+  EXPECT_LE(last.dims[1], 32u);
+  EXPECT_LE(last.dims[2], 32u);
+}
+
+TEST(Scv, BlockSummariesCoverBlockPlusApron) {
+  test_support::TempDir dir;
+  const DenseVolume v = make(SynthShape::Blobs, {70, 37, 45}, VoxelType::Int16, 0.1);
+  const ScvReader reader(convert_volume(dir, v, "s"));
+  const auto summaries = reader.read_block_summaries(0);
+  const BlockGrid grid = make_block_grid(v.info.dims, 4);
+  ASSERT_EQ(summaries.size(), grid.block_count());
+  size_t i = 0;
+  for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+    for (uint32_t by = 0; by < grid.map[1]; ++by)
+      for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
+        uint32_t x0, x1, y0, y1, z0, z1;
+        grid.apron_range(0, bx, x0, x1);
+        grid.apron_range(1, by, y0, y1);
+        grid.apron_range(2, bz, z0, z1);
+        double lo = 1e300, hi = -1e300;
+        for (uint32_t z = z0; z <= z1; ++z)
+          for (uint32_t y = y0; y <= y1; ++y)
+            for (uint32_t x = x0; x <= x1; ++x) lo = std::min(lo, v.raw(x, y, z)), hi = std::max(hi, v.raw(x, y, z));
+        ASSERT_EQ(summaries[i].first, lo) << i;
+        ASSERT_EQ(summaries[i].second, hi) << i;
+      }
+}
+
+TEST(Scv, EmptyBricksCostNoPayload) {
+  test_support::TempDir dir;
+  DenseVolume v;
+  v.info.dims = {128, 64, 64};
+  v.data.assign(v.info.byte_size(), 7);
+  v.data[5] = 200;  // one brick with content
+  const ScvReader reader(convert_volume(dir, v, "e"));
+  size_t empty = 0;
+  for (const auto& b : reader.bricks(0)) empty += b.bytes == 0;
+  EXPECT_EQ(empty, reader.bricks(0).size() - 1);
+  EXPECT_EQ(reader.read_level(0).data, v.data);
+}
+
+TEST(Scv, NonFiniteFloatsRoundTripAndWidenRanges) {
+  test_support::TempDir dir;
+  DenseVolume v = make(SynthShape::Noise, {20, 20, 20}, VoxelType::Float32);
+  float* f = reinterpret_cast<float*>(v.data.data());
+  f[0] = NAN;
+  f[100] = INFINITY;
+  const ScvReader reader(convert_volume(dir, v, "nf"));
+  EXPECT_EQ(reader.read_level(0).data, v.data);
+  EXPECT_TRUE(std::isinf(reader.bricks(0)[0].min) && reader.bricks(0)[0].min < 0);
+  EXPECT_TRUE(std::isfinite(reader.header().value_min));
+  EXPECT_EQ(reader.read_block_summaries(0)[0].second, INFINITY);
+}
+
+TEST(Scv, CorruptionIsDetectedAndNamed) {
+  test_support::TempDir dir;
+  const DenseVolume v = make(SynthShape::Noise, {64, 64, 40}, VoxelType::UInt16);
+  const std::string path = convert_volume(dir, v, "c");
+  const auto good = slurp_bytes(path);
+  {  // a flipped byte inside the payload of brick (1, 0, 0)
+    const ScvReader reader(path);
+    const auto& e = reader.bricks(0)[1];
+    auto bad = good;
+    bad[e.offset + e.bytes / 2] ^= 0x5a;
+    write_bytes(dir.file("bad.scv"), bad);
+    const ScvReader corrupt(dir.file("bad.scv"));
+    try {
+      corrupt.read_level(0);
+      FAIL() << "corruption not detected";
+    } catch (const Error& err) {
+      EXPECT_NE(std::string(err.what()).find("brick (1, 0, 0) of level 0"), std::string::npos) << err.what();
+    }
+  }
+  auto truncated = good;
+  truncated.resize(good.size() / 2);
+  write_bytes(dir.file("trunc.scv"), truncated);
+  EXPECT_THROW(ScvReader(dir.file("trunc.scv")), Error);
+  auto magic = good;
+  magic[1] = 'X';
+  write_bytes(dir.file("magic.scv"), magic);
+  EXPECT_FALSE(ScvReader::is_scv(dir.file("magic.scv")));
+  EXPECT_THROW(ScvReader(dir.file("magic.scv")), Error);
+  auto version = good;
+  version[8] = 2;
+  write_bytes(dir.file("version.scv"), version);
+  try {
+    ScvReader r(dir.file("version.scv"));
+    FAIL();
+  } catch (const Error& err) {
+    EXPECT_NE(std::string(err.what()).find("version 2"), std::string::npos) << err.what();
+  }
+  auto header = good;
+  header[20] ^= 1;  // dims changed: header CRC no longer matches
+  write_bytes(dir.file("header.scv"), header);
+  EXPECT_THROW(ScvReader(dir.file("header.scv")), Error);
+  auto directory = good;
+  directory[directory.size() - 30] ^= 0xff;  // inside the metadata/directory tail
+  write_bytes(dir.file("dir.scv"), directory);
+  EXPECT_THROW(ScvReader(dir.file("dir.scv")).read_level(0), Error);
+}
+
+TEST(Scv, SharedRawVolumesRoundTrip) {
+  const std::string root = std::string(SPARSECAST_SOURCE_DIR) + "/../shared/data";
+  if (!std::filesystem::exists(root)) GTEST_SKIP() << "shared data not found at " << root;
+  test_support::TempDir dir;
+  int checked = 0;
+  for (const auto& folder : std::filesystem::directory_iterator(root)) {
+    if (!folder.is_directory()) continue;
+    for (const auto& file : std::filesystem::directory_iterator(folder.path())) {
+      if (file.path().extension() != ".raw" || file.file_size() > (40u << 20)) continue;
+      auto source = open_raw_source(file.path().string(), {});
+      const std::string out = dir.file("shared.scv");
+      convert_to_scv(*source, out, {});
+      const auto original = slurp_bytes(file.path().string());
+      const ScvReader reader(out);
+      EXPECT_EQ(reader.read_level(0).data, original) << file.path();
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 10);
+}
