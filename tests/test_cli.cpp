@@ -239,6 +239,17 @@ TEST_F(Cli, ConvertInfoExportAndRenderFromBrickFile) {
     EXPECT_EQ(entry.path().string().find(".tmp-"), std::string::npos) << entry.path();
 }
 
+TEST_F(Cli, ConvertsTheSharedNrrdToItsPublishedChecksum) {
+  const std::string nrrd = std::string(SPARSECAST_SHARED_DATA) + "/niivue_flair_nrrd_mri/FLAIR.nrrd";
+  if (!std::filesystem::exists(nrrd)) GTEST_SKIP() << "shared data not found at " << nrrd;
+  ASSERT_EQ(run("convert " + nrrd + " -o " + dir_.file("f.scv")).exit_code, 0);
+  ASSERT_EQ(run("export " + dir_.file("f.scv") + " -o " + dir_.file("f.raw")).exit_code, 0);
+  // meta.json of that folder gives the sha256 of the decoded voxels.
+  const std::string sum = dir_.file("sum");
+  ASSERT_EQ(std::system(("sha256sum " + dir_.file("f.raw") + " > " + sum).c_str()), 0);
+  EXPECT_EQ(slurp(sum).substr(0, 64), "2bfaac9f843f192a8a026b5e1ac02fa3c74f1aaa53f153fdaf4727b58f0bb706");
+}
+
 TEST_F(Cli, RendersASharedVolumeWhenPresent) {
   const std::string path = std::string(SPARSECAST_SHARED_DATA) +
                            "/osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw";

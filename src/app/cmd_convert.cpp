@@ -52,13 +52,14 @@ void run_convert(const ConvertCli& o) {
     if (!(raw.spacing.x > 0 && raw.spacing.y > 0 && raw.spacing.z > 0)) throw Error("--spacing must be positive");
   }
   if (ScvReader::is_scv(o.input)) throw Error("'" + o.input + "' is already a brick file");
-  auto source = open_raw_source(o.input, raw);
+  auto source = open_slab_source(o.input, raw);
   const VolumeInfo info = source->info();
   const bool tty = ::isatty(STDERR_FILENO);
   const auto start = std::chrono::steady_clock::now();
   int last_report = -1;
   ConvertOptions options;
   options.zstd_level = o.level;
+  if (!o.spacing.empty()) options.spacing = raw.spacing;
   options.progress = [&](uint32_t done, uint32_t total) {
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     const double fraction = double(done) / total;
@@ -208,7 +209,7 @@ void run_export(const ExportCli& o) {
 void add_convert_commands(CLI::App& app) {
   auto c = std::make_shared<ConvertCli>();
   CLI::App* convert = app.add_subcommand("convert", "Convert a raw volume to a bricked, compressed .scv file");
-  convert->add_option("input", c->input, "Input volume (raw)")->required();
+  convert->add_option("input", c->input, "Input volume: raw, NRRD (raw/gzip), TIFF file or directory of TIFF slices")->required();
   convert->add_option("-o,--output", c->output, "Output .scv file")->required();
   convert->add_option("--dims", c->dims, "Raw dimensions WxHxD");
   convert->add_option("--type", c->type, "Raw voxel type");

@@ -310,7 +310,7 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
   header.dims = info.dims;
   header.brick = scv::brick_shape_for(info.type);
   header.level_count = scv::level_count_for(info.dims, header.brick);
-  header.spacing = info.spacing;
+  header.spacing = options.spacing ? *options.spacing : info.spacing;
 
   Output out(output);
   std::vector<std::unique_ptr<LevelBuilder>> levels(header.level_count);

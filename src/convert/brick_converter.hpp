@@ -1,6 +1,7 @@
 #pragma once
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <string>
 
 #include "io/slab_source.hpp"
@@ -9,6 +10,7 @@ namespace sparsecast {
 
 struct ConvertOptions {
   int zstd_level = 3;
+  std::optional<Vec3> spacing;  // overrides the source's spacing
   // Called after each level-0 slice with (slices done, total slices).
   std::function<void(uint32_t, uint32_t)> progress;
 };

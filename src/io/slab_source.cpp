@@ -53,6 +53,21 @@ class RawSource : public SlabSource {
 
 }  // namespace
 
+std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) return open_tiff_source(path);
+  uint8_t magic[8] = {};
+  if (FILE* f = std::fopen(path.c_str(), "rb")) {
+    const size_t n = std::fread(magic, 1, sizeof magic, f);
+    std::fclose(f);
+    const bool tiff = n >= 4 && ((magic[0] == 'I' && magic[1] == 'I' && magic[2] == 42 && magic[3] == 0) ||
+                                 (magic[0] == 'M' && magic[1] == 'M' && magic[2] == 0 && magic[3] == 42));
+    if (n >= 7 && std::memcmp(magic, "NRRD000", 7) == 0) return open_nrrd_source(path);
+    if (tiff) return open_tiff_source(path);
+  }
+  return open_raw_source(path, options);
+}
+
 std::unique_ptr<SlabSource> open_raw_source(const std::string& path, const RawReadOptions& options) {
   return std::make_unique<RawSource>(path, options);
 }

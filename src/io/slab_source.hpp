@@ -19,5 +19,14 @@ class SlabSource {
 
 // Raw files: dims and type from the options or the name; size checked up front.
 std::unique_ptr<SlabSource> open_raw_source(const std::string& path, const RawReadOptions& options);
+// NRRD: attached or detached data, raw or gzip encoding (nrrd_source.cpp).
+std::unique_ptr<SlabSource> open_nrrd_source(const std::string& path);
+// TIFF: a multi-page file or a directory of single-page slices (tiff_source.cpp).
+std::unique_ptr<SlabSource> open_tiff_source(const std::string& path);
+
+// Picks the reader by content: a directory is a TIFF stack, "NRRD000" starts a NRRD header,
+// "II*\0" / "MM\0*" a TIFF; anything else is raw. Spacing from `options` overrides the file's
+// when given (non-default).
+std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options);
 
 }  // namespace sparsecast

@@ -1,0 +1,132 @@
+// TIFF stacks with libtiff: one multi-page file (one page per z slice) or a directory of
+// single-page files sorted by name. Scalar 8/16-bit integers (unsigned, or signed 16-bit) and
+// 32-bit floats, striped (not tiled). Each slice is read when asked for, so memory stays bounded.
+#include <tiffio.h>
+
+#include <algorithm>
+#include <cstdarg>
+#include <cstring>
+#include <filesystem>
+
+#include "core/error.hpp"
+#include "io/slab_source.hpp"
+
+namespace sparsecast {
+namespace {
+
+// libtiff prints warnings (unknown ImageJ tags and the like) to stderr by default; keep quiet.
+void quiet_handler(const char*, const char*, va_list) {}
+
+struct PageFormat {
+  uint32_t width = 0, height = 0;
+  VoxelType type = VoxelType::UInt8;
+};
+
+PageFormat read_format(TIFF* tif, const std::string& what) {
+  uint32_t w = 0, h = 0;
+  uint16_t bits = 0, samples = 1, format = SAMPLEFORMAT_UINT, planar = PLANARCONFIG_CONTIG;
+  TIFFGetField(tif, TIFFTAG_IMAGEWIDTH, &w);
+  TIFFGetField(tif, TIFFTAG_IMAGELENGTH, &h);
+  TIFFGetFieldDefaulted(tif, TIFFTAG_BITSPERSAMPLE, &bits);
+  TIFFGetFieldDefaulted(tif, TIFFTAG_SAMPLESPERPIXEL, &samples);
+  TIFFGetFieldDefaulted(tif, TIFFTAG_SAMPLEFORMAT, &format);
+  TIFFGetFieldDefaulted(tif, TIFFTAG_PLANARCONFIG, &planar);
+  if (w == 0 || h == 0) throw Error(what + ": TIFF page without a size");
+  if (samples != 1) throw Error(what + ": unsupported TIFF with " + std::to_string(samples) + " samples per pixel (scalar only)");
+  if (TIFFIsTiled(tif)) throw Error(what + ": tiled TIFF is not supported (striped only)");
+  PageFormat f{w, h};
+  if (bits == 8 && format == SAMPLEFORMAT_UINT) f.type = VoxelType::UInt8;
+  else if (bits == 16 && format == SAMPLEFORMAT_UINT) f.type = VoxelType::UInt16;
+  else if (bits == 16 && format == SAMPLEFORMAT_INT) f.type = VoxelType::Int16;
+  else if (bits == 32 && format == SAMPLEFORMAT_IEEEFP) f.type = VoxelType::Float32;
+  else throw Error(what + ": unsupported TIFF sample type (" + std::to_string(bits) + "-bit, format " +
+                   std::to_string(format) + "); 8/16-bit integers and 32-bit floats are");
+  return f;
+}
+
+void read_page(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string& what) {
+  const size_t row = size_t(f.width) * voxel_size(f.type);
+  if (size_t(TIFFScanlineSize(tif)) != row) throw Error(what + ": unexpected TIFF scanline size");
+  for (uint32_t y = 0; y < f.height; ++y)
+    if (TIFFReadScanline(tif, dst + row * y, y, 0) < 0) throw Error(what + ": TIFF data is truncated or corrupt at row " + std::to_string(y));
+}
+
+class TiffSource : public SlabSource {
+ public:
+  explicit TiffSource(const std::string& path) : path_(path) {
+    TIFFSetWarningHandler(quiet_handler);
+    TIFFSetErrorHandler(quiet_handler);
+    if (std::filesystem::is_directory(path)) {
+      for (const auto& e : std::filesystem::directory_iterator(path)) {
+        const std::string ext = e.path().extension().string();
+        if (e.is_regular_file() && (ext == ".tif" || ext == ".tiff" || ext == ".TIF" || ext == ".TIFF"))
+          files_.push_back(e.path().string());
+      }
+      std::sort(files_.begin(), files_.end());
+      if (files_.empty()) throw Error("directory '" + path + "' holds no .tif/.tiff slices");
+      TIFF* tif = open(files_[0]);
+      format_ = read_format(tif, "'" + files_[0] + "'");
+      TIFFClose(tif);
+      info_.dims = {format_.width, format_.height, uint32_t(files_.size())};
+    } else {
+      tif_ = open(path);
+      format_ = read_format(tif_, "'" + path + "'");
+      const int pages = TIFFNumberOfDirectories(tif_);
+      if (pages <= 0) throw Error("'" + path + "' has no TIFF pages");
+      info_.dims = {format_.width, format_.height, uint32_t(pages)};
+    }
+    info_.type = format_.type;
+  }
+  ~TiffSource() override {
+    if (tif_) TIFFClose(tif_);
+  }
+  const VolumeInfo& info() const override { return info_; }
+  std::string description() const override {
+    return files_.empty() ? "tiff " + path_ : "tiff stack " + path_ + " (" + std::to_string(files_.size()) + " files)";
+  }
+  void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override {
+    const size_t slice = size_t(format_.width) * format_.height * voxel_size(format_.type);
+    for (uint32_t i = 0; i < count; ++i) {
+      const uint32_t k = z + i;
+      if (files_.empty()) {
+        const std::string what = "'" + path_ + "' page " + std::to_string(k);
+        if (!TIFFSetDirectory(tif_, uint16_t(k))) throw Error(what + " cannot be read");
+        check_same(read_format(tif_, what), what);
+        read_page(tif_, format_, dst + slice * i, what);
+      } else {
+        const std::string what = "'" + files_[k] + "'";
+        TIFF* tif = open(files_[k]);
+        try {
+          check_same(read_format(tif, what), what);
+          read_page(tif, format_, dst + slice * i, what);
+        } catch (...) {
+          TIFFClose(tif);
+          throw;
+        }
+        TIFFClose(tif);
+      }
+    }
+  }
+
+ private:
+  static TIFF* open(const std::string& file) {
+    TIFF* tif = TIFFOpen(file.c_str(), "r");
+    if (!tif) throw Error("'" + file + "' is not a readable TIFF");
+    return tif;
+  }
+  void check_same(const PageFormat& f, const std::string& what) const {
+    if (f.width != format_.width || f.height != format_.height || f.type != format_.type)
+      throw Error(what + " differs in size or type from the first slice");
+  }
+  std::string path_;
+  std::vector<std::string> files_;
+  TIFF* tif_ = nullptr;
+  PageFormat format_;
+  VolumeInfo info_;
+};
+
+}  // namespace
+
+std::unique_ptr<SlabSource> open_tiff_source(const std::string& path) { return std::make_unique<TiffSource>(path); }
+
+}  // namespace sparsecast
