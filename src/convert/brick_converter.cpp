@@ -11,6 +11,7 @@
 #include <limits>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <type_traits>
 #include <vector>
 
 #include "core/atomic_file.hpp"
@@ -73,21 +74,45 @@ struct Range {
   double max() const { return non_finite ? kInf : hi; }
 };
 
+// Calls f(T{}) with T the C++ type of the voxel type, so that hot loops are compiled per type.
+template <typename F>
+void dispatch(VoxelType type, F&& f) {
+  switch (type) {
+    case VoxelType::UInt8: f(uint8_t{}); break;
+    case VoxelType::UInt16: f(uint16_t{}); break;
+    case VoxelType::Int16: f(int16_t{}); break;
+    case VoxelType::Float32: f(float{}); break;
+  }
+}
+
+// Range of n consecutive voxels of type T at p (unaligned bytes).
+template <typename T>
+Range range_of(const uint8_t* p, size_t n) {
+  Range r;
+  if constexpr (std::is_floating_point_v<T>) {
+    for (size_t i = 0; i < n; ++i) {
+      T v;
+      std::memcpy(&v, p + i * sizeof(T), sizeof(T));
+      r.add(double(v));
+    }
+  } else {
+    T lo = std::numeric_limits<T>::max(), hi = std::numeric_limits<T>::lowest();
+    for (size_t i = 0; i < n; ++i) {
+      T v;
+      std::memcpy(&v, p + i * sizeof(T), sizeof(T));
+      lo = std::min(lo, v);
+      hi = std::max(hi, v);
+    }
+    if (n) r.lo = double(lo), r.hi = double(hi);
+  }
+  return r;
+}
+
 template <typename T>
 double load(const uint8_t* p) {
   T v;
   std::memcpy(&v, p, sizeof(T));
   return double(v);
-}
-
-double load_voxel(VoxelType type, const uint8_t* p) {
-  switch (type) {
-    case VoxelType::UInt8: return *p;
-    case VoxelType::UInt16: return load<uint16_t>(p);
-    case VoxelType::Int16: return load<int16_t>(p);
-    case VoxelType::Float32: return load<float>(p);
-  }
-  return 0;
 }
 
 void store_voxel(VoxelType type, uint8_t* p, double v) {
@@ -162,23 +187,25 @@ class LevelBuilder {
 
   void summarise_slice(uint32_t z, const uint8_t* slice) {
     const uint32_t bx_count = level_.blocks[0], by_count = level_.blocks[1];
+    // Per row, the range of each block column's x span (with apron); then per block, the rows of
+    // its y span (with apron). Rows are independent: TBB spreads them over the cores.
+    std::vector<Range> rows(size_t(dims_[1]) * bx_count);
+    dispatch(type_, [&](auto tag) {
+      using T = decltype(tag);
+      tbb::parallel_for(uint32_t(0), dims_[1], [&](uint32_t y) {
+        for (uint32_t bx = 0; bx < bx_count; ++bx) {
+          uint32_t x0, x1;
+          apron(0, bx, x0, x1);
+          rows[size_t(y) * bx_count + bx] = range_of<T>(slice + (size_t(y) * dims_[0] + x0) * vs_, x1 - x0 + 1);
+        }
+      });
+    });
     std::vector<Range> ranges(size_t(bx_count) * by_count);
-    Range whole;
     for (uint32_t by = 0; by < by_count; ++by) {
       uint32_t y0, y1;
       apron(1, by, y0, y1);
-      for (uint32_t bx = 0; bx < bx_count; ++bx) {
-        uint32_t x0, x1;
-        apron(0, bx, x0, x1);
-        Range r;
-        for (uint32_t y = y0; y <= y1; ++y)
-          for (uint32_t x = x0; x <= x1; ++x) r.add(load_voxel(type_, slice + (size_t(y) * dims_[0] + x) * vs_));
-        ranges[size_t(by) * bx_count + bx] = r;
-      }
-    }
-    if (index_ == 0) {
-      for (size_t i = 0; i < size_t(dims_[0]) * dims_[1]; ++i) whole.add(load_voxel(type_, slice + i * vs_));
-      range_.merge(whole);
+      for (uint32_t y = y0; y <= y1; ++y)
+        for (uint32_t bx = 0; bx < bx_count; ++bx) ranges[size_t(by) * bx_count + bx].merge(rows[size_t(y) * bx_count + bx]);
     }
     window_.push_back({z, std::move(ranges)});
     // Emit every block layer whose last apron slice this is.
@@ -219,6 +246,7 @@ class LevelBuilder {
     struct Done {
       std::vector<uint8_t> payload;
       scv::BrickEntry entry;
+      Range range;
       uint64_t raw = 0;
     };
     std::vector<Done> done(size_t(nx) * ny);
@@ -232,12 +260,11 @@ class LevelBuilder {
           std::memcpy(&voxels[(size_t(z) * h + y) * w * vs_],
                       slab_.data() + size_t(z) * slice_bytes_ + (size_t(y0 + y) * dims_[0] + x0) * vs_, size_t(w) * vs_);
       Range r;
-      bool uniform = true;
-      for (size_t v = 0; v < voxels.size() / vs_; ++v) {
-        r.add(load_voxel(type_, &voxels[v * vs_]));
-        uniform = uniform && std::memcmp(&voxels[v * vs_], voxels.data(), vs_) == 0;
-      }
+      dispatch(type_, [&](auto tag) { r = range_of<decltype(tag)>(voxels.data(), voxels.size() / vs_); });
+      // All voxels equal the first exactly when the buffer equals itself shifted by one voxel.
+      const bool uniform = std::memcmp(voxels.data(), voxels.data() + vs_, voxels.size() - vs_) == 0;
       Done& d = done[i];
+      d.range = r;
       d.raw = voxels.size();
       d.entry.crc = scv::crc32(voxels.data(), voxels.size());
       d.entry.min = r.min();
@@ -250,6 +277,7 @@ class LevelBuilder {
       e.bytes = uint32_t(done[i].payload.size());
       e.offset = e.bytes ? out_.append(done[i].payload.data(), done[i].payload.size()) : 0;
       level_.raw_bytes += done[i].raw;
+      range_.merge(done[i].range);  // the level's value range, from its bricks
       level_.compressed_bytes += e.bytes;
     }
   }
@@ -264,17 +292,20 @@ class LevelBuilder {
     const uint8_t* a = pending_.data();
     const uint8_t* b = z % 2 == 0 ? pending_.data() : slice;
     const Dims nd = scv::next_level_dims(dims_);
-    std::vector<uint8_t> child(size_t(nd[0]) * nd[1] * vs_);
-    tbb::parallel_for(uint32_t(0), nd[1], [&](uint32_t j) {
-      const uint32_t y0 = 2 * j, y1 = std::min(2 * j + 1, dims_[1] - 1);
-      for (uint32_t i = 0; i < nd[0]; ++i) {
-        const uint32_t x0 = 2 * i, x1 = std::min(2 * i + 1, dims_[0] - 1);
-        double sum = 0;
-        for (const uint8_t* s : {a, b})
-          for (uint32_t y : {y0, y1})
-            for (uint32_t x : {x0, x1}) sum += load_voxel(type_, s + (size_t(y) * dims_[0] + x) * vs_);
-        store_voxel(type_, &child[(size_t(j) * nd[0] + i) * vs_], sum / 8.0);
-      }
+    std::vector<uint8_t> child(static_cast<size_t>(nd[0]) * nd[1] * vs_);
+    dispatch(type_, [&](auto tag) {
+      using T = decltype(tag);
+      tbb::parallel_for(uint32_t(0), nd[1], [&](uint32_t j) {
+        const uint32_t y0 = 2 * j, y1 = std::min(2 * j + 1, dims_[1] - 1);
+        for (uint32_t i = 0; i < nd[0]; ++i) {
+          const uint32_t x0 = 2 * i, x1 = std::min(2 * i + 1, dims_[0] - 1);
+          double sum = 0;
+          for (const uint8_t* src : {a, b})
+            for (uint32_t y : {y0, y1})
+              for (uint32_t x : {x0, x1}) sum += load<T>(src + (size_t(y) * dims_[0] + x) * sizeof(T));
+          store_voxel(type_, &child[(size_t(j) * nd[0] + i) * vs_], sum / 8.0);
+        }
+      });
     });
     next_->push_slice(child.data());
   }
