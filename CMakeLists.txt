@@ -29,6 +29,14 @@ find_package(CLI11 REQUIRED)
 find_package(fmt REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(TIFF REQUIRED)
+# OpenVDB: Debian's FindOpenVDB.cmake insists on Boost headers the library does not need here,
+# so the shared library and its Imath headers are found directly.
+find_library(OPENVDB_LIBRARY openvdb REQUIRED)
+find_path(OPENVDB_INCLUDE_DIR openvdb/openvdb.h REQUIRED)
+pkg_check_modules(IMATH REQUIRED IMPORTED_TARGET Imath)
+add_library(sparsecast_openvdb INTERFACE)
+target_include_directories(sparsecast_openvdb INTERFACE ${OPENVDB_INCLUDE_DIR})
+target_link_libraries(sparsecast_openvdb INTERFACE ${OPENVDB_LIBRARY} PkgConfig::IMATH TBB::tbb)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 find_program(GLSLANG_VALIDATOR glslangValidator REQUIRED)
 
@@ -60,7 +68,7 @@ target_link_libraries(sparsecast_core PUBLIC PNG::PNG nlohmann_json::nlohmann_js
 
 file(GLOB IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp)
 add_library(sparsecast_io STATIC ${IO_SOURCES})
-target_link_libraries(sparsecast_io PUBLIC sparsecast_core PkgConfig::ZSTD ZLIB::ZLIB TIFF::TIFF)
+target_link_libraries(sparsecast_io PUBLIC sparsecast_core PkgConfig::ZSTD ZLIB::ZLIB TIFF::TIFF sparsecast_openvdb)
 
 file(GLOB CONVERT_SOURCES CONFIGURE_DEPENDS src/convert/*.cpp)
 add_library(sparsecast_convert STATIC ${CONVERT_SOURCES})

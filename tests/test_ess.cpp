@@ -123,8 +123,12 @@ TEST_F(Ess, OccupancyAndDistanceMapsMatchCpuAndBruteForce) {
     EXPECT_EQ(renderer.read_distance(), chebyshev_distance_brute_force(occupancy, renderer.grid().map))
         << "case " << index;
     const size_t occupied = std::count(occupancy.begin(), occupancy.end(), 0);
-    if (c.p == 0.0) EXPECT_EQ(occupied, 0u);
-    if (c.p == 1.0) EXPECT_EQ(occupied, occupancy.size());
+    if (c.p == 0.0) {
+      EXPECT_EQ(occupied, 0u);
+    }
+    if (c.p == 1.0) {
+      EXPECT_EQ(occupied, occupancy.size());
+    }
     ++index;
   }
 }

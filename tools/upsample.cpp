@@ -30,7 +30,7 @@ int main(int argc, char** argv) {
     const std::string out_path = std::string(argv[3]) + "/" + base + "_x" + std::to_string(factor) +
                                  "_" + format_dims(out_dims) + "_" + type + ".raw";
     const size_t vs = voxel_size(in.info.type);
-    std::vector<uint8_t> slice(size_t(out_dims[0]) * out_dims[1] * vs);
+    std::vector<uint8_t> slice(static_cast<size_t>(out_dims[0]) * out_dims[1] * vs);
     AtomicFile out(out_path);
     auto coord = [&](uint32_t i, int a, int64_t& i0, int64_t& i1, double& f) {
       const double x = std::clamp((i + 0.5) / factor - 0.5, 0.0, double(in.info.dims[a] - 1));

@@ -56,6 +56,7 @@ class RawSource : public SlabSource {
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options) {
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) return open_tiff_source(path);
+  if (std::filesystem::path(path).extension() == ".vdb") return open_vdb_source(path);
   uint8_t magic[8] = {};
   if (FILE* f = std::fopen(path.c_str(), "rb")) {
     const size_t n = std::fread(magic, 1, sizeof magic, f);

@@ -24,7 +24,10 @@ std::unique_ptr<SlabSource> open_nrrd_source(const std::string& path);
 // TIFF: a multi-page file or a directory of single-page slices (tiff_source.cpp).
 std::unique_ptr<SlabSource> open_tiff_source(const std::string& path);
 
-// Picks the reader by content: a directory is a TIFF stack, "NRRD000" starts a NRRD header,
+// OpenVDB: the first float grid (or `grid`), its active-voxel bounding box (vdb_source.cpp).
+std::unique_ptr<SlabSource> open_vdb_source(const std::string& path, const std::string& grid = "");
+
+// Picks the reader by content: a .vdb file is OpenVDB, a directory is a TIFF stack, "NRRD000" starts a NRRD header,
 // "II*\0" / "MM\0*" a TIFF; anything else is raw. Spacing from `options` overrides the file's
 // when given (non-default).
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options);
