@@ -11,10 +11,15 @@ endif()
 
 option(SPARSECAST_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(SPARSECAST_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(SPARSECAST_FUZZ "Build only the libFuzzer targets (needs clang)" OFF)
 
 # -Wno-missing-field-initializers: the Vulkan idiom `VkFooCreateInfo info{VK_STRUCTURE_TYPE_FOO}`
 # value-initialises (zeroes) every other member on purpose.
 add_compile_options(-Wall -Wextra -Wpedantic -Wno-missing-field-initializers)
+if(SPARSECAST_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 if(SPARSECAST_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
@@ -69,6 +74,11 @@ target_link_libraries(sparsecast_core PUBLIC PNG::PNG nlohmann_json::nlohmann_js
 file(GLOB IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp)
 add_library(sparsecast_io STATIC ${IO_SOURCES})
 target_link_libraries(sparsecast_io PUBLIC sparsecast_core PkgConfig::ZSTD ZLIB::ZLIB TIFF::TIFF sparsecast_openvdb)
+
+if(SPARSECAST_FUZZ)
+  add_subdirectory(tests/fuzz)
+  return()
+endif()
 
 file(GLOB CONVERT_SOURCES CONFIGURE_DEPENDS src/convert/*.cpp)
 add_library(sparsecast_convert STATIC ${CONVERT_SOURCES})

@@ -77,6 +77,8 @@ Header decode_header(const uint8_t in[kHeaderBytes], const std::string& path) {
   h.value_min = get<double>(in + 104);
   h.value_max = get<double>(in + 112);
   h.directory_offset = get<uint64_t>(in + 120);
+  if (h.brick != brick_shape_for(h.type))
+    throw Error("'" + path + "' has a brick shape that does not match its voxel type");
   if (h.block_size != kSummaryBlock) throw Error("'" + path + "' has an unsupported block size");
   if (h.level_count == 0 || h.level_count > 32) throw Error("'" + path + "' has an invalid level count");
   if (h.level_count != level_count_for(h.dims, h.brick))

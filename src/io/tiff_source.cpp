@@ -7,6 +7,7 @@
 #include <cstdarg>
 #include <cstring>
 #include <filesystem>
+#include <memory>
 
 #include "core/error.hpp"
 #include "io/slab_source.hpp"
@@ -16,6 +17,12 @@ namespace {
 
 // libtiff prints warnings (unknown ImageJ tags and the like) to stderr by default; keep quiet.
 void quiet_handler(const char*, const char*, va_list) {}
+
+// Closes the TIFF on every path out, exceptions included (the fuzzer found the leak without it).
+struct TiffCloser {
+  void operator()(TIFF* t) const { TIFFClose(t); }
+};
+using TiffHandle = std::unique_ptr<TIFF, TiffCloser>;
 
 struct PageFormat {
   uint32_t width = 0, height = 0;
@@ -64,21 +71,17 @@ class TiffSource : public SlabSource {
       }
       std::sort(files_.begin(), files_.end());
       if (files_.empty()) throw Error("directory '" + path + "' holds no .tif/.tiff slices");
-      TIFF* tif = open(files_[0]);
-      format_ = read_format(tif, "'" + files_[0] + "'");
-      TIFFClose(tif);
+      const TiffHandle first(open(files_[0]));
+      format_ = read_format(first.get(), "'" + files_[0] + "'");
       info_.dims = {format_.width, format_.height, uint32_t(files_.size())};
     } else {
-      tif_ = open(path);
-      format_ = read_format(tif_, "'" + path + "'");
-      const int pages = TIFFNumberOfDirectories(tif_);
+      tif_.reset(open(path));
+      format_ = read_format(tif_.get(), "'" + path + "'");
+      const int pages = TIFFNumberOfDirectories(tif_.get());
       if (pages <= 0) throw Error("'" + path + "' has no TIFF pages");
       info_.dims = {format_.width, format_.height, uint32_t(pages)};
     }
     info_.type = format_.type;
-  }
-  ~TiffSource() override {
-    if (tif_) TIFFClose(tif_);
   }
   const VolumeInfo& info() const override { return info_; }
   std::string description() const override {
@@ -90,20 +93,14 @@ class TiffSource : public SlabSource {
       const uint32_t k = z + i;
       if (files_.empty()) {
         const std::string what = "'" + path_ + "' page " + std::to_string(k);
-        if (!TIFFSetDirectory(tif_, uint16_t(k))) throw Error(what + " cannot be read");
-        check_same(read_format(tif_, what), what);
-        read_page(tif_, format_, dst + slice * i, what);
+        if (!TIFFSetDirectory(tif_.get(), uint16_t(k))) throw Error(what + " cannot be read");
+        check_same(read_format(tif_.get(), what), what);
+        read_page(tif_.get(), format_, dst + slice * i, what);
       } else {
         const std::string what = "'" + files_[k] + "'";
-        TIFF* tif = open(files_[k]);
-        try {
-          check_same(read_format(tif, what), what);
-          read_page(tif, format_, dst + slice * i, what);
-        } catch (...) {
-          TIFFClose(tif);
-          throw;
-        }
-        TIFFClose(tif);
+        const TiffHandle tif(open(files_[k]));
+        check_same(read_format(tif.get(), what), what);
+        read_page(tif.get(), format_, dst + slice * i, what);
       }
     }
   }
@@ -120,7 +117,7 @@ class TiffSource : public SlabSource {
   }
   std::string path_;
   std::vector<std::string> files_;
-  TIFF* tif_ = nullptr;
+  TiffHandle tif_;
   PageFormat format_;
   VolumeInfo info_;
 };
