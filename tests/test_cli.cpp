@@ -250,6 +250,25 @@ TEST_F(Cli, ConvertsTheSharedNrrdToItsPublishedChecksum) {
   EXPECT_EQ(slurp(sum).substr(0, 64), "2bfaac9f843f192a8a026b5e1ac02fa3c74f1aaa53f153fdaf4727b58f0bb706");
 }
 
+TEST_F(Cli, FullDiskRemovesThePartialOutput) {
+  // A 1 MiB tmpfs stands in for a full disk; mounting needs root, so elsewhere the test skips.
+  const std::string mount_point = dir_.file("small-disk");
+  std::filesystem::create_directory(mount_point);
+  if (std::system(("mount -t tmpfs -o size=1m tmpfs " + mount_point + " 2>/dev/null").c_str()) != 0)
+    GTEST_SKIP() << "cannot mount a small tmpfs here (needs root), so a full disk cannot be simulated";
+  const std::string vol = synth("noise_128x128x128_uint8.raw", "--shape noise --dims 128x128x128");
+  const CommandResult r = run("convert " + vol + " -o " + mount_point + "/full.scv");
+  const CommandResult e = run("synth -o " + mount_point + "/big_128x128x128_uint8.raw --dims 128x128x128");
+  std::vector<std::string> left;
+  for (const auto& entry : std::filesystem::directory_iterator(mount_point)) left.push_back(entry.path().string());
+  std::system(("umount " + mount_point).c_str());
+  EXPECT_EQ(r.exit_code, 1) << r.out << r.err;
+  EXPECT_NE(r.err.find("No space left on device"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("partial output removed"), std::string::npos) << r.err;
+  EXPECT_EQ(e.exit_code, 1) << e.err;
+  EXPECT_TRUE(left.empty()) << left.front();
+}
+
 TEST_F(Cli, RendersASharedVolumeWhenPresent) {
   const std::string path = std::string(SPARSECAST_SHARED_DATA) +
                            "/osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw";
