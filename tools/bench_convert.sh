@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Converter benchmark: a >= 4 GiB synthetic volume made by `synth` (streamed) and the shared raw
+# volumes, each converted with `sparsecast convert`, side by side with `zstd -T0 -3` on the same
+# raw file in the same run (the physical reference). Input MB/s, peak RSS, compression ratio.
+# Not a test. Prints a Markdown table; tools/bench_convert.sh > out/bench/convert.md
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=out/bench
+mkdir -p "$OUT"
+[ -x build/sparsecast ] || bash tools/build.sh
+BIG=$OUT/blobs_2048x2048x1024_uint8.raw
+[ -f "$BIG" ] || ./build/sparsecast synth --shape blobs --occupancy 0.3 --dims 2048x2048x1024 --type uint8 -o "$BIG" >&2
+FILES=("$BIG")
+for f in ../shared/data/*/*.raw; do FILES+=("$f"); done
+echo "| input | size MiB | convert s | convert MB/s | peak RSS MiB | ratio (raw / .scv) | zstd -T0 -3 s | zstd MB/s | zstd ratio |"
+echo "|---|---|---|---|---|---|---|---|---|"
+for f in "${FILES[@]}"; do
+  bytes=$(stat -c %s "$f")
+  cat "$f" > /dev/null  # both tools read from the page cache
+  t0=$(date +%s.%N)
+  line=$(/usr/bin/time -f "RSS %M" ./build/sparsecast convert "$f" -o "$OUT/bench.scv" --force 2>&1 >/dev/null | grep RSS || true)
+  t1=$(date +%s.%N)
+  rss_kib=${line#RSS }
+  scv=$(stat -c %s "$OUT/bench.scv")
+  t2=$(date +%s.%N)
+  zstd -T0 -3 -q -f "$f" -o "$OUT/bench.zst"
+  t3=$(date +%s.%N)
+  zst=$(stat -c %s "$OUT/bench.zst")
+  python3 - "$f" "$bytes" "$t0" "$t1" "$rss_kib" "$scv" "$t2" "$t3" "$zst" <<'PY'
+import sys, os
+f, b, t0, t1, rss, scv, t2, t3, zst = sys.argv[1:]
+b = int(b); c = float(t1) - float(t0); z = float(t3) - float(t2)
+print(f"| {os.path.basename(f)} | {b/2**20:.0f} | {c:.2f} | {b/1e6/c:.0f} | {int(rss)/1024:.0f} | {b/int(scv):.2f} | {z:.2f} | {b/1e6/z:.0f} | {b/int(zst):.2f} |")
+PY
+done
+rm -f "$OUT/bench.scv" "$OUT/bench.zst"
