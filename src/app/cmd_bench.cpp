@@ -31,9 +31,7 @@ void run_bench(const BenchOptions& o) {
   VolumeRenderer renderer(context);
   renderer.upload_volume(scene.volume, scene.mapping, scene.block);
   const MapBuildTimes maps = renderer.set_lut(scene.lut);
-  const auto occupancy = renderer.read_occupancy();
-  const double occupied_blocks =
-      double(std::count(occupancy.begin(), occupancy.end(), uint8_t(0))) / double(occupancy.size());
+  const double occupied_blocks = occupied_block_fraction(renderer.read_occupancy());
   const double occupied_voxels = occupied_voxel_fraction(scene.volume, scene.lut, scene.mapping);
 
   nlohmann::json result = {
@@ -98,12 +96,7 @@ void run_bench(const BenchOptions& o) {
   std::printf("distance map %ux%ux%u blocks: %.2f ms (occupancy pass %.2f ms)\n",
               renderer.grid().map[0], renderer.grid().map[1], renderer.grid().map[2],
               maps.distance_ms, maps.occupancy_ms);
-  if (!o.json.empty()) {
-    const std::string text = result.dump(2) + "\n";
-    AtomicFile out(o.json);
-    out.write(text.data(), text.size());
-    out.commit();
-  }
+  if (!o.json.empty()) write_text_file(o.json, result.dump(2) + "\n");
 }
 
 }  // namespace

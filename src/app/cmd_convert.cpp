@@ -158,8 +158,7 @@ void run_info(const InfoCli& o) {
     j["bricks_occupied"] = resident;
     j["bytes_resident"] = resident_bytes;
     j["bytes_dense"] = uint64_t(lv.brick_count()) * page;
-    j["occupied_block_fraction"] =
-        double(std::count(occupancy.begin(), occupancy.end(), uint8_t(0))) / double(occupancy.size());
+    j["occupied_block_fraction"] = occupied_block_fraction(occupancy);
   }
   if (o.json) {
     std::printf("%s\n", j.dump(2).c_str());

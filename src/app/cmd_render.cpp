@@ -46,9 +46,7 @@ void run_render(const RenderOptions& o) {
               (unsigned long long)counters.volume_samples,
               med > 0 ? counters.volume_samples / (med * 1e3) : 0.0);
   if (o.stats.empty()) return;
-  const auto occupancy = renderer.read_occupancy();
-  const double occupied_blocks =
-      double(std::count(occupancy.begin(), occupancy.end(), uint8_t(0))) / double(occupancy.size());
+  const double occupied_blocks = occupied_block_fraction(renderer.read_occupancy());
   nlohmann::json stats = {
       {"device", context.device_name()},
       {"width", settings.width},
@@ -76,10 +74,7 @@ void run_render(const RenderOptions& o) {
                   {"type", voxel_type_name(scene.volume.info.type)},
                   {"value_range", {scene.lo, scene.hi}}}},
   };
-  const std::string text = stats.dump(2) + "\n";
-  AtomicFile out(o.stats);
-  out.write(text.data(), text.size());
-  out.commit();
+  write_text_file(o.stats, stats.dump(2) + "\n");
 }
 
 }  // namespace

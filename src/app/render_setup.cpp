@@ -6,6 +6,7 @@
 #include <filesystem>
 
 #include "app/cli_common.hpp"
+#include "core/atomic_file.hpp"
 #include "core/block_grid.hpp"
 #include "core/error.hpp"
 #include "io/raw_volume.hpp"
@@ -43,6 +44,12 @@ double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   const size_t n = v.size();
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+void write_text_file(const std::string& path, const std::string& text) {
+  AtomicFile out(path);
+  out.write(text.data(), text.size());
+  out.commit();
 }
 
 namespace {

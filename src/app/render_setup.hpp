@@ -40,4 +40,7 @@ Scene load_scene(const SceneOptions& o, const std::vector<std::string>& outputs)
 
 double median(std::vector<double> v);
 
+// Writes `text` (a JSON document) to path through a temporary file and a rename.
+void write_text_file(const std::string& path, const std::string& text);
+
 }  // namespace sparsecast::app

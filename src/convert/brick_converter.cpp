@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "core/atomic_file.hpp"
+#include "core/block_grid.hpp"
 #include "core/error.hpp"
 #include "io/scv_format.hpp"
 
@@ -132,10 +133,11 @@ class LevelBuilder {
                LevelBuilder* next)
       : index_(index), dims_(dims), type_(type), vs_(voxel_size(type)),
         brick_(scv::brick_shape_for(type)), out_(out), zstd_level_(zstd_level), next_(next) {
+    grid_ = make_block_grid(dims, scv::kSummaryBlock);
     for (int a = 0; a < 3; ++a) {
       level_.dims[a] = dims[a];
       level_.bricks[a] = (dims[a] + brick_[a] - 1) / brick_[a];
-      level_.blocks[a] = std::max<uint32_t>(1, dims[a] / scv::kSummaryBlock);
+      level_.blocks[a] = grid_.map[a];
     }
     slice_bytes_ = size_t(dims[0]) * dims[1] * vs_;
     slab_.resize(slice_bytes_ * brick_[2]);
@@ -178,12 +180,8 @@ class LevelBuilder {
   bool complete() const { return next_z_ == dims_[2] && layers_done_ == level_.blocks[2]; }
 
  private:
-  // Inclusive voxel range of block b on axis a with its one-voxel apron (see BlockGrid).
-  void apron(int a, uint32_t b, uint32_t& first, uint32_t& last) const {
-    const uint32_t B = scv::kSummaryBlock;
-    first = b == 0 ? 0 : b * B - 1;
-    last = b + 1 == level_.blocks[a] ? dims_[a] - 1 : std::min(dims_[a] - 1, (b + 1) * B);
-  }
+  // Inclusive voxel range of block b on axis a with its one-voxel apron: the renderer's rule.
+  void apron(int a, uint32_t b, uint32_t& first, uint32_t& last) const { grid_.apron_range(a, b, first, last); }
 
   void summarise_slice(uint32_t z, const uint8_t* slice) {
     const uint32_t bx_count = level_.blocks[0], by_count = level_.blocks[1];
@@ -323,6 +321,7 @@ class LevelBuilder {
   int zstd_level_;
   LevelBuilder* next_;
   scv::Level level_;
+  BlockGrid grid_;
   size_t slice_bytes_ = 0;
   std::vector<uint8_t> slab_, pending_;
   std::vector<scv::BrickEntry> bricks_;

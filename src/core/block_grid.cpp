@@ -82,6 +82,11 @@ std::vector<uint8_t> occupancy_map(const std::vector<uint32_t>& ranges,
   return occ;
 }
 
+double occupied_block_fraction(const std::vector<uint8_t>& occupancy) {
+  if (occupancy.empty()) return 0.0;
+  return double(std::count(occupancy.begin(), occupancy.end(), uint8_t(0))) / double(occupancy.size());
+}
+
 std::vector<uint8_t> chebyshev_distance_brute_force(const std::vector<uint8_t>& occupancy,
                                                     const Dims& map) {
   std::vector<int> occupied;

@@ -36,6 +36,9 @@ std::vector<uint32_t> opacity_prefix(const std::vector<float>& lut);
 std::vector<uint8_t> occupancy_map(const std::vector<uint32_t>& block_ranges,
                                    const std::vector<uint32_t>& prefix);
 
+// Fraction of blocks that an occupancy map (0 = occupied) marks occupied.
+double occupied_block_fraction(const std::vector<uint8_t>& occupancy);
+
 // Brute-force Chebyshev distance (in blocks, clamped at 255) to the nearest occupied block, for
 // tests only: O(blocks * occupied blocks).
 std::vector<uint8_t> chebyshev_distance_brute_force(const std::vector<uint8_t>& occupancy,
