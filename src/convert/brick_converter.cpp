@@ -134,6 +134,11 @@ class LevelBuilder {
       : index_(index), dims_(dims), type_(type), vs_(voxel_size(type)),
         brick_(scv::brick_shape_for(type)), out_(out), zstd_level_(zstd_level), next_(next) {
     grid_ = make_block_grid(dims, scv::kSummaryBlock);
+    for (uint32_t bx = 0; bx < grid_.map[0]; ++bx) {
+      uint32_t x0, x1;
+      grid_.apron_range(0, bx, x0, x1);
+      x_spans_.push_back({x0, x1});
+    }
     for (int a = 0; a < 3; ++a) {
       level_.dims[a] = dims[a];
       level_.bricks[a] = (dims[a] + brick_[a] - 1) / brick_[a];
@@ -186,25 +191,27 @@ class LevelBuilder {
   void summarise_slice(uint32_t z, const uint8_t* slice) {
     const uint32_t bx_count = level_.blocks[0], by_count = level_.blocks[1];
     // Per row, the range of each block column's x span (with apron); then per block, the rows of
-    // its y span (with apron). Rows are independent: TBB spreads them over the cores.
+    // its y span (with apron). Both loops are spread over the cores with TBB.
     std::vector<Range> rows(size_t(dims_[1]) * bx_count);
     dispatch(type_, [&](auto tag) {
       using T = decltype(tag);
       tbb::parallel_for(uint32_t(0), dims_[1], [&](uint32_t y) {
         for (uint32_t bx = 0; bx < bx_count; ++bx) {
-          uint32_t x0, x1;
-          apron(0, bx, x0, x1);
+          const auto [x0, x1] = x_spans_[bx];
           rows[size_t(y) * bx_count + bx] = range_of<T>(slice + (size_t(y) * dims_[0] + x0) * vs_, x1 - x0 + 1);
         }
       });
     });
     std::vector<Range> ranges(size_t(bx_count) * by_count);
-    for (uint32_t by = 0; by < by_count; ++by) {
+    tbb::parallel_for(uint32_t(0), by_count, [&](uint32_t by) {
       uint32_t y0, y1;
       apron(1, by, y0, y1);
-      for (uint32_t y = y0; y <= y1; ++y)
-        for (uint32_t bx = 0; bx < bx_count; ++bx) ranges[size_t(by) * bx_count + bx].merge(rows[size_t(y) * bx_count + bx]);
-    }
+      Range* out = &ranges[size_t(by) * bx_count];
+      for (uint32_t y = y0; y <= y1; ++y) {
+        const Range* in = &rows[size_t(y) * bx_count];
+        for (uint32_t bx = 0; bx < bx_count; ++bx) out[bx].merge(in[bx]);
+      }
+    });
     window_.push_back({z, std::move(ranges)});
     // Emit every block layer whose last apron slice this is.
     while (layers_done_ < level_.blocks[2]) {
@@ -322,6 +329,7 @@ class LevelBuilder {
   LevelBuilder* next_;
   scv::Level level_;
   BlockGrid grid_;
+  std::vector<std::pair<uint32_t, uint32_t>> x_spans_;  // apron x range of each block column
   size_t slice_bytes_ = 0;
   std::vector<uint8_t> slab_, pending_;
   std::vector<scv::BrickEntry> bricks_;
