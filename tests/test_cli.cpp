@@ -107,7 +107,7 @@ TEST_F(Cli, RenderAcceptsTransferFunctionFileAndCamera) {
 TEST_F(Cli, RenderStatsReportSkipping) {
   const std::string vol = synth("b_40x40x40_uint8.raw", "--shape blobs --dims 40x40x40 --occupancy 0.05");
   const std::string none = dir_.file("none.json"), cheb = dir_.file("cheb.json");
-  ASSERT_EQ(run("render " + vol + " -o " + dir_.file("n.png") + " --size 32x32 --stats " + none).exit_code, 0);
+  ASSERT_EQ(run("render " + vol + " -o " + dir_.file("n.png") + " --size 32x32 --ess none --stats " + none).exit_code, 0);
   const CommandResult r = run("render " + vol + " -o " + dir_.file("c.png") +
                               " --size 32x32 --ess chebyshev --block 8 --stats " + cheb);
   ASSERT_EQ(r.exit_code, 0) << r.err;

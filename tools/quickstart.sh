@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The main job on the embedded default: installs dependencies, builds, makes a synthetic 256^3
-# volume and renders it with lavapipe to out/quickstart.png (plus out/quickstart_stats.json).
+# volume and renders it with lavapipe (Chebyshev empty-space skipping, the default) to
+# out/quickstart.png, with timings in out/quickstart_stats.json.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash tools/setup.sh

@@ -14,7 +14,7 @@ namespace sparsecast::app {
 // Options shared by `render` and `bench`: what to draw and how.
 struct SceneOptions {
   std::string input, dims, type, spacing, range, tf, size = "512x512", view;
-  std::string eye, at, up, ert = "on", device = "auto", ess = "none";
+  std::string eye, at, up, ert = "on", device = "auto", ess = "chebyshev";
   double fov = 30.0, sampling = 1.0, ert_threshold = 0.99, ortho_height = 0.0, resume = 0.0;
   bool ortho = false;
   unsigned block = 4;
