@@ -7,7 +7,6 @@
 
 #include "app/cli_common.hpp"
 #include "app/render_setup.hpp"
-#include "core/atomic_file.hpp"
 #include "core/error.hpp"
 #include "render/volume_renderer.hpp"
 

@@ -207,7 +207,7 @@ void run_export(const ExportCli& o) {
 
 void add_convert_commands(CLI::App& app) {
   auto c = std::make_shared<ConvertCli>();
-  CLI::App* convert = app.add_subcommand("convert", "Convert a raw volume to a bricked, compressed .scv file");
+  CLI::App* convert = app.add_subcommand("convert", "Convert a volume (raw, NRRD, TIFF, OpenVDB) to a bricked, compressed .scv file");
   convert->add_option("input", c->input, "Input volume: raw, NRRD (raw/gzip), TIFF file or directory of TIFF slices, OpenVDB (.vdb)")->required();
   convert->add_option("-o,--output", c->output, "Output .scv file")->required();
   convert->add_option("--dims", c->dims, "Raw dimensions WxHxD");

@@ -5,7 +5,6 @@
 
 #include "app/cli_common.hpp"
 #include "app/render_setup.hpp"
-#include "core/atomic_file.hpp"
 #include "core/error.hpp"
 #include "core/image.hpp"
 #include "render/volume_renderer.hpp"
