@@ -9,6 +9,7 @@
 #include "core/synth.hpp"
 #include "core/transfer_function.hpp"
 #include "gpu/context.hpp"
+#include "test_helpers.hpp"
 
 namespace sparsecast::test_support {
 
@@ -23,17 +24,6 @@ class GpuTest : public ::testing::Test {
     EXPECT_EQ(shared_context().validation_errors(), 0u) << "Vulkan validation reported errors";
   }
 };
-
-inline DenseVolume synth(SynthShape shape, Dims dims, VoxelType type, double occupancy = 0.1,
-                         uint64_t seed = 1) {
-  SynthOptions o;
-  o.shape = shape;
-  o.dims = dims;
-  o.type = type;
-  o.occupancy = occupancy;
-  o.seed = seed;
-  return synth_volume(o);
-}
 
 inline TransferFunction colourful(double lo, double hi) {
   const double w = hi - lo;

@@ -4,6 +4,8 @@
 #include <filesystem>
 #include <string>
 
+#include "core/synth.hpp"
+
 namespace sparsecast::test_support {
 
 // A fresh directory under the system temp dir, removed at the end of the test.
@@ -23,5 +25,17 @@ class TempDir {
   std::filesystem::path path_;
   static inline int counter_ = 0;
 };
+
+// A deterministic synthetic volume held in memory.
+inline DenseVolume synth(SynthShape shape, Dims dims, VoxelType type, double occupancy = 0.1,
+                         uint64_t seed = 1) {
+  SynthOptions o;
+  o.shape = shape;
+  o.dims = dims;
+  o.type = type;
+  o.occupancy = occupancy;
+  o.seed = seed;
+  return synth_volume(o);
+}
 
 }  // namespace sparsecast::test_support

@@ -29,13 +29,7 @@ std::vector<uint8_t> slurp(const std::string& path) {
   return {std::istreambuf_iterator<char>(in), {}};
 }
 
-DenseVolume noise(Dims dims, VoxelType type) {
-  SynthOptions o;
-  o.shape = SynthShape::Noise;
-  o.dims = dims;
-  o.type = type;
-  return synth_volume(o);
-}
+DenseVolume noise(Dims dims, VoxelType type) { return test_support::synth(SynthShape::Noise, dims, type); }
 
 }  // namespace
 

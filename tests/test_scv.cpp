@@ -36,21 +36,12 @@ std::string convert_volume(const test_support::TempDir& dir, const DenseVolume& 
   return scv_path;
 }
 
-DenseVolume make(SynthShape shape, Dims dims, VoxelType type, double occupancy = 0.1) {
-  SynthOptions o;
-  o.shape = shape;
-  o.dims = dims;
-  o.type = type;
-  o.occupancy = occupancy;
-  return synth_volume(o);
-}
-
 }  // namespace
 
 TEST(Scv, RoundTripsEveryVoxelTypeOnOddDims) {
   test_support::TempDir dir;
   for (auto type : {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Int16, VoxelType::Float32}) {
-    const DenseVolume v = make(SynthShape::Blobs, {67, 45, 37}, type, 0.2);
+    const DenseVolume v = test_support::synth(SynthShape::Blobs, {67, 45, 37}, type, 0.2);
     const std::string path = convert_volume(dir, v, "v" + std::to_string(int(type)));
     const ScvReader reader(path);
     EXPECT_EQ(reader.header().dims, v.info.dims);
@@ -65,7 +56,7 @@ TEST(Scv, RoundTripsEveryVoxelTypeOnOddDims) {
 
 TEST(Scv, PyramidLevelsAreTwoByTwoMeans) {
   test_support::TempDir dir;
-  const DenseVolume v = make(SynthShape::Noise, {133, 70, 41}, VoxelType::UInt8);
+  const DenseVolume v = test_support::synth(SynthShape::Noise, {133, 70, 41}, VoxelType::UInt8);
   const ScvReader reader(convert_volume(dir, v, "p"));
   ASSERT_EQ(reader.levels().size(), scv::level_count_for(v.info.dims, {64, 32, 32}));
   ASSERT_GE(reader.levels().size(), 3u);
@@ -88,7 +79,7 @@ TEST(Scv, PyramidLevelsAreTwoByTwoMeans) {
 
 TEST(Scv, BlockSummariesCoverBlockPlusApron) {
   test_support::TempDir dir;
-  const DenseVolume v = make(SynthShape::Blobs, {70, 37, 45}, VoxelType::Int16, 0.1);
+  const DenseVolume v = test_support::synth(SynthShape::Blobs, {70, 37, 45}, VoxelType::Int16, 0.1);
   const ScvReader reader(convert_volume(dir, v, "s"));
   const auto summaries = reader.read_block_summaries(0);
   const BlockGrid grid = make_block_grid(v.info.dims, 4);
@@ -125,7 +116,7 @@ TEST(Scv, EmptyBricksCostNoPayload) {
 
 TEST(Scv, NonFiniteFloatsRoundTripAndWidenRanges) {
   test_support::TempDir dir;
-  DenseVolume v = make(SynthShape::Noise, {20, 20, 20}, VoxelType::Float32);
+  DenseVolume v = test_support::synth(SynthShape::Noise, {20, 20, 20}, VoxelType::Float32);
   float* f = reinterpret_cast<float*>(v.data.data());
   f[0] = NAN;
   f[100] = INFINITY;
@@ -138,7 +129,7 @@ TEST(Scv, NonFiniteFloatsRoundTripAndWidenRanges) {
 
 TEST(Scv, CorruptionIsDetectedAndNamed) {
   test_support::TempDir dir;
-  const DenseVolume v = make(SynthShape::Noise, {64, 64, 40}, VoxelType::UInt16);
+  const DenseVolume v = test_support::synth(SynthShape::Noise, {64, 64, 40}, VoxelType::UInt16);
   const std::string path = convert_volume(dir, v, "c");
   const auto good = slurp_bytes(path);
   {  // a flipped byte inside the payload of brick (1, 0, 0)

@@ -24,12 +24,10 @@ void run_bench(const BenchOptions& o) {
   if (scene_options.view.empty() && scene_options.eye.empty()) scene_options.view = "+z";
   Scene scene = load_scene(scene_options, {o.json});
   if (o.frames == 0) throw Error("--frames must be at least 1");
-  gpu::ContextOptions context_options;
-  context_options.device = scene.device;
-  gpu::Context context(context_options);
-  VolumeRenderer renderer(context);
-  renderer.upload_volume(scene.volume, scene.mapping, scene.block);
-  const MapBuildTimes maps = renderer.set_lut(scene.lut);
+  SceneRenderer gpu(scene);
+  gpu::Context& context = gpu.context;
+  VolumeRenderer& renderer = gpu.renderer;
+  const MapBuildTimes& maps = gpu.maps;
   const double occupied_blocks = occupied_block_fraction(renderer.read_occupancy());
   const double occupied_voxels = occupied_voxel_fraction(scene.volume, scene.lut, scene.mapping);
 

@@ -21,12 +21,10 @@ struct RenderOptions {
 void run_render(const RenderOptions& o) {
   Scene scene = load_scene(o.scene, {o.output, o.stats});
   const RenderSettings& settings = scene.settings;
-  gpu::ContextOptions context_options;
-  context_options.device = scene.device;
-  gpu::Context context(context_options);
-  VolumeRenderer renderer(context);
-  renderer.upload_volume(scene.volume, scene.mapping, scene.block);
-  const MapBuildTimes maps = renderer.set_lut(scene.lut);
+  SceneRenderer gpu(scene);
+  gpu::Context& context = gpu.context;
+  VolumeRenderer& renderer = gpu.renderer;
+  const MapBuildTimes& maps = gpu.maps;
   const ImageRGBA image = renderer.render(scene.rays, settings);
   if (!o.output.empty()) write_png(image, o.output);
 

@@ -39,6 +39,19 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
   cmd.add_option("--device", o.device, "Vulkan device: auto|lavapipe|gpu (env SPARSECAST_DEVICE)")->capture_default_str();
 }
 
+namespace {
+gpu::ContextOptions context_options_for(const Scene& scene) {
+  gpu::ContextOptions options;
+  options.device = scene.device;
+  return options;
+}
+}  // namespace
+
+SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(scene)), renderer(context) {
+  renderer.upload_volume(scene.volume, scene.mapping, scene.block);
+  maps = renderer.set_lut(scene.lut);
+}
+
 double median(std::vector<double> v) {
   if (v.empty()) return 0.0;
   std::sort(v.begin(), v.end());

@@ -8,6 +8,7 @@
 #include "core/transfer_function.hpp"
 #include "core/volume.hpp"
 #include "gpu/context.hpp"
+#include "render/volume_renderer.hpp"
 
 namespace sparsecast::app {
 
@@ -37,6 +38,15 @@ struct Scene {
 // Validates every option that needs neither the volume nor the device first (so that a typo
 // fails in milliseconds), then reads the volume. `outputs` are paths whose folder must exist.
 Scene load_scene(const SceneOptions& o, const std::vector<std::string>& outputs);
+
+// The device, the renderer with the scene's volume uploaded and its maps built for the scene's
+// transfer function: what `render` and `bench` both start from.
+struct SceneRenderer {
+  explicit SceneRenderer(const Scene& scene);
+  gpu::Context context;
+  VolumeRenderer renderer;
+  MapBuildTimes maps;
+};
 
 double median(std::vector<double> v);
 
