@@ -83,6 +83,8 @@ endif()
 file(GLOB CONVERT_SOURCES CONFIGURE_DEPENDS src/convert/*.cpp)
 add_library(sparsecast_convert STATIC ${CONVERT_SOURCES})
 target_link_libraries(sparsecast_convert PUBLIC sparsecast_io)
+# The converter's per-voxel loops (min/max, summaries, downsampling) need the vectoriser.
+set_source_files_properties(src/convert/brick_converter.cpp PROPERTIES COMPILE_OPTIONS -O3)
 
 file(GLOB GPU_SOURCES CONFIGURE_DEPENDS src/gpu/*.cpp)
 add_library(sparsecast_gpu STATIC ${GPU_SOURCES})

@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <fstream>
 
 #include "convert/brick_converter.hpp"
@@ -35,6 +36,120 @@ std::string convert_volume(const test_support::TempDir& dir, const DenseVolume& 
   convert_to_scv(*source, scv_path, {});
   return scv_path;
 }
+
+
+void store(DenseVolume& v, size_t index, double value) {
+  switch (v.info.type) {
+    case VoxelType::UInt8: v.data[index] = uint8_t(value); break;
+    case VoxelType::UInt16: { const uint16_t q = uint16_t(value); std::memcpy(&v.data[index * 2], &q, 2); break; }
+    case VoxelType::Int16: { const int16_t q = int16_t(value); std::memcpy(&v.data[index * 2], &q, 2); break; }
+    case VoxelType::Float32: { const float q = float(value); std::memcpy(&v.data[index * 4], &q, 4); break; }
+  }
+}
+
+// The next pyramid level as formats/scv.md defines it, written independently of the converter:
+// 2x2x2 mean with indices clamped to the level, rounded half away from zero for integers.
+DenseVolume reference_downsample(const DenseVolume& v) {
+  DenseVolume out;
+  out.info = v.info;
+  for (int a = 0; a < 3; ++a) out.info.dims[a] = (v.info.dims[a] + 1) / 2;
+  out.data.assign(out.info.byte_size(), 0);
+  const auto& d = v.info.dims;
+  size_t index = 0;
+  for (uint32_t k = 0; k < out.info.dims[2]; ++k)
+    for (uint32_t j = 0; j < out.info.dims[1]; ++j)
+      for (uint32_t i = 0; i < out.info.dims[0]; ++i, ++index) {
+        double sum = 0;
+        for (uint32_t dz = 0; dz < 2; ++dz)
+          for (uint32_t dy = 0; dy < 2; ++dy)
+            for (uint32_t dx = 0; dx < 2; ++dx)
+              sum += v.raw(std::min(2 * i + dx, d[0] - 1), std::min(2 * j + dy, d[1] - 1), std::min(2 * k + dz, d[2] - 1));
+        store(out, index, v.info.type == VoxelType::Float32 ? sum / 8 : double(std::lround(sum / 8)));
+      }
+  return out;
+}
+
+// (min, max) over [first, last] boxes; any non-finite voxel gives (-inf, +inf).
+std::pair<double, double> box_range(const DenseVolume& v, const uint32_t first[3], const uint32_t last[3]) {
+  double lo = INFINITY, hi = -INFINITY;
+  bool non_finite = false;
+  for (uint32_t z = first[2]; z <= last[2]; ++z)
+    for (uint32_t y = first[1]; y <= last[1]; ++y)
+      for (uint32_t x = first[0]; x <= last[0]; ++x) {
+        const double value = v.raw(x, y, z);
+        if (!std::isfinite(value)) non_finite = true;
+        else lo = std::min(lo, value), hi = std::max(hi, value);
+      }
+  if (non_finite) return {-INFINITY, INFINITY};
+  return {lo, hi};
+}
+
+void expect_same_voxels(const DenseVolume& got, const DenseVolume& want, const std::string& what) {
+  ASSERT_EQ(got.info.dims, want.info.dims) << what;
+  const size_t n = want.info.voxel_count();
+  size_t bad = 0;
+  for (size_t i = 0; i < n && bad < 5; ++i) {
+    const uint32_t x = uint32_t(i % want.info.dims[0]), y = uint32_t(i / want.info.dims[0] % want.info.dims[1]),
+                   z = uint32_t(i / (size_t(want.info.dims[0]) * want.info.dims[1]));
+    const double a = got.raw(x, y, z), b = want.raw(x, y, z);
+    if (!(a == b || (std::isnan(a) && std::isnan(b)))) {
+      ADD_FAILURE() << what << " voxel (" << x << ", " << y << ", " << z << "): " << a << " != " << b;
+      ++bad;
+    }
+  }
+}
+
+// Checks every level's voxels, block summaries and brick ranges of `path` against `v` and an
+// independent pyramid.
+void expect_file_matches(const std::string& path, const DenseVolume& v) {
+  const ScvReader reader(path);
+  DenseVolume want = v;
+  for (uint32_t l = 0; l < reader.levels().size(); ++l, want = reference_downsample(want)) {
+    const std::string what = std::string(voxel_type_name(v.info.type)) + " level " + std::to_string(l);
+    expect_same_voxels(reader.read_level(l), want, what);
+    const BlockGrid grid = make_block_grid(want.info.dims, 4);
+    const auto summaries = reader.read_block_summaries(l);
+    ASSERT_EQ(summaries.size(), grid.block_count()) << what;
+    size_t i = 0, wrong = 0;
+    for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+      for (uint32_t by = 0; by < grid.map[1]; ++by)
+        for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
+          uint32_t first[3], last[3];
+          const uint32_t b[3] = {bx, by, bz};
+          for (int a = 0; a < 3; ++a) grid.apron_range(a, b[a], first[a], last[a]);
+          const auto expected = box_range(want, first, last);
+          if (summaries[i] != expected && wrong++ < 5)
+            ADD_FAILURE() << what << " block (" << bx << ", " << by << ", " << bz << "): (" << summaries[i].first
+                          << ", " << summaries[i].second << ") != (" << expected.first << ", " << expected.second << ")";
+        }
+    const scv::Level& lv = reader.levels()[l];
+    const Dims S = reader.header().brick;
+    i = 0;
+    for (uint32_t bz = 0; bz < lv.bricks[2]; ++bz)
+      for (uint32_t by = 0; by < lv.bricks[1]; ++by)
+        for (uint32_t bx = 0; bx < lv.bricks[0]; ++bx, ++i) {
+          const uint32_t b[3] = {bx, by, bz};
+          uint32_t first[3], last[3];
+          for (int a = 0; a < 3; ++a) first[a] = b[a] * S[a], last[a] = std::min(first[a] + S[a], lv.dims[a]) - 1;
+          const auto expected = box_range(want, first, last);
+          const auto& e = reader.bricks(l)[i];
+          EXPECT_EQ(std::make_pair(e.min, e.max), expected) << what << " brick " << i;
+        }
+  }
+}
+
+// A source that cannot be mapped, so that the converter takes its read_slices path (as for
+// NRRD, TIFF and OpenVDB inputs).
+class ReadOnlySource : public SlabSource {
+ public:
+  explicit ReadOnlySource(std::unique_ptr<SlabSource> inner) : inner_(std::move(inner)) {}
+  const VolumeInfo& info() const override { return inner_->info(); }
+  void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override { inner_->read_slices(z, count, dst); }
+  std::string description() const override { return inner_->description(); }
+
+ private:
+  std::unique_ptr<SlabSource> inner_;
+};
 
 }  // namespace
 
@@ -156,13 +271,13 @@ TEST(Scv, CorruptionIsDetectedAndNamed) {
   EXPECT_FALSE(ScvReader::is_scv(dir.file("magic.scv")));
   EXPECT_THROW(ScvReader(dir.file("magic.scv")), Error);
   auto version = good;
-  version[8] = 2;
+  version[8] = 9;
   write_bytes(dir.file("version.scv"), version);
   try {
     ScvReader r(dir.file("version.scv"));
     FAIL();
   } catch (const Error& err) {
-    EXPECT_NE(std::string(err.what()).find("version 2"), std::string::npos) << err.what();
+    EXPECT_NE(std::string(err.what()).find("version 9"), std::string::npos) << err.what();
   }
   auto header = good;
   header[20] ^= 1;  // dims changed: header CRC no longer matches
@@ -193,4 +308,34 @@ TEST(Scv, SharedRawVolumesRoundTrip) {
     }
   }
   EXPECT_GT(checked, 10);
+}
+
+// Several slabs (z = 71: 32 + 32 + 7 for 8/16-bit, 16-deep for float), several bands (y = 45),
+// odd dims everywhere, non-finite floats on slab and band boundaries; both input paths (mapped
+// raw file and read_slices) give the same, correct file.
+TEST(Scv, EveryLevelMatchesAnIndependentPyramidOnBothInputPaths) {
+  test_support::TempDir dir;
+  for (auto type : {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Int16, VoxelType::Float32}) {
+    DenseVolume v = test_support::synth(SynthShape::Blobs, {70, 45, 71}, type, 0.3);
+    if (type == VoxelType::Int16)  // negative values exercise rounding half away from zero
+      for (size_t i = 0; i < v.info.voxel_count(); i += 7) store(v, i, -double(i % 3000));
+    if (type == VoxelType::Float32) {
+      const size_t W = 70, H = 45;
+      store(v, (31 * H + 10) * W + 5, NAN);
+      store(v, (32 * H + 31) * W + 64, INFINITY);
+      store(v, (16 * H + 32) * W + 69, -INFINITY);
+    }
+    const std::string mapped = convert_volume(dir, v, "m" + std::to_string(int(type)));
+    expect_file_matches(mapped, v);
+    const std::string raw = dir.file("m" + std::to_string(int(type)) + "_" + format_dims(v.info.dims) + "_" +
+                                     std::string(voxel_type_name(type)) + ".raw");
+    ReadOnlySource source(open_raw_source(raw, {}));
+    const std::string read = dir.file("r" + std::to_string(int(type)) + ".scv");
+    convert_to_scv(source, read, {});
+    const ScvReader a(mapped), b(read);
+    for (uint32_t l = 0; l < a.levels().size(); ++l) {
+      EXPECT_EQ(a.read_level(l).data, b.read_level(l).data) << l;
+      EXPECT_EQ(a.read_block_summaries(l), b.read_block_summaries(l)) << l;
+    }
+  }
 }

@@ -3,6 +3,8 @@
 # volumes, each converted with `sparsecast convert`, side by side with `zstd -T0 -3` on the same
 # raw file in the same run (the physical reference). Input MB/s, peak RSS, compression ratio.
 # Not a test. Prints a Markdown table; tools/bench_convert.sh > out/bench/convert.md
+# The big volume is measured PAIRS times (default 5), convert and zstd alternating, one row each:
+# this VM's run-to-run noise is 10-20 %, so one pair alone does not settle a comparison.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=out/bench
@@ -14,7 +16,9 @@ FILES=("$BIG")
 for f in ../shared/data/*/*.raw; do FILES+=("$f"); done
 echo "| input | size MiB | convert s | convert MB/s | peak RSS MiB | ratio (raw / .scv) | zstd -T0 -3 s | zstd MB/s | zstd ratio |"
 echo "|---|---|---|---|---|---|---|---|---|"
-for f in "${FILES[@]}"; do
+RUNS=()
+for _ in $(seq "${PAIRS:-5}"); do RUNS+=("$BIG"); done
+for f in "${RUNS[@]}" "${FILES[@]:1}"; do
   bytes=$(stat -c %s "$f")
   cat "$f" > /dev/null  # both tools read from the page cache
   t0=$(date +%s.%N)

@@ -1,15 +1,25 @@
 #include "convert/brick_converter.hpp"
 
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
+#include <sys/mman.h>
 #include <zstd.h>
 
+#include <cerrno>
+
 #include <algorithm>
-#include <chrono>
 #include <cmath>
-#include <ctime>
+#include <condition_variable>
+#include <cstring>
 #include <deque>
+#include <exception>
+#include <thread>
+#include <ctime>
+#include <future>
 #include <limits>
+#include <map>
 #include <memory>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <type_traits>
 #include <vector>
@@ -19,53 +29,207 @@
 #include "core/error.hpp"
 #include "io/scv_format.hpp"
 
+// Throughput notes (docs/benchmarks.md, "Converter"): the work is organised per slab of one brick
+// depth, not per slice, so that every phase is one parallel loop with thousands of tasks; the
+// next slab is read on another thread while this one is processed; min/max, summaries and the
+// 2x downsampling are typed loops the compiler vectorises (this file is built with -O3); zstd
+// contexts are reused per thread (creating one per 64 KiB brick cost more than compressing it);
+// uniform ("empty") bricks are neither compressed nor checksummed twice.
+
 namespace sparsecast {
 namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-// Appends to the output file, tracking the offset.
+// Appends to the output file, tracking the offset. Writing costs about 1 ns per byte here (the
+// page-cache copy), so a writer thread does it while the cores compress the next slab: append()
+// copies the bytes into a queue (bounded to kMaxQueued) and returns the offset they will have.
+// A write error is rethrown by the next append() or by finish().
 class Output {
  public:
   explicit Output(const std::string& path) : file_(path) {
     const uint8_t zeros[scv::kHeaderBytes] = {};
     file_.write(zeros, sizeof zeros);  // placeholder, rewritten at the end
     offset_ = sizeof zeros;
+    writer_ = std::thread([this] { run(); });
   }
+  ~Output() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+    }
+    wake_writer_.notify_all();
+    writer_.join();
+  }
+  Output(const Output&) = delete;
+  Output& operator=(const Output&) = delete;
+
   uint64_t append(const void* data, size_t bytes) {
     const uint64_t at = offset_;
-    file_.write(data, bytes);
+    if (!bytes) return at;
+    std::vector<uint8_t> copy(static_cast<const uint8_t*>(data), static_cast<const uint8_t*>(data) + bytes);
+    std::unique_lock<std::mutex> lock(mutex_);
+    wake_producer_.wait(lock, [&] { return queued_ < kMaxQueued || error_; });
+    if (error_) std::rethrow_exception(error_);
+    queued_ += bytes;
+    queue_.push_back(std::move(copy));
     offset_ += bytes;
+    lock.unlock();
+    wake_writer_.notify_one();
     return at;
   }
   uint64_t offset() const { return offset_; }
+
+  // Waits until everything queued is in the file; then file() may be used directly.
+  void finish() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    wake_producer_.wait(lock, [&] { return (queue_.empty() && !writing_) || error_; });
+    if (error_) std::rethrow_exception(error_);
+  }
   AtomicFile& file() { return file_; }
 
  private:
+  static constexpr size_t kMaxQueued = size_t(256) << 20;
+
+  void run() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    for (;;) {
+      wake_writer_.wait(lock, [&] { return stop_ || !queue_.empty(); });
+      if (queue_.empty()) return;  // stop_ and nothing left
+      std::vector<uint8_t> block = std::move(queue_.front());
+      queue_.pop_front();
+      writing_ = true;
+      lock.unlock();
+      std::exception_ptr failed;
+      if (!error_) try {
+          file_.write(block.data(), block.size());
+        } catch (...) {
+          failed = std::current_exception();
+        }
+      lock.lock();
+      writing_ = false;
+      queued_ -= block.size();
+      if (failed) error_ = failed;
+      wake_producer_.notify_all();
+    }
+  }
+
   AtomicFile file_;
   uint64_t offset_ = 0;
+  std::mutex mutex_;
+  std::condition_variable wake_writer_, wake_producer_;
+  std::deque<std::vector<uint8_t>> queue_;
+  size_t queued_ = 0;
+  bool stop_ = false, writing_ = false;
+  std::exception_ptr error_;
+  std::thread writer_;
 };
 
-std::vector<uint8_t> compress(const void* data, size_t bytes, int level) {
-  std::vector<uint8_t> out(ZSTD_compressBound(bytes));
-  const size_t n = ZSTD_compress(out.data(), out.size(), data, bytes, level);
-  if (ZSTD_isError(n)) throw Error(std::string("zstd compression failed: ") + ZSTD_getErrorName(n));
-  out.resize(n);
-  return out;
-}
+// A growable byte buffer that, unlike std::vector, does not zero what it grows into.
+class Bytes {
+ public:
+  uint8_t* data() { return data_.get(); }
+  const uint8_t* data() const { return data_.get(); }
+  size_t size() const { return size_; }
+  void clear() { size_ = 0; }
+  // Room for n more bytes at data() + size(); commit(k) keeps k of them.
+  uint8_t* reserve_tail(size_t n) {
+    if (size_ + n > capacity_) {
+      const size_t capacity = std::max(size_ + n, 2 * capacity_);
+      std::unique_ptr<uint8_t[]> grown(new uint8_t[capacity]);
+      if (size_) std::memcpy(grown.get(), data_.get(), size_);
+      data_ = std::move(grown);
+      capacity_ = capacity;
+    }
+    return data_.get() + size_;
+  }
+  void commit(size_t n) { size_ += n; }
 
-// Range of finite values of a run of voxels; any non-finite voxel makes it (-inf, +inf).
+ private:
+  std::unique_ptr<uint8_t[]> data_;
+  size_t size_ = 0, capacity_ = 0;
+};
+
+// Page-aligned anonymous memory for the slab buffers, with transparent huge pages requested:
+// bricks gather 64-byte rows spread over a 128 MiB slab, and 4 KiB pages made that a TLB miss per
+// row. Untouched pages cost nothing (no zero-fill pass as with std::vector).
+class SlabBuffer {
+ public:
+  explicit SlabBuffer(size_t bytes) : bytes_(std::max<size_t>(bytes, 1)) {
+    void* p = ::mmap(nullptr, bytes_, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED)
+      throw Error("cannot allocate a " + std::to_string(bytes_ >> 20) + " MiB slab buffer: " + std::strerror(errno));
+    ::madvise(p, bytes_, MADV_HUGEPAGE);  // a hint; ignored where THP is off
+    data_ = static_cast<uint8_t*>(p);
+  }
+  ~SlabBuffer() { ::munmap(data_, bytes_); }
+  SlabBuffer(const SlabBuffer&) = delete;
+  SlabBuffer& operator=(const SlabBuffer&) = delete;
+  uint8_t* data() { return data_; }
+
+ private:
+  size_t bytes_;
+  uint8_t* data_ = nullptr;
+};
+
+struct CCtxDeleter {
+  void operator()(ZSTD_CCtx* c) const { ZSTD_freeCCtx(c); }
+};
+
+// Per-thread scratch, reused across bricks and levels.
+struct Scratch {
+  std::unique_ptr<ZSTD_CCtx, CCtxDeleter> cctx{ZSTD_createCCtx()};
+  std::vector<uint8_t> gather, packed, row_lo, row_hi;
+};
+
+// Shared by all levels of one conversion.
+struct Workspace {
+  int zstd_level = 3;
+  tbb::enumerable_thread_specific<Scratch> scratch;
+  // CRC-32 of a uniform brick depends only on its size and value: computed once per pair.
+  std::mutex crc_mutex;
+  std::map<std::pair<size_t, uint64_t>, uint32_t> uniform_crc;
+
+  std::vector<uint8_t> compress(const void* data, size_t bytes) {
+    Scratch& s = scratch.local();
+    if (!s.cctx) throw Error("zstd: cannot create a compression context (out of memory)");
+    s.packed.resize(ZSTD_compressBound(bytes));
+    const size_t n = ZSTD_compressCCtx(s.cctx.get(), s.packed.data(), s.packed.size(), data, bytes, zstd_level);
+    if (ZSTD_isError(n)) throw Error(std::string("zstd compression failed: ") + ZSTD_getErrorName(n));
+    return std::vector<uint8_t>(s.packed.begin(), s.packed.begin() + n);
+  }
+
+  // Appends the zstd frame of `bytes` at `data` to `out`; returns its size.
+  size_t compress_into(const void* data, size_t bytes, Bytes& out) {
+    Scratch& s = scratch.local();
+    if (!s.cctx) throw Error("zstd: cannot create a compression context (out of memory)");
+    const size_t bound = ZSTD_compressBound(bytes);
+    const size_t n = ZSTD_compressCCtx(s.cctx.get(), out.reserve_tail(bound), bound, data, bytes, zstd_level);
+    if (ZSTD_isError(n)) throw Error(std::string("zstd compression failed: ") + ZSTD_getErrorName(n));
+    out.commit(n);
+    return n;
+  }
+
+  uint32_t crc_of_uniform(const uint8_t* voxels, size_t bytes, size_t voxel_bytes) {
+    uint64_t bits = 0;
+    std::memcpy(&bits, voxels, voxel_bytes);
+    const auto key = std::make_pair(bytes, bits);
+    {
+      std::lock_guard<std::mutex> lock(crc_mutex);
+      if (auto it = uniform_crc.find(key); it != uniform_crc.end()) return it->second;
+    }
+    const uint32_t crc = scv::crc32(voxels, bytes);
+    std::lock_guard<std::mutex> lock(crc_mutex);
+    uniform_crc.emplace(key, crc);
+    return crc;
+  }
+};
+
+// Finite-value range of a run of voxels and whether any voxel is non-finite. An empty finite
+// range (every voxel non-finite) is lo = +inf, hi = -inf.
 struct Range {
   double lo = kInf, hi = -kInf;
   bool non_finite = false;
-  void add(double v) {
-    if (!std::isfinite(v)) {
-      non_finite = true;
-      return;
-    }
-    lo = std::min(lo, v);
-    hi = std::max(hi, v);
-  }
   void merge(const Range& r) {
     lo = std::min(lo, r.lo);
     hi = std::max(hi, r.hi);
@@ -86,53 +250,156 @@ void dispatch(VoxelType type, F&& f) {
   }
 }
 
-// Range of n consecutive voxels of type T at p (unaligned bytes).
+// Voxel buffers are byte vectors whose voxel offsets are multiples of sizeof(T) (new[] aligns to
+// at least 16), so they are read and written as T arrays.
 template <typename T>
-Range range_of(const uint8_t* p, size_t n) {
-  Range r;
+const T* as(const uint8_t* p) {
+  return reinterpret_cast<const T*>(p);
+}
+template <typename T>
+T* as(uint8_t* p) {
+  return reinterpret_cast<T*>(p);
+}
+
+// False for NaN and +-Inf; unlike std::isfinite it compiles to vector compares.
+template <typename T>
+inline bool finite(T v) {
+  if constexpr (std::is_floating_point_v<T>)
+    return std::fabs(v) <= std::numeric_limits<T>::max();
+  else
+    return true;
+}
+
+template <typename T>
+Range range_of(const T* p, size_t n) {
+  T lo = std::numeric_limits<T>::max(), hi = std::numeric_limits<T>::lowest();
+  bool non_finite = false;
   if constexpr (std::is_floating_point_v<T>) {
     for (size_t i = 0; i < n; ++i) {
-      T v;
-      std::memcpy(&v, p + i * sizeof(T), sizeof(T));
-      r.add(double(v));
+      const T v = p[i];
+      const bool ok = finite(v);
+      non_finite |= !ok;
+      lo = ok && v < lo ? v : lo;
+      hi = ok && v > hi ? v : hi;
     }
   } else {
-    T lo = std::numeric_limits<T>::max(), hi = std::numeric_limits<T>::lowest();
     for (size_t i = 0; i < n; ++i) {
-      T v;
-      std::memcpy(&v, p + i * sizeof(T), sizeof(T));
-      lo = std::min(lo, v);
-      hi = std::max(hi, v);
+      lo = std::min(lo, p[i]);
+      hi = std::max(hi, p[i]);
     }
-    if (n) r.lo = double(lo), r.hi = double(hi);
   }
+  Range r;
+  r.non_finite = non_finite;
+  if (lo <= hi) r.lo = double(lo), r.hi = double(hi);  // else no finite voxel: the empty range
   return r;
 }
 
+// Element-wise lo = min(lo, p), hi = max(hi, p); a non-finite voxel makes its element
+// (-inf, +inf) for good, which is the summary rule of formats/scv.md.
 template <typename T>
-double load(const uint8_t* p) {
-  T v;
-  std::memcpy(&v, p, sizeof(T));
-  return double(v);
-}
-
-void store_voxel(VoxelType type, uint8_t* p, double v) {
-  switch (type) {
-    case VoxelType::UInt8: *p = uint8_t(std::lround(v)); break;
-    case VoxelType::UInt16: { const uint16_t q = uint16_t(std::lround(v)); std::memcpy(p, &q, 2); break; }
-    case VoxelType::Int16: { const int16_t q = int16_t(std::lround(v)); std::memcpy(p, &q, 2); break; }
-    case VoxelType::Float32: { const float q = float(v); std::memcpy(p, &q, 4); break; }
+void accumulate(const T* p, size_t n, T* lo, T* hi) {
+  if constexpr (std::is_floating_point_v<T>) {
+    constexpr T inf = std::numeric_limits<T>::infinity();
+    for (size_t i = 0; i < n; ++i) {
+      const T v = p[i];
+      const bool ok = finite(v);
+      lo[i] = ok ? (v < lo[i] ? v : lo[i]) : -inf;
+      hi[i] = ok ? (v > hi[i] ? v : hi[i]) : inf;
+    }
+  } else {
+    for (size_t i = 0; i < n; ++i) {
+      lo[i] = std::min(lo[i], p[i]);
+      hi[i] = std::max(hi[i], p[i]);
+    }
   }
 }
 
-// One pyramid level: receives its slices in order, writes its bricks and block summaries, and
-// feeds every second slice pair, downsampled, to the next level.
+// lo/hi = element-wise min/max of lo/hi and `count` rows of n voxels, with accumulate()'s rule
+// for non-finite voxels. For integers, blocked over x in strips of four 16-byte vectors (GCC/Clang
+// vector extensions; SSE2 on x86-64) so that the running min/max stay in registers while every
+// row streams past once; row at a time, they were loaded and stored again for each row.
+template <typename T>
+void reduce_rows(const T* const* rows, size_t count, size_t n, T* lo, T* hi) {
+  size_t x = 0;
+  if constexpr (std::is_integral_v<T>) {
+    typedef T V __attribute__((vector_size(16)));
+    constexpr size_t kLanes = 16 / sizeof(T), kVectors = 4, kStrip = kLanes * kVectors;
+    for (; x + kStrip <= n; x += kStrip) {
+      V l[kVectors], h[kVectors];
+      std::memcpy(l, lo + x, sizeof l);
+      std::memcpy(h, hi + x, sizeof h);
+      for (size_t r = 0; r < count; ++r)
+        for (size_t k = 0; k < kVectors; ++k) {
+          V v;
+          std::memcpy(&v, rows[r] + x + k * kLanes, sizeof v);
+          l[k] = v < l[k] ? v : l[k];
+          h[k] = v > h[k] ? v : h[k];
+        }
+      std::memcpy(lo + x, l, sizeof l);
+      std::memcpy(hi + x, h, sizeof h);
+    }
+  }
+  for (size_t r = 0; r < count && x < n; ++r) accumulate(rows[r] + x, n - x, lo + x, hi + x);
+}
+
+// Element-wise lo = min(lo, plo), hi = max(hi, phi) of accumulated rows (already +-inf where a
+// voxel was non-finite, so plain min/max is right for floats too).
+template <typename T>
+void merge(const T* plo, const T* phi, size_t n, T* lo, T* hi) {
+  for (size_t i = 0; i < n; ++i) {
+    lo[i] = plo[i] < lo[i] ? plo[i] : lo[i];
+    hi[i] = phi[i] > hi[i] ? phi[i] : hi[i];
+  }
+}
+
+// Mean of eight voxels, rounded to nearest (half away from zero, as std::lround) for integers.
+template <typename T>
+inline T mean8(int32_t sum) {
+  if constexpr (std::is_signed_v<T>)
+    return T(sum >= 0 ? (sum + 4) >> 3 : -((4 - sum) >> 3));
+  else
+    return T((sum + 4) >> 3);
+}
+
+// One output row of the 2x2x2 mean: rows y0, y1 of slices a and b (equal where clamped).
+template <typename T>
+void downsample_row(const T* a0, const T* a1, const T* b0, const T* b1, uint32_t width, T* out, uint32_t out_width) {
+  const uint32_t pairs = width / 2;  // outputs with two distinct x inputs
+  if constexpr (std::is_floating_point_v<T>) {
+    // Summed in double in a fixed order: the result does not depend on vectorisation.
+    for (uint32_t i = 0; i < out_width; ++i) {
+      const uint32_t x0 = 2 * i, x1 = i < pairs ? x0 + 1 : x0;
+      double sum = 0;
+      for (const T* r : {a0, a1, b0, b1}) {
+        sum += double(r[x0]);
+        sum += double(r[x1]);
+      }
+      out[i] = T(sum / 8.0);
+    }
+  } else {
+    // Two passes the vectoriser handles: the vertical sum of the four rows, then pairs along x.
+    thread_local std::vector<int32_t> column;
+    column.resize(width);
+    int32_t* c = column.data();
+    for (uint32_t x = 0; x < width; ++x) c[x] = int32_t(a0[x]) + a1[x] + b0[x] + b1[x];
+    for (uint32_t i = 0; i < pairs; ++i) out[i] = mean8<T>(c[2 * i] + c[2 * i + 1]);
+    if (pairs < out_width) out[pairs] = mean8<T>(2 * c[2 * pairs]);  // odd width: clamped onto itself
+  }
+}
+
+// One pyramid level: receives its slices a slab (one brick depth) at a time, writes its bricks
+// and block summaries, and feeds its 2x downsampled slices to the next level in slabs of that
+// level's brick depth.
+//
+// A slab is processed in bands of one brick row (brick height x level width x slab depth, 2 MiB
+// for 2048-wide uint8): each band task compresses its bricks, summarises the block rows that
+// start in it and downsamples the rows it holds, so the band is read from memory once and then
+// from cache. Bands are the parallel tasks (64 per slab at 2048^2).
 class LevelBuilder {
  public:
-  LevelBuilder(uint32_t index, const Dims& dims, VoxelType type, Output& out, int zstd_level,
-               LevelBuilder* next)
-      : index_(index), dims_(dims), type_(type), vs_(voxel_size(type)),
-        brick_(scv::brick_shape_for(type)), out_(out), zstd_level_(zstd_level), next_(next) {
+  LevelBuilder(const Dims& dims, VoxelType type, Output& out, Workspace& ws, LevelBuilder* next)
+      : dims_(dims), type_(type), vs_(voxel_size(type)), brick_(scv::brick_shape_for(type)), out_(out), ws_(ws),
+        next_(next) {
     grid_ = make_block_grid(dims, scv::kSummaryBlock);
     for (uint32_t bx = 0; bx < grid_.map[0]; ++bx) {
       uint32_t x0, x1;
@@ -145,17 +412,40 @@ class LevelBuilder {
       level_.blocks[a] = grid_.map[a];
     }
     slice_bytes_ = size_t(dims[0]) * dims[1] * vs_;
-    slab_.resize(slice_bytes_ * brick_[2]);
     bricks_.resize(level_.brick_count());
     summaries_.resize(level_.blocks[2]);
+    if (next_) {
+      child_dims_ = scv::next_level_dims(dims_);
+      child_slice_bytes_ = size_t(child_dims_[0]) * child_dims_[1] * vs_;
+      child_slab_.resize(child_slice_bytes_ * std::min(brick_[2], child_dims_[2]));
+    }
   }
 
-  void push_slice(const uint8_t* slice) {
-    const uint32_t z = next_z_++;
-    std::memcpy(slab_.data() + size_t(z % brick_[2]) * slice_bytes_, slice, slice_bytes_);
-    summarise_slice(z, slice);
-    if ((z + 1) % brick_[2] == 0 || z + 1 == dims_[2]) flush_bricks(z / brick_[2], z % brick_[2] + 1);
-    if (next_) feed_next(z, slice);
+  uint32_t slab_depth() const { return brick_[2]; }
+  size_t slice_bytes() const { return slice_bytes_; }
+
+  // Slices [z0, z0 + count) at `slab`: one brick layer, so z0 is a multiple of the brick depth
+  // and count is the brick depth, or what is left at the end of the level.
+  void push_slab(const uint8_t* slab, uint32_t z0, uint32_t count) {
+    if (z0 != next_z_ || z0 % brick_[2] != 0 || (count != brick_[2] && z0 + count != dims_[2]))
+      throw Error("internal error: slab out of order");
+    next_z_ = z0 + count;
+    const bool last = next_z_ == dims_[2];
+    Slab s{slab, z0, count};
+    plan_layers(s, last);
+    const uint32_t bands = level_.bricks[1];
+    band_out_.resize(bands);
+    dispatch(type_, [&](auto tag) {
+      using T = decltype(tag);
+      tbb::parallel_for(uint32_t(0), bands, [&](uint32_t band) {
+        make_band_bricks<T>(s, band);
+        summarise_band<T>(s, band);
+        if (next_) downsample_band<T>(s, band);
+      });
+    });
+    append_bricks(z0 / brick_[2]);
+    finish_layers();
+    if (next_) feed_child(z0, count, last);
   }
 
   void write_indexes() {
@@ -185,156 +475,290 @@ class LevelBuilder {
   bool complete() const { return next_z_ == dims_[2] && layers_done_ == level_.blocks[2]; }
 
  private:
-  // Inclusive voxel range of block b on axis a with its one-voxel apron: the renderer's rule.
-  void apron(int a, uint32_t b, uint32_t& first, uint32_t& last) const { grid_.apron_range(a, b, first, last); }
+  struct Slab {
+    const uint8_t* data;
+    uint32_t z0, count;
+  };
+  // The bricks of one band (brick row) of the current slab; reused, so capacity is kept.
+  struct BandOut {
+    Bytes payload;  // the band's non-empty bricks, compressed, back to back
+    std::vector<scv::BrickEntry> entries;  // offset: relative to the band's payload
+    Range range;
+    uint64_t raw = 0;
+  };
+  // A block layer with slices in the current slab. `complete`: its whole z apron is available
+  // now, and the band tasks write its (min, max) pairs into chunk_pool_[position]; otherwise
+  // they accumulate the slab's slices into partial_pool_[partial] (one (min, max) per (x, y)),
+  // which the next slab starts from. Both pools keep their memory across slabs.
+  struct Layer {
+    uint32_t index = 0, z_first = 0, z_last = 0;  // apron slices within this slab
+    bool complete = false, has_partial = false;
+    int partial = -1;
+  };
+  struct Partial {
+    int layer = -1;  // -1: free
+    std::vector<uint8_t> lo, hi;
+  };
 
-  void summarise_slice(uint32_t z, const uint8_t* slice) {
-    const uint32_t bx_count = level_.blocks[0], by_count = level_.blocks[1];
-    // Per row, the range of each block column's x span (with apron); then per block, the rows of
-    // its y span (with apron). Both loops are spread over the cores with TBB.
-    std::vector<Range> rows(size_t(dims_[1]) * bx_count);
-    dispatch(type_, [&](auto tag) {
-      using T = decltype(tag);
-      tbb::parallel_for(uint32_t(0), dims_[1], [&](uint32_t y) {
+  const uint8_t* slice(const Slab& s, uint32_t z) const { return s.data + size_t(z - s.z0) * slice_bytes_; }
+
+  int find_partial(uint32_t layer) const {
+    for (size_t i = 0; i < partial_pool_.size(); ++i)
+      if (partial_pool_[i].layer == int(layer)) return int(i);
+    return -1;
+  }
+
+  void plan_layers(const Slab& s, bool last) {
+    layers_.clear();
+    const uint32_t z_end = s.z0 + s.count;
+    for (uint32_t b = layers_done_; b < level_.blocks[2]; ++b) {
+      uint32_t lz0, lz1;
+      grid_.apron_range(2, b, lz0, lz1);
+      if (lz0 >= z_end) break;
+      Layer layer;
+      layer.index = b;
+      layer.z_first = std::max(lz0, s.z0);
+      layer.z_last = std::min(lz1, z_end - 1);
+      layer.complete = lz1 < z_end || last;
+      layer.partial = find_partial(b);
+      layer.has_partial = layer.partial >= 0;
+      if (!layer.complete && !layer.has_partial) {
+        for (size_t i = 0; i < partial_pool_.size() && layer.partial < 0; ++i)
+          if (partial_pool_[i].layer < 0) layer.partial = int(i);
+        if (layer.partial < 0) {
+          layer.partial = int(partial_pool_.size());
+          partial_pool_.emplace_back();
+        }
+        Partial& p = partial_pool_[layer.partial];
+        p.layer = int(b);
+        p.lo.resize(slice_bytes_);
+        p.hi.resize(slice_bytes_);
+      }
+      if (chunk_pool_.size() < layers_.size() + 1) chunk_pool_.resize(layers_.size() + 1);
+      if (layer.complete) chunk_pool_[layers_.size()].resize(size_t(level_.blocks[0]) * level_.blocks[1] * 2 * vs_);
+      layers_.push_back(layer);
+    }
+  }
+
+  // Gathers the band's bricks with whole-row reads (a brick row is only 64 or 128 bytes; read
+  // brick by brick, every row was a new page and a cache miss), then per brick: range,
+  // uniformity, CRC and zstd.
+  template <typename T>
+  void make_band_bricks(const Slab& s, uint32_t band) {
+    const uint32_t nx = level_.bricks[0];
+    const uint32_t y0 = band * brick_[1], h = std::min(brick_[1], dims_[1] - y0);
+    const size_t full_row = size_t(brick_[0]) * sizeof(T);
+    const size_t full_brick = full_row * h * s.count;
+    const uint32_t last_w = dims_[0] - (nx - 1) * brick_[0];
+    const size_t last_row = size_t(last_w) * sizeof(T);
+    std::vector<uint8_t>& gather = ws_.scratch.local().gather;
+    gather.resize(full_brick * nx);
+    // Brick bx starts at bx * full_brick; the last one is narrower (rows of last_row bytes).
+    auto copy_rows = [&](auto bytes) {
+      for (uint32_t z = 0; z < s.count; ++z)
+        for (uint32_t y = 0; y < h; ++y) {
+          const uint8_t* src = s.data + size_t(z) * slice_bytes_ + size_t(y0 + y) * dims_[0] * sizeof(T);
+          uint8_t* dst = gather.data() + (size_t(z) * h + y) * full_row;
+          for (uint32_t bx = 0; bx + 1 < nx; ++bx) std::memcpy(dst + bx * full_brick, src + bx * full_row, bytes);
+          std::memcpy(gather.data() + (nx - 1) * full_brick + (size_t(z) * h + y) * last_row,
+                      src + (nx - 1) * full_row, last_row);
+        }
+    };
+    if (full_row == 64)
+      copy_rows(std::integral_constant<size_t, 64>{});
+    else if (full_row == 128)
+      copy_rows(std::integral_constant<size_t, 128>{});
+    else
+      copy_rows(full_row);
+
+    BandOut& out = band_out_[band];
+    out.payload.clear();
+    out.entries.assign(nx, scv::BrickEntry{});
+    out.range = Range{};
+    out.raw = 0;
+    for (uint32_t bx = 0; bx < nx; ++bx) {
+      const uint8_t* voxels = gather.data() + bx * full_brick;
+      const size_t bytes = bx + 1 < nx ? full_brick : last_row * h * s.count;
+      const Range r = range_of(as<T>(voxels), bytes / sizeof(T));
+      // Uniform: lo == hi, and for floats also bit-equal (+0 and -0 compare equal).
+      const bool uniform = !r.non_finite && r.lo == r.hi &&
+                           (!std::is_floating_point_v<T> || std::memcmp(voxels, voxels + sizeof(T), bytes - sizeof(T)) == 0);
+      scv::BrickEntry& e = out.entries[bx];
+      e.min = r.min();
+      e.max = r.max();
+      out.range.merge(r);
+      out.raw += bytes;
+      if (uniform) {
+        e.crc = ws_.crc_of_uniform(voxels, bytes, sizeof(T));  // no payload: CRC of the voxels
+      } else {
+        e.offset = out.payload.size();
+        const size_t n = ws_.compress_into(voxels, bytes, out.payload);
+        e.bytes = uint32_t(n);
+        e.crc = scv::crc32(out.payload.data() + e.offset, n);
+      }
+    }
+  }
+
+  // Rows [y0, y1) of the band of brick row `band`.
+  void band_rows(uint32_t band, uint32_t& y0, uint32_t& y1) const {
+    y0 = band * brick_[1];
+    y1 = std::min(dims_[1], y0 + brick_[1]);
+  }
+
+  // Block rows that start in this band (block rows are 4 voxels, brick rows 16 or 32), for every
+  // layer of the slab: complete layers get their (min, max) pairs, the others accumulate this
+  // slab's slices into the partial rows of the band.
+  template <typename T>
+  void summarise_band(const Slab& s, uint32_t band) {
+    uint32_t ry0, ry1;
+    band_rows(band, ry0, ry1);
+    const uint32_t dx = dims_[0], bx_count = level_.blocks[0];
+    const uint32_t by0 = ry0 / scv::kSummaryBlock;
+    const uint32_t by1 = std::min(level_.blocks[1], (ry1 + scv::kSummaryBlock - 1) / scv::kSummaryBlock);
+    Scratch& scratch = ws_.scratch.local();
+    scratch.row_lo.resize(size_t(dx) * sizeof(T));
+    scratch.row_hi.resize(size_t(dx) * sizeof(T));
+    T* lo = as<T>(scratch.row_lo.data());
+    T* hi = as<T>(scratch.row_hi.data());
+    std::vector<const T*> rows;
+    for (size_t position = 0; position < layers_.size(); ++position) {
+      const Layer& layer = layers_[position];
+      T* plo = layer.partial >= 0 ? as<T>(partial_pool_[layer.partial].lo.data()) : nullptr;
+      T* phi = layer.partial >= 0 ? as<T>(partial_pool_[layer.partial].hi.data()) : nullptr;
+      if (!layer.complete) {
+        for (uint32_t y = ry0; y < ry1; ++y) {
+          T* l = plo + size_t(y) * dx;
+          T* h = phi + size_t(y) * dx;
+          if (!layer.has_partial) {
+            std::fill(l, l + dx, std::numeric_limits<T>::max());
+            std::fill(h, h + dx, std::numeric_limits<T>::lowest());
+          }
+          rows.clear();
+          for (uint32_t z = layer.z_first; z <= layer.z_last; ++z) rows.push_back(as<T>(slice(s, z)) + size_t(y) * dx);
+          reduce_rows(rows.data(), rows.size(), dx, l, h);
+        }
+        continue;
+      }
+      for (uint32_t by = by0; by < by1; ++by) {
+        uint32_t y0, y1;
+        grid_.apron_range(1, by, y0, y1);
+        std::fill(lo, lo + dx, std::numeric_limits<T>::max());
+        std::fill(hi, hi + dx, std::numeric_limits<T>::lowest());
+        rows.clear();
+        for (uint32_t y = y0; y <= y1; ++y) {
+          if (layer.has_partial) merge(plo + size_t(y) * dx, phi + size_t(y) * dx, dx, lo, hi);
+          for (uint32_t z = layer.z_first; z <= layer.z_last; ++z) rows.push_back(as<T>(slice(s, z)) + size_t(y) * dx);
+        }
+        reduce_rows(rows.data(), rows.size(), dx, lo, hi);
+        T* out = as<T>(chunk_pool_[position].data()) + size_t(by) * bx_count * 2;
         for (uint32_t bx = 0; bx < bx_count; ++bx) {
           const auto [x0, x1] = x_spans_[bx];
-          rows[size_t(y) * bx_count + bx] = range_of<T>(slice + (size_t(y) * dims_[0] + x0) * vs_, x1 - x0 + 1);
+          T m = lo[x0], M = hi[x0];
+          for (uint32_t x = x0 + 1; x <= x1; ++x) m = std::min(m, lo[x]), M = std::max(M, hi[x]);
+          out[2 * bx] = m;
+          out[2 * bx + 1] = M;
         }
-      });
-    });
-    std::vector<Range> ranges(size_t(bx_count) * by_count);
-    tbb::parallel_for(uint32_t(0), by_count, [&](uint32_t by) {
-      uint32_t y0, y1;
-      apron(1, by, y0, y1);
-      Range* out = &ranges[size_t(by) * bx_count];
-      for (uint32_t y = y0; y <= y1; ++y) {
-        const Range* in = &rows[size_t(y) * bx_count];
-        for (uint32_t bx = 0; bx < bx_count; ++bx) out[bx].merge(in[bx]);
-      }
-    });
-    window_.push_back({z, std::move(ranges)});
-    // Emit every block layer whose last apron slice this is.
-    while (layers_done_ < level_.blocks[2]) {
-      uint32_t z0, z1;
-      apron(2, layers_done_, z0, z1);
-      if (z1 != z) break;
-      emit_layer(layers_done_, z0, z1);
-      ++layers_done_;
-      if (layers_done_ < level_.blocks[2]) {
-        uint32_t nz0, nz1;
-        apron(2, layers_done_, nz0, nz1);
-        while (!window_.empty() && window_.front().z < nz0) window_.pop_front();
       }
     }
   }
 
-  void emit_layer(uint32_t layer, uint32_t z0, uint32_t z1) {
-    const size_t n = size_t(level_.blocks[0]) * level_.blocks[1];
-    std::vector<Range> merged(n);
-    for (const auto& s : window_)
-      if (s.z >= z0 && s.z <= z1)
-        for (size_t i = 0; i < n; ++i) merged[i].merge(s.ranges[i]);
-    std::vector<uint8_t> chunk(n * 2 * vs_);
-    for (size_t i = 0; i < n; ++i) {
-      store_voxel(type_, &chunk[(2 * i) * vs_], merged[i].min());
-      store_voxel(type_, &chunk[(2 * i + 1) * vs_], merged[i].max());
-    }
-    const auto packed = compress(chunk.data(), chunk.size(), zstd_level_);
-    scv::SummaryEntry& e = summaries_[layer];
-    e.crc = scv::crc32(chunk.data(), chunk.size());
-    e.bytes = uint32_t(packed.size());
-    e.offset = out_.append(packed.data(), packed.size());
-  }
-
-  void flush_bricks(uint32_t bz, uint32_t depth) {
-    const uint32_t nx = level_.bricks[0], ny = level_.bricks[1];
-    struct Done {
-      std::vector<uint8_t> payload;
-      scv::BrickEntry entry;
-      Range range;
-      uint64_t raw = 0;
-    };
-    std::vector<Done> done(size_t(nx) * ny);
-    tbb::parallel_for(size_t(0), done.size(), [&](size_t i) {
-      const uint32_t bx = uint32_t(i % nx), by = uint32_t(i / nx);
-      const uint32_t x0 = bx * brick_[0], y0 = by * brick_[1];
-      const uint32_t w = std::min(brick_[0], dims_[0] - x0), h = std::min(brick_[1], dims_[1] - y0);
-      std::vector<uint8_t> voxels(size_t(w) * h * depth * vs_);
-      for (uint32_t z = 0; z < depth; ++z)
-        for (uint32_t y = 0; y < h; ++y)
-          std::memcpy(&voxels[(size_t(z) * h + y) * w * vs_],
-                      slab_.data() + size_t(z) * slice_bytes_ + (size_t(y0 + y) * dims_[0] + x0) * vs_, size_t(w) * vs_);
-      Range r;
-      dispatch(type_, [&](auto tag) { r = range_of<decltype(tag)>(voxels.data(), voxels.size() / vs_); });
-      // All voxels equal the first exactly when the buffer equals itself shifted by one voxel.
-      const bool uniform = std::memcmp(voxels.data(), voxels.data() + vs_, voxels.size() - vs_) == 0;
-      Done& d = done[i];
-      d.range = r;
-      d.raw = voxels.size();
-      d.entry.crc = scv::crc32(voxels.data(), voxels.size());
-      d.entry.min = r.min();
-      d.entry.max = r.max();
-      if (!(uniform && !r.non_finite)) d.payload = compress(voxels.data(), voxels.size(), zstd_level_);
+  // Writes the summary chunks of the layers completed by this slab, in layer order.
+  void finish_layers() {
+    std::vector<std::vector<uint8_t>> packed(layers_.size());
+    std::vector<uint32_t> crcs(layers_.size());
+    tbb::parallel_for(size_t(0), layers_.size(), [&](size_t i) {
+      if (!layers_[i].complete) return;
+      packed[i] = ws_.compress(chunk_pool_[i].data(), chunk_pool_[i].size());
+      crcs[i] = scv::crc32(packed[i].data(), packed[i].size());
     });
-    for (size_t i = 0; i < done.size(); ++i) {
-      scv::BrickEntry& e = bricks_[size_t(bz) * nx * ny + i];
-      e = done[i].entry;
-      e.bytes = uint32_t(done[i].payload.size());
-      e.offset = e.bytes ? out_.append(done[i].payload.data(), done[i].payload.size()) : 0;
-      level_.raw_bytes += done[i].raw;
-      range_.merge(done[i].range);  // the level's value range, from its bricks
-      level_.compressed_bytes += e.bytes;
+    for (size_t i = 0; i < layers_.size(); ++i) {
+      if (!layers_[i].complete) continue;
+      if (layers_[i].index != layers_done_) throw Error("internal error: block layers out of order");
+      scv::SummaryEntry& e = summaries_[layers_done_++];
+      e.crc = crcs[i];
+      e.bytes = uint32_t(packed[i].size());
+      e.offset = out_.append(packed[i].data(), packed[i].size());
+      if (layers_[i].partial >= 0) partial_pool_[layers_[i].partial].layer = -1;  // free for reuse
+    }
+    layers_.clear();
+    if (next_z_ == dims_[2]) partial_pool_.clear(), chunk_pool_.clear();
+  }
+
+  // One write per band; bricks in brick-number order.
+  void append_bricks(uint32_t bz) {
+    const uint32_t nx = level_.bricks[0];
+    const size_t per_layer = size_t(nx) * level_.bricks[1];
+    for (uint32_t band = 0; band < band_out_.size(); ++band) {
+      BandOut& out = band_out_[band];
+      const uint64_t base = out_.append(out.payload.data(), out.payload.size());
+      for (uint32_t bx = 0; bx < nx; ++bx) {
+        scv::BrickEntry& e = bricks_[size_t(bz) * per_layer + size_t(band) * nx + bx];
+        e = out.entries[bx];
+        if (e.bytes) e.offset += base;
+        level_.compressed_bytes += e.bytes;
+      }
+      level_.raw_bytes += out.raw;
+      range_.merge(out.range);  // the level's value range, from its bricks
     }
   }
 
-  // Level l + 1 voxel = mean of the 2x2x2 voxels of level l, indices clamped to the level.
-  void feed_next(uint32_t z, const uint8_t* slice) {
-    const bool last = z + 1 == dims_[2];
-    if (z % 2 == 0) {
-      pending_.assign(slice, slice + slice_bytes_);
-      if (!last) return;
+  // Level l + 1 voxel = mean of the 2x2x2 voxels of level l, indices clamped to the level. The
+  // slab starts at an even z (a multiple of the brick depth); only the level's last slab can
+  // have an odd count, and its last slice pairs with itself. This band makes the child rows j
+  // with 2j in the band (brick heights are even).
+  template <typename T>
+  void downsample_band(const Slab& s, uint32_t band) {
+    uint32_t ry0, ry1;
+    band_rows(band, ry0, ry1);
+    const uint32_t child_count = (s.count + 1) / 2, slot0 = s.z0 / 2 - child_filled_z0_;
+    const uint32_t j0 = ry0 / 2, j1 = std::min(child_dims_[1], (ry1 + 1) / 2);
+    const uint32_t dx = dims_[0];
+    for (uint32_t k = 0; k < child_count; ++k) {
+      const T* a = as<T>(s.data + size_t(2 * k) * slice_bytes_);
+      const T* b = as<T>(s.data + size_t(std::min(2 * k + 1, s.count - 1)) * slice_bytes_);
+      T* out = as<T>(child_slab_.data() + size_t(slot0 + k) * child_slice_bytes_);
+      for (uint32_t j = j0; j < j1; ++j) {
+        const size_t ya = size_t(2 * j) * dx, yb = size_t(std::min(2 * j + 1, dims_[1] - 1)) * dx;
+        downsample_row(a + ya, a + yb, b + ya, b + yb, dx, out + size_t(j) * child_dims_[0], child_dims_[0]);
+      }
     }
-    const uint8_t* a = pending_.data();
-    const uint8_t* b = z % 2 == 0 ? pending_.data() : slice;
-    const Dims nd = scv::next_level_dims(dims_);
-    std::vector<uint8_t> child(static_cast<size_t>(nd[0]) * nd[1] * vs_);
-    dispatch(type_, [&](auto tag) {
-      using T = decltype(tag);
-      tbb::parallel_for(uint32_t(0), nd[1], [&](uint32_t j) {
-        const uint32_t y0 = 2 * j, y1 = std::min(2 * j + 1, dims_[1] - 1);
-        for (uint32_t i = 0; i < nd[0]; ++i) {
-          const uint32_t x0 = 2 * i, x1 = std::min(2 * i + 1, dims_[0] - 1);
-          double sum = 0;
-          for (const uint8_t* src : {a, b})
-            for (uint32_t y : {y0, y1})
-              for (uint32_t x : {x0, x1}) sum += load<T>(src + (size_t(y) * dims_[0] + x) * sizeof(T));
-          store_voxel(type_, &child[(size_t(j) * nd[0] + i) * vs_], sum / 8.0);
-        }
-      });
-    });
-    next_->push_slice(child.data());
   }
 
-  struct SliceRanges {
-    uint32_t z;
-    std::vector<Range> ranges;
-  };
-  uint32_t index_;
+  // Hands the child slab to the next level once it holds one brick depth (or the level's end).
+  void feed_child(uint32_t z0, uint32_t count, bool last) {
+    const uint32_t filled_to = (z0 + count + 1) / 2;
+    const uint32_t depth = next_->slab_depth();
+    if (filled_to - child_filled_z0_ == depth || (last && filled_to > child_filled_z0_)) {
+      next_->push_slab(child_slab_.data(), child_filled_z0_, filled_to - child_filled_z0_);
+      child_filled_z0_ = filled_to;
+    }
+    if (last) {
+      child_slab_.clear();
+      child_slab_.shrink_to_fit();
+    }
+  }
+
   Dims dims_;
   VoxelType type_;
   size_t vs_;
   Dims brick_;
   Output& out_;
-  int zstd_level_;
+  Workspace& ws_;
   LevelBuilder* next_;
   scv::Level level_;
   BlockGrid grid_;
   std::vector<std::pair<uint32_t, uint32_t>> x_spans_;  // apron x range of each block column
   size_t slice_bytes_ = 0;
-  std::vector<uint8_t> slab_, pending_;
+  std::vector<Layer> layers_;  // block layers touching the current slab
+  std::vector<Partial> partial_pool_;  // layers continuing into the next slab (at most two)
+  std::vector<std::vector<uint8_t>> chunk_pool_;  // summary chunk of layers_[i]
+  Dims child_dims_{};
+  size_t child_slice_bytes_ = 0;
+  std::vector<uint8_t> child_slab_;  // next level's slices [child_filled_z0_, ...)
+  uint32_t child_filled_z0_ = 0;
+  std::vector<BandOut> band_out_;
   std::vector<scv::BrickEntry> bricks_;
   std::vector<scv::SummaryEntry> summaries_;
-  std::deque<SliceRanges> window_;
   uint32_t next_z_ = 0, layers_done_ = 0;
   Range range_;
 };
@@ -351,23 +775,50 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
   header.spacing = options.spacing ? *options.spacing : info.spacing;
 
   Output out(output);
+  Workspace workspace;
+  workspace.zstd_level = options.zstd_level;
   std::vector<std::unique_ptr<LevelBuilder>> levels(header.level_count);
   Dims d = info.dims;
   std::vector<Dims> level_dims;
   for (uint32_t l = 0; l < header.level_count; ++l, d = scv::next_level_dims(d)) level_dims.push_back(d);
   for (int l = int(header.level_count) - 1; l >= 0; --l)
-    levels[l] = std::make_unique<LevelBuilder>(uint32_t(l), level_dims[l], info.type, out, options.zstd_level,
+    levels[l] = std::make_unique<LevelBuilder>(level_dims[l], info.type, out, workspace,
                                                l + 1 < int(header.level_count) ? levels[l + 1].get() : nullptr);
 
-  const size_t slice_bytes = size_t(info.dims[0]) * info.dims[1] * voxel_size(info.type);
-  const uint32_t batch = std::max<uint32_t>(1, uint32_t(std::min<size_t>(header.brick[2], (64u << 20) / slice_bytes)));
-  std::vector<uint8_t> buffer(slice_bytes * batch);
-  for (uint32_t z = 0; z < info.dims[2]; z += batch) {
-    const uint32_t count = std::min(batch, info.dims[2] - z);
-    source.read_slices(z, count, buffer.data());
-    for (uint32_t i = 0; i < count; ++i) {
-      levels[0]->push_slice(buffer.data() + size_t(i) * slice_bytes);
-      if (options.progress) options.progress(z + i + 1, info.dims[2]);
+  // Double-buffered: slab k + 1 is read (or mapped) on another thread while slab k is processed.
+  LevelBuilder& top = *levels[0];
+  const uint32_t depth = top.slab_depth(), total = info.dims[2];
+  auto first_mapping = source.map_slices(0, std::min(depth, total));
+  if (first_mapping) {
+    std::unique_ptr<MappedSlices> current = std::move(first_mapping), next;
+    std::future<void> mapping;  // declared after `next`: its destructor waits for the mapping
+    for (uint32_t z = 0; z < total; z += depth) {
+      const uint32_t count = std::min(depth, total - z), z_next = z + count;
+      if (z_next < total)
+        mapping = std::async(std::launch::async, [&source, &next, z_next, n = std::min(depth, total - z_next)] {
+          next = source.map_slices(z_next, n);
+          if (!next) throw Error("cannot map slices of the input (mmap failed after succeeding)");
+        });
+      top.push_slab(current->data(), z, count);
+      if (mapping.valid()) mapping.get();  // rethrows a mapping error
+      current = std::move(next);
+      if (options.progress) options.progress(z_next, total);
+    }
+  } else {
+    auto current = std::make_unique<SlabBuffer>(top.slice_bytes() * std::min(depth, total));
+    auto next = std::make_unique<SlabBuffer>(top.slice_bytes() * std::min(depth, total));
+    std::future<void> reading;  // declared after the buffers: its destructor waits for the read
+    source.read_slices(0, std::min(depth, total), current->data());
+    for (uint32_t z = 0; z < total; z += depth) {
+      const uint32_t count = std::min(depth, total - z), z_next = z + count;
+      if (z_next < total)
+        reading = std::async(std::launch::async, [&source, dst = next->data(), z_next, n = std::min(depth, total - z_next)] {
+          source.read_slices(z_next, n, dst);
+        });
+      top.push_slab(current->data(), z, count);
+      if (reading.valid()) reading.get();  // rethrows a read error
+      std::swap(current, next);
+      if (options.progress) options.progress(z_next, total);
     }
   }
   for (const auto& level : levels)
@@ -412,6 +863,7 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
   header.directory_offset = out.append(dir.data(), dir.size());
   stats.output_bytes = out.offset();
 
+  out.finish();
   uint8_t header_bytes[scv::kHeaderBytes];
   scv::encode_header(header, header_bytes);
   if (fseeko(out.file().handle(), 0, SEEK_SET) != 0) throw Error("cannot seek in '" + output + "'");

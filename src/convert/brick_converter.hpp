@@ -22,9 +22,11 @@ struct ConvertStats {
   double value_min = 0, value_max = 0;
 };
 
-// Streams `source` slice by slice into a .scv brick file (formats/scv.md): level 0 and its 2x
-// pyramid are built in one pass, each level holding one slab of brick depth plus a few slices;
-// bricks of a slab are compressed in parallel (TBB). Written to a temporary file and renamed.
+// Streams `source` slab by slab (one brick depth of slices) into a .scv brick file
+// (formats/scv.md): level 0 and its 2x pyramid are built in one pass. Memory: two level-0 slabs
+// (one is read while the other is processed), their compressed bricks, a few slices of apron
+// and a half-size slab per coarser level. Bricks, block summaries and downsampling of a slab run
+// in parallel (TBB). Written to a temporary file and renamed.
 ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const ConvertOptions& options);
 
 }  // namespace sparsecast

@@ -10,7 +10,7 @@ namespace sparsecast::scv {
 
 inline constexpr uint8_t kMagic[8] = {0x89, 'S', 'C', 'V', '\r', '\n', 0x1a, '\n'};
 inline constexpr char kDirectoryMagic[8] = {'S', 'C', 'V', 'D', 'I', 'R', '0', '1'};
-inline constexpr uint16_t kVersionMajor = 1;
+inline constexpr uint16_t kVersionMajor = 2;  // 2: CRCs cover the stored (compressed) bytes
 inline constexpr uint16_t kVersionMinor = 0;
 inline constexpr uint32_t kHeaderBytes = 136;
 inline constexpr uint32_t kLevelRecordBytes = 72;

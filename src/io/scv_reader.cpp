@@ -120,12 +120,13 @@ std::vector<uint8_t> ScvReader::decompress(uint64_t offset, uint32_t bytes, size
                                            const std::string& what) const {
   std::vector<uint8_t> packed(bytes);
   read_at(offset, packed.data(), bytes);
+  // The CRC covers the stored bytes: checked before zstd sees them, at 1/ratio of the cost.
+  if (scv::crc32(packed.data(), packed.size()) != crc)
+    throw Error("'" + path_ + "': " + what + " is corrupt (checksum mismatch)");
   std::vector<uint8_t> out(expected);
   const size_t n = ZSTD_decompress(out.data(), out.size(), packed.data(), packed.size());
   if (ZSTD_isError(n) || n != expected)
     throw Error("'" + path_ + "': " + what + " is corrupt (decompression failed)");
-  if (scv::crc32(out.data(), out.size()) != crc)
-    throw Error("'" + path_ + "': " + what + " is corrupt (checksum mismatch)");
   return out;
 }
 

@@ -8,9 +8,19 @@
 namespace sparsecast {
 
 // A volume read front to back, z-slice by z-slice, so that converters never hold it whole.
+// Read-only slices mapped straight from the input file (no copy); unmapped when destroyed.
+class MappedSlices {
+ public:
+  virtual ~MappedSlices() = default;
+  virtual const uint8_t* data() const = 0;
+};
+
 class SlabSource {
  public:
   virtual ~SlabSource() = default;
+  // Slices [z, z + count) mapped from the file, for sources stored as plain voxels (raw); null
+  // where the source cannot (compressed, tiled or converted data: use read_slices). Throws Error.
+  virtual std::unique_ptr<MappedSlices> map_slices(uint32_t /*z*/, uint32_t /*count*/) { return nullptr; }
   virtual const VolumeInfo& info() const = 0;
   // Reads slices [z, z + count) into dst (count * W * H voxels, x fastest); throws Error.
   virtual void read_slices(uint32_t z, uint32_t count, uint8_t* dst) = 0;
