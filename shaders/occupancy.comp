@@ -27,6 +27,7 @@ void main() {
   const float toTable = float(kLutSize - 1u) / float(kBlockValueLevels);
   const int lo = max(int(floor(float(qMin) * toTable)) - 1, 0);
   const int hi = min(int(floor(float(qMax) * toTable)) + 2, int(kLutSize) - 1);
-  const bool occupied = prefix[hi + 1] - prefix[lo] > 0u;
+  // min > max: kBlockNotResident (a brick its apron touches is not bound): empty.
+  const bool occupied = qMin <= qMax && prefix[hi + 1] - prefix[lo] > 0u;
   imageStore(occupancy, ivec3(block), uvec4(occupied ? 0u : 1u));
 }

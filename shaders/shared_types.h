@@ -47,6 +47,9 @@ SC_CONST kMaxDistance = 255;
 // conservatively (min rounded down, max up) to 16 bits over the value range [lo, hi]; packed as
 // min | max << 16 in one uint.
 SC_CONST kBlockValueLevels = 65535;
+// A packed range with min > max: a block whose apron touches a brick that is not resident in the
+// sparse volume. The occupancy pass marks it empty, so no sample ever reads an unbound page.
+SC_CONST kBlockNotResident = 0x0000ffffu;
 
 // Workgroup shapes of the map passes.
 SC_CONST kOccupancyLocalSize = 4;   // 4x4x4 blocks per workgroup

@@ -2,7 +2,7 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 # Unit tests of the rooms without Vulkan.
-add_executable(unit_tests test_core.cpp test_io.cpp test_reference.cpp test_scv.cpp test_readers.cpp test_vdb.cpp)
+add_executable(unit_tests test_core.cpp test_io.cpp test_reference.cpp test_scv.cpp test_readers.cpp test_vdb.cpp test_residency.cpp)
 target_link_libraries(unit_tests PRIVATE sparsecast_reference sparsecast_convert GTest::gtest_main)
 target_compile_definitions(unit_tests PRIVATE SPARSECAST_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 gtest_discover_tests(unit_tests PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
@@ -15,8 +15,8 @@ target_link_libraries(layout_tests PRIVATE sparsecast_core GTest::gtest_main)
 gtest_discover_tests(layout_tests PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
 
 # GPU tests on the Vulkan device (lavapipe in CI), with the validation layer on.
-add_executable(gpu_tests test_gpu_oracle.cpp test_ess.cpp)
-target_link_libraries(gpu_tests PRIVATE sparsecast_render sparsecast_reference GTest::gtest_main)
+add_executable(gpu_tests test_gpu_oracle.cpp test_ess.cpp test_sparse.cpp)
+target_link_libraries(gpu_tests PRIVATE sparsecast_render sparsecast_convert sparsecast_reference GTest::gtest_main)
 gtest_discover_tests(gpu_tests PROPERTIES LABELS "gpu" ENVIRONMENT "SPARSECAST_VALIDATION=1"
                      DISCOVERY_TIMEOUT 60)
 

@@ -77,7 +77,7 @@ std::vector<uint8_t> occupancy_map(const std::vector<uint32_t>& ranges,
     const uint32_t qmin = ranges[i] & 0xffffu, qmax = ranges[i] >> 16;
     const int lo = std::max(int(std::floor(float(qmin) * to_table)) - 1, 0);
     const int hi = std::min(int(std::floor(float(qmax) * to_table)) + 2, int(shader::kLutSize) - 1);
-    occ[i] = prefix[hi + 1] - prefix[lo] > 0 ? 0 : 1;
+    occ[i] = qmin <= qmax && prefix[hi + 1] - prefix[lo] > 0 ? 0 : 1;  // min > max: not resident
   }
   return occ;
 }

@@ -1,6 +1,7 @@
 #include "render/volume_renderer.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <cstring>
 #include <functional>
 
@@ -146,6 +147,9 @@ void VolumeRenderer::upload_volume(const DenseVolume& volume, const ValueMapping
                 std::to_string(limit) + " per axis (brick files with sparse residency lift this)");
   vkDeviceWaitIdle(context_.device());
   pipelines_.clear();
+  sparse_.reset();
+  reader_ = nullptr;
+  resident_.clear();
   info_ = volume.info;
   mapping_ = mapping;
   grid_ = make_block_grid(dims, block_size);
@@ -169,8 +173,13 @@ void VolumeRenderer::upload_volume(const DenseVolume& volume, const ValueMapping
     }
   }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
 
-  // Block summaries and the three map images (occupancy, scratch, distance), kept in GENERAL.
   block_ranges_ = compute_block_ranges(volume, grid_, mapping_);
+  create_maps();
+}
+
+// The block min/max image (from block_ranges_), the three map images (occupancy, scratch,
+// distance; kept in GENERAL) and the map pipelines.
+void VolumeRenderer::create_maps() {
   const VkExtent3D map_extent{grid_.map[0], grid_.map[1], grid_.map[2]};
   block_minmax_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32_UINT,
                                                map_extent,
@@ -207,9 +216,135 @@ void VolumeRenderer::upload_volume(const DenseVolume& volume, const ValueMapping
   }
 }
 
+ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
+                                             unsigned block_size, const std::vector<uint8_t>& resident) {
+  const scv::Level& lv = reader.levels().at(level);
+  const Dims dims = lv.dims;
+  vkDeviceWaitIdle(context_.device());
+  pipelines_.clear();
+  volume_.reset();
+  sparse_.reset();
+  info_.dims = dims;
+  info_.type = reader.header().type;
+  info_.spacing = reader.header().spacing * double(1u << level);
+  mapping_ = mapping;
+  grid_ = make_block_grid(dims, block_size);
+  reader_ = &reader;
+  level_ = level;
+  bricks_ = make_brick_grid(dims, reader.header().brick);
+  sparse_ = std::make_unique<gpu::SparseImage>(context_, texture_format(info_.type), VkExtent3D{dims[0], dims[1], dims[2]},
+                                               VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
+  const VkExtent3D page = sparse_->page_shape();
+  if (page.width != bricks_.brick[0] || page.height != bricks_.brick[1] || page.depth != bricks_.brick[2])
+    throw Error("the device's sparse page shape " + std::to_string(page.width) + "x" + std::to_string(page.height) + "x" +
+                std::to_string(page.depth) + " differs from the file's brick shape " + format_dims(bricks_.brick));
+  context_.submit_and_wait([&](VkCommandBuffer cmd) {
+    VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
+    barrier.dstAccessMask = VK_ACCESS_SHADER_READ_BIT;
+    barrier.oldLayout = VK_IMAGE_LAYOUT_UNDEFINED;
+    barrier.newLayout = VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL;
+    barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
+    barrier.image = sparse_->handle();
+    barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
+    vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, 0, 0, nullptr,
+                         0, nullptr, 1, &barrier);
+  });
+  summary_grid_ = make_block_grid(dims, reader.header().block_size);
+  const auto summaries = reader.read_block_summaries(level);
+  summary_ranges_.resize(summaries.size());
+  for (size_t i = 0; i < summaries.size(); ++i)
+    summary_ranges_[i] = pack_block_range(summaries[i].first, summaries[i].second, mapping_);
+  resident_.assign(bricks_.brick_count(), 0);
+  const ResidencyStats stats = update_residency(resident);
+  create_maps();
+  return stats;
+}
+
+ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resident) {
+  if (!sparse_) throw Error("update_residency needs a sparse volume");
+  if (resident.size() != bricks_.brick_count()) throw Error("internal error: residency mask has the wrong size");
+  vkDeviceWaitIdle(context_.device());
+  ResidencyStats stats;
+  const ResidencyChange change = residency_change(resident_, resident);
+  auto page_of = [&](uint32_t i) {
+    return gpu::SparseImage::Page{uint32_t(i % bricks_.count[0]), uint32_t(i / bricks_.count[0] % bricks_.count[1]),
+                                  uint32_t(i / (size_t(bricks_.count[0]) * bricks_.count[1]))};
+  };
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<gpu::SparseImage::Page> pages;
+  for (uint32_t i : change.unbind) pages.push_back(page_of(i));
+  sparse_->unbind(pages);
+  pages.clear();
+  for (uint32_t i : change.bind) pages.push_back(page_of(i));
+  sparse_->bind(pages);
+  const auto t1 = std::chrono::steady_clock::now();
+  stats.bricks_bound = change.bind.size();
+  stats.bricks_unbound = change.unbind.size();
+
+  // Upload the new bricks through one staging buffer, ~64 MiB at a time.
+  const size_t texel = voxel_size(info_.type);
+  const size_t brick_bytes = size_t(bricks_.brick[0]) * bricks_.brick[1] * bricks_.brick[2] * texel;
+  const size_t per_batch = std::max<size_t>(1, (64u << 20) / brick_bytes);
+  gpu::Buffer staging(context_, brick_bytes * std::min(per_batch, std::max<size_t>(1, change.bind.size())),
+                      VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+  for (size_t first = 0; first < change.bind.size(); first += per_batch) {
+    const size_t n = std::min(per_batch, change.bind.size() - first);
+    std::vector<VkBufferImageCopy> regions(n);
+    auto* dst = static_cast<uint8_t*>(staging.mapped());
+    size_t offset = 0;
+    for (size_t k = 0; k < n; ++k) {
+      const auto p = page_of(change.bind[first + k]);
+      std::vector<uint8_t> voxels = reader_->read_brick(level_, p.x, p.y, p.z);
+      if (info_.type == VoxelType::Int16)  // biased by +32768 in R16_UNORM, as the dense path
+        for (size_t i = 0; i + 1 < voxels.size(); i += 2) voxels[i + 1] ^= 0x80;
+      std::memcpy(dst + offset, voxels.data(), voxels.size());
+      VkBufferImageCopy& r = regions[k];
+      r.bufferOffset = offset;
+      r.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+      r.imageOffset = {int32_t(p.x * bricks_.brick[0]), int32_t(p.y * bricks_.brick[1]), int32_t(p.z * bricks_.brick[2])};
+      r.imageExtent = {std::min(bricks_.brick[0], info_.dims[0] - uint32_t(r.imageOffset.x)),
+                       std::min(bricks_.brick[1], info_.dims[1] - uint32_t(r.imageOffset.y)),
+                       std::min(bricks_.brick[2], info_.dims[2] - uint32_t(r.imageOffset.z))};
+      offset += voxels.size();
+      stats.bytes_uploaded += voxels.size();
+    }
+    context_.submit_and_wait([&](VkCommandBuffer cmd) {
+      VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
+      barrier.srcAccessMask = VK_ACCESS_SHADER_READ_BIT;
+      barrier.dstAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
+      barrier.oldLayout = VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL;
+      barrier.newLayout = VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL;
+      barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
+      barrier.image = sparse_->handle();
+      barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
+      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 0, nullptr, 0,
+                           nullptr, 1, &barrier);
+      vkCmdCopyBufferToImage(cmd, staging.handle(), sparse_->handle(), VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL,
+                             uint32_t(regions.size()), regions.data());
+      std::swap(barrier.oldLayout, barrier.newLayout);
+      barrier.srcAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
+      barrier.dstAccessMask = VK_ACCESS_SHADER_READ_BIT;
+      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TRANSFER_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, 0, 0, nullptr, 0,
+                           nullptr, 1, &barrier);
+    });
+  }
+  const auto t2 = std::chrono::steady_clock::now();
+  stats.bind_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
+  stats.upload_ms = std::chrono::duration<double, std::milli>(t2 - t1).count();
+  resident_ = resident;
+  block_ranges_ = sparse_block_ranges(summary_ranges_, summary_grid_, grid_, bricks_, resident_);
+  if (block_minmax_) {  // maps exist: refresh the block ranges they are built from
+    const size_t map_slice = size_t(grid_.map[0]) * grid_.map[1];
+    upload_3d(context_, *block_minmax_, 4, [&](uint32_t z0, uint32_t count, void* dst) {
+      std::memcpy(dst, block_ranges_.data() + z0 * map_slice, count * map_slice * 4);
+    }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
+  }
+  return stats;
+}
+
 MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
   if (lut.size() != 4 * size_t(shader::kLutSize)) throw Error("transfer-function table has the wrong size");
-  if (!volume_) throw Error("no volume uploaded");
+  if (!volume_ && !sparse_) throw Error("no volume uploaded");
   vkDeviceWaitIdle(context_.device());
   std::memcpy(lut_->mapped(), lut.data(), lut_->size());
   const auto prefix = opacity_prefix(lut);
@@ -263,7 +398,7 @@ std::vector<uint8_t> VolumeRenderer::read_distance() const { return read_map(*di
 void VolumeRenderer::bind_raycast(const gpu::ComputePipeline& p, EssMode ess) const {
   p.bind_buffer(shader::kBindingLut, lut_->handle(), lut_->size());
   p.bind_buffer(shader::kBindingCounters, counters_->handle(), counters_->size());
-  p.bind_sampled_image(shader::kBindingVolume, volume_->view(), sampler_);
+  p.bind_sampled_image(shader::kBindingVolume, volume_view(), sampler_);
   // Block ESS reads the occupancy map, Chebyshev ESS the distance map; without skipping the
   // binding is unused but still valid.
   const gpu::Image& map = ess == EssMode::Chebyshev ? *distance_ : *occupancy_;
@@ -300,7 +435,10 @@ void VolumeRenderer::ensure_output(unsigned width, unsigned height) {
 }
 
 shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const RenderSettings& s) const {
-  if (!volume_) throw Error("no volume uploaded");
+  if (!volume_ && !sparse_) throw Error("no volume uploaded");
+  if (sparse_ && s.ess == EssMode::None)
+    throw Error("a sparse volume renders with --ess block or chebyshev: without a skip map, rays would read "
+                "pages that are not bound");
   return make_raycast_params(info_, rays, mapping_, s, grid_.block);
 }
 

@@ -6,6 +6,7 @@
 
 #include "core/block_grid.hpp"
 #include "core/camera.hpp"
+#include "core/residency.hpp"
 #include "core/image.hpp"
 #include "core/render_settings.hpp"
 #include "core/transfer_function.hpp"
@@ -14,6 +15,8 @@
 #include "gpu/compute_pipeline.hpp"
 #include "gpu/context.hpp"
 #include "gpu/image.hpp"
+#include "gpu/sparse_image.hpp"
+#include "io/scv_reader.hpp"
 #include "shared_types.h"
 
 namespace sparsecast {
@@ -26,6 +29,12 @@ shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRa
 struct MapBuildTimes {
   double occupancy_ms = 0;  // occupancy pass (GPU timestamps)
   double distance_ms = 0;   // the three distance-transform passes
+};
+
+// What a residency change did (sparse volumes).
+struct ResidencyStats {
+  uint64_t bricks_bound = 0, bricks_unbound = 0, bytes_uploaded = 0;
+  double bind_ms = 0, upload_ms = 0;  // host wall time
 };
 
 struct FrameCounters {
@@ -46,6 +55,21 @@ class VolumeRenderer {
   // Uploads the volume and its per-block value ranges (block + apron, quantised over the value
   // range of `mapping`) for blocks of block_size^3 voxels.
   void upload_volume(const DenseVolume& volume, const ValueMapping& mapping, unsigned block_size = 4);
+  // Sparse residency (issue 5): level `level` of a brick file in a sparse partially-resident
+  // image whose page shape is the file's brick shape; only bricks with resident[i] != 0 are bound
+  // and uploaded. Blocks whose apron touches any other brick are marked not resident (empty), so
+  // no sample reads an unbound page; rendering therefore needs a skip map (--ess block or
+  // chebyshev). `reader` must outlive the renderer's use of this volume. Call set_lut after.
+  ResidencyStats upload_sparse(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
+                               unsigned block_size, const std::vector<uint8_t>& resident);
+  // Binds and uploads the bricks that become resident, unbinds those that no longer are (only the
+  // difference), re-derives the block ranges. Call set_lut after to rebuild the maps.
+  ResidencyStats update_residency(const std::vector<uint8_t>& resident);
+  bool sparse() const { return sparse_ != nullptr; }
+  const std::vector<uint8_t>& resident_bricks() const { return resident_; }
+  uint64_t resident_bytes() const { return sparse_ ? sparse_->resident_pages() * sparse_->page_bytes() : 0; }
+  uint64_t page_bytes() const { return sparse_ ? sparse_->page_bytes() : 0; }
+
   // Uploads the transfer-function table (4 * kLutSize floats) and rebuilds the maps.
   MapBuildTimes set_lut(const std::vector<float>& lut);
 
@@ -68,6 +92,8 @@ class VolumeRenderer {
   void record_frame(VkCommandBuffer cmd, const gpu::ComputePipeline& p,
                     const shader::RayCastParams& params) const;
   std::vector<uint8_t> read_map(const gpu::Image& image) const;
+  void create_maps();  // block min/max image from block_ranges_, map images, map pipelines
+  VkImageView volume_view() const { return sparse_ ? sparse_->view() : volume_->view(); }
   shader::RayCastParams params_for(const ViewRays& rays, const RenderSettings& s) const;
 
   gpu::Context& context_;
@@ -76,6 +102,14 @@ class VolumeRenderer {
   BlockGrid grid_{};
   std::vector<uint32_t> block_ranges_;
   std::unique_ptr<gpu::Image> volume_;
+  // Sparse path: the image, the file it streams from, its bricks and their residency.
+  std::unique_ptr<gpu::SparseImage> sparse_;
+  const ScvReader* reader_ = nullptr;
+  uint32_t level_ = 0;
+  BrickGrid bricks_{};
+  BlockGrid summary_grid_{};
+  std::vector<uint32_t> summary_ranges_;
+  std::vector<uint8_t> resident_;
   std::unique_ptr<gpu::Image> block_minmax_;
   std::unique_ptr<gpu::Image> occupancy_, distance_scratch_, distance_;
   std::unique_ptr<gpu::Buffer> lut_, prefix_;

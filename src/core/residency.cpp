@@ -1,0 +1,124 @@
+#include "core/residency.hpp"
+
+#include <algorithm>
+#include <numeric>
+
+#include "core/error.hpp"
+
+namespace sparsecast {
+
+BrickGrid make_brick_grid(const Dims& dims, const Dims& brick) {
+  BrickGrid g;
+  g.dims = dims;
+  g.brick = brick;
+  for (int a = 0; a < 3; ++a) g.count[a] = (dims[a] + brick[a] - 1) / brick[a];
+  return g;
+}
+
+namespace {
+
+// Calls f(brick index) for every brick that block (bx, by, bz)'s apron range overlaps.
+template <typename F>
+void for_bricks_of_block(const BlockGrid& grid, const BrickGrid& bricks, uint32_t bx, uint32_t by, uint32_t bz,
+                         F&& f) {
+  uint32_t lo[3], hi[3];
+  const uint32_t b[3] = {bx, by, bz};
+  for (int a = 0; a < 3; ++a) {
+    grid.apron_range(a, b[a], lo[a], hi[a]);
+    lo[a] /= bricks.brick[a];
+    hi[a] /= bricks.brick[a];
+  }
+  for (uint32_t z = lo[2]; z <= hi[2]; ++z)
+    for (uint32_t y = lo[1]; y <= hi[1]; ++y)
+      for (uint32_t x = lo[0]; x <= hi[0]; ++x) f(bricks.index(x, y, z));
+}
+
+}  // namespace
+
+std::vector<uint8_t> needed_bricks(const std::vector<uint8_t>& occupancy, const BlockGrid& grid,
+                                   const BrickGrid& bricks) {
+  if (occupancy.size() != grid.block_count() || grid.volume != bricks.dims)
+    throw Error("internal error: occupancy map and brick grid do not match");
+  std::vector<uint8_t> needed(bricks.brick_count(), 0);
+  size_t i = 0;
+  for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+    for (uint32_t by = 0; by < grid.map[1]; ++by)
+      for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i)
+        if (occupancy[i] == 0) for_bricks_of_block(grid, bricks, bx, by, bz, [&](size_t k) { needed[k] = 1; });
+  return needed;
+}
+
+ResidencyPlan plan_residency(const std::vector<uint8_t>& needed, const BrickGrid& bricks, uint64_t page_bytes,
+                             uint64_t budget_bytes, const Vec3& eye) {
+  if (needed.size() != bricks.brick_count()) throw Error("internal error: brick mask has the wrong size");
+  ResidencyPlan plan;
+  plan.needed = needed;
+  plan.resident.assign(needed.size(), 0);
+  plan.budget_bytes = budget_bytes;
+  std::vector<uint32_t> order;
+  for (uint32_t i = 0; i < needed.size(); ++i)
+    if (needed[i]) order.push_back(i);
+  plan.bricks_needed = order.size();
+  const uint64_t fit = page_bytes ? budget_bytes / page_bytes : 0;
+  if (order.size() > fit) {
+    // Nearest first: the bricks in front of the viewer occlude the rest.
+    std::vector<double> distance(needed.size(), 0.0);
+    for (uint32_t i : order) {
+      const uint32_t bx = uint32_t(i % bricks.count[0]), by = uint32_t(i / bricks.count[0] % bricks.count[1]),
+                     bz = uint32_t(i / (size_t(bricks.count[0]) * bricks.count[1]));
+      const Vec3 centre{(bx + 0.5) * bricks.brick[0], (by + 0.5) * bricks.brick[1], (bz + 0.5) * bricks.brick[2]};
+      distance[i] = length(centre - eye);
+    }
+    std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return distance[a] < distance[b]; });
+    order.resize(size_t(fit));
+  }
+  for (uint32_t i : order) plan.resident[i] = 1;
+  plan.bricks_resident = order.size();
+  plan.bricks_missing = plan.bricks_needed - plan.bricks_resident;
+  plan.bytes_resident = plan.bricks_resident * page_bytes;
+  return plan;
+}
+
+std::vector<uint32_t> sparse_block_ranges(const std::vector<uint32_t>& summary_ranges, const BlockGrid& summary_grid,
+                                          const BlockGrid& grid, const BrickGrid& bricks,
+                                          const std::vector<uint8_t>& resident) {
+  if (summary_ranges.size() != summary_grid.block_count() || summary_grid.volume != grid.volume ||
+      grid.volume != bricks.dims || resident.size() != bricks.brick_count())
+    throw Error("internal error: block summaries, block grid and brick grid do not match");
+  // Merge: min of the low halves, max of the high halves. Start from the neutral (65535, 0).
+  std::vector<uint32_t> merged(grid.block_count(), kBlockNotResident);
+  size_t i = 0;
+  for (uint32_t sz = 0; sz < summary_grid.map[2]; ++sz)
+    for (uint32_t sy = 0; sy < summary_grid.map[1]; ++sy)
+      for (uint32_t sx = 0; sx < summary_grid.map[0]; ++sx, ++i) {
+        const uint32_t s[3] = {sx, sy, sz};
+        uint32_t b[3];
+        // The renderer block holding this summary block's first voxel (the last block also
+        // holds the remainder, as in BlockGrid).
+        for (int a = 0; a < 3; ++a) b[a] = std::min(s[a] * summary_grid.block / grid.block, grid.map[a] - 1);
+        uint32_t& m = merged[(size_t(b[2]) * grid.map[1] + b[1]) * grid.map[0] + b[0]];
+        const uint32_t r = summary_ranges[i];
+        m = std::min(m & 0xffffu, r & 0xffffu) | (std::max(m >> 16, r >> 16) << 16);
+      }
+  i = 0;
+  for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+    for (uint32_t by = 0; by < grid.map[1]; ++by)
+      for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
+        bool all_resident = true;
+        for_bricks_of_block(grid, bricks, bx, by, bz, [&](size_t k) { all_resident = all_resident && resident[k]; });
+        if (!all_resident) merged[i] = kBlockNotResident;
+      }
+  return merged;
+}
+
+ResidencyChange residency_change(const std::vector<uint8_t>& before, const std::vector<uint8_t>& after) {
+  if (before.size() != after.size()) throw Error("internal error: residency masks differ in size");
+  ResidencyChange change;
+  for (uint32_t i = 0; i < after.size(); ++i) {
+    if (after[i] && !before[i]) change.bind.push_back(i);
+    if (before[i] && !after[i]) change.unbind.push_back(i);
+  }
+  return change;
+}
+
+}  // namespace sparsecast

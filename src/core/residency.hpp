@@ -1,0 +1,59 @@
+#pragma once
+// Which bricks of a brick file must be resident for a transfer function, and which can be under
+// a memory budget (issue 5). CPU only: the GPU layer binds what the plan says, and the renderer's
+// block ranges mark every block that could touch a non-resident brick as empty, so that the
+// shader never samples an unbound page.
+#include <cstdint>
+#include <vector>
+
+#include "core/block_grid.hpp"
+#include "core/vec.hpp"
+#include "core/volume.hpp"
+#include "shared_types.h"
+
+namespace sparsecast {
+
+// Blocks touching a non-resident brick get shader::kBlockNotResident (shared_types.h): the
+// occupancy pass reads min > max as empty.
+using shader::kBlockNotResident;
+
+// The bricks of one level: brick b covers [b * brick, min((b + 1) * brick, dims)) per axis.
+struct BrickGrid {
+  Dims dims{}, brick{}, count{};
+  size_t brick_count() const { return size_t(count[0]) * count[1] * count[2]; }
+  size_t index(uint32_t bx, uint32_t by, uint32_t bz) const { return (size_t(bz) * count[1] + by) * count[0] + bx; }
+};
+BrickGrid make_brick_grid(const Dims& dims, const Dims& brick);
+
+// needed[i] = 1 for every brick that the apron range of an occupied block (occupancy 0) overlaps:
+// every texel that a sample with non-zero opacity can read lies in a needed brick.
+std::vector<uint8_t> needed_bricks(const std::vector<uint8_t>& occupancy, const BlockGrid& grid,
+                                   const BrickGrid& bricks);
+
+struct ResidencyPlan {
+  std::vector<uint8_t> needed, resident;  // per brick
+  uint64_t bricks_needed = 0, bricks_resident = 0, bricks_missing = 0;  // missing: needed, not resident
+  uint64_t bytes_resident = 0, budget_bytes = 0;
+};
+
+// Every needed brick when they fit into budget_bytes (page_bytes each); otherwise the needed
+// bricks nearest to `eye` (texel coordinates, brick centres; ties by brick index) until the
+// budget is full. Resident bytes never exceed the budget.
+ResidencyPlan plan_residency(const std::vector<uint8_t>& needed, const BrickGrid& bricks, uint64_t page_bytes,
+                             uint64_t budget_bytes, const Vec3& eye);
+
+// Block ranges for the renderer's blocks (grid, B = 4, 8 or 16) from the file's 4^3 summaries
+// (summary_ranges over summary_grid, packed with pack_block_range): a renderer block's range is
+// the merge of the summary blocks that start in it (their aprons cover its apron), and
+// kBlockNotResident where its apron touches a brick that is not resident.
+std::vector<uint32_t> sparse_block_ranges(const std::vector<uint32_t>& summary_ranges, const BlockGrid& summary_grid,
+                                          const BlockGrid& grid, const BrickGrid& bricks,
+                                          const std::vector<uint8_t>& resident);
+
+// Bricks to bind (resident in `after` only) and to unbind (in `before` only), in index order.
+struct ResidencyChange {
+  std::vector<uint32_t> bind, unbind;
+};
+ResidencyChange residency_change(const std::vector<uint8_t>& before, const std::vector<uint8_t>& after);
+
+}  // namespace sparsecast

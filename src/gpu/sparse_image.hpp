@@ -1,0 +1,59 @@
+#pragma once
+#include <vulkan/vulkan.h>
+
+#include <cstdint>
+#include <vector>
+
+namespace sparsecast::gpu {
+class Context;
+
+// A sparse partially-resident 3D image (one mip level). Its pages (the format's standard sparse
+// block shape, e.g. 64x32x32 for R8) are bound from a pool of device memory and unbound back
+// into it, in batches: one vkQueueBindSparse with one fence per call (lavapipe binds ~200k pages/s
+// batched, ~33k/s with a fence per page; ../shared/docs/lavapipe-sparse.md).
+class SparseImage {
+ public:
+  SparseImage(const Context& context, VkFormat format, VkExtent3D extent, VkImageUsageFlags usage);
+  ~SparseImage();
+  SparseImage(const SparseImage&) = delete;
+  SparseImage& operator=(const SparseImage&) = delete;
+
+  VkImage handle() const { return image_; }
+  VkImageView view() const { return view_; }
+  VkExtent3D extent() const { return extent_; }
+  VkExtent3D page_shape() const { return page_; }
+  uint64_t page_bytes() const { return page_bytes_; }
+  uint64_t resident_pages() const { return resident_; }
+
+  // Pages are named by their page coordinates (origin / page shape).
+  struct Page {
+    uint32_t x, y, z;
+  };
+  // Binds memory to pages not yet bound / returns the memory of bound pages to the pool. Pages
+  // already in the requested state are left alone.
+  void bind(const std::vector<Page>& pages);
+  void unbind(const std::vector<Page>& pages);
+  bool is_bound(const Page& p) const { return slot_[index(p)] >= 0; }
+
+ private:
+  size_t index(const Page& p) const { return (size_t(p.z) * pages_[1] + p.y) * pages_[0] + p.x; }
+  void submit(const std::vector<VkSparseImageMemoryBind>& binds) const;
+  void release();
+
+  const Context& context_;
+  VkDevice device_;
+  VkImage image_ = VK_NULL_HANDLE;
+  VkImageView view_ = VK_NULL_HANDLE;
+  VkExtent3D extent_{}, page_{};
+  uint32_t pages_[3] = {0, 0, 0};
+  uint64_t page_bytes_ = 0;
+  uint32_t memory_type_ = 0;
+  uint64_t resident_ = 0;
+  // Pool: chunks of kPagesPerChunk pages; slot = chunk * kPagesPerChunk + page in chunk.
+  static constexpr uint32_t kPagesPerChunk = 256;
+  std::vector<VkDeviceMemory> chunks_;
+  std::vector<int32_t> free_slots_;
+  std::vector<int32_t> slot_;  // per page: its slot, or -1 when not bound
+};
+
+}  // namespace sparsecast::gpu

@@ -1,0 +1,173 @@
+// Sparse residency on the GPU (issue 5): a brick file in a sparse partially-resident image
+// renders the same pixels as the dense upload, binds only needed bricks, follows a transfer-
+// function change by binding and unbinding exactly the difference, and stays within a budget.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <fstream>
+
+#include "convert/brick_converter.hpp"
+#include "core/camera.hpp"
+#include "core/error.hpp"
+#include "core/residency.hpp"
+#include "gpu_test_support.hpp"
+#include "io/scv_reader.hpp"
+#include "io/slab_source.hpp"
+#include "render/volume_renderer.hpp"
+
+using namespace sparsecast;
+using namespace sparsecast::test_support;
+
+namespace {
+
+class Sparse : public GpuTest {
+ protected:
+  void SetUp() override {
+    if (!shared_context().has_sparse()) GTEST_SKIP() << "the Vulkan device has no sparse 3D residency";
+  }
+};
+
+std::string convert(const TempDir& dir, const DenseVolume& v, const std::string& stem) {
+  const std::string raw = dir.file(stem + "_" + format_dims(v.info.dims) + "_" +
+                                   std::string(voxel_type_name(v.info.type)) + ".raw");
+  std::ofstream(raw, std::ios::binary).write(reinterpret_cast<const char*>(v.data.data()), std::streamsize(v.data.size()));
+  const std::string path = dir.file(stem + ".scv");
+  auto source = open_raw_source(raw, {});
+  convert_to_scv(*source, path, {});
+  return path;
+}
+
+// The bricks a transfer function needs, from the file's block summaries alone.
+std::vector<uint8_t> needed_for(const ScvReader& reader, const ValueMapping& mapping, const std::vector<float>& lut) {
+  const auto summaries = reader.read_block_summaries(0);
+  std::vector<uint32_t> ranges(summaries.size());
+  for (size_t i = 0; i < ranges.size(); ++i) ranges[i] = pack_block_range(summaries[i].first, summaries[i].second, mapping);
+  const Dims dims = reader.header().dims;
+  return needed_bricks(occupancy_map(ranges, opacity_prefix(lut)), make_block_grid(dims, 4),
+                       make_brick_grid(dims, reader.header().brick));
+}
+
+size_t count(const std::vector<uint8_t>& mask) { return size_t(std::count(mask.begin(), mask.end(), uint8_t(1))); }
+
+ImageRGBA render(VolumeRenderer& r, const DenseVolume& v, EssMode ess, unsigned size = 96) {
+  RenderSettings s = settings(size, size);
+  s.ess = ess;
+  return r.render(make_view_rays(default_view(v.info.extent()), v.info.spacing, s.width, s.height), s);
+}
+
+}  // namespace
+
+TEST_F(Sparse, RendersTheSamePixelsAsTheDenseUploadForEveryType) {
+  TempDir dir;
+  for (auto type : {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Int16, VoxelType::Float32}) {
+    const DenseVolume v = synth(SynthShape::Blobs, {150, 70, 45}, type, 0.08);
+    const ScvReader reader(convert(dir, v, "s" + std::to_string(int(type))));
+    const auto& h = reader.header();
+    const auto mapping = make_value_mapping(type, h.value_min, h.value_max, shader::kLutSize);
+    const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
+    const auto needed = needed_for(reader, mapping, lut);
+    ASSERT_GT(count(needed), 0u);
+    for (unsigned block : {4u, 8u}) {
+      VolumeRenderer dense(shared_context()), sparse(shared_context());
+      dense.upload_volume(v, mapping, block);
+      dense.set_lut(lut);
+      const ResidencyStats stats = sparse.upload_sparse(reader, 0, mapping, block, needed);
+      sparse.set_lut(lut);
+      EXPECT_EQ(stats.bricks_bound, count(needed));
+      EXPECT_EQ(sparse.resident_bytes(), count(needed) * sparse.page_bytes());
+      for (EssMode ess : {EssMode::Block, EssMode::Chebyshev}) {
+        const ImageRGBA a = render(dense, v, ess), b = render(sparse, v, ess);
+        EXPECT_EQ(a.pixels, b.pixels) << voxel_type_name(type) << " B=" << block << " ess=" << int(ess);
+      }
+      EXPECT_THROW(render(sparse, v, EssMode::None), Error);  // would read unbound pages
+    }
+  }
+}
+
+TEST_F(Sparse, TransferFunctionChangeBindsAndUnbindsExactlyTheDifference) {
+  TempDir dir;
+  const DenseVolume v = synth(SynthShape::Shells, {200, 100, 70}, VoxelType::UInt8);
+  const ScvReader reader(convert(dir, v, "tf"));
+  const auto mapping = make_value_mapping(VoxelType::UInt8, reader.header().value_min, reader.header().value_max,
+                                          shader::kLutSize);
+  const auto lut_a = build_lut(TransferFunction::ramp(200, 255), mapping, shader::kLutSize);
+  const auto lut_b = build_lut(TransferFunction::ramp(60, 120), mapping, shader::kLutSize);
+  const auto needed_a = needed_for(reader, mapping, lut_a), needed_b = needed_for(reader, mapping, lut_b);
+  size_t only_a = 0, only_b = 0;
+  for (size_t i = 0; i < needed_a.size(); ++i) only_a += needed_a[i] && !needed_b[i], only_b += needed_b[i] && !needed_a[i];
+  ASSERT_GT(only_a + only_b, 0u) << "the two transfer functions must need different bricks";
+
+  VolumeRenderer sparse(shared_context()), dense(shared_context());
+  sparse.upload_sparse(reader, 0, mapping, 4, needed_a);
+  sparse.set_lut(lut_a);
+  const ResidencyStats change = sparse.update_residency(needed_b);
+  sparse.set_lut(lut_b);
+  EXPECT_EQ(change.bricks_bound, only_b);
+  EXPECT_EQ(change.bricks_unbound, only_a);
+  EXPECT_EQ(sparse.resident_bricks(), needed_b);
+  EXPECT_EQ(sparse.resident_bytes(), count(needed_b) * sparse.page_bytes());
+  dense.upload_volume(v, mapping, 4);
+  dense.set_lut(lut_b);
+  EXPECT_EQ(render(dense, v, EssMode::Chebyshev).pixels, render(sparse, v, EssMode::Chebyshev).pixels);
+  const ResidencyStats none = sparse.update_residency(needed_b);  // no change: nothing to do
+  EXPECT_EQ(none.bricks_bound + none.bricks_unbound, 0u);
+}
+
+TEST_F(Sparse, ABudgetBelowTheNeededSetIsNeverExceeded) {
+  TempDir dir;
+  const DenseVolume v = synth(SynthShape::Shells, {256, 128, 96}, VoxelType::UInt8);
+  const ScvReader reader(convert(dir, v, "budget"));
+  const auto mapping = make_value_mapping(VoxelType::UInt8, reader.header().value_min, reader.header().value_max,
+                                          shader::kLutSize);
+  const auto lut = build_lut(TransferFunction::ramp(60, 255), mapping, shader::kLutSize);
+  const auto needed = needed_for(reader, mapping, lut);
+  const BrickGrid bricks = make_brick_grid(reader.header().dims, reader.header().brick);
+  const uint64_t page = 64 * 1024, budget = (count(needed) / 2) * page + page / 2;
+  const Camera camera = default_view(v.info.extent());
+  const ResidencyPlan plan = plan_residency(needed, bricks, page, budget, camera.eye);
+  EXPECT_LE(plan.bytes_resident, budget);
+  EXPECT_GT(plan.bricks_missing, 0u);
+  VolumeRenderer sparse(shared_context());
+  sparse.upload_sparse(reader, 0, mapping, 4, plan.resident);
+  sparse.set_lut(lut);
+  EXPECT_EQ(sparse.page_bytes(), page);
+  EXPECT_LE(sparse.resident_bytes(), budget);
+  const ImageRGBA image = render(sparse, v, EssMode::Chebyshev);
+  EXPECT_EQ(image.width, 96u);  // renders; the missing bricks' blocks are skipped as empty
+}
+
+// Under a transfer function that sees low values, a brick whose own blocks are all transparent
+// is still needed where an occupied block's apron reaches into it: an unbound page reads as 0,
+// which this function would show. Removing the apron rule turns this test red.
+TEST_F(Sparse, BricksReachedOnlyByAnApronAreResident) {
+  TempDir dir;
+  DenseVolume v;
+  v.info.dims = {128, 32, 32};
+  v.data.assign(v.info.byte_size(), 30);
+  for (uint32_t z = 8; z < 24; ++z)
+    for (uint32_t y = 8; y < 24; ++y)
+      for (uint32_t x = 56; x < 62; ++x) v.data[(size_t(z) * 32 + y) * 128 + x] = 0;
+  const ScvReader reader(convert(dir, v, "apron"));
+  const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
+  TransferFunction tf;
+  tf.points = {{0, {1, 1, 1, 0.9}}, {18, {1, 1, 1, 0.9}}, {22, {0, 0, 0, 0}}, {255, {0, 0, 0, 0}}};
+  const auto lut = build_lut(tf, mapping, shader::kLutSize);
+  const auto needed = needed_for(reader, mapping, lut);
+  const BrickGrid bricks = make_brick_grid(v.info.dims, reader.header().brick);
+  EXPECT_EQ(needed[bricks.index(1, 0, 0)], 1) << "block 15's apron (x = 64) lies in brick 1";
+  VolumeRenderer dense(shared_context()), sparse(shared_context());
+  dense.upload_volume(v, mapping, 4);
+  dense.set_lut(lut);
+  sparse.upload_sparse(reader, 0, mapping, 4, needed);
+  sparse.set_lut(lut);
+  Camera camera;
+  camera.eye = {63.7, -40, 16};  // looking along +y through x = 63.7: the footprint reads x = 64
+  camera.at = {63.7, 16, 16};
+  camera.up = {0, 0, 1};
+  camera.ortho = true;
+  camera.ortho_height = 40;
+  RenderSettings s = settings(64, 64);
+  s.ess = EssMode::Chebyshev;
+  const ViewRays rays = make_view_rays(camera, v.info.spacing, s.width, s.height);
+  EXPECT_EQ(dense.render(rays, s).pixels, sparse.render(rays, s).pixels);
+}
