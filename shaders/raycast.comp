@@ -12,7 +12,16 @@ layout(constant_id = kSpecCountSamples) const bool kCountSamples = false;
 layout(constant_id = kSpecEarlyRayTermination) const bool kEarlyRayTermination = true;
 layout(constant_id = kSpecEmptySpaceSkipping) const bool kEmptySpaceSkipping = false;
 
+layout(constant_id = kSpecVolumeImages) const uint kVolumeImages = 1;
+
 layout(set = 0, binding = kBindingVolume) uniform sampler3D volumeTexture;
+layout(set = 0, binding = kBindingVolume1 + 0) uniform sampler3D volumeTexture1;
+layout(set = 0, binding = kBindingVolume1 + 1) uniform sampler3D volumeTexture2;
+layout(set = 0, binding = kBindingVolume1 + 2) uniform sampler3D volumeTexture3;
+layout(set = 0, binding = kBindingVolume1 + 3) uniform sampler3D volumeTexture4;
+layout(set = 0, binding = kBindingVolume1 + 4) uniform sampler3D volumeTexture5;
+layout(set = 0, binding = kBindingVolume1 + 5) uniform sampler3D volumeTexture6;
+layout(set = 0, binding = kBindingVolume1 + 6) uniform sampler3D volumeTexture7;
 layout(std430, set = 0, binding = kBindingLut) readonly buffer LutBuffer { vec4 lut[]; };
 layout(set = 0, binding = kBindingOutput, rgba32f) uniform writeonly image2D outputImage;
 layout(std430, set = 0, binding = kBindingCounters) buffer CounterBuffer { uint counters[]; };

@@ -64,7 +64,20 @@ bool intersectVolume(vec3 origin, vec3 direction, out RaySegment seg) {
   return seg.sampleCount > 0u;
 }
 
-float fetchTexel(ivec3 p) { return texelFetch(volumeTexture, p, 0).r; }
+// Texel p (image-local) of volume image `image`. With one image (kVolumeImages = 1, the
+// specialisation of every unsplit volume) this is one texelFetch: the split costs nothing there.
+float fetchTexel(uint image, ivec3 p) {
+  if (kVolumeImages == 1u || image == 0u) return texelFetch(volumeTexture, p, 0).r;
+  switch (image) {
+    case 1u: return texelFetch(volumeTexture1, p, 0).r;
+    case 2u: return texelFetch(volumeTexture2, p, 0).r;
+    case 3u: return texelFetch(volumeTexture3, p, 0).r;
+    case 4u: return texelFetch(volumeTexture4, p, 0).r;
+    case 5u: return texelFetch(volumeTexture5, p, 0).r;
+    case 6u: return texelFetch(volumeTexture6, p, 0).r;
+    default: return texelFetch(volumeTexture7, p, 0).r;
+  }
+}
 
 // Trilinear interpolation with clamp-to-edge, done by hand from eight texel fetches so that the
 // result has float precision on every device (hardware filtering may use 8-bit weights) and
@@ -75,19 +88,29 @@ float sampleVolume(vec3 u) {
   const vec3 x = clamp(u - 0.5, vec3(0.0), dimsMinusOne);
   const vec3 base = floor(x);
   const vec3 f = x - base;
-  const ivec3 i0 = ivec3(base);
-  const ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
+  ivec3 i0 = ivec3(base);
+  ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
+  // Split volume: the image holding slice i0.z also holds i0.z + 1 (images overlap by one
+  // slice), so all eight fetches come from one image. i0.z <= d - 1 < count * S keeps the image
+  // index in range; the min() only guards against a wrong S.
+  uint image = 0u;
+  if (kVolumeImages > 1u) {
+    image = min(uint(i0.z) / params.image_size.z, kVolumeImages - 1u);
+    const int zBase = int(image * params.image_size.z);
+    i0.z -= zBase;
+    i1.z -= zBase;
+  }
   // `precise` (here and in the compositing) forbids the compiler to fuse or reorder these
   // operations; otherwise shader variants (with and without skipping) may round differently
   // and the bit-identical promise would depend on the optimiser's mood.
-  precise float c000 = fetchTexel(ivec3(i0.x, i0.y, i0.z));
-  precise float c100 = fetchTexel(ivec3(i1.x, i0.y, i0.z));
-  precise float c010 = fetchTexel(ivec3(i0.x, i1.y, i0.z));
-  precise float c110 = fetchTexel(ivec3(i1.x, i1.y, i0.z));
-  precise float c001 = fetchTexel(ivec3(i0.x, i0.y, i1.z));
-  precise float c101 = fetchTexel(ivec3(i1.x, i0.y, i1.z));
-  precise float c011 = fetchTexel(ivec3(i0.x, i1.y, i1.z));
-  precise float c111 = fetchTexel(ivec3(i1.x, i1.y, i1.z));
+  precise float c000 = fetchTexel(image, ivec3(i0.x, i0.y, i0.z));
+  precise float c100 = fetchTexel(image, ivec3(i1.x, i0.y, i0.z));
+  precise float c010 = fetchTexel(image, ivec3(i0.x, i1.y, i0.z));
+  precise float c110 = fetchTexel(image, ivec3(i1.x, i1.y, i0.z));
+  precise float c001 = fetchTexel(image, ivec3(i0.x, i0.y, i1.z));
+  precise float c101 = fetchTexel(image, ivec3(i1.x, i0.y, i1.z));
+  precise float c011 = fetchTexel(image, ivec3(i0.x, i1.y, i1.z));
+  precise float c111 = fetchTexel(image, ivec3(i1.x, i1.y, i1.z));
   precise float c00 = mix(c000, c100, f.x);
   precise float c10 = mix(c010, c110, f.x);
   precise float c01 = mix(c001, c101, f.x);

@@ -31,11 +31,18 @@ SC_CONST kBindingOutput = 2;     // storage image rgba32f, premultiplied colour 
 SC_CONST kBindingCounters = 3;   // storage buffer of uint counters (stats variant only)
 SC_CONST kBindingSkipMap = 4;    // usampler3D over blocks: the occupancy map (block ESS) or the
                                  // Chebyshev distance map (Chebyshev ESS); see below
+// A volume split along z into several images (a device limit per image, e.g. lavapipe's 2 GiB
+// per sparse image): image k holds slices [k S, (k + 1) S] (one slice of overlap, so that a
+// trilinear footprint never spans two images) and is bound at kBindingVolume (k = 0) or
+// kBindingVolume1 + k - 1. S is RayCastParams.image_size.z (0: one image).
+SC_CONST kMaxVolumeImages = 8;
+SC_CONST kBindingVolume1 = 5;    // images 1 .. kMaxVolumeImages - 1 at bindings 5 .. 11
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
 SC_CONST kSpecEarlyRayTermination = 1;  // bool
 SC_CONST kSpecEmptySpaceSkipping = 2;   // bool: read the skip map and leap over empty blocks
+SC_CONST kSpecVolumeImages = 3;        // uint: images the volume is split into (1: no split code)
 
 // Skip maps hold, per block of B^3 voxels, a Chebyshev distance D in blocks to the nearest
 // occupied block (0 = occupied). The occupancy map stores 0 (occupied) or 1 (empty): it is the
@@ -86,7 +93,7 @@ struct RayCastParams {
   vec4 up;         // xyz: offset from image centre to the top edge
   vec4 dims;       // xyz: volume dimensions d; w: max(d), for Eqn 2
   vec4 value_map;  // x, y: lut index = texel_value * x + y; z: sampling factor f; w: ERT threshold
-  uvec4 image_size;  // x: width, y: height, z: unused, w: flags (kFlag*)
+  uvec4 image_size;  // x: width, y: height, z: slices per volume image S (0: one image), w: flags (kFlag*)
 };
 
 // Push constants of the occupancy pass.

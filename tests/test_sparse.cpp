@@ -171,3 +171,45 @@ TEST_F(Sparse, BricksReachedOnlyByAnApronAreResident) {
   const ViewRays rays = make_view_rays(camera, v.info.spacing, s.width, s.height);
   EXPECT_EQ(dense.render(rays, s).pixels, sparse.render(rays, s).pixels);
 }
+
+// A per-image limit forces the level into several sparse images along z (one slice of overlap):
+// pixels equal the dense upload for views that cross every image boundary, and the overlap
+// pages are counted in the resident bytes.
+TEST_F(Sparse, SplitIntoSeveralImagesRendersTheSamePixels) {
+  TempDir dir;
+  for (auto type : {VoxelType::UInt8, VoxelType::Float32}) {
+    const DenseVolume v = synth(SynthShape::Shells, {150, 70, 200}, type);
+    const ScvReader reader(convert(dir, v, "split" + std::to_string(int(type))));
+    const auto& h = reader.header();
+    const auto mapping = make_value_mapping(type, h.value_min, h.value_max, shader::kLutSize);
+    const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
+    const auto needed = needed_for(reader, mapping, lut);
+    const BrickGrid bricks = make_brick_grid(h.dims, h.brick);
+    const uint64_t page = 65536, layer = uint64_t(bricks.count[0]) * bricks.count[1] * page;
+    const VolumeSplit split = plan_split(bricks, page, 3 * layer, 4096, shader::kMaxVolumeImages);
+    ASSERT_TRUE(split.possible) << split.why_not;
+    ASSERT_GE(split.images, 3u);
+    EXPECT_EQ(split.slab_depth, 2 * h.brick[2]);
+    EXPECT_FALSE(plan_split(bricks, page, layer, 4096, 8).possible);  // no room for the overlap
+    const auto cost = split_page_cost(bricks, split);
+    uint64_t pages = 0;
+    for (size_t i = 0; i < needed.size(); ++i) pages += needed[i] * cost[i];
+
+    VolumeRenderer dense(shared_context()), sparse(shared_context());
+    dense.upload_volume(v, mapping, 4);
+    dense.set_lut(lut);
+    sparse.upload_sparse(reader, 0, mapping, 4, needed, split);
+    sparse.set_lut(lut);
+    EXPECT_EQ(sparse.volume_images(), split.images);
+    EXPECT_EQ(sparse.resident_bytes(), pages * page);
+    EXPECT_LT(sparse.resident_bytes(), split.images * 3 * layer);
+    RenderSettings s = settings(80, 80);
+    s.ess = EssMode::Chebyshev;
+    for (const char* view : {"+x", "-y", "+z"}) {
+      const ViewRays rays = make_view_rays(axis_view(view, v.info.extent(), s.width, s.height), v.info.spacing,
+                                           s.width, s.height);
+      EXPECT_EQ(dense.render(rays, s).pixels, sparse.render(rays, s).pixels) << voxel_type_name(type) << " " << view;
+    }
+    EXPECT_EQ(render(dense, v, EssMode::Block).pixels, render(sparse, v, EssMode::Block).pixels);
+  }
+}

@@ -22,6 +22,9 @@ struct BenchOptions {
 void run_bench(const BenchOptions& o) {
   SceneOptions scene_options = o.scene;
   if (scene_options.view.empty() && scene_options.eye.empty()) scene_options.view = "+z";
+  // bench compares --ess none with skipping, and none reads every voxel: dense residency.
+  if (scene_options.residency == "auto") scene_options.residency = "dense";
+  if (scene_options.residency == "sparse") throw Error("bench times --ess none too, which needs --residency dense");
   Scene scene = load_scene(scene_options, {o.json});
   if (o.frames == 0) throw Error("--frames must be at least 1");
   SceneRenderer gpu(scene);
@@ -35,7 +38,7 @@ void run_bench(const BenchOptions& o) {
       {"label", o.label.empty() ? o.scene.input : o.label},
       {"device", context.device_name()},
       {"volume", o.scene.input},
-      {"dims", scene.volume.info.dims},
+      {"dims", scene.info.dims},
       {"width", scene.settings.width},
       {"height", scene.settings.height},
       {"block", scene.block},

@@ -1,4 +1,5 @@
 #include <algorithm>
+#include <chrono>
 #include <cstdio>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -25,7 +26,11 @@ void run_render(const RenderOptions& o) {
   gpu::Context& context = gpu.context;
   VolumeRenderer& renderer = gpu.renderer;
   const MapBuildTimes& maps = gpu.maps;
+  const auto t_frame = std::chrono::steady_clock::now();
   const ImageRGBA image = renderer.render(scene.rays, settings);
+  // Time to the first complete frame: device, upload (all resident bricks), maps, one frame.
+  const double first_frame_ms =
+      gpu.setup_ms + std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_frame).count();
   if (!o.output.empty()) write_png(image, o.output);
 
   const unsigned frames = o.stats.empty() ? o.frames : std::max(o.frames, 1u);
@@ -63,14 +68,17 @@ void run_render(const RenderOptions& o) {
       {"distance_map_ms", maps.distance_ms},
       {"occupancy_map_ms", maps.occupancy_ms},
       {"occupied_block_fraction", occupied_blocks},
-      {"occupied_voxel_fraction", occupied_voxel_fraction(scene.volume, scene.lut, scene.mapping)},
+      {"occupied_voxel_fraction", scene.volume.data.empty() ? nlohmann::json(nullptr)
+                                                            : nlohmann::json(occupied_voxel_fraction(scene.volume, scene.lut, scene.mapping))},
       {"sampling", settings.sampling},
       {"ert", settings.early_ray_termination},
       {"volume", {{"path", o.scene.input},
-                  {"dims", scene.volume.info.dims},
-                  {"type", voxel_type_name(scene.volume.info.type)},
+                  {"dims", scene.info.dims},
+                  {"type", voxel_type_name(scene.info.type)},
                   {"value_range", {scene.lo, scene.hi}}}},
   };
+  stats.update(residency_json(scene, gpu));
+  stats["time_to_first_frame_ms"] = first_frame_ms;
   write_text_file(o.stats, stats.dump(2) + "\n");
 }
 

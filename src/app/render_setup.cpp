@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <chrono>
 #include <filesystem>
 
 #include "app/cli_common.hpp"
@@ -37,6 +38,12 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
   cmd.add_option("--block", o.block, "Block size B of the occupancy/distance maps: 4, 8 or 16")->capture_default_str();
   cmd.add_option("--resume", o.resume, "Transparent run (voxels) after which skipping resumes (default 1.5 B)");
   cmd.add_option("--device", o.device, "Vulkan device: auto|lavapipe|gpu (env SPARSECAST_DEVICE)")->capture_default_str();
+  cmd.add_option("--residency", o.residency,
+                 "Brick files: sparse (only bricks the transfer function needs are bound), dense, or auto "
+                 "(sparse where the device can)")->capture_default_str();
+  cmd.add_option("--budget", o.budget, "Sparse residency memory budget, e.g. 512M, 2G (default: half the device heap)");
+  cmd.add_option("--max-image-bytes", o.max_image_bytes,
+                 "Largest sparse image, e.g. 2G (default: the device's sparse address space, at most 2 GiB)");
 }
 
 namespace {
@@ -47,9 +54,141 @@ gpu::ContextOptions context_options_for(const Scene& scene) {
 }
 }  // namespace
 
+uint64_t parse_byte_size(const std::string& text, const std::string& option) {
+  size_t used = 0;
+  double value = 0;
+  try {
+    value = std::stod(text, &used);
+  } catch (...) {
+    throw Error(option + " must be a size like 512M or 2G (got '" + text + "')");
+  }
+  std::string unit = text.substr(used);
+  for (char& c : unit) c = char(std::toupper(static_cast<unsigned char>(c)));
+  double scale = 1;
+  if (unit == "" || unit == "B") scale = 1;
+  else if (unit == "K" || unit == "KB" || unit == "KIB") scale = 1024.0;
+  else if (unit == "M" || unit == "MB" || unit == "MIB") scale = 1024.0 * 1024;
+  else if (unit == "G" || unit == "GB" || unit == "GIB") scale = 1024.0 * 1024 * 1024;
+  else if (unit == "T" || unit == "TB" || unit == "TIB") scale = 1024.0 * 1024 * 1024 * 1024;
+  else throw Error(option + " has an unknown unit '" + text.substr(used) + "' (use K, M, G or T)");
+  if (!(value > 0) || !std::isfinite(value) || value * scale > 1e18)
+    throw Error(option + " must be a positive size (got '" + text + "')");
+  return uint64_t(value * scale);
+}
+
+namespace {
+
+// The largest device-local heap: lavapipe reports host memory here.
+uint64_t device_heap_bytes(const gpu::Context& context) {
+  VkPhysicalDeviceMemoryProperties props;
+  vkGetPhysicalDeviceMemoryProperties(context.physical_device(), &props);
+  uint64_t best = 0;
+  for (uint32_t i = 0; i < props.memoryHeapCount; ++i)
+    if (props.memoryHeaps[i].flags & VK_MEMORY_HEAP_DEVICE_LOCAL_BIT) best = std::max<uint64_t>(best, props.memoryHeaps[i].size);
+  return best;
+}
+
+// The bricks the transfer function needs at `level`, from the block summaries alone.
+std::vector<uint8_t> needed_at(const ScvReader& reader, uint32_t level, const Scene& scene) {
+  const auto summaries = reader.read_block_summaries(level);
+  std::vector<uint32_t> ranges(summaries.size());
+  for (size_t i = 0; i < ranges.size(); ++i)
+    ranges[i] = pack_block_range(summaries[i].first, summaries[i].second, scene.mapping);
+  const Dims dims = reader.levels().at(level).dims;
+  return needed_bricks(occupancy_map(ranges, opacity_prefix(scene.lut)), make_block_grid(dims, reader.header().block_size),
+                       make_brick_grid(dims, reader.header().brick));
+}
+
+}  // namespace
+
 SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(scene)), renderer(context) {
-  renderer.upload_volume(scene.volume, scene.mapping, scene.block);
+  const auto t0 = std::chrono::steady_clock::now();
+  const bool want_sparse = scene.reader && scene.sparse;
+  if (want_sparse && !context.has_sparse() && scene.sparse_required)
+    throw Error("--residency sparse: the Vulkan device '" + context.device_name() +
+                "' has no sparse 3D residency (lavapipe needs Mesa >= 24.2; use --residency dense)");
+  if (want_sparse && !context.has_sparse()) {
+    residency_note = "dense residency: the device has no sparse 3D residency";
+    std::fprintf(stderr, "%s\n", residency_note.c_str());
+    DenseVolume volume = scene.reader->read_level(0);
+    volume.info.spacing = scene.info.spacing;
+    if (const size_t n = replace_non_finite(volume))
+      std::fprintf(stderr, "warning: %zu NaN/Inf voxels replaced by the finite min/max\n", n);
+    renderer.upload_volume(volume, scene.mapping, scene.block);
+  } else if (!want_sparse) {
+    renderer.upload_volume(scene.volume, scene.mapping, scene.block);
+  } else {
+    const ScvReader& reader = *scene.reader;
+    const auto& h = reader.header();
+    const uint64_t texel = voxel_size(h.type);
+    // The finest level that one sparse image, or up to kMaxVolumeImages along z, can hold. The
+    // per-image limit: lavapipe reads above 2 GiB in one image crash (lavapipe-sparse.md), and
+    // sparseAddressSpaceSize is what the device admits to.
+    const auto& limits = context.properties().limits;
+    const uint64_t image_limit = scene.max_image_bytes ? scene.max_image_bytes
+                                                       : std::min<uint64_t>(limits.sparseAddressSpaceSize, 2ull << 30);
+    const uint64_t page = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * texel;
+    std::string why;
+    VolumeSplit split;
+    for (level = 0; level < reader.levels().size(); ++level) {
+      const Dims d = reader.levels()[level].dims;
+      split = plan_split(make_brick_grid(d, h.brick), page, image_limit, limits.maxImageDimension3D,
+                         shader::kMaxVolumeImages);
+      if (split.possible) break;
+      why += "level " + std::to_string(level) + " (" + format_dims(d) + ") does not fit: " + split.why_not + "; ";
+    }
+    if (level == reader.levels().size()) throw Error("no level of the brick file fits the device's sparse images: " + why);
+    const Dims d = reader.levels()[level].dims;
+    const BrickGrid bricks = make_brick_grid(d, h.brick);
+    const std::vector<uint8_t> page_cost = split_page_cost(bricks, split);
+    bytes_dense = uint64_t(make_brick_grid(h.dims, h.brick).brick_count()) * page;
+    const uint64_t budget = scene.budget_bytes ? scene.budget_bytes : device_heap_bytes(context) / 2;
+    const std::vector<uint8_t> needed = needed_at(reader, level, scene);
+    const Vec3 eye_texels{scene.camera.eye.x / (scene.info.spacing.x * (1u << level)),
+                          scene.camera.eye.y / (scene.info.spacing.y * (1u << level)),
+                          scene.camera.eye.z / (scene.info.spacing.z * (1u << level))};
+    plan = plan_residency(needed, bricks, page, budget, eye_texels, &page_cost);
+    residency_note = "sparse residency: level " + std::to_string(level) + " (" + format_dims(d) + ")" +
+                     (why.empty() ? "" : ", because " + why.substr(0, why.size() - 2)) +
+                     (split.slab_depth ? ", split into " + std::to_string(split.images) + " images of " +
+                                             std::to_string(split.slab_depth) + " slices + 1 overlap (per-image limit " +
+                                             std::to_string(image_limit >> 20) + " MiB)"
+                                       : ", one image") + "; " +
+                     std::to_string(plan.bricks_resident) + " of " + std::to_string(bricks.brick_count()) +
+                     " bricks resident (" + std::to_string(plan.bricks_needed) + " needed), " +
+                     std::to_string(plan.bytes_resident >> 20) + " MiB of " + std::to_string(budget >> 20) +
+                     " MiB budget";
+    if (plan.bricks_missing)
+      residency_note += "; " + std::to_string(plan.bricks_missing) +
+                        " needed bricks over budget are not drawn (nearest bricks kept)";
+    std::fprintf(stderr, "%s\n", residency_note.c_str());
+    const ValueMapping mapping = scene.mapping;
+    upload = renderer.upload_sparse(reader, level, mapping, scene.block, plan.resident, split);
+    volume_images = split.images;
+  }
   maps = renderer.set_lut(scene.lut);
+  setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
+  if (!gpu.renderer.sparse())
+    return {{"residency", "dense"}, {"residency_note", gpu.residency_note}, {"bytes_dense", scene.info.byte_size()}};
+  const double upload_s = gpu.upload.upload_ms * 1e-3, bind_s = gpu.upload.bind_ms * 1e-3;
+  return {{"residency", "sparse"},
+          {"residency_note", gpu.residency_note},
+          {"level", gpu.level},
+          {"volume_images", gpu.volume_images},
+          {"bricks_total", gpu.plan.needed.size()},
+          {"bricks_occupied", gpu.plan.bricks_needed},
+          {"bricks_resident", gpu.plan.bricks_resident},
+          {"bricks_missing", gpu.plan.bricks_missing},
+          {"bytes_dense", gpu.bytes_dense},
+          {"bytes_resident", gpu.renderer.resident_bytes()},
+          {"budget_bytes", gpu.plan.budget_bytes},
+          {"upload_mb_per_s", upload_s > 0 ? gpu.upload.bytes_uploaded / 1e6 / upload_s : 0.0},
+          {"binds_per_s", bind_s > 0 ? gpu.upload.bricks_bound / bind_s : 0.0},
+          {"upload_ms", gpu.upload.upload_ms},
+          {"bind_ms", gpu.upload.bind_ms}};
 }
 
 double median(std::vector<double> v) {
@@ -126,29 +265,52 @@ Scene load_scene(const SceneOptions& o, const std::vector<std::string>& outputs)
       throw Error("--spacing must be positive");
   }
 
+  if (o.residency != "auto" && o.residency != "sparse" && o.residency != "dense")
+    throw Error("--residency must be auto, sparse or dense");
+  if (!o.budget.empty()) scene.budget_bytes = parse_byte_size(o.budget, "--budget");
+  if (!o.max_image_bytes.empty()) scene.max_image_bytes = parse_byte_size(o.max_image_bytes, "--max-image-bytes");
+
   size_t replaced = 0;
   if (ScvReader::is_scv(o.input)) {
     if (!o.dims.empty() || !o.type.empty()) throw Error("--dims and --type apply to raw input only");
-    const ScvReader reader(o.input);
-    scene.volume = reader.read_level(0);
-    if (!o.spacing.empty()) scene.volume.info.spacing = raw.spacing;
-    replaced = replace_non_finite(scene.volume);
+    scene.reader = std::make_shared<ScvReader>(o.input);
+    const auto& h = scene.reader->header();
+    scene.info.dims = h.dims;
+    scene.info.type = h.type;
+    scene.info.spacing = o.spacing.empty() ? h.spacing : raw.spacing;
+    // auto: sparse when skipping is on (without a skip map every voxel is read); SceneRenderer
+    // falls back to dense, saying so, on a device without sparse residency.
+    scene.sparse = o.residency == "sparse" || (o.residency == "auto" && settings.ess != EssMode::None);
+    scene.sparse_required = o.residency == "sparse";
+    if (!scene.sparse) {
+      scene.volume = scene.reader->read_level(0);
+      scene.volume.info.spacing = scene.info.spacing;
+      replaced = replace_non_finite(scene.volume);
+    }
   } else {
+    if (o.residency == "sparse") throw Error("--residency sparse needs a brick file (.scv): convert the volume first");
     scene.volume = read_raw_volume(o.input, raw, &replaced);
+    scene.info = scene.volume.info;
   }
   if (replaced)
     std::fprintf(stderr, "warning: %zu NaN/Inf voxels replaced by the finite min/max\n", replaced);
   if (!o.range.empty()) {
     parse_range(o.range, scene.lo, scene.hi);
+  } else if (scene.sparse) {
+    scene.lo = scene.reader->header().value_min;  // finite min/max of the file
+    scene.hi = scene.reader->header().value_max;
   } else {
     std::tie(scene.lo, scene.hi) = value_range(scene.volume);
   }
   scene.tf = tf ? *tf
                 : TransferFunction::ramp(scene.lo + 0.25 * (scene.hi - scene.lo),
                                          scene.hi > scene.lo ? scene.hi : scene.lo + 1.0);
-  scene.camera = build_camera(o, scene.volume.info, settings);
-  scene.rays = make_view_rays(scene.camera, scene.volume.info.spacing, settings.width, settings.height);
-  scene.mapping = make_value_mapping(scene.volume.info.type, scene.lo, scene.hi, shader::kLutSize);
+  scene.camera = build_camera(o, scene.info, settings);
+  scene.rays = make_view_rays(scene.camera, scene.info.spacing, settings.width, settings.height);
+  scene.mapping = make_value_mapping(scene.info.type, scene.lo, scene.hi, shader::kLutSize);
+  if (scene.sparse && settings.ess == EssMode::None)
+    throw Error("--ess none reads every voxel, which a sparse volume does not have: use --ess block or chebyshev, "
+                "or --residency dense");
   scene.lut = build_lut(scene.tf, scene.mapping, shader::kLutSize);
   return scene;
 }

@@ -1,13 +1,17 @@
 #pragma once
 #include <CLI/CLI.hpp>
+#include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
 #include "core/camera.hpp"
+#include "core/residency.hpp"
 #include "core/render_settings.hpp"
 #include "core/transfer_function.hpp"
 #include "core/volume.hpp"
 #include "gpu/context.hpp"
+#include "io/scv_reader.hpp"
 #include "render/volume_renderer.hpp"
 
 namespace sparsecast::app {
@@ -16,6 +20,7 @@ namespace sparsecast::app {
 struct SceneOptions {
   std::string input, dims, type, spacing, range, tf, size = "512x512", view;
   std::string eye, at, up, ert = "on", device = "auto", ess = "chebyshev";
+  std::string residency = "auto", budget, max_image_bytes;
   double fov = 30.0, sampling = 1.0, ert_threshold = 0.99, ortho_height = 0.0, resume = 0.0;
   bool ortho = false;
   unsigned block = 4;
@@ -24,7 +29,13 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o);
 
 // Everything a renderer needs, checked and derived from the options.
 struct Scene {
-  DenseVolume volume;
+  VolumeInfo info;      // the volume rendered (level 0)
+  DenseVolume volume;   // its voxels, for the dense path only (empty when sparse)
+  std::shared_ptr<ScvReader> reader;  // brick file input
+  bool sparse = false;                // residency: sparse image of the brick file
+  bool sparse_required = false;       // --residency sparse (no dense fallback)
+  uint64_t budget_bytes = 0;          // 0: the default (half the device heap)
+  uint64_t max_image_bytes = 0;       // 0: the device's limit
   double lo = 0, hi = 0;  // value range covered by the table
   TransferFunction tf;
   ValueMapping mapping;
@@ -46,7 +57,18 @@ struct SceneRenderer {
   gpu::Context context;
   VolumeRenderer renderer;
   MapBuildTimes maps;
+  // Sparse path: what was chosen and why, and what residency cost.
+  std::string residency_note;
+  ResidencyPlan plan;
+  ResidencyStats upload;
+  uint32_t level = 0, volume_images = 1;
+  uint64_t bytes_dense = 0;
+  double setup_ms = 0;  // device + upload + maps: time to the first frame, without the frame
 };
+// The stats keys of the residency report (issue 5) for `render --stats` and `bench`.
+nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu);
+// "512M", "2G", "1.5GiB", "4096" (bytes) -> bytes; throws Error.
+uint64_t parse_byte_size(const std::string& text, const std::string& option);
 
 double median(std::vector<double> v);
 

@@ -49,7 +49,7 @@ std::vector<uint8_t> needed_bricks(const std::vector<uint8_t>& occupancy, const 
 }
 
 ResidencyPlan plan_residency(const std::vector<uint8_t>& needed, const BrickGrid& bricks, uint64_t page_bytes,
-                             uint64_t budget_bytes, const Vec3& eye) {
+                             uint64_t budget_bytes, const Vec3& eye, const std::vector<uint8_t>* page_cost) {
   if (needed.size() != bricks.brick_count()) throw Error("internal error: brick mask has the wrong size");
   ResidencyPlan plan;
   plan.needed = needed;
@@ -59,8 +59,13 @@ ResidencyPlan plan_residency(const std::vector<uint8_t>& needed, const BrickGrid
   for (uint32_t i = 0; i < needed.size(); ++i)
     if (needed[i]) order.push_back(i);
   plan.bricks_needed = order.size();
-  const uint64_t fit = page_bytes ? budget_bytes / page_bytes : 0;
-  if (order.size() > fit) {
+  if (page_cost && page_cost->size() != needed.size()) throw Error("internal error: page cost has the wrong size");
+  auto cost = [&](uint32_t i) -> uint64_t { return page_cost ? (*page_cost)[i] : 1u; };
+  uint64_t pages_needed = 0;
+  for (uint32_t i : order) pages_needed += cost(i);
+  const uint64_t fit = page_bytes ? budget_bytes / page_bytes : 0;  // pages
+  uint64_t pages = pages_needed;
+  if (pages_needed > fit) {
     // Nearest first: the bricks in front of the viewer occlude the rest.
     std::vector<double> distance(needed.size(), 0.0);
     for (uint32_t i : order) {
@@ -70,12 +75,16 @@ ResidencyPlan plan_residency(const std::vector<uint8_t>& needed, const BrickGrid
       distance[i] = length(centre - eye);
     }
     std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return distance[a] < distance[b]; });
-    order.resize(size_t(fit));
+    std::vector<uint32_t> kept;
+    pages = 0;
+    for (uint32_t i : order)
+      if (pages + cost(i) <= fit) kept.push_back(i), pages += cost(i);
+    order = std::move(kept);
   }
   for (uint32_t i : order) plan.resident[i] = 1;
   plan.bricks_resident = order.size();
   plan.bricks_missing = plan.bricks_needed - plan.bricks_resident;
-  plan.bytes_resident = plan.bricks_resident * page_bytes;
+  plan.bytes_resident = pages * page_bytes;
   return plan;
 }
 
@@ -109,6 +118,51 @@ std::vector<uint32_t> sparse_block_ranges(const std::vector<uint32_t>& summary_r
         if (!all_resident) merged[i] = kBlockNotResident;
       }
   return merged;
+}
+
+VolumeSplit plan_split(const BrickGrid& bricks, uint64_t page_bytes, uint64_t max_image_bytes, uint32_t max_dimension,
+                       uint32_t max_images) {
+  VolumeSplit split;
+  const Dims& d = bricks.dims;
+  const uint64_t layer_bytes = uint64_t(bricks.count[0]) * bricks.count[1] * page_bytes;
+  if (d[0] > max_dimension || d[1] > max_dimension) {
+    split.why_not = "its width or height exceeds maxImageDimension3D " + std::to_string(max_dimension);
+    return split;
+  }
+  if (layer_bytes * bricks.count[2] <= max_image_bytes && d[2] <= max_dimension) {
+    split.possible = true;  // one image
+    return split;
+  }
+  // Layers per image: S / depth own layers plus one for the overlap slice.
+  const uint64_t layers = max_image_bytes / layer_bytes;
+  const uint32_t brick_depth = bricks.brick[2];
+  uint64_t own = layers >= 2 ? layers - 1 : 0;
+  own = std::min<uint64_t>(own, (max_dimension - 1) / brick_depth);  // S + 1 <= max dimension
+  if (own == 0) {
+    split.why_not = "one layer of bricks (" + std::to_string(layer_bytes >> 20) + " MiB) plus its overlap exceeds the per-image limit of " +
+                    std::to_string(max_image_bytes >> 20) + " MiB";
+    return split;
+  }
+  split.slab_depth = uint32_t(own * brick_depth);
+  split.images = (d[2] + split.slab_depth - 1) / split.slab_depth;
+  if (split.images > max_images) {
+    split.why_not = "it needs " + std::to_string(split.images) + " images of " + std::to_string(split.slab_depth) +
+                    " slices, more than the " + std::to_string(max_images) + " the shader binds";
+    return split;
+  }
+  if (split.images == 1) split.slab_depth = 0;
+  split.possible = true;
+  return split;
+}
+
+std::vector<uint8_t> split_page_cost(const BrickGrid& bricks, const VolumeSplit& split) {
+  std::vector<uint8_t> cost(bricks.brick_count(), 1);
+  if (!split.slab_depth) return cost;
+  const uint32_t per_image = split.slab_depth / bricks.brick[2];
+  for (uint32_t bz = per_image; bz < bricks.count[2]; bz += per_image)
+    for (uint32_t by = 0; by < bricks.count[1]; ++by)
+      for (uint32_t bx = 0; bx < bricks.count[0]; ++bx) cost[bricks.index(bx, by, bz)] = 2;
+  return cost;
 }
 
 ResidencyChange residency_change(const std::vector<uint8_t>& before, const std::vector<uint8_t>& after) {

@@ -3,7 +3,9 @@
 // a memory budget (issue 5). CPU only: the GPU layer binds what the plan says, and the renderer's
 // block ranges mark every block that could touch a non-resident brick as empty, so that the
 // shader never samples an unbound page.
+#include <algorithm>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "core/block_grid.hpp"
@@ -39,8 +41,29 @@ struct ResidencyPlan {
 // Every needed brick when they fit into budget_bytes (page_bytes each); otherwise the needed
 // bricks nearest to `eye` (texel coordinates, brick centres; ties by brick index) until the
 // budget is full. Resident bytes never exceed the budget.
+// page_cost (optional, per brick): pages a brick occupies (2 where a split volume keeps a copy of
+// its first slice in the image below; see VolumeSplit).
 ResidencyPlan plan_residency(const std::vector<uint8_t>& needed, const BrickGrid& bricks, uint64_t page_bytes,
-                             uint64_t budget_bytes, const Vec3& eye);
+                             uint64_t budget_bytes, const Vec3& eye, const std::vector<uint8_t>* page_cost = nullptr);
+
+// How a level is split along z into sparse images when one image would exceed a device limit:
+// image k holds slices [k S, min((k + 1) S + 1, d)), S a multiple of the brick depth (one slice of
+// overlap: a trilinear footprint never spans two images; see shaders/shared_types.h).
+struct VolumeSplit {
+  bool possible = false;
+  uint32_t slab_depth = 0;  // S; 0 when one image holds the level
+  uint32_t images = 1;
+  std::string why_not;      // when !possible
+  // Image k's first slice and depth.
+  uint32_t z0(uint32_t k) const { return k * slab_depth; }
+  uint32_t depth(uint32_t k, uint32_t d) const {
+    return slab_depth ? std::min(slab_depth + 1, d - k * slab_depth) : d;
+  }
+};
+VolumeSplit plan_split(const BrickGrid& bricks, uint64_t page_bytes, uint64_t max_image_bytes, uint32_t max_dimension,
+                       uint32_t max_images);
+// Pages per brick under a split: 2 for the first brick layer of every image but the first.
+std::vector<uint8_t> split_page_cost(const BrickGrid& bricks, const VolumeSplit& split);
 
 // Block ranges for the renderer's blocks (grid, B = 4, 8 or 16) from the file's 4^3 summaries
 // (summary_ranges over summary_grid, packed with pack_block_range): a renderer block's range is

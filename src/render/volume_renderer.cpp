@@ -2,10 +2,12 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <functional>
 
 #include "core/error.hpp"
+#include <tbb/parallel_for.h>
 #include "distance_pass_spv.h"
 #include "gpu/timestamp_pool.hpp"
 #include "gpu/vk_check.hpp"
@@ -31,10 +33,18 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOutput
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingCounters
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingSkipMap
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingVolume1 .. (images 1 .. 7 of a split volume)
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
 };
 static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingOutput == 2 && shader::kBindingCounters == 3 &&
-              shader::kBindingSkipMap == 4);
+              shader::kBindingSkipMap == 4 && shader::kBindingVolume1 == 5 &&
+              std::size(kRaycastBindings) == shader::kBindingVolume1 + shader::kMaxVolumeImages - 1);
 constexpr VkDescriptorType kOccupancyBindings[] = {
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingOccMinMax
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingOccPrefix
@@ -147,7 +157,8 @@ void VolumeRenderer::upload_volume(const DenseVolume& volume, const ValueMapping
                 std::to_string(limit) + " per axis (brick files with sparse residency lift this)");
   vkDeviceWaitIdle(context_.device());
   pipelines_.clear();
-  sparse_.reset();
+  sparse_images_.clear();
+  split_ = {};
   reader_ = nullptr;
   resident_.clear();
   info_ = volume.info;
@@ -217,13 +228,17 @@ void VolumeRenderer::create_maps() {
 }
 
 ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
-                                             unsigned block_size, const std::vector<uint8_t>& resident) {
+                                             unsigned block_size, const std::vector<uint8_t>& resident,
+                                             const VolumeSplit& split) {
   const scv::Level& lv = reader.levels().at(level);
   const Dims dims = lv.dims;
   vkDeviceWaitIdle(context_.device());
   pipelines_.clear();
   volume_.reset();
-  sparse_.reset();
+  sparse_images_.clear();
+  if (!split.possible) throw Error("the level cannot be split into sparse images: " + split.why_not);
+  if (split.images > shader::kMaxVolumeImages) throw Error("internal error: too many volume images");
+  split_ = split;
   info_.dims = dims;
   info_.type = reader.header().type;
   info_.spacing = reader.header().spacing * double(1u << level);
@@ -232,22 +247,27 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
   reader_ = &reader;
   level_ = level;
   bricks_ = make_brick_grid(dims, reader.header().brick);
-  sparse_ = std::make_unique<gpu::SparseImage>(context_, texture_format(info_.type), VkExtent3D{dims[0], dims[1], dims[2]},
-                                               VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
-  const VkExtent3D page = sparse_->page_shape();
-  if (page.width != bricks_.brick[0] || page.height != bricks_.brick[1] || page.depth != bricks_.brick[2])
-    throw Error("the device's sparse page shape " + std::to_string(page.width) + "x" + std::to_string(page.height) + "x" +
-                std::to_string(page.depth) + " differs from the file's brick shape " + format_dims(bricks_.brick));
+  for (uint32_t k = 0; k < split_.images; ++k) {
+    sparse_images_.push_back(std::make_unique<gpu::SparseImage>(
+        context_, texture_format(info_.type), VkExtent3D{dims[0], dims[1], split_.depth(k, dims[2])},
+        VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT));
+    const VkExtent3D page = sparse_images_.back()->page_shape();
+    if (page.width != bricks_.brick[0] || page.height != bricks_.brick[1] || page.depth != bricks_.brick[2])
+      throw Error("the device's sparse page shape " + std::to_string(page.width) + "x" + std::to_string(page.height) +
+                  "x" + std::to_string(page.depth) + " differs from the file's brick shape " + format_dims(bricks_.brick));
+  }
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
-    barrier.dstAccessMask = VK_ACCESS_SHADER_READ_BIT;
-    barrier.oldLayout = VK_IMAGE_LAYOUT_UNDEFINED;
-    barrier.newLayout = VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL;
-    barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
-    barrier.image = sparse_->handle();
-    barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
-    vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, 0, 0, nullptr,
-                         0, nullptr, 1, &barrier);
+    for (const auto& image : sparse_images_) {
+      VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
+      barrier.dstAccessMask = VK_ACCESS_SHADER_READ_BIT;
+      barrier.oldLayout = VK_IMAGE_LAYOUT_UNDEFINED;
+      barrier.newLayout = VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL;
+      barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
+      barrier.image = image->handle();
+      barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
+      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, 0, 0, nullptr,
+                           0, nullptr, 1, &barrier);
+    }
   });
   summary_grid_ = make_block_grid(dims, reader.header().block_size);
   const auto summaries = reader.read_block_summaries(level);
@@ -261,27 +281,41 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
 }
 
 ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resident) {
-  if (!sparse_) throw Error("update_residency needs a sparse volume");
+  if (!sparse()) throw Error("update_residency needs a sparse volume");
   if (resident.size() != bricks_.brick_count()) throw Error("internal error: residency mask has the wrong size");
   vkDeviceWaitIdle(context_.device());
   ResidencyStats stats;
   const ResidencyChange change = residency_change(resident_, resident);
-  auto page_of = [&](uint32_t i) {
-    return gpu::SparseImage::Page{uint32_t(i % bricks_.count[0]), uint32_t(i / bricks_.count[0] % bricks_.count[1]),
-                                  uint32_t(i / (size_t(bricks_.count[0]) * bricks_.count[1]))};
+  // Where brick i lives: its own image and page, and for the first brick layer of images 1.. a
+  // one-slice copy in the last page layer of the image below (the overlap).
+  struct Placement {
+    uint32_t image;
+    gpu::SparseImage::Page page;
+    uint32_t slices;  // 0: the whole brick
+  };
+  const uint32_t layers_per_image = split_.slab_depth ? split_.slab_depth / bricks_.brick[2] : bricks_.count[2];
+  auto placements = [&](uint32_t i) {
+    const uint32_t bx = uint32_t(i % bricks_.count[0]), by = uint32_t(i / bricks_.count[0] % bricks_.count[1]),
+                   bz = uint32_t(i / (size_t(bricks_.count[0]) * bricks_.count[1]));
+    const uint32_t k = std::min(bz / layers_per_image, uint32_t(sparse_images_.size()) - 1);
+    std::vector<Placement> out{{k, {bx, by, bz - k * layers_per_image}, 0}};
+    if (k > 0 && bz == k * layers_per_image) out.push_back({k - 1, {bx, by, layers_per_image}, 1});
+    return out;
   };
   const auto t0 = std::chrono::steady_clock::now();
-  std::vector<gpu::SparseImage::Page> pages;
-  for (uint32_t i : change.unbind) pages.push_back(page_of(i));
-  sparse_->unbind(pages);
-  pages.clear();
-  for (uint32_t i : change.bind) pages.push_back(page_of(i));
-  sparse_->bind(pages);
+  std::vector<std::vector<gpu::SparseImage::Page>> pages(sparse_images_.size());
+  for (uint32_t i : change.unbind)
+    for (const Placement& p : placements(i)) pages[p.image].push_back(p.page);
+  for (size_t k = 0; k < pages.size(); ++k) sparse_images_[k]->unbind(pages[k]), pages[k].clear();
+  for (uint32_t i : change.bind)
+    for (const Placement& p : placements(i)) pages[p.image].push_back(p.page);
+  for (size_t k = 0; k < pages.size(); ++k) sparse_images_[k]->bind(pages[k]);
   const auto t1 = std::chrono::steady_clock::now();
   stats.bricks_bound = change.bind.size();
   stats.bricks_unbound = change.unbind.size();
 
-  // Upload the new bricks through one staging buffer, ~64 MiB at a time.
+  // Upload the new bricks through one staging buffer, ~64 MiB at a time; bricks are read and
+  // decompressed in parallel (TBB), copies recorded per image.
   const size_t texel = voxel_size(info_.type);
   const size_t brick_bytes = size_t(bricks_.brick[0]) * bricks_.brick[1] * bricks_.brick[2] * texel;
   const size_t per_batch = std::max<size_t>(1, (64u << 20) / brick_bytes);
@@ -289,43 +323,66 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
                       VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
   for (size_t first = 0; first < change.bind.size(); first += per_batch) {
     const size_t n = std::min(per_batch, change.bind.size() - first);
-    std::vector<VkBufferImageCopy> regions(n);
     auto* dst = static_cast<uint8_t*>(staging.mapped());
-    size_t offset = 0;
-    for (size_t k = 0; k < n; ++k) {
-      const auto p = page_of(change.bind[first + k]);
-      std::vector<uint8_t> voxels = reader_->read_brick(level_, p.x, p.y, p.z);
+    std::vector<size_t> sizes(n);
+    tbb::parallel_for(size_t(0), n, [&](size_t k) {
+      const uint32_t i = change.bind[first + k];
+      const uint32_t bx = uint32_t(i % bricks_.count[0]), by = uint32_t(i / bricks_.count[0] % bricks_.count[1]),
+                     bz = uint32_t(i / (size_t(bricks_.count[0]) * bricks_.count[1]));
+      std::vector<uint8_t> voxels = reader_->read_brick(level_, bx, by, bz);
       if (info_.type == VoxelType::Int16)  // biased by +32768 in R16_UNORM, as the dense path
-        for (size_t i = 0; i + 1 < voxels.size(); i += 2) voxels[i + 1] ^= 0x80;
-      std::memcpy(dst + offset, voxels.data(), voxels.size());
-      VkBufferImageCopy& r = regions[k];
-      r.bufferOffset = offset;
-      r.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
-      r.imageOffset = {int32_t(p.x * bricks_.brick[0]), int32_t(p.y * bricks_.brick[1]), int32_t(p.z * bricks_.brick[2])};
-      r.imageExtent = {std::min(bricks_.brick[0], info_.dims[0] - uint32_t(r.imageOffset.x)),
-                       std::min(bricks_.brick[1], info_.dims[1] - uint32_t(r.imageOffset.y)),
-                       std::min(bricks_.brick[2], info_.dims[2] - uint32_t(r.imageOffset.z))};
-      offset += voxels.size();
-      stats.bytes_uploaded += voxels.size();
+        for (size_t b = 0; b + 1 < voxels.size(); b += 2) voxels[b + 1] ^= 0x80;
+      if (info_.type == VoxelType::Float32) {  // the dense path's rule (replace_non_finite)
+        const float lo = float(reader_->header().value_min), hi = float(reader_->header().value_max);
+        for (size_t b = 0; b + 3 < voxels.size(); b += 4) {
+          float f;
+          std::memcpy(&f, &voxels[b], 4);
+          if (!std::isfinite(f)) f = f > 0 ? hi : lo, std::memcpy(&voxels[b], &f, 4);
+        }
+      }
+      std::memcpy(dst + k * brick_bytes, voxels.data(), voxels.size());
+      sizes[k] = voxels.size();
+    });
+    std::vector<std::vector<VkBufferImageCopy>> regions(sparse_images_.size());
+    for (size_t k = 0; k < n; ++k) {
+      const uint32_t i = change.bind[first + k];
+      const uint32_t bx = uint32_t(i % bricks_.count[0]), by = uint32_t(i / bricks_.count[0] % bricks_.count[1]),
+                     bz = uint32_t(i / (size_t(bricks_.count[0]) * bricks_.count[1]));
+      const VkExtent3D full{std::min(bricks_.brick[0], info_.dims[0] - bx * bricks_.brick[0]),
+                            std::min(bricks_.brick[1], info_.dims[1] - by * bricks_.brick[1]),
+                            std::min(bricks_.brick[2], info_.dims[2] - bz * bricks_.brick[2])};
+      for (const Placement& p : placements(i)) {
+        VkBufferImageCopy r{};
+        r.bufferOffset = k * brick_bytes;  // a one-slice copy takes the brick's first slice
+        r.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+        r.imageOffset = {int32_t(p.page.x * bricks_.brick[0]), int32_t(p.page.y * bricks_.brick[1]),
+                         int32_t(p.page.z * bricks_.brick[2])};
+        r.imageExtent = {full.width, full.height, p.slices ? p.slices : full.depth};
+        regions[p.image].push_back(r);
+      }
+      stats.bytes_uploaded += sizes[k];
     }
     context_.submit_and_wait([&](VkCommandBuffer cmd) {
-      VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
-      barrier.srcAccessMask = VK_ACCESS_SHADER_READ_BIT;
-      barrier.dstAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
-      barrier.oldLayout = VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL;
-      barrier.newLayout = VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL;
-      barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
-      barrier.image = sparse_->handle();
-      barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
-      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 0, nullptr, 0,
-                           nullptr, 1, &barrier);
-      vkCmdCopyBufferToImage(cmd, staging.handle(), sparse_->handle(), VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL,
-                             uint32_t(regions.size()), regions.data());
-      std::swap(barrier.oldLayout, barrier.newLayout);
-      barrier.srcAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
-      barrier.dstAccessMask = VK_ACCESS_SHADER_READ_BIT;
-      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TRANSFER_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, 0, 0, nullptr, 0,
-                           nullptr, 1, &barrier);
+      for (size_t img = 0; img < sparse_images_.size(); ++img) {
+        if (regions[img].empty()) continue;
+        VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
+        barrier.srcAccessMask = VK_ACCESS_SHADER_READ_BIT;
+        barrier.dstAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
+        barrier.oldLayout = VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL;
+        barrier.newLayout = VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL;
+        barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
+        barrier.image = sparse_images_[img]->handle();
+        barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
+        vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 0, nullptr,
+                             0, nullptr, 1, &barrier);
+        vkCmdCopyBufferToImage(cmd, staging.handle(), sparse_images_[img]->handle(),
+                               VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, uint32_t(regions[img].size()), regions[img].data());
+        std::swap(barrier.oldLayout, barrier.newLayout);
+        barrier.srcAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
+        barrier.dstAccessMask = VK_ACCESS_SHADER_READ_BIT;
+        vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TRANSFER_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, 0, 0, nullptr,
+                             0, nullptr, 1, &barrier);
+      }
     });
   }
   const auto t2 = std::chrono::steady_clock::now();
@@ -344,7 +401,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
 
 MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
   if (lut.size() != 4 * size_t(shader::kLutSize)) throw Error("transfer-function table has the wrong size");
-  if (!volume_ && !sparse_) throw Error("no volume uploaded");
+  if (!volume_ && !sparse()) throw Error("no volume uploaded");
   vkDeviceWaitIdle(context_.device());
   std::memcpy(lut_->mapped(), lut.data(), lut_->size());
   const auto prefix = opacity_prefix(lut);
@@ -398,7 +455,10 @@ std::vector<uint8_t> VolumeRenderer::read_distance() const { return read_map(*di
 void VolumeRenderer::bind_raycast(const gpu::ComputePipeline& p, EssMode ess) const {
   p.bind_buffer(shader::kBindingLut, lut_->handle(), lut_->size());
   p.bind_buffer(shader::kBindingCounters, counters_->handle(), counters_->size());
-  p.bind_sampled_image(shader::kBindingVolume, volume_view(), sampler_);
+  p.bind_sampled_image(shader::kBindingVolume, volume_view(0), sampler_);
+  // Images 1.. of a split volume; unused slots repeat image 0 (valid descriptors, never read).
+  for (uint32_t k = 1; k < shader::kMaxVolumeImages; ++k)
+    p.bind_sampled_image(shader::kBindingVolume1 + k - 1, volume_view(k < volume_images() ? k : 0), sampler_);
   // Block ESS reads the occupancy map, Chebyshev ESS the distance map; without skipping the
   // binding is unused but still valid.
   const gpu::Image& map = ess == EssMode::Chebyshev ? *distance_ : *occupancy_;
@@ -412,7 +472,8 @@ const gpu::ComputePipeline& VolumeRenderer::raycast_pipeline(bool count_samples,
     const gpu::SpecializationValue spec[] = {
         {shader::kSpecCountSamples, count_samples ? 1u : 0u},
         {shader::kSpecEarlyRayTermination, ert ? 1u : 0u},
-        {shader::kSpecEmptySpaceSkipping, ess != EssMode::None ? 1u : 0u}};
+        {shader::kSpecEmptySpaceSkipping, ess != EssMode::None ? 1u : 0u},
+        {shader::kSpecVolumeImages, volume_images()}};
     slot = std::make_unique<gpu::ComputePipeline>(context_, words(raycast_spv), kRaycastBindings,
                                                   uint32_t(sizeof(shader::RayCastParams)), spec);
     bind_raycast(*slot, ess);
@@ -435,11 +496,13 @@ void VolumeRenderer::ensure_output(unsigned width, unsigned height) {
 }
 
 shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const RenderSettings& s) const {
-  if (!volume_ && !sparse_) throw Error("no volume uploaded");
-  if (sparse_ && s.ess == EssMode::None)
+  if (!volume_ && !sparse()) throw Error("no volume uploaded");
+  if (sparse() && s.ess == EssMode::None)
     throw Error("a sparse volume renders with --ess block or chebyshev: without a skip map, rays would read "
                 "pages that are not bound");
-  return make_raycast_params(info_, rays, mapping_, s, grid_.block);
+  shader::RayCastParams p = make_raycast_params(info_, rays, mapping_, s, grid_.block);
+  p.image_size.z = sparse() ? split_.slab_depth : 0u;
+  return p;
 }
 
 void VolumeRenderer::record_frame(VkCommandBuffer cmd, const gpu::ComputePipeline& p,

@@ -60,15 +60,22 @@ class VolumeRenderer {
   // and uploaded. Blocks whose apron touches any other brick are marked not resident (empty), so
   // no sample reads an unbound page; rendering therefore needs a skip map (--ess block or
   // chebyshev). `reader` must outlive the renderer's use of this volume. Call set_lut after.
+  // `split` (plan_split) says how many sparse images along z hold the level.
   ResidencyStats upload_sparse(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
-                               unsigned block_size, const std::vector<uint8_t>& resident);
+                               unsigned block_size, const std::vector<uint8_t>& resident,
+                               const VolumeSplit& split = {true, 0, 1, {}});
   // Binds and uploads the bricks that become resident, unbinds those that no longer are (only the
   // difference), re-derives the block ranges. Call set_lut after to rebuild the maps.
   ResidencyStats update_residency(const std::vector<uint8_t>& resident);
-  bool sparse() const { return sparse_ != nullptr; }
+  bool sparse() const { return !sparse_images_.empty(); }
+  uint32_t volume_images() const { return sparse() ? uint32_t(sparse_images_.size()) : 1u; }
   const std::vector<uint8_t>& resident_bricks() const { return resident_; }
-  uint64_t resident_bytes() const { return sparse_ ? sparse_->resident_pages() * sparse_->page_bytes() : 0; }
-  uint64_t page_bytes() const { return sparse_ ? sparse_->page_bytes() : 0; }
+  uint64_t resident_bytes() const {
+    uint64_t pages = 0;
+    for (const auto& image : sparse_images_) pages += image->resident_pages();
+    return sparse() ? pages * sparse_images_[0]->page_bytes() : 0;
+  }
+  uint64_t page_bytes() const { return sparse() ? sparse_images_[0]->page_bytes() : 0; }
 
   // Uploads the transfer-function table (4 * kLutSize floats) and rebuilds the maps.
   MapBuildTimes set_lut(const std::vector<float>& lut);
@@ -93,7 +100,9 @@ class VolumeRenderer {
                     const shader::RayCastParams& params) const;
   std::vector<uint8_t> read_map(const gpu::Image& image) const;
   void create_maps();  // block min/max image from block_ranges_, map images, map pipelines
-  VkImageView volume_view() const { return sparse_ ? sparse_->view() : volume_->view(); }
+  VkImageView volume_view(uint32_t image = 0) const {
+    return sparse() ? sparse_images_[std::min<size_t>(image, sparse_images_.size() - 1)]->view() : volume_->view();
+  }
   shader::RayCastParams params_for(const ViewRays& rays, const RenderSettings& s) const;
 
   gpu::Context& context_;
@@ -103,7 +112,8 @@ class VolumeRenderer {
   std::vector<uint32_t> block_ranges_;
   std::unique_ptr<gpu::Image> volume_;
   // Sparse path: the image, the file it streams from, its bricks and their residency.
-  std::unique_ptr<gpu::SparseImage> sparse_;
+  std::vector<std::unique_ptr<gpu::SparseImage>> sparse_images_;  // along z (split_)
+  VolumeSplit split_{};
   const ScvReader* reader_ = nullptr;
   uint32_t level_ = 0;
   BrickGrid bricks_{};
