@@ -67,17 +67,24 @@ TEST_F(Sparse, RendersTheSamePixelsAsTheDenseUploadForEveryType) {
     const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
     const auto needed = needed_for(reader, mapping, lut);
     ASSERT_GT(count(needed), 0u);
-    for (unsigned block : {4u, 8u}) {
+    for (auto [block, direct] : {std::pair{4u, true}, {4u, false}, {8u, true}}) {
       VolumeRenderer dense(shared_context()), sparse(shared_context());
       dense.upload_volume(v, mapping, block);
       dense.set_lut(lut);
+      sparse.allow_direct_upload(direct);  // both upload paths must give the same texels
       const ResidencyStats stats = sparse.upload_sparse(reader, 0, mapping, block, needed);
+      EXPECT_EQ(stats.direct, sparse.direct_upload());
+      if (direct && !stats.direct) std::printf("note: the direct-upload probe failed here; the copy path ran\n");
+      if (!direct) {
+        EXPECT_FALSE(stats.direct);
+      }
       sparse.set_lut(lut);
       EXPECT_EQ(stats.bricks_bound, count(needed));
       EXPECT_EQ(sparse.resident_bytes(), count(needed) * sparse.page_bytes());
       for (EssMode ess : {EssMode::Block, EssMode::Chebyshev}) {
         const ImageRGBA a = render(dense, v, ess), b = render(sparse, v, ess);
-        EXPECT_EQ(a.pixels, b.pixels) << voxel_type_name(type) << " B=" << block << " ess=" << int(ess);
+        EXPECT_EQ(a.pixels, b.pixels) << voxel_type_name(type) << " B=" << block << " ess=" << int(ess)
+                                      << (stats.direct ? " direct" : " copy");
       }
       EXPECT_THROW(render(sparse, v, EssMode::None), Error);  // would read unbound pages
     }
@@ -198,6 +205,7 @@ TEST_F(Sparse, SplitIntoSeveralImagesRendersTheSamePixels) {
     VolumeRenderer dense(shared_context()), sparse(shared_context());
     dense.upload_volume(v, mapping, 4);
     dense.set_lut(lut);
+    sparse.allow_direct_upload(type == VoxelType::UInt8);  // float32 through the copy path
     sparse.upload_sparse(reader, 0, mapping, 4, needed, split);
     sparse.set_lut(lut);
     EXPECT_EQ(sparse.volume_images(), split.images);

@@ -50,7 +50,7 @@ void add_synth_command(CLI::App& app) {
   auto o = std::make_shared<SynthCliOptions>();
   CLI::App* cmd = app.add_subcommand("synth", "Write a deterministic synthetic volume as raw, slab by slab");
   cmd->add_option("-o,--output", o->output, "Output raw file")->required();
-  cmd->add_option("--shape", o->shape, "shells | blobs | noise")->capture_default_str();
+  cmd->add_option("--shape", o->shape, "shells | blobs | noise | heart")->capture_default_str();
   cmd->add_option("--dims", o->dims, "Dimensions WxHxD")->capture_default_str();
   cmd->add_option("--type", o->type, "uint8 | uint16 | int16 | float32")->capture_default_str();
   cmd->add_option("--seed", o->seed, "Random seed")->capture_default_str();

@@ -188,6 +188,8 @@ nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
           {"upload_mb_per_s", upload_s > 0 ? gpu.upload.bytes_uploaded / 1e6 / upload_s : 0.0},
           {"binds_per_s", bind_s > 0 ? gpu.upload.bricks_bound / bind_s : 0.0},
           {"upload_ms", gpu.upload.upload_ms},
+          {"upload_path", gpu.upload.direct ? "direct to mapped sparse memory (verified at start-up)"
+                                            : "vkCmdCopyBufferToImage"},
           {"bind_ms", gpu.upload.bind_ms}};
 }
 

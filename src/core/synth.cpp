@@ -161,13 +161,69 @@ class NoiseField : public Field {
   }
 };
 
+// See SynthShape::Heart. Separable by construction (sums of per-axis terms, tabulated once), so
+// that the 2048 x 2048 x 2612 case (11 G voxels) is synthesised in minutes, not hours.
+class HeartField : public SynthField {
+ public:
+  explicit HeartField(const SynthOptions& o) : o_(o) {
+    for (int a = 0; a < 3; ++a) {
+      const double half = 0.5 * o.dims[a];
+      body_[a].resize(o.dims[a]);
+      wave_[a].resize(o.dims[a]);
+      for (uint32_t i = 0; i < o.dims[a]; ++i) {
+        const double p = (i + 0.5 - half) / (0.93 * half);  // body: |p|^4 summed < 1
+        body_[a][i] = p * p * p * p;
+        const double t = (i + 0.5) / o.dims[a];
+        wave_[a][i] = std::sin(2 * std::numbers::pi * (7.0 + a) * t + a);  // tissue texture
+        for (int c = 0; c < kChambers; ++c) {
+          const double q = ((i + 0.5) / half - 1.0 - kCentre[c][a]) / kRadius[c][a];
+          chamber_[c][a].push_back(q * q);
+        }
+      }
+    }
+    // The surface transitions take ~3 voxels of the smallest axis.
+    sharpness_ = std::min({o.dims[0], o.dims[1], o.dims[2]}) / 24.0;
+  }
+  void fill_slice(uint32_t z, uint8_t* out) const override {
+    size_t index = 0;
+    for (uint32_t y = 0; y < o_.dims[1]; ++y) {
+      const double body_yz = body_[1][y] + body_[2][z], wave_yz = wave_[1][y] * wave_[2][z];
+      double chamber_yz[kChambers];
+      for (int c = 0; c < kChambers; ++c) chamber_yz[c] = chamber_[c][1][y] + chamber_[c][2][z];
+      for (uint32_t x = 0; x < o_.dims[0]; ++x, ++index) {
+        const double inside = std::clamp((1.0 - body_[0][x] - body_yz) * sharpness_, 0.0, 1.0);
+        if (inside <= 0.0) {
+          store(o_.type, 0.0, out, index);
+          continue;
+        }
+        double nearest = 1e9;
+        for (int c = 0; c < kChambers; ++c) nearest = std::min(nearest, chamber_[c][0][x] + chamber_yz[c]);
+        const double wall = std::clamp((nearest - 1.0) * sharpness_, 0.0, 1.0);  // 0 in a chamber
+        const double tissue = 0.62 + 0.2 * wave_[0][x] * wave_yz;
+        store(o_.type, inside * (wall * tissue + (1.0 - wall) * 0.12), out, index);
+      }
+    }
+  }
+
+ private:
+  static constexpr int kChambers = 4;
+  // Chamber centres and radii in units of the half extent (ventricles large, atria smaller).
+  static constexpr double kCentre[kChambers][3] = {{-0.28, 0.05, -0.2}, {0.3, 0.0, -0.15}, {-0.25, -0.05, 0.5}, {0.28, -0.05, 0.5}};
+  static constexpr double kRadius[kChambers][3] = {{0.36, 0.42, 0.5}, {0.3, 0.45, 0.46}, {0.29, 0.31, 0.24}, {0.27, 0.31, 0.24}};
+  SynthOptions o_;
+  std::vector<double> body_[3], wave_[3];
+  std::vector<double> chamber_[kChambers][3];
+  double sharpness_ = 1;
+};
+
 }  // namespace
 
 SynthShape parse_synth_shape(const std::string& name) {
   if (name == "shells") return SynthShape::Shells;
   if (name == "blobs") return SynthShape::Blobs;
   if (name == "noise") return SynthShape::Noise;
-  throw Error("unknown synthetic shape '" + name + "' (expected shells, blobs or noise)");
+  if (name == "heart") return SynthShape::Heart;
+  throw Error("unknown synthetic shape '" + name + "' (expected shells, blobs, noise or heart)");
 }
 
 std::unique_ptr<SynthField> make_synth_field(const SynthOptions& options) {
@@ -177,6 +233,7 @@ std::unique_ptr<SynthField> make_synth_field(const SynthOptions& options) {
     case SynthShape::Shells: return std::make_unique<ShellsField>(options);
     case SynthShape::Blobs: return std::make_unique<BlobsField>(options);
     case SynthShape::Noise: return std::make_unique<NoiseField>(options);
+    case SynthShape::Heart: return std::make_unique<HeartField>(options);
   }
   throw Error("unknown synthetic shape");
 }

@@ -11,7 +11,10 @@ namespace sparsecast {
 // Deterministic synthetic volumes. Every voxel's value is a pure function of (x, y, z, seed), so
 // a volume can be produced slice by slice without ever holding it whole, and the same seed gives
 // the same bytes on every machine (no std distributions, whose output is implementation-defined).
-enum class SynthShape { Shells, Blobs, Noise };
+// Heart: a pig-heart-like organ (issue 5's test case): a thick-walled, box-filling body with four
+// chambers of low-valued "blood", textured tissue, empty space around; 60-70 % of 64x32x32 bricks
+// are occupied under an opaque tissue transfer function (ramp from 0.35 of the range).
+enum class SynthShape { Shells, Blobs, Noise, Heart };
 SynthShape parse_synth_shape(const std::string& name);
 
 struct SynthOptions {

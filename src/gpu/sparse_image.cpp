@@ -1,9 +1,11 @@
 #include "gpu/sparse_image.hpp"
 
 #include <algorithm>
+#include <cstring>
 #include <string>
 
 #include "core/error.hpp"
+#include "gpu/buffer.hpp"
 #include "gpu/context.hpp"
 #include "gpu/vk_check.hpp"
 
@@ -51,6 +53,10 @@ SparseImage::SparseImage(const Context& context, VkFormat format, VkExtent3D ext
     vkGetImageMemoryRequirements(device_, image_, &mem);
     page_bytes_ = mem.alignment;
     memory_type_ = context.find_memory_type(mem.memoryTypeBits, VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT);
+    VkPhysicalDeviceMemoryProperties props;
+    vkGetPhysicalDeviceMemoryProperties(context.physical_device(), &props);
+    const VkMemoryPropertyFlags host = VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT | VK_MEMORY_PROPERTY_HOST_COHERENT_BIT;
+    host_coherent_ = (props.memoryTypes[memory_type_].propertyFlags & host) == host;
     pages_[0] = (extent.width + page_.width - 1) / page_.width;
     pages_[1] = (extent.height + page_.height - 1) / page_.height;
     pages_[2] = (extent.depth + page_.depth - 1) / page_.depth;
@@ -72,7 +78,8 @@ SparseImage::~SparseImage() { release(); }
 void SparseImage::release() {
   if (view_) vkDestroyImageView(device_, view_, nullptr);
   if (image_) vkDestroyImage(device_, image_, nullptr);
-  for (VkDeviceMemory m : chunks_) vkFreeMemory(device_, m, nullptr);
+  for (VkDeviceMemory m : chunks_) vkFreeMemory(device_, m, nullptr);  // also unmaps
+  mapped_.clear();
   view_ = VK_NULL_HANDLE;
   image_ = VK_NULL_HANDLE;
   chunks_.clear();
@@ -109,6 +116,9 @@ void SparseImage::bind(const std::vector<Page>& pages) {
       check_vk(vkAllocateMemory(device_, &alloc, nullptr, &memory), "vkAllocateMemory (sparse page pool)");
       const int32_t base = int32_t(chunks_.size() * kPagesPerChunk);
       chunks_.push_back(memory);
+      void* ptr = nullptr;
+      if (host_coherent_) check_vk(vkMapMemory(device_, memory, 0, VK_WHOLE_SIZE, 0, &ptr), "vkMapMemory (sparse pool)");
+      mapped_.push_back(static_cast<uint8_t*>(ptr));
       for (int32_t i = int32_t(kPagesPerChunk) - 1; i >= 0; --i) free_slots_.push_back(base + i);
     }
     slot = free_slots_.back();
@@ -148,6 +158,77 @@ void SparseImage::unbind(const std::vector<Page>& pages) {
   submit(binds);
   free_slots_.insert(free_slots_.end(), freed.begin(), freed.end());
   resident_ -= binds.size();
+}
+
+void SparseImage::write_page(const Page& p, const uint8_t* texels, VkExtent3D extent, size_t texel_bytes) {
+  const int32_t slot = slot_[index(p)];
+  if (slot < 0 || !host_coherent_) throw Error("internal error: direct write to an unbound or unmapped page");
+  uint8_t* base = mapped_[size_t(slot) / kPagesPerChunk] + (size_t(slot) % kPagesPerChunk) * page_bytes_;
+  const size_t row = size_t(extent.width) * texel_bytes, page_row = size_t(page_.width) * texel_bytes;
+  for (uint32_t z = 0; z < extent.depth; ++z)
+    for (uint32_t y = 0; y < extent.height; ++y)
+      std::memcpy(base + (size_t(z) * page_.height + y) * page_row, texels + (size_t(z) * extent.height + y) * row, row);
+}
+
+bool SparseImage::probe_direct_writes(const Context& context, VkFormat format, size_t texel_bytes) {
+  try {
+    // Two pages along x, the second clipped (width page + 5): both layouts must hold.
+    VkExtent3D extent{1, 1, 1};
+    {
+      SparseImage shape(context, format, {256, 64, 64}, VK_IMAGE_USAGE_TRANSFER_SRC_BIT | VK_IMAGE_USAGE_SAMPLED_BIT);
+      const VkExtent3D page = shape.page_shape();
+      extent = {page.width + 5, page.height, page.depth};
+    }
+    SparseImage image(context, format, extent, VK_IMAGE_USAGE_TRANSFER_SRC_BIT | VK_IMAGE_USAGE_SAMPLED_BIT);
+    if (!image.host_mappable()) return false;
+    const VkExtent3D page = image.page_shape();
+    image.bind({{0, 0, 0}, {1, 0, 0}});
+    // The layout is set before the host writes, as in the renderer: a transition from UNDEFINED
+    // afterwards would be allowed to discard them.
+    context.submit_and_wait([&](VkCommandBuffer cmd) {
+      VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
+      barrier.dstAccessMask = VK_ACCESS_TRANSFER_READ_BIT;
+      barrier.oldLayout = VK_IMAGE_LAYOUT_UNDEFINED;
+      barrier.newLayout = VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL;
+      barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
+      barrier.image = image.handle();
+      barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
+      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 0, nullptr, 0,
+                           nullptr, 1, &barrier);
+    });
+    const size_t count = size_t(extent.width) * extent.height * extent.depth;
+    std::vector<uint8_t> pattern(count * texel_bytes);
+    for (size_t i = 0; i < pattern.size(); ++i) pattern[i] = uint8_t((i * 2654435761u) >> 13);
+    for (uint32_t px = 0; px < 2; ++px) {
+      const uint32_t x0 = px * page.width, w = std::min(page.width, extent.width - x0);
+      std::vector<uint8_t> texels(size_t(w) * page.height * page.depth * texel_bytes);
+      for (uint32_t z = 0; z < page.depth; ++z)
+        for (uint32_t y = 0; y < page.height; ++y)
+          std::memcpy(&texels[(size_t(z) * page.height + y) * w * texel_bytes],
+                      &pattern[((size_t(z) * extent.height + y) * extent.width + x0) * texel_bytes], w * texel_bytes);
+      image.write_page({px, 0, 0}, texels.data(), {w, page.height, page.depth}, texel_bytes);
+    }
+    Buffer readback(context, pattern.size(), VK_BUFFER_USAGE_TRANSFER_DST_BIT, true);
+    context.submit_and_wait([&](VkCommandBuffer cmd) {
+      VkMemoryBarrier written{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
+      written.srcAccessMask = VK_ACCESS_HOST_WRITE_BIT;
+      written.dstAccessMask = VK_ACCESS_TRANSFER_READ_BIT;
+      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_HOST_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 1, &written, 0, nullptr,
+                           0, nullptr);
+      VkBufferImageCopy region{};
+      region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+      region.imageExtent = extent;
+      vkCmdCopyImageToBuffer(cmd, image.handle(), VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, readback.handle(), 1, &region);
+      VkMemoryBarrier host{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
+      host.srcAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
+      host.dstAccessMask = VK_ACCESS_HOST_READ_BIT;
+      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TRANSFER_BIT, VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &host, 0, nullptr, 0,
+                           nullptr);
+    });
+    return std::memcmp(readback.mapped(), pattern.data(), pattern.size()) == 0;
+  } catch (const Error&) {
+    return false;
+  }
 }
 
 }  // namespace sparsecast::gpu

@@ -35,6 +35,17 @@ class SparseImage {
   void unbind(const std::vector<Page>& pages);
   bool is_bound(const Page& p) const { return slot_[index(p)] >= 0; }
 
+  // Direct upload: where the page memory is host-visible and coherent (lavapipe), a bound page
+  // can be written through the mapping, texels x fastest within the page, at 10+ GB/s instead of
+  // vkCmdCopyBufferToImage's ~70 MB/s on lavapipe. The Vulkan spec does not promise that layout,
+  // so it is used only after probe_direct_writes() has verified it on this device and format.
+  bool host_mappable() const { return host_coherent_; }
+  // Writes `extent` texels (x fastest, tightly packed) at the origin of page p, which must be bound.
+  void write_page(const Page& p, const uint8_t* texels, VkExtent3D extent, size_t texel_bytes);
+  // Creates a small sparse image of `format`, writes a pattern into a full and a clipped page
+  // through the mapping, reads it back with a copy and compares. True when every texel matches.
+  static bool probe_direct_writes(const Context& context, VkFormat format, size_t texel_bytes);
+
  private:
   size_t index(const Page& p) const { return (size_t(p.z) * pages_[1] + p.y) * pages_[0] + p.x; }
   void submit(const std::vector<VkSparseImageMemoryBind>& binds) const;
@@ -52,6 +63,8 @@ class SparseImage {
   // Pool: chunks of kPagesPerChunk pages; slot = chunk * kPagesPerChunk + page in chunk.
   static constexpr uint32_t kPagesPerChunk = 256;
   std::vector<VkDeviceMemory> chunks_;
+  std::vector<uint8_t*> mapped_;  // per chunk, when host_coherent_
+  bool host_coherent_ = false;
   std::vector<int32_t> free_slots_;
   std::vector<int32_t> slot_;  // per page: its slot, or -1 when not bound
 };

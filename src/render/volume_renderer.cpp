@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
+#include <string>
 #include <cstring>
 #include <functional>
 
@@ -269,6 +271,10 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
                            0, nullptr, 1, &barrier);
     }
   });
+  const char* copy_only = std::getenv("SPARSECAST_COPY_UPLOAD");
+  direct_upload_ = allow_direct_upload_ && !(copy_only && std::string(copy_only) == "1") &&
+                   sparse_images_[0]->host_mappable() &&
+                   gpu::SparseImage::probe_direct_writes(context_, texture_format(info_.type), voxel_size(info_.type));
   summary_grid_ = make_block_grid(dims, reader.header().block_size);
   const auto summaries = reader.read_block_summaries(level);
   summary_ranges_.resize(summaries.size());
@@ -319,11 +325,13 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
   const size_t texel = voxel_size(info_.type);
   const size_t brick_bytes = size_t(bricks_.brick[0]) * bricks_.brick[1] * bricks_.brick[2] * texel;
   const size_t per_batch = std::max<size_t>(1, (64u << 20) / brick_bytes);
-  gpu::Buffer staging(context_, brick_bytes * std::min(per_batch, std::max<size_t>(1, change.bind.size())),
-                      VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+  std::unique_ptr<gpu::Buffer> staging;  // the copy path only
+  if (!direct_upload_ && !change.bind.empty())
+    staging = std::make_unique<gpu::Buffer>(context_, brick_bytes * std::min(per_batch, change.bind.size()),
+                                            VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
   for (size_t first = 0; first < change.bind.size(); first += per_batch) {
     const size_t n = std::min(per_batch, change.bind.size() - first);
-    auto* dst = static_cast<uint8_t*>(staging.mapped());
+    auto* dst = staging ? static_cast<uint8_t*>(staging->mapped()) : nullptr;
     std::vector<size_t> sizes(n);
     tbb::parallel_for(size_t(0), n, [&](size_t k) {
       const uint32_t i = change.bind[first + k];
@@ -340,9 +348,23 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
           if (!std::isfinite(f)) f = f > 0 ? hi : lo, std::memcpy(&voxels[b], &f, 4);
         }
       }
-      std::memcpy(dst + k * brick_bytes, voxels.data(), voxels.size());
       sizes[k] = voxels.size();
+      if (direct_upload_) {
+        const VkExtent3D full{std::min(bricks_.brick[0], info_.dims[0] - bx * bricks_.brick[0]),
+                              std::min(bricks_.brick[1], info_.dims[1] - by * bricks_.brick[1]),
+                              std::min(bricks_.brick[2], info_.dims[2] - bz * bricks_.brick[2])};
+        for (const Placement& p : placements(i))
+          sparse_images_[p.image]->write_page(p.page, voxels.data(), {full.width, full.height, p.slices ? p.slices : full.depth},
+                                              texel);
+      } else {
+        std::memcpy(dst + k * brick_bytes, voxels.data(), voxels.size());
+      }
     });
+    stats.direct = direct_upload_;
+    if (direct_upload_) {
+      for (size_t k = 0; k < n; ++k) stats.bytes_uploaded += sizes[k];
+      continue;
+    }
     std::vector<std::vector<VkBufferImageCopy>> regions(sparse_images_.size());
     for (size_t k = 0; k < n; ++k) {
       const uint32_t i = change.bind[first + k];
@@ -375,7 +397,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
         barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
         vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 0, nullptr,
                              0, nullptr, 1, &barrier);
-        vkCmdCopyBufferToImage(cmd, staging.handle(), sparse_images_[img]->handle(),
+        vkCmdCopyBufferToImage(cmd, staging->handle(), sparse_images_[img]->handle(),
                                VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, uint32_t(regions[img].size()), regions[img].data());
         std::swap(barrier.oldLayout, barrier.newLayout);
         barrier.srcAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;

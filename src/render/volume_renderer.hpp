@@ -35,6 +35,7 @@ struct MapBuildTimes {
 struct ResidencyStats {
   uint64_t bricks_bound = 0, bricks_unbound = 0, bytes_uploaded = 0;
   double bind_ms = 0, upload_ms = 0;  // host wall time
+  bool direct = false;                // written through the mapping (see SparseImage::write_page)
 };
 
 struct FrameCounters {
@@ -68,6 +69,10 @@ class VolumeRenderer {
   // difference), re-derives the block ranges. Call set_lut after to rebuild the maps.
   ResidencyStats update_residency(const std::vector<uint8_t>& resident);
   bool sparse() const { return !sparse_images_.empty(); }
+  // The direct upload path is used when its start-up probe passes, unless disabled here (tests
+  // run both paths) or by SPARSECAST_COPY_UPLOAD=1.
+  void allow_direct_upload(bool allow) { allow_direct_upload_ = allow; }
+  bool direct_upload() const { return direct_upload_; }
   uint32_t volume_images() const { return sparse() ? uint32_t(sparse_images_.size()) : 1u; }
   const std::vector<uint8_t>& resident_bricks() const { return resident_; }
   uint64_t resident_bytes() const {
@@ -114,6 +119,7 @@ class VolumeRenderer {
   // Sparse path: the image, the file it streams from, its bricks and their residency.
   std::vector<std::unique_ptr<gpu::SparseImage>> sparse_images_;  // along z (split_)
   VolumeSplit split_{};
+  bool allow_direct_upload_ = true, direct_upload_ = false;
   const ScvReader* reader_ = nullptr;
   uint32_t level_ = 0;
   BrickGrid bricks_{};
