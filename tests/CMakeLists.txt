@@ -25,5 +25,5 @@ add_executable(cli_tests test_cli.cpp)
 target_compile_definitions(cli_tests PRIVATE SPARSECAST_EXE="$<TARGET_FILE:sparsecast>"
                                              SPARSECAST_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
 add_dependencies(cli_tests sparsecast)
-target_link_libraries(cli_tests PRIVATE sparsecast_core nlohmann_json::nlohmann_json GTest::gtest_main)
+target_link_libraries(cli_tests PRIVATE sparsecast_io nlohmann_json::nlohmann_json GTest::gtest_main)
 gtest_discover_tests(cli_tests PROPERTIES LABELS "cli" DISCOVERY_TIMEOUT 60)

@@ -3,11 +3,13 @@
 #include <sys/wait.h>
 
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
 #include "core/image.hpp"
+#include "io/scv_reader.hpp"
 #include "test_helpers.hpp"
 
 namespace {
@@ -275,4 +277,61 @@ TEST_F(Cli, RendersASharedVolumeWhenPresent) {
   if (!std::filesystem::exists(path)) GTEST_SKIP() << "shared data not found at " << path;
   const CommandResult r = run("render " + path + " -o " + dir_.file("beetle.png") + " --view +z --size 104x52");
   EXPECT_EQ(r.exit_code, 0) << r.err;
+}
+
+// Sparse residency from the command line: the report keys, a budget below the needed set, the
+// bad-input cases, and a corrupt brick that is reported while the frame still renders.
+TEST_F(Cli, SparseResidencyReportBudgetAndCorruptBrick) {
+  const std::string vol = synth("s_200x100x70_uint8.raw", "--shape shells --dims 200x100x70 --type uint8");
+  const std::string scv = dir_.file("s.scv");
+  ASSERT_EQ(run("convert " + vol + " -o " + scv).exit_code, 0);
+  const std::string stats = dir_.file("s.json");
+  CommandResult r = run("render " + scv + " -o " + dir_.file("s.png") + " --size 48x40 --tf ramp:60:255 --stats " + stats);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("sparse residency"), std::string::npos) << r.err;
+  auto j = nlohmann::json::parse(slurp(stats));
+  EXPECT_EQ(j["residency"], "sparse");
+  for (const char* key : {"bricks_total", "bricks_occupied", "bricks_resident", "bytes_dense", "bytes_resident",
+                          "budget_bytes", "bricks_missing", "upload_mb_per_s", "binds_per_s", "time_to_first_frame_ms"})
+    EXPECT_TRUE(j.contains(key)) << key;
+  EXPECT_EQ(j["bricks_resident"], j["bricks_occupied"]);
+  EXPECT_LT(j["bytes_resident"].get<uint64_t>(), j["bytes_dense"].get<uint64_t>());
+  EXPECT_EQ(j["bricks_missing"], 0);
+  const uint64_t needed = j["bricks_occupied"].get<uint64_t>();
+  ASSERT_GT(needed, 2u);
+  ASSERT_EQ(run("render " + vol + " -o " + dir_.file("raw.png") + " --size 48x40 --tf ramp:60:255").exit_code, 0);
+  EXPECT_EQ(slurp(dir_.file("raw.png")), slurp(dir_.file("s.png"))) << "sparse renders differently from dense";
+
+  // A budget of two pages: at most two bricks resident, the rest reported missing.
+  r = run("render " + scv + " -o " + dir_.file("b.png") + " --size 48x40 --tf ramp:60:255 --budget 128K --stats " + stats);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  j = nlohmann::json::parse(slurp(stats));
+  EXPECT_LE(j["bytes_resident"].get<uint64_t>(), 131072u);
+  EXPECT_EQ(j["budget_bytes"], 131072);
+  EXPECT_EQ(j["bricks_missing"].get<uint64_t>(), needed - j["bricks_resident"].get<uint64_t>());
+
+  expect_clean_failure("render " + scv + " -o " + dir_.file("x.png") + " --budget lots");
+  expect_clean_failure("render " + scv + " -o " + dir_.file("x.png") + " --budget 0");
+  expect_clean_failure("render " + scv + " -o " + dir_.file("x.png") + " --residency sparse --ess none");
+  expect_clean_failure("render " + scv + " -o " + dir_.file("x.png") + " --residency maybe");
+  expect_clean_failure("render " + vol + " -o " + dir_.file("x.png") + " --residency sparse");
+
+  // Corrupt one needed brick's payload: the render warns, leaves it out and still succeeds.
+  std::string bytes = slurp(scv);
+  const sparsecast::ScvReader reader(scv);
+  uint64_t offset = 0;
+  for (const auto& e : reader.bricks(0))
+    if (e.bytes > 0 && e.max >= 60) offset = e.offset + e.bytes / 2;
+  ASSERT_GT(offset, 0u);
+  bytes[offset] = char(bytes[offset] ^ 0x5a);
+  std::ofstream(dir_.file("bad.scv"), std::ios::binary).write(bytes.data(), std::streamsize(bytes.size()));
+  r = run("render " + dir_.file("bad.scv") + " -o " + dir_.file("bad.png") + " --size 48x40 --tf ramp:60:255 --stats " + stats);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_FALSE(r.signalled);
+  EXPECT_NE(r.err.find("could not be read"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("checksum mismatch"), std::string::npos) << r.err;
+  j = nlohmann::json::parse(slurp(stats));
+  EXPECT_EQ(j["bricks_failed"], 1);
+  EXPECT_EQ(j["bricks_missing"], 1);
+  EXPECT_TRUE(std::filesystem::exists(dir_.file("bad.png")));
 }

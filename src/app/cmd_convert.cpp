@@ -13,6 +13,7 @@
 #include "core/atomic_file.hpp"
 #include "core/block_grid.hpp"
 #include "core/error.hpp"
+#include "core/residency.hpp"
 #include "core/transfer_function.hpp"
 #include "io/scv_reader.hpp"
 #include "shared_types.h"
@@ -127,29 +128,10 @@ void run_info(const InfoCli& o) {
     const auto tf = TransferFunction::parse_option(o.tf);
     const auto mapping = make_value_mapping(h.type, h.value_min, h.value_max, shader::kLutSize);
     const auto lut = build_lut(tf, mapping, shader::kLutSize);
-    const auto summaries = reader.read_block_summaries(0);
-    std::vector<uint32_t> ranges(summaries.size());
-    for (size_t i = 0; i < ranges.size(); ++i)
-      ranges[i] = pack_block_range(summaries[i].first, summaries[i].second, mapping);
-    const auto occupancy = occupancy_map(ranges, opacity_prefix(lut));
+    const auto occupancy = occupancy_map(reader.read_block_ranges(0, mapping), opacity_prefix(lut));
     const auto& lv = reader.levels()[0];
-    const BlockGrid grid = make_block_grid(lv.dims, h.block_size);
-    std::vector<uint8_t> needed(lv.brick_count(), 0);
-    for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
-      for (uint32_t by = 0; by < grid.map[1]; ++by)
-        for (uint32_t bx = 0; bx < grid.map[0]; ++bx) {
-          if (occupancy[(size_t(bz) * grid.map[1] + by) * grid.map[0] + bx] != 0) continue;
-          uint32_t lo[3], hi[3];
-          const uint32_t b[3] = {bx, by, bz};
-          for (int a = 0; a < 3; ++a) {
-            grid.apron_range(a, b[a], lo[a], hi[a]);
-            lo[a] /= h.brick[a];
-            hi[a] /= h.brick[a];
-          }
-          for (uint32_t z = lo[2]; z <= hi[2]; ++z)
-            for (uint32_t y = lo[1]; y <= hi[1]; ++y)
-              for (uint32_t x = lo[0]; x <= hi[0]; ++x) needed[(size_t(z) * lv.bricks[1] + y) * lv.bricks[0] + x] = 1;
-        }
+    const std::vector<uint8_t> needed = needed_bricks(occupancy, make_block_grid(lv.dims, h.block_size),
+                                                      make_brick_grid(lv.dims, h.brick));
     uint64_t resident = 0, resident_bytes = 0;
     const size_t page = size_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
     for (uint8_t n : needed) resident += n;
@@ -159,6 +141,11 @@ void run_info(const InfoCli& o) {
     j["bytes_resident"] = resident_bytes;
     j["bytes_dense"] = uint64_t(lv.brick_count()) * page;
     j["occupied_block_fraction"] = occupied_block_fraction(occupancy);
+    // The residency report of `render --stats`, for level 0 without a budget.
+    j["residency"] = {{"bricks_total", lv.brick_count()}, {"bricks_occupied", resident},
+                      {"bricks_resident", resident},  {"bricks_missing", 0},
+                      {"bytes_dense", uint64_t(lv.brick_count()) * page}, {"bytes_resident", resident_bytes},
+                      {"budget_bytes", nullptr}};
   }
   if (o.json) {
     std::printf("%s\n", j.dump(2).c_str());

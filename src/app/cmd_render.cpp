@@ -78,6 +78,7 @@ void run_render(const RenderOptions& o) {
                   {"value_range", {scene.lo, scene.hi}}}},
   };
   stats.update(residency_json(scene, gpu));
+  stats["host_memory"] = host_memory_json();
   stats["time_to_first_frame_ms"] = first_frame_ms;
   write_text_file(o.stats, stats.dump(2) + "\n");
 }

@@ -90,10 +90,7 @@ uint64_t device_heap_bytes(const gpu::Context& context) {
 
 // The bricks the transfer function needs at `level`, from the block summaries alone.
 std::vector<uint8_t> needed_at(const ScvReader& reader, uint32_t level, const Scene& scene) {
-  const auto summaries = reader.read_block_summaries(level);
-  std::vector<uint32_t> ranges(summaries.size());
-  for (size_t i = 0; i < ranges.size(); ++i)
-    ranges[i] = pack_block_range(summaries[i].first, summaries[i].second, scene.mapping);
+  const std::vector<uint32_t> ranges = reader.read_block_ranges(level, scene.mapping);
   const Dims dims = reader.levels().at(level).dims;
   return needed_bricks(occupancy_map(ranges, opacity_prefix(scene.lut)), make_block_grid(dims, reader.header().block_size),
                        make_brick_grid(dims, reader.header().brick));
@@ -164,10 +161,36 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
     std::fprintf(stderr, "%s\n", residency_note.c_str());
     const ValueMapping mapping = scene.mapping;
     upload = renderer.upload_sparse(reader, level, mapping, scene.block, plan.resident, split);
+    if (upload.bricks_failed) {
+      std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
+                   (unsigned long long)upload.bricks_failed, upload.first_error.c_str());
+      plan.bricks_resident -= upload.bricks_failed;
+      plan.bricks_missing += upload.bricks_failed;
+    }
     volume_images = split.images;
   }
   maps = renderer.set_lut(scene.lut);
   setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+nlohmann::json host_memory_json() {
+  // /proc/self/status: VmHWM is peak RSS. On lavapipe the sparse page pool is shared memory,
+  // which RSS counts only where a mapping has touched it (our mapping's entries are dropped after
+  // each upload; the images' as the shader reads), so the pool's size is reported beside it.
+  nlohmann::json j = nlohmann::json::object();
+  std::FILE* f = std::fopen("/proc/self/status", "r");
+  if (!f) return j;
+  char line[256];
+  while (std::fgets(line, sizeof line, f)) {
+    char key[64];
+    unsigned long long kib = 0;
+    if (std::sscanf(line, "%63[^:]: %llu kB", key, &kib) == 2) {
+      const std::string k = key;
+      if (k == "VmHWM" || k == "VmRSS" || k == "RssAnon" || k == "RssFile" || k == "RssShmem") j[k + "_bytes"] = kib * 1024;
+    }
+  }
+  std::fclose(f);
+  return j;
 }
 
 nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
@@ -182,12 +205,14 @@ nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
           {"bricks_occupied", gpu.plan.bricks_needed},
           {"bricks_resident", gpu.plan.bricks_resident},
           {"bricks_missing", gpu.plan.bricks_missing},
+          {"bricks_failed", gpu.upload.bricks_failed},
           {"bytes_dense", gpu.bytes_dense},
           {"bytes_resident", gpu.renderer.resident_bytes()},
           {"budget_bytes", gpu.plan.budget_bytes},
           {"upload_mb_per_s", upload_s > 0 ? gpu.upload.bytes_uploaded / 1e6 / upload_s : 0.0},
           {"binds_per_s", bind_s > 0 ? gpu.upload.bricks_bound / bind_s : 0.0},
           {"upload_ms", gpu.upload.upload_ms},
+          {"page_pool_bytes", gpu.renderer.pool_bytes()},
           {"upload_path", gpu.upload.direct ? "direct to mapped sparse memory (verified at start-up)"
                                             : "vkCmdCopyBufferToImage"},
           {"bind_ms", gpu.upload.bind_ms}};

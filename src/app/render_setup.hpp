@@ -67,6 +67,8 @@ struct SceneRenderer {
 };
 // The stats keys of the residency report (issue 5) for `render --stats` and `bench`.
 nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu);
+// Peak and current RSS and its parts, from /proc/self/status (empty where there is none).
+nlohmann::json host_memory_json();
 // "512M", "2G", "1.5GiB", "4096" (bytes) -> bytes; throws Error.
 uint64_t parse_byte_size(const std::string& text, const std::string& option);
 

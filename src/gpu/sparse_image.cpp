@@ -1,5 +1,8 @@
 #include "gpu/sparse_image.hpp"
 
+#include <sys/mman.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <cstring>
 #include <string>
@@ -170,7 +173,8 @@ void SparseImage::write_page(const Page& p, const uint8_t* texels, VkExtent3D ex
       std::memcpy(base + (size_t(z) * page_.height + y) * page_row, texels + (size_t(z) * extent.height + y) * row, row);
 }
 
-bool SparseImage::probe_direct_writes(const Context& context, VkFormat format, size_t texel_bytes) {
+SparseImage::DirectWrites SparseImage::probe_direct_writes(const Context& context, VkFormat format, size_t texel_bytes) {
+  DirectWrites result;
   try {
     // Two pages along x, the second clipped (width page + 5): both layouts must hold.
     VkExtent3D extent{1, 1, 1};
@@ -180,7 +184,7 @@ bool SparseImage::probe_direct_writes(const Context& context, VkFormat format, s
       extent = {page.width + 5, page.height, page.depth};
     }
     SparseImage image(context, format, extent, VK_IMAGE_USAGE_TRANSFER_SRC_BIT | VK_IMAGE_USAGE_SAMPLED_BIT);
-    if (!image.host_mappable()) return false;
+    if (!image.host_mappable()) return result;
     const VkExtent3D page = image.page_shape();
     image.bind({{0, 0, 0}, {1, 0, 0}});
     // The layout is set before the host writes, as in the renderer: a transition from UNDEFINED
@@ -209,25 +213,45 @@ bool SparseImage::probe_direct_writes(const Context& context, VkFormat format, s
       image.write_page({px, 0, 0}, texels.data(), {w, page.height, page.depth}, texel_bytes);
     }
     Buffer readback(context, pattern.size(), VK_BUFFER_USAGE_TRANSFER_DST_BIT, true);
-    context.submit_and_wait([&](VkCommandBuffer cmd) {
-      VkMemoryBarrier written{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
-      written.srcAccessMask = VK_ACCESS_HOST_WRITE_BIT;
-      written.dstAccessMask = VK_ACCESS_TRANSFER_READ_BIT;
-      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_HOST_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 1, &written, 0, nullptr,
-                           0, nullptr);
-      VkBufferImageCopy region{};
-      region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
-      region.imageExtent = extent;
-      vkCmdCopyImageToBuffer(cmd, image.handle(), VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, readback.handle(), 1, &region);
-      VkMemoryBarrier host{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
-      host.srcAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
-      host.dstAccessMask = VK_ACCESS_HOST_READ_BIT;
-      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TRANSFER_BIT, VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &host, 0, nullptr, 0,
-                           nullptr);
-    });
-    return std::memcmp(readback.mapped(), pattern.data(), pattern.size()) == 0;
+    auto read_back_matches = [&] {
+      std::memset(readback.mapped(), 0, pattern.size());
+      context.submit_and_wait([&](VkCommandBuffer cmd) {
+        VkMemoryBarrier written{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
+        written.srcAccessMask = VK_ACCESS_HOST_WRITE_BIT;
+        written.dstAccessMask = VK_ACCESS_TRANSFER_READ_BIT;
+        vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_HOST_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 1, &written, 0,
+                             nullptr, 0, nullptr);
+        VkBufferImageCopy region{};
+        region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+        region.imageExtent = extent;
+        vkCmdCopyImageToBuffer(cmd, image.handle(), VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, readback.handle(), 1,
+                               &region);
+        VkMemoryBarrier host{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
+        host.srcAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
+        host.dstAccessMask = VK_ACCESS_HOST_READ_BIT;
+        vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TRANSFER_BIT, VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &host, 0, nullptr,
+                             0, nullptr);
+      });
+      return std::memcmp(readback.mapped(), pattern.data(), pattern.size()) == 0;
+    };
+    result.direct = read_back_matches();
+    if (result.direct) {
+      image.release_host_pages();
+      result.release = read_back_matches();
+    }
   } catch (const Error&) {
-    return false;
+    result = {};
+  }
+  return result;
+}
+
+void SparseImage::release_host_pages() {
+  const uintptr_t page = uintptr_t(::sysconf(_SC_PAGESIZE));
+  for (uint8_t* base : mapped_) {
+    if (!base) continue;
+    const uintptr_t begin = (uintptr_t(base) + page - 1) / page * page;
+    const uintptr_t end = (uintptr_t(base) + page_bytes_ * kPagesPerChunk) / page * page;
+    if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_DONTNEED);
   }
 }
 

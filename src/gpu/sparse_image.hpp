@@ -24,6 +24,7 @@ class SparseImage {
   VkExtent3D page_shape() const { return page_; }
   uint64_t page_bytes() const { return page_bytes_; }
   uint64_t resident_pages() const { return resident_; }
+  uint64_t pool_bytes() const { return uint64_t(chunks_.size()) * kPagesPerChunk * page_bytes_; }
 
   // Pages are named by their page coordinates (origin / page shape).
   struct Page {
@@ -42,9 +43,19 @@ class SparseImage {
   bool host_mappable() const { return host_coherent_; }
   // Writes `extent` texels (x fastest, tightly packed) at the origin of page p, which must be bound.
   void write_page(const Page& p, const uint8_t* texels, VkExtent3D extent, size_t texel_bytes);
+  // Drops this process's page-table entries for the mapped pool (madvise MADV_DONTNEED) without
+  // freeing the memory: on lavapipe the pool is shared memory mapped twice (our mapping and the
+  // image's), and RSS counts every page touched through either. Only where the probe showed
+  // that the texels survive it.
+  void release_host_pages();
+
   // Creates a small sparse image of `format`, writes a pattern into a full and a clipped page
-  // through the mapping, reads it back with a copy and compares. True when every texel matches.
-  static bool probe_direct_writes(const Context& context, VkFormat format, size_t texel_bytes);
+  // through the mapping, reads it back with a copy and compares (`direct`: every texel matches);
+  // then releases the host pages and compares again (`release`).
+  struct DirectWrites {
+    bool direct = false, release = false;
+  };
+  static DirectWrites probe_direct_writes(const Context& context, VkFormat format, size_t texel_bytes);
 
  private:
   size_t index(const Page& p) const { return (size_t(p.z) * pages_[1] + p.y) * pages_[0] + p.x; }

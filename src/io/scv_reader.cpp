@@ -1,5 +1,7 @@
 #include "io/scv_reader.hpp"
 
+#include "core/block_grid.hpp"
+
 #include <unistd.h>
 #include <zstd.h>
 
@@ -191,12 +193,10 @@ DenseVolume ScvReader::read_level(uint32_t level) const {
   return v;
 }
 
-std::vector<std::pair<double, double>> ScvReader::read_block_summaries(uint32_t level) const {
+void ScvReader::for_each_block_summary(uint32_t level, const std::function<void(size_t, double, double)>& f) const {
   const scv::Level& lv = levels_.at(level);
   const size_t vs = voxel_size(header_.type);
   const size_t layer = size_t(lv.blocks[0]) * lv.blocks[1];
-  std::vector<std::pair<double, double>> out;
-  out.reserve(layer * lv.blocks[2]);
   for (uint32_t z = 0; z < lv.blocks[2]; ++z) {
     const auto& e = summaries_[level][z];
     const auto chunk = decompress(e.offset, e.bytes, layer * 2 * vs, e.crc,
@@ -212,9 +212,22 @@ std::vector<std::pair<double, double>> ScvReader::read_block_summaries(uint32_t 
           case VoxelType::Float32: v[k] = scv::get<float>(p); break;
         }
       }
-      out.push_back({v[0], v[1]});
+      f(z * layer + i, v[0], v[1]);
     }
   }
+}
+
+std::vector<std::pair<double, double>> ScvReader::read_block_summaries(uint32_t level) const {
+  const scv::Level& lv = levels_.at(level);
+  std::vector<std::pair<double, double>> out(size_t(lv.blocks[0]) * lv.blocks[1] * lv.blocks[2]);
+  for_each_block_summary(level, [&](size_t i, double lo, double hi) { out[i] = {lo, hi}; });
+  return out;
+}
+
+std::vector<uint32_t> ScvReader::read_block_ranges(uint32_t level, const ValueMapping& mapping) const {
+  const scv::Level& lv = levels_.at(level);
+  std::vector<uint32_t> out(size_t(lv.blocks[0]) * lv.blocks[1] * lv.blocks[2]);
+  for_each_block_summary(level, [&](size_t i, double lo, double hi) { out[i] = pack_block_range(lo, hi, mapping); });
   return out;
 }
 

@@ -1,4 +1,6 @@
 #pragma once
+#include "core/transfer_function.hpp"
+#include <functional>
 #include <cstdio>
 #include <string>
 #include <vector>
@@ -33,6 +35,11 @@ class ScvReader {
   DenseVolume read_level(uint32_t level) const;
   // Block summaries (min, max) per block of a level, as doubles, x fastest.
   std::vector<std::pair<double, double>> read_block_summaries(uint32_t level) const;
+  // The same, packed for the occupancy pass (pack_block_range over `mapping`): 4 bytes per block
+  // instead of 16 (a 2048 x 2048 x 2612 level has 171 M blocks).
+  std::vector<uint32_t> read_block_ranges(uint32_t level, const ValueMapping& mapping) const;
+  // Calls f(block index, min, max) for every block of a level, layer by layer.
+  void for_each_block_summary(uint32_t level, const std::function<void(size_t, double, double)>& f) const;
 
  private:
   void read_at(uint64_t offset, void* dst, size_t bytes) const;

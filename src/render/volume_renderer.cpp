@@ -272,14 +272,14 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
     }
   });
   const char* copy_only = std::getenv("SPARSECAST_COPY_UPLOAD");
-  direct_upload_ = allow_direct_upload_ && !(copy_only && std::string(copy_only) == "1") &&
-                   sparse_images_[0]->host_mappable() &&
-                   gpu::SparseImage::probe_direct_writes(context_, texture_format(info_.type), voxel_size(info_.type));
+  direct_upload_ = release_host_pages_ = false;
+  if (allow_direct_upload_ && !(copy_only && std::string(copy_only) == "1") && sparse_images_[0]->host_mappable()) {
+    const auto probe = gpu::SparseImage::probe_direct_writes(context_, texture_format(info_.type), voxel_size(info_.type));
+    direct_upload_ = probe.direct;
+    release_host_pages_ = probe.release;
+  }
   summary_grid_ = make_block_grid(dims, reader.header().block_size);
-  const auto summaries = reader.read_block_summaries(level);
-  summary_ranges_.resize(summaries.size());
-  for (size_t i = 0; i < summaries.size(); ++i)
-    summary_ranges_[i] = pack_block_range(summaries[i].first, summaries[i].second, mapping_);
+  summary_ranges_ = reader.read_block_ranges(level, mapping_);
   resident_.assign(bricks_.brick_count(), 0);
   const ResidencyStats stats = update_residency(resident);
   create_maps();
@@ -317,6 +317,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
     for (const Placement& p : placements(i)) pages[p.image].push_back(p.page);
   for (size_t k = 0; k < pages.size(); ++k) sparse_images_[k]->bind(pages[k]);
   const auto t1 = std::chrono::steady_clock::now();
+  std::vector<uint32_t> failed;
   stats.bricks_bound = change.bind.size();
   stats.bricks_unbound = change.unbind.size();
 
@@ -333,11 +334,18 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
     const size_t n = std::min(per_batch, change.bind.size() - first);
     auto* dst = staging ? static_cast<uint8_t*>(staging->mapped()) : nullptr;
     std::vector<size_t> sizes(n);
+    std::vector<std::string> errors(n);  // a brick that fails to read is left out, not fatal
     tbb::parallel_for(size_t(0), n, [&](size_t k) {
       const uint32_t i = change.bind[first + k];
       const uint32_t bx = uint32_t(i % bricks_.count[0]), by = uint32_t(i / bricks_.count[0] % bricks_.count[1]),
                      bz = uint32_t(i / (size_t(bricks_.count[0]) * bricks_.count[1]));
-      std::vector<uint8_t> voxels = reader_->read_brick(level_, bx, by, bz);
+      std::vector<uint8_t> voxels;
+      try {
+        voxels = reader_->read_brick(level_, bx, by, bz);
+      } catch (const Error& e) {
+        errors[k] = e.what();
+        return;
+      }
       if (info_.type == VoxelType::Int16)  // biased by +32768 in R16_UNORM, as the dense path
         for (size_t b = 0; b + 1 < voxels.size(); b += 2) voxels[b + 1] ^= 0x80;
       if (info_.type == VoxelType::Float32) {  // the dense path's rule (replace_non_finite)
@@ -360,13 +368,23 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
         std::memcpy(dst + k * brick_bytes, voxels.data(), voxels.size());
       }
     });
+    for (size_t k = 0; k < n; ++k)
+      if (!errors[k].empty()) {
+        failed.push_back(change.bind[first + k]);
+        if (stats.first_error.empty()) stats.first_error = errors[k];
+      }
     stats.direct = direct_upload_;
     if (direct_upload_) {
       for (size_t k = 0; k < n; ++k) stats.bytes_uploaded += sizes[k];
+      // Written pages stay in the pool; only our second mapping of them is dropped (see
+      // SparseImage::release_host_pages), so RSS counts each resident page once.
+      if (release_host_pages_)
+        for (auto& image : sparse_images_) image->release_host_pages();
       continue;
     }
     std::vector<std::vector<VkBufferImageCopy>> regions(sparse_images_.size());
     for (size_t k = 0; k < n; ++k) {
+      if (!errors[k].empty()) continue;
       const uint32_t i = change.bind[first + k];
       const uint32_t bx = uint32_t(i % bricks_.count[0]), by = uint32_t(i / bricks_.count[0] % bricks_.count[1]),
                      bz = uint32_t(i / (size_t(bricks_.count[0]) * bricks_.count[1]));
@@ -411,6 +429,18 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
   stats.bind_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
   stats.upload_ms = std::chrono::duration<double, std::milli>(t2 - t1).count();
   resident_ = resident;
+  // Bricks that could not be read (corrupt, truncated): unbound again and treated as missing, so
+  // their blocks are skipped and the frame renders without them.
+  if (!failed.empty()) {
+    std::vector<std::vector<gpu::SparseImage::Page>> drop(sparse_images_.size());
+    for (uint32_t i : failed) {
+      resident_[i] = 0;
+      for (const Placement& p : placements(i)) drop[p.image].push_back(p.page);
+    }
+    for (size_t k = 0; k < drop.size(); ++k) sparse_images_[k]->unbind(drop[k]);
+    stats.bricks_failed = failed.size();
+    stats.bricks_bound -= failed.size();
+  }
   block_ranges_ = sparse_block_ranges(summary_ranges_, summary_grid_, grid_, bricks_, resident_);
   if (block_minmax_) {  // maps exist: refresh the block ranges they are built from
     const size_t map_slice = size_t(grid_.map[0]) * grid_.map[1];

@@ -1,6 +1,7 @@
 #pragma once
 #include <map>
 #include <memory>
+#include <string>
 #include <tuple>
 #include <vector>
 
@@ -36,6 +37,8 @@ struct ResidencyStats {
   uint64_t bricks_bound = 0, bricks_unbound = 0, bytes_uploaded = 0;
   double bind_ms = 0, upload_ms = 0;  // host wall time
   bool direct = false;                // written through the mapping (see SparseImage::write_page)
+  uint64_t bricks_failed = 0;         // could not be read (corrupt): left out, counted missing
+  std::string first_error;
 };
 
 struct FrameCounters {
@@ -81,6 +84,12 @@ class VolumeRenderer {
     return sparse() ? pages * sparse_images_[0]->page_bytes() : 0;
   }
   uint64_t page_bytes() const { return sparse() ? sparse_images_[0]->page_bytes() : 0; }
+  // Device memory allocated for pages (chunks; >= resident bytes).
+  uint64_t pool_bytes() const {
+    uint64_t bytes = 0;
+    for (const auto& image : sparse_images_) bytes += image->pool_bytes();
+    return bytes;
+  }
 
   // Uploads the transfer-function table (4 * kLutSize floats) and rebuilds the maps.
   MapBuildTimes set_lut(const std::vector<float>& lut);
@@ -119,7 +128,7 @@ class VolumeRenderer {
   // Sparse path: the image, the file it streams from, its bricks and their residency.
   std::vector<std::unique_ptr<gpu::SparseImage>> sparse_images_;  // along z (split_)
   VolumeSplit split_{};
-  bool allow_direct_upload_ = true, direct_upload_ = false;
+  bool allow_direct_upload_ = true, direct_upload_ = false, release_host_pages_ = false;
   const ScvReader* reader_ = nullptr;
   uint32_t level_ = 0;
   BrickGrid bricks_{};
