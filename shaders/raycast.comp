@@ -13,6 +13,7 @@ layout(constant_id = kSpecEarlyRayTermination) const bool kEarlyRayTermination =
 layout(constant_id = kSpecEmptySpaceSkipping) const bool kEmptySpaceSkipping = false;
 
 layout(constant_id = kSpecVolumeImages) const uint kVolumeImages = 1;
+layout(constant_id = kSpecMultiResolution) const bool kMultiResolution = false;
 
 layout(set = 0, binding = kBindingVolume) uniform sampler3D volumeTexture;
 layout(set = 0, binding = kBindingVolume1 + 0) uniform sampler3D volumeTexture1;
@@ -22,6 +23,8 @@ layout(set = 0, binding = kBindingVolume1 + 3) uniform sampler3D volumeTexture4;
 layout(set = 0, binding = kBindingVolume1 + 4) uniform sampler3D volumeTexture5;
 layout(set = 0, binding = kBindingVolume1 + 5) uniform sampler3D volumeTexture6;
 layout(set = 0, binding = kBindingVolume1 + 6) uniform sampler3D volumeTexture7;
+layout(set = 0, binding = kBindingCoarseVolume) uniform sampler3D coarseTexture;
+layout(set = 0, binding = kBindingLodMap) uniform usampler3D lodMap;
 layout(std430, set = 0, binding = kBindingLut) readonly buffer LutBuffer { vec4 lut[]; };
 layout(set = 0, binding = kBindingOutput, rgba32f) uniform writeonly image2D outputImage;
 layout(std430, set = 0, binding = kBindingCounters) buffer CounterBuffer { uint counters[]; };
@@ -75,7 +78,11 @@ void main() {
         skipping = false;
         transparentRun = 0u;
       }
-      const float value = sampleVolume(u);
+      // Multi-resolution: a block whose fine bricks are not resident samples the coarse level at
+      // the same point (coarse texel = u * scale); its occupancy came from the coarse summaries.
+      const float value = kMultiResolution && texelFetch(lodMap, blockOf(u, blockSize, mapMax), 0).r != 0u
+                              ? sampleCoarse(u * params.coarse.w)
+                              : sampleVolume(u);
       if (kCountSamples) ++samplesTaken;
       const vec4 rgba = lookupTransferFunction(value);
       // Exactly transparent samples contribute exactly nothing; the branch makes that a fact of

@@ -121,6 +121,32 @@ float sampleVolume(vec3 u) {
   return value;
 }
 
+// The same trilinear interpolation on the coarse level (multi-resolution; one image).
+float sampleCoarse(vec3 u) {
+  const vec3 dimsMinusOne = params.coarse.xyz - 1.0;
+  const vec3 x = clamp(u - 0.5, vec3(0.0), dimsMinusOne);
+  const vec3 base = floor(x);
+  const vec3 f = x - base;
+  const ivec3 i0 = ivec3(base);
+  const ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
+  precise float c000 = texelFetch(coarseTexture, ivec3(i0.x, i0.y, i0.z), 0).r;
+  precise float c100 = texelFetch(coarseTexture, ivec3(i1.x, i0.y, i0.z), 0).r;
+  precise float c010 = texelFetch(coarseTexture, ivec3(i0.x, i1.y, i0.z), 0).r;
+  precise float c110 = texelFetch(coarseTexture, ivec3(i1.x, i1.y, i0.z), 0).r;
+  precise float c001 = texelFetch(coarseTexture, ivec3(i0.x, i0.y, i1.z), 0).r;
+  precise float c101 = texelFetch(coarseTexture, ivec3(i1.x, i0.y, i1.z), 0).r;
+  precise float c011 = texelFetch(coarseTexture, ivec3(i0.x, i1.y, i1.z), 0).r;
+  precise float c111 = texelFetch(coarseTexture, ivec3(i1.x, i1.y, i1.z), 0).r;
+  precise float c00 = mix(c000, c100, f.x);
+  precise float c10 = mix(c010, c110, f.x);
+  precise float c01 = mix(c001, c101, f.x);
+  precise float c11 = mix(c011, c111, f.x);
+  precise float c0 = mix(c00, c10, f.y);
+  precise float c1 = mix(c01, c11, f.y);
+  precise float value = mix(c0, c1, f.z);
+  return value;
+}
+
 // Texel value -> LUT position -> linear interpolation between two entries.
 vec4 lookupTransferFunction(float value) {
   const float x = clamp(value * params.value_map.x + params.value_map.y, 0.0, float(kLutSize - 1u));

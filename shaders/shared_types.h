@@ -37,12 +37,18 @@ SC_CONST kBindingSkipMap = 4;    // usampler3D over blocks: the occupancy map (b
 // kBindingVolume1 + k - 1. S is RayCastParams.image_size.z (0: one image).
 SC_CONST kMaxVolumeImages = 8;
 SC_CONST kBindingVolume1 = 5;    // images 1 .. kMaxVolumeImages - 1 at bindings 5 .. 11
+// Multi-resolution: where the budget leaves fine bricks out, a coarser pyramid level (one sparse
+// image) stands in: the LOD map (R8_UINT over the renderer's blocks, 1 = sample the coarse level)
+// says where. Both are read only in the kSpecMultiResolution variant.
+SC_CONST kBindingCoarseVolume = 12;
+SC_CONST kBindingLodMap = 13;
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
 SC_CONST kSpecEarlyRayTermination = 1;  // bool
 SC_CONST kSpecEmptySpaceSkipping = 2;   // bool: read the skip map and leap over empty blocks
 SC_CONST kSpecVolumeImages = 3;        // uint: images the volume is split into (1: no split code)
+SC_CONST kSpecMultiResolution = 4;     // bool: blocks marked in the LOD map sample the coarse level
 
 // Skip maps hold, per block of B^3 voxels, a Chebyshev distance D in blocks to the nearest
 // occupied block (0 = occupied). The occupancy map stores 0 (occupied) or 1 (empty): it is the
@@ -94,6 +100,8 @@ struct RayCastParams {
   vec4 dims;       // xyz: volume dimensions d; w: max(d), for Eqn 2
   vec4 value_map;  // x, y: lut index = texel_value * x + y; z: sampling factor f; w: ERT threshold
   uvec4 image_size;  // x: width, y: height, z: slices per volume image S (0: one image), w: flags (kFlag*)
+  vec4 coarse;       // multi-resolution (kSpecMultiResolution): xyz: dims of the coarse level that
+                     // stands in for missing bricks; w: its scale, coarse texel = fine texel * w
 };
 
 // Push constants of the occupancy pass.

@@ -52,7 +52,7 @@ TEST(SharedLayout, RayCastParamsOffsetsMatchGlsl) {
       {0, offsetof(RayCastParams, eye)},       {1, offsetof(RayCastParams, forward)},
       {2, offsetof(RayCastParams, right)},     {3, offsetof(RayCastParams, up)},
       {4, offsetof(RayCastParams, dims)},      {5, offsetof(RayCastParams, value_map)},
-      {6, offsetof(RayCastParams, image_size)}};
+      {6, offsetof(RayCastParams, image_size)}, {7, offsetof(RayCastParams, coarse)}};
   EXPECT_EQ(offsets, expected);
   EXPECT_EQ(sizeof(RayCastParams), offsets.rbegin()->second + 16u);
   EXPECT_LE(sizeof(RayCastParams), 128u) << "push constants beyond the guaranteed 128 bytes";

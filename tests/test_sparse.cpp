@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <fstream>
 
 #include "convert/brick_converter.hpp"
@@ -13,6 +14,7 @@
 #include "gpu_test_support.hpp"
 #include "io/scv_reader.hpp"
 #include "io/slab_source.hpp"
+#include "reference/reference_raycaster.hpp"
 #include "render/volume_renderer.hpp"
 
 using namespace sparsecast;
@@ -220,4 +222,61 @@ TEST_F(Sparse, SplitIntoSeveralImagesRendersTheSamePixels) {
     }
     EXPECT_EQ(render(dense, v, EssMode::Block).pixels, render(sparse, v, EssMode::Block).pixels);
   }
+}
+
+// Over budget, a coarser level stands in for the fine bricks left out: resident bytes (fine and
+// coarse) stay within the budget, and the image equals the multi-resolution reference (the CPU
+// oracle sampling the coarse level exactly where the LOD map says) within the oracle tolerance.
+TEST_F(Sparse, CoarserLevelStandsInForBricksOverBudget) {
+  TempDir dir;
+  const DenseVolume v = synth(SynthShape::Shells, {192, 96, 96}, VoxelType::UInt8);
+  const ScvReader reader(convert(dir, v, "multires"));
+  const auto& h = reader.header();
+  const auto mapping = make_value_mapping(VoxelType::UInt8, h.value_min, h.value_max, shader::kLutSize);
+  const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
+  const auto needed = needed_for(reader, mapping, lut);
+  const BrickGrid fine = make_brick_grid(h.dims, h.brick), coarse = make_brick_grid(reader.levels()[1].dims, h.brick);
+  const BlockGrid grid = make_block_grid(h.dims, 4);
+  const uint64_t page = 65536;
+  const uint64_t budget = (count(needed) * 6 / 10) * page;
+  const Camera camera = default_view(v.info.extent());
+  const MultiResolution plan = plan_multires(
+      needed, fine, std::vector<uint8_t>(fine.brick_count(), 1), grid, reader.read_block_ranges(1, mapping),
+      make_block_grid(coarse.dims, 4), coarse, 0.5, opacity_prefix(lut), page, budget, camera.eye);
+  EXPECT_GT(plan.fine.bricks_missing, 0u);
+  EXPECT_GT(plan.coarse_bricks, 0u);
+  EXPECT_LE(plan.fine.bytes_resident + plan.coarse_bytes, budget);
+
+  VolumeRenderer sparse(shared_context()), holes(shared_context());
+  const VolumeRenderer::CoarseStandIn stand_in{1, plan.coarse_resident};
+  sparse.upload_sparse(reader, 0, mapping, 4, plan.fine.resident, {true, 0, 1, {}}, &stand_in);
+  sparse.set_lut(lut);
+  EXPECT_TRUE(sparse.multires());
+  EXPECT_LE(sparse.resident_bytes(), budget);
+  EXPECT_EQ(sparse.resident_bytes(), plan.fine.bytes_resident + plan.coarse_bytes);
+  const auto& lod = sparse.lod_map();
+  const size_t substituted = size_t(std::count(lod.begin(), lod.end(), uint8_t(1)));
+  EXPECT_GT(substituted, 0u);
+  EXPECT_LT(substituted, lod.size());
+  holes.upload_sparse(reader, 0, mapping, 4, plan.fine.resident);
+  holes.set_lut(lut);
+
+  RenderSettings s = settings(64, 64);
+  s.ess = EssMode::Chebyshev;
+  const ViewRays rays = make_view_rays(camera, v.info.spacing, s.width, s.height);
+  const ImageRGBA gpu = sparse.render(rays, s);
+  const DenseVolume level1 = reader.read_level(1);
+  const ReferenceStandIn reference_stand_in{&level1, &lod, 4, grid.map, 0.5};
+  const ImageRGBA cpu = reference_render(v, lut, mapping, rays, s, &reference_stand_in).image;
+  double max_diff = 0;
+  size_t over = 0;
+  for (size_t i = 0; i < gpu.pixels.size(); ++i) {
+    const double d = std::fabs(double(gpu.pixels[i]) - cpu.pixels[i]);
+    max_diff = std::max(max_diff, d);
+    over += d > 2.0 / 255;
+  }
+  std::printf("multi-resolution vs reference: max |gpu - cpu| = %.2e, %zu of %zu channels over 2/255; %zu of %zu blocks coarse\n",
+              max_diff, over, gpu.pixels.size(), substituted, lod.size());
+  EXPECT_EQ(over, 0u);
+  EXPECT_NE(gpu.pixels, holes.render(rays, s).pixels) << "the stand-in must fill the holes";
 }

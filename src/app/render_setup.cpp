@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <chrono>
 #include <filesystem>
+#include <optional>
 
 #include "app/cli_common.hpp"
 #include "core/atomic_file.hpp"
@@ -145,6 +146,34 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
                           scene.camera.eye.y / (scene.info.spacing.y * (1u << level)),
                           scene.camera.eye.z / (scene.info.spacing.z * (1u << level))};
     plan = plan_residency(needed, bricks, page, budget, eye_texels, &page_cost);
+    // Over budget: the next coarser level, in one sparse image, stands in for the bricks left
+    // out (multi-resolution), if its bricks fit beside a share of the fine ones.
+    std::optional<VolumeRenderer::CoarseStandIn> stand_in;
+    std::string coarse_note;
+    if (plan.bricks_missing && level + 1 < reader.levels().size()) {
+      const uint32_t c = level + 1;
+      const BrickGrid coarse_bricks = make_brick_grid(reader.levels()[c].dims, h.brick);
+      const VolumeSplit coarse_split = plan_split(coarse_bricks, page, image_limit, limits.maxImageDimension3D, 1);
+      if (coarse_split.possible && coarse_split.slab_depth == 0) {
+        const MultiResolution mr = plan_multires(
+            needed, bricks, page_cost, make_block_grid(d, scene.block), reader.read_block_ranges(c, scene.mapping),
+            make_block_grid(coarse_bricks.dims, h.block_size), coarse_bricks, 0.5, opacity_prefix(scene.lut), page,
+            budget, eye_texels);
+        if (mr.fine.bytes_resident + mr.coarse_bytes <= budget) {
+          plan = mr.fine;
+          stand_in = VolumeRenderer::CoarseStandIn{c, mr.coarse_resident};
+          coarse_level = c;
+          coarse_bricks_resident = mr.coarse_bricks;
+          coarse_note = "; level " + std::to_string(c) + " stands in for them (" + std::to_string(mr.coarse_bricks) +
+                        " coarse bricks, " + std::to_string(mr.coarse_bytes >> 20) + " MiB, " +
+                        std::to_string(mr.blocks_substituted) + " blocks drawn coarser)";
+        } else {
+          coarse_note = "; level " + std::to_string(c) + " cannot stand in: its bricks alone exceed the budget";
+        }
+      } else {
+        coarse_note = "; level " + std::to_string(c) + " cannot stand in: it does not fit one sparse image";
+      }
+    }
     residency_note = "sparse residency: level " + std::to_string(level) + " (" + format_dims(d) + ")" +
                      (why.empty() ? "" : ", because " + why.substr(0, why.size() - 2)) +
                      (split.slab_depth ? ", split into " + std::to_string(split.images) + " images of " +
@@ -156,11 +185,12 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
                      std::to_string(plan.bytes_resident >> 20) + " MiB of " + std::to_string(budget >> 20) +
                      " MiB budget";
     if (plan.bricks_missing)
-      residency_note += "; " + std::to_string(plan.bricks_missing) +
-                        " needed bricks over budget are not drawn (nearest bricks kept)";
+      residency_note += "; " + std::to_string(plan.bricks_missing) + " needed bricks over budget (nearest kept)" +
+                        (stand_in ? coarse_note : coarse_note + ", so they are not drawn");
     std::fprintf(stderr, "%s\n", residency_note.c_str());
     const ValueMapping mapping = scene.mapping;
-    upload = renderer.upload_sparse(reader, level, mapping, scene.block, plan.resident, split);
+    upload = renderer.upload_sparse(reader, level, mapping, scene.block, plan.resident, split,
+                                    stand_in ? &*stand_in : nullptr);
     if (upload.bricks_failed) {
       std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
                    (unsigned long long)upload.bricks_failed, upload.first_error.c_str());
@@ -201,6 +231,11 @@ nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
           {"residency_note", gpu.residency_note},
           {"level", gpu.level},
           {"volume_images", gpu.volume_images},
+          {"coarse_level", gpu.renderer.multires() ? nlohmann::json(gpu.coarse_level) : nlohmann::json(nullptr)},
+          {"coarse_bricks_resident", gpu.coarse_bricks_resident},
+          {"blocks_drawn_coarser", gpu.renderer.multires() ? std::count(gpu.renderer.lod_map().begin(),
+                                                                          gpu.renderer.lod_map().end(), uint8_t(1))
+                                                             : 0},
           {"bricks_total", gpu.plan.needed.size()},
           {"bricks_occupied", gpu.plan.bricks_needed},
           {"bricks_resident", gpu.plan.bricks_resident},

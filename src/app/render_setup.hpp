@@ -61,7 +61,8 @@ struct SceneRenderer {
   std::string residency_note;
   ResidencyPlan plan;
   ResidencyStats upload;
-  uint32_t level = 0, volume_images = 1;
+  uint32_t level = 0, volume_images = 1, coarse_level = 0;
+  uint64_t coarse_bricks_resident = 0;
   uint64_t bytes_dense = 0;
   double setup_ms = 0;  // device + upload + maps: time to the first frame, without the frame
 };

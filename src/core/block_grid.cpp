@@ -68,17 +68,19 @@ std::vector<uint32_t> opacity_prefix(const std::vector<float>& lut) {
   return prefix;
 }
 
+bool range_occupied(uint32_t packed_range, const std::vector<uint32_t>& prefix) {
+  // Same float arithmetic as shaders/occupancy.comp.
+  const float to_table = float(shader::kLutSize - 1u) / float(shader::kBlockValueLevels);
+  const uint32_t qmin = packed_range & 0xffffu, qmax = packed_range >> 16;
+  const int lo = std::max(int(std::floor(float(qmin) * to_table)) - 1, 0);
+  const int hi = std::min(int(std::floor(float(qmax) * to_table)) + 2, int(shader::kLutSize) - 1);
+  return qmin <= qmax && prefix[hi + 1] - prefix[lo] > 0;  // min > max: not resident
+}
+
 std::vector<uint8_t> occupancy_map(const std::vector<uint32_t>& ranges,
                                    const std::vector<uint32_t>& prefix) {
   std::vector<uint8_t> occ(ranges.size());
-  // Same float arithmetic as shaders/occupancy.comp.
-  const float to_table = float(shader::kLutSize - 1u) / float(shader::kBlockValueLevels);
-  for (size_t i = 0; i < ranges.size(); ++i) {
-    const uint32_t qmin = ranges[i] & 0xffffu, qmax = ranges[i] >> 16;
-    const int lo = std::max(int(std::floor(float(qmin) * to_table)) - 1, 0);
-    const int hi = std::min(int(std::floor(float(qmax) * to_table)) + 2, int(shader::kLutSize) - 1);
-    occ[i] = qmin <= qmax && prefix[hi + 1] - prefix[lo] > 0 ? 0 : 1;  // min > max: not resident
-  }
+  for (size_t i = 0; i < ranges.size(); ++i) occ[i] = range_occupied(ranges[i], prefix) ? 0 : 1;
   return occ;
 }
 

@@ -32,6 +32,9 @@ std::vector<uint32_t> compute_block_ranges(const DenseVolume& volume, const Bloc
 // prefix[k] = number of table entries below k with alpha > 0 (kLutSize + 1 values).
 std::vector<uint32_t> opacity_prefix(const std::vector<float>& lut);
 
+// CPU twin of the occupancy test of one packed range (shaders/occupancy.comp).
+bool range_occupied(uint32_t packed_range, const std::vector<uint32_t>& prefix);
+
 // CPU twin of shaders/occupancy.comp: 0 = occupied, 1 = empty.
 std::vector<uint8_t> occupancy_map(const std::vector<uint32_t>& block_ranges,
                                    const std::vector<uint32_t>& prefix);

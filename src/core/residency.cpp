@@ -176,3 +176,123 @@ ResidencyChange residency_change(const std::vector<uint8_t>& before, const std::
 }
 
 }  // namespace sparsecast
+
+namespace sparsecast {
+
+CoarseFootprint coarse_footprint(const BlockGrid& grid, uint32_t bx, uint32_t by, uint32_t bz, const Dims& coarse_dims,
+                                 double scale) {
+  CoarseFootprint f;
+  const uint32_t b[3] = {bx, by, bz};
+  for (int a = 0; a < 3; ++a) {
+    const double u0 = double(b[a]) * grid.block;
+    const double u1 = b[a] + 1 == grid.map[a] ? double(grid.volume[a]) : double(b[a] + 1) * grid.block;
+    const double top = double(coarse_dims[a]) - 1.0;
+    // The shader clamps x = u * scale - 1/2 to [0, d_c - 1] and reads floor(x) and floor(x) + 1.
+    const double x0 = std::clamp(u0 * scale - 0.5, 0.0, top), x1 = std::clamp(u1 * scale - 0.5, 0.0, top);
+    f.lo[a] = uint32_t(std::floor(x0));
+    f.hi[a] = std::min(uint32_t(std::floor(x1)) + 1, coarse_dims[a] - 1);
+  }
+  return f;
+}
+
+namespace {
+
+// Merged packed range of the coarse summary blocks whose core holds any voxel of the footprint
+// (their aprons cover it), and whether all coarse bricks of the footprint are resident.
+uint32_t footprint_range(const CoarseFootprint& f, const std::vector<uint32_t>& coarse_ranges, const BlockGrid& cg) {
+  uint32_t lo[3], hi[3];
+  for (int a = 0; a < 3; ++a) {
+    lo[a] = std::min(f.lo[a] / cg.block, cg.map[a] - 1);
+    hi[a] = std::min(f.hi[a] / cg.block, cg.map[a] - 1);
+  }
+  uint32_t m = kBlockNotResident;
+  for (uint32_t z = lo[2]; z <= hi[2]; ++z)
+    for (uint32_t y = lo[1]; y <= hi[1]; ++y)
+      for (uint32_t x = lo[0]; x <= hi[0]; ++x) {
+        const uint32_t r = coarse_ranges[(size_t(z) * cg.map[1] + y) * cg.map[0] + x];
+        m = std::min(m & 0xffffu, r & 0xffffu) | (std::max(m >> 16, r >> 16) << 16);
+      }
+  return m;
+}
+
+template <typename F>
+void for_coarse_bricks(const CoarseFootprint& f, const BrickGrid& bricks, F&& fn) {
+  for (uint32_t z = f.lo[2] / bricks.brick[2]; z <= f.hi[2] / bricks.brick[2]; ++z)
+    for (uint32_t y = f.lo[1] / bricks.brick[1]; y <= f.hi[1] / bricks.brick[1]; ++y)
+      for (uint32_t x = f.lo[0] / bricks.brick[0]; x <= f.hi[0] / bricks.brick[0]; ++x) fn(bricks.index(x, y, z));
+}
+
+bool fine_resident_block(const BlockGrid& grid, const BrickGrid& bricks, const std::vector<uint8_t>& resident,
+                         uint32_t bx, uint32_t by, uint32_t bz) {
+  bool all = true;
+  for_bricks_of_block(grid, bricks, bx, by, bz, [&](size_t k) { all = all && resident[k]; });
+  return all;
+}
+
+}  // namespace
+
+MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const BrickGrid& fine_bricks,
+                              const std::vector<uint8_t>& fine_page_cost, const BlockGrid& grid,
+                              const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
+                              const BrickGrid& coarse_bricks, double scale, const std::vector<uint32_t>& prefix,
+                              uint64_t page_bytes, uint64_t budget_bytes, const Vec3& eye) {
+  // Reserve: coarse bricks of every block that is occupied under its coarse range.
+  std::vector<uint8_t> reserve(coarse_bricks.brick_count(), 0);
+  auto occupied = [&](uint32_t range) { return range_occupied(range, prefix); };
+  // Footprints are recomputed rather than stored: a 2048 x 2048 x 2612 level has 171 M blocks.
+  std::vector<uint8_t> coarse_occupied(grid.block_count(), 0);
+  size_t i = 0;
+  for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+    for (uint32_t by = 0; by < grid.map[1]; ++by)
+      for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
+        const CoarseFootprint f = coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale);
+        if (occupied(footprint_range(f, coarse_ranges, coarse_grid))) {
+          coarse_occupied[i] = 1;
+          for_coarse_bricks(f, coarse_bricks, [&](size_t k) { reserve[k] = 1; });
+        }
+      }
+  uint64_t reserve_pages = 0;
+  for (uint8_t r : reserve) reserve_pages += r;
+  MultiResolution m;
+  const uint64_t reserve_bytes = reserve_pages * page_bytes;
+  const uint64_t fine_budget = budget_bytes > reserve_bytes ? budget_bytes - reserve_bytes : 0;
+  m.fine = plan_residency(fine_needed, fine_bricks, page_bytes, fine_budget, eye, &fine_page_cost);
+  // Keep the coarse bricks of the blocks that are substituted and occupied.
+  m.coarse_resident.assign(coarse_bricks.brick_count(), 0);
+  i = 0;
+  for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+    for (uint32_t by = 0; by < grid.map[1]; ++by)
+      for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
+        if (fine_resident_block(grid, fine_bricks, m.fine.resident, bx, by, bz)) continue;
+        ++m.blocks_substituted;
+        if (coarse_occupied[i])
+          for_coarse_bricks(coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale), coarse_bricks,
+                            [&](size_t k) { m.coarse_resident[k] = 1; });
+      }
+  for (uint8_t r : m.coarse_resident) m.coarse_bricks += r;
+  m.coarse_bytes = m.coarse_bricks * page_bytes;
+  m.fine.budget_bytes = budget_bytes;
+  return m;
+}
+
+void multires_block_ranges(const std::vector<uint32_t>& fine_ranges, const BlockGrid& fine_summary_grid,
+                           const BlockGrid& grid, const BrickGrid& fine_bricks, const std::vector<uint8_t>& fine_resident,
+                           const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
+                           const BrickGrid& coarse_bricks, const std::vector<uint8_t>& coarse_resident, double scale,
+                           std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod) {
+  ranges = sparse_block_ranges(fine_ranges, fine_summary_grid, grid, fine_bricks, fine_resident);
+  lod.assign(grid.block_count(), 0);
+  size_t i = 0;
+  for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+    for (uint32_t by = 0; by < grid.map[1]; ++by)
+      for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
+        if (fine_resident_block(grid, fine_bricks, fine_resident, bx, by, bz)) continue;
+        lod[i] = 1;
+        const CoarseFootprint f = coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale);
+        bool all = true;
+        for_coarse_bricks(f, coarse_bricks, [&](size_t k) { all = all && coarse_resident[k]; });
+        ranges[i] = all ? footprint_range(f, coarse_ranges, coarse_grid) : kBlockNotResident;
+      }
+}
+
+}  // namespace sparsecast

@@ -80,3 +80,43 @@ struct ResidencyChange {
 ResidencyChange residency_change(const std::vector<uint8_t>& before, const std::vector<uint8_t>& after);
 
 }  // namespace sparsecast
+
+namespace sparsecast {
+
+// Multi-resolution stand-ins (issue 5): where the budget leaves fine bricks out, a coarser level
+// of the pyramid stands in. For renderer block b with samples u in [b B, (b + 1) B] (the last
+// block to d), the coarse level is sampled at u * scale (scale = 1 / 2^k), reading coarse texels
+// [floor(b B scale - 1/2), floor(u_max scale - 1/2) + 1] (clamped): its footprint.
+struct CoarseFootprint {
+  uint32_t lo[3], hi[3];  // inclusive coarse voxel range
+};
+CoarseFootprint coarse_footprint(const BlockGrid& grid, uint32_t bx, uint32_t by, uint32_t bz, const Dims& coarse_dims,
+                                 double scale);
+
+struct MultiResolution {
+  ResidencyPlan fine;                   // the fine level's plan (within budget - coarse reserve)
+  std::vector<uint8_t> coarse_resident; // per coarse brick
+  uint64_t coarse_bricks = 0, coarse_bytes = 0;
+  uint64_t blocks_substituted = 0;      // renderer blocks that sample the coarse level
+};
+// Plans fine + coarse residency under one budget. First the coarse bricks that would be needed
+// if every block were substituted are reserved (those whose blocks are occupied under the coarse
+// ranges: coarse_ranges over coarse_grid, 4^3 summaries packed); the fine level gets the rest
+// (nearest first). Then only the coarse bricks that the substituted blocks' footprints touch are
+// kept. `prefix` is the table's opacity prefix (occupancy test).
+MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const BrickGrid& fine_bricks,
+                              const std::vector<uint8_t>& fine_page_cost, const BlockGrid& grid,
+                              const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
+                              const BrickGrid& coarse_bricks, double scale, const std::vector<uint32_t>& prefix,
+                              uint64_t page_bytes, uint64_t budget_bytes, const Vec3& eye);
+
+// Renderer block ranges and LOD map for multi-resolution: fully fine-resident blocks keep the
+// fine range (LOD 0); every other block has LOD 1 and the merged coarse range over its footprint
+// when the footprint's coarse bricks are resident, else kBlockNotResident.
+void multires_block_ranges(const std::vector<uint32_t>& fine_ranges, const BlockGrid& fine_summary_grid,
+                           const BlockGrid& grid, const BrickGrid& fine_bricks, const std::vector<uint8_t>& fine_resident,
+                           const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
+                           const BrickGrid& coarse_bricks, const std::vector<uint8_t>& coarse_resident, double scale,
+                           std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod);
+
+}  // namespace sparsecast

@@ -20,9 +20,9 @@ struct Segment {
 class Oracle {
  public:
   Oracle(const DenseVolume& v, const std::vector<float>& lut, const ValueMapping& m,
-         const RenderSettings& s)
+         const RenderSettings& s, const ReferenceStandIn* stand_in)
       : volume_(v), lut_(lut), mapping_(m), settings_(s),
-        dims_{double(v.info.dims[0]), double(v.info.dims[1]), double(v.info.dims[2])} {}
+        dims_{double(v.info.dims[0]), double(v.info.dims[1]), double(v.info.dims[2])}, stand_in_(stand_in) {}
 
   // Mirrors intersectVolume() in shaders/raycast_common.glsl; see the safety notes there.
   bool segment(Vec3 origin, Vec3 dir, Segment& seg) const {
@@ -53,25 +53,39 @@ class Oracle {
     return seg.count > 0;
   }
 
-  double texel(int64_t x, int64_t y, int64_t z) const {
-    return texel_value(volume_.info.type, volume_.raw(size_t(x), size_t(y), size_t(z)));
+  double texel(const DenseVolume& v, int64_t x, int64_t y, int64_t z) const {
+    return texel_value(v.info.type, v.raw(size_t(x), size_t(y), size_t(z)));
   }
 
+  // The sample at u: the volume, or in a stand-in block the coarse level at u * scale.
   double sample(Vec3 u) const {
+    if (stand_in_) {
+      size_t index = 0;
+      for (int a = 2; a >= 0; --a) {
+        const uint32_t b = std::min(uint32_t(std::max(u[a], 0.0) / stand_in_->block), stand_in_->map[a] - 1);
+        index = index * stand_in_->map[a] + b;
+      }
+      if ((*stand_in_->lod)[index]) return trilinear(*stand_in_->coarse, u * stand_in_->scale);
+    }
+    return trilinear(volume_, u);
+  }
+
+  double trilinear(const DenseVolume& v, Vec3 u) const {
+    const Vec3 dims{double(v.info.dims[0]), double(v.info.dims[1]), double(v.info.dims[2])};
     int64_t i0[3], i1[3];
     double f[3];
     for (int a = 0; a < 3; ++a) {
-      const double x = std::clamp(u[a] - 0.5, 0.0, dims_[a] - 1.0);
+      const double x = std::clamp(u[a] - 0.5, 0.0, dims[a] - 1.0);
       const double base = std::floor(x);
       f[a] = x - base;
       i0[a] = int64_t(base);
-      i1[a] = std::min<int64_t>(i0[a] + 1, int64_t(dims_[a]) - 1);
+      i1[a] = std::min<int64_t>(i0[a] + 1, int64_t(dims[a]) - 1);
     }
     auto mix = [](double a, double b, double t) { return a * (1.0 - t) + b * t; };
-    const double c00 = mix(texel(i0[0], i0[1], i0[2]), texel(i1[0], i0[1], i0[2]), f[0]);
-    const double c10 = mix(texel(i0[0], i1[1], i0[2]), texel(i1[0], i1[1], i0[2]), f[0]);
-    const double c01 = mix(texel(i0[0], i0[1], i1[2]), texel(i1[0], i0[1], i1[2]), f[0]);
-    const double c11 = mix(texel(i0[0], i1[1], i1[2]), texel(i1[0], i1[1], i1[2]), f[0]);
+    const double c00 = mix(texel(v, i0[0], i0[1], i0[2]), texel(v, i1[0], i0[1], i0[2]), f[0]);
+    const double c10 = mix(texel(v, i0[0], i1[1], i0[2]), texel(v, i1[0], i1[1], i0[2]), f[0]);
+    const double c01 = mix(texel(v, i0[0], i0[1], i1[2]), texel(v, i1[0], i0[1], i1[2]), f[0]);
+    const double c11 = mix(texel(v, i0[0], i1[1], i1[2]), texel(v, i1[0], i1[1], i1[2]), f[0]);
     return mix(mix(c00, c10, f[1]), mix(c01, c11, f[1]), f[2]);
   }
 
@@ -110,15 +124,16 @@ class Oracle {
   ValueMapping mapping_;
   RenderSettings settings_;
   Vec3 dims_;
+  const ReferenceStandIn* stand_in_;
 };
 
 }  // namespace
 
 ReferenceResult reference_render(const DenseVolume& volume, const std::vector<float>& lut,
                                  const ValueMapping& mapping, const ViewRays& rays,
-                                 const RenderSettings& settings) {
+                                 const RenderSettings& settings, const ReferenceStandIn* stand_in) {
   validate(settings);
-  Oracle oracle(volume, lut, mapping, settings);
+  Oracle oracle(volume, lut, mapping, settings, stand_in);
   ReferenceResult result;
   result.image = ImageRGBA(settings.width, settings.height);
   std::atomic<uint64_t> total{0};

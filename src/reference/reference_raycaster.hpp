@@ -18,8 +18,18 @@ struct ReferenceResult {
   uint64_t samples = 0;  // volume samples taken (as the GPU's stats variant counts them)
 };
 
+// Multi-resolution reference: samples in blocks (B^3, the renderer's grid: floor(u / B) clamped
+// to the map) with lod[block] != 0 read `coarse` at u * scale instead of the volume.
+struct ReferenceStandIn {
+  const DenseVolume* coarse = nullptr;
+  const std::vector<uint8_t>* lod = nullptr;
+  unsigned block = 4;
+  Dims map{};
+  double scale = 0.5;
+};
+
 ReferenceResult reference_render(const DenseVolume& volume, const std::vector<float>& lut,
                                  const ValueMapping& mapping, const ViewRays& rays,
-                                 const RenderSettings& settings);
+                                 const RenderSettings& settings, const ReferenceStandIn* stand_in = nullptr);
 
 }  // namespace sparsecast

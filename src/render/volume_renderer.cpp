@@ -42,11 +42,14 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingCoarseVolume
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingLodMap
 };
+static_assert(shader::kBindingCoarseVolume == 12 && shader::kBindingLodMap == 13);
 static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingOutput == 2 && shader::kBindingCounters == 3 &&
               shader::kBindingSkipMap == 4 && shader::kBindingVolume1 == 5 &&
-              std::size(kRaycastBindings) == shader::kBindingVolume1 + shader::kMaxVolumeImages - 1);
+              std::size(kRaycastBindings) == shader::kBindingLodMap + 1);
 constexpr VkDescriptorType kOccupancyBindings[] = {
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingOccMinMax
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingOccPrefix
@@ -161,6 +164,9 @@ void VolumeRenderer::upload_volume(const DenseVolume& volume, const ValueMapping
   pipelines_.clear();
   sparse_images_.clear();
   split_ = {};
+  coarse_image_.reset();
+  lod_.clear();
+  lod_image_.reset();
   reader_ = nullptr;
   resident_.clear();
   info_ = volume.info;
@@ -231,13 +237,16 @@ void VolumeRenderer::create_maps() {
 
 ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
                                              unsigned block_size, const std::vector<uint8_t>& resident,
-                                             const VolumeSplit& split) {
+                                             const VolumeSplit& split, const CoarseStandIn* coarse) {
   const scv::Level& lv = reader.levels().at(level);
   const Dims dims = lv.dims;
   vkDeviceWaitIdle(context_.device());
   pipelines_.clear();
   volume_.reset();
   sparse_images_.clear();
+  coarse_image_.reset();
+  lod_.clear();
+  lod_image_.reset();
   if (!split.possible) throw Error("the level cannot be split into sparse images: " + split.why_not);
   if (split.images > shader::kMaxVolumeImages) throw Error("internal error: too many volume images");
   split_ = split;
@@ -281,9 +290,145 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
   summary_grid_ = make_block_grid(dims, reader.header().block_size);
   summary_ranges_ = reader.read_block_ranges(level, mapping_);
   resident_.assign(bricks_.brick_count(), 0);
-  const ResidencyStats stats = update_residency(resident);
+  ResidencyStats stats = update_residency(resident);
+  if (coarse) {
+    const auto t0 = std::chrono::steady_clock::now();
+    coarse_level_ = coarse->level;
+    if (coarse_level_ <= level || coarse_level_ >= reader.levels().size())
+      throw Error("internal error: the coarse stand-in must be a coarser level of the file");
+    const Dims cdims = reader.levels()[coarse_level_].dims;
+    coarse_bricks_ = make_brick_grid(cdims, reader.header().brick);
+    if (coarse->resident.size() != coarse_bricks_.brick_count()) throw Error("internal error: coarse mask size");
+    coarse_image_ = std::make_unique<gpu::SparseImage>(context_, texture_format(info_.type),
+                                                       VkExtent3D{cdims[0], cdims[1], cdims[2]},
+                                                       VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
+    context_.submit_and_wait([&](VkCommandBuffer cmd) {
+      VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
+      barrier.dstAccessMask = VK_ACCESS_SHADER_READ_BIT;
+      barrier.oldLayout = VK_IMAGE_LAYOUT_UNDEFINED;
+      barrier.newLayout = VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL;
+      barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
+      barrier.image = coarse_image_->handle();
+      barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
+      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, 0, 0, nullptr,
+                           0, nullptr, 1, &barrier);
+    });
+    coarse_resident_ = coarse->resident;
+    std::vector<uint32_t> list;
+    for (uint32_t i = 0; i < coarse_resident_.size(); ++i)
+      if (coarse_resident_[i]) list.push_back(i);
+    upload_coarse_bricks(list);
+    coarse_summary_grid_ = make_block_grid(cdims, reader.header().block_size);
+    coarse_summary_ranges_ = reader.read_block_ranges(coarse_level_, mapping_);
+    stats.bricks_bound += list.size();
+    stats.bytes_uploaded += list.size() * coarse_image_->page_bytes();
+    stats.upload_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    apply_multires_ranges();
+  }
   create_maps();
   return stats;
+}
+
+static double VolumeRenderer_coarse_scale(uint32_t fine_level, uint32_t coarse_level) {
+  return 1.0 / double(1u << (coarse_level - fine_level));
+}
+
+void VolumeRenderer::apply_multires_ranges() {
+  const double scale = VolumeRenderer_coarse_scale(level_, coarse_level_);
+  multires_block_ranges(summary_ranges_, summary_grid_, grid_, bricks_, resident_, coarse_summary_ranges_,
+                        coarse_summary_grid_, coarse_bricks_, coarse_resident_, scale, block_ranges_, lod_);
+  const VkExtent3D map_extent{grid_.map[0], grid_.map[1], grid_.map[2]};
+  if (!lod_image_)
+    lod_image_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, map_extent,
+                                              VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
+  const size_t map_slice = size_t(grid_.map[0]) * grid_.map[1];
+  upload_3d(context_, *lod_image_, 1, [&](uint32_t z0, uint32_t count, void* dst) {
+    std::memcpy(dst, lod_.data() + z0 * map_slice, count * map_slice);
+  }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
+  if (block_minmax_) {
+    upload_3d(context_, *block_minmax_, 4, [&](uint32_t z0, uint32_t count, void* dst) {
+      std::memcpy(dst, block_ranges_.data() + z0 * map_slice, count * map_slice * 4);
+    }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
+  }
+}
+
+// Binds and uploads bricks of the coarse stand-in (one image, no split), direct or by copy.
+void VolumeRenderer::upload_coarse_bricks(const std::vector<uint32_t>& list) {
+  const BrickGrid& g = coarse_bricks_;
+  auto page_of = [&](uint32_t i) {
+    return gpu::SparseImage::Page{uint32_t(i % g.count[0]), uint32_t(i / g.count[0] % g.count[1]),
+                                  uint32_t(i / (size_t(g.count[0]) * g.count[1]))};
+  };
+  std::vector<gpu::SparseImage::Page> pages;
+  for (uint32_t i : list) pages.push_back(page_of(i));
+  coarse_image_->bind(pages);
+  const size_t texel = voxel_size(info_.type);
+  const Dims cd = g.dims;
+  auto extent_of = [&](const gpu::SparseImage::Page& p) {
+    return VkExtent3D{std::min(g.brick[0], cd[0] - p.x * g.brick[0]), std::min(g.brick[1], cd[1] - p.y * g.brick[1]),
+                      std::min(g.brick[2], cd[2] - p.z * g.brick[2])};
+  };
+  auto fix = [&](std::vector<uint8_t>& voxels) {  // the dense path's texel rules
+    if (info_.type == VoxelType::Int16)
+      for (size_t b = 0; b + 1 < voxels.size(); b += 2) voxels[b + 1] ^= 0x80;
+    if (info_.type == VoxelType::Float32) {
+      const float lo = float(reader_->header().value_min), hi = float(reader_->header().value_max);
+      for (size_t b = 0; b + 3 < voxels.size(); b += 4) {
+        float f;
+        std::memcpy(&f, &voxels[b], 4);
+        if (!std::isfinite(f)) f = f > 0 ? hi : lo, std::memcpy(&voxels[b], &f, 4);
+      }
+    }
+  };
+  if (direct_upload_) {
+    tbb::parallel_for(size_t(0), list.size(), [&](size_t k) {
+      const auto p = page_of(list[k]);
+      std::vector<uint8_t> voxels = reader_->read_brick(coarse_level_, p.x, p.y, p.z);
+      fix(voxels);
+      coarse_image_->write_page(p, voxels.data(), extent_of(p), texel);
+    });
+    if (release_host_pages_) coarse_image_->release_host_pages();
+    return;
+  }
+  const size_t brick_bytes = size_t(g.brick[0]) * g.brick[1] * g.brick[2] * texel;
+  const size_t per_batch = std::max<size_t>(1, (64u << 20) / brick_bytes);
+  if (list.empty()) return;
+  gpu::Buffer staging(context_, brick_bytes * std::min(per_batch, list.size()), VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+  for (size_t first = 0; first < list.size(); first += per_batch) {
+    const size_t n = std::min(per_batch, list.size() - first);
+    std::vector<VkBufferImageCopy> regions(n);
+    tbb::parallel_for(size_t(0), n, [&](size_t k) {
+      const auto p = page_of(list[first + k]);
+      std::vector<uint8_t> voxels = reader_->read_brick(coarse_level_, p.x, p.y, p.z);
+      fix(voxels);
+      std::memcpy(static_cast<uint8_t*>(staging.mapped()) + k * brick_bytes, voxels.data(), voxels.size());
+      VkBufferImageCopy& r = regions[k];
+      r = {};
+      r.bufferOffset = k * brick_bytes;
+      r.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+      r.imageOffset = {int32_t(p.x * g.brick[0]), int32_t(p.y * g.brick[1]), int32_t(p.z * g.brick[2])};
+      r.imageExtent = extent_of(p);
+    });
+    context_.submit_and_wait([&](VkCommandBuffer cmd) {
+      VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
+      barrier.srcAccessMask = VK_ACCESS_SHADER_READ_BIT;
+      barrier.dstAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
+      barrier.oldLayout = VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL;
+      barrier.newLayout = VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL;
+      barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
+      barrier.image = coarse_image_->handle();
+      barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
+      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 0, nullptr, 0,
+                           nullptr, 1, &barrier);
+      vkCmdCopyBufferToImage(cmd, staging.handle(), coarse_image_->handle(), VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL,
+                             uint32_t(regions.size()), regions.data());
+      std::swap(barrier.oldLayout, barrier.newLayout);
+      barrier.srcAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
+      barrier.dstAccessMask = VK_ACCESS_SHADER_READ_BIT;
+      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TRANSFER_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, 0, 0, nullptr, 0,
+                           nullptr, 1, &barrier);
+    });
+  }
 }
 
 ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resident) {
@@ -441,6 +586,10 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
     stats.bricks_failed = failed.size();
     stats.bricks_bound -= failed.size();
   }
+  if (coarse_image_) {  // the coarse stand-in stays; blocks switch between the two levels
+    apply_multires_ranges();
+    return stats;
+  }
   block_ranges_ = sparse_block_ranges(summary_ranges_, summary_grid_, grid_, bricks_, resident_);
   if (block_minmax_) {  // maps exist: refresh the block ranges they are built from
     const size_t map_slice = size_t(grid_.map[0]) * grid_.map[1];
@@ -511,6 +660,12 @@ void VolumeRenderer::bind_raycast(const gpu::ComputePipeline& p, EssMode ess) co
   // Images 1.. of a split volume; unused slots repeat image 0 (valid descriptors, never read).
   for (uint32_t k = 1; k < shader::kMaxVolumeImages; ++k)
     p.bind_sampled_image(shader::kBindingVolume1 + k - 1, volume_view(k < volume_images() ? k : 0), sampler_);
+  // Multi-resolution bindings; without a stand-in they repeat valid images and are never read.
+  p.bind_sampled_image(shader::kBindingCoarseVolume, coarse_image_ ? coarse_image_->view() : volume_view(0), sampler_);
+  if (lod_image_)
+    p.bind_sampled_image(shader::kBindingLodMap, lod_image_->view(), sampler_);
+  else
+    p.bind_sampled_image(shader::kBindingLodMap, occupancy_->view(), sampler_, VK_IMAGE_LAYOUT_GENERAL);
   // Block ESS reads the occupancy map, Chebyshev ESS the distance map; without skipping the
   // binding is unused but still valid.
   const gpu::Image& map = ess == EssMode::Chebyshev ? *distance_ : *occupancy_;
@@ -525,7 +680,8 @@ const gpu::ComputePipeline& VolumeRenderer::raycast_pipeline(bool count_samples,
         {shader::kSpecCountSamples, count_samples ? 1u : 0u},
         {shader::kSpecEarlyRayTermination, ert ? 1u : 0u},
         {shader::kSpecEmptySpaceSkipping, ess != EssMode::None ? 1u : 0u},
-        {shader::kSpecVolumeImages, volume_images()}};
+        {shader::kSpecVolumeImages, volume_images()},
+        {shader::kSpecMultiResolution, multires() ? 1u : 0u}};
     slot = std::make_unique<gpu::ComputePipeline>(context_, words(raycast_spv), kRaycastBindings,
                                                   uint32_t(sizeof(shader::RayCastParams)), spec);
     bind_raycast(*slot, ess);
@@ -554,6 +710,10 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
                 "pages that are not bound");
   shader::RayCastParams p = make_raycast_params(info_, rays, mapping_, s, grid_.block);
   p.image_size.z = sparse() ? split_.slab_depth : 0u;
+  if (coarse_image_) {
+    const Dims& cd = coarse_bricks_.dims;
+    p.coarse = {float(cd[0]), float(cd[1]), float(cd[2]), float(VolumeRenderer_coarse_scale(level_, coarse_level_))};
+  }
   return p;
 }
 

@@ -64,10 +64,21 @@ class VolumeRenderer {
   // and uploaded. Blocks whose apron touches any other brick are marked not resident (empty), so
   // no sample reads an unbound page; rendering therefore needs a skip map (--ess block or
   // chebyshev). `reader` must outlive the renderer's use of this volume. Call set_lut after.
-  // `split` (plan_split) says how many sparse images along z hold the level.
+  // `split` (plan_split) says how many sparse images along z hold the level. `coarse`
+  // (optional): a coarser level of the same file, one sparse image with the given bricks
+  // resident, that stands in wherever fine bricks are missing (multi-resolution; plan_multires).
+  struct CoarseStandIn {
+    uint32_t level = 0;
+    std::vector<uint8_t> resident;
+  };
   ResidencyStats upload_sparse(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
                                unsigned block_size, const std::vector<uint8_t>& resident,
-                               const VolumeSplit& split = {true, 0, 1, {}});
+                               const VolumeSplit& split = {true, 0, 1, {}}, const CoarseStandIn* coarse = nullptr);
+  bool multires() const { return coarse_image_ != nullptr; }
+  const std::vector<uint8_t>& lod_map() const { return lod_; }  // per renderer block, 1 = coarse
+  uint64_t coarse_resident_bytes() const {
+    return coarse_image_ ? coarse_image_->resident_pages() * coarse_image_->page_bytes() : 0;
+  }
   // Binds and uploads the bricks that become resident, unbinds those that no longer are (only the
   // difference), re-derives the block ranges. Call set_lut after to rebuild the maps.
   ResidencyStats update_residency(const std::vector<uint8_t>& resident);
@@ -78,15 +89,15 @@ class VolumeRenderer {
   bool direct_upload() const { return direct_upload_; }
   uint32_t volume_images() const { return sparse() ? uint32_t(sparse_images_.size()) : 1u; }
   const std::vector<uint8_t>& resident_bricks() const { return resident_; }
-  uint64_t resident_bytes() const {
+  uint64_t resident_bytes() const {  // fine and coarse
     uint64_t pages = 0;
     for (const auto& image : sparse_images_) pages += image->resident_pages();
-    return sparse() ? pages * sparse_images_[0]->page_bytes() : 0;
+    return sparse() ? pages * sparse_images_[0]->page_bytes() + coarse_resident_bytes() : 0;
   }
   uint64_t page_bytes() const { return sparse() ? sparse_images_[0]->page_bytes() : 0; }
   // Device memory allocated for pages (chunks; >= resident bytes).
   uint64_t pool_bytes() const {
-    uint64_t bytes = 0;
+    uint64_t bytes = coarse_image_ ? coarse_image_->pool_bytes() : 0;
     for (const auto& image : sparse_images_) bytes += image->pool_bytes();
     return bytes;
   }
@@ -128,6 +139,16 @@ class VolumeRenderer {
   // Sparse path: the image, the file it streams from, its bricks and their residency.
   std::vector<std::unique_ptr<gpu::SparseImage>> sparse_images_;  // along z (split_)
   VolumeSplit split_{};
+  // Multi-resolution stand-in: the coarse level's image, bricks, summaries, and the LOD map.
+  std::unique_ptr<gpu::SparseImage> coarse_image_;
+  uint32_t coarse_level_ = 0;
+  BrickGrid coarse_bricks_{};
+  BlockGrid coarse_summary_grid_{};
+  std::vector<uint32_t> coarse_summary_ranges_;
+  std::vector<uint8_t> coarse_resident_, lod_;
+  std::unique_ptr<gpu::Image> lod_image_;
+  void apply_multires_ranges();  // block_ranges_ + lod_ from both levels; uploads the LOD map
+  void upload_coarse_bricks(const std::vector<uint32_t>& bricks);
   bool allow_direct_upload_ = true, direct_upload_ = false, release_host_pages_ = false;
   const ScvReader* reader_ = nullptr;
   uint32_t level_ = 0;
