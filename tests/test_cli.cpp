@@ -302,13 +302,16 @@ TEST_F(Cli, SparseResidencyReportBudgetAndCorruptBrick) {
   ASSERT_EQ(run("render " + vol + " -o " + dir_.file("raw.png") + " --size 48x40 --tf ramp:60:255").exit_code, 0);
   EXPECT_EQ(slurp(dir_.file("raw.png")), slurp(dir_.file("s.png"))) << "sparse renders differently from dense";
 
-  // A budget of two pages: at most two bricks resident, the rest reported missing.
-  r = run("render " + scv + " -o " + dir_.file("b.png") + " --size 48x40 --tf ramp:60:255 --budget 128K --stats " + stats);
+  // A budget that holds the maps and a few pages: bricks and maps stay within it, the rest of the
+  // needed bricks are reported missing.
+  r = run("render " + scv + " -o " + dir_.file("b.png") + " --size 48x40 --tf ramp:60:255 --budget 448K --stats " + stats);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   j = nlohmann::json::parse(slurp(stats));
-  EXPECT_LE(j["bytes_resident"].get<uint64_t>(), 131072u);
-  EXPECT_EQ(j["budget_bytes"], 131072);
+  EXPECT_EQ(j["budget_bytes"], 448 * 1024);
+  EXPECT_LE(j["bytes_resident"].get<uint64_t>() + j["overhead_bytes"].get<uint64_t>(), 448u * 1024);
+  EXPECT_GT(j["bricks_missing"].get<uint64_t>(), 0u);
   EXPECT_EQ(j["bricks_missing"].get<uint64_t>(), needed - j["bricks_resident"].get<uint64_t>());
+  expect_clean_failure("render " + scv + " -o " + dir_.file("x.png") + " --budget 16K");  // not even the maps
 
   expect_clean_failure("render " + scv + " -o " + dir_.file("x.png") + " --budget lots");
   expect_clean_failure("render " + scv + " -o " + dir_.file("x.png") + " --budget 0");

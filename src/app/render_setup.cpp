@@ -145,7 +145,15 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
     const Vec3 eye_texels{scene.camera.eye.x / (scene.info.spacing.x * (1u << level)),
                           scene.camera.eye.y / (scene.info.spacing.y * (1u << level)),
                           scene.camera.eye.z / (scene.info.spacing.z * (1u << level))};
-    plan = plan_residency(needed, bricks, page, budget, eye_texels, &page_cost);
+    // The budget covers the maps and block ranges too (171 M blocks at 2048^2 x 2612, B = 4).
+    const Dims coarse_dims = level + 1 < reader.levels().size() ? reader.levels()[level + 1].dims : d;
+    const uint64_t overhead = VolumeRenderer::overhead_bytes(d, scene.block, false, coarse_dims);
+    const uint64_t overhead_mr = VolumeRenderer::overhead_bytes(d, scene.block, true, coarse_dims);
+    if (overhead >= budget) throw Error("--budget does not hold the occupancy and distance maps of this level");
+    plan = plan_residency(needed, bricks, page, budget - overhead, eye_texels, &page_cost);
+    plan.budget_bytes = budget;
+    uint64_t& overhead_used = overhead_bytes;
+    overhead_used = overhead;
     // Over budget: the next coarser level, in one sparse image, stands in for the bricks left
     // out (multi-resolution), if its bricks fit beside a share of the fine ones.
     std::optional<VolumeRenderer::CoarseStandIn> stand_in;
@@ -155,12 +163,15 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
       const BrickGrid coarse_bricks = make_brick_grid(reader.levels()[c].dims, h.brick);
       const VolumeSplit coarse_split = plan_split(coarse_bricks, page, image_limit, limits.maxImageDimension3D, 1);
       if (coarse_split.possible && coarse_split.slab_depth == 0) {
+        const uint64_t brick_budget = budget > overhead_mr ? budget - overhead_mr : 0;
         const MultiResolution mr = plan_multires(
             needed, bricks, page_cost, make_block_grid(d, scene.block), reader.read_block_ranges(c, scene.mapping),
             make_block_grid(coarse_bricks.dims, h.block_size), coarse_bricks, 0.5, opacity_prefix(scene.lut), page,
-            budget, eye_texels);
-        if (mr.fine.bytes_resident + mr.coarse_bytes <= budget) {
+            brick_budget, eye_texels);
+        if (mr.fine.bytes_resident + mr.coarse_bytes <= brick_budget) {
           plan = mr.fine;
+          plan.budget_bytes = budget;
+          overhead_used = overhead_mr;
           stand_in = VolumeRenderer::CoarseStandIn{c, mr.coarse_resident};
           coarse_level = c;
           coarse_bricks_resident = mr.coarse_bricks;
@@ -183,7 +194,7 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
                      std::to_string(plan.bricks_resident) + " of " + std::to_string(bricks.brick_count()) +
                      " bricks resident (" + std::to_string(plan.bricks_needed) + " needed), " +
                      std::to_string(plan.bytes_resident >> 20) + " MiB of " + std::to_string(budget >> 20) +
-                     " MiB budget";
+                     " MiB budget (" + std::to_string(overhead_used >> 20) + " MiB of it for maps and block ranges)";
     if (plan.bricks_missing)
       residency_note += "; " + std::to_string(plan.bricks_missing) + " needed bricks over budget (nearest kept)" +
                         (stand_in ? coarse_note : coarse_note + ", so they are not drawn");
@@ -244,6 +255,7 @@ nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
           {"bytes_dense", gpu.bytes_dense},
           {"bytes_resident", gpu.renderer.resident_bytes()},
           {"budget_bytes", gpu.plan.budget_bytes},
+          {"overhead_bytes", gpu.overhead_bytes},
           {"upload_mb_per_s", upload_s > 0 ? gpu.upload.bytes_uploaded / 1e6 / upload_s : 0.0},
           {"binds_per_s", bind_s > 0 ? gpu.upload.bricks_bound / bind_s : 0.0},
           {"upload_ms", gpu.upload.upload_ms},
@@ -344,6 +356,13 @@ Scene load_scene(const SceneOptions& o, const std::vector<std::string>& outputs)
     // falls back to dense, saying so, on a device without sparse residency.
     scene.sparse = o.residency == "sparse" || (o.residency == "auto" && settings.ess != EssMode::None);
     scene.sparse_required = o.residency == "sparse";
+    if (scene.sparse && scene.budget_bytes) {  // before the device starts: a budget too small for the maps
+      const uint64_t overhead = VolumeRenderer::overhead_bytes(h.dims, scene.block, false, h.dims);
+      if (scene.budget_bytes <= overhead)
+        throw Error("--budget " + std::to_string(scene.budget_bytes >> 10) + " KiB does not even hold the occupancy and "
+                    "distance maps and block ranges (" + std::to_string(overhead >> 10) + " KiB at --block " +
+                    std::to_string(scene.block) + "; a larger --block makes them smaller)");
+    }
     if (!scene.sparse) {
       scene.volume = scene.reader->read_level(0);
       scene.volume.info.spacing = scene.info.spacing;

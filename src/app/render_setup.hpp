@@ -63,6 +63,7 @@ struct SceneRenderer {
   ResidencyStats upload;
   uint32_t level = 0, volume_images = 1, coarse_level = 0;
   uint64_t coarse_bricks_resident = 0;
+  uint64_t overhead_bytes = 0;  // maps and block ranges, counted in the budget
   uint64_t bytes_dense = 0;
   double setup_ms = 0;  // device + upload + maps: time to the first frame, without the frame
 };

@@ -326,7 +326,17 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
     apply_multires_ranges();
   }
   create_maps();
+  // The GPU holds the block ranges now; update_residency derives them again from the summaries.
+  block_ranges_ = {};
   return stats;
+}
+
+uint64_t VolumeRenderer::overhead_bytes(const Dims& dims, unsigned block_size, bool multires, const Dims& coarse_dims) {
+  const uint64_t blocks = make_block_grid(dims, block_size).block_count();
+  const uint64_t summaries = make_block_grid(dims, 4).block_count();
+  uint64_t bytes = blocks * (4 + 3) + summaries * 4;
+  if (multires) bytes += blocks * 2 + make_block_grid(coarse_dims, 4).block_count() * 4;
+  return bytes;
 }
 
 static double VolumeRenderer_coarse_scale(uint32_t fine_level, uint32_t coarse_level) {
@@ -349,6 +359,7 @@ void VolumeRenderer::apply_multires_ranges() {
     upload_3d(context_, *block_minmax_, 4, [&](uint32_t z0, uint32_t count, void* dst) {
       std::memcpy(dst, block_ranges_.data() + z0 * map_slice, count * map_slice * 4);
     }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
+    block_ranges_ = {};
   }
 }
 
@@ -596,6 +607,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
     upload_3d(context_, *block_minmax_, 4, [&](uint32_t z0, uint32_t count, void* dst) {
       std::memcpy(dst, block_ranges_.data() + z0 * map_slice, count * map_slice * 4);
     }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
+    block_ranges_ = {};
   }
   return stats;
 }

@@ -112,7 +112,12 @@ class VolumeRenderer {
   FrameCounters count(const ViewRays& rays, const RenderSettings& s);
 
   const BlockGrid& grid() const { return grid_; }
+  // Dense volumes only: a sparse volume's ranges live on the GPU once uploaded.
   const std::vector<uint32_t>& block_ranges() const { return block_ranges_; }
+  // Bytes the renderer holds per volume besides the bricks: GPU maps (block ranges 4 B, occupancy,
+  // scratch, distance 1 B each, LOD map 1 B, per renderer block) and on the host the 4^3 summary
+  // ranges (4 B each) and the LOD map; for budgets that must cover everything.
+  static uint64_t overhead_bytes(const Dims& dims, unsigned block_size, bool multires, const Dims& coarse_dims);
   std::vector<uint8_t> read_occupancy() const;  // 0 = occupied, 1 = empty
   std::vector<uint8_t> read_distance() const;
 
