@@ -338,3 +338,35 @@ TEST_F(Cli, SparseResidencyReportBudgetAndCorruptBrick) {
   EXPECT_EQ(j["bricks_missing"], 1);
   EXPECT_TRUE(std::filesystem::exists(dir_.file("bad.png")));
 }
+
+// --progressive streams the fine bricks in batches, nearest first: the missing count falls to
+// what the budget leaves out, and the last frame equals the one-shot render, with and without a
+// coarse stand-in.
+TEST_F(Cli, ProgressiveStreamingEndsInTheOneShotImage) {
+  const std::string vol = synth("p_256x128x96_uint8.raw", "--shape shells --dims 256x128x96 --type uint8");
+  const std::string scv = dir_.file("p.scv");
+  ASSERT_EQ(run("convert " + vol + " -o " + scv).exit_code, 0);
+  for (const std::string budget : {"", " --budget 2M"}) {
+    const std::string common = " --size 48x40 --tf ramp:60:255" + budget;
+    ASSERT_EQ(run("render " + scv + " -o " + dir_.file("once.png") + common).exit_code, 0);
+    const std::string stats = dir_.file("p.json");
+    const CommandResult r =
+        run("render " + scv + " -o " + dir_.file("prog.png") + common + " --progressive 3 --stats " + stats);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_EQ(slurp(dir_.file("once.png")), slurp(dir_.file("prog.png"))) << "budget:" << budget;
+    const auto j = nlohmann::json::parse(slurp(stats));
+    ASSERT_EQ(j["progressive"].size(), 4u);
+    EXPECT_EQ(j["progressive"][0]["bricks_resident"], 0);
+    uint64_t last = ~0ull;
+    for (const auto& step : j["progressive"]) {
+      EXPECT_LE(step["bricks_missing"].get<uint64_t>(), last);
+      last = step["bricks_missing"].get<uint64_t>();
+    }
+    EXPECT_EQ(last, j["bricks_missing"].get<uint64_t>());
+    if (!budget.empty()) {
+      EXPECT_GT(last, 0u);
+      EXPECT_EQ(j["coarse_level"], 1);
+    }
+  }
+  expect_clean_failure("render " + vol + " -o " + dir_.file("x.png") + " --progressive 2");
+}

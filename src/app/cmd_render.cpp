@@ -16,21 +16,53 @@ namespace {
 struct RenderOptions {
   SceneOptions scene;
   std::string output, stats;
-  unsigned frames = 0;
+  unsigned frames = 0, progressive = 0;
 };
 
 void run_render(const RenderOptions& o) {
   Scene scene = load_scene(o.scene, {o.output, o.stats});
+  scene.progressive = o.progressive;
+  if (o.progressive && !scene.sparse) throw Error("--progressive streams a brick file with sparse residency");
   const RenderSettings& settings = scene.settings;
   SceneRenderer gpu(scene);
   gpu::Context& context = gpu.context;
   VolumeRenderer& renderer = gpu.renderer;
   const MapBuildTimes& maps = gpu.maps;
   const auto t_frame = std::chrono::steady_clock::now();
-  const ImageRGBA image = renderer.render(scene.rays, settings);
-  // Time to the first complete frame: device, upload (all resident bricks), maps, one frame.
+  ImageRGBA image = renderer.render(scene.rays, settings);
+  // Time to the first frame: device, upload, maps, one frame. Without --progressive that frame
+  // is complete; with it, the first frame shows the coarse stand-in only.
   const double first_frame_ms =
       gpu.setup_ms + std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_frame).count();
+  nlohmann::json progressive = nlohmann::json::array();
+  double complete_frame_ms = first_frame_ms;
+  if (o.progressive) {
+    // Fine bricks arrive nearest first in `progressive` batches; each batch binds and uploads
+    // only the new bricks (update_residency), rebuilds the maps and renders a frame.
+    const auto& order = gpu.progressive_order;
+    std::vector<uint8_t> resident(gpu.plan.resident.size(), 0);
+    size_t done = 0;
+    auto record = [&](double upload_ms, double bind_ms, double maps_ms, double frame_ms) {
+      const uint64_t missing = gpu.plan.bricks_needed - done;
+      progressive.push_back({{"bricks_resident", done}, {"bricks_missing", missing}, {"upload_ms", upload_ms},
+                             {"bind_ms", bind_ms}, {"maps_ms", maps_ms}, {"frame_ms", frame_ms}});
+      std::printf("progressive: %zu of %llu needed bricks resident, %llu missing\n", done,
+                  (unsigned long long)gpu.plan.bricks_needed, (unsigned long long)missing);
+    };
+    record(0, 0, 0, 0);
+    for (unsigned step = 1; step <= o.progressive; ++step) {
+      const size_t target = (order.size() * step + o.progressive - 1) / o.progressive;
+      for (; done < target; ++done) resident[order[done]] = 1;
+      const ResidencyStats change = renderer.update_residency(resident);
+      const MapBuildTimes m = renderer.set_lut(scene.lut);
+      const auto t0 = std::chrono::steady_clock::now();
+      image = renderer.render(scene.rays, settings);
+      const double frame_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      record(change.upload_ms, change.bind_ms, m.occupancy_ms + m.distance_ms, frame_ms);
+    }
+    complete_frame_ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_frame).count() + gpu.setup_ms;
+  }
   if (!o.output.empty()) write_png(image, o.output);
 
   const unsigned frames = o.stats.empty() ? o.frames : std::max(o.frames, 1u);
@@ -80,6 +112,8 @@ void run_render(const RenderOptions& o) {
   stats.update(residency_json(scene, gpu));
   stats["host_memory"] = host_memory_json();
   stats["time_to_first_frame_ms"] = first_frame_ms;
+  stats["time_to_complete_frame_ms"] = complete_frame_ms;
+  if (o.progressive) stats["progressive"] = progressive;
   write_text_file(o.stats, stats.dump(2) + "\n");
 }
 
@@ -92,6 +126,9 @@ void add_render_command(CLI::App& app) {
   cmd->add_option("-o,--output", o->output, "Output PNG");
   cmd->add_option("--frames", o->frames, "Time N frames after a warm-up (GPU timestamps)");
   cmd->add_option("--stats", o->stats, "Write statistics JSON");
+  cmd->add_option("--progressive", o->progressive,
+                  "Stream the fine bricks in N batches, nearest first, rendering a frame after each (the first "
+                  "frame shows the coarse stand-in); the output is the last frame");
   cmd->callback([o] { run_render(*o); });
 }
 

@@ -172,9 +172,15 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
           plan = mr.fine;
           plan.budget_bytes = budget;
           overhead_used = overhead_mr;
-          stand_in = VolumeRenderer::CoarseStandIn{c, mr.coarse_resident};
+          // Streaming progressively, blocks start coarse and turn fine: keep the whole reserve.
+          stand_in = VolumeRenderer::CoarseStandIn{c, scene.progressive ? mr.coarse_reserve : mr.coarse_resident};
+          if (scene.progressive) {
+            uint64_t reserve_bricks = 0;
+            for (uint8_t r : mr.coarse_reserve) reserve_bricks += r;
+            coarse_bricks_resident = reserve_bricks;
+          }
           coarse_level = c;
-          coarse_bricks_resident = mr.coarse_bricks;
+          if (!scene.progressive) coarse_bricks_resident = mr.coarse_bricks;
           coarse_note = "; level " + std::to_string(c) + " stands in for them (" + std::to_string(mr.coarse_bricks) +
                         " coarse bricks, " + std::to_string(mr.coarse_bytes >> 20) + " MiB, " +
                         std::to_string(mr.blocks_substituted) + " blocks drawn coarser)";
@@ -200,8 +206,21 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
                         (stand_in ? coarse_note : coarse_note + ", so they are not drawn");
     std::fprintf(stderr, "%s\n", residency_note.c_str());
     const ValueMapping mapping = scene.mapping;
-    upload = renderer.upload_sparse(reader, level, mapping, scene.block, plan.resident, split,
-                                    stand_in ? &*stand_in : nullptr);
+    std::vector<uint8_t> first = plan.resident;
+    if (scene.progressive) {
+      for (uint32_t i = 0; i < plan.resident.size(); ++i)
+        if (plan.resident[i]) progressive_order.push_back(i);
+      std::vector<double> distance(plan.resident.size(), 0.0);
+      for (uint32_t i : progressive_order) {
+        const uint32_t bx = uint32_t(i % bricks.count[0]), by = uint32_t(i / bricks.count[0] % bricks.count[1]),
+                       bz = uint32_t(i / (size_t(bricks.count[0]) * bricks.count[1]));
+        distance[i] = length(Vec3{(bx + 0.5) * h.brick[0], (by + 0.5) * h.brick[1], (bz + 0.5) * h.brick[2]} - eye_texels);
+      }
+      std::stable_sort(progressive_order.begin(), progressive_order.end(),
+                       [&](uint32_t a, uint32_t b) { return distance[a] < distance[b]; });
+      first.assign(plan.resident.size(), 0);
+    }
+    upload = renderer.upload_sparse(reader, level, mapping, scene.block, first, split, stand_in ? &*stand_in : nullptr);
     if (upload.bricks_failed) {
       std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
                    (unsigned long long)upload.bricks_failed, upload.first_error.c_str());

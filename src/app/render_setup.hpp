@@ -36,6 +36,7 @@ struct Scene {
   bool sparse_required = false;       // --residency sparse (no dense fallback)
   uint64_t budget_bytes = 0;          // 0: the default (half the device heap)
   uint64_t max_image_bytes = 0;       // 0: the device's limit
+  unsigned progressive = 0;           // render: stream the fine bricks in this many batches
   double lo = 0, hi = 0;  // value range covered by the table
   TransferFunction tf;
   ValueMapping mapping;
@@ -64,6 +65,10 @@ struct SceneRenderer {
   uint32_t level = 0, volume_images = 1, coarse_level = 0;
   uint64_t coarse_bricks_resident = 0;
   uint64_t overhead_bytes = 0;  // maps and block ranges, counted in the budget
+  // Progressive streaming: the renderer starts with no fine brick (the coarse stand-in, when
+  // there is one, holds every coarse brick a block could need); these are the planned fine
+  // bricks nearest first, for update_residency in batches.
+  std::vector<uint32_t> progressive_order;
   uint64_t bytes_dense = 0;
   double setup_ms = 0;  // device + upload + maps: time to the first frame, without the frame
 };

@@ -254,6 +254,7 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
   uint64_t reserve_pages = 0;
   for (uint8_t r : reserve) reserve_pages += r;
   MultiResolution m;
+  m.coarse_reserve = reserve;
   const uint64_t reserve_bytes = reserve_pages * page_bytes;
   const uint64_t fine_budget = budget_bytes > reserve_bytes ? budget_bytes - reserve_bytes : 0;
   m.fine = plan_residency(fine_needed, fine_bricks, page_bytes, fine_budget, eye, &fine_page_cost);

@@ -96,6 +96,7 @@ CoarseFootprint coarse_footprint(const BlockGrid& grid, uint32_t bx, uint32_t by
 struct MultiResolution {
   ResidencyPlan fine;                   // the fine level's plan (within budget - coarse reserve)
   std::vector<uint8_t> coarse_resident; // per coarse brick
+  std::vector<uint8_t> coarse_reserve;  // coarse bricks any substituted block could need
   uint64_t coarse_bricks = 0, coarse_bytes = 0;
   uint64_t blocks_substituted = 0;      // renderer blocks that sample the coarse level
 };
