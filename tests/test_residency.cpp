@@ -88,3 +88,27 @@ TEST(Residency, BlocksTouchingAMissingBrickAreMarkedNotResident) {
   EXPECT_EQ(residency_change({1, 0, 1, 0}, {1, 1, 0, 0}).bind, std::vector<uint32_t>{1});
   EXPECT_EQ(residency_change({1, 0, 1, 0}, {1, 1, 0, 0}).unbind, std::vector<uint32_t>{2});
 }
+
+TEST(Residency, BricksInTheViewFrustumComeFirst) {
+  // 10 bricks along x; the eye at x = 320 looks along +x: bricks 5..9 are in view, 0..4 behind.
+  const BrickGrid bricks = make_brick_grid({640, 32, 32}, {64, 32, 32});
+  const std::vector<uint8_t> needed(10, 1);
+  ViewRays view;
+  view.eye = {330, 16, 16};
+  view.forward = {1, 0, 0};
+  view.right = {0, 0.5, 0};
+  view.up = {0, 0, 0.5};
+  const uint64_t page = 65536;
+  const ResidencyPlan plan = plan_residency(needed, bricks, page, 4 * page, view.eye, nullptr, &view);
+  // Brick 4 (256..320) is nearest but behind the eye; the four nearest in view are 5..8.
+  for (uint32_t i : {5u, 6u, 7u, 8u}) EXPECT_EQ(plan.resident[i], 1) << i;
+  EXPECT_EQ(plan.resident[4], 0);
+  EXPECT_FALSE(box_in_view(view, {0, 0, 0}, {64, 32, 32}));
+  EXPECT_TRUE(box_in_view(view, {320, 0, 0}, {384, 32, 32}));  // holds the eye
+  view.ortho = true;
+  view.right = {0, 8, 0};
+  view.up = {0, 0, 8};
+  EXPECT_FALSE(box_in_view(view, {0, 0, 0}, {64, 32, 32}));     // orthographic rays start at the eye
+  EXPECT_TRUE(box_in_view(view, {400, 0, 0}, {464, 32, 32}));
+  EXPECT_FALSE(box_in_view(view, {400, 40, 0}, {464, 60, 32}));  // beyond y = 16 + 8
+}

@@ -33,6 +33,10 @@ for budget in $BUDGETS; do
     RUNS+=("$name")
   done
 done
+# Progressive streaming at the first budget: time to the first (coarse) frame vs the complete one.
+first_budget=${BUDGETS%% *}
+timed "$OUT/render_progressive.time" ./build/sparsecast render "$SCV" --tf "$TF" --budget "$first_budget" \
+  --ess chebyshev --size 1024x1024 --progressive 4 -o "$OUT/heart_progressive.png" --stats "$OUT/render_progressive.json" >&2
 python3 - "$OUT" "${RUNS[@]}" <<'PY'
 import json, re, sys, os
 out, runs = sys.argv[1], sys.argv[2:]
@@ -64,4 +68,13 @@ for name in runs:
           f"{j['time_to_first_frame_ms']/1e3:.1f} | {j['frame_ms_median']:.0f} |")
 print()
 print("residency note:", j["residency_note"])
+p = json.load(open(os.path.join(out, "render_progressive.json")))
+print()
+print(f"progressive (--progressive 4, chebyshev, budget {p['budget_bytes']/2**30:.2f} GiB): first frame (coarse stand-in) "
+      f"{p['time_to_first_frame_ms']/1e3:.1f} s, complete frame {p['time_to_complete_frame_ms']/1e3:.1f} s")
+print()
+print("| step | fine bricks resident | needed bricks missing | upload ms | bind ms | maps ms | frame ms |")
+print("|---|---|---|---|---|---|---|")
+for k, st in enumerate(p["progressive"]):
+    print(f"| {k} | {st['bricks_resident']} | {st['bricks_missing']} | {st['upload_ms']:.0f} | {st['bind_ms']:.0f} | {st['maps_ms']:.0f} | {st['frame_ms']:.0f} |")
 PY

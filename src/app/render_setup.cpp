@@ -150,7 +150,12 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
     const uint64_t overhead = VolumeRenderer::overhead_bytes(d, scene.block, false, coarse_dims);
     const uint64_t overhead_mr = VolumeRenderer::overhead_bytes(d, scene.block, true, coarse_dims);
     if (overhead >= budget) throw Error("--budget does not hold the occupancy and distance maps of this level");
-    plan = plan_residency(needed, bricks, page, budget - overhead, eye_texels, &page_cost);
+    // The view in this level's texel space: bricks in the frustum first.
+    ViewRays level_rays = scene.rays;
+    const double shrink = 1.0 / double(1u << level);
+    level_rays.eye = scene.rays.eye * shrink;
+    if (level_rays.ortho) level_rays.right = level_rays.right * shrink, level_rays.up = level_rays.up * shrink;
+    plan = plan_residency(needed, bricks, page, budget - overhead, eye_texels, &page_cost, &level_rays);
     plan.budget_bytes = budget;
     uint64_t& overhead_used = overhead_bytes;
     overhead_used = overhead;
@@ -167,7 +172,7 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
         const MultiResolution mr = plan_multires(
             needed, bricks, page_cost, make_block_grid(d, scene.block), reader.read_block_ranges(c, scene.mapping),
             make_block_grid(coarse_bricks.dims, h.block_size), coarse_bricks, 0.5, opacity_prefix(scene.lut), page,
-            brick_budget, eye_texels);
+            brick_budget, eye_texels, &level_rays);
         if (mr.fine.bytes_resident + mr.coarse_bytes <= brick_budget) {
           plan = mr.fine;
           plan.budget_bytes = budget;

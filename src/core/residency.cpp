@@ -1,6 +1,7 @@
 #include "core/residency.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <numeric>
 
 #include "core/error.hpp"
@@ -48,8 +49,34 @@ std::vector<uint8_t> needed_bricks(const std::vector<uint8_t>& occupancy, const 
   return needed;
 }
 
+bool box_in_view(const ViewRays& v, const Vec3& lo, const Vec3& hi) {
+  // Solve d = a F + b R + c U (Cramer) for each corner d = p - eye: perspective rays are
+  // F + x R + y U with |x|, |y| <= 1, so inside means a > 0, |b| <= a, |c| <= a; orthographic
+  // rays start at eye + x R + y U, so inside means a >= 0, |b|, |c| <= 1. F, R, U need not be orthogonal
+  // (anisotropic spacing), only independent.
+  const Vec3 F = v.forward, R = v.right, U = v.up;
+  const double det = dot(F, cross(R, U));
+  if (!(std::fabs(det) > 1e-300)) return true;  // degenerate view: keep everything
+  int outside[5] = {0, 0, 0, 0, 0};  // a < 0, b > a|1, -b > a|1, c > a|1, -c > a|1
+  for (int k = 0; k < 8; ++k) {
+    const Vec3 p{k & 1 ? hi.x : lo.x, k & 2 ? hi.y : lo.y, k & 4 ? hi.z : lo.z};
+    const Vec3 d = p - v.eye;
+    const double a = dot(d, cross(R, U)) / det, b = dot(F, cross(d, U)) / det, c = dot(F, cross(R, d)) / det;
+    const double limit = v.ortho ? 1.0 : a;
+    outside[0] += a < 0;  // behind the eye (orthographic rays also start at the eye's plane)
+    outside[1] += b > limit;
+    outside[2] += -b > limit;
+    outside[3] += c > limit;
+    outside[4] += -c > limit;
+  }
+  for (int plane = 0; plane < 5; ++plane)
+    if (outside[plane] == 8) return false;
+  return true;
+}
+
 ResidencyPlan plan_residency(const std::vector<uint8_t>& needed, const BrickGrid& bricks, uint64_t page_bytes,
-                             uint64_t budget_bytes, const Vec3& eye, const std::vector<uint8_t>* page_cost) {
+                             uint64_t budget_bytes, const Vec3& eye, const std::vector<uint8_t>* page_cost,
+                             const ViewRays* view) {
   if (needed.size() != bricks.brick_count()) throw Error("internal error: brick mask has the wrong size");
   ResidencyPlan plan;
   plan.needed = needed;
@@ -66,13 +93,17 @@ ResidencyPlan plan_residency(const std::vector<uint8_t>& needed, const BrickGrid
   const uint64_t fit = page_bytes ? budget_bytes / page_bytes : 0;  // pages
   uint64_t pages = pages_needed;
   if (pages_needed > fit) {
-    // Nearest first: the bricks in front of the viewer occlude the rest.
+    // In view first, then nearest first: the bricks in front of the viewer occlude the rest.
+    // Out-of-view bricks sort after every visible one (their distance is offset by 1e30).
     std::vector<double> distance(needed.size(), 0.0);
     for (uint32_t i : order) {
       const uint32_t bx = uint32_t(i % bricks.count[0]), by = uint32_t(i / bricks.count[0] % bricks.count[1]),
                      bz = uint32_t(i / (size_t(bricks.count[0]) * bricks.count[1]));
-      const Vec3 centre{(bx + 0.5) * bricks.brick[0], (by + 0.5) * bricks.brick[1], (bz + 0.5) * bricks.brick[2]};
-      distance[i] = length(centre - eye);
+      const Vec3 lo{double(bx) * bricks.brick[0], double(by) * bricks.brick[1], double(bz) * bricks.brick[2]};
+      const Vec3 hi{std::min<double>(lo.x + bricks.brick[0], bricks.dims[0]),
+                    std::min<double>(lo.y + bricks.brick[1], bricks.dims[1]),
+                    std::min<double>(lo.z + bricks.brick[2], bricks.dims[2])};
+      distance[i] = length((lo + hi) * 0.5 - eye) + (view && !box_in_view(*view, lo, hi) ? 1e30 : 0.0);
     }
     std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return distance[a] < distance[b]; });
     std::vector<uint32_t> kept;
@@ -235,7 +266,7 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
                               const std::vector<uint8_t>& fine_page_cost, const BlockGrid& grid,
                               const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
                               const BrickGrid& coarse_bricks, double scale, const std::vector<uint32_t>& prefix,
-                              uint64_t page_bytes, uint64_t budget_bytes, const Vec3& eye) {
+                              uint64_t page_bytes, uint64_t budget_bytes, const Vec3& eye, const ViewRays* view) {
   // Reserve: coarse bricks of every block that is occupied under its coarse range.
   std::vector<uint8_t> reserve(coarse_bricks.brick_count(), 0);
   auto occupied = [&](uint32_t range) { return range_occupied(range, prefix); };
@@ -257,7 +288,7 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
   m.coarse_reserve = reserve;
   const uint64_t reserve_bytes = reserve_pages * page_bytes;
   const uint64_t fine_budget = budget_bytes > reserve_bytes ? budget_bytes - reserve_bytes : 0;
-  m.fine = plan_residency(fine_needed, fine_bricks, page_bytes, fine_budget, eye, &fine_page_cost);
+  m.fine = plan_residency(fine_needed, fine_bricks, page_bytes, fine_budget, eye, &fine_page_cost, view);
   // Keep the coarse bricks of the blocks that are substituted and occupied.
   m.coarse_resident.assign(coarse_bricks.brick_count(), 0);
   i = 0;

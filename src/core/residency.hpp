@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "core/block_grid.hpp"
+#include "core/camera.hpp"
 #include "core/vec.hpp"
 #include "core/volume.hpp"
 #include "shared_types.h"
@@ -42,9 +43,15 @@ struct ResidencyPlan {
 // bricks nearest to `eye` (texel coordinates, brick centres; ties by brick index) until the
 // budget is full. Resident bytes never exceed the budget.
 // page_cost (optional, per brick): pages a brick occupies (2 where a split volume keeps a copy of
-// its first slice in the image below; see VolumeSplit).
+// its first slice in the image below; see VolumeSplit). view (optional, texel space of this
+// level): bricks inside the view frustum come first, nearest first, then the others.
 ResidencyPlan plan_residency(const std::vector<uint8_t>& needed, const BrickGrid& bricks, uint64_t page_bytes,
-                             uint64_t budget_bytes, const Vec3& eye, const std::vector<uint8_t>* page_cost = nullptr);
+                             uint64_t budget_bytes, const Vec3& eye, const std::vector<uint8_t>* page_cost = nullptr,
+                             const ViewRays* view = nullptr);
+
+// Whether the box [lo, hi] may intersect the view frustum of `view` (texel space): false only
+// when all eight corners lie outside one of its planes (conservative).
+bool box_in_view(const ViewRays& view, const Vec3& lo, const Vec3& hi);
 
 // How a level is split along z into sparse images when one image would exceed a device limit:
 // image k holds slices [k S, min((k + 1) S + 1, d)), S a multiple of the brick depth (one slice of
@@ -109,7 +116,8 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
                               const std::vector<uint8_t>& fine_page_cost, const BlockGrid& grid,
                               const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
                               const BrickGrid& coarse_bricks, double scale, const std::vector<uint32_t>& prefix,
-                              uint64_t page_bytes, uint64_t budget_bytes, const Vec3& eye);
+                              uint64_t page_bytes, uint64_t budget_bytes, const Vec3& eye,
+                              const ViewRays* view = nullptr);
 
 // Renderer block ranges and LOD map for multi-resolution: fully fine-resident blocks keep the
 // fine range (LOD 0); every other block has LOD 1 and the merged coarse range over its footprint
