@@ -112,6 +112,53 @@ void upload_3d(const gpu::Context& context, const gpu::Image& image, size_t texe
   });
 }
 
+// Layout transition of a whole colour image with the given memory dependency.
+void image_barrier(VkCommandBuffer cmd, VkImage image, VkImageLayout from, VkImageLayout to, VkAccessFlags src_access,
+                   VkAccessFlags dst_access, VkPipelineStageFlags src_stage, VkPipelineStageFlags dst_stage) {
+  VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
+  barrier.srcAccessMask = src_access;
+  barrier.dstAccessMask = dst_access;
+  barrier.oldLayout = from;
+  barrier.newLayout = to;
+  barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
+  barrier.image = image;
+  barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
+  vkCmdPipelineBarrier(cmd, src_stage, dst_stage, 0, 0, nullptr, 0, nullptr, 1, &barrier);
+}
+
+// A freshly created sparse image, ready for sampling (nothing bound yet).
+void make_sampleable(VkCommandBuffer cmd, VkImage image) {
+  image_barrier(cmd, image, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL, 0,
+                VK_ACCESS_SHADER_READ_BIT, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT);
+}
+
+// Copies regions of `staging` into a sampled sparse image, keeping its layout around the copy.
+void copy_into_sampled(VkCommandBuffer cmd, VkBuffer staging, VkImage image, const std::vector<VkBufferImageCopy>& regions) {
+  image_barrier(cmd, image, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL,
+                VK_ACCESS_SHADER_READ_BIT, VK_ACCESS_TRANSFER_WRITE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT,
+                VK_PIPELINE_STAGE_TRANSFER_BIT);
+  vkCmdCopyBufferToImage(cmd, staging, image, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, uint32_t(regions.size()),
+                         regions.data());
+  image_barrier(cmd, image, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL,
+                VK_ACCESS_TRANSFER_WRITE_BIT, VK_ACCESS_SHADER_READ_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT,
+                VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT);
+}
+
+// The dense path's texel rules for a brick's voxels: int16 biased by +32768 (R16_UNORM, see
+// texel_value), non-finite floats replaced by the file's finite min/max (replace_non_finite).
+void prepare_texels(VoxelType type, std::vector<uint8_t>& voxels, double value_min, double value_max) {
+  if (type == VoxelType::Int16)
+    for (size_t b = 0; b + 1 < voxels.size(); b += 2) voxels[b + 1] ^= 0x80;
+  if (type == VoxelType::Float32) {
+    const float lo = float(value_min), hi = float(value_max);
+    for (size_t b = 0; b + 3 < voxels.size(); b += 4) {
+      float f;
+      std::memcpy(&f, &voxels[b], 4);
+      if (!std::isfinite(f)) f = f > 0 ? hi : lo, std::memcpy(&voxels[b], &f, 4);
+    }
+  }
+}
+
 }  // namespace
 
 shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRays& rays,
@@ -268,17 +315,7 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
                   "x" + std::to_string(page.depth) + " differs from the file's brick shape " + format_dims(bricks_.brick));
   }
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    for (const auto& image : sparse_images_) {
-      VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
-      barrier.dstAccessMask = VK_ACCESS_SHADER_READ_BIT;
-      barrier.oldLayout = VK_IMAGE_LAYOUT_UNDEFINED;
-      barrier.newLayout = VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL;
-      barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
-      barrier.image = image->handle();
-      barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
-      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, 0, 0, nullptr,
-                           0, nullptr, 1, &barrier);
-    }
+    for (const auto& image : sparse_images_) make_sampleable(cmd, image->handle());
   });
   const char* copy_only = std::getenv("SPARSECAST_COPY_UPLOAD");
   direct_upload_ = release_host_pages_ = false;
@@ -302,17 +339,7 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
     coarse_image_ = std::make_unique<gpu::SparseImage>(context_, texture_format(info_.type),
                                                        VkExtent3D{cdims[0], cdims[1], cdims[2]},
                                                        VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
-    context_.submit_and_wait([&](VkCommandBuffer cmd) {
-      VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
-      barrier.dstAccessMask = VK_ACCESS_SHADER_READ_BIT;
-      barrier.oldLayout = VK_IMAGE_LAYOUT_UNDEFINED;
-      barrier.newLayout = VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL;
-      barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
-      barrier.image = coarse_image_->handle();
-      barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
-      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, 0, 0, nullptr,
-                           0, nullptr, 1, &barrier);
-    });
+    context_.submit_and_wait([&](VkCommandBuffer cmd) { make_sampleable(cmd, coarse_image_->handle()); });
     coarse_resident_ = coarse->resident;
     std::vector<uint32_t> list;
     for (uint32_t i = 0; i < coarse_resident_.size(); ++i)
@@ -379,17 +406,8 @@ void VolumeRenderer::upload_coarse_bricks(const std::vector<uint32_t>& list) {
     return VkExtent3D{std::min(g.brick[0], cd[0] - p.x * g.brick[0]), std::min(g.brick[1], cd[1] - p.y * g.brick[1]),
                       std::min(g.brick[2], cd[2] - p.z * g.brick[2])};
   };
-  auto fix = [&](std::vector<uint8_t>& voxels) {  // the dense path's texel rules
-    if (info_.type == VoxelType::Int16)
-      for (size_t b = 0; b + 1 < voxels.size(); b += 2) voxels[b + 1] ^= 0x80;
-    if (info_.type == VoxelType::Float32) {
-      const float lo = float(reader_->header().value_min), hi = float(reader_->header().value_max);
-      for (size_t b = 0; b + 3 < voxels.size(); b += 4) {
-        float f;
-        std::memcpy(&f, &voxels[b], 4);
-        if (!std::isfinite(f)) f = f > 0 ? hi : lo, std::memcpy(&voxels[b], &f, 4);
-      }
-    }
+  auto fix = [&](std::vector<uint8_t>& voxels) {
+    prepare_texels(info_.type, voxels, reader_->header().value_min, reader_->header().value_max);
   };
   if (direct_upload_) {
     tbb::parallel_for(size_t(0), list.size(), [&](size_t k) {
@@ -420,25 +438,8 @@ void VolumeRenderer::upload_coarse_bricks(const std::vector<uint32_t>& list) {
       r.imageOffset = {int32_t(p.x * g.brick[0]), int32_t(p.y * g.brick[1]), int32_t(p.z * g.brick[2])};
       r.imageExtent = extent_of(p);
     });
-    context_.submit_and_wait([&](VkCommandBuffer cmd) {
-      VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
-      barrier.srcAccessMask = VK_ACCESS_SHADER_READ_BIT;
-      barrier.dstAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
-      barrier.oldLayout = VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL;
-      barrier.newLayout = VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL;
-      barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
-      barrier.image = coarse_image_->handle();
-      barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
-      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 0, nullptr, 0,
-                           nullptr, 1, &barrier);
-      vkCmdCopyBufferToImage(cmd, staging.handle(), coarse_image_->handle(), VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL,
-                             uint32_t(regions.size()), regions.data());
-      std::swap(barrier.oldLayout, barrier.newLayout);
-      barrier.srcAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
-      barrier.dstAccessMask = VK_ACCESS_SHADER_READ_BIT;
-      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TRANSFER_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, 0, 0, nullptr, 0,
-                           nullptr, 1, &barrier);
-    });
+    context_.submit_and_wait(
+        [&](VkCommandBuffer cmd) { copy_into_sampled(cmd, staging.handle(), coarse_image_->handle(), regions); });
   }
 }
 
@@ -502,16 +503,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
         errors[k] = e.what();
         return;
       }
-      if (info_.type == VoxelType::Int16)  // biased by +32768 in R16_UNORM, as the dense path
-        for (size_t b = 0; b + 1 < voxels.size(); b += 2) voxels[b + 1] ^= 0x80;
-      if (info_.type == VoxelType::Float32) {  // the dense path's rule (replace_non_finite)
-        const float lo = float(reader_->header().value_min), hi = float(reader_->header().value_max);
-        for (size_t b = 0; b + 3 < voxels.size(); b += 4) {
-          float f;
-          std::memcpy(&f, &voxels[b], 4);
-          if (!std::isfinite(f)) f = f > 0 ? hi : lo, std::memcpy(&voxels[b], &f, 4);
-        }
-      }
+      prepare_texels(info_.type, voxels, reader_->header().value_min, reader_->header().value_max);
       sizes[k] = voxels.size();
       if (direct_upload_) {
         const VkExtent3D full{std::min(bricks_.brick[0], info_.dims[0] - bx * bricks_.brick[0]),
@@ -560,24 +552,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
     }
     context_.submit_and_wait([&](VkCommandBuffer cmd) {
       for (size_t img = 0; img < sparse_images_.size(); ++img) {
-        if (regions[img].empty()) continue;
-        VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
-        barrier.srcAccessMask = VK_ACCESS_SHADER_READ_BIT;
-        barrier.dstAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
-        barrier.oldLayout = VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL;
-        barrier.newLayout = VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL;
-        barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
-        barrier.image = sparse_images_[img]->handle();
-        barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
-        vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 0, nullptr,
-                             0, nullptr, 1, &barrier);
-        vkCmdCopyBufferToImage(cmd, staging->handle(), sparse_images_[img]->handle(),
-                               VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, uint32_t(regions[img].size()), regions[img].data());
-        std::swap(barrier.oldLayout, barrier.newLayout);
-        barrier.srcAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
-        barrier.dstAccessMask = VK_ACCESS_SHADER_READ_BIT;
-        vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TRANSFER_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, 0, 0, nullptr,
-                             0, nullptr, 1, &barrier);
+        if (!regions[img].empty()) copy_into_sampled(cmd, staging->handle(), sparse_images_[img]->handle(), regions[img]);
       }
     });
   }
