@@ -6,6 +6,17 @@
 
 namespace sparsecast::gpu {
 
+VkImageView create_color_view(VkDevice device, VkImage image, VkImageViewType type, VkFormat format) {
+  VkImageViewCreateInfo info{VK_STRUCTURE_TYPE_IMAGE_VIEW_CREATE_INFO};
+  info.image = image;
+  info.viewType = type;
+  info.format = format;
+  info.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
+  VkImageView view = VK_NULL_HANDLE;
+  check_vk(vkCreateImageView(device, &info, nullptr, &view), "vkCreateImageView");
+  return view;
+}
+
 Image::Image(const Context& context, VkImageType type, VkFormat format, VkExtent3D extent,
              VkImageUsageFlags usage)
     : device_(context.device()), format_(format), extent_(extent) {
@@ -42,12 +53,8 @@ Image::Image(const Context& context, VkImageType type, VkFormat format, VkExtent
         context.find_memory_type(req.memoryTypeBits, VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT);
     check_vk(vkAllocateMemory(device_, &alloc, nullptr, &memory_), "vkAllocateMemory (image)");
     check_vk(vkBindImageMemory(device_, image_, memory_, 0), "vkBindImageMemory");
-    VkImageViewCreateInfo view_info{VK_STRUCTURE_TYPE_IMAGE_VIEW_CREATE_INFO};
-    view_info.image = image_;
-    view_info.viewType = type == VK_IMAGE_TYPE_3D ? VK_IMAGE_VIEW_TYPE_3D : VK_IMAGE_VIEW_TYPE_2D;
-    view_info.format = format;
-    view_info.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
-    check_vk(vkCreateImageView(device_, &view_info, nullptr, &view_), "vkCreateImageView");
+    view_ = create_color_view(device_, image_, type == VK_IMAGE_TYPE_3D ? VK_IMAGE_VIEW_TYPE_3D : VK_IMAGE_VIEW_TYPE_2D,
+                              format);
   } catch (...) {
     release();
     throw;

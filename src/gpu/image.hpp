@@ -4,6 +4,9 @@
 namespace sparsecast::gpu {
 class Context;
 
+// A view of the whole colour image (one mip level, one layer); throws Error.
+VkImageView create_color_view(VkDevice device, VkImage image, VkImageViewType type, VkFormat format);
+
 // A dense (fully bound) image with one mip level and a view, 2D or 3D. Sparse images get their
 // own class (they are created and bound differently).
 class Image {

@@ -10,6 +10,7 @@
 #include "core/error.hpp"
 #include "gpu/buffer.hpp"
 #include "gpu/context.hpp"
+#include "gpu/image.hpp"
 #include "gpu/vk_check.hpp"
 
 namespace sparsecast::gpu {
@@ -64,12 +65,7 @@ SparseImage::SparseImage(const Context& context, VkFormat format, VkExtent3D ext
     pages_[1] = (extent.height + page_.height - 1) / page_.height;
     pages_[2] = (extent.depth + page_.depth - 1) / page_.depth;
     slot_.assign(size_t(pages_[0]) * pages_[1] * pages_[2], -1);
-    VkImageViewCreateInfo view_info{VK_STRUCTURE_TYPE_IMAGE_VIEW_CREATE_INFO};
-    view_info.image = image_;
-    view_info.viewType = VK_IMAGE_VIEW_TYPE_3D;
-    view_info.format = format;
-    view_info.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
-    check_vk(vkCreateImageView(device_, &view_info, nullptr, &view_), "vkCreateImageView (sparse)");
+    view_ = create_color_view(device_, image_, VK_IMAGE_VIEW_TYPE_3D, format);
   } catch (...) {
     release();
     throw;
@@ -104,6 +100,17 @@ void SparseImage::submit(const std::vector<VkSparseImageMemoryBind>& binds) cons
   check_vk(w, "vkWaitForFences (sparse bind)");
 }
 
+VkSparseImageMemoryBind SparseImage::page_region(const Page& p) const {
+  VkSparseImageMemoryBind b{};
+  b.subresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0};
+  b.offset = {int32_t(p.x * page_.width), int32_t(p.y * page_.height), int32_t(p.z * page_.depth)};
+  // Edge pages are clipped to the image: the extent must be a page multiple or reach the edge.
+  b.extent = {std::min(page_.width, extent_.width - uint32_t(b.offset.x)),
+              std::min(page_.height, extent_.height - uint32_t(b.offset.y)),
+              std::min(page_.depth, extent_.depth - uint32_t(b.offset.z))};
+  return b;
+}
+
 void SparseImage::bind(const std::vector<Page>& pages) {
   std::vector<VkSparseImageMemoryBind> binds;
   binds.reserve(pages.size());
@@ -126,13 +133,7 @@ void SparseImage::bind(const std::vector<Page>& pages) {
     }
     slot = free_slots_.back();
     free_slots_.pop_back();
-    VkSparseImageMemoryBind b{};
-    b.subresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0};
-    b.offset = {int32_t(p.x * page_.width), int32_t(p.y * page_.height), int32_t(p.z * page_.depth)};
-    // Edge pages are clipped to the image: the extent must be a page multiple or reach the edge.
-    b.extent = {std::min(page_.width, extent_.width - uint32_t(b.offset.x)),
-                std::min(page_.height, extent_.height - uint32_t(b.offset.y)),
-                std::min(page_.depth, extent_.depth - uint32_t(b.offset.z))};
+    VkSparseImageMemoryBind b = page_region(p);
     b.memory = chunks_[size_t(slot) / kPagesPerChunk];
     b.memoryOffset = (size_t(slot) % kPagesPerChunk) * page_bytes_;
     binds.push_back(b);
@@ -147,13 +148,7 @@ void SparseImage::unbind(const std::vector<Page>& pages) {
   for (const Page& p : pages) {
     int32_t& slot = slot_[index(p)];
     if (slot < 0) continue;
-    VkSparseImageMemoryBind b{};
-    b.subresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0};
-    b.offset = {int32_t(p.x * page_.width), int32_t(p.y * page_.height), int32_t(p.z * page_.depth)};
-    b.extent = {std::min(page_.width, extent_.width - uint32_t(b.offset.x)),
-                std::min(page_.height, extent_.height - uint32_t(b.offset.y)),
-                std::min(page_.depth, extent_.depth - uint32_t(b.offset.z))};
-    b.memory = VK_NULL_HANDLE;
+    VkSparseImageMemoryBind b = page_region(p);  // memory VK_NULL_HANDLE: unbind
     binds.push_back(b);
     freed.push_back(slot);
     slot = -1;

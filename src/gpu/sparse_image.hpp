@@ -60,6 +60,7 @@ class SparseImage {
  private:
   size_t index(const Page& p) const { return (size_t(p.z) * pages_[1] + p.y) * pages_[0] + p.x; }
   void submit(const std::vector<VkSparseImageMemoryBind>& binds) const;
+  VkSparseImageMemoryBind page_region(const Page& p) const;  // the page's texels, no memory yet
   void release();
 
   const Context& context_;
