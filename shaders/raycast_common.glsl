@@ -79,6 +79,20 @@ float fetchTexel(uint image, ivec3 p) {
   }
 }
 
+// The seven lerps of trilinear interpolation (x, then y, then z), shared by the fine and the
+// coarse sampling so that both round identically. `precise`: see sampleVolume.
+float trilinearMix(float c000, float c100, float c010, float c110, float c001, float c101, float c011, float c111,
+                   vec3 f) {
+  precise float c00 = mix(c000, c100, f.x);
+  precise float c10 = mix(c010, c110, f.x);
+  precise float c01 = mix(c001, c101, f.x);
+  precise float c11 = mix(c011, c111, f.x);
+  precise float c0 = mix(c00, c10, f.y);
+  precise float c1 = mix(c01, c11, f.y);
+  precise float value = mix(c0, c1, f.z);
+  return value;
+}
+
 // Trilinear interpolation with clamp-to-edge, done by hand from eight texel fetches so that the
 // result has float precision on every device (hardware filtering may use 8-bit weights) and
 // matches the CPU oracle. Clamping u - 0.5 to [0, d - 1] keeps every fetch inside the image, also
@@ -111,14 +125,7 @@ float sampleVolume(vec3 u) {
   precise float c101 = fetchTexel(image, ivec3(i1.x, i0.y, i1.z));
   precise float c011 = fetchTexel(image, ivec3(i0.x, i1.y, i1.z));
   precise float c111 = fetchTexel(image, ivec3(i1.x, i1.y, i1.z));
-  precise float c00 = mix(c000, c100, f.x);
-  precise float c10 = mix(c010, c110, f.x);
-  precise float c01 = mix(c001, c101, f.x);
-  precise float c11 = mix(c011, c111, f.x);
-  precise float c0 = mix(c00, c10, f.y);
-  precise float c1 = mix(c01, c11, f.y);
-  precise float value = mix(c0, c1, f.z);
-  return value;
+  return trilinearMix(c000, c100, c010, c110, c001, c101, c011, c111, f);
 }
 
 // The same trilinear interpolation on the coarse level (multi-resolution; one image).
@@ -137,14 +144,7 @@ float sampleCoarse(vec3 u) {
   precise float c101 = texelFetch(coarseTexture, ivec3(i1.x, i0.y, i1.z), 0).r;
   precise float c011 = texelFetch(coarseTexture, ivec3(i0.x, i1.y, i1.z), 0).r;
   precise float c111 = texelFetch(coarseTexture, ivec3(i1.x, i1.y, i1.z), 0).r;
-  precise float c00 = mix(c000, c100, f.x);
-  precise float c10 = mix(c010, c110, f.x);
-  precise float c01 = mix(c001, c101, f.x);
-  precise float c11 = mix(c011, c111, f.x);
-  precise float c0 = mix(c00, c10, f.y);
-  precise float c1 = mix(c01, c11, f.y);
-  precise float value = mix(c0, c1, f.z);
-  return value;
+  return trilinearMix(c000, c100, c010, c110, c001, c101, c011, c111, f);
 }
 
 // Texel value -> LUT position -> linear interpolation between two entries.
