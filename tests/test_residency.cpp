@@ -103,6 +103,9 @@ TEST(Residency, BricksInTheViewFrustumComeFirst) {
   // Brick 4 (256..320) is nearest but behind the eye; the four nearest in view are 5..8.
   for (uint32_t i : {5u, 6u, 7u, 8u}) EXPECT_EQ(plan.resident[i], 1) << i;
   EXPECT_EQ(plan.resident[4], 0);
+  EXPECT_EQ(plan.order, (std::vector<uint32_t>{5, 6, 7, 8}));  // the order progressive streaming follows
+  const ResidencyPlan all = plan_residency(needed, bricks, page, 100 * page, view.eye, nullptr, &view);
+  EXPECT_EQ(all.order, (std::vector<uint32_t>{5, 6, 7, 8, 9, 4, 3, 2, 1, 0}));  // all fit: still by priority
   EXPECT_FALSE(box_in_view(view, {0, 0, 0}, {64, 32, 32}));
   EXPECT_TRUE(box_in_view(view, {320, 0, 0}, {384, 32, 32}));  // holds the eye
   view.ortho = true;

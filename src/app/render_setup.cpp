@@ -213,16 +213,7 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
     const ValueMapping mapping = scene.mapping;
     std::vector<uint8_t> first = plan.resident;
     if (scene.progressive) {
-      for (uint32_t i = 0; i < plan.resident.size(); ++i)
-        if (plan.resident[i]) progressive_order.push_back(i);
-      std::vector<double> distance(plan.resident.size(), 0.0);
-      for (uint32_t i : progressive_order) {
-        const uint32_t bx = uint32_t(i % bricks.count[0]), by = uint32_t(i / bricks.count[0] % bricks.count[1]),
-                       bz = uint32_t(i / (size_t(bricks.count[0]) * bricks.count[1]));
-        distance[i] = length(Vec3{(bx + 0.5) * h.brick[0], (by + 0.5) * h.brick[1], (bz + 0.5) * h.brick[2]} - eye_texels);
-      }
-      std::stable_sort(progressive_order.begin(), progressive_order.end(),
-                       [&](uint32_t a, uint32_t b) { return distance[a] < distance[b]; });
+      progressive_order = plan.order;  // the plan's priority: in view, then nearest
       first.assign(plan.resident.size(), 0);
     }
     upload = renderer.upload_sparse(reader, level, mapping, scene.block, first, split, stand_in ? &*stand_in : nullptr);

@@ -67,7 +67,7 @@ struct SceneRenderer {
   uint64_t overhead_bytes = 0;  // maps and block ranges, counted in the budget
   // Progressive streaming: the renderer starts with no fine brick (the coarse stand-in, when
   // there is one, holds every coarse brick a block could need); these are the planned fine
-  // bricks nearest first, for update_residency in batches.
+  // bricks in the plan's priority order, for update_residency in batches.
   std::vector<uint32_t> progressive_order;
   uint64_t bytes_dense = 0;
   double setup_ms = 0;  // device + upload + maps: time to the first frame, without the frame

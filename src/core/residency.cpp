@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <tuple>
 
 #include "core/error.hpp"
 
@@ -92,20 +93,26 @@ ResidencyPlan plan_residency(const std::vector<uint8_t>& needed, const BrickGrid
   for (uint32_t i : order) pages_needed += cost(i);
   const uint64_t fit = page_bytes ? budget_bytes / page_bytes : 0;  // pages
   uint64_t pages = pages_needed;
-  if (pages_needed > fit) {
+  {
     // In view first, then nearest first: the bricks in front of the viewer occlude the rest.
-    // Out-of-view bricks sort after every visible one (their distance is offset by 1e30).
+    // Out-of-view bricks sort after every visible one, by distance among themselves. The order
+    // is also what progressive streaming follows, so it is computed even when all fit.
     std::vector<double> distance(needed.size(), 0.0);
+    std::vector<uint8_t> out_of_view(needed.size(), 0);
     for (uint32_t i : order) {
-      const uint32_t bx = uint32_t(i % bricks.count[0]), by = uint32_t(i / bricks.count[0] % bricks.count[1]),
-                     bz = uint32_t(i / (size_t(bricks.count[0]) * bricks.count[1]));
+      const auto [bx, by, bz] = bricks.coords(i);
       const Vec3 lo{double(bx) * bricks.brick[0], double(by) * bricks.brick[1], double(bz) * bricks.brick[2]};
       const Vec3 hi{std::min<double>(lo.x + bricks.brick[0], bricks.dims[0]),
                     std::min<double>(lo.y + bricks.brick[1], bricks.dims[1]),
                     std::min<double>(lo.z + bricks.brick[2], bricks.dims[2])};
-      distance[i] = length((lo + hi) * 0.5 - eye) + (view && !box_in_view(*view, lo, hi) ? 1e30 : 0.0);
+      distance[i] = length((lo + hi) * 0.5 - eye);
+      out_of_view[i] = view && !box_in_view(*view, lo, hi);
     }
-    std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return distance[a] < distance[b]; });
+    std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
+      return std::tie(out_of_view[a], distance[a]) < std::tie(out_of_view[b], distance[b]);
+    });
+  }
+  if (pages_needed > fit) {
     std::vector<uint32_t> kept;
     pages = 0;
     for (uint32_t i : order)
@@ -116,6 +123,7 @@ ResidencyPlan plan_residency(const std::vector<uint8_t>& needed, const BrickGrid
   plan.bricks_resident = order.size();
   plan.bricks_missing = plan.bricks_needed - plan.bricks_resident;
   plan.bytes_resident = pages * page_bytes;
+  plan.order = std::move(order);
   return plan;
 }
 

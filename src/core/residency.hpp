@@ -4,6 +4,7 @@
 // block ranges mark every block that could touch a non-resident brick as empty, so that the
 // shader never samples an unbound page.
 #include <algorithm>
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -25,6 +26,10 @@ struct BrickGrid {
   Dims dims{}, brick{}, count{};
   size_t brick_count() const { return size_t(count[0]) * count[1] * count[2]; }
   size_t index(uint32_t bx, uint32_t by, uint32_t bz) const { return (size_t(bz) * count[1] + by) * count[0] + bx; }
+  // The inverse of index(): brick coordinates of brick i.
+  std::array<uint32_t, 3> coords(size_t i) const {
+    return {uint32_t(i % count[0]), uint32_t(i / count[0] % count[1]), uint32_t(i / (size_t(count[0]) * count[1]))};
+  }
 };
 BrickGrid make_brick_grid(const Dims& dims, const Dims& brick);
 
@@ -35,13 +40,14 @@ std::vector<uint8_t> needed_bricks(const std::vector<uint8_t>& occupancy, const 
 
 struct ResidencyPlan {
   std::vector<uint8_t> needed, resident;  // per brick
+  std::vector<uint32_t> order;            // the resident bricks, highest priority first
   uint64_t bricks_needed = 0, bricks_resident = 0, bricks_missing = 0;  // missing: needed, not resident
   uint64_t bytes_resident = 0, budget_bytes = 0;
 };
 
-// Every needed brick when they fit into budget_bytes (page_bytes each); otherwise the needed
-// bricks nearest to `eye` (texel coordinates, brick centres; ties by brick index) until the
-// budget is full. Resident bytes never exceed the budget.
+// Needed bricks by priority (in the view frustum first, then nearest to `eye`: texel coordinates,
+// brick centres; ties by brick index), kept while they fit into budget_bytes (page_bytes each):
+// every needed brick when all fit. Resident bytes never exceed the budget.
 // page_cost (optional, per brick): pages a brick occupies (2 where a split volume keeps a copy of
 // its first slice in the image below; see VolumeSplit). view (optional, texel space of this
 // level): bricks inside the view frustum come first, nearest first, then the others.

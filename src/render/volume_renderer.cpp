@@ -394,8 +394,8 @@ void VolumeRenderer::apply_multires_ranges() {
 void VolumeRenderer::upload_coarse_bricks(const std::vector<uint32_t>& list) {
   const BrickGrid& g = coarse_bricks_;
   auto page_of = [&](uint32_t i) {
-    return gpu::SparseImage::Page{uint32_t(i % g.count[0]), uint32_t(i / g.count[0] % g.count[1]),
-                                  uint32_t(i / (size_t(g.count[0]) * g.count[1]))};
+    const auto [x, y, z] = g.coords(i);
+    return gpu::SparseImage::Page{x, y, z};
   };
   std::vector<gpu::SparseImage::Page> pages;
   for (uint32_t i : list) pages.push_back(page_of(i));
@@ -458,8 +458,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
   };
   const uint32_t layers_per_image = split_.slab_depth ? split_.slab_depth / bricks_.brick[2] : bricks_.count[2];
   auto placements = [&](uint32_t i) {
-    const uint32_t bx = uint32_t(i % bricks_.count[0]), by = uint32_t(i / bricks_.count[0] % bricks_.count[1]),
-                   bz = uint32_t(i / (size_t(bricks_.count[0]) * bricks_.count[1]));
+    const auto [bx, by, bz] = bricks_.coords(i);
     const uint32_t k = std::min(bz / layers_per_image, uint32_t(sparse_images_.size()) - 1);
     std::vector<Placement> out{{k, {bx, by, bz - k * layers_per_image}, 0}};
     if (k > 0 && bz == k * layers_per_image) out.push_back({k - 1, {bx, by, layers_per_image}, 1});
@@ -494,8 +493,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
     std::vector<std::string> errors(n);  // a brick that fails to read is left out, not fatal
     tbb::parallel_for(size_t(0), n, [&](size_t k) {
       const uint32_t i = change.bind[first + k];
-      const uint32_t bx = uint32_t(i % bricks_.count[0]), by = uint32_t(i / bricks_.count[0] % bricks_.count[1]),
-                     bz = uint32_t(i / (size_t(bricks_.count[0]) * bricks_.count[1]));
+      const auto [bx, by, bz] = bricks_.coords(i);
       std::vector<uint8_t> voxels;
       try {
         voxels = reader_->read_brick(level_, bx, by, bz);
@@ -534,8 +532,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
     for (size_t k = 0; k < n; ++k) {
       if (!errors[k].empty()) continue;
       const uint32_t i = change.bind[first + k];
-      const uint32_t bx = uint32_t(i % bricks_.count[0]), by = uint32_t(i / bricks_.count[0] % bricks_.count[1]),
-                     bz = uint32_t(i / (size_t(bricks_.count[0]) * bricks_.count[1]));
+      const auto [bx, by, bz] = bricks_.coords(i);
       const VkExtent3D full{std::min(bricks_.brick[0], info_.dims[0] - bx * bricks_.brick[0]),
                             std::min(bricks_.brick[1], info_.dims[1] - by * bricks_.brick[1]),
                             std::min(bricks_.brick[2], info_.dims[2] - bz * bricks_.brick[2])};
