@@ -89,13 +89,6 @@ uint64_t device_heap_bytes(const gpu::Context& context) {
   return best;
 }
 
-// The bricks the transfer function needs at `level`, from the block summaries alone.
-std::vector<uint8_t> needed_at(const ScvReader& reader, uint32_t level, const Scene& scene) {
-  const std::vector<uint32_t> ranges = reader.read_block_ranges(level, scene.mapping);
-  const Dims dims = reader.levels().at(level).dims;
-  return needed_bricks(occupancy_map(ranges, opacity_prefix(scene.lut)), make_block_grid(dims, reader.header().block_size),
-                       make_brick_grid(dims, reader.header().brick));
-}
 
 }  // namespace
 
@@ -141,7 +134,11 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
     const std::vector<uint8_t> page_cost = split_page_cost(bricks, split);
     bytes_dense = uint64_t(make_brick_grid(h.dims, h.brick).brick_count()) * page;
     const uint64_t budget = scene.budget_bytes ? scene.budget_bytes : device_heap_bytes(context) / 2;
-    const std::vector<uint8_t> needed = needed_at(reader, level, scene);
+    // The bricks the transfer function needs, from the block summaries alone; the packed ranges
+    // are handed on to the renderer, which would otherwise decode them a second time.
+    std::vector<uint32_t> summary_ranges = reader.read_block_ranges(level, scene.mapping);
+    const std::vector<uint8_t> needed =
+        needed_bricks(occupancy_map(summary_ranges, opacity_prefix(scene.lut)), make_block_grid(d, h.block_size), bricks);
     const Vec3 eye_texels{scene.camera.eye.x / (scene.info.spacing.x * (1u << level)),
                           scene.camera.eye.y / (scene.info.spacing.y * (1u << level)),
                           scene.camera.eye.z / (scene.info.spacing.z * (1u << level))};
@@ -169,8 +166,9 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
       const VolumeSplit coarse_split = plan_split(coarse_bricks, page, image_limit, limits.maxImageDimension3D, 1);
       if (coarse_split.possible && coarse_split.slab_depth == 0) {
         const uint64_t brick_budget = budget > overhead_mr ? budget - overhead_mr : 0;
+        std::vector<uint32_t> coarse_ranges = reader.read_block_ranges(c, scene.mapping);
         const MultiResolution mr = plan_multires(
-            needed, bricks, page_cost, make_block_grid(d, scene.block), reader.read_block_ranges(c, scene.mapping),
+            needed, bricks, page_cost, make_block_grid(d, scene.block), coarse_ranges,
             make_block_grid(coarse_bricks.dims, h.block_size), coarse_bricks, 0.5, opacity_prefix(scene.lut), page,
             brick_budget, eye_texels, &level_rays);
         if (mr.fine.bytes_resident + mr.coarse_bytes <= brick_budget) {
@@ -178,7 +176,8 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
           plan.budget_bytes = budget;
           overhead_used = overhead_mr;
           // Streaming progressively, blocks start coarse and turn fine: keep the whole reserve.
-          stand_in = VolumeRenderer::CoarseStandIn{c, scene.progressive ? mr.coarse_reserve : mr.coarse_resident};
+          stand_in = VolumeRenderer::CoarseStandIn{c, scene.progressive ? mr.coarse_reserve : mr.coarse_resident,
+                                                   std::move(coarse_ranges)};
           if (scene.progressive) {
             uint64_t reserve_bricks = 0;
             for (uint8_t r : mr.coarse_reserve) reserve_bricks += r;
@@ -216,7 +215,8 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
       progressive_order = plan.order;  // the plan's priority: in view, then nearest
       first.assign(plan.resident.size(), 0);
     }
-    upload = renderer.upload_sparse(reader, level, mapping, scene.block, first, split, stand_in ? &*stand_in : nullptr);
+    upload = renderer.upload_sparse(reader, level, mapping, scene.block, first, split, stand_in ? &*stand_in : nullptr,
+                                    std::move(summary_ranges));
     if (upload.bricks_failed) {
       std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
                    (unsigned long long)upload.bricks_failed, upload.first_error.c_str());

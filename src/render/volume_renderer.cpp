@@ -284,7 +284,8 @@ void VolumeRenderer::create_maps() {
 
 ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
                                              unsigned block_size, const std::vector<uint8_t>& resident,
-                                             const VolumeSplit& split, const CoarseStandIn* coarse) {
+                                             const VolumeSplit& split, const CoarseStandIn* coarse,
+                                             std::vector<uint32_t> summary_ranges) {
   const scv::Level& lv = reader.levels().at(level);
   const Dims dims = lv.dims;
   vkDeviceWaitIdle(context_.device());
@@ -325,7 +326,8 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
     release_host_pages_ = probe.release;
   }
   summary_grid_ = make_block_grid(dims, reader.header().block_size);
-  summary_ranges_ = reader.read_block_ranges(level, mapping_);
+  summary_ranges_ = summary_ranges.empty() ? reader.read_block_ranges(level, mapping_) : std::move(summary_ranges);
+  if (summary_ranges_.size() != summary_grid_.block_count()) throw Error("internal error: block summaries of the wrong size");
   resident_.assign(bricks_.brick_count(), 0);
   ResidencyStats stats = update_residency(resident);
   if (coarse) {
@@ -346,7 +348,10 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
       if (coarse_resident_[i]) list.push_back(i);
     upload_coarse_bricks(list);
     coarse_summary_grid_ = make_block_grid(cdims, reader.header().block_size);
-    coarse_summary_ranges_ = reader.read_block_ranges(coarse_level_, mapping_);
+    coarse_summary_ranges_ =
+        coarse->summary_ranges.empty() ? reader.read_block_ranges(coarse_level_, mapping_) : coarse->summary_ranges;
+    if (coarse_summary_ranges_.size() != coarse_summary_grid_.block_count())
+      throw Error("internal error: coarse block summaries of the wrong size");
     stats.bricks_bound += list.size();
     stats.bytes_uploaded += list.size() * coarse_image_->page_bytes();
     stats.upload_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();

@@ -67,13 +67,17 @@ class VolumeRenderer {
   // `split` (plan_split) says how many sparse images along z hold the level. `coarse`
   // (optional): a coarser level of the same file, one sparse image with the given bricks
   // resident, that stands in wherever fine bricks are missing (multi-resolution; plan_multires).
+  // `summary_ranges` (and CoarseStandIn::summary_ranges): the level's 4^3 summaries packed over
+  // `mapping` (ScvReader::read_block_ranges) where the caller has them already; empty: read here.
   struct CoarseStandIn {
     uint32_t level = 0;
     std::vector<uint8_t> resident;
+    std::vector<uint32_t> summary_ranges;
   };
   ResidencyStats upload_sparse(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
                                unsigned block_size, const std::vector<uint8_t>& resident,
-                               const VolumeSplit& split = {true, 0, 1, {}}, const CoarseStandIn* coarse = nullptr);
+                               const VolumeSplit& split = {true, 0, 1, {}}, const CoarseStandIn* coarse = nullptr,
+                               std::vector<uint32_t> summary_ranges = {});
   bool multires() const { return coarse_image_ != nullptr; }
   const std::vector<uint8_t>& lod_map() const { return lod_; }  // per renderer block, 1 = coarse
   uint64_t coarse_resident_bytes() const {
