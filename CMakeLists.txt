@@ -63,6 +63,16 @@ foreach(src ${SHADER_SOURCES})
     COMMENT "glslang: ${name}.comp -> SPIR-V")
   list(APPEND SPIRV_HEADERS ${out})
 endforeach()
+# The ray caster once more without the effects' code at all: the baseline against which
+# `sparsecast sweep` shows that a scene without effects does not pay for their existence.
+set(out ${SHADER_OUT}/raycast_noeffects_spv.h)
+add_custom_command(
+  OUTPUT ${out}
+  COMMAND ${GLSLANG_VALIDATOR} -V --target-env vulkan1.2 -I${SHADER_DIR} -DSPARSECAST_NO_EFFECTS
+          --vn raycast_noeffects_spv -o ${out} ${SHADER_DIR}/raycast.comp
+  DEPENDS ${SHADER_DIR}/raycast.comp ${SHADER_HEADERS}
+  COMMENT "glslang: raycast.comp (no effects) -> SPIR-V")
+list(APPEND SPIRV_HEADERS ${out})
 add_custom_target(sparsecast_shaders DEPENDS ${SPIRV_HEADERS})
 
 # --- Libraries, one per room (see docs/architecture.md). ---

@@ -14,6 +14,11 @@ layout(constant_id = kSpecEmptySpaceSkipping) const bool kEmptySpaceSkipping = f
 
 layout(constant_id = kSpecVolumeImages) const uint kVolumeImages = 1;
 layout(constant_id = kSpecMultiResolution) const bool kMultiResolution = false;
+#ifndef SPARSECAST_NO_EFFECTS
+layout(constant_id = kSpecShading) const bool kShading = false;
+layout(constant_id = kSpecGradientOpacity) const bool kGradientOpacity = false;
+layout(constant_id = kSpecJitter) const bool kJitter = false;
+#endif
 
 layout(set = 0, binding = kBindingVolume) uniform sampler3D volumeTexture;
 layout(set = 0, binding = kBindingVolume1 + 0) uniform sampler3D volumeTexture1;
@@ -29,10 +34,14 @@ layout(std430, set = 0, binding = kBindingLut) readonly buffer LutBuffer { vec4 
 layout(set = 0, binding = kBindingOutput, rgba32f) uniform writeonly image2D outputImage;
 layout(std430, set = 0, binding = kBindingCounters) buffer CounterBuffer { uint counters[]; };
 layout(set = 0, binding = kBindingSkipMap) uniform usampler3D skipMap;
+layout(std430, set = 0, binding = kBindingEffects) readonly buffer EffectBuffer { EffectParams effects; };
 
 layout(push_constant) uniform PushConstants { RayCastParams params; };
 
 #include "raycast_common.glsl"
+#ifndef SPARSECAST_NO_EFFECTS
+#include "raycast_effects.glsl"
+#endif
 
 void addCounter(uint lowSlot, uint value) {
   // Each atomicAdd is one indivisible addition, so its own wrap-around is detected exactly.
@@ -51,7 +60,12 @@ void main() {
   precise vec4 accumulated = vec4(0.0);
   uint samplesTaken = 0u, mapSamples = 0u, skippedSamples = 0u;
   RaySegment seg;
-  if (intersectVolume(origin, direction, seg)) {
+  bool hit = intersectVolume(origin, direction, seg);
+#ifndef SPARSECAST_NO_EFFECTS
+  if (kJitter && hit) jitterSegment(pixel, seg);
+  const vec3 towardsEye = (kShading && hit) ? -normalize(direction * effects.spacing.xyz) : vec3(0.0);
+#endif
+  if (hit) {
     const float blockSize = params.eye.w;
     const vec3 stepInBlocks = seg.step / blockSize;  // Eqn 6: delta u_M = (d / B) delta t
     const ivec3 mapMax = textureSize(skipMap, 0) - 1;
@@ -84,7 +98,17 @@ void main() {
                               ? sampleCoarse(u * params.coarse.w)
                               : sampleVolume(u);
       if (kCountSamples) ++samplesTaken;
-      const vec4 rgba = lookupTransferFunction(value);
+      vec4 rgba = lookupTransferFunction(value);
+#ifndef SPARSECAST_NO_EFFECTS
+      // Effects change only samples that the value's transfer function makes visible, so the
+      // occupancy map (from values alone) stays conservative and skipping stays exact. The
+      // gradient is computed only here, and only in variants that ask for it.
+      if ((kShading || kGradientOpacity) && rgba.a > 0.0) {
+        const vec3 gradient = gradientAt(u);
+        if (kGradientOpacity) rgba.a *= gradientOpacity(length(gradient));
+        if (kShading) rgba.rgb = shade(rgba.rgb, gradient, towardsEye);
+      }
+#endif
       // Exactly transparent samples contribute exactly nothing; the branch makes that a fact of
       // the code rather than of pow() rounding, which empty-space skipping relies on.
       if (rgba.a > 0.0) {

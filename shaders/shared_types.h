@@ -42,6 +42,8 @@ SC_CONST kBindingVolume1 = 5;    // images 1 .. kMaxVolumeImages - 1 at bindings
 // says where. Both are read only in the kSpecMultiResolution variant.
 SC_CONST kBindingCoarseVolume = 12;
 SC_CONST kBindingLodMap = 13;
+// Effects (issue 6): EffectParams, a storage buffer read only by variants that ask for an effect.
+SC_CONST kBindingEffects = 14;
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
@@ -49,6 +51,12 @@ SC_CONST kSpecEarlyRayTermination = 1;  // bool
 SC_CONST kSpecEmptySpaceSkipping = 2;   // bool: read the skip map and leap over empty blocks
 SC_CONST kSpecVolumeImages = 3;        // uint: images the volume is split into (1: no split code)
 SC_CONST kSpecMultiResolution = 4;     // bool: blocks marked in the LOD map sample the coarse level
+// Effects. Each is a specialisation constant, so that a scene that does not ask for an effect
+// runs a pipeline in which the effect's code has been removed (no gradient is ever computed for
+// an unshaded scene); `sparsecast sweep` measures that against a build without the code at all.
+SC_CONST kSpecShading = 5;             // bool: Blinn-Phong from the gradient (central differences)
+SC_CONST kSpecGradientOpacity = 6;     // bool: opacity times a table over gradient magnitude (2D TF)
+SC_CONST kSpecJitter = 7;              // bool: per-pixel random offset of the first sample
 
 // Skip maps hold, per block of B^3 voxels, a Chebyshev distance D in blocks to the nearest
 // occupied block (0 = occupied). The occupancy map stores 0 (occupied) or 1 (empty): it is the
@@ -102,6 +110,25 @@ struct RayCastParams {
   uvec4 image_size;  // x: width, y: height, z: slices per volume image S (0: one image), w: flags (kFlag*)
   vec4 coarse;       // multi-resolution (kSpecMultiResolution): xyz: dims of the coarse level that
                      // stands in for missing bricks; w: its scale, coarse texel = fine texel * w
+};
+
+// Effect parameters (binding kBindingEffects, std430). Gradients are central differences of the
+// sampled field at u +- 1 voxel per axis, in world units (divided by the spacing): a sample reads
+// texels up to kEffectApronVoxels beyond its block, which is the apron that sparse residency must
+// keep resident for shaded or gradient-opacity scenes (one voxel without them).
+SC_CONST kMaxLights = 4;
+SC_CONST kGradientLutSize = 256;
+SC_CONST kEffectApronVoxels = 2;
+struct EffectParams {
+  vec4 material;       // ambient, diffuse, specular, shininess (Blinn-Phong)
+  vec4 spacing;        // xyz: world size of one voxel (texel -> world); w: unused
+  vec4 gradient_map;   // x: gradient-table index per unit |grad| (texel value per world unit);
+                       // y: texel value -> data value factor (for reports); zw: unused
+  uvec4 counts;        // x: lights; y: jitter seed; zw: unused
+  vec4 light_direction[kMaxLights];  // xyz: world direction towards the light (unit); w: 1 =
+                                     // headlight (towards the eye along the ray), xyz ignored
+  vec4 light_colour[kMaxLights];     // rgb intensity
+  vec4 gradient_lut[kGradientLutSize / 4];  // opacity factors, entry k at |grad| = k / x above
 };
 
 // Push constants of the occupancy pass.

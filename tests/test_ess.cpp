@@ -302,3 +302,30 @@ TEST_F(Ess, AllEmptyTakesNoSamplesAndAllOccupiedSkipsNothing) {
   }();
   EXPECT_EQ(renderer.count(rays, s).volume_samples, none_samples);
 }
+
+// Effects change only samples whose value is visible, so every effect keeps skipping exact:
+// none, block and Chebyshev agree bit for bit, and the none image matches the oracle.
+TEST_F(Ess, BitIdenticalWithEveryEffect) {
+  std::mt19937_64 rng(606);
+  auto uniform = [&](double a, double b) { return a + (b - a) * (double(rng() >> 11) * 0x1.0p-53); };
+  const VoxelType types[] = {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Float32, VoxelType::Int16};
+  for (int trial = 0; trial < 6; ++trial) {
+    Scene sc;
+    const Dims dims{uint32_t(uniform(24, 60)), uint32_t(uniform(24, 60)), uint32_t(uniform(24, 60))};
+    sc.volume = synth(trial % 2 ? SynthShape::Blobs : SynthShape::Shells, dims, types[trial % 4], 0.1, 300 + trial);
+    const auto [lo, hi] = value_range(sc.volume);
+    sc.tf = colourful(lo, hi);
+    sc.block = trial % 2 ? 8 : 4;
+    sc.settings = settings(44, 40, uniform(0.6, 2.0), trial % 2 == 1);
+    Effects& e = sc.settings.effects;
+    e.shading = trial != 1;
+    e.gradient_opacity = trial % 3 != 0;
+    e.gradient_points = {{0.0, 0.1}, {(hi - lo) * 0.05, 1.0}};
+    e.jitter = trial >= 2;
+    e.jitter_seed = uint32_t(trial);
+    const Vec3 extent = sc.volume.info.extent(), centre = extent * 0.5;
+    const Vec3 dir = normalize(Vec3{uniform(-1, 1), uniform(-1, 1), uniform(-1, 1)});
+    sc.rays = perspective(centre + dir * (2.0 * length(extent)), centre, {0, 0, 1}, 40, 44, 40);
+    expect_exact(sc, "effects_" + std::to_string(trial));
+  }
+}

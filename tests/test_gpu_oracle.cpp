@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <memory>
 
@@ -177,4 +178,106 @@ TEST_F(GpuOracle, TimingReturnsOneDurationPerFrame) {
   const auto ms = renderer.time_frames(rays, settings(32, 32), 3);
   ASSERT_EQ(ms.size(), 3u);
   for (double t : ms) EXPECT_GT(t, 0.0);
+}
+
+// --- Effects (issue 6): each effect against the oracle's double-precision twin. ---
+
+namespace {
+Effects shaded_with_two_lights() {
+  Effects e;
+  e.shading = true;
+  Light key;
+  key.headlight = false;
+  key.direction = {0.3, -0.5, -0.8};
+  key.colour = {1.0, 0.9, 0.8};
+  e.lights = {Light{}, key};
+  return e;
+}
+
+double mean_abs_difference(const ImageRGBA& a, const ImageRGBA& b) {
+  double sum = 0;
+  for (size_t i = 0; i < a.pixels.size(); ++i) sum += std::fabs(a.pixels[i] - b.pixels[i]);
+  return sum / double(a.pixels.size());
+}
+}  // namespace
+
+TEST_F(GpuOracle, ShadingMatchesTheOracleAndChangesTheImage) {
+  for (VoxelType type : {VoxelType::UInt8, VoxelType::Float32}) {
+    Case c{synth(SynthShape::Shells, {48, 44, 40}, type), TransferFunction::ramp(0, 1)};
+    const auto [lo, hi] = value_range(c.volume);
+    c.tf = colourful(lo, hi);
+    c.camera = default_view(c.volume.info.extent());
+    c.settings = settings(80, 64);
+    Case flat = c;
+    c.settings.effects = shaded_with_two_lights();
+    const Comparison shaded = compare(c), unshaded = compare(flat);
+    // The effect must do something visible, or matching the oracle would prove nothing.
+    EXPECT_GT(mean_abs_difference(shaded.gpu, unshaded.gpu), 0.003);
+    expect_matches_oracle(std::move(c), "shading_" + std::string(voxel_type_name(type)));
+  }
+}
+
+TEST_F(GpuOracle, GradientOpacityMatchesTheOracle) {
+  Case c{synth(SynthShape::Blobs, {44, 40, 36}, VoxelType::UInt16, 0.2), colourful(0, 65535)};
+  c.camera = default_view(c.volume.info.extent());
+  c.settings = settings(72, 64, 1.0, false);
+  c.volume.info.spacing = {1.0, 1.5, 0.75};  // gradients are per world unit
+  c.camera = default_view(c.volume.info.extent());
+  // Opacity only where the data change fast: boundaries of the blobs.
+  c.settings.effects.gradient_opacity = true;
+  c.settings.effects.gradient_points = {{0.0, 0.0}, {60000.0, 1.0}};
+  Case flat = c;
+  flat.settings.effects = {};
+  EXPECT_GT(mean_abs_difference(compare(c).gpu, compare(flat).gpu), 0.01);
+  expect_matches_oracle(std::move(c), "gradient_opacity");
+}
+
+TEST_F(GpuOracle, JitterMatchesTheOracleAndTakesOneSampleLessPerRay) {
+  Case c{synth(SynthShape::Noise, {33, 29, 31}, VoxelType::Float32), colourful(0.2, 0.9)};
+  c.camera = default_view(c.volume.info.extent());
+  c.settings = settings(64, 56, 0.7, false);
+  c.settings.effects.jitter = true;
+  c.settings.effects.jitter_seed = 7;
+  Case flat = c;
+  flat.settings.effects = {};
+  const Comparison jittered = compare(c), plain = compare(flat);
+  EXPECT_GT(mean_abs_difference(jittered.gpu, plain.gpu), 1e-4);
+  // Every hit ray with n >= 2 samples takes n - 1.
+  EXPECT_LT(jittered.cpu_samples, plain.cpu_samples);
+  EXPECT_GT(jittered.cpu_samples, plain.cpu_samples * 9 / 10);
+  expect_matches_oracle(std::move(c), "jitter");
+}
+
+TEST_F(GpuOracle, AllEffectsTogetherWithAnisotropicSpacing) {
+  Case c{synth(SynthShape::Shells, {40, 40, 24}, VoxelType::Int16), colourful(-1000, 3000)};
+  c.volume.info.spacing = {1, 1, 2};
+  c.camera = default_view(c.volume.info.extent());
+  c.settings = settings(64, 64);
+  c.settings.effects = shaded_with_two_lights();
+  c.settings.effects.gradient_opacity = true;
+  c.settings.effects.gradient_points = {{0.0, 0.2}, {100.0, 1.0}};
+  c.settings.effects.jitter = true;
+  expect_matches_oracle(std::move(c), "all_effects");
+}
+
+// A scene without effects runs a variant from which the effects' code was removed by
+// specialisation; it must render the very bits of the ray caster compiled without that code.
+TEST_F(GpuOracle, EffectsNotAskedForChangeNoBitAgainstTheBuildWithoutThem) {
+  const DenseVolume v = synth(SynthShape::Blobs, {40, 36, 44}, VoxelType::UInt8, 0.2);
+  const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
+  VolumeRenderer renderer(shared_context());
+  renderer.upload_volume(v, mapping);
+  renderer.set_lut(build_lut(colourful(0, 255), mapping, shader::kLutSize));
+  const auto rays = make_view_rays(default_view(v.info.extent()), {1, 1, 1}, 64, 48);
+  for (EssMode ess : {EssMode::None, EssMode::Chebyshev}) {
+    RenderSettings s = settings(64, 48);
+    s.ess = ess;
+    const ImageRGBA with_code = renderer.render(rays, s);
+    renderer.use_build_without_effects(true);
+    const ImageRGBA without_code = renderer.render(rays, s);
+    renderer.use_build_without_effects(false);
+    EXPECT_EQ(std::memcmp(with_code.pixels.data(), without_code.pixels.data(), with_code.pixels.size() * sizeof(float)), 0);
+    s.effects.shading = true;  // and the shaded variant is a different image
+    EXPECT_GT(mean_abs_difference(renderer.render(rays, s), without_code), 0.005);
+  }
 }

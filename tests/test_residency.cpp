@@ -115,3 +115,25 @@ TEST(Residency, BricksInTheViewFrustumComeFirst) {
   EXPECT_TRUE(box_in_view(view, {400, 0, 0}, {464, 32, 32}));
   EXPECT_FALSE(box_in_view(view, {400, 40, 0}, {464, 60, 32}));  // beyond y = 16 + 8
 }
+
+// The effect apron (2 voxels with gradients): the range grows by the apron on both sides, and
+// because blocks tile bricks (brick edges are multiples of B), a block reaches a neighbouring
+// brick with 2 voxels exactly when it does with 1: shading costs no extra residency.
+TEST(Residency, EffectApronGrowsTheRangeButNotTheBricks) {
+  const BlockGrid grid = make_block_grid({100, 64, 40}, 4);
+  uint32_t lo, hi;
+  grid.apron_range(0, 3, lo, hi, 2);
+  EXPECT_EQ(lo, 10u);
+  EXPECT_EQ(hi, 17u);
+  grid.apron_range(0, 0, lo, hi, 2);
+  EXPECT_EQ(lo, 0u);
+  grid.apron_range(0, grid.map[0] - 1, lo, hi, 2);
+  EXPECT_EQ(hi, 99u);
+  grid.apron_range(1, 3, lo, hi, 1);
+  EXPECT_EQ(lo, 11u);
+  EXPECT_EQ(hi, 16u);
+  const BrickGrid bricks = make_brick_grid(grid.volume, {32, 32, 16});
+  std::vector<uint8_t> occupancy(grid.block_count(), 1);
+  for (size_t i = 0; i < occupancy.size(); i += 37) occupancy[i] = 0;
+  EXPECT_EQ(needed_bricks(occupancy, grid, bricks, 2), needed_bricks(occupancy, grid, bricks, 1));
+}

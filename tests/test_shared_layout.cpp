@@ -57,3 +57,15 @@ TEST(SharedLayout, RayCastParamsOffsetsMatchGlsl) {
   EXPECT_EQ(sizeof(RayCastParams), offsets.rbegin()->second + 16u);
   EXPECT_LE(sizeof(RayCastParams), 128u) << "push constants beyond the guaranteed 128 bytes";
 }
+
+TEST(SharedLayout, EffectParamsOffsetsMatchGlsl) {
+  using sparsecast::shader::EffectParams;
+  const auto offsets = member_offsets(std::span<const uint32_t>(raycast_spv, sizeof(raycast_spv) / 4), "EffectParams");
+  const std::map<uint32_t, uint32_t> expected = {
+      {0, offsetof(EffectParams, material)},        {1, offsetof(EffectParams, spacing)},
+      {2, offsetof(EffectParams, gradient_map)},    {3, offsetof(EffectParams, counts)},
+      {4, offsetof(EffectParams, light_direction)}, {5, offsetof(EffectParams, light_colour)},
+      {6, offsetof(EffectParams, gradient_lut)}};
+  EXPECT_EQ(offsets, expected);
+  EXPECT_EQ(sizeof(EffectParams), offsetof(EffectParams, gradient_lut) + 16u * (sparsecast::shader::kGradientLutSize / 4));
+}

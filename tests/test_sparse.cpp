@@ -280,3 +280,41 @@ TEST_F(Sparse, CoarserLevelStandsInForBricksOverBudget) {
   EXPECT_EQ(over, 0u);
   EXPECT_NE(gpu.pixels, holes.render(rays, s).pixels) << "the stand-in must fill the holes";
 }
+
+// Shading reads the field at +-1 voxel, 2 voxels beyond a sample's block (the effect apron): the
+// sparse image must still hold every texel that a visible sample reads, so shaded sparse frames
+// equal shaded dense frames bit for bit, with every effect at once.
+TEST_F(Sparse, ShadedScenesRenderTheSamePixelsAsDense) {
+  TempDir dir;
+  const DenseVolume v = synth(SynthShape::Blobs, {150, 70, 45}, VoxelType::UInt16, 0.01, 11);
+  const ScvReader reader(convert(dir, v, "shaded"));
+  const auto& h = reader.header();
+  const auto mapping = make_value_mapping(v.info.type, h.value_min, h.value_max, shader::kLutSize);
+  const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
+  RenderSettings s = settings(96, 96);
+  s.effects.shading = s.effects.gradient_opacity = s.effects.jitter = true;
+  s.effects.gradient_points = {{0, 0.3}, {2000, 1}};
+  const uint32_t apron = s.effects.apron_voxels();
+  ASSERT_EQ(apron, shader::kEffectApronVoxels);
+  const auto summaries = reader.read_block_ranges(0, mapping);
+  const auto needed = needed_bricks(occupancy_map(summaries, opacity_prefix(lut)), make_block_grid(v.info.dims, 4),
+                                    make_brick_grid(v.info.dims, h.brick), apron);
+  ASSERT_GT(count(needed), 0u);
+  ASSERT_LT(count(needed), needed.size()) << "some bricks must stay out, or the test proves nothing";
+  VolumeRenderer dense(shared_context()), sparse(shared_context());
+  dense.upload_volume(v, mapping, 4);
+  dense.set_lut(lut);
+  sparse.set_sparse_apron(apron);
+  sparse.upload_sparse(reader, 0, mapping, 4, needed);
+  sparse.set_lut(lut);
+  for (EssMode ess : {EssMode::Block, EssMode::Chebyshev}) {
+    s.ess = ess;
+    const ViewRays rays = make_view_rays(default_view(v.info.extent()), v.info.spacing, s.width, s.height);
+    EXPECT_EQ(dense.render(rays, s).pixels, sparse.render(rays, s).pixels) << "ess=" << int(ess);
+  }
+  // An upload planned for the plain footprint must not be used for gradient effects.
+  VolumeRenderer narrow(shared_context());
+  narrow.upload_sparse(reader, 0, mapping, 4, needed);
+  narrow.set_lut(lut);
+  EXPECT_THROW(narrow.render(make_view_rays(default_view(v.info.extent()), v.info.spacing, 96, 96), s), Error);
+}

@@ -138,7 +138,9 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
     // are handed on to the renderer, which would otherwise decode them a second time.
     std::vector<uint32_t> summary_ranges = reader.read_block_ranges(level, scene.mapping);
     const std::vector<uint8_t> needed =
-        needed_bricks(occupancy_map(summary_ranges, opacity_prefix(scene.lut)), make_block_grid(d, h.block_size), bricks);
+        needed_bricks(occupancy_map(summary_ranges, opacity_prefix(scene.lut)), make_block_grid(d, h.block_size), bricks,
+                      scene.settings.effects.apron_voxels());
+    renderer.set_sparse_apron(scene.settings.effects.apron_voxels());
     const Vec3 eye_texels{scene.camera.eye.x / (scene.info.spacing.x * (1u << level)),
                           scene.camera.eye.y / (scene.info.spacing.y * (1u << level)),
                           scene.camera.eye.z / (scene.info.spacing.z * (1u << level))};
@@ -160,7 +162,9 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
     // out (multi-resolution), if its bricks fit beside a share of the fine ones.
     std::optional<VolumeRenderer::CoarseStandIn> stand_in;
     std::string coarse_note;
-    if (plan.bricks_missing && level + 1 < reader.levels().size()) {
+    if (plan.bricks_missing && scene.settings.effects.needs_gradient()) {
+      coarse_note = "; no coarser level stands in: shading and gradient opacity need the fine level's neighbours";
+    } else if (plan.bricks_missing && level + 1 < reader.levels().size()) {
       const uint32_t c = level + 1;
       const BrickGrid coarse_bricks = make_brick_grid(reader.levels()[c].dims, h.brick);
       const VolumeSplit coarse_split = plan_split(coarse_bricks, page, image_limit, limits.maxImageDimension3D, 1);

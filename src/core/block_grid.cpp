@@ -12,10 +12,10 @@
 
 namespace sparsecast {
 
-void BlockGrid::apron_range(int axis, uint32_t b, uint32_t& first, uint32_t& last) const {
+void BlockGrid::apron_range(int axis, uint32_t b, uint32_t& first, uint32_t& last, uint32_t apron) const {
   const uint32_t d = volume[axis];
-  first = b * block == 0 ? 0 : b * block - 1;
-  last = b + 1 == map[axis] ? d - 1 : std::min<uint32_t>(d - 1, (b + 1) * block);
+  first = b * block <= apron ? 0 : b * block - apron;
+  last = b + 1 == map[axis] ? d - 1 : std::min<uint32_t>(d - 1, (b + 1) * block + apron - 1);
 }
 
 BlockGrid make_block_grid(const Dims& volume, unsigned block_size) {

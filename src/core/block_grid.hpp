@@ -18,7 +18,8 @@ struct BlockGrid {
   size_t block_count() const { return size_t(map[0]) * map[1] * map[2]; }
   // Inclusive voxel range of block b along axis a, including the one-voxel apron that the
   // trilinear footprint of any sample within half a voxel of the block can reach.
-  void apron_range(int axis, uint32_t b, uint32_t& first, uint32_t& last) const;
+  // `apron` voxels beyond the block on each side (1: a trilinear footprint; 2 with gradients).
+  void apron_range(int axis, uint32_t b, uint32_t& first, uint32_t& last, uint32_t apron = 1) const;
 };
 BlockGrid make_block_grid(const Dims& volume, unsigned block_size);  // throws for B not 4/8/16
 

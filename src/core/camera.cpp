@@ -72,6 +72,7 @@ ViewRays make_view_rays(const Camera& camera, Vec3 spacing, unsigned width, unsi
   }
   ViewRays rays;
   rays.ortho = camera.ortho;
+  rays.spacing = spacing;
   rays.eye = div(camera.eye, spacing);
   rays.forward = div(forward, spacing);
   rays.right = div(right * (half_height * aspect), spacing);

@@ -23,6 +23,7 @@ struct Camera {
 struct ViewRays {
   Vec3 eye, forward, right, up;
   bool ortho = false;
+  Vec3 spacing{1, 1, 1};  // world size of a texel: shading turns texel-space vectors into world ones
 };
 
 // Orthographic view along an axis ("+x", "-x", "+y", "-y", "+z", "-z") that fits the volume's

@@ -31,6 +31,7 @@ void validate(const RenderSettings& s) {
     throw Error("ERT threshold must be in (0, 1]");
   if (!std::isfinite(s.resume_voxels) || s.resume_voxels > 1e6)
     throw Error("--resume must be a finite length in voxels");
+  validate(s.effects);
 }
 
 }  // namespace sparsecast

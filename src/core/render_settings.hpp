@@ -2,6 +2,8 @@
 
 #include <string>
 
+#include "core/effects.hpp"
+
 namespace sparsecast {
 
 // Empty-space skipping: none, block (Eqns 6-8, one block per occupancy-map sample) or
@@ -20,9 +22,10 @@ struct RenderSettings {
   // Skipping resumes after a run of transparent samples this long, in voxels; <= 0 means the
   // paper's default of 1.5 times the block size.
   double resume_voxels = 0.0;
+  Effects effects;  // none by default
 };
 
-// Checks ranges and finiteness; throws Error with a one-line reason.
+// Checks ranges and finiteness (effects included); throws Error with a one-line reason.
 void validate(const RenderSettings& settings);
 
 }  // namespace sparsecast

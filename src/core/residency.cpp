@@ -22,11 +22,11 @@ namespace {
 // Calls f(brick index) for every brick that block (bx, by, bz)'s apron range overlaps.
 template <typename F>
 void for_bricks_of_block(const BlockGrid& grid, const BrickGrid& bricks, uint32_t bx, uint32_t by, uint32_t bz,
-                         F&& f) {
+                         F&& f, uint32_t apron = 1) {
   uint32_t lo[3], hi[3];
   const uint32_t b[3] = {bx, by, bz};
   for (int a = 0; a < 3; ++a) {
-    grid.apron_range(a, b[a], lo[a], hi[a]);
+    grid.apron_range(a, b[a], lo[a], hi[a], apron);
     lo[a] /= bricks.brick[a];
     hi[a] /= bricks.brick[a];
   }
@@ -38,7 +38,7 @@ void for_bricks_of_block(const BlockGrid& grid, const BrickGrid& bricks, uint32_
 }  // namespace
 
 std::vector<uint8_t> needed_bricks(const std::vector<uint8_t>& occupancy, const BlockGrid& grid,
-                                   const BrickGrid& bricks) {
+                                   const BrickGrid& bricks, uint32_t apron) {
   if (occupancy.size() != grid.block_count() || grid.volume != bricks.dims)
     throw Error("internal error: occupancy map and brick grid do not match");
   std::vector<uint8_t> needed(bricks.brick_count(), 0);
@@ -46,7 +46,7 @@ std::vector<uint8_t> needed_bricks(const std::vector<uint8_t>& occupancy, const 
   for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
     for (uint32_t by = 0; by < grid.map[1]; ++by)
       for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i)
-        if (occupancy[i] == 0) for_bricks_of_block(grid, bricks, bx, by, bz, [&](size_t k) { needed[k] = 1; });
+        if (occupancy[i] == 0) for_bricks_of_block(grid, bricks, bx, by, bz, [&](size_t k) { needed[k] = 1; }, apron);
   return needed;
 }
 
@@ -129,7 +129,7 @@ ResidencyPlan plan_residency(const std::vector<uint8_t>& needed, const BrickGrid
 
 std::vector<uint32_t> sparse_block_ranges(const std::vector<uint32_t>& summary_ranges, const BlockGrid& summary_grid,
                                           const BlockGrid& grid, const BrickGrid& bricks,
-                                          const std::vector<uint8_t>& resident) {
+                                          const std::vector<uint8_t>& resident, uint32_t apron) {
   if (summary_ranges.size() != summary_grid.block_count() || summary_grid.volume != grid.volume ||
       grid.volume != bricks.dims || resident.size() != bricks.brick_count())
     throw Error("internal error: block summaries, block grid and brick grid do not match");
@@ -153,7 +153,7 @@ std::vector<uint32_t> sparse_block_ranges(const std::vector<uint32_t>& summary_r
     for (uint32_t by = 0; by < grid.map[1]; ++by)
       for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
         bool all_resident = true;
-        for_bricks_of_block(grid, bricks, bx, by, bz, [&](size_t k) { all_resident = all_resident && resident[k]; });
+        for_bricks_of_block(grid, bricks, bx, by, bz, [&](size_t k) { all_resident = all_resident && resident[k]; }, apron);
         if (!all_resident) merged[i] = kBlockNotResident;
       }
   return merged;

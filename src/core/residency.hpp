@@ -34,9 +34,10 @@ struct BrickGrid {
 BrickGrid make_brick_grid(const Dims& dims, const Dims& brick);
 
 // needed[i] = 1 for every brick that the apron range of an occupied block (occupancy 0) overlaps:
-// every texel that a sample with non-zero opacity can read lies in a needed brick.
+// every texel that a sample with non-zero opacity can read lies in a needed brick. `apron`:
+// voxels read beyond the block (Effects::apron_voxels: 1, or 2 with gradients).
 std::vector<uint8_t> needed_bricks(const std::vector<uint8_t>& occupancy, const BlockGrid& grid,
-                                   const BrickGrid& bricks);
+                                   const BrickGrid& bricks, uint32_t apron = 1);
 
 struct ResidencyPlan {
   std::vector<uint8_t> needed, resident;  // per brick
@@ -81,10 +82,11 @@ std::vector<uint8_t> split_page_cost(const BrickGrid& bricks, const VolumeSplit&
 // Block ranges for the renderer's blocks (grid, B = 4, 8 or 16) from the file's 4^3 summaries
 // (summary_ranges over summary_grid, packed with pack_block_range): a renderer block's range is
 // the merge of the summary blocks that start in it (their aprons cover its apron), and
-// kBlockNotResident where its apron touches a brick that is not resident.
+// kBlockNotResident where its apron (`apron` voxels, as for needed_bricks) touches a brick that is
+// not resident.
 std::vector<uint32_t> sparse_block_ranges(const std::vector<uint32_t>& summary_ranges, const BlockGrid& summary_grid,
                                           const BlockGrid& grid, const BrickGrid& bricks,
-                                          const std::vector<uint8_t>& resident);
+                                          const std::vector<uint8_t>& resident, uint32_t apron = 1);
 
 // Bricks to bind (resident in `after` only) and to unbind (in `before` only), in index order.
 struct ResidencyChange {

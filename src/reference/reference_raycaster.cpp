@@ -6,6 +6,7 @@
 #include <atomic>
 #include <cmath>
 
+#include "core/error.hpp"
 #include "shared_types.h"
 
 namespace sparsecast {
@@ -22,7 +23,18 @@ class Oracle {
   Oracle(const DenseVolume& v, const std::vector<float>& lut, const ValueMapping& m,
          const RenderSettings& s, const ReferenceStandIn* stand_in)
       : volume_(v), lut_(lut), mapping_(m), settings_(s),
-        dims_{double(v.info.dims[0]), double(v.info.dims[1]), double(v.info.dims[2])}, stand_in_(stand_in) {}
+        dims_{double(v.info.dims[0]), double(v.info.dims[1]), double(v.info.dims[2])}, stand_in_(stand_in) {
+    const Effects& e = settings_.effects;
+    if (e.needs_gradient() && stand_in_)
+      throw Error("the reference renders gradient effects on one level only (no coarse stand-in)");
+    lights_ = effective_lights(e);
+    for (Light& l : lights_) l.direction = normalize(l.direction);
+    double table_max = 1.0;
+    gradient_table_ = build_gradient_table(e, shader::kGradientLutSize, table_max);
+    // |grad| in texel values per world unit -> data units per world unit -> table index.
+    const double data_per_texel = m.scale * (m.hi - m.lo) / double(shader::kLutSize - 1);
+    gradient_index_scale_ = double(shader::kGradientLutSize - 1) / table_max * data_per_texel;
+  }
 
   // Mirrors intersectVolume() in shaders/raycast_common.glsl; see the safety notes there.
   bool segment(Vec3 origin, Vec3 dir, Segment& seg) const {
@@ -89,6 +101,44 @@ class Oracle {
     return mix(mix(c00, c10, f[1]), mix(c01, c11, f[1]), f[2]);
   }
 
+  // Twins of shaders/raycast_effects.glsl (see the safety notes there).
+  Vec3 gradient(Vec3 u, Vec3 spacing) const {
+    const Vec3 ex{1, 0, 0}, ey{0, 1, 0}, ez{0, 0, 1};
+    const Vec3 g{trilinear(volume_, u + ex) - trilinear(volume_, u - ex),
+                 trilinear(volume_, u + ey) - trilinear(volume_, u - ey),
+                 trilinear(volume_, u + ez) - trilinear(volume_, u - ez)};
+    return div(g * 0.5, spacing);
+  }
+
+  double gradient_factor(double magnitude) const {
+    const unsigned n = shader::kGradientLutSize;
+    const double x = std::clamp(magnitude * gradient_index_scale_, 0.0, double(n - 1));
+    const unsigned k = std::min(unsigned(x), n - 2);
+    return gradient_table_[k] * (1.0 - (x - k)) + gradient_table_[k + 1] * (x - k);
+  }
+
+  void shade(double rgba[4], Vec3 g, Vec3 towards_eye) const {
+    const Effects& e = settings_.effects;
+    double lit[3] = {e.ambient, e.ambient, e.ambient}, highlight[3] = {0, 0, 0};
+    const double len = length(g);
+    if (!(len > 1e-30)) {
+      for (const Light& l : lights_)
+        for (int c = 0; c < 3; ++c) lit[c] += e.diffuse * l.colour[c];
+    } else {
+      Vec3 n = g / len;
+      if (dot(n, towards_eye) < 0) n = n * -1.0;
+      for (const Light& l : lights_) {
+        const Vec3 to_light = l.headlight ? towards_eye : l.direction;
+        const double ndl = std::max(dot(n, to_light), 0.0);
+        const Vec3 h = to_light + towards_eye;
+        const double hl = length(h);
+        const double spec = hl > 1e-6 ? e.specular * std::pow(std::max(dot(n, h) / hl, 0.0), e.shininess) : 0.0;
+        for (int c = 0; c < 3; ++c) lit[c] += e.diffuse * ndl * l.colour[c], highlight[c] += spec * l.colour[c];
+      }
+    }
+    for (int c = 0; c < 3; ++c) rgba[c] = rgba[c] * lit[c] + highlight[c];
+  }
+
   void lookup(double value, double rgba[4]) const {
     const double last = double(shader::kLutSize - 1);
     const double x = std::clamp(value * mapping_.scale + mapping_.offset, 0.0, last);
@@ -99,15 +149,26 @@ class Oracle {
   }
 
   // Returns the pixel's premultiplied RGBA; adds the samples taken to `samples`.
-  void trace(Vec3 origin, Vec3 dir, double out[4], uint64_t& samples) const {
+  void trace(uint32_t px, uint32_t py, Vec3 origin, Vec3 dir, Vec3 spacing, double out[4], uint64_t& samples) const {
     out[0] = out[1] = out[2] = out[3] = 0.0;
     Segment seg;
     if (!segment(origin, dir, seg)) return;
+    const Effects& e = settings_.effects;
+    if (e.jitter && seg.count >= 2) {  // jitterSegment()
+      seg.front = seg.front + jitter_offset(px, py, e.jitter_seed) * seg.step;
+      seg.count -= 1;
+    }
+    const Vec3 towards_eye = normalize(mul(dir, spacing)) * -1.0;
     for (uint64_t i = 0; i < seg.count; ++i) {
       const Vec3 u = seg.front + double(i) * seg.step;
       double rgba[4];
       lookup(sample(u), rgba);
       ++samples;
+      if (e.needs_gradient() && rgba[3] > 0.0) {
+        const Vec3 g = gradient(u, spacing);
+        if (e.gradient_opacity) rgba[3] *= gradient_factor(length(g));
+        if (e.shading) shade(rgba, g, towards_eye);
+      }
       if (rgba[3] > 0.0) {
         const double alpha = 1.0 - std::pow(std::max(1.0 - rgba[3], 1.0e-7), seg.step_length);
         const double weight = (1.0 - out[3]) * alpha;
@@ -125,6 +186,9 @@ class Oracle {
   RenderSettings settings_;
   Vec3 dims_;
   const ReferenceStandIn* stand_in_;
+  std::vector<Light> lights_;
+  std::vector<float> gradient_table_;
+  double gradient_index_scale_ = 0;
 };
 
 }  // namespace
@@ -152,7 +216,7 @@ ReferenceResult reference_render(const DenseVolume& volume, const std::vector<fl
       }
       dir = normalize(dir);
       double rgba[4];
-      oracle.trace(origin, dir, rgba, samples);
+      oracle.trace(px, py, origin, dir, rays.spacing, rgba, samples);
       float* out = result.image.at(px, py);
       for (int c = 0; c < 4; ++c) out[c] = float(rgba[c]);
     }

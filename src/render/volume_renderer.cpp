@@ -14,6 +14,7 @@
 #include "gpu/timestamp_pool.hpp"
 #include "gpu/vk_check.hpp"
 #include "occupancy_spv.h"
+#include "raycast_noeffects_spv.h"
 #include "raycast_spv.h"
 
 namespace sparsecast {
@@ -44,12 +45,13 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingCoarseVolume
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingLodMap
+    VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingEffects
 };
-static_assert(shader::kBindingCoarseVolume == 12 && shader::kBindingLodMap == 13);
+static_assert(shader::kBindingCoarseVolume == 12 && shader::kBindingLodMap == 13 && shader::kBindingEffects == 14);
 static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingOutput == 2 && shader::kBindingCounters == 3 &&
               shader::kBindingSkipMap == 4 && shader::kBindingVolume1 == 5 &&
-              std::size(kRaycastBindings) == shader::kBindingLodMap + 1);
+              std::size(kRaycastBindings) == shader::kBindingEffects + 1);
 constexpr VkDescriptorType kOccupancyBindings[] = {
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingOccMinMax
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingOccPrefix
@@ -179,6 +181,25 @@ shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRa
   return p;
 }
 
+shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping& mapping, const Effects& e) {
+  shader::EffectParams p{};
+  p.material = {float(e.ambient), float(e.diffuse), float(e.specular), float(e.shininess)};
+  p.spacing = v4(rays.spacing);
+  double table_max = 1.0;
+  const std::vector<float> table = build_gradient_table(e, shader::kGradientLutSize, table_max);
+  const double data_per_texel = mapping.scale * (mapping.hi - mapping.lo) / double(shader::kLutSize - 1);
+  p.gradient_map = {float(double(shader::kGradientLutSize - 1) / table_max * data_per_texel), float(data_per_texel), 0, 0};
+  const std::vector<Light> lights = effective_lights(e);
+  p.counts = {uint32_t(lights.size()), e.jitter_seed, 0, 0};
+  for (size_t l = 0; l < lights.size(); ++l) {
+    p.light_direction[l] = v4(lights[l].headlight ? Vec3{0, 0, 0} : normalize(lights[l].direction),
+                              lights[l].headlight ? 1.0 : 0.0);
+    p.light_colour[l] = {float(lights[l].colour[0]), float(lights[l].colour[1]), float(lights[l].colour[2]), 0};
+  }
+  std::memcpy(p.gradient_lut, table.data(), table.size() * sizeof(float));
+  return p;
+}
+
 VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
   VkSamplerCreateInfo info{VK_STRUCTURE_TYPE_SAMPLER_CREATE_INFO};
   info.magFilter = info.minFilter = VK_FILTER_NEAREST;  // every read is a texelFetch
@@ -192,6 +213,9 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
   std::memset(prefix_->mapped(), 0, prefix_->size());
   counters_ = std::make_unique<gpu::Buffer>(context_, sizeof(uint32_t) * shader::kCounterCount,
                                             VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
+  effects_ = std::make_unique<gpu::Buffer>(context_, sizeof(shader::EffectParams), VK_BUFFER_USAGE_STORAGE_BUFFER_BIT,
+                                           true);
+  std::memset(effects_->mapped(), 0, effects_->size());
 }
 
 VolumeRenderer::~VolumeRenderer() {
@@ -578,7 +602,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
     apply_multires_ranges();
     return stats;
   }
-  block_ranges_ = sparse_block_ranges(summary_ranges_, summary_grid_, grid_, bricks_, resident_);
+  block_ranges_ = sparse_block_ranges(summary_ranges_, summary_grid_, grid_, bricks_, resident_, sparse_apron_);
   if (block_minmax_) {  // maps exist: refresh the block ranges they are built from
     const size_t map_slice = size_t(grid_.map[0]) * grid_.map[1];
     upload_3d(context_, *block_minmax_, 4, [&](uint32_t z0, uint32_t count, void* dst) {
@@ -645,6 +669,7 @@ std::vector<uint8_t> VolumeRenderer::read_distance() const { return read_map(*di
 void VolumeRenderer::bind_raycast(const gpu::ComputePipeline& p, EssMode ess) const {
   p.bind_buffer(shader::kBindingLut, lut_->handle(), lut_->size());
   p.bind_buffer(shader::kBindingCounters, counters_->handle(), counters_->size());
+  p.bind_buffer(shader::kBindingEffects, effects_->handle(), effects_->size());
   p.bind_sampled_image(shader::kBindingVolume, volume_view(0), sampler_);
   // Images 1.. of a split volume; unused slots repeat image 0 (valid descriptors, never read).
   for (uint32_t k = 1; k < shader::kMaxVolumeImages; ++k)
@@ -662,18 +687,25 @@ void VolumeRenderer::bind_raycast(const gpu::ComputePipeline& p, EssMode ess) co
   if (output_) p.bind_storage_image(shader::kBindingOutput, output_->view());
 }
 
-const gpu::ComputePipeline& VolumeRenderer::raycast_pipeline(bool count_samples, bool ert, EssMode ess) {
-  auto& slot = pipelines_[{count_samples, ert, ess}];
+const gpu::ComputePipeline& VolumeRenderer::raycast_pipeline(bool count_samples, const RenderSettings& s) {
+  const Effects& e = s.effects;
+  const bool ert = s.early_ray_termination;
+  auto& slot = pipelines_[{count_samples, ert, s.ess, e.shading, e.gradient_opacity, e.jitter, without_effect_code_}];
   if (!slot) {
     const gpu::SpecializationValue spec[] = {
         {shader::kSpecCountSamples, count_samples ? 1u : 0u},
         {shader::kSpecEarlyRayTermination, ert ? 1u : 0u},
-        {shader::kSpecEmptySpaceSkipping, ess != EssMode::None ? 1u : 0u},
+        {shader::kSpecEmptySpaceSkipping, s.ess != EssMode::None ? 1u : 0u},
         {shader::kSpecVolumeImages, volume_images()},
-        {shader::kSpecMultiResolution, multires() ? 1u : 0u}};
-    slot = std::make_unique<gpu::ComputePipeline>(context_, words(raycast_spv), kRaycastBindings,
+        {shader::kSpecMultiResolution, multires() ? 1u : 0u},
+        {shader::kSpecShading, e.shading ? 1u : 0u},
+        {shader::kSpecGradientOpacity, e.gradient_opacity ? 1u : 0u},
+        {shader::kSpecJitter, e.jitter ? 1u : 0u}};
+    // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
+    const std::span<const uint32_t> spirv = without_effect_code_ ? words(raycast_noeffects_spv) : words(raycast_spv);
+    slot = std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,
                                                   uint32_t(sizeof(shader::RayCastParams)), spec);
-    bind_raycast(*slot, ess);
+    bind_raycast(*slot, s.ess);
   }
   return *slot;
 }
@@ -697,8 +729,16 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
   if (sparse() && s.ess == EssMode::None)
     throw Error("a sparse volume renders with --ess block or chebyshev: without a skip map, rays would read "
                 "pages that are not bound");
+  if (s.effects.needs_gradient() && multires())
+    throw Error("shading and gradient opacity read neighbours at the fine level, which a coarse stand-in does not "
+                "have: raise the budget so that every needed brick is resident");
+  if (sparse() && s.effects.apron_voxels() > sparse_apron_)
+    throw Error("internal error: the sparse volume was uploaded for an apron of " + std::to_string(sparse_apron_) +
+                " voxel(s), but the effects read " + std::to_string(s.effects.apron_voxels()));
+  if (without_effect_code_ && s.effects.any()) throw Error("internal error: effects asked of the build without them");
   shader::RayCastParams p = make_raycast_params(info_, rays, mapping_, s, grid_.block);
   p.image_size.z = sparse() ? split_.slab_depth : 0u;
+  if (s.effects.any()) *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping_, s.effects);
   if (coarse_image_) {
     const Dims& cd = coarse_bricks_.dims;
     p.coarse = {float(cd[0]), float(cd[1]), float(cd[2]), float(VolumeRenderer_coarse_scale(level_, coarse_level_))};
@@ -717,7 +757,7 @@ void VolumeRenderer::record_frame(VkCommandBuffer cmd, const gpu::ComputePipelin
 ImageRGBA VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s) {
   const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
-  const auto& p = raycast_pipeline(false, s.early_ray_termination, s.ess);
+  const auto& p = raycast_pipeline(false, s);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     record_frame(cmd, p, params);
     VkBufferImageCopy region{};
@@ -738,7 +778,7 @@ std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const Rend
                                                 unsigned frames) {
   const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
-  const auto& p = raycast_pipeline(false, s.early_ray_termination, s.ess);
+  const auto& p = raycast_pipeline(false, s);
   context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params); });  // warm-up
   gpu::TimestampPool timestamps(context_, 2 * frames);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
@@ -755,7 +795,7 @@ std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const Rend
 FrameCounters VolumeRenderer::count(const ViewRays& rays, const RenderSettings& s) {
   const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
-  const auto& p = raycast_pipeline(true, s.early_ray_termination, s.ess);
+  const auto& p = raycast_pipeline(true, s);
   std::memset(counters_->mapped(), 0, counters_->size());
   context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params); });
   const auto* c = static_cast<const uint32_t*>(counters_->mapped());

@@ -27,6 +27,9 @@ shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRa
                                           const ValueMapping& mapping,
                                           const RenderSettings& settings, unsigned block_size);
 
+// Fills the effects buffer the ray-cast shader reads (shared_types.h, EffectParams).
+shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects);
+
 struct MapBuildTimes {
   double occupancy_ms = 0;  // occupancy pass (GPU timestamps)
   double distance_ms = 0;   // the three distance-transform passes
@@ -78,6 +81,10 @@ class VolumeRenderer {
                                unsigned block_size, const std::vector<uint8_t>& resident,
                                const VolumeSplit& split = {true, 0, 1, {}}, const CoarseStandIn* coarse = nullptr,
                                std::vector<uint32_t> summary_ranges = {});
+  // Voxels beyond a block that samples read (Effects::apron_voxels): blocks whose apron of this
+  // width touches a missing brick are marked not resident. Set before upload_sparse, and plan
+  // the resident bricks with needed_bricks(..., the same apron).
+  void set_sparse_apron(uint32_t voxels) { sparse_apron_ = voxels; }
   bool multires() const { return coarse_image_ != nullptr; }
   const std::vector<uint8_t>& lod_map() const { return lod_; }  // per renderer block, 1 = coarse
   uint64_t coarse_resident_bytes() const {
@@ -115,6 +122,10 @@ class VolumeRenderer {
   // Per-frame counters from the counting variant of the shader (never the timed one).
   FrameCounters count(const ViewRays& rays, const RenderSettings& s);
 
+  // Measurement only (sweep): render with the ray caster compiled without any effect code, the
+  // baseline that shows an unshaded scene does not pay for the shading code's existence.
+  void use_build_without_effects(bool on) { without_effect_code_ = on; }
+
   const BlockGrid& grid() const { return grid_; }
   // Dense volumes only: a sparse volume's ranges live on the GPU once uploaded.
   const std::vector<uint32_t>& block_ranges() const { return block_ranges_; }
@@ -126,8 +137,9 @@ class VolumeRenderer {
   std::vector<uint8_t> read_distance() const;
 
  private:
-  using PipelineKey = std::tuple<bool, bool, EssMode>;
-  const gpu::ComputePipeline& raycast_pipeline(bool count_samples, bool ert, EssMode ess);
+  // count samples, ERT, ESS, shading, gradient opacity, jitter, build without effect code
+  using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool>;
+  const gpu::ComputePipeline& raycast_pipeline(bool count_samples, const RenderSettings& s);
   void bind_raycast(const gpu::ComputePipeline& p, EssMode ess) const;
   void ensure_output(unsigned width, unsigned height);
   void record_frame(VkCommandBuffer cmd, const gpu::ComputePipeline& p,
@@ -169,6 +181,9 @@ class VolumeRenderer {
   std::unique_ptr<gpu::Image> occupancy_, distance_scratch_, distance_;
   std::unique_ptr<gpu::Buffer> lut_, prefix_;
   std::unique_ptr<gpu::Buffer> counters_;
+  std::unique_ptr<gpu::Buffer> effects_;
+  bool without_effect_code_ = false;
+  uint32_t sparse_apron_ = 1;
   std::unique_ptr<gpu::Image> output_;
   std::unique_ptr<gpu::Buffer> readback_;
   VkSampler sampler_ = VK_NULL_HANDLE;

@@ -1,0 +1,75 @@
+// Optional effects of the ray caster (issue 6), each behind a specialisation constant of
+// raycast.comp. src/reference/reference_raycaster.cpp has the double-precision twins.
+// Expects `params`, `effects` (EffectParams) and sampleVolume().
+
+// Central differences of the sampled field at u +- 1 voxel per axis, per world unit. Near the
+// faces sampleVolume clamps its footprint, so the difference there is one-sided in effect but
+// always finite. Reads texels up to 2 voxels beyond u's block (kEffectApronVoxels).
+vec3 gradientAt(vec3 u) {
+  precise float gx = sampleVolume(u + vec3(1.0, 0.0, 0.0)) - sampleVolume(u - vec3(1.0, 0.0, 0.0));
+  precise float gy = sampleVolume(u + vec3(0.0, 1.0, 0.0)) - sampleVolume(u - vec3(0.0, 1.0, 0.0));
+  precise float gz = sampleVolume(u + vec3(0.0, 0.0, 1.0)) - sampleVolume(u - vec3(0.0, 0.0, 1.0));
+  precise vec3 g = vec3(gx, gy, gz) * 0.5 / effects.spacing.xyz;
+  return g;
+}
+
+// Opacity factor for a gradient magnitude: the table interpolated linearly, clamped at its ends.
+float gradientOpacity(float magnitude) {
+  const float x = clamp(magnitude * effects.gradient_map.x, 0.0, float(kGradientLutSize - 1u));
+  const uint k = min(uint(x), kGradientLutSize - 2u);
+  const float a = effects.gradient_lut[k >> 2u][k & 3u];
+  const float b = effects.gradient_lut[(k + 1u) >> 2u][(k + 1u) & 3u];
+  precise float factor = mix(a, b, x - float(k));
+  return factor;
+}
+
+// Blinn-Phong, two-sided (the normal is turned towards the eye): rgb (ambient + diffuse sum of
+// n.l) + specular sum of (n.h)^shininess, per light colour. Safe cases:
+// - no gradient (|g| = 0, e.g. inside a uniform region; also NaN never reaches here since the
+//   texels are finite): no normal exists, the sample is lit as if it faced every light
+//   (ambient + diffuse, no highlight), a defined and finite colour;
+// - a light exactly opposite the eye (l + v = 0): no half vector, no highlight;
+// - pow(0, s) with s >= 1 (validated on the host) is 0.
+vec3 shade(vec3 rgb, vec3 gradient, vec3 towardsEye) {
+  const vec4 m = effects.material;
+  const float len = length(gradient);
+  vec3 lit = vec3(m.x);
+  vec3 highlight = vec3(0.0);
+  if (!(len > 1.0e-30)) {
+    for (uint l = 0u; l < effects.counts.x; ++l) lit += m.y * effects.light_colour[l].rgb;
+    return rgb * lit;
+  }
+  vec3 n = gradient / len;
+  if (dot(n, towardsEye) < 0.0) n = -n;
+  for (uint l = 0u; l < effects.counts.x; ++l) {
+    const vec3 towardsLight = effects.light_direction[l].w != 0.0 ? towardsEye : effects.light_direction[l].xyz;
+    const vec3 colour = effects.light_colour[l].rgb;
+    lit += m.y * max(dot(n, towardsLight), 0.0) * colour;
+    const vec3 h = towardsLight + towardsEye;
+    const float hl = length(h);
+    if (hl > 1.0e-6) highlight += m.z * pow(max(dot(n, h) / hl, 0.0), m.w) * colour;
+  }
+  return rgb * lit + highlight;
+}
+
+// A 32-bit integer hash (Chris Wellons' lowbias32), the same on the host (jitter_offset).
+uint hashU32(uint x) {
+  x ^= x >> 16u;
+  x *= 0x7feb352du;
+  x ^= x >> 15u;
+  x *= 0x846ca68bu;
+  x ^= x >> 16u;
+  return x;
+}
+
+// Jittered ray start: the samples move forward by j in [0, 1) steps, j a hash of the pixel and
+// the seed with 24 bits (exact in float). The last sample would then pass the back face, so a
+// jittered ray takes n - 1 samples, all inside the segment. Rays of one sample are left alone
+// (step 0). Skipping reads positions from the same front and step, so it stays exact.
+void jitterSegment(uvec2 pixel, inout RaySegment seg) {
+  if (seg.sampleCount < 2u) return;
+  const float j = float(hashU32(pixel.x ^ hashU32(pixel.y ^ hashU32(effects.counts.y))) >> 8u) * (1.0 / 16777216.0);
+  precise vec3 front = seg.front + j * seg.step;
+  seg.front = front;
+  seg.sampleCount -= 1u;
+}
