@@ -112,7 +112,8 @@ target_link_libraries(sparsecast_render PUBLIC sparsecast_gpu sparsecast_io)
 
 file(GLOB APP_SOURCES CONFIGURE_DEPENDS src/app/*.cpp)
 add_executable(sparsecast ${APP_SOURCES})
-target_link_libraries(sparsecast PRIVATE sparsecast_render sparsecast_convert CLI11::CLI11)
+# The sweep measures error against the CPU oracle, so the app links the reference room.
+target_link_libraries(sparsecast PRIVATE sparsecast_render sparsecast_convert sparsecast_reference CLI11::CLI11)
 
 if(SPARSECAST_BUILD_TESTS)
   enable_testing()

@@ -6,6 +6,8 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <map>
+#include <set>
 #include <sstream>
 
 #include "core/image.hpp"
@@ -369,4 +371,113 @@ TEST_F(Cli, ProgressiveStreamingEndsInTheOneShotImage) {
     }
   }
   expect_clean_failure("render " + vol + " -o " + dir_.file("x.png") + " --progressive 2");
+}
+
+// --- Scene files and the sweep (issue 6) ---
+
+TEST_F(Cli, SceneFileRendersAndTheCommandLineOverridesIt) {
+  synth("shells_32x32x32_uint8.raw", "--shape shells --dims 32x32x32");
+  {
+    std::ofstream(dir_.file("tf.json")) << R"({"points": [[60, 1, 0.8, 0.5, 0], [255, 1, 1, 1, 0.9]]})";
+    std::ofstream(dir_.file("scene.json")) << R"({
+      "volume": {"path": "shells_32x32x32_uint8.raw"},
+      "transfer_function": {"points": [[60, 1, 0.8, 0.5, 0], [255, 1, 1, 1, 0.9]]},
+      "camera": {"view": "+z"},
+      "image": {"width": 40, "height": 30},
+      "quality": {"sampling": 1.5, "ess": "chebyshev"},
+      "effects": {"shading": true, "jitter": {"seed": 3}}
+    })";
+  }
+  // The scene from another working directory: its paths are relative to the scene file.
+  CommandResult r = run("render --scene " + dir_.file("scene.json") + " -o " + dir_.file("a.png") + " --stats " +
+                        dir_.file("a.json"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  unsigned w = 0, h = 0;
+  sparsecast::read_png_rgba8(dir_.file("a.png"), w, h);
+  EXPECT_EQ(w, 40u);
+  EXPECT_EQ(h, 30u);
+  const auto stats = nlohmann::json::parse(slurp(dir_.file("a.json")));
+  EXPECT_TRUE(stats["effects"]["shading"].is_object());
+  EXPECT_EQ(stats["effects"]["jitter"]["seed"], 3);
+  EXPECT_EQ(stats["sampling"], 1.5);
+  // The same scene spelled on the command line renders the same bytes.
+  r = run("render " + dir_.file("shells_32x32x32_uint8.raw") + " --view +z --size 40x30 --sampling 1.5 --tf " +
+          dir_.file("tf.json") + " --shading on --jitter 3 -o " + dir_.file("b.png"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(slurp(dir_.file("a.png")), slurp(dir_.file("b.png")));
+  // Options given on the command line win over the scene.
+  r = run("render --scene " + dir_.file("scene.json") + " --size 24x20 --shading off --jitter off -o " +
+          dir_.file("c.png") + " --stats " + dir_.file("c.json"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  sparsecast::read_png_rgba8(dir_.file("c.png"), w, h);
+  EXPECT_EQ(w, 24u);
+  const auto c = nlohmann::json::parse(slurp(dir_.file("c.json")));
+  EXPECT_EQ(c["effects"]["shading"], false);
+  EXPECT_EQ(c["effects"]["jitter"], false);
+}
+
+TEST_F(Cli, BadSceneFilesFailWithOneLine) {
+  synth("v_16x16x16_uint8.raw", "--shape shells --dims 16x16x16");
+  const std::string vol = R"("volume": {"path": "v_16x16x16_uint8.raw"})";
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"typo", "{" + vol + R"(, "effects": {"shadng": true}})"},
+      {"type", "{" + vol + R"(, "image": {"width": "big", "height": 4}})"},
+      {"json", "{" + vol + ", "},
+      {"novolume", R"({"image": {"width": 8, "height": 8}})"},
+      {"unsorted", "{" + vol + R"(, "effects": {"gradient_opacity": {"points": [[5, 1], [1, 0]]}}})"},
+      {"lights", "{" + vol + R"(, "effects": {"shading": {"lights": [{}, {}, {}, {}, {}]}}})"},
+      {"shininess", "{" + vol + R"(, "effects": {"shading": {"shininess": 0}}})"},
+      {"camera", "{" + vol + R"(, "camera": {"eye": [1, 2]}})"},
+  };
+  for (const auto& [name, text] : cases) {
+    std::ofstream(dir_.file(name + ".json")) << text;
+    expect_clean_failure("render --scene " + dir_.file(name + ".json") + " -o " + dir_.file(name + ".png"));
+    EXPECT_FALSE(std::filesystem::exists(dir_.file(name + ".png"))) << name;
+  }
+  expect_clean_failure("render --scene " + dir_.file("missing.json"));
+  expect_clean_failure("render " + dir_.file("v_16x16x16_uint8.raw") + " --gradient-opacity 1:2");
+  expect_clean_failure("render " + dir_.file("v_16x16x16_uint8.raw") + " --jitter sometimes");
+  std::ofstream(dir_.file("ok.json")) << "{" + vol + "}";
+  expect_clean_failure("sweep " + dir_.file("ok.json") + " -o " + dir_.file("ok"));  // would overwrite the scene
+}
+
+TEST_F(Cli, SweepWritesTableJsonAndPlotAndErrorFallsWithSampling) {
+  synth("s_24x24x24_float32.raw", "--shape shells --dims 24x24x24 --type float32");
+  std::ofstream(dir_.file("scene.json")) << R"({"volume": {"path": "s_24x24x24_float32.raw"},
+      "image": {"width": 24, "height": 24}, "effects": {"shading": true}})";
+  const std::string prefix = dir_.file("report");
+  const CommandResult r = run("sweep " + dir_.file("scene.json") + " -o " + prefix +
+                              " --frames 1 --rounds 1 --samplings 0.5,2,8 --levels 2");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto report = nlohmann::json::parse(slurp(prefix + ".json"));
+  std::map<std::string, double> rmse;
+  std::set<std::string> parameters;
+  double block_rmse = -1;
+  for (const auto& row : report["rows"]) {
+    parameters.insert(row["parameter"].get<std::string>());
+    const double e = row["error"]["rmse"].get<double>();
+    if (row["parameter"] == "sampling") rmse[row["value"].get<std::string>()] = e;
+    if (row["parameter"] == "block") {
+      // Skipping is exact: the block size changes time, never the image.
+      if (block_rmse >= 0) {
+        EXPECT_EQ(e, block_rmse);
+      }
+      block_rmse = e;
+    }
+    EXPECT_GT(row["frame_ms_median"].get<double>(), 0.0);
+  }
+  EXPECT_EQ(parameters, (std::set<std::string>{"sampling", "block", "level", "precision"}));
+  ASSERT_EQ(rmse.size(), 3u);
+  EXPECT_LT(rmse["2"], rmse["0.5"]);
+  EXPECT_LT(rmse["8"], 0.01 * rmse["0.5"]) << "f = 8 is the reference's own rate: only float rounding is left";
+  EXPECT_EQ(report["effect_cost"].size(), 5u);
+  EXPECT_GT(report["free_check"]["ratio_of_medians"].get<double>(), 0.0);
+  const std::string md = slurp(prefix + ".md");
+  EXPECT_NE(md.find("## Sampling factor"), std::string::npos);
+  EXPECT_NE(md.find("| 0.5 |"), std::string::npos);
+  EXPECT_NE(md.find("## Effects not asked for are free"), std::string::npos);
+  EXPECT_NE(slurp(prefix + ".svg").find("<polyline"), std::string::npos);
+  // Existing outputs are kept unless --force.
+  const CommandResult again = run("sweep " + dir_.file("scene.json") + " -o " + prefix + " --frames 1");
+  EXPECT_EQ(again.exit_code, 1);
 }

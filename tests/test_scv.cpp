@@ -37,37 +37,8 @@ std::string convert_volume(const test_support::TempDir& dir, const DenseVolume& 
   return scv_path;
 }
 
-
-void store(DenseVolume& v, size_t index, double value) {
-  switch (v.info.type) {
-    case VoxelType::UInt8: v.data[index] = uint8_t(value); break;
-    case VoxelType::UInt16: { const uint16_t q = uint16_t(value); std::memcpy(&v.data[index * 2], &q, 2); break; }
-    case VoxelType::Int16: { const int16_t q = int16_t(value); std::memcpy(&v.data[index * 2], &q, 2); break; }
-    case VoxelType::Float32: { const float q = float(value); std::memcpy(&v.data[index * 4], &q, 4); break; }
-  }
-}
-
-// The next pyramid level as formats/scv.md defines it, written independently of the converter:
-// 2x2x2 mean with indices clamped to the level, rounded half away from zero for integers.
-DenseVolume reference_downsample(const DenseVolume& v) {
-  DenseVolume out;
-  out.info = v.info;
-  for (int a = 0; a < 3; ++a) out.info.dims[a] = (v.info.dims[a] + 1) / 2;
-  out.data.assign(out.info.byte_size(), 0);
-  const auto& d = v.info.dims;
-  size_t index = 0;
-  for (uint32_t k = 0; k < out.info.dims[2]; ++k)
-    for (uint32_t j = 0; j < out.info.dims[1]; ++j)
-      for (uint32_t i = 0; i < out.info.dims[0]; ++i, ++index) {
-        double sum = 0;
-        for (uint32_t dz = 0; dz < 2; ++dz)
-          for (uint32_t dy = 0; dy < 2; ++dy)
-            for (uint32_t dx = 0; dx < 2; ++dx)
-              sum += v.raw(std::min(2 * i + dx, d[0] - 1), std::min(2 * j + dy, d[1] - 1), std::min(2 * k + dz, d[2] - 1));
-        store(out, index, v.info.type == VoxelType::Float32 ? sum / 8 : double(std::lround(sum / 8)));
-      }
-  return out;
-}
+// The next pyramid level as formats/scv.md defines it, independent of the converter.
+DenseVolume reference_downsample(const DenseVolume& v) { return downsample_2x(v); }
 
 // (min, max) over [first, last] boxes; any non-finite voxel gives (-inf, +inf).
 std::pair<double, double> box_range(const DenseVolume& v, const uint32_t first[3], const uint32_t last[3]) {
@@ -318,12 +289,12 @@ TEST(Scv, EveryLevelMatchesAnIndependentPyramidOnBothInputPaths) {
   for (auto type : {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Int16, VoxelType::Float32}) {
     DenseVolume v = test_support::synth(SynthShape::Blobs, {70, 45, 71}, type, 0.3);
     if (type == VoxelType::Int16)  // negative values exercise rounding half away from zero
-      for (size_t i = 0; i < v.info.voxel_count(); i += 7) store(v, i, -double(i % 3000));
+      for (size_t i = 0; i < v.info.voxel_count(); i += 7) store_voxel(v, i, -double(i % 3000));
     if (type == VoxelType::Float32) {
       const size_t W = 70, H = 45;
-      store(v, (31 * H + 10) * W + 5, NAN);
-      store(v, (32 * H + 31) * W + 64, INFINITY);
-      store(v, (16 * H + 32) * W + 69, -INFINITY);
+      store_voxel(v, (31 * H + 10) * W + 5, NAN);
+      store_voxel(v, (32 * H + 31) * W + 64, INFINITY);
+      store_voxel(v, (16 * H + 32) * W + 69, -INFINITY);
     }
     const std::string mapped = convert_volume(dir, v, "m" + std::to_string(int(type)));
     expect_file_matches(mapped, v);

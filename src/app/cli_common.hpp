@@ -17,5 +17,6 @@ void add_render_command(CLI::App& app);
 void add_synth_command(CLI::App& app);
 void add_bench_command(CLI::App& app);
 void add_convert_commands(CLI::App& app);
+void add_sweep_command(CLI::App& app);
 
 }  // namespace sparsecast::app

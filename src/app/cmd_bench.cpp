@@ -7,6 +7,7 @@
 
 #include "app/cli_common.hpp"
 #include "app/render_setup.hpp"
+#include "app/scene_file.hpp"
 #include "core/error.hpp"
 #include "render/volume_renderer.hpp"
 
@@ -20,7 +21,8 @@ struct BenchOptions {
 };
 
 void run_bench(const BenchOptions& o) {
-  SceneOptions scene_options = o.scene;
+  SceneOptions scene_options = merge_scene_file(o.scene);  // then bench's own defaults below
+  scene_options.scene.clear();
   if (scene_options.view.empty() && scene_options.eye.empty()) scene_options.view = "+z";
   // bench compares --ess none with skipping, and none reads every voxel: dense residency.
   if (scene_options.residency == "auto") scene_options.residency = "dense";
@@ -35,9 +37,9 @@ void run_bench(const BenchOptions& o) {
   const double occupied_voxels = occupied_voxel_fraction(scene.volume, scene.lut, scene.mapping);
 
   nlohmann::json result = {
-      {"label", o.label.empty() ? o.scene.input : o.label},
+      {"label", o.label.empty() ? scene.input : o.label},
       {"device", context.device_name()},
-      {"volume", o.scene.input},
+      {"volume", scene.input},
       {"dims", scene.info.dims},
       {"width", scene.settings.width},
       {"height", scene.settings.height},
@@ -85,7 +87,7 @@ void run_bench(const BenchOptions& o) {
     }
     row["ert"] = ert;
     result["runs"].push_back(row);
-    const std::string name = o.label.empty() ? o.scene.input.substr(o.scene.input.rfind('/') + 1) : o.label;
+    const std::string name = o.label.empty() ? scene.input.substr(scene.input.rfind('/') + 1) : o.label;
     std::printf("%-28.28s %5s %9.3f %9.3f %11.1f %7.1f (%4.1fx) %8.1f (%4.1fx) %9.1f %9.1f\n",
                 name.c_str(), ert ? "on" : "off", 100 * occupied_voxels, 100 * occupied_blocks,
                 baseline_ms, row["block"]["frame_ms_median"].get<double>(),

@@ -6,6 +6,7 @@
 
 #include "app/cli_common.hpp"
 #include "app/render_setup.hpp"
+#include "app/scene_file.hpp"
 #include "core/error.hpp"
 #include "core/image.hpp"
 #include "render/volume_renderer.hpp"
@@ -104,7 +105,8 @@ void run_render(const RenderOptions& o) {
                                                             : nlohmann::json(occupied_voxel_fraction(scene.volume, scene.lut, scene.mapping))},
       {"sampling", settings.sampling},
       {"ert", settings.early_ray_termination},
-      {"volume", {{"path", o.scene.input},
+      {"effects", effects_json(settings.effects)},
+      {"volume", {{"path", scene.input},
                   {"dims", scene.info.dims},
                   {"type", voxel_type_name(scene.info.type)},
                   {"value_range", {scene.lo, scene.hi}}}},

@@ -15,6 +15,7 @@ int main(int argc, char** argv) {
   sparsecast::app::add_synth_command(app);
   sparsecast::app::add_bench_command(app);
   sparsecast::app::add_convert_commands(app);
+  sparsecast::app::add_sweep_command(app);
   try {
     app.parse(argc, argv);
     return 0;

@@ -6,8 +6,10 @@
 #include <chrono>
 #include <filesystem>
 #include <optional>
+#include <sstream>
 
 #include "app/cli_common.hpp"
+#include "app/scene_file.hpp"
 #include "core/atomic_file.hpp"
 #include "core/block_grid.hpp"
 #include "core/error.hpp"
@@ -18,7 +20,9 @@
 namespace sparsecast::app {
 
 void add_scene_options(CLI::App& cmd, SceneOptions& o) {
-  cmd.add_option("input", o.input, "Volume: .scv brick file, or raw (dims/type from --dims/--type or the name)")->required();
+  o.cli = &cmd;
+  cmd.add_option("input", o.input, "Volume: .scv brick file, or raw (dims/type from --dims/--type or the name)");
+  cmd.add_option("--scene", o.scene, "Scene file (JSON, docs/scenes.md); options given here override it");
   cmd.add_option("--dims", o.dims, "Raw dimensions WxHxD");
   cmd.add_option("--type", o.type, "Raw voxel type: uint8, uint16, int16, float32");
   cmd.add_option("--spacing", o.spacing, "Voxel spacing X,Y,Z (default 1,1,1)");
@@ -45,6 +49,10 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
   cmd.add_option("--budget", o.budget, "Sparse residency memory budget, e.g. 512M, 2G (default: half the device heap)");
   cmd.add_option("--max-image-bytes", o.max_image_bytes,
                  "Largest sparse image, e.g. 2G (default: the device's sparse address space, at most 2 GiB)");
+  cmd.add_option("--shading", o.shading, "Blinn-Phong shading from the gradient: on|off (default off, or the scene's)");
+  cmd.add_option("--gradient-opacity", o.gradient_opacity,
+                 "Opacity times a function of gradient magnitude: M:F,M:F,... (data units per world unit : factor) or off");
+  cmd.add_option("--jitter", o.jitter, "Jittered ray starts: on|off, or a seed (an integer)");
 }
 
 namespace {
@@ -323,8 +331,58 @@ Camera build_camera(const SceneOptions& o, const VolumeInfo& info, const RenderS
 
 }  // namespace
 
-Scene load_scene(const SceneOptions& o, const std::vector<std::string>& outputs) {
+namespace {
+bool on_off(const std::string& value, const char* option) {
+  if (value == "on") return true;
+  if (value == "off") return false;
+  throw Error(std::string(option) + " must be on or off (got '" + value + "')");
+}
+
+// The scene's effects with the command line's overrides.
+Effects effects_from_options(const SceneOptions& o) {
+  Effects e = o.effects;
+  if (!o.shading.empty()) e.shading = on_off(o.shading, "--shading");
+  if (!o.jitter.empty()) {
+    if (o.jitter == "on" || o.jitter == "off") {
+      e.jitter = o.jitter == "on";
+    } else {
+      size_t used = 0;
+      unsigned long seed = 0;
+      try {
+        seed = std::stoul(o.jitter, &used);
+      } catch (...) {
+        used = 0;
+      }
+      if (used != o.jitter.size() || seed > 0xffffffffu) throw Error("--jitter must be on, off or a seed in [0, 2^32)");
+      e.jitter = true;
+      e.jitter_seed = uint32_t(seed);
+    }
+  }
+  if (!o.gradient_opacity.empty()) {
+    e.gradient_points.clear();
+    e.gradient_opacity = o.gradient_opacity != "off";
+    if (e.gradient_opacity) {
+      std::stringstream list(o.gradient_opacity);
+      std::string item;
+      while (std::getline(list, item, ',')) {
+        double m = 0, f = 0;
+        char colon = 0, extra = 0;
+        if (std::sscanf(item.c_str(), "%lf %c %lf %c", &m, &colon, &f, &extra) != 3 || colon != ':')
+          throw Error("--gradient-opacity must be M:F,M:F,... or off (got '" + item + "')");
+        e.gradient_points.push_back({m, f});
+      }
+    }
+  }
+  validate(e);
+  return e;
+}
+}  // namespace
+
+Scene load_scene(const SceneOptions& cli_options, const std::vector<std::string>& outputs) {
+  const SceneOptions o = merge_scene_file(cli_options);
+  if (o.input.empty()) throw Error("no volume: give INPUT, or --scene with volume.path");
   Scene scene;
+  scene.input = o.input;
   RenderSettings& settings = scene.settings;
   parse_image_size(o.size, settings.width, settings.height);
   settings.sampling = o.sampling;
@@ -334,6 +392,7 @@ Scene load_scene(const SceneOptions& o, const std::vector<std::string>& outputs)
   settings.ess = parse_ess_mode(o.ess);
   settings.resume_voxels = o.resume;
   if (o.resume < 0) throw Error("--resume must be positive");
+  settings.effects = effects_from_options(o);
   validate(settings);
   make_block_grid({1, 1, 1}, o.block);  // validates the block size
   scene.block = o.block;
@@ -349,6 +408,7 @@ Scene load_scene(const SceneOptions& o, const std::vector<std::string>& outputs)
   }
   std::optional<TransferFunction> tf;
   if (!o.tf.empty()) tf = TransferFunction::parse_option(o.tf);
+  else if (!o.tf_json.empty()) tf = TransferFunction::from_json_text(o.tf_json, "in scene " + o.scene);
   RawReadOptions raw;
   if (!o.dims.empty()) raw.dims = parse_dims(o.dims);
   if (!o.type.empty()) raw.type = parse_voxel_type(o.type);

@@ -24,11 +24,18 @@ struct SceneOptions {
   double fov = 30.0, sampling = 1.0, ert_threshold = 0.99, ortho_height = 0.0, resume = 0.0;
   bool ortho = false;
   unsigned block = 4;
+  // Scene file (--scene; app/scene_file.hpp): its transfer function when given inline, and its
+  // effects, which the effect options below override.
+  std::string scene, tf_json;
+  Effects effects;
+  std::string shading, jitter, gradient_opacity;  // "on"/"off"; gradient: "M:F,M:F,..." or "off"
+  const CLI::App* cli = nullptr;                  // what the command line gave (scene merging)
 };
 void add_scene_options(CLI::App& cmd, SceneOptions& o);
 
 // Everything a renderer needs, checked and derived from the options.
 struct Scene {
+  std::string input;    // the volume's path (from the command line or the scene file)
   VolumeInfo info;      // the volume rendered (level 0)
   DenseVolume volume;   // its voxels, for the dense path only (empty when sparse)
   std::shared_ptr<ScvReader> reader;  // brick file input

@@ -2,6 +2,7 @@
 
 #include <png.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <memory>
@@ -74,6 +75,31 @@ std::vector<uint8_t> read_png_rgba8(const std::string& path, unsigned& width, un
   png_read_image(png, rows.data());
   png_destroy_read_struct(&png, &info, nullptr);
   return pixels;
+}
+
+ImageError compare_images(const ImageRGBA& image, const ImageRGBA& reference) {
+  if (image.width != reference.width || image.height != reference.height)
+    throw Error("compare_images: the images differ in size");
+  ImageError e;
+  double sum = 0;
+  size_t over = 0;
+  const size_t n = size_t(image.width) * image.height;
+  for (size_t p = 0; p < n; ++p) {
+    double worst = 0;
+    for (int c = 0; c < 3; ++c) {
+      const double a = std::clamp(double(image.pixels[4 * p + c]), 0.0, 1.0);
+      const double b = std::clamp(double(reference.pixels[4 * p + c]), 0.0, 1.0);
+      const double d = std::fabs(a - b);
+      sum += d * d;
+      worst = std::max(worst, d);
+    }
+    e.max_abs = std::max(e.max_abs, worst);
+    if (worst > 1.0 / 255.0) ++over;
+  }
+  e.rmse = n ? std::sqrt(sum / double(3 * n)) : 0.0;
+  e.psnr_db = e.rmse > 0 ? 20.0 * std::log10(1.0 / e.rmse) : INFINITY;
+  e.share_over_1_255 = n ? double(over) / double(n) : 0.0;
+  return e;
 }
 
 }  // namespace sparsecast

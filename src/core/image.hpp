@@ -22,6 +22,14 @@ uint8_t quantize_channel(float c);
 // Writes RGB 8-bit PNG (the colour over black; alpha is dropped). Atomic: temp file + rename.
 void write_png(const ImageRGBA& image, const std::string& path);
 
+// How far an image is from a reference, over the colour channels as the PNG shows them
+// (clamped to [0, 1]; alpha is not shown): RMSE, max |difference|, PSNR = 20 log10(1 / RMSE)
+// (infinite when equal), and the share of pixels with some channel off by more than 1/255.
+struct ImageError {
+  double rmse = 0, max_abs = 0, psnr_db = 0, share_over_1_255 = 0;
+};
+ImageError compare_images(const ImageRGBA& image, const ImageRGBA& reference);
+
 // Reads an 8-bit RGB or RGBA PNG into 8-bit RGBA bytes (tests, golden images).
 std::vector<uint8_t> read_png_rgba8(const std::string& path, unsigned& width, unsigned& height);
 

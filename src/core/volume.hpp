@@ -40,6 +40,18 @@ struct DenseVolume {
   }
 };
 
+// Stores `value` at voxel `index` (x fastest), converted to the volume's type (no rounding or
+// clamping: the caller gives a representable value).
+void store_voxel(DenseVolume& volume, size_t index, double value);
+
+// The next pyramid level as formats/scv.md defines it: dims ceil(d / 2), each voxel the mean of
+// the 2x2x2 voxels below it (indices clamped to the level), integers rounded half away from zero.
+DenseVolume downsample_2x(const DenseVolume& volume);
+
+// The volume at a lower precision: value v -> round((v - lo) / (hi - lo) * max) clamped to
+// [0, max] of `type` (uint8 or uint16), so that the data range [lo, hi] maps onto the full range.
+DenseVolume quantize(const DenseVolume& volume, VoxelType type, double lo, double hi);
+
 // The documented rule for float voxels that are NaN or +-Inf: NaN and -Inf become the smallest
 // finite value, +Inf the largest (0 when there is no finite value). Returns how many changed.
 size_t replace_non_finite(DenseVolume& volume);

@@ -1,0 +1,262 @@
+#include "app/scene_file.hpp"
+
+#include <filesystem>
+#include <fstream>
+#include <set>
+#include <sstream>
+
+#include "core/error.hpp"
+
+namespace sparsecast::app {
+namespace {
+
+using nlohmann::json;
+
+// Rejects keys outside `allowed`, so that a typo ("shadng") fails instead of being ignored.
+void check_keys(const json& object, const std::string& where, std::initializer_list<const char*> allowed) {
+  if (!object.is_object()) throw Error(where + " must be a JSON object");
+  const std::set<std::string> keys(allowed.begin(), allowed.end());
+  for (const auto& [key, value] : object.items())
+    if (!keys.count(key)) {
+      std::string list;
+      for (const char* k : allowed) list += std::string(list.empty() ? "" : ", ") + k;
+      throw Error(where + ": unknown key '" + key + "' (known: " + list + ")");
+    }
+}
+
+double number(const json& v, const std::string& where) {
+  if (!v.is_number()) throw Error(where + " must be a number");
+  const double d = v.get<double>();
+  if (!std::isfinite(d)) throw Error(where + " must be finite");
+  return d;
+}
+
+std::string text(const json& v, const std::string& where) {
+  if (!v.is_string()) throw Error(where + " must be a string");
+  return v.get<std::string>();
+}
+
+bool boolean(const json& v, const std::string& where) {
+  if (!v.is_boolean()) throw Error(where + " must be true or false");
+  return v.get<bool>();
+}
+
+Vec3 vec3(const json& v, const std::string& where) {
+  if (!v.is_array() || v.size() != 3) throw Error(where + " must be [x, y, z]");
+  return {number(v[0], where), number(v[1], where), number(v[2], where)};
+}
+
+// "X,Y,Z" as the command-line options spell it.
+std::string vec3_text(const json& v, const std::string& where) {
+  const Vec3 p = vec3(v, where);
+  std::ostringstream out;
+  out.precision(17);
+  out << p.x << "," << p.y << "," << p.z;
+  return out.str();
+}
+
+std::string resolve(const std::string& path, const std::filesystem::path& folder) {
+  const std::filesystem::path p(path);
+  return p.is_absolute() || path.rfind("ramp:", 0) == 0 ? path : (folder / p).lexically_normal().string();
+}
+
+}  // namespace
+
+Effects parse_effects_json(const json& e, const std::string& where) {
+  check_keys(e, where, {"shading", "gradient_opacity", "jitter"});
+  Effects out;
+  if (e.contains("shading")) {
+    const json& s = e["shading"];
+    const std::string w = where + ".shading";
+    if (s.is_boolean()) {
+      out.shading = s.get<bool>();
+    } else {
+      check_keys(s, w, {"enabled", "ambient", "diffuse", "specular", "shininess", "lights"});
+      out.shading = s.contains("enabled") ? boolean(s["enabled"], w + ".enabled") : true;
+      if (s.contains("ambient")) out.ambient = number(s["ambient"], w + ".ambient");
+      if (s.contains("diffuse")) out.diffuse = number(s["diffuse"], w + ".diffuse");
+      if (s.contains("specular")) out.specular = number(s["specular"], w + ".specular");
+      if (s.contains("shininess")) out.shininess = number(s["shininess"], w + ".shininess");
+      if (s.contains("lights")) {
+        if (!s["lights"].is_array()) throw Error(w + ".lights must be an array");
+        for (size_t i = 0; i < s["lights"].size(); ++i) {
+          const json& l = s["lights"][i];
+          const std::string lw = w + ".lights[" + std::to_string(i) + "]";
+          check_keys(l, lw, {"headlight", "direction", "colour", "color"});
+          Light light;
+          light.headlight = !l.contains("direction");
+          if (l.contains("headlight")) light.headlight = boolean(l["headlight"], lw + ".headlight");
+          if (l.contains("direction")) light.direction = vec3(l["direction"], lw + ".direction");
+          if (!light.headlight && !l.contains("direction")) throw Error(lw + ": a light that is not a headlight needs a direction");
+          for (const char* key : {"colour", "color"})
+            if (l.contains(key)) {
+              const Vec3 c = vec3(l[key], lw + "." + key);
+              light.colour = {c.x, c.y, c.z};
+            }
+          out.lights.push_back(light);
+        }
+      }
+    }
+  }
+  if (e.contains("gradient_opacity")) {
+    const json& g = e["gradient_opacity"];
+    const std::string w = where + ".gradient_opacity";
+    if (g.is_boolean() && !g.get<bool>()) {
+      out.gradient_opacity = false;
+    } else {
+      check_keys(g, w, {"points"});
+      if (!g.contains("points") || !g["points"].is_array()) throw Error(w + " must be {\"points\": [[magnitude, factor], ...]}");
+      out.gradient_opacity = true;
+      for (size_t i = 0; i < g["points"].size(); ++i) {
+        const json& p = g["points"][i];
+        const std::string pw = w + ".points[" + std::to_string(i) + "]";
+        if (!p.is_array() || p.size() != 2) throw Error(pw + " must be [magnitude, factor]");
+        out.gradient_points.push_back({number(p[0], pw), number(p[1], pw)});
+      }
+    }
+  }
+  if (e.contains("jitter")) {
+    const json& j = e["jitter"];
+    const std::string w = where + ".jitter";
+    if (j.is_boolean()) {
+      out.jitter = j.get<bool>();
+    } else {
+      check_keys(j, w, {"enabled", "seed"});
+      out.jitter = j.contains("enabled") ? boolean(j["enabled"], w + ".enabled") : true;
+      if (j.contains("seed")) {
+        const double seed = number(j["seed"], w + ".seed");
+        if (seed < 0 || seed > 4294967295.0 || seed != std::floor(seed)) throw Error(w + ".seed must be an integer in [0, 2^32)");
+        out.jitter_seed = uint32_t(seed);
+      }
+    }
+  }
+  validate(out);
+  return out;
+}
+
+json effects_json(const Effects& e) {
+  json out = json::object();
+  if (e.shading) {
+    json lights = json::array();
+    for (const Light& l : effective_lights(e)) {
+      json j = {{"colour", {l.colour[0], l.colour[1], l.colour[2]}}};
+      if (l.headlight) j["headlight"] = true;
+      else j["direction"] = {l.direction.x, l.direction.y, l.direction.z};
+      lights.push_back(j);
+    }
+    out["shading"] = {{"ambient", e.ambient}, {"diffuse", e.diffuse}, {"specular", e.specular},
+                      {"shininess", e.shininess}, {"lights", lights}};
+  } else {
+    out["shading"] = false;
+  }
+  if (e.gradient_opacity) {
+    json points = json::array();
+    for (const auto& p : e.gradient_points) points.push_back({p[0], p[1]});
+    out["gradient_opacity"] = {{"points", points}};
+  } else {
+    out["gradient_opacity"] = false;
+  }
+  out["jitter"] = e.jitter ? json{{"seed", e.jitter_seed}} : json(false);
+  return out;
+}
+
+SceneOptions merge_scene_file(const SceneOptions& options) {
+  SceneOptions o = options;
+  if (options.scene.empty()) return o;
+  const std::string& path = options.scene;
+  std::ifstream in(path);
+  if (!in) throw Error("cannot open scene file '" + path + "'");
+  std::stringstream buffer;
+  buffer << in.rdbuf();
+  json doc;
+  try {
+    doc = json::parse(buffer.str());
+  } catch (const json::parse_error& e) {
+    throw Error("scene " + path + ": invalid JSON (byte " + std::to_string(e.byte) + ")");
+  }
+  const std::string where = "scene " + path;
+  check_keys(doc, where, {"volume", "transfer_function", "camera", "image", "quality", "residency", "device", "effects",
+                          "description"});
+  const std::filesystem::path folder = std::filesystem::absolute(path).parent_path();
+  // Whether the command line gave an option (then it wins over the scene).
+  auto given = [&](const char* name) { return options.cli && options.cli->count(name) > 0; };
+
+  if (doc.contains("volume")) {
+    const json& v = doc["volume"];
+    check_keys(v, where + ": volume", {"path", "dims", "type", "spacing", "range"});
+    if (v.contains("path") && options.input.empty()) o.input = resolve(text(v["path"], "volume.path"), folder);
+    if (v.contains("dims") && !given("--dims")) {
+      const json& d = v["dims"];
+      if (d.is_string()) o.dims = d.get<std::string>();
+      else if (d.is_array() && d.size() == 3)
+        o.dims = std::to_string(int64_t(number(d[0], "volume.dims"))) + "x" + std::to_string(int64_t(number(d[1], "volume.dims"))) +
+                 "x" + std::to_string(int64_t(number(d[2], "volume.dims")));
+      else throw Error("volume.dims must be \"WxHxD\" or [w, h, d]");
+    }
+    if (v.contains("type") && !given("--type")) o.type = text(v["type"], "volume.type");
+    if (v.contains("spacing") && !given("--spacing")) o.spacing = vec3_text(v["spacing"], "volume.spacing");
+    if (v.contains("range") && !given("--range")) {
+      const json& r = v["range"];
+      if (!r.is_array() || r.size() != 2) throw Error("volume.range must be [lo, hi]");
+      std::ostringstream out;
+      out.precision(17);
+      out << number(r[0], "volume.range") << ":" << number(r[1], "volume.range");
+      o.range = out.str();
+    }
+  }
+  if (doc.contains("transfer_function") && !given("--tf")) {
+    const json& tf = doc["transfer_function"];
+    if (tf.is_string()) o.tf = resolve(tf.get<std::string>(), folder);
+    else if (tf.is_object()) o.tf_json = tf.dump();
+    else throw Error("transfer_function must be {\"points\": [...]}, \"ramp:LO:HI\" or a file path");
+  }
+  if (doc.contains("camera")) {
+    const json& c = doc["camera"];
+    check_keys(c, where + ": camera", {"eye", "at", "up", "fov", "ortho", "ortho_height", "view"});
+    const bool cli_camera = given("--eye") || given("--at") || given("--up") || given("--view");
+    if (!cli_camera) {
+      if (c.contains("view")) o.view = text(c["view"], "camera.view");
+      if (c.contains("eye")) o.eye = vec3_text(c["eye"], "camera.eye");
+      if (c.contains("at")) o.at = vec3_text(c["at"], "camera.at");
+      if (c.contains("up")) o.up = vec3_text(c["up"], "camera.up");
+    }
+    if (c.contains("fov") && !given("--fov")) o.fov = number(c["fov"], "camera.fov");
+    if (c.contains("ortho") && !given("--ortho")) o.ortho = boolean(c["ortho"], "camera.ortho");
+    if (c.contains("ortho_height") && !given("--ortho-height")) o.ortho_height = number(c["ortho_height"], "camera.ortho_height");
+  }
+  if (doc.contains("image") && !given("--size")) {
+    const json& im = doc["image"];
+    check_keys(im, where + ": image", {"width", "height"});
+    if (!im.contains("width") || !im.contains("height")) throw Error("image needs width and height");
+    const double w = number(im["width"], "image.width"), h = number(im["height"], "image.height");
+    if (w != std::floor(w) || h != std::floor(h) || w < 1 || h < 1 || w > 16384 || h > 16384)
+      throw Error("image.width and image.height must be integers in [1, 16384]");
+    o.size = std::to_string(int(w)) + "x" + std::to_string(int(h));
+  }
+  if (doc.contains("quality")) {
+    const json& q = doc["quality"];
+    check_keys(q, where + ": quality", {"sampling", "ess", "block", "ert", "ert_threshold", "resume"});
+    if (q.contains("sampling") && !given("--sampling")) o.sampling = number(q["sampling"], "quality.sampling");
+    if (q.contains("ess") && !given("--ess")) o.ess = text(q["ess"], "quality.ess");
+    if (q.contains("block") && !given("--block")) {
+      const double b = number(q["block"], "quality.block");
+      if (b != 4 && b != 8 && b != 16) throw Error("quality.block must be 4, 8 or 16");
+      o.block = unsigned(b);
+    }
+    if (q.contains("ert") && !given("--ert")) o.ert = boolean(q["ert"], "quality.ert") ? "on" : "off";
+    if (q.contains("ert_threshold") && !given("--ert-threshold")) o.ert_threshold = number(q["ert_threshold"], "quality.ert_threshold");
+    if (q.contains("resume") && !given("--resume")) o.resume = number(q["resume"], "quality.resume");
+  }
+  if (doc.contains("residency")) {
+    const json& r = doc["residency"];
+    check_keys(r, where + ": residency", {"mode", "budget", "max_image_bytes"});
+    if (r.contains("mode") && !given("--residency")) o.residency = text(r["mode"], "residency.mode");
+    if (r.contains("budget") && !given("--budget")) o.budget = text(r["budget"], "residency.budget");
+    if (r.contains("max_image_bytes") && !given("--max-image-bytes")) o.max_image_bytes = text(r["max_image_bytes"], "residency.max_image_bytes");
+  }
+  if (doc.contains("device") && !given("--device")) o.device = text(doc["device"], "device");
+  if (doc.contains("effects")) o.effects = parse_effects_json(doc["effects"], "effects");
+  return o;
+}
+
+}  // namespace sparsecast::app

@@ -1,0 +1,21 @@
+#pragma once
+#include <string>
+
+#include "app/render_setup.hpp"
+
+namespace sparsecast::app {
+
+// A scene file (docs/scenes.md): JSON with volume, transfer_function, camera, image, quality,
+// residency and effects. Returns `options` with every value that the scene sets and that the
+// command line did not give explicitly (options.cli counts what it was given). Paths in the scene
+// are relative to the scene file's folder. Unknown keys and wrong types are one-line errors
+// naming the key.
+SceneOptions merge_scene_file(const SceneOptions& options);
+
+// Effects from a scene's "effects" object; `where` names it in errors.
+Effects parse_effects_json(const nlohmann::json& effects, const std::string& where);
+
+// The effects in the scene file's form (parse_effects_json reads it back), for --stats and reports.
+nlohmann::json effects_json(const Effects& effects);
+
+}  // namespace sparsecast::app
