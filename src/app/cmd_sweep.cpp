@@ -118,7 +118,8 @@ class Sweep {
     upload(v, block);
     std::vector<std::vector<double>> times(pipelines.size());
     for (unsigned r = 0; r < o_.rounds; ++r)
-      for (size_t k = 0; k < pipelines.size(); ++k) {
+      for (size_t j = 0; j < pipelines.size(); ++j) {
+        const size_t k = (j + r) % pipelines.size();  // rotate the order: no pipeline always runs first
         const RenderSettings& s = pipelines[k].first;
         const ViewRays rays = make_view_rays(scene_.camera, v.volume.info.spacing, s.width, s.height);
         renderer_.use_build_without_effects(pipelines[k].second);

@@ -193,6 +193,22 @@ class Oracle {
 
 }  // namespace
 
+namespace {
+// Pixel (px, py) -> ray, as generateRay() in shaders/raycast_common.glsl.
+void pixel_ray(const ViewRays& rays, const RenderSettings& settings, unsigned px, unsigned py, Vec3& origin, Vec3& dir) {
+  const double ndc_x = 2.0 * (px + 0.5) / settings.width - 1.0;
+  const double ndc_y = 1.0 - 2.0 * (py + 0.5) / settings.height;
+  if (rays.ortho) {
+    origin = rays.eye + ndc_x * rays.right + ndc_y * rays.up;
+    dir = rays.forward;
+  } else {
+    origin = rays.eye;
+    dir = rays.forward + ndc_x * rays.right + ndc_y * rays.up;
+  }
+  dir = normalize(dir);
+}
+}  // namespace
+
 ReferenceResult reference_render(const DenseVolume& volume, const std::vector<float>& lut,
                                  const ValueMapping& mapping, const ViewRays& rays,
                                  const RenderSettings& settings, const ReferenceStandIn* stand_in) {
@@ -204,17 +220,8 @@ ReferenceResult reference_render(const DenseVolume& volume, const std::vector<fl
   tbb::parallel_for(0u, settings.height, [&](unsigned py) {
     uint64_t samples = 0;
     for (unsigned px = 0; px < settings.width; ++px) {
-      const double ndc_x = 2.0 * (px + 0.5) / settings.width - 1.0;
-      const double ndc_y = 1.0 - 2.0 * (py + 0.5) / settings.height;
       Vec3 origin, dir;
-      if (rays.ortho) {
-        origin = rays.eye + ndc_x * rays.right + ndc_y * rays.up;
-        dir = rays.forward;
-      } else {
-        origin = rays.eye;
-        dir = rays.forward + ndc_x * rays.right + ndc_y * rays.up;
-      }
-      dir = normalize(dir);
+      pixel_ray(rays, settings, px, py, origin, dir);
       double rgba[4];
       oracle.trace(px, py, origin, dir, rays.spacing, rgba, samples);
       float* out = result.image.at(px, py);
@@ -224,6 +231,20 @@ ReferenceResult reference_render(const DenseVolume& volume, const std::vector<fl
   });
   result.samples = total;
   return result;
+}
+
+std::array<double, 4> reference_pixel(const DenseVolume& volume, const std::vector<float>& lut,
+                                      const ValueMapping& mapping, const ViewRays& rays,
+                                      const RenderSettings& settings, unsigned px, unsigned py) {
+  validate(settings);
+  if (px >= settings.width || py >= settings.height) throw Error("reference_pixel: pixel outside the image");
+  Oracle oracle(volume, lut, mapping, settings, nullptr);
+  Vec3 origin, dir;
+  pixel_ray(rays, settings, px, py, origin, dir);
+  std::array<double, 4> rgba{};
+  uint64_t samples = 0;
+  oracle.trace(px, py, origin, dir, rays.spacing, rgba.data(), samples);
+  return rgba;
 }
 
 }  // namespace sparsecast

@@ -1,4 +1,5 @@
 #pragma once
+#include <array>
 #include <cstdint>
 #include <vector>
 
@@ -31,5 +32,11 @@ struct ReferenceStandIn {
 ReferenceResult reference_render(const DenseVolume& volume, const std::vector<float>& lut,
                                  const ValueMapping& mapping, const ViewRays& rays,
                                  const RenderSettings& settings, const ReferenceStandIn* stand_in = nullptr);
+
+// One pixel of reference_render (premultiplied RGBA), for images too large to render whole on
+// the CPU (the 4096 x 4096 stability test checks a sample of pixels).
+std::array<double, 4> reference_pixel(const DenseVolume& volume, const std::vector<float>& lut,
+                                      const ValueMapping& mapping, const ViewRays& rays,
+                                      const RenderSettings& settings, unsigned px, unsigned py);
 
 }  // namespace sparsecast

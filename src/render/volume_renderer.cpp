@@ -7,6 +7,7 @@
 #include <string>
 #include <cstring>
 #include <functional>
+#include <optional>
 
 #include "core/error.hpp"
 #include <tbb/parallel_for.h>
@@ -224,8 +225,20 @@ VolumeRenderer::~VolumeRenderer() {
   if (sampler_) vkDestroySampler(context_.device(), sampler_, nullptr);
 }
 
-void VolumeRenderer::upload_volume(const DenseVolume& volume, const ValueMapping& mapping,
+void VolumeRenderer::upload_volume(const DenseVolume& input, const ValueMapping& mapping,
                                    unsigned block_size) {
+  // NaN and +-Inf voxels follow the documented rule (replace_non_finite) here too, whoever the
+  // caller is: a NaN texel would make NaN samples, and clamp(NaN) in the table lookup is
+  // undefined in GLSL. The copy is made only when there is something to replace.
+  std::optional<DenseVolume> replaced;
+  if (input.info.type == VoxelType::Float32) {
+    const float* f = reinterpret_cast<const float*>(input.data.data());
+    if (!std::all_of(f, f + input.info.voxel_count(), [](float x) { return std::isfinite(x); })) {
+      replaced = input;
+      replace_non_finite(*replaced);
+    }
+  }
+  const DenseVolume& volume = replaced ? *replaced : input;
   const auto& dims = volume.info.dims;
   const uint32_t limit = context_.properties().limits.maxImageDimension3D;
   if (dims[0] > limit || dims[1] > limit || dims[2] > limit)
