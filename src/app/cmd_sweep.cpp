@@ -63,6 +63,7 @@ struct Measured {
   std::string parameter, value;
   double frame_ms = 0, frame_ms_min = 0, frame_ms_max = 0, samples_per_ray = 0;
   bool has_error = false;
+  bool baseline = false;  // the scene's own settings (the point every curve passes through)
   ImageError error;
   std::string note;
 };
@@ -77,6 +78,7 @@ json to_json(const Measured& m) {
                   {"psnr_db", std::isfinite(m.error.psnr_db) ? json(m.error.psnr_db) : json(nullptr)},
                   {"share_over_1_255", m.error.share_over_1_255}};
   if (!m.note.empty()) j["note"] = m.note;
+  if (m.baseline) j["scene_settings"] = true;
   return j;
 }
 
@@ -216,8 +218,10 @@ std::string plot_svg(const std::vector<Measured>& rows, const std::string& title
     for (const auto& r : rows)
       if (r.parameter == name && r.has_error) {
         points += std::to_string(px(r.frame_ms)) + "," + std::to_string(py(r.error.rmse)) + " ";
+        if (r.baseline) continue;  // labelled once, below
         marks << "<circle cx=\"" << px(r.frame_ms) << "\" cy=\"" << py(r.error.rmse) << "\" r=\"3.5\" fill=\"" << colour
-              << "\"/><text x=\"" << px(r.frame_ms) + 5 << "\" y=\"" << py(r.error.rmse) - 5 << "\" fill=\"" << colour
+              << "\"/><text x=\"" << px(r.frame_ms) + 5 << "\" y=\"" << py(r.error.rmse) + (name == "precision" ? 15 : -5)
+              << "\" fill=\"" << colour
               << "\" font-size=\"10\">" << r.value << "</text>\n";
       }
     if (points.empty()) continue;
@@ -227,6 +231,12 @@ std::string plot_svg(const std::vector<Measured>& rows, const std::string& title
       << "\"/><text x=\"" << W - R + 32 << "\" y=\"" << T + 20 * legend + 11 << "\">" << name << "</text>\n";
     ++legend;
   }
+  for (const auto& r : rows)
+    if (r.baseline && r.parameter == "sampling") {
+      s << "<circle cx=\"" << px(r.frame_ms) << "\" cy=\"" << py(r.error.rmse)
+        << "\" r=\"5\" fill=\"none\" stroke=\"black\" stroke-width=\"1.5\"/><text x=\"" << px(r.frame_ms) - 8
+        << "\" y=\"" << py(r.error.rmse) + 18 << "\" text-anchor=\"end\" font-size=\"10\">the scene's settings</text>\n";
+    }
   s << "</svg>\n";
   return s.str();
 }
@@ -291,9 +301,13 @@ void run_sweep(const SweepOptions& o) {
     s.sampling = f;
     validate(s);
     rows.push_back(sweep.measure("sampling", number_text(f), native, block, s, &reference.image));
+    rows.back().baseline = f == base.sampling;
   }
   std::printf("block size B (f = %g):\n", base.sampling);
-  for (unsigned b : {4u, 8u, 16u}) rows.push_back(sweep.measure("block", std::to_string(b), native, b, base, &reference.image));
+  for (unsigned b : {4u, 8u, 16u}) {
+    rows.push_back(sweep.measure("block", std::to_string(b), native, b, base, &reference.image));
+    rows.back().baseline = b == block;
+  }
   std::printf("pyramid level (f = %g per level voxel):\n", base.sampling);
   {
     DenseVolume level = scene.volume;
@@ -305,11 +319,13 @@ void run_sweep(const SweepOptions& o) {
       const Variant& v = l == 0 ? native : add_variant(level, scene.mapping, 1.0);
       rows.push_back(sweep.measure("level", std::to_string(l) + " (" + format_dims(v.volume.info.dims) + ")", v, block, base,
                                    &reference.image));
+      rows.back().baseline = l == 0;
     }
   }
   std::printf("voxel precision:\n");
   rows.push_back(sweep.measure("precision", std::string(voxel_type_name(scene.info.type)) + " (native)", native, block, base,
                                &reference.image));
+  rows.back().baseline = true;
   std::vector<VoxelType> lower;
   if (scene.info.type == VoxelType::Float32) lower = {VoxelType::UInt16, VoxelType::UInt8};
   if (scene.info.type == VoxelType::UInt16 || scene.info.type == VoxelType::Int16) lower = {VoxelType::UInt8};
