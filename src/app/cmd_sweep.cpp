@@ -263,7 +263,9 @@ void run_sweep(const SweepOptions& o) {
     if (std::filesystem::exists(path) && !o.force) throw Error("'" + path + "' exists (use --force to overwrite)");
   SceneOptions so;
   so.scene = o.scene_file;
-  so.residency = "dense";  // the reference and the variants need the voxels in memory
+  so = merge_scene_file(so);
+  so.scene.clear();
+  so.residency = "dense";  // the reference and the variants need the voxels in memory, whatever the scene says
   Scene scene = load_scene(so, outputs);
   if (scene.volume.data.empty()) throw Error("sweep needs the volume in memory (dense residency)");
   RenderSettings base = scene.settings;
