@@ -3,8 +3,11 @@
 // any test after which the validation layer has reported an error.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cstdlib>
 #include <memory>
 
+#include "core/image.hpp"
 #include "core/render_settings.hpp"
 #include "core/synth.hpp"
 #include "core/transfer_function.hpp"
@@ -41,6 +44,16 @@ inline RenderSettings settings(unsigned w, unsigned h, double f = 1.0, bool ert 
   s.sampling = f;
   s.early_ray_termination = ert;
   return s;
+}
+
+// The largest difference of two images in 8-bit PNG steps over the colour channels (alpha is not
+// in the PNG).
+inline int max_diff_8bit(const ImageRGBA& a, const ImageRGBA& b) {
+  int worst = 0;
+  for (size_t i = 0; i < a.pixels.size(); ++i)
+    if ((i & 3) != 3)
+      worst = std::max(worst, std::abs(int(quantize_channel(a.pixels[i])) - int(quantize_channel(b.pixels[i]))));
+  return worst;
 }
 
 }  // namespace sparsecast::test_support

@@ -30,14 +30,6 @@ struct ModeRun {
   FrameCounters counters;
 };
 
-int max_diff_8bit(const ImageRGBA& a, const ImageRGBA& b) {
-  int worst = 0;
-  for (size_t i = 0; i < a.pixels.size(); ++i)
-    if ((i & 3) != 3)
-      worst = std::max(worst, std::abs(int(quantize_channel(a.pixels[i])) - int(quantize_channel(b.pixels[i]))));
-  return worst;
-}
-
 // Renders every mode, checks bit identity, sample-count ordering and the oracle.
 void expect_exact(const Scene& sc, const std::string& name, bool check_oracle = true) {
   const auto [lo, hi] = value_range(sc.volume);

@@ -45,14 +45,6 @@ size_t count_nan(const ImageRGBA& image) {
   return n;
 }
 
-int max_diff_8bit(const ImageRGBA& a, const ImageRGBA& b) {
-  int worst = 0;
-  for (size_t i = 0; i < a.pixels.size(); ++i)
-    if ((i & 3) != 3)
-      worst = std::max(worst, std::abs(int(quantize_channel(a.pixels[i])) - int(quantize_channel(b.pixels[i]))));
-  return worst;
-}
-
 // GPU with none / block / Chebyshev (bit-identical demanded) and the oracle on the volume after
 // the documented non-finite rule.
 Outcome run_case(Case c, const std::string& name) {
