@@ -94,9 +94,8 @@ void main() {
       }
       // Multi-resolution: a block whose fine bricks are not resident samples the coarse level at
       // the same point (coarse texel = u * scale); its occupancy came from the coarse summaries.
-      const float value = kMultiResolution && texelFetch(lodMap, blockOf(u, blockSize, mapMax), 0).r != 0u
-                              ? sampleCoarse(u * params.coarse.w)
-                              : sampleVolume(u);
+      const bool coarse = kMultiResolution && texelFetch(lodMap, blockOf(u, blockSize, mapMax), 0).r != 0u;
+      const float value = coarse ? sampleCoarse(u * params.coarse.w) : sampleVolume(u);
       if (kCountSamples) ++samplesTaken;
       vec4 rgba = lookupTransferFunction(value);
 #ifndef SPARSECAST_NO_EFFECTS
@@ -104,7 +103,7 @@ void main() {
       // occupancy map (from values alone) stays conservative and skipping stays exact. The
       // gradient is computed only here, and only in variants that ask for it.
       if ((kShading || kGradientOpacity) && rgba.a > 0.0) {
-        const vec3 gradient = gradientAt(u);
+        const vec3 gradient = gradientAt(u, coarse);
         if (kGradientOpacity) rgba.a *= gradientOpacity(length(gradient));
         if (kShading) rgba.rgb = shade(rgba.rgb, gradient, towardsEye);
       }

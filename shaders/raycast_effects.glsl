@@ -4,8 +4,19 @@
 
 // Central differences of the sampled field at u +- 1 voxel per axis, per world unit. Near the
 // faces sampleVolume clamps its footprint, so the difference there is one-sided in effect but
-// always finite. Reads texels up to 2 voxels beyond u's block (kEffectApronVoxels).
-vec3 gradientAt(vec3 u) {
+// always finite. Reads texels up to 2 voxels beyond u's block (kEffectApronVoxels). A sample
+// drawn from the coarse stand-in (multi-resolution) takes its differences on the coarse level,
+// at +-1 coarse voxel (1 / scale fine voxels), whose footprint the residency plan grows by one
+// coarse voxel (SampleApron): all seven reads come from the level the sample itself came from.
+vec3 gradientAt(vec3 u, bool coarse) {
+  if (kMultiResolution && coarse) {
+    const vec3 c = u * params.coarse.w;
+    precise float cx = sampleCoarse(c + vec3(1.0, 0.0, 0.0)) - sampleCoarse(c - vec3(1.0, 0.0, 0.0));
+    precise float cy = sampleCoarse(c + vec3(0.0, 1.0, 0.0)) - sampleCoarse(c - vec3(0.0, 1.0, 0.0));
+    precise float cz = sampleCoarse(c + vec3(0.0, 0.0, 1.0)) - sampleCoarse(c - vec3(0.0, 0.0, 1.0));
+    precise vec3 gc = vec3(cx, cy, cz) * (0.5 * params.coarse.w) / effects.spacing.xyz;
+    return gc;
+  }
   precise float gx = sampleVolume(u + vec3(1.0, 0.0, 0.0)) - sampleVolume(u - vec3(1.0, 0.0, 0.0));
   precise float gy = sampleVolume(u + vec3(0.0, 1.0, 0.0)) - sampleVolume(u - vec3(0.0, 1.0, 0.0));
   precise float gz = sampleVolume(u + vec3(0.0, 0.0, 1.0)) - sampleVolume(u - vec3(0.0, 0.0, 1.0));

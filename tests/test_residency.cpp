@@ -137,3 +137,27 @@ TEST(Residency, EffectApronGrowsTheRangeButNotTheBricks) {
   for (size_t i = 0; i < occupancy.size(); i += 37) occupancy[i] = 0;
   EXPECT_EQ(needed_bricks(occupancy, grid, bricks, 2), needed_bricks(occupancy, grid, bricks, 1));
 }
+
+// With gradients a coarse sample reads +-1 coarse voxel more: the footprint grows by one coarse
+// voxel on each side (clamped to the level). Because blocks and bricks are aligned (block edges
+// at multiples of 4 fine voxels, so the footprint ends on an even coarse voxel and grows to an
+// odd one, while coarse brick edges are even), the wider footprint never reaches another coarse
+// brick: the shaded stand-in costs no extra residency either.
+TEST(Residency, CoarseFootprintGrowsByTheGradientApron) {
+  const BlockGrid grid = make_block_grid({192, 96, 96}, 4);
+  const Dims coarse{96, 48, 48};
+  const CoarseFootprint plain = coarse_footprint(grid, 10, 0, 23, coarse, 0.5);
+  const CoarseFootprint wide = coarse_footprint(grid, 10, 0, 23, coarse, 0.5, 1);
+  EXPECT_EQ(plain.lo[0], 19u);  // u in [40, 44]: x = u / 2 - 1/2 in [19.5, 21.5]
+  EXPECT_EQ(plain.hi[0], 22u);
+  EXPECT_EQ(wide.lo[0], 18u);
+  EXPECT_EQ(wide.hi[0], 23u);
+  EXPECT_EQ(wide.lo[1], 0u);   // clamped at the faces
+  EXPECT_EQ(wide.hi[2], 47u);
+  const Dims brick{64, 32, 32};
+  for (uint32_t b = 0; b < grid.map[0]; ++b) {
+    const CoarseFootprint p = coarse_footprint(grid, b, 0, 0, coarse, 0.5), w = coarse_footprint(grid, b, 0, 0, coarse, 0.5, 1);
+    EXPECT_EQ(p.lo[0] / brick[0], w.lo[0] / brick[0]) << b;
+    EXPECT_EQ(p.hi[0] / brick[0], w.hi[0] / brick[0]) << b;
+  }
+}

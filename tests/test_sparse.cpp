@@ -318,3 +318,64 @@ TEST_F(Sparse, ShadedScenesRenderTheSamePixelsAsDense) {
   narrow.set_lut(lut);
   EXPECT_THROW(narrow.render(make_view_rays(default_view(v.info.extent()), v.info.spacing, 96, 96), s), Error);
 }
+
+// Over budget with gradient effects: a coarse sample takes its differences on the coarse level
+// (+-1 coarse voxel), so the plan keeps one more coarse voxel of footprint (SampleApron) and the
+// fine blocks the 2-voxel effect apron. The frame equals the multi-resolution reference with
+// the same effects (the oracle sampling and differentiating level 1 where the LOD map says).
+TEST_F(Sparse, CoarseStandInWithShadingMatchesTheReference) {
+  TempDir dir;
+  const DenseVolume v = synth(SynthShape::Shells, {192, 96, 96}, VoxelType::UInt8);
+  const ScvReader reader(convert(dir, v, "multires_shaded"));
+  const auto& h = reader.header();
+  const auto mapping = make_value_mapping(VoxelType::UInt8, h.value_min, h.value_max, shader::kLutSize);
+  const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
+  RenderSettings s = settings(64, 64);
+  s.ess = EssMode::Chebyshev;
+  s.effects.shading = s.effects.gradient_opacity = true;
+  s.effects.gradient_points = {{0, 0.3}, {40, 1}};
+  const SampleApron apron{s.effects.apron_voxels()};
+  const BrickGrid fine = make_brick_grid(h.dims, h.brick), coarse = make_brick_grid(reader.levels()[1].dims, h.brick);
+  const BlockGrid grid = make_block_grid(h.dims, 4);
+  const auto ranges = reader.read_block_ranges(0, mapping);
+  const auto needed = needed_bricks(occupancy_map(ranges, opacity_prefix(lut)), grid, fine, apron.fine);
+  const uint64_t page = 65536, budget = (count(needed) * 6 / 10) * page;
+  const Camera camera = default_view(v.info.extent());
+  const MultiResolution plan = plan_multires(
+      needed, fine, std::vector<uint8_t>(fine.brick_count(), 1), grid, reader.read_block_ranges(1, mapping),
+      make_block_grid(coarse.dims, 4), coarse, 0.5, opacity_prefix(lut), page, budget, camera.eye, nullptr, apron);
+  const MultiResolution narrow = plan_multires(
+      needed, fine, std::vector<uint8_t>(fine.brick_count(), 1), grid, reader.read_block_ranges(1, mapping),
+      make_block_grid(coarse.dims, 4), coarse, 0.5, opacity_prefix(lut), page, budget, camera.eye);
+  EXPECT_GT(plan.fine.bricks_missing, 0u);
+  EXPECT_GE(plan.coarse_bricks, narrow.coarse_bricks) << "the wider coarse footprint can only add bricks";
+  EXPECT_LE(plan.fine.bytes_resident + plan.coarse_bytes, budget);
+
+  VolumeRenderer sparse(shared_context());
+  sparse.set_sparse_apron(apron.fine);
+  const VolumeRenderer::CoarseStandIn stand_in{1, plan.coarse_resident};
+  sparse.upload_sparse(reader, 0, mapping, 4, plan.fine.resident, {true, 0, 1, {}}, &stand_in);
+  sparse.set_lut(lut);
+  const auto& lod = sparse.lod_map();
+  const size_t substituted = size_t(std::count(lod.begin(), lod.end(), uint8_t(1)));
+  EXPECT_GT(substituted, 0u);
+  const ViewRays rays = make_view_rays(camera, v.info.spacing, s.width, s.height);
+  const ImageRGBA gpu = sparse.render(rays, s);
+  const DenseVolume level1 = reader.read_level(1);
+  const ReferenceStandIn reference_stand_in{&level1, &lod, 4, grid.map, 0.5};
+  const ImageRGBA cpu = reference_render(v, lut, mapping, rays, s, &reference_stand_in).image;
+  double max_diff = 0;
+  size_t over = 0;
+  for (size_t i = 0; i < gpu.pixels.size(); ++i) {
+    const double d = std::fabs(double(gpu.pixels[i]) - cpu.pixels[i]);
+    max_diff = std::max(max_diff, d);
+    over += d > 2.0 / 255;
+  }
+  std::printf("shaded multi-resolution vs reference: max |gpu - cpu| = %.2e, %zu of %zu channels over 2/255; %zu blocks coarse\n",
+              max_diff, over, gpu.pixels.size(), substituted);
+  EXPECT_EQ(over, 0u);
+  // The effects did something here, or the comparison would prove little.
+  RenderSettings flat = s;
+  flat.effects = {};
+  EXPECT_NE(gpu.pixels, sparse.render(rays, flat).pixels);
+}

@@ -170,9 +170,7 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
     // out (multi-resolution), if its bricks fit beside a share of the fine ones.
     std::optional<VolumeRenderer::CoarseStandIn> stand_in;
     std::string coarse_note;
-    if (plan.bricks_missing && scene.settings.effects.needs_gradient()) {
-      coarse_note = "; no coarser level stands in: shading and gradient opacity need the fine level's neighbours";
-    } else if (plan.bricks_missing && level + 1 < reader.levels().size()) {
+    if (plan.bricks_missing && level + 1 < reader.levels().size()) {
       const uint32_t c = level + 1;
       const BrickGrid coarse_bricks = make_brick_grid(reader.levels()[c].dims, h.brick);
       const VolumeSplit coarse_split = plan_split(coarse_bricks, page, image_limit, limits.maxImageDimension3D, 1);
@@ -182,7 +180,7 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
         const MultiResolution mr = plan_multires(
             needed, bricks, page_cost, make_block_grid(d, scene.block), coarse_ranges,
             make_block_grid(coarse_bricks.dims, h.block_size), coarse_bricks, 0.5, opacity_prefix(scene.lut), page,
-            brick_budget, eye_texels, &level_rays);
+            brick_budget, eye_texels, &level_rays, SampleApron{scene.settings.effects.apron_voxels()});
         if (mr.fine.bytes_resident + mr.coarse_bytes <= brick_budget) {
           plan = mr.fine;
           plan.budget_bytes = budget;

@@ -219,7 +219,7 @@ ResidencyChange residency_change(const std::vector<uint8_t>& before, const std::
 namespace sparsecast {
 
 CoarseFootprint coarse_footprint(const BlockGrid& grid, uint32_t bx, uint32_t by, uint32_t bz, const Dims& coarse_dims,
-                                 double scale) {
+                                 double scale, uint32_t apron) {
   CoarseFootprint f;
   const uint32_t b[3] = {bx, by, bz};
   for (int a = 0; a < 3; ++a) {
@@ -228,8 +228,9 @@ CoarseFootprint coarse_footprint(const BlockGrid& grid, uint32_t bx, uint32_t by
     const double top = double(coarse_dims[a]) - 1.0;
     // The shader clamps x = u * scale - 1/2 to [0, d_c - 1] and reads floor(x) and floor(x) + 1.
     const double x0 = std::clamp(u0 * scale - 0.5, 0.0, top), x1 = std::clamp(u1 * scale - 0.5, 0.0, top);
-    f.lo[a] = uint32_t(std::floor(x0));
-    f.hi[a] = std::min(uint32_t(std::floor(x1)) + 1, coarse_dims[a] - 1);
+    const uint32_t lo = uint32_t(std::floor(x0));
+    f.lo[a] = lo > apron ? lo - apron : 0;
+    f.hi[a] = std::min(uint32_t(std::floor(x1)) + 1 + apron, coarse_dims[a] - 1);
   }
   return f;
 }
@@ -262,9 +263,9 @@ void for_coarse_bricks(const CoarseFootprint& f, const BrickGrid& bricks, F&& fn
 }
 
 bool fine_resident_block(const BlockGrid& grid, const BrickGrid& bricks, const std::vector<uint8_t>& resident,
-                         uint32_t bx, uint32_t by, uint32_t bz) {
+                         uint32_t bx, uint32_t by, uint32_t bz, uint32_t apron) {
   bool all = true;
-  for_bricks_of_block(grid, bricks, bx, by, bz, [&](size_t k) { all = all && resident[k]; });
+  for_bricks_of_block(grid, bricks, bx, by, bz, [&](size_t k) { all = all && resident[k]; }, apron);
   return all;
 }
 
@@ -274,7 +275,8 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
                               const std::vector<uint8_t>& fine_page_cost, const BlockGrid& grid,
                               const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
                               const BrickGrid& coarse_bricks, double scale, const std::vector<uint32_t>& prefix,
-                              uint64_t page_bytes, uint64_t budget_bytes, const Vec3& eye, const ViewRays* view) {
+                              uint64_t page_bytes, uint64_t budget_bytes, const Vec3& eye, const ViewRays* view,
+                              SampleApron apron) {
   // Reserve: coarse bricks of every block that is occupied under its coarse range.
   std::vector<uint8_t> reserve(coarse_bricks.brick_count(), 0);
   auto occupied = [&](uint32_t range) { return range_occupied(range, prefix); };
@@ -284,7 +286,7 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
   for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
     for (uint32_t by = 0; by < grid.map[1]; ++by)
       for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
-        const CoarseFootprint f = coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale);
+        const CoarseFootprint f = coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse());
         if (occupied(footprint_range(f, coarse_ranges, coarse_grid))) {
           coarse_occupied[i] = 1;
           for_coarse_bricks(f, coarse_bricks, [&](size_t k) { reserve[k] = 1; });
@@ -303,10 +305,10 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
   for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
     for (uint32_t by = 0; by < grid.map[1]; ++by)
       for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
-        if (fine_resident_block(grid, fine_bricks, m.fine.resident, bx, by, bz)) continue;
+        if (fine_resident_block(grid, fine_bricks, m.fine.resident, bx, by, bz, apron.fine)) continue;
         ++m.blocks_substituted;
         if (coarse_occupied[i])
-          for_coarse_bricks(coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale), coarse_bricks,
+          for_coarse_bricks(coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse()), coarse_bricks,
                             [&](size_t k) { m.coarse_resident[k] = 1; });
       }
   for (uint8_t r : m.coarse_resident) m.coarse_bricks += r;
@@ -319,16 +321,16 @@ void multires_block_ranges(const std::vector<uint32_t>& fine_ranges, const Block
                            const BlockGrid& grid, const BrickGrid& fine_bricks, const std::vector<uint8_t>& fine_resident,
                            const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
                            const BrickGrid& coarse_bricks, const std::vector<uint8_t>& coarse_resident, double scale,
-                           std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod) {
-  ranges = sparse_block_ranges(fine_ranges, fine_summary_grid, grid, fine_bricks, fine_resident);
+                           std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod, SampleApron apron) {
+  ranges = sparse_block_ranges(fine_ranges, fine_summary_grid, grid, fine_bricks, fine_resident, apron.fine);
   lod.assign(grid.block_count(), 0);
   size_t i = 0;
   for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
     for (uint32_t by = 0; by < grid.map[1]; ++by)
       for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
-        if (fine_resident_block(grid, fine_bricks, fine_resident, bx, by, bz)) continue;
+        if (fine_resident_block(grid, fine_bricks, fine_resident, bx, by, bz, apron.fine)) continue;
         lod[i] = 1;
-        const CoarseFootprint f = coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale);
+        const CoarseFootprint f = coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse());
         bool all = true;
         for_coarse_bricks(f, coarse_bricks, [&](size_t k) { all = all && coarse_resident[k]; });
         ranges[i] = all ? footprint_range(f, coarse_ranges, coarse_grid) : kBlockNotResident;

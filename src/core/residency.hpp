@@ -101,12 +101,21 @@ namespace sparsecast {
 // Multi-resolution stand-ins (issue 5): where the budget leaves fine bricks out, a coarser level
 // of the pyramid stands in. For renderer block b with samples u in [b B, (b + 1) B] (the last
 // block to d), the coarse level is sampled at u * scale (scale = 1 / 2^k), reading coarse texels
-// [floor(b B scale - 1/2), floor(u_max scale - 1/2) + 1] (clamped): its footprint.
+// [floor(b B scale - 1/2), floor(u_max scale - 1/2) + 1] (clamped): its footprint. With gradient
+// effects a coarse sample also reads the coarse level at +-1 coarse voxel: `apron` (0 or 1) more
+// coarse voxels on each side.
 struct CoarseFootprint {
   uint32_t lo[3], hi[3];  // inclusive coarse voxel range
 };
 CoarseFootprint coarse_footprint(const BlockGrid& grid, uint32_t bx, uint32_t by, uint32_t bz, const Dims& coarse_dims,
-                                 double scale);
+                                 double scale, uint32_t apron = 0);
+// The apron of a sample, in fine voxels (Effects::apron_voxels: 1, or 2 with gradients), for
+// both levels of a multi-resolution plan: the fine level's apron, and one coarse voxel more of
+// coarse footprint when gradients are read.
+struct SampleApron {
+  uint32_t fine = 1;
+  uint32_t coarse() const { return fine > 1 ? 1u : 0u; }
+};
 
 struct MultiResolution {
   ResidencyPlan fine;                   // the fine level's plan (within budget - coarse reserve)
@@ -125,7 +134,7 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
                               const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
                               const BrickGrid& coarse_bricks, double scale, const std::vector<uint32_t>& prefix,
                               uint64_t page_bytes, uint64_t budget_bytes, const Vec3& eye,
-                              const ViewRays* view = nullptr);
+                              const ViewRays* view = nullptr, SampleApron apron = {});
 
 // Renderer block ranges and LOD map for multi-resolution: fully fine-resident blocks keep the
 // fine range (LOD 0); every other block has LOD 1 and the merged coarse range over its footprint
@@ -134,6 +143,6 @@ void multires_block_ranges(const std::vector<uint32_t>& fine_ranges, const Block
                            const BlockGrid& grid, const BrickGrid& fine_bricks, const std::vector<uint8_t>& fine_resident,
                            const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
                            const BrickGrid& coarse_bricks, const std::vector<uint8_t>& coarse_resident, double scale,
-                           std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod);
+                           std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod, SampleApron apron = {});
 
 }  // namespace sparsecast

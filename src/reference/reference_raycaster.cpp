@@ -25,8 +25,6 @@ class Oracle {
       : volume_(v), lut_(lut), mapping_(m), settings_(s),
         dims_{double(v.info.dims[0]), double(v.info.dims[1]), double(v.info.dims[2])}, stand_in_(stand_in) {
     const Effects& e = settings_.effects;
-    if (e.needs_gradient() && stand_in_)
-      throw Error("the reference renders gradient effects on one level only (no coarse stand-in)");
     lights_ = effective_lights(e);
     for (Light& l : lights_) l.direction = normalize(l.direction);
     double table_max = 1.0;
@@ -69,17 +67,20 @@ class Oracle {
     return texel_value(v.info.type, v.raw(size_t(x), size_t(y), size_t(z)));
   }
 
-  // The sample at u: the volume, or in a stand-in block the coarse level at u * scale.
-  double sample(Vec3 u) const {
-    if (stand_in_) {
-      size_t index = 0;
-      for (int a = 2; a >= 0; --a) {
-        const uint32_t b = std::min(uint32_t(std::max(u[a], 0.0) / stand_in_->block), stand_in_->map[a] - 1);
-        index = index * stand_in_->map[a] + b;
-      }
-      if ((*stand_in_->lod)[index]) return trilinear(*stand_in_->coarse, u * stand_in_->scale);
+  // Whether the sample at u comes from the coarse stand-in (its block's LOD map entry).
+  bool coarse_at(Vec3 u) const {
+    if (!stand_in_) return false;
+    size_t index = 0;
+    for (int a = 2; a >= 0; --a) {
+      const uint32_t b = std::min(uint32_t(std::max(u[a], 0.0) / stand_in_->block), stand_in_->map[a] - 1);
+      index = index * stand_in_->map[a] + b;
     }
-    return trilinear(volume_, u);
+    return (*stand_in_->lod)[index] != 0;
+  }
+
+  // The sample at u: the volume, or in a stand-in block the coarse level at u * scale.
+  double sample(Vec3 u, bool coarse) const {
+    return coarse ? trilinear(*stand_in_->coarse, u * stand_in_->scale) : trilinear(volume_, u);
   }
 
   double trilinear(const DenseVolume& v, Vec3 u) const {
@@ -102,12 +103,13 @@ class Oracle {
   }
 
   // Twins of shaders/raycast_effects.glsl (see the safety notes there).
-  Vec3 gradient(Vec3 u, Vec3 spacing) const {
+  Vec3 gradient(Vec3 u, Vec3 spacing, bool coarse) const {
     const Vec3 ex{1, 0, 0}, ey{0, 1, 0}, ez{0, 0, 1};
-    const Vec3 g{trilinear(volume_, u + ex) - trilinear(volume_, u - ex),
-                 trilinear(volume_, u + ey) - trilinear(volume_, u - ey),
-                 trilinear(volume_, u + ez) - trilinear(volume_, u - ez)};
-    return div(g * 0.5, spacing);
+    const DenseVolume& v = coarse ? *stand_in_->coarse : volume_;
+    const Vec3 c = coarse ? u * stand_in_->scale : u;
+    const Vec3 g{trilinear(v, c + ex) - trilinear(v, c - ex), trilinear(v, c + ey) - trilinear(v, c - ey),
+                 trilinear(v, c + ez) - trilinear(v, c - ez)};
+    return div(g * (0.5 * (coarse ? stand_in_->scale : 1.0)), spacing);
   }
 
   double gradient_factor(double magnitude) const {
@@ -162,10 +164,11 @@ class Oracle {
     for (uint64_t i = 0; i < seg.count; ++i) {
       const Vec3 u = seg.front + double(i) * seg.step;
       double rgba[4];
-      lookup(sample(u), rgba);
+      const bool coarse = coarse_at(u);
+      lookup(sample(u, coarse), rgba);
       ++samples;
       if (e.needs_gradient() && rgba[3] > 0.0) {
-        const Vec3 g = gradient(u, spacing);
+        const Vec3 g = gradient(u, spacing, coarse);
         if (e.gradient_opacity) rgba[3] *= gradient_factor(length(g));
         if (e.shading) shade(rgba, g, towards_eye);
       }

@@ -415,7 +415,8 @@ static double VolumeRenderer_coarse_scale(uint32_t fine_level, uint32_t coarse_l
 void VolumeRenderer::apply_multires_ranges() {
   const double scale = VolumeRenderer_coarse_scale(level_, coarse_level_);
   multires_block_ranges(summary_ranges_, summary_grid_, grid_, bricks_, resident_, coarse_summary_ranges_,
-                        coarse_summary_grid_, coarse_bricks_, coarse_resident_, scale, block_ranges_, lod_);
+                        coarse_summary_grid_, coarse_bricks_, coarse_resident_, scale, block_ranges_, lod_,
+                        SampleApron{sparse_apron_});
   const VkExtent3D map_extent{grid_.map[0], grid_.map[1], grid_.map[2]};
   if (!lod_image_)
     lod_image_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, map_extent,
@@ -742,9 +743,6 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
   if (sparse() && s.ess == EssMode::None)
     throw Error("a sparse volume renders with --ess block or chebyshev: without a skip map, rays would read "
                 "pages that are not bound");
-  if (s.effects.needs_gradient() && multires())
-    throw Error("shading and gradient opacity read neighbours at the fine level, which a coarse stand-in does not "
-                "have: raise the budget so that every needed brick is resident");
   if (sparse() && s.effects.apron_voxels() > sparse_apron_)
     throw Error("internal error: the sparse volume was uploaded for an apron of " + std::to_string(sparse_apron_) +
                 " voxel(s), but the effects read " + std::to_string(s.effects.apron_voxels()));
