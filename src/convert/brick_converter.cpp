@@ -179,7 +179,7 @@ struct CCtxDeleter {
 // Per-thread scratch, reused across bricks and levels.
 struct Scratch {
   std::unique_ptr<ZSTD_CCtx, CCtxDeleter> cctx{ZSTD_createCCtx()};
-  std::vector<uint8_t> gather, packed, row_lo, row_hi;
+  std::vector<uint8_t> gather, packed, row_lo, row_hi, window_lo, window_hi;
 };
 
 // Shared by all levels of one conversion.
@@ -350,6 +350,18 @@ void merge(const T* plo, const T* phi, size_t n, T* lo, T* hi) {
     lo[i] = plo[i] < lo[i] ? plo[i] : lo[i];
     hi[i] = phi[i] > hi[i] ? phi[i] : hi[i];
   }
+}
+
+// w[x] = min (or max) of v[x .. x + 3], for x + 3 < n: two passes of pairwise min/max over
+// shifted rows, which the compiler vectorises. A block's x span [x0, x1] (5 or 6 voxels with its
+// apron, up to 8 for the last block) is then covered by windows at x0, x0 + 4, ... and x1 - 3
+// (overlap does no harm to a min or max): two loads per block instead of a scalar loop over
+// every voxel of the span, which was a fifth of the band work.
+template <typename T, bool kMax>
+void windows_of_four(const T* v, size_t n, T* w) {
+  if (n < 4) return;
+  for (size_t x = 0; x + 1 < n; ++x) w[x] = kMax ? std::max(v[x], v[x + 1]) : std::min(v[x], v[x + 1]);
+  for (size_t x = 0; x + 3 < n; ++x) w[x] = kMax ? std::max(w[x], w[x + 2]) : std::min(w[x], w[x + 2]);
 }
 
 // Mean of eight voxels, rounded to nearest (half away from zero, as std::lround) for integers.
@@ -620,6 +632,10 @@ class LevelBuilder {
     scratch.row_hi.resize(size_t(dx) * sizeof(T));
     T* lo = as<T>(scratch.row_lo.data());
     T* hi = as<T>(scratch.row_hi.data());
+    scratch.window_lo.resize(size_t(dx) * sizeof(T));
+    scratch.window_hi.resize(size_t(dx) * sizeof(T));
+    T* wlo = as<T>(scratch.window_lo.data());
+    T* whi = as<T>(scratch.window_hi.data());
     std::vector<const T*> rows;
     for (size_t position = 0; position < layers_.size(); ++position) {
       const Layer& layer = layers_[position];
@@ -651,10 +667,19 @@ class LevelBuilder {
         }
         reduce_rows(rows.data(), rows.size(), dx, lo, hi);
         T* out = as<T>(chunk_pool_[position].data()) + size_t(by) * bx_count * 2;
+        windows_of_four<T, false>(lo, dx, wlo);
+        windows_of_four<T, true>(hi, dx, whi);
         for (uint32_t bx = 0; bx < bx_count; ++bx) {
           const auto [x0, x1] = x_spans_[bx];
-          T m = lo[x0], M = hi[x0];
-          for (uint32_t x = x0 + 1; x <= x1; ++x) m = std::min(m, lo[x]), M = std::max(M, hi[x]);
+          T m, M;
+          if (x1 - x0 >= 3) {  // a span of at least four voxels: windows (floats: NaN-free here,
+            m = wlo[x1 - 3];   // non-finite voxels are already +-inf in lo/hi)
+            M = whi[x1 - 3];
+            for (uint32_t x = x0; x + 3 < x1; x += 4) m = std::min(m, wlo[x]), M = std::max(M, whi[x]);
+          } else {
+            m = lo[x0], M = hi[x0];
+            for (uint32_t x = x0 + 1; x <= x1; ++x) m = std::min(m, lo[x]), M = std::max(M, hi[x]);
+          }
           out[2 * bx] = m;
           out[2 * bx + 1] = M;
         }
