@@ -390,12 +390,15 @@ void downsample_row(const T* a0, const T* a1, const T* b0, const T* b1, uint32_t
     }
   } else {
     // Two passes the vectoriser handles: the vertical sum of the four rows, then pairs along x.
-    thread_local std::vector<int32_t> column;
+    // For 8-bit voxels the sums (at most 8 x 255) fit 16 bits, which halves the column's memory
+    // traffic against 32 bits (the column pass was half of the band's downsampling time).
+    using Sum = std::conditional_t<sizeof(T) == 1, uint16_t, int32_t>;
+    thread_local std::vector<Sum> column;
     column.resize(width);
-    int32_t* c = column.data();
-    for (uint32_t x = 0; x < width; ++x) c[x] = int32_t(a0[x]) + a1[x] + b0[x] + b1[x];
-    for (uint32_t i = 0; i < pairs; ++i) out[i] = mean8<T>(c[2 * i] + c[2 * i + 1]);
-    if (pairs < out_width) out[pairs] = mean8<T>(2 * c[2 * pairs]);  // odd width: clamped onto itself
+    Sum* c = column.data();
+    for (uint32_t x = 0; x < width; ++x) c[x] = Sum(Sum(a0[x]) + Sum(a1[x]) + Sum(b0[x]) + Sum(b1[x]));
+    for (uint32_t i = 0; i < pairs; ++i) out[i] = mean8<T>(int32_t(c[2 * i]) + int32_t(c[2 * i + 1]));
+    if (pairs < out_width) out[pairs] = mean8<T>(2 * int32_t(c[2 * pairs]));  // odd width: clamped onto itself
   }
 }
 
