@@ -393,11 +393,30 @@ void downsample_row(const T* a0, const T* a1, const T* b0, const T* b1, uint32_t
     // For 8-bit voxels the sums (at most 8 x 255) fit 16 bits, which halves the column's memory
     // traffic against 32 bits (the column pass was half of the band's downsampling time).
     using Sum = std::conditional_t<sizeof(T) == 1, uint16_t, int32_t>;
+    uint32_t i = 0;
+    if constexpr (sizeof(T) == 1) {
+      // 8-bit: 16 input bytes of each row per step, read as eight 16-bit lanes; the low and the
+      // high byte of a lane are the voxel pair (x = 2i, 2i + 1), so (lane & 0xff) + (lane >> 8)
+      // is the pair's sum, and four rows give the eight-voxel sums, at most 2040, in 16 bits.
+      typedef uint16_t V __attribute__((vector_size(16)));
+      for (; i + 8 <= pairs; i += 8) {
+        V sum = V{} + 4;  // rounding: (sum + 4) >> 3, as mean8
+        for (const T* r : {a0, a1, b0, b1}) {
+          V v;
+          std::memcpy(&v, r + 2 * i, sizeof v);
+          sum += (v & 0xff) + (v >> 8);
+        }
+        sum >>= 3;
+        typedef uint8_t Bytes8 __attribute__((vector_size(8)));
+        const Bytes8 means = __builtin_convertvector(sum, Bytes8);  // <= 255: exact
+        std::memcpy(out + i, &means, sizeof means);
+      }
+    }
     thread_local std::vector<Sum> column;
     column.resize(width);
     Sum* c = column.data();
-    for (uint32_t x = 0; x < width; ++x) c[x] = Sum(Sum(a0[x]) + Sum(a1[x]) + Sum(b0[x]) + Sum(b1[x]));
-    for (uint32_t i = 0; i < pairs; ++i) out[i] = mean8<T>(int32_t(c[2 * i]) + int32_t(c[2 * i + 1]));
+    for (uint32_t x = 2 * i; x < width; ++x) c[x] = Sum(Sum(a0[x]) + Sum(a1[x]) + Sum(b0[x]) + Sum(b1[x]));
+    for (; i < pairs; ++i) out[i] = mean8<T>(int32_t(c[2 * i]) + int32_t(c[2 * i + 1]));
     if (pairs < out_width) out[pairs] = mean8<T>(2 * int32_t(c[2 * pairs]));  // odd width: clamped onto itself
   }
 }
