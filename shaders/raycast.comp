@@ -104,7 +104,7 @@ void main() {
       // gradient is computed only here, and only in variants that ask for it.
       if ((kShading || kGradientOpacity) && rgba.a > 0.0) {
         const vec3 gradient = gradientAt(u, coarse);
-        if (kGradientOpacity) rgba.a *= gradientOpacity(length(gradient));
+        if (kGradientOpacity) rgba.a *= gradientOpacity(gradientLength(gradient));
         if (kShading) rgba.rgb = shade(rgba.rgb, gradient, towardsEye);
       }
 #endif

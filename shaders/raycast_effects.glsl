@@ -24,6 +24,14 @@ vec3 gradientAt(vec3 u, bool coarse) {
   return g;
 }
 
+// |g| without overflow or underflow of the squares: scaled by the largest component first (a
+// float square overflows above |g| ~ 1.8e19, far inside the range of float data). Infinite only
+// when |g| itself exceeds the float range, then the callers take their defined limits.
+float gradientLength(vec3 g) {
+  const float m = max(max(abs(g.x), abs(g.y)), abs(g.z));
+  return m > 0.0 && !isinf(m) ? m * length(g / m) : m;
+}
+
 // Opacity factor for a gradient magnitude: the table interpolated linearly, clamped at its ends.
 float gradientOpacity(float magnitude) {
   const float x = clamp(magnitude * effects.gradient_map.x, 0.0, float(kGradientLutSize - 1u));
@@ -36,21 +44,25 @@ float gradientOpacity(float magnitude) {
 
 // Blinn-Phong, two-sided (the normal is turned towards the eye): rgb (ambient + diffuse sum of
 // n.l) + specular sum of (n.h)^shininess, per light colour. Safe cases:
-// - no gradient (|g| = 0, e.g. inside a uniform region; also NaN never reaches here since the
-//   texels are finite): no normal exists, the sample is lit as if it faced every light
-//   (ambient + diffuse, no highlight), a defined and finite colour;
+// - no gradient (largest component 0 or below 1e-30, e.g. inside a uniform region), or one
+//   beyond the float range (differences of values near +-3.4e38): no normal, the sample is lit
+//   as if it faced every light (ambient + diffuse, no highlight), a defined and finite colour
+//   (NaN never reaches here: the texels are finite);
 // - a light exactly opposite the eye (l + v = 0): no half vector, no highlight;
 // - pow(0, s) with s >= 1 (validated on the host) is 0.
 vec3 shade(vec3 rgb, vec3 gradient, vec3 towardsEye) {
   const vec4 m = effects.material;
-  const float len = length(gradient);
+  // The normal from the gradient scaled by its largest component (see gradientLength): exact
+  // for any finite gradient. None (zero, below 1e-30, or beyond the float range): the defined
+  // no-normal case below.
+  const float largest = max(max(abs(gradient.x), abs(gradient.y)), abs(gradient.z));
   vec3 lit = vec3(m.x);
   vec3 highlight = vec3(0.0);
-  if (!(len > 1.0e-30)) {
+  if (!(largest > 1.0e-30) || isinf(largest)) {
     for (uint l = 0u; l < effects.counts.x; ++l) lit += m.y * effects.light_colour[l].rgb;
     return rgb * lit;
   }
-  vec3 n = gradient / len;
+  vec3 n = normalize(gradient / largest);
   if (dot(n, towardsEye) < 0.0) n = -n;
   for (uint l = 0u; l < effects.counts.x; ++l) {
     const vec3 towardsLight = effects.light_direction[l].w != 0.0 ? towardsEye : effects.light_direction[l].xyz;

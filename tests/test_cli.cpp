@@ -481,3 +481,36 @@ TEST_F(Cli, SweepWritesTableJsonAndPlotAndErrorFallsWithSampling) {
   const CommandResult again = run("sweep " + dir_.file("scene.json") + " -o " + prefix + " --frames 1");
   EXPECT_EQ(again.exit_code, 1);
 }
+
+// When level 0 of a brick file does not fit the device's sparse images, a coarser level is
+// rendered: the rays must be in that level's texel space, so the frame equals the dense render
+// of the exported level with its spacing (it was drawn at twice the size before this test).
+TEST_F(Cli, ACoarserLevelRenderedSparseEqualsItsDenseExport) {
+  const std::string vol = synth("s_150x70x45_uint8.raw", "--shape shells --dims 150x70x45 --type uint8");
+  const std::string scv = dir_.file("s.scv");
+  ASSERT_EQ(run("convert " + vol + " -o " + scv).exit_code, 0);
+  ASSERT_EQ(run("export " + scv + " --level 1 -o " + dir_.file("l1_75x35x23_uint8.raw")).exit_code, 0);
+  const std::string view = " --size 48x40 --tf ramp:60:255 --range 0:255 --eye 300,-120,160 --at 75,35,22 --up 0,0,1 ";
+  // 300 KiB per image: a level-0 brick layer (9 pages, 576 KiB) cannot fit, level 1 (4 pages) can.
+  CommandResult r = run("render " + scv + view + "--max-image-bytes 300K --shading on -o " + dir_.file("sparse.png") +
+                        " --stats " + dir_.file("s.json"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(slurp(dir_.file("s.json")))["level"], 1) << r.err;
+  r = run("render " + dir_.file("l1_75x35x23_uint8.raw") + view + "--spacing 2,2,2 --shading on -o " + dir_.file("dense.png"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(slurp(dir_.file("sparse.png")), slurp(dir_.file("dense.png")));
+}
+
+// A volume on the command line comes with its own dims and type, whatever the scene's volume
+// section says; and a typo in a section that the command line overrides still fails.
+TEST_F(Cli, SceneVolumeSectionIsTheScenesOwnAndOverriddenSectionsAreStillChecked) {
+  const std::string vol = synth("v_16x16x16_uint8.raw", "--shape shells --dims 16x16x16");
+  const std::string scv = dir_.file("v.scv");
+  ASSERT_EQ(run("convert " + vol + " -o " + scv).exit_code, 0);
+  std::ofstream(dir_.file("scene.json")) << R"({"volume": {"path": "elsewhere_8x8x8_uint16.raw", "dims": [8, 8, 8], "type": "uint16"},
+      "image": {"width": 20, "height": 10}})";
+  CommandResult r = run("render " + scv + " --scene " + dir_.file("scene.json") + " -o " + dir_.file("a.png"));
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  std::ofstream(dir_.file("typo.json")) << R"({"volume": {"path": "v_16x16x16_uint8.raw"}, "image": {"widht": 20, "height": 10}})";
+  expect_clean_failure("render --scene " + dir_.file("typo.json") + " --size 8x8 -o " + dir_.file("b.png"));
+}

@@ -197,3 +197,16 @@ TEST(Synth, BlobsHitTheRequestedOccupancy) {
     EXPECT_NEAR(double(nonzero) / v.data.size(), occupancy, 0.35 * occupancy) << occupancy;
   }
 }
+
+TEST(Image, CompareImagesCountsNaNAsTheLargestDifference) {
+  sparsecast::ImageRGBA a(2, 1), b(2, 1);
+  a.pixels[0] = 0.5f;
+  b.pixels[0] = 0.5f;
+  EXPECT_EQ(sparsecast::compare_images(a, b).rmse, 0.0);
+  a.pixels[4] = std::nanf("");
+  const auto e = sparsecast::compare_images(a, b);
+  EXPECT_EQ(e.max_abs, 1.0);
+  EXPECT_EQ(e.share_over_1_255, 0.5);
+  EXPECT_GT(e.rmse, 0.4);
+  EXPECT_TRUE(std::isfinite(e.psnr_db));
+}

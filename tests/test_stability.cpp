@@ -152,6 +152,11 @@ TEST_F(Stability, FloatDataSpanning1e30To1e30) {
   Case wide{v, colourful(0, hi)};
   wide.settings = settings(40, 36);
   run_case(wide, "range_1e-30_1e30");
+  // Shaded: gradients up to ~1e30 per voxel, whose squares overflow float; the normal and the
+  // magnitude are taken after scaling by the largest component, as the oracle's double gets them.
+  wide.settings.effects.shading = wide.settings.effects.gradient_opacity = true;
+  wide.settings.effects.gradient_points = {{0, 0.2}, {1e29, 1}};
+  run_case(wide, "range_1e-30_1e30_shaded");
   Case narrow{v, colourful(0, 1e-21)};
   narrow.lo = 0;
   narrow.hi = 1e-21;

@@ -61,9 +61,9 @@ void run_bench(const BenchOptions& o) {
     nlohmann::json row;
     for (EssMode mode : {EssMode::None, EssMode::Block, EssMode::Chebyshev}) {
       s.ess = mode;
-      const ImageRGBA image = renderer.render(scene.rays, s);
-      const auto ms = renderer.time_frames(scene.rays, s, o.frames);
-      const FrameCounters c = renderer.count(scene.rays, s);
+      const ImageRGBA image = renderer.render(gpu.rays, s);
+      const auto ms = renderer.time_frames(gpu.rays, s, o.frames);
+      const FrameCounters c = renderer.count(gpu.rays, s);
       const double med = median(ms);
       bool identical = true;
       if (mode == EssMode::None) {

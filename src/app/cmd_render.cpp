@@ -30,7 +30,7 @@ void run_render(const RenderOptions& o) {
   VolumeRenderer& renderer = gpu.renderer;
   const MapBuildTimes& maps = gpu.maps;
   const auto t_frame = std::chrono::steady_clock::now();
-  ImageRGBA image = renderer.render(scene.rays, settings);
+  ImageRGBA image = renderer.render(gpu.rays, settings);
   // Time to the first frame: device, upload, maps, one frame. Without --progressive that frame
   // is complete; with it, the first frame shows the coarse stand-in only.
   const double first_frame_ms =
@@ -57,7 +57,7 @@ void run_render(const RenderOptions& o) {
       const ResidencyStats change = renderer.update_residency(resident);
       const MapBuildTimes m = renderer.set_lut(scene.lut);
       const auto t0 = std::chrono::steady_clock::now();
-      image = renderer.render(scene.rays, settings);
+      image = renderer.render(gpu.rays, settings);
       const double frame_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       record(change.upload_ms, change.bind_ms, m.occupancy_ms + m.distance_ms, frame_ms);
     }
@@ -72,8 +72,8 @@ void run_render(const RenderOptions& o) {
       std::printf("wrote %s (%ux%u)\n", o.output.c_str(), settings.width, settings.height);
     return;
   }
-  const std::vector<double> ms = renderer.time_frames(scene.rays, settings, frames);
-  const FrameCounters counters = renderer.count(scene.rays, settings);
+  const std::vector<double> ms = renderer.time_frames(gpu.rays, settings, frames);
+  const FrameCounters counters = renderer.count(gpu.rays, settings);
   const double med = median(ms), min = *std::min_element(ms.begin(), ms.end());
   std::printf("%s%ux%u, ess %s, %u frames: median %.2f ms, min %.2f ms; %llu samples/frame, %.1f Msamples/s\n",
               o.output.empty() ? "" : ("wrote " + o.output + "; ").c_str(), settings.width,

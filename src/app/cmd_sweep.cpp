@@ -333,6 +333,10 @@ void run_sweep(const SweepOptions& o) {
   if (scene.info.type == VoxelType::UInt16 || scene.info.type == VoxelType::Int16) lower = {VoxelType::UInt8};
   std::string precision_note;
   if (lower.empty()) precision_note = "the data are 8-bit: no lower precision to try";
+  if (!(scene.hi > scene.lo)) {
+    lower.clear();
+    precision_note = "the table's value range is empty: quantising it would lose everything";
+  }
   for (VoxelType t : lower) {
     // Quantised over the table's range [lo, hi]: the same table serves, values outside clamp
     // to its ends as they do in the lookup.
@@ -428,7 +432,18 @@ void run_sweep(const SweepOptions& o) {
   std::ostringstream md;
   char line[512];
   md << "# Accuracy against time: " << std::filesystem::path(scene.input).filename().string() << "\n\n";
-  md << "Produced by `sparsecast sweep " << o.scene_file << " -o " << o.prefix << "` on " << sweep.device() << ".\n\n";
+  // The command that reproduces this report (from the folder it ran in), non-default options included.
+  std::string command = "build/sparsecast sweep " + o.scene_file + " -o " + o.prefix + " --force";
+  const SweepOptions defaults;
+  if (o.frames != defaults.frames) command += " --frames " + std::to_string(o.frames);
+  if (o.rounds != defaults.rounds) command += " --rounds " + std::to_string(o.rounds);
+  if (o.levels != defaults.levels) command += " --levels " + std::to_string(o.levels);
+  if (o.samplings != defaults.samplings) command += " --samplings " + o.samplings;
+  if (o.reference_sampling != defaults.reference_sampling)
+    command += " --reference-sampling " + number_text(o.reference_sampling);
+  md << "Reproduce (from the folder it ran in; for the committed reports the repository root, with `../shared` "
+        "beside it): `"
+     << command << "`. Device: " << sweep.device() << ".\n\n";
   md << "Volume " << format_dims(scene.info.dims) << " " << voxel_type_name(scene.info.type) << ", table range ["
      << number_text(scene.lo) << ", " << number_text(scene.hi) << "]; image " << base.width << "x" << base.height
      << "; ESS " << ess_mode_name(base.ess) << ", ERT " << (base.early_ray_termination ? "on" : "off") << " ("

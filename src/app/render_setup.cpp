@@ -100,7 +100,8 @@ uint64_t device_heap_bytes(const gpu::Context& context) {
 
 }  // namespace
 
-SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(scene)), renderer(context) {
+SceneRenderer::SceneRenderer(const Scene& scene)
+    : context(context_options_for(scene)), renderer(context), rays(scene.rays) {
   const auto t0 = std::chrono::steady_clock::now();
   const bool want_sparse = scene.reader && scene.sparse;
   if (want_sparse && !context.has_sparse() && scene.sparse_required)
@@ -157,11 +158,11 @@ SceneRenderer::SceneRenderer(const Scene& scene) : context(context_options_for(s
     const uint64_t overhead = VolumeRenderer::overhead_bytes(d, scene.block, false, coarse_dims);
     const uint64_t overhead_mr = VolumeRenderer::overhead_bytes(d, scene.block, true, coarse_dims);
     if (overhead >= budget) throw Error("--budget does not hold the occupancy and distance maps of this level");
-    // The view in this level's texel space: bricks in the frustum first.
-    ViewRays level_rays = scene.rays;
-    const double shrink = 1.0 / double(1u << level);
-    level_rays.eye = scene.rays.eye * shrink;
-    if (level_rays.ortho) level_rays.right = level_rays.right * shrink, level_rays.up = level_rays.up * shrink;
+    // The view in this level's texel space (a level l voxel is 2^l voxels of level 0): what the
+    // frames are rendered with, and for the plan, bricks in the frustum first.
+    rays = make_view_rays(scene.camera, scene.info.spacing * double(1u << level), scene.settings.width,
+                          scene.settings.height);
+    const ViewRays& level_rays = rays;
     plan = plan_residency(needed, bricks, page, budget - overhead, eye_texels, &page_cost, &level_rays);
     plan.budget_bytes = budget;
     uint64_t& overhead_used = overhead_bytes;

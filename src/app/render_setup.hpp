@@ -64,6 +64,9 @@ struct SceneRenderer {
   explicit SceneRenderer(const Scene& scene);
   gpu::Context context;
   VolumeRenderer renderer;
+  // The rays in the texel space of the level that is rendered (scene.rays unless a sparse
+  // brick file renders a coarser level because level 0 does not fit the device's images).
+  ViewRays rays;
   MapBuildTimes maps;
   // Sparse path: what was chosen and why, and what residency cost.
   std::string residency_note;

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "core/error.hpp"
+#include "core/transfer_function.hpp"
 
 namespace sparsecast::app {
 namespace {
@@ -181,80 +182,141 @@ SceneOptions merge_scene_file(const SceneOptions& options) {
   // Whether the command line gave an option (then it wins over the scene).
   auto given = [&](const char* name) { return options.cli && options.cli->count(name) > 0; };
 
+  // Every section is parsed and checked (a typo fails even where the command line overrides
+  // it); then each value is applied unless the command line gave its option.
+  auto apply = [&](bool present, const char* option, auto&& assign) {
+    if (present && !given(option)) assign();
+  };
   if (doc.contains("volume")) {
     const json& v = doc["volume"];
     check_keys(v, where + ": volume", {"path", "dims", "type", "spacing", "range"});
-    if (v.contains("path") && options.input.empty()) o.input = resolve(text(v["path"], "volume.path"), folder);
-    if (v.contains("dims") && !given("--dims")) {
+    const std::string scene_path = v.contains("path") ? resolve(text(v["path"], "volume.path"), folder) : "";
+    std::string dims, type, spacing, range;
+    if (v.contains("dims")) {
       const json& d = v["dims"];
-      if (d.is_string()) o.dims = d.get<std::string>();
-      else if (d.is_array() && d.size() == 3)
-        o.dims = std::to_string(int64_t(number(d[0], "volume.dims"))) + "x" + std::to_string(int64_t(number(d[1], "volume.dims"))) +
-                 "x" + std::to_string(int64_t(number(d[2], "volume.dims")));
-      else throw Error("volume.dims must be \"WxHxD\" or [w, h, d]");
+      if (d.is_string()) {
+        dims = d.get<std::string>();
+      } else if (d.is_array() && d.size() == 3) {
+        for (int a = 0; a < 3; ++a) {
+          const double n = number(d[a], "volume.dims");
+          if (n < 1 || n > 2147483647.0 || n != std::floor(n)) throw Error("volume.dims must be positive integers");
+          dims += (a ? "x" : "") + std::to_string(int64_t(n));
+        }
+      } else {
+        throw Error("volume.dims must be \"WxHxD\" or [w, h, d]");
+      }
     }
-    if (v.contains("type") && !given("--type")) o.type = text(v["type"], "volume.type");
-    if (v.contains("spacing") && !given("--spacing")) o.spacing = vec3_text(v["spacing"], "volume.spacing");
-    if (v.contains("range") && !given("--range")) {
+    if (v.contains("type")) type = text(v["type"], "volume.type");
+    if (v.contains("spacing")) spacing = vec3_text(v["spacing"], "volume.spacing");
+    if (v.contains("range")) {
       const json& r = v["range"];
       if (!r.is_array() || r.size() != 2) throw Error("volume.range must be [lo, hi]");
       std::ostringstream out;
       out.precision(17);
       out << number(r[0], "volume.range") << ":" << number(r[1], "volume.range");
-      o.range = out.str();
+      range = out.str();
+    }
+    // The section describes the scene's own volume: a volume given on the command line comes
+    // with its own dims, type, spacing and range (its name, its header, its options).
+    if (options.input.empty()) {
+      o.input = scene_path;
+      apply(!dims.empty(), "--dims", [&] { o.dims = dims; });
+      apply(!type.empty(), "--type", [&] { o.type = type; });
+      apply(!spacing.empty(), "--spacing", [&] { o.spacing = spacing; });
+      apply(!range.empty(), "--range", [&] { o.range = range; });
     }
   }
-  if (doc.contains("transfer_function") && !given("--tf")) {
+  if (doc.contains("transfer_function")) {
     const json& tf = doc["transfer_function"];
-    if (tf.is_string()) o.tf = resolve(tf.get<std::string>(), folder);
-    else if (tf.is_object()) o.tf_json = tf.dump();
-    else throw Error("transfer_function must be {\"points\": [...]}, \"ramp:LO:HI\" or a file path");
+    std::string file, inline_json;
+    if (tf.is_string()) {
+      file = resolve(tf.get<std::string>(), folder);
+    } else if (tf.is_object()) {
+      inline_json = tf.dump();
+      TransferFunction::from_json_text(inline_json, "in scene " + path);  // checked here, also when --tf wins
+    } else {
+      throw Error("transfer_function must be {\"points\": [...]}, \"ramp:LO:HI\" or a file path");
+    }
+    apply(true, "--tf", [&] { o.tf = file, o.tf_json = inline_json; });
   }
   if (doc.contains("camera")) {
     const json& c = doc["camera"];
     check_keys(c, where + ": camera", {"eye", "at", "up", "fov", "ortho", "ortho_height", "view"});
+    const std::string view = c.contains("view") ? text(c["view"], "camera.view") : "";
+    const std::string eye = c.contains("eye") ? vec3_text(c["eye"], "camera.eye") : "";
+    const std::string at = c.contains("at") ? vec3_text(c["at"], "camera.at") : "";
+    const std::string up = c.contains("up") ? vec3_text(c["up"], "camera.up") : "";
+    const double fov = c.contains("fov") ? number(c["fov"], "camera.fov") : o.fov;
+    const bool ortho = c.contains("ortho") ? boolean(c["ortho"], "camera.ortho") : o.ortho;
+    const double ortho_height = c.contains("ortho_height") ? number(c["ortho_height"], "camera.ortho_height") : o.ortho_height;
+    // A camera on the command line (--eye, --at, --up or --view) replaces the scene's camera as a
+    // whole, projection included: so an orthographic scene renders in perspective with --eye.
     const bool cli_camera = given("--eye") || given("--at") || given("--up") || given("--view");
     if (!cli_camera) {
-      if (c.contains("view")) o.view = text(c["view"], "camera.view");
-      if (c.contains("eye")) o.eye = vec3_text(c["eye"], "camera.eye");
-      if (c.contains("at")) o.at = vec3_text(c["at"], "camera.at");
-      if (c.contains("up")) o.up = vec3_text(c["up"], "camera.up");
+      o.view = view, o.eye = eye, o.at = at, o.up = up;
+      apply(true, "--fov", [&] { o.fov = fov; });
+      apply(true, "--ortho", [&] { o.ortho = ortho; });
+      apply(true, "--ortho-height", [&] { o.ortho_height = ortho_height; });
     }
-    if (c.contains("fov") && !given("--fov")) o.fov = number(c["fov"], "camera.fov");
-    if (c.contains("ortho") && !given("--ortho")) o.ortho = boolean(c["ortho"], "camera.ortho");
-    if (c.contains("ortho_height") && !given("--ortho-height")) o.ortho_height = number(c["ortho_height"], "camera.ortho_height");
   }
-  if (doc.contains("image") && !given("--size")) {
+  if (doc.contains("image")) {
     const json& im = doc["image"];
     check_keys(im, where + ": image", {"width", "height"});
     if (!im.contains("width") || !im.contains("height")) throw Error("image needs width and height");
     const double w = number(im["width"], "image.width"), h = number(im["height"], "image.height");
     if (w != std::floor(w) || h != std::floor(h) || w < 1 || h < 1 || w > 16384 || h > 16384)
       throw Error("image.width and image.height must be integers in [1, 16384]");
-    o.size = std::to_string(int(w)) + "x" + std::to_string(int(h));
+    apply(true, "--size", [&] { o.size = std::to_string(int(w)) + "x" + std::to_string(int(h)); });
   }
   if (doc.contains("quality")) {
     const json& q = doc["quality"];
     check_keys(q, where + ": quality", {"sampling", "ess", "block", "ert", "ert_threshold", "resume"});
-    if (q.contains("sampling") && !given("--sampling")) o.sampling = number(q["sampling"], "quality.sampling");
-    if (q.contains("ess") && !given("--ess")) o.ess = text(q["ess"], "quality.ess");
-    if (q.contains("block") && !given("--block")) {
+    if (q.contains("sampling")) {
+      const double f = number(q["sampling"], "quality.sampling");
+      apply(true, "--sampling", [&] { o.sampling = f; });
+    }
+    if (q.contains("ess")) {
+      const std::string ess = text(q["ess"], "quality.ess");
+      apply(true, "--ess", [&] { o.ess = ess; });
+    }
+    if (q.contains("block")) {
       const double b = number(q["block"], "quality.block");
       if (b != 4 && b != 8 && b != 16) throw Error("quality.block must be 4, 8 or 16");
-      o.block = unsigned(b);
+      apply(true, "--block", [&] { o.block = unsigned(b); });
     }
-    if (q.contains("ert") && !given("--ert")) o.ert = boolean(q["ert"], "quality.ert") ? "on" : "off";
-    if (q.contains("ert_threshold") && !given("--ert-threshold")) o.ert_threshold = number(q["ert_threshold"], "quality.ert_threshold");
-    if (q.contains("resume") && !given("--resume")) o.resume = number(q["resume"], "quality.resume");
+    if (q.contains("ert")) {
+      const bool ert = boolean(q["ert"], "quality.ert");
+      apply(true, "--ert", [&] { o.ert = ert ? "on" : "off"; });
+    }
+    if (q.contains("ert_threshold")) {
+      const double t = number(q["ert_threshold"], "quality.ert_threshold");
+      apply(true, "--ert-threshold", [&] { o.ert_threshold = t; });
+    }
+    if (q.contains("resume")) {
+      const double r = number(q["resume"], "quality.resume");
+      apply(true, "--resume", [&] { o.resume = r; });
+    }
   }
   if (doc.contains("residency")) {
     const json& r = doc["residency"];
     check_keys(r, where + ": residency", {"mode", "budget", "max_image_bytes"});
-    if (r.contains("mode") && !given("--residency")) o.residency = text(r["mode"], "residency.mode");
-    if (r.contains("budget") && !given("--budget")) o.budget = text(r["budget"], "residency.budget");
-    if (r.contains("max_image_bytes") && !given("--max-image-bytes")) o.max_image_bytes = text(r["max_image_bytes"], "residency.max_image_bytes");
+    if (r.contains("mode")) {
+      const std::string mode = text(r["mode"], "residency.mode");
+      apply(true, "--residency", [&] { o.residency = mode; });
+    }
+    if (r.contains("budget")) {
+      const std::string budget = text(r["budget"], "residency.budget");
+      apply(true, "--budget", [&] { o.budget = budget; });
+    }
+    if (r.contains("max_image_bytes")) {
+      const std::string bytes = text(r["max_image_bytes"], "residency.max_image_bytes");
+      apply(true, "--max-image-bytes", [&] { o.max_image_bytes = bytes; });
+    }
   }
-  if (doc.contains("device") && !given("--device")) o.device = text(doc["device"], "device");
+  if (doc.contains("device")) {
+    const std::string device = text(doc["device"], "device");
+    apply(true, "--device", [&] { o.device = device; });
+  }
   if (doc.contains("effects")) o.effects = parse_effects_json(doc["effects"], "effects");
   return o;
 }

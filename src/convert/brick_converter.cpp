@@ -8,6 +8,7 @@
 #include <cerrno>
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <condition_variable>
 #include <cstring>
@@ -392,9 +393,10 @@ void downsample_row(const T* a0, const T* a1, const T* b0, const T* b1, uint32_t
     // Two passes the vectoriser handles: the vertical sum of the four rows, then pairs along x.
     // For 8-bit voxels the sums (at most 8 x 255) fit 16 bits, which halves the column's memory
     // traffic against 32 bits (the column pass was half of the band's downsampling time).
-    using Sum = std::conditional_t<sizeof(T) == 1, uint16_t, int32_t>;
+    using Sum = std::conditional_t<std::is_same_v<T, uint8_t>, uint16_t, int32_t>;
     uint32_t i = 0;
-    if constexpr (sizeof(T) == 1) {
+    if constexpr (std::is_same_v<T, uint8_t>) {
+      static_assert(std::endian::native == std::endian::little, "the lanes below assume little-endian bytes");
       // 8-bit: 16 input bytes of each row per step, read as eight 16-bit lanes; the low and the
       // high byte of a lane are the voxel pair (x = 2i, 2i + 1), so (lane & 0xff) + (lane >> 8)
       // is the pair's sum, and four rows give the eight-voxel sums, at most 2040, in 16 bits.

@@ -89,7 +89,8 @@ ImageError compare_images(const ImageRGBA& image, const ImageRGBA& reference) {
     for (int c = 0; c < 3; ++c) {
       const double a = std::clamp(double(image.pixels[4 * p + c]), 0.0, 1.0);
       const double b = std::clamp(double(reference.pixels[4 * p + c]), 0.0, 1.0);
-      const double d = std::fabs(a - b);
+      // A NaN channel (clamp lets it through) counts as the largest difference, never as none.
+      const double d = std::isnan(a) || std::isnan(b) ? 1.0 : std::fabs(a - b);
       sum += d * d;
       worst = std::max(worst, d);
     }

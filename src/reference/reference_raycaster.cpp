@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <limits>
 
 #include "core/error.hpp"
 #include "shared_types.h"
@@ -123,7 +124,9 @@ class Oracle {
     const Effects& e = settings_.effects;
     double lit[3] = {e.ambient, e.ambient, e.ambient}, highlight[3] = {0, 0, 0};
     const double len = length(g);
-    if (!(len > 1e-30)) {
+    const double largest = std::max({std::fabs(g.x), std::fabs(g.y), std::fabs(g.z)});
+    // The shader's rule: no normal below 1e-30 (largest component) or beyond the float range.
+    if (!(largest > 1e-30) || largest > double(std::numeric_limits<float>::max())) {
       for (const Light& l : lights_)
         for (int c = 0; c < 3; ++c) lit[c] += e.diffuse * l.colour[c];
     } else {

@@ -189,7 +189,14 @@ shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping
   double table_max = 1.0;
   const std::vector<float> table = build_gradient_table(e, shader::kGradientLutSize, table_max);
   const double data_per_texel = mapping.scale * (mapping.hi - mapping.lo) / double(shader::kLutSize - 1);
-  p.gradient_map = {float(double(shader::kGradientLutSize - 1) / table_max * data_per_texel), float(data_per_texel), 0, 0};
+  const double index_scale = double(shader::kGradientLutSize - 1) / table_max * data_per_texel;
+  // The shader multiplies |grad| (texel values per world unit, float) by this: it must be a
+  // normal float, or the lookup would read entry 0 (underflow) or form inf * 0 = NaN (overflow).
+  if (e.gradient_opacity && !(index_scale >= 1e-30 && index_scale <= 1e30))
+    throw Error("gradient_opacity: magnitudes up to " + std::to_string(table_max) +
+                " do not fit this volume's value scale (table entries per unit gradient " + std::to_string(index_scale) +
+                "); give the magnitudes in data units per world unit");
+  p.gradient_map = {float(index_scale), float(data_per_texel), 0, 0};
   const std::vector<Light> lights = effective_lights(e);
   p.counts = {uint32_t(lights.size()), e.jitter_seed, 0, 0};
   for (size_t l = 0; l < lights.size(); ++l) {
