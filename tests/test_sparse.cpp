@@ -49,6 +49,19 @@ std::vector<uint8_t> needed_for(const ScvReader& reader, const ValueMapping& map
                        make_brick_grid(dims, reader.header().brick));
 }
 
+// The largest channel difference of two float images, and how many channels differ by more than
+// `tolerance` (all four, alpha included).
+std::pair<double, size_t> channels_over(const ImageRGBA& a, const ImageRGBA& b, double tolerance) {
+  double max_diff = 0;
+  size_t over = 0;
+  for (size_t i = 0; i < a.pixels.size(); ++i) {
+    const double d = std::fabs(double(a.pixels[i]) - b.pixels[i]);
+    max_diff = std::max(max_diff, d);
+    over += d > tolerance;
+  }
+  return {max_diff, over};
+}
+
 size_t count(const std::vector<uint8_t>& mask) { return size_t(std::count(mask.begin(), mask.end(), uint8_t(1))); }
 
 ImageRGBA render(VolumeRenderer& r, const DenseVolume& v, EssMode ess, unsigned size = 96) {
@@ -268,13 +281,7 @@ TEST_F(Sparse, CoarserLevelStandsInForBricksOverBudget) {
   const DenseVolume level1 = reader.read_level(1);
   const ReferenceStandIn reference_stand_in{&level1, &lod, 4, grid.map, 0.5};
   const ImageRGBA cpu = reference_render(v, lut, mapping, rays, s, &reference_stand_in).image;
-  double max_diff = 0;
-  size_t over = 0;
-  for (size_t i = 0; i < gpu.pixels.size(); ++i) {
-    const double d = std::fabs(double(gpu.pixels[i]) - cpu.pixels[i]);
-    max_diff = std::max(max_diff, d);
-    over += d > 2.0 / 255;
-  }
+  const auto [max_diff, over] = channels_over(gpu, cpu, 2.0 / 255);
   std::printf("multi-resolution vs reference: max |gpu - cpu| = %.2e, %zu of %zu channels over 2/255; %zu of %zu blocks coarse\n",
               max_diff, over, gpu.pixels.size(), substituted, lod.size());
   EXPECT_EQ(over, 0u);
@@ -364,13 +371,7 @@ TEST_F(Sparse, CoarseStandInWithShadingMatchesTheReference) {
   const DenseVolume level1 = reader.read_level(1);
   const ReferenceStandIn reference_stand_in{&level1, &lod, 4, grid.map, 0.5};
   const ImageRGBA cpu = reference_render(v, lut, mapping, rays, s, &reference_stand_in).image;
-  double max_diff = 0;
-  size_t over = 0;
-  for (size_t i = 0; i < gpu.pixels.size(); ++i) {
-    const double d = std::fabs(double(gpu.pixels[i]) - cpu.pixels[i]);
-    max_diff = std::max(max_diff, d);
-    over += d > 2.0 / 255;
-  }
+  const auto [max_diff, over] = channels_over(gpu, cpu, 2.0 / 255);
   std::printf("shaded multi-resolution vs reference: max |gpu - cpu| = %.2e, %zu of %zu channels over 2/255; %zu blocks coarse\n",
               max_diff, over, gpu.pixels.size(), substituted);
   EXPECT_EQ(over, 0u);
