@@ -18,6 +18,7 @@ layout(constant_id = kSpecMultiResolution) const bool kMultiResolution = false;
 layout(constant_id = kSpecShading) const bool kShading = false;
 layout(constant_id = kSpecGradientOpacity) const bool kGradientOpacity = false;
 layout(constant_id = kSpecJitter) const bool kJitter = false;
+layout(constant_id = kSpecTransfer2D) const bool kTransfer2D = false;
 #endif
 
 layout(set = 0, binding = kBindingVolume) uniform sampler3D volumeTexture;
@@ -35,6 +36,7 @@ layout(set = 0, binding = kBindingOutput, rgba32f) uniform writeonly image2D out
 layout(std430, set = 0, binding = kBindingCounters) buffer CounterBuffer { uint counters[]; };
 layout(set = 0, binding = kBindingSkipMap) uniform usampler3D skipMap;
 layout(std430, set = 0, binding = kBindingEffects) readonly buffer EffectBuffer { EffectParams effects; };
+layout(std430, set = 0, binding = kBindingLut2D) readonly buffer Lut2DBuffer { vec4 lut2d[]; };
 
 layout(push_constant) uniform PushConstants { RayCastParams params; };
 
@@ -102,8 +104,11 @@ void main() {
       // Effects change only samples that the value's transfer function makes visible, so the
       // occupancy map (from values alone) stays conservative and skipping stays exact. The
       // gradient is computed only here, and only in variants that ask for it.
-      if ((kShading || kGradientOpacity) && rgba.a > 0.0) {
+      if ((kShading || kGradientOpacity || kTransfer2D) && rgba.a > 0.0) {
         const vec3 gradient = gradientAt(u, coarse);
+        // The 1D table (the 2D function's maximum over its rows, see transfer_2d in effects.hpp)
+        // decided visibility; the 2D table gives the sample's colour and opacity.
+        if (kTransfer2D) rgba = lookupTransfer2D(value, gradientLength(gradient) * effects.gradient_map.y);
         if (kGradientOpacity) rgba.a *= gradientOpacity(gradientLength(gradient));
         if (kShading) rgba.rgb = shade(rgba.rgb, gradient, towardsEye);
       }

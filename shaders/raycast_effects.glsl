@@ -32,6 +32,27 @@ float gradientLength(vec3 g) {
   return m > 0.0 && !isinf(m) ? m * length(g / m) : m;
 }
 
+// The 2D transfer function at (value, |grad| in data units per world unit): each row's 1D table
+// read as lookupTransferFunction reads the 1D one, and the two rows around the magnitude mixed
+// linearly (clamped to the first and last row).
+vec4 lookupTransfer2D(float value, float magnitude) {
+  const float x = clamp(value * params.value_map.x + params.value_map.y, 0.0, float(kLutSize - 1u));
+  const uint k = min(uint(x), kLutSize - 2u);
+  const float f = x - float(k);
+  const uint rows = effects.transfer_2d.x;
+  uint r = 0u;
+  while (r + 1u < rows && magnitude >= effects.transfer_2d_gradients[(r + 1u) >> 2u][(r + 1u) & 3u]) ++r;
+  precise vec4 a = mix(lut2d[r * kLutSize + k], lut2d[r * kLutSize + k + 1u], f);
+  if (r + 1u >= rows) return a;
+  const float g0 = effects.transfer_2d_gradients[r >> 2u][r & 3u];
+  const float g1 = effects.transfer_2d_gradients[(r + 1u) >> 2u][(r + 1u) & 3u];
+  // magnitude < g1 here; below the first row (magnitude < g0) t clamps to 0. g1 > g0 (validated).
+  const float t = clamp((magnitude - g0) / (g1 - g0), 0.0, 1.0);
+  precise vec4 b = mix(lut2d[(r + 1u) * kLutSize + k], lut2d[(r + 1u) * kLutSize + k + 1u], f);
+  precise vec4 rgba = mix(a, b, t);
+  return rgba;
+}
+
 // Opacity factor for a gradient magnitude: the table interpolated linearly, clamped at its ends.
 float gradientOpacity(float magnitude) {
   const float x = clamp(magnitude * effects.gradient_map.x, 0.0, float(kGradientLutSize - 1u));

@@ -44,6 +44,9 @@ SC_CONST kBindingCoarseVolume = 12;
 SC_CONST kBindingLodMap = 13;
 // Effects (issue 6): EffectParams, a storage buffer read only by variants that ask for an effect.
 SC_CONST kBindingEffects = 14;
+// The 2D transfer function (kSpecTransfer2D): rows x kLutSize vec4, row r the 1D table of the
+// function at gradient magnitude EffectParams.transfer_2d_gradients[r].
+SC_CONST kBindingLut2D = 15;
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
@@ -57,6 +60,7 @@ SC_CONST kSpecMultiResolution = 4;     // bool: blocks marked in the LOD map sam
 SC_CONST kSpecShading = 5;             // bool: Blinn-Phong from the gradient (central differences)
 SC_CONST kSpecGradientOpacity = 6;     // bool: opacity times a table over gradient magnitude (2D TF)
 SC_CONST kSpecJitter = 7;              // bool: per-pixel random offset of the first sample
+SC_CONST kSpecTransfer2D = 8;          // bool: colour and opacity from a value x gradient-magnitude table
 
 // Skip maps hold, per block of B^3 voxels, a Chebyshev distance D in blocks to the nearest
 // occupied block (0 = occupied). The occupancy map stores 0 (occupied) or 1 (empty): it is the
@@ -119,6 +123,7 @@ struct RayCastParams {
 SC_CONST kMaxLights = 4;
 SC_CONST kGradientLutSize = 256;
 SC_CONST kEffectApronVoxels = 2;
+SC_CONST kMaxTransfer2DRows = 8;
 struct EffectParams {
   vec4 material;       // ambient, diffuse, specular, shininess (Blinn-Phong)
   vec4 spacing;        // xyz: world size of one voxel (texel -> world); w: unused
@@ -129,6 +134,9 @@ struct EffectParams {
                                      // headlight (towards the eye along the ray), xyz ignored
   vec4 light_colour[kMaxLights];     // rgb intensity
   vec4 gradient_lut[kGradientLutSize / 4];  // opacity factors, entry k at |grad| = k / x above
+  uvec4 transfer_2d;   // x: rows of the 2D transfer function (kSpecTransfer2D)
+  vec4 transfer_2d_gradients[kMaxTransfer2DRows / 4];  // row r's gradient magnitude (data units
+                                                       // per world unit), increasing
 };
 
 // Push constants of the occupancy pass.

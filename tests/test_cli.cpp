@@ -514,3 +514,22 @@ TEST_F(Cli, SceneVolumeSectionIsTheScenesOwnAndOverriddenSectionsAreStillChecked
   std::ofstream(dir_.file("typo.json")) << R"({"volume": {"path": "v_16x16x16_uint8.raw"}, "image": {"widht": 20, "height": 10}})";
   expect_clean_failure("render --scene " + dir_.file("typo.json") + " --size 8x8 -o " + dir_.file("b.png"));
 }
+
+TEST_F(Cli, TwoDimensionalTransferFunctionFromASceneOrAFile) {
+  synth("v_24x24x24_uint8.raw", "--shape shells --dims 24x24x24");
+  const std::string rows = R"({"rows": [{"gradient": 0, "points": [[60, 0, 0, 1, 0], [255, 0, 0.5, 1, 0.05]]},
+                                         {"gradient": 30, "points": [[60, 1, 0.6, 0.2, 0.3], [255, 1, 1, 1, 0.9]]}]})";
+  std::ofstream(dir_.file("tf2d.json")) << rows;
+  std::ofstream(dir_.file("scene.json")) << R"({"volume": {"path": "v_24x24x24_uint8.raw"}, "image": {"width": 32, "height": 32},
+      "effects": {"transfer_2d": )" + rows + "}}";
+  CommandResult r = run("render --scene " + dir_.file("scene.json") + " -o " + dir_.file("a.png") + " --stats " + dir_.file("a.json"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto stats = nlohmann::json::parse(slurp(dir_.file("a.json")));
+  EXPECT_EQ(stats["effects"]["transfer_2d"]["rows"].size(), 2u);
+  r = run("render " + dir_.file("v_24x24x24_uint8.raw") + " --size 32x32 --tf2d " + dir_.file("tf2d.json") + " -o " + dir_.file("b.png"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(slurp(dir_.file("a.png")), slurp(dir_.file("b.png")));
+  expect_clean_failure("render " + dir_.file("v_24x24x24_uint8.raw") + " --tf ramp:0:255 --tf2d " + dir_.file("tf2d.json"));
+  std::ofstream(dir_.file("bad.json")) << R"({"rows": [{"gradient": 5, "points": [[0, 1, 1, 1, 1]]}, {"gradient": 5, "points": [[0, 1, 1, 1, 1]]}]})";
+  expect_clean_failure("render " + dir_.file("v_24x24x24_uint8.raw") + " --tf2d " + dir_.file("bad.json"));
+}

@@ -315,6 +315,11 @@ TEST_F(Ess, BitIdenticalWithEveryEffect) {
     e.gradient_points = {{0.0, 0.1}, {(hi - lo) * 0.05, 1.0}};
     e.jitter = trial >= 2;
     e.jitter_seed = uint32_t(trial);
+    if (trial % 2 == 0) {  // a 2D transfer function, gated by the 1D table (sc.tf)
+      e.transfer_2d = true;
+      e.transfer_2d_rows = {colourful(lo, hi), TransferFunction::ramp(lo + 0.3 * (hi - lo), hi)};
+      e.transfer_2d_gradients = {0.0, (hi - lo) * 0.03};
+    }
     const Vec3 extent = sc.volume.info.extent(), centre = extent * 0.5;
     const Vec3 dir = normalize(Vec3{uniform(-1, 1), uniform(-1, 1), uniform(-1, 1)});
     sc.rays = perspective(centre + dir * (2.0 * length(extent)), centre, {0, 0, 1}, 40, 44, 40);

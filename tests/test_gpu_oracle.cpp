@@ -281,3 +281,39 @@ TEST_F(GpuOracle, EffectsNotAskedForChangeNoBitAgainstTheBuildWithoutThem) {
     EXPECT_GT(mean_abs_difference(renderer.render(rays, s), without_code), 0.005);
   }
 }
+
+// The 2D transfer function: colour and opacity from the value and the gradient magnitude, rows
+// mixed linearly; the 1D table (the rows' envelope) gates visibility.
+TEST_F(GpuOracle, Transfer2DMatchesTheOracleAndDependsOnTheGradient) {
+  Case c{synth(SynthShape::Shells, {48, 44, 40}, VoxelType::UInt8), TransferFunction::ramp(0, 1)};
+  Effects e;
+  e.transfer_2d = true;
+  TransferFunction flat, edge, steep;
+  flat.points = {{60, {0, 0, 1, 0}}, {120, {0, 0.4, 1, 0.02}}, {255, {0, 0.6, 1, 0.05}}};
+  edge.points = {{60, {1, 0.5, 0, 0}}, {120, {1, 0.6, 0.1, 0.5}}, {255, {1, 0.8, 0.3, 0.9}}};
+  steep.points = {{60, {1, 1, 1, 0.2}}, {255, {1, 1, 1, 1}}};
+  e.transfer_2d_rows = {flat, edge, steep};
+  e.transfer_2d_gradients = {0, 20, 60};
+  const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
+  c.lo = 0;
+  c.hi = 255;
+  c.tf = {};  // gate: the envelope, as the app sets it
+  const std::vector<float> envelope =
+      transfer_2d_envelope(build_transfer_2d_lut(e, mapping, shader::kLutSize), 3, shader::kLutSize);
+  for (unsigned k = 0; k < shader::kLutSize; k += 512) EXPECT_GE(envelope[4 * k + 3], 0.0f);
+  // The envelope as a transfer function: its table entries are what build_lut gives back.
+  for (unsigned k = 0; k < shader::kLutSize; ++k) {
+    if (k % 64) continue;
+    const double value = 255.0 * k / (shader::kLutSize - 1);
+    c.tf.points.push_back({value, {envelope[4 * k], envelope[4 * k + 1], envelope[4 * k + 2], envelope[4 * k + 3]}});
+  }
+  c.camera = default_view(c.volume.info.extent());
+  c.settings = settings(80, 64);
+  c.settings.effects = e;
+  Case one_row = c;
+  one_row.settings.effects.transfer_2d_rows = {edge};
+  one_row.settings.effects.transfer_2d_gradients = {0};
+  EXPECT_GT(mean_abs_difference(compare(c).gpu, compare(one_row).gpu), 0.003) << "the gradient axis must matter";
+  expect_matches_oracle(one_row, "transfer_2d_one_row");
+  expect_matches_oracle(std::move(c), "transfer_2d");
+}

@@ -65,7 +65,9 @@ TEST(SharedLayout, EffectParamsOffsetsMatchGlsl) {
       {0, offsetof(EffectParams, material)},        {1, offsetof(EffectParams, spacing)},
       {2, offsetof(EffectParams, gradient_map)},    {3, offsetof(EffectParams, counts)},
       {4, offsetof(EffectParams, light_direction)}, {5, offsetof(EffectParams, light_colour)},
-      {6, offsetof(EffectParams, gradient_lut)}};
+      {6, offsetof(EffectParams, gradient_lut)},    {7, offsetof(EffectParams, transfer_2d)},
+      {8, offsetof(EffectParams, transfer_2d_gradients)}};
   EXPECT_EQ(offsets, expected);
-  EXPECT_EQ(sizeof(EffectParams), offsetof(EffectParams, gradient_lut) + 16u * (sparsecast::shader::kGradientLutSize / 4));
+  EXPECT_EQ(sizeof(EffectParams),
+            offsetof(EffectParams, transfer_2d_gradients) + 16u * (sparsecast::shader::kMaxTransfer2DRows / 4));
 }

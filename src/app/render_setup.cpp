@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <chrono>
 #include <filesystem>
+#include <fstream>
 #include <optional>
 #include <sstream>
 
@@ -53,6 +54,9 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
   cmd.add_option("--gradient-opacity", o.gradient_opacity,
                  "Opacity times a function of gradient magnitude: M:F,M:F,... (data units per world unit : factor) or off");
   cmd.add_option("--jitter", o.jitter, "Jittered ray starts: on|off, or a seed (an integer)");
+  cmd.add_option("--tf2d", o.tf2d,
+                 "2D transfer function (value x gradient magnitude): JSON file {\"rows\": [{\"gradient\": G, "
+                 "\"points\": [[v,r,g,b,a],...]}, ...]}, or off");
 }
 
 namespace {
@@ -372,6 +376,22 @@ Effects effects_from_options(const SceneOptions& o) {
       }
     }
   }
+  if (!o.tf2d.empty()) {
+    e.transfer_2d = false;
+    if (o.tf2d != "off") {
+      std::ifstream in(o.tf2d);
+      if (!in) throw Error("cannot open 2D transfer function file '" + o.tf2d + "'");
+      std::stringstream text;
+      text << in.rdbuf();
+      nlohmann::json doc;
+      try {
+        doc = nlohmann::json::parse(text.str());
+      } catch (const nlohmann::json::parse_error& err) {
+        throw Error("2D transfer function '" + o.tf2d + "': invalid JSON (byte " + std::to_string(err.byte) + ")");
+      }
+      parse_transfer_2d_json(doc, "2D transfer function '" + o.tf2d + "'", e);
+    }
+  }
   validate(e);
   return e;
 }
@@ -471,6 +491,13 @@ Scene load_scene(const SceneOptions& cli_options, const std::vector<std::string>
     throw Error("--ess none reads every voxel, which a sparse volume does not have: use --ess block or chebyshev, "
                 "or --residency dense");
   scene.lut = build_lut(scene.tf, scene.mapping, shader::kLutSize);
+  if (settings.effects.transfer_2d) {
+    // The 2D function replaces the 1D one; its envelope (the rows' maximum) is the 1D table that
+    // decides visibility: occupancy, needed bricks and the shader's first test.
+    if (tf) throw Error("a 2D transfer function replaces --tf / transfer_function: give one of them");
+    scene.lut = transfer_2d_envelope(build_transfer_2d_lut(settings.effects, scene.mapping, shader::kLutSize),
+                                     settings.effects.transfer_2d_rows.size(), shader::kLutSize);
+  }
   return scene;
 }
 

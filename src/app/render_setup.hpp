@@ -29,6 +29,7 @@ struct SceneOptions {
   std::string scene, tf_json;
   Effects effects;
   std::string shading, jitter, gradient_opacity;  // "on"/"off"; gradient: "M:F,M:F,..." or "off"
+  std::string tf2d;                               // 2D transfer function file, or "off"
   const CLI::App* cli = nullptr;                  // what the command line gave (scene merging)
 };
 void add_scene_options(CLI::App& cmd, SceneOptions& o);

@@ -64,7 +64,7 @@ std::string resolve(const std::string& path, const std::filesystem::path& folder
 }  // namespace
 
 Effects parse_effects_json(const json& e, const std::string& where) {
-  check_keys(e, where, {"shading", "gradient_opacity", "jitter"});
+  check_keys(e, where, {"shading", "gradient_opacity", "jitter", "transfer_2d"});
   Effects out;
   if (e.contains("shading")) {
     const json& s = e["shading"];
@@ -131,8 +131,37 @@ Effects parse_effects_json(const json& e, const std::string& where) {
       }
     }
   }
+  if (e.contains("transfer_2d")) {
+    const json& t = e["transfer_2d"];
+    const std::string w = where + ".transfer_2d";
+    if (t.is_boolean() && !t.get<bool>()) {
+      out.transfer_2d = false;
+    } else {
+      parse_transfer_2d_json(t, w, out);
+    }
+  }
   validate(out);
   return out;
+}
+
+void parse_transfer_2d_json(const json& t, const std::string& where, Effects& out) {
+  check_keys(t, where, {"rows"});
+  if (!t.contains("rows") || !t["rows"].is_array())
+    throw Error(where + " must be {\"rows\": [{\"gradient\": G, \"points\": [[value, r, g, b, a], ...]}, ...]}");
+  out.transfer_2d = true;
+  out.transfer_2d_gradients.clear();
+  out.transfer_2d_rows.clear();
+  for (size_t i = 0; i < t["rows"].size(); ++i) {
+    const json& row = t["rows"][i];
+    const std::string rw = where + ".rows[" + std::to_string(i) + "]";
+    check_keys(row, rw, {"gradient", "points"});
+    if (!row.contains("gradient")) throw Error(rw + " needs a gradient magnitude");
+    out.transfer_2d_gradients.push_back(number(row["gradient"], rw + ".gradient"));
+    json points = json::object();
+    points["points"] = row.contains("points") ? row["points"] : json::array();
+    out.transfer_2d_rows.push_back(TransferFunction::from_json_text(points.dump(), rw));
+  }
+  validate(out);
 }
 
 json effects_json(const Effects& e) {
@@ -158,6 +187,18 @@ json effects_json(const Effects& e) {
     out["gradient_opacity"] = false;
   }
   out["jitter"] = e.jitter ? json{{"seed", e.jitter_seed}} : json(false);
+  if (e.transfer_2d) {
+    json rows = json::array();
+    for (size_t r = 0; r < e.transfer_2d_rows.size(); ++r) {
+      json points = json::array();
+      for (const auto& p : e.transfer_2d_rows[r].points)
+        points.push_back({p.value, p.rgba[0], p.rgba[1], p.rgba[2], p.rgba[3]});
+      rows.push_back({{"gradient", e.transfer_2d_gradients[r]}, {"points", points}});
+    }
+    out["transfer_2d"] = {{"rows", rows}};
+  } else {
+    out["transfer_2d"] = false;
+  }
   return out;
 }
 

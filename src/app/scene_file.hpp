@@ -15,6 +15,10 @@ SceneOptions merge_scene_file(const SceneOptions& options);
 // Effects from a scene's "effects" object; `where` names it in errors.
 Effects parse_effects_json(const nlohmann::json& effects, const std::string& where);
 
+// A 2D transfer function {"rows": [{"gradient": G, "points": [[v, r, g, b, a], ...]}, ...]} into
+// `effects` (scene key effects.transfer_2d, or the file of --tf2d).
+void parse_transfer_2d_json(const nlohmann::json& value, const std::string& where, Effects& effects);
+
 // The effects in the scene file's form (parse_effects_json reads it back), for --stats and reports.
 nlohmann::json effects_json(const Effects& effects);
 

@@ -23,6 +23,19 @@ void validate(const Effects& e) {
     if (!l.headlight && !(std::isfinite(length(l.direction)) && length(l.direction) > 1e-12))
       throw Error("shading: a light direction must be a finite non-zero vector");
   }
+  if (e.transfer_2d) {
+    const size_t rows = e.transfer_2d_rows.size();
+    if (rows == 0 || rows > shader::kMaxTransfer2DRows || e.transfer_2d_gradients.size() != rows)
+      throw Error("transfer_2d: needs 1 to " + std::to_string(shader::kMaxTransfer2DRows) +
+                  " rows, each with a gradient magnitude and points");
+    for (size_t i = 0; i < rows; ++i) {
+      const double g = e.transfer_2d_gradients[i];
+      if (!finite_in(g, 0, 1e30)) throw Error("transfer_2d: gradient magnitudes must be finite, >= 0 and <= 1e30");
+      if (i && !(g > e.transfer_2d_gradients[i - 1]))
+        throw Error("transfer_2d: gradient magnitudes must increase from row to row");
+      if (e.transfer_2d_rows[i].points.empty()) throw Error("transfer_2d: a row has no points");
+    }
+  }
   if (e.gradient_opacity) {
     if (e.gradient_points.empty()) throw Error("gradient_opacity: needs at least one point [magnitude, factor]");
     for (size_t i = 0; i < e.gradient_points.size(); ++i) {
@@ -32,6 +45,22 @@ void validate(const Effects& e) {
       if (i && p[0] < e.gradient_points[i - 1][0]) throw Error("gradient_opacity: points must be sorted by magnitude");
     }
   }
+}
+
+std::vector<float> build_transfer_2d_lut(const Effects& e, const ValueMapping& mapping, unsigned lut_size) {
+  std::vector<float> out;
+  for (const TransferFunction& row : e.transfer_2d_rows) {
+    const std::vector<float> lut = build_lut(row, mapping, lut_size);
+    out.insert(out.end(), lut.begin(), lut.end());
+  }
+  return out;
+}
+
+std::vector<float> transfer_2d_envelope(const std::vector<float>& lut_2d, size_t rows, unsigned lut_size) {
+  std::vector<float> out(4 * size_t(lut_size), 0.0f);
+  for (size_t r = 0; r < rows; ++r)
+    for (size_t i = 0; i < out.size(); ++i) out[i] = std::max(out[i], lut_2d[r * out.size() + i]);
+  return out;
 }
 
 std::vector<Light> effective_lights(const Effects& e) {

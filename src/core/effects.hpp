@@ -3,6 +3,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "core/transfer_function.hpp"
 #include "core/vec.hpp"
 
 namespace sparsecast {
@@ -31,12 +32,19 @@ struct Effects {
   // (deterministic per pixel and seed), trading banding for noise.
   bool jitter = false;
   uint32_t jitter_seed = 1;
+  // 2D transfer function (value x gradient magnitude, as Kniss et al.): rows of 1D functions at
+  // increasing gradient magnitudes (data units per world unit), mixed linearly between rows and
+  // clamped to the first and last. Visibility is decided first by the 1D table, which the app
+  // sets to the rows' maximum (transfer_2d_envelope), so occupancy and skipping stay exact.
+  bool transfer_2d = false;
+  std::vector<double> transfer_2d_gradients;
+  std::vector<TransferFunction> transfer_2d_rows;
 
-  bool needs_gradient() const { return shading || gradient_opacity; }
+  bool needs_gradient() const { return shading || gradient_opacity || transfer_2d; }
   // Voxels beyond its block that a sample may read: the trilinear footprint (1), and with
   // gradients the footprints at +-1 voxel (2 = shader::kEffectApronVoxels).
   unsigned apron_voxels() const { return needs_gradient() ? 2u : 1u; }
-  bool any() const { return shading || gradient_opacity || jitter; }
+  bool any() const { return shading || gradient_opacity || jitter || transfer_2d; }
 };
 
 // Checks values (finite, in range, sorted gradient points); throws Error with a one-line reason.
@@ -48,6 +56,12 @@ std::vector<Light> effective_lights(const Effects& effects);
 // The gradient-opacity table the shader interpolates: n entries, entry k at magnitude
 // k * table_max / (n - 1), table_max = the largest point's magnitude (1 when it is 0).
 std::vector<float> build_gradient_table(const Effects& effects, unsigned n, double& table_max);
+
+// The 2D function's rows as tables over the mapping (rows x lut_size RGBA floats, row-major).
+std::vector<float> build_transfer_2d_lut(const Effects& effects, const ValueMapping& mapping, unsigned lut_size);
+// Per entry and channel the maximum over the rows: the 1D table that gates visibility (an entry
+// has non-zero opacity exactly where some row has), for the occupancy map and needed bricks.
+std::vector<float> transfer_2d_envelope(const std::vector<float>& lut_2d, size_t rows, unsigned lut_size);
 
 // lowbias32, as hashU32 in shaders/raycast_effects.glsl.
 uint32_t hash_u32(uint32_t x);

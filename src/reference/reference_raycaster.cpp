@@ -33,6 +33,8 @@ class Oracle {
     // |grad| in texel values per world unit -> data units per world unit -> table index.
     const double data_per_texel = m.scale * (m.hi - m.lo) / double(shader::kLutSize - 1);
     gradient_index_scale_ = double(shader::kGradientLutSize - 1) / table_max * data_per_texel;
+    data_per_texel_ = data_per_texel;
+    if (e.transfer_2d) lut_2d_ = build_transfer_2d_lut(e, m, shader::kLutSize);
   }
 
   // Mirrors intersectVolume() in shaders/raycast_common.glsl; see the safety notes there.
@@ -144,6 +146,32 @@ class Oracle {
     for (int c = 0; c < 3; ++c) rgba[c] = rgba[c] * lit[c] + highlight[c];
   }
 
+  // lookupTransfer2D(): rows mixed linearly in the magnitude (data units per world unit).
+  void lookup_2d(double value, double magnitude, double rgba[4]) const {
+    const std::vector<double>& g = settings_.effects.transfer_2d_gradients;
+    const size_t rows = g.size();
+    size_t r = 0;
+    while (r + 1 < rows && magnitude >= g[r + 1]) ++r;
+    double a[4], b[4];
+    row_lookup(r, value, a);
+    if (r + 1 >= rows) {
+      for (int c = 0; c < 4; ++c) rgba[c] = a[c];
+      return;
+    }
+    row_lookup(r + 1, value, b);
+    const double t = std::clamp((magnitude - g[r]) / (g[r + 1] - g[r]), 0.0, 1.0);
+    for (int c = 0; c < 4; ++c) rgba[c] = a[c] * (1.0 - t) + b[c] * t;
+  }
+
+  void row_lookup(size_t row, double value, double rgba[4]) const {
+    const double last = double(shader::kLutSize - 1);
+    const double x = std::clamp(value * mapping_.scale + mapping_.offset, 0.0, last);
+    const unsigned k = std::min(unsigned(x), shader::kLutSize - 2);
+    const double t = x - k;
+    const float* table = &lut_2d_[row * 4 * shader::kLutSize];
+    for (int c = 0; c < 4; ++c) rgba[c] = table[4 * k + c] * (1.0 - t) + table[4 * (k + 1) + c] * t;
+  }
+
   void lookup(double value, double rgba[4]) const {
     const double last = double(shader::kLutSize - 1);
     const double x = std::clamp(value * mapping_.scale + mapping_.offset, 0.0, last);
@@ -168,10 +196,12 @@ class Oracle {
       const Vec3 u = seg.front + double(i) * seg.step;
       double rgba[4];
       const bool coarse = coarse_at(u);
-      lookup(sample(u, coarse), rgba);
+      const double value = sample(u, coarse);
+      lookup(value, rgba);
       ++samples;
       if (e.needs_gradient() && rgba[3] > 0.0) {
         const Vec3 g = gradient(u, spacing, coarse);
+        if (e.transfer_2d) lookup_2d(value, length(g) * data_per_texel_, rgba);
         if (e.gradient_opacity) rgba[3] *= gradient_factor(length(g));
         if (e.shading) shade(rgba, g, towards_eye);
       }
@@ -194,7 +224,8 @@ class Oracle {
   const ReferenceStandIn* stand_in_;
   std::vector<Light> lights_;
   std::vector<float> gradient_table_;
-  double gradient_index_scale_ = 0;
+  double gradient_index_scale_ = 0, data_per_texel_ = 0;
+  std::vector<float> lut_2d_;
 };
 
 }  // namespace

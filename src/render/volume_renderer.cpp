@@ -47,12 +47,14 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingCoarseVolume
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingLodMap
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingEffects
+    VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingLut2D
 };
-static_assert(shader::kBindingCoarseVolume == 12 && shader::kBindingLodMap == 13 && shader::kBindingEffects == 14);
+static_assert(shader::kBindingCoarseVolume == 12 && shader::kBindingLodMap == 13 && shader::kBindingEffects == 14 &&
+              shader::kBindingLut2D == 15);
 static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingOutput == 2 && shader::kBindingCounters == 3 &&
               shader::kBindingSkipMap == 4 && shader::kBindingVolume1 == 5 &&
-              std::size(kRaycastBindings) == shader::kBindingEffects + 1);
+              std::size(kRaycastBindings) == shader::kBindingLut2D + 1);
 constexpr VkDescriptorType kOccupancyBindings[] = {
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingOccMinMax
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingOccPrefix
@@ -205,6 +207,11 @@ shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping
     p.light_colour[l] = {float(lights[l].colour[0]), float(lights[l].colour[1]), float(lights[l].colour[2]), 0};
   }
   std::memcpy(p.gradient_lut, table.data(), table.size() * sizeof(float));
+  if (e.transfer_2d) {
+    p.transfer_2d = {uint32_t(e.transfer_2d_rows.size()), 0, 0, 0};
+    float* g = &p.transfer_2d_gradients[0].x;
+    for (size_t r = 0; r < e.transfer_2d_gradients.size(); ++r) g[r] = float(e.transfer_2d_gradients[r]);
+  }
   return p;
 }
 
@@ -224,6 +231,11 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
   effects_ = std::make_unique<gpu::Buffer>(context_, sizeof(shader::EffectParams), VK_BUFFER_USAGE_STORAGE_BUFFER_BIT,
                                            true);
   std::memset(effects_->mapped(), 0, effects_->size());
+  // Room for the largest 2D transfer function (kMaxTransfer2DRows tables), so that the binding
+  // never changes.
+  lut2d_ = std::make_unique<gpu::Buffer>(context_, sizeof(float) * 4 * shader::kLutSize * shader::kMaxTransfer2DRows,
+                                         VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
+  std::memset(lut2d_->mapped(), 0, lut2d_->size());
 }
 
 VolumeRenderer::~VolumeRenderer() {
@@ -691,6 +703,7 @@ void VolumeRenderer::bind_raycast(const gpu::ComputePipeline& p, EssMode ess) co
   p.bind_buffer(shader::kBindingLut, lut_->handle(), lut_->size());
   p.bind_buffer(shader::kBindingCounters, counters_->handle(), counters_->size());
   p.bind_buffer(shader::kBindingEffects, effects_->handle(), effects_->size());
+  p.bind_buffer(shader::kBindingLut2D, lut2d_->handle(), lut2d_->size());
   p.bind_sampled_image(shader::kBindingVolume, volume_view(0), sampler_);
   // Images 1.. of a split volume; unused slots repeat image 0 (valid descriptors, never read).
   for (uint32_t k = 1; k < shader::kMaxVolumeImages; ++k)
@@ -711,7 +724,8 @@ void VolumeRenderer::bind_raycast(const gpu::ComputePipeline& p, EssMode ess) co
 const gpu::ComputePipeline& VolumeRenderer::raycast_pipeline(bool count_samples, const RenderSettings& s) {
   const Effects& e = s.effects;
   const bool ert = s.early_ray_termination;
-  auto& slot = pipelines_[{count_samples, ert, s.ess, e.shading, e.gradient_opacity, e.jitter, without_effect_code_}];
+  auto& slot = pipelines_[{count_samples, ert, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
+                           without_effect_code_}];
   if (!slot) {
     const gpu::SpecializationValue spec[] = {
         {shader::kSpecCountSamples, count_samples ? 1u : 0u},
@@ -721,7 +735,8 @@ const gpu::ComputePipeline& VolumeRenderer::raycast_pipeline(bool count_samples,
         {shader::kSpecMultiResolution, multires() ? 1u : 0u},
         {shader::kSpecShading, e.shading ? 1u : 0u},
         {shader::kSpecGradientOpacity, e.gradient_opacity ? 1u : 0u},
-        {shader::kSpecJitter, e.jitter ? 1u : 0u}};
+        {shader::kSpecJitter, e.jitter ? 1u : 0u},
+        {shader::kSpecTransfer2D, e.transfer_2d ? 1u : 0u}};
     // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
     const std::span<const uint32_t> spirv = without_effect_code_ ? words(raycast_noeffects_spv) : words(raycast_spv);
     slot = std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,
@@ -757,6 +772,10 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
   shader::RayCastParams p = make_raycast_params(info_, rays, mapping_, s, grid_.block);
   p.image_size.z = sparse() ? split_.slab_depth : 0u;
   if (s.effects.any()) *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping_, s.effects);
+  if (s.effects.transfer_2d) {
+    const std::vector<float> lut2d = build_transfer_2d_lut(s.effects, mapping_, shader::kLutSize);
+    std::memcpy(lut2d_->mapped(), lut2d.data(), lut2d.size() * sizeof(float));
+  }
   if (coarse_image_) {
     const Dims& cd = coarse_bricks_.dims;
     p.coarse = {float(cd[0]), float(cd[1]), float(cd[2]), float(VolumeRenderer_coarse_scale(level_, coarse_level_))};

@@ -137,8 +137,9 @@ class VolumeRenderer {
   std::vector<uint8_t> read_distance() const;
 
  private:
-  // count samples, ERT, ESS, shading, gradient opacity, jitter, build without effect code
-  using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool>;
+  // count samples, ERT, ESS, shading, gradient opacity, jitter, 2D transfer function, build
+  // without effect code
+  using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool, bool>;
   const gpu::ComputePipeline& raycast_pipeline(bool count_samples, const RenderSettings& s);
   void bind_raycast(const gpu::ComputePipeline& p, EssMode ess) const;
   void ensure_output(unsigned width, unsigned height);
@@ -181,7 +182,7 @@ class VolumeRenderer {
   std::unique_ptr<gpu::Image> occupancy_, distance_scratch_, distance_;
   std::unique_ptr<gpu::Buffer> lut_, prefix_;
   std::unique_ptr<gpu::Buffer> counters_;
-  std::unique_ptr<gpu::Buffer> effects_;
+  std::unique_ptr<gpu::Buffer> effects_, lut2d_;
   bool without_effect_code_ = false;
   uint32_t sparse_apron_ = 1;
   std::unique_ptr<gpu::Image> output_;
