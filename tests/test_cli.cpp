@@ -470,7 +470,7 @@ TEST_F(Cli, SweepWritesTableJsonAndPlotAndErrorFallsWithSampling) {
   ASSERT_EQ(rmse.size(), 3u);
   EXPECT_LT(rmse["2"], rmse["0.5"]);
   EXPECT_LT(rmse["8"], 0.01 * rmse["0.5"]) << "f = 8 is the reference's own rate: only float rounding is left";
-  EXPECT_EQ(report["effect_cost"].size(), 5u);
+  EXPECT_EQ(report["effect_cost"].size(), 6u);  // none, four alone, all
   EXPECT_GT(report["free_check"]["ratio_of_medians"].get<double>(), 0.0);
   const std::string md = slurp(prefix + ".md");
   EXPECT_NE(md.find("## Sampling factor"), std::string::npos);

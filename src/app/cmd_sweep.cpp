@@ -246,6 +246,7 @@ std::string effects_label(const Effects& e) {
   if (e.shading) s += "shading";
   if (e.gradient_opacity) s += std::string(s.empty() ? "" : " + ") + "gradient opacity";
   if (e.jitter) s += std::string(s.empty() ? "" : " + ") + "jitter";
+  if (e.transfer_2d) s += std::string(s.empty() ? "" : " + ") + "2D transfer function";
   return s.empty() ? "none" : s;
 }
 
@@ -350,15 +351,23 @@ void run_sweep(const SweepOptions& o) {
 
   // Per-effect cost: the same scene with no effect, each effect alone, and all of them.
   Effects all = scene_effects;
-  all.shading = all.gradient_opacity = all.jitter = true;
+  all.shading = all.gradient_opacity = all.jitter = all.transfer_2d = true;
   if (all.gradient_points.empty()) all.gradient_points = {{0.0, 0.0}, {0.05 * (scene.hi - scene.lo), 1.0}};
+  if (all.transfer_2d_rows.empty()) {
+    // A 2D function from the scene's own: a fifth of its opacity where the data are flat, all of
+    // it at steep gradients; its envelope is the scene's table, so the 1D gate is unchanged.
+    TransferFunction faint = scene.tf;
+    for (auto& p : faint.points) p.rgba[3] *= 0.2;
+    all.transfer_2d_rows = {faint, scene.tf};
+    all.transfer_2d_gradients = {0.0, 0.05 * (scene.hi - scene.lo)};
+  }
   std::vector<std::pair<std::string, Effects>> effect_sets;
   Effects none = all;
-  none.shading = none.gradient_opacity = none.jitter = false;
+  none.shading = none.gradient_opacity = none.jitter = none.transfer_2d = false;
   effect_sets.push_back({"none", none});
-  for (int k = 0; k < 3; ++k) {
+  for (int k = 0; k < 4; ++k) {
     Effects e = none;
-    (k == 0 ? e.shading : k == 1 ? e.gradient_opacity : e.jitter) = true;
+    (k == 0 ? e.shading : k == 1 ? e.gradient_opacity : k == 2 ? e.jitter : e.transfer_2d) = true;
     effect_sets.push_back({effects_label(e), e});
   }
   effect_sets.push_back({effects_label(all), all});
