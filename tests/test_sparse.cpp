@@ -39,6 +39,12 @@ std::string convert(const TempDir& dir, const DenseVolume& v, const std::string&
   return path;
 }
 
+// The table mapping over the file's own value range (its header), as the app uses by default.
+ValueMapping file_mapping(const ScvReader& reader) {
+  const auto& h = reader.header();
+  return make_value_mapping(h.type, h.value_min, h.value_max, shader::kLutSize);
+}
+
 // The bricks a transfer function needs, from the file's block summaries alone.
 std::vector<uint8_t> needed_for(const ScvReader& reader, const ValueMapping& mapping, const std::vector<float>& lut) {
   const auto summaries = reader.read_block_summaries(0);
@@ -78,7 +84,7 @@ TEST_F(Sparse, RendersTheSamePixelsAsTheDenseUploadForEveryType) {
     const DenseVolume v = synth(SynthShape::Blobs, {150, 70, 45}, type, 0.08);
     const ScvReader reader(convert(dir, v, "s" + std::to_string(int(type))));
     const auto& h = reader.header();
-    const auto mapping = make_value_mapping(type, h.value_min, h.value_max, shader::kLutSize);
+    const auto mapping = file_mapping(reader);
     const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
     const auto needed = needed_for(reader, mapping, lut);
     ASSERT_GT(count(needed), 0u);
@@ -110,8 +116,7 @@ TEST_F(Sparse, TransferFunctionChangeBindsAndUnbindsExactlyTheDifference) {
   TempDir dir;
   const DenseVolume v = synth(SynthShape::Shells, {200, 100, 70}, VoxelType::UInt8);
   const ScvReader reader(convert(dir, v, "tf"));
-  const auto mapping = make_value_mapping(VoxelType::UInt8, reader.header().value_min, reader.header().value_max,
-                                          shader::kLutSize);
+  const auto mapping = file_mapping(reader);
   const auto lut_a = build_lut(TransferFunction::ramp(200, 255), mapping, shader::kLutSize);
   const auto lut_b = build_lut(TransferFunction::ramp(60, 120), mapping, shader::kLutSize);
   const auto needed_a = needed_for(reader, mapping, lut_a), needed_b = needed_for(reader, mapping, lut_b);
@@ -139,8 +144,7 @@ TEST_F(Sparse, ABudgetBelowTheNeededSetIsNeverExceeded) {
   TempDir dir;
   const DenseVolume v = synth(SynthShape::Shells, {256, 128, 96}, VoxelType::UInt8);
   const ScvReader reader(convert(dir, v, "budget"));
-  const auto mapping = make_value_mapping(VoxelType::UInt8, reader.header().value_min, reader.header().value_max,
-                                          shader::kLutSize);
+  const auto mapping = file_mapping(reader);
   const auto lut = build_lut(TransferFunction::ramp(60, 255), mapping, shader::kLutSize);
   const auto needed = needed_for(reader, mapping, lut);
   const BrickGrid bricks = make_brick_grid(reader.header().dims, reader.header().brick);
@@ -203,7 +207,7 @@ TEST_F(Sparse, SplitIntoSeveralImagesRendersTheSamePixels) {
     const DenseVolume v = synth(SynthShape::Shells, {150, 70, 200}, type);
     const ScvReader reader(convert(dir, v, "split" + std::to_string(int(type))));
     const auto& h = reader.header();
-    const auto mapping = make_value_mapping(type, h.value_min, h.value_max, shader::kLutSize);
+    const auto mapping = file_mapping(reader);
     const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
     const auto needed = needed_for(reader, mapping, lut);
     const BrickGrid bricks = make_brick_grid(h.dims, h.brick);
@@ -245,7 +249,7 @@ TEST_F(Sparse, CoarserLevelStandsInForBricksOverBudget) {
   const DenseVolume v = synth(SynthShape::Shells, {192, 96, 96}, VoxelType::UInt8);
   const ScvReader reader(convert(dir, v, "multires"));
   const auto& h = reader.header();
-  const auto mapping = make_value_mapping(VoxelType::UInt8, h.value_min, h.value_max, shader::kLutSize);
+  const auto mapping = file_mapping(reader);
   const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
   const auto needed = needed_for(reader, mapping, lut);
   const BrickGrid fine = make_brick_grid(h.dims, h.brick), coarse = make_brick_grid(reader.levels()[1].dims, h.brick);
@@ -296,7 +300,7 @@ TEST_F(Sparse, ShadedScenesRenderTheSamePixelsAsDense) {
   const DenseVolume v = synth(SynthShape::Blobs, {150, 70, 45}, VoxelType::UInt16, 0.01, 11);
   const ScvReader reader(convert(dir, v, "shaded"));
   const auto& h = reader.header();
-  const auto mapping = make_value_mapping(v.info.type, h.value_min, h.value_max, shader::kLutSize);
+  const auto mapping = file_mapping(reader);
   const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
   RenderSettings s = settings(96, 96);
   s.effects.shading = s.effects.gradient_opacity = s.effects.jitter = true;
@@ -335,7 +339,7 @@ TEST_F(Sparse, CoarseStandInWithShadingMatchesTheReference) {
   const DenseVolume v = synth(SynthShape::Shells, {192, 96, 96}, VoxelType::UInt8);
   const ScvReader reader(convert(dir, v, "multires_shaded"));
   const auto& h = reader.header();
-  const auto mapping = make_value_mapping(VoxelType::UInt8, h.value_min, h.value_max, shader::kLutSize);
+  const auto mapping = file_mapping(reader);
   const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
   RenderSettings s = settings(64, 64);
   s.ess = EssMode::Chebyshev;

@@ -89,7 +89,7 @@ class Sweep {
   Measured measure(const std::string& parameter, const std::string& value, const Variant& v, unsigned block,
                    const RenderSettings& s, const ImageRGBA* reference) {
     upload(v, block);
-    const ViewRays rays = make_view_rays(scene_.camera, v.volume.info.spacing, s.width, s.height);
+    const ViewRays rays = rays_for(v, s);
     Measured m;
     m.parameter = parameter;
     m.value = value;
@@ -123,7 +123,7 @@ class Sweep {
       for (size_t j = 0; j < pipelines.size(); ++j) {
         const size_t k = (j + r) % pipelines.size();  // rotate the order: no pipeline always runs first
         const RenderSettings& s = pipelines[k].first;
-        const ViewRays rays = make_view_rays(scene_.camera, v.volume.info.spacing, s.width, s.height);
+        const ViewRays rays = rays_for(v, s);
         renderer_.use_build_without_effects(pipelines[k].second);
         const auto ms = renderer_.time_frames(rays, s, o_.frames);
         times[k].insert(times[k].end(), ms.begin(), ms.end());
@@ -134,7 +134,7 @@ class Sweep {
 
   FrameCounters count(const Variant& v, unsigned block, const RenderSettings& s) {
     upload(v, block);
-    return renderer_.count(make_view_rays(scene_.camera, v.volume.info.spacing, s.width, s.height), s);
+    return renderer_.count(rays_for(v, s), s);
   }
 
   std::string device() const { return context_.device_name(); }
@@ -144,6 +144,10 @@ class Sweep {
     gpu::ContextOptions c;
     c.device = scene_.device;
     return c;
+  }
+  // The scene's camera in the texel space of a variant (a pyramid level has its own spacing).
+  ViewRays rays_for(const Variant& v, const RenderSettings& s) const {
+    return make_view_rays(scene_.camera, v.volume.info.spacing, s.width, s.height);
   }
   void upload(const Variant& v, unsigned block) {
     if (uploaded_ == &v && uploaded_block_ == block) return;

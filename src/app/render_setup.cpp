@@ -154,20 +154,17 @@ SceneRenderer::SceneRenderer(const Scene& scene)
         needed_bricks(occupancy_map(summary_ranges, opacity_prefix(scene.lut)), make_block_grid(d, h.block_size), bricks,
                       scene.settings.effects.apron_voxels());
     renderer.set_sparse_apron(scene.settings.effects.apron_voxels());
-    const Vec3 eye_texels{scene.camera.eye.x / (scene.info.spacing.x * (1u << level)),
-                          scene.camera.eye.y / (scene.info.spacing.y * (1u << level)),
-                          scene.camera.eye.z / (scene.info.spacing.z * (1u << level))};
     // The budget covers the maps and block ranges too (171 M blocks at 2048^2 x 2612, B = 4).
     const Dims coarse_dims = level + 1 < reader.levels().size() ? reader.levels()[level + 1].dims : d;
     const uint64_t overhead = VolumeRenderer::overhead_bytes(d, scene.block, false, coarse_dims);
     const uint64_t overhead_mr = VolumeRenderer::overhead_bytes(d, scene.block, true, coarse_dims);
     if (overhead >= budget) throw Error("--budget does not hold the occupancy and distance maps of this level");
     // The view in this level's texel space (a level l voxel is 2^l voxels of level 0): what the
-    // frames are rendered with, and for the plan, bricks in the frustum first.
+    // frames are rendered with, and for the plan, bricks in the frustum first, nearest to the eye
+    // (rays.eye: the camera in this level's texels).
     rays = make_view_rays(scene.camera, scene.info.spacing * double(1u << level), scene.settings.width,
                           scene.settings.height);
-    const ViewRays& level_rays = rays;
-    plan = plan_residency(needed, bricks, page, budget - overhead, eye_texels, &page_cost, &level_rays);
+    plan = plan_residency(needed, bricks, page, budget - overhead, rays.eye, &page_cost, &rays);
     plan.budget_bytes = budget;
     uint64_t& overhead_used = overhead_bytes;
     overhead_used = overhead;
@@ -185,7 +182,7 @@ SceneRenderer::SceneRenderer(const Scene& scene)
         const MultiResolution mr = plan_multires(
             needed, bricks, page_cost, make_block_grid(d, scene.block), coarse_ranges,
             make_block_grid(coarse_bricks.dims, h.block_size), coarse_bricks, 0.5, opacity_prefix(scene.lut), page,
-            brick_budget, eye_texels, &level_rays, SampleApron{scene.settings.effects.apron_voxels()});
+            brick_budget, rays.eye, &rays, SampleApron{scene.settings.effects.apron_voxels()});
         if (mr.fine.bytes_resident + mr.coarse_bytes <= brick_budget) {
           plan = mr.fine;
           plan.budget_bytes = budget;

@@ -309,17 +309,23 @@ SceneOptions merge_scene_file(const SceneOptions& options) {
       throw Error("image.width and image.height must be integers in [1, 16384]");
     apply(true, "--size", [&] { o.size = std::to_string(int(w)) + "x" + std::to_string(int(h)); });
   }
+  // `section.key` into `target` unless the command line gave `option`; parsed (and so checked)
+  // either way.
+  auto take_number = [&](const json& section, const char* name, const char* key, const char* option, double& target) {
+    if (!section.contains(key)) return;
+    const double value = number(section[key], std::string(name) + "." + key);
+    apply(true, option, [&] { target = value; });
+  };
+  auto take_text = [&](const json& section, const char* name, const char* key, const char* option, std::string& target) {
+    if (!section.contains(key)) return;
+    const std::string value = text(section[key], std::string(name) + "." + key);
+    apply(true, option, [&] { target = value; });
+  };
   if (doc.contains("quality")) {
     const json& q = doc["quality"];
     check_keys(q, where + ": quality", {"sampling", "ess", "block", "ert", "ert_threshold", "resume"});
-    if (q.contains("sampling")) {
-      const double f = number(q["sampling"], "quality.sampling");
-      apply(true, "--sampling", [&] { o.sampling = f; });
-    }
-    if (q.contains("ess")) {
-      const std::string ess = text(q["ess"], "quality.ess");
-      apply(true, "--ess", [&] { o.ess = ess; });
-    }
+    take_number(q, "quality", "sampling", "--sampling", o.sampling);
+    take_text(q, "quality", "ess", "--ess", o.ess);
     if (q.contains("block")) {
       const double b = number(q["block"], "quality.block");
       if (b != 4 && b != 8 && b != 16) throw Error("quality.block must be 4, 8 or 16");
@@ -329,30 +335,15 @@ SceneOptions merge_scene_file(const SceneOptions& options) {
       const bool ert = boolean(q["ert"], "quality.ert");
       apply(true, "--ert", [&] { o.ert = ert ? "on" : "off"; });
     }
-    if (q.contains("ert_threshold")) {
-      const double t = number(q["ert_threshold"], "quality.ert_threshold");
-      apply(true, "--ert-threshold", [&] { o.ert_threshold = t; });
-    }
-    if (q.contains("resume")) {
-      const double r = number(q["resume"], "quality.resume");
-      apply(true, "--resume", [&] { o.resume = r; });
-    }
+    take_number(q, "quality", "ert_threshold", "--ert-threshold", o.ert_threshold);
+    take_number(q, "quality", "resume", "--resume", o.resume);
   }
   if (doc.contains("residency")) {
     const json& r = doc["residency"];
     check_keys(r, where + ": residency", {"mode", "budget", "max_image_bytes"});
-    if (r.contains("mode")) {
-      const std::string mode = text(r["mode"], "residency.mode");
-      apply(true, "--residency", [&] { o.residency = mode; });
-    }
-    if (r.contains("budget")) {
-      const std::string budget = text(r["budget"], "residency.budget");
-      apply(true, "--budget", [&] { o.budget = budget; });
-    }
-    if (r.contains("max_image_bytes")) {
-      const std::string bytes = text(r["max_image_bytes"], "residency.max_image_bytes");
-      apply(true, "--max-image-bytes", [&] { o.max_image_bytes = bytes; });
-    }
+    take_text(r, "residency", "mode", "--residency", o.residency);
+    take_text(r, "residency", "budget", "--budget", o.budget);
+    take_text(r, "residency", "max_image_bytes", "--max-image-bytes", o.max_image_bytes);
   }
   if (doc.contains("device")) {
     const std::string device = text(doc["device"], "device");

@@ -1,5 +1,7 @@
 #include "gpu/image.hpp"
 
+#include <string>
+
 #include "core/error.hpp"
 #include "gpu/context.hpp"
 #include "gpu/vk_check.hpp"
@@ -17,22 +19,20 @@ VkImageView create_color_view(VkDevice device, VkImage image, VkImageViewType ty
   return view;
 }
 
-Image::Image(const Context& context, VkImageType type, VkFormat format, VkExtent3D extent,
-             VkImageUsageFlags usage)
-    : device_(context.device()), format_(format), extent_(extent) {
+VkImage create_checked_image(const Context& context, VkImageType type, VkFormat format, VkExtent3D extent,
+                             VkImageUsageFlags usage, VkImageCreateFlags flags, const char* unsupported) {
   VkImageFormatProperties format_props;
-  const VkResult supported = vkGetPhysicalDeviceImageFormatProperties(
-      context.physical_device(), format, type, VK_IMAGE_TILING_OPTIMAL, usage, 0, &format_props);
-  if (supported != VK_SUCCESS)
-    throw Error("the Vulkan device does not support this image format and usage");
+  if (vkGetPhysicalDeviceImageFormatProperties(context.physical_device(), format, type, VK_IMAGE_TILING_OPTIMAL, usage,
+                                               flags, &format_props) != VK_SUCCESS)
+    throw Error(unsupported);
   if (extent.width > format_props.maxExtent.width || extent.height > format_props.maxExtent.height ||
       extent.depth > format_props.maxExtent.depth)
-    throw Error("image of " + std::to_string(extent.width) + "x" + std::to_string(extent.height) +
-                "x" + std::to_string(extent.depth) + " exceeds the device limit of " +
-                std::to_string(format_props.maxExtent.width) + "x" +
-                std::to_string(format_props.maxExtent.height) + "x" +
-                std::to_string(format_props.maxExtent.depth));
+    throw Error(std::string(flags & VK_IMAGE_CREATE_SPARSE_BINDING_BIT ? "sparse image of " : "image of ") +
+                std::to_string(extent.width) + "x" + std::to_string(extent.height) + "x" + std::to_string(extent.depth) +
+                " exceeds the device limit of " + std::to_string(format_props.maxExtent.width) + "x" +
+                std::to_string(format_props.maxExtent.height) + "x" + std::to_string(format_props.maxExtent.depth));
   VkImageCreateInfo info{VK_STRUCTURE_TYPE_IMAGE_CREATE_INFO};
+  info.flags = flags;
   info.imageType = type;
   info.format = format;
   info.extent = extent;
@@ -43,7 +43,17 @@ Image::Image(const Context& context, VkImageType type, VkFormat format, VkExtent
   info.usage = usage;
   info.sharingMode = VK_SHARING_MODE_EXCLUSIVE;
   info.initialLayout = VK_IMAGE_LAYOUT_UNDEFINED;
-  check_vk(vkCreateImage(device_, &info, nullptr, &image_), "vkCreateImage");
+  VkImage image = VK_NULL_HANDLE;
+  check_vk(vkCreateImage(context.device(), &info, nullptr, &image),
+           flags & VK_IMAGE_CREATE_SPARSE_BINDING_BIT ? "vkCreateImage (sparse)" : "vkCreateImage");
+  return image;
+}
+
+Image::Image(const Context& context, VkImageType type, VkFormat format, VkExtent3D extent,
+             VkImageUsageFlags usage)
+    : device_(context.device()), format_(format), extent_(extent) {
+  image_ = create_checked_image(context, type, format, extent, usage, 0,
+                                "the Vulkan device does not support this image format and usage");
   try {
     VkMemoryRequirements req;
     vkGetImageMemoryRequirements(device_, image_, &req);

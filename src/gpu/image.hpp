@@ -7,6 +7,13 @@ class Context;
 // A view of the whole colour image (one mip level, one layer); throws Error.
 VkImageView create_color_view(VkDevice device, VkImage image, VkImageViewType type, VkFormat format);
 
+// Creates an image with one mip level and one layer (optimal tiling, exclusive, undefined
+// layout) after checking that the device supports the format with this usage and these flags
+// (`unsupported`: the error then) and that the extent fits the device's maximum for it. Shared
+// by Image and SparseImage, which bind memory differently. Throws Error.
+VkImage create_checked_image(const Context& context, VkImageType type, VkFormat format, VkExtent3D extent,
+                             VkImageUsageFlags usage, VkImageCreateFlags flags, const char* unsupported);
+
 // A dense (fully bound) image with one mip level and a view, 2D or 3D. Sparse images get their
 // own class (they are created and bound differently).
 class Image {

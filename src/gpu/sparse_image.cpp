@@ -20,27 +20,8 @@ SparseImage::SparseImage(const Context& context, VkFormat format, VkExtent3D ext
   if (!context.has_sparse())
     throw Error("the Vulkan device has no sparse residency for 3D images (lavapipe needs Mesa >= 24.2)");
   const VkImageCreateFlags flags = VK_IMAGE_CREATE_SPARSE_BINDING_BIT | VK_IMAGE_CREATE_SPARSE_RESIDENCY_BIT;
-  VkImageFormatProperties format_props;
-  if (vkGetPhysicalDeviceImageFormatProperties(context.physical_device(), format, VK_IMAGE_TYPE_3D,
-                                               VK_IMAGE_TILING_OPTIMAL, usage, flags, &format_props) != VK_SUCCESS)
-    throw Error("the Vulkan device has no sparse 3D images of this format");
-  if (extent.width > format_props.maxExtent.width || extent.height > format_props.maxExtent.height ||
-      extent.depth > format_props.maxExtent.depth)
-    throw Error("sparse image of " + std::to_string(extent.width) + "x" + std::to_string(extent.height) + "x" +
-                std::to_string(extent.depth) + " exceeds the device limit");
-  VkImageCreateInfo info{VK_STRUCTURE_TYPE_IMAGE_CREATE_INFO};
-  info.flags = flags;
-  info.imageType = VK_IMAGE_TYPE_3D;
-  info.format = format;
-  info.extent = extent;
-  info.mipLevels = 1;
-  info.arrayLayers = 1;
-  info.samples = VK_SAMPLE_COUNT_1_BIT;
-  info.tiling = VK_IMAGE_TILING_OPTIMAL;
-  info.usage = usage;
-  info.sharingMode = VK_SHARING_MODE_EXCLUSIVE;
-  info.initialLayout = VK_IMAGE_LAYOUT_UNDEFINED;
-  check_vk(vkCreateImage(device_, &info, nullptr, &image_), "vkCreateImage (sparse)");
+  image_ = create_checked_image(context, VK_IMAGE_TYPE_3D, format, extent, usage, flags,
+                                "the Vulkan device has no sparse 3D images of this format");
   try {
     uint32_t count = 0;
     vkGetImageSparseMemoryRequirements(device_, image_, &count, nullptr);
