@@ -187,6 +187,33 @@ TEST(Scv, BlockSummariesCoverBlockPlusApron) {
       }
 }
 
+// Uniform bricks are neither read for the block summaries inside them nor downsampled: their
+// values are written from the brick's one value. Checkerboard of uniform and busy bricks, so
+// that every uniform brick has busy neighbours whose voxels reach into its blocks' aprons, on
+// several bands and slabs, for every voxel type.
+TEST(Scv, UniformBricksBesideBusyOnesKeepExactSummariesAndMeans) {
+  test_support::TempDir dir;
+  for (auto type : {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Int16, VoxelType::Float32}) {
+    DenseVolume v = test_support::synth(SynthShape::Noise, {150, 70, 70}, type);
+    const Dims S = scv::brick_shape_for(type);
+    size_t uniform = 0;
+    for (uint32_t z = 0; z < 70; ++z)
+      for (uint32_t y = 0; y < 70; ++y)
+        for (uint32_t x = 0; x < 150; ++x)
+          if ((x / S[0] + y / S[1] + z / S[2]) % 2 == 0) {
+            store_voxel(v, (size_t(z) * 70 + y) * 150 + x, 3.0 + double(x / S[0]));
+            ++uniform;
+          }
+    ASSERT_GT(uniform, 0u);
+    const std::string path = convert_volume(dir, v, "u" + std::to_string(int(type)));
+    const ScvReader reader(path);
+    size_t empty = 0;
+    for (const auto& b : reader.bricks(0)) empty += b.bytes == 0;
+    EXPECT_GT(empty, 4u) << voxel_type_name(type);
+    expect_file_matches(path, v);
+  }
+}
+
 TEST(Scv, EmptyBricksCostNoPayload) {
   test_support::TempDir dir;
   DenseVolume v;

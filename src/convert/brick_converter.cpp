@@ -519,6 +519,7 @@ class LevelBuilder {
   struct BandOut {
     Bytes payload;  // the band's non-empty bricks, compressed, back to back
     std::vector<scv::BrickEntry> entries;  // offset: relative to the band's payload
+    std::vector<uint8_t> uniform;  // per brick: all one voxel value (no payload)
     Range range;
     uint64_t raw = 0;
   };
@@ -610,6 +611,7 @@ class LevelBuilder {
     BandOut& out = band_out_[band];
     out.payload.clear();
     out.entries.assign(nx, scv::BrickEntry{});
+    out.uniform.assign(nx, 0);
     out.range = Range{};
     out.raw = 0;
     for (uint32_t bx = 0; bx < nx; ++bx) {
@@ -625,6 +627,7 @@ class LevelBuilder {
       out.range.merge(r);
       out.raw += bytes;
       if (uniform) {
+        out.uniform[bx] = 1;
         e.crc = ws_.crc_of_uniform(voxels, bytes, sizeof(T));  // no payload: CRC of the voxels
       } else {
         e.offset = out.payload.size();
@@ -632,6 +635,27 @@ class LevelBuilder {
         e.bytes = uint32_t(n);
         e.crc = scv::crc32(out.payload.data() + e.offset, n);
       }
+    }
+  }
+
+  // Calls busy(x0, x1) for each run of non-uniform bricks of the band and flat(x0, x1, v) for
+  // each uniform brick of value v, with [x0, x1) the voxel columns they cover. A uniform brick
+  // holds no voxel but v (bit for bit for floats, and never a non-finite one), so any min, max
+  // or mean taken inside it is v: those are written without reading the slab.
+  template <typename T, typename Busy, typename Flat>
+  void for_brick_runs(uint32_t band, Busy&& busy, Flat&& flat) const {
+    const BandOut& out = band_out_[band];
+    const uint32_t nx = level_.bricks[0], w = brick_[0], dx = dims_[0];
+    for (uint32_t bx = 0; bx < nx;) {
+      if (out.uniform[bx]) {
+        flat(bx * w, std::min(dx, (bx + 1) * w), T(out.entries[bx].min));
+        ++bx;
+        continue;
+      }
+      uint32_t end = bx;
+      while (end < nx && !out.uniform[end]) ++end;
+      busy(bx * w, std::min(dx, end * w));
+      bx = end;
     }
   }
 
@@ -660,7 +684,7 @@ class LevelBuilder {
     scratch.window_hi.resize(size_t(dx) * sizeof(T));
     T* wlo = as<T>(scratch.window_lo.data());
     T* whi = as<T>(scratch.window_hi.data());
-    std::vector<const T*> rows;
+    std::vector<const T*> rows, shifted;
     for (size_t position = 0; position < layers_.size(); ++position) {
       const Layer& layer = layers_[position];
       T* plo = layer.partial >= 0 ? as<T>(partial_pool_[layer.partial].lo.data()) : nullptr;
@@ -689,7 +713,23 @@ class LevelBuilder {
           if (layer.has_partial) merge(plo + size_t(y) * dx, phi + size_t(y) * dx, dx, lo, hi);
           for (uint32_t z = layer.z_first; z <= layer.z_last; ++z) rows.push_back(as<T>(slice(s, z)) + size_t(y) * dx);
         }
-        reduce_rows(rows.data(), rows.size(), dx, lo, hi);
+        // The block row's apron rows inside this band and the layer's apron inside this slab
+        // (no partial): the apron box lies in the band's bricks, so uniform ones are not read.
+        if (!layer.has_partial && y0 >= ry0 && y1 < ry1) {
+          for_brick_runs<T>(
+              band,
+              [&](uint32_t x0, uint32_t x1) {
+                shifted.resize(rows.size());
+                for (size_t r = 0; r < rows.size(); ++r) shifted[r] = rows[r] + x0;
+                reduce_rows(shifted.data(), shifted.size(), x1 - x0, lo + x0, hi + x0);
+              },
+              [&](uint32_t x0, uint32_t x1, T v) {
+                std::fill(lo + x0, lo + x1, v);
+                std::fill(hi + x0, hi + x1, v);
+              });
+        } else {
+          reduce_rows(rows.data(), rows.size(), dx, lo, hi);
+        }
         T* out = as<T>(chunk_pool_[position].data()) + size_t(by) * bx_count * 2;
         windows_of_four<T, false>(lo, dx, wlo);
         windows_of_four<T, true>(hi, dx, whi);
@@ -768,7 +808,16 @@ class LevelBuilder {
       T* out = as<T>(child_slab_.data() + size_t(slot0 + k) * child_slice_bytes_);
       for (uint32_t j = j0; j < j1; ++j) {
         const size_t ya = size_t(2 * j) * dx, yb = size_t(std::min(2 * j + 1, dims_[1] - 1)) * dx;
-        downsample_row(a + ya, a + yb, b + ya, b + yb, dx, out + size_t(j) * child_dims_[0], child_dims_[0]);
+        T* row = out + size_t(j) * child_dims_[0];
+        // x0 is even (a multiple of the brick width); only the level's last run can have an odd
+        // width, and its last output then pairs a voxel with itself, as at the level's edge.
+        for_brick_runs<T>(
+            band,
+            [&](uint32_t x0, uint32_t x1) {
+              downsample_row(a + ya + x0, a + yb + x0, b + ya + x0, b + yb + x0, x1 - x0, row + x0 / 2,
+                             (x1 + 1) / 2 - x0 / 2);
+            },
+            [&](uint32_t x0, uint32_t x1, T v) { std::fill(row + x0 / 2, row + (x1 + 1) / 2, v); });
       }
     }
   }
