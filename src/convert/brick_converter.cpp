@@ -35,7 +35,8 @@
 // next slab is read on another thread while this one is processed; min/max, summaries and the
 // 2x downsampling are typed loops the compiler vectorises (this file is built with -O3); zstd
 // contexts are reused per thread (creating one per 64 KiB brick cost more than compressing it);
-// uniform ("empty") bricks are neither compressed nor checksummed twice.
+// uniform ("empty") bricks are neither compressed nor checksummed twice, and neither re-read for
+// the summaries of the blocks inside them nor downsampled (for_brick_runs).
 
 namespace sparsecast {
 namespace {
