@@ -109,8 +109,8 @@ void expect_file_matches(const std::string& path, const DenseVolume& v) {
   }
 }
 
-// A source that cannot be mapped, so that the converter takes its read_slices path (as for
-// NRRD, TIFF and OpenVDB inputs).
+// A source that cannot read rows, so that the converter takes its read_slices path (as for
+// gzip NRRD, TIFF and OpenVDB inputs).
 class ReadOnlySource : public SlabSource {
  public:
   explicit ReadOnlySource(std::unique_ptr<SlabSource> inner) : inner_(std::move(inner)) {}
@@ -309,31 +309,36 @@ TEST(Scv, SharedRawVolumesRoundTrip) {
 }
 
 // Several slabs (z = 71: 32 + 32 + 7 for 8/16-bit, 16-deep for float), several bands (y = 45),
-// odd dims everywhere, non-finite floats on slab and band boundaries; both input paths (mapped
-// raw file and read_slices) give the same, correct file.
+// odd dims everywhere, non-finite floats on slab and band boundaries; both input paths (band
+// tasks reading their own rows of the raw file, and read_slices) give the same, correct file.
+// y = 35: the last block row (28..34 with its apron) starts in the first band and reads three
+// rows of the second.
 TEST(Scv, EveryLevelMatchesAnIndependentPyramidOnBothInputPaths) {
   test_support::TempDir dir;
-  for (auto type : {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Int16, VoxelType::Float32}) {
-    DenseVolume v = test_support::synth(SynthShape::Blobs, {70, 45, 71}, type, 0.3);
-    if (type == VoxelType::Int16)  // negative values exercise rounding half away from zero
-      for (size_t i = 0; i < v.info.voxel_count(); i += 7) store_voxel(v, i, -double(i % 3000));
-    if (type == VoxelType::Float32) {
-      const size_t W = 70, H = 45;
-      store_voxel(v, (31 * H + 10) * W + 5, NAN);
-      store_voxel(v, (32 * H + 31) * W + 64, INFINITY);
-      store_voxel(v, (16 * H + 32) * W + 69, -INFINITY);
+  for (const Dims dims : {Dims{70, 45, 71}, Dims{70, 35, 71}})
+    for (auto type : {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Int16, VoxelType::Float32}) {
+      SCOPED_TRACE(format_dims(dims));
+      DenseVolume v = test_support::synth(SynthShape::Blobs, dims, type, 0.3);
+      if (type == VoxelType::Int16)  // negative values exercise rounding half away from zero
+        for (size_t i = 0; i < v.info.voxel_count(); i += 7) store_voxel(v, i, -double(i % 3000));
+      if (type == VoxelType::Float32) {
+        const size_t W = dims[0], H = dims[1];
+        store_voxel(v, (31 * H + 10) * W + 5, NAN);
+        store_voxel(v, (32 * H + 31) * W + 64, INFINITY);
+        store_voxel(v, (16 * H + 32) * W + 69, -INFINITY);
+      }
+      const std::string stem = "m" + std::to_string(int(type)) + "y" + std::to_string(dims[1]);
+      const std::string by_rows = convert_volume(dir, v, stem);
+      expect_file_matches(by_rows, v);
+      const std::string raw =
+          dir.file(stem + "_" + format_dims(v.info.dims) + "_" + std::string(voxel_type_name(type)) + ".raw");
+      ReadOnlySource source(open_raw_source(raw, {}));
+      const std::string read = dir.file("r" + stem + ".scv");
+      convert_to_scv(source, read, {});
+      const ScvReader a(by_rows), b(read);
+      for (uint32_t l = 0; l < a.levels().size(); ++l) {
+        EXPECT_EQ(a.read_level(l).data, b.read_level(l).data) << l;
+        EXPECT_EQ(a.read_block_summaries(l), b.read_block_summaries(l)) << l;
+      }
     }
-    const std::string mapped = convert_volume(dir, v, "m" + std::to_string(int(type)));
-    expect_file_matches(mapped, v);
-    const std::string raw = dir.file("m" + std::to_string(int(type)) + "_" + format_dims(v.info.dims) + "_" +
-                                     std::string(voxel_type_name(type)) + ".raw");
-    ReadOnlySource source(open_raw_source(raw, {}));
-    const std::string read = dir.file("r" + std::to_string(int(type)) + ".scv");
-    convert_to_scv(source, read, {});
-    const ScvReader a(mapped), b(read);
-    for (uint32_t l = 0; l < a.levels().size(); ++l) {
-      EXPECT_EQ(a.read_level(l).data, b.read_level(l).data) << l;
-      EXPECT_EQ(a.read_block_summaries(l), b.read_block_summaries(l)) << l;
-    }
-  }
 }

@@ -14,6 +14,7 @@
 #include <cstring>
 #include <deque>
 #include <exception>
+#include <functional>
 #include <thread>
 #include <ctime>
 #include <future>
@@ -31,8 +32,10 @@
 #include "io/scv_format.hpp"
 
 // Throughput notes (docs/benchmarks.md, "Converter"): the work is organised per slab of one brick
-// depth, not per slice, so that every phase is one parallel loop with thousands of tasks; the
-// next slab is read on another thread while this one is processed; min/max, summaries and the
+// depth, not per slice, so that every phase is one parallel loop with thousands of tasks; raw
+// inputs are read by the band tasks themselves, a band's rows at a time, into buffers that stay in
+// cache (others: the next slab on another thread while this one is processed); bricks are
+// gathered a few at a time so that they are still in L2 when compressed; min/max, summaries and the
 // 2x downsampling are typed loops the compiler vectorises (this file is built with -O3); zstd
 // contexts are reused per thread (creating one per 64 KiB brick cost more than compressing it);
 // uniform ("empty") bricks are neither compressed nor checksummed twice, and neither re-read for
@@ -181,7 +184,7 @@ struct CCtxDeleter {
 // Per-thread scratch, reused across bricks and levels.
 struct Scratch {
   std::unique_ptr<ZSTD_CCtx, CCtxDeleter> cctx{ZSTD_createCCtx()};
-  std::vector<uint8_t> gather, packed, row_lo, row_hi, window_lo, window_hi;
+  std::vector<uint8_t> gather, packed, row_lo, row_hi, window_lo, window_hi, band_rows;
 };
 
 // Shared by all levels of one conversion.
@@ -424,6 +427,10 @@ void downsample_row(const T* a0, const T* a1, const T* b0, const T* b1, uint32_t
   }
 }
 
+// Reads rows [y, y + rows) of slices [z, z + count) of level 0 into dst, slice after slice (x
+// fastest); called by several band tasks at once.
+using BandRowReader = std::function<void(uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst)>;
+
 // One pyramid level: receives its slices a slab (one brick depth) at a time, writes its bricks
 // and block summaries, and feeds its 2x downsampled slices to the next level in slabs of that
 // level's brick depth.
@@ -463,18 +470,35 @@ class LevelBuilder {
 
   // Slices [z0, z0 + count) at `slab`: one brick layer, so z0 is a multiple of the brick depth
   // and count is the brick depth, or what is left at the end of the level.
-  void push_slab(const uint8_t* slab, uint32_t z0, uint32_t count) {
+  void push_slab(const uint8_t* slab, uint32_t z0, uint32_t count) { process_slab(slab, nullptr, z0, count); }
+
+  // The same slices, read by each band task itself, just the rows it needs: the rows then come
+  // to the task once, into a buffer that stays in cache.
+  void push_slab_rows(const BandRowReader& read, uint32_t z0, uint32_t count) { process_slab(nullptr, &read, z0, count); }
+
+ private:
+  void process_slab(const uint8_t* slab, const BandRowReader* read, uint32_t z0, uint32_t count) {
     if (z0 != next_z_ || z0 % brick_[2] != 0 || (count != brick_[2] && z0 + count != dims_[2]))
       throw Error("internal error: slab out of order");
     next_z_ = z0 + count;
     const bool last = next_z_ == dims_[2];
-    Slab s{slab, z0, count};
-    plan_layers(s, last);
+    const size_t row_bytes = size_t(dims_[0]) * vs_;
+    const Slab whole{slab, z0, count, 0, slice_bytes_, row_bytes};
+    plan_layers(whole, last);
     const uint32_t bands = level_.bricks[1];
     band_out_.resize(bands);
     dispatch(type_, [&](auto tag) {
       using T = decltype(tag);
       tbb::parallel_for(uint32_t(0), bands, [&](uint32_t band) {
+        Slab s = whole;
+        if (read) {
+          uint32_t y0, y1;
+          band_rows_read(band, y0, y1);
+          std::vector<uint8_t>& rows = ws_.scratch.local().band_rows;
+          rows.resize(size_t(y1 - y0) * row_bytes * count);
+          (*read)(z0, count, y0, y1 - y0, rows.data());
+          s = Slab{rows.data(), z0, count, y0, size_t(y1 - y0) * row_bytes, row_bytes};
+        }
         make_band_bricks<T>(s, band);
         summarise_band<T>(s, band);
         if (next_) downsample_band<T>(s, band);
@@ -484,6 +508,8 @@ class LevelBuilder {
     finish_layers();
     if (next_) feed_child(z0, count, last);
   }
+
+ public:
 
   void write_indexes() {
     std::vector<uint8_t> bytes(bricks_.size() * scv::kBrickEntryBytes);
@@ -512,9 +538,16 @@ class LevelBuilder {
   bool complete() const { return next_z_ == dims_[2] && layers_done_ == level_.blocks[2]; }
 
  private:
+  // The slices [z0, z0 + count) a band task reads: a whole slab in memory (rows from 0, slices
+  // slice_bytes_ apart) or the band's own rows read from the source (rows from y_first).
   struct Slab {
     const uint8_t* data;
     uint32_t z0, count;
+    uint32_t y_first = 0;
+    size_t slice_stride = 0, row_bytes = 0;
+    const uint8_t* row(uint32_t z, uint32_t y) const {
+      return data + size_t(z - z0) * slice_stride + size_t(y - y_first) * row_bytes;
+    }
   };
   // The bricks of one band (brick row) of the current slab; reused, so capacity is kept.
   struct BandOut {
@@ -537,8 +570,6 @@ class LevelBuilder {
     int layer = -1;  // -1: free
     std::vector<uint8_t> lo, hi;
   };
-
-  const uint8_t* slice(const Slab& s, uint32_t z) const { return s.data + size_t(z - s.z0) * slice_bytes_; }
 
   int find_partial(uint32_t layer) const {
     for (size_t i = 0; i < partial_pool_.size(); ++i)
@@ -578,9 +609,10 @@ class LevelBuilder {
     }
   }
 
-  // Gathers the band's bricks with whole-row reads (a brick row is only 64 or 128 bytes; read
-  // brick by brick, every row was a new page and a cache miss), then per brick: range,
-  // uniformity, CRC and zstd.
+  // Gathers the band's bricks a few at a time (kGatherBytes: the group stays in L2 while it is
+  // ranged and compressed; gathering the whole band at once made every store a miss) with
+  // row-piece copies of 64 or 128 bytes per brick, then per brick: range, uniformity, CRC, zstd.
+  static constexpr size_t kGatherBytes = 256 << 10;
   template <typename T>
   void make_band_bricks(const Slab& s, uint32_t band) {
     const uint32_t nx = level_.bricks[0];
@@ -589,25 +621,9 @@ class LevelBuilder {
     const size_t full_brick = full_row * h * s.count;
     const uint32_t last_w = dims_[0] - (nx - 1) * brick_[0];
     const size_t last_row = size_t(last_w) * sizeof(T);
+    const uint32_t group = uint32_t(std::max<size_t>(1, kGatherBytes / full_brick));
     std::vector<uint8_t>& gather = ws_.scratch.local().gather;
-    gather.resize(full_brick * nx);
-    // Brick bx starts at bx * full_brick; the last one is narrower (rows of last_row bytes).
-    auto copy_rows = [&](auto bytes) {
-      for (uint32_t z = 0; z < s.count; ++z)
-        for (uint32_t y = 0; y < h; ++y) {
-          const uint8_t* src = s.data + size_t(z) * slice_bytes_ + size_t(y0 + y) * dims_[0] * sizeof(T);
-          uint8_t* dst = gather.data() + (size_t(z) * h + y) * full_row;
-          for (uint32_t bx = 0; bx + 1 < nx; ++bx) std::memcpy(dst + bx * full_brick, src + bx * full_row, bytes);
-          std::memcpy(gather.data() + (nx - 1) * full_brick + (size_t(z) * h + y) * last_row,
-                      src + (nx - 1) * full_row, last_row);
-        }
-    };
-    if (full_row == 64)
-      copy_rows(std::integral_constant<size_t, 64>{});
-    else if (full_row == 128)
-      copy_rows(std::integral_constant<size_t, 128>{});
-    else
-      copy_rows(full_row);
+    gather.resize(full_brick * std::min(group, nx));
 
     BandOut& out = band_out_[band];
     out.payload.clear();
@@ -615,26 +631,53 @@ class LevelBuilder {
     out.uniform.assign(nx, 0);
     out.range = Range{};
     out.raw = 0;
-    for (uint32_t bx = 0; bx < nx; ++bx) {
-      const uint8_t* voxels = gather.data() + bx * full_brick;
-      const size_t bytes = bx + 1 < nx ? full_brick : last_row * h * s.count;
-      const Range r = range_of(as<T>(voxels), bytes / sizeof(T));
-      // Uniform: lo == hi, and for floats also bit-equal (+0 and -0 compare equal).
-      const bool uniform = !r.non_finite && r.lo == r.hi &&
-                           (!std::is_floating_point_v<T> || std::memcmp(voxels, voxels + sizeof(T), bytes - sizeof(T)) == 0);
-      scv::BrickEntry& e = out.entries[bx];
-      e.min = r.min();
-      e.max = r.max();
-      out.range.merge(r);
-      out.raw += bytes;
-      if (uniform) {
-        out.uniform[bx] = 1;
-        e.crc = ws_.crc_of_uniform(voxels, bytes, sizeof(T));  // no payload: CRC of the voxels
-      } else {
-        e.offset = out.payload.size();
-        const size_t n = ws_.compress_into(voxels, bytes, out.payload);
-        e.bytes = uint32_t(n);
-        e.crc = scv::crc32(out.payload.data() + e.offset, n);
+    for (uint32_t g0 = 0; g0 < nx; g0 += group) {
+      const uint32_t g1 = std::min(nx, g0 + group);
+      const bool narrow_last = g1 == nx;  // the level's last brick column may be narrower
+      // Brick g0 + i starts at i * full_brick; the last one of the level has rows of last_row
+      // bytes.
+      auto copy_rows = [&](auto bytes) {
+        for (uint32_t z = 0; z < s.count; ++z)
+          for (uint32_t y = 0; y < h; ++y) {
+            const uint8_t* src = s.row(s.z0 + z, y0 + y) + size_t(g0) * full_row;
+            uint8_t* dst = gather.data() + (size_t(z) * h + y) * full_row;
+            const uint32_t full = g1 - g0 - (narrow_last ? 1 : 0);
+            for (uint32_t i = 0; i < full; ++i)
+              std::memcpy(dst + i * full_brick, src + i * full_row, bytes);
+            if (narrow_last)
+              std::memcpy(gather.data() + full * full_brick + (size_t(z) * h + y) * last_row,
+                          src + full * full_row, last_row);
+          }
+      };
+      if (full_row == 64)
+        copy_rows(std::integral_constant<size_t, 64>{});
+      else if (full_row == 128)
+        copy_rows(std::integral_constant<size_t, 128>{});
+      else
+        copy_rows(full_row);
+
+      for (uint32_t bx = g0; bx < g1; ++bx) {
+        const uint8_t* voxels = gather.data() + (bx - g0) * full_brick;
+        const size_t bytes = bx + 1 < nx ? full_brick : last_row * h * s.count;
+        const Range r = range_of(as<T>(voxels), bytes / sizeof(T));
+        // Uniform: lo == hi, and for floats also bit-equal (+0 and -0 compare equal).
+        const bool uniform = !r.non_finite && r.lo == r.hi &&
+                             (!std::is_floating_point_v<T> ||
+                              std::memcmp(voxels, voxels + sizeof(T), bytes - sizeof(T)) == 0);
+        scv::BrickEntry& e = out.entries[bx];
+        e.min = r.min();
+        e.max = r.max();
+        out.range.merge(r);
+        out.raw += bytes;
+        if (uniform) {
+          out.uniform[bx] = 1;
+          e.crc = ws_.crc_of_uniform(voxels, bytes, sizeof(T));  // no payload: CRC of the voxels
+        } else {
+          e.offset = out.payload.size();
+          const size_t n = ws_.compress_into(voxels, bytes, out.payload);
+          e.bytes = uint32_t(n);
+          e.crc = scv::crc32(out.payload.data() + e.offset, n);
+        }
       }
     }
   }
@@ -664,6 +707,21 @@ class LevelBuilder {
   void band_rows(uint32_t band, uint32_t& y0, uint32_t& y1) const {
     y0 = band * brick_[1];
     y1 = std::min(dims_[1], y0 + brick_[1]);
+  }
+
+  // Rows [y0, y1) a band task reads: its own rows and the y aprons of the block rows that start
+  // in it (one row above; below, up to the level's last row for the level's last block row).
+  void band_rows_read(uint32_t band, uint32_t& y0, uint32_t& y1) const {
+    band_rows(band, y0, y1);
+    const uint32_t by0 = y0 / scv::kSummaryBlock;
+    const uint32_t by1 = std::min(level_.blocks[1], (y1 + scv::kSummaryBlock - 1) / scv::kSummaryBlock);
+    if (by0 < by1) {
+      uint32_t first, last;
+      grid_.apron_range(1, by0, first, last);
+      y0 = std::min(y0, first);
+      grid_.apron_range(1, by1 - 1, first, last);
+      y1 = std::max(y1, last + 1);
+    }
   }
 
   // Block rows that start in this band (block rows are 4 voxels, brick rows 16 or 32), for every
@@ -699,7 +757,7 @@ class LevelBuilder {
             std::fill(h, h + dx, std::numeric_limits<T>::lowest());
           }
           rows.clear();
-          for (uint32_t z = layer.z_first; z <= layer.z_last; ++z) rows.push_back(as<T>(slice(s, z)) + size_t(y) * dx);
+          for (uint32_t z = layer.z_first; z <= layer.z_last; ++z) rows.push_back(as<T>(s.row(z, y)));
           reduce_rows(rows.data(), rows.size(), dx, l, h);
         }
         continue;
@@ -712,7 +770,7 @@ class LevelBuilder {
         rows.clear();
         for (uint32_t y = y0; y <= y1; ++y) {
           if (layer.has_partial) merge(plo + size_t(y) * dx, phi + size_t(y) * dx, dx, lo, hi);
-          for (uint32_t z = layer.z_first; z <= layer.z_last; ++z) rows.push_back(as<T>(slice(s, z)) + size_t(y) * dx);
+          for (uint32_t z = layer.z_first; z <= layer.z_last; ++z) rows.push_back(as<T>(s.row(z, y)));
         }
         // The block row's apron rows inside this band and the layer's apron inside this slab
         // (no partial): the apron box lies in the band's bricks, so uniform ones are not read.
@@ -802,20 +860,20 @@ class LevelBuilder {
     band_rows(band, ry0, ry1);
     const uint32_t child_count = (s.count + 1) / 2, slot0 = s.z0 / 2 - child_filled_z0_;
     const uint32_t j0 = ry0 / 2, j1 = std::min(child_dims_[1], (ry1 + 1) / 2);
-    const uint32_t dx = dims_[0];
     for (uint32_t k = 0; k < child_count; ++k) {
-      const T* a = as<T>(s.data + size_t(2 * k) * slice_bytes_);
-      const T* b = as<T>(s.data + size_t(std::min(2 * k + 1, s.count - 1)) * slice_bytes_);
+      const uint32_t za = s.z0 + 2 * k, zb = s.z0 + std::min(2 * k + 1, s.count - 1);
       T* out = as<T>(child_slab_.data() + size_t(slot0 + k) * child_slice_bytes_);
       for (uint32_t j = j0; j < j1; ++j) {
-        const size_t ya = size_t(2 * j) * dx, yb = size_t(std::min(2 * j + 1, dims_[1] - 1)) * dx;
+        const uint32_t ya = 2 * j, yb = std::min(2 * j + 1, dims_[1] - 1);
+        const T *a0 = as<T>(s.row(za, ya)), *a1 = as<T>(s.row(za, yb));
+        const T *b0 = as<T>(s.row(zb, ya)), *b1 = as<T>(s.row(zb, yb));
         T* row = out + size_t(j) * child_dims_[0];
         // x0 is even (a multiple of the brick width); only the level's last run can have an odd
         // width, and its last output then pairs a voxel with itself, as at the level's edge.
         for_brick_runs<T>(
             band,
             [&](uint32_t x0, uint32_t x1) {
-              downsample_row(a + ya + x0, a + yb + x0, b + ya + x0, b + yb + x0, x1 - x0, row + x0 / 2,
+              downsample_row(a0 + x0, a1 + x0, b0 + x0, b1 + x0, x1 - x0, row + x0 / 2,
                              (x1 + 1) / 2 - x0 / 2);
             },
             [&](uint32_t x0, uint32_t x1, T v) { std::fill(row + x0 / 2, row + (x1 + 1) / 2, v); });
@@ -884,26 +942,22 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
     levels[l] = std::make_unique<LevelBuilder>(level_dims[l], info.type, out, workspace,
                                                l + 1 < int(header.level_count) ? levels[l + 1].get() : nullptr);
 
-  // Double-buffered: slab k + 1 is read (or mapped) on another thread while slab k is processed.
   LevelBuilder& top = *levels[0];
   const uint32_t depth = top.slab_depth(), total = info.dims[2];
-  auto first_mapping = source.map_slices(0, std::min(depth, total));
-  if (first_mapping) {
-    std::unique_ptr<MappedSlices> current = std::move(first_mapping), next;
-    std::future<void> mapping;  // declared after `next`: its destructor waits for the mapping
+  if (source.reads_rows()) {
+    // Each band task reads its own rows: pread copies them from the page cache into a buffer that
+    // stays in cache. On the 4 GiB benchmark volume a mapping of the page cache read at 3.5 GB/s
+    // on this VM and pread into a cache-sized buffer at 17 GB/s (docs/benchmarks.md).
+    const BandRowReader read = [&source](uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) {
+      source.read_rows(z, count, y, rows, dst);
+    };
     for (uint32_t z = 0; z < total; z += depth) {
-      const uint32_t count = std::min(depth, total - z), z_next = z + count;
-      if (z_next < total)
-        mapping = std::async(std::launch::async, [&source, &next, z_next, n = std::min(depth, total - z_next)] {
-          next = source.map_slices(z_next, n);
-          if (!next) throw Error("cannot map slices of the input (mmap failed after succeeding)");
-        });
-      top.push_slab(current->data(), z, count);
-      if (mapping.valid()) mapping.get();  // rethrows a mapping error
-      current = std::move(next);
-      if (options.progress) options.progress(z_next, total);
+      const uint32_t count = std::min(depth, total - z);
+      top.push_slab_rows(read, z, count);
+      if (options.progress) options.progress(z + count, total);
     }
   } else {
+    // Double-buffered: slab k + 1 is read on another thread while slab k is processed.
     auto current = std::make_unique<SlabBuffer>(top.slice_bytes() * std::min(depth, total));
     auto next = std::make_unique<SlabBuffer>(top.slice_bytes() * std::min(depth, total));
     std::future<void> reading;  // declared after the buffers: its destructor waits for the read

@@ -117,6 +117,12 @@ class NrrdSource : public SlabSource {
   std::string description() const override {
     return std::string("nrrd ") + (gzip_ ? "gzip " : "raw ") + path_;
   }
+  bool reads_rows() const override { return !gzip_; }
+  void read_rows(uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) override {
+    if (gzip_) throw Error("internal error: gzip NRRD data must be read in order");
+    pread_rows(fd_, data_path_, data_offset_, info_, z, count, y, rows, dst);
+    if (big_endian_) swap_bytes(dst, size_t(info_.dims[0]) * rows * count * voxel_size(info_.type));
+  }
   void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override {
     const size_t slice = size_t(info_.dims[0]) * info_.dims[1] * voxel_size(info_.type);
     const size_t bytes = slice * count;
@@ -138,13 +144,15 @@ class NrrdSource : public SlabSource {
         done += size_t(n);
       }
     }
-    if (big_endian_) {
-      const size_t vs = voxel_size(info_.type);
-      for (size_t i = 0; i < bytes; i += vs) std::reverse(dst + i, dst + i + vs);
-    }
+    if (big_endian_) swap_bytes(dst, bytes);
   }
 
  private:
+  void swap_bytes(uint8_t* data, size_t bytes) const {
+    const size_t vs = voxel_size(info_.type);
+    for (size_t i = 0; i < bytes; i += vs) std::reverse(data + i, data + i + vs);
+  }
+
   void parse_spacing(const std::string& spacings, const std::string& directions) {
     if (!spacings.empty()) {
       std::istringstream s(spacings);

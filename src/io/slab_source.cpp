@@ -1,7 +1,5 @@
 #include "io/slab_source.hpp"
 
-#include <sys/mman.h>
-#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -43,31 +41,9 @@ class RawSource : public SlabSource {
   const VolumeInfo& info() const override { return info_; }
   std::string description() const override { return "raw " + path_; }
 
-  // mmap + MAP_POPULATE: the page-cache pages are mapped, not copied (a read() copy cost about a
-  // quarter of the converter's system time). The size is checked again after mapping, so that a
-  // file truncated since opening gives an error instead of SIGBUS.
-  std::unique_ptr<MappedSlices> map_slices(uint32_t z, uint32_t count) override {
-    class Mapping : public MappedSlices {
-     public:
-      Mapping(void* base, size_t bytes, size_t skip) : base_(base), bytes_(bytes), skip_(skip) {}
-      ~Mapping() override { ::munmap(base_, bytes_); }
-      const uint8_t* data() const override { return static_cast<const uint8_t*>(base_) + skip_; }
-
-     private:
-      void* base_;
-      size_t bytes_, skip_;
-    };
-    const size_t slice = size_t(info_.dims[0]) * info_.dims[1] * voxel_size(info_.type);
-    const size_t page = size_t(::sysconf(_SC_PAGESIZE));
-    const size_t offset = slice * z, aligned = offset / page * page;
-    const size_t bytes = offset - aligned + slice * count;
-    struct stat st {};
-    if (::fstat(fileno(file_), &st) != 0 || size_t(st.st_size) < offset + slice * count)
-      throw Error("'" + path_ + "' is truncated or unreadable at slice " + std::to_string(z));
-    void* base = ::mmap(nullptr, bytes, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fileno(file_), off_t(aligned));
-    if (base == MAP_FAILED) return nullptr;  // e.g. a file system without mmap: read_slices still works
-    ::madvise(base, bytes, MADV_SEQUENTIAL);
-    return std::make_unique<Mapping>(base, bytes, offset - aligned);
+  bool reads_rows() const override { return true; }
+  void read_rows(uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) override {
+    pread_rows(fileno(file_), path_, 0, info_, z, count, y, rows, dst);
   }
   void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override {
     const size_t slice = size_t(info_.dims[0]) * info_.dims[1] * voxel_size(info_.type);
@@ -83,6 +59,22 @@ class RawSource : public SlabSource {
 };
 
 }  // namespace
+
+void pread_rows(int fd, const std::string& path, uint64_t data_offset, const VolumeInfo& info, uint32_t z,
+                uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) {
+  const size_t row = size_t(info.dims[0]) * voxel_size(info.type);
+  const size_t slice = row * info.dims[1], bytes = row * rows;
+  for (uint32_t k = 0; k < count; ++k) {
+    const uint64_t offset = data_offset + slice * (z + k) + row * y;
+    for (size_t done = 0; done < bytes;) {
+      const ssize_t n = ::pread(fd, dst + done, bytes - done, off_t(offset + done));
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) throw Error("'" + path + "' is truncated or unreadable at slice " + std::to_string(z + k));
+      done += size_t(n);
+    }
+    dst += bytes;
+  }
+}
 
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options) {
   std::error_code ec;

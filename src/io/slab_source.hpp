@@ -2,30 +2,36 @@
 #include <memory>
 #include <string>
 
+#include "core/error.hpp"
 #include "core/volume.hpp"
 #include "io/raw_volume.hpp"
 
 namespace sparsecast {
 
 // A volume read front to back, z-slice by z-slice, so that converters never hold it whole.
-// Read-only slices mapped straight from the input file (no copy); unmapped when destroyed.
-class MappedSlices {
- public:
-  virtual ~MappedSlices() = default;
-  virtual const uint8_t* data() const = 0;
-};
 
 class SlabSource {
  public:
   virtual ~SlabSource() = default;
-  // Slices [z, z + count) mapped from the file, for sources stored as plain voxels (raw); null
-  // where the source cannot (compressed, tiled or converted data: use read_slices). Throws Error.
-  virtual std::unique_ptr<MappedSlices> map_slices(uint32_t /*z*/, uint32_t /*count*/) { return nullptr; }
+  // Sources stored as plain voxels (raw, raw NRRD) can read any rows of any slices, in any order
+  // and from several threads at once; the others (compressed, tiled, converted data) are read
+  // front to back with read_slices only.
+  virtual bool reads_rows() const { return false; }
+  // Rows [y, y + rows) of slices [z, z + count) into dst, slice after slice (x fastest). Only
+  // where reads_rows(); throws Error.
+  virtual void read_rows(uint32_t /*z*/, uint32_t /*count*/, uint32_t /*y*/, uint32_t /*rows*/, uint8_t* /*dst*/) {
+    throw Error("internal error: this input cannot be read by rows");
+  }
   virtual const VolumeInfo& info() const = 0;
   // Reads slices [z, z + count) into dst (count * W * H voxels, x fastest); throws Error.
   virtual void read_slices(uint32_t z, uint32_t count, uint8_t* dst) = 0;
   virtual std::string description() const = 0;
 };
+
+// read_rows for sources of plain voxels at data_offset in the file open as fd: one pread per
+// slice (a partial read is retried; end of file or an error throws, naming path and slice).
+void pread_rows(int fd, const std::string& path, uint64_t data_offset, const VolumeInfo& info, uint32_t z,
+                uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst);
 
 // Raw files: dims and type from the options or the name; size checked up front.
 std::unique_ptr<SlabSource> open_raw_source(const std::string& path, const RawReadOptions& options);
