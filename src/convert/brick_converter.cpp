@@ -46,16 +46,45 @@ namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
+// A growable byte buffer that, unlike std::vector, does not zero what it grows into.
+class Bytes {
+ public:
+  uint8_t* data() { return data_.get(); }
+  const uint8_t* data() const { return data_.get(); }
+  size_t size() const { return size_; }
+  void clear() { size_ = 0; }
+  // Room for n more bytes at data() + size(); commit(k) keeps k of them.
+  uint8_t* reserve_tail(size_t n) {
+    if (size_ + n > capacity_) reserve(std::max(size_ + n, 2 * capacity_));
+    return data_.get() + size_;
+  }
+  void reserve(size_t capacity) {
+    if (capacity <= capacity_) return;
+    std::unique_ptr<uint8_t[]> grown(new uint8_t[capacity]);
+    if (size_) std::memcpy(grown.get(), data_.get(), size_);
+    data_ = std::move(grown);
+    capacity_ = capacity;
+  }
+  void commit(size_t n) { size_ += n; }
+
+ private:
+  std::unique_ptr<uint8_t[]> data_;
+  size_t size_ = 0, capacity_ = 0;
+};
+
 // Appends to the output file, tracking the offset. Writing costs about 1 ns per byte here (the
 // page-cache copy), so a writer thread does it while the cores compress the next slab: append()
-// copies the bytes into a queue (bounded to kMaxQueued) and returns the offset they will have.
-// A write error is rethrown by the next append() or by finish().
+// queues the bytes (bounded to kMaxQueued) and returns the offset they will have. The brick
+// payloads are queued by reference, not copied (append_borrowed; their owner waits with
+// wait_written before it reuses them): copies went to fresh memory, and on this VM a fresh 4 KiB
+// page costs about 11 us to fault in (2.7 ns per byte, more than compressing it). A write error
+// is rethrown by the next append, wait_written or finish.
 class Output {
  public:
   explicit Output(const std::string& path) : file_(path) {
     const uint8_t zeros[scv::kHeaderBytes] = {};
     file_.write(zeros, sizeof zeros);  // placeholder, rewritten at the end
-    offset_ = sizeof zeros;
+    offset_ = written_ = sizeof zeros;
     writer_ = std::thread([this] { run(); });
   }
   ~Output() {
@@ -69,51 +98,75 @@ class Output {
   Output(const Output&) = delete;
   Output& operator=(const Output&) = delete;
 
+  // Copies the bytes (the small pieces: summary chunks, indexes, directory, metadata).
   uint64_t append(const void* data, size_t bytes) {
-    const uint64_t at = offset_;
-    if (!bytes) return at;
-    std::vector<uint8_t> copy(static_cast<const uint8_t*>(data), static_cast<const uint8_t*>(data) + bytes);
+    Piece piece;
+    piece.owned.assign(static_cast<const uint8_t*>(data), static_cast<const uint8_t*>(data) + bytes);
+    piece.data = piece.owned.data();
+    piece.size = bytes;
+    return queue(std::move(piece));
+  }
+  // Queues the bytes without copying them: they must stay unchanged until wait_written(offset
+  // returned + bytes) has returned.
+  uint64_t append_borrowed(const void* data, size_t bytes) {
+    Piece piece;
+    piece.data = static_cast<const uint8_t*>(data);
+    piece.size = bytes;
+    return queue(std::move(piece));
+  }
+  // Waits until the file holds everything before `end` (an offset append returned, plus size).
+  void wait_written(uint64_t end) {
     std::unique_lock<std::mutex> lock(mutex_);
-    wake_producer_.wait(lock, [&] { return queued_ < kMaxQueued || error_; });
+    wake_producer_.wait(lock, [&] { return written_ >= end || error_; });
     if (error_) std::rethrow_exception(error_);
-    queued_ += bytes;
-    queue_.push_back(std::move(copy));
-    offset_ += bytes;
-    lock.unlock();
-    wake_writer_.notify_one();
-    return at;
   }
   uint64_t offset() const { return offset_; }
 
   // Waits until everything queued is in the file; then file() may be used directly.
-  void finish() {
-    std::unique_lock<std::mutex> lock(mutex_);
-    wake_producer_.wait(lock, [&] { return (queue_.empty() && !writing_) || error_; });
-    if (error_) std::rethrow_exception(error_);
-  }
+  void finish() { wait_written(offset_); }
   AtomicFile& file() { return file_; }
 
  private:
   static constexpr size_t kMaxQueued = size_t(256) << 20;
+  struct Piece {
+    std::vector<uint8_t> owned;  // empty when borrowed
+    const uint8_t* data = nullptr;
+    size_t size = 0;
+  };
+
+  uint64_t queue(Piece piece) {
+    const uint64_t at = offset_;
+    if (!piece.size) return at;
+    std::unique_lock<std::mutex> lock(mutex_);
+    wake_producer_.wait(lock, [&] { return queued_ < kMaxQueued || error_; });
+    if (error_) std::rethrow_exception(error_);
+    queued_ += piece.size;
+    offset_ += piece.size;
+    queue_.push_back(std::move(piece));
+    lock.unlock();
+    wake_writer_.notify_one();
+    return at;
+  }
 
   void run() {
     std::unique_lock<std::mutex> lock(mutex_);
     for (;;) {
       wake_writer_.wait(lock, [&] { return stop_ || !queue_.empty(); });
-      if (queue_.empty()) return;  // stop_ and nothing left
-      std::vector<uint8_t> block = std::move(queue_.front());
+      // Stopped: after finish() nothing is left; otherwise the conversion failed, its file is
+      // discarded, and borrowed pieces may point into buffers about to be freed.
+      if (stop_) return;
+      Piece piece = std::move(queue_.front());
       queue_.pop_front();
-      writing_ = true;
       lock.unlock();
       std::exception_ptr failed;
       if (!error_) try {
-          file_.write(block.data(), block.size());
+          file_.write(piece.data, piece.size);
         } catch (...) {
           failed = std::current_exception();
         }
       lock.lock();
-      writing_ = false;
-      queued_ -= block.size();
+      queued_ -= piece.size;
+      written_ += piece.size;
       if (failed) error_ = failed;
       wake_producer_.notify_all();
     }
@@ -123,41 +176,19 @@ class Output {
   uint64_t offset_ = 0;
   std::mutex mutex_;
   std::condition_variable wake_writer_, wake_producer_;
-  std::deque<std::vector<uint8_t>> queue_;
+  std::deque<Piece> queue_;
   size_t queued_ = 0;
-  bool stop_ = false, writing_ = false;
+  uint64_t written_ = 0;  // bytes in the file (under mutex_)
+  bool stop_ = false;
   std::exception_ptr error_;
   std::thread writer_;
 };
 
-// A growable byte buffer that, unlike std::vector, does not zero what it grows into.
-class Bytes {
- public:
-  uint8_t* data() { return data_.get(); }
-  const uint8_t* data() const { return data_.get(); }
-  size_t size() const { return size_; }
-  void clear() { size_ = 0; }
-  // Room for n more bytes at data() + size(); commit(k) keeps k of them.
-  uint8_t* reserve_tail(size_t n) {
-    if (size_ + n > capacity_) {
-      const size_t capacity = std::max(size_ + n, 2 * capacity_);
-      std::unique_ptr<uint8_t[]> grown(new uint8_t[capacity]);
-      if (size_) std::memcpy(grown.get(), data_.get(), size_);
-      data_ = std::move(grown);
-      capacity_ = capacity;
-    }
-    return data_.get() + size_;
-  }
-  void commit(size_t n) { size_ += n; }
-
- private:
-  std::unique_ptr<uint8_t[]> data_;
-  size_t size_ = 0, capacity_ = 0;
-};
-
-// Page-aligned anonymous memory for the slab buffers, with transparent huge pages requested:
-// bricks gather 64-byte rows spread over a 128 MiB slab, and 4 KiB pages made that a TLB miss per
-// row. Untouched pages cost nothing (no zero-fill pass as with std::vector).
+// Page-aligned anonymous memory for the slab buffers, the pyramid's child slabs, partial block
+// layers and summary chunks, with transparent huge pages requested: bricks gather 64-byte rows
+// spread over a 128 MiB slab, and 4 KiB pages made that a TLB miss per row; and on this VM a 4 KiB
+// page costs about 11 us to fault in, a 2 MiB one about 0.2 ms (7 ms per 64 MiB against 180 ms).
+// Untouched pages cost nothing (no zero-fill pass as with std::vector).
 class SlabBuffer {
  public:
   explicit SlabBuffer(size_t bytes) : bytes_(std::max<size_t>(bytes, 1)) {
@@ -181,10 +212,13 @@ struct CCtxDeleter {
   void operator()(ZSTD_CCtx* c) const { ZSTD_freeCCtx(c); }
 };
 
-// Per-thread scratch, reused across bricks and levels.
+// Per-thread scratch, reused across bricks and levels. Bricks and summary chunks (512 KiB at
+// 2048^2) have contexts of their own: zstd sizes a context's tables for the input and shrinks
+// one that stays oversized, so a shared one was reallocated (and its pages faulted in) again and
+// again.
 struct Scratch {
-  std::unique_ptr<ZSTD_CCtx, CCtxDeleter> cctx{ZSTD_createCCtx()};
-  std::vector<uint8_t> gather, packed, row_lo, row_hi, window_lo, window_hi, band_rows;
+  std::unique_ptr<ZSTD_CCtx, CCtxDeleter> cctx{ZSTD_createCCtx()}, chunk_cctx{ZSTD_createCCtx()};
+  std::vector<uint8_t> gather, row_lo, row_hi, window_lo, window_hi, band_rows;
 };
 
 // Shared by all levels of one conversion.
@@ -195,21 +229,14 @@ struct Workspace {
   std::mutex crc_mutex;
   std::map<std::pair<size_t, uint64_t>, uint32_t> uniform_crc;
 
-  std::vector<uint8_t> compress(const void* data, size_t bytes) {
+  // Appends the zstd frame of `bytes` at `data` to `out`; returns its size. `chunk`: a summary
+  // chunk, not a brick (its own context).
+  size_t compress_into(const void* data, size_t bytes, Bytes& out, bool chunk = false) {
     Scratch& s = scratch.local();
-    if (!s.cctx) throw Error("zstd: cannot create a compression context (out of memory)");
-    s.packed.resize(ZSTD_compressBound(bytes));
-    const size_t n = ZSTD_compressCCtx(s.cctx.get(), s.packed.data(), s.packed.size(), data, bytes, zstd_level);
-    if (ZSTD_isError(n)) throw Error(std::string("zstd compression failed: ") + ZSTD_getErrorName(n));
-    return std::vector<uint8_t>(s.packed.begin(), s.packed.begin() + n);
-  }
-
-  // Appends the zstd frame of `bytes` at `data` to `out`; returns its size.
-  size_t compress_into(const void* data, size_t bytes, Bytes& out) {
-    Scratch& s = scratch.local();
-    if (!s.cctx) throw Error("zstd: cannot create a compression context (out of memory)");
+    ZSTD_CCtx* cctx = chunk ? s.chunk_cctx.get() : s.cctx.get();
+    if (!cctx) throw Error("zstd: cannot create a compression context (out of memory)");
     const size_t bound = ZSTD_compressBound(bytes);
-    const size_t n = ZSTD_compressCCtx(s.cctx.get(), out.reserve_tail(bound), bound, data, bytes, zstd_level);
+    const size_t n = ZSTD_compressCCtx(cctx, out.reserve_tail(bound), bound, data, bytes, zstd_level);
     if (ZSTD_isError(n)) throw Error(std::string("zstd compression failed: ") + ZSTD_getErrorName(n));
     out.commit(n);
     return n;
@@ -461,8 +488,13 @@ class LevelBuilder {
     if (next_) {
       child_dims_ = scv::next_level_dims(dims_);
       child_slice_bytes_ = size_t(child_dims_[0]) * child_dims_[1] * vs_;
-      child_slab_.resize(child_slice_bytes_ * std::min(brick_[2], child_dims_[2]));
+      child_slab_ = std::make_unique<SlabBuffer>(child_slice_bytes_ * std::min(brick_[2], child_dims_[2]));
     }
+    // A slab of d slices touches the layers whose apron [4b - 1, 4b + 4] meets it: at most
+    // d / 4 + 2 of them.
+    chunk_bytes_ = size_t(level_.blocks[0]) * level_.blocks[1] * 2 * vs_;
+    chunk_slots_ = brick_[2] / scv::kSummaryBlock + 2;
+    chunk_area_ = std::make_unique<SlabBuffer>(chunk_bytes_ * chunk_slots_);
   }
 
   uint32_t slab_depth() const { return brick_[2]; }
@@ -486,7 +518,14 @@ class LevelBuilder {
     const Slab whole{slab, z0, count, 0, slice_bytes_, row_bytes};
     plan_layers(whole, last);
     const uint32_t bands = level_.bricks[1];
-    band_out_.resize(bands);
+    // The bricks and chunks of two slabs back are in the file before their buffers are reused
+    // (the writer thread writes them from these buffers; usually long done).
+    SlabOut& set = slab_out_[slab_parity_];
+    slab_parity_ ^= 1;
+    out_.wait_written(set.end);
+    set.bands.resize(bands);
+    band_out_ = set.bands.data();
+    packed_ = &set.packed;
     dispatch(type_, [&](auto tag) {
       using T = decltype(tag);
       tbb::parallel_for(uint32_t(0), bands, [&](uint32_t band) {
@@ -506,6 +545,7 @@ class LevelBuilder {
     });
     append_bricks(z0 / brick_[2]);
     finish_layers();
+    set.end = out_.offset();
     if (next_) feed_child(z0, count, last);
   }
 
@@ -558,7 +598,7 @@ class LevelBuilder {
     uint64_t raw = 0;
   };
   // A block layer with slices in the current slab. `complete`: its whole z apron is available
-  // now, and the band tasks write its (min, max) pairs into chunk_pool_[position]; otherwise
+  // now, and the band tasks write its (min, max) pairs into chunk(position); otherwise
   // they accumulate the slab's slices into partial_pool_[partial] (one (min, max) per (x, y)),
   // which the next slab starts from. Both pools keep their memory across slabs.
   struct Layer {
@@ -568,8 +608,11 @@ class LevelBuilder {
   };
   struct Partial {
     int layer = -1;  // -1: free
-    std::vector<uint8_t> lo, hi;
+    std::unique_ptr<SlabBuffer> lo, hi;  // one slice each
   };
+
+  // Summary chunk of layers_[position] (the pairs of one block layer).
+  uint8_t* chunk(size_t position) { return chunk_area_->data() + position * chunk_bytes_; }
 
   int find_partial(uint32_t layer) const {
     for (size_t i = 0; i < partial_pool_.size(); ++i)
@@ -600,11 +643,9 @@ class LevelBuilder {
         }
         Partial& p = partial_pool_[layer.partial];
         p.layer = int(b);
-        p.lo.resize(slice_bytes_);
-        p.hi.resize(slice_bytes_);
+        if (!p.lo) p.lo = std::make_unique<SlabBuffer>(slice_bytes_), p.hi = std::make_unique<SlabBuffer>(slice_bytes_);
       }
-      if (chunk_pool_.size() < layers_.size() + 1) chunk_pool_.resize(layers_.size() + 1);
-      if (layer.complete) chunk_pool_[layers_.size()].resize(size_t(level_.blocks[0]) * level_.blocks[1] * 2 * vs_);
+      if (layers_.size() == chunk_slots_) throw Error("internal error: more block layers in a slab than planned");
       layers_.push_back(layer);
     }
   }
@@ -627,6 +668,9 @@ class LevelBuilder {
 
     BandOut& out = band_out_[band];
     out.payload.clear();
+    // Room for the worst case at once: the buffers circulate (Output recycles them), and growing
+    // one in steps copied it into fresh pages each time.
+    out.payload.reserve(size_t(nx) * ZSTD_compressBound(full_brick));
     out.entries.assign(nx, scv::BrickEntry{});
     out.uniform.assign(nx, 0);
     out.range = Range{};
@@ -746,8 +790,8 @@ class LevelBuilder {
     std::vector<const T*> rows, shifted;
     for (size_t position = 0; position < layers_.size(); ++position) {
       const Layer& layer = layers_[position];
-      T* plo = layer.partial >= 0 ? as<T>(partial_pool_[layer.partial].lo.data()) : nullptr;
-      T* phi = layer.partial >= 0 ? as<T>(partial_pool_[layer.partial].hi.data()) : nullptr;
+      T* plo = layer.partial >= 0 ? as<T>(partial_pool_[layer.partial].lo->data()) : nullptr;
+      T* phi = layer.partial >= 0 ? as<T>(partial_pool_[layer.partial].hi->data()) : nullptr;
       if (!layer.complete) {
         for (uint32_t y = ry0; y < ry1; ++y) {
           T* l = plo + size_t(y) * dx;
@@ -789,7 +833,7 @@ class LevelBuilder {
         } else {
           reduce_rows(rows.data(), rows.size(), dx, lo, hi);
         }
-        T* out = as<T>(chunk_pool_[position].data()) + size_t(by) * bx_count * 2;
+        T* out = as<T>(chunk(position)) + size_t(by) * bx_count * 2;
         windows_of_four<T, false>(lo, dx, wlo);
         windows_of_four<T, true>(hi, dx, whi);
         for (uint32_t bx = 0; bx < bx_count; ++bx) {
@@ -812,11 +856,14 @@ class LevelBuilder {
 
   // Writes the summary chunks of the layers completed by this slab, in layer order.
   void finish_layers() {
-    std::vector<std::vector<uint8_t>> packed(layers_.size());
+    std::vector<Bytes>& packed = *packed_;
+    if (packed.size() < layers_.size()) packed.resize(layers_.size());
     std::vector<uint32_t> crcs(layers_.size());
     tbb::parallel_for(size_t(0), layers_.size(), [&](size_t i) {
       if (!layers_[i].complete) return;
-      packed[i] = ws_.compress(chunk_pool_[i].data(), chunk_pool_[i].size());
+      packed[i].clear();
+      packed[i].reserve(ZSTD_compressBound(chunk_bytes_));
+      ws_.compress_into(chunk(i), chunk_bytes_, packed[i], true);
       crcs[i] = scv::crc32(packed[i].data(), packed[i].size());
     });
     for (size_t i = 0; i < layers_.size(); ++i) {
@@ -825,20 +872,20 @@ class LevelBuilder {
       scv::SummaryEntry& e = summaries_[layers_done_++];
       e.crc = crcs[i];
       e.bytes = uint32_t(packed[i].size());
-      e.offset = out_.append(packed[i].data(), packed[i].size());
+      e.offset = out_.append_borrowed(packed[i].data(), packed[i].size());
       if (layers_[i].partial >= 0) partial_pool_[layers_[i].partial].layer = -1;  // free for reuse
     }
     layers_.clear();
-    if (next_z_ == dims_[2]) partial_pool_.clear(), chunk_pool_.clear();
+    if (next_z_ == dims_[2]) partial_pool_.clear(), chunk_area_.reset();
   }
 
   // One write per band; bricks in brick-number order.
   void append_bricks(uint32_t bz) {
     const uint32_t nx = level_.bricks[0];
     const size_t per_layer = size_t(nx) * level_.bricks[1];
-    for (uint32_t band = 0; band < band_out_.size(); ++band) {
+    for (uint32_t band = 0; band < level_.bricks[1]; ++band) {
       BandOut& out = band_out_[band];
-      const uint64_t base = out_.append(out.payload.data(), out.payload.size());
+      const uint64_t base = out_.append_borrowed(out.payload.data(), out.payload.size());
       for (uint32_t bx = 0; bx < nx; ++bx) {
         scv::BrickEntry& e = bricks_[size_t(bz) * per_layer + size_t(band) * nx + bx];
         e = out.entries[bx];
@@ -862,7 +909,7 @@ class LevelBuilder {
     const uint32_t j0 = ry0 / 2, j1 = std::min(child_dims_[1], (ry1 + 1) / 2);
     for (uint32_t k = 0; k < child_count; ++k) {
       const uint32_t za = s.z0 + 2 * k, zb = s.z0 + std::min(2 * k + 1, s.count - 1);
-      T* out = as<T>(child_slab_.data() + size_t(slot0 + k) * child_slice_bytes_);
+      T* out = as<T>(child_slab_->data() + size_t(slot0 + k) * child_slice_bytes_);
       for (uint32_t j = j0; j < j1; ++j) {
         const uint32_t ya = 2 * j, yb = std::min(2 * j + 1, dims_[1] - 1);
         const T *a0 = as<T>(s.row(za, ya)), *a1 = as<T>(s.row(za, yb));
@@ -886,12 +933,11 @@ class LevelBuilder {
     const uint32_t filled_to = (z0 + count + 1) / 2;
     const uint32_t depth = next_->slab_depth();
     if (filled_to - child_filled_z0_ == depth || (last && filled_to > child_filled_z0_)) {
-      next_->push_slab(child_slab_.data(), child_filled_z0_, filled_to - child_filled_z0_);
+      next_->push_slab(child_slab_->data(), child_filled_z0_, filled_to - child_filled_z0_);
       child_filled_z0_ = filled_to;
     }
     if (last) {
-      child_slab_.clear();
-      child_slab_.shrink_to_fit();
+      child_slab_.reset();
     }
   }
 
@@ -908,12 +954,24 @@ class LevelBuilder {
   size_t slice_bytes_ = 0;
   std::vector<Layer> layers_;  // block layers touching the current slab
   std::vector<Partial> partial_pool_;  // layers continuing into the next slab (at most two)
-  std::vector<std::vector<uint8_t>> chunk_pool_;  // summary chunk of layers_[i]
+  // Summary chunks of the layers of a slab, chunk_slots_ of chunk_bytes_.
+  size_t chunk_bytes_ = 0, chunk_slots_ = 0;
+  std::unique_ptr<SlabBuffer> chunk_area_;
   Dims child_dims_{};
   size_t child_slice_bytes_ = 0;
-  std::vector<uint8_t> child_slab_;  // next level's slices [child_filled_z0_, ...)
+  std::unique_ptr<SlabBuffer> child_slab_;  // next level's slices [child_filled_z0_, ...)
   uint32_t child_filled_z0_ = 0;
-  std::vector<BandOut> band_out_;
+  // What two consecutive slabs hand to the writer thread, in turn: one set is written while the
+  // next slab fills the other. `end`: the file offset after that slab's last piece.
+  struct SlabOut {
+    std::vector<BandOut> bands;
+    std::vector<Bytes> packed;
+    uint64_t end = 0;
+  };
+  SlabOut slab_out_[2];
+  int slab_parity_ = 0;
+  BandOut* band_out_ = nullptr;  // slab_out_[...].bands of the current slab
+  std::vector<Bytes>* packed_ = nullptr;  // and its summary chunks' zstd frames
   std::vector<scv::BrickEntry> bricks_;
   std::vector<scv::SummaryEntry> summaries_;
   uint32_t next_z_ = 0, layers_done_ = 0;
@@ -931,10 +989,12 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
   header.level_count = scv::level_count_for(info.dims, header.brick);
   header.spacing = options.spacing ? *options.spacing : info.spacing;
 
+  // Declared before `out`, so destroyed after it: the writer thread is stopped before the
+  // buffers it may still be writing from (borrowed pieces) are freed.
+  std::vector<std::unique_ptr<LevelBuilder>> levels(header.level_count);
   Output out(output);
   Workspace workspace;
   workspace.zstd_level = options.zstd_level;
-  std::vector<std::unique_ptr<LevelBuilder>> levels(header.level_count);
   Dims d = info.dims;
   std::vector<Dims> level_dims;
   for (uint32_t l = 0; l < header.level_count; ++l, d = scv::next_level_dims(d)) level_dims.push_back(d);
