@@ -200,7 +200,8 @@ void add_convert_commands(CLI::App& app) {
   convert->add_option("--dims", c->dims, "Raw dimensions WxHxD");
   convert->add_option("--type", c->type, "Raw voxel type");
   convert->add_option("--spacing", c->spacing, "Voxel spacing X,Y,Z");
-  convert->add_option("--zstd-level", c->level, "zstd compression level")->capture_default_str();
+  convert->add_option("--zstd-level", c->level, "zstd compression level of the bricks (block summaries: level 1)")
+      ->capture_default_str();
   convert->add_flag("--force", c->force, "Overwrite an existing output");
   convert->callback([c] { run_convert(*c); });
 

@@ -230,13 +230,17 @@ struct Workspace {
   std::map<std::pair<size_t, uint64_t>, uint32_t> uniform_crc;
 
   // Appends the zstd frame of `bytes` at `data` to `out`; returns its size. `chunk`: a summary
-  // chunk, not a brick (its own context).
+  // chunk, not a brick: its own context, and level 1. Summary chunks are 10 % of the file and,
+  // at level 3, 5 % of the conversion time on the 4 GiB benchmark volume (a 512 KiB chunk gets
+  // 768 KiB of match tables, which also pushes the bricks out of L2); level 1 makes the file
+  // 0.7 % larger (docs/benchmarks.md).
   size_t compress_into(const void* data, size_t bytes, Bytes& out, bool chunk = false) {
     Scratch& s = scratch.local();
     ZSTD_CCtx* cctx = chunk ? s.chunk_cctx.get() : s.cctx.get();
     if (!cctx) throw Error("zstd: cannot create a compression context (out of memory)");
     const size_t bound = ZSTD_compressBound(bytes);
-    const size_t n = ZSTD_compressCCtx(cctx, out.reserve_tail(bound), bound, data, bytes, zstd_level);
+    const int level = chunk ? std::min(zstd_level, 1) : zstd_level;
+    const size_t n = ZSTD_compressCCtx(cctx, out.reserve_tail(bound), bound, data, bytes, level);
     if (ZSTD_isError(n)) throw Error(std::string("zstd compression failed: ") + ZSTD_getErrorName(n));
     out.commit(n);
     return n;
