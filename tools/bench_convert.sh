@@ -10,14 +10,19 @@ cd "$(dirname "$0")/.."
 OUT=out/bench
 mkdir -p "$OUT"
 [ -x build/sparsecast ] || bash tools/build.sh
-BIG=$OUT/blobs_2048x2048x1024_uint8.raw
-[ -f "$BIG" ] || ./build/sparsecast synth --shape blobs --occupancy 0.3 --dims 2048x2048x1024 --type uint8 -o "$BIG" >&2
+# BIG_VOLUME=FILE measures another big raw file instead; SHARED=0 leaves the shared volumes out.
+DEFAULT_BIG=$OUT/blobs_2048x2048x1024_uint8.raw
+BIG=${BIG_VOLUME:-$DEFAULT_BIG}
+if [ "$BIG" = "$DEFAULT_BIG" ] && [ ! -f "$BIG" ]; then
+  ./build/sparsecast synth --shape blobs --occupancy 0.3 --dims 2048x2048x1024 --type uint8 -o "$BIG" >&2
+fi
 FILES=("$BIG")
-for f in ../shared/data/*/*.raw; do FILES+=("$f"); done
+if [ "${SHARED:-1}" != 0 ]; then for f in ../shared/data/*/*.raw; do FILES+=("$f"); done; fi
 echo "| input | size MiB | convert s | convert MB/s | peak RSS MiB | ratio (raw / .scv) | zstd -T0 -3 s | zstd MB/s | zstd ratio |"
 echo "|---|---|---|---|---|---|---|---|---|"
 RUNS=()
 for _ in $(seq "${PAIRS:-5}"); do RUNS+=("$BIG"); done
+: > "$OUT/pairs.txt"
 for f in "${RUNS[@]}" "${FILES[@]:1}"; do
   bytes=$(stat -c %s "$f")
   cat "$f" > /dev/null  # both tools read from the page cache
@@ -30,11 +35,20 @@ for f in "${RUNS[@]}" "${FILES[@]:1}"; do
   zstd -T0 -3 -q -f "$f" -o "$OUT/bench.zst"
   t3=$(date +%s.%N)
   zst=$(stat -c %s "$OUT/bench.zst")
-  python3 - "$f" "$bytes" "$t0" "$t1" "$rss_kib" "$scv" "$t2" "$t3" "$zst" <<'PY'
+  python3 - "$f" "$bytes" "$t0" "$t1" "$rss_kib" "$scv" "$t2" "$t3" "$zst" "$BIG" "$OUT/pairs.txt" <<'PY'
 import sys, os
-f, b, t0, t1, rss, scv, t2, t3, zst = sys.argv[1:]
+f, b, t0, t1, rss, scv, t2, t3, zst, big, pairs = sys.argv[1:]
 b = int(b); c = float(t1) - float(t0); z = float(t3) - float(t2)
 print(f"| {os.path.basename(f)} | {b/2**20:.0f} | {c:.2f} | {b/1e6/c:.0f} | {int(rss)/1024:.0f} | {b/int(scv):.2f} | {z:.2f} | {b/1e6/z:.0f} | {b/int(zst):.2f} |")
+if f == big:
+    open(pairs, "a").write(f"{c} {z}\n")
 PY
 done
-rm -f "$OUT/bench.scv" "$OUT/bench.zst"
+# The issue's line: convert's throughput against zstd's on the 4 GiB volume, pair by pair.
+python3 - "$OUT/pairs.txt" <<'PY'
+import sys, statistics
+r = [float(z) / float(c) for c, z in (l.split() for l in open(sys.argv[1]))]
+print(f"\n{len(r)} pairs on the 4 GiB volume, zstd s / convert s: " + ", ".join(f"{x:.2f}" for x in r) +
+      f"; median {statistics.median(r):.2f}, {sum(x >= 1 for x in r)} of {len(r)} at least 1")
+PY
+rm -f "$OUT/bench.scv" "$OUT/bench.zst" "$OUT/pairs.txt"
