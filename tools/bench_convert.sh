@@ -3,8 +3,9 @@
 # volumes, each converted with `sparsecast convert`, side by side with `zstd -T0 -3` on the same
 # raw file in the same run (the physical reference). Input MB/s, peak RSS, compression ratio.
 # Not a test. Prints a Markdown table; tools/bench_convert.sh > out/bench/convert.md
-# The big volume is measured PAIRS times (default 5), convert and zstd alternating, one row each:
-# this VM's run-to-run noise is 10-20 %, so one pair alone does not settle a comparison.
+# The big volume is measured PAIRS times (default 5), convert and zstd alternating (which goes
+# first alternates too), one row each: this VM's run-to-run noise is 10-20 %, so one pair alone
+# does not settle a comparison.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=out/bench
@@ -23,18 +24,27 @@ echo "|---|---|---|---|---|---|---|---|---|"
 RUNS=()
 for _ in $(seq "${PAIRS:-5}"); do RUNS+=("$BIG"); done
 : > "$OUT/pairs.txt"
-for f in "${RUNS[@]}" "${FILES[@]:1}"; do
-  bytes=$(stat -c %s "$f")
-  cat "$f" > /dev/null  # both tools read from the page cache
+run_convert() {
   t0=$(date +%s.%N)
   line=$(/usr/bin/time -f "RSS %M" ./build/sparsecast convert "$f" -o "$OUT/bench.scv" --force 2>&1 >/dev/null | grep RSS || true)
   t1=$(date +%s.%N)
   rss_kib=${line#RSS }
   scv=$(stat -c %s "$OUT/bench.scv")
+}
+run_zstd() {
   t2=$(date +%s.%N)
   zstd -T0 -3 -q -f "$f" -o "$OUT/bench.zst"
   t3=$(date +%s.%N)
   zst=$(stat -c %s "$OUT/bench.zst")
+}
+pair=0
+for f in "${RUNS[@]}" "${FILES[@]:1}"; do
+  bytes=$(stat -c %s "$f")
+  cat "$f" > /dev/null  # both tools read from the page cache
+  # Which tool goes first alternates from pair to pair, so that neither always runs in the
+  # other's wake (its output's writeback, a warmer cache).
+  if [ $((pair % 2)) = 0 ]; then run_convert; run_zstd; else run_zstd; run_convert; fi
+  pair=$((pair + 1))
   python3 - "$f" "$bytes" "$t0" "$t1" "$rss_kib" "$scv" "$t2" "$t3" "$zst" "$BIG" "$OUT/pairs.txt" <<'PY'
 import sys, os
 f, b, t0, t1, rss, scv, t2, t3, zst, big, pairs = sys.argv[1:]
