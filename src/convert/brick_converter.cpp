@@ -554,7 +554,6 @@ class LevelBuilder {
   }
 
  public:
-
   void write_indexes() {
     std::vector<uint8_t> bytes(bricks_.size() * scv::kBrickEntryBytes);
     for (size_t i = 0; i < bricks_.size(); ++i) {
@@ -672,8 +671,8 @@ class LevelBuilder {
 
     BandOut& out = band_out_[band];
     out.payload.clear();
-    // Room for the worst case at once: the buffers circulate (Output recycles them), and growing
-    // one in steps copied it into fresh pages each time.
+    // Room for the worst case at once (only what is written is ever touched): grown in steps, the
+    // buffer was copied into fresh pages each time, and fresh pages are dear here (Output).
     out.payload.reserve(size_t(nx) * ZSTD_compressBound(full_brick));
     out.entries.assign(nx, scv::BrickEntry{});
     out.uniform.assign(nx, 0);
