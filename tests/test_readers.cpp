@@ -31,6 +31,19 @@ std::vector<uint8_t> slurp(const std::string& path) {
 
 DenseVolume noise(Dims dims, VoxelType type) { return test_support::synth(SynthShape::Noise, dims, type); }
 
+// What the converter's band tasks read (read_rows): rows [y, y + rows) of slices [z, z + count)
+// must equal those rows of the volume, for a source that reads rows.
+void expect_rows_match(SlabSource& s, const DenseVolume& v, uint32_t z, uint32_t count, uint32_t y, uint32_t rows) {
+  ASSERT_TRUE(s.reads_rows());
+  const size_t row = size_t(v.info.dims[0]) * voxel_size(v.info.type), slice = row * v.info.dims[1];
+  std::vector<uint8_t> got(row * rows * count), want;
+  s.read_rows(z, count, y, rows, got.data());
+  for (uint32_t k = 0; k < count; ++k)
+    want.insert(want.end(), v.data.begin() + std::ptrdiff_t(slice * (z + k) + row * y),
+                v.data.begin() + std::ptrdiff_t(slice * (z + k) + row * (y + rows)));
+  EXPECT_EQ(got, want) << s.description();
+}
+
 }  // namespace
 
 TEST(Nrrd, AttachedRawGzipAndDetachedBigEndian) {
@@ -56,6 +69,8 @@ TEST(Nrrd, AttachedRawGzipAndDetachedBigEndian) {
   }
   auto g = open_slab_source(dir.file("g.nrrd"), {});
   EXPECT_EQ(read_all(*g), v.data);
+  EXPECT_FALSE(g->reads_rows());  // gzip: front to back only
+  expect_rows_match(*a, v, 2, 3, 4, 5);
   {  // detached, big-endian, with space directions
     std::vector<uint8_t> swapped = v.data;
     for (size_t i = 0; i < swapped.size(); i += 2) std::swap(swapped[i], swapped[i + 1]);
@@ -67,6 +82,8 @@ TEST(Nrrd, AttachedRawGzipAndDetachedBigEndian) {
   auto d = open_slab_source(dir.file("d.nhdr"), {});
   EXPECT_EQ(d->info().spacing.x, 5.0);
   EXPECT_EQ(read_all(*d), v.data);
+  expect_rows_match(*d, v, 0, 9, 16, 1);  // byte-swapped too
+  expect_rows_match(*d, v, 7, 2, 0, 17);
 }
 
 TEST(Nrrd, UnsupportedOrTruncatedIsAClearError) {
