@@ -46,32 +46,6 @@ namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-// A growable byte buffer that, unlike std::vector, does not zero what it grows into.
-class Bytes {
- public:
-  uint8_t* data() { return data_.get(); }
-  const uint8_t* data() const { return data_.get(); }
-  size_t size() const { return size_; }
-  void clear() { size_ = 0; }
-  // Room for n more bytes at data() + size(); commit(k) keeps k of them.
-  uint8_t* reserve_tail(size_t n) {
-    if (size_ + n > capacity_) reserve(std::max(size_ + n, 2 * capacity_));
-    return data_.get() + size_;
-  }
-  void reserve(size_t capacity) {
-    if (capacity <= capacity_) return;
-    std::unique_ptr<uint8_t[]> grown(new uint8_t[capacity]);
-    if (size_) std::memcpy(grown.get(), data_.get(), size_);
-    data_ = std::move(grown);
-    capacity_ = capacity;
-  }
-  void commit(size_t n) { size_ += n; }
-
- private:
-  std::unique_ptr<uint8_t[]> data_;
-  size_t size_ = 0, capacity_ = 0;
-};
-
 // Appends to the output file, tracking the offset. Writing costs about 1 ns per byte here (the
 // page-cache copy), so a writer thread does it while the cores compress the next slab: append()
 // queues the bytes (bounded to kMaxQueued) and returns the offset they will have. The brick
@@ -138,9 +112,8 @@ class Output {
     const uint64_t at = offset_;
     if (!piece.size) return at;
     std::unique_lock<std::mutex> lock(mutex_);
-    wake_producer_.wait(lock, [&] { return queued_ < kMaxQueued || error_; });
+    wake_producer_.wait(lock, [&] { return offset_ - written_ < kMaxQueued || error_; });
     if (error_) std::rethrow_exception(error_);
-    queued_ += piece.size;
     offset_ += piece.size;
     queue_.push_back(std::move(piece));
     lock.unlock();
@@ -165,7 +138,6 @@ class Output {
           failed = std::current_exception();
         }
       lock.lock();
-      queued_ -= piece.size;
       written_ += piece.size;
       if (failed) error_ = failed;
       wake_producer_.notify_all();
@@ -177,11 +149,36 @@ class Output {
   std::mutex mutex_;
   std::condition_variable wake_writer_, wake_producer_;
   std::deque<Piece> queue_;
-  size_t queued_ = 0;
-  uint64_t written_ = 0;  // bytes in the file (under mutex_)
+  uint64_t written_ = 0;  // bytes in the file (under mutex_); offset_ - written_ are queued
   bool stop_ = false;
   std::exception_ptr error_;
   std::thread writer_;
+};
+
+// A growable byte buffer that, unlike std::vector, does not zero what it grows into.
+class Bytes {
+ public:
+  uint8_t* data() { return data_.get(); }
+  const uint8_t* data() const { return data_.get(); }
+  size_t size() const { return size_; }
+  void clear() { size_ = 0; }
+  // Room for n more bytes at data() + size(); commit(k) keeps k of them.
+  uint8_t* reserve_tail(size_t n) {
+    if (size_ + n > capacity_) reserve(std::max(size_ + n, 2 * capacity_));
+    return data_.get() + size_;
+  }
+  void reserve(size_t capacity) {
+    if (capacity <= capacity_) return;
+    std::unique_ptr<uint8_t[]> grown(new uint8_t[capacity]);
+    if (size_) std::memcpy(grown.get(), data_.get(), size_);
+    data_ = std::move(grown);
+    capacity_ = capacity;
+  }
+  void commit(size_t n) { size_ += n; }
+
+ private:
+  std::unique_ptr<uint8_t[]> data_;
+  size_t size_ = 0, capacity_ = 0;
 };
 
 // Page-aligned anonymous memory for the slab buffers, the pyramid's child slabs, partial block
@@ -526,10 +523,9 @@ class LevelBuilder {
     // (the writer thread writes them from these buffers; usually long done).
     SlabOut& set = slab_out_[slab_parity_];
     slab_parity_ ^= 1;
+    current_ = &set;
     out_.wait_written(set.end);
     set.bands.resize(bands);
-    band_out_ = set.bands.data();
-    packed_ = &set.packed;
     dispatch(type_, [&](auto tag) {
       using T = decltype(tag);
       tbb::parallel_for(uint32_t(0), bands, [&](uint32_t band) {
@@ -669,7 +665,7 @@ class LevelBuilder {
     std::vector<uint8_t>& gather = ws_.scratch.local().gather;
     gather.resize(full_brick * std::min(group, nx));
 
-    BandOut& out = band_out_[band];
+    BandOut& out = current_->bands[band];
     out.payload.clear();
     // Room for the worst case at once (only what is written is ever touched): grown in steps, the
     // buffer was copied into fresh pages each time, and fresh pages are dear here (Output).
@@ -735,7 +731,7 @@ class LevelBuilder {
   // or mean taken inside it is v: those are written without reading the slab.
   template <typename T, typename Busy, typename Flat>
   void for_brick_runs(uint32_t band, Busy&& busy, Flat&& flat) const {
-    const BandOut& out = band_out_[band];
+    const BandOut& out = current_->bands[band];
     const uint32_t nx = level_.bricks[0], w = brick_[0], dx = dims_[0];
     for (uint32_t bx = 0; bx < nx;) {
       if (out.uniform[bx]) {
@@ -859,7 +855,7 @@ class LevelBuilder {
 
   // Writes the summary chunks of the layers completed by this slab, in layer order.
   void finish_layers() {
-    std::vector<Bytes>& packed = *packed_;
+    std::vector<Bytes>& packed = current_->packed;
     if (packed.size() < layers_.size()) packed.resize(layers_.size());
     std::vector<uint32_t> crcs(layers_.size());
     tbb::parallel_for(size_t(0), layers_.size(), [&](size_t i) {
@@ -887,7 +883,7 @@ class LevelBuilder {
     const uint32_t nx = level_.bricks[0];
     const size_t per_layer = size_t(nx) * level_.bricks[1];
     for (uint32_t band = 0; band < level_.bricks[1]; ++band) {
-      BandOut& out = band_out_[band];
+      BandOut& out = current_->bands[band];
       const uint64_t base = out_.append_borrowed(out.payload.data(), out.payload.size());
       for (uint32_t bx = 0; bx < nx; ++bx) {
         scv::BrickEntry& e = bricks_[size_t(bz) * per_layer + size_t(band) * nx + bx];
@@ -973,8 +969,7 @@ class LevelBuilder {
   };
   SlabOut slab_out_[2];
   int slab_parity_ = 0;
-  BandOut* band_out_ = nullptr;  // slab_out_[...].bands of the current slab
-  std::vector<Bytes>* packed_ = nullptr;  // and its summary chunks' zstd frames
+  SlabOut* current_ = nullptr;  // the set of the slab being processed
   std::vector<scv::BrickEntry> bricks_;
   std::vector<scv::SummaryEntry> summaries_;
   uint32_t next_z_ = 0, layers_done_ = 0;

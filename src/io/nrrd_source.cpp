@@ -137,12 +137,7 @@ class NrrdSource : public SlabSource {
       }
       next_z_ = z + count;
     } else {
-      size_t done = 0;
-      while (done < bytes) {
-        const ssize_t n = ::pread(fd_, dst + done, bytes - done, off_t(data_offset_ + slice * z + done));
-        if (n <= 0) throw Error("'" + data_path_ + "' is truncated at slice " + std::to_string(z));
-        done += size_t(n);
-      }
+      pread_rows(fd_, data_path_, data_offset_, info_, z, count, 0, info_.dims[1], dst);
     }
     if (big_endian_) swap_bytes(dst, bytes);
   }

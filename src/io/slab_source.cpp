@@ -46,10 +46,7 @@ class RawSource : public SlabSource {
     pread_rows(fileno(file_), path_, 0, info_, z, count, y, rows, dst);
   }
   void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override {
-    const size_t slice = size_t(info_.dims[0]) * info_.dims[1] * voxel_size(info_.type);
-    if (fseeko(file_, off_t(slice * z), SEEK_SET) != 0 ||
-        std::fread(dst, 1, slice * count, file_) != slice * count)
-      throw Error("'" + path_ + "' is truncated or unreadable at slice " + std::to_string(z));
+    pread_rows(fileno(file_), path_, 0, info_, z, count, 0, info_.dims[1], dst);
   }
 
  private:

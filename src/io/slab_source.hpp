@@ -9,7 +9,6 @@
 namespace sparsecast {
 
 // A volume read front to back, z-slice by z-slice, so that converters never hold it whole.
-
 class SlabSource {
  public:
   virtual ~SlabSource() = default;
