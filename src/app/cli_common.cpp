@@ -49,6 +49,9 @@ void parse_range(const std::string& text, double& lo, double& hi) {
   if (colon == std::string::npos || !parse_double(text.substr(0, colon), lo) ||
       !parse_double(text.substr(colon + 1), hi) || !(lo < hi))
     throw Error("--range needs LO:HI with finite LO < HI, got '" + text + "'");
+  // The table's scale is 1 / (HI - LO): a span that overflows (-1e308:1e308) would map every
+  // value to entry 0.
+  if (!std::isfinite(hi - lo)) throw Error("--range LO:HI spans more than the largest double, got '" + text + "'");
 }
 
 }  // namespace sparsecast::app

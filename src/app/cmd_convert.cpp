@@ -13,6 +13,7 @@
 #include "core/atomic_file.hpp"
 #include "core/block_grid.hpp"
 #include "core/error.hpp"
+#include "core/json_input.hpp"
 #include "core/residency.hpp"
 #include "core/transfer_function.hpp"
 #include "io/scv_reader.hpp"
@@ -92,6 +93,18 @@ struct InfoCli {
   bool json = false;
 };
 
+// The file's JSON metadata for `info`; metadata that is not valid (bounded) JSON is reported as a
+// warning and shown as null: the volume itself is still readable.
+nlohmann::json file_metadata(const ScvReader& reader) {
+  if (reader.metadata().empty()) return nullptr;
+  try {
+    return parse_json(reader.metadata(), "the metadata of the brick file");
+  } catch (const Error& e) {
+    std::fprintf(stderr, "sparsecast: warning: %s (shown as null)\n", e.what());
+    return nullptr;
+  }
+}
+
 void run_info(const InfoCli& o) {
   const ScvReader reader(o.input);
   const scv::Header& h = reader.header();
@@ -103,7 +116,7 @@ void run_info(const InfoCli& o) {
                       {"spacing", {h.spacing.x, h.spacing.y, h.spacing.z}},
                       {"value_range", {h.value_min, h.value_max}},
                       {"file_bytes", reader.file_bytes()},
-                      {"metadata", nlohmann::json::parse(reader.metadata(), nullptr, false)},
+                      {"metadata", file_metadata(reader)},
                       {"levels", nlohmann::json::array()}};
   uint64_t total_bricks = 0, empty_bricks = 0, raw = 0, compressed = 0;
   for (uint32_t l = 0; l < reader.levels().size(); ++l) {

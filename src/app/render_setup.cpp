@@ -14,6 +14,7 @@
 #include "core/atomic_file.hpp"
 #include "core/block_grid.hpp"
 #include "core/error.hpp"
+#include "core/json_input.hpp"
 #include "io/raw_volume.hpp"
 #include "io/scv_reader.hpp"
 #include "shared_types.h"
@@ -376,16 +377,8 @@ Effects effects_from_options(const SceneOptions& o) {
   if (!o.tf2d.empty()) {
     e.transfer_2d = false;
     if (o.tf2d != "off") {
-      std::ifstream in(o.tf2d);
-      if (!in) throw Error("cannot open 2D transfer function file '" + o.tf2d + "'");
-      std::stringstream text;
-      text << in.rdbuf();
-      nlohmann::json doc;
-      try {
-        doc = nlohmann::json::parse(text.str());
-      } catch (const nlohmann::json::parse_error& err) {
-        throw Error("2D transfer function '" + o.tf2d + "': invalid JSON (byte " + std::to_string(err.byte) + ")");
-      }
+      const nlohmann::json doc = parse_json(read_json_file(o.tf2d, "2D transfer function file"),
+                                            "2D transfer function '" + o.tf2d + "'");
       parse_transfer_2d_json(doc, "2D transfer function '" + o.tf2d + "'", e);
     }
   }

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "core/error.hpp"
+#include "core/json_input.hpp"
 #include "core/transfer_function.hpp"
 
 namespace sparsecast::app {
@@ -206,16 +207,7 @@ SceneOptions merge_scene_file(const SceneOptions& options) {
   SceneOptions o = options;
   if (options.scene.empty()) return o;
   const std::string& path = options.scene;
-  std::ifstream in(path);
-  if (!in) throw Error("cannot open scene file '" + path + "'");
-  std::stringstream buffer;
-  buffer << in.rdbuf();
-  json doc;
-  try {
-    doc = json::parse(buffer.str());
-  } catch (const json::parse_error& e) {
-    throw Error("scene " + path + ": invalid JSON (byte " + std::to_string(e.byte) + ")");
-  }
+  const json doc = parse_json(read_json_file(path, "scene file"), "scene " + path);
   const std::string where = "scene " + path;
   check_keys(doc, where, {"volume", "transfer_function", "camera", "image", "quality", "residency", "device", "effects",
                           "description"});

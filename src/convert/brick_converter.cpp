@@ -28,6 +28,7 @@
 
 #include "core/atomic_file.hpp"
 #include "core/block_grid.hpp"
+#include "core/checked.hpp"
 #include "core/error.hpp"
 #include "io/scv_format.hpp"
 
@@ -480,7 +481,7 @@ class LevelBuilder {
     }
     for (int a = 0; a < 3; ++a) {
       level_.dims[a] = dims[a];
-      level_.bricks[a] = (dims[a] + brick_[a] - 1) / brick_[a];
+      level_.bricks[a] = checked::ceil_div(dims[a], brick_[a]);
       level_.blocks[a] = grid_.map[a];
     }
     slice_bytes_ = size_t(dims[0]) * dims[1] * vs_;
@@ -552,22 +553,11 @@ class LevelBuilder {
  public:
   void write_indexes() {
     std::vector<uint8_t> bytes(bricks_.size() * scv::kBrickEntryBytes);
-    for (size_t i = 0; i < bricks_.size(); ++i) {
-      uint8_t* p = &bytes[i * scv::kBrickEntryBytes];
-      scv::put<uint64_t>(p, bricks_[i].offset);
-      scv::put<uint32_t>(p + 8, bricks_[i].bytes);
-      scv::put<uint32_t>(p + 12, bricks_[i].crc);
-      scv::put<double>(p + 16, bricks_[i].min);
-      scv::put<double>(p + 24, bricks_[i].max);
-    }
+    for (size_t i = 0; i < bricks_.size(); ++i) scv::encode_brick_entry(bricks_[i], &bytes[i * scv::kBrickEntryBytes]);
     level_.brick_index_offset = out_.append(bytes.data(), bytes.size());
     bytes.assign(summaries_.size() * scv::kSummaryEntryBytes, 0);
-    for (size_t i = 0; i < summaries_.size(); ++i) {
-      uint8_t* p = &bytes[i * scv::kSummaryEntryBytes];
-      scv::put<uint64_t>(p, summaries_[i].offset);
-      scv::put<uint32_t>(p + 8, summaries_[i].bytes);
-      scv::put<uint32_t>(p + 12, summaries_[i].crc);
-    }
+    for (size_t i = 0; i < summaries_.size(); ++i)
+      scv::encode_summary_entry(summaries_[i], &bytes[i * scv::kSummaryEntryBytes]);
     level_.summary_index_offset = out_.append(bytes.data(), bytes.size());
   }
 
@@ -1047,30 +1037,14 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
                                               {"converter", "sparsecast 0.1.0"},
                                               {"created", created}}.dump();
   const uint64_t metadata_offset = out.append(metadata.data(), metadata.size());
-  std::vector<uint8_t> dir(16 + scv::kLevelRecordBytes * header.level_count + 20, 0);
-  std::memcpy(dir.data(), scv::kDirectoryMagic, 8);
-  scv::put<uint32_t>(&dir[8], header.level_count);
+  scv::Directory directory{{}, metadata_offset, metadata.size()};
   ConvertStats stats;
   for (uint32_t l = 0; l < header.level_count; ++l) {
-    const scv::Level& lv = levels[l]->level();
-    uint8_t* p = &dir[16 + scv::kLevelRecordBytes * l];
-    for (int a = 0; a < 3; ++a) {
-      scv::put<uint32_t>(p + 4 * a, lv.dims[a]);
-      scv::put<uint32_t>(p + 12 + 4 * a, lv.bricks[a]);
-      scv::put<uint32_t>(p + 24 + 4 * a, lv.blocks[a]);
-    }
-    scv::put<uint64_t>(p + 40, lv.brick_index_offset);
-    scv::put<uint64_t>(p + 48, lv.summary_index_offset);
-    scv::put<uint64_t>(p + 56, lv.raw_bytes);
-    scv::put<uint64_t>(p + 64, lv.compressed_bytes);
+    directory.levels.push_back(levels[l]->level());
     stats.bricks += levels[l]->bricks().size();
     for (const auto& b : levels[l]->bricks()) stats.empty_bricks += b.bytes == 0;
   }
-  const size_t tail = 16 + scv::kLevelRecordBytes * header.level_count;
-  scv::put<uint64_t>(&dir[tail], metadata_offset);
-  scv::put<uint64_t>(&dir[tail + 8], metadata.size());
-  scv::put<uint32_t>(&dir[tail + 16], scv::crc32(dir.data(), tail + 16));
-  dir.resize(tail + 20);
+  const std::vector<uint8_t> dir = scv::encode_directory(directory);
   header.directory_offset = out.append(dir.data(), dir.size());
   stats.output_bytes = out.offset();
 

@@ -5,6 +5,7 @@
 #include <numeric>
 #include <tuple>
 
+#include "core/checked.hpp"
 #include "core/error.hpp"
 
 namespace sparsecast {
@@ -13,7 +14,7 @@ BrickGrid make_brick_grid(const Dims& dims, const Dims& brick) {
   BrickGrid g;
   g.dims = dims;
   g.brick = brick;
-  for (int a = 0; a < 3; ++a) g.count[a] = (dims[a] + brick[a] - 1) / brick[a];
+  for (int a = 0; a < 3; ++a) g.count[a] = checked::ceil_div(dims[a], brick[a]);
   return g;
 }
 

@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "core/error.hpp"
+#include "core/json_input.hpp"
 
 namespace sparsecast {
 
@@ -18,8 +19,12 @@ std::array<double, 4> TransferFunction::evaluate(double value) const {
   if (upper == points.end()) return points.back().rgba;
   const Point& a = *(upper - 1);
   const Point& b = *upper;
-  // a.value <= value < b.value, so the denominator is > 0 even with duplicate positions.
-  const double t = (value - a.value) / (b.value - a.value);
+  // a.value <= value < b.value, so the denominator is > 0 even with duplicate positions. Points
+  // near +-DBL_MAX (ramp:-1e308:1e308) overflow the differences to inf (t = 0: black); halving
+  // every term first cannot overflow and changes t by at most a rounding.
+  const double span = b.value - a.value;
+  const double t = std::isfinite(span) ? (value - a.value) / span
+                                       : (value / 2 - a.value / 2) / (b.value / 2 - a.value / 2);
   std::array<double, 4> out;
   for (int c = 0; c < 4; ++c) out[c] = a.rgba[c] + t * (b.rgba[c] - a.rgba[c]);
   return out;
@@ -27,13 +32,7 @@ std::array<double, 4> TransferFunction::evaluate(double value) const {
 
 TransferFunction TransferFunction::from_json_text(const std::string& text,
                                                   const std::string& origin) {
-  nlohmann::json doc;
-  try {
-    doc = nlohmann::json::parse(text);
-  } catch (const nlohmann::json::parse_error& e) {
-    throw Error("transfer function " + origin + ": invalid JSON (byte " +
-                std::to_string(e.byte) + ")");
-  }
+  const nlohmann::json doc = parse_json(text, "transfer function " + origin);
   if (!doc.is_object() || !doc.contains("points") || !doc["points"].is_array())
     throw Error("transfer function " + origin + ": expected {\"points\": [[value, r, g, b, a], ...]}");
   TransferFunction tf;
@@ -70,11 +69,7 @@ TransferFunction TransferFunction::from_json_text(const std::string& text,
 }
 
 TransferFunction TransferFunction::from_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error("cannot open transfer function file '" + path + "'");
-  std::stringstream buffer;
-  buffer << in.rdbuf();
-  return from_json_text(buffer.str(), "'" + path + "'");
+  return from_json_text(read_json_file(path, "transfer function file"), "'" + path + "'");
 }
 
 TransferFunction TransferFunction::ramp(double lo, double hi) {

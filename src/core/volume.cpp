@@ -80,7 +80,7 @@ void store_voxel(DenseVolume& v, size_t index, double value) {
 DenseVolume downsample_2x(const DenseVolume& v) {
   DenseVolume out;
   out.info = v.info;
-  for (int a = 0; a < 3; ++a) out.info.dims[a] = (v.info.dims[a] + 1) / 2;
+  for (int a = 0; a < 3; ++a) out.info.dims[a] = v.info.dims[a] / 2 + v.info.dims[a] % 2;  // no d + 1 wrap
   out.info.spacing = v.info.spacing * 2.0;
   out.data.assign(out.info.byte_size(), 0);
   const auto& d = v.info.dims;

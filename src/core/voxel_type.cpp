@@ -1,5 +1,7 @@
 #include "core/voxel_type.hpp"
 
+#include <limits>
+
 #include "core/error.hpp"
 
 namespace sparsecast {
@@ -51,6 +53,16 @@ double raw_from_texel(VoxelType type, double texel) {
     case VoxelType::Float32: return texel;
   }
   return texel;
+}
+
+std::pair<double, double> voxel_type_limits(VoxelType type) {
+  switch (type) {
+    case VoxelType::UInt8: return {0.0, 255.0};
+    case VoxelType::UInt16: return {0.0, 65535.0};
+    case VoxelType::Int16: return {-32768.0, 32767.0};
+    case VoxelType::Float32: return {-double(std::numeric_limits<float>::max()), double(std::numeric_limits<float>::max())};
+  }
+  return {0.0, 0.0};
 }
 
 }  // namespace sparsecast

@@ -3,6 +3,7 @@
 #include <cstdint>
 #include <string>
 #include <string_view>
+#include <utility>
 
 namespace sparsecast {
 
@@ -12,6 +13,9 @@ size_t voxel_size(VoxelType type);
 std::string_view voxel_type_name(VoxelType type);
 // Parses "uint8", "uint16", "int16", "float32" (also "u8", "u16", "i16", "f32"); throws Error.
 VoxelType parse_voxel_type(std::string_view name);
+
+// The smallest and largest value a voxel of the type holds (float32: the finite range).
+std::pair<double, double> voxel_type_limits(VoxelType type);
 
 // What a shader reads for a raw voxel value: the GPU stores uint8/uint16 as UNORM, int16 as UNORM
 // after adding 32768 (so that the sparse page shape is that of 16-bit data and the mapping is

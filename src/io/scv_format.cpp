@@ -1,9 +1,12 @@
 #include "io/scv_format.hpp"
 
 #include <zlib.h>
+#include <zstd.h>
 
 #include <bit>
+#include <cmath>
 
+#include "core/checked.hpp"
 #include "core/error.hpp"
 
 namespace sparsecast::scv {
@@ -57,7 +60,7 @@ Header decode_header(const uint8_t in[kHeaderBytes], const std::string& path) {
   const uint16_t major = get<uint16_t>(in + 8);
   if (major != kVersionMajor)
     throw Error("'" + path + "' is brick-file version " + std::to_string(major) + "." +
-                std::to_string(get<uint16_t>(in + 10)) + "; this sparsecast reads version 1.x");
+                std::to_string(get<uint16_t>(in + 10)) + "; this sparsecast reads version " + std::to_string(kVersionMajor) + ".x");
   if (get<uint32_t>(in + 12) != kHeaderBytes) throw Error("'" + path + "' has a bad header size");
   if (get<uint32_t>(in + 128) != crc32(in, 128)) throw Error("'" + path + "' has a corrupt header (CRC mismatch)");
   Header h;
@@ -77,6 +80,14 @@ Header decode_header(const uint8_t in[kHeaderBytes], const std::string& path) {
   h.value_min = get<double>(in + 104);
   h.value_max = get<double>(in + 112);
   h.directory_offset = get<uint64_t>(in + 120);
+  const auto finite_positive = [](double v) { return std::isfinite(v) && v > 0; };
+  if (!finite_positive(h.spacing[0]) || !finite_positive(h.spacing[1]) || !finite_positive(h.spacing[2]))
+    throw Error("'" + path + "' has an invalid spacing (each must be finite and > 0)");
+  if (!std::isfinite(h.origin[0]) || !std::isfinite(h.origin[1]) || !std::isfinite(h.origin[2]))
+    throw Error("'" + path + "' has a non-finite origin");
+  if (!std::isfinite(h.value_min) || !std::isfinite(h.value_max) || h.value_min > h.value_max)
+    throw Error("'" + path + "' has an invalid value range (min > max or not finite)");
+  checked::volume_bytes(h.dims, h.type, "'" + path + "': volume " + format_dims(h.dims));
   if (h.brick != brick_shape_for(h.type))
     throw Error("'" + path + "' has a brick shape that does not match its voxel type");
   if (h.block_size != kSummaryBlock) throw Error("'" + path + "' has an unsupported block size");
@@ -86,7 +97,129 @@ Header decode_header(const uint8_t in[kHeaderBytes], const std::string& path) {
   return h;
 }
 
-Dims next_level_dims(const Dims& d) { return {(d[0] + 1) / 2, (d[1] + 1) / 2, (d[2] + 1) / 2}; }
+Dims next_level_dims(const Dims& d) { return {d[0] / 2 + d[0] % 2, d[1] / 2 + d[1] % 2, d[2] / 2 + d[2] % 2}; }
+
+void encode_brick_entry(const BrickEntry& e, uint8_t out[kBrickEntryBytes]) {
+  put<uint64_t>(out, e.offset);
+  put<uint32_t>(out + 8, e.bytes);
+  put<uint32_t>(out + 12, e.crc);
+  put<double>(out + 16, e.min);
+  put<double>(out + 24, e.max);
+}
+
+BrickEntry decode_brick_entry(const uint8_t in[kBrickEntryBytes]) {
+  return {get<uint64_t>(in), get<uint32_t>(in + 8), get<uint32_t>(in + 12), get<double>(in + 16), get<double>(in + 24)};
+}
+
+void encode_summary_entry(const SummaryEntry& e, uint8_t out[kSummaryEntryBytes]) {
+  put<uint64_t>(out, e.offset);
+  put<uint32_t>(out + 8, e.bytes);
+  put<uint32_t>(out + 12, e.crc);
+}
+
+SummaryEntry decode_summary_entry(const uint8_t in[kSummaryEntryBytes]) {
+  return {get<uint64_t>(in), get<uint32_t>(in + 8), get<uint32_t>(in + 12)};
+}
+
+void encode_level(const Level& lv, uint8_t out[kLevelRecordBytes]) {
+  std::memset(out, 0, kLevelRecordBytes);
+  for (int a = 0; a < 3; ++a) {
+    put<uint32_t>(out + 4 * a, lv.dims[a]);
+    put<uint32_t>(out + 12 + 4 * a, lv.bricks[a]);
+    put<uint32_t>(out + 24 + 4 * a, lv.blocks[a]);
+  }
+  put<uint64_t>(out + 40, lv.brick_index_offset);
+  put<uint64_t>(out + 48, lv.summary_index_offset);
+  put<uint64_t>(out + 56, lv.raw_bytes);
+  put<uint64_t>(out + 64, lv.compressed_bytes);
+}
+
+Level decode_level(const uint8_t in[kLevelRecordBytes]) {
+  Level lv;
+  for (int a = 0; a < 3; ++a) {
+    lv.dims[a] = get<uint32_t>(in + 4 * a);
+    lv.bricks[a] = get<uint32_t>(in + 12 + 4 * a);
+    lv.blocks[a] = get<uint32_t>(in + 24 + 4 * a);
+  }
+  lv.brick_index_offset = get<uint64_t>(in + 40);
+  lv.summary_index_offset = get<uint64_t>(in + 48);
+  lv.raw_bytes = get<uint64_t>(in + 56);
+  lv.compressed_bytes = get<uint64_t>(in + 64);
+  return lv;
+}
+
+size_t directory_bytes(uint32_t level_count) { return 16 + size_t(kLevelRecordBytes) * level_count + 20; }
+
+std::vector<uint8_t> encode_directory(const Directory& d) {
+  const uint32_t L = uint32_t(d.levels.size());
+  std::vector<uint8_t> out(directory_bytes(L), 0);
+  std::memcpy(out.data(), kDirectoryMagic, 8);
+  put<uint32_t>(&out[8], L);
+  for (uint32_t l = 0; l < L; ++l) encode_level(d.levels[l], &out[16 + size_t(kLevelRecordBytes) * l]);
+  const size_t tail = 16 + size_t(kLevelRecordBytes) * L;
+  put<uint64_t>(&out[tail], d.metadata_offset);
+  put<uint64_t>(&out[tail + 8], d.metadata_bytes);
+  put<uint32_t>(&out[tail + 16], crc32(out.data(), tail + 16));
+  return out;
+}
+
+Directory decode_directory(const uint8_t* in, uint32_t level_count, const std::string& path) {
+  if (std::memcmp(in, kDirectoryMagic, 8) != 0 || get<uint32_t>(in + 8) != level_count)
+    throw Error("'" + path + "' has a corrupt directory");
+  const size_t tail = 16 + size_t(kLevelRecordBytes) * level_count;
+  if (get<uint32_t>(in + tail + 16) != crc32(in, tail + 16))
+    throw Error("'" + path + "' has a corrupt directory (CRC mismatch)");
+  Directory d;
+  for (uint32_t l = 0; l < level_count; ++l) d.levels.push_back(decode_level(in + 16 + size_t(kLevelRecordBytes) * l));
+  d.metadata_offset = get<uint64_t>(in + tail);
+  d.metadata_bytes = get<uint64_t>(in + tail + 8);
+  return d;
+}
+
+Level expected_level_shape(const Header& h, uint32_t level) {
+  Level lv;
+  lv.dims = h.dims;
+  for (uint32_t l = 0; l < level; ++l) lv.dims = next_level_dims(lv.dims);
+  for (int a = 0; a < 3; ++a) {
+    lv.bricks[a] = checked::ceil_div(lv.dims[a], h.brick[a]);
+    lv.blocks[a] = std::max<uint32_t>(1, lv.dims[a] / h.block_size);
+  }
+  return lv;
+}
+
+void check_level(const Level& lv, const Header& h, uint32_t level, uint64_t file_bytes, const std::string& path) {
+  const std::string where = "'" + path + "' level " + std::to_string(level);
+  const Level want = expected_level_shape(h, level);
+  if (lv.dims != want.dims || lv.bricks != want.bricks || lv.blocks != want.blocks)
+    throw Error(where + " has inconsistent dimensions");
+  // Bricks per axis are at most 2^28 (dims < 2^32, bricks >= 16 voxels), so the count can pass
+  // 2^64 only through the product: checked, and bounded by what the file can index.
+  const uint64_t bricks = checked::mul(checked::mul(lv.bricks[0], lv.bricks[1], where + " brick count"), lv.bricks[2],
+                                       where + " brick count");
+  const uint64_t brick_index = checked::mul(bricks, kBrickEntryBytes, where + " brick index");
+  const uint64_t summary_index = checked::mul(lv.blocks[2], kSummaryEntryBytes, where + " summary index");
+  if (!checked::within(lv.brick_index_offset, brick_index, file_bytes) ||
+      !checked::within(lv.summary_index_offset, summary_index, file_bytes))
+    throw Error("'" + path + "' is truncated (level " + std::to_string(level) + " index beyond the end)");
+}
+
+void check_brick_entry(const BrickEntry& e, uint64_t voxel_bytes, uint64_t file_bytes, const std::string& path,
+                       const std::string& what) {
+  if (e.bytes != 0 && !checked::within(e.offset, e.bytes, file_bytes))
+    throw Error("'" + path + "' is truncated (" + what + " beyond the end)");
+  if (e.bytes > ZSTD_compressBound(voxel_bytes))
+    throw Error("'" + path + "': " + what + " is corrupt (stored size " + std::to_string(e.bytes) +
+                " exceeds the largest zstd frame for its " + std::to_string(voxel_bytes) + " bytes)");
+  if (!(e.min <= e.max)) throw Error("'" + path + "': " + what + " is corrupt (min > max or NaN)");
+}
+
+void check_summary_entry(const SummaryEntry& e, uint64_t chunk_bytes, uint64_t file_bytes, const std::string& path,
+                         const std::string& what) {
+  if (!checked::within(e.offset, e.bytes, file_bytes))
+    throw Error("'" + path + "' is truncated (" + what + " beyond the end)");
+  if (e.bytes > ZSTD_compressBound(chunk_bytes))
+    throw Error("'" + path + "': " + what + " is corrupt (stored size exceeds the largest zstd frame)");
+}
 
 uint32_t level_count_for(const Dims& dims, const Dims& brick) {
   uint32_t levels = 1;

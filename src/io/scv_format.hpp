@@ -3,6 +3,8 @@
 #include <array>
 #include <cstdint>
 #include <cstring>
+#include <string>
+#include <vector>
 
 #include "core/volume.hpp"
 
@@ -50,6 +52,7 @@ struct Level {
   Dims dims{}, bricks{}, blocks{};
   uint64_t brick_index_offset = 0, summary_index_offset = 0;
   uint64_t raw_bytes = 0, compressed_bytes = 0;
+  // Exact once check_level passed (the brick index of that many entries fits in the file).
   size_t brick_count() const { return size_t(bricks[0]) * bricks[1] * bricks[2]; }
 };
 
@@ -60,13 +63,51 @@ void put(uint8_t* p, T v) { std::memcpy(p, &v, sizeof(T)); }
 template <typename T>
 T get(const uint8_t* p) { T v; std::memcpy(&v, p, sizeof(T)); return v; }
 
+// Every record of the file is encoded and decoded here and nowhere else (formats/scv.md gives
+// the byte layout); a decoder's consistency checks sit beside it. The writer (convert) and the
+// reader (ScvReader) only call these.
 void encode_header(const Header& h, uint8_t out[kHeaderBytes]);
-// Throws Error naming the file for a bad magic, version, size or CRC.
+// Throws Error naming the file for a bad magic, version, size, CRC, or a field out of range
+// (dims, brick shape, spacing, origin, value range, level count).
 Header decode_header(const uint8_t in[kHeaderBytes], const std::string& path);
+
+void encode_brick_entry(const BrickEntry& e, uint8_t out[kBrickEntryBytes]);
+BrickEntry decode_brick_entry(const uint8_t in[kBrickEntryBytes]);
+void encode_summary_entry(const SummaryEntry& e, uint8_t out[kSummaryEntryBytes]);
+SummaryEntry decode_summary_entry(const uint8_t in[kSummaryEntryBytes]);
+void encode_level(const Level& lv, uint8_t out[kLevelRecordBytes]);
+Level decode_level(const uint8_t in[kLevelRecordBytes]);
+
+// The directory: magic, level count, one level record per level, the metadata's place, a CRC.
+struct Directory {
+  std::vector<Level> levels;
+  uint64_t metadata_offset = 0, metadata_bytes = 0;
+};
+inline constexpr uint64_t kMaxMetadataBytes = 16u << 20;
+size_t directory_bytes(uint32_t level_count);
+std::vector<uint8_t> encode_directory(const Directory& d);
+// `in` holds directory_bytes(level_count) bytes; checks magic, count and CRC (not the levels:
+// check_level does that against the header and the file).
+Directory decode_directory(const uint8_t* in, uint32_t level_count, const std::string& path);
+
+// What a level of a file with header h must look like: dims halved from the header's (ceil),
+// bricks = ceil(dims / brick shape), blocks = max(1, dims / block size).
+Level expected_level_shape(const Header& h, uint32_t level);
+// Dimensions, brick and block counts as expected; both indexes within the file (computed
+// without wrapping). Throws Error naming the file and the level.
+void check_level(const Level& lv, const Header& h, uint32_t level, uint64_t file_bytes, const std::string& path);
+// Payload within the file and no larger than zstd's bound for the brick's voxel bytes (so a
+// forged size never makes the reader allocate more than the brick); min <= max. `what` names the
+// brick ("brick (x, y, z) of level l").
+void check_brick_entry(const BrickEntry& e, uint64_t voxel_bytes, uint64_t file_bytes, const std::string& path,
+                       const std::string& what);
+void check_summary_entry(const SummaryEntry& e, uint64_t chunk_bytes, uint64_t file_bytes, const std::string& path,
+                         const std::string& what);
 
 uint32_t crc32(const void* data, size_t bytes);
 
-// Dimensions of level l + 1 from level l: ceil(d / 2).
+// Dimensions of level l + 1 from level l: ceil(d / 2), computed as d / 2 + d % 2 (d + 1 wraps
+// for d = 2^32 - 1).
 Dims next_level_dims(const Dims& d);
 // Number of levels: halve until one brick holds the level.
 uint32_t level_count_for(const Dims& dims, const Dims& brick);

@@ -10,9 +10,23 @@
 #include <cstring>
 #include <filesystem>
 
+#include "core/checked.hpp"
 #include "core/error.hpp"
 
 namespace sparsecast {
+namespace {
+
+std::array<uint32_t, 3> brick_coords(const scv::Level& lv, size_t i) {
+  return {uint32_t(i % lv.bricks[0]), uint32_t(i / lv.bricks[0] % lv.bricks[1]),
+          uint32_t(i / (size_t(lv.bricks[0]) * lv.bricks[1]))};
+}
+
+std::string brick_name(uint32_t level, uint32_t bx, uint32_t by, uint32_t bz) {
+  return "brick (" + std::to_string(bx) + ", " + std::to_string(by) + ", " + std::to_string(bz) + ") of level " +
+         std::to_string(level);
+}
+
+}  // namespace
 
 bool ScvReader::is_scv(const std::string& path) {
   FILE* f = std::fopen(path.c_str(), "rb");
@@ -35,67 +49,44 @@ ScvReader::ScvReader(const std::string& path) : path_(path) {
     read_at(0, head, sizeof head);
     header_ = scv::decode_header(head, path);
     const uint32_t L = header_.level_count;
-    const size_t dir_bytes = 16 + size_t(scv::kLevelRecordBytes) * L + 20;
-    if (header_.directory_offset < scv::kHeaderBytes || header_.directory_offset + dir_bytes > file_bytes_)
+    const size_t dir_bytes = scv::directory_bytes(L);
+    if (header_.directory_offset < scv::kHeaderBytes || !checked::within(header_.directory_offset, dir_bytes, file_bytes_))
       throw Error("'" + path + "' is truncated (directory beyond the end of the file)");
     std::vector<uint8_t> dir(dir_bytes);
     read_at(header_.directory_offset, dir.data(), dir.size());
-    if (std::memcmp(dir.data(), scv::kDirectoryMagic, 8) != 0 || scv::get<uint32_t>(&dir[8]) != L)
-      throw Error("'" + path + "' has a corrupt directory");
-    const size_t tail = 16 + size_t(scv::kLevelRecordBytes) * L;
-    if (scv::get<uint32_t>(&dir[tail + 16]) != scv::crc32(dir.data(), tail + 16))
-      throw Error("'" + path + "' has a corrupt directory (CRC mismatch)");
-    Dims expected = header_.dims;
-    for (uint32_t l = 0; l < L; ++l, expected = scv::next_level_dims(expected)) {
-      const uint8_t* p = &dir[16 + scv::kLevelRecordBytes * l];
-      scv::Level lv;
-      for (int a = 0; a < 3; ++a) {
-        lv.dims[a] = scv::get<uint32_t>(p + 4 * a);
-        lv.bricks[a] = scv::get<uint32_t>(p + 12 + 4 * a);
-        lv.blocks[a] = scv::get<uint32_t>(p + 24 + 4 * a);
-        if (lv.dims[a] != expected[a] || lv.bricks[a] != (expected[a] + header_.brick[a] - 1) / header_.brick[a] ||
-            lv.blocks[a] != std::max<uint32_t>(1, expected[a] / header_.block_size))
-          throw Error("'" + path + "' level " + std::to_string(l) + " has inconsistent dimensions");
-      }
-      lv.brick_index_offset = scv::get<uint64_t>(p + 40);
-      lv.summary_index_offset = scv::get<uint64_t>(p + 48);
-      lv.raw_bytes = scv::get<uint64_t>(p + 56);
-      lv.compressed_bytes = scv::get<uint64_t>(p + 64);
-      const uint64_t brick_index_bytes = uint64_t(lv.brick_count()) * scv::kBrickEntryBytes;
-      const uint64_t summary_index_bytes = uint64_t(lv.blocks[2]) * scv::kSummaryEntryBytes;
-      if (lv.brick_index_offset + brick_index_bytes > file_bytes_ ||
-          lv.summary_index_offset + summary_index_bytes > file_bytes_)
-        throw Error("'" + path + "' is truncated (level " + std::to_string(l) + " index beyond the end)");
+    scv::Directory directory = scv::decode_directory(dir.data(), L, path);
+    const size_t vs = voxel_size(header_.type);
+    for (uint32_t l = 0; l < L; ++l) {
+      const scv::Level& lv = directory.levels[l];
+      scv::check_level(lv, header_, l, file_bytes_, path);
+      const size_t brick_index_bytes = lv.brick_count() * scv::kBrickEntryBytes;
       std::vector<uint8_t> raw(brick_index_bytes);
       read_at(lv.brick_index_offset, raw.data(), raw.size());
       std::vector<scv::BrickEntry> entries(lv.brick_count());
       for (size_t i = 0; i < entries.size(); ++i) {
-        const uint8_t* e = &raw[i * scv::kBrickEntryBytes];
-        entries[i] = {scv::get<uint64_t>(e), scv::get<uint32_t>(e + 8), scv::get<uint32_t>(e + 12),
-                      scv::get<double>(e + 16), scv::get<double>(e + 24)};
-        if (entries[i].offset + entries[i].bytes > file_bytes_)
-          throw Error("'" + path + "' is truncated (brick " + std::to_string(i) + " of level " +
-                      std::to_string(l) + " beyond the end)");
+        entries[i] = scv::decode_brick_entry(&raw[i * scv::kBrickEntryBytes]);
+        const auto [bx, by, bz] = brick_coords(lv, i);
+        scv::check_brick_entry(entries[i], brick_voxel_bytes(lv, bx, by, bz), file_bytes_, path,
+                               brick_name(l, bx, by, bz));
       }
-      raw.resize(summary_index_bytes);
+      raw.resize(size_t(lv.blocks[2]) * scv::kSummaryEntryBytes);
       read_at(lv.summary_index_offset, raw.data(), raw.size());
       std::vector<scv::SummaryEntry> sums(lv.blocks[2]);
+      const uint64_t chunk_bytes = uint64_t(lv.blocks[0]) * lv.blocks[1] * 2 * vs;
       for (size_t i = 0; i < sums.size(); ++i) {
-        const uint8_t* e = &raw[i * scv::kSummaryEntryBytes];
-        sums[i] = {scv::get<uint64_t>(e), scv::get<uint32_t>(e + 8), scv::get<uint32_t>(e + 12)};
-        if (sums[i].offset + sums[i].bytes > file_bytes_)
-          throw Error("'" + path + "' is truncated (block summaries of level " + std::to_string(l) + ")");
+        sums[i] = scv::decode_summary_entry(&raw[i * scv::kSummaryEntryBytes]);
+        scv::check_summary_entry(sums[i], chunk_bytes, file_bytes_, path,
+                                 "block summaries of layer " + std::to_string(i) + " of level " + std::to_string(l));
       }
       levels_.push_back(lv);
       bricks_.push_back(std::move(entries));
       summaries_.push_back(std::move(sums));
     }
-    const uint64_t meta_offset = scv::get<uint64_t>(&dir[tail]);
-    const uint64_t meta_bytes = scv::get<uint64_t>(&dir[tail + 8]);
-    if (meta_offset + meta_bytes > file_bytes_ || meta_bytes > (16u << 20))
+    if (!checked::within(directory.metadata_offset, directory.metadata_bytes, file_bytes_) ||
+        directory.metadata_bytes > scv::kMaxMetadataBytes)
       throw Error("'" + path + "' has corrupt metadata");
-    metadata_.resize(meta_bytes);
-    read_at(meta_offset, metadata_.data(), meta_bytes);
+    metadata_.resize(directory.metadata_bytes);
+    read_at(directory.metadata_offset, metadata_.data(), directory.metadata_bytes);
   } catch (...) {
     std::fclose(file_);
     file_ = nullptr;
@@ -105,6 +96,15 @@ ScvReader::ScvReader(const std::string& path) : path_(path) {
 
 ScvReader::~ScvReader() {
   if (file_) std::fclose(file_);
+}
+
+uint64_t ScvReader::brick_voxel_bytes(const scv::Level& lv, uint32_t bx, uint32_t by, uint32_t bz) const {
+  // bx < bricks = ceil(dims / S), so bx * S < dims: the subtraction cannot wrap (nor the product:
+  // both are below dims < 2^32).
+  const Dims& S = header_.brick;
+  const uint64_t w = std::min(S[0], lv.dims[0] - bx * S[0]), h = std::min(S[1], lv.dims[1] - by * S[1]),
+                 d = std::min(S[2], lv.dims[2] - bz * S[2]);
+  return w * h * d * voxel_size(header_.type);
 }
 
 void ScvReader::read_at(uint64_t offset, void* dst, size_t bytes) const {
@@ -121,7 +121,12 @@ void ScvReader::read_at(uint64_t offset, void* dst, size_t bytes) const {
 std::vector<uint8_t> ScvReader::decompress(uint64_t offset, uint32_t bytes, size_t expected, uint32_t crc,
                                            const std::string& what) const {
   std::vector<uint8_t> packed(bytes);
-  read_at(offset, packed.data(), bytes);
+  try {
+    read_at(offset, packed.data(), bytes);
+  } catch (const Error&) {
+    throw Error("'" + path_ + "': " + what + " cannot be read (file truncated or unreadable at byte " +
+                std::to_string(offset) + ")");
+  }
   // The CRC covers the stored bytes: checked before zstd sees them, at 1/ratio of the cost.
   if (scv::crc32(packed.data(), packed.size()) != crc)
     throw Error("'" + path_ + "': " + what + " is corrupt (checksum mismatch)");
@@ -134,15 +139,16 @@ std::vector<uint8_t> ScvReader::decompress(uint64_t offset, uint32_t bytes, size
 
 std::vector<uint8_t> ScvReader::read_brick(uint32_t level, uint32_t bx, uint32_t by, uint32_t bz) const {
   const scv::Level& lv = levels_.at(level);
-  const Dims& S = header_.brick;
   const size_t vs = voxel_size(header_.type);
-  const size_t w = std::min(S[0], lv.dims[0] - bx * S[0]), h = std::min(S[1], lv.dims[1] - by * S[1]),
-               d = std::min(S[2], lv.dims[2] - bz * S[2]);
+  if (bx >= lv.bricks[0] || by >= lv.bricks[1] || bz >= lv.bricks[2])
+    throw Error("internal error: brick outside the level");
   const scv::BrickEntry& e = bricks_[level][(size_t(bz) * lv.bricks[1] + by) * lv.bricks[0] + bx];
-  const size_t expected = w * h * d * vs;
-  const std::string what = "brick (" + std::to_string(bx) + ", " + std::to_string(by) + ", " +
-                           std::to_string(bz) + ") of level " + std::to_string(level);
+  const size_t expected = brick_voxel_bytes(lv, bx, by, bz);
+  const std::string what = brick_name(level, bx, by, bz);
   if (e.bytes == 0) {  // empty brick: every voxel equals min
+    // A forged min outside the type's range would make the conversion below undefined.
+    const auto [lo, hi] = voxel_type_limits(header_.type);
+    if (!(e.min >= lo && e.min <= hi)) throw Error("'" + path_ + "': " + what + " is corrupt (value out of range)");
     std::vector<uint8_t> out(expected);
     std::vector<uint8_t> one(vs);
     switch (header_.type) {

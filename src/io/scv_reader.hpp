@@ -43,6 +43,8 @@ class ScvReader {
 
  private:
   void read_at(uint64_t offset, void* dst, size_t bytes) const;
+  // Voxel bytes of brick (bx, by, bz) of a level (clipped at the level's edge).
+  uint64_t brick_voxel_bytes(const scv::Level& lv, uint32_t bx, uint32_t by, uint32_t bz) const;
   std::vector<uint8_t> decompress(uint64_t offset, uint32_t bytes, size_t expected, uint32_t crc,
                                   const std::string& what) const;
 
