@@ -61,6 +61,7 @@ void run_convert(const ConvertCli& o) {
   int last_report = -1;
   ConvertOptions options;
   options.zstd_level = o.level;
+  options.replace_output = o.force;
   if (!o.spacing.empty()) options.spacing = raw.spacing;
   options.progress = [&](uint32_t done, uint32_t total) {
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
@@ -192,7 +193,7 @@ void run_export(const ExportCli& o) {
   if (o.level >= reader.levels().size())
     throw Error("level " + std::to_string(o.level) + " does not exist (the file has " +
                 std::to_string(reader.levels().size()) + ")");
-  AtomicFile out(o.output);
+  AtomicFile out(o.output, o.force);
   const auto& lv = reader.levels()[o.level];
   for (uint32_t bz = 0; bz < lv.bricks[2]; ++bz) {
     const auto slab = reader.read_brick_slab(o.level, bz);

@@ -41,25 +41,48 @@ void run_render(const RenderOptions& o) {
     // Fine bricks arrive nearest first in `progressive` batches; each batch binds and uploads
     // only the new bricks (update_residency), rebuilds the maps and renders a frame.
     const auto& order = gpu.progressive_order;
+    // At most one batch per brick (N = 1,000,000 on an 18-brick file ran for minutes).
+    const unsigned batches = unsigned(std::min<size_t>(o.progressive, std::max<size_t>(order.size(), 1)));
+    if (batches < o.progressive)
+      std::fprintf(stderr, "progressive: %u batches requested, %u used (one per needed brick at most)\n", o.progressive,
+                   batches);
     std::vector<uint8_t> resident(gpu.plan.resident.size(), 0);
     size_t done = 0;
+    uint64_t failed = 0;  // bricks that could not be read, counted as the plain path counts them
     auto record = [&](double upload_ms, double bind_ms, double maps_ms, double frame_ms) {
-      const uint64_t missing = gpu.plan.bricks_needed - done;
-      progressive.push_back({{"bricks_resident", done}, {"bricks_missing", missing}, {"upload_ms", upload_ms},
-                             {"bind_ms", bind_ms}, {"maps_ms", maps_ms}, {"frame_ms", frame_ms}});
-      std::printf("progressive: %zu of %llu needed bricks resident, %llu missing\n", done,
+      const uint64_t missing = gpu.plan.bricks_needed - (done - failed);
+      progressive.push_back({{"bricks_resident", done - failed}, {"bricks_missing", missing},
+                             {"bricks_failed", failed}, {"upload_ms", upload_ms}, {"bind_ms", bind_ms},
+                             {"maps_ms", maps_ms}, {"frame_ms", frame_ms}});
+      std::printf("progressive: %zu of %llu needed bricks resident, %llu missing\n", size_t(done - failed),
                   (unsigned long long)gpu.plan.bricks_needed, (unsigned long long)missing);
     };
     record(0, 0, 0, 0);
-    for (unsigned step = 1; step <= o.progressive; ++step) {
-      const size_t target = (order.size() * step + o.progressive - 1) / o.progressive;
+    for (unsigned step = 1; step <= batches; ++step) {
+      const size_t target = size_t((uint64_t(order.size()) * step + batches - 1) / batches);
       for (; done < target; ++done) resident[order[done]] = 1;
       const ResidencyStats change = renderer.update_residency(resident);
+      // Failed bricks are out of the renderer's resident set again: take it back, so that the
+      // next batch does not try them a second time.
+      resident = renderer.resident_bricks();
+      if (change.bricks_failed) {
+        if (!failed)
+          std::fprintf(stderr, "warning: bricks could not be read and are not drawn (first: %s)\n",
+                       change.first_error.c_str());
+        failed += change.bricks_failed;
+        gpu.upload.bricks_failed += change.bricks_failed;
+        if (gpu.upload.first_error.empty()) gpu.upload.first_error = change.first_error;
+      }
       const MapBuildTimes m = renderer.set_lut(scene.lut);
       const auto t0 = std::chrono::steady_clock::now();
       image = renderer.render(gpu.rays, settings);
       const double frame_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       record(change.upload_ms, change.bind_ms, m.occupancy_ms + m.distance_ms, frame_ms);
+    }
+    if (failed) {
+      std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn\n", (unsigned long long)failed);
+      gpu.plan.bricks_resident -= failed;
+      gpu.plan.bricks_missing += failed;
     }
     complete_frame_ms =
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_frame).count() + gpu.setup_ms;

@@ -5,9 +5,12 @@
 #include <new>
 
 #include "app/cli_common.hpp"
+#include "core/atomic_file.hpp"
 #include "core/error.hpp"
 
 int main(int argc, char** argv) {
+  // SIGINT, SIGTERM, SIGHUP: temporary outputs removed, exit status 128 + signal.
+  sparsecast::install_signal_cleanup();
   CLI::App app{"sparsecast: out-of-core sparse volume renderer (Vulkan, Chebyshev empty-space skipping)"};
   app.require_subcommand(1);
   app.set_version_flag("--version", "sparsecast 0.1.0");

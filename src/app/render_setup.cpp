@@ -87,6 +87,9 @@ uint64_t parse_byte_size(const std::string& text, const std::string& option) {
   else throw Error(option + " has an unknown unit '" + text.substr(used) + "' (use K, M, G or T)");
   if (!(value > 0) || !std::isfinite(value) || value * scale > 1e18)
     throw Error(option + " must be a positive size (got '" + text + "')");
+  // Fractions mean what they say (0.5G is 512 MiB, rounded down to a byte); a size under one
+  // byte would round to 0, which elsewhere means "the default": refused.
+  if (value * scale < 1) throw Error(option + " must be at least one byte (got '" + text + "')");
   return uint64_t(value * scale);
 }
 
@@ -233,8 +236,10 @@ SceneRenderer::SceneRenderer(const Scene& scene)
     if (upload.bricks_failed) {
       std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
                    (unsigned long long)upload.bricks_failed, upload.first_error.c_str());
-      plan.bricks_resident -= upload.bricks_failed;
-      plan.bricks_missing += upload.bricks_failed;
+      const uint64_t fine_failed = upload.bricks_failed - upload.coarse_bricks_failed;
+      plan.bricks_resident -= fine_failed;
+      plan.bricks_missing += fine_failed;
+      coarse_bricks_resident -= upload.coarse_bricks_failed;
     }
     volume_images = split.images;
   }

@@ -56,7 +56,7 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // is rethrown by the next append, wait_written or finish.
 class Output {
  public:
-  explicit Output(const std::string& path) : file_(path) {
+  Output(const std::string& path, bool replace_any) : file_(path, replace_any) {
     const uint8_t zeros[scv::kHeaderBytes] = {};
     file_.write(zeros, sizeof zeros);  // placeholder, rewritten at the end
     offset_ = written_ = sizeof zeros;
@@ -980,7 +980,7 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
   // Declared before `out`, so destroyed after it: the writer thread is stopped before the
   // buffers it may still be writing from (borrowed pieces) are freed.
   std::vector<std::unique_ptr<LevelBuilder>> levels(header.level_count);
-  Output out(output);
+  Output out(output, options.replace_output);
   Workspace workspace;
   workspace.zstd_level = options.zstd_level;
   Dims d = info.dims;

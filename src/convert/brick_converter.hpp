@@ -11,6 +11,7 @@ namespace sparsecast {
 struct ConvertOptions {
   int zstd_level = 3;
   std::optional<Vec3> spacing;  // overrides the source's spacing
+  bool replace_output = false;  // --force: replace `output` even if it appeared during the run
   // Called after each level-0 slice with (slices done, total slices).
   std::function<void(uint32_t, uint32_t)> progress;
 };

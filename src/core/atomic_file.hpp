@@ -4,12 +4,18 @@
 
 namespace sparsecast {
 
-// Writes a file through a temporary sibling ("PATH.tmp-PID") that is renamed over PATH only by
+// Writes a file through a temporary sibling ("PATH.tmp-PID") that is renamed onto PATH only by
 // commit(), so that no half-written output is ever left under the final name. The destructor
-// removes the temporary file if commit() was not reached (an exception, a full disk).
+// removes the temporary file if commit() was not reached (an exception, a full disk), and so does
+// a SIGINT, SIGTERM or SIGHUP (install_signal_cleanup).
+//
+// One writer per output: without `replace_any`, commit() replaces PATH only if PATH already
+// existed when this AtomicFile was created (a render that overwrites its PNG); a file that
+// appeared under PATH while this run was writing (another convert to the same output) is never
+// replaced: commit() fails with a message that says so, and the other writer's file stays.
 class AtomicFile {
  public:
-  explicit AtomicFile(const std::string& path);
+  explicit AtomicFile(const std::string& path, bool replace_any = false);
   ~AtomicFile();
   AtomicFile(const AtomicFile&) = delete;
   AtomicFile& operator=(const AtomicFile&) = delete;
@@ -24,6 +30,12 @@ class AtomicFile {
   std::string temp_path_;
   FILE* file_ = nullptr;
   bool committed_ = false;
+  bool may_replace_ = false;
+  int cleanup_slot_ = -1;
 };
+
+// Installs handlers for SIGINT, SIGTERM and SIGHUP that remove every live AtomicFile's temporary
+// file and exit with status 128 + signal (the front end calls it once at start).
+void install_signal_cleanup();
 
 }  // namespace sparsecast

@@ -63,6 +63,8 @@ void SparseImage::release() {
   view_ = VK_NULL_HANDLE;
   image_ = VK_NULL_HANDLE;
   chunks_.clear();
+  chunk_pages_.clear();
+  slot_place_.clear();
 }
 
 void SparseImage::submit(const std::vector<VkSparseImageMemoryBind>& binds) const {
@@ -95,28 +97,37 @@ VkSparseImageMemoryBind SparseImage::page_region(const Page& p) const {
 void SparseImage::bind(const std::vector<Page>& pages) {
   std::vector<VkSparseImageMemoryBind> binds;
   binds.reserve(pages.size());
+  size_t lacking = 0;  // pages of this call without a slot yet
   for (const Page& p : pages) {
     if (p.x >= pages_[0] || p.y >= pages_[1] || p.z >= pages_[2]) throw Error("internal error: page outside the image");
+    lacking += slot_[index(p)] < 0;
+  }
+  for (const Page& p : pages) {
     int32_t& slot = slot_[index(p)];
     if (slot >= 0) continue;
     if (free_slots_.empty()) {
+      const uint32_t n = uint32_t(std::min<size_t>(kPagesPerChunk, lacking));
       VkMemoryAllocateInfo alloc{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
-      alloc.allocationSize = page_bytes_ * kPagesPerChunk;
+      alloc.allocationSize = page_bytes_ * n;
       alloc.memoryTypeIndex = memory_type_;
       VkDeviceMemory memory;
       check_vk(vkAllocateMemory(device_, &alloc, nullptr, &memory), "vkAllocateMemory (sparse page pool)");
-      const int32_t base = int32_t(chunks_.size() * kPagesPerChunk);
+      const uint32_t chunk = uint32_t(chunks_.size());
+      const int32_t base = int32_t(slot_place_.size());
       chunks_.push_back(memory);
+      chunk_pages_.push_back(n);
       void* ptr = nullptr;
       if (host_coherent_) check_vk(vkMapMemory(device_, memory, 0, VK_WHOLE_SIZE, 0, &ptr), "vkMapMemory (sparse pool)");
       mapped_.push_back(static_cast<uint8_t*>(ptr));
-      for (int32_t i = int32_t(kPagesPerChunk) - 1; i >= 0; --i) free_slots_.push_back(base + i);
+      for (uint32_t i = 0; i < n; ++i) slot_place_.push_back({chunk, i});
+      for (int32_t i = int32_t(n) - 1; i >= 0; --i) free_slots_.push_back(base + i);
     }
     slot = free_slots_.back();
     free_slots_.pop_back();
+    --lacking;
     VkSparseImageMemoryBind b = page_region(p);
-    b.memory = chunks_[size_t(slot) / kPagesPerChunk];
-    b.memoryOffset = (size_t(slot) % kPagesPerChunk) * page_bytes_;
+    b.memory = chunks_[slot_place_[size_t(slot)].chunk];
+    b.memoryOffset = slot_place_[size_t(slot)].page * page_bytes_;
     binds.push_back(b);
   }
   submit(binds);
@@ -142,7 +153,7 @@ void SparseImage::unbind(const std::vector<Page>& pages) {
 void SparseImage::write_page(const Page& p, const uint8_t* texels, VkExtent3D extent, size_t texel_bytes) {
   const int32_t slot = slot_[index(p)];
   if (slot < 0 || !host_coherent_) throw Error("internal error: direct write to an unbound or unmapped page");
-  uint8_t* base = mapped_[size_t(slot) / kPagesPerChunk] + (size_t(slot) % kPagesPerChunk) * page_bytes_;
+  uint8_t* base = mapped_[slot_place_[size_t(slot)].chunk] + slot_place_[size_t(slot)].page * page_bytes_;
   const size_t row = size_t(extent.width) * texel_bytes, page_row = size_t(page_.width) * texel_bytes;
   for (uint32_t z = 0; z < extent.depth; ++z)
     for (uint32_t y = 0; y < extent.height; ++y)
@@ -223,10 +234,11 @@ SparseImage::DirectWrites SparseImage::probe_direct_writes(const Context& contex
 
 void SparseImage::release_host_pages() {
   const uintptr_t page = uintptr_t(::sysconf(_SC_PAGESIZE));
-  for (uint8_t* base : mapped_) {
+  for (size_t c = 0; c < mapped_.size(); ++c) {
+    uint8_t* base = mapped_[c];
     if (!base) continue;
     const uintptr_t begin = (uintptr_t(base) + page - 1) / page * page;
-    const uintptr_t end = (uintptr_t(base) + page_bytes_ * kPagesPerChunk) / page * page;
+    const uintptr_t end = (uintptr_t(base) + page_bytes_ * chunk_pages_[c]) / page * page;
     if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_DONTNEED);
   }
 }

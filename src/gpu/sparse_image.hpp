@@ -24,7 +24,7 @@ class SparseImage {
   VkExtent3D page_shape() const { return page_; }
   uint64_t page_bytes() const { return page_bytes_; }
   uint64_t resident_pages() const { return resident_; }
-  uint64_t pool_bytes() const { return uint64_t(chunks_.size()) * kPagesPerChunk * page_bytes_; }
+  uint64_t pool_bytes() const { return uint64_t(slot_place_.size()) * page_bytes_; }
 
   // Pages are named by their page coordinates (origin / page shape).
   struct Page {
@@ -72,9 +72,16 @@ class SparseImage {
   uint64_t page_bytes_ = 0;
   uint32_t memory_type_ = 0;
   uint64_t resident_ = 0;
-  // Pool: chunks of kPagesPerChunk pages; slot = chunk * kPagesPerChunk + page in chunk.
+  // Pool: chunks of at most kPagesPerChunk pages, each no larger than the pages a bind still
+  // lacks (so the pool never exceeds the most pages ever resident at once: a budget that counts
+  // resident pages counts the pool). slot_place_[slot] = {chunk, page in chunk}.
   static constexpr uint32_t kPagesPerChunk = 256;
+  struct SlotPlace {
+    uint32_t chunk, page;
+  };
   std::vector<VkDeviceMemory> chunks_;
+  std::vector<uint32_t> chunk_pages_;
+  std::vector<SlotPlace> slot_place_;
   std::vector<uint8_t*> mapped_;  // per chunk, when host_coherent_
   bool host_coherent_ = false;
   std::vector<int32_t> free_slots_;

@@ -402,14 +402,17 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
     std::vector<uint32_t> list;
     for (uint32_t i = 0; i < coarse_resident_.size(); ++i)
       if (coarse_resident_[i]) list.push_back(i);
-    upload_coarse_bricks(list);
+    const BrickUpload uploaded = upload_coarse_bricks(list);
     coarse_summary_grid_ = make_block_grid(cdims, reader.header().block_size);
     coarse_summary_ranges_ =
         coarse->summary_ranges.empty() ? reader.read_block_ranges(coarse_level_, mapping_) : coarse->summary_ranges;
     if (coarse_summary_ranges_.size() != coarse_summary_grid_.block_count())
       throw Error("internal error: coarse block summaries of the wrong size");
-    stats.bricks_bound += list.size();
-    stats.bytes_uploaded += list.size() * coarse_image_->page_bytes();
+    stats.bricks_bound += list.size() - uploaded.failed.size();
+    stats.bricks_failed += uploaded.failed.size();
+    stats.coarse_bricks_failed = uploaded.failed.size();
+    stats.bytes_uploaded += uploaded.bytes_uploaded;
+    if (stats.first_error.empty()) stats.first_error = uploaded.first_error;
     stats.upload_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     apply_multires_ranges();
   }
@@ -452,57 +455,109 @@ void VolumeRenderer::apply_multires_ranges() {
   }
 }
 
-// Binds and uploads bricks of the coarse stand-in (one image, no split), direct or by copy.
-void VolumeRenderer::upload_coarse_bricks(const std::vector<uint32_t>& list) {
-  const BrickGrid& g = coarse_bricks_;
-  auto page_of = [&](uint32_t i) {
-    const auto [x, y, z] = g.coords(i);
-    return gpu::SparseImage::Page{x, y, z};
-  };
-  std::vector<gpu::SparseImage::Page> pages;
-  for (uint32_t i : list) pages.push_back(page_of(i));
-  coarse_image_->bind(pages);
+// Reads, checks and uploads the bricks of one level (the fine level or the coarse stand-in: the
+// same path for every level, so a corrupt brick behaves the same at any level). Pages must be
+// bound already. Bricks are read and decompressed in parallel (TBB) and written through the
+// mapping (direct) or through one staging buffer, ~64 MiB at a time. A brick that cannot be read
+// is left out and returned in `failed`, not fatal: the caller unbinds it and treats it as missing.
+VolumeRenderer::BrickUpload VolumeRenderer::upload_bricks(uint32_t level, const BrickGrid& g,
+                                                          const std::vector<uint32_t>& list,
+                                                          const std::function<std::vector<Placement>(uint32_t)>& placements,
+                                                          const std::vector<gpu::SparseImage*>& images) {
+  BrickUpload result;
   const size_t texel = voxel_size(info_.type);
-  const Dims cd = g.dims;
-  auto extent_of = [&](const gpu::SparseImage::Page& p) {
-    return VkExtent3D{std::min(g.brick[0], cd[0] - p.x * g.brick[0]), std::min(g.brick[1], cd[1] - p.y * g.brick[1]),
-                      std::min(g.brick[2], cd[2] - p.z * g.brick[2])};
-  };
-  auto fix = [&](std::vector<uint8_t>& voxels) {
-    prepare_texels(info_.type, voxels, reader_->header().value_min, reader_->header().value_max);
-  };
-  if (direct_upload_) {
-    tbb::parallel_for(size_t(0), list.size(), [&](size_t k) {
-      const auto p = page_of(list[k]);
-      std::vector<uint8_t> voxels = reader_->read_brick(coarse_level_, p.x, p.y, p.z);
-      fix(voxels);
-      coarse_image_->write_page(p, voxels.data(), extent_of(p), texel);
-    });
-    if (release_host_pages_) coarse_image_->release_host_pages();
-    return;
-  }
   const size_t brick_bytes = size_t(g.brick[0]) * g.brick[1] * g.brick[2] * texel;
   const size_t per_batch = std::max<size_t>(1, (64u << 20) / brick_bytes);
-  if (list.empty()) return;
-  gpu::Buffer staging(context_, brick_bytes * std::min(per_batch, list.size()), VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+  // Brick (bx, by, bz) clipped at the level's edge; bx < count, so bx * brick < dims (no wrap).
+  auto extent_of = [&](uint32_t i) {
+    const auto [bx, by, bz] = g.coords(i);
+    return VkExtent3D{std::min(g.brick[0], g.dims[0] - bx * g.brick[0]), std::min(g.brick[1], g.dims[1] - by * g.brick[1]),
+                      std::min(g.brick[2], g.dims[2] - bz * g.brick[2])};
+  };
+  std::unique_ptr<gpu::Buffer> staging;  // the copy path only
+  if (!direct_upload_ && !list.empty())
+    staging = std::make_unique<gpu::Buffer>(context_, brick_bytes * std::min(per_batch, list.size()),
+                                            VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
   for (size_t first = 0; first < list.size(); first += per_batch) {
     const size_t n = std::min(per_batch, list.size() - first);
-    std::vector<VkBufferImageCopy> regions(n);
+    auto* dst = staging ? static_cast<uint8_t*>(staging->mapped()) : nullptr;
+    std::vector<size_t> sizes(n);
+    std::vector<std::string> errors(n);
     tbb::parallel_for(size_t(0), n, [&](size_t k) {
-      const auto p = page_of(list[first + k]);
-      std::vector<uint8_t> voxels = reader_->read_brick(coarse_level_, p.x, p.y, p.z);
-      fix(voxels);
-      std::memcpy(static_cast<uint8_t*>(staging.mapped()) + k * brick_bytes, voxels.data(), voxels.size());
-      VkBufferImageCopy& r = regions[k];
-      r = {};
-      r.bufferOffset = k * brick_bytes;
-      r.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
-      r.imageOffset = {int32_t(p.x * g.brick[0]), int32_t(p.y * g.brick[1]), int32_t(p.z * g.brick[2])};
-      r.imageExtent = extent_of(p);
+      const uint32_t i = list[first + k];
+      const auto [bx, by, bz] = g.coords(i);
+      std::vector<uint8_t> voxels;
+      try {
+        voxels = reader_->read_brick(level, bx, by, bz);
+      } catch (const Error& e) {
+        errors[k] = e.what();
+        return;
+      }
+      prepare_texels(info_.type, voxels, reader_->header().value_min, reader_->header().value_max);
+      sizes[k] = voxels.size();
+      if (direct_upload_) {
+        const VkExtent3D full = extent_of(i);
+        for (const Placement& p : placements(i))
+          images[p.image]->write_page(p.page, voxels.data(), {full.width, full.height, p.slices ? p.slices : full.depth},
+                                      texel);
+      } else {
+        std::memcpy(dst + k * brick_bytes, voxels.data(), voxels.size());
+      }
     });
-    context_.submit_and_wait(
-        [&](VkCommandBuffer cmd) { copy_into_sampled(cmd, staging.handle(), coarse_image_->handle(), regions); });
+    for (size_t k = 0; k < n; ++k) {
+      if (errors[k].empty()) {
+        result.bytes_uploaded += sizes[k];
+      } else {
+        result.failed.push_back(list[first + k]);
+        if (result.first_error.empty()) result.first_error = errors[k];
+      }
+    }
+    if (direct_upload_) {
+      // Written pages stay in the pool; only our second mapping of them is dropped (see
+      // SparseImage::release_host_pages), so RSS counts each resident page once.
+      if (release_host_pages_)
+        for (gpu::SparseImage* image : images) image->release_host_pages();
+      continue;
+    }
+    std::vector<std::vector<VkBufferImageCopy>> regions(images.size());
+    for (size_t k = 0; k < n; ++k) {
+      if (!errors[k].empty()) continue;
+      const VkExtent3D full = extent_of(list[first + k]);
+      for (const Placement& p : placements(list[first + k])) {
+        VkBufferImageCopy r{};
+        r.bufferOffset = k * brick_bytes;  // a one-slice copy takes the brick's first slice
+        r.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+        r.imageOffset = {int32_t(p.page.x * g.brick[0]), int32_t(p.page.y * g.brick[1]), int32_t(p.page.z * g.brick[2])};
+        r.imageExtent = {full.width, full.height, p.slices ? p.slices : full.depth};
+        regions[p.image].push_back(r);
+      }
+    }
+    context_.submit_and_wait([&](VkCommandBuffer cmd) {
+      for (size_t img = 0; img < images.size(); ++img)
+        if (!regions[img].empty()) copy_into_sampled(cmd, staging->handle(), images[img]->handle(), regions[img]);
+    });
   }
+  return result;
+}
+
+// Binds and uploads bricks of the coarse stand-in (one image, no split); bricks that cannot be
+// read are unbound again and no longer resident (their blocks are not drawn).
+VolumeRenderer::BrickUpload VolumeRenderer::upload_coarse_bricks(const std::vector<uint32_t>& list) {
+  auto placements = [&](uint32_t i) {
+    const auto [x, y, z] = coarse_bricks_.coords(i);
+    return std::vector<Placement>{{0, {x, y, z}, 0}};
+  };
+  std::vector<gpu::SparseImage::Page> pages;
+  for (uint32_t i : list) pages.push_back(placements(i)[0].page);
+  coarse_image_->bind(pages);
+  BrickUpload result = upload_bricks(coarse_level_, coarse_bricks_, list, placements, {coarse_image_.get()});
+  pages.clear();
+  for (uint32_t i : result.failed) {
+    coarse_resident_[i] = 0;
+    pages.push_back(placements(i)[0].page);
+  }
+  coarse_image_->unbind(pages);
+  return result;
 }
 
 ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resident) {
@@ -513,11 +568,6 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
   const ResidencyChange change = residency_change(resident_, resident);
   // Where brick i lives: its own image and page, and for the first brick layer of images 1.. a
   // one-slice copy in the last page layer of the image below (the overlap).
-  struct Placement {
-    uint32_t image;
-    gpu::SparseImage::Page page;
-    uint32_t slices;  // 0: the whole brick
-  };
   const uint32_t layers_per_image = split_.slab_depth ? split_.slab_depth / bricks_.brick[2] : bricks_.count[2];
   auto placements = [&](uint32_t i) {
     const auto [bx, by, bz] = bricks_.coords(i);
@@ -535,86 +585,15 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
     for (const Placement& p : placements(i)) pages[p.image].push_back(p.page);
   for (size_t k = 0; k < pages.size(); ++k) sparse_images_[k]->bind(pages[k]);
   const auto t1 = std::chrono::steady_clock::now();
-  std::vector<uint32_t> failed;
   stats.bricks_bound = change.bind.size();
   stats.bricks_unbound = change.unbind.size();
-
-  // Upload the new bricks through one staging buffer, ~64 MiB at a time; bricks are read and
-  // decompressed in parallel (TBB), copies recorded per image.
-  const size_t texel = voxel_size(info_.type);
-  const size_t brick_bytes = size_t(bricks_.brick[0]) * bricks_.brick[1] * bricks_.brick[2] * texel;
-  const size_t per_batch = std::max<size_t>(1, (64u << 20) / brick_bytes);
-  std::unique_ptr<gpu::Buffer> staging;  // the copy path only
-  if (!direct_upload_ && !change.bind.empty())
-    staging = std::make_unique<gpu::Buffer>(context_, brick_bytes * std::min(per_batch, change.bind.size()),
-                                            VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
-  for (size_t first = 0; first < change.bind.size(); first += per_batch) {
-    const size_t n = std::min(per_batch, change.bind.size() - first);
-    auto* dst = staging ? static_cast<uint8_t*>(staging->mapped()) : nullptr;
-    std::vector<size_t> sizes(n);
-    std::vector<std::string> errors(n);  // a brick that fails to read is left out, not fatal
-    tbb::parallel_for(size_t(0), n, [&](size_t k) {
-      const uint32_t i = change.bind[first + k];
-      const auto [bx, by, bz] = bricks_.coords(i);
-      std::vector<uint8_t> voxels;
-      try {
-        voxels = reader_->read_brick(level_, bx, by, bz);
-      } catch (const Error& e) {
-        errors[k] = e.what();
-        return;
-      }
-      prepare_texels(info_.type, voxels, reader_->header().value_min, reader_->header().value_max);
-      sizes[k] = voxels.size();
-      if (direct_upload_) {
-        const VkExtent3D full{std::min(bricks_.brick[0], info_.dims[0] - bx * bricks_.brick[0]),
-                              std::min(bricks_.brick[1], info_.dims[1] - by * bricks_.brick[1]),
-                              std::min(bricks_.brick[2], info_.dims[2] - bz * bricks_.brick[2])};
-        for (const Placement& p : placements(i))
-          sparse_images_[p.image]->write_page(p.page, voxels.data(), {full.width, full.height, p.slices ? p.slices : full.depth},
-                                              texel);
-      } else {
-        std::memcpy(dst + k * brick_bytes, voxels.data(), voxels.size());
-      }
-    });
-    for (size_t k = 0; k < n; ++k)
-      if (!errors[k].empty()) {
-        failed.push_back(change.bind[first + k]);
-        if (stats.first_error.empty()) stats.first_error = errors[k];
-      }
-    stats.direct = direct_upload_;
-    if (direct_upload_) {
-      for (size_t k = 0; k < n; ++k) stats.bytes_uploaded += sizes[k];
-      // Written pages stay in the pool; only our second mapping of them is dropped (see
-      // SparseImage::release_host_pages), so RSS counts each resident page once.
-      if (release_host_pages_)
-        for (auto& image : sparse_images_) image->release_host_pages();
-      continue;
-    }
-    std::vector<std::vector<VkBufferImageCopy>> regions(sparse_images_.size());
-    for (size_t k = 0; k < n; ++k) {
-      if (!errors[k].empty()) continue;
-      const uint32_t i = change.bind[first + k];
-      const auto [bx, by, bz] = bricks_.coords(i);
-      const VkExtent3D full{std::min(bricks_.brick[0], info_.dims[0] - bx * bricks_.brick[0]),
-                            std::min(bricks_.brick[1], info_.dims[1] - by * bricks_.brick[1]),
-                            std::min(bricks_.brick[2], info_.dims[2] - bz * bricks_.brick[2])};
-      for (const Placement& p : placements(i)) {
-        VkBufferImageCopy r{};
-        r.bufferOffset = k * brick_bytes;  // a one-slice copy takes the brick's first slice
-        r.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
-        r.imageOffset = {int32_t(p.page.x * bricks_.brick[0]), int32_t(p.page.y * bricks_.brick[1]),
-                         int32_t(p.page.z * bricks_.brick[2])};
-        r.imageExtent = {full.width, full.height, p.slices ? p.slices : full.depth};
-        regions[p.image].push_back(r);
-      }
-      stats.bytes_uploaded += sizes[k];
-    }
-    context_.submit_and_wait([&](VkCommandBuffer cmd) {
-      for (size_t img = 0; img < sparse_images_.size(); ++img) {
-        if (!regions[img].empty()) copy_into_sampled(cmd, staging->handle(), sparse_images_[img]->handle(), regions[img]);
-      }
-    });
-  }
+  std::vector<gpu::SparseImage*> images;
+  for (auto& image : sparse_images_) images.push_back(image.get());
+  const BrickUpload uploaded = upload_bricks(level_, bricks_, change.bind, placements, images);
+  const std::vector<uint32_t>& failed = uploaded.failed;
+  stats.bytes_uploaded = uploaded.bytes_uploaded;
+  stats.first_error = uploaded.first_error;
+  stats.direct = direct_upload_;
   const auto t2 = std::chrono::steady_clock::now();
   stats.bind_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
   stats.upload_ms = std::chrono::duration<double, std::milli>(t2 - t1).count();

@@ -1,4 +1,5 @@
 #pragma once
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
@@ -41,6 +42,7 @@ struct ResidencyStats {
   double bind_ms = 0, upload_ms = 0;  // host wall time
   bool direct = false;                // written through the mapping (see SparseImage::write_page)
   uint64_t bricks_failed = 0;         // could not be read (corrupt): left out, counted missing
+  uint64_t coarse_bricks_failed = 0;  // of them, bricks of the coarse stand-in
   std::string first_error;
 };
 
@@ -170,7 +172,22 @@ class VolumeRenderer {
   std::vector<uint8_t> coarse_resident_, lod_;
   std::unique_ptr<gpu::Image> lod_image_;
   void apply_multires_ranges();  // block_ranges_ + lod_ from both levels; uploads the LOD map
-  void upload_coarse_bricks(const std::vector<uint32_t>& bricks);
+  // Where a brick's voxels go: an image, a page of it, and how many slices (0: the whole brick;
+  // 1: the overlap slice that the image below a split keeps).
+  struct Placement {
+    uint32_t image;
+    gpu::SparseImage::Page page;
+    uint32_t slices;
+  };
+  struct BrickUpload {
+    uint64_t bytes_uploaded = 0;
+    std::vector<uint32_t> failed;  // bricks that could not be read
+    std::string first_error;
+  };
+  BrickUpload upload_bricks(uint32_t level, const BrickGrid& grid, const std::vector<uint32_t>& list,
+                            const std::function<std::vector<Placement>(uint32_t)>& placements,
+                            const std::vector<gpu::SparseImage*>& images);
+  BrickUpload upload_coarse_bricks(const std::vector<uint32_t>& bricks);
   bool allow_direct_upload_ = true, direct_upload_ = false, release_host_pages_ = false;
   const ScvReader* reader_ = nullptr;
   uint32_t level_ = 0;
