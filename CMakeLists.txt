@@ -85,11 +85,6 @@ file(GLOB IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp)
 add_library(sparsecast_io STATIC ${IO_SOURCES})
 target_link_libraries(sparsecast_io PUBLIC sparsecast_core PkgConfig::ZSTD ZLIB::ZLIB TIFF::TIFF sparsecast_openvdb)
 
-if(SPARSECAST_FUZZ)
-  add_subdirectory(tests/fuzz)
-  return()
-endif()
-
 file(GLOB CONVERT_SOURCES CONFIGURE_DEPENDS src/convert/*.cpp)
 add_library(sparsecast_convert STATIC ${CONVERT_SOURCES})
 target_link_libraries(sparsecast_convert PUBLIC sparsecast_io)
@@ -111,9 +106,18 @@ target_include_directories(sparsecast_render PUBLIC ${SHADER_OUT})
 target_link_libraries(sparsecast_render PUBLIC sparsecast_gpu sparsecast_io)
 
 file(GLOB APP_SOURCES CONFIGURE_DEPENDS src/app/*.cpp)
-add_executable(sparsecast ${APP_SOURCES})
+list(REMOVE_ITEM APP_SOURCES ${CMAKE_SOURCE_DIR}/src/app/main.cpp)
+# The commands as a library, so that the scene-file fuzzer links the real scene parser.
+add_library(sparsecast_app STATIC ${APP_SOURCES})
 # The sweep measures error against the CPU oracle, so the app links the reference room.
-target_link_libraries(sparsecast PRIVATE sparsecast_render sparsecast_convert sparsecast_reference CLI11::CLI11)
+target_link_libraries(sparsecast_app PUBLIC sparsecast_render sparsecast_convert sparsecast_reference CLI11::CLI11)
+add_executable(sparsecast src/app/main.cpp)
+target_link_libraries(sparsecast PRIVATE sparsecast_app)
+
+if(SPARSECAST_FUZZ)
+  add_subdirectory(tests/fuzz)
+  return()
+endif()
 
 if(SPARSECAST_BUILD_TESTS)
   enable_testing()

@@ -4,3 +4,12 @@ foreach(target fuzz_scv_reader fuzz_nrrd_tiff)
   target_link_libraries(${target} PRIVATE sparsecast_io)
   target_link_options(${target} PRIVATE -fsanitize=fuzzer)
 endforeach()
+# Structure-aware: edits the records of a real brick file and re-encodes them with valid CRCs.
+add_executable(fuzz_scv_records fuzz_scv_records.cpp)
+target_include_directories(fuzz_scv_records PRIVATE ${CMAKE_SOURCE_DIR}/tests)
+target_link_libraries(fuzz_scv_records PRIVATE sparsecast_convert)
+target_link_options(fuzz_scv_records PRIVATE -fsanitize=fuzzer)
+# Scene, transfer-function and 2D transfer-function JSON through the real parsers.
+add_executable(fuzz_scene_json fuzz_scene_json.cpp)
+target_link_libraries(fuzz_scene_json PRIVATE sparsecast_app)
+target_link_options(fuzz_scene_json PRIVATE -fsanitize=fuzzer)

@@ -1,0 +1,294 @@
+// Hostile inputs end to end (issue 16): each case reproduced a crash, a hang, runaway memory or a
+// wrong result with exit 0 before its fix; now each ends in a correct result or one clean line.
+#include <gtest/gtest.h>
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <thread>
+
+#include "core/image.hpp"
+#include "io/scv_reader.hpp"
+#include "scv_patch.hpp"
+#include "test_helpers.hpp"
+
+namespace {
+
+using sparsecast::test_support::ScvPatch;
+
+// SPARSECAST_TEST_EXE runs these tests against another build (e.g. the one before the fixes, to
+// see each test fail there).
+std::string exe() {
+  const char* other = std::getenv("SPARSECAST_TEST_EXE");
+  return other && *other ? other : SPARSECAST_EXE;
+}
+
+std::string slurp(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+struct Result {
+  int exit_code = -1;
+  bool signalled = false;
+  std::string out, err;
+};
+
+class Hostile : public ::testing::Test {
+ protected:
+  Result run(const std::string& args) {
+    const std::string out = dir_.file("stdout"), err = dir_.file("stderr");
+    const int status = std::system((exe() + " " + args + " >" + out + " 2>" + err).c_str());
+    Result r;
+    r.signalled = WIFSIGNALED(status);
+    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    r.out = slurp(out);
+    r.err = slurp(err);
+    return r;
+  }
+  // Exit 1 or 2, no signal, one line on stderr containing `words`.
+  void expect_clean_failure(const std::string& args, const std::string& words) {
+    const Result r = run(args);
+    EXPECT_FALSE(r.signalled) << args;
+    EXPECT_TRUE(r.exit_code == 1 || r.exit_code == 2) << args << " -> " << r.exit_code << ": " << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << args << ": " << r.err;
+    EXPECT_NE(r.err.find(words), std::string::npos) << args << ": expected '" << words << "' in: " << r.err;
+    EXPECT_EQ(r.err.find("internal error"), std::string::npos) << r.err;
+  }
+  std::string synth(const std::string& name, const std::string& args) {
+    const std::string path = dir_.file(name);
+    EXPECT_EQ(run("synth -o " + path + " " + args).exit_code, 0);
+    return path;
+  }
+  std::string convert(const std::string& raw, const std::string& name) {
+    const std::string path = dir_.file(name);
+    const Result r = run("convert " + raw + " -o " + path);
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    return path;
+  }
+  nlohmann::json stats(const std::string& path) { return nlohmann::json::parse(slurp(path)); }
+  sparsecast::test_support::TempDir dir_;
+};
+
+// Starts the command in the background (stdout/stderr to files); returns its pid.
+pid_t spawn(const std::string& args, const std::string& log) {
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(fd, 1);
+    dup2(fd, 2);
+    execl("/bin/sh", "sh", "-c", ("exec " + exe() + " " + args).c_str(), nullptr);
+    _exit(127);
+  }
+  return pid;
+}
+
+bool has_temporary(const std::filesystem::path& dir) {
+  for (const auto& e : std::filesystem::directory_iterator(dir))
+    if (e.path().filename().string().find(".tmp-") != std::string::npos) return true;
+  return false;
+}
+
+}  // namespace
+
+TEST_F(Hostile, DeeplyNestedJsonIsOneLineEverywhereJsonIsRead) {
+  const std::string vol = synth("s_32x32x32_uint8.raw", "--shape shells --dims 32x32x32");
+  const std::string deep = std::string(200000, '[');
+  std::ofstream(dir_.file("deep.json")) << deep;
+  const std::string png = " -o " + dir_.file("x.png") + " --size 16x16";
+  expect_clean_failure("render " + vol + png + " --tf2d " + dir_.file("deep.json"), "nested deeper than 64");
+  expect_clean_failure("render " + vol + png + " --tf " + dir_.file("deep.json"), "nested deeper than 64");
+  std::ofstream(dir_.file("inline.json")) << R"({"volume": {"path": "s_32x32x32_uint8.raw"}, "transfer_function": )"
+                                          << deep;
+  expect_clean_failure("render --scene " + dir_.file("inline.json") + png, "nested deeper than 64");
+  std::ofstream(dir_.file("tf2d.json")) << R"({"volume": {"path": "s_32x32x32_uint8.raw"}, "effects": {"transfer_2d": )"
+                                        << deep;
+  expect_clean_failure("render --scene " + dir_.file("tf2d.json") + png, "nested deeper than 64");
+  std::ofstream(dir_.file("huge.json")) << R"({"volume": {"path": "s_32x32x32_uint8.raw"}, "camera": {"fov": 1e400}})";
+  expect_clean_failure("render --scene " + dir_.file("huge.json") + png, "(key 'fov') is outside the range of a double");
+  expect_clean_failure("render --scene " + dir_.path().string() + png, "is not a regular file");
+
+  // A brick file whose metadata is nested 100,000 deep (valid CRCs): info shows the volume and
+  // warns about the metadata.
+  const std::string scv = convert(vol, "s.scv");
+  ScvPatch p = ScvPatch::load(scv);
+  const std::string metadata = std::string(100000, '[') + std::string(100000, ']');
+  p.directory.metadata_offset = p.append(metadata);
+  p.directory.metadata_bytes = metadata.size();
+  p.header.directory_offset = p.append(std::string(sparsecast::scv::directory_bytes(p.header.level_count), '\0'));
+  p.write_header_and_directory();
+  p.save(dir_.file("meta.scv"));
+  const Result r = run("info " + dir_.file("meta.scv") + " --json");
+  EXPECT_FALSE(r.signalled);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("warning: the metadata of the brick file: JSON nested deeper"), std::string::npos) << r.err;
+  EXPECT_TRUE(nlohmann::json::parse(r.out)["metadata"].is_null());
+}
+
+TEST_F(Hostile, AHeaderOf4294967295x1x1IsRefusedByInfoExportAndRender) {
+  const std::string vol = synth("s_32x32x32_uint8.raw", "--shape shells --dims 32x32x32");
+  ScvPatch p = ScvPatch::load(convert(vol, "s.scv"));
+  p.header.dims = {4294967295u, 1, 1};
+  p.header.level_count = sparsecast::scv::level_count_for(p.header.dims, p.header.brick);
+  while (p.directory.levels.size() < p.header.level_count) p.directory.levels.push_back(p.directory.levels.back());
+  p.write_header_and_directory();
+  const std::string bad = dir_.file("wide.scv");
+  p.save(bad);
+  expect_clean_failure("info " + bad, "level 0");
+  expect_clean_failure("export " + bad + " -o " + dir_.file("out.raw"), "level 0");  // wrote 4 GiB of zeros
+  EXPECT_FALSE(std::filesystem::exists(dir_.file("out.raw")));
+  expect_clean_failure("render " + bad + " -o " + dir_.file("x.png") + " --size 16x16", "level 0");  // SIGSEGV
+}
+
+TEST_F(Hostile, ProgressiveIsCappedAndCountsCorruptBricksLikeThePlainPath) {
+  const std::string vol = synth("s_200x100x70_uint8.raw", "--shape shells --dims 200x100x70");
+  const std::string scv = convert(vol, "s.scv");
+  const std::string st = dir_.file("s.json"), common = " --size 48x40 --tf ramp:60:255 --stats " + st;
+  const auto t0 = std::chrono::steady_clock::now();
+  Result r = run("render " + scv + " -o " + dir_.file("p.png") + common + " --progressive 1000000");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 60.0);
+  EXPECT_NE(r.err.find("1000000 batches requested"), std::string::npos) << r.err;
+  auto j = stats(st);
+  const uint64_t needed = j["bricks_occupied"].get<uint64_t>();
+  EXPECT_EQ(j["progressive"].size(), needed + 1);
+
+  // One needed brick corrupted (its CRC no longer matches): the progressive render warns and
+  // counts it, as the one-shot render does (it said bricks_failed 0, bricks_missing 0).
+  std::string bytes = slurp(scv);
+  const sparsecast::ScvReader reader(scv);
+  uint64_t offset = 0;
+  for (const auto& e : reader.bricks(0))
+    if (e.bytes > 0 && e.max >= 60) offset = e.offset + e.bytes / 2;
+  ASSERT_GT(offset, 0u);
+  bytes[offset] = char(bytes[offset] ^ 0x5a);
+  std::ofstream(dir_.file("bad.scv"), std::ios::binary).write(bytes.data(), std::streamsize(bytes.size()));
+  for (const std::string mode : {"", " --progressive 3"}) {
+    r = run("render " + dir_.file("bad.scv") + " -o " + dir_.file("b.png") + common + mode);
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_NE(r.err.find("could not be read"), std::string::npos) << mode << ": " << r.err;
+    j = stats(st);
+    EXPECT_EQ(j["bricks_failed"], 1) << mode;
+    EXPECT_EQ(j["bricks_missing"], 1) << mode;
+    EXPECT_EQ(j["bricks_resident"].get<uint64_t>(), needed - 1) << mode;
+  }
+}
+
+TEST_F(Hostile, ACorruptCoarseStandInBrickIsReportedAndTheFrameStillRenders) {
+  const std::string vol = synth("p_256x128x96_uint8.raw", "--shape shells --dims 256x128x96");
+  const std::string scv = convert(vol, "p.scv");
+  const std::string st = dir_.file("c.json"), common = " --size 48x40 --tf ramp:60:255 --budget 2M --stats " + st;
+  Result r = run("render " + scv + " -o " + dir_.file("ok.png") + common);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto j = stats(st);
+  ASSERT_EQ(j["coarse_level"], 1) << "the budget must make level 1 stand in";
+  const uint64_t coarse_resident = j["coarse_bricks_resident"].get<uint64_t>();
+  std::string bytes = slurp(scv);
+  const sparsecast::ScvReader reader(scv);
+  uint64_t offset = 0;
+  for (const auto& e : reader.bricks(1))
+    if (e.bytes > 0 && e.max >= 60) offset = e.offset + e.bytes / 2;
+  ASSERT_GT(offset, 0u);
+  bytes[offset] = char(bytes[offset] ^ 0x5a);
+  std::ofstream(dir_.file("bad.scv"), std::ios::binary).write(bytes.data(), std::streamsize(bytes.size()));
+  for (const std::string mode : {"", " --progressive 2"}) {
+    r = run("render " + dir_.file("bad.scv") + " -o " + dir_.file("b.png") + common + mode);
+    EXPECT_FALSE(r.signalled);
+    EXPECT_EQ(r.exit_code, 0) << mode << ": " << r.err;  // exited 1 before: the coarse path did not catch it
+    EXPECT_NE(r.err.find("of level 1 is corrupt"), std::string::npos) << r.err;
+    j = stats(st);
+    EXPECT_GE(j["bricks_failed"].get<uint64_t>(), 1u) << mode;
+    if (mode.empty()) EXPECT_EQ(j["coarse_bricks_resident"].get<uint64_t>(), coarse_resident - 1);
+    EXPECT_TRUE(std::filesystem::exists(dir_.file("b.png")));
+  }
+}
+
+TEST_F(Hostile, BudgetsMeanWhatTheySayAndThePagePoolStaysWithinThem) {
+  const std::string vol = synth("s_200x100x70_uint8.raw", "--shape shells --dims 200x100x70");
+  const std::string scv = convert(vol, "s.scv");
+  const std::string st = dir_.file("b.json"), png = " -o " + dir_.file("x.png") + " --size 48x40 --tf ramp:60:255";
+  expect_clean_failure("render " + scv + png + " --budget 0.5", "at least one byte");  // became the default
+  Result r = run("render " + scv + png + " --budget 0.5M --stats " + st);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto j = stats(st);
+  EXPECT_EQ(j["budget_bytes"], 512 * 1024);
+  // The pool grew in 16 MiB chunks: 16 MiB of pages under a 448 KiB budget.
+  r = run("render " + scv + png + " --budget 448K --stats " + st);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  j = stats(st);
+  EXPECT_LE(j["page_pool_bytes"].get<uint64_t>() + j["overhead_bytes"].get<uint64_t>(), 448u * 1024) << j.dump();
+  EXPECT_GT(j["bricks_resident"].get<uint64_t>(), 0u);
+}
+
+TEST_F(Hostile, ARampOverTheWholeDoubleRangeIsNotBlack) {
+  const std::string vol = synth("s_32x32x32_uint8.raw", "--shape shells --dims 32x32x32");
+  const Result r = run("render " + vol + " -o " + dir_.file("r.png") + " --size 16x16 --tf ramp:-1e308:1e308");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  unsigned w = 0, h = 0;
+  const auto rgba = sparsecast::read_png_rgba8(dir_.file("r.png"), w, h);
+  EXPECT_GT(*std::max_element(rgba.begin(), rgba.end()), 100) << "rendered black: the ramp's span overflowed";
+  expect_clean_failure("render " + vol + " -o " + dir_.file("r.png") + " --range -1e308:1e308", "largest double");
+}
+
+TEST_F(Hostile, OutputsHaveOneWriterAndADirectoryIsRefusedUpFront) {
+  const std::string vol = synth("n_256x256x64_uint8.raw", "--shape noise --dims 256x256x64");
+  std::filesystem::create_directory(dir_.file("d"));
+  const auto t0 = std::chrono::steady_clock::now();
+  expect_clean_failure("convert " + vol + " -o " + dir_.file("d") + " --force", "is a directory");
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 5.0);
+  // Two converts to one output: exactly one succeeds, whichever order they finish in (both
+  // exited 0 before and one silently replaced the other).
+  const std::string out = dir_.file("same.scv");
+  const pid_t a = spawn("convert " + vol + " -o " + out, dir_.file("a.log"));
+  const pid_t b = spawn("convert " + vol + " -o " + out, dir_.file("b.log"));
+  int sa = 0, sb = 0;
+  waitpid(a, &sa, 0);
+  waitpid(b, &sb, 0);
+  ASSERT_TRUE(WIFEXITED(sa) && WIFEXITED(sb));
+  EXPECT_EQ((WEXITSTATUS(sa) == 0) + (WEXITSTATUS(sb) == 0), 1) << slurp(dir_.file("a.log")) << slurp(dir_.file("b.log"));
+  const std::string loser = slurp(dir_.file(WEXITSTATUS(sa) == 0 ? "b.log" : "a.log"));
+  EXPECT_TRUE(loser.find("another writer") != std::string::npos || loser.find("exists") != std::string::npos) << loser;
+  EXPECT_FALSE(has_temporary(dir_.path()));
+  EXPECT_EQ(run("info " + out).exit_code, 0);
+}
+
+// SIGINT, SIGTERM and SIGHUP while an output is being written: the temporary file is removed,
+// no output appears, the exit status is 128 + signal (the .tmp-PID file stayed behind before).
+TEST_F(Hostile, SignalsRemoveTemporaryOutputsAndExitWith128PlusTheSignal) {
+  const std::string vol = synth("n_512x512x128_uint8.raw", "--shape noise --dims 512x512x128");
+  const std::string scv = convert(vol, "n.scv");
+  for (const int sig : {SIGINT, SIGTERM, SIGHUP}) {
+    for (const std::string command : {"convert " + vol + " --zstd-level 19 -o ", "export " + scv + " -o ",
+                                      std::string("synth --shape noise --dims 1024x1024x1024 -o ")}) {
+      const std::string out = dir_.file("out-" + std::to_string(sig));
+      const pid_t pid = spawn(command + out, dir_.file("log"));
+      // Wait for the temporary file (the run is writing), then signal.
+      const auto t0 = std::chrono::steady_clock::now();
+      bool writing = false;
+      while (!writing && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(30)) {
+        writing = has_temporary(dir_.path());
+        if (!writing) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      }
+      int status = 0;
+      if (!writing) {  // finished before we saw it: nothing to check for this command
+        waitpid(pid, &status, 0);
+        ADD_FAILURE() << command << ": no temporary file seen";
+        continue;
+      }
+      kill(pid, sig);
+      waitpid(pid, &status, 0);
+      EXPECT_TRUE(WIFEXITED(status)) << command << " signal " << sig;
+      EXPECT_EQ(WEXITSTATUS(status), 128 + sig) << command << ": " << slurp(dir_.file("log"));
+      EXPECT_FALSE(has_temporary(dir_.path())) << command << " signal " << sig;
+      EXPECT_FALSE(std::filesystem::exists(out)) << command;
+    }
+  }
+}

@@ -1,0 +1,325 @@
+// Hostile inputs at the library level (issue 16): checked sizes, the .scv records and the
+// semantic checks behind their CRCs, bounded JSON, one writer per output.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <random>
+
+#include "convert/brick_converter.hpp"
+#include "core/atomic_file.hpp"
+#include "core/checked.hpp"
+#include "core/error.hpp"
+#include "core/json_input.hpp"
+#include "core/transfer_function.hpp"
+#include "io/scv_reader.hpp"
+#include "io/slab_source.hpp"
+#include "scv_patch.hpp"
+#include "test_helpers.hpp"
+
+using namespace sparsecast;
+using test_support::ScvPatch;
+
+namespace {
+
+std::string convert_synth(const test_support::TempDir& dir, Dims dims, VoxelType type) {
+  const DenseVolume v = test_support::synth(SynthShape::Noise, dims, type);
+  const std::string raw = dir.file("v_" + format_dims(dims) + "_" + std::string(voxel_type_name(type)) + ".raw");
+  std::ofstream(raw, std::ios::binary).write(reinterpret_cast<const char*>(v.data.data()), std::streamsize(v.data.size()));
+  const std::string path = dir.file("v.scv");
+  auto source = open_raw_source(raw, {});
+  convert_to_scv(*source, path, {});
+  return path;
+}
+
+// The Error text of opening (and reading every brick of) a brick file, "" if it reads.
+std::string open_error(const std::string& path) {
+  try {
+    const ScvReader r(path);
+    for (uint32_t l = 0; l < r.levels().size(); ++l) {
+      const auto& lv = r.levels()[l];
+      for (uint32_t z = 0; z < lv.bricks[2]; ++z)
+        for (uint32_t y = 0; y < lv.bricks[1]; ++y)
+          for (uint32_t x = 0; x < lv.bricks[0]; ++x) r.read_brick(l, x, y, z);
+      r.read_block_summaries(l);
+    }
+    return "";
+  } catch (const Error& e) {
+    return e.what();
+  }
+}
+
+std::string parse_error(const std::string& text) {
+  try {
+    parse_json(text, "test");
+    return "";
+  } catch (const Error& e) {
+    return e.what();
+  }
+}
+
+}  // namespace
+
+TEST(Checked, ProductsSumsAndRangesNeverWrap) {
+  EXPECT_EQ(checked::mul(1u << 20, 1u << 20, "x"), uint64_t(1) << 40);
+  EXPECT_THROW(checked::mul(uint64_t(1) << 32, uint64_t(1) << 32, "x"), Error);  // 2^64 wraps to 0
+  EXPECT_THROW(checked::add(~uint64_t(0) - 3, 8, "x"), Error);
+  EXPECT_TRUE(checked::within(10, 5, 15));
+  EXPECT_FALSE(checked::within(10, 6, 15));
+  EXPECT_FALSE(checked::within(~uint64_t(0) - 7, 100, 4096));  // offset + size wraps past 2^64
+  EXPECT_EQ(checked::ceil_div(4294967295u, 16u), 268435456u);   // (d + 15) / 16 wraps to 0
+  // 4194304 x 2097152 x 2097152 uint8 = 2^64 bytes: wrapped to 0, it "matched" an empty file.
+  try {
+    checked::volume_bytes({4194304, 2097152, 2097152}, VoxelType::UInt8, "volume");
+    FAIL() << "2^64 bytes accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("too large"), std::string::npos);
+  }
+  EXPECT_EQ(checked::volume_bytes({1073741824, 1, 1}, VoxelType::Float32, "v"), uint64_t(1) << 32);
+}
+
+TEST(ScvRecords, EveryRecordRoundTripsThroughItsOneEncoderAndDecoder) {
+  std::mt19937_64 rng(7);
+  for (int trial = 0; trial < 100; ++trial) {
+    const scv::BrickEntry b{rng(), uint32_t(rng()), uint32_t(rng()), double(rng() % 1000) - 500, double(rng() % 1000)};
+    uint8_t buf[scv::kLevelRecordBytes];
+    scv::encode_brick_entry(b, buf);
+    const scv::BrickEntry b2 = scv::decode_brick_entry(buf);
+    EXPECT_EQ(b2.offset, b.offset);
+    EXPECT_EQ(b2.bytes, b.bytes);
+    EXPECT_EQ(b2.crc, b.crc);
+    EXPECT_EQ(b2.min, b.min);
+    EXPECT_EQ(b2.max, b.max);
+    const scv::SummaryEntry s{rng(), uint32_t(rng()), uint32_t(rng())};
+    scv::encode_summary_entry(s, buf);
+    const scv::SummaryEntry s2 = scv::decode_summary_entry(buf);
+    EXPECT_EQ(s2.offset, s.offset);
+    EXPECT_EQ(s2.bytes, s.bytes);
+    EXPECT_EQ(s2.crc, s.crc);
+    scv::Directory d;
+    for (int l = 0; l < 3; ++l) {
+      scv::Level lv;
+      for (int a = 0; a < 3; ++a) lv.dims[a] = uint32_t(rng()), lv.bricks[a] = uint32_t(rng()), lv.blocks[a] = uint32_t(rng());
+      lv.brick_index_offset = rng();
+      lv.summary_index_offset = rng();
+      lv.raw_bytes = rng();
+      lv.compressed_bytes = rng();
+      d.levels.push_back(lv);
+    }
+    d.metadata_offset = rng();
+    d.metadata_bytes = rng();
+    const std::vector<uint8_t> bytes = scv::encode_directory(d);
+    ASSERT_EQ(bytes.size(), scv::directory_bytes(3));
+    const scv::Directory d2 = scv::decode_directory(bytes.data(), 3, "t");
+    EXPECT_EQ(d2.metadata_offset, d.metadata_offset);
+    EXPECT_EQ(d2.metadata_bytes, d.metadata_bytes);
+    for (int l = 0; l < 3; ++l) {
+      EXPECT_EQ(d2.levels[l].dims, d.levels[l].dims);
+      EXPECT_EQ(d2.levels[l].bricks, d.levels[l].bricks);
+      EXPECT_EQ(d2.levels[l].blocks, d.levels[l].blocks);
+      EXPECT_EQ(d2.levels[l].brick_index_offset, d.levels[l].brick_index_offset);
+      EXPECT_EQ(d2.levels[l].summary_index_offset, d.levels[l].summary_index_offset);
+      EXPECT_EQ(d2.levels[l].raw_bytes, d.levels[l].raw_bytes);
+      EXPECT_EQ(d2.levels[l].compressed_bytes, d.levels[l].compressed_bytes);
+    }
+    std::vector<uint8_t> bad = bytes;
+    bad[20] ^= 1;
+    EXPECT_THROW(scv::decode_directory(bad.data(), 3, "t"), Error);  // CRC
+  }
+  scv::Header h;
+  h.type = VoxelType::UInt16;
+  h.dims = {1000, 3000, 17};
+  h.brick = scv::brick_shape_for(h.type);
+  h.level_count = scv::level_count_for(h.dims, h.brick);
+  h.spacing = {0.5, 0.25, 2};
+  h.origin = {-3, 4, 5};
+  h.value_min = -2;
+  h.value_max = 7;
+  h.directory_offset = 123456;
+  uint8_t hb[scv::kHeaderBytes];
+  scv::encode_header(h, hb);
+  const scv::Header h2 = scv::decode_header(hb, "t");
+  EXPECT_EQ(h2.dims, h.dims);
+  EXPECT_EQ(h2.type, h.type);
+  EXPECT_EQ(h2.level_count, h.level_count);
+  EXPECT_EQ(h2.spacing.y, 0.25);
+  EXPECT_EQ(h2.origin.x, -3);
+  EXPECT_EQ(h2.value_max, 7);
+  EXPECT_EQ(h2.directory_offset, h.directory_offset);
+}
+
+TEST(ScvRecords, LevelShapesDoNotWrapNear2To32) {
+  EXPECT_EQ(scv::next_level_dims({4294967295u, 1, 2})[0], 2147483648u);  // (d + 1) / 2 wrapped to 0
+  scv::Header h;
+  h.dims = {4294967295u, 1, 1};
+  h.brick = scv::brick_shape_for(VoxelType::UInt8);
+  EXPECT_EQ(scv::level_count_for(h.dims, h.brick), 27u);
+  EXPECT_EQ(scv::expected_level_shape(h, 0).bricks[0], 67108864u);  // (d + 63) / 64 wrapped to 0
+}
+
+// Files whose CRCs are all valid but whose numbers lie: each is one clean Error, read without
+// allocating more than the file could hold.
+TEST(ScvHostile, ForgedRecordsWithValidChecksumsAreCleanErrors) {
+  test_support::TempDir dir;
+  const std::string path = convert_synth(dir, {100, 40, 40}, VoxelType::UInt8);
+  ASSERT_EQ(open_error(path), "");
+  const std::string bad = dir.file("bad.scv");
+  auto expect_error = [&](const ScvPatch& p, const std::string& words) {
+    p.save(bad);
+    const std::string e = open_error(bad);
+    EXPECT_NE(e.find(words), std::string::npos) << "expected '" << words << "', got '" << e << "'";
+  };
+  {  // dims 4294967295 x 1 x 1 with a consistent level count: info said "bricks: 0 total"
+    ScvPatch p = ScvPatch::load(path);
+    p.header.dims = {4294967295u, 1, 1};
+    p.header.level_count = scv::level_count_for(p.header.dims, p.header.brick);
+    while (p.directory.levels.size() < p.header.level_count) p.directory.levels.push_back(p.directory.levels.back());
+    p.write_header_and_directory();
+    expect_error(p, "level 0");
+  }
+  {  // a brick entry whose offset + size wraps past 2^64
+    ScvPatch p = ScvPatch::load(path);
+    scv::BrickEntry e = p.brick(0, 0);
+    e.offset = ~uint64_t(0) - 15;
+    e.bytes = 64;
+    p.set_brick(0, 0, e);
+    expect_error(p, "brick (0, 0, 0) of level 0 beyond the end");
+  }
+  {  // a stored size beyond zstd's bound for the brick (within the file)
+    ScvPatch p = ScvPatch::load(path);
+    scv::BrickEntry e = p.brick(1, 0);
+    e.offset = 0;
+    e.bytes = uint32_t(p.bytes.size() - 1);
+    p.set_brick(1, 0, e);
+    expect_error(p, "exceeds the largest zstd frame");
+  }
+  {  // a summary entry whose offset + size wraps
+    ScvPatch p = ScvPatch::load(path);
+    scv::SummaryEntry s = p.summary(0, 1);
+    s.offset = ~uint64_t(0) - 3;
+    p.set_summary(0, 1, s);
+    expect_error(p, "block summaries of layer 1 of level 0 beyond the end");
+  }
+  {  // an index whose offset + size wraps
+    ScvPatch p = ScvPatch::load(path);
+    p.directory.levels[0].brick_index_offset = ~uint64_t(0) - 31;
+    p.write_header_and_directory();
+    expect_error(p, "index beyond the end");
+  }
+  {  // metadata offset + size wraps
+    ScvPatch p = ScvPatch::load(path);
+    p.directory.metadata_offset = ~uint64_t(0);
+    p.directory.metadata_bytes = 2;
+    p.write_header_and_directory();
+    expect_error(p, "corrupt metadata");
+  }
+  {  // an empty brick whose value is outside the voxel type (uint8_t(1e10) is undefined)
+    ScvPatch p = ScvPatch::load(path);
+    scv::BrickEntry e = p.brick(0, 0);
+    e.bytes = 0;
+    e.min = e.max = 1e10;
+    p.set_brick(0, 0, e);
+    expect_error(p, "value out of range");
+  }
+  {  // negative spacing; min > max; NaN origin
+    ScvPatch p = ScvPatch::load(path);
+    p.header.spacing.y = -1;
+    p.write_header();
+    expect_error(p, "invalid spacing");
+    p = ScvPatch::load(path);
+    p.header.value_min = 10;
+    p.header.value_max = 5;
+    p.write_header();
+    expect_error(p, "invalid value range");
+    p = ScvPatch::load(path);
+    p.header.origin.z = NAN;
+    p.write_header();
+    expect_error(p, "non-finite origin");
+  }
+  {  // a newer major version names the version this build reads
+    ScvPatch p = ScvPatch::load(path);
+    uint8_t h[scv::kHeaderBytes];
+    scv::encode_header(p.header, h);
+    scv::put<uint16_t>(h + 8, 3);
+    scv::put<uint32_t>(h + 128, scv::crc32(h, 128));
+    std::copy(h, h + scv::kHeaderBytes, p.bytes.begin());
+    expect_error(p, "reads version 2.x");
+  }
+}
+
+TEST(JsonInput, NestingSizeAndNumbersAreBoundedBeforeParsing) {
+  std::string deep(kMaxJsonDepth, '[');
+  deep += std::string(kMaxJsonDepth, ']');
+  EXPECT_EQ(parse_error(deep), "");
+  EXPECT_NE(parse_error("[" + deep + "]").find("nested deeper than 64"), std::string::npos);
+  // 100,000 levels: the parser's recursion overflowed the stack (SIGSEGV) before.
+  EXPECT_NE(parse_error(std::string(100000, '[')).find("nested deeper"), std::string::npos);
+  // Brackets inside strings do not count.
+  EXPECT_EQ(parse_error("{\"a\": \"" + std::string(1000, '[') + "\\\"\"}"), "");
+  const std::string big = parse_error(R"({"points": [[0, 1, 1, 1, 0]], "camera": {"fov": 1e400}})");
+  EXPECT_NE(big.find("1e400 (key 'fov') is outside the range of a double"), std::string::npos) << big;
+  EXPECT_NE(parse_error("-1e999").find("outside the range"), std::string::npos);
+  EXPECT_EQ(parse_error("[1e-400, 1.7976931348623157e308]"), "");  // underflow is 0; DBL_MAX is finite
+  EXPECT_NE(parse_error("{\"a\": }").find("invalid JSON (byte"), std::string::npos);
+  EXPECT_NE(parse_error(std::string(kMaxJsonBytes + 1, ' ')).find("at most 16 MiB"), std::string::npos);
+  test_support::TempDir dir;
+  try {
+    read_json_file(dir.path().string(), "scene file");
+    FAIL() << "a directory was read as JSON";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("is not a regular file"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(read_json_file("/dev/zero", "scene file"), Error);
+  EXPECT_THROW(read_json_file(dir.file("missing.json"), "scene file"), Error);
+  // A transfer-function file nested deep: one Error, no crash.
+  std::ofstream(dir.file("deep.json")) << std::string(100000, '[');
+  EXPECT_THROW(TransferFunction::from_file(dir.file("deep.json")), Error);
+}
+
+TEST(TransferFunction, PointsNearTheLargestDoubleDoNotOverflowToBlack) {
+  const TransferFunction tf = TransferFunction::ramp(-1e308, 1e308);
+  EXPECT_NEAR(tf.evaluate(0)[3], 0.5, 1e-12);  // was 0: the span overflowed to infinity
+  EXPECT_NEAR(tf.evaluate(5e307)[3], 0.75, 1e-12);
+}
+
+TEST(AtomicFile, NeverReplacesAFileThatAppearedWhileItWrote) {
+  test_support::TempDir dir;
+  const std::string out = dir.file("out.bin");
+  {
+    AtomicFile a(out);
+    a.write("mine", 4);
+    std::ofstream(out) << "theirs";  // another writer finished first
+    try {
+      a.commit();
+      FAIL() << "replaced the other writer's file";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("another writer"), std::string::npos) << e.what();
+    }
+  }
+  std::ifstream in(out);
+  std::string text;
+  in >> text;
+  EXPECT_EQ(text, "theirs");
+  EXPECT_FALSE(std::filesystem::exists(out + ".tmp-" + std::to_string(::getpid()))) << "temporary file left";
+  {  // the file existed when the run started: replacing it is what the run is for
+    AtomicFile b(out);
+    b.write("mine", 4);
+    b.commit();
+  }
+  {
+    std::ifstream again(out);
+    again >> text;
+    EXPECT_EQ(text, "mine");
+  }
+  {  // --force: replace whatever is there
+    const std::string out2 = dir.file("forced.bin");
+    AtomicFile c(out2, true);
+    c.write("mine", 4);
+    std::ofstream(out2) << "theirs";
+    c.commit();
+    std::ifstream again(out2);
+    again >> text;
+    EXPECT_EQ(text, "mine");
+  }
+  EXPECT_THROW(AtomicFile(dir.path().string()), Error);  // -o DIR: refused before any work
+}
