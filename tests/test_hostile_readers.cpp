@@ -1,0 +1,131 @@
+// Hostile inputs for the input readers (from an adversarial run): each must end in
+// one sparsecast::Error that names the file and the field, never a crash, a hang, a wrapped size
+// or a huge allocation. Every fixture is small and written here; no test reads a huge volume.
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+#include "core/error.hpp"
+#include "io/raw_volume.hpp"
+#include "io/slab_source.hpp"
+#include "test_helpers.hpp"
+
+using namespace sparsecast;
+
+namespace {
+
+void write_file(const std::string& path, const std::string& text, const std::vector<uint8_t>& data = {}) {
+  std::ofstream out(path, std::ios::binary);
+  out << text;
+  out.write(reinterpret_cast<const char*>(data.data()), std::streamsize(data.size()));
+}
+
+// The message of the Error that opening `path` throws, or "" (and a failure) when it opens.
+std::string open_error(const std::string& path, const RawReadOptions& options = {}) {
+  try {
+    auto s = open_slab_source(path, options);
+    ADD_FAILURE() << path << " opened as " << format_dims(s->info().dims) << " " << voxel_type_name(s->info().type);
+  } catch (const Error& e) {
+    const std::string message = e.what();
+    EXPECT_EQ(message.find('\n'), std::string::npos) << "not one line: " << message;
+    return message;
+  }
+  return "";
+}
+
+// Expects open_error(path) to contain each of `parts`.
+void expect_open_error(const std::string& path, std::initializer_list<std::string> parts) {
+  const std::string message = open_error(path);
+  for (const std::string& p : parts)
+    EXPECT_NE(message.find(p), std::string::npos) << "'" << p << "' not in: " << message;
+}
+
+// All voxels of a small source, read front to back.
+std::vector<uint8_t> read_all(SlabSource& s) {
+  std::vector<uint8_t> out(s.info().byte_size());
+  s.read_slices(0, s.info().dims[2], out.data());
+  return out;
+}
+
+const std::vector<uint8_t> kVoxels = {1, 2, 3, 4, 5, 6, 7, 8};  // a 2x2x2 uint8 volume
+const std::string kHeader = "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 2 2\n";
+
+}  // namespace
+
+TEST(HostileNrrd, SizesWhoseByteCountWrapsAreTooLarge) {
+  test_support::TempDir dir;
+  // 2^30 cubed is 2^90 bytes: 0 in 64 bits, so 64 data bytes passed the truncation check.
+  write_file(dir.file("w.nrrd"), "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 1073741824 1073741824 1073741824\n"
+                                 "encoding: raw\n\n", std::vector<uint8_t>(64));
+  expect_open_error(dir.file("w.nrrd"), {"w.nrrd", "sizes", "too large"});
+}
+
+TEST(HostileNrrd, HeaderMustEndWithABlankLineAndHoldOnlyFields) {
+  test_support::TempDir dir;
+  // No blank line: the header text itself became the voxels (byte skip 1 from offset "-1").
+  write_file(dir.file("n.nrrd"), kHeader + "encoding: raw\nbyte skip: 1\n");
+  expect_open_error(dir.file("n.nrrd"), {"n.nrrd", "blank line"});
+  write_file(dir.file("m.nrrd"), kHeader + "encoding: raw\n");  // and without a byte skip
+  expect_open_error(dir.file("m.nrrd"), {"m.nrrd", "blank line"});
+  write_file(dir.file("l.nrrd"), "NRRD0004\ntype: uchar\nnot a field\ndimension: 3\nsizes: 2 2 2\nencoding: raw\n\n",
+             kVoxels);
+  expect_open_error(dir.file("l.nrrd"), {"l.nrrd", "line 3", "not a field"});
+  // Comments, key/value pairs and unknown fields are fine; so is CRLF.
+  write_file(dir.file("ok.nrrd"),
+             "NRRD0004\r\n# c\r\ntype: uchar\r\ndimension: 3\r\nsizes: 2 2 2\r\nkinds: domain domain domain\r\n"
+             "my key:=my: value\r\nencoding: raw\r\n\r\n",
+             kVoxels);
+  EXPECT_EQ(read_all(*open_slab_source(dir.file("ok.nrrd"), {})), kVoxels);
+}
+
+TEST(HostileNrrd, EndianMustBeLittleOrBig) {
+  test_support::TempDir dir;
+  write_file(dir.file("e.nrrd"),
+             "NRRD0004\ntype: uint16\ndimension: 3\nsizes: 2 2 1\nencoding: raw\nendian: middle\n\n", kVoxels);
+  expect_open_error(dir.file("e.nrrd"), {"e.nrrd", "endian 'middle'"});
+  write_file(dir.file("h.nrrd"), kHeader + "encoding: hex\n\n", kVoxels);
+  expect_open_error(dir.file("h.nrrd"), {"h.nrrd", "unsupported NRRD encoding 'hex'"});
+}
+
+TEST(HostileNrrd, SpacingsMustBeFiniteAndPositive) {
+  test_support::TempDir dir;
+  for (const std::string spacings : {"-1 1 1", "0 1 1", "1 nan 1", "1 1 inf", "1 1", "1 1 1x"}) {
+    write_file(dir.file("s.nrrd"), kHeader + "encoding: raw\nspacings: " + spacings + "\n\n", kVoxels);
+    expect_open_error(dir.file("s.nrrd"), {"s.nrrd", "spacings '" + spacings + "'"});
+  }
+  for (const std::string directions :
+       {"(0,0,0) (1,0,0) (0,1,0)", "(nan,0,0) (1,0,0) (0,1,0)", "(1,0,0) (0,1,0)", "(1e308,1e308,0) (1,0,0) (0,1,0)",
+        "(1,0,0) none (0,1,0)", "(1,a,0) (1,0,0) (0,1,0)"}) {
+    write_file(dir.file("d.nrrd"), kHeader + "encoding: raw\nspace directions: " + directions + "\n\n", kVoxels);
+    expect_open_error(dir.file("d.nrrd"), {"d.nrrd", "space directions '" + directions + "'"});
+  }
+  // The component axis of a 4D scalar volume is not spatial: "nan" / "none" there is the spec's way.
+  write_file(dir.file("4.nrrd"), "NRRD0004\ntype: uchar\ndimension: 4\nsizes: 1 2 2 2\nspacings: nan 0.5 1 2\n"
+                                 "encoding: raw\n\n", kVoxels);
+  auto four = open_slab_source(dir.file("4.nrrd"), {});
+  EXPECT_EQ(four->info().spacing.x, 0.5);
+  EXPECT_EQ(four->info().spacing.z, 2.0);
+  write_file(dir.file("4d.nrrd"), "NRRD0004\ntype: uchar\ndimension: 4\nsizes: 1 2 2 2\n"
+                                  "space directions: none (0, 3, 4) (1,0,0) (0,0,2)\nencoding: raw\n\n", kVoxels);
+  EXPECT_EQ(open_slab_source(dir.file("4d.nrrd"), {})->info().spacing.x, 5.0);
+}
+
+TEST(HostileNrrd, NumbersAreReadWhole) {
+  test_support::TempDir dir;
+  const auto expect = [&](const std::string& field, const std::string& header_lines) {
+    write_file(dir.file("n.nrrd"), header_lines + "\n", kVoxels);
+    expect_open_error(dir.file("n.nrrd"), {"n.nrrd", field});
+  };
+  expect("sizes '10 abc 3'", "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 10 abc 3\nencoding: raw\n");
+  expect("sizes '2 2 2x'", "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 2 2x\nencoding: raw\n");
+  expect("sizes '2 2 -2'", "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 2 -2\nencoding: raw\n");
+  expect("dimension '3x'", "NRRD0004\ntype: uchar\ndimension: 3x\nsizes: 2 2 2\nencoding: raw\n");
+  expect("dimension ''", "NRRD0004\ntype: uchar\nsizes: 2 2 2\nencoding: raw\n");
+  expect("byte skip '12abc'", kHeader + "encoding: raw\nbyte skip: 12abc\n");
+  expect("line skip '1x'", kHeader + "encoding: raw\nline skip: 1x\n");
+  expect("line skip '-1'", kHeader + "encoding: raw\nline skip: -1\n");
+  expect("byte skip '99999999999999999999'", kHeader + "encoding: raw\nbyte skip: 99999999999999999999\n");
+  expect("sizes '2 2 2' has 3 values for dimension 4",
+         "NRRD0004\ntype: uchar\ndimension: 4\nsizes: 2 2 2\nencoding: raw\n");
+}
+
