@@ -2,6 +2,7 @@
 // one sparsecast::Error that names the file and the field, never a crash, a hang, a wrapped size
 // or a huge allocation. Every fixture is small and written here; no test reads a huge volume.
 #include <gtest/gtest.h>
+#include <zlib.h>
 
 #include <fstream>
 
@@ -129,3 +130,102 @@ TEST(HostileNrrd, NumbersAreReadWhole) {
          "NRRD0004\ntype: uchar\ndimension: 4\nsizes: 2 2 2\nencoding: raw\n");
 }
 
+namespace {
+
+// `data` as a whole gzip stream (header, deflate data, trailer), as "encoding: gzip" holds it.
+std::string gzip(const std::vector<uint8_t>& data) {
+  uLongf size = compressBound(uLong(data.size())) + 32;
+  std::string out(size, '\0');
+  z_stream z{};
+  deflateInit2(&z, 9, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY);  // 15 + 16: a gzip wrapper
+  z.next_in = const_cast<Bytef*>(data.data());
+  z.avail_in = uInt(data.size());
+  z.next_out = reinterpret_cast<Bytef*>(out.data());
+  z.avail_out = uInt(out.size());
+  deflate(&z, Z_FINISH);
+  out.resize(z.total_out);
+  deflateEnd(&z);
+  return out;
+}
+
+}  // namespace
+
+TEST(HostileNrrd, GzipDataThatCannotHoldTheVolumeOrIsNotGzip) {
+  test_support::TempDir dir;
+  // 65536^3 voxels from 30 compressed bytes: more than deflate's 1032:1 can give, refused up front.
+  const std::string small = gzip(std::vector<uint8_t>(64));
+  write_file(dir.file("big.nrrd"),
+             "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 65536 65536 65536\nencoding: gzip\n\n" + small);
+  expect_open_error(dir.file("big.nrrd"), {"big.nrrd", "truncated", "1032"});
+  // zlib reads non-gzip data under 'encoding: gzip' as raw bytes ("transparent" mode).
+  write_file(dir.file("raw.nrrd"), kHeader + "encoding: gzip\n\n", std::vector<uint8_t>(200, 'x'));
+  expect_open_error(dir.file("raw.nrrd"), {"raw.nrrd", "gzip magic"});
+  // A volume that does fit its data still reads.
+  write_file(dir.file("ok.nrrd"), kHeader + "encoding: gzip\n\n" + gzip(kVoxels));
+  EXPECT_EQ(read_all(*open_slab_source(dir.file("ok.nrrd"), {})), kVoxels);
+}
+
+TEST(HostileNrrd, LineSkipStopsAtTheEndAndAppliesToAttachedData) {
+  test_support::TempDir dir;
+  write_file(dir.file("d.raw"), "one line\n", kVoxels);
+  write_file(dir.file("d.nhdr"), kHeader + "encoding: raw\ndata file: d.raw\nline skip: 9223372036854775807\n");
+  expect_open_error(dir.file("d.nhdr"), {"d.nhdr", "line skip", "passes the end"});
+  // Beyond the data's lines, with a byte skip after it: still the end of the file, not offset 0.
+  write_file(dir.file("e.nhdr"), kHeader + "encoding: raw\ndata file: d.raw\nline skip: 5\nbyte skip: 1\n");
+  expect_open_error(dir.file("e.nhdr"), {"e.nhdr", "line skip 5"});
+  // The spec's line skip counts lines of the data file: after the blank line for attached data.
+  write_file(dir.file("a.nrrd"), kHeader + "encoding: raw\nline skip: 2\n\njunk 1\njunk 2\n", kVoxels);
+  EXPECT_EQ(read_all(*open_slab_source(dir.file("a.nrrd"), {})), kVoxels);
+  write_file(dir.file("g.nrrd"), kHeader + "encoding: gzip\nline skip: 1\n\nVTK header\n" + gzip(kVoxels));
+  EXPECT_EQ(read_all(*open_slab_source(dir.file("g.nrrd"), {})), kVoxels);
+}
+
+TEST(HostileNrrd, ByteSkipIsInTheDecompressedStreamForGzipAndInTheFileForRaw) {
+  test_support::TempDir dir;
+  std::vector<uint8_t> skipped = {9, 9, 9};
+  skipped.insert(skipped.end(), kVoxels.begin(), kVoxels.end());
+  write_file(dir.file("g.nrrd"), kHeader + "encoding: gzip\nbyte skip: 3\n\n" + gzip(skipped));
+  EXPECT_EQ(read_all(*open_slab_source(dir.file("g.nrrd"), {})), kVoxels);
+  write_file(dir.file("r.nrrd"), kHeader + "encoding: raw\nbyte skip: 3\n\n", skipped);
+  EXPECT_EQ(read_all(*open_slab_source(dir.file("r.nrrd"), {})), kVoxels);
+  // A gzip byte skip past the decompressed data is an error, not a read of the next bytes.
+  write_file(dir.file("p.nrrd"), kHeader + "encoding: gzip\nbyte skip: 20\n\n" + gzip(skipped));
+  expect_open_error(dir.file("p.nrrd"), {"p.nrrd", "gzip"});
+  // byte skip -1: the data is the last bytes of the file (raw only).
+  write_file(dir.file("t.raw"), "some other header of any length", kVoxels);
+  write_file(dir.file("t.nhdr"), kHeader + "encoding: raw\ndata file: t.raw\nbyte skip: -1\n");
+  EXPECT_EQ(read_all(*open_slab_source(dir.file("t.nhdr"), {})), kVoxels);
+  write_file(dir.file("tg.nrrd"), kHeader + "encoding: gzip\nbyte skip: -1\n\n" + gzip(kVoxels));
+  expect_open_error(dir.file("tg.nrrd"), {"tg.nrrd", "byte skip: -1", "raw encoding only"});
+  write_file(dir.file("m2.nrrd"), kHeader + "encoding: raw\nbyte skip: -2\n\n", kVoxels);
+  expect_open_error(dir.file("m2.nrrd"), {"m2.nrrd", "byte skip '-2'"});
+}
+
+TEST(HostileNrrd, DataFileMustBeARegularFile) {
+  test_support::TempDir dir;
+  write_file(dir.file("z.nhdr"), kHeader + "encoding: raw\ndata file: /dev/zero\n");
+  expect_open_error(dir.file("z.nhdr"), {"z.nhdr", "/dev/zero", "not a regular file"});
+  std::filesystem::create_directory(dir.file("sub"));
+  write_file(dir.file("s.nhdr"), kHeader + "encoding: raw\ndata file: sub\n");
+  expect_open_error(dir.file("s.nhdr"), {"s.nhdr", "sub", "not a regular file"});
+  write_file(dir.file("g.nhdr"), kHeader + "encoding: gzip\ndata file: /dev/zero\n");
+  expect_open_error(dir.file("g.nhdr"), {"g.nhdr", "not a regular file"});
+  write_file(dir.file("x.nhdr"), kHeader + "encoding: raw\ndata file: missing.raw\n");
+  expect_open_error(dir.file("x.nhdr"), {"x.nhdr", "missing.raw", "does not exist"});
+}
+
+TEST(HostileNrrd, FailedOpensCloseTheirFiles) {
+  // Errors thrown after the data file is open (a constructor's, whose destructor does not run)
+  // used to leave its descriptor, and a gzip stream's buffers, open.
+  test_support::TempDir dir;
+  write_file(dir.file("t.nrrd"), kHeader + "encoding: raw\n\nabc");
+  write_file(dir.file("g.nrrd"), kHeader + "encoding: gzip\nbyte skip: 20\n\n" + gzip(kVoxels));
+  write_file(dir.file("m.nrrd"), kHeader + "encoding: gzip\n\n", std::vector<uint8_t>(64, 'x'));
+  const auto open_fds = [] {
+    return std::distance(std::filesystem::directory_iterator("/proc/self/fd"), std::filesystem::directory_iterator{});
+  };
+  const auto before = open_fds();
+  for (int i = 0; i < 20; ++i)
+    for (const char* name : {"t.nrrd", "g.nrrd", "m.nrrd"}) EXPECT_THROW(open_slab_source(dir.file(name), {}), Error);
+  EXPECT_EQ(open_fds(), before);
+}

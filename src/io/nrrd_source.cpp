@@ -2,20 +2,23 @@
 // 3D scalar volumes of 8/16-bit integers or 32-bit floats, either endianness. Read slab by slab
 // (gzip: sequentially, through zlib's stream), so memory stays bounded.
 //
-// Every number in the header is hostile until checked: it is read whole (not atol's prefix), and
-// sizes go through core/checked.hpp.
+// Every number in the header is hostile until checked: sizes, skips and offsets go through
+// core/checked.hpp, the data must lie inside a regular file, and gzip data must be able to hold
+// the volume (deflate expands at most 1032:1) before anything is allocated for it.
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 #include <zlib.h>
 
 #include <algorithm>
 #include <cctype>
+#include <cerrno>
 #include <charconv>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <limits>
+#include <memory>
 
 #include "core/checked.hpp"
 #include "core/error.hpp"
@@ -24,6 +27,9 @@
 namespace sparsecast {
 namespace {
 
+// Deflate's largest expansion: one 258-byte match per ~2 bits at best, 1032:1 (zlib's FAQ). The
+// gzip data after the header can hold at most this many times its size once decompressed.
+constexpr uint64_t kMaxDeflateRatio = 1032;
 // Header lines are short ("space directions" with 3 doubles is the longest in practice); a longer
 // one is binary data read as header, and reading it whole would be an allocation of any size.
 constexpr size_t kMaxHeaderLine = size_t(1) << 20;
@@ -82,6 +88,21 @@ bool read_line(std::streambuf& in, std::string& line, uint64_t& offset, unsigned
   if (!line.empty() && line.back() == '\r') line.pop_back();
   return true;
 }
+
+// The data file's descriptor and gzip stream close on every path out: a constructor that throws
+// (truncated data, no gzip magic) runs its members' destructors, not its own.
+struct Fd {
+  int fd = -1;
+  Fd() = default;
+  Fd(const Fd&) = delete;
+  Fd& operator=(const Fd&) = delete;
+  ~Fd() {
+    if (fd >= 0) ::close(fd);
+  }
+};
+struct GzCloser {
+  void operator()(gzFile_s* gz) const { gzclose(gz); }
+};
 
 class NrrdSource : public SlabSource {
  public:
@@ -180,36 +201,53 @@ class NrrdSource : public SlabSource {
     if (!parse_number(line_skip_text, line_skip) || line_skip < 0)
       throw Error(where + ": invalid NRRD line skip '" + printable(line_skip_text) + "' (an integer >= 0)");
 
+    uint64_t start = 0;  // where the data file's content after the header begins
     if (data_file.empty()) {
       data_path_ = path;
-      data_offset_ = offset;
+      start = offset;
     } else {
       const std::filesystem::path p(data_file);
       data_path_ = p.is_absolute() ? data_file : (std::filesystem::path(path).parent_path() / p).string();
-      std::ifstream data(data_path_, std::ios::binary);
-      if (!data) throw Error(where + ": NRRD data file '" + data_path_ + "' cannot be opened");
-      for (int64_t i = 0; i < line_skip; ++i) data.ignore(std::numeric_limits<std::streamsize>::max(), '\n');
-      data_offset_ = uint64_t(data.tellg());
     }
-    if (byte_skip < 0) throw Error(where + ": NRRD 'byte skip: -1' is not supported");
-    data_offset_ += gzip_ ? 0 : uint64_t(byte_skip);
-    fd_ = ::open(data_path_.c_str(), O_RDONLY);
-    if (fd_ < 0) throw Error("cannot open NRRD data '" + data_path_ + "'");
+    in.close();
+    const uint64_t file_size = open_data(where);
+    // The spec's order: lines are skipped first, then bytes; both in attached data too.
+    start = skip_lines(start, uint64_t(line_skip), file_size, where);
     if (gzip_) {
-      if (::lseek(fd_, off_t(data_offset_), SEEK_SET) < 0) throw Error("cannot seek in '" + data_path_ + "'");
-      gz_ = gzdopen(fd_, "rb");
+      // Byte skip applies to the decompressed stream for compressed encodings (teem's reader skips
+      // "within the decompressed stream"); -1 would need the stream's end, unknown before reading it.
+      if (byte_skip < 0)
+        throw Error(where + ": NRRD 'byte skip: -1' is supported with raw encoding only, not gzip");
+      uint8_t magic[2] = {0, 0};
+      if (start > file_size || file_size - start < 2 || ::pread(fd_.fd, magic, 2, off_t(start)) != 2 ||
+          magic[0] != 0x1f || magic[1] != 0x8b)
+        throw Error(where + ": NRRD 'encoding: gzip' but the data in '" + data_path_ + "' at offset " +
+                    std::to_string(start) + " does not start with the gzip magic 1f 8b");
+      const uint64_t needed = checked::add(bytes, uint64_t(byte_skip), where + ": NRRD byte skip");
+      if (checked::ceil_div(needed, kMaxDeflateRatio) > file_size - start)
+        throw Error("'" + data_path_ + "' is truncated: gzip NRRD data needs " + std::to_string(needed) +
+                    " bytes decompressed, more than the " + std::to_string(file_size - start) +
+                    " compressed bytes after the header can hold (deflate expands at most 1032:1)");
+      if (::lseek(fd_.fd, off_t(start), SEEK_SET) < 0) throw Error("cannot seek in '" + data_path_ + "'");
+      gz_.reset(gzdopen(fd_.fd, "rb"));
       if (!gz_) throw Error("cannot open the gzip stream of '" + data_path_ + "'");
-      fd_ = -1;  // owned by gz_ now
+      fd_.fd = -1;  // owned by gz_ now
+      skip_decompressed(uint64_t(byte_skip), where);
     } else {
-      const uint64_t size = std::filesystem::file_size(data_path_);
-      if (size < data_offset_ + bytes)
+      if (byte_skip == -1) {  // the data is the last bytes of the file
+        if (file_size < bytes || file_size - bytes < start)
+          throw Error("'" + data_path_ + "' is truncated: NRRD data ('byte skip: -1') needs " + std::to_string(bytes) +
+                      " bytes after the header, the file has " +
+                      std::to_string(file_size - std::min(start, file_size)));
+        data_offset_ = file_size - bytes;
+      } else {
+        data_offset_ = checked::add(start, uint64_t(byte_skip), where + ": NRRD byte skip");
+      }
+      if (!checked::within(data_offset_, bytes, file_size))
         throw Error("'" + data_path_ + "' is truncated: NRRD data needs " + std::to_string(bytes) +
-                    " bytes after the header, the file has " + std::to_string(size > data_offset_ ? size - data_offset_ : 0));
+                    " bytes at offset " + std::to_string(data_offset_) + ", the file has " +
+                    std::to_string(file_size > data_offset_ ? file_size - data_offset_ : 0) + " there");
     }
-  }
-  ~NrrdSource() override {
-    if (gz_) gzclose(gz_);
-    if (fd_ >= 0) ::close(fd_);
   }
   const VolumeInfo& info() const override { return info_; }
   std::string description() const override {
@@ -218,7 +256,7 @@ class NrrdSource : public SlabSource {
   bool reads_rows() const override { return !gzip_; }
   void read_rows(uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) override {
     if (gzip_) throw Error("internal error: gzip NRRD data must be read in order");
-    pread_rows(fd_, data_path_, data_offset_, info_, z, count, y, rows, dst);
+    pread_rows(fd_.fd, data_path_, data_offset_, info_, z, count, y, rows, dst);
     if (big_endian_) swap_bytes(dst, size_t(info_.dims[0]) * rows * count * voxel_size(info_.type));
   }
   void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override {
@@ -229,18 +267,74 @@ class NrrdSource : public SlabSource {
       size_t done = 0;
       while (done < bytes) {
         const unsigned chunk = unsigned(std::min<size_t>(bytes - done, 1u << 30));
-        const int n = gzread(gz_, dst + done, chunk);
+        const int n = gzread(gz_.get(), dst + done, chunk);
         if (n <= 0) throw Error("'" + path_ + "': gzip data is truncated or corrupt at slice " + std::to_string(z + done / slice));
         done += size_t(n);
       }
       next_z_ = z + count;
     } else {
-      pread_rows(fd_, data_path_, data_offset_, info_, z, count, 0, info_.dims[1], dst);
+      pread_rows(fd_.fd, data_path_, data_offset_, info_, z, count, 0, info_.dims[1], dst);
     }
     if (big_endian_) swap_bytes(dst, bytes);
   }
 
  private:
+  // Opens the data file and returns its size. Only a regular file has a size to check the header
+  // against: /dev/zero never ends, a directory has no bytes, and a FIFO would block the open.
+  uint64_t open_data(const std::string& where) {
+    const std::string what = data_path_ == path_ ? where : where + ": NRRD data file '" + data_path_ + "'";
+    std::error_code ec;
+    const auto status = std::filesystem::status(data_path_, ec);
+    if (!std::filesystem::exists(status)) throw Error(what + " does not exist");
+    if (!std::filesystem::is_regular_file(status))
+      throw Error(what + " is not a regular file (a directory or a device has no size to check the data against)");
+    fd_.fd = ::open(data_path_.c_str(), O_RDONLY);
+    if (fd_.fd < 0) throw Error(what + " cannot be opened: " + std::strerror(errno));
+    struct stat st {};
+    if (::fstat(fd_.fd, &st) != 0 || !S_ISREG(st.st_mode)) throw Error(what + " is not a regular file");
+    return uint64_t(st.st_size);
+  }
+
+  // Offset just past `lines` more "\n" from `offset` in the data file. The file's end stops the
+  // skip with an Error: a line skip of 2^63 used to spin there forever.
+  uint64_t skip_lines(uint64_t offset, uint64_t lines, uint64_t file_size, const std::string& where) const {
+    std::vector<char> buf(lines ? 1 << 16 : 0);
+    for (uint64_t skipped = 0; skipped < lines;) {
+      ssize_t n = 0;
+      if (offset < file_size)
+        n = ::pread(fd_.fd, buf.data(), std::min<uint64_t>(buf.size(), file_size - offset), off_t(offset));
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0)
+        throw Error(where + ": NRRD line skip " + std::to_string(lines) + " passes the end of '" + data_path_ +
+                    "', which has " + std::to_string(skipped) + " line ends after the header");
+      const char* p = buf.data();
+      const char* const end = p + n;
+      while (skipped < lines && p < end) {
+        const void* nl = std::memchr(p, '\n', size_t(end - p));
+        if (!nl) {
+          p = end;
+          break;
+        }
+        p = static_cast<const char*>(nl) + 1;
+        ++skipped;
+      }
+      offset += uint64_t(p - buf.data());
+    }
+    return offset;
+  }
+
+  // Skips `count` decompressed bytes (byte skip with gzip). Bounded by the 1032:1 check above.
+  void skip_decompressed(uint64_t count, const std::string& where) {
+    std::vector<uint8_t> buf(count ? 1 << 16 : 0);
+    for (uint64_t done = 0; done < count;) {
+      const int n = gzread(gz_.get(), buf.data(), unsigned(std::min<uint64_t>(buf.size(), count - done)));
+      if (n <= 0)
+        throw Error(where + ": NRRD byte skip " + std::to_string(count) + " passes the end of the gzip data in '" +
+                    data_path_ + "' (" + std::to_string(done) + " bytes decompressed)");
+      done += uint64_t(n);
+    }
+  }
+
   void swap_bytes(uint8_t* data, size_t bytes) const {
     const size_t vs = voxel_size(info_.type);
     for (size_t i = 0; i < bytes; i += vs) std::reverse(data + i, data + i + vs);
@@ -302,8 +396,8 @@ class NrrdSource : public SlabSource {
   VolumeInfo info_;
   uint64_t data_offset_ = 0;
   bool gzip_ = false, big_endian_ = false;
-  int fd_ = -1;
-  gzFile gz_ = nullptr;
+  Fd fd_;
+  std::unique_ptr<gzFile_s, GzCloser> gz_;
   uint32_t next_z_ = 0;
 };
 
