@@ -229,3 +229,42 @@ TEST(HostileNrrd, FailedOpensCloseTheirFiles) {
     for (const char* name : {"t.nrrd", "g.nrrd", "m.nrrd"}) EXPECT_THROW(open_slab_source(dir.file(name), {}), Error);
   EXPECT_EQ(open_fds(), before);
 }
+
+TEST(HostileRaw, DimsWhoseByteCountWrapsAreTooLarge) {
+  test_support::TempDir dir;
+  write_file(dir.file("empty.raw"), "");
+  RawReadOptions o;
+  o.dims = Dims{4194304, 2097152, 2097152};  // 2^64 bytes of uint8: 0 in 64 bits, an empty file's size
+  o.type = VoxelType::UInt8;
+  const std::string message = open_error(dir.file("empty.raw"), o);
+  EXPECT_NE(message.find("empty.raw': 4194304x2097152x2097152 uint8 is too large"), std::string::npos) << message;
+  try {
+    read_raw_volume(dir.file("empty.raw"), o);
+    ADD_FAILURE() << "read_raw_volume read 2^64 bytes from an empty file";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("4194304x2097152x2097152 uint8 is too large"), std::string::npos) << e.what();
+  }
+}
+
+TEST(HostileRaw, DirectoryOrDeviceIsNotARegularFile) {
+  test_support::TempDir dir;
+  RawReadOptions o;
+  o.dims = Dims{2, 2, 2};
+  o.type = VoxelType::UInt8;
+  EXPECT_NE(open_error("/dev/zero", o).find("'/dev/zero' is not a regular file"), std::string::npos);
+  for (const std::string& path : {std::string("/dev/zero"), dir.path().string()}) {
+    try {
+      open_raw_source(path, o);
+      ADD_FAILURE() << "opened " << path;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("is not a regular file"), std::string::npos) << e.what();
+    }
+    try {
+      read_raw_volume(path, o);
+      ADD_FAILURE() << "read " << path;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("is not a regular file"), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_NE(open_error(dir.file("missing.raw"), o).find("does not exist"), std::string::npos);
+}

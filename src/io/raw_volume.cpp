@@ -7,9 +7,23 @@
 #include <memory>
 #include <regex>
 
+#include "core/checked.hpp"
 #include "core/error.hpp"
 
 namespace sparsecast {
+namespace {
+
+// Only a regular file has a size to check dims against: not a directory, /dev/zero or a FIFO
+// (whose open would block). slab_source.cpp has the same check for the slab sources.
+void require_regular_file(const std::string& path) {
+  std::error_code ec;
+  const auto status = std::filesystem::status(path, ec);
+  if (!std::filesystem::exists(status)) throw Error("input '" + path + "' does not exist");
+  if (!std::filesystem::is_regular_file(status))
+    throw Error("input '" + path + "' is not a regular file (a directory or a device)");
+}
+
+}  // namespace
 
 std::optional<RawNameInfo> parse_raw_name(const std::string& path) {
   const std::string name = std::filesystem::path(path).filename().string();
@@ -28,9 +42,7 @@ std::optional<RawNameInfo> parse_raw_name(const std::string& path) {
 
 DenseVolume read_raw_volume(const std::string& path, const RawReadOptions& options,
                             size_t* replaced_non_finite) {
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(path, ec))
-    throw Error("input '" + path + "' does not exist or is not a file");
+  require_regular_file(path);
   const auto from_name = parse_raw_name(path);
   DenseVolume volume;
   if (options.dims) {
@@ -48,14 +60,15 @@ DenseVolume read_raw_volume(const std::string& path, const RawReadOptions& optio
     throw Error("raw input '" + path + "' needs --type uint8|uint16|int16|float32");
   }
   volume.info.spacing = options.spacing;
+  const std::string what = format_dims(volume.info.dims) + " " + std::string(voxel_type_name(volume.info.type));
+  // Checked, so that the product cannot wrap (and byte_size() below is exact once this passes).
+  const uint64_t expected = checked::volume_bytes(volume.info.dims, volume.info.type, "'" + path + "': " + what);
+  std::error_code ec;
   const auto file_bytes = std::filesystem::file_size(path, ec);
   if (ec) throw Error("cannot read the size of '" + path + "'");
-  const long double expected = (long double)volume.info.dims[0] * volume.info.dims[1] *
-                               volume.info.dims[2] * voxel_size(volume.info.type);
-  if ((long double)file_bytes != expected)
-    throw Error("'" + path + "' is " + std::to_string(file_bytes) + " bytes but " +
-                format_dims(volume.info.dims) + " " + std::string(voxel_type_name(volume.info.type)) +
-                " needs " + std::to_string((unsigned long long)expected) + " bytes");
+  if (file_bytes != expected)
+    throw Error("'" + path + "' is " + std::to_string(file_bytes) + " bytes but " + what + " needs " +
+                std::to_string(expected) + " bytes");
   std::unique_ptr<FILE, int (*)(FILE*)> file(std::fopen(path.c_str(), "rb"), &std::fclose);
   if (!file) throw Error("cannot open '" + path + "'");
   volume.data.resize(volume.info.byte_size());

@@ -7,17 +7,26 @@
 #include <cstring>
 #include <filesystem>
 
+#include "core/checked.hpp"
 #include "core/error.hpp"
 
 namespace sparsecast {
 namespace {
 
+// (raw_volume.cpp has the same check: no header of ours declares it.)
+void require_regular_file(const std::string& path) {
+  std::error_code ec;
+  const auto status = std::filesystem::status(path, ec);
+  if (!std::filesystem::exists(status)) throw Error("input '" + path + "' does not exist");
+  // A directory, /dev/zero or a FIFO has no size to check dims against (and a FIFO blocks the open).
+  if (!std::filesystem::is_regular_file(status))
+    throw Error("input '" + path + "' is not a regular file (a directory or a device)");
+}
+
 class RawSource : public SlabSource {
  public:
   RawSource(const std::string& path, const RawReadOptions& options) : path_(path) {
-    std::error_code ec;
-    if (!std::filesystem::is_regular_file(path, ec))
-      throw Error("input '" + path + "' does not exist or is not a file");
+    require_regular_file(path);
     const auto from_name = parse_raw_name(path);
     if (options.dims) info_.dims = *options.dims;
     else if (from_name) info_.dims = from_name->dims;
@@ -26,12 +35,15 @@ class RawSource : public SlabSource {
     else if (from_name) info_.type = from_name->type;
     else throw Error("raw input '" + path + "' needs --type uint8|uint16|int16|float32");
     info_.spacing = options.spacing;
+    const std::string volume = format_dims(info_.dims) + " " + std::string(voxel_type_name(info_.type));
+    // Checked: 4194304x2097152x2097152 uint8 is 2^64 bytes, which wrapped to 0 and matched an empty file.
+    const uint64_t needed = checked::volume_bytes(info_.dims, info_.type, "'" + path + "': " + volume);
+    std::error_code ec;
     const auto bytes = std::filesystem::file_size(path, ec);
     if (ec) throw Error("cannot read the size of '" + path + "'");
-    if (bytes != info_.byte_size())
-      throw Error("'" + path + "' is " + std::to_string(bytes) + " bytes but " + format_dims(info_.dims) +
-                  " " + std::string(voxel_type_name(info_.type)) + " needs " +
-                  std::to_string(info_.byte_size()) + " bytes");
+    if (bytes != needed)
+      throw Error("'" + path + "' is " + std::to_string(bytes) + " bytes but " + volume + " needs " +
+                  std::to_string(needed) + " bytes");
     file_ = std::fopen(path.c_str(), "rb");
     if (!file_) throw Error("cannot open '" + path + "': " + std::strerror(errno));
   }
@@ -76,6 +88,7 @@ void pread_rows(int fd, const std::string& path, uint64_t data_offset, const Vol
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options) {
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) return open_tiff_source(path);
+  require_regular_file(path);  // before the fopen below, which a FIFO would block
   if (std::filesystem::path(path).extension() == ".vdb") return open_vdb_source(path);
   uint8_t magic[8] = {};
   if (FILE* f = std::fopen(path.c_str(), "rb")) {
