@@ -2,8 +2,10 @@
 // one sparsecast::Error that names the file and the field, never a crash, a hang, a wrapped size
 // or a huge allocation. Every fixture is small and written here; no test reads a huge volume.
 #include <gtest/gtest.h>
+#include <tiffio.h>
 #include <zlib.h>
 
+#include <cstring>
 #include <fstream>
 
 #include "core/error.hpp"
@@ -267,4 +269,78 @@ TEST(HostileRaw, DirectoryOrDeviceIsNotARegularFile) {
     }
   }
   EXPECT_NE(open_error(dir.file("missing.raw"), o).find("does not exist"), std::string::npos);
+}
+
+namespace {
+
+// A striped uint8 TIFF of `pages` pages of w x h (page z filled with z + 1), one strip a page.
+void write_tiff(const std::string& path, uint32_t w, uint32_t h, uint32_t pages = 1,
+                uint16_t compression = COMPRESSION_NONE) {
+  TIFF* tif = TIFFOpen(path.c_str(), "w");
+  ASSERT_NE(tif, nullptr);
+  for (uint32_t z = 0; z < pages; ++z) {
+    TIFFSetField(tif, TIFFTAG_IMAGEWIDTH, w);
+    TIFFSetField(tif, TIFFTAG_IMAGELENGTH, h);
+    TIFFSetField(tif, TIFFTAG_BITSPERSAMPLE, uint16_t(8));
+    TIFFSetField(tif, TIFFTAG_SAMPLESPERPIXEL, uint16_t(1));
+    TIFFSetField(tif, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK);
+    TIFFSetField(tif, TIFFTAG_PLANARCONFIG, PLANARCONFIG_CONTIG);
+    TIFFSetField(tif, TIFFTAG_COMPRESSION, compression);
+    TIFFSetField(tif, TIFFTAG_ROWSPERSTRIP, h);
+    std::vector<uint8_t> row(w, uint8_t(z + 1));
+    for (uint32_t y = 0; y < h; ++y) TIFFWriteScanline(tif, row.data(), y, 0);
+    TIFFWriteDirectory(tif);
+  }
+  TIFFClose(tif);
+}
+
+// Sets tags of the first IFD of a little-endian classic TIFF to one LONG value each: a small real
+// file that claims to be huge.
+void patch_tiff(const std::string& path, std::initializer_list<std::pair<uint16_t, uint32_t>> tags) {
+  std::fstream f(path, std::ios::binary | std::ios::in | std::ios::out);
+  std::vector<uint8_t> b{std::istreambuf_iterator<char>(f), {}};
+  ASSERT_TRUE(b.size() > 8 && b[0] == 'I' && b[1] == 'I');
+  const auto u16 = [&](size_t at) { return uint16_t(b[at] | b[at + 1] << 8); };
+  uint32_t ifd = 0;
+  std::memcpy(&ifd, &b[4], 4);
+  for (uint16_t e = 0; e < u16(ifd); ++e) {
+    const size_t at = ifd + 2 + 12 * size_t(e);
+    for (const auto& [tag, value] : tags) {
+      if (u16(at) != tag) continue;
+      const uint16_t type = 4;  // LONG
+      const uint32_t count = 1;
+      std::memcpy(&b[at + 2], &type, 2);
+      std::memcpy(&b[at + 4], &count, 4);
+      std::memcpy(&b[at + 8], &value, 4);
+    }
+  }
+  f.seekp(0);
+  f.write(reinterpret_cast<const char*>(b.data()), std::streamsize(b.size()));
+}
+
+}  // namespace
+
+TEST(HostileTiff, PageLargerThanItsStripsIsTruncated) {
+  test_support::TempDir dir;
+  // 4294967295 x 1 uint8 in a file of some 200 bytes: it used to size 4 GiB per slice of a slab.
+  write_tiff(dir.file("wide.tif"), 16, 1);
+  patch_tiff(dir.file("wide.tif"), {{TIFFTAG_IMAGEWIDTH, 4294967295u}});
+  expect_open_error(dir.file("wide.tif"), {"wide.tif' page 0 is truncated"});
+  // Compressed: 2^20 x 1024 (1 GiB) from a few dozen deflate bytes, more than 1032:1.
+  ASSERT_TRUE(TIFFIsCODECConfigured(COMPRESSION_ADOBE_DEFLATE));
+  write_tiff(dir.file("deflate.tif"), 16, 1, 1, COMPRESSION_ADOBE_DEFLATE);
+  patch_tiff(dir.file("deflate.tif"),
+             {{TIFFTAG_IMAGEWIDTH, 1u << 20}, {TIFFTAG_IMAGELENGTH, 1024}, {TIFFTAG_ROWSPERSTRIP, 1024}});
+  expect_open_error(dir.file("deflate.tif"), {"deflate.tif' page 0 is truncated", "compression 8"});
+  // Over 4 GiB is refused whatever the strips say (the converter holds whole pages).
+  write_tiff(dir.file("huge.tif"), 16, 1);
+  patch_tiff(dir.file("huge.tif"),
+             {{TIFFTAG_IMAGEWIDTH, 65536}, {TIFFTAG_IMAGELENGTH, 65537}, {TIFFTAG_ROWSPERSTRIP, 65537}});
+  expect_open_error(dir.file("huge.tif"), {"huge.tif' page 0 is 65536x65537 uint8", "over 4 GiB"});
+  // The files as written (before the patches) read.
+  write_tiff(dir.file("ok.tif"), 16, 4, 2, COMPRESSION_ADOBE_DEFLATE);
+  auto ok = open_slab_source(dir.file("ok.tif"), {});
+  std::vector<uint8_t> want(16 * 4, 1);
+  want.resize(16 * 4 * 2, 2);
+  EXPECT_EQ(read_all(*ok), want);
 }

@@ -9,11 +9,16 @@
 #include <filesystem>
 #include <memory>
 
+#include "core/checked.hpp"
 #include "core/error.hpp"
 #include "io/slab_source.hpp"
 
 namespace sparsecast {
 namespace {
+
+// The converter holds a slab of whole pages in memory, so one page may not be larger than this,
+// whatever its strips claim: a page is one z slice, and 4 GiB is a 65536 x 32768 uint16 slice.
+constexpr uint64_t kMaxPageBytes = uint64_t(4) << 30;
 
 // libtiff prints warnings (unknown ImageJ tags and the like) to stderr by default; keep quiet.
 void quiet_handler(const char*, const char*, va_list) {}
@@ -51,6 +56,56 @@ PageFormat read_format(TIFF* tif, const std::string& what) {
   return f;
 }
 
+// The most bytes that `stored` bytes of a codec can decode to, or 0 where we know no bound:
+// deflate at most 1032:1 (zlib's FAQ); LZW at most one table string (< 4096 bytes) per code of
+// at least 9 bits, so under 3641:1 (4096 is safe); PackBits at most 128 bytes per 2-byte run, 64:1.
+uint64_t max_decoded(uint16_t compression, uint64_t stored) {
+  uint64_t ratio = 0;
+  switch (compression) {
+    case COMPRESSION_NONE: ratio = 1; break;
+    case COMPRESSION_ADOBE_DEFLATE:
+    case COMPRESSION_DEFLATE: ratio = 1032; break;
+    case COMPRESSION_LZW: ratio = 4096; break;
+    case COMPRESSION_PACKBITS: ratio = 64; break;
+    default: return 0;
+  }
+  return stored > UINT64_MAX / ratio ? UINT64_MAX : stored * ratio;
+}
+
+// Refuses a page whose decoded bytes could not come from its strips, before any memory is sized
+// by it: a 4294967295-pixel-wide page in a 300-byte file used to take 4 GiB per slice of a slab.
+// Every strip must lie inside the file; uncompressed strips must hold rows * scanline bytes, and
+// compressed ones must be able to decode to them (see max_decoded).
+void check_page_bytes(TIFF* tif, const PageFormat& f, const std::string& what) {
+  const uint64_t row = checked::mul(f.width, voxel_size(f.type), what + ": TIFF row");
+  const uint64_t page = checked::mul(row, f.height, what + ": TIFF page");
+  if (page > kMaxPageBytes)
+    throw Error(what + " is " + std::to_string(f.width) + "x" + std::to_string(f.height) + " " +
+                std::string(voxel_type_name(f.type)) + ", " + std::to_string(page) +
+                " bytes: pages over 4 GiB are refused, since the converter holds whole pages in memory");
+  uint16_t compression = COMPRESSION_NONE;
+  TIFFGetFieldDefaulted(tif, TIFFTAG_COMPRESSION, &compression);
+  const uint64_t file_size = TIFFGetSizeProc(tif)(TIFFClientdata(tif));
+  uint64_t stored = 0;
+  const uint32_t strips = TIFFNumberOfStrips(tif);
+  for (uint32_t s = 0; s < strips; ++s) {
+    const uint64_t offset = TIFFGetStrileOffset(tif, s), bytes = TIFFGetStrileByteCount(tif, s);
+    if (!checked::within(offset, bytes, file_size))
+      throw Error(what + " is truncated: strip " + std::to_string(s) + " (" + std::to_string(bytes) +
+                  " bytes at offset " + std::to_string(offset) + ") passes the end of the file (" +
+                  std::to_string(file_size) + " bytes)");
+    stored += bytes;  // cannot wrap: each strip lies inside the file
+  }
+  const uint64_t most = max_decoded(compression, stored);
+  if (compression == COMPRESSION_NONE ? stored < page : most != 0 && most < page)
+    throw Error(what + " is truncated: its strips hold " + std::to_string(stored) + " bytes" +
+                (compression == COMPRESSION_NONE ? std::string()
+                                                 : " of compression " + std::to_string(compression) +
+                                                       ", which decode to at most " + std::to_string(most)) +
+                ", too few for " + std::to_string(f.width) + "x" + std::to_string(f.height) + " " +
+                std::string(voxel_type_name(f.type)) + " (" + std::to_string(page) + " bytes)");
+}
+
 void read_page(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string& what) {
   const size_t row = size_t(f.width) * voxel_size(f.type);
   if (size_t(TIFFScanlineSize(tif)) != row) throw Error(what + ": unexpected TIFF scanline size");
@@ -72,16 +127,20 @@ class TiffSource : public SlabSource {
       std::sort(files_.begin(), files_.end());
       if (files_.empty()) throw Error("directory '" + path + "' holds no .tif/.tiff slices");
       const TiffHandle first(open(files_[0]));
-      format_ = read_format(first.get(), "'" + files_[0] + "'");
-      info_.dims = {format_.width, format_.height, uint32_t(files_.size())};
+      const std::string what = "'" + files_[0] + "'";
+      format_ = read_format(first.get(), what);
+      check_page_bytes(first.get(), format_, what);
+      info_.dims = {format_.width, format_.height, checked::to_u32(files_.size(), "'" + path + "': slice count")};
     } else {
       tif_.reset(open(path));
       format_ = read_format(tif_.get(), "'" + path + "'");
-      const int pages = TIFFNumberOfDirectories(tif_.get());
-      if (pages <= 0) throw Error("'" + path + "' has no TIFF pages");
-      info_.dims = {format_.width, format_.height, uint32_t(pages)};
+      check_page_bytes(tif_.get(), format_, "'" + path + "' page 0");
+      const tdir_t pages = TIFFNumberOfDirectories(tif_.get());
+      if (pages == 0) throw Error("'" + path + "' has no TIFF pages");
+      info_.dims = {format_.width, format_.height, pages};
     }
     info_.type = format_.type;
+    checked::volume_bytes(info_.dims, info_.type, "'" + path + "': TIFF volume " + format_dims(info_.dims));
   }
   const VolumeInfo& info() const override { return info_; }
   std::string description() const override {
@@ -95,11 +154,13 @@ class TiffSource : public SlabSource {
         const std::string what = "'" + path_ + "' page " + std::to_string(k);
         if (!TIFFSetDirectory(tif_.get(), uint16_t(k))) throw Error(what + " cannot be read");
         check_same(read_format(tif_.get(), what), what);
+        check_page_bytes(tif_.get(), format_, what);
         read_page(tif_.get(), format_, dst + slice * i, what);
       } else {
         const std::string what = "'" + files_[k] + "'";
         const TiffHandle tif(open(files_[k]));
         check_same(read_format(tif.get(), what), what);
+        check_page_bytes(tif.get(), format_, what);
         read_page(tif.get(), format_, dst + slice * i, what);
       }
     }
