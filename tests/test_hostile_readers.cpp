@@ -5,6 +5,7 @@
 #include <tiffio.h>
 #include <zlib.h>
 
+#include <chrono>
 #include <cstring>
 #include <fstream>
 
@@ -343,4 +344,49 @@ TEST(HostileTiff, PageLargerThanItsStripsIsTruncated) {
   std::vector<uint8_t> want(16 * 4, 1);
   want.resize(16 * 4 * 2, 2);
   EXPECT_EQ(read_all(*ok), want);
+}
+
+TEST(HostileTiff, PagesAbove65535AreNotPage0) {
+  // 65537 pages of 1x1 uint8, written by hand (libtiff links each new page from the first): page
+  // 65536 reads 0xab, page 0 reads 1 and the others 2. uint16_t(65536) was page 0.
+  const uint32_t pages = 65537, entries = 9, ifd_bytes = 2 + 12 * entries + 4, first_ifd = 12;
+  std::vector<uint8_t> b(first_ifd + size_t(ifd_bytes) * pages);
+  const auto put = [&](size_t at, uint32_t v, int n) { std::memcpy(&b[at], &v, size_t(n)); };
+  b[0] = b[1] = 'I';
+  put(2, 42, 2);
+  put(4, first_ifd, 4);
+  b[8] = 0xab, b[9] = 1, b[10] = 2;
+  for (uint32_t k = 0; k < pages; ++k) {
+    size_t at = first_ifd + size_t(ifd_bytes) * k;
+    put(at, entries, 2);
+    at += 2;
+    const uint32_t strip = k == 65536 ? 8 : k == 0 ? 9 : 10;
+    const uint32_t tags[entries][3] = {{256, 4, 1}, {257, 4, 1}, {258, 3, 8}, {259, 3, 1}, {262, 3, 1},
+                                       {273, 4, strip}, {277, 3, 1}, {278, 4, 1}, {279, 4, 1}};
+    for (const auto& t : tags) {
+      put(at, t[0], 2), put(at + 2, t[1], 2), put(at + 4, 1, 4), put(at + 8, t[2], t[1] == 3 ? 2 : 4);
+      at += 12;
+    }
+    put(at, k + 1 < pages ? first_ifd + ifd_bytes * (k + 1) : 0, 4);
+  }
+  test_support::TempDir dir;
+  write_file(dir.file("many.tif"), "", b);
+  auto s = open_slab_source(dir.file("many.tif"), {});
+  ASSERT_EQ(s->info().dims, (Dims{1, 1, pages}));
+  uint8_t last = 0, first[3] = {};
+  s->read_slices(65536, 1, &last);
+  EXPECT_EQ(last, 0xab);
+  s->read_slices(0, 3, first);  // back to the start, then page after page
+  EXPECT_EQ(first[0], 1);
+  EXPECT_EQ(first[1], 2);
+  EXPECT_EQ(first[2], 2);
+  // All pages in order: each is the next directory (TIFFReadDirectory), about 0.5 s here; walking
+  // from page 0 for each (TIFFSetDirectory) took 68 s, so 10 s is far from both.
+  std::vector<uint8_t> all(pages);
+  const auto t0 = std::chrono::steady_clock::now();
+  s->read_slices(0, pages, all.data());
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 10.0);
+  EXPECT_EQ(all[0], 1);
+  EXPECT_EQ(all[65535], 2);
+  EXPECT_EQ(all[65536], 0xab);
 }

@@ -152,7 +152,7 @@ class TiffSource : public SlabSource {
       const uint32_t k = z + i;
       if (files_.empty()) {
         const std::string what = "'" + path_ + "' page " + std::to_string(k);
-        if (!TIFFSetDirectory(tif_.get(), uint16_t(k))) throw Error(what + " cannot be read");
+        go_to_page(k, what);
         check_same(read_format(tif_.get(), what), what);
         check_page_bytes(tif_.get(), format_, what);
         read_page(tif_.get(), format_, dst + slice * i, what);
@@ -172,6 +172,16 @@ class TiffSource : public SlabSource {
     if (!tif) throw Error("'" + file + "' is not a readable TIFF");
     return tif;
   }
+  // Makes page k current: the next page with TIFFReadDirectory (slabs are read in order), any
+  // other with TIFFSetDirectory, which walks from the first page. tdir_t is 32-bit; the cast to
+  // uint16_t this replaces read page 0 for page 65536.
+  void go_to_page(uint32_t k, const std::string& what) {
+    if (k == page_) return;
+    const bool next = page_ != kNoPage && k == page_ + 1;
+    const bool ok = next ? TIFFReadDirectory(tif_.get()) : TIFFSetDirectory(tif_.get(), tdir_t(k));
+    page_ = ok ? k : kNoPage;
+    if (!ok) throw Error(what + " cannot be read");
+  }
   void check_same(const PageFormat& f, const std::string& what) const {
     if (f.width != format_.width || f.height != format_.height || f.type != format_.type)
       throw Error(what + " differs in size or type from the first slice");
@@ -179,6 +189,8 @@ class TiffSource : public SlabSource {
   std::string path_;
   std::vector<std::string> files_;
   TiffHandle tif_;
+  static constexpr uint32_t kNoPage = UINT32_MAX;
+  uint32_t page_ = 0;  // the current page of tif_ (TIFFOpen reads the first), kNoPage after an error
   PageFormat format_;
   VolumeInfo info_;
 };
