@@ -129,6 +129,7 @@ class TiffSource : public SlabSource {
       const TiffHandle first(open(files_[0]));
       const std::string what = "'" + files_[0] + "'";
       format_ = read_format(first.get(), what);
+      check_single_page(first.get(), what);
       check_page_bytes(first.get(), format_, what);
       info_.dims = {format_.width, format_.height, checked::to_u32(files_.size(), "'" + path + "': slice count")};
     } else {
@@ -160,6 +161,7 @@ class TiffSource : public SlabSource {
         const std::string what = "'" + files_[k] + "'";
         const TiffHandle tif(open(files_[k]));
         check_same(read_format(tif.get(), what), what);
+        check_single_page(tif.get(), what);
         check_page_bytes(tif.get(), format_, what);
         read_page(tif.get(), format_, dst + slice * i, what);
       }
@@ -171,6 +173,13 @@ class TiffSource : public SlabSource {
     TIFF* tif = TIFFOpen(file.c_str(), "r");
     if (!tif) throw Error("'" + file + "' is not a readable TIFF");
     return tif;
+  }
+  // A slice of a directory stack is one page; reading page 0 of a multi-page file and dropping
+  // the rest silently lost most of the data.
+  static void check_single_page(TIFF* tif, const std::string& what) {
+    if (!TIFFLastDirectory(tif))
+      throw Error(what + " has more than one page; a directory of TIFF slices takes single-page files "
+                         "(open a multi-page file by its own name)");
   }
   // Makes page k current: the next page with TIFFReadDirectory (slabs are read in order), any
   // other with TIFFSetDirectory, which walks from the first page. tdir_t is 32-bit; the cast to
