@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Hardening checks run by CI after the test suite: the unit tests under AddressSanitizer and
-# UndefinedBehaviorSanitizer, and the libFuzzer targets for a bounded time each.
+# UndefinedBehaviorSanitizer, and the libFuzzer targets for a bounded time each: the .scv reader
+# (raw bytes, and structure-aware edits behind valid CRCs), NRRD/TIFF, scene/TF JSON.
 #   FUZZ_RUNS (default 60000) inputs per target, from a fixed seed, so that CI is reproducible;
 #   FUZZ_SECONDS (default 60) caps each target on a slow machine (a prefix of the same sequence).
 set -euo pipefail
@@ -18,9 +19,9 @@ ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print
 echo "hardening: libFuzzer targets, ${FUZZ_RUNS} runs (at most ${FUZZ_SECONDS} s) each"
 cmake -S . -B build-fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
   -DSPARSECAST_FUZZ=ON -DSPARSECAST_BUILD_TESTS=OFF >/dev/null
-cmake --build build-fuzz -j 2
-rm -rf build-fuzz/corpus-scv build-fuzz/corpus-io
-mkdir -p build-fuzz/corpus-scv build-fuzz/corpus-io
+cmake --build build-fuzz -j 2 --target fuzz_scv_reader fuzz_nrrd_tiff fuzz_scv_records fuzz_scene_json
+rm -rf build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json
+mkdir -p build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json
 # Seeds: a real brick file and small NRRD/TIFF inputs, so the fuzzers start past the magic.
 ./build/sparsecast synth -o build-fuzz/seed_9x7x5_uint8.raw --dims 9x7x5 --shape blobs --occupancy 0.3 >/dev/null
 ./build/sparsecast convert build-fuzz/seed_9x7x5_uint8.raw -o build-fuzz/corpus-scv/seed.scv --force >/dev/null 2>&1
@@ -31,4 +32,17 @@ ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_scv_reader -runs="$FUZZ
   -max_len=8192 -rss_limit_mb=2048 build-fuzz/corpus-scv 2>&1 | tail -3
 ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_nrrd_tiff -runs="$FUZZ_RUNS" -max_total_time="$FUZZ_SECONDS" -seed=1 \
   -max_len=8192 -rss_limit_mb=2048 build-fuzz/corpus-io 2>&1 | tail -3
+# Structure-aware .scv fuzzing: the input is a list of edits to a real brick file's records,
+# re-encoded with valid CRCs (the target converts its own seed file at start).
+printf '\000\001\002\003\004\005\006\007\010\011\012\013\014\015\016\017\020' > build-fuzz/corpus-records/seed
+ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_scv_records -runs="$FUZZ_RUNS" -max_total_time="$FUZZ_SECONDS" -seed=1 \
+  -max_len=512 -rss_limit_mb=2048 build-fuzz/corpus-records 2>&1 | tail -3
+# Scene, transfer-function and 2D transfer-function JSON through the real parsers.
+cat > build-fuzz/corpus-json/scene.json <<'JSON'
+{"volume": {"path": "v_8x8x8_uint8.raw", "spacing": [1, 1, 2]}, "transfer_function": {"points": [[0, 1, 1, 1, 0], [255, 1, 1, 1, 1]]},
+ "camera": {"view": "+z", "fov": 30}, "image": {"width": 64, "height": 48}, "quality": {"sampling": 1.5, "ess": "block"},
+ "effects": {"shading": true, "gradient_opacity": {"points": [[0, 0], [10, 1]]}, "transfer_2d": {"rows": [{"gradient": 0, "points": [[0, 1, 1, 1, 0]]}]}}}
+JSON
+ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_scene_json -runs="$FUZZ_RUNS" -max_total_time="$FUZZ_SECONDS" -seed=1 \
+  -max_len=8192 -rss_limit_mb=2048 build-fuzz/corpus-json 2>&1 | tail -3
 echo "hardening: clean"
