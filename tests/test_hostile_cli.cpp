@@ -236,6 +236,9 @@ TEST_F(Hostile, ARampOverTheWholeDoubleRangeIsNotBlack) {
   const auto rgba = sparsecast::read_png_rgba8(dir_.file("r.png"), w, h);
   EXPECT_GT(*std::max_element(rgba.begin(), rgba.end()), 100) << "rendered black: the ramp's span overflowed";
   expect_clean_failure("render " + vol + " -o " + dir_.file("r.png") + " --range -1e308:1e308", "largest double");
+  // A spacing whose extent overflows said "camera eye, at and up must be finite".
+  expect_clean_failure("render " + vol + " -o " + dir_.file("r.png") + " --spacing 1e308,1e308,1e308",
+                       "larger than 1e11 world units");
 }
 
 TEST_F(Hostile, OutputsHaveOneWriterAndADirectoryIsRefusedUpFront) {
@@ -291,4 +294,32 @@ TEST_F(Hostile, SignalsRemoveTemporaryOutputsAndExitWith128PlusTheSignal) {
       EXPECT_FALSE(std::filesystem::exists(out)) << command;
     }
   }
+}
+
+// A full disk: every failure says "No space left on device" (the last buffered bytes failed in
+// the final seek, which said "cannot seek in ...") and leaves nothing behind. Needs a small
+// tmpfs, which only root can mount: skipped with the reason otherwise.
+TEST_F(Hostile, AFullDiskIsReportedAsSuchAndLeavesNothing) {
+  const std::string mount_point = dir_.file("small");
+  std::filesystem::create_directory(mount_point);
+  if (std::system(("mount -t tmpfs -o size=256k tmpfs " + mount_point + " 2>/dev/null").c_str()) != 0)
+    GTEST_SKIP() << "cannot mount a 256 KiB tmpfs here (needs root and CAP_SYS_ADMIN)";
+  int failures = 0;
+  for (const int depth : {40, 56, 60, 62, 64, 72}) {
+    const std::string vol =
+        synth("n_64x64x" + std::to_string(depth) + "_uint8.raw", "--shape noise --dims 64x64x" + std::to_string(depth));
+    const Result r = run("convert " + vol + " -o " + mount_point + "/out.scv");
+    EXPECT_FALSE(r.signalled);
+    if (r.exit_code == 0) {
+      std::filesystem::remove(mount_point + "/out.scv");
+      continue;
+    }
+    ++failures;
+    EXPECT_EQ(r.exit_code, 1);
+    EXPECT_NE(r.err.find("No space left on device"), std::string::npos) << depth << ": " << r.err;
+    EXPECT_EQ(r.err.find("cannot seek"), std::string::npos) << r.err;
+    EXPECT_TRUE(std::filesystem::is_empty(mount_point)) << "partial output left at depth " << depth;
+  }
+  std::system(("umount " + mount_point).c_str());
+  EXPECT_GT(failures, 0) << "no run filled the disk";
 }

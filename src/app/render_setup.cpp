@@ -466,6 +466,13 @@ Scene load_scene(const SceneOptions& cli_options, const std::vector<std::string>
     scene.volume = read_raw_volume(o.input, raw, &replaced);
     scene.info = scene.volume.info;
   }
+  // The volume's world extent (voxels x spacing) places the default camera and bounds every ray;
+  // a spacing that makes it overflow (1e308) failed later with a camera message.
+  const Vec3 extent = scene.info.extent();
+  if (!(extent.x <= 1e11 && extent.y <= 1e11 && extent.z <= 1e11))
+    throw Error("the volume's extent (dimensions x spacing " + format_dims(scene.info.dims) + " x (" +
+                std::to_string(scene.info.spacing.x) + ", " + std::to_string(scene.info.spacing.y) + ", " +
+                std::to_string(scene.info.spacing.z) + ")) is larger than 1e11 world units");
   if (replaced)
     std::fprintf(stderr, "warning: %zu NaN/Inf voxels replaced by the finite min/max\n", replaced);
   if (!o.range.empty()) {

@@ -1051,7 +1051,10 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
   out.finish();
   uint8_t header_bytes[scv::kHeaderBytes];
   scv::encode_header(header, header_bytes);
-  if (fseeko(out.file().handle(), 0, SEEK_SET) != 0) throw Error("cannot seek in '" + output + "'");
+  // fseeko flushes what stdio still buffers: on a full disk that write is what fails (ENOSPC),
+  // so say why, as a failed write does ("cannot seek" read as an internal error).
+  if (fseeko(out.file().handle(), 0, SEEK_SET) != 0)
+    throw Error("writing '" + output + "' failed: " + std::strerror(errno) + " (partial output removed)");
   out.file().write(header_bytes, sizeof header_bytes);
   out.file().commit();
   stats.input_bytes = info.byte_size();
