@@ -8,6 +8,7 @@
 #include <fstream>
 
 #include "convert/brick_converter.hpp"
+#include "core/checked.hpp"
 #include "core/error.hpp"
 #include "core/synth.hpp"
 #include "fuzz_common.hpp"
@@ -97,7 +98,10 @@ void edit(test_support::ScvPatch& f, Input& in) {
       const scv::Level& lv = f.directory.levels[l];
       const size_t count = size_t(lv.bricks[0]) * lv.bricks[1] * lv.bricks[2];
       const size_t i = count ? v % count : 0;
-      if (!count || lv.brick_index_offset + (i + 1) * scv::kBrickEntryBytes > f.bytes.size()) break;
+      // i < file size keeps (i + 1) * 32 from wrapping, whatever the edited brick counts say.
+      if (!count || i >= f.bytes.size() ||
+          !checked::within(lv.brick_index_offset, (i + 1) * scv::kBrickEntryBytes, f.bytes.size()))
+        break;
       scv::BrickEntry e = f.brick(l, i);
       const uint64_t w = interesting(in);
       switch (w % 5) {
@@ -114,9 +118,12 @@ void edit(test_support::ScvPatch& f, Input& in) {
       const scv::Level& lv = f.directory.levels[l];
       const size_t count = size_t(lv.bricks[0]) * lv.bricks[1] * lv.bricks[2];
       const size_t i = count ? v % count : 0;
-      if (!count || lv.brick_index_offset + (i + 1) * scv::kBrickEntryBytes > f.bytes.size()) break;
+      // i < file size keeps (i + 1) * 32 from wrapping, whatever the edited brick counts say.
+      if (!count || i >= f.bytes.size() ||
+          !checked::within(lv.brick_index_offset, (i + 1) * scv::kBrickEntryBytes, f.bytes.size()))
+        break;
       scv::BrickEntry e = f.brick(l, i);
-      if (e.bytes == 0 || e.offset + e.bytes > f.bytes.size()) break;
+      if (e.bytes == 0 || !checked::within(e.offset, e.bytes, f.bytes.size())) break;
       f.bytes[e.offset + interesting(in) % e.bytes] ^= uint8_t(1 + v % 255);
       e.crc = scv::crc32(&f.bytes[e.offset], e.bytes);
       f.set_brick(l, i, e);
@@ -125,7 +132,8 @@ void edit(test_support::ScvPatch& f, Input& in) {
     case 10: {  // a summary entry field
       const scv::Level& lv = f.directory.levels[l];
       const size_t i = lv.blocks[2] ? v % lv.blocks[2] : 0;
-      if (!lv.blocks[2] || lv.summary_index_offset + (i + 1) * scv::kSummaryEntryBytes > f.bytes.size()) break;
+      if (!lv.blocks[2] || !checked::within(lv.summary_index_offset, (i + 1) * scv::kSummaryEntryBytes, f.bytes.size()))
+        break;
       scv::SummaryEntry e = f.summary(l, i);
       const uint64_t w = interesting(in);
       if (w % 2) e.offset = interesting(in);
@@ -149,7 +157,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   for (int k = 0; k < 8 && !in.empty(); ++k) edit(f, in);
   // The directory is written where the (possibly edited) header says, if that is inside a sane
   // bound; the header is re-encoded with its CRC either way.
-  if (f.header.directory_offset < f.bytes.size() + 4096 && f.directory.levels.size() < 64) {
+  if (f.header.directory_offset <= f.bytes.size() + 4096 && f.directory.levels.size() < 64) {
     f.write_header_and_directory();
   } else {
     f.write_header();
