@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <fcntl.h>
 #include <signal.h>
+#include <sys/statvfs.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -101,16 +102,20 @@ bool has_temporary(const std::filesystem::path& dir) {
 
 TEST_F(Hostile, DeeplyNestedJsonIsOneLineEverywhereJsonIsRead) {
   const std::string vol = synth("s_32x32x32_uint8.raw", "--shape shells --dims 32x32x32");
-  const std::string deep = std::string(200000, '[');
-  std::ofstream(dir_.file("deep.json")) << deep;
+  // Valid JSON 100,000 levels deep where the parsers walk and re-serialise it (a 2D-TF row's
+  // points, a scene's inline transfer function): SIGSEGV from recursion before.
+  const std::string deep = std::string(100000, '[') + std::string(100000, ']');
   const std::string png = " -o " + dir_.file("x.png") + " --size 16x16";
-  expect_clean_failure("render " + vol + png + " --tf2d " + dir_.file("deep.json"), "nested deeper than 64");
-  expect_clean_failure("render " + vol + png + " --tf " + dir_.file("deep.json"), "nested deeper than 64");
-  std::ofstream(dir_.file("inline.json")) << R"({"volume": {"path": "s_32x32x32_uint8.raw"}, "transfer_function": )"
-                                          << deep;
+  std::ofstream(dir_.file("tf2d_file.json")) << R"({"rows": [{"gradient": 0, "points": )" << deep << "}]}";
+  expect_clean_failure("render " + vol + png + " --tf2d " + dir_.file("tf2d_file.json"), "nested deeper than 64");
+  std::ofstream(dir_.file("tf_file.json")) << R"({"points": )" << deep << "}";
+  expect_clean_failure("render " + vol + png + " --tf " + dir_.file("tf_file.json"), "nested deeper than 64");
+  std::ofstream(dir_.file("inline.json")) << R"({"volume": {"path": "s_32x32x32_uint8.raw"}, "transfer_function": {"points": )"
+                                          << deep << "}}";
   expect_clean_failure("render --scene " + dir_.file("inline.json") + png, "nested deeper than 64");
-  std::ofstream(dir_.file("tf2d.json")) << R"({"volume": {"path": "s_32x32x32_uint8.raw"}, "effects": {"transfer_2d": )"
-                                        << deep;
+  std::ofstream(dir_.file("tf2d.json"))
+      << R"({"volume": {"path": "s_32x32x32_uint8.raw"}, "effects": {"transfer_2d": {"rows": [{"gradient": 0, "points": )"
+      << deep << "}]}}}";
   expect_clean_failure("render --scene " + dir_.file("tf2d.json") + png, "nested deeper than 64");
   std::ofstream(dir_.file("huge.json")) << R"({"volume": {"path": "s_32x32x32_uint8.raw"}, "camera": {"fov": 1e400}})";
   expect_clean_failure("render --scene " + dir_.file("huge.json") + png, "(key 'fov') is outside the range of a double");
@@ -135,17 +140,36 @@ TEST_F(Hostile, DeeplyNestedJsonIsOneLineEverywhereJsonIsRead) {
 
 TEST_F(Hostile, AHeaderOf4294967295x1x1IsRefusedByInfoExportAndRender) {
   const std::string vol = synth("s_32x32x32_uint8.raw", "--shape shells --dims 32x32x32");
-  ScvPatch p = ScvPatch::load(convert(vol, "s.scv"));
-  p.header.dims = {4294967295u, 1, 1};
-  p.header.level_count = sparsecast::scv::level_count_for(p.header.dims, p.header.brick);
-  while (p.directory.levels.size() < p.header.level_count) p.directory.levels.push_back(p.directory.levels.back());
-  p.write_header_and_directory();
-  const std::string bad = dir_.file("wide.scv");
-  p.save(bad);
-  expect_clean_failure("info " + bad, "level 0");
-  expect_clean_failure("export " + bad + " -o " + dir_.file("out.raw"), "level 0");  // wrote 4 GiB of zeros
-  EXPECT_FALSE(std::filesystem::exists(dir_.file("out.raw")));
-  expect_clean_failure("render " + bad + " -o " + dir_.file("x.png") + " --size 16x16", "level 0");  // SIGSEGV
+  const std::string scv = convert(vol, "s.scv");
+  // Two forgeries with valid CRCs: the level count that the wrapping halving gave (2: (d + 1) / 2
+  // wrapped to 0; info said "bricks: 0 total", export wrote 4 GiB of zeros, render died in
+  // needed_bricks), and the count that the exact halving gives (27), whose directory is too short.
+  for (const uint32_t levels : {2u, 27u}) {
+    ScvPatch p = ScvPatch::load(scv);
+    p.header.dims = {4294967295u, 1, 1};
+    p.header.level_count = levels;
+    // Level records as each halving rule computes them, so that only the sizes can be wrong.
+    const auto summaries = p.directory.levels[0].summary_index_offset;
+    p.directory.levels.clear();
+    for (uint32_t l = 0; l < levels; ++l) {
+      sparsecast::scv::Level lv = sparsecast::scv::expected_level_shape(p.header, l);
+      if (levels == 2) {  // the wrapped shapes: (d + 63) / 64 = 0 bricks, level 1 is 0 wide
+        lv.dims = {l == 0 ? 4294967295u : 0u, 1, 1};
+        lv.bricks = {0, 1, 1};
+        lv.blocks = {l == 0 ? 1073741823u : 1u, 1, 1};
+      }
+      lv.summary_index_offset = summaries;
+      p.directory.levels.push_back(lv);
+    }
+    p.header.directory_offset = p.append(std::string(sparsecast::scv::directory_bytes(levels), '\0'));
+    p.write_header_and_directory();
+    const std::string bad = dir_.file("wide.scv");
+    p.save(bad);
+    expect_clean_failure("info " + bad, "wide.scv");
+    expect_clean_failure("export " + bad + " -o " + dir_.file("out.raw"), "wide.scv");
+    EXPECT_FALSE(std::filesystem::exists(dir_.file("out.raw")));
+    expect_clean_failure("render " + bad + " -o " + dir_.file("x.png") + " --size 16x16", "wide.scv");
+  }
 }
 
 TEST_F(Hostile, ProgressiveIsCappedAndCountsCorruptBricksLikeThePlainPath) {
@@ -296,30 +320,35 @@ TEST_F(Hostile, SignalsRemoveTemporaryOutputsAndExitWith128PlusTheSignal) {
   }
 }
 
-// A full disk: every failure says "No space left on device" (the last buffered bytes failed in
-// the final seek, which said "cannot seek in ...") and leaves nothing behind. Needs a small
-// tmpfs, which only root can mount: skipped with the reason otherwise.
+// A full disk: the failure says "No space left on device" and leaves nothing behind. The disk is
+// filled so that only the last page of the output does not fit: those bytes are still in stdio's
+// buffer when the converter seeks back to write the header, and that seek's flush failed with
+// "cannot seek in ...". Needs a small tmpfs, which only root can mount: skipped with the reason
+// otherwise.
 TEST_F(Hostile, AFullDiskIsReportedAsSuchAndLeavesNothing) {
   const std::string mount_point = dir_.file("small");
   std::filesystem::create_directory(mount_point);
   if (std::system(("mount -t tmpfs -o size=256k tmpfs " + mount_point + " 2>/dev/null").c_str()) != 0)
     GTEST_SKIP() << "cannot mount a 256 KiB tmpfs here (needs root and CAP_SYS_ADMIN)";
-  int failures = 0;
-  for (const int depth : {40, 56, 60, 62, 64, 72}) {
-    const std::string vol =
-        synth("n_64x64x" + std::to_string(depth) + "_uint8.raw", "--shape noise --dims 64x64x" + std::to_string(depth));
+  const std::string vol = synth("n_64x64x40_uint8.raw", "--shape noise --dims 64x64x40");
+  const uint64_t output_bytes = std::filesystem::file_size(convert(vol, "ref.scv"));
+  const uint64_t page = 4096, pages = (output_bytes + page - 1) / page;
+  for (const uint64_t free_pages : {pages - 1, pages / 2}) {
+    struct statvfs fs {};
+    ASSERT_EQ(statvfs(mount_point.c_str(), &fs), 0);
+    const uint64_t available = uint64_t(fs.f_bavail) * fs.f_frsize;
+    ASSERT_GT(available, free_pages * page);
+    {
+      std::ofstream filler(mount_point + "/filler", std::ios::binary);
+      const std::string zeros(available - free_pages * page, '\0');
+      filler.write(zeros.data(), std::streamsize(zeros.size()));
+    }
     const Result r = run("convert " + vol + " -o " + mount_point + "/out.scv");
     EXPECT_FALSE(r.signalled);
-    if (r.exit_code == 0) {
-      std::filesystem::remove(mount_point + "/out.scv");
-      continue;
-    }
-    ++failures;
-    EXPECT_EQ(r.exit_code, 1);
-    EXPECT_NE(r.err.find("No space left on device"), std::string::npos) << depth << ": " << r.err;
-    EXPECT_EQ(r.err.find("cannot seek"), std::string::npos) << r.err;
-    EXPECT_TRUE(std::filesystem::is_empty(mount_point)) << "partial output left at depth " << depth;
+    EXPECT_EQ(r.exit_code, 1) << free_pages << " free pages: " << r.err;
+    EXPECT_NE(r.err.find("No space left on device"), std::string::npos) << free_pages << " free pages: " << r.err;
+    std::filesystem::remove(mount_point + "/filler");
+    EXPECT_TRUE(std::filesystem::is_empty(mount_point)) << "partial output left";
   }
   std::system(("umount " + mount_point).c_str());
-  EXPECT_GT(failures, 0) << "no run filled the disk";
 }
