@@ -1,0 +1,204 @@
+#!/usr/bin/env python3
+"""Hostile-input sweep (issue 16): crafts inputs of every family the adversarial run used (forged
+.scv records with valid CRCs, random flips and truncations, NRRD/raw/TIFF headers whose sizes lie,
+deep or out-of-range JSON, absurd options), runs each through the command, and checks that it ends
+in a correct result (exit 0) or one error line with exit 1 or 2, within 60 s and under 1 GiB of
+peak memory. Prints one row per case and a summary; exits 1 if any case breaks the rule.
+
+  python3 tools/hostile_inputs.py [--exe build/sparsecast] [--flips 200]
+Not a test (it takes a few minutes); the regression tests for each case are in tests/.
+"""
+import argparse, gzip, os, random, shutil, struct, subprocess, sys, tempfile, time, zlib
+
+LIMIT_S, LIMIT_MIB = 60, 1024
+
+
+def run(exe, args, cwd):
+    """Runs one case; returns (exit code or None on time-out, stderr, wall s, peak RSS MiB)."""
+    start = time.monotonic()
+    with tempfile.TemporaryFile() as err:
+        p = subprocess.Popen([exe] + args, cwd=cwd, stdout=subprocess.DEVNULL, stderr=err)
+        while True:  # wait4 gives this child's own peak RSS
+            pid, status, usage = os.wait4(p.pid, os.WNOHANG)
+            if pid:
+                break
+            if time.monotonic() - start > LIMIT_S:
+                p.kill()
+                pid, status, usage = os.wait4(p.pid, 0)
+                status = None
+                break
+            time.sleep(0.005)
+        wall = time.monotonic() - start
+        p.returncode = 0  # reaped here; keep Popen from waiting again
+        err.seek(0)
+        text = err.read().decode(errors="replace")
+    code = None if status is None else (os.WEXITSTATUS(status) if os.WIFEXITED(status) else -os.WTERMSIG(status))
+    return code, text, wall, usage.ru_maxrss / 1024.0
+
+
+class Scv:
+    """A .scv file whose records are patched and re-encoded with valid CRCs (formats/scv.md)."""
+
+    def __init__(self, data):
+        self.b = bytearray(data)
+        self.dir_off = struct.unpack_from("<Q", self.b, 120)[0]
+        self.levels = struct.unpack_from("<I", self.b, 48)[0]
+
+    def fix(self):
+        struct.pack_into("<I", self.b, 128, zlib.crc32(bytes(self.b[:128])))
+        tail = 16 + 72 * self.levels
+        d = self.dir_off
+        struct.pack_into("<I", self.b, d + tail + 16, zlib.crc32(bytes(self.b[d:d + tail + 16])))
+        return bytes(self.b)
+
+    def level(self, l):
+        return self.dir_off + 16 + 72 * l
+
+    def brick_entry(self, l, i):
+        return struct.unpack_from("<Q", self.b, self.level(l) + 40)[0] + 32 * i
+
+    def summary_entry(self, l, i):
+        return struct.unpack_from("<Q", self.b, self.level(l) + 48)[0] + 16 * i
+
+
+def tiff_header(width, height, strip_bytes, bigger=False):
+    """A minimal little-endian TIFF with one 8-bit page of one strip (values patched in)."""
+    entries = [(256, 4, 1, width), (257, 4, 1, height), (258, 3, 1, 8), (259, 3, 1, 1), (262, 3, 1, 1),
+               (273, 4, 1, 8 + 2 + 12 * 9 + 4), (277, 3, 1, 1), (278, 4, 1, height), (279, 4, 1, strip_bytes)]
+    ifd = struct.pack("<H", len(entries))
+    for tag, typ, count, value in entries:
+        ifd += struct.pack("<HHII", tag, typ, count, value) if typ == 4 else struct.pack("<HHIHH", tag, typ, count, value, 0)
+    return b"II*\x00" + struct.pack("<I", 8) + ifd + struct.pack("<I", 0) + bytes(min(strip_bytes, 64))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--exe", default="build/sparsecast")
+    ap.add_argument("--flips", type=int, default=200)
+    args = ap.parse_args()
+    exe = os.path.abspath(args.exe)
+    w = tempfile.mkdtemp(prefix="sparsecast-hostile-")
+    try:
+        return sweep(exe, w, args.flips)
+    finally:
+        shutil.rmtree(w, ignore_errors=True)
+
+
+def sweep(exe, w, flips):
+    def path(name):
+        return os.path.join(w, name)
+
+    def write(name, data):
+        with open(path(name), "wb" if isinstance(data, bytes) else "w") as f:
+            f.write(data)
+        return path(name)
+
+    subprocess.run([exe, "synth", "-o", path("v_96x80x70_uint8.raw"), "--shape", "shells", "--dims", "96x80x70"],
+                   check=True, stdout=subprocess.DEVNULL)
+    subprocess.run([exe, "convert", path("v_96x80x70_uint8.raw"), "-o", path("v.scv")], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    good = open(path("v.scv"), "rb").read()
+    render = ["--size", "32x32", "--tf", "ramp:60:255"]
+    cases = []  # (family, name, argv)
+
+    def scv_case(name, data):
+        f = write(name + ".scv", data)
+        for cmd in (["info", f], ["export", f, "-o", path(name + ".raw"), "--force"],
+                    ["render", f, "-o", path(name + ".png")] + render):
+            cases.append(("scv forged", name + " " + cmd[0], cmd))
+
+    s = Scv(good); struct.pack_into("<III", s.b, 20, 0xFFFFFFFF, 1, 1); struct.pack_into("<I", s.b, 48, 2)
+    scv_case("dims4294967295", s.fix())
+    s = Scv(good); struct.pack_into("<QI", s.b, s.brick_entry(0, 0), 2**64 - 16, 64); scv_case("brick-wrap", s.fix())
+    s = Scv(good); struct.pack_into("<Q", s.b, s.summary_entry(0, 1), 2**64 - 4); scv_case("summary-wrap", s.fix())
+    s = Scv(good); struct.pack_into("<Q", s.b, s.level(0) + 40, 2**64 - 32); scv_case("index-wrap", s.fix())
+    s = Scv(good); struct.pack_into("<d", s.b, 64, -1.0); scv_case("negative-spacing", s.fix())
+    s = Scv(good); struct.pack_into("<dd", s.b, 104, 10.0, 5.0); scv_case("min-over-max", s.fix())
+    s = Scv(good); struct.pack_into("<H", s.b, 8, 3); scv_case("version3", s.fix())
+    s = Scv(good); struct.pack_into("<I", s.b, s.brick_entry(1, 0) + 8, 0x7FFFFFFF); scv_case("brick-size", s.fix())
+    s = Scv(good); struct.pack_into("<Id", s.b, s.brick_entry(0, 0) + 8, 0, 1e10); scv_case("empty-brick-1e10", s.fix())
+    deep = b"[" * 100000 + b"]" * 100000
+    s = Scv(good + deep); tail = 16 + 72 * s.levels
+    struct.pack_into("<QQ", s.b, s.dir_off + tail, len(good), len(deep)); scv_case("metadata-deep", s.fix())
+    rng = random.Random(16)
+    for k in range(flips):
+        b = bytearray(good)
+        for _ in range(rng.randint(1, 4)):
+            b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+        f = write("flip%d.scv" % k, bytes(b))
+        cases.append(("scv flips", "flip%d" % k, ["render", f, "-o", path("f.png")] + render))
+    for k in range(20):
+        f = write("trunc%d.scv" % k, good[:rng.randrange(len(good))])
+        cases.append(("scv truncated", "trunc%d" % k, ["info", f]))
+
+    data64 = bytes(64)
+    nrrd = {
+        "sizes-wrap": b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 1073741824 1073741824 1073741824\nencoding: raw\n\n" + data64,
+        "gzip-65536^3": b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 65536 65536 65536\nencoding: gzip\n\n" + gzip.compress(data64),
+        "no-blank-line": b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 4 4 4\nencoding: raw\nbyte skip: 1\n" + data64,
+        "endian-middle": b"NRRD0004\ntype: ushort\ndimension: 3\nsizes: 2 2 2\nencoding: raw\nendian: middle\n\n" + data64,
+        "not-gzip": b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 4 4 4\nencoding: gzip\n\n" + data64,
+        "line-skip-beyond": b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: raw\nline skip: 5\nbyte skip: 2\n\n" + data64,
+        "bad-sizes": b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 10 abc 3\nencoding: raw\n\n" + data64,
+    }
+    write("tiny.raw", bytes(8))
+    nrrd["huge-line-skip"] = b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: raw\ndata file: tiny.raw\nline skip: 9223372036854775807\n"
+    nrrd["dev-zero"] = b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: raw\ndata file: /dev/zero\n"
+    os.makedirs(path("adir"), exist_ok=True)
+    nrrd["data-dir"] = b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: raw\ndata file: adir\n"
+    for name, text in nrrd.items():
+        f = write(name + ".nrrd", text)
+        cases.append(("nrrd", name, ["convert", f, "-o", path(name + ".scv"), "--force"]))
+    empty = write("empty.raw", b"")
+    cases.append(("raw", "dims-wrap", ["convert", empty, "--dims", "4194304x2097152x2097152", "--type", "uint8",
+                                       "-o", path("e.scv"), "--force"]))
+    cases.append(("raw", "dims-wrap render", ["render", empty, "--dims", "4194304x2097152x2097152", "--type", "uint8",
+                                              "-o", path("e.png")]))
+    cases.append(("raw", "directory", ["convert", path("adir") + "/", "--dims", "2x2x2", "--type", "uint8", "-o", path("d.scv")]))
+    cases.append(("tiff", "width-4294967295", ["convert", write("wide.tif", tiff_header(0xFFFFFFFF, 1, 0xFFFFFFFF)),
+                                               "-o", path("w.scv"), "--force"]))
+    os.makedirs(path("stack"), exist_ok=True)
+    cases.append(("tiff", "empty-stack-dir", ["convert", path("stack"), "-o", path("st.scv"), "--force"]))
+
+    vol = path("v_96x80x70_uint8.raw")
+    d2 = write("d2.json", b'{"rows": [{"gradient": 0, "points": ' + deep + b"}]}")
+    cases.append(("json", "tf2d-deep", ["render", vol, "-o", path("j.png"), "--tf2d", d2, "--size", "32x32"]))
+    cases.append(("json", "tf-deep", ["render", vol, "-o", path("j.png"), "--tf", write("d1.json", b'{"points": ' + deep + b"}")]))
+    cases.append(("json", "scene-tf-deep", ["render", "--scene", write("s1.json", b'{"volume": {"path": "v_96x80x70_uint8.raw"}, '
+                                                                       b'"transfer_function": {"points": ' + deep + b"}}"), "-o", path("j.png")]))
+    cases.append(("json", "scene-1e400", ["render", "--scene", write("s2.json", '{"volume": {"path": "v_96x80x70_uint8.raw"}, '
+                                                                     '"camera": {"fov": 1e400}}'), "-o", path("j.png")]))
+    cases.append(("json", "scene-is-dir", ["render", "--scene", path("adir"), "-o", path("j.png")]))
+    scv = path("v.scv")
+    for name, extra in {"progressive-1e6": ["--progressive", "1000000"], "budget-0.5": ["--budget", "0.5"],
+                        "ramp-1e308": ["--tf", "ramp:-1e308:1e308"], "spacing-1e308": ["--spacing", "1e308,1e308,1e308"],
+                        "range-1e308": ["--range", "-1e308:1e308"], "size-0x0": ["--size", "0x0"], "fov-0": ["--fov", "0"],
+                        "eye-nan": ["--eye", "nan,0,0"], "budget-16K": ["--budget", "16K"]}.items():
+        cases.append(("options", name, ["render", scv, "-o", path("o.png"), "--size", "32x32"] + extra))
+    cases.append(("outputs", "output-is-dir", ["convert", vol, "-o", path("adir"), "--force"]))
+
+    bad = 0
+    families = {}
+    print("| family | case | exit | s | peak MiB | stderr lines | verdict |")
+    print("|---|---|---|---|---|---|---|")
+    for family, name, argv in cases:
+        rc, err, wall, peak = run(exe, argv, w)
+        lines = [l for l in err.splitlines() if l.strip()]
+        errors = [l for l in lines if "error" in l]
+        ok = (rc is not None and wall <= LIMIT_S and peak <= LIMIT_MIB and
+              (rc == 0 or (rc in (1, 2) and len(errors) == 1 and "internal error" not in errors[0])))
+        bad += not ok
+        f = families.setdefault(family, [0, 0, 0.0, 0.0])
+        f[0] += 1; f[1] += ok; f[2] = max(f[2], wall); f[3] = max(f[3], peak)
+        if family not in ("scv flips", "scv truncated") or not ok:
+            print("| %s | %s | %s | %.2f | %.0f | %d | %s |" % (family, name, "timeout" if rc is None else rc, wall, peak,
+                  len(lines), "ok" if ok else "BROKEN: " + err[-200:].replace("\n", " ")))
+    print("\n| family | cases | ok | slowest s | largest peak MiB |\n|---|---|---|---|---|")
+    for family, (n, ok, slowest, peak) in families.items():
+        print("| %s | %d | %d | %.2f | %.0f |" % (family, n, ok, slowest, peak))
+    print("\n%d passed, %d failed" % (len(cases) - bad, bad))
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
