@@ -59,6 +59,20 @@ struct ScvPatch {
     bytes.insert(bytes.end(), data.begin(), data.end());
     return at;
   }
+  // Flips one byte in the payload of the last brick of `level` whose max is at least `min_max`
+  // (a brick the transfer function needs): its CRC no longer matches. False if there is none.
+  bool corrupt_brick_payload(uint32_t level, double min_max) {
+    const scv::Level& lv = directory.levels[level];
+    const size_t count = size_t(lv.bricks[0]) * lv.bricks[1] * lv.bricks[2];
+    uint64_t at = 0;
+    for (size_t i = 0; i < count; ++i) {
+      const scv::BrickEntry e = brick(level, i);
+      if (e.bytes > 0 && e.max >= min_max) at = e.offset + e.bytes / 2;
+    }
+    if (at == 0) return false;
+    bytes[at] ^= 0x5a;
+    return true;
+  }
   void save(const std::string& path) const {
     std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
   }

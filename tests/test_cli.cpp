@@ -12,6 +12,7 @@
 
 #include "core/image.hpp"
 #include "io/scv_reader.hpp"
+#include "scv_patch.hpp"
 #include "test_helpers.hpp"
 
 namespace {
@@ -322,14 +323,9 @@ TEST_F(Cli, SparseResidencyReportBudgetAndCorruptBrick) {
   expect_clean_failure("render " + vol + " -o " + dir_.file("x.png") + " --residency sparse");
 
   // Corrupt one needed brick's payload: the render warns, leaves it out and still succeeds.
-  std::string bytes = slurp(scv);
-  const sparsecast::ScvReader reader(scv);
-  uint64_t offset = 0;
-  for (const auto& e : reader.bricks(0))
-    if (e.bytes > 0 && e.max >= 60) offset = e.offset + e.bytes / 2;
-  ASSERT_GT(offset, 0u);
-  bytes[offset] = char(bytes[offset] ^ 0x5a);
-  std::ofstream(dir_.file("bad.scv"), std::ios::binary).write(bytes.data(), std::streamsize(bytes.size()));
+  auto bad = sparsecast::test_support::ScvPatch::load(scv);
+  ASSERT_TRUE(bad.corrupt_brick_payload(0, 60));
+  bad.save(dir_.file("bad.scv"));
   r = run("render " + dir_.file("bad.scv") + " -o " + dir_.file("bad.png") + " --size 48x40 --tf ramp:60:255 --stats " + stats);
   EXPECT_EQ(r.exit_code, 0) << r.err;
   EXPECT_FALSE(r.signalled);

@@ -15,7 +15,6 @@
 #include <thread>
 
 #include "core/image.hpp"
-#include "io/scv_reader.hpp"
 #include "scv_patch.hpp"
 #include "test_helpers.hpp"
 
@@ -187,14 +186,9 @@ TEST_F(Hostile, ProgressiveIsCappedAndCountsCorruptBricksLikeThePlainPath) {
 
   // One needed brick corrupted (its CRC no longer matches): the progressive render warns and
   // counts it, as the one-shot render does (it said bricks_failed 0, bricks_missing 0).
-  std::string bytes = slurp(scv);
-  const sparsecast::ScvReader reader(scv);
-  uint64_t offset = 0;
-  for (const auto& e : reader.bricks(0))
-    if (e.bytes > 0 && e.max >= 60) offset = e.offset + e.bytes / 2;
-  ASSERT_GT(offset, 0u);
-  bytes[offset] = char(bytes[offset] ^ 0x5a);
-  std::ofstream(dir_.file("bad.scv"), std::ios::binary).write(bytes.data(), std::streamsize(bytes.size()));
+  ScvPatch bad = ScvPatch::load(scv);
+  ASSERT_TRUE(bad.corrupt_brick_payload(0, 60));
+  bad.save(dir_.file("bad.scv"));
   for (const std::string mode : {"", " --progressive 3"}) {
     r = run("render " + dir_.file("bad.scv") + " -o " + dir_.file("b.png") + common + mode);
     EXPECT_EQ(r.exit_code, 0) << r.err;
@@ -215,14 +209,9 @@ TEST_F(Hostile, ACorruptCoarseStandInBrickIsReportedAndTheFrameStillRenders) {
   auto j = stats(st);
   ASSERT_EQ(j["coarse_level"], 1) << "the budget must make level 1 stand in";
   const uint64_t coarse_resident = j["coarse_bricks_resident"].get<uint64_t>();
-  std::string bytes = slurp(scv);
-  const sparsecast::ScvReader reader(scv);
-  uint64_t offset = 0;
-  for (const auto& e : reader.bricks(1))
-    if (e.bytes > 0 && e.max >= 60) offset = e.offset + e.bytes / 2;
-  ASSERT_GT(offset, 0u);
-  bytes[offset] = char(bytes[offset] ^ 0x5a);
-  std::ofstream(dir_.file("bad.scv"), std::ios::binary).write(bytes.data(), std::streamsize(bytes.size()));
+  ScvPatch bad = ScvPatch::load(scv);
+  ASSERT_TRUE(bad.corrupt_brick_payload(1, 60));
+  bad.save(dir_.file("bad.scv"));
   for (const std::string mode : {"", " --progressive 2"}) {
     r = run("render " + dir_.file("bad.scv") + " -o " + dir_.file("b.png") + common + mode);
     EXPECT_FALSE(r.signalled);
@@ -317,6 +306,21 @@ TEST_F(Hostile, SignalsRemoveTemporaryOutputsAndExitWith128PlusTheSignal) {
       EXPECT_FALSE(has_temporary(dir_.path())) << command << " signal " << sig;
       EXPECT_FALSE(std::filesystem::exists(out)) << command;
     }
+    // render writes its PNG only at the end: a signal while it draws exits 128 + signal with no
+    // output (it died by the signal before).
+    const std::string png = dir_.file("r.png");
+    const pid_t pid = spawn("render " + scv + " -o " + png + " --size 256x256 --frames 100000", dir_.file("log"));
+    const auto t0 = std::chrono::steady_clock::now();
+    while (slurp(dir_.file("log")).find("device:") == std::string::npos &&
+           std::chrono::steady_clock::now() - t0 < std::chrono::seconds(30))
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    kill(pid, sig);
+    int status = 0;
+    waitpid(pid, &status, 0);
+    EXPECT_TRUE(WIFEXITED(status)) << "render, signal " << sig;
+    EXPECT_EQ(WEXITSTATUS(status), 128 + sig) << "render: " << slurp(dir_.file("log"));
+    EXPECT_FALSE(std::filesystem::exists(png));
+    EXPECT_FALSE(has_temporary(dir_.path()));
   }
 }
 

@@ -35,7 +35,8 @@ ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_nrrd_tiff -runs="$FUZZ_
 # Structure-aware .scv fuzzing: the input is a list of edits to a real brick file's records,
 # re-encoded with valid CRCs (the target converts its own seed file at start).
 printf '\000\001\002\003\004\005\006\007\010\011\012\013\014\015\016\017\020' > build-fuzz/corpus-records/seed
-ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_scv_records -runs="$FUZZ_RUNS" -max_total_time="$FUZZ_SECONDS" -seed=1 \
+# The two targets of issue 16 run for the full FUZZ_SECONDS (their runs cap is not the limit).
+ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_scv_records -runs=$((FUZZ_RUNS * 100)) -max_total_time="$FUZZ_SECONDS" -seed=1 \
   -max_len=512 -rss_limit_mb=2048 build-fuzz/corpus-records 2>&1 | tail -3
 # Scene, transfer-function and 2D transfer-function JSON through the real parsers.
 cat > build-fuzz/corpus-json/scene.json <<'JSON'
@@ -43,6 +44,6 @@ cat > build-fuzz/corpus-json/scene.json <<'JSON'
  "camera": {"view": "+z", "fov": 30}, "image": {"width": 64, "height": 48}, "quality": {"sampling": 1.5, "ess": "block"},
  "effects": {"shading": true, "gradient_opacity": {"points": [[0, 0], [10, 1]]}, "transfer_2d": {"rows": [{"gradient": 0, "points": [[0, 1, 1, 1, 0]]}]}}}
 JSON
-ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_scene_json -runs="$FUZZ_RUNS" -max_total_time="$FUZZ_SECONDS" -seed=1 \
+ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_scene_json -runs=$((FUZZ_RUNS * 100)) -max_total_time="$FUZZ_SECONDS" -seed=1 \
   -max_len=8192 -rss_limit_mb=2048 build-fuzz/corpus-json 2>&1 | tail -3
 echo "hardening: clean"

@@ -11,10 +11,9 @@
 #include "core/error.hpp"
 
 namespace sparsecast {
-namespace {
 
 // Only a regular file has a size to check dims against: not a directory, /dev/zero or a FIFO
-// (whose open would block). slab_source.cpp has the same check for the slab sources.
+// (whose open would block).
 void require_regular_file(const std::string& path) {
   std::error_code ec;
   const auto status = std::filesystem::status(path, ec);
@@ -22,8 +21,6 @@ void require_regular_file(const std::string& path) {
   if (!std::filesystem::is_regular_file(status))
     throw Error("input '" + path + "' is not a regular file (a directory or a device)");
 }
-
-}  // namespace
 
 std::optional<RawNameInfo> parse_raw_name(const std::string& path) {
   const std::string name = std::filesystem::path(path).filename().string();

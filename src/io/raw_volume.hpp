@@ -27,4 +27,8 @@ struct RawReadOptions {
 DenseVolume read_raw_volume(const std::string& path, const RawReadOptions& options,
                             size_t* replaced_non_finite = nullptr);
 
+// Throws Error unless `path` is a regular file: a directory, /dev/zero or a FIFO has no size to
+// check dimensions against (and a FIFO would block the open).
+void require_regular_file(const std::string& path);
+
 }  // namespace sparsecast

@@ -13,16 +13,6 @@
 namespace sparsecast {
 namespace {
 
-// (raw_volume.cpp has the same check: no header of ours declares it.)
-void require_regular_file(const std::string& path) {
-  std::error_code ec;
-  const auto status = std::filesystem::status(path, ec);
-  if (!std::filesystem::exists(status)) throw Error("input '" + path + "' does not exist");
-  // A directory, /dev/zero or a FIFO has no size to check dims against (and a FIFO blocks the open).
-  if (!std::filesystem::is_regular_file(status))
-    throw Error("input '" + path + "' is not a regular file (a directory or a device)");
-}
-
 class RawSource : public SlabSource {
  public:
   RawSource(const std::string& path, const RawReadOptions& options) : path_(path) {
