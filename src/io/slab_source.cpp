@@ -84,8 +84,12 @@ std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawR
   if (FILE* f = std::fopen(path.c_str(), "rb")) {
     const size_t n = std::fread(magic, 1, sizeof magic, f);
     std::fclose(f);
-    const bool tiff = n >= 4 && ((magic[0] == 'I' && magic[1] == 'I' && magic[2] == 42 && magic[3] == 0) ||
-                                 (magic[0] == 'M' && magic[1] == 'M' && magic[2] == 0 && magic[3] == 42));
+    // 42 is a classic TIFF, 43 a BigTIFF (64-bit offsets, as Fiji writes past 4 GiB).
+    const auto version = [&](uint8_t v) {
+      return (magic[0] == 'I' && magic[1] == 'I' && magic[2] == v && magic[3] == 0) ||
+             (magic[0] == 'M' && magic[1] == 'M' && magic[2] == 0 && magic[3] == v);
+    };
+    const bool tiff = n >= 4 && (version(42) || version(43));
     if (n >= 7 && std::memcmp(magic, "NRRD000", 7) == 0) return open_nrrd_source(path);
     if (tiff) return open_tiff_source(path);
   }

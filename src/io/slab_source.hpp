@@ -43,8 +43,8 @@ std::unique_ptr<SlabSource> open_tiff_source(const std::string& path);
 std::unique_ptr<SlabSource> open_vdb_source(const std::string& path, const std::string& grid = "");
 
 // Picks the reader by content: a .vdb file is OpenVDB, a directory is a TIFF stack, "NRRD000" starts a NRRD header,
-// "II*\0" / "MM\0*" a TIFF; anything else is raw. Spacing from `options` overrides the file's
-// when given (non-default).
+// "II*\0" / "MM\0*" a TIFF and "II+\0" / "MM\0+" a BigTIFF; anything else is raw. Spacing from `options`
+// overrides the file's when given (non-default).
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options);
 
 }  // namespace sparsecast
