@@ -1,6 +1,7 @@
-// TIFF stacks with libtiff: one multi-page file (one page per z slice) or a directory of
-// single-page files sorted by name. Scalar 8/16-bit integers (unsigned, or signed 16-bit) and
-// 32-bit floats, striped (not tiled). Each slice is read when asked for, so memory stays bounded.
+// TIFF stacks with libtiff: one multi-page file (one page per z slice; classic or BigTIFF) or a
+// directory of single-page files sorted by name. Scalar 8/16-bit integers (unsigned, or signed
+// 16-bit) and 32-bit floats, in strips or tiles. Each slice is read when asked for, so memory
+// stays bounded.
 #include <tiffio.h>
 
 #include <algorithm>
@@ -19,6 +20,9 @@ namespace {
 // The converter holds a slab of whole pages in memory, so one page may not be larger than this,
 // whatever its strips claim: a page is one z slice, and 4 GiB is a 65536 x 32768 uint16 slice.
 constexpr uint64_t kMaxPageBytes = uint64_t(4) << 30;
+// A tile is decoded into a buffer of its own, so a tile may be as large as the page or this,
+// whatever its tags claim: writers use up to 1024x1024 tiles, also on small pages.
+constexpr uint64_t kMaxTileBytes = uint64_t(16) << 20;
 
 // libtiff prints warnings (unknown ImageJ tags and the like) to stderr by default; keep quiet.
 void quiet_handler(const char*, const char*, va_list) {}
@@ -32,6 +36,7 @@ using TiffHandle = std::unique_ptr<TIFF, TiffCloser>;
 struct PageFormat {
   uint32_t width = 0, height = 0;
   VoxelType type = VoxelType::UInt8;
+  uint32_t tile_width = 0, tile_height = 0;  // 0 for a striped page
 };
 
 PageFormat read_format(TIFF* tif, const std::string& what) {
@@ -45,8 +50,14 @@ PageFormat read_format(TIFF* tif, const std::string& what) {
   TIFFGetFieldDefaulted(tif, TIFFTAG_PLANARCONFIG, &planar);
   if (w == 0 || h == 0) throw Error(what + ": TIFF page without a size");
   if (samples != 1) throw Error(what + ": unsupported TIFF with " + std::to_string(samples) + " samples per pixel (scalar only)");
-  if (TIFFIsTiled(tif)) throw Error(what + ": tiled TIFF is not supported (striped only)");
+  if (planar != PLANARCONFIG_CONTIG)
+    throw Error(what + ": unsupported TIFF planar configuration " + std::to_string(planar) + " (contiguous only)");
   PageFormat f{w, h};
+  if (TIFFIsTiled(tif)) {
+    TIFFGetField(tif, TIFFTAG_TILEWIDTH, &f.tile_width);
+    TIFFGetField(tif, TIFFTAG_TILELENGTH, &f.tile_height);
+    if (f.tile_width == 0 || f.tile_height == 0) throw Error(what + ": tiled TIFF page without a tile size");
+  }
   if (bits == 8 && format == SAMPLEFORMAT_UINT) f.type = VoxelType::UInt8;
   else if (bits == 16 && format == SAMPLEFORMAT_UINT) f.type = VoxelType::UInt16;
   else if (bits == 16 && format == SAMPLEFORMAT_INT) f.type = VoxelType::Int16;
@@ -72,7 +83,16 @@ uint64_t max_decoded(uint16_t compression, uint64_t stored) {
   return stored > UINT64_MAX / ratio ? UINT64_MAX : stored * ratio;
 }
 
-// Refuses a page whose decoded bytes could not come from its strips, before any memory is sized
+// Refuses tiles larger than both the page and kMaxTileBytes before a buffer is sized by them.
+void check_tile_size(const PageFormat& f, uint64_t page, const std::string& what) {
+  const uint64_t tile = checked::mul(checked::mul(f.tile_width, f.tile_height, what + ": TIFF tile"),
+                                     voxel_size(f.type), what + ": TIFF tile");
+  if (tile > std::max(page, kMaxTileBytes))
+    throw Error(what + " has " + std::to_string(f.tile_width) + "x" + std::to_string(f.tile_height) +
+                " tiles, larger than the page and than 16 MiB");
+}
+
+// Refuses a page whose decoded bytes could not come from its strips (or tiles), before any memory is sized
 // by it: a 4294967295-pixel-wide page in a 300-byte file used to take 4 GiB per slice of a slab.
 // Every strip must lie inside the file; uncompressed strips must hold rows * scanline bytes, and
 // compressed ones must be able to decode to them (see max_decoded).
@@ -86,19 +106,24 @@ void check_page_bytes(TIFF* tif, const PageFormat& f, const std::string& what) {
   uint16_t compression = COMPRESSION_NONE;
   TIFFGetFieldDefaulted(tif, TIFFTAG_COMPRESSION, &compression);
   const uint64_t file_size = TIFFGetSizeProc(tif)(TIFFClientdata(tif));
+  const bool tiled = f.tile_width != 0;
+  if (tiled) check_tile_size(f, page, what);
+  const char* piece = tiled ? "tile " : "strip ";
   uint64_t stored = 0;
-  const uint32_t strips = TIFFNumberOfStrips(tif);
-  for (uint32_t s = 0; s < strips; ++s) {
+  const uint32_t pieces = tiled ? TIFFNumberOfTiles(tif) : TIFFNumberOfStrips(tif);
+  if (pieces == 0) throw Error(what + " has no " + (tiled ? "tiles" : "strips"));
+  for (uint32_t s = 0; s < pieces; ++s) {
     const uint64_t offset = TIFFGetStrileOffset(tif, s), bytes = TIFFGetStrileByteCount(tif, s);
     if (!checked::within(offset, bytes, file_size))
-      throw Error(what + " is truncated: strip " + std::to_string(s) + " (" + std::to_string(bytes) +
+      throw Error(what + " is truncated: " + piece + std::to_string(s) + " (" + std::to_string(bytes) +
                   " bytes at offset " + std::to_string(offset) + ") passes the end of the file (" +
                   std::to_string(file_size) + " bytes)");
-    stored += bytes;  // cannot wrap: each strip lies inside the file
+    stored += bytes;  // cannot wrap: each strip or tile lies inside the file
   }
   const uint64_t most = max_decoded(compression, stored);
   if (compression == COMPRESSION_NONE ? stored < page : most != 0 && most < page)
-    throw Error(what + " is truncated: its strips hold " + std::to_string(stored) + " bytes" +
+    throw Error(what + " is truncated: its " + (tiled ? "tiles" : "strips") + " hold " + std::to_string(stored) +
+                " bytes" +
                 (compression == COMPRESSION_NONE ? std::string()
                                                  : " of compression " + std::to_string(compression) +
                                                        ", which decode to at most " + std::to_string(most)) +
@@ -106,11 +131,47 @@ void check_page_bytes(TIFF* tif, const PageFormat& f, const std::string& what) {
                 std::string(voxel_type_name(f.type)) + " (" + std::to_string(page) + " bytes)");
 }
 
-void read_page(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string& what) {
+// Strips of any RowsPerStrip, each decoded straight into its rows of the page.
+void read_strips(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string& what) {
   const size_t row = size_t(f.width) * voxel_size(f.type);
-  if (size_t(TIFFScanlineSize(tif)) != row) throw Error(what + ": unexpected TIFF scanline size");
-  for (uint32_t y = 0; y < f.height; ++y)
-    if (TIFFReadScanline(tif, dst + row * y, y, 0) < 0) throw Error(what + ": TIFF data is truncated or corrupt at row " + std::to_string(y));
+  uint32_t per_strip = f.height;
+  TIFFGetFieldDefaulted(tif, TIFFTAG_ROWSPERSTRIP, &per_strip);
+  per_strip = std::clamp(per_strip, 1u, f.height);
+  if (TIFFNumberOfStrips(tif) != checked::ceil_div(f.height, per_strip))
+    throw Error(what + ": " + std::to_string(TIFFNumberOfStrips(tif)) + " strips for " + std::to_string(f.height) +
+                " rows of " + std::to_string(per_strip));
+  for (uint32_t s = 0, y = 0; y < f.height; ++s, y += per_strip) {
+    const size_t bytes = row * std::min(per_strip, f.height - y);
+    if (TIFFReadEncodedStrip(tif, s, dst + row * y, tmsize_t(bytes)) != tmsize_t(bytes))
+      throw Error(what + ": TIFF data is truncated or corrupt in strip " + std::to_string(s) + " (rows from " +
+                  std::to_string(y) + ")");
+  }
+}
+
+// Tiles into their places in the page; the tiles at the right and bottom edges are clipped.
+void read_tiles(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string& what) {
+  const size_t voxel = voxel_size(f.type), row = size_t(f.width) * voxel;
+  const size_t tile_row = size_t(f.tile_width) * voxel, tile_bytes = tile_row * f.tile_height;
+  if (size_t(TIFFTileSize(tif)) != tile_bytes) throw Error(what + ": unexpected TIFF tile size");
+  std::vector<uint8_t> tile(tile_bytes);
+  for (uint32_t y = 0; y < f.height; y += f.tile_height)
+    for (uint32_t x = 0; x < f.width; x += f.tile_width) {
+      const uint32_t index = TIFFComputeTile(tif, x, y, 0, 0);
+      if (TIFFReadEncodedTile(tif, index, tile.data(), tmsize_t(tile_bytes)) != tmsize_t(tile_bytes))
+        throw Error(what + ": TIFF data is truncated or corrupt in tile " + std::to_string(index) + " (at x " +
+                    std::to_string(x) + ", y " + std::to_string(y) + ")");
+      const size_t width = size_t(std::min(f.tile_width, f.width - x)) * voxel;
+      const uint32_t rows = std::min(f.tile_height, f.height - y);
+      for (uint32_t r = 0; r < rows; ++r)
+        std::memcpy(dst + row * (y + r) + size_t(x) * voxel, tile.data() + tile_row * r, width);
+    }
+}
+
+void read_page(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string& what) {
+  if (size_t(TIFFScanlineSize(tif)) != size_t(f.width) * voxel_size(f.type))
+    throw Error(what + ": unexpected TIFF scanline size");
+  if (f.tile_width != 0) read_tiles(tif, f, dst, what);
+  else read_strips(tif, f, dst, what);
 }
 
 class TiffSource : public SlabSource {
@@ -145,7 +206,8 @@ class TiffSource : public SlabSource {
   }
   const VolumeInfo& info() const override { return info_; }
   std::string description() const override {
-    return files_.empty() ? "tiff " + path_ : "tiff stack " + path_ + " (" + std::to_string(files_.size()) + " files)";
+    if (!files_.empty()) return "tiff stack " + path_ + " (" + std::to_string(files_.size()) + " files)";
+    return "tiff " + path_;
   }
   void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override {
     const size_t slice = size_t(format_.width) * format_.height * voxel_size(format_.type);
@@ -154,16 +216,18 @@ class TiffSource : public SlabSource {
       if (files_.empty()) {
         const std::string what = "'" + path_ + "' page " + std::to_string(k);
         go_to_page(k, what);
-        check_same(read_format(tif_.get(), what), what);
-        check_page_bytes(tif_.get(), format_, what);
-        read_page(tif_.get(), format_, dst + slice * i, what);
+        const PageFormat f = read_format(tif_.get(), what);
+        check_same(f, what);
+        check_page_bytes(tif_.get(), f, what);
+        read_page(tif_.get(), f, dst + slice * i, what);
       } else {
         const std::string what = "'" + files_[k] + "'";
         const TiffHandle tif(open(files_[k]));
-        check_same(read_format(tif.get(), what), what);
+        const PageFormat f = read_format(tif.get(), what);
+        check_same(f, what);
         check_single_page(tif.get(), what);
-        check_page_bytes(tif.get(), format_, what);
-        read_page(tif.get(), format_, dst + slice * i, what);
+        check_page_bytes(tif.get(), f, what);
+        read_page(tif.get(), f, dst + slice * i, what);
       }
     }
   }
