@@ -34,6 +34,7 @@ find_package(CLI11 REQUIRED)
 find_package(fmt REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(TIFF REQUIRED)
+find_package(pugixml REQUIRED)  # the OME-XML of OME-TIFF descriptions
 # OpenVDB: Debian's FindOpenVDB.cmake insists on Boost headers the library does not need here,
 # so the shared library and its Imath headers are found directly.
 find_library(OPENVDB_LIBRARY openvdb REQUIRED)
@@ -84,6 +85,7 @@ target_link_libraries(sparsecast_core PUBLIC PNG::PNG nlohmann_json::nlohmann_js
 file(GLOB IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp)
 add_library(sparsecast_io STATIC ${IO_SOURCES})
 target_link_libraries(sparsecast_io PUBLIC sparsecast_core PkgConfig::ZSTD ZLIB::ZLIB TIFF::TIFF sparsecast_openvdb)
+target_link_libraries(sparsecast_io PRIVATE pugixml::pugixml)
 
 file(GLOB CONVERT_SOURCES CONFIGURE_DEPENDS src/convert/*.cpp)
 add_library(sparsecast_convert STATIC ${CONVERT_SOURCES})

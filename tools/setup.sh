@@ -10,7 +10,7 @@ PACKAGES=(
   build-essential cmake ninja-build pkg-config git
   libvulkan-dev vulkan-tools vulkan-validationlayers glslang-tools
   libtbb-dev libzstd-dev zstd libopenvdb-dev libboost-iostreams-dev libgtest-dev
-  libcli11-dev nlohmann-json3-dev libfmt-dev libpng-dev libtiff-dev zlib1g-dev
+  libcli11-dev nlohmann-json3-dev libfmt-dev libpng-dev libtiff-dev libpugixml-dev zlib1g-dev
   clang libclang-rt-14-dev
 )
 MIN_MESA=24.2

@@ -36,15 +36,16 @@ void pread_rows(int fd, const std::string& path, uint64_t data_offset, const Vol
 std::unique_ptr<SlabSource> open_raw_source(const std::string& path, const RawReadOptions& options);
 // NRRD: attached or detached data, raw or gzip encoding (nrrd_source.cpp).
 std::unique_ptr<SlabSource> open_nrrd_source(const std::string& path);
-// TIFF: a multi-page file or a directory of single-page slices (tiff_source.cpp).
-std::unique_ptr<SlabSource> open_tiff_source(const std::string& path);
+// TIFF: a multi-page file (classic or BigTIFF, OME-TIFF with `options.channel`) or a directory of
+// single-page slices (tiff_source.cpp). Only `options.channel` is used.
+std::unique_ptr<SlabSource> open_tiff_source(const std::string& path, const RawReadOptions& options = {});
 
 // OpenVDB: the first float grid (or `grid`), its active-voxel bounding box (vdb_source.cpp).
 std::unique_ptr<SlabSource> open_vdb_source(const std::string& path, const std::string& grid = "");
 
 // Picks the reader by content: a .vdb file is OpenVDB, a directory is a TIFF stack, "NRRD000" starts a NRRD header,
 // "II*\0" / "MM\0*" a TIFF and "II+\0" / "MM\0+" a BigTIFF; anything else is raw. Spacing from `options`
-// overrides the file's when given (non-default).
+// overrides the file's when given (non-default); `options.channel` is for OME-TIFFs only (an Error otherwise).
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options);
 
 }  // namespace sparsecast

@@ -1,7 +1,7 @@
 // TIFF stacks with libtiff: one multi-page file (one page per z slice; classic or BigTIFF) or a
 // directory of single-page files sorted by name. Scalar 8/16-bit integers (unsigned, or signed
-// 16-bit) and 32-bit floats, in strips or tiles. Each slice is read when asked for, so memory
-// stays bounded.
+// 16-bit) and 32-bit floats, in strips or tiles. An OME-TIFF gives the spacing and, with several
+// channels, the pages of one channel. Each slice is read when asked for, so memory stays bounded.
 #include <tiffio.h>
 
 #include <algorithm>
@@ -12,6 +12,7 @@
 
 #include "core/checked.hpp"
 #include "core/error.hpp"
+#include "io/ome_xml.hpp"
 #include "io/slab_source.hpp"
 
 namespace sparsecast {
@@ -174,12 +175,21 @@ void read_page(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string& 
   else read_strips(tif, f, dst, what);
 }
 
+// The OME-XML of the current page's ImageDescription, if it holds any.
+std::optional<OmePixels> read_ome(TIFF* tif, const std::string& what) {
+  const char* description = nullptr;
+  if (!TIFFGetField(tif, TIFFTAG_IMAGEDESCRIPTION, &description) || !description) return std::nullopt;
+  return parse_ome_xml(description, what);
+}
+
 class TiffSource : public SlabSource {
  public:
-  explicit TiffSource(const std::string& path) : path_(path) {
+  TiffSource(const std::string& path, const RawReadOptions& options) : path_(path) {
     TIFFSetWarningHandler(quiet_handler);
     TIFFSetErrorHandler(quiet_handler);
     if (std::filesystem::is_directory(path)) {
+      if (options.channel)
+        throw Error("--channel selects a channel of an OME-TIFF file, and '" + path + "' is a directory of slices");
       for (const auto& e : std::filesystem::directory_iterator(path)) {
         const std::string ext = e.path().extension().string();
         if (e.is_regular_file() && (ext == ".tif" || ext == ".tiff" || ext == ".TIF" || ext == ".TIFF"))
@@ -197,9 +207,13 @@ class TiffSource : public SlabSource {
       tif_.reset(open(path));
       format_ = read_format(tif_.get(), "'" + path + "'");
       check_page_bytes(tif_.get(), format_, "'" + path + "' page 0");
+      ome_ = read_ome(tif_.get(), "'" + path + "'");
       const tdir_t pages = TIFFNumberOfDirectories(tif_.get());
       if (pages == 0) throw Error("'" + path + "' has no TIFF pages");
       info_.dims = {format_.width, format_.height, pages};
+      if (ome_) use_ome(pages, options.channel);
+      else if (options.channel)
+        throw Error("'" + path + "' is not an OME-TIFF: --channel selects a channel of an OME-TIFF only");
     }
     info_.type = format_.type;
     checked::volume_bytes(info_.dims, info_.type, "'" + path + "': TIFF volume " + format_dims(info_.dims));
@@ -207,15 +221,20 @@ class TiffSource : public SlabSource {
   const VolumeInfo& info() const override { return info_; }
   std::string description() const override {
     if (!files_.empty()) return "tiff stack " + path_ + " (" + std::to_string(files_.size()) + " files)";
-    return "tiff " + path_;
+    if (!ome_) return "tiff " + path_;
+    std::string d = "ome-tiff " + path_ + " (spacing in " + ome_->unit;
+    if (ome_->size_c > 1) d += "; channel " + std::to_string(channel_) + " of " + std::to_string(ome_->size_c);
+    if (ome_->size_time > 1) d += "; timepoint 0 of " + std::to_string(ome_->size_time) + ", the others are not read";
+    return d + ")";
   }
   void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override {
     const size_t slice = size_t(format_.width) * format_.height * voxel_size(format_.type);
     for (uint32_t i = 0; i < count; ++i) {
       const uint32_t k = z + i;
       if (files_.empty()) {
-        const std::string what = "'" + path_ + "' page " + std::to_string(k);
-        go_to_page(k, what);
+        const uint32_t page = ome_ ? uint32_t(ome_->page(k, channel_, 0)) : k;
+        const std::string what = "'" + path_ + "' page " + std::to_string(page);
+        go_to_page(page, what);
         const PageFormat f = read_format(tif_.get(), what);
         check_same(f, what);
         check_page_bytes(tif_.get(), f, what);
@@ -238,6 +257,31 @@ class TiffSource : public SlabSource {
     if (!tif) throw Error("'" + file + "' is not a readable TIFF");
     return tif;
   }
+  // An OME-TIFF: z is SizeZ, the pages of one channel at T = 0, the physical sizes the spacing.
+  // Only OME-TIFFs whose planes are all in this file, one per page in DimensionOrder, are read.
+  void use_ome(uint32_t pages, std::optional<uint32_t> channel) {
+    const OmePixels& p = *ome_;
+    const std::string what = "'" + path_ + "'";
+    if (p.planes() != pages)
+      throw Error(what + ": its OME-XML has SizeZ*SizeC*SizeT = " + std::to_string(p.size_z) + "*" +
+                  std::to_string(p.size_c) + "*" + std::to_string(p.size_time) + " = " + std::to_string(p.planes()) +
+                  " planes but the file has " + std::to_string(pages) +
+                  " pages (OME-TIFFs split over several files are not supported)");
+    if (p.size_x != format_.width || p.size_y != format_.height)
+      throw Error(what + ": its OME-XML SizeX x SizeY " + std::to_string(p.size_x) + "x" + std::to_string(p.size_y) +
+                  " differs from page 0 (" + std::to_string(format_.width) + "x" + std::to_string(format_.height) +
+                  ")");
+    if (p.size_c > 1 && !channel)
+      throw Error(what + " is an OME-TIFF with " + std::to_string(p.size_c) + " channels: pass --channel 0.." +
+                  std::to_string(p.size_c - 1) + " to convert one of them");
+    if (channel && *channel >= p.size_c)
+      throw Error(what + ": --channel " + std::to_string(*channel) + " does not exist (the OME-TIFF has " +
+                  std::to_string(p.size_c) + " channel" + (p.size_c == 1 ? "" : "s") + ", 0.." +
+                  std::to_string(p.size_c - 1) + ")");
+    channel_ = channel.value_or(0);
+    info_.dims[2] = p.size_z;
+    info_.spacing = p.spacing;
+  }
   // A slice of a directory stack is one page; reading page 0 of a multi-page file and dropping
   // the rest silently lost most of the data.
   static void check_single_page(TIFF* tif, const std::string& what) {
@@ -245,13 +289,17 @@ class TiffSource : public SlabSource {
       throw Error(what + " has more than one page; a directory of TIFF slices takes single-page files "
                          "(open a multi-page file by its own name)");
   }
-  // Makes page k current: the next page with TIFFReadDirectory (slabs are read in order), any
-  // other with TIFFSetDirectory, which walks from the first page. tdir_t is 32-bit; the cast to
-  // uint16_t this replaces read page 0 for page 65536.
+  // Makes page k current: a later page with TIFFReadDirectory (slabs are read in order; the pages
+  // of one OME channel skip the others), an earlier one with TIFFSetDirectory, which walks from the
+  // first page. tdir_t is 32-bit; the cast to uint16_t this replaces read page 0 for page 65536.
   void go_to_page(uint32_t k, const std::string& what) {
     if (k == page_) return;
-    const bool next = page_ != kNoPage && k == page_ + 1;
-    const bool ok = next ? TIFFReadDirectory(tif_.get()) : TIFFSetDirectory(tif_.get(), tdir_t(k));
+    bool ok = true;
+    if (page_ != kNoPage && k > page_) {
+      for (uint32_t p = page_; ok && p < k; ++p) ok = TIFFReadDirectory(tif_.get());
+    } else {
+      ok = TIFFSetDirectory(tif_.get(), tdir_t(k));
+    }
     page_ = ok ? k : kNoPage;
     if (!ok) throw Error(what + " cannot be read");
   }
@@ -266,10 +314,14 @@ class TiffSource : public SlabSource {
   uint32_t page_ = 0;  // the current page of tif_ (TIFFOpen reads the first), kNoPage after an error
   PageFormat format_;
   VolumeInfo info_;
+  std::optional<OmePixels> ome_;
+  uint32_t channel_ = 0;
 };
 
 }  // namespace
 
-std::unique_ptr<SlabSource> open_tiff_source(const std::string& path) { return std::make_unique<TiffSource>(path); }
+std::unique_ptr<SlabSource> open_tiff_source(const std::string& path, const RawReadOptions& options) {
+  return std::make_unique<TiffSource>(path, options);
+}
 
 }  // namespace sparsecast
