@@ -1,0 +1,314 @@
+// The TIFF variants that Fiji and acquisition software write: BigTIFF, tiled pages, strips of any
+// height, OME-TIFF (spacing, channels), and the errors for such files that lie. Every fixture is
+// written here with libtiff and compared byte for byte with what the reader returns.
+#include <gtest/gtest.h>
+#include <tiffio.h>
+
+#include <cstring>
+#include <fstream>
+#include <iterator>
+
+#include "core/error.hpp"
+#include "io/ome_xml.hpp"
+#include "io/slab_source.hpp"
+#include "test_helpers.hpp"
+
+using namespace sparsecast;
+
+namespace {
+
+// How the pages of a fixture are laid out: tiles when tile_width > 0, else strips of rows_per_strip.
+struct Layout {
+  uint32_t tile_width = 0, tile_height = 0, rows_per_strip = 7;
+  bool big = false;  // BigTIFF
+  uint16_t compression = COMPRESSION_NONE;
+};
+
+DenseVolume noise(Dims dims, VoxelType type) { return test_support::synth(SynthShape::Noise, dims, type); }
+
+void write_page(TIFF* tif, const DenseVolume& v, uint32_t z, const Layout& l, const std::string& description) {
+  const uint32_t w = v.info.dims[0], h = v.info.dims[1];
+  const size_t voxel = voxel_size(v.info.type), row = size_t(w) * voxel;
+  const uint8_t* page = v.data.data() + row * h * z;
+  TIFFSetField(tif, TIFFTAG_IMAGEWIDTH, w);
+  TIFFSetField(tif, TIFFTAG_IMAGELENGTH, h);
+  TIFFSetField(tif, TIFFTAG_BITSPERSAMPLE, uint16_t(8 * voxel));
+  TIFFSetField(tif, TIFFTAG_SAMPLESPERPIXEL, uint16_t(1));
+  TIFFSetField(tif, TIFFTAG_SAMPLEFORMAT, v.info.type == VoxelType::Float32 ? SAMPLEFORMAT_IEEEFP : SAMPLEFORMAT_UINT);
+  TIFFSetField(tif, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK);
+  TIFFSetField(tif, TIFFTAG_PLANARCONFIG, PLANARCONFIG_CONTIG);
+  TIFFSetField(tif, TIFFTAG_COMPRESSION, l.compression);
+  if (!description.empty()) TIFFSetField(tif, TIFFTAG_IMAGEDESCRIPTION, description.c_str());
+  if (l.tile_width) {
+    TIFFSetField(tif, TIFFTAG_TILEWIDTH, l.tile_width);
+    TIFFSetField(tif, TIFFTAG_TILELENGTH, l.tile_height);
+    const size_t tile_row = l.tile_width * voxel;
+    std::vector<uint8_t> tile(tile_row * l.tile_height);
+    for (uint32_t y = 0; y < h; y += l.tile_height)
+      for (uint32_t x = 0; x < w; x += l.tile_width) {
+        std::fill(tile.begin(), tile.end(), 0xEE);  // padding the reader must clip away
+        for (uint32_t r = 0; r < l.tile_height && y + r < h; ++r)
+          std::memcpy(&tile[tile_row * r], page + row * (y + r) + x * voxel, std::min(l.tile_width, w - x) * voxel);
+        ASSERT_GE(TIFFWriteEncodedTile(tif, TIFFComputeTile(tif, x, y, 0, 0), tile.data(), tmsize_t(tile.size())), 0);
+      }
+  } else {
+    TIFFSetField(tif, TIFFTAG_ROWSPERSTRIP, l.rows_per_strip);
+    for (uint32_t s = 0, y = 0; y < h; ++s, y += l.rows_per_strip)
+      ASSERT_GE(TIFFWriteEncodedStrip(tif, s, const_cast<uint8_t*>(page + row * y),
+                                      tmsize_t(row * std::min(l.rows_per_strip, h - y))), 0);
+  }
+  TIFFWriteDirectory(tif);
+}
+
+// One page per z slice of `v`; the first page carries `description`.
+void write_tiff(const std::string& path, const DenseVolume& v, const Layout& l, const std::string& description = "") {
+  TIFF* tif = TIFFOpen(path.c_str(), l.big ? "w8" : "w");
+  ASSERT_NE(tif, nullptr);
+  for (uint32_t z = 0; z < v.info.dims[2]; ++z) write_page(tif, v, z, l, z == 0 ? description : "");
+  TIFFClose(tif);
+}
+
+std::vector<uint8_t> read_all(SlabSource& s) {
+  std::vector<uint8_t> out(s.info().byte_size());
+  s.read_slices(0, s.info().dims[2], out.data());
+  return out;
+}
+
+// The message of the Error that opening (and reading all of) `path` throws; a failure if none.
+std::string error_of(const std::string& path, const RawReadOptions& options = {}) {
+  try {
+    auto s = open_slab_source(path, options);
+    read_all(*s);
+    ADD_FAILURE() << path << " was read as " << format_dims(s->info().dims);
+  } catch (const Error& e) {
+    const std::string message = e.what();
+    EXPECT_EQ(message.find('\n'), std::string::npos) << "not one line: " << message;
+    return message;
+  }
+  return "";
+}
+
+void expect_has(const std::string& message, std::initializer_list<std::string> parts) {
+  for (const std::string& p : parts)
+    EXPECT_NE(message.find(p), std::string::npos) << "'" << p << "' not in: " << message;
+}
+
+std::string ome_xml(const std::string& order, uint32_t w, uint32_t h, uint32_t z, uint32_t c, uint32_t t,
+                    const std::string& physical) {
+  return "<?xml version=\"1.0\" encoding=\"UTF-8\"?><OME xmlns=\"http://www.openmicroscopy.org/Schemas/OME/2016-06\">"
+         "<Image ID=\"Image:0\"><Pixels ID=\"Pixels:0\" DimensionOrder=\"" + order + "\" Type=\"uint16\" SizeX=\"" +
+         std::to_string(w) + "\" SizeY=\"" + std::to_string(h) + "\" SizeZ=\"" + std::to_string(z) + "\" SizeC=\"" +
+         std::to_string(c) + "\" SizeT=\"" + std::to_string(t) + "\" " + physical +
+         "><Channel ID=\"Channel:0:0\"/></Pixels></Image></OME>";
+}
+
+// Planes of a (Z, C, T) stack, in the page order of `order`, as one volume of z*c*t pages; `planes`
+// holds plane (z, c, t) at z + Z * (c + C * t).
+DenseVolume interleave(const DenseVolume& planes, const OmePixels& p) {
+  DenseVolume out = planes;
+  const size_t slice = planes.data.size() / planes.info.dims[2];
+  for (uint32_t t = 0; t < p.size_time; ++t)
+    for (uint32_t c = 0; c < p.size_c; ++c)
+      for (uint32_t z = 0; z < p.size_z; ++z)
+        std::memcpy(&out.data[slice * p.page(z, c, t)], &planes.data[slice * (z + p.size_z * (c + p.size_c * t))],
+                    slice);
+  return out;
+}
+
+// The 12 little-endian bytes of IFD entry `tag` in the first IFD of a classic TIFF written here.
+size_t entry_at(const std::vector<char>& bytes, uint16_t tag) {
+  uint32_t ifd = 0;
+  uint16_t n = 0;
+  std::memcpy(&ifd, &bytes[4], 4);
+  std::memcpy(&n, &bytes[ifd], 2);
+  for (uint16_t i = 0; i < n; ++i) {
+    uint16_t t = 0;
+    std::memcpy(&t, &bytes[ifd + 2 + 12 * i], 2);
+    if (t == tag) return ifd + 2 + 12 * i;
+  }
+  ADD_FAILURE() << "no tag " << tag;
+  return 0;
+}
+
+// Sets the (inline, single) value of `tag`, as a LONG, in the first IFD of the file at `path`.
+void patch_value(const std::string& path, uint16_t tag, uint32_t value) {
+  std::vector<char> bytes;
+  {
+    std::ifstream in(path, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  const size_t entry = entry_at(bytes, tag);
+  const uint16_t long_type = TIFF_LONG;  // libtiff writes small values as SHORT
+  std::memcpy(&bytes[entry + 2], &long_type, 2);
+  std::memcpy(&bytes[entry + 8], &value, 4);
+  std::ofstream(path, std::ios::binary).write(bytes.data(), std::streamsize(bytes.size()));
+}
+
+const VoxelType kTypes[] = {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Float32};
+
+}  // namespace
+
+TEST(TiffFormats, TiledPagesOfEveryTypeWithClippedEdgeTiles) {
+  test_support::TempDir dir;
+  for (VoxelType type : kTypes)
+    for (uint16_t compression : {COMPRESSION_NONE, COMPRESSION_ADOBE_DEFLATE}) {
+      const DenseVolume v = noise({37, 23, 4}, type);
+      const std::string path =
+          dir.file("tiled" + std::to_string(int(type)) + "_" + std::to_string(compression) + ".tif");
+      write_tiff(path, v, {.tile_width = 16, .tile_height = 16, .compression = compression});
+      auto s = open_slab_source(path, {});
+      EXPECT_EQ(s->info().dims, v.info.dims);
+      EXPECT_EQ(s->info().type, type);
+      EXPECT_EQ(read_all(*s), v.data) << path;
+    }
+}
+
+TEST(TiffFormats, StripsOfSevenRowsOfEveryType) {
+  test_support::TempDir dir;
+  for (VoxelType type : kTypes) {
+    const DenseVolume v = noise({37, 23, 3}, type);
+    const std::string path = dir.file("strips" + std::to_string(int(type)) + ".tif");
+    write_tiff(path, v, {.rows_per_strip = 7});
+    auto s = open_slab_source(path, {});
+    EXPECT_EQ(read_all(*s), v.data) << path;
+    // Out of order, as the converter never does but a reader must allow.
+    std::vector<uint8_t> last(v.data.size() / 3);
+    s->read_slices(2, 1, last.data());
+    s->read_slices(0, 1, last.data());
+    EXPECT_TRUE(std::equal(last.begin(), last.end(), v.data.begin()));
+  }
+}
+
+TEST(TiffFormats, BigTiffTiledAndStriped) {
+  test_support::TempDir dir;
+  for (VoxelType type : kTypes) {
+    const DenseVolume v = noise({37, 23, 5}, type);
+    const std::string tiled = dir.file("big_tiled" + std::to_string(int(type)) + ".tif");
+    write_tiff(tiled, v, {.tile_width = 16, .tile_height = 32, .big = true});
+    std::ifstream in(tiled, std::ios::binary);
+    char magic[4] = {};
+    in.read(magic, 4);
+    ASSERT_EQ(std::string(magic, 4), std::string("II+\0", 4));  // a BigTIFF, not a classic one
+    auto t = open_slab_source(tiled, {});
+    EXPECT_EQ(t->description().rfind("tiff ", 0), 0u) << t->description();
+    EXPECT_EQ(t->info().dims, v.info.dims);
+    EXPECT_EQ(read_all(*t), v.data);
+    const std::string striped = dir.file("big_strips" + std::to_string(int(type)) + ".tif");
+    write_tiff(striped, v, {.rows_per_strip = 7, .big = true, .compression = COMPRESSION_LZW});
+    auto s = open_slab_source(striped, {});
+    EXPECT_EQ(read_all(*s), v.data);
+  }
+}
+
+TEST(OmeTiff, OneChannelOfTwoInEitherOrderWithItsPhysicalSizes) {
+  test_support::TempDir dir;
+  for (const std::string order : {"XYZCT", "XYCZT"}) {
+    OmePixels p;
+    p.size_x = 37, p.size_y = 23, p.size_z = 3, p.size_c = 2, p.dimension_order = order;
+    const DenseVolume planes = noise({37, 23, 6}, VoxelType::UInt16);
+    const std::string path = dir.file("ome_" + order + ".ome.tif");
+    write_tiff(path, interleave(planes, p), {.tile_width = 16, .tile_height = 16},
+               ome_xml(order, 37, 23, 3, 2, 1, "PhysicalSizeX=\"0.25\" PhysicalSizeY=\"0.25\" PhysicalSizeZ=\"2\""));
+    RawReadOptions options;
+    options.channel = 1;
+    auto s = open_slab_source(path, options);
+    EXPECT_EQ(s->info().dims, (Dims{37, 23, 3}));
+    EXPECT_EQ(s->info().spacing.x, 0.25);
+    EXPECT_EQ(s->info().spacing.y, 0.25);
+    EXPECT_EQ(s->info().spacing.z, 2.0);
+    const size_t slice = planes.data.size() / 6;
+    const std::vector<uint8_t> channel1(planes.data.begin() + std::ptrdiff_t(3 * slice), planes.data.end());
+    EXPECT_EQ(read_all(*s), channel1) << order;
+    expect_has(s->description(), {"ome-tiff", "channel 1 of 2"});
+  }
+}
+
+TEST(OmeTiff, MixedUnitsBecomeMicrometresAndAMissingSizeStaysOne) {
+  test_support::TempDir dir;
+  const DenseVolume v = noise({20, 16, 2}, VoxelType::UInt8);
+  const std::string path = dir.file("units.ome.tif");
+  write_tiff(path, v, {},
+             ome_xml("XYZCT", 20, 16, 2, 1, 1, "PhysicalSizeX=\"250\" PhysicalSizeXUnit=\"nm\" PhysicalSizeZ=\"1.5\""));
+  auto s = open_slab_source(path, {});  // one channel: no --channel needed
+  EXPECT_DOUBLE_EQ(s->info().spacing.x, 0.25);
+  EXPECT_DOUBLE_EQ(s->info().spacing.y, 1.0);  // missing, in µm
+  EXPECT_DOUBLE_EQ(s->info().spacing.z, 1.5);
+  EXPECT_EQ(read_all(*s), v.data);
+}
+
+TEST(OmeTiff, TimepointsAfterTheFirstAreSaidToBeSkipped) {
+  test_support::TempDir dir;
+  OmePixels p;
+  p.size_x = 20, p.size_y = 16, p.size_z = 2, p.size_time = 3;
+  const DenseVolume planes = noise({20, 16, 6}, VoxelType::UInt8);
+  const std::string path = dir.file("time.ome.tif");
+  write_tiff(path, interleave(planes, p), {}, ome_xml("XYZCT", 20, 16, 2, 1, 3, ""));
+  auto s = open_slab_source(path, {});
+  EXPECT_EQ(s->info().dims, (Dims{20, 16, 2}));
+  const std::vector<uint8_t> t0(planes.data.begin(), planes.data.begin() + std::ptrdiff_t(planes.data.size() / 3));
+  EXPECT_EQ(read_all(*s), t0);
+  expect_has(s->description(), {"timepoint 0 of 3"});
+}
+
+TEST(OmeTiff, ChannelErrors) {
+  test_support::TempDir dir;
+  const DenseVolume v = noise({20, 16, 4}, VoxelType::UInt8);
+  const std::string two = dir.file("two.ome.tif");
+  write_tiff(two, v, {}, ome_xml("XYZCT", 20, 16, 2, 2, 1, ""));
+  expect_has(error_of(two), {"'" + two + "'", "2 channels", "--channel"});
+  RawReadOptions options;
+  options.channel = 2;
+  expect_has(error_of(two, options), {"'" + two + "'", "--channel 2 does not exist", "2 channels"});
+  const std::string plain = dir.file("plain.tif");
+  write_tiff(plain, v, {});
+  expect_has(error_of(plain, options), {"'" + plain + "'", "not an OME-TIFF"});
+  const std::string raw = dir.file("v_4x4x4_uint8.raw");
+  std::ofstream(raw, std::ios::binary) << std::string(64, 'x');
+  expect_has(error_of(raw, options), {"'" + raw + "'", "--channel", "not a TIFF"});
+}
+
+TEST(HostileTiff, OmeXmlThatLiesOrDoesNotParse) {
+  test_support::TempDir dir;
+  const DenseVolume v = noise({20, 16, 4}, VoxelType::UInt8);
+  const std::string count = dir.file("count.ome.tif");
+  write_tiff(count, v, {}, ome_xml("XYZCT", 20, 16, 3, 2, 1, ""));
+  expect_has(error_of(count), {"'" + count + "'", "SizeZ*SizeC*SizeT = 3*2*1 = 6", "4 pages"});
+  const std::string broken = dir.file("broken.ome.tif");
+  write_tiff(broken, v, {}, "<OME><Image><Pixels SizeX=\"20\"</Image>");
+  expect_has(error_of(broken), {"'" + broken + "'", "OME-XML does not parse"});
+  const std::string order = dir.file("order.ome.tif");
+  write_tiff(order, v, {}, ome_xml("XYZZT", 20, 16, 4, 1, 1, ""));
+  expect_has(error_of(order), {"'" + order + "'", "DimensionOrder"});
+  const std::string size = dir.file("size.ome.tif");
+  write_tiff(size, v, {}, ome_xml("XYZCT", 21, 16, 4, 1, 1, ""));
+  expect_has(error_of(size), {"'" + size + "'", "21x16", "differs"});
+  const std::string zero = dir.file("zero.ome.tif");
+  write_tiff(zero, v, {}, ome_xml("XYZCT", 20, 16, 0, 1, 1, ""));
+  expect_has(error_of(zero), {"'" + zero + "'", "SizeZ=\"0\""});
+}
+
+TEST(HostileTiff, TilesBeyondTheFileOrTooLarge) {
+  test_support::TempDir dir;
+  const DenseVolume v = noise({16, 16, 1}, VoxelType::UInt8);  // one tile: its offset is inline in the IFD
+  const std::string offset = dir.file("offset.tif");
+  write_tiff(offset, v, {.tile_width = 16, .tile_height = 16});
+  patch_value(offset, TIFFTAG_TILEOFFSETS, 1u << 30);
+  expect_has(error_of(offset), {"'" + offset + "' page 0", "tile 0", "passes the end of the file"});
+  const std::string bytes = dir.file("bytes.tif");
+  write_tiff(bytes, v, {.tile_width = 16, .tile_height = 16});
+  patch_value(bytes, TIFFTAG_TILEBYTECOUNTS, 1u << 30);
+  expect_has(error_of(bytes), {"'" + bytes + "' page 0", "tile 0", "passes the end of the file"});
+  const std::string short_tile = dir.file("short.tif");
+  write_tiff(short_tile, v, {.tile_width = 16, .tile_height = 16});
+  patch_value(short_tile, TIFFTAG_TILEBYTECOUNTS, 100);
+  expect_has(error_of(short_tile), {"'" + short_tile + "' page 0", "tiles hold 100 bytes"});
+  const std::string huge = dir.file("huge.tif");
+  write_tiff(huge, v, {.tile_width = 16, .tile_height = 16});
+  patch_value(huge, TIFFTAG_TILEWIDTH, 1u << 16);
+  patch_value(huge, TIFFTAG_TILELENGTH, 1u << 16);
+  expect_has(error_of(huge), {"'" + huge + "'", "65536x65536 tiles"});
+  const std::string strip = dir.file("strip.tif");
+  write_tiff(strip, v, {.rows_per_strip = 16});
+  patch_value(strip, TIFFTAG_STRIPOFFSETS, 1u << 30);
+  expect_has(error_of(strip), {"'" + strip + "' page 0", "strip 0", "passes the end of the file"});
+}
