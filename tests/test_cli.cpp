@@ -1,6 +1,7 @@
 // End-to-end tests of the `sparsecast` command: what a user or a script sees.
 #include <gtest/gtest.h>
 #include <sys/wait.h>
+#include <tiffio.h>
 
 #include <cstdlib>
 #include <filesystem>
@@ -242,6 +243,47 @@ TEST_F(Cli, ConvertInfoExportAndRenderFromBrickFile) {
   EXPECT_FALSE(std::filesystem::exists(dir_.file("flip.raw"))) << "partial output left behind";
   for (const auto& entry : std::filesystem::directory_iterator(dir_.path()))
     EXPECT_EQ(entry.path().string().find(".tmp-"), std::string::npos) << entry.path();
+}
+
+TEST_F(Cli, ConvertOmeTiffChannelKeepsItsPhysicalSizes) {
+  // Two channels of 3 planes (XYZCT), 24x20 uint8, 0.5 x 0.5 x 2 µm: channel 1 is pages 3..5.
+  const std::string tif = dir_.file("two.ome.tif");
+  const std::string xml =
+      "<OME xmlns=\"http://www.openmicroscopy.org/Schemas/OME/2016-06\"><Image ID=\"Image:0\"><Pixels ID=\"Pixels:0\" "
+      "DimensionOrder=\"XYZCT\" Type=\"uint8\" SizeX=\"24\" SizeY=\"20\" SizeZ=\"3\" SizeC=\"2\" SizeT=\"1\" "
+      "PhysicalSizeX=\"0.5\" PhysicalSizeY=\"0.5\" PhysicalSizeZ=\"2\"/></Image></OME>";
+  TIFF* out = TIFFOpen(tif.c_str(), "w");
+  ASSERT_NE(out, nullptr);
+  std::vector<uint8_t> page(24 * 20);
+  for (uint32_t p = 0; p < 6; ++p) {
+    TIFFSetField(out, TIFFTAG_IMAGEWIDTH, 24u);
+    TIFFSetField(out, TIFFTAG_IMAGELENGTH, 20u);
+    TIFFSetField(out, TIFFTAG_BITSPERSAMPLE, uint16_t(8));
+    TIFFSetField(out, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK);
+    TIFFSetField(out, TIFFTAG_ROWSPERSTRIP, 20u);
+    if (p == 0) TIFFSetField(out, TIFFTAG_IMAGEDESCRIPTION, xml.c_str());
+    std::fill(page.begin(), page.end(), uint8_t(p < 3 ? 10 : 200 + p));
+    TIFFWriteEncodedStrip(out, 0, page.data(), tmsize_t(page.size()));
+    TIFFWriteDirectory(out);
+  }
+  TIFFClose(out);
+  CommandResult r = run("convert " + tif + " -o " + dir_.file("c.scv"));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("2 channels: pass --channel 0..1"), std::string::npos) << r.err;
+  r = run("convert " + tif + " -o " + dir_.file("c.scv") + " --channel 1");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = run("info " + dir_.file("c.scv") + " --json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["dims"], nlohmann::json({24, 20, 3}));
+  EXPECT_EQ(j["spacing"], nlohmann::json({0.5, 0.5, 2.0}));
+  EXPECT_EQ(j["value_range"], nlohmann::json({203.0, 205.0}));  // channel 1 only
+  // The command line's spacing wins over the file's; --channel needs a TIFF.
+  ASSERT_EQ(run("convert " + tif + " -o " + dir_.file("s.scv") + " --channel 0 --spacing 1,1,1").exit_code, 0);
+  EXPECT_EQ(nlohmann::json::parse(run("info " + dir_.file("s.scv") + " --json").out)["spacing"],
+            nlohmann::json({1.0, 1.0, 1.0}));
+  const std::string vol = synth("n_8x8x8_uint8.raw", "--shape noise --dims 8x8x8 --type uint8");
+  expect_clean_failure("convert " + vol + " -o " + dir_.file("r.scv") + " --channel 0");
 }
 
 TEST_F(Cli, ConvertsTheSharedNrrdToItsPublishedChecksum) {
