@@ -236,7 +236,7 @@ TEST(OmeTiff, MixedUnitsBecomeMicrometresAndAMissingSizeStaysOne) {
   EXPECT_EQ(read_all(*s), v.data);
 }
 
-TEST(OmeTiff, TimepointsAfterTheFirstAreSaidToBeSkipped) {
+TEST(OmeTiff, TimepointZeroUnlessAskedAndTheOthersSaidToBeSkipped) {
   test_support::TempDir dir;
   OmePixels p;
   p.size_x = 20, p.size_y = 16, p.size_z = 2, p.size_time = 3;
@@ -248,6 +248,17 @@ TEST(OmeTiff, TimepointsAfterTheFirstAreSaidToBeSkipped) {
   const std::vector<uint8_t> t0(planes.data.begin(), planes.data.begin() + std::ptrdiff_t(planes.data.size() / 3));
   EXPECT_EQ(read_all(*s), t0);
   expect_has(s->description(), {"timepoint 0 of 3"});
+  RawReadOptions options;
+  options.timepoint = 2;
+  auto t2 = open_slab_source(path, options);
+  const std::vector<uint8_t> want(planes.data.begin() + std::ptrdiff_t(2 * t0.size()), planes.data.end());
+  EXPECT_EQ(read_all(*t2), want);
+  expect_has(t2->description(), {"timepoint 2 of 3"});
+  options.timepoint = 3;
+  expect_has(error_of(path, options), {"'" + path + "'", "--timepoint 3 does not exist", "3 timepoints"});
+  const std::string raw = dir.file("v_4x4x4_uint8.raw");
+  std::ofstream(raw, std::ios::binary) << std::string(64, 'x');
+  expect_has(error_of(raw, options), {"'" + raw + "'", "--timepoint", "not a TIFF"});
 }
 
 TEST(OmeTiff, ChannelErrors) {

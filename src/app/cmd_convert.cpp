@@ -39,7 +39,7 @@ void refuse_existing(const std::string& path, bool force) {
 
 struct ConvertCli {
   std::string input, output, dims, type, spacing;
-  std::optional<uint32_t> channel;
+  std::optional<uint32_t> channel, timepoint;
   bool force = false;
   int level = 3;
 };
@@ -56,6 +56,7 @@ void run_convert(const ConvertCli& o) {
     if (!(raw.spacing.x > 0 && raw.spacing.y > 0 && raw.spacing.z > 0)) throw Error("--spacing must be positive");
   }
   raw.channel = o.channel;
+  raw.timepoint = o.timepoint;
   if (ScvReader::is_scv(o.input)) throw Error("'" + o.input + "' is already a brick file");
   auto source = open_slab_source(o.input, raw);
   const VolumeInfo info = source->info();
@@ -218,6 +219,7 @@ void add_convert_commands(CLI::App& app) {
   convert->add_option("--type", c->type, "Raw voxel type");
   convert->add_option("--spacing", c->spacing, "Voxel spacing X,Y,Z (overrides an OME-TIFF's physical sizes)");
   convert->add_option("--channel", c->channel, "Channel of a multi-channel OME-TIFF to convert (0-based)");
+  convert->add_option("--timepoint", c->timepoint, "Timepoint of an OME-TIFF to convert (0-based; default 0)");
   convert->add_option("--zstd-level", c->level, "zstd compression level of the bricks (block summaries: level 1)")
       ->capture_default_str();
   convert->add_flag("--force", c->force, "Overwrite an existing output");

@@ -75,12 +75,17 @@ void pread_rows(int fd, const std::string& path, uint64_t data_offset, const Vol
   }
 }
 
+void refuse_plane_options(const RawReadOptions& options, const std::string& path, const std::string& is) {
+  if (options.channel) throw Error("--channel selects a channel of an OME-TIFF, and '" + path + "' " + is);
+  if (options.timepoint) throw Error("--timepoint selects a timepoint of an OME-TIFF, and '" + path + "' " + is);
+}
+
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options) {
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) return open_tiff_source(path, options);
   require_regular_file(path);  // before the fopen below, which a FIFO would block
   if (std::filesystem::path(path).extension() == ".vdb") {
-    if (options.channel) throw Error("--channel selects a channel of an OME-TIFF, and '" + path + "' is a .vdb");
+    refuse_plane_options(options, path, "is a .vdb");
     return open_vdb_source(path);
   }
   uint8_t magic[8] = {};
@@ -94,10 +99,10 @@ std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawR
     };
     const bool tiff = n >= 4 && (version(42) || version(43));
     if (tiff) return open_tiff_source(path, options);
-    if (options.channel) throw Error("--channel selects a channel of an OME-TIFF, and '" + path + "' is not a TIFF");
+    refuse_plane_options(options, path, "is not a TIFF");
     if (n >= 7 && std::memcmp(magic, "NRRD000", 7) == 0) return open_nrrd_source(path);
   }
-  if (options.channel) throw Error("--channel selects a channel of an OME-TIFF, and '" + path + "' is not a TIFF");
+  refuse_plane_options(options, path, "is not a TIFF");
   return open_raw_source(path, options);
 }
 

@@ -43,9 +43,13 @@ std::unique_ptr<SlabSource> open_tiff_source(const std::string& path, const RawR
 // OpenVDB: the first float grid (or `grid`), its active-voxel bounding box (vdb_source.cpp).
 std::unique_ptr<SlabSource> open_vdb_source(const std::string& path, const std::string& grid = "");
 
+// Throws an Error saying that `path` "is" what `is` says (e.g. "is not a TIFF") when `options` picks
+// OME-TIFF planes (--channel, --timepoint): other inputs have none to pick.
+void refuse_plane_options(const RawReadOptions& options, const std::string& path, const std::string& is);
+
 // Picks the reader by content: a .vdb file is OpenVDB, a directory is a TIFF stack, "NRRD000" starts a NRRD header,
 // "II*\0" / "MM\0*" a TIFF and "II+\0" / "MM\0+" a BigTIFF; anything else is raw. Spacing from `options`
-// overrides the file's when given (non-default); `options.channel` is for OME-TIFFs only (an Error otherwise).
+// overrides the file's when given (non-default); `options.channel` and `timepoint` are for OME-TIFFs only.
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options);
 
 }  // namespace sparsecast

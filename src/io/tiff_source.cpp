@@ -188,8 +188,7 @@ class TiffSource : public SlabSource {
     TIFFSetWarningHandler(quiet_handler);
     TIFFSetErrorHandler(quiet_handler);
     if (std::filesystem::is_directory(path)) {
-      if (options.channel)
-        throw Error("--channel selects a channel of an OME-TIFF file, and '" + path + "' is a directory of slices");
+      refuse_plane_options(options, path, "is a directory of slices");
       for (const auto& e : std::filesystem::directory_iterator(path)) {
         const std::string ext = e.path().extension().string();
         if (e.is_regular_file() && (ext == ".tif" || ext == ".tiff" || ext == ".TIF" || ext == ".TIFF"))
@@ -211,9 +210,8 @@ class TiffSource : public SlabSource {
       const tdir_t pages = TIFFNumberOfDirectories(tif_.get());
       if (pages == 0) throw Error("'" + path + "' has no TIFF pages");
       info_.dims = {format_.width, format_.height, pages};
-      if (ome_) use_ome(pages, options.channel);
-      else if (options.channel)
-        throw Error("'" + path + "' is not an OME-TIFF: --channel selects a channel of an OME-TIFF only");
+      if (ome_) use_ome(pages, options);
+      else refuse_plane_options(options, path, "is not an OME-TIFF");
     }
     info_.type = format_.type;
     checked::volume_bytes(info_.dims, info_.type, "'" + path + "': TIFF volume " + format_dims(info_.dims));
@@ -224,7 +222,9 @@ class TiffSource : public SlabSource {
     if (!ome_) return "tiff " + path_;
     std::string d = "ome-tiff " + path_ + " (spacing in " + ome_->unit;
     if (ome_->size_c > 1) d += "; channel " + std::to_string(channel_) + " of " + std::to_string(ome_->size_c);
-    if (ome_->size_time > 1) d += "; timepoint 0 of " + std::to_string(ome_->size_time) + ", the others are not read";
+    if (ome_->size_time > 1)
+      d += "; timepoint " + std::to_string(timepoint_) + " of " + std::to_string(ome_->size_time) +
+           ", the others are not read";
     return d + ")";
   }
   void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override {
@@ -232,7 +232,7 @@ class TiffSource : public SlabSource {
     for (uint32_t i = 0; i < count; ++i) {
       const uint32_t k = z + i;
       if (files_.empty()) {
-        const uint32_t page = ome_ ? uint32_t(ome_->page(k, channel_, 0)) : k;
+        const uint32_t page = ome_ ? uint32_t(ome_->page(k, channel_, timepoint_)) : k;
         const std::string what = "'" + path_ + "' page " + std::to_string(page);
         go_to_page(page, what);
         const PageFormat f = read_format(tif_.get(), what);
@@ -257,9 +257,11 @@ class TiffSource : public SlabSource {
     if (!tif) throw Error("'" + file + "' is not a readable TIFF");
     return tif;
   }
-  // An OME-TIFF: z is SizeZ, the pages of one channel at T = 0, the physical sizes the spacing.
+  // An OME-TIFF: z is SizeZ, the pages of one channel at one timepoint (0 unless asked), the
+  // physical sizes the spacing.
   // Only OME-TIFFs whose planes are all in this file, one per page in DimensionOrder, are read.
-  void use_ome(uint32_t pages, std::optional<uint32_t> channel) {
+  void use_ome(uint32_t pages, const RawReadOptions& options) {
+    const std::optional<uint32_t> channel = options.channel;
     const OmePixels& p = *ome_;
     const std::string what = "'" + path_ + "'";
     if (p.planes() != pages)
@@ -278,7 +280,12 @@ class TiffSource : public SlabSource {
       throw Error(what + ": --channel " + std::to_string(*channel) + " does not exist (the OME-TIFF has " +
                   std::to_string(p.size_c) + " channel" + (p.size_c == 1 ? "" : "s") + ", 0.." +
                   std::to_string(p.size_c - 1) + ")");
+    if (options.timepoint && *options.timepoint >= p.size_time)
+      throw Error(what + ": --timepoint " + std::to_string(*options.timepoint) + " does not exist (the OME-TIFF has " +
+                  std::to_string(p.size_time) + " timepoint" + (p.size_time == 1 ? "" : "s") + ", 0.." +
+                  std::to_string(p.size_time - 1) + ")");
     channel_ = channel.value_or(0);
+    timepoint_ = options.timepoint.value_or(0);
     info_.dims[2] = p.size_z;
     info_.spacing = p.spacing;
   }
@@ -315,7 +322,7 @@ class TiffSource : public SlabSource {
   PageFormat format_;
   VolumeInfo info_;
   std::optional<OmePixels> ome_;
-  uint32_t channel_ = 0;
+  uint32_t channel_ = 0, timepoint_ = 0;
 };
 
 }  // namespace
