@@ -219,7 +219,9 @@ TEST_F(Hostile, ACorruptCoarseStandInBrickIsReportedAndTheFrameStillRenders) {
     EXPECT_NE(r.err.find("of level 1 is corrupt"), std::string::npos) << r.err;
     j = stats(st);
     EXPECT_GE(j["bricks_failed"].get<uint64_t>(), 1u) << mode;
-    if (mode.empty()) EXPECT_EQ(j["coarse_bricks_resident"].get<uint64_t>(), coarse_resident - 1);
+    if (mode.empty()) {
+      EXPECT_EQ(j["coarse_bricks_resident"].get<uint64_t>(), coarse_resident - 1);
+    }
     EXPECT_TRUE(std::filesystem::exists(dir_.file("b.png")));
   }
 }
@@ -282,7 +284,7 @@ TEST_F(Hostile, SignalsRemoveTemporaryOutputsAndExitWith128PlusTheSignal) {
   const std::string vol = synth("n_512x512x128_uint8.raw", "--shape noise --dims 512x512x128");
   const std::string scv = convert(vol, "n.scv");
   for (const int sig : {SIGINT, SIGTERM, SIGHUP}) {
-    for (const std::string command : {"convert " + vol + " --zstd-level 19 -o ", "export " + scv + " -o ",
+    for (const std::string& command : {"convert " + vol + " --zstd-level 19 -o ", "export " + scv + " -o ",
                                       std::string("synth --shape noise --dims 1024x1024x1024 -o ")}) {
       const std::string out = dir_.file("out-" + std::to_string(sig));
       const pid_t pid = spawn(command + out, dir_.file("log"));
