@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <fcntl.h>
 #include <signal.h>
+#include <sys/stat.h>
 #include <sys/statvfs.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -78,10 +79,12 @@ class Hostile : public ::testing::Test {
   sparsecast::test_support::TempDir dir_;
 };
 
-// Starts the command in the background (stdout/stderr to files); returns its pid.
-pid_t spawn(const std::string& args, const std::string& log) {
+// Starts the command in the background (stdout/stderr to files), with signal `ignored` set to
+// SIG_IGN if given (as nohup does); returns its pid.
+pid_t spawn(const std::string& args, const std::string& log, int ignored = 0) {
   const pid_t pid = fork();
   if (pid == 0) {
+    if (ignored) signal(ignored, SIG_IGN);
     const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     dup2(fd, 1);
     dup2(fd, 2);
@@ -118,7 +121,7 @@ TEST_F(Hostile, DeeplyNestedJsonIsOneLineEverywhereJsonIsRead) {
   expect_clean_failure("render --scene " + dir_.file("tf2d.json") + png, "nested deeper than 64");
   std::ofstream(dir_.file("huge.json")) << R"({"volume": {"path": "s_32x32x32_uint8.raw"}, "camera": {"fov": 1e400}})";
   expect_clean_failure("render --scene " + dir_.file("huge.json") + png, "(key 'fov') is outside the range of a double");
-  expect_clean_failure("render --scene " + dir_.path().string() + png, "is not a regular file");
+  expect_clean_failure("render --scene " + dir_.path().string() + png, "is a directory");
 
   // A brick file whose metadata is nested 100,000 deep (valid CRCs): info shows the volume and
   // warns about the metadata.
@@ -278,9 +281,34 @@ TEST_F(Hostile, OutputsHaveOneWriterAndADirectoryIsRefusedUpFront) {
   EXPECT_EQ(run("info " + out).exit_code, 0);
 }
 
+// A FIFO as the input: refused at once (the brick-file probe's open blocked before the readers
+// could say it is not a regular file).
+TEST_F(Hostile, AFifoInputIsRefusedNotWaitedOn) {
+  const std::string fifo = dir_.file("p_8x8x8_uint8.raw");
+  ASSERT_EQ(mkfifo(fifo.c_str(), 0600), 0);
+  for (const std::string& command : {"convert " + fifo + " -o " + dir_.file("o.scv"), "render " + fifo + " -o " +
+                                     dir_.file("o.png")}) {
+    const pid_t pid = spawn(command, dir_.file("log"));
+    int status = 0;
+    const auto t0 = std::chrono::steady_clock::now();
+    while (waitpid(pid, &status, WNOHANG) == 0) {
+      if (std::chrono::steady_clock::now() - t0 > std::chrono::seconds(20)) {
+        kill(pid, SIGKILL);
+        waitpid(pid, &status, 0);
+        ADD_FAILURE() << command << ": still waiting on the FIFO after 20 s";
+        break;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 1) << command;
+    EXPECT_NE(slurp(dir_.file("log")).find("not a regular file"), std::string::npos) << slurp(dir_.file("log"));
+  }
+}
+
 // SIGINT, SIGTERM and SIGHUP while an output is being written: the temporary file is removed,
-// no output appears, the exit status is 128 + signal (the .tmp-PID file stayed behind before).
-TEST_F(Hostile, SignalsRemoveTemporaryOutputsAndExitWith128PlusTheSignal) {
+// no output appears, the process dies by the signal ($? = 128 + signal in a shell; the .tmp-PID
+// file stayed behind before). An ignored SIGHUP (nohup) stays ignored.
+TEST_F(Hostile, SignalsRemoveTemporaryOutputsAndEndTheRunByTheSignal) {
   const std::string vol = synth("n_512x512x128_uint8.raw", "--shape noise --dims 512x512x128");
   const std::string scv = convert(vol, "n.scv");
   for (const int sig : {SIGINT, SIGTERM, SIGHUP}) {
@@ -303,8 +331,8 @@ TEST_F(Hostile, SignalsRemoveTemporaryOutputsAndExitWith128PlusTheSignal) {
       }
       kill(pid, sig);
       waitpid(pid, &status, 0);
-      EXPECT_TRUE(WIFEXITED(status)) << command << " signal " << sig;
-      EXPECT_EQ(WEXITSTATUS(status), 128 + sig) << command << ": " << slurp(dir_.file("log"));
+      // Dies by the signal after cleaning up: a shell's $? is 128 + signal.
+      EXPECT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == sig) << command << ": " << slurp(dir_.file("log"));
       EXPECT_FALSE(has_temporary(dir_.path())) << command << " signal " << sig;
       EXPECT_FALSE(std::filesystem::exists(out)) << command;
     }
@@ -319,11 +347,21 @@ TEST_F(Hostile, SignalsRemoveTemporaryOutputsAndExitWith128PlusTheSignal) {
     kill(pid, sig);
     int status = 0;
     waitpid(pid, &status, 0);
-    EXPECT_TRUE(WIFEXITED(status)) << "render, signal " << sig;
-    EXPECT_EQ(WEXITSTATUS(status), 128 + sig) << "render: " << slurp(dir_.file("log"));
+    EXPECT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == sig) << "render: " << slurp(dir_.file("log"));
     EXPECT_FALSE(std::filesystem::exists(png));
     EXPECT_FALSE(has_temporary(dir_.path()));
   }
+  // Started with SIGHUP ignored (nohup): a hang-up does not stop the run.
+  const std::string out = dir_.file("nohup.scv");
+  const pid_t pid = spawn("convert " + vol + " --zstd-level 19 -o " + out, dir_.file("log"), SIGHUP);
+  const auto t0 = std::chrono::steady_clock::now();
+  while (!has_temporary(dir_.path()) && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(30))
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  kill(pid, SIGHUP);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << slurp(dir_.file("log"));
+  EXPECT_TRUE(std::filesystem::exists(out));
 }
 
 // A full disk: the failure says "No space left on device" and leaves nothing behind. The disk is

@@ -8,6 +8,7 @@
 
 #include "convert/brick_converter.hpp"
 #include "core/atomic_file.hpp"
+#include "core/block_grid.hpp"
 #include "core/checked.hpp"
 #include "core/error.hpp"
 #include "core/json_input.hpp"
@@ -267,7 +268,7 @@ TEST(JsonInput, NestingSizeAndNumbersAreBoundedBeforeParsing) {
     read_json_file(dir.path().string(), "scene file");
     FAIL() << "a directory was read as JSON";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("is not a regular file"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("is a directory"), std::string::npos) << e.what();
   }
   EXPECT_THROW(read_json_file("/dev/zero", "scene file"), Error);
   EXPECT_THROW(read_json_file(dir.file("missing.json"), "scene file"), Error);
@@ -322,4 +323,15 @@ TEST(AtomicFile, NeverReplacesAFileThatAppearedWhileItWrote) {
     EXPECT_EQ(text, "mine");
   }
   EXPECT_THROW(AtomicFile(dir.path().string()), Error);  // -o DIR: refused before any work
+}
+
+TEST(ValueMapping, ConstantHugeFloatVolumesAndNaNSummariesStayDefined) {
+  // lo + 1 == lo at 1e20: the scale was infinite and (v - lo) * inf = NaN reached uint32_t().
+  const ValueMapping m = make_value_mapping(VoxelType::Float32, 1e20, 1e20, 4096);
+  EXPECT_GT(m.hi, m.lo);
+  EXPECT_TRUE(std::isfinite(m.scale));
+  const uint32_t r = pack_block_range(1e20, 1e20, m);
+  EXPECT_LE(r & 0xffff, r >> 16);
+  // A forged summary of NaN: the widest range (never skipped), not undefined behaviour.
+  EXPECT_EQ(pack_block_range(NAN, NAN, make_value_mapping(VoxelType::UInt8, 0, 255, 4096)), 0xffff0000u);
 }

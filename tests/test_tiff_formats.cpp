@@ -278,24 +278,37 @@ TEST(OmeTiff, ChannelErrors) {
   expect_has(error_of(raw, options), {"'" + raw + "'", "--channel", "not a TIFF"});
 }
 
+// OME-XML that lies or does not parse: an error where planes are asked for (--channel); without
+// it the pages are read as z slices with a warning (files of multi-file OME sets converted so
+// before OME-XML was read, and must still).
 TEST(HostileTiff, OmeXmlThatLiesOrDoesNotParse) {
   test_support::TempDir dir;
   const DenseVolume v = noise({20, 16, 4}, VoxelType::UInt8);
+  RawReadOptions channel0;
+  channel0.channel = 0;
+  const auto expect_pages_as_z = [&](const std::string& path) {
+    auto s = open_slab_source(path, {});
+    EXPECT_EQ(s->info().dims, v.info.dims) << path;
+    EXPECT_EQ(read_all(*s), v.data) << path;
+  };
   const std::string count = dir.file("count.ome.tif");
   write_tiff(count, v, {}, ome_xml("XYZCT", 20, 16, 3, 2, 1, ""));
-  expect_has(error_of(count), {"'" + count + "'", "SizeZ*SizeC*SizeT = 3*2*1 = 6", "4 pages"});
+  expect_has(error_of(count, channel0), {"'" + count + "'", "SizeZ*SizeC*SizeT = 3*2*1 = 6", "4 pages"});
+  expect_pages_as_z(count);
   const std::string broken = dir.file("broken.ome.tif");
   write_tiff(broken, v, {}, "<OME><Image><Pixels SizeX=\"20\"</Image>");
-  expect_has(error_of(broken), {"'" + broken + "'", "OME-XML does not parse"});
+  expect_has(error_of(broken, channel0), {"'" + broken + "'", "OME-XML does not parse"});
+  expect_pages_as_z(broken);
   const std::string order = dir.file("order.ome.tif");
   write_tiff(order, v, {}, ome_xml("XYZZT", 20, 16, 4, 1, 1, ""));
-  expect_has(error_of(order), {"'" + order + "'", "DimensionOrder"});
+  expect_has(error_of(order, channel0), {"'" + order + "'", "DimensionOrder"});
   const std::string size = dir.file("size.ome.tif");
   write_tiff(size, v, {}, ome_xml("XYZCT", 21, 16, 4, 1, 1, ""));
-  expect_has(error_of(size), {"'" + size + "'", "21x16", "differs"});
+  expect_has(error_of(size, channel0), {"'" + size + "'", "21x16", "differs"});
+  expect_pages_as_z(size);
   const std::string zero = dir.file("zero.ome.tif");
   write_tiff(zero, v, {}, ome_xml("XYZCT", 20, 16, 0, 1, 1, ""));
-  expect_has(error_of(zero), {"'" + zero + "'", "SizeZ=\"0\""});
+  expect_has(error_of(zero, channel0), {"'" + zero + "'", "SizeZ=\"0\""});
 }
 
 TEST(HostileTiff, TilesBeyondTheFileOrTooLarge) {

@@ -970,6 +970,13 @@ class LevelBuilder {
 
 ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const ConvertOptions& options) {
   const VolumeInfo info = source.info();
+  // Whatever the source (OpenVDB bounding boxes, OME-XML sizes): sizes and spacing that the
+  // reader would refuse (decode_header) are refused before anything is written.
+  checked::volume_bytes(info.dims, info.type, source.description() + ": volume " + format_dims(info.dims));
+  const Vec3 spacing = options.spacing ? *options.spacing : info.spacing;
+  for (int a = 0; a < 3; ++a)
+    if (!(std::isfinite(spacing[a]) && spacing[a] > 0))
+      throw Error(source.description() + ": spacing " + std::to_string(spacing[a]) + " is not finite and > 0");
   scv::Header header;
   header.type = info.type;
   header.dims = info.dims;

@@ -43,6 +43,9 @@ void unregister_cleanup(int slot) {
 extern "C" void remove_temporaries_and_exit(int signal_number) {
   for (int i = 0; i < kCleanupSlots; ++i)
     if (g_slot_state[i].load() == 2) ::unlink(g_slot_path[i]);
+  // Die by the signal (SA_RESETHAND restored the default action, SA_NODEFER lets it through), so
+  // that a shell sees it as such ($? = 128 + N, and a loop stops on Ctrl-C); _exit is the fallback.
+  ::raise(signal_number);
   ::_exit(128 + signal_number);
 }
 
@@ -61,15 +64,22 @@ int rename_no_replace(const char* from, const char* to) {
 void install_signal_cleanup() {
   struct sigaction action {};
   action.sa_handler = remove_temporaries_and_exit;
+  action.sa_flags = SA_RESETHAND | SA_NODEFER;
   sigemptyset(&action.sa_mask);
-  for (int s : {SIGINT, SIGTERM, SIGHUP}) sigaction(s, &action, nullptr);
+  for (int s : {SIGINT, SIGTERM, SIGHUP}) {
+    // A signal the process was started with ignored stays ignored (nohup, background jobs).
+    struct sigaction old {};
+    if (sigaction(s, nullptr, &old) == 0 && old.sa_handler == SIG_IGN) continue;
+    sigaction(s, &action, nullptr);
+  }
 }
 
 AtomicFile::AtomicFile(const std::string& path, bool replace_any)
     : path_(path), temp_path_(path + ".tmp-" + std::to_string(::getpid())) {
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) throw Error("output '" + path_ + "' is a directory");
-  may_replace_ = replace_any || std::filesystem::exists(path, ec);
+  // symlink_status: a dangling symlink under the name exists too (and is replaced as before).
+  may_replace_ = replace_any || std::filesystem::exists(std::filesystem::symlink_status(path, ec));
   cleanup_slot_ = register_cleanup(temp_path_);
   file_ = std::fopen(temp_path_.c_str(), "wb");
   if (!file_) {
@@ -104,7 +114,7 @@ void AtomicFile::commit() {
   if (renamed != 0) {
     if (errno == EEXIST)
       throw Error("output '" + path_ + "' was created by another writer while this run wrote it; it was not "
-                  "replaced (use --force to overwrite)");
+                  "replaced");
     throw Error("cannot rename '" + temp_path_ + "' to '" + path_ + "': " + std::strerror(errno));
   }
   committed_ = true;

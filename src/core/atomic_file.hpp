@@ -35,7 +35,8 @@ class AtomicFile {
 };
 
 // Installs handlers for SIGINT, SIGTERM and SIGHUP that remove every live AtomicFile's temporary
-// file and exit with status 128 + signal (the front end calls it once at start).
+// file and then die by the signal (a shell's $? is 128 + signal); signals the process started
+// with ignored (nohup) stay ignored. The front end calls it once at start.
 void install_signal_cleanup();
 
 }  // namespace sparsecast

@@ -30,8 +30,12 @@ BlockGrid make_block_grid(const Dims& volume, unsigned block_size) {
 
 uint32_t pack_block_range(double min_raw, double max_raw, const ValueMapping& m) {
   const double scale = shader::kBlockValueLevels / (m.hi - m.lo);
-  const double qmin = std::clamp(std::floor((min_raw - m.lo) * scale), 0.0, 65535.0);
-  const double qmax = std::clamp(std::ceil((max_raw - m.lo) * scale), 0.0, 65535.0);
+  // Clamped so that NaN (a forged block summary) never reaches the integer conversion, where it
+  // is undefined: NaN widens the range to everything, which only makes skipping more cautious.
+  // For every other value this is std::clamp to [0, 65535].
+  double qmin = std::floor((min_raw - m.lo) * scale), qmax = std::ceil((max_raw - m.lo) * scale);
+  qmin = qmin >= 0.0 ? std::min(qmin, 65535.0) : 0.0;
+  qmax = qmax <= 65535.0 ? std::max(qmax, 0.0) : 65535.0;
   return uint32_t(qmin) | (uint32_t(qmax) << 16);
 }
 

@@ -62,18 +62,20 @@ void prescan(const std::string& text, const std::string& where) {
 
 std::string read_json_file(const std::string& path, const std::string& what) {
   std::error_code ec;
-  if (!std::filesystem::exists(path, ec)) throw Error("cannot open " + what + " '" + path + "': no such file");
-  if (!std::filesystem::is_regular_file(path, ec)) throw Error(what + " '" + path + "' is not a regular file");
-  const auto bytes = std::filesystem::file_size(path, ec);
-  if (ec) throw Error("cannot read the size of " + what + " '" + path + "'");
-  if (bytes > kMaxJsonBytes)
-    throw Error(what + " '" + path + "' is " + std::to_string(bytes) + " bytes (at most " +
-                std::to_string(kMaxJsonBytes >> 20) + " MiB of JSON are read)");
+  const auto status = std::filesystem::status(path, ec);
+  if (!std::filesystem::exists(status)) throw Error("cannot open " + what + " '" + path + "': no such file");
+  // Pipes (--tf <(generate), /dev/stdin) are read; a directory is not JSON.
+  if (std::filesystem::is_directory(status)) throw Error(what + " '" + path + "' is a directory");
   std::ifstream in(path, std::ios::binary);
   if (!in) throw Error("cannot open " + what + " '" + path + "'");
-  std::stringstream buffer;
-  buffer << in.rdbuf();
-  return buffer.str();
+  // At most kMaxJsonBytes + 1 bytes are read, whatever the file claims (/dev/zero never ends).
+  std::string text(kMaxJsonBytes + 1, '\0');
+  in.read(text.data(), std::streamsize(text.size()));
+  text.resize(size_t(in.gcount()));
+  if (text.size() > kMaxJsonBytes)
+    throw Error(what + " '" + path + "' is larger than " + std::to_string(kMaxJsonBytes >> 20) + " MiB (at most " +
+                std::to_string(kMaxJsonBytes >> 20) + " MiB of JSON are read)");
+  return text;
 }
 
 nlohmann::json parse_json(const std::string& text, const std::string& where) {

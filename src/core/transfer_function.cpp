@@ -100,7 +100,13 @@ TransferFunction TransferFunction::parse_option(const std::string& option) {
 }
 
 ValueMapping make_value_mapping(VoxelType type, double lo, double hi, unsigned lut_size) {
-  if (!(hi > lo)) hi = lo + 1.0;  // constant volume: any non-empty range will do
+  if (!(hi > lo)) {  // constant volume: any non-empty range will do
+    // lo + 1 == lo once |lo| >= 2^53 (a float volume of 1e20s): widen relative to lo instead, or
+    // the table scale 1 / (hi - lo) is infinite.
+    const double d = std::max(1.0, std::abs(lo) * 0x1p-40);
+    hi = lo + d;
+    if (!std::isfinite(hi)) hi = lo, lo -= d;
+  }
   ValueMapping m;
   m.lo = lo;
   m.hi = hi;

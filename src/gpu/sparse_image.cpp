@@ -106,7 +106,12 @@ void SparseImage::bind(const std::vector<Page>& pages) {
     int32_t& slot = slot_[index(p)];
     if (slot >= 0) continue;
     if (free_slots_.empty()) {
-      const uint32_t n = uint32_t(std::min<size_t>(kPagesPerChunk, lacking));
+      // As many pages as this bind lacks, but at least 1/16 of the pool so far (at most 64 pages):
+      // binds of a page or two at a time (a viewer, --progressive at one brick per batch) would
+      // otherwise make one allocation each (drivers allow 4096). The pool then exceeds the most
+      // pages ever resident by under 6.25 % or 4 MiB of 64 KiB pages, whichever is smaller.
+      const size_t floor_pages = std::min<size_t>(64, slot_place_.size() / 16);
+      const uint32_t n = uint32_t(std::min<size_t>(kPagesPerChunk, std::max(lacking, floor_pages)));
       VkMemoryAllocateInfo alloc{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
       alloc.allocationSize = page_bytes_ * n;
       alloc.memoryTypeIndex = memory_type_;

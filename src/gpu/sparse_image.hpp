@@ -72,9 +72,10 @@ class SparseImage {
   uint64_t page_bytes_ = 0;
   uint32_t memory_type_ = 0;
   uint64_t resident_ = 0;
-  // Pool: chunks of at most kPagesPerChunk pages, each no larger than the pages a bind still
-  // lacks (so the pool never exceeds the most pages ever resident at once: a budget that counts
-  // resident pages counts the pool). slot_place_[slot] = {chunk, page in chunk}.
+  // Pool: chunks of at most kPagesPerChunk pages, each sized to the pages a bind still lacks (at
+  // least 1/16 of the pool, at most 64 pages, so that small binds do not make an allocation each):
+  // the pool stays within the most pages ever resident plus min(6.25 %, 64 pages), so a budget
+  // that counts resident pages counts the pool. slot_place_[slot] = {chunk, page in chunk}.
   static constexpr uint32_t kPagesPerChunk = 256;
   struct SlotPlace {
     uint32_t chunk, page;

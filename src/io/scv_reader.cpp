@@ -29,6 +29,9 @@ std::string brick_name(uint32_t level, uint32_t bx, uint32_t by, uint32_t bz) {
 }  // namespace
 
 bool ScvReader::is_scv(const std::string& path) {
+  // Only a regular file is opened: a FIFO's open would block before the readers can refuse it.
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) return false;
   FILE* f = std::fopen(path.c_str(), "rb");
   if (!f) return false;
   uint8_t magic[8] = {};

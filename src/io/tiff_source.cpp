@@ -5,6 +5,7 @@
 #include <tiffio.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <cstdarg>
 #include <cstring>
 #include <filesystem>
@@ -141,9 +142,10 @@ void read_strips(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string
   if (TIFFNumberOfStrips(tif) != checked::ceil_div(f.height, per_strip))
     throw Error(what + ": " + std::to_string(TIFFNumberOfStrips(tif)) + " strips for " + std::to_string(f.height) +
                 " rows of " + std::to_string(per_strip));
-  for (uint32_t s = 0, y = 0; y < f.height; ++s, y += per_strip) {
-    const size_t bytes = row * std::min(per_strip, f.height - y);
-    if (TIFFReadEncodedStrip(tif, s, dst + row * y, tmsize_t(bytes)) != tmsize_t(bytes))
+  // 64-bit row counter: y + per_strip can pass 2^32 for a tall page.
+  for (uint64_t s = 0, y = 0; y < f.height; ++s, y += per_strip) {
+    const size_t bytes = row * std::min<uint64_t>(per_strip, f.height - y);
+    if (TIFFReadEncodedStrip(tif, uint32_t(s), dst + row * y, tmsize_t(bytes)) != tmsize_t(bytes))
       throw Error(what + ": TIFF data is truncated or corrupt in strip " + std::to_string(s) + " (rows from " +
                   std::to_string(y) + ")");
   }
@@ -155,15 +157,16 @@ void read_tiles(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string&
   const size_t tile_row = size_t(f.tile_width) * voxel, tile_bytes = tile_row * f.tile_height;
   if (size_t(TIFFTileSize(tif)) != tile_bytes) throw Error(what + ": unexpected TIFF tile size");
   std::vector<uint8_t> tile(tile_bytes);
-  for (uint32_t y = 0; y < f.height; y += f.tile_height)
-    for (uint32_t x = 0; x < f.width; x += f.tile_width) {
-      const uint32_t index = TIFFComputeTile(tif, x, y, 0, 0);
+  // 64-bit counters: x + tile width can pass 2^32 (a page 2^32 - 1 wide with 2^31-wide tiles).
+  for (uint64_t y = 0; y < f.height; y += f.tile_height)
+    for (uint64_t x = 0; x < f.width; x += f.tile_width) {
+      const uint32_t index = TIFFComputeTile(tif, uint32_t(x), uint32_t(y), 0, 0);
       if (TIFFReadEncodedTile(tif, index, tile.data(), tmsize_t(tile_bytes)) != tmsize_t(tile_bytes))
         throw Error(what + ": TIFF data is truncated or corrupt in tile " + std::to_string(index) + " (at x " +
                     std::to_string(x) + ", y " + std::to_string(y) + ")");
-      const size_t width = size_t(std::min(f.tile_width, f.width - x)) * voxel;
-      const uint32_t rows = std::min(f.tile_height, f.height - y);
-      for (uint32_t r = 0; r < rows; ++r)
+      const size_t width = size_t(std::min<uint64_t>(f.tile_width, f.width - x)) * voxel;
+      const uint64_t rows = std::min<uint64_t>(f.tile_height, f.height - y);
+      for (uint64_t r = 0; r < rows; ++r)
         std::memcpy(dst + row * (y + r) + size_t(x) * voxel, tile.data() + tile_row * r, width);
     }
 }
@@ -206,11 +209,26 @@ class TiffSource : public SlabSource {
       tif_.reset(open(path));
       format_ = read_format(tif_.get(), "'" + path + "'");
       check_page_bytes(tif_.get(), format_, "'" + path + "' page 0");
-      ome_ = read_ome(tif_.get(), "'" + path + "'");
       const tdir_t pages = TIFFNumberOfDirectories(tif_.get());
       if (pages == 0) throw Error("'" + path + "' has no TIFF pages");
       info_.dims = {format_.width, format_.height, pages};
-      if (ome_) use_ome(pages, options);
+      // OME-XML that does not parse or does not describe this file's pages (a file of a
+      // multi-file set, several Images) is an error only where planes are asked for; otherwise
+      // the pages are read as z slices, as before OME-XML was read at all, with a warning.
+      std::string problem;
+      try {
+        ome_ = read_ome(tif_.get(), "'" + path + "'");
+        if (ome_) problem = ome_layout_problem(pages);
+      } catch (const Error& e) {
+        problem = e.what();
+      }
+      if (!problem.empty()) {
+        if (options.channel || options.timepoint) throw Error(problem);
+        std::fprintf(stderr, "sparsecast: warning: %s; its %u pages are read as z slices\n", problem.c_str(),
+                     unsigned(pages));
+        ome_.reset();
+      }
+      if (ome_) use_ome(options);
       else refuse_plane_options(options, path, "is not an OME-TIFF");
     }
     info_.type = format_.type;
@@ -260,19 +278,24 @@ class TiffSource : public SlabSource {
   // An OME-TIFF: z is SizeZ, the pages of one channel at one timepoint (0 unless asked), the
   // physical sizes the spacing.
   // Only OME-TIFFs whose planes are all in this file, one per page in DimensionOrder, are read.
-  void use_ome(uint32_t pages, const RawReadOptions& options) {
-    const std::optional<uint32_t> channel = options.channel;
+  // Why the OME-XML does not describe this file's pages ("" if it does).
+  std::string ome_layout_problem(uint32_t pages) const {
     const OmePixels& p = *ome_;
     const std::string what = "'" + path_ + "'";
     if (p.planes() != pages)
-      throw Error(what + ": its OME-XML has SizeZ*SizeC*SizeT = " + std::to_string(p.size_z) + "*" +
-                  std::to_string(p.size_c) + "*" + std::to_string(p.size_time) + " = " + std::to_string(p.planes()) +
-                  " planes but the file has " + std::to_string(pages) +
-                  " pages (OME-TIFFs split over several files are not supported)");
+      return what + ": its OME-XML has SizeZ*SizeC*SizeT = " + std::to_string(p.size_z) + "*" +
+             std::to_string(p.size_c) + "*" + std::to_string(p.size_time) + " = " + std::to_string(p.planes()) +
+             " planes but the file has " + std::to_string(pages) +
+             " pages (OME-TIFFs split over several files are not supported)";
     if (p.size_x != format_.width || p.size_y != format_.height)
-      throw Error(what + ": its OME-XML SizeX x SizeY " + std::to_string(p.size_x) + "x" + std::to_string(p.size_y) +
-                  " differs from page 0 (" + std::to_string(format_.width) + "x" + std::to_string(format_.height) +
-                  ")");
+      return what + ": its OME-XML SizeX x SizeY " + std::to_string(p.size_x) + "x" + std::to_string(p.size_y) +
+             " differs from page 0 (" + std::to_string(format_.width) + "x" + std::to_string(format_.height) + ")";
+    return "";
+  }
+  void use_ome(const RawReadOptions& options) {
+    const std::optional<uint32_t> channel = options.channel;
+    const OmePixels& p = *ome_;
+    const std::string what = "'" + path_ + "'";
     if (p.size_c > 1 && !channel)
       throw Error(what + " is an OME-TIFF with " + std::to_string(p.size_c) + " channels: pass --channel 0.." +
                   std::to_string(p.size_c - 1) + " to convert one of them");
