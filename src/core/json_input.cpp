@@ -68,10 +68,12 @@ std::string read_json_file(const std::string& path, const std::string& what) {
   if (std::filesystem::is_directory(status)) throw Error(what + " '" + path + "' is a directory");
   std::ifstream in(path, std::ios::binary);
   if (!in) throw Error("cannot open " + what + " '" + path + "'");
-  // At most kMaxJsonBytes + 1 bytes are read, whatever the file claims (/dev/zero never ends).
-  std::string text(kMaxJsonBytes + 1, '\0');
-  in.read(text.data(), std::streamsize(text.size()));
-  text.resize(size_t(in.gcount()));
+  // Read in 64 KiB pieces, at most kMaxJsonBytes + 1 bytes whatever the file claims (/dev/zero
+  // never ends); a small file costs a small buffer.
+  std::string text;
+  char piece[65536];
+  while (text.size() <= kMaxJsonBytes && in.read(piece, sizeof piece).gcount() > 0)
+    text.append(piece, size_t(in.gcount()));
   if (text.size() > kMaxJsonBytes)
     throw Error(what + " '" + path + "' is larger than " + std::to_string(kMaxJsonBytes >> 20) + " MiB (at most " +
                 std::to_string(kMaxJsonBytes >> 20) + " MiB of JSON are read)");
