@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <cstring>
 #include <fstream>
+#include <optional>
 
 #include "convert/brick_converter.hpp"
 #include "core/checked.hpp"
@@ -67,6 +68,18 @@ uint64_t interesting(Input& in) {
   }
 }
 
+// Brick v (mod the level's count) of level l, if its index entry lies within the file, whatever
+// the edited brick counts say (i < file size keeps (i + 1) * 32 from wrapping).
+std::optional<size_t> brick_entry_in_file(const test_support::ScvPatch& f, uint32_t l, uint64_t v) {
+  const scv::Level& lv = f.directory.levels[l];
+  const size_t count = size_t(lv.bricks[0]) * lv.bricks[1] * lv.bricks[2];
+  if (!count) return std::nullopt;
+  const size_t i = v % count;
+  if (i >= f.bytes.size() || !checked::within(lv.brick_index_offset, (i + 1) * scv::kBrickEntryBytes, f.bytes.size()))
+    return std::nullopt;
+  return i;
+}
+
 void edit(test_support::ScvPatch& f, Input& in) {
   const uint8_t op = in.take<uint8_t>();
   const uint32_t L = uint32_t(f.directory.levels.size());
@@ -95,13 +108,9 @@ void edit(test_support::ScvPatch& f, Input& in) {
     }
     case 7: (v & 1 ? f.directory.metadata_bytes : f.directory.metadata_offset) = interesting(in); break;
     case 8: {  // a brick entry field
-      const scv::Level& lv = f.directory.levels[l];
-      const size_t count = size_t(lv.bricks[0]) * lv.bricks[1] * lv.bricks[2];
-      const size_t i = count ? v % count : 0;
-      // i < file size keeps (i + 1) * 32 from wrapping, whatever the edited brick counts say.
-      if (!count || i >= f.bytes.size() ||
-          !checked::within(lv.brick_index_offset, (i + 1) * scv::kBrickEntryBytes, f.bytes.size()))
-        break;
+      const std::optional<size_t> brick = brick_entry_in_file(f, l, v);
+      if (!brick) break;
+      const size_t i = *brick;
       scv::BrickEntry e = f.brick(l, i);
       const uint64_t w = interesting(in);
       switch (w % 5) {
@@ -115,13 +124,9 @@ void edit(test_support::ScvPatch& f, Input& in) {
       break;
     }
     case 9: {  // corrupt a payload and give it a matching CRC: zstd sees the corrupt frame
-      const scv::Level& lv = f.directory.levels[l];
-      const size_t count = size_t(lv.bricks[0]) * lv.bricks[1] * lv.bricks[2];
-      const size_t i = count ? v % count : 0;
-      // i < file size keeps (i + 1) * 32 from wrapping, whatever the edited brick counts say.
-      if (!count || i >= f.bytes.size() ||
-          !checked::within(lv.brick_index_offset, (i + 1) * scv::kBrickEntryBytes, f.bytes.size()))
-        break;
+      const std::optional<size_t> brick = brick_entry_in_file(f, l, v);
+      if (!brick) break;
+      const size_t i = *brick;
       scv::BrickEntry e = f.brick(l, i);
       if (e.bytes == 0 || !checked::within(e.offset, e.bytes, f.bytes.size())) break;
       f.bytes[e.offset + interesting(in) % e.bytes] ^= uint8_t(1 + v % 255);
