@@ -44,6 +44,8 @@ add_library(sparsecast_openvdb INTERFACE)
 target_include_directories(sparsecast_openvdb INTERFACE ${OPENVDB_INCLUDE_DIR})
 target_link_libraries(sparsecast_openvdb INTERFACE ${OPENVDB_LIBRARY} PkgConfig::IMATH TBB::tbb)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
+pkg_check_modules(BLOSC REQUIRED IMPORTED_TARGET blosc)   # Zarr v2's usual chunk codec
+pkg_check_modules(ISAL REQUIRED IMPORTED_TARGET libisal)  # CRC-32C of Zarr v3 shard indexes
 find_program(GLSLANG_VALIDATOR glslangValidator REQUIRED)
 
 # --- Shaders: GLSL -> SPIR-V embedded as uint32_t arrays in generated headers. ---
@@ -85,7 +87,7 @@ target_link_libraries(sparsecast_core PUBLIC PNG::PNG nlohmann_json::nlohmann_js
 file(GLOB IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp)
 add_library(sparsecast_io STATIC ${IO_SOURCES})
 target_link_libraries(sparsecast_io PUBLIC sparsecast_core PkgConfig::ZSTD ZLIB::ZLIB TIFF::TIFF sparsecast_openvdb)
-target_link_libraries(sparsecast_io PRIVATE pugixml::pugixml)
+target_link_libraries(sparsecast_io PRIVATE pugixml::pugixml PkgConfig::BLOSC PkgConfig::ISAL)
 
 file(GLOB CONVERT_SOURCES CONFIGURE_DEPENDS src/convert/*.cpp)
 add_library(sparsecast_convert STATIC ${CONVERT_SOURCES})

@@ -119,6 +119,7 @@ void run_info(const InfoCli& o) {
                       {"brick_shape", h.brick},
                       {"block_size", h.block_size},
                       {"spacing", {h.spacing.x, h.spacing.y, h.spacing.z}},
+                      {"origin", {h.origin.x, h.origin.y, h.origin.z}},
                       {"value_range", {h.value_min, h.value_max}},
                       {"file_bytes", reader.file_bytes()},
                       {"metadata", file_metadata(reader)},
@@ -172,6 +173,16 @@ void run_info(const InfoCli& o) {
   std::printf("%s: %s %s, spacing %g,%g,%g, values [%g, %g]\n", o.input.c_str(), format_dims(h.dims).c_str(),
               std::string(voxel_type_name(h.type)).c_str(), h.spacing.x, h.spacing.y, h.spacing.z, h.value_min,
               h.value_max);
+  if (h.origin.x != 0 || h.origin.y != 0 || h.origin.z != 0)
+    std::printf("origin %g,%g,%g\n", h.origin.x, h.origin.y, h.origin.z);
+  // What the reader of the original format did beyond dims and type (a scaling applied, a
+  // conversion of the sample type), as it wrote it into the metadata.
+  if (const auto& meta = j["metadata"]; meta.is_object() && meta.contains("source_metadata")) {
+    const auto& notes = meta["source_metadata"].value("notes", nlohmann::json::array());
+    if (notes.is_array())
+      for (const auto& n : notes)
+        if (n.is_string()) std::printf("source: %s\n", n.get<std::string>().c_str());
+  }
   std::printf("bricks %ux%ux%u, %zu levels:", h.brick[0], h.brick[1], h.brick[2], reader.levels().size());
   for (const auto& lv : reader.levels()) std::printf(" %s", format_dims(lv.dims).c_str());
   std::printf("\nbricks: %llu total, %llu empty; %.1f MiB uncompressed, %.1f MiB compressed, ratio %.2f\n",

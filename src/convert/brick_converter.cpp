@@ -983,6 +983,9 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
   header.brick = scv::brick_shape_for(info.type);
   header.level_count = scv::level_count_for(info.dims, header.brick);
   header.spacing = options.spacing ? *options.spacing : info.spacing;
+  for (int a = 0; a < 3; ++a)
+    if (!std::isfinite(info.origin[a])) throw Error(source.description() + ": the origin is not finite");
+  header.origin = info.origin;
 
   // Declared before `out`, so destroyed after it: the writer thread is stopped before the
   // buffers it may still be writing from (borrowed pieces) are freed.
@@ -1040,9 +1043,9 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
   std::time_t now = std::time(nullptr);
   char created[32];
   std::strftime(created, sizeof created, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&now));
-  const std::string metadata = nlohmann::json{{"source", source.description()},
-                                              {"converter", "sparsecast 0.1.0"},
-                                              {"created", created}}.dump();
+  nlohmann::json meta{{"source", source.description()}, {"converter", "sparsecast 0.1.0"}, {"created", created}};
+  if (nlohmann::json extra = source.metadata(); extra.is_object() && !extra.empty()) meta["source_metadata"] = extra;
+  const std::string metadata = meta.dump();
   const uint64_t metadata_offset = out.append(metadata.data(), metadata.size());
   scv::Directory directory{{}, metadata_offset, metadata.size()};
   ConvertStats stats;

@@ -16,6 +16,9 @@ struct VolumeInfo {
   Dims dims{0, 0, 0};
   VoxelType type = VoxelType::UInt8;
   Vec3 spacing{1, 1, 1};
+  // World position of the corner of voxel (0, 0, 0) (NRRD `space origin`, NIfTI's offsets,
+  // OME-Zarr translations), in the units of `spacing`; the .scv header's origin.
+  Vec3 origin{0, 0, 0};
 
   size_t voxel_count() const { return size_t(dims[0]) * dims[1] * dims[2]; }
   size_t byte_size() const { return voxel_count() * voxel_size(type); }

@@ -2,6 +2,8 @@
 #include <memory>
 #include <string>
 
+#include <nlohmann/json.hpp>
+
 #include "core/error.hpp"
 #include "core/volume.hpp"
 #include "io/raw_volume.hpp"
@@ -25,6 +27,10 @@ class SlabSource {
   // Reads slices [z, z + count) into dst (count * W * H voxels, x fastest); throws Error.
   virtual void read_slices(uint32_t z, uint32_t count, uint8_t* dst) = 0;
   virtual std::string description() const = 0;
+  // What the format said beyond dims, type, spacing and origin (orientation matrices, units, a
+  // scaling that was applied, the OME axes): a JSON object kept as "source_metadata" in the .scv
+  // metadata; `notes` (an array of strings), when present, are printed by `info`.
+  virtual nlohmann::json metadata() const { return nlohmann::json::object(); }
 };
 
 // read_rows for sources of plain voxels at data_offset in the file open as fd: one pread per
