@@ -7,6 +7,7 @@
 #include <cstring>
 #include <fstream>
 #include <iterator>
+#include <limits>
 
 #include "core/error.hpp"
 #include "io/ome_xml.hpp"
@@ -335,4 +336,88 @@ TEST(HostileTiff, TilesBeyondTheFileOrTooLarge) {
   write_tiff(strip, v, {.rows_per_strip = 16});
   patch_value(strip, TIFFTAG_STRIPOFFSETS, 1u << 30);
   expect_has(error_of(strip), {"'" + strip + "' page 0", "strip 0", "passes the end of the file"});
+}
+
+namespace {
+
+// A 5x3x2 TIFF of `bits`-bit samples of `format`, striped (rows of 2) or tiled (16x16), whose
+// sample i is `value(i)` (written in the file's native order by libtiff).
+template <class T>
+void write_typed_tiff(const std::string& path, uint16_t format, bool tiled, T (*value)(size_t)) {
+  const uint32_t w = 5, h = 3, d = 2;
+  TIFF* tif = TIFFOpen(path.c_str(), "w");
+  ASSERT_NE(tif, nullptr);
+  for (uint32_t z = 0; z < d; ++z) {
+    TIFFSetField(tif, TIFFTAG_IMAGEWIDTH, w);
+    TIFFSetField(tif, TIFFTAG_IMAGELENGTH, h);
+    TIFFSetField(tif, TIFFTAG_BITSPERSAMPLE, uint16_t(8 * sizeof(T)));
+    TIFFSetField(tif, TIFFTAG_SAMPLESPERPIXEL, uint16_t(1));
+    TIFFSetField(tif, TIFFTAG_SAMPLEFORMAT, format);
+    TIFFSetField(tif, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK);
+    TIFFSetField(tif, TIFFTAG_PLANARCONFIG, PLANARCONFIG_CONTIG);
+    if (tiled) {
+      TIFFSetField(tif, TIFFTAG_TILEWIDTH, 16u);
+      TIFFSetField(tif, TIFFTAG_TILELENGTH, 16u);
+      std::vector<T> tile(256, T(99));
+      for (uint32_t y = 0; y < h; ++y)
+        for (uint32_t x = 0; x < w; ++x) tile[y * 16 + x] = value((size_t(z) * h + y) * w + x);
+      ASSERT_GE(TIFFWriteEncodedTile(tif, 0, tile.data(), tmsize_t(tile.size() * sizeof(T))), 0);
+    } else {
+      TIFFSetField(tif, TIFFTAG_ROWSPERSTRIP, 2u);
+      std::vector<T> page(size_t(w) * h);
+      for (size_t i = 0; i < page.size(); ++i) page[i] = value(size_t(z) * w * h + i);
+      ASSERT_GE(TIFFWriteEncodedStrip(tif, 0, page.data(), tmsize_t(2 * w * sizeof(T))), 0);
+      ASSERT_GE(TIFFWriteEncodedStrip(tif, 1, page.data() + 2 * w, tmsize_t(w * sizeof(T))), 0);
+    }
+    TIFFWriteDirectory(tif);
+  }
+  TIFFClose(tif);
+}
+
+template <class Kept>
+std::vector<Kept> read_as(const std::string& path, VoxelType expected_type) {
+  auto s = open_slab_source(path, {});
+  EXPECT_EQ(s->info().type, expected_type);
+  EXPECT_EQ(s->info().dims, (Dims{5, 3, 2}));
+  const auto bytes = read_all(*s);
+  std::vector<Kept> out(bytes.size() / sizeof(Kept));
+  std::memcpy(out.data(), bytes.data(), bytes.size());
+  return out;
+}
+
+}  // namespace
+
+// int8 is kept as int16 (exact), uint32/int32/float64 as float32 (rounded to nearest), in strips
+// and tiles; the .scv metadata says so.
+TEST(TiffFormats, SampleTypesThatAreWidened) {
+  test_support::TempDir dir;
+  for (bool tiled : {false, true}) {
+    SCOPED_TRACE(tiled ? "tiled" : "striped");
+    const std::string p8 = dir.file("i8.tif"), pu32 = dir.file("u32.tif"), pi32 = dir.file("i32.tif"),
+                      p64 = dir.file("f64.tif");
+    write_typed_tiff<int8_t>(p8, SAMPLEFORMAT_INT, tiled, [](size_t i) { return int8_t(int(i) * 8 - 120); });
+    write_typed_tiff<uint32_t>(pu32, SAMPLEFORMAT_UINT, tiled, [](size_t i) { return uint32_t(4000000000u - i * 3); });
+    write_typed_tiff<int32_t>(pi32, SAMPLEFORMAT_INT, tiled, [](size_t i) { return int32_t(int(i) - 20); });
+    write_typed_tiff<double>(p64, SAMPLEFORMAT_IEEEFP, tiled, [](size_t i) { return 0.1 * double(i) - 1e300 * (i == 7); });
+    const auto i8 = read_as<int16_t>(p8, VoxelType::Int16);
+    const auto u32 = read_as<float>(pu32, VoxelType::Float32);
+    const auto i32 = read_as<float>(pi32, VoxelType::Float32);
+    const auto f64 = read_as<float>(p64, VoxelType::Float32);
+    for (size_t i = 0; i < 30; ++i) {
+      EXPECT_EQ(i8[i], int(i) * 8 - 120) << i;
+      EXPECT_EQ(u32[i], float(4000000000u - i * 3)) << i;
+      EXPECT_EQ(i32[i], float(int(i) - 20)) << i;
+      if (i == 7) EXPECT_EQ(f64[i], -std::numeric_limits<float>::infinity());
+      else EXPECT_EQ(f64[i], float(0.1 * double(i))) << i;
+    }
+    auto s = open_slab_source(pu32, {});
+    const auto meta = s->metadata();
+    ASSERT_TRUE(meta.contains("notes")) << meta.dump();
+    EXPECT_NE(meta["notes"][0].get<std::string>().find("uint32 samples stored as float32"), std::string::npos);
+    EXPECT_TRUE(open_slab_source(p8, {})->metadata()["notes"][0].get<std::string>().find("(exact)") != std::string::npos);
+  }
+  // 64-bit integers have no voxel type that holds them: refused with the sample type named.
+  const std::string p64i = dir.file("i64.tif");
+  write_typed_tiff<int64_t>(p64i, SAMPLEFORMAT_INT, false, [](size_t i) { return int64_t(i); });
+  expect_has(error_of(p64i), {"64-bit", "unsupported TIFF sample type"});
 }

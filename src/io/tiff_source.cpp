@@ -1,6 +1,6 @@
 // TIFF stacks with libtiff: one multi-page file (one page per z slice; classic or BigTIFF) or a
-// directory of single-page files sorted by name. Scalar 8/16-bit integers (unsigned, or signed
-// 16-bit) and 32-bit floats, in strips or tiles. An OME-TIFF gives the spacing and, with several
+// directory of single-page files sorted by name. Scalar 8/16/32-bit integers and 32/64-bit floats
+// (kept as sample_format.hpp says), in strips or tiles. An OME-TIFF gives the spacing and, with several
 // channels, the pages of one channel. Each slice is read when asked for, so memory stays bounded.
 #include <tiffio.h>
 
@@ -14,6 +14,7 @@
 #include "core/checked.hpp"
 #include "core/error.hpp"
 #include "io/ome_xml.hpp"
+#include "io/sample_format.hpp"
 #include "io/slab_source.hpp"
 
 namespace sparsecast {
@@ -37,7 +38,9 @@ using TiffHandle = std::unique_ptr<TIFF, TiffCloser>;
 
 struct PageFormat {
   uint32_t width = 0, height = 0;
-  VoxelType type = VoxelType::UInt8;
+  SampleType sample = SampleType::U8;  // as stored (libtiff gives native byte order)
+  VoxelType type = VoxelType::UInt8;   // as kept: voxel_type_for(sample)
+  size_t sample_bytes() const { return sample_size(sample); }
   uint32_t tile_width = 0, tile_height = 0;  // 0 for a striped page
 };
 
@@ -60,12 +63,18 @@ PageFormat read_format(TIFF* tif, const std::string& what) {
     TIFFGetField(tif, TIFFTAG_TILELENGTH, &f.tile_height);
     if (f.tile_width == 0 || f.tile_height == 0) throw Error(what + ": tiled TIFF page without a tile size");
   }
-  if (bits == 8 && format == SAMPLEFORMAT_UINT) f.type = VoxelType::UInt8;
-  else if (bits == 16 && format == SAMPLEFORMAT_UINT) f.type = VoxelType::UInt16;
-  else if (bits == 16 && format == SAMPLEFORMAT_INT) f.type = VoxelType::Int16;
-  else if (bits == 32 && format == SAMPLEFORMAT_IEEEFP) f.type = VoxelType::Float32;
+  const bool uint = format == SAMPLEFORMAT_UINT, sint = format == SAMPLEFORMAT_INT, fp = format == SAMPLEFORMAT_IEEEFP;
+  if (bits == 8 && uint) f.sample = SampleType::U8;
+  else if (bits == 8 && sint) f.sample = SampleType::I8;
+  else if (bits == 16 && uint) f.sample = SampleType::U16;
+  else if (bits == 16 && sint) f.sample = SampleType::I16;
+  else if (bits == 32 && uint) f.sample = SampleType::U32;
+  else if (bits == 32 && sint) f.sample = SampleType::I32;
+  else if (bits == 32 && fp) f.sample = SampleType::F32;
+  else if (bits == 64 && fp) f.sample = SampleType::F64;
   else throw Error(what + ": unsupported TIFF sample type (" + std::to_string(bits) + "-bit, format " +
-                   std::to_string(format) + "); 8/16-bit integers and 32-bit floats are");
+                   std::to_string(format) + "); 8/16/32-bit integers and 32/64-bit floats are");
+  f.type = voxel_type_for(f.sample);
   return f;
 }
 
@@ -88,7 +97,7 @@ uint64_t max_decoded(uint16_t compression, uint64_t stored) {
 // Refuses tiles larger than both the page and kMaxTileBytes before a buffer is sized by them.
 void check_tile_size(const PageFormat& f, uint64_t page, const std::string& what) {
   const uint64_t tile = checked::mul(checked::mul(f.tile_width, f.tile_height, what + ": TIFF tile"),
-                                     voxel_size(f.type), what + ": TIFF tile");
+                                     f.sample_bytes(), what + ": TIFF tile");
   if (tile > std::max(page, kMaxTileBytes))
     throw Error(what + " has " + std::to_string(f.tile_width) + "x" + std::to_string(f.tile_height) +
                 " tiles, larger than the page and than 16 MiB");
@@ -99,8 +108,11 @@ void check_tile_size(const PageFormat& f, uint64_t page, const std::string& what
 // Every strip must lie inside the file; uncompressed strips must hold rows * scanline bytes, and
 // compressed ones must be able to decode to them (see max_decoded).
 void check_page_bytes(TIFF* tif, const PageFormat& f, const std::string& what) {
-  const uint64_t row = checked::mul(f.width, voxel_size(f.type), what + ": TIFF row");
+  // The page as kept (a float64 page is kept as float32, an int8 one as int16): the larger of
+  // the stored and the kept bytes is what the reader holds.
+  const uint64_t row = checked::mul(f.width, std::max(f.sample_bytes(), voxel_size(f.type)), what + ": TIFF row");
   const uint64_t page = checked::mul(row, f.height, what + ": TIFF page");
+  const uint64_t stored_page = checked::mul(checked::mul(f.width, f.sample_bytes(), what), f.height, what);
   if (page > kMaxPageBytes)
     throw Error(what + " is " + std::to_string(f.width) + "x" + std::to_string(f.height) + " " +
                 std::string(voxel_type_name(f.type)) + ", " + std::to_string(page) +
@@ -123,19 +135,19 @@ void check_page_bytes(TIFF* tif, const PageFormat& f, const std::string& what) {
     stored += bytes;  // cannot wrap: each strip or tile lies inside the file
   }
   const uint64_t most = max_decoded(compression, stored);
-  if (compression == COMPRESSION_NONE ? stored < page : most != 0 && most < page)
+  if (compression == COMPRESSION_NONE ? stored < stored_page : most != 0 && most < stored_page)
     throw Error(what + " is truncated: its " + (tiled ? "tiles" : "strips") + " hold " + std::to_string(stored) +
                 " bytes" +
                 (compression == COMPRESSION_NONE ? std::string()
                                                  : " of compression " + std::to_string(compression) +
                                                        ", which decode to at most " + std::to_string(most)) +
                 ", too few for " + std::to_string(f.width) + "x" + std::to_string(f.height) + " " +
-                std::string(voxel_type_name(f.type)) + " (" + std::to_string(page) + " bytes)");
+                std::string(sample_type_name(f.sample)) + " (" + std::to_string(stored_page) + " bytes)");
 }
 
 // Strips of any RowsPerStrip, each decoded straight into its rows of the page.
 void read_strips(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string& what) {
-  const size_t row = size_t(f.width) * voxel_size(f.type);
+  const size_t row = size_t(f.width) * f.sample_bytes();
   uint32_t per_strip = f.height;
   TIFFGetFieldDefaulted(tif, TIFFTAG_ROWSPERSTRIP, &per_strip);
   per_strip = std::clamp(per_strip, 1u, f.height);
@@ -153,7 +165,7 @@ void read_strips(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string
 
 // Tiles into their places in the page; the tiles at the right and bottom edges are clipped.
 void read_tiles(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string& what) {
-  const size_t voxel = voxel_size(f.type), row = size_t(f.width) * voxel;
+  const size_t voxel = f.sample_bytes(), row = size_t(f.width) * voxel;
   const size_t tile_row = size_t(f.tile_width) * voxel, tile_bytes = tile_row * f.tile_height;
   if (size_t(TIFFTileSize(tif)) != tile_bytes) throw Error(what + ": unexpected TIFF tile size");
   std::vector<uint8_t> tile(tile_bytes);
@@ -171,11 +183,22 @@ void read_tiles(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string&
     }
 }
 
-void read_page(TIFF* tif, const PageFormat& f, uint8_t* dst, const std::string& what) {
-  if (size_t(TIFFScanlineSize(tif)) != size_t(f.width) * voxel_size(f.type))
+// Decodes a page as stored, then keeps it as f.type (sample_format's widening rules): in place
+// where the stored and kept sizes agree (uint32/int32 -> float32, native types untouched),
+// through `scratch` where they differ (int8 -> int16, float64 -> float32).
+void read_page(TIFF* tif, const PageFormat& f, uint8_t* dst, std::vector<uint8_t>& scratch, const std::string& what) {
+  if (size_t(TIFFScanlineSize(tif)) != size_t(f.width) * f.sample_bytes())
     throw Error(what + ": unexpected TIFF scanline size");
-  if (f.tile_width != 0) read_tiles(tif, f, dst, what);
-  else read_strips(tif, f, dst, what);
+  const size_t count = size_t(f.width) * f.height;
+  const bool in_place = f.sample_bytes() == voxel_size(f.type);
+  uint8_t* stored = dst;
+  if (!in_place) {
+    scratch.resize(count * f.sample_bytes());
+    stored = scratch.data();
+  }
+  if (f.tile_width != 0) read_tiles(tif, f, stored, what);
+  else read_strips(tif, f, stored, what);
+  convert_samples({f.sample, false}, stored, count, dst);
 }
 
 // The OME-XML of the current page's ImageDescription, if it holds any.
@@ -245,6 +268,16 @@ class TiffSource : public SlabSource {
            ", the others are not read";
     return d + ")";
   }
+  nlohmann::json metadata() const override {
+    nlohmann::json m = nlohmann::json::object();
+    if (sample_type_of(format_.type) != format_.sample) {  // widened or rounded
+      m["stored_type"] = sample_type_name(format_.sample);
+      m["notes"] = {std::string(sample_type_name(format_.sample)) + " samples stored as " +
+                    std::string(voxel_type_name(format_.type)) +
+                    (converts_exactly(format_.sample) ? " (exact)" : " (rounded to nearest; exact up to 2^24)")};
+    }
+    return m;
+  }
   void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override {
     const size_t slice = size_t(format_.width) * format_.height * voxel_size(format_.type);
     for (uint32_t i = 0; i < count; ++i) {
@@ -256,7 +289,7 @@ class TiffSource : public SlabSource {
         const PageFormat f = read_format(tif_.get(), what);
         check_same(f, what);
         check_page_bytes(tif_.get(), f, what);
-        read_page(tif_.get(), f, dst + slice * i, what);
+        read_page(tif_.get(), f, dst + slice * i, scratch_, what);
       } else {
         const std::string what = "'" + files_[k] + "'";
         const TiffHandle tif(open(files_[k]));
@@ -264,7 +297,7 @@ class TiffSource : public SlabSource {
         check_same(f, what);
         check_single_page(tif.get(), what);
         check_page_bytes(tif.get(), f, what);
-        read_page(tif.get(), f, dst + slice * i, what);
+        read_page(tif.get(), f, dst + slice * i, scratch_, what);
       }
     }
   }
@@ -334,7 +367,7 @@ class TiffSource : public SlabSource {
     if (!ok) throw Error(what + " cannot be read");
   }
   void check_same(const PageFormat& f, const std::string& what) const {
-    if (f.width != format_.width || f.height != format_.height || f.type != format_.type)
+    if (f.width != format_.width || f.height != format_.height || f.sample != format_.sample)
       throw Error(what + " differs in size or type from the first slice");
   }
   std::string path_;
@@ -346,6 +379,7 @@ class TiffSource : public SlabSource {
   VolumeInfo info_;
   std::optional<OmePixels> ome_;
   uint32_t channel_ = 0, timepoint_ = 0;
+  std::vector<uint8_t> scratch_;  // a stored page whose samples are narrower or wider than kept
 };
 
 }  // namespace
