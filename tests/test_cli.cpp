@@ -14,6 +14,7 @@
 #include "core/image.hpp"
 #include "io/scv_reader.hpp"
 #include "scv_patch.hpp"
+#include "python_fixture.hpp"
 #include "test_helpers.hpp"
 
 namespace {
@@ -570,4 +571,53 @@ TEST_F(Cli, TwoDimensionalTransferFunctionFromASceneOrAFile) {
   expect_clean_failure("render " + dir_.file("v_24x24x24_uint8.raw") + " --tf ramp:0:255 --tf2d " + dir_.file("tf2d.json"));
   std::ofstream(dir_.file("bad.json")) << R"({"rows": [{"gradient": 5, "points": [[0, 1, 1, 1, 1]]}, {"gradient": 5, "points": [[0, 1, 1, 1, 1]]}]})";
   expect_clean_failure("render " + dir_.file("v_24x24x24_uint8.raw") + " --tf2d " + dir_.file("bad.json"));
+}
+
+// A stack of 70,000 pages as python3-tifffile writes it (one classic TIFF, one IFD per page):
+// every slice in place after convert and export (issue 15).
+TEST_F(Cli, SeventyThousandTifffilePagesConvertInPlace) {
+  using namespace sparsecast::test_support;
+  if (const std::string why = python_missing({"numpy", "tifffile"}); !why.empty()) GTEST_SKIP() << why;
+  const std::string tif = dir_.file("pages.tif"), raw = dir_.file("pages.raw");
+  ASSERT_TRUE(run_python(R"(
+import sys
+import numpy as np, tifffile
+z = np.arange(70000, dtype=np.uint32)[:, None, None]
+y, x = np.mgrid[0:3, 0:5]
+vol = ((z * 15 + y * 5 + x) % 65521).astype(np.uint16)  # every page different
+tifffile.imwrite(sys.argv[1], vol, metadata=None, photometric='minisblack')
+vol.tofile(sys.argv[2])
+)", {tif, raw}));
+  const CommandResult c = run("convert " + tif + " -o " + dir_.file("pages.scv"));
+  ASSERT_EQ(c.exit_code, 0) << c.err;
+  ASSERT_EQ(run("export " + dir_.file("pages.scv") + " -o " + dir_.file("back.raw")).exit_code, 0);
+  EXPECT_EQ(slurp(dir_.file("back.raw")), slurp(raw));
+  EXPECT_NE(c.out.find("5x3x70000 uint16"), std::string::npos) << c.out;
+}
+
+// An OME-TIFF as python3-tifffile writes it (ZCYX, physical sizes in µm): --channel picks the
+// channel's pages and `info` shows the physical sizes as the spacing.
+TEST_F(Cli, TifffileOmeTiffPhysicalSizesBecomeTheSpacing) {
+  using namespace sparsecast::test_support;
+  if (const std::string why = python_missing({"numpy", "tifffile"}); !why.empty()) GTEST_SKIP() << why;
+  const std::string tif = dir_.file("cells.ome.tif"), raw = dir_.file("channel1.raw");
+  ASSERT_TRUE(run_python(R"(
+import sys
+import numpy as np, tifffile
+v = (np.arange(5 * 2 * 20 * 24, dtype=np.uint32).reshape(5, 2, 20, 24) * 7 % 65521).astype(np.uint16)
+tifffile.imwrite(sys.argv[1], v, ome=True, photometric='minisblack',
+                 metadata={'axes': 'ZCYX', 'PhysicalSizeX': 0.25, 'PhysicalSizeY': 0.5, 'PhysicalSizeZ': 2.0})
+v[:, 1].tofile(sys.argv[2])
+)", {tif, raw}));
+  const std::string scv = dir_.file("cells.scv");
+  // Two channels and no --channel: refused, naming the count.
+  const CommandResult refused = run("convert " + tif + " -o " + scv);
+  EXPECT_EQ(refused.exit_code, 1);
+  EXPECT_NE(refused.err.find("2 channels"), std::string::npos) << refused.err;
+  ASSERT_EQ(run("convert " + tif + " -o " + scv + " --channel 1").exit_code, 0);
+  const auto info = nlohmann::json::parse(run("info --json " + scv).out);
+  EXPECT_EQ(info["spacing"], nlohmann::json({0.25, 0.5, 2.0}));
+  EXPECT_EQ(info["dims"], nlohmann::json({24, 20, 5}));
+  ASSERT_EQ(run("export " + scv + " -o " + dir_.file("back.raw")).exit_code, 0);
+  EXPECT_EQ(slurp(dir_.file("back.raw")), slurp(raw));
 }

@@ -28,6 +28,17 @@ mkdir -p build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records bu
 printf 'NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: raw\n\n12345678' > build-fuzz/corpus-io/seed.nrrd
 [ -f ../shared/data/bian_bead_confocal/Bead_Image1_crop.tif ] && \
   head -c 4096 ../shared/data/bian_bead_confocal/Bead_Image1_crop.tif > build-fuzz/corpus-io/seed.tif
+# The TIFF directory walk past classic strips: a tiled BigTIFF and an OME-TIFF with two channels,
+# as python3-tifffile writes them (when it is installed; setup.sh installs it).
+/usr/bin/python3 - build-fuzz/corpus-io <<'PY' 2>/dev/null || echo "hardening: no tifffile seeds (python3-tifffile missing)"
+import sys
+import numpy as np, tifffile
+d = sys.argv[1]
+v = (np.arange(3 * 20 * 24, dtype=np.uint16).reshape(3, 20, 24) * 7)
+tifffile.imwrite(d + '/seed_bigtiff_tiled.tif', v, bigtiff=True, tile=(16, 16), metadata=None, photometric='minisblack')
+tifffile.imwrite(d + '/seed_ome.ome.tif', v.reshape(3, 1, 20, 24).repeat(2, axis=1), ome=True,
+                 metadata={'axes': 'ZCYX', 'PhysicalSizeX': 0.5, 'PhysicalSizeZ': 2.0}, photometric='minisblack')
+PY
 ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_scv_reader -runs="$FUZZ_RUNS" -max_total_time="$FUZZ_SECONDS" -seed=1 \
   -max_len=8192 -rss_limit_mb=2048 build-fuzz/corpus-scv 2>&1 | tail -3
 ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_nrrd_tiff -runs="$FUZZ_RUNS" -max_total_time="$FUZZ_SECONDS" -seed=1 \
