@@ -333,6 +333,18 @@ TEST(HostileTiff, PageLargerThanItsStripsIsTruncated) {
   patch_tiff(dir.file("deflate.tif"),
              {{TIFFTAG_IMAGEWIDTH, 1u << 20}, {TIFFTAG_IMAGELENGTH, 1024}, {TIFFTAG_ROWSPERSTRIP, 1024}});
   expect_open_error(dir.file("deflate.tif"), {"deflate.tif' page 0 is truncated", "compression 8"});
+  // Codecs without a proven ceiling (LZMA, JPEG, ...) are held to 65536:1, zstd to 32768:1: a
+  // claimed 1 GiB page from a few dozen bytes is refused before anything is sized by it.
+  for (uint16_t codec : {uint16_t(COMPRESSION_ZSTD), uint16_t(COMPRESSION_LZMA)}) {
+    if (!TIFFIsCODECConfigured(codec)) continue;
+    const std::string name = "codec" + std::to_string(codec) + ".tif";
+    write_tiff(dir.file(name), 16, 1, 1, codec);
+    patch_tiff(dir.file(name), {{TIFFTAG_IMAGEWIDTH, 1u << 20}, {TIFFTAG_IMAGELENGTH, 1024}, {TIFFTAG_ROWSPERSTRIP, 1024}});
+    expect_open_error(dir.file(name), {name + "' page 0 is truncated", "compression " + std::to_string(codec)});
+    // As written, it reads.
+    write_tiff(dir.file("ok_" + name), 16, 4, 2, codec);
+    EXPECT_EQ(read_all(*open_slab_source(dir.file("ok_" + name), {})).size(), 16u * 4 * 2);
+  }
   // Over 4 GiB is refused whatever the strips say (the converter holds whole pages).
   write_tiff(dir.file("huge.tif"), 16, 1);
   patch_tiff(dir.file("huge.tif"),

@@ -78,18 +78,22 @@ PageFormat read_format(TIFF* tif, const std::string& what) {
   return f;
 }
 
-// The most bytes that `stored` bytes of a codec can decode to, or 0 where we know no bound:
-// deflate at most 1032:1 (zlib's FAQ); LZW at most one table string (< 4096 bytes) per code of
-// at least 9 bits, so under 3641:1 (4096 is safe); PackBits at most 128 bytes per 2-byte run, 64:1.
+// The most bytes that `stored` bytes of a codec can decode to: deflate at most 1032:1 (zlib's
+// FAQ); LZW at most one table string (< 4096 bytes) per code of at least 9 bits, so under 3641:1
+// (4096 is safe); PackBits at most 128 bytes per 2-byte run, 64:1; zstd at most a 128 KiB block per
+// 4-byte RLE block, 32768:1. Every other codec (LZMA, JPEG, WebP, LERC, ...) is held to 65536:1,
+// beyond what they reach on real images (LZMA's ceiling is about 7000:1): without any bound a
+// 200-byte file claiming 65536x32768 pages made the converter size a 128 GiB slab.
 uint64_t max_decoded(uint16_t compression, uint64_t stored) {
-  uint64_t ratio = 0;
+  uint64_t ratio = 65536;
   switch (compression) {
     case COMPRESSION_NONE: ratio = 1; break;
     case COMPRESSION_ADOBE_DEFLATE:
     case COMPRESSION_DEFLATE: ratio = 1032; break;
     case COMPRESSION_LZW: ratio = 4096; break;
     case COMPRESSION_PACKBITS: ratio = 64; break;
-    default: return 0;
+    case COMPRESSION_ZSTD: ratio = 32768; break;
+    default: break;
   }
   return stored > UINT64_MAX / ratio ? UINT64_MAX : stored * ratio;
 }
@@ -135,7 +139,7 @@ void check_page_bytes(TIFF* tif, const PageFormat& f, const std::string& what) {
     stored += bytes;  // cannot wrap: each strip or tile lies inside the file
   }
   const uint64_t most = max_decoded(compression, stored);
-  if (compression == COMPRESSION_NONE ? stored < stored_page : most != 0 && most < stored_page)
+  if (most < stored_page)
     throw Error(what + " is truncated: its " + (tiled ? "tiles" : "strips") + " hold " + std::to_string(stored) +
                 " bytes" +
                 (compression == COMPRESSION_NONE ? std::string()
@@ -304,7 +308,10 @@ class TiffSource : public SlabSource {
 
  private:
   static TIFF* open(const std::string& file) {
-    TIFF* tif = TIFFOpen(file.c_str(), "r");
+    // "m": no memory mapping. libtiff maps the whole file by default, and every page of the map
+    // that decoding touches counts as resident: a 4.6 GB BigTIFF converted with 4.8 GB peak RSS
+    // (reads through a file descriptor: 0.3 GB, at the same speed).
+    TIFF* tif = TIFFOpen(file.c_str(), "rm");
     if (!tif) throw Error("'" + file + "' is not a readable TIFF");
     return tif;
   }
