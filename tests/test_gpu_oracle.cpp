@@ -10,6 +10,7 @@
 #include <memory>
 
 #include "core/synth.hpp"
+#include "gpu/compute_pipeline.hpp"
 #include "reference/reference_raycaster.hpp"
 #include "render/volume_renderer.hpp"
 #include "gpu_test_support.hpp"
@@ -316,4 +317,41 @@ TEST_F(GpuOracle, Transfer2DMatchesTheOracleAndDependsOnTheGradient) {
   EXPECT_GT(mean_abs_difference(compare(c).gpu, compare(one_row).gpu), 0.003) << "the gradient axis must matter";
   expect_matches_oracle(one_row, "transfer_2d_one_row");
   expect_matches_oracle(std::move(c), "transfer_2d");
+}
+
+// Resources are given when commands are recorded (gpu::Bindings, push descriptors): a second
+// volume, a new transfer function and a new output size create no pipeline, and the images are
+// those of a renderer that never saw the first volume.
+TEST_F(GpuOracle, NewVolumeOrTableCreatesNoPipeline) {
+  const DenseVolume a = synth(SynthShape::Shells, {40, 36, 32}, VoxelType::UInt8);
+  const DenseVolume b = synth(SynthShape::Blobs, {52, 30, 44}, VoxelType::UInt8, 0.2);
+  const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
+  const auto lut_a = build_lut(TransferFunction::ramp(60, 255), mapping, shader::kLutSize);
+  const auto lut_b = build_lut(colourful(0, 255), mapping, shader::kLutSize);
+  RenderSettings s = settings(48, 40);
+  s.ess = EssMode::Chebyshev;
+  const auto rays_a = make_view_rays(default_view(a.info.extent()), a.info.spacing, s.width, s.height);
+  VolumeRenderer renderer(shared_context());
+  renderer.upload_volume(a, mapping);
+  renderer.set_lut(lut_a);
+  renderer.render(rays_a, s);
+  const uint64_t created = gpu::ComputePipeline::created_count();
+
+  renderer.upload_volume(b, mapping);
+  renderer.set_lut(lut_b);
+  RenderSettings bigger = s;
+  bigger.width = 64;
+  bigger.height = 50;
+  const auto rays_b = make_view_rays(default_view(b.info.extent()), b.info.spacing, bigger.width, bigger.height);
+  const ImageRGBA again = renderer.render(rays_b, bigger);
+  renderer.set_lut(lut_a);
+  const ImageRGBA again_a = renderer.render(rays_b, bigger);
+  EXPECT_EQ(gpu::ComputePipeline::created_count(), created) << "a new volume, table or size built a pipeline";
+
+  VolumeRenderer fresh(shared_context());
+  fresh.upload_volume(b, mapping);
+  fresh.set_lut(lut_b);
+  EXPECT_EQ(fresh.render(rays_b, bigger).pixels, again.pixels);
+  fresh.set_lut(lut_a);
+  EXPECT_EQ(fresh.render(rays_b, bigger).pixels, again_a.pixels);
 }

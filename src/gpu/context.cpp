@@ -1,5 +1,8 @@
 #include "gpu/context.hpp"
 
+#include <algorithm>
+#include <cstring>
+
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -194,6 +197,27 @@ void Context::init(const ContextOptions& options) {
     enabled.sparseResidencyImage3D = VK_TRUE;
     enabled.shaderResourceResidency = VK_TRUE;
   }
+  // Push descriptors: pipelines hold no descriptor sets, resources are given when commands are
+  // recorded (ComputePipeline::record), so a new volume or table never touches a pipeline.
+  // Lavapipe and the desktop GPU drivers have it; core in Vulkan 1.4.
+  uint32_t extension_count = 0;
+  vkEnumerateDeviceExtensionProperties(physical_, nullptr, &extension_count, nullptr);
+  std::vector<VkExtensionProperties> device_extensions(extension_count);
+  vkEnumerateDeviceExtensionProperties(physical_, nullptr, &extension_count, device_extensions.data());
+  const bool has_push = std::any_of(device_extensions.begin(), device_extensions.end(), [](const auto& e) {
+    return std::strcmp(e.extensionName, VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME) == 0;
+  });
+  if (!has_push)
+    throw Error(std::string("Vulkan device '") + properties_.deviceName + "' lacks " +
+                VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME + ", which sparsecast binds its resources with");
+  VkPhysicalDevicePushDescriptorPropertiesKHR push_properties{
+      VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PUSH_DESCRIPTOR_PROPERTIES_KHR};
+  VkPhysicalDeviceProperties2 properties2{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PROPERTIES_2};
+  properties2.pNext = &push_properties;
+  vkGetPhysicalDeviceProperties2(physical_, &properties2);
+  max_push_descriptors_ = push_properties.maxPushDescriptors;
+  const char* device_extension_names[] = {VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME};
+
   const float priority = 1.0f;
   VkDeviceQueueCreateInfo queue_info{VK_STRUCTURE_TYPE_DEVICE_QUEUE_CREATE_INFO};
   queue_info.queueFamilyIndex = queue_family_;
@@ -203,9 +227,14 @@ void Context::init(const ContextOptions& options) {
   device_info.queueCreateInfoCount = 1;
   device_info.pQueueCreateInfos = &queue_info;
   device_info.pEnabledFeatures = &enabled;
+  device_info.enabledExtensionCount = 1;
+  device_info.ppEnabledExtensionNames = device_extension_names;
   const VkResult device_created = vkCreateDevice(physical_, &device_info, nullptr, &device_);
   check_vk(device_created, "vkCreateDevice");
   vkGetDeviceQueue(device_, queue_family_, 0, &queue_);
+  push_descriptor_set_ = reinterpret_cast<PFN_vkCmdPushDescriptorSetKHR>(
+      vkGetDeviceProcAddr(device_, "vkCmdPushDescriptorSetKHR"));
+  if (!push_descriptor_set_) throw Error("vkCmdPushDescriptorSetKHR is missing although the extension is enabled");
 
   VkCommandPoolCreateInfo pool_info{VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO};
   pool_info.flags = VK_COMMAND_POOL_CREATE_RESET_COMMAND_BUFFER_BIT;

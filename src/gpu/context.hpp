@@ -41,6 +41,10 @@ class Context {
   uint32_t validation_errors() const { return validation_errors_.load(); }
   double timestamp_period_ns() const { return properties_.limits.timestampPeriod; }
 
+  // VK_KHR_push_descriptor (always enabled; the device is refused without it).
+  PFN_vkCmdPushDescriptorSetKHR push_descriptor_set() const { return push_descriptor_set_; }
+  uint32_t max_push_descriptors() const { return max_push_descriptors_; }
+
   // Index of a memory type allowed by `type_bits` with all of `required` flags; throws Error.
   uint32_t find_memory_type(uint32_t type_bits, VkMemoryPropertyFlags required) const;
   // Records commands with `record` into a one-time command buffer, submits and waits.
@@ -62,6 +66,8 @@ class Context {
   VkCommandPool command_pool_ = VK_NULL_HANDLE;
   VkPhysicalDeviceProperties properties_{};
   VkPhysicalDeviceMemoryProperties memory_properties_{};
+  PFN_vkCmdPushDescriptorSetKHR push_descriptor_set_ = nullptr;
+  uint32_t max_push_descriptors_ = 0;
   bool sparse_enabled_ = false;
   bool validation_enabled_ = false;
   mutable std::atomic<uint32_t> validation_errors_{0};

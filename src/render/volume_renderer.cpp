@@ -236,6 +236,11 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
   lut2d_ = std::make_unique<gpu::Buffer>(context_, sizeof(float) * 4 * shader::kLutSize * shader::kMaxTransfer2DRows,
                                          VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
   std::memset(lut2d_->mapped(), 0, lut2d_->size());
+  // The map passes' pipelines, once per renderer: their images are given at record time.
+  occupancy_pass_ = std::make_unique<gpu::ComputePipeline>(
+      context_, words(occupancy_spv), kOccupancyBindings, uint32_t(sizeof(shader::OccupancyParams)));
+  distance_pass_ = std::make_unique<gpu::ComputePipeline>(
+      context_, words(distance_pass_spv), kDistanceBindings, uint32_t(sizeof(shader::DistanceParams)));
 }
 
 VolumeRenderer::~VolumeRenderer() {
@@ -264,7 +269,6 @@ void VolumeRenderer::upload_volume(const DenseVolume& input, const ValueMapping&
     throw Error("volume " + format_dims(dims) + " exceeds the device's 3D image limit of " +
                 std::to_string(limit) + " per axis (brick files with sparse residency lift this)");
   vkDeviceWaitIdle(context_.device());
-  pipelines_.clear();
   sparse_images_.clear();
   split_ = {};
   coarse_image_.reset();
@@ -319,23 +323,6 @@ void VolumeRenderer::create_maps() {
     for (const auto* image : {occupancy_.get(), distance_scratch_.get(), distance_.get()})
       image->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
   });
-
-  occupancy_pass_ = std::make_unique<gpu::ComputePipeline>(
-      context_, words(occupancy_spv), kOccupancyBindings, uint32_t(sizeof(shader::OccupancyParams)));
-  occupancy_pass_->bind_sampled_image(shader::kBindingOccMinMax, block_minmax_->view(), sampler_);
-  occupancy_pass_->bind_buffer(shader::kBindingOccPrefix, prefix_->handle(), prefix_->size());
-  occupancy_pass_->bind_storage_image(shader::kBindingOccOutput, occupancy_->view());
-  // Ping-pong so that the z pass ends in distance_: x: occupancy -> distance, y: distance ->
-  // scratch, z: scratch -> distance.
-  const gpu::Image* sources[3] = {occupancy_.get(), distance_.get(), distance_scratch_.get()};
-  const gpu::Image* targets[3] = {distance_.get(), distance_scratch_.get(), distance_.get()};
-  std::unique_ptr<gpu::ComputePipeline>* passes[3] = {&distance_pass_a_, &distance_pass_b_, &distance_pass_c_};
-  for (int axis = 0; axis < 3; ++axis) {
-    *passes[axis] = std::make_unique<gpu::ComputePipeline>(
-        context_, words(distance_pass_spv), kDistanceBindings, uint32_t(sizeof(shader::DistanceParams)));
-    (*passes[axis])->bind_storage_image(shader::kBindingDistInput, sources[axis]->view());
-    (*passes[axis])->bind_storage_image(shader::kBindingDistOutput, targets[axis]->view());
-  }
 }
 
 ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
@@ -345,7 +332,6 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
   const scv::Level& lv = reader.levels().at(level);
   const Dims dims = lv.dims;
   vkDeviceWaitIdle(context_.device());
-  pipelines_.clear();
   volume_.reset();
   sparse_images_.clear();
   coarse_image_.reset();
@@ -638,20 +624,31 @@ MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     timestamps.record_reset(cmd);
     timestamps.record(cmd, 0, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT);
-    occupancy_pass_->record_bind(cmd, &occ);
+    occupancy_pass_->record(cmd,
+                            gpu::Bindings()
+                                .sampled_image(shader::kBindingOccMinMax, block_minmax_->view(), sampler_)
+                                .buffer(shader::kBindingOccPrefix, prefix_->handle(), prefix_->size())
+                                .storage_image(shader::kBindingOccOutput, occupancy_->view()),
+                            &occ);
     vkCmdDispatch(cmd, groups(grid_.map[0], shader::kOccupancyLocalSize),
                   groups(grid_.map[1], shader::kOccupancyLocalSize),
                   groups(grid_.map[2], shader::kOccupancyLocalSize));
     compute_barrier(cmd);
     timestamps.record(cmd, 1, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT);
     timestamps.record(cmd, 2, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT);
-    const gpu::ComputePipeline* passes[3] = {distance_pass_a_.get(), distance_pass_b_.get(),
-                                             distance_pass_c_.get()};
+    // Ping-pong so that the z pass ends in distance_: x: occupancy -> distance, y: distance ->
+    // scratch, z: scratch -> distance.
+    const gpu::Image* sources[3] = {occupancy_.get(), distance_.get(), distance_scratch_.get()};
+    const gpu::Image* targets[3] = {distance_.get(), distance_scratch_.get(), distance_.get()};
     for (uint32_t axis = 0; axis < 3; ++axis) {
       const shader::DistanceParams dp{{grid_.map[0], grid_.map[1], grid_.map[2], 0},
                                       {axis, axis == 0 ? 1u : 0u, 0, 0}};
       const uint32_t rows = uint32_t(grid_.block_count() / grid_.map[axis]);
-      passes[axis]->record_bind(cmd, &dp);
+      distance_pass_->record(cmd,
+                             gpu::Bindings()
+                                 .storage_image(shader::kBindingDistInput, sources[axis]->view())
+                                 .storage_image(shader::kBindingDistOutput, targets[axis]->view()),
+                             &dp);
       vkCmdDispatch(cmd, groups(rows, shader::kDistanceLocalSize), 1, 1);
       compute_barrier(cmd);
     }
@@ -678,33 +675,37 @@ std::vector<uint8_t> VolumeRenderer::read_map(const gpu::Image& image) const {
 std::vector<uint8_t> VolumeRenderer::read_occupancy() const { return read_map(*occupancy_); }
 std::vector<uint8_t> VolumeRenderer::read_distance() const { return read_map(*distance_); }
 
-void VolumeRenderer::bind_raycast(const gpu::ComputePipeline& p, EssMode ess) const {
-  p.bind_buffer(shader::kBindingLut, lut_->handle(), lut_->size());
-  p.bind_buffer(shader::kBindingCounters, counters_->handle(), counters_->size());
-  p.bind_buffer(shader::kBindingEffects, effects_->handle(), effects_->size());
-  p.bind_buffer(shader::kBindingLut2D, lut2d_->handle(), lut2d_->size());
-  p.bind_sampled_image(shader::kBindingVolume, volume_view(0), sampler_);
+gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess) const {
+  gpu::Bindings p;
+  p.buffer(shader::kBindingLut, lut_->handle(), lut_->size());
+  p.buffer(shader::kBindingCounters, counters_->handle(), counters_->size());
+  p.buffer(shader::kBindingEffects, effects_->handle(), effects_->size());
+  p.buffer(shader::kBindingLut2D, lut2d_->handle(), lut2d_->size());
+  p.sampled_image(shader::kBindingVolume, volume_view(0), sampler_);
   // Images 1.. of a split volume; unused slots repeat image 0 (valid descriptors, never read).
   for (uint32_t k = 1; k < shader::kMaxVolumeImages; ++k)
-    p.bind_sampled_image(shader::kBindingVolume1 + k - 1, volume_view(k < volume_images() ? k : 0), sampler_);
+    p.sampled_image(shader::kBindingVolume1 + k - 1, volume_view(k < volume_images() ? k : 0), sampler_);
   // Multi-resolution bindings; without a stand-in they repeat valid images and are never read.
-  p.bind_sampled_image(shader::kBindingCoarseVolume, coarse_image_ ? coarse_image_->view() : volume_view(0), sampler_);
+  p.sampled_image(shader::kBindingCoarseVolume, coarse_image_ ? coarse_image_->view() : volume_view(0), sampler_);
   if (lod_image_)
-    p.bind_sampled_image(shader::kBindingLodMap, lod_image_->view(), sampler_);
+    p.sampled_image(shader::kBindingLodMap, lod_image_->view(), sampler_);
   else
-    p.bind_sampled_image(shader::kBindingLodMap, occupancy_->view(), sampler_, VK_IMAGE_LAYOUT_GENERAL);
+    p.sampled_image(shader::kBindingLodMap, occupancy_->view(), sampler_, VK_IMAGE_LAYOUT_GENERAL);
   // Block ESS reads the occupancy map, Chebyshev ESS the distance map; without skipping the
   // binding is unused but still valid.
   const gpu::Image& map = ess == EssMode::Chebyshev ? *distance_ : *occupancy_;
-  p.bind_sampled_image(shader::kBindingSkipMap, map.view(), sampler_, VK_IMAGE_LAYOUT_GENERAL);
-  if (output_) p.bind_storage_image(shader::kBindingOutput, output_->view());
+  p.sampled_image(shader::kBindingSkipMap, map.view(), sampler_, VK_IMAGE_LAYOUT_GENERAL);
+  p.storage_image(shader::kBindingOutput, output_->view());
+  return p;
 }
 
 const gpu::ComputePipeline& VolumeRenderer::raycast_pipeline(bool count_samples, const RenderSettings& s) {
   const Effects& e = s.effects;
   const bool ert = s.early_ray_termination;
+  // Keyed by every specialisation constant, the volume's (split images, stand-in) included: a new
+  // volume or table reuses the pipelines it finds (resources are given at record time).
   auto& slot = pipelines_[{count_samples, ert, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
-                           without_effect_code_}];
+                           without_effect_code_, volume_images(), multires()}];
   if (!slot) {
     const gpu::SpecializationValue spec[] = {
         {shader::kSpecCountSamples, count_samples ? 1u : 0u},
@@ -720,7 +721,6 @@ const gpu::ComputePipeline& VolumeRenderer::raycast_pipeline(bool count_samples,
     const std::span<const uint32_t> spirv = without_effect_code_ ? words(raycast_noeffects_spv) : words(raycast_spv);
     slot = std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,
                                                   uint32_t(sizeof(shader::RayCastParams)), spec);
-    bind_raycast(*slot, s.ess);
   }
   return *slot;
 }
@@ -736,7 +736,6 @@ void VolumeRenderer::ensure_output(unsigned width, unsigned height) {
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     output_->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
   });
-  for (auto& [key, p] : pipelines_) p->bind_storage_image(shader::kBindingOutput, output_->view());
 }
 
 shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const RenderSettings& s) const {
@@ -763,8 +762,8 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
 }
 
 void VolumeRenderer::record_frame(VkCommandBuffer cmd, const gpu::ComputePipeline& p,
-                                  const shader::RayCastParams& params) const {
-  p.record_bind(cmd, &params);
+                                  const shader::RayCastParams& params, EssMode ess) const {
+  p.record(cmd, raycast_bindings(ess), &params);
   vkCmdDispatch(cmd, groups(params.image_size.x, shader::kRayCastLocalSizeX),
                 groups(params.image_size.y, shader::kRayCastLocalSizeY), 1);
   compute_barrier(cmd);
@@ -775,7 +774,7 @@ ImageRGBA VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s) 
   ensure_output(s.width, s.height);
   const auto& p = raycast_pipeline(false, s);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    record_frame(cmd, p, params);
+    record_frame(cmd, p, params, s.ess);
     VkBufferImageCopy region{};
     region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
     region.imageExtent = {s.width, s.height, 1};
@@ -795,13 +794,13 @@ std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const Rend
   const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
   const auto& p = raycast_pipeline(false, s);
-  context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params); });  // warm-up
+  context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params, s.ess); });  // warm-up
   gpu::TimestampPool timestamps(context_, 2 * frames);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     timestamps.record_reset(cmd);
     for (unsigned f = 0; f < frames; ++f) {
       timestamps.record(cmd, 2 * f, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT);
-      record_frame(cmd, p, params);
+      record_frame(cmd, p, params, s.ess);
       timestamps.record(cmd, 2 * f + 1, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT);
     }
   });
@@ -813,7 +812,7 @@ FrameCounters VolumeRenderer::count(const ViewRays& rays, const RenderSettings& 
   ensure_output(s.width, s.height);
   const auto& p = raycast_pipeline(true, s);
   std::memset(counters_->mapped(), 0, counters_->size());
-  context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params); });
+  context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params, s.ess); });
   const auto* c = static_cast<const uint32_t*>(counters_->mapped());
   const auto wide = [&](uint32_t low) { return (uint64_t(c[low + 1]) << 32) | c[low]; };
   FrameCounters out;

@@ -141,12 +141,13 @@ class VolumeRenderer {
  private:
   // count samples, ERT, ESS, shading, gradient opacity, jitter, 2D transfer function, build
   // without effect code
-  using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool, bool>;
+  using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool, bool, uint32_t, bool>;
   const gpu::ComputePipeline& raycast_pipeline(bool count_samples, const RenderSettings& s);
-  void bind_raycast(const gpu::ComputePipeline& p, EssMode ess) const;
+  // The ray caster's resources for one dispatch (what is uploaded now), given at record time.
+  gpu::Bindings raycast_bindings(EssMode ess) const;
   void ensure_output(unsigned width, unsigned height);
-  void record_frame(VkCommandBuffer cmd, const gpu::ComputePipeline& p,
-                    const shader::RayCastParams& params) const;
+  void record_frame(VkCommandBuffer cmd, const gpu::ComputePipeline& p, const shader::RayCastParams& params,
+                    EssMode ess) const;
   std::vector<uint8_t> read_map(const gpu::Image& image) const;
   void create_maps();  // block min/max image from block_ranges_, map images, map pipelines
   VkImageView volume_view(uint32_t image = 0) const {
@@ -206,7 +207,7 @@ class VolumeRenderer {
   std::unique_ptr<gpu::Buffer> readback_;
   VkSampler sampler_ = VK_NULL_HANDLE;
   std::unique_ptr<gpu::ComputePipeline> occupancy_pass_;
-  std::unique_ptr<gpu::ComputePipeline> distance_pass_a_, distance_pass_b_, distance_pass_c_;
+  std::unique_ptr<gpu::ComputePipeline> distance_pass_;  // one pipeline, three dispatches (x, y, z)
   std::map<PipelineKey, std::unique_ptr<gpu::ComputePipeline>> pipelines_;
 };
 
