@@ -11,15 +11,19 @@
 
 #include "core/error.hpp"
 #include <tbb/parallel_for.h>
-#include "distance_pass_spv.h"
 #include "gpu/timestamp_pool.hpp"
 #include "gpu/vk_check.hpp"
-#include "occupancy_spv.h"
 #include "raycast_noeffects_spv.h"
+#include "render/gpu_passes.hpp"
 #include "raycast_spv.h"
 
 namespace sparsecast {
 namespace {
+
+using render_detail::compute_barrier;
+using render_detail::groups;
+using render_detail::upload_3d;
+using render_detail::words;
 
 VkFormat texture_format(VoxelType type) {
   switch (type) {
@@ -55,67 +59,8 @@ static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingOutput == 2 && shader::kBindingCounters == 3 &&
               shader::kBindingSkipMap == 4 && shader::kBindingVolume1 == 5 &&
               std::size(kRaycastBindings) == shader::kBindingLut2D + 1);
-constexpr VkDescriptorType kOccupancyBindings[] = {
-    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingOccMinMax
-    VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingOccPrefix
-    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOccOutput
-};
-static_assert(shader::kBindingOccMinMax == 0 && shader::kBindingOccPrefix == 1 &&
-              shader::kBindingOccOutput == 2);
-constexpr VkDescriptorType kDistanceBindings[] = {
-    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,  // kBindingDistInput
-    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,  // kBindingDistOutput
-};
-static_assert(shader::kBindingDistInput == 0 && shader::kBindingDistOutput == 1);
-
-template <size_t N>
-std::span<const uint32_t> words(const uint32_t (&spirv)[N]) {
-  return {spirv, N};
-}
 
 shader::vec4 v4(Vec3 v, double w = 0.0) { return {float(v.x), float(v.y), float(v.z), float(w)}; }
-
-uint32_t groups(uint32_t n, uint32_t size) { return (n + size - 1) / size; }
-
-void compute_barrier(VkCommandBuffer cmd) {
-  VkMemoryBarrier barrier{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
-  barrier.srcAccessMask = VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_WRITE_BIT;
-  barrier.dstAccessMask = VK_ACCESS_SHADER_READ_BIT | VK_ACCESS_SHADER_WRITE_BIT |
-                          VK_ACCESS_TRANSFER_READ_BIT | VK_ACCESS_HOST_READ_BIT;
-  vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT,
-                       VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT |
-                           VK_PIPELINE_STAGE_HOST_BIT,
-                       0, 1, &barrier, 0, nullptr, 0, nullptr);
-}
-
-// Uploads a 3D image slab by slab through a staging buffer of at most ~64 MiB; fill(z0, count,
-// dst) writes `count` slices starting at z0. Leaves the image in `final_layout`.
-void upload_3d(const gpu::Context& context, const gpu::Image& image, size_t texel_bytes,
-               const std::function<void(uint32_t, uint32_t, void*)>& fill,
-               VkImageLayout final_layout) {
-  const VkExtent3D e = image.extent();
-  const size_t slice_bytes = size_t(e.width) * e.height * texel_bytes;
-  const uint32_t slab = uint32_t(std::clamp<size_t>((64u << 20) / slice_bytes, 1, e.depth));
-  gpu::Buffer staging(context, slice_bytes * slab, VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
-  context.submit_and_wait([&](VkCommandBuffer cmd) {
-    image.transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL);
-  });
-  for (uint32_t z0 = 0; z0 < e.depth; z0 += slab) {
-    const uint32_t count = std::min(slab, e.depth - z0);
-    fill(z0, count, staging.mapped());
-    context.submit_and_wait([&](VkCommandBuffer cmd) {
-      VkBufferImageCopy region{};
-      region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
-      region.imageOffset = {0, 0, int32_t(z0)};
-      region.imageExtent = {e.width, e.height, count};
-      vkCmdCopyBufferToImage(cmd, staging.handle(), image.handle(),
-                             VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, 1, &region);
-    });
-  }
-  context.submit_and_wait([&](VkCommandBuffer cmd) {
-    image.transition(cmd, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, final_layout);
-  });
-}
 
 // Layout transition of a whole colour image with the given memory dependency.
 void image_barrier(VkCommandBuffer cmd, VkImage image, VkImageLayout from, VkImageLayout to, VkAccessFlags src_access,
@@ -236,16 +181,13 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
   lut2d_ = std::make_unique<gpu::Buffer>(context_, sizeof(float) * 4 * shader::kLutSize * shader::kMaxTransfer2DRows,
                                          VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
   std::memset(lut2d_->mapped(), 0, lut2d_->size());
-  // The map passes' pipelines, once per renderer: their images are given at record time.
-  occupancy_pass_ = std::make_unique<gpu::ComputePipeline>(
-      context_, words(occupancy_spv), kOccupancyBindings, uint32_t(sizeof(shader::OccupancyParams)));
-  distance_pass_ = std::make_unique<gpu::ComputePipeline>(
-      context_, words(distance_pass_spv), kDistanceBindings, uint32_t(sizeof(shader::DistanceParams)));
+  maps_ = std::make_unique<SkipMaps>(context_, sampler_);
 }
 
 VolumeRenderer::~VolumeRenderer() {
   vkDeviceWaitIdle(context_.device());
   pipelines_.clear();
+  maps_.reset();
   if (sampler_) vkDestroySampler(context_.device(), sampler_, nullptr);
 }
 
@@ -303,27 +245,8 @@ void VolumeRenderer::upload_volume(const DenseVolume& input, const ValueMapping&
   create_maps();
 }
 
-// The block min/max image (from block_ranges_), the three map images (occupancy, scratch,
-// distance; kept in GENERAL) and the map pipelines.
-void VolumeRenderer::create_maps() {
-  const VkExtent3D map_extent{grid_.map[0], grid_.map[1], grid_.map[2]};
-  block_minmax_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32_UINT,
-                                               map_extent,
-                                               VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
-  const size_t map_slice = size_t(grid_.map[0]) * grid_.map[1];
-  upload_3d(context_, *block_minmax_, 4, [&](uint32_t z0, uint32_t count, void* dst) {
-    std::memcpy(dst, block_ranges_.data() + z0 * map_slice, count * map_slice * 4);
-  }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
-  const VkImageUsageFlags map_usage = VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_SAMPLED_BIT |
-                                      VK_IMAGE_USAGE_TRANSFER_SRC_BIT;
-  occupancy_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, map_extent, map_usage);
-  distance_scratch_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, map_extent, map_usage);
-  distance_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, map_extent, map_usage);
-  context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    for (const auto* image : {occupancy_.get(), distance_scratch_.get(), distance_.get()})
-      image->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
-  });
-}
+// The skip maps for grid_ from block_ranges_.
+void VolumeRenderer::create_maps() { maps_->reset(grid_, block_ranges_); }
 
 ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
                                              unsigned block_size, const std::vector<uint8_t>& resident,
@@ -433,10 +356,8 @@ void VolumeRenderer::apply_multires_ranges() {
   upload_3d(context_, *lod_image_, 1, [&](uint32_t z0, uint32_t count, void* dst) {
     std::memcpy(dst, lod_.data() + z0 * map_slice, count * map_slice);
   }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
-  if (block_minmax_) {
-    upload_3d(context_, *block_minmax_, 4, [&](uint32_t z0, uint32_t count, void* dst) {
-      std::memcpy(dst, block_ranges_.data() + z0 * map_slice, count * map_slice * 4);
-    }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
+  if (maps_->ready()) {  // maps exist: refresh the block ranges they are built from
+    maps_->update_ranges(block_ranges_);
     block_ranges_ = {};
   }
 }
@@ -601,11 +522,8 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
     return stats;
   }
   block_ranges_ = sparse_block_ranges(summary_ranges_, summary_grid_, grid_, bricks_, resident_, sparse_apron_);
-  if (block_minmax_) {  // maps exist: refresh the block ranges they are built from
-    const size_t map_slice = size_t(grid_.map[0]) * grid_.map[1];
-    upload_3d(context_, *block_minmax_, 4, [&](uint32_t z0, uint32_t count, void* dst) {
-      std::memcpy(dst, block_ranges_.data() + z0 * map_slice, count * map_slice * 4);
-    }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
+  if (maps_->ready()) {  // maps exist: refresh the block ranges they are built from
+    maps_->update_ranges(block_ranges_);
     block_ranges_ = {};
   }
   return stats;
@@ -619,61 +537,11 @@ MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
   const auto prefix = opacity_prefix(lut);
   std::memcpy(prefix_->mapped(), prefix.data(), prefix_->size());
 
-  gpu::TimestampPool timestamps(context_, 4);
-  const shader::OccupancyParams occ{{grid_.map[0], grid_.map[1], grid_.map[2], 0}};
-  context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    timestamps.record_reset(cmd);
-    timestamps.record(cmd, 0, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT);
-    occupancy_pass_->record(cmd,
-                            gpu::Bindings()
-                                .sampled_image(shader::kBindingOccMinMax, block_minmax_->view(), sampler_)
-                                .buffer(shader::kBindingOccPrefix, prefix_->handle(), prefix_->size())
-                                .storage_image(shader::kBindingOccOutput, occupancy_->view()),
-                            &occ);
-    vkCmdDispatch(cmd, groups(grid_.map[0], shader::kOccupancyLocalSize),
-                  groups(grid_.map[1], shader::kOccupancyLocalSize),
-                  groups(grid_.map[2], shader::kOccupancyLocalSize));
-    compute_barrier(cmd);
-    timestamps.record(cmd, 1, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT);
-    timestamps.record(cmd, 2, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT);
-    // Ping-pong so that the z pass ends in distance_: x: occupancy -> distance, y: distance ->
-    // scratch, z: scratch -> distance.
-    const gpu::Image* sources[3] = {occupancy_.get(), distance_.get(), distance_scratch_.get()};
-    const gpu::Image* targets[3] = {distance_.get(), distance_scratch_.get(), distance_.get()};
-    for (uint32_t axis = 0; axis < 3; ++axis) {
-      const shader::DistanceParams dp{{grid_.map[0], grid_.map[1], grid_.map[2], 0},
-                                      {axis, axis == 0 ? 1u : 0u, 0, 0}};
-      const uint32_t rows = uint32_t(grid_.block_count() / grid_.map[axis]);
-      distance_pass_->record(cmd,
-                             gpu::Bindings()
-                                 .storage_image(shader::kBindingDistInput, sources[axis]->view())
-                                 .storage_image(shader::kBindingDistOutput, targets[axis]->view()),
-                             &dp);
-      vkCmdDispatch(cmd, groups(rows, shader::kDistanceLocalSize), 1, 1);
-      compute_barrier(cmd);
-    }
-    timestamps.record(cmd, 3, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT);
-  });
-  const auto ms = timestamps.read_pair_durations_ms();
-  return {ms[0], ms[1]};
+  return maps_->build(*prefix_);
 }
 
-std::vector<uint8_t> VolumeRenderer::read_map(const gpu::Image& image) const {
-  gpu::Buffer buffer(context_, grid_.block_count(), VK_BUFFER_USAGE_TRANSFER_DST_BIT, true);
-  context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    compute_barrier(cmd);
-    VkBufferImageCopy region{};
-    region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
-    region.imageExtent = image.extent();
-    vkCmdCopyImageToBuffer(cmd, image.handle(), VK_IMAGE_LAYOUT_GENERAL, buffer.handle(), 1, &region);
-    compute_barrier(cmd);
-  });
-  const auto* bytes = static_cast<const uint8_t*>(buffer.mapped());
-  return {bytes, bytes + grid_.block_count()};
-}
-
-std::vector<uint8_t> VolumeRenderer::read_occupancy() const { return read_map(*occupancy_); }
-std::vector<uint8_t> VolumeRenderer::read_distance() const { return read_map(*distance_); }
+std::vector<uint8_t> VolumeRenderer::read_occupancy() const { return maps_->read_occupancy(); }
+std::vector<uint8_t> VolumeRenderer::read_distance() const { return maps_->read_distance(); }
 
 gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess) const {
   gpu::Bindings p;
@@ -690,10 +558,10 @@ gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess) const {
   if (lod_image_)
     p.sampled_image(shader::kBindingLodMap, lod_image_->view(), sampler_);
   else
-    p.sampled_image(shader::kBindingLodMap, occupancy_->view(), sampler_, VK_IMAGE_LAYOUT_GENERAL);
+    p.sampled_image(shader::kBindingLodMap, maps_->occupancy().view(), sampler_, VK_IMAGE_LAYOUT_GENERAL);
   // Block ESS reads the occupancy map, Chebyshev ESS the distance map; without skipping the
   // binding is unused but still valid.
-  const gpu::Image& map = ess == EssMode::Chebyshev ? *distance_ : *occupancy_;
+  const gpu::Image& map = ess == EssMode::Chebyshev ? maps_->distance() : maps_->occupancy();
   p.sampled_image(shader::kBindingSkipMap, map.view(), sampler_, VK_IMAGE_LAYOUT_GENERAL);
   p.storage_image(shader::kBindingOutput, output_->view());
   return p;

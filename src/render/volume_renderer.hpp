@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "core/block_grid.hpp"
+#include "render/skip_maps.hpp"
 #include "core/camera.hpp"
 #include "core/residency.hpp"
 #include "core/image.hpp"
@@ -30,11 +31,6 @@ shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRa
 
 // Fills the effects buffer the ray-cast shader reads (shared_types.h, EffectParams).
 shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects);
-
-struct MapBuildTimes {
-  double occupancy_ms = 0;  // occupancy pass (GPU timestamps)
-  double distance_ms = 0;   // the three distance-transform passes
-};
 
 // What a residency change did (sparse volumes).
 struct ResidencyStats {
@@ -148,8 +144,7 @@ class VolumeRenderer {
   void ensure_output(unsigned width, unsigned height);
   void record_frame(VkCommandBuffer cmd, const gpu::ComputePipeline& p, const shader::RayCastParams& params,
                     EssMode ess) const;
-  std::vector<uint8_t> read_map(const gpu::Image& image) const;
-  void create_maps();  // block min/max image from block_ranges_, map images, map pipelines
+  void create_maps();  // the skip maps' images for grid_, from block_ranges_
   VkImageView volume_view(uint32_t image = 0) const {
     return sparse() ? sparse_images_[std::min<size_t>(image, sparse_images_.size() - 1)]->view() : volume_->view();
   }
@@ -196,8 +191,7 @@ class VolumeRenderer {
   BlockGrid summary_grid_{};
   std::vector<uint32_t> summary_ranges_;
   std::vector<uint8_t> resident_;
-  std::unique_ptr<gpu::Image> block_minmax_;
-  std::unique_ptr<gpu::Image> occupancy_, distance_scratch_, distance_;
+  std::unique_ptr<SkipMaps> maps_;  // occupancy and distance maps and their passes
   std::unique_ptr<gpu::Buffer> lut_, prefix_;
   std::unique_ptr<gpu::Buffer> counters_;
   std::unique_ptr<gpu::Buffer> effects_, lut2d_;
@@ -206,8 +200,6 @@ class VolumeRenderer {
   std::unique_ptr<gpu::Image> output_;
   std::unique_ptr<gpu::Buffer> readback_;
   VkSampler sampler_ = VK_NULL_HANDLE;
-  std::unique_ptr<gpu::ComputePipeline> occupancy_pass_;
-  std::unique_ptr<gpu::ComputePipeline> distance_pass_;  // one pipeline, three dispatches (x, y, z)
   std::map<PipelineKey, std::unique_ptr<gpu::ComputePipeline>> pipelines_;
 };
 

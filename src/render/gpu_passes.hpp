@@ -1,0 +1,31 @@
+#pragma once
+// Small pieces shared by the render room's GPU passes (VolumeRenderer, SkipMaps).
+#include <vulkan/vulkan.h>
+
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <span>
+
+#include "gpu/context.hpp"
+#include "gpu/image.hpp"
+
+namespace sparsecast::render_detail {
+
+template <size_t N>
+std::span<const uint32_t> words(const uint32_t (&spirv)[N]) {
+  return {spirv, N};
+}
+
+// Workgroups of `size` that cover n items.
+inline uint32_t groups(uint32_t n, uint32_t size) { return (n + size - 1) / size; }
+
+// Shader and transfer writes before later shader, transfer and host reads.
+void compute_barrier(VkCommandBuffer cmd);
+
+// Uploads a 3D image slab by slab through a staging buffer of at most ~64 MiB; fill(z0, count,
+// dst) writes `count` slices starting at z0. Leaves the image in `final_layout`.
+void upload_3d(const gpu::Context& context, const gpu::Image& image, size_t texel_bytes,
+               const std::function<void(uint32_t, uint32_t, void*)>& fill, VkImageLayout final_layout);
+
+}  // namespace sparsecast::render_detail
