@@ -88,6 +88,17 @@ std::vector<uint32_t> sparse_block_ranges(const std::vector<uint32_t>& summary_r
                                           const BlockGrid& grid, const BrickGrid& bricks,
                                           const std::vector<uint8_t>& resident, uint32_t apron = 1);
 
+// One pyramid level as residency sees it, the same type for every level (the level drawn and any
+// coarser stand-in): its bricks, its 4^3 block summaries (packed ranges over summary_grid) and
+// which bricks are resident.
+struct LevelResidency {
+  uint32_t level = 0;
+  BrickGrid bricks{};
+  BlockGrid summary_grid{};
+  std::vector<uint32_t> summary_ranges;
+  std::vector<uint8_t> resident;
+};
+
 // Bricks to bind (resident in `after` only) and to unbind (in `before` only), in index order.
 struct ResidencyChange {
   std::vector<uint32_t> bind, unbind;
@@ -144,5 +155,16 @@ void multires_block_ranges(const std::vector<uint32_t>& fine_ranges, const Block
                            const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
                            const BrickGrid& coarse_bricks, const std::vector<uint8_t>& coarse_resident, double scale,
                            std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod, SampleApron apron = {});
+
+// The same two, for levels held as LevelResidency (what VolumeRenderer keeps for every level).
+inline std::vector<uint32_t> sparse_block_ranges(const LevelResidency& level, const BlockGrid& grid, uint32_t apron = 1) {
+  return sparse_block_ranges(level.summary_ranges, level.summary_grid, grid, level.bricks, level.resident, apron);
+}
+inline void multires_block_ranges(const LevelResidency& fine, const LevelResidency& coarse, const BlockGrid& grid,
+                                  double scale, std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod,
+                                  SampleApron apron = {}) {
+  multires_block_ranges(fine.summary_ranges, fine.summary_grid, grid, fine.bricks, fine.resident, coarse.summary_ranges,
+                        coarse.summary_grid, coarse.bricks, coarse.resident, scale, ranges, lod, apron);
+}
 
 }  // namespace sparsecast

@@ -217,7 +217,8 @@ void VolumeRenderer::upload_volume(const DenseVolume& input, const ValueMapping&
   lod_.clear();
   lod_image_.reset();
   reader_ = nullptr;
-  resident_.clear();
+  fine_ = {};
+  coarse_ = {};
   info_ = volume.info;
   mapping_ = mapping;
   grid_ = make_block_grid(dims, block_size);
@@ -269,16 +270,18 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
   mapping_ = mapping;
   grid_ = make_block_grid(dims, block_size);
   reader_ = &reader;
-  level_ = level;
-  bricks_ = make_brick_grid(dims, reader.header().brick);
+  fine_ = {};
+  coarse_ = {};
+  fine_.level = level;
+  fine_.bricks = make_brick_grid(dims, reader.header().brick);
   for (uint32_t k = 0; k < split_.images; ++k) {
     sparse_images_.push_back(std::make_unique<gpu::SparseImage>(
         context_, texture_format(info_.type), VkExtent3D{dims[0], dims[1], split_.depth(k, dims[2])},
         VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT));
     const VkExtent3D page = sparse_images_.back()->page_shape();
-    if (page.width != bricks_.brick[0] || page.height != bricks_.brick[1] || page.depth != bricks_.brick[2])
+    if (page.width != fine_.bricks.brick[0] || page.height != fine_.bricks.brick[1] || page.depth != fine_.bricks.brick[2])
       throw Error("the device's sparse page shape " + std::to_string(page.width) + "x" + std::to_string(page.height) +
-                  "x" + std::to_string(page.depth) + " differs from the file's brick shape " + format_dims(bricks_.brick));
+                  "x" + std::to_string(page.depth) + " differs from the file's brick shape " + format_dims(fine_.bricks.brick));
   }
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     for (const auto& image : sparse_images_) make_sampleable(cmd, image->handle());
@@ -290,32 +293,32 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
     direct_upload_ = probe.direct;
     release_host_pages_ = probe.release;
   }
-  summary_grid_ = make_block_grid(dims, reader.header().block_size);
-  summary_ranges_ = summary_ranges.empty() ? reader.read_block_ranges(level, mapping_) : std::move(summary_ranges);
-  if (summary_ranges_.size() != summary_grid_.block_count()) throw Error("internal error: block summaries of the wrong size");
-  resident_.assign(bricks_.brick_count(), 0);
+  fine_.summary_grid = make_block_grid(dims, reader.header().block_size);
+  fine_.summary_ranges = summary_ranges.empty() ? reader.read_block_ranges(level, mapping_) : std::move(summary_ranges);
+  if (fine_.summary_ranges.size() != fine_.summary_grid.block_count()) throw Error("internal error: block summaries of the wrong size");
+  fine_.resident.assign(fine_.bricks.brick_count(), 0);
   ResidencyStats stats = update_residency(resident);
   if (coarse) {
     const auto t0 = std::chrono::steady_clock::now();
-    coarse_level_ = coarse->level;
-    if (coarse_level_ <= level || coarse_level_ >= reader.levels().size())
+    coarse_.level = coarse->level;
+    if (coarse_.level <= level || coarse_.level >= reader.levels().size())
       throw Error("internal error: the coarse stand-in must be a coarser level of the file");
-    const Dims cdims = reader.levels()[coarse_level_].dims;
-    coarse_bricks_ = make_brick_grid(cdims, reader.header().brick);
-    if (coarse->resident.size() != coarse_bricks_.brick_count()) throw Error("internal error: coarse mask size");
+    const Dims cdims = reader.levels()[coarse_.level].dims;
+    coarse_.bricks = make_brick_grid(cdims, reader.header().brick);
+    if (coarse->resident.size() != coarse_.bricks.brick_count()) throw Error("internal error: coarse mask size");
     coarse_image_ = std::make_unique<gpu::SparseImage>(context_, texture_format(info_.type),
                                                        VkExtent3D{cdims[0], cdims[1], cdims[2]},
                                                        VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
     context_.submit_and_wait([&](VkCommandBuffer cmd) { make_sampleable(cmd, coarse_image_->handle()); });
-    coarse_resident_ = coarse->resident;
+    coarse_.resident = coarse->resident;
     std::vector<uint32_t> list;
-    for (uint32_t i = 0; i < coarse_resident_.size(); ++i)
-      if (coarse_resident_[i]) list.push_back(i);
+    for (uint32_t i = 0; i < coarse_.resident.size(); ++i)
+      if (coarse_.resident[i]) list.push_back(i);
     const BrickUpload uploaded = upload_coarse_bricks(list);
-    coarse_summary_grid_ = make_block_grid(cdims, reader.header().block_size);
-    coarse_summary_ranges_ =
-        coarse->summary_ranges.empty() ? reader.read_block_ranges(coarse_level_, mapping_) : coarse->summary_ranges;
-    if (coarse_summary_ranges_.size() != coarse_summary_grid_.block_count())
+    coarse_.summary_grid = make_block_grid(cdims, reader.header().block_size);
+    coarse_.summary_ranges =
+        coarse->summary_ranges.empty() ? reader.read_block_ranges(coarse_.level, mapping_) : coarse->summary_ranges;
+    if (coarse_.summary_ranges.size() != coarse_.summary_grid.block_count())
       throw Error("internal error: coarse block summaries of the wrong size");
     stats.bricks_bound += list.size() - uploaded.failed.size();
     stats.bricks_failed += uploaded.failed.size();
@@ -344,9 +347,8 @@ static double VolumeRenderer_coarse_scale(uint32_t fine_level, uint32_t coarse_l
 }
 
 void VolumeRenderer::apply_multires_ranges() {
-  const double scale = VolumeRenderer_coarse_scale(level_, coarse_level_);
-  multires_block_ranges(summary_ranges_, summary_grid_, grid_, bricks_, resident_, coarse_summary_ranges_,
-                        coarse_summary_grid_, coarse_bricks_, coarse_resident_, scale, block_ranges_, lod_,
+  const double scale = VolumeRenderer_coarse_scale(fine_.level, coarse_.level);
+  multires_block_ranges(fine_, coarse_, grid_, scale, block_ranges_, lod_,
                         SampleApron{sparse_apron_});
   const VkExtent3D map_extent{grid_.map[0], grid_.map[1], grid_.map[2]};
   if (!lod_image_)
@@ -451,16 +453,16 @@ VolumeRenderer::BrickUpload VolumeRenderer::upload_bricks(uint32_t level, const 
 // read are unbound again and no longer resident (their blocks are not drawn).
 VolumeRenderer::BrickUpload VolumeRenderer::upload_coarse_bricks(const std::vector<uint32_t>& list) {
   auto placements = [&](uint32_t i) {
-    const auto [x, y, z] = coarse_bricks_.coords(i);
+    const auto [x, y, z] = coarse_.bricks.coords(i);
     return std::vector<Placement>{{0, {x, y, z}, 0}};
   };
   std::vector<gpu::SparseImage::Page> pages;
   for (uint32_t i : list) pages.push_back(placements(i)[0].page);
   coarse_image_->bind(pages);
-  BrickUpload result = upload_bricks(coarse_level_, coarse_bricks_, list, placements, {coarse_image_.get()});
+  BrickUpload result = upload_bricks(coarse_.level, coarse_.bricks, list, placements, {coarse_image_.get()});
   pages.clear();
   for (uint32_t i : result.failed) {
-    coarse_resident_[i] = 0;
+    coarse_.resident[i] = 0;
     pages.push_back(placements(i)[0].page);
   }
   coarse_image_->unbind(pages);
@@ -469,15 +471,15 @@ VolumeRenderer::BrickUpload VolumeRenderer::upload_coarse_bricks(const std::vect
 
 ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resident) {
   if (!sparse()) throw Error("update_residency needs a sparse volume");
-  if (resident.size() != bricks_.brick_count()) throw Error("internal error: residency mask has the wrong size");
+  if (resident.size() != fine_.bricks.brick_count()) throw Error("internal error: residency mask has the wrong size");
   vkDeviceWaitIdle(context_.device());
   ResidencyStats stats;
-  const ResidencyChange change = residency_change(resident_, resident);
+  const ResidencyChange change = residency_change(fine_.resident, resident);
   // Where brick i lives: its own image and page, and for the first brick layer of images 1.. a
   // one-slice copy in the last page layer of the image below (the overlap).
-  const uint32_t layers_per_image = split_.slab_depth ? split_.slab_depth / bricks_.brick[2] : bricks_.count[2];
+  const uint32_t layers_per_image = split_.slab_depth ? split_.slab_depth / fine_.bricks.brick[2] : fine_.bricks.count[2];
   auto placements = [&](uint32_t i) {
-    const auto [bx, by, bz] = bricks_.coords(i);
+    const auto [bx, by, bz] = fine_.bricks.coords(i);
     const uint32_t k = std::min(bz / layers_per_image, uint32_t(sparse_images_.size()) - 1);
     std::vector<Placement> out{{k, {bx, by, bz - k * layers_per_image}, 0}};
     if (k > 0 && bz == k * layers_per_image) out.push_back({k - 1, {bx, by, layers_per_image}, 1});
@@ -496,7 +498,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
   stats.bricks_unbound = change.unbind.size();
   std::vector<gpu::SparseImage*> images;
   for (auto& image : sparse_images_) images.push_back(image.get());
-  const BrickUpload uploaded = upload_bricks(level_, bricks_, change.bind, placements, images);
+  const BrickUpload uploaded = upload_bricks(fine_.level, fine_.bricks, change.bind, placements, images);
   const std::vector<uint32_t>& failed = uploaded.failed;
   stats.bytes_uploaded = uploaded.bytes_uploaded;
   stats.first_error = uploaded.first_error;
@@ -504,13 +506,13 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
   const auto t2 = std::chrono::steady_clock::now();
   stats.bind_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
   stats.upload_ms = std::chrono::duration<double, std::milli>(t2 - t1).count();
-  resident_ = resident;
+  fine_.resident = resident;
   // Bricks that could not be read (corrupt, truncated): unbound again and treated as missing, so
   // their blocks are skipped and the frame renders without them.
   if (!failed.empty()) {
     std::vector<std::vector<gpu::SparseImage::Page>> drop(sparse_images_.size());
     for (uint32_t i : failed) {
-      resident_[i] = 0;
+      fine_.resident[i] = 0;
       for (const Placement& p : placements(i)) drop[p.image].push_back(p.page);
     }
     for (size_t k = 0; k < drop.size(); ++k) sparse_images_[k]->unbind(drop[k]);
@@ -521,7 +523,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
     apply_multires_ranges();
     return stats;
   }
-  block_ranges_ = sparse_block_ranges(summary_ranges_, summary_grid_, grid_, bricks_, resident_, sparse_apron_);
+  block_ranges_ = sparse_block_ranges(fine_, grid_, sparse_apron_);
   if (maps_->ready()) {  // maps exist: refresh the block ranges they are built from
     maps_->update_ranges(block_ranges_);
     block_ranges_ = {};
@@ -623,8 +625,8 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
     std::memcpy(lut2d_->mapped(), lut2d.data(), lut2d.size() * sizeof(float));
   }
   if (coarse_image_) {
-    const Dims& cd = coarse_bricks_.dims;
-    p.coarse = {float(cd[0]), float(cd[1]), float(cd[2]), float(VolumeRenderer_coarse_scale(level_, coarse_level_))};
+    const Dims& cd = coarse_.bricks.dims;
+    p.coarse = {float(cd[0]), float(cd[1]), float(cd[2]), float(VolumeRenderer_coarse_scale(fine_.level, coarse_.level))};
   }
   return p;
 }

@@ -97,7 +97,7 @@ class VolumeRenderer {
   void allow_direct_upload(bool allow) { allow_direct_upload_ = allow; }
   bool direct_upload() const { return direct_upload_; }
   uint32_t volume_images() const { return sparse() ? uint32_t(sparse_images_.size()) : 1u; }
-  const std::vector<uint8_t>& resident_bricks() const { return resident_; }
+  const std::vector<uint8_t>& resident_bricks() const { return fine_.resident; }
   uint64_t resident_bytes() const {  // fine and coarse
     uint64_t pages = 0;
     for (const auto& image : sparse_images_) pages += image->resident_pages();
@@ -161,11 +161,8 @@ class VolumeRenderer {
   VolumeSplit split_{};
   // Multi-resolution stand-in: the coarse level's image, bricks, summaries, and the LOD map.
   std::unique_ptr<gpu::SparseImage> coarse_image_;
-  uint32_t coarse_level_ = 0;
-  BrickGrid coarse_bricks_{};
-  BlockGrid coarse_summary_grid_{};
-  std::vector<uint32_t> coarse_summary_ranges_;
-  std::vector<uint8_t> coarse_resident_, lod_;
+  LevelResidency coarse_;
+  std::vector<uint8_t> lod_;
   std::unique_ptr<gpu::Image> lod_image_;
   void apply_multires_ranges();  // block_ranges_ + lod_ from both levels; uploads the LOD map
   // Where a brick's voxels go: an image, a page of it, and how many slices (0: the whole brick;
@@ -186,11 +183,7 @@ class VolumeRenderer {
   BrickUpload upload_coarse_bricks(const std::vector<uint32_t>& bricks);
   bool allow_direct_upload_ = true, direct_upload_ = false, release_host_pages_ = false;
   const ScvReader* reader_ = nullptr;
-  uint32_t level_ = 0;
-  BrickGrid bricks_{};
-  BlockGrid summary_grid_{};
-  std::vector<uint32_t> summary_ranges_;
-  std::vector<uint8_t> resident_;
+  LevelResidency fine_;  // the level drawn (its bricks, summaries and resident set)
   std::unique_ptr<SkipMaps> maps_;  // occupancy and distance maps and their passes
   std::unique_ptr<gpu::Buffer> lut_, prefix_;
   std::unique_ptr<gpu::Buffer> counters_;
