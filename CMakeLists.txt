@@ -84,6 +84,9 @@ add_library(sparsecast_core STATIC ${CORE_SOURCES})
 target_include_directories(sparsecast_core PUBLIC src ${SHADER_DIR})
 target_link_libraries(sparsecast_core PUBLIC PNG::PNG nlohmann_json::nlohmann_json fmt::fmt TBB::tbb)
 
+# NIfTI (nifti_source.cpp) needs only zlib: its two fixed headers are decoded there, not by
+# libnifti2, which allocates header extensions from hostile sizes and is not fuzzed with our
+# sanitizers (see that file).
 file(GLOB IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp)
 add_library(sparsecast_io STATIC ${IO_SOURCES})
 target_link_libraries(sparsecast_io PUBLIC sparsecast_core PkgConfig::ZSTD ZLIB::ZLIB TIFF::TIFF sparsecast_openvdb)

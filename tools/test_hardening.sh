@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Hardening checks run by CI after the test suite: the unit tests under AddressSanitizer and
 # UndefinedBehaviorSanitizer, and the libFuzzer targets for a bounded time each: the .scv reader
-# (raw bytes, and structure-aware edits behind valid CRCs), NRRD/TIFF, scene/TF JSON.
+# (raw bytes, and structure-aware edits behind valid CRCs), NRRD/TIFF, NIfTI, scene/TF JSON.
 #   FUZZ_RUNS (default 60000) inputs per target, from a fixed seed, so that CI is reproducible;
 #   FUZZ_SECONDS (default 60) caps each target on a slow machine (a prefix of the same sequence).
 set -euo pipefail
@@ -19,9 +19,9 @@ ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print
 echo "hardening: libFuzzer targets, ${FUZZ_RUNS} runs (at most ${FUZZ_SECONDS} s) each"
 cmake -S . -B build-fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
   -DSPARSECAST_FUZZ=ON -DSPARSECAST_BUILD_TESTS=OFF >/dev/null
-cmake --build build-fuzz -j 2 --target fuzz_scv_reader fuzz_nrrd_tiff fuzz_scv_records fuzz_scene_json
-rm -rf build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json
-mkdir -p build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json
+cmake --build build-fuzz -j 2 --target fuzz_scv_reader fuzz_nrrd_tiff fuzz_nifti_header fuzz_scv_records fuzz_scene_json
+rm -rf build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json build-fuzz/corpus-nifti
+mkdir -p build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json build-fuzz/corpus-nifti
 # Seeds: a real brick file and small NRRD/TIFF inputs, so the fuzzers start past the magic.
 ./build/sparsecast synth -o build-fuzz/seed_9x7x5_uint8.raw --dims 9x7x5 --shape blobs --occupancy 0.3 >/dev/null
 ./build/sparsecast convert build-fuzz/seed_9x7x5_uint8.raw -o build-fuzz/corpus-scv/seed.scv --force >/dev/null 2>&1
@@ -32,6 +32,29 @@ ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_scv_reader -runs="$FUZZ
   -max_len=8192 -rss_limit_mb=2048 build-fuzz/corpus-scv 2>&1 | tail -3
 ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_nrrd_tiff -runs="$FUZZ_RUNS" -max_total_time="$FUZZ_SECONDS" -seed=1 \
   -max_len=8192 -rss_limit_mb=2048 build-fuzz/corpus-io 2>&1 | tail -3
+# NIfTI seeds: a 3x2x2 int16 NIfTI-1 (scaled, sform), its gzip, a 2x2x1x2 float32 NIfTI-2 and a
+# big-endian NIfTI-1, written with the standard library only (struct, gzip).
+python3 - build-fuzz/corpus-nifti <<'PY'
+import gzip, struct, sys
+d = sys.argv[1]
+def n1(e, dims, dt, bp, data, slope=0.0):
+    h = bytearray(352)
+    struct.pack_into(e + "i", h, 0, 348); struct.pack_into(e + "8h", h, 40, *dims)
+    struct.pack_into(e + "2h", h, 70, dt, bp); struct.pack_into(e + "8f", h, 76, 1, 0.5, 0.75, 2, 1, 1, 1, 1)
+    struct.pack_into(e + "3f", h, 108, 352, slope, -1); h[123] = 2; struct.pack_into(e + "2h", h, 252, 1, 2)
+    struct.pack_into(e + "12f", h, 280, 0.5, 0, 0, -1, 0, 0.75, 0, 2, 0, 0, 2, 3); h[344:348] = b"n+1\0"
+    return bytes(h) + data
+a = n1("<", (3, 3, 2, 2, 1, 1, 1, 1), 4, 16, struct.pack("<12h", *range(-6, 6)), 2.0)
+open(d + "/seed1.nii", "wb").write(a)
+open(d + "/seed1.nii.gz", "wb").write(gzip.compress(a))
+open(d + "/seed_be.nii", "wb").write(n1(">", (3, 2, 2, 2, 1, 1, 1, 1), 512, 16, struct.pack(">8H", *range(8))))
+h = bytearray(544)
+struct.pack_into("<i8s2h8q", h, 0, 540, b"n+2\0\r\n\x1a\n", 16, 32, 4, 2, 2, 1, 2, 1, 1, 1)
+struct.pack_into("<8d", h, 104, 1, 1, 1, 1, 1, 1, 1, 1); struct.pack_into("<q", h, 168, 544)
+open(d + "/seed2.nii", "wb").write(bytes(h) + struct.pack("<8f", *range(8)))
+PY
+ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_nifti_header -runs="$FUZZ_RUNS" -max_total_time="$FUZZ_SECONDS" -seed=1 \
+  -max_len=8192 -rss_limit_mb=2048 build-fuzz/corpus-nifti 2>&1 | tail -3
 # Structure-aware .scv fuzzing: the input is a list of edits to a real brick file's records,
 # re-encoded with valid CRCs (the target converts its own seed file at start).
 printf '\000\001\002\003\004\005\006\007\010\011\012\013\014\015\016\017\020' > build-fuzz/corpus-records/seed

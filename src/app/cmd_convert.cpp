@@ -223,14 +223,14 @@ void run_export(const ExportCli& o) {
 
 void add_convert_commands(CLI::App& app) {
   auto c = std::make_shared<ConvertCli>();
-  CLI::App* convert = app.add_subcommand("convert", "Convert a volume (raw, NRRD, TIFF, OpenVDB) to a bricked, compressed .scv file");
-  convert->add_option("input", c->input, "Input volume: raw, NRRD (raw/gzip), TIFF file or directory of TIFF slices, OpenVDB (.vdb)")->required();
+  CLI::App* convert = app.add_subcommand("convert", "Convert a volume (raw, NRRD, TIFF, NIfTI, OpenVDB) to a bricked, compressed .scv file");
+  convert->add_option("input", c->input, "Input volume: raw, NRRD (raw/gzip), TIFF file or directory of TIFF slices, NIfTI-1/2 (.nii, .nii.gz), OpenVDB (.vdb)")->required();
   convert->add_option("-o,--output", c->output, "Output .scv file")->required();
   convert->add_option("--dims", c->dims, "Raw dimensions WxHxD");
   convert->add_option("--type", c->type, "Raw voxel type");
   convert->add_option("--spacing", c->spacing, "Voxel spacing X,Y,Z (overrides an OME-TIFF's physical sizes)");
   convert->add_option("--channel", c->channel, "Channel of a multi-channel OME-TIFF to convert (0-based)");
-  convert->add_option("--timepoint", c->timepoint, "Timepoint of an OME-TIFF to convert (0-based; default 0)");
+  convert->add_option("--timepoint", c->timepoint, "Timepoint of an OME-TIFF or a 4D NIfTI to convert (0-based; default 0)");
   convert->add_option("--zstd-level", c->level, "zstd compression level of the bricks (block summaries: level 1)")
       ->capture_default_str();
   convert->add_flag("--force", c->force, "Overwrite an existing output");

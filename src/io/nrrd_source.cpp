@@ -115,7 +115,7 @@ class NrrdSource : public SlabSource {
     std::string line;
     if (!read_line(buf, line, offset, 1, where) || line.rfind("NRRD000", 0) != 0)
       throw Error(where + " is not a NRRD file (no NRRD000x magic)");
-    std::string type, encoding = "raw", endian, data_file, spacings, directions, sizes, dimension_text;
+    std::string type, encoding = "raw", endian, data_file, spacings, directions, sizes, dimension_text, origin;
     std::string byte_skip_text = "0", line_skip_text = "0";
     // The header ends at its first blank line; attached data starts right after it. A file that
     // ends before one has no attached data (only a detached header may end there).
@@ -140,6 +140,7 @@ class NrrdSource : public SlabSource {
       else if (key == "endian") endian = lower(value);
       else if (key == "spacings") spacings = value;
       else if (key == "space directions") directions = value;
+      else if (key == "space origin") origin = value;
       else if (key == "byte skip" || key == "byteskip") byte_skip_text = value;
       else if (key == "line skip" || key == "lineskip") line_skip_text = value;
       else if (key == "data file" || key == "datafile") {
@@ -188,6 +189,7 @@ class NrrdSource : public SlabSource {
     const uint64_t bytes =
         checked::volume_bytes(info_.dims, info_.type, where + ": NRRD sizes '" + printable(sizes) + "'");
     parse_spacing(where, spacings, directions, dimension, component_axis);
+    if (!origin.empty()) parse_origin(where, origin);
     if (encoding == "gz") encoding = "gzip";
     if (encoding != "raw" && encoding != "gzip")
       throw Error(where + ": unsupported NRRD encoding '" + printable(encoding) + "' (raw and gzip are)");
@@ -390,6 +392,24 @@ class NrrdSource : public SlabSource {
         if (spacings.empty()) info_.spacing[a] = len;
       }
     }
+  }
+
+  // 'space origin: (x,y,z)', the world position of the first sample: three finite numbers (the
+  // spec gives one per space dimension; the volumes read here are 3D).
+  void parse_origin(const std::string& where, const std::string& text) {
+    const std::string what = where + ": invalid NRRD space origin '" + printable(text) + "' (three finite numbers, like (0,0,0))";
+    if (text.size() < 2 || text.front() != '(' || text.back() != ')') throw Error(what);
+    const std::string inside = text.substr(1, text.size() - 2);
+    std::vector<double> values;
+    for (size_t a = 0; a <= inside.size();) {
+      const size_t comma = std::min(inside.find(',', a), inside.size());
+      double c = 0;
+      if (!parse_number(trim(inside.substr(a, comma - a)), c) || !std::isfinite(c)) throw Error(what);
+      values.push_back(c);
+      a = comma + 1;
+    }
+    if (values.size() != 3) throw Error(what);
+    info_.origin = {values[0], values[1], values[2]};
   }
 
   std::string path_, data_path_;

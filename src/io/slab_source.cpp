@@ -77,7 +77,8 @@ void pread_rows(int fd, const std::string& path, uint64_t data_offset, const Vol
 
 void refuse_plane_options(const RawReadOptions& options, const std::string& path, const std::string& is) {
   if (options.channel) throw Error("--channel selects a channel of an OME-TIFF, and '" + path + "' " + is);
-  if (options.timepoint) throw Error("--timepoint selects a timepoint of an OME-TIFF, and '" + path + "' " + is);
+  if (options.timepoint)
+    throw Error("--timepoint selects a timepoint of an OME-TIFF or a 4D NIfTI, and '" + path + "' " + is);
 }
 
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options) {
@@ -99,10 +100,11 @@ std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawR
     };
     const bool tiff = n >= 4 && (version(42) || version(43));
     if (tiff) return open_tiff_source(path, options);
-    refuse_plane_options(options, path, "is not a TIFF");
+    if (looks_like_nifti(path)) return open_nifti_source(path, options);
+    refuse_plane_options(options, path, "is neither a TIFF nor a NIfTI");
     if (n >= 7 && std::memcmp(magic, "NRRD000", 7) == 0) return open_nrrd_source(path);
   }
-  refuse_plane_options(options, path, "is not a TIFF");
+  refuse_plane_options(options, path, "is neither a TIFF nor a NIfTI");
   return open_raw_source(path, options);
 }
 

@@ -46,16 +46,23 @@ std::unique_ptr<SlabSource> open_nrrd_source(const std::string& path);
 // single-page slices (tiff_source.cpp). Only `options.channel` is used.
 std::unique_ptr<SlabSource> open_tiff_source(const std::string& path, const RawReadOptions& options = {});
 
+// NIfTI-1 and NIfTI-2: a single .nii file, plain or gzip (.nii.gz), 2D to 4D (nifti_source.cpp).
+// `options.timepoint` picks the volume of a 4D file (default 0); `options.channel` is refused.
+std::unique_ptr<SlabSource> open_nifti_source(const std::string& path, const RawReadOptions& options = {});
+// True when `path` is named .nii / .nii.gz or starts (after gunzip) with a NIfTI-1/2 header magic.
+bool looks_like_nifti(const std::string& path);
+
 // OpenVDB: the first float grid (or `grid`), its active-voxel bounding box (vdb_source.cpp).
 std::unique_ptr<SlabSource> open_vdb_source(const std::string& path, const std::string& grid = "");
 
 // Throws an Error saying that `path` "is" what `is` says (e.g. "is not a TIFF") when `options` picks
-// OME-TIFF planes (--channel, --timepoint): other inputs have none to pick.
+// OME-TIFF planes (--channel, --timepoint): other inputs have none to pick (NIfTI checks its own).
 void refuse_plane_options(const RawReadOptions& options, const std::string& path, const std::string& is);
 
 // Picks the reader by content: a .vdb file is OpenVDB, a directory is a TIFF stack, "NRRD000" starts a NRRD header,
-// "II*\0" / "MM\0*" a TIFF and "II+\0" / "MM\0+" a BigTIFF; anything else is raw. Spacing from `options`
-// overrides the file's when given (non-default); `options.channel` and `timepoint` are for OME-TIFFs only.
+// "II*\0" / "MM\0*" a TIFF and "II+\0" / "MM\0+" a BigTIFF, a NIfTI magic (or a .nii/.nii.gz name) a NIfTI;
+// anything else is raw. Spacing from `options` overrides the file's when given (non-default);
+// `options.channel` is for OME-TIFFs only, `timepoint` for OME-TIFFs and 4D NIfTI files.
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options);
 
 }  // namespace sparsecast
