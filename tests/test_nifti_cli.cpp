@@ -38,8 +38,8 @@ def expect(name, img, arr, ext):
     a = np.asanyarray(back.dataobj) if arr is None else arr
     a = a.astype(a.dtype.newbyteorder("<"))  # a raw file is little-endian
     open(f"{d}/{name}.expected.raw", "wb").write(a.tobytes(order="F"))
-    z = back.header.get_zooms()
-    json.dump({"spacing": [float(z[0]), float(z[1]), float(z[2])],
+    z = [abs(float(v)) or 1.0 for v in back.header["pixdim"][1:4]]  # a 2D file's pixdim[3] too
+    json.dump({"spacing": z,
                "origin": [float(v) for v in back.affine[:3, 3]]}, open(f"{d}/{name}.expected.json", "w"))
     return p
 def patch(src, dst, fields):  # fields: (offset, struct format, value)
@@ -74,6 +74,13 @@ elif case == "f64gz":
 elif case == "4d":
     arr = rng.integers(0, 256, size=(6, 5, 4, 3), dtype=np.uint8)
     expect(case, nib.Nifti1Image(arr, aff), arr[..., 2], "nii")
+elif case.startswith("type_"):  # type_<numpy dtype>: a 2D (dim[0] = 2) slice of every value range
+    t = np.dtype(case[5:])
+    lo, hi = (-1000.0, 1000.0) if t.kind == "f" else (max(np.iinfo(t).min, -2**24), min(np.iinfo(t).max, 2**24))
+    arr = rng.uniform(lo, hi, size=(17, 5)).astype(t)
+    arr.flat[:2] = [lo, hi]
+    stored = {"int8": "int16", "uint32": "float32", "int32": "float32", "float64": "float32"}.get(t.name, t.name)
+    expect(case, nib.Nifti1Image(arr, aff), arr.astype(stored), "nii")
 elif case == "chris":
     src = sys.argv[3]
     meta = json.load(open(src + "/meta.json"))
@@ -183,6 +190,21 @@ TEST_F(Nifti, BigEndianInt16AndFloat64Widening) {
   make("f64gz");
   const auto f64 = check("f64gz", "f64gz.nii.gz", "float32");
   EXPECT_NE(notes(f64).find("float64 stored as float32"), std::string::npos) << notes(f64);
+}
+
+// Every supported type, as a 2D file (one slice): uint32/int32 within 2^24, so float32 is exact.
+TEST_F(Nifti, EveryTypeOfA2DSliceEqualsNibabel) {
+  const std::pair<const char*, const char*> types[] = {{"uint8", "uint8"},     {"int8", "int16"},
+                                                       {"uint16", "uint16"},   {"int16", "int16"},
+                                                       {"uint32", "float32"},  {"int32", "float32"},
+                                                       {"float32", "float32"}, {"float64", "float32"}};
+  for (const auto& [type, stored] : types) {
+    const std::string name = std::string("type_") + type;
+    make(name);
+    const auto info = check(name, name + ".nii", stored);
+    EXPECT_EQ(info["dims"], nlohmann::json({17, 5, 1})) << type;
+    EXPECT_EQ(info["metadata"]["source_metadata"]["datatype"], type);
+  }
 }
 
 TEST_F(Nifti, FourDimensionsPickATimepoint) {

@@ -53,7 +53,9 @@ struct.pack_into("<i8s2h8q", h, 0, 540, b"n+2\0\r\n\x1a\n", 16, 32, 4, 2, 2, 1, 
 struct.pack_into("<8d", h, 104, 1, 1, 1, 1, 1, 1, 1, 1); struct.pack_into("<q", h, 168, 544)
 open(d + "/seed2.nii", "wb").write(bytes(h) + struct.pack("<8f", *range(8)))
 PY
-ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_nifti_header -runs="$FUZZ_RUNS" -max_total_time="$FUZZ_SECONDS" -seed=1 \
+# 30 s at most (less when FUZZ_SECONDS is less): one header, a small search space.
+ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_nifti_header -runs="$FUZZ_RUNS" \
+  -max_total_time="$((FUZZ_SECONDS < 30 ? FUZZ_SECONDS : 30))" -seed=1 \
   -max_len=8192 -rss_limit_mb=2048 build-fuzz/corpus-nifti 2>&1 | tail -3
 # Structure-aware .scv fuzzing: the input is a list of edits to a real brick file's records,
 # re-encoded with valid CRCs (the target converts its own seed file at start).

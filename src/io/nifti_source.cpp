@@ -3,11 +3,12 @@
 // streamed slab by slab: plain files by pread at vox_offset (any rows, any thread), gzip files
 // sequentially through zlib, a chunk of at most 1 MiB of samples at a time, so memory is bounded.
 //
-// The two headers are fixed-layout structs, decoded here field by field in either byte order
-// (told by sizeof_hdr, 348/540 or byte-swapped) rather than with libnifti2: its nifti_image_read
-// also reads and allocates the header extensions from their (hostile) sizes, accepts ANALYZE 7.5
-// headers without a magic, and is not built with the fuzzer's sanitizers, so an out-of-bounds read
-// inside it would go unseen by fuzz_nifti_header. We need only the fixed fields.
+// The two headers are fixed-layout structs, decoded field by field in either byte order (told by
+// sizeof_hdr, 348/540 or byte-swapped) by nifti_header.cpp rather than by libnifti2: its
+// nifti_image_read also reads and allocates the header extensions from their (hostile) sizes,
+// accepts ANALYZE 7.5 headers without a magic, and is not built with the fuzzer's sanitizers, so
+// an out-of-bounds read inside it would go unseen by fuzz_nifti_header. We need only the fixed
+// fields. (At debug level 0 it is quiet and refused a truncated header when tried.)
 //
 // Every number in the header is hostile until checked: sizes and offsets go through
 // core/checked.hpp, the data must lie inside the file (plain) or fit what the compressed bytes can
@@ -31,176 +32,20 @@
 
 #include "core/checked.hpp"
 #include "core/error.hpp"
+#include "io/nifti_header.hpp"
 #include "io/sample_format.hpp"
 #include "io/slab_source.hpp"
 
 namespace sparsecast {
 namespace {
 
+using nifti::Header;
+using nifti::version_of;
+
 constexpr uint64_t kMaxDeflateRatio = 1032;  // zlib's FAQ: deflate's largest expansion
 constexpr size_t kChunkBytes = size_t(1) << 20;  // samples read and converted at a time
-constexpr char kMagic2[8] = {'n', '+', '2', '\0', '\r', '\n', '\032', '\n'};
-
-// The fields we use, from either header version, in host order.
-struct Header {
-  int version = 1;  // 1 or 2
-  bool big_endian = false;
-  size_t size = 348;  // sizeof_hdr
-  std::array<int64_t, 8> dim{};
-  std::array<double, 8> pixdim{};
-  int datatype = 0, intent_code = 0, xyzt_units = 0, qform_code = 0, sform_code = 0;
-  double vox_offset = 0, scl_slope = 0, scl_inter = 0;  // vox_offset as stored, for messages
-  std::optional<uint64_t> vox_bytes;  // vox_offset when it is an integral offset past the header, <= 2^62
-  std::array<double, 3> quatern{}, qoffset{};
-  std::array<std::array<double, 4>, 3> srow{};
-  std::string descrip;
-};
-
-// Fixed-offset loads from the header bytes in the file's byte order.
-struct Fields {
-  const uint8_t* p;
-  bool big;
-  template <class T>
-  T get(size_t offset) const {
-    uint8_t b[sizeof(T)];
-    std::memcpy(b, p + offset, sizeof b);
-    if (big) std::reverse(b, b + sizeof b);
-    T v;
-    std::memcpy(&v, b, sizeof v);
-    return v;
-  }
-};
-
-// A NIfTI-1 float as the shortest decimal that reads back as the same float (0.88f is kept as
-// 0.88, not 0.87999999523), which is what the program that wrote the file had.
-double decimal(float f) {
-  if (!std::isfinite(f)) return f;
-  char buf[64];
-  const auto r = std::to_chars(buf, buf + sizeof buf, f);
-  double d = f;
-  std::from_chars(buf, r.ptr, d);
-  return d;
-}
 
 std::string number(double v) { return fmt::format("{}", v); }
-
-// Header text for JSON and messages: printable ASCII only (nlohmann refuses invalid UTF-8).
-std::string printable(const char* s, size_t n) {
-  std::string out;
-  for (size_t i = 0; i < n && s[i]; ++i) out += (s[i] >= 0x20 && s[i] < 0x7f) ? s[i] : '?';
-  return out;
-}
-
-// The version by sizeof_hdr (0 when neither 348 nor 540 in either byte order).
-int version_of(const uint8_t* p, bool& big) {
-  for (bool b : {false, true}) {
-    const int32_t n = Fields{p, b}.get<int32_t>(0);
-    big = b;
-    if (n == 348) return 1;
-    if (n == 540) return 2;
-  }
-  return 0;
-}
-
-// Decodes the fixed header in `p` (n bytes, n >= 4). Throws naming `where`.
-Header decode(const uint8_t* p, size_t n, const std::string& where) {
-  Header h;
-  h.version = version_of(p, h.big_endian);
-  if (h.version == 0)
-    throw Error(where + " is not a NIfTI file (sizeof_hdr is " + std::to_string(Fields{p, false}.get<int32_t>(0)) +
-                ", not 348 or 540)");
-  h.size = h.version == 1 ? 348 : 540;
-  if (n < h.size)
-    throw Error(where + ": truncated NIfTI-" + std::to_string(h.version) + " header (" + std::to_string(n) + " of " +
-                std::to_string(h.size) + " bytes)");
-  const Fields f{p, h.big_endian};
-  const char* magic = reinterpret_cast<const char*>(p + (h.version == 1 ? 344 : 4));
-  const bool pair = magic[0] == 'n' && magic[1] == 'i' && magic[2] == char('0' + h.version) && magic[3] == 0;
-  if (pair)
-    throw Error(where + " is the header of a two-file NIfTI (.hdr/.img, magic 'ni" + std::to_string(h.version) +
-                "'); only single-file .nii and .nii.gz are supported");
-  if (h.version == 1 ? std::memcmp(magic, "n+1", 4) != 0 : std::memcmp(magic, kMagic2, 8) != 0)
-    throw Error(where + ": bad NIfTI-" + std::to_string(h.version) + " magic '" + printable(magic, 4) + "' (n+" +
-                std::to_string(h.version) + " expected)");
-  if (h.version == 1) {
-    for (int i = 0; i < 8; ++i) h.dim[i] = f.get<int16_t>(40 + 2 * i);
-    for (int i = 0; i < 8; ++i) h.pixdim[i] = decimal(f.get<float>(76 + 4 * i));
-    h.intent_code = f.get<int16_t>(68);
-    h.datatype = f.get<int16_t>(70);
-    const float vo = f.get<float>(108);
-    h.vox_offset = vo;
-    if (std::isfinite(vo) && vo >= float(h.size) && vo <= float(checked::kMaxBytes) && vo == std::floor(vo))
-      h.vox_bytes = uint64_t(vo);
-    h.scl_slope = decimal(f.get<float>(112));
-    h.scl_inter = decimal(f.get<float>(116));
-    h.xyzt_units = p[123];
-    h.descrip = printable(reinterpret_cast<const char*>(p + 148), 80);
-    h.qform_code = f.get<int16_t>(252);
-    h.sform_code = f.get<int16_t>(254);
-    for (int i = 0; i < 3; ++i) h.quatern[i] = decimal(f.get<float>(256 + 4 * i));
-    for (int i = 0; i < 3; ++i) h.qoffset[i] = decimal(f.get<float>(268 + 4 * i));
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 4; ++c) h.srow[r][c] = decimal(f.get<float>(280 + 16 * r + 4 * c));
-  } else {
-    h.datatype = f.get<int16_t>(12);
-    for (int i = 0; i < 8; ++i) h.dim[i] = f.get<int64_t>(16 + 8 * i);
-    for (int i = 0; i < 8; ++i) h.pixdim[i] = f.get<double>(104 + 8 * i);
-    const int64_t vo = f.get<int64_t>(168);
-    h.vox_offset = double(vo);
-    if (vo >= int64_t(h.size) && vo <= int64_t(checked::kMaxBytes)) h.vox_bytes = uint64_t(vo);
-    h.scl_slope = f.get<double>(176);
-    h.scl_inter = f.get<double>(184);
-    h.descrip = printable(reinterpret_cast<const char*>(p + 240), 80);
-    h.qform_code = f.get<int32_t>(344);
-    h.sform_code = f.get<int32_t>(348);
-    for (int i = 0; i < 3; ++i) h.quatern[i] = f.get<double>(352 + 8 * i);
-    for (int i = 0; i < 3; ++i) h.qoffset[i] = f.get<double>(376 + 8 * i);
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 4; ++c) h.srow[r][c] = f.get<double>(400 + 32 * r + 8 * c);
-    h.xyzt_units = f.get<int32_t>(500);
-    h.intent_code = f.get<int32_t>(504);
-  }
-  return h;
-}
-
-std::optional<SampleType> sample_type(int datatype) {
-  switch (datatype) {
-    case 2: return SampleType::U8;
-    case 4: return SampleType::I16;
-    case 8: return SampleType::I32;
-    case 16: return SampleType::F32;
-    case 64: return SampleType::F64;
-    case 256: return SampleType::I8;
-    case 512: return SampleType::U16;
-    case 768: return SampleType::U32;
-    default: return std::nullopt;
-  }
-}
-
-std::string datatype_name(int datatype) {
-  switch (datatype) {
-    case 0: return "unknown";
-    case 1: return "binary";
-    case 32: return "complex64";
-    case 128: return "RGB24";
-    case 1024: return "int64";
-    case 1280: return "uint64";
-    case 1536: return "float128";
-    case 1792: return "complex128";
-    case 2048: return "complex256";
-    case 2304: return "RGBA32";
-    default: return "unknown";
-  }
-}
-
-const char* space_unit(int units) {
-  switch (units & 7) {
-    case 1: return "m";
-    case 2: return "mm";
-    case 3: return "um";
-    default: return "";
-  }
-}
 
 struct Fd {
   int fd = -1;
@@ -254,12 +99,12 @@ class NiftiSource : public SlabSource {
       got = n > 0 ? size_t(n) : 0;
     }
     if (got < 4) throw Error(where + ": truncated NIfTI header (" + std::to_string(got) + " bytes)");
-    h_ = decode(head.data(), got, where);
+    h_ = nifti::decode(head.data(), got, where);
     const std::string v = "NIfTI-" + std::to_string(h_.version);
 
-    const auto type = sample_type(h_.datatype);
+    const auto type = nifti::sample_type(h_.datatype);
     if (!type)
-      throw Error(where + ": " + v + " datatype " + std::to_string(h_.datatype) + " (" + datatype_name(h_.datatype) +
+      throw Error(where + ": " + v + " datatype " + std::to_string(h_.datatype) + " (" + nifti::datatype_name(h_.datatype) +
                   ") is not supported (uint8, int8, uint16, int16, uint32, int32, float32 and float64 are)");
     format_ = SampleFormat{*type, h_.big_endian};
 
@@ -448,7 +293,7 @@ class NiftiSource : public SlabSource {
     if (timepoints_ > 1)
       notes_.push_back("timepoint " + std::to_string(timepoint_) + " of " + std::to_string(timepoints_) +
                        " converted" + (timepoint_ == 0 ? " (--timepoint T picks another)" : ""));
-    const std::string unit = space_unit(h_.xyzt_units);
+    const std::string unit = nifti::space_unit(h_.xyzt_units);
     notes_.push_back(unit.empty() ? "spatial units unknown (xyzt_units " + std::to_string(h_.xyzt_units) +
                                         "): spacing and origin as stored"
                                   : "spacing and origin in " + unit + ", as stored");
@@ -468,7 +313,7 @@ class NiftiSource : public SlabSource {
              {"pixdim", h_.pixdim},
              {"vox_offset", h_.vox_offset},
              {"xyzt_units", h_.xyzt_units},
-             {"spatial_units", space_unit(h_.xyzt_units)},
+             {"spatial_units", nifti::space_unit(h_.xyzt_units)},
              {"intent_code", h_.intent_code},
              {"scl_slope", h_.scl_slope},
              {"scl_inter", h_.scl_inter},
