@@ -101,10 +101,10 @@ std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawR
     const bool tiff = n >= 4 && (version(42) || version(43));
     if (tiff) return open_tiff_source(path, options);
     if (looks_like_nifti(path)) return open_nifti_source(path, options);
-    refuse_plane_options(options, path, "is neither a TIFF nor a NIfTI");
+    refuse_plane_options(options, path, "is not a TIFF or a NIfTI");
     if (n >= 7 && std::memcmp(magic, "NRRD000", 7) == 0) return open_nrrd_source(path);
   }
-  refuse_plane_options(options, path, "is neither a TIFF nor a NIfTI");
+  refuse_plane_options(options, path, "is not a TIFF or a NIfTI");
   return open_raw_source(path, options);
 }
 
