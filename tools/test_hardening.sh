@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Hardening checks run by CI after the test suite: the unit tests under AddressSanitizer and
 # UndefinedBehaviorSanitizer, and the libFuzzer targets for a bounded time each: the .scv reader
-# (raw bytes, and structure-aware edits behind valid CRCs), NRRD/TIFF, scene/TF JSON.
+# (raw bytes, and structure-aware edits behind valid CRCs), NRRD/TIFF, scene/TF JSON, Zarr arrays.
 #   FUZZ_RUNS (default 60000) inputs per target, from a fixed seed, so that CI is reproducible;
 #   FUZZ_SECONDS (default 60) caps each target on a slow machine (a prefix of the same sequence).
 set -euo pipefail
@@ -19,9 +19,9 @@ ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print
 echo "hardening: libFuzzer targets, ${FUZZ_RUNS} runs (at most ${FUZZ_SECONDS} s) each"
 cmake -S . -B build-fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
   -DSPARSECAST_FUZZ=ON -DSPARSECAST_BUILD_TESTS=OFF >/dev/null
-cmake --build build-fuzz -j 2 --target fuzz_scv_reader fuzz_nrrd_tiff fuzz_scv_records fuzz_scene_json
-rm -rf build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json
-mkdir -p build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json
+cmake --build build-fuzz -j 2 --target fuzz_scv_reader fuzz_nrrd_tiff fuzz_scv_records fuzz_scene_json fuzz_zarr
+rm -rf build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json build-fuzz/corpus-zarr
+mkdir -p build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json build-fuzz/corpus-zarr
 # Seeds: a real brick file and small NRRD/TIFF inputs, so the fuzzers start past the magic.
 ./build/sparsecast synth -o build-fuzz/seed_9x7x5_uint8.raw --dims 9x7x5 --shape blobs --occupancy 0.3 >/dev/null
 ./build/sparsecast convert build-fuzz/seed_9x7x5_uint8.raw -o build-fuzz/corpus-scv/seed.scv --force >/dev/null 2>&1
@@ -46,4 +46,44 @@ cat > build-fuzz/corpus-json/scene.json <<'JSON'
 JSON
 ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_scene_json -runs=$((FUZZ_RUNS * 100)) -max_total_time="$FUZZ_SECONDS" -seed=1 \
   -max_len=8192 -rss_limit_mb=2048 build-fuzz/corpus-json 2>&1 | tail -3
+# Zarr: each input is a mode byte, two lengths, the metadata text and two chunk files (see
+# tests/fuzz/fuzz_zarr.cpp); seeds for v2 (none, zstd, zlib, blosc) and v3 (zstd, a shard with
+# its CRC-32C index), written by /usr/bin/python3 with numcodecs.
+/usr/bin/python3 - build-fuzz/corpus-zarr <<'PY'
+import json, struct, sys, zlib
+from numcodecs import Blosc, Zstd
+out = sys.argv[1]
+def crc32c(b):
+    c = 0xFFFFFFFF
+    for x in b:
+        c ^= x
+        for _ in range(8): c = (c >> 1) ^ (0x82F63B78 if c & 1 else 0)
+    return c ^ 0xFFFFFFFF
+def seed(name, mode, meta, a, b):
+    m = json.dumps(meta).encode()
+    open(f"{out}/{name}", "wb").write(bytes([mode]) + struct.pack("<HH", len(m), len(a)) + m + a + b)
+raw = bytes(range(2 * 3 * 4 * 2))  # one 2x3x4 uint16 chunk
+def v2(comp): return {"zarr_format": 2, "shape": [2, 3, 7], "chunks": [2, 3, 4], "dtype": "<u2", "compressor": comp,
+                      "fill_value": 3, "filters": None, "order": "C"}
+seed("v2_none", 0, v2(None), raw, raw)
+seed("v2_zstd", 0, v2({"id": "zstd", "level": 1}), Zstd(1).encode(raw), Zstd(1).encode(raw))
+seed("v2_zlib", 4, dict(v2({"id": "zlib", "level": 1}), dimension_separator="/", order="F"), zlib.compress(raw), b"")
+seed("v2_blosc", 0, v2({"id": "blosc", "cname": "lz4", "clevel": 5, "shuffle": 1}), Blosc("lz4").encode(raw), b"\0" * 40)
+bytes_le = {"name": "bytes", "configuration": {"endian": "little"}}
+v3 = {"zarr_format": 3, "node_type": "array", "shape": [2, 3, 7], "data_type": "uint16", "fill_value": 0,
+      "chunk_grid": {"name": "regular", "configuration": {"chunk_shape": [2, 3, 4]}},
+      "chunk_key_encoding": {"name": "default", "configuration": {"separator": "/"}},
+      "codecs": [bytes_le, {"name": "zstd", "configuration": {"level": 1}}]}
+seed("v3_zstd", 1, v3, Zstd(1).encode(raw), b"")
+# Shards of 2x1x2 with inner chunks of 1x1x2 (4 bytes): the first stored, the second empty.
+index = struct.pack("<QQ", 0, 4) + struct.pack("<QQ", 2**64 - 1, 2**64 - 1)
+shard = raw[:4] + index + struct.pack("<I", crc32c(index))
+sh = dict(v3, chunk_grid={"name": "regular", "configuration": {"chunk_shape": [2, 1, 2]}},
+          codecs=[{"name": "sharding_indexed", "configuration": {"chunk_shape": [1, 1, 2], "codecs": [bytes_le],
+                   "index_codecs": [bytes_le, {"name": "crc32c"}], "index_location": "end"}}])
+seed("v3_shard", 1, sh, shard, shard)
+PY
+ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_zarr -runs=$((FUZZ_RUNS * 100)) \
+  -max_total_time=$((FUZZ_SECONDS < 30 ? FUZZ_SECONDS : 30)) -seed=1 \
+  -max_len=8192 -rss_limit_mb=2048 build-fuzz/corpus-zarr 2>&1 | tail -3
 echo "hardening: clean"

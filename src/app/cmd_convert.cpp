@@ -39,7 +39,7 @@ void refuse_existing(const std::string& path, bool force) {
 
 struct ConvertCli {
   std::string input, output, dims, type, spacing;
-  std::optional<uint32_t> channel, timepoint;
+  std::optional<uint32_t> channel, timepoint, pyramid_level;
   bool force = false;
   int level = 3;
 };
@@ -57,6 +57,7 @@ void run_convert(const ConvertCli& o) {
   }
   raw.channel = o.channel;
   raw.timepoint = o.timepoint;
+  raw.level = o.pyramid_level;
   if (ScvReader::is_scv(o.input)) throw Error("'" + o.input + "' is already a brick file");
   auto source = open_slab_source(o.input, raw);
   const VolumeInfo info = source->info();
@@ -223,14 +224,16 @@ void run_export(const ExportCli& o) {
 
 void add_convert_commands(CLI::App& app) {
   auto c = std::make_shared<ConvertCli>();
-  CLI::App* convert = app.add_subcommand("convert", "Convert a volume (raw, NRRD, TIFF, OpenVDB) to a bricked, compressed .scv file");
-  convert->add_option("input", c->input, "Input volume: raw, NRRD (raw/gzip), TIFF file or directory of TIFF slices, OpenVDB (.vdb)")->required();
+  CLI::App* convert = app.add_subcommand("convert", "Convert a volume (raw, NRRD, TIFF, OpenVDB, OME-Zarr) to a bricked, compressed .scv file");
+  convert->add_option("input", c->input, "Input volume: raw, NRRD (raw/gzip), TIFF file or directory of TIFF slices, OpenVDB (.vdb), "
+                      "Zarr v2/v3 array or OME-Zarr 0.4/0.5 group (a directory)")->required();
   convert->add_option("-o,--output", c->output, "Output .scv file")->required();
   convert->add_option("--dims", c->dims, "Raw dimensions WxHxD");
   convert->add_option("--type", c->type, "Raw voxel type");
   convert->add_option("--spacing", c->spacing, "Voxel spacing X,Y,Z (overrides an OME-TIFF's physical sizes)");
-  convert->add_option("--channel", c->channel, "Channel of a multi-channel OME-TIFF to convert (0-based)");
-  convert->add_option("--timepoint", c->timepoint, "Timepoint of an OME-TIFF to convert (0-based; default 0)");
+  convert->add_option("--channel", c->channel, "Channel of a multi-channel OME-TIFF or OME-Zarr to convert (0-based)");
+  convert->add_option("--timepoint", c->timepoint, "Timepoint of an OME-TIFF or OME-Zarr to convert (0-based; default 0)");
+  convert->add_option("--level", c->pyramid_level, "Dataset (resolution level) of an OME-Zarr multiscale to convert (0-based; default 0, the full resolution)");
   convert->add_option("--zstd-level", c->level, "zstd compression level of the bricks (block summaries: level 1)")
       ->capture_default_str();
   convert->add_flag("--force", c->force, "Overwrite an existing output");

@@ -18,8 +18,9 @@ struct RawReadOptions {
   std::optional<Dims> dims;       // overrides the name
   std::optional<VoxelType> type;  // overrides the name
   Vec3 spacing{1, 1, 1};
-  std::optional<uint32_t> channel;    // the channel of a multi-channel OME-TIFF (OME-TIFF files only)
-  std::optional<uint32_t> timepoint;  // the timepoint of an OME-TIFF (OME-TIFF files only; else 0)
+  std::optional<uint32_t> channel;    // the channel of a multi-channel OME-TIFF or OME-Zarr
+  std::optional<uint32_t> timepoint;  // the timepoint of an OME-TIFF or OME-Zarr (else 0)
+  std::optional<uint32_t> level;      // the dataset of an OME-Zarr multiscale (OME-Zarr groups only; else 0)
 };
 
 // Reads a whole raw volume. Checks that the file size equals dims * voxel size and says what it

@@ -81,6 +81,9 @@ void refuse_plane_options(const RawReadOptions& options, const std::string& path
 }
 
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options) {
+  if (is_zarr_path(path)) return open_zarr_source(path, options);
+  if (options.level)
+    throw Error("--level selects a dataset of an OME-Zarr multiscale, and '" + path + "' is not Zarr");
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) return open_tiff_source(path, options);
   require_regular_file(path);  // before the fopen below, which a FIFO would block

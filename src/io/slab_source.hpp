@@ -49,13 +49,22 @@ std::unique_ptr<SlabSource> open_tiff_source(const std::string& path, const RawR
 // OpenVDB: the first float grid (or `grid`), its active-voxel bounding box (vdb_source.cpp).
 std::unique_ptr<SlabSource> open_vdb_source(const std::string& path, const std::string& grid = "");
 
+// Zarr: a v2 (.zarray) or v3 (zarr.json, sharding_indexed included) array, or an OME-Zarr 0.4 / 0.5
+// multiscale group, whose `options.level` (default 0) is read; `options.channel` and `timepoint`
+// pick the c and t axes (zarr_open.cpp, zarr_source.cpp).
+std::unique_ptr<SlabSource> open_zarr_source(const std::string& path, const RawReadOptions& options);
+// A directory holding .zarray, .zgroup, .zattrs or zarr.json, or one of those files.
+bool is_zarr_path(const std::string& path);
+
 // Throws an Error saying that `path` "is" what `is` says (e.g. "is not a TIFF") when `options` picks
 // OME-TIFF planes (--channel, --timepoint): other inputs have none to pick.
 void refuse_plane_options(const RawReadOptions& options, const std::string& path, const std::string& is);
 
-// Picks the reader by content: a .vdb file is OpenVDB, a directory is a TIFF stack, "NRRD000" starts a NRRD header,
+// Picks the reader by content: a .vdb file is OpenVDB, a directory with Zarr metadata is Zarr, another
+// directory is a TIFF stack, "NRRD000" starts a NRRD header,
 // "II*\0" / "MM\0*" a TIFF and "II+\0" / "MM\0+" a BigTIFF; anything else is raw. Spacing from `options`
-// overrides the file's when given (non-default); `options.channel` and `timepoint` are for OME-TIFFs only.
+// overrides the file's when given (non-default); `options.channel` and `timepoint` are for OME-TIFFs and Zarr only,
+// `options.level` for Zarr only.
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options);
 
 }  // namespace sparsecast

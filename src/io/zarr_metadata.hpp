@@ -1,0 +1,82 @@
+#pragma once
+// The metadata of a Zarr array (v2 `.zarray`, v3 `zarr.json`, sharding included) and of an
+// OME-Zarr multiscale group (v0.4 `.zattrs`, v0.5 `zarr.json` attributes.ome), parsed and checked
+// in one place for the reader (zarr_source.cpp). Every size passes through core/checked.hpp; every
+// JSON file through read_json_file / parse_json.
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "io/sample_format.hpp"
+#include "io/zarr_codec.hpp"
+
+namespace sparsecast::zarr {
+
+// Largest decoded chunk (or inner chunk of a shard) the reader accepts: one is held per thread.
+inline constexpr uint64_t kMaxChunkBytes = uint64_t(1) << 30;
+// Largest shard index read (16 bytes per inner chunk).
+inline constexpr uint64_t kMaxShardIndexBytes = uint64_t(256) << 20;
+
+struct ArrayMeta {
+  std::string dir;        // the array's directory
+  std::string meta_file;  // .zarray or zarr.json
+  int zarr_format = 2;
+  std::vector<uint64_t> shape;
+  std::vector<uint64_t> chunk;  // the chunk grid's shape (the shard shape when sharded)
+  std::vector<uint64_t> unit;   // what one decode reads: the chunk, or the shard's inner chunk
+  SampleFormat format;
+  std::string dtype;  // as the file spells it ("<u2", "uint16")
+  Codec codec;        // the one compressor of a chunk (inner chunk)
+  bool unit_crc32c = false;  // a crc32c codec after the compressor (4 bytes at the end)
+  // Element strides of a decoded unit, per array axis: C order, F order (v2 order "F") or a v3
+  // transpose codec's permutation.
+  std::vector<uint64_t> strides;
+  double fill = 0;  // the fill value, exact for every supported type (integers up to 2^32)
+  bool fill_given = true;  // false for a v2 fill_value of null (read as 0)
+  // Chunk keys: prefix + (indices joined by separator); v2 "" and '.', v3 default "c" + sep.
+  std::string key_prefix;
+  char separator = '.';
+  // Sharding (v3 sharding_indexed): index of 16-byte (offset, nbytes) entries per inner chunk in
+  // C order, at the start or the end of the shard file, optionally followed by a CRC-32C.
+  bool sharded = false;
+  bool index_at_start = false, index_crc32c = false, index_big_endian = false;
+  std::vector<uint64_t> ratio;  // inner chunks per shard, per axis
+  std::vector<std::string> dimension_names;  // v3, optional
+
+  size_t ndim() const { return shape.size(); }
+  uint64_t unit_elements() const;
+  // The relative file name of chunk (shard) grid position `index`.
+  std::string chunk_key(const std::vector<uint64_t>& index) const;
+};
+
+// Reads the array at `dir` (a directory holding .zarray or zarr.json with node_type "array").
+// Throws an Error naming the metadata file for anything unsupported or inconsistent.
+ArrayMeta read_array_meta(const std::string& dir);
+
+// One OME-NGFF axis.
+struct Axis {
+  std::string name, type, unit;
+};
+
+struct Multiscale {
+  std::string version;  // "0.4", "0.5", or "" when the file does not say
+  std::string name;
+  std::vector<Axis> axes;
+  std::vector<std::string> paths;  // datasets[i].path
+  // Per dataset: the scale and translation per axis, the dataset's transforms followed by the
+  // multiscale's (NGFF: the latter apply after the former).
+  std::vector<std::vector<double>> scale, translation;
+};
+
+// The first multiscale of an OME-Zarr group's attributes (`.zattrs` of v0.4, `attributes.ome` of
+// v0.5, `attributes` of v0.5 drafts), or nullopt when it has none. `what` names the file.
+std::optional<Multiscale> parse_multiscales(const nlohmann::json& attributes, const std::string& what);
+
+// The attributes of the group or array at `dir` (.zattrs, or zarr.json's "attributes"), or an
+// empty object; `node_type` is set to "group", "array" or "" from the metadata present.
+nlohmann::json read_attributes(const std::string& dir, std::string* node_type = nullptr);
+
+}  // namespace sparsecast::zarr

@@ -1,0 +1,66 @@
+// Fuzzes the Zarr reader: the input is split into an array's metadata text (.zarray or zarr.json)
+// and one or two chunk (or shard) files in a temporary directory, which is then opened and read.
+//   byte 0: bit 0 set: zarr.json (v3), else .zarray (v2); bit 1 set: 2D chunk names ("0.0",
+//           "c/0/0"), else 3D ("0.0.0", "c/0/0/0"); bit 2 set: "/" separators for v2 ("0/0/0")
+//   bytes 1-2, 3-4: the metadata's and the first file's lengths (little-endian); the rest is the
+//   second file (chunk 1 along the last axis).
+#include <unistd.h>
+
+#include <cstdint>
+#include <filesystem>
+#include <fstream>
+#include <vector>
+
+#include "core/error.hpp"
+#include "io/slab_source.hpp"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+void put(const fs::path& p, const uint8_t* data, size_t size) {
+  fs::create_directories(p.parent_path());
+  std::ofstream(p, std::ios::binary).write(reinterpret_cast<const char*>(data), std::streamsize(size));
+}
+
+}  // namespace
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  static const fs::path dir = fs::temp_directory_path() / ("sparsecast-fuzz-zarr-" + std::to_string(::getpid()));
+  if (size < 5) return 0;
+  std::error_code ec;
+  fs::remove_all(dir, ec);
+  fs::create_directories(dir);
+  const uint8_t mode = data[0];
+  size_t meta = size_t(data[1]) | size_t(data[2]) << 8, first = size_t(data[3]) | size_t(data[4]) << 8;
+  data += 5;
+  size -= 5;
+  meta = std::min(meta, size);
+  first = std::min(first, size - meta);
+  const bool v3 = mode & 1, two_d = mode & 2;
+  const std::string sep = (mode & 4) ? "/" : ".";
+  put(dir / (v3 ? "zarr.json" : ".zarray"), data, meta);
+  const std::string prefix = v3 ? "c/" : "", s = v3 ? "/" : sep;
+  const std::string stem = prefix + (two_d ? "0" : "0" + s + "0") + s;
+  put(dir / (stem + "0"), data + meta, first);
+  put(dir / (stem + "1"), data + meta + first, size - meta - first);
+  try {
+    auto source = sparsecast::open_slab_source(dir.string(), {});
+    const auto& info = source->info();
+    const size_t slice = size_t(info.dims[0]) * info.dims[1] * sparsecast::voxel_size(info.type);
+    // The reader keeps a row of chunks (chunk depth x the slice): read only where that is small.
+    const auto md = source->metadata();
+    uint64_t depth = 1;
+    if (md.contains("chunk_shape") && md["chunk_shape"].size() >= 3) depth = md["chunk_shape"][md["chunk_shape"].size() - 3];
+    if (slice < (256u << 10) && depth * slice < (16u << 20)) {
+      const uint32_t n = std::min<uint32_t>(2, info.dims[2]);
+      std::vector<uint8_t> buffer(slice * n);
+      source->read_slices(0, n, buffer.data());
+      if (info.dims[2] > 2) {
+        source->read_slices(info.dims[2] - 1, 1, buffer.data());
+      }
+    }
+  } catch (const sparsecast::Error&) {
+  }
+  return 0;
+}
