@@ -2,6 +2,7 @@
 // writes only v2) and read back through open_slab_source; each compared voxel for voxel. The v2
 // fixtures written by zarr-python are in test_zarr_cli.cpp.
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 
 #include <filesystem>
 #include <fstream>
@@ -197,6 +198,7 @@ TEST_F(ZarrV3, OmeZarr05Group) {
   EXPECT_DOUBLE_EQ(open_slab_source(g, o)->info().spacing.z, 4.0);
   // The level's array given directly still takes the group's transforms.
   EXPECT_DOUBLE_EQ(open_slab_source(g + "/s1", {})->info().spacing.x, 0.5);
+  EXPECT_DOUBLE_EQ(open_slab_source(g + "/s1/", {})->info().spacing.z, 4.0);
   o.level = 2;
   EXPECT_NE(error_of([&] { open_slab_source(g, o); }).find("--level 2 does not exist"), std::string::npos);
 }
@@ -231,6 +233,19 @@ TEST_F(ZarrV3, HostileShards) {
   test_support::write_file(shard, std::vector<uint8_t>(bytes.begin(), bytes.begin() + 40));
   e = error_of([&] { read_all(*open_slab_source(path(), {}), 4); });
   EXPECT_NE(e.find("smaller than its index"), std::string::npos) << e;
+}
+
+// A FIFO named like a chunk is refused, not opened for a read that would block.
+TEST_F(ZarrV3, FifoChunkIsRefused) {
+  V3Spec s;
+  s.shape = {2, 2, 2};
+  s.chunk = {2, 2, 2};
+  write(s);
+  std::filesystem::remove(path() + "/c/0/0/0");
+  ASSERT_EQ(::mkfifo((path() + "/c/0/0/0").c_str(), 0600), 0);
+  const std::string e = error_of([&] { read_all(*open_slab_source(path(), {}), 2); });
+  EXPECT_NE(e.find("c/0/0/0"), std::string::npos) << e;
+  EXPECT_NE(e.find("not a regular file"), std::string::npos) << e;
 }
 
 TEST_F(ZarrV3, HostileMetadata) {

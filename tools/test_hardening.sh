@@ -68,7 +68,7 @@ def v2(comp): return {"zarr_format": 2, "shape": [2, 3, 7], "chunks": [2, 3, 4],
 seed("v2_none", 0, v2(None), raw, raw)
 seed("v2_zstd", 0, v2({"id": "zstd", "level": 1}), Zstd(1).encode(raw), Zstd(1).encode(raw))
 seed("v2_zlib", 4, dict(v2({"id": "zlib", "level": 1}), dimension_separator="/", order="F"), zlib.compress(raw), b"")
-seed("v2_blosc", 0, v2({"id": "blosc", "cname": "lz4", "clevel": 5, "shuffle": 1}), Blosc("lz4").encode(raw), b"\0" * 40)
+seed("v2_blosc", 0, v2({"id": "blosc", "cname": "lz4", "clevel": 5, "shuffle": 1}), Blosc("lz4").encode(raw), Blosc("lz4").encode(raw))
 bytes_le = {"name": "bytes", "configuration": {"endian": "little"}}
 v3 = {"zarr_format": 3, "node_type": "array", "shape": [2, 3, 7], "data_type": "uint16", "fill_value": 0,
       "chunk_grid": {"name": "regular", "configuration": {"chunk_shape": [2, 3, 4]}},

@@ -77,6 +77,9 @@ double parse_fill(const json& v, SampleType type, const std::string& what) {
   if (v.is_boolean()) return v.get<bool>() ? 1 : 0;
   if (!v.is_number()) throw Error(what + " fill_value is not a number");
   const double d = v.get<double>();
+  // A finite float32 fill beyond float32's range would make the later float conversion undefined.
+  if (type == SampleType::F32 && std::isfinite(d) && std::fabs(d) > double(std::numeric_limits<float>::max()))
+    throw Error(what + " fill_value " + v.dump() + " is not a float32");
   if (is_float) return d;
   double lo = 0, hi = 0;
   switch (type) {

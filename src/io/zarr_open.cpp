@@ -83,8 +83,10 @@ std::unique_ptr<SlabSource> open_zarr_source(const std::string& input, const Raw
     if (options.level)
       throw Error("--level picks a dataset of an OME-Zarr group, and " + what +
                   " is an array: give the group's directory");
-    const fs::path parent = fs::absolute(dir).lexically_normal().parent_path();
-    const std::string name = fs::absolute(dir).lexically_normal().filename().string();
+    fs::path abs = fs::absolute(dir).lexically_normal();
+    if (abs.filename().empty()) abs = abs.parent_path();  // "group/0/"
+    const fs::path parent = abs.parent_path();
+    const std::string name = abs.filename().string();
     std::string parent_type;
     const nlohmann::json pa = zarr::read_attributes(parent.string(), &parent_type);
     if (parent_type == "group")
@@ -95,7 +97,7 @@ std::unique_ptr<SlabSource> open_zarr_source(const std::string& input, const Raw
             level = i;
             group = parent.string();
           }
-  } else if (node_type == "group") {
+  } else if (node_type == "group" || (node_type.empty() && zarr::parse_multiscales(attributes, what))) {
     ms = zarr::parse_multiscales(attributes, what);
     if (!ms) throw Error(what + " is a Zarr group without OME-Zarr multiscales: give the path of an array in it");
     level = options.level.value_or(0);

@@ -5,6 +5,7 @@
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -27,6 +28,8 @@ using zarr::ArrayMeta;
 
 // Rows larger than this are not kept: each read_slices call decodes the chunks it needs again.
 constexpr uint64_t kMaxRowBytes = uint64_t(1) << 30;
+// Chunks being decoded at once hold at most about this much (at least one chunk).
+constexpr uint64_t kDecodeBytes = uint64_t(4) << 30;
 
 // A stored chunk is at most its decoded size plus what a compressor may add to incompressible
 // data (zstd and deflate: well under 1/16 plus a header; blosc: 16 bytes), so a huge file named
@@ -51,7 +54,8 @@ void pread_all(int fd, uint8_t* dst, uint64_t size, uint64_t offset, const std::
 
 // Opens `path` for reading: false when it does not exist (a missing chunk is the fill value).
 bool open_stored(const std::string& path, Fd& f, uint64_t& size, const std::string& what) {
-  f.fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  // O_NONBLOCK: a FIFO named like a chunk must not block the open; it is refused below.
+  f.fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
   if (f.fd < 0) {
     if (errno == ENOENT || errno == ENOTDIR) return false;
     throw Error(what + " cannot be opened: " + std::strerror(errno));
@@ -138,7 +142,13 @@ class ZarrSource : public SlabSource {
     const uint64_t ux = m_.unit[ax_x_], uy = m_.unit[ax_y_];
     const uint64_t nx = checked::ceil_div(uint64_t(info_.dims[0]), ux), ny = checked::ceil_div(uint64_t(info_.dims[1]), uy);
     if (m_.sharded) load_shards(row, nx, ny);
-    tbb::parallel_for(uint64_t(0), nx * ny, [&](uint64_t k) { decode_unit(row, k / nx, k % nx, zlo, zhi, dst); });
+    // Each task holds one stored and one decoded chunk: as many at once as fit kDecodeBytes.
+    const int threads = int(std::clamp<uint64_t>(kDecodeBytes / (2 * unit_bytes_), 1,
+                                                 uint64_t(tbb::this_task_arena::max_concurrency())));
+    tbb::task_arena arena(threads);
+    arena.execute([&] {
+      tbb::parallel_for(uint64_t(0), nx * ny, [&](uint64_t k) { decode_unit(row, k / nx, k % nx, zlo, zhi, dst); });
+    });
   }
 
   std::vector<uint64_t> unit_index(uint64_t row, uint64_t iy, uint64_t ix) const {

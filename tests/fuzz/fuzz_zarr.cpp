@@ -3,7 +3,7 @@
 //   byte 0: bit 0 set: zarr.json (v3), else .zarray (v2); bit 1 set: 2D chunk names ("0.0",
 //           "c/0/0"), else 3D ("0.0.0", "c/0/0/0"); bit 2 set: "/" separators for v2 ("0/0/0")
 //   bytes 1-2, 3-4: the metadata's and the first file's lengths (little-endian); the rest is the
-//   second file (chunk 1 along the last axis).
+//   second file (chunk 1 along the last axis). An empty piece is a missing file.
 #include <unistd.h>
 
 #include <cstdint>
@@ -18,7 +18,9 @@ namespace fs = std::filesystem;
 
 namespace {
 
+// An empty piece is no file: a missing chunk, read as the fill value.
 void put(const fs::path& p, const uint8_t* data, size_t size) {
+  if (size == 0) return;
   fs::create_directories(p.parent_path());
   std::ofstream(p, std::ios::binary).write(reinterpret_cast<const char*>(data), std::streamsize(size));
 }
