@@ -98,7 +98,9 @@ double parse_fill(const json& v, SampleType type, const std::string& what) {
 
 std::vector<uint64_t> c_strides(const std::vector<uint64_t>& shape) {
   std::vector<uint64_t> s(shape.size(), 1);
-  for (size_t k = shape.size(); k-- > 1;) s[k - 1] = s[k] * shape[k];  // bounded: unit_elements checked
+  // Each stride is a product of chunk dimensions, at most unit_elements(), which check_shapes
+  // bounds by kMaxChunkBytes; for a chunk it then refuses, a wrapped (unsigned) stride is never used.
+  for (size_t k = shape.size(); k-- > 1;) s[k - 1] = s[k] * shape[k];
   return s;
 }
 
