@@ -123,6 +123,26 @@ TEST_F(ZarrV3, ShardsIndexAtStartBloscBigEndianV2Keys) {
   expect_reads(s, expected, {12, 9, 10});
 }
 
+// Chunks (here inner chunks of shards) followed by their CRC-32C: read, and a flipped bit refused.
+TEST_F(ZarrV3, ChunkCrc32cIsChecked) {
+  V3Spec s;
+  s.shape = {5, 6, 7};
+  s.chunk = {4, 6, 8};
+  s.inner = {2, 3, 4};
+  s.codec.kind = zarr::Compressor::Zstd;
+  s.chunk_crc32c = true;
+  const auto expected = write(s);
+  expect_reads(s, expected, {7, 6, 5});
+  const std::string shard = path() + "/c/1/0/0";
+  std::vector<uint8_t> bytes(std::filesystem::file_size(shard));
+  std::ifstream(shard, std::ios::binary).read(reinterpret_cast<char*>(bytes.data()), std::streamsize(bytes.size()));
+  bytes[2] ^= 0x10;  // inside inner chunk 0 (the index is at the end)
+  test_support::write_file(shard, bytes);
+  const std::string e = error_of([&] { read_all(*open_slab_source(path(), {}), 4); });
+  EXPECT_NE(e.find("inner chunk 0.0.0 of shard c/1/0/0"), std::string::npos) << e;
+  EXPECT_NE(e.find("fails its CRC-32C check"), std::string::npos) << e;
+}
+
 TEST_F(ZarrV3, TransposedChunks) {
   V3Spec s;
   s.shape = {6, 7, 8};

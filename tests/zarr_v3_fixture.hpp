@@ -25,6 +25,7 @@ struct V3Spec {
   bool transpose = false;              // a transpose codec reversing the axes (F order chunks)
   bool index_at_start = false;
   bool v2_keys = false;                // chunk_key_encoding v2 ("0.0.0") instead of default ("c/0/0/0")
+  bool chunk_crc32c = false;           // a crc32c codec after the compressor (4 bytes per chunk)
   nlohmann::json fill = 0;
   uint64_t fill_bits = 0;              // the fill value as the stored sample (little-endian)
   // Units (inner chunks when sharded, else chunks) to leave unwritten, by their grid index.
@@ -86,6 +87,7 @@ inline std::vector<uint8_t> write_v3_array(const std::filesystem::path& dir, con
   }
   chain.push_back({{"name", "bytes"}, {"configuration", {{"endian", s.big_endian ? "big" : "little"}}}});
   if (s.codec.kind != zarr::Compressor::None) chain.push_back(codec_json(s.codec, ss));
+  if (s.chunk_crc32c) chain.push_back({{"name", "crc32c"}});
   nlohmann::json codecs = chain;
   if (!s.inner.empty())
     codecs = nlohmann::json::array(
@@ -125,7 +127,12 @@ inline std::vector<uint8_t> write_v3_array(const std::filesystem::path& dir, con
     });
     if (s.big_endian)
       for (uint64_t e = 0; e < unit_elems; ++e) std::reverse(raw.begin() + e * ss, raw.begin() + (e + 1) * ss);
-    return zarr::encode_chunk(s.codec, raw.data(), raw.size());
+    auto encoded = zarr::encode_chunk(s.codec, raw.data(), raw.size());
+    if (s.chunk_crc32c) {
+      const uint32_t crc = zarr::crc32c(encoded.data(), encoded.size());
+      for (int b = 0; b < 4; ++b) encoded.push_back(uint8_t(crc >> (8 * b)));
+    }
+    return encoded;
   };
   const auto key = [&](const std::vector<uint64_t>& c) {
     std::string k = s.v2_keys ? "" : "c";
