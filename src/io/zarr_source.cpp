@@ -119,6 +119,7 @@ class ZarrSource : public SlabSource {
       const uint64_t row = z / unit_z_;
       const uint64_t z0 = row * unit_z_, z1 = std::min<uint64_t>(z0 + unit_z_, info_.dims[2]);
       const uint32_t n = uint32_t(std::min<uint64_t>(count, z1 - z));
+      // (z1 - z0) * slice is at most the volume's bytes, which open checked against 2^62.
       if ((z1 - z0) * slice <= kMaxRowBytes) {
         if (row != cached_row_) {
           cached_row_ = UINT64_MAX;  // not valid until decoded whole
