@@ -76,12 +76,15 @@ void pread_rows(int fd, const std::string& path, uint64_t data_offset, const Vol
 }
 
 void refuse_plane_options(const RawReadOptions& options, const std::string& path, const std::string& is) {
-  if (options.channel) throw Error("--channel selects a channel of an OME-TIFF, and '" + path + "' " + is);
+  if (options.channel) throw Error("--channel selects a channel of an OME-TIFF or OME-Zarr, and '" + path + "' " + is);
   if (options.timepoint)
-    throw Error("--timepoint selects a timepoint of an OME-TIFF or a 4D NIfTI, and '" + path + "' " + is);
+    throw Error("--timepoint selects a timepoint of an OME-TIFF, an OME-Zarr or a 4D NIfTI, and '" + path + "' " + is);
 }
 
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options) {
+  if (is_zarr_path(path)) return open_zarr_source(path, options);
+  if (options.level)
+    throw Error("--level selects a dataset of an OME-Zarr multiscale, and '" + path + "' is not Zarr");
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) return open_tiff_source(path, options);
   require_regular_file(path);  // before the fopen below, which a FIFO would block
