@@ -11,6 +11,7 @@
 
 #include "app/cli_common.hpp"
 #include "convert/brick_converter.hpp"
+#include "convert/zarr_writer.hpp"
 #include "core/atomic_file.hpp"
 #include "core/block_grid.hpp"
 #include "core/error.hpp"
@@ -199,11 +200,43 @@ struct ExportCli {
   std::string input, output;
   uint32_t level = 0;
   bool force = false;
+  std::string format, chunk, shard, compressor, name;
+  int zarr_version = 2;
+  std::optional<int> clevel;
+  uint32_t levels = 0;
+  // Which options were given (CLI11 counts), to refuse those that do not apply to the format.
+  const CLI::Option *level_opt = nullptr, *zarr_opt = nullptr, *chunk_opt = nullptr, *shard_opt = nullptr,
+                    *compressor_opt = nullptr, *clevel_opt = nullptr, *levels_opt = nullptr, *name_opt = nullptr;
 };
 
-void run_export(const ExportCli& o) {
-  if (o.output.empty()) throw Error("export needs -o OUTPUT.raw");
-  refuse_existing(o.output, o.force);
+std::string strip_slashes(std::string path) {
+  while (path.size() > 1 && path.back() == '/') path.pop_back();
+  return path;
+}
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+// "X,Y,Z" positive integers (voxels, x first as everywhere in sparsecast).
+Dims parse_shape(const std::string& text, const char* option) {
+  Dims d{};
+  size_t start = 0;
+  for (int i = 0; i < 3; ++i) {
+    const size_t comma = text.find(',', start);
+    const std::string part = text.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
+    char* end = nullptr;
+    const unsigned long long v = part.empty() || part[0] == '-' ? 0 : std::strtoull(part.c_str(), &end, 10);
+    if ((i == 2) != (comma == std::string::npos) || part.empty() || end != part.c_str() + part.size() || v < 1 ||
+        v > (1ull << 31))
+      throw Error(std::string(option) + " needs three positive integers X,Y,Z, got '" + text + "'");
+    d[i] = uint32_t(v);
+    start = comma + 1;
+  }
+  return d;
+}
+
+void export_raw(const ExportCli& o) {
   const ScvReader reader(o.input);
   if (o.level >= reader.levels().size())
     throw Error("level " + std::to_string(o.level) + " does not exist (the file has " +
@@ -217,6 +250,76 @@ void run_export(const ExportCli& o) {
   out.commit();
   std::printf("wrote %s (%s %s, level %u)\n", o.output.c_str(), format_dims(lv.dims).c_str(),
               std::string(voxel_type_name(reader.header().type)).c_str(), o.level);
+}
+
+void export_zarr(const ExportCli& o, const std::string& output) {
+  const ScvReader reader(o.input);
+  ZarrExportOptions z;
+  z.zarr_version = o.zarr_version;
+  if (!o.chunk.empty()) z.chunk = parse_shape(o.chunk, "--chunk");
+  if (!o.shard.empty()) z.shard = parse_shape(o.shard, "--shard");
+  // Defaults: v2 blosc(zstd, clevel 3, byte shuffle), as numcodecs/zarr-python users expect a
+  // blosc store; v3 the plain zstd codec (level 3), which every v3 implementation has.
+  const std::string comp = o.compressor.empty() ? (o.zarr_version == 3 ? "zstd" : "blosc") : o.compressor;
+  if (comp == "blosc") z.codec.kind = zarr::Compressor::Blosc;
+  else if (comp == "zstd") z.codec.kind = zarr::Compressor::Zstd;
+  else if (comp == "zlib") z.codec.kind = zarr::Compressor::Zlib;
+  else if (comp == "gzip") z.codec.kind = zarr::Compressor::Gzip;
+  else if (comp == "none") z.codec.kind = zarr::Compressor::None;
+  else throw Error("--compressor must be blosc, zstd, zlib, gzip or none, got '" + comp + "'");
+  z.codec.level = o.clevel.value_or(z.codec.kind == zarr::Compressor::Zlib || z.codec.kind == zarr::Compressor::Gzip ? 6 : 3);
+  z.codec.blosc_cname = "zstd";
+  z.codec.blosc_shuffle = 1;
+  if (o.levels_opt && o.levels_opt->count() > 0 && o.levels == 0) throw Error("--levels needs N >= 1");
+  z.max_levels = o.levels;
+  z.replace_output = o.force;
+  z.name = o.name.empty() ? std::filesystem::path(o.input).stem().string() : o.name;
+  const bool tty = ::isatty(STDERR_FILENO);
+  const auto start = std::chrono::steady_clock::now();
+  int last_report = -1;
+  z.progress = [&](uint64_t done, uint64_t total) {
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    const double fraction = total ? double(done) / double(total) : 1.0;
+    const double mbps = seconds > 0 ? done / 1e6 / seconds : 0.0;
+    const int percent = int(100 * fraction);
+    if (tty) {
+      if (percent != last_report || done == total)
+        std::fprintf(stderr, "\rexport: %3d%% %8.1f of %.1f MB, %8.1f MB/s ", percent, done / 1e6, total / 1e6, mbps);
+    } else if (percent / 10 != last_report / 10 || done == total) {
+      std::fprintf(stderr, "export: %d%% (%.1f of %.1f MB, %.1f MB/s)\n", percent, done / 1e6, total / 1e6, mbps);
+    }
+    last_report = percent;
+  };
+  const ZarrExportStats stats = export_ome_zarr(reader, output, z);
+  if (tty) std::fprintf(stderr, "\n");
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::printf("wrote %s: OME-Zarr %s (Zarr v%d, %s), %u levels, %llu chunks (%llu empty, not stored), %llu files, "
+              "%.1f MiB -> %.1f MiB (ratio %.2f), %.2f s, %.1f MB/s, peak RSS %.0f MiB\n",
+              output.c_str(), o.zarr_version == 3 ? "0.5" : "0.4", o.zarr_version, comp.c_str(), stats.levels,
+              (unsigned long long)stats.chunks, (unsigned long long)stats.empty_chunks,
+              (unsigned long long)stats.files, stats.input_bytes / 1048576.0, stats.output_bytes / 1048576.0,
+              stats.output_bytes ? double(stats.input_bytes) / double(stats.output_bytes) : 0.0, seconds,
+              seconds > 0 ? stats.input_bytes / 1e6 / seconds : 0.0, peak_rss_mib());
+}
+
+void run_export(const ExportCli& o) {
+  if (o.output.empty()) throw Error("export needs -o OUTPUT.raw or OUTPUT.zarr");
+  const std::string output = strip_slashes(o.output);
+  std::string format = o.format;
+  if (format.empty()) format = ends_with(output, ".zarr") ? "ome-zarr" : "raw";  // .zarr and .ome.zarr
+  if (format == "raw") {
+    for (const CLI::Option* opt : {o.zarr_opt, o.chunk_opt, o.shard_opt, o.compressor_opt, o.clevel_opt, o.levels_opt,
+                                   o.name_opt})
+      if (opt && opt->count() > 0)
+        throw Error(opt->get_name() + " is an option of --format ome-zarr (the output is raw)");
+    refuse_existing(o.output, o.force);
+    return export_raw(o);
+  }
+  if (format != "ome-zarr") throw Error("--format must be raw or ome-zarr, got '" + format + "'");
+  if (o.level_opt && o.level_opt->count() > 0)
+    throw Error("--level picks the level of a raw export; OME-Zarr writes every level (--levels N keeps the first N)");
+  refuse_existing(output, o.force);
+  export_zarr(o, output);
 }
 
 }  // namespace
@@ -244,10 +347,21 @@ void add_convert_commands(CLI::App& app) {
   info->callback([i] { run_info(*i); });
 
   auto e = std::make_shared<ExportCli>();
-  CLI::App* exp = app.add_subcommand("export", "Write one level of a .scv file back as raw");
+  CLI::App* exp = app.add_subcommand("export", "Write one level of a .scv file back as raw, or all levels as OME-Zarr");
   exp->add_option("input", e->input, "Brick file")->required();
-  exp->add_option("-o,--output", e->output, "Output raw file")->required();
-  exp->add_option("--level", e->level, "Pyramid level")->capture_default_str();
+  exp->add_option("-o,--output", e->output, "Output raw file, or OME-Zarr directory (.zarr, .ome.zarr)")->required();
+  exp->add_option("--format", e->format, "raw or ome-zarr (default: ome-zarr for a .zarr name, else raw)");
+  e->level_opt = exp->add_option("--level", e->level, "Pyramid level (raw)")->capture_default_str();
+  e->zarr_opt = exp->add_option("--zarr-version", e->zarr_version,
+                                "OME-Zarr: 2 (OME-NGFF 0.4, Zarr v2) or 3 (OME-NGFF 0.5, Zarr v3 with sharding)")
+                    ->capture_default_str();
+  e->chunk_opt = exp->add_option("--chunk", e->chunk, "OME-Zarr chunk X,Y,Z (default: the .scv brick shape)");
+  e->shard_opt = exp->add_option("--shard", e->shard, "OME-Zarr v3 shard X,Y,Z, a multiple of the chunk (default: 4 chunks per axis)");
+  e->compressor_opt = exp->add_option("--compressor", e->compressor,
+                                      "blosc, zstd, zlib (v2), gzip or none (default: v2 blosc zstd+shuffle, v3 zstd)");
+  e->clevel_opt = exp->add_option("--clevel", e->clevel, "Compression level (default 3; zlib/gzip 6)");
+  e->levels_opt = exp->add_option("--levels", e->levels, "OME-Zarr: write only the first N levels (default: all)");
+  e->name_opt = exp->add_option("--name", e->name, "OME-Zarr multiscales name (default: the input's file name)");
   exp->add_flag("--force", e->force, "Overwrite an existing output");
   exp->callback([e] { run_export(*e); });
 }

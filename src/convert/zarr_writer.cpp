@@ -1,0 +1,446 @@
+#include "convert/zarr_writer.hpp"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+#include <unistd.h>
+#include <zstd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <memory>
+#include <mutex>
+#include <nlohmann/json.hpp>
+
+#include "core/atomic_file.hpp"
+#include "core/error.hpp"
+
+// How the work is cut (formats/ome-zarr.md): one unit is one output file, a chunk (Zarr v2) or a
+// shard (Zarr v3). A task assembles its unit's voxels from the bricks it overlaps (read_brick is a
+// pread + zstd frame, safe from any thread), encodes the chunks and writes the file. The units of
+// all levels form one parallel loop, so that small coarse levels do not leave cores idle at each
+// level's end; tasks take the units in z-major order, the order the bricks lie in the .scv file.
+// Memory is one unit's voxels plus its encoded bytes per thread (thread-local, reused: fresh pages
+// cost more than compressing them on this VM, see brick_converter.cpp).
+
+namespace sparsecast {
+namespace {
+
+using nlohmann::json;
+
+uint32_t ceil_div(uint32_t a, uint32_t b) { return a / b + (a % b != 0); }
+
+struct LevelPlan {
+  uint32_t level = 0;
+  Dims dims{}, chunk{}, unit{}, units{}, inner{};  // x, y, z; unit = chunk (v2) or shard (v3)
+  size_t unit_count() const { return size_t(units[0]) * units[1] * units[2]; }
+};
+
+struct Scratch {
+  std::vector<uint8_t> region, chunk, encoded, file;
+  std::vector<uint64_t> index;
+  std::unique_ptr<ZSTD_CCtx, size_t (*)(ZSTD_CCtx*)> cctx{ZSTD_createCCtx(), ZSTD_freeCCtx};
+};
+
+// zstd through a context kept per thread (a fresh one per 64 KiB chunk costs as much as the
+// compression); the frame is the one ZSTD_compress writes (content size, no checksum).
+void encode(const zarr::Codec& codec, Scratch& s, const uint8_t* src, size_t n) {
+  if (codec.kind != zarr::Compressor::Zstd) {
+    s.encoded = zarr::encode_chunk(codec, src, n);
+    return;
+  }
+  s.encoded.resize(ZSTD_compressBound(n));
+  const size_t r = ZSTD_compressCCtx(s.cctx.get(), s.encoded.data(), s.encoded.size(), src, n, codec.level);
+  if (ZSTD_isError(r)) throw Error(std::string("zstd: ") + ZSTD_getErrorName(r));
+  s.encoded.resize(r);
+}
+
+bool all_zero(const uint8_t* p, size_t n) { return n == 0 || (p[0] == 0 && std::memcmp(p, p + 1, n - 1) == 0); }
+
+void write_file(const std::string& path, const std::string& what, const uint8_t* data, size_t n) {
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
+  if (fd < 0) throw Error("writing " + what + " failed: " + std::strerror(errno) + " (partial output removed)");
+  size_t done = 0;
+  while (done < n) {
+    const ssize_t w = ::write(fd, data + done, n - done);
+    if (w < 0 && errno == EINTR) continue;
+    if (w <= 0) {
+      const int saved = w < 0 ? errno : ENOSPC;
+      ::close(fd);
+      throw Error("writing " + what + " failed: " + std::strerror(saved) + " (partial output removed)");
+    }
+    done += size_t(w);
+  }
+  if (::close(fd) != 0) throw Error("writing " + what + " failed: " + std::strerror(errno) + " (partial output removed)");
+}
+
+void make_dir(const std::string& path, const std::string& output) {
+  if (::mkdir(path.c_str(), 0777) != 0 && errno != EEXIST)
+    throw Error("cannot write '" + output + "': " + std::strerror(errno));
+}
+
+json v2_compressor(const zarr::Codec& c) {
+  switch (c.kind) {  // as numcodecs writes them (get_config)
+    case zarr::Compressor::None: return nullptr;
+    case zarr::Compressor::Blosc:
+      return {{"id", "blosc"}, {"cname", c.blosc_cname}, {"clevel", c.level}, {"shuffle", c.blosc_shuffle}, {"blocksize", 0}};
+    case zarr::Compressor::Zstd: return {{"id", "zstd"}, {"level", c.level}};
+    case zarr::Compressor::Zlib: return {{"id", "zlib"}, {"level", c.level}};
+    case zarr::Compressor::Gzip: return {{"id", "gzip"}, {"level", c.level}};
+  }
+  return nullptr;
+}
+
+json v3_codecs(const zarr::Codec& c) {
+  json codecs = json::array({{{"name", "bytes"}, {"configuration", {{"endian", "little"}}}}});
+  static const char* const shuffles[] = {"noshuffle", "shuffle", "bitshuffle"};
+  switch (c.kind) {
+    case zarr::Compressor::None: break;
+    case zarr::Compressor::Blosc:
+      codecs.push_back({{"name", "blosc"},
+                        {"configuration", {{"cname", c.blosc_cname}, {"clevel", c.level},
+                                           {"shuffle", shuffles[std::clamp(c.blosc_shuffle, 0, 2)]},
+                                           {"typesize", c.typesize}, {"blocksize", 0}}}});
+      break;
+    case zarr::Compressor::Zstd:
+      codecs.push_back({{"name", "zstd"}, {"configuration", {{"level", c.level}, {"checksum", false}}}});
+      break;
+    case zarr::Compressor::Gzip:
+      codecs.push_back({{"name", "gzip"}, {"configuration", {{"level", c.level}}}});
+      break;
+    case zarr::Compressor::Zlib: throw Error("internal error: zlib in Zarr v3");
+  }
+  return codecs;
+}
+
+json zyx(const Dims& d) { return json::array({d[2], d[1], d[0]}); }
+
+// The multiscales object of NGFF 0.4/0.5. Level l of the .scv has dims ceil(d_{l-1} / 2) and
+// voxel i is the mean of level-0 voxels [i 2^l, (i + 1) 2^l) (formats/scv.md, clamped at the
+// end), so its pitch is spacing 2^l and its centre lies (2^l - 1) / 2 level-0 voxels past the
+// centre of level-0 voxel i 2^l: scale = spacing 2^l, translation = origin + spacing (2^l - 1) / 2.
+// Level 0's translation is the .scv origin itself, as sparsecast reads an OME-Zarr translation
+// (VolumeInfo::origin), so a round trip keeps it. Exact for every voxel with a full 2^l footprint;
+// where d_0 is not a multiple of 2^l the last voxel along that axis averages fewer voxels and its
+// true centre lies up to half its pitch nearer the start: NGFF has one scale per axis and level,
+// and spacing 2^l is the one that is exact for all the others. Once an axis is down to one voxel
+// (d stops halving) that voxel covers the whole axis; the doubling scale is kept so that every
+// level stays a 2x step, as NGFF tools expect. 2^l and (2^l - 1) / 2 are exact in double; each
+// coordinate is one product (and one sum) rounded once.
+json multiscales(const ScvReader& reader, const std::vector<LevelPlan>& plans, const std::string& name, bool v05) {
+  const scv::Header& h = reader.header();
+  json axes = json::array();
+  for (const char* a : {"z", "y", "x"}) axes.push_back({{"name", a}, {"type", "space"}});
+  json datasets = json::array();
+  for (const LevelPlan& p : plans) {
+    const double f = std::ldexp(1.0, int(p.level)), shift = (f - 1) / 2;
+    datasets.push_back(
+        {{"path", std::to_string(p.level)},
+         {"coordinateTransformations",
+          json::array({{{"type", "scale"}, {"scale", {h.spacing.z * f, h.spacing.y * f, h.spacing.x * f}}},
+                       {{"type", "translation"},
+                        {"translation", {h.origin.z + h.spacing.z * shift, h.origin.y + h.spacing.y * shift,
+                                         h.origin.x + h.spacing.x * shift}}}})}});
+  }
+  json m = {{"name", name}, {"axes", axes}, {"datasets", datasets}, {"type", "mean"},
+            {"metadata", {{"description", "2x2x2 mean per level, sizes ceil(d / 2) (sparsecast .scv pyramid)"},
+                          {"method", "sparsecast export"}}}};
+  if (!v05) m["version"] = "0.4";  // 0.5 moved it to attributes.ome.version
+  return json::array({m});
+}
+
+class Writer {
+ public:
+  Writer(const ScvReader& reader, const ZarrExportOptions& o, std::string temp, std::string output)
+      : reader_(reader), o_(o), temp_(std::move(temp)), output_(std::move(output)),
+        vs_(voxel_size(reader.header().type)) {
+    const uint32_t count = o_.max_levels ? std::min<uint32_t>(o_.max_levels, uint32_t(reader.levels().size()))
+                                         : uint32_t(reader.levels().size());
+    for (uint32_t l = 0; l < count; ++l) {
+      LevelPlan p;
+      p.level = l;
+      p.dims = reader.levels()[l].dims;
+      p.chunk = o_.chunk;
+      for (int a = 0; a < 3; ++a) {
+        // A shard larger than the level (coarse levels) shrinks to the chunks the level needs:
+        // still a multiple of the chunk, and no index full of empty entries.
+        p.unit[a] = v3() ? std::min(o_.shard[a], ceil_div(p.dims[a], p.chunk[a]) * p.chunk[a]) : p.chunk[a];
+        p.units[a] = ceil_div(p.dims[a], p.unit[a]);
+        p.inner[a] = p.unit[a] / p.chunk[a];
+      }
+      plans_.push_back(p);
+      total_bytes_ += uint64_t(p.dims[0]) * p.dims[1] * p.dims[2] * vs_;
+    }
+  }
+
+  ZarrExportStats run() {
+    write_metadata();
+    std::vector<size_t> first{0};  // first global unit number of each level
+    for (const LevelPlan& p : plans_) {
+      make_directories(p);
+      first.push_back(first.back() + p.unit_count());
+    }
+    tbb::parallel_for(
+        tbb::blocked_range<size_t>(0, first.back(), 1),
+        [&](const tbb::blocked_range<size_t>& r) {
+          for (size_t u = r.begin(); u != r.end(); ++u) {
+            const size_t l = size_t(std::upper_bound(first.begin(), first.end(), u) - first.begin()) - 1;
+            process_unit(plans_[l], u - first[l]);
+          }
+        },
+        tbb::simple_partitioner());
+    ZarrExportStats s;
+    s.levels = uint32_t(plans_.size());
+    s.chunks = chunks_;
+    s.empty_chunks = empty_;
+    s.files = files_;
+    s.input_bytes = total_bytes_;
+    s.output_bytes = out_bytes_;
+    return s;
+  }
+
+ private:
+  bool v3() const { return o_.zarr_version == 3; }
+  std::string level_dir(const LevelPlan& p) const { return temp_ + "/" + std::to_string(p.level) + (v3() ? "/c" : ""); }
+
+  void put(const std::string& rel, std::string text) {
+    text += '\n';
+    write_file(temp_ + "/" + rel, "'" + output_ + "/" + rel + "'", reinterpret_cast<const uint8_t*>(text.data()),
+               text.size());
+    out_bytes_ += text.size();
+  }
+
+  void write_metadata() {
+    const std::string type = v3() ? zarr::v3_data_type(sample_type_of(reader_.header().type))
+                                  : zarr::v2_dtype(sample_type_of(reader_.header().type));
+    const json ms = multiscales(reader_, plans_, o_.name, v3());
+    if (v3()) {
+      put("zarr.json", json{{"zarr_format", 3}, {"node_type", "group"},
+                            {"attributes", {{"ome", {{"version", "0.5"}, {"multiscales", ms}}}}}}.dump(2));
+    } else {
+      put(".zgroup", json{{"zarr_format", 2}}.dump(2));
+      put(".zattrs", json{{"multiscales", ms}}.dump(2));
+    }
+    for (const LevelPlan& p : plans_) {
+      const std::string l = std::to_string(p.level);
+      make_dir(temp_ + "/" + l, output_);
+      if (v3()) {
+        const json sharding = {{"name", "sharding_indexed"},
+                               {"configuration",
+                                {{"chunk_shape", zyx(p.chunk)}, {"codecs", v3_codecs(o_.codec)},
+                                 {"index_codecs", json::array({{{"name", "bytes"}, {"configuration", {{"endian", "little"}}}},
+                                                               {{"name", "crc32c"}}})},
+                                 {"index_location", "end"}}}};
+        put(l + "/zarr.json",
+            json{{"zarr_format", 3}, {"node_type", "array"}, {"shape", zyx(p.dims)}, {"data_type", type},
+                 {"chunk_grid", {{"name", "regular"}, {"configuration", {{"chunk_shape", zyx(p.unit)}}}}},
+                 {"chunk_key_encoding", {{"name", "default"}, {"configuration", {{"separator", "/"}}}}},
+                 {"fill_value", 0}, {"codecs", json::array({sharding})}, {"attributes", json::object()},
+                 {"dimension_names", {"z", "y", "x"}}}
+                .dump(2));
+      } else {
+        put(l + "/.zarray",
+            json{{"zarr_format", 2}, {"shape", zyx(p.dims)}, {"chunks", zyx(p.chunk)}, {"dtype", type},
+                 {"compressor", v2_compressor(o_.codec)}, {"fill_value", 0}, {"order", "C"}, {"filters", nullptr},
+                 {"dimension_separator", "/"}}
+                .dump(2));
+      }
+    }
+  }
+
+  // Directories of every chunk (shard) row, made before the tasks start (so that tasks only
+  // create files). Rows whose chunks are all empty keep an empty directory: harmless in Zarr.
+  void make_directories(const LevelPlan& p) {
+    const std::string base = level_dir(p);
+    make_dir(base, output_);
+    for (uint32_t z = 0; z < p.units[2]; ++z) {
+      const std::string dz = base + "/" + std::to_string(z);
+      make_dir(dz, output_);
+      for (uint32_t y = 0; y < p.units[1]; ++y) make_dir(dz + "/" + std::to_string(y), output_);
+    }
+  }
+
+  // Copies the level's voxels in [lo, hi) (x, y, z) into `region` (the unit's full shape, zeros
+  // outside the level). False when every brick it touches is empty with value 0 (nothing read).
+  bool assemble(const LevelPlan& p, const Dims& lo, const Dims& hi, std::vector<uint8_t>& region) {
+    const scv::Level& lv = reader_.levels()[p.level];
+    const Dims& S = reader_.header().brick;
+    const auto& entries = reader_.bricks(p.level);
+    const size_t ux = p.unit[0], uy = p.unit[1];
+    region.assign(size_t(p.unit[0]) * p.unit[1] * p.unit[2] * vs_, 0);
+    bool any = false;
+    for (uint32_t bz = lo[2] / S[2]; bz <= (hi[2] - 1) / S[2]; ++bz)
+      for (uint32_t by = lo[1] / S[1]; by <= (hi[1] - 1) / S[1]; ++by)
+        for (uint32_t bx = lo[0] / S[0]; bx <= (hi[0] - 1) / S[0]; ++bx) {
+          const scv::BrickEntry& e = entries[(size_t(bz) * lv.bricks[1] + by) * lv.bricks[0] + bx];
+          // An empty brick is one value (formats/scv.md); +0 is all-zero bytes in every voxel
+          // type (-0.0f is not, and is written).
+          if (e.bytes == 0 && e.min == 0 && !std::signbit(e.min)) continue;
+          any = true;
+          const std::vector<uint8_t> brick = reader_.read_brick(p.level, bx, by, bz);
+          const Dims b0{bx * S[0], by * S[1], bz * S[2]};
+          const size_t w = std::min(S[0], p.dims[0] - b0[0]), h = std::min(S[1], p.dims[1] - b0[1]);
+          Dims a{}, c{};  // intersection [a, c) of the brick and the unit, level coordinates
+          for (int k = 0; k < 3; ++k) {
+            a[k] = std::max(lo[k], b0[k]);
+            c[k] = std::min(hi[k], std::min(b0[k] + S[k], p.dims[k]));
+          }
+          const size_t row = size_t(c[0] - a[0]) * vs_;
+          for (uint32_t z = a[2]; z < c[2]; ++z)
+            for (uint32_t y = a[1]; y < c[1]; ++y)
+              std::memcpy(&region[(((z - lo[2]) * uy + (y - lo[1])) * ux + (a[0] - lo[0])) * vs_],
+                          &brick[(((z - b0[2]) * h + (y - b0[1])) * w + (a[0] - b0[0])) * vs_], row);
+        }
+    return any;
+  }
+
+  void process_unit(const LevelPlan& p, size_t u) {
+    Scratch& s = scratch_.local();
+    const uint32_t ix = uint32_t(u % p.units[0]), iy = uint32_t(u / p.units[0] % p.units[1]),
+                   iz = uint32_t(u / (size_t(p.units[0]) * p.units[1]));
+    const Dims lo{ix * p.unit[0], iy * p.unit[1], iz * p.unit[2]};
+    Dims hi{};
+    for (int a = 0; a < 3; ++a) hi[a] = uint32_t(std::min<uint64_t>(uint64_t(lo[a]) + p.unit[a], p.dims[a]));
+    const bool any = assemble(p, lo, hi, s.region);
+    const std::string key = std::to_string(iz) + "/" + std::to_string(iy) + "/" + std::to_string(ix);
+    const std::string path = level_dir(p) + "/" + key;
+    const std::string what = (v3() ? "shard " : "chunk ") + key + " of level " + std::to_string(p.level) + " of '" +
+                             output_ + "'";
+    const size_t chunk_bytes = size_t(p.chunk[0]) * p.chunk[1] * p.chunk[2] * vs_;
+    uint64_t written = 0, empty = 0, chunks = 0;
+    if (!v3()) {
+      chunks = 1;
+      if (!any || all_zero(s.region.data(), chunk_bytes)) {
+        empty = 1;
+      } else {
+        encode(o_.codec, s, s.region.data(), chunk_bytes);
+        write_file(path, what, s.encoded.data(), s.encoded.size());
+        written = s.encoded.size();
+      }
+    } else {
+      // Shard: the encoded inner chunks, then the index of (offset, nbytes) u64 pairs per inner
+      // chunk in C order (x fastest), then CRC-32C of the index (sharding_indexed, index at the
+      // end). Empty chunks have 2^64 - 1 in both fields. Inner chunks past the level's end (an
+      // edge shard) are empty as well.
+      const size_t n = size_t(p.inner[0]) * p.inner[1] * p.inner[2];
+      s.index.assign(2 * n, ~uint64_t(0));
+      s.file.clear();
+      s.chunk.resize(chunk_bytes);
+      const size_t ux = p.unit[0], uy = p.unit[1], row = size_t(p.chunk[0]) * vs_;
+      for (size_t i = 0; i < n; ++i) {
+        const uint32_t cx = uint32_t(i % p.inner[0]), cy = uint32_t(i / p.inner[0] % p.inner[1]),
+                       cz = uint32_t(i / (size_t(p.inner[0]) * p.inner[1]));
+        if (lo[0] + cx * p.chunk[0] >= p.dims[0] || lo[1] + cy * p.chunk[1] >= p.dims[1] ||
+            lo[2] + cz * p.chunk[2] >= p.dims[2])
+          continue;  // outside the array: not counted as a chunk
+        ++chunks;
+        if (!any) { ++empty; continue; }
+        for (uint32_t z = 0; z < p.chunk[2]; ++z)
+          for (uint32_t y = 0; y < p.chunk[1]; ++y)
+            std::memcpy(&s.chunk[(size_t(z) * p.chunk[1] + y) * row],
+                        &s.region[(((cz * p.chunk[2] + z) * uy + cy * p.chunk[1] + y) * ux + cx * p.chunk[0]) * vs_],
+                        row);
+        if (all_zero(s.chunk.data(), chunk_bytes)) { ++empty; continue; }
+        encode(o_.codec, s, s.chunk.data(), chunk_bytes);
+        s.index[2 * i] = s.file.size();
+        s.index[2 * i + 1] = s.encoded.size();
+        s.file.insert(s.file.end(), s.encoded.begin(), s.encoded.end());
+      }
+      if (empty < chunks) {  // an all-empty shard is no file (missing = fill value)
+        const size_t at = s.file.size();
+        s.file.resize(at + 16 * n + 4);
+        std::memcpy(&s.file[at], s.index.data(), 16 * n);  // little-endian host (scv_format.cpp)
+        const uint32_t crc = zarr::crc32c(&s.file[at], 16 * n);
+        std::memcpy(&s.file[at + 16 * n], &crc, 4);
+        write_file(path, what, s.file.data(), s.file.size());
+        written = s.file.size();
+      }
+    }
+    chunks_ += chunks;
+    empty_ += empty;
+    files_ += written > 0;
+    out_bytes_ += written;
+    const uint64_t done = done_bytes_ += uint64_t(hi[0] - lo[0]) * (hi[1] - lo[1]) * (hi[2] - lo[2]) * vs_;
+    if (o_.progress) {
+      const std::lock_guard<std::mutex> lock(progress_mutex_);
+      o_.progress(done, total_bytes_);
+    }
+  }
+
+  const ScvReader& reader_;
+  const ZarrExportOptions& o_;
+  const std::string temp_, output_;
+  const size_t vs_;
+  std::vector<LevelPlan> plans_;
+  uint64_t total_bytes_ = 0;
+  std::atomic<uint64_t> chunks_{0}, empty_{0}, files_{0}, out_bytes_{0}, done_bytes_{0};
+  std::mutex progress_mutex_;
+  tbb::enumerable_thread_specific<Scratch> scratch_;
+};
+
+}  // namespace
+
+ZarrExportOptions resolve_zarr_options(const ScvReader& reader, ZarrExportOptions o) {
+  const scv::Header& h = reader.header();
+  const size_t vs = voxel_size(h.type);
+  if (o.zarr_version != 2 && o.zarr_version != 3) throw Error("--zarr-version must be 2 (OME-NGFF 0.4) or 3 (0.5)");
+  if (o.chunk == Dims{0, 0, 0}) o.chunk = h.brick;
+  for (uint32_t c : o.chunk)
+    if (c == 0) throw Error("--chunk sizes must be positive");
+  const auto voxels = [](const Dims& d) { return uint64_t(d[0]) * d[1] * d[2]; };
+  // blosc takes at most 2^31 - 16 bytes; far smaller chunks are what Zarr tools expect anyway.
+  if (voxels(o.chunk) * vs > (uint64_t(256) << 20)) throw Error("--chunk is larger than 256 MiB");
+  if (o.zarr_version == 2) {
+    if (o.shard != Dims{0, 0, 0}) throw Error("--shard needs --zarr-version 3 (Zarr v2 has no shards)");
+  } else {
+    // The shard of level 0 as written: at most the chunks the level needs (Writer does the same).
+    const auto clamped = [&](const Dims& shard) {
+      Dims d;
+      for (int a = 0; a < 3; ++a)
+        d[a] = uint32_t(std::min<uint64_t>(shard[a], (uint64_t(h.dims[a]) + o.chunk[a] - 1) / o.chunk[a] * o.chunk[a]));
+      return d;
+    };
+    if (o.shard == Dims{0, 0, 0}) {
+      // 4 chunks per axis (64 chunks, 4 MiB for one-brick chunks), fewer for big chunks so that a
+      // shard stays within 256 MiB.
+      for (uint32_t k : {4u, 2u, 1u}) {
+        for (int a = 0; a < 3; ++a) o.shard[a] = uint32_t(std::min<uint64_t>(uint64_t(o.chunk[a]) * k, 1u << 31));
+        if (voxels(clamped(o.shard)) * vs <= (uint64_t(256) << 20)) break;
+      }
+    }
+    for (int a = 0; a < 3; ++a)
+      if (o.shard[a] == 0 || o.shard[a] % o.chunk[a] != 0)
+        throw Error("--shard " + std::to_string(o.shard[0]) + "," + std::to_string(o.shard[1]) + "," +
+                    std::to_string(o.shard[2]) + " is not a multiple of the chunk " + std::to_string(o.chunk[0]) +
+                    "," + std::to_string(o.chunk[1]) + "," + std::to_string(o.chunk[2]));
+    // A task holds a whole shard's voxels (and its encoded bytes).
+    if (voxels(clamped(o.shard)) * vs > (uint64_t(1) << 30)) throw Error("--shard is larger than 1 GiB");
+    if (o.codec.kind == zarr::Compressor::Zlib) throw Error("zlib is not a Zarr v3 codec (use gzip)");
+  }
+  using zarr::Compressor;
+  const int lv = o.codec.level;
+  if (o.codec.kind == Compressor::Zstd && (lv < 1 || lv > 22)) throw Error("zstd level must be 1..22");
+  if ((o.codec.kind == Compressor::Zlib || o.codec.kind == Compressor::Gzip || o.codec.kind == Compressor::Blosc) &&
+      (lv < 0 || lv > 9))
+    throw Error(std::string(zarr::compressor_name(o.codec.kind)) + " level must be 0..9");
+  o.codec.typesize = vs;
+  return o;
+}
+
+ZarrExportStats export_ome_zarr(const ScvReader& reader, const std::string& output, const ZarrExportOptions& options) {
+  const ZarrExportOptions o = resolve_zarr_options(reader, options);
+  AtomicDirectory dir(output, o.replace_output);
+  std::string name = output;
+  while (name.size() > 1 && name.back() == '/') name.pop_back();
+  Writer writer(reader, o, dir.temp_path(), name);
+  const ZarrExportStats stats = writer.run();
+  dir.commit();
+  return stats;
+}
+
+}  // namespace sparsecast
