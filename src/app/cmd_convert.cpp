@@ -285,7 +285,8 @@ void export_zarr(const ExportCli& o, const std::string& output) {
     if (tty) {
       if (percent != last_report || done == total)
         std::fprintf(stderr, "\rexport: %3d%% %8.1f of %.1f MB, %8.1f MB/s ", percent, done / 1e6, total / 1e6, mbps);
-    } else if (percent / 10 != last_report / 10 || done == total) {
+    } else if (done == total) {
+      // Not a terminal: the final line only, so that a failure's stderr is its one error line.
       std::fprintf(stderr, "export: %d%% (%.1f of %.1f MB, %.1f MB/s)\n", percent, done / 1e6, total / 1e6, mbps);
     }
     last_report = percent;

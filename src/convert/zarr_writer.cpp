@@ -272,6 +272,15 @@ class Writer {
     const Dims& S = reader_.header().brick;
     const auto& entries = reader_.bricks(p.level);
     const size_t ux = p.unit[0], uy = p.unit[1];
+    if (p.unit == S && hi[0] - lo[0] == S[0] && hi[1] - lo[1] == S[1] && hi[2] - lo[2] == S[2]) {
+      // The fast path: the unit is one whole brick, whose bytes (x fastest) are the chunk's C
+      // order: no zeroing, no copy.
+      const uint32_t bx = lo[0] / S[0], by = lo[1] / S[1], bz = lo[2] / S[2];
+      const scv::BrickEntry& e = entries[(size_t(bz) * lv.bricks[1] + by) * lv.bricks[0] + bx];
+      if (e.bytes == 0 && e.min == 0 && !std::signbit(e.min)) return false;
+      region = reader_.read_brick(p.level, bx, by, bz);
+      return true;
+    }
     region.assign(size_t(p.unit[0]) * p.unit[1] * p.unit[2] * vs_, 0);
     bool any = false;
     for (uint32_t bz = lo[2] / S[2]; bz <= (hi[2] - 1) / S[2]; ++bz)
