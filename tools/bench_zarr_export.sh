@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # OME-Zarr export benchmark (docs/benchmarks.md, "OME-Zarr export (issue 15)"): a synthetic
 # volume converted to .scv and exported as OME-Zarr 0.4 (Zarr v2, blosc zstd 3 + shuffle) and 0.5
-# (Zarr v3, sharded, zstd 3), interleaved, RUNS times each (default 3), medians. Throughput is
+# (Zarr v3, sharded, zstd 3), interleaved, RUNS times each (default 3), medians; then v2 with
+# blosc --clevel 2 and with --compressor zstd. Throughput is
 # level-0 voxel bytes / wall seconds for all three, so export's rate is comparable to convert's
 # (export also writes the coarser levels, 1/7 more voxels). Peak RSS from /usr/bin/time -v.
 #   tools/bench_zarr_export.sh              # heart 1024^3 uint8 (1 GiB)
@@ -15,10 +16,11 @@ DIMS=${DIMS:-1024x1024x1024}
 SHAPE=${SHAPE:-heart}
 RUNS=${RUNS:-3}
 mkdir -p "$WORK"
-trap 'rm -rf "$WORK"/v.raw "$WORK"/v.scv "$WORK"/v2.zarr "$WORK"/v3.zarr "$WORK"/time.txt' EXIT
-"$EXE" synth --shape "$SHAPE" --dims "$DIMS" --type uint8 -o "$WORK/v.raw" >&2
-bytes=$(stat -c %s "$WORK/v.raw")
-cat "$WORK/v.raw" > /dev/null  # convert reads from the page cache
+RAW=$WORK/v_${DIMS}_uint8.raw  # convert takes dims and type from the name
+trap 'rm -rf "$RAW" "$WORK"/v.scv "$WORK"/v2.zarr "$WORK"/v3.zarr "$WORK"/time.txt' EXIT
+"$EXE" synth --shape "$SHAPE" --dims "$DIMS" --type uint8 -o "$RAW" >&2
+bytes=$(stat -c %s "$RAW")
+cat "$RAW" > /dev/null  # convert reads from the page cache
 
 # run NAME COMMAND...: appends "NAME seconds rss_kib out_bytes" to $WORK/results.txt
 run() {
@@ -37,7 +39,7 @@ run() {
 }
 : > "$WORK/results.txt"
 for i in $(seq "$RUNS"); do
-  run convert "$WORK/v.scv" "$EXE" convert "$WORK/v.raw" -o "$WORK/v.scv" --force
+  run convert "$WORK/v.scv" "$EXE" convert "$RAW" -o "$WORK/v.scv" --force
   # Alternate the two exports' order, so that neither always runs in the other's writeback.
   if [ $((i % 2)) = 1 ]; then
     run export-v2 "$WORK/v2.zarr" "$EXE" export "$WORK/v.scv" -o "$WORK/v2.zarr" --force
@@ -47,6 +49,12 @@ for i in $(seq "$RUNS"); do
     run export-v2 "$WORK/v2.zarr" "$EXE" export "$WORK/v.scv" -o "$WORK/v2.zarr" --force
   fi
   rm -rf "$WORK/v2.zarr" "$WORK/v3.zarr"
+  # blosc's clevel is not zstd's level: c-blosc runs zstd at level 2 clevel - 1, so the default
+  # clevel 3 is zstd 5; clevel 2 is zstd 3, the level of the .scv bricks. And plain zstd in v2.
+  run export-v2-clevel2 "$WORK/v2.zarr" "$EXE" export "$WORK/v.scv" -o "$WORK/v2.zarr" --clevel 2 --force
+  rm -rf "$WORK/v2.zarr"
+  run export-v2-zstd "$WORK/v2.zarr" "$EXE" export "$WORK/v.scv" -o "$WORK/v2.zarr" --compressor zstd --force
+  rm -rf "$WORK/v2.zarr"
 done
 python3 - "$WORK/results.txt" "$bytes" "$SHAPE $DIMS uint8" <<'PY'
 import sys, statistics
@@ -59,7 +67,7 @@ conv = statistics.median(s for s, _, _ in rows["convert"])
 print(f"{what}, {b / 2**20:.0f} MiB, median of {len(rows['convert'])}")
 print("| step | seconds (median) | runs | MB/s (level-0 bytes) | vs convert | peak RSS MiB | output MiB |")
 print("|---|---|---|---|---|---|---|")
-for name in ("convert", "export-v2", "export-v3"):
+for name in ("convert", "export-v2", "export-v3", "export-v2-clevel2", "export-v2-zstd"):
     r = rows[name]
     s = statistics.median(x for x, _, _ in r)
     print(f"| {name} | {s:.2f} | {' '.join(f'{x:.2f}' for x, _, _ in r)} | {b / 1e6 / s:.0f} | {conv / s:.2f}x | "
