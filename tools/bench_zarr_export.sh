@@ -33,9 +33,12 @@ run() {
   t1=$(date +%s.%N)
   local rss
   rss=$(awk '/Maximum resident set size/ {print $6}' "$WORK/time.txt")
+  # CPU seconds (user + system): steadier than wall time on a VM shared with other work.
+  local cpu
+  cpu=$(awk '/User time|System time/ {s += $NF} END {print s}' "$WORK/time.txt")
   local size
   size=$(du -sb "$out" | cut -f1)
-  echo "$name $(echo "$t1 - $t0" | bc) $rss $size" >> "$WORK/results.txt"
+  echo "$name $(echo "$t1 - $t0" | bc) $rss $size $cpu" >> "$WORK/results.txt"
 }
 : > "$WORK/results.txt"
 for i in $(seq "$RUNS"); do
@@ -61,15 +64,17 @@ import sys, statistics
 path, b, what = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 rows = {}
 for line in open(path):
-    name, s, rss, size = line.split()
-    rows.setdefault(name, []).append((float(s), int(rss), int(size)))
-conv = statistics.median(s for s, _, _ in rows["convert"])
+    name, s, rss, size, cpu = line.split()
+    rows.setdefault(name, []).append((float(s), int(rss), int(size), float(cpu)))
+conv = statistics.median(r[0] for r in rows["convert"])
+conv_cpu = statistics.median(r[3] for r in rows["convert"])
 print(f"{what}, {b / 2**20:.0f} MiB, median of {len(rows['convert'])}")
-print("| step | seconds (median) | runs | MB/s (level-0 bytes) | vs convert | peak RSS MiB | output MiB |")
-print("|---|---|---|---|---|---|---|")
+print("| step | seconds (median) | runs | MB/s (level-0 bytes) | speed vs convert | CPU s (median) | CPU vs convert | peak RSS MiB | output MiB |")
+print("|---|---|---|---|---|---|---|---|---|")
 for name in ("convert", "export-v2", "export-v3", "export-v2-clevel2", "export-v2-zstd"):
     r = rows[name]
-    s = statistics.median(x for x, _, _ in r)
-    print(f"| {name} | {s:.2f} | {' '.join(f'{x:.2f}' for x, _, _ in r)} | {b / 1e6 / s:.0f} | {conv / s:.2f}x | "
-          f"{max(x for _, x, _ in r) / 1024:.0f} | {r[-1][2] / 2**20:.1f} |")
+    s = statistics.median(x[0] for x in r)
+    c = statistics.median(x[3] for x in r)
+    print(f"| {name} | {s:.2f} | {' '.join(f'{x[0]:.2f}' for x in r)} | {b / 1e6 / s:.0f} | {conv / s:.2f}x | "
+          f"{c:.2f} | {conv_cpu / c:.2f}x | {max(x[1] for x in r) / 1024:.0f} | {r[-1][2] / 2**20:.1f} |")
 PY

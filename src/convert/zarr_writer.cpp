@@ -265,14 +265,14 @@ class Writer {
     }
   }
 
-  // Copies the level's voxels in [lo, hi) (x, y, z) into `region` (the unit's full shape, zeros
-  // outside the level). False when every brick it touches is empty with value 0 (nothing read).
-  bool assemble(const LevelPlan& p, const Dims& lo, const Dims& hi, std::vector<uint8_t>& region) {
+  // Copies the level's voxels in [lo, hi) (x, y, z) into `region` (full `shape`, zeros outside
+  // the level). False when every brick it touches is empty with value 0 (nothing read).
+  bool assemble(const LevelPlan& p, const Dims& lo, const Dims& hi, const Dims& shape, std::vector<uint8_t>& region) {
     const scv::Level& lv = reader_.levels()[p.level];
     const Dims& S = reader_.header().brick;
     const auto& entries = reader_.bricks(p.level);
-    const size_t ux = p.unit[0], uy = p.unit[1];
-    if (p.unit == S && hi[0] - lo[0] == S[0] && hi[1] - lo[1] == S[1] && hi[2] - lo[2] == S[2]) {
+    const size_t ux = shape[0], uy = shape[1];
+    if (shape == S && hi[0] - lo[0] == S[0] && hi[1] - lo[1] == S[1] && hi[2] - lo[2] == S[2]) {
       // The fast path: the unit is one whole brick, whose bytes (x fastest) are the chunk's C
       // order: no zeroing, no copy.
       const uint32_t bx = lo[0] / S[0], by = lo[1] / S[1], bz = lo[2] / S[2];
@@ -281,7 +281,7 @@ class Writer {
       region = reader_.read_brick(p.level, bx, by, bz);
       return true;
     }
-    region.assign(size_t(p.unit[0]) * p.unit[1] * p.unit[2] * vs_, 0);
+    region.assign(size_t(shape[0]) * shape[1] * shape[2] * vs_, 0);
     bool any = false;
     for (uint32_t bz = lo[2] / S[2]; bz <= (hi[2] - 1) / S[2]; ++bz)
       for (uint32_t by = lo[1] / S[1]; by <= (hi[1] - 1) / S[1]; ++by)
@@ -315,7 +315,11 @@ class Writer {
     const Dims lo{ix * p.unit[0], iy * p.unit[1], iz * p.unit[2]};
     Dims hi{};
     for (int a = 0; a < 3; ++a) hi[a] = uint32_t(std::min<uint64_t>(uint64_t(lo[a]) + p.unit[a], p.dims[a]));
-    const bool any = assemble(p, lo, hi, s.region);
+    // v3 with one-brick chunks assembles each inner chunk alone (no shard-sized copy: each is a
+    // brick, taken as it is); other chunk shapes assemble the shard once, so that no brick is
+    // read twice.
+    const bool per_chunk = v3() && p.chunk == reader_.header().brick;
+    const bool any = per_chunk || assemble(p, lo, hi, p.unit, s.region);
     const std::string key = std::to_string(iz) + "/" + std::to_string(iy) + "/" + std::to_string(ix);
     const std::string path = level_dir(p) + "/" + key;
     const std::string what = (v3() ? "shard " : "chunk ") + key + " of level " + std::to_string(p.level) + " of '" +
@@ -344,16 +348,25 @@ class Writer {
       for (size_t i = 0; i < n; ++i) {
         const uint32_t cx = uint32_t(i % p.inner[0]), cy = uint32_t(i / p.inner[0] % p.inner[1]),
                        cz = uint32_t(i / (size_t(p.inner[0]) * p.inner[1]));
-        if (lo[0] + cx * p.chunk[0] >= p.dims[0] || lo[1] + cy * p.chunk[1] >= p.dims[1] ||
-            lo[2] + cz * p.chunk[2] >= p.dims[2])
+        // (64-bit: a chunk past the end of a level near 2^32 voxels must not wrap.)
+        if (uint64_t(lo[0]) + uint64_t(cx) * p.chunk[0] >= p.dims[0] ||
+            uint64_t(lo[1]) + uint64_t(cy) * p.chunk[1] >= p.dims[1] ||
+            uint64_t(lo[2]) + uint64_t(cz) * p.chunk[2] >= p.dims[2])
           continue;  // outside the array: not counted as a chunk
         ++chunks;
         if (!any) { ++empty; continue; }
-        for (uint32_t z = 0; z < p.chunk[2]; ++z)
-          for (uint32_t y = 0; y < p.chunk[1]; ++y)
-            std::memcpy(&s.chunk[(size_t(z) * p.chunk[1] + y) * row],
-                        &s.region[(((cz * p.chunk[2] + z) * uy + cy * p.chunk[1] + y) * ux + cx * p.chunk[0]) * vs_],
-                        row);
+        if (per_chunk) {
+          const Dims clo{lo[0] + cx * p.chunk[0], lo[1] + cy * p.chunk[1], lo[2] + cz * p.chunk[2]};
+          Dims chi{};
+          for (int a = 0; a < 3; ++a) chi[a] = uint32_t(std::min<uint64_t>(uint64_t(clo[a]) + p.chunk[a], p.dims[a]));
+          if (!assemble(p, clo, chi, p.chunk, s.chunk)) { ++empty; continue; }
+        } else {
+          for (uint32_t z = 0; z < p.chunk[2]; ++z)
+            for (uint32_t y = 0; y < p.chunk[1]; ++y)
+              std::memcpy(&s.chunk[(size_t(z) * p.chunk[1] + y) * row],
+                          &s.region[(((cz * p.chunk[2] + z) * uy + cy * p.chunk[1] + y) * ux + cx * p.chunk[0]) * vs_],
+                          row);
+        }
         if (all_zero(s.chunk.data(), chunk_bytes)) { ++empty; continue; }
         encode(o_.codec, s, s.chunk.data(), chunk_bytes);
         s.index[2 * i] = s.file.size();
