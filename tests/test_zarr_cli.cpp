@@ -162,6 +162,13 @@ TEST_F(ZarrCli, V05GroupAndArrayMetadata) {
   EXPECT_EQ(a["codecs"][0]["configuration"]["chunk_shape"], nlohmann::json::parse("[32, 32, 64]"));
   EXPECT_EQ(a["codecs"][0]["configuration"]["codecs"][1]["name"], "zstd");
   EXPECT_TRUE(fs::exists(store + "/0/c/0/0/0"));
+  // --levels keeps the first N levels (100x70x40 uint8 has 3).
+  ASSERT_TRUE(fs::exists(store + "/2/zarr.json"));
+  const std::string two = dir_.file("two.zarr");
+  ASSERT_EQ(run("export " + scv + " -o " + two + " --zarr-version 3 --levels 2").exit_code, 0);
+  EXPECT_EQ(nlohmann::json::parse(slurp(two + "/zarr.json"))["attributes"]["ome"]["multiscales"][0]["datasets"].size(), 2u);
+  EXPECT_TRUE(fs::exists(two + "/1/zarr.json"));
+  EXPECT_FALSE(fs::exists(two + "/2"));
 }
 
 TEST_F(ZarrCli, BadOptionsAndOutputsFailInOneLineLeavingNothing) {
