@@ -254,3 +254,46 @@ TEST_F(ZarrExportCli, SigintRemovesTheTemporaryStore) {
   EXPECT_FALSE(fs::exists(out));
   for (const std::string& name : listing()) EXPECT_EQ(name.find(".tmp-"), std::string::npos) << name;
 }
+
+// export -> convert round trip through the project's own reader, both versions: every level's
+// voxels, the spacing and the origin come back (the writer places NGFF voxel centres at
+// origin + scale / 2, the reader takes origin = translation - scale / 2). Needs no Python.
+TEST_F(ZarrExportCli, V04AndV05RoundTripThroughTheReaderWithSpacingAndOrigin) {
+  // A NRRD with spacing (0.5, 0.25, 2) and its first sample's centre at (1.25, -2, 4): .scv origin
+  // (1, -2.125, 3).
+  const std::string nrrd = dir_.file("v.nrrd");
+  {
+    std::ofstream f(nrrd, std::ios::binary);
+    f << "NRRD0004\ntype: ushort\ndimension: 3\nsizes: 70 45 33\nspace: left-posterior-superior\n"
+      << "space directions: (0.5,0,0) (0,0.25,0) (0,0,2)\nspace origin: (1.25,-2,4)\nendian: little\nencoding: raw\n\n";
+    for (uint32_t i = 0; i < 70u * 45 * 33; ++i) {
+      const uint16_t v = uint16_t((i * 2654435761u) >> 20);  // every voxel different-ish
+      f.write(reinterpret_cast<const char*>(&v), 2);
+    }
+  }
+  const std::string scv = dir_.file("v.scv");
+  ASSERT_EQ(run("convert " + nrrd + " -o " + scv).exit_code, 0);
+  std::vector<std::string> level_raw;
+  for (int l = 0; l < 3; ++l) {
+    level_raw.push_back(dir_.file("l" + std::to_string(l) + ".raw"));
+    ASSERT_EQ(run("export " + scv + " --level " + std::to_string(l) + " -o " + level_raw.back()).exit_code, 0);
+  }
+  for (const char* version : {"2", "3"}) {
+    SCOPED_TRACE(std::string("zarr version ") + version);
+    const std::string store = dir_.file(std::string("v") + version + ".ome.zarr");
+    const Result e = run("export " + scv + " -o " + store + " --zarr-version " + version);
+    ASSERT_EQ(e.exit_code, 0) << e.err;
+    for (int l = 0; l < 3; ++l) {
+      const std::string back = dir_.file("back.scv"), raw = dir_.file("back.raw");
+      const Result c = run("convert " + store + " --level " + std::to_string(l) + " -o " + back + " --force");
+      ASSERT_EQ(c.exit_code, 0) << c.err;
+      ASSERT_EQ(run("export " + back + " -o " + raw + " --force").exit_code, 0);
+      EXPECT_TRUE(slurp(raw) == slurp(level_raw[l])) << "level " << l << " differs after the round trip";
+      const auto info = nlohmann::json::parse(run("info --json " + back).out);
+      const double f = double(1 << l);
+      EXPECT_EQ(info["spacing"], nlohmann::json({0.5 * f, 0.25 * f, 2.0 * f})) << "level " << l;
+      // Every level's voxel 0 has its corner at the origin.
+      EXPECT_EQ(info["origin"], nlohmann::json({1.0, -2.125, 3.0})) << "level " << l;
+    }
+  }
+}
