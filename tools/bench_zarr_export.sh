@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # OME-Zarr export benchmark (docs/benchmarks.md, "OME-Zarr export (issue 15)"): a synthetic
-# volume converted to .scv and exported as OME-Zarr 0.4 (Zarr v2, blosc zstd 3 + shuffle) and 0.5
-# (Zarr v3, sharded, zstd 3), interleaved, RUNS times each (default 3), medians; then v2 with
-# blosc --clevel 2 and with --compressor zstd. Throughput is
+# volume converted to .scv and exported as OME-Zarr 0.4 (Zarr v2, default blosc clevel 2 = zstd 3,
+# shuffle) and 0.5 (Zarr v3, sharded, zstd 3), interleaved, RUNS times each (default 3), medians;
+# then v2 with blosc --clevel 3 (zstd 5) and with --compressor zstd. Throughput is
 # level-0 voxel bytes / wall seconds for all three, so export's rate is comparable to convert's
 # (export also writes the coarser levels, 1/7 more voxels). Peak RSS from /usr/bin/time -v.
 #   tools/bench_zarr_export.sh              # heart 1024^3 uint8 (1 GiB)
