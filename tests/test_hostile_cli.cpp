@@ -17,6 +17,7 @@
 
 #include "core/image.hpp"
 #include "scv_patch.hpp"
+#include "cli_runner.hpp"
 #include "test_helpers.hpp"
 
 namespace {
@@ -30,30 +31,13 @@ std::string exe() {
   return other && *other ? other : SPARSECAST_EXE;
 }
 
-std::string slurp(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-struct Result {
-  int exit_code = -1;
-  bool signalled = false;
-  std::string out, err;
-};
+using sparsecast::test_support::slurp;
+using Result = sparsecast::test_support::CommandResult;
 
 class Hostile : public ::testing::Test {
  protected:
   Result run(const std::string& args) {
-    const std::string out = dir_.file("stdout"), err = dir_.file("stderr");
-    const int status = std::system((exe() + " " + args + " >" + out + " 2>" + err).c_str());
-    Result r;
-    r.signalled = WIFSIGNALED(status);
-    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    r.out = slurp(out);
-    r.err = slurp(err);
-    return r;
+    return sparsecast::test_support::run_shell(exe() + " " + args, dir_.path());
   }
   // Exit 1 or 2, no signal, one line on stderr containing `words`.
   void expect_clean_failure(const std::string& args, const std::string& words) {

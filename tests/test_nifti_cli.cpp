@@ -11,16 +11,12 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "cli_runner.hpp"
 #include "test_helpers.hpp"
 
 namespace {
 
-std::string slurp(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+using sparsecast::test_support::slurp;
 
 // The fixture writer: `make.py CASE DIR` writes DIR/CASE.nii[.gz] with nibabel, and (for the
 // valid cases) DIR/CASE.expected.raw (nibabel's array, x fastest) and DIR/CASE.expected.json.
@@ -106,10 +102,7 @@ else:  # hostile: patches of a valid little-endian NIfTI-1 (or -2) file
     else: sys.exit("unknown case " + case)
 )PY";
 
-struct Result {
-  int exit_code = -1;
-  std::string out, err;
-};
+using Result = sparsecast::test_support::CommandResult;
 
 class Nifti : public ::testing::Test {
  protected:
@@ -119,9 +112,7 @@ class Nifti : public ::testing::Test {
     std::ofstream(dir_.file("make.py")) << kFixtures;
   }
   Result run(const std::string& args) {
-    const std::string out = dir_.file("stdout"), err = dir_.file("stderr");
-    const int status = std::system((std::string(SPARSECAST_EXE) + " " + args + " >" + out + " 2>" + err).c_str());
-    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, slurp(out), slurp(err)};
+    return sparsecast::test_support::run_shell(std::string(SPARSECAST_EXE) + " " + args, dir_.path());
   }
   // Writes fixture `name` (see make.py); fails the test if the writer fails.
   void make(const std::string& name, const std::string& extra = "") {

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "cli_runner.hpp"
 #include "test_helpers.hpp"
 #include "zarr_v3_fixture.hpp"
 
@@ -71,17 +72,8 @@ g5.attrs["multiscales"] = [{"version": "0.4", "axes": [{"name": "t", "type": "ti
 arr("plain", rng.integers(0, 65535, (6, 7, 8), dtype=np.uint16), (3, 4, 5), compressor=None)
 )PY";
 
-std::string slurp(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-struct Result {
-  int exit_code = -1;
-  std::string out, err;
-};
+using sparsecast::test_support::slurp;
+using Result = sparsecast::test_support::CommandResult;
 
 class ZarrCli : public ::testing::Test {
  protected:
@@ -107,13 +99,7 @@ class ZarrCli : public ::testing::Test {
   }
   static std::string at(const std::string& name) { return dir_->file(name); }
   Result run(const std::string& args) {
-    const std::string out = dir_->file("stdout"), err = dir_->file("stderr");
-    const int status = std::system((std::string(SPARSECAST_EXE) + " " + args + " >" + out + " 2>" + err).c_str());
-    Result r;
-    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    r.out = slurp(out);
-    r.err = slurp(err);
-    return r;
+    return sparsecast::test_support::run_shell(std::string(SPARSECAST_EXE) + " " + args, dir_->path());
   }
   // convert INPUT (with `options`), export level 0, compare with NAME.raw.
   void expect_round_trip(const std::string& input, const std::string& raw, const std::string& options = "") {

@@ -15,38 +15,20 @@
 #include <sstream>
 
 #include "scv_patch.hpp"
+#include "cli_runner.hpp"
 #include "test_helpers.hpp"
 
 namespace {
 
 namespace fs = std::filesystem;
 
-std::string slurp(const std::string& path) {
-  std::ifstream in(path);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-struct Result {
-  int exit_code = -1;
-  bool signalled = false;
-  std::string out, err;
-};
+using sparsecast::test_support::slurp;
+using Result = sparsecast::test_support::CommandResult;
 
 class ZarrExportCli : public ::testing::Test {
  protected:
   Result sh(const std::string& command) {
-    const std::string out = dir_.file("stdout"), err = dir_.file("stderr");
-    const int status = std::system((command + " >" + out + " 2>" + err).c_str());
-    Result r;
-    r.signalled = WIFSIGNALED(status);
-    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    r.out = slurp(out);
-    r.err = slurp(err);
-    fs::remove(out);
-    fs::remove(err);
-    return r;
+    return sparsecast::test_support::run_shell(command, dir_.path());
   }
   Result run(const std::string& args) { return sh(std::string(SPARSECAST_EXE) + " " + args); }
   // synth SHAPE DIMS TYPE (+ `extra`) -> convert -> STEM.scv (the raw file removed).

@@ -1,0 +1,42 @@
+#pragma once
+// Running a command as a user's shell would, for the end-to-end tests: exit status, signal,
+// stdout and stderr (captured into files of the test's directory).
+#include <sys/wait.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+namespace sparsecast::test_support {
+
+// A file's bytes (binary: voxels compare byte for byte).
+inline std::string slurp(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+struct CommandResult {
+  int exit_code = -1;      // -1 when ended by a signal
+  bool signalled = false;
+  std::string out, err;
+};
+
+// Runs `command` with sh, stdout and stderr into `dir`/stdout and `dir`/stderr (removed after).
+inline CommandResult run_shell(const std::string& command, const std::filesystem::path& dir) {
+  const std::string out = (dir / "stdout").string(), err = (dir / "stderr").string();
+  const int status = std::system((command + " >" + out + " 2>" + err).c_str());
+  CommandResult r;
+  r.signalled = WIFSIGNALED(status);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  r.out = slurp(out);
+  r.err = slurp(err);
+  std::filesystem::remove(out);
+  std::filesystem::remove(err);
+  return r;
+}
+
+}  // namespace sparsecast::test_support
