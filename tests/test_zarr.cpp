@@ -266,6 +266,12 @@ TEST_F(ZarrV3, FifoChunkIsRefused) {
   const std::string e = error_of([&] { read_all(*open_slab_source(path(), {}), 2); });
   EXPECT_NE(e.find("c/0/0/0"), std::string::npos) << e;
   EXPECT_NE(e.find("not a regular file"), std::string::npos) << e;
+  // And one named like the metadata: refused before the JSON reader opens it (which would block).
+  std::filesystem::remove(path() + "/zarr.json");
+  ASSERT_EQ(::mkfifo((path() + "/zarr.json").c_str(), 0600), 0);
+  const std::string m = error_of([&] { read_all(*open_slab_source(path(), {}), 2); });
+  EXPECT_NE(m.find("zarr.json"), std::string::npos) << m;
+  EXPECT_NE(m.find("not a regular file"), std::string::npos) << m;
 }
 
 TEST_F(ZarrV3, HostileMetadata) {

@@ -88,7 +88,8 @@ json v2_compressor(const zarr::Codec& c) {
   switch (c.kind) {  // as numcodecs writes them (get_config)
     case zarr::Compressor::None: return nullptr;
     case zarr::Compressor::Blosc:
-      return {{"id", "blosc"}, {"cname", c.blosc_cname}, {"clevel", c.level}, {"shuffle", c.blosc_shuffle}, {"blocksize", 0}};
+      return {{"id", "blosc"},      {"cname", c.blosc_cname},        {"clevel", c.level},
+              {"shuffle", c.blosc_shuffle}, {"blocksize", c.blosc_blocksize}};
     case zarr::Compressor::Zstd: return {{"id", "zstd"}, {"level", c.level}};
     case zarr::Compressor::Zlib: return {{"id", "zlib"}, {"level", c.level}};
     case zarr::Compressor::Gzip: return {{"id", "gzip"}, {"level", c.level}};
@@ -105,7 +106,7 @@ json v3_codecs(const zarr::Codec& c) {
       codecs.push_back({{"name", "blosc"},
                         {"configuration", {{"cname", c.blosc_cname}, {"clevel", c.level},
                                            {"shuffle", shuffles[std::clamp(c.blosc_shuffle, 0, 2)]},
-                                           {"typesize", c.typesize}, {"blocksize", 0}}}});
+                                           {"typesize", c.typesize}, {"blocksize", c.blosc_blocksize}}}});
       break;
     case zarr::Compressor::Zstd:
       codecs.push_back({{"name", "zstd"}, {"configuration", {{"level", c.level}, {"checksum", false}}}});
@@ -452,6 +453,10 @@ ZarrExportOptions resolve_zarr_options(const ScvReader& reader, ZarrExportOption
       (lv < 0 || lv > 9))
     throw Error(std::string(zarr::compressor_name(o.codec.kind)) + " level must be 0..9");
   o.codec.typesize = vs;
+  // One blosc block per chunk: one zstd stream over the whole chunk instead of blosc's automatic
+  // blocks (16-32 KiB here), 12 % less time for the 4 GiB export at the same size (measured,
+  // docs/benchmarks.md). Any reader decodes it: the block size is in each chunk's header.
+  o.codec.blosc_blocksize = size_t(voxels(o.chunk)) * vs;  // at most 256 MiB (checked above)
   return o;
 }
 

@@ -133,7 +133,7 @@ std::vector<uint8_t> encode_chunk(const Codec& codec, const uint8_t* src, size_t
     case Compressor::Blosc: {
       out.resize(size + BLOSC_MAX_OVERHEAD);
       const int n = blosc_compress_ctx(codec.level, codec.blosc_shuffle, codec.typesize, size, src, out.data(),
-                                       out.size(), codec.blosc_cname.c_str(), 0, 1);
+                                       out.size(), codec.blosc_cname.c_str(), codec.blosc_blocksize, 1);
       if (n <= 0) throw Error("blosc compression failed (compressor '" + codec.blosc_cname + "')");
       out.resize(size_t(n));
       return out;

@@ -19,6 +19,7 @@ struct Codec {
   std::string blosc_cname = "zstd"; // blosc's inner compressor: blosclz, lz4, lz4hc, zlib, zstd
   int blosc_shuffle = 1;            // 0 none, 1 byte shuffle, 2 bit shuffle
   size_t typesize = 1;              // bytes per sample (blosc's shuffle unit)
+  size_t blosc_blocksize = 0;       // bytes per blosc block; 0: blosc picks (numcodecs' default)
 };
 
 std::string_view compressor_name(Compressor kind);  // "none", "blosc", "zstd", "zlib", "gzip"

@@ -8,6 +8,7 @@
 #include "core/checked.hpp"
 #include "core/error.hpp"
 #include "core/json_input.hpp"
+#include "io/raw_volume.hpp"
 
 namespace sparsecast::zarr {
 namespace {
@@ -22,6 +23,9 @@ bool has_file(const fs::path& p) {
 
 json read_json(const fs::path& p) {
   const std::string path = p.string();
+  // A store's metadata is a regular file: a FIFO named .zarray would block the open (JSON from
+  // pipes is for scenes and transfer functions only).
+  require_regular_file(path);
   return parse_json(read_json_file(path, "Zarr metadata"), "'" + path + "'");
 }
 
