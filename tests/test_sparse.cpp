@@ -384,3 +384,27 @@ TEST_F(Sparse, CoarseStandInWithShadingMatchesTheReference) {
   flat.effects = {};
   EXPECT_NE(gpu.pixels, sparse.render(rays, flat).pixels);
 }
+
+// One renderer, two brick files one after the other (a viewer opening the next volume): the
+// second upload starts from a clean slate (its skip maps made for its own grid), and renders the
+// pixels of a renderer that only ever saw it.
+TEST_F(Sparse, ASecondBrickFileOnTheSameRendererRendersAsAFreshOne) {
+  TempDir dir;
+  const DenseVolume a = synth(SynthShape::Blobs, {150, 70, 45}, VoxelType::UInt8, 0.08);
+  const DenseVolume b = synth(SynthShape::Shells, {90, 84, 70}, VoxelType::UInt8);
+  const ScvReader ra(convert(dir, a, "a")), rb(convert(dir, b, "b"));
+  const auto ma = file_mapping(ra), mb = file_mapping(rb);
+  const auto la = build_lut(colourful(ra.header().value_min, ra.header().value_max), ma, shader::kLutSize);
+  const auto lb = build_lut(colourful(rb.header().value_min, rb.header().value_max), mb, shader::kLutSize);
+  VolumeRenderer reused(shared_context()), fresh(shared_context());
+  reused.upload_sparse(ra, 0, ma, 4, needed_for(ra, ma, la));
+  reused.set_lut(la);
+  render(reused, a, EssMode::Chebyshev);
+  const auto nb = needed_for(rb, mb, lb);
+  EXPECT_EQ(reused.upload_sparse(rb, 0, mb, 4, nb).bricks_bound, count(nb));
+  reused.set_lut(lb);
+  fresh.upload_sparse(rb, 0, mb, 4, nb);
+  fresh.set_lut(lb);
+  for (EssMode ess : {EssMode::Block, EssMode::Chebyshev})
+    EXPECT_EQ(render(reused, b, ess).pixels, render(fresh, b, ess).pixels) << int(ess);
+}

@@ -171,7 +171,9 @@ class Writer {
       for (int a = 0; a < 3; ++a) {
         // A shard larger than the level (coarse levels) shrinks to the chunks the level needs:
         // still a multiple of the chunk, and no index full of empty entries.
-        p.unit[a] = v3() ? std::min(o_.shard[a], ceil_div(p.dims[a], p.chunk[a]) * p.chunk[a]) : p.chunk[a];
+        // In 64 bits: ceil(d / c) * c passes 2^32 for d near 2^32 (then clamped by the shard).
+        p.unit[a] = v3() ? uint32_t(std::min<uint64_t>(o_.shard[a], uint64_t(ceil_div(p.dims[a], p.chunk[a])) * p.chunk[a]))
+                         : p.chunk[a];
         p.units[a] = ceil_div(p.dims[a], p.unit[a]);
         p.inner[a] = p.unit[a] / p.chunk[a];
       }

@@ -133,9 +133,9 @@ class NiftiSource : public SlabSource {
     timepoint_ = options.timepoint.value_or(0);
 
     // Scaling per the spec: slope 0 (or NaN) means none; slope 1 with intercept 0 changes nothing.
-    if (std::isinf(h_.scl_slope))
-      throw Error(where + ": " + v + " scl_slope " + number(h_.scl_slope) + " is not finite");
-    scaled_ = !std::isnan(h_.scl_slope) && h_.scl_slope != 0 && !(h_.scl_slope == 1 && h_.scl_inter == 0);
+    // An infinite slope is no scaling either, as nibabel reads it (said in the notes).
+    if (std::isinf(h_.scl_slope)) notes_.push_back("scl_slope " + number(h_.scl_slope) + " is not finite: not applied");
+    scaled_ = std::isfinite(h_.scl_slope) && h_.scl_slope != 0 && !(h_.scl_slope == 1 && h_.scl_inter == 0);
     if (scaled_ && !std::isfinite(h_.scl_inter))
       throw Error(where + ": " + v + " scl_inter " + number(h_.scl_inter) + " is not finite (scl_slope " +
                   number(h_.scl_slope) + ")");

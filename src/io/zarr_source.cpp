@@ -30,6 +30,9 @@ using zarr::ArrayMeta;
 constexpr uint64_t kMaxRowBytes = uint64_t(1) << 30;
 // Chunks being decoded at once hold at most about this much (at least one chunk).
 constexpr uint64_t kDecodeBytes = uint64_t(4) << 30;
+// The shard indexes of one shard row, kept while the row is read, hold at most this much (16
+// bytes per inner chunk, set by the metadata, not by the files).
+constexpr uint64_t kMaxRowIndexBytes = uint64_t(1) << 30;
 
 // A stored chunk is at most its decoded size plus what a compressor may add to incompressible
 // data (zstd and deflate: well under 1/16 plus a header; blosc: 16 bytes), so a huge file named
@@ -72,10 +75,12 @@ uint64_t load_le(const uint8_t* p, int bytes, bool big) {
   return v;
 }
 
-// A shard file's index: (offset, nbytes) per inner chunk, in C order of the inner grid.
+// A shard file's index: (offset, nbytes) per inner chunk, in C order of the inner grid. The file
+// is not kept open (a row of a 4096 x 4096 float32 level has 1,024 shards, the default limit
+// of open files): each inner chunk's read opens it again.
 struct Shard {
   bool missing = true;
-  Fd file;
+  std::string path;
   uint64_t size = 0;
   std::vector<uint64_t> entries;
 };
@@ -169,6 +174,13 @@ class ZarrSource : public SlabSource {
     shards_.clear();
     shard_row_ = UINT64_MAX;
     const uint64_t sx = checked::ceil_div(nx, m_.ratio[ax_x_]), sy = checked::ceil_div(ny, m_.ratio[ax_y_]);
+    uint64_t inner = 1;
+    for (uint64_t r : m_.ratio) inner *= r;  // bounded by kMaxShardIndexBytes / 16 (checked at open)
+    // sx * sy <= W * H and inner * 16 <= 256 MiB: the product fits 64 bits.
+    if (sx * sy * inner * 16 > kMaxRowIndexBytes)
+      throw Error("'" + m_.dir + "': the shard indexes of one row of shards would take " +
+                  std::to_string(sx * sy * inner * 16) + " bytes (" + std::to_string(sx * sy) + " shards of " +
+                  std::to_string(inner) + " inner chunks), more than 1 GiB");
     shards_.resize(sx * sy);
     tbb::parallel_for(uint64_t(0), sx * sy, [&](uint64_t k) {
       std::vector<uint64_t> s = unit_index(row, (k / sx) * m_.ratio[ax_y_], (k % sx) * m_.ratio[ax_x_]);
@@ -182,8 +194,10 @@ class ZarrSource : public SlabSource {
     auto shard = std::make_unique<Shard>();
     const std::string path = (fs::path(m_.dir) / key).string();
     const std::string what = "'" + path + "' (shard " + key + ")";
-    if (!open_stored(path, shard->file, shard->size, what)) return shard;
+    Fd file;
+    if (!open_stored(path, file, shard->size, what)) return shard;
     shard->missing = false;
+    shard->path = path;
     uint64_t inner = 1;
     for (uint64_t r : m_.ratio) inner *= r;  // bounded by kMaxShardIndexBytes / 16 (checked at open)
     const uint64_t index_bytes = inner * 16 + (m_.index_crc32c ? 4 : 0);
@@ -191,7 +205,7 @@ class ZarrSource : public SlabSource {
       throw Error(what + " is " + std::to_string(shard->size) + " bytes, smaller than its index of " +
                   std::to_string(index_bytes) + " bytes");
     std::vector<uint8_t> index(index_bytes);
-    pread_all(shard->file.fd, index.data(), index_bytes, m_.index_at_start ? 0 : shard->size - index_bytes, what);
+    pread_all(file.fd, index.data(), index_bytes, m_.index_at_start ? 0 : shard->size - index_bytes, what);
     if (m_.index_crc32c) {
       const uint32_t stored = uint32_t(load_le(index.data() + inner * 16, 4, false));
       if (zarr::crc32c(index.data(), inner * 16) != stored)
@@ -240,7 +254,12 @@ class ZarrSource : public SlabSource {
       throw Error(what + " is " + std::to_string(nbytes) + " bytes, more than any encoding of the chunk's " +
                   std::to_string(unit_bytes_));
     blob.resize(nbytes);
-    pread_all(shard.file.fd, blob.data(), nbytes, offset, what);
+    Fd file;
+    uint64_t size = 0;
+    // Gone or replaced since its index was read: a truncated shard, not a missing one.
+    if (!open_stored(shard.path, file, size, what) || size < offset + nbytes)
+      throw Error(what + " is truncated or unreadable (the shard changed while it was read)");
+    pread_all(file.fd, blob.data(), nbytes, offset, what);
     return true;
   }
 

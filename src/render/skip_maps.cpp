@@ -54,6 +54,14 @@ void SkipMaps::reset(const BlockGrid& grid, const std::vector<uint32_t>& ranges)
   });
 }
 
+void SkipMaps::clear() {
+  block_minmax_.reset();
+  occupancy_.reset();
+  scratch_.reset();
+  distance_.reset();
+  grid_ = {};
+}
+
 void SkipMaps::update_ranges(const std::vector<uint32_t>& ranges) {
   if (!block_minmax_) throw Error("internal error: skip maps updated before they were made");
   if (ranges.size() != grid_.block_count()) throw Error("internal error: block ranges of the wrong size");

@@ -31,6 +31,8 @@ class SkipMaps {
   // New block ranges for the same grid (a residency change); the maps follow at the next build.
   void update_ranges(const std::vector<uint32_t>& ranges);
   bool ready() const { return block_minmax_ != nullptr; }
+  // Drops the images (a new volume is being uploaded: its grid may differ).
+  void clear();
 
   // Both passes for the table whose opacity prefix sum is `prefix` (kLutSize + 1 uints); waits.
   MapBuildTimes build(const gpu::Buffer& prefix);

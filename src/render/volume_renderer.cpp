@@ -212,6 +212,7 @@ void VolumeRenderer::upload_volume(const DenseVolume& input, const ValueMapping&
                 std::to_string(limit) + " per axis (brick files with sparse residency lift this)");
   vkDeviceWaitIdle(context_.device());
   sparse_images_.clear();
+  maps_->clear();
   split_ = {};
   coarse_image_.reset();
   lod_.clear();
@@ -258,6 +259,9 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
   vkDeviceWaitIdle(context_.device());
   volume_.reset();
   sparse_images_.clear();
+  // The previous volume's maps (its grid may differ): update_residency below then leaves the new
+  // block ranges for create_maps instead of uploading them into the old images.
+  maps_->clear();
   coarse_image_.reset();
   lod_.clear();
   lod_image_.reset();
