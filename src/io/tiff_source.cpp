@@ -81,7 +81,7 @@ PageFormat read_format(TIFF* tif, const std::string& what) {
 // The most bytes that `stored` bytes of a codec can decode to: deflate at most 1032:1 (zlib's
 // FAQ); LZW at most one table string (< 4096 bytes) per code of at least 9 bits, so under 3641:1
 // (4096 is safe); PackBits at most 128 bytes per 2-byte run, 64:1; zstd at most a 128 KiB block per
-// 4-byte RLE block, 32768:1. Every other codec (LZMA, JPEG, WebP, LERC, ...) is held to 65536:1,
+// 4-byte RLE block, 32768:1. Every other codec (LZMA, JPEG, WebP, ...) but LERC is held to 65536:1,
 // beyond what they reach on real images (LZMA's ceiling is about 7000:1): without any bound a
 // 200-byte file claiming 65536x32768 pages made the converter size a 128 GiB slab.
 uint64_t max_decoded(uint16_t compression, uint64_t stored) {
@@ -93,6 +93,9 @@ uint64_t max_decoded(uint16_t compression, uint64_t stored) {
     case COMPRESSION_LZW: ratio = 4096; break;
     case COMPRESSION_PACKBITS: ratio = 64; break;
     case COMPRESSION_ZSTD: ratio = 32768; break;
+    // LERC stores a constant tile (a nodata page) in a few dozen bytes whatever its size: no
+    // ratio holds, so only the 4 GiB page limit bounds it.
+    case COMPRESSION_LERC: return UINT64_MAX;
     default: break;
   }
   return stored > UINT64_MAX / ratio ? UINT64_MAX : stored * ratio;
