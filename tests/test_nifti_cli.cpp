@@ -12,6 +12,7 @@
 #include <sstream>
 
 #include "cli_runner.hpp"
+#include "python_fixture.hpp"
 #include "test_helpers.hpp"
 
 namespace {
@@ -107,8 +108,8 @@ using Result = sparsecast::test_support::CommandResult;
 class Nifti : public ::testing::Test {
  protected:
   void SetUp() override {
-    if (std::system("/usr/bin/python3 -c 'import nibabel, numpy' >/dev/null 2>&1") != 0)
-      GTEST_SKIP() << "/usr/bin/python3 with nibabel and numpy is needed to write the NIfTI fixtures";
+    if (const std::string why = sparsecast::test_support::python_missing({"nibabel", "numpy"}); !why.empty())
+      GTEST_SKIP() << why << ": the NIfTI fixtures are written with nibabel";
     std::ofstream(dir_.file("make.py")) << kFixtures;
   }
   Result run(const std::string& args) {

@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "cli_runner.hpp"
+#include "python_fixture.hpp"
 #include "test_helpers.hpp"
 #include "zarr_v3_fixture.hpp"
 
@@ -81,10 +82,8 @@ class ZarrCli : public ::testing::Test {
     dir_ = new sparsecast::test_support::TempDir();
     const std::string script = dir_->file("fixtures.py");
     std::ofstream(script) << kFixtures;
-    if (std::system("/usr/bin/python3 -c 'import zarr, numcodecs, numpy' >/dev/null 2>&1") != 0) {
-      skip_ = "/usr/bin/python3 with zarr, numcodecs and numpy is not installed";
-      return;
-    }
+    skip_ = sparsecast::test_support::python_missing({"zarr", "numcodecs", "numpy"});
+    if (!skip_.empty()) return;
     const int rc = std::system(("/usr/bin/python3 " + script + " " + dir_->path().string() + " >" +
                                 dir_->file("python.log") + " 2>&1").c_str());
     if (rc != 0) failed_ = "the fixture script failed: " + slurp(dir_->file("python.log"));

@@ -16,6 +16,7 @@
 
 #include "scv_patch.hpp"
 #include "cli_runner.hpp"
+#include "python_fixture.hpp"
 #include "test_helpers.hpp"
 
 namespace {
@@ -57,9 +58,6 @@ class ZarrExportCli : public ::testing::Test {
     EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << args << ": " << r.err;
     EXPECT_EQ(listing(), before) << args << ": something was left behind";
   }
-  static bool have_python_zarr() {
-    return std::system("/usr/bin/python3 -c 'import zarr, numcodecs, numpy' >/dev/null 2>&1") == 0;
-  }
   sparsecast::test_support::TempDir dir_;
 };
 
@@ -72,7 +70,8 @@ size_t count_files(const fs::path& dir) {
 }  // namespace
 
 TEST_F(ZarrExportCli, V04ReadsBackWithZarrPythonEqualToEveryLevel) {
-  if (!have_python_zarr()) GTEST_SKIP() << "/usr/bin/python3 with zarr, numcodecs and numpy is not installed";
+  if (const std::string why = sparsecast::test_support::python_missing({"zarr", "numcodecs", "numpy"}); !why.empty())
+    GTEST_SKIP() << why;
   // Odd dims, uint16 (32^3 bricks): levels 70x45x33, 35x23x17, 18x12x9. Sparse blobs, so that
   // some chunks are all zero and not stored.
   const std::string scv = make_scv("b", "blobs", "70x45x33", "uint16", "--occupancy 0.03");
