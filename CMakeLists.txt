@@ -112,12 +112,17 @@ add_dependencies(sparsecast_render sparsecast_shaders)
 target_include_directories(sparsecast_render PUBLIC ${SHADER_OUT})
 target_link_libraries(sparsecast_render PUBLIC sparsecast_gpu sparsecast_io)
 
+# The streaming engine: residency policy (stream_plan) over the renderer's mechanism.
+file(GLOB STREAM_SOURCES CONFIGURE_DEPENDS src/stream/*.cpp)
+add_library(sparsecast_stream STATIC ${STREAM_SOURCES})
+target_link_libraries(sparsecast_stream PUBLIC sparsecast_render)
+
 file(GLOB APP_SOURCES CONFIGURE_DEPENDS src/app/*.cpp)
 list(REMOVE_ITEM APP_SOURCES ${CMAKE_SOURCE_DIR}/src/app/main.cpp)
 # The commands as a library, so that the scene-file fuzzer links the real scene parser.
 add_library(sparsecast_app STATIC ${APP_SOURCES})
 # The sweep measures error against the CPU oracle, so the app links the reference room.
-target_link_libraries(sparsecast_app PUBLIC sparsecast_render sparsecast_convert sparsecast_reference CLI11::CLI11)
+target_link_libraries(sparsecast_app PUBLIC sparsecast_stream sparsecast_convert sparsecast_reference CLI11::CLI11)
 add_executable(sparsecast src/app/main.cpp)
 target_link_libraries(sparsecast PRIVATE sparsecast_app)
 

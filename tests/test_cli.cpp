@@ -356,8 +356,23 @@ TEST_F(Cli, SparseResidencyReportBudgetAndCorruptBrick) {
   EXPECT_EQ(j["budget_bytes"], 448 * 1024);
   EXPECT_LE(j["bytes_resident"].get<uint64_t>() + j["overhead_bytes"].get<uint64_t>(), 448u * 1024);
   EXPECT_GT(j["bricks_missing"].get<uint64_t>(), 0u);
-  EXPECT_EQ(j["bricks_missing"].get<uint64_t>(), needed - j["bricks_resident"].get<uint64_t>());
-  expect_clean_failure("render " + scv + " -o " + dir_.file("x.png") + " --budget 16K");  // not even the maps
+  // The block size is chosen for the budget (plan_stream): the needed set is that run's own.
+  EXPECT_EQ(j["bricks_missing"].get<uint64_t>(),
+            j["bricks_occupied"].get<uint64_t>() - j["bricks_resident"].get<uint64_t>());
+  expect_clean_failure("render " + scv + " -o " + dir_.file("x.png") + " --budget 2K");  // not even the maps
+  // Enough for the maps but no complete image: refused, naming the smallest budget that draws
+  // one, and that budget works (after the device is up, so the device line comes first).
+  r = run("render " + scv + " -o " + dir_.file("x.png") + " --size 48x40 --tf ramp:60:255 --budget 16K");
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  const size_t at = r.err.find("at least ");
+  ASSERT_NE(at, std::string::npos) << r.err;
+  const std::string smallest = r.err.substr(at + 9, r.err.find(" KiB", at) - at - 9) + "K";
+  EXPECT_FALSE(std::filesystem::exists(dir_.file("x.png")));
+  r = run("render " + scv + " -o " + dir_.file("x.png") + " --size 48x40 --tf ramp:60:255 --budget " + smallest +
+          " --stats " + stats);
+  ASSERT_EQ(r.exit_code, 0) << smallest << ": " << r.err;
+  j = nlohmann::json::parse(slurp(stats));
+  EXPECT_LE(j["bytes_resident"].get<uint64_t>() + j["overhead_bytes"].get<uint64_t>(), j["budget_bytes"].get<uint64_t>());
 
   expect_clean_failure("render " + scv + " -o " + dir_.file("x.png") + " --budget lots");
   expect_clean_failure("render " + scv + " -o " + dir_.file("x.png") + " --budget 0");
@@ -387,7 +402,7 @@ TEST_F(Cli, ProgressiveStreamingEndsInTheOneShotImage) {
   const std::string vol = synth("p_256x128x96_uint8.raw", "--shape shells --dims 256x128x96 --type uint8");
   const std::string scv = dir_.file("p.scv");
   ASSERT_EQ(run("convert " + vol + " -o " + scv).exit_code, 0);
-  for (const std::string budget : {"", " --budget 2M"}) {
+  for (const std::string budget : {"", " --budget 2M --block 4"}) {  // B = 4: maps take most of 2M
     const std::string common = " --size 48x40 --tf ramp:60:255" + budget;
     ASSERT_EQ(run("render " + scv + " -o " + dir_.file("once.png") + common).exit_code, 0);
     const std::string stats = dir_.file("p.json");

@@ -190,7 +190,7 @@ TEST_F(Hostile, ProgressiveIsCappedAndCountsCorruptBricksLikeThePlainPath) {
 TEST_F(Hostile, ACorruptCoarseStandInBrickIsReportedAndTheFrameStillRenders) {
   const std::string vol = synth("p_256x128x96_uint8.raw", "--shape shells --dims 256x128x96");
   const std::string scv = convert(vol, "p.scv");
-  const std::string st = dir_.file("c.json"), common = " --size 48x40 --tf ramp:60:255 --budget 2M --stats " + st;
+  const std::string st = dir_.file("c.json"), common = " --size 48x40 --tf ramp:60:255 --budget 2M --block 4 --stats " + st;
   Result r = run("render " + scv + " -o " + dir_.file("ok.png") + common);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto j = stats(st);

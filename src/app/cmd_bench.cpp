@@ -43,7 +43,7 @@ void run_bench(const BenchOptions& o) {
       {"dims", scene.info.dims},
       {"width", scene.settings.width},
       {"height", scene.settings.height},
-      {"block", scene.block},
+      {"block", gpu.block},
       {"frames", o.frames},
       {"occupied_voxel_fraction", occupied_voxels},
       {"occupied_block_fraction", occupied_blocks},

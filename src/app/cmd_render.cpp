@@ -52,7 +52,8 @@ void run_render(const RenderOptions& o) {
     auto record = [&](double upload_ms, double bind_ms, double maps_ms, double frame_ms) {
       const uint64_t missing = gpu.plan.bricks_needed - (done - failed);
       progressive.push_back({{"bricks_resident", done - failed}, {"bricks_missing", missing},
-                             {"bricks_failed", failed}, {"upload_ms", upload_ms}, {"bind_ms", bind_ms},
+                             {"bricks_failed", failed}, {"blocks_uncovered", renderer.uncovered_blocks()},
+                             {"upload_ms", upload_ms}, {"bind_ms", bind_ms},
                              {"maps_ms", maps_ms}, {"frame_ms", frame_ms}});
       std::printf("progressive: %zu of %llu needed bricks resident, %llu missing\n", size_t(done - failed),
                   (unsigned long long)gpu.plan.bricks_needed, (unsigned long long)missing);
@@ -119,7 +120,7 @@ void run_render(const RenderOptions& o) {
       {"samples_per_ray", double(counters.volume_samples) / double(counters.rays)},
       {"samples_per_second", med > 0 ? counters.volume_samples / (med * 1e-3) : 0.0},
       {"ess", ess_mode_name(settings.ess)},
-      {"block", scene.block},
+      {"block", gpu.block},
       {"map_dims", renderer.grid().map},
       {"distance_map_ms", maps.distance_ms},
       {"occupancy_map_ms", maps.occupancy_ms},

@@ -18,6 +18,7 @@
 #include "io/raw_volume.hpp"
 #include "io/scv_reader.hpp"
 #include "shared_types.h"
+#include "stream/stream_plan.hpp"
 
 namespace sparsecast::app {
 
@@ -42,7 +43,9 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
   cmd.add_option("--ert", o.ert, "Early ray termination: on|off")->capture_default_str();
   cmd.add_option("--ert-threshold", o.ert_threshold, "Opacity at which rays stop")->capture_default_str();
   cmd.add_option("--ess", o.ess, "Empty-space skipping: none|block|chebyshev")->capture_default_str();
-  cmd.add_option("--block", o.block, "Block size B of the occupancy/distance maps: 4, 8 or 16")->capture_default_str();
+  cmd.add_option("--block", o.block,
+                 "Block size B of the occupancy/distance maps: 4, 8 or 16 (default 4; for brick files the smallest "
+                 "whose maps and block ranges take at most 5 % of the budget)");
   cmd.add_option("--resume", o.resume, "Transparent run (voxels) after which skipping resumes (default 1.5 B)");
   cmd.add_option("--device", o.device, "Vulkan device: auto|lavapipe|gpu (env SPARSECAST_DEVICE)")->capture_default_str();
   cmd.add_option("--residency", o.residency,
@@ -111,6 +114,7 @@ uint64_t device_heap_bytes(const gpu::Context& context) {
 SceneRenderer::SceneRenderer(const Scene& scene)
     : context(context_options_for(scene)), renderer(context), rays(scene.rays) {
   const auto t0 = std::chrono::steady_clock::now();
+  block = scene.block;
   const bool want_sparse = scene.reader && scene.sparse;
   if (want_sparse && !context.has_sparse() && scene.sparse_required)
     throw Error("--residency sparse: the Vulkan device '" + context.device_name() +
@@ -128,111 +132,43 @@ SceneRenderer::SceneRenderer(const Scene& scene)
   } else {
     const ScvReader& reader = *scene.reader;
     const auto& h = reader.header();
-    const uint64_t texel = voxel_size(h.type);
-    // The finest level that one sparse image, or up to kMaxVolumeImages along z, can hold. The
-    // per-image limit: lavapipe reads above 2 GiB in one image crash (lavapipe-sparse.md), and
-    // sparseAddressSpaceSize is what the device admits to.
+    // The per-image limit: lavapipe reads above 2 GiB in one image crash (lavapipe-sparse.md),
+    // and sparseAddressSpaceSize is what the device admits to.
     const auto& limits = context.properties().limits;
-    const uint64_t image_limit = scene.max_image_bytes ? scene.max_image_bytes
-                                                       : std::min<uint64_t>(limits.sparseAddressSpaceSize, 2ull << 30);
-    const uint64_t page = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * texel;
-    std::string why;
-    VolumeSplit split;
-    for (level = 0; level < reader.levels().size(); ++level) {
-      const Dims d = reader.levels()[level].dims;
-      split = plan_split(make_brick_grid(d, h.brick), page, image_limit, limits.maxImageDimension3D,
-                         shader::kMaxVolumeImages);
-      if (split.possible) break;
-      why += "level " + std::to_string(level) + " (" + format_dims(d) + ") does not fit: " + split.why_not + "; ";
-    }
-    if (level == reader.levels().size()) throw Error("no level of the brick file fits the device's sparse images: " + why);
-    const Dims d = reader.levels()[level].dims;
-    const BrickGrid bricks = make_brick_grid(d, h.brick);
-    const std::vector<uint8_t> page_cost = split_page_cost(bricks, split);
-    bytes_dense = uint64_t(make_brick_grid(h.dims, h.brick).brick_count()) * page;
-    const uint64_t budget = scene.budget_bytes ? scene.budget_bytes : device_heap_bytes(context) / 2;
-    // The bricks the transfer function needs, from the block summaries alone; the packed ranges
-    // are handed on to the renderer, which would otherwise decode them a second time.
-    std::vector<uint32_t> summary_ranges = reader.read_block_ranges(level, scene.mapping);
-    const std::vector<uint8_t> needed =
-        needed_bricks(occupancy_map(summary_ranges, opacity_prefix(scene.lut)), make_block_grid(d, h.block_size), bricks,
-                      scene.settings.effects.apron_voxels());
-    renderer.set_sparse_apron(scene.settings.effects.apron_voxels());
-    // The budget covers the maps and block ranges too (171 M blocks at 2048^2 x 2612, B = 4).
-    const Dims coarse_dims = level + 1 < reader.levels().size() ? reader.levels()[level + 1].dims : d;
-    const uint64_t overhead = VolumeRenderer::overhead_bytes(d, scene.block, false, coarse_dims);
-    const uint64_t overhead_mr = VolumeRenderer::overhead_bytes(d, scene.block, true, coarse_dims);
-    if (overhead >= budget) throw Error("--budget does not hold the occupancy and distance maps of this level");
-    // The view in this level's texel space (a level l voxel is 2^l voxels of level 0): what the
-    // frames are rendered with, and for the plan, bricks in the frustum first, nearest to the eye
-    // (rays.eye: the camera in this level's texels).
-    rays = make_view_rays(scene.camera, scene.info.spacing * double(1u << level), scene.settings.width,
-                          scene.settings.height);
-    plan = plan_residency(needed, bricks, page, budget - overhead, rays.eye, &page_cost, &rays);
-    plan.budget_bytes = budget;
-    uint64_t& overhead_used = overhead_bytes;
-    overhead_used = overhead;
-    // Over budget: the next coarser level, in one sparse image, stands in for the bricks left
-    // out (multi-resolution), if its bricks fit beside a share of the fine ones.
-    std::optional<VolumeRenderer::CoarseStandIn> stand_in;
-    std::string coarse_note;
-    if (plan.bricks_missing && level + 1 < reader.levels().size()) {
-      const uint32_t c = level + 1;
-      const BrickGrid coarse_bricks = make_brick_grid(reader.levels()[c].dims, h.brick);
-      const VolumeSplit coarse_split = plan_split(coarse_bricks, page, image_limit, limits.maxImageDimension3D, 1);
-      if (coarse_split.possible && coarse_split.slab_depth == 0) {
-        const uint64_t brick_budget = budget > overhead_mr ? budget - overhead_mr : 0;
-        std::vector<uint32_t> coarse_ranges = reader.read_block_ranges(c, scene.mapping);
-        const MultiResolution mr = plan_multires(
-            needed, bricks, page_cost, make_block_grid(d, scene.block), coarse_ranges,
-            make_block_grid(coarse_bricks.dims, h.block_size), coarse_bricks, 0.5, opacity_prefix(scene.lut), page,
-            brick_budget, rays.eye, &rays, SampleApron{scene.settings.effects.apron_voxels()});
-        if (mr.fine.bytes_resident + mr.coarse_bytes <= brick_budget) {
-          plan = mr.fine;
-          plan.budget_bytes = budget;
-          overhead_used = overhead_mr;
-          // Streaming progressively, blocks start coarse and turn fine: keep the whole reserve.
-          stand_in = VolumeRenderer::CoarseStandIn{c, scene.progressive ? mr.coarse_reserve : mr.coarse_resident,
-                                                   std::move(coarse_ranges)};
-          if (scene.progressive) {
-            uint64_t reserve_bricks = 0;
-            for (uint8_t r : mr.coarse_reserve) reserve_bricks += r;
-            coarse_bricks_resident = reserve_bricks;
-          }
-          coarse_level = c;
-          if (!scene.progressive) coarse_bricks_resident = mr.coarse_bricks;
-          coarse_note = "; level " + std::to_string(c) + " stands in for them (" + std::to_string(mr.coarse_bricks) +
-                        " coarse bricks, " + std::to_string(mr.coarse_bytes >> 20) + " MiB, " +
-                        std::to_string(mr.blocks_substituted) + " blocks drawn coarser)";
-        } else {
-          coarse_note = "; level " + std::to_string(c) + " cannot stand in: its bricks alone exceed the budget";
-        }
-      } else {
-        coarse_note = "; level " + std::to_string(c) + " cannot stand in: it does not fit one sparse image";
-      }
-    }
-    residency_note = "sparse residency: level " + std::to_string(level) + " (" + format_dims(d) + ")" +
-                     (why.empty() ? "" : ", because " + why.substr(0, why.size() - 2)) +
-                     (split.slab_depth ? ", split into " + std::to_string(split.images) + " images of " +
-                                             std::to_string(split.slab_depth) + " slices + 1 overlap (per-image limit " +
-                                             std::to_string(image_limit >> 20) + " MiB)"
-                                       : ", one image") + "; " +
-                     std::to_string(plan.bricks_resident) + " of " + std::to_string(bricks.brick_count()) +
-                     " bricks resident (" + std::to_string(plan.bricks_needed) + " needed), " +
-                     std::to_string(plan.bytes_resident >> 20) + " MiB of " + std::to_string(budget >> 20) +
-                     " MiB budget (" + std::to_string(overhead_used >> 20) + " MiB of it for maps and block ranges)";
-    if (plan.bricks_missing)
-      residency_note += "; " + std::to_string(plan.bricks_missing) + " needed bricks over budget (nearest kept)" +
-                        (stand_in ? coarse_note : coarse_note + ", so they are not drawn");
+    StreamRequest request;
+    request.budget_bytes = scene.budget_bytes ? scene.budget_bytes : device_heap_bytes(context) / 2;
+    request.image_limit = scene.max_image_bytes ? scene.max_image_bytes
+                                                : std::min<uint64_t>(limits.sparseAddressSpaceSize, 2ull << 30);
+    request.max_image_dimension = limits.maxImageDimension3D;
+    request.max_images = shader::kMaxVolumeImages;
+    request.block = scene.block_auto ? 0 : scene.block;
+    request.apron = scene.settings.effects.apron_voxels();
+    request.mapping = scene.mapping;
+    request.prefix = opacity_prefix(scene.lut);
+    request.camera = scene.camera;
+    request.spacing = scene.info.spacing;
+    request.width = scene.settings.width;
+    request.height = scene.settings.height;
+    request.progressive = scene.progressive != 0;
+    StreamPlan sp = plan_stream(reader, request);
+    level = sp.level;
+    block = sp.block;
+    rays = sp.rays;
+    plan = sp.plan;
+    overhead_bytes = sp.overhead_bytes;
+    bytes_dense = uint64_t(make_brick_grid(h.dims, h.brick).brick_count()) * sp.page_bytes;
+    residency_note = sp.note;
     std::fprintf(stderr, "%s\n", residency_note.c_str());
-    const ValueMapping mapping = scene.mapping;
+    if (sp.stand_in) coarse_level = sp.stand_in->level, coarse_bricks_resident = sp.coarse_bricks;
     std::vector<uint8_t> first = plan.resident;
     if (scene.progressive) {
       progressive_order = plan.order;  // the plan's priority: in view, then nearest
       first.assign(plan.resident.size(), 0);
     }
-    upload = renderer.upload_sparse(reader, level, mapping, scene.block, first, split, stand_in ? &*stand_in : nullptr,
-                                    std::move(summary_ranges));
+    renderer.set_sparse_apron(request.apron);
+    renderer.set_residency_prefix(request.prefix);
+    upload = renderer.upload_sparse(reader, level, scene.mapping, block, first, sp.split,
+                                    sp.stand_in ? &*sp.stand_in : nullptr, std::move(sp.summaries));
     if (upload.bricks_failed) {
       std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
                    (unsigned long long)upload.bricks_failed, upload.first_error.c_str());
@@ -241,7 +177,7 @@ SceneRenderer::SceneRenderer(const Scene& scene)
       plan.bricks_missing += fine_failed;
       coarse_bricks_resident -= upload.coarse_bricks_failed;
     }
-    volume_images = split.images;
+    volume_images = sp.split.images;
   }
   maps = renderer.set_lut(scene.lut);
   setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -285,6 +221,7 @@ nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
           {"bricks_resident", gpu.plan.bricks_resident},
           {"bricks_missing", gpu.plan.bricks_missing},
           {"bricks_failed", gpu.upload.bricks_failed},
+          {"blocks_uncovered", gpu.renderer.uncovered_blocks()},
           {"bytes_dense", gpu.bytes_dense},
           {"bytes_resident", gpu.renderer.resident_bytes()},
           {"budget_bytes", gpu.plan.budget_bytes},
@@ -408,8 +345,9 @@ Scene load_scene(const SceneOptions& cli_options, const std::vector<std::string>
   if (o.resume < 0) throw Error("--resume must be positive");
   settings.effects = effects_from_options(o);
   validate(settings);
-  make_block_grid({1, 1, 1}, o.block);  // validates the block size
-  scene.block = o.block;
+  scene.block_auto = o.block == 0;
+  scene.block = o.block ? o.block : 4;
+  make_block_grid({1, 1, 1}, scene.block);  // validates the block size
   if (!std::isfinite(o.fov)) throw Error("--fov must be finite");
   if (!std::isfinite(o.ortho_height) || o.ortho_height < 0)
     throw Error("--ortho-height must be a positive number");
@@ -450,11 +388,13 @@ Scene load_scene(const SceneOptions& cli_options, const std::vector<std::string>
     scene.sparse = o.residency == "sparse" || (o.residency == "auto" && settings.ess != EssMode::None);
     scene.sparse_required = o.residency == "sparse";
     if (scene.sparse && scene.budget_bytes) {  // before the device starts: a budget too small for the maps
-      const uint64_t overhead = VolumeRenderer::overhead_bytes(h.dims, scene.block, false, h.dims);
+      // The smallest maps: a chosen block size, or 16 (what plan_stream falls back to).
+      const unsigned block = scene.block_auto ? 16 : scene.block;
+      const uint64_t overhead = VolumeRenderer::overhead_bytes(h.dims, block, false, h.dims, block);
       if (scene.budget_bytes <= overhead)
         throw Error("--budget " + std::to_string(scene.budget_bytes >> 10) + " KiB does not even hold the occupancy and "
                     "distance maps and block ranges (" + std::to_string(overhead >> 10) + " KiB at --block " +
-                    std::to_string(scene.block) + "; a larger --block makes them smaller)");
+                    std::to_string(block) + (block < 16 ? "; a larger --block makes them smaller)" : ")"));
     }
     if (!scene.sparse) {
       scene.volume = scene.reader->read_level(0);

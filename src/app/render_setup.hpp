@@ -23,7 +23,7 @@ struct SceneOptions {
   std::string residency = "auto", budget, max_image_bytes;
   double fov = 30.0, sampling = 1.0, ert_threshold = 0.99, ortho_height = 0.0, resume = 0.0;
   bool ortho = false;
-  unsigned block = 4;
+  unsigned block = 0;  // 0: chosen (4 for dense volumes; see plan_stream for brick files)
   // Scene file (--scene; app/scene_file.hpp): its transfer function when given inline, and its
   // effects, which the effect options below override.
   std::string scene, tf_json;
@@ -52,7 +52,8 @@ struct Scene {
   Camera camera;
   ViewRays rays;
   RenderSettings settings;
-  unsigned block = 4;
+  unsigned block = 4;        // dense volumes', and brick files' when given
+  bool block_auto = true;    // not given: plan_stream chooses for brick files
   gpu::DevicePreference device = gpu::DevicePreference::Auto;
 };
 // Validates every option that needs neither the volume nor the device first (so that a typo
@@ -74,6 +75,7 @@ struct SceneRenderer {
   ResidencyPlan plan;
   ResidencyStats upload;
   uint32_t level = 0, volume_images = 1, coarse_level = 0;
+  unsigned block = 4;  // the renderer's block size
   uint64_t coarse_bricks_resident = 0;
   uint64_t overhead_bytes = 0;  // maps and block ranges, counted in the budget
   // Progressive streaming: the renderer starts with no fine brick (the coarse stand-in, when

@@ -134,6 +134,23 @@ std::vector<uint32_t> sparse_block_ranges(const std::vector<uint32_t>& summary_r
   if (summary_ranges.size() != summary_grid.block_count() || summary_grid.volume != grid.volume ||
       grid.volume != bricks.dims || resident.size() != bricks.brick_count())
     throw Error("internal error: block summaries, block grid and brick grid do not match");
+  std::vector<uint32_t> merged = merge_block_ranges(summary_ranges, summary_grid, grid);
+  size_t i = 0;
+  for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+    for (uint32_t by = 0; by < grid.map[1]; ++by)
+      for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
+        bool all_resident = true;
+        for_bricks_of_block(grid, bricks, bx, by, bz, [&](size_t k) { all_resident = all_resident && resident[k]; }, apron);
+        if (!all_resident) merged[i] = kBlockNotResident;
+      }
+  return merged;
+}
+
+std::vector<uint32_t> merge_block_ranges(const std::vector<uint32_t>& summary_ranges, const BlockGrid& summary_grid,
+                                         const BlockGrid& grid) {
+  if (summary_ranges.size() != summary_grid.block_count() || summary_grid.volume != grid.volume)
+    throw Error("internal error: block summaries and block grid do not match");
+  if (summary_grid.block == grid.block) return summary_ranges;
   // Merge: min of the low halves, max of the high halves. Start from the neutral (65535, 0).
   std::vector<uint32_t> merged(grid.block_count(), kBlockNotResident);
   size_t i = 0;
@@ -148,14 +165,6 @@ std::vector<uint32_t> sparse_block_ranges(const std::vector<uint32_t>& summary_r
         uint32_t& m = merged[(size_t(b[2]) * grid.map[1] + b[1]) * grid.map[0] + b[0]];
         const uint32_t r = summary_ranges[i];
         m = std::min(m & 0xffffu, r & 0xffffu) | (std::max(m >> 16, r >> 16) << 16);
-      }
-  i = 0;
-  for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
-    for (uint32_t by = 0; by < grid.map[1]; ++by)
-      for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
-        bool all_resident = true;
-        for_bricks_of_block(grid, bricks, bx, by, bz, [&](size_t k) { all_resident = all_resident && resident[k]; }, apron);
-        if (!all_resident) merged[i] = kBlockNotResident;
       }
   return merged;
 }
@@ -277,7 +286,10 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
                               const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
                               const BrickGrid& coarse_bricks, double scale, const std::vector<uint32_t>& prefix,
                               uint64_t page_bytes, uint64_t budget_bytes, const Vec3& eye, const ViewRays* view,
-                              SampleApron apron) {
+                              SampleApron apron, const std::vector<uint32_t>* fine_ranges) {
+  if (fine_ranges && fine_ranges->size() != grid.block_count()) throw Error("internal error: fine ranges size");
+  // A block that is empty at the fine level draws nothing in the dense image: never substituted.
+  auto fine_empty = [&](size_t i) { return fine_ranges && !range_occupied((*fine_ranges)[i], prefix); };
   // Reserve: coarse bricks of every block that is occupied under its coarse range.
   std::vector<uint8_t> reserve(coarse_bricks.brick_count(), 0);
   auto occupied = [&](uint32_t range) { return range_occupied(range, prefix); };
@@ -287,8 +299,12 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
   for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
     for (uint32_t by = 0; by < grid.map[1]; ++by)
       for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
+        if (fine_empty(i)) continue;
         const CoarseFootprint f = coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse());
-        if (occupied(footprint_range(f, coarse_ranges, coarse_grid))) {
+        // With fine ranges, every block occupied at the fine level keeps its footprint, even where
+        // the coarse means are empty: then it is drawn (as empty) by the coarse level, never left
+        // out, and a later table that makes the coarse data visible finds it resident.
+        if (fine_ranges || occupied(footprint_range(f, coarse_ranges, coarse_grid))) {
           coarse_occupied[i] = 1;
           for_coarse_bricks(f, coarse_bricks, [&](size_t k) { reserve[k] = 1; });
         }
@@ -306,7 +322,7 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
   for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
     for (uint32_t by = 0; by < grid.map[1]; ++by)
       for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
-        if (fine_resident_block(grid, fine_bricks, m.fine.resident, bx, by, bz, apron.fine)) continue;
+        if (fine_empty(i) || fine_resident_block(grid, fine_bricks, m.fine.resident, bx, by, bz, apron.fine)) continue;
         ++m.blocks_substituted;
         if (coarse_occupied[i])
           for_coarse_bricks(coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse()), coarse_bricks,
@@ -322,7 +338,10 @@ void multires_block_ranges(const std::vector<uint32_t>& fine_ranges, const Block
                            const BlockGrid& grid, const BrickGrid& fine_bricks, const std::vector<uint8_t>& fine_resident,
                            const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
                            const BrickGrid& coarse_bricks, const std::vector<uint8_t>& coarse_resident, double scale,
-                           std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod, SampleApron apron) {
+                           std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod, SampleApron apron,
+                           const std::vector<uint32_t>* prefix) {
+  std::vector<uint32_t> fine_merged;
+  if (prefix) fine_merged = merge_block_ranges(fine_ranges, fine_summary_grid, grid);
   ranges = sparse_block_ranges(fine_ranges, fine_summary_grid, grid, fine_bricks, fine_resident, apron.fine);
   lod.assign(grid.block_count(), 0);
   size_t i = 0;
@@ -330,6 +349,9 @@ void multires_block_ranges(const std::vector<uint32_t>& fine_ranges, const Block
     for (uint32_t by = 0; by < grid.map[1]; ++by)
       for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
         if (fine_resident_block(grid, fine_bricks, fine_resident, bx, by, bz, apron.fine)) continue;
+        // Empty at the fine level under the table the plan was made for: the dense image draws
+        // nothing here, so neither does the stand-in (kBlockNotResident: skipped under any table).
+        if (prefix && !range_occupied(fine_merged[i], *prefix)) continue;
         lod[i] = 1;
         const CoarseFootprint f = coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse());
         bool all = true;

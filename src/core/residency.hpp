@@ -88,9 +88,23 @@ std::vector<uint32_t> sparse_block_ranges(const std::vector<uint32_t>& summary_r
                                           const BlockGrid& grid, const BrickGrid& bricks,
                                           const std::vector<uint8_t>& resident, uint32_t apron = 1);
 
+// Packed block ranges (pack_block_range) of one level over a block grid: the file's 4^3
+// summaries, or those merged into larger blocks (ScvReader::read_block_ranges(level, mapping, B)),
+// which keeps the host's copy at the renderer's resolution instead of the file's.
+struct LevelSummaries {
+  BlockGrid grid{};
+  std::vector<uint32_t> ranges;
+};
+
+// The renderer's block ranges (grid) merged from summaries over a finer grid of the same volume:
+// a block's range is the merge of the summary blocks that start in it (their aprons cover its
+// apron).
+std::vector<uint32_t> merge_block_ranges(const std::vector<uint32_t>& summary_ranges, const BlockGrid& summary_grid,
+                                         const BlockGrid& grid);
+
 // One pyramid level as residency sees it, the same type for every level (the level drawn and any
-// coarser stand-in): its bricks, its 4^3 block summaries (packed ranges over summary_grid) and
-// which bricks are resident.
+// coarser stand-in): its bricks, its block summaries (packed ranges over summary_grid: the file's
+// 4^3 blocks or merged ones, see LevelSummaries) and which bricks are resident.
 struct LevelResidency {
   uint32_t level = 0;
   BrickGrid bricks{};
@@ -139,22 +153,29 @@ struct MultiResolution {
 // if every block were substituted are reserved (those whose blocks are occupied under the coarse
 // ranges: coarse_ranges over coarse_grid, 4^3 summaries packed); the fine level gets the rest
 // (nearest first). Then only the coarse bricks that the substituted blocks' footprints touch are
-// kept. `prefix` is the table's opacity prefix (occupancy test).
+// kept. `prefix` is the table's opacity prefix (occupancy test). `fine_ranges` (optional, the
+// fine level's ranges over `grid`): blocks empty at the fine level are never substituted (the
+// dense image draws nothing there), so their coarse bricks are neither reserved nor kept; every
+// other block's footprint is, whether or not the coarse means there are occupied.
 MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const BrickGrid& fine_bricks,
                               const std::vector<uint8_t>& fine_page_cost, const BlockGrid& grid,
                               const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
                               const BrickGrid& coarse_bricks, double scale, const std::vector<uint32_t>& prefix,
                               uint64_t page_bytes, uint64_t budget_bytes, const Vec3& eye,
-                              const ViewRays* view = nullptr, SampleApron apron = {});
+                              const ViewRays* view = nullptr, SampleApron apron = {},
+                              const std::vector<uint32_t>* fine_ranges = nullptr);
 
 // Renderer block ranges and LOD map for multi-resolution: fully fine-resident blocks keep the
 // fine range (LOD 0); every other block has LOD 1 and the merged coarse range over its footprint
-// when the footprint's coarse bricks are resident, else kBlockNotResident.
+// when the footprint's coarse bricks are resident, else kBlockNotResident. `prefix` (optional, the
+// table the plan was made for): blocks that are empty at the fine level under it stay LOD 0 and
+// kBlockNotResident (drawn as the dense image draws them: not at all).
 void multires_block_ranges(const std::vector<uint32_t>& fine_ranges, const BlockGrid& fine_summary_grid,
                            const BlockGrid& grid, const BrickGrid& fine_bricks, const std::vector<uint8_t>& fine_resident,
                            const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
                            const BrickGrid& coarse_bricks, const std::vector<uint8_t>& coarse_resident, double scale,
-                           std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod, SampleApron apron = {});
+                           std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod, SampleApron apron = {},
+                           const std::vector<uint32_t>* prefix = nullptr);
 
 // The same two, for levels held as LevelResidency (what VolumeRenderer keeps for every level).
 inline std::vector<uint32_t> sparse_block_ranges(const LevelResidency& level, const BlockGrid& grid, uint32_t apron = 1) {
@@ -162,9 +183,9 @@ inline std::vector<uint32_t> sparse_block_ranges(const LevelResidency& level, co
 }
 inline void multires_block_ranges(const LevelResidency& fine, const LevelResidency& coarse, const BlockGrid& grid,
                                   double scale, std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod,
-                                  SampleApron apron = {}) {
+                                  SampleApron apron = {}, const std::vector<uint32_t>* prefix = nullptr) {
   multires_block_ranges(fine.summary_ranges, fine.summary_grid, grid, fine.bricks, fine.resident, coarse.summary_ranges,
-                        coarse.summary_grid, coarse.bricks, coarse.resident, scale, ranges, lod, apron);
+                        coarse.summary_grid, coarse.bricks, coarse.resident, scale, ranges, lod, apron, prefix);
 }
 
 }  // namespace sparsecast

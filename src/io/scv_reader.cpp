@@ -1,6 +1,8 @@
 #include "io/scv_reader.hpp"
 
 #include "core/block_grid.hpp"
+#include <tbb/parallel_for.h>
+#include "shared_types.h"
 
 #include <unistd.h>
 #include <zstd.h>
@@ -202,28 +204,32 @@ DenseVolume ScvReader::read_level(uint32_t level) const {
   return v;
 }
 
-void ScvReader::for_each_block_summary(uint32_t level, const std::function<void(size_t, double, double)>& f) const {
+void ScvReader::for_each_summary_in_layer(uint32_t level, uint32_t z,
+                                          const std::function<void(size_t, double, double)>& f) const {
   const scv::Level& lv = levels_.at(level);
   const size_t vs = voxel_size(header_.type);
   const size_t layer = size_t(lv.blocks[0]) * lv.blocks[1];
-  for (uint32_t z = 0; z < lv.blocks[2]; ++z) {
-    const auto& e = summaries_[level][z];
-    const auto chunk = decompress(e.offset, e.bytes, layer * 2 * vs, e.crc,
-                                  "block summaries of layer " + std::to_string(z) + " of level " + std::to_string(level));
-    for (size_t i = 0; i < layer; ++i) {
-      double v[2];
-      for (int k = 0; k < 2; ++k) {
-        const uint8_t* p = &chunk[(2 * i + k) * vs];
-        switch (header_.type) {
-          case VoxelType::UInt8: v[k] = *p; break;
-          case VoxelType::UInt16: v[k] = scv::get<uint16_t>(p); break;
-          case VoxelType::Int16: v[k] = scv::get<int16_t>(p); break;
-          case VoxelType::Float32: v[k] = scv::get<float>(p); break;
-        }
+  const auto& e = summaries_[level].at(z);
+  const auto chunk = decompress(e.offset, e.bytes, layer * 2 * vs, e.crc,
+                                "block summaries of layer " + std::to_string(z) + " of level " + std::to_string(level));
+  for (size_t i = 0; i < layer; ++i) {
+    double v[2];
+    for (int k = 0; k < 2; ++k) {
+      const uint8_t* p = &chunk[(2 * i + k) * vs];
+      switch (header_.type) {
+        case VoxelType::UInt8: v[k] = *p; break;
+        case VoxelType::UInt16: v[k] = scv::get<uint16_t>(p); break;
+        case VoxelType::Int16: v[k] = scv::get<int16_t>(p); break;
+        case VoxelType::Float32: v[k] = scv::get<float>(p); break;
       }
-      f(z * layer + i, v[0], v[1]);
     }
+    f(z * layer + i, v[0], v[1]);
   }
+}
+
+void ScvReader::for_each_block_summary(uint32_t level, const std::function<void(size_t, double, double)>& f) const {
+  const scv::Level& lv = levels_.at(level);
+  for (uint32_t z = 0; z < lv.blocks[2]; ++z) for_each_summary_in_layer(level, z, f);
 }
 
 std::vector<std::pair<double, double>> ScvReader::read_block_summaries(uint32_t level) const {
@@ -237,6 +243,42 @@ std::vector<uint32_t> ScvReader::read_block_ranges(uint32_t level, const ValueMa
   const scv::Level& lv = levels_.at(level);
   std::vector<uint32_t> out(size_t(lv.blocks[0]) * lv.blocks[1] * lv.blocks[2]);
   for_each_block_summary(level, [&](size_t i, double lo, double hi) { out[i] = pack_block_range(lo, hi, mapping); });
+  return out;
+}
+
+std::vector<uint32_t> ScvReader::read_block_ranges(uint32_t level, const ValueMapping& mapping,
+                                                 unsigned block_size) const {
+  const scv::Level& lv = levels_.at(level);
+  const uint32_t sb = header_.block_size;
+  if (block_size == sb) return read_block_ranges(level, mapping);
+  if (block_size < sb || block_size % sb)
+    throw Error("internal error: blocks of " + std::to_string(block_size) + " cannot merge the file's summaries of " +
+                std::to_string(sb));
+  const BlockGrid grid = make_block_grid(lv.dims, block_size);
+  // Summary block s starts at voxel s * sb and lies in target block min(s * sb / B, map - 1) (the
+  // last block holds the remainder, as BlockGrid says). Merged packed: min of the low halves, max
+  // of the high halves, from the neutral kBlockNotResident = (65535, 0); packing is monotone in
+  // both ends (floor and ceil), so merging packed ranges equals packing merged ones, and the
+  // result is what sparse_block_ranges made from the 4^3 summaries.
+  std::vector<uint32_t> out(grid.block_count(), shader::kBlockNotResident);
+  auto target = [&](uint32_t s, int a) { return std::min<uint32_t>(s * sb / block_size, grid.map[a] - 1); };
+  std::vector<uint32_t> tx(lv.blocks[0]), ty(lv.blocks[1]);
+  for (uint32_t s = 0; s < lv.blocks[0]; ++s) tx[s] = target(s, 0);
+  for (uint32_t s = 0; s < lv.blocks[1]; ++s) ty[s] = target(s, 1);
+  const size_t layer = size_t(lv.blocks[0]) * lv.blocks[1];
+  // One task per target layer: it alone writes that layer, from the summary layers inside it.
+  tbb::parallel_for(uint32_t(0), grid.map[2], [&](uint32_t tz) {
+    const uint32_t z0 = tz * block_size / sb, z1 = tz + 1 == grid.map[2] ? lv.blocks[2] : (tz + 1) * block_size / sb;
+    uint32_t* dst = out.data() + size_t(tz) * grid.map[1] * grid.map[0];
+    for (uint32_t z = z0; z < z1; ++z)
+      for_each_summary_in_layer(level, z, [&](size_t i, double lo, double hi) {
+        const size_t in_layer = i - z * layer;
+        const uint32_t sx = uint32_t(in_layer % lv.blocks[0]), sy = uint32_t(in_layer / lv.blocks[0]);
+        uint32_t& m = dst[size_t(ty[sy]) * grid.map[0] + tx[sx]];
+        const uint32_t r = pack_block_range(lo, hi, mapping);
+        m = std::min(m & 0xffffu, r & 0xffffu) | (std::max(m >> 16, r >> 16) << 16);
+      });
+  });
   return out;
 }
 

@@ -38,8 +38,16 @@ class ScvReader {
   // The same, packed for the occupancy pass (pack_block_range over `mapping`): 4 bytes per block
   // instead of 16 (a 2048 x 2048 x 2612 level has 171 M blocks).
   std::vector<uint32_t> read_block_ranges(uint32_t level, const ValueMapping& mapping) const;
+  // The same merged into blocks of block_size (a multiple of the file's block size): each block's
+  // range is the merge of the summary blocks that start in it, as the renderer's blocks are made
+  // (sparse_block_ranges), so the result is what that makes from the full 4^3 summaries; the 4^3
+  // array is never held (171 M blocks at 2048 x 2048 x 2612 are 684 MiB packed, 10.7 MiB at B = 16).
+  // Summary layers are decoded in parallel (TBB).
+  std::vector<uint32_t> read_block_ranges(uint32_t level, const ValueMapping& mapping, unsigned block_size) const;
   // Calls f(block index, min, max) for every block of a level, layer by layer.
   void for_each_block_summary(uint32_t level, const std::function<void(size_t, double, double)>& f) const;
+  // The same for one layer z of summary blocks (safe from several threads).
+  void for_each_summary_in_layer(uint32_t level, uint32_t z, const std::function<void(size_t, double, double)>& f) const;
 
  private:
   void read_at(uint64_t offset, void* dst, size_t bytes) const;

@@ -253,7 +253,7 @@ void VolumeRenderer::create_maps() { maps_->reset(grid_, block_ranges_); }
 ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
                                              unsigned block_size, const std::vector<uint8_t>& resident,
                                              const VolumeSplit& split, const CoarseStandIn* coarse,
-                                             std::vector<uint32_t> summary_ranges) {
+                                             LevelSummaries summaries) {
   const scv::Level& lv = reader.levels().at(level);
   const Dims dims = lv.dims;
   vkDeviceWaitIdle(context_.device());
@@ -297,9 +297,18 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
     direct_upload_ = probe.direct;
     release_host_pages_ = probe.release;
   }
-  fine_.summary_grid = make_block_grid(dims, reader.header().block_size);
-  fine_.summary_ranges = summary_ranges.empty() ? reader.read_block_ranges(level, mapping_) : std::move(summary_ranges);
-  if (fine_.summary_ranges.size() != fine_.summary_grid.block_count()) throw Error("internal error: block summaries of the wrong size");
+  if (summaries.ranges.empty()) {
+    fine_.summary_grid = make_block_grid(dims, reader.header().block_size);
+    fine_.summary_ranges = reader.read_block_ranges(level, mapping_);
+  } else {
+    fine_.summary_grid = summaries.grid;
+    fine_.summary_ranges = std::move(summaries.ranges);
+  }
+  // Merged summaries may be no coarser than the renderer's blocks: a block's range is the merge
+  // of the summary blocks that start in it.
+  if (fine_.summary_ranges.size() != fine_.summary_grid.block_count() || fine_.summary_grid.volume != dims ||
+      fine_.summary_grid.block > grid_.block || grid_.block % fine_.summary_grid.block)
+    throw Error("internal error: block summaries of the wrong size");
   fine_.resident.assign(fine_.bricks.brick_count(), 0);
   ResidencyStats stats = update_residency(resident);
   if (coarse) {
@@ -319,10 +328,14 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
     for (uint32_t i = 0; i < coarse_.resident.size(); ++i)
       if (coarse_.resident[i]) list.push_back(i);
     const BrickUpload uploaded = upload_coarse_bricks(list);
-    coarse_.summary_grid = make_block_grid(cdims, reader.header().block_size);
-    coarse_.summary_ranges =
-        coarse->summary_ranges.empty() ? reader.read_block_ranges(coarse_.level, mapping_) : coarse->summary_ranges;
-    if (coarse_.summary_ranges.size() != coarse_.summary_grid.block_count())
+    if (coarse->summaries.ranges.empty()) {
+      coarse_.summary_grid = make_block_grid(cdims, reader.header().block_size);
+      coarse_.summary_ranges = reader.read_block_ranges(coarse_.level, mapping_);
+    } else {
+      coarse_.summary_grid = coarse->summaries.grid;
+      coarse_.summary_ranges = coarse->summaries.ranges;
+    }
+    if (coarse_.summary_ranges.size() != coarse_.summary_grid.block_count() || coarse_.summary_grid.volume != cdims)
       throw Error("internal error: coarse block summaries of the wrong size");
     stats.bricks_bound += list.size() - uploaded.failed.size();
     stats.bricks_failed += uploaded.failed.size();
@@ -338,11 +351,12 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
   return stats;
 }
 
-uint64_t VolumeRenderer::overhead_bytes(const Dims& dims, unsigned block_size, bool multires, const Dims& coarse_dims) {
+uint64_t VolumeRenderer::overhead_bytes(const Dims& dims, unsigned block_size, bool multires, const Dims& coarse_dims,
+                                        unsigned summary_block, unsigned coarse_summary_block) {
   const uint64_t blocks = make_block_grid(dims, block_size).block_count();
-  const uint64_t summaries = make_block_grid(dims, 4).block_count();
+  const uint64_t summaries = make_block_grid(dims, summary_block).block_count();
   uint64_t bytes = blocks * (4 + 3) + summaries * 4;
-  if (multires) bytes += blocks * 2 + make_block_grid(coarse_dims, 4).block_count() * 4;
+  if (multires) bytes += blocks * 2 + make_block_grid(coarse_dims, coarse_summary_block).block_count() * 4;
   return bytes;
 }
 
@@ -352,8 +366,9 @@ static double VolumeRenderer_coarse_scale(uint32_t fine_level, uint32_t coarse_l
 
 void VolumeRenderer::apply_multires_ranges() {
   const double scale = VolumeRenderer_coarse_scale(fine_.level, coarse_.level);
-  multires_block_ranges(fine_, coarse_, grid_, scale, block_ranges_, lod_,
-                        SampleApron{sparse_apron_});
+  multires_block_ranges(fine_, coarse_, grid_, scale, block_ranges_, lod_, SampleApron{sparse_apron_},
+                        residency_prefix_.empty() ? nullptr : &residency_prefix_);
+  count_uncovered();
   const VkExtent3D map_extent{grid_.map[0], grid_.map[1], grid_.map[2]};
   if (!lod_image_)
     lod_image_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, map_extent,
@@ -366,6 +381,14 @@ void VolumeRenderer::apply_multires_ranges() {
     maps_->update_ranges(block_ranges_);
     block_ranges_ = {};
   }
+}
+
+void VolumeRenderer::count_uncovered() {
+  uncovered_blocks_ = 0;
+  if (residency_prefix_.empty()) return;
+  const std::vector<uint32_t> fine = merge_block_ranges(fine_.summary_ranges, fine_.summary_grid, grid_);
+  for (size_t i = 0; i < fine.size(); ++i)
+    uncovered_blocks_ += range_occupied(fine[i], residency_prefix_) && block_ranges_[i] == kBlockNotResident;
 }
 
 // Reads, checks and uploads the bricks of one level (the fine level or the coarse stand-in: the
@@ -528,6 +551,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
     return stats;
   }
   block_ranges_ = sparse_block_ranges(fine_, grid_, sparse_apron_);
+  count_uncovered();
   if (maps_->ready()) {  // maps exist: refresh the block ranges they are built from
     maps_->update_ranges(block_ranges_);
     block_ranges_ = {};

@@ -68,21 +68,31 @@ class VolumeRenderer {
   // `split` (plan_split) says how many sparse images along z hold the level. `coarse`
   // (optional): a coarser level of the same file, one sparse image with the given bricks
   // resident, that stands in wherever fine bricks are missing (multi-resolution; plan_multires).
-  // `summary_ranges` (and CoarseStandIn::summary_ranges): the level's 4^3 summaries packed over
-  // `mapping` (ScvReader::read_block_ranges) where the caller has them already; empty: read here.
+  // `summaries` (and CoarseStandIn::summaries): the level's block summaries packed over `mapping`
+  // (ScvReader::read_block_ranges, the file's 4^3 blocks or merged into blocks of at most the
+  // renderer's size) where the caller has them already; empty: the file's 4^3 ones, read here.
   struct CoarseStandIn {
     uint32_t level = 0;
     std::vector<uint8_t> resident;
-    std::vector<uint32_t> summary_ranges;
+    LevelSummaries summaries;
   };
   ResidencyStats upload_sparse(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
                                unsigned block_size, const std::vector<uint8_t>& resident,
                                const VolumeSplit& split = {true, 0, 1, {}}, const CoarseStandIn* coarse = nullptr,
-                               std::vector<uint32_t> summary_ranges = {});
+                               LevelSummaries summaries = {});
   // Voxels beyond a block that samples read (Effects::apron_voxels): blocks whose apron of this
   // width touches a missing brick are marked not resident. Set before upload_sparse, and plan
   // the resident bricks with needed_bricks(..., the same apron).
   void set_sparse_apron(uint32_t voxels) { sparse_apron_ = voxels; }
+  // The opacity prefix (opacity_prefix) of the table that the residency plan was made for: with a
+  // stand-in, blocks empty at the fine level under it are not substituted (the dense image draws
+  // nothing there; see multires_block_ranges). Empty: every non-resident block is substituted.
+  // Set before upload_sparse, and again with each re-plan for a new table.
+  void set_residency_prefix(std::vector<uint32_t> prefix) { residency_prefix_ = std::move(prefix); }
+  // Blocks occupied at the fine level under that table that no level draws (neither their fine
+  // bricks nor their stand-in footprint resident): holes in the image. plan_stream promises 0;
+  // bricks that cannot be read (corrupt) make some. Counted at every residency change.
+  uint64_t uncovered_blocks() const { return uncovered_blocks_; }
   bool multires() const { return coarse_image_ != nullptr; }
   const std::vector<uint8_t>& lod_map() const { return lod_; }  // per renderer block, 1 = coarse
   uint64_t coarse_resident_bytes() const {
@@ -128,9 +138,11 @@ class VolumeRenderer {
   // Dense volumes only: a sparse volume's ranges live on the GPU once uploaded.
   const std::vector<uint32_t>& block_ranges() const { return block_ranges_; }
   // Bytes the renderer holds per volume besides the bricks: GPU maps (block ranges 4 B, occupancy,
-  // scratch, distance 1 B each, LOD map 1 B, per renderer block) and on the host the 4^3 summary
-  // ranges (4 B each) and the LOD map; for budgets that must cover everything.
-  static uint64_t overhead_bytes(const Dims& dims, unsigned block_size, bool multires, const Dims& coarse_dims);
+  // scratch, distance 1 B each, LOD map 1 B, per renderer block) and on the host the summary
+  // ranges (4 B per summary block: `summary_block`, the merged size, for the fine level,
+  // `coarse_summary_block` for the stand-in) and the LOD map; for budgets that must cover everything.
+  static uint64_t overhead_bytes(const Dims& dims, unsigned block_size, bool multires, const Dims& coarse_dims,
+                                 unsigned summary_block = 4, unsigned coarse_summary_block = 4);
   std::vector<uint8_t> read_occupancy() const;  // 0 = occupied, 1 = empty
   std::vector<uint8_t> read_distance() const;
 
@@ -190,6 +202,9 @@ class VolumeRenderer {
   std::unique_ptr<gpu::Buffer> effects_, lut2d_;
   bool without_effect_code_ = false;
   uint32_t sparse_apron_ = 1;
+  std::vector<uint32_t> residency_prefix_;
+  uint64_t uncovered_blocks_ = 0;
+  void count_uncovered();  // from block_ranges_, before they go to the GPU
   std::unique_ptr<gpu::Image> output_;
   std::unique_ptr<gpu::Buffer> readback_;
   VkSampler sampler_ = VK_NULL_HANDLE;

@@ -1,0 +1,188 @@
+#include "stream/stream_plan.hpp"
+
+#include <algorithm>
+#include <limits>
+
+#include "core/block_grid.hpp"
+#include "core/error.hpp"
+#include "shared_types.h"
+
+namespace sparsecast {
+namespace {
+
+// Rounded up: a budget named as enough must be enough.
+std::string mib(uint64_t bytes) {
+  if (bytes < (16u << 20)) return std::to_string((bytes + 1023) >> 10) + " KiB";
+  return std::to_string((bytes + (1u << 20) - 1) >> 20) + " MiB";
+}
+
+// Summary blocks for a stand-in k levels coarser than blocks of `block`: the same world size
+// (block / 2^k), at least the file's own (merging never goes below it).
+unsigned coarse_summary_block(unsigned block, uint32_t k, unsigned file_block) {
+  const unsigned b = std::max<unsigned>(file_block, k < 8 ? block >> k : 0);
+  return b % file_block ? file_block : b;
+}
+
+struct Attempt {
+  std::optional<StreamPlan> plan;
+  uint64_t smallest = std::numeric_limits<uint64_t>::max();  // the least budget this level and block need
+};
+
+// One level drawn at one block size: the fine plan and, when bricks are left out or frames start
+// coarse, the stand-in.
+Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t level, unsigned block,
+                  const VolumeSplit& split) {
+  Attempt out;
+  const auto& h = reader.header();
+  const auto& levels = reader.levels();
+  const uint64_t page = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
+  const Dims d = levels[level].dims;
+  StreamPlan p;
+  p.level = level;
+  p.block = block;
+  p.split = split;
+  p.page_bytes = page;
+  p.bricks = make_brick_grid(d, h.brick);
+  const BlockGrid grid = make_block_grid(d, block);
+  const std::vector<uint8_t> page_cost = split_page_cost(p.bricks, split);
+  const uint64_t overhead = VolumeRenderer::overhead_bytes(d, block, false, d, block);
+  // The bricks the transfer function needs, from the block summaries merged at the renderer's
+  // block size (at B = 4 exactly the file's; larger blocks need a superset, never fewer).
+  p.summaries = {grid, reader.read_block_ranges(level, r.mapping, block)};
+  const std::vector<uint8_t> needed = needed_bricks(occupancy_map(p.summaries.ranges, r.prefix), grid, p.bricks, r.apron);
+  uint64_t pages_needed = 0;
+  for (size_t i = 0; i < needed.size(); ++i) pages_needed += needed[i] ? page_cost[i] : 0;
+  out.smallest = overhead + pages_needed * page;  // everything of this level
+  // The view in this level's texel space (a level-l voxel is 2^l voxels of level 0): the frames'
+  // rays and, for the plan, bricks in the frustum first, nearest to the eye first.
+  p.rays = make_view_rays(r.camera, r.spacing * double(1u << level), r.width, r.height);
+  if (overhead >= r.budget_bytes) return out;
+  p.plan = plan_residency(needed, p.bricks, page, r.budget_bytes - overhead, p.rays.eye, &page_cost, &p.rays);
+  p.overhead_bytes = overhead;
+  std::string stand_in_note;
+  if (p.plan.bricks_missing || r.progressive) {
+    // Any coarser level may stand in: the finest whose reserve takes at most kStandInShare of
+    // the brick budget, else the finest whose reserve fits at all.
+    std::optional<StreamPlan> fallback;
+    for (uint32_t c = level + 1; c < levels.size(); ++c) {
+      const uint32_t k = c - level;
+      const BrickGrid cbricks = make_brick_grid(levels[c].dims, h.brick);
+      const VolumeSplit csplit = plan_split(cbricks, page, r.image_limit, r.max_image_dimension, 1);
+      if (!csplit.possible || csplit.slab_depth != 0) continue;  // the stand-in is one image
+      const unsigned cblock = coarse_summary_block(block, k, h.block_size);
+      const uint64_t overhead_mr = VolumeRenderer::overhead_bytes(d, block, true, levels[c].dims, block, cblock);
+      LevelSummaries csum{make_block_grid(levels[c].dims, cblock), reader.read_block_ranges(c, r.mapping, cblock)};
+      const double scale = 1.0 / double(1u << k);
+      // The reserve (every coarse brick a substituted block could read) does not depend on the
+      // budget: plan once to learn it, and the smallest budget this stand-in allows.
+      const uint64_t brick_budget = r.budget_bytes > overhead_mr ? r.budget_bytes - overhead_mr : 0;
+      MultiResolution mr = plan_multires(needed, p.bricks, page_cost, grid, csum.ranges, csum.grid, cbricks, scale,
+                                         r.prefix, page, brick_budget, p.rays.eye, &p.rays, SampleApron{r.apron},
+                                         &p.summaries.ranges);
+      uint64_t reserve_bricks = 0;
+      for (uint8_t x : mr.coarse_reserve) reserve_bricks += x;
+      const uint64_t reserve_bytes = reserve_bricks * page;
+      out.smallest = std::min(out.smallest, overhead_mr + reserve_bytes);
+      if (overhead_mr >= r.budget_bytes || reserve_bytes > brick_budget) continue;
+      StreamPlan q = p;
+      q.plan = mr.fine;
+      q.plan.budget_bytes = r.budget_bytes;
+      q.overhead_bytes = overhead_mr;
+      q.coarse_bricks = r.progressive ? reserve_bricks : mr.coarse_bricks;
+      q.coarse_bytes = q.coarse_bricks * page;
+      q.blocks_substituted = mr.blocks_substituted;
+      q.stand_in = VolumeRenderer::CoarseStandIn{c, r.progressive ? std::move(mr.coarse_reserve) : std::move(mr.coarse_resident),
+                                                 std::move(csum)};
+      stand_in_note = "; level " + std::to_string(c) + " stands in (" + std::to_string(q.coarse_bricks) +
+                      " coarse bricks, " + mib(q.coarse_bytes) + ", " + std::to_string(q.blocks_substituted) +
+                      " blocks drawn coarser)";
+      q.note = stand_in_note;
+      if (double(reserve_bytes) <= kStandInShare * double(brick_budget)) {
+        fallback = std::move(q);
+        break;
+      }
+      if (!fallback) fallback = std::move(q);
+    }
+    if (fallback) {
+      stand_in_note = fallback->note;
+      p = std::move(*fallback);
+    } else if (p.plan.bricks_missing) {
+      return out;  // no complete image at this level and block size
+    }
+    // Progressive with every brick fitting and no level to stand in: frames fill in as bricks
+    // arrive (a one-level file).
+  }
+  p.plan.budget_bytes = r.budget_bytes;
+  p.note = stand_in_note;
+  out.plan = std::move(p);
+  return out;
+}
+
+}  // namespace
+
+StreamPlan plan_stream(const ScvReader& reader, const StreamRequest& r) {
+  const auto& h = reader.header();
+  const auto& levels = reader.levels();
+  const uint64_t page = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
+  // The finest level that one sparse image, or up to max_images along z, can hold.
+  std::string why;
+  uint32_t first = 0;
+  VolumeSplit split;
+  for (; first < levels.size(); ++first) {
+    split = plan_split(make_brick_grid(levels[first].dims, h.brick), page, r.image_limit, r.max_image_dimension,
+                       r.max_images);
+    if (split.possible) break;
+    why += "level " + std::to_string(first) + " (" + format_dims(levels[first].dims) + ") does not fit: " + split.why_not + "; ";
+  }
+  if (first == levels.size()) throw Error("no level of the brick file fits the device's sparse images: " + why);
+  uint64_t smallest = std::numeric_limits<uint64_t>::max();
+  for (uint32_t level = first; level < levels.size(); ++level) {
+    const Dims d = levels[level].dims;
+    const VolumeSplit s = level == first ? split
+                                         : plan_split(make_brick_grid(d, h.brick), page, r.image_limit,
+                                                      r.max_image_dimension, r.max_images);
+    if (!s.possible) continue;
+    // Block sizes to try: the one given, or the smallest whose maps take at most kMetadataShare
+    // of the budget, then (if that leaves no complete image) 16, whose maps are the smallest.
+    std::vector<unsigned> blocks;
+    if (r.block) {
+      blocks = {r.block};
+    } else {
+      const Dims cd = level + 1 < levels.size() ? levels[level + 1].dims : d;
+      unsigned chosen = 16;
+      for (unsigned b : {4u, 8u, 16u})
+        if (double(VolumeRenderer::overhead_bytes(d, b, true, cd, b, coarse_summary_block(b, 1, h.block_size))) <=
+            kMetadataShare * double(r.budget_bytes)) {
+          chosen = b;
+          break;
+        }
+      blocks = chosen == 16 ? std::vector<unsigned>{16} : std::vector<unsigned>{chosen, 16};
+    }
+    for (unsigned block : blocks) {
+      Attempt a = try_level(reader, r, level, block, s);
+      smallest = std::min(smallest, a.smallest);
+      if (!a.plan) continue;
+      StreamPlan& p = *a.plan;
+      const std::string split_note =
+          s.slab_depth ? ", split into " + std::to_string(s.images) + " images of " + std::to_string(s.slab_depth) +
+                             " slices + 1 overlap (per-image limit " + mib(r.image_limit) + ")"
+                       : ", one image";
+      std::string because = why.empty() ? "" : ", because " + why.substr(0, why.size() - 2);
+      if (level > first) because += ", because level " + std::to_string(first) + " holds no complete image in the budget";
+      p.note = "sparse residency: level " + std::to_string(level) + " (" + format_dims(d) + ")" + because + split_note +
+               ", blocks of " + std::to_string(block) + "; " + std::to_string(p.plan.bricks_resident) + " of " +
+               std::to_string(p.bricks.brick_count()) + " bricks resident (" + std::to_string(p.plan.bricks_needed) +
+               " needed), " + mib(p.plan.bytes_resident) + " of " + mib(r.budget_bytes) + " budget (" +
+               mib(p.overhead_bytes) + " of it for maps and block ranges)" +
+               (p.plan.bricks_missing ? "; " + std::to_string(p.plan.bricks_missing) +
+                                            " needed bricks over budget (nearest kept)"
+                                      : std::string()) +
+               p.note;
+      return std::move(p);
+    }
+  }
+  throw Error("--budget " + mib(r.budget_bytes) + " holds no complete image of this volume under this transfer "
+              "function: at least " + mib(smallest) + " is needed (the coarsest level that stands in, with its maps)");
+}
+
+}  // namespace sparsecast

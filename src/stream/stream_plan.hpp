@@ -1,0 +1,66 @@
+#pragma once
+// The streaming engine's policy (issue 12), in one place: which pyramid level is drawn, at which
+// block size, which coarser level stands in where its bricks are left out, and how the budget is
+// split between maps, the stand-in and the fine bricks. CPU only: VolumeRenderer binds and
+// uploads what the plan says; render_setup (app) only asks.
+//
+// The rule: the image is always complete. When the budget does not hold every needed brick of
+// the level drawn, some coarser level (any, not only the next) stands in with every brick that a
+// substituted block could read, so every visible occupied region is drawn at some level; the
+// rest of the budget refines, nearest (largest projected voxel, see plan_residency) first. A
+// budget too small even for the coarsest complete image is refused with the smallest that works.
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/camera.hpp"
+#include "core/residency.hpp"
+#include "core/transfer_function.hpp"
+#include "io/scv_reader.hpp"
+#include "render/volume_renderer.hpp"
+
+namespace sparsecast {
+
+// Renderer block size chosen when none is given: the smallest of 4, 8, 16 whose maps and block
+// ranges take at most this share of the budget (skipping is exact at any block size).
+inline constexpr double kMetadataShare = 0.05;
+// The finest coarser level whose stand-in reserve takes at most this share of the brick budget
+// stands in; if none does, the finest whose reserve fits at all.
+inline constexpr double kStandInShare = 0.5;
+
+struct StreamRequest {
+  uint64_t budget_bytes = 0;         // everything resident: bricks, maps, block ranges
+  uint64_t image_limit = 0;          // bytes per sparse image
+  uint32_t max_image_dimension = 0;  // maxImageDimension3D
+  uint32_t max_images = 1;           // sparse images the shader binds along z
+  unsigned block = 0;                // renderer block size; 0: chosen by kMetadataShare
+  uint32_t apron = 1;                // Effects::apron_voxels
+  ValueMapping mapping;
+  std::vector<uint32_t> prefix;      // the table's opacity prefix (opacity_prefix)
+  Camera camera;
+  Vec3 spacing{1, 1, 1};             // level 0's
+  unsigned width = 1, height = 1;
+  bool progressive = false;          // frames start from the stand-in alone: keep its whole reserve
+};
+
+struct StreamPlan {
+  uint32_t level = 0;                // the level drawn
+  unsigned block = 4;                // the renderer's block size
+  VolumeSplit split;                 // of the level drawn into sparse images
+  BrickGrid bricks;
+  ViewRays rays;                     // the view in the level's texel space
+  LevelSummaries summaries;          // the level's, merged at `block`
+  ResidencyPlan plan;                // the level's bricks
+  std::optional<VolumeRenderer::CoarseStandIn> stand_in;
+  uint64_t coarse_bricks = 0, coarse_bytes = 0, blocks_substituted = 0;
+  uint64_t overhead_bytes = 0;       // maps and block ranges, counted in the budget
+  uint64_t page_bytes = 0;
+  std::string note;                  // what was chosen and why, one line
+};
+
+// Throws Error when no level fits the device's images, or when the budget holds no complete image
+// (the message names the smallest budget that does).
+StreamPlan plan_stream(const ScvReader& reader, const StreamRequest& request);
+
+}  // namespace sparsecast
