@@ -38,52 +38,65 @@ void run_render(const RenderOptions& o) {
   nlohmann::json progressive = nlohmann::json::array();
   double complete_frame_ms = first_frame_ms;
   if (o.progressive) {
-    // Fine bricks arrive nearest first in `progressive` batches; each batch binds and uploads
-    // only the new bricks (update_residency), rebuilds the maps and renders a frame.
-    const auto& order = gpu.progressive_order;
+    // The engine decodes the fine bricks on its worker, nearest first, while frames render; each
+    // of the `progressive` batches is bound and written between two frames (pump), the maps
+    // rebuilt, and a frame drawn with what is resident.
+    VolumeStream& stream = *gpu.stream;
+    const uint64_t planned = stream.progress().bricks_planned;
     // At most one batch per brick (N = 1,000,000 on an 18-brick file ran for minutes).
-    const unsigned batches = unsigned(std::min<size_t>(o.progressive, std::max<size_t>(order.size(), 1)));
+    const unsigned batches = unsigned(std::min<uint64_t>(o.progressive, std::max<uint64_t>(planned, 1)));
     if (batches < o.progressive)
       std::fprintf(stderr, "progressive: %u batches requested, %u used (one per needed brick at most)\n", o.progressive,
                    batches);
-    std::vector<uint8_t> resident(gpu.plan.resident.size(), 0);
-    size_t done = 0;
-    uint64_t failed = 0;  // bricks that could not be read, counted as the plain path counts them
-    auto record = [&](double upload_ms, double bind_ms, double maps_ms, double frame_ms) {
-      const uint64_t missing = gpu.plan.bricks_needed - (done - failed);
-      progressive.push_back({{"bricks_resident", done - failed}, {"bricks_missing", missing},
-                             {"bricks_failed", failed}, {"blocks_uncovered", renderer.uncovered_blocks()},
-                             {"upload_ms", upload_ms}, {"bind_ms", bind_ms},
-                             {"maps_ms", maps_ms}, {"frame_ms", frame_ms}});
-      std::printf("progressive: %zu of %llu needed bricks resident, %llu missing\n", size_t(done - failed),
-                  (unsigned long long)gpu.plan.bricks_needed, (unsigned long long)missing);
+    const uint64_t per_batch = (planned + batches - 1) / batches;
+    // The worker may decode a whole batch ahead while the frame renders.
+    stream.set_bytes_in_flight(std::max<uint64_t>(VolumeStream::kBytesInFlight, 2 * per_batch * renderer.page_bytes()));
+    uint64_t failed = 0;
+    double largest_wait_ms = 0;
+    auto record = [&](const StreamStep& st, double wait_ms, double frame_ms) {
+      const StreamProgress p = stream.progress();
+      const uint64_t missing = gpu.plan.bricks_needed - p.bricks_resident;
+      progressive.push_back({{"bricks_resident", p.bricks_resident}, {"bricks_missing", missing},
+                             {"bricks_failed", p.bricks_failed}, {"blocks_uncovered", p.blocks_uncovered},
+                             {"blocks_fine", p.blocks_fine}, {"blocks_coarse", p.blocks_coarse},
+                             {"bytes_in_flight", p.bytes_in_flight}, {"wait_ms", wait_ms},
+                             {"apply_ms", st.apply_ms}, {"maps_ms", st.maps_ms}, {"frame_ms", frame_ms},
+                             {"t_ms", gpu.setup_ms + std::chrono::duration<double, std::milli>(
+                                                         std::chrono::steady_clock::now() - t_frame).count()}});
+      std::printf("progressive: %llu of %llu needed bricks resident, %llu missing\n",
+                  (unsigned long long)p.bricks_resident, (unsigned long long)gpu.plan.bricks_needed,
+                  (unsigned long long)missing);
     };
-    record(0, 0, 0, 0);
-    for (unsigned step = 1; step <= batches; ++step) {
-      const size_t target = size_t((uint64_t(order.size()) * step + batches - 1) / batches);
-      for (; done < target; ++done) resident[order[done]] = 1;
-      const ResidencyStats change = renderer.update_residency(resident);
-      // Failed bricks are out of the renderer's resident set again: take it back, so that the
-      // next batch does not try them a second time.
-      resident = renderer.resident_bricks();
-      if (change.bricks_failed) {
-        if (!failed)
-          std::fprintf(stderr, "warning: bricks could not be read and are not drawn (first: %s)\n",
-                       change.first_error.c_str());
-        failed += change.bricks_failed;
-        gpu.upload.bricks_failed += change.bricks_failed;
-        if (gpu.upload.first_error.empty()) gpu.upload.first_error = change.first_error;
+    record({}, 0, first_frame_ms - gpu.setup_ms);
+    for (unsigned step = 1; step <= batches && !stream.progress().complete(); ++step) {
+      // The one-shot command has nothing else to draw: it waits for a batch here, between frames
+      // (a viewer would draw frames with what is resident instead).
+      const auto tw = std::chrono::steady_clock::now();
+      const uint64_t pending = stream.progress().bricks_pending;
+      while (!stream.wait_ready(std::min(per_batch, pending), 1000.0)) {
       }
-      const MapBuildTimes m = renderer.set_lut(scene.lut);
+      const double wait_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - tw).count();
+      largest_wait_ms = std::max(largest_wait_ms, wait_ms);
+      const StreamStep st = stream.pump(1e9, step == batches ? ~0ull : per_batch);
+      if (st.bricks_failed && !failed)
+        std::fprintf(stderr, "warning: bricks could not be read and are not drawn (first: %s)\n",
+                     stream.first_error().c_str());
+      failed += st.bricks_failed;
       const auto t0 = std::chrono::steady_clock::now();
       image = renderer.render(gpu.rays, settings);
-      const double frame_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-      record(change.upload_ms, change.bind_ms, m.occupancy_ms + m.distance_ms, frame_ms);
+      record(st, wait_ms, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     }
-    if (failed) {
-      std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn\n", (unsigned long long)failed);
-      gpu.plan.bricks_resident -= failed;
-      gpu.plan.bricks_missing += failed;
+    stream.finish();  // anything the last batch left (bricks that failed are not retried)
+    const StreamProgress p = stream.progress();
+    gpu.upload.bricks_failed = p.bricks_failed;
+    if (gpu.upload.first_error.empty()) gpu.upload.first_error = stream.first_error();
+    gpu.plan.bricks_resident = p.bricks_resident;
+    gpu.plan.bricks_missing = gpu.plan.bricks_needed - p.bricks_resident;
+    gpu.coarse_bricks_resident = p.stand_in_bricks;
+    if (p.bricks_failed) {
+      std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn\n",
+                   (unsigned long long)p.bricks_failed);
+      image = renderer.render(gpu.rays, settings);
     }
     complete_frame_ms =
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_frame).count() + gpu.setup_ms;

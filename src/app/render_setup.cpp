@@ -19,6 +19,7 @@
 #include "io/scv_reader.hpp"
 #include "shared_types.h"
 #include "stream/stream_plan.hpp"
+#include "stream/volume_stream.hpp"
 
 namespace sparsecast::app {
 
@@ -150,6 +151,32 @@ SceneRenderer::SceneRenderer(const Scene& scene)
     request.width = scene.settings.width;
     request.height = scene.settings.height;
     request.progressive = scene.progressive != 0;
+    if (scene.progressive) {
+      // Streaming: the engine plans, uploads the stand-in (the first frame is complete) and
+      // decodes the fine bricks on its worker while frames render (cmd_render's loop).
+      stream = std::make_unique<VolumeStream>(renderer, reader, request, scene.lut);
+      const StreamPlan& sp = stream->plan();
+      level = sp.level;
+      block = sp.block;
+      rays = sp.rays;
+      plan = sp.plan;
+      overhead_bytes = sp.overhead_bytes;
+      bytes_dense = uint64_t(make_brick_grid(h.dims, h.brick).brick_count()) * sp.page_bytes;
+      residency_note = sp.note;
+      std::fprintf(stderr, "%s\n", residency_note.c_str());
+      const StreamProgress progress = stream->progress();
+      if (sp.stand_in) coarse_level = sp.stand_in->level, coarse_bricks_resident = progress.stand_in_bricks;
+      progressive_order = sp.plan.order;
+      volume_images = sp.split.images;
+      upload.bricks_failed = progress.bricks_failed;
+      upload.coarse_bricks_failed = progress.bricks_failed;
+      upload.first_error = stream->first_error();
+      if (upload.bricks_failed)
+        std::fprintf(stderr, "warning: %llu bricks of the stand-in could not be read (first: %s)\n",
+                     (unsigned long long)upload.bricks_failed, upload.first_error.c_str());
+      setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      return;
+    }
     StreamPlan sp = plan_stream(reader, request);
     level = sp.level;
     block = sp.block;

@@ -13,6 +13,7 @@
 #include "gpu/context.hpp"
 #include "io/scv_reader.hpp"
 #include "render/volume_renderer.hpp"
+#include "stream/volume_stream.hpp"
 
 namespace sparsecast::app {
 
@@ -82,6 +83,8 @@ struct SceneRenderer {
   // there is one, holds every coarse brick a block could need); these are the planned fine
   // bricks in the plan's priority order, for update_residency in batches.
   std::vector<uint32_t> progressive_order;
+  // Streaming (scene.progressive): the engine that pages bricks while frames are drawn.
+  std::unique_ptr<VolumeStream> stream;
   uint64_t bytes_dense = 0;
   double setup_ms = 0;  // device + upload + maps: time to the first frame, without the frame
 };

@@ -1,5 +1,8 @@
 #include "render/gpu_passes.hpp"
 
+#include <cmath>
+#include <cstring>
+
 #include <algorithm>
 
 #include "gpu/buffer.hpp"
@@ -44,5 +47,52 @@ void upload_3d(const gpu::Context& context, const gpu::Image& image, size_t texe
   });
 }
 
+
+// Layout transition of a whole colour image with the given memory dependency.
+void image_barrier(VkCommandBuffer cmd, VkImage image, VkImageLayout from, VkImageLayout to, VkAccessFlags src_access,
+                   VkAccessFlags dst_access, VkPipelineStageFlags src_stage, VkPipelineStageFlags dst_stage) {
+  VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
+  barrier.srcAccessMask = src_access;
+  barrier.dstAccessMask = dst_access;
+  barrier.oldLayout = from;
+  barrier.newLayout = to;
+  barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
+  barrier.image = image;
+  barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
+  vkCmdPipelineBarrier(cmd, src_stage, dst_stage, 0, 0, nullptr, 0, nullptr, 1, &barrier);
+}
+
+// A freshly created sparse image, ready for sampling (nothing bound yet).
+void make_sampleable(VkCommandBuffer cmd, VkImage image) {
+  image_barrier(cmd, image, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL, 0,
+                VK_ACCESS_SHADER_READ_BIT, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT);
+}
+
+// Copies regions of `staging` into a sampled sparse image, keeping its layout around the copy.
+void copy_into_sampled(VkCommandBuffer cmd, VkBuffer staging, VkImage image, const std::vector<VkBufferImageCopy>& regions) {
+  image_barrier(cmd, image, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL,
+                VK_ACCESS_SHADER_READ_BIT, VK_ACCESS_TRANSFER_WRITE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT,
+                VK_PIPELINE_STAGE_TRANSFER_BIT);
+  vkCmdCopyBufferToImage(cmd, staging, image, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, uint32_t(regions.size()),
+                         regions.data());
+  image_barrier(cmd, image, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL,
+                VK_ACCESS_TRANSFER_WRITE_BIT, VK_ACCESS_SHADER_READ_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT,
+                VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT);
+}
+
+// The dense path's texel rules for a brick's voxels: int16 biased by +32768 (R16_UNORM, see
+// texel_value), non-finite floats replaced by the file's finite min/max (replace_non_finite).
+void prepare_texels(VoxelType type, std::vector<uint8_t>& voxels, double value_min, double value_max) {
+  if (type == VoxelType::Int16)
+    for (size_t b = 0; b + 1 < voxels.size(); b += 2) voxels[b + 1] ^= 0x80;
+  if (type == VoxelType::Float32) {
+    const float lo = float(value_min), hi = float(value_max);
+    for (size_t b = 0; b + 3 < voxels.size(); b += 4) {
+      float f;
+      std::memcpy(&f, &voxels[b], 4);
+      if (!std::isfinite(f)) f = f > 0 ? hi : lo, std::memcpy(&voxels[b], &f, 4);
+    }
+  }
+}
 
 }  // namespace sparsecast::render_detail

@@ -6,6 +6,9 @@
 #include <cstdint>
 #include <functional>
 #include <span>
+#include <vector>
+
+#include "core/voxel_type.hpp"
 
 #include "gpu/context.hpp"
 #include "gpu/image.hpp"
@@ -27,5 +30,16 @@ void compute_barrier(VkCommandBuffer cmd);
 // dst) writes `count` slices starting at z0. Leaves the image in `final_layout`.
 void upload_3d(const gpu::Context& context, const gpu::Image& image, size_t texel_bytes,
                const std::function<void(uint32_t, uint32_t, void*)>& fill, VkImageLayout final_layout);
+
+// Layout transition of a whole colour image with the given memory dependency.
+void image_barrier(VkCommandBuffer cmd, VkImage image, VkImageLayout from, VkImageLayout to, VkAccessFlags src_access,
+                   VkAccessFlags dst_access, VkPipelineStageFlags src_stage, VkPipelineStageFlags dst_stage);
+// A freshly created sparse image, ready for sampling (nothing bound yet).
+void make_sampleable(VkCommandBuffer cmd, VkImage image);
+// Copies regions of `staging` into a sampled sparse image, keeping its layout around the copy.
+void copy_into_sampled(VkCommandBuffer cmd, VkBuffer staging, VkImage image, const std::vector<VkBufferImageCopy>& regions);
+// The dense path's texel rules for a brick's voxels: int16 biased by +32768 (R16_UNORM, see
+// texel_value), non-finite floats replaced by the file's finite min/max (replace_non_finite).
+void prepare_texels(VoxelType type, std::vector<uint8_t>& voxels, double value_min, double value_max);
 
 }  // namespace sparsecast::render_detail

@@ -21,6 +21,7 @@ namespace sparsecast {
 namespace {
 
 using render_detail::compute_barrier;
+using render_detail::make_sampleable;
 using render_detail::groups;
 using render_detail::upload_3d;
 using render_detail::words;
@@ -61,53 +62,6 @@ static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               std::size(kRaycastBindings) == shader::kBindingLut2D + 1);
 
 shader::vec4 v4(Vec3 v, double w = 0.0) { return {float(v.x), float(v.y), float(v.z), float(w)}; }
-
-// Layout transition of a whole colour image with the given memory dependency.
-void image_barrier(VkCommandBuffer cmd, VkImage image, VkImageLayout from, VkImageLayout to, VkAccessFlags src_access,
-                   VkAccessFlags dst_access, VkPipelineStageFlags src_stage, VkPipelineStageFlags dst_stage) {
-  VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
-  barrier.srcAccessMask = src_access;
-  barrier.dstAccessMask = dst_access;
-  barrier.oldLayout = from;
-  barrier.newLayout = to;
-  barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
-  barrier.image = image;
-  barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
-  vkCmdPipelineBarrier(cmd, src_stage, dst_stage, 0, 0, nullptr, 0, nullptr, 1, &barrier);
-}
-
-// A freshly created sparse image, ready for sampling (nothing bound yet).
-void make_sampleable(VkCommandBuffer cmd, VkImage image) {
-  image_barrier(cmd, image, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL, 0,
-                VK_ACCESS_SHADER_READ_BIT, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT);
-}
-
-// Copies regions of `staging` into a sampled sparse image, keeping its layout around the copy.
-void copy_into_sampled(VkCommandBuffer cmd, VkBuffer staging, VkImage image, const std::vector<VkBufferImageCopy>& regions) {
-  image_barrier(cmd, image, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL,
-                VK_ACCESS_SHADER_READ_BIT, VK_ACCESS_TRANSFER_WRITE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT,
-                VK_PIPELINE_STAGE_TRANSFER_BIT);
-  vkCmdCopyBufferToImage(cmd, staging, image, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, uint32_t(regions.size()),
-                         regions.data());
-  image_barrier(cmd, image, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL,
-                VK_ACCESS_TRANSFER_WRITE_BIT, VK_ACCESS_SHADER_READ_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT,
-                VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT);
-}
-
-// The dense path's texel rules for a brick's voxels: int16 biased by +32768 (R16_UNORM, see
-// texel_value), non-finite floats replaced by the file's finite min/max (replace_non_finite).
-void prepare_texels(VoxelType type, std::vector<uint8_t>& voxels, double value_min, double value_max) {
-  if (type == VoxelType::Int16)
-    for (size_t b = 0; b + 1 < voxels.size(); b += 2) voxels[b + 1] ^= 0x80;
-  if (type == VoxelType::Float32) {
-    const float lo = float(value_min), hi = float(value_max);
-    for (size_t b = 0; b + 3 < voxels.size(); b += 4) {
-      float f;
-      std::memcpy(&f, &voxels[b], 4);
-      if (!std::isfinite(f)) f = f > 0 ? hi : lo, std::memcpy(&voxels[b], &f, 4);
-    }
-  }
-}
 
 }  // namespace
 
@@ -281,7 +235,7 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
   for (uint32_t k = 0; k < split_.images; ++k) {
     sparse_images_.push_back(std::make_unique<gpu::SparseImage>(
         context_, texture_format(info_.type), VkExtent3D{dims[0], dims[1], split_.depth(k, dims[2])},
-        VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT));
+        VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT | VK_IMAGE_USAGE_TRANSFER_SRC_BIT));
     const VkExtent3D page = sparse_images_.back()->page_shape();
     if (page.width != fine_.bricks.brick[0] || page.height != fine_.bricks.brick[1] || page.depth != fine_.bricks.brick[2])
       throw Error("the device's sparse page shape " + std::to_string(page.width) + "x" + std::to_string(page.height) +
@@ -321,7 +275,7 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
     if (coarse->resident.size() != coarse_.bricks.brick_count()) throw Error("internal error: coarse mask size");
     coarse_image_ = std::make_unique<gpu::SparseImage>(context_, texture_format(info_.type),
                                                        VkExtent3D{cdims[0], cdims[1], cdims[2]},
-                                                       VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
+                                                       VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT | VK_IMAGE_USAGE_TRANSFER_SRC_BIT);
     context_.submit_and_wait([&](VkCommandBuffer cmd) { make_sampleable(cmd, coarse_image_->handle()); });
     coarse_.resident = coarse->resident;
     std::vector<uint32_t> list;
@@ -389,174 +343,6 @@ void VolumeRenderer::count_uncovered() {
   const std::vector<uint32_t> fine = merge_block_ranges(fine_.summary_ranges, fine_.summary_grid, grid_);
   for (size_t i = 0; i < fine.size(); ++i)
     uncovered_blocks_ += range_occupied(fine[i], residency_prefix_) && block_ranges_[i] == kBlockNotResident;
-}
-
-// Reads, checks and uploads the bricks of one level (the fine level or the coarse stand-in: the
-// same path for every level, so a corrupt brick behaves the same at any level). Pages must be
-// bound already. Bricks are read and decompressed in parallel (TBB) and written through the
-// mapping (direct) or through one staging buffer, ~64 MiB at a time. A brick that cannot be read
-// is left out and returned in `failed`, not fatal: the caller unbinds it and treats it as missing.
-VolumeRenderer::BrickUpload VolumeRenderer::upload_bricks(uint32_t level, const BrickGrid& g,
-                                                          const std::vector<uint32_t>& list,
-                                                          const std::function<std::vector<Placement>(uint32_t)>& placements,
-                                                          const std::vector<gpu::SparseImage*>& images) {
-  BrickUpload result;
-  const size_t texel = voxel_size(info_.type);
-  const size_t brick_bytes = size_t(g.brick[0]) * g.brick[1] * g.brick[2] * texel;
-  const size_t per_batch = std::max<size_t>(1, (64u << 20) / brick_bytes);
-  // Brick (bx, by, bz) clipped at the level's edge; bx < count, so bx * brick < dims (no wrap).
-  auto extent_of = [&](uint32_t i) {
-    const auto [bx, by, bz] = g.coords(i);
-    return VkExtent3D{std::min(g.brick[0], g.dims[0] - bx * g.brick[0]), std::min(g.brick[1], g.dims[1] - by * g.brick[1]),
-                      std::min(g.brick[2], g.dims[2] - bz * g.brick[2])};
-  };
-  std::unique_ptr<gpu::Buffer> staging;  // the copy path only
-  if (!direct_upload_ && !list.empty())
-    staging = std::make_unique<gpu::Buffer>(context_, brick_bytes * std::min(per_batch, list.size()),
-                                            VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
-  for (size_t first = 0; first < list.size(); first += per_batch) {
-    const size_t n = std::min(per_batch, list.size() - first);
-    auto* dst = staging ? static_cast<uint8_t*>(staging->mapped()) : nullptr;
-    std::vector<size_t> sizes(n);
-    std::vector<std::string> errors(n);
-    tbb::parallel_for(size_t(0), n, [&](size_t k) {
-      const uint32_t i = list[first + k];
-      const auto [bx, by, bz] = g.coords(i);
-      std::vector<uint8_t> voxels;
-      try {
-        voxels = reader_->read_brick(level, bx, by, bz);
-      } catch (const Error& e) {
-        errors[k] = e.what();
-        return;
-      }
-      prepare_texels(info_.type, voxels, reader_->header().value_min, reader_->header().value_max);
-      sizes[k] = voxels.size();
-      if (direct_upload_) {
-        const VkExtent3D full = extent_of(i);
-        for (const Placement& p : placements(i))
-          images[p.image]->write_page(p.page, voxels.data(), {full.width, full.height, p.slices ? p.slices : full.depth},
-                                      texel);
-      } else {
-        std::memcpy(dst + k * brick_bytes, voxels.data(), voxels.size());
-      }
-    });
-    for (size_t k = 0; k < n; ++k) {
-      if (errors[k].empty()) {
-        result.bytes_uploaded += sizes[k];
-      } else {
-        result.failed.push_back(list[first + k]);
-        if (result.first_error.empty()) result.first_error = errors[k];
-      }
-    }
-    if (direct_upload_) {
-      // Written pages stay in the pool; only our second mapping of them is dropped (see
-      // SparseImage::release_host_pages), so RSS counts each resident page once.
-      if (release_host_pages_)
-        for (gpu::SparseImage* image : images) image->release_host_pages();
-      continue;
-    }
-    std::vector<std::vector<VkBufferImageCopy>> regions(images.size());
-    for (size_t k = 0; k < n; ++k) {
-      if (!errors[k].empty()) continue;
-      const VkExtent3D full = extent_of(list[first + k]);
-      for (const Placement& p : placements(list[first + k])) {
-        VkBufferImageCopy r{};
-        r.bufferOffset = k * brick_bytes;  // a one-slice copy takes the brick's first slice
-        r.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
-        r.imageOffset = {int32_t(p.page.x * g.brick[0]), int32_t(p.page.y * g.brick[1]), int32_t(p.page.z * g.brick[2])};
-        r.imageExtent = {full.width, full.height, p.slices ? p.slices : full.depth};
-        regions[p.image].push_back(r);
-      }
-    }
-    context_.submit_and_wait([&](VkCommandBuffer cmd) {
-      for (size_t img = 0; img < images.size(); ++img)
-        if (!regions[img].empty()) copy_into_sampled(cmd, staging->handle(), images[img]->handle(), regions[img]);
-    });
-  }
-  return result;
-}
-
-// Binds and uploads bricks of the coarse stand-in (one image, no split); bricks that cannot be
-// read are unbound again and no longer resident (their blocks are not drawn).
-VolumeRenderer::BrickUpload VolumeRenderer::upload_coarse_bricks(const std::vector<uint32_t>& list) {
-  auto placements = [&](uint32_t i) {
-    const auto [x, y, z] = coarse_.bricks.coords(i);
-    return std::vector<Placement>{{0, {x, y, z}, 0}};
-  };
-  std::vector<gpu::SparseImage::Page> pages;
-  for (uint32_t i : list) pages.push_back(placements(i)[0].page);
-  coarse_image_->bind(pages);
-  BrickUpload result = upload_bricks(coarse_.level, coarse_.bricks, list, placements, {coarse_image_.get()});
-  pages.clear();
-  for (uint32_t i : result.failed) {
-    coarse_.resident[i] = 0;
-    pages.push_back(placements(i)[0].page);
-  }
-  coarse_image_->unbind(pages);
-  return result;
-}
-
-ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resident) {
-  if (!sparse()) throw Error("update_residency needs a sparse volume");
-  if (resident.size() != fine_.bricks.brick_count()) throw Error("internal error: residency mask has the wrong size");
-  vkDeviceWaitIdle(context_.device());
-  ResidencyStats stats;
-  const ResidencyChange change = residency_change(fine_.resident, resident);
-  // Where brick i lives: its own image and page, and for the first brick layer of images 1.. a
-  // one-slice copy in the last page layer of the image below (the overlap).
-  const uint32_t layers_per_image = split_.slab_depth ? split_.slab_depth / fine_.bricks.brick[2] : fine_.bricks.count[2];
-  auto placements = [&](uint32_t i) {
-    const auto [bx, by, bz] = fine_.bricks.coords(i);
-    const uint32_t k = std::min(bz / layers_per_image, uint32_t(sparse_images_.size()) - 1);
-    std::vector<Placement> out{{k, {bx, by, bz - k * layers_per_image}, 0}};
-    if (k > 0 && bz == k * layers_per_image) out.push_back({k - 1, {bx, by, layers_per_image}, 1});
-    return out;
-  };
-  const auto t0 = std::chrono::steady_clock::now();
-  std::vector<std::vector<gpu::SparseImage::Page>> pages(sparse_images_.size());
-  for (uint32_t i : change.unbind)
-    for (const Placement& p : placements(i)) pages[p.image].push_back(p.page);
-  for (size_t k = 0; k < pages.size(); ++k) sparse_images_[k]->unbind(pages[k]), pages[k].clear();
-  for (uint32_t i : change.bind)
-    for (const Placement& p : placements(i)) pages[p.image].push_back(p.page);
-  for (size_t k = 0; k < pages.size(); ++k) sparse_images_[k]->bind(pages[k]);
-  const auto t1 = std::chrono::steady_clock::now();
-  stats.bricks_bound = change.bind.size();
-  stats.bricks_unbound = change.unbind.size();
-  std::vector<gpu::SparseImage*> images;
-  for (auto& image : sparse_images_) images.push_back(image.get());
-  const BrickUpload uploaded = upload_bricks(fine_.level, fine_.bricks, change.bind, placements, images);
-  const std::vector<uint32_t>& failed = uploaded.failed;
-  stats.bytes_uploaded = uploaded.bytes_uploaded;
-  stats.first_error = uploaded.first_error;
-  stats.direct = direct_upload_;
-  const auto t2 = std::chrono::steady_clock::now();
-  stats.bind_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
-  stats.upload_ms = std::chrono::duration<double, std::milli>(t2 - t1).count();
-  fine_.resident = resident;
-  // Bricks that could not be read (corrupt, truncated): unbound again and treated as missing, so
-  // their blocks are skipped and the frame renders without them.
-  if (!failed.empty()) {
-    std::vector<std::vector<gpu::SparseImage::Page>> drop(sparse_images_.size());
-    for (uint32_t i : failed) {
-      fine_.resident[i] = 0;
-      for (const Placement& p : placements(i)) drop[p.image].push_back(p.page);
-    }
-    for (size_t k = 0; k < drop.size(); ++k) sparse_images_[k]->unbind(drop[k]);
-    stats.bricks_failed = failed.size();
-    stats.bricks_bound -= failed.size();
-  }
-  if (coarse_image_) {  // the coarse stand-in stays; blocks switch between the two levels
-    apply_multires_ranges();
-    return stats;
-  }
-  block_ranges_ = sparse_block_ranges(fine_, grid_, sparse_apron_);
-  count_uncovered();
-  if (maps_->ready()) {  // maps exist: refresh the block ranges they are built from
-    maps_->update_ranges(block_ranges_);
-    block_ranges_ = {};
-  }
-  return stats;
 }
 
 MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {

@@ -4,6 +4,7 @@
 #include <memory>
 #include <string>
 #include <tuple>
+#include <unordered_map>
 #include <vector>
 
 #include "core/block_grid.hpp"
@@ -98,9 +99,29 @@ class VolumeRenderer {
   uint64_t coarse_resident_bytes() const {
     return coarse_image_ ? coarse_image_->resident_pages() * coarse_image_->page_bytes() : 0;
   }
+  // A brick's texels, decoded ahead of its upload (by the streaming engine's workers, while
+  // frames render): read, CRC-checked, decompressed and prepared as the upload would; `error`
+  // when it could not be read.
+  struct DecodedBrick {
+    std::vector<uint8_t> texels;
+    std::string error;
+  };
+  using DecodedBricks = std::unordered_map<uint64_t, DecodedBrick>;  // by brick_key
+  static uint64_t brick_key(uint32_t level, uint32_t brick) { return uint64_t(level) << 32 | brick; }
+  // Safe from several threads (ScvReader reads with pread).
+  static DecodedBrick decode_brick(const ScvReader& reader, uint32_t level, uint32_t brick);
   // Binds and uploads the bricks that become resident, unbinds those that no longer are (only the
-  // difference), re-derives the block ranges. Call set_lut after to rebuild the maps.
-  ResidencyStats update_residency(const std::vector<uint8_t>& resident);
+  // difference), re-derives the block ranges. Call set_lut after to rebuild the maps. `decoded`
+  // (optional): texels decoded ahead; bricks found there are not read from the file.
+  ResidencyStats update_residency(const std::vector<uint8_t>& resident, const DecodedBricks* decoded = nullptr);
+  // The same for the stand-in's bricks (multires() only).
+  ResidencyStats update_stand_in(const std::vector<uint8_t>& resident, const DecodedBricks* decoded = nullptr);
+  // The level drawn and the stand-in, as residency sees them (bricks, summaries, resident set).
+  const LevelResidency& level_residency() const { return fine_; }
+  const LevelResidency& stand_in_residency() const { return coarse_; }
+  // Reads a resident brick back from its page (the level drawn, or the stand-in): what the
+  // shader samples, for checks that pages hold their bricks' bytes.
+  std::vector<uint8_t> read_resident_brick(bool stand_in, uint32_t brick) const;
   bool sparse() const { return !sparse_images_.empty(); }
   // The direct upload path is used when its start-up probe passes, unless disabled here (tests
   // run both paths) or by SPARSECAST_COPY_UPLOAD=1.
@@ -191,8 +212,9 @@ class VolumeRenderer {
   };
   BrickUpload upload_bricks(uint32_t level, const BrickGrid& grid, const std::vector<uint32_t>& list,
                             const std::function<std::vector<Placement>(uint32_t)>& placements,
-                            const std::vector<gpu::SparseImage*>& images);
-  BrickUpload upload_coarse_bricks(const std::vector<uint32_t>& bricks);
+                            const std::vector<gpu::SparseImage*>& images, const DecodedBricks* decoded = nullptr);
+  BrickUpload upload_coarse_bricks(const std::vector<uint32_t>& bricks, const DecodedBricks* decoded = nullptr);
+  std::vector<Placement> fine_placements(uint32_t brick) const;
   bool allow_direct_upload_ = true, direct_upload_ = false, release_host_pages_ = false;
   const ScvReader* reader_ = nullptr;
   LevelResidency fine_;  // the level drawn (its bricks, summaries and resident set)

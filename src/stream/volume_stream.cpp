@@ -1,0 +1,258 @@
+#include "stream/volume_stream.hpp"
+
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <chrono>
+
+#include "core/block_grid.hpp"
+#include "core/error.hpp"
+
+namespace sparsecast {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
+uint32_t key_level(uint64_t key) { return uint32_t(key >> 32); }
+uint32_t key_brick(uint64_t key) { return uint32_t(key & 0xffffffffu); }
+
+}  // namespace
+
+VolumeStream::VolumeStream(VolumeRenderer& renderer, const ScvReader& reader, StreamRequest request,
+                           std::vector<float> lut)
+    : renderer_(renderer), reader_(reader), request_(std::move(request)), lut_(std::move(lut)) {
+  request_.progressive = true;
+  request_.prefix = opacity_prefix(lut_);
+  plan_ = plan_stream(reader_, request_);
+  start_fresh();
+  thread_ = std::thread([this] { worker(); });
+}
+
+VolumeStream::~VolumeStream() {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stop_ = true;
+  }
+  wake_.notify_all();
+  if (thread_.joinable()) thread_.join();
+}
+
+void VolumeStream::set_bytes_in_flight(uint64_t bytes) {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    bytes_in_flight_ = std::max<uint64_t>(bytes, 1);
+  }
+  wake_.notify_all();
+}
+
+void VolumeStream::start_fresh() {
+  renderer_.set_sparse_apron(request_.apron);
+  renderer_.set_residency_prefix(request_.prefix);
+  const std::vector<uint8_t> none(plan_.bricks.brick_count(), 0);
+  const ResidencyStats s = renderer_.upload_sparse(reader_, plan_.level, request_.mapping, plan_.block, none,
+                                                   plan_.split, plan_.stand_in ? &*plan_.stand_in : nullptr,
+                                                   plan_.summaries);
+  if (s.bricks_failed && first_error_.empty()) first_error_ = s.first_error;
+  stand_in_target_ = plan_.stand_in ? plan_.stand_in->resident : std::vector<uint8_t>{};
+  failed_.assign(plan_.bricks.brick_count(), 0);
+  // The stand-in was uploaded whole: what is planned and not resident could not be read.
+  stand_in_failed_.assign(stand_in_target_.size(), 0);
+  for (size_t i = 0; i < stand_in_target_.size(); ++i)
+    if (stand_in_target_[i] && !renderer_.stand_in_residency().resident[i]) stand_in_failed_[i] = 1, ++failed_total_;
+  renderer_.set_lut(lut_);
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    ready_.clear();
+    ready_bytes_ = 0;
+  }
+  queue_missing();
+}
+
+void VolumeStream::queue_missing() {
+  const LevelResidency& fine = renderer_.level_residency();
+  const LevelResidency& coarse = renderer_.stand_in_residency();
+  std::deque<uint64_t> queue;
+  // The stand-in's missing bricks first (they make the image complete), then the level drawn in
+  // the plan's priority (in view, nearest first).
+  if (plan_.stand_in)
+    for (uint32_t i = 0; i < stand_in_target_.size(); ++i)
+      if (stand_in_target_[i] && !coarse.resident[i] && !stand_in_failed_[i]) queue.push_back(VolumeRenderer::brick_key(coarse.level, i));
+  for (uint32_t i : plan_.plan.order)
+    if (!fine.resident[i] && !failed_[i]) queue.push_back(VolumeRenderer::brick_key(plan_.level, i));
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    std::erase_if(queue, [&](uint64_t k) { return ready_.count(k) != 0; });
+    queue_ = std::move(queue);
+  }
+  wake_.notify_all();
+}
+
+void VolumeStream::worker() {
+  constexpr size_t kBatch = 64;  // bricks decoded in one parallel loop
+  for (;;) {
+    std::vector<uint64_t> batch;
+    {
+      std::unique_lock<std::mutex> lock(mutex_);
+      wake_.wait(lock, [&] { return stop_ || (!queue_.empty() && ready_bytes_ < bytes_in_flight_); });
+      if (stop_) return;
+      while (!queue_.empty() && batch.size() < kBatch) batch.push_back(queue_.front()), queue_.pop_front();
+      decoding_ = batch.size();
+    }
+    std::vector<VolumeRenderer::DecodedBrick> out(batch.size());
+    tbb::parallel_for(size_t(0), batch.size(), [&](size_t k) {
+      out[k] = VolumeRenderer::decode_brick(reader_, key_level(batch[k]), key_brick(batch[k]));
+    });
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      for (size_t k = 0; k < batch.size(); ++k) {
+        ready_bytes_ += out[k].texels.size();
+        ready_[batch[k]] = std::move(out[k]);
+      }
+      decoding_ = 0;
+    }
+    drained_.notify_all();
+  }
+}
+
+bool VolumeStream::wait_ready(uint64_t bricks, double timeout_ms) {
+  std::unique_lock<std::mutex> lock(mutex_);
+  return drained_.wait_for(lock, std::chrono::duration<double, std::milli>(timeout_ms), [&] {
+    return ready_.size() >= bricks || (queue_.empty() && decoding_ == 0);
+  });
+}
+
+StreamStep VolumeStream::pump(double slice_ms, uint64_t max_bricks) {
+  StreamStep step;
+  const auto t0 = Clock::now();
+  const LevelResidency& fine_now = renderer_.level_residency();
+  std::vector<uint8_t> fine = fine_now.resident;
+  // Bricks the plan dropped go first: binds never push the resident set over the budget.
+  for (size_t i = 0; i < fine.size(); ++i)
+    if (fine[i] && !plan_.plan.resident[i]) fine[i] = 0;
+  std::vector<uint8_t> coarse = renderer_.stand_in_residency().resident;
+  for (size_t i = 0; i < coarse.size() && i < stand_in_target_.size(); ++i)
+    if (coarse[i] && !stand_in_target_[i]) coarse[i] = 0;
+  const uint32_t coarse_level = plan_.stand_in ? plan_.stand_in->level : ~0u;
+  // Take what the workers decoded, up to what the slice allows at the measured rate.
+  const uint64_t take = std::min<uint64_t>(max_bricks, std::max<uint64_t>(1, uint64_t(slice_ms * bricks_per_ms_)));
+  VolumeRenderer::DecodedBricks batch;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (auto it = ready_.begin(); it != ready_.end() && batch.size() < take;) {
+      const uint32_t level = key_level(it->first), i = key_brick(it->first);
+      const bool wanted = (level == plan_.level && i < fine.size() && plan_.plan.resident[i] && !fine[i]) ||
+                          (level == coarse_level && i < coarse.size() && stand_in_target_[i] && !coarse[i]);
+      ready_bytes_ -= it->second.texels.size();
+      if (wanted) batch.emplace(it->first, std::move(it->second));
+      it = ready_.erase(it);
+    }
+  }
+  wake_.notify_all();
+  std::vector<uint32_t> fine_new, coarse_new;
+  for (const auto& [key, b] : batch) {
+    if (key_level(key) == plan_.level) fine[key_brick(key)] = 1, fine_new.push_back(key_brick(key));
+    else coarse[key_brick(key)] = 1, coarse_new.push_back(key_brick(key));
+  }
+  if (plan_.stand_in && coarse != renderer_.stand_in_residency().resident) {
+    const ResidencyStats s = renderer_.update_stand_in(coarse, &batch);
+    step.stand_in_bound = s.bricks_bound;
+    step.stand_in_unbound = s.bricks_unbound;
+    step.bricks_failed += s.bricks_failed;
+    if (s.bricks_failed && first_error_.empty()) first_error_ = s.first_error;
+    for (uint32_t i : coarse_new)
+      if (!renderer_.stand_in_residency().resident[i] && !stand_in_failed_[i]) stand_in_failed_[i] = 1, ++failed_total_;
+    step.changed = true;
+  }
+  if (fine != renderer_.level_residency().resident || lut_dirty_) {
+    const ResidencyStats s = renderer_.update_residency(fine, &batch);
+    step.bricks_bound = s.bricks_bound;
+    step.bricks_unbound = s.bricks_unbound;
+    step.bricks_failed += s.bricks_failed;
+    if (s.bricks_failed && first_error_.empty()) first_error_ = s.first_error;
+    // Bricks that could not be read stay out (counted once, not retried until a fresh upload).
+    for (uint32_t i : fine_new)
+      if (!renderer_.level_residency().resident[i] && !failed_[i]) failed_[i] = 1, ++failed_total_;
+    step.changed = true;
+  }
+  step.apply_ms = ms_since(t0);
+  if (!batch.empty() && step.apply_ms > 0)
+    bricks_per_ms_ = std::clamp(0.5 * bricks_per_ms_ + 0.5 * double(batch.size()) / step.apply_ms, 1.0, 1e5);
+  if (step.changed || lut_dirty_) {
+    const MapBuildTimes m = renderer_.set_lut(lut_);
+    step.maps_ms = m.occupancy_ms + m.distance_ms;
+    step.changed = true;
+    lut_dirty_ = false;
+  }
+  return step;
+}
+
+void VolumeStream::replan() {
+  StreamPlan next = plan_stream(reader_, request_);
+  const bool same = next.level == plan_.level && next.block == plan_.block && next.split.images == plan_.split.images &&
+                    next.split.slab_depth == plan_.split.slab_depth && bool(next.stand_in) == bool(plan_.stand_in) &&
+                    (!next.stand_in || next.stand_in->level == plan_.stand_in->level);
+  plan_ = std::move(next);
+  if (!same) {
+    start_fresh();
+    return;
+  }
+  renderer_.set_residency_prefix(request_.prefix);
+  stand_in_target_ = plan_.stand_in ? plan_.stand_in->resident : std::vector<uint8_t>{};
+  lut_dirty_ = true;  // the next pump re-derives the ranges and LOD map for the new table
+  queue_missing();
+}
+
+void VolumeStream::set_view(const Camera& camera) {
+  request_.camera = camera;
+  replan();
+}
+
+void VolumeStream::set_transfer_function(std::vector<float> lut) {
+  lut_ = std::move(lut);
+  request_.prefix = opacity_prefix(lut_);
+  replan();
+}
+
+void VolumeStream::finish() {
+  for (;;) {
+    wait_ready(1, 100.0);
+    pump(1e9);
+    if (progress().complete()) return;
+  }
+}
+
+StreamProgress VolumeStream::progress() const {
+  StreamProgress p;
+  const LevelResidency& fine = renderer_.level_residency();
+  const LevelResidency& coarse = renderer_.stand_in_residency();
+  p.level = plan_.level;
+  p.has_stand_in = bool(plan_.stand_in);
+  p.stand_in_level = plan_.stand_in ? plan_.stand_in->level : 0;
+  for (size_t i = 0; i < fine.resident.size(); ++i) {
+    p.bricks_planned += plan_.plan.resident[i];
+    p.bricks_resident += fine.resident[i];
+    p.bricks_pending += plan_.plan.resident[i] && !fine.resident[i] && !failed_[i];
+  }
+  if (plan_.stand_in)
+    for (size_t i = 0; i < coarse.resident.size(); ++i) {
+      p.stand_in_bricks += coarse.resident[i];
+      // A stand-in brick that failed is unbound again: it is not pending any more.
+      p.bricks_pending += i < stand_in_target_.size() && stand_in_target_[i] && !coarse.resident[i] &&
+                          !stand_in_failed_[i];
+    }
+  p.bricks_failed = failed_total_;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    p.bytes_in_flight = ready_bytes_;
+  }
+  const std::vector<uint8_t>& lod = renderer_.lod_map();
+  p.blocks_coarse = uint64_t(std::count(lod.begin(), lod.end(), uint8_t(1)));
+  p.blocks_fine = renderer_.grid().block_count() - p.blocks_coarse;
+  p.bytes_resident = renderer_.resident_bytes();
+  p.budget_bytes = request_.budget_bytes;
+  p.overhead_bytes = plan_.overhead_bytes;
+  p.blocks_uncovered = renderer_.uncovered_blocks();
+  return p;
+}
+
+}  // namespace sparsecast

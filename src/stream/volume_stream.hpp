@@ -1,0 +1,117 @@
+#pragma once
+// The streaming engine (issue 12): bricks flow from the file to the device while frames are
+// drawn. A worker thread reads, CRC-checks and decompresses the planned bricks (TBB, in priority
+// order, at most kBytesInFlight ahead); between frames pump() binds and writes what is ready
+// within a time slice and rebuilds the maps, so a frame never waits on I/O. set_view and
+// set_transfer_function re-plan (plan_stream) and bind and unbind exactly the difference.
+//
+//   VolumeStream stream(renderer, reader, request, lut);   // the stand-in is resident: complete
+//   while (!stream.progress().complete()) { stream.pump(8.0); renderer.render(stream.rays(), s); }
+#include <atomic>
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "render/volume_renderer.hpp"
+#include "stream/stream_plan.hpp"
+
+namespace sparsecast {
+
+struct StreamProgress {
+  uint32_t level = 0, stand_in_level = 0;
+  bool has_stand_in = false;
+  uint64_t bricks_planned = 0;    // bricks of the level drawn that the plan keeps resident
+  uint64_t bricks_resident = 0;   // of them, bound and written
+  uint64_t bricks_pending = 0;    // planned, not yet resident (queued, decoding or decoded)
+  uint64_t bricks_failed = 0;     // could not be read (counted once per brick)
+  uint64_t bytes_in_flight = 0;   // decoded, waiting for pump()
+  uint64_t stand_in_bricks = 0;   // resident bricks of the stand-in
+  uint64_t blocks_fine = 0, blocks_coarse = 0;  // the level mix over the renderer's blocks
+  uint64_t bytes_resident = 0, budget_bytes = 0, overhead_bytes = 0;
+  uint64_t blocks_uncovered = 0;  // occupied blocks drawn by no level (0 unless bricks failed)
+  bool complete() const { return bricks_pending == 0; }
+};
+
+// What one pump() did.
+struct StreamStep {
+  uint64_t bricks_bound = 0, bricks_unbound = 0, bricks_failed = 0;
+  uint64_t stand_in_bound = 0, stand_in_unbound = 0;
+  double apply_ms = 0, maps_ms = 0;  // binding + writing; map rebuild
+  bool changed = false;
+};
+
+class VolumeStream {
+ public:
+  // Plans (request.progressive is forced on: frames start from the stand-in), uploads the
+  // stand-in synchronously (the first image is complete), builds the maps, starts the worker.
+  VolumeStream(VolumeRenderer& renderer, const ScvReader& reader, StreamRequest request, std::vector<float> lut);
+  ~VolumeStream();
+  VolumeStream(const VolumeStream&) = delete;
+  VolumeStream& operator=(const VolumeStream&) = delete;
+
+  // Re-plan for a new camera or table. When the level drawn, its block size or the stand-in level
+  // stays, only the difference is bound and unbound (at the next pumps); otherwise the volume is
+  // uploaded afresh (the stand-in synchronously).
+  void set_view(const Camera& camera);
+  void set_transfer_function(std::vector<float> lut);
+
+  // Applies decoded bricks for at most ~slice_ms (at least one batch when any is ready), unbinds
+  // bricks the plan dropped, rebuilds the maps when anything changed. Never reads the file for
+  // the level drawn; stand-in changes after a re-plan are decoded ahead the same way.
+  // `max_bricks`: at most this many bricks in this step (batches of a fixed size).
+  StreamStep pump(double slice_ms, uint64_t max_bricks = ~0ull);
+  // Waits up to timeout_ms until at least `bricks` are decoded (or nothing more will be);
+  // false on time-out. Never needed before a frame: pump() takes what is there.
+  bool wait_ready(uint64_t bricks, double timeout_ms);
+  // Waits (for tests and one-shot renders) until everything planned is resident or failed.
+  void finish();
+  // The decoded backlog at which the worker pauses (default kBytesInFlight).
+  void set_bytes_in_flight(uint64_t bytes);
+  const std::string& first_error() const { return first_error_; }
+
+  StreamProgress progress() const;
+  const StreamPlan& plan() const { return plan_; }
+  const ViewRays& rays() const { return plan_.rays; }
+  const std::vector<float>& lut() const { return lut_; }
+  // Fine bricks in the order the worker decodes them (the plan's priority).
+  const std::vector<uint32_t>& order() const { return plan_.plan.order; }
+
+  // The largest decoded backlog: the worker stops decoding ahead beyond it.
+  static constexpr uint64_t kBytesInFlight = 256ull << 20;
+
+ private:
+  void replan();
+  void start_fresh();                 // upload_sparse with the stand-in, nothing fine
+  void queue_missing();               // (re)fills the worker's queue from the plan
+  void worker();
+
+  VolumeRenderer& renderer_;
+  const ScvReader& reader_;
+  StreamRequest request_;
+  std::vector<float> lut_;
+  StreamPlan plan_;
+  std::vector<uint8_t> stand_in_target_;  // the stand-in's planned bricks
+  uint64_t failed_total_ = 0;
+  std::vector<uint8_t> failed_;          // fine bricks that could not be read (not retried)
+  std::vector<uint8_t> stand_in_failed_; // the same for the stand-in
+  std::string first_error_;
+  bool lut_dirty_ = false;               // a new table: ranges, LOD map and maps to re-derive
+  double bricks_per_ms_ = 50.0;          // measured apply rate, for the time slice
+
+  // Shared with the worker.
+  mutable std::mutex mutex_;
+  std::condition_variable wake_, drained_;
+  std::deque<uint64_t> queue_;           // brick keys to decode, highest priority first
+  VolumeRenderer::DecodedBricks ready_;
+  uint64_t ready_bytes_ = 0;
+  uint64_t decoding_ = 0;                // taken from the queue, not yet in ready_
+  uint64_t bytes_in_flight_ = kBytesInFlight;
+  bool stop_ = false;
+  std::thread thread_;
+};
+
+}  // namespace sparsecast
