@@ -421,7 +421,7 @@ TEST_F(Cli, ProgressiveStreamingEndsInTheOneShotImage) {
     EXPECT_EQ(last, j["bricks_missing"].get<uint64_t>());
     if (!budget.empty()) {
       EXPECT_GT(last, 0u);
-      EXPECT_EQ(j["coarse_level"], 1);
+      EXPECT_FALSE(j["coarse_level"].is_null());
     }
   }
   expect_clean_failure("render " + vol + " -o " + dir_.file("x.png") + " --progressive 2");

@@ -194,16 +194,17 @@ TEST_F(Hostile, ACorruptCoarseStandInBrickIsReportedAndTheFrameStillRenders) {
   Result r = run("render " + scv + " -o " + dir_.file("ok.png") + common);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto j = stats(st);
-  ASSERT_EQ(j["coarse_level"], 1) << "the budget must make level 1 stand in";
+  ASSERT_FALSE(j["coarse_level"].is_null()) << "the budget must make a coarser level stand in";
+  const uint32_t coarse = j["coarse_level"].get<uint32_t>();
   const uint64_t coarse_resident = j["coarse_bricks_resident"].get<uint64_t>();
   ScvPatch bad = ScvPatch::load(scv);
-  ASSERT_TRUE(bad.corrupt_brick_payload(1, 60));
+  ASSERT_TRUE(bad.corrupt_brick_payload(coarse, 60));
   bad.save(dir_.file("bad.scv"));
   for (const std::string mode : {"", " --progressive 2"}) {
     r = run("render " + dir_.file("bad.scv") + " -o " + dir_.file("b.png") + common + mode);
     EXPECT_FALSE(r.signalled);
     EXPECT_EQ(r.exit_code, 0) << mode << ": " << r.err;  // exited 1 before: the coarse path did not catch it
-    EXPECT_NE(r.err.find("of level 1 is corrupt"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("of level " + std::to_string(coarse) + " is corrupt"), std::string::npos) << r.err;
     j = stats(st);
     EXPECT_GE(j["bricks_failed"].get<uint64_t>(), 1u) << mode;
     if (mode.empty()) {

@@ -49,8 +49,6 @@ void run_render(const RenderOptions& o) {
       std::fprintf(stderr, "progressive: %u batches requested, %u used (one per needed brick at most)\n", o.progressive,
                    batches);
     const uint64_t per_batch = (planned + batches - 1) / batches;
-    // The worker may decode a whole batch ahead while the frame renders.
-    stream.set_bytes_in_flight(std::max<uint64_t>(VolumeStream::kBytesInFlight, 2 * per_batch * renderer.page_bytes()));
     uint64_t failed = 0;
     double largest_wait_ms = 0;
     auto record = [&](const StreamStep& st, double wait_ms, double frame_ms) {
@@ -71,13 +69,26 @@ void run_render(const RenderOptions& o) {
     for (unsigned step = 1; step <= batches && !stream.progress().complete(); ++step) {
       // The one-shot command has nothing else to draw: it waits for a batch here, between frames
       // (a viewer would draw frames with what is resident instead).
+      // The decoded backlog stays under VolumeStream::kBytesInFlight: a batch is applied in as
+      // many pumps as that takes, the worker decoding the next bricks meanwhile.
       const auto tw = std::chrono::steady_clock::now();
-      const uint64_t pending = stream.progress().bricks_pending;
-      while (!stream.wait_ready(std::min(per_batch, pending), 1000.0)) {
+      const uint64_t target = std::min<uint64_t>(uint64_t(step) * per_batch, planned);
+      StreamStep st;
+      double wait_ms = 0;
+      while (stream.progress().bricks_resident + stream.progress().bricks_failed < target &&
+             !stream.progress().complete()) {
+        const auto ts = std::chrono::steady_clock::now();
+        stream.wait_ready(target - stream.progress().bricks_resident, 1000.0);
+        wait_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - ts).count();
+        const StreamStep part = stream.pump(1e9, target - stream.progress().bricks_resident, true);
+        st.bricks_bound += part.bricks_bound;
+        st.bricks_failed += part.bricks_failed;
+        st.apply_ms += part.apply_ms;
+        st.maps_ms += part.maps_ms;
       }
-      const double wait_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - tw).count();
+      (void)tw;
+      st.maps_ms += stream.rebuild_maps();
       largest_wait_ms = std::max(largest_wait_ms, wait_ms);
-      const StreamStep st = stream.pump(1e9, step == batches ? ~0ull : per_batch);
       if (st.bricks_failed && !failed)
         std::fprintf(stderr, "warning: bricks could not be read and are not drawn (first: %s)\n",
                      stream.first_error().c_str());
@@ -152,7 +163,11 @@ void run_render(const RenderOptions& o) {
   stats["host_memory"] = host_memory_json();
   stats["time_to_first_frame_ms"] = first_frame_ms;
   stats["time_to_complete_frame_ms"] = complete_frame_ms;
-  if (o.progressive) stats["progressive"] = progressive;
+  if (o.progressive) {
+    stats["progressive"] = progressive;
+    stats["stream_plan_ms"] = gpu.stream->timings().plan_ms;
+    stats["stream_start_ms"] = gpu.stream->timings().start_ms;
+  }
   write_text_file(o.stats, stats.dump(2) + "\n");
 }
 

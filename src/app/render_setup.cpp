@@ -150,34 +150,12 @@ SceneRenderer::SceneRenderer(const Scene& scene)
     request.spacing = scene.info.spacing;
     request.width = scene.settings.width;
     request.height = scene.settings.height;
-    request.progressive = scene.progressive != 0;
-    if (scene.progressive) {
-      // Streaming: the engine plans, uploads the stand-in (the first frame is complete) and
-      // decodes the fine bricks on its worker while frames render (cmd_render's loop).
-      stream = std::make_unique<VolumeStream>(renderer, reader, request, scene.lut);
-      const StreamPlan& sp = stream->plan();
-      level = sp.level;
-      block = sp.block;
-      rays = sp.rays;
-      plan = sp.plan;
-      overhead_bytes = sp.overhead_bytes;
-      bytes_dense = uint64_t(make_brick_grid(h.dims, h.brick).brick_count()) * sp.page_bytes;
-      residency_note = sp.note;
-      std::fprintf(stderr, "%s\n", residency_note.c_str());
-      const StreamProgress progress = stream->progress();
-      if (sp.stand_in) coarse_level = sp.stand_in->level, coarse_bricks_resident = progress.stand_in_bricks;
-      progressive_order = sp.plan.order;
-      volume_images = sp.split.images;
-      upload.bricks_failed = progress.bricks_failed;
-      upload.coarse_bricks_failed = progress.bricks_failed;
-      upload.first_error = stream->first_error();
-      if (upload.bricks_failed)
-        std::fprintf(stderr, "warning: %llu bricks of the stand-in could not be read (first: %s)\n",
-                     (unsigned long long)upload.bricks_failed, upload.first_error.c_str());
-      setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-      return;
-    }
-    StreamPlan sp = plan_stream(reader, request);
+    // One engine for every sparse render: it plans, uploads the stand-in (the first frame is
+    // complete) and decodes the fine bricks on its worker while frames render. --progressive
+    // draws frames as they arrive (cmd_render's loop); otherwise everything planned is made
+    // resident before the one frame.
+    stream = std::make_unique<VolumeStream>(renderer, reader, request, scene.lut);
+    const StreamPlan& sp = stream->plan();
     level = sp.level;
     block = sp.block;
     rays = sp.rays;
@@ -186,25 +164,23 @@ SceneRenderer::SceneRenderer(const Scene& scene)
     bytes_dense = uint64_t(make_brick_grid(h.dims, h.brick).brick_count()) * sp.page_bytes;
     residency_note = sp.note;
     std::fprintf(stderr, "%s\n", residency_note.c_str());
-    if (sp.stand_in) coarse_level = sp.stand_in->level, coarse_bricks_resident = sp.coarse_bricks;
-    std::vector<uint8_t> first = plan.resident;
-    if (scene.progressive) {
-      progressive_order = plan.order;  // the plan's priority: in view, then nearest
-      first.assign(plan.resident.size(), 0);
-    }
-    renderer.set_sparse_apron(request.apron);
-    renderer.set_residency_prefix(request.prefix);
-    upload = renderer.upload_sparse(reader, level, scene.mapping, block, first, sp.split,
-                                    sp.stand_in ? &*sp.stand_in : nullptr, std::move(sp.summaries));
-    if (upload.bricks_failed) {
+    if (sp.stand_in) coarse_level = sp.stand_in->level;
+    progressive_order = sp.plan.order;
+    volume_images = sp.split.images;
+    if (!scene.progressive) stream->finish();
+    const StreamProgress progress = stream->progress();
+    coarse_bricks_resident = progress.stand_in_bricks;
+    upload = stream->totals();
+    upload.bricks_failed = progress.bricks_failed;
+    upload.first_error = stream->first_error();
+    plan.bricks_resident = progress.bricks_resident;
+    plan.bricks_missing = plan.bricks_needed - progress.bricks_resident;
+    if (upload.bricks_failed)
       std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
                    (unsigned long long)upload.bricks_failed, upload.first_error.c_str());
-      const uint64_t fine_failed = upload.bricks_failed - upload.coarse_bricks_failed;
-      plan.bricks_resident -= fine_failed;
-      plan.bricks_missing += fine_failed;
-      coarse_bricks_resident -= upload.coarse_bricks_failed;
-    }
-    volume_images = sp.split.images;
+    maps = stream->last_maps();
+    setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    return;
   }
   maps = renderer.set_lut(scene.lut);
   setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();

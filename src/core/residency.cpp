@@ -5,6 +5,8 @@
 #include <numeric>
 #include <tuple>
 
+#include <tbb/parallel_for.h>
+
 #include "core/checked.hpp"
 #include "core/error.hpp"
 
@@ -135,14 +137,16 @@ std::vector<uint32_t> sparse_block_ranges(const std::vector<uint32_t>& summary_r
       grid.volume != bricks.dims || resident.size() != bricks.brick_count())
     throw Error("internal error: block summaries, block grid and brick grid do not match");
   std::vector<uint32_t> merged = merge_block_ranges(summary_ranges, summary_grid, grid);
-  size_t i = 0;
-  for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+  // Layers in parallel: each block is decided alone.
+  tbb::parallel_for(uint32_t(0), grid.map[2], [&](uint32_t bz) {
+    size_t i = size_t(bz) * grid.map[1] * grid.map[0];
     for (uint32_t by = 0; by < grid.map[1]; ++by)
       for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
         bool all_resident = true;
         for_bricks_of_block(grid, bricks, bx, by, bz, [&](size_t k) { all_resident = all_resident && resident[k]; }, apron);
         if (!all_resident) merged[i] = kBlockNotResident;
       }
+  });
   return merged;
 }
 
@@ -344,8 +348,8 @@ void multires_block_ranges(const std::vector<uint32_t>& fine_ranges, const Block
   if (prefix) fine_merged = merge_block_ranges(fine_ranges, fine_summary_grid, grid);
   ranges = sparse_block_ranges(fine_ranges, fine_summary_grid, grid, fine_bricks, fine_resident, apron.fine);
   lod.assign(grid.block_count(), 0);
-  size_t i = 0;
-  for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+  tbb::parallel_for(uint32_t(0), grid.map[2], [&](uint32_t bz) {
+    size_t i = size_t(bz) * grid.map[1] * grid.map[0];
     for (uint32_t by = 0; by < grid.map[1]; ++by)
       for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
         if (fine_resident_block(grid, fine_bricks, fine_resident, bx, by, bz, apron.fine)) continue;
@@ -358,6 +362,7 @@ void multires_block_ranges(const std::vector<uint32_t>& fine_ranges, const Block
         for_coarse_bricks(f, coarse_bricks, [&](size_t k) { all = all && coarse_resident[k]; });
         ranges[i] = all ? footprint_range(f, coarse_ranges, coarse_grid) : kBlockNotResident;
       }
+  });
 }
 
 }  // namespace sparsecast

@@ -266,18 +266,44 @@ std::vector<uint32_t> ScvReader::read_block_ranges(uint32_t level, const ValueMa
   for (uint32_t s = 0; s < lv.blocks[0]; ++s) tx[s] = target(s, 0);
   for (uint32_t s = 0; s < lv.blocks[1]; ++s) ty[s] = target(s, 1);
   const size_t layer = size_t(lv.blocks[0]) * lv.blocks[1];
+  const size_t vs = voxel_size(header_.type);
+  // Integer samples pack through a table per stored value (the same pack_block_range, computed
+  // once per value: 171 M summaries at 2048 x 2048 x 2612 otherwise cost a floor and a ceil each).
+  std::vector<uint16_t> qlo, qhi;
+  if (header_.type != VoxelType::Float32) {
+    const size_t n = header_.type == VoxelType::UInt8 ? 256 : 65536;
+    qlo.resize(n), qhi.resize(n);
+    for (size_t v = 0; v < n; ++v) {
+      const double x = header_.type == VoxelType::Int16 ? double(int16_t(uint16_t(v))) : double(v);
+      const uint32_t r = pack_block_range(x, x, mapping);
+      qlo[v] = uint16_t(r & 0xffffu), qhi[v] = uint16_t(r >> 16);
+    }
+  }
+  auto raw = [&](const uint8_t* p) -> uint32_t {
+    return header_.type == VoxelType::UInt8 ? *p : uint32_t(scv::get<uint16_t>(p));
+  };
   // One task per target layer: it alone writes that layer, from the summary layers inside it.
   tbb::parallel_for(uint32_t(0), grid.map[2], [&](uint32_t tz) {
     const uint32_t z0 = tz * block_size / sb, z1 = tz + 1 == grid.map[2] ? lv.blocks[2] : (tz + 1) * block_size / sb;
     uint32_t* dst = out.data() + size_t(tz) * grid.map[1] * grid.map[0];
-    for (uint32_t z = z0; z < z1; ++z)
-      for_each_summary_in_layer(level, z, [&](size_t i, double lo, double hi) {
-        const size_t in_layer = i - z * layer;
-        const uint32_t sx = uint32_t(in_layer % lv.blocks[0]), sy = uint32_t(in_layer / lv.blocks[0]);
-        uint32_t& m = dst[size_t(ty[sy]) * grid.map[0] + tx[sx]];
-        const uint32_t r = pack_block_range(lo, hi, mapping);
-        m = std::min(m & 0xffffu, r & 0xffffu) | (std::max(m >> 16, r >> 16) << 16);
-      });
+    for (uint32_t z = z0; z < z1; ++z) {
+      const auto& e = summaries_[level].at(z);
+      const auto chunk = decompress(e.offset, e.bytes, layer * 2 * vs, e.crc,
+                                    "block summaries of layer " + std::to_string(z) + " of level " + std::to_string(level));
+      for (uint32_t sy = 0; sy < lv.blocks[1]; ++sy) {
+        uint32_t* row = dst + size_t(ty[sy]) * grid.map[0];
+        const uint8_t* src = chunk.data() + size_t(sy) * lv.blocks[0] * 2 * vs;
+        for (uint32_t sx = 0; sx < lv.blocks[0]; ++sx, src += 2 * vs) {
+          uint32_t r;
+          if (header_.type == VoxelType::Float32)
+            r = pack_block_range(scv::get<float>(src), scv::get<float>(src + vs), mapping);
+          else
+            r = uint32_t(qlo[raw(src)]) | uint32_t(qhi[raw(src + vs)]) << 16;
+          uint32_t& m = row[tx[sx]];
+          m = std::min(m & 0xffffu, r & 0xffffu) | (std::max(m >> 16, r >> 16) << 16);
+        }
+      }
+    }
   });
   return out;
 }

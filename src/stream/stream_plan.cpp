@@ -45,7 +45,7 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
   p.bricks = make_brick_grid(d, h.brick);
   const BlockGrid grid = make_block_grid(d, block);
   const std::vector<uint8_t> page_cost = split_page_cost(p.bricks, split);
-  const uint64_t overhead = VolumeRenderer::overhead_bytes(d, block, false, d, block);
+  const uint64_t overhead = VolumeRenderer::overhead_bytes(d, block, false, d, block) + r.host_reserve_bytes;
   // The bricks the transfer function needs, from the block summaries merged at the renderer's
   // block size (at B = 4 exactly the file's; larger blocks need a superset, never fewer).
   p.summaries = {grid, reader.read_block_ranges(level, r.mapping, block)};
@@ -70,7 +70,8 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
       const VolumeSplit csplit = plan_split(cbricks, page, r.image_limit, r.max_image_dimension, 1);
       if (!csplit.possible || csplit.slab_depth != 0) continue;  // the stand-in is one image
       const unsigned cblock = coarse_summary_block(block, k, h.block_size);
-      const uint64_t overhead_mr = VolumeRenderer::overhead_bytes(d, block, true, levels[c].dims, block, cblock);
+      const uint64_t overhead_mr =
+          VolumeRenderer::overhead_bytes(d, block, true, levels[c].dims, block, cblock) + r.host_reserve_bytes;
       LevelSummaries csum{make_block_grid(levels[c].dims, cblock), reader.read_block_ranges(c, r.mapping, cblock)};
       const double scale = 1.0 / double(1u << k);
       // The reserve (every coarse brick a substituted block could read) does not depend on the

@@ -27,7 +27,10 @@ namespace sparsecast {
 inline constexpr double kMetadataShare = 0.05;
 // The finest coarser level whose stand-in reserve takes at most this share of the brick budget
 // stands in; if none does, the finest whose reserve fits at all.
-inline constexpr double kStandInShare = 0.5;
+// The stand-in is the safety net that makes every image complete; refinement spends the rest, so
+// a small share: on the 2048 x 2048 x 2612 heart at 4 GiB level 2 (130 MiB, ~2,000 bricks, read
+// in a fraction of a second) rather than level 1 (1 GiB).
+inline constexpr double kStandInShare = 0.125;
 
 struct StreamRequest {
   uint64_t budget_bytes = 0;         // everything resident: bricks, maps, block ranges
@@ -42,6 +45,7 @@ struct StreamRequest {
   Vec3 spacing{1, 1, 1};             // level 0's
   unsigned width = 1, height = 1;
   bool progressive = false;          // frames start from the stand-in alone: keep its whole reserve
+  uint64_t host_reserve_bytes = 0;   // held besides bricks and maps (the stream's decoded backlog)
 };
 
 struct StreamPlan {

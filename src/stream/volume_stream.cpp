@@ -23,9 +23,18 @@ VolumeStream::VolumeStream(VolumeRenderer& renderer, const ScvReader& reader, St
     : renderer_(renderer), reader_(reader), request_(std::move(request)), lut_(std::move(lut)) {
   request_.progressive = true;
   request_.prefix = opacity_prefix(lut_);
+  // The decoded backlog is memory held for the volume: counted in the budget (1/16 of it, at most
+  // kBytesInFlight, at least one brick).
+  const auto& h = reader_.header();
+  page_bytes_ = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
+  bytes_in_flight_ = std::clamp<uint64_t>(request_.budget_bytes / 16, page_bytes_, kBytesInFlight);
+  request_.host_reserve_bytes = bytes_in_flight_;
+  const auto t0 = Clock::now();
   plan_ = plan_stream(reader_, request_);
+  timings_.plan_ms = ms_since(t0);
   start_fresh();
-  thread_ = std::thread([this] { worker(); });
+  timings_.start_ms = ms_since(t0) - timings_.plan_ms;
+  // The worker starts at the first pump(): nothing competes with the first frame for the CPU.
 }
 
 VolumeStream::~VolumeStream() {
@@ -37,14 +46,6 @@ VolumeStream::~VolumeStream() {
   if (thread_.joinable()) thread_.join();
 }
 
-void VolumeStream::set_bytes_in_flight(uint64_t bytes) {
-  {
-    std::lock_guard<std::mutex> lock(mutex_);
-    bytes_in_flight_ = std::max<uint64_t>(bytes, 1);
-  }
-  wake_.notify_all();
-}
-
 void VolumeStream::start_fresh() {
   renderer_.set_sparse_apron(request_.apron);
   renderer_.set_residency_prefix(request_.prefix);
@@ -53,13 +54,14 @@ void VolumeStream::start_fresh() {
                                                    plan_.split, plan_.stand_in ? &*plan_.stand_in : nullptr,
                                                    plan_.summaries);
   if (s.bricks_failed && first_error_.empty()) first_error_ = s.first_error;
+  add_totals(s);
   stand_in_target_ = plan_.stand_in ? plan_.stand_in->resident : std::vector<uint8_t>{};
   failed_.assign(plan_.bricks.brick_count(), 0);
   // The stand-in was uploaded whole: what is planned and not resident could not be read.
   stand_in_failed_.assign(stand_in_target_.size(), 0);
   for (size_t i = 0; i < stand_in_target_.size(); ++i)
     if (stand_in_target_[i] && !renderer_.stand_in_residency().resident[i]) stand_in_failed_[i] = 1, ++failed_total_;
-  renderer_.set_lut(lut_);
+  maps_ = renderer_.set_lut(lut_);
   {
     std::lock_guard<std::mutex> lock(mutex_);
     ready_.clear();
@@ -95,7 +97,10 @@ void VolumeStream::worker() {
       std::unique_lock<std::mutex> lock(mutex_);
       wake_.wait(lock, [&] { return stop_ || (!queue_.empty() && ready_bytes_ < bytes_in_flight_); });
       if (stop_) return;
-      while (!queue_.empty() && batch.size() < kBatch) batch.push_back(queue_.front()), queue_.pop_front();
+      // No more than the backlog has room for (it never exceeds bytes_in_flight_ by a brick).
+      const uint64_t room = std::max<uint64_t>(1, (bytes_in_flight_ - ready_bytes_) / page_bytes_);
+      while (!queue_.empty() && batch.size() < std::min<uint64_t>(kBatch, room))
+        batch.push_back(queue_.front()), queue_.pop_front();
       decoding_ = batch.size();
     }
     std::vector<VolumeRenderer::DecodedBrick> out(batch.size());
@@ -115,13 +120,19 @@ void VolumeStream::worker() {
 }
 
 bool VolumeStream::wait_ready(uint64_t bricks, double timeout_ms) {
+  start_worker();
   std::unique_lock<std::mutex> lock(mutex_);
   return drained_.wait_for(lock, std::chrono::duration<double, std::milli>(timeout_ms), [&] {
-    return ready_.size() >= bricks || (queue_.empty() && decoding_ == 0);
+    return ready_.size() >= bricks || ready_bytes_ >= bytes_in_flight_ || (queue_.empty() && decoding_ == 0);
   });
 }
 
-StreamStep VolumeStream::pump(double slice_ms, uint64_t max_bricks) {
+void VolumeStream::start_worker() {
+  if (!thread_.joinable()) thread_ = std::thread([this] { worker(); });
+}
+
+StreamStep VolumeStream::pump(double slice_ms, uint64_t max_bricks, bool defer_maps) {
+  start_worker();
   StreamStep step;
   const auto t0 = Clock::now();
   const LevelResidency& fine_now = renderer_.level_residency();
@@ -155,6 +166,7 @@ StreamStep VolumeStream::pump(double slice_ms, uint64_t max_bricks) {
   }
   if (plan_.stand_in && coarse != renderer_.stand_in_residency().resident) {
     const ResidencyStats s = renderer_.update_stand_in(coarse, &batch);
+    add_totals(s);
     step.stand_in_bound = s.bricks_bound;
     step.stand_in_unbound = s.bricks_unbound;
     step.bricks_failed += s.bricks_failed;
@@ -165,6 +177,7 @@ StreamStep VolumeStream::pump(double slice_ms, uint64_t max_bricks) {
   }
   if (fine != renderer_.level_residency().resident || lut_dirty_) {
     const ResidencyStats s = renderer_.update_residency(fine, &batch);
+    add_totals(s);
     step.bricks_bound = s.bricks_bound;
     step.bricks_unbound = s.bricks_unbound;
     step.bricks_failed += s.bricks_failed;
@@ -177,13 +190,30 @@ StreamStep VolumeStream::pump(double slice_ms, uint64_t max_bricks) {
   step.apply_ms = ms_since(t0);
   if (!batch.empty() && step.apply_ms > 0)
     bricks_per_ms_ = std::clamp(0.5 * bricks_per_ms_ + 0.5 * double(batch.size()) / step.apply_ms, 1.0, 1e5);
-  if (step.changed || lut_dirty_) {
-    const MapBuildTimes m = renderer_.set_lut(lut_);
-    step.maps_ms = m.occupancy_ms + m.distance_ms;
-    step.changed = true;
-    lut_dirty_ = false;
-  }
+  // Binds alone leave the old maps safe to draw with: a block they mark occupied had every brick
+  // it reads resident, and still has; a block they skip stays skipped (and the LOD map, updated
+  // with the ranges, only turns blocks fine whose fine bricks are resident). Unbinds and a new
+  // table need the maps rebuilt before the next frame.
+  const bool unbound = step.bricks_unbound || step.stand_in_unbound;
+  if (step.changed) maps_dirty_ = true;
+  if (lut_dirty_ || unbound || (maps_dirty_ && !defer_maps)) step.maps_ms = rebuild_maps(), step.changed = true;
   return step;
+}
+
+double VolumeStream::rebuild_maps() {
+  if (!maps_dirty_ && !lut_dirty_) return 0.0;
+  maps_ = renderer_.set_lut(lut_);
+  maps_dirty_ = lut_dirty_ = false;
+  return maps_.occupancy_ms + maps_.distance_ms;
+}
+
+void VolumeStream::add_totals(const ResidencyStats& s) {
+  totals_.bricks_bound += s.bricks_bound;
+  totals_.bricks_unbound += s.bricks_unbound;
+  totals_.bytes_uploaded += s.bytes_uploaded;
+  totals_.bind_ms += s.bind_ms;
+  totals_.upload_ms += s.upload_ms;
+  totals_.direct = totals_.direct || s.direct;
 }
 
 void VolumeStream::replan() {

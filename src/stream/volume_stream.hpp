@@ -62,16 +62,28 @@ class VolumeStream {
   // Applies decoded bricks for at most ~slice_ms (at least one batch when any is ready), unbinds
   // bricks the plan dropped, rebuilds the maps when anything changed. Never reads the file for
   // the level drawn; stand-in changes after a re-plan are decoded ahead the same way.
-  // `max_bricks`: at most this many bricks in this step (batches of a fixed size).
-  StreamStep pump(double slice_ms, uint64_t max_bricks = ~0ull);
-  // Waits up to timeout_ms until at least `bricks` are decoded (or nothing more will be);
+  // `max_bricks`: at most this many bricks in this step (batches of a fixed size). `defer_maps`:
+  // when the step only bound bricks, leave the map rebuild to a later pump or rebuild_maps() (the
+  // old maps stay safe to draw with; see pump).
+  StreamStep pump(double slice_ms, uint64_t max_bricks = ~0ull, bool defer_maps = false);
+  // Rebuilds the occupancy and distance maps if a deferred pump left them behind (ms taken).
+  double rebuild_maps();
+  // Waits up to timeout_ms until at least `bricks` are decoded (or the backlog is full, or
+  // nothing more will be);
   // false on time-out. Never needed before a frame: pump() takes what is there.
   bool wait_ready(uint64_t bricks, double timeout_ms);
   // Waits (for tests and one-shot renders) until everything planned is resident or failed.
   void finish();
-  // The decoded backlog at which the worker pauses (default kBytesInFlight).
-  void set_bytes_in_flight(uint64_t bytes);
   const std::string& first_error() const { return first_error_; }
+  // Start-up: planning (block summaries, needed bricks, stand-in choice) and the stand-in's
+  // upload with the first maps.
+  struct Timings {
+    double plan_ms = 0, start_ms = 0;
+  };
+  const Timings& timings() const { return timings_; }
+  // Everything bound, unbound and uploaded so far (both levels), and the last map build.
+  const ResidencyStats& totals() const { return totals_; }
+  const MapBuildTimes& last_maps() const { return maps_; }
 
   StreamProgress progress() const;
   const StreamPlan& plan() const { return plan_; }
@@ -80,14 +92,19 @@ class VolumeStream {
   // Fine bricks in the order the worker decodes them (the plan's priority).
   const std::vector<uint32_t>& order() const { return plan_.plan.order; }
 
-  // The largest decoded backlog: the worker stops decoding ahead beyond it.
-  static constexpr uint64_t kBytesInFlight = 256ull << 20;
+  // The largest decoded backlog (the worker pauses there); 1/16 of the budget below 2 GiB.
+  static constexpr uint64_t kBytesInFlight = 128ull << 20;
 
  private:
   void replan();
   void start_fresh();                 // upload_sparse with the stand-in, nothing fine
   void queue_missing();               // (re)fills the worker's queue from the plan
   void worker();
+  void start_worker();
+  void add_totals(const ResidencyStats& s);
+  Timings timings_;
+  ResidencyStats totals_;
+  MapBuildTimes maps_;
 
   VolumeRenderer& renderer_;
   const ScvReader& reader_;
@@ -100,6 +117,7 @@ class VolumeStream {
   std::vector<uint8_t> stand_in_failed_; // the same for the stand-in
   std::string first_error_;
   bool lut_dirty_ = false;               // a new table: ranges, LOD map and maps to re-derive
+  bool maps_dirty_ = false;              // bricks bound since the maps were built
   double bricks_per_ms_ = 50.0;          // measured apply rate, for the time slice
 
   // Shared with the worker.
@@ -109,7 +127,8 @@ class VolumeStream {
   VolumeRenderer::DecodedBricks ready_;
   uint64_t ready_bytes_ = 0;
   uint64_t decoding_ = 0;                // taken from the queue, not yet in ready_
-  uint64_t bytes_in_flight_ = kBytesInFlight;
+  uint64_t bytes_in_flight_ = kBytesInFlight;  // counted in the budget (StreamRequest::host_reserve_bytes)
+  uint64_t page_bytes_ = 1;
   bool stop_ = false;
   std::thread thread_;
 };
