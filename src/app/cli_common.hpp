@@ -16,6 +16,7 @@ void parse_range(const std::string& text, double& lo, double& hi);
 void add_render_command(CLI::App& app);
 void add_synth_command(CLI::App& app);
 void add_bench_command(CLI::App& app);
+void add_stream_command(CLI::App& app);  // cmd_stream.cpp
 void add_convert_commands(CLI::App& app);
 void add_sweep_command(CLI::App& app);
 

@@ -17,6 +17,7 @@ int main(int argc, char** argv) {
   sparsecast::app::add_render_command(app);
   sparsecast::app::add_synth_command(app);
   sparsecast::app::add_bench_command(app);
+  sparsecast::app::add_stream_command(app);
   sparsecast::app::add_convert_commands(app);
   sparsecast::app::add_sweep_command(app);
   try {

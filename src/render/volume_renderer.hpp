@@ -1,4 +1,5 @@
 #pragma once
+#include <atomic>
 #include <functional>
 #include <map>
 #include <memory>
@@ -122,6 +123,9 @@ class VolumeRenderer {
   // Reads a resident brick back from its page (the level drawn, or the stand-in): what the
   // shader samples, for checks that pages hold their bricks' bytes.
   std::vector<uint8_t> read_resident_brick(bool stand_in, uint32_t brick) const;
+  // Bricks that an update given `decoded` bricks still had to read from the file (I/O on the
+  // caller's thread): 0 for a stream whose pumps only apply what its worker decoded.
+  uint64_t synchronous_reads() const { return synchronous_reads_.load(); }
   bool sparse() const { return !sparse_images_.empty(); }
   // The direct upload path is used when its start-up probe passes, unless disabled here (tests
   // run both paths) or by SPARSECAST_COPY_UPLOAD=1.
@@ -226,6 +230,7 @@ class VolumeRenderer {
   uint32_t sparse_apron_ = 1;
   std::vector<uint32_t> residency_prefix_;
   uint64_t uncovered_blocks_ = 0;
+  std::atomic<uint64_t> synchronous_reads_{0};
   void count_uncovered();  // from block_ranges_, before they go to the GPU
   std::unique_ptr<gpu::Image> output_;
   std::unique_ptr<gpu::Buffer> readback_;

@@ -59,6 +59,7 @@ VolumeRenderer::BrickUpload VolumeRenderer::upload_bricks(uint32_t level, const 
         }
         texels = &ahead->second.texels;
       } else {
+        if (decoded) ++synchronous_reads_;  // a stream's pump should never get here
         DecodedBrick b = decode_brick(*reader_, level, i);
         if (!b.error.empty()) {
           errors[k] = b.error;

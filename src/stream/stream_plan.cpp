@@ -48,7 +48,8 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
   const uint64_t overhead = VolumeRenderer::overhead_bytes(d, block, false, d, block) + r.host_reserve_bytes;
   // The bricks the transfer function needs, from the block summaries merged at the renderer's
   // block size (at B = 4 exactly the file's; larger blocks need a superset, never fewer).
-  p.summaries = {grid, reader.read_block_ranges(level, r.mapping, block)};
+  p.summaries = {grid, r.cache ? r.cache->get(reader, level, r.mapping, block)
+                               : reader.read_block_ranges(level, r.mapping, block)};
   const std::vector<uint8_t> needed = needed_bricks(occupancy_map(p.summaries.ranges, r.prefix), grid, p.bricks, r.apron);
   uint64_t pages_needed = 0;
   for (size_t i = 0; i < needed.size(); ++i) pages_needed += needed[i] ? page_cost[i] : 0;
@@ -72,7 +73,8 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
       const unsigned cblock = coarse_summary_block(block, k, h.block_size);
       const uint64_t overhead_mr =
           VolumeRenderer::overhead_bytes(d, block, true, levels[c].dims, block, cblock) + r.host_reserve_bytes;
-      LevelSummaries csum{make_block_grid(levels[c].dims, cblock), reader.read_block_ranges(c, r.mapping, cblock)};
+      LevelSummaries csum{make_block_grid(levels[c].dims, cblock),
+                          r.cache ? r.cache->get(reader, c, r.mapping, cblock) : reader.read_block_ranges(c, r.mapping, cblock)};
       const double scale = 1.0 / double(1u << k);
       // The reserve (every coarse brick a substituted block could read) does not depend on the
       // budget: plan once to learn it, and the smallest budget this stand-in allows.
@@ -120,6 +122,19 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
 }
 
 }  // namespace
+
+const std::vector<uint32_t>& SummaryCache::get(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
+                                               unsigned block) {
+  auto it = ranges_.find({level, block});
+  if (it == ranges_.end()) it = ranges_.emplace(std::pair{level, block}, reader.read_block_ranges(level, mapping, block)).first;
+  return it->second;
+}
+
+uint64_t SummaryCache::bytes() const {
+  uint64_t n = 0;
+  for (const auto& [key, r] : ranges_) n += r.size() * sizeof(uint32_t);
+  return n;
+}
 
 StreamPlan plan_stream(const ScvReader& reader, const StreamRequest& r) {
   const auto& h = reader.header();

@@ -10,6 +10,7 @@
 // rest of the budget refines, nearest (largest projected voxel, see plan_residency) first. A
 // budget too small even for the coarsest complete image is refused with the smallest that works.
 #include <cstdint>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -32,6 +33,18 @@ inline constexpr double kMetadataShare = 0.05;
 // in a fraction of a second) rather than level 1 (1 GiB).
 inline constexpr double kStandInShare = 0.125;
 
+// Block summaries merged per (level, block size), kept between plans: they depend on the file and
+// the value mapping, not on the view or the table, so a re-plan reads nothing from the file.
+class SummaryCache {
+ public:
+  const std::vector<uint32_t>& get(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
+                                   unsigned block);
+  uint64_t bytes() const;
+
+ private:
+  std::map<std::pair<uint32_t, unsigned>, std::vector<uint32_t>> ranges_;
+};
+
 struct StreamRequest {
   uint64_t budget_bytes = 0;         // everything resident: bricks, maps, block ranges
   uint64_t image_limit = 0;          // bytes per sparse image
@@ -46,6 +59,7 @@ struct StreamRequest {
   unsigned width = 1, height = 1;
   bool progressive = false;          // frames start from the stand-in alone: keep its whole reserve
   uint64_t host_reserve_bytes = 0;   // held besides bricks and maps (the stream's decoded backlog)
+  SummaryCache* cache = nullptr;     // optional: summaries kept between plans (same file and mapping)
 };
 
 struct StreamPlan {

@@ -29,6 +29,7 @@ VolumeStream::VolumeStream(VolumeRenderer& renderer, const ScvReader& reader, St
   page_bytes_ = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
   bytes_in_flight_ = std::clamp<uint64_t>(request_.budget_bytes / 16, page_bytes_, kBytesInFlight);
   request_.host_reserve_bytes = bytes_in_flight_;
+  request_.cache = &summaries_;
   const auto t0 = Clock::now();
   plan_ = plan_stream(reader_, request_);
   timings_.plan_ms = ms_since(t0);

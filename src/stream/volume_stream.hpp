@@ -103,6 +103,7 @@ class VolumeStream {
   void start_worker();
   void add_totals(const ResidencyStats& s);
   Timings timings_;
+  SummaryCache summaries_;  // re-plans read no summaries from the file
   ResidencyStats totals_;
   MapBuildTimes maps_;
 
