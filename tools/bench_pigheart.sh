@@ -3,10 +3,10 @@
 # 2048x2048x2612 uint8 organ (10.4 GB) to disk, convert makes the brick file, render draws it on
 # lavapipe from sparse images under a budget below the dense size, once per ESS mode. Prints a
 # Markdown summary; the JSON stats stay in out/bench/pigheart/. Needs ~13 GB of disk and ~10 GB RAM.
-#   tools/bench_pigheart.sh [BUDGET...]   (default: 8G 4G; the dense size is 10.25 GiB of pages)
+#   tools/bench_pigheart.sh [BUDGET...]   (default: 4G; the dense size is 10.25 GiB of pages)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-BUDGETS=${*:-8G 4G}
+BUDGETS=${*:-4G}
 OUT=out/bench/pigheart
 mkdir -p "$OUT"
 [ -x build/sparsecast ] || bash tools/build.sh
@@ -26,7 +26,7 @@ fi
 ./build/sparsecast info "$SCV" --tf "$TF" --json > "$OUT/info.json"
 RUNS=()
 for budget in $BUDGETS; do
-  for ess in chebyshev block; do
+  for ess in chebyshev; do
     name=${budget}_$ess
     timed "$OUT/render_$name.time" ./build/sparsecast render "$SCV" --tf "$TF" --budget "$budget" --ess "$ess" \
       --size 1024x1024 --frames 3 -o "$OUT/heart_$name.png" --stats "$OUT/render_$name.json" >&2
@@ -69,12 +69,22 @@ for name in runs:
 print()
 print("residency note:", j["residency_note"])
 p = json.load(open(os.path.join(out, "render_progressive.json")))
+b = p["budget_bytes"]
+m = p["host_memory"]
+foot = m["RssAnon_bytes"] + m["RssFile_bytes"] + p["page_pool_bytes"]
 print()
-print(f"progressive (--progressive 4, chebyshev, budget {p['budget_bytes']/2**30:.2f} GiB): first frame (coarse stand-in) "
-      f"{p['time_to_first_frame_ms']/1e3:.1f} s, complete frame {p['time_to_complete_frame_ms']/1e3:.1f} s")
+print(f"progressive (--progressive 4, chebyshev, budget {b/2**30:.2f} GiB, blocks of {p['block']}): "
+      f"first complete (stand-in, level {p['coarse_level']}) frame {p['time_to_first_frame_ms']/1e3:.2f} s "
+      f"(plan {p['stream_plan_ms']/1e3:.2f} s, stand-in upload + maps {p['stream_start_ms']/1e3:.2f} s, "
+      f"frame {p['progressive'][0]['frame_ms']/1e3:.2f} s); full budgeted quality {p['time_to_complete_frame_ms']/1e3:.1f} s; "
+      f"metadata {p['overhead_bytes']/2**20:.0f} MiB = {100*p['overhead_bytes']/b:.1f} % of the budget; "
+      f"fine bricks resident {p['bricks_resident']} ({p['bricks_resident']/14521:.2f}x the 14,521 of 2026-12-15); "
+      f"footprint at the end {foot/2**30:.2f} GiB = {foot/b:.2f} x budget (peak RSS {m['VmHWM_bytes']/2**30:.2f} GiB)")
 print()
-print("| step | fine bricks resident | needed bricks missing | upload ms | bind ms | maps ms | frame ms |")
-print("|---|---|---|---|---|---|---|")
+print("| step | t s | fine bricks resident | needed missing | blocks fine / coarse | uncovered | wait ms | apply ms | maps ms | frame ms |")
+print("|---|---|---|---|---|---|---|---|---|---|")
 for k, st in enumerate(p["progressive"]):
-    print(f"| {k} | {st['bricks_resident']} | {st['bricks_missing']} | {st['upload_ms']:.0f} | {st['bind_ms']:.0f} | {st['maps_ms']:.0f} | {st['frame_ms']:.0f} |")
+    print(f"| {k} | {st['t_ms']/1e3:.1f} | {st['bricks_resident']} | {st['bricks_missing']} | {st['blocks_fine']} / "
+          f"{st['blocks_coarse']} | {st['blocks_uncovered']} | {st['wait_ms']:.0f} | {st['apply_ms']:.0f} | "
+          f"{st['maps_ms']:.0f} | {st['frame_ms']:.0f} |")
 PY

@@ -41,15 +41,15 @@ uint64_t only_in(const std::vector<uint8_t>& a, const std::vector<uint8_t>& b) {
 }
 
 void run_stream(const StreamOptions& o) {
+  if (o.views == 0 || o.frames < o.views) throw Error("--frames must be at least --views (and --views at least 1)");
+  if (o.tf_changes > o.views) throw Error("--tf-changes must be at most --views");
+  if (!(o.slice_ms > 0)) throw Error("--slice-ms must be positive");
   SceneOptions so = merge_scene_file(o.scene);
   so.scene.clear();
   if (so.residency == "dense") throw Error("stream needs --residency sparse or auto");
   so.residency = "sparse";
   Scene scene = load_scene(so, {o.json});
   if (!scene.reader) throw Error("stream needs a brick file (.scv): convert the volume first");
-  if (o.views == 0 || o.frames < o.views) throw Error("--frames must be at least --views (and --views at least 1)");
-  if (o.tf_changes > o.views) throw Error("--tf-changes must be at most --views");
-  if (!(o.slice_ms > 0)) throw Error("--slice-ms must be positive");
   scene.progressive = 1;  // frames draw while bricks arrive
   SceneRenderer gpu(scene);
   VolumeRenderer& renderer = gpu.renderer;
@@ -173,7 +173,7 @@ void run_stream(const StreamOptions& o) {
       {"frames", frames_done},
       {"slice_ms", o.slice_ms},
       {"wall_s", wall_s},
-      {"time_to_first_frame_ms", gpu.setup_ms},
+      {"setup_ms", gpu.setup_ms},  // device, plan, stand-in upload and maps (before the first frame)
       {"frame_ms_median", median(frame_ms)},
       {"frame_ms_max", *std::max_element(frame_ms.begin(), frame_ms.end())},
       {"pump_ms_median", median(pump_ms)},

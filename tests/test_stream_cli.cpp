@@ -1,0 +1,77 @@
+// The streaming engine driven as a viewer drives it (issue 12), through `sparsecast stream`: a
+// camera path with transfer-function changes under a budget. Each re-plan must bind and unbind
+// exactly the difference, no brick may be read from the file inside the frame loop, resident
+// bytes stay within the budget, every block occupied at the fine level is drawn at some level,
+// the validation layer stays quiet, and at the end every resident page holds its brick's bytes.
+// (The 200-view, 2,000-frame run is a benchmark: docs/benchmarks.md.)
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "cli_runner.hpp"
+#include "test_helpers.hpp"
+
+namespace {
+
+using sparsecast::test_support::CommandResult;
+using sparsecast::test_support::run_shell;
+using sparsecast::test_support::slurp;
+
+class StreamCli : public ::testing::Test {
+ protected:
+  CommandResult run(const std::string& args) {
+    return run_shell("env SPARSECAST_VALIDATION=1 " + std::string(SPARSECAST_EXE) + " " + args, dir_.path());
+  }
+  sparsecast::test_support::TempDir dir_;
+};
+
+TEST_F(StreamCli, ACameraPathWithTableChangesBindsExactlyTheDifferenceAndReadsNothingInTheFrameLoop) {
+  const std::string raw =
+      std::string(SPARSECAST_SHARED_DATA) + "/osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw";
+  ASSERT_TRUE(std::filesystem::exists(raw)) << raw;
+  const std::string scv = dir_.file("k.scv"), json = dir_.file("s.json");
+  ASSERT_EQ(run("convert " + raw + " -o " + scv).exit_code, 0);
+  const CommandResult r = run("stream " + scv + " --tf ramp:106:255 --budget 4M --size 64x64 --views 40 --tf-changes 10 "
+                              "--frames 120 --json " + json);
+  ASSERT_EQ(r.exit_code, 0) << r.err << r.out;
+  const auto j = nlohmann::json::parse(slurp(json));
+  EXPECT_EQ(j["views"], 40);
+  EXPECT_EQ(j["tf_changes"], 10);
+  EXPECT_EQ(j["frames"], 120);
+  EXPECT_GT(j["replans_checked"].get<uint64_t>(), 30u);
+  EXPECT_EQ(j["replans_exact_difference"], j["replans_checked"]) << j["first_mismatch"];
+  EXPECT_GT(j["bricks_unbound"].get<uint64_t>(), 0u) << "the budget must make the path evict bricks";
+  EXPECT_EQ(j["bricks_read_in_frame_loop"], 0);
+  EXPECT_EQ(j["frames_over_budget"], 0);
+  EXPECT_EQ(j["frames_with_uncovered_blocks"], 0);
+  EXPECT_GT(j["pages_checked"].get<uint64_t>(), 10u);
+  EXPECT_EQ(j["pages_wrong"], 0);
+  if (j["validation_enabled"].get<bool>()) {
+    EXPECT_EQ(j["validation_errors"], 0);
+  } else {
+    std::printf("note: the Vulkan validation layer is not installed; validation not checked\n");
+  }
+  // A short run: RSS is printed and loosely bounded here; the 2,000-frame soak (benchmarks.md)
+  // holds it within +-5 %.
+  EXPECT_LT(j["rss_after_warmup_high"].get<double>(), 0.10);
+  EXPECT_GT(j["rss_after_warmup_low"].get<double>(), -0.10);
+}
+
+TEST_F(StreamCli, BadPathOptionsAreOneLineErrors) {
+  const std::string raw = std::string(SPARSECAST_SHARED_DATA) + "/osv_fuel/osv_fuel_64x64x64_uint8_from_zfp.raw";
+  const std::string scv = dir_.file("f.scv");
+  ASSERT_EQ(run("convert " + raw + " -o " + scv).exit_code, 0);
+  for (const std::string bad : {" --views 10 --frames 5", " --views 0", " --views 4 --tf-changes 5 --frames 8",
+                                " --slice-ms 0", " --residency dense"}) {
+    const CommandResult r = run("stream " + scv + bad);
+    EXPECT_EQ(r.exit_code, 1) << bad << ": " << r.err;
+    EXPECT_NE(r.err.find("error"), std::string::npos) << bad << ": " << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << bad << ": " << r.err;
+  }
+  const CommandResult r = run("stream " + raw + " --dims 64x64x64 --type uint8");
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+}
+
+}  // namespace
