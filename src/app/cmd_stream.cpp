@@ -33,7 +33,6 @@ uint64_t rss_bytes() {
   return m.contains("VmRSS_bytes") ? m["VmRSS_bytes"].get<uint64_t>() : 0;
 }
 
-uint64_t ones(const std::vector<uint8_t>& v) { return uint64_t(std::count(v.begin(), v.end(), uint8_t(1))); }
 uint64_t only_in(const std::vector<uint8_t>& a, const std::vector<uint8_t>& b) {  // |a \ b|
   uint64_t n = 0;
   for (size_t i = 0; i < a.size() && i < b.size(); ++i) n += a[i] && !b[i];
@@ -60,7 +59,6 @@ void run_stream(const StreamOptions& o) {
   const Camera base = scene.camera;
   const double radius = length(base.eye - base.at);
   const double lo = scene.lo, hi = scene.hi;
-  const TransferFunction first_tf = scene.tf;
 
   struct Interval {  // one plan: from a re-plan to the next
     std::vector<uint8_t> fine0, coarse0;
@@ -162,7 +160,6 @@ void run_stream(const StreamOptions& o) {
   const double rss_low = double(warm.front()) / rss_median - 1.0, rss_high = double(warm.back()) / rss_median - 1.0;
   const StreamProgress end = stream.progress();
   const uint32_t validation_errors = gpu.context.validation_errors();
-  (void)first_tf;
   nlohmann::json j = {
       {"device", gpu.context.device_name()},
       {"volume", scene.input},

@@ -150,6 +150,7 @@ SceneRenderer::SceneRenderer(const Scene& scene)
     request.spacing = scene.info.spacing;
     request.width = scene.settings.width;
     request.height = scene.settings.height;
+    request.frames = &scene.settings;  // the ray caster compiles while the stand-in uploads
     // One engine for every sparse render: it plans, uploads the stand-in (the first frame is
     // complete) and decodes the fine bricks on its worker while frames render. --progressive
     // draws frames as they arrive (cmd_render's loop); otherwise everything planned is made

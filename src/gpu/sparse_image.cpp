@@ -159,6 +159,17 @@ void SparseImage::write_page(const Page& p, const uint8_t* texels, VkExtent3D ex
   const int32_t slot = slot_[index(p)];
   if (slot < 0 || !host_coherent_) throw Error("internal error: direct write to an unbound or unmapped page");
   uint8_t* base = mapped_[slot_place_[size_t(slot)].chunk] + slot_place_[size_t(slot)].page * page_bytes_;
+#ifdef MADV_POPULATE_WRITE
+  // One call maps the page's memory in for writing, instead of a fault per 4 KiB in the copy
+  // below (in a VM each fault is a trap: 16 per 64 KiB brick took most of the upload time).
+  // Best effort: a kernel without it (< 5.14) returns EINVAL and the copy faults as before.
+  {
+    const uintptr_t os_page = uintptr_t(::sysconf(_SC_PAGESIZE));
+    const uintptr_t begin = uintptr_t(base) / os_page * os_page;
+    const uintptr_t end = (uintptr_t(base) + page_bytes_ + os_page - 1) / os_page * os_page;
+    ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_POPULATE_WRITE);
+  }
+#endif
   const size_t row = size_t(extent.width) * texel_bytes, page_row = size_t(page_.width) * texel_bytes;
   for (uint32_t z = 0; z < extent.depth; ++z)
     for (uint32_t y = 0; y < extent.height; ++y)

@@ -125,7 +125,14 @@ void ScvReader::read_at(uint64_t offset, void* dst, size_t bytes) const {
 
 std::vector<uint8_t> ScvReader::decompress(uint64_t offset, uint32_t bytes, size_t expected, uint32_t crc,
                                            const std::string& what) const {
-  std::vector<uint8_t> packed(bytes);
+  std::vector<uint8_t> packed, out;
+  decompress_into(offset, bytes, expected, crc, what, packed, out);
+  return out;
+}
+
+void ScvReader::decompress_into(uint64_t offset, uint32_t bytes, size_t expected, uint32_t crc, const std::string& what,
+                                std::vector<uint8_t>& packed, std::vector<uint8_t>& out) const {
+  packed.resize(bytes);
   try {
     read_at(offset, packed.data(), bytes);
   } catch (const Error&) {
@@ -135,11 +142,10 @@ std::vector<uint8_t> ScvReader::decompress(uint64_t offset, uint32_t bytes, size
   // The CRC covers the stored bytes: checked before zstd sees them, at 1/ratio of the cost.
   if (scv::crc32(packed.data(), packed.size()) != crc)
     throw Error("'" + path_ + "': " + what + " is corrupt (checksum mismatch)");
-  std::vector<uint8_t> out(expected);
+  out.resize(expected);
   const size_t n = ZSTD_decompress(out.data(), out.size(), packed.data(), packed.size());
   if (ZSTD_isError(n) || n != expected)
     throw Error("'" + path_ + "': " + what + " is corrupt (decompression failed)");
-  return out;
 }
 
 std::vector<uint8_t> ScvReader::read_brick(uint32_t level, uint32_t bx, uint32_t by, uint32_t bz) const {
@@ -279,30 +285,36 @@ std::vector<uint32_t> ScvReader::read_block_ranges(uint32_t level, const ValueMa
       qlo[v] = uint16_t(r & 0xffffu), qhi[v] = uint16_t(r >> 16);
     }
   }
-  auto raw = [&](const uint8_t* p) -> uint32_t {
-    return header_.type == VoxelType::UInt8 ? *p : uint32_t(scv::get<uint16_t>(p));
+  // One row of summaries merged into one row of target blocks, the type decided once per row.
+  auto merge_row = [&](const uint8_t* src, uint32_t* row) {
+    auto merge = [&](uint32_t sx, uint32_t r) {
+      uint32_t& m = row[tx[sx]];
+      m = std::min(m & 0xffffu, r & 0xffffu) | (std::max(m >> 16, r >> 16) << 16);
+    };
+    const uint32_t n = lv.blocks[0];
+    if (header_.type == VoxelType::UInt8) {
+      for (uint32_t sx = 0; sx < n; ++sx) merge(sx, uint32_t(qlo[src[2 * sx]]) | uint32_t(qhi[src[2 * sx + 1]]) << 16);
+    } else if (header_.type == VoxelType::Float32) {
+      for (uint32_t sx = 0; sx < n; ++sx)
+        merge(sx, pack_block_range(scv::get<float>(src + 8 * sx), scv::get<float>(src + 8 * sx + 4), mapping));
+    } else {
+      for (uint32_t sx = 0; sx < n; ++sx)
+        merge(sx, uint32_t(qlo[scv::get<uint16_t>(src + 4 * sx)]) | uint32_t(qhi[scv::get<uint16_t>(src + 4 * sx + 2)]) << 16);
+    }
   };
   // One task per target layer: it alone writes that layer, from the summary layers inside it.
+  // The buffers are reused per thread: a fresh 2 MiB allocation per layer is fresh memory that
+  // faults in page by page.
   tbb::parallel_for(uint32_t(0), grid.map[2], [&](uint32_t tz) {
+    thread_local std::vector<uint8_t> packed, chunk;
     const uint32_t z0 = tz * block_size / sb, z1 = tz + 1 == grid.map[2] ? lv.blocks[2] : (tz + 1) * block_size / sb;
     uint32_t* dst = out.data() + size_t(tz) * grid.map[1] * grid.map[0];
     for (uint32_t z = z0; z < z1; ++z) {
       const auto& e = summaries_[level].at(z);
-      const auto chunk = decompress(e.offset, e.bytes, layer * 2 * vs, e.crc,
-                                    "block summaries of layer " + std::to_string(z) + " of level " + std::to_string(level));
-      for (uint32_t sy = 0; sy < lv.blocks[1]; ++sy) {
-        uint32_t* row = dst + size_t(ty[sy]) * grid.map[0];
-        const uint8_t* src = chunk.data() + size_t(sy) * lv.blocks[0] * 2 * vs;
-        for (uint32_t sx = 0; sx < lv.blocks[0]; ++sx, src += 2 * vs) {
-          uint32_t r;
-          if (header_.type == VoxelType::Float32)
-            r = pack_block_range(scv::get<float>(src), scv::get<float>(src + vs), mapping);
-          else
-            r = uint32_t(qlo[raw(src)]) | uint32_t(qhi[raw(src + vs)]) << 16;
-          uint32_t& m = row[tx[sx]];
-          m = std::min(m & 0xffffu, r & 0xffffu) | (std::max(m >> 16, r >> 16) << 16);
-        }
-      }
+      decompress_into(e.offset, e.bytes, layer * 2 * vs, e.crc,
+                      "block summaries of layer " + std::to_string(z) + " of level " + std::to_string(level), packed, chunk);
+      for (uint32_t sy = 0; sy < lv.blocks[1]; ++sy)
+        merge_row(chunk.data() + size_t(sy) * lv.blocks[0] * 2 * vs, dst + size_t(ty[sy]) * grid.map[0]);
     }
   });
   return out;

@@ -55,6 +55,9 @@ class ScvReader {
   uint64_t brick_voxel_bytes(const scv::Level& lv, uint32_t bx, uint32_t by, uint32_t bz) const;
   std::vector<uint8_t> decompress(uint64_t offset, uint32_t bytes, size_t expected, uint32_t crc,
                                   const std::string& what) const;
+  // The same into buffers the caller reuses.
+  void decompress_into(uint64_t offset, uint32_t bytes, size_t expected, uint32_t crc, const std::string& what,
+                       std::vector<uint8_t>& packed, std::vector<uint8_t>& out) const;
 
   std::string path_;
   FILE* file_ = nullptr;

@@ -139,6 +139,7 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
 }
 
 VolumeRenderer::~VolumeRenderer() {
+  join_prepared();
   vkDeviceWaitIdle(context_.device());
   pipelines_.clear();
   maps_.reset();
@@ -383,29 +384,60 @@ gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess) const {
   return p;
 }
 
-const gpu::ComputePipeline& VolumeRenderer::raycast_pipeline(bool count_samples, const RenderSettings& s) {
+// Keyed by every specialisation constant, the volume's (split images, stand-in) included: a new
+// volume or table reuses the pipelines it finds (resources are given at record time).
+VolumeRenderer::PipelineKey VolumeRenderer::pipeline_key(bool count_samples, const RenderSettings& s, uint32_t images,
+                                                         bool multires) const {
   const Effects& e = s.effects;
-  const bool ert = s.early_ray_termination;
-  // Keyed by every specialisation constant, the volume's (split images, stand-in) included: a new
-  // volume or table reuses the pipelines it finds (resources are given at record time).
-  auto& slot = pipelines_[{count_samples, ert, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
-                           without_effect_code_, volume_images(), multires()}];
-  if (!slot) {
-    const gpu::SpecializationValue spec[] = {
-        {shader::kSpecCountSamples, count_samples ? 1u : 0u},
-        {shader::kSpecEarlyRayTermination, ert ? 1u : 0u},
-        {shader::kSpecEmptySpaceSkipping, s.ess != EssMode::None ? 1u : 0u},
-        {shader::kSpecVolumeImages, volume_images()},
-        {shader::kSpecMultiResolution, multires() ? 1u : 0u},
-        {shader::kSpecShading, e.shading ? 1u : 0u},
-        {shader::kSpecGradientOpacity, e.gradient_opacity ? 1u : 0u},
-        {shader::kSpecJitter, e.jitter ? 1u : 0u},
-        {shader::kSpecTransfer2D, e.transfer_2d ? 1u : 0u}};
-    // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
-    const std::span<const uint32_t> spirv = without_effect_code_ ? words(raycast_noeffects_spv) : words(raycast_spv);
-    slot = std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,
-                                                  uint32_t(sizeof(shader::RayCastParams)), spec);
-  }
+  return {count_samples, s.early_ray_termination, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
+          without_effect_code_, images, multires};
+}
+
+std::unique_ptr<gpu::ComputePipeline> VolumeRenderer::make_pipeline(bool count_samples, const RenderSettings& s,
+                                                                    uint32_t images, bool multires) const {
+  const Effects& e = s.effects;
+  const gpu::SpecializationValue spec[] = {
+      {shader::kSpecCountSamples, count_samples ? 1u : 0u},
+      {shader::kSpecEarlyRayTermination, s.early_ray_termination ? 1u : 0u},
+      {shader::kSpecEmptySpaceSkipping, s.ess != EssMode::None ? 1u : 0u},
+      {shader::kSpecVolumeImages, images},
+      {shader::kSpecMultiResolution, multires ? 1u : 0u},
+      {shader::kSpecShading, e.shading ? 1u : 0u},
+      {shader::kSpecGradientOpacity, e.gradient_opacity ? 1u : 0u},
+      {shader::kSpecJitter, e.jitter ? 1u : 0u},
+      {shader::kSpecTransfer2D, e.transfer_2d ? 1u : 0u}};
+  // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
+  const std::span<const uint32_t> spirv = without_effect_code_ ? words(raycast_noeffects_spv) : words(raycast_spv);
+  return std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,
+                                                uint32_t(sizeof(shader::RayCastParams)), spec);
+}
+
+void VolumeRenderer::prepare_pipeline(const RenderSettings& s, uint32_t images, bool multires) {
+  join_prepared();
+  const PipelineKey key = pipeline_key(false, s, images, multires);
+  if (pipelines_.count(key)) return;
+  prepared_key_ = key;
+  // Compiling takes ~0.4 s on lavapipe; meanwhile the caller uploads. Only this thread touches
+  // prepared_ until join_prepared(); a failure here is left for the frame to report.
+  preparing_ = std::thread([this, s, images, multires] {
+    try {
+      prepared_ = make_pipeline(false, s, images, multires);
+    } catch (...) {
+      prepared_.reset();
+    }
+  });
+}
+
+void VolumeRenderer::join_prepared() {
+  if (!preparing_.joinable()) return;
+  preparing_.join();
+  if (prepared_) pipelines_[prepared_key_] = std::move(prepared_);
+}
+
+const gpu::ComputePipeline& VolumeRenderer::raycast_pipeline(bool count_samples, const RenderSettings& s) {
+  join_prepared();
+  auto& slot = pipelines_[pipeline_key(count_samples, s, volume_images(), multires())];
+  if (!slot) slot = make_pipeline(count_samples, s, volume_images(), multires());
   return *slot;
 }
 

@@ -1,6 +1,7 @@
 #pragma once
 #include <atomic>
 #include <functional>
+#include <thread>
 #include <map>
 #include <memory>
 #include <string>
@@ -155,6 +156,11 @@ class VolumeRenderer {
   // Per-frame counters from the counting variant of the shader (never the timed one).
   FrameCounters count(const ViewRays& rays, const RenderSettings& s);
 
+  // Compiles the ray caster for these settings and a volume of `images` sparse images (with a
+  // stand-in or not) on another thread, so that the first frame does not wait for it (the
+  // upload runs meanwhile). The next frame takes it.
+  void prepare_pipeline(const RenderSettings& s, uint32_t images, bool multires);
+
   // Measurement only (sweep): render with the ray caster compiled without any effect code, the
   // baseline that shows an unshaded scene does not pay for the shading code's existence.
   void use_build_without_effects(bool on) { without_effect_code_ = on; }
@@ -176,6 +182,13 @@ class VolumeRenderer {
   // without effect code
   using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool, bool, uint32_t, bool>;
   const gpu::ComputePipeline& raycast_pipeline(bool count_samples, const RenderSettings& s);
+  PipelineKey pipeline_key(bool count_samples, const RenderSettings& s, uint32_t images, bool multires) const;
+  std::unique_ptr<gpu::ComputePipeline> make_pipeline(bool count_samples, const RenderSettings& s, uint32_t images,
+                                                      bool multires) const;
+  void join_prepared();
+  std::thread preparing_;
+  PipelineKey prepared_key_{};
+  std::unique_ptr<gpu::ComputePipeline> prepared_;
   // The ray caster's resources for one dispatch (what is uploaded now), given at record time.
   gpu::Bindings raycast_bindings(EssMode ess) const;
   void ensure_output(unsigned width, unsigned height);

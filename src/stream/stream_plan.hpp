@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "core/camera.hpp"
+#include "core/render_settings.hpp"
 #include "core/residency.hpp"
 #include "core/transfer_function.hpp"
 #include "io/scv_reader.hpp"
@@ -60,6 +61,7 @@ struct StreamRequest {
   bool progressive = false;          // frames start from the stand-in alone: keep its whole reserve
   uint64_t host_reserve_bytes = 0;   // held besides bricks and maps (the stream's decoded backlog)
   SummaryCache* cache = nullptr;     // optional: summaries kept between plans (same file and mapping)
+  const RenderSettings* frames = nullptr;  // optional: the frames' settings, to compile the ray caster early
 };
 
 struct StreamPlan {

@@ -50,6 +50,7 @@ VolumeStream::~VolumeStream() {
 void VolumeStream::start_fresh() {
   renderer_.set_sparse_apron(request_.apron);
   renderer_.set_residency_prefix(request_.prefix);
+  if (request_.frames) renderer_.prepare_pipeline(*request_.frames, plan_.split.images, bool(plan_.stand_in));
   const std::vector<uint8_t> none(plan_.bricks.brick_count(), 0);
   const ResidencyStats s = renderer_.upload_sparse(reader_, plan_.level, request_.mapping, plan_.block, none,
                                                    plan_.split, plan_.stand_in ? &*plan_.stand_in : nullptr,
