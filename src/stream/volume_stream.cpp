@@ -106,9 +106,18 @@ void VolumeStream::worker() {
       decoding_ = batch.size();
     }
     std::vector<VolumeRenderer::DecodedBrick> out(batch.size());
-    tbb::parallel_for(size_t(0), batch.size(), [&](size_t k) {
-      out[k] = VolumeRenderer::decode_brick(reader_, key_level(batch[k]), key_brick(batch[k]));
-    });
+    try {
+      tbb::parallel_for(size_t(0), batch.size(), [&](size_t k) {
+        out[k] = VolumeRenderer::decode_brick(reader_, key_level(batch[k]), key_brick(batch[k]));
+      });
+    } catch (const std::exception& e) {  // not a bad brick (those come back as errors): out of memory
+      std::lock_guard<std::mutex> lock(mutex_);
+      worker_error_ = std::string("the streaming worker stopped: ") + e.what();
+      decoding_ = 0;
+      queue_.clear();
+      drained_.notify_all();
+      return;
+    }
     {
       std::lock_guard<std::mutex> lock(mutex_);
       for (size_t k = 0; k < batch.size(); ++k) {
@@ -135,6 +144,10 @@ void VolumeStream::start_worker() {
 
 StreamStep VolumeStream::pump(double slice_ms, uint64_t max_bricks, bool defer_maps) {
   start_worker();
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!worker_error_.empty()) throw Error(worker_error_);
+  }
   StreamStep step;
   const auto t0 = Clock::now();
   const LevelResidency& fine_now = renderer_.level_residency();
@@ -168,26 +181,15 @@ StreamStep VolumeStream::pump(double slice_ms, uint64_t max_bricks, bool defer_m
   }
   if (plan_.stand_in && coarse != renderer_.stand_in_residency().resident) {
     const ResidencyStats s = renderer_.update_stand_in(coarse, &batch);
-    add_totals(s);
     step.stand_in_bound = s.bricks_bound;
     step.stand_in_unbound = s.bricks_unbound;
-    step.bricks_failed += s.bricks_failed;
-    if (s.bricks_failed && first_error_.empty()) first_error_ = s.first_error;
-    for (uint32_t i : coarse_new)
-      if (!renderer_.stand_in_residency().resident[i] && !stand_in_failed_[i]) stand_in_failed_[i] = 1, ++failed_total_;
-    step.changed = true;
+    account(s, coarse_new, renderer_.stand_in_residency().resident, stand_in_failed_, step);
   }
   if (fine != renderer_.level_residency().resident || lut_dirty_) {
     const ResidencyStats s = renderer_.update_residency(fine, &batch);
-    add_totals(s);
     step.bricks_bound = s.bricks_bound;
     step.bricks_unbound = s.bricks_unbound;
-    step.bricks_failed += s.bricks_failed;
-    if (s.bricks_failed && first_error_.empty()) first_error_ = s.first_error;
-    // Bricks that could not be read stay out (counted once, not retried until a fresh upload).
-    for (uint32_t i : fine_new)
-      if (!renderer_.level_residency().resident[i] && !failed_[i]) failed_[i] = 1, ++failed_total_;
-    step.changed = true;
+    account(s, fine_new, renderer_.level_residency().resident, failed_, step);
   }
   step.apply_ms = ms_since(t0);
   if (!batch.empty() && step.apply_ms > 0)
@@ -207,6 +209,18 @@ double VolumeStream::rebuild_maps() {
   maps_ = renderer_.set_lut(lut_);
   maps_dirty_ = lut_dirty_ = false;
   return maps_.occupancy_ms + maps_.distance_ms;
+}
+
+// What an update did: totals, failures (bricks of `added` that did not become resident could not
+// be read: counted once and not retried until a fresh upload).
+void VolumeStream::account(const ResidencyStats& s, const std::vector<uint32_t>& added,
+                           const std::vector<uint8_t>& resident, std::vector<uint8_t>& failed, StreamStep& step) {
+  add_totals(s);
+  step.bricks_failed += s.bricks_failed;
+  if (s.bricks_failed && first_error_.empty()) first_error_ = s.first_error;
+  for (uint32_t i : added)
+    if (!resident[i] && !failed[i]) failed[i] = 1, ++failed_total_;
+  step.changed = true;
 }
 
 void VolumeStream::add_totals(const ResidencyStats& s) {
@@ -246,10 +260,19 @@ void VolumeStream::set_transfer_function(std::vector<float> lut) {
 }
 
 void VolumeStream::finish() {
-  for (;;) {
+  for (int idle = 0;;) {
     wait_ready(1, 100.0);
     pump(1e9);
     if (progress().complete()) return;
+    bool drained;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      drained = queue_.empty() && decoding_ == 0 && ready_.empty();
+    }
+    // Pending bricks that nobody is decoding: queue them again once, then it is a bug, not a hang.
+    if (drained && ++idle == 1) queue_missing();
+    else if (drained) throw Error("internal error: the stream has pending bricks that are not queued");
+    else idle = 0;
   }
 }
 

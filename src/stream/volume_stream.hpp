@@ -102,6 +102,8 @@ class VolumeStream {
   void worker();
   void start_worker();
   void add_totals(const ResidencyStats& s);
+  void account(const ResidencyStats& s, const std::vector<uint32_t>& added, const std::vector<uint8_t>& resident,
+               std::vector<uint8_t>& failed, StreamStep& step);
   Timings timings_;
   SummaryCache summaries_;  // re-plans read no summaries from the file
   ResidencyStats totals_;
@@ -131,6 +133,7 @@ class VolumeStream {
   uint64_t bytes_in_flight_ = kBytesInFlight;  // counted in the budget (StreamRequest::host_reserve_bytes)
   uint64_t page_bytes_ = 1;
   bool stop_ = false;
+  std::string worker_error_;             // set when the worker stops; pump() throws it
   std::thread thread_;
 };
 
