@@ -85,7 +85,7 @@ class Coverage : public ::testing::Test {
       // thin bones at the coarsest levels). No residency changes that; the fraction is printed.
       std::printf("budget %llu: %zu of %zu lit pixels black (%s)\n", (unsigned long long)budget, holes, dense_count,
                   j["residency_note"].get<std::string>().c_str());
-      if (j["bricks_missing"] == 0) {
+      if (j["bricks_missing"] == 0 && j["level"] == 0) {  // (a coarser level drawn whole is not the dense image)
         saw_complete = true;
         EXPECT_EQ(slurp(dir_.file("s.png")), slurp(dense)) << "every needed brick resident: sparse equals dense";
       }

@@ -75,12 +75,19 @@ void run_render(const RenderOptions& o) {
       const uint64_t target = std::min<uint64_t>(uint64_t(step) * per_batch, planned);
       StreamStep st;
       double wait_ms = 0;
-      while (stream.progress().bricks_resident + stream.progress().bricks_failed < target &&
-             !stream.progress().complete()) {
+      for (unsigned idle = 0; stream.progress().bricks_resident + stream.progress().bricks_failed < target &&
+                              !stream.progress().complete();) {
+        // Nothing arriving for a while (it should not happen): finish() re-queues once, then
+        // reports the bug instead of spinning.
+        if (idle > 100) {
+          stream.finish();
+          break;
+        }
         const auto ts = std::chrono::steady_clock::now();
         stream.wait_ready(target - stream.progress().bricks_resident, 1000.0);
         wait_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - ts).count();
         const StreamStep part = stream.pump(1e9, target - stream.progress().bricks_resident, true);
+        idle = part.bricks_bound || part.bricks_failed || part.stand_in_bound ? 0 : idle + 1;
         st.bricks_bound += part.bricks_bound;
         st.bricks_failed += part.bricks_failed;
         st.apply_ms += part.apply_ms;

@@ -63,12 +63,13 @@ void run_stream(const StreamOptions& o) {
   struct Interval {  // one plan: from a re-plan to the next
     std::vector<uint8_t> fine0, coarse0;
     ResidencyStats totals0;
-    bool stand_in_level_same = true;
+    uint64_t fresh0 = 0;
   } iv;
   auto snapshot = [&] {
     iv.fine0 = renderer.level_residency().resident;
     iv.coarse0 = renderer.stand_in_residency().resident;
     iv.totals0 = stream.totals();
+    iv.fresh0 = stream.fresh_uploads();
   };
   uint64_t intervals = 0, intervals_exact = 0, intervals_fresh = 0;
   uint64_t over_budget_frames = 0, uncovered_frames = 0;
@@ -77,7 +78,7 @@ void run_stream(const StreamOptions& o) {
     const auto& f1 = renderer.level_residency().resident;
     const auto& c1 = renderer.stand_in_residency().resident;
     const ResidencyStats& t = stream.totals();
-    if (f1.size() != iv.fine0.size() || c1.size() != iv.coarse0.size()) {
+    if (stream.fresh_uploads() != iv.fresh0 || f1.size() != iv.fine0.size() || c1.size() != iv.coarse0.size()) {
       ++intervals_fresh;  // the level or stand-in changed: uploaded afresh
       return;
     }

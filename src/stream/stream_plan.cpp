@@ -45,7 +45,9 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
   p.bricks = make_brick_grid(d, h.brick);
   const BlockGrid grid = make_block_grid(d, block);
   const std::vector<uint8_t> page_cost = split_page_cost(p.bricks, split);
-  const uint64_t overhead = VolumeRenderer::overhead_bytes(d, block, false, d, block) + r.host_reserve_bytes;
+  // A cache keeps a second copy of the summaries the renderer holds (so re-plans read nothing).
+  const uint64_t cached = r.cache ? grid.block_count() * sizeof(uint32_t) : 0;
+  const uint64_t overhead = VolumeRenderer::overhead_bytes(d, block, false, d, block) + r.host_reserve_bytes + cached;
   // The bricks the transfer function needs, from the block summaries merged at the renderer's
   // block size (at B = 4 exactly the file's; larger blocks need a superset, never fewer).
   p.summaries = {grid, r.cache ? r.cache->get(reader, level, r.mapping, block)
@@ -72,7 +74,8 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
       if (!csplit.possible || csplit.slab_depth != 0) continue;  // the stand-in is one image
       const unsigned cblock = coarse_summary_block(block, k, h.block_size);
       const uint64_t overhead_mr =
-          VolumeRenderer::overhead_bytes(d, block, true, levels[c].dims, block, cblock) + r.host_reserve_bytes;
+          VolumeRenderer::overhead_bytes(d, block, true, levels[c].dims, block, cblock) + r.host_reserve_bytes +
+          (r.cache ? (grid.block_count() + make_block_grid(levels[c].dims, cblock).block_count()) * sizeof(uint32_t) : 0);
       LevelSummaries csum{make_block_grid(levels[c].dims, cblock),
                           r.cache ? r.cache->get(reader, c, r.mapping, cblock) : reader.read_block_ranges(c, r.mapping, cblock)};
       const double scale = 1.0 / double(1u << k);
@@ -130,6 +133,10 @@ const std::vector<uint32_t>& SummaryCache::get(const ScvReader& reader, uint32_t
   return it->second;
 }
 
+void SummaryCache::keep_only(const std::vector<std::pair<uint32_t, unsigned>>& keys) {
+  std::erase_if(ranges_, [&](const auto& e) { return std::find(keys.begin(), keys.end(), e.first) == keys.end(); });
+}
+
 uint64_t SummaryCache::bytes() const {
   uint64_t n = 0;
   for (const auto& [key, r] : ranges_) n += r.size() * sizeof(uint32_t);
@@ -150,7 +157,8 @@ StreamPlan plan_stream(const ScvReader& reader, const StreamRequest& r) {
     if (split.possible) break;
     why += "level " + std::to_string(first) + " (" + format_dims(levels[first].dims) + ") does not fit: " + split.why_not + "; ";
   }
-  if (first == levels.size()) throw Error("no level of the brick file fits the device's sparse images: " + why);
+  if (first == levels.size())
+    throw Error("no level of the brick file fits the device's sparse images: " + why.substr(0, why.size() - 2));
   uint64_t smallest = std::numeric_limits<uint64_t>::max();
   for (uint32_t level = first; level < levels.size(); ++level) {
     const Dims d = levels[level].dims;

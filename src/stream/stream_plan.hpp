@@ -41,6 +41,8 @@ class SummaryCache {
   const std::vector<uint32_t>& get(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
                                    unsigned block);
   uint64_t bytes() const;
+  // Drops every entry but these (level, block size) pairs: what the chosen plan uses.
+  void keep_only(const std::vector<std::pair<uint32_t, unsigned>>& keys);
 
  private:
   std::map<std::pair<uint32_t, unsigned>, std::vector<uint32_t>> ranges_;

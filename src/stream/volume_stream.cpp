@@ -54,15 +54,17 @@ void VolumeStream::start_fresh() {
   const std::vector<uint8_t> none(plan_.bricks.brick_count(), 0);
   const ResidencyStats s = renderer_.upload_sparse(reader_, plan_.level, request_.mapping, plan_.block, none,
                                                    plan_.split, plan_.stand_in ? &*plan_.stand_in : nullptr,
-                                                   plan_.summaries);
+                                                   std::move(plan_.summaries));
   if (s.bricks_failed && first_error_.empty()) first_error_ = s.first_error;
   add_totals(s);
+  trim_summaries();
   stand_in_target_ = plan_.stand_in ? plan_.stand_in->resident : std::vector<uint8_t>{};
   failed_.assign(plan_.bricks.brick_count(), 0);
   // The stand-in was uploaded whole: what is planned and not resident could not be read.
   stand_in_failed_.assign(stand_in_target_.size(), 0);
   for (size_t i = 0; i < stand_in_target_.size(); ++i)
-    if (stand_in_target_[i] && !renderer_.stand_in_residency().resident[i]) stand_in_failed_[i] = 1, ++failed_total_;
+    if (stand_in_target_[i] && !renderer_.stand_in_residency().resident[i]) stand_in_failed_[i] = 1;
+  ++fresh_uploads_;
   maps_ = renderer_.set_lut(lut_);
   {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -85,7 +87,8 @@ void VolumeStream::queue_missing() {
     if (!fine.resident[i] && !failed_[i]) queue.push_back(VolumeRenderer::brick_key(plan_.level, i));
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    std::erase_if(queue, [&](uint64_t k) { return ready_.count(k) != 0; });
+    // Not what is decoded already, nor what the worker is decoding now (it would come twice).
+    std::erase_if(queue, [&](uint64_t k) { return ready_.count(k) != 0 || decoding_keys_.count(k) != 0; });
     queue_ = std::move(queue);
   }
   wake_.notify_all();
@@ -93,39 +96,46 @@ void VolumeStream::queue_missing() {
 
 void VolumeStream::worker() {
   constexpr size_t kBatch = 64;  // bricks decoded in one parallel loop
-  for (;;) {
-    std::vector<uint64_t> batch;
-    {
-      std::unique_lock<std::mutex> lock(mutex_);
-      wake_.wait(lock, [&] { return stop_ || (!queue_.empty() && ready_bytes_ < bytes_in_flight_); });
-      if (stop_) return;
-      // No more than the backlog has room for (it never exceeds bytes_in_flight_ by a brick).
-      const uint64_t room = std::max<uint64_t>(1, (bytes_in_flight_ - ready_bytes_) / page_bytes_);
-      while (!queue_.empty() && batch.size() < std::min<uint64_t>(kBatch, room))
-        batch.push_back(queue_.front()), queue_.pop_front();
-      decoding_ = batch.size();
-    }
-    std::vector<VolumeRenderer::DecodedBrick> out(batch.size());
-    try {
+  try {
+    for (;;) {
+      std::vector<uint64_t> batch;
+      {
+        std::unique_lock<std::mutex> lock(mutex_);
+        // The backlog counts what pump() is applying too: decoded bytes never exceed the cap.
+        wake_.wait(lock, [&] {
+          return stop_ || (!queue_.empty() && ready_bytes_ + applying_bytes_ < bytes_in_flight_);
+        });
+        if (stop_) return;
+        // No more than the backlog has room for (it never exceeds bytes_in_flight_ by a brick).
+        const uint64_t room = std::max<uint64_t>(1, (bytes_in_flight_ - ready_bytes_ - applying_bytes_) / page_bytes_);
+        while (!queue_.empty() && batch.size() < std::min<uint64_t>(kBatch, room))
+          batch.push_back(queue_.front()), queue_.pop_front();
+        decoding_ = batch.size();
+        decoding_keys_.insert(batch.begin(), batch.end());
+      }
+      std::vector<VolumeRenderer::DecodedBrick> out(batch.size());
       tbb::parallel_for(size_t(0), batch.size(), [&](size_t k) {
         out[k] = VolumeRenderer::decode_brick(reader_, key_level(batch[k]), key_brick(batch[k]));
       });
-    } catch (const std::exception& e) {  // not a bad brick (those come back as errors): out of memory
-      std::lock_guard<std::mutex> lock(mutex_);
-      worker_error_ = std::string("the streaming worker stopped: ") + e.what();
-      decoding_ = 0;
-      queue_.clear();
-      drained_.notify_all();
-      return;
-    }
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      for (size_t k = 0; k < batch.size(); ++k) {
-        ready_bytes_ += out[k].texels.size();
-        ready_[batch[k]] = std::move(out[k]);
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        for (size_t k = 0; k < batch.size(); ++k) {
+          auto [it, inserted] = ready_.try_emplace(batch[k]);
+          if (!inserted) ready_bytes_ -= it->second.texels.size();  // decoded twice: keep one
+          ready_bytes_ += out[k].texels.size();
+          it->second = std::move(out[k]);
+          decoding_keys_.erase(batch[k]);
+        }
+        decoding_ = 0;
       }
-      decoding_ = 0;
+      drained_.notify_all();
     }
+  } catch (...) {  // not a bad brick (those come back as errors): out of memory
+    std::lock_guard<std::mutex> lock(mutex_);
+    worker_error_ = "the streaming worker stopped (out of memory?)";
+    decoding_ = 0;
+    decoding_keys_.clear();
+    queue_.clear();
     drained_.notify_all();
   }
 }
@@ -169,11 +179,21 @@ StreamStep VolumeStream::pump(double slice_ms, uint64_t max_bricks, bool defer_m
       const bool wanted = (level == plan_.level && i < fine.size() && plan_.plan.resident[i] && !fine[i]) ||
                           (level == coarse_level && i < coarse.size() && stand_in_target_[i] && !coarse[i]);
       ready_bytes_ -= it->second.texels.size();
-      if (wanted) batch.emplace(it->first, std::move(it->second));
+      if (wanted) applying_bytes_ += it->second.texels.size(), batch.emplace(it->first, std::move(it->second));
       it = ready_.erase(it);
     }
   }
-  wake_.notify_all();
+  // The taken bytes stay counted until the batch is written (see worker()).
+  struct Applied {
+    VolumeStream& s;
+    ~Applied() {
+      {
+        std::lock_guard<std::mutex> lock(s.mutex_);
+        s.applying_bytes_ = 0;
+      }
+      s.wake_.notify_all();
+    }
+  } applied{*this};
   std::vector<uint32_t> fine_new, coarse_new;
   for (const auto& [key, b] : batch) {
     if (key_level(key) == plan_.level) fine[key_brick(key)] = 1, fine_new.push_back(key_brick(key));
@@ -219,7 +239,7 @@ void VolumeStream::account(const ResidencyStats& s, const std::vector<uint32_t>&
   step.bricks_failed += s.bricks_failed;
   if (s.bricks_failed && first_error_.empty()) first_error_ = s.first_error;
   for (uint32_t i : added)
-    if (!resident[i] && !failed[i]) failed[i] = 1, ++failed_total_;
+    if (!resident[i]) failed[i] = 1;
   step.changed = true;
 }
 
@@ -232,6 +252,18 @@ void VolumeStream::add_totals(const ResidencyStats& s) {
   totals_.direct = totals_.direct || s.direct;
 }
 
+// The renderer holds the chosen level's summaries now, and the cache what re-plans need: the
+// plan's own copies go, and so do cache entries of levels and block sizes not chosen.
+void VolumeStream::trim_summaries() {
+  plan_.summaries = {};
+  std::vector<std::pair<uint32_t, unsigned>> keep{{plan_.level, plan_.block}};
+  if (plan_.stand_in) {
+    keep.push_back({plan_.stand_in->level, plan_.stand_in->summaries.grid.block});
+    plan_.stand_in->summaries.ranges = {};
+  }
+  summaries_.keep_only(keep);
+}
+
 void VolumeStream::replan() {
   StreamPlan next = plan_stream(reader_, request_);
   const bool same = next.level == plan_.level && next.block == plan_.block && next.split.images == plan_.split.images &&
@@ -242,6 +274,7 @@ void VolumeStream::replan() {
     start_fresh();
     return;
   }
+  trim_summaries();
   renderer_.set_residency_prefix(request_.prefix);
   stand_in_target_ = plan_.stand_in ? plan_.stand_in->resident : std::vector<uint8_t>{};
   lut_dirty_ = true;  // the next pump re-derives the ranges and LOD map for the new table
@@ -295,7 +328,9 @@ StreamProgress VolumeStream::progress() const {
       p.bricks_pending += i < stand_in_target_.size() && stand_in_target_[i] && !coarse.resident[i] &&
                           !stand_in_failed_[i];
     }
-  p.bricks_failed = failed_total_;
+  // Each brick that could not be read, once (the masks of this upload).
+  p.bricks_failed = uint64_t(std::count(failed_.begin(), failed_.end(), uint8_t(1))) +
+                    uint64_t(std::count(stand_in_failed_.begin(), stand_in_failed_.end(), uint8_t(1)));
   {
     std::lock_guard<std::mutex> lock(mutex_);
     p.bytes_in_flight = ready_bytes_;

@@ -14,6 +14,7 @@
 #include <mutex>
 #include <string>
 #include <thread>
+#include <unordered_set>
 #include <vector>
 
 #include "render/volume_renderer.hpp"
@@ -75,6 +76,8 @@ class VolumeStream {
   // Waits (for tests and one-shot renders) until everything planned is resident or failed.
   void finish();
   const std::string& first_error() const { return first_error_; }
+  // Uploads from scratch (the first, and re-plans that changed the level, block size or stand-in).
+  uint64_t fresh_uploads() const { return fresh_uploads_; }
   // Start-up: planning (block summaries, needed bricks, stand-in choice) and the stand-in's
   // upload with the first maps.
   struct Timings {
@@ -101,6 +104,7 @@ class VolumeStream {
   void queue_missing();               // (re)fills the worker's queue from the plan
   void worker();
   void start_worker();
+  void trim_summaries();
   void add_totals(const ResidencyStats& s);
   void account(const ResidencyStats& s, const std::vector<uint32_t>& added, const std::vector<uint8_t>& resident,
                std::vector<uint8_t>& failed, StreamStep& step);
@@ -115,7 +119,7 @@ class VolumeStream {
   std::vector<float> lut_;
   StreamPlan plan_;
   std::vector<uint8_t> stand_in_target_;  // the stand-in's planned bricks
-  uint64_t failed_total_ = 0;
+  uint64_t fresh_uploads_ = 0;
   std::vector<uint8_t> failed_;          // fine bricks that could not be read (not retried)
   std::vector<uint8_t> stand_in_failed_; // the same for the stand-in
   std::string first_error_;
@@ -130,6 +134,8 @@ class VolumeStream {
   VolumeRenderer::DecodedBricks ready_;
   uint64_t ready_bytes_ = 0;
   uint64_t decoding_ = 0;                // taken from the queue, not yet in ready_
+  std::unordered_set<uint64_t> decoding_keys_;  // which
+  uint64_t applying_bytes_ = 0;          // taken by pump(), being written
   uint64_t bytes_in_flight_ = kBytesInFlight;  // counted in the budget (StreamRequest::host_reserve_bytes)
   uint64_t page_bytes_ = 1;
   bool stop_ = false;
