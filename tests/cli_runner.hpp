@@ -39,4 +39,13 @@ inline CommandResult run_shell(const std::string& command, const std::filesystem
   return r;
 }
 
+// Runs the sparsecast executable (SPARSECAST_EXE, given by CMake) with `args`, `env`
+// (VAR=value ...) in front when given, capturing into `dir`.
+#ifdef SPARSECAST_EXE
+inline CommandResult run_sparsecast(const std::string& args, const std::filesystem::path& dir,
+                                    const std::string& env = "") {
+  return run_shell((env.empty() ? "" : "env " + env + " ") + std::string(SPARSECAST_EXE) + " " + args, dir);
+}
+#endif
+
 }  // namespace sparsecast::test_support

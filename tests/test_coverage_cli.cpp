@@ -17,12 +17,12 @@
 namespace {
 
 using sparsecast::test_support::CommandResult;
-using sparsecast::test_support::run_shell;
+using sparsecast::test_support::run_sparsecast;
 using sparsecast::test_support::slurp;
 
 class Coverage : public ::testing::Test {
  protected:
-  CommandResult run(const std::string& args) { return run_shell(std::string(SPARSECAST_EXE) + " " + args, dir_.path()); }
+  CommandResult run(const std::string& args) { return run_sparsecast(args, dir_.path()); }
 
   // Pixels (of an 8-bit RGBA PNG) that are not black.
   static std::vector<bool> lit(const std::string& png, unsigned& w, unsigned& h) {

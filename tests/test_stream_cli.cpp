@@ -16,14 +16,12 @@
 namespace {
 
 using sparsecast::test_support::CommandResult;
-using sparsecast::test_support::run_shell;
+using sparsecast::test_support::run_sparsecast;
 using sparsecast::test_support::slurp;
 
 class StreamCli : public ::testing::Test {
  protected:
-  CommandResult run(const std::string& args) {
-    return run_shell("env SPARSECAST_VALIDATION=1 " + std::string(SPARSECAST_EXE) + " " + args, dir_.path());
-  }
+  CommandResult run(const std::string& args) { return run_sparsecast(args, dir_.path(), "SPARSECAST_VALIDATION=1"); }
   sparsecast::test_support::TempDir dir_;
 };
 

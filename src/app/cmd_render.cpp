@@ -50,7 +50,6 @@ void run_render(const RenderOptions& o) {
                    batches);
     const uint64_t per_batch = (planned + batches - 1) / batches;
     uint64_t failed = 0;
-    double largest_wait_ms = 0;
     auto record = [&](const StreamStep& st, double wait_ms, double frame_ms) {
       const StreamProgress p = stream.progress();
       const uint64_t missing = gpu.plan.bricks_needed - p.bricks_resident;
@@ -71,7 +70,6 @@ void run_render(const RenderOptions& o) {
       // (a viewer would draw frames with what is resident instead).
       // The decoded backlog stays under VolumeStream::kBytesInFlight: a batch is applied in as
       // many pumps as that takes, the worker decoding the next bricks meanwhile.
-      const auto tw = std::chrono::steady_clock::now();
       const uint64_t target = std::min<uint64_t>(uint64_t(step) * per_batch, planned);
       StreamStep st;
       double wait_ms = 0;
@@ -93,9 +91,7 @@ void run_render(const RenderOptions& o) {
         st.apply_ms += part.apply_ms;
         st.maps_ms += part.maps_ms;
       }
-      (void)tw;
       st.maps_ms += stream.rebuild_maps();
-      largest_wait_ms = std::max(largest_wait_ms, wait_ms);
       if (st.bricks_failed && !failed)
         std::fprintf(stderr, "warning: bricks could not be read and are not drawn (first: %s)\n",
                      stream.first_error().c_str());

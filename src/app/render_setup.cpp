@@ -166,7 +166,6 @@ SceneRenderer::SceneRenderer(const Scene& scene)
     residency_note = sp.note;
     std::fprintf(stderr, "%s\n", residency_note.c_str());
     if (sp.stand_in) coarse_level = sp.stand_in->level;
-    progressive_order = sp.plan.order;
     volume_images = sp.split.images;
     if (!scene.progressive) stream->finish();
     const StreamProgress progress = stream->progress();

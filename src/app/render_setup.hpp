@@ -79,10 +79,6 @@ struct SceneRenderer {
   unsigned block = 4;  // the renderer's block size
   uint64_t coarse_bricks_resident = 0;
   uint64_t overhead_bytes = 0;  // maps and block ranges, counted in the budget
-  // Progressive streaming: the renderer starts with no fine brick (the coarse stand-in, when
-  // there is one, holds every coarse brick a block could need); these are the planned fine
-  // bricks in the plan's priority order, for update_residency in batches.
-  std::vector<uint32_t> progressive_order;
   // Streaming (scene.progressive): the engine that pages bricks while frames are drawn.
   std::unique_ptr<VolumeStream> stream;
   uint64_t bytes_dense = 0;

@@ -344,8 +344,10 @@ void multires_block_ranges(const std::vector<uint32_t>& fine_ranges, const Block
                            const BrickGrid& coarse_bricks, const std::vector<uint8_t>& coarse_resident, double scale,
                            std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod, SampleApron apron,
                            const std::vector<uint32_t>* prefix) {
-  std::vector<uint32_t> fine_merged;
-  if (prefix) fine_merged = merge_block_ranges(fine_ranges, fine_summary_grid, grid);
+  // Summaries already at the renderer's block size are read in place (no 4 B-per-block copy).
+  std::vector<uint32_t> merged;
+  if (prefix && fine_summary_grid.block != grid.block) merged = merge_block_ranges(fine_ranges, fine_summary_grid, grid);
+  const std::vector<uint32_t>& fine_merged = fine_summary_grid.block == grid.block ? fine_ranges : merged;
   ranges = sparse_block_ranges(fine_ranges, fine_summary_grid, grid, fine_bricks, fine_resident, apron.fine);
   lod.assign(grid.block_count(), 0);
   tbb::parallel_for(uint32_t(0), grid.map[2], [&](uint32_t bz) {

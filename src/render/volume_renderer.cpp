@@ -341,7 +341,11 @@ void VolumeRenderer::apply_multires_ranges() {
 void VolumeRenderer::count_uncovered() {
   uncovered_blocks_ = 0;
   if (residency_prefix_.empty()) return;
-  const std::vector<uint32_t> fine = merge_block_ranges(fine_.summary_ranges, fine_.summary_grid, grid_);
+  // Summaries merged at the renderer's block size (what plan_stream gives) are used as they are.
+  std::vector<uint32_t> merged;
+  const std::vector<uint32_t>& fine = fine_.summary_grid.block == grid_.block
+                                          ? fine_.summary_ranges
+                                          : (merged = merge_block_ranges(fine_.summary_ranges, fine_.summary_grid, grid_));
   for (size_t i = 0; i < fine.size(); ++i)
     uncovered_blocks_ += range_occupied(fine[i], residency_prefix_) && block_ranges_[i] == kBlockNotResident;
 }

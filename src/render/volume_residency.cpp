@@ -48,7 +48,6 @@ VolumeRenderer::BrickUpload VolumeRenderer::upload_bricks(uint32_t level, const 
     std::vector<std::string> errors(n);
     tbb::parallel_for(size_t(0), n, [&](size_t k) {
       const uint32_t i = list[first + k];
-      const auto [bx, by, bz] = g.coords(i);
       std::vector<uint8_t> read;
       const std::vector<uint8_t>* texels = &read;
       const auto ahead = decoded ? decoded->find(brick_key(level, i)) : DecodedBricks::const_iterator{};
@@ -68,7 +67,6 @@ VolumeRenderer::BrickUpload VolumeRenderer::upload_bricks(uint32_t level, const 
         read = std::move(b.texels);
       }
       const std::vector<uint8_t>& voxels = *texels;
-      (void)bx, (void)by, (void)bz;
       sizes[k] = voxels.size();
       if (direct_upload_) {
         const VkExtent3D full = extent_of(i);
