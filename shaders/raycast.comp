@@ -71,28 +71,30 @@ void main() {
     const float blockSize = params.eye.w;
     const vec3 stepInBlocks = seg.step / blockSize;  // Eqn 6: delta u_M = (d / B) delta t
     const ivec3 mapMax = textureSize(skipMap, 0) - 1;
-    // Skipping resumes after transparent samples spanning this many voxels (1.5 B by default).
-    const uint resumeRun = uint(ceil(params.forward.w / max(seg.stepLength, 1.0e-6)));
-    bool skipping = kEmptySpaceSkipping;
-    uint transparentRun = 0u;
+    // The map is read at every block the ray enters: a block with D > 0 is skipped at once, so
+    // every sample taken lies (by blockOf, the same lookup the occupancy test trusts) in an
+    // occupied block. That matters for sparse residency: only occupied blocks' apron ranges are
+    // guaranteed resident, and a sample in a block marked empty for want of bricks would read a
+    // page that is not there. Within one occupied block the map is not read again.
+    ivec3 sampledCell = ivec3(-1);
     uint i = 0u;
     while (i < seg.sampleCount) {
       // Eqn 4: the position comes from the index, never from an accumulated sum, so that every
       // mode that visits sample i samples exactly the same point.
       precise vec3 u = seg.front + float(i) * seg.step;
-      if (kEmptySpaceSkipping && skipping) {
-        const vec3 uBlocks = u / blockSize;
+      if (kEmptySpaceSkipping) {
         const ivec3 cell = blockOf(u, blockSize, mapMax);
-        const uint distance = texelFetch(skipMap, cell, 0).r;
-        if (kCountSamples) ++mapSamples;
-        if (distance > 0u) {
-          const uint skip = chebyshevSkip(seg, i, uBlocks, cell, stepInBlocks, distance, blockSize, mapMax);
-          if (kCountSamples) skippedSamples += skip;
-          i += skip;
-          continue;
+        if (any(notEqual(cell, sampledCell))) {
+          const uint distance = texelFetch(skipMap, cell, 0).r;
+          if (kCountSamples) ++mapSamples;
+          if (distance > 0u) {
+            const uint skip = chebyshevSkip(seg, i, u / blockSize, cell, stepInBlocks, distance, blockSize, mapMax);
+            if (kCountSamples) skippedSamples += skip;
+            i += skip;
+            continue;
+          }
+          sampledCell = cell;
         }
-        skipping = false;
-        transparentRun = 0u;
       }
       // Multi-resolution: a block whose fine bricks are not resident samples the coarse level at
       // the same point (coarse texel = u * scale); its occupancy came from the coarse summaries.
@@ -121,9 +123,6 @@ void main() {
         accumulated.rgb += weight * rgba.rgb;
         accumulated.a += weight;
         if (kEarlyRayTermination && accumulated.a >= params.value_map.w) break;
-        transparentRun = 0u;
-      } else if (kEmptySpaceSkipping && ++transparentRun >= resumeRun) {
-        skipping = true;
       }
       ++i;
     }

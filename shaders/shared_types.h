@@ -106,7 +106,7 @@ struct RayCastParams {
   vec4 eye;        // xyz: ray origin of the centre pixel (perspective: camera position);
                    // w: block size B of the skip map
   vec4 forward;    // xyz: view direction (unit length in world space, mapped to texel space);
-                   // w: length in voxels of a run of transparent samples that resumes skipping
+                   // w: unused
   vec4 right;      // xyz: offset from image centre to the right edge (direction or position)
   vec4 up;         // xyz: offset from image centre to the top edge
   vec4 dims;       // xyz: volume dimensions d; w: max(d), for Eqn 2

@@ -171,7 +171,6 @@ TEST_F(Cli, BadInputFailsWithOneLine) {
   expect_clean_failure("render " + vol + " --device quantum" + out);
   expect_clean_failure("render " + vol + " --ess fast" + out);
   expect_clean_failure("render " + vol + " --block 5" + out);
-  expect_clean_failure("render " + vol + " --resume -1" + out);
   expect_clean_failure("bench " + vol + " --frames 0");
   expect_clean_failure("render " + vol + " --frames -3" + out);
   expect_clean_failure("render " + vol + " -o " + dir_.file("no/such/dir/x.png"));

@@ -62,8 +62,17 @@ void expect_exact(const Scene& sc, const std::string& name, bool check_oracle = 
   EXPECT_LE(cheb.map_samples, block.map_samples) << name;
   EXPECT_EQ(none.map_samples, 0u) << name;
   if (check_oracle) {
-    const auto ref = reference_render(sc.volume, lut, mapping, sc.rays, sc.settings);
+    // The skipping variants read the map at every block they enter and sample only occupied
+    // blocks: the oracle's count of samples in occupied blocks (CPU occupancy, double-precision
+    // positions) is what they take, to within the rare ray whose float and double positions fall
+    // on either side of a block face.
+    const BlockGrid grid = make_block_grid(sc.volume.info.dims, sc.block);
+    const auto occupancy = occupancy_map(compute_block_ranges(sc.volume, grid, mapping), opacity_prefix(lut));
+    const ReferenceOccupancy occ{&occupancy, sc.block, grid.map};
+    const auto ref = reference_render(sc.volume, lut, mapping, sc.rays, sc.settings, nullptr, &occ);
     EXPECT_LE(max_diff_8bit(runs[0].image, ref.image), 2) << name;
+    EXPECT_NEAR(double(cheb.volume_samples), double(ref.samples_in_occupied),
+                0.005 * double(ref.samples_in_occupied) + 8) << name << ": samples outside occupied blocks";
   }
   std::printf("[ ess ] %-34s samples none %8llu block %8llu cheb %8llu | map block %7llu cheb %7llu\n",
               name.c_str(), (unsigned long long)none.volume_samples,

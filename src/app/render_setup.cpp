@@ -47,7 +47,6 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
   cmd.add_option("--block", o.block,
                  "Block size B of the occupancy/distance maps: 4, 8 or 16 (default 4; for brick files the smallest "
                  "whose maps and block ranges take at most 5 % of the budget)");
-  cmd.add_option("--resume", o.resume, "Transparent run (voxels) after which skipping resumes (default 1.5 B)");
   cmd.add_option("--device", o.device, "Vulkan device: auto|lavapipe|gpu (env SPARSECAST_DEVICE)")->capture_default_str();
   cmd.add_option("--residency", o.residency,
                  "Brick files: sparse (only bricks the transfer function needs are bound), dense, or auto "
@@ -344,8 +343,6 @@ Scene load_scene(const SceneOptions& cli_options, const std::vector<std::string>
   if (o.ert != "on" && o.ert != "off") throw Error("--ert must be on or off");
   settings.early_ray_termination = o.ert == "on";
   settings.ess = parse_ess_mode(o.ess);
-  settings.resume_voxels = o.resume;
-  if (o.resume < 0) throw Error("--resume must be positive");
   settings.effects = effects_from_options(o);
   validate(settings);
   scene.block_auto = o.block == 0;

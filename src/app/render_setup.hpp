@@ -22,7 +22,7 @@ struct SceneOptions {
   std::string input, dims, type, spacing, range, tf, size = "512x512", view;
   std::string eye, at, up, ert = "on", device = "auto", ess = "chebyshev";
   std::string residency = "auto", budget, max_image_bytes;
-  double fov = 30.0, sampling = 1.0, ert_threshold = 0.99, ortho_height = 0.0, resume = 0.0;
+  double fov = 30.0, sampling = 1.0, ert_threshold = 0.99, ortho_height = 0.0;
   bool ortho = false;
   unsigned block = 0;  // 0: chosen (4 for dense volumes; see plan_stream for brick files)
   // Scene file (--scene; app/scene_file.hpp): its transfer function when given inline, and its

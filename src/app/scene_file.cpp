@@ -315,7 +315,7 @@ SceneOptions merge_scene_file(const SceneOptions& options) {
   };
   if (doc.contains("quality")) {
     const json& q = doc["quality"];
-    check_keys(q, where + ": quality", {"sampling", "ess", "block", "ert", "ert_threshold", "resume"});
+    check_keys(q, where + ": quality", {"sampling", "ess", "block", "ert", "ert_threshold"});
     take_number(q, "quality", "sampling", "--sampling", o.sampling);
     take_text(q, "quality", "ess", "--ess", o.ess);
     if (q.contains("block")) {
@@ -328,7 +328,6 @@ SceneOptions merge_scene_file(const SceneOptions& options) {
       apply(true, "--ert", [&] { o.ert = ert ? "on" : "off"; });
     }
     take_number(q, "quality", "ert_threshold", "--ert-threshold", o.ert_threshold);
-    take_number(q, "quality", "resume", "--resume", o.resume);
   }
   if (doc.contains("residency")) {
     const json& r = doc["residency"];

@@ -29,8 +29,6 @@ void validate(const RenderSettings& s) {
     throw Error("--sampling must be a finite number in (0, 1024]");
   if (!std::isfinite(s.ert_threshold) || !(s.ert_threshold > 0.0) || s.ert_threshold > 1.0)
     throw Error("ERT threshold must be in (0, 1]");
-  if (!std::isfinite(s.resume_voxels) || s.resume_voxels > 1e6)
-    throw Error("--resume must be a finite length in voxels");
   validate(s.effects);
 }
 

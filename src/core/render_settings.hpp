@@ -19,9 +19,6 @@ struct RenderSettings {
   bool early_ray_termination = true;
   double ert_threshold = 0.99;  // rays stop once accumulated opacity reaches this
   EssMode ess = EssMode::None;
-  // Skipping resumes after a run of transparent samples this long, in voxels; <= 0 means the
-  // paper's default of 1.5 times the block size.
-  double resume_voxels = 0.0;
   Effects effects;  // none by default
 };
 

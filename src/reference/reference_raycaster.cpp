@@ -70,15 +70,19 @@ class Oracle {
     return texel_value(v.info.type, v.raw(size_t(x), size_t(y), size_t(z)));
   }
 
-  // Whether the sample at u comes from the coarse stand-in (its block's LOD map entry).
-  bool coarse_at(Vec3 u) const {
-    if (!stand_in_) return false;
+  // The block of u on a B^3 grid: floor(u / B) clamped to the map, as blockOf() in the shader.
+  static size_t block_index(Vec3 u, unsigned block, const Dims& map) {
     size_t index = 0;
     for (int a = 2; a >= 0; --a) {
-      const uint32_t b = std::min(uint32_t(std::max(u[a], 0.0) / stand_in_->block), stand_in_->map[a] - 1);
-      index = index * stand_in_->map[a] + b;
+      const uint32_t b = std::min(uint32_t(std::max(u[a], 0.0) / block), map[a] - 1);
+      index = index * map[a] + b;
     }
-    return (*stand_in_->lod)[index] != 0;
+    return index;
+  }
+
+  // Whether the sample at u comes from the coarse stand-in (its block's LOD map entry).
+  bool coarse_at(Vec3 u) const {
+    return stand_in_ && (*stand_in_->lod)[block_index(u, stand_in_->block, stand_in_->map)] != 0;
   }
 
   // The sample at u: the volume, or in a stand-in block the coarse level at u * scale.
@@ -182,7 +186,8 @@ class Oracle {
   }
 
   // Returns the pixel's premultiplied RGBA; adds the samples taken to `samples`.
-  void trace(uint32_t px, uint32_t py, Vec3 origin, Vec3 dir, Vec3 spacing, double out[4], uint64_t& samples) const {
+  void trace(uint32_t px, uint32_t py, Vec3 origin, Vec3 dir, Vec3 spacing, double out[4], uint64_t& samples,
+             const ReferenceOccupancy* occupancy = nullptr, uint64_t* in_occupied = nullptr) const {
     out[0] = out[1] = out[2] = out[3] = 0.0;
     Segment seg;
     if (!segment(origin, dir, seg)) return;
@@ -199,6 +204,7 @@ class Oracle {
       const double value = sample(u, coarse);
       lookup(value, rgba);
       ++samples;
+      if (occupancy && (*occupancy->occupancy)[block_index(u, occupancy->block, occupancy->map)] == 0) ++*in_occupied;
       if (e.needs_gradient() && rgba[3] > 0.0) {
         const Vec3 g = gradient(u, spacing, coarse);
         if (e.transfer_2d) lookup_2d(value, length(g) * data_per_texel_, rgba);
@@ -248,25 +254,28 @@ void pixel_ray(const ViewRays& rays, const RenderSettings& settings, unsigned px
 
 ReferenceResult reference_render(const DenseVolume& volume, const std::vector<float>& lut,
                                  const ValueMapping& mapping, const ViewRays& rays,
-                                 const RenderSettings& settings, const ReferenceStandIn* stand_in) {
+                                 const RenderSettings& settings, const ReferenceStandIn* stand_in,
+                                 const ReferenceOccupancy* occupancy) {
   validate(settings);
   Oracle oracle(volume, lut, mapping, settings, stand_in);
   ReferenceResult result;
   result.image = ImageRGBA(settings.width, settings.height);
-  std::atomic<uint64_t> total{0};
+  std::atomic<uint64_t> total{0}, total_occupied{0};
   tbb::parallel_for(0u, settings.height, [&](unsigned py) {
-    uint64_t samples = 0;
+    uint64_t samples = 0, in_occupied = 0;
     for (unsigned px = 0; px < settings.width; ++px) {
       Vec3 origin, dir;
       pixel_ray(rays, settings, px, py, origin, dir);
       double rgba[4];
-      oracle.trace(px, py, origin, dir, rays.spacing, rgba, samples);
+      oracle.trace(px, py, origin, dir, rays.spacing, rgba, samples, occupancy, &in_occupied);
       float* out = result.image.at(px, py);
       for (int c = 0; c < 4; ++c) out[c] = float(rgba[c]);
     }
     total += samples;
+    total_occupied += in_occupied;
   });
   result.samples = total;
+  result.samples_in_occupied = total_occupied;
   return result;
 }
 

@@ -17,6 +17,17 @@ namespace sparsecast {
 struct ReferenceResult {
   ImageRGBA image;
   uint64_t samples = 0;  // volume samples taken (as the GPU's stats variant counts them)
+  // Of those, the samples whose block (floor(u / B) clamped to the map, the shader's blockOf) an
+  // occupancy map marks occupied: what a skipping variant takes, since it reads the map at every
+  // block it enters and samples only occupied ones. Counted only when an occupancy is given.
+  uint64_t samples_in_occupied = 0;
+};
+
+// An occupancy map (0 = occupied, as occupancy_map()) on the renderer's block grid.
+struct ReferenceOccupancy {
+  const std::vector<uint8_t>* occupancy = nullptr;
+  unsigned block = 4;
+  Dims map{};
 };
 
 // Multi-resolution reference: samples in blocks (B^3, the renderer's grid: floor(u / B) clamped
@@ -31,7 +42,8 @@ struct ReferenceStandIn {
 
 ReferenceResult reference_render(const DenseVolume& volume, const std::vector<float>& lut,
                                  const ValueMapping& mapping, const ViewRays& rays,
-                                 const RenderSettings& settings, const ReferenceStandIn* stand_in = nullptr);
+                                 const RenderSettings& settings, const ReferenceStandIn* stand_in = nullptr,
+                                 const ReferenceOccupancy* occupancy = nullptr);
 
 // One pixel of reference_render (premultiplied RGBA), for images too large to render whole on
 // the CPU (the 4096 x 4096 stability test checks a sample of pixels).

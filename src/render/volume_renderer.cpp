@@ -71,9 +71,8 @@ shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRa
   validate(settings);
   shader::RayCastParams p{};
   const Vec3 dims{double(volume.dims[0]), double(volume.dims[1]), double(volume.dims[2])};
-  const double resume = settings.resume_voxels > 0 ? settings.resume_voxels : 1.5 * block_size;
   p.eye = v4(rays.eye, block_size);
-  p.forward = v4(rays.forward, resume);
+  p.forward = v4(rays.forward);
   p.right = v4(rays.right);
   p.up = v4(rays.up);
   p.dims = v4(dims, max_component(dims));
