@@ -35,7 +35,10 @@ class Coverage : public ::testing::Test {
   void check_volume(const std::string& raw, const std::string& options) {
     ASSERT_TRUE(std::filesystem::exists(raw)) << raw;
     const std::string scv = dir_.file("v.scv"), stats = dir_.file("v.json"), dense = dir_.file("dense.png");
-    ASSERT_EQ(run("convert " + raw + " -o " + scv + " --force").exit_code, 0);
+    // A pyramid of maxima: a coarse voxel is at least every fine voxel it covers, so under these
+    // rising ramps a coarser level standing in never hides what level 0 shows (with means, a thin
+    // feature whose mean falls below the ramp's start would vanish: the kingsnake's thin bones).
+    ASSERT_EQ(run("convert " + raw + " -o " + scv + " --force --pyramid max").exit_code, 0);
     const std::string common = " --size 64x64 " + options;
     CommandResult r = run("render " + scv + " -o " + dense + common + " --residency dense");
     ASSERT_EQ(r.exit_code, 0) << r.err;
@@ -80,11 +83,9 @@ class Coverage : public ::testing::Test {
       // its stand-in footprint are resident (blocks_uncovered counts those that are neither; the
       // engine before this one left all but the nearest out when level 1 did not fit).
       EXPECT_EQ(j["blocks_uncovered"], 0) << j["residency_note"];
-      // Pixels can still go black where a coarser level stands in: it holds 2x2x2 means, and a
-      // thin feature whose mean falls below the ramp's start is transparent there (the kingsnake's
-      // thin bones at the coarsest levels). No residency changes that; the fraction is printed.
       std::printf("budget %llu: %zu of %zu lit pixels black (%s)\n", (unsigned long long)budget, holes, dense_count,
                   j["residency_note"].get<std::string>().c_str());
+      EXPECT_EQ(holes, 0u) << "pixels that the dense image shows are black: " << j["residency_note"];
       if (j["bricks_missing"] == 0 && j["level"] == 0) {  // (a coarser level drawn whole is not the dense image)
         saw_complete = true;
         EXPECT_EQ(slurp(dir_.file("s.png")), slurp(dense)) << "every needed brick resident: sparse equals dense";

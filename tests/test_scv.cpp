@@ -27,13 +27,14 @@ void write_bytes(const std::string& path, const std::vector<uint8_t>& bytes) {
 }
 
 // Writes a raw file named with its dims and type, converts it, returns the .scv path.
-std::string convert_volume(const test_support::TempDir& dir, const DenseVolume& v, const std::string& stem) {
+std::string convert_volume(const test_support::TempDir& dir, const DenseVolume& v, const std::string& stem,
+                           const ConvertOptions& options = {}) {
   const std::string raw = dir.file(stem + "_" + format_dims(v.info.dims) + "_" +
                                    std::string(voxel_type_name(v.info.type)) + ".raw");
   write_bytes(raw, v.data);
   const std::string scv_path = dir.file(stem + ".scv");
   auto source = open_raw_source(raw, {});
-  convert_to_scv(*source, scv_path, {});
+  convert_to_scv(*source, scv_path, options);
   return scv_path;
 }
 
@@ -191,6 +192,66 @@ TEST(Scv, BlockSummariesCoverBlockPlusApron) {
 // values are written from the brick's one value. Checkerboard of uniform and busy bricks, so
 // that every uniform brick has busy neighbours whose voxels reach into its blocks' aprons, on
 // several bands and slabs, for every voxel type.
+// The maximum pyramid (convert --pyramid max), against a brute-force maximum of the 2x2x2 voxels
+// (clamped at the level's end) of the level before, for every type, with uniform bricks beside
+// busy ones (the converter fills a uniform run without reading it) and a NaN in the float case.
+TEST(Scv, MaxPyramidLevelsAreTwoByTwoMaxima) {
+  test_support::TempDir dir;
+  for (auto type : {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Int16, VoxelType::Float32}) {
+    DenseVolume v = test_support::synth(SynthShape::Noise, {133, 70, 41}, type);
+    const Dims S = scv::brick_shape_for(type);
+    for (uint32_t z = 0; z < 41; ++z)
+      for (uint32_t y = 0; y < 70; ++y)
+        for (uint32_t x = 0; x < 133; ++x)
+          if ((x / S[0] + y / S[1] + z / S[2]) % 2 == 0) store_voxel(v, (size_t(z) * 70 + y) * 133 + x, 7.0);
+    if (type == VoxelType::Float32) store_voxel(v, (size_t(5) * 70 + 40) * 133 + 100, NAN);
+    ConvertOptions options;
+    options.pyramid = scv::PyramidReduction::Max;
+    const std::string path = convert_volume(dir, v, "max" + std::to_string(int(type)), options);
+    const ScvReader reader(path);
+    EXPECT_EQ(reader.header().pyramid, scv::PyramidReduction::Max);
+    DenseVolume want = v;
+    for (uint32_t l = 0; l < reader.levels().size(); ++l) {
+      const std::string what = std::string(voxel_type_name(type)) + " level " + std::to_string(l);
+      expect_same_voxels(reader.read_level(l), want, what);
+      DenseVolume next;
+      next.info = want.info;
+      next.info.dims = scv::next_level_dims(want.info.dims);
+      next.data.assign(next.info.byte_size(), 0);
+      const Dims& d = want.info.dims;
+      for (uint32_t k = 0; k < next.info.dims[2]; ++k)
+        for (uint32_t j = 0; j < next.info.dims[1]; ++j)
+          for (uint32_t i = 0; i < next.info.dims[0]; ++i) {
+            double m = -INFINITY;
+            bool nan = false;
+            for (uint32_t c = 0; c < 8; ++c) {
+              const double x = want.raw(std::min(2 * i + (c & 1), d[0] - 1), std::min(2 * j + (c >> 1 & 1), d[1] - 1),
+                                        std::min(2 * k + (c >> 2), d[2] - 1));
+              nan = nan || std::isnan(x);
+              m = std::max(m, x);
+            }
+            store_voxel(next, (size_t(k) * next.info.dims[1] + j) * next.info.dims[0] + i, nan ? NAN : m);
+          }
+      want = std::move(next);
+    }
+  }
+  // A mean file says so, and an unknown flag is refused with a message.
+  const DenseVolume v = test_support::synth(SynthShape::Noise, {20, 20, 20}, VoxelType::UInt8);
+  const std::string path = convert_volume(dir, v, "mean");
+  EXPECT_EQ(ScvReader(path).header().pyramid, scv::PyramidReduction::Mean);
+  std::vector<uint8_t> bytes = slurp_bytes(path);
+  bytes[52] = 6;
+  const uint32_t crc = scv::crc32(bytes.data(), 128);
+  std::memcpy(bytes.data() + 128, &crc, 4);
+  write_bytes(path, bytes);
+  try {
+    ScvReader reader(path);
+    ADD_FAILURE() << "unknown header flags accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("unknown header flags"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Scv, UniformBricksBesideBusyOnesKeepExactSummariesAndMeans) {
   test_support::TempDir dir;
   for (auto type : {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Int16, VoxelType::Float32}) {

@@ -41,6 +41,7 @@ void refuse_existing(const std::string& path, bool force) {
 struct ConvertCli {
   std::string input, output, dims, type, spacing;
   std::optional<uint32_t> channel, timepoint, pyramid_level;
+  std::string pyramid = "mean";
   bool force = false;
   int level = 3;
 };
@@ -68,6 +69,7 @@ void run_convert(const ConvertCli& o) {
   ConvertOptions options;
   options.zstd_level = o.level;
   options.replace_output = o.force;
+  options.pyramid = scv::parse_pyramid_reduction(o.pyramid);
   if (!o.spacing.empty()) options.spacing = raw.spacing;
   options.progress = [&](uint32_t done, uint32_t total) {
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
@@ -86,10 +88,10 @@ void run_convert(const ConvertCli& o) {
   const ConvertStats stats = convert_to_scv(*source, o.output, options);
   if (tty) std::fprintf(stderr, "\n");
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::printf("wrote %s: %s %s, %u levels, %llu bricks (%llu empty), %.1f MiB -> %.1f MiB (ratio %.2f), "
+  std::printf("wrote %s: %s %s, %u levels (2x2x2 %s), %llu bricks (%llu empty), %.1f MiB -> %.1f MiB (ratio %.2f), "
               "%.2f s, %.1f MB/s, peak RSS %.0f MiB\n",
               o.output.c_str(), format_dims(info.dims).c_str(), std::string(voxel_type_name(info.type)).c_str(),
-              stats.levels, (unsigned long long)stats.bricks, (unsigned long long)stats.empty_bricks,
+              stats.levels, scv::pyramid_reduction_name(options.pyramid), (unsigned long long)stats.bricks, (unsigned long long)stats.empty_bricks,
               stats.input_bytes / 1048576.0, stats.output_bytes / 1048576.0,
               double(stats.input_bytes) / double(stats.output_bytes), seconds,
               seconds > 0 ? stats.input_bytes / 1e6 / seconds : 0.0, peak_rss_mib());
@@ -120,6 +122,7 @@ void run_info(const InfoCli& o) {
                       {"type", voxel_type_name(h.type)},
                       {"brick_shape", h.brick},
                       {"block_size", h.block_size},
+                      {"pyramid", scv::pyramid_reduction_name(h.pyramid)},
                       {"spacing", {h.spacing.x, h.spacing.y, h.spacing.z}},
                       {"origin", {h.origin.x, h.origin.y, h.origin.z}},
                       {"value_range", {h.value_min, h.value_max}},
@@ -185,7 +188,8 @@ void run_info(const InfoCli& o) {
       for (const auto& n : notes)
         if (n.is_string()) std::printf("source: %s\n", n.get<std::string>().c_str());
   }
-  std::printf("bricks %ux%ux%u, %zu levels:", h.brick[0], h.brick[1], h.brick[2], reader.levels().size());
+  std::printf("bricks %ux%ux%u, %zu levels (2x2x2 %s):", h.brick[0], h.brick[1], h.brick[2], reader.levels().size(),
+              scv::pyramid_reduction_name(h.pyramid));
   for (const auto& lv : reader.levels()) std::printf(" %s", format_dims(lv.dims).c_str());
   std::printf("\nbricks: %llu total, %llu empty; %.1f MiB uncompressed, %.1f MiB compressed, ratio %.2f\n",
               (unsigned long long)total_bricks, (unsigned long long)empty_bricks, raw / 1048576.0,
@@ -341,6 +345,10 @@ void add_convert_commands(CLI::App& app) {
   convert->add_option("--channel", c->channel, "Channel of a multi-channel OME-TIFF or OME-Zarr to convert (0-based)");
   convert->add_option("--timepoint", c->timepoint, "Timepoint of an OME-TIFF, OME-Zarr or 4D NIfTI to convert (0-based; default 0)");
   convert->add_option("--level", c->pyramid_level, "Dataset (resolution level) of an OME-Zarr multiscale to convert (0-based; default 0, the full resolution)");
+  convert->add_option("--pyramid", c->pyramid,
+                      "Coarser levels from 2x2x2 voxels: mean (a faithful preview) or max (a coarse level standing in "
+                      "for a finer one never hides what the finer one shows under a rising transfer function)")
+      ->capture_default_str();
   convert->add_option("--zstd-level", c->level, "zstd compression level of the bricks (block summaries: level 1)")
       ->capture_default_str();
   convert->add_flag("--force", c->force, "Overwrite an existing output");

@@ -222,6 +222,7 @@ struct Scratch {
 // Shared by all levels of one conversion.
 struct Workspace {
   int zstd_level = 3;
+  scv::PyramidReduction pyramid = scv::PyramidReduction::Mean;
   tbb::enumerable_thread_specific<Scratch> scratch;
   // CRC-32 of a uniform brick depends only on its size and value: computed once per pair.
   std::mutex crc_mutex;
@@ -453,6 +454,29 @@ void downsample_row(const T* a0, const T* a1, const T* b0, const T* b1, uint32_t
     for (uint32_t x = 2 * i; x < width; ++x) c[x] = Sum(Sum(a0[x]) + Sum(a1[x]) + Sum(b0[x]) + Sum(b1[x]));
     for (; i < pairs; ++i) out[i] = mean8<T>(int32_t(c[2 * i]) + int32_t(c[2 * i + 1]));
     if (pairs < out_width) out[pairs] = mean8<T>(2 * int32_t(c[2 * pairs]));  // odd width: clamped onto itself
+  }
+}
+
+// One output row of the 2x2x2 maximum (arguments as downsample_row). Floats: NaN if any of the
+// eight is NaN, as the mean would be, so that the coarse level keeps the fine one's NaN rule.
+template <typename T>
+void downsample_row_max(const T* a0, const T* a1, const T* b0, const T* b1, uint32_t width, T* out,
+                        uint32_t out_width) {
+  const uint32_t pairs = width / 2;
+  for (uint32_t i = 0; i < out_width; ++i) {
+    const uint32_t x0 = 2 * i, x1 = i < pairs ? x0 + 1 : x0;
+    T m = a0[x0];
+    bool nan = false;
+    for (const T* r : {a0, a1, b0, b1})
+      for (const uint32_t x : {x0, x1}) {
+        const T v = r[x];
+        if constexpr (std::is_floating_point_v<T>) nan = nan || v != v;
+        m = v > m ? v : m;
+      }
+    if constexpr (std::is_floating_point_v<T>)
+      out[i] = nan ? std::numeric_limits<T>::quiet_NaN() : m;
+    else
+      out[i] = m;
   }
 }
 
@@ -886,7 +910,8 @@ class LevelBuilder {
     }
   }
 
-  // Level l + 1 voxel = mean of the 2x2x2 voxels of level l, indices clamped to the level. The
+  // Level l + 1 voxel = mean (or, with --pyramid max, maximum) of the 2x2x2 voxels of level l,
+  // indices clamped to the level; a uniform run's mean and maximum are its value. The
   // slab starts at an even z (a multiple of the brick depth); only the level's last slab can
   // have an odd count, and its last slice pairs with itself. This band makes the child rows j
   // with 2j in the band (brick heights are even).
@@ -909,8 +934,12 @@ class LevelBuilder {
         for_brick_runs<T>(
             band,
             [&](uint32_t x0, uint32_t x1) {
-              downsample_row(a0 + x0, a1 + x0, b0 + x0, b1 + x0, x1 - x0, row + x0 / 2,
-                             (x1 + 1) / 2 - x0 / 2);
+              if (ws_.pyramid == scv::PyramidReduction::Max)
+                downsample_row_max(a0 + x0, a1 + x0, b0 + x0, b1 + x0, x1 - x0, row + x0 / 2,
+                                   (x1 + 1) / 2 - x0 / 2);
+              else
+                downsample_row(a0 + x0, a1 + x0, b0 + x0, b1 + x0, x1 - x0, row + x0 / 2,
+                               (x1 + 1) / 2 - x0 / 2);
             },
             [&](uint32_t x0, uint32_t x1, T v) { std::fill(row + x0 / 2, row + (x1 + 1) / 2, v); });
       }
@@ -993,6 +1022,8 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
   Output out(output, options.replace_output);
   Workspace workspace;
   workspace.zstd_level = options.zstd_level;
+  workspace.pyramid = options.pyramid;
+  header.pyramid = options.pyramid;
   Dims d = info.dims;
   std::vector<Dims> level_dims;
   for (uint32_t l = 0; l < header.level_count; ++l, d = scv::next_level_dims(d)) level_dims.push_back(d);

@@ -149,8 +149,9 @@ json multiscales(const ScvReader& reader, const std::vector<LevelPlan>& plans, c
                         {"translation", {h.origin.z + h.spacing.z * shift, h.origin.y + h.spacing.y * shift,
                                          h.origin.x + h.spacing.x * shift}}}})}});
   }
-  json m = {{"name", name}, {"axes", axes}, {"datasets", datasets}, {"type", "mean"},
-            {"metadata", {{"description", "2x2x2 mean per level, sizes ceil(d / 2) (sparsecast .scv pyramid)"},
+  const std::string reduction = scv::pyramid_reduction_name(h.pyramid);
+  json m = {{"name", name}, {"axes", axes}, {"datasets", datasets}, {"type", reduction},
+            {"metadata", {{"description", "2x2x2 " + reduction + " per level, sizes ceil(d / 2) (sparsecast .scv pyramid)"},
                           {"method", "sparsecast export"}}}};
   if (!v05) m["version"] = "0.4";  // 0.5 moved it to attributes.ome.version
   return json::array({m});

@@ -48,7 +48,7 @@ void encode_header(const Header& h, uint8_t out[kHeaderBytes]) {
   }
   put<uint32_t>(out + 44, h.block_size);
   put<uint32_t>(out + 48, h.level_count);
-  put<uint32_t>(out + 52, 0);
+  put<uint32_t>(out + 52, h.pyramid == PyramidReduction::Max ? kFlagMaxPyramid : 0u);
   put<double>(out + 104, h.value_min);
   put<double>(out + 112, h.value_max);
   put<uint64_t>(out + 120, h.directory_offset);
@@ -75,6 +75,10 @@ Header decode_header(const uint8_t in[kHeaderBytes], const std::string& path) {
     if (h.dims[a] == 0 || h.brick[a] == 0 || h.brick[a] > 4096)
       throw Error("'" + path + "' has invalid dimensions or brick shape");
   }
+  const uint32_t flags = get<uint32_t>(in + 52);
+  if (flags & ~kKnownFlags)
+    throw Error("'" + path + "' has unknown header flags (" + std::to_string(flags) + "); it was written by a newer sparsecast");
+  h.pyramid = (flags & kFlagMaxPyramid) ? PyramidReduction::Max : PyramidReduction::Mean;
   h.block_size = get<uint32_t>(in + 44);
   h.level_count = get<uint32_t>(in + 48);
   h.value_min = get<double>(in + 104);
@@ -96,6 +100,14 @@ Header decode_header(const uint8_t in[kHeaderBytes], const std::string& path) {
     throw Error("'" + path + "' has a level count inconsistent with its dimensions");
   return h;
 }
+
+PyramidReduction parse_pyramid_reduction(const std::string& text) {
+  if (text == "mean") return PyramidReduction::Mean;
+  if (text == "max") return PyramidReduction::Max;
+  throw Error("--pyramid must be mean or max, not '" + text + "'");
+}
+
+const char* pyramid_reduction_name(PyramidReduction r) { return r == PyramidReduction::Max ? "max" : "mean"; }
 
 Dims next_level_dims(const Dims& d) { return {d[0] / 2 + d[0] % 2, d[1] / 2 + d[1] % 2, d[2] / 2 + d[2] % 2}; }
 

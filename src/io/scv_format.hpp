@@ -13,7 +13,7 @@ namespace sparsecast::scv {
 inline constexpr uint8_t kMagic[8] = {0x89, 'S', 'C', 'V', '\r', '\n', 0x1a, '\n'};
 inline constexpr char kDirectoryMagic[8] = {'S', 'C', 'V', 'D', 'I', 'R', '0', '1'};
 inline constexpr uint16_t kVersionMajor = 2;  // 2: CRCs cover the stored (compressed) bytes
-inline constexpr uint16_t kVersionMinor = 0;
+inline constexpr uint16_t kVersionMinor = 1;  // 1: header flag kFlagMaxPyramid
 inline constexpr uint32_t kHeaderBytes = 136;
 inline constexpr uint32_t kLevelRecordBytes = 72;
 inline constexpr uint32_t kBrickEntryBytes = 32;
@@ -22,6 +22,13 @@ inline constexpr unsigned kSummaryBlock = 4;
 
 // Vulkan's standard sparse 3D block shape (64 KiB pages) for the voxel size.
 Dims brick_shape_for(VoxelType type);
+
+// How level l + 1 is made from level l's 2x2x2 voxels (header flags, bit 0).
+enum class PyramidReduction : uint32_t { Mean = 0, Max = 1 };
+inline constexpr uint32_t kFlagMaxPyramid = 1u;
+inline constexpr uint32_t kKnownFlags = kFlagMaxPyramid;
+PyramidReduction parse_pyramid_reduction(const std::string& text);  // "mean" or "max"; throws Error
+const char* pyramid_reduction_name(PyramidReduction r);
 
 struct Header {
   VoxelType type = VoxelType::UInt8;
@@ -33,6 +40,7 @@ struct Header {
   Vec3 origin{0, 0, 0};
   double value_min = 0, value_max = 0;
   uint64_t directory_offset = 0;
+  PyramidReduction pyramid = PyramidReduction::Mean;
 };
 
 struct BrickEntry {
