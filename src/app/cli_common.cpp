@@ -1,7 +1,12 @@
 #include "app/cli_common.hpp"
 
+#include <time.h>
+#include <unistd.h>
+
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
+#include <cstring>
 
 #include "core/error.hpp"
 
@@ -16,6 +21,27 @@ bool parse_double(const std::string& text, double& out) {
 }
 
 }  // namespace
+
+double ms_since_process_start() {
+  std::FILE* f = std::fopen("/proc/self/stat", "r");
+  if (!f) return -1;
+  char buffer[1024];
+  const size_t n = std::fread(buffer, 1, sizeof buffer - 1, f);
+  std::fclose(f);
+  buffer[n] = 0;
+  // Field 2 (the command name) may hold spaces and parentheses: fields are counted after the
+  // last ')'. starttime is field 22, so the 20th after it.
+  const char* p = std::strrchr(buffer, ')');
+  if (!p) return -1;
+  unsigned long long start_ticks = 0;
+  for (int field = 2; field < 22 && p; ++field) p = std::strchr(p + 1, ' ');
+  if (!p || std::sscanf(p + 1, "%llu", &start_ticks) != 1) return -1;
+  timespec now{};
+  if (clock_gettime(CLOCK_BOOTTIME, &now) != 0) return -1;
+  const double ticks = double(sysconf(_SC_CLK_TCK));
+  if (!(ticks > 0)) return -1;
+  return (double(now.tv_sec) + 1e-9 * double(now.tv_nsec) - double(start_ticks) / ticks) * 1e3;
+}
 
 Vec3 parse_vec3(const std::string& text, const char* option) {
   Vec3 v;

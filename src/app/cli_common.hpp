@@ -13,6 +13,10 @@ void parse_image_size(const std::string& text, unsigned& width, unsigned& height
 // "LO:HI" -> finite LO < HI; throws Error.
 void parse_range(const std::string& text, double& lo, double& hi);
 
+// Milliseconds since the process started (the kernel's start time in /proc/self/stat against
+// CLOCK_BOOTTIME, so exec and dynamic loading count; 10 ms resolution); -1 if unknown.
+double ms_since_process_start();
+
 void add_render_command(CLI::App& app);
 void add_synth_command(CLI::App& app);
 void add_bench_command(CLI::App& app);

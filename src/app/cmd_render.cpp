@@ -35,6 +35,7 @@ void run_render(const RenderOptions& o) {
   // is complete; with it, the first frame shows the coarse stand-in only.
   const double first_frame_ms =
       gpu.setup_ms + std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_frame).count();
+  const double first_frame_since_start_ms = ms_since_process_start();
   nlohmann::json progressive = nlohmann::json::array();
   double complete_frame_ms = first_frame_ms;
   if (o.progressive) {
@@ -58,6 +59,7 @@ void run_render(const RenderOptions& o) {
                              {"blocks_fine", p.blocks_fine}, {"blocks_coarse", p.blocks_coarse},
                              {"bytes_in_flight", p.bytes_in_flight}, {"wait_ms", wait_ms},
                              {"apply_ms", st.apply_ms}, {"maps_ms", st.maps_ms}, {"frame_ms", frame_ms},
+                             {"since_process_start_ms", ms_since_process_start()},
                              {"t_ms", gpu.setup_ms + std::chrono::duration<double, std::milli>(
                                                          std::chrono::steady_clock::now() - t_frame).count()}});
       std::printf("progressive: %llu of %llu needed bricks resident, %llu missing\n",
@@ -164,7 +166,8 @@ void run_render(const RenderOptions& o) {
   };
   stats.update(residency_json(scene, gpu));
   stats["host_memory"] = host_memory_json();
-  stats["time_to_first_frame_ms"] = first_frame_ms;
+  stats["time_to_first_frame_ms"] = first_frame_ms;  // from the device's creation
+  stats["first_frame_since_process_start_ms"] = first_frame_since_start_ms;  // from exec
   stats["time_to_complete_frame_ms"] = complete_frame_ms;
   if (o.progressive) {
     stats["progressive"] = progressive;

@@ -1,6 +1,7 @@
 #include "core/residency.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <numeric>
 #include <tuple>
@@ -285,34 +286,61 @@ bool fine_resident_block(const BlockGrid& grid, const BrickGrid& bricks, const s
 
 }  // namespace
 
+std::vector<uint8_t> coarse_reserve(const std::vector<uint32_t>& fine_ranges, const std::vector<uint32_t>& prefix,
+                                    const BlockGrid& grid, const BrickGrid& coarse_bricks, double scale,
+                                    SampleApron apron) {
+  if (fine_ranges.size() != grid.block_count()) throw Error("internal error: fine ranges size");
+  std::vector<uint8_t> reserve(coarse_bricks.brick_count(), 0);
+  // One task per layer of blocks; layers share coarse bricks at their edges, so the marks are
+  // relaxed atomic stores of the same value (the order does not matter).
+  tbb::parallel_for(0u, grid.map[2], [&](uint32_t bz) {
+    size_t i = size_t(bz) * grid.map[1] * grid.map[0];
+    for (uint32_t by = 0; by < grid.map[1]; ++by)
+      for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
+        if (!range_occupied(fine_ranges[i], prefix)) continue;
+        const CoarseFootprint f = coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse());
+        for_coarse_bricks(f, coarse_bricks, [&](size_t k) {
+          if (!reserve[k]) std::atomic_ref<uint8_t>(reserve[k]).store(1, std::memory_order_relaxed);
+        });
+      }
+  });
+  return reserve;
+}
+
 MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const BrickGrid& fine_bricks,
                               const std::vector<uint8_t>& fine_page_cost, const BlockGrid& grid,
                               const std::vector<uint32_t>& coarse_ranges, const BlockGrid& coarse_grid,
                               const BrickGrid& coarse_bricks, double scale, const std::vector<uint32_t>& prefix,
                               uint64_t page_bytes, uint64_t budget_bytes, const Vec3& eye, const ViewRays* view,
-                              SampleApron apron, const std::vector<uint32_t>* fine_ranges) {
+                              SampleApron apron, const std::vector<uint32_t>* fine_ranges,
+                              const std::vector<uint8_t>* reserve_given) {
   if (fine_ranges && fine_ranges->size() != grid.block_count()) throw Error("internal error: fine ranges size");
   // A block that is empty at the fine level draws nothing in the dense image: never substituted.
   auto fine_empty = [&](size_t i) { return fine_ranges && !range_occupied((*fine_ranges)[i], prefix); };
-  // Reserve: coarse bricks of every block that is occupied under its coarse range.
-  std::vector<uint8_t> reserve(coarse_bricks.brick_count(), 0);
-  auto occupied = [&](uint32_t range) { return range_occupied(range, prefix); };
-  // Footprints are recomputed rather than stored: a 2048 x 2048 x 2612 level has 171 M blocks.
-  std::vector<uint8_t> coarse_occupied(grid.block_count(), 0);
-  size_t i = 0;
-  for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
-    for (uint32_t by = 0; by < grid.map[1]; ++by)
-      for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
-        if (fine_empty(i)) continue;
-        const CoarseFootprint f = coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse());
-        // With fine ranges, every block occupied at the fine level keeps its footprint, even where
-        // the coarse means are empty: then it is drawn (as empty) by the coarse level, never left
-        // out, and a later table that makes the coarse data visible finds it resident.
-        if (fine_ranges || occupied(footprint_range(f, coarse_ranges, coarse_grid))) {
-          coarse_occupied[i] = 1;
-          for_coarse_bricks(f, coarse_bricks, [&](size_t k) { reserve[k] = 1; });
+  // Reserve: coarse bricks of every block that is occupied under its coarse range, or with fine
+  // ranges of every block occupied at the fine level (coarse_reserve).
+  std::vector<uint8_t> reserve;
+  std::vector<uint8_t> coarse_occupied;  // without fine ranges only
+  if (reserve_given) {
+    if (!fine_ranges) throw Error("internal error: a given reserve needs the fine ranges");
+    reserve = *reserve_given;
+  } else if (fine_ranges) {
+    reserve = coarse_reserve(*fine_ranges, prefix, grid, coarse_bricks, scale, apron);
+  } else {
+    reserve.assign(coarse_bricks.brick_count(), 0);
+    // Footprints are recomputed rather than stored: a 2048 x 2048 x 2612 level has 171 M blocks.
+    coarse_occupied.assign(grid.block_count(), 0);
+    size_t i = 0;
+    for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+      for (uint32_t by = 0; by < grid.map[1]; ++by)
+        for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
+          const CoarseFootprint f = coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse());
+          if (range_occupied(footprint_range(f, coarse_ranges, coarse_grid), prefix)) {
+            coarse_occupied[i] = 1;
+            for_coarse_bricks(f, coarse_bricks, [&](size_t k) { reserve[k] = 1; });
+          }
         }
-      }
+  }
   uint64_t reserve_pages = 0;
   for (uint8_t r : reserve) reserve_pages += r;
   MultiResolution m;
@@ -320,18 +348,27 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
   const uint64_t reserve_bytes = reserve_pages * page_bytes;
   const uint64_t fine_budget = budget_bytes > reserve_bytes ? budget_bytes - reserve_bytes : 0;
   m.fine = plan_residency(fine_needed, fine_bricks, page_bytes, fine_budget, eye, &fine_page_cost, view);
-  // Keep the coarse bricks of the blocks that are substituted and occupied.
+  // Keep the coarse bricks of the blocks that are substituted and occupied (one task per layer,
+  // marks as in coarse_reserve).
   m.coarse_resident.assign(coarse_bricks.brick_count(), 0);
-  i = 0;
-  for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+  std::atomic<uint64_t> substituted{0};
+  tbb::parallel_for(0u, grid.map[2], [&](uint32_t bz) {
+    uint64_t count = 0;
+    size_t i = size_t(bz) * grid.map[1] * grid.map[0];
     for (uint32_t by = 0; by < grid.map[1]; ++by)
       for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
         if (fine_empty(i) || fine_resident_block(grid, fine_bricks, m.fine.resident, bx, by, bz, apron.fine)) continue;
-        ++m.blocks_substituted;
-        if (coarse_occupied[i])
+        ++count;
+        if (coarse_occupied.empty() || coarse_occupied[i])
           for_coarse_bricks(coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse()), coarse_bricks,
-                            [&](size_t k) { m.coarse_resident[k] = 1; });
+                            [&](size_t k) {
+                              if (!m.coarse_resident[k])
+                                std::atomic_ref<uint8_t>(m.coarse_resident[k]).store(1, std::memory_order_relaxed);
+                            });
       }
+    substituted += count;
+  });
+  m.blocks_substituted = substituted;
   for (uint8_t r : m.coarse_resident) m.coarse_bricks += r;
   m.coarse_bytes = m.coarse_bricks * page_bytes;
   m.fine.budget_bytes = budget_bytes;

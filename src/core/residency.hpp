@@ -163,7 +163,16 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
                               const BrickGrid& coarse_bricks, double scale, const std::vector<uint32_t>& prefix,
                               uint64_t page_bytes, uint64_t budget_bytes, const Vec3& eye,
                               const ViewRays* view = nullptr, SampleApron apron = {},
-                              const std::vector<uint32_t>* fine_ranges = nullptr);
+                              const std::vector<uint32_t>* fine_ranges = nullptr,
+                              const std::vector<uint8_t>* reserve = nullptr);
+
+// The reserve of plan_multires with fine ranges: per coarse brick, whether the footprint of a
+// block occupied at the fine level (under `prefix`) touches it. Does not read the coarse level's
+// summaries, so a planner can weigh a candidate stand-in before reading them; pass the result
+// back to plan_multires as `reserve`.
+std::vector<uint8_t> coarse_reserve(const std::vector<uint32_t>& fine_ranges, const std::vector<uint32_t>& prefix,
+                                    const BlockGrid& grid, const BrickGrid& coarse_bricks, double scale,
+                                    SampleApron apron = {});
 
 // Renderer block ranges and LOD map for multi-resolution: fully fine-resident blocks keep the
 // fine range (LOD 0); every other block has LOD 1 and the merged coarse range over its footprint

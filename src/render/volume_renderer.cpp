@@ -264,7 +264,8 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
       fine_.summary_grid.block > grid_.block || grid_.block % fine_.summary_grid.block)
     throw Error("internal error: block summaries of the wrong size");
   fine_.resident.assign(fine_.bricks.brick_count(), 0);
-  ResidencyStats stats = update_residency(resident);
+  // The stand-in first: update_residency then derives the block ranges once, for both levels.
+  ResidencyStats stats;
   if (coarse) {
     const auto t0 = std::chrono::steady_clock::now();
     coarse_.level = coarse->level;
@@ -297,8 +298,16 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
     stats.bytes_uploaded += uploaded.bytes_uploaded;
     if (stats.first_error.empty()) stats.first_error = uploaded.first_error;
     stats.upload_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    apply_multires_ranges();
   }
+  const ResidencyStats fine_stats = update_residency(resident);
+  stats.bricks_bound += fine_stats.bricks_bound;
+  stats.bricks_unbound += fine_stats.bricks_unbound;
+  stats.bricks_failed += fine_stats.bricks_failed;
+  stats.bytes_uploaded += fine_stats.bytes_uploaded;
+  stats.bind_ms += fine_stats.bind_ms;
+  stats.upload_ms += fine_stats.upload_ms;
+  stats.direct = fine_stats.direct;
+  if (!fine_stats.first_error.empty()) stats.first_error = fine_stats.first_error;
   create_maps();
   // The GPU holds the block ranges now; update_residency derives them again from the summaries.
   block_ranges_ = {};

@@ -65,53 +65,61 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
   std::string stand_in_note;
   if (p.plan.bricks_missing || r.progressive) {
     // Any coarser level may stand in: the finest whose reserve takes at most kStandInShare of
-    // the brick budget, else the finest whose reserve fits at all.
-    std::optional<StreamPlan> fallback;
+    // the brick budget, else the finest whose reserve fits at all. The reserve (every coarse
+    // brick that a block occupied at this level could read) depends neither on the budget nor
+    // on the coarse summaries: candidates are weighed by it, and only the one chosen reads its
+    // summaries and is planned.
+    struct Candidate {
+      uint32_t level = 0;
+      unsigned block = 0;
+      uint64_t overhead = 0, reserve_bricks = 0;
+      std::vector<uint8_t> reserve;
+    };
+    std::optional<Candidate> chosen, fallback;
     for (uint32_t c = level + 1; c < levels.size(); ++c) {
       const uint32_t k = c - level;
       const BrickGrid cbricks = make_brick_grid(levels[c].dims, h.brick);
       const VolumeSplit csplit = plan_split(cbricks, page, r.image_limit, r.max_image_dimension, 1);
       if (!csplit.possible || csplit.slab_depth != 0) continue;  // the stand-in is one image
-      const unsigned cblock = coarse_summary_block(block, k, h.block_size);
-      const uint64_t overhead_mr =
-          VolumeRenderer::overhead_bytes(d, block, true, levels[c].dims, block, cblock) + r.host_reserve_bytes +
-          (r.cache ? (grid.block_count() + make_block_grid(levels[c].dims, cblock).block_count()) * sizeof(uint32_t) : 0);
-      LevelSummaries csum{make_block_grid(levels[c].dims, cblock),
-                          r.cache ? r.cache->get(reader, c, r.mapping, cblock) : reader.read_block_ranges(c, r.mapping, cblock)};
-      const double scale = 1.0 / double(1u << k);
-      // The reserve (every coarse brick a substituted block could read) does not depend on the
-      // budget: plan once to learn it, and the smallest budget this stand-in allows.
-      const uint64_t brick_budget = r.budget_bytes > overhead_mr ? r.budget_bytes - overhead_mr : 0;
-      MultiResolution mr = plan_multires(needed, p.bricks, page_cost, grid, csum.ranges, csum.grid, cbricks, scale,
-                                         r.prefix, page, brick_budget, p.rays.eye, &p.rays, SampleApron{r.apron},
-                                         &p.summaries.ranges);
-      uint64_t reserve_bricks = 0;
-      for (uint8_t x : mr.coarse_reserve) reserve_bricks += x;
-      const uint64_t reserve_bytes = reserve_bricks * page;
-      out.smallest = std::min(out.smallest, overhead_mr + reserve_bytes);
-      if (overhead_mr >= r.budget_bytes || reserve_bytes > brick_budget) continue;
-      StreamPlan q = p;
-      q.plan = mr.fine;
-      q.plan.budget_bytes = r.budget_bytes;
-      q.overhead_bytes = overhead_mr;
-      q.coarse_bricks = r.progressive ? reserve_bricks : mr.coarse_bricks;
-      q.coarse_bytes = q.coarse_bricks * page;
-      q.blocks_substituted = mr.blocks_substituted;
-      q.stand_in = VolumeRenderer::CoarseStandIn{c, r.progressive ? std::move(mr.coarse_reserve) : std::move(mr.coarse_resident),
-                                                 std::move(csum)};
-      stand_in_note = "; level " + std::to_string(c) + " stands in (" + std::to_string(q.coarse_bricks) +
-                      " coarse bricks, " + mib(q.coarse_bytes) + ", " + std::to_string(q.blocks_substituted) +
-                      " blocks drawn coarser)";
-      q.note = stand_in_note;
+      Candidate cand;
+      cand.level = c;
+      cand.block = coarse_summary_block(block, k, h.block_size);
+      cand.overhead =
+          VolumeRenderer::overhead_bytes(d, block, true, levels[c].dims, block, cand.block) + r.host_reserve_bytes +
+          (r.cache ? (grid.block_count() + make_block_grid(levels[c].dims, cand.block).block_count()) * sizeof(uint32_t) : 0);
+      cand.reserve = coarse_reserve(p.summaries.ranges, r.prefix, grid, cbricks, 1.0 / double(1u << k), SampleApron{r.apron});
+      for (uint8_t x : cand.reserve) cand.reserve_bricks += x;
+      const uint64_t reserve_bytes = cand.reserve_bricks * page;
+      out.smallest = std::min(out.smallest, cand.overhead + reserve_bytes);
+      const uint64_t brick_budget = r.budget_bytes > cand.overhead ? r.budget_bytes - cand.overhead : 0;
+      if (cand.overhead >= r.budget_bytes || reserve_bytes > brick_budget) continue;
       if (double(reserve_bytes) <= kStandInShare * double(brick_budget)) {
-        fallback = std::move(q);
+        chosen = std::move(cand);
         break;
       }
-      if (!fallback) fallback = std::move(q);
+      if (!fallback) fallback = std::move(cand);
     }
-    if (fallback) {
-      stand_in_note = fallback->note;
-      p = std::move(*fallback);
+    if (!chosen) chosen = std::move(fallback);
+    if (chosen) {
+      const uint32_t c = chosen->level;
+      const BrickGrid cbricks = make_brick_grid(levels[c].dims, h.brick);
+      LevelSummaries csum{make_block_grid(levels[c].dims, chosen->block),
+                          r.cache ? r.cache->get(reader, c, r.mapping, chosen->block)
+                                  : reader.read_block_ranges(c, r.mapping, chosen->block)};
+      const uint64_t brick_budget = r.budget_bytes - chosen->overhead;
+      MultiResolution mr = plan_multires(needed, p.bricks, page_cost, grid, csum.ranges, csum.grid, cbricks,
+                                         1.0 / double(1u << (c - level)), r.prefix, page, brick_budget, p.rays.eye,
+                                         &p.rays, SampleApron{r.apron}, &p.summaries.ranges, &chosen->reserve);
+      p.plan = mr.fine;
+      p.overhead_bytes = chosen->overhead;
+      p.coarse_bricks = r.progressive ? chosen->reserve_bricks : mr.coarse_bricks;
+      p.coarse_bytes = p.coarse_bricks * page;
+      p.blocks_substituted = mr.blocks_substituted;
+      p.stand_in = VolumeRenderer::CoarseStandIn{c, r.progressive ? std::move(mr.coarse_reserve) : std::move(mr.coarse_resident),
+                                                 std::move(csum)};
+      stand_in_note = "; level " + std::to_string(c) + " stands in (" + std::to_string(p.coarse_bricks) +
+                      " coarse bricks, " + mib(p.coarse_bytes) + ", " + std::to_string(p.blocks_substituted) +
+                      " blocks drawn coarser)";
     } else if (p.plan.bricks_missing) {
       return out;  // no complete image at this level and block size
     }
