@@ -72,7 +72,7 @@ void run_stream(const StreamOptions& o) {
     iv.fresh0 = stream.fresh_uploads();
   };
   uint64_t intervals = 0, intervals_exact = 0, intervals_fresh = 0;
-  uint64_t over_budget_frames = 0, uncovered_frames = 0;
+  uint64_t over_budget_frames = 0, uncovered_frames = 0, held_table_frames = 0;
   std::string first_mismatch;
   auto close_interval = [&] {
     const auto& f1 = renderer.level_residency().resident;
@@ -136,6 +136,7 @@ void run_stream(const StreamOptions& o) {
       const StreamProgress p = stream.progress();
       over_budget_frames += p.bytes_resident + p.overhead_bytes > p.budget_bytes;
       uncovered_frames += p.blocks_uncovered > 0 && p.bricks_failed == 0;
+      held_table_frames += p.table_pending;  // drawn with the previous table, complete
     }
     rss.push_back(rss_bytes());
   }
@@ -187,6 +188,7 @@ void run_stream(const StreamOptions& o) {
       {"first_mismatch", first_mismatch},
       {"frames_over_budget", over_budget_frames},
       {"frames_with_uncovered_blocks", uncovered_frames},
+      {"frames_with_previous_table", held_table_frames},
       {"bricks_bound", stream.totals().bricks_bound},
       {"bricks_unbound", stream.totals().bricks_unbound},
       {"bricks_failed", end.bricks_failed},
@@ -206,12 +208,14 @@ void run_stream(const StreamOptions& o) {
   std::printf("stream: %llu frames, %u views, %llu table changes in %.1f s; frame %.1f ms median, largest gap %.1f ms "
               "(pump %.1f ms max); %llu of %llu re-plans bound and unbound exactly the difference (%llu uploaded "
               "afresh); %llu bricks read inside the frame loop; %llu of %llu pages hold their brick; RSS %+.1f%% .. "
-              "%+.1f%% of the median after warm-up; %u validation errors\n",
+              "%+.1f%% of the median after warm-up; %u validation errors; %llu frames with uncovered blocks, %llu drawn "
+              "with the previous table while the new one's stand-in streamed in\n",
               (unsigned long long)frames_done, o.views, (unsigned long long)tf_changes, wall_s, median(frame_ms),
               j["gap_ms_max"].get<double>(), j["pump_ms_max"].get<double>(), (unsigned long long)intervals_exact,
               (unsigned long long)intervals, (unsigned long long)intervals_fresh,
               (unsigned long long)renderer.synchronous_reads(), (unsigned long long)(pages_checked - pages_wrong),
-              (unsigned long long)pages_checked, 100 * rss_low, 100 * rss_high, validation_errors);
+              (unsigned long long)pages_checked, 100 * rss_low, 100 * rss_high, validation_errors,
+              (unsigned long long)uncovered_frames, (unsigned long long)held_table_frames);
   if (!o.json.empty()) write_text_file(o.json, j.dump(2) + "\n");
   if (pages_wrong || intervals_exact != intervals || over_budget_frames || validation_errors)
     throw Error("stream: a check failed (see the line above)");

@@ -107,6 +107,19 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
                           r.cache ? r.cache->get(reader, c, r.mapping, chosen->block)
                                   : reader.read_block_ranges(c, r.mapping, chosen->block)};
       const uint64_t brick_budget = r.budget_bytes - chosen->overhead;
+      // A table change: the old table's stand-in bricks stay reserved beside the new ones, if both
+      // fit (otherwise the new table is drawn as soon as it is set, with blocks missing until its
+      // stand-in arrives).
+      if (c == r.hold_level && r.hold_bricks.size() == chosen->reserve.size()) {
+        std::vector<uint8_t> both = chosen->reserve;
+        uint64_t n = 0;
+        for (size_t i = 0; i < both.size(); ++i) n += (both[i] |= r.hold_bricks[i]);
+        if (n * page <= brick_budget) {
+          chosen->reserve = std::move(both);
+          chosen->reserve_bricks = n;
+          p.holds = true;
+        }
+      }
       MultiResolution mr = plan_multires(needed, p.bricks, page_cost, grid, csum.ranges, csum.grid, cbricks,
                                          1.0 / double(1u << (c - level)), r.prefix, page, brick_budget, p.rays.eye,
                                          &p.rays, SampleApron{r.apron}, &p.summaries.ranges, &chosen->reserve);

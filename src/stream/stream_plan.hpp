@@ -64,6 +64,10 @@ struct StreamRequest {
   uint64_t host_reserve_bytes = 0;   // held besides bricks and maps (the stream's decoded backlog)
   SummaryCache* cache = nullptr;     // optional: summaries kept between plans (same file and mapping)
   const RenderSettings* frames = nullptr;  // optional: the frames' settings, to compile the ray caster early
+  // The stand-in bricks of the table drawn now (level hold_level), kept in the reserve while a new
+  // table's stand-in streams in, so that frames stay complete under the old table until then.
+  uint32_t hold_level = ~0u;
+  std::vector<uint8_t> hold_bricks;
 };
 
 struct StreamPlan {
@@ -76,6 +80,7 @@ struct StreamPlan {
   ResidencyPlan plan;                // the level's bricks
   std::optional<VolumeRenderer::CoarseStandIn> stand_in;
   uint64_t coarse_bricks = 0, coarse_bytes = 0, blocks_substituted = 0;
+  bool holds = false;                // the stand-in's bricks include the request's hold_bricks
   uint64_t overhead_bytes = 0;       // maps and block ranges, counted in the budget
   uint64_t page_bytes = 0;
   std::string note;                  // what was chosen and why, one line

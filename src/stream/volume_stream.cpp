@@ -205,6 +205,13 @@ StreamStep VolumeStream::pump(double slice_ms, uint64_t max_bricks, bool defer_m
     step.stand_in_unbound = s.bricks_unbound;
     account(s, coarse_new, renderer_.stand_in_residency().resident, stand_in_failed_, step);
   }
+  if (pending_lut_) {  // the new table's stand-in complete (what failed will not come): draw it
+    const std::vector<uint8_t>& now = renderer_.stand_in_residency().resident;
+    bool complete = true;
+    for (size_t i = 0; i < stand_in_target_.size() && complete; ++i)
+      complete = !stand_in_target_[i] || (i < now.size() && now[i]) || stand_in_failed_[i];
+    if (complete) apply_pending_table();
+  }
   if (fine != renderer_.level_residency().resident || lut_dirty_) {
     const ResidencyStats s = renderer_.update_residency(fine, &batch);
     step.bricks_bound = s.bricks_bound;
@@ -271,14 +278,28 @@ void VolumeStream::replan() {
                     (!next.stand_in || next.stand_in->level == plan_.stand_in->level);
   plan_ = std::move(next);
   if (!same) {
+    if (pending_lut_) apply_pending_table();  // uploaded afresh: the stand-in is complete at once
     start_fresh();
     return;
   }
   trim_summaries();
-  renderer_.set_residency_prefix(request_.prefix);
+  // A pending table whose stand-in could not be held beside the old one is drawn at once.
+  if (pending_lut_ && !plan_.holds) apply_pending_table();
+  if (!pending_lut_) renderer_.set_residency_prefix(request_.prefix);
   stand_in_target_ = plan_.stand_in ? plan_.stand_in->resident : std::vector<uint8_t>{};
-  lut_dirty_ = true;  // the next pump re-derives the ranges and LOD map for the new table
+  // The next pump re-derives the ranges and LOD map (not for a table still pending: the one drawn
+  // keeps its maps, unless a table applied before this re-plan still needs them).
+  lut_dirty_ = lut_dirty_ || !pending_lut_;
   queue_missing();
+}
+
+void VolumeStream::apply_pending_table() {
+  lut_ = std::move(*pending_lut_);
+  pending_lut_.reset();
+  request_.hold_level = ~0u;
+  request_.hold_bricks.clear();
+  renderer_.set_residency_prefix(request_.prefix);
+  lut_dirty_ = true;
 }
 
 void VolumeStream::set_view(const Camera& camera) {
@@ -287,8 +308,14 @@ void VolumeStream::set_view(const Camera& camera) {
 }
 
 void VolumeStream::set_transfer_function(std::vector<float> lut) {
-  lut_ = std::move(lut);
-  request_.prefix = opacity_prefix(lut_);
+  // The stand-in bricks of the table drawn stay reserved until the new one's are resident (a
+  // second change before that keeps holding the table drawn, not the one in between).
+  if (!pending_lut_ && plan_.stand_in) {
+    request_.hold_level = plan_.stand_in->level;
+    request_.hold_bricks = stand_in_target_;
+  }
+  pending_lut_ = std::move(lut);
+  request_.prefix = opacity_prefix(*pending_lut_);
   replan();
 }
 
@@ -342,6 +369,7 @@ StreamProgress VolumeStream::progress() const {
   p.budget_bytes = request_.budget_bytes;
   p.overhead_bytes = plan_.overhead_bytes;
   p.blocks_uncovered = renderer_.uncovered_blocks();
+  p.table_pending = pending_lut_.has_value();
   return p;
 }
 

@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <deque>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 #include <unordered_set>
@@ -34,6 +35,7 @@ struct StreamProgress {
   uint64_t blocks_fine = 0, blocks_coarse = 0;  // the level mix over the renderer's blocks
   uint64_t bytes_resident = 0, budget_bytes = 0, overhead_bytes = 0;
   uint64_t blocks_uncovered = 0;  // occupied blocks drawn by no level (0 unless bricks failed)
+  bool table_pending = false;     // a table was set and is not drawn yet (its stand-in streams in)
   bool complete() const { return bricks_pending == 0; }
 };
 
@@ -57,6 +59,9 @@ class VolumeStream {
   // Re-plan for a new camera or table. When the level drawn, its block size or the stand-in level
   // stays, only the difference is bound and unbound (at the next pumps); otherwise the volume is
   // uploaded afresh (the stand-in synchronously).
+  // A new table is drawn from the first pump at which its stand-in is resident (until then frames
+  // show the old table, complete: its stand-in bricks stay reserved beside the new ones, when the
+  // budget holds both; otherwise it is drawn at once and blocks fill in as their bricks arrive).
   void set_view(const Camera& camera);
   void set_transfer_function(std::vector<float> lut);
 
@@ -100,6 +105,7 @@ class VolumeStream {
 
  private:
   void replan();
+  void apply_pending_table();         // the pending table becomes the one drawn
   void start_fresh();                 // upload_sparse with the stand-in, nothing fine
   void queue_missing();               // (re)fills the worker's queue from the plan
   void worker();
@@ -116,7 +122,8 @@ class VolumeStream {
   VolumeRenderer& renderer_;
   const ScvReader& reader_;
   StreamRequest request_;
-  std::vector<float> lut_;
+  std::vector<float> lut_;                  // the table drawn
+  std::optional<std::vector<float>> pending_lut_;  // set, drawn once its stand-in is resident
   StreamPlan plan_;
   std::vector<uint8_t> stand_in_target_;  // the stand-in's planned bricks
   uint64_t fresh_uploads_ = 0;
