@@ -74,17 +74,18 @@ m = p["host_memory"]
 foot = m["RssAnon_bytes"] + m["RssFile_bytes"] + p["page_pool_bytes"]
 print()
 print(f"progressive (--progressive 4, chebyshev, budget {b/2**30:.2f} GiB, blocks of {p['block']}): "
-      f"first complete (stand-in, level {p['coarse_level']}) frame {p['time_to_first_frame_ms']/1e3:.2f} s "
-      f"(plan {p['stream_plan_ms']/1e3:.2f} s, stand-in upload + maps {p['stream_start_ms']/1e3:.2f} s, "
-      f"frame {p['progressive'][0]['frame_ms']/1e3:.2f} s); full budgeted quality {p['time_to_complete_frame_ms']/1e3:.1f} s; "
+      f"first complete (stand-in, level {p['coarse_level']}) frame {p['first_frame_since_process_start_ms']/1e3:.2f} s "
+      f"after the process started ({p['time_to_first_frame_ms']/1e3:.2f} s after the device's creation: plan {p['stream_plan_ms']/1e3:.2f} s, stand-in upload + maps {p['stream_start_ms']/1e3:.2f} s, "
+      f"frame {p['progressive'][0]['frame_ms']/1e3:.2f} s); full budgeted quality "
+      f"{p['progressive'][-1]['since_process_start_ms']/1e3:.1f} s after the process started; "
       f"metadata {p['overhead_bytes']/2**20:.0f} MiB = {100*p['overhead_bytes']/b:.1f} % of the budget; "
       f"fine bricks resident {p['bricks_resident']} ({p['bricks_resident']/14521:.2f}x the 14,521 of 2026-12-15); "
       f"footprint at the end {foot/2**30:.2f} GiB = {foot/b:.2f} x budget (peak RSS {m['VmHWM_bytes']/2**30:.2f} GiB)")
 print()
-print("| step | t s | fine bricks resident | needed missing | blocks fine / coarse | uncovered | wait ms | apply ms | maps ms | frame ms |")
+print("| step | t s (since the process started) | fine bricks resident | needed missing | blocks fine / coarse | uncovered | wait ms | apply ms | maps ms | frame ms |")
 print("|---|---|---|---|---|---|---|---|---|---|")
 for k, st in enumerate(p["progressive"]):
-    print(f"| {k} | {st['t_ms']/1e3:.1f} | {st['bricks_resident']} | {st['bricks_missing']} | {st['blocks_fine']} / "
+    print(f"| {k} | {st['since_process_start_ms']/1e3:.1f} | {st['bricks_resident']} | {st['bricks_missing']} | {st['blocks_fine']} / "
           f"{st['blocks_coarse']} | {st['blocks_uncovered']} | {st['wait_ms']:.0f} | {st['apply_ms']:.0f} | "
           f"{st['maps_ms']:.0f} | {st['frame_ms']:.0f} |")
 PY
