@@ -4,6 +4,7 @@
 // Chebyshev empty-space skipping per Eqns 5-11. src/reference/reference_raycaster.cpp is the
 // scalar double-precision twin of the sampling and compositing; keep the two in step.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_shader_image_load_formatted : require
 #include "shared_types.h"
 
 layout(local_size_x = kRayCastLocalSizeX, local_size_y = kRayCastLocalSizeY, local_size_z = 1) in;
@@ -21,15 +22,18 @@ layout(constant_id = kSpecJitter) const bool kJitter = false;
 layout(constant_id = kSpecTransfer2D) const bool kTransfer2D = false;
 #endif
 
-layout(set = 0, binding = kBindingVolume) uniform sampler3D volumeTexture;
-layout(set = 0, binding = kBindingVolume1 + 0) uniform sampler3D volumeTexture1;
-layout(set = 0, binding = kBindingVolume1 + 1) uniform sampler3D volumeTexture2;
-layout(set = 0, binding = kBindingVolume1 + 2) uniform sampler3D volumeTexture3;
-layout(set = 0, binding = kBindingVolume1 + 3) uniform sampler3D volumeTexture4;
-layout(set = 0, binding = kBindingVolume1 + 4) uniform sampler3D volumeTexture5;
-layout(set = 0, binding = kBindingVolume1 + 5) uniform sampler3D volumeTexture6;
-layout(set = 0, binding = kBindingVolume1 + 6) uniform sampler3D volumeTexture7;
-layout(set = 0, binding = kBindingCoarseVolume) uniform sampler3D coarseTexture;
+// The volume: storage images read with imageLoad (same bits as texelFetch through a sampler, 1.9x
+// its speed on lavapipe). No format qualifier (shaderStorageImageReadWithoutFormat): one pipeline
+// reads R8, R16 and R32F images, normalised as a sampler would.
+layout(set = 0, binding = kBindingVolume) uniform readonly image3D volumeTexture;
+layout(set = 0, binding = kBindingVolume1 + 0) uniform readonly image3D volumeTexture1;
+layout(set = 0, binding = kBindingVolume1 + 1) uniform readonly image3D volumeTexture2;
+layout(set = 0, binding = kBindingVolume1 + 2) uniform readonly image3D volumeTexture3;
+layout(set = 0, binding = kBindingVolume1 + 3) uniform readonly image3D volumeTexture4;
+layout(set = 0, binding = kBindingVolume1 + 4) uniform readonly image3D volumeTexture5;
+layout(set = 0, binding = kBindingVolume1 + 5) uniform readonly image3D volumeTexture6;
+layout(set = 0, binding = kBindingVolume1 + 6) uniform readonly image3D volumeTexture7;
+layout(set = 0, binding = kBindingCoarseVolume) uniform readonly image3D coarseTexture;
 layout(set = 0, binding = kBindingLodMap) uniform usampler3D lodMap;
 layout(std430, set = 0, binding = kBindingLut) readonly buffer LutBuffer { vec4 lut[]; };
 layout(set = 0, binding = kBindingOutput, rgba32f) uniform writeonly image2D outputImage;

@@ -65,17 +65,17 @@ bool intersectVolume(vec3 origin, vec3 direction, out RaySegment seg) {
 }
 
 // Texel p (image-local) of volume image `image`. With one image (kVolumeImages = 1, the
-// specialisation of every unsplit volume) this is one texelFetch: the split costs nothing there.
+// specialisation of every unsplit volume) this is one imageLoad: the split costs nothing there.
 float fetchTexel(uint image, ivec3 p) {
-  if (kVolumeImages == 1u || image == 0u) return texelFetch(volumeTexture, p, 0).r;
+  if (kVolumeImages == 1u || image == 0u) return imageLoad(volumeTexture, p).r;
   switch (image) {
-    case 1u: return texelFetch(volumeTexture1, p, 0).r;
-    case 2u: return texelFetch(volumeTexture2, p, 0).r;
-    case 3u: return texelFetch(volumeTexture3, p, 0).r;
-    case 4u: return texelFetch(volumeTexture4, p, 0).r;
-    case 5u: return texelFetch(volumeTexture5, p, 0).r;
-    case 6u: return texelFetch(volumeTexture6, p, 0).r;
-    default: return texelFetch(volumeTexture7, p, 0).r;
+    case 1u: return imageLoad(volumeTexture1, p).r;
+    case 2u: return imageLoad(volumeTexture2, p).r;
+    case 3u: return imageLoad(volumeTexture3, p).r;
+    case 4u: return imageLoad(volumeTexture4, p).r;
+    case 5u: return imageLoad(volumeTexture5, p).r;
+    case 6u: return imageLoad(volumeTexture6, p).r;
+    default: return imageLoad(volumeTexture7, p).r;
   }
 }
 
@@ -136,14 +136,14 @@ float sampleCoarse(vec3 u) {
   const vec3 f = x - base;
   const ivec3 i0 = ivec3(base);
   const ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
-  precise float c000 = texelFetch(coarseTexture, ivec3(i0.x, i0.y, i0.z), 0).r;
-  precise float c100 = texelFetch(coarseTexture, ivec3(i1.x, i0.y, i0.z), 0).r;
-  precise float c010 = texelFetch(coarseTexture, ivec3(i0.x, i1.y, i0.z), 0).r;
-  precise float c110 = texelFetch(coarseTexture, ivec3(i1.x, i1.y, i0.z), 0).r;
-  precise float c001 = texelFetch(coarseTexture, ivec3(i0.x, i0.y, i1.z), 0).r;
-  precise float c101 = texelFetch(coarseTexture, ivec3(i1.x, i0.y, i1.z), 0).r;
-  precise float c011 = texelFetch(coarseTexture, ivec3(i0.x, i1.y, i1.z), 0).r;
-  precise float c111 = texelFetch(coarseTexture, ivec3(i1.x, i1.y, i1.z), 0).r;
+  precise float c000 = imageLoad(coarseTexture, ivec3(i0.x, i0.y, i0.z)).r;
+  precise float c100 = imageLoad(coarseTexture, ivec3(i1.x, i0.y, i0.z)).r;
+  precise float c010 = imageLoad(coarseTexture, ivec3(i0.x, i1.y, i0.z)).r;
+  precise float c110 = imageLoad(coarseTexture, ivec3(i1.x, i1.y, i0.z)).r;
+  precise float c001 = imageLoad(coarseTexture, ivec3(i0.x, i0.y, i1.z)).r;
+  precise float c101 = imageLoad(coarseTexture, ivec3(i1.x, i0.y, i1.z)).r;
+  precise float c011 = imageLoad(coarseTexture, ivec3(i0.x, i1.y, i1.z)).r;
+  precise float c111 = imageLoad(coarseTexture, ivec3(i1.x, i1.y, i1.z)).r;
   return trilinearMix(c000, c100, c010, c110, c001, c101, c011, c111, f);
 }
 

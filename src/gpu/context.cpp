@@ -189,6 +189,11 @@ void Context::init(const ContextOptions& options) {
   VkPhysicalDeviceFeatures supported{};
   vkGetPhysicalDeviceFeatures(physical_, &supported);
   VkPhysicalDeviceFeatures enabled{};
+  // The ray caster reads the volume with imageLoad from images declared without a format.
+  if (!supported.shaderStorageImageReadWithoutFormat)
+    throw Error(std::string("Vulkan device '") + properties_.deviceName +
+                "' lacks shaderStorageImageReadWithoutFormat, which sparsecast reads volumes with");
+  enabled.shaderStorageImageReadWithoutFormat = VK_TRUE;
   sparse_enabled_ = supported.sparseBinding && supported.sparseResidencyImage3D &&
                     supported.shaderResourceResidency &&
                     (families[queue_family_].queueFlags & VK_QUEUE_SPARSE_BINDING_BIT);

@@ -31,12 +31,19 @@ void compute_barrier(VkCommandBuffer cmd);
 void upload_3d(const gpu::Context& context, const gpu::Image& image, size_t texel_bytes,
                const std::function<void(uint32_t, uint32_t, void*)>& fill, VkImageLayout final_layout);
 
+// The volume images (dense, sparse and the coarse stand-in) are storage images read with
+// imageLoad: on lavapipe that is 1.9x the speed of texelFetch through a sampler, with the same
+// bits (../shared/docs/lavapipe-perf.md); storage images live in the GENERAL layout.
+inline constexpr VkImageUsageFlags kVolumeImageUsage = VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT |
+                                                       VK_IMAGE_USAGE_TRANSFER_SRC_BIT;
+inline constexpr VkImageLayout kVolumeImageLayout = VK_IMAGE_LAYOUT_GENERAL;
+
 // Layout transition of a whole colour image with the given memory dependency.
 void image_barrier(VkCommandBuffer cmd, VkImage image, VkImageLayout from, VkImageLayout to, VkAccessFlags src_access,
                    VkAccessFlags dst_access, VkPipelineStageFlags src_stage, VkPipelineStageFlags dst_stage);
-// A freshly created sparse image, ready for sampling (nothing bound yet).
+// A freshly created sparse volume image, ready for the ray caster (nothing bound yet).
 void make_sampleable(VkCommandBuffer cmd, VkImage image);
-// Copies regions of `staging` into a sampled sparse image, keeping its layout around the copy.
+// Copies regions of `staging` into a sparse volume image, keeping its layout around the copy.
 void copy_into_sampled(VkCommandBuffer cmd, VkBuffer staging, VkImage image, const std::vector<VkBufferImageCopy>& regions);
 // The dense path's texel rules for a brick's voxels: int16 biased by +32768 (R16_UNORM, see
 // texel_value), non-finite floats replaced by the file's finite min/max (replace_non_finite).

@@ -37,19 +37,19 @@ VkFormat texture_format(VoxelType type) {
 }
 
 constexpr VkDescriptorType kRaycastBindings[] = {
-    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingVolume
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingVolume (see kVolumeImageUsage)
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingLut
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOutput
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingCounters
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingSkipMap
-    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingVolume1 .. (images 1 .. 7 of a split volume)
-    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
-    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
-    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
-    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
-    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
-    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
-    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingCoarseVolume
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingVolume1 .. (images 1 .. 7 of a split volume)
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingCoarseVolume
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingLodMap
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingEffects
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingLut2D
@@ -180,8 +180,7 @@ void VolumeRenderer::upload_volume(const DenseVolume& input, const ValueMapping&
 
   volume_ = std::make_unique<gpu::Image>(
       context_, VK_IMAGE_TYPE_3D, texture_format(volume.info.type),
-      VkExtent3D{dims[0], dims[1], dims[2]},
-      VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
+      VkExtent3D{dims[0], dims[1], dims[2]}, render_detail::kVolumeImageUsage);
   const size_t texel = voxel_size(volume.info.type);
   const size_t slice_bytes = size_t(dims[0]) * dims[1] * texel;
   upload_3d(context_, *volume_, texel, [&](uint32_t z0, uint32_t count, void* dst) {
@@ -195,7 +194,7 @@ void VolumeRenderer::upload_volume(const DenseVolume& input, const ValueMapping&
     } else {
       std::memcpy(dst, src, bytes);
     }
-  }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
+  }, render_detail::kVolumeImageLayout);
 
   block_ranges_ = compute_block_ranges(volume, grid_, mapping_);
   create_maps();
@@ -235,7 +234,7 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
   for (uint32_t k = 0; k < split_.images; ++k) {
     sparse_images_.push_back(std::make_unique<gpu::SparseImage>(
         context_, texture_format(info_.type), VkExtent3D{dims[0], dims[1], split_.depth(k, dims[2])},
-        VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT | VK_IMAGE_USAGE_TRANSFER_SRC_BIT));
+        render_detail::kVolumeImageUsage));
     const VkExtent3D page = sparse_images_.back()->page_shape();
     if (page.width != fine_.bricks.brick[0] || page.height != fine_.bricks.brick[1] || page.depth != fine_.bricks.brick[2])
       throw Error("the device's sparse page shape " + std::to_string(page.width) + "x" + std::to_string(page.height) +
@@ -276,7 +275,7 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
     if (coarse->resident.size() != coarse_.bricks.brick_count()) throw Error("internal error: coarse mask size");
     coarse_image_ = std::make_unique<gpu::SparseImage>(context_, texture_format(info_.type),
                                                        VkExtent3D{cdims[0], cdims[1], cdims[2]},
-                                                       VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT | VK_IMAGE_USAGE_TRANSFER_SRC_BIT);
+                                                       render_detail::kVolumeImageUsage);
     context_.submit_and_wait([&](VkCommandBuffer cmd) { make_sampleable(cmd, coarse_image_->handle()); });
     coarse_.resident = coarse->resident;
     std::vector<uint32_t> list;
@@ -378,12 +377,12 @@ gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess) const {
   p.buffer(shader::kBindingCounters, counters_->handle(), counters_->size());
   p.buffer(shader::kBindingEffects, effects_->handle(), effects_->size());
   p.buffer(shader::kBindingLut2D, lut2d_->handle(), lut2d_->size());
-  p.sampled_image(shader::kBindingVolume, volume_view(0), sampler_);
+  p.storage_image(shader::kBindingVolume, volume_view(0));
   // Images 1.. of a split volume; unused slots repeat image 0 (valid descriptors, never read).
   for (uint32_t k = 1; k < shader::kMaxVolumeImages; ++k)
-    p.sampled_image(shader::kBindingVolume1 + k - 1, volume_view(k < volume_images() ? k : 0), sampler_);
+    p.storage_image(shader::kBindingVolume1 + k - 1, volume_view(k < volume_images() ? k : 0));
   // Multi-resolution bindings; without a stand-in they repeat valid images and are never read.
-  p.sampled_image(shader::kBindingCoarseVolume, coarse_image_ ? coarse_image_->view() : volume_view(0), sampler_);
+  p.storage_image(shader::kBindingCoarseVolume, coarse_image_ ? coarse_image_->view() : volume_view(0));
   if (lod_image_)
     p.sampled_image(shader::kBindingLodMap, lod_image_->view(), sampler_);
   else

@@ -200,7 +200,7 @@ std::vector<uint8_t> VolumeRenderer::read_resident_brick(bool stand_in, uint32_t
   const size_t bytes = size_t(extent.width) * extent.height * extent.depth * texel;
   gpu::Buffer staging(context_, bytes, VK_BUFFER_USAGE_TRANSFER_DST_BIT, true);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    render_detail::image_barrier(cmd, image.handle(), VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL,
+    render_detail::image_barrier(cmd, image.handle(), render_detail::kVolumeImageLayout,
                                  VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, VK_ACCESS_SHADER_READ_BIT,
                                  VK_ACCESS_TRANSFER_READ_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT,
                                  VK_PIPELINE_STAGE_TRANSFER_BIT);
@@ -211,7 +211,7 @@ std::vector<uint8_t> VolumeRenderer::read_resident_brick(bool stand_in, uint32_t
     r.imageExtent = extent;
     vkCmdCopyImageToBuffer(cmd, image.handle(), VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, staging.handle(), 1, &r);
     render_detail::image_barrier(cmd, image.handle(), VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL,
-                                 VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL, VK_ACCESS_TRANSFER_READ_BIT,
+                                 render_detail::kVolumeImageLayout, VK_ACCESS_TRANSFER_READ_BIT,
                                  VK_ACCESS_SHADER_READ_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT,
                                  VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT);
     VkMemoryBarrier host{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
