@@ -188,10 +188,6 @@ TEST(Scv, BlockSummariesCoverBlockPlusApron) {
       }
 }
 
-// Uniform bricks are neither read for the block summaries inside them nor downsampled: their
-// values are written from the brick's one value. Checkerboard of uniform and busy bricks, so
-// that every uniform brick has busy neighbours whose voxels reach into its blocks' aprons, on
-// several bands and slabs, for every voxel type.
 // The maximum pyramid (convert --pyramid max), against a brute-force maximum of the 2x2x2 voxels
 // (clamped at the level's end) of the level before, for every type, with uniform bricks beside
 // busy ones (the converter fills a uniform run without reading it) and a NaN in the float case.
@@ -252,6 +248,10 @@ TEST(Scv, MaxPyramidLevelsAreTwoByTwoMaxima) {
   }
 }
 
+// Uniform bricks are neither read for the block summaries inside them nor downsampled: their
+// values are written from the brick's one value. Checkerboard of uniform and busy bricks, so
+// that every uniform brick has busy neighbours whose voxels reach into its blocks' aprons, on
+// several bands and slabs, for every voxel type.
 TEST(Scv, UniformBricksBesideBusyOnesKeepExactSummariesAndMeans) {
   test_support::TempDir dir;
   for (auto type : {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Int16, VoxelType::Float32}) {

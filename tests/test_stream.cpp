@@ -3,6 +3,7 @@
 // level), and a new table is drawn only once its stand-in is resident; until then the old one.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <fstream>
 
@@ -90,6 +91,10 @@ TEST_F(Stream, ANewTableIsDrawnOnlyOnceItsStandInIsResidentAndEveryFrameIsComple
     }
     EXPECT_FALSE(stream.progress().table_pending);
     EXPECT_TRUE(stream.progress().complete());
+    // The old table's held bricks go at the next pump: holds do not pile up over table changes.
+    stream.pump(8.0);
+    const std::vector<uint8_t>& own = stream.plan().stand_in_own;
+    EXPECT_EQ(stream.progress().stand_in_bricks, uint64_t(std::count(own.begin(), own.end(), uint8_t(1))));
     switches += stream.lut() == next;
     drawn = std::move(next);
   }

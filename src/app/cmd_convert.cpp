@@ -346,8 +346,8 @@ void add_convert_commands(CLI::App& app) {
   convert->add_option("--timepoint", c->timepoint, "Timepoint of an OME-TIFF, OME-Zarr or 4D NIfTI to convert (0-based; default 0)");
   convert->add_option("--level", c->pyramid_level, "Dataset (resolution level) of an OME-Zarr multiscale to convert (0-based; default 0, the full resolution)");
   convert->add_option("--pyramid", c->pyramid,
-                      "Coarser levels from 2x2x2 voxels: mean (a faithful preview) or max (a coarse level standing in "
-                      "for a finer one never hides what the finer one shows under a rising transfer function)")
+                      "Coarser levels from 2x2x2 voxels: mean (a faithful preview) or max (each coarse voxel is at least "
+                      "every voxel it covers, so a coarse stand-in keeps thin bright features visible)")
       ->capture_default_str();
   convert->add_option("--zstd-level", c->level, "zstd compression level of the bricks (block summaries: level 1)")
       ->capture_default_str();

@@ -300,7 +300,8 @@ std::vector<uint8_t> coarse_reserve(const std::vector<uint32_t>& fine_ranges, co
         if (!range_occupied(fine_ranges[i], prefix)) continue;
         const CoarseFootprint f = coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse());
         for_coarse_bricks(f, coarse_bricks, [&](size_t k) {
-          if (!reserve[k]) std::atomic_ref<uint8_t>(reserve[k]).store(1, std::memory_order_relaxed);
+          std::atomic_ref<uint8_t> mark(reserve[k]);
+          if (!mark.load(std::memory_order_relaxed)) mark.store(1, std::memory_order_relaxed);
         });
       }
   });
@@ -362,8 +363,8 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
         if (coarse_occupied.empty() || coarse_occupied[i])
           for_coarse_bricks(coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse()), coarse_bricks,
                             [&](size_t k) {
-                              if (!m.coarse_resident[k])
-                                std::atomic_ref<uint8_t>(m.coarse_resident[k]).store(1, std::memory_order_relaxed);
+                              std::atomic_ref<uint8_t> mark(m.coarse_resident[k]);
+                              if (!mark.load(std::memory_order_relaxed)) mark.store(1, std::memory_order_relaxed);
                             });
       }
     substituted += count;

@@ -306,7 +306,7 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
   stats.bind_ms += fine_stats.bind_ms;
   stats.upload_ms += fine_stats.upload_ms;
   stats.direct = fine_stats.direct;
-  if (!fine_stats.first_error.empty()) stats.first_error = fine_stats.first_error;
+  if (stats.first_error.empty()) stats.first_error = fine_stats.first_error;
   create_maps();
   // The GPU holds the block ranges now; update_residency derives them again from the summaries.
   block_ranges_ = {};

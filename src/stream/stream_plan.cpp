@@ -110,6 +110,7 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
       // A table change: the old table's stand-in bricks stay reserved beside the new ones, if both
       // fit (otherwise the new table is drawn as soon as it is set, with blocks missing until its
       // stand-in arrives).
+      p.stand_in_own = chosen->reserve;
       if (c == r.hold_level && r.hold_bricks.size() == chosen->reserve.size()) {
         std::vector<uint8_t> both = chosen->reserve;
         uint64_t n = 0;

@@ -276,12 +276,17 @@ void VolumeStream::replan() {
   const bool same = next.level == plan_.level && next.block == plan_.block && next.split.images == plan_.split.images &&
                     next.split.slab_depth == plan_.split.slab_depth && bool(next.stand_in) == bool(plan_.stand_in) &&
                     (!next.stand_in || next.stand_in->level == plan_.stand_in->level);
-  plan_ = std::move(next);
   if (!same) {
-    if (pending_lut_) apply_pending_table();  // uploaded afresh: the stand-in is complete at once
+    // Uploaded afresh, the stand-in synchronously: complete at once, nothing to hold.
+    if (pending_lut_) {
+      apply_pending_table();
+      next = plan_stream(reader_, request_);
+    }
+    plan_ = std::move(next);
     start_fresh();
     return;
   }
+  plan_ = std::move(next);
   trim_summaries();
   // A pending table whose stand-in could not be held beside the old one is drawn at once.
   if (pending_lut_ && !plan_.holds) apply_pending_table();
@@ -296,6 +301,10 @@ void VolumeStream::replan() {
 void VolumeStream::apply_pending_table() {
   lut_ = std::move(*pending_lut_);
   pending_lut_.reset();
+  // The old table's bricks are released at the next pump (the fine plan gets their room back at
+  // the next re-plan), so holds never pile up over table changes.
+  if (request_.hold_level != ~0u && plan_.stand_in && plan_.stand_in_own.size() == stand_in_target_.size())
+    stand_in_target_ = plan_.stand_in_own;
   request_.hold_level = ~0u;
   request_.hold_bricks.clear();
   renderer_.set_residency_prefix(request_.prefix);
@@ -310,9 +319,9 @@ void VolumeStream::set_view(const Camera& camera) {
 void VolumeStream::set_transfer_function(std::vector<float> lut) {
   // The stand-in bricks of the table drawn stay reserved until the new one's are resident (a
   // second change before that keeps holding the table drawn, not the one in between).
-  if (!pending_lut_ && plan_.stand_in) {
+  if (!pending_lut_ && plan_.stand_in) {  // the table drawn: its own bricks, not an earlier hold
     request_.hold_level = plan_.stand_in->level;
-    request_.hold_bricks = stand_in_target_;
+    request_.hold_bricks = plan_.stand_in_own.size() == stand_in_target_.size() ? plan_.stand_in_own : stand_in_target_;
   }
   pending_lut_ = std::move(lut);
   request_.prefix = opacity_prefix(*pending_lut_);

@@ -34,7 +34,8 @@ struct StreamProgress {
   uint64_t stand_in_bricks = 0;   // resident bricks of the stand-in
   uint64_t blocks_fine = 0, blocks_coarse = 0;  // the level mix over the renderer's blocks
   uint64_t bytes_resident = 0, budget_bytes = 0, overhead_bytes = 0;
-  uint64_t blocks_uncovered = 0;  // occupied blocks drawn by no level (0 unless bricks failed)
+  uint64_t blocks_uncovered = 0;  // occupied blocks drawn by no level: 0 unless bricks failed, or a
+                                  // table was drawn before its stand-in (no room to hold the old one)
   bool table_pending = false;     // a table was set and is not drawn yet (its stand-in streams in)
   bool complete() const { return bricks_pending == 0; }
 };
