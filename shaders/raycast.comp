@@ -34,11 +34,12 @@ layout(set = 0, binding = kBindingVolume1 + 4) uniform readonly image3D volumeTe
 layout(set = 0, binding = kBindingVolume1 + 5) uniform readonly image3D volumeTexture6;
 layout(set = 0, binding = kBindingVolume1 + 6) uniform readonly image3D volumeTexture7;
 layout(set = 0, binding = kBindingCoarseVolume) uniform readonly image3D coarseTexture;
-layout(set = 0, binding = kBindingLodMap) uniform usampler3D lodMap;
+layout(set = 0, binding = kBindingLodMap, r8ui) uniform readonly uimage3D lodMap;
 layout(std430, set = 0, binding = kBindingLut) readonly buffer LutBuffer { vec4 lut[]; };
 layout(set = 0, binding = kBindingOutput, rgba32f) uniform writeonly image2D outputImage;
 layout(std430, set = 0, binding = kBindingCounters) buffer CounterBuffer { uint counters[]; };
-layout(set = 0, binding = kBindingSkipMap) uniform usampler3D skipMap;
+// The maps too are storage images (R8_UINT, in GENERAL, as the passes that build them write them).
+layout(set = 0, binding = kBindingSkipMap, r8ui) uniform readonly uimage3D skipMap;
 layout(std430, set = 0, binding = kBindingEffects) readonly buffer EffectBuffer { EffectParams effects; };
 layout(std430, set = 0, binding = kBindingLut2D) readonly buffer Lut2DBuffer { vec4 lut2d[]; };
 
@@ -74,7 +75,7 @@ void main() {
   if (hit) {
     const float blockSize = params.eye.w;
     const vec3 stepInBlocks = seg.step / blockSize;  // Eqn 6: delta u_M = (d / B) delta t
-    const ivec3 mapMax = textureSize(skipMap, 0) - 1;
+    const ivec3 mapMax = imageSize(skipMap) - 1;
     // The map is read at every block the ray enters: a block with D > 0 is skipped at once, so
     // every sample taken lies (by blockOf, the same lookup the occupancy test trusts) in an
     // occupied block. That matters for sparse residency: only occupied blocks' apron ranges are
@@ -89,7 +90,7 @@ void main() {
       if (kEmptySpaceSkipping) {
         const ivec3 cell = blockOf(u, blockSize, mapMax);
         if (any(notEqual(cell, sampledCell))) {
-          const uint distance = texelFetch(skipMap, cell, 0).r;
+          const uint distance = imageLoad(skipMap, cell).r;
           if (kCountSamples) ++mapSamples;
           if (distance > 0u) {
             const uint skip = chebyshevSkip(seg, i, u / blockSize, cell, stepInBlocks, distance, blockSize, mapMax);
@@ -102,7 +103,7 @@ void main() {
       }
       // Multi-resolution: a block whose fine bricks are not resident samples the coarse level at
       // the same point (coarse texel = u * scale); its occupancy came from the coarse summaries.
-      const bool coarse = kMultiResolution && texelFetch(lodMap, blockOf(u, blockSize, mapMax), 0).r != 0u;
+      const bool coarse = kMultiResolution && imageLoad(lodMap, blockOf(u, blockSize, mapMax)).r != 0u;
       const float value = coarse ? sampleCoarse(u * params.coarse.w) : sampleVolume(u);
       if (kCountSamples) ++samplesTaken;
       vec4 rgba = lookupTransferFunction(value);

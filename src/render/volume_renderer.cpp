@@ -41,7 +41,7 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingLut
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOutput
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingCounters
-    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingSkipMap
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingSkipMap
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingVolume1 .. (images 1 .. 7 of a split volume)
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,
@@ -50,7 +50,7 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingCoarseVolume
-    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingLodMap
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingLodMap
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingEffects
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingLut2D
 };
@@ -334,11 +334,11 @@ void VolumeRenderer::apply_multires_ranges() {
   const VkExtent3D map_extent{grid_.map[0], grid_.map[1], grid_.map[2]};
   if (!lod_image_)
     lod_image_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, map_extent,
-                                              VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
+                                              VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
   const size_t map_slice = size_t(grid_.map[0]) * grid_.map[1];
   upload_3d(context_, *lod_image_, 1, [&](uint32_t z0, uint32_t count, void* dst) {
     std::memcpy(dst, lod_.data() + z0 * map_slice, count * map_slice);
-  }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
+  }, VK_IMAGE_LAYOUT_GENERAL);
   if (maps_->ready()) {  // maps exist: refresh the block ranges they are built from
     maps_->update_ranges(block_ranges_);
     block_ranges_ = {};
@@ -383,14 +383,11 @@ gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess) const {
     p.storage_image(shader::kBindingVolume1 + k - 1, volume_view(k < volume_images() ? k : 0));
   // Multi-resolution bindings; without a stand-in they repeat valid images and are never read.
   p.storage_image(shader::kBindingCoarseVolume, coarse_image_ ? coarse_image_->view() : volume_view(0));
-  if (lod_image_)
-    p.sampled_image(shader::kBindingLodMap, lod_image_->view(), sampler_);
-  else
-    p.sampled_image(shader::kBindingLodMap, maps_->occupancy().view(), sampler_, VK_IMAGE_LAYOUT_GENERAL);
+  p.storage_image(shader::kBindingLodMap, lod_image_ ? lod_image_->view() : maps_->occupancy().view());
   // Block ESS reads the occupancy map, Chebyshev ESS the distance map; without skipping the
   // binding is unused but still valid.
   const gpu::Image& map = ess == EssMode::Chebyshev ? maps_->distance() : maps_->occupancy();
-  p.sampled_image(shader::kBindingSkipMap, map.view(), sampler_, VK_IMAGE_LAYOUT_GENERAL);
+  p.storage_image(shader::kBindingSkipMap, map.view());
   p.storage_image(shader::kBindingOutput, output_->view());
   return p;
 }

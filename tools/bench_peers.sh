@@ -1,0 +1,122 @@
+#!/usr/bin/env bash
+# sparsecast against VTK 9.1's CPU (fixed-point) and GPU ray cast mappers on the same raw volume,
+# camera, ramp, image size and sample distance (issue 14; a benchmark, not a CI test). VTK runs
+# through ../shared/peers/vtk_render.py under Xvfb (the GPU mapper on llvmpipe). Per case the
+# three renderers run in interleaved rounds; medians over the rounds. Prints a Markdown table
+# (frame ms, ratios, RMSE between the images) and writes a montage PNG of the images per size.
+#   tools/bench_peers.sh [ROUNDS] [SIZES]    (default: 3 rounds, "512 1024")
+# Needs python3-vtk9, xvfb, xauth (Debian) and /usr/bin/python3 with numpy.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROUNDS=${1:-3}
+SIZES=${2:-512 1024}
+OUT=out/bench/peers
+PEER=../shared/peers/vtk_render.py
+DATA=../shared/data
+mkdir -p "$OUT"
+[ -x build/sparsecast ] || bash tools/build.sh
+for need in Xvfb xauth; do
+  command -v "$need" > /dev/null || { echo "bench_peers: $need is missing (apt-get install xvfb xauth)" >&2; exit 1; }
+done
+/usr/bin/python3 -c "import vtk, numpy" 2> /dev/null ||
+  { echo "bench_peers: VTK for /usr/bin/python3 is missing (apt-get install python3-vtk9)" >&2; exit 1; }
+DISPLAY_NUM=:77
+Xvfb "$DISPLAY_NUM" -screen 0 1280x1024x24 > /dev/null 2>&1 &
+XVFB=$!
+trap 'kill $XVFB 2> /dev/null || true' EXIT
+sleep 1
+export DISPLAY=$DISPLAY_NUM
+
+# name|raw file|dims|type|ramp (the cases of issue 14's table)
+CASES=(
+  "mri|niivue_chris_t1_mri/niivue_chris_t1_mri_188x256x190_uint8.raw|188x256x190|uint8|40:150"
+  "chest_ct|vtkjs_lidc2_chest_ct/vtkjs_lidc2_chest_ct_256x256x133_uint8.raw|256x256x133|uint8|100:220"
+  "stag_beetle|osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw|416x208x124|uint16|172:3614"
+  "kingsnake|osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw|256x256x199|uint8|106:255"
+  "marmoset|osv_marmoset_neurons/osv_marmoset_neurons_512x256x79_uint8_from_zfp.raw|512x256x79|uint8|60:255"
+)
+RESULTS=$OUT/results.txt
+: > "$RESULTS"
+for size in $SIZES; do
+  for c in "${CASES[@]}"; do
+    IFS='|' read -r name file dims type ramp <<< "$c"
+    raw=$DATA/$file
+    [ -f "$raw" ] || { echo "bench_peers: $raw is missing" >&2; exit 1; }
+    # sparsecast's default view (core/camera.cpp default_view), written out for VTK: fov 30,
+    # eye at 1.05 x the bounding sphere's radius / sin(15 deg) along -(0.45, 0.35, 1), up -y.
+    cam=$(/usr/bin/python3 - "$dims" <<'PY'
+import math, sys
+d = [float(x) for x in sys.argv[1].split('x')]
+c = [x / 2 for x in d]
+r = 0.5 * math.sqrt(sum(x * x for x in d))
+dist = 1.05 * r / math.sin(math.radians(15))
+v = [-0.45, -0.35, -1.0]; n = math.sqrt(sum(x * x for x in v)); v = [x / n for x in v]
+eye = [c[i] + v[i] * dist for i in range(3)]
+print(",".join(f"{x:.6f}" for x in eye), ",".join(f"{x:.6f}" for x in c))
+PY
+)
+    eye=${cam% *}; at=${cam#* }
+    for round in $(seq "$ROUNDS"); do
+      ./build/sparsecast render "$raw" --dims "$dims" --type "$type" --tf "ramp:$ramp" --size "${size}x${size}" \
+        --sampling 2 --eye "$eye" --at "$at" --up 0,-1,0 --fov 30 --frames 5 \
+        -o "$OUT/${name}_${size}_sparsecast.png" --stats "$OUT/${name}_${size}_sparsecast.json" > /dev/null 2>&1
+      ms=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frame_ms_median'])" \
+             "$OUT/${name}_${size}_sparsecast.json")
+      echo "$size $name sparsecast $round $ms" >> "$RESULTS"
+      for mapper in cpu gpu; do
+        json=$(/usr/bin/python3 "$PEER" "$raw" --dims "$dims" --type "$type" --ramp "$ramp" --eye="$eye" --at="$at" \
+                 --up=0,-1,0 --fov 30 --size "${size}x${size}" --sd 0.5 --mapper $mapper --frames 5 \
+                 --png "$OUT/${name}_${size}_vtk_$mapper.png" 2> /dev/null | tail -1)
+        ms=$(/usr/bin/python3 -c "import json,sys; print(json.loads(sys.argv[1])['frame_ms_median'])" "$json")
+        echo "$size $name vtk_$mapper $round $ms" >> "$RESULTS"
+      done
+    done
+    echo "bench_peers: $name at $size done" >&2
+  done
+done
+
+/usr/bin/python3 - "$OUT" "$RESULTS" "$SIZES" <<'PY'
+import collections, statistics, sys, os
+import numpy as np
+import vtk
+from vtk.util import numpy_support
+out, results, sizes = sys.argv[1], sys.argv[2], sys.argv[3].split()
+def read_png(path):
+    r = vtk.vtkPNGReader(); r.SetFileName(path); r.Update()
+    img = r.GetOutput(); w, h, _ = img.GetDimensions()
+    a = numpy_support.vtk_to_numpy(img.GetPointData().GetScalars()).reshape(h, w, -1)[:, :, :3]
+    return np.flipud(a).astype(np.float64) / 255.0  # VTK's rows run bottom-up
+def write_png(path, a):
+    h, w, _ = a.shape
+    img = vtk.vtkImageData(); img.SetDimensions(w, h, 1)
+    arr = numpy_support.numpy_to_vtk(np.ascontiguousarray(np.flipud(a)).reshape(-1, 3), deep=1)
+    img.GetPointData().SetScalars(arr)
+    wr = vtk.vtkPNGWriter(); wr.SetFileName(path); wr.SetInputData(img); wr.Write()
+t = collections.defaultdict(list)
+for line in open(results):
+    size, name, who, _, ms = line.split()
+    t[(size, name, who)].append(float(ms))
+names = []
+for line in open(results):
+    n = line.split()[1]
+    if n not in names: names.append(n)
+for size in sizes:
+    print(f"\n### {size}x{size}\n")
+    print("| volume | sparsecast ms | VTK CPU ms | VTK GPU (llvmpipe) ms | VTK CPU / sparsecast | VTK GPU / sparsecast | RMSE vs VTK CPU | RMSE vs VTK GPU |")
+    print("|---|---|---|---|---|---|---|---|")
+    ratios = []
+    tiles = []
+    for n in names:
+        s = statistics.median(t[(size, n, "sparsecast")]); c = statistics.median(t[(size, n, "vtk_cpu")])
+        g = statistics.median(t[(size, n, "vtk_gpu")])
+        ims = [read_png(os.path.join(out, f"{n}_{size}_{w}.png")) for w in ("sparsecast", "vtk_cpu", "vtk_gpu")]
+        rc = float(np.sqrt(np.mean((ims[0] - ims[1]) ** 2))); rg = float(np.sqrt(np.mean((ims[0] - ims[2]) ** 2)))
+        ratios.append(c / s)
+        print(f"| {n} | {s:.1f} | {c:.1f} | {g:.1f} | {c/s:.2f} | {g/s:.2f} | {rc:.4f} | {rg:.4f} |")
+        tiles.append(np.concatenate(ims, axis=1))
+    print(f"\nmedian VTK CPU / sparsecast over the cases: {statistics.median(ratios):.2f}; smallest {min(ratios):.2f}")
+    montage = np.concatenate(tiles, axis=0)
+    path = os.path.join(out, f"montage_{size}.png")
+    write_png(path, (np.clip(montage, 0, 1) * 255 + 0.5).astype(np.uint8))
+    print(f"montage (rows: {', '.join(names)}; columns: sparsecast, VTK CPU, VTK GPU): {path}")
+PY
