@@ -35,7 +35,9 @@ layout(set = 0, binding = kBindingVolume1 + 5) uniform readonly image3D volumeTe
 layout(set = 0, binding = kBindingVolume1 + 6) uniform readonly image3D volumeTexture7;
 layout(set = 0, binding = kBindingCoarseVolume) uniform readonly image3D coarseTexture;
 layout(set = 0, binding = kBindingLodMap, r8ui) uniform readonly uimage3D lodMap;
-layout(std430, set = 0, binding = kBindingLut) readonly buffer LutBuffer { vec4 lut[]; };
+// The table: a kLutSize x 1 RGBA32F storage image (imageLoad is faster than a storage buffer on
+// lavapipe, with the same bits).
+layout(set = 0, binding = kBindingLut, rgba32f) uniform readonly image2D lutImage;
 layout(set = 0, binding = kBindingOutput, rgba32f) uniform writeonly image2D outputImage;
 layout(std430, set = 0, binding = kBindingCounters) buffer CounterBuffer { uint counters[]; };
 // The maps too are storage images (R8_UINT, in GENERAL, as the passes that build them write them).

@@ -151,7 +151,7 @@ float sampleCoarse(vec3 u) {
 vec4 lookupTransferFunction(float value) {
   const float x = clamp(value * params.value_map.x + params.value_map.y, 0.0, float(kLutSize - 1u));
   const uint k = min(uint(x), kLutSize - 2u);
-  precise vec4 rgba = mix(lut[k], lut[k + 1u], x - float(k));
+  precise vec4 rgba = mix(imageLoad(lutImage, ivec2(k, 0)), imageLoad(lutImage, ivec2(k + 1u, 0)), x - float(k));
   return rgba;
 }
 

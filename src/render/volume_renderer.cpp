@@ -38,7 +38,7 @@ VkFormat texture_format(VoxelType type) {
 
 constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingVolume (see kVolumeImageUsage)
-    VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingLut
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingLut (kLutSize x 1, RGBA32F)
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOutput
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingCounters
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingSkipMap
@@ -118,9 +118,10 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
   info.magFilter = info.minFilter = VK_FILTER_NEAREST;  // every read is a texelFetch
   info.addressModeU = info.addressModeV = info.addressModeW = VK_SAMPLER_ADDRESS_MODE_CLAMP_TO_EDGE;
   gpu::check_vk(vkCreateSampler(context_.device(), &info, nullptr, &sampler_), "vkCreateSampler");
-  lut_ = std::make_unique<gpu::Buffer>(context_, sizeof(float) * 4 * shader::kLutSize,
-                                       VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
-  std::memset(lut_->mapped(), 0, lut_->size());
+  lut_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_2D, VK_FORMAT_R32G32B32A32_SFLOAT,
+                                      VkExtent3D{shader::kLutSize, 1, 1},
+                                      VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
+  upload_lut(std::vector<float>(4 * size_t(shader::kLutSize), 0.0f));
   prefix_ = std::make_unique<gpu::Buffer>(context_, sizeof(uint32_t) * (shader::kLutSize + 1),
                                           VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
   std::memset(prefix_->mapped(), 0, prefix_->size());
@@ -357,11 +358,17 @@ void VolumeRenderer::count_uncovered() {
     uncovered_blocks_ += range_occupied(fine[i], residency_prefix_) && block_ranges_[i] == kBlockNotResident;
 }
 
+void VolumeRenderer::upload_lut(const std::vector<float>& lut) {
+  upload_3d(context_, *lut_, 4 * sizeof(float), [&](uint32_t, uint32_t, void* dst) {
+    std::memcpy(dst, lut.data(), lut.size() * sizeof(float));
+  }, VK_IMAGE_LAYOUT_GENERAL);
+}
+
 MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
   if (lut.size() != 4 * size_t(shader::kLutSize)) throw Error("transfer-function table has the wrong size");
   if (!volume_ && !sparse()) throw Error("no volume uploaded");
   vkDeviceWaitIdle(context_.device());
-  std::memcpy(lut_->mapped(), lut.data(), lut_->size());
+  upload_lut(lut);
   const auto prefix = opacity_prefix(lut);
   std::memcpy(prefix_->mapped(), prefix.data(), prefix_->size());
 
@@ -373,7 +380,7 @@ std::vector<uint8_t> VolumeRenderer::read_distance() const { return maps_->read_
 
 gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess) const {
   gpu::Bindings p;
-  p.buffer(shader::kBindingLut, lut_->handle(), lut_->size());
+  p.storage_image(shader::kBindingLut, lut_->view());
   p.buffer(shader::kBindingCounters, counters_->handle(), counters_->size());
   p.buffer(shader::kBindingEffects, effects_->handle(), effects_->size());
   p.buffer(shader::kBindingLut2D, lut2d_->handle(), lut2d_->size());

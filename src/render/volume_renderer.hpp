@@ -178,6 +178,7 @@ class VolumeRenderer {
   std::vector<uint8_t> read_distance() const;
 
  private:
+  void upload_lut(const std::vector<float>& lut);
   // count samples, ERT, ESS, shading, gradient opacity, jitter, 2D transfer function, build
   // without effect code
   using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool, bool, uint32_t, bool>;
@@ -236,7 +237,8 @@ class VolumeRenderer {
   const ScvReader* reader_ = nullptr;
   LevelResidency fine_;  // the level drawn (its bricks, summaries and resident set)
   std::unique_ptr<SkipMaps> maps_;  // occupancy and distance maps and their passes
-  std::unique_ptr<gpu::Buffer> lut_, prefix_;
+  std::unique_ptr<gpu::Image> lut_;  // the table the ray caster reads (kLutSize x 1, RGBA32F)
+  std::unique_ptr<gpu::Buffer> prefix_;
   std::unique_ptr<gpu::Buffer> counters_;
   std::unique_ptr<gpu::Buffer> effects_, lut2d_;
   bool without_effect_code_ = false;
