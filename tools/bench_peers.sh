@@ -5,7 +5,7 @@
 # three renderers run in interleaved rounds; medians over the rounds. Prints a Markdown table
 # (frame ms, ratios, RMSE between the images) and writes a montage PNG of the images per size.
 #   tools/bench_peers.sh [ROUNDS] [SIZES]    (default: 3 rounds, "512 1024")
-# Needs python3-vtk9, xvfb, xauth (Debian) and /usr/bin/python3 with numpy.
+# Needs python3-vtk9, xvfb, xauth (tools/setup.sh --peers) and /usr/bin/python3 with numpy.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROUNDS=${1:-3}
@@ -16,10 +16,10 @@ DATA=../shared/data
 mkdir -p "$OUT"
 [ -x build/sparsecast ] || bash tools/build.sh
 for need in Xvfb xauth; do
-  command -v "$need" > /dev/null || { echo "bench_peers: $need is missing (apt-get install xvfb xauth)" >&2; exit 1; }
+  command -v "$need" > /dev/null || { echo "bench_peers: $need is missing (run tools/setup.sh --peers)" >&2; exit 1; }
 done
 /usr/bin/python3 -c "import vtk, numpy" 2> /dev/null ||
-  { echo "bench_peers: VTK for /usr/bin/python3 is missing (apt-get install python3-vtk9)" >&2; exit 1; }
+  { echo "bench_peers: VTK for /usr/bin/python3 is missing (run tools/setup.sh --peers)" >&2; exit 1; }
 DISPLAY_NUM=:77
 Xvfb "$DISPLAY_NUM" -screen 0 1280x1024x24 > /dev/null 2>&1 &
 XVFB=$!

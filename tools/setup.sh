@@ -15,6 +15,9 @@ PACKAGES=(
   python3-numpy python3-tifffile python3-zarr python3-nibabel
   clang libclang-rt-14-dev
 )
+# tools/setup.sh --peers also installs what tools/bench_peers.sh compares against: VTK 9.1 for
+# Debian's Python, and Xvfb for its OpenGL mapper on llvmpipe.
+if [ "${1:-}" = "--peers" ]; then PACKAGES+=(python3-vtk9 xvfb xauth); fi
 MIN_MESA=24.2
 
 mesa_ok() {
