@@ -59,7 +59,13 @@ void addCounter(uint lowSlot, uint value) {
 }
 
 void main() {
-  const uvec2 pixel = gl_GlobalInvocationID.xy;
+  // The 64 invocations of an 8x8 workgroup cover its 8x8 pixels in Morton order, so that the 8
+  // lanes of a SIMD vector on llvmpipe (consecutive invocation indices) trace a 4x2 tile rather
+  // than a row of 8: neighbouring rays skip and sample more alike.
+  const uint li = gl_LocalInvocationIndex;
+  const uvec2 local = uvec2((li & 1u) | ((li >> 1u) & 2u) | ((li >> 2u) & 4u),
+                            ((li >> 1u) & 1u) | ((li >> 2u) & 2u) | ((li >> 3u) & 4u));
+  const uvec2 pixel = gl_WorkGroupID.xy * uvec2(kRayCastLocalSizeX, kRayCastLocalSizeY) + local;
   if (pixel.x >= params.image_size.x || pixel.y >= params.image_size.y) return;
 
   vec3 origin;
