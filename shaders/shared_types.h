@@ -25,11 +25,11 @@ SC_CONST kRayCastLocalSizeY = 8;
 SC_CONST kLutSize = 4096;
 
 // Descriptor bindings of the ray-cast pipeline (set 0).
-SC_CONST kBindingVolume = 0;     // sampler3D, read with texelFetch (manual trilinear)
-SC_CONST kBindingLut = 1;        // storage buffer, kLutSize vec4 (r, g, b, alpha per voxel step)
+SC_CONST kBindingVolume = 0;     // storage image (R8/R16_UNORM, R32F), read with imageLoad (manual trilinear)
+SC_CONST kBindingLut = 1;        // storage image rgba32f, kLutSize x 1 (r, g, b, alpha per voxel step)
 SC_CONST kBindingOutput = 2;     // storage image rgba32f, premultiplied colour over black
 SC_CONST kBindingCounters = 3;   // storage buffer of uint counters (stats variant only)
-SC_CONST kBindingSkipMap = 4;    // usampler3D over blocks: the occupancy map (block ESS) or the
+SC_CONST kBindingSkipMap = 4;    // storage image r8ui over blocks: the occupancy map (block ESS) or the
                                  // Chebyshev distance map (Chebyshev ESS); see below
 // A volume split along z into several images (a device limit per image, e.g. lavapipe's 2 GiB
 // per sparse image): image k holds slices [k S, (k + 1) S] (one slice of overlap, so that a

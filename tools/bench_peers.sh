@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # sparsecast against VTK 9.1's CPU (fixed-point) and GPU ray cast mappers on the same raw volume,
-# camera, ramp, image size and sample distance (issue 14; a benchmark, not a CI test). VTK runs
+# camera, ramp, image size and sample distance (issue 14; a benchmark, not a CI test). The
+# sample distance is 0.5 voxel along the central ray for both: sparsecast's Eqn 2 takes
+# n = f max(d) |span / d| samples, so its --sampling f is 2 / (max(d) |v / d|) for the unit view
+# direction v (along the longest axis f = 2; along a short one much less). VTK runs
 # through ../shared/peers/vtk_render.py under Xvfb (the GPU mapper on llvmpipe). Per case the
 # three renderers run in interleaved rounds; medians over the rounds. Prints a Markdown table
 # (frame ms, ratios, RMSE between the images) and writes a montage PNG of the images per size.
@@ -25,6 +28,7 @@ Xvfb "$DISPLAY_NUM" -screen 0 1280x1024x24 > /dev/null 2>&1 &
 XVFB=$!
 trap 'kill $XVFB 2> /dev/null || true' EXIT
 sleep 1
+kill -0 $XVFB 2> /dev/null || { echo "bench_peers: Xvfb did not start on $DISPLAY_NUM (is it taken?)" >&2; exit 1; }
 export DISPLAY=$DISPLAY_NUM
 
 # name|raw file|dims|type|ramp (the cases of issue 14's table)
@@ -52,21 +56,26 @@ r = 0.5 * math.sqrt(sum(x * x for x in d))
 dist = 1.05 * r / math.sin(math.radians(15))
 v = [-0.45, -0.35, -1.0]; n = math.sqrt(sum(x * x for x in v)); v = [x / n for x in v]
 eye = [c[i] + v[i] * dist for i in range(3)]
-print(",".join(f"{x:.6f}" for x in eye), ",".join(f"{x:.6f}" for x in c))
+k = max(d) * math.sqrt(sum((v[i] / d[i]) ** 2 for i in range(3)))  # Eqn 2's samples per voxel at f = 1
+print(",".join(f"{x:.6f}" for x in eye), ",".join(f"{x:.6f}" for x in c), f"{2.0 / k:.6f}")
 PY
 )
-    eye=${cam% *}; at=${cam#* }
+    read -r eye at sampling <<< "$cam"
     for round in $(seq "$ROUNDS"); do
+      log=$OUT/${name}_${size}_sparsecast.log
       ./build/sparsecast render "$raw" --dims "$dims" --type "$type" --tf "ramp:$ramp" --size "${size}x${size}" \
-        --sampling 2 --eye "$eye" --at "$at" --up 0,-1,0 --fov 30 --frames 5 \
-        -o "$OUT/${name}_${size}_sparsecast.png" --stats "$OUT/${name}_${size}_sparsecast.json" > /dev/null 2>&1
+        --sampling "$sampling" --eye "$eye" --at "$at" --up 0,-1,0 --fov 30 --frames 5 \
+        -o "$OUT/${name}_${size}_sparsecast.png" --stats "$OUT/${name}_${size}_sparsecast.json" > "$log" 2>&1 ||
+        { echo "bench_peers: sparsecast failed on $name at $size (see $log)" >&2; exit 1; }
       ms=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frame_ms_median'])" \
              "$OUT/${name}_${size}_sparsecast.json")
-      echo "$size $name sparsecast $round $ms" >> "$RESULTS"
+      echo "$size $name sparsecast $round $ms $sampling" >> "$RESULTS"
       for mapper in cpu gpu; do
+        log=$OUT/${name}_${size}_vtk_$mapper.log
         json=$(/usr/bin/python3 "$PEER" "$raw" --dims "$dims" --type "$type" --ramp "$ramp" --eye="$eye" --at="$at" \
                  --up=0,-1,0 --fov 30 --size "${size}x${size}" --sd 0.5 --mapper $mapper --frames 5 \
-                 --png "$OUT/${name}_${size}_vtk_$mapper.png" 2> /dev/null | tail -1)
+                 --png "$OUT/${name}_${size}_vtk_$mapper.png" 2> "$log" | tail -1) ||
+          { echo "bench_peers: VTK's $mapper mapper failed on $name at $size (see $log)" >&2; exit 1; }
         ms=$(/usr/bin/python3 -c "import json,sys; print(json.loads(sys.argv[1])['frame_ms_median'])" "$json")
         echo "$size $name vtk_$mapper $round $ms" >> "$RESULTS"
       done
@@ -94,7 +103,7 @@ def write_png(path, a):
     wr = vtk.vtkPNGWriter(); wr.SetFileName(path); wr.SetInputData(img); wr.Write()
 t = collections.defaultdict(list)
 for line in open(results):
-    size, name, who, _, ms = line.split()
+    size, name, who, _, ms = line.split()[:5]
     t[(size, name, who)].append(float(ms))
 names = []
 for line in open(results):
@@ -102,8 +111,8 @@ for line in open(results):
     if n not in names: names.append(n)
 for size in sizes:
     print(f"\n### {size}x{size}\n")
-    print("| volume | sparsecast ms | VTK CPU ms | VTK GPU (llvmpipe) ms | VTK CPU / sparsecast | VTK GPU / sparsecast | RMSE vs VTK CPU | RMSE vs VTK GPU |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| volume | sparsecast --sampling | sparsecast ms | VTK CPU ms | VTK GPU (llvmpipe) ms | VTK CPU / sparsecast | VTK GPU / sparsecast | RMSE vs VTK CPU | RMSE vs VTK GPU |")
+    print("|---|---|---|---|---|---|---|---|---|")
     ratios = []
     tiles = []
     for n in names:
@@ -112,7 +121,8 @@ for size in sizes:
         ims = [read_png(os.path.join(out, f"{n}_{size}_{w}.png")) for w in ("sparsecast", "vtk_cpu", "vtk_gpu")]
         rc = float(np.sqrt(np.mean((ims[0] - ims[1]) ** 2))); rg = float(np.sqrt(np.mean((ims[0] - ims[2]) ** 2)))
         ratios.append(c / s)
-        print(f"| {n} | {s:.1f} | {c:.1f} | {g:.1f} | {c/s:.2f} | {g/s:.2f} | {rc:.4f} | {rg:.4f} |")
+        f = next(l.split()[5] for l in open(results) if l.split()[:3] == [size, n, "sparsecast"])
+        print(f"| {n} | {float(f):.3f} | {s:.1f} | {c:.1f} | {g:.1f} | {c/s:.2f} | {g/s:.2f} | {rc:.4f} | {rg:.4f} |")
         tiles.append(np.concatenate(ims, axis=1))
     print(f"\nmedian VTK CPU / sparsecast over the cases: {statistics.median(ratios):.2f}; smallest {min(ratios):.2f}")
     montage = np.concatenate(tiles, axis=0)

@@ -176,17 +176,18 @@ void SparseImage::write_page(const Page& p, const uint8_t* texels, VkExtent3D ex
       std::memcpy(base + (size_t(z) * page_.height + y) * page_row, texels + (size_t(z) * extent.height + y) * row, row);
 }
 
-SparseImage::DirectWrites SparseImage::probe_direct_writes(const Context& context, VkFormat format, size_t texel_bytes) {
+SparseImage::DirectWrites SparseImage::probe_direct_writes(const Context& context, VkFormat format, size_t texel_bytes,
+                                                           VkImageUsageFlags usage, VkImageLayout layout) {
   DirectWrites result;
   try {
     // Two pages along x, the second clipped (width page + 5): both layouts must hold.
     VkExtent3D extent{1, 1, 1};
     {
-      SparseImage shape(context, format, {256, 64, 64}, VK_IMAGE_USAGE_TRANSFER_SRC_BIT | VK_IMAGE_USAGE_SAMPLED_BIT);
+      SparseImage shape(context, format, {256, 64, 64}, usage | VK_IMAGE_USAGE_TRANSFER_SRC_BIT);
       const VkExtent3D page = shape.page_shape();
       extent = {page.width + 5, page.height, page.depth};
     }
-    SparseImage image(context, format, extent, VK_IMAGE_USAGE_TRANSFER_SRC_BIT | VK_IMAGE_USAGE_SAMPLED_BIT);
+    SparseImage image(context, format, extent, usage | VK_IMAGE_USAGE_TRANSFER_SRC_BIT);
     if (!image.host_mappable()) return result;
     const VkExtent3D page = image.page_shape();
     image.bind({{0, 0, 0}, {1, 0, 0}});
@@ -196,7 +197,7 @@ SparseImage::DirectWrites SparseImage::probe_direct_writes(const Context& contex
       VkImageMemoryBarrier barrier{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
       barrier.dstAccessMask = VK_ACCESS_TRANSFER_READ_BIT;
       barrier.oldLayout = VK_IMAGE_LAYOUT_UNDEFINED;
-      barrier.newLayout = VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL;
+      barrier.newLayout = layout;
       barrier.srcQueueFamilyIndex = barrier.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
       barrier.image = image.handle();
       barrier.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
@@ -227,8 +228,7 @@ SparseImage::DirectWrites SparseImage::probe_direct_writes(const Context& contex
         VkBufferImageCopy region{};
         region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
         region.imageExtent = extent;
-        vkCmdCopyImageToBuffer(cmd, image.handle(), VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, readback.handle(), 1,
-                               &region);
+        vkCmdCopyImageToBuffer(cmd, image.handle(), layout, readback.handle(), 1, &region);
         VkMemoryBarrier host{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
         host.srcAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
         host.dstAccessMask = VK_ACCESS_HOST_READ_BIT;

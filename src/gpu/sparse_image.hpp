@@ -55,7 +55,10 @@ class SparseImage {
   struct DirectWrites {
     bool direct = false, release = false;
   };
-  static DirectWrites probe_direct_writes(const Context& context, VkFormat format, size_t texel_bytes);
+  // `usage` and `layout`: the renderer's own for its volume images (copying out of `layout` must
+  // be allowed: GENERAL or TRANSFER_SRC_OPTIMAL), since usage can change a driver's tiling.
+  static DirectWrites probe_direct_writes(const Context& context, VkFormat format, size_t texel_bytes,
+                                          VkImageUsageFlags usage, VkImageLayout layout);
 
  private:
   size_t index(const Page& p) const { return (size_t(p.z) * pages_[1] + p.y) * pages_[0] + p.x; }

@@ -54,6 +54,8 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingEffects
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingLut2D
 };
+// The Morton order of raycast.comp's main() decodes three bits per axis.
+static_assert(shader::kRayCastLocalSizeX == 8 && shader::kRayCastLocalSizeY == 8);
 static_assert(shader::kBindingCoarseVolume == 12 && shader::kBindingLodMap == 13 && shader::kBindingEffects == 14 &&
               shader::kBindingLut2D == 15);
 static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
@@ -114,6 +116,14 @@ shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping
 }
 
 VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
+  // The ray caster binds this many storage images (the spec guarantees only 4 per stage).
+  const uint32_t storage_images = uint32_t(std::count(std::begin(kRaycastBindings), std::end(kRaycastBindings),
+                                                      VK_DESCRIPTOR_TYPE_STORAGE_IMAGE));
+  const VkPhysicalDeviceLimits& limits = context_.properties().limits;
+  if (limits.maxPerStageDescriptorStorageImages < storage_images || limits.maxDescriptorSetStorageImages < storage_images)
+    throw Error("the Vulkan device '" + context_.device_name() + "' binds at most " +
+                std::to_string(std::min(limits.maxPerStageDescriptorStorageImages, limits.maxDescriptorSetStorageImages)) +
+                " storage images per shader; the ray caster needs " + std::to_string(storage_images));
   VkSamplerCreateInfo info{VK_STRUCTURE_TYPE_SAMPLER_CREATE_INFO};
   info.magFilter = info.minFilter = VK_FILTER_NEAREST;  // every read is a texelFetch
   info.addressModeU = info.addressModeV = info.addressModeW = VK_SAMPLER_ADDRESS_MODE_CLAMP_TO_EDGE;
@@ -247,7 +257,9 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
   const char* copy_only = std::getenv("SPARSECAST_COPY_UPLOAD");
   direct_upload_ = release_host_pages_ = false;
   if (allow_direct_upload_ && !(copy_only && std::string(copy_only) == "1") && sparse_images_[0]->host_mappable()) {
-    const auto probe = gpu::SparseImage::probe_direct_writes(context_, texture_format(info_.type), voxel_size(info_.type));
+    const auto probe = gpu::SparseImage::probe_direct_writes(context_, texture_format(info_.type), voxel_size(info_.type),
+                                                             render_detail::kVolumeImageUsage,
+                                                             render_detail::kVolumeImageLayout);
     direct_upload_ = probe.direct;
     release_host_pages_ = probe.release;
   }
