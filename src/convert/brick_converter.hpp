@@ -13,9 +13,9 @@ struct ConvertOptions {
   int zstd_level = 3;
   std::optional<Vec3> spacing;  // overrides the source's spacing
   bool replace_output = false;  // --force: replace `output` even if it appeared during the run
-  // Level l + 1 voxel from level l's 2x2x2: the mean (a faithful preview), or the maximum (a
-  // conservative one: a coarse level standing in for a finer one never shows less, under a
-  // transfer function that increases with the value).
+  // Level l + 1 voxel from level l's 2x2x2: the mean (a faithful preview), or the maximum (each
+  // coarse voxel at least every voxel it covers, so thin bright features stay visible in a
+  // stand-in; per voxel, not per sample: trilinear sampling blends a maximum with its neighbours).
   scv::PyramidReduction pyramid = scv::PyramidReduction::Mean;
   // Called after each level-0 slice with (slices done, total slices).
   std::function<void(uint32_t, uint32_t)> progress;

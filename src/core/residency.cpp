@@ -286,6 +286,15 @@ bool fine_resident_block(const BlockGrid& grid, const BrickGrid& bricks, const s
 
 }  // namespace
 
+namespace {
+// Sets a mask byte that tasks of one parallel pass may set at once (all store the same value, so
+// relaxed order is enough; every access goes through atomic_ref).
+void mark_shared(uint8_t& byte) {
+  std::atomic_ref<uint8_t> mark(byte);
+  if (!mark.load(std::memory_order_relaxed)) mark.store(1, std::memory_order_relaxed);
+}
+}  // namespace
+
 std::vector<uint8_t> coarse_reserve(const std::vector<uint32_t>& fine_ranges, const std::vector<uint32_t>& prefix,
                                     const BlockGrid& grid, const BrickGrid& coarse_bricks, double scale,
                                     SampleApron apron) {
@@ -299,10 +308,7 @@ std::vector<uint8_t> coarse_reserve(const std::vector<uint32_t>& fine_ranges, co
       for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
         if (!range_occupied(fine_ranges[i], prefix)) continue;
         const CoarseFootprint f = coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse());
-        for_coarse_bricks(f, coarse_bricks, [&](size_t k) {
-          std::atomic_ref<uint8_t> mark(reserve[k]);
-          if (!mark.load(std::memory_order_relaxed)) mark.store(1, std::memory_order_relaxed);
-        });
+        for_coarse_bricks(f, coarse_bricks, [&](size_t k) { mark_shared(reserve[k]); });
       }
   });
   return reserve;
@@ -362,10 +368,7 @@ MultiResolution plan_multires(const std::vector<uint8_t>& fine_needed, const Bri
         ++count;
         if (coarse_occupied.empty() || coarse_occupied[i])
           for_coarse_bricks(coarse_footprint(grid, bx, by, bz, coarse_bricks.dims, scale, apron.coarse()), coarse_bricks,
-                            [&](size_t k) {
-                              std::atomic_ref<uint8_t> mark(m.coarse_resident[k]);
-                              if (!mark.load(std::memory_order_relaxed)) mark.store(1, std::memory_order_relaxed);
-                            });
+                            [&](size_t k) { mark_shared(m.coarse_resident[k]); });
       }
     substituted += count;
   });

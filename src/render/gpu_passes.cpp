@@ -63,13 +63,13 @@ void image_barrier(VkCommandBuffer cmd, VkImage image, VkImageLayout from, VkIma
 }
 
 // A freshly created sparse volume image, ready for the ray caster (nothing bound yet).
-void make_sampleable(VkCommandBuffer cmd, VkImage image) {
+void prepare_volume_image(VkCommandBuffer cmd, VkImage image) {
   image_barrier(cmd, image, VK_IMAGE_LAYOUT_UNDEFINED, kVolumeImageLayout, 0,
                 VK_ACCESS_SHADER_READ_BIT, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT);
 }
 
-// Copies regions of `staging` into a sampled sparse image, keeping its layout around the copy.
-void copy_into_sampled(VkCommandBuffer cmd, VkBuffer staging, VkImage image, const std::vector<VkBufferImageCopy>& regions) {
+// Copies regions of `staging` into a sparse volume image, keeping its layout around the copy.
+void copy_into_volume_image(VkCommandBuffer cmd, VkBuffer staging, VkImage image, const std::vector<VkBufferImageCopy>& regions) {
   image_barrier(cmd, image, kVolumeImageLayout, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL,
                 VK_ACCESS_SHADER_READ_BIT, VK_ACCESS_TRANSFER_WRITE_BIT, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT,
                 VK_PIPELINE_STAGE_TRANSFER_BIT);

@@ -42,9 +42,9 @@ inline constexpr VkImageLayout kVolumeImageLayout = VK_IMAGE_LAYOUT_GENERAL;
 void image_barrier(VkCommandBuffer cmd, VkImage image, VkImageLayout from, VkImageLayout to, VkAccessFlags src_access,
                    VkAccessFlags dst_access, VkPipelineStageFlags src_stage, VkPipelineStageFlags dst_stage);
 // A freshly created sparse volume image, ready for the ray caster (nothing bound yet).
-void make_sampleable(VkCommandBuffer cmd, VkImage image);
+void prepare_volume_image(VkCommandBuffer cmd, VkImage image);
 // Copies regions of `staging` into a sparse volume image, keeping its layout around the copy.
-void copy_into_sampled(VkCommandBuffer cmd, VkBuffer staging, VkImage image, const std::vector<VkBufferImageCopy>& regions);
+void copy_into_volume_image(VkCommandBuffer cmd, VkBuffer staging, VkImage image, const std::vector<VkBufferImageCopy>& regions);
 // The dense path's texel rules for a brick's voxels: int16 biased by +32768 (R16_UNORM, see
 // texel_value), non-finite floats replaced by the file's finite min/max (replace_non_finite).
 void prepare_texels(VoxelType type, std::vector<uint8_t>& voxels, double value_min, double value_max);

@@ -21,7 +21,7 @@ namespace sparsecast {
 namespace {
 
 using render_detail::compute_barrier;
-using render_detail::make_sampleable;
+using render_detail::prepare_volume_image;
 using render_detail::groups;
 using render_detail::upload_3d;
 using render_detail::words;
@@ -125,7 +125,7 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
                 std::to_string(std::min(limits.maxPerStageDescriptorStorageImages, limits.maxDescriptorSetStorageImages)) +
                 " storage images per shader; the ray caster needs " + std::to_string(storage_images));
   VkSamplerCreateInfo info{VK_STRUCTURE_TYPE_SAMPLER_CREATE_INFO};
-  info.magFilter = info.minFilter = VK_FILTER_NEAREST;  // every read is a texelFetch
+  info.magFilter = info.minFilter = VK_FILTER_NEAREST;  // the occupancy pass's texelFetch (SkipMaps)
   info.addressModeU = info.addressModeV = info.addressModeW = VK_SAMPLER_ADDRESS_MODE_CLAMP_TO_EDGE;
   gpu::check_vk(vkCreateSampler(context_.device(), &info, nullptr, &sampler_), "vkCreateSampler");
   lut_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_2D, VK_FORMAT_R32G32B32A32_SFLOAT,
@@ -252,7 +252,7 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
                   "x" + std::to_string(page.depth) + " differs from the file's brick shape " + format_dims(fine_.bricks.brick));
   }
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    for (const auto& image : sparse_images_) make_sampleable(cmd, image->handle());
+    for (const auto& image : sparse_images_) prepare_volume_image(cmd, image->handle());
   });
   const char* copy_only = std::getenv("SPARSECAST_COPY_UPLOAD");
   direct_upload_ = release_host_pages_ = false;
@@ -289,7 +289,7 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
     coarse_image_ = std::make_unique<gpu::SparseImage>(context_, texture_format(info_.type),
                                                        VkExtent3D{cdims[0], cdims[1], cdims[2]},
                                                        render_detail::kVolumeImageUsage);
-    context_.submit_and_wait([&](VkCommandBuffer cmd) { make_sampleable(cmd, coarse_image_->handle()); });
+    context_.submit_and_wait([&](VkCommandBuffer cmd) { prepare_volume_image(cmd, coarse_image_->handle()); });
     coarse_.resident = coarse->resident;
     std::vector<uint32_t> list;
     for (uint32_t i = 0; i < coarse_.resident.size(); ++i)
@@ -311,15 +311,7 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
     if (stats.first_error.empty()) stats.first_error = uploaded.first_error;
     stats.upload_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   }
-  const ResidencyStats fine_stats = update_residency(resident);
-  stats.bricks_bound += fine_stats.bricks_bound;
-  stats.bricks_unbound += fine_stats.bricks_unbound;
-  stats.bricks_failed += fine_stats.bricks_failed;
-  stats.bytes_uploaded += fine_stats.bytes_uploaded;
-  stats.bind_ms += fine_stats.bind_ms;
-  stats.upload_ms += fine_stats.upload_ms;
-  stats.direct = fine_stats.direct;
-  if (stats.first_error.empty()) stats.first_error = fine_stats.first_error;
+  stats.add(update_residency(resident));
   create_maps();
   // The GPU holds the block ranges now; update_residency derives them again from the summaries.
   block_ranges_ = {};

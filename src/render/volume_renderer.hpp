@@ -43,6 +43,18 @@ struct ResidencyStats {
   uint64_t bricks_failed = 0;         // could not be read (corrupt): left out, counted missing
   uint64_t coarse_bricks_failed = 0;  // of them, bricks of the coarse stand-in
   std::string first_error;
+  // Accumulates another update: counts and times add up, the first error stays the first.
+  void add(const ResidencyStats& s) {
+    bricks_bound += s.bricks_bound;
+    bricks_unbound += s.bricks_unbound;
+    bytes_uploaded += s.bytes_uploaded;
+    bind_ms += s.bind_ms;
+    upload_ms += s.upload_ms;
+    direct = direct || s.direct;
+    bricks_failed += s.bricks_failed;
+    coarse_bricks_failed += s.coarse_bricks_failed;
+    if (first_error.empty()) first_error = s.first_error;
+  }
 };
 
 struct FrameCounters {

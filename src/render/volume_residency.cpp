@@ -14,7 +14,7 @@
 
 namespace sparsecast {
 
-using render_detail::copy_into_sampled;
+using render_detail::copy_into_volume_image;
 using render_detail::prepare_texels;
 
 // Reads, checks and uploads the bricks of one level (the fine level or the coarse stand-in: the
@@ -107,7 +107,7 @@ VolumeRenderer::BrickUpload VolumeRenderer::upload_bricks(uint32_t level, const 
     }
     context_.submit_and_wait([&](VkCommandBuffer cmd) {
       for (size_t img = 0; img < images.size(); ++img)
-        if (!regions[img].empty()) copy_into_sampled(cmd, staging->handle(), images[img]->handle(), regions[img]);
+        if (!regions[img].empty()) copy_into_volume_image(cmd, staging->handle(), images[img]->handle(), regions[img]);
     });
   }
   return result;

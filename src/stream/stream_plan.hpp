@@ -81,7 +81,7 @@ struct StreamPlan {
   std::optional<VolumeRenderer::CoarseStandIn> stand_in;
   uint64_t coarse_bricks = 0, coarse_bytes = 0, blocks_substituted = 0;
   bool holds = false;                // the stand-in's bricks include the request's hold_bricks
-  std::vector<uint8_t> stand_in_own; // the stand-in's bricks that this table needs (without the hold)
+  std::vector<uint8_t> stand_in_own; // with a stand-in: its bricks that this table needs (no hold)
   uint64_t overhead_bytes = 0;       // maps and block ranges, counted in the budget
   uint64_t page_bytes = 0;
   std::string note;                  // what was chosen and why, one line

@@ -56,7 +56,7 @@ void VolumeStream::start_fresh() {
                                                    plan_.split, plan_.stand_in ? &*plan_.stand_in : nullptr,
                                                    std::move(plan_.summaries));
   if (s.bricks_failed && first_error_.empty()) first_error_ = s.first_error;
-  add_totals(s);
+  totals_.add(s);
   trim_summaries();
   stand_in_target_ = plan_.stand_in ? plan_.stand_in->resident : std::vector<uint8_t>{};
   failed_.assign(plan_.bricks.brick_count(), 0);
@@ -242,7 +242,7 @@ double VolumeStream::rebuild_maps() {
 // be read: counted once and not retried until a fresh upload).
 void VolumeStream::account(const ResidencyStats& s, const std::vector<uint32_t>& added,
                            const std::vector<uint8_t>& resident, std::vector<uint8_t>& failed, StreamStep& step) {
-  add_totals(s);
+  totals_.add(s);
   step.bricks_failed += s.bricks_failed;
   if (s.bricks_failed && first_error_.empty()) first_error_ = s.first_error;
   for (uint32_t i : added)
@@ -250,14 +250,6 @@ void VolumeStream::account(const ResidencyStats& s, const std::vector<uint32_t>&
   step.changed = true;
 }
 
-void VolumeStream::add_totals(const ResidencyStats& s) {
-  totals_.bricks_bound += s.bricks_bound;
-  totals_.bricks_unbound += s.bricks_unbound;
-  totals_.bytes_uploaded += s.bytes_uploaded;
-  totals_.bind_ms += s.bind_ms;
-  totals_.upload_ms += s.upload_ms;
-  totals_.direct = totals_.direct || s.direct;
-}
 
 // The renderer holds the chosen level's summaries now, and the cache what re-plans need: the
 // plan's own copies go, and so do cache entries of levels and block sizes not chosen.
@@ -303,8 +295,7 @@ void VolumeStream::apply_pending_table() {
   pending_lut_.reset();
   // The old table's bricks are released at the next pump (the fine plan gets their room back at
   // the next re-plan), so holds never pile up over table changes.
-  if (request_.hold_level != ~0u && plan_.stand_in && plan_.stand_in_own.size() == stand_in_target_.size())
-    stand_in_target_ = plan_.stand_in_own;
+  if (request_.hold_level != ~0u && plan_.stand_in) stand_in_target_ = plan_.stand_in_own;
   request_.hold_level = ~0u;
   request_.hold_bricks.clear();
   renderer_.set_residency_prefix(request_.prefix);
@@ -321,7 +312,7 @@ void VolumeStream::set_transfer_function(std::vector<float> lut) {
   // second change before that keeps holding the table drawn, not the one in between).
   if (!pending_lut_ && plan_.stand_in) {  // the table drawn: its own bricks, not an earlier hold
     request_.hold_level = plan_.stand_in->level;
-    request_.hold_bricks = plan_.stand_in_own.size() == stand_in_target_.size() ? plan_.stand_in_own : stand_in_target_;
+    request_.hold_bricks = plan_.stand_in_own;
   }
   pending_lut_ = std::move(lut);
   request_.prefix = opacity_prefix(*pending_lut_);

@@ -112,7 +112,6 @@ class VolumeStream {
   void worker();
   void start_worker();
   void trim_summaries();
-  void add_totals(const ResidencyStats& s);
   void account(const ResidencyStats& s, const std::vector<uint32_t>& added, const std::vector<uint8_t>& resident,
                std::vector<uint8_t>& failed, StreamStep& step);
   Timings timings_;
