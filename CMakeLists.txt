@@ -123,8 +123,33 @@ list(REMOVE_ITEM APP_SOURCES ${CMAKE_SOURCE_DIR}/src/app/main.cpp)
 add_library(sparsecast_app STATIC ${APP_SOURCES})
 # The sweep measures error against the CPU oracle, so the app links the reference room.
 target_link_libraries(sparsecast_app PUBLIC sparsecast_stream sparsecast_convert sparsecast_reference CLI11::CLI11)
+# The viewer (`sparsecast view`): GLFW for the window, Dear ImGui for the panel, with ImGui's GLFW
+# and Vulkan backends compiled from the sources Debian's libimgui-dev ships.
+pkg_check_modules(GLFW IMPORTED_TARGET glfw3)
+pkg_check_modules(IMGUI IMPORTED_TARGET imgui)
+find_package(X11)
+set(IMGUI_BACKENDS /usr/share/doc/libimgui-dev/examples/backends)
+if(GLFW_FOUND AND IMGUI_FOUND AND X11_FOUND AND EXISTS ${IMGUI_BACKENDS}/imgui_impl_vulkan.cpp)
+  file(GLOB VIEW_SOURCES CONFIGURE_DEPENDS src/view/*.cpp)
+  add_library(sparsecast_view STATIC ${VIEW_SOURCES} ${IMGUI_BACKENDS}/imgui_impl_glfw.cpp
+                                     ${IMGUI_BACKENDS}/imgui_impl_vulkan.cpp)
+  target_include_directories(sparsecast_view PRIVATE /usr/include/imgui/backends)
+  target_link_libraries(sparsecast_view PUBLIC sparsecast_app PkgConfig::GLFW PkgConfig::IMGUI X11::X11)
+  # ImGui's backends are not ours to warn about.
+  set_source_files_properties(${IMGUI_BACKENDS}/imgui_impl_glfw.cpp ${IMGUI_BACKENDS}/imgui_impl_vulkan.cpp
+                              PROPERTIES COMPILE_OPTIONS "-w")
+  set(SPARSECAST_HAVE_VIEWER ON)
+else()
+  message(WARNING "sparsecast view is not built: needs libglfw3-dev, libimgui-dev and libx11-dev (tools/setup.sh)")
+  set(SPARSECAST_HAVE_VIEWER OFF)
+endif()
+
 add_executable(sparsecast src/app/main.cpp)
 target_link_libraries(sparsecast PRIVATE sparsecast_app)
+if(SPARSECAST_HAVE_VIEWER)
+  target_link_libraries(sparsecast PRIVATE sparsecast_view)
+  target_compile_definitions(sparsecast PRIVATE SPARSECAST_HAVE_VIEWER)
+endif()
 
 if(SPARSECAST_FUZZ)
   add_subdirectory(tests/fuzz)

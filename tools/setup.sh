@@ -14,10 +14,11 @@ PACKAGES=(
   libblosc-dev libisal-dev
   python3-numpy python3-tifffile python3-zarr python3-nibabel
   clang libclang-rt-14-dev
+  libglfw3-dev libimgui-dev libx11-dev xvfb xauth xdotool x11-apps imagemagick
 )
 # tools/setup.sh --peers also installs what tools/bench_peers.sh compares against: VTK 9.1 for
 # Debian's Python, and Xvfb for its OpenGL mapper on llvmpipe.
-if [ "${1:-}" = "--peers" ]; then PACKAGES+=(python3-vtk9 xvfb xauth); fi
+if [ "${1:-}" = "--peers" ]; then PACKAGES+=(python3-vtk9); fi
 MIN_MESA=24.2
 
 mesa_ok() {

@@ -7,6 +7,9 @@
 #include "app/cli_common.hpp"
 #include "core/atomic_file.hpp"
 #include "core/error.hpp"
+#ifdef SPARSECAST_HAVE_VIEWER
+#include "view/cmd_view.hpp"
+#endif
 
 int main(int argc, char** argv) {
   // SIGINT, SIGTERM, SIGHUP: temporary outputs removed, exit status 128 + signal.
@@ -20,6 +23,9 @@ int main(int argc, char** argv) {
   sparsecast::app::add_stream_command(app);
   sparsecast::app::add_convert_commands(app);
   sparsecast::app::add_sweep_command(app);
+#ifdef SPARSECAST_HAVE_VIEWER
+  sparsecast::view::add_view_command(app);
+#endif
   try {
     app.parse(argc, argv);
     return 0;

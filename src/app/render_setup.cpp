@@ -64,8 +64,7 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
 }
 
 namespace {
-gpu::ContextOptions context_options_for(const Scene& scene) {
-  gpu::ContextOptions options;
+gpu::ContextOptions context_options_for(const Scene& scene, gpu::ContextOptions options) {
   options.device = scene.device;
   return options;
 }
@@ -111,8 +110,8 @@ uint64_t device_heap_bytes(const gpu::Context& context) {
 
 }  // namespace
 
-SceneRenderer::SceneRenderer(const Scene& scene)
-    : context(context_options_for(scene)), renderer(context), rays(scene.rays) {
+SceneRenderer::SceneRenderer(const Scene& scene, const gpu::ContextOptions& options)
+    : context(context_options_for(scene, options)), renderer(context), rays(scene.rays) {
   const auto t0 = std::chrono::steady_clock::now();
   block = scene.block;
   const bool want_sparse = scene.reader && scene.sparse;
@@ -130,59 +129,64 @@ SceneRenderer::SceneRenderer(const Scene& scene)
   } else if (!want_sparse) {
     renderer.upload_volume(scene.volume, scene.mapping, scene.block);
   } else {
-    const ScvReader& reader = *scene.reader;
-    const auto& h = reader.header();
-    // The per-image limit: lavapipe reads above 2 GiB in one image crash (lavapipe-sparse.md),
-    // and sparseAddressSpaceSize is what the device admits to.
-    const auto& limits = context.properties().limits;
-    StreamRequest request;
-    request.budget_bytes = scene.budget_bytes ? scene.budget_bytes : device_heap_bytes(context) / 2;
-    request.image_limit = scene.max_image_bytes ? scene.max_image_bytes
-                                                : std::min<uint64_t>(limits.sparseAddressSpaceSize, 2ull << 30);
-    request.max_image_dimension = limits.maxImageDimension3D;
-    request.max_images = shader::kMaxVolumeImages;
-    request.block = scene.block_auto ? 0 : scene.block;
-    request.apron = scene.settings.effects.apron_voxels();
-    request.mapping = scene.mapping;
-    request.prefix = opacity_prefix(scene.lut);
-    request.camera = scene.camera;
-    request.spacing = scene.info.spacing;
-    request.width = scene.settings.width;
-    request.height = scene.settings.height;
-    request.frames = &scene.settings;  // the ray caster compiles while the stand-in uploads
-    // One engine for every sparse render: it plans, uploads the stand-in (the first frame is
-    // complete) and decodes the fine bricks on its worker while frames render. --progressive
-    // draws frames as they arrive (cmd_render's loop); otherwise everything planned is made
-    // resident before the one frame.
-    stream = std::make_unique<VolumeStream>(renderer, reader, request, scene.lut);
-    const StreamPlan& sp = stream->plan();
-    level = sp.level;
-    block = sp.block;
-    rays = sp.rays;
-    plan = sp.plan;
-    overhead_bytes = sp.overhead_bytes;
-    bytes_dense = uint64_t(make_brick_grid(h.dims, h.brick).brick_count()) * sp.page_bytes;
-    residency_note = sp.note;
-    std::fprintf(stderr, "%s\n", residency_note.c_str());
-    if (sp.stand_in) coarse_level = sp.stand_in->level;
-    volume_images = sp.split.images;
-    if (!scene.progressive) stream->finish();
-    const StreamProgress progress = stream->progress();
-    coarse_bricks_resident = progress.stand_in_bricks;
-    upload = stream->totals();
-    upload.bricks_failed = progress.bricks_failed;
-    upload.first_error = stream->first_error();
-    plan.bricks_resident = progress.bricks_resident;
-    plan.bricks_missing = plan.bricks_needed - progress.bricks_resident;
-    if (upload.bricks_failed)
-      std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
-                   (unsigned long long)upload.bricks_failed, upload.first_error.c_str());
-    maps = stream->last_maps();
+    start_stream(scene);
     setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     return;
   }
   maps = renderer.set_lut(scene.lut);
   setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+void SceneRenderer::start_stream(const Scene& scene) {
+  stream.reset();  // its worker stops before a new engine takes the renderer
+  const ScvReader& reader = *scene.reader;
+  const auto& h = reader.header();
+  // The per-image limit: lavapipe reads above 2 GiB in one image crash (lavapipe-sparse.md),
+  // and sparseAddressSpaceSize is what the device admits to.
+  const auto& limits = context.properties().limits;
+  StreamRequest request;
+  request.budget_bytes = scene.budget_bytes ? scene.budget_bytes : device_heap_bytes(context) / 2;
+  request.image_limit = scene.max_image_bytes ? scene.max_image_bytes
+                                              : std::min<uint64_t>(limits.sparseAddressSpaceSize, 2ull << 30);
+  request.max_image_dimension = limits.maxImageDimension3D;
+  request.max_images = shader::kMaxVolumeImages;
+  request.block = scene.block_auto ? 0 : scene.block;
+  request.apron = scene.settings.effects.apron_voxels();
+  request.mapping = scene.mapping;
+  request.prefix = opacity_prefix(scene.lut);
+  request.camera = scene.camera;
+  request.spacing = scene.info.spacing;
+  request.width = scene.settings.width;
+  request.height = scene.settings.height;
+  request.frames = &scene.settings;  // the ray caster compiles while the stand-in uploads
+  // One engine for every sparse render: it plans, uploads the stand-in (the first frame is
+  // complete) and decodes the fine bricks on its worker while frames render. --progressive
+  // draws frames as they arrive (cmd_render's loop); otherwise everything planned is made
+  // resident before the one frame.
+  stream = std::make_unique<VolumeStream>(renderer, reader, request, scene.lut);
+  const StreamPlan& sp = stream->plan();
+  level = sp.level;
+  block = sp.block;
+  rays = sp.rays;
+  plan = sp.plan;
+  overhead_bytes = sp.overhead_bytes;
+  bytes_dense = uint64_t(make_brick_grid(h.dims, h.brick).brick_count()) * sp.page_bytes;
+  residency_note = sp.note;
+  std::fprintf(stderr, "%s\n", residency_note.c_str());
+  if (sp.stand_in) coarse_level = sp.stand_in->level;
+  volume_images = sp.split.images;
+  if (!scene.progressive) stream->finish();
+  const StreamProgress progress = stream->progress();
+  coarse_bricks_resident = progress.stand_in_bricks;
+  upload = stream->totals();
+  upload.bricks_failed = progress.bricks_failed;
+  upload.first_error = stream->first_error();
+  plan.bricks_resident = progress.bricks_resident;
+  plan.bricks_missing = plan.bricks_needed - progress.bricks_resident;
+  if (upload.bricks_failed)
+    std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
+                 (unsigned long long)upload.bricks_failed, upload.first_error.c_str());
+  maps = stream->last_maps();
 }
 
 nlohmann::json host_memory_json() {
@@ -336,6 +340,8 @@ Scene load_scene(const SceneOptions& cli_options, const std::vector<std::string>
   if (o.input.empty()) throw Error("no volume: give INPUT, or --scene with volume.path");
   Scene scene;
   scene.input = o.input;
+  scene.dims_text = o.dims, scene.type_text = o.type, scene.spacing_text = o.spacing;
+  scene.residency_text = o.residency, scene.device_text = o.device;
   RenderSettings& settings = scene.settings;
   parse_image_size(o.size, settings.width, settings.height);
   settings.sampling = o.sampling;

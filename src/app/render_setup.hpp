@@ -56,6 +56,9 @@ struct Scene {
   unsigned block = 4;        // dense volumes', and brick files' when given
   bool block_auto = true;    // not given: plan_stream chooses for brick files
   gpu::DevicePreference device = gpu::DevicePreference::Auto;
+  // How the volume was described (--dims, --type, --spacing, --residency, --device as given,
+  // empty when not): what a saved scene repeats so that it reads the same volume the same way.
+  std::string dims_text, type_text, spacing_text, residency_text = "auto", device_text = "auto";
 };
 // Validates every option that needs neither the volume nor the device first (so that a typo
 // fails in milliseconds), then reads the volume. `outputs` are paths whose folder must exist.
@@ -64,7 +67,11 @@ Scene load_scene(const SceneOptions& o, const std::vector<std::string>& outputs)
 // The device, the renderer with the scene's volume uploaded and its maps built for the scene's
 // transfer function: what `render` and `bench` both start from.
 struct SceneRenderer {
-  explicit SceneRenderer(const Scene& scene);
+  // `options`: the device's extras (a viewer's presentation); the device itself is the scene's.
+  explicit SceneRenderer(const Scene& scene, const gpu::ContextOptions& options = {});
+  // Sparse brick files: (re)starts the streaming engine for the scene (its budget, camera, table,
+  // image size), replacing the running one; the fields below describe the new plan.
+  void start_stream(const Scene& scene);
   gpu::Context context;
   VolumeRenderer renderer;
   // The rays in the texel space of the level that is rendered (scene.rays unless a sparse

@@ -203,6 +203,39 @@ json effects_json(const Effects& e) {
   return out;
 }
 
+json scene_json(const Scene& scene) {
+  json volume = {{"path", std::filesystem::absolute(scene.input).lexically_normal().string()},
+                 {"range", {scene.lo, scene.hi}}};
+  if (!scene.dims_text.empty()) volume["dims"] = scene.dims_text;
+  if (!scene.type_text.empty()) volume["type"] = scene.type_text;
+  if (!scene.spacing_text.empty()) volume["spacing"] = {scene.info.spacing.x, scene.info.spacing.y, scene.info.spacing.z};
+  const RenderSettings& s = scene.settings;
+  const Camera& c = scene.camera;
+  json camera = {{"eye", {c.eye.x, c.eye.y, c.eye.z}}, {"at", {c.at.x, c.at.y, c.at.z}},
+                 {"up", {c.up.x, c.up.y, c.up.z}}, {"fov", c.fov_deg}, {"ortho", c.ortho}};
+  if (c.ortho) camera["ortho_height"] = c.ortho_height;
+  json quality = {{"sampling", s.sampling}, {"ess", ess_mode_name(s.ess)}, {"ert", s.early_ray_termination},
+                  {"ert_threshold", s.ert_threshold}};
+  if (!scene.block_auto) quality["block"] = scene.block;
+  json residency = {{"mode", scene.residency_text}};
+  if (scene.budget_bytes) residency["budget"] = std::to_string(scene.budget_bytes);
+  if (scene.max_image_bytes) residency["max_image_bytes"] = std::to_string(scene.max_image_bytes);
+  json doc = {{"description", "saved by sparsecast view"},
+              {"volume", volume},
+              {"camera", camera},
+              {"image", {{"width", s.width}, {"height", s.height}}},
+              {"quality", quality},
+              {"residency", residency},
+              {"effects", effects_json(s.effects)}};
+  if (!s.effects.transfer_2d) {  // a 2D function replaces the 1D one (load_scene refuses both)
+    json points = json::array();
+    for (const auto& p : scene.tf.points) points.push_back({p.value, p.rgba[0], p.rgba[1], p.rgba[2], p.rgba[3]});
+    doc["transfer_function"] = {{"points", points}};
+  }
+  if (scene.device_text != "auto") doc["device"] = scene.device_text;
+  return doc;
+}
+
 SceneOptions merge_scene_file(const SceneOptions& options) {
   SceneOptions o = options;
   if (options.scene.empty()) return o;

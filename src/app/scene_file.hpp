@@ -22,4 +22,10 @@ void parse_transfer_2d_json(const nlohmann::json& value, const std::string& wher
 // The effects in the scene file's form (parse_effects_json reads it back), for --stats and reports.
 nlohmann::json effects_json(const Effects& effects);
 
+// The scene as a scene file that `render --scene` (merge_scene_file + load_scene) reads back into
+// the same Scene: the volume's path (absolute) and how it was described, the value range, the
+// transfer function's points (or the 2D function in effects), the camera, image size, quality,
+// residency and effects, every number in full precision. What the viewer saves.
+nlohmann::json scene_json(const Scene& scene);
+
 }  // namespace sparsecast::app

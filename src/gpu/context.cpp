@@ -99,6 +99,7 @@ void Context::init(const ContextOptions& options) {
     layers.push_back(kValidationLayer);
     extensions.push_back(VK_EXT_DEBUG_UTILS_EXTENSION_NAME);
   }
+  for (const std::string& e : options.instance_extensions) extensions.push_back(e.c_str());
   VkDebugUtilsMessengerCreateInfoEXT messenger_info{
       VK_STRUCTURE_TYPE_DEBUG_UTILS_MESSENGER_CREATE_INFO_EXT};
   messenger_info.messageSeverity = VK_DEBUG_UTILS_MESSAGE_SEVERITY_WARNING_BIT_EXT |
@@ -171,6 +172,8 @@ void Context::init(const ContextOptions& options) {
   int chosen = -1;
   for (uint32_t i = 0; i < family_count; ++i) {
     if (!(families[i].queueFlags & VK_QUEUE_COMPUTE_BIT)) continue;
+    // The viewer draws its panel on the same queue (one queue: frames and uploads stay ordered).
+    if (options.swapchain && !(families[i].queueFlags & VK_QUEUE_GRAPHICS_BIT)) continue;
     if (chosen < 0 || (families[i].queueFlags & VK_QUEUE_SPARSE_BINDING_BIT)) {
       const bool had_sparse =
           chosen >= 0 && (families[chosen].queueFlags & VK_QUEUE_SPARSE_BINDING_BIT);
@@ -178,7 +181,8 @@ void Context::init(const ContextOptions& options) {
     }
   }
   if (chosen < 0) {
-    throw Error(std::string("Vulkan device '") + properties_.deviceName + "' has no compute queue");
+    throw Error(std::string("Vulkan device '") + properties_.deviceName +
+                (options.swapchain ? "' has no queue that both computes and draws" : "' has no compute queue"));
   }
   queue_family_ = uint32_t(chosen);
   if (families[queue_family_].timestampValidBits == 0) {
@@ -221,7 +225,16 @@ void Context::init(const ContextOptions& options) {
   properties2.pNext = &push_properties;
   vkGetPhysicalDeviceProperties2(physical_, &properties2);
   max_push_descriptors_ = push_properties.maxPushDescriptors;
-  const char* device_extension_names[] = {VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME};
+  std::vector<const char*> device_extension_names = {VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME};
+  if (options.swapchain) {
+    const bool has_swapchain = std::any_of(device_extensions.begin(), device_extensions.end(), [](const auto& e) {
+      return std::strcmp(e.extensionName, VK_KHR_SWAPCHAIN_EXTENSION_NAME) == 0;
+    });
+    if (!has_swapchain)
+      throw Error(std::string("Vulkan device '") + properties_.deviceName + "' cannot present to a window (no " +
+                  VK_KHR_SWAPCHAIN_EXTENSION_NAME + ")");
+    device_extension_names.push_back(VK_KHR_SWAPCHAIN_EXTENSION_NAME);
+  }
 
   const float priority = 1.0f;
   VkDeviceQueueCreateInfo queue_info{VK_STRUCTURE_TYPE_DEVICE_QUEUE_CREATE_INFO};
@@ -232,8 +245,8 @@ void Context::init(const ContextOptions& options) {
   device_info.queueCreateInfoCount = 1;
   device_info.pQueueCreateInfos = &queue_info;
   device_info.pEnabledFeatures = &enabled;
-  device_info.enabledExtensionCount = 1;
-  device_info.ppEnabledExtensionNames = device_extension_names;
+  device_info.enabledExtensionCount = uint32_t(device_extension_names.size());
+  device_info.ppEnabledExtensionNames = device_extension_names.data();
   const VkResult device_created = vkCreateDevice(physical_, &device_info, nullptr, &device_);
   check_vk(device_created, "vkCreateDevice");
   vkGetDeviceQueue(device_, queue_family_, 0, &queue_);

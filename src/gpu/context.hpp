@@ -4,6 +4,7 @@
 #include <atomic>
 #include <functional>
 #include <string>
+#include <vector>
 
 namespace sparsecast::gpu {
 
@@ -17,6 +18,11 @@ struct ContextOptions {
   // Validation layer: SPARSECAST_VALIDATION=1/0 decides; otherwise on in builds without NDEBUG.
   // Enabled only when the layer is installed (a note is printed when it is asked for but absent).
   bool quiet = false;  // do not print the "device:" line
+  // Presentation (the viewer): instance extensions a window system needs (VK_KHR_surface and
+  // its platform's), and VK_KHR_swapchain on the device, whose queue must then also draw
+  // (graphics) besides computing. Empty: a headless context, as every command but `view` uses.
+  std::vector<std::string> instance_extensions;
+  bool swapchain = false;
 };
 
 // Instance, physical device, logical device, one queue and a command pool. Knows nothing of
@@ -28,6 +34,7 @@ class Context {
   Context(const Context&) = delete;
   Context& operator=(const Context&) = delete;
 
+  VkInstance instance() const { return instance_; }
   VkDevice device() const { return device_; }
   VkPhysicalDevice physical_device() const { return physical_; }
   VkQueue queue() const { return queue_; }

@@ -97,6 +97,13 @@ class VolumeStream {
   StreamProgress progress() const;
   const StreamPlan& plan() const { return plan_; }
   const ViewRays& rays() const { return plan_.rays; }
+  // Another camera in the texel space of the level drawn, as plan_stream makes rays() (a level-l
+  // voxel is 2^l voxels of level 0): frames drawn while the camera moves, before set_view re-plans.
+  // The image stays complete (every occupied block has a resident level whatever the view); only
+  // the priority of the fine bricks follows the planned camera.
+  ViewRays rays_for(const Camera& camera, unsigned width, unsigned height) const {
+    return make_view_rays(camera, request_.spacing * double(1u << plan_.level), width, height);
+  }
   const std::vector<float>& lut() const { return lut_; }
   // Fine bricks in the order the worker decodes them (the plan's priority).
   const std::vector<uint32_t>& order() const { return plan_.plan.order; }

@@ -1,0 +1,51 @@
+#include "view/cmd_view.hpp"
+
+#include <memory>
+
+#include "app/render_setup.hpp"
+#include "core/error.hpp"
+#include "view/replay.hpp"
+#include "view/viewer.hpp"
+
+namespace sparsecast::view {
+namespace {
+
+struct Options {
+  app::SceneOptions scene;
+  ViewOptions view;
+  std::string window;
+};
+
+void run(Options& o) {
+  if (o.view.exit_after < 0) throw Error("--exit-after must be >= 0 seconds");
+  if (!(o.view.target_ms > 0 && o.view.target_ms <= 10000)) throw Error("--target-ms must be in (0, 10000]");
+  // The window's size is the image size (--size, or the scene's image).
+  if (!o.window.empty()) o.scene.size = o.window;
+  if (!o.view.replay.empty()) read_replay(o.view.replay);  // a bad replay fails before the device starts
+  app::Scene scene = app::load_scene(o.scene, {o.view.frames_log});
+  // Every brick file streams: frames start from the stand-in and fill in while they are drawn.
+  scene.progressive = 1;
+  run_viewer(std::move(scene), o.view);
+}
+
+}  // namespace
+
+void add_view_command(CLI::App& app) {
+  auto o = std::make_shared<Options>();
+  o->scene.size = "1024x768";
+  CLI::App* cmd = app.add_subcommand("view", "Interactive viewer: a window with the streaming renderer and a "
+                                             "transfer-function editor (docs/viewer.md)");
+  app::add_scene_options(*cmd, o->scene);
+  cmd->add_option("--window", o->window, "Window size WxH (the same as --size)");
+  cmd->add_option("--replay", o->view.replay, "Play timed input events from a JSON file (docs/viewer.md)");
+  cmd->add_option("--frames-log", o->view.frames_log, "Write one JSON line per frame (time, resolution, residency)");
+  cmd->add_option("--exit-after", o->view.exit_after, "Exit (status 0) after this many seconds");
+  cmd->add_option("--screenshot-prefix", o->view.screenshot_prefix,
+                  "Where the p and s keys write PREFIX-N.png and PREFIX-N.json")->capture_default_str();
+  cmd->add_option("--target-ms", o->view.target_ms,
+                  "Ray-cast time per frame aimed at while moving (the resolution drops to keep it)")->capture_default_str();
+  cmd->add_flag("!--no-panel", o->view.panel, "Hide the panel");
+  cmd->callback([o] { run(*o); });
+}
+
+}  // namespace sparsecast::view

@@ -1,0 +1,42 @@
+#pragma once
+// Puts the ray caster's image on the window: the image goes through a staging buffer into an
+// RGBA8 image, is blitted (scaled, when it was drawn at a reduced resolution) into the swapchain
+// image, and the panel is drawn over it.
+#include <memory>
+
+#include "core/image.hpp"
+#include "gpu/buffer.hpp"
+#include "gpu/image.hpp"
+#include "gpu/swapchain.hpp"
+#include "view/imgui_layer.hpp"
+#include "view/window.hpp"
+
+namespace sparsecast::view {
+
+class Presenter {
+ public:
+  Presenter(const gpu::Context& context, Window& window);
+  ~Presenter();
+  // Follows the window's framebuffer size; false while there is nothing to draw into (minimised).
+  bool sync_size();
+  unsigned width() const { return chain_->extent().width; }
+  unsigned height() const { return chain_->extent().height; }
+  // The image shown from now on (at most the window's size; drawn scaled to fill it).
+  void set_image(const ImageRGBA& image);
+  ImGuiLayer& imgui() { return *imgui_; }
+  // Presents the image with the widgets of the current ImGui frame over it (the frame is ended
+  // either way). false: nothing was shown (out of date or minimised; sync_size() next).
+  bool present();
+
+ private:
+  const gpu::Context& context_;
+  Window& window_;
+  std::unique_ptr<gpu::Swapchain> chain_;
+  std::unique_ptr<ImGuiLayer> imgui_;
+  std::unique_ptr<gpu::Image> frame_;      // RGBA8, the window's size
+  std::unique_ptr<gpu::Buffer> staging_;
+  unsigned image_w_ = 0, image_h_ = 0;     // the part of frame_ that holds the image
+  bool upload_ = false, out_of_date_ = true;
+};
+
+}  // namespace sparsecast::view

@@ -1,0 +1,235 @@
+#include "view/replay.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <random>
+#include <set>
+
+#include "core/error.hpp"
+#include "core/json_input.hpp"
+
+namespace sparsecast::view {
+namespace {
+
+using nlohmann::json;
+
+double number(const json& e, const char* key, const std::string& where, double fallback, double lo, double hi) {
+  if (!e.contains(key)) return fallback;
+  if (!e[key].is_number()) throw Error(where + ": " + key + " must be a number");
+  const double v = e[key].get<double>();
+  if (!(v >= lo && v <= hi)) throw Error(where + ": " + key + " must be in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return v;
+}
+
+std::array<double, 2> pair(const json& e, const char* key, const std::string& where) {
+  if (!e.contains(key) || !e[key].is_array() || e[key].size() != 2 || !e[key][0].is_number() || !e[key][1].is_number())
+    throw Error(where + ": " + key + " must be [x, y]");
+  const std::array<double, 2> p{e[key][0].get<double>(), e[key][1].get<double>()};
+  if (!std::isfinite(p[0]) || !std::isfinite(p[1]) || std::fabs(p[0]) > 1e6 || std::fabs(p[1]) > 1e6)
+    throw Error(where + ": " + key + " must be finite pixel coordinates");
+  return p;
+}
+
+Vec3 vec3(const json& e, const char* key, const std::string& where) {
+  if (!e.contains(key) || !e[key].is_array() || e[key].size() != 3) throw Error(where + ": " + key + " must be [x, y, z]");
+  Vec3 v;
+  for (int a = 0; a < 3; ++a) {
+    if (!e[key][a].is_number()) throw Error(where + ": " + key + " must be [x, y, z]");
+    v[a] = e[key][a].get<double>();
+  }
+  return v;
+}
+
+std::string text(const json& e, const char* key, const std::string& where) {
+  if (!e.contains(key) || !e[key].is_string()) throw Error(where + ": " + key + " must be a string");
+  return e[key].get<std::string>();
+}
+
+void check_keys(const json& e, const std::string& where, std::set<std::string> allowed) {
+  allowed.insert({"type", "after"});
+  for (const auto& [k, v] : e.items())
+    if (!allowed.count(k)) throw Error(where + ": unknown key '" + k + "'");
+}
+
+// Seconds of random interaction, reproducible from the seed: drags with each button, wheel steps,
+// and opacity points moved, each a second or two apart.
+void expand_random(const json& r, const std::string& where, std::vector<ReplayEvent>& out) {
+  check_keys(r, where, {"seconds", "seed"});
+  const double seconds = number(r, "seconds", where, 60, 0, 1e6);
+  std::mt19937 rng(uint32_t(number(r, "seed", where, 1, 0, 4294967295.0)));
+  std::uniform_real_distribution<double> u(0, 1);
+  for (double t = 0; t < seconds;) {
+    ReplayEvent e;
+    e.after = 0.1 + 0.4 * u(rng);
+    const double pick = u(rng);
+    if (pick < 0.6) {
+      e.kind = ReplayEvent::Kind::Drag;
+      e.button = pick < 0.4 ? 0 : (pick < 0.5 ? 2 : 1);
+      e.duration = 0.3 + 1.2 * u(rng);
+      e.from = {200 + 600 * u(rng), 150 + 450 * u(rng)};
+      e.to = {e.from[0] + 300 * (u(rng) - 0.5), e.from[1] + 300 * (u(rng) - 0.5)};
+      if (e.button == 1) e.to[1] = e.from[1] + 40 * (u(rng) - 0.5);  // zooming by drag: gently
+    } else if (pick < 0.75) {
+      e.kind = ReplayEvent::Kind::Wheel;
+      e.steps = std::round(4 * (u(rng) - 0.5));
+    } else if (pick < 0.95) {
+      e.kind = ReplayEvent::Kind::Tf;  // the points are chosen by the viewer from `steps` (a seed)
+      e.steps = std::floor(u(rng) * 1e6);
+    } else {
+      e.kind = ReplayEvent::Kind::Key;
+      e.key = "r";
+    }
+    t += e.after + e.duration;
+    out.push_back(e);
+  }
+}
+
+}  // namespace
+
+std::vector<ReplayEvent> read_replay(const std::string& path) {
+  const json doc = parse_json(read_json_file(path, "replay file"), "replay " + path);
+  const json* list = &doc;
+  if (doc.is_object()) {
+    if (!doc.contains("events")) throw Error("replay " + path + ": expected {\"events\": [...]}");
+    list = &doc["events"];
+  }
+  if (!list->is_array()) throw Error("replay " + path + ": events must be an array");
+  std::vector<ReplayEvent> out;
+  for (size_t i = 0; i < list->size(); ++i) {
+    const json& e = (*list)[i];
+    const std::string where = "replay " + path + ": event " + std::to_string(i);
+    if (!e.is_object()) throw Error(where + " must be an object");
+    if (e.contains("random")) {
+      expand_random(e["random"], where, out);
+      continue;
+    }
+    const std::string type = text(e, "type", where);
+    ReplayEvent r;
+    r.after = number(e, "after", where, 0, 0, 1e6);
+    using K = ReplayEvent::Kind;
+    if (type == "drag") {
+      check_keys(e, where, {"button", "from", "to", "duration"});
+      r.kind = K::Drag;
+      const std::string b = e.contains("button") ? text(e, "button", where) : "left";
+      r.button = b == "left" ? 0 : b == "right" ? 1 : b == "middle" ? 2 : -1;
+      if (r.button < 0) throw Error(where + ": button must be left, right or middle");
+      r.from = pair(e, "from", where);
+      r.to = pair(e, "to", where);
+      r.duration = number(e, "duration", where, 0.5, 0, 1e6);
+    } else if (type == "wheel") {
+      check_keys(e, where, {"steps"});
+      r.kind = K::Wheel;
+      r.steps = number(e, "steps", where, 1, -1e3, 1e3);
+    } else if (type == "key") {
+      check_keys(e, where, {"key"});
+      r.kind = K::Key;
+      r.key = text(e, "key", where);
+    } else if (type == "tf") {
+      check_keys(e, where, {"points", "colormap", "window"});
+      r.kind = K::Tf;
+      r.steps = -1;
+      if (e.contains("points")) {
+        if (!e["points"].is_array() || e["points"].size() < 2) throw Error(where + ": points must be [[value, alpha], ...] (two or more)");
+        for (const json& p : e["points"]) {
+          if (!p.is_array() || p.size() != 2 || !p[0].is_number() || !p[1].is_number())
+            throw Error(where + ": points must be [[value, alpha], ...]");
+          r.points.push_back({p[0].get<double>(), p[1].get<double>()});
+        }
+      }
+      if (e.contains("colormap")) r.text = text(e, "colormap", where);
+      if (e.contains("window")) r.window = pair(e, "window", where);
+    } else if (type == "camera") {
+      check_keys(e, where, {"eye", "at", "up", "fov"});
+      r.kind = K::Camera;
+      r.camera.eye = vec3(e, "eye", where);
+      r.camera.at = vec3(e, "at", where);
+      if (e.contains("up")) r.camera.up = vec3(e, "up", where);
+      r.camera.fov_deg = number(e, "fov", where, 30, 1e-3, 179);
+    } else if (type == "wait_refined") {
+      check_keys(e, where, {"timeout"});
+      r.kind = K::WaitRefined;
+      r.duration = number(e, "timeout", where, 120, 0, 1e6);
+    } else if (type == "wait_file") {  // a test's signal: it has looked at the window
+      check_keys(e, where, {"path", "timeout"});
+      r.kind = K::WaitFile;
+      r.text = text(e, "path", where);
+      r.duration = number(e, "timeout", where, 120, 0, 1e6);
+    } else if (type == "mark") {
+      check_keys(e, where, {"name", "hold"});
+      r.kind = K::Mark;
+      r.text = text(e, "name", where);
+      r.duration = number(e, "hold", where, 0, 0, 1e6);
+    } else if (type == "screenshot" || type == "save_scene") {
+      check_keys(e, where, {"path"});
+      r.kind = type == "screenshot" ? K::Screenshot : K::SaveScene;
+      r.text = text(e, "path", where);
+    } else if (type == "resize") {
+      check_keys(e, where, {"size"});
+      r.kind = K::Resize;
+      const auto s = pair(e, "size", where);
+      if (s[0] < 1 || s[1] < 1 || s[0] > 16384 || s[1] > 16384) throw Error(where + ": size must be in [1, 16384]");
+      r.width = int(s[0]), r.height = int(s[1]);
+    } else if (type == "minimise" || type == "restore" || type == "close") {
+      check_keys(e, where, {});
+      r.kind = type == "minimise" ? K::Minimise : type == "restore" ? K::Restore : K::Close;
+    } else {
+      throw Error(where + ": unknown type '" + type +
+                  "' (known: drag, wheel, key, tf, camera, wait_refined, wait_file, mark, screenshot, save_scene, resize, "
+                  "minimise, restore, close; or {\"random\": {...}})");
+    }
+    out.push_back(r);
+  }
+  return out;
+}
+
+void Replay::step(double now, Handler& h) {
+  using K = ReplayEvent::Kind;
+  while (next_ < events_.size()) {
+    const ReplayEvent& e = events_[next_];
+    if (ready_at_ < 0) ready_at_ = now + e.after;
+    if (now < ready_at_) return;
+    if (started_ < 0) started_ = now;
+    const double t = now - started_;
+    bool finished = true;
+    switch (e.kind) {
+      case K::Drag: {
+        if (t == 0) h.drag(e.button, e.from[0], e.from[1], 0);
+        const double f = e.duration > 0 ? std::min(1.0, t / e.duration) : 1.0;
+        h.drag(e.button, e.from[0] + f * (e.to[0] - e.from[0]), e.from[1] + f * (e.to[1] - e.from[1]), f < 1 ? 1 : 2);
+        finished = f >= 1;
+        break;
+      }
+      case K::Wheel: h.wheel(e.steps); break;
+      case K::Key: h.key(e.key); break;
+      case K::Tf: h.tf(e); break;
+      case K::Camera: h.camera(e.camera); break;
+      case K::WaitRefined:
+        finished = h.refined();
+        if (!finished && t > e.duration)
+          throw Error("replay: the frame was not refined within " + std::to_string(int(e.duration)) + " s");
+        break;
+      case K::WaitFile:
+        finished = std::filesystem::exists(e.text);
+        if (!finished && t > e.duration)
+          throw Error("replay: " + e.text + " did not appear within " + std::to_string(int(e.duration)) + " s");
+        break;
+      case K::Mark:
+        if (t == 0) h.mark(e.text);
+        finished = t >= e.duration;
+        break;
+      case K::Screenshot: h.screenshot(e.text); break;
+      case K::SaveScene: h.save_scene(e.text); break;
+      default: h.window(e); break;
+    }
+    if (!finished) return;
+    ++next_;
+    ready_at_ = -1;
+    started_ = -1;
+    // The next event's `after` counts from now; one that is due at once runs in the same frame
+    // (a drag starts its press here, its motion in the frames that follow).
+    if (e.kind == K::Drag || e.kind == K::Mark || e.kind == K::WaitRefined || e.kind == K::WaitFile) return;
+  }
+}
+
+}  // namespace sparsecast::view

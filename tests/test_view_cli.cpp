@@ -1,0 +1,236 @@
+// End-to-end tests of `sparsecast view` under Xvfb, driven by --replay as a person would drive it
+// with the mouse, with the window's pixels read back through the X server (`import -window root`).
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <thread>
+
+#include "cli_runner.hpp"
+#include "core/image.hpp"
+
+extern char** environ;
+
+namespace fs = std::filesystem;
+using namespace sparsecast;
+using namespace sparsecast::test_support;
+
+namespace {
+
+bool have(const char* program) { return std::system((std::string("command -v ") + program + " >/dev/null 2>&1").c_str()) == 0; }
+
+pid_t spawn_shell(const std::string& command) {
+  pid_t pid = 0;
+  const char* argv[] = {"/bin/sh", "-c", command.c_str(), nullptr};
+  if (posix_spawn(&pid, "/bin/sh", nullptr, nullptr, const_cast<char**>(argv), environ) != 0) return -1;
+  return pid;
+}
+
+// Exit status of `pid` within `seconds` (-1: ended by a signal; -2: still running, then killed).
+int wait_for(pid_t pid, double seconds) {
+  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+  for (;;) {
+    int status = 0;
+    if (waitpid(pid, &status, WNOHANG) == pid) return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    if (std::chrono::steady_clock::now() > end) {
+      kill(pid, SIGKILL);
+      waitpid(pid, &status, 0);
+      return -2;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+}
+
+bool wait_for_text(const fs::path& file, const std::string& text, double seconds) {
+  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+  while (std::chrono::steady_clock::now() < end) {
+    if (slurp(file.string()).find(text) != std::string::npos) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  return false;
+}
+
+// An X server of our own (a display number from the process id, so parallel tests do not meet).
+struct XServer {
+  int display = 0;
+  pid_t pid = -1;
+  explicit XServer(int offset) {
+    display = 100 + int(getpid() % 400) * 2 + offset;
+    const std::string socket = "/tmp/.X11-unix/X" + std::to_string(display);
+    fs::remove(socket);
+    pid = spawn_shell("exec Xvfb :" + std::to_string(display) + " -screen 0 1280x1024x24 -nolisten tcp >/dev/null 2>&1");
+    for (int i = 0; i < 100 && !fs::exists(socket); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  std::string env() const { return "DISPLAY=:" + std::to_string(display); }
+  void stop() {
+    if (pid > 0) kill(pid, SIGTERM), waitpid(pid, nullptr, 0);
+    pid = -1;
+  }
+  ~XServer() { stop(); }
+};
+
+class ViewCli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+#ifndef SPARSECAST_HAVE_VIEWER
+    GTEST_SKIP() << "this sparsecast was built without the viewer (needs libglfw3-dev, libimgui-dev, libx11-dev)";
+#endif
+    if (!have("Xvfb") || !have("import")) GTEST_SKIP() << "Xvfb or ImageMagick's import is not installed (tools/setup.sh installs them)";
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    ASSERT_EQ(run_sparsecast("synth --shape blobs --dims 96x80x64 --occupancy 0.08 -o " + (dir_ / "b_96x80x64_uint8.raw").string(), dir_).exit_code, 0);
+    ASSERT_EQ(run_sparsecast("convert " + (dir_ / "b_96x80x64_uint8.raw").string() + " -o " + volume_.string() + " --pyramid max", dir_).exit_code, 0);
+  }
+  // Runs the viewer in the background on `x` with a replay file of `events`.
+  pid_t start(const XServer& x, const std::string& events, const std::string& extra = "") {
+    std::ofstream(dir_ / "events.json") << events;
+    return spawn_shell("cd " + dir_.string() + " && exec env " + x.env() + " SPARSECAST_VALIDATION=1 " + SPARSECAST_EXE +
+                       " view " + volume_.string() + " --tf ramp:60:255 --shading on --window 640x480 --replay events.json" +
+                       " --frames-log frames.jsonl " + extra + " >out.txt 2>err.txt");
+  }
+  std::vector<uint8_t> grab(const XServer& x, const std::string& name, unsigned& w, unsigned& h) {
+    const std::string png = (dir_ / name).string();
+    EXPECT_EQ(std::system(("import -display :" + std::to_string(x.display) + " -window root " + png).c_str()), 0);
+    return read_png_rgba8(png, w, h);
+  }
+  fs::path dir_ = fs::path(::testing::TempDir()) / ("view_cli_" + std::to_string(getpid()));
+  fs::path volume_ = dir_ / "b.scv";
+};
+
+// Pixels of the window's volume area (right of the panel, inside the 640x480 window at 0,0) that
+// are not black, and how many differ between two grabs.
+size_t lit(const std::vector<uint8_t>& p, unsigned w) {
+  size_t n = 0;
+  for (unsigned y = 0; y < 480; ++y)
+    for (unsigned x = 360; x < 640; ++x) n += p[(size_t(y) * w + x) * 4] + p[(size_t(y) * w + x) * 4 + 1] > 20;
+  return n;
+}
+size_t differing(const std::vector<uint8_t>& a, const std::vector<uint8_t>& b, unsigned w) {
+  size_t n = 0;
+  for (unsigned y = 0; y < 480; ++y)
+    for (unsigned x = 360; x < 640; ++x)
+      for (int c = 0; c < 3; ++c) {
+        const size_t i = (size_t(y) * w + x) * 4 + c;
+        if (std::abs(int(a[i]) - int(b[i])) > 8) {
+          ++n;
+          break;
+        }
+      }
+  return n;
+}
+
+}  // namespace
+
+TEST_F(ViewCli, ReplayedDragAndTableEditChangeThePictureAndTheSavedSceneRendersTheSameBits) {
+  XServer x(0);
+  const pid_t viewer = start(x, R"({"events": [
+    {"type": "wait_refined", "timeout": 90}, {"type": "mark", "name": "before"}, {"type": "wait_file", "path": "grabbed0"},
+    {"type": "drag", "from": [500, 240], "to": [600, 260], "duration": 1.0},
+    {"type": "wait_refined", "timeout": 90}, {"type": "mark", "name": "dragged"}, {"type": "wait_file", "path": "grabbed1"},
+    {"type": "tf", "points": [[100, 0], [255, 1]], "colormap": "inferno"},
+    {"type": "wait_refined", "timeout": 90}, {"type": "mark", "name": "edited"}, {"type": "wait_file", "path": "grabbed2"},
+    {"type": "screenshot", "path": "final.png"}, {"type": "save_scene", "path": "final.json"},
+    {"type": "close"}]})");
+  ASSERT_GT(viewer, 0);
+  unsigned w = 0, h = 0;
+  std::vector<uint8_t> shots[3];
+  const char* marks[3] = {"mark before", "mark dragged", "mark edited"};
+  for (int i = 0; i < 3; ++i) {
+    ASSERT_TRUE(wait_for_text(dir_ / "out.txt", marks[i], 120)) << slurp((dir_ / "err.txt").string());
+    // The viewer presents frames while it waits: a few of them after the mark, then the grab.
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    shots[i] = grab(x, "grab" + std::to_string(i) + ".png", w, h);
+    ASSERT_GE(w, 640u);
+    std::ofstream(dir_ / ("grabbed" + std::to_string(i))) << "";
+  }
+  const int status = wait_for(viewer, 120);
+  const std::string err = slurp((dir_ / "err.txt").string());
+  EXPECT_EQ(status, 0) << err;  // the replay's close: exit 0
+  EXPECT_EQ(err.find("validation error"), std::string::npos) << err;
+  EXPECT_GT(lit(shots[0], w), 500u) << "the volume is not visible in the window";
+  EXPECT_GT(differing(shots[0], shots[1], w), 200u) << "the drag did not change the picture";
+  EXPECT_GT(differing(shots[1], shots[2], w), 200u) << "the table edit did not change the picture";
+  // The viewer's refined frame, rendered again from the scene it saved: the same bits.
+  const CommandResult r = run_sparsecast("render --scene " + (dir_ / "final.json").string() + " -o " + (dir_ / "again.png").string(), dir_);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  unsigned w1, h1, w2, h2;
+  const auto viewed = read_png_rgba8((dir_ / "final.png").string(), w1, h1);
+  const auto again = read_png_rgba8((dir_ / "again.png").string(), w2, h2);
+  EXPECT_EQ(w1, 640u);
+  EXPECT_EQ(h1, 480u);
+  EXPECT_EQ(w1, w2);
+  EXPECT_EQ(h1, h2);
+  EXPECT_TRUE(viewed == again) << "render --scene differs from the viewer's frame";
+  // The window shows that frame where the panel does not cover it.
+  size_t off = 0;
+  for (unsigned yy = 0; yy < 480; ++yy)
+    for (unsigned xx = 360; xx < 640; ++xx)
+      for (int c = 0; c < 3; ++c) off += shots[2][(size_t(yy) * w + xx) * 4 + c] != viewed[(size_t(yy) * 640 + xx) * 4 + c];
+  EXPECT_EQ(off, 0u) << "the window does not show the frame the screenshot wrote";
+  // One log line per frame, and the marks.
+  const std::string log = slurp((dir_ / "frames.jsonl").string());
+  EXPECT_NE(log.find("\"mark\": \"edited\""), std::string::npos);
+  EXPECT_NE(log.find("\"refined\": true"), std::string::npos);
+}
+
+TEST_F(ViewCli, ResizeAndMinimiseKeepDrawingAndQuitExitsZero) {
+  XServer x(0);
+  const pid_t viewer = start(x, R"({"events": [
+    {"type": "wait_refined", "timeout": 90}, {"type": "resize", "size": [400, 300]},
+    {"after": 0.5, "type": "wait_refined", "timeout": 90}, {"type": "screenshot", "path": "small.png"},
+    {"type": "minimise"}, {"type": "mark", "name": "minimised", "hold": 1}, {"type": "restore"},
+    {"type": "resize", "size": [520, 360]}, {"after": 0.5, "type": "wait_refined", "timeout": 90},
+    {"type": "screenshot", "path": "restored.png"}, {"type": "key", "key": "q"}]})");
+  ASSERT_GT(viewer, 0);
+  const int status = wait_for(viewer, 120);
+  const std::string err = slurp((dir_ / "err.txt").string());
+  EXPECT_EQ(status, 0) << err;
+  EXPECT_EQ(err.find("validation error"), std::string::npos) << err;
+  unsigned w = 0, h = 0;
+  read_png_rgba8((dir_ / "small.png").string(), w, h);
+  EXPECT_EQ(w, 400u);
+  EXPECT_EQ(h, 300u);
+  read_png_rgba8((dir_ / "restored.png").string(), w, h);
+  EXPECT_EQ(w, 520u);
+  EXPECT_EQ(h, 360u);
+}
+
+TEST_F(ViewCli, ALostDisplayEndsWithOneLineAndNoHang) {
+  XServer x(1);
+  // A long drag: the X server is killed while frames are drawn and presented.
+  const pid_t viewer = start(x, R"({"events": [{"type": "mark", "name": "up"},
+    {"type": "drag", "from": [300, 240], "to": [600, 240], "duration": 60}]})");
+  ASSERT_GT(viewer, 0);
+  ASSERT_TRUE(wait_for_text(dir_ / "out.txt", "mark up", 90)) << slurp((dir_ / "err.txt").string());
+  std::this_thread::sleep_for(std::chrono::milliseconds(800));
+  x.stop();
+  const int status = wait_for(viewer, 30);
+  const std::string err = slurp((dir_ / "err.txt").string());
+  EXPECT_EQ(status, 1) << "-1: a signal (crash), -2: a hang\n" << err;
+  // The last line says what happened, and it is the only error line.
+  const size_t last = err.find_last_of('\n', err.size() - 2);
+  const std::string line = err.substr(last == std::string::npos ? 0 : last + 1);
+  EXPECT_NE(line.find("sparsecast: error:"), std::string::npos) << err;
+  EXPECT_TRUE(line.find("X display") != std::string::npos || line.find("surface") != std::string::npos) << err;
+  EXPECT_EQ(err.find("sparsecast: error:"), err.rfind("sparsecast: error:")) << err;
+  // The frames log was committed, not left as a temporary.
+  EXPECT_TRUE(fs::exists(dir_ / "frames.jsonl"));
+}
+
+TEST_F(ViewCli, BadReplayAndNoDisplayAreOneLineErrors) {
+  std::ofstream(dir_ / "bad.json") << R"({"events": [{"type": "drag", "from": [1, 2]}]})";
+  CommandResult r = run_sparsecast("view " + volume_.string() + " --replay " + (dir_ / "bad.json").string(), dir_, "DISPLAY=:1");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("event 0: to must be [x, y]"), std::string::npos) << r.err;
+  r = run_sparsecast("view " + volume_.string(), dir_, "-u DISPLAY");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("cannot open a window"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("xvfb-run"), std::string::npos) << r.err;
+}
