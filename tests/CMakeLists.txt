@@ -33,3 +33,11 @@ if(SPARSECAST_HAVE_VIEWER)
 endif()
 target_link_libraries(cli_tests PRIVATE sparsecast_io nlohmann_json::nlohmann_json GTest::gtest_main)
 gtest_discover_tests(cli_tests PROPERTIES LABELS "cli" DISCOVERY_TIMEOUT 60)
+
+# The viewer's window-free parts (camera control, transfer-function model, replay files, saved
+# scenes); its window is tested end to end under Xvfb in cli_tests (test_view_cli.cpp).
+if(SPARSECAST_HAVE_VIEWER)
+  add_executable(view_tests test_view.cpp)
+  target_link_libraries(view_tests PRIVATE sparsecast_view GTest::gtest_main)
+  gtest_discover_tests(view_tests PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
+endif()

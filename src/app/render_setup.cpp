@@ -146,6 +146,17 @@ void SceneRenderer::start_stream(const Scene& scene) {
   const auto& limits = context.properties().limits;
   StreamRequest request;
   request.budget_bytes = scene.budget_bytes ? scene.budget_bytes : device_heap_bytes(context) / 2;
+  // Lavapipe: the pages that the process's memory mappings allow (gpu::Context::max_sparse_pages),
+  // counted as if the whole budget were pages; the budget is lowered to them, saying so.
+  const uint64_t page_bytes = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
+  const uint64_t max_pages = context.max_sparse_pages();
+  if (max_pages != UINT64_MAX && request.budget_bytes / page_bytes > max_pages) {
+    request.budget_bytes = max_pages * page_bytes;
+    std::fprintf(stderr,
+                 "note: budget lowered to %llu MiB: lavapipe maps every resident page on its own and vm.max_map_count "
+                 "allows about %llu pages here (sysctl -w vm.max_map_count=262144 raises it)\n",
+                 (unsigned long long)(request.budget_bytes >> 20), (unsigned long long)max_pages);
+  }
   request.image_limit = scene.max_image_bytes ? scene.max_image_bytes
                                               : std::min<uint64_t>(limits.sparseAddressSpaceSize, 2ull << 30);
   request.max_image_dimension = limits.maxImageDimension3D;
@@ -206,6 +217,14 @@ nlohmann::json host_memory_json() {
     }
   }
   std::fclose(f);
+  // Memory mappings: lavapipe maps every bound sparse page on its own, and the kernel allows
+  // vm.max_map_count of them (65530 by default) per process.
+  if (std::FILE* maps = std::fopen("/proc/self/maps", "r")) {
+    uint64_t n = 0;
+    for (int c; (c = std::fgetc(maps)) != EOF;) n += c == '\n';
+    std::fclose(maps);
+    j["memory_mappings"] = n;
+  }
   return j;
 }
 

@@ -268,6 +268,23 @@ void Context::init(const ContextOptions& options) {
   }
 }
 
+uint64_t Context::max_sparse_pages() const {
+  if (!is_cpu_device()) return UINT64_MAX;
+  uint64_t limit = 65530;  // the kernel's default, where /proc does not say
+  if (std::FILE* f = std::fopen("/proc/sys/vm/max_map_count", "r")) {
+    unsigned long long v = 0;
+    if (std::fscanf(f, "%llu", &v) == 1 && v > 0) limit = v;
+    std::fclose(f);
+  }
+  uint64_t in_use = 0;
+  if (std::FILE* f = std::fopen("/proc/self/maps", "r")) {
+    for (int c; (c = std::fgetc(f)) != EOF;) in_use += c == '\n';
+    std::fclose(f);
+  }
+  const uint64_t reserve = in_use + 4096;
+  return limit > reserve ? (limit - reserve) / 2 : 0;
+}
+
 Context::~Context() { release(); }
 
 void Context::release() {

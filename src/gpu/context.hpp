@@ -43,6 +43,13 @@ class Context {
   std::string device_name() const { return properties_.deviceName; }
   bool is_cpu_device() const { return properties_.deviceType == VK_PHYSICAL_DEVICE_TYPE_CPU; }
   bool has_sparse() const { return sparse_enabled_; }
+  // How many sparse pages may be bound at once, all images together: lavapipe maps every bound
+  // page into the process on its own (mmap), and an unbound page between bound ones splits the
+  // reservation around it, so a resident set takes up to two memory mappings per page; the
+  // kernel refuses mappings beyond vm.max_map_count (65530 by default), and lavapipe then
+  // faults. So on a CPU device: half of what that limit leaves (less those in use and 4096 for
+  // everything else). Unlimited on a GPU.
+  uint64_t max_sparse_pages() const;
   bool validation_enabled() const { return validation_enabled_; }
   // Validation messages of severity error seen so far (tests assert this stays 0).
   uint32_t validation_errors() const { return validation_errors_.load(); }

@@ -156,8 +156,14 @@ void SparseImage::unbind(const std::vector<Page>& pages) {
 }
 
 void SparseImage::write_page(const Page& p, const uint8_t* texels, VkExtent3D extent, size_t texel_bytes) {
+  if (p.x >= pages_[0] || p.y >= pages_[1] || p.z >= pages_[2] || extent.width > page_.width ||
+      extent.height > page_.height || extent.depth > page_.depth)
+    throw Error("internal error: direct write outside the image (page " + std::to_string(p.x) + "," + std::to_string(p.y) +
+                "," + std::to_string(p.z) + ")");
   const int32_t slot = slot_[index(p)];
   if (slot < 0 || !host_coherent_) throw Error("internal error: direct write to an unbound or unmapped page");
+  if (size_t(slot) >= slot_place_.size() || !mapped_[slot_place_[size_t(slot)].chunk])
+    throw Error("internal error: direct write to a page without a mapped slot (slot " + std::to_string(slot) + ")");
   uint8_t* base = mapped_[slot_place_[size_t(slot)].chunk] + slot_place_[size_t(slot)].page * page_bytes_;
 #ifdef MADV_POPULATE_WRITE
   // One call maps the page's memory in for writing, instead of a fault per 4 KiB in the copy

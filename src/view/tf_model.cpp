@@ -72,7 +72,9 @@ size_t TfModel::add(double value, double alpha) {
   alpha = std::clamp(alpha, 0.0, 1.0);
   auto at = std::upper_bound(points_.begin(), points_.end(), value,
                              [](double v, const OpacityPoint& p) { return v < p.value; });
-  return size_t(points_.insert(at, {value, alpha}) - points_.begin());
+  // The insert may reallocate: the index is taken from the iterator it returns, after it.
+  const auto inserted = points_.insert(at, OpacityPoint{value, alpha});
+  return size_t(inserted - points_.begin());
 }
 
 void TfModel::move(size_t i, double value, double alpha) {

@@ -90,17 +90,25 @@ class Viewer final : public Replay::Handler {
 
   void run() {
     start_ = Clock::now();
-    while (!window_.should_close()) {
-      const double now = seconds_since(start_);
-      if (opt_.exit_after > 0 && now >= opt_.exit_after) break;
-      window_.poll(idle() ? 0.03 : 0.0);
-      if (replay_) replay_->step(seconds_since(start_), *this);
-      frame();
+    try {
+      while (!window_.should_close()) {
+        const double now = seconds_since(start_);
+        if (opt_.exit_after > 0 && now >= opt_.exit_after) break;
+        window_.poll(idle() ? 0.03 : 0.0);
+        if (replay_) replay_->step(seconds_since(start_), *this);
+        frame();
+      }
+    } catch (...) {
+      commit_log();  // the frames up to the error: what a failed replay is diagnosed from
+      throw;
     }
-    if (log_) {
-      g_log = nullptr;
-      log_->commit();
-    }
+    commit_log();
+  }
+  void commit_log() {
+    if (!log_) return;
+    g_log = nullptr;
+    log_->commit();
+    log_.reset();
   }
 
   // --- Replay::Handler (the mouse and keyboard callbacks call the same functions) ---
@@ -165,6 +173,7 @@ class Viewer final : public Replay::Handler {
   void apply_settings(bool restart);
   void restart_stream();
   void frame();
+  bool pump(bool moving);
   void draw_volume(unsigned scale);
   Camera current_camera() const;
   ImageRGBA render_full();
@@ -195,6 +204,7 @@ class Viewer final : public Replay::Handler {
   unsigned apron_ = 1;  // the effects' sample apron the engine planned for
   double full_ms_ = 0;  // the last full-resolution ray cast
   uint64_t frames_ = 0;
+  uint64_t bound_since_draw_ = 0;  // bricks bound or unbound since the maps were rebuilt
   int shots_ = 0;
 };
 
@@ -346,6 +356,28 @@ void Viewer::draw_volume(unsigned scale) {
   }
 }
 
+// Bricks the worker decoded go to the device between frames. A pump also re-derives the level's
+// block ranges and a map rebuild follows: costs that do not shrink with the batch (a quarter of a
+// second on the pig heart). So the viewer binds whatever is decoded each frame with the maps
+// deferred, and rebuilds the maps and draws the bricks bound so far once a second (or when the
+// last brick arrives); meanwhile the frames re-present the last image, leaving the cores to the
+// decoding. While moving nothing is bound (the worker keeps decoding ahead, up to its backlog):
+// a pump would cost frames their rate. The first frame draws the stand-in before any pump.
+bool Viewer::pump(bool move) {
+  VolumeStream& stream = *gpu_->stream;
+  if (move || frames_ == 0) return false;
+  if (!move && !stream.progress().complete()) stream.wait_ready(1024, 30.0);
+  const StreamStep st = stream.pump(1e9, ~0ull, true);
+  bound_since_draw_ += st.bricks_bound + st.stand_in_bound + st.bricks_unbound + st.stand_in_unbound;
+  const bool changed = st.changed || bound_since_draw_ > 0;
+  if (!changed) return false;
+  if (seconds_since(last_maps_) < 1.0 && !stream.progress().complete()) return false;
+  stream.rebuild_maps();
+  last_maps_ = Clock::now();
+  bound_since_draw_ = 0;
+  return true;
+}
+
 void Viewer::frame() {
   if (!presenter_->sync_size()) {
     // Minimised: nothing to draw; the engine keeps streaming.
@@ -361,14 +393,7 @@ void Viewer::frame() {
     view_dirty_ = false;
   }
   bool streamed = false;
-  if (gpu_->stream) {
-    // While moving: short slices and no map rebuild (bricks bound meanwhile are drawn once the
-    // maps catch up, at most a second later).
-    const StreamStep st = gpu_->stream->pump(move ? 4.0 : 30.0, ~0ull, move);
-    if (move && seconds_since(last_maps_) > 1.0) gpu_->stream->rebuild_maps(), last_maps_ = Clock::now();
-    if (!move) gpu_->stream->rebuild_maps();
-    streamed = st.changed;
-  }
+  if (gpu_->stream) streamed = pump(move);
   const unsigned scale = move ? std::max(2u, scale_) : 1;
   if (image_dirty_ || streamed || scale != shown_scale_) {
     image_dirty_ = false;
@@ -433,12 +458,12 @@ void Viewer::frame() {
                   "{\"frame\": %llu, \"t\": %.4f, \"frame_ms\": %.2f, \"render_ms\": %.2f, \"scale\": %u, \"width\": %u, "
                   "\"height\": %u, \"moving\": %s, \"refined\": %s, \"level\": %u, \"bytes_resident\": %llu, "
                   "\"bricks_pending\": %llu, \"bricks_resident\": %llu, \"blocks_fine\": %llu, \"blocks_coarse\": %llu, "
-                  "\"rss_bytes\": %llu}",
+                  "\"rss_bytes\": %llu, \"since_process_start_ms\": %.0f}",
                   (unsigned long long)frames_, seconds_since(start_), interval, f.render_ms, shown_scale_, f.width,
                   f.height, move ? "true" : "false", refined_ ? "true" : "false", f.level,
                   (unsigned long long)f.bytes_resident, (unsigned long long)p.bricks_pending,
                   (unsigned long long)p.bricks_resident, (unsigned long long)p.blocks_fine,
-                  (unsigned long long)p.blocks_coarse, (unsigned long long)rss_bytes());
+                  (unsigned long long)p.blocks_coarse, (unsigned long long)rss_bytes(), app::ms_since_process_start());
     log_line(line);
   }
 }

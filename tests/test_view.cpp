@@ -1,0 +1,224 @@
+// The viewer's parts that need no window: camera control, the transfer-function model, replay
+// files, and the saved scene (scene_json read back by load_scene).
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include "app/render_setup.hpp"
+#include "app/scene_file.hpp"
+#include "core/error.hpp"
+#include "shared_types.h"
+#include "view/orbit.hpp"
+#include "view/replay.hpp"
+#include "view/tf_model.hpp"
+
+namespace fs = std::filesystem;
+using namespace sparsecast;
+using namespace sparsecast::view;
+
+namespace {
+Camera test_camera() {
+  Camera c;
+  c.eye = {50, -120, 30};
+  c.at = {32, 24, 16};
+  c.up = {0, 0, 1};
+  return c;
+}
+fs::path temp_dir(const char* name) {
+  const fs::path d = fs::path(::testing::TempDir()) / (std::string(name) + "_" + std::to_string(getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+}  // namespace
+
+TEST(Orbit, RotationKeepsTheDistanceAndTheUpVectorPerpendicular) {
+  Orbit o(test_camera(), {64, 48, 32});
+  const double d0 = length(o.camera().eye - o.camera().at);
+  for (int i = 0; i < 200; ++i) o.rotate(37.0, -23.0, 480.0);  // many turns, over the poles
+  const Camera& c = o.camera();
+  EXPECT_NEAR(length(c.eye - c.at), d0, 1e-9 * d0);
+  EXPECT_NEAR(dot(normalize(c.up), normalize(c.at - c.eye)), 0.0, 1e-9);
+  EXPECT_NO_THROW(make_view_rays(c, {1, 1, 1}, 640, 480));
+  // Half the viewport height is 90 degrees: four of them, horizontally, bring the eye back.
+  Orbit q(test_camera(), {64, 48, 32});
+  for (int i = 0; i < 4; ++i) q.rotate(240.0, 0.0, 480.0);
+  EXPECT_NEAR(length(q.camera().eye - test_camera().eye), 0.0, 1e-9 * d0);
+  q.rotate(240.0, 0.0, 480.0);
+  EXPECT_GT(length(q.camera().eye - test_camera().eye), 0.5 * d0);
+}
+
+TEST(Orbit, PanMovesEyeAndTargetTogetherAndZoomStaysInBounds) {
+  Orbit o(test_camera(), {64, 48, 32});
+  o.pan(100, 0, 480);
+  const Camera& c = o.camera();
+  EXPECT_NEAR(length((c.eye - c.at) - (test_camera().eye - test_camera().at)), 0.0, 1e-9);
+  EXPECT_GT(length(c.at - test_camera().at), 1.0);
+  o.reset();
+  EXPECT_EQ(o.camera().eye.x, test_camera().eye.x);
+  for (int i = 0; i < 1000; ++i) o.zoom(1);  // never reaches the target
+  EXPECT_GT(length(o.camera().eye - o.camera().at), 0.0);
+  EXPECT_NO_THROW(make_view_rays(o.camera(), {1, 1, 1}, 640, 480));
+  for (int i = 0; i < 2000; ++i) o.zoom(-1);
+  EXPECT_LE(length(o.camera().eye - o.camera().at), 1001 * length(Vec3{64, 48, 32}));
+  o.axis("+z", 640, 480);
+  EXPECT_TRUE(o.camera().ortho);
+}
+
+TEST(TfModel, PointsStayOrderedAndTheMergedFunctionFollowsTheCurveAndTheMap) {
+  TransferFunction start = TransferFunction::ramp(50, 200);
+  TfModel m(start, 0, 255);
+  ASSERT_EQ(m.points().size(), 2u);
+  const size_t i = m.add(120, 0.5);
+  EXPECT_EQ(i, 1u);
+  m.move(1, 500, 2.0);  // clamped between its neighbours and to [0, 1]
+  EXPECT_EQ(m.points()[1].value, 200);
+  EXPECT_EQ(m.points()[1].alpha, 1.0);
+  EXPECT_TRUE(m.remove(1));
+  EXPECT_FALSE(m.remove(0));  // two points stay
+  m.set_colormap("viridis");
+  const TransferFunction tf = m.build();
+  EXPECT_GE(tf.points.size(), 33u);
+  for (size_t k = 1; k < tf.points.size(); ++k) EXPECT_LE(tf.points[k - 1].value, tf.points[k].value);
+  // The merged function's opacity is the curve's, its colour the map's, everywhere.
+  for (double v : {0.0, 50.0, 80.0, 125.0, 199.0, 255.0}) {
+    const auto rgba = tf.evaluate(v);
+    EXPECT_NEAR(rgba[3], m.alpha_at(v), 1e-12) << v;
+    EXPECT_NEAR(rgba[3], start.evaluate(v)[3], 1e-12) << v;
+  }
+  EXPECT_NEAR(tf.evaluate(0)[0], colormap("viridis", 0)[0], 1e-12);
+  EXPECT_NEAR(tf.evaluate(255)[1], colormap("viridis", 1)[1], 1e-12);
+  EXPECT_THROW(m.set_colormap("jet"), Error);
+  // Deterministic: the same model gives the same points, bit for bit.
+  const TransferFunction again = m.build();
+  ASSERT_EQ(again.points.size(), tf.points.size());
+  for (size_t k = 0; k < tf.points.size(); ++k) EXPECT_EQ(again.points[k].rgba, tf.points[k].rgba);
+  // A step (two points at one value) stays a step.
+  m.set_points({{0, 0}, {100, 0}, {100, 1}, {255, 1}});
+  const TransferFunction step = m.build();
+  EXPECT_EQ(step.evaluate(99.999)[3], 0.0);
+  EXPECT_EQ(step.evaluate(100)[3], 1.0);
+}
+
+TEST(Replay, FilesAreCheckedAndRandomIsReproducible) {
+  const fs::path d = temp_dir("replay");
+  auto write = [&](const std::string& text) {
+    std::ofstream(d / "r.json") << text;
+    return (d / "r.json").string();
+  };
+  const auto events = read_replay(write(R"({"events": [
+      {"type": "drag", "from": [1, 2], "to": [3, 4], "duration": 1, "button": "middle"},
+      {"after": 0.5, "type": "tf", "points": [[0, 0], [10, 1]], "colormap": "bone"},
+      {"type": "wait_refined"}, {"random": {"seconds": 30, "seed": 7}}]})"));
+  ASSERT_GT(events.size(), 10u);
+  EXPECT_EQ(events[0].button, 2);
+  EXPECT_EQ(events[1].after, 0.5);
+  EXPECT_EQ(events[1].points.size(), 2u);
+  const auto again = read_replay(write(R"([{"random": {"seconds": 30, "seed": 7}}])"));
+  ASSERT_EQ(again.size(), events.size() - 3);
+  for (size_t i = 0; i < again.size(); ++i) EXPECT_EQ(again[i].from, events[i + 3].from);
+  for (const char* bad : {R"([{"type": "drag", "from": [1, 2]}])", R"([{"type": "fly"}])",
+                          R"([{"type": "wheel", "steps": "two"}])", R"([{"type": "key", "key": "x", "shift": true}])",
+                          R"({"events": 3})", R"([{"type": "resize", "size": [0, 10]}])"})
+    EXPECT_THROW(read_replay(write(bad)), Error) << bad;
+}
+
+TEST(Replay, DragsArePlayedOverTheirDurationAndWaitsTimeOut) {
+  struct Recorder : Replay::Handler {
+    std::vector<std::array<double, 3>> drags;
+    int wheels = 0;
+    bool is_refined = false;
+    void drag(int, double x, double y, int phase) override { drags.push_back({x, y, double(phase)}); }
+    void wheel(double) override { ++wheels; }
+    void key(const std::string&) override {}
+    void tf(const ReplayEvent&) override {}
+    void camera(const Camera&) override {}
+    bool refined() const override { return is_refined; }
+    void mark(const std::string&) override {}
+    void screenshot(const std::string&) override {}
+    void save_scene(const std::string&) override {}
+    void window(const ReplayEvent&) override {}
+  } h;
+  ReplayEvent drag;
+  drag.kind = ReplayEvent::Kind::Drag;
+  drag.from = {0, 0};
+  drag.to = {100, 0};
+  drag.duration = 1.0;
+  ReplayEvent wait;
+  wait.kind = ReplayEvent::Kind::WaitRefined;
+  wait.duration = 5;
+  ReplayEvent wheel;
+  wheel.kind = ReplayEvent::Kind::Wheel;
+  Replay r({drag, wait, wheel});
+  for (double t : {0.0, 0.25, 0.5, 1.0}) r.step(t, h);
+  ASSERT_EQ(h.drags.size(), 5u);  // press, then moves at 0, 25, 50 and the release at 100
+  EXPECT_EQ(h.drags[0][2], 0);
+  EXPECT_EQ(h.drags[3][0], 50);
+  EXPECT_EQ(h.drags[4][0], 100);
+  EXPECT_EQ(h.drags[4][2], 2);
+  r.step(2.0, h);
+  EXPECT_EQ(h.wheels, 0);  // still waiting for the refined frame
+  h.is_refined = true;
+  r.step(3.0, h);
+  r.step(3.0, h);
+  EXPECT_EQ(h.wheels, 1);
+  EXPECT_TRUE(r.done());
+  Replay never({wait});
+  h.is_refined = false;
+  never.step(0.0, h);
+  EXPECT_THROW(never.step(6.0, h), Error);
+}
+
+TEST(SceneJson, ASavedSceneLoadsBackIntoTheSameScene) {
+  const fs::path d = temp_dir("scene_json");
+  const fs::path raw = d / "v_16x12x8_uint8.raw";
+  {
+    std::ofstream out(raw, std::ios::binary);
+    for (int i = 0; i < 16 * 12 * 8; ++i) out.put(char(i * 7 % 251));
+  }
+  app::SceneOptions o;
+  o.input = raw.string();
+  o.tf = "ramp:30:200";
+  o.shading = "on";
+  o.size = "320x200";
+  o.ess = "block";
+  app::Scene s = app::load_scene(o, {});
+  // What the viewer changes: the camera (not a round number), the table, the image size.
+  s.camera.eye = {1.0 / 3.0, -40.123456789, 17.25};
+  s.camera.up = {0.1, 0.2, 0.9746794344808963};
+  TfModel m(s.tf, s.lo, s.hi);
+  m.add(77.7, 0.3);
+  m.set_colormap("inferno");
+  s.tf = m.build();
+  s.settings.width = 333, s.settings.height = 222;
+  s.settings.sampling = 1.37;
+  const std::string path = (d / "saved.json").string();
+  app::write_text_file(path, app::scene_json(s).dump(2));
+  app::SceneOptions back;
+  back.scene = path;
+  const app::Scene t = app::load_scene(back, {});
+  EXPECT_EQ(t.input, fs::absolute(raw).lexically_normal().string());
+  EXPECT_EQ(t.lo, s.lo);
+  EXPECT_EQ(t.hi, s.hi);
+  for (int a = 0; a < 3; ++a) {
+    EXPECT_EQ(t.camera.eye[a], s.camera.eye[a]);
+    EXPECT_EQ(t.camera.at[a], s.camera.at[a]);
+    EXPECT_EQ(t.camera.up[a], s.camera.up[a]);
+  }
+  EXPECT_EQ(t.camera.fov_deg, s.camera.fov_deg);
+  ASSERT_EQ(t.tf.points.size(), s.tf.points.size());
+  for (size_t i = 0; i < s.tf.points.size(); ++i) {
+    EXPECT_EQ(t.tf.points[i].value, s.tf.points[i].value);
+    EXPECT_EQ(t.tf.points[i].rgba, s.tf.points[i].rgba);
+  }
+  EXPECT_EQ(t.lut, build_lut(s.tf, s.mapping, shader::kLutSize));
+  EXPECT_EQ(t.settings.width, 333u);
+  EXPECT_EQ(t.settings.height, 222u);
+  EXPECT_EQ(t.settings.sampling, 1.37);
+  EXPECT_EQ(t.settings.ess, EssMode::Block);
+  EXPECT_TRUE(t.settings.effects.shading);
+  EXPECT_EQ(t.settings.effects.ambient, s.settings.effects.ambient);
+}

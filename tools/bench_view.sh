@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# The viewer's interaction benchmark (issue 13; not a CI test): under Xvfb, a replayed orbit in a
+# 1024x768 window on the shared stag beetle and on the pig-heart-class brick file (budget below
+# its dense size). Prints, per volume: the first image's time since the process started, frames
+# per second delivered during the orbit (frames presented / seconds, and the median frame
+# interval), and the seconds from the camera stopping to the refined frame. Frame logs stay in
+# out/bench/view/.
+#   tools/bench_view.sh [ROUNDS]      (needs tools/setup.sh; the heart: tools/bench_pigheart.sh first)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROUNDS=${1:-3}
+OUT=out/bench/view
+mkdir -p "$OUT"
+[ -x build/sparsecast ] || bash tools/build.sh
+BEETLE_RAW=../shared/data/osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw
+BEETLE=$OUT/beetle.scv
+[ -f "$BEETLE" ] || ./build/sparsecast convert "$BEETLE_RAW" -o "$BEETLE" --pyramid max >&2
+HEART=out/bench/pigheart/heart.scv
+DISPLAY_NO=${BENCH_DISPLAY:-71}
+Xvfb :$DISPLAY_NO -screen 0 1280x1024x24 -nolisten tcp >/dev/null 2>&1 &
+XVFB=$!
+trap 'kill $XVFB 2>/dev/null || true' EXIT
+for i in $(seq 50); do [ -e /tmp/.X11-unix/X$DISPLAY_NO ] && break; sleep 0.1; done
+cat > "$OUT/orbit.json" <<'JSON'
+{"events": [
+  {"type": "wait_refined", "timeout": 300}, {"after": 0.5, "type": "mark", "name": "orbit_start"},
+  {"type": "drag", "from": [300, 400], "to": [900, 420], "duration": 8},
+  {"type": "mark", "name": "orbit_end"},
+  {"type": "wait_refined", "timeout": 300}, {"type": "mark", "name": "refined"},
+  {"after": 0.5, "type": "close"}]}
+JSON
+run() {  # run NAME VOLUME ARGS...
+  local name=$1 volume=$2; shift 2
+  DISPLAY=:$DISPLAY_NO ./build/sparsecast view "$volume" --window 1024x768 --replay "$OUT/orbit.json" \
+    --frames-log "$OUT/$name.jsonl" "$@" > "$OUT/$name.out" 2> "$OUT/$name.err"
+  python3 - "$OUT/$name.jsonl" "$name" <<'PY'
+import json, statistics, sys
+lines = [json.loads(l) for l in open(sys.argv[1])]
+marks = {l["mark"]: l["t"] for l in lines if "mark" in l}
+frames = [l for l in lines if "frame" in l]
+orbit = [f for f in frames if marks["orbit_start"] < f["t"] <= marks["orbit_end"]]
+secs = marks["orbit_end"] - marks["orbit_start"]
+first = frames[0]["since_process_start_ms"]
+print(f"{sys.argv[2]}: first image {first/1e3:.2f} s after start; orbit {len(orbit)} frames in {secs:.2f} s = "
+      f"{len(orbit)/secs:.1f} fps (median interval {statistics.median(f['frame_ms'] for f in orbit):.1f} ms, "
+      f"scales {sorted(set(f['scale'] for f in orbit))}); refined {marks['refined'] - marks['orbit_end']:.2f} s after the stop")
+PY
+}
+for r in $(seq "$ROUNDS"); do
+  run beetle_$r "$BEETLE" --tf ramp:172:3614
+  run beetle_shaded_$r "$BEETLE" --tf ramp:172:3614 --shading on
+  if [ -f "$HEART" ]; then run heart_$r "$HEART" --tf ramp:89:255 --budget 4G; fi
+done
