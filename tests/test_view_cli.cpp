@@ -57,16 +57,23 @@ bool wait_for_text(const fs::path& file, const std::string& text, double seconds
   return false;
 }
 
-// An X server of our own (a display number from the process id, so parallel tests do not meet).
+// An X server of our own: a display number from the process id (parallel tests do not meet),
+// moving on past numbers whose lock file exists (a server of someone else's).
 struct XServer {
   int display = 0;
   pid_t pid = -1;
   explicit XServer(int offset) {
-    display = 100 + int(getpid() % 400) * 2 + offset;
+    for (int attempt = 0; attempt < 20 && pid < 0; ++attempt) {
+      display = 100 + int(getpid() % 400) * 2 + offset + attempt * 1000;
+      if (fs::exists("/tmp/.X" + std::to_string(display) + "-lock")) continue;
+      pid = spawn_shell("exec Xvfb :" + std::to_string(display) + " -screen 0 1280x1024x24 -nolisten tcp >/dev/null 2>&1");
+    }
     const std::string socket = "/tmp/.X11-unix/X" + std::to_string(display);
-    fs::remove(socket);
-    pid = spawn_shell("exec Xvfb :" + std::to_string(display) + " -screen 0 1280x1024x24 -nolisten tcp >/dev/null 2>&1");
-    for (int i = 0; i < 100 && !fs::exists(socket); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    for (int i = 0; i < 200 && pid > 0 && !fs::exists(socket); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  // Started and still running, its socket there.
+  bool up() const {
+    return pid > 0 && waitpid(pid, nullptr, WNOHANG) == 0 && fs::exists("/tmp/.X11-unix/X" + std::to_string(display));
   }
   std::string env() const { return "DISPLAY=:" + std::to_string(display); }
   void stop() {
@@ -130,19 +137,22 @@ size_t differing(const std::vector<uint8_t>& a, const std::vector<uint8_t>& b, u
 
 TEST_F(ViewCli, ReplayedDragAndTableEditChangeThePictureAndTheSavedSceneRendersTheSameBits) {
   XServer x(0);
+  ASSERT_TRUE(x.up()) << "Xvfb did not start";
   const pid_t viewer = start(x, R"({"events": [
     {"type": "wait_refined", "timeout": 90}, {"type": "mark", "name": "before"}, {"type": "wait_file", "path": "grabbed0"},
     {"type": "drag", "from": [500, 240], "to": [600, 260], "duration": 1.0},
     {"type": "wait_refined", "timeout": 90}, {"type": "mark", "name": "dragged"}, {"type": "wait_file", "path": "grabbed1"},
     {"type": "tf", "points": [[100, 0], [255, 1]], "colormap": "inferno"},
     {"type": "wait_refined", "timeout": 90}, {"type": "mark", "name": "edited"}, {"type": "wait_file", "path": "grabbed2"},
+    {"type": "wheel", "steps": 2}, {"type": "wait_refined", "timeout": 90},
     {"type": "screenshot", "path": "final.png"}, {"type": "save_scene", "path": "final.json"},
+    {"type": "mark", "name": "final"}, {"type": "wait_file", "path": "grabbed3"},
     {"type": "close"}]})");
   ASSERT_GT(viewer, 0);
   unsigned w = 0, h = 0;
-  std::vector<uint8_t> shots[3];
-  const char* marks[3] = {"mark before", "mark dragged", "mark edited"};
-  for (int i = 0; i < 3; ++i) {
+  std::vector<uint8_t> shots[4];
+  const char* marks[4] = {"mark before", "mark dragged", "mark edited", "mark final"};
+  for (int i = 0; i < 4; ++i) {
     ASSERT_TRUE(wait_for_text(dir_ / "out.txt", marks[i], 120)) << slurp((dir_ / "err.txt").string());
     // The viewer presents frames while it waits: a few of them after the mark, then the grab.
     std::this_thread::sleep_for(std::chrono::milliseconds(500));
@@ -157,7 +167,9 @@ TEST_F(ViewCli, ReplayedDragAndTableEditChangeThePictureAndTheSavedSceneRendersT
   EXPECT_GT(lit(shots[0], w), 500u) << "the volume is not visible in the window";
   EXPECT_GT(differing(shots[0], shots[1], w), 200u) << "the drag did not change the picture";
   EXPECT_GT(differing(shots[1], shots[2], w), 200u) << "the table edit did not change the picture";
-  // The viewer's refined frame, rendered again from the scene it saved: the same bits.
+  EXPECT_GT(differing(shots[2], shots[3], w), 200u) << "the wheel did not change the picture";
+  // The viewer's refined frame (a wheel step, then refined: a camera change is not refined until
+  // it is drawn and re-planned), rendered again from the scene it saved: the same bits.
   const CommandResult r = run_sparsecast("render --scene " + (dir_ / "final.json").string() + " -o " + (dir_ / "again.png").string(), dir_);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   unsigned w1, h1, w2, h2;
@@ -172,23 +184,35 @@ TEST_F(ViewCli, ReplayedDragAndTableEditChangeThePictureAndTheSavedSceneRendersT
   size_t off = 0;
   for (unsigned yy = 0; yy < 480; ++yy)
     for (unsigned xx = 360; xx < 640; ++xx)
-      for (int c = 0; c < 3; ++c) off += shots[2][(size_t(yy) * w + xx) * 4 + c] != viewed[(size_t(yy) * 640 + xx) * 4 + c];
+      for (int c = 0; c < 3; ++c) off += shots[3][(size_t(yy) * w + xx) * 4 + c] != viewed[(size_t(yy) * 640 + xx) * 4 + c];
   EXPECT_EQ(off, 0u) << "the window does not show the frame the screenshot wrote";
   // One log line per frame, and the marks.
   const std::string log = slurp((dir_ / "frames.jsonl").string());
-  EXPECT_NE(log.find("\"mark\": \"edited\""), std::string::npos);
+  EXPECT_NE(log.find("\"mark\":\"edited\""), std::string::npos);
   EXPECT_NE(log.find("\"refined\": true"), std::string::npos);
 }
 
 TEST_F(ViewCli, ResizeAndMinimiseKeepDrawingAndQuitExitsZero) {
   XServer x(0);
+  ASSERT_TRUE(x.up()) << "Xvfb did not start";
   const pid_t viewer = start(x, R"({"events": [
     {"type": "wait_refined", "timeout": 90}, {"type": "resize", "size": [400, 300]},
     {"after": 0.5, "type": "wait_refined", "timeout": 90}, {"type": "screenshot", "path": "small.png"},
     {"type": "minimise"}, {"type": "mark", "name": "minimised", "hold": 1}, {"type": "restore"},
     {"type": "resize", "size": [520, 360]}, {"after": 0.5, "type": "wait_refined", "timeout": 90},
-    {"type": "screenshot", "path": "restored.png"}, {"type": "key", "key": "q"}]})");
+    {"type": "screenshot", "path": "restored.png"}, {"type": "mark", "name": "restored"},
+    {"type": "wait_file", "path": "grabbed"}, {"type": "key", "key": "q"}]})");
   ASSERT_GT(viewer, 0);
+  ASSERT_TRUE(wait_for_text(dir_ / "out.txt", "mark restored", 120)) << slurp((dir_ / "err.txt").string());
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  unsigned gw = 0, gh = 0;
+  const auto grabbed = grab(x, "restored_grab.png", gw, gh);
+  std::ofstream(dir_ / "grabbed") << "";
+  // The resized window shows the volume again (not the black of a swapchain re-created empty).
+  size_t lit_after = 0;
+  for (unsigned yy = 0; yy < 360; ++yy)
+    for (unsigned xx = 360; xx < 520; ++xx) lit_after += grabbed[(size_t(yy) * gw + xx) * 4] + grabbed[(size_t(yy) * gw + xx) * 4 + 1] > 20;
+  EXPECT_GT(lit_after, 200u) << "nothing drawn after the resize";
   const int status = wait_for(viewer, 120);
   const std::string err = slurp((dir_ / "err.txt").string());
   EXPECT_EQ(status, 0) << err;
@@ -204,6 +228,7 @@ TEST_F(ViewCli, ResizeAndMinimiseKeepDrawingAndQuitExitsZero) {
 
 TEST_F(ViewCli, ALostDisplayEndsWithOneLineAndNoHang) {
   XServer x(1);
+  ASSERT_TRUE(x.up()) << "Xvfb did not start";
   // A long drag: the X server is killed while frames are drawn and presented.
   const pid_t viewer = start(x, R"({"events": [{"type": "mark", "name": "up"},
     {"type": "drag", "from": [300, 240], "to": [600, 240], "duration": 60}]})");

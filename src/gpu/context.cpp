@@ -270,6 +270,7 @@ void Context::init(const ContextOptions& options) {
 
 uint64_t Context::max_sparse_pages() const {
   if (!is_cpu_device()) return UINT64_MAX;
+  if (max_sparse_pages_) return max_sparse_pages_;
   uint64_t limit = 65530;  // the kernel's default, where /proc does not say
   if (std::FILE* f = std::fopen("/proc/sys/vm/max_map_count", "r")) {
     unsigned long long v = 0;
@@ -282,7 +283,8 @@ uint64_t Context::max_sparse_pages() const {
     std::fclose(f);
   }
   const uint64_t reserve = in_use + 4096;
-  return limit > reserve ? (limit - reserve) / 2 : 0;
+  max_sparse_pages_ = limit > reserve ? std::max<uint64_t>(1, (limit - reserve) / 2) : 1;
+  return max_sparse_pages_;
 }
 
 Context::~Context() { release(); }

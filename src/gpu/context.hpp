@@ -48,7 +48,8 @@ class Context {
   // reservation around it, so a resident set takes up to two memory mappings per page; the
   // kernel refuses mappings beyond vm.max_map_count (65530 by default), and lavapipe then
   // faults. So on a CPU device: half of what that limit leaves (less those in use and 4096 for
-  // everything else). Unlimited on a GPU.
+  // everything else), measured at the first call (before any page is bound; later calls return
+  // the same, so a restarted stream does not count its predecessor's pages). Unlimited on a GPU.
   uint64_t max_sparse_pages() const;
   bool validation_enabled() const { return validation_enabled_; }
   // Validation messages of severity error seen so far (tests assert this stays 0).
@@ -85,6 +86,7 @@ class Context {
   bool sparse_enabled_ = false;
   bool validation_enabled_ = false;
   mutable std::atomic<uint32_t> validation_errors_{0};
+  mutable uint64_t max_sparse_pages_ = 0;  // 0: not measured yet
 };
 
 }  // namespace sparsecast::gpu

@@ -104,7 +104,8 @@ Swapchain::~Swapchain() {
 
 void Swapchain::wait_idle() const {
   // Only our fences: the queue is shared with the ray caster, whose submits wait for themselves.
-  for (const Slot& s : slots_) vkWaitForFences(context_.device(), 1, &s.done, VK_TRUE, UINT64_MAX);
+  // At most 5 s each: a frame that never completes (a lost device) must not hang the exit.
+  for (const Slot& s : slots_) vkWaitForFences(context_.device(), 1, &s.done, VK_TRUE, 5'000'000'000ull);
 }
 
 void Swapchain::destroy_chain() {
@@ -201,7 +202,6 @@ std::optional<Swapchain::Frame> Swapchain::begin_frame() {
   if (r == VK_ERROR_OUT_OF_DATE_KHR) return std::nullopt;
   if (r == VK_TIMEOUT || r == VK_NOT_READY) throw Error("the window's swapchain gave no image for 5 s (the display stopped answering)");
   if (r != VK_SUCCESS && r != VK_SUBOPTIMAL_KHR) throw_lost(r, "vkAcquireNextImageKHR");
-  check_vk(vkResetFences(device, 1, &s.done), "vkResetFences");
   check_vk(vkResetCommandBuffer(s.cmd, 0), "vkResetCommandBuffer");
   VkCommandBufferBeginInfo begin{VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
   begin.flags = VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
@@ -233,6 +233,9 @@ bool Swapchain::end_frame(const Frame& frame) {
   submit.pCommandBuffers = &frame.cmd;
   submit.signalSemaphoreCount = 1;
   submit.pSignalSemaphores = &rendered_[frame.index];
+  // Reset only now: a frame abandoned before its submit (an error while recording) leaves the
+  // fence signalled, so nothing waits on it forever afterwards.
+  check_vk(vkResetFences(context_.device(), 1, &s.done), "vkResetFences");
   const VkResult submitted = vkQueueSubmit(context_.queue(), 1, &submit, s.done);
   if (submitted != VK_SUCCESS) throw_lost(submitted, "vkQueueSubmit");
   VkPresentInfoKHR present{VK_STRUCTURE_TYPE_PRESENT_INFO_KHR};

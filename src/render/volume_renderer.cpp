@@ -461,7 +461,11 @@ const gpu::ComputePipeline& VolumeRenderer::raycast_pipeline(bool count_samples,
 }
 
 void VolumeRenderer::ensure_output(unsigned width, unsigned height) {
-  if (output_ && output_->extent().width == width && output_->extent().height == height) return;
+  // The image only grows: a frame writes the pixels below its own size (the shader returns for
+  // the rest) and the readback copies just them, so a viewer that alternates between reduced
+  // and full resolution keeps one image instead of reallocating 2 x 16 bytes a pixel each time.
+  if (output_ && output_->extent().width >= width && output_->extent().height >= height) return;
+  if (output_) width = std::max(width, output_->extent().width), height = std::max(height, output_->extent().height);
   vkDeviceWaitIdle(context_.device());
   output_ = std::make_unique<gpu::Image>(
       context_, VK_IMAGE_TYPE_2D, VK_FORMAT_R32G32B32A32_SFLOAT, VkExtent3D{width, height, 1},
@@ -505,6 +509,12 @@ void VolumeRenderer::record_frame(VkCommandBuffer cmd, const gpu::ComputePipelin
 }
 
 ImageRGBA VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s) {
+  ImageRGBA image;
+  render(rays, s, image);
+  return image;
+}
+
+void VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s, ImageRGBA& image) {
   const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
   const auto& p = raycast_pipeline(false, s);
@@ -519,9 +529,9 @@ ImageRGBA VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s) 
     output_->transition(cmd, VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, VK_IMAGE_LAYOUT_GENERAL);
     compute_barrier(cmd);
   });
-  ImageRGBA image(s.width, s.height);
+  image.width = s.width, image.height = s.height;
+  image.pixels.resize(size_t(s.width) * s.height * 4);  // keeps its capacity between frames
   std::memcpy(image.pixels.data(), readback_->mapped(), image.pixels.size() * sizeof(float));
-  return image;
 }
 
 std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const RenderSettings& s,

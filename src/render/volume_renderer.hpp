@@ -163,6 +163,8 @@ class VolumeRenderer {
   MapBuildTimes set_lut(const std::vector<float>& lut);
 
   ImageRGBA render(const ViewRays& rays, const RenderSettings& s);
+  // The same into `image`, whose storage is reused (a viewer's frames allocate nothing).
+  void render(const ViewRays& rays, const RenderSettings& s, ImageRGBA& image);
   // One warm-up frame, then `frames` frames each timed with GPU timestamps (ms per frame).
   std::vector<double> time_frames(const ViewRays& rays, const RenderSettings& s, unsigned frames);
   // Per-frame counters from the counting variant of the shader (never the timed one).

@@ -2,6 +2,7 @@
 
 #include <memory>
 
+#include "app/cli_common.hpp"
 #include "app/render_setup.hpp"
 #include "core/error.hpp"
 #include "view/replay.hpp"
@@ -19,10 +20,10 @@ struct Options {
 void run(Options& o) {
   if (o.view.exit_after < 0) throw Error("--exit-after must be >= 0 seconds");
   if (!(o.view.target_ms > 0 && o.view.target_ms <= 10000)) throw Error("--target-ms must be in (0, 10000]");
-  // The window's size is the image size (--size, or the scene's image).
-  if (!o.window.empty()) o.scene.size = o.window;
   if (!o.view.replay.empty()) read_replay(o.view.replay);  // a bad replay fails before the device starts
   app::Scene scene = app::load_scene(o.scene, {o.view.frames_log});
+  // The window's size: --window, else the image size (--size, or the scene's image).
+  if (!o.window.empty()) app::parse_image_size(o.window, scene.settings.width, scene.settings.height);
   // Every brick file streams: frames start from the stand-in and fill in while they are drawn.
   scene.progressive = 1;
   run_viewer(std::move(scene), o.view);
@@ -36,7 +37,7 @@ void add_view_command(CLI::App& app) {
   CLI::App* cmd = app.add_subcommand("view", "Interactive viewer: a window with the streaming renderer and a "
                                              "transfer-function editor (docs/viewer.md)");
   app::add_scene_options(*cmd, o->scene);
-  cmd->add_option("--window", o->window, "Window size WxH (the same as --size)");
+  cmd->add_option("--window", o->window, "Window size WxH (default: --size, the scene's image, or 1024x768)");
   cmd->add_option("--replay", o->view.replay, "Play timed input events from a JSON file (docs/viewer.md)");
   cmd->add_option("--frames-log", o->view.frames_log, "Write one JSON line per frame (time, resolution, residency)");
   cmd->add_option("--exit-after", o->view.exit_after, "Exit (status 0) after this many seconds");

@@ -71,8 +71,10 @@ void tf_editor(PanelState& s, PanelEdits& edits) {
     tf.add(std::clamp(from_x(mouse.x), lo, hi), std::clamp(from_y(mouse.y), 0.0, 1.0));
     edits.tf_released = true;
   }
-  if (ImGui::IsItemHovered() && ImGui::IsMouseClicked(ImGuiMouseButton_Right) && hovered >= 0 && tf.remove(size_t(hovered)))
+  if (ImGui::IsItemHovered() && ImGui::IsMouseClicked(ImGuiMouseButton_Right) && hovered >= 0 && tf.remove(size_t(hovered))) {
+    s.dragging = -1;  // the indexes after the removed point moved down
     edits.tf_released = true;
+  }
   ImGui::TextDisabled("drag points; double-click adds, right-click removes");
 }
 

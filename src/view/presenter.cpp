@@ -36,11 +36,12 @@ bool Presenter::sync_size() {
   int w = 0, h = 0;
   window_.framebuffer_size(w, h);
   const VkExtent2D e = chain_->extent();
-  if (!out_of_date_ && chain_->ready() && e.width == unsigned(w) && e.height == unsigned(h)) return true;
   if (w <= 0 || h <= 0 || window_.minimised()) return false;
+  if (!out_of_date_ && chain_->ready() && e.width == unsigned(w) && e.height == unsigned(h)) return true;
   chain_->wait_idle();
   if (!chain_->resize(unsigned(w), unsigned(h))) return false;
   out_of_date_ = false;
+  resized_ = true;
   if (imgui_) imgui_->swapchain_changed(*chain_);
   const VkExtent2D n = chain_->extent();
   if (!frame_ || frame_->extent().width != n.width || frame_->extent().height != n.height) {

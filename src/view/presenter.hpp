@@ -19,6 +19,12 @@ class Presenter {
   ~Presenter();
   // Follows the window's framebuffer size; false while there is nothing to draw into (minimised).
   bool sync_size();
+  // Whether the swapchain was re-created since the last call (the image shown is gone: draw again).
+  bool resized() {
+    const bool r = resized_;
+    resized_ = false;
+    return r;
+  }
   unsigned width() const { return chain_->extent().width; }
   unsigned height() const { return chain_->extent().height; }
   // The image shown from now on (at most the window's size; drawn scaled to fill it).
@@ -36,7 +42,7 @@ class Presenter {
   std::unique_ptr<gpu::Image> frame_;      // RGBA8, the window's size
   std::unique_ptr<gpu::Buffer> staging_;
   unsigned image_w_ = 0, image_h_ = 0;     // the part of frame_ that holds the image
-  bool upload_ = false, out_of_date_ = true;
+  bool upload_ = false, out_of_date_ = true, resized_ = false;
 };
 
 }  // namespace sparsecast::view

@@ -125,6 +125,8 @@ std::vector<ReplayEvent> read_replay(const std::string& path) {
       check_keys(e, where, {"key"});
       r.kind = K::Key;
       r.key = text(e, "key", where);
+      static const std::set<std::string> keys = {"x", "y", "z", "X", "Y", "Z", "r", "p", "s", "q", "escape"};
+      if (!keys.count(r.key)) throw Error(where + ": unknown key '" + r.key + "' (known: x y z X Y Z r p s q escape)");
     } else if (type == "tf") {
       check_keys(e, where, {"points", "colormap", "window"});
       r.kind = K::Tf;
@@ -137,8 +139,16 @@ std::vector<ReplayEvent> read_replay(const std::string& path) {
           r.points.push_back({p[0].get<double>(), p[1].get<double>()});
         }
       }
-      if (e.contains("colormap")) r.text = text(e, "colormap", where);
-      if (e.contains("window")) r.window = pair(e, "window", where);
+      if (e.contains("colormap")) {
+        r.text = text(e, "colormap", where);
+        const auto& names = colormap_names();
+        if (std::find(names.begin(), names.end(), r.text) == names.end())
+          throw Error(where + ": unknown colormap '" + r.text + "'");
+      }
+      if (e.contains("window")) {
+        r.window = pair(e, "window", where);
+        if (!((*r.window)[0] < (*r.window)[1])) throw Error(where + ": window must be [lo, hi] with lo < hi");
+      }
     } else if (type == "camera") {
       check_keys(e, where, {"eye", "at", "up", "fov"});
       r.kind = K::Camera;

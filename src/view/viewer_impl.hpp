@@ -1,0 +1,98 @@
+#pragma once
+// The viewer's state and frame loop (internal to src/view): viewer.cpp has the loop, the engine's
+// pumps and the drawing; viewer_input.cpp the window's callbacks, the replay's handlers, keys,
+// screenshots and saved scenes.
+#include <chrono>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "app/render_setup.hpp"
+#include "core/atomic_file.hpp"
+#include "view/orbit.hpp"
+#include "view/panel.hpp"
+#include "view/presenter.hpp"
+#include "view/replay.hpp"
+#include "view/viewer.hpp"
+#include "view/window.hpp"
+
+namespace sparsecast::view {
+
+using Clock = std::chrono::steady_clock;
+inline double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+class Viewer final : public Replay::Handler {
+ public:
+  Viewer(app::Scene scene, const ViewOptions& o);
+  ~Viewer() override;
+  void run();
+
+  // Replay::Handler: the window's callbacks end up in the same functions.
+  void drag(int button, double x, double y, int phase) override;
+  void wheel(double steps) override;
+  void key(const std::string& name) override;
+  void tf(const ReplayEvent& e) override;
+  void camera(const Camera& c) override;
+  bool refined() const override;
+  void mark(const std::string& name) override;
+  void screenshot(const std::string& path) override;
+  void save_scene(const std::string& path) override;
+  void window(const ReplayEvent& e) override;
+
+ private:
+  // viewer_input.cpp
+  void install_callbacks();
+  void handle_queued_keys();  // keys pressed in the window, handled between frames (never in a C callback)
+  void press(int button, double x, double y, bool shift);
+  void move(double x, double y);
+  void release() { drag_button_ = -1; }
+  void camera_moved();
+  // viewer.cpp
+  void commit_log();
+  bool moving() const { return drag_button_ >= 0 || panel_.dragging >= 0 || seconds_since(last_change_) < 0.3; }
+  bool idle() const { return refined_ && !moving(); }
+  void apply_tf(bool final);
+  void flush_tf() {
+    if (tf_dirty_) apply_tf(true);
+  }
+  void apply_settings(bool restart);
+  void restart_stream();
+  void frame();
+  void apply_panel(const PanelEdits& edits);
+  bool pump(bool moving);
+  void draw_volume(unsigned scale);
+  void note_refined();
+  void log_frame(double interval_ms, bool moving);
+  void log_line(const std::string& line);
+  ImageRGBA render_full();
+  ViewRays rays_for(const Camera& camera, unsigned width, unsigned height) const;
+
+  app::Scene scene_;
+  ViewOptions opt_;
+  Window window_;
+  Orbit orbit_;
+  TfModel tf_;
+  std::unique_ptr<AtomicFile> log_;
+  std::unique_ptr<app::SceneRenderer> gpu_;
+  std::unique_ptr<Presenter> presenter_;
+  std::optional<Replay> replay_;
+  PanelState panel_;
+  RenderSettings valid_settings_;   // the last settings that passed validate (restored on a bad edit)
+  ImageRGBA image_;                 // the last frame (its storage reused)
+  std::vector<float> tf2d_lut_;     // the 2D function's envelope, to return to when it is turned on again
+  std::vector<std::string> keys_;   // pressed in the window, not yet handled
+  Clock::time_point start_ = Clock::now(), last_change_ = Clock::now() - std::chrono::hours(1);
+  Clock::time_point last_present_ = Clock::now(), last_tf_apply_ = Clock::now(), last_maps_ = Clock::now();
+  int drag_button_ = -1;
+  double last_x_ = 0, last_y_ = 0;
+  bool view_dirty_ = false, image_dirty_ = true, tf_dirty_ = false, refined_ = false, counted_ = false;
+  bool table_was_pending_ = false;
+  unsigned scale_ = 1, shown_scale_ = 0;
+  unsigned apron_ = 1;               // the effects' sample apron the engine planned for
+  uint64_t frames_ = 0;
+  uint64_t bound_since_draw_ = 0;    // bricks bound or unbound since the maps were rebuilt
+  int shots_ = 0;
+};
+
+}  // namespace sparsecast::view
