@@ -27,13 +27,18 @@ cat > "$OUT/orbit.json" <<'JSON'
   {"type": "drag", "from": [300, 400], "to": [900, 420], "duration": 8},
   {"type": "mark", "name": "orbit_end"},
   {"type": "wait_refined", "timeout": 300}, {"type": "mark", "name": "refined"},
+  {"type": "screenshot", "path": "SHOT.png"}, {"type": "save_scene", "path": "SHOT.json"},
   {"after": 0.5, "type": "close"}]}
 JSON
 run() {  # run NAME VOLUME ARGS...
   local name=$1 volume=$2; shift 2
-  DISPLAY=:$DISPLAY_NO ./build/sparsecast view "$volume" --window 1024x768 --replay "$OUT/orbit.json" \
+  sed "s|SHOT|$OUT/$name|g" "$OUT/orbit.json" > "$OUT/$name.replay.json"
+  DISPLAY=:$DISPLAY_NO ./build/sparsecast view "$volume" --window 1024x768 --replay "$OUT/$name.replay.json" \
     --frames-log "$OUT/$name.jsonl" "$@" > "$OUT/$name.out" 2> "$OUT/$name.err"
-  python3 - "$OUT/$name.jsonl" "$name" <<'PY'
+  # The refined frame against `render --scene` of the scene the viewer saved: the same bytes?
+  ./build/sparsecast render --scene "$OUT/$name.json" -o "$OUT/$name.again.png" > /dev/null 2>&1
+  if cmp -s "$OUT/$name.png" "$OUT/$name.again.png"; then SAME="identical"; else SAME="DIFFERENT"; fi
+  python3 - "$OUT/$name.jsonl" "$name" "$SAME" <<'PY'
 import json, statistics, sys
 lines = [json.loads(l) for l in open(sys.argv[1])]
 marks = {l["mark"]: l["t"] for l in lines if "mark" in l}
@@ -43,7 +48,8 @@ secs = marks["orbit_end"] - marks["orbit_start"]
 first = frames[0]["since_process_start_ms"]
 print(f"{sys.argv[2]}: first image {first/1e3:.2f} s after start; orbit {len(orbit)} frames in {secs:.2f} s = "
       f"{len(orbit)/secs:.1f} fps (median interval {statistics.median(f['frame_ms'] for f in orbit):.1f} ms, "
-      f"scales {sorted(set(f['scale'] for f in orbit))}); refined {marks['refined'] - marks['orbit_end']:.2f} s after the stop")
+      f"scales {sorted(set(f['scale'] for f in orbit))}); refined {marks['refined'] - marks['orbit_end']:.2f} s after the stop; "
+      f"render --scene of the saved scene: {sys.argv[3]}")
 PY
 }
 for r in $(seq "$ROUNDS"); do

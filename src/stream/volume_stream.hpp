@@ -94,7 +94,9 @@ class VolumeStream {
   const ResidencyStats& totals() const { return totals_; }
   const MapBuildTimes& last_maps() const { return maps_; }
 
+  // Counts over every brick and block (milliseconds on a large volume): once a frame at most.
   StreamProgress progress() const;
+  bool table_pending() const { return pending_lut_.has_value(); }  // progress().table_pending, cheaply
   const StreamPlan& plan() const { return plan_; }
   const ViewRays& rays() const { return plan_.rays; }
   // Another camera in the texel space of the level drawn, as plan_stream makes rays() (a level-l

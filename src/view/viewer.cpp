@@ -221,16 +221,16 @@ bool Viewer::pump(bool move) {
   VolumeStream& stream = *gpu_->stream;
   if (frames_ == 0) return false;
   if (move) {
-    if (!stream.progress().table_pending || seconds_since(last_maps_) < 0.3) return false;
+    if (!stream.table_pending() || seconds_since(last_maps_) < 0.3) return false;
     last_maps_ = Clock::now();
     return stream.pump(1e9, 512, false).changed;
   }
-  if (!stream.progress().complete()) stream.wait_ready(1024, 30.0);
+  if (!complete_) stream.wait_ready(1024, 30.0);
   const StreamStep st = stream.pump(1e9, ~0ull, true);
   bound_since_draw_ += st.bricks_bound + st.stand_in_bound + st.bricks_unbound + st.stand_in_unbound;
   const bool changed = st.changed || bound_since_draw_ > 0;
   if (!changed) return false;
-  if (seconds_since(last_maps_) < 1.0 && !stream.progress().complete()) return false;
+  if (seconds_since(last_maps_) < 1.0 && !stream.progress().complete()) return false;  // once a second at most
   stream.rebuild_maps();
   last_maps_ = Clock::now();
   bound_since_draw_ = 0;
@@ -260,7 +260,7 @@ void Viewer::frame() {
   const bool move = moving();
   if (tf_dirty_ && (!move || panel_.dragging >= 0)) apply_tf(panel_.dragging < 0);
   if (gpu_->stream) {
-    const bool pending = gpu_->stream->progress().table_pending;
+    const bool pending = gpu_->stream->table_pending();
     // A table's stand-in arrived: the plan regains the room the previous table held.
     if (table_was_pending_ && !pending && !move) view_dirty_ = true;
     table_was_pending_ = pending;
@@ -279,16 +279,17 @@ void Viewer::frame() {
     refined_ = false;
     draw_volume(scale);
   }
-  const bool complete = !gpu_->stream || (gpu_->stream->progress().complete() && !gpu_->stream->progress().table_pending);
-  if (!move && shown_scale_ == 1 && complete && !view_dirty_ && !tf_dirty_ && !image_dirty_ && !refined_) note_refined();
+  // The engine's figures, counted once a frame (over every brick and block: ms on a large volume).
+  LiveFigures& f = panel_.live;
+  if (gpu_->stream && (!move || frames_ % 8 == 0)) f.progress = gpu_->stream->progress();  // moving: every 8th
+  complete_ = !gpu_->stream || (f.progress.complete() && !f.progress.table_pending);
+  if (!move && shown_scale_ == 1 && complete_ && !view_dirty_ && !tf_dirty_ && !image_dirty_ && !refined_) note_refined();
   const double interval = seconds_since(last_present_) * 1e3;
   last_present_ = Clock::now();
-  LiveFigures& f = panel_.live;
   f.frame_ms = interval;
   f.fps = interval > 0 ? 1e3 / interval : 0;
   f.scale = shown_scale_, f.refined = refined_, f.moving = move, f.sparse = bool(gpu_->stream);
   if (gpu_->stream) {
-    f.progress = gpu_->stream->progress();
     f.level = gpu_->stream->plan().level;
     f.bricks_needed = gpu_->stream->plan().plan.bricks_needed;
     f.bytes_resident = gpu_->renderer.resident_bytes();

@@ -88,6 +88,7 @@ class Viewer final : public Replay::Handler {
   double last_x_ = 0, last_y_ = 0;
   bool view_dirty_ = false, image_dirty_ = true, tf_dirty_ = false, refined_ = false, counted_ = false;
   bool table_was_pending_ = false;
+  bool complete_ = false;            // the engine had nothing pending at the last frame's count
   unsigned scale_ = 1, shown_scale_ = 0;
   unsigned apron_ = 1;               // the effects' sample apron the engine planned for
   uint64_t frames_ = 0;
