@@ -4,6 +4,7 @@
 #include <GLFW/glfw3.h>
 #include <X11/Xlib.h>
 
+#include <csignal>
 #include <cstdio>
 #include <cstdlib>
 
@@ -37,6 +38,10 @@ void Window::on_lost_display(void (*hook)()) { g_lost_display_hook = hook; }
 
 Window::Window(const std::string& title, int width, int height) {
   XSetIOErrorHandler(&on_x_io_error);
+  // A write to a dead X server must fail with EPIPE (which ends in on_x_io_error's one line), not
+  // kill the process by SIGPIPE: which of the two a killed server causes depended on whether the
+  // next call read or wrote.
+  std::signal(SIGPIPE, SIG_IGN);
   glfwInitHint(GLFW_JOYSTICK_HAT_BUTTONS, GLFW_FALSE);
   if (!glfwInit()) {
     const char* display = std::getenv("DISPLAY");
