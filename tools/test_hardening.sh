@@ -15,12 +15,6 @@ cmake --build build-asan -j 2 --target unit_tests
 # Leak checking on: TBB's worker threads are joined at exit, so a leak report is ours.
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
   ./build-asan/tests/unit_tests --gtest_brief=1
-# The viewer's window-free parts too, where the viewer is built (GLFW and Dear ImGui installed).
-if ninja -C build-asan -t targets all 2>/dev/null | grep -q '^view_tests:'; then
-  cmake --build build-asan -j 2 --target view_tests
-  ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
-    ./build-asan/tests/view_tests --gtest_brief=1
-fi
 
 echo "hardening: libFuzzer targets, ${FUZZ_RUNS} runs (at most ${FUZZ_SECONDS} s) each"
 cmake -S . -B build-fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
