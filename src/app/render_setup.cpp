@@ -219,12 +219,7 @@ nlohmann::json host_memory_json() {
   std::fclose(f);
   // Memory mappings: lavapipe maps every bound sparse page on its own, and the kernel allows
   // vm.max_map_count of them (65530 by default) per process.
-  if (std::FILE* maps = std::fopen("/proc/self/maps", "r")) {
-    uint64_t n = 0;
-    for (int c; (c = std::fgetc(maps)) != EOF;) n += c == '\n';
-    std::fclose(maps);
-    j["memory_mappings"] = n;
-  }
+  if (const uint64_t n = gpu::process_memory_mappings()) j["memory_mappings"] = n;
   return j;
 }
 

@@ -268,6 +268,15 @@ void Context::init(const ContextOptions& options) {
   }
 }
 
+uint64_t process_memory_mappings() {
+  uint64_t n = 0;
+  if (std::FILE* f = std::fopen("/proc/self/maps", "r")) {
+    for (int c; (c = std::fgetc(f)) != EOF;) n += c == '\n';
+    std::fclose(f);
+  }
+  return n;
+}
+
 uint64_t Context::max_sparse_pages() const {
   if (!is_cpu_device()) return UINT64_MAX;
   if (max_sparse_pages_) return max_sparse_pages_;
@@ -277,12 +286,7 @@ uint64_t Context::max_sparse_pages() const {
     if (std::fscanf(f, "%llu", &v) == 1 && v > 0) limit = v;
     std::fclose(f);
   }
-  uint64_t in_use = 0;
-  if (std::FILE* f = std::fopen("/proc/self/maps", "r")) {
-    for (int c; (c = std::fgetc(f)) != EOF;) in_use += c == '\n';
-    std::fclose(f);
-  }
-  const uint64_t reserve = in_use + 4096;
+  const uint64_t reserve = process_memory_mappings() + 4096;
   max_sparse_pages_ = limit > reserve ? std::max<uint64_t>(1, (limit - reserve) / 2) : 1;
   return max_sparse_pages_;
 }

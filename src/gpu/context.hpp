@@ -9,6 +9,10 @@
 namespace sparsecast::gpu {
 
 enum class DevicePreference { Auto, Lavapipe, Gpu };
+
+// The process's memory mappings (lines of /proc/self/maps; 0 where there is none): what
+// vm.max_map_count limits, and what lavapipe's sparse pages use up (Context::max_sparse_pages).
+uint64_t process_memory_mappings();
 // "auto", "lavapipe" (also "cpu"), "gpu"; throws Error otherwise.
 DevicePreference parse_device_preference(const std::string& text);
 
