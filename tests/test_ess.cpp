@@ -116,13 +116,19 @@ TEST_F(Ess, OccupancyAndDistanceMapsMatchCpuAndBruteForce) {
     DenseVolume v = sparse_points(c.dims, c.p, 7 + index);
     const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
     const auto lut = build_lut(TransferFunction::ramp(128, 255), mapping, shader::kLutSize);
-    VolumeRenderer renderer(shared_context());
-    renderer.upload_volume(v, mapping, c.block);
-    renderer.set_lut(lut);
-    const auto occupancy = renderer.read_occupancy();
-    EXPECT_EQ(occupancy, occupancy_map(renderer.block_ranges(), opacity_prefix(lut))) << index;
-    EXPECT_EQ(renderer.read_distance(), chebyshev_distance_brute_force(occupancy, renderer.grid().map))
-        << "case " << index;
+    // Both builders (the device passes and the host sweeps) give the defined maps.
+    std::vector<uint8_t> occupancy;
+    for (const MapBuilder builder : {MapBuilder::Device, MapBuilder::Host}) {
+      VolumeRenderer renderer(shared_context());
+      renderer.set_map_builder(builder);
+      EXPECT_EQ(renderer.maps_built_on_host(), builder == MapBuilder::Host);
+      renderer.upload_volume(v, mapping, c.block);
+      renderer.set_lut(lut);
+      occupancy = renderer.read_occupancy();
+      EXPECT_EQ(occupancy, occupancy_map(renderer.block_ranges(), opacity_prefix(lut))) << index;
+      EXPECT_EQ(renderer.read_distance(), chebyshev_distance_brute_force(occupancy, renderer.grid().map))
+          << "case " << index << (builder == MapBuilder::Host ? " host" : " device");
+    }
     const size_t occupied = std::count(occupancy.begin(), occupancy.end(), 0);
     if (c.p == 0.0) {
       EXPECT_EQ(occupied, 0u);

@@ -72,12 +72,16 @@ std::vector<uint32_t> opacity_prefix(const std::vector<float>& lut) {
   return prefix;
 }
 
-bool range_occupied(uint32_t packed_range, const std::vector<uint32_t>& prefix) {
+uint32_t range_table_index(uint32_t q, bool upper) {
   // Same float arithmetic as shaders/occupancy.comp.
   const float to_table = float(shader::kLutSize - 1u) / float(shader::kBlockValueLevels);
+  const int k = int(std::floor(float(q) * to_table));
+  return upper ? uint32_t(std::min(k + 2, int(shader::kLutSize) - 1)) : uint32_t(std::max(k - 1, 0));
+}
+
+bool range_occupied(uint32_t packed_range, const std::vector<uint32_t>& prefix) {
   const uint32_t qmin = packed_range & 0xffffu, qmax = packed_range >> 16;
-  const int lo = std::max(int(std::floor(float(qmin) * to_table)) - 1, 0);
-  const int hi = std::min(int(std::floor(float(qmax) * to_table)) + 2, int(shader::kLutSize) - 1);
+  const uint32_t lo = range_table_index(qmin, false), hi = range_table_index(qmax, true);
   return qmin <= qmax && prefix[hi + 1] - prefix[lo] > 0;  // min > max: not resident
 }
 

@@ -33,6 +33,11 @@ std::vector<uint32_t> compute_block_ranges(const DenseVolume& volume, const Bloc
 // prefix[k] = number of table entries below k with alpha > 0 (kLutSize + 1 values).
 std::vector<uint32_t> opacity_prefix(const std::vector<float>& lut);
 
+// The first (upper = false: from a block's quantised min) or last (upper: from its max) table
+// entry that interpolation between the block's values can touch, one entry wider each side
+// against rounding (shaders/occupancy.comp's arithmetic).
+uint32_t range_table_index(uint32_t quantised, bool upper);
+
 // CPU twin of the occupancy test of one packed range (shaders/occupancy.comp).
 bool range_occupied(uint32_t packed_range, const std::vector<uint32_t>& prefix);
 

@@ -1,8 +1,10 @@
 #include "render/skip_maps.hpp"
 
+#include <chrono>
 #include <cstring>
 #include <stdexcept>
 
+#include "core/distance_map.hpp"
 #include "core/error.hpp"
 #include "distance_pass_spv.h"
 #include "gpu/timestamp_pool.hpp"
@@ -32,25 +34,50 @@ static_assert(shader::kBindingDistInput == 0 && shader::kBindingDistOutput == 1)
 
 }  // namespace
 
-SkipMaps::SkipMaps(gpu::Context& context, VkSampler sampler)
+SkipMaps::SkipMaps(gpu::Context& context, VkSampler sampler, MapBuilder builder)
     : context_(context),
       sampler_(sampler),
+      host_(builder == MapBuilder::Host || (builder == MapBuilder::Auto && context.is_cpu_device())),
       occupancy_pass_(context, words(occupancy_spv), kOccupancyBindings, uint32_t(sizeof(shader::OccupancyParams))),
       distance_pass_(context, words(distance_pass_spv), kDistanceBindings, uint32_t(sizeof(shader::DistanceParams))) {}
 
 void SkipMaps::reset(const BlockGrid& grid, const std::vector<uint32_t>& ranges) {
+  clear();
   grid_ = grid;
   const VkExtent3D extent{grid.map[0], grid.map[1], grid.map[2]};
-  block_minmax_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32_UINT, extent,
-                                               VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
-  update_ranges(ranges);
-  const VkImageUsageFlags usage = VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_SRC_BIT;
+  const VkImageUsageFlags usage = VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_SAMPLED_BIT |
+                                  VK_IMAGE_USAGE_TRANSFER_SRC_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT;
   occupancy_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, extent, usage);
-  scratch_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, extent, usage);
   distance_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, extent, usage);
+  if (host_) {
+    staging_ = std::make_unique<gpu::Buffer>(context_, 2 * grid.block_count(), VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+  } else {
+    block_minmax_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32_UINT, extent,
+                                                 VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
+    scratch_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, extent, usage);
+    if (!prefix_) {
+      prefix_ = std::make_unique<gpu::Buffer>(context_, sizeof(uint32_t) * (shader::kLutSize + 1),
+                                              VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
+    }
+  }
+  update_ranges(ranges);
+  // The maps start cleared (0: occupied, distance 0, until the first build). On the host
+  // builder, the buffers are touched here once, so that fresh memory's page faults (on lavapipe
+  // the images' too: ~150 ms for this grid's 26 MB on a VM) are paid at upload, not per build.
+  if (host_) {
+    host_occupancy_.assign(grid.block_count(), 0);
+    host_distance_.assign(grid.block_count(), 0);
+    std::memset(staging_->mapped(), 0, staging_->size());
+  }
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    for (const auto* image : {occupancy_.get(), scratch_.get(), distance_.get()})
+    const VkClearColorValue zero{};
+    const VkImageSubresourceRange all{VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
+    for (const auto* image : {occupancy_.get(), distance_.get(), scratch_.get()}) {
+      if (!image) continue;
       image->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
+      vkCmdClearColorImage(cmd, image->handle(), VK_IMAGE_LAYOUT_GENERAL, &zero, 1, &all);
+    }
+    compute_barrier(cmd);
   });
 }
 
@@ -59,20 +86,60 @@ void SkipMaps::clear() {
   occupancy_.reset();
   scratch_.reset();
   distance_.reset();
+  staging_.reset();
+  ranges_ = {};
+  host_occupancy_ = {};
+  host_distance_ = {};
   grid_ = {};
 }
 
 void SkipMaps::update_ranges(const std::vector<uint32_t>& ranges) {
-  if (!block_minmax_) throw Error("internal error: skip maps updated before they were made");
+  if (!occupancy_) throw Error("internal error: skip maps updated before they were made");
   if (ranges.size() != grid_.block_count()) throw Error("internal error: block ranges of the wrong size");
+  if (host_) {
+    ranges_ = ranges;
+    return;
+  }
   const size_t map_slice = size_t(grid_.map[0]) * grid_.map[1];
   render_detail::upload_3d(context_, *block_minmax_, 4, [&](uint32_t z0, uint32_t count, void* dst) {
     std::memcpy(dst, ranges.data() + z0 * map_slice, count * map_slice * 4);
   }, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
 }
 
-MapBuildTimes SkipMaps::build(const gpu::Buffer& prefix) {
-  if (!block_minmax_) throw Error("internal error: skip maps built before they were made");
+MapBuildTimes SkipMaps::build(const std::vector<uint32_t>& prefix) {
+  if (!occupancy_) throw Error("internal error: skip maps built before they were made");
+  if (prefix.size() != shader::kLutSize + 1) throw Error("internal error: opacity prefix of the wrong size");
+  return host_ ? build_on_host(prefix) : build_on_device(prefix);
+}
+
+MapBuildTimes SkipMaps::build_on_host(const std::vector<uint32_t>& prefix) {
+  using Clock = std::chrono::steady_clock;
+  const auto ms = [](Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); };
+  const auto t0 = Clock::now();
+  occupancy_map_parallel(ranges_, prefix, host_occupancy_);
+  const auto t1 = Clock::now();
+  chebyshev_distance_map(host_occupancy_, grid_.map, host_distance_);
+  const size_t n = grid_.block_count();
+  auto* staging = static_cast<uint8_t*>(staging_->mapped());
+  std::memcpy(staging, host_occupancy_.data(), n);
+  std::memcpy(staging + n, host_distance_.data(), n);
+  // Both images stay in GENERAL (a valid copy destination); the barriers order the copy after
+  // the frames that read the old maps and before the frames that read the new ones.
+  context_.submit_and_wait([&](VkCommandBuffer cmd) {
+    compute_barrier(cmd);
+    VkBufferImageCopy region{};
+    region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+    region.imageExtent = occupancy_->extent();
+    vkCmdCopyBufferToImage(cmd, staging_->handle(), occupancy_->handle(), VK_IMAGE_LAYOUT_GENERAL, 1, &region);
+    region.bufferOffset = n;
+    vkCmdCopyBufferToImage(cmd, staging_->handle(), distance_->handle(), VK_IMAGE_LAYOUT_GENERAL, 1, &region);
+    compute_barrier(cmd);
+  });
+  return {ms(t1 - t0), ms(Clock::now() - t1)};
+}
+
+MapBuildTimes SkipMaps::build_on_device(const std::vector<uint32_t>& prefix) {
+  std::memcpy(prefix_->mapped(), prefix.data(), prefix_->size());
   gpu::TimestampPool timestamps(context_, 4);
   const shader::OccupancyParams occ{{grid_.map[0], grid_.map[1], grid_.map[2], 0}};
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
@@ -81,7 +148,7 @@ MapBuildTimes SkipMaps::build(const gpu::Buffer& prefix) {
     occupancy_pass_.record(cmd,
                            gpu::Bindings()
                                .sampled_image(shader::kBindingOccMinMax, block_minmax_->view(), sampler_)
-                               .buffer(shader::kBindingOccPrefix, prefix.handle(), prefix.size())
+                               .buffer(shader::kBindingOccPrefix, prefix_->handle(), prefix_->size())
                                .storage_image(shader::kBindingOccOutput, occupancy_->view()),
                            &occ);
     vkCmdDispatch(cmd, groups(grid_.map[0], shader::kOccupancyLocalSize),

@@ -1,8 +1,12 @@
 #pragma once
-// The empty-space-skipping maps of one block grid and the two GPU passes that build them, one
-// class as VkVolume's ComputeDistanceMap: block value ranges in, the occupancy map (occupancy.comp:
-// a block is occupied when the table has opacity anywhere in its range) and the Chebyshev
-// distance map (distance_pass.comp, three separable passes x, y, z) out.
+// The empty-space-skipping maps of one block grid and the passes that build them, one class as
+// VkVolume's ComputeDistanceMap: block value ranges in, the occupancy map (a block is occupied
+// when the table has opacity anywhere in its range) and the Chebyshev distance map out. Two
+// builders give the same bytes: on the device (occupancy.comp, then distance_pass.comp's three
+// separable passes x, y, z) or on the host (core/distance_map.hpp: parallel occupancy, two
+// vectorised raster sweeps) with one copy into the images. Auto takes the host on a CPU device
+// (lavapipe runs the passes on the same cores, 10x slower than native code) and the device
+// otherwise.
 #include <cstdint>
 #include <memory>
 #include <vector>
@@ -16,26 +20,29 @@
 namespace sparsecast {
 
 struct MapBuildTimes {
-  double occupancy_ms = 0;  // occupancy pass (GPU timestamps)
-  double distance_ms = 0;   // the three distance-transform passes
+  double occupancy_ms = 0;  // occupancy pass (device: GPU timestamps; host: wall clock)
+  double distance_ms = 0;   // the distance transform (host: wall clock, the copy into both images included)
 };
+
+enum class MapBuilder { Auto, Host, Device };
 
 class SkipMaps {
  public:
   // Builds the two pipelines (once: the images are given when the passes are recorded).
-  SkipMaps(gpu::Context& context, VkSampler sampler);
+  SkipMaps(gpu::Context& context, VkSampler sampler, MapBuilder builder = MapBuilder::Auto);
+  bool builds_on_host() const { return host_; }
 
   // New images for `grid` (block min/max from `ranges`, packed as pack_block_range; occupancy,
   // scratch and distance maps, kept in GENERAL).
   void reset(const BlockGrid& grid, const std::vector<uint32_t>& ranges);
   // New block ranges for the same grid (a residency change); the maps follow at the next build.
   void update_ranges(const std::vector<uint32_t>& ranges);
-  bool ready() const { return block_minmax_ != nullptr; }
+  bool ready() const { return occupancy_ != nullptr; }
   // Drops the images (a new volume is being uploaded: its grid may differ).
   void clear();
 
-  // Both passes for the table whose opacity prefix sum is `prefix` (kLutSize + 1 uints); waits.
-  MapBuildTimes build(const gpu::Buffer& prefix);
+  // Both maps for the table whose opacity prefix sum is `prefix` (kLutSize + 1 uints); waits.
+  MapBuildTimes build(const std::vector<uint32_t>& prefix);
 
   const gpu::Image& occupancy() const { return *occupancy_; }
   const gpu::Image& distance() const { return *distance_; }
@@ -44,12 +51,22 @@ class SkipMaps {
 
  private:
   std::vector<uint8_t> read(const gpu::Image& image) const;
+  MapBuildTimes build_on_device(const std::vector<uint32_t>& prefix);
+  MapBuildTimes build_on_host(const std::vector<uint32_t>& prefix);
 
   gpu::Context& context_;
   VkSampler sampler_;
+  bool host_;
   BlockGrid grid_{};
   gpu::ComputePipeline occupancy_pass_, distance_pass_;  // one distance pipeline, three dispatches
-  std::unique_ptr<gpu::Image> block_minmax_, occupancy_, scratch_, distance_;
+  std::unique_ptr<gpu::Image> occupancy_, distance_;
+  // Device builder: the ranges as an image, the prefix buffer, the ping-pong image.
+  std::unique_ptr<gpu::Image> block_minmax_, scratch_;
+  std::unique_ptr<gpu::Buffer> prefix_;
+  // Host builder: the ranges, and one staging buffer for both maps.
+  std::vector<uint32_t> ranges_;
+  std::vector<uint8_t> host_occupancy_, host_distance_;
+  std::unique_ptr<gpu::Buffer> staging_;
 };
 
 }  // namespace sparsecast

@@ -132,9 +132,6 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
                                       VkExtent3D{shader::kLutSize, 1, 1},
                                       VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
   upload_lut(std::vector<float>(4 * size_t(shader::kLutSize), 0.0f));
-  prefix_ = std::make_unique<gpu::Buffer>(context_, sizeof(uint32_t) * (shader::kLutSize + 1),
-                                          VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
-  std::memset(prefix_->mapped(), 0, prefix_->size());
   counters_ = std::make_unique<gpu::Buffer>(context_, sizeof(uint32_t) * shader::kCounterCount,
                                             VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
   effects_ = std::make_unique<gpu::Buffer>(context_, sizeof(shader::EffectParams), VK_BUFFER_USAGE_STORAGE_BUFFER_BIT,
@@ -146,6 +143,11 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
                                          VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
   std::memset(lut2d_->mapped(), 0, lut2d_->size());
   maps_ = std::make_unique<SkipMaps>(context_, sampler_);
+}
+
+void VolumeRenderer::set_map_builder(MapBuilder builder) {
+  if (maps_->ready()) throw Error("internal error: the map builder is chosen before a volume is uploaded");
+  maps_ = std::make_unique<SkipMaps>(context_, sampler_, builder);
 }
 
 VolumeRenderer::~VolumeRenderer() {
@@ -373,10 +375,7 @@ MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
   if (!volume_ && !sparse()) throw Error("no volume uploaded");
   vkDeviceWaitIdle(context_.device());
   upload_lut(lut);
-  const auto prefix = opacity_prefix(lut);
-  std::memcpy(prefix_->mapped(), prefix.data(), prefix_->size());
-
-  return maps_->build(*prefix_);
+  return maps_->build(opacity_prefix(lut));
 }
 
 std::vector<uint8_t> VolumeRenderer::read_occupancy() const { return maps_->read_occupancy(); }

@@ -188,6 +188,9 @@ class VolumeRenderer {
   // `coarse_summary_block` for the stand-in) and the LOD map; for budgets that must cover everything.
   static uint64_t overhead_bytes(const Dims& dims, unsigned block_size, bool multires, const Dims& coarse_dims,
                                  unsigned summary_block = 4, unsigned coarse_summary_block = 4);
+  // Where the skip maps are built (SkipMaps; Auto: the host on a CPU device). Before a volume.
+  void set_map_builder(MapBuilder builder);
+  bool maps_built_on_host() const { return maps_->builds_on_host(); }
   std::vector<uint8_t> read_occupancy() const;  // 0 = occupied, 1 = empty
   std::vector<uint8_t> read_distance() const;
 
@@ -252,7 +255,6 @@ class VolumeRenderer {
   LevelResidency fine_;  // the level drawn (its bricks, summaries and resident set)
   std::unique_ptr<SkipMaps> maps_;  // occupancy and distance maps and their passes
   std::unique_ptr<gpu::Image> lut_;  // the table the ray caster reads (kLutSize x 1, RGBA32F)
-  std::unique_ptr<gpu::Buffer> prefix_;
   std::unique_ptr<gpu::Buffer> counters_;
   std::unique_ptr<gpu::Buffer> effects_, lut2d_;
   bool without_effect_code_ = false;

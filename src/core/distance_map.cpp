@@ -1,0 +1,183 @@
+#include "core/distance_map.hpp"
+
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
+#include "core/block_grid.hpp"
+#include "core/error.hpp"
+#include "shared_types.h"
+
+namespace sparsecast {
+
+void occupancy_map_parallel(const std::vector<uint32_t>& ranges, const std::vector<uint32_t>& prefix,
+                            std::vector<uint8_t>& out) {
+  if (prefix.size() != shader::kLutSize + 1) throw Error("internal error: opacity prefix of the wrong size");
+  // range_occupied(min | max << 16) = min <= max && prefix[hi(max) + 1] - prefix[lo(min)] > 0,
+  // where lo and hi depend on one 16-bit value each: both prefix values are tabled per value
+  // (with range_occupied's own arithmetic, so the map is the same bit for bit).
+  constexpr uint32_t kLevels = shader::kBlockValueLevels + 1;
+  std::vector<uint32_t> at_min(kLevels), at_max(kLevels);
+  for (uint32_t q = 0; q < kLevels; ++q) {
+    at_min[q] = prefix[range_table_index(q, false)];
+    at_max[q] = prefix[range_table_index(q, true) + 1];
+  }
+  out.resize(ranges.size());
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, ranges.size(), 1 << 16), [&](const tbb::blocked_range<size_t>& r) {
+    for (size_t i = r.begin(); i < r.end(); ++i) {
+      const uint32_t qmin = ranges[i] & 0xffffu, qmax = ranges[i] >> 16;
+      out[i] = qmin <= qmax && at_max[qmax] > at_min[qmin] ? 0 : 1;  // min > max: not resident
+    }
+  });
+}
+
+namespace {
+
+// col(x) = min(a(x), b(x)) for b, a row of the same length (no two of them overlap).
+void min_into(uint8_t* __restrict col, const uint8_t* __restrict b, int n) {
+  for (int x = 0; x < n; ++x) col[x] = std::min(col[x], b[x]);
+}
+
+// row(x) = min(row(x), min(col(x - 1), col(x), col(x + 1)) + 1), the +1 saturating at 255
+// (255 stands for ">= 255": min and a saturating +1 commute with the clamp, so the clamped
+// transform is exact). col has n + 2 entries, col[0] and col[n + 1] being 255 (outside).
+void relax_row(uint8_t* __restrict row, const uint8_t* __restrict col, int n) {
+  for (int x = 0; x < n; ++x) {
+    const uint8_t m = std::min(std::min(col[x], col[x + 1]), col[x + 2]);
+    row[x] = std::min(row[x], uint8_t(m + (m != 255)));
+  }
+}
+
+// The in-row term of a sweep, D(x) = min(D(x), D(x - s) + 1) along the row, as a prefix
+// minimum without a carried +1: forward D(x) = x + min over x' <= x of (D(x') - x'), backward
+// D(x) = min over x' >= x of (D(x') + x') - x. The int16 lanes hold D - x' in [-4095, 255] and
+// D + x' in [0, 4350] (rows are at most 4096 blocks), and the results lie in [0, 255] (each is at
+// most D(x)). The SSE2 version takes 8 lanes at a time (3 shift-and-min steps and the carry
+// from the lanes before); the scalar one is its definition.
+void scan_row_scalar(uint8_t* row, int n, int s) {
+  int run = 256;
+  if (s > 0) {
+    for (int x = 0; x < n; ++x) row[x] = uint8_t(run = std::min(int(row[x]), run + 1));
+  } else {
+    for (int x = n - 1; x >= 0; --x) row[x] = uint8_t(run = std::min(int(row[x]), run + 1));
+  }
+}
+
+#if defined(__SSE2__)
+void scan_row(uint8_t* row, int n, int s) {
+  if (n < 16) return scan_row_scalar(row, n, s);
+  const __m128i zero = _mm_setzero_si128();
+  const __m128i inf = _mm_set1_epi16(0x7fff);
+  const __m128i lane = _mm_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7);
+  const int whole = n / 8 * 8;
+  if (s > 0) {
+    __m128i carry = inf;
+    for (int x = 0; x < whole; x += 8) {
+      const __m128i ramp = _mm_add_epi16(lane, _mm_set1_epi16(int16_t(x)));
+      __m128i v = _mm_sub_epi16(_mm_unpacklo_epi8(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(row + x)), zero), ramp);
+      // Lane i takes the minimum of lanes <= i; shifted-in lanes are +inf.
+      v = _mm_min_epi16(v, _mm_or_si128(_mm_slli_si128(v, 2), _mm_srli_si128(inf, 14)));
+      v = _mm_min_epi16(v, _mm_or_si128(_mm_slli_si128(v, 4), _mm_srli_si128(inf, 12)));
+      v = _mm_min_epi16(v, _mm_or_si128(_mm_slli_si128(v, 8), _mm_srli_si128(inf, 8)));
+      v = _mm_min_epi16(v, carry);
+      carry = _mm_shufflehi_epi16(v, 0xff);
+      carry = _mm_unpackhi_epi64(carry, carry);  // lane 7 in every lane
+      _mm_storel_epi64(reinterpret_cast<__m128i*>(row + x), _mm_packus_epi16(_mm_add_epi16(v, ramp), zero));
+    }
+    int run = _mm_extract_epi16(carry, 0) == 0x7fff ? 256 : int(int16_t(_mm_extract_epi16(carry, 0))) + whole - 1;
+    for (int x = whole; x < n; ++x) row[x] = uint8_t(run = std::min(int(row[x]), run + 1));
+  } else {
+    // From the end: the lanes of the last whole group of 8 first; the n % 8 blocks at the end
+    // are done first by the scalar definition.
+    int run = 256;
+    for (int x = n - 1; x >= whole; --x) row[x] = uint8_t(run = std::min(int(row[x]), run + 1));
+    __m128i carry = run == 256 ? inf : _mm_set1_epi16(int16_t(run + whole));  // D(whole) + whole
+    for (int x = whole - 8; x >= 0; x -= 8) {
+      const __m128i ramp = _mm_add_epi16(lane, _mm_set1_epi16(int16_t(x)));
+      __m128i v = _mm_add_epi16(_mm_unpacklo_epi8(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(row + x)), zero), ramp);
+      // Lane i takes the minimum of lanes >= i; shifted-in lanes are +inf.
+      v = _mm_min_epi16(v, _mm_or_si128(_mm_srli_si128(v, 2), _mm_slli_si128(inf, 14)));
+      v = _mm_min_epi16(v, _mm_or_si128(_mm_srli_si128(v, 4), _mm_slli_si128(inf, 12)));
+      v = _mm_min_epi16(v, _mm_or_si128(_mm_srli_si128(v, 8), _mm_slli_si128(inf, 8)));
+      v = _mm_min_epi16(v, carry);
+      carry = _mm_shufflelo_epi16(v, 0x00);
+      carry = _mm_unpacklo_epi64(carry, carry);  // lane 0 in every lane
+      _mm_storel_epi64(reinterpret_cast<__m128i*>(row + x), _mm_packus_epi16(_mm_sub_epi16(v, ramp), zero));
+    }
+  }
+}
+#else
+void scan_row(uint8_t* row, int n, int s) { scan_row_scalar(row, n, s); }
+#endif
+
+// One raster sweep of the chamfer distance transform with the 3x3x3 half mask of direction s
+// (+1: z, y, x ascending, the 13 neighbours that come before a block in that order; -1: the
+// mirror): D(b) = min(D(b), 1 + min over those neighbours), saturating at 255. Per row, the
+// 12 neighbours in the previous plane and the previous row are final before the row starts, so
+// their minimum is taken with whole-row loops that the compiler vectorises (uint8 min); only
+// the in-row term D(x - s) + 1 is a sequential scan (one min and one add per block).
+void sweep(std::vector<uint8_t>& d, const Dims& map, int s, std::vector<uint8_t>& padded) {
+  const int nx = int(map[0]), ny = int(map[1]), nz = int(map[2]);
+  const size_t plane = size_t(nx) * ny;
+  uint8_t* col = padded.data() + 1;  // padded[0] and padded[nx + 1] stay 255
+  for (int k = 0; k < nz; ++k) {
+    const int z = s > 0 ? k : nz - 1 - k;
+    const int zp = z - s;  // the previous plane in sweep order
+    for (int j = 0; j < ny; ++j) {
+      const int y = s > 0 ? j : ny - 1 - j;
+      uint8_t* row = d.data() + size_t(z) * plane + size_t(y) * nx;
+      // col(x) = min over the previous plane's rows y - 1 .. y + 1 and this plane's previous row.
+      std::fill(col, col + nx, uint8_t(shader::kMaxDistance));
+      if (zp >= 0 && zp < nz) {
+        for (int yy = std::max(y - 1, 0); yy <= std::min(y + 1, ny - 1); ++yy)
+          min_into(col, d.data() + size_t(zp) * plane + size_t(yy) * nx, nx);
+      }
+      if (y - s >= 0 && y - s < ny) min_into(col, row - ptrdiff_t(s) * nx, nx);
+      // The x offsets -1, 0, +1 of those 12 neighbours.
+      relax_row(row, padded.data(), nx);
+      scan_row(row, nx, s);  // the in-row neighbour
+    }
+  }
+}
+
+// D = 0 on occupied blocks (occupancy 0), 255 elsewhere.
+void seed_distances(uint8_t* __restrict d, const uint8_t* __restrict occupancy, size_t n) {
+  for (size_t i = 0; i < n; ++i) d[i] = occupancy[i] == 0 ? 0 : 255;
+}
+
+}  // namespace
+
+// Why two sweeps are exact for the Chebyshev distance (Rosenfeld and Pfaltz's chamfer argument
+// for the chessboard metric, here in 3D): each sweep relaxes D(b) against neighbours one step
+// away (every one of the 26 steps has Chebyshev length 1), so D never drops below the true
+// distance. Conversely, for an occupied o and any block p, a shortest path of max_j |p_j - o_j|
+// steps exists whose steps in the forward half mask come first and in the backward half mask
+// after, moving each coordinate monotonically from o to p (so it stays in the grid): the z steps
+// (with any x, y offset) and the in-plane steps that increase y (with any x offset) or, at equal
+// y, increase x, are forward; their mirrors are backward; a displacement is covered by taking
+// the z steps and the y or x steps that go the way the forward mask allows first, then the rest.
+// The forward sweep thus reaches the turning point with the length of the first part, and the
+// backward sweep adds the second. tests: ChebyshevDistanceMapEqualsBruteForce (random grids).
+void chebyshev_distance_map(const std::vector<uint8_t>& occupancy, const Dims& map, std::vector<uint8_t>& d) {
+  const size_t n = size_t(map[0]) * map[1] * map[2];
+  if (occupancy.size() != n) throw Error("internal error: occupancy map of the wrong size");
+  if (map[0] > 4096) throw Error("internal error: distance-map rows are at most 4096 blocks");
+  d.resize(n);
+  static_assert(shader::kMaxDistance == 255);
+  seed_distances(d.data(), occupancy.data(), n);
+  std::vector<uint8_t> padded(size_t(map[0]) + 2, uint8_t(shader::kMaxDistance));
+  sweep(d, map, +1, padded);
+  sweep(d, map, -1, padded);
+}
+
+std::vector<uint8_t> chebyshev_distance_map(const std::vector<uint8_t>& occupancy, const Dims& map) {
+  std::vector<uint8_t> d;
+  chebyshev_distance_map(occupancy, map, d);
+  return d;
+}
+
+}  // namespace sparsecast

@@ -1,0 +1,25 @@
+#pragma once
+// Skip maps built on the host: the occupancy map from block value ranges and the Chebyshev
+// distance map from it, exact twins of shaders/occupancy.comp and shaders/distance_pass.comp.
+// On a CPU device (lavapipe) the "GPU" is these same cores, and native code that walks the grid
+// in memory order beats the per-row deque of the GPU passes by an order of magnitude; the
+// renderer builds its maps here there and copies them into the images (SkipMaps).
+#include <cstdint>
+#include <vector>
+
+#include "core/volume.hpp"
+
+namespace sparsecast {
+
+// occupancy_map (block_grid.hpp) written into `out` (resized), blocks in parallel.
+void occupancy_map_parallel(const std::vector<uint32_t>& block_ranges, const std::vector<uint32_t>& prefix,
+                            std::vector<uint8_t>& out);
+
+// Chebyshev (L-infinity) distance in blocks to the nearest occupied block (occupancy 0),
+// clamped at 255 (kMaxDistance); 255 everywhere when no block is occupied. Equal to
+// chebyshev_distance_brute_force. Two raster sweeps with the 3x3x3 half masks (see the .cpp).
+std::vector<uint8_t> chebyshev_distance_map(const std::vector<uint8_t>& occupancy, const Dims& map);
+// The same into `out` (resized; a kept buffer saves the page faults of a fresh one per build).
+void chebyshev_distance_map(const std::vector<uint8_t>& occupancy, const Dims& map, std::vector<uint8_t>& out);
+
+}  // namespace sparsecast

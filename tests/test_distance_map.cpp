@@ -1,0 +1,72 @@
+// The host-built skip maps (core/distance_map.hpp) against their definitions.
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "core/block_grid.hpp"
+#include "core/distance_map.hpp"
+#include "shared_types.h"
+
+namespace sparsecast {
+namespace {
+
+std::vector<uint8_t> random_occupancy(const Dims& map, double p, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::bernoulli_distribution occupied(p);
+  const size_t n = size_t{map[0]} * map[1] * map[2];
+  std::vector<uint8_t> occ(n);
+  for (auto& o : occ) o = occupied(rng) ? 0 : 1;
+  return occ;
+}
+
+TEST(DistanceMap, ChebyshevDistanceMapEqualsBruteForce) {
+  struct Case { Dims map; double p; };
+  const Case cases[] = {{{37, 29, 23}, 0.002}, {{64, 64, 64}, 0.0002}, {{9, 130, 17}, 0.01},
+                        {{50, 40, 70}, 0.001}, {{1, 1, 1}, 1.0},       {{1, 1, 1}, 0.0},
+                        {{31, 31, 31}, 0.0},   {{24, 24, 24}, 1.0},     {{3, 2, 1}, 0.5},
+                        {{1, 57, 1}, 0.03},    {{61, 1, 1}, 0.05},      {{1, 1, 45}, 0.05},
+                        {{20, 20, 20}, 0.3},   {{33, 17, 5}, 0.05}};
+  uint32_t seed = 1;
+  for (const auto& c : cases) {
+    for (int repeat = 0; repeat < 3; ++repeat, ++seed) {
+      const auto occ = random_occupancy(c.map, c.p, seed);
+      EXPECT_EQ(chebyshev_distance_map(occ, c.map), chebyshev_distance_brute_force(occ, c.map))
+          << c.map[0] << "x" << c.map[1] << "x" << c.map[2] << " p " << c.p << " seed " << seed;
+    }
+  }
+}
+
+TEST(DistanceMap, SingleOccupiedBlockAtEveryCornerAndDistancesBeyond255) {
+  // One occupied block, in turn at each corner of the grid and in its middle: every diagonal
+  // direction of both sweeps is exercised; the long axis has distances up to 299, clamped at 255.
+  const Dims map{300, 3, 4};
+  for (uint32_t corner = 0; corner < 9; ++corner) {
+    std::vector<uint8_t> occ(size_t{map[0]} * map[1] * map[2], 1);
+    const uint32_t x = corner == 8 ? 150 : (corner & 1) * (map[0] - 1);
+    const uint32_t y = corner == 8 ? 1 : ((corner >> 1) & 1) * (map[1] - 1);
+    const uint32_t z = corner == 8 ? 2 : ((corner >> 2) & 1) * (map[2] - 1);
+    occ[(size_t(z) * map[1] + y) * map[0] + x] = 0;
+    const auto d = chebyshev_distance_map(occ, map);
+    EXPECT_EQ(d, chebyshev_distance_brute_force(occ, map)) << corner;
+    EXPECT_EQ(*std::max_element(d.begin(), d.end()), corner == 8 ? 150 : 255) << corner;
+  }
+}
+
+TEST(DistanceMap, ParallelOccupancyEqualsTheSerialTwin) {
+  std::mt19937 rng(5);
+  std::vector<uint32_t> ranges(200000);
+  for (auto& r : ranges) {
+    const uint32_t a = rng() & 0xffffu, b = rng() & 0xffffu;
+    r = (rng() % 50 == 0) ? shader::kBlockNotResident : (std::min(a, b) | std::max(a, b) << 16);
+  }
+  std::vector<float> lut(4 * shader::kLutSize, 0.0f);
+  for (unsigned k = 1000; k < 1100; ++k) lut[4 * k + 3] = 0.5f;
+  const auto prefix = opacity_prefix(lut);
+  std::vector<uint8_t> parallel;
+  occupancy_map_parallel(ranges, prefix, parallel);
+  EXPECT_EQ(parallel, occupancy_map(ranges, prefix));
+  EXPECT_GT(std::count(parallel.begin(), parallel.end(), 0), 1000);
+}
+
+}  // namespace
+}  // namespace sparsecast
