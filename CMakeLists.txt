@@ -167,3 +167,5 @@ endif()
 # Benchmark helpers (not installed, not part of the product).
 add_executable(sparsecast_upsample tools/upsample.cpp)
 target_link_libraries(sparsecast_upsample PRIVATE sparsecast_io)
+add_executable(sparsecast_bench_maps tools/bench_maps.cpp)
+target_link_libraries(sparsecast_bench_maps PRIVATE sparsecast_render)
