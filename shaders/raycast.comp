@@ -15,6 +15,7 @@ layout(constant_id = kSpecEmptySpaceSkipping) const bool kEmptySpaceSkipping = f
 
 layout(constant_id = kSpecVolumeImages) const uint kVolumeImages = 1;
 layout(constant_id = kSpecMultiResolution) const bool kMultiResolution = false;
+layout(constant_id = kSpecFilter) const uint kFilter = kFilterExact;
 #ifndef SPARSECAST_NO_EFFECTS
 layout(constant_id = kSpecShading) const bool kShading = false;
 layout(constant_id = kSpecGradientOpacity) const bool kGradientOpacity = false;
@@ -33,6 +34,15 @@ layout(set = 0, binding = kBindingVolume1 + 3) uniform readonly image3D volumeTe
 layout(set = 0, binding = kBindingVolume1 + 4) uniform readonly image3D volumeTexture5;
 layout(set = 0, binding = kBindingVolume1 + 5) uniform readonly image3D volumeTexture6;
 layout(set = 0, binding = kBindingVolume1 + 6) uniform readonly image3D volumeTexture7;
+// The same images through a linear sampler (kFilter == kFilterLinear only).
+layout(set = 0, binding = kBindingVolumeSampled + 0) uniform sampler3D volumeSampled;
+layout(set = 0, binding = kBindingVolumeSampled + 1) uniform sampler3D volumeSampled1;
+layout(set = 0, binding = kBindingVolumeSampled + 2) uniform sampler3D volumeSampled2;
+layout(set = 0, binding = kBindingVolumeSampled + 3) uniform sampler3D volumeSampled3;
+layout(set = 0, binding = kBindingVolumeSampled + 4) uniform sampler3D volumeSampled4;
+layout(set = 0, binding = kBindingVolumeSampled + 5) uniform sampler3D volumeSampled5;
+layout(set = 0, binding = kBindingVolumeSampled + 6) uniform sampler3D volumeSampled6;
+layout(set = 0, binding = kBindingVolumeSampled + 7) uniform sampler3D volumeSampled7;
 layout(set = 0, binding = kBindingCoarseVolume) uniform readonly image3D coarseTexture;
 layout(set = 0, binding = kBindingLodMap, r8ui) uniform readonly uimage3D lodMap;
 // The table: a kLutSize x 1 RGBA32F storage image (imageLoad is faster than a storage buffer on

@@ -93,12 +93,38 @@ float trilinearMix(float c000, float c100, float c010, float c110, float c001, f
   return value;
 }
 
+// The linear filter: one filtered read of image `image` at image-local texel position u (the
+// sampler clamps to the edge, as sampleVolume's clamp does). Normalised coordinates u / size:
+// a sampler with unnormalised coordinates cannot read 3D images.
+float filteredTexel(uint image, vec3 u) {
+  if (kVolumeImages == 1u || image == 0u) return textureLod(volumeSampled, u / vec3(textureSize(volumeSampled, 0)), 0.0).r;
+  switch (image) {
+    case 1u: return textureLod(volumeSampled1, u / vec3(textureSize(volumeSampled1, 0)), 0.0).r;
+    case 2u: return textureLod(volumeSampled2, u / vec3(textureSize(volumeSampled2, 0)), 0.0).r;
+    case 3u: return textureLod(volumeSampled3, u / vec3(textureSize(volumeSampled3, 0)), 0.0).r;
+    case 4u: return textureLod(volumeSampled4, u / vec3(textureSize(volumeSampled4, 0)), 0.0).r;
+    case 5u: return textureLod(volumeSampled5, u / vec3(textureSize(volumeSampled5, 0)), 0.0).r;
+    case 6u: return textureLod(volumeSampled6, u / vec3(textureSize(volumeSampled6, 0)), 0.0).r;
+    default: return textureLod(volumeSampled7, u / vec3(textureSize(volumeSampled7, 0)), 0.0).r;
+  }
+}
+
 // Trilinear interpolation with clamp-to-edge, done by hand from eight texel fetches so that the
 // result has float precision on every device (hardware filtering may use 8-bit weights) and
 // matches the CPU oracle. Clamping u - 0.5 to [0, d - 1] keeps every fetch inside the image, also
 // for u a rounding error outside [0, d] and for dimensions of 1.
 float sampleVolume(vec3 u) {
   const vec3 dimsMinusOne = params.dims.xyz - 1.0;
+  if (kFilter == kFilterLinear) {
+    // Clamp to the volume's edge here, as the exact path does (u - 0.5 in [0, d - 1]): a sparse
+    // image may be larger than the volume (whole pages), and the sampler clamps at the image's
+    // edge, not the volume's. The image that holds the footprint's lower slice holds the upper
+    // one too (see below); its slices start at image * S.
+    const vec3 c = clamp(u, vec3(0.5), params.dims.xyz - 0.5);
+    if (kVolumeImages == 1u) return filteredTexel(0u, c);
+    const uint image = min(uint(c.z - 0.5) / params.image_size.z, kVolumeImages - 1u);
+    return filteredTexel(image, c - vec3(0.0, 0.0, float(image * params.image_size.z)));
+  }
   const vec3 x = clamp(u - 0.5, vec3(0.0), dimsMinusOne);
   const vec3 base = floor(x);
   const vec3 f = x - base;

@@ -47,6 +47,9 @@ SC_CONST kBindingEffects = 14;
 // The 2D transfer function (kSpecTransfer2D): rows x kLutSize vec4, row r the 1D table of the
 // function at gradient magnitude EffectParams.transfer_2d_gradients[r].
 SC_CONST kBindingLut2D = 15;
+// The volume images again, as sampled images with a linear, clamp-to-edge sampler, for the
+// linear filter (kSpecFilter): image k of a split volume at kBindingVolumeSampled + k.
+SC_CONST kBindingVolumeSampled = 16;  // .. 23
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
@@ -61,6 +64,9 @@ SC_CONST kSpecShading = 5;             // bool: Blinn-Phong from the gradient (c
 SC_CONST kSpecGradientOpacity = 6;     // bool: opacity times a table over gradient magnitude (2D TF)
 SC_CONST kSpecJitter = 7;              // bool: per-pixel random offset of the first sample
 SC_CONST kSpecTransfer2D = 8;          // bool: colour and opacity from a value x gradient-magnitude table
+SC_CONST kSpecFilter = 9;              // uint: kFilterExact or kFilterLinear (core Filter)
+SC_CONST kFilterExact = 0;
+SC_CONST kFilterLinear = 1;
 
 // Skip maps hold, per block of B^3 voxels, a Chebyshev distance D in blocks to the nearest
 // occupied block (0 = occupied). The occupancy map stores 0 (occupied) or 1 (empty): it is the

@@ -170,6 +170,7 @@ TEST_F(Cli, BadInputFailsWithOneLine) {
   expect_clean_failure("render " + vol + " --ert maybe" + out);
   expect_clean_failure("render " + vol + " --device quantum" + out);
   expect_clean_failure("render " + vol + " --ess fast" + out);
+  expect_clean_failure("render " + vol + " --filter cubic" + out);
   expect_clean_failure("render " + vol + " --block 5" + out);
   expect_clean_failure("bench " + vol + " --frames 0");
   expect_clean_failure("render " + vol + " --frames -3" + out);
@@ -331,7 +332,9 @@ TEST_F(Cli, SparseResidencyReportBudgetAndCorruptBrick) {
   const std::string scv = dir_.file("s.scv");
   ASSERT_EQ(run("convert " + vol + " -o " + scv).exit_code, 0);
   const std::string stats = dir_.file("s.json");
-  CommandResult r = run("render " + scv + " -o " + dir_.file("s.png") + " --size 48x40 --tf ramp:60:255 --stats " + stats);
+  // --filter exact here and below: residency never changes a bit of the exact mode (see
+  // Coverage.* for the linear filter's note).
+  CommandResult r = run("render " + scv + " -o " + dir_.file("s.png") + " --size 48x40 --tf ramp:60:255 --filter exact --stats " + stats);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.err.find("sparse residency"), std::string::npos) << r.err;
   auto j = nlohmann::json::parse(slurp(stats));
@@ -344,7 +347,7 @@ TEST_F(Cli, SparseResidencyReportBudgetAndCorruptBrick) {
   EXPECT_EQ(j["bricks_missing"], 0);
   const uint64_t needed = j["bricks_occupied"].get<uint64_t>();
   ASSERT_GT(needed, 2u);
-  ASSERT_EQ(run("render " + vol + " -o " + dir_.file("raw.png") + " --size 48x40 --tf ramp:60:255").exit_code, 0);
+  ASSERT_EQ(run("render " + vol + " -o " + dir_.file("raw.png") + " --size 48x40 --tf ramp:60:255 --filter exact").exit_code, 0);
   EXPECT_EQ(slurp(dir_.file("raw.png")), slurp(dir_.file("s.png"))) << "sparse renders differently from dense";
 
   // A budget that holds the maps and a few pages: bricks and maps stay within it, the rest of the
@@ -494,6 +497,36 @@ TEST_F(Cli, BadSceneFilesFailWithOneLine) {
   expect_clean_failure("sweep " + dir_.file("ok.json") + " -o " + dir_.file("ok"));  // would overwrite the scene
 }
 
+// --filter: the default (auto) is the linear filter on lavapipe, reported in the output line, the
+// stats and a saved scene; exact and linear are different images, each the same with every
+// skipping mode; a scene file's quality.filter is read back.
+TEST_F(Cli, FilterDefaultsToLinearAndEachModeIsExactAcrossSkipping) {
+  const std::string vol = synth("f_60x50x40_uint8.raw", "--shape blobs --dims 60x50x40 --type uint8");
+  const std::string view = " --size 48x40 --tf ramp:40:255 ";
+  std::map<std::string, std::string> images;
+  for (const std::string filter : {"", "exact", "linear"}) {
+    for (const std::string ess : {"none", "block", "chebyshev"}) {
+      const std::string png = dir_.file("f_" + filter + "_" + ess + ".png"), stats = dir_.file("f.json");
+      const CommandResult r = run("render " + vol + view + "--ess " + ess + (filter.empty() ? "" : " --filter " + filter) +
+                                  " -o " + png + " --stats " + stats);
+      ASSERT_EQ(r.exit_code, 0) << r.err;
+      const std::string used = nlohmann::json::parse(slurp(stats))["filter"];
+      EXPECT_EQ(used, filter.empty() ? "linear" : filter) << "lavapipe filters uint8 images linearly";
+      EXPECT_NE(r.out.find("filter " + used), std::string::npos) << r.out;
+      images[filter + "/" + ess] = slurp(png);
+    }
+    EXPECT_EQ(images[filter + "/block"], images[filter + "/none"]) << filter;
+    EXPECT_EQ(images[filter + "/chebyshev"], images[filter + "/none"]) << filter;
+  }
+  EXPECT_EQ(images["/none"], images["linear/none"]);
+  EXPECT_NE(images["exact/none"], images["linear/none"]) << "the two filters should differ somewhere";
+  const std::string scene = dir_.file("f.scene.json");
+  std::ofstream(scene) << ("{\"volume\": {\"path\": \"" + vol + "\"}, \"transfer_function\": \"ramp:40:255\", "
+                    "\"image\": {\"width\": 48, \"height\": 40}, \"quality\": {\"ess\": \"none\", \"filter\": \"exact\"}}");
+  ASSERT_EQ(run("render --scene " + scene + " -o " + dir_.file("s.png")).exit_code, 0);
+  EXPECT_EQ(slurp(dir_.file("s.png")), images["exact/none"]);
+}
+
 TEST_F(Cli, SweepWritesTableJsonAndPlotAndErrorFallsWithSampling) {
   synth("s_24x24x24_float32.raw", "--shape shells --dims 24x24x24 --type float32");
   std::ofstream(dir_.file("scene.json")) << R"({"volume": {"path": "s_24x24x24_float32.raw"},
@@ -519,7 +552,7 @@ TEST_F(Cli, SweepWritesTableJsonAndPlotAndErrorFallsWithSampling) {
     }
     EXPECT_GT(row["frame_ms_median"].get<double>(), 0.0);
   }
-  EXPECT_EQ(parameters, (std::set<std::string>{"sampling", "block", "level", "precision"}));
+  EXPECT_EQ(parameters, (std::set<std::string>{"sampling", "block", "filter", "level", "precision"}));
   ASSERT_EQ(rmse.size(), 3u);
   EXPECT_LT(rmse["2"], rmse["0.5"]);
   EXPECT_LT(rmse["8"], 0.01 * rmse["0.5"]) << "f = 8 is the reference's own rate: only float rounding is left";
@@ -543,7 +576,7 @@ TEST_F(Cli, ACoarserLevelRenderedSparseEqualsItsDenseExport) {
   const std::string scv = dir_.file("s.scv");
   ASSERT_EQ(run("convert " + vol + " -o " + scv).exit_code, 0);
   ASSERT_EQ(run("export " + scv + " --level 1 -o " + dir_.file("l1_75x35x23_uint8.raw")).exit_code, 0);
-  const std::string view = " --size 48x40 --tf ramp:60:255 --range 0:255 --eye 300,-120,160 --at 75,35,22 --up 0,0,1 ";
+  const std::string view = " --size 48x40 --tf ramp:60:255 --range 0:255 --eye 300,-120,160 --at 75,35,22 --up 0,0,1 --filter exact ";
   // 300 KiB per image: a level-0 brick layer (9 pages, 576 KiB) cannot fit, level 1 (4 pages) can.
   CommandResult r = run("render " + scv + view + "--max-image-bytes 300K --shading on -o " + dir_.file("sparse.png") +
                         " --stats " + dir_.file("s.json"));

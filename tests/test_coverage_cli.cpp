@@ -39,7 +39,9 @@ class Coverage : public ::testing::Test {
     // rising ramps a coarser level standing in never hides what level 0 shows (with means, a thin
     // feature whose mean falls below the ramp's start would vanish: the kingsnake's thin bones).
     ASSERT_EQ(run("convert " + raw + " -o " + scv + " --force --pyramid max").exit_code, 0);
-    const std::string common = " --size 64x64 " + options;
+    // --filter exact: sparse equals dense bit for bit in the exact mode (on lavapipe the linear
+    // filter of a sparse image may differ from a dense one's by 2/255 in a few pixels).
+    const std::string common = " --size 64x64 --filter exact " + options;
     CommandResult r = run("render " + scv + " -o " + dense + common + " --residency dense");
     ASSERT_EQ(r.exit_code, 0) << r.err;
     unsigned w = 0, h = 0;

@@ -1,6 +1,7 @@
 // Golden images (after Filament's backend tests): tiny PNGs committed beside the tests
 // (tests/golden/*.png, 64x64) that the ray caster must reproduce exactly, one per skipping mode
-// and effect. The oracle tests compare the shader with the CPU oracle, so a change made to both
+// and effect, and one for the linear filter (the quality mode; its bits are lavapipe's
+// filtering, so it checks that the mode stays what it was and that skipping keeps it exact). The oracle tests compare the shader with the CPU oracle, so a change made to both
 // would pass them; these fail on any change of the exact mode's bits. On a mismatch the actual
 // image and an amplified difference are written next to the test's temporary files and named.
 //
@@ -26,6 +27,7 @@ struct GoldenCase {
   const char* name;
   EssMode ess;
   bool shading = false, gradient_opacity = false, jitter = false;
+  Filter filter = Filter::Exact;
 };
 
 // The 8-bit RGBA bytes a PNG of the image holds (write_png drops alpha: 255 here).
@@ -57,6 +59,7 @@ TEST_P(Golden, TheExactModeReproducesTheCommittedImage) {
   const ValueMapping mapping = make_value_mapping(volume.info.type, lo, hi, shader::kLutSize);
   RenderSettings s = settings(64, 64, 1.0);
   s.ess = g.ess;
+  s.filter = g.filter;
   s.effects.shading = g.shading;
   s.effects.gradient_opacity = g.gradient_opacity;
   if (g.gradient_opacity) s.effects.gradient_points = {{0.0, 0.2}, {0.25 * (hi - lo), 1.0}};
@@ -114,5 +117,7 @@ INSTANTIATE_TEST_SUITE_P(
                       GoldenCase{"chebyshev", EssMode::Chebyshev},
                       GoldenCase{"chebyshev_shading", EssMode::Chebyshev, true},
                       GoldenCase{"chebyshev_gradient_opacity", EssMode::Chebyshev, false, true},
-                      GoldenCase{"chebyshev_jitter", EssMode::Chebyshev, false, false, true}),
+                      GoldenCase{"chebyshev_jitter", EssMode::Chebyshev, false, false, true},
+                      GoldenCase{"chebyshev_linear", EssMode::Chebyshev, false, false, false, Filter::Linear},
+                      GoldenCase{"chebyshev_shading_linear", EssMode::Chebyshev, true, false, false, Filter::Linear}),
     [](const ::testing::TestParamInfo<GoldenCase>& info) { return std::string(info.param.name); });

@@ -128,9 +128,9 @@ void run_render(const RenderOptions& o) {
   const std::vector<double> ms = renderer.time_frames(gpu.rays, settings, frames);
   const FrameCounters counters = renderer.count(gpu.rays, settings);
   const double med = median(ms), min = *std::min_element(ms.begin(), ms.end());
-  std::printf("%s%ux%u, ess %s, %u frames: median %.2f ms, min %.2f ms; %llu samples/frame, %.1f Msamples/s\n",
+  std::printf("%s%ux%u, ess %s, filter %s, %u frames: median %.2f ms, min %.2f ms; %llu samples/frame, %.1f Msamples/s\n",
               o.output.empty() ? "" : ("wrote " + o.output + "; ").c_str(), settings.width,
-              settings.height, ess_mode_name(settings.ess), frames, med, min,
+              settings.height, ess_mode_name(settings.ess), filter_name(settings.filter), frames, med, min,
               (unsigned long long)counters.volume_samples,
               med > 0 ? counters.volume_samples / (med * 1e3) : 0.0);
   if (o.stats.empty()) return;
@@ -149,6 +149,7 @@ void run_render(const RenderOptions& o) {
       {"samples_per_ray", double(counters.volume_samples) / double(counters.rays)},
       {"samples_per_second", med > 0 ? counters.volume_samples / (med * 1e-3) : 0.0},
       {"ess", ess_mode_name(settings.ess)},
+      {"filter", filter_name(settings.filter)},
       {"block", gpu.block},
       {"map_dims", renderer.grid().map},
       {"distance_map_ms", maps.distance_ms},

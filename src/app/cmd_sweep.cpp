@@ -138,6 +138,7 @@ class Sweep {
   }
 
   std::string device() const { return context_.device_name(); }
+  bool filters_linearly(VoxelType type) const { return renderer_.filters_linearly(type); }
 
  private:
   gpu::ContextOptions context_options() const {
@@ -294,6 +295,7 @@ void run_sweep(const SweepOptions& o) {
   std::printf("reference: %.1f s, %.1f samples per pixel\n", reference_s, reference_spr);
 
   Sweep sweep(scene, o);
+  if (scene.filter_auto) base.filter = sweep.filters_linearly(scene.info.type) ? Filter::Linear : Filter::Exact;
   std::vector<Measured> rows;
   std::vector<std::unique_ptr<Variant>> variants;
   auto add_variant = [&](DenseVolume v, ValueMapping m, double gradient_scale) -> const Variant& {
@@ -314,6 +316,27 @@ void run_sweep(const SweepOptions& o) {
   for (unsigned b : {4u, 8u, 16u}) {
     rows.push_back(sweep.measure("block", std::to_string(b), native, b, base, &reference.image));
     rows.back().baseline = b == block;
+  }
+  // The filter rows: the product default (--filter auto) is linear where the device filters the
+  // format; these rows are the measurement behind that choice (RMSE within 1/255 of the oracle).
+  // At the scene's f and at the finest f of the sweep, where the sampling's own error is small
+  // and what is left is the filter's.
+  const double finest = *std::max_element(samplings.begin(), samplings.end());
+  std::printf("filter (f = %g, and %g):\n", base.sampling, finest);
+  for (const double f : {base.sampling, finest}) {
+    for (const Filter filter : {Filter::Exact, Filter::Linear}) {
+      if (filter == Filter::Linear && !sweep.filters_linearly(scene.info.type)) {
+        std::printf("  filter     linear: the device cannot filter %s images linearly\n",
+                    std::string(voxel_type_name(scene.info.type)).c_str());
+        continue;
+      }
+      RenderSettings s = base;
+      s.filter = filter;
+      s.sampling = f;
+      const std::string value = std::string(filter_name(filter)) + (f == base.sampling ? "" : " (f = " + number_text(f) + ")");
+      rows.push_back(sweep.measure("filter", value, native, block, s, &reference.image));
+      rows.back().baseline = filter == base.filter && f == base.sampling;
+    }
   }
   std::printf("pyramid level (f = %g per level voxel):\n", base.sampling);
   {
@@ -424,6 +447,7 @@ void run_sweep(const SweepOptions& o) {
       {"device", sweep.device()},
       {"image", {base.width, base.height}},
       {"ess", ess_mode_name(base.ess)},
+      {"filter", filter_name(base.filter)},
       {"block", block},
       {"sampling", base.sampling},
       {"ert", base.early_ray_termination},
@@ -459,7 +483,7 @@ void run_sweep(const SweepOptions& o) {
      << command << "`. Device: " << sweep.device() << ".\n\n";
   md << "Volume " << format_dims(scene.info.dims) << " " << voxel_type_name(scene.info.type) << ", table range ["
      << number_text(scene.lo) << ", " << number_text(scene.hi) << "]; image " << base.width << "x" << base.height
-     << "; ESS " << ess_mode_name(base.ess) << ", ERT " << (base.early_ray_termination ? "on" : "off") << " ("
+     << "; ESS " << ess_mode_name(base.ess) << ", filter " << filter_name(base.filter) << ", ERT " << (base.early_ray_termination ? "on" : "off") << " ("
      << number_text(base.ert_threshold) << "); scene effects: " << effects_label(scene_effects) << ".\n\n";
   std::snprintf(line, sizeof line,
                 "Reference: the CPU oracle in double precision at f = %g, native precision, level 0, with the scene's "

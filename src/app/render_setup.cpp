@@ -44,6 +44,11 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
   cmd.add_option("--ert", o.ert, "Early ray termination: on|off")->capture_default_str();
   cmd.add_option("--ert-threshold", o.ert_threshold, "Opacity at which rays stop")->capture_default_str();
   cmd.add_option("--ess", o.ess, "Empty-space skipping: none|block|chebyshev")->capture_default_str();
+  cmd.add_option("--filter", o.filter,
+                 "Volume interpolation: exact (trilinear in float, as the CPU oracle), linear (the device's "
+                 "filtering, faster, RMSE within 1/255 on the sweep volumes) or auto (linear where the device "
+                 "filters the volume's format)")
+      ->capture_default_str();
   cmd.add_option("--block", o.block,
                  "Block size B of the occupancy/distance maps: 4, 8 or 16 (default 4; for brick files the smallest "
                  "whose maps and block ranges take at most 5 % of the budget)");
@@ -110,9 +115,13 @@ uint64_t device_heap_bytes(const gpu::Context& context) {
 
 }  // namespace
 
-SceneRenderer::SceneRenderer(const Scene& scene, const gpu::ContextOptions& options)
+SceneRenderer::SceneRenderer(Scene& scene, const gpu::ContextOptions& options)
     : context(context_options_for(scene, options)), renderer(context), rays(scene.rays) {
   const auto t0 = std::chrono::steady_clock::now();
+  // The default filter: linear (sparsecast sweep's "filter" rows: within 1/255 of the oracle on
+  // the shared sweep volumes, and faster) where the device can; exact otherwise.
+  if (scene.filter_auto)
+    scene.settings.filter = renderer.filters_linearly(scene.info.type) ? Filter::Linear : Filter::Exact;
   block = scene.block;
   const bool want_sparse = scene.reader && scene.sparse;
   if (want_sparse && !context.has_sparse() && scene.sparse_required)
@@ -363,6 +372,8 @@ Scene load_scene(const SceneOptions& cli_options, const std::vector<std::string>
   if (o.ert != "on" && o.ert != "off") throw Error("--ert must be on or off");
   settings.early_ray_termination = o.ert == "on";
   settings.ess = parse_ess_mode(o.ess);
+  scene.filter_auto = o.filter == "auto";
+  settings.filter = scene.filter_auto ? Filter::Exact : parse_filter(o.filter);
   settings.effects = effects_from_options(o);
   validate(settings);
   scene.block_auto = o.block == 0;

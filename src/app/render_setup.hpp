@@ -20,7 +20,7 @@ namespace sparsecast::app {
 // Options shared by `render` and `bench`: what to draw and how.
 struct SceneOptions {
   std::string input, dims, type, spacing, range, tf, size = "512x512", view;
-  std::string eye, at, up, ert = "on", device = "auto", ess = "chebyshev";
+  std::string eye, at, up, ert = "on", device = "auto", ess = "chebyshev", filter = "auto";
   std::string residency = "auto", budget, max_image_bytes;
   double fov = 30.0, sampling = 1.0, ert_threshold = 0.99, ortho_height = 0.0;
   bool ortho = false;
@@ -55,6 +55,7 @@ struct Scene {
   RenderSettings settings;
   unsigned block = 4;        // dense volumes', and brick files' when given
   bool block_auto = true;    // not given: plan_stream chooses for brick files
+  bool filter_auto = true;   // --filter auto: SceneRenderer sets settings.filter for the device
   gpu::DevicePreference device = gpu::DevicePreference::Auto;
   // How the volume was described (--dims, --type, --spacing, --residency, --device as given,
   // empty when not): what a saved scene repeats so that it reads the same volume the same way.
@@ -68,7 +69,8 @@ Scene load_scene(const SceneOptions& o, const std::vector<std::string>& outputs)
 // transfer function: what `render` and `bench` both start from.
 struct SceneRenderer {
   // `options`: the device's extras (a viewer's presentation); the device itself is the scene's.
-  explicit SceneRenderer(const Scene& scene, const gpu::ContextOptions& options = {});
+  // --filter auto is resolved here: linear where the device filters the volume's format.
+  explicit SceneRenderer(Scene& scene, const gpu::ContextOptions& options = {});
   // Sparse brick files: (re)starts the streaming engine for the scene (its budget, camera, table,
   // image size), replacing the running one; the fields below describe the new plan.
   void start_stream(const Scene& scene);

@@ -214,8 +214,8 @@ json scene_json(const Scene& scene) {
   json camera = {{"eye", {c.eye.x, c.eye.y, c.eye.z}}, {"at", {c.at.x, c.at.y, c.at.z}},
                  {"up", {c.up.x, c.up.y, c.up.z}}, {"fov", c.fov_deg}, {"ortho", c.ortho}};
   if (c.ortho) camera["ortho_height"] = c.ortho_height;
-  json quality = {{"sampling", s.sampling}, {"ess", ess_mode_name(s.ess)}, {"ert", s.early_ray_termination},
-                  {"ert_threshold", s.ert_threshold}};
+  json quality = {{"sampling", s.sampling}, {"ess", ess_mode_name(s.ess)}, {"filter", filter_name(s.filter)},
+                  {"ert", s.early_ray_termination}, {"ert_threshold", s.ert_threshold}};
   if (!scene.block_auto) quality["block"] = scene.block;
   json residency = {{"mode", scene.residency_text}};
   if (scene.budget_bytes) residency["budget"] = std::to_string(scene.budget_bytes);
@@ -348,9 +348,10 @@ SceneOptions merge_scene_file(const SceneOptions& options) {
   };
   if (doc.contains("quality")) {
     const json& q = doc["quality"];
-    check_keys(q, where + ": quality", {"sampling", "ess", "block", "ert", "ert_threshold"});
+    check_keys(q, where + ": quality", {"sampling", "ess", "filter", "block", "ert", "ert_threshold"});
     take_number(q, "quality", "sampling", "--sampling", o.sampling);
     take_text(q, "quality", "ess", "--ess", o.ess);
+    take_text(q, "quality", "filter", "--filter", o.filter);
     if (q.contains("block")) {
       const double b = number(q["block"], "quality.block");
       if (b != 4 && b != 8 && b != 16) throw Error("quality.block must be 4, 8 or 16");

@@ -169,7 +169,7 @@ void chebyshev_distance_map(const std::vector<uint8_t>& occupancy, const Dims& m
   d.resize(n);
   static_assert(shader::kMaxDistance == 255);
   seed_distances(d.data(), occupancy.data(), n);
-  std::vector<uint8_t> padded(size_t(map[0]) + 2, uint8_t(shader::kMaxDistance));
+  std::vector<uint8_t> padded(size_t{map[0]} + 2, uint8_t(shader::kMaxDistance));
   sweep(d, map, +1, padded);
   sweep(d, map, -1, padded);
 }

@@ -22,6 +22,14 @@ const char* ess_mode_name(EssMode mode) {
   return "?";
 }
 
+Filter parse_filter(const std::string& text) {
+  if (text == "exact") return Filter::Exact;
+  if (text == "linear") return Filter::Linear;
+  throw Error("--filter must be exact, linear or auto (got '" + text + "')");
+}
+
+const char* filter_name(Filter filter) { return filter == Filter::Linear ? "linear" : "exact"; }
+
 void validate(const RenderSettings& s) {
   if (s.width == 0 || s.height == 0) throw Error("image size must be at least 1x1");
   if (s.width > 16384 || s.height > 16384) throw Error("image size is limited to 16384x16384");

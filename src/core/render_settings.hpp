@@ -12,6 +12,16 @@ enum class EssMode { None, Block, Chebyshev };
 EssMode parse_ess_mode(const std::string& text);  // "none", "block", "chebyshev"; throws Error
 const char* ess_mode_name(EssMode mode);
 
+// How the ray caster interpolates the volume. Exact: trilinear interpolation in float from eight
+// texel reads, as the CPU oracle does it (the same bits on every device). Linear: one filtered
+// read through a sampler (hardware trilinear; its weights may be fixed point, e.g. 8 bits on
+// lavapipe), faster and slightly different. Both keep empty-space skipping exact (a filtered
+// value lies between the footprint's texels). The command line's default is linear where the
+// device filters the volume's format (sparsecast sweep's "filter" rows measure the error).
+enum class Filter { Exact, Linear };
+Filter parse_filter(const std::string& text);  // "exact", "linear"; throws Error
+const char* filter_name(Filter filter);
+
 // Quality settings shared by the GPU renderer and the CPU oracle.
 struct RenderSettings {
   unsigned width = 512, height = 512;
@@ -19,6 +29,7 @@ struct RenderSettings {
   bool early_ray_termination = true;
   double ert_threshold = 0.99;  // rays stop once accumulated opacity reaches this
   EssMode ess = EssMode::None;
+  Filter filter = Filter::Exact;  // the oracle is always exact
   Effects effects;  // none by default
 };
 

@@ -34,8 +34,9 @@ void upload_3d(const gpu::Context& context, const gpu::Image& image, size_t texe
 // The volume images (dense, sparse and the coarse stand-in) are storage images read with
 // imageLoad: on lavapipe that is 1.9x the speed of texelFetch through a sampler, with the same
 // bits (../shared/docs/lavapipe-perf.md); storage images live in the GENERAL layout.
-inline constexpr VkImageUsageFlags kVolumeImageUsage = VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT |
-                                                       VK_IMAGE_USAGE_TRANSFER_SRC_BIT;
+// Sampled too: the linear filter reads them through a sampler (in GENERAL as well).
+inline constexpr VkImageUsageFlags kVolumeImageUsage = VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_SAMPLED_BIT |
+                                                       VK_IMAGE_USAGE_TRANSFER_DST_BIT | VK_IMAGE_USAGE_TRANSFER_SRC_BIT;
 inline constexpr VkImageLayout kVolumeImageLayout = VK_IMAGE_LAYOUT_GENERAL;
 
 // Layout transition of a whole colour image with the given memory dependency.

@@ -53,6 +53,14 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingLodMap
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingEffects
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingLut2D
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,  // kBindingVolumeSampled .. (the linear filter)
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+    VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
 };
 // The Morton order of raycast.comp's main() decodes three bits per axis.
 static_assert(shader::kRayCastLocalSizeX == 8 && shader::kRayCastLocalSizeY == 8);
@@ -61,7 +69,8 @@ static_assert(shader::kBindingCoarseVolume == 12 && shader::kBindingLodMap == 13
 static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingOutput == 2 && shader::kBindingCounters == 3 &&
               shader::kBindingSkipMap == 4 && shader::kBindingVolume1 == 5 &&
-              std::size(kRaycastBindings) == shader::kBindingLut2D + 1);
+              shader::kBindingVolumeSampled == 16 &&
+              std::size(kRaycastBindings) == shader::kBindingVolumeSampled + shader::kMaxVolumeImages);
 
 shader::vec4 v4(Vec3 v, double w = 0.0) { return {float(v.x), float(v.y), float(v.z), float(w)}; }
 
@@ -128,6 +137,8 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
   info.magFilter = info.minFilter = VK_FILTER_NEAREST;  // the occupancy pass's texelFetch (SkipMaps)
   info.addressModeU = info.addressModeV = info.addressModeW = VK_SAMPLER_ADDRESS_MODE_CLAMP_TO_EDGE;
   gpu::check_vk(vkCreateSampler(context_.device(), &info, nullptr, &sampler_), "vkCreateSampler");
+  info.magFilter = info.minFilter = VK_FILTER_LINEAR;  // the linear filter (Filter::Linear)
+  gpu::check_vk(vkCreateSampler(context_.device(), &info, nullptr, &linear_sampler_), "vkCreateSampler");
   lut_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_2D, VK_FORMAT_R32G32B32A32_SFLOAT,
                                       VkExtent3D{shader::kLutSize, 1, 1},
                                       VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
@@ -145,6 +156,12 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
   maps_ = std::make_unique<SkipMaps>(context_, sampler_);
 }
 
+bool VolumeRenderer::filters_linearly(VoxelType type) const {
+  VkFormatProperties props{};
+  vkGetPhysicalDeviceFormatProperties(context_.physical_device(), texture_format(type), &props);
+  return (props.optimalTilingFeatures & VK_FORMAT_FEATURE_SAMPLED_IMAGE_FILTER_LINEAR_BIT) != 0;
+}
+
 void VolumeRenderer::set_map_builder(MapBuilder builder) {
   if (maps_->ready()) throw Error("internal error: the map builder is chosen before a volume is uploaded");
   maps_ = std::make_unique<SkipMaps>(context_, sampler_, builder);
@@ -156,6 +173,7 @@ VolumeRenderer::~VolumeRenderer() {
   pipelines_.clear();
   maps_.reset();
   if (sampler_) vkDestroySampler(context_.device(), sampler_, nullptr);
+  if (linear_sampler_) vkDestroySampler(context_.device(), linear_sampler_, nullptr);
 }
 
 void VolumeRenderer::upload_volume(const DenseVolume& input, const ValueMapping& mapping,
@@ -392,6 +410,9 @@ gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess) const {
   for (uint32_t k = 1; k < shader::kMaxVolumeImages; ++k)
     p.storage_image(shader::kBindingVolume1 + k - 1, volume_view(k < volume_images() ? k : 0));
   // Multi-resolution bindings; without a stand-in they repeat valid images and are never read.
+  for (uint32_t k = 0; k < shader::kMaxVolumeImages; ++k)
+    p.sampled_image(shader::kBindingVolumeSampled + k, volume_view(k < volume_images() ? k : 0), linear_sampler_,
+                    render_detail::kVolumeImageLayout);
   p.storage_image(shader::kBindingCoarseVolume, coarse_image_ ? coarse_image_->view() : volume_view(0));
   p.storage_image(shader::kBindingLodMap, lod_image_ ? lod_image_->view() : maps_->occupancy().view());
   // Block ESS reads the occupancy map, Chebyshev ESS the distance map; without skipping the
@@ -408,7 +429,7 @@ VolumeRenderer::PipelineKey VolumeRenderer::pipeline_key(bool count_samples, con
                                                          bool multires) const {
   const Effects& e = s.effects;
   return {count_samples, s.early_ray_termination, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
-          without_effect_code_, images, multires};
+          without_effect_code_, images, multires, s.filter};
 }
 
 std::unique_ptr<gpu::ComputePipeline> VolumeRenderer::make_pipeline(bool count_samples, const RenderSettings& s,
@@ -423,7 +444,8 @@ std::unique_ptr<gpu::ComputePipeline> VolumeRenderer::make_pipeline(bool count_s
       {shader::kSpecShading, e.shading ? 1u : 0u},
       {shader::kSpecGradientOpacity, e.gradient_opacity ? 1u : 0u},
       {shader::kSpecJitter, e.jitter ? 1u : 0u},
-      {shader::kSpecTransfer2D, e.transfer_2d ? 1u : 0u}};
+      {shader::kSpecTransfer2D, e.transfer_2d ? 1u : 0u},
+      {shader::kSpecFilter, s.filter == Filter::Linear ? shader::kFilterLinear : shader::kFilterExact}};
   // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
   const std::span<const uint32_t> spirv = without_effect_code_ ? words(raycast_noeffects_spv) : words(raycast_spv);
   return std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,
@@ -485,6 +507,9 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
     throw Error("internal error: the sparse volume was uploaded for an apron of " + std::to_string(sparse_apron_) +
                 " voxel(s), but the effects read " + std::to_string(s.effects.apron_voxels()));
   if (without_effect_code_ && s.effects.any()) throw Error("internal error: effects asked of the build without them");
+  if (s.filter == Filter::Linear && !filters_linearly(info_.type))
+    throw Error("the Vulkan device '" + context_.device_name() + "' cannot filter " +
+                std::string(voxel_type_name(info_.type)) + " images linearly: use --filter exact");
   shader::RayCastParams p = make_raycast_params(info_, rays, mapping_, s, grid_.block);
   p.image_size.z = sparse() ? split_.slab_depth : 0u;
   if (s.effects.any()) *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping_, s.effects);

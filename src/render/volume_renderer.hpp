@@ -188,6 +188,8 @@ class VolumeRenderer {
   // `coarse_summary_block` for the stand-in) and the LOD map; for budgets that must cover everything.
   static uint64_t overhead_bytes(const Dims& dims, unsigned block_size, bool multires, const Dims& coarse_dims,
                                  unsigned summary_block = 4, unsigned coarse_summary_block = 4);
+  // Whether the device filters the images of a volume of this type linearly (Filter::Linear).
+  bool filters_linearly(VoxelType type) const;
   // Where the skip maps are built (SkipMaps; Auto: the host on a CPU device). Before a volume.
   void set_map_builder(MapBuilder builder);
   bool maps_built_on_host() const { return maps_->builds_on_host(); }
@@ -198,7 +200,7 @@ class VolumeRenderer {
   void upload_lut(const std::vector<float>& lut);
   // count samples, ERT, ESS, shading, gradient opacity, jitter, 2D transfer function, build
   // without effect code
-  using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool, bool, uint32_t, bool>;
+  using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool, bool, uint32_t, bool, Filter>;
   const gpu::ComputePipeline& raycast_pipeline(bool count_samples, const RenderSettings& s);
   PipelineKey pipeline_key(bool count_samples, const RenderSettings& s, uint32_t images, bool multires) const;
   std::unique_ptr<gpu::ComputePipeline> make_pipeline(bool count_samples, const RenderSettings& s, uint32_t images,
@@ -265,7 +267,8 @@ class VolumeRenderer {
   void count_uncovered();  // from block_ranges_, before they go to the GPU
   std::unique_ptr<gpu::Image> output_;
   std::unique_ptr<gpu::Buffer> readback_;
-  VkSampler sampler_ = VK_NULL_HANDLE;
+  VkSampler sampler_ = VK_NULL_HANDLE;         // nearest (the device map builder's occupancy pass)
+  VkSampler linear_sampler_ = VK_NULL_HANDLE;  // Filter::Linear's reads of the volume
   std::map<PipelineKey, std::unique_ptr<gpu::ComputePipeline>> pipelines_;
 };
 
