@@ -140,6 +140,9 @@ PanelEdits draw_panel(PanelState& s) {
       if (s.sparse && ess == 0) s.message = "a sparse volume needs skipping (block or chebyshev)";
       else rs.ess = EssMode(ess), edits.settings = true;
     }
+    int filter = int(rs.filter);
+    const char* filters[] = {"exact", "linear"};
+    if (ImGui::Combo("filter", &filter, filters, 2)) rs.filter = Filter(filter), edits.settings = true;
     float sampling = float(rs.sampling);
     if (ImGui::SliderFloat("sampling", &sampling, 0.25f, 4.0f, "%.2f")) rs.sampling = sampling, edits.settings = true;
     edits.settings |= ImGui::Checkbox("early ray termination", &rs.early_ray_termination);
