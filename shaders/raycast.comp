@@ -16,6 +16,7 @@ layout(constant_id = kSpecEmptySpaceSkipping) const bool kEmptySpaceSkipping = f
 layout(constant_id = kSpecVolumeImages) const uint kVolumeImages = 1;
 layout(constant_id = kSpecMultiResolution) const bool kMultiResolution = false;
 layout(constant_id = kSpecFilter) const uint kFilter = kFilterExact;
+layout(constant_id = kSpecAnisotropic) const bool kAnisotropic = false;
 #ifndef SPARSECAST_NO_EFFECTS
 layout(constant_id = kSpecShading) const bool kShading = false;
 layout(constant_id = kSpecGradientOpacity) const bool kGradientOpacity = false;
@@ -52,6 +53,7 @@ layout(set = 0, binding = kBindingOutput, rgba32f) uniform writeonly image2D out
 layout(std430, set = 0, binding = kBindingCounters) buffer CounterBuffer { uint counters[]; };
 // The maps too are storage images (R8_UINT, in GENERAL, as the passes that build them write them).
 layout(set = 0, binding = kBindingSkipMap, r8ui) uniform readonly uimage3D skipMap;
+layout(set = 0, binding = kBindingOctantMap, rg32ui) uniform readonly uimage3D octantMap;
 layout(std430, set = 0, binding = kBindingEffects) readonly buffer EffectBuffer { EffectParams effects; };
 layout(std430, set = 0, binding = kBindingLut2D) readonly buffer Lut2DBuffer { vec4 lut2d[]; };
 
@@ -94,6 +96,10 @@ void main() {
     const float blockSize = params.eye.w;
     const vec3 stepInBlocks = seg.step / blockSize;  // Eqn 6: delta u_M = (d / B) delta t
     const ivec3 mapMax = imageSize(skipMap) - 1;
+    // Anisotropic: the ray's octant (a zero step counts as positive) picks one byte of the
+    // octant map's 8: word octant / 4, byte octant % 4.
+    const uint octant = (seg.step.x < 0.0 ? 1u : 0u) | (seg.step.y < 0.0 ? 2u : 0u) | (seg.step.z < 0.0 ? 4u : 0u);
+    const uint octantWord = octant >> 2u, octantShift = 8u * (octant & 3u);
     // The map is read at every block the ray enters: a block with D > 0 is skipped at once, so
     // every sample taken lies (by blockOf, the same lookup the occupancy test trusts) in an
     // occupied block. That matters for sparse residency: only occupied blocks' apron ranges are
@@ -108,10 +114,12 @@ void main() {
       if (kEmptySpaceSkipping) {
         const ivec3 cell = blockOf(u, blockSize, mapMax);
         if (any(notEqual(cell, sampledCell))) {
-          const uint distance = imageLoad(skipMap, cell).r;
+          const uint distance = kAnisotropic ? (imageLoad(octantMap, cell)[octantWord] >> octantShift) & 255u
+                                             : imageLoad(skipMap, cell).r;
           if (kCountSamples) ++mapSamples;
           if (distance > 0u) {
-            const uint skip = chebyshevSkip(seg, i, u / blockSize, cell, stepInBlocks, distance, blockSize, mapMax);
+            const uint skip = chebyshevSkip(seg, i, u / blockSize, cell, stepInBlocks, distance, blockSize, mapMax,
+                                            kAnisotropic);
             if (kCountSamples) skippedSamples += skip;
             i += skip;
             continue;

@@ -225,8 +225,13 @@ bool insideCube(RaySegment seg, uint index, float blockSize, ivec3 mapMax, ivec3
   return all(greaterThanEqual(b, lo)) && all(lessThanEqual(b, hi));
 }
 
+// Anisotropic (octant maps): D counts only the blocks ahead of the ray on every axis, so the
+// empty region is the box of D blocks from the cell towards the ray's octant, [c, c + D - 1]
+// along axes the ray goes up (and those it does not move along) and [c - D + 1, c] along those
+// it goes down. The ray leaves that box through the same far faces as the cube, so the estimate
+// is the same formula; the correction checks against the box.
 uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, ivec3 cell, vec3 stepInBlocks,
-                   uint distance, float blockSize, ivec3 mapMax) {
+                   uint distance, float blockSize, ivec3 mapMax, bool anisotropic) {
   const uint remaining = seg.sampleCount - i;
   const vec3 r = floor(uBlocks) - uBlocks;
   const float d = float(distance);
@@ -239,7 +244,12 @@ uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, ivec3 cell, vec3 stepIn
   }
   const float rounded = ceil(steps);
   uint skip = rounded < float(remaining) ? max(uint(rounded), 1u) : remaining;
-  const ivec3 lo = cell - int(distance - 1u), hi = cell + int(distance - 1u);
+  ivec3 lo = cell - int(distance - 1u), hi = cell + int(distance - 1u);
+  if (anisotropic) {
+    const bvec3 down = lessThan(seg.step, vec3(0.0));
+    lo = mix(cell, lo, down);
+    hi = mix(hi, cell, down);
+  }
   for (int k = 0; k < 4 && skip > 1u && !insideCube(seg, i + skip - 1u, blockSize, mapMax, lo, hi); ++k)
     --skip;
   return skip;

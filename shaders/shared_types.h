@@ -50,6 +50,9 @@ SC_CONST kBindingLut2D = 15;
 // The volume images again, as sampled images with a linear, clamp-to-edge sampler, for the
 // linear filter (kSpecFilter): image k of a split volume at kBindingVolumeSampled + k.
 SC_CONST kBindingVolumeSampled = 16;  // .. 23
+// Anisotropic skipping (kSpecAnisotropic): per block 8 bytes, the distance map of each ray
+// octant (byte o: bit j of o set = the ray goes towards -j), an RG32_UINT storage image.
+SC_CONST kBindingOctantMap = 24;
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
@@ -65,6 +68,7 @@ SC_CONST kSpecGradientOpacity = 6;     // bool: opacity times a table over gradi
 SC_CONST kSpecJitter = 7;              // bool: per-pixel random offset of the first sample
 SC_CONST kSpecTransfer2D = 8;          // bool: colour and opacity from a value x gradient-magnitude table
 SC_CONST kSpecFilter = 9;              // uint: kFilterExact or kFilterLinear (core Filter)
+SC_CONST kSpecAnisotropic = 10;        // bool: skipping reads the octant map (kBindingOctantMap)
 SC_CONST kFilterExact = 0;
 SC_CONST kFilterLinear = 1;
 

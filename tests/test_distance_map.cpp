@@ -52,6 +52,51 @@ TEST(DistanceMap, SingleOccupiedBlockAtEveryCornerAndDistancesBeyond255) {
   }
 }
 
+// The octant maps' definition, by brute force: octant o counts occupied blocks q with q_j - b_j
+// of sign 0 or o_j (bit j of o set: negative) on every axis.
+std::vector<uint8_t> octant_brute_force(const std::vector<uint8_t>& occ, const Dims& map) {
+  const int nx = int(map[0]), ny = int(map[1]), nz = int(map[2]);
+  std::vector<uint8_t> out(8 * occ.size(), 255);
+  for (int z = 0; z < nz; ++z)
+    for (int y = 0; y < ny; ++y)
+      for (int x = 0; x < nx; ++x) {
+        const size_t i = (size_t(z) * ny + y) * nx + x;
+        for (int o = 0; o < 8; ++o) {
+          int best = 255;
+          for (int qz = 0; qz < nz; ++qz)
+            for (int qy = 0; qy < ny; ++qy)
+              for (int qx = 0; qx < nx; ++qx) {
+                if (occ[(size_t(qz) * ny + qy) * nx + qx] != 0) continue;
+                const int d[3] = {qx - x, qy - y, qz - z};
+                bool inside = true;
+                for (int j = 0; j < 3; ++j) inside = inside && (d[j] == 0 || ((o >> j) & 1 ? d[j] < 0 : d[j] > 0));
+                if (inside) best = std::min(best, std::max({std::abs(d[0]), std::abs(d[1]), std::abs(d[2])}));
+              }
+          out[8 * i + o] = uint8_t(best);
+        }
+      }
+  return out;
+}
+
+TEST(DistanceMap, OctantMapsEqualBruteForceAndTheirMinimumIsTheChebyshevMap) {
+  struct Case { Dims map; double p; };
+  const Case cases[] = {{{17, 13, 11}, 0.01}, {{9, 30, 7}, 0.02}, {{1, 1, 1}, 1.0}, {{1, 1, 1}, 0.0},
+                        {{12, 12, 12}, 0.0}, {{5, 5, 5}, 1.0}, {{1, 23, 1}, 0.05}, {{20, 1, 3}, 0.05},
+                        {{14, 14, 14}, 0.2}};
+  uint32_t seed = 100;
+  for (const auto& c : cases) {
+    for (int repeat = 0; repeat < 2; ++repeat, ++seed) {
+      const auto occ = random_occupancy(c.map, c.p, seed);
+      std::vector<uint8_t> octants;
+      octant_distance_maps(occ, c.map, octants);
+      ASSERT_EQ(octants, octant_brute_force(occ, c.map)) << c.map[0] << "x" << c.map[1] << "x" << c.map[2] << " seed " << seed;
+      const auto iso = chebyshev_distance_map(occ, c.map);
+      for (size_t i = 0; i < iso.size(); ++i)
+        ASSERT_EQ(iso[i], *std::min_element(octants.begin() + 8 * i, octants.begin() + 8 * i + 8)) << i;
+    }
+  }
+}
+
 TEST(DistanceMap, ParallelOccupancyEqualsTheSerialTwin) {
   std::mt19937 rng(5);
   std::vector<uint32_t> ranges(200000);

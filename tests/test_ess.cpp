@@ -38,21 +38,23 @@ void expect_exact(const Scene& sc, const std::string& name, bool check_oracle = 
   VolumeRenderer renderer(shared_context());
   renderer.upload_volume(sc.volume, mapping, sc.block);
   renderer.set_lut(lut);
-  ModeRun runs[3];
-  const EssMode modes[3] = {EssMode::None, EssMode::Block, EssMode::Chebyshev};
-  for (int m = 0; m < 3; ++m) {
+  ModeRun runs[4];
+  const EssMode modes[4] = {EssMode::None, EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic};
+  for (int m = 0; m < 4; ++m) {
     RenderSettings s = sc.settings;
     s.ess = modes[m];
     runs[m].image = renderer.render(sc.rays, s);
     runs[m].counters = renderer.count(sc.rays, s);
   }
   const size_t bytes = runs[0].image.pixels.size() * sizeof(float);
-  EXPECT_EQ(std::memcmp(runs[0].image.pixels.data(), runs[1].image.pixels.data(), bytes), 0)
-      << name << ": block ESS changed the image (max 8-bit diff "
-      << max_diff_8bit(runs[0].image, runs[1].image) << ")";
-  EXPECT_EQ(std::memcmp(runs[0].image.pixels.data(), runs[2].image.pixels.data(), bytes), 0)
-      << name << ": Chebyshev ESS changed the image (max 8-bit diff "
-      << max_diff_8bit(runs[0].image, runs[2].image) << ")";
+  for (int m = 1; m < 4; ++m)
+    EXPECT_EQ(std::memcmp(runs[0].image.pixels.data(), runs[m].image.pixels.data(), bytes), 0)
+        << name << ": " << ess_mode_name(modes[m]) << " ESS changed the image (max 8-bit diff "
+        << max_diff_8bit(runs[0].image, runs[m].image) << ")";
+  // Anisotropic boxes contain the cubes' blocks ahead of the ray: it enters sampling at the same
+  // samples, with at most as many map reads.
+  EXPECT_EQ(runs[3].counters.volume_samples, runs[2].counters.volume_samples) << name;
+  EXPECT_LE(runs[3].counters.map_samples, runs[2].counters.map_samples) << name;
   const auto& none = runs[0].counters;
   const auto& block = runs[1].counters;
   const auto& cheb = runs[2].counters;

@@ -114,7 +114,7 @@ TEST_P(Golden, TheExactModeReproducesTheCommittedImage) {
 INSTANTIATE_TEST_SUITE_P(
     Modes, Golden,
     ::testing::Values(GoldenCase{"none", EssMode::None}, GoldenCase{"block", EssMode::Block},
-                      GoldenCase{"chebyshev", EssMode::Chebyshev},
+                      GoldenCase{"chebyshev", EssMode::Chebyshev}, GoldenCase{"anisotropic", EssMode::Anisotropic},
                       GoldenCase{"chebyshev_shading", EssMode::Chebyshev, true},
                       GoldenCase{"chebyshev_gradient_opacity", EssMode::Chebyshev, false, true},
                       GoldenCase{"chebyshev_jitter", EssMode::Chebyshev, false, false, true},

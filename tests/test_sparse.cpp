@@ -102,7 +102,7 @@ TEST_F(Sparse, RendersTheSamePixelsAsTheDenseUploadForEveryType) {
       sparse.set_lut(lut);
       EXPECT_EQ(stats.bricks_bound, count(needed));
       EXPECT_EQ(sparse.resident_bytes(), count(needed) * sparse.page_bytes());
-      for (EssMode ess : {EssMode::Block, EssMode::Chebyshev}) {
+      for (EssMode ess : {EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic}) {
         const ImageRGBA a = render(dense, v, ess), b = render(sparse, v, ess);
         EXPECT_EQ(a.pixels, b.pixels) << voxel_type_name(type) << " B=" << block << " ess=" << int(ess)
                                       << (stats.direct ? " direct" : " copy");
@@ -405,6 +405,6 @@ TEST_F(Sparse, ASecondBrickFileOnTheSameRendererRendersAsAFreshOne) {
   reused.set_lut(lb);
   fresh.upload_sparse(rb, 0, mb, 4, nb);
   fresh.set_lut(lb);
-  for (EssMode ess : {EssMode::Block, EssMode::Chebyshev})
+  for (EssMode ess : {EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic})
     EXPECT_EQ(render(reused, b, ess).pixels, render(fresh, b, ess).pixels) << int(ess);
 }

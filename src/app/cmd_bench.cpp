@@ -49,17 +49,18 @@ void run_bench(const BenchOptions& o) {
       {"occupied_block_fraction", occupied_blocks},
       {"distance_map_ms", maps.distance_ms},
       {"occupancy_map_ms", maps.occupancy_ms},
+      {"filter", filter_name(scene.settings.filter)},
       {"runs", nlohmann::json::array()},
   };
-  std::printf("%-28s %5s %9s %9s %11s %13s %15s %9s %9s\n", "volume", "ERT", "occ vox%", "occ blk%",
-              "none ms", "block ms (x)", "cheb ms (x)", "spr none", "spr cheb");
+  std::printf("%-28s %5s %9s %9s %11s %13s %15s %15s %9s %9s\n", "volume", "ERT", "occ vox%", "occ blk%",
+              "none ms", "block ms (x)", "cheb ms (x)", "aniso ms (x)", "spr none", "spr cheb");
   for (bool ert : {false, true}) {
     RenderSettings s = scene.settings;
     s.early_ray_termination = ert;
     double baseline_ms = 0;
     ImageRGBA baseline;
     nlohmann::json row;
-    for (EssMode mode : {EssMode::None, EssMode::Block, EssMode::Chebyshev}) {
+    for (EssMode mode : {EssMode::None, EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic}) {
       s.ess = mode;
       const ImageRGBA image = renderer.render(gpu.rays, s);
       const auto ms = renderer.time_frames(gpu.rays, s, o.frames);
@@ -88,16 +89,19 @@ void run_bench(const BenchOptions& o) {
     row["ert"] = ert;
     result["runs"].push_back(row);
     const std::string name = o.label.empty() ? scene.input.substr(scene.input.rfind('/') + 1) : o.label;
-    std::printf("%-28.28s %5s %9.3f %9.3f %11.1f %7.1f (%4.1fx) %8.1f (%4.1fx) %9.1f %9.1f\n",
+    std::printf("%-28.28s %5s %9.3f %9.3f %11.1f %7.1f (%4.1fx) %8.1f (%4.1fx) %8.1f (%4.1fx) %9.1f %9.1f\n",
                 name.c_str(), ert ? "on" : "off", 100 * occupied_voxels, 100 * occupied_blocks,
                 baseline_ms, row["block"]["frame_ms_median"].get<double>(),
                 row["block"]["speedup"].get<double>(), row["chebyshev"]["frame_ms_median"].get<double>(),
-                row["chebyshev"]["speedup"].get<double>(), row["none"]["samples_per_ray"].get<double>(),
+                row["chebyshev"]["speedup"].get<double>(), row["anisotropic"]["frame_ms_median"].get<double>(),
+                row["anisotropic"]["speedup"].get<double>(), row["none"]["samples_per_ray"].get<double>(),
                 row["chebyshev"]["samples_per_ray"].get<double>());
   }
-  std::printf("distance map %ux%ux%u blocks: %.2f ms (occupancy pass %.2f ms)\n",
+  std::printf("distance map %ux%ux%u blocks: %.2f ms (occupancy %.2f ms; octant maps %.2f ms; maps built on the %s)\n",
               renderer.grid().map[0], renderer.grid().map[1], renderer.grid().map[2],
-              maps.distance_ms, maps.occupancy_ms);
+              maps.distance_ms, maps.occupancy_ms, renderer.octant_build_ms(),
+              renderer.maps_built_on_host() ? "host" : "device");
+  result["octant_maps_ms"] = renderer.octant_build_ms();
   if (!o.json.empty()) write_text_file(o.json, result.dump(2) + "\n");
 }
 

@@ -52,6 +52,15 @@ void relax_row(uint8_t* __restrict row, const uint8_t* __restrict col, int n) {
   }
 }
 
+// The same with the x offsets 0 and -s only (an octant's mask).
+void relax_row_one_sided(uint8_t* __restrict row, const uint8_t* __restrict col, int n, int s) {
+  const uint8_t* behind = col + 1 - s;  // behind[x] = col(x - s)
+  for (int x = 0; x < n; ++x) {
+    const uint8_t m = std::min(col[x + 1], behind[x]);
+    row[x] = std::min(row[x], uint8_t(m + (m != 255)));
+  }
+}
+
 // The in-row term of a sweep, D(x) = min(D(x), D(x - s) + 1) along the row, as a prefix
 // minimum without a carried +1: forward D(x) = x + min over x' <= x of (D(x') - x'), backward
 // D(x) = min over x' >= x of (D(x') + x') - x. The int16 lanes hold D - x' in [-4095, 255] and
@@ -114,32 +123,39 @@ void scan_row(uint8_t* row, int n, int s) {
 void scan_row(uint8_t* row, int n, int s) { scan_row_scalar(row, n, s); }
 #endif
 
-// One raster sweep of the chamfer distance transform with the 3x3x3 half mask of direction s
-// (+1: z, y, x ascending, the 13 neighbours that come before a block in that order; -1: the
-// mirror): D(b) = min(D(b), 1 + min over those neighbours), saturating at 255. Per row, the
-// 12 neighbours in the previous plane and the previous row are final before the row starts, so
-// their minimum is taken with whole-row loops that the compiler vectorises (uint8 min); only
-// the in-row term D(x - s) + 1 is a sequential scan (one min and one add per block).
-void sweep(std::vector<uint8_t>& d, const Dims& map, int s, std::vector<uint8_t>& padded) {
+// One raster sweep over the grid in direction s (per axis +1: ascending, -1: descending; z, then
+// y, then x), relaxing each block against the neighbours that come before it in that order:
+// D(b) = min(D(b), 1 + min over them), saturating at 255. Two-sided (the chamfer's 3x3x3 half
+// mask, 13 neighbours): the previous plane's 3x3 around b, the previous row's 3 and the
+// previous block. One-sided (an octant's 2x2x2 mask, 7 neighbours): only offsets 0 or -s per
+// axis. Per row, the neighbours in the previous plane and the previous row are final before
+// the row starts, so their minimum is taken with whole-row loops that the compiler vectorises
+// (uint8 min); only the in-row term D(x - s) + 1 is a sequential scan (scan_row).
+void sweep(std::vector<uint8_t>& d, const Dims& map, const int s[3], bool one_sided, std::vector<uint8_t>& padded) {
   const int nx = int(map[0]), ny = int(map[1]), nz = int(map[2]);
   const size_t plane = size_t(nx) * ny;
   uint8_t* col = padded.data() + 1;  // padded[0] and padded[nx + 1] stay 255
   for (int k = 0; k < nz; ++k) {
-    const int z = s > 0 ? k : nz - 1 - k;
-    const int zp = z - s;  // the previous plane in sweep order
+    const int z = s[2] > 0 ? k : nz - 1 - k;
+    const int zp = z - s[2];  // the previous plane in sweep order
     for (int j = 0; j < ny; ++j) {
-      const int y = s > 0 ? j : ny - 1 - j;
+      const int y = s[1] > 0 ? j : ny - 1 - j;
       uint8_t* row = d.data() + size_t(z) * plane + size_t(y) * nx;
-      // col(x) = min over the previous plane's rows y - 1 .. y + 1 and this plane's previous row.
+      // col(x) = min over the previous plane's rows (y - 1 .. y + 1, or y and y - s) and this
+      // plane's previous row.
       std::fill(col, col + nx, uint8_t(shader::kMaxDistance));
       if (zp >= 0 && zp < nz) {
-        for (int yy = std::max(y - 1, 0); yy <= std::min(y + 1, ny - 1); ++yy)
+        const int y0 = one_sided ? std::min(y, y - s[1]) : y - 1, y1 = one_sided ? std::max(y, y - s[1]) : y + 1;
+        for (int yy = std::max(y0, 0); yy <= std::min(y1, ny - 1); ++yy)
           min_into(col, d.data() + size_t(zp) * plane + size_t(yy) * nx, nx);
       }
-      if (y - s >= 0 && y - s < ny) min_into(col, row - ptrdiff_t(s) * nx, nx);
-      // The x offsets -1, 0, +1 of those 12 neighbours.
-      relax_row(row, padded.data(), nx);
-      scan_row(row, nx, s);  // the in-row neighbour
+      if (y - s[1] >= 0 && y - s[1] < ny) min_into(col, row - ptrdiff_t(s[1]) * nx, nx);
+      // The x offsets of those neighbours: -1, 0, +1, or 0 and -s.
+      if (one_sided)
+        relax_row_one_sided(row, padded.data(), nx, s[0]);
+      else
+        relax_row(row, padded.data(), nx);
+      scan_row(row, nx, s[0]);  // the in-row neighbour
     }
   }
 }
@@ -170,14 +186,36 @@ void chebyshev_distance_map(const std::vector<uint8_t>& occupancy, const Dims& m
   static_assert(shader::kMaxDistance == 255);
   seed_distances(d.data(), occupancy.data(), n);
   std::vector<uint8_t> padded(size_t{map[0]} + 2, uint8_t(shader::kMaxDistance));
-  sweep(d, map, +1, padded);
-  sweep(d, map, -1, padded);
+  const int forward[3] = {1, 1, 1}, backward[3] = {-1, -1, -1};
+  sweep(d, map, forward, false, padded);
+  sweep(d, map, backward, false, padded);
 }
 
 std::vector<uint8_t> chebyshev_distance_map(const std::vector<uint8_t>& occupancy, const Dims& map) {
   std::vector<uint8_t> d;
   chebyshev_distance_map(occupancy, map, d);
   return d;
+}
+
+// Octant o (ray direction signs, bit j set: negative along axis j): D_o(b) = min over occupied
+// q with q_j - b_j of sign 0 or o_j on every axis of max_j |q_j - b_j|. Exact by one sweep: the
+// recurrence D_o(b) = 0 if occupied, else 1 + min over e in {0, 1}^3 \ 0 of D_o(b + o e) holds
+// because every such q other than b is one step nearer to b + o e for e_j = [q_j != b_j] (the
+// axes at the maximum lose one, the others stay within it), and b + o e's octant lies in b's;
+// a sweep in direction -o visits each b + o e before b.
+void octant_distance_maps(const std::vector<uint8_t>& occupancy, const Dims& map, std::vector<uint8_t>& out) {
+  const size_t n = size_t(map[0]) * map[1] * map[2];
+  if (occupancy.size() != n) throw Error("internal error: occupancy map of the wrong size");
+  if (map[0] > 4096) throw Error("internal error: distance-map rows are at most 4096 blocks");
+  out.resize(8 * n);
+  tbb::parallel_for(0, 8, [&](int octant) {
+    std::vector<uint8_t> d(n), padded(size_t{map[0]} + 2, uint8_t(shader::kMaxDistance));
+    seed_distances(d.data(), occupancy.data(), n);
+    const int s[3] = {octant & 1 ? 1 : -1, octant & 2 ? 1 : -1, octant & 4 ? 1 : -1};  // -o
+    sweep(d, map, s, true, padded);
+    uint8_t* o = out.data() + octant;
+    for (size_t i = 0; i < n; ++i) o[8 * i] = d[i];
+  });
 }
 
 }  // namespace sparsecast

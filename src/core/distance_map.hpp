@@ -22,4 +22,11 @@ std::vector<uint8_t> chebyshev_distance_map(const std::vector<uint8_t>& occupanc
 // The same into `out` (resized; a kept buffer saves the page faults of a fresh one per build).
 void chebyshev_distance_map(const std::vector<uint8_t>& occupancy, const Dims& map, std::vector<uint8_t>& out);
 
+// Anisotropic maps (Deakin and Knackstedt's 2020 follow-up, per octant): for each of the 8 ray
+// octants o (bit j of o set: the ray goes towards -j), the Chebyshev distance to the nearest
+// occupied block in that octant of each block (its own block and those ahead of it along every
+// axis), clamped at 255. A ray going into octant o skips the box of D_o blocks ahead of it.
+// `out` holds 8 bytes per block, block i's octant o at 8 i + o.
+void octant_distance_maps(const std::vector<uint8_t>& occupancy, const Dims& map, std::vector<uint8_t>& out);
+
 }  // namespace sparsecast

@@ -10,7 +10,8 @@ EssMode parse_ess_mode(const std::string& text) {
   if (text == "none") return EssMode::None;
   if (text == "block") return EssMode::Block;
   if (text == "chebyshev") return EssMode::Chebyshev;
-  throw Error("--ess must be none, block or chebyshev (got '" + text + "')");
+  if (text == "anisotropic") return EssMode::Anisotropic;
+  throw Error("--ess must be none, block, chebyshev or anisotropic (got '" + text + "')");
 }
 
 const char* ess_mode_name(EssMode mode) {
@@ -18,6 +19,7 @@ const char* ess_mode_name(EssMode mode) {
     case EssMode::None: return "none";
     case EssMode::Block: return "block";
     case EssMode::Chebyshev: return "chebyshev";
+    case EssMode::Anisotropic: return "anisotropic";
   }
   return "?";
 }

@@ -6,10 +6,11 @@
 
 namespace sparsecast {
 
-// Empty-space skipping: none, block (Eqns 6-8, one block per occupancy-map sample) or
-// Chebyshev (Eqns 9-11, many blocks per distance-map sample).
-enum class EssMode { None, Block, Chebyshev };
-EssMode parse_ess_mode(const std::string& text);  // "none", "block", "chebyshev"; throws Error
+// Empty-space skipping: none, block (Eqns 6-8, one block per occupancy-map sample), Chebyshev
+// (Eqns 9-11, many blocks per distance-map sample) or anisotropic (the same skip over a
+// per-octant distance map: only the blocks ahead of the ray count, so the boxes are larger).
+enum class EssMode { None, Block, Chebyshev, Anisotropic };
+EssMode parse_ess_mode(const std::string& text);  // "none", "block", "chebyshev", "anisotropic"; throws Error
 const char* ess_mode_name(EssMode mode);
 
 // How the ray caster interpolates the volume. Exact: trilinear interpolation in float from eight

@@ -60,6 +60,8 @@ void SkipMaps::reset(const BlockGrid& grid, const std::vector<uint32_t>& ranges)
                                               VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
     }
   }
+  octants_stand_in_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32G32_UINT, VkExtent3D{1, 1, 1},
+                                                   VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
   update_ranges(ranges);
   // The maps start cleared (0: occupied, distance 0, until the first build). On the host
   // builder, the buffers are touched here once, so that fresh memory's page faults (on lavapipe
@@ -72,7 +74,7 @@ void SkipMaps::reset(const BlockGrid& grid, const std::vector<uint32_t>& ranges)
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     const VkClearColorValue zero{};
     const VkImageSubresourceRange all{VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
-    for (const auto* image : {occupancy_.get(), distance_.get(), scratch_.get()}) {
+    for (const auto* image : {occupancy_.get(), distance_.get(), scratch_.get(), octants_stand_in_.get()}) {
       if (!image) continue;
       image->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
       vkCmdClearColorImage(cmd, image->handle(), VK_IMAGE_LAYOUT_GENERAL, &zero, 1, &all);
@@ -82,6 +84,8 @@ void SkipMaps::reset(const BlockGrid& grid, const std::vector<uint32_t>& ranges)
 }
 
 void SkipMaps::clear() {
+  octants_.reset();
+  octants_stand_in_.reset();
   block_minmax_.reset();
   occupancy_.reset();
   scratch_.reset();
@@ -109,7 +113,37 @@ void SkipMaps::update_ranges(const std::vector<uint32_t>& ranges) {
 MapBuildTimes SkipMaps::build(const std::vector<uint32_t>& prefix) {
   if (!occupancy_) throw Error("internal error: skip maps built before they were made");
   if (prefix.size() != shader::kLutSize + 1) throw Error("internal error: opacity prefix of the wrong size");
-  return host_ ? build_on_host(prefix) : build_on_device(prefix);
+  MapBuildTimes t = host_ ? build_on_host(prefix) : build_on_device(prefix);
+  if (octants_) t.octant_ms = build_octants();
+  return t;
+}
+
+double SkipMaps::build_octants() {
+  if (!occupancy_) throw Error("internal error: octant maps built before the maps were made");
+  const auto t0 = std::chrono::steady_clock::now();
+  const std::vector<uint8_t> occupancy = host_ ? host_occupancy_ : read_occupancy();
+  std::vector<uint8_t> octants;
+  octant_distance_maps(occupancy, grid_.map, octants);
+  if (!octants_) {
+    octants_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32G32_UINT,
+                                            VkExtent3D{grid_.map[0], grid_.map[1], grid_.map[2]},
+                                            VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
+    context_.submit_and_wait([&](VkCommandBuffer cmd) {
+      octants_->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
+    });
+  }
+  // Byte 8 i + o is block i's octant o: little-endian words .x = octants 0-3, .y = 4-7.
+  gpu::Buffer staging(context_, octants.size(), VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+  std::memcpy(staging.mapped(), octants.data(), octants.size());
+  context_.submit_and_wait([&](VkCommandBuffer cmd) {
+    compute_barrier(cmd);
+    VkBufferImageCopy region{};
+    region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+    region.imageExtent = octants_->extent();
+    vkCmdCopyBufferToImage(cmd, staging.handle(), octants_->handle(), VK_IMAGE_LAYOUT_GENERAL, 1, &region);
+    compute_barrier(cmd);
+  });
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
 MapBuildTimes SkipMaps::build_on_host(const std::vector<uint32_t>& prefix) {

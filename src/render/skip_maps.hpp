@@ -22,6 +22,7 @@ namespace sparsecast {
 struct MapBuildTimes {
   double occupancy_ms = 0;  // occupancy pass (device: GPU timestamps; host: wall clock)
   double distance_ms = 0;   // the distance transform (host: wall clock, the copy into both images included)
+  double octant_ms = 0;     // the 8 octant maps (anisotropic skipping; 0 until a frame asks for them)
 };
 
 enum class MapBuilder { Auto, Host, Device };
@@ -44,6 +45,13 @@ class SkipMaps {
   // Both maps for the table whose opacity prefix sum is `prefix` (kLutSize + 1 uints); waits.
   MapBuildTimes build(const std::vector<uint32_t>& prefix);
 
+  // Anisotropic skipping: the 8 octant maps (core/distance_map.hpp, built on the host from the
+  // occupancy map, 8 bytes per block), made when first asked for and rebuilt by every later
+  // build(). octants() is a 1x1x1 stand-in until then (a valid binding, never read).
+  bool octants_ready() const { return octants_ != nullptr; }
+  double build_octants();  // ms
+  const gpu::Image& octants() const { return octants_ ? *octants_ : *octants_stand_in_; }
+
   const gpu::Image& occupancy() const { return *occupancy_; }
   const gpu::Image& distance() const { return *distance_; }
   std::vector<uint8_t> read_occupancy() const { return read(*occupancy_); }
@@ -59,7 +67,7 @@ class SkipMaps {
   bool host_;
   BlockGrid grid_{};
   gpu::ComputePipeline occupancy_pass_, distance_pass_;  // one distance pipeline, three dispatches
-  std::unique_ptr<gpu::Image> occupancy_, distance_;
+  std::unique_ptr<gpu::Image> occupancy_, distance_, octants_, octants_stand_in_;
   // Device builder: the ranges as an image, the prefix buffer, the ping-pong image.
   std::unique_ptr<gpu::Image> block_minmax_, scratch_;
   std::unique_ptr<gpu::Buffer> prefix_;

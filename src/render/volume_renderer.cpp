@@ -61,6 +61,7 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOctantMap (RG32_UINT)
 };
 // The Morton order of raycast.comp's main() decodes three bits per axis.
 static_assert(shader::kRayCastLocalSizeX == 8 && shader::kRayCastLocalSizeY == 8);
@@ -69,8 +70,8 @@ static_assert(shader::kBindingCoarseVolume == 12 && shader::kBindingLodMap == 13
 static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingOutput == 2 && shader::kBindingCounters == 3 &&
               shader::kBindingSkipMap == 4 && shader::kBindingVolume1 == 5 &&
-              shader::kBindingVolumeSampled == 16 &&
-              std::size(kRaycastBindings) == shader::kBindingVolumeSampled + shader::kMaxVolumeImages);
+              shader::kBindingVolumeSampled == 16 && shader::kBindingOctantMap == 24 &&
+              std::size(kRaycastBindings) == shader::kBindingOctantMap + 1);
 
 shader::vec4 v4(Vec3 v, double w = 0.0) { return {float(v.x), float(v.y), float(v.z), float(w)}; }
 
@@ -417,7 +418,8 @@ gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess) const {
   p.storage_image(shader::kBindingLodMap, lod_image_ ? lod_image_->view() : maps_->occupancy().view());
   // Block ESS reads the occupancy map, Chebyshev ESS the distance map; without skipping the
   // binding is unused but still valid.
-  const gpu::Image& map = ess == EssMode::Chebyshev ? maps_->distance() : maps_->occupancy();
+  const gpu::Image& map = ess == EssMode::Block ? maps_->occupancy() : maps_->distance();
+  p.storage_image(shader::kBindingOctantMap, maps_->octants().view());
   p.storage_image(shader::kBindingSkipMap, map.view());
   p.storage_image(shader::kBindingOutput, output_->view());
   return p;
@@ -445,7 +447,8 @@ std::unique_ptr<gpu::ComputePipeline> VolumeRenderer::make_pipeline(bool count_s
       {shader::kSpecGradientOpacity, e.gradient_opacity ? 1u : 0u},
       {shader::kSpecJitter, e.jitter ? 1u : 0u},
       {shader::kSpecTransfer2D, e.transfer_2d ? 1u : 0u},
-      {shader::kSpecFilter, s.filter == Filter::Linear ? shader::kFilterLinear : shader::kFilterExact}};
+      {shader::kSpecFilter, s.filter == Filter::Linear ? shader::kFilterLinear : shader::kFilterExact},
+      {shader::kSpecAnisotropic, s.ess == EssMode::Anisotropic ? 1u : 0u}};
   // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
   const std::span<const uint32_t> spirv = without_effect_code_ ? words(raycast_noeffects_spv) : words(raycast_spv);
   return std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,
@@ -498,6 +501,13 @@ void VolumeRenderer::ensure_output(unsigned width, unsigned height) {
   });
 }
 
+void VolumeRenderer::prepare_skipping(const RenderSettings& s) {
+  if (s.ess == EssMode::Anisotropic && maps_->ready() && !maps_->octants_ready()) {
+    vkDeviceWaitIdle(context_.device());
+    octant_ms_ = maps_->build_octants();
+  }
+}
+
 shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const RenderSettings& s) const {
   if (!volume_ && !sparse()) throw Error("no volume uploaded");
   if (sparse() && s.ess == EssMode::None)
@@ -539,6 +549,7 @@ ImageRGBA VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s) 
 }
 
 void VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s, ImageRGBA& image) {
+  prepare_skipping(s);
   const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
   const auto& p = raycast_pipeline(false, s);
@@ -560,6 +571,7 @@ void VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s, Image
 
 std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const RenderSettings& s,
                                                 unsigned frames) {
+  prepare_skipping(s);
   const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
   const auto& p = raycast_pipeline(false, s);
@@ -577,6 +589,7 @@ std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const Rend
 }
 
 FrameCounters VolumeRenderer::count(const ViewRays& rays, const RenderSettings& s) {
+  prepare_skipping(s);
   const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
   const auto& p = raycast_pipeline(true, s);

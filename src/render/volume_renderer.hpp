@@ -193,6 +193,7 @@ class VolumeRenderer {
   // Where the skip maps are built (SkipMaps; Auto: the host on a CPU device). Before a volume.
   void set_map_builder(MapBuilder builder);
   bool maps_built_on_host() const { return maps_->builds_on_host(); }
+  double octant_build_ms() const { return octant_ms_; }
   std::vector<uint8_t> read_occupancy() const;  // 0 = occupied, 1 = empty
   std::vector<uint8_t> read_distance() const;
 
@@ -219,6 +220,8 @@ class VolumeRenderer {
     return sparse() ? sparse_images_[std::min<size_t>(image, sparse_images_.size() - 1)]->view() : volume_->view();
   }
   shader::RayCastParams params_for(const ViewRays& rays, const RenderSettings& s) const;
+  // Anisotropic skipping: the octant maps, built the first time a frame asks for them.
+  void prepare_skipping(const RenderSettings& s);
 
   gpu::Context& context_;
   VolumeInfo info_{};
@@ -255,7 +258,8 @@ class VolumeRenderer {
   bool allow_direct_upload_ = true, direct_upload_ = false, release_host_pages_ = false;
   const ScvReader* reader_ = nullptr;
   LevelResidency fine_;  // the level drawn (its bricks, summaries and resident set)
-  std::unique_ptr<SkipMaps> maps_;  // occupancy and distance maps and their passes
+  std::unique_ptr<SkipMaps> maps_;
+  double octant_ms_ = 0;  // the last first build of the octant maps  // occupancy and distance maps and their passes
   std::unique_ptr<gpu::Image> lut_;  // the table the ray caster reads (kLutSize x 1, RGBA32F)
   std::unique_ptr<gpu::Buffer> counters_;
   std::unique_ptr<gpu::Buffer> effects_, lut2d_;
