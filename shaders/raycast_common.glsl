@@ -116,10 +116,11 @@ float filteredTexel(uint image, vec3 u) {
 float sampleVolume(vec3 u) {
   const vec3 dimsMinusOne = params.dims.xyz - 1.0;
   if (kFilter == kFilterLinear) {
-    // Clamp to the volume's edge here, as the exact path does (u - 0.5 in [0, d - 1]): a sparse
-    // image may be larger than the volume (whole pages), and the sampler clamps at the image's
-    // edge, not the volume's. The image that holds the footprint's lower slice holds the upper
-    // one too (see below); its slices start at image * S.
+    // Clamp to the volume's edge here, as the exact path does (u - 0.5 in [0, d - 1]), rather
+    // than leave it to the sampler's clamp-to-edge (the same rule while an image has the
+    // volume's extent, which each image of a split volume does not along z). The image that
+    // holds the footprint's lower slice holds the upper one too (see below); its slices start
+    // at image * S.
     const vec3 c = clamp(u, vec3(0.5), params.dims.xyz - 0.5);
     if (kVolumeImages == 1u) return filteredTexel(0u, c);
     const uint image = min(uint(c.z - 0.5) / params.image_size.z, kVolumeImages - 1u);

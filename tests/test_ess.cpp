@@ -51,10 +51,10 @@ void expect_exact(const Scene& sc, const std::string& name, bool check_oracle = 
     EXPECT_EQ(std::memcmp(runs[0].image.pixels.data(), runs[m].image.pixels.data(), bytes), 0)
         << name << ": " << ess_mode_name(modes[m]) << " ESS changed the image (max 8-bit diff "
         << max_diff_8bit(runs[0].image, runs[m].image) << ")";
-  // Anisotropic boxes contain the cubes' blocks ahead of the ray: it enters sampling at the same
-  // samples, with at most as many map reads.
+  // Every skipping mode samples exactly the samples in occupied blocks. (Anisotropic boxes hold
+  // the cubes' blocks ahead of the ray, so it usually reads the map less often, but a longer leap
+  // may land in a cell with a shorter one: not asserted.)
   EXPECT_EQ(runs[3].counters.volume_samples, runs[2].counters.volume_samples) << name;
-  EXPECT_LE(runs[3].counters.map_samples, runs[2].counters.map_samples) << name;
   const auto& none = runs[0].counters;
   const auto& block = runs[1].counters;
   const auto& cheb = runs[2].counters;

@@ -74,6 +74,16 @@ int main(int argc, char** argv) {
       std::printf("%s rebuild after a table change, median of %d: occupancy %.1f ms, distance %.1f ms, both %.1f ms\n",
                   builder == MapBuilder::Host ? "host" : "device", n, median(occupancy), median(distance),
                   median(total));
+      if (builder == MapBuilder::Host) {  // the octant maps of --ess anisotropic, after each change
+        const double first = maps.build_octants();
+        std::vector<double> octants;
+        for (int r = 0; r < n; ++r) {
+          maps.build(prefixes[r % 2]);
+          octants.push_back(maps.build_octants());
+        }
+        std::printf("host octant maps: first %.1f ms, rebuild after a table change, median of %d: %.1f ms\n", first, n,
+                    median(octants));
+      }
     }
     vkDestroySampler(context.device(), sampler, nullptr);
     return 0;

@@ -323,7 +323,9 @@ void run_sweep(const SweepOptions& o) {
   // and what is left is the filter's.
   const double finest = *std::max_element(samplings.begin(), samplings.end());
   std::printf("filter (f = %g, and %g):\n", base.sampling, finest);
-  for (const double f : {base.sampling, finest}) {
+  const double filter_samplings[2] = {base.sampling, finest};
+  for (size_t k = 0; k < (finest != base.sampling ? 2u : 1u); ++k) {
+    const double f = filter_samplings[k];
     for (const Filter filter : {Filter::Exact, Filter::Linear}) {
       if (filter == Filter::Linear && !sweep.filters_linearly(scene.info.type)) {
         std::printf("  filter     linear: the device cannot filter %s images linearly\n",
@@ -373,6 +375,7 @@ void run_sweep(const SweepOptions& o) {
                                    top / (scene.hi - scene.lo));
     RenderSettings s = base;
     s.effects = rescaled(scene_effects, v.gradient_scale);
+    if (s.filter == Filter::Linear && !sweep.filters_linearly(t)) s.filter = Filter::Exact;
     rows.push_back(sweep.measure("precision", std::string(voxel_type_name(t)) + " (quantised)", v, block, s, &reference.image));
   }
 

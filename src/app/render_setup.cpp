@@ -43,7 +43,7 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
   cmd.add_option("--sampling", o.sampling, "Sampling factor f of Eqn 2 (samples per voxel along the major axis)")->capture_default_str();
   cmd.add_option("--ert", o.ert, "Early ray termination: on|off")->capture_default_str();
   cmd.add_option("--ert-threshold", o.ert_threshold, "Opacity at which rays stop")->capture_default_str();
-  cmd.add_option("--ess", o.ess, "Empty-space skipping: none|block|chebyshev")->capture_default_str();
+  cmd.add_option("--ess", o.ess, "Empty-space skipping: none|block|chebyshev|anisotropic")->capture_default_str();
   cmd.add_option("--filter", o.filter,
                  "Volume interpolation: exact (trilinear in float, as the CPU oracle), linear (the device's "
                  "filtering, faster, RMSE within 1/255 on the sweep volumes) or auto (linear where the device "
@@ -421,7 +421,8 @@ Scene load_scene(const SceneOptions& cli_options, const std::vector<std::string>
     if (scene.sparse && scene.budget_bytes) {  // before the device starts: a budget too small for the maps
       // The smallest maps: a chosen block size, or 16 (what plan_stream falls back to).
       const unsigned block = scene.block_auto ? 16 : scene.block;
-      const uint64_t overhead = VolumeRenderer::overhead_bytes(h.dims, block, false, h.dims, block);
+      const uint64_t overhead = VolumeRenderer::overhead_bytes(h.dims, block, false, h.dims, block, 4,
+                                                               settings.ess == EssMode::Anisotropic);
       if (scene.budget_bytes <= overhead)
         throw Error("--budget " + std::to_string(scene.budget_bytes >> 10) + " KiB does not even hold the occupancy and "
                     "distance maps and block ranges (" + std::to_string(overhead >> 10) + " KiB at --block " +
@@ -461,7 +462,7 @@ Scene load_scene(const SceneOptions& cli_options, const std::vector<std::string>
   scene.rays = make_view_rays(scene.camera, scene.info.spacing, settings.width, settings.height);
   scene.mapping = make_value_mapping(scene.info.type, scene.lo, scene.hi, shader::kLutSize);
   if (scene.sparse && settings.ess == EssMode::None)
-    throw Error("--ess none reads every voxel, which a sparse volume does not have: use --ess block or chebyshev, "
+    throw Error("--ess none reads every voxel, which a sparse volume does not have: use --ess block, chebyshev or anisotropic, "
                 "or --residency dense");
   scene.lut = build_lut(scene.tf, scene.mapping, shader::kLutSize);
   if (settings.effects.transfer_2d) {

@@ -208,13 +208,20 @@ void octant_distance_maps(const std::vector<uint8_t>& occupancy, const Dims& map
   if (occupancy.size() != n) throw Error("internal error: occupancy map of the wrong size");
   if (map[0] > 4096) throw Error("internal error: distance-map rows are at most 4096 blocks");
   out.resize(8 * n);
-  tbb::parallel_for(0, 8, [&](int octant) {
-    std::vector<uint8_t> d(n), padded(size_t{map[0]} + 2, uint8_t(shader::kMaxDistance));
-    seed_distances(d.data(), occupancy.data(), n);
-    const int s[3] = {octant & 1 ? 1 : -1, octant & 2 ? 1 : -1, octant & 4 ? 1 : -1};  // -o
-    sweep(d, map, s, true, padded);
-    uint8_t* o = out.data() + octant;
-    for (size_t i = 0; i < n; ++i) o[8 * i] = d[i];
+  // Octants in pairs, one pair per task: a task interleaves its two maps into bytes 2 k and
+  // 2 k + 1 of each block's 8, so two threads seldom write the same cache line at once; a
+  // task holds two maps of n bytes (peak 2 tasks on 2 cores: 4 n besides `out`).
+  tbb::parallel_for(0, 4, [&](int pair) {
+    std::vector<uint8_t> d[2] = {std::vector<uint8_t>(n), std::vector<uint8_t>(n)};
+    std::vector<uint8_t> padded(size_t{map[0]} + 2, uint8_t(shader::kMaxDistance));
+    for (int h = 0; h < 2; ++h) {
+      const int octant = 2 * pair + h;
+      seed_distances(d[h].data(), occupancy.data(), n);
+      const int s[3] = {octant & 1 ? 1 : -1, octant & 2 ? 1 : -1, octant & 4 ? 1 : -1};  // -o
+      sweep(d[h], map, s, true, padded);
+    }
+    uint8_t* o = out.data() + 2 * pair;
+    for (size_t i = 0; i < n; ++i) o[8 * i] = d[0][i], o[8 * i + 1] = d[1][i];
   });
 }
 

@@ -85,6 +85,9 @@ void SkipMaps::reset(const BlockGrid& grid, const std::vector<uint32_t>& ranges)
 
 void SkipMaps::clear() {
   octants_.reset();
+  octant_staging_.reset();
+  host_octants_ = {};
+  octants_stale_ = false;
   octants_stand_in_.reset();
   block_minmax_.reset();
   occupancy_.reset();
@@ -113,17 +116,17 @@ void SkipMaps::update_ranges(const std::vector<uint32_t>& ranges) {
 MapBuildTimes SkipMaps::build(const std::vector<uint32_t>& prefix) {
   if (!occupancy_) throw Error("internal error: skip maps built before they were made");
   if (prefix.size() != shader::kLutSize + 1) throw Error("internal error: opacity prefix of the wrong size");
-  MapBuildTimes t = host_ ? build_on_host(prefix) : build_on_device(prefix);
-  if (octants_) t.octant_ms = build_octants();
-  return t;
+  octants_stale_ = true;
+  return host_ ? build_on_host(prefix) : build_on_device(prefix);
 }
 
 double SkipMaps::build_octants() {
   if (!occupancy_) throw Error("internal error: octant maps built before the maps were made");
   const auto t0 = std::chrono::steady_clock::now();
-  const std::vector<uint8_t> occupancy = host_ ? host_occupancy_ : read_occupancy();
-  std::vector<uint8_t> octants;
-  octant_distance_maps(occupancy, grid_.map, octants);
+  std::vector<uint8_t> device_occupancy;
+  if (!host_) device_occupancy = read_occupancy();
+  const std::vector<uint8_t>& occupancy = host_ ? host_occupancy_ : device_occupancy;
+  octant_distance_maps(occupancy, grid_.map, host_octants_);
   if (!octants_) {
     octants_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32G32_UINT,
                                             VkExtent3D{grid_.map[0], grid_.map[1], grid_.map[2]},
@@ -132,17 +135,21 @@ double SkipMaps::build_octants() {
       octants_->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
     });
   }
-  // Byte 8 i + o is block i's octant o: little-endian words .x = octants 0-3, .y = 4-7.
-  gpu::Buffer staging(context_, octants.size(), VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
-  std::memcpy(staging.mapped(), octants.data(), octants.size());
+  // Byte 8 i + o is block i's octant o: little-endian words .x = octants 0-3, .y = 4-7. The host
+  // map and the staging buffer are kept for the next build (fresh memory's page faults cost more
+  // than the sweeps: 0.9 s against 0.5 s for a 13 M-block grid on a VM).
+  if (!octant_staging_)
+    octant_staging_ = std::make_unique<gpu::Buffer>(context_, host_octants_.size(), VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+  std::memcpy(octant_staging_->mapped(), host_octants_.data(), host_octants_.size());
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     compute_barrier(cmd);
     VkBufferImageCopy region{};
     region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
     region.imageExtent = octants_->extent();
-    vkCmdCopyBufferToImage(cmd, staging.handle(), octants_->handle(), VK_IMAGE_LAYOUT_GENERAL, 1, &region);
+    vkCmdCopyBufferToImage(cmd, octant_staging_->handle(), octants_->handle(), VK_IMAGE_LAYOUT_GENERAL, 1, &region);
     compute_barrier(cmd);
   });
+  octants_stale_ = false;
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 

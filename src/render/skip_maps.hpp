@@ -22,7 +22,6 @@ namespace sparsecast {
 struct MapBuildTimes {
   double occupancy_ms = 0;  // occupancy pass (device: GPU timestamps; host: wall clock)
   double distance_ms = 0;   // the distance transform (host: wall clock, the copy into both images included)
-  double octant_ms = 0;     // the 8 octant maps (anisotropic skipping; 0 until a frame asks for them)
 };
 
 enum class MapBuilder { Auto, Host, Device };
@@ -46,9 +45,10 @@ class SkipMaps {
   MapBuildTimes build(const std::vector<uint32_t>& prefix);
 
   // Anisotropic skipping: the 8 octant maps (core/distance_map.hpp, built on the host from the
-  // occupancy map, 8 bytes per block), made when first asked for and rebuilt by every later
-  // build(). octants() is a 1x1x1 stand-in until then (a valid binding, never read).
-  bool octants_ready() const { return octants_ != nullptr; }
+  // occupancy map, 8 bytes per block), built when a frame asks for them and the maps changed
+  // since (build() only marks them stale, so frames of other modes never pay for them).
+  // octants() is a 1x1x1 stand-in until the first (a valid binding, never read).
+  bool octants_ready() const { return octants_ != nullptr && !octants_stale_; }
   double build_octants();  // ms
   const gpu::Image& octants() const { return octants_ ? *octants_ : *octants_stand_in_; }
 
@@ -68,6 +68,9 @@ class SkipMaps {
   BlockGrid grid_{};
   gpu::ComputePipeline occupancy_pass_, distance_pass_;  // one distance pipeline, three dispatches
   std::unique_ptr<gpu::Image> occupancy_, distance_, octants_, octants_stand_in_;
+  bool octants_stale_ = false;
+  std::vector<uint8_t> host_octants_;          // 8 bytes per block, kept between builds
+  std::unique_ptr<gpu::Buffer> octant_staging_;
   // Device builder: the ranges as an image, the prefix buffer, the ping-pong image.
   std::unique_ptr<gpu::Image> block_minmax_, scratch_;
   std::unique_ptr<gpu::Buffer> prefix_;

@@ -340,10 +340,11 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
 }
 
 uint64_t VolumeRenderer::overhead_bytes(const Dims& dims, unsigned block_size, bool multires, const Dims& coarse_dims,
-                                        unsigned summary_block, unsigned coarse_summary_block) {
+                                        unsigned summary_block, unsigned coarse_summary_block, bool octant_maps) {
   const uint64_t blocks = make_block_grid(dims, block_size).block_count();
   const uint64_t summaries = make_block_grid(dims, summary_block).block_count();
   uint64_t bytes = blocks * (4 + 3) + summaries * 4;
+  if (octant_maps) bytes += blocks * 8;
   if (multires) bytes += blocks * 2 + make_block_grid(coarse_dims, coarse_summary_block).block_count() * 4;
   return bytes;
 }
@@ -400,7 +401,7 @@ MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
 std::vector<uint8_t> VolumeRenderer::read_occupancy() const { return maps_->read_occupancy(); }
 std::vector<uint8_t> VolumeRenderer::read_distance() const { return maps_->read_distance(); }
 
-gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess) const {
+gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess, Filter filter) const {
   gpu::Bindings p;
   p.storage_image(shader::kBindingLut, lut_->view());
   p.buffer(shader::kBindingCounters, counters_->handle(), counters_->size());
@@ -411,9 +412,11 @@ gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess) const {
   for (uint32_t k = 1; k < shader::kMaxVolumeImages; ++k)
     p.storage_image(shader::kBindingVolume1 + k - 1, volume_view(k < volume_images() ? k : 0));
   // Multi-resolution bindings; without a stand-in they repeat valid images and are never read.
+  // The linear sampler only where the linear filter reads (a format without linear filtering
+  // must not meet a linear sampler even in a binding the exact variant never reads).
   for (uint32_t k = 0; k < shader::kMaxVolumeImages; ++k)
-    p.sampled_image(shader::kBindingVolumeSampled + k, volume_view(k < volume_images() ? k : 0), linear_sampler_,
-                    render_detail::kVolumeImageLayout);
+    p.sampled_image(shader::kBindingVolumeSampled + k, volume_view(k < volume_images() ? k : 0),
+                    filter == Filter::Linear ? linear_sampler_ : sampler_, render_detail::kVolumeImageLayout);
   p.storage_image(shader::kBindingCoarseVolume, coarse_image_ ? coarse_image_->view() : volume_view(0));
   p.storage_image(shader::kBindingLodMap, lod_image_ ? lod_image_->view() : maps_->occupancy().view());
   // Block ESS reads the occupancy map, Chebyshev ESS the distance map; without skipping the
@@ -511,7 +514,7 @@ void VolumeRenderer::prepare_skipping(const RenderSettings& s) {
 shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const RenderSettings& s) const {
   if (!volume_ && !sparse()) throw Error("no volume uploaded");
   if (sparse() && s.ess == EssMode::None)
-    throw Error("a sparse volume renders with --ess block or chebyshev: without a skip map, rays would read "
+    throw Error("a sparse volume renders with --ess block, chebyshev or anisotropic: without a skip map, rays would read "
                 "pages that are not bound");
   if (sparse() && s.effects.apron_voxels() > sparse_apron_)
     throw Error("internal error: the sparse volume was uploaded for an apron of " + std::to_string(sparse_apron_) +
@@ -535,8 +538,8 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
 }
 
 void VolumeRenderer::record_frame(VkCommandBuffer cmd, const gpu::ComputePipeline& p,
-                                  const shader::RayCastParams& params, EssMode ess) const {
-  p.record(cmd, raycast_bindings(ess), &params);
+                                  const shader::RayCastParams& params, const RenderSettings& s) const {
+  p.record(cmd, raycast_bindings(s.ess, s.filter), &params);
   vkCmdDispatch(cmd, groups(params.image_size.x, shader::kRayCastLocalSizeX),
                 groups(params.image_size.y, shader::kRayCastLocalSizeY), 1);
   compute_barrier(cmd);
@@ -554,7 +557,7 @@ void VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s, Image
   ensure_output(s.width, s.height);
   const auto& p = raycast_pipeline(false, s);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    record_frame(cmd, p, params, s.ess);
+    record_frame(cmd, p, params, s);
     VkBufferImageCopy region{};
     region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
     region.imageExtent = {s.width, s.height, 1};
@@ -575,13 +578,13 @@ std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const Rend
   const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
   const auto& p = raycast_pipeline(false, s);
-  context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params, s.ess); });  // warm-up
+  context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params, s); });  // warm-up
   gpu::TimestampPool timestamps(context_, 2 * frames);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     timestamps.record_reset(cmd);
     for (unsigned f = 0; f < frames; ++f) {
       timestamps.record(cmd, 2 * f, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT);
-      record_frame(cmd, p, params, s.ess);
+      record_frame(cmd, p, params, s);
       timestamps.record(cmd, 2 * f + 1, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT);
     }
   });
@@ -594,7 +597,7 @@ FrameCounters VolumeRenderer::count(const ViewRays& rays, const RenderSettings& 
   ensure_output(s.width, s.height);
   const auto& p = raycast_pipeline(true, s);
   std::memset(counters_->mapped(), 0, counters_->size());
-  context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params, s.ess); });
+  context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params, s); });
   const auto* c = static_cast<const uint32_t*>(counters_->mapped());
   const auto wide = [&](uint32_t low) { return (uint64_t(c[low + 1]) << 32) | c[low]; };
   FrameCounters out;

@@ -185,9 +185,10 @@ class VolumeRenderer {
   // Bytes the renderer holds per volume besides the bricks: GPU maps (block ranges 4 B, occupancy,
   // scratch, distance 1 B each, LOD map 1 B, per renderer block) and on the host the summary
   // ranges (4 B per summary block: `summary_block`, the merged size, for the fine level,
-  // `coarse_summary_block` for the stand-in) and the LOD map; for budgets that must cover everything.
+  // `coarse_summary_block` for the stand-in) and the LOD map; with `octant_maps` (anisotropic
+  // skipping) 8 B more per renderer block; for budgets that must cover everything.
   static uint64_t overhead_bytes(const Dims& dims, unsigned block_size, bool multires, const Dims& coarse_dims,
-                                 unsigned summary_block = 4, unsigned coarse_summary_block = 4);
+                                 unsigned summary_block = 4, unsigned coarse_summary_block = 4, bool octant_maps = false);
   // Whether the device filters the images of a volume of this type linearly (Filter::Linear).
   bool filters_linearly(VoxelType type) const;
   // Where the skip maps are built (SkipMaps; Auto: the host on a CPU device). Before a volume.
@@ -211,10 +212,10 @@ class VolumeRenderer {
   PipelineKey prepared_key_{};
   std::unique_ptr<gpu::ComputePipeline> prepared_;
   // The ray caster's resources for one dispatch (what is uploaded now), given at record time.
-  gpu::Bindings raycast_bindings(EssMode ess) const;
+  gpu::Bindings raycast_bindings(EssMode ess, Filter filter) const;
   void ensure_output(unsigned width, unsigned height);
   void record_frame(VkCommandBuffer cmd, const gpu::ComputePipeline& p, const shader::RayCastParams& params,
-                    EssMode ess) const;
+                    const RenderSettings& s) const;
   void create_maps();  // the skip maps' images for grid_, from block_ranges_
   VkImageView volume_view(uint32_t image = 0) const {
     return sparse() ? sparse_images_[std::min<size_t>(image, sparse_images_.size() - 1)]->view() : volume_->view();
@@ -259,7 +260,7 @@ class VolumeRenderer {
   const ScvReader* reader_ = nullptr;
   LevelResidency fine_;  // the level drawn (its bricks, summaries and resident set)
   std::unique_ptr<SkipMaps> maps_;
-  double octant_ms_ = 0;  // the last first build of the octant maps  // occupancy and distance maps and their passes
+  double octant_ms_ = 0;  // the last build of the octant maps (before a frame that needed them)  // occupancy and distance maps and their passes
   std::unique_ptr<gpu::Image> lut_;  // the table the ray caster reads (kLutSize x 1, RGBA32F)
   std::unique_ptr<gpu::Buffer> counters_;
   std::unique_ptr<gpu::Buffer> effects_, lut2d_;

@@ -47,7 +47,8 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
   const std::vector<uint8_t> page_cost = split_page_cost(p.bricks, split);
   // A cache keeps a second copy of the summaries the renderer holds (so re-plans read nothing).
   const uint64_t cached = r.cache ? grid.block_count() * sizeof(uint32_t) : 0;
-  const uint64_t overhead = VolumeRenderer::overhead_bytes(d, block, false, d, block) + r.host_reserve_bytes + cached;
+  const bool octants = r.frames && r.frames->ess == EssMode::Anisotropic;
+  const uint64_t overhead = VolumeRenderer::overhead_bytes(d, block, false, d, block, 4, octants) + r.host_reserve_bytes + cached;
   // The bricks the transfer function needs, from the block summaries merged at the renderer's
   // block size (at B = 4 exactly the file's; larger blocks need a superset, never fewer).
   p.summaries = {grid, r.cache ? r.cache->get(reader, level, r.mapping, block)
@@ -85,7 +86,7 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
       cand.level = c;
       cand.block = coarse_summary_block(block, k, h.block_size);
       cand.overhead =
-          VolumeRenderer::overhead_bytes(d, block, true, levels[c].dims, block, cand.block) + r.host_reserve_bytes +
+          VolumeRenderer::overhead_bytes(d, block, true, levels[c].dims, block, cand.block, octants) + r.host_reserve_bytes +
           (r.cache ? (grid.block_count() + make_block_grid(levels[c].dims, cand.block).block_count()) * sizeof(uint32_t) : 0);
       cand.reserve = coarse_reserve(p.summaries.ranges, r.prefix, grid, cbricks, 1.0 / double(1u << k), SampleApron{r.apron});
       for (uint8_t x : cand.reserve) cand.reserve_bricks += x;
@@ -197,7 +198,8 @@ StreamPlan plan_stream(const ScvReader& reader, const StreamRequest& r) {
       const Dims cd = level + 1 < levels.size() ? levels[level + 1].dims : d;
       unsigned chosen = 16;
       for (unsigned b : {4u, 8u, 16u})
-        if (double(VolumeRenderer::overhead_bytes(d, b, true, cd, b, coarse_summary_block(b, 1, h.block_size))) <=
+        if (double(VolumeRenderer::overhead_bytes(d, b, true, cd, b, coarse_summary_block(b, 1, h.block_size),
+                                                  r.frames && r.frames->ess == EssMode::Anisotropic)) <=
             kMetadataShare * double(r.budget_bytes)) {
           chosen = b;
           break;

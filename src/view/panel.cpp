@@ -135,9 +135,9 @@ PanelEdits draw_panel(PanelState& s) {
   }
   if (ImGui::CollapsingHeader("Quality", ImGuiTreeNodeFlags_DefaultOpen)) {
     int ess = int(rs.ess);
-    const char* modes[] = {"none", "block", "chebyshev"};
-    if (ImGui::Combo("skipping", &ess, modes, 3)) {
-      if (s.sparse && ess == 0) s.message = "a sparse volume needs skipping (block or chebyshev)";
+    const char* modes[] = {"none", "block", "chebyshev", "anisotropic"};
+    if (ImGui::Combo("skipping", &ess, modes, 4)) {
+      if (s.sparse && ess == 0) s.message = "a sparse volume needs skipping (block, chebyshev or anisotropic)";
       else rs.ess = EssMode(ess), edits.settings = true;
     }
     int filter = int(rs.filter);

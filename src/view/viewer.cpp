@@ -145,6 +145,9 @@ void Viewer::apply_tf(bool final) {
 void Viewer::apply_settings(bool restart) {
   try {
     validate(scene_.settings);
+    if (scene_.settings.filter == Filter::Linear && !gpu_->renderer.filters_linearly(scene_.info.type))
+      throw Error("this device cannot filter " + std::string(voxel_type_name(scene_.info.type)) +
+                  " images linearly: the filter stays exact");
   } catch (const Error& e) {
     panel_.message = e.what();
     scene_.settings = valid_settings_;  // the edit is refused: the last valid settings stay
