@@ -97,7 +97,7 @@ TEST(DistanceMap, OctantMapsEqualBruteForceAndTheirMinimumIsTheChebyshevMap) {
   }
 }
 
-TEST(DistanceMap, ParallelOccupancyEqualsTheSerialTwin) {
+TEST(DistanceMap, TabledOccupancyMapEqualsRangeOccupiedPerBlock) {
   std::mt19937 rng(5);
   std::vector<uint32_t> ranges(200000);
   for (auto& r : ranges) {
@@ -107,10 +107,12 @@ TEST(DistanceMap, ParallelOccupancyEqualsTheSerialTwin) {
   std::vector<float> lut(4 * shader::kLutSize, 0.0f);
   for (unsigned k = 1000; k < 1100; ++k) lut[4 * k + 3] = 0.5f;
   const auto prefix = opacity_prefix(lut);
-  std::vector<uint8_t> parallel;
-  occupancy_map_parallel(ranges, prefix, parallel);
-  EXPECT_EQ(parallel, occupancy_map(ranges, prefix));
-  EXPECT_GT(std::count(parallel.begin(), parallel.end(), 0), 1000);
+  std::vector<uint8_t> tabled, defined(ranges.size());
+  occupancy_map(ranges, prefix, tabled);
+  for (size_t i = 0; i < ranges.size(); ++i) defined[i] = range_occupied(ranges[i], prefix) ? 0 : 1;
+  EXPECT_EQ(tabled, defined);
+  EXPECT_EQ(occupancy_map(ranges, prefix), defined);
+  EXPECT_GT(std::count(tabled.begin(), tabled.end(), 0), 1000);
 }
 
 }  // namespace

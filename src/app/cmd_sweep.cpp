@@ -139,6 +139,7 @@ class Sweep {
 
   std::string device() const { return context_.device_name(); }
   bool filters_linearly(VoxelType type) const { return renderer_.filters_linearly(type); }
+  Filter auto_filter(VoxelType type) const { return renderer_.auto_filter(type); }
 
  private:
   gpu::ContextOptions context_options() const {
@@ -295,7 +296,7 @@ void run_sweep(const SweepOptions& o) {
   std::printf("reference: %.1f s, %.1f samples per pixel\n", reference_s, reference_spr);
 
   Sweep sweep(scene, o);
-  if (scene.filter_auto) base.filter = sweep.filters_linearly(scene.info.type) ? Filter::Linear : Filter::Exact;
+  if (scene.filter_auto) base.filter = sweep.auto_filter(scene.info.type);
   std::vector<Measured> rows;
   std::vector<std::unique_ptr<Variant>> variants;
   auto add_variant = [&](DenseVolume v, ValueMapping m, double gradient_scale) -> const Variant& {

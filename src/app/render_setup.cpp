@@ -121,7 +121,7 @@ SceneRenderer::SceneRenderer(Scene& scene, const gpu::ContextOptions& options)
   // The default filter: linear (sparsecast sweep's "filter" rows: within 1/255 of the oracle on
   // the shared sweep volumes, and faster) where the device can; exact otherwise.
   if (scene.filter_auto)
-    scene.settings.filter = renderer.filters_linearly(scene.info.type) ? Filter::Linear : Filter::Exact;
+    scene.settings.filter = renderer.auto_filter(scene.info.type);
   block = scene.block;
   const bool want_sparse = scene.reader && scene.sparse;
   if (want_sparse && !context.has_sparse() && scene.sparse_required)

@@ -41,9 +41,13 @@ uint32_t range_table_index(uint32_t quantised, bool upper);
 // CPU twin of the occupancy test of one packed range (shaders/occupancy.comp).
 bool range_occupied(uint32_t packed_range, const std::vector<uint32_t>& prefix);
 
-// CPU twin of shaders/occupancy.comp: 0 = occupied, 1 = empty.
+// CPU twin of shaders/occupancy.comp: 0 = occupied, 1 = empty (range_occupied per block, from
+// two tables per quantised value; blocks in parallel). The second form fills `out` (resized),
+// which the host map builder keeps between builds.
 std::vector<uint8_t> occupancy_map(const std::vector<uint32_t>& block_ranges,
                                    const std::vector<uint32_t>& prefix);
+void occupancy_map(const std::vector<uint32_t>& block_ranges, const std::vector<uint32_t>& prefix,
+                   std::vector<uint8_t>& out);
 
 // Fraction of blocks that an occupancy map (0 = occupied) marks occupied.
 double occupied_block_fraction(const std::vector<uint8_t>& occupancy);

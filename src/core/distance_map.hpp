@@ -1,6 +1,6 @@
 #pragma once
-// Skip maps built on the host: the occupancy map from block value ranges and the Chebyshev
-// distance map from it, exact twins of shaders/occupancy.comp and shaders/distance_pass.comp.
+// Skip maps built on the host (with occupancy_map of block_grid.hpp): the Chebyshev distance map
+// and the octant maps from the occupancy map, exact twins of shaders/occupancy.comp and shaders/distance_pass.comp.
 // On a CPU device (lavapipe) the "GPU" is these same cores, and native code that walks the grid
 // in memory order beats the per-row deque of the GPU passes by an order of magnitude; the
 // renderer builds its maps here there and copies them into the images (SkipMaps).
@@ -10,10 +10,6 @@
 #include "core/volume.hpp"
 
 namespace sparsecast {
-
-// occupancy_map (block_grid.hpp) written into `out` (resized), blocks in parallel.
-void occupancy_map_parallel(const std::vector<uint32_t>& block_ranges, const std::vector<uint32_t>& prefix,
-                            std::vector<uint8_t>& out);
 
 // Chebyshev (L-infinity) distance in blocks to the nearest occupied block (occupancy 0),
 // clamped at 255 (kMaxDistance); 255 everywhere when no block is occupied. Equal to

@@ -20,6 +20,14 @@ void compute_barrier(VkCommandBuffer cmd) {
                        0, 1, &barrier, 0, nullptr, 0, nullptr);
 }
 
+void copy_to_whole_image(VkCommandBuffer cmd, VkBuffer buffer, VkDeviceSize offset, const gpu::Image& image) {
+  VkBufferImageCopy region{};
+  region.bufferOffset = offset;
+  region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+  region.imageExtent = image.extent();
+  vkCmdCopyBufferToImage(cmd, buffer, image.handle(), VK_IMAGE_LAYOUT_GENERAL, 1, &region);
+}
+
 void upload_3d(const gpu::Context& context, const gpu::Image& image, size_t texel_bytes,
                const std::function<void(uint32_t, uint32_t, void*)>& fill,
                VkImageLayout final_layout) {

@@ -26,6 +26,10 @@ inline uint32_t groups(uint32_t n, uint32_t size) { return (n + size - 1) / size
 // Shader and transfer writes before later shader, transfer and host reads.
 void compute_barrier(VkCommandBuffer cmd);
 
+// Records a copy of a whole (single-level, colour) image's texels from `buffer` at `offset`,
+// tightly packed, into the image in GENERAL.
+void copy_to_whole_image(VkCommandBuffer cmd, VkBuffer buffer, VkDeviceSize offset, const gpu::Image& image);
+
 // Uploads a 3D image slab by slab through a staging buffer of at most ~64 MiB; fill(z0, count,
 // dst) writes `count` slices starting at z0. Leaves the image in `final_layout`.
 void upload_3d(const gpu::Context& context, const gpu::Image& image, size_t texel_bytes,

@@ -16,6 +16,7 @@ namespace sparsecast {
 namespace {
 
 using render_detail::compute_barrier;
+using render_detail::copy_to_whole_image;
 using render_detail::groups;
 using render_detail::words;
 
@@ -143,10 +144,7 @@ double SkipMaps::build_octants() {
   std::memcpy(octant_staging_->mapped(), host_octants_.data(), host_octants_.size());
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     compute_barrier(cmd);
-    VkBufferImageCopy region{};
-    region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
-    region.imageExtent = octants_->extent();
-    vkCmdCopyBufferToImage(cmd, octant_staging_->handle(), octants_->handle(), VK_IMAGE_LAYOUT_GENERAL, 1, &region);
+    copy_to_whole_image(cmd, octant_staging_->handle(), 0, *octants_);
     compute_barrier(cmd);
   });
   octants_stale_ = false;
@@ -157,7 +155,7 @@ MapBuildTimes SkipMaps::build_on_host(const std::vector<uint32_t>& prefix) {
   using Clock = std::chrono::steady_clock;
   const auto ms = [](Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); };
   const auto t0 = Clock::now();
-  occupancy_map_parallel(ranges_, prefix, host_occupancy_);
+  occupancy_map(ranges_, prefix, host_occupancy_);
   const auto t1 = Clock::now();
   chebyshev_distance_map(host_occupancy_, grid_.map, host_distance_);
   const size_t n = grid_.block_count();
@@ -168,12 +166,8 @@ MapBuildTimes SkipMaps::build_on_host(const std::vector<uint32_t>& prefix) {
   // the frames that read the old maps and before the frames that read the new ones.
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     compute_barrier(cmd);
-    VkBufferImageCopy region{};
-    region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
-    region.imageExtent = occupancy_->extent();
-    vkCmdCopyBufferToImage(cmd, staging_->handle(), occupancy_->handle(), VK_IMAGE_LAYOUT_GENERAL, 1, &region);
-    region.bufferOffset = n;
-    vkCmdCopyBufferToImage(cmd, staging_->handle(), distance_->handle(), VK_IMAGE_LAYOUT_GENERAL, 1, &region);
+    copy_to_whole_image(cmd, staging_->handle(), 0, *occupancy_);
+    copy_to_whole_image(cmd, staging_->handle(), n, *distance_);
     compute_barrier(cmd);
   });
   return {ms(t1 - t0), ms(Clock::now() - t1)};

@@ -191,6 +191,8 @@ class VolumeRenderer {
                                  unsigned summary_block = 4, unsigned coarse_summary_block = 4, bool octant_maps = false);
   // Whether the device filters the images of a volume of this type linearly (Filter::Linear).
   bool filters_linearly(VoxelType type) const;
+  // --filter auto: linear where the device filters the type's images, exact otherwise.
+  Filter auto_filter(VoxelType type) const { return filters_linearly(type) ? Filter::Linear : Filter::Exact; }
   // Where the skip maps are built (SkipMaps; Auto: the host on a CPU device). Before a volume.
   void set_map_builder(MapBuilder builder);
   bool maps_built_on_host() const { return maps_->builds_on_host(); }
