@@ -7,6 +7,22 @@ struct RaySegment {
   float stepLength;  // length of one step in voxels, for the opacity correction
 };
 
+// Float -> integer for the indices of the loop (blocks, texels, table entries, step counts)
+// without GLSL's int()/uint(): on lavapipe (Mesa 25, LLVM 15) those become saturating
+// conversions (fptosi.sat) that LLVM splits into one scalar conversion per lane, with two
+// compares and two moves each; perf on the marmoset frame put 16 % of it there. Here floor(x)
+// (one vector rounding) is an integer-valued float in [0, 2^22]; adding 2^23 is exact (the
+// float's unit in [2^23, 2^24) is 1), so the sum's bit pattern less that of 2^23 is floor(x) as
+// an integer. For 0 <= x < 2^22 this is int(x) exactly (truncation and floor agree there); a
+// negative x (a rounding error below 0) gives 0 as int() did, and the clamp keeps every x the
+// loop can meet (coordinates near 4096, counts far below 2^22) in range.
+ivec3 floorIndex(vec3 x) {
+  return floatBitsToInt(floor(clamp(x, vec3(0.0), vec3(4194304.0))) + 8388608.0) - 0x4B000000;
+}
+uint floorIndex(float x) {
+  return floatBitsToUint(floor(clamp(x, 0.0, 4194304.0)) + 8388608.0) - 0x4B000000u;
+}
+
 // Pixel centre -> ray in texel space. Row 0 is the top of the image.
 void generateRay(uvec2 pixel, out vec3 origin, out vec3 direction) {
   const vec2 size = vec2(params.image_size.xy);
@@ -123,13 +139,13 @@ float sampleVolume(vec3 u) {
     // at image * S.
     const vec3 c = clamp(u, vec3(0.5), params.dims.xyz - 0.5);
     if (kVolumeImages == 1u) return filteredTexel(0u, c);
-    const uint image = min(uint(c.z - 0.5) / params.image_size.z, kVolumeImages - 1u);
+    const uint image = min(floorIndex(c.z - 0.5) / params.image_size.z, kVolumeImages - 1u);
     return filteredTexel(image, c - vec3(0.0, 0.0, float(image * params.image_size.z)));
   }
   const vec3 x = clamp(u - 0.5, vec3(0.0), dimsMinusOne);
   const vec3 base = floor(x);
   const vec3 f = x - base;
-  ivec3 i0 = ivec3(base);
+  ivec3 i0 = floorIndex(base);
   ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
   // Split volume: the image holding slice i0.z also holds i0.z + 1 (images overlap by one
   // slice), so all eight fetches come from one image. i0.z <= d - 1 < count * S keeps the image
@@ -161,7 +177,7 @@ float sampleCoarse(vec3 u) {
   const vec3 x = clamp(u - 0.5, vec3(0.0), dimsMinusOne);
   const vec3 base = floor(x);
   const vec3 f = x - base;
-  const ivec3 i0 = ivec3(base);
+  const ivec3 i0 = floorIndex(base);
   const ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
   precise float c000 = imageLoad(coarseTexture, ivec3(i0.x, i0.y, i0.z)).r;
   precise float c100 = imageLoad(coarseTexture, ivec3(i1.x, i0.y, i0.z)).r;
@@ -177,7 +193,7 @@ float sampleCoarse(vec3 u) {
 // Texel value -> LUT position -> linear interpolation between two entries.
 vec4 lookupTransferFunction(float value) {
   const float x = clamp(value * params.value_map.x + params.value_map.y, 0.0, float(kLutSize - 1u));
-  const uint k = min(uint(x), kLutSize - 2u);
+  const uint k = min(floorIndex(x), kLutSize - 2u);
   precise vec4 rgba = mix(imageLoad(lutImage, ivec2(k, 0)), imageLoad(lutImage, ivec2(k + 1u, 0)), x - float(k));
   return rgba;
 }
@@ -191,10 +207,10 @@ float correctOpacity(float alpha, float stepLength) {
 
 // Block of the skip map that holds position u: u_M = u / B (Eqn 5 in unnormalised coordinates),
 // clamped to the last block, which also holds the d mod B remainder voxels (the map has
-// floor(d / B) blocks per axis). u >= 0 up to rounding, and int() truncates tiny negatives to 0.
+// floor(d / B) blocks per axis). u >= 0 up to rounding, and floorIndex maps tiny negatives to 0 (as int() would).
 // B is 4, 8 or 16, so multiplying by 1 / B is exact and equals the division.
 ivec3 blockOf(vec3 u, float blockSize, ivec3 mapMax) {
-  return min(ivec3(u * (1.0 / blockSize)), mapMax);
+  return min(floorIndex(u * (1.0 / blockSize)), mapMax);
 }
 
 // Eqn 11 (Eqn 8 when D = 1): the number of steps from sample i, in block `cell` with distance
@@ -244,7 +260,7 @@ uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, ivec3 cell, vec3 stepIn
     steps = min(steps, numerator / du);
   }
   const float rounded = ceil(steps);
-  uint skip = rounded < float(remaining) ? max(uint(rounded), 1u) : remaining;
+  uint skip = rounded < float(remaining) ? max(floorIndex(rounded), 1u) : remaining;
   ivec3 lo = cell - int(distance - 1u), hi = cell + int(distance - 1u);
   if (anisotropic) {
     const bvec3 down = lessThan(seg.step, vec3(0.0));

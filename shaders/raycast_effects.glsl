@@ -37,7 +37,7 @@ float gradientLength(vec3 g) {
 // linearly (clamped to the first and last row).
 vec4 lookupTransfer2D(float value, float magnitude) {
   const float x = clamp(value * params.value_map.x + params.value_map.y, 0.0, float(kLutSize - 1u));
-  const uint k = min(uint(x), kLutSize - 2u);
+  const uint k = min(floorIndex(x), kLutSize - 2u);
   const float f = x - float(k);
   const uint rows = effects.transfer_2d.x;
   uint r = 0u;
@@ -56,7 +56,7 @@ vec4 lookupTransfer2D(float value, float magnitude) {
 // Opacity factor for a gradient magnitude: the table interpolated linearly, clamped at its ends.
 float gradientOpacity(float magnitude) {
   const float x = clamp(magnitude * effects.gradient_map.x, 0.0, float(kGradientLutSize - 1u));
-  const uint k = min(uint(x), kGradientLutSize - 2u);
+  const uint k = min(floorIndex(x), kGradientLutSize - 2u);
   const float a = effects.gradient_lut[k >> 2u][k & 3u];
   const float b = effects.gradient_lut[(k + 1u) >> 2u][(k + 1u) & 3u];
   precise float factor = mix(a, b, x - float(k));
