@@ -17,6 +17,8 @@ layout(constant_id = kSpecVolumeImages) const uint kVolumeImages = 1;
 layout(constant_id = kSpecMultiResolution) const bool kMultiResolution = false;
 layout(constant_id = kSpecFilter) const uint kFilter = kFilterExact;
 layout(constant_id = kSpecAnisotropic) const bool kAnisotropic = false;
+layout(constant_id = kSpecCellMap) const bool kCellMap = false;
+layout(constant_id = kSpecCellMargin) const float kCellMargin = 0.0;
 #ifndef SPARSECAST_NO_EFFECTS
 layout(constant_id = kSpecShading) const bool kShading = false;
 layout(constant_id = kSpecGradientOpacity) const bool kGradientOpacity = false;
@@ -54,6 +56,7 @@ layout(std430, set = 0, binding = kBindingCounters) buffer CounterBuffer { uint 
 // The maps too are storage images (R8_UINT, in GENERAL, as the passes that build them write them).
 layout(set = 0, binding = kBindingSkipMap, r8ui) uniform readonly uimage3D skipMap;
 layout(set = 0, binding = kBindingOctantMap, rg32ui) uniform readonly uimage3D octantMap;
+layout(set = 0, binding = kBindingCellMap, rgba32ui) uniform readonly uimage3D cellMap;
 layout(std430, set = 0, binding = kBindingEffects) readonly buffer EffectBuffer { EffectParams effects; };
 layout(std430, set = 0, binding = kBindingLut2D) readonly buffer Lut2DBuffer { vec4 lut2d[]; };
 
@@ -80,6 +83,7 @@ void main() {
   const uvec2 pixel = gl_WorkGroupID.xy * uvec2(kRayCastLocalSizeX, kRayCastLocalSizeY) + local;
   if (pixel.x >= params.image_size.x || pixel.y >= params.image_size.y) return;
 
+  if (kFilter == kFilterLinear && kVolumeImages == 1u) gInverseVolumeSize = 1.0 / vec3(textureSize(volumeSampled, 0));
   vec3 origin;
   vec3 direction;
   generateRay(pixel, origin, direction);
@@ -106,6 +110,7 @@ void main() {
     // guaranteed resident, and a sample in a block marked empty for want of bricks would read a
     // page that is not there. Within one occupied block the map is not read again.
     ivec3 sampledCell = ivec3(-1);
+    uvec4 cellBits = uvec4(0u);  // kCellMap: the cell masks of block sampledCell
     uint i = 0u;
     while (i < seg.sampleCount) {
       // Eqn 4: the position comes from the index, never from an accumulated sum, so that every
@@ -118,18 +123,25 @@ void main() {
                                              : imageLoad(skipMap, cell).r;
           if (kCountSamples) ++mapSamples;
           if (distance > 0u) {
-            const uint skip = chebyshevSkip(seg, i, u / blockSize, cell, stepInBlocks, distance, blockSize, mapMax,
-                                            kAnisotropic);
+            const uint skip = chebyshevSkip(seg, i, u / blockSize, stepInBlocks, distance);
             if (kCountSamples) skippedSamples += skip;
             i += skip;
             continue;
           }
           sampledCell = cell;
+          if (kCellMap) cellBits = imageLoad(cellMap, cell);
         }
       }
       // Multi-resolution: a block whose fine bricks are not resident samples the coarse level at
       // the same point (coarse texel = u * scale); its occupancy came from the coarse summaries.
       const bool coarse = kMultiResolution && imageLoad(lodMap, blockOf(u, blockSize, mapMax)).r != 0u;
+      // Cell skipping: samples in cells whose values the table maps to zero opacity are exactly
+      // transparent (they would add exactly nothing below), so they are stepped over unfetched.
+      if (kCellMap && !coarse && !cellVisible(u, sampledCell, cellBits)) {
+        if (kCountSamples) ++skippedSamples;
+        ++i;
+        continue;
+      }
       const float value = coarse ? sampleCoarse(u * params.coarse.w) : sampleVolume(u);
       if (kCountSamples) ++samplesTaken;
       vec4 rgba = lookupTransferFunction(value);

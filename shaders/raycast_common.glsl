@@ -109,11 +109,15 @@ float trilinearMix(float c000, float c100, float c010, float c110, float c001, f
   return value;
 }
 
+// 1 / the size of the (single) volume image, set once per invocation (kFilter == kFilterLinear).
+vec3 gInverseVolumeSize;
+
 // The linear filter: one filtered read of image `image` at image-local texel position u (the
 // sampler clamps to the edge, as sampleVolume's clamp does). Normalised coordinates u / size:
 // a sampler with unnormalised coordinates cannot read 3D images.
 float filteredTexel(uint image, vec3 u) {
-  if (kVolumeImages == 1u || image == 0u) return textureLod(volumeSampled, u / vec3(textureSize(volumeSampled, 0)), 0.0).r;
+  if (kVolumeImages == 1u) return textureLod(volumeSampled, u * gInverseVolumeSize, 0.0).r;
+  if (image == 0u) return textureLod(volumeSampled, u / vec3(textureSize(volumeSampled, 0)), 0.0).r;
   switch (image) {
     case 1u: return textureLod(volumeSampled1, u / vec3(textureSize(volumeSampled1, 0)), 0.0).r;
     case 2u: return textureLod(volumeSampled2, u / vec3(textureSize(volumeSampled2, 0)), 0.0).r;
@@ -217,7 +221,8 @@ ivec3 blockOf(vec3 u, float blockSize, ivec3 mapMax) {
 // D >= 1, to the first sample outside the cube of blocks within Chebyshev distance D - 1 of the
 // cell, all of which are empty. Per axis j with r = floor(u_M) - u_M in (-1, 0]:
 //   forward (du > 0): (D + r) / du        backward (du < 0): (1 - D + r) / du
-// Both are >= 0. The minimum over the axes is rounded up; at least one step is taken.
+// Both are >= 0 (before the rounding margin below). The minimum over the axes is rounded up; at
+// least one step is taken: sample i itself lies in the empty cell.
 // Why it is exact and safe:
 // - Axis-parallel rays (du_j = +0, -0 or below 1e-30, denormals included): that axis never
 //   leaves the cube and is left out of the minimum, so 0 * inf = NaN is never formed. At least
@@ -226,29 +231,37 @@ ivec3 blockOf(vec3 u, float blockSize, ivec3 mapMax) {
 //   sample lies in an empty block).
 // - A sample exactly on a block boundary: r = 0; forward skips D blocks' worth, backward with
 //   D = 1 gives 0 and so the minimum step of 1 (the next sample is already in the next block).
-// - Rounding (positions near u = 4096 carry float errors of ~1e-3 voxels, and the quotient
-//   has its own): the estimate is then corrected against the very positions the samples use.
-//   No skipped sample may lie outside the cube: step back while the sample before the landing
-//   is outside (an overshoot). A landing still inside the cube (an undershoot) costs only one
-//   more map sample there, which skips on from it. Float positions are monotone in i along each axis, so every skipped
+// - Rounding. No skipped sample may lie outside the cube, by the blockOf() of the very positions
+//   the samples use. Those are u_k = fl(front + fl(k step)), within one unit in the last place
+//   (ulp) of the exact front + k step: for coordinates below 2^16 (any volume a device can
+//   hold; images are at most 16384 per axis and a split volume at most 8 images deep) that is
+//   2^-7 voxels, 2^-9 blocks for B >= 4. So u_{i+k} differs from the line u_i + k du through
+//   sample i by at most 2^-8 blocks, and the quotient's own rounding (relative 2^-23 of a count
+//   below 2^24) adds at most 2^-9 blocks more. The estimate is therefore made for a cube shrunk
+//   by delta = 2^-7 blocks on every face: numerators D + r - delta and 1 - D + r + delta. Every
+//   sample up to the last one skipped then has its line position at least delta inside the cube
+//   and its float position inside it. A landing still inside the cube (an undershoot) costs
+//   only one more map sample there, which skips on from it. Float positions are monotone in i
+//   along each axis, so every skipped
 //   sample lies, by the same blockOf() that the occupancy test trusts, in an empty block of the
 //   cube; its trilinear footprint lies in that block's apron, whose value range maps to table
 //   entries of zero opacity: it is exactly transparent. Every mode therefore enters sampling at
 //   the same first sample of an occupied block, so block and Chebyshev ESS take the same volume
 //   samples and images equal those without skipping bit for bit.
 // - The result is clamped to the remaining sample count before the integer conversion.
-bool insideCube(RaySegment seg, uint index, float blockSize, ivec3 mapMax, ivec3 lo, ivec3 hi) {
-  const ivec3 b = blockOf(seg.front + float(index) * seg.step, blockSize, mapMax);
-  return all(greaterThanEqual(b, lo)) && all(lessThanEqual(b, hi));
-}
-
 // Anisotropic (octant maps): D counts only the blocks ahead of the ray on every axis, so the
 // empty region is the box of D blocks from the cell towards the ray's octant, [c, c + D - 1]
 // along axes the ray goes up (and those it does not move along) and [c - D + 1, c] along those
 // it goes down. The ray leaves that box through the same far faces as the cube, so the estimate
-// is the same formula; the correction checks against the box.
-uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, ivec3 cell, vec3 stepInBlocks,
-                   uint distance, float blockSize, ivec3 mapMax, bool anisotropic) {
+// is the same formula, with the same margin.
+// - Where blockOf clamps (u a rounding error below 0, or in the last block's d mod B remainder)
+//   floor(u_M) may be one block past `cell`: the estimate's faces then move one block in the
+//   direction of travel only where the clamped positions can never leave the cube that way
+//   (below block 0, beyond the last block), and against it otherwise (an undershoot).
+// delta of the rounding argument above, in blocks.
+const float kSkipMargin = 1.0 / 128.0;
+
+uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, vec3 stepInBlocks, uint distance) {
   const uint remaining = seg.sampleCount - i;
   const vec3 r = floor(uBlocks) - uBlocks;
   const float d = float(distance);
@@ -256,18 +269,32 @@ uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, ivec3 cell, vec3 stepIn
   for (int j = 0; j < 3; ++j) {
     const float du = stepInBlocks[j];
     if (abs(du) < 1.0e-30) continue;
-    const float numerator = du > 0.0 ? d + r[j] : 1.0 - d + r[j];
+    const float numerator = du > 0.0 ? d + r[j] - kSkipMargin : 1.0 - d + r[j] + kSkipMargin;
     steps = min(steps, numerator / du);
   }
   const float rounded = ceil(steps);
-  uint skip = rounded < float(remaining) ? max(floorIndex(rounded), 1u) : remaining;
-  ivec3 lo = cell - int(distance - 1u), hi = cell + int(distance - 1u);
-  if (anisotropic) {
-    const bvec3 down = lessThan(seg.step, vec3(0.0));
-    lo = mix(cell, lo, down);
-    hi = mix(hi, cell, down);
+  return rounded < float(remaining) ? max(floorIndex(rounded), 1u) : remaining;
+}
+
+// Cell skipping (kCellMap, core/cell_map.hpp): whether the sample at u, in block `block` (B = 4)
+// whose cell masks are `bits`, may be visible. Its cell is the trilinear footprint's: texels
+// floor(x) .. floor(x) + 1 (clamped) with x = u - 0.5 clamped to [0, d - 1], exactly
+// sampleVolume's exact path (floorIndex holds x >= 0; x <= d - 1 up to rounding), and lies in
+// 4 block - 1 .. 4 block + 3 per axis except in the last block's remainder (fetched as usual).
+// The device's linear filter finds its footprint by its own arithmetic: the coordinate
+// normalised and back (float rounding, below 2^-9 of a texel for coordinates up to 16384) and,
+// on some devices, rounded to its sub-texel precision; so within kCellMargin = 2^-bits + 2^-9 of
+// a texel centre its cell may be a neighbour, and the sample is fetched. Elsewhere the filtered
+// value, a blend with non-negative weights of the cell's 8 texels, lies in the cell's range.
+bool cellVisible(vec3 u, ivec3 block, uvec4 bits) {
+  const vec3 x = u - 0.5;
+  const ivec3 l = floorIndex(x) - (4 * block - 1);
+  if (any(greaterThan(l, ivec3(4)))) return true;
+  if (kFilter == kFilterLinear) {
+    const vec3 xc = clamp(x, vec3(0.0), params.dims.xyz - 1.0);
+    const vec3 f = xc - floor(xc);
+    if (any(lessThan(f, vec3(kCellMargin))) || any(greaterThan(f, vec3(1.0 - kCellMargin)))) return true;
   }
-  for (int k = 0; k < 4 && skip > 1u && !insideCube(seg, i + skip - 1u, blockSize, mapMax, lo, hi); ++k)
-    --skip;
-  return skip;
+  const uint bit = uint(l.x + 5 * l.y + 25 * l.z);
+  return ((bits[bit >> 5u] >> (bit & 31u)) & 1u) != 0u;
 }

@@ -53,6 +53,9 @@ SC_CONST kBindingVolumeSampled = 16;  // .. 23
 // Anisotropic skipping (kSpecAnisotropic): per block 8 bytes, the distance map of each ray
 // octant (byte o: bit j of o set = the ray goes towards -j), an RG32_UINT storage image.
 SC_CONST kBindingOctantMap = 24;
+// Cell skipping (kSpecCellMap): per trilinear cell (d per axis) the Chebyshev distance in cells to
+// the nearest cell in whose value range the table has opacity (core/cell_map.hpp), R8_UINT.
+SC_CONST kBindingCellMap = 25;
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
@@ -69,6 +72,8 @@ SC_CONST kSpecJitter = 7;              // bool: per-pixel random offset of the f
 SC_CONST kSpecTransfer2D = 8;          // bool: colour and opacity from a value x gradient-magnitude table
 SC_CONST kSpecFilter = 9;              // uint: kFilterExact or kFilterLinear (core Filter)
 SC_CONST kSpecAnisotropic = 10;        // bool: skipping reads the octant map (kBindingOctantMap)
+SC_CONST kSpecCellMap = 11;            // bool: samples in transparent cells are stepped over (kBindingCellMap)
+SC_CONST kSpecCellMargin = 12;         // float: the linear filter's cell margin (raycast_common.glsl cellSkip)
 SC_CONST kFilterExact = 0;
 SC_CONST kFilterLinear = 1;
 

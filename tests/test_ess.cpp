@@ -76,10 +76,32 @@ void expect_exact(const Scene& sc, const std::string& name, bool check_oracle = 
     EXPECT_NEAR(double(cheb.volume_samples), double(ref.samples_in_occupied),
                 0.005 * double(ref.samples_in_occupied) + 8) << name << ": samples outside occupied blocks";
   }
-  std::printf("[ ess ] %-34s samples none %8llu block %8llu cheb %8llu | map block %7llu cheb %7llu\n",
+  // Cell skipping (dense integer volumes with B = 4): samples in transparent cells are stepped
+  // over unfetched, with the same bits, in the exact mode and with the device's linear filter.
+  uint64_t cell_samples = 0;
+  if (renderer.cell_skipping_available() && sc.block == 4) {
+    for (const Filter filter : {Filter::Exact, Filter::Linear}) {
+      if (filter == Filter::Linear && !renderer.filters_linearly(sc.volume.info.type)) continue;
+      RenderSettings s = sc.settings;
+      s.filter = filter;
+      const ImageRGBA plain = filter == Filter::Exact ? runs[0].image : renderer.render(sc.rays, s);
+      for (const EssMode mode : {EssMode::Chebyshev, EssMode::Anisotropic}) {
+        s.ess = mode;
+        s.cell_skipping = true;
+        const ImageRGBA cells = renderer.render(sc.rays, s);
+        EXPECT_EQ(std::memcmp(plain.pixels.data(), cells.pixels.data(), bytes), 0)
+            << name << ": cell skipping changed the " << filter_name(filter) << " image with " << ess_mode_name(mode)
+            << " ESS (max 8-bit diff " << max_diff_8bit(plain, cells) << ")";
+        const FrameCounters c = renderer.count(sc.rays, s);
+        EXPECT_LE(c.volume_samples, cheb.volume_samples) << name;
+        if (filter == Filter::Exact && mode == EssMode::Chebyshev) cell_samples = c.volume_samples;
+      }
+    }
+  }
+  std::printf("[ ess ] %-34s samples none %8llu block %8llu cheb %8llu cells %8llu | map block %7llu cheb %7llu\n",
               name.c_str(), (unsigned long long)none.volume_samples,
               (unsigned long long)block.volume_samples, (unsigned long long)cheb.volume_samples,
-              (unsigned long long)block.map_samples, (unsigned long long)cheb.map_samples);
+              (unsigned long long)cell_samples, (unsigned long long)block.map_samples, (unsigned long long)cheb.map_samples);
 }
 
 ViewRays perspective(Vec3 eye, Vec3 at, Vec3 up, double fov, unsigned w, unsigned h) {
@@ -342,4 +364,36 @@ TEST_F(Ess, BitIdenticalWithEveryEffect) {
     sc.rays = perspective(centre + dir * (2.0 * length(extent)), centre, {0, 0, 1}, 40, 44, 40);
     expect_exact(sc, "effects_" + std::to_string(trial));
   }
+}
+
+TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
+  // Shells: occupied blocks hold many transparent cells around the thin visible layer.
+  Scene sc;
+  sc.volume = synth(SynthShape::Shells, {48, 40, 36}, VoxelType::UInt8, 0.1, 77);
+  const auto [lo, hi] = value_range(sc.volume);
+  sc.tf = TransferFunction::ramp(lo + 0.7 * (hi - lo), hi);
+  sc.settings = settings(48, 48, 2.0, false);
+  const Vec3 extent = sc.volume.info.extent(), centre = extent * 0.5;
+  sc.rays = perspective(centre + Vec3{0.4, -0.7, 0.6} * (2.0 * length(extent)), centre, {0, 0, 1}, 40, 48, 48);
+  expect_exact(sc, "cells_shells");
+  const auto mapping = make_value_mapping(sc.volume.info.type, lo, hi, shader::kLutSize);
+  VolumeRenderer renderer(shared_context());
+  renderer.upload_volume(sc.volume, mapping, 4);
+  renderer.set_lut(build_lut(sc.tf, mapping, shader::kLutSize));
+  ASSERT_TRUE(renderer.cell_skipping_available());
+  RenderSettings s = sc.settings;
+  s.ess = EssMode::Chebyshev;
+  const FrameCounters plain = renderer.count(sc.rays, s);
+  s.cell_skipping = true;
+  const FrameCounters cells = renderer.count(sc.rays, s);
+  EXPECT_LT(double(cells.volume_samples), 0.8 * double(plain.volume_samples));
+  EXPECT_GT(cells.skipped_samples, plain.skipped_samples);
+  EXPECT_GT(renderer.cell_map_times().occupancy_ms, 0.0);
+  // Float volumes and other block sizes have none; the setting is then ignored.
+  DenseVolume f = synth(SynthShape::Shells, {20, 20, 20}, VoxelType::Float32, 0.1, 5);
+  const auto [flo, fhi] = value_range(f);
+  renderer.upload_volume(f, make_value_mapping(VoxelType::Float32, flo, fhi, shader::kLutSize), 4);
+  EXPECT_FALSE(renderer.cell_skipping_available());
+  renderer.upload_volume(sc.volume, mapping, 8);
+  EXPECT_FALSE(renderer.cell_skipping_available());
 }

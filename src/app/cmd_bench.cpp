@@ -52,16 +52,32 @@ void run_bench(const BenchOptions& o) {
       {"filter", filter_name(scene.settings.filter)},
       {"runs", nlohmann::json::array()},
   };
-  std::printf("%-28s %5s %9s %9s %11s %13s %15s %15s %9s %9s\n", "volume", "ERT", "occ vox%", "occ blk%",
-              "none ms", "block ms (x)", "cheb ms (x)", "aniso ms (x)", "spr none", "spr cheb");
+  // The skipping variants without cell skipping, then Chebyshev with it ("cells", where the
+  // volume can have a cell map: dense, integer, B = 4; --cells off leaves it out).
+  const bool cells = scene.settings.cell_skipping;
+  struct Variant {
+    const char* name;
+    EssMode mode;
+    bool cells;
+  };
+  std::vector<Variant> variants = {{"none", EssMode::None, false},
+                                   {"block", EssMode::Block, false},
+                                   {"chebyshev", EssMode::Chebyshev, false},
+                                   {"anisotropic", EssMode::Anisotropic, false}};
+  if (cells) variants.push_back({"cells", EssMode::Chebyshev, true});
+  result["cell_skipping"] = cells;
+  std::printf("%-28s %5s %9s %9s %11s %13s %15s %15s %15s %9s %9s\n", "volume", "ERT", "occ vox%", "occ blk%",
+              "none ms", "block ms (x)", "cheb ms (x)", "aniso ms (x)", "cells ms (x)", "spr none", "spr cheb");
   for (bool ert : {false, true}) {
     RenderSettings s = scene.settings;
     s.early_ray_termination = ert;
     double baseline_ms = 0;
     ImageRGBA baseline;
     nlohmann::json row;
-    for (EssMode mode : {EssMode::None, EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic}) {
+    for (const Variant& v : variants) {
+      const EssMode mode = v.mode;
       s.ess = mode;
+      s.cell_skipping = v.cells;
       const ImageRGBA image = renderer.render(gpu.rays, s);
       const auto ms = renderer.time_frames(gpu.rays, s, o.frames);
       const FrameCounters c = renderer.count(gpu.rays, s);
@@ -74,7 +90,7 @@ void run_bench(const BenchOptions& o) {
         identical = std::memcmp(image.pixels.data(), baseline.pixels.data(),
                                 image.pixels.size() * sizeof(float)) == 0;
       }
-      row[ess_mode_name(mode)] = {{"frame_ms_median", med},
+      row[v.name] = {{"frame_ms_median", med},
                                   {"frame_ms", ms},
                                   {"speedup", baseline_ms / med},
                                   {"samples_per_frame", c.volume_samples},
@@ -83,19 +99,22 @@ void run_bench(const BenchOptions& o) {
                                   {"skipped_per_ray", double(c.skipped_samples) / double(c.rays)},
                                   {"bit_identical_to_none", identical}};
       if (!identical)
-        std::fprintf(stderr, "warning: %s image differs from none (ERT %s)\n", ess_mode_name(mode),
-                     ert ? "on" : "off");
+        std::fprintf(stderr, "warning: %s image differs from none (ERT %s)\n", v.name, ert ? "on" : "off");
     }
     row["ert"] = ert;
     result["runs"].push_back(row);
     const std::string name = o.label.empty() ? scene.input.substr(scene.input.rfind('/') + 1) : o.label;
-    std::printf("%-28.28s %5s %9.3f %9.3f %11.1f %7.1f (%4.1fx) %8.1f (%4.1fx) %8.1f (%4.1fx) %9.1f %9.1f\n",
-                name.c_str(), ert ? "on" : "off", 100 * occupied_voxels, 100 * occupied_blocks,
-                baseline_ms, row["block"]["frame_ms_median"].get<double>(),
-                row["block"]["speedup"].get<double>(), row["chebyshev"]["frame_ms_median"].get<double>(),
-                row["chebyshev"]["speedup"].get<double>(), row["anisotropic"]["frame_ms_median"].get<double>(),
-                row["anisotropic"]["speedup"].get<double>(), row["none"]["samples_per_ray"].get<double>(),
-                row["chebyshev"]["samples_per_ray"].get<double>());
+    const auto column = [&](const char* v) {
+      if (!row.contains(v)) return std::string("            -");
+      char text[32];
+      std::snprintf(text, sizeof text, "%8.1f (%4.1fx)", row[v]["frame_ms_median"].get<double>(),
+                    row[v]["speedup"].get<double>());
+      return std::string(text);
+    };
+    std::printf("%-28.28s %5s %9.3f %9.3f %11.1f %s %s %s %s %9.1f %9.1f\n", name.c_str(), ert ? "on" : "off",
+                100 * occupied_voxels, 100 * occupied_blocks, baseline_ms, column("block").c_str(),
+                column("chebyshev").c_str(), column("anisotropic").c_str(), column("cells").c_str(),
+                row["none"]["samples_per_ray"].get<double>(), row["chebyshev"]["samples_per_ray"].get<double>());
   }
   std::printf("distance map %ux%ux%u blocks: %.2f ms (occupancy %.2f ms; octant maps %.2f ms; maps built on the %s)\n",
               renderer.grid().map[0], renderer.grid().map[1], renderer.grid().map[2],

@@ -49,6 +49,11 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
                  "filtering, faster, RMSE within 1/255 on the sweep volumes) or auto (linear where the device "
                  "filters the volume's format)")
       ->capture_default_str();
+  cmd.add_option("--cells", o.cells,
+                 "Cell skipping: samples in trilinear cells the transfer function makes transparent are not "
+                 "fetched (same image; 1 bit per voxel more): auto (on for dense integer volumes on a CPU "
+                 "device), on or off")
+      ->capture_default_str();
   cmd.add_option("--block", o.block,
                  "Block size B of the occupancy/distance maps: 4, 8 or 16 (default 4; for brick files the smallest "
                  "whose maps and block ranges take at most 5 % of the budget)");
@@ -143,6 +148,13 @@ SceneRenderer::SceneRenderer(Scene& scene, const gpu::ContextOptions& options)
     return;
   }
   maps = renderer.set_lut(scene.lut);
+  // Cell skipping (--cells): on by default where it is measured to pay, a CPU device (lavapipe:
+  // docs/benchmarks.md), for a dense integer volume; `on` asks for it on any device.
+  if (scene.cells == "on" && !renderer.cell_skipping_available())
+    throw Error("--cells on needs a dense volume of an integer type of at most " +
+                std::to_string(CellMapImage::kMaxVolumeBytes >> 20) + " MiB");
+  scene.settings.cell_skipping =
+      scene.cells == "on" || (scene.cells == "auto" && context.is_cpu_device() && renderer.cell_skipping_available());
   setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
@@ -373,6 +385,8 @@ Scene load_scene(const SceneOptions& cli_options, const std::vector<std::string>
   settings.early_ray_termination = o.ert == "on";
   settings.ess = parse_ess_mode(o.ess);
   scene.filter_auto = o.filter == "auto";
+  if (o.cells != "auto" && o.cells != "on" && o.cells != "off") throw Error("--cells must be auto, on or off");
+  scene.cells = o.cells;
   settings.filter = scene.filter_auto ? Filter::Exact : parse_filter(o.filter);
   settings.effects = effects_from_options(o);
   validate(settings);

@@ -215,7 +215,7 @@ json scene_json(const Scene& scene) {
                  {"up", {c.up.x, c.up.y, c.up.z}}, {"fov", c.fov_deg}, {"ortho", c.ortho}};
   if (c.ortho) camera["ortho_height"] = c.ortho_height;
   json quality = {{"sampling", s.sampling}, {"ess", ess_mode_name(s.ess)}, {"filter", filter_name(s.filter)},
-                  {"ert", s.early_ray_termination}, {"ert_threshold", s.ert_threshold}};
+                  {"ert", s.early_ray_termination}, {"ert_threshold", s.ert_threshold}, {"cells", scene.cells}};
   if (!scene.block_auto) quality["block"] = scene.block;
   json residency = {{"mode", scene.residency_text}};
   if (scene.budget_bytes) residency["budget"] = std::to_string(scene.budget_bytes);
@@ -348,10 +348,11 @@ SceneOptions merge_scene_file(const SceneOptions& options) {
   };
   if (doc.contains("quality")) {
     const json& q = doc["quality"];
-    check_keys(q, where + ": quality", {"sampling", "ess", "filter", "block", "ert", "ert_threshold"});
+    check_keys(q, where + ": quality", {"sampling", "ess", "filter", "cells", "block", "ert", "ert_threshold"});
     take_number(q, "quality", "sampling", "--sampling", o.sampling);
     take_text(q, "quality", "ess", "--ess", o.ess);
     take_text(q, "quality", "filter", "--filter", o.filter);
+    take_text(q, "quality", "cells", "--cells", o.cells);
     if (q.contains("block")) {
       const double b = number(q["block"], "quality.block");
       if (b != 4 && b != 8 && b != 16) throw Error("quality.block must be 4, 8 or 16");

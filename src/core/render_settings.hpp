@@ -31,6 +31,10 @@ struct RenderSettings {
   double ert_threshold = 0.99;  // rays stop once accumulated opacity reaches this
   EssMode ess = EssMode::None;
   Filter filter = Filter::Exact;  // the oracle is always exact
+  // Cell skipping (core/cell_mask.hpp): samples in trilinear cells that the table makes
+  // transparent are not fetched; the same bits. Dense integer volumes only (the renderer's
+  // cell_skipping_available); elsewhere it is ignored.
+  bool cell_skipping = false;
   Effects effects;  // none by default
 };
 

@@ -1,6 +1,7 @@
 #include "render/volume_renderer.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -62,6 +63,7 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOctantMap (RG32_UINT)
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingCellMap (R8_UINT, distances in cells)
 };
 // The Morton order of raycast.comp's main() decodes three bits per axis.
 static_assert(shader::kRayCastLocalSizeX == 8 && shader::kRayCastLocalSizeY == 8);
@@ -71,7 +73,7 @@ static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingOutput == 2 && shader::kBindingCounters == 3 &&
               shader::kBindingSkipMap == 4 && shader::kBindingVolume1 == 5 &&
               shader::kBindingVolumeSampled == 16 && shader::kBindingOctantMap == 24 &&
-              std::size(kRaycastBindings) == shader::kBindingOctantMap + 1);
+              shader::kBindingCellMap == 25 && std::size(kRaycastBindings) == shader::kBindingCellMap + 1);
 
 shader::vec4 v4(Vec3 v, double w = 0.0) { return {float(v.x), float(v.y), float(v.z), float(w)}; }
 
@@ -155,6 +157,9 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
                                          VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
   std::memset(lut2d_->mapped(), 0, lut2d_->size());
   maps_ = std::make_unique<SkipMaps>(context_, sampler_);
+  cells_ = std::make_unique<CellMapImage>(context_);
+  const uint32_t sub_texel_bits = std::min(context_.properties().limits.subTexelPrecisionBits, 16u);
+  cell_margin_ = std::ldexp(1.0f, -int(sub_texel_bits)) + std::ldexp(1.0f, -9);
 }
 
 bool VolumeRenderer::filters_linearly(VoxelType type) const {
@@ -173,6 +178,7 @@ VolumeRenderer::~VolumeRenderer() {
   vkDeviceWaitIdle(context_.device());
   pipelines_.clear();
   maps_.reset();
+  cells_.reset();
   if (sampler_) vkDestroySampler(context_.device(), sampler_, nullptr);
   if (linear_sampler_) vkDestroySampler(context_.device(), linear_sampler_, nullptr);
 }
@@ -230,6 +236,7 @@ void VolumeRenderer::upload_volume(const DenseVolume& input, const ValueMapping&
 
   block_ranges_ = compute_block_ranges(volume, grid_, mapping_);
   create_maps();
+  if (block_size == 4) cells_->reset(volume, mapping_, grid_.map);
 }
 
 // The skip maps for grid_ from block_ranges_.
@@ -247,6 +254,7 @@ ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t l
   // The previous volume's maps (its grid may differ): update_residency below then leaves the new
   // block ranges for create_maps instead of uploading them into the old images.
   maps_->clear();
+  cells_->clear();
   coarse_image_.reset();
   lod_.clear();
   lod_image_.reset();
@@ -395,7 +403,9 @@ MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
   if (!volume_ && !sparse()) throw Error("no volume uploaded");
   vkDeviceWaitIdle(context_.device());
   upload_lut(lut);
-  return maps_->build(opacity_prefix(lut));
+  std::vector<uint32_t> prefix = opacity_prefix(lut);
+  if (cells_->available()) cells_->set_table(prefix);
+  return maps_->build(prefix);
 }
 
 std::vector<uint8_t> VolumeRenderer::read_occupancy() const { return maps_->read_occupancy(); }
@@ -423,6 +433,7 @@ gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess, Filter filter) const
   // binding is unused but still valid.
   const gpu::Image& map = ess == EssMode::Block ? maps_->occupancy() : maps_->distance();
   p.storage_image(shader::kBindingOctantMap, maps_->octants().view());
+  p.storage_image(shader::kBindingCellMap, cells_->image().view());
   p.storage_image(shader::kBindingSkipMap, map.view());
   p.storage_image(shader::kBindingOutput, output_->view());
   return p;
@@ -434,7 +445,7 @@ VolumeRenderer::PipelineKey VolumeRenderer::pipeline_key(bool count_samples, con
                                                          bool multires) const {
   const Effects& e = s.effects;
   return {count_samples, s.early_ray_termination, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
-          without_effect_code_, images, multires, s.filter};
+          without_effect_code_, images, multires, s.filter, uses_cells(s, multires)};
 }
 
 std::unique_ptr<gpu::ComputePipeline> VolumeRenderer::make_pipeline(bool count_samples, const RenderSettings& s,
@@ -451,7 +462,9 @@ std::unique_ptr<gpu::ComputePipeline> VolumeRenderer::make_pipeline(bool count_s
       {shader::kSpecJitter, e.jitter ? 1u : 0u},
       {shader::kSpecTransfer2D, e.transfer_2d ? 1u : 0u},
       {shader::kSpecFilter, s.filter == Filter::Linear ? shader::kFilterLinear : shader::kFilterExact},
-      {shader::kSpecAnisotropic, s.ess == EssMode::Anisotropic ? 1u : 0u}};
+      {shader::kSpecAnisotropic, s.ess == EssMode::Anisotropic ? 1u : 0u},
+      {shader::kSpecCellMap, uses_cells(s, multires) ? 1u : 0u},
+      {shader::kSpecCellMargin, std::bit_cast<uint32_t>(cell_margin_)}};
   // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
   const std::span<const uint32_t> spirv = without_effect_code_ ? words(raycast_noeffects_spv) : words(raycast_spv);
   return std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,
@@ -508,6 +521,10 @@ void VolumeRenderer::prepare_skipping(const RenderSettings& s) {
   if (s.ess == EssMode::Anisotropic && maps_->ready() && !maps_->octants_ready()) {
     vkDeviceWaitIdle(context_.device());
     octant_ms_ = maps_->build_octants();
+  }
+  if (uses_cells(s, multires()) && !cells_->ready()) {
+    vkDeviceWaitIdle(context_.device());
+    cell_times_ = cells_->build();
   }
 }
 

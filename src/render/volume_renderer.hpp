@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "core/block_grid.hpp"
+#include "render/cell_map_image.hpp"
 #include "render/skip_maps.hpp"
 #include "core/camera.hpp"
 #include "core/residency.hpp"
@@ -60,7 +61,7 @@ struct ResidencyStats {
 struct FrameCounters {
   uint64_t volume_samples = 0;  // trilinear volume samples
   uint64_t map_samples = 0;     // occupancy/distance-map samples
-  uint64_t skipped_samples = 0; // sample positions leapt over
+  uint64_t skipped_samples = 0; // sample positions leapt over (blocks skipped, cells not fetched)
   uint64_t rays = 0;            // rays (pixels) traced
 };
 
@@ -197,14 +198,20 @@ class VolumeRenderer {
   void set_map_builder(MapBuilder builder);
   bool maps_built_on_host() const { return maps_->builds_on_host(); }
   double octant_build_ms() const { return octant_ms_; }
+  // Cell skipping (RenderSettings::cell_skipping): a dense volume of an integer type of at most
+  // CellMapImage::kMaxVolumeBytes; the cell map is built before the first frame that asks for
+  // it after each table (the times of the last build).
+  bool cell_skipping_available() const { return cells_->available(); }
+  uint64_t cell_map_bytes() const { return cells_->bytes(); }
+  CellMapTimes cell_map_times() const { return cell_times_; }
   std::vector<uint8_t> read_occupancy() const;  // 0 = occupied, 1 = empty
   std::vector<uint8_t> read_distance() const;
 
  private:
   void upload_lut(const std::vector<float>& lut);
   // count samples, ERT, ESS, shading, gradient opacity, jitter, 2D transfer function, build
-  // without effect code
-  using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool, bool, uint32_t, bool, Filter>;
+  // without effect code, images, multires, filter, cell skipping
+  using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool, bool, uint32_t, bool, Filter, bool>;
   const gpu::ComputePipeline& raycast_pipeline(bool count_samples, const RenderSettings& s);
   PipelineKey pipeline_key(bool count_samples, const RenderSettings& s, uint32_t images, bool multires) const;
   std::unique_ptr<gpu::ComputePipeline> make_pipeline(bool count_samples, const RenderSettings& s, uint32_t images,
@@ -262,6 +269,13 @@ class VolumeRenderer {
   const ScvReader* reader_ = nullptr;
   LevelResidency fine_;  // the level drawn (its bricks, summaries and resident set)
   std::unique_ptr<SkipMaps> maps_;
+  std::unique_ptr<CellMapImage> cells_;
+  // The linear filter's cell margin (raycast_common.glsl cellSkip): 2^-subTexelPrecisionBits + 2^-9.
+  float cell_margin_ = 0;
+  bool uses_cells(const RenderSettings& s, bool multires) const {
+    return s.cell_skipping && s.ess != EssMode::None && !multires && cells_->available();
+  }
+  CellMapTimes cell_times_;  // the last build of the cell map
   double octant_ms_ = 0;  // the last build of the octant maps (before a frame that needed them)  // occupancy and distance maps and their passes
   std::unique_ptr<gpu::Image> lut_;  // the table the ray caster reads (kLutSize x 1, RGBA32F)
   std::unique_ptr<gpu::Buffer> counters_;

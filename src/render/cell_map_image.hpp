@@ -1,0 +1,57 @@
+#pragma once
+// The cell map (core/cell_map.hpp) of a dense integer volume on the device: a host copy of the
+// voxels to rebuild it from at each new table, the R8_UINT image of Chebyshev distances in
+// cells that the ray caster reads (kBindingCellMap), and its staging buffer. Built when a frame
+// first asks for it after a table change (set_table only marks it stale), so that frames
+// without cell skipping never pay for it.
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "core/cell_map.hpp"
+#include "gpu/buffer.hpp"
+#include "gpu/context.hpp"
+#include "gpu/image.hpp"
+
+namespace sparsecast {
+
+struct CellMapTimes {
+  double occupancy_ms = 0, distance_ms = 0;  // host wall clock; the upload is in distance_ms
+};
+
+class CellMapImage {
+ public:
+  // Volumes of more bytes keep no copy and get no cell map: the copy and the map (1 byte per
+  // voxel) would more than double the memory the volume takes.
+  static constexpr uint64_t kMaxVolumeBytes = uint64_t(256) << 20;
+
+  explicit CellMapImage(gpu::Context& context);
+  // A new dense volume: keeps a copy of its voxels where it can have a cell map
+  // (cell_map_supported, at most kMaxVolumeBytes). The map follows at the first build.
+  void reset(const DenseVolume& volume, const ValueMapping& mapping, const Dims& map);
+  void clear();  // a sparse volume, or none: no cell map
+  bool available() const { return volume_.info.voxel_count() > 0; }
+  // The table's opacity prefix (opacity_prefix): the map is rebuilt before the next frame that reads it.
+  void set_table(std::vector<uint32_t> prefix);
+  bool ready() const { return image_ != nullptr && !stale_; }
+  CellMapTimes build();  // waits (occupancy_ms: the cells; distance_ms: the block masks and the upload)
+  const gpu::Image& image() const { return image_ ? *image_ : *stand_in_; }  // stand-in: 1x1x1, never read
+  // Device and host bytes it takes: the voxels' copy, the occupancy and distance on the host, the image.
+  uint64_t bytes() const {
+    return available() ? volume_.info.voxel_count() + volume_.data.size() + 32 * uint64_t(map_[0]) * map_[1] * map_[2] : 0;
+  }
+
+ private:
+  gpu::Context& context_;
+  DenseVolume volume_;
+  ValueMapping mapping_{};
+  std::vector<uint32_t> prefix_;
+  bool stale_ = true;
+  Dims map_{};
+  std::vector<uint8_t> occupancy_;
+  std::vector<uint32_t> masks_;
+  std::unique_ptr<gpu::Image> image_, stand_in_;
+  std::unique_ptr<gpu::Buffer> staging_;
+};
+
+}  // namespace sparsecast
