@@ -527,6 +527,40 @@ TEST_F(Cli, FilterDefaultsToLinearAndEachModeIsExactAcrossSkipping) {
   EXPECT_EQ(slurp(dir_.file("s.png")), images["exact/none"]);
 }
 
+TEST_F(Cli, CellsDefaultOnForDenseIntegerVolumesOnLavapipeWithTheSameImage) {
+  const std::string vol = synth("c_60x50x40_uint8.raw", "--shape shells --dims 60x50x40 --type uint8");
+  const std::string view = " --size 48x40 --tf ramp:120:255 ";
+  std::map<std::string, std::string> images;
+  std::map<std::string, uint64_t> samples;
+  for (const std::string cells : {"", "on", "off"}) {
+    const std::string png = dir_.file("c_" + cells + ".png"), stats = dir_.file("c.json");
+    const CommandResult r = run("render " + vol + view + (cells.empty() ? "" : "--cells " + cells) + " -o " + png +
+                                " --stats " + stats);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    const auto j = nlohmann::json::parse(slurp(stats));
+    EXPECT_EQ(j["cell_skipping"].get<bool>(), cells != "off") << "lavapipe is a CPU device: auto is on";
+    EXPECT_EQ(j["cell_map_ms"].is_null(), cells == "off");
+    EXPECT_EQ(r.out.find("+ cells") != std::string::npos, cells != "off") << r.out;
+    images[cells] = slurp(png);
+    samples[cells] = j["samples_per_frame"].get<uint64_t>();
+  }
+  EXPECT_EQ(images[""], images["off"]);
+  EXPECT_EQ(images["on"], images["off"]);
+  EXPECT_LT(samples["on"], samples["off"]);
+  // Float volumes have no cell map: auto leaves it off, on is refused; a bad value too.
+  const std::string f = synth("c_20x20x20_float32.raw", "--shape shells --dims 20x20x20 --type float32");
+  const CommandResult fa = run("render " + f + " --size 16x16 -o " + dir_.file("f.png") + " --stats " + dir_.file("f.json"));
+  ASSERT_EQ(fa.exit_code, 0) << fa.err;
+  EXPECT_FALSE(nlohmann::json::parse(slurp(dir_.file("f.json")))["cell_skipping"].get<bool>());
+  const CommandResult fo = run("render " + f + " --size 16x16 --cells on -o " + dir_.file("f2.png"));
+  EXPECT_NE(fo.exit_code, 0);
+  EXPECT_NE(fo.err.find("--cells on needs a dense volume of an integer type"), std::string::npos) << fo.err;
+  EXPECT_FALSE(std::filesystem::exists(dir_.file("f2.png")));
+  const CommandResult bad = run("render " + vol + " --cells maybe -o " + dir_.file("b.png"));
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.err.find("--cells must be auto, on or off"), std::string::npos) << bad.err;
+}
+
 TEST_F(Cli, SweepWritesTableJsonAndPlotAndErrorFallsWithSampling) {
   synth("s_24x24x24_float32.raw", "--shape shells --dims 24x24x24 --type float32");
   std::ofstream(dir_.file("scene.json")) << R"({"volume": {"path": "s_24x24x24_float32.raw"},

@@ -72,26 +72,38 @@ lines = ["<!-- table1:begin -->",
          f"1200x1200, `--view +z`, B = 4, filter {rows[0].get('filter', 'exact')}, median of {frames} frames (GPU timestamps). "
          "Command: `tools/bench_table1.sh`. Every skipping image was bit-identical to `--ess none` "
          "(`bit_identical_to_none` in the JSON) unless marked.", "",
-         "| volume (dims) | paper row | occupied voxels | occupied blocks | ERT | none ms | block ms | block speed-up | Chebyshev ms | Chebyshev speed-up | anisotropic ms | anisotropic speed-up | samples/ray none / skipping | map samples/ray block / Chebyshev / anisotropic | distance map ms | octant maps ms |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-speed = {e: {"block": [], "chebyshev": [], "anisotropic": []} for e in (False, True)}
+         "| volume (dims) | paper row | occupied voxels | occupied blocks | ERT | none ms | block ms | block speed-up | Chebyshev ms | Chebyshev speed-up | anisotropic ms | anisotropic speed-up | Chebyshev + cells ms | Chebyshev + cells speed-up | samples/ray none / skipping / + cells | map samples/ray block / Chebyshev / anisotropic | distance map ms | octant maps ms |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+speed = {e: {"block": [], "chebyshev": [], "anisotropic": [], "cells": [], "cells_rows": []} for e in (False, True)}
 for r in rows:
     dims = "x".join(str(d) for d in r["dims"])
     for run in r["runs"]:
         n, b, c, a = run["none"], run["block"], run["chebyshev"], run["anisotropic"]
-        same = "" if (b["bit_identical_to_none"] and c["bit_identical_to_none"] and a["bit_identical_to_none"]) else " (NOT identical)"
+        cl = run.get("cells")  # Chebyshev with cell skipping (volumes that can have a cell map)
+        same = "" if all(m["bit_identical_to_none"] for m in (b, c, a) + ((cl,) if cl else ())) else " (NOT identical)"
         for k, m in (("block", b), ("chebyshev", c), ("anisotropic", a)): speed[run["ert"]][k].append(m["speedup"])
+        # Without a cell map the row's best skipping stands in (Chebyshev's figure), so that the
+        # mean covers every row; the rows that had one are counted.
+        speed[run["ert"]]["cells"].append(cl["speedup"] if cl else c["speedup"])
+        speed[run["ert"]]["cells_rows"].append(1 if cl else 0)
+        cells_ms = f"{cl['frame_ms_median']:.0f}" if cl else "-"
+        cells_x = f"{cl['speedup']:.2f}x" if cl else "- (no cell map)"
+        cells_spr = f" / {cl['samples_per_ray']:.1f}" if cl else ""
+
         lines.append(f"| {r['label']} ({dims}) | {r['paper_row']} | {100*r['occupied_voxel_fraction']:.3f}% | "
                      f"{100*r['occupied_block_fraction']:.2f}% | {'on' if run['ert'] else 'off'} | {n['frame_ms_median']:.0f} | "
                      f"{b['frame_ms_median']:.0f} | {b['speedup']:.2f}x | {c['frame_ms_median']:.0f} | {c['speedup']:.2f}x | "
-                     f"{a['frame_ms_median']:.0f} | {a['speedup']:.2f}x{same} | "
-                     f"{n['samples_per_ray']:.1f} / {c['samples_per_ray']:.1f} | {b['map_samples_per_ray']:.1f} / {c['map_samples_per_ray']:.1f} / {a['map_samples_per_ray']:.1f} | "
+                     f"{a['frame_ms_median']:.0f} | {a['speedup']:.2f}x{same} | {cells_ms} | {cells_x} | "
+                     f"{n['samples_per_ray']:.1f} / {c['samples_per_ray']:.1f}{cells_spr} | {b['map_samples_per_ray']:.1f} / {c['map_samples_per_ray']:.1f} / {a['map_samples_per_ray']:.1f} | "
                      f"{r['distance_map_ms']:.1f} | {r.get('octant_maps_ms', 0):.1f} |")
 def mean(v): return sum(v) / len(v) if v else 0
 half = len(rows) // 2
 lines += ["", "Average speed-ups (ERT off, the paper's setting): "
           f"previews as shipped: block {mean(speed[False]['block'][:half]):.2f}x, Chebyshev {mean(speed[False]['chebyshev'][:half]):.2f}x, anisotropic {mean(speed[False]['anisotropic'][:half]):.2f}x; "
           f"upsampled towards the paper's resolution: block {mean(speed[False]['block'][half:]):.2f}x, Chebyshev {mean(speed[False]['chebyshev'][half:]):.2f}x, anisotropic {mean(speed[False]['anisotropic'][half:]):.2f}x. "
+          f"Chebyshev + cell skipping (`--cells`; rows without a cell map count with Chebyshev's figure): previews {mean(speed[False]['cells'][:half]):.2f}x "
+          f"({sum(speed[False]['cells_rows'][:half])} of {half} rows with a cell map), upsampled {mean(speed[False]['cells'][half:]):.2f}x "
+          f"({sum(speed[False]['cells_rows'][half:])} of {len(rows) - half}). "
           "Paper (GTX 1070): block 3.2x, Chebyshev 5.3x.", "<!-- table1:end -->"]
 doc = open("docs/benchmarks.md").read()
 block = "\n".join(lines)
