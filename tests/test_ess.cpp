@@ -87,7 +87,7 @@ void expect_exact(const Scene& sc, const std::string& name, bool check_oracle = 
       const ImageRGBA plain = filter == Filter::Exact ? runs[0].image : renderer.render(sc.rays, s);
       for (const EssMode mode : {EssMode::Chebyshev, EssMode::Anisotropic}) {
         s.ess = mode;
-        s.cell_skipping = true;
+        s.cells = CellSkipping::On;
         const ImageRGBA cells = renderer.render(sc.rays, s);
         EXPECT_EQ(std::memcmp(plain.pixels.data(), cells.pixels.data(), bytes), 0)
             << name << ": cell skipping changed the " << filter_name(filter) << " image with " << ess_mode_name(mode)
@@ -384,11 +384,24 @@ TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
   RenderSettings s = sc.settings;
   s.ess = EssMode::Chebyshev;
   const FrameCounters plain = renderer.count(sc.rays, s);
-  s.cell_skipping = true;
+  s.cells = CellSkipping::On;
   const FrameCounters cells = renderer.count(sc.rays, s);
   EXPECT_LT(double(cells.volume_samples), 0.8 * double(plain.volume_samples));
   EXPECT_GT(cells.skipped_samples, plain.skipped_samples);
   EXPECT_GT(renderer.cell_map_times().occupancy_ms, 0.0);
+  // Auto takes it where at least half the cells of the masked blocks are transparent: here, but
+  // not for a table that makes (nearly) every cell visible.
+  s.cells = CellSkipping::Auto;
+  EXPECT_EQ(renderer.count(sc.rays, s).volume_samples, cells.volume_samples);
+  EXPECT_TRUE(renderer.cell_skipping_used(s));
+  EXPECT_LE(renderer.visible_cell_fraction(), 0.5);
+  renderer.set_lut(build_lut(TransferFunction::ramp(lo - 1.0, hi), mapping, shader::kLutSize));
+  s.cells = CellSkipping::Off;
+  const FrameCounters opaque = renderer.count(sc.rays, s);
+  s.cells = CellSkipping::Auto;
+  EXPECT_EQ(renderer.count(sc.rays, s).volume_samples, opaque.volume_samples);
+  EXPECT_FALSE(renderer.cell_skipping_used(s));
+  EXPECT_GT(renderer.visible_cell_fraction(), 0.5);
   // Float volumes and other block sizes have none; the setting is then ignored.
   DenseVolume f = synth(SynthShape::Shells, {20, 20, 20}, VoxelType::Float32, 0.1, 5);
   const auto [flo, fhi] = value_range(f);

@@ -53,8 +53,9 @@ void run_bench(const BenchOptions& o) {
       {"runs", nlohmann::json::array()},
   };
   // The skipping variants without cell skipping, then Chebyshev with it ("cells", where the
-  // volume can have a cell map: dense, integer, B = 4; --cells off leaves it out).
-  const bool cells = scene.settings.cell_skipping;
+  // volume can have a cell map: dense, integer, B = 4; --cells off leaves it out; measured on
+  // every table, also where auto would not take it).
+  const bool cells = scene.settings.cells != CellSkipping::Off;
   struct Variant {
     const char* name;
     EssMode mode;
@@ -77,7 +78,7 @@ void run_bench(const BenchOptions& o) {
     for (const Variant& v : variants) {
       const EssMode mode = v.mode;
       s.ess = mode;
-      s.cell_skipping = v.cells;
+      s.cells = v.cells ? CellSkipping::On : CellSkipping::Off;
       const ImageRGBA image = renderer.render(gpu.rays, s);
       const auto ms = renderer.time_frames(gpu.rays, s, o.frames);
       const FrameCounters c = renderer.count(gpu.rays, s);

@@ -130,7 +130,7 @@ void run_render(const RenderOptions& o) {
   const double med = median(ms), min = *std::min_element(ms.begin(), ms.end());
   std::printf("%s%ux%u, ess %s%s, filter %s, %u frames: median %.2f ms, min %.2f ms; %llu samples/frame, %.1f Msamples/s\n",
               o.output.empty() ? "" : ("wrote " + o.output + "; ").c_str(), settings.width,
-              settings.height, ess_mode_name(settings.ess), settings.cell_skipping ? " + cells" : "",
+              settings.height, ess_mode_name(settings.ess), renderer.cell_skipping_used(settings) ? " + cells" : "",
               filter_name(settings.filter), frames, med, min,
               (unsigned long long)counters.volume_samples,
               med > 0 ? counters.volume_samples / (med * 1e3) : 0.0);
@@ -151,10 +151,13 @@ void run_render(const RenderOptions& o) {
       {"samples_per_second", med > 0 ? counters.volume_samples / (med * 1e-3) : 0.0},
       {"ess", ess_mode_name(settings.ess)},
       {"filter", filter_name(settings.filter)},
-      {"cell_skipping", settings.cell_skipping},
-      {"cell_map_ms", settings.cell_skipping ? nlohmann::json(renderer.cell_map_times().occupancy_ms +
-                                                               renderer.cell_map_times().distance_ms)
-                                             : nlohmann::json(nullptr)},
+      {"cell_skipping", renderer.cell_skipping_used(settings)},
+      {"cell_map_ms", settings.cells != CellSkipping::Off && renderer.cell_skipping_available()
+                          ? nlohmann::json(renderer.cell_map_times().occupancy_ms + renderer.cell_map_times().distance_ms)
+                          : nlohmann::json(nullptr)},
+      {"visible_cell_fraction", settings.cells != CellSkipping::Off && renderer.cell_skipping_available()
+                                    ? nlohmann::json(renderer.visible_cell_fraction())
+                                    : nlohmann::json(nullptr)},
       {"block", gpu.block},
       {"map_dims", renderer.grid().map},
       {"distance_map_ms", maps.distance_ms},

@@ -148,13 +148,16 @@ SceneRenderer::SceneRenderer(Scene& scene, const gpu::ContextOptions& options)
     return;
   }
   maps = renderer.set_lut(scene.lut);
-  // Cell skipping (--cells): on by default where it is measured to pay, a CPU device (lavapipe:
-  // docs/benchmarks.md), for a dense integer volume; `on` asks for it on any device.
+  // Cell skipping (--cells): auto where it is measured to pay, a CPU device (lavapipe:
+  // docs/benchmarks.md), for a dense integer volume, and there per table (CellMapImage::pays);
+  // `on` asks for it on any device and table.
   if (scene.cells == "on" && !renderer.cell_skipping_available())
     throw Error("--cells on needs a dense volume of an integer type of at most " +
                 std::to_string(CellMapImage::kMaxVolumeBytes >> 20) + " MiB");
-  scene.settings.cell_skipping =
-      scene.cells == "on" || (scene.cells == "auto" && context.is_cpu_device() && renderer.cell_skipping_available());
+  scene.settings.cells = scene.cells == "on" ? CellSkipping::On
+                        : scene.cells == "auto" && context.is_cpu_device() && renderer.cell_skipping_available()
+                            ? CellSkipping::Auto
+                            : CellSkipping::Off;
   setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 

@@ -56,7 +56,7 @@ struct Scene {
   unsigned block = 4;        // dense volumes', and brick files' when given
   bool block_auto = true;    // not given: plan_stream chooses for brick files
   bool filter_auto = true;   // --filter auto: SceneRenderer sets settings.filter for the device
-  std::string cells = "auto";  // --cells auto|on|off: SceneRenderer sets settings.cell_skipping
+  std::string cells = "auto";  // --cells auto|on|off: SceneRenderer sets settings.cells
   gpu::DevicePreference device = gpu::DevicePreference::Auto;
   // How the volume was described (--dims, --type, --spacing, --residency, --device as given,
   // empty when not): what a saved scene repeats so that it reads the same volume the same way.

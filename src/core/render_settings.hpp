@@ -20,6 +20,7 @@ const char* ess_mode_name(EssMode mode);
 // value lies between the footprint's texels). The command line's default is linear where the
 // device filters the volume's format (sparsecast sweep's "filter" rows measure the error).
 enum class Filter { Exact, Linear };
+enum class CellSkipping { Off, Auto, On };
 Filter parse_filter(const std::string& text);  // "exact", "linear"; throws Error
 const char* filter_name(Filter filter);
 
@@ -31,10 +32,11 @@ struct RenderSettings {
   double ert_threshold = 0.99;  // rays stop once accumulated opacity reaches this
   EssMode ess = EssMode::None;
   Filter filter = Filter::Exact;  // the oracle is always exact
-  // Cell skipping (core/cell_mask.hpp): samples in trilinear cells that the table makes
+  // Cell skipping (core/cell_map.hpp): samples in trilinear cells that the table makes
   // transparent are not fetched; the same bits. Dense integer volumes only (the renderer's
-  // cell_skipping_available); elsewhere it is ignored.
-  bool cell_skipping = false;
+  // cell_skipping_available); elsewhere it is ignored. Auto: where the table leaves at least
+  // half the cells of the blocks with visible cells transparent (VolumeRenderer::uses_cells).
+  CellSkipping cells = CellSkipping::Off;
   Effects effects;  // none by default
 };
 

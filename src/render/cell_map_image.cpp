@@ -1,5 +1,6 @@
 #include "render/cell_map_image.hpp"
 
+#include <bit>
 #include <chrono>
 #include <cstring>
 
@@ -53,6 +54,14 @@ CellMapTimes CellMapImage::build() {
   cell_occupancy(volume_, mapping_, prefix_, occupancy_);
   const auto t1 = Clock::now();
   block_cell_masks(occupancy_, volume_.info.dims, map_, masks_);
+  uint64_t visible = 0, cells = 0;
+  for (size_t b = 0; b < masks_.size(); b += 4) {
+    const int n = std::popcount(masks_[b]) + std::popcount(masks_[b + 1]) + std::popcount(masks_[b + 2]) +
+                  std::popcount(masks_[b + 3]);
+    visible += n;
+    cells += n ? 125 : 0;
+  }
+  visible_fraction_ = cells ? double(visible) / double(cells) : 0.0;
   const size_t bytes = masks_.size() * sizeof(uint32_t);
   if (!image_) {
     image_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32G32B32A32_UINT,

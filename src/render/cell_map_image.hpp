@@ -34,6 +34,11 @@ class CellMapImage {
   // The table's opacity prefix (opacity_prefix): the map is rebuilt before the next frame that reads it.
   void set_table(std::vector<uint32_t> prefix);
   bool ready() const { return image_ != nullptr && !stale_; }
+  // Of the cells in the masks of blocks with any visible cell, the visible fraction (last build).
+  // Cell skipping pays where it is at most one half: the per-sample test then saves fetches
+  // (Table 1: 1.49x at 5 % on the king snake, 0.91x at 88 %).
+  double visible_fraction() const { return visible_fraction_; }
+  bool pays() const { return ready() && visible_fraction_ <= 0.5; }
   CellMapTimes build();  // waits (occupancy_ms: the cells; distance_ms: the block masks and the upload)
   const gpu::Image& image() const { return image_ ? *image_ : *stand_in_; }  // stand-in: 1x1x1, never read
   // Device and host bytes it takes: the voxels' copy, the occupancy and distance on the host, the image.
@@ -47,6 +52,7 @@ class CellMapImage {
   ValueMapping mapping_{};
   std::vector<uint32_t> prefix_;
   bool stale_ = true;
+  double visible_fraction_ = 1.0;
   Dims map_{};
   std::vector<uint8_t> occupancy_;
   std::vector<uint32_t> masks_;

@@ -522,7 +522,7 @@ void VolumeRenderer::prepare_skipping(const RenderSettings& s) {
     vkDeviceWaitIdle(context_.device());
     octant_ms_ = maps_->build_octants();
   }
-  if (uses_cells(s, multires()) && !cells_->ready()) {
+  if (may_use_cells(s, multires()) && !cells_->ready()) {
     vkDeviceWaitIdle(context_.device());
     cell_times_ = cells_->build();
   }

@@ -198,12 +198,16 @@ class VolumeRenderer {
   void set_map_builder(MapBuilder builder);
   bool maps_built_on_host() const { return maps_->builds_on_host(); }
   double octant_build_ms() const { return octant_ms_; }
-  // Cell skipping (RenderSettings::cell_skipping): a dense volume of an integer type of at most
+  // Cell skipping (RenderSettings::cells): a dense volume of an integer type of at most
   // CellMapImage::kMaxVolumeBytes; the cell map is built before the first frame that asks for
   // it after each table (the times of the last build).
   bool cell_skipping_available() const { return cells_->available(); }
   uint64_t cell_map_bytes() const { return cells_->bytes(); }
   CellMapTimes cell_map_times() const { return cell_times_; }
+  // Whether frames with these settings skip cells (for CellSkipping::Auto: after the first such
+  // frame, which builds the map and its verdict) and the map's visible-cell fraction.
+  bool cell_skipping_used(const RenderSettings& s) const { return uses_cells(s, multires()); }
+  double visible_cell_fraction() const { return cells_->visible_fraction(); }
   std::vector<uint8_t> read_occupancy() const;  // 0 = occupied, 1 = empty
   std::vector<uint8_t> read_distance() const;
 
@@ -272,8 +276,11 @@ class VolumeRenderer {
   std::unique_ptr<CellMapImage> cells_;
   // The linear filter's cell margin (raycast_common.glsl cellSkip): 2^-subTexelPrecisionBits + 2^-9.
   float cell_margin_ = 0;
+  bool may_use_cells(const RenderSettings& s, bool multires) const {
+    return s.cells != CellSkipping::Off && s.ess != EssMode::None && !multires && cells_->available();
+  }
   bool uses_cells(const RenderSettings& s, bool multires) const {
-    return s.cell_skipping && s.ess != EssMode::None && !multires && cells_->available();
+    return may_use_cells(s, multires) && (s.cells == CellSkipping::On || cells_->pays());
   }
   CellMapTimes cell_times_;  // the last build of the cell map
   double octant_ms_ = 0;  // the last build of the octant maps (before a frame that needed them)  // occupancy and distance maps and their passes
