@@ -389,19 +389,19 @@ TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
   EXPECT_LT(double(cells.volume_samples), 0.8 * double(plain.volume_samples));
   EXPECT_GT(cells.skipped_samples, plain.skipped_samples);
   EXPECT_GT(renderer.cell_map_times().occupancy_ms, 0.0);
-  // Auto takes it where at least half the cells of the masked blocks are transparent: here, but
+  // Auto takes it where at most 3/4 of the cells of the masked blocks are visible: here, but
   // not for a table that makes (nearly) every cell visible.
   s.cells = CellSkipping::Auto;
   EXPECT_EQ(renderer.count(sc.rays, s).volume_samples, cells.volume_samples);
   EXPECT_TRUE(renderer.cell_skipping_used(s));
-  EXPECT_LE(renderer.visible_cell_fraction(), 0.5);
+  EXPECT_LE(renderer.visible_cell_fraction(), 0.75);
   renderer.set_lut(build_lut(TransferFunction::ramp(lo - 1.0, hi), mapping, shader::kLutSize));
   s.cells = CellSkipping::Off;
   const FrameCounters opaque = renderer.count(sc.rays, s);
   s.cells = CellSkipping::Auto;
   EXPECT_EQ(renderer.count(sc.rays, s).volume_samples, opaque.volume_samples);
   EXPECT_FALSE(renderer.cell_skipping_used(s));
-  EXPECT_GT(renderer.visible_cell_fraction(), 0.5);
+  EXPECT_GT(renderer.visible_cell_fraction(), 0.75);
   // Float volumes and other block sizes have none; the setting is then ignored.
   DenseVolume f = synth(SynthShape::Shells, {20, 20, 20}, VoxelType::Float32, 0.1, 5);
   const auto [flo, fhi] = value_range(f);

@@ -55,7 +55,7 @@ void run_bench(const BenchOptions& o) {
   // The skipping variants without cell skipping, then Chebyshev with it ("cells", where the
   // volume can have a cell map: dense, integer, B = 4; --cells off leaves it out; measured on
   // every table, also where auto would not take it).
-  const bool cells = scene.settings.cells != CellSkipping::Off;
+  const bool cells = scene.settings.cells != CellSkipping::Off && renderer.cell_skipping_available();
   struct Variant {
     const char* name;
     EssMode mode;

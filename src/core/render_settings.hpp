@@ -35,7 +35,7 @@ struct RenderSettings {
   // Cell skipping (core/cell_map.hpp): samples in trilinear cells that the table makes
   // transparent are not fetched; the same bits. Dense integer volumes only (the renderer's
   // cell_skipping_available); elsewhere it is ignored. Auto: where the table leaves at least
-  // half the cells of the blocks with visible cells transparent (VolumeRenderer::uses_cells).
+  // a quarter of the cells of the blocks with visible cells transparent (CellMapImage::pays).
   CellSkipping cells = CellSkipping::Off;
   Effects effects;  // none by default
 };

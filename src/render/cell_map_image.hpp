@@ -35,10 +35,11 @@ class CellMapImage {
   void set_table(std::vector<uint32_t> prefix);
   bool ready() const { return image_ != nullptr && !stale_; }
   // Of the cells in the masks of blocks with any visible cell, the visible fraction (last build).
-  // Cell skipping pays where it is at most one half: the per-sample test then saves fetches
-  // (Table 1: 1.49x at 5 % on the king snake, 0.91x at 88 %).
+  // Cell skipping pays where it is at most 3/4: measured on lavapipe (docs/benchmarks.md) 1.05-1.14x
+  // at 0.15-0.32 (marmoset, king snake, chest CT views), 1.05-1.07x at 0.63 (stag beetle),
+  // 1.02x at 0.84 (MRI head), 0.91x at 0.88 (king snake at 43.9 % occupancy, Table 1).
   double visible_fraction() const { return visible_fraction_; }
-  bool pays() const { return ready() && visible_fraction_ <= 0.5; }
+  bool pays() const { return ready() && visible_fraction_ <= 0.75; }
   CellMapTimes build();  // waits (occupancy_ms: the cells; distance_ms: the block masks and the upload)
   const gpu::Image& image() const { return image_ ? *image_ : *stand_in_; }  // stand-in: 1x1x1, never read
   // Device and host bytes it takes: the voxels' copy, the occupancy and distance on the host, the image.
