@@ -153,7 +153,8 @@ void run_render(const RenderOptions& o) {
       {"filter", filter_name(settings.filter)},
       {"cell_skipping", renderer.cell_skipping_used(settings)},
       {"cell_map_ms", settings.cells != CellSkipping::Off && renderer.cell_skipping_available()
-                          ? nlohmann::json(renderer.cell_map_times().occupancy_ms + renderer.cell_map_times().distance_ms)
+                          ? nlohmann::json({{"cells", renderer.cell_map_times().occupancy_ms},
+                                            {"block_masks_and_upload", renderer.cell_map_times().distance_ms}})
                           : nlohmann::json(nullptr)},
       {"visible_cell_fraction", settings.cells != CellSkipping::Off && renderer.cell_skipping_available()
                                     ? nlohmann::json(renderer.visible_cell_fraction())

@@ -24,9 +24,8 @@ double code_value(VoxelType type, uint32_t code) {
 
 // lo[c]: the prefix count below the first table entry a range with minimum `code` can touch;
 // hi[c]: the count up to the last entry a range with maximum `code` can touch (range_occupied's
-// arithmetic on pack_block_range(v, v)). Both are non-decreasing in the code, so a cell's
-// min(lo) and max(hi) over its corners are those of its minimum and maximum: the cell is
-// visible iff max(hi) > min(lo), which is range_occupied of its packed range.
+// arithmetic on pack_block_range(v, v), whose quantisation is monotone). A cell is visible iff
+// hi[max code] > lo[min code], which is range_occupied of its packed range.
 struct CodeTables {
   std::vector<uint16_t> lo, hi;
 };
@@ -42,13 +41,16 @@ CodeTables code_tables(VoxelType type, const ValueMapping& mapping, const std::v
   return t;
 }
 
+// The tables are non-decreasing in the code, so a cell's min(lo) and max(hi) over its corners
+// are lo[min code] and hi[max code]: the corners' codes are reduced first (byte or word min/max
+// over whole rows, which the compiler vectorises), then two table reads per cell.
 template <typename Code>
-void build(const DenseVolume& volume, const CodeTables& t, uint32_t flip, std::vector<uint8_t>& out) {
+void build(const DenseVolume& volume, const CodeTables& t, Code flip, std::vector<uint8_t>& out) {
   const Dims d = volume.info.dims;
   const Code* voxels = reinterpret_cast<const Code*>(volume.data.data());
   const size_t row = d[0], slice = size_t(d[0]) * d[1];
   tbb::parallel_for(uint32_t(0), d[2], [&](uint32_t z) {
-    std::vector<uint16_t> lo(d[0]), hi(d[0]);
+    std::vector<Code> lo(d[0] + 1), hi(d[0] + 1);
     const uint32_t z1 = std::min(z + 1, d[2] - 1);
     for (uint32_t y = 0; y < d[1]; ++y) {
       const uint32_t y1 = std::min(y + 1, d[1] - 1);
@@ -56,16 +58,19 @@ void build(const DenseVolume& volume, const CodeTables& t, uint32_t flip, std::v
       const Code* r10 = voxels + z * slice + y1 * row;
       const Code* r01 = voxels + z1 * slice + y * row;
       const Code* r11 = voxels + z1 * slice + y1 * row;
-      // The four corners (y, z) .. (y1, z1) of each column x, then columns x and x + 1 (clamped).
+      // The four corners (y, z) .. (y1, z1) of each column x (codes: int16 bits flipped so that
+      // their order is the values'), then columns x and x + 1 (clamped: column d0 repeats d0 - 1).
       for (uint32_t x = 0; x < d[0]; ++x) {
-        const uint32_t a = r00[x] ^ flip, b = r10[x] ^ flip, e = r01[x] ^ flip, f = r11[x] ^ flip;
-        lo[x] = std::min(std::min(t.lo[a], t.lo[b]), std::min(t.lo[e], t.lo[f]));
-        hi[x] = std::max(std::max(t.hi[a], t.hi[b]), std::max(t.hi[e], t.hi[f]));
+        const Code a = Code(r00[x] ^ flip), b = Code(r10[x] ^ flip), e = Code(r01[x] ^ flip), f = Code(r11[x] ^ flip);
+        lo[x] = std::min(std::min(a, b), std::min(e, f));
+        hi[x] = std::max(std::max(a, b), std::max(e, f));
       }
+      lo[d[0]] = lo[d[0] - 1];
+      hi[d[0]] = hi[d[0] - 1];
       uint8_t* cells = out.data() + z * slice + y * row;
       for (uint32_t x = 0; x < d[0]; ++x) {
-        const uint32_t x1 = std::min(x + 1, d[0] - 1);
-        cells[x] = std::max(hi[x], hi[x1]) > std::min(lo[x], lo[x1]) ? 0 : 1;
+        const Code cmin = std::min(lo[x], lo[x + 1]), cmax = std::max(hi[x], hi[x + 1]);
+        cells[x] = t.hi[cmax] > t.lo[cmin] ? 0 : 1;
       }
     }
   });
@@ -80,9 +85,9 @@ void cell_occupancy(const DenseVolume& volume, const ValueMapping& mapping, cons
   const CodeTables t = code_tables(volume.info.type, mapping, prefix);
   out.resize(volume.info.voxel_count());
   if (volume.info.type == VoxelType::UInt8)
-    build<uint8_t>(volume, t, 0, out);
+    build<uint8_t>(volume, t, uint8_t(0), out);
   else
-    build<uint16_t>(volume, t, volume.info.type == VoxelType::Int16 ? 0x8000u : 0u, out);
+    build<uint16_t>(volume, t, uint16_t(volume.info.type == VoxelType::Int16 ? 0x8000u : 0u), out);
 }
 
 void block_cell_masks(const std::vector<uint8_t>& cells, const Dims& d, const Dims& map, std::vector<uint32_t>& out) {
