@@ -97,7 +97,7 @@ void main() {
   const vec3 towardsEye = (kShading && hit) ? -normalize(direction * effects.spacing.xyz) : vec3(0.0);
 #endif
   if (hit) {
-    const float blockSize = params.eye.w;
+    const float blockSize = params.block_size;
     const vec3 stepInBlocks = seg.step / blockSize;  // Eqn 6: delta u_M = (d / B) delta t
     const ivec3 mapMax = imageSize(skipMap) - 1;
     // Anisotropic: the ray's octant (a zero step counts as positive) picks one byte of the
@@ -142,7 +142,7 @@ void main() {
         ++i;
         continue;
       }
-      const float value = coarse ? sampleCoarse(u * params.coarse.w) : sampleVolume(u);
+      const float value = coarse ? sampleCoarse(u * params.coarse_scale) : sampleVolume(u);
       if (kCountSamples) ++samplesTaken;
       vec4 rgba = lookupTransferFunction(value);
 #ifndef SPARSECAST_NO_EFFECTS
@@ -165,7 +165,7 @@ void main() {
         precise float weight = (1.0 - accumulated.a) * alpha;
         accumulated.rgb += weight * rgba.rgb;
         accumulated.a += weight;
-        if (kEarlyRayTermination && accumulated.a >= params.value_map.w) break;
+        if (kEarlyRayTermination && accumulated.a >= params.ert_threshold) break;
       }
       ++i;
     }

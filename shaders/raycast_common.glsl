@@ -25,15 +25,15 @@ uint floorIndex(float x) {
 
 // Pixel centre -> ray in texel space. Row 0 is the top of the image.
 void generateRay(uvec2 pixel, out vec3 origin, out vec3 direction) {
-  const vec2 size = vec2(params.image_size.xy);
+  const vec2 size = vec2(params.image_size);
   const vec2 ndc = vec2(2.0 * (float(pixel.x) + 0.5) / size.x - 1.0,
                         1.0 - 2.0 * (float(pixel.y) + 0.5) / size.y);
-  if ((params.image_size.w & kFlagOrthographic) != 0u) {
-    origin = params.eye.xyz + ndc.x * params.right.xyz + ndc.y * params.up.xyz;
-    direction = params.forward.xyz;
+  if ((params.flags & kFlagOrthographic) != 0u) {
+    origin = params.eye + ndc.x * params.right + ndc.y * params.up;
+    direction = params.forward;
   } else {
-    origin = params.eye.xyz;
-    direction = params.forward.xyz + ndc.x * params.right.xyz + ndc.y * params.up.xyz;
+    origin = params.eye;
+    direction = params.forward + ndc.x * params.right + ndc.y * params.up;
   }
   direction = normalize(direction);
 }
@@ -66,7 +66,7 @@ bool intersectVolume(vec3 origin, vec3 direction, out RaySegment seg) {
   const vec3 back = origin + sFar * direction;
   const vec3 span = back - seg.front;
   // Eqn 2: n = ceil(max(d) * |t_back - t_front| * f), with t = u / d (Eqn 1).
-  const float steps = params.dims.w * length(span / params.dims.xyz) * params.value_map.z;
+  const float steps = params.max_dim * length(span / params.dims) * params.sampling;
   seg.sampleCount = steps > 0.0 ? uint(ceil(steps)) : 0u;
   if (seg.sampleCount >= 2u) {
     seg.step = span / float(seg.sampleCount - 1u);  // Eqn 3
@@ -134,17 +134,17 @@ float filteredTexel(uint image, vec3 u) {
 // matches the CPU oracle. Clamping u - 0.5 to [0, d - 1] keeps every fetch inside the image, also
 // for u a rounding error outside [0, d] and for dimensions of 1.
 float sampleVolume(vec3 u) {
-  const vec3 dimsMinusOne = params.dims.xyz - 1.0;
+  const vec3 dimsMinusOne = params.dims - 1.0;
   if (kFilter == kFilterLinear) {
     // Clamp to the volume's edge here, as the exact path does (u - 0.5 in [0, d - 1]), rather
     // than leave it to the sampler's clamp-to-edge (the same rule while an image has the
     // volume's extent, which each image of a split volume does not along z). The image that
     // holds the footprint's lower slice holds the upper one too (see below); its slices start
     // at image * S.
-    const vec3 c = clamp(u, vec3(0.5), params.dims.xyz - 0.5);
+    const vec3 c = clamp(u, vec3(0.5), params.dims - 0.5);
     if (kVolumeImages == 1u) return filteredTexel(0u, c);
-    const uint image = min(floorIndex(c.z - 0.5) / params.image_size.z, kVolumeImages - 1u);
-    return filteredTexel(image, c - vec3(0.0, 0.0, float(image * params.image_size.z)));
+    const uint image = min(floorIndex(c.z - 0.5) / params.slab_depth, kVolumeImages - 1u);
+    return filteredTexel(image, c - vec3(0.0, 0.0, float(image * params.slab_depth)));
   }
   const vec3 x = clamp(u - 0.5, vec3(0.0), dimsMinusOne);
   const vec3 base = floor(x);
@@ -156,8 +156,8 @@ float sampleVolume(vec3 u) {
   // index in range; the min() only guards against a wrong S.
   uint image = 0u;
   if (kVolumeImages > 1u) {
-    image = min(uint(i0.z) / params.image_size.z, kVolumeImages - 1u);
-    const int zBase = int(image * params.image_size.z);
+    image = min(uint(i0.z) / params.slab_depth, kVolumeImages - 1u);
+    const int zBase = int(image * params.slab_depth);
     i0.z -= zBase;
     i1.z -= zBase;
   }
@@ -177,7 +177,7 @@ float sampleVolume(vec3 u) {
 
 // The same trilinear interpolation on the coarse level (multi-resolution; one image).
 float sampleCoarse(vec3 u) {
-  const vec3 dimsMinusOne = params.coarse.xyz - 1.0;
+  const vec3 dimsMinusOne = params.coarse_dims - 1.0;
   const vec3 x = clamp(u - 0.5, vec3(0.0), dimsMinusOne);
   const vec3 base = floor(x);
   const vec3 f = x - base;
@@ -196,7 +196,7 @@ float sampleCoarse(vec3 u) {
 
 // Texel value -> LUT position -> linear interpolation between two entries.
 vec4 lookupTransferFunction(float value) {
-  const float x = clamp(value * params.value_map.x + params.value_map.y, 0.0, float(kLutSize - 1u));
+  const float x = clamp(value * params.lut_scale + params.lut_offset, 0.0, float(kLutSize - 1u));
   const uint k = min(floorIndex(x), kLutSize - 2u);
   precise vec4 rgba = mix(imageLoad(lutImage, ivec2(k, 0)), imageLoad(lutImage, ivec2(k + 1u, 0)), x - float(k));
   return rgba;
@@ -291,7 +291,7 @@ bool cellVisible(vec3 u, ivec3 block, uvec4 bits) {
   const ivec3 l = floorIndex(x) - (4 * block - 1);
   if (any(greaterThan(l, ivec3(4)))) return true;
   if (kFilter == kFilterLinear) {
-    const vec3 xc = clamp(x, vec3(0.0), params.dims.xyz - 1.0);
+    const vec3 xc = clamp(x, vec3(0.0), params.dims - 1.0);
     const vec3 f = xc - floor(xc);
     if (any(lessThan(f, vec3(kCellMargin))) || any(greaterThan(f, vec3(1.0 - kCellMargin)))) return true;
   }

@@ -10,11 +10,11 @@
 // coarse voxel (SampleApron): all seven reads come from the level the sample itself came from.
 vec3 gradientAt(vec3 u, bool coarse) {
   if (kMultiResolution && coarse) {
-    const vec3 c = u * params.coarse.w;
+    const vec3 c = u * params.coarse_scale;
     precise float cx = sampleCoarse(c + vec3(1.0, 0.0, 0.0)) - sampleCoarse(c - vec3(1.0, 0.0, 0.0));
     precise float cy = sampleCoarse(c + vec3(0.0, 1.0, 0.0)) - sampleCoarse(c - vec3(0.0, 1.0, 0.0));
     precise float cz = sampleCoarse(c + vec3(0.0, 0.0, 1.0)) - sampleCoarse(c - vec3(0.0, 0.0, 1.0));
-    precise vec3 gc = vec3(cx, cy, cz) * (0.5 * params.coarse.w) / effects.spacing.xyz;
+    precise vec3 gc = vec3(cx, cy, cz) * (0.5 * params.coarse_scale) / effects.spacing.xyz;
     return gc;
   }
   precise float gx = sampleVolume(u + vec3(1.0, 0.0, 0.0)) - sampleVolume(u - vec3(1.0, 0.0, 0.0));
@@ -36,7 +36,7 @@ float gradientLength(vec3 g) {
 // read as lookupTransferFunction reads the 1D one, and the two rows around the magnitude mixed
 // linearly (clamped to the first and last row).
 vec4 lookupTransfer2D(float value, float magnitude) {
-  const float x = clamp(value * params.value_map.x + params.value_map.y, 0.0, float(kLutSize - 1u));
+  const float x = clamp(value * params.lut_scale + params.lut_offset, 0.0, float(kLutSize - 1u));
   const uint k = min(floorIndex(x), kLutSize - 2u);
   const float f = x - float(k);
   const uint rows = effects.transfer_2d.x;

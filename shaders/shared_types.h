@@ -8,7 +8,9 @@
 #ifdef __cplusplus
 #include <cstdint>
 namespace sparsecast::shader {
+struct vec3 { float x, y, z; };
 struct vec4 { float x, y, z, w; };
+struct uvec2 { uint32_t x, y; };
 struct uvec4 { uint32_t x, y, z, w; };
 using uint = uint32_t;
 #define SC_CONST constexpr uint32_t
@@ -34,7 +36,7 @@ SC_CONST kBindingSkipMap = 4;    // storage image r8ui over blocks: the occupanc
 // A volume split along z into several images (a device limit per image, e.g. lavapipe's 2 GiB
 // per sparse image): image k holds slices [k S, (k + 1) S] (one slice of overlap, so that a
 // trilinear footprint never spans two images) and is bound at kBindingVolume (k = 0) or
-// kBindingVolume1 + k - 1. S is RayCastParams.image_size.z (0: one image).
+// kBindingVolume1 + k - 1. S is RayCastParams.slab_depth (0: one image).
 SC_CONST kMaxVolumeImages = 8;
 SC_CONST kBindingVolume1 = 5;    // images 1 .. kMaxVolumeImages - 1 at bindings 5 .. 11
 // Multi-resolution: where the budget leaves fine bricks out, a coarser pyramid level (one sparse
@@ -100,7 +102,7 @@ SC_CONST kBindingOccOutput = 2;     // occupancy pass: r8ui image
 SC_CONST kBindingDistInput = 0;     // distance pass: r8ui image read
 SC_CONST kBindingDistOutput = 1;    // distance pass: r8ui image written
 
-// Flags in RayCastParams.image_size.w.
+// Flags in RayCastParams.flags.
 SC_CONST kFlagOrthographic = 1u;
 
 // Counter slots in the counters buffer. Sample counts are 64-bit: low word plus a carry word
@@ -118,17 +120,23 @@ SC_CONST kCounterCount = 8;
 // axis, texel i centred at i + 0.5 (Vulkan's unnormalised-coordinate convention). The host turns
 // world coordinates (voxels times spacing) into texel space before filling this in.
 struct RayCastParams {
-  vec4 eye;        // xyz: ray origin of the centre pixel (perspective: camera position);
-                   // w: block size B of the skip map
-  vec4 forward;    // xyz: view direction (unit length in world space, mapped to texel space);
-                   // w: unused
-  vec4 right;      // xyz: offset from image centre to the right edge (direction or position)
-  vec4 up;         // xyz: offset from image centre to the top edge
-  vec4 dims;       // xyz: volume dimensions d; w: max(d), for Eqn 2
-  vec4 value_map;  // x, y: lut index = texel_value * x + y; z: sampling factor f; w: ERT threshold
-  uvec4 image_size;  // x: width, y: height, z: slices per volume image S (0: one image), w: flags (kFlag*)
-  vec4 coarse;       // multi-resolution (kSpecMultiResolution): xyz: dims of the coarse level that
-                     // stands in for missing bricks; w: its scale, coarse texel = fine texel * w
+  vec3 eye;             // ray origin of the centre pixel (perspective: the camera position), texel space
+  float block_size;     // B of the skip maps
+  vec3 forward;         // view direction (unit length in world space, mapped to texel space)
+  float max_dim;        // max(d), for Eqn 2
+  vec3 right;           // offset from the image centre to its right edge (direction or position)
+  float sampling;       // sampling factor f of Eqn 2
+  vec3 up;              // offset from the image centre to its top edge
+  float ert_threshold;  // early ray termination at this accumulated opacity
+  vec3 dims;            // volume dimensions d
+  float lut_scale;      // table position = texel value * lut_scale + lut_offset
+  vec3 coarse_dims;     // multi-resolution (kSpecMultiResolution): dims of the coarse level that
+                        // stands in for missing bricks
+  float coarse_scale;   // coarse texel = fine texel * coarse_scale
+  uvec2 image_size;     // width, height in pixels
+  float lut_offset;
+  uint flags;           // kFlag*
+  uint slab_depth;      // slices per volume image S of a split volume (0: one image)
 };
 
 // Effect parameters (binding kBindingEffects, std430). Gradients are central differences of the

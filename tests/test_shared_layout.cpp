@@ -49,12 +49,16 @@ TEST(SharedLayout, RayCastParamsOffsetsMatchGlsl) {
   const auto offsets = member_offsets(std::span<const uint32_t>(raycast_spv, sizeof(raycast_spv) / 4),
                                       "RayCastParams");
   const std::map<uint32_t, uint32_t> expected = {
-      {0, offsetof(RayCastParams, eye)},       {1, offsetof(RayCastParams, forward)},
-      {2, offsetof(RayCastParams, right)},     {3, offsetof(RayCastParams, up)},
-      {4, offsetof(RayCastParams, dims)},      {5, offsetof(RayCastParams, value_map)},
-      {6, offsetof(RayCastParams, image_size)}, {7, offsetof(RayCastParams, coarse)}};
+      {0, offsetof(RayCastParams, eye)},           {1, offsetof(RayCastParams, block_size)},
+      {2, offsetof(RayCastParams, forward)},       {3, offsetof(RayCastParams, max_dim)},
+      {4, offsetof(RayCastParams, right)},         {5, offsetof(RayCastParams, sampling)},
+      {6, offsetof(RayCastParams, up)},            {7, offsetof(RayCastParams, ert_threshold)},
+      {8, offsetof(RayCastParams, dims)},          {9, offsetof(RayCastParams, lut_scale)},
+      {10, offsetof(RayCastParams, coarse_dims)},  {11, offsetof(RayCastParams, coarse_scale)},
+      {12, offsetof(RayCastParams, image_size)},   {13, offsetof(RayCastParams, lut_offset)},
+      {14, offsetof(RayCastParams, flags)},        {15, offsetof(RayCastParams, slab_depth)}};
   EXPECT_EQ(offsets, expected);
-  EXPECT_EQ(sizeof(RayCastParams), offsets.rbegin()->second + 16u);
+  EXPECT_EQ(sizeof(RayCastParams), offsets.rbegin()->second + 4u);
   EXPECT_LE(sizeof(RayCastParams), 128u) << "push constants beyond the guaranteed 128 bytes";
 }
 

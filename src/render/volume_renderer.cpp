@@ -76,6 +76,7 @@ static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingCellMap == 25 && std::size(kRaycastBindings) == shader::kBindingCellMap + 1);
 
 shader::vec4 v4(Vec3 v, double w = 0.0) { return {float(v.x), float(v.y), float(v.z), float(w)}; }
+shader::vec3 v3(Vec3 v) { return {float(v.x), float(v.y), float(v.z)}; }
 
 }  // namespace
 
@@ -85,14 +86,20 @@ shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRa
   validate(settings);
   shader::RayCastParams p{};
   const Vec3 dims{double(volume.dims[0]), double(volume.dims[1]), double(volume.dims[2])};
-  p.eye = v4(rays.eye, block_size);
-  p.forward = v4(rays.forward);
-  p.right = v4(rays.right);
-  p.up = v4(rays.up);
-  p.dims = v4(dims, max_component(dims));
-  p.value_map = {float(mapping.scale), float(mapping.offset), float(settings.sampling),
-                 float(settings.ert_threshold)};
-  p.image_size = {settings.width, settings.height, 0u, rays.ortho ? shader::kFlagOrthographic : 0u};
+  p.eye = v3(rays.eye);
+  p.block_size = float(block_size);
+  p.forward = v3(rays.forward);
+  p.max_dim = float(max_component(dims));
+  p.right = v3(rays.right);
+  p.sampling = float(settings.sampling);
+  p.up = v3(rays.up);
+  p.ert_threshold = float(settings.ert_threshold);
+  p.dims = v3(dims);
+  p.lut_scale = float(mapping.scale);
+  p.lut_offset = float(mapping.offset);
+  p.image_size = {settings.width, settings.height};
+  p.flags = rays.ortho ? shader::kFlagOrthographic : 0u;
+  p.slab_depth = 0u;
   return p;
 }
 
@@ -541,7 +548,7 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
     throw Error("the Vulkan device '" + context_.device_name() + "' cannot filter " +
                 std::string(voxel_type_name(info_.type)) + " images linearly: use --filter exact");
   shader::RayCastParams p = make_raycast_params(info_, rays, mapping_, s, grid_.block);
-  p.image_size.z = sparse() ? split_.slab_depth : 0u;
+  p.slab_depth = sparse() ? split_.slab_depth : 0u;
   if (s.effects.any()) *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping_, s.effects);
   if (s.effects.transfer_2d) {
     const std::vector<float> lut2d = build_transfer_2d_lut(s.effects, mapping_, shader::kLutSize);
@@ -549,7 +556,8 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
   }
   if (coarse_image_) {
     const Dims& cd = coarse_.bricks.dims;
-    p.coarse = {float(cd[0]), float(cd[1]), float(cd[2]), float(VolumeRenderer_coarse_scale(fine_.level, coarse_.level))};
+    p.coarse_dims = {float(cd[0]), float(cd[1]), float(cd[2])};
+    p.coarse_scale = float(VolumeRenderer_coarse_scale(fine_.level, coarse_.level));
   }
   return p;
 }
