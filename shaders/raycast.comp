@@ -97,8 +97,7 @@ void main() {
   const vec3 towardsEye = (kShading && hit) ? -normalize(direction * effects.spacing.xyz) : vec3(0.0);
 #endif
   if (hit) {
-    const float blockSize = params.block_size;
-    const vec3 stepInBlocks = seg.step / blockSize;  // Eqn 6: delta u_M = (d / B) delta t
+    const vec3 stepInBlocks = seg.step * params.inv_block_size;  // Eqn 6: delta u_M = (d / B) delta t
     const ivec3 mapMax = imageSize(skipMap) - 1;
     // Anisotropic: the ray's octant (a zero step counts as positive) picks one byte of the
     // octant map's 8: word octant / 4, byte octant % 4.
@@ -117,13 +116,13 @@ void main() {
       // mode that visits sample i samples exactly the same point.
       precise vec3 u = seg.front + float(i) * seg.step;
       if (kEmptySpaceSkipping) {
-        const ivec3 cell = blockOf(u, blockSize, mapMax);
+        const ivec3 cell = blockOf(u, params.inv_block_size, mapMax);
         if (any(notEqual(cell, sampledCell))) {
           const uint distance = kAnisotropic ? (imageLoad(octantMap, cell)[octantWord] >> octantShift) & 255u
                                              : imageLoad(skipMap, cell).r;
           if (kCountSamples) ++mapSamples;
           if (distance > 0u) {
-            const uint skip = chebyshevSkip(seg, i, u / blockSize, stepInBlocks, distance);
+            const uint skip = chebyshevSkip(seg, i, u * params.inv_block_size, stepInBlocks, distance);
             if (kCountSamples) skippedSamples += skip;
             i += skip;
             continue;
@@ -134,7 +133,7 @@ void main() {
       }
       // Multi-resolution: a block whose fine bricks are not resident samples the coarse level at
       // the same point (coarse texel = u * scale); its occupancy came from the coarse summaries.
-      const bool coarse = kMultiResolution && imageLoad(lodMap, blockOf(u, blockSize, mapMax)).r != 0u;
+      const bool coarse = kMultiResolution && imageLoad(lodMap, blockOf(u, params.inv_block_size, mapMax)).r != 0u;
       // Cell skipping: samples in cells whose values the table maps to zero opacity are exactly
       // transparent (they would add exactly nothing below), so they are stepped over unfetched.
       if (kCellMap && !coarse && !cellVisible(u, sampledCell, cellBits)) {

@@ -212,9 +212,10 @@ float correctOpacity(float alpha, float stepLength) {
 // Block of the skip map that holds position u: u_M = u / B (Eqn 5 in unnormalised coordinates),
 // clamped to the last block, which also holds the d mod B remainder voxels (the map has
 // floor(d / B) blocks per axis). u >= 0 up to rounding, and floorIndex maps tiny negatives to 0 (as int() would).
-// B is 4, 8 or 16, so multiplying by 1 / B is exact and equals the division.
-ivec3 blockOf(vec3 u, float blockSize, ivec3 mapMax) {
-  return min(floorIndex(u * (1.0 / blockSize)), mapMax);
+// B is 4, 8 or 16 (1 for the cell grid), so multiplying by 1 / B (from the host, exact) is exact
+// and equals the division; a division in the shader may be off by 2.5 ulp in Vulkan.
+ivec3 blockOf(vec3 u, float invBlockSize, ivec3 mapMax) {
+  return min(floorIndex(u * invBlockSize), mapMax);
 }
 
 // Eqn 11 (Eqn 8 when D = 1): the number of steps from sample i, in block `cell` with distance
@@ -232,13 +233,15 @@ ivec3 blockOf(vec3 u, float blockSize, ivec3 mapMax) {
 // - A sample exactly on a block boundary: r = 0; forward skips D blocks' worth, backward with
 //   D = 1 gives 0 and so the minimum step of 1 (the next sample is already in the next block).
 // - Rounding. No skipped sample may lie outside the cube, by the blockOf() of the very positions
-//   the samples use. Those are u_k = fl(front + fl(k step)), within one unit in the last place
-//   (ulp) of the exact front + k step: for coordinates below 2^16 (any volume a device can
-//   hold; images are at most 16384 per axis and a split volume at most 8 images deep) that is
-//   2^-7 voxels, 2^-9 blocks for B >= 4. So u_{i+k} differs from the line u_i + k du through
-//   sample i by at most 2^-8 blocks, and the quotient's own rounding (relative 2^-23 of a count
-//   below 2^24) adds at most 2^-9 blocks more. The estimate is therefore made for a cube shrunk
-//   by delta = 2^-7 blocks on every face: numerators D + r - delta and 1 - D + r + delta. Every
+//   the samples use. Those are u_k = fl(front + fl(k step)), within half an ulp of k step plus
+//   half an ulp of u_k of the exact front + k step: for coordinates below 2^17 (any volume a
+//   device can hold: images are at most 16384 per axis and a split volume at most 8 images
+//   deep) that is 2^-7 voxels, 2^-9 blocks for B >= 4 (block coordinates are u times the exact
+//   1 / B, correctly rounded, so scaling adds nothing beyond the float's own rounding). So u_{i+k}
+//   differs from the line u_i + k du through sample i by at most 2^-8 blocks, and the quotient's
+//   own rounding (|numerator| 2^-24 blocks, the numerator below 256) adds less than 2^-15. The
+//   estimate is therefore made for a cube shrunk by delta = 2^-7 blocks on every face: numerators
+//   D + r - delta and 1 - D + r + delta. Every
 //   sample up to the last one skipped then has its line position at least delta inside the cube
 //   and its float position inside it. A landing still inside the cube (an undershoot) costs
 //   only one more map sample there, which skips on from it. Float positions are monotone in i
@@ -282,9 +285,10 @@ uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, vec3 stepInBlocks, uint
 // sampleVolume's exact path (floorIndex holds x >= 0; x <= d - 1 up to rounding), and lies in
 // 4 block - 1 .. 4 block + 3 per axis except in the last block's remainder (fetched as usual).
 // The device's linear filter finds its footprint by its own arithmetic: the coordinate
-// normalised and back (float rounding, below 2^-9 of a texel for coordinates up to 16384) and,
-// on some devices, rounded to its sub-texel precision; so within kCellMargin = 2^-bits + 2^-9 of
-// a texel centre its cell may be a neighbour, and the sample is fetched. Elsewhere the filtered
+// normalised and back and less half a texel (float rounding: about 1.5 2^-23 u + half an ulp
+// of u, below max(d) 2^-21 + 2^-10, so the margin's float part is max(2^-9, max(d) 2^-21)) and,
+// on some devices, rounded to its sub-texel precision (kCellMargin = 2^-bits); so that near a
+// texel centre its cell may be a neighbour, and the sample is fetched. Elsewhere the filtered
 // value, a blend with non-negative weights of the cell's 8 texels, lies in the cell's range.
 bool cellVisible(vec3 u, ivec3 block, uvec4 bits) {
   const vec3 x = u - 0.5;
@@ -293,7 +297,8 @@ bool cellVisible(vec3 u, ivec3 block, uvec4 bits) {
   if (kFilter == kFilterLinear) {
     const vec3 xc = clamp(x, vec3(0.0), params.dims - 1.0);
     const vec3 f = xc - floor(xc);
-    if (any(lessThan(f, vec3(kCellMargin))) || any(greaterThan(f, vec3(1.0 - kCellMargin)))) return true;
+    const float margin = kCellMargin + max(1.0 / 512.0, params.max_dim * (1.0 / 2097152.0));
+    if (any(lessThan(f, vec3(margin))) || any(greaterThan(f, vec3(1.0 - margin)))) return true;
   }
   const uint bit = uint(l.x + 5 * l.y + 25 * l.z);
   return ((bits[bit >> 5u] >> (bit & 31u)) & 1u) != 0u;

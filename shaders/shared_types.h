@@ -55,8 +55,8 @@ SC_CONST kBindingVolumeSampled = 16;  // .. 23
 // Anisotropic skipping (kSpecAnisotropic): per block 8 bytes, the distance map of each ray
 // octant (byte o: bit j of o set = the ray goes towards -j), an RG32_UINT storage image.
 SC_CONST kBindingOctantMap = 24;
-// Cell skipping (kSpecCellMap): per trilinear cell (d per axis) the Chebyshev distance in cells to
-// the nearest cell in whose value range the table has opacity (core/cell_map.hpp), R8_UINT.
+// Cell skipping (kSpecCellMap): per 4^3 block the 125 bits of the trilinear cells its samples fall
+// in, set where the table has opacity in the cell's value range (core/cell_map.hpp), RGBA32_UINT.
 SC_CONST kBindingCellMap = 25;
 
 // Specialisation-constant ids of the ray-cast pipeline.
@@ -75,7 +75,7 @@ SC_CONST kSpecTransfer2D = 8;          // bool: colour and opacity from a value 
 SC_CONST kSpecFilter = 9;              // uint: kFilterExact or kFilterLinear (core Filter)
 SC_CONST kSpecAnisotropic = 10;        // bool: skipping reads the octant map (kBindingOctantMap)
 SC_CONST kSpecCellMap = 11;            // bool: samples in transparent cells are stepped over (kBindingCellMap)
-SC_CONST kSpecCellMargin = 12;         // float: the linear filter's cell margin (raycast_common.glsl cellSkip)
+SC_CONST kSpecCellMargin = 12;         // float: the linear filter's cell margin, device part (raycast_common.glsl cellVisible)
 SC_CONST kFilterExact = 0;
 SC_CONST kFilterLinear = 1;
 
@@ -121,7 +121,7 @@ SC_CONST kCounterCount = 8;
 // world coordinates (voxels times spacing) into texel space before filling this in.
 struct RayCastParams {
   vec3 eye;             // ray origin of the centre pixel (perspective: the camera position), texel space
-  float block_size;     // B of the skip maps
+  float inv_block_size; // 1 / B of the skip maps, exact (B is a power of two): block coordinates are u * 1 / B
   vec3 forward;         // view direction (unit length in world space, mapped to texel space)
   float max_dim;        // max(d), for Eqn 2
   vec3 right;           // offset from the image centre to its right edge (direction or position)

@@ -36,6 +36,7 @@ void expect_exact(const Scene& sc, const std::string& name, bool check_oracle = 
   const auto mapping = make_value_mapping(sc.volume.info.type, lo, hi, shader::kLutSize);
   const auto lut = build_lut(sc.tf, mapping, shader::kLutSize);
   VolumeRenderer renderer(shared_context());
+  renderer.allow_cell_skipping(true);
   renderer.upload_volume(sc.volume, mapping, sc.block);
   renderer.set_lut(lut);
   ModeRun runs[4];
@@ -379,6 +380,9 @@ TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
   const auto mapping = make_value_mapping(sc.volume.info.type, lo, hi, shader::kLutSize);
   VolumeRenderer renderer(shared_context());
   renderer.upload_volume(sc.volume, mapping, 4);
+  EXPECT_FALSE(renderer.cell_skipping_available()) << "no copy of the voxels unless allowed";
+  renderer.allow_cell_skipping(true);
+  renderer.upload_volume(sc.volume, mapping, 4);
   renderer.set_lut(build_lut(sc.tf, mapping, shader::kLutSize));
   ASSERT_TRUE(renderer.cell_skipping_available());
   RenderSettings s = sc.settings;
@@ -388,7 +392,7 @@ TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
   const FrameCounters cells = renderer.count(sc.rays, s);
   EXPECT_LT(double(cells.volume_samples), 0.8 * double(plain.volume_samples));
   EXPECT_GT(cells.skipped_samples, plain.skipped_samples);
-  EXPECT_GT(renderer.cell_map_times().occupancy_ms, 0.0);
+  EXPECT_GT(renderer.cell_map_times().cells_ms, 0.0);
   // Auto takes it where at most 3/4 of the cells of the masked blocks are visible: here, but
   // not for a table that makes (nearly) every cell visible.
   s.cells = CellSkipping::Auto;
@@ -402,11 +406,25 @@ TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
   EXPECT_EQ(renderer.count(sc.rays, s).volume_samples, opaque.volume_samples);
   EXPECT_FALSE(renderer.cell_skipping_used(s));
   EXPECT_GT(renderer.visible_cell_fraction(), 0.75);
-  // Float volumes and other block sizes have none; the setting is then ignored.
+  // Other block sizes and float volumes have none, also right after a volume that had one (its
+  // map must not survive), and the setting is then ignored: the same image as without it.
+  renderer.set_lut(build_lut(sc.tf, mapping, shader::kLutSize));
+  renderer.upload_volume(sc.volume, mapping, 8);
+  EXPECT_FALSE(renderer.cell_skipping_available());
+  s.cells = CellSkipping::Off;
+  const ImageRGBA b8 = renderer.render(sc.rays, s);
+  s.cells = CellSkipping::On;
+  const ImageRGBA b8_cells = renderer.render(sc.rays, s);
+  EXPECT_FALSE(renderer.cell_skipping_used(s));
+  EXPECT_EQ(std::memcmp(b8.pixels.data(), b8_cells.pixels.data(), b8.pixels.size() * sizeof(float)), 0);
   DenseVolume f = synth(SynthShape::Shells, {20, 20, 20}, VoxelType::Float32, 0.1, 5);
   const auto [flo, fhi] = value_range(f);
   renderer.upload_volume(f, make_value_mapping(VoxelType::Float32, flo, fhi, shader::kLutSize), 4);
   EXPECT_FALSE(renderer.cell_skipping_available());
-  renderer.upload_volume(sc.volume, mapping, 8);
-  EXPECT_FALSE(renderer.cell_skipping_available());
+  // A volume uploaded without a new table starts from the current one (sc.tf, set before the
+  // B = 8 upload): its cell map is built for that table, not for an older one.
+  renderer.upload_volume(sc.volume, mapping, 4);
+  s.cells = CellSkipping::Auto;
+  EXPECT_EQ(renderer.count(sc.rays, s).volume_samples, cells.volume_samples);
+  EXPECT_TRUE(renderer.cell_skipping_used(s));
 }

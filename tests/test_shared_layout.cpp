@@ -49,7 +49,7 @@ TEST(SharedLayout, RayCastParamsOffsetsMatchGlsl) {
   const auto offsets = member_offsets(std::span<const uint32_t>(raycast_spv, sizeof(raycast_spv) / 4),
                                       "RayCastParams");
   const std::map<uint32_t, uint32_t> expected = {
-      {0, offsetof(RayCastParams, eye)},           {1, offsetof(RayCastParams, block_size)},
+      {0, offsetof(RayCastParams, eye)},           {1, offsetof(RayCastParams, inv_block_size)},
       {2, offsetof(RayCastParams, forward)},       {3, offsetof(RayCastParams, max_dim)},
       {4, offsetof(RayCastParams, right)},         {5, offsetof(RayCastParams, sampling)},
       {6, offsetof(RayCastParams, up)},            {7, offsetof(RayCastParams, ert_threshold)},

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Table 1 of Deakin & Knackstedt on this machine: each volume and transfer function rendered at
-# 1200x1200, axis-aligned orthographic (+z), with --ess none, block and chebyshev, ERT off (as in
+# 1200x1200, axis-aligned orthographic (+z), with --ess none, block, chebyshev, anisotropic and
+# chebyshev with cell skipping (where the volume has a cell map), ERT off (as in
 # the paper) and on. Transfer functions are ramps whose lower end is chosen to hit the paper's
 # occupancies. Runs twice per volume family: on the shared previews as shipped, and on the
 # previews upsampled (trilinear) towards the paper's resolution, where blocks of 4^3 voxels are

@@ -53,8 +53,8 @@ void run_bench(const BenchOptions& o) {
       {"runs", nlohmann::json::array()},
   };
   // The skipping variants without cell skipping, then Chebyshev with it ("cells", where the
-  // volume can have a cell map: dense, integer, B = 4; --cells off leaves it out; measured on
-  // every table, also where auto would not take it).
+  // volume has a cell map: dense, integer, B = 4, and --cells auto on a CPU device or on;
+  // measured on every table, also where auto would not take it).
   const bool cells = scene.settings.cells != CellSkipping::Off && renderer.cell_skipping_available();
   struct Variant {
     const char* name;

@@ -152,13 +152,11 @@ void run_render(const RenderOptions& o) {
       {"ess", ess_mode_name(settings.ess)},
       {"filter", filter_name(settings.filter)},
       {"cell_skipping", renderer.cell_skipping_used(settings)},
-      {"cell_map_ms", settings.cells != CellSkipping::Off && renderer.cell_skipping_available()
-                          ? nlohmann::json({{"cells", renderer.cell_map_times().occupancy_ms},
-                                            {"block_masks_and_upload", renderer.cell_map_times().distance_ms}})
-                          : nlohmann::json(nullptr)},
-      {"visible_cell_fraction", settings.cells != CellSkipping::Off && renderer.cell_skipping_available()
-                                    ? nlohmann::json(renderer.visible_cell_fraction())
-                                    : nlohmann::json(nullptr)},
+      {"cell_map_ms", renderer.cell_map_built() ? nlohmann::json({{"cells", renderer.cell_map_times().cells_ms},
+                                                                  {"block_masks_and_upload", renderer.cell_map_times().masks_ms}})
+                                                : nlohmann::json(nullptr)},
+      {"visible_cell_fraction", renderer.cell_map_built() ? nlohmann::json(renderer.visible_cell_fraction())
+                                                          : nlohmann::json(nullptr)},
       {"block", gpu.block},
       {"map_dims", renderer.grid().map},
       {"distance_map_ms", maps.distance_ms},

@@ -51,8 +51,9 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
       ->capture_default_str();
   cmd.add_option("--cells", o.cells,
                  "Cell skipping: samples in trilinear cells the transfer function makes transparent are not "
-                 "fetched (same image; 1 bit per voxel more): auto (on for dense integer volumes on a CPU "
-                 "device), on or off")
+                 "fetched (same image; a copy of the voxels and about 1.5 bytes per voxel on the host, 2 bits "
+                 "on the device): auto (on a CPU device, for dense integer volumes up to 256 MiB with --block 4, "
+                 "per table where at most 3/4 of the occupied blocks' cells are visible), on or off")
       ->capture_default_str();
   cmd.add_option("--block", o.block,
                  "Block size B of the occupancy/distance maps: 4, 8 or 16 (default 4; for brick files the smallest "
@@ -129,6 +130,15 @@ SceneRenderer::SceneRenderer(Scene& scene, const gpu::ContextOptions& options)
     scene.settings.filter = renderer.auto_filter(scene.info.type);
   block = scene.block;
   const bool want_sparse = scene.reader && scene.sparse;
+  // Cell skipping (--cells): auto where it is measured to pay, a CPU device (lavapipe:
+  // docs/benchmarks.md), for a dense integer volume with B = 4, and there per table
+  // (CellMapImage::pays); `on` asks for it on any device and table. The renderer keeps a copy of
+  // the voxels only where cells may be skipped.
+  if (scene.cells == "on" && scene.settings.ess == EssMode::None)
+    throw Error("--cells on skips cells inside occupied blocks: it needs --ess block, chebyshev or anisotropic");
+  if (scene.cells == "on" && want_sparse && context.has_sparse())
+    throw Error("--cells on needs a dense volume (--residency dense): sparse residency has no cell map");
+  renderer.allow_cell_skipping(scene.cells == "on" || (scene.cells == "auto" && context.is_cpu_device()));
   if (want_sparse && !context.has_sparse() && scene.sparse_required)
     throw Error("--residency sparse: the Vulkan device '" + context.device_name() +
                 "' has no sparse 3D residency (lavapipe needs Mesa >= 24.2; use --residency dense)");
@@ -148,16 +158,12 @@ SceneRenderer::SceneRenderer(Scene& scene, const gpu::ContextOptions& options)
     return;
   }
   maps = renderer.set_lut(scene.lut);
-  // Cell skipping (--cells): auto where it is measured to pay, a CPU device (lavapipe:
-  // docs/benchmarks.md), for a dense integer volume, and there per table (CellMapImage::pays);
-  // `on` asks for it on any device and table.
   if (scene.cells == "on" && !renderer.cell_skipping_available())
     throw Error("--cells on needs a dense volume of an integer type of at most " +
-                std::to_string(CellMapImage::kMaxVolumeBytes >> 20) + " MiB");
-  scene.settings.cells = scene.cells == "on" ? CellSkipping::On
-                        : scene.cells == "auto" && context.is_cpu_device() && renderer.cell_skipping_available()
-                            ? CellSkipping::Auto
-                            : CellSkipping::Off;
+                std::to_string(CellMapImage::kMaxVolumeBytes >> 20) + " MiB, with --block 4");
+  scene.settings.cells = scene.cells == "on"                                                        ? CellSkipping::On
+                         : scene.cells == "auto" && renderer.cell_skipping_available() ? CellSkipping::Auto
+                                                                                        : CellSkipping::Off;
   setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 

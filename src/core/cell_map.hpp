@@ -7,11 +7,10 @@
 // the corners instead of a block's apron (same quantisation, same one-entry widening against
 // rounding). Every value a sample in the cell can take (the exact mode's float trilinear mix, a
 // device filter's blend of the same 8 texels with non-negative weights) lies in that range, so
-// a sample in an invisible cell is exactly transparent. The ray caster reads the Chebyshev
-// distance in cells to the nearest visible cell (chebyshev_distance_map of this occupancy) in
-// the samples of occupied blocks and steps over the transparent ones without fetching them:
-// the image stays the same bit for bit, with a fraction of the samples (the king snake's view:
-// 3.8 instead of 17 per ray).
+// a sample in an invisible cell is exactly transparent. The ray caster reads, with each occupied
+// block it enters, the bits of the cells its samples fall in (block_cell_masks) and steps over
+// the samples of transparent cells without fetching them: the image stays the same bit for
+// bit, with a fraction of the samples (the king snake's default view: 3.8 instead of 17 per ray).
 #include <cstdint>
 #include <vector>
 

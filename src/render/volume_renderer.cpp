@@ -63,7 +63,7 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOctantMap (RG32_UINT)
-    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingCellMap (R8_UINT, distances in cells)
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingCellMap (RGBA32_UINT, 125 cell bits per block)
 };
 // The Morton order of raycast.comp's main() decodes three bits per axis.
 static_assert(shader::kRayCastLocalSizeX == 8 && shader::kRayCastLocalSizeY == 8);
@@ -87,7 +87,7 @@ shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRa
   shader::RayCastParams p{};
   const Vec3 dims{double(volume.dims[0]), double(volume.dims[1]), double(volume.dims[2])};
   p.eye = v3(rays.eye);
-  p.block_size = float(block_size);
+  p.inv_block_size = 1.0f / float(block_size);  // B = 4, 8, 16: exact
   p.forward = v3(rays.forward);
   p.max_dim = float(max_component(dims));
   p.right = v3(rays.right);
@@ -166,7 +166,7 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context) {
   maps_ = std::make_unique<SkipMaps>(context_, sampler_);
   cells_ = std::make_unique<CellMapImage>(context_);
   const uint32_t sub_texel_bits = std::min(context_.properties().limits.subTexelPrecisionBits, 16u);
-  cell_margin_ = std::ldexp(1.0f, -int(sub_texel_bits)) + std::ldexp(1.0f, -9);
+  cell_margin_ = std::ldexp(1.0f, -int(sub_texel_bits));
 }
 
 bool VolumeRenderer::filters_linearly(VoxelType type) const {
@@ -243,7 +243,12 @@ void VolumeRenderer::upload_volume(const DenseVolume& input, const ValueMapping&
 
   block_ranges_ = compute_block_ranges(volume, grid_, mapping_);
   create_maps();
-  if (block_size == 4) cells_->reset(volume, mapping_, grid_.map);
+  // Cell skipping needs B = 4 (125 bits per block) and the caller's leave (allow_cell_skipping):
+  // the map keeps a copy of the voxels.
+  if (block_size == 4 && cells_allowed_)
+    cells_->reset(volume, mapping_, grid_.map);
+  else
+    cells_->clear();
 }
 
 // The skip maps for grid_ from block_ranges_.
@@ -411,7 +416,7 @@ MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
   vkDeviceWaitIdle(context_.device());
   upload_lut(lut);
   std::vector<uint32_t> prefix = opacity_prefix(lut);
-  if (cells_->available()) cells_->set_table(prefix);
+  cells_->set_table(prefix);  // also while there is no map: a later volume starts from the current table
   return maps_->build(prefix);
 }
 
@@ -529,7 +534,7 @@ void VolumeRenderer::prepare_skipping(const RenderSettings& s) {
     vkDeviceWaitIdle(context_.device());
     octant_ms_ = maps_->build_octants();
   }
-  if (may_use_cells(s, multires()) && !cells_->ready()) {
+  if (may_use_cells(s, multires()) && !cells_->ready() && cells_->has_table()) {
     vkDeviceWaitIdle(context_.device());
     cell_times_ = cells_->build();
   }

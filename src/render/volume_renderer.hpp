@@ -201,8 +201,11 @@ class VolumeRenderer {
   // Cell skipping (RenderSettings::cells): a dense volume of an integer type of at most
   // CellMapImage::kMaxVolumeBytes; the cell map is built before the first frame that asks for
   // it after each table (the times of the last build).
+  // Before upload_volume: whether the next dense volumes may have a cell map (which keeps a copy
+  // of their voxels; off by default, so that callers that never skip cells do not pay for it).
+  void allow_cell_skipping(bool allow) { cells_allowed_ = allow; }
   bool cell_skipping_available() const { return cells_->available(); }
-  uint64_t cell_map_bytes() const { return cells_->bytes(); }
+  bool cell_map_built() const { return cells_->ready(); }
   CellMapTimes cell_map_times() const { return cell_times_; }
   // Whether frames with these settings skip cells (for CellSkipping::Auto: after the first such
   // frame, which builds the map and its verdict) and the map's visible-cell fraction.
@@ -274,13 +277,16 @@ class VolumeRenderer {
   LevelResidency fine_;  // the level drawn (its bricks, summaries and resident set)
   std::unique_ptr<SkipMaps> maps_;
   std::unique_ptr<CellMapImage> cells_;
-  // The linear filter's cell margin (raycast_common.glsl cellSkip): 2^-subTexelPrecisionBits + 2^-9.
+  // The linear filter's cell margin's device part (raycast_common.glsl cellVisible): 2^-subTexelPrecisionBits.
   float cell_margin_ = 0;
+  bool cells_allowed_ = false;
   bool may_use_cells(const RenderSettings& s, bool multires) const {
-    return s.cells != CellSkipping::Off && s.ess != EssMode::None && !multires && cells_->available();
+    return s.cells != CellSkipping::Off && s.ess != EssMode::None && !multires && grid_.block == 4 &&
+           cells_->available();
   }
+  // Only with a built map: until then the binding holds a stand-in that would skip everything.
   bool uses_cells(const RenderSettings& s, bool multires) const {
-    return may_use_cells(s, multires) && (s.cells == CellSkipping::On || cells_->pays());
+    return may_use_cells(s, multires) && cells_->ready() && (s.cells == CellSkipping::On || cells_->pays());
   }
   CellMapTimes cell_times_;  // the last build of the cell map
   double octant_ms_ = 0;  // the last build of the octant maps (before a frame that needed them)  // occupancy and distance maps and their passes
