@@ -212,7 +212,7 @@ float correctOpacity(float alpha, float stepLength) {
 // Block of the skip map that holds position u: u_M = u / B (Eqn 5 in unnormalised coordinates),
 // clamped to the last block, which also holds the d mod B remainder voxels (the map has
 // floor(d / B) blocks per axis). u >= 0 up to rounding, and floorIndex maps tiny negatives to 0 (as int() would).
-// B is 4, 8 or 16 (1 for the cell grid), so multiplying by 1 / B (from the host, exact) is exact
+// B is 4, 8 or 16, so multiplying by 1 / B (from the host, exact) is exact
 // and equals the division; a division in the shader may be off by 2.5 ulp in Vulkan.
 ivec3 blockOf(vec3 u, float invBlockSize, ivec3 mapMax) {
   return min(floorIndex(u * invBlockSize), mapMax);
