@@ -85,18 +85,24 @@ bool range_occupied(uint32_t packed_range, const std::vector<uint32_t>& prefix) 
   return qmin <= qmax && prefix[hi + 1] - prefix[lo] > 0;  // min > max: not resident
 }
 
+RangeTables range_tables(const std::vector<uint32_t>& prefix) {
+  // range_occupied(min | max << 16) = min <= max && prefix[hi(max) + 1] - prefix[lo(min)] > 0,
+  // where lo and hi depend on one 16-bit value each.
+  constexpr uint32_t kLevels = shader::kBlockValueLevels + 1;
+  RangeTables t{std::vector<uint32_t>(kLevels), std::vector<uint32_t>(kLevels)};
+  for (uint32_t q = 0; q < kLevels; ++q) {
+    t.at_min[q] = prefix[range_table_index(q, false)];
+    t.at_max[q] = prefix[range_table_index(q, true) + 1];
+  }
+  return t;
+}
+
 void occupancy_map(const std::vector<uint32_t>& ranges, const std::vector<uint32_t>& prefix,
                    std::vector<uint8_t>& out) {
   if (prefix.size() != shader::kLutSize + 1) throw Error("internal error: opacity prefix of the wrong size");
-  // range_occupied(min | max << 16) = min <= max && prefix[hi(max) + 1] - prefix[lo(min)] > 0,
-  // where lo and hi depend on one 16-bit value each: both prefix values are tabled per value
-  // (with range_occupied's own arithmetic, so the map is the same bit for bit).
-  constexpr uint32_t kLevels = shader::kBlockValueLevels + 1;
-  std::vector<uint32_t> at_min(kLevels), at_max(kLevels);
-  for (uint32_t q = 0; q < kLevels; ++q) {
-    at_min[q] = prefix[range_table_index(q, false)];
-    at_max[q] = prefix[range_table_index(q, true) + 1];
-  }
+  const RangeTables t = range_tables(prefix);
+  const auto& at_min = t.at_min;
+  const auto& at_max = t.at_max;
   out.resize(ranges.size());
   tbb::parallel_for(tbb::blocked_range<size_t>(0, ranges.size(), 1 << 16), [&](const tbb::blocked_range<size_t>& r) {
     for (size_t i = r.begin(); i < r.end(); ++i) {

@@ -38,6 +38,14 @@ std::vector<uint32_t> opacity_prefix(const std::vector<float>& lut);
 // against rounding (shaders/occupancy.comp's arithmetic).
 uint32_t range_table_index(uint32_t quantised, bool upper);
 
+// range_occupied(min | max << 16) = min <= max && at_max[max] > at_min[min]: the two prefix
+// values, tabled per quantised value (kBlockValueLevels + 1 entries) with range_occupied's own
+// arithmetic, so that tests made from them are the same bit for bit.
+struct RangeTables {
+  std::vector<uint32_t> at_min, at_max;
+};
+RangeTables range_tables(const std::vector<uint32_t>& prefix);
+
 // CPU twin of the occupancy test of one packed range (shaders/occupancy.comp).
 bool range_occupied(uint32_t packed_range, const std::vector<uint32_t>& prefix);
 

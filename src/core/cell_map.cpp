@@ -30,13 +30,14 @@ struct CodeTables {
   std::vector<uint16_t> lo, hi;
 };
 CodeTables code_tables(VoxelType type, const ValueMapping& mapping, const std::vector<uint32_t>& prefix) {
+  const RangeTables r = range_tables(prefix);
   const uint32_t codes = type == VoxelType::UInt8 ? 256u : 65536u;
   CodeTables t{std::vector<uint16_t>(codes), std::vector<uint16_t>(codes)};
   for (uint32_t c = 0; c < codes; ++c) {
     const double v = code_value(type, c);
     const uint32_t packed = pack_block_range(v, v, mapping);
-    t.lo[c] = uint16_t(prefix[range_table_index(packed & 0xffffu, false)]);
-    t.hi[c] = uint16_t(prefix[range_table_index(packed >> 16, true) + 1]);
+    t.lo[c] = uint16_t(r.at_min[packed & 0xffffu]);
+    t.hi[c] = uint16_t(r.at_max[packed >> 16]);
   }
   return t;
 }

@@ -2,7 +2,6 @@
 
 #include <bit>
 #include <chrono>
-#include <cstring>
 
 #include "core/error.hpp"
 #include "render/gpu_passes.hpp"
@@ -11,17 +10,8 @@ namespace sparsecast {
 
 using namespace render_detail;
 
-namespace {
-constexpr VkImageUsageFlags kUsage = VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT;
-}
-
-CellMapImage::CellMapImage(gpu::Context& context) : context_(context) {
-  stand_in_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32G32B32A32_UINT, VkExtent3D{1, 1, 1},
-                                           kUsage);
-  context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    stand_in_->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
-  });
-}
+CellMapImage::CellMapImage(gpu::Context& context)
+    : context_(context), stand_in_(make_host_map_image(context_, VK_FORMAT_R32G32B32A32_UINT, VkExtent3D{1, 1, 1})) {}
 
 void CellMapImage::reset(const DenseVolume& volume, const ValueMapping& mapping, const Dims& map) {
   clear();
@@ -62,22 +52,9 @@ CellMapTimes CellMapImage::build() {
     cells += n ? 125 : 0;
   }
   visible_fraction_ = cells ? double(visible) / double(cells) : 0.0;
-  const size_t bytes = masks_.size() * sizeof(uint32_t);
-  if (!image_) {
-    image_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32G32B32A32_UINT,
-                                          VkExtent3D{map_[0], map_[1], map_[2]}, kUsage);
-    staging_ = std::make_unique<gpu::Buffer>(context_, bytes, VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
-    context_.submit_and_wait([&](VkCommandBuffer cmd) {
-      image_->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
-    });
-  }
-  std::memcpy(staging_->mapped(), masks_.data(), bytes);
-  // The barriers order the copy after the frames that read the old map and before the next.
-  context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    compute_barrier(cmd);
-    copy_to_whole_image(cmd, staging_->handle(), 0, *image_);
-    compute_barrier(cmd);
-  });
+  if (!image_) image_ = make_host_map_image(context_, VK_FORMAT_R32G32B32A32_UINT, VkExtent3D{map_[0], map_[1], map_[2]});
+  upload_whole_image(context_, staging_,
+                     {reinterpret_cast<const uint8_t*>(masks_.data()), masks_.size() * sizeof(uint32_t)}, *image_);
   stale_ = false;
   return {ms(t1 - t0), ms(Clock::now() - t1)};
 }

@@ -28,6 +28,26 @@ void copy_to_whole_image(VkCommandBuffer cmd, VkBuffer buffer, VkDeviceSize offs
   vkCmdCopyBufferToImage(cmd, buffer, image.handle(), VK_IMAGE_LAYOUT_GENERAL, 1, &region);
 }
 
+std::unique_ptr<gpu::Image> make_host_map_image(const gpu::Context& context, VkFormat format, VkExtent3D extent) {
+  auto image = std::make_unique<gpu::Image>(context, VK_IMAGE_TYPE_3D, format, extent,
+                                            VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
+  context.submit_and_wait([&](VkCommandBuffer cmd) {
+    image->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
+  });
+  return image;
+}
+
+void upload_whole_image(const gpu::Context& context, std::unique_ptr<gpu::Buffer>& staging,
+                        std::span<const uint8_t> bytes, const gpu::Image& image) {
+  if (!staging) staging = std::make_unique<gpu::Buffer>(context, bytes.size(), VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+  std::memcpy(staging->mapped(), bytes.data(), bytes.size());
+  context.submit_and_wait([&](VkCommandBuffer cmd) {
+    compute_barrier(cmd);
+    copy_to_whole_image(cmd, staging->handle(), 0, image);
+    compute_barrier(cmd);
+  });
+}
+
 void upload_3d(const gpu::Context& context, const gpu::Image& image, size_t texel_bytes,
                const std::function<void(uint32_t, uint32_t, void*)>& fill,
                VkImageLayout final_layout) {

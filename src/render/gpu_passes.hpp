@@ -5,11 +5,13 @@
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <span>
 #include <vector>
 
 #include "core/voxel_type.hpp"
 
+#include "gpu/buffer.hpp"
 #include "gpu/context.hpp"
 #include "gpu/image.hpp"
 
@@ -29,6 +31,15 @@ void compute_barrier(VkCommandBuffer cmd);
 // Records a copy of a whole (single-level, colour) image's texels from `buffer` at `offset`,
 // tightly packed, into the image in GENERAL.
 void copy_to_whole_image(VkCommandBuffer cmd, VkBuffer buffer, VkDeviceSize offset, const gpu::Image& image);
+
+// A 3D storage image for maps built on the host (copy destination), in GENERAL.
+std::unique_ptr<gpu::Image> make_host_map_image(const gpu::Context& context, VkFormat format, VkExtent3D extent);
+// Copies host bytes (the whole image's texels, tightly packed) into `image` in GENERAL through
+// `staging`, made on first use and kept (fresh memory's page faults cost more than the copy),
+// between barriers that order the copy after the frames that read the old texels and before the
+// next. Waits.
+void upload_whole_image(const gpu::Context& context, std::unique_ptr<gpu::Buffer>& staging,
+                        std::span<const uint8_t> bytes, const gpu::Image& image);
 
 // Uploads a 3D image slab by slab through a staging buffer of at most ~64 MiB; fill(z0, count,
 // dst) writes `count` slices starting at z0. Leaves the image in `final_layout`.

@@ -18,6 +18,8 @@ namespace {
 using render_detail::compute_barrier;
 using render_detail::copy_to_whole_image;
 using render_detail::groups;
+using render_detail::make_host_map_image;
+using render_detail::upload_whole_image;
 using render_detail::words;
 
 constexpr VkDescriptorType kOccupancyBindings[] = {
@@ -128,25 +130,12 @@ double SkipMaps::build_octants() {
   if (!host_) device_occupancy = read_occupancy();
   const std::vector<uint8_t>& occupancy = host_ ? host_occupancy_ : device_occupancy;
   octant_distance_maps(occupancy, grid_.map, host_octants_);
-  if (!octants_) {
-    octants_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32G32_UINT,
-                                            VkExtent3D{grid_.map[0], grid_.map[1], grid_.map[2]},
-                                            VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
-    context_.submit_and_wait([&](VkCommandBuffer cmd) {
-      octants_->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
-    });
-  }
+  if (!octants_)
+    octants_ = make_host_map_image(context_, VK_FORMAT_R32G32_UINT, VkExtent3D{grid_.map[0], grid_.map[1], grid_.map[2]});
   // Byte 8 i + o is block i's octant o: little-endian words .x = octants 0-3, .y = 4-7. The host
   // map and the staging buffer are kept for the next build (fresh memory's page faults cost more
   // than the sweeps: 0.9 s against 0.5 s for a 13 M-block grid on a VM).
-  if (!octant_staging_)
-    octant_staging_ = std::make_unique<gpu::Buffer>(context_, host_octants_.size(), VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
-  std::memcpy(octant_staging_->mapped(), host_octants_.data(), host_octants_.size());
-  context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    compute_barrier(cmd);
-    copy_to_whole_image(cmd, octant_staging_->handle(), 0, *octants_);
-    compute_barrier(cmd);
-  });
+  upload_whole_image(context_, octant_staging_, host_octants_, *octants_);
   octants_stale_ = false;
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
