@@ -82,8 +82,8 @@ add_custom_target(sparsecast_shaders DEPENDS ${SPIRV_HEADERS})
 file(GLOB CORE_SOURCES CONFIGURE_DEPENDS src/core/*.cpp)
 add_library(sparsecast_core STATIC ${CORE_SOURCES})
 # The host distance transform's row loops are written for the vectoriser, which GCC 12 runs
-# fully only at -O3 (RelWithDebInfo is -O2: 3.5x slower there).
-set_source_files_properties(src/core/distance_map.cpp src/core/cell_map.cpp PROPERTIES COMPILE_OPTIONS "-O3")
+# fully only at -O3 (RelWithDebInfo is -O2: 3.5x slower there); so are the block ranges' passes.
+set_source_files_properties(src/core/distance_map.cpp src/core/cell_map.cpp src/core/block_grid.cpp PROPERTIES COMPILE_OPTIONS "-O3")
 target_include_directories(sparsecast_core PUBLIC src ${SHADER_DIR})
 target_link_libraries(sparsecast_core PUBLIC PNG::PNG nlohmann_json::nlohmann_json fmt::fmt TBB::tbb)
 

@@ -98,6 +98,7 @@ void main() {
 #endif
   if (hit) {
     const vec3 stepInBlocks = seg.step * params.inv_block_size;  // Eqn 6: delta u_M = (d / B) delta t
+    const float margin = skipMargin(params.inv_block_size);
     const ivec3 mapMax = imageSize(skipMap) - 1;
     // Anisotropic: the ray's octant (a zero step counts as positive) picks one byte of the
     // octant map's 8: word octant / 4, byte octant % 4.
@@ -122,7 +123,7 @@ void main() {
                                              : imageLoad(skipMap, cell).r;
           if (kCountSamples) ++mapSamples;
           if (distance > 0u) {
-            const uint skip = chebyshevSkip(seg, i, u * params.inv_block_size, stepInBlocks, distance);
+            const uint skip = chebyshevSkip(seg, i, u * params.inv_block_size, stepInBlocks, distance, margin);
             if (kCountSamples) skippedSamples += skip;
             i += skip;
             continue;

@@ -212,7 +212,7 @@ float correctOpacity(float alpha, float stepLength) {
 // Block of the skip map that holds position u: u_M = u / B (Eqn 5 in unnormalised coordinates),
 // clamped to the last block, which also holds the d mod B remainder voxels (the map has
 // floor(d / B) blocks per axis). u >= 0 up to rounding, and floorIndex maps tiny negatives to 0 (as int() would).
-// B is 4, 8 or 16, so multiplying by 1 / B (from the host, exact) is exact
+// B is 1, 2, 4, 8 or 16, so multiplying by 1 / B (from the host, exact) is exact
 // and equals the division; a division in the shader may be off by 2.5 ulp in Vulkan.
 ivec3 blockOf(vec3 u, float invBlockSize, ivec3 mapMax) {
   return min(floorIndex(u * invBlockSize), mapMax);
@@ -236,12 +236,13 @@ ivec3 blockOf(vec3 u, float invBlockSize, ivec3 mapMax) {
 //   the samples use. Those are u_k = fl(front + fl(k step)), within half an ulp of k step plus
 //   half an ulp of u_k of the exact front + k step: for coordinates below 2^17 (any volume a
 //   device can hold: images are at most 16384 per axis and a split volume at most 8 images
-//   deep) that is 2^-7 voxels, 2^-9 blocks for B >= 4 (block coordinates are u times the exact
-//   1 / B, correctly rounded, so scaling adds nothing beyond the float's own rounding). So u_{i+k}
-//   differs from the line u_i + k du through sample i by at most 2^-8 blocks, and the quotient's
-//   own rounding (|numerator| 2^-24 blocks, the numerator below 256) adds less than 2^-15. The
-//   estimate is therefore made for a cube shrunk by delta = 2^-7 blocks on every face: numerators
-//   D + r - delta and 1 - D + r + delta. Every
+//   deep) that is 2^-7 voxels, 2^-7 / B blocks (block coordinates are u times the exact 1 / B,
+//   correctly rounded, so scaling adds nothing beyond the float's own rounding). So u_{i+k}
+//   differs from the line u_i + k du through sample i by at most 2^-6 / B blocks, and the
+//   quotient's own rounding (|numerator| 2^-24 blocks, the numerator below 256) adds less than
+//   2^-15. The estimate is therefore made for a cube shrunk by delta = max(2^-7, 2^-5 / B) blocks
+//   on every face (skipMargin: 2^-5 for B = 1, 2^-6 for B = 2, 2^-7 for B >= 4, each more than
+//   2^-6 / B + 2^-15): numerators D + r - delta and 1 - D + r + delta. Every
 //   sample up to the last one skipped then has its line position at least delta inside the cube
 //   and its float position inside it. A landing still inside the cube (an undershoot) costs
 //   only one more map sample there, which skips on from it. Float positions are monotone in i
@@ -261,10 +262,10 @@ ivec3 blockOf(vec3 u, float invBlockSize, ivec3 mapMax) {
 //   floor(u_M) may be one block past `cell`: the estimate's faces then move one block in the
 //   direction of travel only where the clamped positions can never leave the cube that way
 //   (below block 0, beyond the last block), and against it otherwise (an undershoot).
-// delta of the rounding argument above, in blocks.
-const float kSkipMargin = 1.0 / 128.0;
+// delta of the rounding argument above, in blocks, for block size B (invBlockSize = 1 / B, exact).
+float skipMargin(float invBlockSize) { return max(1.0 / 128.0, invBlockSize * (1.0 / 32.0)); }
 
-uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, vec3 stepInBlocks, uint distance) {
+uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, vec3 stepInBlocks, uint distance, float margin) {
   const uint remaining = seg.sampleCount - i;
   const vec3 r = floor(uBlocks) - uBlocks;
   const float d = float(distance);
@@ -272,7 +273,7 @@ uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, vec3 stepInBlocks, uint
   for (int j = 0; j < 3; ++j) {
     const float du = stepInBlocks[j];
     if (abs(du) < 1.0e-30) continue;
-    const float numerator = du > 0.0 ? d + r[j] - kSkipMargin : 1.0 - d + r[j] + kSkipMargin;
+    const float numerator = du > 0.0 ? d + r[j] - margin : 1.0 - d + r[j] + margin;
     steps = min(steps, numerator / du);
   }
   const float rounded = ceil(steps);

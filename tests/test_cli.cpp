@@ -527,26 +527,29 @@ TEST_F(Cli, FilterDefaultsToLinearAndEachModeIsExactAcrossSkipping) {
   EXPECT_EQ(slurp(dir_.file("s.png")), images["exact/none"]);
 }
 
-TEST_F(Cli, CellsDefaultOnForDenseIntegerVolumesOnLavapipeWithTheSameImage) {
+TEST_F(Cli, CellsDefaultOnAtBlock4OnLavapipeWithTheSameImage) {
   const std::string vol = synth("c_60x50x40_uint8.raw", "--shape shells --dims 60x50x40 --type uint8");
   const std::string view = " --size 48x40 --tf ramp:120:255 ";
   std::map<std::string, std::string> images;
   std::map<std::string, uint64_t> samples;
-  for (const std::string cells : {"", "on", "off"}) {
-    const std::string png = dir_.file("c_" + cells + ".png"), stats = dir_.file("c.json");
-    const CommandResult r = run("render " + vol + view + (cells.empty() ? "" : "--cells " + cells) + " -o " + png +
-                                " --stats " + stats);
+  // Without --block lavapipe takes B = 1 (no cell masks: auto has nothing to use), --cells on
+  // takes B = 4; with --block 4 auto is on (a CPU device).
+  const std::map<std::string, std::pair<unsigned, bool>> want = {
+      {"", {1, false}}, {"--cells on", {4, true}}, {"--block 4", {4, true}}, {"--block 4 --cells off", {4, false}}};
+  for (const auto& [options, expected] : want) {
+    const std::string png = dir_.file("c_" + std::to_string(images.size()) + ".png"), stats = dir_.file("c.json");
+    const CommandResult r = run("render " + vol + view + options + " -o " + png + " --stats " + stats);
     ASSERT_EQ(r.exit_code, 0) << r.err;
     const auto j = nlohmann::json::parse(slurp(stats));
-    EXPECT_EQ(j["cell_skipping"].get<bool>(), cells != "off") << "lavapipe is a CPU device: auto is on";
-    EXPECT_EQ(j["cell_map_ms"].is_null(), cells == "off");
-    EXPECT_EQ(r.out.find("+ cells") != std::string::npos, cells != "off") << r.out;
-    images[cells] = slurp(png);
-    samples[cells] = j["samples_per_frame"].get<uint64_t>();
+    EXPECT_EQ(j["block"].get<unsigned>(), expected.first) << options;
+    EXPECT_EQ(j["cell_skipping"].get<bool>(), expected.second) << options;
+    EXPECT_EQ(j["cell_map_ms"].is_null(), !expected.second) << options;
+    EXPECT_EQ(r.out.find("+ cells") != std::string::npos, expected.second) << r.out;
+    images[options] = slurp(png);
+    samples[options] = j["samples_per_frame"].get<uint64_t>();
   }
-  EXPECT_EQ(images[""], images["off"]);
-  EXPECT_EQ(images["on"], images["off"]);
-  EXPECT_LT(samples["on"], samples["off"]);
+  for (const auto& [options, image] : images) EXPECT_EQ(image, images[""]) << options;
+  EXPECT_LT(samples["--block 4"], samples["--block 4 --cells off"]);
   // Float volumes have no cell map: auto leaves it off, on is refused; a bad value too.
   const std::string f = synth("c_20x20x20_float32.raw", "--shape shells --dims 20x20x20 --type float32");
   const CommandResult fa = run("render " + f + " --size 16x16 -o " + dir_.file("f.png") + " --stats " + dir_.file("f.json"));
@@ -559,6 +562,39 @@ TEST_F(Cli, CellsDefaultOnForDenseIntegerVolumesOnLavapipeWithTheSameImage) {
   const CommandResult bad = run("render " + vol + " --cells maybe -o " + dir_.file("b.png"));
   EXPECT_NE(bad.exit_code, 0);
   EXPECT_NE(bad.err.find("--cells must be auto, on or off"), std::string::npos) << bad.err;
+}
+
+// Without --block a volume in memory takes the finest map that stays small on a CPU device
+// (auto_dense_block_size): B = 1 for Chebyshev and block skipping, 2 for anisotropic (8-byte
+// octant reads), 4 without skipping; every one gives the same image. A streamed brick file
+// cannot take blocks finer than its 4^3 summaries: a one-line error, nothing written.
+TEST_F(Cli, BlockSizeAutoIsFineOnLavapipeAndStreamedBrickFilesRefuseFinerBlocks) {
+  const std::string vol = synth("a_40x36x30_uint8.raw", "--shape blobs --dims 40x36x30 --type uint8");
+  const std::map<std::string, unsigned> want = {
+      {"", 1}, {"--ess block", 1}, {"--ess anisotropic", 2}, {"--ess none", 4}, {"--block 2", 2}, {"--block 16", 16}};
+  std::string first;
+  for (const auto& [options, block] : want) {
+    const std::string png = dir_.file("a.png"), stats = dir_.file("a.json");
+    const CommandResult r = run("render " + vol + " --size 40x40 --tf ramp:100:255 " + options + " -o " + png +
+                                " --stats " + stats);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_EQ(nlohmann::json::parse(slurp(stats))["block"].get<unsigned>(), block) << options;
+    if (first.empty()) first = slurp(png);
+    EXPECT_EQ(slurp(png), first) << options;
+  }
+  const std::string scv = dir_.file("a.scv");
+  ASSERT_EQ(run("convert " + vol + " -o " + scv).exit_code, 0);
+  const CommandResult fine = run("render " + scv + " --block 2 --size 40x40 -o " + dir_.file("s.png"));
+  EXPECT_NE(fine.exit_code, 0);
+  EXPECT_NE(fine.err.find("--block 2 is finer than the brick file's 4^3 block summaries"), std::string::npos) << fine.err;
+  EXPECT_FALSE(std::filesystem::exists(dir_.file("s.png")));
+  const CommandResult dense = run("render " + scv + " --block 2 --residency dense --size 40x40 --tf ramp:100:255 -o " +
+                                  dir_.file("d.png"));
+  ASSERT_EQ(dense.exit_code, 0) << dense.err;
+  EXPECT_EQ(slurp(dir_.file("d.png")), first);
+  const CommandResult bad = run("render " + vol + " --block 3 -o " + dir_.file("b.png"));
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.err.find("block size must be 1, 2, 4, 8 or 16"), std::string::npos) << bad.err;
 }
 
 TEST_F(Cli, SweepWritesTableJsonAndPlotAndErrorFallsWithSampling) {

@@ -4,6 +4,7 @@
 #include <fstream>
 
 #include "core/atomic_file.hpp"
+#include "core/block_grid.hpp"
 #include "core/camera.hpp"
 #include "core/error.hpp"
 #include "core/image.hpp"
@@ -209,4 +210,51 @@ TEST(Image, CompareImagesCountsNaNAsTheLargestDifference) {
   EXPECT_EQ(e.share_over_1_255, 0.5);
   EXPECT_GT(e.rmse, 0.4);
   EXPECT_TRUE(std::isfinite(e.psnr_db));
+}
+
+// compute_block_ranges reduces separably (x, then y, then z); the ranges must equal a direct loop
+// over each block and its apron, for every type, block size, and dimensions B does not divide.
+TEST(BlockGrid, SeparableBlockRangesEqualTheDirectLoops) {
+  const sparsecast::VoxelType types[] = {sparsecast::VoxelType::UInt8, sparsecast::VoxelType::UInt16,
+                                         sparsecast::VoxelType::Int16, sparsecast::VoxelType::Float32};
+  int trial = 0;
+  for (const auto type : types)
+    for (unsigned b : {1u, 2u, 4u, 8u, 16u}) {
+      const Dims dims{uint32_t(13 + 7 * trial % 23), uint32_t(9 + 5 * trial % 17), uint32_t(5 + 3 * trial % 11)};
+      const DenseVolume v = test_support::synth(trial % 2 ? SynthShape::Noise : SynthShape::Blobs, dims, type, 0.2, 40 + trial);
+      const auto [lo, hi] = value_range(v);
+      const ValueMapping mapping = make_value_mapping(type, lo, hi, shader::kLutSize);
+      const BlockGrid grid = make_block_grid(dims, b);
+      const std::vector<uint32_t> ranges = compute_block_ranges(v, grid, mapping);
+      ASSERT_EQ(ranges.size(), grid.block_count());
+      size_t i = 0, differing = 0;
+      for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
+        for (uint32_t by = 0; by < grid.map[1]; ++by)
+          for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
+            uint32_t x0, x1, y0, y1, z0, z1;
+            grid.apron_range(0, bx, x0, x1);
+            grid.apron_range(1, by, y0, y1);
+            grid.apron_range(2, bz, z0, z1);
+            double a = 1e300, c = -1e300;
+            for (uint32_t z = z0; z <= z1; ++z)
+              for (uint32_t y = y0; y <= y1; ++y)
+                for (uint32_t x = x0; x <= x1; ++x) {
+                  a = std::min(a, v.raw(x, y, z));
+                  c = std::max(c, v.raw(x, y, z));
+                }
+            differing += ranges[i] != pack_block_range(a, c, mapping);
+          }
+      EXPECT_EQ(differing, 0u) << voxel_type_name(type) << " B = " << b << " dims " << format_dims(dims);
+      ++trial;
+    }
+}
+
+TEST(BlockGrid, AutoBlockSizeIsFineOnlyOnCpuDevicesWithSkippingAndSmallMaps) {
+  EXPECT_EQ(auto_dense_block_size({256, 256, 199}, true, true, false), 1u);
+  EXPECT_EQ(auto_dense_block_size({256, 256, 199}, true, true, true), 2u);  // octant maps: 8 bytes per block
+  EXPECT_EQ(auto_dense_block_size({512, 512, 328}, true, true, false), 2u);  // 86 M voxels: 10.7 M blocks at B = 2
+  EXPECT_EQ(auto_dense_block_size({1024, 1024, 796}, true, true, false), 4u);
+  EXPECT_EQ(auto_dense_block_size({256, 256, 199}, false, true, false), 4u);  // GPUs
+  EXPECT_EQ(auto_dense_block_size({256, 256, 199}, true, false, false), 4u);  // --ess none never reads a map
+  EXPECT_THROW(make_block_grid({8, 8, 8}, 3), Error);
 }

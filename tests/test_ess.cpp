@@ -135,7 +135,8 @@ TEST_F(Ess, OccupancyAndDistanceMapsMatchCpuAndBruteForce) {
   const MapCase cases[] = {{{37, 29, 23}, 0.002, 4}, {{64, 64, 64}, 0.0002, 4},
                            {{9, 130, 17}, 0.01, 4},  {{50, 40, 70}, 0.001, 8},
                            {{80, 33, 49}, 0.0005, 16}, {{31, 31, 31}, 0.0, 4},
-                           {{24, 24, 24}, 1.0, 4},   {{3, 2, 1}, 0.5, 4}};
+                           {{24, 24, 24}, 1.0, 4},   {{3, 2, 1}, 0.5, 4},
+                           {{37, 29, 23}, 0.002, 1}, {{45, 30, 17}, 0.001, 2}, {{3, 2, 1}, 0.5, 1}};
   int index = 0;
   for (const auto& c : cases) {
     DenseVolume v = sparse_points(c.dims, c.p, 7 + index);
@@ -150,7 +151,7 @@ TEST_F(Ess, OccupancyAndDistanceMapsMatchCpuAndBruteForce) {
       renderer.upload_volume(v, mapping, c.block);
       renderer.set_lut(lut);
       occupancy = renderer.read_occupancy();
-      EXPECT_EQ(occupancy, occupancy_map(renderer.block_ranges(), opacity_prefix(lut))) << index;
+      EXPECT_EQ(occupancy, occupancy_map(compute_block_ranges(v, renderer.grid(), mapping), opacity_prefix(lut))) << index;
       EXPECT_EQ(renderer.read_distance(), chebyshev_distance_brute_force(occupancy, renderer.grid().map))
           << "case " << index << (builder == MapBuilder::Host ? " host" : " device");
     }
@@ -191,15 +192,15 @@ TEST_F(Ess, BitIdenticalOnRandomVolumesTransferFunctionsAndCameras) {
   auto uniform = [&](double a, double b) { return a + (b - a) * (double(rng() >> 11) * 0x1.0p-53); };
   const SynthShape shapes[] = {SynthShape::Blobs, SynthShape::Noise, SynthShape::Shells};
   const VoxelType types[] = {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Float32, VoxelType::Int16};
-  const unsigned blocks[] = {4, 8, 16};
-  for (int trial = 0; trial < 9; ++trial) {
+  const unsigned blocks[] = {4, 1, 8, 2, 16};
+  for (int trial = 0; trial < 10; ++trial) {
     Scene sc;
     const Dims dims{uint32_t(uniform(20, 70)), uint32_t(uniform(20, 70)), uint32_t(uniform(20, 70))};
     sc.volume = synth(shapes[trial % 3], dims, types[trial % 4], uniform(0.02, 0.3), 100 + trial);
     const auto [lo, hi] = value_range(sc.volume);
     const double a = uniform(0.1, 0.6), b = uniform(a + 0.05, 1.0);
     sc.tf = trial % 2 ? colourful(lo, hi) : TransferFunction::ramp(lo + a * (hi - lo), lo + b * (hi - lo));
-    sc.block = blocks[trial % 3];
+    sc.block = blocks[trial % 5];
     sc.settings = settings(48, 40, uniform(0.5, 3.0), trial % 2 == 0);
     const Vec3 extent = sc.volume.info.extent();
     const Vec3 centre = extent * 0.5;
@@ -273,7 +274,7 @@ TEST_F(Ess, HardCaseTinyAndUndividedVolumes) {
   expect_exact(sc, "one_voxel");
   sc.volume = synth(SynthShape::Blobs, {37, 29, 23}, VoxelType::UInt16, 0.2);
   sc.tf = colourful(0, 65535);
-  for (unsigned b : {4u, 8u, 16u}) {
+  for (unsigned b : {1u, 2u, 4u, 8u, 16u}) {
     sc.block = b;
     sc.rays = perspective({80, 70, -50}, {18, 14, 11}, {0, 0, 1}, 30, 40, 40);
     expect_exact(sc, "undivided_B" + std::to_string(b));
@@ -294,6 +295,13 @@ TEST_F(Ess, HardCaseCoordinatesNear4096) {
   sc.settings = settings(64, 8, 1.0, false);
   sc.rays = perspective({4200, 4, 6}, {0, 4, 4}, {0, 0, 1}, 0.3, 64, 8);
   expect_exact(sc, "oblique_4096");
+  // B = 1: a block is a voxel, so the positions' rounding near 4096 is 4x larger in blocks than
+  // at B = 4 (skipMargin: 2^-5 blocks).
+  sc.block = 1;
+  expect_exact(sc, "oblique_4096_B1");
+  sc.settings = settings(8, 8, 2.0, false);
+  sc.rays = make_view_rays(axis_view("-x", sc.volume.info.extent(), 8, 8), {1, 1, 1}, 8, 8);
+  expect_exact(sc, "against_x_4096_B1");
 }
 
 TEST_F(Ess, HardCaseAllEmptyAndAllOccupied) {
@@ -347,7 +355,7 @@ TEST_F(Ess, BitIdenticalWithEveryEffect) {
     sc.volume = synth(trial % 2 ? SynthShape::Blobs : SynthShape::Shells, dims, types[trial % 4], 0.1, 300 + trial);
     const auto [lo, hi] = value_range(sc.volume);
     sc.tf = colourful(lo, hi);
-    sc.block = trial % 2 ? 8 : 4;
+    sc.block = trial % 3 == 2 ? 1 : trial % 2 ? 8 : 4;
     sc.settings = settings(44, 40, uniform(0.6, 2.0), trial % 2 == 1);
     Effects& e = sc.settings.effects;
     e.shading = trial != 1;

@@ -140,6 +140,7 @@ class Sweep {
   std::string device() const { return context_.device_name(); }
   bool filters_linearly(VoxelType type) const { return renderer_.filters_linearly(type); }
   Filter auto_filter(VoxelType type) const { return renderer_.auto_filter(type); }
+  bool cpu_device() const { return context_.is_cpu_device(); }
 
  private:
   gpu::ContextOptions context_options() const {
@@ -276,7 +277,6 @@ void run_sweep(const SweepOptions& o) {
   Scene scene = load_scene(so, outputs);
   if (scene.volume.data.empty()) throw Error("sweep needs the volume in memory (dense residency)");
   RenderSettings base = scene.settings;
-  const unsigned block = scene.block;
   // The scene's own ESS (Chebyshev by default) for every variant: skipping is exact, so only
   // time depends on it.
   const Effects scene_effects = base.effects;
@@ -297,6 +297,9 @@ void run_sweep(const SweepOptions& o) {
 
   Sweep sweep(scene, o);
   if (scene.filter_auto) base.filter = sweep.auto_filter(scene.info.type);
+  const unsigned block = scene.block_auto ? auto_dense_block_size(scene.info.dims, sweep.cpu_device(), base.ess != EssMode::None,
+                                                                  base.ess == EssMode::Anisotropic)
+                                          : scene.block;
   std::vector<Measured> rows;
   std::vector<std::unique_ptr<Variant>> variants;
   auto add_variant = [&](DenseVolume v, ValueMapping m, double gradient_scale) -> const Variant& {
@@ -314,7 +317,7 @@ void run_sweep(const SweepOptions& o) {
     rows.back().baseline = f == base.sampling;
   }
   std::printf("block size B (f = %g):\n", base.sampling);
-  for (unsigned b : {4u, 8u, 16u}) {
+  for (unsigned b : {1u, 2u, 4u, 8u, 16u}) {
     rows.push_back(sweep.measure("block", std::to_string(b), native, b, base, &reference.image));
     rows.back().baseline = b == block;
   }

@@ -56,8 +56,10 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
                  "per table where at most 3/4 of the occupied blocks' cells are visible), on or off")
       ->capture_default_str();
   cmd.add_option("--block", o.block,
-                 "Block size B of the occupancy/distance maps: 4, 8 or 16 (default 4; for brick files the smallest "
-                 "whose maps and block ranges take at most 5 % of the budget)");
+                 "Block size B of the occupancy/distance maps: 1, 2, 4, 8 or 16 (default: for volumes in memory 1 on a "
+                 "CPU device where the map has at most 16 M blocks, else 2 or 4 (anisotropic: 2 or 4), and 4 on GPUs; "
+                 "for streamed brick files the smallest of 4, 8, 16 whose maps and block ranges take at most 5 % of the "
+                 "budget)");
   cmd.add_option("--device", o.device, "Vulkan device: auto|lavapipe|gpu (env SPARSECAST_DEVICE)")->capture_default_str();
   cmd.add_option("--residency", o.residency,
                  "Brick files: sparse (only bricks the transfer function needs are bound), dense, or auto "
@@ -128,8 +130,15 @@ SceneRenderer::SceneRenderer(Scene& scene, const gpu::ContextOptions& options)
   // the shared sweep volumes, and faster) where the device can; exact otherwise.
   if (scene.filter_auto)
     scene.settings.filter = renderer.auto_filter(scene.info.type);
-  block = scene.block;
   const bool want_sparse = scene.reader && scene.sparse;
+  // A dense volume without --block: auto_dense_block_size (1 or 2 on a CPU device where the maps
+  // stay small, else 4), or 4 for --cells on (cell masks are made for 4^3 blocks). A streamed
+  // brick file's comes from plan_stream.
+  block = !scene.block_auto   ? scene.block
+          : scene.cells == "on" ? 4u
+                                : auto_dense_block_size(scene.info.dims, context.is_cpu_device(),
+                                                        scene.settings.ess != EssMode::None,
+                                                        scene.settings.ess == EssMode::Anisotropic);
   // Cell skipping (--cells): auto where it is measured to pay, a CPU device (lavapipe:
   // docs/benchmarks.md), for a dense integer volume with B = 4, and there per table
   // (CellMapImage::pays); `on` asks for it on any device and table. The renderer keeps a copy of
@@ -149,9 +158,9 @@ SceneRenderer::SceneRenderer(Scene& scene, const gpu::ContextOptions& options)
     volume.info.spacing = scene.info.spacing;
     if (const size_t n = replace_non_finite(volume))
       std::fprintf(stderr, "warning: %zu NaN/Inf voxels replaced by the finite min/max\n", n);
-    renderer.upload_volume(volume, scene.mapping, scene.block);
+    renderer.upload_volume(volume, scene.mapping, block);
   } else if (!want_sparse) {
-    renderer.upload_volume(scene.volume, scene.mapping, scene.block);
+    renderer.upload_volume(scene.volume, scene.mapping, block);
   } else {
     start_stream(scene);
     setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -168,6 +177,11 @@ SceneRenderer::SceneRenderer(Scene& scene, const gpu::ContextOptions& options)
 }
 
 void SceneRenderer::start_stream(const Scene& scene) {
+  // The renderer's blocks are merged from the file's 4^3 summaries: no finer than those.
+  if (!scene.block_auto && scene.block < scene.reader->header().block_size)
+    throw Error("--block " + std::to_string(scene.block) + " is finer than the brick file's " +
+                std::to_string(scene.reader->header().block_size) + "^3 block summaries: a streamed brick file takes 4, 8 "
+                "or 16 (--block 1 and 2 are for volumes in memory: raw input, or --residency dense)");
   stream.reset();  // its worker stops before a new engine takes the renderer
   const ScvReader& reader = *scene.reader;
   const auto& h = reader.header();

@@ -24,7 +24,7 @@ struct SceneOptions {
   std::string residency = "auto", budget, max_image_bytes;
   double fov = 30.0, sampling = 1.0, ert_threshold = 0.99, ortho_height = 0.0;
   bool ortho = false;
-  unsigned block = 0;  // 0: chosen (4 for dense volumes; see plan_stream for brick files)
+  unsigned block = 0;  // 0: chosen (auto_dense_block_size for volumes in memory; plan_stream for brick files)
   // Scene file (--scene; app/scene_file.hpp): its transfer function when given inline, and its
   // effects, which the effect options below override.
   std::string scene, tf_json;
@@ -54,7 +54,7 @@ struct Scene {
   ViewRays rays;
   RenderSettings settings;
   unsigned block = 4;        // dense volumes', and brick files' when given
-  bool block_auto = true;    // not given: plan_stream chooses for brick files
+  bool block_auto = true;    // not given: SceneRenderer (auto_dense_block_size) or plan_stream chooses
   bool filter_auto = true;   // --filter auto: SceneRenderer sets settings.filter for the device
   std::string cells = "auto";  // --cells auto|on|off: SceneRenderer sets settings.cells
   gpu::DevicePreference device = gpu::DevicePreference::Auto;

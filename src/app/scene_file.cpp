@@ -355,7 +355,7 @@ SceneOptions merge_scene_file(const SceneOptions& options) {
     take_text(q, "quality", "cells", "--cells", o.cells);
     if (q.contains("block")) {
       const double b = number(q["block"], "quality.block");
-      if (b != 4 && b != 8 && b != 16) throw Error("quality.block must be 4, 8 or 16");
+      if (b != 1 && b != 2 && b != 4 && b != 8 && b != 16) throw Error("quality.block must be 1, 2, 4, 8 or 16");
       apply(true, "--block", [&] { o.block = unsigned(b); });
     }
     if (q.contains("ert")) {

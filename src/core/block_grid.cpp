@@ -1,13 +1,16 @@
 #include "core/block_grid.hpp"
 
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 
 #include "core/error.hpp"
+#include "core/huge_pages.hpp"
 #include "shared_types.h"
 
 namespace sparsecast {
@@ -19,13 +22,22 @@ void BlockGrid::apron_range(int axis, uint32_t b, uint32_t& first, uint32_t& las
 }
 
 BlockGrid make_block_grid(const Dims& volume, unsigned block_size) {
-  if (block_size != 4 && block_size != 8 && block_size != 16)
-    throw Error("block size must be 4, 8 or 16 (got " + std::to_string(block_size) + ")");
+  if (block_size != 1 && block_size != 2 && block_size != 4 && block_size != 8 && block_size != 16)
+    throw Error("block size must be 1, 2, 4, 8 or 16 (got " + std::to_string(block_size) + ")");
   BlockGrid g;
   g.block = block_size;
   g.volume = volume;
   for (int a = 0; a < 3; ++a) g.map[a] = std::max<uint32_t>(1, volume[a] / block_size);
   return g;
+}
+
+unsigned auto_dense_block_size(const Dims& volume, bool cpu_device, bool skipping, bool octant_maps) {
+  if (!cpu_device || !skipping) return 4;
+  for (unsigned b : {1u, 2u}) {
+    if (octant_maps && b == 1) continue;
+    if (make_block_grid(volume, b).block_count() <= (octant_maps ? kMaxAutoOctantBlocks : kMaxAutoBlocks)) return b;
+  }
+  return 4;
 }
 
 uint32_t pack_block_range(double min_raw, double max_raw, const ValueMapping& m) {
@@ -39,30 +51,102 @@ uint32_t pack_block_range(double min_raw, double max_raw, const ValueMapping& m)
   return uint32_t(qmin) | (uint32_t(qmax) << 16);
 }
 
-std::vector<uint32_t> compute_block_ranges(const DenseVolume& volume, const BlockGrid& grid,
-                                           const ValueMapping& mapping) {
-  std::vector<uint32_t> ranges(grid.block_count());
-  tbb::parallel_for(uint32_t(0), grid.map[2], [&](uint32_t bz) {
-    uint32_t z0, z1;
-    grid.apron_range(2, bz, z0, z1);
-    for (uint32_t by = 0; by < grid.map[1]; ++by) {
-      uint32_t y0, y1;
-      grid.apron_range(1, by, y0, y1);
-      for (uint32_t bx = 0; bx < grid.map[0]; ++bx) {
-        uint32_t x0, x1;
-        grid.apron_range(0, bx, x0, x1);
-        double lo = std::numeric_limits<double>::infinity(), hi = -lo;
-        for (uint32_t z = z0; z <= z1; ++z)
-          for (uint32_t y = y0; y <= y1; ++y)
-            for (uint32_t x = x0; x <= x1; ++x) {
-              const double v = volume.raw(x, y, z);
-              lo = std::min(lo, v);
-              hi = std::max(hi, v);
+namespace {
+
+// compute_block_ranges for voxels of type T, separably: per block row of z, each slice of its
+// apron is reduced along x (the blocks' x aprons), then along y, into the blocks' running min and
+// max. Every voxel is read (2 + B) / B times (3 for B = 1) rather than ((2 + B) / B)^3 (27). The
+// values of every voxel type are exact in float, and min/max of exact values is exact, so the
+// ranges equal the direct loops' bit for bit.
+template <class T>
+void block_ranges_of(const uint8_t* bytes, const BlockGrid& grid, const ValueMapping& mapping,
+                     std::vector<uint32_t>& ranges) {
+  const Dims& d = grid.volume;
+  const uint32_t mx = grid.map[0], my = grid.map[1];
+  std::vector<uint32_t> x0(mx), x1(mx), y0(my), y1(my);
+  for (uint32_t b = 0; b < mx; ++b) grid.apron_range(0, b, x0[b], x1[b]);
+  for (uint32_t b = 0; b < my; ++b) grid.apron_range(1, b, y0[b], y1[b]);
+  const auto value = [&](size_t index) {
+    T v;
+    std::memcpy(&v, bytes + index * sizeof(T), sizeof(T));
+    return float(v);
+  };
+  struct Scratch {
+    std::vector<float> values, row_lo, row_hi, lo, hi;
+  };
+  // One set of rows per thread, not per task: fresh megabytes per task cost page faults.
+  tbb::enumerable_thread_specific<Scratch> scratch([&] {
+    return Scratch{std::vector<float>(d[0]), std::vector<float>(size_t(mx) * d[1]), std::vector<float>(size_t(mx) * d[1]),
+                   std::vector<float>(size_t(mx) * my), std::vector<float>(size_t(mx) * my)};
+  });
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, grid.map[2]), [&](const tbb::blocked_range<uint32_t>& r) {
+    const float inf = std::numeric_limits<float>::infinity();
+    auto& [values, row_lo, row_hi, lo, hi] = scratch.local();
+    for (uint32_t bz = r.begin(); bz != r.end(); ++bz) {
+      uint32_t z0, z1;
+      grid.apron_range(2, bz, z0, z1);
+      std::fill(lo.begin(), lo.end(), inf);
+      std::fill(hi.begin(), hi.end(), -inf);
+      for (uint32_t z = z0; z <= z1; ++z) {
+        for (uint32_t y = 0; y < d[1]; ++y) {
+          const size_t row = (size_t(z) * d[1] + y) * d[0];
+          for (uint32_t x = 0; x < d[0]; ++x) values[x] = value(row + x);
+          float* __restrict a = row_lo.data() + size_t(y) * mx;
+          float* __restrict b = row_hi.data() + size_t(y) * mx;
+          if (grid.block == 1) {  // the apron x - 1 .. x + 1, clamped: one vectorisable pass
+            a[0] = b[0] = values[0];
+            for (uint32_t x = 1; x < d[0]; ++x) {
+              a[x] = std::min(values[x - 1], values[x]);
+              b[x] = std::max(values[x - 1], values[x]);
             }
-        ranges[(size_t(bz) * grid.map[1] + by) * grid.map[0] + bx] = pack_block_range(lo, hi, mapping);
+            for (uint32_t x = 0; x + 1 < d[0]; ++x) {
+              a[x] = std::min(a[x], values[x + 1]);
+              b[x] = std::max(b[x], values[x + 1]);
+            }
+          } else {
+            for (uint32_t bx = 0; bx < mx; ++bx) {
+              float u = inf, w = -inf;
+              for (uint32_t x = x0[bx]; x <= x1[bx]; ++x) {
+                u = std::min(u, values[x]);
+                w = std::max(w, values[x]);
+              }
+              a[bx] = u;
+              b[bx] = w;
+            }
+          }
+        }
+        for (uint32_t by = 0; by < my; ++by)
+          for (uint32_t y = y0[by]; y <= y1[by]; ++y) {
+            float* __restrict a = lo.data() + size_t(by) * mx;
+            float* __restrict b = hi.data() + size_t(by) * mx;
+            const float* __restrict ra = row_lo.data() + size_t(y) * mx;
+            const float* __restrict rb = row_hi.data() + size_t(y) * mx;
+            for (uint32_t bx = 0; bx < mx; ++bx) {
+              a[bx] = std::min(a[bx], ra[bx]);
+              b[bx] = std::max(b[bx], rb[bx]);
+            }
+          }
       }
+      uint32_t* out = ranges.data() + size_t(bz) * mx * my;
+      for (size_t i = 0; i < lo.size(); ++i) out[i] = pack_block_range(lo[i], hi[i], mapping);
     }
   });
+}
+
+}  // namespace
+
+std::vector<uint32_t> compute_block_ranges(const DenseVolume& volume, const BlockGrid& grid,
+                                           const ValueMapping& mapping) {
+  if (grid.volume != volume.info.dims) throw Error("internal error: block grid of another volume");
+  std::vector<uint32_t> ranges;
+  assign_huge(ranges, grid.block_count(), 0u);
+  const uint8_t* bytes = volume.data.data();
+  switch (volume.info.type) {
+    case VoxelType::UInt8: block_ranges_of<uint8_t>(bytes, grid, mapping, ranges); break;
+    case VoxelType::UInt16: block_ranges_of<uint16_t>(bytes, grid, mapping, ranges); break;
+    case VoxelType::Int16: block_ranges_of<int16_t>(bytes, grid, mapping, ranges); break;
+    case VoxelType::Float32: block_ranges_of<float>(bytes, grid, mapping, ranges); break;
+  }
   return ranges;
 }
 

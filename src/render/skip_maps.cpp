@@ -3,9 +3,11 @@
 #include <chrono>
 #include <cstring>
 #include <stdexcept>
+#include <utility>
 
 #include "core/distance_map.hpp"
 #include "core/error.hpp"
+#include "core/huge_pages.hpp"
 #include "distance_pass_spv.h"
 #include "gpu/timestamp_pool.hpp"
 #include "occupancy_spv.h"
@@ -44,7 +46,7 @@ SkipMaps::SkipMaps(gpu::Context& context, VkSampler sampler, MapBuilder builder)
       occupancy_pass_(context, words(occupancy_spv), kOccupancyBindings, uint32_t(sizeof(shader::OccupancyParams))),
       distance_pass_(context, words(distance_pass_spv), kDistanceBindings, uint32_t(sizeof(shader::DistanceParams))) {}
 
-void SkipMaps::reset(const BlockGrid& grid, const std::vector<uint32_t>& ranges) {
+void SkipMaps::reset(const BlockGrid& grid, std::vector<uint32_t> ranges) {
   clear();
   grid_ = grid;
   const VkExtent3D extent{grid.map[0], grid.map[1], grid.map[2]};
@@ -65,13 +67,13 @@ void SkipMaps::reset(const BlockGrid& grid, const std::vector<uint32_t>& ranges)
   }
   octants_stand_in_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32G32_UINT, VkExtent3D{1, 1, 1},
                                                    VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
-  update_ranges(ranges);
+  update_ranges(std::move(ranges));
   // The maps start cleared (0: occupied, distance 0, until the first build). On the host
   // builder, the buffers are touched here once, so that fresh memory's page faults (on lavapipe
   // the images' too: ~150 ms for this grid's 26 MB on a VM) are paid at upload, not per build.
   if (host_) {
-    host_occupancy_.assign(grid.block_count(), 0);
-    host_distance_.assign(grid.block_count(), 0);
+    assign_huge(host_occupancy_, grid.block_count(), uint8_t(0));
+    assign_huge(host_distance_, grid.block_count(), uint8_t(0));
     std::memset(staging_->mapped(), 0, staging_->size());
   }
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
@@ -103,11 +105,11 @@ void SkipMaps::clear() {
   grid_ = {};
 }
 
-void SkipMaps::update_ranges(const std::vector<uint32_t>& ranges) {
+void SkipMaps::update_ranges(std::vector<uint32_t> ranges) {
   if (!occupancy_) throw Error("internal error: skip maps updated before they were made");
   if (ranges.size() != grid_.block_count()) throw Error("internal error: block ranges of the wrong size");
   if (host_) {
-    ranges_ = ranges;
+    ranges_ = std::move(ranges);  // moved, not copied: 4 bytes per block (52 MB at B = 1 for 13 M blocks)
     return;
   }
   const size_t map_slice = size_t(grid_.map[0]) * grid_.map[1];

@@ -34,9 +34,10 @@ class SkipMaps {
 
   // New images for `grid` (block min/max from `ranges`, packed as pack_block_range; occupancy,
   // scratch and distance maps, kept in GENERAL).
-  void reset(const BlockGrid& grid, const std::vector<uint32_t>& ranges);
+  // The ranges are taken (the host builder keeps them; the device builder uploads them).
+  void reset(const BlockGrid& grid, std::vector<uint32_t> ranges);
   // New block ranges for the same grid (a residency change); the maps follow at the next build.
-  void update_ranges(const std::vector<uint32_t>& ranges);
+  void update_ranges(std::vector<uint32_t> ranges);
   bool ready() const { return occupancy_ != nullptr; }
   // Drops the images (a new volume is being uploaded: its grid may differ).
   void clear();

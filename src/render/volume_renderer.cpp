@@ -87,7 +87,7 @@ shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRa
   shader::RayCastParams p{};
   const Vec3 dims{double(volume.dims[0]), double(volume.dims[1]), double(volume.dims[2])};
   p.eye = v3(rays.eye);
-  p.inv_block_size = 1.0f / float(block_size);  // B = 4, 8, 16: exact
+  p.inv_block_size = 1.0f / float(block_size);  // B = 1, 2, 4, 8, 16: exact
   p.forward = v3(rays.forward);
   p.max_dim = float(max_component(dims));
   p.right = v3(rays.right);
@@ -251,8 +251,11 @@ void VolumeRenderer::upload_volume(const DenseVolume& input, const ValueMapping&
     cells_->clear();
 }
 
-// The skip maps for grid_ from block_ranges_.
-void VolumeRenderer::create_maps() { maps_->reset(grid_, block_ranges_); }
+// The skip maps for grid_ from block_ranges_, which they take.
+void VolumeRenderer::create_maps() {
+  maps_->reset(grid_, std::move(block_ranges_));
+  block_ranges_ = {};
+}
 
 ResidencyStats VolumeRenderer::upload_sparse(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
                                              unsigned block_size, const std::vector<uint8_t>& resident,
@@ -387,7 +390,7 @@ void VolumeRenderer::apply_multires_ranges() {
     std::memcpy(dst, lod_.data() + z0 * map_slice, count * map_slice);
   }, VK_IMAGE_LAYOUT_GENERAL);
   if (maps_->ready()) {  // maps exist: refresh the block ranges they are built from
-    maps_->update_ranges(block_ranges_);
+    maps_->update_ranges(std::move(block_ranges_));
     block_ranges_ = {};
   }
 }

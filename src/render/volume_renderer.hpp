@@ -181,8 +181,6 @@ class VolumeRenderer {
   void use_build_without_effects(bool on) { without_effect_code_ = on; }
 
   const BlockGrid& grid() const { return grid_; }
-  // Dense volumes only: a sparse volume's ranges live on the GPU once uploaded.
-  const std::vector<uint32_t>& block_ranges() const { return block_ranges_; }
   // Bytes the renderer holds per volume besides the bricks: GPU maps (block ranges 4 B, occupancy,
   // scratch, distance 1 B each, LOD map 1 B, per renderer block) and on the host the summary
   // ranges (4 B per summary block: `summary_block`, the merged size, for the fine level,

@@ -272,7 +272,7 @@ ResidencyStats VolumeRenderer::update_residency(const std::vector<uint8_t>& resi
   block_ranges_ = sparse_block_ranges(fine_, grid_, sparse_apron_);
   count_uncovered();
   if (maps_->ready()) {  // maps exist: refresh the block ranges they are built from
-    maps_->update_ranges(block_ranges_);
+    maps_->update_ranges(std::move(block_ranges_));
     block_ranges_ = {};
   }
   return stats;
