@@ -55,7 +55,7 @@ layout(set = 0, binding = kBindingOutput, rgba32f) uniform writeonly image2D out
 layout(std430, set = 0, binding = kBindingCounters) buffer CounterBuffer { uint counters[]; };
 // The maps too are storage images (R8_UINT, in GENERAL, as the passes that build them write them).
 layout(set = 0, binding = kBindingSkipMap, r8ui) uniform readonly uimage3D skipMap;
-layout(set = 0, binding = kBindingOctantMap, rg32ui) uniform readonly uimage3D octantMap;
+layout(set = 0, binding = kBindingOctantMap, r8ui) uniform readonly uimage3D octantMap;
 layout(set = 0, binding = kBindingCellMap, rgba32ui) uniform readonly uimage3D cellMap;
 layout(std430, set = 0, binding = kBindingEffects) readonly buffer EffectBuffer { EffectParams effects; };
 layout(std430, set = 0, binding = kBindingLut2D) readonly buffer Lut2DBuffer { vec4 lut2d[]; };
@@ -99,11 +99,14 @@ void main() {
   if (hit) {
     const vec3 stepInBlocks = seg.step * params.inv_block_size;  // Eqn 6: delta u_M = (d / B) delta t
     const float margin = skipMargin(params.inv_block_size);
+    // Components below 1e-30 in magnitude are never used (chebyshevSkip leaves them out): their
+    // reciprocal may be inf, which no later operation meets.
+    const vec3 inverseStep = 1.0 / stepInBlocks;
     const ivec3 mapMax = imageSize(skipMap) - 1;
-    // Anisotropic: the ray's octant (a zero step counts as positive) picks one byte of the
-    // octant map's 8: word octant / 4, byte octant % 4.
+    // Anisotropic: the ray's octant (a zero step counts as positive) picks one of the 8 maps,
+    // stacked along z: octant o's block c is texel c + (0, 0, o d_M,z).
     const uint octant = (seg.step.x < 0.0 ? 1u : 0u) | (seg.step.y < 0.0 ? 2u : 0u) | (seg.step.z < 0.0 ? 4u : 0u);
-    const uint octantWord = octant >> 2u, octantShift = 8u * (octant & 3u);
+    const ivec3 octantOffset = ivec3(0, 0, int(octant) * (mapMax.z + 1));
     // The map is read at every block the ray enters: a block with D > 0 is skipped at once, so
     // every sample taken lies (by blockOf, the same lookup the occupancy test trusts) in an
     // occupied block. That matters for sparse residency: only occupied blocks' apron ranges are
@@ -119,11 +122,10 @@ void main() {
       if (kEmptySpaceSkipping) {
         const ivec3 cell = blockOf(u, params.inv_block_size, mapMax);
         if (any(notEqual(cell, sampledCell))) {
-          const uint distance = kAnisotropic ? (imageLoad(octantMap, cell)[octantWord] >> octantShift) & 255u
-                                             : imageLoad(skipMap, cell).r;
+          const uint distance = kAnisotropic ? imageLoad(octantMap, cell + octantOffset).r : imageLoad(skipMap, cell).r;
           if (kCountSamples) ++mapSamples;
           if (distance > 0u) {
-            const uint skip = chebyshevSkip(seg, i, u * params.inv_block_size, stepInBlocks, distance, margin);
+            const uint skip = chebyshevSkip(seg, i, u * params.inv_block_size, stepInBlocks, inverseStep, distance, margin);
             if (kCountSamples) skippedSamples += skip;
             i += skip;
             continue;

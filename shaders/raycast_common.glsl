@@ -238,11 +238,13 @@ ivec3 blockOf(vec3 u, float invBlockSize, ivec3 mapMax) {
 //   device can hold: images are at most 16384 per axis and a split volume at most 8 images
 //   deep) that is 2^-7 voxels, 2^-7 / B blocks (block coordinates are u times the exact 1 / B,
 //   correctly rounded, so scaling adds nothing beyond the float's own rounding). So u_{i+k}
-//   differs from the line u_i + k du through sample i by at most 2^-6 / B blocks, and the
-//   quotient's own rounding (|numerator| 2^-24 blocks, the numerator below 256) adds less than
-//   2^-15. The estimate is therefore made for a cube shrunk by delta = max(2^-7, 2^-5 / B) blocks
-//   on every face (skipMargin: 2^-5 for B = 1, 2^-6 for B = 2, 2^-7 for B >= 4, each more than
-//   2^-6 / B + 2^-15): numerators D + r - delta and 1 - D + r + delta. Every
+//   differs from the line u_i + k du through sample i by at most 2^-6 / B blocks. The quotient
+//   numerator / du is formed as numerator * (1 / du), the reciprocal once per ray (Vulkan's
+//   division is within 2.5 ulp, the product within 0.5): a relative error below 3.5 2^-23 of a
+//   quotient whose numerator is below 257 blocks, so less than 2^-13 blocks along the ray. The
+//   estimate is therefore made for a cube shrunk by delta = max(2^-7, 2^-5 / B) blocks on every
+//   face (skipMargin: 2^-5 for B = 1, 2^-6 for B = 2, 2^-7 for B >= 4, each more than
+//   2^-6 / B + 2^-13): numerators D + r - delta and 1 - D + r + delta. Every
 //   sample up to the last one skipped then has its line position at least delta inside the cube
 //   and its float position inside it. A landing still inside the cube (an undershoot) costs
 //   only one more map sample there, which skips on from it. Float positions are monotone in i
@@ -265,7 +267,9 @@ ivec3 blockOf(vec3 u, float invBlockSize, ivec3 mapMax) {
 // delta of the rounding argument above, in blocks, for block size B (invBlockSize = 1 / B, exact).
 float skipMargin(float invBlockSize) { return max(1.0 / 128.0, invBlockSize * (1.0 / 32.0)); }
 
-uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, vec3 stepInBlocks, uint distance, float margin) {
+// inverseStep = 1 / stepInBlocks per component (inf or huge where |du| < 1e-30: never used).
+uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, vec3 stepInBlocks, vec3 inverseStep, uint distance,
+                   float margin) {
   const uint remaining = seg.sampleCount - i;
   const vec3 r = floor(uBlocks) - uBlocks;
   const float d = float(distance);
@@ -274,7 +278,7 @@ uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, vec3 stepInBlocks, uint
     const float du = stepInBlocks[j];
     if (abs(du) < 1.0e-30) continue;
     const float numerator = du > 0.0 ? d + r[j] - margin : 1.0 - d + r[j] + margin;
-    steps = min(steps, numerator / du);
+    steps = min(steps, numerator * inverseStep[j]);
   }
   const float rounded = ceil(steps);
   return rounded < float(remaining) ? max(floorIndex(rounded), 1u) : remaining;

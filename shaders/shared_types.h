@@ -53,7 +53,8 @@ SC_CONST kBindingLut2D = 15;
 // linear filter (kSpecFilter): image k of a split volume at kBindingVolumeSampled + k.
 SC_CONST kBindingVolumeSampled = 16;  // .. 23
 // Anisotropic skipping (kSpecAnisotropic): per block 8 bytes, the distance map of each ray
-// octant (byte o: bit j of o set = the ray goes towards -j), an RG32_UINT storage image.
+// octant o (bit j of o set = the ray goes towards -j), the 8 maps stacked along z in one R8_UINT
+// storage image (octant o's block (x, y, z) at texel (x, y, z + o d_M,z)).
 SC_CONST kBindingOctantMap = 24;
 // Cell skipping (kSpecCellMap): per 4^3 block the 125 bits of the trilinear cells its samples fall
 // in, set where the table has opacity in the cell's value range (core/cell_map.hpp), RGBA32_UINT.

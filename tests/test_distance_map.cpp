@@ -72,7 +72,7 @@ std::vector<uint8_t> octant_brute_force(const std::vector<uint8_t>& occ, const D
                 for (int j = 0; j < 3; ++j) inside = inside && (d[j] == 0 || ((o >> j) & 1 ? d[j] < 0 : d[j] > 0));
                 if (inside) best = std::min(best, std::max({std::abs(d[0]), std::abs(d[1]), std::abs(d[2])}));
               }
-          out[8 * i + o] = uint8_t(best);
+          out[o * occ.size() + i] = uint8_t(best);
         }
       }
   return out;
@@ -91,8 +91,11 @@ TEST(DistanceMap, OctantMapsEqualBruteForceAndTheirMinimumIsTheChebyshevMap) {
       octant_distance_maps(occ, c.map, octants);
       ASSERT_EQ(octants, octant_brute_force(occ, c.map)) << c.map[0] << "x" << c.map[1] << "x" << c.map[2] << " seed " << seed;
       const auto iso = chebyshev_distance_map(occ, c.map);
-      for (size_t i = 0; i < iso.size(); ++i)
-        ASSERT_EQ(iso[i], *std::min_element(octants.begin() + 8 * i, octants.begin() + 8 * i + 8)) << i;
+      for (size_t i = 0; i < iso.size(); ++i) {
+        uint8_t least = 255;
+        for (int o = 0; o < 8; ++o) least = std::min(least, octants[o * iso.size() + i]);
+        ASSERT_EQ(iso[i], least) << i;
+      }
     }
   }
 }

@@ -110,7 +110,7 @@ void scan_row(uint8_t* row, int n, int s) { scan_row_scalar(row, n, s); }
 // axis. Per row, the neighbours in the previous plane and the previous row are final before
 // the row starts, so their minimum is taken with whole-row loops that the compiler vectorises
 // (uint8 min); only the in-row term D(x - s) + 1 is a sequential scan (scan_row).
-void sweep(std::vector<uint8_t>& d, const Dims& map, const int s[3], bool one_sided, std::vector<uint8_t>& padded) {
+void sweep(uint8_t* d, const Dims& map, const int s[3], bool one_sided, std::vector<uint8_t>& padded) {
   const int nx = int(map[0]), ny = int(map[1]), nz = int(map[2]);
   const size_t plane = size_t(nx) * ny;
   uint8_t* col = padded.data() + 1;  // padded[0] and padded[nx + 1] stay 255
@@ -119,14 +119,14 @@ void sweep(std::vector<uint8_t>& d, const Dims& map, const int s[3], bool one_si
     const int zp = z - s[2];  // the previous plane in sweep order
     for (int j = 0; j < ny; ++j) {
       const int y = s[1] > 0 ? j : ny - 1 - j;
-      uint8_t* row = d.data() + size_t(z) * plane + size_t(y) * nx;
+      uint8_t* row = d + size_t(z) * plane + size_t(y) * nx;
       // col(x) = min over the previous plane's rows (y - 1 .. y + 1, or y and y - s) and this
       // plane's previous row.
       std::fill(col, col + nx, uint8_t(shader::kMaxDistance));
       if (zp >= 0 && zp < nz) {
         const int y0 = one_sided ? std::min(y, y - s[1]) : y - 1, y1 = one_sided ? std::max(y, y - s[1]) : y + 1;
         for (int yy = std::max(y0, 0); yy <= std::min(y1, ny - 1); ++yy)
-          min_into(col, d.data() + size_t(zp) * plane + size_t(yy) * nx, nx);
+          min_into(col, d + size_t(zp) * plane + size_t(yy) * nx, nx);
       }
       if (y - s[1] >= 0 && y - s[1] < ny) min_into(col, row - ptrdiff_t(s[1]) * nx, nx);
       // The x offsets of those neighbours: -1, 0, +1, or 0 and -s.
@@ -166,8 +166,8 @@ void chebyshev_distance_map(const std::vector<uint8_t>& occupancy, const Dims& m
   seed_distances(d.data(), occupancy.data(), n);
   std::vector<uint8_t> padded(size_t{map[0]} + 2, uint8_t(shader::kMaxDistance));
   const int forward[3] = {1, 1, 1}, backward[3] = {-1, -1, -1};
-  sweep(d, map, forward, false, padded);
-  sweep(d, map, backward, false, padded);
+  sweep(d.data(), map, forward, false, padded);
+  sweep(d.data(), map, backward, false, padded);
 }
 
 std::vector<uint8_t> chebyshev_distance_map(const std::vector<uint8_t>& occupancy, const Dims& map) {
@@ -187,20 +187,13 @@ void octant_distance_maps(const std::vector<uint8_t>& occupancy, const Dims& map
   if (occupancy.size() != n) throw Error("internal error: occupancy map of the wrong size");
   if (map[0] > 4096) throw Error("internal error: distance-map rows are at most 4096 blocks");
   out.resize(8 * n);
-  // Octants in pairs, one pair per task: a task interleaves its two maps into bytes 2 k and
-  // 2 k + 1 of each block's 8, so two threads seldom write the same cache line at once; a
-  // task holds two maps of n bytes (peak 2 tasks on 2 cores: 4 n besides `out`).
-  tbb::parallel_for(0, 4, [&](int pair) {
-    std::vector<uint8_t> d[2] = {std::vector<uint8_t>(n), std::vector<uint8_t>(n)};
+  // One octant per task, each swept in place in its own n bytes of `out`.
+  tbb::parallel_for(0, 8, [&](int octant) {
     std::vector<uint8_t> padded(size_t{map[0]} + 2, uint8_t(shader::kMaxDistance));
-    for (int h = 0; h < 2; ++h) {
-      const int octant = 2 * pair + h;
-      seed_distances(d[h].data(), occupancy.data(), n);
-      const int s[3] = {octant & 1 ? 1 : -1, octant & 2 ? 1 : -1, octant & 4 ? 1 : -1};  // -o
-      sweep(d[h], map, s, true, padded);
-    }
-    uint8_t* o = out.data() + 2 * pair;
-    for (size_t i = 0; i < n; ++i) o[8 * i] = d[0][i], o[8 * i + 1] = d[1][i];
+    uint8_t* d = out.data() + size_t(octant) * n;
+    seed_distances(d, occupancy.data(), n);
+    const int s[3] = {octant & 1 ? 1 : -1, octant & 2 ? 1 : -1, octant & 4 ? 1 : -1};  // -o
+    sweep(d, map, s, true, padded);
   });
 }
 

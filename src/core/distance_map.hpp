@@ -22,7 +22,8 @@ void chebyshev_distance_map(const std::vector<uint8_t>& occupancy, const Dims& m
 // octants o (bit j of o set: the ray goes towards -j), the Chebyshev distance to the nearest
 // occupied block in that octant of each block (its own block and those ahead of it along every
 // axis), clamped at 255. A ray going into octant o skips the box of D_o blocks ahead of it.
-// `out` holds 8 bytes per block, block i's octant o at 8 i + o.
+// `out` holds the 8 maps one after the other: block i's octant o at o n + i (n blocks), which is
+// the layout of one grid 8 times as deep (octant o in planes o d_z .. (o + 1) d_z - 1).
 void octant_distance_maps(const std::vector<uint8_t>& occupancy, const Dims& map, std::vector<uint8_t>& out);
 
 }  // namespace sparsecast

@@ -65,7 +65,7 @@ void SkipMaps::reset(const BlockGrid& grid, std::vector<uint32_t> ranges) {
                                               VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
     }
   }
-  octants_stand_in_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32G32_UINT, VkExtent3D{1, 1, 1},
+  octants_stand_in_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, VkExtent3D{1, 1, 1},
                                                    VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
   update_ranges(std::move(ranges));
   // The maps start cleared (0: occupied, distance 0, until the first build). On the host
@@ -127,14 +127,21 @@ MapBuildTimes SkipMaps::build(const std::vector<uint32_t>& prefix) {
 
 double SkipMaps::build_octants() {
   if (!occupancy_) throw Error("internal error: octant maps built before the maps were made");
+  const uint32_t limit = context_.properties().limits.maxImageDimension3D;
+  if (uint64_t(8) * grid_.map[2] > limit)
+    throw Error("--ess anisotropic stacks its 8 octant maps along z: 8 x " + std::to_string(grid_.map[2]) +
+                " blocks exceed the device's 3D image size of " + std::to_string(limit) + " (use a larger --block)");
   const auto t0 = std::chrono::steady_clock::now();
   std::vector<uint8_t> device_occupancy;
   if (!host_) device_occupancy = read_occupancy();
   const std::vector<uint8_t>& occupancy = host_ ? host_occupancy_ : device_occupancy;
   octant_distance_maps(occupancy, grid_.map, host_octants_);
+  // The 8 maps stacked along z in one R8_UINT image (octant o in planes o d_z ..): one byte read
+  // per map sample, as the Chebyshev map's (an RG32_UINT texel with the 8 side by side made each
+  // read 8 bytes, and B = 1 slower than Chebyshev skipping).
   if (!octants_)
-    octants_ = make_host_map_image(context_, VK_FORMAT_R32G32_UINT, VkExtent3D{grid_.map[0], grid_.map[1], grid_.map[2]});
-  // Byte 8 i + o is block i's octant o: little-endian words .x = octants 0-3, .y = 4-7. The host
+    octants_ = make_host_map_image(context_, VK_FORMAT_R8_UINT, VkExtent3D{grid_.map[0], grid_.map[1], 8 * grid_.map[2]});
+  // The host
   // map and the staging buffer are kept for the next build (fresh memory's page faults cost more
   // than the sweeps: 0.9 s against 0.5 s for a 13 M-block grid on a VM).
   upload_whole_image(context_, octant_staging_, host_octants_, *octants_);
