@@ -595,6 +595,16 @@ TEST_F(Cli, BlockSizeAutoIsFineOnLavapipeAndStreamedBrickFilesRefuseFinerBlocks)
   const CommandResult bad = run("render " + vol + " --block 3 -o " + dir_.file("b.png"));
   EXPECT_NE(bad.exit_code, 0);
   EXPECT_NE(bad.err.find("block size must be 1, 2, 4, 8 or 16"), std::string::npos) << bad.err;
+  // The 8 octant maps stacked along z: 8 x 600 planes exceed lavapipe's 4096 (auto takes B = 2).
+  const std::string deep = synth("a_8x8x600_uint8.raw", "--shape blobs --dims 8x8x600 --type uint8");
+  const CommandResult aniso = run("render " + deep + " --ess anisotropic --block 1 --size 16x16 -o " + dir_.file("x.png"));
+  EXPECT_NE(aniso.exit_code, 0);
+  EXPECT_NE(aniso.err.find("stacks its 8 octant maps along z"), std::string::npos) << aniso.err;
+  EXPECT_FALSE(std::filesystem::exists(dir_.file("x.png")));
+  const CommandResult fits = run("render " + deep + " --ess anisotropic --size 16x16 -o " + dir_.file("x.png") +
+                                 " --stats " + dir_.file("x.json"));
+  ASSERT_EQ(fits.exit_code, 0) << fits.err;
+  EXPECT_EQ(nlohmann::json::parse(slurp(dir_.file("x.json")))["block"].get<unsigned>(), 2u);
 }
 
 TEST_F(Cli, SweepWritesTableJsonAndPlotAndErrorFallsWithSampling) {

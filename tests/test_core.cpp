@@ -254,6 +254,8 @@ TEST(BlockGrid, AutoBlockSizeIsFineOnlyOnCpuDevicesWithSkippingAndSmallMaps) {
   EXPECT_EQ(auto_dense_block_size({256, 256, 199}, true, true, true), 2u);  // octant maps: 8 bytes per block
   EXPECT_EQ(auto_dense_block_size({512, 512, 328}, true, true, false), 2u);  // 86 M voxels: 10.7 M blocks at B = 2
   EXPECT_EQ(auto_dense_block_size({1024, 1024, 796}, true, true, false), 4u);
+  EXPECT_EQ(auto_dense_block_size({64, 64, 1000}, true, true, false), 2u);  // 8 x 1000 octant planes > 4096
+  EXPECT_EQ(auto_dense_block_size({64, 64, 5000}, true, true, false), 4u);
   EXPECT_EQ(auto_dense_block_size({256, 256, 199}, false, true, false), 4u);  // GPUs
   EXPECT_EQ(auto_dense_block_size({256, 256, 199}, true, false, false), 4u);  // --ess none never reads a map
   EXPECT_THROW(make_block_grid({8, 8, 8}, 3), Error);

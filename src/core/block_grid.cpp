@@ -35,7 +35,10 @@ unsigned auto_dense_block_size(const Dims& volume, bool cpu_device, bool skippin
   if (!cpu_device || !skipping) return 4;
   for (unsigned b : {1u, 2u}) {
     if (octant_maps && b == 1) continue;
-    if (make_block_grid(volume, b).block_count() <= (octant_maps ? kMaxAutoOctantBlocks : kMaxAutoBlocks)) return b;
+    const BlockGrid g = make_block_grid(volume, b);
+    // The 8 octant maps are stacked along z in one image (SkipMaps::build_octants), so that a
+    // later switch to anisotropic skipping (the viewer's) fits lavapipe's 4096.
+    if (g.block_count() <= (octant_maps ? kMaxAutoOctantBlocks : kMaxAutoBlocks) && 8 * g.map[2] <= 4096) return b;
   }
   return 4;
 }

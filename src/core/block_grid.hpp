@@ -25,7 +25,8 @@ BlockGrid make_block_grid(const Dims& volume, unsigned block_size);  // throws f
 
 // The block size of a dense volume's maps when none is given. On a CPU device (lavapipe) with
 // skipping on: the smallest of 1, 2 and 4 whose map has at most kMaxAutoBlocks blocks (with
-// octant maps, 8 bytes per block: 2 or 4, at most kMaxAutoOctantBlocks). There a finer map costs
+// octant maps, 8 bytes per block: 2 or 4, at most kMaxAutoOctantBlocks) and at most 512 blocks
+// along z (8 stacked octant maps in a 4096-deep image). There a finer map costs
 // a map read per block the ray enters, but leaves far fewer transparent samples inside occupied
 // blocks: B = 1 gave 1.13-1.37x over B = 4 on the shared volumes, and anisotropic maps, whose
 // reads are 8 bytes, are fastest at B = 2 (docs/benchmarks.md). Otherwise 4 (on GPUs the

@@ -62,7 +62,7 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
-    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOctantMap (RG32_UINT)
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOctantMap (R8_UINT, the 8 maps stacked along z)
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingCellMap (RGBA32_UINT, 125 cell bits per block)
 };
 // The Morton order of raycast.comp's main() decodes three bits per axis.
