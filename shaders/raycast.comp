@@ -103,9 +103,12 @@ void main() {
     // reciprocal may be inf, which no later operation meets.
     const vec3 inverseStep = 1.0 / stepInBlocks;
     const ivec3 mapMax = imageSize(skipMap) - 1;
-    // Anisotropic: the ray's octant (a zero step counts as positive) picks one of the 8 maps,
-    // stacked along z: octant o's block c is texel c + (0, 0, o d_M,z).
-    const uint octant = (seg.step.x < 0.0 ? 1u : 0u) | (seg.step.y < 0.0 ? 2u : 0u) | (seg.step.z < 0.0 ? 4u : 0u);
+    // Anisotropic: the ray's octant picks one of the 8 maps, stacked along z: octant o's block c
+    // is texel c + (0, 0, o d_M,z). The octant is the direction's signs (SkipMaps::view_octants
+    // builds the octants a view's directions take): step_j has the sign of direction_j or is 0
+    // (back and front are origin + s d with s_far > s_near, and rounding is monotone), and along
+    // an axis the ray does not move either side of the box holds its block.
+    const uint octant = (direction.x < 0.0 ? 1u : 0u) | (direction.y < 0.0 ? 2u : 0u) | (direction.z < 0.0 ? 4u : 0u);
     const ivec3 octantOffset = ivec3(0, 0, int(octant) * (mapMax.z + 1));
     // The map is read at every block the ray enters: a block with D > 0 is skipped at once, so
     // every sample taken lies (by blockOf, the same lookup the occupancy test trusts) in an

@@ -565,20 +565,23 @@ TEST_F(Cli, CellsDefaultOnAtBlock4OnLavapipeWithTheSameImage) {
 }
 
 // Without --block a volume in memory takes the finest map that stays small on a CPU device
-// (auto_dense_block_size): B = 1 for Chebyshev and block skipping, 2 for anisotropic (8-byte
-// octant reads), 4 without skipping; every one gives the same image. A streamed brick file
+// (auto_dense_block_size): B = 1 with skipping, 4 without; and --ess auto takes anisotropic
+// there; every one gives the same image. A streamed brick file
 // cannot take blocks finer than its 4^3 summaries: a one-line error, nothing written.
 TEST_F(Cli, BlockSizeAutoIsFineOnLavapipeAndStreamedBrickFilesRefuseFinerBlocks) {
   const std::string vol = synth("a_40x36x30_uint8.raw", "--shape blobs --dims 40x36x30 --type uint8");
-  const std::map<std::string, unsigned> want = {
-      {"", 1}, {"--ess block", 1}, {"--ess anisotropic", 2}, {"--ess none", 4}, {"--block 2", 2}, {"--block 16", 16}};
+  const std::map<std::string, std::pair<unsigned, std::string>> want = {
+      {"", {1, "anisotropic"}},        {"--ess block", {1, "block"}},      {"--ess chebyshev", {1, "chebyshev"}},
+      {"--ess none", {4, "none"}},     {"--block 2", {2, "anisotropic"}}, {"--block 16", {16, "anisotropic"}}};
   std::string first;
-  for (const auto& [options, block] : want) {
+  for (const auto& [options, expected] : want) {
     const std::string png = dir_.file("a.png"), stats = dir_.file("a.json");
     const CommandResult r = run("render " + vol + " --size 40x40 --tf ramp:100:255 " + options + " -o " + png +
                                 " --stats " + stats);
     ASSERT_EQ(r.exit_code, 0) << r.err;
-    EXPECT_EQ(nlohmann::json::parse(slurp(stats))["block"].get<unsigned>(), block) << options;
+    const auto j = nlohmann::json::parse(slurp(stats));
+    EXPECT_EQ(j["block"].get<unsigned>(), expected.first) << options;
+    EXPECT_EQ(j["ess"].get<std::string>(), expected.second) << options;
     if (first.empty()) first = slurp(png);
     EXPECT_EQ(slurp(png), first) << options;
   }

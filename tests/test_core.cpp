@@ -8,6 +8,7 @@
 #include "core/camera.hpp"
 #include "core/error.hpp"
 #include "core/image.hpp"
+#include "core/render_settings.hpp"
 #include "core/synth.hpp"
 #include "core/transfer_function.hpp"
 #include "shared_types.h"
@@ -250,13 +251,15 @@ TEST(BlockGrid, SeparableBlockRangesEqualTheDirectLoops) {
 }
 
 TEST(BlockGrid, AutoBlockSizeIsFineOnlyOnCpuDevicesWithSkippingAndSmallMaps) {
-  EXPECT_EQ(auto_dense_block_size({256, 256, 199}, true, true, false), 1u);
-  EXPECT_EQ(auto_dense_block_size({256, 256, 199}, true, true, true), 2u);  // octant maps: 8 bytes per block
-  EXPECT_EQ(auto_dense_block_size({512, 512, 328}, true, true, false), 2u);  // 86 M voxels: 10.7 M blocks at B = 2
-  EXPECT_EQ(auto_dense_block_size({1024, 1024, 796}, true, true, false), 4u);
-  EXPECT_EQ(auto_dense_block_size({64, 64, 1000}, true, true, false), 2u);  // 8 x 1000 octant planes > 4096
-  EXPECT_EQ(auto_dense_block_size({64, 64, 5000}, true, true, false), 4u);
-  EXPECT_EQ(auto_dense_block_size({256, 256, 199}, false, true, false), 4u);  // GPUs
-  EXPECT_EQ(auto_dense_block_size({256, 256, 199}, true, false, false), 4u);  // --ess none never reads a map
+  EXPECT_EQ(auto_dense_block_size({256, 256, 199}, true, true), 1u);
+  EXPECT_EQ(auto_dense_block_size({512, 512, 328}, true, true), 2u);  // 86 M voxels: 10.7 M blocks at B = 2
+  EXPECT_EQ(auto_dense_block_size({1024, 1024, 796}, true, true), 4u);
+  EXPECT_EQ(auto_dense_block_size({64, 64, 1000}, true, true), 2u);  // 8 x 1000 octant planes > 4096
+  EXPECT_EQ(auto_dense_block_size({64, 64, 5000}, true, true), 4u);
+  EXPECT_EQ(auto_dense_block_size({256, 256, 199}, false, true), 4u);  // GPUs
+  EXPECT_EQ(auto_dense_block_size({256, 256, 199}, true, false), 4u);  // --ess none never reads a map
+  EXPECT_EQ(auto_ess_mode(true, false), EssMode::Anisotropic);
+  EXPECT_EQ(auto_ess_mode(true, true), EssMode::Chebyshev);
+  EXPECT_EQ(auto_ess_mode(false, false), EssMode::Chebyshev);
   EXPECT_THROW(make_block_grid({8, 8, 8}, 3), Error);
 }

@@ -10,6 +10,7 @@
 #include "core/block_grid.hpp"
 #include "gpu_test_support.hpp"
 #include "reference/reference_raycaster.hpp"
+#include "render/skip_maps.hpp"
 #include "render/volume_renderer.hpp"
 
 using namespace sparsecast;
@@ -435,4 +436,44 @@ TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
   s.cells = CellSkipping::Auto;
   EXPECT_EQ(renderer.count(sc.rays, s).volume_samples, cells.volume_samples);
   EXPECT_TRUE(renderer.cell_skipping_used(s));
+}
+
+// The octants a view's rays may take (the shader's rule: the direction's signs): one for an
+// oblique orthographic view, both signs along an axis the view is parallel to or straddles.
+TEST(ViewOctants, CoverEveryRayDirectionsSigns) {
+  ViewRays ortho;
+  ortho.ortho = true;
+  ortho.forward = {0.3, -0.2, 1.0};
+  ortho.right = {1, 0, 0};
+  ortho.up = {0, 1, 0};
+  EXPECT_EQ(view_octants(ortho), 1u << 2);  // y negative
+  ortho.forward = {0.0, -0.0, 1.0};         // along z: x and y either way
+  EXPECT_EQ(view_octants(ortho), 0x0Fu);
+  ortho.forward = {1e-40, -1e-40, -1.0};
+  EXPECT_EQ(view_octants(ortho), 0xF0u);
+  ViewRays persp;
+  persp.forward = {-0.45, -0.35, -1.0};  // sparsecast's default view: a narrow cone in one octant
+  persp.right = {0.13, 0, -0.06};
+  persp.up = {0, 0.14, -0.05};
+  EXPECT_EQ(view_octants(persp), 1u << 7);
+  persp.right = {0.6, 0, 0};  // a wide view straddling x = 0
+  EXPECT_EQ(view_octants(persp), (1u << 7) | (1u << 6));
+  // Every direction the shader forms lies in the mask: sampled over the image.
+  std::mt19937 rng(5);
+  for (int trial = 0; trial < 200; ++trial) {
+    std::uniform_real_distribution<double> u(-1, 1);
+    ViewRays r;
+    r.forward = {u(rng), u(rng), u(rng)};
+    r.right = Vec3{u(rng), u(rng), u(rng)} * 0.5;
+    r.up = Vec3{u(rng), u(rng), u(rng)} * 0.5;
+    const uint8_t mask = view_octants(r);
+    for (int k = 0; k < 50; ++k) {
+      const float a = float(u(rng)), b = float(u(rng));
+      const float d[3] = {float(r.forward.x) + a * float(r.right.x) + b * float(r.up.x),
+                          float(r.forward.y) + a * float(r.right.y) + b * float(r.up.y),
+                          float(r.forward.z) + a * float(r.right.z) + b * float(r.up.z)};
+      const unsigned o = (d[0] < 0 ? 1u : 0u) | (d[1] < 0 ? 2u : 0u) | (d[2] < 0 ? 4u : 0u);
+      ASSERT_TRUE(mask >> o & 1u) << trial;
+    }
+  }
 }

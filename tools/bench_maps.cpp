@@ -75,14 +75,18 @@ int main(int argc, char** argv) {
                   builder == MapBuilder::Host ? "host" : "device", n, median(occupancy), median(distance),
                   median(total));
       if (builder == MapBuilder::Host) {  // the octant maps of --ess anisotropic, after each change
-        const double first = maps.build_octants();
-        std::vector<double> octants;
-        for (int r = 0; r < n; ++r) {
-          maps.build(prefixes[r % 2]);
-          octants.push_back(maps.build_octants());
+        // One octant (what a view whose rays share one needs) and all 8.
+        for (const uint8_t mask : {uint8_t(1), uint8_t(0xFF)}) {
+          maps.build(prefixes[1]);
+          const double first = maps.build_octants(mask);
+          std::vector<double> octants;
+          for (int r = 0; r < n; ++r) {
+            maps.build(prefixes[r % 2]);
+            octants.push_back(maps.build_octants(mask));
+          }
+          std::printf("host octant maps (%s): first %.1f ms, rebuild after a table change, median of %d: %.1f ms\n",
+                      mask == 1 ? "one octant" : "all 8", first, n, median(octants));
         }
-        std::printf("host octant maps: first %.1f ms, rebuild after a table change, median of %d: %.1f ms\n", first, n,
-                    median(octants));
       }
     }
     vkDestroySampler(context.device(), sampler, nullptr);

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Table 1 of Deakin & Knackstedt on this machine: each volume and transfer function rendered at
 # 1200x1200, axis-aligned orthographic (+z), with --ess none, block, chebyshev, anisotropic and
-# chebyshev with cell skipping (where the volume has a cell map), ERT off (as in
+# chebyshev with cell skipping (where the volume has a cell map: B = 4), at the default block size, ERT off (as in
 # the paper) and on. Transfer functions are ramps whose lower end is chosen to hit the paper's
 # occupancies. Runs twice per volume family: on the shared previews as shipped, and on the
 # previews upsampled (trilinear) towards the paper's resolution, where blocks of 4^3 voxels are
@@ -70,11 +70,11 @@ def cpu():
     return platform.processor()
 lines = ["<!-- table1:begin -->",
          f"Machine: {os.cpu_count()} cores ({cpu()}), Mesa lavapipe `{rows[0]['device']}`; "
-         f"1200x1200, `--view +z`, B = 4, filter {rows[0].get('filter', 'exact')}, median of {frames} frames (GPU timestamps). "
+         f"1200x1200, `--view +z`, the default block size B (column B: 1 or 2 where lavapipe's auto choice allows, else 4), filter {rows[0].get('filter', 'exact')}, median of {frames} frames (GPU timestamps). "
          "Command: `tools/bench_table1.sh`. Every skipping image was bit-identical to `--ess none` "
          "(`bit_identical_to_none` in the JSON) unless marked.", "",
-         "| volume (dims) | paper row | occupied voxels | occupied blocks | ERT | none ms | block ms | block speed-up | Chebyshev ms | Chebyshev speed-up | anisotropic ms | anisotropic speed-up | Chebyshev + cells ms | Chebyshev + cells speed-up | samples/ray none / skipping / + cells | map samples/ray block / Chebyshev / anisotropic | distance map ms | octant maps ms |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "| volume (dims) | paper row | B | occupied voxels | occupied blocks | ERT | none ms | block ms | block speed-up | Chebyshev ms | Chebyshev speed-up | anisotropic ms | anisotropic speed-up | Chebyshev + cells ms | Chebyshev + cells speed-up | samples/ray none / skipping / + cells | map samples/ray block / Chebyshev / anisotropic | distance map ms | octant maps ms |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
 speed = {e: {"block": [], "chebyshev": [], "anisotropic": [], "cells": [], "cells_rows": []} for e in (False, True)}
 for r in rows:
     dims = "x".join(str(d) for d in r["dims"])
@@ -91,7 +91,7 @@ for r in rows:
         cells_x = f"{cl['speedup']:.2f}x" if cl else "- (no cell map)"
         cells_spr = f" / {cl['samples_per_ray']:.1f}" if cl else ""
 
-        lines.append(f"| {r['label']} ({dims}) | {r['paper_row']} | {100*r['occupied_voxel_fraction']:.3f}% | "
+        lines.append(f"| {r['label']} ({dims}) | {r['paper_row']} | {r['block']} | {100*r['occupied_voxel_fraction']:.3f}% | "
                      f"{100*r['occupied_block_fraction']:.2f}% | {'on' if run['ert'] else 'off'} | {n['frame_ms_median']:.0f} | "
                      f"{b['frame_ms_median']:.0f} | {b['speedup']:.2f}x | {c['frame_ms_median']:.0f} | {c['speedup']:.2f}x | "
                      f"{a['frame_ms_median']:.0f} | {a['speedup']:.2f}x{same} | {cells_ms} | {cells_x} | "

@@ -297,9 +297,9 @@ void run_sweep(const SweepOptions& o) {
 
   Sweep sweep(scene, o);
   if (scene.filter_auto) base.filter = sweep.auto_filter(scene.info.type);
-  const unsigned block = scene.block_auto ? auto_dense_block_size(scene.info.dims, sweep.cpu_device(), base.ess != EssMode::None,
-                                                                  base.ess == EssMode::Anisotropic)
-                                          : scene.block;
+  if (scene.ess_auto) base.ess = auto_ess_mode(sweep.cpu_device(), false);
+  const unsigned block =
+      scene.block_auto ? auto_dense_block_size(scene.info.dims, sweep.cpu_device(), base.ess != EssMode::None) : scene.block;
   std::vector<Measured> rows;
   std::vector<std::unique_ptr<Variant>> variants;
   auto add_variant = [&](DenseVolume v, ValueMapping m, double gradient_scale) -> const Variant& {

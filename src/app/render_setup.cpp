@@ -43,7 +43,10 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
   cmd.add_option("--sampling", o.sampling, "Sampling factor f of Eqn 2 (samples per voxel along the major axis)")->capture_default_str();
   cmd.add_option("--ert", o.ert, "Early ray termination: on|off")->capture_default_str();
   cmd.add_option("--ert-threshold", o.ert_threshold, "Opacity at which rays stop")->capture_default_str();
-  cmd.add_option("--ess", o.ess, "Empty-space skipping: none|block|chebyshev|anisotropic")->capture_default_str();
+  cmd.add_option("--ess", o.ess,
+                 "Empty-space skipping: auto|none|block|chebyshev|anisotropic (auto: anisotropic for a volume in memory "
+                 "on a CPU device, chebyshev otherwise)")
+      ->capture_default_str();
   cmd.add_option("--filter", o.filter,
                  "Volume interpolation: exact (trilinear in float, as the CPU oracle), linear (the device's "
                  "filtering, faster, RMSE within 1/255 on the sweep volumes) or auto (linear where the device "
@@ -131,14 +134,15 @@ SceneRenderer::SceneRenderer(Scene& scene, const gpu::ContextOptions& options)
   if (scene.filter_auto)
     scene.settings.filter = renderer.auto_filter(scene.info.type);
   const bool want_sparse = scene.reader && scene.sparse;
+  const bool streams = want_sparse && context.has_sparse();
+  if (scene.ess_auto) scene.settings.ess = auto_ess_mode(context.is_cpu_device(), streams);
   // A dense volume without --block: auto_dense_block_size (1 or 2 on a CPU device where the maps
   // stay small, else 4), or 4 for --cells on (cell masks are made for 4^3 blocks). A streamed
   // brick file's comes from plan_stream.
   block = !scene.block_auto   ? scene.block
           : scene.cells == "on" ? 4u
                                 : auto_dense_block_size(scene.info.dims, context.is_cpu_device(),
-                                                        scene.settings.ess != EssMode::None,
-                                                        scene.settings.ess == EssMode::Anisotropic);
+                                                        scene.settings.ess != EssMode::None);
   // Cell skipping (--cells): auto where it is measured to pay, a CPU device (lavapipe:
   // docs/benchmarks.md), for a dense integer volume with B = 4, and there per table
   // (CellMapImage::pays); `on` asks for it on any device and table. The renderer keeps a copy of
@@ -406,7 +410,8 @@ Scene load_scene(const SceneOptions& cli_options, const std::vector<std::string>
   settings.ert_threshold = o.ert_threshold;
   if (o.ert != "on" && o.ert != "off") throw Error("--ert must be on or off");
   settings.early_ray_termination = o.ert == "on";
-  settings.ess = parse_ess_mode(o.ess);
+  scene.ess_auto = o.ess == "auto";
+  settings.ess = scene.ess_auto ? EssMode::Chebyshev : parse_ess_mode(o.ess);  // auto: SceneRenderer decides
   scene.filter_auto = o.filter == "auto";
   if (o.cells != "auto" && o.cells != "on" && o.cells != "off") throw Error("--cells must be auto, on or off");
   scene.cells = o.cells;

@@ -20,7 +20,7 @@ namespace sparsecast::app {
 // Options shared by `render` and `bench`: what to draw and how.
 struct SceneOptions {
   std::string input, dims, type, spacing, range, tf, size = "512x512", view;
-  std::string eye, at, up, ert = "on", device = "auto", ess = "chebyshev", filter = "auto", cells = "auto";
+  std::string eye, at, up, ert = "on", device = "auto", ess = "auto", filter = "auto", cells = "auto";
   std::string residency = "auto", budget, max_image_bytes;
   double fov = 30.0, sampling = 1.0, ert_threshold = 0.99, ortho_height = 0.0;
   bool ortho = false;
@@ -56,6 +56,7 @@ struct Scene {
   unsigned block = 4;        // dense volumes', and brick files' when given
   bool block_auto = true;    // not given: SceneRenderer (auto_dense_block_size) or plan_stream chooses
   bool filter_auto = true;   // --filter auto: SceneRenderer sets settings.filter for the device
+  bool ess_auto = true;      // --ess auto: SceneRenderer sets settings.ess (auto_ess_mode)
   std::string cells = "auto";  // --cells auto|on|off: SceneRenderer sets settings.cells
   gpu::DevicePreference device = gpu::DevicePreference::Auto;
   // How the volume was described (--dims, --type, --spacing, --residency, --device as given,

@@ -31,14 +31,13 @@ BlockGrid make_block_grid(const Dims& volume, unsigned block_size) {
   return g;
 }
 
-unsigned auto_dense_block_size(const Dims& volume, bool cpu_device, bool skipping, bool octant_maps) {
+unsigned auto_dense_block_size(const Dims& volume, bool cpu_device, bool skipping) {
   if (!cpu_device || !skipping) return 4;
   for (unsigned b : {1u, 2u}) {
-    if (octant_maps && b == 1) continue;
     const BlockGrid g = make_block_grid(volume, b);
-    // The 8 octant maps are stacked along z in one image (SkipMaps::build_octants), so that a
-    // later switch to anisotropic skipping (the viewer's) fits lavapipe's 4096.
-    if (g.block_count() <= (octant_maps ? kMaxAutoOctantBlocks : kMaxAutoBlocks) && 8 * g.map[2] <= 4096) return b;
+    // The 8 octant maps are stacked along z in one image (SkipMaps::build_octants), so that
+    // anisotropic skipping (the default there, or a later switch in the viewer) fits lavapipe's 4096.
+    if (g.block_count() <= kMaxAutoBlocks && 8 * g.map[2] <= 4096) return b;
   }
   return 4;
 }

@@ -24,16 +24,14 @@ struct BlockGrid {
 BlockGrid make_block_grid(const Dims& volume, unsigned block_size);  // throws for B not 1/2/4/8/16
 
 // The block size of a dense volume's maps when none is given. On a CPU device (lavapipe) with
-// skipping on: the smallest of 1, 2 and 4 whose map has at most kMaxAutoBlocks blocks (with
-// octant maps, 8 bytes per block: 2 or 4, at most kMaxAutoOctantBlocks) and at most 512 blocks
-// along z (8 stacked octant maps in a 4096-deep image). There a finer map costs
-// a map read per block the ray enters, but leaves far fewer transparent samples inside occupied
-// blocks: B = 1 gave 1.13-1.37x over B = 4 on the shared volumes, and anisotropic maps, whose
-// reads are 8 bytes, are fastest at B = 2 (docs/benchmarks.md). Otherwise 4 (on GPUs the
+// skipping on: the smallest of 1, 2 and 4 whose map has at most kMaxAutoBlocks blocks and at
+// most 512 blocks along z (the 8 octant maps of anisotropic skipping are stacked along z in
+// one image, at most 4096 deep there). There a finer map costs a map read per block the ray
+// enters, but leaves far fewer transparent samples inside occupied blocks: B = 1 gave
+// 1.13-1.37x over B = 4 on the shared volumes (docs/benchmarks.md). Otherwise 4 (on GPUs the
 // paper's choice; without skipping the maps are never read).
-constexpr size_t kMaxAutoBlocks = size_t(1) << 24;       // ~10 bytes per block on the host: 160 MiB
-constexpr size_t kMaxAutoOctantBlocks = size_t(1) << 22;  // octant maps: 32 MiB more
-unsigned auto_dense_block_size(const Dims& volume, bool cpu_device, bool skipping, bool octant_maps);
+constexpr size_t kMaxAutoBlocks = size_t(1) << 24;  // ~10 bytes per block on the host: 160 MiB
+unsigned auto_dense_block_size(const Dims& volume, bool cpu_device, bool skipping);
 
 // Quantises a raw value range conservatively to 16 bits over [mapping.lo, mapping.hi].
 uint32_t pack_block_range(double min_raw, double max_raw, const ValueMapping& mapping);

@@ -182,19 +182,22 @@ std::vector<uint8_t> chebyshev_distance_map(const std::vector<uint8_t>& occupanc
 // because every such q other than b is one step nearer to b + o e for e_j = [q_j != b_j] (the
 // axes at the maximum lose one, the others stay within it), and b + o e's octant lies in b's;
 // a sweep in direction -o visits each b + o e before b.
-void octant_distance_maps(const std::vector<uint8_t>& occupancy, const Dims& map, std::vector<uint8_t>& out) {
+void octant_distance_map(const std::vector<uint8_t>& occupancy, const Dims& map, int octant, uint8_t* out) {
   const size_t n = size_t(map[0]) * map[1] * map[2];
   if (occupancy.size() != n) throw Error("internal error: occupancy map of the wrong size");
   if (map[0] > 4096) throw Error("internal error: distance-map rows are at most 4096 blocks");
+  if (octant < 0 || octant > 7) throw Error("internal error: octant out of range");
+  std::vector<uint8_t> padded(size_t{map[0]} + 2, uint8_t(shader::kMaxDistance));
+  seed_distances(out, occupancy.data(), n);
+  const int s[3] = {octant & 1 ? 1 : -1, octant & 2 ? 1 : -1, octant & 4 ? 1 : -1};  // -o
+  sweep(out, map, s, true, padded);
+}
+
+void octant_distance_maps(const std::vector<uint8_t>& occupancy, const Dims& map, std::vector<uint8_t>& out) {
+  const size_t n = size_t(map[0]) * map[1] * map[2];
   out.resize(8 * n);
   // One octant per task, each swept in place in its own n bytes of `out`.
-  tbb::parallel_for(0, 8, [&](int octant) {
-    std::vector<uint8_t> padded(size_t{map[0]} + 2, uint8_t(shader::kMaxDistance));
-    uint8_t* d = out.data() + size_t(octant) * n;
-    seed_distances(d, occupancy.data(), n);
-    const int s[3] = {octant & 1 ? 1 : -1, octant & 2 ? 1 : -1, octant & 4 ? 1 : -1};  // -o
-    sweep(d, map, s, true, padded);
-  });
+  tbb::parallel_for(0, 8, [&](int octant) { octant_distance_map(occupancy, map, octant, out.data() + size_t(octant) * n); });
 }
 
 }  // namespace sparsecast

@@ -25,5 +25,7 @@ void chebyshev_distance_map(const std::vector<uint8_t>& occupancy, const Dims& m
 // `out` holds the 8 maps one after the other: block i's octant o at o n + i (n blocks), which is
 // the layout of one grid 8 times as deep (octant o in planes o d_z .. (o + 1) d_z - 1).
 void octant_distance_maps(const std::vector<uint8_t>& occupancy, const Dims& map, std::vector<uint8_t>& out);
+// Octant o's map alone, into out[0 .. n) (the renderer builds only the octants a view's rays use).
+void octant_distance_map(const std::vector<uint8_t>& occupancy, const Dims& map, int octant, uint8_t* out);
 
 }  // namespace sparsecast

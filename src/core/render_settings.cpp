@@ -6,6 +6,10 @@
 
 namespace sparsecast {
 
+EssMode auto_ess_mode(bool cpu_device, bool streamed) {
+  return cpu_device && !streamed ? EssMode::Anisotropic : EssMode::Chebyshev;
+}
+
 EssMode parse_ess_mode(const std::string& text) {
   if (text == "none") return EssMode::None;
   if (text == "block") return EssMode::Block;

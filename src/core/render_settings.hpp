@@ -11,6 +11,10 @@ namespace sparsecast {
 // per-octant distance map: only the blocks ahead of the ray count, so the boxes are larger).
 enum class EssMode { None, Block, Chebyshev, Anisotropic };
 EssMode parse_ess_mode(const std::string& text);  // "none", "block", "chebyshev", "anisotropic"; throws Error
+// --ess auto: anisotropic for a volume in memory on a CPU device (lavapipe: 1.06-1.21x over
+// Chebyshev at B = 1, the octant maps built only for the octants a view uses; docs/benchmarks.md),
+// Chebyshev elsewhere (a streamed brick file's budget would pay 8 bytes per block for octant maps).
+EssMode auto_ess_mode(bool cpu_device, bool streamed);
 const char* ess_mode_name(EssMode mode);
 
 // How the ray caster interpolates the volume. Exact: trilinear interpolation in float from eight

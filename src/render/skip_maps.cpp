@@ -1,5 +1,7 @@
 #include "render/skip_maps.hpp"
 
+#include <tbb/parallel_for.h>
+
 #include <chrono>
 #include <cstring>
 #include <stdexcept>
@@ -21,7 +23,6 @@ using render_detail::compute_barrier;
 using render_detail::copy_to_whole_image;
 using render_detail::groups;
 using render_detail::make_host_map_image;
-using render_detail::upload_whole_image;
 using render_detail::words;
 
 constexpr VkDescriptorType kOccupancyBindings[] = {
@@ -91,8 +92,8 @@ void SkipMaps::reset(const BlockGrid& grid, std::vector<uint32_t> ranges) {
 void SkipMaps::clear() {
   octants_.reset();
   octant_staging_.reset();
-  host_octants_ = {};
-  octants_stale_ = false;
+  for (auto& map : host_octants_) map = {};
+  octants_built_ = 0;
   octants_stand_in_.reset();
   block_minmax_.reset();
   occupancy_.reset();
@@ -121,11 +122,32 @@ void SkipMaps::update_ranges(std::vector<uint32_t> ranges) {
 MapBuildTimes SkipMaps::build(const std::vector<uint32_t>& prefix) {
   if (!occupancy_) throw Error("internal error: skip maps built before they were made");
   if (prefix.size() != shader::kLutSize + 1) throw Error("internal error: opacity prefix of the wrong size");
-  octants_stale_ = true;
+  octants_built_ = 0;
   return host_ ? build_on_host(prefix) : build_on_device(prefix);
 }
 
-double SkipMaps::build_octants() {
+uint8_t view_octants(const ViewRays& rays) {
+  bool negative[3] = {false, false, false}, positive[3] = {false, false, false};
+  const double scale = 1e-6 * (length(rays.forward) + (rays.ortho ? 0.0 : length(rays.right) + length(rays.up)));
+  for (int corner = 0; corner < 4; ++corner) {
+    const double a = rays.ortho ? 0.0 : (corner & 1 ? 1.0 : -1.0), b = rays.ortho ? 0.0 : (corner & 2 ? 1.0 : -1.0);
+    const Vec3 d = rays.forward + rays.right * a + rays.up * b;
+    const double c[3] = {d.x, d.y, d.z};
+    for (int j = 0; j < 3; ++j) {
+      negative[j] = negative[j] || c[j] < scale;
+      positive[j] = positive[j] || c[j] > -scale;
+    }
+  }
+  uint8_t mask = 0;
+  for (int o = 0; o < 8; ++o) {
+    bool possible = true;
+    for (int j = 0; j < 3; ++j) possible = possible && ((o >> j) & 1 ? negative[j] : positive[j]);
+    if (possible) mask |= uint8_t(1u << o);
+  }
+  return mask;
+}
+
+double SkipMaps::build_octants(uint8_t mask) {
   if (!occupancy_) throw Error("internal error: octant maps built before the maps were made");
   const uint32_t limit = context_.properties().limits.maxImageDimension3D;
   if (uint64_t(8) * grid_.map[2] > limit)
@@ -135,17 +157,40 @@ double SkipMaps::build_octants() {
   std::vector<uint8_t> device_occupancy;
   if (!host_) device_occupancy = read_occupancy();
   const std::vector<uint8_t>& occupancy = host_ ? host_occupancy_ : device_occupancy;
-  octant_distance_maps(occupancy, grid_.map, host_octants_);
-  // The 8 maps stacked along z in one R8_UINT image (octant o in planes o d_z ..): one byte read
-  // per map sample, as the Chebyshev map's (an RG32_UINT texel with the 8 side by side made each
-  // read 8 bytes, and B = 1 slower than Chebyshev skipping).
+  // One byte read per map sample, as the Chebyshev map's (an RG32_UINT texel with the 8 side by
+  // side made each read 8 bytes, and B = 1 slower than Chebyshev skipping).
   if (!octants_)
     octants_ = make_host_map_image(context_, VK_FORMAT_R8_UINT, VkExtent3D{grid_.map[0], grid_.map[1], 8 * grid_.map[2]});
-  // The host
-  // map and the staging buffer are kept for the next build (fresh memory's page faults cost more
-  // than the sweeps: 0.9 s against 0.5 s for a 13 M-block grid on a VM).
-  upload_whole_image(context_, octant_staging_, host_octants_, *octants_);
-  octants_stale_ = false;
+  const size_t n = grid_.block_count();
+  std::vector<int> missing;
+  for (int o = 0; o < 8; ++o)
+    if ((mask >> o & 1) && !(octants_built_ >> o & 1)) missing.push_back(o);
+  tbb::parallel_for(size_t(0), missing.size(), [&](size_t k) {
+    std::vector<uint8_t>& map = host_octants_[missing[k]];
+    if (map.size() != n) assign_huge(map, n, uint8_t(0));
+    octant_distance_map(occupancy, grid_.map, missing[k], map.data());
+  });
+  // The host maps and the staging buffer are kept for the next build (fresh memory's page faults
+  // cost more than the sweeps on a VM).
+  if (!missing.empty() && (!octant_staging_ || octant_staging_->size() < missing.size() * n))
+    octant_staging_ = std::make_unique<gpu::Buffer>(context_, missing.size() * n, VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+  for (size_t k = 0; k < missing.size(); ++k)
+    std::memcpy(static_cast<uint8_t*>(octant_staging_->mapped()) + k * n, host_octants_[missing[k]].data(), n);
+  if (!missing.empty()) {
+    context_.submit_and_wait([&](VkCommandBuffer cmd) {
+      compute_barrier(cmd);
+      for (size_t k = 0; k < missing.size(); ++k) {
+        VkBufferImageCopy region{};
+        region.bufferOffset = k * n;
+        region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+        region.imageOffset = {0, 0, int32_t(uint32_t(missing[k]) * grid_.map[2])};
+        region.imageExtent = {grid_.map[0], grid_.map[1], grid_.map[2]};
+        vkCmdCopyBufferToImage(cmd, octant_staging_->handle(), octants_->handle(), VK_IMAGE_LAYOUT_GENERAL, 1, &region);
+      }
+      compute_barrier(cmd);
+    });
+  }
+  for (int o : missing) octants_built_ |= uint8_t(1u << o);
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 

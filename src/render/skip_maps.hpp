@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "core/block_grid.hpp"
+#include "core/camera.hpp"
 #include "gpu/buffer.hpp"
 #include "gpu/compute_pipeline.hpp"
 #include "gpu/context.hpp"
@@ -25,6 +26,13 @@ struct MapBuildTimes {
 };
 
 enum class MapBuilder { Auto, Host, Device };
+
+// The octants (bit o: octant o, bit j of o set = towards -j) that the rays of `rays` may take by
+// the shader's rule (the signs of the ray direction; a zero step along an axis lets either side
+// stand): per axis, the signs the direction takes over the image, its components being linear
+// in the pixel's normalised coordinates (extremes at the corners), both where a corner is
+// within 1e-6 of zero (the shader's float may round the other way).
+uint8_t view_octants(const ViewRays& rays);
 
 class SkipMaps {
  public:
@@ -45,12 +53,15 @@ class SkipMaps {
   // Both maps for the table whose opacity prefix sum is `prefix` (kLutSize + 1 uints); waits.
   MapBuildTimes build(const std::vector<uint32_t>& prefix);
 
-  // Anisotropic skipping: the 8 octant maps (core/distance_map.hpp, built on the host from the
-  // occupancy map, 8 bytes per block), built when a frame asks for them and the maps changed
-  // since (build() only marks them stale, so frames of other modes never pay for them).
-  // octants() is a 1x1x1 stand-in until the first (a valid binding, never read).
-  bool octants_ready() const { return octants_ != nullptr && !octants_stale_; }
-  double build_octants();  // ms
+  // Anisotropic skipping: the octant maps (core/distance_map.hpp, built on the host from the
+  // occupancy map, one byte per block each), stacked along z in one R8_UINT image (octant o in
+  // planes o d_z ..). Only the octants in `mask` (bit o: octant o; view_octants gives a view's)
+  // are built, when a frame asks for them and the maps changed since (build() only marks them
+  // stale, so frames of other modes never pay for them): a view's rays mostly share one or two
+  // octants, so the host keeps 1-2 bytes per block rather than 8, and on lavapipe the image's
+  // untouched planes take no memory. octants() is a 1x1x1 stand-in until the first.
+  bool octants_ready(uint8_t mask) const { return octants_ != nullptr && (octants_built_ & mask) == mask; }
+  double build_octants(uint8_t mask);  // ms
   const gpu::Image& octants() const { return octants_ ? *octants_ : *octants_stand_in_; }
 
   const gpu::Image& occupancy() const { return *occupancy_; }
@@ -69,8 +80,8 @@ class SkipMaps {
   BlockGrid grid_{};
   gpu::ComputePipeline occupancy_pass_, distance_pass_;  // one distance pipeline, three dispatches
   std::unique_ptr<gpu::Image> occupancy_, distance_, octants_, octants_stand_in_;
-  bool octants_stale_ = false;
-  std::vector<uint8_t> host_octants_;          // 8 bytes per block, kept between builds
+  uint8_t octants_built_ = 0;                   // bit o: octant o's plane holds the current maps
+  std::vector<uint8_t> host_octants_[8];        // built octants' maps, kept between builds
   std::unique_ptr<gpu::Buffer> octant_staging_;
   // Device builder: the ranges as an image, the prefix buffer, the ping-pong image.
   std::unique_ptr<gpu::Image> block_minmax_, scratch_;

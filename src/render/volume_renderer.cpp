@@ -532,10 +532,11 @@ void VolumeRenderer::ensure_output(unsigned width, unsigned height) {
   });
 }
 
-void VolumeRenderer::prepare_skipping(const RenderSettings& s) {
-  if (s.ess == EssMode::Anisotropic && maps_->ready() && !maps_->octants_ready()) {
+void VolumeRenderer::prepare_skipping(const ViewRays& rays, const RenderSettings& s) {
+  const uint8_t octants = view_octants(rays);
+  if (s.ess == EssMode::Anisotropic && maps_->ready() && !maps_->octants_ready(octants)) {
     vkDeviceWaitIdle(context_.device());
-    octant_ms_ = maps_->build_octants();
+    octant_ms_ = maps_->build_octants(octants);
   }
   if (may_use_cells(s, multires()) && !cells_->ready() && cells_->has_table()) {
     vkDeviceWaitIdle(context_.device());
@@ -585,7 +586,7 @@ ImageRGBA VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s) 
 }
 
 void VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s, ImageRGBA& image) {
-  prepare_skipping(s);
+  prepare_skipping(rays, s);
   const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
   const auto& p = raycast_pipeline(false, s);
@@ -607,7 +608,7 @@ void VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s, Image
 
 std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const RenderSettings& s,
                                                 unsigned frames) {
-  prepare_skipping(s);
+  prepare_skipping(rays, s);
   const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
   const auto& p = raycast_pipeline(false, s);
@@ -625,7 +626,7 @@ std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const Rend
 }
 
 FrameCounters VolumeRenderer::count(const ViewRays& rays, const RenderSettings& s) {
-  prepare_skipping(s);
+  prepare_skipping(rays, s);
   const auto params = params_for(rays, s);
   ensure_output(s.width, s.height);
   const auto& p = raycast_pipeline(true, s);

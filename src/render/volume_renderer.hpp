@@ -235,8 +235,9 @@ class VolumeRenderer {
     return sparse() ? sparse_images_[std::min<size_t>(image, sparse_images_.size() - 1)]->view() : volume_->view();
   }
   shader::RayCastParams params_for(const ViewRays& rays, const RenderSettings& s) const;
-  // Anisotropic skipping: the octant maps, built the first time a frame asks for them.
-  void prepare_skipping(const RenderSettings& s);
+  // Anisotropic skipping: the octant maps that the view's rays use (view_octants), built the
+  // first time a frame asks for them.
+  void prepare_skipping(const ViewRays& rays, const RenderSettings& s);
 
   gpu::Context& context_;
   VolumeInfo info_{};
