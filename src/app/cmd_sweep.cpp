@@ -277,7 +277,7 @@ void run_sweep(const SweepOptions& o) {
   Scene scene = load_scene(so, outputs);
   if (scene.volume.data.empty()) throw Error("sweep needs the volume in memory (dense residency)");
   RenderSettings base = scene.settings;
-  // The scene's own ESS (Chebyshev by default) for every variant: skipping is exact, so only
+  // The scene's own ESS (--ess auto: anisotropic on a CPU device) for every variant: skipping is exact, so only
   // time depends on it.
   const Effects scene_effects = base.effects;
   std::printf("sweep: %s (%s %s), %ux%u, ess %s, effects: %s\n", scene.input.c_str(), format_dims(scene.info.dims).c_str(),
