@@ -232,17 +232,7 @@ TEST(BlockGrid, SeparableBlockRangesEqualTheDirectLoops) {
       for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
         for (uint32_t by = 0; by < grid.map[1]; ++by)
           for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
-            uint32_t x0, x1, y0, y1, z0, z1;
-            grid.apron_range(0, bx, x0, x1);
-            grid.apron_range(1, by, y0, y1);
-            grid.apron_range(2, bz, z0, z1);
-            double a = 1e300, c = -1e300;
-            for (uint32_t z = z0; z <= z1; ++z)
-              for (uint32_t y = y0; y <= y1; ++y)
-                for (uint32_t x = x0; x <= x1; ++x) {
-                  a = std::min(a, v.raw(x, y, z));
-                  c = std::max(c, v.raw(x, y, z));
-                }
+            const auto [a, c] = test_support::block_apron_range(v, grid, bx, by, bz);
             differing += ranges[i] != pack_block_range(a, c, mapping);
           }
       EXPECT_EQ(differing, 0u) << voxel_type_name(type) << " B = " << b << " dims " << format_dims(dims);

@@ -320,6 +320,33 @@ TEST_F(Ess, HardCaseAllEmptyAndAllOccupied) {
   expect_exact(sc, "all_occupied");
 }
 
+// Octant maps are built per view (only the octants its rays take): one renderer, views from all
+// 8 octants in turn under one table, then under a denser one, each bit-identical to --ess none.
+// A view whose octant was not built, or not rebuilt after the table changed, would read a plane
+// holding nothing defined or the old table's distances, which leap over newly visible samples.
+TEST_F(Ess, AnisotropicViewsFromEveryOctantOnOneRendererStayExact) {
+  const DenseVolume v = synth(SynthShape::Blobs, {36, 30, 26}, VoxelType::UInt8, 0.05, 17);
+  const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
+  VolumeRenderer renderer(shared_context());
+  renderer.upload_volume(v, mapping, 1);
+  const Vec3 centre{18, 15, 13};
+  for (int k = 0; k < 17; ++k) {
+    if (k == 0 || k == 8)
+      renderer.set_lut(build_lut(TransferFunction::ramp(k == 0 ? 200 : 30, 255), mapping, shader::kLutSize));
+    const int o = k % 8;  // the eye in octant o's opposite corner looks into octant o
+    const Vec3 eye = centre + Vec3{o & 1 ? 60.0 : -60.0, o & 2 ? 55.0 : -55.0, o & 4 ? 50.0 : -50.0};
+    const ViewRays rays = perspective(eye, centre, {0, 0, 1}, 20, 32, 32);
+    EXPECT_EQ(view_octants(rays), 1u << o) << o;
+    RenderSettings s = settings(32, 32, 1.5, false);
+    s.ess = EssMode::None;
+    const ImageRGBA none = renderer.render(rays, s);
+    s.ess = EssMode::Anisotropic;
+    const ImageRGBA aniso = renderer.render(rays, s);
+    EXPECT_EQ(std::memcmp(none.pixels.data(), aniso.pixels.data(), none.pixels.size() * sizeof(float)), 0) << "octant " << o;
+    EXPECT_GT(max_diff_8bit(none, ImageRGBA(32, 32)), 0) << "the view shows nothing: a weak test";
+  }
+}
+
 TEST_F(Ess, AllEmptyTakesNoSamplesAndAllOccupiedSkipsNothing) {
   const DenseVolume v = synth(SynthShape::Noise, {40, 40, 40}, VoxelType::UInt8);
   const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);

@@ -1,9 +1,12 @@
 #pragma once
 #include <unistd.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <string>
+#include <utility>
 
+#include "core/block_grid.hpp"
 #include "core/synth.hpp"
 
 namespace sparsecast::test_support {
@@ -36,6 +39,21 @@ inline DenseVolume synth(SynthShape shape, Dims dims, VoxelType type, double occ
   o.occupancy = occupancy;
   o.seed = seed;
   return synth_volume(o);
+}
+
+// The raw min and max over block (bx, by, bz) of `grid` and its one-voxel apron, by brute force
+// (the definition that compute_block_ranges and the converter's summaries are checked against).
+inline std::pair<double, double> block_apron_range(const DenseVolume& v, const BlockGrid& grid, uint32_t bx, uint32_t by,
+                                                   uint32_t bz) {
+  uint32_t x0, x1, y0, y1, z0, z1;
+  grid.apron_range(0, bx, x0, x1);
+  grid.apron_range(1, by, y0, y1);
+  grid.apron_range(2, bz, z0, z1);
+  double lo = 1e300, hi = -1e300;
+  for (uint32_t z = z0; z <= z1; ++z)
+    for (uint32_t y = y0; y <= y1; ++y)
+      for (uint32_t x = x0; x <= x1; ++x) lo = std::min(lo, v.raw(x, y, z)), hi = std::max(hi, v.raw(x, y, z));
+  return {lo, hi};
 }
 
 }  // namespace sparsecast::test_support

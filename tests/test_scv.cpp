@@ -175,14 +175,7 @@ TEST(Scv, BlockSummariesCoverBlockPlusApron) {
   for (uint32_t bz = 0; bz < grid.map[2]; ++bz)
     for (uint32_t by = 0; by < grid.map[1]; ++by)
       for (uint32_t bx = 0; bx < grid.map[0]; ++bx, ++i) {
-        uint32_t x0, x1, y0, y1, z0, z1;
-        grid.apron_range(0, bx, x0, x1);
-        grid.apron_range(1, by, y0, y1);
-        grid.apron_range(2, bz, z0, z1);
-        double lo = 1e300, hi = -1e300;
-        for (uint32_t z = z0; z <= z1; ++z)
-          for (uint32_t y = y0; y <= y1; ++y)
-            for (uint32_t x = x0; x <= x1; ++x) lo = std::min(lo, v.raw(x, y, z)), hi = std::max(hi, v.raw(x, y, z));
+        const auto [lo, hi] = test_support::block_apron_range(v, grid, bx, by, bz);
         ASSERT_EQ(summaries[i].first, lo) << i;
         ASSERT_EQ(summaries[i].second, hi) << i;
       }
