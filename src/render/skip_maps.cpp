@@ -92,7 +92,6 @@ void SkipMaps::reset(const BlockGrid& grid, std::vector<uint32_t> ranges) {
 void SkipMaps::clear() {
   octants_.reset();
   octant_staging_.reset();
-  for (auto& map : host_octants_) map = {};
   octants_built_ = 0;
   octants_stand_in_.reset();
   block_minmax_.reset();
@@ -165,17 +164,17 @@ double SkipMaps::build_octants(uint8_t mask) {
   std::vector<int> missing;
   for (int o = 0; o < 8; ++o)
     if ((mask >> o & 1) && !(octants_built_ >> o & 1)) missing.push_back(o);
-  tbb::parallel_for(size_t(0), missing.size(), [&](size_t k) {
-    std::vector<uint8_t>& map = host_octants_[missing[k]];
-    if (map.size() != n) assign_huge(map, n, uint8_t(0));
-    octant_distance_map(occupancy, grid_.map, missing[k], map.data());
-  });
-  // The host maps and the staging buffer are kept for the next build (fresh memory's page faults
-  // cost more than the sweeps on a VM).
+  // Each octant swept in host memory (huge pages: few faults when it is made again), copied into
+  // the staging buffer and let go; the staging buffer is kept for the next build (its 4 KiB
+  // pages' faults cost more than the sweep on a VM).
   if (!missing.empty() && (!octant_staging_ || octant_staging_->size() < missing.size() * n))
     octant_staging_ = std::make_unique<gpu::Buffer>(context_, missing.size() * n, VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
-  for (size_t k = 0; k < missing.size(); ++k)
-    std::memcpy(static_cast<uint8_t*>(octant_staging_->mapped()) + k * n, host_octants_[missing[k]].data(), n);
+  tbb::parallel_for(size_t(0), missing.size(), [&](size_t k) {
+    std::vector<uint8_t> map;
+    assign_huge(map, n, uint8_t(0));
+    octant_distance_map(occupancy, grid_.map, missing[k], map.data());
+    std::memcpy(static_cast<uint8_t*>(octant_staging_->mapped()) + k * n, map.data(), n);
+  });
   if (!missing.empty()) {
     context_.submit_and_wait([&](VkCommandBuffer cmd) {
       compute_barrier(cmd);

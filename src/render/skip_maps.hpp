@@ -58,8 +58,8 @@ class SkipMaps {
   // planes o d_z ..). Only the octants in `mask` (bit o: octant o; view_octants gives a view's)
   // are built, when a frame asks for them and the maps changed since (build() only marks them
   // stale, so frames of other modes never pay for them): a view's rays mostly share one or two
-  // octants, so the host keeps 1-2 bytes per block rather than 8, and on lavapipe the image's
-  // untouched planes take no memory. octants() is a 1x1x1 stand-in until the first.
+  // octants, so the staging buffer holds 1-2 bytes per block rather than 8, and on lavapipe the
+  // image's untouched planes take no memory. octants() is a 1x1x1 stand-in until the first.
   bool octants_ready(uint8_t mask) const { return octants_ != nullptr && (octants_built_ & mask) == mask; }
   double build_octants(uint8_t mask);  // ms
   const gpu::Image& octants() const { return octants_ ? *octants_ : *octants_stand_in_; }
@@ -81,7 +81,6 @@ class SkipMaps {
   gpu::ComputePipeline occupancy_pass_, distance_pass_;  // one distance pipeline, three dispatches
   std::unique_ptr<gpu::Image> occupancy_, distance_, octants_, octants_stand_in_;
   uint8_t octants_built_ = 0;                   // bit o: octant o's plane holds the current maps
-  std::vector<uint8_t> host_octants_[8];        // built octants' maps, kept between builds
   std::unique_ptr<gpu::Buffer> octant_staging_;
   // Device builder: the ranges as an image, the prefix buffer, the ping-pong image.
   std::unique_ptr<gpu::Image> block_minmax_, scratch_;
