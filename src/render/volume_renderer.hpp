@@ -238,6 +238,9 @@ class VolumeRenderer {
   // Anisotropic skipping: the octant maps that the view's rays use (view_octants), built the
   // first time a frame asks for them.
   void prepare_skipping(const ViewRays& rays, const RenderSettings& s);
+  static uint32_t raycast_storage_images();  // storage images the ray caster binds
+  // Coarse texel per fine texel of the stand-in: 2^-(levels between them).
+  double coarse_scale() const { return 1.0 / double(1u << (coarse_.level - fine_.level)); }
 
   gpu::Context& context_;
   VolumeInfo info_{};
