@@ -57,7 +57,7 @@ void add_scene_options(CLI::App& cmd, SceneOptions& o) {
       ->capture_default_str();
   cmd.add_option("--block", o.block,
                  "Block size B of the occupancy/distance maps: 1, 2, 4, 8 or 16 (default: for volumes in memory 1 on a "
-                 "CPU device where the map has at most 16 M blocks, else 2 or 4 (anisotropic: 2 or 4), and 4 on GPUs; "
+                 "CPU device where the map has at most 16 M blocks and 512 along z, else 2 or 4, and 4 on GPUs; "
                  "for streamed brick files the smallest of 4, 8, 16 whose maps and block ranges take at most 5 % of the "
                  "budget)");
   cmd.add_option("--device", o.device, "Vulkan device: auto|lavapipe|gpu (env SPARSECAST_DEVICE)")->capture_default_str();
