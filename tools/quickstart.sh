@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job on the embedded default: installs dependencies, builds, converts the shared stag
 # beetle (CT, 416x208x124 uint16) into a brick file and renders it in colour with shading from
-# sparse residency on lavapipe (Chebyshev empty-space skipping, the default) to
+# sparse residency on lavapipe (Chebyshev empty-space skipping, the default for streamed brick files) to
 # out/quickstart.png, with timings in out/quickstart_stats.json. The scene (table, camera,
 # lights) is docs/examples/beetle.json; `sparsecast view out/beetle.scv --scene
 # docs/examples/beetle.json` opens it in the viewer.

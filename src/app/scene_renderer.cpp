@@ -61,7 +61,7 @@ SceneRenderer::SceneRenderer(Scene& scene, const gpu::ContextOptions& options)
   // the voxels only where cells may be skipped.
   if (scene.cells == "on" && scene.settings.ess == EssMode::None)
     throw Error("--cells on skips cells inside occupied blocks: it needs --ess block, chebyshev or anisotropic");
-  if (scene.cells == "on" && want_sparse && context.has_sparse())
+  if (scene.cells == "on" && streams)
     throw Error("--cells on needs a dense volume (--residency dense): sparse residency has no cell map");
   renderer.allow_cell_skipping(scene.cells == "on" || (scene.cells == "auto" && context.is_cpu_device()));
   if (want_sparse && !context.has_sparse() && scene.sparse_required)
