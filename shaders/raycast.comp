@@ -5,6 +5,7 @@
 // scalar double-precision twin of the sampling and compositing; keep the two in step.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_image_load_formatted : require
+#extension GL_KHR_shader_subgroup_basic : require  // subgroupElect: the stats variant's step counts
 #include "shared_types.h"
 
 layout(local_size_x = kRayCastLocalSizeX, local_size_y = kRayCastLocalSizeY, local_size_z = 1) in;
@@ -89,7 +90,7 @@ void main() {
   generateRay(pixel, origin, direction);
 
   precise vec4 accumulated = vec4(0.0);
-  uint samplesTaken = 0u, mapSamples = 0u, skippedSamples = 0u;
+  uint samplesTaken = 0u, mapSamples = 0u, skippedSamples = 0u, sampleSteps = 0u, mapSteps = 0u;
   RaySegment seg;
   bool hit = intersectVolume(origin, direction, seg);
 #ifndef SPARSECAST_NO_EFFECTS
@@ -126,7 +127,10 @@ void main() {
         const ivec3 cell = blockOf(u, params.inv_block_size, mapMax);
         if (any(notEqual(cell, sampledCell))) {
           const uint distance = kAnisotropic ? imageLoad(octantMap, cell + octantOffset).r : imageLoad(skipMap, cell).r;
-          if (kCountSamples) ++mapSamples;
+          if (kCountSamples) {
+            ++mapSamples;
+            if (subgroupElect()) ++mapSteps;  // one lane per subgroup step counts it
+          }
           if (distance > 0u) {
             const uint skip = chebyshevSkip(seg, i, u * params.inv_block_size, stepInBlocks, inverseStep, distance, margin);
             if (kCountSamples) skippedSamples += skip;
@@ -148,7 +152,10 @@ void main() {
         continue;
       }
       const float value = coarse ? sampleCoarse(u * params.coarse_scale) : sampleVolume(u);
-      if (kCountSamples) ++samplesTaken;
+      if (kCountSamples) {
+        ++samplesTaken;
+        if (subgroupElect()) ++sampleSteps;
+      }
       vec4 rgba = lookupTransferFunction(value);
 #ifndef SPARSECAST_NO_EFFECTS
       // Effects change only samples that the value's transfer function makes visible, so the
@@ -180,6 +187,8 @@ void main() {
     addCounter(kCounterVolumeSamplesLow, samplesTaken);
     addCounter(kCounterMapSamplesLow, mapSamples);
     addCounter(kCounterSkippedLow, skippedSamples);
+    addCounter(kCounterSampleStepsLow, sampleSteps);
+    addCounter(kCounterMapStepsLow, mapSteps);
     atomicAdd(counters[kCounterRays], 1u);
   }
 }

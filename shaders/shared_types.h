@@ -115,7 +115,14 @@ SC_CONST kCounterMapSamplesHigh = 3;
 SC_CONST kCounterSkippedLow = 4;
 SC_CONST kCounterSkippedHigh = 5;
 SC_CONST kCounterRays = 6;
-SC_CONST kCounterCount = 8;
+// Subgroup steps (stats variant): how many times a subgroup (a SIMD vector on lavapipe) ran the
+// sample path and the map lookup, one count per subgroup step whatever its active lanes, so
+// that samples / sample steps is the number of lanes doing useful work per vector step.
+SC_CONST kCounterSampleStepsLow = 8;
+SC_CONST kCounterSampleStepsHigh = 9;
+SC_CONST kCounterMapStepsLow = 10;
+SC_CONST kCounterMapStepsHigh = 11;
+SC_CONST kCounterCount = 12;
 
 // Push constants of the ray caster. Everything is in texel space of the volume: u in [0, d] per
 // axis, texel i centred at i + 0.5 (Vulkan's unnormalised-coordinate convention). The host turns

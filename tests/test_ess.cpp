@@ -371,6 +371,45 @@ TEST_F(Ess, AllEmptyTakesNoSamplesAndAllOccupiedSkipsNothing) {
   EXPECT_EQ(renderer.count(rays, s).volume_samples, none_samples);
 }
 
+// The stats variant's subgroup steps (FrameCounters::sample_steps, map_steps): in an orthographic
+// view inside the volume's footprint every ray takes the same samples, so without skipping every
+// subgroup step has all its lanes (samples = steps x subgroup size); with skipping the lanes per
+// step lie between 1 and the subgroup size. Counting one per lane, or none, fails it.
+TEST_F(Ess, SubgroupStepsCountTheLanesOfEachStep) {
+  gpu::Context& context = shared_context();
+  const DenseVolume v = synth(SynthShape::Blobs, {40, 40, 40}, VoxelType::UInt8, 0.05);
+  const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
+  VolumeRenderer renderer(context);
+  renderer.upload_volume(v, mapping, 4);
+  Camera camera;
+  camera.eye = {20, 20, -50};
+  camera.at = {20, 20, 20};
+  camera.ortho = true;
+  camera.ortho_height = 30;  // the 32x32 rays all cross the 40x40 face
+  const ViewRays rays = make_view_rays(camera, {1, 1, 1}, 32, 32);
+  TransferFunction tf;
+  tf.points = {{0, {1, 1, 1, 0.01}}, {255, {1, 1, 1, 0.01}}};
+  renderer.set_lut(build_lut(tf, mapping, shader::kLutSize));
+  RenderSettings s = settings(32, 32, 1.0, false);
+  s.ess = EssMode::None;
+  const FrameCounters dense = renderer.count(rays, s);
+  ASSERT_GT(dense.volume_samples, 0u);
+  EXPECT_EQ(dense.map_steps, 0u);
+  if (context.is_cpu_device()) EXPECT_EQ(dense.sample_steps * context.subgroup_size(), dense.volume_samples);
+  tf.points = {{0, {1, 1, 1, 0}}, {150, {1, 1, 1, 0}}, {255, {1, 1, 1, 0.5}}};
+  renderer.set_lut(build_lut(tf, mapping, shader::kLutSize));
+  s.ess = EssMode::Chebyshev;
+  const FrameCounters sparse = renderer.count(rays, s);
+  ASSERT_GT(sparse.volume_samples, 0u);
+  ASSERT_GT(sparse.map_samples, 0u);
+  EXPECT_LT(sparse.volume_samples, dense.volume_samples);
+  for (const auto [lanes, steps] : {std::pair{sparse.volume_samples, sparse.sample_steps},
+                                    std::pair{sparse.map_samples, sparse.map_steps}}) {
+    EXPECT_LE(steps, lanes);
+    EXPECT_LE(lanes, steps * context.subgroup_size());
+  }
+}
+
 // Effects change only samples whose value is visible, so every effect keeps skipping exact:
 // none, block and Chebyshev agree bit for bit, and the none image matches the oracle.
 TEST_F(Ess, BitIdenticalWithEveryEffect) {

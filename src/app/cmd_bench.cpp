@@ -98,6 +98,8 @@ void run_bench(const BenchOptions& o) {
                                   {"samples_per_ray", double(c.volume_samples) / double(c.rays)},
                                   {"map_samples_per_ray", double(c.map_samples) / double(c.rays)},
                                   {"skipped_per_ray", double(c.skipped_samples) / double(c.rays)},
+                                  {"sample_steps_per_ray", double(c.sample_steps) / double(c.rays)},
+                                  {"map_steps_per_ray", double(c.map_steps) / double(c.rays)},
                                   {"bit_identical_to_none", identical}};
       if (!identical)
         std::fprintf(stderr, "warning: %s image differs from none (ERT %s)\n", v.name, ert ? "on" : "off");

@@ -221,10 +221,13 @@ void Context::init(const ContextOptions& options) {
                 VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME + ", which sparsecast binds its resources with");
   VkPhysicalDevicePushDescriptorPropertiesKHR push_properties{
       VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PUSH_DESCRIPTOR_PROPERTIES_KHR};
+  VkPhysicalDeviceSubgroupProperties subgroup_properties{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SUBGROUP_PROPERTIES};
+  push_properties.pNext = &subgroup_properties;
   VkPhysicalDeviceProperties2 properties2{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PROPERTIES_2};
   properties2.pNext = &push_properties;
   vkGetPhysicalDeviceProperties2(physical_, &properties2);
   max_push_descriptors_ = push_properties.maxPushDescriptors;
+  subgroup_size_ = subgroup_properties.subgroupSize;
   std::vector<const char*> device_extension_names = {VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME};
   if (options.swapchain) {
     const bool has_swapchain = std::any_of(device_extensions.begin(), device_extensions.end(), [](const auto& e) {

@@ -47,6 +47,8 @@ class Context {
   std::string device_name() const { return properties_.deviceName; }
   bool is_cpu_device() const { return properties_.deviceType == VK_PHYSICAL_DEVICE_TYPE_CPU; }
   bool has_sparse() const { return sparse_enabled_; }
+  // Invocations per subgroup (Vulkan 1.1 core; lavapipe: its SIMD width, 8 at 256 bits).
+  uint32_t subgroup_size() const { return subgroup_size_; }
   // How many sparse pages may be bound at once, all images together: lavapipe maps every bound
   // page into the process on its own (mmap), and an unbound page between bound ones splits the
   // reservation around it, so a resident set takes up to two memory mappings per page; the
@@ -87,6 +89,7 @@ class Context {
   VkPhysicalDeviceMemoryProperties memory_properties_{};
   PFN_vkCmdPushDescriptorSetKHR push_descriptor_set_ = nullptr;
   uint32_t max_push_descriptors_ = 0;
+  uint32_t subgroup_size_ = 0;
   bool sparse_enabled_ = false;
   bool validation_enabled_ = false;
   mutable std::atomic<uint32_t> validation_errors_{0};

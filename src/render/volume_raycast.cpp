@@ -334,6 +334,8 @@ FrameCounters VolumeRenderer::count(const ViewRays& rays, const RenderSettings& 
   out.map_samples = wide(shader::kCounterMapSamplesLow);
   out.skipped_samples = wide(shader::kCounterSkippedLow);
   out.rays = c[shader::kCounterRays];
+  out.sample_steps = wide(shader::kCounterSampleStepsLow);
+  out.map_steps = wide(shader::kCounterMapStepsLow);
   return out;
 }
 

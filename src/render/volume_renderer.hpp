@@ -63,6 +63,10 @@ struct FrameCounters {
   uint64_t map_samples = 0;     // occupancy/distance-map samples
   uint64_t skipped_samples = 0; // sample positions leapt over (blocks skipped, cells not fetched)
   uint64_t rays = 0;            // rays (pixels) traced
+  // Subgroup steps that ran the sample path / a map lookup (any number of active lanes): the
+  // samples per step are the lanes doing useful work per SIMD vector step (8 at most on lavapipe).
+  uint64_t sample_steps = 0;
+  uint64_t map_steps = 0;
 };
 
 // The GPU ray caster over a dense 3D texture, with the occupancy and Chebyshev distance maps
