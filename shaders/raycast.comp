@@ -56,7 +56,7 @@ layout(set = 0, binding = kBindingOutput, rgba32f) uniform writeonly image2D out
 layout(std430, set = 0, binding = kBindingCounters) buffer CounterBuffer { uint counters[]; };
 // The maps too are storage images (R8_UINT, in GENERAL, as the passes that build them write them).
 layout(set = 0, binding = kBindingSkipMap, r8ui) uniform readonly uimage3D skipMap;
-layout(set = 0, binding = kBindingOctantMap, r8ui) uniform readonly uimage3D octantMap;
+layout(set = 0, binding = kBindingOctantMap, rg8ui) uniform readonly uimage3D octantMap;  // (D, column run)
 layout(set = 0, binding = kBindingCellMap, rgba32ui) uniform readonly uimage3D cellMap;
 layout(std430, set = 0, binding = kBindingEffects) readonly buffer EffectBuffer { EffectParams effects; };
 layout(std430, set = 0, binding = kBindingLut2D) readonly buffer Lut2DBuffer { vec4 lut2d[]; };
@@ -126,13 +126,16 @@ void main() {
       if (kEmptySpaceSkipping) {
         const ivec3 cell = blockOf(u, params.inv_block_size, mapMax);
         if (any(notEqual(cell, sampledCell))) {
-          const uint distance = kAnisotropic ? imageLoad(octantMap, cell + octantOffset).r : imageLoad(skipMap, cell).r;
+          const uvec2 texel = kAnisotropic ? imageLoad(octantMap, cell + octantOffset).rg : uvec2(imageLoad(skipMap, cell).r, 0u);
+          const uint distance = texel.x;
           if (kCountSamples) {
             ++mapSamples;
             if (subgroupElect()) ++mapSteps;  // one lane per subgroup step counts it
           }
           if (distance > 0u) {
-            const uint skip = chebyshevSkip(seg, i, u * params.inv_block_size, stepInBlocks, inverseStep, distance, margin);
+            const uint skip = kAnisotropic
+                ? anisotropicSkip(seg, i, u * params.inv_block_size, stepInBlocks, inverseStep, distance, texel.y, margin)
+                : chebyshevSkip(seg, i, u * params.inv_block_size, stepInBlocks, inverseStep, distance, margin);
             if (kCountSamples) skippedSamples += skip;
             i += skip;
             continue;

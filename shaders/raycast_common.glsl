@@ -259,7 +259,8 @@ ivec3 blockOf(vec3 u, float invBlockSize, ivec3 mapMax) {
 // empty region is the box of D blocks from the cell towards the ray's octant, [c, c + D - 1]
 // along axes the ray goes up (and those it does not move along) and [c - D + 1, c] along those
 // it goes down. The ray leaves that box through the same far faces as the cube, so the estimate
-// is the same formula, with the same margin.
+// is the same formula, with the same margin; so too for the column box (extent R along the
+// column axis, 1 across it) and any other box of per-axis extents towards the octant.
 // - Where blockOf clamps (u a rounding error below 0, or in the last block's d mod B remainder)
 //   floor(u_M) may be one block past `cell`: the estimate's faces then move one block in the
 //   direction of travel only where the clamped positions can never leave the cube that way
@@ -268,20 +269,47 @@ ivec3 blockOf(vec3 u, float invBlockSize, ivec3 mapMax) {
 float skipMargin(float invBlockSize) { return max(1.0 / 128.0, invBlockSize * (1.0 / 32.0)); }
 
 // inverseStep = 1 / stepInBlocks per component (inf or huge where |du| < 1e-30: never used).
-uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, vec3 stepInBlocks, vec3 inverseStep, uint distance,
-                   float margin) {
-  const uint remaining = seg.sampleCount - i;
-  const vec3 r = floor(uBlocks) - uBlocks;
-  const float d = float(distance);
+// The steps (before rounding) to the first sample outside the box of extent[j] >= 1 blocks from
+// the cell towards the ray along each axis j (the cube above: extent D on every axis), r =
+// floor(u_M) - u_M.
+float boxSteps(vec3 r, vec3 stepInBlocks, vec3 inverseStep, vec3 extent, float margin) {
   float steps = 3.0e38;
   for (int j = 0; j < 3; ++j) {
     const float du = stepInBlocks[j];
     if (abs(du) < 1.0e-30) continue;
-    const float numerator = du > 0.0 ? d + r[j] - margin : 1.0 - d + r[j] + margin;
+    const float numerator = du > 0.0 ? extent[j] + r[j] - margin : 1.0 - extent[j] + r[j] + margin;
     steps = min(steps, numerator * inverseStep[j]);
   }
+  return steps;
+}
+
+uint roundedSkip(RaySegment seg, uint i, float steps) {
+  const uint remaining = seg.sampleCount - i;
   const float rounded = ceil(steps);
   return rounded < float(remaining) ? max(floorIndex(rounded), 1u) : remaining;
+}
+
+uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, vec3 stepInBlocks, vec3 inverseStep, uint distance,
+                   float margin) {
+  return roundedSkip(seg, i, boxSteps(floor(uBlocks) - uBlocks, stepInBlocks, inverseStep, vec3(float(distance)), margin));
+}
+
+// Anisotropic: two empty boxes ahead of a ray in its octant (core/distance_map.hpp): the cube of
+// D blocks and the column of R blocks along params.column_axis, one block across
+// (octant_column_runs; its direction along the axis is the octant's, which is the ray's or the
+// ray does not move along it). Each estimate is safe on its own by the argument above (the
+// faces the ray leaves by are a box's far faces, whatever its extent per axis, with the same
+// margin), so the larger is: every skipped sample lies in one of the two empty boxes. Rays
+// near the axis crossing the empty side of a surface go R blocks at once where D, limited by
+// the surface beside them, would take many short skips.
+uint anisotropicSkip(RaySegment seg, uint i, vec3 uBlocks, vec3 stepInBlocks, vec3 inverseStep, uint distance,
+                     uint columnRun, float margin) {
+  const vec3 r = floor(uBlocks) - uBlocks;
+  vec3 column = vec3(1.0);
+  column[params.column_axis] = float(columnRun);
+  const float steps = max(boxSteps(r, stepInBlocks, inverseStep, vec3(float(distance)), margin),
+                          boxSteps(r, stepInBlocks, inverseStep, column, margin));
+  return roundedSkip(seg, i, steps);
 }
 
 // Cell skipping (kCellMap, core/cell_map.hpp): whether the sample at u, in block `block` (B = 4)

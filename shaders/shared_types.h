@@ -145,6 +145,7 @@ struct RayCastParams {
   float lut_offset;
   uint flags;           // kFlag*
   uint slab_depth;      // slices per volume image S of a split volume (0: one image)
+  uint column_axis;     // anisotropic: the axis (0, 1, 2) of the octant map's column runs
 };
 
 // Effect parameters (binding kBindingEffects, std430). Gradients are central differences of the

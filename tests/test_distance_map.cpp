@@ -100,6 +100,37 @@ TEST(DistanceMap, OctantMapsEqualBruteForceAndTheirMinimumIsTheChebyshevMap) {
   }
 }
 
+// Column runs by their definition: walk from each block along the axis in octant o's direction
+// while the blocks are empty (occupancy != 0), the block itself included, clamped at 255.
+TEST(DistanceMap, ColumnRunsEqualAWalkAlongTheAxis) {
+  struct Case { Dims map; double p; };
+  const Case cases[] = {{{17, 13, 11}, 0.05}, {{9, 30, 7}, 0.2}, {{1, 1, 1}, 1.0}, {{1, 1, 1}, 0.0},
+                        {{300, 2, 1}, 0.0},  {{1, 3, 300}, 0.002}, {{2, 290, 2}, 0.0}, {{14, 14, 14}, 0.5}};
+  uint32_t seed = 300;
+  for (const auto& c : cases) {
+    const auto occ = random_occupancy(c.map, c.p, seed++);
+    const int n[3] = {int(c.map[0]), int(c.map[1]), int(c.map[2])};
+    std::vector<uint8_t> runs(occ.size(), 77);
+    for (int o = 0; o < 8; ++o)
+      for (int axis = 0; axis < 3; ++axis) {
+        octant_column_runs(occ, c.map, o, axis, runs.data());
+        const int s = (o >> axis) & 1 ? -1 : 1;
+        for (int z = 0; z < n[2]; ++z)
+          for (int y = 0; y < n[1]; ++y)
+            for (int x = 0; x < n[0]; ++x) {
+              int p[3] = {x, y, z}, run = 0;
+              while (p[axis] >= 0 && p[axis] < n[axis] && occ[(size_t(p[2]) * n[1] + p[1]) * n[0] + p[0]] != 0) {
+                ++run;
+                p[axis] += s;
+              }
+              const size_t i = (size_t(z) * n[1] + y) * n[0] + x;
+              ASSERT_EQ(runs[i], std::min(run, 255)) << c.map[0] << "x" << c.map[1] << "x" << c.map[2] << " octant " << o
+                                                     << " axis " << axis << " at " << x << "," << y << "," << z;
+            }
+      }
+  }
+}
+
 TEST(DistanceMap, TabledOccupancyMapEqualsRangeOccupiedPerBlock) {
   std::mt19937 rng(5);
   std::vector<uint32_t> ranges(200000);

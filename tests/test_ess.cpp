@@ -347,6 +347,35 @@ TEST_F(Ess, AnisotropicViewsFromEveryOctantOnOneRendererStayExact) {
   }
 }
 
+// The octant planes hold column runs along one axis (the view's): views along each axis in turn
+// on one renderer, under two tables, each bit-identical to --ess none. Planes left with runs
+// along the previous view's axis (read along the new one) skip occupied blocks and fail it.
+TEST_F(Ess, AnisotropicColumnRunsFollowTheViewsAxis) {
+  const DenseVolume v = synth(SynthShape::Blobs, {36, 30, 26}, VoxelType::UInt8, 0.04, 11);
+  const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
+  VolumeRenderer renderer(shared_context());
+  renderer.upload_volume(v, mapping, 2);
+  const char* axes[] = {"+x", "+z", "-y", "-x", "+y", "-z", "+x"};
+  int compared = 0;
+  for (const double lo : {120.0, 60.0}) {
+    TransferFunction tf;
+    tf.points = {{lo, {1, 1, 1, 0}}, {255, {1, 0.5, 0.2, 0.8}}};
+    renderer.set_lut(build_lut(tf, mapping, shader::kLutSize));
+    for (const char* axis : axes) {
+      const ViewRays rays = make_view_rays(axis_view(axis, {36, 30, 26}, 40, 32), {1, 1, 1}, 40, 32);
+      RenderSettings s = settings(40, 32, 1.5, false);
+      s.ess = EssMode::None;
+      const ImageRGBA none = renderer.render(rays, s);
+      s.ess = EssMode::Anisotropic;
+      const ImageRGBA aniso = renderer.render(rays, s);
+      EXPECT_EQ(std::memcmp(none.pixels.data(), aniso.pixels.data(), none.pixels.size() * sizeof(float)), 0)
+          << axis << " table from " << lo;
+      compared += max_diff_8bit(none, ImageRGBA(40, 32)) > 0;
+    }
+  }
+  EXPECT_EQ(compared, 14) << "a view shows nothing: a weak test";
+}
+
 TEST_F(Ess, AllEmptyTakesNoSamplesAndAllOccupiedSkipsNothing) {
   const DenseVolume v = synth(SynthShape::Noise, {40, 40, 40}, VoxelType::UInt8);
   const auto mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
@@ -513,8 +542,8 @@ TEST(ViewOctants, CoverEveryRayDirectionsSigns) {
   ortho.right = {1, 0, 0};
   ortho.up = {0, 1, 0};
   EXPECT_EQ(view_octants(ortho), 1u << 2);  // y negative
-  ortho.forward = {0.0, -0.0, 1.0};         // along z: x and y either way
-  EXPECT_EQ(view_octants(ortho), 0x0Fu);
+  ortho.forward = {0.0, -0.0, 1.0};  // along z: the shader's +-0 components are not < 0
+  EXPECT_EQ(view_octants(ortho), 0x01u);
   ortho.forward = {1e-40, -1e-40, -1.0};
   EXPECT_EQ(view_octants(ortho), 0xF0u);
   ViewRays persp;

@@ -78,11 +78,11 @@ int main(int argc, char** argv) {
         // One octant (what a view whose rays share one needs) and all 8.
         for (const uint8_t mask : {uint8_t(1), uint8_t(0xFF)}) {
           maps.build(prefixes[1]);
-          const double first = maps.build_octants(mask);
+          const double first = maps.build_octants(mask, 2);
           std::vector<double> octants;
           for (int r = 0; r < n; ++r) {
             maps.build(prefixes[r % 2]);
-            octants.push_back(maps.build_octants(mask));
+            octants.push_back(maps.build_octants(mask, 2));
           }
           std::printf("host octant maps (%s): first %.1f ms, rebuild after a table change, median of %d: %.1f ms\n",
                       mask == 1 ? "one octant" : "all 8", first, n, median(octants));

@@ -193,6 +193,46 @@ void octant_distance_map(const std::vector<uint8_t>& occupancy, const Dims& map,
   sweep(out, map, s, true, padded);
 }
 
+// R(b) = 0 if b is occupied, else min(255, 1 + R(b + s e_axis)), R = 0 beyond the grid: one pass
+// against the direction of travel s (whole rows or planes at a time along y and z, which the
+// compiler vectorises; one scan per row along x).
+void octant_column_runs(const std::vector<uint8_t>& occupancy, const Dims& map, int octant, int axis, uint8_t* out) {
+  const size_t n = size_t(map[0]) * map[1] * map[2];
+  if (occupancy.size() != n) throw Error("internal error: occupancy map of the wrong size");
+  if (octant < 0 || octant > 7 || axis < 0 || axis > 2) throw Error("internal error: octant or axis out of range");
+  const int s = (octant >> axis) & 1 ? -1 : 1;
+  const uint8_t* occ = occupancy.data();
+  const auto step = [](uint8_t o, uint8_t next) -> uint8_t {
+    return o == 0 ? 0 : uint8_t(std::min<int>(int(next) + 1, shader::kMaxDistance));
+  };
+  const size_t nx = map[0], ny = map[1], nz = map[2], plane = nx * ny;
+  if (axis == 0) {
+    tbb::parallel_for(size_t(0), ny * nz, [&](size_t r) {
+      const uint8_t* o = occ + r * nx;
+      uint8_t* d = out + r * nx;
+      uint8_t next = 0;
+      for (size_t k = 0; k < nx; ++k) {
+        const size_t x = s > 0 ? nx - 1 - k : k;
+        next = d[x] = step(o[x], next);
+      }
+    });
+    return;
+  }
+  // Along y or z: a row (y) or plane (z) at a time from the far end, each from the one after it.
+  const size_t count = axis == 1 ? ny : nz, stride = axis == 1 ? nx : plane, outer = axis == 1 ? nz : 1;
+  tbb::parallel_for(size_t(0), outer, [&](size_t z) {
+    const size_t base = axis == 1 ? z * plane : 0;
+    for (size_t k = 0; k < count; ++k) {
+      const size_t c = s > 0 ? count - 1 - k : k;
+      const uint8_t* o = occ + base + c * stride;
+      uint8_t* d = out + base + c * stride;
+      const bool edge = k == 0;
+      const uint8_t* next = edge ? nullptr : (s > 0 ? d + stride : d - stride);
+      for (size_t x = 0; x < stride; ++x) d[x] = step(o[x], edge ? 0 : next[x]);
+    }
+  });
+}
+
 void octant_distance_maps(const std::vector<uint8_t>& occupancy, const Dims& map, std::vector<uint8_t>& out) {
   const size_t n = size_t(map[0]) * map[1] * map[2];
   out.resize(8 * n);

@@ -28,4 +28,12 @@ void octant_distance_maps(const std::vector<uint8_t>& occupancy, const Dims& map
 // Octant o's map alone, into out[0 .. n) (the renderer builds only the octants a view's rays use).
 void octant_distance_map(const std::vector<uint8_t>& occupancy, const Dims& map, int octant, uint8_t* out);
 
+// Column runs along one axis in octant o's direction (bit `axis` of o set: towards -axis): the
+// number of empty blocks from each block on along that axis, itself included, before the first
+// occupied block or the grid's edge, clamped at 255; 0 on occupied blocks. With the octant map's
+// D they give two empty boxes ahead of a ray in octant o: D x D x D, and 1 x 1 x R along the
+// axis (a ray near that axis crosses far more than D blocks of an empty column beside a
+// surface, where D stays small). Into out[0 .. n).
+void octant_column_runs(const std::vector<uint8_t>& occupancy, const Dims& map, int octant, int axis, uint8_t* out);
+
 }  // namespace sparsecast

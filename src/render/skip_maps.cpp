@@ -1,8 +1,10 @@
 #include "render/skip_maps.hpp"
 
+#include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <stdexcept>
 #include <utility>
@@ -66,7 +68,7 @@ void SkipMaps::reset(const BlockGrid& grid, std::vector<uint32_t> ranges) {
                                               VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
     }
   }
-  octants_stand_in_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, VkExtent3D{1, 1, 1},
+  octants_stand_in_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8G8_UINT, VkExtent3D{1, 1, 1},
                                                    VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
   update_ranges(std::move(ranges));
   // The maps start cleared (0: occupied, distance 0, until the first build). On the host
@@ -133,7 +135,11 @@ uint8_t view_octants(const ViewRays& rays) {
     const Vec3 d = rays.forward + rays.right * a + rays.up * b;
     const double c[3] = {d.x, d.y, d.z};
     for (int j = 0; j < 3; ++j) {
-      negative[j] = negative[j] || c[j] < scale;
+      // An orthographic view's zero component stays +-0 in the shader (the float of 0, times
+      // normalize's factor), which is not < 0: only the positive side (an axis-aligned view takes
+      // one octant, not four).
+      const bool exact_zero = rays.ortho && c[j] == 0.0;
+      negative[j] = negative[j] || (c[j] < scale && !exact_zero);
       positive[j] = positive[j] || c[j] > -scale;
     }
   }
@@ -146,20 +152,29 @@ uint8_t view_octants(const ViewRays& rays) {
   return mask;
 }
 
-double SkipMaps::build_octants(uint8_t mask) {
+int column_axis(const ViewRays& rays) {
+  const double f[3] = {std::abs(rays.forward.x), std::abs(rays.forward.y), std::abs(rays.forward.z)};
+  return f[2] >= f[0] && f[2] >= f[1] ? 2 : f[1] >= f[0] ? 1 : 0;
+}
+
+double SkipMaps::build_octants(uint8_t mask, int column_axis) {
   if (!occupancy_) throw Error("internal error: octant maps built before the maps were made");
   const uint32_t limit = context_.properties().limits.maxImageDimension3D;
   if (uint64_t(8) * grid_.map[2] > limit)
     throw Error("--ess anisotropic stacks its 8 octant maps along z: 8 x " + std::to_string(grid_.map[2]) +
                 " blocks exceed the device's 3D image size of " + std::to_string(limit) + " (use a larger --block)");
+  if (column_axis < 0 || column_axis > 2) throw Error("internal error: column axis out of range");
   const auto t0 = std::chrono::steady_clock::now();
+  if (column_axis != column_axis_) octants_built_ = 0;  // every plane's runs are along the old axis
+  column_axis_ = column_axis;
   std::vector<uint8_t> device_occupancy;
   if (!host_) device_occupancy = read_occupancy();
   const std::vector<uint8_t>& occupancy = host_ ? host_occupancy_ : device_occupancy;
-  // One byte read per map sample, as the Chebyshev map's (an RG32_UINT texel with the 8 side by
-  // side made each read 8 bytes, and B = 1 slower than Chebyshev skipping).
+  // One two-byte texel per map sample: the octant's D and the column run along column_axis (an
+  // RG32_UINT texel with the 8 octants side by side made each read 8 bytes, and B = 1 slower
+  // than Chebyshev skipping).
   if (!octants_)
-    octants_ = make_host_map_image(context_, VK_FORMAT_R8_UINT, VkExtent3D{grid_.map[0], grid_.map[1], 8 * grid_.map[2]});
+    octants_ = make_host_map_image(context_, VK_FORMAT_R8G8_UINT, VkExtent3D{grid_.map[0], grid_.map[1], 8 * grid_.map[2]});
   const size_t n = grid_.block_count();
   std::vector<int> missing;
   for (int o = 0; o < 8; ++o)
@@ -167,20 +182,28 @@ double SkipMaps::build_octants(uint8_t mask) {
   // Each octant swept in host memory (huge pages: few faults when it is made again), copied into
   // the staging buffer and let go; the staging buffer is kept for the next build (its 4 KiB
   // pages' faults cost more than the sweep on a VM).
-  if (!missing.empty() && (!octant_staging_ || octant_staging_->size() < missing.size() * n))
-    octant_staging_ = std::make_unique<gpu::Buffer>(context_, missing.size() * n, VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+  if (!missing.empty() && (!octant_staging_ || octant_staging_->size() < missing.size() * 2 * n))
+    octant_staging_ = std::make_unique<gpu::Buffer>(context_, missing.size() * 2 * n, VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
   tbb::parallel_for(size_t(0), missing.size(), [&](size_t k) {
-    std::vector<uint8_t> map;
+    std::vector<uint8_t> map, runs;
     assign_huge(map, n, uint8_t(0));
+    assign_huge(runs, n, uint8_t(0));
     octant_distance_map(occupancy, grid_.map, missing[k], map.data());
-    std::memcpy(static_cast<uint8_t*>(octant_staging_->mapped()) + k * n, map.data(), n);
+    octant_column_runs(occupancy, grid_.map, missing[k], column_axis, runs.data());
+    uint8_t* texels = static_cast<uint8_t*>(octant_staging_->mapped()) + k * 2 * n;
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, size_t(1) << 16), [&](const tbb::blocked_range<size_t>& r) {
+      for (size_t i = r.begin(); i < r.end(); ++i) {
+        texels[2 * i] = map[i];
+        texels[2 * i + 1] = runs[i];
+      }
+    });
   });
   if (!missing.empty()) {
     context_.submit_and_wait([&](VkCommandBuffer cmd) {
       compute_barrier(cmd);
       for (size_t k = 0; k < missing.size(); ++k) {
         VkBufferImageCopy region{};
-        region.bufferOffset = k * n;
+        region.bufferOffset = k * 2 * n;
         region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
         region.imageOffset = {0, 0, int32_t(uint32_t(missing[k]) * grid_.map[2])};
         region.imageExtent = {grid_.map[0], grid_.map[1], grid_.map[2]};

@@ -33,6 +33,9 @@ enum class MapBuilder { Auto, Host, Device };
 // in the pixel's normalised coordinates (extremes at the corners), both where a corner is
 // within 1e-6 of zero (the shader's float may round the other way).
 uint8_t view_octants(const ViewRays& rays);
+// The axis of a view's column runs: its forward direction's largest component (texel space).
+// Any axis keeps skipping exact; the view's own makes the runs long for rays near it.
+int column_axis(const ViewRays& rays);
 
 class SkipMaps {
  public:
@@ -54,15 +57,21 @@ class SkipMaps {
   MapBuildTimes build(const std::vector<uint32_t>& prefix);
 
   // Anisotropic skipping: the octant maps (core/distance_map.hpp, built on the host from the
-  // occupancy map, one byte per block each), stacked along z in one R8_UINT image (octant o in
-  // planes o d_z ..). Only the octants in `mask` (bit o: octant o; view_octants gives a view's)
-  // are built, when a frame asks for them and the maps changed since (build() only marks them
-  // stale, so frames of other modes never pay for them): a view's rays mostly share one or two
-  // octants, so the staging buffer holds 1-2 bytes per block rather than 8, and on lavapipe the
-  // image's untouched planes take no memory. octants() is a 1x1x1 stand-in until the first.
-  bool octants_ready(uint8_t mask) const { return octants_ != nullptr && (octants_built_ & mask) == mask; }
-  double build_octants(uint8_t mask);  // ms
+  // occupancy map, with their column runs two bytes per block each), stacked along z in one
+  // R8G8_UINT image (octant o in planes o d_z ..). Only the octants in `mask` (bit o: octant o;
+  // view_octants gives a view's) are built, when a frame asks for them and the maps changed
+  // since (build() only marks them stale, so frames of other modes never pay for them): a
+  // view's rays mostly share one or two octants, so the staging buffer holds 2-4 bytes per
+  // block rather than 16, and on lavapipe the image's untouched planes take no memory.
+  // octants() is a 1x1x1 stand-in until the first.
+  // Each texel is (D, R): the octant's distance and its column run along `column_axis`
+  // (core/distance_map.hpp octant_column_runs); a view on another axis rebuilds the planes.
+  bool octants_ready(uint8_t mask, int column_axis) const {
+    return octants_ != nullptr && column_axis == column_axis_ && (octants_built_ & mask) == mask;
+  }
+  double build_octants(uint8_t mask, int column_axis);  // ms
   const gpu::Image& octants() const { return octants_ ? *octants_ : *octants_stand_in_; }
+  int octant_column_axis() const { return column_axis_ < 0 ? 2 : column_axis_; }  // 2 until the first build
 
   const gpu::Image& occupancy() const { return *occupancy_; }
   const gpu::Image& distance() const { return *distance_; }
@@ -81,6 +90,7 @@ class SkipMaps {
   gpu::ComputePipeline occupancy_pass_, distance_pass_;  // one distance pipeline, three dispatches
   std::unique_ptr<gpu::Image> occupancy_, distance_, octants_, octants_stand_in_;
   uint8_t octants_built_ = 0;                   // bit o: octant o's plane holds the current maps
+  int column_axis_ = -1;                        // the axis of the planes' column runs
   std::unique_ptr<gpu::Buffer> octant_staging_;
   // Device builder: the ranges as an image, the prefix buffer, the ping-pong image.
   std::unique_ptr<gpu::Image> block_minmax_, scratch_;

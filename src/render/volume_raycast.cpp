@@ -229,9 +229,10 @@ void VolumeRenderer::ensure_output(unsigned width, unsigned height) {
 
 void VolumeRenderer::prepare_skipping(const ViewRays& rays, const RenderSettings& s) {
   const uint8_t octants = view_octants(rays);
-  if (s.ess == EssMode::Anisotropic && maps_->ready() && !maps_->octants_ready(octants)) {
+  const int axis = column_axis(rays);
+  if (s.ess == EssMode::Anisotropic && maps_->ready() && !maps_->octants_ready(octants, axis)) {
     vkDeviceWaitIdle(context_.device());
-    octant_ms_ = maps_->build_octants(octants);
+    octant_ms_ = maps_->build_octants(octants, axis);
   }
   if (may_use_cells(s, multires()) && !cells_->ready() && cells_->has_table()) {
     vkDeviceWaitIdle(context_.device());
@@ -253,6 +254,7 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
                 std::string(voxel_type_name(info_.type)) + " images linearly: use --filter exact");
   shader::RayCastParams p = make_raycast_params(info_, rays, mapping_, s, grid_.block);
   p.slab_depth = sparse() ? split_.slab_depth : 0u;
+  p.column_axis = uint32_t(maps_->octant_column_axis());  // the axis the octant planes' runs were built along
   if (s.effects.any()) *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping_, s.effects);
   if (s.effects.transfer_2d) {
     const std::vector<float> lut2d = build_transfer_2d_lut(s.effects, mapping_, shader::kLutSize);
