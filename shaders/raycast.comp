@@ -56,7 +56,8 @@ layout(set = 0, binding = kBindingOutput, rgba32f) uniform writeonly image2D out
 layout(std430, set = 0, binding = kBindingCounters) buffer CounterBuffer { uint counters[]; };
 // The maps too are storage images (R8_UINT, in GENERAL, as the passes that build them write them).
 layout(set = 0, binding = kBindingSkipMap, r8ui) uniform readonly uimage3D skipMap;
-layout(set = 0, binding = kBindingOctantMap, rg8ui) uniform readonly uimage3D octantMap;  // (D, column run)
+layout(set = 0, binding = kBindingOctantMap, r8ui) uniform readonly uimage3D octantMap;
+layout(set = 0, binding = kBindingColumnMap, r8ui) uniform readonly uimage3D columnMap;
 layout(set = 0, binding = kBindingCellMap, rgba32ui) uniform readonly uimage3D cellMap;
 layout(std430, set = 0, binding = kBindingEffects) readonly buffer EffectBuffer { EffectParams effects; };
 layout(std430, set = 0, binding = kBindingLut2D) readonly buffer Lut2DBuffer { vec4 lut2d[]; };
@@ -111,6 +112,7 @@ void main() {
     // an axis the ray does not move either side of the box holds its block.
     const uint octant = (direction.x < 0.0 ? 1u : 0u) | (direction.y < 0.0 ? 2u : 0u) | (direction.z < 0.0 ? 4u : 0u);
     const ivec3 octantOffset = ivec3(0, 0, int(octant) * (mapMax.z + 1));
+    const vec3 columnMask = vec3(equal(uvec3(0u, 1u, 2u), uvec3(params.column_axis)));
     // The map is read at every block the ray enters: a block with D > 0 is skipped at once, so
     // every sample taken lies (by blockOf, the same lookup the occupancy test trusts) in an
     // occupied block. That matters for sparse residency: only occupied blocks' apron ranges are
@@ -126,15 +128,15 @@ void main() {
       if (kEmptySpaceSkipping) {
         const ivec3 cell = blockOf(u, params.inv_block_size, mapMax);
         if (any(notEqual(cell, sampledCell))) {
-          const uvec2 texel = kAnisotropic ? imageLoad(octantMap, cell + octantOffset).rg : uvec2(imageLoad(skipMap, cell).r, 0u);
-          const uint distance = texel.x;
+          const uint distance = kAnisotropic ? imageLoad(octantMap, cell + octantOffset).r : imageLoad(skipMap, cell).r;
           if (kCountSamples) {
             ++mapSamples;
             if (subgroupElect()) ++mapSteps;  // one lane per subgroup step counts it
           }
           if (distance > 0u) {
-            const uint skip = kAnisotropic
-                ? anisotropicSkip(seg, i, u * params.inv_block_size, stepInBlocks, inverseStep, distance, texel.y, margin)
+            const uint skip = kAnisotropic && (params.flags & kFlagColumnRuns) != 0u
+                ? anisotropicSkip(seg, i, u * params.inv_block_size, stepInBlocks, inverseStep, distance,
+                                  imageLoad(columnMap, cell + octantOffset).r, columnMask, margin)
                 : chebyshevSkip(seg, i, u * params.inv_block_size, stepInBlocks, inverseStep, distance, margin);
             if (kCountSamples) skippedSamples += skip;
             i += skip;

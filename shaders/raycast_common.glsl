@@ -303,13 +303,23 @@ uint chebyshevSkip(RaySegment seg, uint i, vec3 uBlocks, vec3 stepInBlocks, vec3
 // near the axis crossing the empty side of a surface go R blocks at once where D, limited by
 // the surface beside them, would take many short skips.
 uint anisotropicSkip(RaySegment seg, uint i, vec3 uBlocks, vec3 stepInBlocks, vec3 inverseStep, uint distance,
-                     uint columnRun, float margin) {
+                     uint columnRun, vec3 columnMask, float margin) {
   const vec3 r = floor(uBlocks) - uBlocks;
-  vec3 column = vec3(1.0);
-  column[params.column_axis] = float(columnRun);
-  const float steps = max(boxSteps(r, stepInBlocks, inverseStep, vec3(float(distance)), margin),
-                          boxSteps(r, stepInBlocks, inverseStep, column, margin));
-  return roundedSkip(seg, i, steps);
+  const float d = float(distance);
+  const vec3 column = vec3(1.0) + columnMask * (float(columnRun) - 1.0);  // exact: small integers
+  float cube = 3.0e38, along = 3.0e38;
+  for (int j = 0; j < 3; ++j) {
+    const float du = stepInBlocks[j];
+    if (abs(du) < 1.0e-30) continue;
+    // The numerators of chebyshevSkip, D + r - margin and 1 - D + r + margin, summed in another
+    // order: each sum's rounding (below 2^-16 blocks for |numerator| < 257) is far inside the
+    // margin's slack, as for chebyshevSkip's own.
+    const float base = du > 0.0 ? r[j] - margin : 1.0 + r[j] + margin;
+    const float sign = du > 0.0 ? 1.0 : -1.0;
+    cube = min(cube, (base + sign * d) * inverseStep[j]);
+    along = min(along, (base + sign * column[j]) * inverseStep[j]);
+  }
+  return roundedSkip(seg, i, max(cube, along));
 }
 
 // Cell skipping (kCellMap, core/cell_map.hpp): whether the sample at u, in block `block` (B = 4)

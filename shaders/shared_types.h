@@ -52,13 +52,17 @@ SC_CONST kBindingLut2D = 15;
 // The volume images again, as sampled images with a linear, clamp-to-edge sampler, for the
 // linear filter (kSpecFilter): image k of a split volume at kBindingVolumeSampled + k.
 SC_CONST kBindingVolumeSampled = 16;  // .. 23
-// Anisotropic skipping (kSpecAnisotropic): per block 8 bytes, the distance map of each ray
+// Anisotropic skipping (kSpecAnisotropic): per block up to 8 bytes, the distance map of each ray
 // octant o (bit j of o set = the ray goes towards -j), the 8 maps stacked along z in one R8_UINT
 // storage image (octant o's block (x, y, z) at texel (x, y, z + o d_M,z)).
 SC_CONST kBindingOctantMap = 24;
 // Cell skipping (kSpecCellMap): per 4^3 block the 125 bits of the trilinear cells its samples fall
 // in, set where the table has opacity in the cell's value range (core/cell_map.hpp), RGBA32_UINT.
 SC_CONST kBindingCellMap = 25;
+// Anisotropic skipping's column runs (kFlagColumnRuns): per block and octant the empty blocks
+// ahead along RayCastParams::column_axis, R8_UINT stacked as the octant map. A second image rather
+// than a second channel: an RG8 texel made every anisotropic skip slower, runs used or not.
+SC_CONST kBindingColumnMap = 26;
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
@@ -105,6 +109,7 @@ SC_CONST kBindingDistOutput = 1;    // distance pass: r8ui image written
 
 // Flags in RayCastParams.flags.
 SC_CONST kFlagOrthographic = 1u;
+SC_CONST kFlagColumnRuns = 2u;  // anisotropic: skips also use the octant texel's column run (ColumnRuns in skip_maps.hpp)
 
 // Counter slots in the counters buffer. Sample counts are 64-bit: low word plus a carry word
 // (a frame of 4096x4096 rays can take more than 2^32 samples).

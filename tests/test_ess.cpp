@@ -374,6 +374,27 @@ TEST_F(Ess, AnisotropicColumnRunsFollowTheViewsAxis) {
     }
   }
   EXPECT_EQ(compared, 14) << "a view shows nothing: a weak test";
+  // Orthographic views tilted off the axis by less than kColumnRunMaxSlope: the rays leave the
+  // column sideways, so its one-block width is what keeps these exact.
+  const Vec3 tilts[] = {{0.06, -0.04, 1}, {-0.1, 0.02, -1}, {1, 0.11, -0.07}, {0.03, -1, 0.09}};
+  for (const Vec3& t : tilts) {
+    Camera camera;
+    camera.at = {18, 15, 13};
+    camera.eye = camera.at - t * 60.0;
+    camera.up = std::abs(t.y) > 0.5 ? Vec3{0, 0, 1} : Vec3{0, -1, 0};
+    camera.ortho = true;
+    camera.ortho_height = 40;
+    const ViewRays rays = make_view_rays(camera, {1, 1, 1}, 40, 32);
+    ASSERT_TRUE(column_runs_pay(rays, column_axis(rays)));
+    RenderSettings s = settings(40, 32, 1.5, false);
+    s.ess = EssMode::None;
+    const ImageRGBA none = renderer.render(rays, s);
+    s.ess = EssMode::Anisotropic;
+    const ImageRGBA aniso = renderer.render(rays, s);
+    EXPECT_EQ(std::memcmp(none.pixels.data(), aniso.pixels.data(), none.pixels.size() * sizeof(float)), 0)
+        << "tilt " << t.x << "," << t.y << "," << t.z;
+    EXPECT_GT(max_diff_8bit(none, ImageRGBA(40, 32)), 0);
+  }
 }
 
 TEST_F(Ess, AllEmptyTakesNoSamplesAndAllOccupiedSkipsNothing) {
@@ -535,6 +556,30 @@ TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
 
 // The octants a view's rays may take (the shader's rule: the direction's signs): one for an
 // oblique orthographic view, both signs along an axis the view is parallel to or straddles.
+// The column runs are read where every ray's lateral slope about the axis is at most 1/8.
+TEST(ViewOctants, ColumnRunsPayNearTheAxisOnly) {
+  ViewRays ortho;
+  ortho.ortho = true;
+  ortho.forward = {0, 0, -2};
+  EXPECT_EQ(column_axis(ortho), 2);
+  EXPECT_TRUE(column_runs_pay(ortho, 2));
+  EXPECT_FALSE(column_runs_pay(ortho, 0));  // along x the rays do not move at all
+  ortho.forward = {0.2, 0.1, 1.0};          // slope 0.2
+  EXPECT_FALSE(column_runs_pay(ortho, 2));
+  ortho.forward = {0.1, -0.05, -1.0};
+  EXPECT_TRUE(column_runs_pay(ortho, 2));
+  EXPECT_EQ(column_axis(ortho), 2);
+  ViewRays persp;  // a 30-degree cone about +y: edge rays' slope ~0.27 x sqrt(2)
+  persp.forward = {0, 1, 0};
+  persp.right = {0.268, 0, 0};
+  persp.up = {0, 0, 0.268};
+  EXPECT_EQ(column_axis(persp), 1);
+  EXPECT_FALSE(column_runs_pay(persp, 1));
+  persp.right = {0.05, 0, 0};  // a narrow telephoto view
+  persp.up = {0, 0, 0.05};
+  EXPECT_TRUE(column_runs_pay(persp, 1));
+}
+
 TEST(ViewOctants, CoverEveryRayDirectionsSigns) {
   ViewRays ortho;
   ortho.ortho = true;

@@ -1,8 +1,8 @@
 #include "render/skip_maps.hpp"
 
-#include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -68,7 +68,7 @@ void SkipMaps::reset(const BlockGrid& grid, std::vector<uint32_t> ranges) {
                                               VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
     }
   }
-  octants_stand_in_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8G8_UINT, VkExtent3D{1, 1, 1},
+  octants_stand_in_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, VkExtent3D{1, 1, 1},
                                                    VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
   update_ranges(std::move(ranges));
   // The maps start cleared (0: occupied, distance 0, until the first build). On the host
@@ -93,6 +93,7 @@ void SkipMaps::reset(const BlockGrid& grid, std::vector<uint32_t> ranges) {
 
 void SkipMaps::clear() {
   octants_.reset();
+  columns_.reset();
   octant_staging_.reset();
   octants_built_ = 0;
   octants_stand_in_.reset();
@@ -157,6 +158,19 @@ int column_axis(const ViewRays& rays) {
   return f[2] >= f[0] && f[2] >= f[1] ? 2 : f[1] >= f[0] ? 1 : 0;
 }
 
+bool column_runs_pay(const ViewRays& rays, int axis) {
+  double slope = 0;
+  for (int corner = 0; corner < (rays.ortho ? 1 : 4); ++corner) {
+    const double a = rays.ortho ? 0.0 : (corner & 1 ? 1.0 : -1.0), b = rays.ortho ? 0.0 : (corner & 2 ? 1.0 : -1.0);
+    const Vec3 d = rays.forward + rays.right * a + rays.up * b;
+    const double c[3] = {std::abs(d.x), std::abs(d.y), std::abs(d.z)};
+    if (!(c[axis] > 0)) return false;
+    for (int j = 0; j < 3; ++j)
+      if (j != axis) slope = std::max(slope, c[j] / c[axis]);
+  }
+  return slope <= kColumnRunMaxSlope;
+}
+
 double SkipMaps::build_octants(uint8_t mask, int column_axis) {
   if (!occupancy_) throw Error("internal error: octant maps built before the maps were made");
   const uint32_t limit = context_.properties().limits.maxImageDimension3D;
@@ -170,11 +184,12 @@ double SkipMaps::build_octants(uint8_t mask, int column_axis) {
   std::vector<uint8_t> device_occupancy;
   if (!host_) device_occupancy = read_occupancy();
   const std::vector<uint8_t>& occupancy = host_ ? host_occupancy_ : device_occupancy;
-  // One two-byte texel per map sample: the octant's D and the column run along column_axis (an
-  // RG32_UINT texel with the 8 octants side by side made each read 8 bytes, and B = 1 slower
-  // than Chebyshev skipping).
-  if (!octants_)
-    octants_ = make_host_map_image(context_, VK_FORMAT_R8G8_UINT, VkExtent3D{grid_.map[0], grid_.map[1], 8 * grid_.map[2]});
+  // One byte read per map sample, as the Chebyshev map's (an RG32_UINT texel with the 8 side by
+  // side made each read 8 bytes, and B = 1 slower than Chebyshev skipping); the column runs in
+  // their own image, read only where they pay.
+  const VkExtent3D stacked{grid_.map[0], grid_.map[1], 8 * grid_.map[2]};
+  if (!octants_) octants_ = make_host_map_image(context_, VK_FORMAT_R8_UINT, stacked);
+  if (!columns_) columns_ = make_host_map_image(context_, VK_FORMAT_R8_UINT, stacked);
   const size_t n = grid_.block_count();
   std::vector<int> missing;
   for (int o = 0; o < 8; ++o)
@@ -190,13 +205,9 @@ double SkipMaps::build_octants(uint8_t mask, int column_axis) {
     assign_huge(runs, n, uint8_t(0));
     octant_distance_map(occupancy, grid_.map, missing[k], map.data());
     octant_column_runs(occupancy, grid_.map, missing[k], column_axis, runs.data());
-    uint8_t* texels = static_cast<uint8_t*>(octant_staging_->mapped()) + k * 2 * n;
-    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, size_t(1) << 16), [&](const tbb::blocked_range<size_t>& r) {
-      for (size_t i = r.begin(); i < r.end(); ++i) {
-        texels[2 * i] = map[i];
-        texels[2 * i + 1] = runs[i];
-      }
-    });
+    uint8_t* staged = static_cast<uint8_t*>(octant_staging_->mapped()) + k * 2 * n;  // D, then R
+    std::memcpy(staged, map.data(), n);
+    std::memcpy(staged + n, runs.data(), n);
   });
   if (!missing.empty()) {
     context_.submit_and_wait([&](VkCommandBuffer cmd) {
@@ -208,6 +219,8 @@ double SkipMaps::build_octants(uint8_t mask, int column_axis) {
         region.imageOffset = {0, 0, int32_t(uint32_t(missing[k]) * grid_.map[2])};
         region.imageExtent = {grid_.map[0], grid_.map[1], grid_.map[2]};
         vkCmdCopyBufferToImage(cmd, octant_staging_->handle(), octants_->handle(), VK_IMAGE_LAYOUT_GENERAL, 1, &region);
+        region.bufferOffset += n;
+        vkCmdCopyBufferToImage(cmd, octant_staging_->handle(), columns_->handle(), VK_IMAGE_LAYOUT_GENERAL, 1, &region);
       }
       compute_barrier(cmd);
     });

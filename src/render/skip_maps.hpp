@@ -36,6 +36,14 @@ uint8_t view_octants(const ViewRays& rays);
 // The axis of a view's column runs: its forward direction's largest component (texel space).
 // Any axis keeps skipping exact; the view's own makes the runs long for rays near it.
 int column_axis(const ViewRays& rays);
+// Whether a view's skips should also try the column runs along `axis` (RayCastParams flag
+// kFlagColumnRuns; either way skipping is exact): where every ray's lateral slope (blocks across
+// per block along the axis) is at most 1/8. The column is one block across, so a ray of slope s
+// leaves it within 1/s blocks, and where that is short the octant's cube does as well and the
+// second estimate only costs: measured on bench_peers' perspective views (slopes up to ~0.4)
+// 0.92-1.0x with the runs, on Table 1's axis views 1.06-1.35x.
+constexpr double kColumnRunMaxSlope = 1.0 / 8.0;
+bool column_runs_pay(const ViewRays& rays, int axis);
 
 class SkipMaps {
  public:
@@ -57,20 +65,21 @@ class SkipMaps {
   MapBuildTimes build(const std::vector<uint32_t>& prefix);
 
   // Anisotropic skipping: the octant maps (core/distance_map.hpp, built on the host from the
-  // occupancy map, with their column runs two bytes per block each), stacked along z in one
-  // R8G8_UINT image (octant o in planes o d_z ..). Only the octants in `mask` (bit o: octant o;
+  // occupancy map, one byte per block each), stacked along z in one R8_UINT image (octant o in
+  // planes o d_z ..), and their column runs along one axis likewise in a second. Only the octants in `mask` (bit o: octant o;
   // view_octants gives a view's) are built, when a frame asks for them and the maps changed
   // since (build() only marks them stale, so frames of other modes never pay for them): a
   // view's rays mostly share one or two octants, so the staging buffer holds 2-4 bytes per
   // block rather than 16, and on lavapipe the image's untouched planes take no memory.
   // octants() is a 1x1x1 stand-in until the first.
-  // Each texel is (D, R): the octant's distance and its column run along `column_axis`
-  // (core/distance_map.hpp octant_column_runs); a view on another axis rebuilds the planes.
+  // With each octant's D its column runs along `column_axis` (core/distance_map.hpp
+  // octant_column_runs); a view on another axis rebuilds the planes.
   bool octants_ready(uint8_t mask, int column_axis) const {
     return octants_ != nullptr && column_axis == column_axis_ && (octants_built_ & mask) == mask;
   }
   double build_octants(uint8_t mask, int column_axis);  // ms
   const gpu::Image& octants() const { return octants_ ? *octants_ : *octants_stand_in_; }
+  const gpu::Image& columns() const { return columns_ ? *columns_ : *octants_stand_in_; }
   int octant_column_axis() const { return column_axis_ < 0 ? 2 : column_axis_; }  // 2 until the first build
 
   const gpu::Image& occupancy() const { return *occupancy_; }
@@ -88,7 +97,7 @@ class SkipMaps {
   bool host_;
   BlockGrid grid_{};
   gpu::ComputePipeline occupancy_pass_, distance_pass_;  // one distance pipeline, three dispatches
-  std::unique_ptr<gpu::Image> occupancy_, distance_, octants_, octants_stand_in_;
+  std::unique_ptr<gpu::Image> occupancy_, distance_, octants_, columns_, octants_stand_in_;
   uint8_t octants_built_ = 0;                   // bit o: octant o's plane holds the current maps
   int column_axis_ = -1;                        // the axis of the planes' column runs
   std::unique_ptr<gpu::Buffer> octant_staging_;

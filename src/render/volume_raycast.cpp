@@ -48,6 +48,7 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOctantMap (R8_UINT, the 8 maps stacked along z)
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingCellMap (RGBA32_UINT, 125 cell bits per block)
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingColumnMap (R8_UINT, stacked as the octant map)
 };
 // The Morton order of raycast.comp's main() decodes three bits per axis.
 static_assert(shader::kRayCastLocalSizeX == 8 && shader::kRayCastLocalSizeY == 8);
@@ -57,7 +58,8 @@ static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingOutput == 2 && shader::kBindingCounters == 3 &&
               shader::kBindingSkipMap == 4 && shader::kBindingVolume1 == 5 &&
               shader::kBindingVolumeSampled == 16 && shader::kBindingOctantMap == 24 &&
-              shader::kBindingCellMap == 25 && std::size(kRaycastBindings) == shader::kBindingCellMap + 1);
+              shader::kBindingCellMap == 25 && shader::kBindingColumnMap == 26 &&
+              std::size(kRaycastBindings) == shader::kBindingColumnMap + 1);
 
 shader::vec4 v4(Vec3 v, double w = 0.0) { return {float(v.x), float(v.y), float(v.z), float(w)}; }
 shader::vec3 v3(Vec3 v) { return {float(v.x), float(v.y), float(v.z)}; }
@@ -143,6 +145,7 @@ gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess, Filter filter) const
   // binding is unused but still valid.
   const gpu::Image& map = ess == EssMode::Block ? maps_->occupancy() : maps_->distance();
   p.storage_image(shader::kBindingOctantMap, maps_->octants().view());
+  p.storage_image(shader::kBindingColumnMap, maps_->columns().view());
   p.storage_image(shader::kBindingCellMap, cells_->image().view());
   p.storage_image(shader::kBindingSkipMap, map.view());
   p.storage_image(shader::kBindingOutput, output_->view());
@@ -255,6 +258,7 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
   shader::RayCastParams p = make_raycast_params(info_, rays, mapping_, s, grid_.block);
   p.slab_depth = sparse() ? split_.slab_depth : 0u;
   p.column_axis = uint32_t(maps_->octant_column_axis());  // the axis the octant planes' runs were built along
+  if (s.ess == EssMode::Anisotropic && column_runs_pay(rays, maps_->octant_column_axis())) p.flags |= shader::kFlagColumnRuns;
   if (s.effects.any()) *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping_, s.effects);
   if (s.effects.transfer_2d) {
     const std::vector<float> lut2d = build_transfer_2d_lut(s.effects, mapping_, shader::kLutSize);
