@@ -20,6 +20,7 @@ layout(constant_id = kSpecFilter) const uint kFilter = kFilterExact;
 layout(constant_id = kSpecAnisotropic) const bool kAnisotropic = false;
 layout(constant_id = kSpecCellMap) const bool kCellMap = false;
 layout(constant_id = kSpecCellMargin) const float kCellMargin = 0.0;
+layout(constant_id = kSpecColumnRuns) const bool kColumnRuns = false;
 #ifndef SPARSECAST_NO_EFFECTS
 layout(constant_id = kSpecShading) const bool kShading = false;
 layout(constant_id = kSpecGradientOpacity) const bool kGradientOpacity = false;
@@ -134,7 +135,7 @@ void main() {
             if (subgroupElect()) ++mapSteps;  // one lane per subgroup step counts it
           }
           if (distance > 0u) {
-            const uint skip = kAnisotropic && (params.flags & kFlagColumnRuns) != 0u
+            const uint skip = kAnisotropic && kColumnRuns
                 ? anisotropicSkip(seg, i, u * params.inv_block_size, stepInBlocks, inverseStep, distance,
                                   imageLoad(columnMap, cell + octantOffset).r, columnMask, margin)
                 : chebyshevSkip(seg, i, u * params.inv_block_size, stepInBlocks, inverseStep, distance, margin);

@@ -59,7 +59,7 @@ SC_CONST kBindingOctantMap = 24;
 // Cell skipping (kSpecCellMap): per 4^3 block the 125 bits of the trilinear cells its samples fall
 // in, set where the table has opacity in the cell's value range (core/cell_map.hpp), RGBA32_UINT.
 SC_CONST kBindingCellMap = 25;
-// Anisotropic skipping's column runs (kFlagColumnRuns): per block and octant the empty blocks
+// Anisotropic skipping's column runs (kSpecColumnRuns): per block and octant the empty blocks
 // ahead along RayCastParams::column_axis, R8_UINT stacked as the octant map. A second image rather
 // than a second channel: an RG8 texel made every anisotropic skip slower, runs used or not.
 SC_CONST kBindingColumnMap = 26;
@@ -81,6 +81,7 @@ SC_CONST kSpecFilter = 9;              // uint: kFilterExact or kFilterLinear (c
 SC_CONST kSpecAnisotropic = 10;        // bool: skipping reads the octant map (kBindingOctantMap)
 SC_CONST kSpecCellMap = 11;            // bool: samples in transparent cells are stepped over (kBindingCellMap)
 SC_CONST kSpecCellMargin = 12;         // float: the linear filter's cell margin, device part (raycast_common.glsl cellVisible)
+SC_CONST kSpecColumnRuns = 13;         // bool: anisotropic skips also read the column map (column_runs_pay in skip_maps.hpp)
 SC_CONST kFilterExact = 0;
 SC_CONST kFilterLinear = 1;
 
@@ -109,7 +110,7 @@ SC_CONST kBindingDistOutput = 1;    // distance pass: r8ui image written
 
 // Flags in RayCastParams.flags.
 SC_CONST kFlagOrthographic = 1u;
-SC_CONST kFlagColumnRuns = 2u;  // anisotropic: skips also use the octant texel's column run (ColumnRuns in skip_maps.hpp)
+
 
 // Counter slots in the counters buffer. Sample counts are 64-bit: low word plus a carry word
 // (a frame of 4096x4096 rays can take more than 2^32 samples).

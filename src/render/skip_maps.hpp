@@ -37,7 +37,7 @@ uint8_t view_octants(const ViewRays& rays);
 // Any axis keeps skipping exact; the view's own makes the runs long for rays near it.
 int column_axis(const ViewRays& rays);
 // Whether a view's skips should also try the column runs along `axis` (RayCastParams flag
-// kFlagColumnRuns; either way skipping is exact): where every ray's lateral slope (blocks across
+// kSpecColumnRuns; either way skipping is exact): where every ray's lateral slope (blocks across
 // per block along the axis) is at most 1/8. The column is one block across, so a ray of slope s
 // leaves it within 1/s blocks, and where that is short the octant's cube does as well and the
 // second estimate only costs: measured on bench_peers' perspective views (slopes up to ~0.4)

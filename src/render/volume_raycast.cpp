@@ -158,7 +158,8 @@ VolumeRenderer::PipelineKey VolumeRenderer::pipeline_key(bool count_samples, con
                                                          bool multires) const {
   const Effects& e = s.effects;
   return {count_samples, s.early_ray_termination, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
-          without_effect_code_, images, multires, s.filter, uses_cells(s, multires)};
+          without_effect_code_, images, multires, s.filter, uses_cells(s, multires),
+          s.ess == EssMode::Anisotropic && column_runs_};
 }
 
 std::unique_ptr<gpu::ComputePipeline> VolumeRenderer::make_pipeline(bool count_samples, const RenderSettings& s,
@@ -177,7 +178,8 @@ std::unique_ptr<gpu::ComputePipeline> VolumeRenderer::make_pipeline(bool count_s
       {shader::kSpecFilter, s.filter == Filter::Linear ? shader::kFilterLinear : shader::kFilterExact},
       {shader::kSpecAnisotropic, s.ess == EssMode::Anisotropic ? 1u : 0u},
       {shader::kSpecCellMap, uses_cells(s, multires) ? 1u : 0u},
-      {shader::kSpecCellMargin, std::bit_cast<uint32_t>(cell_margin_)}};
+      {shader::kSpecCellMargin, std::bit_cast<uint32_t>(cell_margin_)},
+      {shader::kSpecColumnRuns, s.ess == EssMode::Anisotropic && column_runs_ ? 1u : 0u}};
   // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
   const std::span<const uint32_t> spirv = without_effect_code_ ? words(raycast_noeffects_spv) : words(raycast_spv);
   return std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,
@@ -233,6 +235,9 @@ void VolumeRenderer::ensure_output(unsigned width, unsigned height) {
 void VolumeRenderer::prepare_skipping(const ViewRays& rays, const RenderSettings& s) {
   const uint8_t octants = view_octants(rays);
   const int axis = column_axis(rays);
+  // The view picks the variant (kSpecColumnRuns): a branch on a push constant instead left the
+  // perspective views 2-3 % slower with the runs unread.
+  column_runs_ = column_runs_pay(rays, axis);
   if (s.ess == EssMode::Anisotropic && maps_->ready() && !maps_->octants_ready(octants, axis)) {
     vkDeviceWaitIdle(context_.device());
     octant_ms_ = maps_->build_octants(octants, axis);
@@ -258,7 +263,6 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
   shader::RayCastParams p = make_raycast_params(info_, rays, mapping_, s, grid_.block);
   p.slab_depth = sparse() ? split_.slab_depth : 0u;
   p.column_axis = uint32_t(maps_->octant_column_axis());  // the axis the octant planes' runs were built along
-  if (s.ess == EssMode::Anisotropic && column_runs_pay(rays, maps_->octant_column_axis())) p.flags |= shader::kFlagColumnRuns;
   if (s.effects.any()) *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping_, s.effects);
   if (s.effects.transfer_2d) {
     const std::vector<float> lut2d = build_transfer_2d_lut(s.effects, mapping_, shader::kLutSize);

@@ -220,7 +220,7 @@ class VolumeRenderer {
   void upload_lut(const std::vector<float>& lut);
   // count samples, ERT, ESS, shading, gradient opacity, jitter, 2D transfer function, build
   // without effect code, images, multires, filter, cell skipping
-  using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool, bool, uint32_t, bool, Filter, bool>;
+  using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool, bool, uint32_t, bool, Filter, bool, bool>;
   const gpu::ComputePipeline& raycast_pipeline(bool count_samples, const RenderSettings& s);
   PipelineKey pipeline_key(bool count_samples, const RenderSettings& s, uint32_t images, bool multires) const;
   std::unique_ptr<gpu::ComputePipeline> make_pipeline(bool count_samples, const RenderSettings& s, uint32_t images,
@@ -228,6 +228,7 @@ class VolumeRenderer {
   void join_prepared();
   std::thread preparing_;
   PipelineKey prepared_key_{};
+  bool column_runs_ = false;  // the last prepared view's column_runs_pay (prepare_skipping)
   std::unique_ptr<gpu::ComputePipeline> prepared_;
   // The ray caster's resources for one dispatch (what is uploaded now), given at record time.
   gpu::Bindings raycast_bindings(EssMode ess, Filter filter) const;
