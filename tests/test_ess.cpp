@@ -357,20 +357,23 @@ TEST_F(Ess, AnisotropicColumnRunsFollowTheViewsAxis) {
   renderer.upload_volume(v, mapping, 2);
   const char* axes[] = {"+x", "+z", "-y", "-x", "+y", "-z", "+x"};
   int compared = 0;
+  // Renders `rays` without skipping and anisotropic, expects the same bits; whether it shows anything.
+  const auto anisotropic_equals_none = [&](const ViewRays& rays, const std::string& label) {
+    RenderSettings s = settings(40, 32, 1.5, false);
+    s.ess = EssMode::None;
+    const ImageRGBA none = renderer.render(rays, s);
+    s.ess = EssMode::Anisotropic;
+    const ImageRGBA aniso = renderer.render(rays, s);
+    EXPECT_EQ(std::memcmp(none.pixels.data(), aniso.pixels.data(), none.pixels.size() * sizeof(float)), 0) << label;
+    return max_diff_8bit(none, ImageRGBA(40, 32)) > 0;
+  };
   for (const double lo : {120.0, 60.0}) {
     TransferFunction tf;
     tf.points = {{lo, {1, 1, 1, 0}}, {255, {1, 0.5, 0.2, 0.8}}};
     renderer.set_lut(build_lut(tf, mapping, shader::kLutSize));
     for (const char* axis : axes) {
       const ViewRays rays = make_view_rays(axis_view(axis, {36, 30, 26}, 40, 32), {1, 1, 1}, 40, 32);
-      RenderSettings s = settings(40, 32, 1.5, false);
-      s.ess = EssMode::None;
-      const ImageRGBA none = renderer.render(rays, s);
-      s.ess = EssMode::Anisotropic;
-      const ImageRGBA aniso = renderer.render(rays, s);
-      EXPECT_EQ(std::memcmp(none.pixels.data(), aniso.pixels.data(), none.pixels.size() * sizeof(float)), 0)
-          << axis << " table from " << lo;
-      compared += max_diff_8bit(none, ImageRGBA(40, 32)) > 0;
+      compared += anisotropic_equals_none(rays, std::string(axis) + " table from " + std::to_string(lo));
     }
   }
   EXPECT_EQ(compared, 14) << "a view shows nothing: a weak test";
@@ -386,14 +389,8 @@ TEST_F(Ess, AnisotropicColumnRunsFollowTheViewsAxis) {
     camera.ortho_height = 40;
     const ViewRays rays = make_view_rays(camera, {1, 1, 1}, 40, 32);
     ASSERT_TRUE(column_runs_pay(rays, column_axis(rays)));
-    RenderSettings s = settings(40, 32, 1.5, false);
-    s.ess = EssMode::None;
-    const ImageRGBA none = renderer.render(rays, s);
-    s.ess = EssMode::Anisotropic;
-    const ImageRGBA aniso = renderer.render(rays, s);
-    EXPECT_EQ(std::memcmp(none.pixels.data(), aniso.pixels.data(), none.pixels.size() * sizeof(float)), 0)
-        << "tilt " << t.x << "," << t.y << "," << t.z;
-    EXPECT_GT(max_diff_8bit(none, ImageRGBA(40, 32)), 0);
+    const std::string tilt = "tilt " + std::to_string(t.x) + "," + std::to_string(t.y) + "," + std::to_string(t.z);
+    EXPECT_TRUE(anisotropic_equals_none(rays, tilt)) << tilt << " shows nothing";
   }
 }
 

@@ -128,12 +128,21 @@ MapBuildTimes SkipMaps::build(const std::vector<uint32_t>& prefix) {
   return host_ ? build_on_host(prefix) : build_on_device(prefix);
 }
 
+namespace {
+// Direction of the ray through image corner `corner` (bits: +right, +up); an orthographic view's
+// rays all take `forward`. The direction's components are linear in the pixel's normalised
+// coordinates, so their extremes over the image are at these corners.
+Vec3 corner_direction(const ViewRays& rays, int corner) {
+  if (rays.ortho) return rays.forward;
+  return rays.forward + rays.right * (corner & 1 ? 1.0 : -1.0) + rays.up * (corner & 2 ? 1.0 : -1.0);
+}
+}  // namespace
+
 uint8_t view_octants(const ViewRays& rays) {
   bool negative[3] = {false, false, false}, positive[3] = {false, false, false};
   const double scale = 1e-6 * (length(rays.forward) + (rays.ortho ? 0.0 : length(rays.right) + length(rays.up)));
   for (int corner = 0; corner < 4; ++corner) {
-    const double a = rays.ortho ? 0.0 : (corner & 1 ? 1.0 : -1.0), b = rays.ortho ? 0.0 : (corner & 2 ? 1.0 : -1.0);
-    const Vec3 d = rays.forward + rays.right * a + rays.up * b;
+    const Vec3 d = corner_direction(rays, corner);
     const double c[3] = {d.x, d.y, d.z};
     for (int j = 0; j < 3; ++j) {
       // An orthographic view's zero component stays +-0 in the shader (the float of 0, times
@@ -160,9 +169,8 @@ int column_axis(const ViewRays& rays) {
 
 bool column_runs_pay(const ViewRays& rays, int axis) {
   double slope = 0;
-  for (int corner = 0; corner < (rays.ortho ? 1 : 4); ++corner) {
-    const double a = rays.ortho ? 0.0 : (corner & 1 ? 1.0 : -1.0), b = rays.ortho ? 0.0 : (corner & 2 ? 1.0 : -1.0);
-    const Vec3 d = rays.forward + rays.right * a + rays.up * b;
+  for (int corner = 0; corner < 4; ++corner) {
+    const Vec3 d = corner_direction(rays, corner);
     const double c[3] = {std::abs(d.x), std::abs(d.y), std::abs(d.z)};
     if (!(c[axis] > 0)) return false;
     for (int j = 0; j < 3; ++j)
@@ -200,14 +208,14 @@ double SkipMaps::build_octants(uint8_t mask, int column_axis) {
   if (!missing.empty() && (!octant_staging_ || octant_staging_->size() < missing.size() * 2 * n))
     octant_staging_ = std::make_unique<gpu::Buffer>(context_, missing.size() * 2 * n, VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
   tbb::parallel_for(size_t(0), missing.size(), [&](size_t k) {
-    std::vector<uint8_t> map, runs;
+    std::vector<uint8_t> map;
     assign_huge(map, n, uint8_t(0));
-    assign_huge(runs, n, uint8_t(0));
     octant_distance_map(occupancy, grid_.map, missing[k], map.data());
-    octant_column_runs(occupancy, grid_.map, missing[k], column_axis, runs.data());
     uint8_t* staged = static_cast<uint8_t*>(octant_staging_->mapped()) + k * 2 * n;  // D, then R
     std::memcpy(staged, map.data(), n);
-    std::memcpy(staged + n, runs.data(), n);
+    // The runs are written once each, straight into the kept staging (the sweep above works in
+    // place over many passes, hence its huge-page array).
+    octant_column_runs(occupancy, grid_.map, missing[k], column_axis, staged + n);
   });
   if (!missing.empty()) {
     context_.submit_and_wait([&](VkCommandBuffer cmd) {
