@@ -120,12 +120,18 @@ file(GLOB STREAM_SOURCES CONFIGURE_DEPENDS src/stream/*.cpp)
 add_library(sparsecast_stream STATIC ${STREAM_SOURCES})
 target_link_libraries(sparsecast_stream PUBLIC sparsecast_render)
 
+# The scene layer: the typed scene description, its CLI and JSON forms, loading, the device's
+# choices and the renderer every command and the viewer draw through.
+file(GLOB SCENE_SOURCES CONFIGURE_DEPENDS src/scene/*.cpp)
+add_library(sparsecast_scene STATIC ${SCENE_SOURCES})
+target_link_libraries(sparsecast_scene PUBLIC sparsecast_stream CLI11::CLI11)
+
 file(GLOB APP_SOURCES CONFIGURE_DEPENDS src/app/*.cpp)
 list(REMOVE_ITEM APP_SOURCES ${CMAKE_SOURCE_DIR}/src/app/main.cpp)
 # The commands as a library, so that the scene-file fuzzer links the real scene parser.
 add_library(sparsecast_app STATIC ${APP_SOURCES})
 # The sweep measures error against the CPU oracle, so the app links the reference room.
-target_link_libraries(sparsecast_app PUBLIC sparsecast_stream sparsecast_convert sparsecast_reference CLI11::CLI11)
+target_link_libraries(sparsecast_app PUBLIC sparsecast_scene sparsecast_convert sparsecast_reference CLI11::CLI11)
 # The viewer (`sparsecast view`): GLFW for the window, Dear ImGui for the panel, with ImGui's GLFW
 # and Vulkan backends compiled from the sources Debian's libimgui-dev ships.
 pkg_check_modules(GLFW IMPORTED_TARGET glfw3)
@@ -137,7 +143,8 @@ if(GLFW_FOUND AND IMGUI_FOUND AND X11_FOUND AND EXISTS ${IMGUI_BACKENDS}/imgui_i
   add_library(sparsecast_view STATIC ${VIEW_SOURCES} ${IMGUI_BACKENDS}/imgui_impl_glfw.cpp
                                      ${IMGUI_BACKENDS}/imgui_impl_vulkan.cpp)
   target_include_directories(sparsecast_view PRIVATE /usr/include/imgui/backends)
-  target_link_libraries(sparsecast_view PUBLIC sparsecast_app PkgConfig::GLFW PkgConfig::IMGUI X11::X11)
+  # Above the scene layer only; the view command registers itself in app's command table.
+  target_link_libraries(sparsecast_view PUBLIC sparsecast_scene sparsecast_app PkgConfig::GLFW PkgConfig::IMGUI X11::X11)
   # ImGui's backends are not ours to warn about.
   set_source_files_properties(${IMGUI_BACKENDS}/imgui_impl_glfw.cpp ${IMGUI_BACKENDS}/imgui_impl_vulkan.cpp
                               PROPERTIES COMPILE_OPTIONS "-w")
@@ -150,8 +157,8 @@ endif()
 add_executable(sparsecast src/app/main.cpp)
 target_link_libraries(sparsecast PRIVATE sparsecast_app)
 if(SPARSECAST_HAVE_VIEWER)
-  target_link_libraries(sparsecast PRIVATE sparsecast_view)
-  target_compile_definitions(sparsecast PRIVATE SPARSECAST_HAVE_VIEWER)
+  # Whole: its command registers itself through a static object that nothing else refers to.
+  target_link_libraries(sparsecast PRIVATE "$<LINK_LIBRARY:WHOLE_ARCHIVE,sparsecast_view>")
 endif()
 
 if(SPARSECAST_FUZZ)

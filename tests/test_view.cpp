@@ -7,8 +7,9 @@
 #include <filesystem>
 #include <fstream>
 
-#include "app/render_setup.hpp"
-#include "app/scene_file.hpp"
+#include "app/report.hpp"
+#include "scene/scene.hpp"
+#include "scene/scene_desc.hpp"
 #include "core/error.hpp"
 #include "shared_types.h"
 #include "view/orbit.hpp"
@@ -179,13 +180,13 @@ TEST(SceneJson, ASavedSceneLoadsBackIntoTheSameScene) {
     std::ofstream out(raw, std::ios::binary);
     for (int i = 0; i < 16 * 12 * 8; ++i) out.put(char(i * 7 % 251));
   }
-  app::SceneOptions o;
-  o.input = raw.string();
-  o.tf = "ramp:30:200";
-  o.shading = "on";
-  o.size = "320x200";
-  o.ess = "block";
-  app::Scene s = app::load_scene(o, {});
+  SceneDesc o;
+  o.volume.path = raw.string();
+  o.tf = TransferFunction::parse_option("ramp:30:200");
+  o.effect_overrides.shading = true;
+  o.width = 320, o.height = 200;
+  o.quality.ess = AutoOr<EssMode>{EssMode::Block};
+  Scene s = load_scene(o, {});
   // What the viewer changes: the camera (not a round number), the table, the image size.
   s.camera.eye = {1.0 / 3.0, -40.123456789, 17.25};
   s.camera.up = {0.1, 0.2, 0.9746794344808963};
@@ -196,10 +197,8 @@ TEST(SceneJson, ASavedSceneLoadsBackIntoTheSameScene) {
   s.settings.width = 333, s.settings.height = 222;
   s.settings.sampling = 1.37;
   const std::string path = (d / "saved.json").string();
-  app::write_text_file(path, app::scene_json(s).dump(2));
-  app::SceneOptions back;
-  back.scene = path;
-  const app::Scene t = app::load_scene(back, {});
+  app::write_text_file(path, to_json(describe(s, s.settings)).dump(2));
+  const Scene t = load_scene(read_scene_file(path), {});
   EXPECT_EQ(t.input, fs::absolute(raw).lexically_normal().string());
   EXPECT_EQ(t.lo, s.lo);
   EXPECT_EQ(t.hi, s.hi);

@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <vector>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -11,16 +12,6 @@
 #include "core/error.hpp"
 
 namespace sparsecast::app {
-namespace {
-
-bool parse_double(const std::string& text, double& out) {
-  if (text.empty()) return false;
-  char* end = nullptr;
-  out = std::strtod(text.c_str(), &end);
-  return end == text.c_str() + text.size() && std::isfinite(out);
-}
-
-}  // namespace
 
 double ms_since_process_start() {
   std::FILE* f = std::fopen("/proc/self/stat", "r");
@@ -43,41 +34,23 @@ double ms_since_process_start() {
   return (double(now.tv_sec) + 1e-9 * double(now.tv_nsec) - double(start_ticks) / ticks) * 1e3;
 }
 
-Vec3 parse_vec3(const std::string& text, const char* option) {
-  Vec3 v;
-  size_t start = 0;
-  for (int i = 0; i < 3; ++i) {
-    const size_t comma = text.find(',', start);
-    const bool last = i == 2;
-    if (last != (comma == std::string::npos) || !parse_double(text.substr(start, comma - start), v[i]))
-      throw Error(std::string(option) + " needs three finite numbers X,Y,Z, got '" + text + "'");
-    start = comma + 1;
-  }
-  return v;
+namespace {
+std::vector<void (*)(CLI::App&)>& registered_commands() {
+  static std::vector<void (*)(CLI::App&)> commands;  // built before main, read in main
+  return commands;
 }
+}  // namespace
 
-void parse_image_size(const std::string& text, unsigned& width, unsigned& height) {
-  const size_t x = text.find_first_of("xX");
-  const auto bad = [&] {
-    return Error("--size needs WxH with 1 <= W, H <= 16384, got '" + text + "'");
-  };
-  if (x == std::string::npos) throw bad();
-  double w, h;
-  if (!parse_double(text.substr(0, x), w) || !parse_double(text.substr(x + 1), h)) throw bad();
-  if (w != std::floor(w) || h != std::floor(h) || w < 1 || h < 1 || w > 16384 || h > 16384)
-    throw bad();
-  width = unsigned(w);
-  height = unsigned(h);
-}
+CommandRegistration::CommandRegistration(void (*add)(CLI::App&)) { registered_commands().push_back(add); }
 
-void parse_range(const std::string& text, double& lo, double& hi) {
-  const size_t colon = text.find(':');
-  if (colon == std::string::npos || !parse_double(text.substr(0, colon), lo) ||
-      !parse_double(text.substr(colon + 1), hi) || !(lo < hi))
-    throw Error("--range needs LO:HI with finite LO < HI, got '" + text + "'");
-  // The table's scale is 1 / (HI - LO): a span that overflows (-1e308:1e308) would map every
-  // value to entry 0.
-  if (!std::isfinite(hi - lo)) throw Error("--range LO:HI spans more than the largest double, got '" + text + "'");
+void add_commands(CLI::App& app) {
+  add_render_command(app);
+  add_synth_command(app);
+  add_bench_command(app);
+  add_stream_command(app);
+  add_convert_commands(app);
+  add_sweep_command(app);
+  for (auto add : registered_commands()) add(app);
 }
 
 }  // namespace sparsecast::app

@@ -2,20 +2,21 @@
 #include <CLI/CLI.hpp>
 #include <string>
 
-#include "core/vec.hpp"
 
 namespace sparsecast::app {
-
-// "X,Y,Z" -> finite vector; throws Error naming the option.
-Vec3 parse_vec3(const std::string& text, const char* option);
-// "WxH" -> image size within [1, 16384]; throws Error.
-void parse_image_size(const std::string& text, unsigned& width, unsigned& height);
-// "LO:HI" -> finite LO < HI; throws Error.
-void parse_range(const std::string& text, double& lo, double& hi);
 
 // Milliseconds since the process started (the kernel's start time in /proc/self/stat against
 // CLOCK_BOOTTIME, so exec and dynamic loading count; 10 ms resolution); -1 if unknown.
 double ms_since_process_start();
+
+// Every command: app's own, then those registered by rooms above app (the viewer), so that
+// main.cpp includes nothing above app.
+void add_commands(CLI::App& app);
+// A room above app registers its command with a static CommandRegistration (its library is
+// linked whole, so the object is kept).
+struct CommandRegistration {
+  explicit CommandRegistration(void (*add)(CLI::App&));
+};
 
 void add_render_command(CLI::App& app);
 void add_synth_command(CLI::App& app);

@@ -6,8 +6,9 @@
 #include <nlohmann/json.hpp>
 
 #include "app/cli_common.hpp"
-#include "app/render_setup.hpp"
-#include "app/scene_file.hpp"
+#include "app/report.hpp"
+#include "scene/scene_options.hpp"
+#include "scene/scene_renderer.hpp"
 #include "core/error.hpp"
 #include "render/volume_renderer.hpp"
 
@@ -15,19 +16,20 @@ namespace sparsecast::app {
 namespace {
 
 struct BenchOptions {
-  SceneOptions scene;
+  SceneArgs scene;
   std::string json, label;
   unsigned frames = 5;
 };
 
 void run_bench(const BenchOptions& o) {
-  SceneOptions scene_options = merge_scene_file(o.scene);  // then bench's own defaults below
-  scene_options.scene.clear();
-  if (scene_options.view.empty() && scene_options.eye.empty()) scene_options.view = "+z";
+  SceneDesc defaults;  // bench's own: the paper's Table 1 looks along z
+  defaults.camera.view = "+z";
+  defaults.width = defaults.height = 1200;  // the paper's viewport
+  SceneDesc desc = o.scene.desc(defaults);
   // bench compares --ess none with skipping, and none reads every voxel: dense residency.
-  if (scene_options.residency == "auto") scene_options.residency = "dense";
-  if (scene_options.residency == "sparse") throw Error("bench times --ess none too, which needs --residency dense");
-  Scene scene = load_scene(scene_options, {o.json});
+  if (desc.residency.mode == ResidencyMode::Sparse) throw Error("bench times --ess none too, which needs --residency dense");
+  desc.residency.mode = ResidencyMode::Dense;
+  Scene scene = load_scene(desc, {o.json});
   if (o.frames == 0) throw Error("--frames must be at least 1");
   SceneRenderer gpu(scene);
   gpu::Context& context = gpu.context;
@@ -41,21 +43,21 @@ void run_bench(const BenchOptions& o) {
       {"device", context.device_name()},
       {"volume", scene.input},
       {"dims", scene.info.dims},
-      {"width", scene.settings.width},
-      {"height", scene.settings.height},
+      {"width", gpu.settings.width},
+      {"height", gpu.settings.height},
       {"block", gpu.block},
       {"frames", o.frames},
       {"occupied_voxel_fraction", occupied_voxels},
       {"occupied_block_fraction", occupied_blocks},
       {"distance_map_ms", maps.distance_ms},
       {"occupancy_map_ms", maps.occupancy_ms},
-      {"filter", filter_name(scene.settings.filter)},
+      {"filter", filter_name(gpu.settings.filter)},
       {"runs", nlohmann::json::array()},
   };
   // The skipping variants without cell skipping, then Chebyshev with it ("cells", where the
   // volume has a cell map: dense, integer, B = 4, and --cells auto on a CPU device or on;
   // measured on every table, also where auto would not take it).
-  const bool cells = scene.settings.cells != CellSkipping::Off && renderer.cell_skipping_available();
+  const bool cells = gpu.settings.cells != CellSkipping::Off && renderer.cell_skipping_available();
   struct Variant {
     const char* name;
     EssMode mode;
@@ -70,7 +72,7 @@ void run_bench(const BenchOptions& o) {
   std::printf("%-28s %5s %9s %9s %11s %13s %15s %15s %15s %9s %9s\n", "volume", "ERT", "occ vox%", "occ blk%",
               "none ms", "block ms (x)", "cheb ms (x)", "aniso ms (x)", "cells ms (x)", "spr none", "spr cheb");
   for (bool ert : {false, true}) {
-    RenderSettings s = scene.settings;
+    RenderSettings s = gpu.settings;
     s.early_ray_termination = ert;
     double baseline_ms = 0;
     ImageRGBA baseline;
@@ -133,8 +135,7 @@ void add_bench_command(CLI::App& app) {
   auto o = std::make_shared<BenchOptions>();
   CLI::App* cmd = app.add_subcommand(
       "bench", "Time every skipping mode (ERT off and on) on one volume: a Table-1-style row");
-  o->scene.size = "1200x1200";  // the paper's viewport
-  add_scene_options(*cmd, o->scene);
+  add_scene_options(*cmd, o->scene, "1200x1200");
   cmd->add_option("--frames", o->frames, "Timed frames per mode")->capture_default_str();
   cmd->add_option("--json", o->json, "Write the results as JSON");
   cmd->add_option("--label", o->label, "Name of the row");

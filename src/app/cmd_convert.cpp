@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app/cli_common.hpp"
+#include "scene/option_syntax.hpp"
 #include "convert/brick_converter.hpp"
 #include "convert/zarr_writer.hpp"
 #include "core/atomic_file.hpp"

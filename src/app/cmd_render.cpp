@@ -5,8 +5,9 @@
 #include <nlohmann/json.hpp>
 
 #include "app/cli_common.hpp"
-#include "app/render_setup.hpp"
-#include "app/scene_file.hpp"
+#include "app/report.hpp"
+#include "scene/scene_options.hpp"
+#include "scene/scene_renderer.hpp"
 #include "core/error.hpp"
 #include "core/image.hpp"
 #include "render/volume_renderer.hpp"
@@ -15,17 +16,17 @@ namespace sparsecast::app {
 namespace {
 
 struct RenderOptions {
-  SceneOptions scene;
+  SceneArgs scene;
   std::string output, stats;
   unsigned frames = 0, progressive = 0;
 };
 
 void run_render(const RenderOptions& o) {
-  Scene scene = load_scene(o.scene, {o.output, o.stats});
+  Scene scene = load_scene(o.scene.desc(), {o.output, o.stats});
   scene.progressive = o.progressive;
   if (o.progressive && !scene.sparse) throw Error("--progressive streams a brick file with sparse residency");
-  const RenderSettings& settings = scene.settings;
   SceneRenderer gpu(scene);
+  const RenderSettings& settings = gpu.settings;  // as the device resolved the scene's choices
   gpu::Context& context = gpu.context;
   VolumeRenderer& renderer = gpu.renderer;
   const MapBuildTimes& maps = gpu.maps;

@@ -12,8 +12,9 @@
 #include <random>
 
 #include "app/cli_common.hpp"
-#include "app/render_setup.hpp"
-#include "app/scene_file.hpp"
+#include "app/report.hpp"
+#include "scene/scene_options.hpp"
+#include "scene/scene_renderer.hpp"
 #include "core/error.hpp"
 #include "render/volume_renderer.hpp"
 #include "stream/volume_stream.hpp"
@@ -22,7 +23,7 @@ namespace sparsecast::app {
 namespace {
 
 struct StreamOptions {
-  SceneOptions scene;
+  SceneArgs scene;
   std::string json;
   unsigned views = 200, tf_changes = 50, frames = 2000, seed = 1, verify_pages = ~0u;
   double slice_ms = 8.0;
@@ -43,17 +44,16 @@ void run_stream(const StreamOptions& o) {
   if (o.views == 0 || o.frames < o.views) throw Error("--frames must be at least --views (and --views at least 1)");
   if (o.tf_changes > o.views) throw Error("--tf-changes must be at most --views");
   if (!(o.slice_ms > 0)) throw Error("--slice-ms must be positive");
-  SceneOptions so = merge_scene_file(o.scene);
-  so.scene.clear();
-  if (so.residency == "dense") throw Error("stream needs --residency sparse or auto");
-  so.residency = "sparse";
-  Scene scene = load_scene(so, {o.json});
+  SceneDesc desc = o.scene.desc();
+  if (desc.residency.mode == ResidencyMode::Dense) throw Error("stream needs --residency sparse or auto");
+  desc.residency.mode = ResidencyMode::Sparse;
+  Scene scene = load_scene(desc, {o.json});
   if (!scene.reader) throw Error("stream needs a brick file (.scv): convert the volume first");
   scene.progressive = 1;  // frames draw while bricks arrive
   SceneRenderer gpu(scene);
   VolumeRenderer& renderer = gpu.renderer;
   VolumeStream& stream = *gpu.stream;
-  const RenderSettings& settings = scene.settings;
+  const RenderSettings& settings = gpu.settings;
   std::mt19937 rng(o.seed);
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   const Camera base = scene.camera;

@@ -12,8 +12,9 @@
 #include <sstream>
 
 #include "app/cli_common.hpp"
-#include "app/render_setup.hpp"
-#include "app/scene_file.hpp"
+#include "app/report.hpp"
+#include "scene/choices.hpp"
+#include "scene/scene_desc.hpp"
 #include "core/error.hpp"
 #include "core/image.hpp"
 #include "reference/reference_raycaster.hpp"
@@ -139,7 +140,6 @@ class Sweep {
 
   std::string device() const { return context_.device_name(); }
   bool filters_linearly(VoxelType type) const { return renderer_.filters_linearly(type); }
-  Filter auto_filter(VoxelType type) const { return renderer_.auto_filter(type); }
   bool cpu_device() const { return context_.is_cpu_device(); }
 
  private:
@@ -269,14 +269,19 @@ void run_sweep(const SweepOptions& o) {
   }
   for (const auto& path : outputs)
     if (std::filesystem::exists(path) && !o.force) throw Error("'" + path + "' exists (use --force to overwrite)");
-  SceneOptions so;
-  so.scene = o.scene_file;
-  so = merge_scene_file(so);
-  so.scene.clear();
-  so.residency = "dense";  // the reference and the variants need the voxels in memory, whatever the scene says
-  Scene scene = load_scene(so, outputs);
+  SceneDesc desc = read_scene_file(o.scene_file);
+  desc.residency.mode = ResidencyMode::Dense;  // the reference and the variants need the voxels in memory
+  Scene scene = load_scene(desc, outputs);
   if (scene.volume.data.empty()) throw Error("sweep needs the volume in memory (dense residency)");
+  Sweep sweep(scene, o);
+  // The scene's choices as every command makes them (resolve_choices) for this device; cell
+  // skipping stays off in the sweep.
+  const RenderChoices choices =
+      resolve_choices(scene, {sweep.cpu_device(), false, sweep.filters_linearly(scene.info.type)});
   RenderSettings base = scene.settings;
+  base.filter = choices.settings.filter;
+  base.ess = choices.settings.ess;
+  const unsigned block = choices.block;
   // The scene's own ESS (--ess auto: anisotropic on a CPU device) for every variant: skipping is exact, so only
   // time depends on it.
   const Effects scene_effects = base.effects;
@@ -295,11 +300,6 @@ void run_sweep(const SweepOptions& o) {
   const double reference_spr = double(reference.samples) / double(base.width * base.height);
   std::printf("reference: %.1f s, %.1f samples per pixel\n", reference_s, reference_spr);
 
-  Sweep sweep(scene, o);
-  if (scene.filter_auto) base.filter = sweep.auto_filter(scene.info.type);
-  if (scene.ess_auto) base.ess = auto_ess_mode(sweep.cpu_device(), false);
-  const unsigned block =
-      scene.block_auto ? auto_dense_block_size(scene.info.dims, sweep.cpu_device(), base.ess != EssMode::None) : scene.block;
   std::vector<Measured> rows;
   std::vector<std::unique_ptr<Variant>> variants;
   auto add_variant = [&](DenseVolume v, ValueMapping m, double gradient_scale) -> const Variant& {

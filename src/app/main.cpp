@@ -7,9 +7,6 @@
 #include "app/cli_common.hpp"
 #include "core/atomic_file.hpp"
 #include "core/error.hpp"
-#ifdef SPARSECAST_HAVE_VIEWER
-#include "view/cmd_view.hpp"
-#endif
 
 int main(int argc, char** argv) {
   // SIGINT, SIGTERM, SIGHUP: temporary outputs removed, exit status 128 + signal.
@@ -17,15 +14,7 @@ int main(int argc, char** argv) {
   CLI::App app{"sparsecast: out-of-core sparse volume renderer (Vulkan, Chebyshev empty-space skipping)"};
   app.require_subcommand(1);
   app.set_version_flag("--version", "sparsecast 0.1.0");
-  sparsecast::app::add_render_command(app);
-  sparsecast::app::add_synth_command(app);
-  sparsecast::app::add_bench_command(app);
-  sparsecast::app::add_stream_command(app);
-  sparsecast::app::add_convert_commands(app);
-  sparsecast::app::add_sweep_command(app);
-#ifdef SPARSECAST_HAVE_VIEWER
-  sparsecast::view::add_view_command(app);
-#endif
+  sparsecast::app::add_commands(app);
   try {
     app.parse(argc, argv);
     return 0;

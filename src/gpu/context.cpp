@@ -58,6 +58,14 @@ DevicePreference parse_device_preference(const std::string& text) {
   throw Error("device must be auto, lavapipe or gpu (got '" + text + "')");
 }
 
+const char* device_preference_name(DevicePreference preference) {
+  switch (preference) {
+    case DevicePreference::Lavapipe: return "lavapipe";
+    case DevicePreference::Gpu: return "gpu";
+    default: return "auto";
+  }
+}
+
 VKAPI_ATTR VkBool32 VKAPI_CALL Context::debug_callback(
     VkDebugUtilsMessageSeverityFlagBitsEXT severity, VkDebugUtilsMessageTypeFlagsEXT,
     const VkDebugUtilsMessengerCallbackDataEXT* data, void* user) {

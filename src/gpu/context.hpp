@@ -15,6 +15,7 @@ enum class DevicePreference { Auto, Lavapipe, Gpu };
 uint64_t process_memory_mappings();
 // "auto", "lavapipe" (also "cpu"), "gpu"; throws Error otherwise.
 DevicePreference parse_device_preference(const std::string& text);
+const char* device_preference_name(DevicePreference preference);  // what parse_device_preference reads
 
 struct ContextOptions {
   // Auto lets SPARSECAST_DEVICE decide, then prefers a real GPU over lavapipe.

@@ -3,7 +3,8 @@
 #include <memory>
 
 #include "app/cli_common.hpp"
-#include "app/render_setup.hpp"
+#include "scene/scene.hpp"
+#include "scene/scene_options.hpp"
 #include "core/error.hpp"
 #include "view/replay.hpp"
 #include "view/viewer.hpp"
@@ -12,7 +13,7 @@ namespace sparsecast::view {
 namespace {
 
 struct Options {
-  app::SceneOptions scene;
+  SceneArgs scene;
   ViewOptions view;
   std::string window;
 };
@@ -21,9 +22,12 @@ void run(Options& o) {
   if (o.view.exit_after < 0) throw Error("--exit-after must be >= 0 seconds");
   if (!(o.view.target_ms > 0 && o.view.target_ms <= 10000)) throw Error("--target-ms must be in (0, 10000]");
   if (!o.view.replay.empty()) read_replay(o.view.replay);  // a bad replay fails before the device starts
-  app::Scene scene = app::load_scene(o.scene, {o.view.frames_log});
-  // The window's size: --window, else the image size (--size, or the scene's image).
-  if (!o.window.empty()) app::parse_image_size(o.window, scene.settings.width, scene.settings.height);
+  // The window's size: --window, else the image size (--size, or the scene's image), else 1024x768.
+  SceneDesc defaults;
+  defaults.width = 1024, defaults.height = 768;
+  SceneDesc desc = o.scene.desc(defaults);
+  if (!o.window.empty()) std::tie(desc.width, desc.height) = parse_image_size(o.window, "--window");
+  Scene scene = load_scene(desc, {o.view.frames_log});
   // Every brick file streams: frames start from the stand-in and fill in while they are drawn.
   scene.progressive = 1;
   run_viewer(std::move(scene), o.view);
@@ -33,10 +37,9 @@ void run(Options& o) {
 
 void add_view_command(CLI::App& app) {
   auto o = std::make_shared<Options>();
-  o->scene.size = "1024x768";
   CLI::App* cmd = app.add_subcommand("view", "Interactive viewer: a window with the streaming renderer and a "
                                              "transfer-function editor (docs/viewer.md)");
-  app::add_scene_options(*cmd, o->scene);
+  add_scene_options(*cmd, o->scene, "1024x768");
   cmd->add_option("--window", o->window, "Window size WxH (default: --size, the scene's image, or 1024x768)");
   cmd->add_option("--replay", o->view.replay, "Play timed input events from a JSON file (docs/viewer.md)");
   cmd->add_option("--frames-log", o->view.frames_log, "Write one JSON line per frame (time, resolution, residency)");
@@ -48,5 +51,8 @@ void add_view_command(CLI::App& app) {
   cmd->add_flag("!--no-panel", o->view.panel, "Hide the panel");
   cmd->callback([o] { run(*o); });
 }
+
+// `sparsecast view` in app's command table (main.cpp includes nothing from this room).
+const app::CommandRegistration registration(add_view_command);
 
 }  // namespace sparsecast::view

@@ -5,7 +5,7 @@
 
 namespace sparsecast::view {
 
-std::vector<double> value_histogram(const app::Scene& scene, unsigned bins) {
+std::vector<double> value_histogram(const Scene& scene, unsigned bins) {
   std::vector<double> counts(bins, 0.0);
   DenseVolume level;
   const DenseVolume* v = &scene.volume;

@@ -33,7 +33,7 @@ AtomicFile* g_log = nullptr;
 
 }  // namespace
 
-Viewer::Viewer(app::Scene scene, const ViewOptions& o)
+Viewer::Viewer(Scene scene, const ViewOptions& o)
     : scene_(std::move(scene)), opt_(o),
       window_("sparsecast view: " + std::filesystem::path(scene_.input).filename().string(), int(scene_.settings.width),
               int(scene_.settings.height)),
@@ -52,7 +52,9 @@ Viewer::Viewer(app::Scene scene, const ViewOptions& o)
   gpu::ContextOptions context;
   context.instance_extensions = Window::required_instance_extensions();
   context.swapchain = true;
-  gpu_ = std::make_unique<app::SceneRenderer>(scene_, context);
+  gpu_ = std::make_unique<SceneRenderer>(scene_, context);
+  // The viewer's live settings: what the device resolved the scene's "auto" to; the panel edits them.
+  scene_.settings = gpu_->settings;
   install_callbacks();  // before the presenter's ImGui, which chains to them
   try {
     presenter_ = std::make_unique<Presenter>(gpu_->context, window_);
@@ -166,12 +168,12 @@ void Viewer::restart_stream() {
   scene_.camera = orbit_.camera();
   scene_.settings.width = presenter_->width(), scene_.settings.height = presenter_->height();
   try {
-    gpu_->start_stream(scene_);
+    gpu_->start_stream(scene_, scene_.settings);
     panel_.message.clear();
   } catch (const Error& e) {
     panel_.message = std::string("kept the previous budget: ") + e.what();
     scene_.budget_bytes = before;
-    gpu_->start_stream(scene_);
+    gpu_->start_stream(scene_, scene_.settings);
   }
   panel_.budget_mib = double(gpu_->stream->progress().budget_bytes) / (1024.0 * 1024.0);
   view_dirty_ = false;
@@ -340,7 +342,7 @@ void Viewer::log_frame(double interval_ms, bool move) {
   log_line(line);
 }
 
-void run_viewer(app::Scene scene, const ViewOptions& options) {
+void run_viewer(Scene scene, const ViewOptions& options) {
   Viewer viewer(std::move(scene), options);
   viewer.run();
 }

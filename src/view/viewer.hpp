@@ -6,7 +6,7 @@
 // every planned brick (refined).
 #include <string>
 
-#include "app/render_setup.hpp"
+#include "scene/scene_renderer.hpp"
 
 namespace sparsecast::view {
 
@@ -21,6 +21,6 @@ struct ViewOptions {
 
 // Opens the window and runs until it is closed, `q`/Escape, the replay's close or --exit-after.
 // Throws Error with a one-line reason (no display, a lost surface, bad replay).
-void run_viewer(app::Scene scene, const ViewOptions& options);
+void run_viewer(Scene scene, const ViewOptions& options);
 
 }  // namespace sparsecast::view

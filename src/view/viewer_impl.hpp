@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "app/render_setup.hpp"
+#include "scene/scene_renderer.hpp"
 #include "core/atomic_file.hpp"
 #include "view/orbit.hpp"
 #include "view/panel.hpp"
@@ -24,7 +24,7 @@ inline double seconds_since(Clock::time_point t) { return std::chrono::duration<
 
 class Viewer final : public Replay::Handler {
  public:
-  Viewer(app::Scene scene, const ViewOptions& o);
+  Viewer(Scene scene, const ViewOptions& o);
   ~Viewer() override;
   void run();
 
@@ -68,13 +68,13 @@ class Viewer final : public Replay::Handler {
   ImageRGBA render_full();
   ViewRays rays_for(const Camera& camera, unsigned width, unsigned height) const;
 
-  app::Scene scene_;
+  Scene scene_;
   ViewOptions opt_;
   Window window_;
   Orbit orbit_;
   TfModel tf_;
   std::unique_ptr<AtomicFile> log_;
-  std::unique_ptr<app::SceneRenderer> gpu_;
+  std::unique_ptr<SceneRenderer> gpu_;
   std::unique_ptr<Presenter> presenter_;
   std::optional<Replay> replay_;
   PanelState panel_;

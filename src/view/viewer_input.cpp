@@ -8,7 +8,8 @@
 #include <cstdio>
 #include <random>
 
-#include "app/scene_file.hpp"
+#include "app/report.hpp"
+#include "scene/scene_desc.hpp"
 #include "core/error.hpp"
 #include "view/viewer_impl.hpp"
 
@@ -157,12 +158,14 @@ void Viewer::screenshot(const std::string& path) {
 // --scene` plans the same bricks; the device that drew it.
 void Viewer::save_scene(const std::string& path) {
   flush_tf();
-  app::Scene s = scene_;
+  Scene s = scene_;
   s.camera = orbit_.camera();
-  s.settings.width = presenter_->width(), s.settings.height = presenter_->height();
+  RenderSettings settings = scene_.settings;
+  settings.width = presenter_->width(), settings.height = presenter_->height();
   if (gpu_->stream) s.budget_bytes = gpu_->stream->progress().budget_bytes;
-  s.device_text = gpu_->context.is_cpu_device() ? "lavapipe" : "gpu";
-  app::write_text_file(path, app::scene_json(s).dump(2) + "\n");
+  SceneDesc desc = describe(s, settings);
+  desc.device = gpu_->context.is_cpu_device() ? gpu::DevicePreference::Lavapipe : gpu::DevicePreference::Gpu;
+  app::write_text_file(path, to_json(desc).dump(2) + "\n");
   std::printf("scene %s\n", path.c_str());
   std::fflush(stdout);
 }

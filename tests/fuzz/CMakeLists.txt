@@ -11,5 +11,5 @@ target_link_libraries(fuzz_scv_records PRIVATE sparsecast_convert)
 target_link_options(fuzz_scv_records PRIVATE -fsanitize=fuzzer)
 # Scene, transfer-function and 2D transfer-function JSON through the real parsers.
 add_executable(fuzz_scene_json fuzz_scene_json.cpp)
-target_link_libraries(fuzz_scene_json PRIVATE sparsecast_app)
+target_link_libraries(fuzz_scene_json PRIVATE sparsecast_scene)
 target_link_options(fuzz_scene_json PRIVATE -fsanitize=fuzzer)

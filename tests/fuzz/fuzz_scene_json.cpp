@@ -1,11 +1,11 @@
 // Fuzzes the JSON a user hands the program (issue 16): scene files through the real scene parser
-// (merge_scene_file, which also checks the inline transfer function and effects), transfer
+// (read_scene_file, which also checks the inline transfer function and effects), transfer
 // functions and 2D transfer functions through theirs. Every input must end in success or an
 // Error; anything else (a crash, a sanitizer report, another exception type) is a finding.
 #include <cstdint>
 #include <string>
 
-#include "app/scene_file.hpp"
+#include "scene/scene_desc.hpp"
 #include "core/error.hpp"
 #include "core/json_input.hpp"
 #include "core/transfer_function.hpp"
@@ -21,13 +21,11 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   }
   try {
     Effects effects;
-    app::parse_transfer_2d_json(parse_json(text, "fuzz"), "fuzz", effects);
+    parse_transfer_2d_json(parse_json(text, "fuzz"), "fuzz", effects);
   } catch (const Error&) {
   }
   try {
-    app::SceneOptions options;
-    options.scene = fuzz_input_file(data, size, ".json");
-    app::merge_scene_file(options);
+    read_scene_file(fuzz_input_file(data, size, ".json"));
   } catch (const Error&) {
   }
   return 0;

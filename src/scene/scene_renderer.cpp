@@ -1,4 +1,4 @@
-#include "app/render_setup.hpp"
+#include "scene/scene_renderer.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -13,7 +13,7 @@
 
 // SceneRenderer: the device, the renderer and (for brick files) the streaming engine for one
 // Scene, with the choices made per device (filter, skipping mode, block size, cell skipping).
-namespace sparsecast::app {
+namespace sparsecast {
 
 namespace {
 gpu::ContextOptions context_options_for(const Scene& scene, gpu::ContextOptions options) {
@@ -38,32 +38,16 @@ uint64_t device_heap_bytes(const gpu::Context& context) {
 
 }  // namespace
 
-SceneRenderer::SceneRenderer(Scene& scene, const gpu::ContextOptions& options)
+SceneRenderer::SceneRenderer(const Scene& scene, const gpu::ContextOptions& options)
     : context(context_options_for(scene, options)), renderer(context), rays(scene.rays) {
   const auto t0 = std::chrono::steady_clock::now();
-  // The default filter: linear (sparsecast sweep's "filter" rows: within 1/255 of the oracle on
-  // the shared sweep volumes, and faster) where the device can; exact otherwise.
-  if (scene.filter_auto)
-    scene.settings.filter = renderer.auto_filter(scene.info.type);
+  choices = resolve_choices(scene, {context.is_cpu_device(), context.has_sparse(), renderer.filters_linearly(scene.info.type)});
+  settings = choices.settings;
+  block = choices.block;
   const bool want_sparse = scene.reader && scene.sparse;
-  const bool streams = want_sparse && context.has_sparse();
-  if (scene.ess_auto) scene.settings.ess = auto_ess_mode(context.is_cpu_device(), streams);
-  // A dense volume without --block: auto_dense_block_size (1 or 2 on a CPU device where the maps
-  // stay small, else 4), or 4 for --cells on (cell masks are made for 4^3 blocks). A streamed
-  // brick file's comes from plan_stream.
-  block = !scene.block_auto   ? scene.block
-          : scene.cells == "on" ? 4u
-                                : auto_dense_block_size(scene.info.dims, context.is_cpu_device(),
-                                                        scene.settings.ess != EssMode::None);
-  // Cell skipping (--cells): auto where it is measured to pay, a CPU device (lavapipe:
-  // docs/benchmarks.md), for a dense integer volume with B = 4, and there per table
-  // (CellMapImage::pays); `on` asks for it on any device and table. The renderer keeps a copy of
-  // the voxels only where cells may be skipped.
-  if (scene.cells == "on" && scene.settings.ess == EssMode::None)
-    throw Error("--cells on skips cells inside occupied blocks: it needs --ess block, chebyshev or anisotropic");
-  if (scene.cells == "on" && streams)
-    throw Error("--cells on needs a dense volume (--residency dense): sparse residency has no cell map");
-  renderer.allow_cell_skipping(scene.cells == "on" || (scene.cells == "auto" && context.is_cpu_device()));
+  // Cell skipping (--cells): the renderer keeps a copy of the voxels only where cells may be
+  // skipped (CellMapImage::pays decides per table for auto).
+  renderer.allow_cell_skipping(choices.allow_cell_skipping);
   if (want_sparse && !context.has_sparse() && scene.sparse_required)
     throw Error("--residency sparse: the Vulkan device '" + context.device_name() +
                 "' has no sparse 3D residency (lavapipe needs Mesa >= 24.2; use --residency dense)");
@@ -78,24 +62,23 @@ SceneRenderer::SceneRenderer(Scene& scene, const gpu::ContextOptions& options)
   } else if (!want_sparse) {
     renderer.upload_volume(scene.volume, scene.mapping, block);
   } else {
-    start_stream(scene);
+    start_stream(scene, settings);
     setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     return;
   }
   maps = renderer.set_lut(scene.lut);
-  if (scene.cells == "on" && !renderer.cell_skipping_available())
+  if (scene.cells == CellSkipping::On && !renderer.cell_skipping_available())
     throw Error("--cells on needs a dense volume of an integer type of at most " +
                 std::to_string(CellMapImage::kMaxVolumeBytes >> 20) + " MiB, with --block 4");
-  scene.settings.cells = scene.cells == "on"                                                        ? CellSkipping::On
-                         : scene.cells == "auto" && renderer.cell_skipping_available() ? CellSkipping::Auto
-                                                                                        : CellSkipping::Off;
+  if (!renderer.cell_skipping_available()) settings.cells = CellSkipping::Off;
   setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
-void SceneRenderer::start_stream(const Scene& scene) {
+void SceneRenderer::start_stream(const Scene& scene, const RenderSettings& frame_settings) {
+  settings = frame_settings;
   // The renderer's blocks are merged from the file's 4^3 summaries: no finer than those.
-  if (!scene.block_auto && scene.block < scene.reader->header().block_size)
-    throw Error("--block " + std::to_string(scene.block) + " is finer than the brick file's " +
+  if (scene.block && *scene.block < scene.reader->header().block_size)
+    throw Error("--block " + std::to_string(*scene.block) + " is finer than the brick file's " +
                 std::to_string(scene.reader->header().block_size) + "^3 block summaries: a streamed brick file takes 4, 8 "
                 "or 16 (--block 1 and 2 are for volumes in memory: raw input, or --residency dense)");
   stream.reset();  // its worker stops before a new engine takes the renderer
@@ -121,15 +104,15 @@ void SceneRenderer::start_stream(const Scene& scene) {
                                               : std::min<uint64_t>(limits.sparseAddressSpaceSize, 2ull << 30);
   request.max_image_dimension = limits.maxImageDimension3D;
   request.max_images = shader::kMaxVolumeImages;
-  request.block = scene.block_auto ? 0 : scene.block;
-  request.apron = scene.settings.effects.apron_voxels();
+  request.block = scene.block.value_or(0);
+  request.apron = settings.effects.apron_voxels();
   request.mapping = scene.mapping;
   request.prefix = opacity_prefix(scene.lut);
   request.camera = scene.camera;
   request.spacing = scene.info.spacing;
-  request.width = scene.settings.width;
-  request.height = scene.settings.height;
-  request.frames = &scene.settings;  // the ray caster compiles while the stand-in uploads
+  request.width = settings.width;
+  request.height = settings.height;
+  request.frames = &settings;  // the ray caster compiles while the stand-in uploads
   // One engine for every sparse render: it plans, uploads the stand-in (the first frame is
   // complete) and decodes the fine bricks on its worker while frames render. --progressive
   // draws frames as they arrive (cmd_render's loop); otherwise everything planned is made
@@ -146,6 +129,7 @@ void SceneRenderer::start_stream(const Scene& scene) {
   std::fprintf(stderr, "%s\n", residency_note.c_str());
   if (sp.stand_in) coarse_level = sp.stand_in->level;
   volume_images = sp.split.images;
+  settings.cells = CellSkipping::Off;  // sparse residency has no cell map
   if (!scene.progressive) stream->finish();
   const StreamProgress progress = stream->progress();
   coarse_bricks_resident = progress.stand_in_bricks;
@@ -160,4 +144,36 @@ void SceneRenderer::start_stream(const Scene& scene) {
   maps = stream->last_maps();
 }
 
-}  // namespace sparsecast::app
+nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
+  if (!gpu.renderer.sparse())
+    return {{"residency", "dense"}, {"residency_note", gpu.residency_note}, {"bytes_dense", scene.info.byte_size()}};
+  const double upload_s = gpu.upload.upload_ms * 1e-3, bind_s = gpu.upload.bind_ms * 1e-3;
+  return {{"residency", "sparse"},
+          {"residency_note", gpu.residency_note},
+          {"level", gpu.level},
+          {"volume_images", gpu.volume_images},
+          {"coarse_level", gpu.renderer.multires() ? nlohmann::json(gpu.coarse_level) : nlohmann::json(nullptr)},
+          {"coarse_bricks_resident", gpu.coarse_bricks_resident},
+          {"blocks_drawn_coarser", gpu.renderer.multires() ? std::count(gpu.renderer.lod_map().begin(),
+                                                                          gpu.renderer.lod_map().end(), uint8_t(1))
+                                                             : 0},
+          {"bricks_total", gpu.plan.needed.size()},
+          {"bricks_occupied", gpu.plan.bricks_needed},
+          {"bricks_resident", gpu.plan.bricks_resident},
+          {"bricks_missing", gpu.plan.bricks_missing},
+          {"bricks_failed", gpu.upload.bricks_failed},
+          {"blocks_uncovered", gpu.renderer.uncovered_blocks()},
+          {"bytes_dense", gpu.bytes_dense},
+          {"bytes_resident", gpu.renderer.resident_bytes()},
+          {"budget_bytes", gpu.plan.budget_bytes},
+          {"overhead_bytes", gpu.overhead_bytes},
+          {"upload_mb_per_s", upload_s > 0 ? gpu.upload.bytes_uploaded / 1e6 / upload_s : 0.0},
+          {"binds_per_s", bind_s > 0 ? gpu.upload.bricks_bound / bind_s : 0.0},
+          {"upload_ms", gpu.upload.upload_ms},
+          {"page_pool_bytes", gpu.renderer.pool_bytes()},
+          {"upload_path", gpu.upload.direct ? "direct to mapped sparse memory (verified at start-up)"
+                                            : "vkCmdCopyBufferToImage"},
+          {"bind_ms", gpu.upload.bind_ms}};
+}
+
+}  // namespace sparsecast

@@ -1,15 +1,13 @@
-#include "app/scene_file.hpp"
-
+#include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <set>
-#include <sstream>
 
 #include "core/error.hpp"
 #include "core/json_input.hpp"
-#include "core/transfer_function.hpp"
+#include "scene/scene_desc.hpp"
 
-namespace sparsecast::app {
+// The scene file (docs/scenes.md) <-> SceneDesc: the one parser and the one serialiser.
+namespace sparsecast {
 namespace {
 
 using nlohmann::json;
@@ -48,18 +46,24 @@ Vec3 vec3(const json& v, const std::string& where) {
   return {number(v[0], where), number(v[1], where), number(v[2], where)};
 }
 
-// "X,Y,Z" as the command-line options spell it.
-std::string vec3_text(const json& v, const std::string& where) {
-  const Vec3 p = vec3(v, where);
-  std::ostringstream out;
-  out.precision(17);
-  out << p.x << "," << p.y << "," << p.z;
-  return out.str();
+std::string resolve_path(const std::string& path, const std::filesystem::path& folder) {
+  const std::filesystem::path p(path);
+  return p.is_absolute() ? path : (folder / p).lexically_normal().string();
 }
 
-std::string resolve(const std::string& path, const std::filesystem::path& folder) {
-  const std::filesystem::path p(path);
-  return p.is_absolute() || path.rfind("ramp:", 0) == 0 ? path : (folder / p).lexically_normal().string();
+uint64_t byte_size(const json& v, const std::string& where) {
+  if (v.is_string()) return parse_byte_size(v.get<std::string>(), where.c_str());
+  const double d = number(v, where);
+  if (!(d >= 1 && d <= 1e18) || d != std::floor(d)) throw Error(where + " must be a size like \"512M\" or a positive integer");
+  return uint64_t(d);
+}
+
+json vec_json(const Vec3& v) { return {v.x, v.y, v.z}; }
+
+json points_json(const TransferFunction& tf) {
+  json points = json::array();
+  for (const auto& p : tf.points) points.push_back({p.value, p.rgba[0], p.rgba[1], p.rgba[2], p.rgba[3]});
+  return {{"points", points}};
 }
 
 }  // namespace
@@ -203,127 +207,62 @@ json effects_json(const Effects& e) {
   return out;
 }
 
-json scene_json(const Scene& scene) {
-  json volume = {{"path", std::filesystem::absolute(scene.input).lexically_normal().string()},
-                 {"range", {scene.lo, scene.hi}}};
-  if (!scene.dims_text.empty()) volume["dims"] = scene.dims_text;
-  if (!scene.type_text.empty()) volume["type"] = scene.type_text;
-  if (!scene.spacing_text.empty()) volume["spacing"] = {scene.info.spacing.x, scene.info.spacing.y, scene.info.spacing.z};
-  const RenderSettings& s = scene.settings;
-  const Camera& c = scene.camera;
-  json camera = {{"eye", {c.eye.x, c.eye.y, c.eye.z}}, {"at", {c.at.x, c.at.y, c.at.z}},
-                 {"up", {c.up.x, c.up.y, c.up.z}}, {"fov", c.fov_deg}, {"ortho", c.ortho}};
-  if (c.ortho) camera["ortho_height"] = c.ortho_height;
-  json quality = {{"sampling", s.sampling}, {"ess", ess_mode_name(s.ess)}, {"filter", filter_name(s.filter)},
-                  {"ert", s.early_ray_termination}, {"ert_threshold", s.ert_threshold}, {"cells", scene.cells}};
-  if (!scene.block_auto) quality["block"] = scene.block;
-  json residency = {{"mode", scene.residency_text}};
-  if (scene.budget_bytes) residency["budget"] = std::to_string(scene.budget_bytes);
-  if (scene.max_image_bytes) residency["max_image_bytes"] = std::to_string(scene.max_image_bytes);
-  json doc = {{"description", "saved by sparsecast view"},
-              {"volume", volume},
-              {"camera", camera},
-              {"image", {{"width", s.width}, {"height", s.height}}},
-              {"quality", quality},
-              {"residency", residency},
-              {"effects", effects_json(s.effects)}};
-  if (!s.effects.transfer_2d) {  // a 2D function replaces the 1D one (load_scene refuses both)
-    json points = json::array();
-    for (const auto& p : scene.tf.points) points.push_back({p.value, p.rgba[0], p.rgba[1], p.rgba[2], p.rgba[3]});
-    doc["transfer_function"] = {{"points", points}};
-  }
-  if (scene.device_text != "auto") doc["device"] = scene.device_text;
-  return doc;
-}
-
-SceneOptions merge_scene_file(const SceneOptions& options) {
-  SceneOptions o = options;
-  if (options.scene.empty()) return o;
-  const std::string& path = options.scene;
-  const json doc = parse_json(read_json_file(path, "scene file"), "scene " + path);
-  const std::string where = "scene " + path;
+SceneDesc scene_desc_from_json(const json& doc, const std::filesystem::path& folder, const std::string& where) {
+  SceneDesc d;
   check_keys(doc, where, {"volume", "transfer_function", "camera", "image", "quality", "residency", "device", "effects",
                           "description"});
-  const std::filesystem::path folder = std::filesystem::absolute(path).parent_path();
-  // Whether the command line gave an option (then it wins over the scene).
-  auto given = [&](const char* name) { return options.cli && options.cli->count(name) > 0; };
-
-  // Every section is parsed and checked (a typo fails even where the command line overrides
-  // it); then each value is applied unless the command line gave its option.
-  auto apply = [&](bool present, const char* option, auto&& assign) {
-    if (present && !given(option)) assign();
-  };
+  if (doc.contains("description")) d.description = text(doc["description"], "description");
   if (doc.contains("volume")) {
     const json& v = doc["volume"];
     check_keys(v, where + ": volume", {"path", "dims", "type", "spacing", "range"});
-    const std::string scene_path = v.contains("path") ? resolve(text(v["path"], "volume.path"), folder) : "";
-    std::string dims, type, spacing, range;
+    if (v.contains("path")) d.volume.path = resolve_path(text(v["path"], "volume.path"), folder);
     if (v.contains("dims")) {
-      const json& d = v["dims"];
-      if (d.is_string()) {
-        dims = d.get<std::string>();
-      } else if (d.is_array() && d.size() == 3) {
+      const json& j = v["dims"];
+      if (j.is_string()) {
+        d.volume.dims = parse_dims(j.get<std::string>());
+      } else if (j.is_array() && j.size() == 3) {
+        Dims dims{};
         for (int a = 0; a < 3; ++a) {
-          const double n = number(d[a], "volume.dims");
+          const double n = number(j[a], "volume.dims");
           if (n < 1 || n > 2147483647.0 || n != std::floor(n)) throw Error("volume.dims must be positive integers");
-          dims += (a ? "x" : "") + std::to_string(int64_t(n));
+          dims[a] = uint32_t(n);
         }
+        d.volume.dims = dims;
       } else {
         throw Error("volume.dims must be \"WxHxD\" or [w, h, d]");
       }
     }
-    if (v.contains("type")) type = text(v["type"], "volume.type");
-    if (v.contains("spacing")) spacing = vec3_text(v["spacing"], "volume.spacing");
+    if (v.contains("type")) d.volume.type = parse_voxel_type(text(v["type"], "volume.type"));
+    if (v.contains("spacing")) d.volume.spacing = vec3(v["spacing"], "volume.spacing");
     if (v.contains("range")) {
       const json& r = v["range"];
       if (!r.is_array() || r.size() != 2) throw Error("volume.range must be [lo, hi]");
-      std::ostringstream out;
-      out.precision(17);
-      out << number(r[0], "volume.range") << ":" << number(r[1], "volume.range");
-      range = out.str();
-    }
-    // The section describes the scene's own volume: a volume given on the command line comes
-    // with its own dims, type, spacing and range (its name, its header, its options).
-    if (options.input.empty()) {
-      o.input = scene_path;
-      apply(!dims.empty(), "--dims", [&] { o.dims = dims; });
-      apply(!type.empty(), "--type", [&] { o.type = type; });
-      apply(!spacing.empty(), "--spacing", [&] { o.spacing = spacing; });
-      apply(!range.empty(), "--range", [&] { o.range = range; });
+      const double lo = number(r[0], "volume.range"), hi = number(r[1], "volume.range");
+      if (!(lo < hi) || !std::isfinite(hi - lo)) throw Error("volume.range must be [lo, hi] with lo < hi and a finite span");
+      d.volume.range = std::pair{lo, hi};
     }
   }
   if (doc.contains("transfer_function")) {
     const json& tf = doc["transfer_function"];
-    std::string file, inline_json;
     if (tf.is_string()) {
-      file = resolve(tf.get<std::string>(), folder);
+      const std::string s = tf.get<std::string>();
+      d.tf = TransferFunction::parse_option(s.rfind("ramp:", 0) == 0 ? s : resolve_path(s, folder));
     } else if (tf.is_object()) {
-      inline_json = tf.dump();
-      TransferFunction::from_json_text(inline_json, "in scene " + path);  // checked here, also when --tf wins
+      d.tf = TransferFunction::from_json_text(tf.dump(), "in " + where);
     } else {
       throw Error("transfer_function must be {\"points\": [...]}, \"ramp:LO:HI\" or a file path");
     }
-    apply(true, "--tf", [&] { o.tf = file, o.tf_json = inline_json; });
   }
   if (doc.contains("camera")) {
     const json& c = doc["camera"];
     check_keys(c, where + ": camera", {"eye", "at", "up", "fov", "ortho", "ortho_height", "view"});
-    const std::string view = c.contains("view") ? text(c["view"], "camera.view") : "";
-    const std::string eye = c.contains("eye") ? vec3_text(c["eye"], "camera.eye") : "";
-    const std::string at = c.contains("at") ? vec3_text(c["at"], "camera.at") : "";
-    const std::string up = c.contains("up") ? vec3_text(c["up"], "camera.up") : "";
-    const double fov = c.contains("fov") ? number(c["fov"], "camera.fov") : o.fov;
-    const bool ortho = c.contains("ortho") ? boolean(c["ortho"], "camera.ortho") : o.ortho;
-    const double ortho_height = c.contains("ortho_height") ? number(c["ortho_height"], "camera.ortho_height") : o.ortho_height;
-    // A camera on the command line (--eye, --at, --up or --view) replaces the scene's camera as a
-    // whole, projection included: so an orthographic scene renders in perspective with --eye.
-    const bool cli_camera = given("--eye") || given("--at") || given("--up") || given("--view");
-    if (!cli_camera) {
-      o.view = view, o.eye = eye, o.at = at, o.up = up;
-      apply(true, "--fov", [&] { o.fov = fov; });
-      apply(true, "--ortho", [&] { o.ortho = ortho; });
-      apply(true, "--ortho-height", [&] { o.ortho_height = ortho_height; });
-    }
+    if (c.contains("view")) d.camera.view = parse_axis_view(text(c["view"], "camera.view"), "camera.view");
+    if (c.contains("eye")) d.camera.eye = vec3(c["eye"], "camera.eye");
+    if (c.contains("at")) d.camera.at = vec3(c["at"], "camera.at");
+    if (c.contains("up")) d.camera.up = vec3(c["up"], "camera.up");
+    if (c.contains("fov")) d.camera.fov = number(c["fov"], "camera.fov");
+    if (c.contains("ortho")) d.camera.ortho = boolean(c["ortho"], "camera.ortho");
+    if (c.contains("ortho_height")) d.camera.ortho_height = number(c["ortho_height"], "camera.ortho_height");
   }
   if (doc.contains("image")) {
     const json& im = doc["image"];
@@ -332,51 +271,87 @@ SceneOptions merge_scene_file(const SceneOptions& options) {
     const double w = number(im["width"], "image.width"), h = number(im["height"], "image.height");
     if (w != std::floor(w) || h != std::floor(h) || w < 1 || h < 1 || w > 16384 || h > 16384)
       throw Error("image.width and image.height must be integers in [1, 16384]");
-    apply(true, "--size", [&] { o.size = std::to_string(int(w)) + "x" + std::to_string(int(h)); });
+    d.width = unsigned(w), d.height = unsigned(h);
   }
-  // `section.key` into `target` unless the command line gave `option`; parsed (and so checked)
-  // either way.
-  auto take_number = [&](const json& section, const char* name, const char* key, const char* option, double& target) {
-    if (!section.contains(key)) return;
-    const double value = number(section[key], std::string(name) + "." + key);
-    apply(true, option, [&] { target = value; });
-  };
-  auto take_text = [&](const json& section, const char* name, const char* key, const char* option, std::string& target) {
-    if (!section.contains(key)) return;
-    const std::string value = text(section[key], std::string(name) + "." + key);
-    apply(true, option, [&] { target = value; });
-  };
   if (doc.contains("quality")) {
     const json& q = doc["quality"];
     check_keys(q, where + ": quality", {"sampling", "ess", "filter", "cells", "block", "ert", "ert_threshold"});
-    take_number(q, "quality", "sampling", "--sampling", o.sampling);
-    take_text(q, "quality", "ess", "--ess", o.ess);
-    take_text(q, "quality", "filter", "--filter", o.filter);
-    take_text(q, "quality", "cells", "--cells", o.cells);
+    if (q.contains("sampling")) d.quality.sampling = number(q["sampling"], "quality.sampling");
+    if (q.contains("ess")) {
+      const std::string e = text(q["ess"], "quality.ess");
+      d.quality.ess = e == "auto" ? AutoOr<EssMode>{} : AutoOr<EssMode>{parse_ess_mode(e)};
+    }
+    if (q.contains("filter")) {
+      const std::string f = text(q["filter"], "quality.filter");
+      d.quality.filter = f == "auto" ? AutoOr<Filter>{} : AutoOr<Filter>{parse_filter(f)};
+    }
+    if (q.contains("cells")) d.quality.cells = parse_cells(text(q["cells"], "quality.cells"), "quality.cells");
     if (q.contains("block")) {
       const double b = number(q["block"], "quality.block");
       if (b != 1 && b != 2 && b != 4 && b != 8 && b != 16) throw Error("quality.block must be 1, 2, 4, 8 or 16");
-      apply(true, "--block", [&] { o.block = unsigned(b); });
+      d.quality.block = unsigned(b);
     }
-    if (q.contains("ert")) {
-      const bool ert = boolean(q["ert"], "quality.ert");
-      apply(true, "--ert", [&] { o.ert = ert ? "on" : "off"; });
-    }
-    take_number(q, "quality", "ert_threshold", "--ert-threshold", o.ert_threshold);
+    if (q.contains("ert")) d.quality.ert = boolean(q["ert"], "quality.ert");
+    if (q.contains("ert_threshold")) d.quality.ert_threshold = number(q["ert_threshold"], "quality.ert_threshold");
   }
   if (doc.contains("residency")) {
     const json& r = doc["residency"];
     check_keys(r, where + ": residency", {"mode", "budget", "max_image_bytes"});
-    take_text(r, "residency", "mode", "--residency", o.residency);
-    take_text(r, "residency", "budget", "--budget", o.budget);
-    take_text(r, "residency", "max_image_bytes", "--max-image-bytes", o.max_image_bytes);
+    if (r.contains("mode")) d.residency.mode = parse_residency(text(r["mode"], "residency.mode"), "residency.mode");
+    if (r.contains("budget")) d.residency.budget_bytes = byte_size(r["budget"], "residency.budget");
+    if (r.contains("max_image_bytes"))
+      d.residency.max_image_bytes = byte_size(r["max_image_bytes"], "residency.max_image_bytes");
   }
-  if (doc.contains("device")) {
-    const std::string device = text(doc["device"], "device");
-    apply(true, "--device", [&] { o.device = device; });
-  }
-  if (doc.contains("effects")) o.effects = parse_effects_json(doc["effects"], "effects");
-  return o;
+  if (doc.contains("device")) d.device = gpu::parse_device_preference(text(doc["device"], "device"));
+  if (doc.contains("effects")) d.effects = parse_effects_json(doc["effects"], "effects");
+  validate(d);
+  return d;
 }
 
-}  // namespace sparsecast::app
+SceneDesc read_scene_file(const std::string& path) {
+  const json doc = parse_json(read_json_file(path, "scene file"), "scene " + path);
+  return scene_desc_from_json(doc, std::filesystem::absolute(path).parent_path(), "scene " + path);
+}
+
+json to_json(const SceneDesc& d) {
+  json doc = json::object();
+  if (!d.description.empty()) doc["description"] = d.description;
+  json volume = json::object();
+  if (!d.volume.path.empty()) volume["path"] = std::filesystem::absolute(d.volume.path).lexically_normal().string();
+  if (d.volume.dims) volume["dims"] = {(*d.volume.dims)[0], (*d.volume.dims)[1], (*d.volume.dims)[2]};
+  if (d.volume.type) volume["type"] = std::string(voxel_type_name(*d.volume.type));
+  if (d.volume.spacing) volume["spacing"] = vec_json(*d.volume.spacing);
+  if (d.volume.range) volume["range"] = {d.volume.range->first, d.volume.range->second};
+  if (!volume.empty()) doc["volume"] = volume;
+  if (d.tf) doc["transfer_function"] = points_json(*d.tf);
+  json camera = json::object();
+  if (d.camera.view) camera["view"] = *d.camera.view;
+  if (d.camera.eye) camera["eye"] = vec_json(*d.camera.eye);
+  if (d.camera.at) camera["at"] = vec_json(*d.camera.at);
+  if (d.camera.up) camera["up"] = vec_json(*d.camera.up);
+  if (d.camera.fov) camera["fov"] = *d.camera.fov;
+  if (d.camera.ortho) camera["ortho"] = *d.camera.ortho;
+  if (d.camera.ortho_height) camera["ortho_height"] = *d.camera.ortho_height;
+  if (!camera.empty()) doc["camera"] = camera;
+  if (d.width && d.height) doc["image"] = {{"width", *d.width}, {"height", *d.height}};
+  const QualityDesc& q = d.quality;
+  json quality = json::object();
+  if (q.sampling) quality["sampling"] = *q.sampling;
+  if (q.ess) quality["ess"] = q.ess->is_auto() ? "auto" : ess_mode_name(*q.ess->fixed);
+  if (q.filter) quality["filter"] = q.filter->is_auto() ? "auto" : filter_name(*q.filter->fixed);
+  if (q.cells) quality["cells"] = *q.cells == CellSkipping::Auto ? "auto" : *q.cells == CellSkipping::On ? "on" : "off";
+  if (q.block) quality["block"] = *q.block;
+  if (q.ert) quality["ert"] = *q.ert;
+  if (q.ert_threshold) quality["ert_threshold"] = *q.ert_threshold;
+  if (!quality.empty()) doc["quality"] = quality;
+  json residency = json::object();
+  if (d.residency.mode) residency["mode"] = residency_name(*d.residency.mode);
+  if (d.residency.budget_bytes) residency["budget"] = *d.residency.budget_bytes;
+  if (d.residency.max_image_bytes) residency["max_image_bytes"] = *d.residency.max_image_bytes;
+  if (!residency.empty()) doc["residency"] = residency;
+  if (d.device) doc["device"] = gpu::device_preference_name(*d.device);
+  if (d.effects || d.effect_overrides.any()) doc["effects"] = effects_json(effective_effects(d));
+  return doc;
+}
+
+}  // namespace sparsecast

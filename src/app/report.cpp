@@ -1,0 +1,47 @@
+#include "app/report.hpp"
+
+#include <algorithm>
+#include <cstdio>
+
+#include "core/atomic_file.hpp"
+#include "gpu/context.hpp"
+
+namespace sparsecast::app {
+
+nlohmann::json host_memory_json() {
+  // /proc/self/status: VmHWM is peak RSS. On lavapipe the sparse page pool is shared memory,
+  // which RSS counts only where a mapping has touched it (our mapping's entries are dropped after
+  // each upload; the images' as the shader reads), so the pool's size is reported beside it.
+  nlohmann::json j = nlohmann::json::object();
+  std::FILE* f = std::fopen("/proc/self/status", "r");
+  if (!f) return j;
+  char line[256];
+  while (std::fgets(line, sizeof line, f)) {
+    char key[64];
+    unsigned long long kib = 0;
+    if (std::sscanf(line, "%63[^:]: %llu kB", key, &kib) == 2) {
+      const std::string k = key;
+      if (k == "VmHWM" || k == "VmRSS" || k == "RssAnon" || k == "RssFile" || k == "RssShmem") j[k + "_bytes"] = kib * 1024;
+    }
+  }
+  std::fclose(f);
+  // Memory mappings: lavapipe maps every bound sparse page on its own, and the kernel allows
+  // vm.max_map_count of them (65530 by default) per process.
+  if (const uint64_t n = gpu::process_memory_mappings()) j["memory_mappings"] = n;
+  return j;
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+void write_text_file(const std::string& path, const std::string& text) {
+  AtomicFile out(path);
+  out.write(text.data(), text.size());
+  out.commit();
+}
+
+}  // namespace sparsecast::app

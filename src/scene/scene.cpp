@@ -1,0 +1,170 @@
+#include "scene/scene.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+
+#include "core/block_grid.hpp"
+#include "core/error.hpp"
+#include "io/raw_volume.hpp"
+#include "shared_types.h"
+#include "render/volume_renderer.hpp"
+
+namespace sparsecast {
+namespace {
+
+Camera build_camera(const CameraDesc& c, const VolumeInfo& info, const RenderSettings& s) {
+  const Vec3 extent = info.extent();
+  if (c.view) {
+    if (c.eye || c.at || c.up) throw Error("--view cannot be combined with --eye/--at/--up");
+    return axis_view(*c.view, extent, s.width, s.height);
+  }
+  Camera cam = default_view(extent);
+  if (c.eye) cam.eye = *c.eye;
+  if (c.at) cam.at = *c.at;
+  if (c.up) {
+    cam.up = *c.up;
+  } else if (length(cam.at - cam.eye) > 0 && length(cross(normalize(cam.at - cam.eye), cam.up)) < 1e-3) {
+    cam.up = {0, 0, 1};  // the default up happens to be parallel to the chosen view direction
+  }
+  cam.fov_deg = c.fov.value_or(30.0);
+  cam.ortho = c.ortho.value_or(false);
+  if (cam.ortho) cam.ortho_height = c.ortho_height.value_or(length(extent));
+  return cam;
+}
+
+}  // namespace
+
+Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
+  validate(d);
+  if (d.volume.path.empty()) throw Error("no volume: give INPUT, or --scene with volume.path");
+  Scene scene;
+  scene.desc = d;
+  scene.input = d.volume.path;
+  RenderSettings& settings = scene.settings;
+  settings.width = d.width.value_or(512);
+  settings.height = d.height.value_or(512);
+  settings.sampling = d.quality.sampling.value_or(1.0);
+  settings.ert_threshold = d.quality.ert_threshold.value_or(0.99);
+  settings.early_ray_termination = d.quality.ert.value_or(true);
+  scene.ess = d.quality.ess.value_or(AutoOr<EssMode>{});
+  scene.filter = d.quality.filter.value_or(AutoOr<Filter>{});
+  scene.cells = d.quality.cells.value_or(CellSkipping::Auto);
+  // Until resolve_choices: the fixed choices, or placeholders that nothing renders with.
+  settings.ess = scene.ess.fixed.value_or(EssMode::Chebyshev);
+  settings.filter = scene.filter.fixed.value_or(Filter::Exact);
+  settings.effects = effective_effects(d);
+  validate(settings);
+  scene.block = d.quality.block;
+  if (scene.block) make_block_grid({1, 1, 1}, *scene.block);  // validates the block size
+  scene.device = d.device.value_or(gpu::DevicePreference::Auto);
+  for (const std::string& path : outputs) {
+    if (path.empty()) continue;
+    const auto parent = std::filesystem::absolute(path).parent_path();
+    if (!std::filesystem::is_directory(parent))
+      throw Error("cannot write '" + path + "': directory '" + parent.string() + "' does not exist");
+  }
+  RawReadOptions raw;
+  if (d.volume.dims) raw.dims = *d.volume.dims;
+  if (d.volume.type) raw.type = *d.volume.type;
+  if (d.volume.spacing) raw.spacing = *d.volume.spacing;
+  const ResidencyMode residency = d.residency.mode.value_or(ResidencyMode::Auto);
+  scene.budget_bytes = d.residency.budget_bytes.value_or(0);
+  scene.max_image_bytes = d.residency.max_image_bytes.value_or(0);
+
+  size_t replaced = 0;
+  if (ScvReader::is_scv(d.volume.path)) {
+    if (d.volume.dims || d.volume.type) throw Error("--dims and --type apply to raw input only");
+    scene.reader = std::make_shared<ScvReader>(d.volume.path);
+    const auto& h = scene.reader->header();
+    scene.info.dims = h.dims;
+    scene.info.type = h.type;
+    scene.info.spacing = d.volume.spacing.value_or(h.spacing);
+    // auto: sparse when skipping is on (without a skip map every voxel is read); SceneRenderer
+    // falls back to dense, saying so, on a device without sparse residency.
+    scene.sparse = residency == ResidencyMode::Sparse ||
+                   (residency == ResidencyMode::Auto && scene.ess.fixed != EssMode::None);
+    scene.sparse_required = residency == ResidencyMode::Sparse;
+    if (scene.sparse && scene.budget_bytes) {  // before the device starts: a budget too small for the maps
+      // The smallest maps: a chosen block size, or 16 (what plan_stream falls back to).
+      const unsigned block = scene.block.value_or(16);
+      const uint64_t overhead = VolumeRenderer::overhead_bytes(h.dims, block, false, h.dims, block, 4,
+                                                               scene.ess.fixed == EssMode::Anisotropic);
+      if (scene.budget_bytes <= overhead)
+        throw Error("--budget " + std::to_string(scene.budget_bytes >> 10) + " KiB does not even hold the occupancy and "
+                    "distance maps and block ranges (" + std::to_string(overhead >> 10) + " KiB at --block " +
+                    std::to_string(block) + (block < 16 ? "; a larger --block makes them smaller)" : ")"));
+    }
+    if (!scene.sparse) {
+      scene.volume = scene.reader->read_level(0);
+      scene.volume.info.spacing = scene.info.spacing;
+      replaced = replace_non_finite(scene.volume);
+    }
+  } else {
+    if (residency == ResidencyMode::Sparse)
+      throw Error("--residency sparse needs a brick file (.scv): convert the volume first");
+    scene.volume = read_raw_volume(d.volume.path, raw, &replaced);
+    scene.info = scene.volume.info;
+  }
+  // The volume's world extent (voxels x spacing) places the default camera and bounds every ray;
+  // a spacing that makes it overflow (1e308) failed later with a camera message.
+  const Vec3 extent = scene.info.extent();
+  if (!(extent.x <= 1e11 && extent.y <= 1e11 && extent.z <= 1e11))
+    throw Error("the volume's extent (dimensions x spacing " + format_dims(scene.info.dims) + " x (" +
+                std::to_string(scene.info.spacing.x) + ", " + std::to_string(scene.info.spacing.y) + ", " +
+                std::to_string(scene.info.spacing.z) + ")) is larger than 1e11 world units");
+  if (replaced) std::fprintf(stderr, "warning: %zu NaN/Inf voxels replaced by the finite min/max\n", replaced);
+  if (d.volume.range) {
+    std::tie(scene.lo, scene.hi) = *d.volume.range;
+  } else if (scene.sparse) {
+    scene.lo = scene.reader->header().value_min;  // finite min/max of the file
+    scene.hi = scene.reader->header().value_max;
+  } else {
+    std::tie(scene.lo, scene.hi) = value_range(scene.volume);
+  }
+  scene.tf = d.tf ? *d.tf
+                  : TransferFunction::ramp(scene.lo + 0.25 * (scene.hi - scene.lo),
+                                           scene.hi > scene.lo ? scene.hi : scene.lo + 1.0);
+  scene.camera = build_camera(d.camera, scene.info, settings);
+  scene.rays = make_view_rays(scene.camera, scene.info.spacing, settings.width, settings.height);
+  scene.mapping = make_value_mapping(scene.info.type, scene.lo, scene.hi, shader::kLutSize);
+  if (scene.sparse && scene.ess.fixed == EssMode::None)
+    throw Error("--ess none reads every voxel, which a sparse volume does not have: use --ess block, chebyshev or "
+                "anisotropic, or --residency dense");
+  scene.lut = build_lut(scene.tf, scene.mapping, shader::kLutSize);
+  if (settings.effects.transfer_2d) {
+    // The 2D function replaces the 1D one; its envelope (the rows' maximum) is the 1D table that
+    // decides visibility: occupancy, needed bricks and the shader's first test.
+    if (d.tf) throw Error("a 2D transfer function replaces --tf / transfer_function: give one of them");
+    scene.lut = transfer_2d_envelope(build_transfer_2d_lut(settings.effects, scene.mapping, shader::kLutSize),
+                                     settings.effects.transfer_2d_rows.size(), shader::kLutSize);
+  }
+  return scene;
+}
+
+SceneDesc describe(const Scene& scene, const RenderSettings& s) {
+  SceneDesc d = scene.desc;
+  d.description = "saved by sparsecast view";
+  d.volume.path = std::filesystem::absolute(scene.input).lexically_normal().string();
+  d.volume.range = std::pair{scene.lo, scene.hi};
+  const Camera& c = scene.camera;
+  d.camera = {};
+  d.camera.eye = c.eye, d.camera.at = c.at, d.camera.up = c.up, d.camera.fov = c.fov_deg, d.camera.ortho = c.ortho;
+  if (c.ortho) d.camera.ortho_height = c.ortho_height;
+  d.width = s.width, d.height = s.height;
+  d.quality.sampling = s.sampling;
+  d.quality.ess = AutoOr<EssMode>{s.ess};
+  d.quality.filter = AutoOr<Filter>{s.filter};
+  d.quality.cells = scene.cells;
+  d.quality.ert = s.early_ray_termination;
+  d.quality.ert_threshold = s.ert_threshold;
+  if (scene.budget_bytes) d.residency.budget_bytes = scene.budget_bytes;
+  d.effects = s.effects;
+  d.effect_overrides = {};
+  // A 2D function replaces the 1D one (load_scene refuses both).
+  if (s.effects.transfer_2d) d.tf.reset();
+  else d.tf = scene.tf;
+  return d;
+}
+
+}  // namespace sparsecast

@@ -1,0 +1,54 @@
+#pragma once
+// A loaded scene: the typed description (scene_desc.hpp) with its volume read, its table built,
+// its camera placed. What every command and the viewer render from.
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/camera.hpp"
+#include "core/render_settings.hpp"
+#include "core/transfer_function.hpp"
+#include "core/volume.hpp"
+#include "gpu/context.hpp"
+#include "io/scv_reader.hpp"
+#include "scene/scene_desc.hpp"
+
+namespace sparsecast {
+
+struct Scene {
+  SceneDesc desc;       // what was asked (merged and validated): what a saved scene repeats
+  std::string input;    // the volume's path
+  VolumeInfo info;      // the volume rendered (level 0)
+  DenseVolume volume;   // its voxels, for the dense path only (empty when sparse)
+  std::shared_ptr<ScvReader> reader;  // brick file input
+  bool sparse = false;                // residency: sparse image of the brick file
+  bool sparse_required = false;       // --residency sparse (no dense fallback)
+  uint64_t budget_bytes = 0;          // 0: the default (stream::default_budget)
+  uint64_t max_image_bytes = 0;       // 0: the device's limit
+  unsigned progressive = 0;           // stream the fine bricks in this many batches
+  double lo = 0, hi = 0;              // value range covered by the table
+  TransferFunction tf;
+  ValueMapping mapping;
+  std::vector<float> lut;
+  Camera camera;
+  ViewRays rays;
+  // The quality asked for. Choices left to the device (ess, filter, block, cells "auto") are
+  // below, unresolved; resolve_choices (scene/choices.hpp) makes them for a device.
+  RenderSettings settings;
+  AutoOr<EssMode> ess;
+  AutoOr<Filter> filter;
+  CellSkipping cells = CellSkipping::Auto;
+  std::optional<unsigned> block;  // not given: auto_dense_block_size, or plan_stream for brick files
+  gpu::DevicePreference device = gpu::DevicePreference::Auto;
+};
+
+// Checks everything that needs neither the volume nor the device (so that a typo fails in
+// milliseconds; `outputs` are paths whose folder must exist), then reads the volume.
+Scene load_scene(const SceneDesc& desc, const std::vector<std::string>& outputs);
+
+// The scene as it stands (the camera, table, image size and quality now, `settings` as given,
+// e.g. the settings a renderer resolved): the description a saved scene holds, which
+// load_scene reads back into the same scene.
+SceneDesc describe(const Scene& scene, const RenderSettings& settings);
+
+}  // namespace sparsecast

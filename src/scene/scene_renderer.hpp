@@ -1,0 +1,50 @@
+#pragma once
+// The scene layer's renderer: the device, the ray caster with the scene's volume and maps, and
+// for brick files the streaming engine, with the device's choices made by resolve_choices.
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "gpu/context.hpp"
+#include "render/volume_renderer.hpp"
+#include "scene/choices.hpp"
+#include "scene/scene.hpp"
+#include "stream/volume_stream.hpp"
+
+namespace sparsecast {
+
+struct SceneRenderer {
+  // `options`: the device's extras (a viewer's presentation); the device itself is the scene's.
+  explicit SceneRenderer(const Scene& scene, const gpu::ContextOptions& options = {});
+  // Sparse brick files: (re)starts the streaming engine for the scene (its budget, camera, table,
+  // image size) drawn with `settings`, replacing the running one; the fields below describe the
+  // new plan.
+  void start_stream(const Scene& scene, const RenderSettings& settings);
+  gpu::Context context;
+  VolumeRenderer renderer;
+  // What resolve_choices made of the scene's "auto" for this device, and the settings frames are
+  // drawn with (its settings, cells clamped to what the renderer built).
+  RenderChoices choices;
+  RenderSettings settings;
+  // The rays in the texel space of the level that is rendered (scene.rays unless a sparse
+  // brick file renders a coarser level because level 0 does not fit the device's images).
+  ViewRays rays;
+  MapBuildTimes maps;
+  // Sparse path: what was chosen and why, and what residency cost.
+  std::string residency_note;
+  ResidencyPlan plan;
+  ResidencyStats upload;
+  uint32_t level = 0, volume_images = 1, coarse_level = 0;
+  unsigned block = 4;  // the renderer's block size
+  uint64_t coarse_bricks_resident = 0;
+  uint64_t overhead_bytes = 0;  // maps and block ranges, counted in the budget
+  // Streaming (scene.progressive): the engine that pages bricks while frames are drawn.
+  std::unique_ptr<VolumeStream> stream;
+  uint64_t bytes_dense = 0;
+  double setup_ms = 0;  // device + upload + maps: time to the first frame, without the frame
+};
+
+// The stats keys of the residency report (issue 5) for `render --stats` and `bench`.
+nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu);
+
+}  // namespace sparsecast
