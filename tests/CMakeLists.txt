@@ -9,6 +9,11 @@ target_link_libraries(unit_tests PRIVATE sparsecast_reference sparsecast_convert
 target_compile_definitions(unit_tests PRIVATE SPARSECAST_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 gtest_discover_tests(unit_tests PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
 
+# The typed scene and its choices (no device: resolve_choices takes the device's traits).
+add_executable(scene_tests test_scene.cpp)
+target_link_libraries(scene_tests PRIVATE sparsecast_scene GTest::gtest_main)
+gtest_discover_tests(scene_tests PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
+
 # The C++/GLSL shared header: offsets in the compiled SPIR-V must equal offsetof in C++.
 add_executable(layout_tests test_shared_layout.cpp)
 add_dependencies(layout_tests sparsecast_shaders)

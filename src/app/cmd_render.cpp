@@ -177,6 +177,9 @@ void run_render(const RenderOptions& o) {
                   {"value_range", {scene.lo, scene.hi}}}},
   };
   stats.update(residency_json(scene, gpu));
+  // The scene as drawn, in the scene file's form (the one serialiser): `render --scene` of it
+  // repeats this frame.
+  stats["scene"] = to_json(describe(scene, settings));
   stats["host_memory"] = host_memory_json();
   stats["time_to_first_frame_ms"] = first_frame_ms;  // from the device's creation
   stats["first_frame_since_process_start_ms"] = first_frame_since_start_ms;  // from exec

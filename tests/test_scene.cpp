@@ -1,0 +1,162 @@
+// The typed scene (issue 26): one precedence rule, one JSON form that reads back into the same
+// description, range checks that hold for both sources, and the one function that resolves the
+// device's choices.
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+#include "core/error.hpp"
+#include "scene/choices.hpp"
+#include "scene/scene.hpp"
+#include "scene/scene_desc.hpp"
+#include "test_helpers.hpp"
+
+using namespace sparsecast;
+using sparsecast::test_support::TempDir;
+
+namespace {
+
+SceneDesc from_text(const std::string& text) {
+  return scene_desc_from_json(nlohmann::json::parse(text), "/data", "scene test.json");
+}
+
+}  // namespace
+
+TEST(SceneDesc, TheCommandLineWinsTheSceneFillsInTheDefaultsComeLast) {
+  SceneDesc cli, file, defaults;
+  cli.quality.sampling = 2.0;
+  file.quality.sampling = 0.5;
+  file.quality.ert_threshold = 0.9;
+  defaults.quality.ert_threshold = 0.5;
+  defaults.width = 1024, defaults.height = 768;
+  file.width = 300, file.height = 200;
+  const SceneDesc m = merge(cli, merge(file, defaults));
+  EXPECT_EQ(m.quality.sampling, 2.0);
+  EXPECT_EQ(m.quality.ert_threshold, 0.9);
+  EXPECT_EQ(m.width, 300u);
+  EXPECT_EQ(m.height, 200u);
+  EXPECT_FALSE(m.quality.ert.has_value());  // nobody gave it: left to load_scene's default
+}
+
+TEST(SceneDesc, ACameraReplacesACameraWholeAndAProjectionAloneRefinesIt) {
+  SceneDesc cli, file;
+  file.camera.eye = Vec3{1, 2, 3};
+  file.camera.ortho = true;
+  file.camera.ortho_height = 50.0;
+  cli.camera.view = "+z";
+  SceneDesc m = merge(cli, file);
+  EXPECT_EQ(m.camera.view, "+z");
+  EXPECT_FALSE(m.camera.eye.has_value());
+  EXPECT_FALSE(m.camera.ortho.has_value());  // an orthographic scene renders in perspective with --view
+  SceneDesc fov_only;
+  fov_only.camera.fov = 45.0;
+  m = merge(fov_only, file);
+  EXPECT_EQ(m.camera.fov, 45.0);
+  EXPECT_TRUE(m.camera.eye.has_value());
+  EXPECT_EQ(m.camera.ortho_height, 50.0);
+}
+
+TEST(SceneDesc, TheScenesVolumeSectionIsForItsOwnVolumeOnly) {
+  SceneDesc cli, file;
+  file.volume.path = "/data/a_8x8x8_uint8.raw";
+  file.volume.range = std::pair{1.0, 9.0};
+  file.volume.dims = Dims{8, 8, 8};
+  SceneDesc m = merge(cli, file);
+  EXPECT_EQ(m.volume.path, "/data/a_8x8x8_uint8.raw");
+  EXPECT_EQ(m.volume.range, (std::pair{1.0, 9.0}));
+  cli.volume.path = "other.scv";
+  m = merge(cli, file);
+  EXPECT_EQ(m.volume.path, "other.scv");
+  EXPECT_FALSE(m.volume.range.has_value());
+  EXPECT_FALSE(m.volume.dims.has_value());
+}
+
+TEST(SceneDesc, EffectOptionsOverrideTheScenesEffectsField) {
+  SceneDesc cli, file;
+  Effects e;
+  e.shading = true;
+  e.ambient = 0.6;
+  e.jitter = true;
+  e.jitter_seed = 5;
+  file.effects = e;
+  cli.effect_overrides.jitter = JitterChoice{false, false, 1};
+  const Effects m = effective_effects(merge(cli, file));
+  EXPECT_TRUE(m.shading);
+  EXPECT_EQ(m.ambient, 0.6);
+  EXPECT_FALSE(m.jitter);
+}
+
+TEST(SceneDesc, TheJsonFormReadsBackIntoTheSameDescription) {
+  const SceneDesc d = from_text(R"({
+    "description": "test",
+    "volume": {"path": "v_4x4x4_uint8.raw", "dims": [4, 4, 4], "type": "uint8", "spacing": [1, 2, 0.5],
+               "range": [0.25, 200.125]},
+    "transfer_function": {"points": [[0, 0, 0, 0, 0], [100, 1, 0.5, 0.25, 0.75]]},
+    "camera": {"eye": [0.1, 0.2, 0.30000000000000004], "at": [1, 2, 3], "up": [0, 0, 1], "fov": 33.3,
+               "ortho": true, "ortho_height": 12.5},
+    "image": {"width": 333, "height": 222},
+    "quality": {"sampling": 1.37, "ess": "anisotropic", "filter": "auto", "cells": "off", "block": 8,
+                "ert": false, "ert_threshold": 0.95},
+    "residency": {"mode": "sparse", "budget": "64M", "max_image_bytes": 1048576},
+    "device": "lavapipe",
+    "effects": {"shading": {"ambient": 0.4}, "jitter": {"seed": 9}}
+  })");
+  EXPECT_EQ(d.volume.path, "/data/v_4x4x4_uint8.raw");  // relative to the scene's folder
+  EXPECT_EQ(d.residency.budget_bytes, 64ull << 20);
+  EXPECT_TRUE(d.quality.filter->is_auto());
+  EXPECT_EQ(d.quality.ess->fixed, EssMode::Anisotropic);
+  const nlohmann::json once = to_json(d);
+  const SceneDesc back = scene_desc_from_json(once, "/elsewhere", "scene back.json");
+  EXPECT_EQ(to_json(back), once);
+  EXPECT_EQ(back.camera.eye->z, 0.30000000000000004);  // full precision
+  EXPECT_EQ(back.quality.block, 8u);
+  EXPECT_EQ(back.device, gpu::DevicePreference::Lavapipe);
+  EXPECT_EQ(effective_effects(back).jitter_seed, 9u);
+}
+
+TEST(SceneDesc, NumbersThatMakeNoSenseAreRefusedFromEitherSource) {
+  for (const char* text : {R"({"camera": {"ortho": true, "ortho_height": 0}})",
+                           R"({"camera": {"ortho_height": 1e308}})", R"({"quality": {"sampling": 1e-300}})",
+                           R"({"quality": {"sampling": 0}})", R"({"camera": {"fov": 0}})",
+                           R"({"camera": {"fov": 180}})", R"({"quality": {"ert_threshold": 1.5}})",
+                           R"({"residency": {"budget": ""}})", R"({"residency": {"budget": 0}})",
+                           R"({"quality": {"ess": "fast"}})", R"({"quality": {"cells": "maybe"}})",
+                           R"({"volume": {"spacing": [1, 0, 1]}})", R"({"camera": {"view": "+w"}})"})
+    EXPECT_THROW(from_text(text), Error) << text;
+  SceneDesc cli;
+  cli.quality.sampling = 1e-300;
+  EXPECT_THROW(validate(cli), Error);
+  cli.quality.sampling = 1.0 / 1024;
+  EXPECT_NO_THROW(validate(cli));
+  cli.camera.ortho_height = 1e308;
+  EXPECT_THROW(validate(cli), Error);
+  EXPECT_THROW(parse_byte_size("", "--budget"), Error);
+}
+
+TEST(SceneChoices, AutoIsResolvedPerDeviceWithoutTouchingTheScene) {
+  TempDir dir;
+  const std::string raw = dir.file("v_16x16x16_uint8.raw");
+  {
+    std::ofstream out(raw, std::ios::binary);
+    for (int i = 0; i < 16 * 16 * 16; ++i) out.put(char(i % 200));
+  }
+  SceneDesc d;
+  d.volume.path = raw;
+  const Scene scene = load_scene(d, {});
+  const RenderChoices cpu = resolve_choices(scene, {true, true, true});
+  EXPECT_EQ(cpu.settings.ess, EssMode::Anisotropic);  // a volume in memory on a CPU device
+  EXPECT_EQ(cpu.settings.filter, Filter::Linear);
+  EXPECT_EQ(cpu.block, 1u);
+  EXPECT_TRUE(cpu.allow_cell_skipping);
+  const RenderChoices gpu = resolve_choices(scene, {false, true, false});
+  EXPECT_EQ(gpu.settings.ess, EssMode::Chebyshev);
+  EXPECT_EQ(gpu.settings.filter, Filter::Exact);
+  EXPECT_EQ(gpu.block, 4u);
+  EXPECT_FALSE(gpu.allow_cell_skipping);
+  EXPECT_TRUE(scene.ess.is_auto());  // nothing written back
+  EXPECT_TRUE(scene.filter.is_auto());
+  SceneDesc on = d;
+  on.quality.cells = CellSkipping::On;
+  on.quality.ess = AutoOr<EssMode>{EssMode::None};
+  EXPECT_THROW(resolve_choices(load_scene(on, {}), {true, true, true}), Error);
+}
