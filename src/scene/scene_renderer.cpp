@@ -23,23 +23,8 @@ gpu::ContextOptions context_options_for(const Scene& scene, gpu::ContextOptions 
 }  // namespace
 
 
-namespace {
-
-// The largest device-local heap: lavapipe reports host memory here.
-uint64_t device_heap_bytes(const gpu::Context& context) {
-  VkPhysicalDeviceMemoryProperties props;
-  vkGetPhysicalDeviceMemoryProperties(context.physical_device(), &props);
-  uint64_t best = 0;
-  for (uint32_t i = 0; i < props.memoryHeapCount; ++i)
-    if (props.memoryHeaps[i].flags & VK_MEMORY_HEAP_DEVICE_LOCAL_BIT) best = std::max<uint64_t>(best, props.memoryHeaps[i].size);
-  return best;
-}
-
-
-}  // namespace
-
 SceneRenderer::SceneRenderer(const Scene& scene, const gpu::ContextOptions& options)
-    : context(context_options_for(scene, options)), renderer(context), rays(scene.rays) {
+    : context(context_options_for(scene, options)), renderer(context), rays(scene.rays), spacing_(scene.info.spacing) {
   const auto t0 = std::chrono::steady_clock::now();
   choices = resolve_choices(scene, {context.is_cpu_device(), context.has_sparse(), renderer.filters_linearly(scene.info.type)});
   settings = choices.settings;
@@ -88,18 +73,8 @@ void SceneRenderer::start_stream(const Scene& scene, const RenderSettings& frame
   // and sparseAddressSpaceSize is what the device admits to.
   const auto& limits = context.properties().limits;
   StreamRequest request;
-  request.budget_bytes = scene.budget_bytes ? scene.budget_bytes : device_heap_bytes(context) / 2;
-  // Lavapipe: the pages that the process's memory mappings allow (gpu::Context::max_sparse_pages),
-  // counted as if the whole budget were pages; the budget is lowered to them, saying so.
   const uint64_t page_bytes = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
-  const uint64_t max_pages = context.max_sparse_pages();
-  if (max_pages != UINT64_MAX && request.budget_bytes / page_bytes > max_pages) {
-    request.budget_bytes = max_pages * page_bytes;
-    std::fprintf(stderr,
-                 "note: budget lowered to %llu MiB: lavapipe maps every resident page on its own and vm.max_map_count "
-                 "allows about %llu pages here (sysctl -w vm.max_map_count=262144 raises it)\n",
-                 (unsigned long long)(request.budget_bytes >> 20), (unsigned long long)max_pages);
-  }
+  request.budget_bytes = stream_budget(scene.budget_bytes, context, page_bytes);
   request.image_limit = scene.max_image_bytes ? scene.max_image_bytes
                                               : std::min<uint64_t>(limits.sparseAddressSpaceSize, 2ull << 30);
   request.max_image_dimension = limits.maxImageDimension3D;
@@ -143,6 +118,29 @@ void SceneRenderer::start_stream(const Scene& scene, const RenderSettings& frame
                  (unsigned long long)upload.bricks_failed, upload.first_error.c_str());
   maps = stream->last_maps();
 }
+
+ViewRays SceneRenderer::rays_for(const Camera& camera, unsigned width, unsigned height) const {
+  return stream ? stream->rays_for(camera, width, height) : make_view_rays(camera, spacing_, width, height);
+}
+
+void SceneRenderer::set_view(const Camera& camera) {
+  if (stream) stream->set_view(camera);  // re-plans and pages the difference
+}
+
+void SceneRenderer::set_table(const std::vector<float>& lut) {
+  if (stream) stream->set_transfer_function(lut);  // re-planned; drawn once its stand-in is resident
+  else maps = renderer.set_lut(lut);
+}
+
+bool SceneRenderer::pump(double slice_ms) { return stream && stream->pump(slice_ms).changed; }
+
+StreamProgress SceneRenderer::progress() const {
+  return stream ? stream->progress() : StreamProgress{};  // dense: everything resident, nothing pending
+}
+
+bool SceneRenderer::table_pending() const { return stream && stream->table_pending(); }
+
+double SceneRenderer::plan_ms() const { return stream ? stream->timings().plan_ms : 0.0; }
 
 nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
   if (!gpu.renderer.sparse())

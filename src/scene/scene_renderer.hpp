@@ -20,6 +20,22 @@ struct SceneRenderer {
   // image size) drawn with `settings`, replacing the running one; the fields below describe the
   // new plan.
   void start_stream(const Scene& scene, const RenderSettings& settings);
+  // One interface for a dense and a streamed volume (the viewer and the commands call these and
+  // never ask which they hold):
+  // the texel-space rays of the level drawn for a camera and image size;
+  ViewRays rays_for(const Camera& camera, unsigned width, unsigned height) const;
+  // a new camera (streamed: re-planned, the difference paged; dense: nothing to page);
+  void set_view(const Camera& camera);
+  // a new table (streamed: re-planned, drawn once its stand-in is resident; dense: maps rebuilt);
+  void set_table(const std::vector<float>& lut);
+  // bricks the engine decoded bound within `slice_ms` (dense: nothing to do, false);
+  bool pump(double slice_ms);
+  // what is resident and pending (dense: complete, nothing pending);
+  StreamProgress progress() const;
+  bool table_pending() const;
+  double plan_ms() const;  // the last re-plan's time (0 for a dense volume)
+  bool streams() const { return bool(stream); }
+
   gpu::Context context;
   VolumeRenderer renderer;
   // What resolve_choices made of the scene's "auto" for this device, and the settings frames are
@@ -42,6 +58,9 @@ struct SceneRenderer {
   std::unique_ptr<VolumeStream> stream;
   uint64_t bytes_dense = 0;
   double setup_ms = 0;  // device + upload + maps: time to the first frame, without the frame
+
+ private:
+  Vec3 spacing_;  // the scene's (world units per voxel)
 };
 
 // The stats keys of the residency report (issue 5) for `render --stats` and `bench`.

@@ -1,5 +1,6 @@
 #include "stream/stream_plan.hpp"
 
+#include <cstdio>
 #include <algorithm>
 #include <limits>
 
@@ -231,6 +232,33 @@ StreamPlan plan_stream(const ScvReader& reader, const StreamRequest& r) {
   }
   throw Error("--budget " + mib(r.budget_bytes) + " holds no complete image of this volume under this transfer "
               "function: at least " + mib(smallest) + " is needed (the coarsest level that stands in, with its maps)");
+}
+
+namespace {
+// The largest device-local heap: lavapipe reports host memory here.
+uint64_t device_heap_bytes(const gpu::Context& context) {
+  VkPhysicalDeviceMemoryProperties props;
+  vkGetPhysicalDeviceMemoryProperties(context.physical_device(), &props);
+  uint64_t best = 0;
+  for (uint32_t i = 0; i < props.memoryHeapCount; ++i)
+    if (props.memoryHeaps[i].flags & VK_MEMORY_HEAP_DEVICE_LOCAL_BIT) best = std::max<uint64_t>(best, props.memoryHeaps[i].size);
+  return best;
+}
+
+
+}  // namespace
+
+uint64_t stream_budget(uint64_t asked, const gpu::Context& context, uint64_t page_bytes) {
+  uint64_t budget = asked ? asked : device_heap_bytes(context) / 2;
+  const uint64_t max_pages = context.max_sparse_pages();
+  if (max_pages != UINT64_MAX && budget / page_bytes > max_pages) {
+    budget = max_pages * page_bytes;
+    std::fprintf(stderr,
+                 "note: budget lowered to %llu MiB: lavapipe maps every resident page on its own and vm.max_map_count "
+                 "allows about %llu pages here (sysctl -w vm.max_map_count=262144 raises it)\n",
+                 (unsigned long long)(budget >> 20), (unsigned long long)max_pages);
+  }
+  return budget;
 }
 
 }  // namespace sparsecast

@@ -17,6 +17,7 @@
 
 #include "core/camera.hpp"
 #include "core/render_settings.hpp"
+#include "gpu/context.hpp"
 #include "core/residency.hpp"
 #include "core/transfer_function.hpp"
 #include "io/scv_reader.hpp"
@@ -47,6 +48,12 @@ class SummaryCache {
  private:
   std::map<std::pair<uint32_t, unsigned>, std::vector<uint32_t>> ranges_;
 };
+
+// The budget of a streamed volume, in one place: `asked` (0: the default, half the largest
+// device-local heap, which lavapipe reports as host memory), lowered on lavapipe to the pages that
+// the process's memory mappings allow (gpu::Context::max_sparse_pages; counted as if the whole
+// budget were pages of `page_bytes`), saying so on stderr.
+uint64_t stream_budget(uint64_t asked, const gpu::Context& context, uint64_t page_bytes);
 
 struct StreamRequest {
   uint64_t budget_bytes = 0;         // everything resident: bricks, maps, block ranges

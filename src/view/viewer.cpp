@@ -65,10 +65,10 @@ Viewer::Viewer(Scene scene, const ViewOptions& o)
   valid_settings_ = scene_.settings;
   panel_.tf = &tf_;
   panel_.settings = &scene_.settings;
-  panel_.sparse = bool(gpu_->stream);
+  panel_.sparse = gpu_->streams();
   panel_.has_tf2d = scene_.settings.effects.transfer_2d;
   panel_.histogram = value_histogram(scene_, 128);
-  panel_.budget_mib = double(gpu_->stream ? gpu_->stream->progress().budget_bytes : 0) / (1024.0 * 1024.0);
+  panel_.budget_mib = double(gpu_->progress().budget_bytes) / (1024.0 * 1024.0);
   panel_.live.device = gpu_->context.device_name();
   panel_.live.volume = std::filesystem::path(scene_.input).filename().string() + " " + format_dims(scene_.info.dims);
   tf2d_lut_ = scene_.lut;
@@ -117,8 +117,7 @@ void Viewer::log_line(const std::string& line) {
 }
 
 ViewRays Viewer::rays_for(const Camera& camera, unsigned width, unsigned height) const {
-  return gpu_->stream ? gpu_->stream->rays_for(camera, width, height)
-                      : make_view_rays(camera, scene_.info.spacing, width, height);
+  return gpu_->rays_for(camera, width, height);
 }
 
 // The new table: the scene's function and LUT, then the engine (sparse: re-planned, drawn once
@@ -126,7 +125,7 @@ ViewRays Viewer::rays_for(const Camera& camera, unsigned width, unsigned height)
 void Viewer::apply_tf(bool final) {
   const double since = std::chrono::duration<double, std::milli>(Clock::now() - last_tf_apply_).count();
   // While a point is dragged, re-plans are spaced by four times what the last one took.
-  const double spacing = gpu_->stream ? std::max(150.0, 4 * gpu_->stream->timings().plan_ms) : 50.0;
+  const double spacing = gpu_->streams() ? std::max(150.0, 4 * gpu_->plan_ms()) : 50.0;
   tf_dirty_ = true;
   refined_ = counted_ = false;
   last_change_ = Clock::now();
@@ -139,8 +138,7 @@ void Viewer::apply_tf(bool final) {
     scene_.tf = tf_.build();
     scene_.lut = build_lut(scene_.tf, scene_.mapping, shader::kLutSize);
   }
-  if (gpu_->stream) gpu_->stream->set_transfer_function(scene_.lut);
-  else gpu_->maps = gpu_->renderer.set_lut(scene_.lut);
+  gpu_->set_table(scene_.lut);
   image_dirty_ = true;
 }
 
@@ -158,7 +156,7 @@ void Viewer::apply_settings(bool restart) {
   valid_settings_ = scene_.settings;
   image_dirty_ = true;
   refined_ = counted_ = false;
-  if (restart && gpu_->stream) restart_stream();
+  if (restart && gpu_->streams()) restart_stream();
 }
 
 // A new budget or sample apron: the engine starts over with the scene as it is now (camera,
@@ -175,7 +173,7 @@ void Viewer::restart_stream() {
     scene_.budget_bytes = before;
     gpu_->start_stream(scene_, scene_.settings);
   }
-  panel_.budget_mib = double(gpu_->stream->progress().budget_bytes) / (1024.0 * 1024.0);
+  panel_.budget_mib = double(gpu_->progress().budget_bytes) / (1024.0 * 1024.0);
   view_dirty_ = false;
   image_dirty_ = true;
 }
@@ -255,7 +253,7 @@ void Viewer::note_refined() {
 void Viewer::frame() {
   if (window_.minimised() || !presenter_->sync_size()) {
     // Minimised: nothing to draw; the engine keeps streaming.
-    if (gpu_->stream && frames_ > 0) gpu_->stream->pump(10.0);
+    if (frames_ > 0) gpu_->pump(10.0);
     window_.poll(0.05);
     image_dirty_ = true;
     refined_ = false;
@@ -264,20 +262,16 @@ void Viewer::frame() {
   if (presenter_->resized()) image_dirty_ = true, refined_ = counted_ = false;
   const bool move = moving();
   if (tf_dirty_ && (!move || panel_.dragging >= 0)) apply_tf(panel_.dragging < 0);
-  if (gpu_->stream) {
-    const bool pending = gpu_->stream->table_pending();
-    // A table's stand-in arrived: the plan regains the room the previous table held.
-    if (table_was_pending_ && !pending && !move) view_dirty_ = true;
-    table_was_pending_ = pending;
-  }
-  if (view_dirty_ && !move && gpu_->stream) {
-    gpu_->stream->set_view(orbit_.camera());  // re-plan once the camera stops
+  const bool pending = gpu_->table_pending();
+  // A table's stand-in arrived: the plan regains the room the previous table held.
+  if (table_was_pending_ && !pending && !move) view_dirty_ = true;
+  table_was_pending_ = pending;
+  if (view_dirty_ && !move) {
+    gpu_->set_view(orbit_.camera());  // re-plan once the camera stops (a dense volume: nothing to page)
     view_dirty_ = false;
-    image_dirty_ = true;
-  } else if (view_dirty_ && !move) {
-    view_dirty_ = false;
+    image_dirty_ = gpu_->streams() || image_dirty_;
   }
-  const bool streamed = gpu_->stream && pump(move);
+  const bool streamed = gpu_->streams() && pump(move);
   const unsigned scale = move ? std::max(2u, scale_) : 1;
   if (image_dirty_ || streamed || scale != shown_scale_) {
     image_dirty_ = false;
@@ -286,15 +280,15 @@ void Viewer::frame() {
   }
   // The engine's figures, counted once a frame (over every brick and block: ms on a large volume).
   LiveFigures& f = panel_.live;
-  if (gpu_->stream && (!move || frames_ % 8 == 0)) f.progress = gpu_->stream->progress();  // moving: every 8th
-  complete_ = !gpu_->stream || (f.progress.complete() && !f.progress.table_pending);
+  if (!move || frames_ % 8 == 0) f.progress = gpu_->progress();  // moving: every 8th
+  complete_ = f.progress.complete() && !f.progress.table_pending;
   if (!move && shown_scale_ == 1 && complete_ && !view_dirty_ && !tf_dirty_ && !image_dirty_ && !refined_) note_refined();
   const double interval = seconds_since(last_present_) * 1e3;
   last_present_ = Clock::now();
   f.frame_ms = interval;
   f.fps = interval > 0 ? 1e3 / interval : 0;
-  f.scale = shown_scale_, f.refined = refined_, f.moving = move, f.sparse = bool(gpu_->stream);
-  if (gpu_->stream) {
+  f.scale = shown_scale_, f.refined = refined_, f.moving = move, f.sparse = gpu_->streams();
+  if (gpu_->streams()) {
     f.level = gpu_->stream->plan().level;
     f.bricks_needed = gpu_->stream->plan().plan.bricks_needed;
     f.bytes_resident = gpu_->renderer.resident_bytes();

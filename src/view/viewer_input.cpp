@@ -162,7 +162,7 @@ void Viewer::save_scene(const std::string& path) {
   s.camera = orbit_.camera();
   RenderSettings settings = scene_.settings;
   settings.width = presenter_->width(), settings.height = presenter_->height();
-  if (gpu_->stream) s.budget_bytes = gpu_->stream->progress().budget_bytes;
+  if (gpu_->streams()) s.budget_bytes = gpu_->progress().budget_bytes;
   SceneDesc desc = describe(s, settings);
   desc.device = gpu_->context.is_cpu_device() ? gpu::DevicePreference::Lavapipe : gpu::DevicePreference::Gpu;
   app::write_text_file(path, to_json(desc).dump(2) + "\n");
