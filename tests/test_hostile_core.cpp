@@ -3,8 +3,13 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <fstream>
+#include <limits>
 #include <random>
+#include <type_traits>
+
+#include <zstd.h>
 
 #include "convert/brick_converter.hpp"
 #include "core/atomic_file.hpp"
@@ -149,6 +154,105 @@ TEST(ScvRecords, EveryRecordRoundTripsThroughItsOneEncoderAndDecoder) {
   EXPECT_EQ(h2.directory_offset, h.directory_offset);
 }
 
+// The summary chunk payload: pairs (min, max) in the voxel type, little-endian, x fastest.
+template <typename T>
+void summary_pairs_round_trip(std::mt19937_64& rng) {
+  const size_t n = 37;
+  std::vector<T> pairs(2 * n), back(2 * n);
+  for (size_t i = 0; i < n; ++i) {
+    T a = T(rng() % 50000), b = T(rng() % 50000);
+    if constexpr (std::is_floating_point_v<T>) a = T(a * 0.37 - 9000), b = T(b * -1.5);
+    pairs[2 * i] = std::min(a, b), pairs[2 * i + 1] = std::max(a, b);
+  }
+  pairs[2] = pairs[3];  // a uniform block
+  std::vector<uint8_t> bytes(2 * n * sizeof(T) + 1, 0xee);
+  scv::encode_summary_pairs(pairs.data(), n, bytes.data());
+  EXPECT_EQ(bytes.back(), 0xee) << "wrote past 2 n values";
+  for (size_t i = 0; i < 2 * n; ++i) {  // the documented layout, value i at i * sizeof(T)
+    T v;
+    std::memcpy(&v, &bytes[i * sizeof(T)], sizeof(T));
+    EXPECT_EQ(v, pairs[i]);
+  }
+  scv::decode_summary_pairs(bytes.data(), n, back.data(), "t", 2, 5);
+  EXPECT_EQ(back, pairs);
+  // Corrupt payloads: a pair with min > max, and (floats) a NaN, name the chunk.
+  std::swap(pairs[6], pairs[7]);
+  if (pairs[6] == pairs[7]) pairs[6] = pairs[7] + T(1);
+  scv::encode_summary_pairs(pairs.data(), n, bytes.data());
+  try {
+    scv::decode_summary_pairs(bytes.data(), n, back.data(), "t", 2, 5);
+    ADD_FAILURE() << "min > max decoded";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("'t': block summaries of layer 5 of level 2 are corrupt"), std::string::npos)
+        << e.what();
+  }
+  if constexpr (std::is_floating_point_v<T>) {
+    std::swap(pairs[6], pairs[7]);
+    pairs[9] = std::numeric_limits<T>::quiet_NaN();
+    scv::encode_summary_pairs(pairs.data(), n, bytes.data());
+    EXPECT_THROW(scv::decode_summary_pairs(bytes.data(), n, back.data(), "t", 2, 5), Error);
+  }
+}
+
+TEST(ScvRecords, SummaryChunkPairsRoundTripAndCorruptPairsAreNamed) {
+  std::mt19937_64 rng(11);
+  summary_pairs_round_trip<uint8_t>(rng);
+  summary_pairs_round_trip<uint16_t>(rng);
+  summary_pairs_round_trip<int16_t>(rng);
+  summary_pairs_round_trip<float>(rng);
+  scv::Level lv;
+  lv.blocks = {7, 3, 2};
+  EXPECT_EQ(scv::summary_chunk_bytes(lv, VoxelType::Int16), 7u * 3 * 2 * 2);
+  EXPECT_EQ(scv::summary_chunk_bytes(lv, VoxelType::Float32), 7u * 3 * 2 * 4);
+}
+
+// A summary chunk whose CRC matches but whose pairs are not (min <= max): every summary read
+// (doubles, packed, merged into larger blocks) names the layer; a chunk one byte short, too.
+TEST(ScvHostile, ForgedSummaryChunkIsACleanError) {
+  test_support::TempDir dir;
+  const std::string path = convert_synth(dir, {100, 40, 40}, VoxelType::UInt16);
+  ASSERT_EQ(open_error(path), "");
+  const std::string bad = dir.file("bad.scv");
+  auto forge = [&](bool short_chunk) {
+    ScvPatch p = ScvPatch::load(path);
+    const ScvReader r(path);
+    const scv::Level& lv = r.levels()[0];
+    std::vector<uint16_t> pairs(2 * size_t(lv.blocks[0]) * lv.blocks[1]);
+    for (size_t i = 0; i < pairs.size(); i += 2) pairs[i] = 100, pairs[i + 1] = 200;
+    pairs[2 * 5] = 300;  // block 5 of the layer: min 300 > max 200
+    std::vector<uint8_t> payload(scv::summary_chunk_bytes(lv, VoxelType::UInt16));
+    scv::encode_summary_pairs(pairs.data(), pairs.size() / 2, payload.data());
+    if (short_chunk) payload.pop_back();
+    std::string packed(ZSTD_compressBound(payload.size()), '\0');
+    packed.resize(ZSTD_compress(packed.data(), packed.size(), payload.data(), payload.size(), 1));
+    scv::SummaryEntry e;
+    e.offset = p.append(packed);
+    e.bytes = uint32_t(packed.size());
+    e.crc = scv::crc32(packed.data(), packed.size());
+    p.set_summary(0, 1, e);
+    p.save(bad);
+  };
+  forge(false);
+  const ScvReader r(bad);
+  const ValueMapping m = make_value_mapping(VoxelType::UInt16, 0, 65535, 4096);
+  const std::string words = "block summaries of layer 1 of level 0 are corrupt (min > max or NaN)";
+  for (int way = 0; way < 3; ++way) {
+    try {
+      if (way == 0) r.read_block_summaries(0);
+      if (way == 1) r.read_block_ranges(0, m);
+      if (way == 2) r.read_block_ranges(0, m, 16);
+      ADD_FAILURE() << "read " << way << " accepted the forged chunk";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(words), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_NO_THROW(r.read_block_summaries(1));
+  forge(true);
+  EXPECT_NE(open_error(bad).find("block summaries of layer 1 of level 0 is corrupt (decompression failed)"),
+            std::string::npos)
+      << open_error(bad);
+}
+
 TEST(ScvRecords, LevelShapesDoNotWrapNear2To32) {
   EXPECT_EQ(scv::next_level_dims({4294967295u, 1, 2})[0], 2147483648u);  // (d + 1) / 2 wrapped to 0
   scv::Header h;
@@ -241,8 +345,10 @@ TEST(ScvHostile, ForgedRecordsWithValidChecksumsAreCleanErrors) {
     ScvPatch p = ScvPatch::load(path);
     uint8_t h[scv::kHeaderBytes];
     scv::encode_header(p.header, h);
-    scv::put<uint16_t>(h + 8, 3);
-    scv::put<uint32_t>(h + 128, scv::crc32(h, 128));
+    const uint16_t major = 3;  // the header's u16 at offset 8 (formats/scv.md), little-endian
+    std::memcpy(h + 8, &major, 2);
+    const uint32_t crc = scv::crc32(h, 128);
+    std::memcpy(h + 128, &crc, 4);
     std::copy(h, h + scv::kHeaderBytes, p.bytes.begin());
     expect_error(p, "reads version 2.x");
   }

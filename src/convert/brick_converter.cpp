@@ -216,7 +216,7 @@ struct CCtxDeleter {
 // again.
 struct Scratch {
   std::unique_ptr<ZSTD_CCtx, CCtxDeleter> cctx{ZSTD_createCCtx()}, chunk_cctx{ZSTD_createCCtx()};
-  std::vector<uint8_t> gather, row_lo, row_hi, window_lo, window_hi, band_rows;
+  std::vector<uint8_t> gather, row_lo, row_hi, window_lo, window_hi, band_rows, summary_pairs;
 };
 
 // Shared by all levels of one conversion.
@@ -273,17 +273,6 @@ struct Range {
   double min() const { return non_finite ? -kInf : lo; }
   double max() const { return non_finite ? kInf : hi; }
 };
-
-// Calls f(T{}) with T the C++ type of the voxel type, so that hot loops are compiled per type.
-template <typename F>
-void dispatch(VoxelType type, F&& f) {
-  switch (type) {
-    case VoxelType::UInt8: f(uint8_t{}); break;
-    case VoxelType::UInt16: f(uint16_t{}); break;
-    case VoxelType::Int16: f(int16_t{}); break;
-    case VoxelType::Float32: f(float{}); break;
-  }
-}
 
 // Voxel buffers are byte vectors whose voxel offsets are multiples of sizeof(T) (new[] aligns to
 // at least 16), so they are read and written as T arrays.
@@ -518,7 +507,7 @@ class LevelBuilder {
     }
     // A slab of d slices touches the layers whose apron [4b - 1, 4b + 4] meets it: at most
     // d / 4 + 2 of them.
-    chunk_bytes_ = size_t(level_.blocks[0]) * level_.blocks[1] * 2 * vs_;
+    chunk_bytes_ = scv::summary_chunk_bytes(level_, type_);
     chunk_slots_ = brick_[2] / scv::kSummaryBlock + 2;
     chunk_area_ = std::make_unique<SlabBuffer>(chunk_bytes_ * chunk_slots_);
   }
@@ -551,7 +540,7 @@ class LevelBuilder {
     current_ = &set;
     out_.wait_written(set.end);
     set.bands.resize(bands);
-    dispatch(type_, [&](auto tag) {
+    scv::visit_voxel_type(type_, [&](auto tag) {
       using T = decltype(tag);
       tbb::parallel_for(uint32_t(0), bands, [&](uint32_t band) {
         Slab s = whole;
@@ -800,6 +789,8 @@ class LevelBuilder {
     scratch.window_hi.resize(size_t(dx) * sizeof(T));
     T* wlo = as<T>(scratch.window_lo.data());
     T* whi = as<T>(scratch.window_hi.data());
+    scratch.summary_pairs.resize(size_t(bx_count) * 2 * sizeof(T));
+    T* pairs = as<T>(scratch.summary_pairs.data());
     std::vector<const T*> rows, shifted;
     for (size_t position = 0; position < layers_.size(); ++position) {
       const Layer& layer = layers_[position];
@@ -846,7 +837,6 @@ class LevelBuilder {
         } else {
           reduce_rows(rows.data(), rows.size(), dx, lo, hi);
         }
-        T* out = as<T>(chunk(position)) + size_t(by) * bx_count * 2;
         windows_of_four<T, false>(lo, dx, wlo);
         windows_of_four<T, true>(hi, dx, whi);
         for (uint32_t bx = 0; bx < bx_count; ++bx) {
@@ -860,9 +850,10 @@ class LevelBuilder {
             m = lo[x0], M = hi[x0];
             for (uint32_t x = x0 + 1; x <= x1; ++x) m = std::min(m, lo[x]), M = std::max(M, hi[x]);
           }
-          out[2 * bx] = m;
-          out[2 * bx + 1] = M;
+          pairs[2 * bx] = m;
+          pairs[2 * bx + 1] = M;
         }
+        scv::encode_summary_pairs(pairs, bx_count, chunk(position) + size_t(by) * bx_count * 2 * sizeof(T));
       }
     }
   }

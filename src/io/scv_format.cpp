@@ -5,6 +5,7 @@
 
 #include <bit>
 #include <cmath>
+#include <cstring>
 
 #include "core/checked.hpp"
 #include "core/error.hpp"
@@ -12,6 +13,17 @@
 namespace sparsecast::scv {
 
 static_assert(std::endian::native == std::endian::little, "the .scv code assumes a little-endian host");
+
+namespace {
+
+// Little-endian field access: on the little-endian hosts asserted above a field's bytes are the
+// value's own, so a memcpy (any alignment) is the whole encoding.
+template <typename T>
+void put(uint8_t* p, T v) { std::memcpy(p, &v, sizeof(T)); }
+template <typename T>
+T get(const uint8_t* p) { T v; std::memcpy(&v, p, sizeof(T)); return v; }
+
+}  // namespace
 
 Dims brick_shape_for(VoxelType type) {
   switch (voxel_size(type)) {
@@ -232,6 +244,45 @@ void check_summary_entry(const SummaryEntry& e, uint64_t chunk_bytes, uint64_t f
   if (e.bytes > ZSTD_compressBound(chunk_bytes))
     throw Error("'" + path + "': " + what + " is corrupt (stored size exceeds the largest zstd frame)");
 }
+
+uint64_t summary_chunk_bytes(const Level& lv, VoxelType type) {
+  // For a level that check_level passed (or the converter made): blocks per axis <= dims, so the
+  // product is at most 2 x the volume's bytes, and those are at most 2^62 (decode_header): no wrap.
+  return uint64_t(lv.blocks[0]) * lv.blocks[1] * 2 * voxel_size(type);
+}
+
+std::string summary_chunk_name(uint32_t level, uint32_t layer) {
+  return "block summaries of layer " + std::to_string(layer) + " of level " + std::to_string(level);
+}
+
+template <typename T>
+void encode_summary_pairs(const T* pairs, size_t n, uint8_t* out) {
+  for (size_t i = 0; i < 2 * n; ++i) put<T>(out + i * sizeof(T), pairs[i]);
+}
+
+template <typename T>
+void decode_summary_pairs(const uint8_t* in, size_t n, T* pairs, const std::string& path, uint32_t level,
+                          uint32_t layer) {
+  bool ordered = true;  // one test after the loop, so that the loop stays a plain vector copy
+  for (size_t i = 0; i < n; ++i) {
+    const T lo = get<T>(in + 2 * i * sizeof(T)), hi = get<T>(in + (2 * i + 1) * sizeof(T));
+    ordered &= lo <= hi;  // false for a NaN too
+    pairs[2 * i] = lo;
+    pairs[2 * i + 1] = hi;
+  }
+  if (!ordered)
+    throw Error("'" + path + "': " + summary_chunk_name(level, layer) + " are corrupt (min > max or NaN)");
+}
+
+// The four value types of a .scv file (visit_voxel_type).
+#define SCV_SUMMARY_PAIRS(T)                                                                     \
+  template void encode_summary_pairs<T>(const T*, size_t, uint8_t*);                           \
+  template void decode_summary_pairs<T>(const uint8_t*, size_t, T*, const std::string&, uint32_t, uint32_t);
+SCV_SUMMARY_PAIRS(uint8_t)
+SCV_SUMMARY_PAIRS(uint16_t)
+SCV_SUMMARY_PAIRS(int16_t)
+SCV_SUMMARY_PAIRS(float)
+#undef SCV_SUMMARY_PAIRS
 
 uint32_t level_count_for(const Dims& dims, const Dims& brick) {
   uint32_t levels = 1;

@@ -2,7 +2,6 @@
 // On-disk structures of the .scv brick file; formats/scv.md is the specification.
 #include <array>
 #include <cstdint>
-#include <cstring>
 #include <string>
 #include <vector>
 
@@ -64,13 +63,6 @@ struct Level {
   size_t brick_count() const { return size_t(bricks[0]) * bricks[1] * bricks[2]; }
 };
 
-// Little-endian field access (the project only targets little-endian hosts; a static_assert in
-// scv_format.cpp checks it).
-template <typename T>
-void put(uint8_t* p, T v) { std::memcpy(p, &v, sizeof(T)); }
-template <typename T>
-T get(const uint8_t* p) { T v; std::memcpy(&v, p, sizeof(T)); return v; }
-
 // Every record of the file is encoded and decoded here and nowhere else (formats/scv.md gives
 // the byte layout); a decoder's consistency checks sit beside it. The writer (convert) and the
 // reader (ScvReader) only call these.
@@ -111,6 +103,34 @@ void check_brick_entry(const BrickEntry& e, uint64_t voxel_bytes, uint64_t file_
                        const std::string& what);
 void check_summary_entry(const SummaryEntry& e, uint64_t chunk_bytes, uint64_t file_bytes, const std::string& path,
                          const std::string& what);
+
+// Block-summary chunk: the decompressed payload of one z layer of a level's block summaries,
+// blocks[0] x blocks[1] pairs (min, max), x fastest, each value one voxel of the file's type,
+// little-endian. T is that type's C++ type (visit_voxel_type); a chunk is stored compressed (zstd)
+// and named by its SummaryEntry. The converter and ScvReader encode and decode the pairs only here.
+uint64_t summary_chunk_bytes(const Level& lv, VoxelType type);
+std::string summary_chunk_name(uint32_t level, uint32_t layer);  // "block summaries of layer z of level l"
+// Writes n pairs, pairs[2i] = min and pairs[2i + 1] = max of block i, to `out` (2 n values).
+template <typename T>
+void encode_summary_pairs(const T* pairs, size_t n, uint8_t* out);
+// Reads n pairs from `in` (a row of a chunk whose size the decompression checked) into `pairs`.
+// Throws Error naming the file and the chunk if a pair has min > max or a NaN (no writer makes
+// one: every block holds a voxel, and non-finite voxels make (-inf, +inf)).
+template <typename T>
+void decode_summary_pairs(const uint8_t* in, size_t n, T* pairs, const std::string& path, uint32_t level,
+                          uint32_t layer);
+
+// Calls f(T{}) with T the C++ type of a value of `type` (voxels and block summaries), so that a
+// loop is compiled per type.
+template <typename F>
+void visit_voxel_type(VoxelType type, F&& f) {
+  switch (type) {
+    case VoxelType::UInt8: f(uint8_t{}); break;
+    case VoxelType::UInt16: f(uint16_t{}); break;
+    case VoxelType::Int16: f(int16_t{}); break;
+    case VoxelType::Float32: f(float{}); break;
+  }
+}
 
 uint32_t crc32(const void* data, size_t bytes);
 

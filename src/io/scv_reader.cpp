@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <type_traits>
 
 #include "core/checked.hpp"
 #include "core/error.hpp"
@@ -60,7 +61,6 @@ ScvReader::ScvReader(const std::string& path) : path_(path) {
     std::vector<uint8_t> dir(dir_bytes);
     read_at(header_.directory_offset, dir.data(), dir.size());
     scv::Directory directory = scv::decode_directory(dir.data(), L, path);
-    const size_t vs = voxel_size(header_.type);
     for (uint32_t l = 0; l < L; ++l) {
       const scv::Level& lv = directory.levels[l];
       scv::check_level(lv, header_, l, file_bytes_, path);
@@ -77,11 +77,10 @@ ScvReader::ScvReader(const std::string& path) : path_(path) {
       raw.resize(size_t(lv.blocks[2]) * scv::kSummaryEntryBytes);
       read_at(lv.summary_index_offset, raw.data(), raw.size());
       std::vector<scv::SummaryEntry> sums(lv.blocks[2]);
-      const uint64_t chunk_bytes = uint64_t(lv.blocks[0]) * lv.blocks[1] * 2 * vs;
+      const uint64_t chunk_bytes = scv::summary_chunk_bytes(lv, header_.type);
       for (size_t i = 0; i < sums.size(); ++i) {
         sums[i] = scv::decode_summary_entry(&raw[i * scv::kSummaryEntryBytes]);
-        scv::check_summary_entry(sums[i], chunk_bytes, file_bytes_, path,
-                                 "block summaries of layer " + std::to_string(i) + " of level " + std::to_string(l));
+        scv::check_summary_entry(sums[i], chunk_bytes, file_bytes_, path, scv::summary_chunk_name(l, uint32_t(i)));
       }
       levels_.push_back(lv);
       bricks_.push_back(std::move(entries));
@@ -213,24 +212,19 @@ DenseVolume ScvReader::read_level(uint32_t level) const {
 void ScvReader::for_each_summary_in_layer(uint32_t level, uint32_t z,
                                           const std::function<void(size_t, double, double)>& f) const {
   const scv::Level& lv = levels_.at(level);
-  const size_t vs = voxel_size(header_.type);
   const size_t layer = size_t(lv.blocks[0]) * lv.blocks[1];
   const auto& e = summaries_[level].at(z);
-  const auto chunk = decompress(e.offset, e.bytes, layer * 2 * vs, e.crc,
-                                "block summaries of layer " + std::to_string(z) + " of level " + std::to_string(level));
-  for (size_t i = 0; i < layer; ++i) {
-    double v[2];
-    for (int k = 0; k < 2; ++k) {
-      const uint8_t* p = &chunk[(2 * i + k) * vs];
-      switch (header_.type) {
-        case VoxelType::UInt8: v[k] = *p; break;
-        case VoxelType::UInt16: v[k] = scv::get<uint16_t>(p); break;
-        case VoxelType::Int16: v[k] = scv::get<int16_t>(p); break;
-        case VoxelType::Float32: v[k] = scv::get<float>(p); break;
-      }
+  const auto chunk = decompress(e.offset, e.bytes, scv::summary_chunk_bytes(lv, header_.type), e.crc,
+                                scv::summary_chunk_name(level, z));
+  scv::visit_voxel_type(header_.type, [&](auto tag) {
+    using T = decltype(tag);
+    std::vector<T> pairs(2 * size_t(lv.blocks[0]));
+    for (uint32_t y = 0; y < lv.blocks[1]; ++y) {
+      const size_t first = size_t(y) * lv.blocks[0];
+      scv::decode_summary_pairs(&chunk[first * 2 * sizeof(T)], lv.blocks[0], pairs.data(), path_, level, z);
+      for (uint32_t x = 0; x < lv.blocks[0]; ++x) f(z * layer + first + x, double(pairs[2 * x]), double(pairs[2 * x + 1]));
     }
-    f(z * layer + i, v[0], v[1]);
-  }
+  });
 }
 
 void ScvReader::for_each_block_summary(uint32_t level, const std::function<void(size_t, double, double)>& f) const {
@@ -271,8 +265,7 @@ std::vector<uint32_t> ScvReader::read_block_ranges(uint32_t level, const ValueMa
   std::vector<uint32_t> tx(lv.blocks[0]), ty(lv.blocks[1]);
   for (uint32_t s = 0; s < lv.blocks[0]; ++s) tx[s] = target(s, 0);
   for (uint32_t s = 0; s < lv.blocks[1]; ++s) ty[s] = target(s, 1);
-  const size_t layer = size_t(lv.blocks[0]) * lv.blocks[1];
-  const size_t vs = voxel_size(header_.type);
+  const uint64_t chunk_bytes = scv::summary_chunk_bytes(lv, header_.type);
   // Integer samples pack through a table per stored value (the same pack_block_range, computed
   // once per value: 171 M summaries at 2048 x 2048 x 2612 otherwise cost a floor and a ceil each).
   std::vector<uint16_t> qlo, qhi;
@@ -285,37 +278,43 @@ std::vector<uint32_t> ScvReader::read_block_ranges(uint32_t level, const ValueMa
       qlo[v] = uint16_t(r & 0xffffu), qhi[v] = uint16_t(r >> 16);
     }
   }
-  // One row of summaries merged into one row of target blocks, the type decided once per row.
-  auto merge_row = [&](const uint8_t* src, uint32_t* row) {
-    auto merge = [&](uint32_t sx, uint32_t r) {
+  // One row of summaries (decoded pairs) merged into one row of target blocks.
+  auto merge_row = [&](const auto* pairs, uint32_t* row) {
+    using T = std::remove_cv_t<std::remove_pointer_t<decltype(pairs)>>;
+    const uint32_t n = lv.blocks[0];
+    for (uint32_t sx = 0; sx < n; ++sx) {
+      uint32_t r;
+      if constexpr (std::is_same_v<T, float>)
+        r = pack_block_range(pairs[2 * sx], pairs[2 * sx + 1], mapping);
+      else if constexpr (std::is_same_v<T, int16_t>)  // the tables are indexed by the stored bits
+        r = uint32_t(qlo[uint16_t(pairs[2 * sx])]) | uint32_t(qhi[uint16_t(pairs[2 * sx + 1])]) << 16;
+      else
+        r = uint32_t(qlo[pairs[2 * sx]]) | uint32_t(qhi[pairs[2 * sx + 1]]) << 16;
       uint32_t& m = row[tx[sx]];
       m = std::min(m & 0xffffu, r & 0xffffu) | (std::max(m >> 16, r >> 16) << 16);
-    };
-    const uint32_t n = lv.blocks[0];
-    if (header_.type == VoxelType::UInt8) {
-      for (uint32_t sx = 0; sx < n; ++sx) merge(sx, uint32_t(qlo[src[2 * sx]]) | uint32_t(qhi[src[2 * sx + 1]]) << 16);
-    } else if (header_.type == VoxelType::Float32) {
-      for (uint32_t sx = 0; sx < n; ++sx)
-        merge(sx, pack_block_range(scv::get<float>(src + 8 * sx), scv::get<float>(src + 8 * sx + 4), mapping));
-    } else {
-      for (uint32_t sx = 0; sx < n; ++sx)
-        merge(sx, uint32_t(qlo[scv::get<uint16_t>(src + 4 * sx)]) | uint32_t(qhi[scv::get<uint16_t>(src + 4 * sx + 2)]) << 16);
     }
   };
   // One task per target layer: it alone writes that layer, from the summary layers inside it.
   // The buffers are reused per thread: a fresh 2 MiB allocation per layer is fresh memory that
-  // faults in page by page.
-  tbb::parallel_for(uint32_t(0), grid.map[2], [&](uint32_t tz) {
-    thread_local std::vector<uint8_t> packed, chunk;
-    const uint32_t z0 = tz * block_size / sb, z1 = tz + 1 == grid.map[2] ? lv.blocks[2] : (tz + 1) * block_size / sb;
-    uint32_t* dst = out.data() + size_t(tz) * grid.map[1] * grid.map[0];
-    for (uint32_t z = z0; z < z1; ++z) {
-      const auto& e = summaries_[level].at(z);
-      decompress_into(e.offset, e.bytes, layer * 2 * vs, e.crc,
-                      "block summaries of layer " + std::to_string(z) + " of level " + std::to_string(level), packed, chunk);
-      for (uint32_t sy = 0; sy < lv.blocks[1]; ++sy)
-        merge_row(chunk.data() + size_t(sy) * lv.blocks[0] * 2 * vs, dst + size_t(ty[sy]) * grid.map[0]);
-    }
+  // faults in page by page. The type is decided once per call.
+  scv::visit_voxel_type(header_.type, [&](auto tag) {
+    using T = decltype(tag);
+    tbb::parallel_for(uint32_t(0), grid.map[2], [&](uint32_t tz) {
+      thread_local std::vector<uint8_t> packed, chunk;
+      thread_local std::vector<T> pairs;
+      pairs.resize(2 * size_t(lv.blocks[0]));
+      const uint32_t z0 = tz * block_size / sb, z1 = tz + 1 == grid.map[2] ? lv.blocks[2] : (tz + 1) * block_size / sb;
+      uint32_t* dst = out.data() + size_t(tz) * grid.map[1] * grid.map[0];
+      for (uint32_t z = z0; z < z1; ++z) {
+        const auto& e = summaries_[level].at(z);
+        decompress_into(e.offset, e.bytes, chunk_bytes, e.crc, scv::summary_chunk_name(level, z), packed, chunk);
+        for (uint32_t sy = 0; sy < lv.blocks[1]; ++sy) {
+          scv::decode_summary_pairs(chunk.data() + size_t(sy) * lv.blocks[0] * 2 * sizeof(T), lv.blocks[0],
+                                    pairs.data(), path_, level, z);
+          merge_row(pairs.data(), dst + size_t(ty[sy]) * grid.map[0]);
+        }
+      }
+    });
   });
   return out;
 }
