@@ -14,6 +14,7 @@
 #include "io/scv_reader.hpp"
 #include "io/slab_source.hpp"
 #include "io/zarr_codec.hpp"
+#include "io/zarr_metadata.hpp"
 #include "test_helpers.hpp"
 
 using namespace sparsecast;
@@ -195,3 +196,55 @@ TEST(ZarrWriter, OptionsAreChecked) {
   o.zarr_version = 4;
   EXPECT_THROW(resolve_zarr_options(reader, o), Error);
 }
+
+// The writer's v2 compressor and multiscales come from the module the reader parses them with:
+// each written form parses back to what was written.
+TEST(ZarrMetadata, V2CompressorAndMultiscalesRoundTrip) {
+  for (const zarr::Compressor kind : {zarr::Compressor::None, zarr::Compressor::Blosc, zarr::Compressor::Zstd,
+                                      zarr::Compressor::Zlib, zarr::Compressor::Gzip}) {
+    zarr::Codec c;
+    c.kind = kind;
+    c.level = 5;
+    const nlohmann::json j = zarr::v2_compressor_json(c);
+    EXPECT_EQ(zarr::parse_v2_compressor(j, "t").kind, kind) << j.dump();
+    if (kind != zarr::Compressor::None) EXPECT_EQ(j["id"], std::string(zarr::compressor_name(kind)));
+  }
+  EXPECT_EQ(zarr::v2_compressor_json({}).dump(), "null");
+  EXPECT_THROW(zarr::parse_v2_compressor(nlohmann::json{{"id", "lzma"}}, "t"), Error);
+
+  zarr::Multiscale m;
+  m.name = "beetle";
+  m.axes = {{"z", "space", ""}, {"y", "space", "micrometer"}, {"x", "", ""}};
+  m.paths = {"0", "1"};
+  m.scale = {{2, 1, 0.5}, {4, 2, 1}};
+  m.translation = {{1, 0.5, 0.25}, {-3, 1, 0.5}};
+  m.type = "max";
+  m.metadata = {{"method", "t"}};
+  for (const char* version : {"0.4", "0.5"}) {
+    m.version = version;
+    const nlohmann::json a = zarr::multiscales_attributes(m);
+    const auto back = zarr::parse_multiscales(a, "t");
+    ASSERT_TRUE(back) << a.dump();
+    EXPECT_EQ(back->version, m.version);
+    EXPECT_EQ(back->name, m.name);
+    ASSERT_EQ(back->axes.size(), 3u);
+    for (size_t k = 0; k < 3; ++k) {
+      EXPECT_EQ(back->axes[k].name, m.axes[k].name);
+      EXPECT_EQ(back->axes[k].type, m.axes[k].type);
+      EXPECT_EQ(back->axes[k].unit, m.axes[k].unit);
+    }
+    EXPECT_EQ(back->paths, m.paths);
+    EXPECT_EQ(back->scale, m.scale);
+    EXPECT_EQ(back->translation, m.translation);
+    EXPECT_EQ(back->type, m.type);
+    EXPECT_EQ(back->metadata, m.metadata);
+  }
+  // 0.4 keeps the version in the multiscale, 0.5 in attributes.ome.
+  m.version = "0.4";
+  EXPECT_EQ(zarr::multiscales_attributes(m)["multiscales"][0]["version"], "0.4");
+  m.version = "0.5";
+  EXPECT_FALSE(zarr::multiscales_attributes(m)["ome"]["multiscales"][0].contains("version"));
+  m.version = "0.3";
+  EXPECT_THROW(zarr::multiscales_attributes(m), Error);
+}
+

@@ -19,6 +19,7 @@
 
 #include "core/atomic_file.hpp"
 #include "core/error.hpp"
+#include "io/zarr_metadata.hpp"
 
 // How the work is cut (formats/ome-zarr.md): one unit is one output file, a chunk (Zarr v2) or a
 // shard (Zarr v3). A task assembles its unit's voxels from the bricks it overlaps (read_brick is a
@@ -84,19 +85,6 @@ void make_dir(const std::string& path, const std::string& output) {
     throw Error("cannot write '" + output + "': " + std::strerror(errno));
 }
 
-json v2_compressor(const zarr::Codec& c) {
-  switch (c.kind) {  // as numcodecs writes them (get_config)
-    case zarr::Compressor::None: return nullptr;
-    case zarr::Compressor::Blosc:
-      return {{"id", "blosc"},      {"cname", c.blosc_cname},        {"clevel", c.level},
-              {"shuffle", c.blosc_shuffle}, {"blocksize", c.blosc_blocksize}};
-    case zarr::Compressor::Zstd: return {{"id", "zstd"}, {"level", c.level}};
-    case zarr::Compressor::Zlib: return {{"id", "zlib"}, {"level", c.level}};
-    case zarr::Compressor::Gzip: return {{"id", "gzip"}, {"level", c.level}};
-  }
-  return nullptr;
-}
-
 json v3_codecs(const zarr::Codec& c) {
   json codecs = json::array({{{"name", "bytes"}, {"configuration", {{"endian", "little"}}}}});
   static const char* const shuffles[] = {"noshuffle", "shuffle", "bitshuffle"};
@@ -121,7 +109,7 @@ json v3_codecs(const zarr::Codec& c) {
 
 json zyx(const Dims& d) { return json::array({d[2], d[1], d[0]}); }
 
-// The multiscales object of NGFF 0.4/0.5. Level l of the .scv has dims ceil(d_{l-1} / 2) and
+// The multiscale of NGFF 0.4/0.5 (written by zarr::multiscales_attributes). Level l of the .scv has dims ceil(d_{l-1} / 2) and
 // voxel i is the mean of level-0 voxels [i 2^l, (i + 1) 2^l) (formats/scv.md, clamped at the
 // end), so its pitch is spacing 2^l. NGFF places voxel centres (the translation is where voxel 0's
 // centre lies) and the .scv origin is the corner of voxel 0, which is also the corner of voxel 0
@@ -134,27 +122,24 @@ json zyx(const Dims& d) { return json::array({d[2], d[1], d[0]}); }
 // halving) that voxel covers the whole axis; the doubling scale is kept so that every level stays
 // a 2x step, as NGFF tools expect. 2^l and 2^l / 2 are exact in double; each coordinate is one
 // product and one sum, rounded once each.
-json multiscales(const ScvReader& reader, const std::vector<LevelPlan>& plans, const std::string& name, bool v05) {
+zarr::Multiscale multiscale(const ScvReader& reader, const std::vector<LevelPlan>& plans, const std::string& name,
+                            bool v05) {
   const scv::Header& h = reader.header();
-  json axes = json::array();
-  for (const char* a : {"z", "y", "x"}) axes.push_back({{"name", a}, {"type", "space"}});
-  json datasets = json::array();
+  zarr::Multiscale m;
+  m.version = v05 ? "0.5" : "0.4";
+  m.name = name;
+  for (const char* a : {"z", "y", "x"}) m.axes.push_back({a, "space", ""});
   for (const LevelPlan& p : plans) {
     const double f = std::ldexp(1.0, int(p.level)), shift = f / 2;
-    datasets.push_back(
-        {{"path", std::to_string(p.level)},
-         {"coordinateTransformations",
-          json::array({{{"type", "scale"}, {"scale", {h.spacing.z * f, h.spacing.y * f, h.spacing.x * f}}},
-                       {{"type", "translation"},
-                        {"translation", {h.origin.z + h.spacing.z * shift, h.origin.y + h.spacing.y * shift,
-                                         h.origin.x + h.spacing.x * shift}}}})}});
+    m.paths.push_back(std::to_string(p.level));
+    m.scale.push_back({h.spacing.z * f, h.spacing.y * f, h.spacing.x * f});
+    m.translation.push_back(
+        {h.origin.z + h.spacing.z * shift, h.origin.y + h.spacing.y * shift, h.origin.x + h.spacing.x * shift});
   }
-  const std::string reduction = scv::pyramid_reduction_name(h.pyramid);
-  json m = {{"name", name}, {"axes", axes}, {"datasets", datasets}, {"type", reduction},
-            {"metadata", {{"description", "2x2x2 " + reduction + " per level, sizes ceil(d / 2) (sparsecast .scv pyramid)"},
-                          {"method", "sparsecast export"}}}};
-  if (!v05) m["version"] = "0.4";  // 0.5 moved it to attributes.ome.version
-  return json::array({m});
+  m.type = scv::pyramid_reduction_name(h.pyramid);
+  m.metadata = {{"description", "2x2x2 " + m.type + " per level, sizes ceil(d / 2) (sparsecast .scv pyramid)"},
+                {"method", "sparsecast export"}};
+  return m;
 }
 
 class Writer {
@@ -223,13 +208,12 @@ class Writer {
   void write_metadata() {
     const std::string type = v3() ? zarr::v3_data_type(sample_type_of(reader_.header().type))
                                   : zarr::v2_dtype(sample_type_of(reader_.header().type));
-    const json ms = multiscales(reader_, plans_, o_.name, v3());
+    const json attributes = zarr::multiscales_attributes(multiscale(reader_, plans_, o_.name, v3()));
     if (v3()) {
-      put("zarr.json", json{{"zarr_format", 3}, {"node_type", "group"},
-                            {"attributes", {{"ome", {{"version", "0.5"}, {"multiscales", ms}}}}}}.dump(2));
+      put("zarr.json", json{{"zarr_format", 3}, {"node_type", "group"}, {"attributes", attributes}}.dump(2));
     } else {
       put(".zgroup", json{{"zarr_format", 2}}.dump(2));
-      put(".zattrs", json{{"multiscales", ms}}.dump(2));
+      put(".zattrs", attributes.dump(2));
     }
     for (const LevelPlan& p : plans_) {
       const std::string l = std::to_string(p.level);
@@ -251,7 +235,7 @@ class Writer {
       } else {
         put(l + "/.zarray",
             json{{"zarr_format", 2}, {"shape", zyx(p.dims)}, {"chunks", zyx(p.chunk)}, {"dtype", type},
-                 {"compressor", v2_compressor(o_.codec)}, {"fill_value", 0}, {"order", "C"}, {"filters", nullptr},
+                 {"compressor", zarr::v2_compressor_json(o_.codec)}, {"fill_value", 0}, {"order", "C"}, {"filters", nullptr},
                  {"dimension_separator", "/"}}
                 .dump(2));
       }

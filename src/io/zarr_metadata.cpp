@@ -9,12 +9,15 @@
 #include "core/error.hpp"
 #include "core/json_input.hpp"
 #include "io/raw_volume.hpp"
+#include "io/zarr_json.hpp"
 
 namespace sparsecast::zarr {
 namespace {
 
 using nlohmann::json;
 namespace fs = std::filesystem;
+using json_field::member;
+using json_field::string_of;
 
 bool has_file(const fs::path& p) {
   std::error_code ec;
@@ -27,16 +30,6 @@ json read_json(const fs::path& p) {
   // pipes is for scenes and transfer functions only).
   require_regular_file(path);
   return parse_json(read_json_file(path, "Zarr metadata"), "'" + path + "'");
-}
-
-const json& member(const json& j, const char* key, const std::string& what) {
-  if (!j.is_object() || !j.contains(key)) throw Error(what + " has no \"" + key + "\"");
-  return j[key];
-}
-
-std::string string_of(const json& v, const std::string& what) {
-  if (!v.is_string()) throw Error(what + " is not a string");
-  return v.get<std::string>();
 }
 
 uint64_t u64_of(const json& v, const std::string& what) {
@@ -106,18 +99,6 @@ std::vector<uint64_t> c_strides(const std::vector<uint64_t>& shape) {
   // bounds by kMaxChunkBytes; for a chunk it then refuses, a wrapped (unsigned) stride is never used.
   for (size_t k = shape.size(); k-- > 1;) s[k - 1] = s[k] * shape[k];
   return s;
-}
-
-Codec v2_compressor(const json& c, const std::string& what) {
-  Codec codec;
-  if (c.is_null()) return codec;
-  const std::string id = string_of(member(c, "id", what + " compressor"), what + " compressor id");
-  if (id == "blosc") codec.kind = Compressor::Blosc;
-  else if (id == "zstd") codec.kind = Compressor::Zstd;
-  else if (id == "zlib") codec.kind = Compressor::Zlib;
-  else if (id == "gzip") codec.kind = Compressor::Gzip;
-  else throw Error(what + ": compressor \"" + id + "\" is not supported (blosc, zstd, zlib, gzip or null)");
-  return codec;
 }
 
 std::string codec_name(const json& c, const std::string& what) {
@@ -272,7 +253,7 @@ ArrayMeta read_v2(const fs::path& dir) {
   m.unit = m.chunk;
   m.dtype = string_of(member(j, "dtype", what), what + " dtype");
   m.format = parse_v2_dtype(m.dtype, what);
-  m.codec = v2_compressor(member(j, "compressor", what), what);
+  m.codec = parse_v2_compressor(member(j, "compressor", what), what);
   if (j.contains("filters") && !j["filters"].is_null() && !(j["filters"].is_array() && j["filters"].empty())) {
     std::string ids;
     if (j["filters"].is_array())
@@ -344,38 +325,6 @@ ArrayMeta read_v3(const fs::path& dir, const json& j) {
   return m;
 }
 
-// Applies NGFF coordinateTransformations (scale, then translation) to (s, t).
-void apply_transforms(const json& list, std::vector<double>& s, std::vector<double>& t, const std::string& what) {
-  if (!list.is_array()) throw Error(what + ": coordinateTransformations is not a list");
-  for (const json& tr : list) {
-    const std::string type = string_of(member(tr, "type", what + " transformation"), what + " transformation type");
-    if (type == "identity") continue;
-    if (tr.contains("path")) throw Error(what + ": transformations stored in files (\"path\") are not supported");
-    if (type != "scale" && type != "translation")
-      throw Error(what + ": transformation \"" + type + "\" is not supported (scale, translation)");
-    const json& v = member(tr, type.c_str(), what + " " + type);
-    if (!v.is_array()) throw Error(what + ": " + type + " is not a list");
-    if (s.empty()) {
-      s.assign(v.size(), 1.0);
-      t.assign(v.size(), 0.0);
-    }
-    if (v.size() != s.size())
-      throw Error(what + ": a " + type + " has " + std::to_string(v.size()) + " values for " +
-                  std::to_string(s.size()) + " axes");
-    for (size_t k = 0; k < v.size(); ++k) {
-      if (!v[k].is_number() || !std::isfinite(v[k].get<double>()))
-        throw Error(what + ": a " + type + " value is not a finite number");
-      const double x = v[k].get<double>();
-      if (type == "scale") {
-        s[k] *= x;
-        t[k] *= x;
-      } else {
-        t[k] += x;
-      }
-    }
-  }
-}
-
 }  // namespace
 
 uint64_t ArrayMeta::unit_elements() const {
@@ -391,6 +340,31 @@ std::string ArrayMeta::chunk_key(const std::vector<uint64_t>& index) const {
     key += std::to_string(index[k]);
   }
   return key;
+}
+
+Codec parse_v2_compressor(const json& c, const std::string& what) {
+  Codec codec;
+  if (c.is_null()) return codec;
+  const std::string id = string_of(member(c, "id", what + " compressor"), what + " compressor id");
+  if (id == "blosc") codec.kind = Compressor::Blosc;
+  else if (id == "zstd") codec.kind = Compressor::Zstd;
+  else if (id == "zlib") codec.kind = Compressor::Zlib;
+  else if (id == "gzip") codec.kind = Compressor::Gzip;
+  else throw Error(what + ": compressor \"" + id + "\" is not supported (blosc, zstd, zlib, gzip or null)");
+  return codec;
+}
+
+nlohmann::json v2_compressor_json(const Codec& c) {
+  switch (c.kind) {  // as numcodecs writes them (get_config)
+    case Compressor::None: return nullptr;
+    case Compressor::Blosc:
+      return {{"id", "blosc"},      {"cname", c.blosc_cname},        {"clevel", c.level},
+              {"shuffle", c.blosc_shuffle}, {"blocksize", c.blosc_blocksize}};
+    case Compressor::Zstd: return {{"id", "zstd"}, {"level", c.level}};
+    case Compressor::Zlib: return {{"id", "zlib"}, {"level", c.level}};
+    case Compressor::Gzip: return {{"id", "gzip"}, {"level", c.level}};
+  }
+  return nullptr;
 }
 
 ArrayMeta read_array_meta(const std::string& path) {
@@ -423,61 +397,6 @@ nlohmann::json read_attributes(const std::string& path, std::string* node_type) 
   const json j = read_json(dir / ".zattrs");
   if (!j.is_object()) throw Error("'" + (dir / ".zattrs").string() + "' is not a JSON object");
   return j;
-}
-
-std::optional<Multiscale> parse_multiscales(const json& attributes, const std::string& what) {
-  const json* list = nullptr;
-  std::string version;
-  if (attributes.contains("ome") && attributes["ome"].is_object()) {
-    const json& ome = attributes["ome"];
-    if (ome.contains("version") && ome["version"].is_string()) version = ome["version"].get<std::string>();
-    if (ome.contains("multiscales")) list = &ome["multiscales"];
-  }
-  if (!list && attributes.contains("multiscales")) list = &attributes["multiscales"];
-  if (!list) return std::nullopt;
-  if (!list->is_array() || list->empty()) throw Error(what + ": multiscales is not a non-empty list");
-  const json& ms = (*list)[0];
-  if (!ms.is_object()) throw Error(what + ": multiscales[0] is not an object");
-  Multiscale out;
-  out.version = ms.contains("version") && ms["version"].is_string() ? ms["version"].get<std::string>() : version;
-  if (ms.contains("name") && ms["name"].is_string()) out.name = ms["name"].get<std::string>();
-  if (ms.contains("axes")) {
-    if (!ms["axes"].is_array()) throw Error(what + ": axes is not a list");
-    for (const json& a : ms["axes"]) {
-      Axis axis;
-      if (a.is_string()) {
-        axis.name = a.get<std::string>();  // NGFF 0.3: names only
-      } else {
-        axis.name = string_of(member(a, "name", what + " axis"), what + " axis name");
-        if (a.contains("type") && a["type"].is_string()) axis.type = a["type"].get<std::string>();
-        if (a.contains("unit") && a["unit"].is_string()) axis.unit = a["unit"].get<std::string>();
-      }
-      out.axes.push_back(axis);
-    }
-  }
-  const json& datasets = member(ms, "datasets", what + " multiscales[0]");
-  if (!datasets.is_array() || datasets.empty()) throw Error(what + ": datasets is not a non-empty list");
-  for (size_t i = 0; i < datasets.size(); ++i) {
-    const std::string where = what + " datasets[" + std::to_string(i) + "]";
-    const std::string p = string_of(member(datasets[i], "path", where), where + " path");
-    // A dataset is a directory below the group: no absolute paths, no way out of it.
-    const fs::path rel(p);
-    bool escapes = p.empty() || rel.is_absolute();
-    for (const auto& part : rel) escapes = escapes || part == "..";
-    if (escapes) throw Error(where + ": path \"" + p + "\" is not inside the group");
-    out.paths.push_back(p);
-    std::vector<double> s, t;
-    if (!out.axes.empty()) {
-      s.assign(out.axes.size(), 1.0);
-      t.assign(out.axes.size(), 0.0);
-    }
-    if (datasets[i].contains("coordinateTransformations"))
-      apply_transforms(datasets[i]["coordinateTransformations"], s, t, where);
-    if (ms.contains("coordinateTransformations")) apply_transforms(ms["coordinateTransformations"], s, t, where);
-    out.scale.push_back(s);
-    out.translation.push_back(t);
-  }
-  return out;
 }
 
 }  // namespace sparsecast::zarr

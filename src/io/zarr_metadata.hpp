@@ -1,8 +1,11 @@
 #pragma once
 // The metadata of a Zarr array (v2 `.zarray`, v3 `zarr.json`, sharding included) and of an
 // OME-Zarr multiscale group (v0.4 `.zattrs`, v0.5 `zarr.json` attributes.ome), parsed and checked
-// in one place for the reader (zarr_source.cpp). Every size passes through core/checked.hpp; every
-// JSON file through read_json_file / parse_json.
+// in one place for the reader (zarr_open.cpp, zarr_source.cpp); the v2 compressor and the
+// multiscales are also written here for the writer (convert/zarr_writer.cpp), so that both sides
+// share one spelling. Arrays and the v2 compressor: zarr_metadata.cpp; multiscales:
+// zarr_multiscales.cpp. Every size passes through core/checked.hpp; every JSON file through
+// read_json_file / parse_json.
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -52,6 +55,12 @@ struct ArrayMeta {
   std::string chunk_key(const std::vector<uint64_t>& index) const;
 };
 
+// A Zarr v2 `compressor` (null or a numcodecs config): the kind is all that decoding needs, so
+// only the id is read; an unknown id throws an Error naming `what`.
+Codec parse_v2_compressor(const nlohmann::json& compressor, const std::string& what);
+// The compressor as numcodecs writes it (get_config): null, or the id and the codec's parameters.
+nlohmann::json v2_compressor_json(const Codec& codec);
+
 // Reads the array at `dir` (a directory holding .zarray or zarr.json with node_type "array").
 // Throws an Error naming the metadata file for anything unsupported or inconsistent.
 ArrayMeta read_array_meta(const std::string& dir);
@@ -69,11 +78,20 @@ struct Multiscale {
   // Per dataset: the scale and translation per axis, the dataset's transforms followed by the
   // multiscale's (NGFF: the latter apply after the former).
   std::vector<std::vector<double>> scale, translation;
+  std::string type;          // the downsampling method ("mean", "max"), "" when not given
+  nlohmann::json metadata;   // the multiscale's free "metadata" object, null when not given
 };
 
 // The first multiscale of an OME-Zarr group's attributes (`.zattrs` of v0.4, `attributes.ome` of
 // v0.5, `attributes` of v0.5 drafts), or nullopt when it has none. `what` names the file.
 std::optional<Multiscale> parse_multiscales(const nlohmann::json& attributes, const std::string& what);
+
+// The group attributes holding `m` as its one multiscale, the inverse of parse_multiscales:
+// version "0.4" gives {"multiscales": [...]} with the version inside, "0.5" gives
+// {"ome": {"version": "0.5", "multiscales": [...]}}; each dataset's transformations are its scale
+// then its translation (both per axis, as parsed); empty axis types and units, the type and a null
+// metadata are left out.
+nlohmann::json multiscales_attributes(const Multiscale& m);
 
 // The attributes of the group or array at `dir` (.zattrs, or zarr.json's "attributes"), or an
 // empty object; `node_type` is set to "group", "array" or "" from the metadata present.
