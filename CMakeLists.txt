@@ -98,8 +98,10 @@ target_link_libraries(sparsecast_io PRIVATE pugixml::pugixml PkgConfig::BLOSC Pk
 file(GLOB CONVERT_SOURCES CONFIGURE_DEPENDS src/convert/*.cpp)
 add_library(sparsecast_convert STATIC ${CONVERT_SOURCES})
 target_link_libraries(sparsecast_convert PUBLIC sparsecast_io)
-# The converter's per-voxel loops (min/max, summaries, downsampling) need the vectoriser.
-set_source_files_properties(src/convert/brick_converter.cpp PROPERTIES COMPILE_OPTIONS -O3)
+# The converter's per-voxel loops (min/max, summaries, downsampling) need the vectoriser: every
+# file of convert_to_scv (all of src/convert but zarr_writer.cpp).
+set_source_files_properties(src/convert/brick_converter.cpp src/convert/level_builder.cpp src/convert/level_bricks.cpp
+                            src/convert/level_summaries.cpp src/convert/downsample.cpp PROPERTIES COMPILE_OPTIONS -O3)
 
 file(GLOB GPU_SOURCES CONFIGURE_DEPENDS src/gpu/*.cpp)
 add_library(sparsecast_gpu STATIC ${GPU_SOURCES})

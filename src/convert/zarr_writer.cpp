@@ -27,7 +27,7 @@
 // all levels form one parallel loop, so that small coarse levels do not leave cores idle at each
 // level's end; tasks take the units in z-major order, the order the bricks lie in the .scv file.
 // Memory is one unit's voxels plus its encoded bytes per thread (thread-local, reused: fresh pages
-// cost more than compressing them on this VM, see brick_converter.cpp).
+// cost more than compressing them on this VM, see convert_output.hpp).
 
 namespace sparsecast {
 namespace {

@@ -1,0 +1,126 @@
+#pragma once
+// The converter's output: a writer thread appending queued pieces to the temporary .scv file.
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <exception>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "core/atomic_file.hpp"
+#include "io/scv_format.hpp"
+
+namespace sparsecast::convert_detail {
+
+// Appends to the output file, tracking the offset. Writing costs about 1 ns per byte here (the
+// page-cache copy), so a writer thread does it while the cores compress the next slab: append()
+// queues the bytes (bounded to kMaxQueued) and returns the offset they will have. The brick
+// payloads are queued by reference, not copied (append_borrowed; their owner waits with
+// wait_written before it reuses them): copies went to fresh memory, and on this VM a fresh 4 KiB
+// page costs about 11 us to fault in (2.7 ns per byte, more than compressing it). A write error
+// is rethrown by the next append, wait_written or finish.
+class Output {
+ public:
+  Output(const std::string& path, bool replace_any) : file_(path, replace_any) {
+    const uint8_t zeros[scv::kHeaderBytes] = {};
+    file_.write(zeros, sizeof zeros);  // placeholder, rewritten at the end
+    offset_ = written_ = sizeof zeros;
+    writer_ = std::thread([this] { run(); });
+  }
+  ~Output() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+    }
+    wake_writer_.notify_all();
+    writer_.join();
+  }
+  Output(const Output&) = delete;
+  Output& operator=(const Output&) = delete;
+
+  // Copies the bytes (the small pieces: summary chunks, indexes, directory, metadata).
+  uint64_t append(const void* data, size_t bytes) {
+    Piece piece;
+    piece.owned.assign(static_cast<const uint8_t*>(data), static_cast<const uint8_t*>(data) + bytes);
+    piece.data = piece.owned.data();
+    piece.size = bytes;
+    return queue(std::move(piece));
+  }
+  // Queues the bytes without copying them: they must stay unchanged until wait_written(offset
+  // returned + bytes) has returned.
+  uint64_t append_borrowed(const void* data, size_t bytes) {
+    Piece piece;
+    piece.data = static_cast<const uint8_t*>(data);
+    piece.size = bytes;
+    return queue(std::move(piece));
+  }
+  // Waits until the file holds everything before `end` (an offset append returned, plus size).
+  void wait_written(uint64_t end) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    wake_producer_.wait(lock, [&] { return written_ >= end || error_; });
+    if (error_) std::rethrow_exception(error_);
+  }
+  uint64_t offset() const { return offset_; }
+
+  // Waits until everything queued is in the file; then file() may be used directly.
+  void finish() { wait_written(offset_); }
+  AtomicFile& file() { return file_; }
+
+ private:
+  static constexpr size_t kMaxQueued = size_t(256) << 20;
+  struct Piece {
+    std::vector<uint8_t> owned;  // empty when borrowed
+    const uint8_t* data = nullptr;
+    size_t size = 0;
+  };
+
+  uint64_t queue(Piece piece) {
+    const uint64_t at = offset_;
+    if (!piece.size) return at;
+    std::unique_lock<std::mutex> lock(mutex_);
+    wake_producer_.wait(lock, [&] { return offset_ - written_ < kMaxQueued || error_; });
+    if (error_) std::rethrow_exception(error_);
+    offset_ += piece.size;
+    queue_.push_back(std::move(piece));
+    lock.unlock();
+    wake_writer_.notify_one();
+    return at;
+  }
+
+  void run() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    for (;;) {
+      wake_writer_.wait(lock, [&] { return stop_ || !queue_.empty(); });
+      // Stopped: after finish() nothing is left; otherwise the conversion failed, its file is
+      // discarded, and borrowed pieces may point into buffers about to be freed.
+      if (stop_) return;
+      Piece piece = std::move(queue_.front());
+      queue_.pop_front();
+      lock.unlock();
+      std::exception_ptr failed;
+      if (!error_) try {
+          file_.write(piece.data, piece.size);
+        } catch (...) {
+          failed = std::current_exception();
+        }
+      lock.lock();
+      written_ += piece.size;
+      if (failed) error_ = failed;
+      wake_producer_.notify_all();
+    }
+  }
+
+  AtomicFile file_;
+  uint64_t offset_ = 0;
+  std::mutex mutex_;
+  std::condition_variable wake_writer_, wake_producer_;
+  std::deque<Piece> queue_;
+  uint64_t written_ = 0;  // bytes in the file (under mutex_); offset_ - written_ are queued
+  bool stop_ = false;
+  std::exception_ptr error_;
+  std::thread writer_;
+};
+
+}  // namespace sparsecast::convert_detail

@@ -1,0 +1,174 @@
+#pragma once
+// LevelBuilder: one pyramid level of the converter (bricks, block summaries, the 2x step to the
+// next level), declared here; its parts are level_builder.cpp (slabs, layers, indexes),
+// level_bricks.cpp (band gather and compression), level_summaries.cpp (block summaries) and
+// downsample.cpp (the 2x2x2 step).
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <utility>
+#include <vector>
+
+#include "convert/convert_output.hpp"
+#include "convert/convert_workspace.hpp"
+#include "convert/range_kernels.hpp"
+#include "core/block_grid.hpp"
+#include "core/volume.hpp"
+#include "io/scv_format.hpp"
+
+namespace sparsecast::convert_detail {
+
+// Reads rows [y, y + rows) of slices [z, z + count) of level 0 into dst, slice after slice (x
+// fastest); called by several band tasks at once.
+using BandRowReader = std::function<void(uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst)>;
+
+// One pyramid level: receives its slices a slab (one brick depth) at a time, writes its bricks
+// and block summaries, and feeds its 2x downsampled slices to the next level in slabs of that
+// level's brick depth.
+//
+// A slab is processed in bands of one brick row (brick height x level width x slab depth, 2 MiB
+// for 2048-wide uint8): each band task compresses its bricks, summarises the block rows that
+// start in it and downsamples the rows it holds, so the band is read from memory once and then
+// from cache. Bands are the parallel tasks (64 per slab at 2048^2).
+class LevelBuilder {
+ public:
+  LevelBuilder(const Dims& dims, VoxelType type, Output& out, Workspace& ws, LevelBuilder* next);
+
+  uint32_t slab_depth() const { return brick_[2]; }
+  size_t slice_bytes() const { return slice_bytes_; }
+
+  // Slices [z0, z0 + count) at `slab`: one brick layer, so z0 is a multiple of the brick depth
+  // and count is the brick depth, or what is left at the end of the level.
+  void push_slab(const uint8_t* slab, uint32_t z0, uint32_t count) { process_slab(slab, nullptr, z0, count); }
+
+  // The same slices, read by each band task itself, just the rows it needs: the rows then come
+  // to the task once, into a buffer that stays in cache.
+  void push_slab_rows(const BandRowReader& read, uint32_t z0, uint32_t count) { process_slab(nullptr, &read, z0, count); }
+
+  void write_indexes();
+
+  const scv::Level& level() const { return level_; }
+  const std::vector<scv::BrickEntry>& bricks() const { return bricks_; }
+  const Range& value_range() const { return range_; }
+  bool complete() const { return next_z_ == dims_[2] && layers_done_ == level_.blocks[2]; }
+
+ private:
+  // The slices [z0, z0 + count) a band task reads: a whole slab in memory (rows from 0, slices
+  // slice_bytes_ apart) or the band's own rows read from the source (rows from y_first).
+  struct Slab {
+    const uint8_t* data;
+    uint32_t z0, count;
+    uint32_t y_first = 0;
+    size_t slice_stride = 0, row_bytes = 0;
+    const uint8_t* row(uint32_t z, uint32_t y) const {
+      return data + size_t(z - z0) * slice_stride + size_t(y - y_first) * row_bytes;
+    }
+  };
+  // The bricks of one band (brick row) of the current slab; reused, so capacity is kept.
+  struct BandOut {
+    Bytes payload;  // the band's non-empty bricks, compressed, back to back
+    std::vector<scv::BrickEntry> entries;  // offset: relative to the band's payload
+    std::vector<uint8_t> uniform;  // per brick: all one voxel value (no payload)
+    Range range;
+    uint64_t raw = 0;
+  };
+  // A block layer with slices in the current slab. `complete`: its whole z apron is available
+  // now, and the band tasks write its (min, max) pairs into chunk(position); otherwise
+  // they accumulate the slab's slices into partial_pool_[partial] (one (min, max) per (x, y)),
+  // which the next slab starts from. Both pools keep their memory across slabs.
+  struct Layer {
+    uint32_t index = 0, z_first = 0, z_last = 0;  // apron slices within this slab
+    bool complete = false, has_partial = false;
+    int partial = -1;
+  };
+  struct Partial {
+    int layer = -1;  // -1: free
+    std::unique_ptr<SlabBuffer> lo, hi;  // one slice each
+  };
+
+  // Summary chunk of layers_[position] (the pairs of one block layer).
+  uint8_t* chunk(size_t position) { return chunk_area_->data() + position * chunk_bytes_; }
+
+  void process_slab(const uint8_t* slab, const BandRowReader* read, uint32_t z0, uint32_t count);
+  int find_partial(uint32_t layer) const;
+  void plan_layers(const Slab& s, bool last);
+  // The three parts of a band task, each dispatching on the voxel type to its typed loop (_as<T>).
+  void make_band_bricks(const Slab& s, uint32_t band);  // level_bricks.cpp
+  void summarise_band(const Slab& s, uint32_t band);    // level_summaries.cpp
+  void downsample_band(const Slab& s, uint32_t band);   // downsample.cpp
+  template <typename T>
+  void make_band_bricks_as(const Slab& s, uint32_t band);
+  template <typename T>
+  void summarise_band_as(const Slab& s, uint32_t band);
+  template <typename T>
+  void downsample_band_as(const Slab& s, uint32_t band);
+  void finish_layers();
+  void append_bricks(uint32_t bz);
+  void feed_child(uint32_t z0, uint32_t count, bool last);
+
+  // Calls busy(x0, x1) for each run of non-uniform bricks of the band and flat(x0, x1, v) for
+  // each uniform brick of value v, with [x0, x1) the voxel columns they cover. A uniform brick
+  // holds no voxel but v (bit for bit for floats, and never a non-finite one), so any min, max
+  // or mean taken inside it is v: those are written without reading the slab.
+  template <typename T, typename Busy, typename Flat>
+  void for_brick_runs(uint32_t band, Busy&& busy, Flat&& flat) const {
+    const BandOut& out = current_->bands[band];
+    const uint32_t nx = level_.bricks[0], w = brick_[0], dx = dims_[0];
+    for (uint32_t bx = 0; bx < nx;) {
+      if (out.uniform[bx]) {
+        flat(bx * w, std::min(dx, (bx + 1) * w), T(out.entries[bx].min));
+        ++bx;
+        continue;
+      }
+      uint32_t end = bx;
+      while (end < nx && !out.uniform[end]) ++end;
+      busy(bx * w, std::min(dx, end * w));
+      bx = end;
+    }
+  }
+
+  // Rows [y0, y1) of the band of brick row `band`.
+  void band_rows(uint32_t band, uint32_t& y0, uint32_t& y1) const {
+    y0 = band * brick_[1];
+    y1 = std::min(dims_[1], y0 + brick_[1]);
+  }
+
+  void band_rows_read(uint32_t band, uint32_t& y0, uint32_t& y1) const;
+
+  Dims dims_;
+  VoxelType type_;
+  size_t vs_;
+  Dims brick_;
+  Output& out_;
+  Workspace& ws_;
+  LevelBuilder* next_;
+  scv::Level level_;
+  BlockGrid grid_;
+  std::vector<std::pair<uint32_t, uint32_t>> x_spans_;  // apron x range of each block column
+  size_t slice_bytes_ = 0;
+  std::vector<Layer> layers_;  // block layers touching the current slab
+  std::vector<Partial> partial_pool_;  // layers continuing into the next slab (at most two)
+  // Summary chunks of the layers of a slab, chunk_slots_ of chunk_bytes_.
+  size_t chunk_bytes_ = 0, chunk_slots_ = 0;
+  std::unique_ptr<SlabBuffer> chunk_area_;
+  Dims child_dims_{};
+  size_t child_slice_bytes_ = 0;
+  std::unique_ptr<SlabBuffer> child_slab_;  // next level's slices [child_filled_z0_, ...)
+  uint32_t child_filled_z0_ = 0;
+  // What two consecutive slabs hand to the writer thread, in turn: one set is written while the
+  // next slab fills the other. `end`: the file offset after that slab's last piece.
+  struct SlabOut {
+    std::vector<BandOut> bands;
+    std::vector<Bytes> packed;
+    uint64_t end = 0;
+  };
+  SlabOut slab_out_[2];
+  int slab_parity_ = 0;
+  SlabOut* current_ = nullptr;  // the set of the slab being processed
+  std::vector<scv::BrickEntry> bricks_;
+  std::vector<scv::SummaryEntry> summaries_;
+  uint32_t next_z_ = 0, layers_done_ = 0;
+  Range range_;
+};
+
+}  // namespace sparsecast::convert_detail

@@ -1,0 +1,103 @@
+// LevelBuilder's block summaries: the (min, max) of each block and its apron, for the block rows
+// that start in a band, encoded into the layer's summary chunk (scv::encode_summary_pairs).
+#include <algorithm>
+#include <limits>
+#include <vector>
+
+#include "convert/level_builder.hpp"
+
+namespace sparsecast::convert_detail {
+
+// Block rows that start in this band (block rows are 4 voxels, brick rows 16 or 32), for every
+// layer of the slab: complete layers get their (min, max) pairs, the others accumulate this
+// slab's slices into the partial rows of the band.
+template <typename T>
+void LevelBuilder::summarise_band_as(const Slab& s, uint32_t band) {
+  uint32_t ry0, ry1;
+  band_rows(band, ry0, ry1);
+  const uint32_t dx = dims_[0], bx_count = level_.blocks[0];
+  const uint32_t by0 = ry0 / scv::kSummaryBlock;
+  const uint32_t by1 = std::min(level_.blocks[1], (ry1 + scv::kSummaryBlock - 1) / scv::kSummaryBlock);
+  Scratch& scratch = ws_.scratch.local();
+  scratch.row_lo.resize(size_t(dx) * sizeof(T));
+  scratch.row_hi.resize(size_t(dx) * sizeof(T));
+  T* lo = as<T>(scratch.row_lo.data());
+  T* hi = as<T>(scratch.row_hi.data());
+  scratch.window_lo.resize(size_t(dx) * sizeof(T));
+  scratch.window_hi.resize(size_t(dx) * sizeof(T));
+  T* wlo = as<T>(scratch.window_lo.data());
+  T* whi = as<T>(scratch.window_hi.data());
+  scratch.summary_pairs.resize(size_t(bx_count) * 2 * sizeof(T));
+  T* pairs = as<T>(scratch.summary_pairs.data());
+  std::vector<const T*> rows, shifted;
+  for (size_t position = 0; position < layers_.size(); ++position) {
+    const Layer& layer = layers_[position];
+    T* plo = layer.partial >= 0 ? as<T>(partial_pool_[layer.partial].lo->data()) : nullptr;
+    T* phi = layer.partial >= 0 ? as<T>(partial_pool_[layer.partial].hi->data()) : nullptr;
+    if (!layer.complete) {
+      for (uint32_t y = ry0; y < ry1; ++y) {
+        T* l = plo + size_t(y) * dx;
+        T* h = phi + size_t(y) * dx;
+        if (!layer.has_partial) {
+          std::fill(l, l + dx, std::numeric_limits<T>::max());
+          std::fill(h, h + dx, std::numeric_limits<T>::lowest());
+        }
+        rows.clear();
+        for (uint32_t z = layer.z_first; z <= layer.z_last; ++z) rows.push_back(as<T>(s.row(z, y)));
+        reduce_rows(rows.data(), rows.size(), dx, l, h);
+      }
+      continue;
+    }
+    for (uint32_t by = by0; by < by1; ++by) {
+      uint32_t y0, y1;
+      grid_.apron_range(1, by, y0, y1);
+      std::fill(lo, lo + dx, std::numeric_limits<T>::max());
+      std::fill(hi, hi + dx, std::numeric_limits<T>::lowest());
+      rows.clear();
+      for (uint32_t y = y0; y <= y1; ++y) {
+        if (layer.has_partial) merge(plo + size_t(y) * dx, phi + size_t(y) * dx, dx, lo, hi);
+        for (uint32_t z = layer.z_first; z <= layer.z_last; ++z) rows.push_back(as<T>(s.row(z, y)));
+      }
+      // The block row's apron rows inside this band and the layer's apron inside this slab
+      // (no partial): the apron box lies in the band's bricks, so uniform ones are not read.
+      if (!layer.has_partial && y0 >= ry0 && y1 < ry1) {
+        for_brick_runs<T>(
+            band,
+            [&](uint32_t x0, uint32_t x1) {
+              shifted.resize(rows.size());
+              for (size_t r = 0; r < rows.size(); ++r) shifted[r] = rows[r] + x0;
+              reduce_rows(shifted.data(), shifted.size(), x1 - x0, lo + x0, hi + x0);
+            },
+            [&](uint32_t x0, uint32_t x1, T v) {
+              std::fill(lo + x0, lo + x1, v);
+              std::fill(hi + x0, hi + x1, v);
+            });
+      } else {
+        reduce_rows(rows.data(), rows.size(), dx, lo, hi);
+      }
+      windows_of_four<T, false>(lo, dx, wlo);
+      windows_of_four<T, true>(hi, dx, whi);
+      for (uint32_t bx = 0; bx < bx_count; ++bx) {
+        const auto [x0, x1] = x_spans_[bx];
+        T m, M;
+        if (x1 - x0 >= 3) {  // a span of at least four voxels: windows (floats: NaN-free here,
+          m = wlo[x1 - 3];   // non-finite voxels are already +-inf in lo/hi)
+          M = whi[x1 - 3];
+          for (uint32_t x = x0; x + 3 < x1; x += 4) m = std::min(m, wlo[x]), M = std::max(M, whi[x]);
+        } else {
+          m = lo[x0], M = hi[x0];
+          for (uint32_t x = x0 + 1; x <= x1; ++x) m = std::min(m, lo[x]), M = std::max(M, hi[x]);
+        }
+        pairs[2 * bx] = m;
+        pairs[2 * bx + 1] = M;
+      }
+      scv::encode_summary_pairs(pairs, bx_count, chunk(position) + size_t(by) * bx_count * 2 * sizeof(T));
+    }
+  }
+}
+
+void LevelBuilder::summarise_band(const Slab& s, uint32_t band) {
+  scv::visit_voxel_type(type_, [&](auto tag) { summarise_band_as<decltype(tag)>(s, band); });
+}
+
+}  // namespace sparsecast::convert_detail
