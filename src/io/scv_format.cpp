@@ -257,19 +257,18 @@ std::string summary_chunk_name(uint32_t level, uint32_t layer) {
 
 template <typename T>
 void encode_summary_pairs(const T* pairs, size_t n, uint8_t* out) {
-  for (size_t i = 0; i < 2 * n; ++i) put<T>(out + i * sizeof(T), pairs[i]);
+  // The values back to back, each put<T> (a memcpy on the little-endian host): one copy.
+  std::memcpy(out, pairs, 2 * n * sizeof(T));
 }
 
 template <typename T>
 void decode_summary_pairs(const uint8_t* in, size_t n, T* pairs, const std::string& path, uint32_t level,
                           uint32_t layer) {
-  bool ordered = true;  // one test after the loop, so that the loop stays a plain vector copy
-  for (size_t i = 0; i < n; ++i) {
-    const T lo = get<T>(in + 2 * i * sizeof(T)), hi = get<T>(in + (2 * i + 1) * sizeof(T));
-    ordered &= lo <= hi;  // false for a NaN too
-    pairs[2 * i] = lo;
-    pairs[2 * i + 1] = hi;
-  }
+  // The values back to back, each get<T> (a memcpy on the little-endian host): one copy, then
+  // one pass that only compares (one test after the loop, so that it vectorises).
+  std::memcpy(pairs, in, 2 * n * sizeof(T));
+  bool ordered = true;
+  for (size_t i = 0; i < n; ++i) ordered &= pairs[2 * i] <= pairs[2 * i + 1];  // false for a NaN too
   if (!ordered)
     throw Error("'" + path + "': " + summary_chunk_name(level, layer) + " are corrupt (min > max or NaN)");
 }
