@@ -18,7 +18,7 @@ gtest_discover_tests(scene_tests PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
 add_executable(layout_tests test_shared_layout.cpp)
 add_dependencies(layout_tests sparsecast_shaders)
 target_include_directories(layout_tests PRIVATE ${SHADER_OUT})
-target_link_libraries(layout_tests PRIVATE sparsecast_core GTest::gtest_main)
+target_link_libraries(layout_tests PRIVATE sparsecast_render GTest::gtest_main)
 gtest_discover_tests(layout_tests PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
 
 # GPU tests on the Vulkan device (lavapipe in CI), with the validation layer on.

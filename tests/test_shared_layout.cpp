@@ -76,3 +76,26 @@ TEST(SharedLayout, EffectParamsOffsetsMatchGlsl) {
   EXPECT_EQ(sizeof(EffectParams),
             offsetof(EffectParams, transfer_2d_gradients) + 16u * (sparsecast::shader::kMaxTransfer2DRows / 4));
 }
+
+// The ray caster's binding table (VolumeRenderer::raycast_binding_types) is the layout every
+// variant's pipeline is made with: each binding the shaders declare must be there with the type
+// they declare, in both builds (with and without the effects' code). Bindings the table has and
+// a build does not declare (the effects' buffers in the build without them) are allowed.
+#include "gpu/spirv_reflect.hpp"
+#include "raycast_noeffects_spv.h"
+#include "render/volume_renderer.hpp"
+
+TEST(SharedLayout, TheRayCastersBindingTableMatchesTheShadersDeclarations) {
+  const auto table = sparsecast::VolumeRenderer::raycast_binding_types();
+  const std::span<const uint32_t> builds[] = {std::span<const uint32_t>(raycast_spv, sizeof raycast_spv / 4),
+                                              std::span<const uint32_t>(raycast_noeffects_spv, sizeof raycast_noeffects_spv / 4)};
+  for (size_t b = 0; b < 2; ++b) {
+    const auto declared = sparsecast::gpu::reflect_bindings(builds[b]);
+    ASSERT_FALSE(declared.empty());
+    for (const auto& [binding, type] : declared) {
+      ASSERT_LT(binding, table.size()) << "build " << b << " declares binding " << binding << " beyond the table";
+      EXPECT_EQ(table[binding], type) << "build " << b << ", binding " << binding;
+    }
+    if (b == 0) EXPECT_EQ(declared.size(), table.size()) << "the full build declares every binding of the table";
+  }
+}

@@ -119,6 +119,8 @@ shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping
   }
   return p;
 }
+std::span<const VkDescriptorType> VolumeRenderer::raycast_binding_types() { return kRaycastBindings; }
+
 uint32_t VolumeRenderer::raycast_storage_images() {
   return uint32_t(std::count(std::begin(kRaycastBindings), std::end(kRaycastBindings), VK_DESCRIPTOR_TYPE_STORAGE_IMAGE));
 }

@@ -4,8 +4,9 @@
 #include <thread>
 #include <map>
 #include <memory>
+#include <span>
 #include <string>
-#include <tuple>
+#include <compare>
 #include <unordered_map>
 #include <vector>
 
@@ -192,6 +193,9 @@ class VolumeRenderer {
   // skipping) 8 B more per renderer block; for budgets that must cover everything.
   static uint64_t overhead_bytes(const Dims& dims, unsigned block_size, bool multires, const Dims& coarse_dims,
                                  unsigned summary_block = 4, unsigned coarse_summary_block = 4, bool octant_maps = false);
+  // The ray caster's binding table, binding k's type at k (checked against the shaders' own
+  // declarations by tests/test_shared_layout.cpp through gpu::reflect_bindings).
+  static std::span<const VkDescriptorType> raycast_binding_types();
   // Whether the device filters the images of a volume of this type linearly (Filter::Linear).
   bool filters_linearly(VoxelType type) const;
   // --filter auto: linear where the device filters the type's images, exact otherwise.
@@ -218,9 +222,18 @@ class VolumeRenderer {
 
  private:
   void upload_lut(const std::vector<float>& lut);
-  // count samples, ERT, ESS, shading, gradient opacity, jitter, 2D transfer function, build
-  // without effect code, images, multires, filter, cell skipping
-  using PipelineKey = std::tuple<bool, bool, EssMode, bool, bool, bool, bool, bool, uint32_t, bool, Filter, bool, bool>;
+  // One ray-cast pipeline per value of every specialisation constant (and the build it is made from).
+  struct PipelineKey {
+    bool count_samples = false, early_ray_termination = false;
+    EssMode ess = EssMode::None;
+    bool shading = false, gradient_opacity = false, jitter = false, transfer_2d = false;
+    bool without_effect_code = false;
+    uint32_t volume_images = 1;
+    bool multires = false;
+    Filter filter = Filter::Exact;
+    bool cells = false, column_runs = false;
+    auto operator<=>(const PipelineKey&) const = default;
+  };
   const gpu::ComputePipeline& raycast_pipeline(bool count_samples, const RenderSettings& s);
   PipelineKey pipeline_key(bool count_samples, const RenderSettings& s, uint32_t images, bool multires) const;
   std::unique_ptr<gpu::ComputePipeline> make_pipeline(bool count_samples, const RenderSettings& s, uint32_t images,
