@@ -79,11 +79,13 @@ list(APPEND SPIRV_HEADERS ${out})
 add_custom_target(sparsecast_shaders DEPENDS ${SPIRV_HEADERS})
 
 # --- Libraries, one per room (see docs/architecture.md). ---
-file(GLOB CORE_SOURCES CONFIGURE_DEPENDS src/core/*.cpp)
+# Three rooms in one library: util (errors, atomic outputs, bounded JSON, huge pages), core (the
+# data model) and maps (block grids, value ranges, distance and cell maps, residency).
+file(GLOB CORE_SOURCES CONFIGURE_DEPENDS src/util/*.cpp src/core/*.cpp src/maps/*.cpp)
 add_library(sparsecast_core STATIC ${CORE_SOURCES})
 # The host distance transform's row loops are written for the vectoriser, which GCC 12 runs
 # fully only at -O3 (RelWithDebInfo is -O2: 3.5x slower there); so are the block ranges' passes.
-set_source_files_properties(src/core/distance_map.cpp src/core/cell_map.cpp src/core/block_grid.cpp PROPERTIES COMPILE_OPTIONS "-O3")
+set_source_files_properties(src/maps/distance_map.cpp src/maps/cell_map.cpp src/maps/block_grid.cpp PROPERTIES COMPILE_OPTIONS "-O3")
 target_include_directories(sparsecast_core PUBLIC src ${SHADER_DIR})
 target_link_libraries(sparsecast_core PUBLIC PNG::PNG nlohmann_json::nlohmann_json fmt::fmt TBB::tbb)
 

@@ -3,8 +3,8 @@
 
 #include <random>
 
-#include "core/block_grid.hpp"
-#include "core/cell_map.hpp"
+#include "maps/block_grid.hpp"
+#include "maps/cell_map.hpp"
 #include "core/volume.hpp"
 #include "shared_types.h"
 

@@ -3,10 +3,10 @@
 #include <cmath>
 #include <fstream>
 
-#include "core/atomic_file.hpp"
-#include "core/block_grid.hpp"
+#include "util/atomic_file.hpp"
+#include "maps/block_grid.hpp"
 #include "core/camera.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "core/image.hpp"
 #include "core/render_settings.hpp"
 #include "core/synth.hpp"

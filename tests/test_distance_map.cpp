@@ -3,8 +3,8 @@
 
 #include <random>
 
-#include "core/block_grid.hpp"
-#include "core/distance_map.hpp"
+#include "maps/block_grid.hpp"
+#include "maps/distance_map.hpp"
 #include "shared_types.h"
 
 namespace sparsecast {

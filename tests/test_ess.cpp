@@ -7,7 +7,7 @@
 #include <cstring>
 #include <random>
 
-#include "core/block_grid.hpp"
+#include "maps/block_grid.hpp"
 #include "gpu_test_support.hpp"
 #include "reference/reference_raycaster.hpp"
 #include "render/skip_maps.hpp"

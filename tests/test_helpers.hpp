@@ -6,7 +6,7 @@
 #include <string>
 #include <utility>
 
-#include "core/block_grid.hpp"
+#include "maps/block_grid.hpp"
 #include "core/synth.hpp"
 
 namespace sparsecast::test_support {

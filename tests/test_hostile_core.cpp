@@ -12,11 +12,11 @@
 #include <zstd.h>
 
 #include "convert/brick_converter.hpp"
-#include "core/atomic_file.hpp"
-#include "core/block_grid.hpp"
+#include "util/atomic_file.hpp"
+#include "maps/block_grid.hpp"
 #include "core/checked.hpp"
-#include "core/error.hpp"
-#include "core/json_input.hpp"
+#include "util/error.hpp"
+#include "util/json_input.hpp"
 #include "core/transfer_function.hpp"
 #include "io/scv_reader.hpp"
 #include "io/slab_source.hpp"

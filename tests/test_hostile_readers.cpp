@@ -9,7 +9,7 @@
 #include <cstring>
 #include <fstream>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/raw_volume.hpp"
 #include "io/slab_source.hpp"
 #include "test_helpers.hpp"

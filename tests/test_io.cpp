@@ -3,7 +3,7 @@
 #include <cmath>
 #include <fstream>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/raw_volume.hpp"
 #include "test_helpers.hpp"
 

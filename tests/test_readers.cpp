@@ -5,7 +5,7 @@
 
 #include <fstream>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "core/synth.hpp"
 #include "io/slab_source.hpp"
 #include "test_helpers.hpp"

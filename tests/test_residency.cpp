@@ -4,7 +4,7 @@
 
 #include <algorithm>
 
-#include "core/residency.hpp"
+#include "maps/residency.hpp"
 
 using namespace sparsecast;
 

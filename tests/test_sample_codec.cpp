@@ -6,7 +6,7 @@
 #include <limits>
 #include <numeric>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/sample_format.hpp"
 #include "io/zarr_codec.hpp"
 

@@ -5,7 +5,7 @@
 
 #include <fstream>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "scene/choices.hpp"
 #include "scene/scene.hpp"
 #include "scene/scene_desc.hpp"

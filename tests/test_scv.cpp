@@ -6,8 +6,8 @@
 #include <fstream>
 
 #include "convert/brick_converter.hpp"
-#include "core/block_grid.hpp"
-#include "core/error.hpp"
+#include "maps/block_grid.hpp"
+#include "util/error.hpp"
 #include "core/synth.hpp"
 #include "io/scv_reader.hpp"
 #include "io/slab_source.hpp"

@@ -9,8 +9,8 @@
 
 #include "convert/brick_converter.hpp"
 #include "core/camera.hpp"
-#include "core/error.hpp"
-#include "core/residency.hpp"
+#include "util/error.hpp"
+#include "maps/residency.hpp"
 #include "gpu_test_support.hpp"
 #include "io/scv_reader.hpp"
 #include "io/slab_source.hpp"

@@ -11,7 +11,7 @@
 #include <random>
 
 #include "convert/brick_converter.hpp"
-#include "core/residency.hpp"
+#include "maps/residency.hpp"
 #include "gpu_test_support.hpp"
 #include "io/scv_reader.hpp"
 #include "io/slab_source.hpp"

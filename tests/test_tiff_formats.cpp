@@ -9,7 +9,7 @@
 #include <iterator>
 #include <limits>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/ome_xml.hpp"
 #include "io/slab_source.hpp"
 #include "test_helpers.hpp"

@@ -4,7 +4,7 @@
 
 #include <fstream>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/slab_source.hpp"
 #include "test_helpers.hpp"
 

@@ -10,7 +10,7 @@
 #include "app/report.hpp"
 #include "scene/scene.hpp"
 #include "scene/scene_desc.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "shared_types.h"
 #include "view/orbit.hpp"
 #include "view/replay.hpp"

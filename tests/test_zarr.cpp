@@ -7,7 +7,7 @@
 #include <filesystem>
 #include <fstream>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/slab_source.hpp"
 #include "test_helpers.hpp"
 #include "zarr_v3_fixture.hpp"

@@ -10,7 +10,7 @@
 
 #include "convert/brick_converter.hpp"
 #include "convert/zarr_writer.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/scv_reader.hpp"
 #include "io/slab_source.hpp"
 #include "io/zarr_codec.hpp"

@@ -10,8 +10,8 @@
 #include <string>
 #include <vector>
 
-#include "core/block_grid.hpp"
-#include "core/error.hpp"
+#include "maps/block_grid.hpp"
+#include "util/error.hpp"
 #include "gpu/context.hpp"
 #include "gpu/vk_check.hpp"
 #include "io/scv_reader.hpp"

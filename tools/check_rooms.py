@@ -5,7 +5,7 @@ prints each file's line count over the limit. Exits 1 on a violation.
 import argparse, os, re, sys
 
 # Lowest first. A room may include itself and any room before it.
-ORDER = ["core", "io", "convert", "gpu", "reference", "render", "stream", "scene", "app", "view"]
+ORDER = ["util", "core", "maps", "io", "convert", "gpu", "reference", "render", "stream", "scene", "app", "view"]
 # Rooms side by side (neither above the other): convert and gpu/reference/render never include each other.
 root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src")
 ap = argparse.ArgumentParser()

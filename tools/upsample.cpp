@@ -10,8 +10,8 @@
 #include <string>
 #include <vector>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include "util/atomic_file.hpp"
+#include "util/error.hpp"
 #include "io/raw_volume.hpp"
 
 using namespace sparsecast;

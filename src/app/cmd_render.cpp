@@ -8,7 +8,7 @@
 #include "app/report.hpp"
 #include "scene/scene_options.hpp"
 #include "scene/scene_renderer.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "core/image.hpp"
 #include "render/volume_renderer.hpp"
 

@@ -16,7 +16,7 @@
 #include "app/sweep_report.hpp"
 #include "scene/choices.hpp"
 #include "scene/scene_desc.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "core/image.hpp"
 #include "reference/reference_raycaster.hpp"
 #include "render/volume_renderer.hpp"

@@ -5,7 +5,7 @@
 #include <memory>
 
 #include "app/cli_common.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "core/synth.hpp"
 
 namespace sparsecast::app {

@@ -5,8 +5,8 @@
 #include <new>
 
 #include "app/cli_common.hpp"
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include "util/atomic_file.hpp"
+#include "util/error.hpp"
 
 int main(int argc, char** argv) {
   // SIGINT, SIGTERM, SIGHUP: temporary outputs removed, exit status 128 + signal.

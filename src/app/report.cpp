@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cstdio>
 
-#include "core/atomic_file.hpp"
+#include "util/atomic_file.hpp"
 #include "gpu/context.hpp"
 
 namespace sparsecast::app {

@@ -15,7 +15,7 @@
 
 #include "convert/level_builder.hpp"
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/scv_format.hpp"
 
 // Throughput notes (docs/benchmarks.md, "Converter"): the work is organised per slab of one brick

@@ -9,7 +9,7 @@
 #include <thread>
 #include <vector>
 
-#include "core/atomic_file.hpp"
+#include "util/atomic_file.hpp"
 #include "io/scv_format.hpp"
 
 namespace sparsecast::convert_detail {

@@ -16,7 +16,7 @@
 #include <utility>
 #include <vector>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/scv_format.hpp"
 
 namespace sparsecast::convert_detail {

@@ -7,7 +7,7 @@
 #include <algorithm>
 
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast::convert_detail {
 

@@ -12,7 +12,7 @@
 #include "convert/convert_output.hpp"
 #include "convert/convert_workspace.hpp"
 #include "convert/range_kernels.hpp"
-#include "core/block_grid.hpp"
+#include "maps/block_grid.hpp"
 #include "core/volume.hpp"
 #include "io/scv_format.hpp"
 

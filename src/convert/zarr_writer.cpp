@@ -17,8 +17,8 @@
 #include <mutex>
 #include <nlohmann/json.hpp>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include "util/atomic_file.hpp"
+#include "util/error.hpp"
 #include "io/zarr_metadata.hpp"
 
 // How the work is cut (formats/ome-zarr.md): one unit is one output file, a chunk (Zarr v2) or a

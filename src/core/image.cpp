@@ -7,8 +7,8 @@
 #include <cstdio>
 #include <memory>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include "util/atomic_file.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast {
 

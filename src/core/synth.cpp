@@ -7,8 +7,8 @@
 #include <numbers>
 #include <vector>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include "util/atomic_file.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast {
 namespace {

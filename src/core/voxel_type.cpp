@@ -2,7 +2,7 @@
 
 #include <limits>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast {
 

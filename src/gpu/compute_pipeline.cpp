@@ -5,7 +5,7 @@
 #include <atomic>
 #include <string>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "gpu/vk_check.hpp"
 
 namespace sparsecast::gpu {

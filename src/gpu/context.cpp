@@ -8,7 +8,7 @@
 #include <cstring>
 #include <vector>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "gpu/vk_check.hpp"
 
 namespace sparsecast::gpu {

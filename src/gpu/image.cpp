@@ -2,7 +2,7 @@
 
 #include <string>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "gpu/context.hpp"
 #include "gpu/vk_check.hpp"
 

@@ -2,7 +2,7 @@
 
 #include <unordered_map>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast::gpu {
 namespace {

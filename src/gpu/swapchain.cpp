@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <string>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "gpu/context.hpp"
 #include "gpu/image.hpp"
 #include "gpu/vk_check.hpp"

@@ -1,6 +1,6 @@
 #include "gpu/vk_check.hpp"
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast::gpu {
 

@@ -31,7 +31,7 @@
 #include <fmt/format.h>
 
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/nifti_header.hpp"
 #include "io/sample_format.hpp"
 #include "io/slab_source.hpp"

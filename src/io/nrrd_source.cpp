@@ -21,7 +21,7 @@
 #include <memory>
 
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/slab_source.hpp"
 
 namespace sparsecast {

@@ -8,7 +8,7 @@
 #include <regex>
 
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast {
 

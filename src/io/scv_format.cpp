@@ -8,7 +8,7 @@
 #include <cstring>
 
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast::scv {
 

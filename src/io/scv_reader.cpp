@@ -1,6 +1,6 @@
 #include "io/scv_reader.hpp"
 
-#include "core/block_grid.hpp"
+#include "maps/block_grid.hpp"
 #include <tbb/parallel_for.h>
 #include "shared_types.h"
 
@@ -14,7 +14,7 @@
 #include <type_traits>
 
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast {
 namespace {

@@ -8,7 +8,7 @@
 #include <filesystem>
 
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast {
 namespace {

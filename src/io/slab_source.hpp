@@ -4,7 +4,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "core/volume.hpp"
 #include "io/raw_volume.hpp"
 

@@ -12,7 +12,7 @@
 #include <memory>
 
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/ome_xml.hpp"
 #include "io/sample_format.hpp"
 #include "io/slab_source.hpp"

@@ -6,7 +6,7 @@
 #include <algorithm>
 #include <cstring>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/slab_source.hpp"
 
 namespace sparsecast {

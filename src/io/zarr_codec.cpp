@@ -9,7 +9,7 @@
 #include <climits>
 #include <cstring>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast::zarr {
 namespace {

@@ -5,7 +5,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast::zarr::json_field {
 

@@ -6,8 +6,8 @@
 #include <limits>
 
 #include "core/checked.hpp"
-#include "core/error.hpp"
-#include "core/json_input.hpp"
+#include "util/error.hpp"
+#include "util/json_input.hpp"
 #include "io/raw_volume.hpp"
 #include "io/zarr_json.hpp"
 

@@ -2,7 +2,7 @@
 // (zarr_open.cpp) and written for the writer (convert/zarr_writer.cpp), in this one place.
 #include <filesystem>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/zarr_json.hpp"
 #include "io/zarr_metadata.hpp"
 

@@ -6,7 +6,7 @@
 #include <filesystem>
 
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/slab_source.hpp"
 #include "io/zarr_metadata.hpp"
 

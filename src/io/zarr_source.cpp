@@ -16,7 +16,7 @@
 #include <memory>
 
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/slab_source.hpp"
 #include "io/zarr_metadata.hpp"
 

@@ -7,7 +7,7 @@
 #include <cmath>
 #include <limits>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "shared_types.h"
 
 namespace sparsecast {

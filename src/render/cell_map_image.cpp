@@ -3,7 +3,7 @@
 #include <bit>
 #include <chrono>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "render/gpu_passes.hpp"
 
 namespace sparsecast {

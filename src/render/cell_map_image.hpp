@@ -8,7 +8,7 @@
 #include <memory>
 #include <vector>
 
-#include "core/cell_map.hpp"
+#include "maps/cell_map.hpp"
 #include "gpu/buffer.hpp"
 #include "gpu/context.hpp"
 #include "gpu/image.hpp"

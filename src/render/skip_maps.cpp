@@ -9,9 +9,9 @@
 #include <stdexcept>
 #include <utility>
 
-#include "core/distance_map.hpp"
-#include "core/error.hpp"
-#include "core/huge_pages.hpp"
+#include "maps/distance_map.hpp"
+#include "util/error.hpp"
+#include "util/huge_pages.hpp"
 #include "distance_pass_spv.h"
 #include "gpu/timestamp_pool.hpp"
 #include "occupancy_spv.h"

@@ -11,7 +11,7 @@
 #include <memory>
 #include <vector>
 
-#include "core/block_grid.hpp"
+#include "maps/block_grid.hpp"
 #include "core/camera.hpp"
 #include "gpu/buffer.hpp"
 #include "gpu/compute_pipeline.hpp"

@@ -4,7 +4,7 @@
 #include <cstring>
 #include <iterator>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "gpu/timestamp_pool.hpp"
 #include "raycast_noeffects_spv.h"
 #include "raycast_spv.h"

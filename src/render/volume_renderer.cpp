@@ -8,7 +8,7 @@
 #include <optional>
 #include <string>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "gpu/vk_check.hpp"
 #include "render/gpu_passes.hpp"
 

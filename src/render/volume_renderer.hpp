@@ -10,11 +10,11 @@
 #include <unordered_map>
 #include <vector>
 
-#include "core/block_grid.hpp"
+#include "maps/block_grid.hpp"
 #include "render/cell_map_image.hpp"
 #include "render/skip_maps.hpp"
 #include "core/camera.hpp"
-#include "core/residency.hpp"
+#include "maps/residency.hpp"
 #include "core/image.hpp"
 #include "core/render_settings.hpp"
 #include "core/transfer_function.hpp"

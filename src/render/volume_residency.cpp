@@ -7,7 +7,7 @@
 #include <chrono>
 #include <cstring>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "gpu/buffer.hpp"
 #include "render/gpu_passes.hpp"
 #include "render/volume_renderer.hpp"

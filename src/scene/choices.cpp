@@ -1,7 +1,7 @@
 #include "scene/choices.hpp"
 
-#include "core/block_grid.hpp"
-#include "core/error.hpp"
+#include "maps/block_grid.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast {
 

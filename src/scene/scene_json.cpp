@@ -2,8 +2,8 @@
 #include <filesystem>
 #include <set>
 
-#include "core/error.hpp"
-#include "core/json_input.hpp"
+#include "util/error.hpp"
+#include "util/json_input.hpp"
 #include "scene/scene_desc.hpp"
 
 // The scene file (docs/scenes.md) <-> SceneDesc: the one parser and the one serialiser.

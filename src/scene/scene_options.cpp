@@ -1,7 +1,7 @@
 #include "scene/scene_options.hpp"
 
-#include "core/error.hpp"
-#include "core/json_input.hpp"
+#include "util/error.hpp"
+#include "util/json_input.hpp"
 
 namespace sparsecast {
 namespace {

@@ -5,8 +5,8 @@
 #include <cstdio>
 #include <limits>
 
-#include "core/block_grid.hpp"
-#include "core/error.hpp"
+#include "maps/block_grid.hpp"
+#include "util/error.hpp"
 #include "shared_types.h"
 #include "stream/stream_plan.hpp"
 #include "stream/volume_stream.hpp"

@@ -4,8 +4,8 @@
 #include <algorithm>
 #include <limits>
 
-#include "core/block_grid.hpp"
-#include "core/error.hpp"
+#include "maps/block_grid.hpp"
+#include "util/error.hpp"
 #include "shared_types.h"
 
 namespace sparsecast {

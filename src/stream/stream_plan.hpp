@@ -18,7 +18,7 @@
 #include "core/camera.hpp"
 #include "core/render_settings.hpp"
 #include "gpu/context.hpp"
-#include "core/residency.hpp"
+#include "maps/residency.hpp"
 #include "core/transfer_function.hpp"
 #include "io/scv_reader.hpp"
 #include "render/volume_renderer.hpp"

@@ -5,8 +5,8 @@
 #include <algorithm>
 #include <chrono>
 
-#include "core/block_grid.hpp"
-#include "core/error.hpp"
+#include "maps/block_grid.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast {
 namespace {

@@ -5,7 +5,7 @@
 #include "app/cli_common.hpp"
 #include "scene/scene.hpp"
 #include "scene/scene_options.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "view/replay.hpp"
 #include "view/viewer.hpp"
 

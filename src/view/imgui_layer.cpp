@@ -7,7 +7,7 @@
 #include <algorithm>
 #include <string>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "gpu/context.hpp"
 #include "gpu/swapchain.hpp"
 #include "gpu/vk_check.hpp"

@@ -4,7 +4,7 @@
 
 #include <algorithm>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "gpu/context.hpp"
 
 namespace sparsecast::view {

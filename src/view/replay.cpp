@@ -6,8 +6,8 @@
 #include <random>
 #include <set>
 
-#include "core/error.hpp"
-#include "core/json_input.hpp"
+#include "util/error.hpp"
+#include "util/json_input.hpp"
 
 namespace sparsecast::view {
 namespace {

@@ -10,7 +10,7 @@
 #include <filesystem>
 
 #include "app/cli_common.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "shared_types.h"
 #include "view/histogram.hpp"
 #include "view/viewer_impl.hpp"

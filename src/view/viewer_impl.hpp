@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "scene/scene_renderer.hpp"
-#include "core/atomic_file.hpp"
+#include "util/atomic_file.hpp"
 #include "view/orbit.hpp"
 #include "view/panel.hpp"
 #include "view/presenter.hpp"

@@ -10,7 +10,7 @@
 
 #include "app/report.hpp"
 #include "scene/scene_desc.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "view/viewer_impl.hpp"
 
 namespace sparsecast::view {

@@ -8,7 +8,7 @@
 #include <cstdio>
 #include <cstdlib>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast::view {
 namespace {

@@ -3,7 +3,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "fuzz_common.hpp"
 #include "io/slab_source.hpp"
 

@@ -6,8 +6,8 @@
 #include <string>
 
 #include "scene/scene_desc.hpp"
-#include "core/error.hpp"
-#include "core/json_input.hpp"
+#include "util/error.hpp"
+#include "util/json_input.hpp"
 #include "core/transfer_function.hpp"
 #include "fuzz_common.hpp"
 

@@ -1,7 +1,7 @@
 // Fuzzes the .scv reader: header, directory, indexes, bricks and block summaries.
 #include <cstdint>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "fuzz_common.hpp"
 #include "io/scv_reader.hpp"
 

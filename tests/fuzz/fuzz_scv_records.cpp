@@ -10,7 +10,7 @@
 
 #include "convert/brick_converter.hpp"
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "core/synth.hpp"
 #include "fuzz_common.hpp"
 #include "io/scv_reader.hpp"

@@ -11,7 +11,7 @@
 #include <fstream>
 #include <vector>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/slab_source.hpp"
 
 namespace fs = std::filesystem;

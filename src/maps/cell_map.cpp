@@ -1,11 +1,11 @@
-#include "core/cell_map.hpp"
+#include "maps/cell_map.hpp"
 
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
 
-#include "core/block_grid.hpp"
-#include "core/error.hpp"
+#include "maps/block_grid.hpp"
+#include "util/error.hpp"
 #include "shared_types.h"
 
 namespace sparsecast {

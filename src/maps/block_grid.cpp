@@ -1,4 +1,4 @@
-#include "core/block_grid.hpp"
+#include "maps/block_grid.hpp"
 
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
@@ -9,8 +9,8 @@
 #include <cstring>
 #include <limits>
 
-#include "core/error.hpp"
-#include "core/huge_pages.hpp"
+#include "util/error.hpp"
+#include "util/huge_pages.hpp"
 #include "shared_types.h"
 
 namespace sparsecast {

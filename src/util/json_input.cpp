@@ -1,4 +1,4 @@
-#include "core/json_input.hpp"
+#include "util/json_input.hpp"
 
 #include <cerrno>
 #include <cmath>
@@ -8,7 +8,7 @@
 #include <sstream>
 #include <vector>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast {
 namespace {

@@ -1,4 +1,4 @@
-#include "core/atomic_file.hpp"
+#include "util/atomic_file.hpp"
 
 #include <dirent.h>
 #include <fcntl.h>
@@ -12,7 +12,7 @@
 #include <cstring>
 #include <filesystem>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast {
 namespace {

@@ -1,4 +1,4 @@
-#include "core/residency.hpp"
+#include "maps/residency.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -9,7 +9,7 @@
 #include <tbb/parallel_for.h>
 
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast {
 

@@ -1,4 +1,4 @@
-#include "core/distance_map.hpp"
+#include "maps/distance_map.hpp"
 
 #include <tbb/parallel_for.h>
 
@@ -8,8 +8,8 @@
 #include <emmintrin.h>
 #endif
 
-#include "core/block_grid.hpp"
-#include "core/error.hpp"
+#include "maps/block_grid.hpp"
+#include "util/error.hpp"
 #include "shared_types.h"
 
 namespace sparsecast {

@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "core/block_grid.hpp"
+#include "maps/block_grid.hpp"
 #include "core/camera.hpp"
 #include "core/vec.hpp"
 #include "core/volume.hpp"
