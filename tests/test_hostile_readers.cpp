@@ -409,16 +409,10 @@ TEST(HostileTiff, DirectoryOfMultiPageFilesIsRefused) {
   write_tiff(dir.file("multi/a.tif"), 4, 3, 2);
   write_tiff(dir.file("multi/b.tif"), 4, 3, 2);
   expect_open_error(dir.file("multi"), {"a.tif' has more than one page"});
-  // A multi-page file after single-page ones: refused when it is reached.
+  // A multi-page file after single-page ones: refused too, before the run (every slice is
+  // checked when the stack is opened).
   std::filesystem::create_directory(dir.file("late"));
   write_tiff(dir.file("late/a.tif"), 4, 3);
   write_tiff(dir.file("late/b.tif"), 4, 3, 2);
-  auto s = open_slab_source(dir.file("late"), {});
-  std::vector<uint8_t> buf(s->info().byte_size());
-  try {
-    s->read_slices(0, 2, buf.data());
-    ADD_FAILURE() << "read page 0 of the two-page b.tif as a slice";
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("b.tif' has more than one page"), std::string::npos) << e.what();
-  }
+  expect_open_error(dir.file("late"), {"b.tif' has more than one page"});
 }

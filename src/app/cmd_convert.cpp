@@ -42,7 +42,7 @@ struct ConvertCli {
   std::string input, output, dims, type, spacing;
   std::optional<uint32_t> channel, timepoint, pyramid_level;
   std::string pyramid = "mean";
-  bool force = false;
+  bool force = false, allow_truncated = false;
   int level = 3;
 };
 
@@ -60,6 +60,7 @@ void run_convert(const ConvertCli& o) {
   raw.channel = o.channel;
   raw.timepoint = o.timepoint;
   raw.level = o.pyramid_level;
+  raw.allow_truncated = o.allow_truncated;
   if (ScvReader::is_scv(o.input)) throw Error("'" + o.input + "' is already a brick file");
   auto source = open_slab_source(o.input, raw);
   const VolumeInfo info = source->info();
@@ -345,6 +346,9 @@ void add_convert_commands(CLI::App& app) {
   convert->add_option("--channel", c->channel, "Channel of a multi-channel OME-TIFF or OME-Zarr to convert (0-based)");
   convert->add_option("--timepoint", c->timepoint, "Timepoint of an OME-TIFF, OME-Zarr or 4D NIfTI to convert (0-based; default 0)");
   convert->add_option("--level", c->pyramid_level, "Dataset (resolution level) of an OME-Zarr multiscale to convert (0-based; default 0, the full resolution)");
+  convert->add_flag("--allow-truncated", c->allow_truncated,
+                    "A multi-page TIFF cut short: convert the pages before the first that is cut, with a warning "
+                    "naming how many slices were read (default: an error)");
   convert->add_option("--pyramid", c->pyramid,
                       "Coarser levels from 2x2x2 voxels: mean (a faithful preview) or max (each coarse voxel is at least "
                       "every voxel it covers, so a coarse stand-in keeps thin bright features visible)")

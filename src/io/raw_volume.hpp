@@ -21,6 +21,7 @@ struct RawReadOptions {
   std::optional<uint32_t> channel;    // the channel of a multi-channel OME-TIFF or OME-Zarr
   std::optional<uint32_t> timepoint;  // the timepoint of an OME-TIFF or OME-Zarr (else 0)
   std::optional<uint32_t> level;      // the dataset of an OME-Zarr multiscale (OME-Zarr groups only; else 0)
+  bool allow_truncated = false;       // a multi-page TIFF cut short: its whole pages, with a warning
 };
 
 // Reads a whole raw volume. Checks that the file size equals dims * voxel size and says what it
