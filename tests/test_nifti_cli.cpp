@@ -100,6 +100,9 @@ else:  # hostile: patches of a valid little-endian NIfTI-1 (or -2) file
     elif case == "negative.nii": patch(f"{d}/base.nii", out, [(44, "<h", -5)])
     elif case == "rgb.nii": patch(f"{d}/base.nii", out, [(70, "<h", 128), (72, "<h", 24)])
     elif case == "nanpixdim.nii": patch(f"{d}/base.nii", out, [(84, "<f", float("nan"))])
+    elif case == "overflow.nii": patch(f"{d}/base.nii", out, [(112, "<f", 3e38)])  # nibabel: finite float64
+    elif case == "dim4.nii": patch(f"{d}/base.nii", out, [(40, "<h", 4), (48, "<h", 30000)])
+    elif case == "dim4.nii.gz": patch(f"{d}/base.nii", f"{d}/p.nii", [(40, "<h", 4), (48, "<h", 30000)]); open(out, "wb").write(gzip.compress(open(f"{d}/p.nii", "rb").read()))
     else: sys.exit("unknown case " + case)
 )PY";
 
@@ -246,6 +249,9 @@ TEST_F(Nifti, HostileHeadersAndDataAreOneLineNamingTheFile) {
       {"negative.nii", "dim[2] = -5"},
       {"rgb.nii", "RGB24"},
       {"nanpixdim.nii", "pixdim[2]"},
+      {"overflow.nii", "and scl_inter 0 scale the stored value"},
+      {"dim4.nii", "its 30000 timepoints (dim[4]) need"},
+      {"dim4.nii.gz", "is truncated"},
   };
   for (const auto& [name, words] : cases) {
     make(name);

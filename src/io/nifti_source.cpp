@@ -156,10 +156,13 @@ class NiftiSource : public SlabSource {
     const uint64_t vox_offset = *h_.vox_bytes;
     // The chosen volume: timepoint < timepoints_ <= 2^63, each product checked.
     data_offset_ = checked::add(vox_offset, checked::mul(timepoint_, volume_bytes_, sizes), sizes + ": data offset");
+    // The data of every timepoint, whichever is read: a dim[4] beyond the file is a file shorter
+    // than its header says, not a 3D file.
+    const uint64_t all_bytes = checked::mul(timepoints_, volume_bytes_, sizes + " x " + std::to_string(timepoints_));
+    const uint64_t data_end = checked::add(vox_offset, all_bytes, sizes + ": data end");
     if (gzip_) {
-      const uint64_t needed = checked::add(data_offset_, volume_bytes_, sizes);
-      if (checked::ceil_div(needed, kMaxDeflateRatio) > file_size)
-        throw Error(where + " is truncated: its NIfTI data needs " + std::to_string(needed) +
+      if (checked::ceil_div(data_end, kMaxDeflateRatio) > file_size)
+        throw Error(where + " is truncated: its NIfTI data needs " + std::to_string(data_end) +
                     " bytes decompressed, more than its " + std::to_string(file_size) +
                     " compressed bytes can hold (deflate expands at most 1032:1)");
       // To the data: bounded by the check above, so this ends after at most 1032 x the file size.
@@ -179,6 +182,10 @@ class NiftiSource : public SlabSource {
         throw Error(where + " is truncated: its NIfTI data needs " + std::to_string(volume_bytes_) +
                     " bytes at offset " + std::to_string(data_offset_) + ", the file has " +
                     std::to_string(file_size > data_offset_ ? file_size - data_offset_ : 0) + " there");
+      if (data_end > file_size)
+        throw Error(where + " is truncated: its " + std::to_string(timepoints_) + " timepoints (dim[4]) need " +
+                    std::to_string(all_bytes) + " bytes at offset " + std::to_string(vox_offset) + ", the file has " +
+                    std::to_string(file_size - vox_offset) + " there");
     }
     spatial(where, v);
     describe(v);
@@ -239,8 +246,11 @@ class NiftiSource : public SlabSource {
     }
   }
   void convert(const uint8_t* src, size_t count, uint8_t* dst) const {
-    if (scaled_) convert_samples_scaled(format_, src, count, h_.scl_slope, h_.scl_inter, dst);
-    else convert_samples(format_, src, count, dst);
+    if (!scaled_) return convert_samples(format_, src, count, dst);
+    if (const auto x = convert_samples_scaled(format_, src, count, h_.scl_slope, h_.scl_inter, dst))
+      throw Error("'" + path_ + "': scl_slope " + number(h_.scl_slope) + " and scl_inter " + number(h_.scl_inter) +
+                  " scale the stored value " + number(*x) + " to " + number(h_.scl_slope * *x + h_.scl_inter) +
+                  ", beyond float32 (at most 3.4e38 in magnitude): refused");
   }
 
   // Spacing from pixdim[1..3], origin from the sform (else the qform) translation.

@@ -1,6 +1,7 @@
 #include "io/sample_format.hpp"
 
 #include <bit>
+#include <cmath>
 #include <cstring>
 #include <limits>
 #include <type_traits>
@@ -122,13 +123,22 @@ void convert_samples(const SampleFormat& format, const uint8_t* src, size_t coun
   });
 }
 
-void convert_samples_scaled(const SampleFormat& format, const uint8_t* src, size_t count, double slope,
-                            double intercept, uint8_t* dst) {
+std::optional<double> convert_samples_scaled(const SampleFormat& format, const uint8_t* src, size_t count,
+                                             double slope, double intercept, uint8_t* dst) {
   const size_t in = sample_size(format.type);
+  std::optional<double> overflow;
   with_sample(format.type, [&]<class T>(T) {
-    for (size_t i = 0; i < count; ++i)
-      store(dst + i * 4, to_float(slope * double(load<T>(src + i * in, format.big_endian)) + intercept));
+    for (size_t i = 0; i < count; ++i) {
+      const double x = double(load<T>(src + i * in, format.big_endian));
+      const float v = to_float(slope * x + intercept);
+      // slope and intercept are finite and every sample is at most 1.8e308, so slope * x +
+      // intercept is infinite or past float32 (to_float gives +-inf) only where it does not fit
+      // float32: an infinity from a finite sample is an overflow, one from an infinite sample is data.
+      if (std::isinf(v) && std::isfinite(x) && !overflow) overflow = x;
+      store(dst + i * 4, v);
+    }
   });
+  return overflow;
 }
 
 }  // namespace sparsecast

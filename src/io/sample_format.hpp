@@ -38,8 +38,9 @@ SampleType sample_type_of(VoxelType type);
 void convert_samples(const SampleFormat& format, const uint8_t* src, size_t count, uint8_t* dst);
 
 // The same, then `slope * v + intercept` in double, stored as float32 (NIfTI's scl_slope and
-// scl_inter): `dst` holds count * 4 bytes.
-void convert_samples_scaled(const SampleFormat& format, const uint8_t* src, size_t count, double slope,
-                            double intercept, uint8_t* dst);
+// scl_inter; both finite): `dst` holds count * 4 bytes. Returns the first finite sample whose
+// scaled value overflows float32 (stored as +-inf), if any.
+std::optional<double> convert_samples_scaled(const SampleFormat& format, const uint8_t* src, size_t count,
+                                             double slope, double intercept, uint8_t* dst);
 
 }  // namespace sparsecast
