@@ -49,9 +49,13 @@ Dims parse_dims(const std::string& text) {
   for (int i = 0; i < 3; ++i) {
     size_t end = pos;
     while (end < text.size() && std::isdigit(static_cast<unsigned char>(text[end]))) ++end;
-    if (end == pos || end - pos > 9)
-      throw Error("dimensions must look like WxHxD with positive integers, got '" + text + "'");
-    dims[i] = uint32_t(std::stoul(text.substr(pos, end - pos)));
+    if (end == pos) throw Error("dimensions must look like WxHxD with positive integers, got '" + text + "'");
+    // Digit by digit, stopping past 2^32 - 1: no digit count or conversion can wrap.
+    uint64_t value = 0;
+    for (size_t k = pos; k < end && value <= UINT32_MAX; ++k) value = value * 10 + uint64_t(text[k] - '0');
+    if (value > UINT32_MAX)
+      throw Error("dimension " + text.substr(pos, end - pos) + " in '" + text + "' is too large (at most 4294967295)");
+    dims[i] = uint32_t(value);
     if (dims[i] == 0) throw Error("dimensions must be positive, got '" + text + "'");
     pos = end;
     if (i < 2) {
