@@ -287,6 +287,7 @@ class NrrdSource : public SlabSource {
     const std::string what = data_path_ == path_ ? where : where + ": NRRD data file '" + data_path_ + "'";
     std::error_code ec;
     const auto status = std::filesystem::status(data_path_, ec);
+    if (ec && ec != std::errc::no_such_file_or_directory) throw Error(what + " cannot be opened: " + ec.message());
     if (!std::filesystem::exists(status)) throw Error(what + " does not exist");
     if (!std::filesystem::is_regular_file(status))
       throw Error(what + " is not a regular file (a directory or a device has no size to check the data against)");

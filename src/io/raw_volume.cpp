@@ -17,6 +17,8 @@ namespace sparsecast {
 void require_regular_file(const std::string& path) {
   std::error_code ec;
   const auto status = std::filesystem::status(path, ec);
+  // A symlink loop or a directory without search permission: say so, not "does not exist".
+  if (ec && ec != std::errc::no_such_file_or_directory) throw Error("cannot open '" + path + "': " + ec.message());
   if (!std::filesystem::exists(status)) throw Error("input '" + path + "' does not exist");
   if (!std::filesystem::is_regular_file(status))
     throw Error("input '" + path + "' is not a regular file (a directory or a device)");

@@ -18,7 +18,9 @@ namespace fs = std::filesystem;
 
 bool has_file(const fs::path& p) {
   std::error_code ec;
-  return fs::exists(p, ec);
+  // The name, not its target: a .zarray that is a symlink loop marks a Zarr directory, whose
+  // read then names it and the loop (fs::exists would say "no such file").
+  return fs::exists(fs::symlink_status(p, ec));
 }
 
 json read_json(const fs::path& p) {

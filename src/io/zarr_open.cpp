@@ -22,7 +22,9 @@ namespace fs = std::filesystem;
 
 bool has(const fs::path& p) {
   std::error_code ec;
-  return fs::exists(p, ec);
+  // The name, not its target: a .zarray that is a symlink loop marks a Zarr directory, whose
+  // read then names it and the loop (fs::exists would say "no such file").
+  return fs::exists(fs::symlink_status(p, ec));
 }
 
 bool is_metadata_name(const fs::path& p) {
