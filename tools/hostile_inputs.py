@@ -5,8 +5,12 @@ deep or out-of-range JSON, absurd options), runs each through the command, and c
 in a correct result (exit 0) or one error line with exit 1 or 2, within 60 s and under 1 GiB of
 peak memory. Prints one row per case and a summary; exits 1 if any case breaks the rule.
 
-  python3 tools/hostile_inputs.py [--exe build/sparsecast] [--flips 200]
-Not a test (it takes a few minutes); the regression tests for each case are in tests/.
+  python3 tools/hostile_inputs.py [--exe build/sparsecast] [--flips 200] [--short]
+The long form is not a test (it takes a few minutes); the regression tests for each case are in
+tests/. --short (10 flips, a few cases of each input family) runs in CI as the cli test
+HostileInputs.HostileInputsScriptShortFormPasses. Some cases carry a check of their own (the
+converted voxels against tifffile's or nibabel's, or that the run must fail); families whose
+Python modules are missing are skipped with a line saying so.
 """
 import argparse, gzip, os, random, shutil, struct, subprocess, sys, tempfile, time, zlib
 
@@ -74,17 +78,19 @@ def tiff_header(width, height, strip_bytes, bigger=False):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--exe", default="build/sparsecast")
-    ap.add_argument("--flips", type=int, default=200)
+    ap.add_argument("--flips", type=int, default=None)
+    ap.add_argument("--short", action="store_true", help="10 flips and a few cases of each input family")
     args = ap.parse_args()
     exe = os.path.abspath(args.exe)
+    flips = args.flips if args.flips is not None else (10 if args.short else 200)
     w = tempfile.mkdtemp(prefix="sparsecast-hostile-")
     try:
-        return sweep(exe, w, args.flips)
+        return sweep(exe, w, flips, args.short)
     finally:
         shutil.rmtree(w, ignore_errors=True)
 
 
-def sweep(exe, w, flips):
+def sweep(exe, w, flips, short=False):
     def path(name):
         return os.path.join(w, name)
 
@@ -127,7 +133,7 @@ def sweep(exe, w, flips):
             b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
         f = write("flip%d.scv" % k, bytes(b))
         cases.append(("scv flips", "flip%d" % k, ["render", f, "-o", path("f.png")] + render))
-    for k in range(20):
+    for k in range(5 if short else 20):
         f = write("trunc%d.scv" % k, good[:rng.randrange(len(good))])
         cases.append(("scv truncated", "trunc%d" % k, ["info", f]))
 
@@ -176,17 +182,24 @@ def sweep(exe, w, flips):
                         "eye-nan": ["--eye", "nan,0,0"], "budget-16K": ["--budget", "16K"]}.items():
         cases.append(("options", name, ["render", scv, "-o", path("o.png"), "--size", "32x32"] + extra))
     cases.append(("outputs", "output-is-dir", ["convert", vol, "-o", path("adir"), "--force"]))
+    cases += tiff_truncation_cases(exe, w, short)
+    cases += tiff_long_piece_cases(exe, w, short)
+    cases += nifti_scaling_cases(exe, w)
+    cases += symlink_loop_cases(w)
 
     bad = 0
     families = {}
     print("| family | case | exit | s | peak MiB | stderr lines | verdict |")
     print("|---|---|---|---|---|---|---|")
-    for family, name, argv in cases:
+    for family, name, argv, *check in cases:
         rc, err, wall, peak = run(exe, argv, w)
         lines = [l for l in err.splitlines() if l.strip()]
         errors = [l for l in lines if "error" in l]
         ok = (rc is not None and wall <= LIMIT_S and peak <= LIMIT_MIB and
               (rc == 0 or (rc in (1, 2) and len(errors) == 1 and "internal error" not in errors[0])))
+        problem = check[0](rc, err) if ok and check else None  # a case's own check (see input_check)
+        if problem:
+            ok, err = False, problem
         bad += not ok
         f = families.setdefault(family, [0, 0, 0.0, 0.0])
         f[0] += 1; f[1] += ok; f[2] = max(f[2], wall); f[3] = max(f[3], peak)
@@ -198,6 +211,203 @@ def sweep(exe, w, flips):
         print("| %s | %d | %d | %.2f | %.0f |" % (family, n, ok, slowest, peak))
     print("\n%d passed, %d failed" % (len(cases) - bad, bad))
     return 1 if bad else 0
+
+
+# ---- Input families of issue 27 (TIFF truncation and long strips against tifffile, NIfTI
+# scaling and dim[4] against nibabel, symlink loops). Each returns cases of (family, name, argv,
+# check): check(rc, stderr) gives None or what is wrong beyond the one-line rule.
+
+def have(*modules):
+    try:
+        for m in modules:
+            __import__(m)
+        return True
+    except ImportError:
+        print("skipped: python cannot import %s (tools/setup.sh installs it)" % ", ".join(modules))
+        return False
+
+
+def exported(exe, scv, cwd):
+    """The voxels of `scv` (level 0) as bytes, by `sparsecast export`; None if that fails."""
+    raw = scv + ".raw"
+    r = subprocess.run([exe, "export", scv, "-o", raw, "--force"], cwd=cwd, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL)
+    return open(raw, "rb").read() if r.returncode == 0 else None
+
+
+def input_check(exe, w, scv, expected, must_fail=False, names=None):
+    """A check: a failure must be expected (or allowed), and a success must have written `scv`
+    whose voxels equal expected() (bytes, x fastest); `names` must appear in a failure's line."""
+    def check(rc, err):
+        if rc != 0:
+            if names and names not in err:
+                return "the error does not name %s: %s" % (names, err.strip())
+            return None
+        if must_fail:
+            return "exit 0, expected an error"
+        want = expected()
+        got = exported(exe, scv, w)
+        if want is None:
+            return "exit 0 where the reference reader fails"
+        return None if got == want else "exit 0 but the voxels differ from the reference reader's"
+    return check
+
+
+def tiff_truncation_cases(exe, w, short):
+    """5-page tifffile stacks (classic, BigTIFF) cut short: an error naming the page, or with
+    --allow-truncated the pages before the cut, equal to what tifffile reads of them."""
+    if not have("tifffile", "numpy"):
+        return []
+    import numpy as np, tifffile
+    arr = np.random.default_rng(27).integers(0, 256, size=(5, 20, 24), dtype=np.uint8)
+    cases = []
+    for big in (False, True):
+        name = "t5%s.tif" % ("-big" if big else "")
+        tifffile.imwrite(os.path.join(w, name), arr, bigtiff=big, photometric="minisblack", metadata=None)
+        data = open(os.path.join(w, name), "rb").read()
+        for percent in ((50,) if short else (30, 50, 75, 95)):
+            cut = os.path.join(w, "cut%d-%s" % (percent, name))
+            open(cut, "wb").write(data[:len(data) * percent // 100])
+            scv = cut + ".scv"
+
+            def reference(cut=cut, scv=scv):
+                # The pages we kept must be tifffile's first pages, exactly.
+                n = struct.unpack_from("<I", open(scv, "rb").read(), 28)[0]  # dims[2] of the .scv header
+                try:
+                    with tifffile.TiffFile(cut) as t:
+                        return b"".join(t.pages[i].asarray().tobytes() for i in range(n))
+                except Exception:
+                    return None
+            cases.append(("tiff truncated", "%d%% %s" % (percent, name), ["convert", cut, "-o", scv, "--force"],
+                          input_check(exe, w, scv, None, must_fail=True, names=cut)))
+            cases.append(("tiff truncated", "%d%% %s allowed" % (percent, name),
+                          ["convert", cut, "-o", scv, "--force", "--allow-truncated"], input_check(exe, w, scv, reference)))
+    pages = bytearray(open(os.path.join(w, "t5.tif"), "rb").read())
+    at = struct.unpack_from("<I", pages, 4)[0]
+    first = at
+    while True:  # to the last IFD, then back to the first: a loop
+        n = struct.unpack_from("<H", pages, at)[0]
+        nxt = struct.unpack_from("<I", pages, at + 2 + 12 * n)[0]
+        if nxt == 0:
+            break
+        at = nxt
+    struct.pack_into("<I", pages, at + 2 + 12 * n, first)
+    loop = os.path.join(w, "loop.tif")
+    open(loop, "wb").write(bytes(pages))
+    cases.append(("tiff ifd loop", "last-to-first", ["convert", loop, "-o", loop + ".scv", "--force"],
+                  input_check(exe, w, loop + ".scv", None, must_fail=True, names=loop)))
+    return cases
+
+
+def crafted_tiff(path, width, height, compression, rows, tiled, pieces):
+    """A classic TIFF of one uint8 page whose strips (or rows x rows tiles) are `pieces`, as stored."""
+    b = bytearray(b"II*\x00\x00\x00\x00\x00")
+    offsets, counts = [], []
+    for p in pieces:
+        offsets.append(len(b)); counts.append(len(p)); b += p
+    def array(v):
+        if len(v) == 1:
+            return v[0]
+        at = len(b)
+        for x in v:
+            b.extend(struct.pack("<I", x))
+        return at
+    off_at, cnt_at = array(offsets), array(counts)
+    n = len(pieces)
+    e = [(256, 4, 1, width), (257, 4, 1, height), (258, 3, 1, 8), (259, 3, 1, compression), (262, 3, 1, 1)]
+    if tiled:
+        e += [(277, 3, 1, 1), (322, 4, 1, rows), (323, 4, 1, rows), (324, 4, n, off_at), (325, 4, n, cnt_at)]
+    else:
+        e += [(273, 4, n, off_at), (277, 3, 1, 1), (278, 4, 1, rows), (279, 4, n, cnt_at)]
+    if len(b) % 2:
+        b.append(0)
+    struct.pack_into("<I", b, 4, len(b))
+    b += struct.pack("<H", len(e))
+    for tag, typ, count, value in e:
+        b += struct.pack("<HHII", tag, typ, count, value) if typ == 4 else struct.pack("<HHIHH", tag, typ, count, value, 0)
+    b += struct.pack("<I", 0)
+    open(path, "wb").write(bytes(b))
+
+
+def tiff_long_piece_cases(exe, w, short):
+    """Deflate strips and tiles whose streams decode past their size: the converted voxels must
+    equal tifffile's, or the run must fail with one line."""
+    if not have("tifffile", "numpy"):
+        return []
+    import numpy as np, tifffile
+    page = np.random.default_rng(28).integers(0, 256, size=(20, 24), dtype=np.uint8)
+    raw = page.tobytes()
+    cases = []
+
+    def reference(path):
+        def read():
+            try:
+                return tifffile.imread(path).astype(np.uint8).tobytes()
+            except Exception:
+                return None
+        return read
+    extras = (1, 120) if short else (1, 120, 1080)
+    for extra in extras:  # four strips of 5 rows, strip 1 long
+        pieces = [zlib.compress(raw[120 * k:120 * k + 120] + (bytes([90]) * extra if k == 1 else b"")) for k in range(4)]
+        f = os.path.join(w, "long-strip-%d.tif" % extra)
+        crafted_tiff(f, 24, 20, 8, 5, False, pieces)
+        cases.append(("tiff long strips", "strip 1 +%d bytes" % extra, ["convert", f, "-o", f + ".scv", "--force"],
+                      input_check(exe, w, f + ".scv", reference(f))))
+    f = os.path.join(w, "long-single.tif")
+    crafted_tiff(f, 24, 20, 8, 20, False, [zlib.compress(raw + raw)])
+    cases.append(("tiff long strips", "one strip 2x", ["convert", f, "-o", f + ".scv", "--force"],
+                  input_check(exe, w, f + ".scv", reference(f))))
+    tiles = np.random.default_rng(29).integers(0, 256, size=(32, 32), dtype=np.uint8)
+    pieces = []
+    for k in range(4):
+        t = tiles[16 * (k // 2):16 * (k // 2) + 16, 16 * (k % 2):16 * (k % 2) + 16].tobytes()
+        pieces.append(zlib.compress(t * (10 if k == 2 else 1)))
+    f = os.path.join(w, "long-tile.tif")
+    crafted_tiff(f, 32, 32, 8, 16, True, pieces)
+    cases.append(("tiff long strips", "tile 2 10x", ["convert", f, "-o", f + ".scv", "--force"],
+                  input_check(exe, w, f + ".scv", reference(f))))
+    return cases
+
+
+def nifti_scaling_cases(exe, w):
+    """NIfTI scl_slope that overflows float32, and a dim[4] far beyond the file: errors."""
+    if not have("nibabel", "numpy"):
+        return []
+    import numpy as np, nibabel as nib
+    arr = np.random.default_rng(30).integers(-3000, 3000, size=(7, 6, 5), dtype=np.int16)
+    base = os.path.join(w, "n-base.nii")
+    nib.save(nib.Nifti1Image(arr, np.eye(4)), base)
+    data = open(base, "rb").read()
+    cases = []
+    for name, fields in (("slope-3e38", [(112, "<f", 3e38)]), ("slope-1e38-inter-3e38", [(112, "<f", 1e38), (116, "<f", 3e38)]),
+                         ("dim4-30000", [(40, "<h", 4), (48, "<h", 30000)])):
+        b = bytearray(data)
+        for off, fmt, v in fields:
+            struct.pack_into(fmt, b, off, v)
+        for ext, blob in ((".nii", bytes(b)), (".nii.gz", gzip.compress(bytes(b)))):
+            f = os.path.join(w, name + ext)
+            open(f, "wb").write(blob)
+            cases.append(("nifti scaling/dim4", name + ext, ["convert", f, "-o", f + ".scv", "--force"],
+                          input_check(exe, w, f + ".scv", None, must_fail=True, names=f)))
+    return cases
+
+
+def symlink_loop_cases(w):
+    """Links to themselves where readers touch the file system: one line naming the path."""
+    cases = []
+    d = os.path.join(w, "loops")
+    os.makedirs(os.path.join(d, "stack"))
+    os.makedirs(os.path.join(d, "arr.zarr"))
+    open(os.path.join(d, "stack", "z0.tif"), "wb").write(tiff_header(4, 4, 16))
+    for link in ("loop.tif", "stack/z1.tif", "arr.zarr/.zarray", "l_2x2x2_uint8.raw"):
+        os.symlink(os.path.basename(link), os.path.join(d, link))
+    def named(p):
+        return lambda rc, err: None if rc != 0 and p in err else "expected an error naming %s: %s" % (p, err.strip())
+    for name, inp, p in (("tiff file", "loop.tif", "loop.tif"), ("tiff slice", "stack", "stack/z1.tif"),
+                         ("zarr .zarray", "arr.zarr", "arr.zarr/.zarray"), ("raw", "l_2x2x2_uint8.raw", "l_2x2x2_uint8.raw")):
+        cases.append(("symlink loops", name, ["convert", os.path.join(d, inp), "-o", os.path.join(d, "o.scv"), "--force"],
+                      named(os.path.join(d, p))))
+    return cases
 
 
 if __name__ == "__main__":
