@@ -3,7 +3,10 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <string>
+#include <vector>
 #include <utility>
 
 #include "core/block_grid.hpp"
@@ -28,6 +31,15 @@ class TempDir {
   std::filesystem::path path_;
   static inline int counter_ = 0;
 };
+
+// A file's bytes, and a file made of bytes (fixtures patched byte by byte).
+inline std::vector<uint8_t> slurp_bytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), {}};
+}
+inline void write_bytes(const std::string& path, const std::vector<uint8_t>& bytes) {
+  std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
+}
 
 // A deterministic synthetic volume held in memory.
 inline DenseVolume synth(SynthShape shape, Dims dims, VoxelType type, double occupancy = 0.1,

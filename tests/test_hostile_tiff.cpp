@@ -20,13 +20,9 @@ using namespace sparsecast::tiff_fixture;
 
 namespace {
 
-std::vector<uint8_t> file_bytes(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  return {std::istreambuf_iterator<char>(in), {}};
-}
-void put_bytes(const std::string& path, const std::vector<uint8_t>& bytes) {
-  std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
-}
+using test_support::slurp_bytes;
+using test_support::write_bytes;
+
 template <typename T>
 void put(std::vector<uint8_t>& b, size_t at, T v) {
   if (b.size() < at + sizeof v) b.resize(at + sizeof v);
@@ -89,7 +85,7 @@ void crafted_tiff(const std::string& path, uint32_t w, uint32_t h, uint16_t comp
     else put(b, at + 8, value);
   }
   put(b, ifd + 2 + 12 * e.size(), uint32_t(0));
-  put_bytes(path, b);
+  write_bytes(path, b);
 }
 
 // Rows [y0, y1) of a page `w` wide from `v` (one slice), the bytes of a strip.
@@ -107,10 +103,10 @@ TEST(HostileTiff, TruncatedMultiPageFilesNameThePageOrWarnWithAllowTruncated) {
   for (const bool big : {false, true}) {
     const std::string whole = dir.file(big ? "big.tif" : "classic.tif");
     write_tiff(whole, v, {.rows_per_strip = 7, .big = big});
-    const std::vector<uint8_t> bytes = file_bytes(whole);
+    const std::vector<uint8_t> bytes = slurp_bytes(whole);
     for (const int percent : {30, 50, 75, 95}) {
       const std::string cut = dir.file(std::to_string(percent) + (big ? "-big.tif" : ".tif"));
-      put_bytes(cut, {bytes.begin(), bytes.begin() + long(bytes.size() * percent / 100)});
+      write_bytes(cut, {bytes.begin(), bytes.begin() + long(bytes.size() * percent / 100)});
       SCOPED_TRACE(cut);
       RawReadOptions allow;
       allow.allow_truncated = true;
@@ -126,7 +122,7 @@ TEST(HostileTiff, TruncatedMultiPageFilesNameThePageOrWarnWithAllowTruncated) {
     }
     // Cut inside page 0: no volume, even with --allow-truncated.
     const std::string early = dir.file(big ? "early-big.tif" : "early.tif");
-    put_bytes(early, {bytes.begin(), bytes.begin() + 300});
+    write_bytes(early, {bytes.begin(), bytes.begin() + 300});
     RawReadOptions allow;
     allow.allow_truncated = true;
     expect_has(error_of(early, allow), {"'" + early + "' page 0 is truncated"});
@@ -137,7 +133,7 @@ TEST(HostileTiff, IfdChainThatLoopsIsAnError) {
   test_support::TempDir dir;
   const std::string path = dir.file("loop.tif");
   write_tiff(path, noise({8, 6, 3}, VoxelType::UInt8), {});
-  std::vector<uint8_t> b = file_bytes(path);
+  std::vector<uint8_t> b = slurp_bytes(path);
   // Walk the chain to the last IFD, then point it back at the first (and, second file, at itself).
   uint32_t first = 0, at = 0, next = 0;
   std::memcpy(&first, &b[4], 4);
@@ -150,13 +146,13 @@ TEST(HostileTiff, IfdChainThatLoopsIsAnError) {
   uint16_t n = 0;
   std::memcpy(&n, &b[at], 2);
   put(b, at + 2 + 12 * n, first);
-  put_bytes(path, b);
+  write_bytes(path, b);
   expect_has(error_of(path), {"'" + path + "' page 3", "IFD chain loops", "page 2 points back to the IFD of page 0"});
   RawReadOptions allow;
   allow.allow_truncated = true;  // a loop is not a truncation
   expect_has(error_of(path, allow), {"IFD chain loops"});
   put(b, at + 2 + 12 * n, at);
-  put_bytes(path, b);
+  write_bytes(path, b);
   expect_has(error_of(path), {"IFD chain loops", "page 2 points back to the IFD of page 2"});
 }
 

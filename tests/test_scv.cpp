@@ -15,16 +15,10 @@
 
 using namespace sparsecast;
 
+using test_support::slurp_bytes;
+using test_support::write_bytes;
+
 namespace {
-
-std::vector<uint8_t> slurp_bytes(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  return {std::istreambuf_iterator<char>(in), {}};
-}
-
-void write_bytes(const std::string& path, const std::vector<uint8_t>& bytes) {
-  std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
-}
 
 // Writes a raw file named with its dims and type, converts it, returns the .scv path.
 std::string convert_volume(const test_support::TempDir& dir, const DenseVolume& v, const std::string& stem,
