@@ -80,7 +80,9 @@ void check_tile_size(const PageFormat& f, uint64_t page, const std::string& what
 // stops the count (libtiff's decode of the piece judged those bytes already).
 uint64_t decoded_length(int fd, uint64_t offset, uint64_t bytes, bool zstd, uint64_t limit) {
   constexpr size_t kChunk = size_t(256) << 10;
-  std::vector<uint8_t> in(kChunk), out(kChunk);
+  // Kept per thread: buffers this size are mmapped by malloc, and faulting in fresh ones for each
+  // strip cost 1.4 ms a strip, three times the decode (a 64 MiB deflate TIFF: 1.7 s, against 0.55 s).
+  thread_local std::vector<uint8_t> in(kChunk), out(kChunk);
   uint64_t total = 0, done = 0;
   size_t have = 0, used = 0;  // the chunk in `in`, and how much of it the codec took
   auto refill = [&] {
@@ -94,7 +96,8 @@ uint64_t decoded_length(int fd, uint64_t offset, uint64_t bytes, bool zstd, uint
   // passes `limit`; a step with no new input still drains what the codec holds (a strip of
   // zeros decodes from one chunk to many outputs).
   if (zstd) {
-    std::unique_ptr<ZSTD_DStream, size_t (*)(ZSTD_DStream*)> ds(ZSTD_createDStream(), ZSTD_freeDStream);
+    thread_local std::unique_ptr<ZSTD_DStream, size_t (*)(ZSTD_DStream*)> ds(ZSTD_createDStream(), ZSTD_freeDStream);
+    if (ds) ZSTD_initDStream(ds.get());  // a new frame, whatever the last call left
     while (ds && total <= limit) {
       refill();
       ZSTD_inBuffer src{in.data(), have, used};
