@@ -10,7 +10,7 @@
 #include <fstream>
 #include <iterator>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/slab_source.hpp"
 #include "test_helpers.hpp"
 #include "tiff_fixture.hpp"

@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "io/slab_source.hpp"
 #include "test_helpers.hpp"
 

@@ -14,7 +14,7 @@
 #include <cstring>
 
 #include "core/checked.hpp"
-#include "core/error.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast::tiff {
 namespace {

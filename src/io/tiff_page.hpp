@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
+#include "util/error.hpp"
 #include "core/volume.hpp"
 #include "io/sample_format.hpp"
 
