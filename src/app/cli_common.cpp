@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <nlohmann/json.hpp>
 
 #include "core/error.hpp"
 
@@ -68,6 +69,21 @@ void parse_image_size(const std::string& text, unsigned& width, unsigned& height
     throw bad();
   width = unsigned(w);
   height = unsigned(h);
+}
+
+void warn_failed_bricks(uint64_t failed, const std::string& first_error) {
+  if (failed)
+    std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
+                 (unsigned long long)failed, first_error.c_str());
+}
+
+void require_utf8(const std::string& text, const std::string& what) {
+  // nlohmann's strict dump is the UTF-8 check JSON output would make later (type_error 316).
+  try {
+    (void)nlohmann::json(text).dump();
+  } catch (const nlohmann::json::type_error&) {
+    throw Error(what + " is not UTF-8 text");
+  }
 }
 
 void parse_range(const std::string& text, double& lo, double& hi) {

@@ -1,5 +1,6 @@
 #pragma once
 #include <CLI/CLI.hpp>
+#include <cstdint>
 #include <string>
 
 #include "core/vec.hpp"
@@ -12,6 +13,13 @@ Vec3 parse_vec3(const std::string& text, const char* option);
 void parse_image_size(const std::string& text, unsigned& width, unsigned& height);
 // "LO:HI" -> finite LO < HI; throws Error.
 void parse_range(const std::string& text, double& lo, double& hi);
+// Text that goes into JSON (a name, a label) must be UTF-8: throws Error naming `what` otherwise.
+void require_utf8(const std::string& text, const std::string& what);
+
+// The one rule for bricks that could not be read (a CRC, a codec, an I/O error), in render and
+// stream alike: one warning with the count and the first error, bricks_failed in the stats, and
+// exit status 0 (the frame is drawn without those bricks). Nothing is printed for 0.
+void warn_failed_bricks(uint64_t failed, const std::string& first_error);
 
 // Milliseconds since the process started (the kernel's start time in /proc/self/stat against
 // CLOCK_BOOTTIME, so exec and dynamic loading count; 10 ms resolution); -1 if unknown.

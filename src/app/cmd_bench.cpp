@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app/cli_common.hpp"
+#include "app/frame_timing.hpp"
 #include "app/render_setup.hpp"
 #include "app/scene_file.hpp"
 #include "core/error.hpp"
@@ -27,8 +28,10 @@ void run_bench(const BenchOptions& o) {
   // bench compares --ess none with skipping, and none reads every voxel: dense residency.
   if (scene_options.residency == "auto") scene_options.residency = "dense";
   if (scene_options.residency == "sparse") throw Error("bench times --ess none too, which needs --residency dense");
-  Scene scene = load_scene(scene_options, {o.json});
   if (o.frames == 0) throw Error("--frames must be at least 1");
+  check_count(o.frames, kMaxFrames, "--frames");
+  require_utf8(o.label, "--label");
+  Scene scene = load_scene(scene_options, {o.json});
   SceneRenderer gpu(scene);
   gpu::Context& context = gpu.context;
   VolumeRenderer& renderer = gpu.renderer;
@@ -80,7 +83,7 @@ void run_bench(const BenchOptions& o) {
       s.ess = mode;
       s.cells = v.cells ? CellSkipping::On : CellSkipping::Off;
       const ImageRGBA image = renderer.render(gpu.rays, s);
-      const auto ms = renderer.time_frames(gpu.rays, s, o.frames);
+      const auto ms = time_frames_batched(renderer, gpu.rays, s, o.frames);
       const FrameCounters c = renderer.count(gpu.rays, s);
       const double med = median(ms);
       bool identical = true;

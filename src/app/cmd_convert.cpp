@@ -1,5 +1,6 @@
 // `convert`, `info` and `export`: the brick file (formats/scv.md) from the command line.
 #include <sys/resource.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -30,13 +31,6 @@ double peak_rss_mib() {
   return usage.ru_maxrss / 1024.0;  // ru_maxrss is in KiB on Linux
 }
 
-void refuse_existing(const std::string& path, bool force) {
-  if (!force && std::filesystem::exists(path))
-    throw Error("output '" + path + "' exists (use --force to overwrite)");
-  const auto parent = std::filesystem::absolute(path).parent_path();
-  if (!std::filesystem::is_directory(parent))
-    throw Error("cannot write '" + path + "': directory '" + parent.string() + "' does not exist");
-}
 
 struct ConvertCli {
   std::string input, output, dims, type, spacing;
@@ -48,7 +42,12 @@ struct ConvertCli {
 
 void run_convert(const ConvertCli& o) {
   if (o.output.empty()) throw Error("convert needs -o OUTPUT.scv");
-  refuse_existing(o.output, o.force);
+  check_output(o.output, {.inputs = {o.input}, .force = o.force});
+  // The header goes in last (it holds the directory's offset): a .scv needs a seekable output.
+  struct stat st {};
+  if (o.output == "-" || (::stat(o.output.c_str(), &st) == 0 && S_ISFIFO(st.st_mode)))
+    throw Error("output '" + o.output + "' is a stream: a .scv file is written with its header last, so it needs a "
+                "file (or a character device)");
   if (o.level < 1 || o.level > 19) throw Error("--zstd-level must be 1..19");
   RawReadOptions raw;
   if (!o.dims.empty()) raw.dims = parse_dims(o.dims);
@@ -258,8 +257,10 @@ void export_raw(const ExportCli& o) {
 }
 
 void export_zarr(const ExportCli& o, const std::string& output) {
-  const ScvReader reader(o.input);
   ZarrExportOptions z;
+  z.name = o.name.empty() ? std::filesystem::path(o.input).stem().string() : o.name;
+  require_utf8(z.name, o.name.empty() ? "the input's file name (the default --name)" : "--name");  // before any work
+  const ScvReader reader(o.input);
   z.zarr_version = o.zarr_version;
   if (!o.chunk.empty()) z.chunk = parse_shape(o.chunk, "--chunk");
   if (!o.shard.empty()) z.shard = parse_shape(o.shard, "--shard");
@@ -281,7 +282,6 @@ void export_zarr(const ExportCli& o, const std::string& output) {
   if (o.levels_opt && o.levels_opt->count() > 0 && o.levels == 0) throw Error("--levels needs N >= 1");
   z.max_levels = o.levels;
   z.replace_output = o.force;
-  z.name = o.name.empty() ? std::filesystem::path(o.input).stem().string() : o.name;
   const bool tty = ::isatty(STDERR_FILENO);
   const auto start = std::chrono::steady_clock::now();
   int last_report = -1;
@@ -321,13 +321,13 @@ void run_export(const ExportCli& o) {
                                    o.name_opt})
       if (opt && opt->count() > 0)
         throw Error(opt->get_name() + " is an option of --format ome-zarr (the output is raw)");
-    refuse_existing(o.output, o.force);
+    check_output(o.output, {.inputs = {o.input}, .force = o.force});
     return export_raw(o);
   }
   if (format != "ome-zarr") throw Error("--format must be raw or ome-zarr, got '" + format + "'");
   if (o.level_opt && o.level_opt->count() > 0)
     throw Error("--level picks the level of a raw export; OME-Zarr writes every level (--levels N keeps the first N)");
-  refuse_existing(output, o.force);
+  check_output(output, {.inputs = {o.input}, .force = o.force, .directory = true});
   export_zarr(o, output);
 }
 

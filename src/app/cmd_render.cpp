@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app/cli_common.hpp"
+#include "app/frame_timing.hpp"
 #include "app/render_setup.hpp"
 #include "app/scene_file.hpp"
 #include "core/error.hpp"
@@ -21,6 +22,8 @@ struct RenderOptions {
 };
 
 void run_render(const RenderOptions& o) {
+  check_count(o.frames, kMaxFrames, "--frames");
+  check_count(o.progressive, kMaxBatches, "--progressive");
   Scene scene = load_scene(o.scene, {o.output, o.stats});
   scene.progressive = o.progressive;
   if (o.progressive && !scene.sparse) throw Error("--progressive streams a brick file with sparse residency");
@@ -50,7 +53,6 @@ void run_render(const RenderOptions& o) {
       std::fprintf(stderr, "progressive: %u batches requested, %u used (one per needed brick at most)\n", o.progressive,
                    batches);
     const uint64_t per_batch = (planned + batches - 1) / batches;
-    uint64_t failed = 0;
     auto record = [&](const StreamStep& st, double wait_ms, double frame_ms) {
       const StreamProgress p = stream.progress();
       const uint64_t missing = gpu.plan.bricks_needed - p.bricks_resident;
@@ -94,10 +96,6 @@ void run_render(const RenderOptions& o) {
         st.maps_ms += part.maps_ms;
       }
       st.maps_ms += stream.rebuild_maps();
-      if (st.bricks_failed && !failed)
-        std::fprintf(stderr, "warning: bricks could not be read and are not drawn (first: %s)\n",
-                     stream.first_error().c_str());
-      failed += st.bricks_failed;
       const auto t0 = std::chrono::steady_clock::now();
       image = renderer.render(gpu.rays, settings);
       record(st, wait_ms, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
@@ -109,11 +107,8 @@ void run_render(const RenderOptions& o) {
     gpu.plan.bricks_resident = p.bricks_resident;
     gpu.plan.bricks_missing = gpu.plan.bricks_needed - p.bricks_resident;
     gpu.coarse_bricks_resident = p.stand_in_bricks;
-    if (p.bricks_failed) {
-      std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn\n",
-                   (unsigned long long)p.bricks_failed);
-      image = renderer.render(gpu.rays, settings);
-    }
+    warn_failed_bricks(p.bricks_failed, gpu.upload.first_error);
+    if (p.bricks_failed) image = renderer.render(gpu.rays, settings);
     complete_frame_ms =
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_frame).count() + gpu.setup_ms;
   }
@@ -125,7 +120,7 @@ void run_render(const RenderOptions& o) {
       std::printf("wrote %s (%ux%u)\n", o.output.c_str(), settings.width, settings.height);
     return;
   }
-  const std::vector<double> ms = renderer.time_frames(gpu.rays, settings, frames);
+  const std::vector<double> ms = time_frames_batched(renderer, gpu.rays, settings, frames);
   const FrameCounters counters = renderer.count(gpu.rays, settings);
   const double med = median(ms), min = *std::min_element(ms.begin(), ms.end());
   std::printf("%s%ux%u, ess %s%s, filter %s, %u frames: median %.2f ms, min %.2f ms; %llu samples/frame, %.1f Msamples/s\n",

@@ -12,6 +12,7 @@
 #include <random>
 
 #include "app/cli_common.hpp"
+#include "app/frame_timing.hpp"
 #include "app/render_setup.hpp"
 #include "app/scene_file.hpp"
 #include "core/error.hpp"
@@ -20,6 +21,8 @@
 
 namespace sparsecast::app {
 namespace {
+
+constexpr double kMaxSliceMs = 1000;
 
 struct StreamOptions {
   SceneOptions scene;
@@ -42,7 +45,12 @@ uint64_t only_in(const std::vector<uint8_t>& a, const std::vector<uint8_t>& b) {
 void run_stream(const StreamOptions& o) {
   if (o.views == 0 || o.frames < o.views) throw Error("--frames must be at least --views (and --views at least 1)");
   if (o.tf_changes > o.views) throw Error("--tf-changes must be at most --views");
-  if (!(o.slice_ms > 0)) throw Error("--slice-ms must be positive");
+  check_count(o.frames, kMaxFrames, "--frames");  // three doubles a frame are kept (times, gaps, pumps)
+  check_count(o.views, kMaxViews, "--views");
+  // A slice is the pump's time per frame: finite, and at most a second (a frame that waits longer
+  // is no longer interactive; inf would never return from the first pump).
+  if (!(o.slice_ms > 0 && o.slice_ms <= kMaxSliceMs))
+    throw Error("--slice-ms must be a positive number of milliseconds, at most " + std::to_string(int(kMaxSliceMs)));
   SceneOptions so = merge_scene_file(o.scene);
   so.scene.clear();
   if (so.residency == "dense") throw Error("stream needs --residency sparse or auto");
@@ -161,6 +169,7 @@ void run_stream(const StreamOptions& o) {
   const double rss_median = double(warm[warm.size() / 2]);
   const double rss_low = double(warm.front()) / rss_median - 1.0, rss_high = double(warm.back()) / rss_median - 1.0;
   const StreamProgress end = stream.progress();
+  warn_failed_bricks(end.bricks_failed, stream.first_error());  // as render does: a warning, exit 0
   const uint32_t validation_errors = gpu.context.validation_errors();
   nlohmann::json j = {
       {"device", gpu.context.device_name()},

@@ -12,6 +12,8 @@
 #include <sstream>
 
 #include "app/cli_common.hpp"
+#include "app/frame_timing.hpp"
+#include "core/atomic_file.hpp"
 #include "app/render_setup.hpp"
 #include "app/scene_file.hpp"
 #include "core/error.hpp"
@@ -94,7 +96,7 @@ class Sweep {
     m.parameter = parameter;
     m.value = value;
     const ImageRGBA image = renderer_.render(rays, s);
-    const std::vector<double> ms = renderer_.time_frames(rays, s, o_.frames);
+    const std::vector<double> ms = time_frames_batched(renderer_, rays, s, o_.frames);
     m.frame_ms = median(ms);
     m.frame_ms_min = *std::min_element(ms.begin(), ms.end());
     m.frame_ms_max = *std::max_element(ms.begin(), ms.end());
@@ -125,7 +127,7 @@ class Sweep {
         const RenderSettings& s = pipelines[k].first;
         const ViewRays rays = rays_for(v, s);
         renderer_.use_build_without_effects(pipelines[k].second);
-        const auto ms = renderer_.time_frames(rays, s, o_.frames);
+        const auto ms = time_frames_batched(renderer_, rays, s, o_.frames);
         times[k].insert(times[k].end(), ms.begin(), ms.end());
       }
     renderer_.use_build_without_effects(false);
@@ -260,15 +262,11 @@ std::string effects_label(const Effects& e) {
 void run_sweep(const SweepOptions& o) {
   if (o.prefix.empty()) throw Error("sweep needs -o PREFIX (writes PREFIX.md, PREFIX.json and PREFIX.svg)");
   if (o.frames == 0 || o.rounds == 0) throw Error("--frames and --rounds must be at least 1");
+  check_count(o.frames, kMaxFrames, "--frames");
+  check_count(uint64_t(o.rounds) * o.frames, kMaxFrames, "--rounds x --frames");  // the free check keeps them all
   const std::vector<double> samplings = parse_list(o.samplings, "--samplings");
   const std::vector<std::string> outputs = {o.prefix + ".md", o.prefix + ".json", o.prefix + ".svg"};
-  for (const auto& path : outputs) {
-    std::error_code ec;
-    if (std::filesystem::equivalent(path, o.scene_file, ec))
-      throw Error("output '" + path + "' is the scene file itself: choose another -o PREFIX");
-  }
-  for (const auto& path : outputs)
-    if (std::filesystem::exists(path) && !o.force) throw Error("'" + path + "' exists (use --force to overwrite)");
+  check_outputs(outputs, {.inputs = {o.scene_file}, .force = o.force});  // never the scene file itself
   SceneOptions so;
   so.scene = o.scene_file;
   so = merge_scene_file(so);

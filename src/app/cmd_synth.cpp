@@ -5,6 +5,7 @@
 #include <memory>
 
 #include "app/cli_common.hpp"
+#include "core/atomic_file.hpp"
 #include "core/error.hpp"
 #include "core/synth.hpp"
 
@@ -25,6 +26,7 @@ void run_synth(const SynthCliOptions& o) {
   options.seed = o.seed;
   options.occupancy = o.occupancy;
   if (o.output.empty()) throw Error("synth needs -o OUTPUT.raw");
+  check_output(o.output);  // before the work: a directory refused, a device or "-" streamed
   const bool tty = ::isatty(STDERR_FILENO);
   const auto start = std::chrono::steady_clock::now();
   uint32_t last_percent = 101;

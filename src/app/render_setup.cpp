@@ -278,12 +278,8 @@ Scene load_scene(const SceneOptions& cli_options, const std::vector<std::string>
   if (!std::isfinite(o.ortho_height) || o.ortho_height < 0)
     throw Error("--ortho-height must be a positive number");
   scene.device = gpu::parse_device_preference(o.device);
-  for (const std::string& path : outputs) {
-    if (path.empty()) continue;
-    const auto parent = std::filesystem::absolute(path).parent_path();
-    if (!std::filesystem::is_directory(parent))
-      throw Error("cannot write '" + path + "': directory '" + parent.string() + "' does not exist");
-  }
+  // What each output gets (temporary + rename, or streamed), before any work; never the input.
+  check_outputs(outputs, {.inputs = {o.input, o.scene}});
   std::optional<TransferFunction> tf;
   if (!o.tf.empty()) tf = TransferFunction::parse_option(o.tf);
   else if (!o.tf_json.empty()) tf = TransferFunction::from_json_text(o.tf_json, "in scene " + o.scene);

@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <limits>
 
+#include "app/cli_common.hpp"
 #include "core/block_grid.hpp"
 #include "core/error.hpp"
 #include "shared_types.h"
@@ -154,9 +155,7 @@ void SceneRenderer::start_stream(const Scene& scene) {
   upload.first_error = stream->first_error();
   plan.bricks_resident = progress.bricks_resident;
   plan.bricks_missing = plan.bricks_needed - progress.bricks_resident;
-  if (upload.bricks_failed)
-    std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
-                 (unsigned long long)upload.bricks_failed, upload.first_error.c_str());
+  if (!scene.progressive) warn_failed_bricks(upload.bricks_failed, upload.first_error);  // progressive: at its end
   maps = stream->last_maps();
 }
 

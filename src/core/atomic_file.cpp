@@ -7,10 +7,13 @@
 #include <sys/syscall.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
+#include <thread>
 
 #include "core/error.hpp"
 
@@ -93,7 +96,124 @@ int rename_no_replace(const char* from, const char* to) {
   return 0;
 }
 
+// stdout once "-" took it over: a descriptor of the original stdout (fd 1 then points at stderr).
+int g_stdout_fd = -1;
+
+int claim_stdout() {
+  if (g_stdout_fd >= 0) return g_stdout_fd;
+  std::fflush(stdout);
+  g_stdout_fd = ::fcntl(STDOUT_FILENO, F_DUPFD_CLOEXEC, 3);
+  if (g_stdout_fd < 0) throw Error(std::string("cannot write '-' (stdout): ") + std::strerror(errno));
+  ::dup2(STDERR_FILENO, STDOUT_FILENO);  // printf's messages to stderr: stdout carries the output only
+  return g_stdout_fd;
+}
+
+const char* file_type_name(mode_t mode) {
+  if (S_ISCHR(mode)) return "a character device";
+  if (S_ISFIFO(mode)) return "a FIFO";
+  if (S_ISBLK(mode)) return "a block device";
+  if (S_ISSOCK(mode)) return "a socket";
+  if (S_ISDIR(mode)) return "a directory";
+  return "not a regular file";
+}
+
+// Opens a stream output in place. A FIFO is opened without blocking, so that one with no reader
+// (ENXIO) is retried for kFifoReaderWaitS and then refused instead of hanging the run; the
+// descriptor is made blocking again for the writes. SIGPIPE is ignored from then on: a reader
+// that goes away makes a write fail with EPIPE, reported as a failed write (exit 1), not a death
+// by signal.
+FILE* open_stream(const std::string& path) {
+  ::signal(SIGPIPE, SIG_IGN);
+  int fd = -1;
+  if (path == "-") {
+    fd = ::fcntl(claim_stdout(), F_DUPFD_CLOEXEC, 3);
+  } else {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(AtomicFile::kFifoReaderWaitS);
+    for (;;) {
+      fd = ::open(path.c_str(), O_WRONLY | O_NONBLOCK | O_NOCTTY | O_CLOEXEC);
+      if (fd >= 0 || errno != ENXIO) break;
+      if (std::chrono::steady_clock::now() > deadline)
+        throw Error("cannot write '" + path + "': a FIFO with no reader (waited " +
+                    std::to_string(AtomicFile::kFifoReaderWaitS) + " s)");
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    if (fd >= 0) ::fcntl(fd, F_SETFL, ::fcntl(fd, F_GETFL) & ~O_NONBLOCK);
+  }
+  FILE* f = fd >= 0 ? ::fdopen(fd, "wb") : nullptr;
+  if (!f) {
+    const int saved = errno;
+    if (fd >= 0) ::close(fd);
+    throw Error("cannot write '" + path + "': " + std::strerror(saved));
+  }
+  return f;
+}
+
 }  // namespace
+
+OutputKind output_kind(const std::string& path) {
+  if (path == "-") return OutputKind::kStream;
+  if (path.empty()) throw Error("an output path is empty");
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) {
+    const int saved = errno;
+    struct stat link {};
+    if (saved == ENOENT && ::lstat(path.c_str(), &link) == 0) return OutputKind::kFile;  // a dangling symlink: replaced
+    if (saved != ENOENT) throw Error("cannot write '" + path + "': " + std::strerror(saved));
+    std::error_code ec;
+    const auto parent = std::filesystem::absolute(path, ec).parent_path();
+    if (!std::filesystem::is_directory(parent, ec))
+      throw Error("cannot write '" + path + "': directory '" + parent.string() + "' does not exist");
+    return OutputKind::kFile;
+  }
+  if (S_ISCHR(st.st_mode) || S_ISFIFO(st.st_mode)) return OutputKind::kStream;
+  if (S_ISDIR(st.st_mode)) throw Error("output '" + path + "' is a directory");
+  if (!S_ISREG(st.st_mode))
+    throw Error("output '" + path + "' is " + file_type_name(st.st_mode) +
+                ": only a regular file, a character device, a FIFO or '-' is written");
+  std::error_code ec;
+  const std::string where = std::filesystem::absolute(path, ec).lexically_normal().string();
+  if (where.rfind("/dev/", 0) == 0 || where.rfind("/proc/", 0) == 0) return OutputKind::kStream;
+  return OutputKind::kFile;
+}
+
+void check_output(const std::string& path, const OutputCheck& check) {
+  struct stat out {};
+  const bool exists = path != "-" && ::stat(path.c_str(), &out) == 0;
+  if (check.directory) {
+    // An OME-Zarr store is a directory: an existing directory (or file) is replaced as a whole.
+    if (path == "-") throw Error("output '-': an OME-Zarr store is a directory, not a stream");
+    if (exists && !S_ISDIR(out.st_mode) && !S_ISREG(out.st_mode))
+      throw Error("output '" + path + "' is " + file_type_name(out.st_mode) + ": an OME-Zarr store is a directory");
+    if (!exists) output_kind(path);  // the parent directory, a symlink loop
+  } else if (output_kind(path) == OutputKind::kStream) {
+    if (path == "-") claim_stdout();
+    return;  // nothing to replace, nothing that can be the input
+  }
+  if (!exists) return;
+  if (!check.force) throw Error("output '" + path + "' exists (use --force to overwrite)");
+  std::error_code ec;
+  const std::filesystem::path out_path = std::filesystem::canonical(path, ec);
+  for (const std::string& input : check.inputs) {
+    struct stat in {};
+    if (input.empty() || ::stat(input.c_str(), &in) != 0) continue;
+    if (in.st_dev == out.st_dev && in.st_ino == out.st_ino)
+      throw Error("output '" + path + "' is the input '" + input + "' itself: choose another output");
+    // An output directory holding the input: replacing it would delete what is being read.
+    const std::filesystem::path in_path = std::filesystem::canonical(input, ec);
+    if (S_ISDIR(out.st_mode) && !ec && !out_path.empty()) {
+      const auto rel = in_path.lexically_relative(out_path);
+      if (!rel.empty() && *rel.begin() != "..")
+        throw Error("output '" + path + "' holds the input '" + input + "': choose another output");
+    }
+  }
+}
+
+void check_outputs(const std::vector<std::string>& paths, const OutputCheck& check) {
+  if (std::count(paths.begin(), paths.end(), std::string("-")) > 1)
+    throw Error("only one output can be '-' (stdout)");
+  for (const std::string& path : paths)
+    if (!path.empty()) check_output(path, check);
+}
 
 void install_signal_cleanup() {
   struct sigaction action {};
@@ -108,10 +228,14 @@ void install_signal_cleanup() {
   }
 }
 
-AtomicFile::AtomicFile(const std::string& path, bool replace_any)
-    : path_(path), temp_path_(path + ".tmp-" + std::to_string(::getpid())) {
+AtomicFile::AtomicFile(const std::string& path, bool replace_any) : path_(path) {
+  if (output_kind(path) == OutputKind::kStream) {
+    stream_ = true;
+    file_ = open_stream(path);
+    return;
+  }
+  temp_path_ = path + ".tmp-" + std::to_string(::getpid());
   std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) throw Error("output '" + path_ + "' is a directory");
   // symlink_status: a dangling symlink under the name exists too (and is replaced as before).
   may_replace_ = replace_any || std::filesystem::exists(std::filesystem::symlink_status(path, ec));
   cleanup_slot_ = register_cleanup(temp_path_);
@@ -125,24 +249,29 @@ AtomicFile::AtomicFile(const std::string& path, bool replace_any)
 
 AtomicFile::~AtomicFile() {
   if (file_) std::fclose(file_);
-  if (!committed_) std::remove(temp_path_.c_str());
+  if (!committed_ && !stream_) std::remove(temp_path_.c_str());
   unregister_cleanup(cleanup_slot_);
 }
 
 void AtomicFile::write(const void* data, size_t bytes) {
   if (bytes && std::fwrite(data, 1, bytes, file_) != bytes)
     throw Error("writing '" + path_ + "' failed: " + std::strerror(errno) +
-                " (partial output removed)");
+                (stream_ ? "" : " (partial output removed)"));
 }
 
 void AtomicFile::commit() {
+  // The final flush and close are checked too: a full device or disk often fails only there.
   const bool flushed = std::fflush(file_) == 0;
   const int saved_errno = errno;
   const bool closed = std::fclose(file_) == 0;
   file_ = nullptr;
   if (!flushed || !closed)
     throw Error("writing '" + path_ + "' failed: " + std::strerror(flushed ? errno : saved_errno) +
-                " (partial output removed)");
+                (stream_ ? "" : " (partial output removed)"));
+  if (stream_) {
+    committed_ = true;  // written in place: nothing to rename
+    return;
+  }
   const int renamed = may_replace_ ? std::rename(temp_path_.c_str(), path_.c_str())
                                    : rename_no_replace(temp_path_.c_str(), path_.c_str());
   if (renamed != 0) {

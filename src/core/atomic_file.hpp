@@ -1,13 +1,45 @@
 #pragma once
 #include <cstdio>
 #include <string>
+#include <vector>
 
 namespace sparsecast {
+
+// What an output path gets: one rule for every command that writes (output_kind decides).
+enum class OutputKind {
+  kFile,    // a regular file or a new name: written to a temporary sibling, renamed onto it
+  kStream,  // a character device, a FIFO or "-" (stdout): written in place, never replaced
+};
+
+// Decides what `path` gets; throws Error naming the path for a directory, a block device, a
+// socket, a missing parent directory or a path that cannot be looked at (symlink loop, EACCES).
+// A regular file reached through /dev or /proc (/dev/stdout redirected to a file) is a stream:
+// its name is the system's, never to be replaced.
+OutputKind output_kind(const std::string& path);
+
+// What check_output looks for besides the kind.
+struct OutputCheck {
+  std::vector<std::string> inputs;  // files (or directories) this command reads: never the output
+  bool force = true;                // false: an existing regular file or directory is refused
+  bool directory = false;           // the output is a directory (an OME-Zarr store): no stream
+};
+
+// Checks one output before any work, so that a bad one costs nothing: its kind (a directory
+// output refuses a device, a FIFO and "-" by name); without `force`, an existing file; an input
+// that is the output (the same inode, hard link or symlink) or lies inside an output directory,
+// refused whatever `force` says. "-" takes stdout over: the program's own messages go to stderr
+// from then on (so that they do not mix with the output's bytes); one output at most may be "-".
+void check_output(const std::string& path, const OutputCheck& check = {});
+void check_outputs(const std::vector<std::string>& paths, const OutputCheck& check = {});  // empty paths skipped
 
 // Writes a file through a temporary sibling ("PATH.tmp-PID") that is renamed onto PATH only by
 // commit(), so that no half-written output is ever left under the final name. The destructor
 // removes the temporary file if commit() was not reached (an exception, a full disk), and so does
 // a SIGINT, SIGTERM or SIGHUP (install_signal_cleanup).
+//
+// A stream output (OutputKind::kStream: a character device such as /dev/null, a FIFO, "-") is
+// opened in place instead and commit() only flushes and closes it; a FIFO with no reader is
+// waited for (kFifoReaderWaitS), then refused, so that a run never hangs on one.
 //
 // One writer per output: without `replace_any`, commit() replaces PATH only if PATH already
 // existed when this AtomicFile was created (a render that overwrites its PNG); a file that
@@ -24,11 +56,15 @@ class AtomicFile {
   const std::string& temp_path() const { return temp_path_; }
   void write(const void* data, size_t bytes);  // throws Error (e.g. disk full), naming the path
   void commit();                               // flush, fsync-free close, rename; throws Error
+  bool is_stream() const { return stream_; }
+
+  static constexpr int kFifoReaderWaitS = 10;
 
  private:
   std::string path_;
   std::string temp_path_;
   FILE* file_ = nullptr;
+  bool stream_ = false;
   bool committed_ = false;
   bool may_replace_ = false;
   int cleanup_slot_ = -1;

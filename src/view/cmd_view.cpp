@@ -7,6 +7,7 @@
 #include "core/error.hpp"
 #include "view/replay.hpp"
 #include "view/viewer.hpp"
+#include "view/window.hpp"
 
 namespace sparsecast::view {
 namespace {
@@ -15,15 +16,21 @@ struct Options {
   app::SceneOptions scene;
   ViewOptions view;
   std::string window;
+  const CLI::Option* exit_after = nullptr;
 };
 
+// --exit-after's largest value: about 11.6 days (a soak runs hours; nan and inf are not numbers of seconds).
+constexpr double kMaxExitAfterS = 1e6;
+
 void run(Options& o) {
-  if (o.view.exit_after < 0) throw Error("--exit-after must be >= 0 seconds");
+  if (o.exit_after->count() > 0 && !(o.view.exit_after > 0 && o.view.exit_after <= kMaxExitAfterS))
+    throw Error("--exit-after must be a positive number of seconds, at most 1e6");
   if (!(o.view.target_ms > 0 && o.view.target_ms <= 10000)) throw Error("--target-ms must be in (0, 10000]");
   if (!o.view.replay.empty()) read_replay(o.view.replay);  // a bad replay fails before the device starts
   app::Scene scene = app::load_scene(o.scene, {o.view.frames_log});
   // The window's size: --window, else the image size (--size, or the scene's image).
   if (!o.window.empty()) app::parse_image_size(o.window, scene.settings.width, scene.settings.height);
+  check_window_size(scene.settings.width, scene.settings.height, o.window.empty() ? "the window (--size)" : "--window");
   // Every brick file streams: frames start from the stand-in and fill in while they are drawn.
   scene.progressive = 1;
   run_viewer(std::move(scene), o.view);
@@ -40,7 +47,7 @@ void add_view_command(CLI::App& app) {
   cmd->add_option("--window", o->window, "Window size WxH (default: --size, the scene's image, or 1024x768)");
   cmd->add_option("--replay", o->view.replay, "Play timed input events from a JSON file (docs/viewer.md)");
   cmd->add_option("--frames-log", o->view.frames_log, "Write one JSON line per frame (time, resolution, residency)");
-  cmd->add_option("--exit-after", o->view.exit_after, "Exit (status 0) after this many seconds");
+  o->exit_after = cmd->add_option("--exit-after", o->view.exit_after, "Exit (status 0) after this many seconds (at most 1e6)");
   cmd->add_option("--screenshot-prefix", o->view.screenshot_prefix,
                   "Where the p and s keys write PREFIX-N.png and PREFIX-N.json")->capture_default_str();
   cmd->add_option("--target-ms", o->view.target_ms,

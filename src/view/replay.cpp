@@ -8,6 +8,7 @@
 
 #include "core/error.hpp"
 #include "core/json_input.hpp"
+#include "view/window.hpp"
 
 namespace sparsecast::view {
 namespace {
@@ -152,6 +153,8 @@ std::vector<ReplayEvent> read_replay(const std::string& path) {
     } else if (type == "camera") {
       check_keys(e, where, {"eye", "at", "up", "fov"});
       r.kind = K::Camera;
+      for (const char* key : {"eye", "at"})  // named when missing, rather than as malformed
+        if (!e.contains(key)) throw Error(where + ": a camera event needs eye and at (" + key + " is missing)");
       r.camera.eye = vec3(e, "eye", where);
       r.camera.at = vec3(e, "at", where);
       if (e.contains("up")) r.camera.up = vec3(e, "up", where);
@@ -177,8 +180,9 @@ std::vector<ReplayEvent> read_replay(const std::string& path) {
     } else if (type == "resize") {
       check_keys(e, where, {"size"});
       r.kind = K::Resize;
-      const auto s = pair(e, "size", where);
-      if (s[0] < 1 || s[1] < 1 || s[0] > 16384 || s[1] > 16384) throw Error(where + ": size must be in [1, 16384]");
+      const auto s = pair(e, "size", where);  // finite and within 1e6 (pair): the conversions below are exact
+      if (s[0] != std::floor(s[0]) || s[1] != std::floor(s[1])) throw Error(where + ": size must be whole pixels");
+      check_window_size(long(s[0]), long(s[1]), where + ": size");
       r.width = int(s[0]), r.height = int(s[1]);
     } else if (type == "minimise" || type == "restore" || type == "close") {
       check_keys(e, where, {});

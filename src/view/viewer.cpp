@@ -60,6 +60,10 @@ Viewer::Viewer(app::Scene scene, const ViewOptions& o)
     window_.destroy_surface();  // before the instance goes with gpu_
     throw;
   }
+  VkPhysicalDeviceProperties device{};
+  vkGetPhysicalDeviceProperties(gpu_->context.physical_device(), &device);
+  max_side_ = int(std::min<uint32_t>(device.limits.maxImageDimension2D, kMaxWindowSide));
+  window_.limit_size(max_side_);
   valid_settings_ = scene_.settings;
   panel_.tf = &tf_;
   panel_.settings = &scene_.settings;

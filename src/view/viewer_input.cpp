@@ -111,7 +111,10 @@ void Viewer::mark(const std::string& name) {
 }
 
 void Viewer::window(const ReplayEvent& e) {
-  if (e.kind == ReplayEvent::Kind::Resize) window_.set_size(e.width, e.height);
+  if (e.kind == ReplayEvent::Kind::Resize) {
+    check_window_size(e.width, e.height, "replay: resize", max_side_);  // the file checked the cap, this the device
+    window_.set_size(e.width, e.height);
+  }
   if (e.kind == ReplayEvent::Kind::Minimise) window_.iconify(true);
   if (e.kind == ReplayEvent::Kind::Restore) window_.iconify(false);
   if (e.kind == ReplayEvent::Kind::Close) window_.request_close();

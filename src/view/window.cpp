@@ -4,6 +4,7 @@
 #include <GLFW/glfw3.h>
 #include <X11/Xlib.h>
 
+#include <algorithm>
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -33,6 +34,14 @@ std::string glfw_error() {
 }
 
 }  // namespace
+
+void check_window_size(long width, long height, const std::string& what, long max_side) {
+  const long side = std::min<long>(max_side, kMaxWindowSide);
+  if (width < 1 || height < 1 || width > side || height > side || width * height > kMaxWindowPixels)
+    throw Error(what + " " + std::to_string(width) + "x" + std::to_string(height) + " is beyond the viewer's window cap (" +
+                std::to_string(kMaxWindowPixels) + " pixels, 3840x2160, and at most " + std::to_string(side) +
+                " on a side)");
+}
 
 void Window::on_lost_display(void (*hook)()) { g_lost_display_hook = hook; }
 
@@ -92,6 +101,9 @@ void Window::request_close() { glfwSetWindowShouldClose(window_, GLFW_TRUE); }
 void Window::framebuffer_size(int& width, int& height) const { glfwGetFramebufferSize(window_, &width, &height); }
 bool Window::minimised() const { return glfwGetWindowAttrib(window_, GLFW_ICONIFIED); }
 void Window::set_size(int width, int height) { glfwSetWindowSize(window_, width, height); }
+void Window::limit_size(int max_side) {
+  glfwSetWindowSizeLimits(window_, 1, 1, std::min(max_side, kMaxWindowSide), std::min(max_side, kMaxWindowSide));
+}
 void Window::iconify(bool on) {
   if (on) glfwIconifyWindow(window_);
   else glfwRestoreWindow(window_);

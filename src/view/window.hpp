@@ -12,6 +12,15 @@ struct GLFWwindow;
 
 namespace sparsecast::view {
 
+// The largest window: 3840x2160 pixels (4K UHD) in all, at most kMaxWindowSide on a side (and
+// the device's maxImageDimension2D). The memory cap: a window costs about 80 bytes a pixel on
+// lavapipe (the frame, its staging buffer, the swapchain images, the ray caster's image and
+// read-back: 4096x4096 took 1.35 GB of RSS), so the cap holds the window to about 660 MB.
+constexpr long kMaxWindowPixels = 3840L * 2160L;
+constexpr int kMaxWindowSide = 8192;
+// Throws Error "`what` WxH ..." when a window size is beyond the cap or `max_side`.
+void check_window_size(long width, long height, const std::string& what, long max_side = kMaxWindowSide);
+
 class Window {
  public:
   // Opens a resizable window; throws Error with a one-line reason (no display, no Vulkan WSI).
@@ -34,6 +43,7 @@ class Window {
   void framebuffer_size(int& width, int& height) const;
   bool minimised() const;
   void set_size(int width, int height);
+  void limit_size(int max_side);  // the window system refuses larger resizes (the user's included)
   void iconify(bool on);
   // Processes window-system events; waits up to `timeout_s` for one when positive.
   void poll(double timeout_s = 0) const;
