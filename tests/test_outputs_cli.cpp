@@ -163,7 +163,7 @@ TEST_F(Outputs, CountsAreBoundedAndFramesCostNoMemoryEach) {
   expect_clean_failure("render " + vol_ + common + " --frames 100001", "--frames 100001 is more than the maximum 100000");
   expect_clean_failure("bench " + vol_ + common + " --frames 100001", "--frames 100001 is more than the maximum");
   const std::string scv = convert("s.scv");
-  expect_clean_failure("render " + scv + common + " --progressive 100001", "--progressive 100001 is more than");
+  expect_clean_failure("render " + scv + common + " --progressive 1000001", "--progressive 1000001 is more than");
   expect_clean_failure("stream " + scv + common + " --frames 100001", "--frames 100001 is more than");
   for (const char* slice : {"inf", "nan", "0", "1001"})
     expect_clean_failure("stream " + scv + common + " --frames 4 --views 2 --tf-changes 1 --slice-ms " + std::string(slice), "--slice-ms");

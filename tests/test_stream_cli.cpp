@@ -11,6 +11,7 @@
 #include <string>
 
 #include "cli_runner.hpp"
+#include "scv_patch.hpp"
 #include "test_helpers.hpp"
 
 namespace {
@@ -70,6 +71,27 @@ TEST_F(StreamCli, BadPathOptionsAreOneLineErrors) {
   }
   const CommandResult r = run("stream " + raw + " --dims 64x64x64 --type uint8");
   EXPECT_EQ(r.exit_code, 1) << r.err;
+}
+
+// Issue 27: one needed brick's payload flipped (its CRC fails). stream said nothing and counted
+// nothing; now it follows render's rule: one warning with the count and the first error,
+// bricks_failed in the JSON, exit 0 (the frames are drawn without that brick).
+TEST_F(StreamCli, ACorruptBrickIsWarnedAndCountedAsRenderDoes) {
+  ASSERT_EQ(run("synth --shape shells --dims 200x100x70 -o " + dir_.file("s_200x100x70_uint8.raw")).exit_code, 0);
+  ASSERT_EQ(run("convert " + dir_.file("s_200x100x70_uint8.raw") + " -o " + dir_.file("s.scv")).exit_code, 0);
+  auto bad = sparsecast::test_support::ScvPatch::load(dir_.file("s.scv"));
+  ASSERT_TRUE(bad.corrupt_brick_payload(0, 60));
+  bad.save(dir_.file("bad.scv"));
+  const std::string common = " --size 48x40 --tf ramp:60:255";
+  CommandResult r = run("stream " + dir_.file("bad.scv") + common + " --views 4 --tf-changes 0 --frames 8 --json " +
+                        dir_.file("s.json"));
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("warning: 1 bricks could not be read and are not drawn (first: "), std::string::npos) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(slurp(dir_.file("s.json")))["bricks_failed"], 1);
+  r = run("render " + dir_.file("bad.scv") + common + " -o " + dir_.file("b.png") + " --stats " + dir_.file("r.json"));
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("warning: 1 bricks could not be read and are not drawn (first: "), std::string::npos) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(slurp(dir_.file("r.json")))["bricks_failed"], 1);
 }
 
 }  // namespace

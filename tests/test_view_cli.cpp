@@ -259,3 +259,32 @@ TEST_F(ViewCli, BadReplayAndNoDisplayAreOneLineErrors) {
   EXPECT_NE(r.err.find("cannot open a window"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("xvfb-run"), std::string::npos) << r.err;
 }
+
+// Issue 27: every replay wait times out in every window state (a minimised window too), and
+// the options and events that made no sense are refused by name before a window opens.
+TEST_F(ViewCli, AWaitTimesOutWhileMinimisedAndSenselessValuesAreRefused) {
+  XServer x(0);
+  ASSERT_TRUE(x.up()) << "Xvfb did not start";
+  const auto t0 = std::chrono::steady_clock::now();
+  const pid_t viewer = start(x, R"([{"type": "minimise"}, {"type": "wait_refined", "timeout": 3}])");
+  ASSERT_GT(viewer, 0);
+  const int status = wait_for(viewer, 60);
+  const std::string err = slurp((dir_ / "err.txt").string());
+  EXPECT_EQ(status, 1) << "-2: still running after 60 s\n" << err;
+  EXPECT_NE(err.find("not refined within 3 s"), std::string::npos) << err;
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 60.0);
+
+  const auto refused = [&](const std::string& events, const std::string& extra, const std::string& words) {
+    std::ofstream(dir_ / "e.json") << events;
+    const CommandResult r = run_sparsecast("view " + volume_.string() + " --replay " + (dir_ / "e.json").string() + extra,
+                                           dir_, x.env());
+    EXPECT_EQ(r.exit_code, 1) << extra << ": " << r.err;
+    EXPECT_NE(r.err.find(words), std::string::npos) << extra << ": " << r.err;
+  };
+  for (const char* bad : {"nan", "inf", "0", "-1", "1e7"})
+    refused("[]", std::string(" --exit-after ") + bad, "--exit-after must be a positive number of seconds");
+  refused(R"([{"type": "resize", "size": [4096, 4096]}])", "", "event 0: size 4096x4096 is beyond the viewer's window cap");
+  refused("[]", " --window 4096x4096", "--window 4096x4096 is beyond the viewer's window cap");
+  refused(R"([{"type": "camera", "fov": 40}])", "", "event 0: a camera event needs eye and at (eye is missing)");
+  refused(R"([{"type": "camera", "eye": [1, 2, 3]}])", "", "event 0: a camera event needs eye and at (at is missing)");
+}

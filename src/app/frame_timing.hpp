@@ -10,9 +10,10 @@ namespace sparsecast::app {
 // The most frames one run times (render, bench, sweep, stream --frames): each keeps a few doubles
 // (its times, and its entry of the stats JSON's frame_ms), so 100,000 frames are a few MB.
 constexpr uint64_t kMaxFrames = 100000;
-// --views, --tf-changes (at most --frames anyway) and --progressive batches.
+// --views (and --tf-changes, at most --views). --progressive batches: at most one per needed
+// brick is used (each keeps a line of the stats), so a million only bounds the option's text.
 constexpr uint64_t kMaxViews = kMaxFrames;
-constexpr uint64_t kMaxBatches = kMaxFrames;
+constexpr uint64_t kMaxBatches = 1000000;
 
 // Throws Error "OPTION N is more than the maximum MAX" (a count of 0 is the caller's to refuse).
 void check_count(uint64_t value, uint64_t max, const char* option);

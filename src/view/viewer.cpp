@@ -255,8 +255,9 @@ void Viewer::note_refined() {
 }
 
 void Viewer::frame() {
-  if (window_.minimised() || !presenter_->sync_size()) {
-    // Minimised: nothing to draw; the engine keeps streaming.
+  if (window_.minimised() || replay_minimised_ || !presenter_->sync_size()) {
+    // Minimised: nothing to draw (never refined: a replay's wait_refined runs into its time-out);
+    // the engine keeps streaming.
     if (gpu_->stream && frames_ > 0) gpu_->stream->pump(10.0);
     window_.poll(0.05);
     image_dirty_ = true;

@@ -94,6 +94,7 @@ class Viewer final : public Replay::Handler {
   uint64_t frames_ = 0;
   uint64_t bound_since_draw_ = 0;    // bricks bound or unbound since the maps were rebuilt
   int shots_ = 0;
+  bool replay_minimised_ = false;    // between a replayed minimise and restore
   int max_side_ = kMaxWindowSide;    // a window side: the cap and the device's maxImageDimension2D
 };
 

@@ -115,8 +115,11 @@ void Viewer::window(const ReplayEvent& e) {
     check_window_size(e.width, e.height, "replay: resize", max_side_);  // the file checked the cap, this the device
     window_.set_size(e.width, e.height);
   }
-  if (e.kind == ReplayEvent::Kind::Minimise) window_.iconify(true);
-  if (e.kind == ReplayEvent::Kind::Restore) window_.iconify(false);
+  // A replayed minimise holds the viewer minimised until a replayed restore, whether or not a
+  // window manager iconifies the window (Xvfb has none, and the window stayed up: a wait after it
+  // was satisfied by frames the replay meant not to be drawn).
+  if (e.kind == ReplayEvent::Kind::Minimise) window_.iconify(true), replay_minimised_ = true;
+  if (e.kind == ReplayEvent::Kind::Restore) window_.iconify(false), replay_minimised_ = false;
   if (e.kind == ReplayEvent::Kind::Close) window_.request_close();
 }
 
