@@ -156,6 +156,14 @@ TEST_F(Outputs, TextThatIsNotUtf8IsRefusedByItsOption) {
                        "--name is not UTF-8");
   EXPECT_FALSE(fs::exists(dir_.file("o.zarr")));
   expect_clean_failure("bench " + vol_ + " --size 16x16 --frames 1 --label \"$(printf '\\377')\"", "--label is not UTF-8");
+  // A file name that is not UTF-8: the stats JSON holds U+FFFD for the bad byte (it failed after
+  // the render with an internal error); convert, which records the path in the .scv, refuses it.
+  const std::string odd = dir_.file("x\xff_40x32x24_uint8.raw");
+  fs::copy_file(vol_, odd);
+  const Result r = run("render '" + odd + "' --size 16x16 --stats " + dir_.file("st.json"));
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(slurp(dir_.file("st.json")).find("x\xef\xbf\xbd_40x32x24"), std::string::npos);
+  expect_clean_failure("convert '" + odd + "' -o " + dir_.file("o.scv"), "is not UTF-8 text");
 }
 
 TEST_F(Outputs, CountsAreBoundedAndFramesCostNoMemoryEach) {

@@ -77,6 +77,10 @@ void warn_failed_bricks(uint64_t failed, const std::string& first_error) {
                  (unsigned long long)failed, first_error.c_str());
 }
 
+std::string json_text(const nlohmann::json& j) {
+  return j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
+}
+
 void require_utf8(const std::string& text, const std::string& what) {
   // nlohmann's strict dump is the UTF-8 check JSON output would make later (type_error 316).
   try {

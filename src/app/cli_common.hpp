@@ -1,6 +1,7 @@
 #pragma once
 #include <CLI/CLI.hpp>
 #include <cstdint>
+#include <nlohmann/json.hpp>
 #include <string>
 
 #include "core/vec.hpp"
@@ -13,6 +14,9 @@ Vec3 parse_vec3(const std::string& text, const char* option);
 void parse_image_size(const std::string& text, unsigned& width, unsigned& height);
 // "LO:HI" -> finite LO < HI; throws Error.
 void parse_range(const std::string& text, double& lo, double& hi);
+// A JSON output's text (indented by 2, newline-terminated). A file name that is not UTF-8 (Linux
+// allows any bytes) is written with U+FFFD in place of the bad bytes, not a failure after the work.
+std::string json_text(const nlohmann::json& j);
 // Text that goes into JSON (a name, a label) must be UTF-8: throws Error naming `what` otherwise.
 void require_utf8(const std::string& text, const std::string& what);
 

@@ -127,7 +127,7 @@ void run_bench(const BenchOptions& o) {
               maps.distance_ms, maps.occupancy_ms, renderer.octant_build_ms(),
               renderer.maps_built_on_host() ? "host" : "device");
   result["octant_maps_ms"] = renderer.octant_build_ms();
-  if (!o.json.empty()) write_text_file(o.json, result.dump(2) + "\n");
+  if (!o.json.empty()) write_text_file(o.json, json_text(result));
 }
 
 }  // namespace

@@ -43,6 +43,7 @@ struct ConvertCli {
 void run_convert(const ConvertCli& o) {
   if (o.output.empty()) throw Error("convert needs -o OUTPUT.scv");
   check_output(o.output, {.inputs = {o.input}, .force = o.force});
+  require_utf8(o.input, "the input path '" + o.input + "' (the .scv records it in its JSON metadata)");
   // The header goes in last (it holds the directory's offset): a .scv needs a seekable output.
   struct stat st {};
   if (o.output == "-" || (::stat(o.output.c_str(), &st) == 0 && S_ISFIFO(st.st_mode)))
@@ -171,7 +172,7 @@ void run_info(const InfoCli& o) {
                       {"budget_bytes", nullptr}};
   }
   if (o.json) {
-    std::printf("%s\n", j.dump(2).c_str());
+    std::printf("%s", json_text(j).c_str());
     return;
   }
   std::printf("%s: %s %s, spacing %g,%g,%g, values [%g, %g]\n", o.input.c_str(), format_dims(h.dims).c_str(),

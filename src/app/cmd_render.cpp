@@ -180,7 +180,7 @@ void run_render(const RenderOptions& o) {
     stats["stream_plan_ms"] = gpu.stream->timings().plan_ms;
     stats["stream_start_ms"] = gpu.stream->timings().start_ms;
   }
-  write_text_file(o.stats, stats.dump(2) + "\n");
+  write_text_file(o.stats, json_text(stats));
 }
 
 }  // namespace

@@ -225,7 +225,7 @@ void run_stream(const StreamOptions& o) {
               (unsigned long long)renderer.synchronous_reads(), (unsigned long long)(pages_checked - pages_wrong),
               (unsigned long long)pages_checked, 100 * rss_low, 100 * rss_high, validation_errors,
               (unsigned long long)uncovered_frames, (unsigned long long)held_table_frames);
-  if (!o.json.empty()) write_text_file(o.json, j.dump(2) + "\n");
+  if (!o.json.empty()) write_text_file(o.json, json_text(j));
   if (pages_wrong || intervals_exact != intervals || over_budget_frames || validation_errors)
     throw Error("stream: a check failed (see the line above)");
 }

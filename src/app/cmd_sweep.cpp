@@ -536,7 +536,7 @@ void run_sweep(const SweepOptions& o) {
                 free_ratio, noise_ratio);
   md << line;
 
-  write_text_file(o.prefix + ".json", report.dump(2) + "\n");
+  write_text_file(o.prefix + ".json", json_text(report));
   write_text_file(o.prefix + ".svg", plot_svg(rows, "Error against time: " + std::filesystem::path(scene.input).filename().string()));
   write_text_file(o.prefix + ".md", md.str());
   std::printf("wrote %s.md, %s.json, %s.svg\n", o.prefix.c_str(), o.prefix.c_str(), o.prefix.c_str());
