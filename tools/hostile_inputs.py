@@ -1,14 +1,17 @@
 #!/usr/bin/env python3
 """Hostile-input sweep (issue 16): crafts inputs of every family the adversarial run used (forged
 .scv records with valid CRCs, random flips and truncations, NRRD/raw/TIFF headers whose sizes lie,
-deep or out-of-range JSON, absurd options), runs each through the command, and checks that it ends
+deep or out-of-range JSON, absurd options; issue 27: outputs onto device nodes and FIFOs made with
+mknod/mkfifo in the work directory, huge counts, same-file in/out, non-UTF-8 text), runs each through the command, and checks that it ends
 in a correct result (exit 0) or one error line with exit 1 or 2, within 60 s and under 1 GiB of
-peak memory. Prints one row per case and a summary; exits 1 if any case breaks the rule.
+peak memory (and that nodes, FIFOs and inputs a case must leave alone are intact afterwards).
+Prints one row per case and a summary; exits 1 if any case breaks the rule. Run it as root: the
+device-node family needs mknod.
 
   python3 tools/hostile_inputs.py [--exe build/sparsecast] [--flips 200]
 Not a test (it takes a few minutes); the regression tests for each case are in tests/.
 """
-import argparse, gzip, os, random, shutil, struct, subprocess, sys, tempfile, time, zlib
+import argparse, gzip, os, random, shutil, stat, struct, subprocess, sys, tempfile, time, zlib
 
 LIMIT_S, LIMIT_MIB = 60, 1024
 
@@ -69,6 +72,114 @@ def tiff_header(width, height, strip_bytes, bigger=False):
     for tag, typ, count, value in entries:
         ifd += struct.pack("<HHII", tag, typ, count, value) if typ == 4 else struct.pack("<HHIHH", tag, typ, count, value, 0)
     return b"II*\x00" + struct.pack("<I", 8) + ifd + struct.pack("<I", 0) + bytes(min(strip_bytes, 64))
+
+
+# Issue 27, the output side: each family adds (family, name, argv) cases and, where the case must
+# also leave something alone, (name, check) pairs run after the sweep (check() True when intact).
+
+def output_node_cases(exe, w, cases, checks):
+    """Outputs onto character devices (mknod c 1 3 and c 1 7 in the work directory, never the
+    system's) and FIFOs: streamed in place or refused by name, the node never replaced."""
+    p = lambda n: os.path.join(w, n)
+    null, full, fifo, lonely = p("null"), p("full"), p("fifo"), p("lonely-fifo")
+    os.mknod(null, 0o666 | stat.S_IFCHR, os.makedev(1, 3))
+    os.mknod(full, 0o666 | stat.S_IFCHR, os.makedev(1, 7))
+    os.mkfifo(fifo)
+    os.mkfifo(lonely)
+    vol, scv, render = p("v_96x80x70_uint8.raw"), p("v.scv"), ["--size", "32x32", "--tf", "ramp:60:255"]
+    for name, argv in {"render -o null --stats null": ["render", vol, "-o", null, "--stats", null] + render,
+                       "synth -o null": ["synth", "--dims", "32x32x32", "-o", null],
+                       "convert -o null": ["convert", vol, "-o", null],
+                       "export raw -o null": ["export", scv, "-o", null],
+                       "export ome-zarr -o null": ["export", scv, "-o", null, "--format", "ome-zarr", "--force"],
+                       "bench --json null": ["bench", vol, "--size", "16x16", "--frames", "1", "--json", null],
+                       "stream --json null": ["stream", scv, "--views", "2", "--tf-changes", "1", "--frames", "4",
+                                              "--json", null] + render,
+                       "render --stats full": ["render", vol, "--stats", full] + render,
+                       "render -o full": ["render", vol, "-o", full] + render,
+                       "synth -o full": ["synth", "--dims", "32x32x32", "-o", full],
+                       "render -o - --stats -": ["render", vol, "-o", "-", "--stats", "-"] + render,
+                       "render -o fifo (read)": ["render", vol, "-o", fifo] + render,
+                       "render -o fifo (no reader)": ["render", vol, "-o", lonely] + render,
+                       "convert -o fifo": ["convert", vol, "-o", fifo]}.items():
+        cases.append(("output nodes", name, argv))
+    # The FIFO's reader, waiting in open() until the render opens the other end (once).
+    reader = subprocess.Popen(["sh", "-c", "cat '%s' > '%s'" % (fifo, p("fifo.png"))])
+    is_char = lambda path, minor: (lambda: stat.S_ISCHR(os.lstat(path).st_mode) and os.lstat(path).st_rdev == os.makedev(1, minor))
+    checks.append(("null stays a character device", is_char(null, 3)))
+    checks.append(("full stays a character device", is_char(full, 7)))
+    checks.append(("the FIFOs stay FIFOs", lambda: all(stat.S_ISFIFO(os.lstat(f).st_mode) for f in (fifo, lonely))))
+    checks.append(("the FIFO's reader got a PNG", lambda: reader.wait(5) == 0 and
+                   open(p("fifo.png"), "rb").read(8) == b"\x89PNG\r\n\x1a\n"))
+
+
+def huge_count_cases(exe, w, cases, checks):
+    """Counts far beyond their stated maximum (100,000 frames and views, 1,000,000 batches), slices
+    that are not finite, viewer values that make no sense: refused by name before any work."""
+    p = lambda n: os.path.join(w, n)
+    vol, scv, render = p("v_96x80x70_uint8.raw"), p("v.scv"), ["--size", "32x32", "--tf", "ramp:60:255"]
+    with open(p("sweep.json"), "w") as f:
+        f.write('{"volume": {"path": "v_96x80x70_uint8.raw"}, "image": {"size": [32, 32]}}')
+    with open(p("resize.json"), "w") as f:
+        f.write('[{"type": "resize", "size": [4096, 4096]}]')
+    for name, argv in {"render --frames 100001": ["render", vol, "--frames", "100001"] + render,
+                       "render --frames 4294967295": ["render", vol, "--frames", "4294967295"] + render,
+                       "render --frames 4294967296": ["render", vol, "--frames", "4294967296"] + render,
+                       "render --progressive 1000001": ["render", scv, "--progressive", "1000001"] + render,
+                       "bench --frames 4294967295": ["bench", vol, "--frames", "4294967295", "--size", "16x16"],
+                       "sweep --frames 100001": ["sweep", p("sweep.json"), "-o", p("sw"), "--frames", "100001"],
+                       "sweep --rounds x --frames": ["sweep", p("sweep.json"), "-o", p("sw"), "--frames", "1000",
+                                                     "--rounds", "1000"],
+                       "stream --frames 100001": ["stream", scv, "--frames", "100001"] + render,
+                       "stream --views 4294967295": ["stream", scv, "--views", "4294967295", "--frames", "4294967295"] + render,
+                       "stream --slice-ms inf": ["stream", scv, "--slice-ms", "inf"] + render,
+                       "stream --slice-ms nan": ["stream", scv, "--slice-ms", "nan"] + render,
+                       "stream --slice-ms 1e308": ["stream", scv, "--slice-ms", "1e308"] + render,
+                       "view --exit-after nan": ["view", scv, "--exit-after", "nan"],
+                       "view --exit-after inf": ["view", scv, "--exit-after", "inf"],
+                       "view --window 4096x4096": ["view", scv, "--window", "4096x4096"],
+                       "view resize 4096x4096": ["view", scv, "--replay", p("resize.json")]}.items():
+        cases.append(("huge counts", name, argv))
+
+
+def same_file_cases(exe, w, cases, checks):
+    """An input that is also the output (the same path, a hard link, a symlink, an output directory
+    holding the input): refused with --force or without, the input left as it was."""
+    p = lambda n: os.path.join(w, n)
+    shutil.copy(p("v.scv"), p("same.scv"))
+    shutil.copy(p("v_96x80x70_uint8.raw"), p("same_96x80x70_uint8.raw"))
+    os.link(p("same.scv"), p("hard.scv"))
+    os.symlink(p("same_96x80x70_uint8.raw"), p("link_96x80x70_uint8.raw"))
+    os.makedirs(p("holds.zarr"), exist_ok=True)
+    shutil.copy(p("v.scv"), p("holds.zarr/in.scv"))
+    raw, scv = p("same_96x80x70_uint8.raw"), p("same.scv")
+    before = {f: open(f, "rb").read() for f in (raw, scv, p("holds.zarr/in.scv"))}
+    for name, argv in {"export X -o X --force": ["export", scv, "-o", scv, "--force"],
+                       "export X -o X": ["export", scv, "-o", scv],
+                       "export X -o hard link": ["export", scv, "-o", p("hard.scv"), "--force"],
+                       "export into a store holding it": ["export", p("holds.zarr/in.scv"), "-o", p("holds.zarr"), "--force"],
+                       "convert X -o its symlink": ["convert", p("link_96x80x70_uint8.raw"), "-o", raw, "--force"],
+                       "render --stats X": ["render", raw, "--size", "16x16", "--stats", raw],
+                       "render -o its symlink": ["render", raw, "--size", "16x16", "-o", p("link_96x80x70_uint8.raw")],
+                       "stream --json X": ["stream", scv, "--views", "2", "--tf-changes", "1", "--frames", "4",
+                                           "--json", scv]}.items():
+        cases.append(("same file", name, argv))
+    checks.append(("same-file inputs unchanged", lambda: all(open(f, "rb").read() == b for f, b in before.items())))
+
+
+def non_utf8_cases(exe, w, cases, checks):
+    """Text that is not UTF-8 where it would go into JSON: refused by its option's name (or, for a
+    file name written into a stats file, replaced by U+FFFD)."""
+    p = lambda n: os.path.join(w, n)
+    odd = os.fsencode(p("odd")) + b"\xff_96x80x70_uint8.raw"
+    shutil.copy(p("v_96x80x70_uint8.raw"), odd)
+    for name, argv in {"export --name \\xff\\xfe": ["export", p("v.scv"), "-o", p("n.zarr"), "--name", b"\xff\xfe"],
+                       "export --name a\\xc3": ["export", p("v.scv"), "-o", p("n.zarr"), "--name", b"a\xc3"],
+                       "bench --label \\xff": ["bench", p("v_96x80x70_uint8.raw"), "--size", "16x16", "--frames", "1",
+                                               "--label", b"\xff"],
+                       "render --stats of \\xff.raw": ["render", odd, "--size", "16x16", "--stats", p("odd.json")],
+                       "convert \\xff.raw": ["convert", odd, "-o", p("odd.scv"), "--force"]}.items():
+        cases.append(("non-UTF-8 text", name, argv))
 
 
 def main():
@@ -176,6 +287,11 @@ def sweep(exe, w, flips):
                         "eye-nan": ["--eye", "nan,0,0"], "budget-16K": ["--budget", "16K"]}.items():
         cases.append(("options", name, ["render", scv, "-o", path("o.png"), "--size", "32x32"] + extra))
     cases.append(("outputs", "output-is-dir", ["convert", vol, "-o", path("adir"), "--force"]))
+    checks = []  # (name, check) run after the cases: what a case must have left alone
+    output_node_cases(exe, w, cases, checks)
+    huge_count_cases(exe, w, cases, checks)
+    same_file_cases(exe, w, cases, checks)
+    non_utf8_cases(exe, w, cases, checks)
 
     bad = 0
     families = {}
@@ -196,7 +312,15 @@ def sweep(exe, w, flips):
     print("\n| family | cases | ok | slowest s | largest peak MiB |\n|---|---|---|---|---|")
     for family, (n, ok, slowest, peak) in families.items():
         print("| %s | %d | %d | %.2f | %.0f |" % (family, n, ok, slowest, peak))
-    print("\n%d passed, %d failed" % (len(cases) - bad, bad))
+    for name, check in checks:
+        try:
+            intact = bool(check())
+        except Exception as e:  # a node that is gone, a reader that never ended
+            intact = False
+            name += " (%s)" % e
+        bad += not intact
+        print("after the cases: %s: %s" % (name, "ok" if intact else "BROKEN"))
+    print("\n%d passed, %d failed" % (len(cases) + len(checks) - bad, bad))
     return 1 if bad else 0
 
 
