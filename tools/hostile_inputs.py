@@ -5,8 +5,8 @@ deep or out-of-range JSON, absurd options; issue 27: outputs onto device nodes a
 mknod/mkfifo in the work directory, huge counts, same-file in/out, non-UTF-8 text), runs each through the command, and checks that it ends
 in a correct result (exit 0) or one error line with exit 1 or 2, within 60 s and under 1 GiB of
 peak memory (and that nodes, FIFOs and inputs a case must leave alone are intact afterwards).
-Prints one row per case and a summary; exits 1 if any case breaks the rule. Run it as root: the
-device-node family needs mknod.
+Prints one row per case and a summary; exits 1 if any case breaks the rule. The device-node family
+needs root (mknod); without it, it is skipped with a note.
 
   python3 tools/hostile_inputs.py [--exe build/sparsecast] [--flips 200]
 Not a test (it takes a few minutes); the regression tests for each case are in tests/.
@@ -82,8 +82,12 @@ def output_node_cases(exe, w, cases, checks):
     system's) and FIFOs: streamed in place or refused by name, the node never replaced."""
     p = lambda n: os.path.join(w, n)
     null, full, fifo, lonely = p("null"), p("full"), p("fifo"), p("lonely-fifo")
-    os.mknod(null, 0o666 | stat.S_IFCHR, os.makedev(1, 3))
-    os.mknod(full, 0o666 | stat.S_IFCHR, os.makedev(1, 7))
+    try:
+        os.mknod(null, 0o666 | stat.S_IFCHR, os.makedev(1, 3))
+        os.mknod(full, 0o666 | stat.S_IFCHR, os.makedev(1, 7))
+    except PermissionError:
+        print("note: mknod needs root: the device-node cases are skipped", file=sys.stderr)
+        return
     os.mkfifo(fifo)
     os.mkfifo(lonely)
     vol, scv, render = p("v_96x80x70_uint8.raw"), p("v.scv"), ["--size", "32x32", "--tf", "ramp:60:255"]
