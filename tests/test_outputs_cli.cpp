@@ -94,7 +94,7 @@ TEST_F(Outputs, AFifoAndStdoutGetTheBytesOfTheFile) {
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0);
   // A reader first (the writer waits for one, a while), then the render into the FIFO.
   Result r = sparsecast::test_support::run_shell(
-      "(cat " + fifo + " > " + got + " & " + exe() + " render " + vol_ + common + " -o " + fifo + "; s=$?; wait; exit $s)",
+      "(timeout 60 cat " + fifo + " > " + got + " & " + exe() + " render " + vol_ + common + " -o " + fifo + "; s=$?; wait; exit $s)",
       dir_.path());
   EXPECT_EQ(r.exit_code, 0) << r.err;
   struct stat st {};

@@ -276,8 +276,9 @@ TEST_F(ViewCli, AWaitTimesOutWhileMinimisedAndSenselessValuesAreRefused) {
 
   const auto refused = [&](const std::string& events, const std::string& extra, const std::string& words) {
     std::ofstream(dir_ / "e.json") << events;
-    const CommandResult r = run_sparsecast("view " + volume_.string() + " --replay " + (dir_ / "e.json").string() + extra,
-                                           dir_, x.env());
+    // Under `timeout`: before the fix, --exit-after nan ran until killed (124 here).
+    const CommandResult r = run_shell("timeout 30 env " + x.env() + " " + SPARSECAST_EXE + " view " + volume_.string() +
+                                      " --replay " + (dir_ / "e.json").string() + extra, dir_);
     EXPECT_EQ(r.exit_code, 1) << extra << ": " << r.err;
     EXPECT_NE(r.err.find(words), std::string::npos) << extra << ": " << r.err;
   };
