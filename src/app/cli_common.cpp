@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <nlohmann/json.hpp>
 
 #include "util/error.hpp"
 
@@ -51,6 +52,19 @@ void add_commands(CLI::App& app) {
   add_convert_commands(app);
   add_sweep_command(app);
   for (auto add : registered_commands()) add(app);
+}
+
+std::string json_text(const nlohmann::json& j) {
+  return j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
+}
+
+void require_utf8(const std::string& text, const std::string& what) {
+  // nlohmann's strict dump is the UTF-8 check JSON output would make later (type_error 316).
+  try {
+    (void)nlohmann::json(text).dump();
+  } catch (const nlohmann::json::type_error&) {
+    throw Error(what + " is not UTF-8 text");
+  }
 }
 
 }  // namespace sparsecast::app

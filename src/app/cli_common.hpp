@@ -1,9 +1,17 @@
 #pragma once
 #include <CLI/CLI.hpp>
+#include <cstdint>
+#include <nlohmann/json.hpp>
 #include <string>
 
 
 namespace sparsecast::app {
+
+// A JSON output's text (indented by 2, newline-terminated). A file name that is not UTF-8 (Linux
+// allows any bytes) is written with U+FFFD in place of the bad bytes, not a failure after the work.
+std::string json_text(const nlohmann::json& j);
+// Text that goes into JSON (a name, a label) must be UTF-8: throws Error naming `what` otherwise.
+void require_utf8(const std::string& text, const std::string& what);
 
 // Milliseconds since the process started (the kernel's start time in /proc/self/stat against
 // CLOCK_BOOTTIME, so exec and dynamic loading count; 10 ms resolution); -1 if unknown.

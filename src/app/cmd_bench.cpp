@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app/cli_common.hpp"
+#include "app/frame_timing.hpp"
 #include "app/report.hpp"
 #include "scene/scene_options.hpp"
 #include "scene/scene_renderer.hpp"
@@ -29,8 +30,10 @@ void run_bench(const BenchOptions& o) {
   // bench compares --ess none with skipping, and none reads every voxel: dense residency.
   if (desc.residency.mode == ResidencyMode::Sparse) throw Error("bench times --ess none too, which needs --residency dense");
   desc.residency.mode = ResidencyMode::Dense;
-  Scene scene = load_scene(desc, {o.json});
   if (o.frames == 0) throw Error("--frames must be at least 1");
+  check_count(o.frames, kMaxFrames, "--frames");
+  require_utf8(o.label, "--label");
+  Scene scene = load_scene(desc, {o.json});
   SceneRenderer gpu(scene);
   gpu::Context& context = gpu.context;
   VolumeRenderer& renderer = gpu.renderer;
@@ -82,7 +85,7 @@ void run_bench(const BenchOptions& o) {
       s.ess = mode;
       s.cells = v.cells ? CellSkipping::On : CellSkipping::Off;
       const ImageRGBA image = renderer.render(gpu.rays, s);
-      const auto ms = renderer.time_frames(gpu.rays, s, o.frames);
+      const auto ms = time_frames_batched(renderer, gpu.rays, s, o.frames);
       const FrameCounters c = renderer.count(gpu.rays, s);
       const double med = median(ms);
       bool identical = true;
@@ -126,7 +129,7 @@ void run_bench(const BenchOptions& o) {
               maps.distance_ms, maps.occupancy_ms, renderer.octant_build_ms(),
               renderer.maps_built_on_host() ? "host" : "device");
   result["octant_maps_ms"] = renderer.octant_build_ms();
-  if (!o.json.empty()) write_text_file(o.json, result.dump(2) + "\n");
+  if (!o.json.empty()) write_text_file(o.json, json_text(result));
 }
 
 }  // namespace

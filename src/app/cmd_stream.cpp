@@ -12,6 +12,7 @@
 #include <random>
 
 #include "app/cli_common.hpp"
+#include "app/frame_timing.hpp"
 #include "app/report.hpp"
 #include "scene/scene_options.hpp"
 #include "scene/scene_renderer.hpp"
@@ -21,6 +22,8 @@
 
 namespace sparsecast::app {
 namespace {
+
+constexpr double kMaxSliceMs = 1000;
 
 struct StreamOptions {
   SceneArgs scene;
@@ -43,7 +46,12 @@ uint64_t only_in(const std::vector<uint8_t>& a, const std::vector<uint8_t>& b) {
 void run_stream(const StreamOptions& o) {
   if (o.views == 0 || o.frames < o.views) throw Error("--frames must be at least --views (and --views at least 1)");
   if (o.tf_changes > o.views) throw Error("--tf-changes must be at most --views");
-  if (!(o.slice_ms > 0)) throw Error("--slice-ms must be positive");
+  check_count(o.frames, kMaxFrames, "--frames");  // three doubles a frame are kept (times, gaps, pumps)
+  check_count(o.views, kMaxViews, "--views");
+  // A slice is the pump's time per frame: finite, and at most a second (a frame that waits longer
+  // is no longer interactive; inf would never return from the first pump).
+  if (!(o.slice_ms > 0 && o.slice_ms <= kMaxSliceMs))
+    throw Error("--slice-ms must be a positive number of milliseconds, at most " + std::to_string(int(kMaxSliceMs)));
   SceneDesc desc = o.scene.desc();
   if (desc.residency.mode == ResidencyMode::Dense) throw Error("stream needs --residency sparse or auto");
   desc.residency.mode = ResidencyMode::Sparse;
@@ -161,6 +169,7 @@ void run_stream(const StreamOptions& o) {
   const double rss_median = double(warm[warm.size() / 2]);
   const double rss_low = double(warm.front()) / rss_median - 1.0, rss_high = double(warm.back()) / rss_median - 1.0;
   const StreamProgress end = stream.progress();
+  warn_failed_bricks(end.bricks_failed, stream.first_error());  // as render does: a warning, exit 0
   const uint32_t validation_errors = gpu.context.validation_errors();
   nlohmann::json j = {
       {"device", gpu.context.device_name()},
@@ -216,7 +225,7 @@ void run_stream(const StreamOptions& o) {
               (unsigned long long)renderer.synchronous_reads(), (unsigned long long)(pages_checked - pages_wrong),
               (unsigned long long)pages_checked, 100 * rss_low, 100 * rss_high, validation_errors,
               (unsigned long long)uncovered_frames, (unsigned long long)held_table_frames);
-  if (!o.json.empty()) write_text_file(o.json, j.dump(2) + "\n");
+  if (!o.json.empty()) write_text_file(o.json, json_text(j));
   if (pages_wrong || intervals_exact != intervals || over_budget_frames || validation_errors)
     throw Error("stream: a check failed (see the line above)");
 }

@@ -12,11 +12,13 @@
 #include <sstream>
 
 #include "app/cli_common.hpp"
+#include "app/frame_timing.hpp"
 #include "app/report.hpp"
 #include "app/sweep_report.hpp"
 #include "scene/choices.hpp"
 #include "scene/scene_desc.hpp"
 #include "util/error.hpp"
+#include "util/atomic_file.hpp"
 #include "core/image.hpp"
 #include "reference/reference_raycaster.hpp"
 #include "render/volume_renderer.hpp"
@@ -66,7 +68,7 @@ class Sweep {
     m.parameter = parameter;
     m.value = value;
     const ImageRGBA image = renderer_.render(rays, s);
-    const std::vector<double> ms = renderer_.time_frames(rays, s, o_.frames);
+    const std::vector<double> ms = time_frames_batched(renderer_, rays, s, o_.frames);
     m.frame_ms = median(ms);
     m.frame_ms_min = *std::min_element(ms.begin(), ms.end());
     m.frame_ms_max = *std::max_element(ms.begin(), ms.end());
@@ -97,7 +99,7 @@ class Sweep {
         const RenderSettings& s = pipelines[k].first;
         const ViewRays rays = rays_for(v, s);
         renderer_.use_build_without_effects(pipelines[k].second);
-        const auto ms = renderer_.time_frames(rays, s, o_.frames);
+        const auto ms = time_frames_batched(renderer_, rays, s, o_.frames);
         times[k].insert(times[k].end(), ms.begin(), ms.end());
       }
     renderer_.use_build_without_effects(false);
@@ -326,13 +328,7 @@ void effects_and_free_check(Axes& a, Report& report) {
 // unless --force.
 std::vector<std::string> checked_outputs(const SweepOptions& o) {
   const std::vector<std::string> outputs = {o.prefix + ".md", o.prefix + ".json", o.prefix + ".svg"};
-  for (const auto& path : outputs) {
-    std::error_code ec;
-    if (std::filesystem::equivalent(path, o.scene_file, ec))
-      throw Error("output '" + path + "' is the scene file itself: choose another -o PREFIX");
-  }
-  for (const auto& path : outputs)
-    if (std::filesystem::exists(path) && !o.force) throw Error("'" + path + "' exists (use --force to overwrite)");
+  check_outputs(outputs, {.inputs = {o.scene_file}, .force = o.force});  // never the scene file itself
   return outputs;
 }
 
@@ -352,6 +348,8 @@ RenderSettings base_settings(const Scene& scene, const Sweep& sweep, unsigned& b
 void run_sweep(const SweepOptions& o) {
   if (o.prefix.empty()) throw Error("sweep needs -o PREFIX (writes PREFIX.md, PREFIX.json and PREFIX.svg)");
   if (o.frames == 0 || o.rounds == 0) throw Error("--frames and --rounds must be at least 1");
+  check_count(o.frames, kMaxFrames, "--frames");
+  check_count(uint64_t(o.rounds) * o.frames, kMaxFrames, "--rounds x --frames");  // the free check keeps them all
   const std::vector<double> samplings = parse_list(o.samplings, "--samplings");
   const std::vector<std::string> outputs = checked_outputs(o);
   SceneDesc desc = read_scene_file(o.scene_file);

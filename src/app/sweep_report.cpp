@@ -2,6 +2,8 @@
 // and the command that reproduces them) and PREFIX.svg (error against frame time).
 #include "app/sweep_report.hpp"
 
+#include "app/cli_common.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -276,7 +278,7 @@ void write_reports(const Report& r) {
   markdown_head(md, r);
   markdown_axes(md, r);
   markdown_effects(md, r);
-  write_text_file(prefix + ".json", report_json(r).dump(2) + "\n");
+  write_text_file(prefix + ".json", json_text(report_json(r)));
   write_text_file(prefix + ".svg",
                   plot_svg(r.rows, "Error against time: " + std::filesystem::path(r.scene.input).filename().string()));
   write_text_file(prefix + ".md", md.str());

@@ -5,6 +5,7 @@
 #include <filesystem>
 
 #include "maps/block_grid.hpp"
+#include "util/atomic_file.hpp"
 #include "util/error.hpp"
 #include "io/raw_volume.hpp"
 #include "shared_types.h"
@@ -58,12 +59,8 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   scene.block = d.quality.block;
   if (scene.block) make_block_grid({1, 1, 1}, *scene.block);  // validates the block size
   scene.device = d.device.value_or(gpu::DevicePreference::Auto);
-  for (const std::string& path : outputs) {
-    if (path.empty()) continue;
-    const auto parent = std::filesystem::absolute(path).parent_path();
-    if (!std::filesystem::is_directory(parent))
-      throw Error("cannot write '" + path + "': directory '" + parent.string() + "' does not exist");
-  }
+  // What each output gets (temporary + rename, or streamed), before any work; never an input.
+  check_outputs(outputs, {.inputs = {d.volume.path, d.file}});
   RawReadOptions raw;
   if (d.volume.dims) raw.dims = *d.volume.dims;
   if (d.volume.type) raw.type = *d.volume.type;

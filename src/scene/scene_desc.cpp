@@ -52,6 +52,7 @@ SceneDesc merge(const SceneDesc& over, const SceneDesc& under) {
   else if (under.effects || under.effect_overrides.any()) m.effects = effective_effects(under);
   m.effect_overrides = over.effect_overrides;
   m.description = over.description.empty() ? under.description : over.description;
+  m.file = over.file.empty() ? under.file : over.file;
   return m;
 }
 

@@ -83,6 +83,7 @@ struct SceneDesc {
   std::optional<Effects> effects;  // the scene file's effects object, whole
   EffectOverrides effect_overrides;
   std::string description;  // free text, kept by saved scenes
+  std::string file;         // the scene file it was read from (never an output; not written)
 };
 
 // The one precedence rule: `over` wins field by field, `under` fills what `over` leaves out,

@@ -310,7 +310,9 @@ SceneDesc scene_desc_from_json(const json& doc, const std::filesystem::path& fol
 
 SceneDesc read_scene_file(const std::string& path) {
   const json doc = parse_json(read_json_file(path, "scene file"), "scene " + path);
-  return scene_desc_from_json(doc, std::filesystem::absolute(path).parent_path(), "scene " + path);
+  SceneDesc d = scene_desc_from_json(doc, std::filesystem::absolute(path).parent_path(), "scene " + path);
+  d.file = path;
+  return d;
 }
 
 json to_json(const SceneDesc& d) {

@@ -113,9 +113,7 @@ void SceneRenderer::start_stream(const Scene& scene, const RenderSettings& frame
   upload.first_error = stream->first_error();
   plan.bricks_resident = progress.bricks_resident;
   plan.bricks_missing = plan.bricks_needed - progress.bricks_resident;
-  if (upload.bricks_failed)
-    std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
-                 (unsigned long long)upload.bricks_failed, upload.first_error.c_str());
+  if (!scene.progressive) warn_failed_bricks(upload.bricks_failed, upload.first_error);  // progressive: at its end
   maps = stream->last_maps();
 }
 
@@ -141,6 +139,12 @@ StreamProgress SceneRenderer::progress() const {
 bool SceneRenderer::table_pending() const { return stream && stream->table_pending(); }
 
 double SceneRenderer::plan_ms() const { return stream ? stream->timings().plan_ms : 0.0; }
+
+void warn_failed_bricks(uint64_t failed, const std::string& first_error) {
+  if (failed)
+    std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
+                 (unsigned long long)failed, first_error.c_str());
+}
 
 nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
   if (!gpu.renderer.sparse())

@@ -63,6 +63,11 @@ struct SceneRenderer {
   Vec3 spacing_;  // the scene's (world units per voxel)
 };
 
+// The one rule for bricks that could not be read (a CRC, a codec, an I/O error), in render and
+// stream alike: one warning with the count and the first error, bricks_failed in the stats, and
+// exit status 0 (the frame is drawn without those bricks). Nothing is printed for 0.
+void warn_failed_bricks(uint64_t failed, const std::string& first_error);
+
 // The stats keys of the residency report (issue 5) for `render --stats` and `bench`.
 nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu);
 

@@ -62,6 +62,10 @@ Viewer::Viewer(Scene scene, const ViewOptions& o)
     window_.destroy_surface();  // before the instance goes with gpu_
     throw;
   }
+  VkPhysicalDeviceProperties device{};
+  vkGetPhysicalDeviceProperties(gpu_->context.physical_device(), &device);
+  max_side_ = int(std::min<uint32_t>(device.limits.maxImageDimension2D, kMaxWindowSide));
+  window_.limit_size(max_side_);
   valid_settings_ = scene_.settings;
   panel_.tf = &tf_;
   panel_.settings = &scene_.settings;
@@ -251,8 +255,9 @@ void Viewer::note_refined() {
 }
 
 void Viewer::frame() {
-  if (window_.minimised() || !presenter_->sync_size()) {
-    // Minimised: nothing to draw; the engine keeps streaming.
+  if (window_.minimised() || replay_minimised_ || !presenter_->sync_size()) {
+    // Minimised: nothing to draw (never refined: a replay's wait_refined runs into its time-out);
+    // the engine keeps streaming.
     if (frames_ > 0) gpu_->pump(10.0);
     window_.poll(0.05);
     image_dirty_ = true;
