@@ -33,8 +33,9 @@ void run(Options& o) {
   defaults.width = 1024, defaults.height = 768;
   SceneDesc desc = o.scene.desc(defaults);
   if (!o.window.empty()) std::tie(desc.width, desc.height) = parse_image_size(o.window, "--window");
+  // Before the volume is read: a window too large fails in milliseconds.
+  check_window_size(*desc.width, *desc.height, o.window.empty() ? "the window (--size)" : "--window");
   Scene scene = load_scene(desc, {o.view.frames_log});
-  check_window_size(scene.settings.width, scene.settings.height, o.window.empty() ? "the window (--size)" : "--window");
   // Every brick file streams: frames start from the stand-in and fill in while they are drawn.
   scene.progressive = 1;
   run_viewer(std::move(scene), o.view);
