@@ -2,7 +2,7 @@
 // The streaming engine's policy (issue 12), in one place: which pyramid level is drawn, at which
 // block size, which coarser level stands in where its bricks are left out, and how the budget is
 // split between maps, the stand-in and the fine bricks. CPU only: VolumeRenderer binds and
-// uploads what the plan says; render_setup (app) only asks.
+// uploads what the plan says; the scene layer (scene/scene_renderer) only asks.
 //
 // The rule: the image is always complete. When the budget does not hold every needed brick of
 // the level drawn, some coarser level (any, not only the next) stands in with every brick that a
