@@ -94,6 +94,14 @@ CellSkipping parse_cells(const std::string& text, const char* option) {
   throw Error(std::string(option) + " must be auto, on or off (got '" + text + "')");
 }
 
+const char* cells_name(CellSkipping cells) {
+  switch (cells) {
+    case CellSkipping::On: return "on";
+    case CellSkipping::Off: return "off";
+    default: return "auto";
+  }
+}
+
 std::string parse_axis_view(const std::string& text, const char* option) {
   if (text.size() == 2 && (text[0] == '+' || text[0] == '-') && (text[1] == 'x' || text[1] == 'y' || text[1] == 'z'))
     return text;

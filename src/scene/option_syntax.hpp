@@ -26,6 +26,7 @@ uint64_t parse_byte_size(const std::string& text, const char* option);
 bool parse_on_off(const std::string& text, const char* option);
 // "auto" / "on" / "off".
 CellSkipping parse_cells(const std::string& text, const char* option = "--cells");
+const char* cells_name(CellSkipping cells);  // what parse_cells reads
 // "+x" ... "-z": checked, kept as the token core/camera's axis_view takes.
 std::string parse_axis_view(const std::string& text, const char* option = "--view");
 

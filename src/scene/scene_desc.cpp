@@ -28,13 +28,16 @@ SceneDesc merge(const SceneDesc& over, const SceneDesc& under) {
     m.volume.range = pick(over.volume.range, under.volume.range);
   }
   m.tf = pick(over.tf, under.tf);
-  m.camera = over.camera.any() ? over.camera : under.camera;
-  // A projection given alone (--fov, --ortho, --ortho-height) refines `under`'s camera.
-  if (over.camera.any() && !over.camera.view && !over.camera.eye && !over.camera.at && !over.camera.up) {
+  // A camera placed here (view, eye, at or up) replaces `under`'s whole; a projection given
+  // alone (--fov, --ortho, --ortho-height) refines `under`'s camera.
+  const CameraDesc& c = over.camera;
+  if (c.view || c.eye || c.at || c.up) {
+    m.camera = c;
+  } else {
     m.camera = under.camera;
-    m.camera.fov = pick(over.camera.fov, under.camera.fov);
-    m.camera.ortho = pick(over.camera.ortho, under.camera.ortho);
-    m.camera.ortho_height = pick(over.camera.ortho_height, under.camera.ortho_height);
+    m.camera.fov = pick(c.fov, under.camera.fov);
+    m.camera.ortho = pick(c.ortho, under.camera.ortho);
+    m.camera.ortho_height = pick(c.ortho_height, under.camera.ortho_height);
   }
   m.width = pick(over.width, under.width);
   m.height = pick(over.height, under.height);

@@ -43,8 +43,6 @@ struct CameraDesc {
   std::optional<double> fov;        // degrees, (0, 180)
   std::optional<bool> ortho;
   std::optional<double> ortho_height;  // world units, > 0
-  // Whether any camera field is given (then this camera replaces another one whole).
-  bool any() const { return view || eye || at || up || fov || ortho || ortho_height; }
 };
 
 struct QualityDesc {

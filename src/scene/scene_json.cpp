@@ -195,10 +195,9 @@ json effects_json(const Effects& e) {
   if (e.transfer_2d) {
     json rows = json::array();
     for (size_t r = 0; r < e.transfer_2d_rows.size(); ++r) {
-      json points = json::array();
-      for (const auto& p : e.transfer_2d_rows[r].points)
-        points.push_back({p.value, p.rgba[0], p.rgba[1], p.rgba[2], p.rgba[3]});
-      rows.push_back({{"gradient", e.transfer_2d_gradients[r]}, {"points", points}});
+      json row = points_json(e.transfer_2d_rows[r]);
+      row["gradient"] = e.transfer_2d_gradients[r];
+      rows.push_back(row);
     }
     out["transfer_2d"] = {{"rows", rows}};
   } else {
@@ -341,7 +340,7 @@ json to_json(const SceneDesc& d) {
   if (q.sampling) quality["sampling"] = *q.sampling;
   if (q.ess) quality["ess"] = q.ess->is_auto() ? "auto" : ess_mode_name(*q.ess->fixed);
   if (q.filter) quality["filter"] = q.filter->is_auto() ? "auto" : filter_name(*q.filter->fixed);
-  if (q.cells) quality["cells"] = *q.cells == CellSkipping::Auto ? "auto" : *q.cells == CellSkipping::On ? "on" : "off";
+  if (q.cells) quality["cells"] = cells_name(*q.cells);
   if (q.block) quality["block"] = *q.block;
   if (q.ert) quality["ert"] = *q.ert;
   if (q.ert_threshold) quality["ert_threshold"] = *q.ert_threshold;
