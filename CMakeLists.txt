@@ -117,12 +117,12 @@ file(GLOB RENDER_SOURCES CONFIGURE_DEPENDS src/render/*.cpp)
 add_library(sparsecast_render STATIC ${RENDER_SOURCES})
 add_dependencies(sparsecast_render sparsecast_shaders)
 target_include_directories(sparsecast_render PUBLIC ${SHADER_OUT})
-target_link_libraries(sparsecast_render PUBLIC sparsecast_gpu sparsecast_io)
+target_link_libraries(sparsecast_render PUBLIC sparsecast_gpu)
 
 # The streaming engine: residency policy (stream_plan) over the renderer's mechanism.
 file(GLOB STREAM_SOURCES CONFIGURE_DEPENDS src/stream/*.cpp)
 add_library(sparsecast_stream STATIC ${STREAM_SOURCES})
-target_link_libraries(sparsecast_stream PUBLIC sparsecast_render)
+target_link_libraries(sparsecast_stream PUBLIC sparsecast_render sparsecast_io)
 
 # The scene layer: the typed scene description, its CLI and JSON forms, loading, the device's
 # choices and the renderer every command and the viewer draw through.
@@ -179,4 +179,4 @@ endif()
 add_executable(sparsecast_upsample tools/upsample.cpp)
 target_link_libraries(sparsecast_upsample PRIVATE sparsecast_io)
 add_executable(sparsecast_bench_maps tools/bench_maps.cpp)
-target_link_libraries(sparsecast_bench_maps PRIVATE sparsecast_render)
+target_link_libraries(sparsecast_bench_maps PRIVATE sparsecast_render sparsecast_io)

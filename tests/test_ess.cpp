@@ -37,7 +37,7 @@ void expect_exact(const Scene& sc, const std::string& name, bool check_oracle = 
   const auto mapping = make_value_mapping(sc.volume.info.type, lo, hi, shader::kLutSize);
   const auto lut = build_lut(sc.tf, mapping, shader::kLutSize);
   VolumeRenderer renderer(shared_context());
-  renderer.allow_cell_skipping(true);
+  renderer.set_options({.cell_skipping = true});
   renderer.upload_volume(sc.volume, mapping, sc.block);
   renderer.set_lut(lut);
   ModeRun runs[4];
@@ -81,7 +81,7 @@ void expect_exact(const Scene& sc, const std::string& name, bool check_oracle = 
   // Cell skipping (dense integer volumes with B = 4): samples in transparent cells are stepped
   // over unfetched, with the same bits, in the exact mode and with the device's linear filter.
   uint64_t cell_samples = 0;
-  if (renderer.cell_skipping_available() && sc.block == 4) {
+  if (renderer.cells().available() && sc.block == 4) {
     for (const Filter filter : {Filter::Exact, Filter::Linear}) {
       if (filter == Filter::Linear && !renderer.filters_linearly(sc.volume.info.type)) continue;
       RenderSettings s = sc.settings;
@@ -147,13 +147,13 @@ TEST_F(Ess, OccupancyAndDistanceMapsMatchCpuAndBruteForce) {
     std::vector<uint8_t> occupancy;
     for (const MapBuilder builder : {MapBuilder::Device, MapBuilder::Host}) {
       VolumeRenderer renderer(shared_context());
-      renderer.set_map_builder(builder);
-      EXPECT_EQ(renderer.maps_built_on_host(), builder == MapBuilder::Host);
+      renderer.set_options({.map_builder = builder});
+      EXPECT_EQ(renderer.maps().builds_on_host(), builder == MapBuilder::Host);
       renderer.upload_volume(v, mapping, c.block);
       renderer.set_lut(lut);
-      occupancy = renderer.read_occupancy();
+      occupancy = renderer.maps().read_occupancy();
       EXPECT_EQ(occupancy, occupancy_map(compute_block_ranges(v, renderer.grid(), mapping), opacity_prefix(lut))) << index;
-      EXPECT_EQ(renderer.read_distance(), chebyshev_distance_brute_force(occupancy, renderer.grid().map))
+      EXPECT_EQ(renderer.maps().read_distance(), chebyshev_distance_brute_force(occupancy, renderer.grid().map))
           << "case " << index << (builder == MapBuilder::Host ? " host" : " device");
     }
     const size_t occupied = std::count(occupancy.begin(), occupancy.end(), 0);
@@ -179,13 +179,13 @@ TEST_F(Ess, SingleOccupiedBlockAndDistancesBeyond255) {
   VolumeRenderer renderer(shared_context());
   renderer.upload_volume(v, mapping, 4);
   renderer.set_lut(lut);
-  const auto distance = renderer.read_distance();
+  const auto distance = renderer.maps().read_distance();
   ASSERT_EQ(distance.size(), 275u * 2u);
   EXPECT_EQ(distance[0], 0);
   EXPECT_EQ(distance[275], 1);        // block (0, 0, 1)
   EXPECT_EQ(distance[100], 100);
   EXPECT_EQ(distance[274], 255);      // 274 clamped
-  EXPECT_EQ(distance, chebyshev_distance_brute_force(renderer.read_occupancy(), renderer.grid().map));
+  EXPECT_EQ(distance, chebyshev_distance_brute_force(renderer.maps().read_occupancy(), renderer.grid().map));
 }
 
 TEST_F(Ess, BitIdenticalOnRandomVolumesTransferFunctionsAndCameras) {
@@ -402,7 +402,7 @@ TEST_F(Ess, AllEmptyTakesNoSamplesAndAllOccupiedSkipsNothing) {
   TransferFunction tf;
   tf.points = {{0, {1, 1, 1, 0}}};
   renderer.set_lut(build_lut(tf, mapping, shader::kLutSize));
-  const auto distance = renderer.read_distance();
+  const auto distance = renderer.maps().read_distance();
   EXPECT_TRUE(std::all_of(distance.begin(), distance.end(), [](uint8_t d) { return d == 255; }));
   RenderSettings s = settings(32, 32, 1.0, false);
   s.ess = EssMode::Chebyshev;
@@ -502,11 +502,11 @@ TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
   const auto mapping = make_value_mapping(sc.volume.info.type, lo, hi, shader::kLutSize);
   VolumeRenderer renderer(shared_context());
   renderer.upload_volume(sc.volume, mapping, 4);
-  EXPECT_FALSE(renderer.cell_skipping_available()) << "no copy of the voxels unless allowed";
-  renderer.allow_cell_skipping(true);
+  EXPECT_FALSE(renderer.cells().available()) << "no copy of the voxels unless allowed";
+  renderer.set_options({.cell_skipping = true});
   renderer.upload_volume(sc.volume, mapping, 4);
   renderer.set_lut(build_lut(sc.tf, mapping, shader::kLutSize));
-  ASSERT_TRUE(renderer.cell_skipping_available());
+  ASSERT_TRUE(renderer.cells().available());
   RenderSettings s = sc.settings;
   s.ess = EssMode::Chebyshev;
   const FrameCounters plain = renderer.count(sc.rays, s);
@@ -514,25 +514,25 @@ TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
   const FrameCounters cells = renderer.count(sc.rays, s);
   EXPECT_LT(double(cells.volume_samples), 0.8 * double(plain.volume_samples));
   EXPECT_GT(cells.skipped_samples, plain.skipped_samples);
-  EXPECT_GT(renderer.cell_map_times().cells_ms, 0.0);
+  EXPECT_GT(renderer.cells().last_build().cells_ms, 0.0);
   // Auto takes it where at most 3/4 of the cells of the masked blocks are visible: here, but
   // not for a table that makes (nearly) every cell visible.
   s.cells = CellSkipping::Auto;
   EXPECT_EQ(renderer.count(sc.rays, s).volume_samples, cells.volume_samples);
   EXPECT_TRUE(renderer.cell_skipping_used(s));
-  EXPECT_LE(renderer.visible_cell_fraction(), 0.75);
+  EXPECT_LE(renderer.cells().visible_fraction(), 0.75);
   renderer.set_lut(build_lut(TransferFunction::ramp(lo - 1.0, hi), mapping, shader::kLutSize));
   s.cells = CellSkipping::Off;
   const FrameCounters opaque = renderer.count(sc.rays, s);
   s.cells = CellSkipping::Auto;
   EXPECT_EQ(renderer.count(sc.rays, s).volume_samples, opaque.volume_samples);
   EXPECT_FALSE(renderer.cell_skipping_used(s));
-  EXPECT_GT(renderer.visible_cell_fraction(), 0.75);
+  EXPECT_GT(renderer.cells().visible_fraction(), 0.75);
   // Other block sizes and float volumes have none, also right after a volume that had one (its
   // map must not survive), and the setting is then ignored: the same image as without it.
   renderer.set_lut(build_lut(sc.tf, mapping, shader::kLutSize));
   renderer.upload_volume(sc.volume, mapping, 8);
-  EXPECT_FALSE(renderer.cell_skipping_available());
+  EXPECT_FALSE(renderer.cells().available());
   s.cells = CellSkipping::Off;
   const ImageRGBA b8 = renderer.render(sc.rays, s);
   s.cells = CellSkipping::On;
@@ -542,7 +542,7 @@ TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
   DenseVolume f = synth(SynthShape::Shells, {20, 20, 20}, VoxelType::Float32, 0.1, 5);
   const auto [flo, fhi] = value_range(f);
   renderer.upload_volume(f, make_value_mapping(VoxelType::Float32, flo, fhi, shader::kLutSize), 4);
-  EXPECT_FALSE(renderer.cell_skipping_available());
+  EXPECT_FALSE(renderer.cells().available());
   // A volume uploaded without a new table starts from the current one (sc.tf, set before the
   // B = 8 upload): its cell map is built for that table, not for an older one.
   renderer.upload_volume(sc.volume, mapping, 4);

@@ -274,9 +274,9 @@ TEST_F(GpuOracle, EffectsNotAskedForChangeNoBitAgainstTheBuildWithoutThem) {
     RenderSettings s = settings(64, 48);
     s.ess = ess;
     const ImageRGBA with_code = renderer.render(rays, s);
-    renderer.use_build_without_effects(true);
+    renderer.set_options({.without_effect_code = true});
     const ImageRGBA without_code = renderer.render(rays, s);
-    renderer.use_build_without_effects(false);
+    renderer.set_options({});
     EXPECT_EQ(std::memcmp(with_code.pixels.data(), without_code.pixels.data(), with_code.pixels.size() * sizeof(float)), 0);
     s.effects.shading = true;  // and the shaded variant is a different image
     EXPECT_GT(mean_abs_difference(renderer.render(rays, s), without_code), 0.005);

@@ -77,7 +77,7 @@ TEST(SharedLayout, EffectParamsOffsetsMatchGlsl) {
             offsetof(EffectParams, transfer_2d_gradients) + 16u * (sparsecast::shader::kMaxTransfer2DRows / 4));
 }
 
-// The ray caster's binding table (VolumeRenderer::raycast_binding_types) is the layout every
+// The ray caster's binding table (RayCastPass::binding_types) is the layout every
 // variant's pipeline is made with: each binding the shaders declare must be there with the type
 // they declare, in both builds (with and without the effects' code). Bindings the table has and
 // a build does not declare (the effects' buffers in the build without them) are allowed.
@@ -86,7 +86,7 @@ TEST(SharedLayout, EffectParamsOffsetsMatchGlsl) {
 #include "render/volume_renderer.hpp"
 
 TEST(SharedLayout, TheRayCastersBindingTableMatchesTheShadersDeclarations) {
-  const auto table = sparsecast::VolumeRenderer::raycast_binding_types();
+  const auto table = sparsecast::RayCastPass::binding_types();
   const std::span<const uint32_t> builds[] = {std::span<const uint32_t>(raycast_spv, sizeof raycast_spv / 4),
                                               std::span<const uint32_t>(raycast_noeffects_spv, sizeof raycast_noeffects_spv / 4)};
   for (size_t b = 0; b < 2; ++b) {

@@ -16,6 +16,7 @@
 #include "io/slab_source.hpp"
 #include "reference/reference_raycaster.hpp"
 #include "render/volume_renderer.hpp"
+#include "stream/sparse_volume.hpp"
 
 using namespace sparsecast;
 using namespace sparsecast::test_support;
@@ -92,16 +93,17 @@ TEST_F(Sparse, RendersTheSamePixelsAsTheDenseUploadForEveryType) {
       VolumeRenderer dense(shared_context()), sparse(shared_context());
       dense.upload_volume(v, mapping, block);
       dense.set_lut(lut);
-      sparse.allow_direct_upload(direct);  // both upload paths must give the same texels
-      const ResidencyStats stats = sparse.upload_sparse(reader, 0, mapping, block, needed);
-      EXPECT_EQ(stats.direct, sparse.direct_upload());
+      sparse.set_options({.direct_upload = direct});  // both upload paths must give the same texels
+      SparseVolume residency(sparse, reader);
+      const ResidencyStats stats = residency.upload(0, mapping, block, needed);
+      EXPECT_EQ(stats.direct, sparse.level(0).direct_upload());
       if (direct && !stats.direct) std::printf("note: the direct-upload probe failed here; the copy path ran\n");
       if (!direct) {
         EXPECT_FALSE(stats.direct);
       }
       sparse.set_lut(lut);
       EXPECT_EQ(stats.bricks_bound, count(needed));
-      EXPECT_EQ(sparse.resident_bytes(), count(needed) * sparse.page_bytes());
+      EXPECT_EQ(residency.resident_bytes(), count(needed) * sparse.level(0).page_bytes());
       for (EssMode ess : {EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic}) {
         const ImageRGBA a = render(dense, v, ess), b = render(sparse, v, ess);
         EXPECT_EQ(a.pixels, b.pixels) << voxel_type_name(type) << " B=" << block << " ess=" << int(ess)
@@ -125,18 +127,19 @@ TEST_F(Sparse, TransferFunctionChangeBindsAndUnbindsExactlyTheDifference) {
   ASSERT_GT(only_a + only_b, 0u) << "the two transfer functions must need different bricks";
 
   VolumeRenderer sparse(shared_context()), dense(shared_context());
-  sparse.upload_sparse(reader, 0, mapping, 4, needed_a);
+  SparseVolume residency(sparse, reader);
+  residency.upload(0, mapping, 4, needed_a);
   sparse.set_lut(lut_a);
-  const ResidencyStats change = sparse.update_residency(needed_b);
+  const ResidencyStats change = residency.update(0, needed_b);
   sparse.set_lut(lut_b);
   EXPECT_EQ(change.bricks_bound, only_b);
   EXPECT_EQ(change.bricks_unbound, only_a);
-  EXPECT_EQ(sparse.resident_bricks(), needed_b);
-  EXPECT_EQ(sparse.resident_bytes(), count(needed_b) * sparse.page_bytes());
+  EXPECT_EQ(residency.drawn().resident, needed_b);
+  EXPECT_EQ(residency.resident_bytes(), count(needed_b) * sparse.level(0).page_bytes());
   dense.upload_volume(v, mapping, 4);
   dense.set_lut(lut_b);
   EXPECT_EQ(render(dense, v, EssMode::Chebyshev).pixels, render(sparse, v, EssMode::Chebyshev).pixels);
-  const ResidencyStats none = sparse.update_residency(needed_b);  // no change: nothing to do
+  const ResidencyStats none = residency.update(0, needed_b);  // no change: nothing to do
   EXPECT_EQ(none.bricks_bound + none.bricks_unbound, 0u);
 }
 
@@ -154,10 +157,11 @@ TEST_F(Sparse, ABudgetBelowTheNeededSetIsNeverExceeded) {
   EXPECT_LE(plan.bytes_resident, budget);
   EXPECT_GT(plan.bricks_missing, 0u);
   VolumeRenderer sparse(shared_context());
-  sparse.upload_sparse(reader, 0, mapping, 4, plan.resident);
+  SparseVolume residency(sparse, reader);
+  residency.upload(0, mapping, 4, plan.resident);
   sparse.set_lut(lut);
-  EXPECT_EQ(sparse.page_bytes(), page);
-  EXPECT_LE(sparse.resident_bytes(), budget);
+  EXPECT_EQ(sparse.level(0).page_bytes(), page);
+  EXPECT_LE(residency.resident_bytes(), budget);
   const ImageRGBA image = render(sparse, v, EssMode::Chebyshev);
   EXPECT_EQ(image.width, 96u);  // renders; the missing bricks' blocks are skipped as empty
 }
@@ -184,7 +188,7 @@ TEST_F(Sparse, BricksReachedOnlyByAnApronAreResident) {
   VolumeRenderer dense(shared_context()), sparse(shared_context());
   dense.upload_volume(v, mapping, 4);
   dense.set_lut(lut);
-  sparse.upload_sparse(reader, 0, mapping, 4, needed);
+  SparseVolume(sparse, reader).upload(0, mapping, 4, needed);
   sparse.set_lut(lut);
   Camera camera;
   camera.eye = {63.7, -40, 16};  // looking along +y through x = 63.7: the footprint reads x = 64
@@ -224,12 +228,13 @@ TEST_F(Sparse, SplitIntoSeveralImagesRendersTheSamePixels) {
     VolumeRenderer dense(shared_context()), sparse(shared_context());
     dense.upload_volume(v, mapping, 4);
     dense.set_lut(lut);
-    sparse.allow_direct_upload(type == VoxelType::UInt8);  // float32 through the copy path
-    sparse.upload_sparse(reader, 0, mapping, 4, needed, split);
+    sparse.set_options({.direct_upload = type == VoxelType::UInt8});  // float32 through the copy path
+    SparseVolume residency(sparse, reader);
+    residency.upload(0, mapping, 4, needed, split);
     sparse.set_lut(lut);
-    EXPECT_EQ(sparse.volume_images(), split.images);
-    EXPECT_EQ(sparse.resident_bytes(), pages * page);
-    EXPECT_LT(sparse.resident_bytes(), split.images * 3 * layer);
+    EXPECT_EQ(sparse.level(0).images(), split.images);
+    EXPECT_EQ(residency.resident_bytes(), pages * page);
+    EXPECT_LT(residency.resident_bytes(), split.images * 3 * layer);
     RenderSettings s = settings(80, 80);
     s.ess = EssMode::Chebyshev;
     for (const char* view : {"+x", "-y", "+z"}) {
@@ -265,17 +270,18 @@ TEST_F(Sparse, CoarserLevelStandsInForBricksOverBudget) {
   EXPECT_LE(plan.fine.bytes_resident + plan.coarse_bytes, budget);
 
   VolumeRenderer sparse(shared_context()), holes(shared_context());
-  const VolumeRenderer::CoarseStandIn stand_in{1, plan.coarse_resident};
-  sparse.upload_sparse(reader, 0, mapping, 4, plan.fine.resident, {true, 0, 1, {}}, &stand_in);
+  const CoarseStandIn stand_in{1, plan.coarse_resident};
+  SparseVolume residency(sparse, reader);
+  residency.upload(0, mapping, 4, plan.fine.resident, {true, 0, 1, {}}, &stand_in);
   sparse.set_lut(lut);
-  EXPECT_TRUE(sparse.multires());
-  EXPECT_LE(sparse.resident_bytes(), budget);
-  EXPECT_EQ(sparse.resident_bytes(), plan.fine.bytes_resident + plan.coarse_bytes);
-  const auto& lod = sparse.lod_map();
+  EXPECT_TRUE(residency.multires());
+  EXPECT_LE(residency.resident_bytes(), budget);
+  EXPECT_EQ(residency.resident_bytes(), plan.fine.bytes_resident + plan.coarse_bytes);
+  const auto& lod = residency.lod_map();
   const size_t substituted = size_t(std::count(lod.begin(), lod.end(), uint8_t(1)));
   EXPECT_GT(substituted, 0u);
   EXPECT_LT(substituted, lod.size());
-  holes.upload_sparse(reader, 0, mapping, 4, plan.fine.resident);
+  SparseVolume(holes, reader).upload(0, mapping, 4, plan.fine.resident);
   holes.set_lut(lut);
 
   RenderSettings s = settings(64, 64);
@@ -315,8 +321,9 @@ TEST_F(Sparse, ShadedScenesRenderTheSamePixelsAsDense) {
   VolumeRenderer dense(shared_context()), sparse(shared_context());
   dense.upload_volume(v, mapping, 4);
   dense.set_lut(lut);
-  sparse.set_sparse_apron(apron);
-  sparse.upload_sparse(reader, 0, mapping, 4, needed);
+  SparseVolume residency(sparse, reader);
+  residency.set_apron(apron);
+  residency.upload(0, mapping, 4, needed);
   sparse.set_lut(lut);
   for (EssMode ess : {EssMode::Block, EssMode::Chebyshev}) {
     s.ess = ess;
@@ -325,7 +332,7 @@ TEST_F(Sparse, ShadedScenesRenderTheSamePixelsAsDense) {
   }
   // An upload planned for the plain footprint must not be used for gradient effects.
   VolumeRenderer narrow(shared_context());
-  narrow.upload_sparse(reader, 0, mapping, 4, needed);
+  SparseVolume(narrow, reader).upload(0, mapping, 4, needed);
   narrow.set_lut(lut);
   EXPECT_THROW(narrow.render(make_view_rays(default_view(v.info.extent()), v.info.spacing, 96, 96), s), Error);
 }
@@ -363,11 +370,12 @@ TEST_F(Sparse, CoarseStandInWithShadingMatchesTheReference) {
   EXPECT_LE(plan.fine.bytes_resident + plan.coarse_bytes, budget);
 
   VolumeRenderer sparse(shared_context());
-  sparse.set_sparse_apron(apron.fine);
-  const VolumeRenderer::CoarseStandIn stand_in{1, plan.coarse_resident};
-  sparse.upload_sparse(reader, 0, mapping, 4, plan.fine.resident, {true, 0, 1, {}}, &stand_in);
+  SparseVolume residency(sparse, reader);
+  residency.set_apron(apron.fine);
+  const CoarseStandIn stand_in{1, plan.coarse_resident};
+  residency.upload(0, mapping, 4, plan.fine.resident, {true, 0, 1, {}}, &stand_in);
   sparse.set_lut(lut);
-  const auto& lod = sparse.lod_map();
+  const auto& lod = residency.lod_map();
   const size_t substituted = size_t(std::count(lod.begin(), lod.end(), uint8_t(1)));
   EXPECT_GT(substituted, 0u);
   const ViewRays rays = make_view_rays(camera, v.info.spacing, s.width, s.height);
@@ -397,13 +405,13 @@ TEST_F(Sparse, ASecondBrickFileOnTheSameRendererRendersAsAFreshOne) {
   const auto la = build_lut(colourful(ra.header().value_min, ra.header().value_max), ma, shader::kLutSize);
   const auto lb = build_lut(colourful(rb.header().value_min, rb.header().value_max), mb, shader::kLutSize);
   VolumeRenderer reused(shared_context()), fresh(shared_context());
-  reused.upload_sparse(ra, 0, ma, 4, needed_for(ra, ma, la));
+  SparseVolume(reused, ra).upload(0, ma, 4, needed_for(ra, ma, la));
   reused.set_lut(la);
   render(reused, a, EssMode::Chebyshev);
   const auto nb = needed_for(rb, mb, lb);
-  EXPECT_EQ(reused.upload_sparse(rb, 0, mb, 4, nb).bricks_bound, count(nb));
+  EXPECT_EQ(SparseVolume(reused, rb).upload(0, mb, 4, nb).bricks_bound, count(nb));
   reused.set_lut(lb);
-  fresh.upload_sparse(rb, 0, mb, 4, nb);
+  SparseVolume(fresh, rb).upload(0, mb, 4, nb);
   fresh.set_lut(lb);
   for (EssMode ess : {EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic})
     EXPECT_EQ(render(reused, b, ess).pixels, render(fresh, b, ess).pixels) << int(ess);

@@ -17,6 +17,7 @@
 #include "io/slab_source.hpp"
 #include "reference/reference_raycaster.hpp"
 #include "render/volume_renderer.hpp"
+#include "stream/sparse_volume.hpp"
 
 using namespace sparsecast;
 using namespace sparsecast::test_support;
@@ -125,7 +126,7 @@ TEST_F(Stability, NaNAndInfVoxelsFollowTheRuleAndNeverMakeNaNPixels) {
   const auto mapping = make_value_mapping(VoxelType::Float32, lo, hi, shader::kLutSize);
   const auto lut = build_lut(colourful(0.2, 0.9), mapping, shader::kLutSize);
   VolumeRenderer sparse(shared_context()), dense(shared_context());
-  sparse.upload_sparse(reader, 0, mapping, 4, std::vector<uint8_t>(make_brick_grid(v.info.dims, reader.header().brick).brick_count(), 1));
+  SparseVolume(sparse, reader).upload(0, mapping, 4, std::vector<uint8_t>(make_brick_grid(v.info.dims, reader.header().brick).brick_count(), 1));
   sparse.set_lut(lut);
   dense.upload_volume(v, mapping);
   dense.set_lut(lut);

@@ -38,7 +38,7 @@ void run_bench(const BenchOptions& o) {
   gpu::Context& context = gpu.context;
   VolumeRenderer& renderer = gpu.renderer;
   const MapBuildTimes& maps = gpu.maps;
-  const double occupied_blocks = occupied_block_fraction(renderer.read_occupancy());
+  const double occupied_blocks = occupied_block_fraction(renderer.maps().read_occupancy());
   const double occupied_voxels = occupied_voxel_fraction(scene.volume, scene.lut, scene.mapping);
 
   nlohmann::json result = {
@@ -60,7 +60,7 @@ void run_bench(const BenchOptions& o) {
   // The skipping variants without cell skipping, then Chebyshev with it ("cells", where the
   // volume has a cell map: dense, integer, B = 4, and --cells auto on a CPU device or on;
   // measured on every table, also where auto would not take it).
-  const bool cells = gpu.settings.cells != CellSkipping::Off && renderer.cell_skipping_available();
+  const bool cells = gpu.settings.cells != CellSkipping::Off && renderer.cells().available();
   struct Variant {
     const char* name;
     EssMode mode;
@@ -126,9 +126,9 @@ void run_bench(const BenchOptions& o) {
   }
   std::printf("distance map %ux%ux%u blocks: %.2f ms (occupancy %.2f ms; octant maps %.2f ms; maps built on the %s)\n",
               renderer.grid().map[0], renderer.grid().map[1], renderer.grid().map[2],
-              maps.distance_ms, maps.occupancy_ms, renderer.octant_build_ms(),
-              renderer.maps_built_on_host() ? "host" : "device");
-  result["octant_maps_ms"] = renderer.octant_build_ms();
+              maps.distance_ms, maps.occupancy_ms, renderer.maps().octant_build_ms(),
+              renderer.maps().builds_on_host() ? "host" : "device");
+  result["octant_maps_ms"] = renderer.maps().octant_build_ms();
   if (!o.json.empty()) write_text_file(o.json, json_text(result));
 }
 

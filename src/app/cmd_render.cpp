@@ -124,14 +124,14 @@ void run_render(const RenderOptions& o) {
   const std::vector<double> ms = time_frames_batched(renderer, gpu.rays, settings, frames);
   const FrameCounters counters = renderer.count(gpu.rays, settings);
   const double med = median(ms), min = *std::min_element(ms.begin(), ms.end());
+  const PipelineKey ran = renderer.last_variant();  // what the timed frames ran
   std::printf("%s%ux%u, ess %s%s, filter %s, %u frames: median %.2f ms, min %.2f ms; %llu samples/frame, %.1f Msamples/s\n",
               o.output.empty() ? "" : ("wrote " + o.output + "; ").c_str(), settings.width,
-              settings.height, ess_mode_name(settings.ess), renderer.cell_skipping_used(settings) ? " + cells" : "",
-              filter_name(settings.filter), frames, med, min,
+              settings.height, ess_mode_name(ran.ess), ran.cells ? " + cells" : "", filter_name(ran.filter), frames, med, min,
               (unsigned long long)counters.volume_samples,
               med > 0 ? counters.volume_samples / (med * 1e3) : 0.0);
   if (o.stats.empty()) return;
-  const double occupied_blocks = occupied_block_fraction(renderer.read_occupancy());
+  const double occupied_blocks = occupied_block_fraction(renderer.maps().read_occupancy());
   nlohmann::json stats = {
       {"device", context.device_name()},
       {"width", settings.width},
@@ -148,13 +148,13 @@ void run_render(const RenderOptions& o) {
       {"sample_lanes_per_step", counters.sample_steps ? double(counters.volume_samples) / double(counters.sample_steps) : 0.0},
       {"map_lanes_per_step", counters.map_steps ? double(counters.map_samples) / double(counters.map_steps) : 0.0},
       {"samples_per_second", med > 0 ? counters.volume_samples / (med * 1e-3) : 0.0},
-      {"ess", ess_mode_name(settings.ess)},
-      {"filter", filter_name(settings.filter)},
-      {"cell_skipping", renderer.cell_skipping_used(settings)},
-      {"cell_map_ms", renderer.cell_map_built() ? nlohmann::json({{"cells", renderer.cell_map_times().cells_ms},
-                                                                  {"block_masks_and_upload", renderer.cell_map_times().masks_ms}})
+      {"ess", ess_mode_name(ran.ess)},        // as the timed frames ran (VolumeRenderer::last_variant)
+      {"filter", filter_name(ran.filter)},
+      {"cell_skipping", ran.cells},
+      {"cell_map_ms", renderer.cells().ready() ? nlohmann::json({{"cells", renderer.cells().last_build().cells_ms},
+                                                                  {"block_masks_and_upload", renderer.cells().last_build().masks_ms}})
                                                 : nlohmann::json(nullptr)},
-      {"visible_cell_fraction", renderer.cell_map_built() ? nlohmann::json(renderer.visible_cell_fraction())
+      {"visible_cell_fraction", renderer.cells().ready() ? nlohmann::json(renderer.cells().visible_fraction())
                                                           : nlohmann::json(nullptr)},
       {"block", gpu.block},
       {"map_dims", renderer.grid().map},

@@ -74,8 +74,8 @@ void run_stream(const StreamOptions& o) {
     uint64_t fresh0 = 0;
   } iv;
   auto snapshot = [&] {
-    iv.fine0 = renderer.level_residency().resident;
-    iv.coarse0 = renderer.stand_in_residency().resident;
+    iv.fine0 = stream.volume().drawn().resident;
+    iv.coarse0 = stream.volume().stand_in().resident;
     iv.totals0 = stream.totals();
     iv.fresh0 = stream.fresh_uploads();
   };
@@ -83,8 +83,8 @@ void run_stream(const StreamOptions& o) {
   uint64_t over_budget_frames = 0, uncovered_frames = 0, held_table_frames = 0;
   std::string first_mismatch;
   auto close_interval = [&] {
-    const auto& f1 = renderer.level_residency().resident;
-    const auto& c1 = renderer.stand_in_residency().resident;
+    const auto& f1 = stream.volume().drawn().resident;
+    const auto& c1 = stream.volume().stand_in().resident;
     const ResidencyStats& t = stream.totals();
     if (stream.fresh_uploads() != iv.fresh0 || f1.size() != iv.fine0.size() || c1.size() != iv.coarse0.size()) {
       ++intervals_fresh;  // the level or stand-in changed: uploaded afresh
@@ -155,11 +155,11 @@ void run_stream(const StreamOptions& o) {
   // Every resident page against its brick in the file.
   uint64_t pages_checked = 0, pages_wrong = 0;
   for (int coarse = 0; coarse < 2; ++coarse) {
-    const LevelResidency& lv = coarse ? renderer.stand_in_residency() : renderer.level_residency();
+    const LevelResidency& lv = coarse ? stream.volume().stand_in() : stream.volume().drawn();
     for (uint32_t i = 0; i < lv.resident.size() && pages_checked < o.verify_pages; ++i) {
       if (!lv.resident[i]) continue;
-      const auto decoded = VolumeRenderer::decode_brick(*scene.reader, lv.level, i);
-      pages_wrong += renderer.read_resident_brick(coarse != 0, i) != decoded.texels;
+      const auto decoded = decode_brick(*scene.reader, lv.level, i);
+      pages_wrong += stream.volume().read_resident_brick(coarse, i) != decoded.texels;
       ++pages_checked;
     }
   }
@@ -190,7 +190,7 @@ void run_stream(const StreamOptions& o) {
       {"replan_ms_max", *std::max_element(replan_ms.begin(), replan_ms.end())},
       {"gap_ms_median", median(gap_ms)},
       {"gap_ms_max", *std::max_element(gap_ms.begin(), gap_ms.end())},
-      {"bricks_read_in_frame_loop", renderer.synchronous_reads()},
+      {"bricks_read_in_frame_loop", stream.volume().synchronous_reads()},
       {"replans_checked", intervals},
       {"replans_exact_difference", intervals_exact},
       {"replans_uploaded_afresh", intervals_fresh},
@@ -222,7 +222,7 @@ void run_stream(const StreamOptions& o) {
               (unsigned long long)frames_done, o.views, (unsigned long long)tf_changes, wall_s, median(frame_ms),
               j["gap_ms_max"].get<double>(), j["pump_ms_max"].get<double>(), (unsigned long long)intervals_exact,
               (unsigned long long)intervals, (unsigned long long)intervals_fresh,
-              (unsigned long long)renderer.synchronous_reads(), (unsigned long long)(pages_checked - pages_wrong),
+              (unsigned long long)stream.volume().synchronous_reads(), (unsigned long long)(pages_checked - pages_wrong),
               (unsigned long long)pages_checked, 100 * rss_low, 100 * rss_high, validation_errors,
               (unsigned long long)uncovered_frames, (unsigned long long)held_table_frames);
   if (!o.json.empty()) write_text_file(o.json, json_text(j));

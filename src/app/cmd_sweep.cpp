@@ -98,11 +98,11 @@ class Sweep {
         const size_t k = (j + r) % pipelines.size();  // rotate the order: no pipeline always runs first
         const RenderSettings& s = pipelines[k].first;
         const ViewRays rays = rays_for(v, s);
-        renderer_.use_build_without_effects(pipelines[k].second);
+        set_without_effect_code(pipelines[k].second);
         const auto ms = time_frames_batched(renderer_, rays, s, o_.frames);
         times[k].insert(times[k].end(), ms.begin(), ms.end());
       }
-    renderer_.use_build_without_effects(false);
+    set_without_effect_code(false);
     return times;
   }
 
@@ -116,6 +116,11 @@ class Sweep {
   bool cpu_device() const { return context_.is_cpu_device(); }
 
  private:
+  void set_without_effect_code(bool on) {
+    RendererOptions options = renderer_.options();
+    options.without_effect_code = on;
+    renderer_.set_options(options);
+  }
   gpu::ContextOptions context_options() const {
     gpu::ContextOptions c;
     c.device = scene_.device;

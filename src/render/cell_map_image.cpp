@@ -56,7 +56,8 @@ CellMapTimes CellMapImage::build() {
   upload_whole_image(context_, staging_,
                      {reinterpret_cast<const uint8_t*>(masks_.data()), masks_.size() * sizeof(uint32_t)}, *image_);
   stale_ = false;
-  return {ms(t1 - t0), ms(Clock::now() - t1)};
+  last_ = {ms(t1 - t0), ms(Clock::now() - t1)};
+  return last_;
 }
 
 }  // namespace sparsecast

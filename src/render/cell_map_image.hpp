@@ -43,6 +43,7 @@ class CellMapImage {
   double visible_fraction() const { return visible_fraction_; }
   bool pays() const { return ready() && visible_fraction_ <= 0.75; }
   CellMapTimes build();  // waits
+  const CellMapTimes& last_build() const { return last_; }  // the times of the last build
   const gpu::Image& image() const { return image_ ? *image_ : *stand_in_; }  // stand-in: 1x1x1, never read
 
  private:
@@ -52,6 +53,7 @@ class CellMapImage {
   std::vector<uint32_t> prefix_;
   bool stale_ = true;
   double visible_fraction_ = 1.0;
+  CellMapTimes last_{};
   Dims map_{};
   std::vector<uint8_t> occupancy_;
   std::vector<uint32_t> masks_;

@@ -108,19 +108,4 @@ void copy_into_volume_image(VkCommandBuffer cmd, VkBuffer staging, VkImage image
                 VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT);
 }
 
-// The dense path's texel rules for a brick's voxels: int16 biased by +32768 (R16_UNORM, see
-// texel_value), non-finite floats replaced by the file's finite min/max (replace_non_finite).
-void prepare_texels(VoxelType type, std::vector<uint8_t>& voxels, double value_min, double value_max) {
-  if (type == VoxelType::Int16)
-    for (size_t b = 0; b + 1 < voxels.size(); b += 2) voxels[b + 1] ^= 0x80;
-  if (type == VoxelType::Float32) {
-    const float lo = float(value_min), hi = float(value_max);
-    for (size_t b = 0; b + 3 < voxels.size(); b += 4) {
-      float f;
-      std::memcpy(&f, &voxels[b], 4);
-      if (!std::isfinite(f)) f = f > 0 ? hi : lo, std::memcpy(&voxels[b], &f, 4);
-    }
-  }
-}
-
 }  // namespace sparsecast::render_detail

@@ -61,8 +61,5 @@ void image_barrier(VkCommandBuffer cmd, VkImage image, VkImageLayout from, VkIma
 void prepare_volume_image(VkCommandBuffer cmd, VkImage image);
 // Copies regions of `staging` into a sparse volume image, keeping its layout around the copy.
 void copy_into_volume_image(VkCommandBuffer cmd, VkBuffer staging, VkImage image, const std::vector<VkBufferImageCopy>& regions);
-// The dense path's texel rules for a brick's voxels: int16 biased by +32768 (R16_UNORM, see
-// texel_value), non-finite floats replaced by the file's finite min/max (replace_non_finite).
-void prepare_texels(VoxelType type, std::vector<uint8_t>& voxels, double value_min, double value_max);
 
 }  // namespace sparsecast::render_detail

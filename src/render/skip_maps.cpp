@@ -234,7 +234,8 @@ double SkipMaps::build_octants(uint8_t mask, int column_axis) {
     });
   }
   for (int o : missing) octants_built_ |= uint8_t(1u << o);
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  octant_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  return octant_ms_;
 }
 
 MapBuildTimes SkipMaps::build_on_host(const std::vector<uint32_t>& prefix) {

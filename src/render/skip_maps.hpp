@@ -78,6 +78,7 @@ class SkipMaps {
     return octants_ != nullptr && column_axis == column_axis_ && (octants_built_ & mask) == mask;
   }
   double build_octants(uint8_t mask, int column_axis);  // ms
+  double octant_build_ms() const { return octant_ms_; }  // the last build_octants
   const gpu::Image& octants() const { return octants_ ? *octants_ : *octants_stand_in_; }
   const gpu::Image& columns() const { return columns_ ? *columns_ : *octants_stand_in_; }
   int octant_column_axis() const { return column_axis_ < 0 ? 2 : column_axis_; }  // 2 until the first build
@@ -99,6 +100,7 @@ class SkipMaps {
   gpu::ComputePipeline occupancy_pass_, distance_pass_;  // one distance pipeline, three dispatches
   std::unique_ptr<gpu::Image> occupancy_, distance_, octants_, columns_, octants_stand_in_;
   uint8_t octants_built_ = 0;                   // bit o: octant o's plane holds the current maps
+  double octant_ms_ = 0;
   int column_axis_ = -1;                        // the axis of the planes' column runs
   std::unique_ptr<gpu::Buffer> octant_staging_;
   // Device builder: the ranges as an image, the prefix buffer, the ping-pong image.

@@ -9,7 +9,7 @@
 #include "util/error.hpp"
 #include "io/raw_volume.hpp"
 #include "shared_types.h"
-#include "render/volume_renderer.hpp"
+#include "stream/sparse_volume.hpp"
 
 namespace sparsecast {
 namespace {
@@ -85,7 +85,7 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
     if (scene.sparse && scene.budget_bytes) {  // before the device starts: a budget too small for the maps
       // The smallest maps: a chosen block size, or 16 (what plan_stream falls back to).
       const unsigned block = scene.block.value_or(16);
-      const uint64_t overhead = VolumeRenderer::overhead_bytes(h.dims, block, false, h.dims, block, 4,
+      const uint64_t overhead = sparse_overhead_bytes(h.dims, block, false, h.dims, block, 4,
                                                                scene.ess.fixed == EssMode::Anisotropic);
       if (scene.budget_bytes <= overhead)
         throw Error("--budget " + std::to_string(scene.budget_bytes >> 10) + " KiB does not even hold the occupancy and "

@@ -32,7 +32,7 @@ SceneRenderer::SceneRenderer(const Scene& scene, const gpu::ContextOptions& opti
   const bool want_sparse = scene.reader && scene.sparse;
   // Cell skipping (--cells): the renderer keeps a copy of the voxels only where cells may be
   // skipped (CellMapImage::pays decides per table for auto).
-  renderer.allow_cell_skipping(choices.allow_cell_skipping);
+  renderer.set_options({.cell_skipping = choices.allow_cell_skipping});
   if (want_sparse && !context.has_sparse() && scene.sparse_required)
     throw Error("--residency sparse: the Vulkan device '" + context.device_name() +
                 "' has no sparse 3D residency (lavapipe needs Mesa >= 24.2; use --residency dense)");
@@ -52,10 +52,10 @@ SceneRenderer::SceneRenderer(const Scene& scene, const gpu::ContextOptions& opti
     return;
   }
   maps = renderer.set_lut(scene.lut);
-  if (scene.cells == CellSkipping::On && !renderer.cell_skipping_available())
+  if (scene.cells == CellSkipping::On && !renderer.cells().available())
     throw Error("--cells on needs a dense volume of an integer type of at most " +
                 std::to_string(CellMapImage::kMaxVolumeBytes >> 20) + " MiB, with --block 4");
-  if (!renderer.cell_skipping_available()) settings.cells = CellSkipping::Off;
+  if (!renderer.cells().available()) settings.cells = CellSkipping::Off;
   setup_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
@@ -147,32 +147,32 @@ void warn_failed_bricks(uint64_t failed, const std::string& first_error) {
 }
 
 nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
-  if (!gpu.renderer.sparse())
+  if (!gpu.stream)
     return {{"residency", "dense"}, {"residency_note", gpu.residency_note}, {"bytes_dense", scene.info.byte_size()}};
   const double upload_s = gpu.upload.upload_ms * 1e-3, bind_s = gpu.upload.bind_ms * 1e-3;
   return {{"residency", "sparse"},
           {"residency_note", gpu.residency_note},
           {"level", gpu.level},
           {"volume_images", gpu.volume_images},
-          {"coarse_level", gpu.renderer.multires() ? nlohmann::json(gpu.coarse_level) : nlohmann::json(nullptr)},
+          {"coarse_level", gpu.stream->volume().multires() ? nlohmann::json(gpu.coarse_level) : nlohmann::json(nullptr)},
           {"coarse_bricks_resident", gpu.coarse_bricks_resident},
-          {"blocks_drawn_coarser", gpu.renderer.multires() ? std::count(gpu.renderer.lod_map().begin(),
-                                                                          gpu.renderer.lod_map().end(), uint8_t(1))
+          {"blocks_drawn_coarser", gpu.stream->volume().multires() ? std::count(gpu.stream->volume().lod_map().begin(),
+                                                                          gpu.stream->volume().lod_map().end(), uint8_t(1))
                                                              : 0},
           {"bricks_total", gpu.plan.needed.size()},
           {"bricks_occupied", gpu.plan.bricks_needed},
           {"bricks_resident", gpu.plan.bricks_resident},
           {"bricks_missing", gpu.plan.bricks_missing},
           {"bricks_failed", gpu.upload.bricks_failed},
-          {"blocks_uncovered", gpu.renderer.uncovered_blocks()},
+          {"blocks_uncovered", gpu.stream->volume().uncovered_blocks()},
           {"bytes_dense", gpu.bytes_dense},
-          {"bytes_resident", gpu.renderer.resident_bytes()},
+          {"bytes_resident", gpu.stream->volume().resident_bytes()},
           {"budget_bytes", gpu.plan.budget_bytes},
           {"overhead_bytes", gpu.overhead_bytes},
           {"upload_mb_per_s", upload_s > 0 ? gpu.upload.bytes_uploaded / 1e6 / upload_s : 0.0},
           {"binds_per_s", bind_s > 0 ? gpu.upload.bricks_bound / bind_s : 0.0},
           {"upload_ms", gpu.upload.upload_ms},
-          {"page_pool_bytes", gpu.renderer.pool_bytes()},
+          {"page_pool_bytes", gpu.stream->volume().pool_bytes()},
           {"upload_path", gpu.upload.direct ? "direct to mapped sparse memory (verified at start-up)"
                                             : "vkCmdCopyBufferToImage"},
           {"bind_ms", gpu.upload.bind_ms}};

@@ -49,7 +49,7 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
   // A cache keeps a second copy of the summaries the renderer holds (so re-plans read nothing).
   const uint64_t cached = r.cache ? grid.block_count() * sizeof(uint32_t) : 0;
   const bool octants = r.frames && r.frames->ess == EssMode::Anisotropic;
-  const uint64_t overhead = VolumeRenderer::overhead_bytes(d, block, false, d, block, 4, octants) + r.host_reserve_bytes + cached;
+  const uint64_t overhead = sparse_overhead_bytes(d, block, false, d, block, 4, octants) + r.host_reserve_bytes + cached;
   // The bricks the transfer function needs, from the block summaries merged at the renderer's
   // block size (at B = 4 exactly the file's; larger blocks need a superset, never fewer).
   p.summaries = {grid, r.cache ? r.cache->get(reader, level, r.mapping, block)
@@ -87,7 +87,7 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
       cand.level = c;
       cand.block = coarse_summary_block(block, k, h.block_size);
       cand.overhead =
-          VolumeRenderer::overhead_bytes(d, block, true, levels[c].dims, block, cand.block, octants) + r.host_reserve_bytes +
+          sparse_overhead_bytes(d, block, true, levels[c].dims, block, cand.block, octants) + r.host_reserve_bytes +
           (r.cache ? (grid.block_count() + make_block_grid(levels[c].dims, cand.block).block_count()) * sizeof(uint32_t) : 0);
       cand.reserve = coarse_reserve(p.summaries.ranges, r.prefix, grid, cbricks, 1.0 / double(1u << k), SampleApron{r.apron});
       for (uint8_t x : cand.reserve) cand.reserve_bricks += x;
@@ -131,7 +131,7 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
       p.coarse_bricks = r.progressive ? chosen->reserve_bricks : mr.coarse_bricks;
       p.coarse_bytes = p.coarse_bricks * page;
       p.blocks_substituted = mr.blocks_substituted;
-      p.stand_in = VolumeRenderer::CoarseStandIn{c, r.progressive ? std::move(mr.coarse_reserve) : std::move(mr.coarse_resident),
+      p.stand_in = CoarseStandIn{c, r.progressive ? std::move(mr.coarse_reserve) : std::move(mr.coarse_resident),
                                                  std::move(csum)};
       stand_in_note = "; level " + std::to_string(c) + " stands in (" + std::to_string(p.coarse_bricks) +
                       " coarse bricks, " + mib(p.coarse_bytes) + ", " + std::to_string(p.blocks_substituted) +
@@ -199,7 +199,7 @@ StreamPlan plan_stream(const ScvReader& reader, const StreamRequest& r) {
       const Dims cd = level + 1 < levels.size() ? levels[level + 1].dims : d;
       unsigned chosen = 16;
       for (unsigned b : {4u, 8u, 16u})
-        if (double(VolumeRenderer::overhead_bytes(d, b, true, cd, b, coarse_summary_block(b, 1, h.block_size),
+        if (double(sparse_overhead_bytes(d, b, true, cd, b, coarse_summary_block(b, 1, h.block_size),
                                                   r.frames && r.frames->ess == EssMode::Anisotropic)) <=
             kMetadataShare * double(r.budget_bytes)) {
           chosen = b;

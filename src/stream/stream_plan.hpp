@@ -21,7 +21,7 @@
 #include "maps/residency.hpp"
 #include "core/transfer_function.hpp"
 #include "io/scv_reader.hpp"
-#include "render/volume_renderer.hpp"
+#include "stream/sparse_volume.hpp"
 
 namespace sparsecast {
 
@@ -85,7 +85,7 @@ struct StreamPlan {
   ViewRays rays;                     // the view in the level's texel space
   LevelSummaries summaries;          // the level's, merged at `block`
   ResidencyPlan plan;                // the level's bricks
-  std::optional<VolumeRenderer::CoarseStandIn> stand_in;
+  std::optional<CoarseStandIn> stand_in;
   uint64_t coarse_bricks = 0, coarse_bytes = 0, blocks_substituted = 0;
   bool holds = false;                // the stand-in's bricks include the request's hold_bricks
   std::vector<uint8_t> stand_in_own; // with a stand-in: its bricks that this table needs (no hold)

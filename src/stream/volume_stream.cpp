@@ -20,7 +20,7 @@ uint32_t key_brick(uint64_t key) { return uint32_t(key & 0xffffffffu); }
 
 VolumeStream::VolumeStream(VolumeRenderer& renderer, const ScvReader& reader, StreamRequest request,
                            std::vector<float> lut)
-    : renderer_(renderer), reader_(reader), request_(std::move(request)), lut_(std::move(lut)) {
+    : renderer_(renderer), reader_(reader), volume_(renderer, reader), request_(std::move(request)), lut_(std::move(lut)) {
   request_.progressive = true;
   request_.prefix = opacity_prefix(lut_);
   // The decoded backlog is memory held for the volume: counted in the budget (1/16 of it, at most
@@ -48,22 +48,22 @@ VolumeStream::~VolumeStream() {
 }
 
 void VolumeStream::start_fresh() {
-  renderer_.set_sparse_apron(request_.apron);
-  renderer_.set_residency_prefix(request_.prefix);
+  volume_.set_apron(request_.apron);
+  volume_.set_residency_prefix(request_.prefix);
   if (request_.frames) renderer_.prepare_pipeline(*request_.frames, plan_.split.images, bool(plan_.stand_in));
   const std::vector<uint8_t> none(plan_.bricks.brick_count(), 0);
-  const ResidencyStats s = renderer_.upload_sparse(reader_, plan_.level, request_.mapping, plan_.block, none,
+  const ResidencyStats s = volume_.upload(plan_.level, request_.mapping, plan_.block, none,
                                                    plan_.split, plan_.stand_in ? &*plan_.stand_in : nullptr,
                                                    std::move(plan_.summaries));
   if (s.bricks_failed && first_error_.empty()) first_error_ = s.first_error;
   totals_.add(s);
   trim_summaries();
   stand_in_target_ = plan_.stand_in ? plan_.stand_in->resident : std::vector<uint8_t>{};
-  failed_.assign(plan_.bricks.brick_count(), 0);
+  failed_[0].assign(plan_.bricks.brick_count(), 0);
   // The stand-in was uploaded whole: what is planned and not resident could not be read.
-  stand_in_failed_.assign(stand_in_target_.size(), 0);
+  failed_[1].assign(stand_in_target_.size(), 0);
   for (size_t i = 0; i < stand_in_target_.size(); ++i)
-    if (stand_in_target_[i] && !renderer_.stand_in_residency().resident[i]) stand_in_failed_[i] = 1;
+    if (stand_in_target_[i] && !volume_.stand_in().resident[i]) failed_[1][i] = 1;
   ++fresh_uploads_;
   maps_ = renderer_.set_lut(lut_);
   {
@@ -75,16 +75,16 @@ void VolumeStream::start_fresh() {
 }
 
 void VolumeStream::queue_missing() {
-  const LevelResidency& fine = renderer_.level_residency();
-  const LevelResidency& coarse = renderer_.stand_in_residency();
+  const LevelResidency& fine = volume_.drawn();
+  const LevelResidency& coarse = volume_.stand_in();
   std::deque<uint64_t> queue;
   // The stand-in's missing bricks first (they make the image complete), then the level drawn in
   // the plan's priority (in view, nearest first).
   if (plan_.stand_in)
     for (uint32_t i = 0; i < stand_in_target_.size(); ++i)
-      if (stand_in_target_[i] && !coarse.resident[i] && !stand_in_failed_[i]) queue.push_back(VolumeRenderer::brick_key(coarse.level, i));
+      if (stand_in_target_[i] && !coarse.resident[i] && !failed_[1][i]) queue.push_back(brick_key(coarse.level, i));
   for (uint32_t i : plan_.plan.order)
-    if (!fine.resident[i] && !failed_[i]) queue.push_back(VolumeRenderer::brick_key(plan_.level, i));
+    if (!fine.resident[i] && !failed_[0][i]) queue.push_back(brick_key(plan_.level, i));
   {
     std::lock_guard<std::mutex> lock(mutex_);
     // Not what is decoded already, nor what the worker is decoding now (it would come twice).
@@ -113,9 +113,9 @@ void VolumeStream::worker() {
         decoding_ = batch.size();
         decoding_keys_.insert(batch.begin(), batch.end());
       }
-      std::vector<VolumeRenderer::DecodedBrick> out(batch.size());
+      std::vector<DecodedBrick> out(batch.size());
       tbb::parallel_for(size_t(0), batch.size(), [&](size_t k) {
-        out[k] = VolumeRenderer::decode_brick(reader_, key_level(batch[k]), key_brick(batch[k]));
+        out[k] = decode_brick(reader_, key_level(batch[k]), key_brick(batch[k]));
       });
       {
         std::lock_guard<std::mutex> lock(mutex_);
@@ -160,18 +160,18 @@ StreamStep VolumeStream::pump(double slice_ms, uint64_t max_bricks, bool defer_m
   }
   StreamStep step;
   const auto t0 = Clock::now();
-  const LevelResidency& fine_now = renderer_.level_residency();
+  const LevelResidency& fine_now = volume_.drawn();
   std::vector<uint8_t> fine = fine_now.resident;
   // Bricks the plan dropped go first: binds never push the resident set over the budget.
   for (size_t i = 0; i < fine.size(); ++i)
     if (fine[i] && !plan_.plan.resident[i]) fine[i] = 0;
-  std::vector<uint8_t> coarse = renderer_.stand_in_residency().resident;
+  std::vector<uint8_t> coarse = volume_.stand_in().resident;
   for (size_t i = 0; i < coarse.size() && i < stand_in_target_.size(); ++i)
     if (coarse[i] && !stand_in_target_[i]) coarse[i] = 0;
   const uint32_t coarse_level = plan_.stand_in ? plan_.stand_in->level : ~0u;
   // Take what the workers decoded, up to what the slice allows at the measured rate.
   const uint64_t take = std::min<uint64_t>(max_bricks, std::max<uint64_t>(1, uint64_t(slice_ms * bricks_per_ms_)));
-  VolumeRenderer::DecodedBricks batch;
+  DecodedBricks batch;
   {
     std::lock_guard<std::mutex> lock(mutex_);
     for (auto it = ready_.begin(); it != ready_.end() && batch.size() < take;) {
@@ -199,24 +199,24 @@ StreamStep VolumeStream::pump(double slice_ms, uint64_t max_bricks, bool defer_m
     if (key_level(key) == plan_.level) fine[key_brick(key)] = 1, fine_new.push_back(key_brick(key));
     else coarse[key_brick(key)] = 1, coarse_new.push_back(key_brick(key));
   }
-  if (plan_.stand_in && coarse != renderer_.stand_in_residency().resident) {
-    const ResidencyStats s = renderer_.update_stand_in(coarse, &batch);
+  if (plan_.stand_in && coarse != volume_.stand_in().resident) {
+    const ResidencyStats s = volume_.update(1, coarse, &batch);
     step.stand_in_bound = s.bricks_bound;
     step.stand_in_unbound = s.bricks_unbound;
-    account(s, coarse_new, renderer_.stand_in_residency().resident, stand_in_failed_, step);
+    account(s, coarse_new, volume_.stand_in().resident, failed_[1], step);
   }
   if (pending_lut_) {  // the new table's stand-in complete (what failed will not come): draw it
-    const std::vector<uint8_t>& now = renderer_.stand_in_residency().resident;
+    const std::vector<uint8_t>& now = volume_.stand_in().resident;
     bool complete = true;
     for (size_t i = 0; i < stand_in_target_.size() && complete; ++i)
-      complete = !stand_in_target_[i] || (i < now.size() && now[i]) || stand_in_failed_[i];
+      complete = !stand_in_target_[i] || (i < now.size() && now[i]) || failed_[1][i];
     if (complete) apply_pending_table();
   }
-  if (fine != renderer_.level_residency().resident || lut_dirty_) {
-    const ResidencyStats s = renderer_.update_residency(fine, &batch);
+  if (fine != volume_.drawn().resident || lut_dirty_) {
+    const ResidencyStats s = volume_.update(0, fine, &batch);
     step.bricks_bound = s.bricks_bound;
     step.bricks_unbound = s.bricks_unbound;
-    account(s, fine_new, renderer_.level_residency().resident, failed_, step);
+    account(s, fine_new, volume_.drawn().resident, failed_[0], step);
   }
   step.apply_ms = ms_since(t0);
   if (!batch.empty() && step.apply_ms > 0)
@@ -282,7 +282,7 @@ void VolumeStream::replan() {
   trim_summaries();
   // A pending table whose stand-in could not be held beside the old one is drawn at once.
   if (pending_lut_ && !plan_.holds) apply_pending_table();
-  if (!pending_lut_) renderer_.set_residency_prefix(request_.prefix);
+  if (!pending_lut_) volume_.set_residency_prefix(request_.prefix);
   stand_in_target_ = plan_.stand_in ? plan_.stand_in->resident : std::vector<uint8_t>{};
   // The next pump re-derives the ranges and LOD map (not for a table still pending: the one drawn
   // keeps its maps, unless a table applied before this re-plan still needs them).
@@ -298,7 +298,7 @@ void VolumeStream::apply_pending_table() {
   if (request_.hold_level != ~0u && plan_.stand_in) stand_in_target_ = plan_.stand_in_own;
   request_.hold_level = ~0u;
   request_.hold_bricks.clear();
-  renderer_.set_residency_prefix(request_.prefix);
+  volume_.set_residency_prefix(request_.prefix);
   lut_dirty_ = true;
 }
 
@@ -338,37 +338,37 @@ void VolumeStream::finish() {
 
 StreamProgress VolumeStream::progress() const {
   StreamProgress p;
-  const LevelResidency& fine = renderer_.level_residency();
-  const LevelResidency& coarse = renderer_.stand_in_residency();
+  const LevelResidency& fine = volume_.drawn();
+  const LevelResidency& coarse = volume_.stand_in();
   p.level = plan_.level;
   p.has_stand_in = bool(plan_.stand_in);
   p.stand_in_level = plan_.stand_in ? plan_.stand_in->level : 0;
   for (size_t i = 0; i < fine.resident.size(); ++i) {
     p.bricks_planned += plan_.plan.resident[i];
     p.bricks_resident += fine.resident[i];
-    p.bricks_pending += plan_.plan.resident[i] && !fine.resident[i] && !failed_[i];
+    p.bricks_pending += plan_.plan.resident[i] && !fine.resident[i] && !failed_[0][i];
   }
   if (plan_.stand_in)
     for (size_t i = 0; i < coarse.resident.size(); ++i) {
       p.stand_in_bricks += coarse.resident[i];
       // A stand-in brick that failed is unbound again: it is not pending any more.
       p.bricks_pending += i < stand_in_target_.size() && stand_in_target_[i] && !coarse.resident[i] &&
-                          !stand_in_failed_[i];
+                          !failed_[1][i];
     }
   // Each brick that could not be read, once (the masks of this upload).
-  p.bricks_failed = uint64_t(std::count(failed_.begin(), failed_.end(), uint8_t(1))) +
-                    uint64_t(std::count(stand_in_failed_.begin(), stand_in_failed_.end(), uint8_t(1)));
+  p.bricks_failed = uint64_t(std::count(failed_[0].begin(), failed_[0].end(), uint8_t(1))) +
+                    uint64_t(std::count(failed_[1].begin(), failed_[1].end(), uint8_t(1)));
   {
     std::lock_guard<std::mutex> lock(mutex_);
     p.bytes_in_flight = ready_bytes_;
   }
-  const std::vector<uint8_t>& lod = renderer_.lod_map();
+  const std::vector<uint8_t>& lod = volume_.lod_map();
   p.blocks_coarse = uint64_t(std::count(lod.begin(), lod.end(), uint8_t(1)));
   p.blocks_fine = renderer_.grid().block_count() - p.blocks_coarse;
-  p.bytes_resident = renderer_.resident_bytes();
+  p.bytes_resident = volume_.resident_bytes();
   p.budget_bytes = request_.budget_bytes;
   p.overhead_bytes = plan_.overhead_bytes;
-  p.blocks_uncovered = renderer_.uncovered_blocks();
+  p.blocks_uncovered = volume_.uncovered_blocks();
   p.table_pending = pending_lut_.has_value();
   return p;
 }

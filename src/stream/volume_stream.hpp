@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "render/volume_renderer.hpp"
+#include "stream/sparse_volume.hpp"
 #include "stream/stream_plan.hpp"
 
 namespace sparsecast {
@@ -93,6 +94,8 @@ class VolumeStream {
   // Everything bound, unbound and uploaded so far (both levels), and the last map build.
   const ResidencyStats& totals() const { return totals_; }
   const MapBuildTimes& last_maps() const { return maps_; }
+  // The residency the engine keeps: resident sets, LOD map, resident bytes, pages read back.
+  const SparseVolume& volume() const { return volume_; }
 
   // Counts over every brick and block (milliseconds on a large volume): once a frame at most.
   StreamProgress progress() const;
@@ -130,14 +133,16 @@ class VolumeStream {
 
   VolumeRenderer& renderer_;
   const ScvReader& reader_;
+  SparseVolume volume_;
   StreamRequest request_;
   std::vector<float> lut_;                  // the table drawn
   std::optional<std::vector<float>> pending_lut_;  // set, drawn once its stand-in is resident
   StreamPlan plan_;
   std::vector<uint8_t> stand_in_target_;  // the stand-in's planned bricks
   uint64_t fresh_uploads_ = 0;
-  std::vector<uint8_t> failed_;          // fine bricks that could not be read (not retried)
-  std::vector<uint8_t> stand_in_failed_; // the same for the stand-in
+  // Per resident level (0: the level drawn, 1: the stand-in), bricks that could not be read (not
+  // retried until a fresh upload).
+  std::vector<uint8_t> failed_[2];
   std::string first_error_;
   bool lut_dirty_ = false;               // a new table: ranges, LOD map and maps to re-derive
   bool maps_dirty_ = false;              // bricks bound since the maps were built
@@ -147,7 +152,7 @@ class VolumeStream {
   mutable std::mutex mutex_;
   std::condition_variable wake_, drained_;
   std::deque<uint64_t> queue_;           // brick keys to decode, highest priority first
-  VolumeRenderer::DecodedBricks ready_;
+  DecodedBricks ready_;
   uint64_t ready_bytes_ = 0;
   uint64_t decoding_ = 0;                // taken from the queue, not yet in ready_
   std::unordered_set<uint64_t> decoding_keys_;  // which

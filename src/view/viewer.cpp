@@ -296,7 +296,7 @@ void Viewer::frame() {
   if (gpu_->streams()) {
     f.level = gpu_->stream->plan().level;
     f.bricks_needed = gpu_->stream->plan().plan.bricks_needed;
-    f.bytes_resident = gpu_->renderer.resident_bytes();
+    f.bytes_resident = gpu_->stream->volume().resident_bytes();
     f.budget_bytes = f.progress.budget_bytes;
     f.bytes_dense = gpu_->bytes_dense;
   }

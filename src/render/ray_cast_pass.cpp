@@ -6,14 +6,14 @@
 
 #include "util/error.hpp"
 #include "gpu/timestamp_pool.hpp"
+#include "gpu/vk_check.hpp"
 #include "raycast_noeffects_spv.h"
 #include "raycast_spv.h"
 #include "render/gpu_passes.hpp"
-#include "render/volume_renderer.hpp"
+#include "render/ray_cast_pass.hpp"
 
-// The ray-cast pass of VolumeRenderer: its parameters, bindings, pipelines (one per set of
-// specialisation constants, built ahead on a worker) and frames (render, time, count). The
-// volume's upload and maps are volume_renderer.cpp, the sparse path volume_residency.cpp.
+// The ray-cast pass (ray_cast_pass.hpp): its parameters, bindings, pipelines (one per set of
+// specialisation constants, built ahead on a worker) and frames (render, time, count).
 namespace sparsecast {
 namespace {
 
@@ -119,105 +119,145 @@ shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping
   }
   return p;
 }
-std::span<const VkDescriptorType> VolumeRenderer::raycast_binding_types() { return kRaycastBindings; }
 
-uint32_t VolumeRenderer::raycast_storage_images() {
-  return uint32_t(std::count(std::begin(kRaycastBindings), std::end(kRaycastBindings), VK_DESCRIPTOR_TYPE_STORAGE_IMAGE));
+RayCastPass::RayCastPass(gpu::Context& context) : context_(context) {
+  // The ray caster binds this many storage images (the spec guarantees only 4 per stage).
+  const auto storage_images =
+      uint32_t(std::count(std::begin(kRaycastBindings), std::end(kRaycastBindings), VK_DESCRIPTOR_TYPE_STORAGE_IMAGE));
+  const VkPhysicalDeviceLimits& limits = context_.properties().limits;
+  if (limits.maxPerStageDescriptorStorageImages < storage_images || limits.maxDescriptorSetStorageImages < storage_images)
+    throw Error("the Vulkan device '" + context_.device_name() + "' binds at most " +
+                std::to_string(std::min(limits.maxPerStageDescriptorStorageImages, limits.maxDescriptorSetStorageImages)) +
+                " storage images per shader; the ray caster needs " + std::to_string(storage_images));
+  VkSamplerCreateInfo info{VK_STRUCTURE_TYPE_SAMPLER_CREATE_INFO};
+  info.magFilter = info.minFilter = VK_FILTER_NEAREST;  // the occupancy pass's texelFetch (SkipMaps)
+  info.addressModeU = info.addressModeV = info.addressModeW = VK_SAMPLER_ADDRESS_MODE_CLAMP_TO_EDGE;
+  gpu::check_vk(vkCreateSampler(context_.device(), &info, nullptr, &sampler_), "vkCreateSampler");
+  info.magFilter = info.minFilter = VK_FILTER_LINEAR;  // the linear filter (Filter::Linear)
+  gpu::check_vk(vkCreateSampler(context_.device(), &info, nullptr, &linear_sampler_), "vkCreateSampler");
+  lut_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_2D, VK_FORMAT_R32G32B32A32_SFLOAT,
+                                      VkExtent3D{shader::kLutSize, 1, 1},
+                                      VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
+  set_lut(std::vector<float>(4 * size_t(shader::kLutSize), 0.0f));
+  counters_ = std::make_unique<gpu::Buffer>(context_, sizeof(uint32_t) * shader::kCounterCount,
+                                            VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
+  effects_ = std::make_unique<gpu::Buffer>(context_, sizeof(shader::EffectParams), VK_BUFFER_USAGE_STORAGE_BUFFER_BIT,
+                                           true);
+  std::memset(effects_->mapped(), 0, effects_->size());
+  // Room for the largest 2D transfer function (kMaxTransfer2DRows tables), so that the binding
+  // never changes.
+  lut2d_ = std::make_unique<gpu::Buffer>(context_, sizeof(float) * 4 * shader::kLutSize * shader::kMaxTransfer2DRows,
+                                         VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
+  std::memset(lut2d_->mapped(), 0, lut2d_->size());
+  const uint32_t sub_texel_bits = std::min(context_.properties().limits.subTexelPrecisionBits, 16u);
+  cell_margin_ = std::ldexp(1.0f, -int(sub_texel_bits));
 }
 
-gpu::Bindings VolumeRenderer::raycast_bindings(EssMode ess, Filter filter) const {
+RayCastPass::~RayCastPass() {
+  join_prepared();
+  vkDeviceWaitIdle(context_.device());
+  pipelines_.clear();
+  if (sampler_) vkDestroySampler(context_.device(), sampler_, nullptr);
+  if (linear_sampler_) vkDestroySampler(context_.device(), linear_sampler_, nullptr);
+}
+
+std::span<const VkDescriptorType> RayCastPass::binding_types() { return kRaycastBindings; }
+
+void RayCastPass::set_lut(const std::vector<float>& lut) {
+  if (lut.size() != 4 * size_t(shader::kLutSize)) throw Error("transfer-function table has the wrong size");
+  render_detail::upload_3d(context_, *lut_, 4 * sizeof(float), [&](uint32_t, uint32_t, void* dst) {
+    std::memcpy(dst, lut.data(), lut.size() * sizeof(float));
+  }, VK_IMAGE_LAYOUT_GENERAL);
+}
+
+void RayCastPass::set_effects(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects) {
+  if (effects.any()) *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping, effects);
+  if (effects.transfer_2d) {
+    const std::vector<float> lut2d = build_transfer_2d_lut(effects, mapping, shader::kLutSize);
+    std::memcpy(lut2d_->mapped(), lut2d.data(), lut2d.size() * sizeof(float));
+  }
+}
+
+gpu::Bindings RayCastPass::bindings(const PipelineKey& key, const RayCastInputs& in) const {
   gpu::Bindings p;
   p.storage_image(shader::kBindingLut, lut_->view());
   p.buffer(shader::kBindingCounters, counters_->handle(), counters_->size());
   p.buffer(shader::kBindingEffects, effects_->handle(), effects_->size());
   p.buffer(shader::kBindingLut2D, lut2d_->handle(), lut2d_->size());
-  p.storage_image(shader::kBindingVolume, volume_view(0));
+  auto volume = [&](uint32_t k) { return in.volume[k < in.images ? k : 0]; };
+  p.storage_image(shader::kBindingVolume, volume(0));
   // Images 1.. of a split volume; unused slots repeat image 0 (valid descriptors, never read).
-  for (uint32_t k = 1; k < shader::kMaxVolumeImages; ++k)
-    p.storage_image(shader::kBindingVolume1 + k - 1, volume_view(k < volume_images() ? k : 0));
+  for (uint32_t k = 1; k < shader::kMaxVolumeImages; ++k) p.storage_image(shader::kBindingVolume1 + k - 1, volume(k));
   // Multi-resolution bindings; without a stand-in they repeat valid images and are never read.
   // The linear sampler only where the linear filter reads (a format without linear filtering
   // must not meet a linear sampler even in a binding the exact variant never reads).
   for (uint32_t k = 0; k < shader::kMaxVolumeImages; ++k)
-    p.sampled_image(shader::kBindingVolumeSampled + k, volume_view(k < volume_images() ? k : 0),
-                    filter == Filter::Linear ? linear_sampler_ : sampler_, render_detail::kVolumeImageLayout);
-  p.storage_image(shader::kBindingCoarseVolume, coarse_image_ ? coarse_image_->view() : volume_view(0));
-  p.storage_image(shader::kBindingLodMap, lod_image_ ? lod_image_->view() : maps_->occupancy().view());
+    p.sampled_image(shader::kBindingVolumeSampled + k, volume(k), key.filter == Filter::Linear ? linear_sampler_ : sampler_,
+                    render_detail::kVolumeImageLayout);
+  p.storage_image(shader::kBindingCoarseVolume, in.stand_in ? in.stand_in : volume(0));
+  p.storage_image(shader::kBindingLodMap, in.lod ? in.lod : in.maps->occupancy().view());
   // Block ESS reads the occupancy map, Chebyshev ESS the distance map; without skipping the
   // binding is unused but still valid.
-  const gpu::Image& map = ess == EssMode::Block ? maps_->occupancy() : maps_->distance();
-  p.storage_image(shader::kBindingOctantMap, maps_->octants().view());
-  p.storage_image(shader::kBindingColumnMap, maps_->columns().view());
-  p.storage_image(shader::kBindingCellMap, cells_->image().view());
+  const gpu::Image& map = key.ess == EssMode::Block ? in.maps->occupancy() : in.maps->distance();
+  p.storage_image(shader::kBindingOctantMap, in.maps->octants().view());
+  p.storage_image(shader::kBindingColumnMap, in.maps->columns().view());
+  p.storage_image(shader::kBindingCellMap, in.cells->image().view());
   p.storage_image(shader::kBindingSkipMap, map.view());
   p.storage_image(shader::kBindingOutput, output_->view());
   return p;
 }
 
-// Keyed by every specialisation constant, the volume's (split images, stand-in) included: a new
-// volume or table reuses the pipelines it finds (resources are given at record time).
-VolumeRenderer::PipelineKey VolumeRenderer::pipeline_key(bool count_samples, const RenderSettings& s, uint32_t images,
-                                                         bool multires) const {
-  const Effects& e = s.effects;
-  return {count_samples, s.early_ray_termination, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
-          without_effect_code_, images, multires, s.filter, uses_cells(s, multires),
-          s.ess == EssMode::Anisotropic && column_runs_};
-}
-
-std::unique_ptr<gpu::ComputePipeline> VolumeRenderer::make_pipeline(bool count_samples, const RenderSettings& s,
-                                                                    uint32_t images, bool multires) const {
-  const Effects& e = s.effects;
+std::unique_ptr<gpu::ComputePipeline> RayCastPass::make_pipeline(const PipelineKey& key) const {
   const gpu::SpecializationValue spec[] = {
-      {shader::kSpecCountSamples, count_samples ? 1u : 0u},
-      {shader::kSpecEarlyRayTermination, s.early_ray_termination ? 1u : 0u},
-      {shader::kSpecEmptySpaceSkipping, s.ess != EssMode::None ? 1u : 0u},
-      {shader::kSpecVolumeImages, images},
-      {shader::kSpecMultiResolution, multires ? 1u : 0u},
-      {shader::kSpecShading, e.shading ? 1u : 0u},
-      {shader::kSpecGradientOpacity, e.gradient_opacity ? 1u : 0u},
-      {shader::kSpecJitter, e.jitter ? 1u : 0u},
-      {shader::kSpecTransfer2D, e.transfer_2d ? 1u : 0u},
-      {shader::kSpecFilter, s.filter == Filter::Linear ? shader::kFilterLinear : shader::kFilterExact},
-      {shader::kSpecAnisotropic, s.ess == EssMode::Anisotropic ? 1u : 0u},
-      {shader::kSpecCellMap, uses_cells(s, multires) ? 1u : 0u},
+      {shader::kSpecCountSamples, key.count_samples ? 1u : 0u},
+      {shader::kSpecEarlyRayTermination, key.early_ray_termination ? 1u : 0u},
+      {shader::kSpecEmptySpaceSkipping, key.ess != EssMode::None ? 1u : 0u},
+      {shader::kSpecVolumeImages, key.volume_images},
+      {shader::kSpecMultiResolution, key.multires ? 1u : 0u},
+      {shader::kSpecShading, key.shading ? 1u : 0u},
+      {shader::kSpecGradientOpacity, key.gradient_opacity ? 1u : 0u},
+      {shader::kSpecJitter, key.jitter ? 1u : 0u},
+      {shader::kSpecTransfer2D, key.transfer_2d ? 1u : 0u},
+      {shader::kSpecFilter, key.filter == Filter::Linear ? shader::kFilterLinear : shader::kFilterExact},
+      {shader::kSpecAnisotropic, key.ess == EssMode::Anisotropic ? 1u : 0u},
+      {shader::kSpecCellMap, key.cells ? 1u : 0u},
       {shader::kSpecCellMargin, std::bit_cast<uint32_t>(cell_margin_)},
-      {shader::kSpecColumnRuns, s.ess == EssMode::Anisotropic && column_runs_ ? 1u : 0u}};
+      {shader::kSpecColumnRuns, key.column_runs ? 1u : 0u}};
   // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
-  const std::span<const uint32_t> spirv = without_effect_code_ ? words(raycast_noeffects_spv) : words(raycast_spv);
+  const std::span<const uint32_t> spirv = key.without_effect_code ? words(raycast_noeffects_spv) : words(raycast_spv);
   return std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,
                                                 uint32_t(sizeof(shader::RayCastParams)), spec);
 }
 
-void VolumeRenderer::prepare_pipeline(const RenderSettings& s, uint32_t images, bool multires) {
+void RayCastPass::prepare(const PipelineKey& key) {
   join_prepared();
-  const PipelineKey key = pipeline_key(false, s, images, multires);
   if (pipelines_.count(key)) return;
   prepared_key_ = key;
   // Compiling takes ~0.4 s on lavapipe; meanwhile the caller uploads. Only this thread touches
   // prepared_ until join_prepared(); a failure here is left for the frame to report.
-  preparing_ = std::thread([this, s, images, multires] {
+  preparing_ = std::thread([this, key] {
     try {
-      prepared_ = make_pipeline(false, s, images, multires);
+      prepared_ = make_pipeline(key);
     } catch (...) {
       prepared_.reset();
     }
   });
 }
 
-void VolumeRenderer::join_prepared() {
+void RayCastPass::join_prepared() {
   if (!preparing_.joinable()) return;
   preparing_.join();
   if (prepared_) pipelines_[prepared_key_] = std::move(prepared_);
 }
 
-const gpu::ComputePipeline& VolumeRenderer::raycast_pipeline(bool count_samples, const RenderSettings& s) {
+const gpu::ComputePipeline& RayCastPass::pipeline(const PipelineKey& key) {
   join_prepared();
-  auto& slot = pipelines_[pipeline_key(count_samples, s, volume_images(), multires())];
-  if (!slot) slot = make_pipeline(count_samples, s, volume_images(), multires());
+  auto& slot = pipelines_[key];
+  if (!slot) slot = make_pipeline(key);
   return *slot;
 }
 
-void VolumeRenderer::ensure_output(unsigned width, unsigned height) {
+void RayCastPass::ensure_output(unsigned width, unsigned height) {
   // The image only grows: a frame writes the pixels below its own size (the shader returns for
   // the rest) and the readback copies just them, so a viewer that alternates between reduced
   // and full resolution keeps one image instead of reallocating 2 x 16 bytes a pixel each time.
@@ -234,111 +274,58 @@ void VolumeRenderer::ensure_output(unsigned width, unsigned height) {
   });
 }
 
-void VolumeRenderer::prepare_skipping(const ViewRays& rays, const RenderSettings& s) {
-  const uint8_t octants = view_octants(rays);
-  const int axis = column_axis(rays);
-  // The view picks the variant (kSpecColumnRuns): a branch on a push constant instead left the
-  // perspective views 2-3 % slower with the runs unread.
-  column_runs_ = column_runs_pay(rays, axis);
-  if (s.ess == EssMode::Anisotropic && maps_->ready() && !maps_->octants_ready(octants, axis)) {
-    vkDeviceWaitIdle(context_.device());
-    octant_ms_ = maps_->build_octants(octants, axis);
-  }
-  if (may_use_cells(s, multires()) && !cells_->ready() && cells_->has_table()) {
-    vkDeviceWaitIdle(context_.device());
-    cell_times_ = cells_->build();
-  }
-}
-
-shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const RenderSettings& s) const {
-  if (!volume_ && !sparse()) throw Error("no volume uploaded");
-  if (sparse() && s.ess == EssMode::None)
-    throw Error("a sparse volume renders with --ess block, chebyshev or anisotropic: without a skip map, rays would read "
-                "pages that are not bound");
-  if (sparse() && s.effects.apron_voxels() > sparse_apron_)
-    throw Error("internal error: the sparse volume was uploaded for an apron of " + std::to_string(sparse_apron_) +
-                " voxel(s), but the effects read " + std::to_string(s.effects.apron_voxels()));
-  if (without_effect_code_ && s.effects.any()) throw Error("internal error: effects asked of the build without them");
-  if (s.filter == Filter::Linear && !filters_linearly(info_.type))
-    throw Error("the Vulkan device '" + context_.device_name() + "' cannot filter " +
-                std::string(voxel_type_name(info_.type)) + " images linearly: use --filter exact");
-  shader::RayCastParams p = make_raycast_params(info_, rays, mapping_, s, grid_.block);
-  p.slab_depth = sparse() ? split_.slab_depth : 0u;
-  p.column_axis = uint32_t(maps_->octant_column_axis());  // the axis the octant planes' runs were built along
-  if (s.effects.any()) *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping_, s.effects);
-  if (s.effects.transfer_2d) {
-    const std::vector<float> lut2d = build_transfer_2d_lut(s.effects, mapping_, shader::kLutSize);
-    std::memcpy(lut2d_->mapped(), lut2d.data(), lut2d.size() * sizeof(float));
-  }
-  if (coarse_image_) {
-    const Dims& cd = coarse_.bricks.dims;
-    p.coarse_dims = {float(cd[0]), float(cd[1]), float(cd[2])};
-    p.coarse_scale = float(coarse_scale());
-  }
-  return p;
-}
-
-void VolumeRenderer::record_frame(VkCommandBuffer cmd, const gpu::ComputePipeline& p,
-                                  const shader::RayCastParams& params, const RenderSettings& s) const {
-  p.record(cmd, raycast_bindings(s.ess, s.filter), &params);
+void RayCastPass::record(VkCommandBuffer cmd, const gpu::ComputePipeline& p, const PipelineKey& key,
+                         const RayCastInputs& in, const shader::RayCastParams& params) const {
+  p.record(cmd, bindings(key, in), &params);
   vkCmdDispatch(cmd, groups(params.image_size.x, shader::kRayCastLocalSizeX),
                 groups(params.image_size.y, shader::kRayCastLocalSizeY), 1);
   compute_barrier(cmd);
 }
 
-ImageRGBA VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s) {
-  ImageRGBA image;
-  render(rays, s, image);
-  return image;
-}
-
-void VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s, ImageRGBA& image) {
-  prepare_skipping(rays, s);
-  const auto params = params_for(rays, s);
-  ensure_output(s.width, s.height);
-  const auto& p = raycast_pipeline(false, s);
+void RayCastPass::render(const PipelineKey& key, const RayCastInputs& in, const shader::RayCastParams& params,
+                         ImageRGBA& image) {
+  const unsigned width = params.image_size.x, height = params.image_size.y;
+  ensure_output(width, height);
+  const auto& p = pipeline(key);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    record_frame(cmd, p, params, s);
+    record(cmd, p, key, in, params);
     VkBufferImageCopy region{};
     region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
-    region.imageExtent = {s.width, s.height, 1};
+    region.imageExtent = {width, height, 1};
     output_->transition(cmd, VK_IMAGE_LAYOUT_GENERAL, VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL);
     vkCmdCopyImageToBuffer(cmd, output_->handle(), VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL,
                            readback_->handle(), 1, &region);
     output_->transition(cmd, VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, VK_IMAGE_LAYOUT_GENERAL);
     compute_barrier(cmd);
   });
-  image.width = s.width, image.height = s.height;
-  image.pixels.resize(size_t(s.width) * s.height * 4);  // keeps its capacity between frames
+  image.width = width, image.height = height;
+  image.pixels.resize(size_t(width) * height * 4);  // keeps its capacity between frames
   std::memcpy(image.pixels.data(), readback_->mapped(), image.pixels.size() * sizeof(float));
 }
 
-std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const RenderSettings& s,
-                                                unsigned frames) {
-  prepare_skipping(rays, s);
-  const auto params = params_for(rays, s);
-  ensure_output(s.width, s.height);
-  const auto& p = raycast_pipeline(false, s);
-  context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params, s); });  // warm-up
+std::vector<double> RayCastPass::time(const PipelineKey& key, const RayCastInputs& in,
+                                      const shader::RayCastParams& params, unsigned frames) {
+  ensure_output(params.image_size.x, params.image_size.y);
+  const auto& p = pipeline(key);
+  context_.submit_and_wait([&](VkCommandBuffer cmd) { record(cmd, p, key, in, params); });  // warm-up
   gpu::TimestampPool timestamps(context_, 2 * frames);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     timestamps.record_reset(cmd);
     for (unsigned f = 0; f < frames; ++f) {
       timestamps.record(cmd, 2 * f, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT);
-      record_frame(cmd, p, params, s);
+      record(cmd, p, key, in, params);
       timestamps.record(cmd, 2 * f + 1, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT);
     }
   });
   return timestamps.read_pair_durations_ms();
 }
 
-FrameCounters VolumeRenderer::count(const ViewRays& rays, const RenderSettings& s) {
-  prepare_skipping(rays, s);
-  const auto params = params_for(rays, s);
-  ensure_output(s.width, s.height);
-  const auto& p = raycast_pipeline(true, s);
+FrameCounters RayCastPass::count(const PipelineKey& key, const RayCastInputs& in, const shader::RayCastParams& params) {
+  if (!key.count_samples) throw Error("internal error: counting with a variant that does not count");
+  ensure_output(params.image_size.x, params.image_size.y);
+  const auto& p = pipeline(key);
   std::memset(counters_->mapped(), 0, counters_->size());
-  context_.submit_and_wait([&](VkCommandBuffer cmd) { record_frame(cmd, p, params, s); });
+  context_.submit_and_wait([&](VkCommandBuffer cmd) { record(cmd, p, key, in, params); });
   const auto* c = static_cast<const uint32_t*>(counters_->mapped());
   const auto wide = [&](uint32_t low) { return (uint64_t(c[low + 1]) << 32) | c[low]; };
   FrameCounters out;

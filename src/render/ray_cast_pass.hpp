@@ -1,0 +1,125 @@
+#pragma once
+// RayCastPass: the ray-cast compute pass (after VkVolume's one class per GPU pass). It owns what
+// only the pass reads (the 1D and 2D tables, the effects, the counters, the output image) and its
+// pipelines, one per variant (PipelineKey, every specialisation constant), compiled ahead on a
+// worker when asked. The volume's images and the skip maps are given each time a frame is
+// recorded (RayCastInputs), as Granite binds resources at record time; the binding table is
+// stated once (binding_types) and checked against the shaders' own declarations by
+// tests/test_shared_layout.cpp.
+#include <array>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <span>
+#include <thread>
+#include <vector>
+
+#include "core/camera.hpp"
+#include "core/image.hpp"
+#include "core/render_settings.hpp"
+#include "core/transfer_function.hpp"
+#include "core/volume.hpp"
+#include "gpu/buffer.hpp"
+#include "gpu/compute_pipeline.hpp"
+#include "gpu/context.hpp"
+#include "gpu/image.hpp"
+#include "render/cell_map_image.hpp"
+#include "render/skip_maps.hpp"
+#include "shared_types.h"
+
+namespace sparsecast {
+
+// Fills the push constants the ray-cast shader reads (texel space; see shared_types.h).
+shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRays& rays,
+                                          const ValueMapping& mapping,
+                                          const RenderSettings& settings, unsigned block_size);
+
+// Fills the effects buffer the ray-cast shader reads (shared_types.h, EffectParams).
+shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects);
+
+struct FrameCounters {
+  uint64_t volume_samples = 0;  // trilinear volume samples
+  uint64_t map_samples = 0;     // occupancy/distance-map samples
+  uint64_t skipped_samples = 0; // sample positions leapt over (blocks skipped, cells not fetched)
+  uint64_t rays = 0;            // rays (pixels) traced
+  // Subgroup steps that ran the sample path / a map lookup (any number of active lanes): the
+  // samples per step are the lanes doing useful work per SIMD vector step (8 at most on lavapipe).
+  uint64_t sample_steps = 0;
+  uint64_t map_steps = 0;
+};
+
+// One ray-cast pipeline per value of every specialisation constant (and the build it is made from).
+struct PipelineKey {
+  bool count_samples = false, early_ray_termination = false;
+  EssMode ess = EssMode::None;
+  bool shading = false, gradient_opacity = false, jitter = false, transfer_2d = false;
+  bool without_effect_code = false;
+  uint32_t volume_images = 1;
+  bool multires = false;
+  Filter filter = Filter::Exact;
+  bool cells = false, column_runs = false;
+  auto operator<=>(const PipelineKey&) const = default;
+};
+
+// What a frame reads besides the pass's own resources, given when it is recorded.
+struct RayCastInputs {
+  std::array<VkImageView, shader::kMaxVolumeImages> volume{};  // the images along z (VolumeSplit)
+  uint32_t images = 1;                                         // how many of them hold the volume
+  VkImageView stand_in = VK_NULL_HANDLE;  // the coarse level (multi-resolution); null: volume[0]
+  VkImageView lod = VK_NULL_HANDLE;       // the LOD map; null: any valid image (never read)
+  const SkipMaps* maps = nullptr;
+  const CellMapImage* cells = nullptr;
+};
+
+class RayCastPass {
+ public:
+  explicit RayCastPass(gpu::Context& context);
+  ~RayCastPass();
+  RayCastPass(const RayCastPass&) = delete;
+  RayCastPass& operator=(const RayCastPass&) = delete;
+
+  // The binding table, binding k's type at k.
+  static std::span<const VkDescriptorType> binding_types();
+  // The nearest sampler (also the device map builder's occupancy pass reads through it).
+  VkSampler nearest_sampler() const { return sampler_; }
+
+  // Uploads the transfer-function table (4 * kLutSize floats).
+  void set_lut(const std::vector<float>& lut);
+  // The effects (and 2D table) that the next frames read.
+  void set_effects(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects);
+  // Compiles this variant on another thread, so that a first frame does not wait for it (the
+  // caller uploads meanwhile); the next frame that needs it takes it.
+  void prepare(const PipelineKey& key);
+
+  void render(const PipelineKey& key, const RayCastInputs& in, const shader::RayCastParams& params, ImageRGBA& image);
+  // One warm-up frame, then `frames` frames each timed with GPU timestamps (ms per frame).
+  std::vector<double> time(const PipelineKey& key, const RayCastInputs& in, const shader::RayCastParams& params,
+                           unsigned frames);
+  // key.count_samples must be set: the counting variant, never the timed one.
+  FrameCounters count(const PipelineKey& key, const RayCastInputs& in, const shader::RayCastParams& params);
+
+ private:
+  const gpu::ComputePipeline& pipeline(const PipelineKey& key);
+  std::unique_ptr<gpu::ComputePipeline> make_pipeline(const PipelineKey& key) const;
+  void join_prepared();
+  gpu::Bindings bindings(const PipelineKey& key, const RayCastInputs& in) const;
+  void ensure_output(unsigned width, unsigned height);
+  void record(VkCommandBuffer cmd, const gpu::ComputePipeline& p, const PipelineKey& key, const RayCastInputs& in,
+              const shader::RayCastParams& params) const;
+
+  gpu::Context& context_;
+  VkSampler sampler_ = VK_NULL_HANDLE;         // nearest
+  VkSampler linear_sampler_ = VK_NULL_HANDLE;  // Filter::Linear's reads of the volume
+  // The linear filter's cell margin's device part (raycast_common.glsl cellVisible): 2^-subTexelPrecisionBits.
+  float cell_margin_ = 0;
+  std::unique_ptr<gpu::Image> lut_;  // the table the ray caster reads (kLutSize x 1, RGBA32F)
+  std::unique_ptr<gpu::Buffer> counters_, effects_, lut2d_;
+  std::unique_ptr<gpu::Image> output_;
+  std::unique_ptr<gpu::Buffer> readback_;
+  std::map<PipelineKey, std::unique_ptr<gpu::ComputePipeline>> pipelines_;
+  std::thread preparing_;
+  PipelineKey prepared_key_{};
+  std::unique_ptr<gpu::ComputePipeline> prepared_;
+};
+
+}  // namespace sparsecast

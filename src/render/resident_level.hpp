@@ -1,0 +1,86 @@
+#pragma once
+// ResidentLevel: one pyramid level of a sparse volume on the device, in partially resident
+// images whose page shape is the level's brick shape. The level drawn may be split along z into
+// several images (VolumeSplit: each image but the last keeps one more slice, the first slice of
+// the image above, so that trilinear samples never straddle two images); a stand-in is one
+// image. It binds, writes, unbinds and reads back the bricks it is handed, with texels prepared
+// by prepare_image_texels; which bricks, and reading them from a file, is the streaming room's
+// (stream/sparse_volume.hpp). render/ includes nothing from io/.
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "core/voxel_type.hpp"
+#include "gpu/context.hpp"
+#include "gpu/sparse_image.hpp"
+#include "maps/residency.hpp"
+
+namespace sparsecast {
+
+// The image format of a volume of this type (R8/R16 unorm, R32 float).
+VkFormat volume_image_format(VoxelType type);
+
+// What the volume images hold for a brick's voxels as a file stores them: int16 biased by +32768
+// (R16_UNORM, see texel_value), non-finite floats replaced by the file's finite min/max
+// (replace_non_finite), as the dense path uploads them.
+void prepare_image_texels(VoxelType type, std::vector<uint8_t>& voxels, double value_min, double value_max);
+
+// How bricks reach the pages: written through the mapping (direct) where the device's start-up
+// probe passes (gpu::SparseImage::probe_direct_writes), else copied through a staging buffer.
+struct UploadPath {
+  bool direct = false;
+  bool release_host_pages = false;  // drop our second mapping of written pages (RSS counts them once)
+  static UploadPath probe(gpu::Context& context, VoxelType type, bool allow_direct);
+};
+
+// A brick's texels, handed to write().
+struct BrickTexels {
+  uint32_t brick = 0;
+  const std::vector<uint8_t>* texels = nullptr;
+};
+
+class ResidentLevel {
+ public:
+  ResidentLevel(gpu::Context& context, VoxelType type, const BrickGrid& bricks, const VolumeSplit& split, UploadPath path);
+
+  const BrickGrid& bricks() const { return bricks_; }
+  const VolumeSplit& split() const { return split_; }
+  uint32_t images() const { return uint32_t(images_.size()); }
+  VkImageView view(uint32_t image) const { return images_[image]->view(); }
+  bool direct_upload() const { return path_.direct; }
+
+  // Binds (unbinds) the pages of these bricks in every image that holds a part of them.
+  void bind(const std::vector<uint32_t>& bricks);
+  void unbind(const std::vector<uint32_t>& bricks);
+  // Writes bound bricks' texels, ~64 MiB at a time (in parallel through the mapping, or through
+  // one staging buffer); returns the bytes written.
+  uint64_t write(std::span<const BrickTexels> bricks);
+  // Reads a resident brick back from its page: what the shader samples.
+  std::vector<uint8_t> read_brick(uint32_t brick) const;
+
+  uint64_t page_bytes() const { return images_[0]->page_bytes(); }
+  uint64_t resident_bytes() const;
+  uint64_t pool_bytes() const;  // device memory allocated for pages (chunks; >= resident bytes)
+
+ private:
+  // Where a brick's voxels go: an image, a page of it, and how many slices (0: the whole brick;
+  // 1: the overlap slice that the image below a split keeps).
+  struct Placement {
+    uint32_t image;
+    gpu::SparseImage::Page page;
+    uint32_t slices;
+  };
+  std::vector<Placement> placements(uint32_t brick) const;
+  VkExtent3D extent(uint32_t brick) const;  // clipped at the level's edge
+  void change(const std::vector<uint32_t>& bricks, bool bind);
+
+  gpu::Context& context_;
+  VoxelType type_;
+  BrickGrid bricks_;
+  VolumeSplit split_;
+  UploadPath path_;
+  std::vector<std::unique_ptr<gpu::SparseImage>> images_;  // along z
+};
+
+}  // namespace sparsecast

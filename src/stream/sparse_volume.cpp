@@ -1,0 +1,230 @@
+// SparseVolume (sparse_volume.hpp): residency bookkeeping over the renderer's ResidentLevel
+// images, moved here from the render room so that render/ binds and writes what it is handed.
+#include "stream/sparse_volume.hpp"
+
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <chrono>
+
+#include "util/error.hpp"
+
+namespace sparsecast {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_between(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
+
+}  // namespace
+
+DecodedBrick decode_brick(const ScvReader& reader, uint32_t level, uint32_t brick) {
+  DecodedBrick out;
+  const BrickGrid g = make_brick_grid(reader.levels().at(level).dims, reader.header().brick);
+  const auto [bx, by, bz] = g.coords(brick);
+  try {
+    out.texels = reader.read_brick(level, bx, by, bz);
+  } catch (const Error& e) {
+    out.error = e.what();
+    return out;
+  }
+  prepare_image_texels(reader.header().type, out.texels, reader.header().value_min, reader.header().value_max);
+  return out;
+}
+
+uint64_t sparse_overhead_bytes(const Dims& dims, unsigned block_size, bool multires, const Dims& coarse_dims,
+                               unsigned summary_block, unsigned coarse_summary_block, bool octant_maps) {
+  const uint64_t blocks = make_block_grid(dims, block_size).block_count();
+  const uint64_t summaries = make_block_grid(dims, summary_block).block_count();
+  uint64_t bytes = blocks * (4 + 3) + summaries * 4;
+  if (octant_maps) bytes += blocks * 8;
+  if (multires) bytes += blocks * 2 + make_block_grid(coarse_dims, coarse_summary_block).block_count() * 4;
+  return bytes;
+}
+
+ResidencyStats SparseVolume::upload(uint32_t level, const ValueMapping& mapping, unsigned block_size,
+                                    const std::vector<uint8_t>& resident, const VolumeSplit& split,
+                                    const CoarseStandIn* coarse, LevelSummaries summaries) {
+  const auto& h = reader_.header();
+  const Dims dims = reader_.levels().at(level).dims;
+  if (coarse && (coarse->level <= level || coarse->level >= reader_.levels().size()))
+    throw Error("internal error: the coarse stand-in must be a coarser level of the file");
+  SparseLevels shape;
+  shape.info.dims = dims;
+  shape.info.type = h.type;
+  shape.info.spacing = h.spacing * double(1u << level);
+  shape.mapping = mapping_ = mapping;
+  shape.block_size = block_size;
+  shape.apron = apron_;
+  shape.levels.push_back({level, make_brick_grid(dims, h.brick), split});
+  if (coarse) shape.levels.push_back({coarse->level, make_brick_grid(reader_.levels()[coarse->level].dims, h.brick)});
+  levels_.clear();
+  lod_.clear();
+  uncovered_blocks_ = 0;
+  renderer_.set_sparse_levels(shape);
+
+  auto summaries_of = [&](uint32_t lv, LevelSummaries given, const Dims& d) {
+    if (given.ranges.empty()) return LevelSummaries{make_block_grid(d, h.block_size), reader_.read_block_ranges(lv, mapping_)};
+    return given;
+  };
+  LevelResidency fine;
+  fine.level = level;
+  fine.bricks = shape.levels[0].bricks;
+  LevelSummaries s0 = summaries_of(level, std::move(summaries), dims);
+  fine.summary_grid = s0.grid;
+  fine.summary_ranges = std::move(s0.ranges);
+  // Merged summaries may be no coarser than the renderer's blocks: a block's range is the merge
+  // of the summary blocks that start in it.
+  const BlockGrid& grid = renderer_.grid();
+  if (fine.summary_ranges.size() != fine.summary_grid.block_count() || fine.summary_grid.volume != dims ||
+      fine.summary_grid.block > grid.block || grid.block % fine.summary_grid.block)
+    throw Error("internal error: block summaries of the wrong size");
+  fine.resident.assign(fine.bricks.brick_count(), 0);
+  levels_.push_back(std::move(fine));
+
+  // The stand-in first: update(0) then derives the block ranges once, for both levels.
+  ResidencyStats stats;
+  if (coarse) {
+    const auto t0 = Clock::now();
+    LevelResidency c;
+    c.level = coarse->level;
+    c.bricks = shape.levels[1].bricks;
+    if (coarse->resident.size() != c.bricks.brick_count()) throw Error("internal error: coarse mask size");
+    LevelSummaries s1 = summaries_of(c.level, coarse->summaries, c.bricks.dims);
+    c.summary_grid = s1.grid;
+    c.summary_ranges = std::move(s1.ranges);
+    if (c.summary_ranges.size() != c.summary_grid.block_count() || c.summary_grid.volume != c.bricks.dims)
+      throw Error("internal error: coarse block summaries of the wrong size");
+    c.resident.assign(c.bricks.brick_count(), 0);
+    levels_.push_back(std::move(c));
+    const ResidencyStats c_stats = update_level(1, coarse->resident, nullptr);
+    stats.bricks_bound = c_stats.bricks_bound;
+    stats.bricks_failed = stats.coarse_bricks_failed = c_stats.bricks_failed;
+    stats.bytes_uploaded = c_stats.bytes_uploaded;
+    stats.first_error = c_stats.first_error;
+    stats.upload_ms = ms_between(t0, Clock::now());  // the stand-in's start counts as upload
+  }
+  stats.add(update(0, resident));
+  return stats;
+}
+
+SparseVolume::Written SparseVolume::write_bricks(size_t k, const std::vector<uint32_t>& list,
+                                                 const DecodedBricks* decoded) {
+  Written result;
+  ResidentLevel& images = renderer_.level(k);
+  const LevelResidency& lv = levels_[k];
+  const BrickGrid& g = lv.bricks;
+  const size_t brick_bytes = size_t(g.brick[0]) * g.brick[1] * g.brick[2] * voxel_size(reader_.header().type);
+  const size_t per_batch = std::max<size_t>(1, (64u << 20) / brick_bytes);
+  for (size_t first = 0; first < list.size(); first += per_batch) {
+    const size_t n = std::min(per_batch, list.size() - first);
+    std::vector<DecodedBrick> read(n);
+    std::vector<const DecodedBrick*> bricks(n);
+    // Read and decompressed in parallel (TBB) where the worker did not decode them ahead.
+    tbb::parallel_for(size_t(0), n, [&](size_t j) {
+      const uint32_t i = list[first + j];
+      const auto ahead = decoded ? decoded->find(brick_key(lv.level, i)) : DecodedBricks::const_iterator{};
+      if (decoded && ahead != decoded->end()) {
+        bricks[j] = &ahead->second;
+        return;
+      }
+      if (decoded) ++synchronous_reads_;  // a stream's pump should never get here
+      read[j] = decode_brick(reader_, lv.level, i);
+      bricks[j] = &read[j];
+    });
+    std::vector<BrickTexels> texels;
+    for (size_t j = 0; j < n; ++j) {
+      if (bricks[j]->error.empty()) {
+        texels.push_back({list[first + j], &bricks[j]->texels});
+      } else {
+        result.failed.push_back(list[first + j]);
+        if (result.first_error.empty()) result.first_error = bricks[j]->error;
+      }
+    }
+    result.bytes += images.write(texels);
+  }
+  return result;
+}
+
+ResidencyStats SparseVolume::update(size_t k, const std::vector<uint8_t>& resident, const DecodedBricks* decoded) {
+  ResidencyStats stats = update_level(k, resident, decoded);
+  derive_ranges();
+  return stats;
+}
+
+ResidencyStats SparseVolume::update_level(size_t k, const std::vector<uint8_t>& resident, const DecodedBricks* decoded) {
+  if (k >= levels_.size()) throw Error("internal error: no such resident level");
+  LevelResidency& lv = levels_[k];
+  if (resident.size() != lv.bricks.brick_count()) throw Error("internal error: residency mask has the wrong size");
+  ResidencyStats stats;
+  const ResidencyChange change = residency_change(lv.resident, resident);
+  const auto t0 = Clock::now();
+  ResidentLevel& images = renderer_.level(k);
+  images.unbind(change.unbind);
+  images.bind(change.bind);
+  const auto t1 = Clock::now();
+  lv.resident = resident;
+  const Written written = write_bricks(k, change.bind, decoded);
+  // Bricks that could not be read (corrupt, truncated): unbound again and treated as missing, so
+  // their blocks are skipped and the frame renders without them.
+  for (uint32_t i : written.failed) lv.resident[i] = 0;
+  images.unbind(written.failed);
+  stats.bricks_bound = change.bind.size() - written.failed.size();
+  stats.bricks_unbound = change.unbind.size();
+  stats.bricks_failed = written.failed.size();
+  if (k > 0) stats.coarse_bricks_failed = written.failed.size();
+  stats.bytes_uploaded = written.bytes;
+  stats.first_error = written.first_error;
+  stats.direct = images.direct_upload();
+  stats.bind_ms = ms_between(t0, t1);
+  stats.upload_ms = ms_between(t1, Clock::now());
+  return stats;
+}
+
+void SparseVolume::derive_ranges() {
+  const BlockGrid& grid = renderer_.grid();
+  std::vector<uint32_t> ranges;
+  if (multires()) {
+    // Coarse texel per fine texel of the stand-in: 2^-(levels between them).
+    const double scale = 1.0 / double(1u << (levels_[1].level - levels_[0].level));
+    multires_block_ranges(levels_[0], levels_[1], grid, scale, ranges, lod_, SampleApron{apron_},
+                          prefix_.empty() ? nullptr : &prefix_);
+  } else {
+    ranges = sparse_block_ranges(levels_[0], grid, apron_);
+  }
+  count_uncovered(ranges);
+  renderer_.set_block_ranges(std::move(ranges), lod_);
+}
+
+void SparseVolume::count_uncovered(const std::vector<uint32_t>& ranges) {
+  uncovered_blocks_ = 0;
+  if (prefix_.empty()) return;
+  const LevelResidency& fine = levels_[0];
+  const BlockGrid& grid = renderer_.grid();
+  // Summaries merged at the renderer's block size (what plan_stream gives) are used as they are.
+  std::vector<uint32_t> merged;
+  const std::vector<uint32_t>& summary = fine.summary_grid.block == grid.block
+                                             ? fine.summary_ranges
+                                             : (merged = merge_block_ranges(fine.summary_ranges, fine.summary_grid, grid));
+  for (size_t i = 0; i < summary.size(); ++i)
+    uncovered_blocks_ += range_occupied(summary[i], prefix_) && ranges[i] == kBlockNotResident;
+}
+
+std::vector<uint8_t> SparseVolume::read_resident_brick(size_t k, uint32_t brick) const {
+  const LevelResidency& lv = levels_.at(k);
+  if (brick >= lv.resident.size() || !lv.resident[brick]) throw Error("internal error: brick is not resident");
+  return renderer_.levels()[k]->read_brick(brick);
+}
+
+uint64_t SparseVolume::resident_bytes() const {
+  uint64_t bytes = 0;
+  for (const auto& level : renderer_.levels()) bytes += level->resident_bytes();
+  return bytes;
+}
+
+uint64_t SparseVolume::pool_bytes() const {
+  uint64_t bytes = 0;
+  for (const auto& level : renderer_.levels()) bytes += level->pool_bytes();
+  return bytes;
+}
+
+}  // namespace sparsecast
