@@ -133,7 +133,15 @@ RayCastPass::RayCastPass(gpu::Context& context) : context_(context) {
   info.magFilter = info.minFilter = VK_FILTER_NEAREST;  // the occupancy pass's texelFetch (SkipMaps)
   info.addressModeU = info.addressModeV = info.addressModeW = VK_SAMPLER_ADDRESS_MODE_CLAMP_TO_EDGE;
   gpu::check_vk(vkCreateSampler(context_.device(), &info, nullptr, &sampler_), "vkCreateSampler");
-  info.magFilter = info.minFilter = VK_FILTER_LINEAR;  // the linear filter (Filter::Linear)
+  // The linear filter (Filter::Linear). Every read is textureLod(..., 0.0) with maxLod 0, so
+  // lambda = 0: magnification, and magFilter alone filters on every conformant device. minFilter
+  // is NEAREST because on lavapipe min == mag lets a dense R8 image take llvmpipe's 8-bit
+  // fixed-point path (lp_bld_sample_soa.c, use_aos: with explicit LODs it requires min == mag),
+  // while sparse images always take the float path (use_aos is off for sparse resources); with
+  // min != mag both take the float path, so a brick file's sparse images and the raw volume's dense
+  // image give the same bits (issue 26, one picture per volume), and dense frames are ~5 % faster.
+  info.magFilter = VK_FILTER_LINEAR;
+  info.minFilter = VK_FILTER_NEAREST;
   gpu::check_vk(vkCreateSampler(context_.device(), &info, nullptr, &linear_sampler_), "vkCreateSampler");
   lut_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_2D, VK_FORMAT_R32G32B32A32_SFLOAT,
                                       VkExtent3D{shader::kLutSize, 1, 1},

@@ -1,0 +1,52 @@
+// One picture per volume (issue 26, item 7): at full residency the default render of a brick
+// file equals, bit for bit, the default render of the raw volume it was converted from, and
+// --stats names the filter and skipping mode the frames ran. On lavapipe a dense R8 image was
+// filtered with 8-bit fixed-point weights and the sparse images in float (see the linear
+// sampler in render/ray_cast_pass.cpp), so the two pictures differed (d667d7e: 1,411 and 794 of
+// the 25,600 pixels of these two views differ, both runs reporting filter linear).
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "cli_runner.hpp"
+#include "test_helpers.hpp"
+
+namespace {
+
+using sparsecast::test_support::CommandResult;
+using sparsecast::test_support::run_sparsecast;
+using sparsecast::test_support::slurp;
+
+TEST(OnePicture, ABrickFileAtFullResidencyDrawsTheRawVolumesPictureBitForBit) {
+  sparsecast::test_support::TempDir dir;
+  auto run = [&](const std::string& args) { return run_sparsecast(args, dir.path()); };
+  const std::string raw =
+      std::string(SPARSECAST_SHARED_DATA) + "/niivue_chris_t1_mri/niivue_chris_t1_mri_188x256x190_uint8.raw";
+  ASSERT_TRUE(std::filesystem::exists(raw)) << raw;
+  const std::string scv = dir.file("mri.scv");
+  ASSERT_EQ(run("convert " + raw + " -o " + scv).exit_code, 0);
+  for (const std::string view : {"--view +z", "--eye 300,-200,400"}) {
+    const std::string common = " --tf ramp:40:150 --size 160x160 " + view;
+    const CommandResult a = run("render " + raw + common + " -o " + dir.file("raw.png") + " --stats " + dir.file("raw.json"));
+    ASSERT_EQ(a.exit_code, 0) << a.err;
+    const CommandResult b = run("render " + scv + common + " -o " + dir.file("scv.png") + " --stats " + dir.file("scv.json"));
+    ASSERT_EQ(b.exit_code, 0) << b.err;
+    const auto ja = nlohmann::json::parse(slurp(dir.file("raw.json")));
+    const auto jb = nlohmann::json::parse(slurp(dir.file("scv.json")));
+    ASSERT_EQ(ja["residency"], "dense");
+    ASSERT_EQ(jb["residency"], "sparse") << "the brick file must stream (a device with sparse residency)";
+    ASSERT_EQ(jb["bricks_missing"], 0) << "full residency: every needed brick resident";
+    ASSERT_EQ(jb["blocks_drawn_coarser"], 0) << "no block drawn from a stand-in";
+    // The filter that ran is named, and it is the same rule for both volumes.
+    EXPECT_EQ(ja["filter"], jb["filter"]);
+    EXPECT_TRUE(ja["filter"] == "linear" || ja["filter"] == "exact") << ja["filter"];
+    EXPECT_TRUE(jb["ess"].is_string());
+    EXPECT_EQ(slurp(dir.file("raw.png")), slurp(dir.file("scv.png")))
+        << view << ": the raw volume's default picture and its brick file's differ (filter " << ja["filter"] << ", ess "
+        << ja["ess"] << " and " << jb["ess"] << ")";
+  }
+}
+
+}  // namespace
