@@ -132,6 +132,34 @@ void SceneRenderer::set_table(const std::vector<float>& lut) {
 
 bool SceneRenderer::pump(double slice_ms) { return stream && stream->pump(slice_ms).changed; }
 
+// A pump also re-derives the level's block ranges and a map rebuild follows: costs that do not
+// shrink with the batch (a quarter of a second on the pig heart). So bricks are bound as they are
+// decoded with the maps deferred, and the maps are rebuilt and the bricks bound so far drawn once
+// a second; meanwhile frames re-present the last image, leaving the cores to the decoding. While
+// moving nothing is bound (the worker keeps decoding ahead, up to its backlog): a pump would cost
+// frames their rate; except that a new table's stand-in is bound so that a point being dragged
+// shows.
+bool SceneRenderer::pump_interactive(bool moving, bool complete) {
+  if (!stream) return false;
+  const auto since = [](std::chrono::steady_clock::time_point t) {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+  };
+  if (moving) {
+    if (!stream->table_pending() || since(last_maps_) < 0.3) return false;
+    last_maps_ = std::chrono::steady_clock::now();
+    return stream->pump(1e9, 512, false).changed;
+  }
+  if (!complete) stream->wait_ready(1024, 30.0);
+  const StreamStep st = stream->pump(1e9, ~0ull, true);
+  bound_since_draw_ += st.bricks_bound + st.stand_in_bound + st.bricks_unbound + st.stand_in_unbound;
+  if (!st.changed && bound_since_draw_ == 0) return false;
+  if (since(last_maps_) < 1.0 && !stream->progress().complete()) return false;  // once a second at most
+  stream->rebuild_maps();
+  last_maps_ = std::chrono::steady_clock::now();
+  bound_since_draw_ = 0;
+  return true;
+}
+
 StreamProgress SceneRenderer::progress() const {
   return stream ? stream->progress() : StreamProgress{};  // dense: everything resident, nothing pending
 }

@@ -1,6 +1,7 @@
 #pragma once
 // The scene layer's renderer: the device, the ray caster with the scene's volume and maps, and
 // for brick files the streaming engine, with the device's choices made by resolve_choices.
+#include <chrono>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -30,6 +31,11 @@ struct SceneRenderer {
   void set_table(const std::vector<float>& lut);
   // bricks the engine decoded bound within `slice_ms` (dense: nothing to do, false);
   bool pump(double slice_ms);
+  // the same as an interactive view pages (dense: false): while `moving` only a pending table's
+  // stand-in is bound (at most 512 bricks every 0.3 s), otherwise whatever is decoded with the
+  // maps deferred, rebuilt and drawn at most once a second (or when the last brick arrives);
+  // true when the next frame shows something new. `complete`: the last frame was complete;
+  bool pump_interactive(bool moving, bool complete);
   // what is resident and pending (dense: complete, nothing pending);
   StreamProgress progress() const;
   bool table_pending() const;
@@ -61,6 +67,8 @@ struct SceneRenderer {
 
  private:
   Vec3 spacing_;  // the scene's (world units per voxel)
+  std::chrono::steady_clock::time_point last_maps_ = std::chrono::steady_clock::now();  // pump_interactive
+  uint64_t bound_since_draw_ = 0;  // bricks bound or unbound since the maps were rebuilt
 };
 
 // The one rule for bricks that could not be read (a CRC, a codec, an I/O error), in render and

@@ -215,35 +215,6 @@ void Viewer::draw_volume(unsigned scale) {
   }
 }
 
-// Bricks the worker decoded go to the device between frames. A pump also re-derives the level's
-// block ranges and a map rebuild follows: costs that do not shrink with the batch (a quarter of a
-// second on the pig heart). So the viewer binds whatever is decoded each frame with the maps
-// deferred, and rebuilds the maps and draws the bricks bound so far once a second (or when the
-// last brick arrives); meanwhile the frames re-present the last image, leaving the cores to the
-// decoding. While moving nothing is bound (the worker keeps decoding ahead, up to its backlog):
-// a pump would cost frames their rate; except that a new table's stand-in is bound (at most
-// 512 bricks every 0.3 s) so that a point being dragged shows. The first frame draws the stand-in
-// before any pump.
-bool Viewer::pump(bool move) {
-  VolumeStream& stream = *gpu_->stream;
-  if (frames_ == 0) return false;
-  if (move) {
-    if (!stream.table_pending() || seconds_since(last_maps_) < 0.3) return false;
-    last_maps_ = Clock::now();
-    return stream.pump(1e9, 512, false).changed;
-  }
-  if (!complete_) stream.wait_ready(1024, 30.0);
-  const StreamStep st = stream.pump(1e9, ~0ull, true);
-  bound_since_draw_ += st.bricks_bound + st.stand_in_bound + st.bricks_unbound + st.stand_in_unbound;
-  const bool changed = st.changed || bound_since_draw_ > 0;
-  if (!changed) return false;
-  if (seconds_since(last_maps_) < 1.0 && !stream.progress().complete()) return false;  // once a second at most
-  stream.rebuild_maps();
-  last_maps_ = Clock::now();
-  bound_since_draw_ = 0;
-  return true;
-}
-
 void Viewer::note_refined() {
   refined_ = true;
   if (counted_) return;
@@ -276,7 +247,8 @@ void Viewer::frame() {
     view_dirty_ = false;
     image_dirty_ = gpu_->streams() || image_dirty_;
   }
-  const bool streamed = gpu_->streams() && pump(move);
+  // The first frame draws the stand-in before any pump (SceneRenderer::pump_interactive).
+  const bool streamed = frames_ > 0 && gpu_->pump_interactive(move, complete_);
   const unsigned scale = move ? std::max(2u, scale_) : 1;
   if (image_dirty_ || streamed || scale != shown_scale_) {
     image_dirty_ = false;

@@ -60,7 +60,6 @@ class Viewer final : public Replay::Handler {
   void restart_stream();
   void frame();
   void apply_panel(const PanelEdits& edits);
-  bool pump(bool moving);
   void draw_volume(unsigned scale);
   void note_refined();
   void log_frame(double interval_ms, bool moving);
@@ -83,7 +82,7 @@ class Viewer final : public Replay::Handler {
   std::vector<float> tf2d_lut_;     // the 2D function's envelope, to return to when it is turned on again
   std::vector<std::string> keys_;   // pressed in the window, not yet handled
   Clock::time_point start_ = Clock::now(), last_change_ = Clock::now() - std::chrono::hours(1);
-  Clock::time_point last_present_ = Clock::now(), last_tf_apply_ = Clock::now(), last_maps_ = Clock::now();
+  Clock::time_point last_present_ = Clock::now(), last_tf_apply_ = Clock::now();
   int drag_button_ = -1;
   double last_x_ = 0, last_y_ = 0;
   bool view_dirty_ = false, image_dirty_ = true, tf_dirty_ = false, refined_ = false, counted_ = false;
@@ -92,7 +91,6 @@ class Viewer final : public Replay::Handler {
   unsigned scale_ = 1, shown_scale_ = 0;
   unsigned apron_ = 1;               // the effects' sample apron the engine planned for
   uint64_t frames_ = 0;
-  uint64_t bound_since_draw_ = 0;    // bricks bound or unbound since the maps were rebuilt
   int shots_ = 0;
   bool replay_minimised_ = false;    // between a replayed minimise and restore
   int max_side_ = kMaxWindowSide;    // a window side: the cap and the device's maxImageDimension2D
