@@ -519,14 +519,14 @@ TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
   // not for a table that makes (nearly) every cell visible.
   s.cells = CellSkipping::Auto;
   EXPECT_EQ(renderer.count(sc.rays, s).volume_samples, cells.volume_samples);
-  EXPECT_TRUE(renderer.cell_skipping_used(s));
+  EXPECT_TRUE(renderer.last_variant().cells);
   EXPECT_LE(renderer.cells().visible_fraction(), 0.75);
   renderer.set_lut(build_lut(TransferFunction::ramp(lo - 1.0, hi), mapping, shader::kLutSize));
   s.cells = CellSkipping::Off;
   const FrameCounters opaque = renderer.count(sc.rays, s);
   s.cells = CellSkipping::Auto;
   EXPECT_EQ(renderer.count(sc.rays, s).volume_samples, opaque.volume_samples);
-  EXPECT_FALSE(renderer.cell_skipping_used(s));
+  EXPECT_FALSE(renderer.last_variant().cells);
   EXPECT_GT(renderer.cells().visible_fraction(), 0.75);
   // Other block sizes and float volumes have none, also right after a volume that had one (its
   // map must not survive), and the setting is then ignored: the same image as without it.
@@ -537,7 +537,7 @@ TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
   const ImageRGBA b8 = renderer.render(sc.rays, s);
   s.cells = CellSkipping::On;
   const ImageRGBA b8_cells = renderer.render(sc.rays, s);
-  EXPECT_FALSE(renderer.cell_skipping_used(s));
+  EXPECT_FALSE(renderer.last_variant().cells);
   EXPECT_EQ(std::memcmp(b8.pixels.data(), b8_cells.pixels.data(), b8.pixels.size() * sizeof(float)), 0);
   DenseVolume f = synth(SynthShape::Shells, {20, 20, 20}, VoxelType::Float32, 0.1, 5);
   const auto [flo, fhi] = value_range(f);
@@ -548,7 +548,7 @@ TEST_F(Ess, CellSkippingStepsOverTransparentCellsOfOccupiedBlocks) {
   renderer.upload_volume(sc.volume, mapping, 4);
   s.cells = CellSkipping::Auto;
   EXPECT_EQ(renderer.count(sc.rays, s).volume_samples, cells.volume_samples);
-  EXPECT_TRUE(renderer.cell_skipping_used(s));
+  EXPECT_TRUE(renderer.last_variant().cells);
 }
 
 // The octants a view's rays may take (the shader's rule: the direction's signs): one for an

@@ -6,15 +6,19 @@
 # interval), and the seconds from the camera stopping to the refined frame. Frame logs stay in
 # out/bench/view/.
 #   tools/bench_view.sh [ROUNDS]      (needs tools/setup.sh; the heart: tools/bench_pigheart.sh first)
+# SPARSECAST_EXE=PATH runs another build (an A/B against an older binary); TAG=name prefixes the
+# run names.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROUNDS=${1:-3}
 OUT=out/bench/view
 mkdir -p "$OUT"
-[ -x build/sparsecast ] || bash tools/build.sh
+EXE=${SPARSECAST_EXE:-./build/sparsecast}
+TAG=${TAG:-}
+[ -x "$EXE" ] || bash tools/build.sh
 BEETLE_RAW=../shared/data/osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw
 BEETLE=$OUT/beetle.scv
-[ -f "$BEETLE" ] || ./build/sparsecast convert "$BEETLE_RAW" -o "$BEETLE" --pyramid max >&2
+[ -f "$BEETLE" ] || "$EXE" convert "$BEETLE_RAW" -o "$BEETLE" --pyramid max >&2
 HEART=out/bench/pigheart/heart.scv
 DISPLAY_NO=${BENCH_DISPLAY:-71}
 Xvfb :$DISPLAY_NO -screen 0 1280x1024x24 -nolisten tcp >/dev/null 2>&1 &
@@ -33,10 +37,10 @@ JSON
 run() {  # run NAME VOLUME ARGS...
   local name=$1 volume=$2; shift 2
   sed "s|SHOT|$OUT/$name|g" "$OUT/orbit.json" > "$OUT/$name.replay.json"
-  DISPLAY=:$DISPLAY_NO ./build/sparsecast view "$volume" --window 1024x768 --replay "$OUT/$name.replay.json" \
+  DISPLAY=:$DISPLAY_NO "$EXE" view "$volume" --window 1024x768 --replay "$OUT/$name.replay.json" \
     --frames-log "$OUT/$name.jsonl" "$@" > "$OUT/$name.out" 2> "$OUT/$name.err"
   # The refined frame against `render --scene` of the scene the viewer saved: the same bytes?
-  ./build/sparsecast render --scene "$OUT/$name.json" -o "$OUT/$name.again.png" > /dev/null 2>&1
+  "$EXE" render --scene "$OUT/$name.json" -o "$OUT/$name.again.png" > /dev/null 2>&1
   if cmp -s "$OUT/$name.png" "$OUT/$name.again.png"; then SAME="identical"; else SAME="DIFFERENT"; fi
   python3 - "$OUT/$name.jsonl" "$name" "$SAME" <<'PY'
 import json, statistics, sys
@@ -53,7 +57,7 @@ print(f"{sys.argv[2]}: first image {first/1e3:.2f} s after start; orbit {len(orb
 PY
 }
 for r in $(seq "$ROUNDS"); do
-  run beetle_$r "$BEETLE" --tf ramp:172:3614
-  run beetle_shaded_$r "$BEETLE" --tf ramp:172:3614 --shading on
-  if [ -f "$HEART" ]; then run heart_$r "$HEART" --tf ramp:89:255 --budget 4G; fi
+  run ${TAG}beetle_$r "$BEETLE" --tf ramp:172:3614
+  run ${TAG}beetle_shaded_$r "$BEETLE" --tf ramp:172:3614 --shading on
+  if [ -f "$HEART" ]; then run ${TAG}heart_$r "$HEART" --tf ramp:89:255 --budget 4G; fi
 done

@@ -235,7 +235,8 @@ std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const Rend
 FrameCounters VolumeRenderer::count(const ViewRays& rays, const RenderSettings& s) {
   prepare_skipping(rays, s);
   const auto params = params_for(rays, s);
-  return pass_.count(pipeline_key(true, s, volume_images(), multires()), inputs(), params);
+  last_variant_ = pipeline_key(true, s, volume_images(), multires());
+  return pass_.count(last_variant_, inputs(), params);
 }
 
 }  // namespace sparsecast

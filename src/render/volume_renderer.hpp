@@ -92,11 +92,9 @@ class VolumeRenderer {
   // CellMapImage::kMaxVolumeBytes, B = 4 and options().cell_skipping; the map is built before
   // the first frame that asks for it after each table.
   const CellMapImage& cells() const { return *cells_; }
-  // Whether frames with these settings skip cells (for CellSkipping::Auto: after the first such
-  // frame, which builds the map and its verdict).
-  bool cell_skipping_used(const RenderSettings& s) const { return uses_cells(s); }
-  // The variant the last rendered or timed frame ran (its filter, skipping mode, cells): what
-  // --stats reports.
+  // The variant the last frame (rendered, timed or counted) ran: its filter, skipping mode and
+  // whether it skipped cells (for CellSkipping::Auto decided at the first such frame, which builds
+  // the map and its verdict); what --stats reports.
   const PipelineKey& last_variant() const { return last_variant_; }
   // Whether the device filters the images of a volume of this type linearly (Filter::Linear).
   bool filters_linearly(VoxelType type) const;
