@@ -103,7 +103,7 @@ void ResidentLevel::change(const std::vector<uint32_t>& bricks, bool bind) {
 void ResidentLevel::bind(const std::vector<uint32_t>& bricks) { change(bricks, true); }
 void ResidentLevel::unbind(const std::vector<uint32_t>& bricks) { change(bricks, false); }
 
-uint64_t ResidentLevel::write(std::span<const BrickTexels> list) {
+uint64_t ResidentLevel::write(const std::vector<uint32_t>& list, const TexelSource& texels) {
   const size_t texel = voxel_size(type_);
   const size_t brick_bytes = size_t(bricks_.brick[0]) * bricks_.brick[1] * bricks_.brick[2] * texel;
   const size_t per_batch = std::max<size_t>(1, (64u << 20) / brick_bytes);
@@ -115,19 +115,25 @@ uint64_t ResidentLevel::write(std::span<const BrickTexels> list) {
   for (size_t first = 0; first < list.size(); first += per_batch) {
     const size_t n = std::min(per_batch, list.size() - first);
     auto* dst = staging ? static_cast<uint8_t*>(staging->mapped()) : nullptr;
+    std::vector<size_t> sizes(n, 0);  // 0: the brick could not be had
     tbb::parallel_for(size_t(0), n, [&](size_t k) {
-      const BrickTexels& b = list[first + k];
-      if (b.texels->size() > brick_bytes) throw Error("internal error: a brick's texels exceed its page");
+      std::vector<uint8_t> scratch;
+      const std::vector<uint8_t>* voxels = texels(first + k, scratch);
+      if (!voxels) return;
+      if (voxels->size() > brick_bytes || voxels->empty())
+        throw Error("internal error: a brick's texels do not fit its page");
+      sizes[k] = voxels->size();
+      const uint32_t i = list[first + k];
       if (path_.direct) {
-        const VkExtent3D full = extent(b.brick);
-        for (const Placement& p : placements(b.brick))
-          images_[p.image]->write_page(p.page, b.texels->data(), {full.width, full.height, p.slices ? p.slices : full.depth},
+        const VkExtent3D full = extent(i);
+        for (const Placement& p : placements(i))
+          images_[p.image]->write_page(p.page, voxels->data(), {full.width, full.height, p.slices ? p.slices : full.depth},
                                        texel);
       } else {
-        std::memcpy(dst + k * brick_bytes, b.texels->data(), b.texels->size());
+        std::memcpy(dst + k * brick_bytes, voxels->data(), voxels->size());
       }
     });
-    for (size_t k = 0; k < n; ++k) written += list[first + k].texels->size();
+    for (size_t k = 0; k < n; ++k) written += sizes[k];
     if (path_.direct) {
       // Written pages stay in the pool; only our second mapping of them is dropped (see
       // SparseImage::release_host_pages), so RSS counts each resident page once.
@@ -137,7 +143,8 @@ uint64_t ResidentLevel::write(std::span<const BrickTexels> list) {
     }
     std::vector<std::vector<VkBufferImageCopy>> regions(images_.size());
     for (size_t k = 0; k < n; ++k) {
-      const uint32_t i = list[first + k].brick;
+      if (!sizes[k]) continue;
+      const uint32_t i = list[first + k];
       const VkExtent3D full = extent(i);
       for (const Placement& p : placements(i)) {
         VkBufferImageCopy r{};

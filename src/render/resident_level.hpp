@@ -7,6 +7,7 @@
 // by prepare_image_texels; which bricks, and reading them from a file, is the streaming room's
 // (stream/sparse_volume.hpp). render/ includes nothing from io/.
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <span>
 #include <vector>
@@ -34,11 +35,10 @@ struct UploadPath {
   static UploadPath probe(gpu::Context& context, VoxelType type, bool allow_direct);
 };
 
-// A brick's texels, handed to write().
-struct BrickTexels {
-  uint32_t brick = 0;
-  const std::vector<uint8_t>* texels = nullptr;
-};
+// Gives the texels of the k-th brick of a write() list: a pointer to them (decoded ahead, or read
+// into `scratch` by the call), or null when the brick cannot be had (its pages are left unwritten;
+// the caller unbinds it). Called from several threads at once, each k once.
+using TexelSource = std::function<const std::vector<uint8_t>*(size_t k, std::vector<uint8_t>& scratch)>;
 
 class ResidentLevel {
  public:
@@ -53,9 +53,10 @@ class ResidentLevel {
   // Binds (unbinds) the pages of these bricks in every image that holds a part of them.
   void bind(const std::vector<uint32_t>& bricks);
   void unbind(const std::vector<uint32_t>& bricks);
-  // Writes bound bricks' texels, ~64 MiB at a time (in parallel through the mapping, or through
-  // one staging buffer); returns the bytes written.
-  uint64_t write(std::span<const BrickTexels> bricks);
+  // Writes bound bricks' texels, ~64 MiB at a time: each brick's texels are fetched and written
+  // by one parallel task (through the mapping, or into one staging buffer), so they are written
+  // while still in cache. Returns the bytes written.
+  uint64_t write(const std::vector<uint32_t>& bricks, const TexelSource& texels);
   // Reads a resident brick back from its page: what the shader samples.
   std::vector<uint8_t> read_brick(uint32_t brick) const;
 

@@ -2,8 +2,6 @@
 // images, moved here from the render room so that render/ binds and writes what it is handed.
 #include "stream/sparse_volume.hpp"
 
-#include <tbb/parallel_for.h>
-
 #include <algorithm>
 #include <chrono>
 
@@ -110,38 +108,30 @@ ResidencyStats SparseVolume::upload(uint32_t level, const ValueMapping& mapping,
 SparseVolume::Written SparseVolume::write_bricks(size_t k, const std::vector<uint32_t>& list,
                                                  const DecodedBricks* decoded) {
   Written result;
-  ResidentLevel& images = renderer_.level(k);
-  const LevelResidency& lv = levels_[k];
-  const BrickGrid& g = lv.bricks;
-  const size_t brick_bytes = size_t(g.brick[0]) * g.brick[1] * g.brick[2] * voxel_size(reader_.header().type);
-  const size_t per_batch = std::max<size_t>(1, (64u << 20) / brick_bytes);
-  for (size_t first = 0; first < list.size(); first += per_batch) {
-    const size_t n = std::min(per_batch, list.size() - first);
-    std::vector<DecodedBrick> read(n);
-    std::vector<const DecodedBrick*> bricks(n);
-    // Read and decompressed in parallel (TBB) where the worker did not decode them ahead.
-    tbb::parallel_for(size_t(0), n, [&](size_t j) {
-      const uint32_t i = list[first + j];
-      const auto ahead = decoded ? decoded->find(brick_key(lv.level, i)) : DecodedBricks::const_iterator{};
-      if (decoded && ahead != decoded->end()) {
-        bricks[j] = &ahead->second;
-        return;
+  const uint32_t level = levels_[k].level;
+  std::vector<std::string> errors(list.size());
+  // Each brick is read and decompressed (where the worker did not decode it ahead) by the same
+  // parallel task that writes it, while its texels are in cache.
+  result.bytes = renderer_.level(k).write(list, [&](size_t j, std::vector<uint8_t>& scratch) -> const std::vector<uint8_t>* {
+    const uint32_t i = list[j];
+    if (decoded) {
+      const auto ahead = decoded->find(brick_key(level, i));
+      if (ahead != decoded->end()) {
+        if (!ahead->second.error.empty()) return errors[j] = ahead->second.error, nullptr;
+        return &ahead->second.texels;
       }
-      if (decoded) ++synchronous_reads_;  // a stream's pump should never get here
-      read[j] = decode_brick(reader_, lv.level, i);
-      bricks[j] = &read[j];
-    });
-    std::vector<BrickTexels> texels;
-    for (size_t j = 0; j < n; ++j) {
-      if (bricks[j]->error.empty()) {
-        texels.push_back({list[first + j], &bricks[j]->texels});
-      } else {
-        result.failed.push_back(list[first + j]);
-        if (result.first_error.empty()) result.first_error = bricks[j]->error;
-      }
+      ++synchronous_reads_;  // a stream's pump should never get here
     }
-    result.bytes += images.write(texels);
-  }
+    DecodedBrick b = decode_brick(reader_, level, i);
+    if (!b.error.empty()) return errors[j] = std::move(b.error), nullptr;
+    scratch = std::move(b.texels);
+    return &scratch;
+  });
+  for (size_t j = 0; j < list.size(); ++j)
+    if (!errors[j].empty()) {
+      result.failed.push_back(list[j]);
+      if (result.first_error.empty()) result.first_error = errors[j];
+    }
   return result;
 }
 
