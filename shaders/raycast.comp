@@ -21,6 +21,7 @@ layout(constant_id = kSpecAnisotropic) const bool kAnisotropic = false;
 layout(constant_id = kSpecCellMap) const bool kCellMap = false;
 layout(constant_id = kSpecCellMargin) const float kCellMargin = 0.0;
 layout(constant_id = kSpecColumnRuns) const bool kColumnRuns = false;
+layout(constant_id = kSpecBlend) const uint kBlend = kBlendComposite;
 #ifndef SPARSECAST_NO_EFFECTS
 layout(constant_id = kSpecShading) const bool kShading = false;
 layout(constant_id = kSpecGradientOpacity) const bool kGradientOpacity = false;
@@ -177,8 +178,23 @@ void main() {
       }
 #endif
       // Exactly transparent samples contribute exactly nothing; the branch makes that a fact of
-      // the code rather than of pow() rounding, which empty-space skipping relies on.
-      if (rgba.a > 0.0) {
+      // the code rather than of pow() rounding, which empty-space skipping relies on (in every
+      // blend mode: BlendMode in core/render_settings.hpp; the oracle's trace() is the twin).
+      if (kBlend == kBlendMip) {
+        if (rgba.a > accumulated.a) {  // strictly larger: the first of equal maxima stays
+          accumulated = vec4(rgba.rgb * rgba.a, rgba.a);
+          if (kEarlyRayTermination && rgba.a >= 1.0) break;  // no later sample is larger
+        }
+      } else if (kBlend == kBlendAverage) {
+        if (rgba.a > 0.0) accumulated += vec4(rgba.rgb * rgba.a, rgba.a);
+      } else if (kBlend == kBlendAdditive) {
+        if (rgba.a > 0.0) {
+          accumulated += vec4(rgba.rgb * rgba.a, rgba.a) * seg.stepLength;
+          // The sums only grow and are clamped to 1 at the end: once all four reach 1 the
+          // result is fixed.
+          if (kEarlyRayTermination && all(greaterThanEqual(accumulated, vec4(1.0)))) break;
+        }
+      } else if (rgba.a > 0.0) {
         const float alpha = correctOpacity(rgba.a, seg.stepLength);
         precise float weight = (1.0 - accumulated.a) * alpha;
         accumulated.rgb += weight * rgba.rgb;
@@ -188,6 +204,9 @@ void main() {
       ++i;
     }
   }
+  // Average: over the n samples of Eqn 2 (seg.sampleCount, taken or skipped alike); no ray, black.
+  if (kBlend == kBlendAverage && hit && seg.sampleCount > 0u) accumulated = accumulated / float(seg.sampleCount);
+  if (kBlend == kBlendAdditive) accumulated = min(accumulated, vec4(1.0));
   imageStore(outputImage, ivec2(pixel), accumulated);
   if (kCountSamples) {
     addCounter(kCounterVolumeSamplesLow, samplesTaken);

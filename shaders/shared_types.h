@@ -82,8 +82,14 @@ SC_CONST kSpecAnisotropic = 10;        // bool: skipping reads the octant map (k
 SC_CONST kSpecCellMap = 11;            // bool: samples in transparent cells are stepped over (kBindingCellMap)
 SC_CONST kSpecCellMargin = 12;         // float: the linear filter's cell margin, device part (raycast_common.glsl cellVisible)
 SC_CONST kSpecColumnRuns = 13;         // bool: anisotropic skips also read the column map (column_runs_pay in skip_maps.hpp)
+SC_CONST kSpecBlend = 14;              // uint: kBlendComposite .. kBlendAdditive (core BlendMode)
 SC_CONST kFilterExact = 0;
 SC_CONST kFilterLinear = 1;
+// How samples along a ray combine (core/render_settings.hpp BlendMode, the same order).
+SC_CONST kBlendComposite = 0;
+SC_CONST kBlendMip = 1;
+SC_CONST kBlendAverage = 2;
+SC_CONST kBlendAdditive = 3;
 
 // Skip maps hold, per block of B^3 voxels, a Chebyshev distance D in blocks to the nearest
 // occupied block (0 = occupied). The occupancy map stores 0 (occupied) or 1 (empty): it is the

@@ -22,14 +22,14 @@ target_link_libraries(layout_tests PRIVATE sparsecast_render GTest::gtest_main)
 gtest_discover_tests(layout_tests PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
 
 # GPU tests on the Vulkan device (lavapipe in CI), with the validation layer on.
-add_executable(gpu_tests test_gpu_oracle.cpp test_ess.cpp test_sparse.cpp test_stability.cpp test_stream.cpp test_golden.cpp)
+add_executable(gpu_tests test_gpu_oracle.cpp test_ess.cpp test_sparse.cpp test_stability.cpp test_stream.cpp test_golden.cpp test_blend.cpp)
 target_link_libraries(gpu_tests PRIVATE sparsecast_stream sparsecast_convert sparsecast_reference GTest::gtest_main)
 target_compile_definitions(gpu_tests PRIVATE SPARSECAST_SOURCE_DIR="${CMAKE_SOURCE_DIR}")  # tests/golden
 gtest_discover_tests(gpu_tests PROPERTIES LABELS "gpu" ENVIRONMENT "SPARSECAST_VALIDATION=1"
                      DISCOVERY_TIMEOUT 60)
 
 # End-to-end tests of the sparsecast command.
-add_executable(cli_tests test_cli.cpp test_view_cli.cpp test_coverage_cli.cpp test_stream_cli.cpp test_hostile_cli.cpp test_outputs_cli.cpp test_nifti_cli.cpp test_zarr_cli.cpp test_zarr_export_cli.cpp test_hostile_inputs_cli.cpp test_one_picture_cli.cpp)
+add_executable(cli_tests test_cli.cpp test_view_cli.cpp test_coverage_cli.cpp test_stream_cli.cpp test_hostile_cli.cpp test_outputs_cli.cpp test_nifti_cli.cpp test_zarr_cli.cpp test_zarr_export_cli.cpp test_hostile_inputs_cli.cpp test_one_picture_cli.cpp test_blend_cli.cpp)
 target_compile_definitions(cli_tests PRIVATE SPARSECAST_EXE="$<TARGET_FILE:sparsecast>"
                                              SPARSECAST_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                                              SPARSECAST_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")

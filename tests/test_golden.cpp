@@ -28,6 +28,7 @@ struct GoldenCase {
   EssMode ess;
   bool shading = false, gradient_opacity = false, jitter = false;
   Filter filter = Filter::Exact;
+  BlendMode blend = BlendMode::Composite;
 };
 
 // The 8-bit RGBA bytes a PNG of the image holds (write_png drops alpha: 255 here).
@@ -60,6 +61,7 @@ TEST_P(Golden, TheExactModeReproducesTheCommittedImage) {
   RenderSettings s = settings(64, 64, 1.0);
   s.ess = g.ess;
   s.filter = g.filter;
+  s.blend = g.blend;
   s.effects.shading = g.shading;
   s.effects.gradient_opacity = g.gradient_opacity;
   if (g.gradient_opacity) s.effects.gradient_points = {{0.0, 0.2}, {0.25 * (hi - lo), 1.0}};
@@ -119,5 +121,9 @@ INSTANTIATE_TEST_SUITE_P(
                       GoldenCase{"chebyshev_gradient_opacity", EssMode::Chebyshev, false, true},
                       GoldenCase{"chebyshev_jitter", EssMode::Chebyshev, false, false, true},
                       GoldenCase{"chebyshev_linear", EssMode::Chebyshev, false, false, false, Filter::Linear},
-                      GoldenCase{"chebyshev_shading_linear", EssMode::Chebyshev, true, false, false, Filter::Linear}),
+                      GoldenCase{"chebyshev_shading_linear", EssMode::Chebyshev, true, false, false, Filter::Linear},
+                      GoldenCase{"mip_anisotropic", EssMode::Anisotropic, false, false, false, Filter::Exact, BlendMode::Mip},
+                      GoldenCase{"average_chebyshev", EssMode::Chebyshev, false, false, false, Filter::Exact,
+                                 BlendMode::Average},
+                      GoldenCase{"additive_block", EssMode::Block, false, false, false, Filter::Exact, BlendMode::Additive}),
     [](const ::testing::TestParamInfo<GoldenCase>& info) { return std::string(info.param.name); });

@@ -416,3 +416,30 @@ TEST_F(Sparse, ASecondBrickFileOnTheSameRendererRendersAsAFreshOne) {
   for (EssMode ess : {EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic})
     EXPECT_EQ(render(reused, b, ess).pixels, render(fresh, b, ess).pixels) << int(ess);
 }
+
+// The blend modes (test_blend.cpp) streamed: a brick file's sparse images give the dense bits.
+TEST_F(Sparse, EveryBlendModeDrawsTheDenseVolumesBits) {
+  TempDir dir;
+  const DenseVolume v = synth(SynthShape::Blobs, {150, 70, 45}, VoxelType::UInt8, 0.08);
+  const ScvReader reader(convert(dir, v, "blend"));
+  const auto& h = reader.header();
+  const auto mapping = file_mapping(reader);
+  const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
+  VolumeRenderer dense(shared_context()), sparse(shared_context());
+  dense.upload_volume(v, mapping, 4);
+  dense.set_lut(lut);
+  SparseVolume residency(sparse, reader);
+  residency.upload(0, mapping, 4, needed_for(reader, mapping, lut));
+  sparse.set_lut(lut);
+  for (const BlendMode mode : {BlendMode::Mip, BlendMode::Average, BlendMode::Additive}) {
+    RenderSettings s = settings(96, 64);
+    s.blend = mode;
+    const ViewRays rays = make_view_rays(default_view(v.info.extent()), v.info.spacing, s.width, s.height);
+    s.ess = EssMode::None;
+    const ImageRGBA want = dense.render(rays, s);
+    for (const EssMode ess : {EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic}) {
+      s.ess = ess;
+      EXPECT_EQ(want.pixels, sparse.render(rays, s).pixels) << blend_mode_name(mode) << " streamed with " << ess_mode_name(ess);
+    }
+  }
+}

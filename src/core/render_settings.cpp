@@ -36,6 +36,26 @@ Filter parse_filter(const std::string& text) {
 
 const char* filter_name(Filter filter) { return filter == Filter::Linear ? "linear" : "exact"; }
 
+BlendMode parse_blend_mode(const std::string& text, const std::string& option) {
+  if (text == "composite") return BlendMode::Composite;
+  if (text == "mip") return BlendMode::Mip;
+  if (text == "average") return BlendMode::Average;
+  if (text == "additive") return BlendMode::Additive;
+  if (text == "minip" || text.rfind("iso", 0) == 0)
+    throw Error(option + " " + text + " is not available yet (issue 28): use composite, mip, average or additive");
+  throw Error(option + " must be composite, mip, average or additive (got '" + text + "')");
+}
+
+const char* blend_mode_name(BlendMode mode) {
+  switch (mode) {
+    case BlendMode::Composite: return "composite";
+    case BlendMode::Mip: return "mip";
+    case BlendMode::Average: return "average";
+    case BlendMode::Additive: return "additive";
+  }
+  return "?";
+}
+
 void validate(const RenderSettings& s) {
   if (s.width == 0 || s.height == 0) throw Error("image size must be at least 1x1");
   if (s.width > 16384 || s.height > 16384) throw Error("image size is limited to 16384x16384");
@@ -44,6 +64,9 @@ void validate(const RenderSettings& s) {
   if (!std::isfinite(s.ert_threshold) || !(s.ert_threshold > 0.0) || s.ert_threshold > 1.0)
     throw Error("ERT threshold must be in (0, 1]");
   validate(s.effects);
+  if (s.blend != BlendMode::Composite && (s.effects.shading || s.effects.gradient_opacity || s.effects.transfer_2d))
+    throw Error(std::string("--blend ") + blend_mode_name(s.blend) +
+                ": shading, gradient opacity and 2D transfer functions apply to --blend composite only");
 }
 
 }  // namespace sparsecast

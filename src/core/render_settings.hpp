@@ -24,6 +24,19 @@ const char* ess_mode_name(EssMode mode);
 // value lies between the footprint's texels). The command line's default is linear where the
 // device filters the volume's format (sparsecast sweep's "filter" rows measure the error).
 enum class Filter { Exact, Linear };
+// How the samples along a ray combine (issue 28), each sample first mapped through the table to
+// (rgb, a). Composite: emission-absorption, front to back (Eqn 1's compositing). Mip: the sample
+// of largest opacity a (the first of equals), drawn as (rgb a, a): with a windowed ramp, the
+// maximum intensity projection of the windowed values. Average: the mean of (rgb a, a) over the
+// ray's n samples (Eqn 2's n, through the volume). Additive: emission only, (rgb a, a) times the
+// step length (in Eqn 3's units) summed along the ray and clamped to 1. A sample of opacity 0
+// changes none of them (Mip keeps a strictly larger opacity; the sums add exactly 0), so every
+// skipping mode stays exact; early ray termination stops Mip at a = 1 and Additive once all four
+// sums reach 1, where no later sample can change the result. The shader's kSpecBlend.
+enum class BlendMode { Composite, Mip, Average, Additive };
+// "composite", "mip", "average", "additive"; throws Error naming `option` (--blend, or the scene key).
+BlendMode parse_blend_mode(const std::string& text, const std::string& option = "--blend");
+const char* blend_mode_name(BlendMode mode);
 enum class CellSkipping { Off, Auto, On };
 Filter parse_filter(const std::string& text);  // "exact", "linear"; throws Error
 const char* filter_name(Filter filter);
@@ -41,7 +54,8 @@ struct RenderSettings {
   // cell_skipping_available); elsewhere it is ignored. Auto: where the table leaves at least
   // a quarter of the cells of the blocks with visible cells transparent (CellMapImage::pays).
   CellSkipping cells = CellSkipping::Off;
-  Effects effects;  // none by default
+  BlendMode blend = BlendMode::Composite;
+  Effects effects;  // none by default (shading, gradient opacity and 2D tables: composite only)
 };
 
 // Checks ranges and finiteness (effects included); throws Error with a one-line reason.

@@ -211,7 +211,24 @@ class Oracle {
         if (e.gradient_opacity) rgba[3] *= gradient_factor(length(g));
         if (e.shading) shade(rgba, g, towards_eye);
       }
-      if (rgba[3] > 0.0) {
+      // The blend modes (BlendMode, shaders/raycast.comp): a sample of opacity 0 changes none.
+      const BlendMode blend = settings_.blend;
+      if (blend == BlendMode::Mip) {
+        if (rgba[3] > out[3]) {
+          for (int c = 0; c < 3; ++c) out[c] = rgba[c] * rgba[3];
+          out[3] = rgba[3];
+          if (settings_.early_ray_termination && rgba[3] >= 1.0) break;
+        }
+      } else if (blend == BlendMode::Average || blend == BlendMode::Additive) {
+        if (rgba[3] > 0.0) {
+          const double w = blend == BlendMode::Additive ? seg.step_length : 1.0;
+          for (int c = 0; c < 3; ++c) out[c] += rgba[c] * rgba[3] * w;
+          out[3] += rgba[3] * w;
+          if (blend == BlendMode::Additive && settings_.early_ray_termination && out[0] >= 1.0 && out[1] >= 1.0 &&
+              out[2] >= 1.0 && out[3] >= 1.0)
+            break;
+        }
+      } else if (rgba[3] > 0.0) {
         const double alpha = 1.0 - std::pow(std::max(1.0 - rgba[3], 1.0e-7), seg.step_length);
         const double weight = (1.0 - out[3]) * alpha;
         for (int c = 0; c < 3; ++c) out[c] += weight * rgba[c];
@@ -219,6 +236,10 @@ class Oracle {
         if (settings_.early_ray_termination && out[3] >= settings_.ert_threshold) break;
       }
     }
+    if (settings_.blend == BlendMode::Average && seg.count > 0)
+      for (int c = 0; c < 4; ++c) out[c] /= double(seg.count);
+    if (settings_.blend == BlendMode::Additive)
+      for (int c = 0; c < 4; ++c) out[c] = std::min(out[c], 1.0);
   }
 
  private:

@@ -61,6 +61,10 @@ static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingCellMap == 25 && shader::kBindingColumnMap == 26 &&
               std::size(kRaycastBindings) == shader::kBindingColumnMap + 1);
 
+static_assert(uint32_t(BlendMode::Composite) == shader::kBlendComposite && uint32_t(BlendMode::Mip) == shader::kBlendMip &&
+              uint32_t(BlendMode::Average) == shader::kBlendAverage &&
+              uint32_t(BlendMode::Additive) == shader::kBlendAdditive);
+
 shader::vec4 v4(Vec3 v, double w = 0.0) { return {float(v.x), float(v.y), float(v.z), float(w)}; }
 shader::vec3 v3(Vec3 v) { return {float(v.x), float(v.y), float(v.z)}; }
 
@@ -230,7 +234,8 @@ std::unique_ptr<gpu::ComputePipeline> RayCastPass::make_pipeline(const PipelineK
       {shader::kSpecAnisotropic, key.ess == EssMode::Anisotropic ? 1u : 0u},
       {shader::kSpecCellMap, key.cells ? 1u : 0u},
       {shader::kSpecCellMargin, std::bit_cast<uint32_t>(cell_margin_)},
-      {shader::kSpecColumnRuns, key.column_runs ? 1u : 0u}};
+      {shader::kSpecColumnRuns, key.column_runs ? 1u : 0u},
+      {shader::kSpecBlend, uint32_t(key.blend)}};  // BlendMode's order is kBlendComposite's (static_assert below)
   // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
   const std::span<const uint32_t> spirv = key.without_effect_code ? words(raycast_noeffects_spv) : words(raycast_spv);
   return std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,

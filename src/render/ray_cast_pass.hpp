@@ -58,6 +58,7 @@ struct PipelineKey {
   bool multires = false;
   Filter filter = Filter::Exact;
   bool cells = false, column_runs = false;
+  BlendMode blend = BlendMode::Composite;
   auto operator<=>(const PipelineKey&) const = default;
 };
 

@@ -48,6 +48,7 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   settings.sampling = d.quality.sampling.value_or(1.0);
   settings.ert_threshold = d.quality.ert_threshold.value_or(0.99);
   settings.early_ray_termination = d.quality.ert.value_or(true);
+  settings.blend = d.blend.value_or(BlendMode::Composite);
   scene.ess = d.quality.ess.value_or(AutoOr<EssMode>{});
   scene.filter = d.quality.filter.value_or(AutoOr<Filter>{});
   scene.cells = d.quality.cells.value_or(CellSkipping::Auto);
@@ -155,6 +156,7 @@ SceneDesc describe(const Scene& scene, const RenderSettings& s) {
   d.quality.cells = scene.cells;
   d.quality.ert = s.early_ray_termination;
   d.quality.ert_threshold = s.ert_threshold;
+  d.blend = s.blend;
   if (scene.budget_bytes) d.residency.budget_bytes = scene.budget_bytes;
   d.effects = s.effects;
   d.effect_overrides = {};

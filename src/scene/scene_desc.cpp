@@ -49,6 +49,7 @@ SceneDesc merge(const SceneDesc& over, const SceneDesc& under) {
   m.residency = {pick(ro.mode, ru.mode), pick(ro.budget_bytes, ru.budget_bytes),
                  pick(ro.max_image_bytes, ru.max_image_bytes)};
   m.device = pick(over.device, under.device);
+  m.blend = pick(over.blend, under.blend);
   // Effects: the lower layer's effects with its overrides, then this layer's whole object, then
   // this layer's overrides.
   if (over.effects) m.effects = over.effects;

@@ -78,6 +78,7 @@ struct SceneDesc {
   QualityDesc quality;
   ResidencyDesc residency;
   std::optional<gpu::DevicePreference> device;
+  std::optional<BlendMode> blend;  // how samples combine along a ray (default composite)
   std::optional<Effects> effects;  // the scene file's effects object, whole
   EffectOverrides effect_overrides;
   std::string description;  // free text, kept by saved scenes

@@ -208,7 +208,7 @@ json effects_json(const Effects& e) {
 
 SceneDesc scene_desc_from_json(const json& doc, const std::filesystem::path& folder, const std::string& where) {
   SceneDesc d;
-  check_keys(doc, where, {"volume", "transfer_function", "camera", "image", "quality", "residency", "device", "effects",
+  check_keys(doc, where, {"volume", "transfer_function", "camera", "image", "quality", "residency", "device", "blend", "effects",
                           "description"});
   if (doc.contains("description")) d.description = text(doc["description"], "description");
   if (doc.contains("volume")) {
@@ -302,6 +302,7 @@ SceneDesc scene_desc_from_json(const json& doc, const std::filesystem::path& fol
       d.residency.max_image_bytes = byte_size(r["max_image_bytes"], "residency.max_image_bytes");
   }
   if (doc.contains("device")) d.device = gpu::parse_device_preference(text(doc["device"], "device"));
+  if (doc.contains("blend")) d.blend = parse_blend_mode(text(doc["blend"], "blend"), "blend");
   if (doc.contains("effects")) d.effects = parse_effects_json(doc["effects"], "effects");
   validate(d);
   return d;
@@ -351,6 +352,7 @@ json to_json(const SceneDesc& d) {
   if (d.residency.max_image_bytes) residency["max_image_bytes"] = *d.residency.max_image_bytes;
   if (!residency.empty()) doc["residency"] = residency;
   if (d.device) doc["device"] = gpu::device_preference_name(*d.device);
+  if (d.blend) doc["blend"] = blend_mode_name(*d.blend);
   if (d.effects || d.effect_overrides.any()) doc["effects"] = effects_json(effective_effects(d));
   return doc;
 }

@@ -64,6 +64,11 @@ void add_scene_options(CLI::App& cmd, SceneArgs& a, const char* size_default) {
         [&d](const std::string& s) { d.quality.ert = parse_on_off(s, "--ert"); });
   cmd.add_option_function<double>("--ert-threshold", [&d](double v) { d.quality.ert_threshold = v; },
                                   "Opacity at which rays stop (default 0.99)");
+  typed(cmd, "--blend",
+        "How samples combine along a ray: composite (emission-absorption, the default), mip (the sample of "
+        "largest table opacity: with a ramp, the maximum intensity projection), average or additive (emission "
+        "summed); docs/usage.md",
+        [&d](const std::string& s) { d.blend = parse_blend_mode(s); });
   typed(cmd, "--ess",
         "Empty-space skipping: auto|none|block|chebyshev|anisotropic (default auto: anisotropic for a volume in "
         "memory on a CPU device, chebyshev otherwise)",

@@ -1,0 +1,122 @@
+// The blend modes (issue 28; BlendMode in core/render_settings.hpp): every mode matches the CPU
+// oracle (max 1/255 per channel) and gives the same bits under every skipping mode, with cell
+// skipping, with and without early ray termination (dense here; streamed from a brick file in
+// test_sparse.cpp, Sparse.EveryBlendModeDrawsTheDenseVolumesBits).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+
+#include "core/synth.hpp"
+#include "gpu_test_support.hpp"
+#include "reference/reference_raycaster.hpp"
+#include "render/volume_renderer.hpp"
+
+using namespace sparsecast;
+using namespace sparsecast::test_support;
+
+namespace {
+
+class Blend : public GpuTest {};
+
+constexpr BlendMode kModes[] = {BlendMode::Mip, BlendMode::Average, BlendMode::Additive};
+
+int max_diff_8bit_rgb(const ImageRGBA& a, const ImageRGBA& b) {
+  int d = 0;
+  for (size_t i = 0; i < a.pixels.size(); ++i)
+    if ((i & 3) != 3) d = std::max(d, std::abs(int(quantize_channel(a.pixels[i])) - int(quantize_channel(b.pixels[i]))));
+  return d;
+}
+
+bool same_bits(const ImageRGBA& a, const ImageRGBA& b) {
+  return a.pixels.size() == b.pixels.size() &&
+         std::memcmp(a.pixels.data(), b.pixels.data(), a.pixels.size() * sizeof(float)) == 0;
+}
+
+struct Volume {
+  DenseVolume volume;
+  TransferFunction tf;
+  ValueMapping mapping;
+  std::vector<float> lut;
+};
+
+Volume make(SynthShape shape, const Dims& dims, VoxelType type, double occupancy, TransferFunction (*tf)(double, double)) {
+  Volume v;
+  v.volume = synth(shape, dims, type, occupancy);
+  const auto [lo, hi] = value_range(v.volume);
+  v.tf = tf(lo, hi);
+  v.mapping = make_value_mapping(type, lo, hi, shader::kLutSize);
+  v.lut = build_lut(v.tf, v.mapping, shader::kLutSize);
+  return v;
+}
+
+TransferFunction upper_ramp(double lo, double hi) { return TransferFunction::ramp(lo + 0.55 * (hi - lo), hi); }
+
+ViewRays perspective(Vec3 eye, Vec3 at, Vec3 up, double fov, unsigned w, unsigned h) {
+  Camera c;
+  c.eye = eye;
+  c.at = at;
+  c.up = up;
+  c.fov_deg = fov;
+  return make_view_rays(c, {1, 1, 1}, w, h);
+}
+
+}  // namespace
+
+TEST_F(Blend, EveryModeMatchesTheOracle) {
+  const Volume cases[] = {make(SynthShape::Shells, {48, 40, 36}, VoxelType::UInt8, 0.1, upper_ramp),
+                          make(SynthShape::Blobs, {40, 36, 44}, VoxelType::UInt16, 0.12, colourful)};
+  for (const Volume& v : cases) {
+    VolumeRenderer renderer(shared_context());
+    renderer.upload_volume(v.volume, v.mapping);
+    renderer.set_lut(v.lut);
+    const Vec3 extent = v.volume.info.extent();
+    const ViewRays rays = make_view_rays(default_view(extent), v.volume.info.spacing, 56, 48);
+    for (const BlendMode mode : kModes)
+      for (const bool ert : {true, false}) {
+        RenderSettings s = settings(56, 48);
+        s.blend = mode;
+        s.early_ray_termination = ert;
+        const ImageRGBA gpu = renderer.render(rays, s);
+        const ImageRGBA cpu = reference_render(v.volume, v.lut, v.mapping, rays, s).image;
+        const int d = max_diff_8bit_rgb(gpu, cpu);
+        std::printf("[ oracle ] %-9s %-7s ERT %-3s max 8-bit difference %d\n", blend_mode_name(mode),
+                    std::string(voxel_type_name(v.volume.info.type)).c_str(), ert ? "on" : "off", d);
+        EXPECT_LE(d, 1) << blend_mode_name(mode) << " " << voxel_type_name(v.volume.info.type);
+        // Not the composite picture: the mode took effect.
+        RenderSettings c = s;
+        c.blend = BlendMode::Composite;
+        EXPECT_FALSE(same_bits(gpu, renderer.render(rays, c))) << blend_mode_name(mode);
+      }
+  }
+}
+
+TEST_F(Blend, SkippingNeverChangesABitInAnyMode) {
+  const Volume v = make(SynthShape::Shells, {60, 50, 44}, VoxelType::UInt8, 0.08, upper_ramp);
+  VolumeRenderer renderer(shared_context());
+  renderer.set_options({.cell_skipping = true});
+  renderer.upload_volume(v.volume, v.mapping, 4);
+  renderer.set_lut(v.lut);
+  const Vec3 extent = v.volume.info.extent(), centre = extent * 0.5;
+  const ViewRays views[] = {make_view_rays(default_view(extent), v.volume.info.spacing, 64, 56),
+                            perspective(centre + Vec3{0.3, -0.8, 0.5} * (2.0 * length(extent)), centre, {0, 0, 1}, 35, 64, 56)};
+  for (const ViewRays& rays : views)
+    for (const BlendMode mode : kModes)
+      for (const bool ert : {true, false}) {
+        RenderSettings s = settings(64, 56);
+        s.blend = mode;
+        s.early_ray_termination = ert;
+        s.ess = EssMode::None;
+        const ImageRGBA none = renderer.render(rays, s);
+        const uint64_t all = renderer.count(rays, s).volume_samples;
+        for (const EssMode ess : {EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic})
+          for (const CellSkipping cells : {CellSkipping::Off, CellSkipping::On}) {
+            s.ess = ess;
+            s.cells = cells;
+            EXPECT_TRUE(same_bits(none, renderer.render(rays, s)))
+                << blend_mode_name(mode) << " with " << ess_mode_name(ess) << (cells == CellSkipping::On ? " + cells" : "")
+                << " changed the image (max 8-bit difference " << max_diff_8bit_rgb(none, renderer.render(rays, s)) << ")";
+            EXPECT_LT(renderer.count(rays, s).volume_samples, all) << "skipping took every sample";
+          }
+      }
+}
