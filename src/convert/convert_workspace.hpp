@@ -71,6 +71,20 @@ class SlabBuffer {
   uint8_t* data_ = nullptr;
 };
 
+// Gives back the memory of base[from, to) of a SlabBuffer that will not be read again before it
+// is written again (MADV_DONTNEED: untouched, it costs nothing; touched, it faults in zeros),
+// whole 2 MiB pages only, so that the next fill of the region is made of huge pages again. The
+// partial page at the end is left; a later call starting where this one ended (from = its to)
+// releases it, as it reaches back 2 MiB before `from`: callers release a region front to back,
+// so what lies before `from` is dead too.
+inline void release_span(uint8_t* base, size_t from, size_t to) {
+  constexpr uintptr_t kHuge = uintptr_t(2) << 20;
+  const uintptr_t lo = reinterpret_cast<uintptr_t>(base) + (from > kHuge ? from - kHuge : 0);
+  const uintptr_t begin = (lo + kHuge - 1) & ~(kHuge - 1);
+  const uintptr_t end = (reinterpret_cast<uintptr_t>(base) + to) & ~(kHuge - 1);
+  if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_DONTNEED);
+}
+
 struct CCtxDeleter {
   void operator()(ZSTD_CCtx* c) const { ZSTD_freeCCtx(c); }
 };
@@ -103,12 +117,15 @@ struct Workspace {
     ZSTD_CCtx* cctx = chunk ? s.chunk_cctx.get() : s.cctx.get();
     if (!cctx) throw Error("zstd: cannot create a compression context (out of memory)");
     const size_t bound = ZSTD_compressBound(bytes);
-    const int level = chunk ? std::min(zstd_level, 1) : zstd_level;
+    const int level = chunk ? chunk_level() : zstd_level;
     const size_t n = ZSTD_compressCCtx(cctx, out.reserve_tail(bound), bound, data, bytes, level);
     if (ZSTD_isError(n)) throw Error(std::string("zstd compression failed: ") + ZSTD_getErrorName(n));
     out.commit(n);
     return n;
   }
+
+  // The summary chunks' level (compress_into, ChunkStream).
+  int chunk_level() const { return std::min(zstd_level, 1); }
 
   uint32_t crc_of_uniform(const uint8_t* voxels, size_t bytes, size_t voxel_bytes) {
     uint64_t bits = 0;
