@@ -63,6 +63,7 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
   Workspace workspace;
   workspace.zstd_level = options.zstd_level;
   workspace.pyramid = options.pyramid;
+  workspace.banding = options.banding;
   header.pyramid = options.pyramid;
   Dims d = info.dims;
   std::vector<Dims> level_dims;

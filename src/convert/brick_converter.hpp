@@ -9,6 +9,19 @@
 
 namespace sparsecast {
 
+// When a level is built in waves of bands (level_builder.hpp) rather than a slab at a time: the
+// file is the same byte for byte either way, only memory differs. At 32 MiB the 1 GiB heart
+// (1024^3) and the 4 GiB benchmark volume (2048^2 slices: a next level's slab of exactly 32 MiB)
+// are built a slab at a time, as before; a 34640^2 page's levels 0 to 2 in waves. Tests lower the
+// bounds to run the waves on small volumes.
+struct ConvertBanding {
+  // A next level's slab above this is written and read in waves, its rows released behind them.
+  uint64_t window_bytes = uint64_t(32) << 20;
+  // A level's summary chunks (all layers of a slab) above this are compressed as they are written.
+  uint64_t stream_bytes = uint64_t(32) << 20;
+  uint32_t wave_bands = 0;  // bands per wave; 0: four per thread, at least 8
+};
+
 struct ConvertOptions {
   int zstd_level = 3;
   std::optional<Vec3> spacing;  // overrides the source's spacing
@@ -19,6 +32,7 @@ struct ConvertOptions {
   scv::PyramidReduction pyramid = scv::PyramidReduction::Mean;
   // Called after each level-0 slice with (slices done, total slices).
   std::function<void(uint32_t, uint32_t)> progress;
+  ConvertBanding banding;
 };
 
 struct ConvertStats {
@@ -30,9 +44,10 @@ struct ConvertStats {
 
 // Streams `source` slab by slab (one brick depth of slices) into a .scv brick file
 // (formats/scv.md): level 0 and its 2x pyramid are built in one pass. Memory: two level-0 slabs
-// (one is read while the other is processed), their compressed bricks, a few slices of apron
-// and a half-size slab per coarser level. Bricks, block summaries and downsampling of a slab run
-// in parallel (TBB). Written to a temporary file and renamed.
+// (one is read while the other is processed; none where the source reads rows), their
+// compressed bricks, a few slices of apron and a half-size slab per coarser level, or, for large
+// slices (ConvertBanding), waves of rows of them. Bricks, block summaries and downsampling of a
+// slab run in parallel (TBB). Written to a temporary file and renamed.
 ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const ConvertOptions& options);
 
 }  // namespace sparsecast

@@ -16,6 +16,7 @@
 #include <utility>
 #include <vector>
 
+#include "convert/brick_converter.hpp"
 #include "util/error.hpp"
 #include "io/scv_format.hpp"
 
@@ -102,6 +103,7 @@ struct Scratch {
 struct Workspace {
   int zstd_level = 3;
   scv::PyramidReduction pyramid = scv::PyramidReduction::Mean;
+  ConvertBanding banding;
   tbb::enumerable_thread_specific<Scratch> scratch;
   // CRC-32 of a uniform brick depends only on its size and value: computed once per pair.
   std::mutex crc_mutex;

@@ -1,8 +1,10 @@
-// LevelBuilder's slab loop: the band tasks of a slab, the block layers a slab touches (complete or
-// carried over), the writes of bricks, summary chunks and indexes, and the feed to the next level.
+// LevelBuilder's slab loop: the band tasks of a slab in waves, the block layers a slab touches
+// (complete or carried over), the writes of bricks, summary chunks and indexes, and the feed to
+// the next level.
 #include "convert/level_builder.hpp"
 
 #include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
 
 #include <algorithm>
 
@@ -32,48 +34,136 @@ LevelBuilder::LevelBuilder(const Dims& dims, VoxelType type, Output& out, Worksp
     child_dims_ = scv::next_level_dims(dims_);
     child_slice_bytes_ = size_t(child_dims_[0]) * child_dims_[1] * vs_;
     child_slab_ = std::make_unique<SlabBuffer>(child_slice_bytes_ * std::min(brick_[2], child_dims_[2]));
+    window_child_ = child_slice_bytes_ * std::min(brick_[2], child_dims_[2]) > ws_.banding.window_bytes;
   }
   // A slab of d slices touches the layers whose apron [4b - 1, 4b + 4] meets it: at most
   // d / 4 + 2 of them.
   chunk_bytes_ = scv::summary_chunk_bytes(level_, type_);
   chunk_slots_ = brick_[2] / scv::kSummaryBlock + 2;
   chunk_area_ = std::make_unique<SlabBuffer>(chunk_bytes_ * chunk_slots_);
+  stream_chunks_ = chunk_bytes_ * chunk_slots_ > ws_.banding.stream_bytes;
+  if (stream_chunks_) streams_.resize(chunk_slots_);
+  // Waves of four bands per thread: the threads idle at the end of a wave for at most about a
+  // band each, a quarter of a wave. A wave of a 34640-wide uint8 level on two threads is 256 rows,
+  // which fill 2.2 MB of rows of the child's slab and 1.1 MB of each chunk: what a level holds
+  // of those is a few waves' worth (plus what ChunkStream keeps and whole 2 MiB pages).
+  wave_bands_ = level_.bricks[1];
+  if (stream_chunks_ || window_child_)
+    wave_bands_ = ws_.banding.wave_bands
+                      ? ws_.banding.wave_bands
+                      : std::max<uint32_t>(8, 4 * uint32_t(tbb::this_task_arena::max_concurrency()));
 }
 
-void LevelBuilder::process_slab(const uint8_t* slab, const BandRowReader* read, uint32_t z0, uint32_t count) {
+void LevelBuilder::begin_slab(const uint8_t* slab, const BandRowReader* read, uint32_t z0, uint32_t count,
+                              uint8_t* releasable) {
   if (z0 != next_z_ || z0 % brick_[2] != 0 || (count != brick_[2] && z0 + count != dims_[2]))
     throw Error("internal error: slab out of order");
   next_z_ = z0 + count;
   const bool last = next_z_ == dims_[2];
-  const size_t row_bytes = size_t(dims_[0]) * vs_;
-  const Slab whole{slab, z0, count, 0, slice_bytes_, row_bytes};
-  plan_layers(whole, last);
-  const uint32_t bands = level_.bricks[1];
+  slab_ = Slab{slab, z0, count, 0, slice_bytes_, size_t(dims_[0]) * vs_};
+  read_ = read;
+  releasable_ = releasable;
+  bands_done_ = rows_released_ = 0;
+  plan_layers(slab_, last);
   // The bricks and chunks of two slabs back are in the file before their buffers are reused
   // (the writer thread writes them from these buffers; usually long done).
   SlabOut& set = slab_out_[slab_parity_];
   slab_parity_ ^= 1;
   current_ = &set;
   out_.wait_written(set.end);
-  set.bands.resize(bands);
-  tbb::parallel_for(uint32_t(0), bands, [&](uint32_t band) {
-    Slab s = whole;
-    if (read) {
+  set.bands.resize(level_.bricks[1]);
+  if (stream_chunks_) {
+    if (set.packed.size() < layers_.size()) set.packed.resize(layers_.size());
+    for (size_t i = 0; i < layers_.size(); ++i) {
+      if (!layers_[i].complete) continue;
+      set.packed[i].clear();
+      // Untouched beyond what is written; the slack is ChunkStream's room for its last call.
+      set.packed[i].reserve(ZSTD_compressBound(chunk_bytes_) + ZSTD_CStreamOutSize());
+      streams_[i].start(chunk(i), chunk_bytes_, ws_.chunk_level());
+    }
+  }
+  feeds_child_ = false;
+  if (next_) {
+    child_filled_to_ = (z0 + count + 1) / 2;
+    const uint32_t n = child_filled_to_ - child_filled_z0_;
+    feeds_child_ = n == next_->slab_depth() || (last && n > 0);
+    if (feeds_child_)
+      next_->begin_slab(child_slab_->data(), nullptr, child_filled_z0_, n, window_child_ ? child_slab_->data() : nullptr);
+  }
+}
+
+void LevelBuilder::advance(uint32_t rows_ready) {
+  const uint32_t bands = level_.bricks[1];
+  while (bands_done_ < bands) {
+    const uint32_t limit = bands - bands_done_ > wave_bands_ ? bands_done_ + wave_bands_ : bands;
+    uint32_t end = bands_done_;
+    for (uint32_t y0, y1; end < limit; ++end) {
+      band_rows_read(end, y0, y1);
+      if (y1 > rows_ready) break;
+    }
+    if (end == bands_done_) return;
+    run_bands(bands_done_, end);
+    bands_done_ = end;
+    after_wave();
+  }
+}
+
+void LevelBuilder::run_bands(uint32_t b0, uint32_t b1) {
+  tbb::parallel_for(b0, b1, [&](uint32_t band) {
+    Slab s = slab_;
+    if (read_) {
       uint32_t y0, y1;
       band_rows_read(band, y0, y1);
       std::vector<uint8_t>& rows = ws_.scratch.local().band_rows;
-      rows.resize(size_t(y1 - y0) * row_bytes * count);
-      (*read)(z0, count, y0, y1 - y0, rows.data());
-      s = Slab{rows.data(), z0, count, y0, size_t(y1 - y0) * row_bytes, row_bytes};
+      rows.resize(size_t(y1 - y0) * s.row_bytes * s.count);
+      (*read_)(s.z0, s.count, y0, y1 - y0, rows.data());
+      s = Slab{rows.data(), s.z0, s.count, y0, size_t(y1 - y0) * s.row_bytes, s.row_bytes};
     }
     make_band_bricks(s, band);
     summarise_band(s, band);
     if (next_) downsample_band(s, band);
   });
-  append_bricks(z0 / brick_[2]);
+}
+
+// Between waves (the last one's work is end_slab's): the complete layers' chunks are compressed
+// up to the block rows written, the input rows that no later band reads are released, and the
+// child runs the bands whose rows are now in (band b wrote child rows [b h / 2, (b + 1) h / 2)).
+void LevelBuilder::after_wave() {
+  if (bands_done_ == level_.bricks[1]) return;
+  if (stream_chunks_) {
+    const size_t ready = size_t(block_rows_done()) * level_.blocks[0] * 2 * vs_;
+    tbb::parallel_for(size_t(0), layers_.size(), [&](size_t i) {
+      if (layers_[i].complete) streams_[i].feed(ready, current_->packed[i]);
+    });
+  }
+  if (releasable_) {
+    uint32_t y0, y1;
+    band_rows_read(bands_done_, y0, y1);  // later bands read from y0 on (band_rows_read grows)
+    for (uint32_t k = 0; k < slab_.count; ++k)
+      release_span(releasable_ + k * slab_.slice_stride, rows_released_ * slab_.row_bytes, y0 * slab_.row_bytes);
+    rows_released_ = y0;
+  }
+  if (feeds_child_) next_->advance(bands_done_ * brick_[1] / 2);
+}
+
+// Block rows whose pairs the bands done wrote: those that start in them (summarise_band).
+uint32_t LevelBuilder::block_rows_done() const {
+  uint32_t y0, y1;
+  band_rows(bands_done_ - 1, y0, y1);
+  return std::min(level_.blocks[1], (y1 + scv::kSummaryBlock - 1) / scv::kSummaryBlock);
+}
+
+void LevelBuilder::end_slab() {
+  if (bands_done_ != level_.bricks[1]) throw Error("internal error: slab ended before all its bands");
+  append_bricks(slab_.z0 / brick_[2]);
   finish_layers();
-  set.end = out_.offset();
-  if (next_) feed_child(z0, count, last);
+  current_->end = out_.offset();
+  if (feeds_child_) {
+    next_->advance(child_dims_[1]);
+    next_->end_slab();
+    child_filled_z0_ = child_filled_to_;
+  }
+  if (next_ && next_z_ == dims_[2]) child_slab_.reset();
 }
 
 void LevelBuilder::write_indexes() {
@@ -144,9 +234,13 @@ void LevelBuilder::finish_layers() {
   std::vector<uint32_t> crcs(layers_.size());
   tbb::parallel_for(size_t(0), layers_.size(), [&](size_t i) {
     if (!layers_[i].complete) return;
-    packed[i].clear();
-    packed[i].reserve(ZSTD_compressBound(chunk_bytes_));
-    ws_.compress_into(chunk(i), chunk_bytes_, packed[i], true);
+    if (stream_chunks_) {
+      streams_[i].finish(packed[i]);
+    } else {
+      packed[i].clear();
+      packed[i].reserve(ZSTD_compressBound(chunk_bytes_));
+      ws_.compress_into(chunk(i), chunk_bytes_, packed[i], true);
+    }
     crcs[i] = scv::crc32(packed[i].data(), packed[i].size());
   });
   for (size_t i = 0; i < layers_.size(); ++i) {
@@ -159,7 +253,7 @@ void LevelBuilder::finish_layers() {
     if (layers_[i].partial >= 0) partial_pool_[layers_[i].partial].layer = -1;  // free for reuse
   }
   layers_.clear();
-  if (next_z_ == dims_[2]) partial_pool_.clear(), chunk_area_.reset();
+  if (next_z_ == dims_[2]) partial_pool_.clear(), chunk_area_.reset(), streams_.clear();
 }
 
 // One write per band; bricks in brick-number order.
@@ -177,19 +271,6 @@ void LevelBuilder::append_bricks(uint32_t bz) {
     }
     level_.raw_bytes += out.raw;
     range_.merge(out.range);  // the level's value range, from its bricks
-  }
-}
-
-// Hands the child slab to the next level once it holds one brick depth (or the level's end).
-void LevelBuilder::feed_child(uint32_t z0, uint32_t count, bool last) {
-  const uint32_t filled_to = (z0 + count + 1) / 2;
-  const uint32_t depth = next_->slab_depth();
-  if (filled_to - child_filled_z0_ == depth || (last && filled_to > child_filled_z0_)) {
-    next_->push_slab(child_slab_->data(), child_filled_z0_, filled_to - child_filled_z0_);
-    child_filled_z0_ = filled_to;
-  }
-  if (last) {
-    child_slab_.reset();
   }
 }
 

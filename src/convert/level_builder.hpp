@@ -9,6 +9,7 @@
 #include <utility>
 #include <vector>
 
+#include "convert/chunk_stream.hpp"
 #include "convert/convert_output.hpp"
 #include "convert/convert_workspace.hpp"
 #include "convert/range_kernels.hpp"
@@ -30,6 +31,14 @@ using BandRowReader = std::function<void(uint32_t z, uint32_t count, uint32_t y,
 // for 2048-wide uint8): each band task compresses its bricks, summarises the block rows that
 // start in it and downsamples the rows it holds, so the band is read from memory once and then
 // from cache. Bands are the parallel tasks (64 per slab at 2048^2).
+//
+// Large slices (ConvertBanding; a 34640^2 uint8 page is 1.2 GB, its next level's slice 300 MB,
+// one layer of its summaries 150 MB) are processed in waves of bands, top to bottom: after each
+// wave the summary chunks are compressed as far as their rows are written (ChunkStream), and the
+// next level runs the bands whose rows (and apron) the wave completed and releases the rows of
+// its slab that no later band reads. Each level then holds a few waves of rows, not slices. The
+// file is the same: every level still appends its bricks and chunks when its slab ends, the
+// parent's before the child's.
 class LevelBuilder {
  public:
   LevelBuilder(const Dims& dims, VoxelType type, Output& out, Workspace& ws, LevelBuilder* next);
@@ -39,11 +48,19 @@ class LevelBuilder {
 
   // Slices [z0, z0 + count) at `slab`: one brick layer, so z0 is a multiple of the brick depth
   // and count is the brick depth, or what is left at the end of the level.
-  void push_slab(const uint8_t* slab, uint32_t z0, uint32_t count) { process_slab(slab, nullptr, z0, count); }
+  void push_slab(const uint8_t* slab, uint32_t z0, uint32_t count) {
+    begin_slab(slab, nullptr, z0, count, nullptr);
+    advance(dims_[1]);
+    end_slab();
+  }
 
   // The same slices, read by each band task itself, just the rows it needs: the rows then come
   // to the task once, into a buffer that stays in cache.
-  void push_slab_rows(const BandRowReader& read, uint32_t z0, uint32_t count) { process_slab(nullptr, &read, z0, count); }
+  void push_slab_rows(const BandRowReader& read, uint32_t z0, uint32_t count) {
+    begin_slab(nullptr, &read, z0, count, nullptr);
+    advance(dims_[1]);
+    end_slab();
+  }
 
   void write_indexes();
 
@@ -89,7 +106,18 @@ class LevelBuilder {
   // Summary chunk of layers_[position] (the pairs of one block layer).
   uint8_t* chunk(size_t position) { return chunk_area_->data() + position * chunk_bytes_; }
 
-  void process_slab(const uint8_t* slab, const BandRowReader* read, uint32_t z0, uint32_t count);
+  // A slab in three steps (push_slab; the parent drives its child's): begin_slab plans it;
+  // advance(rows) runs, in waves, the bands whose rows are all among rows [0, rows) of every
+  // slice (they must be written by then); end_slab, once all rows are in, writes its bricks and
+  // chunks, then ends the child's slab if this one completed it. `releasable`: `slab` again,
+  // writable, where the rows of it that no later band reads are to be released (the parent's
+  // child slab, fed in waves).
+  void begin_slab(const uint8_t* slab, const BandRowReader* read, uint32_t z0, uint32_t count, uint8_t* releasable);
+  void advance(uint32_t rows_ready);
+  void end_slab();
+  void run_bands(uint32_t b0, uint32_t b1);
+  void after_wave();
+  uint32_t block_rows_done() const;
   int find_partial(uint32_t layer) const;
   void plan_layers(const Slab& s, bool last);
   // The three parts of a band task, each dispatching on the voxel type to its typed loop (_as<T>).
@@ -104,7 +132,6 @@ class LevelBuilder {
   void downsample_band_as(const Slab& s, uint32_t band);
   void finish_layers();
   void append_bricks(uint32_t bz);
-  void feed_child(uint32_t z0, uint32_t count, bool last);
 
   // Calls busy(x0, x1) for each run of non-uniform bricks of the band and flat(x0, x1, v) for
   // each uniform brick of value v, with [x0, x1) the voxel columns they cover. A uniform brick
@@ -155,6 +182,19 @@ class LevelBuilder {
   size_t child_slice_bytes_ = 0;
   std::unique_ptr<SlabBuffer> child_slab_;  // next level's slices [child_filled_z0_, ...)
   uint32_t child_filled_z0_ = 0;
+  // The slab being processed: its slices (data null where the band tasks read their rows), the
+  // bands done, the rows of releasable_ released, whether it completes the child's slab (then the
+  // child's slab is begun with it and runs behind its waves) and up to where.
+  Slab slab_{nullptr, 0, 0};
+  const BandRowReader* read_ = nullptr;
+  uint8_t* releasable_ = nullptr;
+  bool feeds_child_ = false;
+  uint32_t bands_done_ = 0, rows_released_ = 0, child_filled_to_ = 0;
+  // Waves: bands per wave (all of a slab where neither chunks stream nor the child's slab is
+  // released), whether the chunks of complete layers stream, whether the child's slab is released.
+  uint32_t wave_bands_ = 0;
+  bool stream_chunks_ = false, window_child_ = false;
+  std::vector<ChunkStream> streams_;  // per layer position, for stream_chunks_
   // What two consecutive slabs hand to the writer thread, in turn: one set is written while the
   // next slab fills the other. `end`: the file offset after that slab's last piece.
   struct SlabOut {
