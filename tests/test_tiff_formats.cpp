@@ -347,3 +347,51 @@ TEST(TiffFormats, SampleTypesThatAreWidened) {
   write_typed_tiff<int64_t>(p64i, SAMPLEFORMAT_INT, false, [](size_t i) { return int64_t(i); });
   expect_has(error_of(p64i), {"64-bit", "unsupported TIFF sample type"});
 }
+
+// The converter's waves over large pages: prepare_rows decodes the pieces (rows of tiles,
+// strips) under a wave's rows once, tile by tile in parallel, and read_rows copies from them;
+// rows outside them, or after a prepare too large to hold, are decoded by read_rows itself. Any
+// page size takes both calls (only pages over 64 MiB are read by rows in a conversion). Widened
+// samples (int8 kept as int16, float64 as float32) come out as read_slices gives them.
+TEST(TiffFormats, PreparedRowsEqualThePageInTilesAndStrips) {
+  test_support::TempDir dir;
+  const Layout layouts[] = {{.tile_width = 16, .tile_height = 32, .compression = COMPRESSION_ADOBE_DEFLATE},
+                            {.rows_per_strip = 7}};
+  auto check = [](SlabSource& s, const std::vector<uint8_t>& all, const std::string& what) {
+    const Dims d = s.info().dims;
+    const size_t row = size_t(d[0]) * voxel_size(s.info().type), slice = row * d[1];
+    auto expect_rows = [&](uint32_t z, uint32_t count, uint32_t y, uint32_t rows) {
+      std::vector<uint8_t> got(row * rows * count), want;
+      s.read_rows(z, count, y, rows, got.data());
+      for (uint32_t k = 0; k < count; ++k)
+        want.insert(want.end(), all.begin() + long(slice * (z + k) + row * y),
+                    all.begin() + long(slice * (z + k) + row * (y + rows)));
+      EXPECT_EQ(got, want) << what << ": slices " << z << "+" << count << ", rows " << y << "+" << rows;
+    };
+    const uint32_t h = d[1], last = d[2] - 1;
+    for (const auto& [y, rows] : {std::pair<uint32_t, uint32_t>{0, std::min(h, 40u)}, {h / 2, h - h / 2}, {0, h}}) {
+      s.prepare_rows(last / 2, d[2] - last / 2, y, rows);
+      for (uint32_t b = y; b < y + rows; b += 9) expect_rows(last / 2, d[2] - last / 2, b, std::min(9u, y + rows - b));
+      expect_rows(0, 1, 0, h);       // a slice not prepared (or prepared) whole
+      expect_rows(last, 1, 0, h);    // partly outside the prepared rows
+    }
+  };
+  for (VoxelType type : kTypes)
+    for (const Layout& layout : layouts) {
+      const DenseVolume v = noise({37, 71, 3}, type);
+      const std::string path = dir.file("prepared" + std::to_string(int(type)) + "_" +
+                                        std::to_string(layout.tile_width) + ".tif");
+      write_tiff(path, v, layout);
+      auto s = open_slab_source(path, {});
+      check(*s, v.data, path);
+    }
+  for (bool tiled : {false, true}) {
+    const std::string p8 = dir.file("pi8.tif"), p64 = dir.file("pf64.tif");
+    write_typed_tiff<int8_t>(p8, SAMPLEFORMAT_INT, tiled, [](size_t i) { return int8_t(int(i) * 8 - 120); });
+    write_typed_tiff<double>(p64, SAMPLEFORMAT_IEEEFP, tiled, [](size_t i) { return 0.1 * double(i); });
+    for (const std::string& path : {p8, p64}) {
+      auto s = open_slab_source(path, {});
+      check(*s, read_all(*s), path + (tiled ? " tiled" : " striped"));
+    }
+  }
+}

@@ -30,7 +30,7 @@
 
 namespace sparsecast {
 
-using convert_detail::BandRowReader;
+using convert_detail::BandRows;
 using convert_detail::LevelBuilder;
 using convert_detail::Output;
 using convert_detail::Range;
@@ -78,9 +78,11 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
     // Each band task reads its own rows: pread copies them from the page cache into a buffer that
     // stays in cache. On the 4 GiB benchmark volume a mapping of the page cache read at 3.5 GB/s
     // on this VM and pread into a cache-sized buffer at 17 GB/s (docs/benchmarks.md).
-    const BandRowReader read = [&source](uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) {
-      source.read_rows(z, count, y, rows, dst);
-    };
+    const BandRows read{
+        [&source](uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) {
+          source.read_rows(z, count, y, rows, dst);
+        },
+        [&source](uint32_t z, uint32_t count, uint32_t y, uint32_t rows) { source.prepare_rows(z, count, y, rows); }};
     for (uint32_t z = 0; z < total; z += depth) {
       const uint32_t count = std::min(depth, total - z);
       top.push_slab_rows(read, z, count);

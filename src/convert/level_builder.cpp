@@ -54,7 +54,7 @@ LevelBuilder::LevelBuilder(const Dims& dims, VoxelType type, Output& out, Worksp
                       : std::max<uint32_t>(8, 4 * uint32_t(tbb::this_task_arena::max_concurrency()));
 }
 
-void LevelBuilder::begin_slab(const uint8_t* slab, const BandRowReader* read, uint32_t z0, uint32_t count,
+void LevelBuilder::begin_slab(const uint8_t* slab, const BandRows* read, uint32_t z0, uint32_t count,
                               uint8_t* releasable) {
   if (z0 != next_z_ || z0 % brick_[2] != 0 || (count != brick_[2] && z0 + count != dims_[2]))
     throw Error("internal error: slab out of order");
@@ -109,6 +109,12 @@ void LevelBuilder::advance(uint32_t rows_ready) {
 }
 
 void LevelBuilder::run_bands(uint32_t b0, uint32_t b1) {
+  if (read_ && read_->prepare) {
+    uint32_t y0, y1, first, last;
+    band_rows_read(b0, y0, y1);
+    band_rows_read(b1 - 1, first, last);
+    read_->prepare(slab_.z0, slab_.count, y0, last - y0);
+  }
   tbb::parallel_for(b0, b1, [&](uint32_t band) {
     Slab s = slab_;
     if (read_) {
@@ -116,7 +122,7 @@ void LevelBuilder::run_bands(uint32_t b0, uint32_t b1) {
       band_rows_read(band, y0, y1);
       std::vector<uint8_t>& rows = ws_.scratch.local().band_rows;
       rows.resize(size_t(y1 - y0) * s.row_bytes * s.count);
-      (*read_)(s.z0, s.count, y0, y1 - y0, rows.data());
+      read_->read(s.z0, s.count, y0, y1 - y0, rows.data());
       s = Slab{rows.data(), s.z0, s.count, y0, size_t(y1 - y0) * s.row_bytes, s.row_bytes};
     }
     make_band_bricks(s, band);

@@ -22,6 +22,12 @@ namespace sparsecast::convert_detail {
 // Reads rows [y, y + rows) of slices [z, z + count) of level 0 into dst, slice after slice (x
 // fastest); called by several band tasks at once.
 using BandRowReader = std::function<void(uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst)>;
+struct BandRows {
+  BandRowReader read;
+  // Called before each wave of band tasks with the rows they will read, [y, y + rows) of slices
+  // [z, z + count) (SlabSource::prepare_rows).
+  std::function<void(uint32_t z, uint32_t count, uint32_t y, uint32_t rows)> prepare;
+};
 
 // One pyramid level: receives its slices a slab (one brick depth) at a time, writes its bricks
 // and block summaries, and feeds its 2x downsampled slices to the next level in slabs of that
@@ -56,7 +62,7 @@ class LevelBuilder {
 
   // The same slices, read by each band task itself, just the rows it needs: the rows then come
   // to the task once, into a buffer that stays in cache.
-  void push_slab_rows(const BandRowReader& read, uint32_t z0, uint32_t count) {
+  void push_slab_rows(const BandRows& read, uint32_t z0, uint32_t count) {
     begin_slab(nullptr, &read, z0, count, nullptr);
     advance(dims_[1]);
     end_slab();
@@ -112,7 +118,7 @@ class LevelBuilder {
   // chunks, then ends the child's slab if this one completed it. `releasable`: `slab` again,
   // writable, where the rows of it that no later band reads are to be released (the parent's
   // child slab, fed in waves).
-  void begin_slab(const uint8_t* slab, const BandRowReader* read, uint32_t z0, uint32_t count, uint8_t* releasable);
+  void begin_slab(const uint8_t* slab, const BandRows* read, uint32_t z0, uint32_t count, uint8_t* releasable);
   void advance(uint32_t rows_ready);
   void end_slab();
   void run_bands(uint32_t b0, uint32_t b1);
@@ -186,7 +192,7 @@ class LevelBuilder {
   // bands done, the rows of releasable_ released, whether it completes the child's slab (then the
   // child's slab is begun with it and runs behind its waves) and up to where.
   Slab slab_{nullptr, 0, 0};
-  const BandRowReader* read_ = nullptr;
+  const BandRows* read_ = nullptr;
   uint8_t* releasable_ = nullptr;
   bool feeds_child_ = false;
   uint32_t bands_done_ = 0, rows_released_ = 0, child_filled_to_ = 0;

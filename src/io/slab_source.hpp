@@ -23,6 +23,10 @@ class SlabSource {
   virtual void read_rows(uint32_t /*z*/, uint32_t /*count*/, uint32_t /*y*/, uint32_t /*rows*/, uint8_t* /*dst*/) {
     throw Error("internal error: this input cannot be read by rows");
   }
+  // Rows [y, y + rows) of slices [z, z + count) are what read_rows is asked for next, by several
+  // threads: a source whose rows come in larger pieces (rows of TIFF tiles) may decode those now,
+  // once, in parallel, and copy from them until the next call. Never called while read_rows runs.
+  virtual void prepare_rows(uint32_t /*z*/, uint32_t /*count*/, uint32_t /*y*/, uint32_t /*rows*/) {}
   virtual const VolumeInfo& info() const = 0;
   // Reads slices [z, z + count) into dst (count * W * H voxels, x fastest); throws Error.
   virtual void read_slices(uint32_t z, uint32_t count, uint8_t* dst) = 0;

@@ -378,24 +378,28 @@ const uint8_t* PageRows::decode_piece_row(TIFF* tif, uint32_t index) {
   piece_index_[slot] = -1;  // until it is whole
   const uint64_t y0 = uint64_t(index) * piece_rows_, rows = std::min<uint64_t>(piece_rows_, f_.height - y0);
   piece.resize(size_t(rows) * row_);
-  if (!f_.tile_width) {
-    const tmsize_t bytes = tmsize_t(piece.size());
-    if (TIFFReadEncodedStrip(tif, index, piece.data(), bytes) != bytes)
-      throw Error(with_message(what_ + ": TIFF data is truncated or corrupt in strip " + std::to_string(index) +
-                               " (rows from " + std::to_string(y0) + ")"));
-    verify_piece(tif, index);
-  } else {
-    const size_t voxel = f_.sample_bytes(), tile_row = size_t(f_.tile_width) * voxel;
-    for (uint64_t x = 0; x < f_.width; x += f_.tile_width) {
-      decode_tile(tif, uint32_t(x), uint32_t(y0));
-      const size_t width = size_t(std::min<uint64_t>(f_.tile_width, f_.width - x)) * voxel;
-      for (uint64_t k = 0; k < rows; ++k)  // the tiles at the right and bottom edges are clipped
-        std::memcpy(piece.data() + row_ * k + size_t(x) * voxel, tile_.data() + tile_row * k, width);
-    }
-  }
+  for (uint32_t part = 0, n = parts(); part < n; ++part) decode_part(tif, index, part, piece.data());
   piece_index_[slot] = index;
   last_used_ = slot;
   return piece.data();
+}
+
+void PageRows::decode_part(TIFF* tif, uint32_t index, uint32_t part, uint8_t* piece) {
+  const uint64_t y0 = uint64_t(index) * piece_rows_, rows = std::min<uint64_t>(piece_rows_, f_.height - y0);
+  if (!f_.tile_width) {
+    const tmsize_t bytes = tmsize_t(rows * row_);
+    if (TIFFReadEncodedStrip(tif, index, piece, bytes) != bytes)
+      throw Error(with_message(what_ + ": TIFF data is truncated or corrupt in strip " + std::to_string(index) +
+                               " (rows from " + std::to_string(y0) + ")"));
+    verify_piece(tif, index);
+    return;
+  }
+  const size_t voxel = f_.sample_bytes(), tile_row = size_t(f_.tile_width) * voxel;
+  const uint64_t x = uint64_t(part) * f_.tile_width;
+  decode_tile(tif, uint32_t(x), uint32_t(y0));
+  const size_t width = size_t(std::min<uint64_t>(f_.tile_width, f_.width - x)) * voxel;
+  for (uint64_t k = 0; k < rows; ++k)  // the tiles at the right and bottom edges are clipped
+    std::memcpy(piece + row_ * k + size_t(x) * voxel, tile_.data() + tile_row * k, width);
 }
 
 // The tile at (x, y) into tile_, whole (its padding included).

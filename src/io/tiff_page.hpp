@@ -61,6 +61,14 @@ class PageRows {
   // and the strip or tile.
   void read(TIFF* tif, uint32_t y, uint32_t rows, uint8_t* dst);
 
+  // A piece (strip, or row of tiles) in parts that threads may decode at once, each through a
+  // handle of its own at this page: part `part` (a tile column; a strip is one part) of piece
+  // `index` into `piece`, which holds the piece's rows as stored, stored_row() bytes apart.
+  uint32_t piece_rows() const { return piece_rows_; }
+  size_t stored_row() const { return row_; }
+  uint32_t parts() const { return f_.tile_width ? uint32_t((uint64_t(f_.width) + f_.tile_width - 1) / f_.tile_width) : 1; }
+  void decode_part(TIFF* tif, uint32_t index, uint32_t part, uint8_t* piece);
+
  private:
   void read_strip_rows(TIFF* tif, uint32_t y, uint32_t rows, uint8_t* dst);
   void read_tile_rows(TIFF* tif, uint32_t y, uint32_t rows, uint8_t* dst);

@@ -4,8 +4,10 @@
 // channels, the pages of one channel. Every page is checked before the run (its IFD and its strips
 // inside the file, the IFD chain without loops); each slice is then read when asked for, in
 // strips or rows of tiles (tiff_page.cpp), so memory stays bounded by the slab, or, for pages
-// over kRowPageBytes, by the bands of rows the converter asks for.
+// over kRowPageBytes, by the bands of rows the converter asks for and the pieces under a wave
+// of them (prepare_rows).
 #include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -60,6 +62,13 @@ std::optional<uint64_t> next_ifd_offset(TIFF* tif) {
   if (!count || *count > (uint64_t(1) << 40)) return std::nullopt;
   return read_uint(tif, at + (big ? 8 + 20 * *count : 2 + 12 * *count), big ? 8 : 4);
 }
+
+// The pieces prepare_rows decodes for the next wave of the converter's band tasks, at most this
+// many bytes of them and this many: two 512-row rows of tiles of a 34640-wide uint8 page are 35
+// MB. A wave that needs more (many slices of large pages, short strips) is read as before, each
+// thread decoding into a cache of its own.
+constexpr uint64_t kPreparedBytes = uint64_t(64) << 20;
+constexpr size_t kPreparedPieces = 64;
 
 // One open TIFF and the page (or file of a stack) it is at, with its row decoder: the source
 // has one for read_slices and one per thread for read_rows (libtiff handles are not shared).
@@ -135,13 +144,15 @@ class TiffSource : public SlabSource {
   // Large pages by rows, each thread through a TIFF handle of its own.
   bool reads_rows() const override { return format_.kept_page_bytes() > kRowPageBytes; }
   void read_rows(uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) override {
-    Reader& reader = readers_.local();
     const size_t bytes = size_t(rows) * format_.width * voxel_size(format_.type);
     for (uint32_t i = 0; i < count; ++i) {
+      if (copy_prepared(z + i, y, rows, dst + bytes * i)) continue;
+      Reader& reader = readers_.local();
       go_to(reader, z + i);
       reader.rows.read(reader.tif.get(), y, rows, dst + bytes * i);
     }
   }
+  void prepare_rows(uint32_t z, uint32_t count, uint32_t y, uint32_t rows) override;
   void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override {
     const size_t slice = format_.kept_page_bytes();
     for (uint32_t i = 0; i < count; ++i) {
@@ -309,17 +320,95 @@ class TiffSource : public SlabSource {
     if (f.width != format_.width || f.height != format_.height || f.sample != format_.sample)
       throw Error(what + " differs in size or type from the first slice");
   }
+  // A piece prepare_rows decoded: rows [y0, y0 + rows) of a slice, as stored.
+  struct Prepared {
+    int64_t slice = -1;  // -1: free; its buffer is kept for the next piece (fresh pages are dear)
+    uint32_t y0 = 0, rows = 0;
+    bool ready = false;  // decoded
+    std::vector<uint8_t> stored;
+  };
+  bool copy_prepared(uint32_t z, uint32_t y, uint32_t rows, uint8_t* dst) const;
+
   std::string path_;
   std::vector<std::string> files_;
   std::vector<uint64_t> offsets_;  // each page's IFD offset (multi-page files)
-  Reader main_;
+  Reader main_;  // read_slices; with prepare_rows, the page whose pieces are planned
   tbb::enumerable_thread_specific<Reader> readers_;
+  std::vector<Prepared> prepared_;
   PageFormat format_;
   VolumeInfo info_;
   std::optional<OmePixels> ome_;
   std::optional<std::string> truncated_;  // what --allow-truncated dropped, for `info`
   uint32_t channel_ = 0, timepoint_ = 0;
 };
+
+// The pieces under the rows, slice by slice, those already decoded kept. Each part (a tile of a
+// row of tiles; a strip is one part) is a task: the threads decode a row of tiles together, each
+// through its own handle, instead of each decoding it whole.
+void TiffSource::prepare_rows(uint32_t z, uint32_t count, uint32_t y, uint32_t rows) {
+  struct Want {
+    uint32_t slice, index, y0, rows, parts;
+    size_t row;
+  };
+  std::vector<Want> wanted;
+  uint64_t bytes = 0;
+  for (uint32_t k = z; k < z + count && rows; ++k) {
+    go_to(main_, k);  // the pages may differ in their strips or tiles
+    const uint64_t h = main_.rows.piece_rows();
+    for (uint64_t t = y / h; t * h < uint64_t(y) + rows; ++t) {
+      const uint32_t n = uint32_t(std::min<uint64_t>(h, format_.height - t * h));
+      wanted.push_back({k, uint32_t(t), uint32_t(t * h), n, main_.rows.parts(), main_.rows.stored_row()});
+      bytes += uint64_t(n) * main_.rows.stored_row();
+    }
+    if (bytes > kPreparedBytes || wanted.size() > kPreparedPieces) break;  // will not fit
+  }
+  const bool fits = bytes <= kPreparedBytes && wanted.size() <= kPreparedPieces;
+  auto is = [](const Prepared& p, const Want& w) { return p.slice == int64_t(w.slice) && p.y0 == w.y0; };
+  for (Prepared& p : prepared_)
+    if (!fits || !p.ready || std::none_of(wanted.begin(), wanted.end(), [&](const Want& w) { return is(p, w); }))
+      p.slice = -1, p.ready = false;
+  if (!fits) return;
+  struct Part {
+    size_t piece;
+    uint32_t slice, index, part;
+  };
+  std::vector<Part> parts;
+  for (const Want& w : wanted) {
+    if (std::any_of(prepared_.begin(), prepared_.end(), [&](const Prepared& p) { return is(p, w); })) continue;
+    size_t i = 0;
+    while (i < prepared_.size() && prepared_[i].slice >= 0) ++i;
+    if (i == prepared_.size()) prepared_.emplace_back();
+    Prepared& p = prepared_[i];
+    p.slice = w.slice, p.y0 = w.y0, p.rows = w.rows;
+    p.stored.resize(size_t(w.rows) * w.row);  // reused, mostly at its size: neither filled nor fresh
+    for (uint32_t part = 0; part < w.parts; ++part) parts.push_back({i, w.slice, w.index, part});
+  }
+  tbb::parallel_for(size_t(0), parts.size(), [&](size_t j) {
+    const Part& q = parts[j];
+    Reader& r = readers_.local();
+    go_to(r, q.slice);
+    r.rows.decode_part(r.tif.get(), q.index, q.part, prepared_[q.piece].stored.data());
+  });
+  for (Prepared& p : prepared_) p.ready = p.slice >= 0;
+}
+
+// Rows [y, y + rows) of slice z from the prepared pieces, as kept; false if they do not hold them
+// all (then read_rows decodes them itself).
+bool TiffSource::copy_prepared(uint32_t z, uint32_t y, uint32_t rows, uint8_t* dst) const {
+  const size_t kept_row = size_t(format_.width) * voxel_size(format_.type);
+  for (uint64_t r = y, end = uint64_t(y) + rows; r < end;) {
+    const auto p = std::find_if(prepared_.begin(), prepared_.end(), [&](const Prepared& q) {
+      return q.ready && q.slice == int64_t(z) && q.y0 <= r && r < uint64_t(q.y0) + q.rows;
+    });
+    if (p == prepared_.end()) return false;
+    const uint64_t take = std::min<uint64_t>(end, uint64_t(p->y0) + p->rows) - r;
+    const size_t row = p->stored.size() / p->rows;
+    convert_samples({format_.sample, false}, p->stored.data() + size_t(r - p->y0) * row, size_t(take) * format_.width,
+                    dst + size_t(r - y) * kept_row);
+    r += take;
+  }
+  return true;
+}
 
 }  // namespace
 
