@@ -1,7 +1,9 @@
 // End-to-end tests of the `sparsecast` command: what a user or a script sees.
 #include <gtest/gtest.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <tiffio.h>
+#include <zlib.h>
 
 #include <cstdlib>
 #include <filesystem>
@@ -750,4 +752,48 @@ v[:, 1].tofile(sys.argv[2])
   EXPECT_EQ(info["dims"], nlohmann::json({24, 20, 5}));
   ASSERT_EQ(run("export " + scv + " -o " + dir_.file("back.raw")).exit_code, 0);
   EXPECT_EQ(slurp(dir_.file("back.raw")), slurp(raw));
+}
+
+// Issue 27: a page far larger than the converter's waves (16384^2 uint8 zeros, 256 MiB, in 512^2
+// zlib tiles) converts in memory well below its size. Peak RSS above that of a 1024^2 page of the
+// same layout (the binary's own): 68 MiB on the 2-core VM, 0.27 of the page; before the next
+// levels were fed in waves it was 140 MiB, 0.55. Held to 0.4. On at most two CPUs (taskset), as
+// the waves and so the rows held grow with the thread count; about a second.
+TEST_F(Cli, ConvertsALargeTiledPageInBoundedMemory) {
+  if (std::system("taskset -c 0 true >/dev/null 2>&1") != 0) GTEST_SKIP() << "no taskset";
+  auto write_zeros = [](const std::string& path, uint32_t n) {
+    std::vector<uint8_t> tile(512 * 512, 0), packed(compressBound(uLong(tile.size())));
+    uLongf packed_bytes = uLongf(packed.size());
+    ASSERT_EQ(compress2(packed.data(), &packed_bytes, tile.data(), uLong(tile.size()), 6), Z_OK);
+    TIFF* tif = TIFFOpen(path.c_str(), "w");
+    ASSERT_NE(tif, nullptr);
+    TIFFSetField(tif, TIFFTAG_IMAGEWIDTH, n);
+    TIFFSetField(tif, TIFFTAG_IMAGELENGTH, n);
+    TIFFSetField(tif, TIFFTAG_BITSPERSAMPLE, uint16_t(8));
+    TIFFSetField(tif, TIFFTAG_SAMPLESPERPIXEL, uint16_t(1));
+    TIFFSetField(tif, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK);
+    TIFFSetField(tif, TIFFTAG_COMPRESSION, COMPRESSION_ADOBE_DEFLATE);
+    TIFFSetField(tif, TIFFTAG_TILEWIDTH, 512u);
+    TIFFSetField(tif, TIFFTAG_TILELENGTH, 512u);
+    for (uint32_t t = 0, tiles = TIFFNumberOfTiles(tif); t < tiles; ++t)  // the same zlib tile
+      ASSERT_EQ(TIFFWriteRawTile(tif, t, packed.data(), tmsize_t(packed_bytes)), tmsize_t(packed_bytes));
+    TIFFClose(tif);
+  };
+  auto peak_kib = [] {
+    rusage u{};
+    getrusage(RUSAGE_CHILDREN, &u);  // the largest child waited for yet
+    return long(u.ru_maxrss);
+  };
+  const std::string small = dir_.file("small.tif"), large = dir_.file("large.tif");
+  write_zeros(small, 1024);
+  write_zeros(large, 16384);
+  ASSERT_EQ(run_env("", "convert " + small + " -o " + dir_.file("small.scv")).exit_code, 0);
+  const long base = peak_kib();
+  const std::string command = std::string("taskset -c 0,1 ") + SPARSECAST_EXE + " convert " + large + " -o " +
+                              dir_.file("large.scv") + " >/dev/null 2>" + dir_.file("stderr");
+  ASSERT_EQ(std::system(command.c_str()), 0) << slurp(dir_.file("stderr"));
+  const long peak = peak_kib(), page_kib = 16384L * 16384 / 1024;
+  EXPECT_LT(peak - base, page_kib * 2 / 5) << "peak " << peak << " KiB, a 1024^2 page's " << base << " KiB";
+  const auto info = nlohmann::json::parse(run("info --json " + dir_.file("large.scv")).out);
+  EXPECT_EQ(info["dims"], nlohmann::json({16384, 16384, 1}));
 }
