@@ -5,6 +5,9 @@
 # (tools/bench_table1.sh: 1200x1200, --view +z, every skipping mode, ERT off and on). Rounds
 # alternate which binary runs first; prints per case the median frame ms of each and their ratio.
 #   tools/bench_ab.sh OLD_EXE NEW_EXE [ROUNDS] [FRAMES]      (default 3 rounds, 3 frames)
+# CASES=upsampled runs Table 1's five upsampled rows instead (x4 king snake, x2 beetle and heart,
+# made once by build/sparsecast_upsample into out/bench/ as bench_table1.sh makes them; about 5
+# minutes per row and binary); CASES=all runs both.
 # Output files go to out/bench/ab/ (under the repository, ignored by git).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -28,6 +31,26 @@ TABLE1=(
   "ph_7.23|osv_pig_heart/osv_pig_heart_256x256x164_int16_from_zfp.raw|ramp:483:5008"
   "ph_0.483|osv_pig_heart/osv_pig_heart_256x256x164_int16_from_zfp.raw|ramp:665:5008"
 )
+if [ "${CASES:-preview}" != preview ]; then
+  up() {  # the upsampled volume (bench_table1.sh's rule), made once; prints its path below ../shared/data
+    local name existing
+    name=$(basename "$1" | sed 's/_[0-9]*x[0-9]*x[0-9]*_.*//')
+    existing=$(ls out/bench/"${name}"_x"$2"_*.raw 2>/dev/null | head -1 || true)
+    [ -n "$existing" ] || existing=$(./build/sparsecast_upsample "$DATA/$1" "$2" out/bench)
+    echo "$PWD/$existing"
+  }
+  ks4=$(up osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw 4)
+  sb2=$(up osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw 2)
+  ph2=$(up osv_pig_heart/osv_pig_heart_256x256x164_int16_from_zfp.raw 2)
+  UPSAMPLED=(
+    "ks_x4_0.67|$ks4|ramp:102:242"
+    "ks_x4_43.9|$ks4|ramp:34:242"
+    "sb_x2_3.95|$sb2|ramp:242:2654"
+    "ph_x2_7.23|$ph2|ramp:473:2546"
+    "ph_x2_0.483|$ph2|ramp:615:2546"
+  )
+  if [ "$CASES" = upsampled ]; then TABLE1=("${UPSAMPLED[@]}"); PEERS=(); else TABLE1+=("${UPSAMPLED[@]}"); fi
+fi
 camera() {  # bench_peers.sh's camera for dims WxHxD: eye, at, sampling
   /usr/bin/python3 - "$1" <<'PY'
 import math, sys
@@ -43,7 +66,7 @@ PY
 }
 for round in $(seq "$ROUNDS"); do
   if [ $((round % 2)) = 1 ]; then order="old new"; else order="new old"; fi
-  for c in "${PEERS[@]}"; do
+  for c in ${PEERS[@]+"${PEERS[@]}"}; do
     IFS='|' read -r name file dims ramp <<< "$c"
     read -r eye at sampling <<< "$(camera "$dims")"
     for who in $order; do
@@ -56,9 +79,10 @@ for round in $(seq "$ROUNDS"); do
   done
   for c in "${TABLE1[@]}"; do
     IFS='|' read -r name file tf <<< "$c"
+    vol=$file; [[ $file = /* ]] || vol=$DATA/$file
     for who in $order; do
       exe=$OLD; [ "$who" = new ] && exe=$NEW
-      "$exe" bench "$DATA/$file" --tf "$tf" --view +z --size 1200x1200 --frames "$FRAMES" --device lavapipe \
+      "$exe" bench "$vol" --tf "$tf" --view +z --size 1200x1200 --frames "$FRAMES" --device lavapipe \
         --label "$name" --json "$OUT/t.json" > /dev/null 2>&1
       /usr/bin/python3 - "$OUT/t.json" "$name" "$who" "$round" >> "$RES" <<'PY'
 import json, sys
