@@ -15,7 +15,7 @@ OLD=$1 NEW=$2 ROUNDS=${3:-3} FRAMES=${4:-3}
 OUT=out/bench/ab
 DATA=../shared/data
 mkdir -p "$OUT"
-RES=$OUT/results.txt
+RES=$OUT/results_${CASES:-preview}.txt
 : > "$RES"
 PEERS=(
   "mri|niivue_chris_t1_mri/niivue_chris_t1_mri_188x256x190_uint8.raw|188x256x190|40:150"

@@ -119,7 +119,7 @@ class VolumeStream {
  private:
   void replan();
   void apply_pending_table();         // the pending table becomes the one drawn
-  void start_fresh();                 // upload_sparse with the stand-in, nothing fine
+  void start_fresh();                 // SparseVolume::upload with the stand-in, nothing fine
   void queue_missing();               // (re)fills the worker's queue from the plan
   void worker();
   void start_worker();
