@@ -7,6 +7,7 @@
 #include <cstdlib>
 #include <memory>
 
+#include "core/camera.hpp"
 #include "core/image.hpp"
 #include "core/render_settings.hpp"
 #include "core/synth.hpp"
@@ -54,6 +55,16 @@ inline int max_diff_8bit(const ImageRGBA& a, const ImageRGBA& b) {
     if ((i & 3) != 3)
       worst = std::max(worst, std::abs(int(quantize_channel(a.pixels[i])) - int(quantize_channel(b.pixels[i]))));
   return worst;
+}
+
+// Perspective rays from `eye` towards `at` (texel space, unit spacing).
+inline ViewRays perspective(Vec3 eye, Vec3 at, Vec3 up, double fov, unsigned w, unsigned h) {
+  Camera c;
+  c.eye = eye;
+  c.at = at;
+  c.up = up;
+  c.fov_deg = fov;
+  return make_view_rays(c, {1, 1, 1}, w, h);
 }
 
 }  // namespace sparsecast::test_support

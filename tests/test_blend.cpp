@@ -21,13 +21,6 @@ class Blend : public GpuTest {};
 
 constexpr BlendMode kModes[] = {BlendMode::Mip, BlendMode::Average, BlendMode::Additive};
 
-int max_diff_8bit_rgb(const ImageRGBA& a, const ImageRGBA& b) {
-  int d = 0;
-  for (size_t i = 0; i < a.pixels.size(); ++i)
-    if ((i & 3) != 3) d = std::max(d, std::abs(int(quantize_channel(a.pixels[i])) - int(quantize_channel(b.pixels[i]))));
-  return d;
-}
-
 bool same_bits(const ImageRGBA& a, const ImageRGBA& b) {
   return a.pixels.size() == b.pixels.size() &&
          std::memcmp(a.pixels.data(), b.pixels.data(), a.pixels.size() * sizeof(float)) == 0;
@@ -52,15 +45,6 @@ Volume make(SynthShape shape, const Dims& dims, VoxelType type, double occupancy
 
 TransferFunction upper_ramp(double lo, double hi) { return TransferFunction::ramp(lo + 0.55 * (hi - lo), hi); }
 
-ViewRays perspective(Vec3 eye, Vec3 at, Vec3 up, double fov, unsigned w, unsigned h) {
-  Camera c;
-  c.eye = eye;
-  c.at = at;
-  c.up = up;
-  c.fov_deg = fov;
-  return make_view_rays(c, {1, 1, 1}, w, h);
-}
-
 }  // namespace
 
 TEST_F(Blend, EveryModeMatchesTheOracle) {
@@ -79,7 +63,7 @@ TEST_F(Blend, EveryModeMatchesTheOracle) {
         s.early_ray_termination = ert;
         const ImageRGBA gpu = renderer.render(rays, s);
         const ImageRGBA cpu = reference_render(v.volume, v.lut, v.mapping, rays, s).image;
-        const int d = max_diff_8bit_rgb(gpu, cpu);
+        const int d = max_diff_8bit(gpu, cpu);
         std::printf("[ oracle ] %-9s %-7s ERT %-3s max 8-bit difference %d\n", blend_mode_name(mode),
                     std::string(voxel_type_name(v.volume.info.type)).c_str(), ert ? "on" : "off", d);
         EXPECT_LE(d, 1) << blend_mode_name(mode) << " " << voxel_type_name(v.volume.info.type);
@@ -113,9 +97,10 @@ TEST_F(Blend, SkippingNeverChangesABitInAnyMode) {
           for (const CellSkipping cells : {CellSkipping::Off, CellSkipping::On}) {
             s.ess = ess;
             s.cells = cells;
-            EXPECT_TRUE(same_bits(none, renderer.render(rays, s)))
+            const ImageRGBA skipped = renderer.render(rays, s);
+            EXPECT_TRUE(same_bits(none, skipped))
                 << blend_mode_name(mode) << " with " << ess_mode_name(ess) << (cells == CellSkipping::On ? " + cells" : "")
-                << " changed the image (max 8-bit difference " << max_diff_8bit_rgb(none, renderer.render(rays, s)) << ")";
+                << " changed the image (max 8-bit difference " << max_diff_8bit(none, skipped) << ")";
             EXPECT_LT(renderer.count(rays, s).volume_samples, all) << "skipping took every sample";
           }
       }

@@ -106,15 +106,6 @@ void expect_exact(const Scene& sc, const std::string& name, bool check_oracle = 
               (unsigned long long)cell_samples, (unsigned long long)block.map_samples, (unsigned long long)cheb.map_samples);
 }
 
-ViewRays perspective(Vec3 eye, Vec3 at, Vec3 up, double fov, unsigned w, unsigned h) {
-  Camera c;
-  c.eye = eye;
-  c.at = at;
-  c.up = up;
-  c.fov_deg = fov;
-  return make_view_rays(c, {1, 1, 1}, w, h);
-}
-
 // A volume of zeros with `count` random voxels set to the maximum.
 DenseVolume sparse_points(Dims dims, double probability, uint64_t seed) {
   DenseVolume v;
