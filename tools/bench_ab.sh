@@ -32,16 +32,10 @@ TABLE1=(
   "ph_0.483|osv_pig_heart/osv_pig_heart_256x256x164_int16_from_zfp.raw|ramp:665:5008"
 )
 if [ "${CASES:-preview}" != preview ]; then
-  up() {  # the upsampled volume (bench_table1.sh's rule), made once; prints its path below ../shared/data
-    local name existing
-    name=$(basename "$1" | sed 's/_[0-9]*x[0-9]*x[0-9]*_.*//')
-    existing=$(ls out/bench/"${name}"_x"$2"_*.raw 2>/dev/null | head -1 || true)
-    [ -n "$existing" ] || existing=$(./build/sparsecast_upsample "$DATA/$1" "$2" out/bench)
-    echo "$PWD/$existing"
-  }
-  ks4=$(up osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw 4)
-  sb2=$(up osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw 2)
-  ph2=$(up osv_pig_heart/osv_pig_heart_256x256x164_int16_from_zfp.raw 2)
+  . tools/upsampled.sh
+  ks4=$PWD/$(upsampled "$DATA/osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw" 4 out/bench)
+  sb2=$PWD/$(upsampled "$DATA/osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw" 2 out/bench)
+  ph2=$PWD/$(upsampled "$DATA/osv_pig_heart/osv_pig_heart_256x256x164_int16_from_zfp.raw" 2 out/bench)
   UPSAMPLED=(
     "ks_x4_0.67|$ks4|ramp:102:242"
     "ks_x4_43.9|$ks4|ramp:34:242"
@@ -51,24 +45,11 @@ if [ "${CASES:-preview}" != preview ]; then
   )
   if [ "$CASES" = upsampled ]; then TABLE1=("${UPSAMPLED[@]}"); PEERS=(); else TABLE1+=("${UPSAMPLED[@]}"); fi
 fi
-camera() {  # bench_peers.sh's camera for dims WxHxD: eye, at, sampling
-  /usr/bin/python3 - "$1" <<'PY'
-import math, sys
-d = [float(x) for x in sys.argv[1].split('x')]
-c = [x / 2 for x in d]
-r = 0.5 * math.sqrt(sum(x * x for x in d))
-dist = 1.05 * r / math.sin(math.radians(15))
-v = [-0.45, -0.35, -1.0]; n = math.sqrt(sum(x * x for x in v)); v = [x / n for x in v]
-eye = [c[i] + v[i] * dist for i in range(3)]
-k = max(d) * math.sqrt(sum((v[i] / d[i]) ** 2 for i in range(3)))
-print(",".join(f"{x:.6f}" for x in eye), ",".join(f"{x:.6f}" for x in c), f"{2.0 / k:.6f}")
-PY
-}
 for round in $(seq "$ROUNDS"); do
   if [ $((round % 2)) = 1 ]; then order="old new"; else order="new old"; fi
   for c in ${PEERS[@]+"${PEERS[@]}"}; do
     IFS='|' read -r name file dims ramp <<< "$c"
-    read -r eye at sampling <<< "$(camera "$dims")"
+    read -r eye at sampling <<< "$(/usr/bin/python3 tools/peer_camera.py "$dims")"
     for who in $order; do
       exe=$OLD; [ "$who" = new ] && exe=$NEW
       "$exe" render "$DATA/$file" --tf "ramp:$ramp" --size 512x512 --sampling "$sampling" --eye "$eye" --at "$at" \

@@ -46,20 +46,9 @@ for size in $SIZES; do
     IFS='|' read -r name file dims type ramp <<< "$c"
     raw=$DATA/$file
     [ -f "$raw" ] || { echo "bench_peers: $raw is missing" >&2; exit 1; }
-    # sparsecast's default view (core/camera.cpp default_view), written out for VTK: fov 30,
+    # sparsecast's default view written out for VTK (tools/peer_camera.py): fov 30,
     # eye at 1.05 x the bounding sphere's radius / sin(15 deg) along -(0.45, 0.35, 1), up -y.
-    cam=$(/usr/bin/python3 - "$dims" <<'PY'
-import math, sys
-d = [float(x) for x in sys.argv[1].split('x')]
-c = [x / 2 for x in d]
-r = 0.5 * math.sqrt(sum(x * x for x in d))
-dist = 1.05 * r / math.sin(math.radians(15))
-v = [-0.45, -0.35, -1.0]; n = math.sqrt(sum(x * x for x in v)); v = [x / n for x in v]
-eye = [c[i] + v[i] * dist for i in range(3)]
-k = max(d) * math.sqrt(sum((v[i] / d[i]) ** 2 for i in range(3)))  # Eqn 2's samples per voxel at f = 1
-print(",".join(f"{x:.6f}" for x in eye), ",".join(f"{x:.6f}" for x in c), f"{2.0 / k:.6f}")
-PY
-)
+    cam=$(/usr/bin/python3 tools/peer_camera.py "$dims")
     read -r eye at sampling <<< "$cam"
     for round in $(seq "$ROUNDS"); do
       log=$OUT/${name}_${size}_sparsecast.log

@@ -22,16 +22,10 @@ ph=$DATA/osv_pig_heart/osv_pig_heart_256x256x164_int16_from_zfp.raw
 for f in "$ks" "$sb" "$ph"; do
   [ -f "$f" ] || { echo "bench_table1: missing $f" >&2; exit 1; }
 done
-up() {  # upsample once, print the path
-  local name
-  name=$(basename "$1" | sed 's/_[0-9]*x[0-9]*x[0-9]*_.*//')
-  local existing
-  existing=$(ls "$OUT"/"${name}"_x"$2"_*.raw 2>/dev/null | head -1 || true)
-  if [ -n "$existing" ]; then echo "$existing"; else ./build/sparsecast_upsample "$1" "$2" "$OUT"; fi
-}
-ks4=$(up "$ks" 4)
-sb2=$(up "$sb" 2)
-ph2=$(up "$ph" 2)
+. tools/upsampled.sh
+ks4=$(upsampled "$ks" 4 "$OUT")
+sb2=$(upsampled "$sb" 2 "$OUT")
+ph2=$(upsampled "$ph" 2 "$OUT")
 
 # label | volume | transfer function | paper row it matches
 CASES=(
