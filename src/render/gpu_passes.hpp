@@ -9,8 +9,6 @@
 #include <span>
 #include <vector>
 
-#include "core/voxel_type.hpp"
-
 #include "gpu/buffer.hpp"
 #include "gpu/context.hpp"
 #include "gpu/image.hpp"

@@ -50,9 +50,9 @@ UploadPath UploadPath::probe(gpu::Context& context, VoxelType type, bool allow_d
   return path;
 }
 
-ResidentLevel::ResidentLevel(gpu::Context& context, VoxelType type, const BrickGrid& bricks, const VolumeSplit& split,
-                             UploadPath path)
-    : context_(context), type_(type), bricks_(bricks), split_(split), path_(path) {
+ResidentLevel::ResidentLevel(gpu::Context& context, VoxelType type, uint32_t level, const BrickGrid& bricks,
+                             const VolumeSplit& split, UploadPath path)
+    : context_(context), type_(type), level_(level), bricks_(bricks), split_(split), path_(path) {
   if (!split.possible) throw Error("the level cannot be split into sparse images: " + split.why_not);
   if (split.images > shader::kMaxVolumeImages) throw Error("internal error: too many volume images");
   const Dims& dims = bricks.dims;

@@ -42,7 +42,11 @@ using TexelSource = std::function<const std::vector<uint8_t>*(size_t k, std::vec
 
 class ResidentLevel {
  public:
-  ResidentLevel(gpu::Context& context, VoxelType type, const BrickGrid& bricks, const VolumeSplit& split, UploadPath path);
+  // `level`: the pyramid level it holds (a level-l texel is 2^l texels of level 0).
+  ResidentLevel(gpu::Context& context, VoxelType type, uint32_t level, const BrickGrid& bricks, const VolumeSplit& split,
+                UploadPath path);
+
+  uint32_t level() const { return level_; }
 
   const BrickGrid& bricks() const { return bricks_; }
   const VolumeSplit& split() const { return split_; }
@@ -78,6 +82,7 @@ class ResidentLevel {
 
   gpu::Context& context_;
   VoxelType type_;
+  uint32_t level_;
   BrickGrid bricks_;
   VolumeSplit split_;
   UploadPath path_;

@@ -39,7 +39,6 @@ void VolumeRenderer::clear_volume() {
   vkDeviceWaitIdle(context_.device());
   volume_.reset();
   levels_.clear();
-  level_numbers_.clear();
   maps_->clear();
   cells_->clear();
   lod_image_.reset();
@@ -101,10 +100,9 @@ void VolumeRenderer::set_sparse_levels(const SparseLevels& sparse) {
   sparse_apron_ = sparse.apron;
   const UploadPath path = UploadPath::probe(context_, info_.type, options_.direct_upload);
   for (const SparseLevels::Level& lv : sparse.levels) {
-    if (!level_numbers_.empty() && lv.level <= level_numbers_.back())
+    if (!levels_.empty() && lv.level <= levels_.back()->level())
       throw Error("internal error: the coarse stand-in must be a coarser level of the file");
-    levels_.push_back(std::make_unique<ResidentLevel>(context_, info_.type, lv.bricks, lv.split, path));
-    level_numbers_.push_back(lv.level);
+    levels_.push_back(std::make_unique<ResidentLevel>(context_, info_.type, lv.level, lv.bricks, lv.split, path));
   }
   if (levels_[0]->bricks().dims != info_.dims) throw Error("internal error: the level drawn has other dimensions");
 }
@@ -192,7 +190,7 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
     const Dims& cd = levels_[1]->bricks().dims;
     p.coarse_dims = {float(cd[0]), float(cd[1]), float(cd[2])};
     // Coarse texel per fine texel of the stand-in: 2^-(levels between them), exact in float.
-    p.coarse_scale = float(1.0 / double(1u << (level_numbers_[1] - level_numbers_[0])));
+    p.coarse_scale = float(1.0 / double(1u << (levels_[1]->level() - levels_[0]->level())));
   }
   return p;
 }

@@ -128,7 +128,6 @@ class VolumeRenderer {
   BlockGrid grid_{};
   std::unique_ptr<gpu::Image> volume_;                 // a dense volume
   std::vector<std::unique_ptr<ResidentLevel>> levels_;  // a sparse one: the level drawn, then the stand-in
-  std::vector<uint32_t> level_numbers_;                 // their pyramid levels
   uint32_t sparse_apron_ = 1;
   std::unique_ptr<gpu::Image> lod_image_;
   std::unique_ptr<SkipMaps> maps_;

@@ -50,7 +50,7 @@ ResidencyStats SparseVolume::upload(uint32_t level, const ValueMapping& mapping,
   shape.info.dims = dims;
   shape.info.type = h.type;
   shape.info.spacing = h.spacing * double(1u << level);
-  shape.mapping = mapping_ = mapping;
+  shape.mapping = mapping;
   shape.block_size = block_size;
   shape.apron = apron_;
   shape.levels.push_back({level, make_brick_grid(dims, h.brick), split});
@@ -61,7 +61,7 @@ ResidencyStats SparseVolume::upload(uint32_t level, const ValueMapping& mapping,
   renderer_.set_sparse_levels(shape);
 
   auto summaries_of = [&](uint32_t lv, LevelSummaries given, const Dims& d) {
-    if (given.ranges.empty()) return LevelSummaries{make_block_grid(d, h.block_size), reader_.read_block_ranges(lv, mapping_)};
+    if (given.ranges.empty()) return LevelSummaries{make_block_grid(d, h.block_size), reader_.read_block_ranges(lv, mapping)};
     return given;
   };
   LevelResidency fine;

@@ -133,7 +133,6 @@ class SparseVolume {
 
   VolumeRenderer& renderer_;
   const ScvReader& reader_;
-  ValueMapping mapping_{};
   std::vector<LevelResidency> levels_;
   std::vector<uint8_t> lod_;
   uint32_t apron_ = 1;
