@@ -22,6 +22,7 @@ layout(constant_id = kSpecCellMap) const bool kCellMap = false;
 layout(constant_id = kSpecCellMargin) const float kCellMargin = 0.0;
 layout(constant_id = kSpecColumnRuns) const bool kColumnRuns = false;
 layout(constant_id = kSpecBlend) const uint kBlend = kBlendComposite;
+layout(constant_id = kSpecChannels) const uint kChannels = 1;
 #ifndef SPARSECAST_NO_EFFECTS
 layout(constant_id = kSpecShading) const bool kShading = false;
 layout(constant_id = kSpecGradientOpacity) const bool kGradientOpacity = false;
@@ -51,7 +52,7 @@ layout(set = 0, binding = kBindingVolumeSampled + 6) uniform sampler3D volumeSam
 layout(set = 0, binding = kBindingVolumeSampled + 7) uniform sampler3D volumeSampled7;
 layout(set = 0, binding = kBindingCoarseVolume) uniform readonly image3D coarseTexture;
 layout(set = 0, binding = kBindingLodMap, r8ui) uniform readonly uimage3D lodMap;
-// The table: a kLutSize x 1 RGBA32F storage image (imageLoad is faster than a storage buffer on
+// The tables: a kLutSize x kMaxDrawnChannels RGBA32F storage image, row k drawn channel k's (imageLoad is faster than a storage buffer on
 // lavapipe, with the same bits).
 layout(set = 0, binding = kBindingLut, rgba32f) uniform readonly image2D lutImage;
 layout(set = 0, binding = kBindingOutput, rgba32f) uniform writeonly image2D outputImage;
@@ -63,10 +64,12 @@ layout(set = 0, binding = kBindingColumnMap, r8ui) uniform readonly uimage3D col
 layout(set = 0, binding = kBindingCellMap, rgba32ui) uniform readonly uimage3D cellMap;
 layout(std430, set = 0, binding = kBindingEffects) readonly buffer EffectBuffer { EffectParams effects; };
 layout(std430, set = 0, binding = kBindingLut2D) readonly buffer Lut2DBuffer { vec4 lut2d[]; };
+layout(std430, set = 0, binding = kBindingChannels) readonly buffer ChannelBuffer { ChannelParams channels; };
 
 layout(push_constant) uniform PushConstants { RayCastParams params; };
 
 #include "raycast_common.glsl"
+#include "raycast_channels.glsl"
 #ifndef SPARSECAST_NO_EFFECTS
 #include "raycast_effects.glsl"
 #endif
@@ -93,6 +96,8 @@ void main() {
   generateRay(pixel, origin, direction);
 
   precise vec4 accumulated = vec4(0.0);
+  vec4 channelMax[kMaxDrawnChannels];  // kChannels > 1, MIP: each channel's maximum (premultiplied)
+  for (uint k = 0u; k < kMaxDrawnChannels; ++k) channelMax[k] = vec4(0.0);
   uint samplesTaken = 0u, mapSamples = 0u, skippedSamples = 0u, sampleSteps = 0u, mapSteps = 0u;
   RaySegment seg;
   bool hit = intersectVolume(origin, direction, seg);
@@ -158,7 +163,18 @@ void main() {
         ++i;
         continue;
       }
-      const float value = coarse ? sampleCoarse(u * params.coarse_scale) : sampleVolume(u);
+      if (kChannels > 1u) {
+        // Every drawn channel sampled at u, mapped through its table and blended
+        // (raycast_channels.glsl, the formulas there); false: no later sample can change the pixel.
+        if (kCountSamples) {
+          samplesTaken += kChannels;
+          if (subgroupElect()) ++sampleSteps;
+        }
+        if (!blendChannels(u, coarse, seg.stepLength, accumulated, channelMax)) break;
+        ++i;
+        continue;
+      }
+      const float value = coarse ? sampleCoarse(u * params.coarse_scale, 0) : sampleVolume(u, 0);
       if (kCountSamples) {
         ++samplesTaken;
         if (subgroupElect()) ++sampleSteps;
@@ -204,9 +220,13 @@ void main() {
       ++i;
     }
   }
+  if (kChannels > 1u && kBlend == kBlendMip) accumulated = sumChannelMaxima(channelMax);
   // Average: over the n samples of Eqn 2 (seg.sampleCount, taken or skipped alike); no ray, black.
   if (kBlend == kBlendAverage && hit && seg.sampleCount > 0u) accumulated = accumulated / float(seg.sampleCount);
-  if (kBlend == kBlendAdditive) accumulated = min(accumulated, vec4(1.0));
+  // With several channels the sum of theirs is clamped too (the fluorescence convention); one
+  // channel's average is at most 1 already (n values of at most 1 sum to at most n, rounding
+  // being monotone), and its code stays as it was.
+  if (kBlend == kBlendAdditive || (kChannels > 1u && kBlend == kBlendAverage)) accumulated = min(accumulated, vec4(1.0));
   imageStore(outputImage, ivec2(pixel), accumulated);
   if (kCountSamples) {
     addCounter(kCounterVolumeSamplesLow, samplesTaken);

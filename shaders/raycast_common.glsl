@@ -133,7 +133,9 @@ float filteredTexel(uint image, vec3 u) {
 // result has float precision on every device (hardware filtering may use 8-bit weights) and
 // matches the CPU oracle. Clamping u - 0.5 to [0, d - 1] keeps every fetch inside the image, also
 // for u a rounding error outside [0, d] and for dimensions of 1.
-float sampleVolume(vec3 u) {
+// sliceOffset: the first slice of the channel sampled (channels stacked along z, ChannelParams);
+// the clamp keeps the footprint inside that channel's own slices, so channels never bleed.
+float sampleVolume(vec3 u, int sliceOffset) {
   const vec3 dimsMinusOne = params.dims - 1.0;
   if (kFilter == kFilterLinear) {
     // Clamp to the volume's edge here, as the exact path does (u - 0.5 in [0, d - 1]), rather
@@ -141,7 +143,8 @@ float sampleVolume(vec3 u) {
     // volume's extent, which each image of a split volume does not along z). The image that
     // holds the footprint's lower slice holds the upper one too (see below); its slices start
     // at image * S.
-    const vec3 c = clamp(u, vec3(0.5), params.dims - 0.5);
+    vec3 c = clamp(u, vec3(0.5), params.dims - 0.5);
+    c.z += float(sliceOffset);  // exact: integers below 2^24
     if (kVolumeImages == 1u) return filteredTexel(0u, c);
     const uint image = min(floorIndex(c.z - 0.5) / params.slab_depth, kVolumeImages - 1u);
     return filteredTexel(image, c - vec3(0.0, 0.0, float(image * params.slab_depth)));
@@ -151,6 +154,8 @@ float sampleVolume(vec3 u) {
   const vec3 f = x - base;
   ivec3 i0 = floorIndex(base);
   ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
+  i0.z += sliceOffset;
+  i1.z += sliceOffset;
   // Split volume: the image holding slice i0.z also holds i0.z + 1 (images overlap by one
   // slice), so all eight fetches come from one image. i0.z <= d - 1 < count * S keeps the image
   // index in range; the min() only guards against a wrong S.
@@ -176,13 +181,15 @@ float sampleVolume(vec3 u) {
 }
 
 // The same trilinear interpolation on the coarse level (multi-resolution; one image).
-float sampleCoarse(vec3 u) {
+float sampleCoarse(vec3 u, int sliceOffset) {
   const vec3 dimsMinusOne = params.coarse_dims - 1.0;
   const vec3 x = clamp(u - 0.5, vec3(0.0), dimsMinusOne);
   const vec3 base = floor(x);
   const vec3 f = x - base;
-  const ivec3 i0 = floorIndex(base);
-  const ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
+  ivec3 i0 = floorIndex(base);
+  ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
+  i0.z += sliceOffset;
+  i1.z += sliceOffset;
   precise float c000 = imageLoad(coarseTexture, ivec3(i0.x, i0.y, i0.z)).r;
   precise float c100 = imageLoad(coarseTexture, ivec3(i1.x, i0.y, i0.z)).r;
   precise float c010 = imageLoad(coarseTexture, ivec3(i0.x, i1.y, i0.z)).r;
@@ -194,13 +201,14 @@ float sampleCoarse(vec3 u) {
   return trilinearMix(c000, c100, c010, c110, c001, c101, c011, c111, f);
 }
 
-// Texel value -> LUT position -> linear interpolation between two entries.
-vec4 lookupTransferFunction(float value) {
+// Texel value -> LUT position -> linear interpolation between two entries of table `row`.
+vec4 lookupTable(float value, int row) {
   const float x = clamp(value * params.lut_scale + params.lut_offset, 0.0, float(kLutSize - 1u));
   const uint k = min(floorIndex(x), kLutSize - 2u);
-  precise vec4 rgba = mix(imageLoad(lutImage, ivec2(k, 0)), imageLoad(lutImage, ivec2(k + 1u, 0)), x - float(k));
+  precise vec4 rgba = mix(imageLoad(lutImage, ivec2(k, row)), imageLoad(lutImage, ivec2(k + 1u, row)), x - float(k));
   return rgba;
 }
+vec4 lookupTransferFunction(float value) { return lookupTable(value, 0); }
 
 // alpha' = 1 - (1 - alpha)^(step / 1 voxel). The base is kept >= 1e-7 so that pow never sees 0
 // (undefined for some exponents in GLSL); alpha = 1 then gives alpha' = 1 - 1e-7^step.

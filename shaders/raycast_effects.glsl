@@ -11,15 +11,15 @@
 vec3 gradientAt(vec3 u, bool coarse) {
   if (kMultiResolution && coarse) {
     const vec3 c = u * params.coarse_scale;
-    precise float cx = sampleCoarse(c + vec3(1.0, 0.0, 0.0)) - sampleCoarse(c - vec3(1.0, 0.0, 0.0));
-    precise float cy = sampleCoarse(c + vec3(0.0, 1.0, 0.0)) - sampleCoarse(c - vec3(0.0, 1.0, 0.0));
-    precise float cz = sampleCoarse(c + vec3(0.0, 0.0, 1.0)) - sampleCoarse(c - vec3(0.0, 0.0, 1.0));
+    precise float cx = sampleCoarse(c + vec3(1.0, 0.0, 0.0), 0) - sampleCoarse(c - vec3(1.0, 0.0, 0.0), 0);
+    precise float cy = sampleCoarse(c + vec3(0.0, 1.0, 0.0), 0) - sampleCoarse(c - vec3(0.0, 1.0, 0.0), 0);
+    precise float cz = sampleCoarse(c + vec3(0.0, 0.0, 1.0), 0) - sampleCoarse(c - vec3(0.0, 0.0, 1.0), 0);
     precise vec3 gc = vec3(cx, cy, cz) * (0.5 * params.coarse_scale) / effects.spacing.xyz;
     return gc;
   }
-  precise float gx = sampleVolume(u + vec3(1.0, 0.0, 0.0)) - sampleVolume(u - vec3(1.0, 0.0, 0.0));
-  precise float gy = sampleVolume(u + vec3(0.0, 1.0, 0.0)) - sampleVolume(u - vec3(0.0, 1.0, 0.0));
-  precise float gz = sampleVolume(u + vec3(0.0, 0.0, 1.0)) - sampleVolume(u - vec3(0.0, 0.0, 1.0));
+  precise float gx = sampleVolume(u + vec3(1.0, 0.0, 0.0), 0) - sampleVolume(u - vec3(1.0, 0.0, 0.0), 0);
+  precise float gy = sampleVolume(u + vec3(0.0, 1.0, 0.0), 0) - sampleVolume(u - vec3(0.0, 1.0, 0.0), 0);
+  precise float gz = sampleVolume(u + vec3(0.0, 0.0, 1.0), 0) - sampleVolume(u - vec3(0.0, 0.0, 1.0), 0);
   precise vec3 g = vec3(gx, gy, gz) * 0.5 / effects.spacing.xyz;
   return g;
 }

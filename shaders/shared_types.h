@@ -63,6 +63,11 @@ SC_CONST kBindingCellMap = 25;
 // ahead along RayCastParams::column_axis, R8_UINT stacked as the octant map. A second image rather
 // than a second channel: an RG8 texel made every anisotropic skip slower, runs used or not.
 SC_CONST kBindingColumnMap = 26;
+// Channels (kSpecChannels > 1): ChannelParams, a storage buffer. The channels drawn are stacked
+// along z in the volume images (drawn channel k's slice z at slice z + slice_offset[k]); the
+// table image has one row per drawn channel (row k: channel k's table).
+SC_CONST kBindingChannels = 27;
+SC_CONST kMaxDrawnChannels = 8;
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
@@ -83,6 +88,7 @@ SC_CONST kSpecCellMap = 11;            // bool: samples in transparent cells are
 SC_CONST kSpecCellMargin = 12;         // float: the linear filter's cell margin, device part (raycast_common.glsl cellVisible)
 SC_CONST kSpecColumnRuns = 13;         // bool: anisotropic skips also read the column map (column_runs_pay in skip_maps.hpp)
 SC_CONST kSpecBlend = 14;              // uint: kBlendComposite .. kBlendAdditive (core BlendMode)
+SC_CONST kSpecChannels = 15;           // uint: channels drawn, 1 .. kMaxDrawnChannels (1: no channel code)
 SC_CONST kFilterExact = 0;
 SC_CONST kFilterLinear = 1;
 // How samples along a ray combine (core/render_settings.hpp BlendMode, the same order).
@@ -181,6 +187,13 @@ struct EffectParams {
   uvec4 transfer_2d;   // x: rows of the 2D transfer function (kSpecTransfer2D)
   vec4 transfer_2d_gradients[kMaxTransfer2DRows / 4];  // row r's gradient magnitude (data units
                                                        // per world unit), increasing
+};
+
+// Where each drawn channel lies in the volume images (binding kBindingChannels, std430: the
+// arrays' stride is 4 bytes, as in C++).
+struct ChannelParams {
+  uint slice_offset[kMaxDrawnChannels];         // first slice of drawn channel k in the volume images
+  uint coarse_slice_offset[kMaxDrawnChannels];  // the same in the coarse stand-in (multi-resolution)
 };
 
 // Push constants of the occupancy pass.

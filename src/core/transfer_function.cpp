@@ -119,6 +119,22 @@ ValueMapping make_value_mapping(VoxelType type, double lo, double hi, unsigned l
   return m;
 }
 
+TransferFunction TransferFunction::window(std::array<double, 3> rgb, double lo, double hi, double gamma) {
+  if (!(std::isfinite(lo) && std::isfinite(hi) && lo < hi))
+    throw Error("channel window " + std::to_string(lo) + ":" + std::to_string(hi) + " must have LO < HI");
+  if (!(std::isfinite(gamma) && gamma > 0)) throw Error("channel gamma must be a number > 0");
+  TransferFunction tf;
+  const int steps = gamma == 1.0 ? 1 : 256;
+  for (int k = 0; k <= steps; ++k) {
+    const double t = double(k) / steps;
+    // The end points are exact: value lo (t = 0) has opacity 0, so a channel is transparent
+    // below its window and skipping passes over it.
+    const double value = k == steps ? hi : lo + (hi - lo) * t;
+    tf.points.push_back({value, {rgb[0], rgb[1], rgb[2], k == 0 ? 0.0 : std::pow(t, gamma)}});
+  }
+  return tf;
+}
+
 std::vector<float> build_lut(const TransferFunction& tf, const ValueMapping& mapping,
                              unsigned lut_size) {
   std::vector<float> lut(4 * size_t(lut_size));

@@ -23,6 +23,11 @@ struct TransferFunction {
   static TransferFunction from_file(const std::string& path);
   // "ramp:LO:HI": grey (r = g = b = 1) with opacity 0 at LO rising linearly to 1 at HI.
   static TransferFunction ramp(double lo, double hi);
+  // A channel's look (issue 28: a colour times a window): opacity 0 up to LO, ((v - LO) / (HI -
+  // LO))^gamma inside the window, 1 from HI on, colour `rgb` throughout. gamma 1 is the ramp's
+  // two points; another gamma is the curve at 257 points, linear between them (exactly 0 at LO
+  // and 1 at HI). LO < HI and gamma > 0, else Error.
+  static TransferFunction window(std::array<double, 3> rgb, double lo, double hi, double gamma = 1.0);
   // Either "ramp:LO:HI" or a path to a JSON file.
   static TransferFunction parse_option(const std::string& option);
 };

@@ -198,6 +198,32 @@ void occupancy_map(const std::vector<uint32_t>& ranges, const std::vector<uint32
   });
 }
 
+void occupancy_map_channels(const std::vector<uint32_t>& ranges, const std::vector<uint32_t>& prefixes,
+                            std::vector<uint8_t>& out) {
+  const size_t table = shader::kLutSize + 1;
+  const size_t channels = prefixes.size() / table;
+  if (channels == 0 || prefixes.size() % table != 0 || ranges.size() % channels != 0)
+    throw Error("internal error: channel ranges or prefixes of the wrong size");
+  if (channels == 1) return occupancy_map(ranges, prefixes, out);
+  const size_t n = ranges.size() / channels;
+  std::vector<RangeTables> tables;
+  for (size_t c = 0; c < channels; ++c)
+    tables.push_back(range_tables(std::vector<uint32_t>(prefixes.begin() + c * table, prefixes.begin() + (c + 1) * table)));
+  out.resize(n);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 16), [&](const tbb::blocked_range<size_t>& r) {
+    for (size_t i = r.begin(); i < r.end(); ++i) {
+      bool visible = false, resident = true;
+      for (size_t c = 0; c < channels; ++c) {
+        const uint32_t range = ranges[c * n + i];
+        const uint32_t qmin = range & 0xffffu, qmax = range >> 16;
+        if (qmin > qmax) resident = false;  // a brick of this channel missing: no sample may read it
+        else if (tables[c].at_max[qmax] > tables[c].at_min[qmin]) visible = true;
+      }
+      out[i] = resident && visible ? 0 : 1;
+    }
+  });
+}
+
 std::vector<uint8_t> occupancy_map(const std::vector<uint32_t>& ranges,
                                    const std::vector<uint32_t>& prefix) {
   std::vector<uint8_t> occ;

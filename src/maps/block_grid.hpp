@@ -67,6 +67,13 @@ std::vector<uint8_t> occupancy_map(const std::vector<uint32_t>& block_ranges,
 void occupancy_map(const std::vector<uint32_t>& block_ranges, const std::vector<uint32_t>& prefix,
                    std::vector<uint8_t>& out);
 
+// Several channels: ranges holds channel c's block ranges at [c n, (c + 1) n) and prefixes its
+// opacity prefix at [c (kLutSize + 1), ...). A block is occupied (0) where every channel's range
+// is resident (min <= max) and some channel's table has opacity in its range: a sample there may
+// be visible in some channel, and elsewhere every channel's sample is exactly transparent.
+void occupancy_map_channels(const std::vector<uint32_t>& ranges, const std::vector<uint32_t>& prefixes,
+                            std::vector<uint8_t>& out);
+
 // Fraction of blocks that an occupancy map (0 = occupied) marks occupied.
 double occupied_block_fraction(const std::vector<uint8_t>& occupancy);
 

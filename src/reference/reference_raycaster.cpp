@@ -21,9 +21,10 @@ struct Segment {
 
 class Oracle {
  public:
+  // `channels` (the volume's channels drawn, v first) and one table each in `lut`, one after another.
   Oracle(const DenseVolume& v, const std::vector<float>& lut, const ValueMapping& m,
-         const RenderSettings& s, const ReferenceStandIn* stand_in)
-      : volume_(v), lut_(lut), mapping_(m), settings_(s),
+         const RenderSettings& s, const ReferenceStandIn* stand_in, std::vector<const DenseVolume*> channels = {})
+      : volume_(v), lut_(lut), mapping_(m), settings_(s), channels_(std::move(channels)),
         dims_{double(v.info.dims[0]), double(v.info.dims[1]), double(v.info.dims[2])}, stand_in_(stand_in) {
     const Effects& e = settings_.effects;
     lights_ = effective_lights(e);
@@ -176,13 +177,59 @@ class Oracle {
     for (int c = 0; c < 4; ++c) rgba[c] = table[4 * k + c] * (1.0 - t) + table[4 * (k + 1) + c] * t;
   }
 
-  void lookup(double value, double rgba[4]) const {
+  void lookup(double value, double rgba[4], size_t row = 0) const {
     const double last = double(shader::kLutSize - 1);
     const double x = std::clamp(value * mapping_.scale + mapping_.offset, 0.0, last);
     const unsigned k = std::min(unsigned(x), shader::kLutSize - 2);
     const double t = x - k;
+    const float* table = &lut_[row * 4 * shader::kLutSize];
     for (int c = 0; c < 4; ++c)
-      rgba[c] = lut_[4 * k + c] * (1.0 - t) + lut_[4 * (k + 1) + c] * t;
+      rgba[c] = table[4 * k + c] * (1.0 - t) + table[4 * (k + 1) + c] * t;
+  }
+
+  // Several channels: the twin of blendChannels() in shaders/raycast_channels.glsl (the formulas
+  // are there). Returns false at early ray termination.
+  bool blend_channels(Vec3 u, double step_length, double out[4], std::vector<std::array<double, 4>>& maxima,
+                      uint64_t& samples) const {
+    const size_t n = channels_.size();
+    std::vector<std::array<double, 4>> c(n);
+    for (size_t k = 0; k < n; ++k) lookup(trilinear(*channels_[k], u), c[k].data(), k);
+    samples += n;
+    const BlendMode blend = settings_.blend;
+    if (blend == BlendMode::Mip) {
+      bool saturated = true;
+      for (size_t k = 0; k < n; ++k) {
+        if (c[k][3] > maxima[k][3]) maxima[k] = {c[k][0] * c[k][3], c[k][1] * c[k][3], c[k][2] * c[k][3], c[k][3]};
+        saturated = saturated && maxima[k][3] >= 1.0;
+      }
+      return !(settings_.early_ray_termination && saturated);
+    }
+    if (blend == BlendMode::Average || blend == BlendMode::Additive) {
+      const double w = blend == BlendMode::Additive ? step_length : 1.0;
+      for (size_t k = 0; k < n; ++k) {
+        if (!(c[k][3] > 0.0)) continue;
+        for (int j = 0; j < 3; ++j) out[j] += c[k][j] * c[k][3] * w;
+        out[3] += c[k][3] * w;
+      }
+      return !(blend == BlendMode::Additive && settings_.early_ray_termination && out[0] >= 1.0 && out[1] >= 1.0 &&
+               out[2] >= 1.0 && out[3] >= 1.0);
+    }
+    double transmitted = 1.0, alpha_sum = 0.0, colour[3] = {0, 0, 0};
+    for (size_t k = 0; k < n; ++k) {
+      if (!(c[k][3] > 0.0)) continue;
+      const double a = 1.0 - std::pow(std::max(1.0 - c[k][3], 1.0e-7), step_length);
+      transmitted *= 1.0 - a;
+      alpha_sum += a;
+      for (int j = 0; j < 3; ++j) colour[j] += a * c[k][j];
+    }
+    const double alpha = 1.0 - transmitted;
+    if (alpha > 0.0) {
+      const double weight = (1.0 - out[3]) * alpha;
+      for (int j = 0; j < 3; ++j) out[j] += weight * colour[j] / alpha_sum;
+      out[3] += weight;
+      if (settings_.early_ray_termination && out[3] >= settings_.ert_threshold) return false;
+    }
+    return true;
   }
 
   // Returns the pixel's premultiplied RGBA; adds the samples taken to `samples`.
@@ -197,6 +244,23 @@ class Oracle {
       seg.count -= 1;
     }
     const Vec3 towards_eye = normalize(mul(dir, spacing)) * -1.0;
+    if (channels_.size() > 1) {
+      std::vector<std::array<double, 4>> maxima(channels_.size(), std::array<double, 4>{0, 0, 0, 0});
+      for (uint64_t i = 0; i < seg.count; ++i) {
+        const Vec3 u = seg.front + double(i) * seg.step;
+        if (occupancy && (*occupancy->occupancy)[block_index(u, occupancy->block, occupancy->map)] == 0)
+          *in_occupied += channels_.size();
+        if (!blend_channels(u, seg.step_length, out, maxima, samples)) break;
+      }
+      if (settings_.blend == BlendMode::Mip)
+        for (const auto& m : maxima)
+          for (int c = 0; c < 4; ++c) out[c] += m[c];
+      if (settings_.blend == BlendMode::Average && seg.count > 0)
+        for (int c = 0; c < 4; ++c) out[c] /= double(seg.count);
+      if (settings_.blend != BlendMode::Composite)
+        for (int c = 0; c < 4; ++c) out[c] = std::min(out[c], 1.0);
+      return;
+    }
     for (uint64_t i = 0; i < seg.count; ++i) {
       const Vec3 u = seg.front + double(i) * seg.step;
       double rgba[4];
@@ -247,6 +311,7 @@ class Oracle {
   const std::vector<float>& lut_;
   ValueMapping mapping_;
   RenderSettings settings_;
+  std::vector<const DenseVolume*> channels_;  // more than one: the channels drawn
   Vec3 dims_;
   const ReferenceStandIn* stand_in_;
   std::vector<Light> lights_;
@@ -273,12 +338,35 @@ void pixel_ray(const ViewRays& rays, const RenderSettings& settings, unsigned px
 }
 }  // namespace
 
+namespace {
+ReferenceResult render_oracle(const Oracle& oracle, const ViewRays& rays, const RenderSettings& settings,
+                              const ReferenceOccupancy* occupancy);
+}  // namespace
+
 ReferenceResult reference_render(const DenseVolume& volume, const std::vector<float>& lut,
                                  const ValueMapping& mapping, const ViewRays& rays,
                                  const RenderSettings& settings, const ReferenceStandIn* stand_in,
                                  const ReferenceOccupancy* occupancy) {
   validate(settings);
-  Oracle oracle(volume, lut, mapping, settings, stand_in);
+  if (lut.size() != 4 * size_t(shader::kLutSize)) throw Error("reference_render: one table expected");
+  return render_oracle(Oracle(volume, lut, mapping, settings, stand_in), rays, settings, occupancy);
+}
+
+ReferenceResult reference_render_channels(const std::vector<const DenseVolume*>& channels,
+                                          const std::vector<float>& luts, const ValueMapping& mapping,
+                                          const ViewRays& rays, const RenderSettings& settings,
+                                          const ReferenceOccupancy* occupancy) {
+  validate(settings);
+  if (channels.empty() || luts.size() != 4 * size_t(shader::kLutSize) * channels.size())
+    throw Error("reference_render_channels: one table per channel expected");
+  if (settings.effects.needs_gradient() && channels.size() > 1)
+    throw Error("reference_render_channels: effects draw one channel");
+  return render_oracle(Oracle(*channels[0], luts, mapping, settings, nullptr, channels), rays, settings, occupancy);
+}
+
+namespace {
+ReferenceResult render_oracle(const Oracle& oracle, const ViewRays& rays, const RenderSettings& settings,
+                              const ReferenceOccupancy* occupancy) {
   ReferenceResult result;
   result.image = ImageRGBA(settings.width, settings.height);
   std::atomic<uint64_t> total{0}, total_occupied{0};
@@ -299,6 +387,7 @@ ReferenceResult reference_render(const DenseVolume& volume, const std::vector<fl
   result.samples_in_occupied = total_occupied;
   return result;
 }
+}  // namespace
 
 std::array<double, 4> reference_pixel(const DenseVolume& volume, const std::vector<float>& lut,
                                       const ValueMapping& mapping, const ViewRays& rays,

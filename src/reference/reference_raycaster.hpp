@@ -45,6 +45,13 @@ ReferenceResult reference_render(const DenseVolume& volume, const std::vector<fl
                                  const RenderSettings& settings, const ReferenceStandIn* stand_in = nullptr,
                                  const ReferenceOccupancy* occupancy = nullptr);
 
+// Several channels of one volume drawn together (equal dimensions; `luts` one table per channel,
+// one after another): the twin of shaders/raycast_channels.glsl. Samples count every channel's.
+ReferenceResult reference_render_channels(const std::vector<const DenseVolume*>& channels,
+                                          const std::vector<float>& luts, const ValueMapping& mapping,
+                                          const ViewRays& rays, const RenderSettings& settings,
+                                          const ReferenceOccupancy* occupancy = nullptr);
+
 // One pixel of reference_render (premultiplied RGBA), for images too large to render whole on
 // the CPU (the 4096 x 4096 stability test checks a sample of pixels).
 std::array<double, 4> reference_pixel(const DenseVolume& volume, const std::vector<float>& lut,

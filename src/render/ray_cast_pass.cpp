@@ -23,7 +23,7 @@ using render_detail::words;
 
 constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingVolume (see kVolumeImageUsage)
-    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingLut (kLutSize x 1, RGBA32F)
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingLut (kLutSize x kMaxDrawnChannels, RGBA32F)
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOutput
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingCounters
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingSkipMap
@@ -49,6 +49,7 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOctantMap (R8_UINT, the 8 maps stacked along z)
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingCellMap (RGBA32_UINT, 125 cell bits per block)
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingColumnMap (R8_UINT, stacked as the octant map)
+    VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingChannels (ChannelParams)
 };
 // The Morton order of raycast.comp's main() decodes three bits per axis.
 static_assert(shader::kRayCastLocalSizeX == 8 && shader::kRayCastLocalSizeY == 8);
@@ -59,7 +60,7 @@ static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingSkipMap == 4 && shader::kBindingVolume1 == 5 &&
               shader::kBindingVolumeSampled == 16 && shader::kBindingOctantMap == 24 &&
               shader::kBindingCellMap == 25 && shader::kBindingColumnMap == 26 &&
-              std::size(kRaycastBindings) == shader::kBindingColumnMap + 1);
+              shader::kBindingChannels == 27 && std::size(kRaycastBindings) == shader::kBindingChannels + 1);
 
 static_assert(uint32_t(BlendMode::Composite) == shader::kBlendComposite && uint32_t(BlendMode::Mip) == shader::kBlendMip &&
               uint32_t(BlendMode::Average) == shader::kBlendAverage &&
@@ -148,7 +149,7 @@ RayCastPass::RayCastPass(gpu::Context& context) : context_(context) {
   info.minFilter = VK_FILTER_NEAREST;
   gpu::check_vk(vkCreateSampler(context_.device(), &info, nullptr, &linear_sampler_), "vkCreateSampler");
   lut_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_2D, VK_FORMAT_R32G32B32A32_SFLOAT,
-                                      VkExtent3D{shader::kLutSize, 1, 1},
+                                      VkExtent3D{shader::kLutSize, shader::kMaxDrawnChannels, 1},
                                       VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
   set_lut(std::vector<float>(4 * size_t(shader::kLutSize), 0.0f));
   counters_ = std::make_unique<gpu::Buffer>(context_, sizeof(uint32_t) * shader::kCounterCount,
@@ -161,6 +162,9 @@ RayCastPass::RayCastPass(gpu::Context& context) : context_(context) {
   lut2d_ = std::make_unique<gpu::Buffer>(context_, sizeof(float) * 4 * shader::kLutSize * shader::kMaxTransfer2DRows,
                                          VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
   std::memset(lut2d_->mapped(), 0, lut2d_->size());
+  channels_ = std::make_unique<gpu::Buffer>(context_, sizeof(shader::ChannelParams), VK_BUFFER_USAGE_STORAGE_BUFFER_BIT,
+                                            true);
+  std::memset(channels_->mapped(), 0, channels_->size());
   const uint32_t sub_texel_bits = std::min(context_.properties().limits.subTexelPrecisionBits, 16u);
   cell_margin_ = std::ldexp(1.0f, -int(sub_texel_bits));
 }
@@ -176,10 +180,19 @@ RayCastPass::~RayCastPass() {
 std::span<const VkDescriptorType> RayCastPass::binding_types() { return kRaycastBindings; }
 
 void RayCastPass::set_lut(const std::vector<float>& lut) {
-  if (lut.size() != 4 * size_t(shader::kLutSize)) throw Error("transfer-function table has the wrong size");
+  const size_t table = 4 * size_t(shader::kLutSize);
+  if (lut.empty() || lut.size() % table != 0 || lut.size() / table > shader::kMaxDrawnChannels)
+    throw Error("transfer-function table has the wrong size");
+  // Rows past the tables given stay zero (never read: kChannels rows are).
+  std::vector<float> rows(table * shader::kMaxDrawnChannels, 0.0f);
+  std::copy(lut.begin(), lut.end(), rows.begin());
   render_detail::upload_3d(context_, *lut_, 4 * sizeof(float), [&](uint32_t, uint32_t, void* dst) {
-    std::memcpy(dst, lut.data(), lut.size() * sizeof(float));
+    std::memcpy(dst, rows.data(), rows.size() * sizeof(float));
   }, VK_IMAGE_LAYOUT_GENERAL);
+}
+
+void RayCastPass::set_channels(const shader::ChannelParams& channels) {
+  *static_cast<shader::ChannelParams*>(channels_->mapped()) = channels;
 }
 
 void RayCastPass::set_effects(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects) {
@@ -196,6 +209,7 @@ gpu::Bindings RayCastPass::bindings(const PipelineKey& key, const RayCastInputs&
   p.buffer(shader::kBindingCounters, counters_->handle(), counters_->size());
   p.buffer(shader::kBindingEffects, effects_->handle(), effects_->size());
   p.buffer(shader::kBindingLut2D, lut2d_->handle(), lut2d_->size());
+  p.buffer(shader::kBindingChannels, channels_->handle(), channels_->size());
   auto volume = [&](uint32_t k) { return in.volume[k < in.images ? k : 0]; };
   p.storage_image(shader::kBindingVolume, volume(0));
   // Images 1.. of a split volume; unused slots repeat image 0 (valid descriptors, never read).
@@ -235,7 +249,8 @@ std::unique_ptr<gpu::ComputePipeline> RayCastPass::make_pipeline(const PipelineK
       {shader::kSpecCellMap, key.cells ? 1u : 0u},
       {shader::kSpecCellMargin, std::bit_cast<uint32_t>(cell_margin_)},
       {shader::kSpecColumnRuns, key.column_runs ? 1u : 0u},
-      {shader::kSpecBlend, uint32_t(key.blend)}};  // BlendMode's order is kBlendComposite's (static_assert below)
+      {shader::kSpecBlend, uint32_t(key.blend)},
+      {shader::kSpecChannels, key.channels}};  // BlendMode's order is kBlendComposite's (static_assert below)
   // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
   const std::span<const uint32_t> spirv = key.without_effect_code ? words(raycast_noeffects_spv) : words(raycast_spv);
   return std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,

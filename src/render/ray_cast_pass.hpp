@@ -59,6 +59,7 @@ struct PipelineKey {
   Filter filter = Filter::Exact;
   bool cells = false, column_runs = false;
   BlendMode blend = BlendMode::Composite;
+  uint32_t channels = 1;  // channels drawn (stacked along z, ChannelParams)
   auto operator<=>(const PipelineKey&) const = default;
 };
 
@@ -84,8 +85,11 @@ class RayCastPass {
   // The nearest sampler (also the device map builder's occupancy pass reads through it).
   VkSampler nearest_sampler() const { return sampler_; }
 
-  // Uploads the transfer-function table (4 * kLutSize floats).
+  // Uploads the transfer-function tables, one per channel drawn (4 * kLutSize floats each, at
+  // most kMaxDrawnChannels).
   void set_lut(const std::vector<float>& lut);
+  // Where the channels drawn lie in the volume images (read by variants with key.channels > 1).
+  void set_channels(const shader::ChannelParams& channels);
   // The effects (and 2D table) that the next frames read.
   void set_effects(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects);
   // Compiles this variant on another thread, so that a first frame does not wait for it (the
@@ -114,7 +118,7 @@ class RayCastPass {
   // The linear filter's cell margin's device part (raycast_common.glsl cellVisible): 2^-subTexelPrecisionBits.
   float cell_margin_ = 0;
   std::unique_ptr<gpu::Image> lut_;  // the table the ray caster reads (kLutSize x 1, RGBA32F)
-  std::unique_ptr<gpu::Buffer> counters_, effects_, lut2d_;
+  std::unique_ptr<gpu::Buffer> counters_, effects_, lut2d_, channels_;
   std::unique_ptr<gpu::Image> output_;
   std::unique_ptr<gpu::Buffer> readback_;
   std::map<PipelineKey, std::unique_ptr<gpu::ComputePipeline>> pipelines_;

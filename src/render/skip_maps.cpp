@@ -45,13 +45,20 @@ static_assert(shader::kBindingDistInput == 0 && shader::kBindingDistOutput == 1)
 SkipMaps::SkipMaps(gpu::Context& context, VkSampler sampler, MapBuilder builder)
     : context_(context),
       sampler_(sampler),
-      host_(builder == MapBuilder::Host || (builder == MapBuilder::Auto && context.is_cpu_device())),
+      prefers_host_(builder == MapBuilder::Host || (builder == MapBuilder::Auto && context.is_cpu_device())),
+      host_(prefers_host_),
       occupancy_pass_(context, words(occupancy_spv), kOccupancyBindings, uint32_t(sizeof(shader::OccupancyParams))),
       distance_pass_(context, words(distance_pass_spv), kDistanceBindings, uint32_t(sizeof(shader::DistanceParams))) {}
 
 void SkipMaps::reset(const BlockGrid& grid, std::vector<uint32_t> ranges) {
   clear();
   grid_ = grid;
+  if (grid.block_count() == 0 || ranges.size() % grid.block_count() != 0)
+    throw Error("internal error: block ranges of the wrong size");
+  channels_ = uint32_t(ranges.size() / grid.block_count());
+  // Several channels' occupancy is built on the host (occupancy_map_channels): the device pass
+  // reads one range image.
+  host_ = prefers_host_ || channels_ > 1;
   const VkExtent3D extent{grid.map[0], grid.map[1], grid.map[2]};
   const VkImageUsageFlags usage = VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_SAMPLED_BIT |
                                   VK_IMAGE_USAGE_TRANSFER_SRC_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT;
@@ -110,7 +117,7 @@ void SkipMaps::clear() {
 
 void SkipMaps::update_ranges(std::vector<uint32_t> ranges) {
   if (!occupancy_) throw Error("internal error: skip maps updated before they were made");
-  if (ranges.size() != grid_.block_count()) throw Error("internal error: block ranges of the wrong size");
+  if (ranges.size() != grid_.block_count() * channels_) throw Error("internal error: block ranges of the wrong size");
   if (host_) {
     ranges_ = std::move(ranges);  // moved, not copied: 4 bytes per block (52 MB at B = 1 for 13 M blocks)
     return;
@@ -123,7 +130,8 @@ void SkipMaps::update_ranges(std::vector<uint32_t> ranges) {
 
 MapBuildTimes SkipMaps::build(const std::vector<uint32_t>& prefix) {
   if (!occupancy_) throw Error("internal error: skip maps built before they were made");
-  if (prefix.size() != shader::kLutSize + 1) throw Error("internal error: opacity prefix of the wrong size");
+  if (prefix.size() != (shader::kLutSize + 1) * size_t(channels_))
+    throw Error("internal error: opacity prefix of the wrong size");
   octants_built_ = 0;
   return host_ ? build_on_host(prefix) : build_on_device(prefix);
 }
@@ -242,7 +250,7 @@ MapBuildTimes SkipMaps::build_on_host(const std::vector<uint32_t>& prefix) {
   using Clock = std::chrono::steady_clock;
   const auto ms = [](Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); };
   const auto t0 = Clock::now();
-  occupancy_map(ranges_, prefix, host_occupancy_);
+  occupancy_map_channels(ranges_, prefix, host_occupancy_);
   const auto t1 = Clock::now();
   chebyshev_distance_map(host_occupancy_, grid_.map, host_distance_);
   const size_t n = grid_.block_count();

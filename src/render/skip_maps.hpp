@@ -50,9 +50,12 @@ class SkipMaps {
   // Builds the two pipelines (once: the images are given when the passes are recorded).
   SkipMaps(gpu::Context& context, VkSampler sampler, MapBuilder builder = MapBuilder::Auto);
   bool builds_on_host() const { return host_; }
+  uint32_t channels() const { return channels_; }
 
   // New images for `grid` (block min/max from `ranges`, packed as pack_block_range; occupancy,
-  // scratch and distance maps, kept in GENERAL).
+  // scratch and distance maps, kept in GENERAL). Several channels: channel c's ranges at
+  // [c blocks, (c + 1) blocks) (occupancy_map_channels; built on the host), and build() takes
+  // their prefixes one after another.
   // The ranges are taken (the host builder keeps them; the device builder uploads them).
   void reset(const BlockGrid& grid, std::vector<uint32_t> ranges);
   // New block ranges for the same grid (a residency change); the maps follow at the next build.
@@ -95,7 +98,9 @@ class SkipMaps {
 
   gpu::Context& context_;
   VkSampler sampler_;
-  bool host_;
+  bool prefers_host_;
+  bool host_;  // prefers_host_, or several channels
+  uint32_t channels_ = 1;
   BlockGrid grid_{};
   gpu::ComputePipeline occupancy_pass_, distance_pass_;  // one distance pipeline, three dispatches
   std::unique_ptr<gpu::Image> occupancy_, distance_, octants_, columns_, octants_stand_in_;

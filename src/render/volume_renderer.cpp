@@ -45,55 +45,88 @@ void VolumeRenderer::clear_volume() {
 }
 
 void VolumeRenderer::upload_volume(const DenseVolume& input, const ValueMapping& mapping, unsigned block_size) {
+  const DenseVolume* one[] = {&input};
+  upload_channels(one, mapping, block_size);
+}
+
+void VolumeRenderer::upload_channels(std::span<const DenseVolume* const> inputs, const ValueMapping& mapping,
+                                     unsigned block_size) {
+  if (inputs.empty() || inputs.size() > shader::kMaxDrawnChannels)
+    throw Error("at most " + std::to_string(shader::kMaxDrawnChannels) + " channels are drawn at once (" +
+                std::to_string(inputs.size()) + " asked)");
   // NaN and +-Inf voxels follow the documented rule (replace_non_finite) here too, whoever the
   // caller is: a NaN texel would make NaN samples, and clamp(NaN) in the table lookup is
-  // undefined in GLSL. The copy is made only when there is something to replace.
-  std::optional<DenseVolume> replaced;
-  if (input.info.type == VoxelType::Float32) {
-    const float* f = reinterpret_cast<const float*>(input.data.data());
-    if (!std::all_of(f, f + input.info.voxel_count(), [](float x) { return std::isfinite(x); })) {
-      replaced = input;
-      replace_non_finite(*replaced);
+  // undefined in GLSL. A copy is made only of a channel that has something to replace.
+  std::vector<std::optional<DenseVolume>> replaced(inputs.size());
+  std::vector<const DenseVolume*> channels;
+  for (size_t c = 0; c < inputs.size(); ++c) {
+    const DenseVolume& in = *inputs[c];
+    if (in.info.dims != inputs[0]->info.dims || in.info.type != inputs[0]->info.type)
+      throw Error("internal error: the channels drawn differ in dimensions or type");
+    if (in.info.type == VoxelType::Float32) {
+      const float* f = reinterpret_cast<const float*>(in.data.data());
+      if (!std::all_of(f, f + in.info.voxel_count(), [](float x) { return std::isfinite(x); })) {
+        replaced[c] = in;
+        replace_non_finite(*replaced[c]);
+      }
     }
+    channels.push_back(replaced[c] ? &*replaced[c] : &in);
   }
-  const DenseVolume& volume = replaced ? *replaced : input;
+  const DenseVolume& volume = *channels[0];
   const auto& dims = volume.info.dims;
+  const auto count = uint32_t(channels.size());
   const uint32_t limit = context_.properties().limits.maxImageDimension3D;
-  if (dims[0] > limit || dims[1] > limit || dims[2] > limit)
-    throw Error("volume " + format_dims(dims) + " exceeds the device's 3D image limit of " +
-                std::to_string(limit) + " per axis (brick files with sparse residency lift this)");
+  // The channels are stacked along z (ChannelParams): channel c's slice z is image slice c d + z.
+  if (dims[0] > limit || dims[1] > limit || uint64_t(dims[2]) * count > limit)
+    throw Error("volume " + format_dims(dims) + (count > 1 ? " x " + std::to_string(count) + " channels" : "") +
+                " exceeds the device's 3D image limit of " + std::to_string(limit) +
+                " per axis (brick files with sparse residency lift this)");
   clear_volume();
   info_ = volume.info;
   mapping_ = mapping;
   grid_ = make_block_grid(dims, block_size);
+  channels_ = count;
 
   volume_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, volume_image_format(volume.info.type),
-                                         VkExtent3D{dims[0], dims[1], dims[2]}, render_detail::kVolumeImageUsage);
+                                         VkExtent3D{dims[0], dims[1], dims[2] * count},
+                                         render_detail::kVolumeImageUsage);
   const size_t texel = voxel_size(volume.info.type);
   const size_t slice_bytes = size_t(dims[0]) * dims[1] * texel;
-  upload_3d(context_, *volume_, texel, [&](uint32_t z0, uint32_t count, void* dst) {
-    const uint8_t* src = volume.data.data() + size_t(z0) * slice_bytes;
-    const size_t bytes = size_t(count) * slice_bytes;
-    if (volume.info.type == VoxelType::Int16) {
-      // Stored biased by +32768 in R16_UNORM (see texel_value): flipping the sign bit does it.
-      auto* d16 = static_cast<uint16_t*>(dst);
-      const auto* s16 = reinterpret_cast<const uint16_t*>(src);
-      for (size_t i = 0; i < bytes / 2; ++i) d16[i] = uint16_t(s16[i] ^ 0x8000u);
-    } else {
-      std::memcpy(dst, src, bytes);
+  upload_3d(context_, *volume_, texel, [&](uint32_t z0, uint32_t slices, void* dst) {
+    for (uint32_t k = 0; k < slices; ++k) {
+      const uint32_t z = z0 + k;
+      const uint8_t* src = channels[z / dims[2]]->data.data() + size_t(z % dims[2]) * slice_bytes;
+      auto* out = static_cast<uint8_t*>(dst) + size_t(k) * slice_bytes;
+      if (volume.info.type == VoxelType::Int16) {
+        // Stored biased by +32768 in R16_UNORM (see texel_value): flipping the sign bit does it.
+        auto* d16 = reinterpret_cast<uint16_t*>(out);
+        const auto* s16 = reinterpret_cast<const uint16_t*>(src);
+        for (size_t i = 0; i < slice_bytes / 2; ++i) d16[i] = uint16_t(s16[i] ^ 0x8000u);
+      } else {
+        std::memcpy(out, src, slice_bytes);
+      }
     }
   }, render_detail::kVolumeImageLayout);
+  shader::ChannelParams where{};
+  for (uint32_t c = 0; c < count; ++c) where.slice_offset[c] = c * dims[2];
+  pass_.set_channels(where);
 
-  maps_->reset(grid_, compute_block_ranges(volume, grid_, mapping_));
-  // Cell skipping needs B = 4 (125 bits per block) and the caller's leave (options): the map
-  // keeps a copy of the voxels.
-  if (block_size == 4 && options_.cell_skipping) cells_->reset(volume, mapping_, grid_.map);
+  std::vector<uint32_t> ranges;
+  for (const DenseVolume* channel : channels) {
+    const std::vector<uint32_t> r = compute_block_ranges(*channel, grid_, mapping_);
+    ranges.insert(ranges.end(), r.begin(), r.end());
+  }
+  maps_->reset(grid_, std::move(ranges));
+  // Cell skipping needs B = 4 (125 bits per block), one channel and the caller's leave
+  // (options): the map keeps a copy of the voxels.
+  if (block_size == 4 && count == 1 && options_.cell_skipping) cells_->reset(volume, mapping_, grid_.map);
 }
 
 void VolumeRenderer::set_sparse_levels(const SparseLevels& sparse) {
   if (sparse.levels.empty() || sparse.levels.size() > 2)
     throw Error("internal error: a sparse volume is drawn from one level and at most one stand-in");
   clear_volume();
+  channels_ = 1;
   info_ = sparse.info;
   mapping_ = sparse.mapping;
   grid_ = make_block_grid(info_.dims, sparse.block_size);
@@ -128,13 +161,20 @@ void VolumeRenderer::set_block_ranges(std::vector<uint32_t> ranges, const std::v
 }
 
 MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
-  if (lut.size() != 4 * size_t(shader::kLutSize)) throw Error("transfer-function table has the wrong size");
+  const size_t table = 4 * size_t(shader::kLutSize);
+  if (lut.size() != table * channels_) throw Error("transfer-function table has the wrong size");
   if (!volume_ && levels_.empty()) throw Error("no volume uploaded");
   vkDeviceWaitIdle(context_.device());
   pass_.set_lut(lut);
-  std::vector<uint32_t> prefix = opacity_prefix(lut);
-  cells_->set_table(prefix);  // also while there is no map: a later volume starts from the current table
-  return maps_->build(prefix);
+  std::vector<uint32_t> prefixes;
+  for (uint32_t c = 0; c < channels_; ++c) {
+    const std::vector<uint32_t> prefix =
+        opacity_prefix(std::vector<float>(lut.begin() + c * table, lut.begin() + (c + 1) * table));
+    prefixes.insert(prefixes.end(), prefix.begin(), prefix.end());
+  }
+  // Also while there is no map: a later volume starts from the current table (one channel's).
+  if (channels_ == 1) cells_->set_table(prefixes);
+  return maps_->build(prefixes);
 }
 
 // Keyed by every specialisation constant, the volume's (split images, stand-in) included: a new
@@ -146,7 +186,7 @@ PipelineKey VolumeRenderer::pipeline_key(bool count_samples, const RenderSetting
   const bool cells = !multires && uses_cells(s);
   return {count_samples, s.early_ray_termination, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
           options_.without_effect_code, images, multires, s.filter, cells,
-          s.ess == EssMode::Anisotropic && column_runs_, s.blend};
+          s.ess == EssMode::Anisotropic && column_runs_, s.blend, channels_};
 }
 
 void VolumeRenderer::prepare_pipeline(const RenderSettings& s, uint32_t images, bool multires) {
@@ -179,6 +219,11 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
     throw Error("internal error: the sparse volume was uploaded for an apron of " + std::to_string(sparse_apron_) +
                 " voxel(s), but the effects read " + std::to_string(s.effects.apron_voxels()));
   if (options_.without_effect_code && s.effects.any()) throw Error("internal error: effects asked of the build without them");
+  if (channels_ > 1 && (s.effects.needs_gradient() || s.effects.transfer_2d))
+    throw Error("shading, gradient opacity and 2D transfer functions draw one channel; choose one with --channels");
+  if (channels_ > 1 && s.filter == Filter::Linear)
+    throw Error("several channels are drawn with --filter exact (the linear filter would blend channels at their "
+                "first and last slices)");
   if (s.filter == Filter::Linear && !filters_linearly(info_.type))
     throw Error("the Vulkan device '" + context_.device_name() + "' cannot filter " +
                 std::string(voxel_type_name(info_.type)) + " images linearly: use --filter exact");

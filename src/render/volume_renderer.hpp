@@ -6,6 +6,7 @@
 // that follow from them come from the streaming room (stream/sparse_volume.hpp).
 #include <cstdint>
 #include <memory>
+#include <span>
 #include <vector>
 
 #include "core/camera.hpp"
@@ -61,6 +62,12 @@ class VolumeRenderer {
   // Uploads the volume and its per-block value ranges (block + apron, quantised over the value
   // range of `mapping`) for blocks of block_size^3 voxels. Call set_lut after.
   void upload_volume(const DenseVolume& volume, const ValueMapping& mapping, unsigned block_size = 4);
+  // The same for several channels of one volume (equal dimensions and type), drawn together:
+  // set_lut then takes one table per channel, one after another, and the frames blend them
+  // (shaders/raycast_channels.glsl). At most kMaxDrawnChannels.
+  void upload_channels(std::span<const DenseVolume* const> channels, const ValueMapping& mapping,
+                       unsigned block_size = 4);
+  uint32_t channels() const { return channels_; }
   // Makes the sparse images of these levels, nothing resident. Bricks are bound and written
   // through level(k); set_block_ranges then gives the blocks' ranges (kBlockNotResident where a
   // block's apron touches a missing brick: rendering needs a skip map) and the LOD map.
@@ -72,7 +79,7 @@ class VolumeRenderer {
   // rebuilds them.
   void set_block_ranges(std::vector<uint32_t> ranges, const std::vector<uint8_t>& lod = {});
 
-  // Uploads the transfer-function table (4 * kLutSize floats) and rebuilds the maps.
+  // Uploads the transfer-function table (4 * kLutSize floats per channel) and rebuilds the maps.
   MapBuildTimes set_lut(const std::vector<float>& lut);
 
   ImageRGBA render(const ViewRays& rays, const RenderSettings& s);
@@ -107,7 +114,7 @@ class VolumeRenderer {
   bool multires() const { return levels_.size() > 1; }
   uint32_t volume_images() const { return levels_.empty() ? 1u : levels_[0]->images(); }
   bool may_use_cells(const RenderSettings& s) const {
-    return s.cells != CellSkipping::Off && s.ess != EssMode::None && !multires() && grid_.block == 4 &&
+    return s.cells != CellSkipping::Off && s.ess != EssMode::None && !multires() && grid_.block == 4 && channels_ == 1 &&
            cells_->available();
   }
   // Only with a built map: until then the binding holds a stand-in that would skip everything.
@@ -129,6 +136,7 @@ class VolumeRenderer {
   std::unique_ptr<gpu::Image> volume_;                 // a dense volume
   std::vector<std::unique_ptr<ResidentLevel>> levels_;  // a sparse one: the level drawn, then the stand-in
   uint32_t sparse_apron_ = 1;
+  uint32_t channels_ = 1;  // channels drawn
   std::unique_ptr<gpu::Image> lod_image_;
   std::unique_ptr<SkipMaps> maps_;
   std::unique_ptr<CellMapImage> cells_;
