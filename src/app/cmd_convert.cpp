@@ -3,6 +3,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -34,17 +35,104 @@ double peak_rss_mib() {
 
 
 struct ConvertCli {
-  std::string input, output, dims, type, spacing;
+  std::vector<std::string> inputs;
+  std::string output, dims, type, spacing;
   std::optional<uint32_t> channel, timepoint, pyramid_level;
   std::string pyramid = "mean";
   bool force = false, allow_truncated = false;
   int level = 3;
 };
 
+// A channel's name from its input's file name: the name without its volume extensions
+// ("nuclei.ome.tif" and "nuclei.nii.gz" are "nuclei").
+std::string file_stem(std::string path) {
+  while (path.size() > 1 && path.back() == '/') path.pop_back();
+  std::filesystem::path p = std::filesystem::path(path).filename();
+  static const char* kExtensions[] = {".gz", ".tif", ".tiff", ".ome", ".nii", ".nrrd", ".nhdr", ".raw",
+                                      ".zarr", ".vdb", ".btf", ".tf8"};
+  for (bool stripped = true; stripped && p.has_extension();) {
+    stripped = false;
+    for (const char* e : kExtensions)
+      if (p.extension() == e && p.stem() != "") {
+        p = p.stem();
+        stripped = true;
+        break;
+      }
+  }
+  return p.string();
+}
+
+std::string shape_of(const VolumeInfo& info) {
+  return format_dims(info.dims) + " " + std::string(voxel_type_name(info.type));
+}
+
+// What a convert turns into channels: every channel of its one input (unless --channel picks one),
+// or its several inputs, each one channel named after its file.
+// `info`: channel 0's dimensions and type.
+ChannelInputs channel_inputs(const ConvertCli& o, const RawReadOptions& raw, VolumeInfo& info) {
+  const auto open = [raw](const std::string& path, std::optional<uint32_t> channel) {
+    RawReadOptions r = raw;
+    r.channel = channel;
+    return open_slab_source(path, r);
+  };
+  auto first = std::make_shared<std::unique_ptr<SlabSource>>(open(o.inputs[0], o.channel));
+  info = (*first)->info();
+  ChannelInputs in;
+  const auto first_then = [first](std::function<std::unique_ptr<SlabSource>(uint32_t)> rest) {
+    return [first, rest](uint32_t c) { return c == 0 && *first ? std::move(*first) : rest(c); };
+  };
+  if (o.inputs.size() > 1) {
+    if (o.channel)
+      throw Error("--channel picks a channel of one input; the " + std::to_string(o.inputs.size()) +
+                  " inputs of this convert are each one channel");
+    if (o.inputs.size() > kMaxChannels)
+      throw Error(std::to_string(o.inputs.size()) + " inputs: a brick file holds at most " +
+                  std::to_string(kMaxChannels) + " channels");
+    // Every input opened (headers only) and compared up front, so that a mismatch costs nothing.
+    std::string description = std::to_string(o.inputs.size()) + " inputs as channels:";
+    for (size_t i = 0; i < o.inputs.size(); ++i) {
+      const auto source = i == 0 ? nullptr : open(o.inputs[i], std::nullopt);
+      const SlabSource& s = i == 0 ? **first : *source;
+      if (s.channel_count() > 1)
+        throw Error("'" + o.inputs[i] + "' has " + std::to_string(s.channel_count()) +
+                    " channels; each of several inputs must be one channel (convert it alone)");
+      if (s.info().dims != info.dims || s.info().type != info.type) {
+        const bool dims = s.info().dims != info.dims;
+        throw Error("'" + o.inputs[i] + "' is " + shape_of(s.info()) + " but '" + o.inputs[0] + "' is " +
+                    shape_of(info) + ": the inputs of one convert are the channels of one volume and need the same " +
+                    (dims ? "dimensions" : "voxel type"));
+      }
+      description += " " + s.description() + (i + 1 < o.inputs.size() ? ";" : "");
+      ChannelDisplay d;
+      d.name = file_stem(o.inputs[i]);
+      in.display.push_back(d);
+    }
+    in.count = uint32_t(o.inputs.size());
+    in.description = description;
+    in.open = first_then([o, open](uint32_t c) { return open(o.inputs[c], std::nullopt); });
+    return in;
+  }
+  in.count = (*first)->channel_count();
+  if (in.count > kMaxChannels)  // the sources refuse more; a guard for any other
+    throw Error("'" + o.inputs[0] + "' has " + std::to_string(in.count) + " channels; a brick file holds at most " +
+                std::to_string(kMaxChannels) + " (--channel N converts one)");
+  const std::vector<ChannelDisplay> display = (*first)->channel_display();
+  // One channel: "channels" in the metadata only where the file said something about it (a
+  // single-channel input converts exactly as before channels existed).
+  const bool said = std::any_of(display.begin(), display.end(), [](const ChannelDisplay& d) {
+    return !d.name.empty() || d.color || d.window || !d.visible;
+  });
+  if (in.count > 1 || said) in.display = display;
+  in.open = first_then([o, open](uint32_t c) { return open(o.inputs[0], c); });
+  return in;
+}
+
 void run_convert(const ConvertCli& o) {
+  if (o.inputs.empty()) throw Error("convert needs an input (or several, one per channel)");
   if (o.output.empty()) throw Error("convert needs -o OUTPUT.scv");
-  check_output(o.output, {.inputs = {o.input}, .force = o.force});
-  require_utf8(o.input, "the input path '" + o.input + "' (the .scv records it in its JSON metadata)");
+  check_output(o.output, {.inputs = o.inputs, .force = o.force});
+  for (const std::string& input : o.inputs)
+    require_utf8(input, "the input path '" + input + "' (the .scv records it in its JSON metadata)");
   // The header goes in last (it holds the directory's offset): a .scv needs a seekable output.
   struct stat st {};
   if (o.output == "-" || (::stat(o.output.c_str(), &st) == 0 && S_ISFIFO(st.st_mode)))
@@ -58,13 +146,13 @@ void run_convert(const ConvertCli& o) {
     raw.spacing = parse_vec3(o.spacing, "--spacing");
     if (!(raw.spacing.x > 0 && raw.spacing.y > 0 && raw.spacing.z > 0)) throw Error("--spacing must be positive");
   }
-  raw.channel = o.channel;
   raw.timepoint = o.timepoint;
   raw.level = o.pyramid_level;
   raw.allow_truncated = o.allow_truncated;
-  if (ScvReader::is_scv(o.input)) throw Error("'" + o.input + "' is already a brick file");
-  auto source = open_slab_source(o.input, raw);
-  const VolumeInfo info = source->info();
+  for (const std::string& input : o.inputs)
+    if (ScvReader::is_scv(input)) throw Error("'" + input + "' is already a brick file");
+  VolumeInfo info;
+  ChannelInputs inputs = channel_inputs(o, raw, info);
   const bool tty = ::isatty(STDERR_FILENO);
   const auto start = std::chrono::steady_clock::now();
   int last_report = -1;
@@ -73,10 +161,11 @@ void run_convert(const ConvertCli& o) {
   options.replace_output = o.force;
   options.pyramid = scv::parse_pyramid_reduction(o.pyramid);
   if (!o.spacing.empty()) options.spacing = raw.spacing;
+  const double all_bytes = double(info.byte_size()) * inputs.count;
   options.progress = [&](uint32_t done, uint32_t total) {
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     const double fraction = double(done) / total;
-    const double mbps = seconds > 0 ? fraction * info.byte_size() / 1e6 / seconds : 0.0;
+    const double mbps = seconds > 0 ? fraction * all_bytes / 1e6 / seconds : 0.0;
     const double eta = fraction > 0 ? seconds * (1 - fraction) / fraction : 0.0;
     const int percent = int(100 * fraction);
     if (tty) {
@@ -87,120 +176,18 @@ void run_convert(const ConvertCli& o) {
     }
     last_report = percent;
   };
-  const ConvertStats stats = convert_to_scv(*source, o.output, options);
+  const ConvertStats stats = convert_channels_to_scv(inputs, o.output, options);
   if (tty) std::fprintf(stderr, "\n");
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::printf("wrote %s: %s %s, %u levels (2x2x2 %s), %llu bricks (%llu empty), %.1f MiB -> %.1f MiB (ratio %.2f), "
+  const std::string channels = inputs.count > 1 ? " x " + std::to_string(inputs.count) + " channels" : "";
+  std::printf("wrote %s: %s %s%s, %u levels (2x2x2 %s), %llu bricks (%llu empty), %.1f MiB -> %.1f MiB (ratio %.2f), "
               "%.2f s, %.1f MB/s, peak RSS %.0f MiB\n",
               o.output.c_str(), format_dims(info.dims).c_str(), std::string(voxel_type_name(info.type)).c_str(),
-              stats.levels, scv::pyramid_reduction_name(options.pyramid), (unsigned long long)stats.bricks, (unsigned long long)stats.empty_bricks,
+              channels.c_str(), stats.levels, scv::pyramid_reduction_name(options.pyramid),
+              (unsigned long long)stats.bricks, (unsigned long long)stats.empty_bricks,
               stats.input_bytes / 1048576.0, stats.output_bytes / 1048576.0,
               double(stats.input_bytes) / double(stats.output_bytes), seconds,
               seconds > 0 ? stats.input_bytes / 1e6 / seconds : 0.0, peak_rss_mib());
-}
-
-struct InfoCli {
-  std::string input, tf;
-  bool json = false;
-};
-
-// The file's JSON metadata for `info`; metadata that is not valid (bounded) JSON is reported as a
-// warning and shown as null: the volume itself is still readable.
-nlohmann::json file_metadata(const ScvReader& reader) {
-  if (reader.metadata().empty()) return nullptr;
-  try {
-    return parse_json(reader.metadata(), "the metadata of the brick file");
-  } catch (const Error& e) {
-    std::fprintf(stderr, "sparsecast: warning: %s (shown as null)\n", e.what());
-    return nullptr;
-  }
-}
-
-void run_info(const InfoCli& o) {
-  const ScvReader reader(o.input);
-  const scv::Header& h = reader.header();
-  nlohmann::json j = {{"path", o.input},
-                      {"dims", h.dims},
-                      {"type", voxel_type_name(h.type)},
-                      {"brick_shape", h.brick},
-                      {"block_size", h.block_size},
-                      {"pyramid", scv::pyramid_reduction_name(h.pyramid)},
-                      {"spacing", {h.spacing.x, h.spacing.y, h.spacing.z}},
-                      {"origin", {h.origin.x, h.origin.y, h.origin.z}},
-                      {"value_range", {h.value_min, h.value_max}},
-                      {"file_bytes", reader.file_bytes()},
-                      {"metadata", file_metadata(reader)},
-                      {"levels", nlohmann::json::array()}};
-  uint64_t total_bricks = 0, empty_bricks = 0, raw = 0, compressed = 0;
-  for (uint32_t l = 0; l < reader.levels().size(); ++l) {
-    const auto& lv = reader.levels()[l];
-    uint64_t empty = 0;
-    for (const auto& b : reader.bricks(l)) empty += b.bytes == 0;
-    j["levels"].push_back({{"dims", lv.dims}, {"bricks", lv.brick_count()}, {"empty_bricks", empty},
-                           {"bytes", lv.raw_bytes}, {"compressed_bytes", lv.compressed_bytes}});
-    total_bricks += lv.brick_count();
-    empty_bricks += empty;
-    raw += lv.raw_bytes;
-    compressed += lv.compressed_bytes;
-  }
-  j["bricks_total"] = total_bricks;
-  j["bricks_empty"] = empty_bricks;
-  j["bytes_uncompressed"] = raw;
-  j["bytes_compressed"] = compressed;
-  j["compression_ratio"] = compressed ? double(raw) / double(compressed) : 0.0;
-  if (!o.tf.empty()) {
-    // Level-0 bricks that a non-transparent sample can touch: those overlapped by the apron range
-    // of an occupied block (the same occupancy test as the GPU pass).
-    const auto tf = TransferFunction::parse_option(o.tf);
-    const auto mapping = make_value_mapping(h.type, h.value_min, h.value_max, shader::kLutSize);
-    const auto lut = build_lut(tf, mapping, shader::kLutSize);
-    const auto occupancy = occupancy_map(reader.read_block_ranges(0, mapping), opacity_prefix(lut));
-    const auto& lv = reader.levels()[0];
-    const std::vector<uint8_t> needed = needed_bricks(occupancy, make_block_grid(lv.dims, h.block_size),
-                                                      make_brick_grid(lv.dims, h.brick));
-    uint64_t resident = 0, resident_bytes = 0;
-    const size_t page = size_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
-    for (uint8_t n : needed) resident += n;
-    resident_bytes = resident * page;
-    j["tf"] = o.tf;
-    j["bricks_occupied"] = resident;
-    j["bytes_resident"] = resident_bytes;
-    j["bytes_dense"] = uint64_t(lv.brick_count()) * page;
-    j["occupied_block_fraction"] = occupied_block_fraction(occupancy);
-    // The residency report of `render --stats`, for level 0 without a budget.
-    j["residency"] = {{"bricks_total", lv.brick_count()}, {"bricks_occupied", resident},
-                      {"bricks_resident", resident},  {"bricks_missing", 0},
-                      {"bytes_dense", uint64_t(lv.brick_count()) * page}, {"bytes_resident", resident_bytes},
-                      {"budget_bytes", nullptr}};
-  }
-  if (o.json) {
-    std::printf("%s", json_text(j).c_str());
-    return;
-  }
-  std::printf("%s: %s %s, spacing %g,%g,%g, values [%g, %g]\n", o.input.c_str(), format_dims(h.dims).c_str(),
-              std::string(voxel_type_name(h.type)).c_str(), h.spacing.x, h.spacing.y, h.spacing.z, h.value_min,
-              h.value_max);
-  if (h.origin.x != 0 || h.origin.y != 0 || h.origin.z != 0)
-    std::printf("origin %g,%g,%g\n", h.origin.x, h.origin.y, h.origin.z);
-  // What the reader of the original format did beyond dims and type (a scaling applied, a
-  // conversion of the sample type), as it wrote it into the metadata.
-  if (const auto& meta = j["metadata"]; meta.is_object() && meta.contains("source_metadata")) {
-    const auto& notes = meta["source_metadata"].value("notes", nlohmann::json::array());
-    if (notes.is_array())
-      for (const auto& n : notes)
-        if (n.is_string()) std::printf("source: %s\n", n.get<std::string>().c_str());
-  }
-  std::printf("bricks %ux%ux%u, %zu levels (2x2x2 %s):", h.brick[0], h.brick[1], h.brick[2], reader.levels().size(),
-              scv::pyramid_reduction_name(h.pyramid));
-  for (const auto& lv : reader.levels()) std::printf(" %s", format_dims(lv.dims).c_str());
-  std::printf("\nbricks: %llu total, %llu empty; %.1f MiB uncompressed, %.1f MiB compressed, ratio %.2f\n",
-              (unsigned long long)total_bricks, (unsigned long long)empty_bricks, raw / 1048576.0,
-              compressed / 1048576.0, compressed ? double(raw) / double(compressed) : 0.0);
-  if (!o.tf.empty())
-    std::printf("under %s: %llu of %zu level-0 bricks resident, %.1f MiB of %.1f MiB dense (%.1f%%)\n", o.tf.c_str(),
-                (unsigned long long)j["bricks_occupied"].get<uint64_t>(), reader.levels()[0].brick_count(),
-                j["bytes_resident"].get<uint64_t>() / 1048576.0, j["bytes_dense"].get<uint64_t>() / 1048576.0,
-                100.0 * j["bytes_resident"].get<double>() / j["bytes_dense"].get<double>());
 }
 
 struct ExportCli {
@@ -339,13 +326,14 @@ void run_export(const ExportCli& o) {
 void add_convert_commands(CLI::App& app) {
   auto c = std::make_shared<ConvertCli>();
   CLI::App* convert = app.add_subcommand("convert", "Convert a volume (raw, NRRD, TIFF, NIfTI, OpenVDB, OME-Zarr) to a bricked, compressed .scv file");
-  convert->add_option("input", c->input, "Input volume: raw, NRRD (raw/gzip), TIFF file or directory of TIFF slices, NIfTI-1/2 (.nii, .nii.gz), "
-                      "OpenVDB (.vdb), Zarr v2/v3 array or OME-Zarr 0.4/0.5 group (a directory)")->required();
+  convert->add_option("input", c->inputs, "Input volume: raw, NRRD (raw/gzip), TIFF file or directory of TIFF slices, NIfTI-1/2 (.nii, .nii.gz), "
+                      "OpenVDB (.vdb), Zarr v2/v3 array or OME-Zarr 0.4/0.5 group (a directory); every channel of it is "
+                      "kept. Several inputs of equal size and type: one channel each, named after its file")->required();
   convert->add_option("-o,--output", c->output, "Output .scv file")->required();
   convert->add_option("--dims", c->dims, "Raw dimensions WxHxD");
   convert->add_option("--type", c->type, "Raw voxel type");
   convert->add_option("--spacing", c->spacing, "Voxel spacing X,Y,Z (overrides an OME-TIFF's physical sizes)");
-  convert->add_option("--channel", c->channel, "Channel of a multi-channel OME-TIFF or OME-Zarr to convert (0-based)");
+  convert->add_option("--channel", c->channel, "Convert only this channel of a multi-channel OME-TIFF, OME-Zarr or 5D NIfTI (0-based; default: every channel)");
   convert->add_option("--timepoint", c->timepoint, "Timepoint of an OME-TIFF, OME-Zarr or 4D NIfTI to convert (0-based; default 0)");
   convert->add_option("--level", c->pyramid_level, "Dataset (resolution level) of an OME-Zarr multiscale to convert (0-based; default 0, the full resolution)");
   convert->add_flag("--allow-truncated", c->allow_truncated,
@@ -360,12 +348,7 @@ void add_convert_commands(CLI::App& app) {
   convert->add_flag("--force", c->force, "Overwrite an existing output");
   convert->callback([c] { run_convert(*c); });
 
-  auto i = std::make_shared<InfoCli>();
-  CLI::App* info = app.add_subcommand("info", "Describe a .scv file (and its residency under a transfer function)");
-  info->add_option("input", i->input, "Brick file")->required();
-  info->add_flag("--json", i->json, "JSON output");
-  info->add_option("--tf", i->tf, "Transfer function: bricks and bytes that would be resident");
-  info->callback([i] { run_info(*i); });
+  add_info_command(app);  // cmd_info.cpp
 
   auto e = std::make_shared<ExportCli>();
   CLI::App* exp = app.add_subcommand("export", "Write one level of a .scv file back as raw, or all levels as OME-Zarr");

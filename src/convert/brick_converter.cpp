@@ -1,6 +1,6 @@
-// convert_to_scv: the header checks, one LevelBuilder per pyramid level fed slab by slab from the
-// source (rows read by the band tasks, or slabs double-buffered), then indexes, metadata,
-// directory and header.
+// convert_to_scv and convert_channels_to_scv: the header checks, per channel one LevelBuilder per
+// pyramid level fed slab by slab from the channel's source (rows read by the band tasks, or slabs
+// double-buffered), then every channel's indexes, metadata, directory and header.
 #include "convert/brick_converter.hpp"
 
 #include <algorithm>
@@ -37,40 +37,40 @@ using convert_detail::Range;
 using convert_detail::SlabBuffer;
 using convert_detail::Workspace;
 
-ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const ConvertOptions& options) {
-  const VolumeInfo info = source.info();
-  // Whatever the source (OpenVDB bounding boxes, OME-XML sizes): sizes and spacing that the
-  // reader would refuse (decode_header) are refused before anything is written.
-  checked::volume_bytes(info.dims, info.type, source.description() + ": volume " + format_dims(info.dims));
-  const Vec3 spacing = options.spacing ? *options.spacing : info.spacing;
-  for (int a = 0; a < 3; ++a)
-    if (!(std::isfinite(spacing[a]) && spacing[a] > 0))
-      throw Error(source.description() + ": spacing " + std::to_string(spacing[a]) + " is not finite and > 0");
-  scv::Header header;
-  header.type = info.type;
-  header.dims = info.dims;
-  header.brick = scv::brick_shape_for(info.type);
-  header.level_count = scv::level_count_for(info.dims, header.brick);
-  header.spacing = options.spacing ? *options.spacing : info.spacing;
-  for (int a = 0; a < 3; ++a)
-    if (!std::isfinite(info.origin[a])) throw Error(source.description() + ": the origin is not finite");
-  header.origin = info.origin;
+namespace {
 
-  // Declared before `out`, so destroyed after it: the writer thread is stopped before the
-  // buffers it may still be writing from (borrowed pieces) are freed.
-  std::vector<std::unique_ptr<LevelBuilder>> levels(header.level_count);
-  Output out(output, options.replace_output);
-  Workspace workspace;
-  workspace.zstd_level = options.zstd_level;
-  workspace.pyramid = options.pyramid;
-  workspace.banding = options.banding;
-  header.pyramid = options.pyramid;
+// One channel's levels as its pyramid left them: level records (raw and compressed bytes of that
+// channel; index offsets unset), brick and summary entries with absolute offsets.
+struct ChannelLevels {
+  std::vector<scv::Level> levels;
+  std::vector<std::vector<scv::BrickEntry>> bricks;
+  std::vector<std::vector<scv::SummaryEntry>> summaries;
+  Range range;
+};
+
+// Feeds `source` slab by slab through a fresh pyramid in `levels` (owned by the caller, declared
+// before `out`, so that on an error the writer thread stops before the buffers it may still be
+// writing from are freed). Slices done are reported as `done_before` + z of `total`.
+ChannelLevels convert_channel(SlabSource& source, const scv::Header& header, Output& out, Workspace& workspace,
+                              std::vector<std::unique_ptr<LevelBuilder>>& levels, const ConvertOptions& options,
+                              uint64_t done_before, uint64_t total_slices) {
+  const VolumeInfo& info = source.info();
   Dims d = info.dims;
   std::vector<Dims> level_dims;
   for (uint32_t l = 0; l < header.level_count; ++l, d = scv::next_level_dims(d)) level_dims.push_back(d);
+  levels.clear();  // the previous channel's, whose pieces out.finish() saw written
+  levels.resize(header.level_count);
   for (int l = int(header.level_count) - 1; l >= 0; --l)
     levels[l] = std::make_unique<LevelBuilder>(level_dims[l], info.type, out, workspace,
                                                l + 1 < int(header.level_count) ? levels[l + 1].get() : nullptr);
+  // Progress as (slices, total) of all channels; both below 2^32 * 64, reported scaled into
+  // uint32 when they pass it (the callback takes a fraction's two parts).
+  const auto report = [&](uint32_t z) {
+    if (!options.progress) return;
+    uint64_t done = done_before + z, total = total_slices;
+    while (total > UINT32_MAX) done /= 2, total /= 2;
+    options.progress(uint32_t(done), uint32_t(total));
+  };
 
   LevelBuilder& top = *levels[0];
   const uint32_t depth = top.slab_depth(), total = info.dims[2];
@@ -86,7 +86,7 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
     for (uint32_t z = 0; z < total; z += depth) {
       const uint32_t count = std::min(depth, total - z);
       top.push_slab_rows(read, z, count);
-      if (options.progress) options.progress(z + count, total);
+      report(z + count);
     }
   } else {
     // Double-buffered: slab k + 1 is read on another thread while slab k is processed.
@@ -103,31 +103,154 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
       top.push_slab(current->data(), z, count);
       if (reading.valid()) reading.get();  // rethrows a read error
       std::swap(current, next);
-      if (options.progress) options.progress(z_next, total);
+      report(z_next);
     }
   }
   for (const auto& level : levels)
     if (!level->complete()) throw Error("internal error: pyramid level incomplete");
+  // Everything this channel queued is in the file before its builders (whose buffers the writer
+  // may borrow) are replaced by the next channel's.
+  out.finish();
+  ChannelLevels result;
+  for (const auto& level : levels) {
+    result.levels.push_back(level->level());
+    result.bricks.push_back(level->bricks());
+    result.summaries.push_back(level->summaries());
+  }
+  result.range = levels[0]->value_range();
+  return result;
+}
 
-  for (auto& level : levels) level->write_indexes();
-  const Range& range = levels[0]->value_range();
-  header.value_min = std::isfinite(range.lo) ? range.lo : 0.0;
-  header.value_max = std::isfinite(range.hi) ? range.hi : 0.0;
+std::string describe(const VolumeInfo& info) {
+  return format_dims(info.dims) + " " + std::string(voxel_type_name(info.type));
+}
+
+}  // namespace
+
+ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const ConvertOptions& options) {
+  ChannelInputs one;
+  one.open = [&source](uint32_t) {
+    // A non-owning handle: the caller keeps the source.
+    struct Borrowed : SlabSource {
+      explicit Borrowed(SlabSource& s) : s(s) {}
+      bool reads_rows() const override { return s.reads_rows(); }
+      void read_rows(uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) override {
+        s.read_rows(z, count, y, rows, dst);
+      }
+      void prepare_rows(uint32_t z, uint32_t count, uint32_t y, uint32_t rows) override { s.prepare_rows(z, count, y, rows); }
+      const VolumeInfo& info() const override { return s.info(); }
+      void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override { s.read_slices(z, count, dst); }
+      std::string description() const override { return s.description(); }
+      nlohmann::json metadata() const override { return s.metadata(); }
+      SlabSource& s;
+    };
+    return std::unique_ptr<SlabSource>(std::make_unique<Borrowed>(source));
+  };
+  return convert_channels_to_scv(one, output, options);
+}
+
+ConvertStats convert_channels_to_scv(const ChannelInputs& inputs, const std::string& output,
+                                     const ConvertOptions& options) {
+  const uint32_t C = inputs.count;
+  if (C == 0 || C > kMaxChannels)
+    throw Error("a brick file holds 1.." + std::to_string(kMaxChannels) + " channels, not " + std::to_string(C));
+  if (!inputs.display.empty() && inputs.display.size() != C)
+    throw Error("internal error: channel display entries do not match the channel count");
+  std::unique_ptr<SlabSource> source = inputs.open(0);
+  const VolumeInfo info = source->info();
+  // Whatever the source (OpenVDB bounding boxes, OME-XML sizes): sizes and spacing that the
+  // reader would refuse (decode_header) are refused before anything is written.
+  checked::volume_bytes(info.dims, info.type, source->description() + ": volume " + format_dims(info.dims));
+  const Vec3 spacing = options.spacing ? *options.spacing : info.spacing;
+  for (int a = 0; a < 3; ++a)
+    if (!(std::isfinite(spacing[a]) && spacing[a] > 0))
+      throw Error(source->description() + ": spacing " + std::to_string(spacing[a]) + " is not finite and > 0");
+  scv::Header header;
+  header.type = info.type;
+  header.dims = info.dims;
+  header.brick = scv::brick_shape_for(info.type);
+  header.level_count = scv::level_count_for(info.dims, header.brick);
+  header.spacing = spacing;
+  for (int a = 0; a < 3; ++a)
+    if (!std::isfinite(info.origin[a])) throw Error(source->description() + ": the origin is not finite");
+  header.origin = info.origin;
+  header.channels = C;
+  const std::string description = inputs.description.empty() ? source->description() : inputs.description;
+  const nlohmann::json source_metadata = source->metadata();
+
+  // Declared before `out`, so destroyed after it: the writer thread is stopped before the
+  // buffers it may still be writing from (borrowed pieces) are freed.
+  std::vector<std::unique_ptr<LevelBuilder>> levels;
+  Output out(output, options.replace_output);
+  Workspace workspace;
+  workspace.zstd_level = options.zstd_level;
+  workspace.pyramid = options.pyramid;
+  workspace.banding = options.banding;
+  header.pyramid = options.pyramid;
+  std::vector<ChannelLevels> channels;
+  for (uint32_t c = 0; c < C; ++c) {
+    if (c > 0) {
+      source = inputs.open(c);
+      const VolumeInfo& ci = source->info();
+      if (ci.dims != info.dims || ci.type != info.type)
+        throw Error("channel " + std::to_string(c) + " (" + source->description() + ") is " + describe(ci) +
+                    " but channel 0 is " + describe(info) + ": every channel needs the same size and type");
+    }
+    channels.push_back(convert_channel(*source, header, out, workspace, levels, options, uint64_t(c) * info.dims[2],
+                                       uint64_t(C) * info.dims[2]));
+    source.reset();
+  }
+  levels.clear();
+
+  // Indexes, level by level: channel 0's entries, then channel 1's, ... (one channel: as before).
+  // The level record's byte counts are over all channels.
+  ConvertStats stats;
+  scv::Directory directory;
+  directory.channels = C;
+  for (uint32_t l = 0; l < header.level_count; ++l) {
+    scv::Level lv = channels[0].levels[l];
+    lv.raw_bytes = lv.compressed_bytes = 0;
+    std::vector<uint8_t> bytes;
+    for (const ChannelLevels& ch : channels) {
+      lv.raw_bytes += ch.levels[l].raw_bytes;
+      lv.compressed_bytes += ch.levels[l].compressed_bytes;
+      const size_t at = bytes.size();
+      bytes.resize(at + ch.bricks[l].size() * scv::kBrickEntryBytes);
+      for (size_t i = 0; i < ch.bricks[l].size(); ++i) {
+        scv::encode_brick_entry(ch.bricks[l][i], &bytes[at + i * scv::kBrickEntryBytes]);
+        stats.empty_bricks += ch.bricks[l][i].bytes == 0;
+      }
+      stats.bricks += ch.bricks[l].size();
+    }
+    lv.brick_index_offset = out.append(bytes.data(), bytes.size());
+    bytes.clear();
+    for (const ChannelLevels& ch : channels) {
+      const size_t at = bytes.size();
+      bytes.resize(at + ch.summaries[l].size() * scv::kSummaryEntryBytes);
+      for (size_t i = 0; i < ch.summaries[l].size(); ++i)
+        scv::encode_summary_entry(ch.summaries[l][i], &bytes[at + i * scv::kSummaryEntryBytes]);
+    }
+    lv.summary_index_offset = out.append(bytes.data(), bytes.size());
+    directory.levels.push_back(lv);
+  }
+  // The finite range over every channel (a channel of only non-finite voxels adds nothing).
+  double lo = INFINITY, hi = -INFINITY;
+  for (const ChannelLevels& ch : channels) {
+    if (std::isfinite(ch.range.lo)) lo = std::min(lo, ch.range.lo);
+    if (std::isfinite(ch.range.hi)) hi = std::max(hi, ch.range.hi);
+  }
+  header.value_min = std::isfinite(lo) ? lo : 0.0;
+  header.value_max = std::isfinite(hi) ? hi : 0.0;
 
   std::time_t now = std::time(nullptr);
   char created[32];
   std::strftime(created, sizeof created, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&now));
-  nlohmann::json meta{{"source", source.description()}, {"converter", "sparsecast 0.1.0"}, {"created", created}};
-  if (nlohmann::json extra = source.metadata(); extra.is_object() && !extra.empty()) meta["source_metadata"] = extra;
+  nlohmann::json meta{{"source", description}, {"converter", "sparsecast 0.1.0"}, {"created", created}};
+  if (source_metadata.is_object() && !source_metadata.empty()) meta["source_metadata"] = source_metadata;
+  if (!inputs.display.empty()) meta["channels"] = scv::encode_channels(inputs.display);
   const std::string metadata = meta.dump();
-  const uint64_t metadata_offset = out.append(metadata.data(), metadata.size());
-  scv::Directory directory{{}, metadata_offset, metadata.size()};
-  ConvertStats stats;
-  for (uint32_t l = 0; l < header.level_count; ++l) {
-    directory.levels.push_back(levels[l]->level());
-    stats.bricks += levels[l]->bricks().size();
-    for (const auto& b : levels[l]->bricks()) stats.empty_bricks += b.bytes == 0;
-  }
+  directory.metadata_offset = out.append(metadata.data(), metadata.size());
+  directory.metadata_bytes = metadata.size();
   const std::vector<uint8_t> dir = scv::encode_directory(directory);
   header.directory_offset = out.append(dir.data(), dir.size());
   stats.output_bytes = out.offset();
@@ -141,7 +264,7 @@ ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const
     throw Error("writing '" + output + "' failed: " + std::strerror(errno) + " (partial output removed)");
   out.file().write(header_bytes, sizeof header_bytes);
   out.file().commit();
-  stats.input_bytes = info.byte_size();
+  stats.input_bytes = info.byte_size() * C;
   stats.levels = header.level_count;
   stats.value_min = header.value_min;
   stats.value_max = header.value_max;

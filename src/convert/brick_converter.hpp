@@ -1,8 +1,12 @@
 #pragma once
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
+#include <vector>
+
+#include "core/channel.hpp"
 
 #include "io/scv_format.hpp"
 #include "io/slab_source.hpp"
@@ -30,7 +34,7 @@ struct ConvertOptions {
   // coarse voxel at least every voxel it covers, so thin bright features stay visible in a
   // stand-in; per voxel, not per sample: trilinear sampling blends a maximum with its neighbours).
   scv::PyramidReduction pyramid = scv::PyramidReduction::Mean;
-  // Called after each level-0 slice with (slices done, total slices).
+  // Called after each level-0 slab with (slices done, total slices), over all channels.
   std::function<void(uint32_t, uint32_t)> progress;
   ConvertBanding banding;
 };
@@ -49,5 +53,24 @@ struct ConvertStats {
 // slices (ConvertBanding), waves of rows of them. Bricks, block summaries and downsampling of a
 // slab run in parallel (TBB). Written to a temporary file and renamed.
 ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const ConvertOptions& options);
+
+// The channels of a multi-channel volume (one file's channels, or one file per channel).
+struct ChannelInputs {
+  uint32_t count = 1;  // 1..kMaxChannels
+  // Opens channel c (called once per channel, c = 0, 1, ..., each source dropped when its channel
+  // is written); every channel must have channel 0's dimensions and voxel type.
+  std::function<std::unique_ptr<SlabSource>(uint32_t c)> open;
+  // Empty, or `count` entries for the metadata's "channels" (scv::encode_channels).
+  std::vector<ChannelDisplay> display;
+  std::string description;  // the metadata's "source"; empty: channel 0's description
+};
+
+// The same for several channels on one brick grid and pyramid (formats/scv.md): the pipeline
+// above runs once per channel into the same file, so memory is what one channel needs; a level's
+// brick and summary indexes hold every channel's entries, channel after channel. Spacing, origin
+// and "source_metadata" are channel 0's; the header's value range is over all channels. One
+// channel with no display gives exactly what convert_to_scv writes.
+ConvertStats convert_channels_to_scv(const ChannelInputs& inputs, const std::string& output,
+                                     const ConvertOptions& options);
 
 }  // namespace sparsecast

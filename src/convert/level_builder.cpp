@@ -1,5 +1,5 @@
 // LevelBuilder's slab loop: the band tasks of a slab in waves, the block layers a slab touches
-// (complete or carried over), the writes of bricks, summary chunks and indexes, and the feed to
+// (complete or carried over), the writes of bricks and summary chunks, and the feed to
 // the next level.
 #include "convert/level_builder.hpp"
 
@@ -170,16 +170,6 @@ void LevelBuilder::end_slab() {
     child_filled_z0_ = child_filled_to_;
   }
   if (next_ && next_z_ == dims_[2]) child_slab_.reset();
-}
-
-void LevelBuilder::write_indexes() {
-  std::vector<uint8_t> bytes(bricks_.size() * scv::kBrickEntryBytes);
-  for (size_t i = 0; i < bricks_.size(); ++i) scv::encode_brick_entry(bricks_[i], &bytes[i * scv::kBrickEntryBytes]);
-  level_.brick_index_offset = out_.append(bytes.data(), bytes.size());
-  bytes.assign(summaries_.size() * scv::kSummaryEntryBytes, 0);
-  for (size_t i = 0; i < summaries_.size(); ++i)
-    scv::encode_summary_entry(summaries_[i], &bytes[i * scv::kSummaryEntryBytes]);
-  level_.summary_index_offset = out_.append(bytes.data(), bytes.size());
 }
 
 int LevelBuilder::find_partial(uint32_t layer) const {

@@ -68,10 +68,11 @@ class LevelBuilder {
     end_slab();
   }
 
-  void write_indexes();
-
+  // The level record (its index offsets unset: the converter writes every channel's indexes) and
+  // the entries, whose offsets are absolute in the file.
   const scv::Level& level() const { return level_; }
   const std::vector<scv::BrickEntry>& bricks() const { return bricks_; }
+  const std::vector<scv::SummaryEntry>& summaries() const { return summaries_; }
   const Range& value_range() const { return range_; }
   bool complete() const { return next_z_ == dims_[2] && layers_done_ == level_.blocks[2]; }
 

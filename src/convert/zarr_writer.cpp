@@ -108,6 +108,11 @@ json v3_codecs(const zarr::Codec& c) {
 }
 
 json zyx(const Dims& d) { return json::array({d[2], d[1], d[0]}); }
+// The array shape, chunk or shard of a file of C channels: (z, y, x), or (c, z, y, x) with
+// `channel` on the c axis (C, or 1 for a chunk: each holds one channel).
+json czyx(uint32_t C, uint32_t channel, const Dims& d) {
+  return C > 1 ? json::array({channel, d[2], d[1], d[0]}) : zyx(d);
+}
 
 // The multiscale of NGFF 0.4/0.5 (written by zarr::multiscales_attributes). Level l of the .scv has dims ceil(d_{l-1} / 2) and
 // voxel i is the mean of level-0 voxels [i 2^l, (i + 1) 2^l) (formats/scv.md, clamped at the
@@ -128,6 +133,10 @@ zarr::Multiscale multiscale(const ScvReader& reader, const std::vector<LevelPlan
   zarr::Multiscale m;
   m.version = v05 ? "0.5" : "0.4";
   m.name = name;
+  // Several channels: the c axis first (NGFF orders axes time, channel, space), scale 1 and
+  // translation 0 on it.
+  const bool c = reader.channel_count() > 1;
+  if (c) m.axes.push_back({"c", "channel", ""});
   for (const char* a : {"z", "y", "x"}) m.axes.push_back({a, "space", ""});
   for (const LevelPlan& p : plans) {
     const double f = std::ldexp(1.0, int(p.level)), shift = f / 2;
@@ -135,6 +144,7 @@ zarr::Multiscale multiscale(const ScvReader& reader, const std::vector<LevelPlan
     m.scale.push_back({h.spacing.z * f, h.spacing.y * f, h.spacing.x * f});
     m.translation.push_back(
         {h.origin.z + h.spacing.z * shift, h.origin.y + h.spacing.y * shift, h.origin.x + h.spacing.x * shift});
+    if (c) m.scale.back().insert(m.scale.back().begin(), 1.0), m.translation.back().insert(m.translation.back().begin(), 0.0);
   }
   m.type = scv::pyramid_reduction_name(h.pyramid);
   m.metadata = {{"description", "2x2x2 " + m.type + " per level, sizes ceil(d / 2) (sparsecast .scv pyramid)"},
@@ -146,7 +156,7 @@ class Writer {
  public:
   Writer(const ScvReader& reader, const ZarrExportOptions& o, std::string temp, std::string output)
       : reader_(reader), o_(o), temp_(std::move(temp)), output_(std::move(output)),
-        vs_(voxel_size(reader.header().type)) {
+        vs_(voxel_size(reader.header().type)), channels_(reader.channel_count()) {
     const uint32_t count = o_.max_levels ? std::min<uint32_t>(o_.max_levels, uint32_t(reader.levels().size()))
                                          : uint32_t(reader.levels().size());
     for (uint32_t l = 0; l < count; ++l) {
@@ -164,23 +174,25 @@ class Writer {
         p.inner[a] = p.unit[a] / p.chunk[a];
       }
       plans_.push_back(p);
-      total_bytes_ += uint64_t(p.dims[0]) * p.dims[1] * p.dims[2] * vs_;
+      total_bytes_ += uint64_t(p.dims[0]) * p.dims[1] * p.dims[2] * vs_ * channels_;
     }
   }
 
   ZarrExportStats run() {
     write_metadata();
-    std::vector<size_t> first{0};  // first global unit number of each level
+    // First global unit number of each level; a level's units channel after channel.
+    std::vector<size_t> first{0};
     for (const LevelPlan& p : plans_) {
-      make_directories(p);
-      first.push_back(first.back() + p.unit_count());
+      for (uint32_t c = 0; c < channels_; ++c) make_directories(p, c);
+      first.push_back(first.back() + p.unit_count() * channels_);
     }
     tbb::parallel_for(
         tbb::blocked_range<size_t>(0, first.back(), 1),
         [&](const tbb::blocked_range<size_t>& r) {
           for (size_t u = r.begin(); u != r.end(); ++u) {
             const size_t l = size_t(std::upper_bound(first.begin(), first.end(), u) - first.begin()) - 1;
-            process_unit(plans_[l], u - first[l]);
+            const size_t n = plans_[l].unit_count();
+            process_unit(plans_[l], (u - first[l]) % n, uint32_t((u - first[l]) / n));
           }
         },
         tbb::simple_partitioner());
@@ -196,7 +208,12 @@ class Writer {
 
  private:
   bool v3() const { return o_.zarr_version == 3; }
-  std::string level_dir(const LevelPlan& p) const { return temp_ + "/" + std::to_string(p.level) + (v3() ? "/c" : ""); }
+  // The directory of a level's chunk keys of one channel: "l", "l/c" (v3), then "/channel" for
+  // several channels (the c axis is the first of the key).
+  std::string level_dir(const LevelPlan& p, uint32_t channel) const {
+    return temp_ + "/" + std::to_string(p.level) + (v3() ? "/c" : "") +
+           (channels_ > 1 ? "/" + std::to_string(channel) : "");
+  }
 
   void put(const std::string& rel, std::string text) {
     text += '\n';
@@ -208,7 +225,12 @@ class Writer {
   void write_metadata() {
     const std::string type = v3() ? zarr::v3_data_type(sample_type_of(reader_.header().type))
                                   : zarr::v2_dtype(sample_type_of(reader_.header().type));
-    const json attributes = zarr::multiscales_attributes(multiscale(reader_, plans_, o_.name, v3()));
+    json attributes = zarr::multiscales_attributes(multiscale(reader_, plans_, o_.name, v3()));
+    if (channels_ > 1) {
+      std::vector<std::pair<double, double>> ranges;
+      for (uint32_t c = 0; c < channels_; ++c) ranges.push_back(reader_.channel_range(c));
+      (v3() ? attributes["ome"]["omero"] : attributes["omero"]) = zarr::omero_attributes(reader_.channels(), ranges);
+    }
     if (v3()) {
       put("zarr.json", json{{"zarr_format", 3}, {"node_type", "group"}, {"attributes", attributes}}.dump(2));
     } else {
@@ -221,20 +243,22 @@ class Writer {
       if (v3()) {
         const json sharding = {{"name", "sharding_indexed"},
                                {"configuration",
-                                {{"chunk_shape", zyx(p.chunk)}, {"codecs", v3_codecs(o_.codec)},
+                                {{"chunk_shape", czyx(channels_, 1, p.chunk)}, {"codecs", v3_codecs(o_.codec)},
                                  {"index_codecs", json::array({{{"name", "bytes"}, {"configuration", {{"endian", "little"}}}},
                                                                {{"name", "crc32c"}}})},
                                  {"index_location", "end"}}}};
         put(l + "/zarr.json",
-            json{{"zarr_format", 3}, {"node_type", "array"}, {"shape", zyx(p.dims)}, {"data_type", type},
-                 {"chunk_grid", {{"name", "regular"}, {"configuration", {{"chunk_shape", zyx(p.unit)}}}}},
+            json{{"zarr_format", 3}, {"node_type", "array"}, {"shape", czyx(channels_, channels_, p.dims)},
+                 {"data_type", type},
+                 {"chunk_grid", {{"name", "regular"}, {"configuration", {{"chunk_shape", czyx(channels_, 1, p.unit)}}}}},
                  {"chunk_key_encoding", {{"name", "default"}, {"configuration", {{"separator", "/"}}}}},
                  {"fill_value", 0}, {"codecs", json::array({sharding})}, {"attributes", json::object()},
-                 {"dimension_names", {"z", "y", "x"}}}
+                 {"dimension_names", channels_ > 1 ? json{"c", "z", "y", "x"} : json{"z", "y", "x"}}}
                 .dump(2));
       } else {
         put(l + "/.zarray",
-            json{{"zarr_format", 2}, {"shape", zyx(p.dims)}, {"chunks", zyx(p.chunk)}, {"dtype", type},
+            json{{"zarr_format", 2}, {"shape", czyx(channels_, channels_, p.dims)}, {"chunks", czyx(channels_, 1, p.chunk)},
+                 {"dtype", type},
                  {"compressor", zarr::v2_compressor_json(o_.codec)}, {"fill_value", 0}, {"order", "C"}, {"filters", nullptr},
                  {"dimension_separator", "/"}}
                 .dump(2));
@@ -244,8 +268,9 @@ class Writer {
 
   // Directories of every chunk (shard) row, made before the tasks start (so that tasks only
   // create files). Rows whose chunks are all empty keep an empty directory: harmless in Zarr.
-  void make_directories(const LevelPlan& p) {
-    const std::string base = level_dir(p);
+  void make_directories(const LevelPlan& p, uint32_t channel) {
+    const std::string base = level_dir(p, channel);
+    if (channels_ > 1) make_dir(base.substr(0, base.rfind('/')), output_);  // "l/c" of v3 (made once is enough)
     make_dir(base, output_);
     for (uint32_t z = 0; z < p.units[2]; ++z) {
       const std::string dz = base + "/" + std::to_string(z);
@@ -256,10 +281,11 @@ class Writer {
 
   // Copies the level's voxels in [lo, hi) (x, y, z) into `region` (full `shape`, zeros outside
   // the level). False when every brick it touches is empty with value 0 (nothing read).
-  bool assemble(const LevelPlan& p, const Dims& lo, const Dims& hi, const Dims& shape, std::vector<uint8_t>& region) {
+  bool assemble(const LevelPlan& p, const Dims& lo, const Dims& hi, const Dims& shape, std::vector<uint8_t>& region,
+                uint32_t channel) {
     const scv::Level& lv = reader_.levels()[p.level];
     const Dims& S = reader_.header().brick;
-    const auto& entries = reader_.bricks(p.level);
+    const auto& entries = reader_.bricks(p.level, channel);
     const size_t ux = shape[0], uy = shape[1];
     if (shape == S && hi[0] - lo[0] == S[0] && hi[1] - lo[1] == S[1] && hi[2] - lo[2] == S[2]) {
       // The fast path: the unit is one whole brick, whose bytes (x fastest) are the chunk's C
@@ -267,7 +293,7 @@ class Writer {
       const uint32_t bx = lo[0] / S[0], by = lo[1] / S[1], bz = lo[2] / S[2];
       const scv::BrickEntry& e = entries[(size_t(bz) * lv.bricks[1] + by) * lv.bricks[0] + bx];
       if (e.bytes == 0 && e.min == 0 && !std::signbit(e.min)) return false;
-      region = reader_.read_brick(p.level, bx, by, bz);
+      region = reader_.read_brick(p.level, bx, by, bz, channel);
       return true;
     }
     region.assign(size_t(shape[0]) * shape[1] * shape[2] * vs_, 0);
@@ -280,7 +306,7 @@ class Writer {
           // type (-0.0f is not, and is written).
           if (e.bytes == 0 && e.min == 0 && !std::signbit(e.min)) continue;
           any = true;
-          const std::vector<uint8_t> brick = reader_.read_brick(p.level, bx, by, bz);
+          const std::vector<uint8_t> brick = reader_.read_brick(p.level, bx, by, bz, channel);
           const Dims b0{bx * S[0], by * S[1], bz * S[2]};
           const size_t w = std::min(S[0], p.dims[0] - b0[0]), h = std::min(S[1], p.dims[1] - b0[1]);
           Dims a{}, c{};  // intersection [a, c) of the brick and the unit, level coordinates
@@ -297,7 +323,7 @@ class Writer {
     return any;
   }
 
-  void process_unit(const LevelPlan& p, size_t u) {
+  void process_unit(const LevelPlan& p, size_t u, uint32_t channel) {
     Scratch& s = scratch_.local();
     const uint32_t ix = uint32_t(u % p.units[0]), iy = uint32_t(u / p.units[0] % p.units[1]),
                    iz = uint32_t(u / (size_t(p.units[0]) * p.units[1]));
@@ -308,9 +334,11 @@ class Writer {
     // brick, taken as it is); other chunk shapes assemble the shard once, so that no brick is
     // read twice.
     const bool per_chunk = v3() && p.chunk == reader_.header().brick;
-    const bool any = per_chunk || assemble(p, lo, hi, p.unit, s.region);
-    const std::string key = std::to_string(iz) + "/" + std::to_string(iy) + "/" + std::to_string(ix);
-    const std::string path = level_dir(p) + "/" + key;
+    const bool any = per_chunk || assemble(p, lo, hi, p.unit, s.region, channel);
+    const std::string key = (channels_ > 1 ? std::to_string(channel) + "/" : "") + std::to_string(iz) + "/" +
+                            std::to_string(iy) + "/" + std::to_string(ix);
+    const std::string path = level_dir(p, channel) + "/" + std::to_string(iz) + "/" + std::to_string(iy) + "/" +
+                             std::to_string(ix);
     const std::string what = (v3() ? "shard " : "chunk ") + key + " of level " + std::to_string(p.level) + " of '" +
                              output_ + "'";
     const size_t chunk_bytes = size_t(p.chunk[0]) * p.chunk[1] * p.chunk[2] * vs_;
@@ -348,7 +376,7 @@ class Writer {
           const Dims clo{lo[0] + cx * p.chunk[0], lo[1] + cy * p.chunk[1], lo[2] + cz * p.chunk[2]};
           Dims chi{};
           for (int a = 0; a < 3; ++a) chi[a] = uint32_t(std::min<uint64_t>(uint64_t(clo[a]) + p.chunk[a], p.dims[a]));
-          if (!assemble(p, clo, chi, p.chunk, s.chunk)) { ++empty; continue; }
+          if (!assemble(p, clo, chi, p.chunk, s.chunk, channel)) { ++empty; continue; }
         } else {
           for (uint32_t z = 0; z < p.chunk[2]; ++z)
             for (uint32_t y = 0; y < p.chunk[1]; ++y)
@@ -387,6 +415,7 @@ class Writer {
   const ZarrExportOptions& o_;
   const std::string temp_, output_;
   const size_t vs_;
+  const uint32_t channels_;  // C > 1: a c axis first, chunks of one channel
   std::vector<LevelPlan> plans_;
   uint64_t total_bytes_ = 0;
   std::atomic<uint64_t> chunks_{0}, empty_{0}, files_{0}, out_bytes_{0}, done_bytes_{0};

@@ -72,8 +72,6 @@ class NiftiSource : public SlabSource {
  public:
   NiftiSource(const std::string& path, const RawReadOptions& options) : path_(path) {
     const std::string where = "'" + path + "'";
-    if (options.channel)
-      throw Error("--channel selects a channel of an OME-TIFF, and " + where + " is a NIfTI file (no channels)");
     require_regular_file(path);
     fd_.fd = ::open(path.c_str(), O_RDONLY);
     if (fd_.fd < 0) throw Error("cannot open " + where + ": " + std::strerror(errno));
@@ -112,15 +110,31 @@ class NiftiSource : public SlabSource {
     const int64_t nd = h_.dim[0];
     if (nd < 2 || nd > 7)
       throw Error(where + ": " + v + " dim[0] = " + std::to_string(nd) +
-                  " (only 2D, 3D and 4D volumes are supported: dim[0] 2..7, axes past the 4th of size 1)");
+                  " (only 2D to 5D volumes are supported: dim[0] 2..7, axes past the 5th of size 1)");
     for (int64_t i = 1; i <= nd; ++i)
       if (h_.dim[i] < 1)
         throw Error(where + ": " + v + " dim[" + std::to_string(i) + "] = " + std::to_string(h_.dim[i]) +
                     " (each size must be >= 1)");
-    for (int64_t i = 5; i <= nd; ++i)
+    // dim[5] is the vector (channel) axis: NIFTI_INTENT_VECTOR data, or any 5D file, stores the
+    // components after the timepoints (x fastest, then y, z, t, component).
+    for (int64_t i = 6; i <= nd; ++i)
       if (h_.dim[i] != 1)
         throw Error(where + ": " + v + " dim[" + std::to_string(i) + "] = " + std::to_string(h_.dim[i]) +
-                    " (5D and more are not supported; axes past the 4th must have size 1)");
+                    " (axes past the 5th, the vector components, must have size 1)");
+    const uint64_t components = nd >= 5 ? uint64_t(h_.dim[5]) : 1;
+    if (options.channel && components == 1)
+      throw Error("--channel selects a channel of an OME-TIFF, OME-Zarr or 5D NIfTI, and " + where +
+                  " is a NIfTI file without a vector axis (dim[5] = 1: no channels)");
+    if (options.channel && *options.channel >= components)
+      throw Error(where + ": --channel " + std::to_string(*options.channel) + " does not exist (the " + v +
+                  " file has " + std::to_string(components) + " vector components in dim[5], 0.." +
+                  std::to_string(components - 1) + ")");
+    if (!options.channel && components > kMaxChannels)
+      throw Error(where + ": " + v + " dim[5] = " + std::to_string(components) + " vector components; a brick file "
+                  "holds at most " + std::to_string(kMaxChannels) + " channels (--channel N converts one)");
+    components_ = components;
+    channel_ = options.channel.value_or(0);
+    picked_ = options.channel.has_value();
     for (int a = 0; a < 3; ++a)
       info_.dims[a] = a + 1 <= nd ? checked::to_u32(uint64_t(h_.dim[a + 1]), where + ": " + v + " dim[" +
                                                                                    std::to_string(a + 1) + "]")
@@ -155,10 +169,15 @@ class NiftiSource : public SlabSource {
                   std::to_string(h_.size) + "-byte header");
     const uint64_t vox_offset = *h_.vox_bytes;
     // The chosen volume: timepoint < timepoints_ <= 2^63, each product checked.
-    data_offset_ = checked::add(vox_offset, checked::mul(timepoint_, volume_bytes_, sizes), sizes + ": data offset");
+    // Volume (t, c) is the (c * T + t)-th: both below their counts (<= 2^15 each in NIfTI-1,
+    // checked products in NIfTI-2).
+    const uint64_t volume_index = checked::add(checked::mul(channel_, timepoints_, sizes), timepoint_, sizes);
+    data_offset_ = checked::add(vox_offset, checked::mul(volume_index, volume_bytes_, sizes), sizes + ": data offset");
     // The data of every timepoint, whichever is read: a dim[4] beyond the file is a file shorter
     // than its header says, not a 3D file.
-    const uint64_t all_bytes = checked::mul(timepoints_, volume_bytes_, sizes + " x " + std::to_string(timepoints_));
+    const uint64_t all_bytes = checked::mul(checked::mul(timepoints_, components_, sizes), volume_bytes_,
+                                            sizes + " x " + std::to_string(timepoints_) + " x " +
+                                                std::to_string(components_));
     const uint64_t data_end = checked::add(vox_offset, all_bytes, sizes + ": data end");
     if (gzip_) {
       if (checked::ceil_div(data_end, kMaxDeflateRatio) > file_size)
@@ -183,7 +202,8 @@ class NiftiSource : public SlabSource {
                     " bytes at offset " + std::to_string(data_offset_) + ", the file has " +
                     std::to_string(file_size > data_offset_ ? file_size - data_offset_ : 0) + " there");
       if (data_end > file_size)
-        throw Error(where + " is truncated: its " + std::to_string(timepoints_) + " timepoints (dim[4]) need " +
+        throw Error(where + " is truncated: its " + std::to_string(timepoints_) + " timepoints (dim[4])" +
+                    (components_ > 1 ? " x " + std::to_string(components_) + " components (dim[5])" : "") + " need " +
                     std::to_string(all_bytes) + " bytes at offset " + std::to_string(vox_offset) + ", the file has " +
                     std::to_string(file_size - vox_offset) + " there");
     }
@@ -196,6 +216,7 @@ class NiftiSource : public SlabSource {
     return "nifti-" + std::to_string(h_.version) + (gzip_ ? " gzip " : " raw ") + path_;
   }
   nlohmann::json metadata() const override { return meta_; }
+  uint32_t channel_count() const override { return picked_ ? 1 : uint32_t(components_); }
   bool reads_rows() const override { return !gzip_; }
 
   // Offsets: z + k < dims[2] and y + rows <= dims[1], so each is below data_offset_ + volume_bytes_,
@@ -305,6 +326,11 @@ class NiftiSource : public SlabSource {
     if (timepoints_ > 1)
       notes_.push_back("timepoint " + std::to_string(timepoint_) + " of " + std::to_string(timepoints_) +
                        " converted" + (timepoint_ == 0 ? " (--timepoint T picks another)" : ""));
+    if (components_ > 1)
+      notes_.push_back(picked_ ? "vector component " + std::to_string(channel_) + " of " + std::to_string(components_) +
+                                     " (dim[5]) converted"
+                               : std::to_string(components_) + " vector components (dim[5]) as channels" +
+                                     (h_.intent_code == 1007 ? " (NIFTI_INTENT_VECTOR)" : ""));
     const std::string unit = nifti::space_unit(h_.xyzt_units);
     notes_.push_back(unit.empty() ? "spatial units unknown (xyzt_units " + std::to_string(h_.xyzt_units) +
                                         "): spacing and origin as stored"
@@ -342,6 +368,10 @@ class NiftiSource : public SlabSource {
              {"origin_from", h_.sform_code > 0 ? "sform" : h_.qform_code > 0 ? "qform" : "none"},
              {"notes", notes_}};
     if (!h_.descrip.empty()) meta_["descrip"] = h_.descrip;
+    if (components_ > 1) {  // only then: a 3D/4D file's metadata stays as before
+      meta_["components"] = components_;
+      if (picked_) meta_["component"] = channel_;
+    }
   }
 
   std::string path_;
@@ -350,6 +380,8 @@ class NiftiSource : public SlabSource {
   VolumeInfo info_;
   bool gzip_ = false, scaled_ = false;
   uint64_t timepoints_ = 1, timepoint_ = 0;
+  uint64_t components_ = 1, channel_ = 0;  // dim[5] (vector components: the channels) and the one read
+  bool picked_ = false;                    // --channel given: this source is that one channel
   uint64_t row_bytes_ = 0, slice_bytes_ = 0, volume_bytes_ = 0, data_offset_ = 0;
   std::vector<std::string> notes_;
   nlohmann::json meta_;

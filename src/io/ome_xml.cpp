@@ -93,6 +93,23 @@ std::optional<OmePixels> parse_ome_xml(const std::string& description, const std
   const bool valid = o.size() == 5 && o.compare(0, 2, "XY") == 0 && o.find('Z') != std::string::npos &&
                      o.find('C') != std::string::npos && o.find('T') != std::string::npos;
   if (!valid) throw Error(what + ": OME-XML DimensionOrder \"" + o + "\" is not XY followed by Z, C and T");
+  for (const pugi::xml_node c : pixels.children()) {
+    const char* full = c.name();
+    const char* colon = std::strrchr(full, ':');
+    if (std::strcmp(colon ? colon + 1 : full, "Channel") != 0 || p.channels.size() >= p.size_c) continue;
+    ChannelDisplay d;
+    d.name = c.attribute("Name").value();
+    // Color: RGBA packed in a signed 32-bit integer, red in the top byte (-1 is opaque white). One
+    // that does not parse as such is left out (the voxels are right without it).
+    const char* color = c.attribute("Color").value();
+    char* end = nullptr;
+    const long long v = *color ? std::strtoll(color, &end, 10) : 0;
+    if (*color && end && *end == '\0' && v >= INT32_MIN && v <= INT32_MAX) {
+      const uint32_t rgba = uint32_t(int32_t(v));
+      d.color = Vec3{double(rgba >> 24) / 255, double((rgba >> 16) & 255) / 255, double((rgba >> 8) & 255) / 255};
+    }
+    p.channels.push_back(std::move(d));
+  }
   std::string units[3];
   for (int i = 0; i < 3; ++i) p.spacing[i] = physical_size(pixels, "XYZ"[i], &units[i], what);
   p.unit = units[0];

@@ -4,7 +4,9 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <vector>
 
+#include "core/channel.hpp"
 #include "core/vec.hpp"
 
 namespace sparsecast {
@@ -14,6 +16,9 @@ struct OmePixels {
   std::string dimension_order = "XYZCT";  // X and Y first; the other three fastest first
   Vec3 spacing{1, 1, 1};                  // PhysicalSize*, in `unit` (a missing one is 1)
   std::string unit = "µm";
+  // The Pixels' Channel elements in order (at most SizeC): Name, and Color (a signed 32-bit
+  // RGBA integer) as r, g, b in 0..1.
+  std::vector<ChannelDisplay> channels;
 
   uint64_t planes() const { return uint64_t(size_z) * size_c * size_time; }
   // The page (IFD) that holds plane (z, c, t), for planes stored one per page in DimensionOrder.

@@ -49,7 +49,7 @@ void encode_header(const Header& h, uint8_t out[kHeaderBytes]) {
   std::memset(out, 0, kHeaderBytes);
   std::memcpy(out, kMagic, 8);
   put<uint16_t>(out + 8, kVersionMajor);
-  put<uint16_t>(out + 10, kVersionMinor);
+  put<uint16_t>(out + 10, h.channels > 1 ? kVersionMinor : kVersionMinorSingleChannel);
   put<uint32_t>(out + 12, kHeaderBytes);
   put<uint32_t>(out + 16, uint32_t(h.type));
   for (int a = 0; a < 3; ++a) {
@@ -60,11 +60,13 @@ void encode_header(const Header& h, uint8_t out[kHeaderBytes]) {
   }
   put<uint32_t>(out + 44, h.block_size);
   put<uint32_t>(out + 48, h.level_count);
-  put<uint32_t>(out + 52, h.pyramid == PyramidReduction::Max ? kFlagMaxPyramid : 0u);
+  put<uint32_t>(out + 52, (h.pyramid == PyramidReduction::Max ? kFlagMaxPyramid : 0u) |
+                              (h.channels > 1 ? kFlagChannels : 0u));
   put<double>(out + 104, h.value_min);
   put<double>(out + 112, h.value_max);
   put<uint64_t>(out + 120, h.directory_offset);
   put<uint32_t>(out + 128, crc32(out, 128));
+  put<uint32_t>(out + 132, h.channels > 1 ? h.channels : 0u);  // after the CRC: offset 132 was reserved
 }
 
 Header decode_header(const uint8_t in[kHeaderBytes], const std::string& path) {
@@ -91,6 +93,15 @@ Header decode_header(const uint8_t in[kHeaderBytes], const std::string& path) {
   if (flags & ~kKnownFlags)
     throw Error("'" + path + "' has unknown header flags (" + std::to_string(flags) + "); it was written by a newer sparsecast");
   h.pyramid = (flags & kFlagMaxPyramid) ? PyramidReduction::Max : PyramidReduction::Mean;
+  if (flags & kFlagChannels) {
+    // Outside the header's CRC (offset 132 was reserved, and bytes 0..127 are what minor 1
+    // checksums): checked for range here, and equal to the directory's copy (under its CRC) by
+    // decode_directory's caller.
+    h.channels = get<uint32_t>(in + 132);
+    if (h.channels < 2 || h.channels > kMaxChannels)
+      throw Error("'" + path + "' has an invalid channel count " + std::to_string(h.channels) + " (2.." +
+                  std::to_string(kMaxChannels) + " with header flag 2)");
+  }
   h.block_size = get<uint32_t>(in + 44);
   h.level_count = get<uint32_t>(in + 48);
   h.value_min = get<double>(in + 104);
@@ -179,6 +190,7 @@ std::vector<uint8_t> encode_directory(const Directory& d) {
   std::vector<uint8_t> out(directory_bytes(L), 0);
   std::memcpy(out.data(), kDirectoryMagic, 8);
   put<uint32_t>(&out[8], L);
+  put<uint32_t>(&out[12], d.channels > 1 ? d.channels : 0u);  // reserved (0) before minor 2
   for (uint32_t l = 0; l < L; ++l) encode_level(d.levels[l], &out[16 + size_t(kLevelRecordBytes) * l]);
   const size_t tail = 16 + size_t(kLevelRecordBytes) * L;
   put<uint64_t>(&out[tail], d.metadata_offset);
@@ -194,6 +206,7 @@ Directory decode_directory(const uint8_t* in, uint32_t level_count, const std::s
   if (get<uint32_t>(in + tail + 16) != crc32(in, tail + 16))
     throw Error("'" + path + "' has a corrupt directory (CRC mismatch)");
   Directory d;
+  d.channels = std::max<uint32_t>(1, get<uint32_t>(in + 12));
   for (uint32_t l = 0; l < level_count; ++l) d.levels.push_back(decode_level(in + 16 + size_t(kLevelRecordBytes) * l));
   d.metadata_offset = get<uint64_t>(in + tail);
   d.metadata_bytes = get<uint64_t>(in + tail + 8);
@@ -220,8 +233,10 @@ void check_level(const Level& lv, const Header& h, uint32_t level, uint64_t file
   // 2^64 only through the product: checked, and bounded by what the file can index.
   const uint64_t bricks = checked::mul(checked::mul(lv.bricks[0], lv.bricks[1], where + " brick count"), lv.bricks[2],
                                        where + " brick count");
-  const uint64_t brick_index = checked::mul(bricks, kBrickEntryBytes, where + " brick index");
-  const uint64_t summary_index = checked::mul(lv.blocks[2], kSummaryEntryBytes, where + " summary index");
+  const uint64_t brick_index =
+      checked::mul(checked::mul(bricks, h.channels, where + " brick count"), kBrickEntryBytes, where + " brick index");
+  const uint64_t summary_index = checked::mul(uint64_t(lv.blocks[2]) * h.channels, kSummaryEntryBytes,
+                                              where + " summary index");
   if (!checked::within(lv.brick_index_offset, brick_index, file_bytes) ||
       !checked::within(lv.summary_index_offset, summary_index, file_bytes))
     throw Error("'" + path + "' is truncated (level " + std::to_string(level) + " index beyond the end)");
@@ -282,6 +297,58 @@ SCV_SUMMARY_PAIRS(uint16_t)
 SCV_SUMMARY_PAIRS(int16_t)
 SCV_SUMMARY_PAIRS(float)
 #undef SCV_SUMMARY_PAIRS
+
+nlohmann::json encode_channels(const std::vector<ChannelDisplay>& channels) {
+  nlohmann::json out = nlohmann::json::array();
+  for (const ChannelDisplay& c : channels) {
+    nlohmann::json e = {{"name", c.name}};
+    if (c.color) e["color"] = {c.color->x, c.color->y, c.color->z};
+    if (c.window) e["window"] = {c.window->first, c.window->second};
+    e["visible"] = c.visible;
+    out.push_back(std::move(e));
+  }
+  return out;
+}
+
+std::vector<ChannelDisplay> decode_channels(const nlohmann::json& metadata, uint32_t count, const std::string& path) {
+  std::vector<ChannelDisplay> out(count);
+  if (!metadata.is_object() || !metadata.contains("channels")) return out;
+  const nlohmann::json& list = metadata["channels"];
+  const std::string where = "'" + path + "': the metadata's \"channels\"";
+  if (!list.is_array() || list.size() != count)
+    throw Error(where + " is not a list of " + std::to_string(count) + " entr" + (count == 1 ? "y" : "ies") +
+                " (the file has " + std::to_string(count) + " channel" + (count == 1 ? "" : "s") + ")");
+  const auto finite = [](const nlohmann::json& v) { return v.is_number() && std::isfinite(v.get<double>()); };
+  for (uint32_t c = 0; c < count; ++c) {
+    const nlohmann::json& e = list[c];
+    const std::string at = where + " entry " + std::to_string(c);
+    if (!e.is_object()) throw Error(at + " is not an object");
+    if (e.contains("name")) {
+      if (!e["name"].is_string()) throw Error(at + ": \"name\" is not a string");
+      out[c].name = e["name"].get<std::string>();
+    }
+    if (e.contains("color")) {
+      const nlohmann::json& v = e["color"];
+      // Each component finite and in [0, 1]: a renderer multiplies samples by it as is.
+      const auto unit = [&](const nlohmann::json& x) { return finite(x) && x.get<double>() >= 0 && x.get<double>() <= 1; };
+      if (!v.is_array() || v.size() != 3 || !unit(v[0]) || !unit(v[1]) || !unit(v[2]))
+        throw Error(at + ": \"color\" is not [r, g, b] with each in 0..1");
+      out[c].color = Vec3{v[0].get<double>(), v[1].get<double>(), v[2].get<double>()};
+    }
+    if (e.contains("window")) {
+      const nlohmann::json& v = e["window"];
+      // Finite and lo < hi: a renderer divides by hi - lo.
+      if (!v.is_array() || v.size() != 2 || !finite(v[0]) || !finite(v[1]) || !(v[0].get<double>() < v[1].get<double>()))
+        throw Error(at + ": \"window\" is not [lo, hi] with finite lo < hi");
+      out[c].window = std::pair{v[0].get<double>(), v[1].get<double>()};
+    }
+    if (e.contains("visible")) {
+      if (!e["visible"].is_boolean()) throw Error(at + ": \"visible\" is not true or false");
+      out[c].visible = e["visible"].get<bool>();
+    }
+  }
+  return out;
+}
 
 uint32_t level_count_for(const Dims& dims, const Dims& brick) {
   uint32_t levels = 1;

@@ -5,6 +5,9 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
+#include "core/channel.hpp"
 #include "core/volume.hpp"
 
 namespace sparsecast::scv {
@@ -12,7 +15,11 @@ namespace sparsecast::scv {
 inline constexpr uint8_t kMagic[8] = {0x89, 'S', 'C', 'V', '\r', '\n', 0x1a, '\n'};
 inline constexpr char kDirectoryMagic[8] = {'S', 'C', 'V', 'D', 'I', 'R', '0', '1'};
 inline constexpr uint16_t kVersionMajor = 2;  // 2: CRCs cover the stored (compressed) bytes
-inline constexpr uint16_t kVersionMinor = 1;  // 1: header flag kFlagMaxPyramid
+// A writer writes the lowest minor that describes its file: 1 (header flag kFlagMaxPyramid) for a
+// single-channel file, so that those stay byte for byte what earlier writers made; 2 (header flag
+// kFlagChannels, the channel count at offset 132) for C > 1 channels.
+inline constexpr uint16_t kVersionMinor = 2;
+inline constexpr uint16_t kVersionMinorSingleChannel = 1;
 inline constexpr uint32_t kHeaderBytes = 136;
 inline constexpr uint32_t kLevelRecordBytes = 72;
 inline constexpr uint32_t kBrickEntryBytes = 32;
@@ -25,7 +32,11 @@ Dims brick_shape_for(VoxelType type);
 // How level l + 1 is made from level l's 2x2x2 voxels (header flags, bit 0).
 enum class PyramidReduction : uint32_t { Mean = 0, Max = 1 };
 inline constexpr uint32_t kFlagMaxPyramid = 1u;
-inline constexpr uint32_t kKnownFlags = kFlagMaxPyramid;
+// Bit 1: the file holds C >= 2 channels, C in the header's u32 at offset 132 (minor version 2).
+// A reader that does not know the bit rejects the file (the unknown-flag rule): it would read
+// channel 0's index as the whole level.
+inline constexpr uint32_t kFlagChannels = 2u;
+inline constexpr uint32_t kKnownFlags = kFlagMaxPyramid | kFlagChannels;
 PyramidReduction parse_pyramid_reduction(const std::string& text);  // "mean" or "max"; throws Error
 const char* pyramid_reduction_name(PyramidReduction r);
 
@@ -40,6 +51,7 @@ struct Header {
   double value_min = 0, value_max = 0;
   uint64_t directory_offset = 0;
   PyramidReduction pyramid = PyramidReduction::Mean;
+  uint32_t channels = 1;  // 1..kMaxChannels; > 1 sets kFlagChannels
 };
 
 struct BrickEntry {
@@ -59,7 +71,8 @@ struct Level {
   Dims dims{}, bricks{}, blocks{};
   uint64_t brick_index_offset = 0, summary_index_offset = 0;
   uint64_t raw_bytes = 0, compressed_bytes = 0;
-  // Exact once check_level passed (the brick index of that many entries fits in the file).
+  // Bricks of one channel; a level's brick index holds channels x brick_count() entries, channel
+  // after channel. Exact once check_level passed (the index of that many entries fits in the file).
   size_t brick_count() const { return size_t(bricks[0]) * bricks[1] * bricks[2]; }
 };
 
@@ -78,10 +91,14 @@ SummaryEntry decode_summary_entry(const uint8_t in[kSummaryEntryBytes]);
 void encode_level(const Level& lv, uint8_t out[kLevelRecordBytes]);
 Level decode_level(const uint8_t in[kLevelRecordBytes]);
 
-// The directory: magic, level count, one level record per level, the metadata's place, a CRC.
+// The directory: magic, level count, channel count, one level record per level, the metadata's
+// place, a CRC.
 struct Directory {
   std::vector<Level> levels;
   uint64_t metadata_offset = 0, metadata_bytes = 0;
+  // The header's channel count again, at offset 12 (0 for one channel), where the directory's CRC
+  // covers it: the reader requires the two to agree.
+  uint32_t channels = 1;
 };
 inline constexpr uint64_t kMaxMetadataBytes = 16u << 20;
 size_t directory_bytes(uint32_t level_count);
@@ -93,8 +110,8 @@ Directory decode_directory(const uint8_t* in, uint32_t level_count, const std::s
 // What a level of a file with header h must look like: dims halved from the header's (ceil),
 // bricks = ceil(dims / brick shape), blocks = max(1, dims / block size).
 Level expected_level_shape(const Header& h, uint32_t level);
-// Dimensions, brick and block counts as expected; both indexes within the file (computed
-// without wrapping). Throws Error naming the file and the level.
+// Dimensions, brick and block counts as expected; both indexes (h.channels x bricks and
+// h.channels x layers entries) within the file (computed without wrapping). Throws Error naming the file and the level.
 void check_level(const Level& lv, const Header& h, uint32_t level, uint64_t file_bytes, const std::string& path);
 // Payload within the file and no larger than zstd's bound for the brick's voxel bytes (so a
 // forged size never makes the reader allocate more than the brick); min <= max. `what` names the
@@ -133,6 +150,17 @@ void visit_voxel_type(VoxelType type, F&& f) {
 }
 
 uint32_t crc32(const void* data, size_t bytes);
+
+// The metadata's "channels": [{"name", "color": [r, g, b], "window": [lo, hi], "visible"}], one
+// entry per channel ("color" and "window" left out where the channel has none). Encoded and
+// decoded here only.
+nlohmann::json encode_channels(const std::vector<ChannelDisplay>& channels);
+// The channels of a file of `count` channels from its parsed metadata (null or an object): size
+// `count` always, default entries where the metadata has no "channels". Throws Error naming the
+// file for a "channels" that is not an array of `count` objects, a name that is not a string, a
+// colour that is not three finite numbers in [0, 1], a window that is not two finite numbers
+// lo < hi, or a "visible" that is not a boolean.
+std::vector<ChannelDisplay> decode_channels(const nlohmann::json& metadata, uint32_t count, const std::string& path);
 
 // Dimensions of level l + 1 from level l: ceil(d / 2), computed as d / 2 + d % 2 (d + 1 wraps
 // for d = 2^32 - 1).

@@ -15,6 +15,7 @@
 
 #include "core/checked.hpp"
 #include "util/error.hpp"
+#include "util/json_input.hpp"
 
 namespace sparsecast {
 namespace {
@@ -24,9 +25,14 @@ std::array<uint32_t, 3> brick_coords(const scv::Level& lv, size_t i) {
           uint32_t(i / (size_t(lv.bricks[0]) * lv.bricks[1]))};
 }
 
-std::string brick_name(uint32_t level, uint32_t bx, uint32_t by, uint32_t bz) {
+// "brick (x, y, z) of level l", and "of channel c" in a file of several.
+std::string brick_name(uint32_t level, uint32_t bx, uint32_t by, uint32_t bz, uint32_t channel, uint32_t channels) {
   return "brick (" + std::to_string(bx) + ", " + std::to_string(by) + ", " + std::to_string(bz) + ") of level " +
-         std::to_string(level);
+         std::to_string(level) + (channels > 1 ? " of channel " + std::to_string(channel) : "");
+}
+
+std::string chunk_name(uint32_t level, uint32_t layer, uint32_t channel, uint32_t channels) {
+  return scv::summary_chunk_name(level, layer) + (channels > 1 ? " of channel " + std::to_string(channel) : "");
 }
 
 }  // namespace
@@ -61,36 +67,55 @@ ScvReader::ScvReader(const std::string& path) : path_(path) {
     std::vector<uint8_t> dir(dir_bytes);
     read_at(header_.directory_offset, dir.data(), dir.size());
     scv::Directory directory = scv::decode_directory(dir.data(), L, path);
+    const uint32_t C = header_.channels;
+    if (directory.channels != C)
+      throw Error("'" + path + "' has a corrupt header or directory (channel counts " + std::to_string(C) + " and " +
+                  std::to_string(directory.channels) + " differ)");
     for (uint32_t l = 0; l < L; ++l) {
       const scv::Level& lv = directory.levels[l];
-      scv::check_level(lv, header_, l, file_bytes_, path);
-      const size_t brick_index_bytes = lv.brick_count() * scv::kBrickEntryBytes;
-      std::vector<uint8_t> raw(brick_index_bytes);
-      read_at(lv.brick_index_offset, raw.data(), raw.size());
-      std::vector<scv::BrickEntry> entries(lv.brick_count());
-      for (size_t i = 0; i < entries.size(); ++i) {
-        entries[i] = scv::decode_brick_entry(&raw[i * scv::kBrickEntryBytes]);
-        const auto [bx, by, bz] = brick_coords(lv, i);
-        scv::check_brick_entry(entries[i], brick_voxel_bytes(lv, bx, by, bz), file_bytes_, path,
-                               brick_name(l, bx, by, bz));
+      scv::check_level(lv, header_, l, file_bytes_, path);  // the indexes of all C channels in the file
+      // Channel c's entries follow channel c - 1's (formats/scv.md).
+      const size_t per_channel = lv.brick_count() * scv::kBrickEntryBytes;
+      std::vector<uint8_t> raw(per_channel);
+      for (uint32_t c = 0; c < C; ++c) {
+        read_at(lv.brick_index_offset + c * per_channel, raw.data(), raw.size());
+        std::vector<scv::BrickEntry> entries(lv.brick_count());
+        for (size_t i = 0; i < entries.size(); ++i) {
+          entries[i] = scv::decode_brick_entry(&raw[i * scv::kBrickEntryBytes]);
+          const auto [bx, by, bz] = brick_coords(lv, i);
+          scv::check_brick_entry(entries[i], brick_voxel_bytes(lv, bx, by, bz), file_bytes_, path,
+                                 brick_name(l, bx, by, bz, c, C));
+        }
+        bricks_.push_back(std::move(entries));
       }
-      raw.resize(size_t(lv.blocks[2]) * scv::kSummaryEntryBytes);
-      read_at(lv.summary_index_offset, raw.data(), raw.size());
-      std::vector<scv::SummaryEntry> sums(lv.blocks[2]);
+      const size_t summary_bytes = size_t(lv.blocks[2]) * scv::kSummaryEntryBytes;
+      raw.resize(summary_bytes);
       const uint64_t chunk_bytes = scv::summary_chunk_bytes(lv, header_.type);
-      for (size_t i = 0; i < sums.size(); ++i) {
-        sums[i] = scv::decode_summary_entry(&raw[i * scv::kSummaryEntryBytes]);
-        scv::check_summary_entry(sums[i], chunk_bytes, file_bytes_, path, scv::summary_chunk_name(l, uint32_t(i)));
+      for (uint32_t c = 0; c < C; ++c) {
+        read_at(lv.summary_index_offset + c * summary_bytes, raw.data(), raw.size());
+        std::vector<scv::SummaryEntry> sums(lv.blocks[2]);
+        for (size_t i = 0; i < sums.size(); ++i) {
+          sums[i] = scv::decode_summary_entry(&raw[i * scv::kSummaryEntryBytes]);
+          scv::check_summary_entry(sums[i], chunk_bytes, file_bytes_, path, chunk_name(l, uint32_t(i), c, C));
+        }
+        summaries_.push_back(std::move(sums));
       }
       levels_.push_back(lv);
-      bricks_.push_back(std::move(entries));
-      summaries_.push_back(std::move(sums));
     }
     if (!checked::within(directory.metadata_offset, directory.metadata_bytes, file_bytes_) ||
         directory.metadata_bytes > scv::kMaxMetadataBytes)
       throw Error("'" + path + "' has corrupt metadata");
     metadata_.resize(directory.metadata_bytes);
     read_at(directory.metadata_offset, metadata_.data(), directory.metadata_bytes);
+    // Metadata that is not JSON stays readable as a volume (`info` warns about it); "channels" in
+    // metadata that is must be right.
+    nlohmann::json meta;
+    try {
+      meta = parse_json(metadata_, "the metadata of '" + path + "'");
+    } catch (const Error&) {
+      meta = nullptr;
+    }
+    channels_ = scv::decode_channels(meta, C, path);
   } catch (...) {
     std::fclose(file_);
     file_ = nullptr;
@@ -100,6 +125,26 @@ ScvReader::ScvReader(const std::string& path) : path_(path) {
 
 ScvReader::~ScvReader() {
   if (file_) std::fclose(file_);
+}
+
+uint32_t ScvReader::check_channel(uint32_t channel) const {
+  if (channel >= header_.channels)
+    throw Error("'" + path_ + "' has no channel " + std::to_string(channel) + " (it has " +
+                std::to_string(header_.channels) + " channel" + (header_.channels == 1 ? "" : "s") + ", 0.." +
+                std::to_string(header_.channels - 1) + ")");
+  return channel;
+}
+
+std::pair<double, double> ScvReader::channel_range(uint32_t c) const {
+  check_channel(c);
+  if (header_.channels == 1) return {header_.value_min, header_.value_max};
+  double lo = INFINITY, hi = -INFINITY;
+  for (const scv::BrickEntry& e : bricks(0, c)) {
+    if (std::isfinite(e.min)) lo = std::min(lo, e.min);
+    if (std::isfinite(e.max)) hi = std::max(hi, e.max);
+  }
+  if (!(lo <= hi)) return {0.0, 0.0};
+  return {lo, hi};
 }
 
 uint64_t ScvReader::brick_voxel_bytes(const scv::Level& lv, uint32_t bx, uint32_t by, uint32_t bz) const {
@@ -147,14 +192,15 @@ void ScvReader::decompress_into(uint64_t offset, uint32_t bytes, size_t expected
     throw Error("'" + path_ + "': " + what + " is corrupt (decompression failed)");
 }
 
-std::vector<uint8_t> ScvReader::read_brick(uint32_t level, uint32_t bx, uint32_t by, uint32_t bz) const {
+std::vector<uint8_t> ScvReader::read_brick(uint32_t level, uint32_t bx, uint32_t by, uint32_t bz,
+                                           uint32_t channel) const {
   const scv::Level& lv = levels_.at(level);
   const size_t vs = voxel_size(header_.type);
   if (bx >= lv.bricks[0] || by >= lv.bricks[1] || bz >= lv.bricks[2])
     throw Error("internal error: brick outside the level");
-  const scv::BrickEntry& e = bricks_[level][(size_t(bz) * lv.bricks[1] + by) * lv.bricks[0] + bx];
+  const scv::BrickEntry& e = bricks(level, channel)[(size_t(bz) * lv.bricks[1] + by) * lv.bricks[0] + bx];
   const size_t expected = brick_voxel_bytes(lv, bx, by, bz);
-  const std::string what = brick_name(level, bx, by, bz);
+  const std::string what = brick_name(level, bx, by, bz, channel, header_.channels);
   if (e.bytes == 0) {  // empty brick: every voxel equals min
     // A forged min outside the type's range would make the conversion below undefined.
     const auto [lo, hi] = voxel_type_limits(header_.type);
@@ -174,15 +220,16 @@ std::vector<uint8_t> ScvReader::read_brick(uint32_t level, uint32_t bx, uint32_t
   return decompress(e.offset, e.bytes, expected, e.crc, what);
 }
 
-std::vector<uint8_t> ScvReader::read_brick_slab(uint32_t level, uint32_t bz) const {
+std::vector<uint8_t> ScvReader::read_brick_slab(uint32_t level, uint32_t bz, uint32_t channel) const {
   const scv::Level& lv = levels_.at(level);
+  check_channel(channel);
   const Dims& S = header_.brick;
   const size_t vs = voxel_size(header_.type);
   const uint32_t depth = std::min(S[2], lv.dims[2] - bz * S[2]);
   std::vector<uint8_t> slab(size_t(lv.dims[0]) * lv.dims[1] * depth * vs);
   for (uint32_t by = 0; by < lv.bricks[1]; ++by)
     for (uint32_t bx = 0; bx < lv.bricks[0]; ++bx) {
-      const auto brick = read_brick(level, bx, by, bz);
+      const auto brick = read_brick(level, bx, by, bz, channel);
       const uint32_t w = std::min(S[0], lv.dims[0] - bx * S[0]), h = std::min(S[1], lv.dims[1] - by * S[1]);
       for (uint32_t z = 0; z < depth; ++z)
         for (uint32_t y = 0; y < h; ++y)
@@ -192,8 +239,9 @@ std::vector<uint8_t> ScvReader::read_brick_slab(uint32_t level, uint32_t bz) con
   return slab;
 }
 
-DenseVolume ScvReader::read_level(uint32_t level) const {
+DenseVolume ScvReader::read_level(uint32_t level, uint32_t channel) const {
   const scv::Level& lv = levels_.at(level);
+  check_channel(channel);
   DenseVolume v;
   v.info.dims = lv.dims;
   v.info.type = header_.type;
@@ -202,7 +250,7 @@ DenseVolume ScvReader::read_level(uint32_t level) const {
   v.data.resize(v.info.byte_size());
   size_t at = 0;
   for (uint32_t bz = 0; bz < lv.bricks[2]; ++bz) {
-    const auto slab = read_brick_slab(level, bz);
+    const auto slab = read_brick_slab(level, bz, channel);
     std::memcpy(&v.data[at], slab.data(), slab.size());
     at += slab.size();
   }
@@ -210,12 +258,13 @@ DenseVolume ScvReader::read_level(uint32_t level) const {
 }
 
 void ScvReader::for_each_summary_in_layer(uint32_t level, uint32_t z,
-                                          const std::function<void(size_t, double, double)>& f) const {
+                                          const std::function<void(size_t, double, double)>& f,
+                                          uint32_t channel) const {
   const scv::Level& lv = levels_.at(level);
   const size_t layer = size_t(lv.blocks[0]) * lv.blocks[1];
-  const auto& e = summaries_[level].at(z);
+  const auto& e = summaries(level, channel).at(z);
   const auto chunk = decompress(e.offset, e.bytes, scv::summary_chunk_bytes(lv, header_.type), e.crc,
-                                scv::summary_chunk_name(level, z));
+                                chunk_name(level, z, channel, header_.channels));
   scv::visit_voxel_type(header_.type, [&](auto tag) {
     using T = decltype(tag);
     std::vector<T> pairs(2 * size_t(lv.blocks[0]));
@@ -227,30 +276,41 @@ void ScvReader::for_each_summary_in_layer(uint32_t level, uint32_t z,
   });
 }
 
-void ScvReader::for_each_block_summary(uint32_t level, const std::function<void(size_t, double, double)>& f) const {
+void ScvReader::for_each_block_summary(uint32_t level, const std::function<void(size_t, double, double)>& f,
+                                       uint32_t channel) const {
   const scv::Level& lv = levels_.at(level);
-  for (uint32_t z = 0; z < lv.blocks[2]; ++z) for_each_summary_in_layer(level, z, f);
+  check_channel(channel);
+  for (uint32_t z = 0; z < lv.blocks[2]; ++z) for_each_summary_in_layer(level, z, f, channel);
 }
 
-std::vector<std::pair<double, double>> ScvReader::read_block_summaries(uint32_t level) const {
+std::vector<std::pair<double, double>> ScvReader::read_block_summaries(uint32_t level, uint32_t channel) const {
   const scv::Level& lv = levels_.at(level);
+  check_channel(channel);
   std::vector<std::pair<double, double>> out(size_t(lv.blocks[0]) * lv.blocks[1] * lv.blocks[2]);
-  for_each_block_summary(level, [&](size_t i, double lo, double hi) { out[i] = {lo, hi}; });
+  for_each_block_summary(level, [&](size_t i, double lo, double hi) { out[i] = {lo, hi}; }, channel);
+  return out;
+}
+
+// The file's own summaries of one channel, packed.
+static std::vector<uint32_t> packed_summaries(const ScvReader& r, uint32_t level, const ValueMapping& mapping,
+                                              uint32_t channel) {
+  const scv::Level& lv = r.levels().at(level);
+  std::vector<uint32_t> out(size_t(lv.blocks[0]) * lv.blocks[1] * lv.blocks[2]);
+  r.for_each_block_summary(level, [&](size_t i, double lo, double hi) { out[i] = pack_block_range(lo, hi, mapping); },
+                           channel);
   return out;
 }
 
 std::vector<uint32_t> ScvReader::read_block_ranges(uint32_t level, const ValueMapping& mapping) const {
-  const scv::Level& lv = levels_.at(level);
-  std::vector<uint32_t> out(size_t(lv.blocks[0]) * lv.blocks[1] * lv.blocks[2]);
-  for_each_block_summary(level, [&](size_t i, double lo, double hi) { out[i] = pack_block_range(lo, hi, mapping); });
-  return out;
+  return packed_summaries(*this, level, mapping, 0);
 }
 
-std::vector<uint32_t> ScvReader::read_block_ranges(uint32_t level, const ValueMapping& mapping,
-                                                 unsigned block_size) const {
+std::vector<uint32_t> ScvReader::read_block_ranges(uint32_t level, const ValueMapping& mapping, unsigned block_size,
+                                                 uint32_t channel) const {
   const scv::Level& lv = levels_.at(level);
   const uint32_t sb = header_.block_size;
-  if (block_size == sb) return read_block_ranges(level, mapping);
+  const auto& layers = summaries(level, channel);  // checks the channel
+  if (block_size == sb) return packed_summaries(*this, level, mapping, channel);
   if (block_size < sb || block_size % sb)
     throw Error("internal error: blocks of " + std::to_string(block_size) + " cannot merge the file's summaries of " +
                 std::to_string(sb));
@@ -306,8 +366,9 @@ std::vector<uint32_t> ScvReader::read_block_ranges(uint32_t level, const ValueMa
       const uint32_t z0 = tz * block_size / sb, z1 = tz + 1 == grid.map[2] ? lv.blocks[2] : (tz + 1) * block_size / sb;
       uint32_t* dst = out.data() + size_t(tz) * grid.map[1] * grid.map[0];
       for (uint32_t z = z0; z < z1; ++z) {
-        const auto& e = summaries_[level].at(z);
-        decompress_into(e.offset, e.bytes, chunk_bytes, e.crc, scv::summary_chunk_name(level, z), packed, chunk);
+        const auto& e = layers.at(z);
+        decompress_into(e.offset, e.bytes, chunk_bytes, e.crc, chunk_name(level, z, channel, header_.channels), packed,
+                        chunk);
         for (uint32_t sy = 0; sy < lv.blocks[1]; ++sy) {
           scv::decode_summary_pairs(chunk.data() + size_t(sy) * lv.blocks[0] * 2 * sizeof(T), lv.blocks[0],
                                     pairs.data(), path_, level, z);

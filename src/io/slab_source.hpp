@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 
 #include "util/error.hpp"
+#include "core/channel.hpp"
 #include "core/volume.hpp"
 #include "io/raw_volume.hpp"
 
@@ -35,6 +36,12 @@ class SlabSource {
   // scaling that was applied, the OME axes): a JSON object kept as "source_metadata" in the .scv
   // metadata; `notes` (an array of strings), when present, are printed by `info`.
   virtual nlohmann::json metadata() const { return nlohmann::json::object(); }
+  // The channels of the input (OME-TIFF SizeC, the c axis of an OME-Zarr, dim[5] of NIfTI vector
+  // data), whichever one this source reads: opened with options.channel = c it reads channel c,
+  // without it channel 0. channel_display() has channel_count() entries, what the file says about
+  // each (names, colours, windows; default entries where it says nothing).
+  virtual uint32_t channel_count() const { return 1; }
+  virtual std::vector<ChannelDisplay> channel_display() const { return std::vector<ChannelDisplay>(channel_count()); }
 };
 
 // read_rows for sources of plain voxels at data_offset in the file open as fd: one pread per
@@ -46,12 +53,13 @@ void pread_rows(int fd, const std::string& path, uint64_t data_offset, const Vol
 std::unique_ptr<SlabSource> open_raw_source(const std::string& path, const RawReadOptions& options);
 // NRRD: attached or detached data, raw or gzip encoding (nrrd_source.cpp).
 std::unique_ptr<SlabSource> open_nrrd_source(const std::string& path);
-// TIFF: a multi-page file (classic or BigTIFF, OME-TIFF with `options.channel`) or a directory of
-// single-page slices (tiff_source.cpp). Only `options.channel` is used.
+// TIFF: a multi-page file (classic or BigTIFF, OME-TIFF with `options.channel`, default 0) or a
+// directory of single-page slices (tiff_source.cpp). Only `options.channel` is used.
 std::unique_ptr<SlabSource> open_tiff_source(const std::string& path, const RawReadOptions& options = {});
 
-// NIfTI-1 and NIfTI-2: a single .nii file, plain or gzip (.nii.gz), 2D to 4D (nifti_source.cpp).
-// `options.timepoint` picks the volume of a 4D file (default 0); `options.channel` is refused.
+// NIfTI-1 and NIfTI-2: a single .nii file, plain or gzip (.nii.gz), 2D to 5D (nifti_source.cpp).
+// `options.timepoint` picks the volume of a 4D file (default 0); `options.channel` the vector
+// component (dim[5], the channels) of a 5D file, and is refused where dim[5] is 1.
 std::unique_ptr<SlabSource> open_nifti_source(const std::string& path, const RawReadOptions& options = {});
 // True when `path` is named .nii / .nii.gz or starts (after gunzip) with a NIfTI-1/2 header magic.
 bool looks_like_nifti(const std::string& path);
@@ -61,7 +69,8 @@ std::unique_ptr<SlabSource> open_vdb_source(const std::string& path, const std::
 
 // Zarr: a v2 (.zarray) or v3 (zarr.json, sharding_indexed included) array, or an OME-Zarr 0.4 / 0.5
 // multiscale group, whose `options.level` (default 0) is read; `options.channel` and `timepoint`
-// pick the c and t axes (zarr_open.cpp, zarr_source.cpp).
+// pick the c and t axes (default 0; zarr_open.cpp, zarr_source.cpp). The group's `omero.channels`
+// give the channels' labels, colours, windows and "active".
 std::unique_ptr<SlabSource> open_zarr_source(const std::string& path, const RawReadOptions& options);
 // A directory holding .zarray, .zgroup, .zattrs or zarr.json, or one of those files.
 bool is_zarr_path(const std::string& path);

@@ -120,11 +120,21 @@ class TiffSource : public SlabSource {
     checked::volume_bytes(info_.dims, info_.type, quoted(path) + ": TIFF volume " + format_dims(info_.dims));
   }
   const VolumeInfo& info() const override { return info_; }
+  uint32_t channel_count() const override { return ome_ && !picked_ ? ome_->size_c : 1; }
+  std::vector<ChannelDisplay> channel_display() const override {
+    std::vector<ChannelDisplay> out(channel_count());
+    if (!ome_) return out;
+    const uint32_t first = picked_ ? channel_ : 0;
+    for (uint32_t c = first; c < ome_->channels.size() && c - first < out.size(); ++c) out[c - first] = ome_->channels[c];
+    return out;
+  }
   std::string description() const override {
     if (!files_.empty()) return "tiff stack " + path_ + " (" + std::to_string(files_.size()) + " files)";
     if (!ome_) return "tiff " + path_;
     std::string d = "ome-tiff " + path_ + " (spacing in " + ome_->unit;
-    if (ome_->size_c > 1) d += "; channel " + std::to_string(channel_) + " of " + std::to_string(ome_->size_c);
+    if (ome_->size_c > 1)
+      d += picked_ ? "; channel " + std::to_string(channel_) + " of " + std::to_string(ome_->size_c)
+                   : "; " + std::to_string(ome_->size_c) + " channels";
     if (ome_->size_time > 1)
       d += "; timepoint " + std::to_string(timepoint_) + " of " + std::to_string(ome_->size_time) +
            ", the others are not read";
@@ -293,9 +303,11 @@ class TiffSource : public SlabSource {
     const std::optional<uint32_t> channel = options.channel;
     const OmePixels& p = *ome_;
     const std::string what = quoted(path_);
-    if (p.size_c > 1 && !channel)
-      throw Error(what + " is an OME-TIFF with " + std::to_string(p.size_c) + " channels: pass --channel 0.." +
-                  std::to_string(p.size_c - 1) + " to convert one of them");
+    // Without --channel the source stands for every channel (channel 0 is read; the converter
+    // opens each in turn); with it, for the one it reads.
+    if (!channel && p.size_c > kMaxChannels)
+      throw Error(what + " is an OME-TIFF with " + std::to_string(p.size_c) + " channels; a brick file holds at most " +
+                  std::to_string(kMaxChannels) + " (--channel N converts one)");
     if (channel && *channel >= p.size_c)
       throw Error(what + ": --channel " + std::to_string(*channel) + " does not exist (the OME-TIFF has " +
                   std::to_string(p.size_c) + " channel" + (p.size_c == 1 ? "" : "s") + ", 0.." +
@@ -305,6 +317,7 @@ class TiffSource : public SlabSource {
                   std::to_string(p.size_time) + " timepoint" + (p.size_time == 1 ? "" : "s") + ", 0.." +
                   std::to_string(p.size_time - 1) + ")");
     channel_ = channel.value_or(0);
+    picked_ = channel.has_value();
     timepoint_ = options.timepoint.value_or(0);
     info_.dims[2] = p.size_z;
     info_.spacing = p.spacing;
@@ -340,6 +353,7 @@ class TiffSource : public SlabSource {
   std::optional<OmePixels> ome_;
   std::optional<std::string> truncated_;  // what --allow-truncated dropped, for `info`
   uint32_t channel_ = 0, timepoint_ = 0;
+  bool picked_ = false;  // --channel given: this source is that one channel
 };
 
 // The pieces under the rows, slice by slice, those already decoded kept. Each part (a tile of a

@@ -1,6 +1,9 @@
 #include "io/zarr_metadata.hpp"
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <limits>
@@ -399,6 +402,78 @@ nlohmann::json read_attributes(const std::string& path, std::string* node_type) 
   const json j = read_json(dir / ".zattrs");
   if (!j.is_object()) throw Error("'" + (dir / ".zattrs").string() + "' is not a JSON object");
   return j;
+}
+
+namespace {
+
+// A colour "RRGGBB" (hex, as OME-NGFF's omero writes it) in 0..1, or nullopt.
+std::optional<Vec3> hex_color(const std::string& text) {
+  std::string t = text;
+  if (!t.empty() && t[0] == '#') t.erase(0, 1);
+  if (t.size() != 6 || !std::all_of(t.begin(), t.end(), [](char c) { return std::isxdigit(uint8_t(c)); }))
+    return std::nullopt;
+  const unsigned long v = std::stoul(t, nullptr, 16);
+  return Vec3{double((v >> 16) & 255) / 255, double((v >> 8) & 255) / 255, double(v & 255) / 255};
+}
+
+}  // namespace
+
+// The first `count` (at most) entries of the group's omero.channels (OME-NGFF 0.4 "omero", 0.5
+// "ome": {"omero"}): label, color, window start..end, active. The omero block is transitional
+// in NGFF and written loosely, so a field of the wrong kind (or a window with start >= end) is
+// left out, not an error: the voxels are right without it.
+std::vector<ChannelDisplay> omero_channels(const nlohmann::json& attributes, uint64_t count) {
+  std::vector<ChannelDisplay> out;
+  if (!attributes.is_object()) return out;
+  const nlohmann::json* omero = nullptr;
+  if (attributes.contains("omero")) omero = &attributes["omero"];
+  else if (attributes.contains("ome") && attributes["ome"].is_object() && attributes["ome"].contains("omero"))
+    omero = &attributes["ome"]["omero"];
+  if (!omero || !omero->is_object() || !omero->contains("channels") || !(*omero)["channels"].is_array()) return out;
+  const nlohmann::json& list = (*omero)["channels"];
+  const auto number = [](const nlohmann::json& o, const char* key, double& v) {
+    if (!o.contains(key) || !o[key].is_number()) return false;
+    v = o[key].get<double>();
+    return std::isfinite(v);
+  };
+  for (size_t c = 0; c < list.size() && c < count; ++c) {
+    const nlohmann::json& e = list[c];
+    ChannelDisplay d;
+    if (e.is_object()) {
+      if (e.contains("label") && e["label"].is_string()) d.name = e["label"].get<std::string>();
+      if (e.contains("color") && e["color"].is_string()) d.color = hex_color(e["color"].get<std::string>());
+      double lo = 0, hi = 0;
+      if (e.contains("window") && e["window"].is_object() && number(e["window"], "start", lo) &&
+          number(e["window"], "end", hi) && lo < hi)
+        d.window = std::pair{lo, hi};
+      if (e.contains("active") && e["active"].is_boolean()) d.visible = e["active"].get<bool>();
+    }
+    out.push_back(std::move(d));
+  }
+  return out;
+}
+
+nlohmann::json omero_attributes(const std::vector<ChannelDisplay>& channels,
+                                const std::vector<std::pair<double, double>>& ranges) {
+  nlohmann::json list = nlohmann::json::array();
+  const uint32_t C = uint32_t(channels.size());
+  for (uint32_t c = 0; c < C; ++c) {
+    const ChannelDisplay& d = channels[c];
+    const auto range = ranges.at(c);
+    const auto window = d.window.value_or(range);
+    const Vec3 color = d.color.value_or(default_channel_color(c, C));
+    char hex[8];
+    // Components are in [0, 1] (decode_channels, default_channel_color): 0..255 after rounding.
+    std::snprintf(hex, sizeof hex, "%02X%02X%02X", unsigned(std::lround(color.x * 255)),
+                  unsigned(std::lround(color.y * 255)), unsigned(std::lround(color.z * 255)));
+    list.push_back({{"label", channel_label(d, c)},
+                    {"color", hex},
+                    {"window", {{"start", window.first}, {"end", window.second},
+                                {"min", std::min(range.first, window.first)},
+                                {"max", std::max(range.second, window.second)}}},
+                    {"active", d.visible}});
+  }
+  return {{"channels", list}, {"rdefs", {{"model", "color"}}}};
 }
 
 }  // namespace sparsecast::zarr

@@ -9,10 +9,12 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
 
+#include "core/channel.hpp"
 #include "io/sample_format.hpp"
 #include "io/zarr_codec.hpp"
 
@@ -96,5 +98,16 @@ nlohmann::json multiscales_attributes(const Multiscale& m);
 // The attributes of the group or array at `dir` (.zattrs, or zarr.json's "attributes"), or an
 // empty object; `node_type` is set to "group", "array" or "" from the metadata present.
 nlohmann::json read_attributes(const std::string& dir, std::string* node_type = nullptr);
+
+// The first `count` (at most) channels of a group's `omero.channels` (OME-NGFF 0.4 attributes
+// "omero", 0.5 "ome": {"omero"}): label as the name, color "RRGGBB", window start..end, active as
+// visible. The omero block is transitional in NGFF and written loosely, so a field of the wrong
+// kind (or a window with start >= end) is left out, not an error: the voxels are right without it.
+std::vector<ChannelDisplay> omero_channels(const nlohmann::json& attributes, uint64_t count);
+// The omero block for `channels` with their value ranges: label (channel_label), color "RRGGBB"
+// (the channel's, else default_channel_color), window {start, end} (the channel's, else its range)
+// within {min, max} (the range, widened to hold the window), active; rdefs model "color".
+nlohmann::json omero_attributes(const std::vector<ChannelDisplay>& channels,
+                                const std::vector<std::pair<double, double>>& ranges);
 
 }  // namespace sparsecast::zarr

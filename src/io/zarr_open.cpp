@@ -14,7 +14,7 @@ namespace sparsecast {
 
 std::unique_ptr<SlabSource> make_zarr_source(zarr::ArrayMeta meta, VolumeInfo info, std::vector<uint64_t> position,
                                              int ax_x, int ax_y, int ax_z, nlohmann::json metadata,
-                                             std::string description);
+                                             std::string description, std::vector<ChannelDisplay> channels);
 
 namespace {
 
@@ -142,7 +142,7 @@ std::unique_ptr<SlabSource> open_zarr_source(const std::string& input, const Raw
     const std::string axis = "axis " + std::to_string(k) + (axes[k].name.empty() ? "" : " (\"" + axes[k].name + "\")");
     if (is_channel(axes[k]) && ch < 0) {
       ch = int(k);
-      position[k] = pick(options.channel, meta.shape[k], "--channel", "channel", true, awhat);
+      position[k] = pick(options.channel, meta.shape[k], "--channel", "channel", false, awhat);
     } else if (is_time(axes[k]) && tp < 0) {
       tp = int(k);
       position[k] = pick(options.timepoint, meta.shape[k], "--timepoint", "timepoint", false, awhat);
@@ -175,7 +175,15 @@ std::unique_ptr<SlabSource> open_zarr_source(const std::string& input, const Raw
   nlohmann::json ax = nlohmann::json::array();
   for (const auto& a : axes) ax.push_back({{"name", a.name}, {"type", a.type}, {"unit", a.unit}});
   md["axes"] = ax;
-  if (ch >= 0) md["channel"] = position[ch];
+  // Without --channel the source stands for every channel (the converter opens each in turn);
+  // with it, for the one channel it reads.
+  const uint64_t file_channels = ch >= 0 ? meta.shape[ch] : 1;
+  const uint64_t channel_count = options.channel ? 1 : file_channels;
+  if (channel_count > kMaxChannels)
+    throw Error(awhat + " has " + std::to_string(channel_count) + " channels; a brick file holds at most " +
+                std::to_string(kMaxChannels) + " (--channel N converts one)");
+  if (ch >= 0 && options.channel) md["channel"] = position[ch];
+  if (ch >= 0 && !options.channel && file_channels > 1) md["channels"] = file_channels;
   if (tp >= 0) md["timepoint"] = position[tp];
   if (!converts_exactly(meta.format.type))
     notes.push_back(std::string(sample_type_name(meta.format.type)) + " samples stored as " +
@@ -218,12 +226,19 @@ std::unique_ptr<SlabSource> open_zarr_source(const std::string& input, const Raw
     if (ux == uy && ux == uz) notes.push_back("spacing in " + ux);
     else notes.push_back("spacing in x " + ux + ", y " + uy + ", z " + uz);
   }
-  if (ch >= 0)
+  if (ch >= 0 && options.channel)
     notes.push_back("channel " + std::to_string(position[ch]) + " of " + std::to_string(meta.shape[ch]));
   if (tp >= 0 && meta.shape[tp] > 1)
     notes.push_back("timepoint " + std::to_string(position[tp]) + " of " + std::to_string(meta.shape[tp]));
   md["notes"] = notes;
-  return make_zarr_source(std::move(meta), info, std::move(position), ax_x, ax_y, ax_z, md, description);
+  std::vector<ChannelDisplay> channels(channel_count);
+  if (ms && ch >= 0) {
+    const uint64_t first = options.channel ? position[ch] : 0;
+    const std::vector<ChannelDisplay> omero = zarr::omero_channels(zarr::read_attributes(group), first + channel_count);
+    for (uint64_t c = first; c < omero.size(); ++c) channels[c - first] = omero[c];
+  }
+  return make_zarr_source(std::move(meta), info, std::move(position), ax_x, ax_y, ax_z, md, description,
+                          std::move(channels));
 }
 
 }  // namespace sparsecast

@@ -88,9 +88,9 @@ struct Shard {
 class ZarrSource : public SlabSource {
  public:
   ZarrSource(ArrayMeta meta, VolumeInfo info, std::vector<uint64_t> position, int ax_x, int ax_y, int ax_z,
-             nlohmann::json metadata, std::string description)
+             nlohmann::json metadata, std::string description, std::vector<ChannelDisplay> channels)
       : m_(std::move(meta)), info_(info), pos_(std::move(position)), ax_x_(ax_x), ax_y_(ax_y), ax_z_(ax_z),
-        meta_(std::move(metadata)), description_(std::move(description)) {
+        meta_(std::move(metadata)), description_(std::move(description)), channels_(std::move(channels)) {
     // The fill value as a sample of the stored type (little-endian), then as a voxel.
     uint8_t sample[8] = {};
     const double f = m_.fill;
@@ -116,6 +116,8 @@ class ZarrSource : public SlabSource {
   const VolumeInfo& info() const override { return info_; }
   std::string description() const override { return description_; }
   nlohmann::json metadata() const override { return meta_; }
+  uint32_t channel_count() const override { return uint32_t(channels_.size()); }
+  std::vector<ChannelDisplay> channel_display() const override { return channels_; }
 
   void read_slices(uint32_t z, uint32_t count, uint8_t* dst) override {
     if (uint64_t(z) + count > info_.dims[2]) throw Error("internal error: read past the last slice");
@@ -315,6 +317,7 @@ class ZarrSource : public SlabSource {
   int ax_x_, ax_y_, ax_z_;     // ax_z_ < 0 for a 2D array
   nlohmann::json meta_;
   std::string description_;
+  std::vector<ChannelDisplay> channels_;  // the c axis (one entry without one)
   std::vector<uint8_t> fill_;
   bool fill_zero_ = true;
   uint64_t unit_z_ = 1, unit_bytes_ = 0, base_ = 0;
@@ -329,9 +332,9 @@ class ZarrSource : public SlabSource {
 // The source for an array, its axes and the multiscale it belongs to (zarr_open.cpp).
 std::unique_ptr<SlabSource> make_zarr_source(zarr::ArrayMeta meta, VolumeInfo info, std::vector<uint64_t> position,
                                              int ax_x, int ax_y, int ax_z, nlohmann::json metadata,
-                                             std::string description) {
+                                             std::string description, std::vector<ChannelDisplay> channels) {
   return std::make_unique<ZarrSource>(std::move(meta), info, std::move(position), ax_x, ax_y, ax_z,
-                                      std::move(metadata), std::move(description));
+                                      std::move(metadata), std::move(description), std::move(channels));
 }
 
 }  // namespace sparsecast
