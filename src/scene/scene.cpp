@@ -3,6 +3,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <limits>
 
 #include "maps/block_grid.hpp"
 #include "util/atomic_file.hpp"
@@ -32,6 +33,37 @@ Camera build_camera(const CameraDesc& c, const VolumeInfo& info, const RenderSet
   cam.ortho = c.ortho.value_or(false);
   if (cam.ortho) cam.ortho_height = c.ortho_height.value_or(length(extent));
   return cam;
+}
+
+// A brick file of several channels: the channels drawn and, densely, their voxels. Streaming
+// several channels is not built yet: they are held in memory (dense residency).
+void load_channels(Scene& scene, const SceneDesc& d, size_t& replaced) {
+  const ScvReader& reader = *scene.reader;
+  scene.channels = resolve_channels(d.channels, reader.channels(), [&](uint32_t c) { return reader.channel_range(c); },
+                                    d.tf, shader::kMaxDrawnChannels);
+  if (scene.sparse_required)
+    throw Error("--residency sparse: streaming several channels is not available yet (issue 28); the channels drawn "
+                "are held in memory with --residency dense");
+  if (scene.settings.effects.needs_gradient() && scene.channels.size() > 1)
+    throw Error("shading, gradient opacity and 2D transfer functions draw one channel: choose it with --channels");
+  scene.sparse = false;
+  scene.volume = {};
+  // Several channels are fluorescence-like data: drawn as a maximum-intensity projection unless
+  // a blend mode is asked for (napari's default for images too).
+  if (!d.blend) scene.settings.blend = BlendMode::Mip;
+  for (const DrawnChannel& c : scene.channels) {
+    DenseVolume v = reader.read_level(0, c.index);
+    v.info.spacing = scene.info.spacing;
+    replaced += replace_non_finite(v);
+    scene.channel_volumes.push_back(std::move(v));
+  }
+  if (!d.volume.range) {  // the table covers every drawn channel's values
+    scene.lo = std::numeric_limits<double>::infinity(), scene.hi = -scene.lo;
+    for (const DenseVolume& v : scene.channel_volumes) {
+      const auto [lo, hi] = value_range(v);
+      scene.lo = std::min(scene.lo, lo), scene.hi = std::max(scene.hi, hi);
+    }
+  }
 }
 
 }  // namespace
@@ -83,7 +115,9 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
     scene.sparse = residency == ResidencyMode::Sparse ||
                    (residency == ResidencyMode::Auto && scene.ess.fixed != EssMode::None);
     scene.sparse_required = residency == ResidencyMode::Sparse;
-    if (scene.sparse && scene.budget_bytes) {  // before the device starts: a budget too small for the maps
+    if (scene.reader->channel_count() > 1) {
+      load_channels(scene, d, replaced);
+    } else if (scene.sparse && scene.budget_bytes) {  // before the device starts: a budget too small for the maps
       // The smallest maps: a chosen block size, or 16 (what plan_stream falls back to).
       const unsigned block = scene.block.value_or(16);
       const uint64_t overhead = sparse_overhead_bytes(h.dims, block, false, h.dims, block, 4,
@@ -93,7 +127,7 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
                     "distance maps and block ranges (" + std::to_string(overhead >> 10) + " KiB at --block " +
                     std::to_string(block) + (block < 16 ? "; a larger --block makes them smaller)" : ")"));
     }
-    if (!scene.sparse) {
+    if (!scene.sparse && scene.channels.empty()) {
       scene.volume = scene.reader->read_level(0);
       scene.volume.info.spacing = scene.info.spacing;
       replaced = replace_non_finite(scene.volume);
@@ -114,6 +148,8 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   if (replaced) std::fprintf(stderr, "warning: %zu NaN/Inf voxels replaced by the finite min/max\n", replaced);
   if (d.volume.range) {
     std::tie(scene.lo, scene.hi) = *d.volume.range;
+  } else if (!scene.channels.empty()) {
+    // load_channels: the range over every drawn channel
   } else if (scene.sparse) {
     scene.lo = scene.reader->header().value_min;  // finite min/max of the file
     scene.hi = scene.reader->header().value_max;
@@ -123,13 +159,19 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   scene.tf = d.tf ? *d.tf
                   : TransferFunction::ramp(scene.lo + 0.25 * (scene.hi - scene.lo),
                                            scene.hi > scene.lo ? scene.hi : scene.lo + 1.0);
+  if (scene.channels.empty() && !d.channels.empty()) {
+    // One channel: a look given for channel 0 (a colour, window or gamma) makes its table.
+    const std::vector<DrawnChannel> one = resolve_channels(
+        d.channels, {ChannelDisplay{}}, [&](uint32_t) { return std::pair{scene.lo, scene.hi}; }, d.tf, 1);
+    scene.tf = one[0].tf;
+  }
   scene.camera = build_camera(d.camera, scene.info, settings);
   scene.rays = make_view_rays(scene.camera, scene.info.spacing, settings.width, settings.height);
   scene.mapping = make_value_mapping(scene.info.type, scene.lo, scene.hi, shader::kLutSize);
   if (scene.sparse && scene.ess.fixed == EssMode::None)
     throw Error("--ess none reads every voxel, which a sparse volume does not have: use --ess block, chebyshev or "
                 "anisotropic, or --residency dense");
-  scene.lut = build_lut(scene.tf, scene.mapping, shader::kLutSize);
+  build_tables(scene);
   if (settings.effects.transfer_2d) {
     // The 2D function replaces the 1D one; its envelope (the rows' maximum) is the 1D table that
     // decides visibility: occupancy, needed bricks and the shader's first test.
@@ -138,6 +180,18 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
                                      settings.effects.transfer_2d_rows.size(), shader::kLutSize);
   }
   return scene;
+}
+
+void build_tables(Scene& scene) {
+  if (scene.channels.empty()) {
+    scene.lut = build_lut(scene.tf, scene.mapping, shader::kLutSize);
+    return;
+  }
+  scene.lut.clear();
+  for (const DrawnChannel& c : scene.channels) {
+    const std::vector<float> table = build_lut(c.tf, scene.mapping, shader::kLutSize);
+    scene.lut.insert(scene.lut.end(), table.begin(), table.end());
+  }
 }
 
 SceneDesc describe(const Scene& scene, const RenderSettings& s) {
@@ -162,7 +216,18 @@ SceneDesc describe(const Scene& scene, const RenderSettings& s) {
   d.effect_overrides = {};
   // A 2D function replaces the 1D one (load_scene refuses both).
   if (s.effects.transfer_2d) d.tf.reset();
-  else d.tf = scene.tf;
+  else if (scene.channels.empty()) d.tf = scene.tf;
+  // Several channels: the drawn ones in their order, each with its table (what the viewer edits).
+  if (!scene.channels.empty()) {
+    std::vector<uint32_t> shown;
+    for (const DrawnChannel& c : scene.channels) {
+      shown.push_back(c.index);
+      ChannelLook look{.index = c.index, .tf = c.tf};
+      d.channels = merge(ChannelsDesc{.looks = {look}}, d.channels);
+    }
+    d.channels.shown = shown;
+    d.tf.reset();
+  }
   return d;
 }
 

@@ -29,7 +29,11 @@ struct Scene {
   double lo = 0, hi = 0;              // value range covered by the table
   TransferFunction tf;
   ValueMapping mapping;
-  std::vector<float> lut;
+  std::vector<float> lut;  // one table per channel drawn, one after another
+  // A volume of several channels: those drawn (resolve_channels), their tables in `lut`, and on
+  // the dense path their voxels (`volume` then stays empty). Empty for a single-channel volume.
+  std::vector<DrawnChannel> channels;
+  std::vector<DenseVolume> channel_volumes;
   Camera camera;
   ViewRays rays;
   // The quality asked for. Choices left to the device (ess, filter, block, cells "auto") are
@@ -45,6 +49,9 @@ struct Scene {
 // Checks everything that needs neither the volume nor the device (so that a typo fails in
 // milliseconds; `outputs` are paths whose folder must exist), then reads the volume.
 Scene load_scene(const SceneDesc& desc, const std::vector<std::string>& outputs);
+
+// scene.lut from scene.tf, or with several channels from each drawn channel's table.
+void build_tables(Scene& scene);
 
 // The scene as it stands (the camera, table, image size and quality now, `settings` as given,
 // e.g. the settings a renderer resolved): the description a saved scene holds, which

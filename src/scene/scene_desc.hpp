@@ -17,6 +17,7 @@
 #include "core/vec.hpp"
 #include "core/volume.hpp"
 #include "gpu/context.hpp"
+#include "scene/channel_desc.hpp"
 #include "scene/option_syntax.hpp"
 
 namespace sparsecast {
@@ -79,6 +80,7 @@ struct SceneDesc {
   ResidencyDesc residency;
   std::optional<gpu::DevicePreference> device;
   std::optional<BlendMode> blend;  // how samples combine along a ray (default composite)
+  ChannelsDesc channels;           // which channels are drawn and how each looks (channel_desc.hpp)
   std::optional<Effects> effects;  // the scene file's effects object, whole
   EffectOverrides effect_overrides;
   std::string description;  // free text, kept by saved scenes

@@ -209,7 +209,7 @@ json effects_json(const Effects& e) {
 SceneDesc scene_desc_from_json(const json& doc, const std::filesystem::path& folder, const std::string& where) {
   SceneDesc d;
   check_keys(doc, where, {"volume", "transfer_function", "camera", "image", "quality", "residency", "device", "blend", "effects",
-                          "description"});
+                          "description", "channels", "shown_channels"});
   if (doc.contains("description")) d.description = text(doc["description"], "description");
   if (doc.contains("volume")) {
     const json& v = doc["volume"];
@@ -304,6 +304,7 @@ SceneDesc scene_desc_from_json(const json& doc, const std::filesystem::path& fol
   if (doc.contains("device")) d.device = gpu::parse_device_preference(text(doc["device"], "device"));
   if (doc.contains("blend")) d.blend = parse_blend_mode(text(doc["blend"], "blend"), "blend");
   if (doc.contains("effects")) d.effects = parse_effects_json(doc["effects"], "effects");
+  channels_from_json(doc, where, d.channels);
   validate(d);
   return d;
 }
@@ -353,6 +354,7 @@ json to_json(const SceneDesc& d) {
   if (!residency.empty()) doc["residency"] = residency;
   if (d.device) doc["device"] = gpu::device_preference_name(*d.device);
   if (d.blend) doc["blend"] = blend_mode_name(*d.blend);
+  channels_to_json(d.channels, doc);
   if (d.effects || d.effect_overrides.any()) doc["effects"] = effects_json(effective_effects(d));
   return doc;
 }

@@ -69,6 +69,7 @@ void add_scene_options(CLI::App& cmd, SceneArgs& a, const char* size_default) {
         "largest table opacity: with a ramp, the maximum intensity projection), average or additive (emission "
         "summed); docs/usage.md",
         [&d](const std::string& s) { d.blend = parse_blend_mode(s); });
+  add_channel_options(cmd, d.channels);
   typed(cmd, "--ess",
         "Empty-space skipping: auto|none|block|chebyshev|anisotropic (default auto: anisotropic for a volume in "
         "memory on a CPU device, chebyshev otherwise)",

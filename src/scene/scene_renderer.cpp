@@ -44,6 +44,10 @@ SceneRenderer::SceneRenderer(const Scene& scene, const gpu::ContextOptions& opti
     if (const size_t n = replace_non_finite(volume))
       std::fprintf(stderr, "warning: %zu NaN/Inf voxels replaced by the finite min/max\n", n);
     renderer.upload_volume(volume, scene.mapping, block);
+  } else if (!scene.channels.empty()) {
+    std::vector<const DenseVolume*> channels;
+    for (const DenseVolume& v : scene.channel_volumes) channels.push_back(&v);
+    renderer.upload_channels(channels, scene.mapping, block);
   } else if (!want_sparse) {
     renderer.upload_volume(scene.volume, scene.mapping, block);
   } else {

@@ -37,7 +37,7 @@ Viewer::Viewer(Scene scene, const ViewOptions& o)
     : scene_(std::move(scene)), opt_(o),
       window_("sparsecast view: " + std::filesystem::path(scene_.input).filename().string(), int(scene_.settings.width),
               int(scene_.settings.height)),
-      orbit_(scene_.camera, scene_.info.extent()), tf_(scene_.tf, scene_.lo, scene_.hi) {
+      orbit_(scene_.camera, scene_.info.extent()), tf_(scene_.channels.empty() ? scene_.tf : scene_.channels[0].tf, scene_.lo, scene_.hi) {
   if (!opt_.replay.empty()) replay_.emplace(read_replay(opt_.replay));
   if (!opt_.frames_log.empty()) {
     log_ = std::make_unique<AtomicFile>(opt_.frames_log, true);
@@ -139,8 +139,10 @@ void Viewer::apply_tf(bool final) {
   if (scene_.settings.effects.transfer_2d) {
     scene_.lut = tf2d_lut_;
   } else {
-    scene_.tf = tf_.build();
-    scene_.lut = build_lut(scene_.tf, scene_.mapping, shader::kLutSize);
+    // Several channels: the editor holds the first drawn channel's table (a channel list to pick
+    // the one edited is issue 28's item 7).
+    (scene_.channels.empty() ? scene_.tf : scene_.channels[0].tf) = tf_.build();
+    build_tables(scene_);
   }
   gpu_->set_table(scene_.lut);
   image_dirty_ = true;
