@@ -97,7 +97,8 @@ void main() {
 
   precise vec4 accumulated = vec4(0.0);
   vec4 channelMax[kMaxDrawnChannels];  // kChannels > 1, MIP: each channel's maximum (premultiplied)
-  for (uint k = 0u; k < kMaxDrawnChannels; ++k) channelMax[k] = vec4(0.0);
+  for (uint k = 0u; k < kMaxDrawnChannels; ++k) channelMax[k] = kBlend == kBlendMinIp && k < kChannels ? minIpStart(int(k)) : vec4(0.0);
+  if (kBlend == kBlendMinIp && kChannels == 1u) accumulated = minIpStart(0);  // (rgb, t) until the end
   uint samplesTaken = 0u, mapSamples = 0u, skippedSamples = 0u, sampleSteps = 0u, mapSteps = 0u;
   RaySegment seg;
   bool hit = intersectVolume(origin, direction, seg);
@@ -196,7 +197,13 @@ void main() {
       // Exactly transparent samples contribute exactly nothing; the branch makes that a fact of
       // the code rather than of pow() rounding, which empty-space skipping relies on (in every
       // blend mode: BlendMode in core/render_settings.hpp; the oracle's trace() is the twin).
-      if (kBlend == kBlendMip) {
+      if (kBlend == kBlendMinIp) {
+        const vec4 t = lookupTransparency(value, 0);
+        if (t.a > accumulated.a) {  // strictly more transparent: the first of equal minima stays
+          accumulated = t;
+          if (kEarlyRayTermination && t.a >= 1.0) break;  // no later sample is less opaque
+        }
+      } else if (kBlend == kBlendMip) {
         if (rgba.a > accumulated.a) {  // strictly larger: the first of equal maxima stays
           accumulated = vec4(rgba.rgb * rgba.a, rgba.a);
           if (kEarlyRayTermination && rgba.a >= 1.0) break;  // no later sample is larger
@@ -220,7 +227,9 @@ void main() {
       ++i;
     }
   }
-  if (kChannels > 1u && kBlend == kBlendMip) accumulated = sumChannelMaxima(channelMax);
+  // A ray that misses the volume is black in MinIp too (its start is not a sample).
+  if (kChannels > 1u && (kBlend == kBlendMip || kBlend == kBlendMinIp)) accumulated = hit ? sumChannelMaxima(channelMax) : vec4(0.0);
+  else if (kBlend == kBlendMinIp) accumulated = hit ? minIpPixel(accumulated) : vec4(0.0);
   // Average: over the n samples of Eqn 2 (seg.sampleCount, taken or skipped alike); no ray, black.
   if (kBlend == kBlendAverage && hit && seg.sampleCount > 0u) accumulated = accumulated / float(seg.sampleCount);
   // With several channels the sum of theirs is clamped too (the fluorescence convention); one

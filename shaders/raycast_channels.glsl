@@ -10,20 +10,24 @@
 //   sample's opacity is A = 1 - prod_k (1 - a_k) (independent absorbers), its colour the
 //   opacity-weighted mean of the channels' colours, sum_k a_k rgb_k / sum_k a_k; then
 //   front-to-back as one channel.
+// - minip: per channel the sample of smallest alpha_k (largest t_k = 1 - alpha_k, strictly), the
+//   pixel the sum of (rgb_k a_k, a_k) over channels, clamped to 1; fully opaque samples change
+//   nothing (skipping follows SkipRule::Opaque).
 // - mip: per channel the sample of largest alpha_k (strictly larger: the first of equal maxima),
 //   kept premultiplied; the pixel is the sum over channels, clamped to 1 (red plus green is
 //   yellow, the fluorescence convention).
 // - average, additive: every channel's premultiplied sample summed into one accumulator (so the
 //   pixel is the sum over channels), divided by n (average) or weighted by the step length
 //   (additive), clamped to 1.
-// A sample whose every channel has alpha 0 changes nothing in any mode (each sum or product
-// below skips or multiplies by exactly 1, and A = 0 adds nothing), which is what lets skipping
-// pass over blocks where every drawn channel's table is transparent.
+// A sample whose every channel has alpha 0 changes nothing in every mode but minip (each sum or
+// product below skips or multiplies by exactly 1, and A = 0 adds nothing; in minip one whose
+// every channel has alpha 1 changes nothing), which is what lets skipping pass over blocks where
+// every drawn channel's table is transparent (opaque for minip).
 
-// The maxima of MIP summed over channels and clamped (the pixel).
+// The maxima of MIP (or MinIp's minima, kept as (rgb, t)) summed over channels and clamped (the pixel).
 vec4 sumChannelMaxima(vec4 channelMax[kMaxDrawnChannels]) {
   precise vec4 sum = vec4(0.0);
-  for (uint k = 0u; k < kChannels; ++k) sum += channelMax[k];
+  for (uint k = 0u; k < kChannels; ++k) sum += kBlend == kBlendMinIp ? minIpPixel(channelMax[k]) : channelMax[k];
   return min(sum, vec4(1.0));
 }
 
@@ -36,7 +40,15 @@ bool blendChannels(vec3 u, bool coarse, float stepLength, inout vec4 accumulated
   for (uint k = 0u; k < kChannels; ++k) {
     const float value = coarse ? sampleCoarse(u * params.coarse_scale, int(channels.coarse_slice_offset[k]))
                                : sampleVolume(u, int(channels.slice_offset[k]));
-    c[k] = lookupTable(value, int(k));
+    c[k] = kBlend == kBlendMinIp ? lookupTransparency(value, int(k)) : lookupTable(value, int(k));
+  }
+  if (kBlend == kBlendMinIp) {  // per channel the most transparent sample, (rgb, t)
+    bool clear = true;
+    for (uint k = 0u; k < kChannels; ++k) {
+      if (c[k].a > channelMax[k].a) channelMax[k] = c[k];
+      clear = clear && channelMax[k].a >= 1.0;
+    }
+    return !(kEarlyRayTermination && clear);
   }
   if (kBlend == kBlendMip) {
     bool saturated = true;

@@ -209,6 +209,24 @@ vec4 lookupTable(float value, int row) {
   return rgba;
 }
 vec4 lookupTransferFunction(float value) { return lookupTable(value, 0); }
+// MinIp: (rgb, t) with the transparency t = 1 - alpha interpolated from the entries' own 1 - alpha,
+// so that between two fully opaque entries t is 0 exactly (1 - 1 = 0, and mix(0, 0, f) = 0),
+// which skipping relies on (SkipRule::Opaque).
+vec4 lookupTransparency(float value, int row) {
+  const float x = clamp(value * params.lut_scale + params.lut_offset, 0.0, float(kLutSize - 1u));
+  const uint k = min(floorIndex(x), kLutSize - 2u);
+  const vec4 e0 = imageLoad(lutImage, ivec2(k, row)), e1 = imageLoad(lutImage, ivec2(k + 1u, row));
+  precise vec4 t = mix(vec4(e0.rgb, 1.0 - e0.a), vec4(e1.rgb, 1.0 - e1.a), x - float(k));
+  return t;
+}
+// MinIp's start, as if a fully opaque sample of the table's last entry came first: no fully
+// opaque sample changes it, taken or skipped.
+vec4 minIpStart(int row) { return vec4(imageLoad(lutImage, ivec2(kLutSize - 1u, row)).rgb, 0.0); }
+// MinIp's (rgb, t) as the pixel: premultiplied by a = 1 - t.
+vec4 minIpPixel(vec4 best) {
+  precise float a = 1.0 - best.a;
+  return vec4(best.rgb * a, a);
+}
 
 // alpha' = 1 - (1 - alpha)^(step / 1 voxel). The base is kept >= 1e-7 so that pow never sees 0
 // (undefined for some exponents in GLSL); alpha = 1 then gives alpha' = 1 - 1e-7^step.

@@ -96,6 +96,7 @@ SC_CONST kBlendComposite = 0;
 SC_CONST kBlendMip = 1;
 SC_CONST kBlendAverage = 2;
 SC_CONST kBlendAdditive = 3;
+SC_CONST kBlendMinIp = 4;
 
 // Skip maps hold, per block of B^3 voxels, a Chebyshev distance D in blocks to the nearest
 // occupied block (0 = occupied). The occupancy map stores 0 (occupied) or 1 (empty): it is the

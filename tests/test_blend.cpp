@@ -19,7 +19,7 @@ namespace {
 
 class Blend : public GpuTest {};
 
-constexpr BlendMode kModes[] = {BlendMode::Mip, BlendMode::Average, BlendMode::Additive};
+constexpr BlendMode kModes[] = {BlendMode::Mip, BlendMode::Average, BlendMode::Additive, BlendMode::MinIp};
 
 bool same_bits(const ImageRGBA& a, const ImageRGBA& b) {
   return a.pixels.size() == b.pixels.size() &&
@@ -91,6 +91,12 @@ TEST_F(Blend, SkippingNeverChangesABitInAnyMode) {
         s.blend = mode;
         s.early_ray_termination = ert;
         s.ess = EssMode::None;
+        // MinIp skips where the table is opaque: its table is the ramp's opacity inverted, so
+        // that the background is opaque and the shells' upper values clear.
+        std::vector<float> lut = v.lut;
+        if (mode == BlendMode::MinIp)
+          for (size_t k = 0; k < shader::kLutSize; ++k) lut[4 * k + 3] = 1.0f - lut[4 * k + 3];
+        renderer.set_lut(lut);
         const ImageRGBA none = renderer.render(rays, s);
         const uint64_t all = renderer.count(rays, s).volume_samples;
         for (const EssMode ess : {EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic})

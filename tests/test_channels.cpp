@@ -19,7 +19,8 @@ namespace {
 
 class Channels : public GpuTest {};
 
-constexpr BlendMode kModes[] = {BlendMode::Composite, BlendMode::Mip, BlendMode::Average, BlendMode::Additive};
+constexpr BlendMode kModes[] = {BlendMode::Composite, BlendMode::Mip, BlendMode::Average, BlendMode::Additive,
+                                BlendMode::MinIp};
 
 bool same_bits(const ImageRGBA& a, const ImageRGBA& b) {
   return a.pixels.size() == b.pixels.size() &&
@@ -72,6 +73,12 @@ Channeled make(const Dims& dims, VoxelType type, double gamma = 1.0) {
   return c;
 }
 
+// The tables with opacity a -> 1 - a (MinIp's tests: an opaque background, clear upper values).
+std::vector<float> inverted(std::vector<float> luts) {
+  for (size_t k = 0; k < luts.size() / 4; ++k) luts[4 * k + 3] = 1.0f - luts[4 * k + 3];
+  return luts;
+}
+
 }  // namespace
 
 TEST_F(Channels, EveryModeMatchesTheOracle) {
@@ -88,8 +95,11 @@ TEST_F(Channels, EveryModeMatchesTheOracle) {
         RenderSettings s = settings(56, 48);
         s.blend = mode;
         s.early_ray_termination = ert;
+        // MinIp of windows (a transparent background) is black: its tables are inverted.
+        const std::vector<float> luts = mode == BlendMode::MinIp ? inverted(c.luts) : c.luts;
+        renderer.set_lut(luts);
         const ImageRGBA gpu = renderer.render(rays, s);
-        const ReferenceResult cpu = reference_render_channels(channels, c.luts, c.mapping, rays, s);
+        const ReferenceResult cpu = reference_render_channels(channels, luts, c.mapping, rays, s);
         const int d = max_diff_8bit(gpu, cpu.image);
         std::printf("[ oracle ] 3 channels %-9s %-7s ERT %-3s max 8-bit difference %d\n", blend_mode_name(mode),
                     std::string(voxel_type_name(c.volumes[0].info.type)).c_str(), ert ? "on" : "off", d);
@@ -98,7 +108,7 @@ TEST_F(Channels, EveryModeMatchesTheOracle) {
         // Not channel 0 alone: the other channels took part.
         VolumeRenderer one(shared_context());
         one.upload_volume(c.volumes[0], c.mapping);
-        one.set_lut(std::vector<float>(c.luts.begin(), c.luts.begin() + 4 * shader::kLutSize));
+        one.set_lut(std::vector<float>(luts.begin(), luts.begin() + 4 * shader::kLutSize));
         EXPECT_GT(max_diff_8bit(gpu, one.render(rays, s)), 8) << blend_mode_name(mode);
       }
   }
@@ -119,6 +129,9 @@ TEST_F(Channels, SkippingNeverChangesABitInAnyMode) {
         s.blend = mode;
         s.early_ray_termination = ert;
         s.ess = EssMode::None;
+        // MinIp skips where every channel is opaque: its tables are the windows' opacity
+        // inverted (opaque background, clear upper values).
+        renderer.set_lut(mode == BlendMode::MinIp ? inverted(c.luts) : c.luts);
         const ImageRGBA none = renderer.render(rays, s);
         const uint64_t all = renderer.count(rays, s).volume_samples;
         for (const EssMode ess : {EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic}) {

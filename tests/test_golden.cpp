@@ -125,5 +125,6 @@ INSTANTIATE_TEST_SUITE_P(
                       GoldenCase{"mip_anisotropic", EssMode::Anisotropic, false, false, false, Filter::Exact, BlendMode::Mip},
                       GoldenCase{"average_chebyshev", EssMode::Chebyshev, false, false, false, Filter::Exact,
                                  BlendMode::Average},
-                      GoldenCase{"additive_block", EssMode::Block, false, false, false, Filter::Exact, BlendMode::Additive}),
+                      GoldenCase{"additive_block", EssMode::Block, false, false, false, Filter::Exact, BlendMode::Additive},
+                      GoldenCase{"minip_chebyshev", EssMode::Chebyshev, false, false, false, Filter::Exact, BlendMode::MinIp}),
     [](const ::testing::TestParamInfo<GoldenCase>& info) { return std::string(info.param.name); });

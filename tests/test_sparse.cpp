@@ -431,7 +431,7 @@ TEST_F(Sparse, EveryBlendModeDrawsTheDenseVolumesBits) {
   SparseVolume residency(sparse, reader);
   residency.upload(0, mapping, 4, needed_for(reader, mapping, lut));
   sparse.set_lut(lut);
-  for (const BlendMode mode : {BlendMode::Mip, BlendMode::Average, BlendMode::Additive}) {
+  for (const BlendMode mode : {BlendMode::Mip, BlendMode::Average, BlendMode::Additive, BlendMode::MinIp}) {
     RenderSettings s = settings(96, 64);
     s.blend = mode;
     const ViewRays rays = make_view_rays(default_view(v.info.extent()), v.info.spacing, s.width, s.height);

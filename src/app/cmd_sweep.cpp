@@ -58,7 +58,11 @@ struct Variant {
 
 class Sweep {
  public:
-  Sweep(const Scene& scene, const SweepOptions& o) : scene_(scene), o_(o), context_(context_options()), renderer_(context_) {}
+  Sweep(const Scene& scene, const SweepOptions& o) : scene_(scene), o_(o), context_(context_options()), renderer_(context_) {
+    RendererOptions options = renderer_.options();
+    options.skip = skip_rule(scene.settings.blend);  // the maps follow the scene's blend mode
+    renderer_.set_options(options);
+  }
 
   Measured measure(const std::string& parameter, const std::string& value, const Variant& v, unsigned block,
                    const RenderSettings& s, const ImageRGBA* reference) {

@@ -41,9 +41,10 @@ BlendMode parse_blend_mode(const std::string& text, const std::string& option) {
   if (text == "mip") return BlendMode::Mip;
   if (text == "average") return BlendMode::Average;
   if (text == "additive") return BlendMode::Additive;
-  if (text == "minip" || text.rfind("iso", 0) == 0)
-    throw Error(option + " " + text + " is not available yet (issue 28): use composite, mip, average or additive");
-  throw Error(option + " must be composite, mip, average or additive (got '" + text + "')");
+  if (text == "minip") return BlendMode::MinIp;
+  if (text.rfind("iso", 0) == 0)
+    throw Error(option + " " + text + " is not available yet (issue 28): use composite, mip, minip, average or additive");
+  throw Error(option + " must be composite, mip, minip, average or additive (got '" + text + "')");
 }
 
 const char* blend_mode_name(BlendMode mode) {
@@ -52,9 +53,12 @@ const char* blend_mode_name(BlendMode mode) {
     case BlendMode::Mip: return "mip";
     case BlendMode::Average: return "average";
     case BlendMode::Additive: return "additive";
+    case BlendMode::MinIp: return "minip";
   }
   return "?";
 }
+
+SkipRule skip_rule(BlendMode mode) { return mode == BlendMode::MinIp ? SkipRule::Opaque : SkipRule::Transparent; }
 
 void validate(const RenderSettings& s) {
   if (s.width == 0 || s.height == 0) throw Error("image size must be at least 1x1");

@@ -32,11 +32,20 @@ enum class Filter { Exact, Linear };
 // step length (in Eqn 3's units) summed along the ray and clamped to 1. A sample of opacity 0
 // changes none of them (Mip keeps a strictly larger opacity; the sums add exactly 0), so every
 // skipping mode stays exact; early ray termination stops Mip at a = 1 and Additive once all four
-// sums reach 1, where no later sample can change the result. The shader's kSpecBlend.
-enum class BlendMode { Composite, Mip, Average, Additive };
-// "composite", "mip", "average", "additive"; throws Error naming `option` (--blend, or the scene key).
+// sums reach 1, where no later sample can change the result. MinIp: the sample of smallest
+// opacity, drawn as (rgb a, a); it compares transparencies t = 1 - a, interpolated in the table
+// from 1 - a of the two entries, so that a sample between two fully opaque entries has t = 0
+// exactly; a ray whose every sample is fully opaque is (rgb, 1) of the table's last entry. A
+// fully opaque sample changes nothing there (a strictly larger t is kept), so MinIp skips where
+// the table is opaque rather than transparent (SkipRule). The shader's kSpecBlend.
+enum class BlendMode { Composite, Mip, Average, Additive, MinIp };
+// "composite", "mip", "average", "additive", "minip"; throws Error naming `option` (--blend, or the scene key).
 BlendMode parse_blend_mode(const std::string& text, const std::string& option = "--blend");
 const char* blend_mode_name(BlendMode mode);
+// Which samples a blend mode leaves unchanged, and so which table entries make a block worth
+// sampling: entries of opacity > 0 (Transparent: every mode but MinIp) or < 1 (Opaque: MinIp).
+enum class SkipRule { Transparent, Opaque };
+SkipRule skip_rule(BlendMode mode);
 enum class CellSkipping { Off, Auto, On };
 Filter parse_filter(const std::string& text);  // "exact", "linear"; throws Error
 const char* filter_name(Filter filter);

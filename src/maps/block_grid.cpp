@@ -158,6 +158,15 @@ std::vector<uint32_t> opacity_prefix(const std::vector<float>& lut) {
   return prefix;
 }
 
+std::vector<uint32_t> skip_prefix(const std::vector<float>& lut, SkipRule rule) {
+  if (rule == SkipRule::Transparent) return opacity_prefix(lut);
+  // Opaque (MinIp): the entries that are not fully opaque. A sample between two entries of
+  // opacity 1 has transparency exactly 0 (raycast_common.glsl lookupTransparency).
+  std::vector<uint32_t> prefix(shader::kLutSize + 1, 0);
+  for (unsigned k = 0; k < shader::kLutSize; ++k) prefix[k + 1] = prefix[k] + (lut[4 * k + 3] < 1.0f);
+  return prefix;
+}
+
 uint32_t range_table_index(uint32_t q, bool upper) {
   // Same float arithmetic as shaders/occupancy.comp.
   const float to_table = float(shader::kLutSize - 1u) / float(shader::kBlockValueLevels);

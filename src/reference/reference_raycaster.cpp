@@ -187,6 +187,23 @@ class Oracle {
       rgba[c] = table[4 * k + c] * (1.0 - t) + table[4 * (k + 1) + c] * t;
   }
 
+  // MinIp (lookupTransparency in raycast_common.glsl): (rgb, t = 1 - alpha) interpolated from
+  // the entries' 1 - alpha.
+  void lookup_transparency(double value, double t[4], size_t row) const {
+    const double last = double(shader::kLutSize - 1);
+    const double x = std::clamp(value * mapping_.scale + mapping_.offset, 0.0, last);
+    const unsigned k = std::min(unsigned(x), shader::kLutSize - 2);
+    const double f = x - k;
+    const float* table = &lut_[row * 4 * shader::kLutSize];
+    for (int c = 0; c < 3; ++c) t[c] = table[4 * k + c] * (1.0 - f) + table[4 * (k + 1) + c] * f;
+    t[3] = (1.0 - double(table[4 * k + 3])) * (1.0 - f) + (1.0 - double(table[4 * (k + 1) + 3])) * f;
+  }
+  // minIpStart(): the last entry's colour, t = 0.
+  std::array<double, 4> minip_start(size_t row) const {
+    const float* e = &lut_[row * 4 * shader::kLutSize + 4 * (shader::kLutSize - 1)];
+    return {e[0], e[1], e[2], 0.0};
+  }
+
   // Several channels: the twin of blendChannels() in shaders/raycast_channels.glsl (the formulas
   // are there). Returns false at early ray termination.
   bool blend_channels(Vec3 u, double step_length, double out[4], std::vector<std::array<double, 4>>& maxima,
@@ -196,6 +213,16 @@ class Oracle {
     for (size_t k = 0; k < n; ++k) lookup(trilinear(*channels_[k], u), c[k].data(), k);
     samples += n;
     const BlendMode blend = settings_.blend;
+    if (blend == BlendMode::MinIp) {
+      bool clear = true;
+      for (size_t k = 0; k < n; ++k) {
+        double t[4];
+        lookup_transparency(trilinear(*channels_[k], u), t, k);
+        if (t[3] > maxima[k][3]) maxima[k] = {t[0], t[1], t[2], t[3]};
+        clear = clear && maxima[k][3] >= 1.0;
+      }
+      return !(settings_.early_ray_termination && clear);
+    }
     if (blend == BlendMode::Mip) {
       bool saturated = true;
       for (size_t k = 0; k < n; ++k) {
@@ -246,6 +273,8 @@ class Oracle {
     const Vec3 towards_eye = normalize(mul(dir, spacing)) * -1.0;
     if (channels_.size() > 1) {
       std::vector<std::array<double, 4>> maxima(channels_.size(), std::array<double, 4>{0, 0, 0, 0});
+      if (settings_.blend == BlendMode::MinIp)
+        for (size_t k = 0; k < channels_.size(); ++k) maxima[k] = minip_start(k);
       for (uint64_t i = 0; i < seg.count; ++i) {
         const Vec3 u = seg.front + double(i) * seg.step;
         if (occupancy && (*occupancy->occupancy)[block_index(u, occupancy->block, occupancy->map)] == 0)
@@ -255,12 +284,19 @@ class Oracle {
       if (settings_.blend == BlendMode::Mip)
         for (const auto& m : maxima)
           for (int c = 0; c < 4; ++c) out[c] += m[c];
+      if (settings_.blend == BlendMode::MinIp)
+        for (const auto& m : maxima) {
+          const double a = 1.0 - m[3];
+          for (int c = 0; c < 3; ++c) out[c] += m[c] * a;
+          out[3] += a;
+        }
       if (settings_.blend == BlendMode::Average && seg.count > 0)
         for (int c = 0; c < 4; ++c) out[c] /= double(seg.count);
       if (settings_.blend != BlendMode::Composite)
         for (int c = 0; c < 4; ++c) out[c] = std::min(out[c], 1.0);
       return;
     }
+    std::array<double, 4> minip = minip_start(0);  // MinIp: (rgb, t) of the most transparent sample
     for (uint64_t i = 0; i < seg.count; ++i) {
       const Vec3 u = seg.front + double(i) * seg.step;
       double rgba[4];
@@ -277,7 +313,14 @@ class Oracle {
       }
       // The blend modes (BlendMode, shaders/raycast.comp): a sample of opacity 0 changes none.
       const BlendMode blend = settings_.blend;
-      if (blend == BlendMode::Mip) {
+      if (blend == BlendMode::MinIp) {
+        double t[4];
+        lookup_transparency(value, t, 0);
+        if (t[3] > minip[3]) {
+          for (int c = 0; c < 4; ++c) minip[c] = t[c];
+          if (settings_.early_ray_termination && t[3] >= 1.0) break;
+        }
+      } else if (blend == BlendMode::Mip) {
         if (rgba[3] > out[3]) {
           for (int c = 0; c < 3; ++c) out[c] = rgba[c] * rgba[3];
           out[3] = rgba[3];
@@ -299,6 +342,11 @@ class Oracle {
         out[3] += weight;
         if (settings_.early_ray_termination && out[3] >= settings_.ert_threshold) break;
       }
+    }
+    if (settings_.blend == BlendMode::MinIp) {
+      const double a = 1.0 - minip[3];
+      for (int c = 0; c < 3; ++c) out[c] = minip[c] * a;
+      out[3] = a;
     }
     if (settings_.blend == BlendMode::Average && seg.count > 0)
       for (int c = 0; c < 4; ++c) out[c] /= double(seg.count);

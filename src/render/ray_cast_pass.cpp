@@ -64,7 +64,8 @@ static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
 
 static_assert(uint32_t(BlendMode::Composite) == shader::kBlendComposite && uint32_t(BlendMode::Mip) == shader::kBlendMip &&
               uint32_t(BlendMode::Average) == shader::kBlendAverage &&
-              uint32_t(BlendMode::Additive) == shader::kBlendAdditive);
+              uint32_t(BlendMode::Additive) == shader::kBlendAdditive &&
+              uint32_t(BlendMode::MinIp) == shader::kBlendMinIp);
 
 shader::vec4 v4(Vec3 v, double w = 0.0) { return {float(v.x), float(v.y), float(v.z), float(w)}; }
 shader::vec3 v3(Vec3 v) { return {float(v.x), float(v.y), float(v.z)}; }

@@ -42,6 +42,7 @@ void VolumeRenderer::clear_volume() {
   maps_->clear();
   cells_->clear();
   lod_image_.reset();
+  lut_.clear();  // the next volume's set_lut gives its tables
 }
 
 void VolumeRenderer::upload_volume(const DenseVolume& input, const ValueMapping& mapping, unsigned block_size) {
@@ -166,10 +167,11 @@ MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
   if (!volume_ && levels_.empty()) throw Error("no volume uploaded");
   vkDeviceWaitIdle(context_.device());
   pass_.set_lut(lut);
+  lut_ = lut;
   std::vector<uint32_t> prefixes;
   for (uint32_t c = 0; c < channels_; ++c) {
     const std::vector<uint32_t> prefix =
-        opacity_prefix(std::vector<float>(lut.begin() + c * table, lut.begin() + (c + 1) * table));
+        skip_prefix(std::vector<float>(lut.begin() + c * table, lut.begin() + (c + 1) * table), options_.skip);
     prefixes.insert(prefixes.end(), prefix.begin(), prefix.end());
   }
   // Also while there is no map: a later volume starts from the current table (one channel's).
@@ -194,6 +196,13 @@ void VolumeRenderer::prepare_pipeline(const RenderSettings& s, uint32_t images, 
 }
 
 void VolumeRenderer::prepare_skipping(const ViewRays& rays, const RenderSettings& s) {
+  // A frame of a blend mode whose samples skip by another rule (MinIp: opaque, not transparent)
+  // rebuilds the maps from the table by its rule first. (A streamed volume's residency follows
+  // the rule its stream was started with: VolumeStream reads options().skip.)
+  if (skip_rule(s.blend) != options_.skip && !lut_.empty()) {
+    options_.skip = skip_rule(s.blend);
+    set_lut(std::vector<float>(lut_));
+  }
   const uint8_t octants = view_octants(rays);
   const int axis = column_axis(rays);
   // The view picks the variant (kSpecColumnRuns): a branch on a push constant instead left the

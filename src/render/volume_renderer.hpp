@@ -37,6 +37,9 @@ struct RendererOptions {
   // Sparse bricks written through the mapping where the start-up probe passes (tests run both
   // paths; SPARSECAST_COPY_UPLOAD=1 turns it off too).
   bool direct_upload = true;
+  // Which samples the maps let frames skip (the blend mode's SkipRule), set before set_lut, which
+  // builds the maps by it; a frame of a mode with another rule rebuilds them by its own first.
+  SkipRule skip = SkipRule::Transparent;
 };
 
 // A sparse volume's levels: the level drawn first (its texel space is the renderer's), then at
@@ -137,6 +140,7 @@ class VolumeRenderer {
   std::vector<std::unique_ptr<ResidentLevel>> levels_;  // a sparse one: the level drawn, then the stand-in
   uint32_t sparse_apron_ = 1;
   uint32_t channels_ = 1;  // channels drawn
+  std::vector<float> lut_;  // the tables the maps were last built from (by options_.skip)
   std::unique_ptr<gpu::Image> lod_image_;
   std::unique_ptr<SkipMaps> maps_;
   std::unique_ptr<CellMapImage> cells_;

@@ -22,7 +22,7 @@ VolumeStream::VolumeStream(VolumeRenderer& renderer, const ScvReader& reader, St
                            std::vector<float> lut)
     : renderer_(renderer), reader_(reader), volume_(renderer, reader), request_(std::move(request)), lut_(std::move(lut)) {
   request_.progressive = true;
-  request_.prefix = opacity_prefix(lut_);
+  request_.prefix = skip_prefix(lut_, renderer_.options().skip);
   // The decoded backlog is memory held for the volume: counted in the budget (1/16 of it, at most
   // kBytesInFlight, at least one brick).
   const auto& h = reader_.header();
@@ -315,7 +315,7 @@ void VolumeStream::set_transfer_function(std::vector<float> lut) {
     request_.hold_bricks = plan_.stand_in_own;
   }
   pending_lut_ = std::move(lut);
-  request_.prefix = opacity_prefix(*pending_lut_);
+  request_.prefix = skip_prefix(*pending_lut_, renderer_.options().skip);
   replan();
 }
 
