@@ -270,9 +270,13 @@ TEST_F(Cli, ConvertOmeTiffChannelKeepsItsPhysicalSizes) {
     TIFFWriteDirectory(out);
   }
   TIFFClose(out);
-  CommandResult r = run("convert " + tif + " -o " + dir_.file("c.scv"));
-  EXPECT_EQ(r.exit_code, 1);
-  EXPECT_NE(r.err.find("2 channels: pass --channel 0..1"), std::string::npos) << r.err;
+  // Without --channel both channels are kept: the value range is over both.
+  CommandResult r = run("convert " + tif + " -o " + dir_.file("both.scv"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto both = nlohmann::json::parse(run("info " + dir_.file("both.scv") + " --json").out);
+  EXPECT_EQ(both["value_range"], nlohmann::json({10.0, 205.0}));
+  ASSERT_EQ(both["channels"].size(), 2u);
+  EXPECT_EQ(both["channels"][1]["range"], nlohmann::json({203.0, 205.0}));
   r = run("convert " + tif + " -o " + dir_.file("c.scv") + " --channel 1");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   r = run("info " + dir_.file("c.scv") + " --json");
@@ -731,7 +735,7 @@ vol.tofile(sys.argv[2])
 }
 
 // An OME-TIFF as python3-tifffile writes it (ZCYX, physical sizes in µm): --channel picks the
-// channel's pages and `info` shows the physical sizes as the spacing.
+// channel's pages (without it both are kept) and `info` shows the physical sizes as the spacing.
 TEST_F(Cli, TifffileOmeTiffPhysicalSizesBecomeTheSpacing) {
   using namespace sparsecast::test_support;
   if (const std::string why = python_missing({"numpy", "tifffile"}); !why.empty()) GTEST_SKIP() << why;
@@ -745,10 +749,10 @@ tifffile.imwrite(sys.argv[1], v, ome=True, photometric='minisblack',
 v[:, 1].tofile(sys.argv[2])
 )", {tif, raw}));
   const std::string scv = dir_.file("cells.scv");
-  // Two channels and no --channel: refused, naming the count.
-  const CommandResult refused = run("convert " + tif + " -o " + scv);
-  EXPECT_EQ(refused.exit_code, 1);
-  EXPECT_NE(refused.err.find("2 channels"), std::string::npos) << refused.err;
+  // Two channels and no --channel: both kept.
+  const std::string all = dir_.file("cells_all.scv");
+  ASSERT_EQ(run("convert " + tif + " -o " + all).exit_code, 0);
+  EXPECT_EQ(nlohmann::json::parse(run("info --json " + all).out)["channels"].size(), 2u);
   ASSERT_EQ(run("convert " + tif + " -o " + scv + " --channel 1").exit_code, 0);
   const auto info = nlohmann::json::parse(run("info --json " + scv).out);
   EXPECT_EQ(info["spacing"], nlohmann::json({0.25, 0.5, 2.0}));

@@ -193,7 +193,10 @@ TEST(OmeTiff, ChannelErrors) {
   const DenseVolume v = noise({20, 16, 4}, VoxelType::UInt8);
   const std::string two = dir.file("two.ome.tif");
   write_tiff(two, v, {}, ome_xml("XYZCT", 20, 16, 2, 2, 1, ""));
-  expect_has(error_of(two), {"'" + two + "'", "2 channels", "--channel"});
+  // Without --channel the source stands for both channels (channel 0 read; convert keeps both).
+  const auto both = open_slab_source(two, {});
+  EXPECT_EQ(both->channel_count(), 2u);
+  EXPECT_EQ(read_all(*both), std::vector<uint8_t>(v.data.begin(), v.data.begin() + 20 * 16 * 2));
   RawReadOptions options;
   options.channel = 2;
   expect_has(error_of(two, options), {"'" + two + "'", "--channel 2 does not exist", "2 channels"});

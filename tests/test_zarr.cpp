@@ -176,9 +176,13 @@ TEST_F(ZarrV3, FiveDimensionsPickChannelAndTimepoint) {
   const size_t volume = 5 * 6 * 7 * 2;
   const std::vector<uint8_t> want(all.begin() + (2 * 2 + 1) * volume, all.begin() + (2 * 2 + 2) * volume);
   EXPECT_EQ(read_all(*src, 2), want);
-  // Without --channel: the count in the message.
-  const std::string e = error_of([&] { open_slab_source(path(), {}); });
-  EXPECT_NE(e.find("2 channels: pass --channel 0..1"), std::string::npos) << e;
+  // Without --channel: the source stands for both channels and reads channel 0; with it, for one.
+  EXPECT_EQ(src->channel_count(), 1u);
+  RawReadOptions t2;
+  t2.timepoint = 2;
+  auto both = open_slab_source(path(), t2);
+  EXPECT_EQ(both->channel_count(), 2u);
+  EXPECT_EQ(read_all(*both, 2), std::vector<uint8_t>(all.begin() + (2 * 2) * volume, all.begin() + (2 * 2 + 1) * volume));
   o.channel = 2;
   EXPECT_NE(error_of([&] { open_slab_source(path(), o); }).find("--channel 2 does not exist"), std::string::npos);
 }

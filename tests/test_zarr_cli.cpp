@@ -66,6 +66,7 @@ g5 = zarr.open_group(os.path.join(out, "tczyx.zarr"), mode="w")
 d5 = rng.integers(0, 65535, (3, 2, 5, 6, 7), dtype=np.uint16)
 g5.create_dataset("0", data=d5, chunks=(1, 1, 3, 4, 5), compressor=Zstd())
 save("tczyx_t2_c1", d5[2, 1])
+save("tczyx_t2", d5[2])
 g5.attrs["multiscales"] = [{"version": "0.4", "axes": [{"name": "t", "type": "time", "unit": "second"},
     {"name": "c", "type": "channel"}] + axes,
     "datasets": [{"path": "0", "coordinateTransformations": [{"type": "scale", "scale": [1, 1, 3.0, 1.5, 1.5]}]}]}]
@@ -182,7 +183,10 @@ TEST_F(ZarrCli, OmeZarr04SpacingOriginAndLevels) {
 TEST_F(ZarrCli, FiveDimensionalChannelAndTimepoint) {
   expect_round_trip("tczyx.zarr", "tczyx_t2_c1", "--channel 1 --timepoint 2");
   EXPECT_EQ(info(at("tczyx_t2_c1.scv"))["spacing"], nlohmann::json({1.5, 1.5, 3.0}));
-  expect_clean_failure(at("tczyx.zarr"), {"has 2 channels: pass --channel 0..1"});
+  // Without --channel: both channels, exported channel after channel as numpy's d5[2] is stored.
+  expect_round_trip("tczyx.zarr", "tczyx_t2", "--timepoint 2");
+  EXPECT_EQ(info(at("tczyx_t2.scv"))["channels"].size(), 2u);
+  expect_clean_failure(at("tczyx.zarr") + " --channel 2", {"--channel 2 does not exist", "2 channels"});
   expect_clean_failure(at("tczyx.zarr") + " --channel 0 --timepoint 3", {"--timepoint 3 does not exist"});
   // --level is for OME-Zarr only.
   expect_clean_failure(at("plain.raw") + " --dims 8x7x6 --type uint16 --level 1", {"--level", "is not Zarr"});

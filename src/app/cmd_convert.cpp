@@ -75,6 +75,9 @@ ChannelInputs channel_inputs(const ConvertCli& o, const RawReadOptions& raw, Vol
     r.channel = channel;
     return open_slab_source(path, r);
   };
+  if (o.inputs.size() > 1 && o.channel)
+    throw Error("--channel picks a channel of one input; the " + std::to_string(o.inputs.size()) +
+                " inputs of this convert are each one channel");
   auto first = std::make_shared<std::unique_ptr<SlabSource>>(open(o.inputs[0], o.channel));
   info = (*first)->info();
   ChannelInputs in;
@@ -82,9 +85,6 @@ ChannelInputs channel_inputs(const ConvertCli& o, const RawReadOptions& raw, Vol
     return [first, rest](uint32_t c) { return c == 0 && *first ? std::move(*first) : rest(c); };
   };
   if (o.inputs.size() > 1) {
-    if (o.channel)
-      throw Error("--channel picks a channel of one input; the " + std::to_string(o.inputs.size()) +
-                  " inputs of this convert are each one channel");
     if (o.inputs.size() > kMaxChannels)
       throw Error(std::to_string(o.inputs.size()) + " inputs: a brick file holds at most " +
                   std::to_string(kMaxChannels) + " channels");
@@ -237,13 +237,17 @@ void export_raw(const ExportCli& o) {
                 std::to_string(reader.levels().size()) + ")");
   AtomicFile out(o.output, o.force);
   const auto& lv = reader.levels()[o.level];
-  for (uint32_t bz = 0; bz < lv.bricks[2]; ++bz) {
-    const auto slab = reader.read_brick_slab(o.level, bz);
-    out.write(slab.data(), slab.size());
-  }
+  // Several channels: channel after channel (C, z, y, x with x fastest, numpy's CZYX order).
+  const uint32_t C = reader.channel_count();
+  for (uint32_t c = 0; c < C; ++c)
+    for (uint32_t bz = 0; bz < lv.bricks[2]; ++bz) {
+      const auto slab = reader.read_brick_slab(o.level, bz, c);
+      out.write(slab.data(), slab.size());
+    }
   out.commit();
-  std::printf("wrote %s (%s %s, level %u)\n", o.output.c_str(), format_dims(lv.dims).c_str(),
-              std::string(voxel_type_name(reader.header().type)).c_str(), o.level);
+  std::printf("wrote %s (%s %s%s, level %u)\n", o.output.c_str(), format_dims(lv.dims).c_str(),
+              std::string(voxel_type_name(reader.header().type)).c_str(),
+              C > 1 ? (" x " + std::to_string(C) + " channels, channel after channel").c_str() : "", o.level);
 }
 
 void export_zarr(const ExportCli& o, const std::string& output) {

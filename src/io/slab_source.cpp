@@ -76,7 +76,7 @@ void pread_rows(int fd, const std::string& path, uint64_t data_offset, const Vol
 }
 
 void refuse_plane_options(const RawReadOptions& options, const std::string& path, const std::string& is) {
-  if (options.channel) throw Error("--channel selects a channel of an OME-TIFF or OME-Zarr, and '" + path + "' " + is);
+  if (options.channel) throw Error("--channel selects a channel of an OME-TIFF, OME-Zarr or 5D NIfTI, and '" + path + "' " + is);
   if (options.timepoint)
     throw Error("--timepoint selects a timepoint of an OME-TIFF, an OME-Zarr or a 4D NIfTI, and '" + path + "' " + is);
 }
