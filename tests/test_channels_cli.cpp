@@ -64,6 +64,11 @@ for c, name in enumerate(["nuclei", "membrane", "marker"]):
     d[c].tofile(os.path.join(out, "%s_70x35x21_uint16.raw" % name))
 d[0, :20].tofile(os.path.join(out, "short_70x35x20_uint16.raw"))
 d[0].astype(np.uint8).tofile(os.path.join(out, "bytes_70x35x21_uint8.raw"))
+# 8-bit channels of whole 64x32x32 bricks (the export's one-brick-chunk path).
+b = rng.integers(0, 255, (3, 40, 40, 70)).astype(np.uint8)
+for c in range(3):
+    b[c].tofile(os.path.join(out, "b%d_70x40x40_uint8.raw" % c))
+np.save(os.path.join(out, "b.npy"), b)
 # 65 channels.
 z = zarr.open_group(os.path.join(out, "many.ome.zarr"), mode="w")
 z.create_dataset("0", data=np.zeros((65, 2, 3, 4), np.uint8), chunks=(65, 2, 3, 4))
@@ -255,6 +260,21 @@ assert lv1.shape == (3, 11, 18, 35), lv1.shape
   EXPECT_EQ(j["channels"][2]["name"], "marker");
   EXPECT_EQ(j["channels"][1]["visible"], false);
   EXPECT_EQ(j["channels"][0]["window"], nlohmann::json({10.0, 150.0}));
+  // Chunks that are whole bricks (read without a copy) come from their own channel too, in 0.4
+  // and 0.5 (converted back).
+  convert(at("b0_70x40x40_uint8.raw") + " " + at("b1_70x40x40_uint8.raw") + " " + at("b2_70x40x40_uint8.raw"), "b.scv");
+  ASSERT_EQ(run("export " + at("b.scv") + " -o " + at("b04.zarr") + " --force").exit_code, 0);
+  ASSERT_TRUE(sparsecast::test_support::run_python(R"PY(
+import sys, numpy as np, zarr
+b = np.load(sys.argv[1])
+a = zarr.open_group(sys.argv[2], mode="r")["0"]
+for c in range(3):
+    assert (a[c] == b[c]).all(), "channel %d differs" % c
+)PY",
+                                                   {at("b.npy"), at("b04.zarr")}));
+  ASSERT_EQ(run("export " + at("b.scv") + " -o " + at("b05.zarr") + " --zarr-version 3 --force").exit_code, 0);
+  convert(at("b05.zarr"), "b05.scv");
+  expect_channels("b05.scv", {"b0_70x40x40_uint8.raw", "b1_70x40x40_uint8.raw", "b2_70x40x40_uint8.raw"});
   // A raw export holds the channels one after another (numpy's C, Z, Y, X).
   r = run("export " + at("e.scv") + " -o " + at("all.raw") + " --force");
   ASSERT_EQ(r.exit_code, 0) << r.err;
