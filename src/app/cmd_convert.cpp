@@ -102,6 +102,10 @@ ChannelInputs channel_inputs(const ConvertCli& o, const RawReadOptions& raw, Vol
                     shape_of(info) + ": the inputs of one convert are the channels of one volume and need the same " +
                     (dims ? "dimensions" : "voxel type"));
       }
+      const Vec3 a = s.info().spacing, b = info.spacing;
+      if (a.x != b.x || a.y != b.y || a.z != b.z)
+        std::fprintf(stderr, "sparsecast: warning: the spacing of '%s' (%g,%g,%g) differs from that of '%s' (%g,%g,%g); "
+                     "the first input's is kept\n", o.inputs[i].c_str(), a.x, a.y, a.z, o.inputs[0].c_str(), b.x, b.y, b.z);
       description += " " + s.description() + (i + 1 < o.inputs.size() ? ";" : "");
       ChannelDisplay d;
       d.name = file_stem(o.inputs[i]);
