@@ -79,7 +79,7 @@ z.attrs["multiscales"] = [{"version": "0.4", "axes": [{"name": "c", "type": "cha
 
 using Result = sparsecast::test_support::CommandResult;
 
-class ChannelsCli : public ::testing::Test {
+class ChannelFilesCli : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     dir_ = new sparsecast::test_support::TempDir();
@@ -142,7 +142,7 @@ class ChannelsCli : public ::testing::Test {
 
 const std::vector<std::string> kRaws = {"c0.raw", "c1.raw", "c2.raw"};
 
-TEST_F(ChannelsCli, OmeZarrKeepsEveryChannelWithItsOmeroNamesColoursAndWindows) {
+TEST_F(ChannelFilesCli, OmeZarrKeepsEveryChannelWithItsOmeroNamesColoursAndWindows) {
   convert(at("three.ome.zarr"), "zarr.scv");
   expect_channels("zarr.scv", kRaws);
   const nlohmann::json j = info("zarr.scv");
@@ -175,7 +175,7 @@ TEST_F(ChannelsCli, OmeZarrKeepsEveryChannelWithItsOmeroNamesColoursAndWindows) 
   EXPECT_EQ(one["channels"][0]["window"], nlohmann::json({1000.0, 1100.0}));
 }
 
-TEST_F(ChannelsCli, OmeTiffFromTifffileKeepsEveryChannelWithItsNamesAndColours) {
+TEST_F(ChannelFilesCli, OmeTiffFromTifffileKeepsEveryChannelWithItsNamesAndColours) {
   convert(at("three.ome.tif"), "tif.scv");
   expect_channels("tif.scv", kRaws);
   nlohmann::json j = info("tif.scv");
@@ -197,7 +197,7 @@ TEST_F(ChannelsCli, OmeTiffFromTifffileKeepsEveryChannelWithItsNamesAndColours) 
   EXPECT_EQ(j["channels"][2]["color"], nlohmann::json({1.0, 1.0, 1.0}));
 }
 
-TEST_F(ChannelsCli, NiftiVectorComponentsAreChannels) {
+TEST_F(ChannelFilesCli, NiftiVectorComponentsAreChannels) {
   convert(at("vec.nii"), "vec.scv");
   expect_channels("vec.scv", {"v0.raw", "v1.raw", "v2.raw"});
   convert(at("vec.nii"), "vec1.scv", "--channel 2");
@@ -205,7 +205,7 @@ TEST_F(ChannelsCli, NiftiVectorComponentsAreChannels) {
   expect_clean_failure(at("vec.nii") + " --channel 3", {"--channel 3 does not exist", "3 vector components"});
 }
 
-TEST_F(ChannelsCli, SeveralInputsAreChannelsNamedAfterTheirFiles) {
+TEST_F(ChannelFilesCli, SeveralInputsAreChannelsNamedAfterTheirFiles) {
   convert(at("nuclei_70x35x21_uint16.raw") + " " + at("membrane_70x35x21_uint16.raw") + " " +
               at("marker_70x35x21_uint16.raw"),
           "inputs.scv");
@@ -217,7 +217,7 @@ TEST_F(ChannelsCli, SeveralInputsAreChannelsNamedAfterTheirFiles) {
   EXPECT_NE(j["metadata"]["source"].get<std::string>().find("3 inputs as channels"), std::string::npos);
 }
 
-TEST_F(ChannelsCli, ExportOmeZarrKeepsEveryChannelAndTheOmeroMetadata) {
+TEST_F(ChannelFilesCli, ExportOmeZarrKeepsEveryChannelAndTheOmeroMetadata) {
   convert(at("three.ome.zarr"), "e.scv");
   // NGFF 0.4, read back by zarr-python: every channel equal, c first, omero as the file said.
   Result r = run("export " + at("e.scv") + " -o " + at("e04.zarr") + " --force");
@@ -281,7 +281,7 @@ for c in range(3):
   EXPECT_EQ(slurp(at("all.raw")), slurp(at("c0.raw")) + slurp(at("c1.raw")) + slurp(at("c2.raw")));
 }
 
-TEST_F(ChannelsCli, BadChannelInputsFailInOneLine) {
+TEST_F(ChannelFilesCli, BadChannelInputsFailInOneLine) {
   const std::string a = at("nuclei_70x35x21_uint16.raw");
   expect_clean_failure(a + " " + at("short_70x35x20_uint16.raw"),
                        {"short_70x35x20_uint16.raw' is 70x35x20 uint16 but '" + a + "' is 70x35x21 uint16",
