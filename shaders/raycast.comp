@@ -67,6 +67,7 @@ layout(std430, set = 0, binding = kBindingLut2D) readonly buffer Lut2DBuffer { v
 layout(push_constant) uniform PushConstants { RayCastParams params; };
 
 #include "raycast_common.glsl"
+#include "raycast_clip.glsl"
 #ifndef SPARSECAST_NO_EFFECTS
 #include "raycast_effects.glsl"
 #endif
@@ -96,6 +97,7 @@ void main() {
   uint samplesTaken = 0u, mapSamples = 0u, skippedSamples = 0u, sampleSteps = 0u, mapSteps = 0u;
   RaySegment seg;
   bool hit = intersectVolume(origin, direction, seg);
+  if (hit && (params.flags & kFlagClip) != 0u) hit = clipSegment(origin, direction, seg);
 #ifndef SPARSECAST_NO_EFFECTS
   if (kJitter && hit) jitterSegment(pixel, seg);
   const vec3 towardsEye = (kShading && hit) ? -normalize(direction * effects.spacing.xyz) : vec3(0.0);
@@ -122,7 +124,7 @@ void main() {
     // page that is not there. Within one occupied block the map is not read again.
     ivec3 sampledCell = ivec3(-1);
     uvec4 cellBits = uvec4(0u);  // kCellMap: the cell masks of block sampledCell
-    uint i = 0u;
+    uint i = seg.firstSample;
     while (i < seg.sampleCount) {
       // Eqn 4: the position comes from the index, never from an accumulated sum, so that every
       // mode that visits sample i samples exactly the same point.
@@ -204,8 +206,10 @@ void main() {
       ++i;
     }
   }
-  // Average: over the n samples of Eqn 2 (seg.sampleCount, taken or skipped alike); no ray, black.
-  if (kBlend == kBlendAverage && hit && seg.sampleCount > 0u) accumulated = accumulated / float(seg.sampleCount);
+  // Average: over the n samples of Eqn 2 inside the clip (seg.firstSample .. seg.sampleCount - 1,
+  // taken or skipped alike); no ray, black.
+  if (kBlend == kBlendAverage && hit && seg.sampleCount > seg.firstSample)
+    accumulated = accumulated / float(seg.sampleCount - seg.firstSample);
   if (kBlend == kBlendAdditive) accumulated = min(accumulated, vec4(1.0));
   imageStore(outputImage, ivec2(pixel), accumulated);
   if (kCountSamples) {

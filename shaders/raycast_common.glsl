@@ -5,6 +5,10 @@ struct RaySegment {
   vec3 step;         // Eqn 3 in texel units: (u_back - u_front) / (n - 1)
   uint sampleCount;  // n of Eqn 2
   float stepLength;  // length of one step in voxels, for the opacity correction
+  // Clipping (raycast_clip.glsl): the samples taken are firstSample .. sampleCount - 1, still at
+  // front + i step (Eqn 4 with the global index i). Without a clip firstSample is 0.
+  uint firstSample;
+  float sFront, sBack;  // the ray parameters of front and back (origin + s direction)
 };
 
 // Float -> integer for the indices of the loop (blocks, texels, table entries, step counts)
@@ -62,6 +66,9 @@ bool intersectVolume(vec3 origin, vec3 direction, out RaySegment seg) {
     }
   }
   if (!(sFar > sNear)) return false;
+  seg.firstSample = 0u;
+  seg.sFront = sNear;
+  seg.sBack = sFar;
   seg.front = origin + sNear * direction;
   const vec3 back = origin + sFar * direction;
   const vec3 span = back - seg.front;

@@ -116,6 +116,7 @@ SC_CONST kBindingDistOutput = 1;    // distance pass: r8ui image written
 
 // Flags in RayCastParams.flags.
 SC_CONST kFlagOrthographic = 1u;
+SC_CONST kFlagClip = 2u;  // clipping (raycast_clip.glsl): EffectParams' clip_* fields hold the clip
 
 
 // Counter slots in the counters buffer. Sample counts are 64-bit: low word plus a carry word
@@ -168,6 +169,7 @@ SC_CONST kMaxLights = 4;
 SC_CONST kGradientLutSize = 256;
 SC_CONST kEffectApronVoxels = 2;
 SC_CONST kMaxTransfer2DRows = 8;
+SC_CONST kMaxClipPlanes = 6;  // core/clip.hpp kMaxClipPlanes
 struct EffectParams {
   vec4 material;       // ambient, diffuse, specular, shininess (Blinn-Phong)
   vec4 spacing;        // xyz: world size of one voxel (texel -> world); w: unused
@@ -181,6 +183,11 @@ struct EffectParams {
   uvec4 transfer_2d;   // x: rows of the 2D transfer function (kSpecTransfer2D)
   vec4 transfer_2d_gradients[kMaxTransfer2DRows / 4];  // row r's gradient magnitude (data units
                                                        // per world unit), increasing
+  // Clipping (read where RayCastParams.flags has kFlagClip; core/clip.hpp TexelClip, texel space):
+  vec4 clip_box_lo;                    // xyz: the box's lower corner (clip_counts.y = 1)
+  vec4 clip_box_hi;                    // xyz: its upper corner
+  vec4 clip_planes[kMaxClipPlanes];    // xyz: unit normal m, w: offset; keeps dot(m, u) + w >= 0
+  uvec4 clip_counts;                   // x: planes; y: 1 = the box clips; zw: unused
 };
 
 // Push constants of the occupancy pass.

@@ -71,10 +71,11 @@ TEST(SharedLayout, EffectParamsOffsetsMatchGlsl) {
       {2, offsetof(EffectParams, gradient_map)},    {3, offsetof(EffectParams, counts)},
       {4, offsetof(EffectParams, light_direction)}, {5, offsetof(EffectParams, light_colour)},
       {6, offsetof(EffectParams, gradient_lut)},    {7, offsetof(EffectParams, transfer_2d)},
-      {8, offsetof(EffectParams, transfer_2d_gradients)}};
+      {8, offsetof(EffectParams, transfer_2d_gradients)},
+      {9, offsetof(EffectParams, clip_box_lo)},     {10, offsetof(EffectParams, clip_box_hi)},
+      {11, offsetof(EffectParams, clip_planes)},    {12, offsetof(EffectParams, clip_counts)}};
   EXPECT_EQ(offsets, expected);
-  EXPECT_EQ(sizeof(EffectParams),
-            offsetof(EffectParams, transfer_2d_gradients) + 16u * (sparsecast::shader::kMaxTransfer2DRows / 4));
+  EXPECT_EQ(sizeof(EffectParams), offsetof(EffectParams, clip_counts) + 16u);
 }
 
 // The ray caster's binding table (RayCastPass::binding_types) is the layout every

@@ -64,6 +64,7 @@ void validate(const RenderSettings& s) {
   if (!std::isfinite(s.ert_threshold) || !(s.ert_threshold > 0.0) || s.ert_threshold > 1.0)
     throw Error("ERT threshold must be in (0, 1]");
   validate(s.effects);
+  validate(s.clip);
   if (s.blend != BlendMode::Composite && (s.effects.shading || s.effects.gradient_opacity || s.effects.transfer_2d))
     throw Error(std::string("--blend ") + blend_mode_name(s.blend) +
                 ": shading, gradient opacity and 2D transfer functions apply to --blend composite only");

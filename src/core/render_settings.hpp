@@ -2,6 +2,7 @@
 
 #include <string>
 
+#include "core/clip.hpp"
 #include "core/effects.hpp"
 
 namespace sparsecast {
@@ -28,7 +29,7 @@ enum class Filter { Exact, Linear };
 // (rgb, a). Composite: emission-absorption, front to back (Eqn 1's compositing). Mip: the sample
 // of largest opacity a (the first of equals), drawn as (rgb a, a): with a windowed ramp, the
 // maximum intensity projection of the windowed values. Average: the mean of (rgb a, a) over the
-// ray's n samples (Eqn 2's n, through the volume). Additive: emission only, (rgb a, a) times the
+// ray's n samples (Eqn 2's n, through the volume; with a clip, the n' of them inside it). Additive: emission only, (rgb a, a) times the
 // step length (in Eqn 3's units) summed along the ray and clamped to 1. A sample of opacity 0
 // changes none of them (Mip keeps a strictly larger opacity; the sums add exactly 0), so every
 // skipping mode stays exact; early ray termination stops Mip at a = 1 and Additive once all four
@@ -56,6 +57,7 @@ struct RenderSettings {
   CellSkipping cells = CellSkipping::Off;
   BlendMode blend = BlendMode::Composite;
   Effects effects;  // none by default (shading, gradient opacity and 2D tables: composite only)
+  Clip clip;        // none by default: every ray samples its whole segment through the volume
 };
 
 // Checks ranges and finiteness (effects included); throws Error with a one-line reason.

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <limits>
 
+#include "core/clip.hpp"
 #include "util/error.hpp"
 #include "shared_types.h"
 
@@ -15,16 +16,19 @@ namespace {
 
 struct Segment {
   Vec3 front, step;
-  uint64_t count = 0;
+  uint64_t count = 0;  // samples first .. count - 1 are taken (first = 0 without a clip)
   double step_length = 0;
+  uint64_t first = 0;
+  double s_front = 0, s_back = 0;  // the ray parameters of front and back
 };
 
 class Oracle {
  public:
   Oracle(const DenseVolume& v, const std::vector<float>& lut, const ValueMapping& m,
-         const RenderSettings& s, const ReferenceStandIn* stand_in)
+         const RenderSettings& s, const ReferenceStandIn* stand_in, Vec3 spacing)
       : volume_(v), lut_(lut), mapping_(m), settings_(s),
-        dims_{double(v.info.dims[0]), double(v.info.dims[1]), double(v.info.dims[2])}, stand_in_(stand_in) {
+        dims_{double(v.info.dims[0]), double(v.info.dims[1]), double(v.info.dims[2])}, stand_in_(stand_in),
+        clip_(texel_clip(s.clip, spacing)) {
     const Effects& e = settings_.effects;
     lights_ = effective_lights(e);
     for (Light& l : lights_) l.direction = normalize(l.direction);
@@ -52,6 +56,7 @@ class Oracle {
       }
     }
     if (!(s_far > s_near)) return false;
+    seg.s_front = s_near, seg.s_back = s_far;
     seg.front = origin + s_near * dir;
     const Vec3 span = (origin + s_far * dir) - seg.front;
     const double steps = max_component(dims_) * length(div(span, dims_)) * settings_.sampling;
@@ -64,6 +69,15 @@ class Oracle {
       seg.step_length = length(span);
     }
     return seg.count > 0;
+  }
+
+  // Mirrors clipSegment() in shaders/raycast_clip.glsl: the samples of `seg` inside the clip,
+  // on the unclipped segment's grid.
+  bool clip(Vec3 origin, Vec3 dir, Segment& seg) const {
+    double c_near = 0, c_far = 0;
+    if (!clip_interval(clip_, origin, dir, c_near, c_far)) return false;
+    clip_sample_range(seg.s_front, seg.s_back, seg.count, c_near, c_far, seg.first, seg.count);
+    return seg.count > seg.first;
   }
 
   double texel(const DenseVolume& v, int64_t x, int64_t y, int64_t z) const {
@@ -191,13 +205,14 @@ class Oracle {
     out[0] = out[1] = out[2] = out[3] = 0.0;
     Segment seg;
     if (!segment(origin, dir, seg)) return;
+    if (settings_.clip.any() && !clip(origin, dir, seg)) return;
     const Effects& e = settings_.effects;
     if (e.jitter && seg.count >= 2) {  // jitterSegment()
       seg.front = seg.front + jitter_offset(px, py, e.jitter_seed) * seg.step;
       seg.count -= 1;
     }
     const Vec3 towards_eye = normalize(mul(dir, spacing)) * -1.0;
-    for (uint64_t i = 0; i < seg.count; ++i) {
+    for (uint64_t i = seg.first; i < seg.count; ++i) {
       const Vec3 u = seg.front + double(i) * seg.step;
       double rgba[4];
       const bool coarse = coarse_at(u);
@@ -236,8 +251,8 @@ class Oracle {
         if (settings_.early_ray_termination && out[3] >= settings_.ert_threshold) break;
       }
     }
-    if (settings_.blend == BlendMode::Average && seg.count > 0)
-      for (int c = 0; c < 4; ++c) out[c] /= double(seg.count);
+    if (settings_.blend == BlendMode::Average && seg.count > seg.first)
+      for (int c = 0; c < 4; ++c) out[c] /= double(seg.count - seg.first);
     if (settings_.blend == BlendMode::Additive)
       for (int c = 0; c < 4; ++c) out[c] = std::min(out[c], 1.0);
   }
@@ -253,6 +268,7 @@ class Oracle {
   std::vector<float> gradient_table_;
   double gradient_index_scale_ = 0, data_per_texel_ = 0;
   std::vector<float> lut_2d_;
+  TexelClip clip_;
 };
 
 }  // namespace
@@ -278,7 +294,7 @@ ReferenceResult reference_render(const DenseVolume& volume, const std::vector<fl
                                  const RenderSettings& settings, const ReferenceStandIn* stand_in,
                                  const ReferenceOccupancy* occupancy) {
   validate(settings);
-  Oracle oracle(volume, lut, mapping, settings, stand_in);
+  Oracle oracle(volume, lut, mapping, settings, stand_in, rays.spacing);
   ReferenceResult result;
   result.image = ImageRGBA(settings.width, settings.height);
   std::atomic<uint64_t> total{0}, total_occupied{0};
@@ -305,7 +321,7 @@ std::array<double, 4> reference_pixel(const DenseVolume& volume, const std::vect
                                       const RenderSettings& settings, unsigned px, unsigned py) {
   validate(settings);
   if (px >= settings.width || py >= settings.height) throw Error("reference_pixel: pixel outside the image");
-  Oracle oracle(volume, lut, mapping, settings, nullptr);
+  Oracle oracle(volume, lut, mapping, settings, nullptr, rays.spacing);
   Vec3 origin, dir;
   pixel_ray(rays, settings, px, py, origin, dir);
   std::array<double, 4> rgba{};

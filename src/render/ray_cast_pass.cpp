@@ -88,12 +88,13 @@ shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRa
   p.lut_scale = float(mapping.scale);
   p.lut_offset = float(mapping.offset);
   p.image_size = {settings.width, settings.height};
-  p.flags = rays.ortho ? shader::kFlagOrthographic : 0u;
+  p.flags = (rays.ortho ? shader::kFlagOrthographic : 0u) | (settings.clip.any() ? shader::kFlagClip : 0u);
   p.slab_depth = 0u;
   return p;
 }
 
-shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping& mapping, const Effects& e) {
+shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping& mapping, const Effects& e,
+                                        const Clip& clip) {
   shader::EffectParams p{};
   p.material = {float(e.ambient), float(e.diffuse), float(e.specular), float(e.shininess)};
   p.spacing = v4(rays.spacing);
@@ -121,6 +122,13 @@ shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping
     float* g = &p.transfer_2d_gradients[0].x;
     for (size_t r = 0; r < e.transfer_2d_gradients.size(); ++r) g[r] = float(e.transfer_2d_gradients[r]);
   }
+  // The clip in texel space (raycast_clip.glsl), from the same double values the oracle uses.
+  validate(clip);
+  const TexelClip t = texel_clip(clip, rays.spacing);
+  p.clip_counts = {uint32_t(t.planes.size()), t.has_box ? 1u : 0u, 0, 0};
+  if (t.has_box) p.clip_box_lo = v4(t.lo), p.clip_box_hi = v4(t.hi);
+  for (size_t k = 0; k < t.planes.size(); ++k)
+    p.clip_planes[k] = {float(t.planes[k][0]), float(t.planes[k][1]), float(t.planes[k][2]), float(t.planes[k][3])};
   return p;
 }
 
@@ -182,8 +190,10 @@ void RayCastPass::set_lut(const std::vector<float>& lut) {
   }, VK_IMAGE_LAYOUT_GENERAL);
 }
 
-void RayCastPass::set_effects(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects) {
-  if (effects.any()) *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping, effects);
+void RayCastPass::set_effects(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects,
+                              const Clip& clip) {
+  if (effects.any() || clip.any())
+    *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping, effects, clip);
   if (effects.transfer_2d) {
     const std::vector<float> lut2d = build_transfer_2d_lut(effects, mapping, shader::kLutSize);
     std::memcpy(lut2d_->mapped(), lut2d.data(), lut2d.size() * sizeof(float));

@@ -35,7 +35,9 @@ shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRa
                                           const RenderSettings& settings, unsigned block_size);
 
 // Fills the effects buffer the ray-cast shader reads (shared_types.h, EffectParams).
-shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects);
+// The clip (core/clip.hpp) goes there too, in texel space (read where RayCastParams.flags has kFlagClip).
+shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects,
+                                        const Clip& clip = {});
 
 struct FrameCounters {
   uint64_t volume_samples = 0;  // trilinear volume samples
@@ -86,8 +88,8 @@ class RayCastPass {
 
   // Uploads the transfer-function table (4 * kLutSize floats).
   void set_lut(const std::vector<float>& lut);
-  // The effects (and 2D table) that the next frames read.
-  void set_effects(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects);
+  // The effects (and 2D table) and the clip that the next frames read.
+  void set_effects(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects, const Clip& clip = {});
   // Compiles this variant on another thread, so that a first frame does not wait for it (the
   // caller uploads meanwhile); the next frame that needs it takes it.
   void prepare(const PipelineKey& key);

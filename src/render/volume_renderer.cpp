@@ -185,7 +185,7 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
   shader::RayCastParams p = make_raycast_params(info_, rays, mapping_, s, grid_.block);
   p.slab_depth = sparse ? levels_[0]->split().slab_depth : 0u;
   p.column_axis = uint32_t(maps_->octant_column_axis());  // the axis the octant planes' runs were built along
-  pass_.set_effects(rays, mapping_, s.effects);
+  pass_.set_effects(rays, mapping_, s.effects, s.clip);
   if (multires()) {
     const Dims& cd = levels_[1]->bricks().dims;
     p.coarse_dims = {float(cd[0]), float(cd[1]), float(cd[2])};

@@ -32,6 +32,25 @@ Vec3 parse_vec3(const std::string& text, const char* option) {
   return v;
 }
 
+ClipBox parse_clip_box(const std::string& text, const char* option) {
+  ClipBox box{};
+  size_t start = 0;
+  for (int a = 0; a < 3; ++a) {
+    const size_t comma = text.find(',', start);
+    const bool last = a == 2;
+    const std::string part = text.substr(start, last || comma == std::string::npos ? std::string::npos : comma - start);
+    const size_t colon = part.find(':');
+    if (last != (comma == std::string::npos) || colon == std::string::npos ||
+        !parse_double(part.substr(0, colon), box[a][0]) || !parse_double(part.substr(colon + 1), box[a][1]))
+      throw Error(std::string(option) + " needs X0:X1,Y0:Y1,Z0:Z1 (finite world coordinates), got '" + text + "'");
+    start = comma + 1;
+  }
+  Clip clip;
+  clip.box = box;
+  validate(clip, option);  // lo < hi per axis
+  return box;
+}
+
 std::pair<unsigned, unsigned> parse_image_size(const std::string& text, const char* option) {
   const size_t x = text.find_first_of("xX");
   const auto bad = [&] { return Error(std::string(option) + " needs WxH with 1 <= W, H <= 16384, got '" + text + "'"); };

@@ -9,6 +9,7 @@
 #include <utility>
 #include <vector>
 
+#include "core/clip.hpp"
 #include "core/render_settings.hpp"
 #include "core/vec.hpp"
 
@@ -16,6 +17,8 @@ namespace sparsecast {
 
 // "X,Y,Z" -> finite vector.
 Vec3 parse_vec3(const std::string& text, const char* option);
+// "X0:X1,Y0:Y1,Z0:Z1" -> a clip box (world units), finite, X0 < X1, Y0 < Y1, Z0 < Z1.
+ClipBox parse_clip_box(const std::string& text, const char* option = "--clip");
 // "WxH" -> image size within [1, 16384].
 std::pair<unsigned, unsigned> parse_image_size(const std::string& text, const char* option = "--size");
 // "LO:HI" -> finite LO < HI whose span is finite.

@@ -56,6 +56,7 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   settings.ess = scene.ess.fixed.value_or(EssMode::Chebyshev);
   settings.filter = scene.filter.fixed.value_or(Filter::Exact);
   settings.effects = effective_effects(d);
+  settings.clip = clip_of(d.clip);
   validate(settings);
   scene.block = d.quality.block;
   if (scene.block) make_block_grid({1, 1, 1}, *scene.block);  // validates the block size
@@ -157,6 +158,7 @@ SceneDesc describe(const Scene& scene, const RenderSettings& s) {
   d.quality.ert = s.early_ray_termination;
   d.quality.ert_threshold = s.ert_threshold;
   d.blend = s.blend;
+  d.clip = clip_desc(s.clip);
   if (scene.budget_bytes) d.residency.budget_bytes = scene.budget_bytes;
   d.effects = s.effects;
   d.effect_overrides = {};

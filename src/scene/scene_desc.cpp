@@ -50,6 +50,7 @@ SceneDesc merge(const SceneDesc& over, const SceneDesc& under) {
                  pick(ro.max_image_bytes, ru.max_image_bytes)};
   m.device = pick(over.device, under.device);
   m.blend = pick(over.blend, under.blend);
+  m.clip = {pick(over.clip.box, under.clip.box), pick(over.clip.planes, under.clip.planes)};
   // Effects: the lower layer's effects with its overrides, then this layer's whole object, then
   // this layer's overrides.
   if (over.effects) m.effects = over.effects;
@@ -104,6 +105,21 @@ void validate(const SceneDesc& d) {
   if ((d.width && (*d.width < 1 || *d.width > 16384)) || (d.height && (*d.height < 1 || *d.height > 16384)))
     throw Error("the image size (--size) must be within 1x1 and 16384x16384");
   if (d.effects) validate(*d.effects);
+  validate(clip_of(d.clip));
+}
+
+Clip clip_of(const ClipDesc& d) {
+  Clip c;
+  c.box = d.box;
+  if (d.planes) c.planes = *d.planes;
+  return c;
+}
+
+ClipDesc clip_desc(const Clip& c) {
+  ClipDesc d;
+  d.box = c.box;
+  if (!c.planes.empty()) d.planes = c.planes;
+  return d;
 }
 
 }  // namespace sparsecast

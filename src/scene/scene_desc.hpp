@@ -70,6 +70,14 @@ struct EffectOverrides {
   bool any() const { return shading || jitter || gradient_points || transfer_2d; }
 };
 
+// Clipping (core/clip.hpp): the box (--clip or the scene's clip.box) and the planes (the
+// scene's clip.planes), each given or not; merged field by field.
+struct ClipDesc {
+  std::optional<ClipBox> box;
+  std::optional<std::vector<ClipPlane>> planes;
+  bool operator==(const ClipDesc&) const = default;
+};
+
 struct SceneDesc {
   VolumeDesc volume;
   std::optional<TransferFunction> tf;  // 1D table; absent: a ramp over the upper 3/4 of the range
@@ -79,6 +87,7 @@ struct SceneDesc {
   ResidencyDesc residency;
   std::optional<gpu::DevicePreference> device;
   std::optional<BlendMode> blend;  // how samples combine along a ray (default composite)
+  ClipDesc clip;                   // none given: no clipping
   std::optional<Effects> effects;  // the scene file's effects object, whole
   EffectOverrides effect_overrides;
   std::string description;  // free text, kept by saved scenes
@@ -98,7 +107,8 @@ Effects effective_effects(const SceneDesc& desc);
 
 // Range checks of every number a user gives, the same for both sources (`validate` runs on the
 // merged description too): sampling in [2^-10, 1024], ERT threshold in (0, 1], fov in (0, 180),
-// ortho height positive and at most 1e12, spacing positive, block 1/2/4/8/16, image 1..16384.
+// ortho height positive and at most 1e12, spacing positive, block 1/2/4/8/16, image 1..16384,
+// the clip (core/clip.hpp validate: finite, box lo < hi, non-zero normals, at most 6 planes).
 void validate(const SceneDesc& desc);
 
 // The scene file's JSON (docs/scenes.md) <-> SceneDesc. Paths in the file are relative to
@@ -108,6 +118,10 @@ void validate(const SceneDesc& desc);
 SceneDesc scene_desc_from_json(const nlohmann::json& doc, const std::filesystem::path& folder, const std::string& where);
 SceneDesc read_scene_file(const std::string& path);
 nlohmann::json to_json(const SceneDesc& desc);
+
+// The clip as a Clip (what RenderSettings holds) and back.
+Clip clip_of(const ClipDesc& desc);
+ClipDesc clip_desc(const Clip& clip);
 
 // Effects in the scene file's form and back (parse_effects_json checks what it reads).
 Effects parse_effects_json(const nlohmann::json& effects, const std::string& where);

@@ -206,10 +206,60 @@ json effects_json(const Effects& e) {
   return out;
 }
 
+namespace {
+
+// {"box": [[x0, x1], [y0, y1], [z0, z1]], "planes": [{"point": [x, y, z], "normal": [x, y, z]}, ...]}
+ClipDesc parse_clip_json(const json& c, const std::string& where) {
+  check_keys(c, where, {"box", "planes"});
+  ClipDesc d;
+  if (c.contains("box")) {
+    const json& b = c["box"];
+    const std::string w = where + ".box";
+    if (!b.is_array() || b.size() != 3) throw Error(w + " must be [[x0, x1], [y0, y1], [z0, z1]]");
+    ClipBox box{};
+    for (size_t a = 0; a < 3; ++a) {
+      if (!b[a].is_array() || b[a].size() != 2) throw Error(w + " must be [[x0, x1], [y0, y1], [z0, z1]]");
+      box[a] = {number(b[a][0], w), number(b[a][1], w)};
+    }
+    d.box = box;
+  }
+  if (c.contains("planes")) {
+    const json& ps = c["planes"];
+    if (!ps.is_array()) throw Error(where + ".planes must be an array of {\"point\": [x, y, z], \"normal\": [x, y, z]}");
+    std::vector<ClipPlane> planes;
+    for (size_t i = 0; i < ps.size(); ++i) {
+      const std::string pw = where + ".planes[" + std::to_string(i) + "]";
+      check_keys(ps[i], pw, {"point", "normal"});
+      if (!ps[i].contains("point") || !ps[i].contains("normal")) throw Error(pw + " needs a point and a normal");
+      planes.push_back({vec3(ps[i]["point"], pw + ".point"), vec3(ps[i]["normal"], pw + ".normal")});
+    }
+    d.planes = planes;
+  }
+  validate(clip_of(d), where.c_str());
+  return d;
+}
+
+json clip_json(const ClipDesc& d) {
+  json out = json::object();
+  if (d.box) {
+    json box = json::array();
+    for (const auto& [lo, hi] : *d.box) box.push_back({lo, hi});
+    out["box"] = box;
+  }
+  if (d.planes) {
+    json planes = json::array();
+    for (const ClipPlane& p : *d.planes) planes.push_back({{"point", vec_json(p.point)}, {"normal", vec_json(p.normal)}});
+    out["planes"] = planes;
+  }
+  return out;
+}
+
+}  // namespace
+
 SceneDesc scene_desc_from_json(const json& doc, const std::filesystem::path& folder, const std::string& where) {
   SceneDesc d;
-  check_keys(doc, where, {"volume", "transfer_function", "camera", "image", "quality", "residency", "device", "blend", "effects",
-                          "description"});
+  check_keys(doc, where, {"volume", "transfer_function", "camera", "image", "quality", "residency", "device", "blend", "clip",
+                          "effects", "description"});
   if (doc.contains("description")) d.description = text(doc["description"], "description");
   if (doc.contains("volume")) {
     const json& v = doc["volume"];
@@ -303,6 +353,7 @@ SceneDesc scene_desc_from_json(const json& doc, const std::filesystem::path& fol
   }
   if (doc.contains("device")) d.device = gpu::parse_device_preference(text(doc["device"], "device"));
   if (doc.contains("blend")) d.blend = parse_blend_mode(text(doc["blend"], "blend"), "blend");
+  if (doc.contains("clip")) d.clip = parse_clip_json(doc["clip"], "clip");
   if (doc.contains("effects")) d.effects = parse_effects_json(doc["effects"], "effects");
   validate(d);
   return d;
@@ -353,6 +404,7 @@ json to_json(const SceneDesc& d) {
   if (!residency.empty()) doc["residency"] = residency;
   if (d.device) doc["device"] = gpu::device_preference_name(*d.device);
   if (d.blend) doc["blend"] = blend_mode_name(*d.blend);
+  if (d.clip.box || d.clip.planes) doc["clip"] = clip_json(d.clip);
   if (d.effects || d.effect_overrides.any()) doc["effects"] = effects_json(effective_effects(d));
   return doc;
 }

@@ -69,6 +69,10 @@ void add_scene_options(CLI::App& cmd, SceneArgs& a, const char* size_default) {
         "largest table opacity: with a ramp, the maximum intensity projection), average or additive (emission "
         "summed); docs/usage.md",
         [&d](const std::string& s) { d.blend = parse_blend_mode(s); });
+  typed(cmd, "--clip",
+        "Clip box X0:X1,Y0:Y1,Z0:Z1 in world units (voxels times spacing, as --eye): rays sample only inside it "
+        "(and inside the scene's clip planes); docs/usage.md",
+        [&d](const std::string& s) { d.clip.box = parse_clip_box(s, "--clip"); });
   typed(cmd, "--ess",
         "Empty-space skipping: auto|none|block|chebyshev|anisotropic (default auto: anisotropic for a volume in "
         "memory on a CPU device, chebyshev otherwise)",
