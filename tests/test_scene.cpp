@@ -160,3 +160,51 @@ TEST(SceneChoices, AutoIsResolvedPerDeviceWithoutTouchingTheScene) {
   on.quality.ess = AutoOr<EssMode>{EssMode::None};
   EXPECT_THROW(resolve_choices(load_scene(on, {}), {true, true, true}), Error);
 }
+
+// Clipping (issue 28 item 6): the scene's clip object reads into typed values, writes back the
+// same, merges field by field with --clip (the box), and refuses what makes no sense in one line.
+TEST(SceneDesc, TheClipReadsBackMergesAndRefusesNonsense) {
+  const SceneDesc d = from_text(R"({"clip": {"box": [[1.5, 10], [-2, 3.25], [0, 0.30000000000000004]],
+    "planes": [{"point": [1, 2, 3], "normal": [0, 0, -1]}, {"point": [0, 0, 0], "normal": [1e-30, 1, 0]}]}})");
+  ASSERT_TRUE(d.clip.box.has_value());
+  EXPECT_EQ((*d.clip.box)[1][1], 3.25);
+  ASSERT_TRUE(d.clip.planes.has_value());
+  ASSERT_EQ(d.clip.planes->size(), 2u);
+  EXPECT_EQ((*d.clip.planes)[0].normal.z, -1.0);
+  const nlohmann::json once = to_json(d);
+  const SceneDesc back = scene_desc_from_json(once, "/elsewhere", "scene back.json");
+  EXPECT_EQ(back.clip, d.clip);
+  EXPECT_EQ((*back.clip.box)[2][1], 0.30000000000000004);  // full precision
+  EXPECT_EQ(to_json(back), once);
+  // The command line's box replaces the scene's box; the scene's planes stay.
+  SceneDesc cli;
+  cli.clip.box = parse_clip_box("0:1,0:2,0:3");
+  const SceneDesc m = merge(cli, d);
+  EXPECT_EQ((*m.clip.box)[2][1], 3.0);
+  EXPECT_EQ(m.clip.planes, d.clip.planes);
+  EXPECT_EQ(clip_of(m.clip).planes.size(), 2u);
+  EXPECT_FALSE(merge(SceneDesc{}, SceneDesc{}).clip.box.has_value());
+  const std::string seven = R"({"point": [0, 0, 0], "normal": [1, 0, 0]})";
+  std::string planes = seven;
+  for (int i = 0; i < 6; ++i) planes += ", " + seven;
+  const std::pair<std::string, std::string> bad[] = {
+      {R"({"clip": {"box": [[1, 1], [0, 1], [0, 1]]}})", "empty along x"},
+      {R"({"clip": {"box": [[0, 1], [0, 1], [5, -5]]}})", "empty along z"},
+      {R"({"clip": {"box": [[0, 1], [0, 1]]}})", "clip.box must be"},
+      {R"({"clip": {"planes": [{"point": [0, 0, 0], "normal": [0, 0, 0]}]}})", "normal must not be zero"},
+      {R"({"clip": {"planes": [{"point": [0, 0, 0]}]}})", "needs a point and a normal"},
+      {R"({"clip": {"planes": [)" + planes + "]}}", "at most 6"},
+      {R"({"clip": {"sphere": 1}})", "unknown key"}};
+  for (const auto& [text, want] : bad) {
+    try {
+      from_text(text);
+      ADD_FAILURE() << text << " was accepted";
+    } catch (const Error& e) {
+      const std::string m = e.what();
+      EXPECT_NE(m.find(want), std::string::npos) << text << ": " << m;
+      EXPECT_EQ(m.find('\n'), std::string::npos) << m;
+    }
+  }
+  for (const char* text : {"0:1,0:1", "0:1,1:0,0:1", "0:1,0:1,0:nan", "a:b,0:1,0:1", "0:1,0:1,0:1,0:1", "0:inf,0:1,0:1"})
+    EXPECT_THROW(parse_clip_box(text, "--clip"), Error) << text;
+}

@@ -443,3 +443,42 @@ TEST_F(Sparse, EveryBlendModeDrawsTheDenseVolumesBits) {
     }
   }
 }
+
+// Clipping (test_clip.cpp) streamed: under a clip box and planes, a brick file's sparse images
+// draw the dense volume's bits (--ess none) in every blend mode and skipping mode. The needed
+// bricks are the transfer function's, as without a clip (conservative: the clip cuts samples,
+// never adds any).
+TEST_F(Sparse, AClippedBrickFileDrawsTheDenseVolumesBits) {
+  TempDir dir;
+  const DenseVolume v = synth(SynthShape::Blobs, {150, 70, 45}, VoxelType::UInt8, 0.08);
+  const ScvReader reader(convert(dir, v, "clip"));
+  const auto& h = reader.header();
+  const auto mapping = file_mapping(reader);
+  const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
+  VolumeRenderer dense(shared_context()), sparse(shared_context());
+  dense.upload_volume(v, mapping, 4);
+  dense.set_lut(lut);
+  SparseVolume residency(sparse, reader);
+  residency.upload(0, mapping, 4, needed_for(reader, mapping, lut));
+  sparse.set_lut(lut);
+  const Vec3 e = v.info.extent();
+  Clip clip;
+  clip.box = ClipBox{{{0.1731 * e.x, 0.8123 * e.x}, {-1.0, 0.7713 * e.y}, {0.0917 * e.z, 2 * e.z}}};
+  clip.planes = {{e * 0.4411, {0.3, -1.0, 0.2}}};
+  for (const BlendMode mode : {BlendMode::Composite, BlendMode::Mip, BlendMode::Average, BlendMode::Additive}) {
+    RenderSettings s = settings(96, 64);
+    s.blend = mode;
+    s.clip = clip;
+    const ViewRays rays = make_view_rays(default_view(e), v.info.spacing, s.width, s.height);
+    s.ess = EssMode::None;
+    const ImageRGBA want = dense.render(rays, s);
+    RenderSettings whole = s;
+    whole.clip = {};
+    EXPECT_NE(want.pixels, dense.render(rays, whole).pixels) << "the clip cut nothing";
+    for (const EssMode ess : {EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic}) {
+      s.ess = ess;
+      EXPECT_EQ(want.pixels, sparse.render(rays, s).pixels)
+          << blend_mode_name(mode) << " clipped, streamed with " << ess_mode_name(ess);
+    }
+  }
+}
