@@ -112,6 +112,15 @@ TEST_F(ClipTest, ABoxAndPlanesMatchTheOracleInEveryMode) {
           whole.clip = {};
           EXPECT_GT(max_diff_8bit(gpu, renderer.render(rays, whole)), 10) << blend_mode_name(mode);
         }
+    // Jittered starts move the clipped samples as they move the unclipped ones (jitterSegment
+    // after clipSegment; a jittered ray takes one sample fewer at its far end).
+    RenderSettings s = settings(56, 48);
+    s.clip = box_clip(extent);
+    s.clip.planes = plane_clip(extent).planes;
+    s.effects.jitter = true;
+    s.effects.jitter_seed = 11;
+    const ImageRGBA gpu = renderer.render(views[0], s);
+    EXPECT_LE(max_diff_8bit(gpu, reference_render(v.volume, v.lut, v.mapping, views[0], s).image), 1) << "jitter";
   }
 }
 
