@@ -2,7 +2,8 @@
 // planes match the CPU oracle in every blend mode; every skipping mode (block, Chebyshev,
 // anisotropic, with and without cell skipping) draws the bits of --ess none under a clip; and
 // a clipped image equals the unclipped one bit for bit at every pixel whose ray the clip does
-// not cut, differing where it cuts (the samples stay on the unclipped ray's grid). Streamed
+// not cut, differing where it cuts (the samples stay on the unclipped ray's grid); several channels
+// are clipped as one. Streamed
 // from a brick file: test_sparse.cpp, Sparse.AClippedBrickFileDrawsTheDenseVolumesBits.
 #include <gtest/gtest.h>
 
@@ -249,4 +250,43 @@ TEST(Clip, PlanesKeepTheSideTheirNormalPointsTo) {
   clip_sample_range(2.0, 12.0, 11, -1.0, 1e30, first, end);
   EXPECT_EQ(first, 0u);
   EXPECT_EQ(end, 11u);
+}
+
+// Several channels (shaders/raycast_channels.glsl) are clipped as one: the clip restricts the
+// ray before the channels' loop, so the oracle's channel mixing matches and skipping stays exact.
+TEST_F(ClipTest, SeveralChannelsAreClippedAsOne) {
+  const Dims dims{52, 44, 40};
+  const std::vector<DenseVolume> volumes = {synth(SynthShape::Shells, dims, VoxelType::UInt8, 0.1),
+                                            synth(SynthShape::Blobs, dims, VoxelType::UInt8, 0.1)};
+  const std::vector<const DenseVolume*> channels = {&volumes[0], &volumes[1]};
+  const ValueMapping mapping = make_value_mapping(VoxelType::UInt8, 0, 255, shader::kLutSize);
+  std::vector<float> luts;
+  const std::array<double, 3> colours[] = {{1, 0, 0}, {0, 1, 0}};
+  for (const auto& c : colours) {
+    const auto lut = build_lut(TransferFunction::window(c, 120, 255, 1.0), mapping, shader::kLutSize);
+    luts.insert(luts.end(), lut.begin(), lut.end());
+  }
+  VolumeRenderer renderer(shared_context());
+  renderer.upload_channels(channels, mapping, 4);
+  renderer.set_lut(luts);
+  const Vec3 extent = volumes[0].info.extent();
+  const ViewRays rays = make_view_rays(default_view(extent), volumes[0].info.spacing, 56, 48);
+  Clip clip = box_clip(extent);
+  clip.planes = plane_clip(extent).planes;
+  for (const BlendMode mode : kModes) {
+    RenderSettings s = settings(56, 48);
+    s.blend = mode;
+    s.clip = clip;
+    s.ess = EssMode::None;
+    const ImageRGBA none = renderer.render(rays, s);
+    EXPECT_LE(max_diff_8bit(none, reference_render_channels(channels, luts, mapping, rays, s).image), 1)
+        << blend_mode_name(mode);
+    RenderSettings whole = s;
+    whole.clip = {};
+    EXPECT_GT(max_diff_8bit(none, renderer.render(rays, whole)), 10) << blend_mode_name(mode) << ": the clip cut nothing";
+    for (const EssMode ess : {EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic}) {
+      s.ess = ess;
+      EXPECT_EQ(none.pixels, renderer.render(rays, s).pixels) << blend_mode_name(mode) << " with " << ess_mode_name(ess);
+    }
+  }
 }
