@@ -51,6 +51,7 @@ SceneDesc merge(const SceneDesc& over, const SceneDesc& under) {
   m.device = pick(over.device, under.device);
   m.blend = pick(over.blend, under.blend);
   m.channels = merge(over.channels, under.channels);
+  m.clip = {pick(over.clip.box, under.clip.box), pick(over.clip.planes, under.clip.planes)};
   // Effects: the lower layer's effects with its overrides, then this layer's whole object, then
   // this layer's overrides.
   if (over.effects) m.effects = over.effects;
@@ -106,6 +107,21 @@ void validate(const SceneDesc& d) {
     throw Error("the image size (--size) must be within 1x1 and 16384x16384");
   if (d.effects) validate(*d.effects);
   validate(d.channels);
+  validate(clip_of(d.clip));
+}
+
+Clip clip_of(const ClipDesc& d) {
+  Clip c;
+  c.box = d.box;
+  if (d.planes) c.planes = *d.planes;
+  return c;
+}
+
+ClipDesc clip_desc(const Clip& c) {
+  ClipDesc d;
+  d.box = c.box;
+  if (!c.planes.empty()) d.planes = c.planes;
+  return d;
 }
 
 }  // namespace sparsecast
