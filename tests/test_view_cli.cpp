@@ -6,6 +6,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
@@ -111,6 +112,9 @@ class ViewCli : public ::testing::Test {
   fs::path volume_ = dir_ / "b.scv";
 };
 
+// The docked panel's width in a window `w` wide (view/viewer_impl.hpp: 320, at most half).
+unsigned panel_width(unsigned w) { return std::min(320u, w / 2); }
+
 // Pixels of the window's volume area (right of the panel, inside the 640x480 window at 0,0) that
 // are not black, and how many differ between two grabs.
 size_t lit(const std::vector<uint8_t>& p, unsigned w) {
@@ -175,16 +179,17 @@ TEST_F(ViewCli, ReplayedDragAndTableEditChangeThePictureAndTheSavedSceneRendersT
   unsigned w1, h1, w2, h2;
   const auto viewed = read_png_rgba8((dir_ / "final.png").string(), w1, h1);
   const auto again = read_png_rgba8((dir_ / "again.png").string(), w2, h2);
-  EXPECT_EQ(w1, 640u);
+  EXPECT_EQ(w1, 640u - panel_width(640));  // the image area: the window right of the docked panel
   EXPECT_EQ(h1, 480u);
   EXPECT_EQ(w1, w2);
   EXPECT_EQ(h1, h2);
   EXPECT_TRUE(viewed == again) << "render --scene differs from the viewer's frame";
-  // The window shows that frame where the panel does not cover it.
+  // The window shows that frame, all of it, right of the panel.
   size_t off = 0;
+  const unsigned x0 = panel_width(640);
   for (unsigned yy = 0; yy < 480; ++yy)
-    for (unsigned xx = 360; xx < 640; ++xx)
-      for (int c = 0; c < 3; ++c) off += shots[3][(size_t(yy) * w + xx) * 4 + c] != viewed[(size_t(yy) * 640 + xx) * 4 + c];
+    for (unsigned xx = 0; xx < w1; ++xx)
+      for (int c = 0; c < 3; ++c) off += shots[3][(size_t(yy) * w + xx + x0) * 4 + c] != viewed[(size_t(yy) * w1 + xx) * 4 + c];
   EXPECT_EQ(off, 0u) << "the window does not show the frame the screenshot wrote";
   // One log line per frame, and the marks.
   const std::string log = slurp((dir_ / "frames.jsonl").string());
@@ -219,11 +224,102 @@ TEST_F(ViewCli, ResizeAndMinimiseKeepDrawingAndQuitExitsZero) {
   EXPECT_EQ(err.find("validation error"), std::string::npos) << err;
   unsigned w = 0, h = 0;
   read_png_rgba8((dir_ / "small.png").string(), w, h);
-  EXPECT_EQ(w, 400u);
+  EXPECT_EQ(w, 400u - panel_width(400));  // the image area beside the docked panel
   EXPECT_EQ(h, 300u);
   read_png_rgba8((dir_ / "restored.png").string(), w, h);
-  EXPECT_EQ(w, 520u);
+  EXPECT_EQ(w, 520u - panel_width(520));
   EXPECT_EQ(h, 360u);
+}
+
+namespace {
+
+// Pixels of `frame` (fw x fh RGBA) that differ from the window grab `g` (gw wide) placed at x0.
+size_t not_shown(const std::vector<uint8_t>& frame, unsigned fw, unsigned fh, const std::vector<uint8_t>& g, unsigned gw,
+                 unsigned x0) {
+  size_t n = 0;
+  for (unsigned y = 0; y < fh; ++y)
+    for (unsigned x = 0; x < fw; ++x)
+      for (int c = 0; c < 3; ++c)
+        if (frame[(size_t(y) * fw + x) * 4 + c] != g[(size_t(y) * gw + x + x0) * 4 + c]) {
+          ++n;
+          break;
+        }
+  return n;
+}
+
+// Of the pairs of neighbouring lit pixels (along x and y) in columns [x0, x1) and rows [0, h) of a
+// grab, the share that are identical: a frame enlarged k times by repeating pixels has at least
+// (k - 1) / k of them identical (every pair inside a k x k block); enlarged with linear filtering,
+// neighbours differ wherever the picture is not flat.
+double identical_share(const std::vector<uint8_t>& g, unsigned gw, unsigned x0, unsigned x1, unsigned h, size_t& pairs) {
+  auto at = [&](unsigned x, unsigned y) { return &g[(size_t(y) * gw + x) * 4]; };
+  auto lit = [&](const uint8_t* p) { return p[0] + p[1] + p[2] > 60; };
+  size_t same = 0;
+  pairs = 0;
+  for (unsigned y = 0; y + 1 < h; ++y)
+    for (unsigned x = x0; x + 1 < x1; ++x) {
+      const uint8_t* p = at(x, y);
+      for (const uint8_t* q : {at(x + 1, y), at(x, y + 1)})
+        if (lit(p) && lit(q)) ++pairs, same += p[0] == q[0] && p[1] == q[1] && p[2] == q[2];
+    }
+  return pairs ? double(same) / double(pairs) : 1.0;
+}
+
+}  // namespace
+
+// Issue 28 item 7: the panel is docked beside the image (never over it) and h hides it; frames
+// drawn at a reduced resolution while moving are enlarged smoothly, not as a mosaic.
+TEST_F(ViewCli, ThePanelIsDockedBesideTheImageAndMovingFramesAreEnlargedSmoothly) {
+  XServer x(1);
+  ASSERT_TRUE(x.up()) << "Xvfb did not start";
+  const pid_t viewer = start(x, R"({"events": [
+    {"type": "wait_refined", "timeout": 90}, {"type": "screenshot", "path": "docked.png"},
+    {"type": "mark", "name": "docked"}, {"type": "wait_file", "path": "grabbed0"},
+    {"type": "key", "key": "h"}, {"after": 0.3, "type": "wait_refined", "timeout": 90},
+    {"type": "screenshot", "path": "hidden.png"}, {"type": "mark", "name": "hidden"}, {"type": "wait_file", "path": "grabbed1"},
+    {"type": "key", "key": "h"}, {"after": 0.3, "type": "wait_refined", "timeout": 90},
+    {"type": "mark", "name": "drag"}, {"type": "drag", "from": [420, 200], "to": [560, 300], "duration": 5.0},
+    {"type": "wait_refined", "timeout": 90}, {"type": "close"}]})");
+  ASSERT_GT(viewer, 0);
+  unsigned gw = 0, gh = 0, w = 0, h = 0;
+  ASSERT_TRUE(wait_for_text(dir_ / "out.txt", "mark docked", 120)) << slurp((dir_ / "err.txt").string());
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  const auto docked_grab = grab(x, "docked_grab.png", gw, gh);
+  std::ofstream(dir_ / "grabbed0") << "";
+  ASSERT_TRUE(wait_for_text(dir_ / "out.txt", "mark hidden", 120)) << slurp((dir_ / "err.txt").string());
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  const auto hidden_grab = grab(x, "hidden_grab.png", gw, gh);
+  std::ofstream(dir_ / "grabbed1") << "";
+  ASSERT_TRUE(wait_for_text(dir_ / "out.txt", "mark drag", 120)) << slurp((dir_ / "err.txt").string());
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // a third into the drag: moving frames
+  const auto moving_grab = grab(x, "moving_grab.png", gw, gh);
+  const int status = wait_for(viewer, 120);
+  const std::string err = slurp((dir_ / "err.txt").string());
+  EXPECT_EQ(status, 0) << err;
+  EXPECT_EQ(err.find("validation error"), std::string::npos) << err;
+  ASSERT_GE(gw, 640u);
+  // Docked: the frame is the area right of the panel, and the window shows every pixel of it there.
+  const auto docked = read_png_rgba8((dir_ / "docked.png").string(), w, h);
+  EXPECT_EQ(w, 640u - panel_width(640));
+  EXPECT_EQ(h, 480u);
+  size_t lit_pixels = 0;
+  for (size_t i = 0; i < docked.size(); i += 4) lit_pixels += docked[i] + docked[i + 1] > 20;
+  EXPECT_GT(lit_pixels, 500u) << "the volume is not in the frame";
+  EXPECT_EQ(not_shown(docked, w, h, docked_grab, gw, panel_width(640)), 0u) << "part of the picture is not shown (under the panel?)";
+  // Hidden: the whole window is the image.
+  const auto hidden = read_png_rgba8((dir_ / "hidden.png").string(), w, h);
+  EXPECT_EQ(w, 640u);
+  EXPECT_EQ(not_shown(hidden, w, h, hidden_grab, gw, 0), 0u) << "with the panel hidden the window does not show the frame";
+  // Moving: the reduced frames (scale >= 2, from the log) enlarged without runs of repeated pixels.
+  const std::string log = slurp((dir_ / "frames.jsonl").string());
+  bool reduced = false;
+  for (char k = '2'; k <= '8'; ++k) reduced |= log.find(std::string("\"scale\": ") + k + ",") != std::string::npos;
+  EXPECT_TRUE(reduced) << "no frame was drawn at a reduced resolution";
+  size_t pairs = 0;
+  const double share = identical_share(moving_grab, gw, panel_width(640), 640, 480, pairs);
+  EXPECT_GT(pairs, 2000u) << "too little of the volume in the moving grab";
+  // Repeated pixels at the least enlargement (2) make >= 0.5 identical; linear made 0.0x here.
+  EXPECT_LT(share, 0.25) << "the enlarged moving frame is a mosaic of repeated pixels";
 }
 
 TEST_F(ViewCli, ALostDisplayEndsWithOneLineAndNoHang) {

@@ -80,12 +80,13 @@ void tf_editor(PanelState& s, PanelEdits& edits) {
 
 }  // namespace
 
-PanelEdits draw_panel(PanelState& s) {
+PanelEdits draw_panel(PanelState& s, float width, float height) {
   PanelEdits edits;
   RenderSettings& rs = *s.settings;
-  ImGui::SetNextWindowPos(ImVec2(8, 8), ImGuiCond_FirstUseEver);
-  ImGui::SetNextWindowSize(ImVec2(340, 0), ImGuiCond_FirstUseEver);
-  ImGui::Begin("sparsecast");
+  // Docked: beside the image, never over it (the viewer draws the image right of `width`).
+  ImGui::SetNextWindowPos(ImVec2(0, 0), ImGuiCond_Always);
+  ImGui::SetNextWindowSize(ImVec2(width, height), ImGuiCond_Always);
+  ImGui::Begin("sparsecast", nullptr, ImGuiWindowFlags_NoMove | ImGuiWindowFlags_NoResize | ImGuiWindowFlags_NoCollapse);
   const LiveFigures& f = s.live;
   ImGui::Text("%s", f.volume.c_str());
   ImGui::TextDisabled("%s", f.device.c_str());
@@ -183,7 +184,7 @@ PanelEdits draw_panel(PanelState& s) {
   ImGui::SameLine();
   if (ImGui::Button("save scene")) edits.save_scene = true;
   ImGui::TextDisabled("drag: rotate, right: zoom, middle/shift: pan, wheel: zoom");
-  ImGui::TextDisabled("x y z / X Y Z: axis views, r: reset, p: screenshot, s: save scene, q: quit");
+  ImGui::TextDisabled("x y z / X Y Z: axis views, r: reset, h: hide this panel, p: screenshot, s: save scene, q: quit");
   if (!s.message.empty()) ImGui::TextWrapped("%s", s.message.c_str());
   ImGui::End();
   return edits;

@@ -41,6 +41,8 @@ struct PanelEdits {
   bool settings = false, budget = false, reset = false, screenshot = false, save_scene = false;
 };
 
-PanelEdits draw_panel(PanelState& state);
+// The panel docked at the window's left edge: width x height pixels, full height (it scrolls when
+// its sections are taller than the window).
+PanelEdits draw_panel(PanelState& state, float width, float height);
 
 }  // namespace sparsecast::view

@@ -59,6 +59,12 @@ bool Presenter::sync_size() {
   return true;
 }
 
+bool Presenter::set_area(unsigned x0) {
+  const unsigned before = area_x();
+  area_x_ = x0;
+  return area_x() != before;
+}
+
 void Presenter::set_image(const ImageRGBA& image) {
   if (!frame_) return;
   chain_->wait_idle();  // the frames in flight may still copy from the staging buffer
@@ -94,19 +100,34 @@ bool Presenter::present() {
     upload_ = false;
   }
   const VkExtent2D e = chain_->extent();
-  if (image_w_ && image_h_) {
-    VkImageBlit blit{};
-    blit.srcSubresource = blit.dstSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
-    blit.srcOffsets[1] = {int32_t(image_w_), int32_t(image_h_), 1};
-    blit.dstOffsets[1] = {int32_t(e.width), int32_t(e.height), 1};
-    // Nearest at full size: the window shows the frame's bytes, unfiltered.
-    const bool scaled = image_w_ != e.width || image_h_ != e.height;
-    vkCmdBlitImage(cmd, frame_->handle(), VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, frame->image,
-                   VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, 1, &blit, scaled ? VK_FILTER_LINEAR : VK_FILTER_NEAREST);
-  } else {
+  const unsigned x0 = area_x();
+  if (!(image_w_ && image_h_) || x0 > 0) {  // black where no image goes (under the panel)
     VkClearColorValue black{};
     VkImageSubresourceRange range{VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
     vkCmdClearColorImage(cmd, frame->image, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, &black, 1, &range);
+  }
+  if (image_w_ && image_h_) {
+    if (x0 > 0) {  // the clear before the blit into the same image
+      VkImageMemoryBarrier b{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
+      b.srcAccessMask = b.dstAccessMask = VK_ACCESS_TRANSFER_WRITE_BIT;
+      b.oldLayout = b.newLayout = VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL;
+      b.srcQueueFamilyIndex = b.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
+      b.image = frame->image;
+      b.subresourceRange = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
+      vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TRANSFER_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 0, nullptr, 0,
+                           nullptr, 1, &b);
+    }
+    VkImageBlit blit{};
+    blit.srcSubresource = blit.dstSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+    blit.srcOffsets[1] = {int32_t(image_w_), int32_t(image_h_), 1};
+    blit.dstOffsets[0] = {int32_t(x0), 0, 0};
+    blit.dstOffsets[1] = {int32_t(e.width), int32_t(e.height), 1};
+    // Nearest at full size: the window shows the frame's bytes, unfiltered. Enlarged (a frame drawn
+    // at a reduced resolution while moving): linear, so that it is smooth and not a mosaic of
+    // repeated pixels (the constructor checked that RGBA8 filters linearly).
+    const bool scaled = image_w_ != e.width - x0 || image_h_ != e.height;
+    vkCmdBlitImage(cmd, frame_->handle(), VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, frame->image,
+                   VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, 1, &blit, scaled ? VK_FILTER_LINEAR : VK_FILTER_NEAREST);
   }
   VkRenderPassBeginInfo pass{VK_STRUCTURE_TYPE_RENDER_PASS_BEGIN_INFO};
   pass.renderPass = chain_->render_pass();

@@ -126,8 +126,8 @@ std::vector<ReplayEvent> read_replay(const std::string& path) {
       check_keys(e, where, {"key"});
       r.kind = K::Key;
       r.key = text(e, "key", where);
-      static const std::set<std::string> keys = {"x", "y", "z", "X", "Y", "Z", "r", "p", "s", "q", "escape"};
-      if (!keys.count(r.key)) throw Error(where + ": unknown key '" + r.key + "' (known: x y z X Y Z r p s q escape)");
+      static const std::set<std::string> keys = {"x", "y", "z", "X", "Y", "Z", "r", "h", "p", "s", "q", "escape"};
+      if (!keys.count(r.key)) throw Error(where + ": unknown key '" + r.key + "' (known: x y z X Y Z r h p s q escape)");
     } else if (type == "tf") {
       check_keys(e, where, {"points", "colormap", "window"});
       r.kind = K::Tf;

@@ -168,7 +168,7 @@ void Viewer::apply_settings(bool restart) {
 void Viewer::restart_stream() {
   const uint64_t before = scene_.budget_bytes;
   scene_.camera = orbit_.camera();
-  scene_.settings.width = presenter_->width(), scene_.settings.height = presenter_->height();
+  scene_.settings.width = presenter_->area_width(), scene_.settings.height = presenter_->height();
   try {
     gpu_->start_stream(scene_, scene_.settings);
     panel_.message.clear();
@@ -184,13 +184,13 @@ void Viewer::restart_stream() {
 
 ImageRGBA Viewer::render_full() {
   RenderSettings s = scene_.settings;
-  s.width = presenter_->width(), s.height = presenter_->height();
+  s.width = presenter_->area_width(), s.height = presenter_->height();
   return gpu_->renderer.render(rays_for(orbit_.camera(), s.width, s.height), s);
 }
 
 void Viewer::draw_volume(unsigned scale) {
   RenderSettings s = scene_.settings;
-  s.width = std::max(1u, presenter_->width() / scale), s.height = std::max(1u, presenter_->height() / scale);
+  s.width = std::max(1u, presenter_->area_width() / scale), s.height = std::max(1u, presenter_->height() / scale);
   ViewRays rays;
   try {
     rays = rays_for(orbit_.camera(), s.width, s.height);
@@ -210,7 +210,7 @@ void Viewer::draw_volume(unsigned scale) {
   // The next moving frame's scale: the ray cast's time goes with the pixel count.
   if (scale > 1 || moving()) {
     const double per_pixel = ms / (double(s.width) * s.height);
-    const double full_pixels = double(presenter_->width()) * presenter_->height();
+    const double full_pixels = double(presenter_->area_width()) * presenter_->height();
     scale_ = std::clamp(unsigned(std::ceil(std::sqrt(per_pixel * full_pixels / opt_.target_ms))), 1u, 8u);
   }
 }
@@ -219,7 +219,7 @@ void Viewer::note_refined() {
   refined_ = true;
   if (counted_) return;
   RenderSettings c = scene_.settings;
-  c.width = presenter_->width(), c.height = presenter_->height();
+  c.width = presenter_->area_width(), c.height = presenter_->height();
   const FrameCounters n = gpu_->renderer.count(rays_for(orbit_.camera(), c.width, c.height), c);
   panel_.live.samples_per_ray = n.rays ? double(n.volume_samples) / double(n.rays) : 0;
   counted_ = true;
@@ -236,6 +236,9 @@ void Viewer::frame() {
     return;
   }
   if (presenter_->resized()) image_dirty_ = true, refined_ = counted_ = false;
+  // The image area: right of the docked panel (the whole window with the panel hidden). A new
+  // area is a new image size and camera aspect: drawn again, and re-planned once still.
+  if (presenter_->set_area(panel_width())) image_dirty_ = view_dirty_ = true, refined_ = counted_ = false;
   const bool move = moving();
   if (tf_dirty_ && (!move || panel_.dragging >= 0)) apply_tf(panel_.dragging < 0);
   const bool pending = gpu_->table_pending();
@@ -273,10 +276,15 @@ void Viewer::frame() {
     f.bytes_dense = gpu_->bytes_dense;
   }
   presenter_->imgui().new_frame();
-  if (opt_.panel) apply_panel(draw_panel(panel_));
+  if (panel_width() > 0) apply_panel(draw_panel(panel_, float(panel_width()), float(presenter_->height())));
   presenter_->present();
   ++frames_;
   log_frame(interval, move);
+}
+
+unsigned Viewer::panel_width() const {
+  if (!opt_.panel || !panel_shown_) return 0;
+  return std::min(kPanelWidth, presenter_->width() / 2);  // a narrow window keeps half for the image
 }
 
 void Viewer::apply_panel(const PanelEdits& edits) {

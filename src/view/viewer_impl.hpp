@@ -20,6 +20,8 @@
 namespace sparsecast::view {
 
 using Clock = std::chrono::steady_clock;
+// The docked panel's width (at most half the window's): the image is drawn right of it.
+inline constexpr unsigned kPanelWidth = 320;
 inline double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 class Viewer final : public Replay::Handler {
@@ -60,6 +62,8 @@ class Viewer final : public Replay::Handler {
   void restart_stream();
   void frame();
   void apply_panel(const PanelEdits& edits);
+  // The docked panel's width in pixels (0: hidden by --no-panel or the h key).
+  unsigned panel_width() const;
   void draw_volume(unsigned scale);
   void note_refined();
   void log_frame(double interval_ms, bool moving);
@@ -92,7 +96,8 @@ class Viewer final : public Replay::Handler {
   unsigned apron_ = 1;               // the effects' sample apron the engine planned for
   uint64_t frames_ = 0;
   int shots_ = 0;
-  bool replay_minimised_ = false;    // between a replayed minimise and restore
+  bool replay_minimised_ = false;
+  bool panel_shown_ = true;          // toggled by h (--no-panel: never shown)    // between a replayed minimise and restore
   int max_side_ = kMaxWindowSide;    // a window side: the cap and the device's maxImageDimension2D
 };
 

@@ -125,10 +125,11 @@ void Viewer::window(const ReplayEvent& e) {
 }
 
 void Viewer::key(const std::string& name) {
-  const unsigned w = presenter_->width(), h = presenter_->height();
+  const unsigned w = presenter_->area_width(), h = presenter_->height();
   if (name == "x" || name == "y" || name == "z") orbit_.axis("+" + name, w, h), camera_moved();
   else if (name == "X" || name == "Y" || name == "Z") orbit_.axis("-" + std::string(1, char(name[0] - 'A' + 'a')), w, h), camera_moved();
   else if (name == "r") orbit_.reset(), camera_moved();
+  else if (name == "h") panel_shown_ = !panel_shown_;  // the next frame takes the new image area
   else if (name == "p") screenshot(opt_.screenshot_prefix + "-" + std::to_string(++shots_) + ".png");
   else if (name == "s") save_scene(opt_.screenshot_prefix + "-" + std::to_string(++shots_) + ".json");
   else if (name == "q" || name == "escape") window_.request_close();
@@ -167,7 +168,7 @@ void Viewer::save_scene(const std::string& path) {
   Scene s = scene_;
   s.camera = orbit_.camera();
   RenderSettings settings = scene_.settings;
-  settings.width = presenter_->width(), settings.height = presenter_->height();
+  settings.width = presenter_->area_width(), settings.height = presenter_->height();
   if (gpu_->streams()) s.budget_bytes = gpu_->progress().budget_bytes;
   SceneDesc desc = describe(s, settings);
   desc.device = gpu_->context.is_cpu_device() ? gpu::DevicePreference::Lavapipe : gpu::DevicePreference::Gpu;
