@@ -5,6 +5,7 @@
 
 #include <fstream>
 
+#include "core/default_tf.hpp"
 #include "util/error.hpp"
 #include "scene/choices.hpp"
 #include "scene/scene.hpp"
@@ -159,4 +160,78 @@ TEST(SceneChoices, AutoIsResolvedPerDeviceWithoutTouchingTheScene) {
   on.quality.cells = CellSkipping::On;
   on.quality.ess = AutoOr<EssMode>{EssMode::None};
   EXPECT_THROW(resolve_choices(load_scene(on, {}), {true, true, true}), Error);
+}
+
+// Issue 28 item 8: the table drawn when none is given comes from the histogram (core/default_tf.hpp).
+TEST(DefaultTransferFunction, ARampFromTheBackgroundsEdgeToTheForegroundsTopQuantile) {
+  ValueHistogram h;
+  h.lo = 0, h.hi = 1024;
+  h.counts.assign(kDefaultTfBins, 0);
+  h.counts[0] = 9000;                                 // background
+  for (size_t b = 500; b < 700; ++b) h.counts[b] = 5;  // the object: values 500..700, uniform
+  const double w = (h.hi - h.lo) / kDefaultTfBins;
+  const TransferFunction tf = default_transfer_function(h);
+  ASSERT_EQ(tf.points.size(), 2u);
+  const double t0 = tf.points[0].value, t1 = tf.points[1].value;
+  EXPECT_GE(t0, h.lo + w);   // the background bin lies below it: transparent
+  EXPECT_LE(t0, 500 * w);    // at or below the object's first value
+  // The top quantile of the counts above t0: kDefaultTfTopQuantile of 200 bins past bin 500.
+  EXPECT_NEAR(t1, (500 + kDefaultTfTopQuantile * 200) * w, w);
+  EXPECT_EQ(tf.points[0].rgba[3], 0.0);
+  EXPECT_EQ(tf.points[1].rgba[3], kDefaultTfAlpha);
+  EXPECT_EQ(tf.points[0].rgba[0], kDefaultTfGreyLow);
+  EXPECT_EQ(tf.points[1].rgba[0], 1.0);
+  // The background is transparent, the object shows, its top is not opaque (interiors show).
+  EXPECT_EQ(tf.evaluate(0)[3], 0.0);
+  EXPECT_GT(tf.evaluate(600)[3], 0.0);
+  EXPECT_LT(tf.evaluate(1024)[3], 0.5);
+  // Deterministic: the same counts, the same points.
+  const TransferFunction again = default_transfer_function(h);
+  EXPECT_EQ(again.points[0].value, t0);
+  EXPECT_EQ(again.points[1].value, t1);
+}
+
+TEST(DefaultTransferFunction, NothingToSeparateFallsBackToThePlainRamp) {
+  ValueHistogram h;
+  h.lo = 10, h.hi = 50;
+  h.counts.assign(kDefaultTfBins, 0);
+  const auto plain = [&](const TransferFunction& tf) {
+    ASSERT_EQ(tf.points.size(), 2u);
+    EXPECT_EQ(tf.points[0].value, h.lo + 0.25 * (h.hi - h.lo));
+    EXPECT_EQ(tf.points[1].value, h.hi);
+    EXPECT_EQ(tf.points[1].rgba[3], 1.0);
+  };
+  plain(default_transfer_function(h));  // empty
+  h.counts[7] = 100;                    // one value
+  plain(default_transfer_function(h));
+  h.lo = h.hi = 5;                      // a constant volume
+  const TransferFunction c = default_transfer_function(h);
+  ASSERT_EQ(c.points.size(), 2u);
+  EXPECT_LT(c.points[0].value, c.points[1].value);
+}
+
+TEST(DefaultTransferFunction, LoadSceneUsesTheRuleWithoutATableAndTheTableWhenGiven) {
+  TempDir dir;
+  const std::string raw = dir.file("v_32x32x32_uint8.raw");
+  DenseVolume v;
+  v.info.dims = {32, 32, 32};
+  v.data.assign(32 * 32 * 32, 0);
+  for (size_t i = 0; i < v.data.size(); ++i)  // a bright cube in a dark background
+    if ((i % 32) >= 8 && (i % 32) < 24 && (i / 32 % 32) >= 8 && (i / 32 % 32) < 24 && i / 1024 >= 8 && i / 1024 < 24)
+      v.data[i] = uint8_t(100 + i % 100);
+  sparsecast::test_support::write_bytes(raw, v.data);
+  SceneDesc d;
+  d.volume.path = raw;
+  const Scene scene = load_scene(d, {});
+  ASSERT_TRUE(scene.histogram.has_value());
+  EXPECT_EQ(scene.histogram->total(), v.info.voxel_count());  // a small volume: every voxel counted
+  const TransferFunction rule = default_transfer_function(value_histogram(v, scene.lo, scene.hi));
+  ASSERT_EQ(scene.tf.points.size(), rule.points.size());
+  for (size_t i = 0; i < rule.points.size(); ++i) EXPECT_EQ(scene.tf.points[i].value, rule.points[i].value);
+  EXPECT_GT(scene.tf.points[0].value, 0.0);     // the background (0) is transparent
+  EXPECT_LE(scene.tf.points[0].value, 100.0);   // the cube is not
+  d.tf = TransferFunction::ramp(3, 7);
+  const Scene given = load_scene(d, {});
+  EXPECT_FALSE(given.histogram.has_value());
+  EXPECT_EQ(given.tf.points[0].value, 3.0);
 }

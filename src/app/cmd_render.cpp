@@ -114,6 +114,9 @@ void run_render(const RenderOptions& o) {
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_frame).count() + gpu.setup_ms;
   }
   if (!o.output.empty()) write_png(image, o.output);
+  if (scene.histogram && scene.tf.points.size() == 2)  // no table given: say what the rule chose
+    std::printf("transfer function: default (docs/usage.md), grey ramp %.6g to %.6g, opacity 0 to %.6g\n",
+                scene.tf.points[0].value, scene.tf.points[1].value, scene.tf.points[1].rgba[3]);
 
   const unsigned frames = o.stats.empty() ? o.frames : std::max(o.frames, 1u);
   if (frames == 0) {

@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <filesystem>
 
+#include "core/default_tf.hpp"
 #include "maps/block_grid.hpp"
 #include "util/atomic_file.hpp"
 #include "util/error.hpp"
@@ -35,6 +36,21 @@ Camera build_camera(const CameraDesc& c, const VolumeInfo& info, const RenderSet
 }
 
 }  // namespace
+
+ValueHistogram scene_histogram(const Scene& scene) {
+  if (!scene.reader) return value_histogram(scene.volume, scene.lo, scene.hi);
+  // A brick file: its finest level of at most kDefaultTfSamples voxels (level 0 when the volume is
+  // that small, so a small file counts what its raw counts), never the whole of a large file.
+  // Whether the file is read dense or sparse does not change it.
+  const auto& levels = scene.reader->levels();
+  uint32_t pick = uint32_t(levels.size() - 1);
+  for (uint32_t l = 0; l < levels.size(); ++l)
+    if (uint64_t(levels[l].dims[0]) * levels[l].dims[1] * levels[l].dims[2] <= kDefaultTfSamples) {
+      pick = l;
+      break;
+    }
+  return value_histogram(scene.reader->read_level(pick), scene.lo, scene.hi);
+}
 
 Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   validate(d);
@@ -120,9 +136,13 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   } else {
     std::tie(scene.lo, scene.hi) = value_range(scene.volume);
   }
-  scene.tf = d.tf ? *d.tf
-                  : TransferFunction::ramp(scene.lo + 0.25 * (scene.hi - scene.lo),
-                                           scene.hi > scene.lo ? scene.hi : scene.lo + 1.0);
+  // No table asked for: the histogram rule (core/default_tf.hpp), the same for every command.
+  if (d.tf) {
+    scene.tf = *d.tf;
+  } else {
+    scene.histogram = scene_histogram(scene);
+    scene.tf = default_transfer_function(*scene.histogram);
+  }
   scene.camera = build_camera(d.camera, scene.info, settings);
   scene.rays = make_view_rays(scene.camera, scene.info.spacing, settings.width, settings.height);
   scene.mapping = make_value_mapping(scene.info.type, scene.lo, scene.hi, shader::kLutSize);

@@ -2,10 +2,12 @@
 // A loaded scene: the typed description (scene_desc.hpp) with its volume read, its table built,
 // its camera placed. What every command and the viewer render from.
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "core/camera.hpp"
+#include "core/default_tf.hpp"
 #include "core/render_settings.hpp"
 #include "core/transfer_function.hpp"
 #include "core/volume.hpp"
@@ -28,6 +30,9 @@ struct Scene {
   unsigned progressive = 0;           // stream the fine bricks in this many batches
   double lo = 0, hi = 0;              // value range covered by the table
   TransferFunction tf;
+  // The value histogram over [lo, hi] that the default table was chosen from (set only when no
+  // table was given; scene_histogram makes it otherwise).
+  std::optional<ValueHistogram> histogram;
   ValueMapping mapping;
   std::vector<float> lut;
   Camera camera;
@@ -45,6 +50,11 @@ struct Scene {
 // Checks everything that needs neither the volume nor the device (so that a typo fails in
 // milliseconds; `outputs` are paths whose folder must exist), then reads the volume.
 Scene load_scene(const SceneDesc& desc, const std::vector<std::string>& outputs);
+
+// The histogram the default transfer function is chosen from (core/default_tf.hpp): a volume in
+// memory counts its voxels; a brick file its finest pyramid level of at most kDefaultTfSamples
+// voxels. Over the scene's [lo, hi], kDefaultTfBins bins.
+ValueHistogram scene_histogram(const Scene& scene);
 
 // The scene as it stands (the camera, table, image size and quality now, `settings` as given,
 // e.g. the settings a renderer resolved): the description a saved scene holds, which
