@@ -2,10 +2,12 @@
 // A loaded scene: the typed description (scene_desc.hpp) with its volume read, its table built,
 // its camera placed. What every command and the viewer render from.
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "core/camera.hpp"
+#include "core/default_tf.hpp"
 #include "core/render_settings.hpp"
 #include "core/transfer_function.hpp"
 #include "core/volume.hpp"
@@ -28,6 +30,9 @@ struct Scene {
   unsigned progressive = 0;           // stream the fine bricks in this many batches
   double lo = 0, hi = 0;              // value range covered by the table
   TransferFunction tf;
+  // The value histogram over [lo, hi] that the default table was chosen from (set only when no
+  // table was given; scene_histogram makes it otherwise).
+  std::optional<ValueHistogram> histogram;
   ValueMapping mapping;
   std::vector<float> lut;  // one table per channel drawn, one after another
   // A volume of several channels: those drawn (resolve_channels), their tables in `lut`, and on
@@ -52,6 +57,11 @@ Scene load_scene(const SceneDesc& desc, const std::vector<std::string>& outputs)
 
 // scene.lut from scene.tf, or with several channels from each drawn channel's table.
 void build_tables(Scene& scene);
+
+// The histogram the default transfer function is chosen from (core/default_tf.hpp): a volume in
+// memory counts its voxels; a brick file its finest pyramid level of at most kDefaultTfSamples
+// voxels. Over the scene's [lo, hi], kDefaultTfBins bins.
+ValueHistogram scene_histogram(const Scene& scene);
 
 // The scene as it stands (the camera, table, image size and quality now, `settings` as given,
 // e.g. the settings a renderer resolved): the description a saved scene holds, which
