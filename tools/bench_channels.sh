@@ -1,0 +1,89 @@
+#!/usr/bin/env bash
+# Issue 28's channel benchmark: MIP of one channel and of three channels, sparsecast against
+# VTK 9.1's CPU ray caster (../shared/peers/vtk_render.py --blend mip --channel), interleaved
+# rounds, medians. Each volume is made into three channels: the volume itself (red) and two
+# copies shifted by +-SHIFT voxels along x (green, blue; numpy.roll), converted into one brick
+# file by one `convert` of three inputs. sparsecast draws the brick file with --filter exact
+# (several channels are sampled exactly), one channel with --channels 0; VTK gets the same three
+# raw volumes as independent components. Same camera (tools/peer_camera.py: sparsecast's default
+# view), same sample distance (0.5 voxel along the central ray), same window.
+#   tools/bench_channels.sh            # 512 and 1024, 3 rounds; SIZES, ROUNDS, OUT override
+# Needs python3-vtk9 (tools/setup.sh --peers) and Xvfb is not needed (VTK's CPU mapper, off screen).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SIZES=${SIZES:-"512 1024"}
+ROUNDS=${ROUNDS:-3}
+SHIFT=${SHIFT:-12}
+OUT=${OUT:-out/bench/channels}
+DATA=../shared/data
+PEER=../shared/peers/vtk_render.py
+mkdir -p "$OUT"
+CASES=(
+  "marmoset|osv_marmoset_neurons/osv_marmoset_neurons_512x256x79_uint8_from_zfp.raw|512x256x79|60:255"
+  "axons|osv_neocortical_layer_1_axons/osv_neocortical_layer_1_axons_732x259x19_uint8_from_zfp.raw|732x259x19|60:255"
+)
+RESULTS=$OUT/results.txt
+: > "$RESULTS"
+for c in "${CASES[@]}"; do
+  IFS='|' read -r name file dims ramp <<< "$c"
+  raw=$DATA/$file
+  [ -f "$raw" ] || { echo "bench_channels: $raw is missing" >&2; exit 1; }
+  /usr/bin/python3 - "$raw" "$dims" "$SHIFT" "$OUT/${name}_g_${dims}_uint8.raw" "$OUT/${name}_b_${dims}_uint8.raw" <<'PY'
+import sys, numpy as np
+raw, dims, shift, g, b = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4], sys.argv[5]
+nx, ny, nz = map(int, dims.split('x'))
+v = np.fromfile(raw, dtype=np.uint8).reshape(nz, ny, nx)
+np.roll(v, shift, axis=2).tofile(g)
+np.roll(v, -shift, axis=2).tofile(b)
+PY
+  cp "$raw" "$OUT/${name}_r_${dims}_uint8.raw"
+  ./build/sparsecast convert "$OUT/${name}_r_${dims}_uint8.raw" "$OUT/${name}_g_${dims}_uint8.raw" \
+    "$OUT/${name}_b_${dims}_uint8.raw" -o "$OUT/${name}3.scv" --force > "$OUT/${name}_convert.log" 2>&1
+done
+for size in $SIZES; do
+  for c in "${CASES[@]}"; do
+    IFS='|' read -r name file dims ramp <<< "$c"
+    lo=${ramp%:*} hi=${ramp#*:}
+    read -r eye at sampling <<< "$(/usr/bin/python3 tools/peer_camera.py "$dims")"
+    looks="--channel-color 0=1,0,0 --channel-color 1=0,1,0 --channel-color 2=0,0,1"
+    looks+=" --channel-window 0=$ramp --channel-window 1=$ramp --channel-window 2=$ramp"
+    for round in $(seq "$ROUNDS"); do
+      for k in 1 3; do
+        shown=$([ $k = 1 ] && echo 0 || echo 0,1,2)
+        tag=${name}_${size}_sc$k
+        ./build/sparsecast render "$OUT/${name}3.scv" --channels "$shown" $looks --blend mip --filter exact \
+          --size "${size}x${size}" --sampling "$sampling" --eye "$eye" --at "$at" --up 0,-1,0 --fov 30 --frames 5 \
+          -o "$OUT/$tag.png" --stats "$OUT/$tag.json" > "$OUT/$tag.log" 2>&1 ||
+          { echo "bench_channels: sparsecast failed ($OUT/$tag.log)" >&2; exit 1; }
+        ms=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frame_ms_median'])" "$OUT/$tag.json")
+        echo "$size $name sc$k $round $ms" >> "$RESULTS"
+        extra=()
+        [ $k = 3 ] && extra=(--channel "$OUT/${name}_g_${dims}_uint8.raw:0,1,0" --channel "$OUT/${name}_b_${dims}_uint8.raw:0,0,1")
+        tag=${name}_${size}_vtk$k
+        json=$(/usr/bin/python3 "$PEER" "$OUT/${name}_r_${dims}_uint8.raw" --dims "$dims" --ramp "$ramp" --color 1,0,0 \
+                 "${extra[@]}" --blend mip --eye="$eye" --at="$at" --up=0,-1,0 --fov 30 --size "${size}x${size}" \
+                 --sd 0.5 --mapper cpu --frames 5 --png "$OUT/$tag.png" 2> "$OUT/$tag.log" | tail -1) ||
+          { echo "bench_channels: VTK failed ($OUT/$tag.log)" >&2; exit 1; }
+        ms=$(/usr/bin/python3 -c "import json,sys; print(json.loads(sys.argv[1])['frame_ms_median'])" "$json")
+        echo "$size $name vtk$k $round $ms" >> "$RESULTS"
+      done
+    done
+    echo "bench_channels: $name at $size done" >&2
+  done
+done
+/usr/bin/python3 - "$RESULTS" "$SIZES" <<'PY'
+import collections, statistics, sys
+t = collections.defaultdict(list)
+names = []
+for line in open(sys.argv[1]):
+    size, name, who, _, ms = line.split()
+    t[(size, name, who)].append(float(ms))
+    if name not in names: names.append(name)
+print("| size | volume | sparsecast 1 ch ms | sparsecast 3 ch ms | 3 ch / 1 ch | VTK CPU 1 ch ms | VTK CPU 3 ch ms | VTK / sparsecast, 1 ch | VTK / sparsecast, 3 ch |")
+print("|---|---|---|---|---|---|---|---|---|")
+for size in sys.argv[2].split():
+    for n in names:
+        m = {w: statistics.median(t[(size, n, w)]) for w in ("sc1", "sc3", "vtk1", "vtk3")}
+        print(f"| {size} | {n} | {m['sc1']:.1f} | {m['sc3']:.1f} | {m['sc3'] / m['sc1']:.2f} | {m['vtk1']:.1f} | "
+              f"{m['vtk3']:.1f} | {m['vtk1'] / m['sc1']:.2f} | {m['vtk3'] / m['sc3']:.2f} |")
+PY
