@@ -62,6 +62,7 @@ layout(set = 0, binding = kBindingSkipMap, r8ui) uniform readonly uimage3D skipM
 layout(set = 0, binding = kBindingOctantMap, r8ui) uniform readonly uimage3D octantMap;
 layout(set = 0, binding = kBindingColumnMap, r8ui) uniform readonly uimage3D columnMap;
 layout(set = 0, binding = kBindingCellMap, rgba32ui) uniform readonly uimage3D cellMap;
+layout(set = 0, binding = kBindingChannelMasks, r8ui) uniform readonly uimage3D channelMasks;
 layout(std430, set = 0, binding = kBindingEffects) readonly buffer EffectBuffer { EffectParams effects; };
 layout(std430, set = 0, binding = kBindingLut2D) readonly buffer Lut2DBuffer { vec4 lut2d[]; };
 layout(std430, set = 0, binding = kBindingChannels) readonly buffer ChannelBuffer { ChannelParams channels; };
@@ -130,6 +131,9 @@ void main() {
     // page that is not there. Within one occupied block the map is not read again.
     ivec3 sampledCell = ivec3(-1);
     uvec4 cellBits = uvec4(0u);  // kCellMap: the cell masks of block sampledCell
+    // kChannels > 1: the channels whose tables have opacity in block sampledCell's range (the
+    // others are exactly transparent there and are not fetched); every channel without skipping.
+    uint channelBits = 0xffu;
     uint i = seg.firstSample;
     while (i < seg.sampleCount) {
       // Eqn 4: the position comes from the index, never from an accumulated sum, so that every
@@ -154,6 +158,7 @@ void main() {
           }
           sampledCell = cell;
           if (kCellMap) cellBits = imageLoad(cellMap, cell);
+          if (kChannels > 1u) channelBits = imageLoad(channelMasks, cell).r;
         }
       }
       // Multi-resolution: a block whose fine bricks are not resident samples the coarse level at
@@ -170,10 +175,10 @@ void main() {
         // Every drawn channel sampled at u, mapped through its table and blended
         // (raycast_channels.glsl, the formulas there); false: no later sample can change the pixel.
         if (kCountSamples) {
-          samplesTaken += kChannels;
+          samplesTaken += bitCount(channelBits & ((1u << kChannels) - 1u));
           if (subgroupElect()) ++sampleSteps;
         }
-        if (!blendChannels(u, coarse, seg.stepLength, accumulated, channelMax)) break;
+        if (!blendChannels(u, coarse, channelBits, seg.stepLength, accumulated, channelMax)) break;
         ++i;
         continue;
       }

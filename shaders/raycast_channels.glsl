@@ -34,10 +34,15 @@ vec4 sumChannelMaxima(vec4 channelMax[kMaxDrawnChannels]) {
 // Samples every drawn channel at u (the coarse stand-in's slices where `coarse`) and blends the
 // sample into `accumulated` (composite, average, additive) or `channelMax` (mip). Returns false
 // when no later sample can change the pixel (early ray termination).
-bool blendChannels(vec3 u, bool coarse, float stepLength, inout vec4 accumulated,
+// `fetch`: bit k set where channel k may be visible here (SkipMaps::channel_masks); the others'
+// samples would map to exactly alpha 0 (t = 0 in minip: exactly opaque), which changes nothing in
+// any mode, so they are taken as that without a fetch.
+bool blendChannels(vec3 u, bool coarse, uint fetch, float stepLength, inout vec4 accumulated,
                    inout vec4 channelMax[kMaxDrawnChannels]) {
   vec4 c[kMaxDrawnChannels];
   for (uint k = 0u; k < kChannels; ++k) {
+    c[k] = vec4(0.0);
+    if ((fetch & (1u << k)) == 0u) continue;
     const float value = coarse ? sampleCoarse(u * params.coarse_scale, int(channels.coarse_slice_offset[k]))
                                : sampleVolume(u, int(channels.slice_offset[k]));
     c[k] = kBlend == kBlendMinIp ? lookupTransparency(value, int(k)) : lookupTable(value, int(k));

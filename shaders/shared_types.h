@@ -68,6 +68,9 @@ SC_CONST kBindingColumnMap = 26;
 // table image has one row per drawn channel (row k: channel k's table).
 SC_CONST kBindingChannels = 27;
 SC_CONST kMaxDrawnChannels = 8;
+// Channels with skipping: per block of the skip maps the channels a sample must fetch (R8_UINT,
+// bit k: drawn channel k's table has opacity in the block's range; SkipMaps::channel_masks).
+SC_CONST kBindingChannelMasks = 28;
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)

@@ -8,7 +8,8 @@
 # raw volumes as independent components. Same camera (tools/peer_camera.py: sparsecast's default
 # view), same sample distance (0.5 voxel along the central ray), same window.
 #   tools/bench_channels.sh            # 512 and 1024, 3 rounds; SIZES, ROUNDS, OUT override
-# Needs python3-vtk9 (tools/setup.sh --peers) and Xvfb is not needed (VTK's CPU mapper, off screen).
+# Needs python3-vtk9 and Xvfb (tools/setup.sh --peers): VTK's render window wants a display even
+# for its CPU mapper; this script starts its own Xvfb on :78.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SIZES=${SIZES:-"512 1024"}
@@ -18,6 +19,16 @@ OUT=${OUT:-out/bench/channels}
 DATA=../shared/data
 PEER=../shared/peers/vtk_render.py
 mkdir -p "$OUT"
+[ -x build/sparsecast ] || bash tools/build.sh
+command -v Xvfb > /dev/null || { echo "bench_channels: Xvfb is missing (run tools/setup.sh --peers)" >&2; exit 1; }
+/usr/bin/python3 -c "import vtk, numpy" 2> /dev/null ||
+  { echo "bench_channels: VTK for /usr/bin/python3 is missing (run tools/setup.sh --peers)" >&2; exit 1; }
+Xvfb :78 -screen 0 1280x1024x24 > /dev/null 2>&1 &
+XVFB=$!
+trap 'kill $XVFB 2> /dev/null || true' EXIT
+sleep 1
+kill -0 $XVFB 2> /dev/null || { echo "bench_channels: Xvfb did not start on :78 (is it taken?)" >&2; exit 1; }
+export DISPLAY=:78
 CASES=(
   "marmoset|osv_marmoset_neurons/osv_marmoset_neurons_512x256x79_uint8_from_zfp.raw|512x256x79|60:255"
   "axons|osv_neocortical_layer_1_axons/osv_neocortical_layer_1_axons_732x259x19_uint8_from_zfp.raw|732x259x19|60:255"

@@ -208,7 +208,7 @@ void occupancy_map(const std::vector<uint32_t>& ranges, const std::vector<uint32
 }
 
 void occupancy_map_channels(const std::vector<uint32_t>& ranges, const std::vector<uint32_t>& prefixes,
-                            std::vector<uint8_t>& out) {
+                            std::vector<uint8_t>& out, std::vector<uint8_t>* masks) {
   const size_t table = shader::kLutSize + 1;
   const size_t channels = prefixes.size() / table;
   if (channels == 0 || prefixes.size() % table != 0 || ranges.size() % channels != 0)
@@ -219,16 +219,19 @@ void occupancy_map_channels(const std::vector<uint32_t>& ranges, const std::vect
   for (size_t c = 0; c < channels; ++c)
     tables.push_back(range_tables(std::vector<uint32_t>(prefixes.begin() + c * table, prefixes.begin() + (c + 1) * table)));
   out.resize(n);
+  if (masks) masks->resize(n);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 16), [&](const tbb::blocked_range<size_t>& r) {
     for (size_t i = r.begin(); i < r.end(); ++i) {
-      bool visible = false, resident = true;
+      bool resident = true;
+      uint32_t mask = 0;
       for (size_t c = 0; c < channels; ++c) {
         const uint32_t range = ranges[c * n + i];
         const uint32_t qmin = range & 0xffffu, qmax = range >> 16;
         if (qmin > qmax) resident = false;  // a brick of this channel missing: no sample may read it
-        else if (tables[c].at_max[qmax] > tables[c].at_min[qmin]) visible = true;
+        else if (tables[c].at_max[qmax] > tables[c].at_min[qmin]) mask |= 1u << c;
       }
-      out[i] = resident && visible ? 0 : 1;
+      out[i] = resident && mask != 0 ? 0 : 1;
+      if (masks) (*masks)[i] = uint8_t(resident ? mask : 0u);
     }
   });
 }

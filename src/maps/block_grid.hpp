@@ -75,8 +75,11 @@ void occupancy_map(const std::vector<uint32_t>& block_ranges, const std::vector<
 // opacity prefix at [c (kLutSize + 1), ...). A block is occupied (0) where every channel's range
 // is resident (min <= max) and some channel's table has opacity in its range: a sample there may
 // be visible in some channel, and elsewhere every channel's sample is exactly transparent.
+// `masks` (when given, at most 8 channels): per block bit c set where channel c's table has
+// opacity in its range (the channels a sample there must fetch; the others are exactly
+// transparent there).
 void occupancy_map_channels(const std::vector<uint32_t>& ranges, const std::vector<uint32_t>& prefixes,
-                            std::vector<uint8_t>& out);
+                            std::vector<uint8_t>& out, std::vector<uint8_t>* masks = nullptr);
 
 // Fraction of blocks that an occupancy map (0 = occupied) marks occupied.
 double occupied_block_fraction(const std::vector<uint8_t>& occupancy);

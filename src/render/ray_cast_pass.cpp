@@ -50,6 +50,7 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingCellMap (RGBA32_UINT, 125 cell bits per block)
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingColumnMap (R8_UINT, stacked as the octant map)
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingChannels (ChannelParams)
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingChannelMasks (R8_UINT over blocks)
 };
 // The Morton order of raycast.comp's main() decodes three bits per axis.
 static_assert(shader::kRayCastLocalSizeX == 8 && shader::kRayCastLocalSizeY == 8);
@@ -60,7 +61,8 @@ static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingSkipMap == 4 && shader::kBindingVolume1 == 5 &&
               shader::kBindingVolumeSampled == 16 && shader::kBindingOctantMap == 24 &&
               shader::kBindingCellMap == 25 && shader::kBindingColumnMap == 26 &&
-              shader::kBindingChannels == 27 && std::size(kRaycastBindings) == shader::kBindingChannels + 1);
+              shader::kBindingChannels == 27 && shader::kBindingChannelMasks == 28 &&
+              std::size(kRaycastBindings) == shader::kBindingChannelMasks + 1);
 
 static_assert(uint32_t(BlendMode::Composite) == shader::kBlendComposite && uint32_t(BlendMode::Mip) == shader::kBlendMip &&
               uint32_t(BlendMode::Average) == shader::kBlendAverage &&
@@ -240,6 +242,7 @@ gpu::Bindings RayCastPass::bindings(const PipelineKey& key, const RayCastInputs&
   p.storage_image(shader::kBindingColumnMap, in.maps->columns().view());
   p.storage_image(shader::kBindingCellMap, in.cells->image().view());
   p.storage_image(shader::kBindingSkipMap, map.view());
+  p.storage_image(shader::kBindingChannelMasks, in.maps->channel_masks().view());
   p.storage_image(shader::kBindingOutput, output_->view());
   return p;
 }

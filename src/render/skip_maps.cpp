@@ -65,7 +65,10 @@ void SkipMaps::reset(const BlockGrid& grid, std::vector<uint32_t> ranges) {
   occupancy_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, extent, usage);
   distance_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, extent, usage);
   if (host_) {
-    staging_ = std::make_unique<gpu::Buffer>(context_, 2 * grid.block_count(), VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+    // Occupancy, distance and (several channels) the channel masks.
+    staging_ = std::make_unique<gpu::Buffer>(context_, (channels_ > 1 ? 3 : 2) * grid.block_count(),
+                                             VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+    if (channels_ > 1) channel_masks_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R8_UINT, extent, usage);
   } else {
     block_minmax_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, VK_FORMAT_R32_UINT, extent,
                                                  VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
@@ -89,7 +92,7 @@ void SkipMaps::reset(const BlockGrid& grid, std::vector<uint32_t> ranges) {
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     const VkClearColorValue zero{};
     const VkImageSubresourceRange all{VK_IMAGE_ASPECT_COLOR_BIT, 0, 1, 0, 1};
-    for (const auto* image : {occupancy_.get(), distance_.get(), scratch_.get(), octants_stand_in_.get()}) {
+    for (const auto* image : {occupancy_.get(), distance_.get(), scratch_.get(), octants_stand_in_.get(), channel_masks_.get()}) {
       if (!image) continue;
       image->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
       vkCmdClearColorImage(cmd, image->handle(), VK_IMAGE_LAYOUT_GENERAL, &zero, 1, &all);
@@ -109,6 +112,8 @@ void SkipMaps::clear() {
   scratch_.reset();
   distance_.reset();
   staging_.reset();
+  channel_masks_.reset();
+  host_masks_ = {};
   ranges_ = {};
   host_occupancy_ = {};
   host_distance_ = {};
@@ -250,19 +255,21 @@ MapBuildTimes SkipMaps::build_on_host(const std::vector<uint32_t>& prefix) {
   using Clock = std::chrono::steady_clock;
   const auto ms = [](Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); };
   const auto t0 = Clock::now();
-  occupancy_map_channels(ranges_, prefix, host_occupancy_);
+  occupancy_map_channels(ranges_, prefix, host_occupancy_, channels_ > 1 ? &host_masks_ : nullptr);
   const auto t1 = Clock::now();
   chebyshev_distance_map(host_occupancy_, grid_.map, host_distance_);
   const size_t n = grid_.block_count();
   auto* staging = static_cast<uint8_t*>(staging_->mapped());
   std::memcpy(staging, host_occupancy_.data(), n);
   std::memcpy(staging + n, host_distance_.data(), n);
+  if (channel_masks_) std::memcpy(staging + 2 * n, host_masks_.data(), n);
   // Both images stay in GENERAL (a valid copy destination); the barriers order the copy after
   // the frames that read the old maps and before the frames that read the new ones.
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     compute_barrier(cmd);
     copy_to_whole_image(cmd, staging_->handle(), 0, *occupancy_);
     copy_to_whole_image(cmd, staging_->handle(), n, *distance_);
+    if (channel_masks_) copy_to_whole_image(cmd, staging_->handle(), 2 * n, *channel_masks_);
     compute_barrier(cmd);
   });
   return {ms(t1 - t0), ms(Clock::now() - t1)};

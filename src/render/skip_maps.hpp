@@ -87,6 +87,9 @@ class SkipMaps {
   int octant_column_axis() const { return column_axis_ < 0 ? 2 : column_axis_; }  // 2 until the first build
 
   const gpu::Image& occupancy() const { return *occupancy_; }
+  // Several channels: per block the channels a sample must fetch (bit c: channel c's table has
+  // opacity in the block's range; occupancy_map_channels). One channel: the occupancy map (never read).
+  const gpu::Image& channel_masks() const { return channel_masks_ ? *channel_masks_ : *occupancy_; }
   const gpu::Image& distance() const { return *distance_; }
   std::vector<uint8_t> read_occupancy() const { return read(*occupancy_); }
   std::vector<uint8_t> read_distance() const { return read(*distance_); }
@@ -113,7 +116,8 @@ class SkipMaps {
   std::unique_ptr<gpu::Buffer> prefix_;
   // Host builder: the ranges, and one staging buffer for both maps.
   std::vector<uint32_t> ranges_;
-  std::vector<uint8_t> host_occupancy_, host_distance_;
+  std::vector<uint8_t> host_occupancy_, host_distance_, host_masks_;
+  std::unique_ptr<gpu::Image> channel_masks_;
   std::unique_ptr<gpu::Buffer> staging_;
 };
 
