@@ -34,11 +34,15 @@ ValueHistogram value_histogram(const DenseVolume& volume, double lo, double hi, 
   return h;
 }
 
+TransferFunction plain_ramp(double lo, double hi) {
+  return TransferFunction::ramp(lo + 0.25 * (hi - lo), hi > lo ? hi : lo + 1.0);
+}
+
 TransferFunction default_transfer_function(const ValueHistogram& h) {
   const double lo = h.lo, hi = h.hi;
   const size_t bins = h.counts.size();
   const uint64_t total = h.total();
-  const auto fallback = [&] { return TransferFunction::ramp(lo + 0.25 * (hi - lo), hi > lo ? hi : lo + 1.0); };
+  const auto fallback = [&] { return plain_ramp(lo, hi); };
   if (!(hi > lo) || bins < 2 || total == 0) return fallback();
   // Otsu: the split after bin k that maximises w0 w1 (mu0 - mu1)^2, over bin indexes (the bins are
   // equal, so indexes stand for values). Sums of counts are exact in uint64; the products in

@@ -45,5 +45,7 @@ void add_to_histogram(ValueHistogram& h, const DenseVolume& volume, size_t strid
 // quarters of [lo, hi] (the rule before) where the histogram cannot separate anything: an empty
 // or single-bin histogram, lo == hi.
 TransferFunction default_transfer_function(const ValueHistogram& h);
+// That plain ramp: white, opacity 0 at lo + (hi - lo) / 4 rising to 1 at hi (lo + 1 when hi <= lo).
+TransferFunction plain_ramp(double lo, double hi);
 
 }  // namespace sparsecast

@@ -183,20 +183,25 @@ class Oracle {
     for (int c = 0; c < 4; ++c) rgba[c] = a[c] * (1.0 - t) + b[c] * t;
   }
 
+  // Value -> the table entry below it and the fraction towards the next (lookupTable's x and k).
+  void table_position(double value, unsigned& k, double& t) const {
+    const double x = std::clamp(value * mapping_.scale + mapping_.offset, 0.0, double(shader::kLutSize - 1));
+    k = std::min(unsigned(x), shader::kLutSize - 2);
+    t = x - k;
+  }
+
   void row_lookup(size_t row, double value, double rgba[4]) const {
-    const double last = double(shader::kLutSize - 1);
-    const double x = std::clamp(value * mapping_.scale + mapping_.offset, 0.0, last);
-    const unsigned k = std::min(unsigned(x), shader::kLutSize - 2);
-    const double t = x - k;
+    unsigned k;
+    double t;
+    table_position(value, k, t);
     const float* table = &lut_2d_[row * 4 * shader::kLutSize];
     for (int c = 0; c < 4; ++c) rgba[c] = table[4 * k + c] * (1.0 - t) + table[4 * (k + 1) + c] * t;
   }
 
   void lookup(double value, double rgba[4], size_t row = 0) const {
-    const double last = double(shader::kLutSize - 1);
-    const double x = std::clamp(value * mapping_.scale + mapping_.offset, 0.0, last);
-    const unsigned k = std::min(unsigned(x), shader::kLutSize - 2);
-    const double t = x - k;
+    unsigned k;
+    double t;
+    table_position(value, k, t);
     const float* table = &lut_[row * 4 * shader::kLutSize];
     for (int c = 0; c < 4; ++c)
       rgba[c] = table[4 * k + c] * (1.0 - t) + table[4 * (k + 1) + c] * t;
@@ -205,10 +210,9 @@ class Oracle {
   // MinIp (lookupTransparency in raycast_common.glsl): (rgb, t = 1 - alpha) interpolated from
   // the entries' 1 - alpha.
   void lookup_transparency(double value, double t[4], size_t row) const {
-    const double last = double(shader::kLutSize - 1);
-    const double x = std::clamp(value * mapping_.scale + mapping_.offset, 0.0, last);
-    const unsigned k = std::min(unsigned(x), shader::kLutSize - 2);
-    const double f = x - k;
+    unsigned k;
+    double f;
+    table_position(value, k, f);
     const float* table = &lut_[row * 4 * shader::kLutSize];
     for (int c = 0; c < 3; ++c) t[c] = table[4 * k + c] * (1.0 - f) + table[4 * (k + 1) + c] * f;
     t[3] = (1.0 - double(table[4 * k + 3])) * (1.0 - f) + (1.0 - double(table[4 * (k + 1) + 3])) * f;
@@ -224,16 +228,19 @@ class Oracle {
   bool blend_channels(Vec3 u, double step_length, double out[4], std::vector<std::array<double, 4>>& maxima,
                       uint64_t& samples) const {
     const size_t n = channels_.size();
-    std::vector<std::array<double, 4>> c(n);
-    for (size_t k = 0; k < n; ++k) lookup(trilinear(*channels_[k], u), c[k].data(), k);
-    samples += n;
+    std::vector<std::array<double, 4>> c(n);  // (rgb, a), or (rgb, t) for MinIp
     const BlendMode blend = settings_.blend;
+    for (size_t k = 0; k < n; ++k) {
+      const double value = trilinear(*channels_[k], u);
+      if (blend == BlendMode::MinIp) lookup_transparency(value, c[k].data(), k);
+      else lookup(value, c[k].data(), k);
+    }
+    samples += n;
     if (blend == BlendMode::MinIp) {
       bool clear = true;
       for (size_t k = 0; k < n; ++k) {
-        double t[4];
-        lookup_transparency(trilinear(*channels_[k], u), t, k);
-        if (t[3] > maxima[k][3]) maxima[k] = {t[0], t[1], t[2], t[3]};
+        const auto& t = c[k];
+        if (t[3] > maxima[k][3]) maxima[k] = t;
         clear = clear && maxima[k][3] >= 1.0;
       }
       return !(settings_.early_ray_termination && clear);

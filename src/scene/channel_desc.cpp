@@ -148,37 +148,30 @@ void add_channel_options(CLI::App& cmd, ChannelsDesc& d) {
   cmd.add_option_function<std::string>(
       "--channels", [&d](const std::string& s) { d.shown = parse_channel_list(s); },
       "Channels drawn, e.g. 0,2 (default: every channel the file marks visible; at most 8 at once)");
-  cmd.add_option_function<std::vector<std::string>>(
-         "--channel-color",
-         [&d](const std::vector<std::string>& v) {
-           for (const auto& s : v) {
-             const auto [i, value] = split_assignment(s, "--channel-color");
-             look_for(d, i).color = parse_color(value, "--channel-color");
-           }
-         },
-         "A channel's colour, INDEX=R,G,B (0..1) or INDEX=#RRGGBB (default: the file's, else a palette)")
-      ->take_all();
-  cmd.add_option_function<std::vector<std::string>>(
-         "--channel-window",
-         [&d](const std::vector<std::string>& v) {
-           for (const auto& s : v) {
-             const auto [i, value] = split_assignment(s, "--channel-window");
-             look_for(d, i).window = parse_range(value, "--channel-window");
-           }
-         },
-         "A channel's display window, INDEX=LO:HI in data units (default: the file's, else the channel's range)")
-      ->take_all();
-  cmd.add_option_function<std::vector<std::string>>(
-         "--channel-gamma",
-         [&d](const std::vector<std::string>& v) {
-           for (const auto& s : v) {
-             const auto [i, value] = split_assignment(s, "--channel-gamma");
-             look_for(d, i).gamma = parse_number(value, "--channel-gamma");
-             check_look(look_for(d, i));
-           }
-         },
-         "A channel's gamma, INDEX=G (default 1)")
-      ->take_all();
+  // INDEX=VALUE options, repeatable: `assign` sets the value on channel INDEX's look.
+  const auto per_channel = [&cmd, &d](const std::string& name, const std::string& help,
+                                      std::function<void(ChannelLook&, const std::string&)> assign) {
+    cmd.add_option_function<std::vector<std::string>>(
+           name,
+           [&d, name, assign](const std::vector<std::string>& v) {
+             for (const auto& s : v) {
+               const auto [i, value] = split_assignment(s, name.c_str());
+               assign(look_for(d, i), value);
+             }
+           },
+           help)
+        ->take_all();
+  };
+  per_channel("--channel-color",
+              "A channel's colour, INDEX=R,G,B (0..1) or INDEX=#RRGGBB (default: the file's, else a palette)",
+              [](ChannelLook& l, const std::string& v) { l.color = parse_color(v, "--channel-color"); });
+  per_channel("--channel-window",
+              "A channel's display window, INDEX=LO:HI in data units (default: the file's, else the channel's range)",
+              [](ChannelLook& l, const std::string& v) { l.window = parse_range(v, "--channel-window"); });
+  per_channel("--channel-gamma", "A channel's gamma, INDEX=G (default 1)", [](ChannelLook& l, const std::string& v) {
+    l.gamma = parse_number(v, "--channel-gamma");
+    check_look(l);
+  });
 }
 
 void channels_from_json(const json& doc, const std::string& where, ChannelsDesc& out) {

@@ -178,7 +178,7 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   if (d.tf) {
     scene.tf = *d.tf;
   } else if (!scene.channels.empty()) {
-    scene.tf = TransferFunction::ramp(scene.lo + 0.25 * (scene.hi - scene.lo), scene.hi > scene.lo ? scene.hi : scene.lo + 1.0);
+    scene.tf = plain_ramp(scene.lo, scene.hi);
   } else {
     scene.histogram = scene_histogram(scene);
     scene.tf = default_transfer_function(*scene.histogram);
