@@ -74,6 +74,7 @@ layout(push_constant) uniform PushConstants { RayCastParams params; };
 #include "raycast_channels.glsl"
 #ifndef SPARSECAST_NO_EFFECTS
 #include "raycast_effects.glsl"
+#include "raycast_iso.glsl"
 #endif
 
 void addCounter(uint lowSlot, uint value) {
@@ -187,6 +188,19 @@ void main() {
         ++samplesTaken;
         if (subgroupElect()) ++sampleSteps;
       }
+#ifndef SPARSECAST_NO_EFFECTS
+      // Iso (raycast_iso.glsl): the first sample at or above the value ends the ray, whether
+      // early ray termination is on or not (no later sample changes the pixel); the samples
+      // below it change nothing, so the blocks that skipping steps over (all below) are as if read.
+      if (kBlend == kBlendIso) {
+        if (isoReached(value)) {
+          accumulated = isoSurface(seg, i, coarse, mapMax, octantOffset, towardsEye);
+          break;
+        }
+        ++i;
+        continue;
+      }
+#endif
       vec4 rgba = lookupTransferFunction(value);
 #ifndef SPARSECAST_NO_EFFECTS
       // Effects change only samples that the value's transfer function makes visible, so the

@@ -90,7 +90,7 @@ SC_CONST kSpecAnisotropic = 10;        // bool: skipping reads the octant map (k
 SC_CONST kSpecCellMap = 11;            // bool: samples in transparent cells are stepped over (kBindingCellMap)
 SC_CONST kSpecCellMargin = 12;         // float: the linear filter's cell margin, device part (raycast_common.glsl cellVisible)
 SC_CONST kSpecColumnRuns = 13;         // bool: anisotropic skips also read the column map (column_runs_pay in skip_maps.hpp)
-SC_CONST kSpecBlend = 14;              // uint: kBlendComposite .. kBlendAdditive (core BlendMode)
+SC_CONST kSpecBlend = 14;              // uint: kBlendComposite .. kBlendIso (core BlendMode)
 SC_CONST kSpecChannels = 15;           // uint: channels drawn, 1 .. kMaxDrawnChannels (1: no channel code)
 SC_CONST kFilterExact = 0;
 SC_CONST kFilterLinear = 1;
@@ -100,6 +100,10 @@ SC_CONST kBlendMip = 1;
 SC_CONST kBlendAverage = 2;
 SC_CONST kBlendAdditive = 3;
 SC_CONST kBlendMinIp = 4;
+SC_CONST kBlendIso = 5;
+// Iso: halvings of the step before the first sample at or above the iso value (the crossing to
+// 1/256 of a step).
+SC_CONST kIsoBisections = 8;
 
 // Skip maps hold, per block of B^3 voxels, a Chebyshev distance D in blocks to the nearest
 // occupied block (0 = occupied). The occupancy map stores 0 (occupied) or 1 (empty): it is the
@@ -184,7 +188,8 @@ struct EffectParams {
   vec4 material;       // ambient, diffuse, specular, shininess (Blinn-Phong)
   vec4 spacing;        // xyz: world size of one voxel (texel -> world); w: unused
   vec4 gradient_map;   // x: gradient-table index per unit |grad| (texel value per world unit);
-                       // y: texel value -> data value factor (for reports); zw: unused
+                       // y: texel value -> data value factor (for reports); z: the iso value's table position
+                       // (kBlendIso, iso_table_position); w: unused
   uvec4 counts;        // x: lights; y: jitter seed; zw: unused
   vec4 light_direction[kMaxLights];  // xyz: world direction towards the light (unit); w: 1 =
                                      // headlight (towards the eye along the ray), xyz ignored

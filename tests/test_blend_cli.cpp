@@ -24,7 +24,7 @@ TEST(BlendCli, EachModeIsDrawnNamedAndCarriedByTheScene) {
   const std::string vol = dir.file("b_48x40x36_uint8.raw");
   ASSERT_EQ(run("synth --shape blobs --dims 48x40x36 --type uint8 -o " + vol).exit_code, 0);
   std::string composite;
-  for (const std::string mode : {"composite", "mip", "average", "additive", "minip"}) {
+  for (const std::string mode : {"composite", "mip", "average", "additive", "minip", "iso:140.5"}) {
     const std::string png = dir.file(mode + ".png"), stats = dir.file(mode + ".json");
     const CommandResult r = run("render " + vol + " --size 48x40 --tf ramp:60:255 --blend " + mode + " -o " + png +
                                 " --stats " + stats);
@@ -54,7 +54,8 @@ TEST(BlendCli, BadModesAreOneLineErrors) {
   auto run = [&](const std::string& args) { return run_sparsecast(args, dir.path()); };
   const std::string vol = dir.file("b_16x16x16_uint8.raw");
   ASSERT_EQ(run("synth --shape blobs --dims 16x16x16 --type uint8 -o " + vol).exit_code, 0);
-  for (const std::string bad : {"--blend max", "--blend iso:100", "--blend mip --shading on"}) {
+  for (const std::string bad : {"--blend max", "--blend iso", "--blend iso:", "--blend iso:1e999", "--blend iso:nan", "--blend iso:12abc",
+                                "--blend mip --shading on", "--blend iso:100 --gradient-opacity 0:1,100:1"}) {
     const CommandResult r = run("render " + vol + " " + bad + " -o " + dir.file("x.png"));
     EXPECT_NE(r.exit_code, 0) << bad;
     EXPECT_NE(r.err.find("blend"), std::string::npos) << bad << ": " << r.err;

@@ -62,6 +62,7 @@ TEST_P(Golden, TheExactModeReproducesTheCommittedImage) {
   s.ess = g.ess;
   s.filter = g.filter;
   s.blend = g.blend;
+  s.iso_value = lo + 0.45 * (hi - lo);  // read by BlendMode::Iso only
   s.effects.shading = g.shading;
   s.effects.gradient_opacity = g.gradient_opacity;
   if (g.gradient_opacity) s.effects.gradient_points = {{0.0, 0.2}, {0.25 * (hi - lo), 1.0}};
@@ -126,5 +127,6 @@ INSTANTIATE_TEST_SUITE_P(
                       GoldenCase{"average_chebyshev", EssMode::Chebyshev, false, false, false, Filter::Exact,
                                  BlendMode::Average},
                       GoldenCase{"additive_block", EssMode::Block, false, false, false, Filter::Exact, BlendMode::Additive},
-                      GoldenCase{"minip_chebyshev", EssMode::Chebyshev, false, false, false, Filter::Exact, BlendMode::MinIp}),
+                      GoldenCase{"minip_chebyshev", EssMode::Chebyshev, false, false, false, Filter::Exact, BlendMode::MinIp},
+                      GoldenCase{"iso_anisotropic", EssMode::Anisotropic, true, false, false, Filter::Exact, BlendMode::Iso}),
     [](const ::testing::TestParamInfo<GoldenCase>& info) { return std::string(info.param.name); });

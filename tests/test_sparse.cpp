@@ -444,6 +444,50 @@ TEST_F(Sparse, EveryBlendModeDrawsTheDenseVolumesBits) {
   }
 }
 
+// Iso streamed: the bricks a surface needs (blocks whose range reaches within a table entry of
+// the value, SkipRule::AtLeast, with the 2-voxel gradient apron) give the dense volume's bits
+// (--ess none), with and without a clip; the midpoints in blocks left out are decided unread.
+TEST_F(Sparse, AnIsosurfaceStreamedDrawsTheDenseVolumesBits) {
+  TempDir dir;
+  const DenseVolume v = synth(SynthShape::Blobs, {150, 70, 45}, VoxelType::UInt16, 0.01, 11);
+  const ScvReader reader(convert(dir, v, "iso"));
+  const auto& h = reader.header();
+  const auto mapping = file_mapping(reader);
+  const auto lut = build_lut(colourful(h.value_min, h.value_max), mapping, shader::kLutSize);
+  RenderSettings s = settings(96, 64);
+  s.blend = BlendMode::Iso;
+  s.iso_value = h.value_min + 0.5 * (h.value_max - h.value_min);
+  s.effects.shading = true;
+  const uint32_t apron = s.effects.apron_voxels();
+  const auto needed = needed_bricks(occupancy_map(reader.read_block_ranges(0, mapping), skip_prefix(lut, skip_rule(s, mapping))),
+                                    make_block_grid(v.info.dims, 4), make_brick_grid(v.info.dims, h.brick), apron);
+  ASSERT_GT(count(needed), 0u);
+  ASSERT_LT(count(needed), needed.size()) << "some bricks must stay out, or the test proves nothing";
+  VolumeRenderer dense(shared_context()), sparse(shared_context());
+  dense.upload_volume(v, mapping, 4);
+  dense.set_lut(lut);
+  SparseVolume residency(sparse, reader);
+  residency.set_apron(apron);
+  residency.upload(0, mapping, 4, needed);
+  sparse.set_lut(lut);
+  const Vec3 e = v.info.extent();
+  Clip clip;
+  clip.box = ClipBox{{{0.1731 * e.x, 0.8123 * e.x}, {-1.0, 0.7713 * e.y}, {0.0917 * e.z, 2 * e.z}}};
+  for (const Clip& c : {Clip{}, clip})
+    for (const double sampling : {1.0, 0.25}) {  // 0.25: midpoints in blocks left out
+      s.clip = c;
+      s.sampling = sampling;
+      const ViewRays rays = make_view_rays(default_view(e), v.info.spacing, s.width, s.height);
+      s.ess = EssMode::None;
+      const ImageRGBA want = dense.render(rays, s);
+      for (const EssMode ess : {EssMode::Block, EssMode::Chebyshev, EssMode::Anisotropic}) {
+        s.ess = ess;
+        EXPECT_EQ(want.pixels, sparse.render(rays, s).pixels)
+            << "iso streamed with " << ess_mode_name(ess) << (c.any() ? ", clipped" : "") << ", sampling " << sampling;
+      }
+    }
+}
+
 // Clipping (test_clip.cpp) streamed: under a clip box and planes, a brick file's sparse images
 // draw the dense volume's bits (--ess none) in every blend mode and skipping mode. The needed
 // bricks are the transfer function's, as without a clip (conservative: the clip cuts samples,

@@ -60,7 +60,7 @@ class Sweep {
  public:
   Sweep(const Scene& scene, const SweepOptions& o) : scene_(scene), o_(o), context_(context_options()), renderer_(context_) {
     RendererOptions options = renderer_.options();
-    options.skip = skip_rule(scene.settings.blend);  // the maps follow the scene's blend mode
+    options.skip = skip_rule(scene.settings, scene.mapping);  // the maps follow the scene's blend mode
     renderer_.set_options(options);
   }
 

@@ -1,7 +1,11 @@
 #include "core/render_settings.hpp"
 
+#include <algorithm>
+#include <charconv>
 #include <cmath>
 
+#include "core/transfer_function.hpp"
+#include "shared_types.h"
 #include "util/error.hpp"
 
 namespace sparsecast {
@@ -36,15 +40,28 @@ Filter parse_filter(const std::string& text) {
 
 const char* filter_name(Filter filter) { return filter == Filter::Linear ? "linear" : "exact"; }
 
-BlendMode parse_blend_mode(const std::string& text, const std::string& option) {
-  if (text == "composite") return BlendMode::Composite;
-  if (text == "mip") return BlendMode::Mip;
-  if (text == "average") return BlendMode::Average;
-  if (text == "additive") return BlendMode::Additive;
-  if (text == "minip") return BlendMode::MinIp;
-  if (text.rfind("iso", 0) == 0)
-    throw Error(option + " " + text + " is not available yet (issue 28): use composite, mip, minip, average or additive");
-  throw Error(option + " must be composite, mip, minip, average or additive (got '" + text + "')");
+BlendChoice parse_blend(const std::string& text, const std::string& option) {
+  if (text == "composite") return {BlendMode::Composite};
+  if (text == "mip") return {BlendMode::Mip};
+  if (text == "average") return {BlendMode::Average};
+  if (text == "additive") return {BlendMode::Additive};
+  if (text == "minip") return {BlendMode::MinIp};
+  if (text.rfind("iso", 0) == 0) {
+    const std::string number = text.size() > 4 && text[3] == ':' ? text.substr(4) : "";
+    double v = 0;
+    const auto [end, ec] = std::from_chars(number.data(), number.data() + number.size(), v);
+    if (number.empty() || ec != std::errc() || end != number.data() + number.size() || !std::isfinite(v))
+      throw Error(option + " " + text + ": iso needs a finite value in the data's units, e.g. iso:120");
+    return {BlendMode::Iso, v};
+  }
+  throw Error(option + " must be composite, mip, minip, average, additive or iso:VALUE (got '" + text + "')");
+}
+
+std::string blend_text(BlendChoice blend) {
+  if (blend.mode != BlendMode::Iso) return blend_mode_name(blend.mode);
+  char buffer[64];
+  const auto [end, ec] = std::to_chars(buffer, buffer + sizeof buffer, blend.iso_value);  // shortest round trip
+  return "iso:" + std::string(buffer, ec == std::errc() ? end : buffer);
 }
 
 const char* blend_mode_name(BlendMode mode) {
@@ -54,11 +71,26 @@ const char* blend_mode_name(BlendMode mode) {
     case BlendMode::Average: return "average";
     case BlendMode::Additive: return "additive";
     case BlendMode::MinIp: return "minip";
+    case BlendMode::Iso: return "iso";
   }
   return "?";
 }
 
-SkipRule skip_rule(BlendMode mode) { return mode == BlendMode::MinIp ? SkipRule::Opaque : SkipRule::Transparent; }
+double iso_table_position(double value, const ValueMapping& m) {
+  // hi > lo (make_value_mapping widens a constant range), so the factor is finite; a value far
+  // outside the range gives a position far outside [0, N - 1], which the comparisons and
+  // skip_rule's clamp handle as "every sample below" or "every sample at or above".
+  return (value - m.lo) * (double(shader::kLutSize) - 1.0) / (m.hi - m.lo);
+}
+
+SkipRule skip_rule(const RenderSettings& s, const ValueMapping& mapping) {
+  if (s.blend == BlendMode::MinIp) return {SkipRule::Kind::Opaque};
+  if (s.blend != BlendMode::Iso) return {SkipRule::Kind::Transparent};
+  const double iso_position = iso_table_position(s.iso_value, mapping);
+  // floor(position) - 1, clamped to the table: one entry of margin below V's entry.
+  const double first = std::clamp(std::floor(iso_position) - 1.0, 0.0, double(shader::kLutSize) - 1.0);
+  return {SkipRule::Kind::AtLeast, uint32_t(first)};
+}
 
 void validate(const RenderSettings& s) {
   if (s.width == 0 || s.height == 0) throw Error("image size must be at least 1x1");
@@ -69,7 +101,11 @@ void validate(const RenderSettings& s) {
     throw Error("ERT threshold must be in (0, 1]");
   validate(s.effects);
   validate(s.clip);
-  if (s.blend != BlendMode::Composite && (s.effects.shading || s.effects.gradient_opacity || s.effects.transfer_2d))
+  if (!std::isfinite(s.iso_value)) throw Error("the iso value must be a finite number");
+  if (s.blend == BlendMode::Iso && (s.effects.gradient_opacity || s.effects.transfer_2d))
+    throw Error("--blend iso draws a shaded surface: gradient opacity and 2D transfer functions apply to --blend composite only");
+  if (s.blend != BlendMode::Composite && s.blend != BlendMode::Iso &&
+      (s.effects.shading || s.effects.gradient_opacity || s.effects.transfer_2d))
     throw Error(std::string("--blend ") + blend_mode_name(s.blend) +
                 ": shading, gradient opacity and 2D transfer functions apply to --blend composite only");
 }

@@ -1,5 +1,6 @@
 #pragma once
 
+#include <cstdint>
 #include <string>
 
 #include "core/clip.hpp"
@@ -38,15 +39,38 @@ enum class Filter { Exact, Linear };
 // from 1 - a of the two entries, so that a sample between two fully opaque entries has t = 0
 // exactly; a ray whose every sample is fully opaque is (rgb, 1) of the table's last entry. A
 // fully opaque sample changes nothing there (a strictly larger t is kept), so MinIp skips where
-// the table is opaque rather than transparent (SkipRule). The shader's kSpecBlend.
-enum class BlendMode { Composite, Mip, Average, Additive, MinIp };
-// "composite", "mip", "average", "additive", "minip"; throws Error naming `option` (--blend, or the scene key).
-BlendMode parse_blend_mode(const std::string& text, const std::string& option = "--blend");
+// the table is opaque rather than transparent (SkipRule). Iso: the first sample whose value
+// reaches the iso value V (RenderSettings::iso_value, data units; compared as table positions,
+// iso_table_position) ends the ray; the crossing is refined by kIsoBisections halvings of the
+// step before it (midpoints in blocks the maps mark empty are below V without a read), and the
+// point found drawn opaque in the table's colour at V, shaded as --shading does (the scene turns
+// shading on; effects.shading is required). Samples below V change nothing, so blocks whose
+// range stays below V skip (SkipRule::AtLeast). The shader's kSpecBlend.
+enum class BlendMode { Composite, Mip, Average, Additive, MinIp, Iso };
+// A --blend value: the mode, and Iso's value (data units).
+struct BlendChoice {
+  BlendMode mode = BlendMode::Composite;
+  double iso_value = 0;
+};
+// "composite", "mip", "average", "additive", "minip", "iso:VALUE" (VALUE a finite number); throws
+// Error naming `option` (--blend, or the scene key).
+BlendChoice parse_blend(const std::string& text, const std::string& option = "--blend");
 const char* blend_mode_name(BlendMode mode);
+std::string blend_text(BlendChoice blend);  // parse_blend's syntax: "mip", "iso:0.25" (shortest round trip)
 // Which samples a blend mode leaves unchanged, and so which table entries make a block worth
-// sampling: entries of opacity > 0 (Transparent: every mode but MinIp) or < 1 (Opaque: MinIp).
-enum class SkipRule { Transparent, Opaque };
-SkipRule skip_rule(BlendMode mode);
+// sampling: entries of opacity > 0 (Transparent: every mode but MinIp and Iso), < 1 (Opaque:
+// MinIp), or from first_entry on (AtLeast: Iso, first_entry = floor(V's table position) - 1,
+// clamped to the table: a block whose table range ends below it holds values below V by at
+// least one entry's width, far more than float rounding of its samples).
+struct SkipRule {
+  enum class Kind : uint8_t { Transparent, Opaque, AtLeast };
+  Kind kind = Kind::Transparent;
+  uint32_t first_entry = 0;
+  bool operator==(const SkipRule&) const = default;
+};
+// The table position of a data value (entry k at lo + k (hi - lo) / (N - 1)), unclamped, in
+// double; the shader compares a sample's float table position against its float.
+double iso_table_position(double value, const ValueMapping& mapping);
 enum class CellSkipping { Off, Auto, On };
 Filter parse_filter(const std::string& text);  // "exact", "linear"; throws Error
 const char* filter_name(Filter filter);
@@ -65,9 +89,13 @@ struct RenderSettings {
   // a quarter of the cells of the blocks with visible cells transparent (CellMapImage::pays).
   CellSkipping cells = CellSkipping::Off;
   BlendMode blend = BlendMode::Composite;
-  Effects effects;  // none by default (shading, gradient opacity and 2D tables: composite only)
+  double iso_value = 0;  // Iso: the surface's value, in data units
+  Effects effects;  // none by default (shading, gradient opacity and 2D tables: composite only; Iso shades)
   Clip clip;        // none by default: every ray samples its whole segment through the volume
 };
+
+// The rule of a frame's blend mode (Iso's entry from settings.iso_value over `mapping`).
+SkipRule skip_rule(const RenderSettings& settings, const ValueMapping& mapping);
 
 // Checks ranges and finiteness (effects included); throws Error with a one-line reason.
 void validate(const RenderSettings& settings);

@@ -159,11 +159,13 @@ std::vector<uint32_t> opacity_prefix(const std::vector<float>& lut) {
 }
 
 std::vector<uint32_t> skip_prefix(const std::vector<float>& lut, SkipRule rule) {
-  if (rule == SkipRule::Transparent) return opacity_prefix(lut);
+  if (rule.kind == SkipRule::Kind::Transparent) return opacity_prefix(lut);
   // Opaque (MinIp): the entries that are not fully opaque. A sample between two entries of
   // opacity 1 has transparency exactly 0 (raycast_common.glsl lookupTransparency).
+  // AtLeast (Iso): the entries from first_entry on, whatever the table holds.
   std::vector<uint32_t> prefix(shader::kLutSize + 1, 0);
-  for (unsigned k = 0; k < shader::kLutSize; ++k) prefix[k + 1] = prefix[k] + (lut[4 * k + 3] < 1.0f);
+  for (unsigned k = 0; k < shader::kLutSize; ++k)
+    prefix[k + 1] = prefix[k] + (rule.kind == SkipRule::Kind::Opaque ? lut[4 * k + 3] < 1.0f : k >= rule.first_entry);
   return prefix;
 }
 

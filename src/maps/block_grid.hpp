@@ -44,7 +44,8 @@ std::vector<uint32_t> compute_block_ranges(const DenseVolume& volume, const Bloc
 // prefix[k] = number of table entries below k with alpha > 0 (kLutSize + 1 values).
 std::vector<uint32_t> opacity_prefix(const std::vector<float>& lut);
 // The prefix of the entries that a blend mode's samples can be changed by (SkipRule): opacity > 0
-// (opacity_prefix) or, for MinIp, opacity < 1. What occupancy, cells and needed bricks follow.
+// (opacity_prefix), for MinIp opacity < 1, for Iso the entries from the rule's first_entry on.
+// What occupancy, cells and needed bricks follow.
 std::vector<uint32_t> skip_prefix(const std::vector<float>& lut, SkipRule rule);
 
 // The first (upper = false: from a block's quantised min) or last (upper: from its max) table

@@ -41,6 +41,7 @@ class Oracle {
     gradient_index_scale_ = double(shader::kGradientLutSize - 1) / table_max * data_per_texel;
     data_per_texel_ = data_per_texel;
     if (e.transfer_2d) lut_2d_ = build_transfer_2d_lut(e, m, shader::kLutSize);
+    iso_position_ = iso_table_position(s.iso_value, m);
   }
 
   // Mirrors intersectVolume() in shaders/raycast_common.glsl; see the safety notes there.
@@ -319,6 +320,7 @@ class Oracle {
         for (int c = 0; c < 4; ++c) out[c] = std::min(out[c], 1.0);
       return;
     }
+    if (settings_.blend == BlendMode::Iso) return trace_iso(seg, spacing, towards_eye, out, samples, occupancy, in_occupied);
     std::array<double, 4> minip = minip_start(0);  // MinIp: (rgb, t) of the most transparent sample
     for (uint64_t i = seg.first; i < seg.count; ++i) {
       const Vec3 u = seg.front + double(i) * seg.step;
@@ -377,6 +379,38 @@ class Oracle {
       for (int c = 0; c < 4; ++c) out[c] = std::min(out[c], 1.0);
   }
 
+  // The twin of the iso path (raycast.comp, isoSurface in raycast_iso.glsl): the first sample at
+  // or above the iso value, the crossing refined by kIsoBisections halvings, the table's colour
+  // at the value shaded, opaque. Here every midpoint is read (the shader decides those in blocks
+  // the maps mark empty without a read: the same answer).
+  void trace_iso(const Segment& seg, Vec3 spacing, Vec3 towards_eye, double out[4], uint64_t& samples,
+                 const ReferenceOccupancy* occupancy, uint64_t* in_occupied) const {
+    auto reached = [&](Vec3 u, bool coarse) { return sample(u, coarse) * mapping_.scale + mapping_.offset >= iso_position_; };
+    for (uint64_t i = seg.first; i < seg.count; ++i) {
+      Vec3 above = seg.front + double(i) * seg.step;
+      bool coarse = coarse_at(above);
+      ++samples;
+      if (occupancy && (*occupancy->occupancy)[block_index(above, occupancy->block, occupancy->map)] == 0) ++*in_occupied;
+      if (!reached(above, coarse)) continue;
+      if (i > seg.first) {
+        Vec3 below = seg.front + double(i - 1) * seg.step;
+        for (uint32_t k = 0; k < shader::kIsoBisections; ++k) {
+          const Vec3 middle = (below + above) * 0.5;
+          const bool middle_coarse = coarse_at(middle);
+          if (reached(middle, middle_coarse)) above = middle, coarse = middle_coarse;
+          else below = middle;
+        }
+      }
+      const double x = std::clamp(iso_position_, 0.0, double(shader::kLutSize - 1));
+      const unsigned k = std::min(unsigned(x), shader::kLutSize - 2);
+      double rgba[4] = {0, 0, 0, 1};
+      for (int c = 0; c < 3; ++c) rgba[c] = lut_[4 * k + c] * (1.0 - (x - k)) + lut_[4 * (k + 1) + c] * (x - k);
+      shade(rgba, gradient(above, spacing, coarse), towards_eye);
+      for (int c = 0; c < 4; ++c) out[c] = rgba[c];
+      return;
+    }
+  }
+
  private:
   const DenseVolume& volume_;
   const std::vector<float>& lut_;
@@ -389,6 +423,7 @@ class Oracle {
   std::vector<float> gradient_table_;
   double gradient_index_scale_ = 0, data_per_texel_ = 0;
   std::vector<float> lut_2d_;
+  double iso_position_ = 0;  // Iso: the value's table position
   TexelClip clip_;
 };
 

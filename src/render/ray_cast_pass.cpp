@@ -97,8 +97,9 @@ shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRa
   return p;
 }
 
-shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping& mapping, const Effects& e,
-                                        const Clip& clip) {
+shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping& mapping, const RenderSettings& s) {
+  const Effects& e = s.effects;
+  const Clip& clip = s.clip;
   shader::EffectParams p{};
   p.material = {float(e.ambient), float(e.diffuse), float(e.specular), float(e.shininess)};
   p.spacing = v4(rays.spacing);
@@ -112,7 +113,11 @@ shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping
     throw Error("gradient_opacity: magnitudes up to " + std::to_string(table_max) +
                 " do not fit this volume's value scale (table entries per unit gradient " + std::to_string(index_scale) +
                 "); give the magnitudes in data units per world unit");
-  p.gradient_map = {float(index_scale), float(data_per_texel), 0, 0};
+  // The iso position in float: the shader compares each sample's float table position with it,
+  // and a value beyond the float range (validated finite in double) becomes +-inf, which compares
+  // as "no sample reaches it" or "every sample does", as the double would.
+  const float iso = s.blend == BlendMode::Iso ? float(iso_table_position(s.iso_value, mapping)) : 0.0f;
+  p.gradient_map = {float(index_scale), float(data_per_texel), iso, 0};
   const std::vector<Light> lights = effective_lights(e);
   p.counts = {uint32_t(lights.size()), e.jitter_seed, 0, 0};
   for (size_t l = 0; l < lights.size(); ++l) {
@@ -206,10 +211,10 @@ void RayCastPass::set_channels(const shader::ChannelParams& channels) {
   *static_cast<shader::ChannelParams*>(channels_->mapped()) = channels;
 }
 
-void RayCastPass::set_effects(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects,
-                              const Clip& clip) {
-  if (effects.any() || clip.any())
-    *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping, effects, clip);
+void RayCastPass::set_effects(const ViewRays& rays, const ValueMapping& mapping, const RenderSettings& s) {
+  const Effects& effects = s.effects;
+  if (effects.any() || s.clip.any() || s.blend == BlendMode::Iso)
+    *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping, s);
   if (effects.transfer_2d) {
     const std::vector<float> lut2d = build_transfer_2d_lut(effects, mapping, shader::kLutSize);
     std::memcpy(lut2d_->mapped(), lut2d.data(), lut2d.size() * sizeof(float));

@@ -35,9 +35,9 @@ shader::RayCastParams make_raycast_params(const VolumeInfo& volume, const ViewRa
                                           const RenderSettings& settings, unsigned block_size);
 
 // Fills the effects buffer the ray-cast shader reads (shared_types.h, EffectParams).
-// The clip (core/clip.hpp) goes there too, in texel space (read where RayCastParams.flags has kFlagClip).
-shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects,
-                                        const Clip& clip = {});
+// The clip (core/clip.hpp) goes there too, in texel space (read where RayCastParams.flags has kFlagClip),
+// and the iso value's table position (BlendMode::Iso).
+shader::EffectParams make_effect_params(const ViewRays& rays, const ValueMapping& mapping, const RenderSettings& settings);
 
 struct FrameCounters {
   uint64_t volume_samples = 0;  // trilinear volume samples
@@ -92,8 +92,8 @@ class RayCastPass {
   void set_lut(const std::vector<float>& lut);
   // Where the channels drawn lie in the volume images (read by variants with key.channels > 1).
   void set_channels(const shader::ChannelParams& channels);
-  // The effects (and 2D table) and the clip that the next frames read.
-  void set_effects(const ViewRays& rays, const ValueMapping& mapping, const Effects& effects, const Clip& clip = {});
+  // The effects (and 2D table), the clip and the iso value that the next frames read.
+  void set_effects(const ViewRays& rays, const ValueMapping& mapping, const RenderSettings& settings);
   // Compiles this variant on another thread, so that a first frame does not wait for it (the
   // caller uploads meanwhile); the next frame that needs it takes it.
   void prepare(const PipelineKey& key);

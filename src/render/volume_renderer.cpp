@@ -199,8 +199,8 @@ void VolumeRenderer::prepare_skipping(const ViewRays& rays, const RenderSettings
   // A frame of a blend mode whose samples skip by another rule (MinIp: opaque, not transparent)
   // rebuilds the maps from the table by its rule first. (A streamed volume's residency follows
   // the rule its stream was started with: VolumeStream reads options().skip.)
-  if (skip_rule(s.blend) != options_.skip && !lut_.empty()) {
-    options_.skip = skip_rule(s.blend);
+  if (skip_rule(s, mapping_) != options_.skip && !lut_.empty()) {
+    options_.skip = skip_rule(s, mapping_);
     set_lut(std::vector<float>(lut_));
   }
   const uint8_t octants = view_octants(rays);
@@ -228,6 +228,10 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
     throw Error("internal error: the sparse volume was uploaded for an apron of " + std::to_string(sparse_apron_) +
                 " voxel(s), but the effects read " + std::to_string(s.effects.apron_voxels()));
   if (options_.without_effect_code && s.effects.any()) throw Error("internal error: effects asked of the build without them");
+  if (s.blend == BlendMode::Iso && channels_ > 1)
+    throw Error("--blend iso draws one channel's surface: choose the channel with --channels");
+  if (s.blend == BlendMode::Iso && !s.effects.shading)
+    throw Error("internal error: --blend iso is drawn shaded (settings.effects.shading)");
   if (channels_ > 1 && (s.effects.needs_gradient() || s.effects.transfer_2d))
     throw Error("shading, gradient opacity and 2D transfer functions draw one channel; choose one with --channels");
   if (channels_ > 1 && s.filter == Filter::Linear)
@@ -239,7 +243,7 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
   shader::RayCastParams p = make_raycast_params(info_, rays, mapping_, s, grid_.block);
   p.slab_depth = sparse ? levels_[0]->split().slab_depth : 0u;
   p.column_axis = uint32_t(maps_->octant_column_axis());  // the axis the octant planes' runs were built along
-  pass_.set_effects(rays, mapping_, s.effects, s.clip);
+  pass_.set_effects(rays, mapping_, s);
   if (multires()) {
     const Dims& cd = levels_[1]->bricks().dims;
     p.coarse_dims = {float(cd[0]), float(cd[1]), float(cd[2])};

@@ -39,7 +39,7 @@ struct RendererOptions {
   bool direct_upload = true;
   // Which samples the maps let frames skip (the blend mode's SkipRule), set before set_lut, which
   // builds the maps by it; a frame of a mode with another rule rebuilds them by its own first.
-  SkipRule skip = SkipRule::Transparent;
+  SkipRule skip{};
 };
 
 // A sparse volume's levels: the level drawn first (its texel space is the renderer's), then at
@@ -116,8 +116,9 @@ class VolumeRenderer {
   void clear_volume();
   bool multires() const { return levels_.size() > 1; }
   uint32_t volume_images() const { return levels_.empty() ? 1u : levels_[0]->images(); }
+  // Not for Iso: the cell map follows the table's opacity, the surface its value (SkipRule).
   bool may_use_cells(const RenderSettings& s) const {
-    return s.cells != CellSkipping::Off && s.ess != EssMode::None && !multires() && grid_.block == 4 && channels_ == 1 &&
+    return s.cells != CellSkipping::Off && s.blend != BlendMode::Iso && s.ess != EssMode::None && !multires() && grid_.block == 4 && channels_ == 1 &&
            cells_->available();
   }
   // Only with a built map: until then the binding holds a stand-in that would skip everything.

@@ -45,6 +45,8 @@ void load_channels(Scene& scene, const SceneDesc& d, size_t& replaced) {
   if (scene.sparse_required)
     throw Error("--residency sparse: streaming several channels is not available yet (issue 28); the channels drawn "
                 "are held in memory with --residency dense");
+  if (scene.settings.blend == BlendMode::Iso && scene.channels.size() > 1)
+    throw Error("--blend iso draws one channel's surface: choose the channel with --channels");
   if (scene.settings.effects.needs_gradient() && scene.channels.size() > 1)
     throw Error("shading, gradient opacity and 2D transfer functions draw one channel: choose it with --channels");
   scene.sparse = false;
@@ -96,7 +98,8 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   settings.sampling = d.quality.sampling.value_or(1.0);
   settings.ert_threshold = d.quality.ert_threshold.value_or(0.99);
   settings.early_ray_termination = d.quality.ert.value_or(true);
-  settings.blend = d.blend.value_or(BlendMode::Composite);
+  settings.blend = d.blend ? d.blend->mode : BlendMode::Composite;
+  settings.iso_value = d.blend ? d.blend->iso_value : 0.0;
   scene.ess = d.quality.ess.value_or(AutoOr<EssMode>{});
   scene.filter = d.quality.filter.value_or(AutoOr<Filter>{});
   scene.cells = d.quality.cells.value_or(CellSkipping::Auto);
@@ -104,6 +107,8 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   settings.ess = scene.ess.fixed.value_or(EssMode::Chebyshev);
   settings.filter = scene.filter.fixed.value_or(Filter::Exact);
   settings.effects = effective_effects(d);
+  // The isosurface is drawn shaded: the scene's material and lights, or shading's defaults.
+  if (settings.blend == BlendMode::Iso) settings.effects.shading = true;
   settings.clip = clip_of(d.clip);
   validate(settings);
   scene.block = d.quality.block;
@@ -234,7 +239,7 @@ SceneDesc describe(const Scene& scene, const RenderSettings& s) {
   d.quality.cells = scene.cells;
   d.quality.ert = s.early_ray_termination;
   d.quality.ert_threshold = s.ert_threshold;
-  d.blend = s.blend;
+  d.blend = BlendChoice{s.blend, s.iso_value};
   d.clip = clip_desc(s.clip);
   if (scene.budget_bytes) d.residency.budget_bytes = scene.budget_bytes;
   d.effects = s.effects;

@@ -87,7 +87,7 @@ struct SceneDesc {
   QualityDesc quality;
   ResidencyDesc residency;
   std::optional<gpu::DevicePreference> device;
-  std::optional<BlendMode> blend;  // how samples combine along a ray (default composite)
+  std::optional<BlendChoice> blend;  // how samples combine along a ray, iso's value (default composite)
   ChannelsDesc channels;           // which channels are drawn and how each looks (channel_desc.hpp)
   ClipDesc clip;                   // none given: no clipping
   std::optional<Effects> effects;  // the scene file's effects object, whole

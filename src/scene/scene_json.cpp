@@ -352,7 +352,7 @@ SceneDesc scene_desc_from_json(const json& doc, const std::filesystem::path& fol
       d.residency.max_image_bytes = byte_size(r["max_image_bytes"], "residency.max_image_bytes");
   }
   if (doc.contains("device")) d.device = gpu::parse_device_preference(text(doc["device"], "device"));
-  if (doc.contains("blend")) d.blend = parse_blend_mode(text(doc["blend"], "blend"), "blend");
+  if (doc.contains("blend")) d.blend = parse_blend(text(doc["blend"], "blend"), "blend");
   if (doc.contains("clip")) d.clip = parse_clip_json(doc["clip"], "clip");
   if (doc.contains("effects")) d.effects = parse_effects_json(doc["effects"], "effects");
   channels_from_json(doc, where, d.channels);
@@ -404,7 +404,7 @@ json to_json(const SceneDesc& d) {
   if (d.residency.max_image_bytes) residency["max_image_bytes"] = *d.residency.max_image_bytes;
   if (!residency.empty()) doc["residency"] = residency;
   if (d.device) doc["device"] = gpu::device_preference_name(*d.device);
-  if (d.blend) doc["blend"] = blend_mode_name(*d.blend);
+  if (d.blend) doc["blend"] = blend_text(*d.blend);
   channels_to_json(d.channels, doc);
   if (d.clip.box || d.clip.planes) doc["clip"] = clip_json(d.clip);
   if (d.effects || d.effect_overrides.any()) doc["effects"] = effects_json(effective_effects(d));

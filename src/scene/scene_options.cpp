@@ -66,9 +66,9 @@ void add_scene_options(CLI::App& cmd, SceneArgs& a, const char* size_default) {
                                   "Opacity at which rays stop (default 0.99)");
   typed(cmd, "--blend",
         "How samples combine along a ray: composite (emission-absorption, the default), mip (the sample of "
-        "largest table opacity: with a ramp, the maximum intensity projection), average or additive (emission "
-        "summed); docs/usage.md",
-        [&d](const std::string& s) { d.blend = parse_blend_mode(s); });
+        "largest table opacity: with a ramp, the maximum intensity projection), minip, average, additive (emission "
+        "summed) or iso:VALUE (the shaded surface where the data first reaches VALUE); docs/usage.md",
+        [&d](const std::string& s) { d.blend = parse_blend(s); });
   add_channel_options(cmd, d.channels);
   typed(cmd, "--clip",
         "Clip box X0:X1,Y0:Y1,Z0:Z1 in world units (voxels times spacing, as --eye): rays sample only inside it "

@@ -32,7 +32,7 @@ SceneRenderer::SceneRenderer(const Scene& scene, const gpu::ContextOptions& opti
   const bool want_sparse = scene.reader && scene.sparse;
   // Cell skipping (--cells): the renderer keeps a copy of the voxels only where cells may be
   // skipped (CellMapImage::pays decides per table for auto).
-  renderer.set_options({.cell_skipping = choices.allow_cell_skipping, .skip = skip_rule(settings.blend)});
+  renderer.set_options({.cell_skipping = choices.allow_cell_skipping, .skip = skip_rule(settings, scene.mapping)});
   if (want_sparse && !context.has_sparse() && scene.sparse_required)
     throw Error("--residency sparse: the Vulkan device '" + context.device_name() +
                 "' has no sparse 3D residency (lavapipe needs Mesa >= 24.2; use --residency dense)");
