@@ -60,7 +60,11 @@ TEST_F(ClipCli, TheClipIsDrawnCarriedByTheSceneAndExactUnderEveryMode) {
       std::ofstream(saved) << j["scene"].dump();
       ASSERT_EQ(run("render --scene " + saved + " -o " + dir_.file("again.png")).exit_code, 0);
       EXPECT_EQ(slurp(dir_.file("again.png")), slurp(want)) << blend << clip << ": the saved scene";
-      for (const std::string ess : {"block", "chebyshev", "anisotropic"}) {
+      // Every skipping mode once (composite, box and planes); one elsewhere: ClipTest.* and
+      // Sparse.AClippedBrickFileDrawsTheDenseVolumesBits take every mode in-process.
+      const bool every = blend == "composite" && &clip == &clips.front();
+      for (const std::string ess : every ? std::vector<std::string>{"block", "chebyshev", "anisotropic"}
+                                         : std::vector<std::string>{"chebyshev"}) {
         const std::string got = dir_.file("got.png");
         ASSERT_EQ(run("render " + raw_ + kCommon + b + clip + " --ess " + ess + " --cells on -o " + got).exit_code, 0);
         EXPECT_EQ(slurp(got), slurp(want)) << blend << clip << " --ess " << ess;
