@@ -136,6 +136,9 @@ TEST(Replay, DragsArePlayedOverTheirDurationAndWaitsTimeOut) {
     void wheel(double) override { ++wheels; }
     void key(const std::string&) override {}
     void tf(const ReplayEvent&) override {}
+    void channel(const ReplayEvent&) override {}
+    void blend(BlendMode) override {}
+    void clip(const std::optional<ClipBox>&) override {}
     void camera(const Camera&) override {}
     bool refined() const override { return is_refined; }
     void mark(const std::string&) override {}

@@ -1,6 +1,7 @@
 #pragma once
 #include <vector>
 
+#include "core/default_tf.hpp"
 #include "scene/scene_renderer.hpp"
 
 namespace sparsecast::view {
@@ -10,5 +11,7 @@ namespace sparsecast::view {
 // are those the default transfer function is chosen from (scene_histogram: a volume in memory
 // counts its voxels, a brick file its finest pyramid level of at most 16 M voxels).
 std::vector<double> value_histogram(const Scene& scene, unsigned bins);
+// The same of counts already made (a channel's, view/channel_list.hpp).
+std::vector<double> panel_histogram(const ValueHistogram& h, unsigned bins);
 
 }  // namespace sparsecast::view

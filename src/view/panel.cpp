@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <string>
 
 namespace sparsecast::view {
 namespace {
@@ -78,6 +79,72 @@ void tf_editor(PanelState& s, PanelEdits& edits) {
   ImGui::TextDisabled("drag points; double-click adds, right-click removes");
 }
 
+// The channels: per row visible, colour and name (a click on the name selects the channel whose
+// table the editor below edits); under them the selected channel's window and gamma, or, once its
+// table was edited, the way back to colour x window x gamma.
+void channel_list(PanelState& s, PanelEdits& edits) {
+  const ChannelList& list = *s.channels;
+  for (size_t k = 0; k < list.size(); ++k) {
+    const ViewChannel& c = list.at(k);
+    const int index = int(k);
+    ImGui::PushID(index);
+    bool visible = c.visible;
+    if (ImGui::Checkbox("##visible", &visible)) edits.channel = ChannelEdit{.index = index, .visible = visible};
+    ImGui::SameLine();
+    float rgb[3] = {float(c.look.color.x), float(c.look.color.y), float(c.look.color.z)};
+    if (ImGui::ColorEdit3("##colour", rgb, ImGuiColorEditFlags_NoInputs | ImGuiColorEditFlags_NoLabel))
+      edits.channel = ChannelEdit{.index = index, .color = Vec3{rgb[0], rgb[1], rgb[2]}};
+    ImGui::SameLine();
+    if (ImGui::Selectable(c.look.label.c_str(), list.selected() == k)) edits.channel = ChannelEdit{.index = index, .select = true};
+    ImGui::PopID();
+  }
+  const int selected = int(list.selected());
+  const ViewChannel& c = list.at(list.selected());
+  if (c.edited_table) {
+    ImGui::TextWrapped("%s: its table is the editor's below", c.look.label.c_str());
+    if (ImGui::Button("back to colour x window")) edits.channel = ChannelEdit{.index = selected, .back_to_window = true};
+    return;
+  }
+  const double lo = s.tf->range_lo(), hi = s.tf->range_hi();
+  float w[2] = {float(c.look.window.first), float(c.look.window.second)};
+  if (ImGui::DragFloat2("window", w, float((hi - lo) / 500.0), float(lo), float(hi)) && w[0] < w[1])
+    edits.channel = ChannelEdit{.index = selected, .window = std::pair{double(w[0]), double(w[1])}};
+  float gamma = float(c.look.gamma);
+  if (ImGui::SliderFloat("gamma", &gamma, 0.1f, 10.0f, "%.2f", ImGuiSliderFlags_Logarithmic) && gamma > 0)
+    edits.channel = ChannelEdit{.index = selected, .gamma = double(gamma)};
+}
+
+// The blend mode and the clip box (world units, [0, extent] per axis); the scene's clip planes
+// are kept and counted.
+void blend_and_clip(PanelState& s, PanelEdits& edits) {
+  RenderSettings& rs = *s.settings;
+  static const BlendMode modes[] = {BlendMode::Composite, BlendMode::Mip, BlendMode::MinIp, BlendMode::Average,
+                                    BlendMode::Additive};
+  if (ImGui::BeginCombo("blend", blend_mode_name(rs.blend))) {
+    for (BlendMode m : modes)
+      if (ImGui::Selectable(blend_mode_name(m), m == rs.blend)) rs.blend = m, edits.settings = true;
+    ImGui::EndCombo();
+  }
+  // iso:VALUE (issue 28, being added beside this): its value's slider goes here, shown in that mode only.
+  bool box = rs.clip.box.has_value();
+  if (ImGui::Checkbox("clip box", &box)) {
+    if (box) rs.clip.box = ClipBox{{{0, s.extent.x}, {0, s.extent.y}, {0, s.extent.z}}};
+    else rs.clip.box.reset();
+    edits.settings = true;
+  }
+  if (rs.clip.box) {
+    static const char* axes[] = {"x", "y", "z"};
+    for (int a = 0; a < 3; ++a) {
+      auto& range = (*rs.clip.box)[a];
+      float lo = float(range[0]), hi = float(range[1]);
+      const float top = float(s.extent[a]);
+      if (ImGui::DragFloatRange2(axes[a], &lo, &hi, top / 200.0f, 0.0f, top, "%.1f", "%.1f") && lo < hi)
+        range = {double(lo), double(hi)}, edits.settings = true;
+    }
+  }
+  if (!rs.clip.planes.empty()) ImGui::TextDisabled("%zu clip plane(s) from the scene", rs.clip.planes.size());
+}
+
 }  // namespace
 
 PanelEdits draw_panel(PanelState& s, float width, float height) {
@@ -111,7 +178,10 @@ PanelEdits draw_panel(PanelState& s, float width, float height) {
                 blocks ? 100.0 * p.blocks_coarse / blocks : 0.0);
     if (p.table_pending) ImGui::TextColored(ImVec4(1, 0.8f, 0.2f, 1), "new table: its stand-in is streaming");
   }
-  if (ImGui::CollapsingHeader("Transfer function", ImGuiTreeNodeFlags_DefaultOpen)) {
+  if (s.channels && ImGui::CollapsingHeader("Channels", ImGuiTreeNodeFlags_DefaultOpen)) channel_list(s, edits);
+  const std::string tf_title =
+      s.channels ? "Transfer function: " + s.channels->at(s.channels->selected()).look.label + "###tf" : "Transfer function###tf";
+  if (ImGui::CollapsingHeader(tf_title.c_str(), ImGuiTreeNodeFlags_DefaultOpen)) {
     if (s.has_tf2d && rs.effects.transfer_2d) {
       ImGui::TextWrapped("A 2D transfer function is drawn: turn it off under Effects to edit the 1D one.");
     } else {
@@ -134,6 +204,7 @@ PanelEdits draw_panel(PanelState& s, float width, float height) {
       if (ImGui::IsItemDeactivatedAfterEdit()) edits.tf_released = true;
     }
   }
+  if (ImGui::CollapsingHeader("Blend and clip", ImGuiTreeNodeFlags_DefaultOpen)) blend_and_clip(s, edits);
   if (ImGui::CollapsingHeader("Quality", ImGuiTreeNodeFlags_DefaultOpen)) {
     int ess = int(rs.ess);
     const char* modes[] = {"none", "block", "chebyshev", "anisotropic"};

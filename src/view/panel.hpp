@@ -1,13 +1,16 @@
 #pragma once
-// The viewer's panel (ImGui): the transfer-function editor over the volume's histogram, colour
-// maps, quality and effects, the budget, and live figures. It edits the values it is given and
+// The viewer's panel (ImGui): the channel list (several channels), the transfer-function editor
+// over the volume's (the selected channel's) histogram, colour maps, the blend mode and clip box,
+// quality and effects, the budget, and live figures. It edits the values it is given and
 // says what changed; the viewer applies the changes.
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "core/render_settings.hpp"
 #include "stream/volume_stream.hpp"
+#include "view/channel_list.hpp"
 #include "view/tf_model.hpp"
 
 namespace sparsecast::view {
@@ -26,8 +29,10 @@ struct LiveFigures {
 };
 
 struct PanelState {
-  TfModel* tf = nullptr;
+  TfModel* tf = nullptr;             // the editor's model (several channels: the selected channel's)
   RenderSettings* settings = nullptr;
+  const ChannelList* channels = nullptr;  // several channels: the list (null for one channel)
+  Vec3 extent{};                     // the volume's world extent: the clip box's sliders' range
   std::vector<double> histogram;  // log counts over [range lo, range hi], normalised to a max of 1
   double budget_mib = 0;          // sparse: the budget being edited
   bool sparse = false, has_tf2d = false;
@@ -39,6 +44,7 @@ struct PanelState {
 struct PanelEdits {
   bool tf = false, tf_released = false;  // points moved (still dragging / done)
   bool settings = false, budget = false, reset = false, screenshot = false, save_scene = false;
+  std::optional<ChannelEdit> channel;  // a channel shown, hidden, recoloured, ... (applied by the viewer)
 };
 
 // The panel docked at the window's left edge: width x height pixels, full height (it scrolls when

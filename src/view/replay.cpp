@@ -129,9 +129,10 @@ std::vector<ReplayEvent> read_replay(const std::string& path) {
       static const std::set<std::string> keys = {"x", "y", "z", "X", "Y", "Z", "r", "h", "p", "s", "q", "escape"};
       if (!keys.count(r.key)) throw Error(where + ": unknown key '" + r.key + "' (known: x y z X Y Z r h p s q escape)");
     } else if (type == "tf") {
-      check_keys(e, where, {"points", "colormap", "window"});
+      check_keys(e, where, {"points", "colormap", "window", "channel"});
       r.kind = K::Tf;
       r.steps = -1;
+      r.channel = int(number(e, "channel", where, -1, 0, 63));
       if (e.contains("points")) {
         if (!e["points"].is_array() || e["points"].size() < 2) throw Error(where + ": points must be [[value, alpha], ...] (two or more)");
         for (const json& p : e["points"]) {
@@ -149,6 +150,37 @@ std::vector<ReplayEvent> read_replay(const std::string& path) {
       if (e.contains("window")) {
         r.window = pair(e, "window", where);
         if (!((*r.window)[0] < (*r.window)[1])) throw Error(where + ": window must be [lo, hi] with lo < hi");
+      }
+    } else if (type == "channel") {
+      check_keys(e, where, {"channel", "visible", "color", "window", "gamma"});
+      r.kind = K::Channel;
+      if (!e.contains("channel")) throw Error(where + ": a channel event needs channel (its place in the list, 0..)");
+      r.channel = int(number(e, "channel", where, 0, 0, 63));
+      if (e.contains("visible")) {
+        if (!e["visible"].is_boolean()) throw Error(where + ": visible must be true or false");
+        r.visible = e["visible"].get<bool>();
+      }
+      if (e.contains("color")) r.color = vec3(e, "color", where);  // range-checked where applied
+      if (e.contains("window")) r.window = pair(e, "window", where);
+      if (e.contains("gamma")) r.gamma = number(e, "gamma", where, 1, 1e-6, 100);
+    } else if (type == "blend") {
+      check_keys(e, where, {"mode"});
+      r.kind = K::Blend;
+      r.blend = parse_blend_mode(text(e, "mode", where), where + ": mode");
+    } else if (type == "clip") {
+      check_keys(e, where, {"box"});
+      r.kind = K::Clip;
+      if (e.contains("box") && !e["box"].is_null()) {
+        const json& b = e["box"];
+        if (!b.is_array() || b.size() != 3) throw Error(where + ": box must be [[x0, x1], [y0, y1], [z0, z1]] or null");
+        ClipBox box;
+        for (int a = 0; a < 3; ++a) {
+          if (!b[a].is_array() || b[a].size() != 2 || !b[a][0].is_number() || !b[a][1].is_number())
+            throw Error(where + ": box must be [[x0, x1], [y0, y1], [z0, z1]] or null");
+          box[a] = {b[a][0].get<double>(), b[a][1].get<double>()};
+        }
+        validate(Clip{.box = box}, (where + ": box").c_str());
+        r.box = box;
       }
     } else if (type == "camera") {
       check_keys(e, where, {"eye", "at", "up", "fov"});
@@ -189,7 +221,7 @@ std::vector<ReplayEvent> read_replay(const std::string& path) {
       r.kind = type == "minimise" ? K::Minimise : type == "restore" ? K::Restore : K::Close;
     } else {
       throw Error(where + ": unknown type '" + type +
-                  "' (known: drag, wheel, key, tf, camera, wait_refined, wait_file, mark, screenshot, save_scene, resize, "
+                  "' (known: drag, wheel, key, tf, channel, blend, clip, camera, wait_refined, wait_file, mark, screenshot, save_scene, resize, "
                   "minimise, restore, close; or {\"random\": {...}})");
     }
     out.push_back(r);
@@ -217,6 +249,9 @@ void Replay::step(double now, Handler& h) {
       case K::Wheel: h.wheel(e.steps); break;
       case K::Key: h.key(e.key); break;
       case K::Tf: h.tf(e); break;
+      case K::Channel: h.channel(e); break;
+      case K::Blend: h.blend(e.blend); break;
+      case K::Clip: h.clip(e.box); break;
       case K::Camera: h.camera(e.camera); break;
       case K::WaitRefined:
         finished = h.refined();

@@ -8,12 +8,14 @@
 #include <vector>
 
 #include "core/camera.hpp"
+#include "core/clip.hpp"
+#include "core/render_settings.hpp"
 #include "view/tf_model.hpp"
 
 namespace sparsecast::view {
 
 struct ReplayEvent {
-  enum class Kind { Drag, Wheel, Key, Tf, Camera, WaitRefined, WaitFile, Mark, Screenshot, SaveScene, Resize, Minimise, Restore, Close };
+  enum class Kind { Drag, Wheel, Key, Tf, Channel, Blend, Clip, Camera, WaitRefined, WaitFile, Mark, Screenshot, SaveScene, Resize, Minimise, Restore, Close };
   Kind kind = Kind::Mark;
   double after = 0;     // seconds after the previous event ended
   double duration = 0;  // drag: seconds from `from` to `to`; mark: seconds held; waits: time-out
@@ -23,7 +25,13 @@ struct ReplayEvent {
   std::string key;      // key: a key name (keys in docs/viewer.md)
   std::string text;     // mark: its name; screenshot / save_scene / wait_file: the path; tf: the colour map
   std::vector<TfModel::OpacityPoint> points;  // tf (empty: keep the points)
-  std::optional<std::array<double, 2>> window;  // tf: the colour window
+  std::optional<std::array<double, 2>> window;  // tf: the colour window; channel: the channel's window
+  int channel = -1;     // tf: the channel edited (selected first; -1: the one selected); channel: which
+  std::optional<bool> visible;  // channel
+  std::optional<Vec3> color;    // channel
+  std::optional<double> gamma;  // channel
+  BlendMode blend = BlendMode::Composite;  // blend
+  std::optional<ClipBox> box;   // clip (none: the box removed)
   Camera camera;        // camera
   int width = 0, height = 0;  // resize
 };
@@ -43,6 +51,9 @@ class Replay {
     virtual void wheel(double steps) = 0;
     virtual void key(const std::string& name) = 0;
     virtual void tf(const ReplayEvent& e) = 0;
+    virtual void channel(const ReplayEvent& e) = 0;  // a channel shown, hidden, recoloured, ...
+    virtual void blend(BlendMode mode) = 0;
+    virtual void clip(const std::optional<ClipBox>& box) = 0;
     virtual void camera(const Camera& c) = 0;
     virtual bool refined() const = 0;
     virtual void mark(const std::string& name) = 0;

@@ -31,10 +31,22 @@ uint64_t rss_bytes() {
 // The frames log, for the lost-display hook (which may not throw and runs just before _Exit).
 AtomicFile* g_log = nullptr;
 
+// Several channels: the table covers every channel of the file, so that one shown later is drawn
+// over its whole range (before the renderer uploads anything).
+Scene covering_every_channel(Scene scene) {
+  cover_every_channel(scene);
+  return scene;
+}
+
+// The effects and filter that draw one channel only (the renderer refuses them with several).
+bool one_channel_only(const RenderSettings& s) {
+  return s.effects.needs_gradient() || s.effects.transfer_2d || s.filter == Filter::Linear;
+}
+
 }  // namespace
 
 Viewer::Viewer(Scene scene, const ViewOptions& o)
-    : scene_(std::move(scene)), opt_(o),
+    : scene_(covering_every_channel(std::move(scene))), opt_(o),
       window_("sparsecast view: " + std::filesystem::path(scene_.input).filename().string(), int(scene_.settings.width),
               int(scene_.settings.height)),
       orbit_(scene_.camera, scene_.info.extent()), tf_(scene_.channels.empty() ? scene_.tf : scene_.channels[0].tf, scene_.lo, scene_.hi) {
@@ -67,11 +79,18 @@ Viewer::Viewer(Scene scene, const ViewOptions& o)
   max_side_ = int(std::min<uint32_t>(device.limits.maxImageDimension2D, kMaxWindowSide));
   window_.limit_size(max_side_);
   valid_settings_ = scene_.settings;
-  panel_.tf = &tf_;
   panel_.settings = &scene_.settings;
   panel_.sparse = gpu_->streams();
   panel_.has_tf2d = scene_.settings.effects.transfer_2d;
-  panel_.histogram = value_histogram(scene_, 128);
+  panel_.extent = scene_.info.extent();
+  if (!scene_.channels.empty()) {  // the renderer has the volumes: the list takes them over
+    channels_ = std::make_unique<ChannelList>(scene_, 128);
+    panel_.channels = channels_.get();
+    panel_.histogram = channels_->histogram();
+  } else {
+    panel_.histogram = value_histogram(scene_, 128);
+  }
+  panel_.tf = &editor();
   panel_.budget_mib = double(gpu_->progress().budget_bytes) / (1024.0 * 1024.0);
   panel_.live.device = gpu_->context.device_name();
   panel_.live.volume = std::filesystem::path(scene_.input).filename().string() + " " + format_dims(scene_.info.dims);
@@ -138,10 +157,12 @@ void Viewer::apply_tf(bool final) {
   tf_dirty_ = false;
   if (scene_.settings.effects.transfer_2d) {
     scene_.lut = tf2d_lut_;
+  } else if (channels_) {  // the selected channel's table is its editor's from now on
+    channels_->table_edited();
+    scene_.channels = channels_->drawn();
+    build_tables(scene_);
   } else {
-    // Several channels: the editor holds the first drawn channel's table (a channel list to pick
-    // the one edited is issue 28's item 7).
-    (scene_.channels.empty() ? scene_.tf : scene_.channels[0].tf) = tf_.build();
+    scene_.tf = tf_.build();
     build_tables(scene_);
   }
   gpu_->set_table(scene_.lut);
@@ -154,6 +175,9 @@ void Viewer::apply_settings(bool restart) {
     if (scene_.settings.filter == Filter::Linear && !gpu_->renderer.filters_linearly(scene_.info.type))
       throw Error("this device cannot filter " + std::string(voxel_type_name(scene_.info.type)) +
                   " images linearly: the filter stays exact");
+    if (channels_ && channels_->drawn_count() > 1 && one_channel_only(scene_.settings))
+      throw Error("shading, gradient opacity, 2D transfer functions and the linear filter draw one channel: hide the "
+                  "others first");
   } catch (const Error& e) {
     panel_.message = e.what();
     scene_.settings = valid_settings_;  // the edit is refused: the last valid settings stay
@@ -162,7 +186,47 @@ void Viewer::apply_settings(bool restart) {
   valid_settings_ = scene_.settings;
   image_dirty_ = true;
   refined_ = counted_ = false;
+  // A blend mode that skips by another rule (minip: opaque samples): a dense volume's maps follow
+  // at the next frame (VolumeRenderer::prepare_skipping), but which bricks a stream holds was
+  // planned by the rule, so the engine starts over by the new one (skipping stays exact).
+  RendererOptions options = gpu_->renderer.options();
+  if (gpu_->streams() && skip_rule(scene_.settings.blend) != options.skip) {
+    options.skip = skip_rule(scene_.settings.blend);
+    gpu_->renderer.set_options(options);
+    restart = true;
+  }
   if (restart && gpu_->streams()) restart_stream();
+}
+
+void Viewer::apply_channel(const ChannelEdit& edit) {
+  if (!channels_) {
+    panel_.message = "this volume has one channel: its look is the transfer function";
+    return;
+  }
+  bool set_changed = false;
+  try {
+    set_changed = channels_->apply(edit, one_channel_only(scene_.settings));
+  } catch (const Error& e) {  // refused: the list is as it was (said in the panel and on stderr)
+    panel_.message = e.what();
+    std::fprintf(stderr, "sparsecast: warning: %s\n", e.what());
+    return;
+  }
+  panel_.tf = &channels_->editor();
+  panel_.histogram = channels_->histogram();
+  if (!edit.visible && !edit.color && !edit.window && !edit.gamma && !edit.back_to_window) return;  // selected only
+  scene_.channels = channels_->drawn();
+  // A new set of drawn channels is uploaded again (the image stacks exactly the drawn ones, as
+  // `render` does, so the frame is the one `render --scene` draws); a new look only rebuilds the
+  // tables and the maps (set_table).
+  if (set_changed) {
+    const std::vector<const DenseVolume*> volumes = channels_->volumes();
+    gpu_->renderer.upload_channels(volumes, scene_.mapping, gpu_->block);
+  }
+  build_tables(scene_);
+  gpu_->set_table(scene_.lut);
+  panel_.message.clear();
+  image_dirty_ = true;
+  refined_ = counted_ = false;
 }
 
 // A new budget or sample apron: the engine starts over with the scene as it is now (camera,
@@ -300,6 +364,7 @@ void Viewer::apply_panel(const PanelEdits& edits) {
     scene_.budget_bytes = uint64_t(panel_.budget_mib * 1024 * 1024);
     apply_settings(true);
   }
+  if (edits.channel) apply_channel(*edits.channel);
   if (edits.reset) orbit_.reset(), camera_moved();
   if (edits.screenshot) keys_.push_back("p");
   if (edits.save_scene) keys_.push_back("s");

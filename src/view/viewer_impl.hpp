@@ -10,6 +10,7 @@
 
 #include "scene/scene_renderer.hpp"
 #include "util/atomic_file.hpp"
+#include "view/channel_list.hpp"
 #include "view/orbit.hpp"
 #include "view/panel.hpp"
 #include "view/presenter.hpp"
@@ -35,6 +36,9 @@ class Viewer final : public Replay::Handler {
   void wheel(double steps) override;
   void key(const std::string& name) override;
   void tf(const ReplayEvent& e) override;
+  void channel(const ReplayEvent& e) override;
+  void blend(BlendMode mode) override;
+  void clip(const std::optional<ClipBox>& box) override;
   void camera(const Camera& c) override;
   bool refined() const override;
   void mark(const std::string& name) override;
@@ -59,6 +63,10 @@ class Viewer final : public Replay::Handler {
     if (tf_dirty_) apply_tf(true);
   }
   void apply_settings(bool restart);
+  // A channel shown, hidden, recoloured, re-windowed or selected (the panel's list, a replay):
+  // the drawn channels, their volumes when the set changed, their tables and maps.
+  void apply_channel(const ChannelEdit& edit);
+  TfModel& editor() { return channels_ ? channels_->editor() : tf_; }  // the model the TF editor edits
   void restart_stream();
   void frame();
   void apply_panel(const PanelEdits& edits);
@@ -75,7 +83,8 @@ class Viewer final : public Replay::Handler {
   ViewOptions opt_;
   Window window_;
   Orbit orbit_;
-  TfModel tf_;
+  TfModel tf_;                            // a single-channel volume's editor
+  std::unique_ptr<ChannelList> channels_;  // several channels: every channel's look and editor
   std::unique_ptr<AtomicFile> log_;
   std::unique_ptr<SceneRenderer> gpu_;
   std::unique_ptr<Presenter> presenter_;

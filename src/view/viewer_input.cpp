@@ -136,19 +136,38 @@ void Viewer::key(const std::string& name) {
 }
 
 void Viewer::tf(const ReplayEvent& e) {
+  if (e.channel >= 0) apply_channel(ChannelEdit{.index = e.channel, .select = true});
+  TfModel& model = editor();  // the selected channel's (several channels) or the volume's
   if (e.steps >= 0) {  // the soak's random edit: one point moved (draws in a fixed order: reproducible)
     std::mt19937 rng(uint32_t(e.steps));
-    const auto& pts = tf_.points();
+    const auto& pts = model.points();
     const size_t i = std::uniform_int_distribution<size_t>(0, pts.size() - 1)(rng);
     const double dv = std::uniform_real_distribution<double>(-1, 1)(rng);
     const double da = std::uniform_real_distribution<double>(-1, 1)(rng);
-    const double span = tf_.range_hi() - tf_.range_lo();
-    tf_.move(i, pts[i].value + span * 0.05 * dv, pts[i].alpha + 0.2 * da);
+    const double span = model.range_hi() - model.range_lo();
+    model.move(i, pts[i].value + span * 0.05 * dv, pts[i].alpha + 0.2 * da);
   }
-  if (!e.points.empty()) tf_.set_points(e.points);
-  if (!e.text.empty()) tf_.set_colormap(e.text);
-  if (e.window) tf_.set_window((*e.window)[0], (*e.window)[1]);
+  if (!e.points.empty()) model.set_points(e.points);
+  if (!e.text.empty()) model.set_colormap(e.text);
+  if (e.window) model.set_window((*e.window)[0], (*e.window)[1]);
   apply_tf(true);
+}
+
+void Viewer::channel(const ReplayEvent& e) {
+  ChannelEdit edit{.index = e.channel, .visible = e.visible, .gamma = e.gamma};
+  if (e.color) edit.color = *e.color;
+  if (e.window) edit.window = std::pair{(*e.window)[0], (*e.window)[1]};
+  apply_channel(edit);
+}
+
+void Viewer::blend(BlendMode mode) {
+  scene_.settings.blend = mode;
+  apply_settings(false);
+}
+
+void Viewer::clip(const std::optional<ClipBox>& box) {
+  scene_.settings.clip.box = box;
+  apply_settings(false);
 }
 
 void Viewer::screenshot(const std::string& path) {
@@ -171,6 +190,9 @@ void Viewer::save_scene(const std::string& path) {
   settings.width = presenter_->area_width(), settings.height = presenter_->height();
   if (gpu_->streams()) s.budget_bytes = gpu_->progress().budget_bytes;
   SceneDesc desc = describe(s, settings);
+  // Several channels: every channel's look as the list holds it (colour x window x gamma, or the
+  // edited table), hidden ones too; `render --scene` builds the same tables from them.
+  if (channels_) desc.channels = channels_->describe();
   desc.device = gpu_->context.is_cpu_device() ? gpu::DevicePreference::Lavapipe : gpu::DevicePreference::Gpu;
   app::write_text_file(path, to_json(desc).dump(2) + "\n");
   std::printf("scene %s\n", path.c_str());
