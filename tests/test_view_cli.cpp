@@ -14,6 +14,8 @@
 #include <string>
 #include <thread>
 
+#include <nlohmann/json.hpp>
+
 #include "cli_runner.hpp"
 #include "core/image.hpp"
 
@@ -148,7 +150,7 @@ TEST_F(ViewCli, ReplayedDragAndTableEditChangeThePictureAndTheSavedSceneRendersT
     {"type": "wait_refined", "timeout": 90}, {"type": "mark", "name": "dragged"}, {"type": "wait_file", "path": "grabbed1"},
     {"type": "tf", "points": [[100, 0], [255, 1]], "colormap": "inferno"},
     {"type": "wait_refined", "timeout": 90}, {"type": "mark", "name": "edited"}, {"type": "wait_file", "path": "grabbed2"},
-    {"type": "wheel", "steps": 2}, {"type": "wait_refined", "timeout": 90},
+    {"type": "wheel", "steps": 2}, {"type": "clip", "box": [[0, 96], [0, 80], [8, 56]]}, {"type": "wait_refined", "timeout": 90},
     {"type": "screenshot", "path": "final.png"}, {"type": "save_scene", "path": "final.json"},
     {"type": "mark", "name": "final"}, {"type": "wait_file", "path": "grabbed3"},
     {"type": "close"}]})");
@@ -184,6 +186,7 @@ TEST_F(ViewCli, ReplayedDragAndTableEditChangeThePictureAndTheSavedSceneRendersT
   EXPECT_EQ(w1, w2);
   EXPECT_EQ(h1, h2);
   EXPECT_TRUE(viewed == again) << "render --scene differs from the viewer's frame";
+  EXPECT_NE(slurp((dir_ / "final.json").string()).find("\"box\""), std::string::npos) << "the clip box was not saved";
   // The window shows that frame, all of it, right of the panel.
   size_t off = 0;
   const unsigned x0 = panel_width(640);
@@ -384,4 +387,99 @@ TEST_F(ViewCli, AWaitTimesOutWhileMinimisedAndSenselessValuesAreRefused) {
   refused("[]", " --window 4096x4096", "--window 4096x4096 is beyond the viewer's window cap");
   refused(R"([{"type": "camera", "fov": 40}])", "", "event 0: a camera event needs eye and at (eye is missing)");
   refused(R"([{"type": "camera", "eye": [1, 2, 3]}])", "", "event 0: a camera event needs eye and at (at is missing)");
+}
+
+namespace {
+
+// Pixels (of w x h RGBA) whose colour differs by more than 8 in some channel.
+size_t changed(const std::vector<uint8_t>& a, const std::vector<uint8_t>& b) {
+  size_t n = 0;
+  for (size_t i = 0; i + 3 < std::min(a.size(), b.size()); i += 4)
+    for (int c = 0; c < 3; ++c)
+      if (std::abs(int(a[i + c]) - int(b[i + c])) > 8) {
+        ++n;
+        break;
+      }
+  return n + (a.size() > b.size() ? a.size() - b.size() : b.size() - a.size()) / 4;
+}
+
+}  // namespace
+
+// Issue 28 item 7: on a brick file of three channels, the panel's channel list, blend mode and
+// clip box (driven by the replay's channel, blend and clip events, through the functions the
+// widgets call) each change the picture; refused edits say why and change nothing; the scene
+// saved at the end (a hidden channel, a recoloured one, an edited table, the blend, the clip)
+// renders with `render --scene` to the viewer's frame, bit for bit, and the window shows it.
+TEST_F(ViewCli, ChannelsBlendAndClipEachChangeThePictureAndTheSavedSceneRendersTheSameBits) {
+  const char* shapes[] = {"shells", "blobs", "noise"};
+  std::string inputs;
+  for (const char* shape : shapes) {
+    const std::string raw = (dir_ / (std::string(shape) + "_48x40x32_uint8.raw")).string();
+    ASSERT_EQ(run_sparsecast(std::string("synth --shape ") + shape + " --dims 48x40x32 --occupancy 0.15 -o " + raw, dir_).exit_code, 0);
+    inputs += raw + " ";
+  }
+  const std::string three = (dir_ / "three.scv").string();
+  const CommandResult c = run_sparsecast("convert " + inputs + "-o " + three, dir_);
+  ASSERT_EQ(c.exit_code, 0) << c.err;
+  XServer x(0);
+  ASSERT_TRUE(x.up()) << "Xvfb did not start";
+  std::ofstream(dir_ / "channels.json") << R"({"events": [
+    {"type": "wait_refined", "timeout": 60}, {"type": "screenshot", "path": "c0.png"},
+    {"type": "channel", "channel": 1, "visible": false}, {"type": "wait_refined", "timeout": 60}, {"type": "screenshot", "path": "c1.png"},
+    {"type": "blend", "mode": "composite"}, {"type": "wait_refined", "timeout": 60}, {"type": "screenshot", "path": "c2.png"},
+    {"type": "clip", "box": [[0, 24], [0, 40], [0, 32]]}, {"type": "wait_refined", "timeout": 60}, {"type": "screenshot", "path": "c3.png"},
+    {"type": "channel", "channel": 0, "visible": false}, {"type": "channel", "channel": 2, "visible": false},
+    {"type": "channel", "channel": 0, "visible": true}, {"type": "channel", "channel": 7, "visible": true},
+    {"type": "channel", "channel": 2, "color": [1, 0.5, 0], "window": [20, 200], "gamma": 2},
+    {"type": "tf", "channel": 0, "points": [[40, 0], [250, 0.9]]},
+    {"type": "wait_refined", "timeout": 60}, {"type": "screenshot", "path": "final.png"}, {"type": "save_scene", "path": "final.json"},
+    {"type": "mark", "name": "final"}, {"type": "wait_file", "path": "grabbed"}, {"type": "close"}]})";
+  const pid_t viewer = spawn_shell("cd " + dir_.string() + " && exec env " + x.env() + " SPARSECAST_VALIDATION=1 " +
+                                   SPARSECAST_EXE + " view " + three + " --window 400x300 --replay channels.json" +
+                                   " >out.txt 2>err.txt");
+  ASSERT_GT(viewer, 0);
+  ASSERT_TRUE(wait_for_text(dir_ / "out.txt", "mark final", 90)) << slurp((dir_ / "err.txt").string());
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  unsigned gw = 0, gh = 0;
+  const auto grabbed = grab(x, "final_grab.png", gw, gh);
+  std::ofstream(dir_ / "grabbed") << "";
+  const int status = wait_for(viewer, 60);
+  const std::string err = slurp((dir_ / "err.txt").string());
+  EXPECT_EQ(status, 0) << err;
+  EXPECT_EQ(err.find("validation error"), std::string::npos) << err;
+  // Refused, each with its reason: the last drawn channel hidden, a channel not in the list.
+  EXPECT_NE(err.find("at least one channel is drawn"), std::string::npos) << err;
+  EXPECT_NE(err.find("channel 7 is not in the list"), std::string::npos) << err;
+  unsigned w = 0, h = 0;
+  std::vector<uint8_t> shot[4];
+  for (int i = 0; i < 4; ++i) {
+    shot[i] = read_png_rgba8((dir_ / ("c" + std::to_string(i) + ".png")).string(), w, h);
+    EXPECT_EQ(w, 400u - panel_width(400));
+    EXPECT_EQ(h, 300u);
+  }
+  size_t lit_pixels = 0;
+  for (size_t i = 0; i < shot[0].size(); i += 4) lit_pixels += shot[0][i] + shot[0][i + 1] + shot[0][i + 2] > 30;
+  EXPECT_GT(lit_pixels, 2000u) << "the three channels are not visible";
+  EXPECT_GT(changed(shot[0], shot[1]), 300u) << "hiding a channel did not change the picture";
+  EXPECT_GT(changed(shot[1], shot[2]), 300u) << "the blend mode did not change the picture";
+  EXPECT_GT(changed(shot[2], shot[3]), 300u) << "the clip box did not change the picture";
+  // The saved scene: what the list held, and `render --scene` draws the viewer's frame.
+  const auto scene = nlohmann::json::parse(slurp((dir_ / "final.json").string()));
+  EXPECT_EQ(scene["shown_channels"], nlohmann::json::parse("[0, 2]")) << scene.dump();
+  EXPECT_EQ(scene["blend"], "composite");
+  EXPECT_EQ(scene["clip"]["box"][0][1], 24.0);
+  ASSERT_EQ(scene["channels"].size(), 3u);  // the hidden channel's look too
+  EXPECT_EQ(scene["channels"][2]["gamma"], 2.0);
+  EXPECT_TRUE(scene["channels"][0].contains("transfer_function")) << "the edited table was not saved";
+  const CommandResult r = run_sparsecast("render --scene " + (dir_ / "final.json").string() + " -o " + (dir_ / "again.png").string(), dir_);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  unsigned w2 = 0, h2 = 0;
+  const auto viewed = read_png_rgba8((dir_ / "final.png").string(), w, h);
+  const auto again = read_png_rgba8((dir_ / "again.png").string(), w2, h2);
+  EXPECT_EQ(w, w2);
+  EXPECT_EQ(h, h2);
+  EXPECT_TRUE(viewed == again) << "render --scene differs from the viewer's frame";
+  EXPECT_GT(changed(shot[3], viewed), 300u) << "the colour, window, gamma and table edits did not change the picture";
+  ASSERT_GE(gw, 400u);
+  EXPECT_EQ(not_shown(viewed, w, h, grabbed, gw, panel_width(400)), 0u) << "the window does not show the frame";
 }
