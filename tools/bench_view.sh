@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
 # The viewer's interaction benchmark (issue 13; not a CI test): under Xvfb, a replayed orbit in a
-# 1024x768 window on the shared stag beetle and on the pig-heart-class brick file (budget below
-# its dense size). Prints, per volume: the first image's time since the process started, frames
+# 1024x768 window on the shared stag beetle, on the pig-heart-class brick file (budget below
+# its dense size) and (issue 28) on a brick file of three channels: the shared marmoset neurons
+# and two copies shifted by +-12 voxels along x, as tools/bench_channels.sh makes them, drawn as
+# a MIP in red, green and blue with windows 60:255. Prints, per volume: the first image's time since the process started, frames
 # per second delivered during the orbit (frames presented / seconds, and the median frame
 # interval), and the seconds from the camera stopping to the refined frame. Frame logs stay in
 # out/bench/view/.
 #   tools/bench_view.sh [ROUNDS]      (needs tools/setup.sh; the heart: tools/bench_pigheart.sh first)
 # SPARSECAST_EXE=PATH runs another build (an A/B against an older binary); TAG=name prefixes the
-# run names.
+# run names; ONLY=beetle|heart|channels runs one volume.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROUNDS=${1:-3}
@@ -20,6 +22,21 @@ BEETLE_RAW=../shared/data/osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_fro
 BEETLE=$OUT/beetle.scv
 [ -f "$BEETLE" ] || "$EXE" convert "$BEETLE_RAW" -o "$BEETLE" --pyramid max >&2
 HEART=out/bench/pigheart/heart.scv
+ONLY=${ONLY:-}
+MARMOSET_RAW=../shared/data/osv_marmoset_neurons/osv_marmoset_neurons_512x256x79_uint8_from_zfp.raw
+MARMOSET3=$OUT/marmoset3.scv
+if [ ! -f "$MARMOSET3" ] && [ -f "$MARMOSET_RAW" ] && { [ -z "$ONLY" ] || [ "$ONLY" = channels ]; }; then
+  /usr/bin/python3 - "$MARMOSET_RAW" "$OUT" <<'PY'
+import sys, numpy as np
+v = np.fromfile(sys.argv[1], dtype=np.uint8).reshape(79, 256, 512)
+v.tofile(f"{sys.argv[2]}/m_r_512x256x79_uint8.raw")
+np.roll(v, 12, axis=2).tofile(f"{sys.argv[2]}/m_g_512x256x79_uint8.raw")
+np.roll(v, -12, axis=2).tofile(f"{sys.argv[2]}/m_b_512x256x79_uint8.raw")
+PY
+  "$EXE" convert "$OUT"/m_{r,g,b}_512x256x79_uint8.raw -o "$MARMOSET3" --force >&2
+fi
+LOOKS="--channel-color 0=1,0,0 --channel-color 1=0,1,0 --channel-color 2=0,0,1"
+LOOKS+=" --channel-window 0=60:255 --channel-window 1=60:255 --channel-window 2=60:255"
 DISPLAY_NO=${BENCH_DISPLAY:-71}
 Xvfb :$DISPLAY_NO -screen 0 1280x1024x24 -nolisten tcp >/dev/null 2>&1 &
 XVFB=$!
@@ -57,7 +74,11 @@ print(f"{sys.argv[2]}: first image {first/1e3:.2f} s after start; orbit {len(orb
 PY
 }
 for r in $(seq "$ROUNDS"); do
-  run ${TAG}beetle_$r "$BEETLE" --tf ramp:172:3614
-  run ${TAG}beetle_shaded_$r "$BEETLE" --tf ramp:172:3614 --shading on
-  if [ -f "$HEART" ]; then run ${TAG}heart_$r "$HEART" --tf ramp:89:255 --budget 4G; fi
+  if [ -z "$ONLY" ] || [ "$ONLY" = beetle ]; then
+    run ${TAG}beetle_$r "$BEETLE" --tf ramp:172:3614
+    run ${TAG}beetle_shaded_$r "$BEETLE" --tf ramp:172:3614 --shading on
+  fi
+  if [ -f "$HEART" ] && { [ -z "$ONLY" ] || [ "$ONLY" = heart ]; }; then run ${TAG}heart_$r "$HEART" --tf ramp:89:255 --budget 4G; fi
+  # shellcheck disable=SC2086
+  if [ -f "$MARMOSET3" ] && { [ -z "$ONLY" ] || [ "$ONLY" = channels ]; }; then run ${TAG}marmoset3_$r "$MARMOSET3" $LOOKS; fi
 done
