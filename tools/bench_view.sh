@@ -3,7 +3,7 @@
 # 1024x768 window on the shared stag beetle, on the pig-heart-class brick file (budget below
 # its dense size) and (issue 28) on a brick file of three channels: the shared marmoset neurons
 # and two copies shifted by +-12 voxels along x, as tools/bench_channels.sh makes them, drawn as
-# a MIP in red, green and blue with windows 60:255. Prints, per volume: the first image's time since the process started, frames
+# a MIP in red, green and blue with windows 60:255 (and channel 0 alone, --channels 0). Prints, per volume: the first image's time since the process started, frames
 # per second delivered during the orbit (frames presented / seconds, and the median frame
 # interval), and the seconds from the camera stopping to the refined frame. Frame logs stay in
 # out/bench/view/.
@@ -80,5 +80,8 @@ for r in $(seq "$ROUNDS"); do
   fi
   if [ -f "$HEART" ] && { [ -z "$ONLY" ] || [ "$ONLY" = heart ]; }; then run ${TAG}heart_$r "$HEART" --tf ramp:89:255 --budget 4G; fi
   # shellcheck disable=SC2086
-  if [ -f "$MARMOSET3" ] && { [ -z "$ONLY" ] || [ "$ONLY" = channels ]; }; then run ${TAG}marmoset3_$r "$MARMOSET3" $LOOKS; fi
+  if [ -f "$MARMOSET3" ] && { [ -z "$ONLY" ] || [ "$ONLY" = channels ]; }; then
+    run ${TAG}marmoset3_$r "$MARMOSET3" $LOOKS
+    run ${TAG}marmoset1_$r "$MARMOSET3" $LOOKS --channels 0  # the same file, one channel drawn
+  fi
 done
