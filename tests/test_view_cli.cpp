@@ -11,6 +11,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <regex>
 #include <string>
 #include <thread>
 
@@ -482,4 +483,41 @@ TEST_F(ViewCli, ChannelsBlendAndClipEachChangeThePictureAndTheSavedSceneRendersT
   EXPECT_GT(changed(shot[3], viewed), 300u) << "the colour, window, gamma and table edits did not change the picture";
   ASSERT_GE(gw, 400u);
   EXPECT_EQ(not_shown(viewed, w, h, grabbed, gw, panel_width(400)), 0u) << "the window does not show the frame";
+}
+
+// A streamed brick file whose blend mode becomes minip: the engine planned its bricks by the
+// transparent rule (empty bricks left out), which minip cannot skip (SkipRule::Opaque: an empty
+// block is what a minimum sees), so the viewer starts it over by the new rule; the frame equals
+// every voxel read (`--ess none`, dense).
+TEST_F(ViewCli, ABlendModeThatSkipsByAnotherRuleStreamsTheBricksItNeeds) {
+  const std::string raw = (dir_ / "sparse_128x128x64_uint8.raw").string(), scv = (dir_ / "sparse.scv").string();
+  ASSERT_EQ(run_sparsecast("synth --shape blobs --dims 128x128x64 --occupancy 0.005 -o " + raw, dir_).exit_code, 0);
+  ASSERT_EQ(run_sparsecast("convert " + raw + " -o " + scv + " --pyramid max", dir_).exit_code, 0);
+  XServer x(1);
+  ASSERT_TRUE(x.up()) << "Xvfb did not start";
+  std::ofstream(dir_ / "minip.json") << R"([{"type": "wait_refined", "timeout": 60}, {"type": "blend", "mode": "minip"},
+    {"type": "wait_refined", "timeout": 60}, {"type": "screenshot", "path": "minip.png"},
+    {"type": "save_scene", "path": "minip_scene.json"}, {"type": "close"}])";
+  const pid_t viewer = spawn_shell("cd " + dir_.string() + " && exec env " + x.env() + " " + SPARSECAST_EXE + " view " + scv +
+                                   " --tf ramp:60:255 --window 320x240 --replay minip.json >out.txt 2>err.txt");
+  ASSERT_GT(viewer, 0);
+  const int status = wait_for(viewer, 90);
+  const std::string err = slurp((dir_ / "err.txt").string());
+  ASSERT_EQ(status, 0) << err;
+  // Started with some bricks left out (the transparent rule), then every brick (the opaque one).
+  std::vector<std::pair<long, long>> plans;  // (needed, of)
+  const std::regex note("([0-9]+) of ([0-9]+) bricks resident \\(([0-9]+) needed\\)");
+  for (std::sregex_iterator it(err.begin(), err.end(), note), end; it != end; ++it)
+    plans.push_back({std::stol((*it)[3]), std::stol((*it)[2])});
+  ASSERT_GE(plans.size(), 2u) << err;
+  EXPECT_LT(plans.front().first, plans.front().second) << "the fixture has no empty brick to leave out\n" << err;
+  EXPECT_EQ(plans.back().first, plans.back().second) << "minip was drawn from the transparent rule's bricks\n" << err;
+  const CommandResult r = run_sparsecast("render --scene " + (dir_ / "minip_scene.json").string() +
+                                             " --ess none --residency dense -o " + (dir_ / "none.png").string(), dir_);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  unsigned w1 = 0, h1 = 0, w2 = 0, h2 = 0;
+  const auto viewed = read_png_rgba8((dir_ / "minip.png").string(), w1, h1);
+  const auto none = read_png_rgba8((dir_ / "none.png").string(), w2, h2);
+  EXPECT_EQ(w1, w2);
+  EXPECT_TRUE(viewed == none) << "the minip frame of the streamed volume differs from every voxel read";
 }
