@@ -257,6 +257,7 @@ PanelEdits draw_panel(PanelState& s, float width, float height) {
   ImGui::TextDisabled("drag: rotate, right: zoom, middle/shift: pan, wheel: zoom");
   ImGui::TextDisabled("x y z / X Y Z: axis views, r: reset, h: hide this panel, p: screenshot, s: save scene, q: quit");
   if (!s.message.empty()) ImGui::TextWrapped("%s", s.message.c_str());
+  s.editing = ImGui::IsAnyItemActive();
   ImGui::End();
   return edits;
 }

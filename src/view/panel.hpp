@@ -37,6 +37,7 @@ struct PanelState {
   double budget_mib = 0;          // sparse: the budget being edited
   bool sparse = false, has_tf2d = false;
   int dragging = -1;              // the control point being dragged
+  bool editing = false;           // a widget is held (a window, gamma or clip slider dragged): frames as while moving
   std::string message;            // the last error or note, shown at the bottom
   LiveFigures live;
 };

@@ -219,8 +219,16 @@ void Viewer::apply_channel(const ChannelEdit& edit) {
   // `render` does, so the frame is the one `render --scene` draws); a new look only rebuilds the
   // tables and the maps (set_table).
   if (set_changed) {
-    const std::vector<const DenseVolume*> volumes = channels_->volumes();
-    gpu_->renderer.upload_channels(volumes, scene_.mapping, gpu_->block);
+    try {
+      gpu_->renderer.upload_channels(channels_->volumes(), scene_.mapping, gpu_->block);
+    } catch (const Error& e) {  // e.g. the stacked channels past the device's 3D image limit
+      // Checked before the previous volume is dropped: the drawn set goes back to it.
+      channels_->apply(ChannelEdit{.index = edit.index, .visible = !*edit.visible}, false);
+      scene_.channels = channels_->drawn();
+      panel_.message = e.what();
+      std::fprintf(stderr, "sparsecast: warning: %s\n", e.what());
+      return;
+    }
   }
   build_tables(scene_);
   gpu_->set_table(scene_.lut);

@@ -56,7 +56,9 @@ class Viewer final : public Replay::Handler {
   void camera_moved();
   // viewer.cpp
   void commit_log();
-  bool moving() const { return drag_button_ >= 0 || panel_.dragging >= 0 || seconds_since(last_change_) < 0.3; }
+  bool moving() const {
+    return drag_button_ >= 0 || panel_.dragging >= 0 || panel_.editing || seconds_since(last_change_) < 0.3;
+  }
   bool idle() const { return refined_ && !moving(); }
   void apply_tf(bool final);
   void flush_tf() {
