@@ -201,6 +201,7 @@ void Viewer::apply_settings(bool restart) {
 void Viewer::apply_channel(const ChannelEdit& edit) {
   if (!channels_) {
     panel_.message = "this volume has one channel: its look is the transfer function";
+    std::fprintf(stderr, "sparsecast: warning: %s\n", panel_.message.c_str());
     return;
   }
   bool set_changed = false;
