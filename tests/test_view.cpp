@@ -125,13 +125,13 @@ TEST(Replay, FilesAreCheckedAndRandomIsReproducible) {
                           R"([{"type": "wheel", "steps": "two"}])", R"([{"type": "key", "key": "x", "shift": true}])",
                           R"({"events": 3})", R"([{"type": "resize", "size": [0, 10]}])",
                           R"([{"type": "channel", "visible": true}])", R"([{"type": "channel", "channel": 1, "visible": 1}])",
-                          R"([{"type": "channel", "channel": 64}])", R"([{"type": "blend", "mode": "brightest"}])",
+                          R"([{"type": "channel", "channel": 64}])", R"([{"type": "blend", "mode": "brightest"}])", R"([{"type": "blend", "mode": "iso:x"}])",
                           R"([{"type": "clip", "box": [[0, 1], [0, 1]]}])", R"([{"type": "clip", "box": [[2, 1], [0, 1], [0, 1]]}])"})
     EXPECT_THROW(read_replay(write(bad)), Error) << bad;
   // The panel's channel list, blend mode and clip box (issue 28).
   const auto panel = read_replay(write(R"([
       {"type": "channel", "channel": 2, "visible": false, "color": [1, 0.5, 0], "window": [10, 90], "gamma": 2},
-      {"type": "blend", "mode": "minip"}, {"type": "clip", "box": [[0, 8], [1, 9], [2, 10]]}, {"type": "clip", "box": null},
+      {"type": "blend", "mode": "iso:12.5"}, {"type": "clip", "box": [[0, 8], [1, 9], [2, 10]]}, {"type": "clip", "box": null},
       {"type": "tf", "channel": 1, "points": [[0, 0], [10, 1]]}])"));
   ASSERT_EQ(panel.size(), 5u);
   EXPECT_EQ(panel[0].kind, ReplayEvent::Kind::Channel);
@@ -140,7 +140,8 @@ TEST(Replay, FilesAreCheckedAndRandomIsReproducible) {
   EXPECT_EQ(panel[0].color->y, 0.5);
   EXPECT_EQ((*panel[0].window)[1], 90);
   EXPECT_EQ(panel[0].gamma, 2.0);
-  EXPECT_EQ(panel[1].blend, BlendMode::MinIp);
+  EXPECT_EQ(panel[1].blend.mode, BlendMode::Iso);
+  EXPECT_EQ(panel[1].blend.iso_value, 12.5);
   EXPECT_EQ((*panel[2].box)[1][1], 9);
   EXPECT_FALSE(panel[3].box.has_value());
   EXPECT_EQ(panel[4].channel, 1);
@@ -156,7 +157,7 @@ TEST(Replay, DragsArePlayedOverTheirDurationAndWaitsTimeOut) {
     void key(const std::string&) override {}
     void tf(const ReplayEvent&) override {}
     void channel(const ReplayEvent&) override {}
-    void blend(BlendMode) override {}
+    void blend(BlendChoice) override {}
     void clip(const std::optional<ClipBox>&) override {}
     void camera(const Camera&) override {}
     bool refined() const override { return is_refined; }

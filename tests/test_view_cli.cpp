@@ -151,7 +151,8 @@ TEST_F(ViewCli, ReplayedDragAndTableEditChangeThePictureAndTheSavedSceneRendersT
     {"type": "wait_refined", "timeout": 90}, {"type": "mark", "name": "dragged"}, {"type": "wait_file", "path": "grabbed1"},
     {"type": "tf", "points": [[100, 0], [255, 1]], "colormap": "inferno"},
     {"type": "wait_refined", "timeout": 90}, {"type": "mark", "name": "edited"}, {"type": "wait_file", "path": "grabbed2"},
-    {"type": "wheel", "steps": 2}, {"type": "clip", "box": [[0, 96], [0, 80], [8, 56]]}, {"type": "wait_refined", "timeout": 90},
+    {"type": "wheel", "steps": 2}, {"type": "clip", "box": [[0, 96], [0, 80], [8, 56]]}, {"type": "blend", "mode": "iso:150"},
+    {"type": "wait_refined", "timeout": 90},
     {"type": "screenshot", "path": "final.png"}, {"type": "save_scene", "path": "final.json"},
     {"type": "mark", "name": "final"}, {"type": "wait_file", "path": "grabbed3"},
     {"type": "close"}]})");
@@ -174,7 +175,7 @@ TEST_F(ViewCli, ReplayedDragAndTableEditChangeThePictureAndTheSavedSceneRendersT
   EXPECT_GT(lit(shots[0], w), 500u) << "the volume is not visible in the window";
   EXPECT_GT(differing(shots[0], shots[1], w), 200u) << "the drag did not change the picture";
   EXPECT_GT(differing(shots[1], shots[2], w), 200u) << "the table edit did not change the picture";
-  EXPECT_GT(differing(shots[2], shots[3], w), 200u) << "the wheel did not change the picture";
+  EXPECT_GT(differing(shots[2], shots[3], w), 200u) << "the wheel, clip and iso surface did not change the picture";
   // The viewer's refined frame (a wheel step, then refined: a camera change is not refined until
   // it is drawn and re-planned), rendered again from the scene it saved: the same bits.
   const CommandResult r = run_sparsecast("render --scene " + (dir_ / "final.json").string() + " -o " + (dir_ / "again.png").string(), dir_);
@@ -188,6 +189,7 @@ TEST_F(ViewCli, ReplayedDragAndTableEditChangeThePictureAndTheSavedSceneRendersT
   EXPECT_EQ(h1, h2);
   EXPECT_TRUE(viewed == again) << "render --scene differs from the viewer's frame";
   EXPECT_NE(slurp((dir_ / "final.json").string()).find("\"box\""), std::string::npos) << "the clip box was not saved";
+  EXPECT_NE(slurp((dir_ / "final.json").string()).find("\"iso:150\""), std::string::npos) << "the iso blend was not saved";
   // The window shows that frame, all of it, right of the panel.
   size_t off = 0;
   const unsigned x0 = panel_width(640);

@@ -76,6 +76,13 @@ const char* blend_mode_name(BlendMode mode) {
   return "?";
 }
 
+void set_blend(RenderSettings& s, BlendChoice blend) {
+  if (blend.mode == BlendMode::Iso) s.effects.shading = true;
+  else if (s.blend == BlendMode::Iso && blend.mode != BlendMode::Composite) s.effects.shading = false;
+  s.blend = blend.mode;
+  s.iso_value = blend.iso_value;
+}
+
 double iso_table_position(double value, const ValueMapping& m) {
   // hi > lo (make_value_mapping widens a constant range), so the factor is finite; a value far
   // outside the range gives a position far outside [0, N - 1], which the comparisons and

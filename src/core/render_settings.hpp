@@ -94,6 +94,12 @@ struct RenderSettings {
   Clip clip;        // none by default: every ray samples its whole segment through the volume
 };
 
+// Sets the blend mode and iso value, and the shading that goes with them (the one rule for the
+// scene, the viewer and scripts): iso is drawn shaded, so choosing it turns shading on; leaving
+// iso for a mode other than composite turns it off again (those modes refuse it); composite keeps
+// what it has.
+void set_blend(RenderSettings& settings, BlendChoice blend);
+
 // The rule of a frame's blend mode (Iso's entry from settings.iso_value over `mapping`).
 SkipRule skip_rule(const RenderSettings& settings, const ValueMapping& mapping);
 

@@ -98,8 +98,7 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   settings.sampling = d.quality.sampling.value_or(1.0);
   settings.ert_threshold = d.quality.ert_threshold.value_or(0.99);
   settings.early_ray_termination = d.quality.ert.value_or(true);
-  settings.blend = d.blend ? d.blend->mode : BlendMode::Composite;
-  settings.iso_value = d.blend ? d.blend->iso_value : 0.0;
+  settings.blend = BlendMode::Composite;
   scene.ess = d.quality.ess.value_or(AutoOr<EssMode>{});
   scene.filter = d.quality.filter.value_or(AutoOr<Filter>{});
   scene.cells = d.quality.cells.value_or(CellSkipping::Auto);
@@ -107,8 +106,8 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   settings.ess = scene.ess.fixed.value_or(EssMode::Chebyshev);
   settings.filter = scene.filter.fixed.value_or(Filter::Exact);
   settings.effects = effective_effects(d);
-  // The isosurface is drawn shaded: the scene's material and lights, or shading's defaults.
-  if (settings.blend == BlendMode::Iso) settings.effects.shading = true;
+  // The isosurface is drawn shaded (set_blend): the scene's material and lights, or the defaults.
+  if (d.blend) set_blend(settings, *d.blend);
   settings.clip = clip_of(d.clip);
   validate(settings);
   scene.block = d.quality.block;

@@ -119,13 +119,25 @@ void channel_list(PanelState& s, PanelEdits& edits) {
 void blend_and_clip(PanelState& s, PanelEdits& edits) {
   RenderSettings& rs = *s.settings;
   static const BlendMode modes[] = {BlendMode::Composite, BlendMode::Mip, BlendMode::MinIp, BlendMode::Average,
-                                    BlendMode::Additive};
+                                    BlendMode::Additive, BlendMode::Iso};
+  const double lo = s.tf->range_lo(), hi = s.tf->range_hi();
   if (ImGui::BeginCombo("blend", blend_mode_name(rs.blend))) {
     for (BlendMode m : modes)
-      if (ImGui::Selectable(blend_mode_name(m), m == rs.blend)) rs.blend = m, edits.settings = true;
+      if (ImGui::Selectable(blend_mode_name(m), m == rs.blend)) {
+        // Iso starts half way up the table's range, the first time it is chosen.
+        const double iso = rs.blend == BlendMode::Iso || rs.iso_value != 0.0 ? rs.iso_value : 0.5 * (lo + hi);
+        set_blend(rs, {m, iso});
+        edits.settings = true;
+      }
     ImGui::EndCombo();
   }
-  // iso:VALUE (issue 28, being added beside this): its value's slider goes here, shown in that mode only.
+  if (rs.blend == BlendMode::Iso) {  // the surface's value, over the table's range
+    float iso = float(rs.iso_value);
+    if (ImGui::SliderFloat("iso value", &iso, float(lo), float(hi), "%.4g")) {
+      rs.iso_value = double(iso);
+      edits.settings = true;
+    }
+  }
   bool box = rs.clip.box.has_value();
   if (ImGui::Checkbox("clip box", &box)) {
     if (box) rs.clip.box = ClipBox{{{0, s.extent.x}, {0, s.extent.y}, {0, s.extent.z}}};

@@ -166,7 +166,7 @@ std::vector<ReplayEvent> read_replay(const std::string& path) {
     } else if (type == "blend") {
       check_keys(e, where, {"mode"});
       r.kind = K::Blend;
-      r.blend = parse_blend_mode(text(e, "mode", where), where + ": mode");
+      r.blend = parse_blend(text(e, "mode", where), where + ": mode");
     } else if (type == "clip") {
       check_keys(e, where, {"box"});
       r.kind = K::Clip;

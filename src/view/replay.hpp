@@ -30,7 +30,7 @@ struct ReplayEvent {
   std::optional<bool> visible;  // channel
   std::optional<Vec3> color;    // channel
   std::optional<double> gamma;  // channel
-  BlendMode blend = BlendMode::Composite;  // blend
+  BlendChoice blend;  // blend (its mode, and iso's value)
   std::optional<ClipBox> box;   // clip (none: the box removed)
   Camera camera;        // camera
   int width = 0, height = 0;  // resize
@@ -52,7 +52,7 @@ class Replay {
     virtual void key(const std::string& name) = 0;
     virtual void tf(const ReplayEvent& e) = 0;
     virtual void channel(const ReplayEvent& e) = 0;  // a channel shown, hidden, recoloured, ...
-    virtual void blend(BlendMode mode) = 0;
+    virtual void blend(BlendChoice blend) = 0;
     virtual void clip(const std::optional<ClipBox>& box) = 0;
     virtual void camera(const Camera& c) = 0;
     virtual bool refined() const = 0;

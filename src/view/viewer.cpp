@@ -190,8 +190,8 @@ void Viewer::apply_settings(bool restart) {
   // at the next frame (VolumeRenderer::prepare_skipping), but which bricks a stream holds was
   // planned by the rule, so the engine starts over by the new one (skipping stays exact).
   RendererOptions options = gpu_->renderer.options();
-  if (gpu_->streams() && skip_rule(scene_.settings.blend) != options.skip) {
-    options.skip = skip_rule(scene_.settings.blend);
+  if (gpu_->streams() && skip_rule(scene_.settings, scene_.mapping) != options.skip) {
+    options.skip = skip_rule(scene_.settings, scene_.mapping);
     gpu_->renderer.set_options(options);
     restart = true;
   }

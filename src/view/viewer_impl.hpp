@@ -37,7 +37,7 @@ class Viewer final : public Replay::Handler {
   void key(const std::string& name) override;
   void tf(const ReplayEvent& e) override;
   void channel(const ReplayEvent& e) override;
-  void blend(BlendMode mode) override;
+  void blend(BlendChoice blend) override;
   void clip(const std::optional<ClipBox>& box) override;
   void camera(const Camera& c) override;
   bool refined() const override;

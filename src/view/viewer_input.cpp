@@ -160,8 +160,8 @@ void Viewer::channel(const ReplayEvent& e) {
   apply_channel(edit);
 }
 
-void Viewer::blend(BlendMode mode) {
-  scene_.settings.blend = mode;
+void Viewer::blend(BlendChoice blend) {
+  set_blend(scene_.settings, blend);
   apply_settings(false);
 }
 
