@@ -16,6 +16,7 @@
 #include "convert/brick_converter.hpp"
 #include "convert/zarr_writer.hpp"
 #include "util/atomic_file.hpp"
+#include "util/progress.hpp"
 #include "maps/block_grid.hpp"
 #include "util/error.hpp"
 #include "util/json_input.hpp"
@@ -49,7 +50,7 @@ std::string file_stem(std::string path) {
   while (path.size() > 1 && path.back() == '/') path.pop_back();
   std::filesystem::path p = std::filesystem::path(path).filename();
   static const char* kExtensions[] = {".gz", ".tif", ".tiff", ".ome", ".nii", ".nrrd", ".nhdr", ".raw",
-                                      ".zarr", ".vdb", ".btf", ".tf8"};
+                                      ".zarr", ".vdb", ".btf", ".tf8", ".scv"};
   for (bool stripped = true; stripped && p.has_extension();) {
     stripped = false;
     for (const char* e : kExtensions)
@@ -157,31 +158,16 @@ void run_convert(const ConvertCli& o) {
     if (ScvReader::is_scv(input)) throw Error("'" + input + "' is already a brick file");
   VolumeInfo info;
   ChannelInputs inputs = channel_inputs(o, raw, info);
-  const bool tty = ::isatty(STDERR_FILENO);
   const auto start = std::chrono::steady_clock::now();
-  int last_report = -1;
   ConvertOptions options;
   options.zstd_level = o.level;
   options.replace_output = o.force;
   options.pyramid = scv::parse_pyramid_reduction(o.pyramid);
   if (!o.spacing.empty()) options.spacing = raw.spacing;
-  const double all_bytes = double(info.byte_size()) * inputs.count;
-  options.progress = [&](uint32_t done, uint32_t total) {
-    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    const double fraction = double(done) / total;
-    const double mbps = seconds > 0 ? fraction * all_bytes / 1e6 / seconds : 0.0;
-    const double eta = fraction > 0 ? seconds * (1 - fraction) / fraction : 0.0;
-    const int percent = int(100 * fraction);
-    if (tty) {
-      if (percent != last_report || done == total)
-        std::fprintf(stderr, "\rconvert: %3d%% %8.1f MB/s  ETA %6.1f s ", percent, mbps, eta);
-    } else if (percent / 10 != last_report / 10 || done == total) {
-      std::fprintf(stderr, "convert: %d%% (%u of %u slices, %.1f MB/s)\n", percent, done, total, mbps);
-    }
-    last_report = percent;
-  };
+  ProgressLine progress("convert", double(info.byte_size()) * inputs.count);
+  options.progress = [&](uint32_t done, uint32_t total) { progress.update(done, total); };
   const ConvertStats stats = convert_channels_to_scv(inputs, o.output, options);
-  if (tty) std::fprintf(stderr, "\n");
+  progress.finish();
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   const std::string channels = inputs.count > 1 ? " x " + std::to_string(inputs.count) + " channels" : "";
   std::printf("wrote %s: %s %s%s, %u levels (2x2x2 %s), %llu bricks (%llu empty), %.1f MiB -> %.1f MiB (ratio %.2f), "
@@ -234,8 +220,8 @@ Dims parse_shape(const std::string& text, const char* option) {
   return d;
 }
 
-void export_raw(const ExportCli& o) {
-  const ScvReader reader(o.input);
+void export_raw(const ExportCli& o, const std::string& scv) {
+  const ScvReader reader(scv);
   if (o.level >= reader.levels().size())
     throw Error("level " + std::to_string(o.level) + " does not exist (the file has " +
                 std::to_string(reader.levels().size()) + ")");
@@ -254,11 +240,11 @@ void export_raw(const ExportCli& o) {
               C > 1 ? (" x " + std::to_string(C) + " channels, channel after channel").c_str() : "", o.level);
 }
 
-void export_zarr(const ExportCli& o, const std::string& output) {
+void export_zarr(const ExportCli& o, const std::string& scv, const std::string& output) {
   ZarrExportOptions z;
-  z.name = o.name.empty() ? std::filesystem::path(o.input).stem().string() : o.name;
+  z.name = o.name.empty() ? file_stem(o.input) : o.name;
   require_utf8(z.name, o.name.empty() ? "the input's file name (the default --name)" : "--name");  // before any work
-  const ScvReader reader(o.input);
+  const ScvReader reader(scv);
   z.zarr_version = o.zarr_version;
   if (!o.chunk.empty()) z.chunk = parse_shape(o.chunk, "--chunk");
   if (!o.shard.empty()) z.shard = parse_shape(o.shard, "--shard");
@@ -309,6 +295,36 @@ void export_zarr(const ExportCli& o, const std::string& output) {
               seconds > 0 ? stats.input_bytes / 1e6 / seconds : 0.0, peak_rss_mib());
 }
 
+// The brick file an export reads: its input, or for any other input (NIfTI, TIFF, Zarr...) that
+// input converted (every channel, convert's defaults) into a scratch folder beside the output
+// (in $TMPDIR for a stream output), removed when the export ends, fails or is interrupted
+// (AtomicDirectory, never committed).
+struct BrickFile {
+  std::unique_ptr<AtomicDirectory> scratch;
+  std::string path;
+};
+BrickFile brick_file_of(const std::string& input, const std::string& output) {
+  BrickFile b;
+  if (ScvReader::is_scv(input)) {
+    b.path = input;
+    return b;
+  }
+  ConvertCli c;
+  c.inputs = {input};
+  VolumeInfo info;
+  ChannelInputs inputs = channel_inputs(c, RawReadOptions{}, info);  // opens it: a bad input fails here
+  const std::string base = output_kind(output) == OutputKind::kStream
+                               ? (std::filesystem::temp_directory_path() / "sparsecast-export").string()
+                               : strip_slashes(output) + ".convert";
+  b.scratch = std::make_unique<AtomicDirectory>(base);
+  b.path = b.scratch->temp_path() + "/input.scv";
+  ConvertOptions options;
+  ProgressLine progress("convert", double(info.byte_size()) * inputs.count, {.tenths = false, .delay_s = 1.0});
+  options.progress = [&](uint32_t done, uint32_t total) { progress.update(done, total); };
+  convert_channels_to_scv(inputs, b.path, options);
+  return b;
+}
+
 void run_export(const ExportCli& o) {
   if (o.output.empty()) throw Error("export needs -o OUTPUT.raw or OUTPUT.zarr");
   const std::string output = strip_slashes(o.output);
@@ -320,13 +336,15 @@ void run_export(const ExportCli& o) {
       if (opt && opt->count() > 0)
         throw Error(opt->get_name() + " is an option of --format ome-zarr (the output is raw)");
     check_output(o.output, {.inputs = {o.input}, .force = o.force});
-    return export_raw(o);
+    const BrickFile scv = brick_file_of(o.input, o.output);
+    return export_raw(o, scv.path);
   }
   if (format != "ome-zarr") throw Error("--format must be raw or ome-zarr, got '" + format + "'");
   if (o.level_opt && o.level_opt->count() > 0)
     throw Error("--level picks the level of a raw export; OME-Zarr writes every level (--levels N keeps the first N)");
   check_output(output, {.inputs = {o.input}, .force = o.force, .directory = true});
-  export_zarr(o, output);
+  const BrickFile scv = brick_file_of(o.input, output);
+  export_zarr(o, scv.path, output);
 }
 
 }  // namespace
@@ -359,8 +377,9 @@ void add_convert_commands(CLI::App& app) {
   add_info_command(app);  // cmd_info.cpp
 
   auto e = std::make_shared<ExportCli>();
-  CLI::App* exp = app.add_subcommand("export", "Write one level of a .scv file back as raw, or all levels as OME-Zarr");
-  exp->add_option("input", e->input, "Brick file")->required();
+  CLI::App* exp = app.add_subcommand("export", "Write one level of a .scv file (or of any input, converted first) back as raw, or all levels as OME-Zarr");
+  exp->add_option("input", e->input, "Brick file, or any input convert reads (converted first into a temporary "
+                                     "brick file beside the output, removed after)")->required();
   exp->add_option("-o,--output", e->output, "Output raw file, or OME-Zarr directory (.zarr, .ome.zarr)")->required();
   exp->add_option("--format", e->format, "raw or ome-zarr (default: ome-zarr for a .zarr name, else raw)");
   e->level_opt = exp->add_option("--level", e->level, "Pyramid level (raw)")->capture_default_str();

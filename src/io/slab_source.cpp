@@ -20,7 +20,8 @@ class RawSource : public SlabSource {
     const auto from_name = parse_raw_name(path);
     if (options.dims) info_.dims = *options.dims;
     else if (from_name) info_.dims = from_name->dims;
-    else throw Error("raw input '" + path + "' needs --dims WxHxD (or a name like vol_256x256x256_uint8.raw)");
+    else if (options.type) throw Error("raw input '" + path + "' needs --dims WxHxD (or a name like vol_256x256x256_uint8.raw)");
+    else throw Error(unknown_format_message(path));
     if (options.type) info_.type = *options.type;
     else if (from_name) info_.type = from_name->type;
     else throw Error("raw input '" + path + "' needs --type uint8|uint16|int16|float32");
@@ -58,6 +59,13 @@ class RawSource : public SlabSource {
 };
 
 }  // namespace
+
+std::string unknown_format_message(const std::string& path) {
+  return "'" + path + "' is not a volume sparsecast recognises: by content it reads a brick file (.scv), NRRD, TIFF, "
+         "BigTIFF or OME-TIFF, NIfTI-1/2 (.nii, .nii.gz), OpenVDB (.vdb), a Zarr v2/v3 array or OME-Zarr group "
+         "(a directory), a directory of TIFF slices, or raw voxels given --dims WxHxD --type T (or a name like "
+         "vol_256x256x256_uint8.raw)";
+}
 
 void pread_rows(int fd, const std::string& path, uint64_t data_offset, const VolumeInfo& info, uint32_t z,
                 uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) {

@@ -79,6 +79,10 @@ bool is_zarr_path(const std::string& path);
 // OME-TIFF planes (--channel, --timepoint): other inputs have none to pick (NIfTI checks its own).
 void refuse_plane_options(const RawReadOptions& options, const std::string& path, const std::string& is);
 
+// The one line for a file of no format sparsecast reads (no magic it knows, no raw dimensions
+// given or in its name), naming the formats it recognises.
+std::string unknown_format_message(const std::string& path);
+
 // Picks the reader by content: a .vdb file is OpenVDB, a directory with Zarr metadata is Zarr, another
 // directory is a TIFF stack, "NRRD000" starts a NRRD header, "II*\0" / "MM\0*" a TIFF and "II+\0" /
 // "MM\0+" a BigTIFF, a NIfTI magic (or a .nii/.nii.gz name) a NIfTI; anything else is raw. Spacing

@@ -3,13 +3,14 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <limits>
 
 #include "core/default_tf.hpp"
 #include "maps/block_grid.hpp"
 #include "util/atomic_file.hpp"
 #include "util/error.hpp"
-#include "io/raw_volume.hpp"
+#include "io/input.hpp"
 #include "shared_types.h"
 #include "stream/sparse_volume.hpp"
 
@@ -36,12 +37,14 @@ Camera build_camera(const CameraDesc& c, const VolumeInfo& info, const RenderSet
   return cam;
 }
 
-// A brick file of several channels: the channels drawn and, densely, their voxels. Streaming
-// several channels is not built yet: they are held in memory (dense residency).
-void load_channels(Scene& scene, const SceneDesc& d, size_t& replaced) {
-  const ScvReader& reader = *scene.reader;
-  scene.channels = resolve_channels(d.channels, reader.channels(), [&](uint32_t c) { return reader.channel_range(c); },
-                                    d.tf, shader::kMaxDrawnChannels);
+// A volume of several channels (a brick file's, or an input read whole): the channels drawn
+// (`display`: the file's word on each, `range_of`: each one's finite range) and, densely, their
+// voxels (`read`). Streaming several channels is not built yet: they are held in memory (dense
+// residency).
+void load_channels(Scene& scene, const SceneDesc& d, const std::vector<ChannelDisplay>& display,
+                   const std::function<std::pair<double, double>(uint32_t)>& range_of,
+                   const std::function<DenseVolume(uint32_t)>& read, size_t& replaced) {
+  scene.channels = resolve_channels(d.channels, display, range_of, d.tf, shader::kMaxDrawnChannels);
   if (scene.sparse_required)
     throw Error("--residency sparse: streaming several channels is not available yet (issue 28); the channels drawn "
                 "are held in memory with --residency dense");
@@ -53,7 +56,7 @@ void load_channels(Scene& scene, const SceneDesc& d, size_t& replaced) {
   // a blend mode is asked for (napari's default for images too).
   if (!d.blend) scene.settings.blend = BlendMode::Mip;
   for (const DrawnChannel& c : scene.channels) {
-    DenseVolume v = reader.read_level(0, c.index);
+    DenseVolume v = read(c.index);
     v.info.spacing = scene.info.spacing;
     replaced += replace_non_finite(v);
     scene.channel_volumes.push_back(std::move(v));
@@ -65,6 +68,29 @@ void load_channels(Scene& scene, const SceneDesc& d, size_t& replaced) {
       scene.lo = std::min(scene.lo, lo), scene.hi = std::max(scene.hi, hi);
     }
   }
+}
+
+// Any input but a brick file (raw, NRRD, TIFF, NIfTI, Zarr, OpenVDB: io/input.hpp), read whole,
+// every channel, within --budget (else half the memory); several channels as a brick file's.
+void load_dense(Scene& scene, const SceneDesc& d, const RawReadOptions& raw, size_t& replaced) {
+  DenseInput in = load_dense_input(d.volume.path, raw, scene.budget_bytes ? scene.budget_bytes : default_dense_limit(),
+                                   scene.budget_bytes ? "--budget" : "half this machine's memory");
+  scene.info = in.channels[0].info;
+  scene.info.spacing = d.volume.spacing.value_or(scene.info.spacing);
+  if (in.channels.size() == 1) {
+    scene.volume = std::move(in.channels[0]);
+    scene.volume.info.spacing = scene.info.spacing;
+    replaced = replace_non_finite(scene.volume);
+    return;
+  }
+  // Each channel's finite range, (0, 0) where it has none: the brick file's channel_range.
+  std::vector<std::pair<double, double>> ranges;
+  for (const DenseVolume& v : in.channels) {
+    const auto r = value_range(v);
+    ranges.push_back(std::isfinite(r.first) ? r : std::pair{0.0, 0.0});
+  }
+  load_channels(scene, d, in.display, [&](uint32_t c) { return ranges.at(c); },
+                [&](uint32_t c) { return std::move(in.channels.at(c)); }, replaced);
 }
 
 }  // namespace
@@ -133,7 +159,9 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
                    (residency == ResidencyMode::Auto && scene.ess.fixed != EssMode::None);
     scene.sparse_required = residency == ResidencyMode::Sparse;
     if (scene.reader->channel_count() > 1) {
-      load_channels(scene, d, replaced);
+      const ScvReader& reader = *scene.reader;
+      load_channels(scene, d, reader.channels(), [&](uint32_t c) { return reader.channel_range(c); },
+                    [&](uint32_t c) { return reader.read_level(0, c); }, replaced);
     } else if (scene.sparse && scene.budget_bytes) {  // before the device starts: a budget too small for the maps
       // The smallest maps: a chosen block size, or 16 (what plan_stream falls back to).
       const unsigned block = scene.block.value_or(16);
@@ -152,8 +180,7 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   } else {
     if (residency == ResidencyMode::Sparse)
       throw Error("--residency sparse needs a brick file (.scv): convert the volume first");
-    scene.volume = read_raw_volume(d.volume.path, raw, &replaced);
-    scene.info = scene.volume.info;
+    load_dense(scene, d, raw, replaced);
   }
   // The volume's world extent (voxels x spacing) places the default camera and bounds every ray;
   // a spacing that makes it overflow (1e308) failed later with a camera message.
