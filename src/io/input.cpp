@@ -38,17 +38,24 @@ std::string format_bytes(uint64_t bytes) {
 std::string convert_command(const std::string& path) {
   std::string name = path;
   while (name.size() > 1 && name.back() == '/') name.pop_back();
-  for (const char* e : {".gz", ".nii", ".tif", ".tiff", ".btf", ".ome", ".nrrd", ".nhdr", ".raw", ".zarr", ".vdb"})
-    if (name.size() > std::strlen(e) + 1 && name.compare(name.size() - std::strlen(e), std::string::npos, e) == 0)
-      name.resize(name.size() - std::strlen(e));
+  // "brain.nii.gz" -> "brain", "cells.ome.zarr" -> "cells" (at least one character kept).
+  for (bool stripped = true; stripped;) {
+    stripped = false;
+    for (const char* e : {".gz", ".nii", ".tif", ".tiff", ".btf", ".ome", ".nrrd", ".nhdr", ".raw", ".zarr", ".vdb"})
+      if (name.size() > std::strlen(e) && name.compare(name.size() - std::strlen(e), std::string::npos, e) == 0 &&
+          name[name.size() - std::strlen(e) - 1] != '/') {
+        name.resize(name.size() - std::strlen(e));
+        stripped = true;
+      }
+  }
   return "sparsecast convert " + path + " -o " + name + ".scv";
 }
 
 void require_brick_file(const std::string& path, const std::string& what) {
   if (ScvReader::is_scv(path)) return;
   const std::unique_ptr<SlabSource> source = open_slab_source(path, {});  // its own error if it is no volume
-  throw Error(what + " needs a brick file (.scv), and '" + path + "' is " + source->description() +
-              ": convert it first (" + convert_command(path) + ")");
+  throw Error(what + " needs a brick file (.scv), and '" + path + "' is not one (" + source->description() +
+              "): convert it first (" + convert_command(path) + ")");
 }
 
 uint64_t check_dense_fits(const SlabSource& source, const std::string& path, uint64_t limit_bytes,
@@ -61,8 +68,8 @@ uint64_t check_dense_fits(const SlabSource& source, const std::string& path, uin
   if (all > limit_bytes) {
     throw Error("'" + path + "' holds " + format_bytes(all) + " of voxels (" + format_dims(info.dims) + " " +
                 std::string(voxel_type_name(info.type)) + (C > 1 ? " x " + std::to_string(C) + " channels" : "") +
-                "), more than " + limit_what + " (" + format_bytes(limit_bytes) +
-                ") read into memory: convert it to a brick file, which streams (" + convert_command(path) + ")");
+                "): more than " + limit_what + " (" + format_bytes(limit_bytes) +
+                ") lets sparsecast read into memory; convert it to a brick file, which streams (" + convert_command(path) + ")");
   }
   return all;
 }
