@@ -15,6 +15,7 @@
 #include <thread>
 
 #include "cli_runner.hpp"
+#include "python_fixture.hpp"
 #include "core/image.hpp"
 
 extern char** environ;
@@ -195,6 +196,40 @@ TEST_F(ViewCli, ReplayedDragAndTableEditChangeThePictureAndTheSavedSceneRendersT
   const std::string log = slurp((dir_ / "frames.jsonl").string());
   EXPECT_NE(log.find("\"mark\":\"edited\""), std::string::npos);
   EXPECT_NE(log.find("\"refined\": true"), std::string::npos);
+}
+
+// Issue 29: the viewer opens any input convert reads, read whole: SetUp's volume as a NIfTI
+// written by nibabel; its refined frame is what render draws from the scene the viewer saved.
+TEST_F(ViewCli, OpensANiftiAndItsFrameIsWhatRenderDraws) {
+  if (const std::string why = python_missing({"numpy", "nibabel"}); !why.empty()) GTEST_SKIP() << why;
+  const std::string nii = (dir_ / "b.nii.gz").string();
+  ASSERT_TRUE(run_python(R"PY(
+import sys, numpy as np, nibabel as nib
+d = np.fromfile(sys.argv[1], np.uint8).reshape(64, 80, 96)
+nib.save(nib.Nifti1Image(np.asfortranarray(d.transpose(2, 1, 0)), np.diag([1.0, 1.0, 1.5, 1.0])), sys.argv[2])
+)PY", {(dir_ / "b_96x80x64_uint8.raw").string(), nii}));
+  volume_ = nii;
+  XServer x(1);
+  ASSERT_TRUE(x.up()) << "Xvfb did not start";
+  const pid_t viewer = start(x, R"([{"type": "wait_refined", "timeout": 90}, {"type": "screenshot", "path": "nii.png"},
+    {"type": "save_scene", "path": "nii.json"}, {"type": "close"}])");
+  ASSERT_GT(viewer, 0);
+  const int status = wait_for(viewer, 120);
+  const std::string err = slurp((dir_ / "err.txt").string());
+  ASSERT_EQ(status, 0) << err;
+  EXPECT_EQ(err.find("validation error"), std::string::npos) << err;
+  const CommandResult r = run_sparsecast("render --scene " + (dir_ / "nii.json").string() + " -o " + (dir_ / "again.png").string(), dir_);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  unsigned w1, h1, w2, h2;
+  const auto viewed = read_png_rgba8((dir_ / "nii.png").string(), w1, h1);
+  const auto again = read_png_rgba8((dir_ / "again.png").string(), w2, h2);
+  EXPECT_EQ(w1, w2);
+  EXPECT_EQ(h1, h2);
+  EXPECT_TRUE(viewed == again) << "render --scene differs from the viewer's frame of the NIfTI";
+  size_t lit_pixels = 0;
+  for (size_t i = 0; i < viewed.size(); i += 4) lit_pixels += viewed[i] + viewed[i + 1] > 20;
+  EXPECT_GT(lit_pixels, 500u) << "the NIfTI is not visible in the viewer's frame";
+  EXPECT_NE(slurp((dir_ / "nii.json").string()).find("b.nii.gz"), std::string::npos) << "the saved scene names another volume";
 }
 
 TEST_F(ViewCli, ResizeAndMinimiseKeepDrawingAndQuitExitsZero) {
