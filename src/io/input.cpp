@@ -96,6 +96,13 @@ DenseVolume read_whole(SlabSource& source, const std::function<void(uint64_t, ui
   return v;
 }
 
+DenseVolume read_raw_volume(const std::string& path, const RawReadOptions& options, size_t* replaced_non_finite) {
+  DenseVolume volume = read_whole(*open_raw_source(path, options));
+  const size_t replaced = replace_non_finite(volume);
+  if (replaced_non_finite) *replaced_non_finite = replaced;
+  return volume;
+}
+
 DenseInput load_dense_input(const std::string& path, const RawReadOptions& options, uint64_t limit_bytes,
                             const std::string& limit_what) {
   std::unique_ptr<SlabSource> source = open_slab_source(path, options);

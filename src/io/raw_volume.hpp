@@ -24,7 +24,7 @@ struct RawReadOptions {
   bool allow_truncated = false;       // a multi-page TIFF cut short: its whole pages, with a warning
 };
 
-// Reads a whole raw volume. Checks that the file size equals dims * voxel size and says what it
+// Reads a whole raw volume (input.cpp: the raw SlabSource, read_whole). Checks that the file size equals dims * voxel size and says what it
 // expected otherwise. Float voxels that are NaN or +-Inf are replaced by a documented rule (see
 // docs/usage.md): NaN and -Inf become the smallest finite value, +Inf the largest; the count of
 // replaced voxels is returned in `replaced_non_finite`.
