@@ -232,7 +232,11 @@ TEST_F(Cli, ConvertInfoExportAndRenderFromBrickFile) {
   // Bad inputs to the brick-file commands.
   expect_clean_failure("convert " + scv + " -o " + dir_.file("again.scv"));
   expect_clean_failure("convert " + vol + " --dims 70x50x34 -o " + dir_.file("d.scv"));
-  expect_clean_failure("info " + vol);
+  // A raw input is described as convert would write it (issue 29; before, "bad magic").
+  r = run("info " + vol + " --json");
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["dims"], nlohmann::json::parse("[70, 50, 33]"));
+  expect_clean_failure("info " + vol + " --tf ramp:0:1");  // --tf needs the block summaries of a brick file
   std::string bytes = slurp(scv);
   std::ofstream(dir_.file("cut.scv"), std::ios::binary).write(bytes.data(), std::streamsize(bytes.size() / 3));
   expect_clean_failure("info " + dir_.file("cut.scv"));
