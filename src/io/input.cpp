@@ -11,6 +11,7 @@
 #include "core/checked.hpp"
 #include "io/scv_reader.hpp"
 #include "util/error.hpp"
+#include "util/huge_pages.hpp"
 #include "util/progress.hpp"
 
 namespace sparsecast {
@@ -79,7 +80,7 @@ DenseVolume read_whole(SlabSource& source, const std::function<void(uint64_t, ui
   v.info = source.info();
   const uint32_t W = v.info.dims[0], H = v.info.dims[1], D = v.info.dims[2];
   const size_t slice = size_t(W) * H * voxel_size(v.info.type);
-  v.data.resize(v.info.byte_size());
+  assign_huge(v.data, v.info.byte_size(), uint8_t(0));  // 2 MiB pages: the faults of a large volume cost 512x less
   if (v.data.empty()) return v;
   const uint32_t per_slab = uint32_t(std::clamp<uint64_t>(kSlabBytes / std::max<size_t>(slice, 1), 1, D));
   const bool rows = source.reads_rows();
