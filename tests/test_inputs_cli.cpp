@@ -192,8 +192,12 @@ TEST_F(InputsFixture, ExportOfAnInputConvertsItFirstAndLeavesNothingBehind) {
 
 TEST_F(InputsFixture, UnknownFormatsTooLargeInputsAndStreamAreOneLine) {
   std::ofstream(at("notes.txt")) << "not a volume\n";
-  for (const char* command : {"render", "info", "view", "bench"})
-    expect_one_line(std::string(command) + " " + at("notes.txt"),
+  std::vector<std::string> commands = {"render", "info", "bench", "export -o " + at("n.raw")};
+#ifdef SPARSECAST_HAVE_VIEWER
+  commands.push_back("view");
+#endif
+  for (const std::string& command : commands)
+    expect_one_line(command + " " + at("notes.txt"),
                     {"not a volume sparsecast recognises", "NIfTI", "TIFF", "NRRD", "Zarr", "OpenVDB", "--dims"});
   expect_one_line("render " + at("v.nii.gz") + " --budget 64K -o " + at("x.png"),
                   {"v.nii.gz", "105 KiB", "--budget", "sparsecast convert " + at("v.nii.gz") + " -o " + at("v.scv")});
