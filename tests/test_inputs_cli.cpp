@@ -202,6 +202,8 @@ TEST_F(InputsFixture, UnknownFormatsTooLargeInputsAndStreamAreOneLine) {
   expect_one_line("render " + at("v.nii.gz") + " --budget 64K -o " + at("x.png"),
                   {"v.nii.gz", "105 KiB", "--budget", "sparsecast convert " + at("v.nii.gz") + " -o " + at("v.scv")});
   EXPECT_FALSE(fs::exists(at("x.png")));
+  expect_one_line("render " + at("v.nrrd") + " --residency sparse -o " + at("x.png"),
+                  {"--residency sparse needs a brick file", "sparsecast convert " + at("v.nrrd") + " -o " + at("v.scv")});
   expect_one_line("stream " + at("two.ome.zarr"),
                   {"stream needs a brick file", "sparsecast convert " + at("two.ome.zarr") + " -o " + at("two.scv")});
 }

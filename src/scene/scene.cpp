@@ -178,8 +178,7 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
       replaced = replace_non_finite(scene.volume);
     }
   } else {
-    if (residency == ResidencyMode::Sparse)
-      throw Error("--residency sparse needs a brick file (.scv): convert the volume first");
+    if (residency == ResidencyMode::Sparse) require_brick_file(d.volume.path, "--residency sparse");
     load_dense(scene, d, raw, replaced);
   }
   // The volume's world extent (voxels x spacing) places the default camera and bounds every ray;
