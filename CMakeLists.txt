@@ -12,10 +12,21 @@ endif()
 option(SPARSECAST_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(SPARSECAST_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(SPARSECAST_FUZZ "Build only the libFuzzer targets (needs clang)" OFF)
+option(SPARSECAST_PYTHON "Build the Python module (python/: import sparsecast) where python3-dev and pybind11 are found" ON)
 
 # -Wno-missing-field-initializers: the Vulkan idiom `VkFooCreateInfo info{VK_STRUCTURE_TYPE_FOO}`
 # value-initialises (zeroes) every other member on purpose.
 add_compile_options(-Wall -Wextra -Wpedantic -Wno-missing-field-initializers)
+if(SPARSECAST_PYTHON AND NOT SPARSECAST_FUZZ)
+  # The static libraries are linked into the Python extension (a shared object) too, so they are
+  # position-independent. -fno-semantic-interposition keeps what -fPIC would otherwise cost GCC
+  # (calls to our own global functions stay inlinable: nothing here is meant to be interposed);
+  # docs/benchmarks.md measures the renderer and the converter with and without it.
+  set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    add_compile_options(-fno-semantic-interposition)
+  endif()
+endif()
 if(SPARSECAST_FUZZ)
   add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
@@ -165,6 +176,8 @@ if(SPARSECAST_HAVE_VIEWER)
   target_link_libraries(sparsecast PRIVATE "$<LINK_LIBRARY:WHOLE_ARCHIVE,sparsecast_view>")
 endif()
 
+install(TARGETS sparsecast RUNTIME DESTINATION bin)
+
 if(SPARSECAST_FUZZ)
   add_subdirectory(tests/fuzz)
   return()
@@ -173,6 +186,11 @@ endif()
 if(SPARSECAST_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+
+# The Python module (python/CMakeLists.txt: skipped with a warning where Python or pybind11 is missing).
+if(SPARSECAST_PYTHON)
+  add_subdirectory(python)
 endif()
 
 # Benchmark helpers (not installed, not part of the product).

@@ -12,6 +12,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app/cli_common.hpp"
+#include "app/convert_jobs.hpp"
 #include "scene/option_syntax.hpp"
 #include "convert/brick_converter.hpp"
 #include "convert/zarr_writer.hpp"
@@ -69,16 +70,17 @@ std::string shape_of(const VolumeInfo& info) {
 // What a convert turns into channels: every channel of its one input (unless --channel picks one),
 // or its several inputs, each one channel named after its file.
 // `info`: channel 0's dimensions and type.
-ChannelInputs channel_inputs(const ConvertCli& o, const RawReadOptions& raw, VolumeInfo& info) {
+ChannelInputs channel_inputs(const ConvertJob& o, VolumeInfo& info) {
+  const RawReadOptions& raw = o.raw;
   const auto open = [raw](const std::string& path, std::optional<uint32_t> channel) {
     RawReadOptions r = raw;
     r.channel = channel;
     return open_slab_source(path, r);
   };
-  if (o.inputs.size() > 1 && o.channel)
+  if (o.inputs.size() > 1 && o.raw.channel)
     throw Error("--channel picks a channel of one input; the " + std::to_string(o.inputs.size()) +
                 " inputs of this convert are each one channel");
-  auto first = std::make_shared<std::unique_ptr<SlabSource>>(open(o.inputs[0], o.channel));
+  auto first = std::make_shared<std::unique_ptr<SlabSource>>(open(o.inputs[0], o.raw.channel));
   info = (*first)->info();
   ChannelInputs in;
   const auto first_then = [first](std::function<std::unique_ptr<SlabSource>(uint32_t)> rest) {
@@ -131,7 +133,9 @@ ChannelInputs channel_inputs(const ConvertCli& o, const RawReadOptions& raw, Vol
   return in;
 }
 
-void run_convert(const ConvertCli& o) {
+}  // namespace
+
+ConvertResult run_convert_job(const ConvertJob& o) {
   if (o.inputs.empty()) throw Error("convert needs an input (or several, one per channel)");
   if (o.output.empty()) throw Error("convert needs -o OUTPUT.scv");
   check_output(o.output, {.inputs = o.inputs, .force = o.force});
@@ -142,31 +146,48 @@ void run_convert(const ConvertCli& o) {
   if (o.output == "-" || (::stat(o.output.c_str(), &st) == 0 && S_ISFIFO(st.st_mode)))
     throw Error("output '" + o.output + "' is a stream: a .scv file is written with its header last, so it needs a "
                 "file (or a character device)");
-  if (o.level < 1 || o.level > 19) throw Error("--zstd-level must be 1..19");
-  RawReadOptions raw;
-  if (!o.dims.empty()) raw.dims = parse_dims(o.dims);
-  if (!o.type.empty()) raw.type = parse_voxel_type(o.type);
-  if (!o.spacing.empty()) {
-    raw.spacing = parse_vec3(o.spacing, "--spacing");
-    if (!(raw.spacing.x > 0 && raw.spacing.y > 0 && raw.spacing.z > 0)) throw Error("--spacing must be positive");
-  }
-  raw.timepoint = o.timepoint;
-  raw.level = o.pyramid_level;
-  raw.allow_truncated = o.allow_truncated;
+  if (o.zstd_level < 1 || o.zstd_level > 19) throw Error("--zstd-level must be 1..19");
+  if (o.spacing && !(o.spacing->x > 0 && o.spacing->y > 0 && o.spacing->z > 0))
+    throw Error("--spacing must be positive");
   for (const std::string& input : o.inputs)
     if (ScvReader::is_scv(input)) throw Error("'" + input + "' is already a brick file");
-  VolumeInfo info;
-  ChannelInputs inputs = channel_inputs(o, raw, info);
+  ConvertJob job = o;
+  if (o.spacing) job.raw.spacing = *o.spacing;
+  ConvertResult result;
+  ChannelInputs inputs = channel_inputs(job, result.info);
+  result.channels = inputs.count;
+  if (o.opened) o.opened(result.info, inputs.count);
+  ConvertOptions options;
+  options.zstd_level = o.zstd_level;
+  options.replace_output = o.force;
+  options.pyramid = o.pyramid;
+  options.spacing = o.spacing;
+  options.progress = o.progress;
+  result.stats = convert_channels_to_scv(inputs, o.output, options);
+  return result;
+}
+
+namespace {
+
+void run_convert(const ConvertCli& o) {
+  ConvertJob job;
+  job.inputs = o.inputs;
+  job.output = o.output;
+  if (!o.dims.empty()) job.raw.dims = parse_dims(o.dims);
+  if (!o.type.empty()) job.raw.type = parse_voxel_type(o.type);
+  if (!o.spacing.empty()) job.spacing = parse_vec3(o.spacing, "--spacing");
+  job.raw.channel = o.channel;
+  job.raw.timepoint = o.timepoint;
+  job.raw.level = o.pyramid_level;
+  job.raw.allow_truncated = o.allow_truncated;
+  job.force = o.force;
+  job.zstd_level = o.level;
+  job.pyramid = scv::parse_pyramid_reduction(o.pyramid);
   const bool tty = ::isatty(STDERR_FILENO);
   const auto start = std::chrono::steady_clock::now();
   int last_report = -1;
-  ConvertOptions options;
-  options.zstd_level = o.level;
-  options.replace_output = o.force;
-  options.pyramid = scv::parse_pyramid_reduction(o.pyramid);
-  if (!o.spacing.empty()) options.spacing = raw.spacing;
-  const double all_bytes = double(info.byte_size()) * inputs.count;
-  options.progress = [&](uint32_t done, uint32_t total) {
+  double all_bytes = 0;  // the input's bytes over all channels, once the job opened them
+  job.progress = [&](uint32_t done, uint32_t total) {
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     const double fraction = double(done) / total;
     const double mbps = seconds > 0 ? fraction * all_bytes / 1e6 / seconds : 0.0;
@@ -180,14 +201,17 @@ void run_convert(const ConvertCli& o) {
     }
     last_report = percent;
   };
-  const ConvertStats stats = convert_channels_to_scv(inputs, o.output, options);
+  job.opened = [&](const VolumeInfo& info, uint32_t channels) { all_bytes = double(info.byte_size()) * channels; };
+  const ConvertResult result = run_convert_job(job);
+  const ConvertStats& stats = result.stats;
+  const VolumeInfo& info = result.info;
   if (tty) std::fprintf(stderr, "\n");
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  const std::string channels = inputs.count > 1 ? " x " + std::to_string(inputs.count) + " channels" : "";
+  const std::string channels = result.channels > 1 ? " x " + std::to_string(result.channels) + " channels" : "";
   std::printf("wrote %s: %s %s%s, %u levels (2x2x2 %s), %llu bricks (%llu empty), %.1f MiB -> %.1f MiB (ratio %.2f), "
               "%.2f s, %.1f MB/s, peak RSS %.0f MiB\n",
               o.output.c_str(), format_dims(info.dims).c_str(), std::string(voxel_type_name(info.type)).c_str(),
-              channels.c_str(), stats.levels, scv::pyramid_reduction_name(options.pyramid),
+              channels.c_str(), stats.levels, scv::pyramid_reduction_name(job.pyramid),
               (unsigned long long)stats.bricks, (unsigned long long)stats.empty_bricks,
               stats.input_bytes / 1048576.0, stats.output_bytes / 1048576.0,
               double(stats.input_bytes) / double(stats.output_bytes), seconds,
@@ -234,34 +258,41 @@ Dims parse_shape(const std::string& text, const char* option) {
   return d;
 }
 
-void export_raw(const ExportCli& o) {
+ExportResult export_raw(const ExportJob& o, const std::string& output) {
   const ScvReader reader(o.input);
   if (o.level >= reader.levels().size())
     throw Error("level " + std::to_string(o.level) + " does not exist (the file has " +
                 std::to_string(reader.levels().size()) + ")");
-  AtomicFile out(o.output, o.force);
+  AtomicFile out(output, o.force);
   const auto& lv = reader.levels()[o.level];
   // Several channels: channel after channel (C, z, y, x with x fastest, numpy's CZYX order).
   const uint32_t C = reader.channel_count();
+  const uint64_t total = uint64_t(C) * lv.dims[0] * lv.dims[1] * lv.dims[2] * voxel_size(reader.header().type);
+  uint64_t done = 0;
   for (uint32_t c = 0; c < C; ++c)
     for (uint32_t bz = 0; bz < lv.bricks[2]; ++bz) {
       const auto slab = reader.read_brick_slab(o.level, bz, c);
       out.write(slab.data(), slab.size());
+      done += slab.size();
+      if (o.progress) o.progress(done, total);
     }
   out.commit();
-  std::printf("wrote %s (%s %s%s, level %u)\n", o.output.c_str(), format_dims(lv.dims).c_str(),
-              std::string(voxel_type_name(reader.header().type)).c_str(),
-              C > 1 ? (" x " + std::to_string(C) + " channels, channel after channel").c_str() : "", o.level);
+  ExportResult r;
+  r.output = output;
+  r.dims = lv.dims;
+  r.type = reader.header().type;
+  r.channels = C;
+  return r;
 }
 
-void export_zarr(const ExportCli& o, const std::string& output) {
+ExportResult export_zarr(const ExportJob& o, const std::string& output) {
   ZarrExportOptions z;
   z.name = o.name.empty() ? std::filesystem::path(o.input).stem().string() : o.name;
   require_utf8(z.name, o.name.empty() ? "the input's file name (the default --name)" : "--name");  // before any work
   const ScvReader reader(o.input);
   z.zarr_version = o.zarr_version;
-  if (!o.chunk.empty()) z.chunk = parse_shape(o.chunk, "--chunk");
-  if (!o.shard.empty()) z.shard = parse_shape(o.shard, "--shard");
+  z.chunk = o.chunk;
+  z.shard = o.shard;
   // Defaults: v2 blosc(zstd, clevel 2, byte shuffle), as numcodecs/zarr-python users expect a
   // blosc store; v3 the plain zstd codec (level 3), which every v3 implementation has. c-blosc
   // runs zstd at level 2 * clevel - 1, so blosc clevel 2 is zstd level 3, the .scv bricks' level
@@ -277,56 +308,96 @@ void export_zarr(const ExportCli& o, const std::string& output) {
   z.codec.level = o.clevel.value_or(deflate ? 6 : z.codec.kind == zarr::Compressor::Blosc ? 2 : 3);
   z.codec.blosc_cname = "zstd";
   z.codec.blosc_shuffle = 1;
-  if (o.levels_opt && o.levels_opt->count() > 0 && o.levels == 0) throw Error("--levels needs N >= 1");
   z.max_levels = o.levels;
   z.replace_output = o.force;
-  const bool tty = ::isatty(STDERR_FILENO);
-  const auto start = std::chrono::steady_clock::now();
-  int last_report = -1;
-  z.progress = [&](uint64_t done, uint64_t total) {
-    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    const double fraction = total ? double(done) / double(total) : 1.0;
-    const double mbps = seconds > 0 ? done / 1e6 / seconds : 0.0;
-    const int percent = int(100 * fraction);
-    if (tty) {
-      if (percent != last_report || done == total)
-        std::fprintf(stderr, "\rexport: %3d%% %8.1f of %.1f MB, %8.1f MB/s ", percent, done / 1e6, total / 1e6, mbps);
-    } else if (done == total) {
-      // Not a terminal: the final line only, so that a failure's stderr is its one error line.
-      std::fprintf(stderr, "export: %d%% (%.1f of %.1f MB, %.1f MB/s)\n", percent, done / 1e6, total / 1e6, mbps);
-    }
-    last_report = percent;
-  };
-  const ZarrExportStats stats = export_ome_zarr(reader, output, z);
-  if (tty) std::fprintf(stderr, "\n");
-  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::printf("wrote %s: OME-Zarr %s (Zarr v%d, %s), %u levels, %llu chunks (%llu empty, not stored), %llu files, "
-              "%.1f MiB -> %.1f MiB (ratio %.2f), %.2f s, %.1f MB/s, peak RSS %.0f MiB\n",
-              output.c_str(), o.zarr_version == 3 ? "0.5" : "0.4", o.zarr_version, comp.c_str(), stats.levels,
-              (unsigned long long)stats.chunks, (unsigned long long)stats.empty_chunks,
-              (unsigned long long)stats.files, stats.input_bytes / 1048576.0, stats.output_bytes / 1048576.0,
-              stats.output_bytes ? double(stats.input_bytes) / double(stats.output_bytes) : 0.0, seconds,
-              seconds > 0 ? stats.input_bytes / 1e6 / seconds : 0.0, peak_rss_mib());
+  z.progress = o.progress;
+  ExportResult r;
+  r.zarr = true;
+  r.output = output;
+  r.compressor = comp;
+  r.zarr_stats = export_ome_zarr(reader, output, z);
+  return r;
 }
 
-void run_export(const ExportCli& o) {
+}  // namespace
+
+ExportResult run_export_job(const ExportJob& o) {
   if (o.output.empty()) throw Error("export needs -o OUTPUT.raw or OUTPUT.zarr");
   const std::string output = strip_slashes(o.output);
   std::string format = o.format;
   if (format.empty()) format = ends_with(output, ".zarr") ? "ome-zarr" : "raw";  // .zarr and .ome.zarr
   if (format == "raw") {
+    check_output(o.output, {.inputs = {o.input}, .force = o.force});
+    return export_raw(o, o.output);
+  }
+  if (format != "ome-zarr") throw Error("--format must be raw or ome-zarr, got '" + format + "'");
+  check_output(output, {.inputs = {o.input}, .force = o.force, .directory = true});
+  return export_zarr(o, output);
+}
+
+namespace {
+
+void run_export(const ExportCli& o) {
+  ExportJob job;
+  job.input = o.input;
+  job.output = o.output;
+  job.format = o.format;
+  const std::string output = strip_slashes(o.output);
+  const std::string format = o.format.empty() ? (ends_with(output, ".zarr") ? "ome-zarr" : "raw") : o.format;
+  if (format == "raw") {
     for (const CLI::Option* opt : {o.zarr_opt, o.chunk_opt, o.shard_opt, o.compressor_opt, o.clevel_opt, o.levels_opt,
                                    o.name_opt})
       if (opt && opt->count() > 0)
         throw Error(opt->get_name() + " is an option of --format ome-zarr (the output is raw)");
-    check_output(o.output, {.inputs = {o.input}, .force = o.force});
-    return export_raw(o);
-  }
-  if (format != "ome-zarr") throw Error("--format must be raw or ome-zarr, got '" + format + "'");
-  if (o.level_opt && o.level_opt->count() > 0)
+  } else if (format == "ome-zarr" && o.level_opt && o.level_opt->count() > 0) {
     throw Error("--level picks the level of a raw export; OME-Zarr writes every level (--levels N keeps the first N)");
-  check_output(output, {.inputs = {o.input}, .force = o.force, .directory = true});
-  export_zarr(o, output);
+  }
+  job.level = o.level;
+  job.zarr_version = o.zarr_version;
+  if (!o.chunk.empty()) job.chunk = parse_shape(o.chunk, "--chunk");
+  if (!o.shard.empty()) job.shard = parse_shape(o.shard, "--shard");
+  job.compressor = o.compressor;
+  job.clevel = o.clevel;
+  if (o.levels_opt && o.levels_opt->count() > 0 && o.levels == 0) throw Error("--levels needs N >= 1");
+  job.levels = o.levels;
+  job.name = o.name;
+  job.force = o.force;
+  const bool tty = ::isatty(STDERR_FILENO);
+  const auto start = std::chrono::steady_clock::now();
+  int last_report = -1;
+  if (format == "ome-zarr")
+    job.progress = [&](uint64_t done, uint64_t total) {
+      const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      const double fraction = total ? double(done) / double(total) : 1.0;
+      const double mbps = seconds > 0 ? done / 1e6 / seconds : 0.0;
+      const int percent = int(100 * fraction);
+      if (tty) {
+        if (percent != last_report || done == total)
+          std::fprintf(stderr, "\rexport: %3d%% %8.1f of %.1f MB, %8.1f MB/s ", percent, done / 1e6, total / 1e6, mbps);
+      } else if (done == total) {
+        // Not a terminal: the final line only, so that a failure's stderr is its one error line.
+        std::fprintf(stderr, "export: %d%% (%.1f of %.1f MB, %.1f MB/s)\n", percent, done / 1e6, total / 1e6, mbps);
+      }
+      last_report = percent;
+    };
+  const ExportResult r = run_export_job(job);
+  if (!r.zarr) {
+    std::printf("wrote %s (%s %s%s, level %u)\n", r.output.c_str(), format_dims(r.dims).c_str(),
+                std::string(voxel_type_name(r.type)).c_str(),
+                r.channels > 1 ? (" x " + std::to_string(r.channels) + " channels, channel after channel").c_str() : "",
+                o.level);
+    return;
+  }
+  if (tty) std::fprintf(stderr, "\n");
+  const ZarrExportStats& stats = r.zarr_stats;
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::printf("wrote %s: OME-Zarr %s (Zarr v%d, %s), %u levels, %llu chunks (%llu empty, not stored), %llu files, "
+              "%.1f MiB -> %.1f MiB (ratio %.2f), %.2f s, %.1f MB/s, peak RSS %.0f MiB\n",
+              r.output.c_str(), o.zarr_version == 3 ? "0.5" : "0.4", o.zarr_version, r.compressor.c_str(), stats.levels,
+              (unsigned long long)stats.chunks, (unsigned long long)stats.empty_chunks,
+              (unsigned long long)stats.files, stats.input_bytes / 1048576.0, stats.output_bytes / 1048576.0,
+              stats.output_bytes ? double(stats.input_bytes) / double(stats.output_bytes) : 0.0, seconds,
+              seconds > 0 ? stats.input_bytes / 1e6 / seconds : 0.0, peak_rss_mib());
 }
 
 }  // namespace

@@ -14,7 +14,6 @@
 #include "stream/sparse_volume.hpp"
 
 namespace sparsecast {
-namespace {
 
 Camera build_camera(const CameraDesc& c, const VolumeInfo& info, const RenderSettings& s) {
   const Vec3 extent = info.extent();
@@ -35,6 +34,8 @@ Camera build_camera(const CameraDesc& c, const VolumeInfo& info, const RenderSet
   if (cam.ortho) cam.ortho_height = c.ortho_height.value_or(length(extent));
   return cam;
 }
+
+namespace {
 
 // A brick file of several channels: the channels drawn and, densely, their voxels. Streaming
 // several channels is not built yet: they are held in memory (dense residency).
@@ -84,9 +85,12 @@ ValueHistogram scene_histogram(const Scene& scene) {
   return value_histogram(scene.reader->read_level(pick), scene.lo, scene.hi);
 }
 
-Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
+namespace {
+
+// `memory`: a volume in memory (load_scene_from_memory) instead of d.volume.path.
+Scene load_scene_from(const SceneDesc& d, const std::vector<std::string>& outputs, DenseVolume* memory) {
   validate(d);
-  if (d.volume.path.empty()) throw Error("no volume: give INPUT, or --scene with volume.path");
+  if (d.volume.path.empty() && !memory) throw Error("no volume: give INPUT, or --scene with volume.path");
   Scene scene;
   scene.desc = d;
   scene.input = d.volume.path;
@@ -120,7 +124,13 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   scene.max_image_bytes = d.residency.max_image_bytes.value_or(0);
 
   size_t replaced = 0;
-  if (ScvReader::is_scv(d.volume.path)) {
+  if (memory) {
+    if (d.volume.dims || d.volume.type) throw Error("dims and type describe raw files, not a volume in memory");
+    scene.volume = std::move(*memory);
+    if (d.volume.spacing) scene.volume.info.spacing = *d.volume.spacing;
+    replaced = replace_non_finite(scene.volume);
+    scene.info = scene.volume.info;
+  } else if (ScvReader::is_scv(d.volume.path)) {
     if (d.volume.dims || d.volume.type) throw Error("--dims and --type apply to raw input only");
     scene.reader = std::make_shared<ScvReader>(d.volume.path);
     const auto& h = scene.reader->header();
@@ -206,6 +216,14 @@ Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
   return scene;
 }
 
+}  // namespace
+
+Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
+  return load_scene_from(d, outputs, nullptr);
+}
+
+Scene load_scene_from_memory(const SceneDesc& d, DenseVolume volume) { return load_scene_from(d, {}, &volume); }
+
 void build_tables(Scene& scene) {
   if (scene.channels.empty()) {
     scene.lut = build_lut(scene.tf, scene.mapping, shader::kLutSize);
@@ -221,7 +239,8 @@ void build_tables(Scene& scene) {
 SceneDesc describe(const Scene& scene, const RenderSettings& s) {
   SceneDesc d = scene.desc;
   d.description = "saved by sparsecast view";
-  d.volume.path = std::filesystem::absolute(scene.input).lexically_normal().string();
+  // A volume in memory (load_scene_from_memory) has no path: the scene is saved without one.
+  if (!scene.input.empty()) d.volume.path = std::filesystem::absolute(scene.input).lexically_normal().string();
   d.volume.range = std::pair{scene.lo, scene.hi};
   const Camera& c = scene.camera;
   d.camera = {};

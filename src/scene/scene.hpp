@@ -54,6 +54,14 @@ struct Scene {
 // Checks everything that needs neither the volume nor the device (so that a typo fails in
 // milliseconds; `outputs` are paths whose folder must exist), then reads the volume.
 Scene load_scene(const SceneDesc& desc, const std::vector<std::string>& outputs);
+// The same for a volume already in memory (the Python module's numpy arrays) instead of reading
+// desc.volume.path (which may then be empty): the volume's spacing unless the description gives
+// one, non-finite voxels replaced by the same rule.
+Scene load_scene_from_memory(const SceneDesc& desc, DenseVolume volume);
+
+// The camera a description asks for, placed for the volume (--view, or --eye/--at/--up over the
+// default three-quarter view; --fov, --ortho).
+Camera build_camera(const CameraDesc& camera, const VolumeInfo& info, const RenderSettings& settings);
 
 // scene.lut from scene.tf, or with several channels from each drawn channel's table.
 void build_tables(Scene& scene);
