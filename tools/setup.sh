@@ -13,6 +13,7 @@ PACKAGES=(
   libcli11-dev nlohmann-json3-dev libfmt-dev libpng-dev libtiff-dev libpugixml-dev zlib1g-dev
   libblosc-dev libisal-dev
   python3-numpy python3-tifffile python3-zarr python3-nibabel
+  python3-dev pybind11-dev python3-pybind11 python3-pytest python3-dask python3-yaml
   clang libclang-rt-14-dev
   libglfw3-dev libimgui-dev libx11-dev xvfb xauth xdotool x11-apps imagemagick
 )
