@@ -22,6 +22,9 @@ endif()
 set(SPARSECAST_PY_OUT ${CMAKE_BINARY_DIR}/python/sparsecast)
 file(GLOB PY_BINDING_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
 pybind11_add_module(_sparsecast MODULE ${PY_BINDING_SOURCES})
+# The frame's float -> uint8 loop (render.cpp, quantize_channels) is written for the vectoriser,
+# which GCC 12 runs fully only at -O3 (as src/maps' loops).
+set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/src/render.cpp PROPERTIES COMPILE_OPTIONS -O3)
 target_link_libraries(_sparsecast PRIVATE sparsecast_app)
 set_target_properties(_sparsecast PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${SPARSECAST_PY_OUT})
 
@@ -62,5 +65,5 @@ if(SPARSECAST_BUILD_TESTS)
   add_test(NAME python_tests
            COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/tests)
   set_tests_properties(python_tests PROPERTIES LABELS "python" TIMEOUT 300
-                       ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;SPARSECAST_EXE=$<TARGET_FILE:sparsecast>;SPARSECAST_SOURCE_DIR=${CMAKE_SOURCE_DIR}")
+                       ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;SPARSECAST_EXE=$<TARGET_FILE:sparsecast>;SPARSECAST_BUILD_DIR=${CMAKE_BINARY_DIR};SPARSECAST_CMAKE=${CMAKE_COMMAND}")
 endif()

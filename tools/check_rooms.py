@@ -24,5 +24,11 @@ for room in ORDER:
             if inc in ORDER and ORDER.index(inc) > ORDER.index(room):
                 print(f"upward include: src/{room}/{name} includes {inc}/")
                 bad += 1
+# The Python binding (python/src) is above every room: it may include any; only its lengths are checked.
+binding = os.path.join(root, "..", "python", "src")
+for name in sorted(os.listdir(binding)) if os.path.isdir(binding) else []:
+    lines = open(os.path.join(binding, name), encoding="utf-8").read().count("\n")
+    if lines > args.max_lines:
+        print(f"long: python/src/{name}: {lines} lines")
 print(f"rooms: {bad} upward includes")
 sys.exit(1 if bad else 0)

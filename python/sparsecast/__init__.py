@@ -10,6 +10,9 @@ import os as _os
 from ._sparsecast import Error, Level, Renderer, Scene, Volume
 from . import _sparsecast as _C
 
+for _cls in (Error, Level, Renderer, Scene, Volume):
+    _cls.__module__ = "sparsecast"  # tracebacks and reprs say sparsecast.Error, not sparsecast._sparsecast.Error
+
 __all__ = ["Error", "Level", "Renderer", "Scene", "Volume", "convert", "export", "open", "render"]
 __version__ = "0.1.0"
 

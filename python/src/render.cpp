@@ -154,6 +154,24 @@ Scene load(Request& r) {
   return r.memory ? load_scene_from_memory(r.desc, std::move(*r.memory)) : load_scene(r.desc, {});
 }
 
+}  // namespace
+
+// quantize_channel (core/image.cpp) in a form the compiler vectorises: for c in (0, 1), p = c * 255
+// is the same float product, in [0, 255]; double(p) + 0.5 is exact (p has 24 significant bits and
+// is below 2^8, a double holds 53), and truncating a positive double is floor, so the result is
+// floor(p + 0.5) = lround(p), p >= 0: what quantize_channel returns. NaN fails c > 0 in both.
+// Tested against quantize_channel around every rounding boundary (test_render.py).
+void quantize_channels(const float* src, uint8_t* dst, size_t n) {
+  for (size_t i = 0; i < n; ++i) {
+    const float c = src[i];
+    const float p = c * 255.0f;
+    const uint8_t q = uint8_t(int32_t(double(p) + 0.5));
+    dst[i] = !(c > 0.0f) ? uint8_t(0) : c >= 1.0f ? uint8_t(255) : q;
+  }
+}
+
+namespace {
+
 // The frame as 8-bit RGBA, (h, w, 4): each channel as the PNG stores its colours
 // (quantize_channel: round(clamp(c, 0, 1) * 255); colours premultiplied, over black).
 pyb::array_t<uint8_t> rgba8(const ImageRGBA& image) {
@@ -162,7 +180,7 @@ pyb::array_t<uint8_t> rgba8(const ImageRGBA& image) {
   const float* src = image.pixels.data();
   pyb::gil_scoped_release release;
   tbb::parallel_for(tbb::blocked_range<size_t>(0, image.pixels.size(), 1 << 16), [&](const tbb::blocked_range<size_t>& r) {
-    for (size_t i = r.begin(); i < r.end(); ++i) dst[i] = quantize_channel(src[i]);
+    quantize_channels(src + r.begin(), dst + r.begin(), r.size());
   });
   return out;
 }
@@ -239,6 +257,9 @@ class PyRenderer {
     if (w < 1 || h < 1 || w > 16384 || h > 16384) throw Error("set_size(): width and height must be in [1, 16384]");
     gpu_->settings.width = scene_.settings.width = w;
     gpu_->settings.height = scene_.settings.height = h;
+    scene_.desc.width = w, scene_.desc.height = h;
+    // An axis view fits the volume to the image: placed again for the new size.
+    if (scene_.desc.camera.view) scene_.camera = build_camera(scene_.desc.camera, scene_.info, gpu_->settings);
     gpu_->rays = gpu_->rays_for(scene_.camera, w, h);
   }
 
@@ -350,6 +371,18 @@ describes it. A brick file streams: a new view pages in the bricks it needs befo
            "sample counts (one more frame of the counting shader).")
       .def_property_readonly("scene", &PyRenderer::scene, "The scene as drawn now (a saved scene repeats the frame).")
       .def("_time_render", &PyRenderer::time_render, pyb::arg("frames"));
+
+  // Tests: the fast conversion against core's quantize_channel, value by value.
+  m.def("_quantize", [](pyb::array_t<float, pyb::array::c_style | pyb::array::forcecast> a) {
+    pyb::array_t<uint8_t> out(a.size());
+    quantize_channels(a.data(), out.mutable_data(), size_t(a.size()));
+    return out;
+  });
+  m.def("_quantize_reference", [](pyb::array_t<float, pyb::array::c_style | pyb::array::forcecast> a) {
+    pyb::array_t<uint8_t> out(a.size());
+    for (ssize_t i = 0; i < a.size(); ++i) out.mutable_data()[i] = quantize_channel(a.data()[i]);
+    return out;
+  });
 }
 
 }  // namespace sparsecast::py

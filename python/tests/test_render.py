@@ -98,3 +98,27 @@ def test_rss_stays_flat_over_100_frames(data):
             warm = rss()
     assert rss() <= warm * 1.05, (rss(), warm)
     assert len({f.tobytes() for f in frames}) > 50  # the views changed the frames
+
+
+def test_set_size_refits_axis_views(data):
+    vol = volume_of(data["raw"], (32, 40, 48), np.uint8)
+    r = sparsecast.Renderer(vol, size=(40, 32), tf="ramp:60:255", view="+z")
+    r.render()
+    r.set_size((24, 20))
+    assert np.array_equal(r.render(), sparsecast.render(vol, size=(24, 20), tf="ramp:60:255", view="+z"))
+
+
+def test_fast_quantize_equals_quantize_channel():
+    # Every float32 within 64 ulps of each rounding boundary (k + 0.5) / 255 and of 0 and 1, the
+    # specials, and a million random values in [-0.5, 1.5].
+    from sparsecast import _sparsecast as C
+    edges = [np.float32((k + 0.5) / 255) for k in range(255)] + [np.float32(0), np.float32(1)]
+    near = [np.nextafter(np.float32(e), np.float32(np.inf if d > 0 else -np.inf)) for e in edges for d in (1, -1)]
+    values = []
+    for e in edges:
+        x = np.float32(e).view(np.int32)
+        values.append((x + np.arange(-64, 65, dtype=np.int32)).view(np.float32))
+    specials = np.array([np.nan, -np.nan, np.inf, -np.inf, -0.0, 1e-45, 0.99999994, 1.0000001, 3e38], np.float32)
+    rng = np.random.default_rng(1)
+    a = np.concatenate(values + [np.array(near, np.float32), specials, rng.uniform(-0.5, 1.5, 10 ** 6).astype(np.float32)])
+    assert np.array_equal(C._quantize(a), C._quantize_reference(a))
