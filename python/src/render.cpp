@@ -179,9 +179,9 @@ pyb::array_t<uint8_t> rgba8(const ImageRGBA& image) {
   uint8_t* dst = out.mutable_data();
   const float* src = image.pixels.data();
   pyb::gil_scoped_release release;
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, image.pixels.size(), 1 << 16), [&](const tbb::blocked_range<size_t>& r) {
-    quantize_channels(src + r.begin(), dst + r.begin(), r.size());
-  });
+  // One thread: about 1 ms for 512 x 512 (vectorised), and TBB's workers, which spin a while
+  // after a parallel loop, would take the cores from the device's threads at the next frame.
+  quantize_channels(src, dst, image.pixels.size());
   return out;
 }
 
