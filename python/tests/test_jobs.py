@@ -19,7 +19,16 @@ def test_convert_equals_cli_and_reports_progress(data, tmp_path):
     stats = sparsecast.convert(data["raw"], tmp_path / "py.scv", progress=lambda d, t: calls.append((d, t)),
                                spacing=(2, 1, 1))
     cli("convert", data["raw"], "-o", tmp_path / "cli.scv", "--spacing", "1,1,2")
-    assert (tmp_path / "py.scv").read_bytes() == (tmp_path / "cli.scv").read_bytes()
+    # The same file as the command's but for the metadata's "created" time (seconds apart under load).
+    py_bytes, cli_bytes = (tmp_path / "py.scv").read_bytes(), (tmp_path / "cli.scv").read_bytes()
+    assert len(py_bytes) == len(cli_bytes)
+    a, b = sparsecast.open(tmp_path / "py.scv"), sparsecast.open(tmp_path / "cli.scv")
+    assert {k: v for k, v in a.metadata.items() if k != "created"} == {k: v for k, v in b.metadata.items() if k != "created"}
+    stamp = a.metadata["created"].encode()
+    at = py_bytes.find(stamp)
+    assert at > 0 and py_bytes[:at] == cli_bytes[:at]  # everything before the timestamp: bricks, summaries
+    for la, lb in zip(a.levels, b.levels):
+        assert np.array_equal(np.asarray(la), np.asarray(lb))
     assert calls and calls[-1][0] == calls[-1][1] == 32 and stats["levels"] >= 2
     v = sparsecast.open(tmp_path / "py.scv")
     assert v.spacing == (2.0, 1.0, 1.0)
