@@ -3,7 +3,6 @@
 // so every option is the same typed value, with the same checks and messages, as on the command
 // line; the volume comes from a path, a Volume or a numpy array (load_scene's in-memory form).
 #include <pybind11/stl.h>
-#include <tbb/parallel_for.h>
 
 #include <chrono>
 #include <filesystem>
