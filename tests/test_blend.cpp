@@ -131,7 +131,7 @@ TEST_F(Blend, IsoMatchesTheOracleAndSkippingNeverChangesABit) {
                               perspective(centre + Vec3{0.3, -0.8, 0.5} * (2.0 * length(extent)), centre, {0, 0, 1}, 35, 64, 56)};
     const std::string type(voxel_type_name(v.volume.info.type));
     for (const ViewRays& rays : views)
-      for (const auto [level, sampling] : {std::pair{0.4, 1.0}, {0.7, 1.0}, {0.5, 0.25}}) {
+      for (const auto& [level, sampling] : {std::pair{0.4, 1.0}, {0.7, 1.0}, {0.5, 0.25}}) {
         // Sampling 0.25: steps of up to 4 voxels, so that bisection midpoints fall in blocks the
         // maps mark empty (decided there without a read).
         RenderSettings s = settings(64, 56);

@@ -63,7 +63,7 @@ TEST_F(ClipCli, TheClipIsDrawnCarriedByTheSceneAndExactUnderEveryMode) {
       // Every skipping mode once (composite, box and planes); one elsewhere: ClipTest.* and
       // Sparse.AClippedBrickFileDrawsTheDenseVolumesBits take every mode in-process.
       const bool every = blend == "composite" && &clip == &clips.front();
-      for (const std::string ess : every ? std::vector<std::string>{"block", "chebyshev", "anisotropic"}
+      for (const std::string& ess : every ? std::vector<std::string>{"block", "chebyshev", "anisotropic"}
                                          : std::vector<std::string>{"chebyshev"}) {
         const std::string got = dir_.file("got.png");
         ASSERT_EQ(run("render " + raw_ + kCommon + b + clip + " --ess " + ess + " --cells on -o " + got).exit_code, 0);
