@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cstdlib>
 #include <memory>
 
@@ -65,6 +66,14 @@ inline ViewRays perspective(Vec3 eye, Vec3 at, Vec3 up, double fov, unsigned w, 
   c.up = up;
   c.fov_deg = fov;
   return make_view_rays(c, {1, 1, 1}, w, h);
+}
+
+// The two views the skipping tests take of a volume: the default view, and a perspective from
+// above a corner (rays through every octant's mix of signs).
+inline std::array<ViewRays, 2> skipping_views(const VolumeInfo& info, unsigned w, unsigned h) {
+  const Vec3 extent = info.extent(), centre = extent * 0.5;
+  return {make_view_rays(default_view(extent), info.spacing, w, h),
+          perspective(centre + Vec3{0.3, -0.8, 0.5} * (2.0 * length(extent)), centre, {0, 0, 1}, 35, w, h)};
 }
 
 }  // namespace sparsecast::test_support

@@ -82,9 +82,7 @@ TEST_F(Blend, SkippingNeverChangesABitInAnyMode) {
   renderer.set_options({.cell_skipping = true});
   renderer.upload_volume(v.volume, v.mapping, 4);
   renderer.set_lut(v.lut);
-  const Vec3 extent = v.volume.info.extent(), centre = extent * 0.5;
-  const ViewRays views[] = {make_view_rays(default_view(extent), v.volume.info.spacing, 64, 56),
-                            perspective(centre + Vec3{0.3, -0.8, 0.5} * (2.0 * length(extent)), centre, {0, 0, 1}, 35, 64, 56)};
+  const auto views = skipping_views(v.volume.info, 64, 56);
   for (const ViewRays& rays : views)
     for (const BlendMode mode : kModes)
       for (const bool ert : {true, false}) {
@@ -126,9 +124,7 @@ TEST_F(Blend, IsoMatchesTheOracleAndSkippingNeverChangesABit) {
     renderer.set_options({.cell_skipping = true});
     renderer.upload_volume(v.volume, v.mapping, 4);
     renderer.set_lut(v.lut);
-    const Vec3 extent = v.volume.info.extent(), centre = extent * 0.5;
-    const ViewRays views[] = {make_view_rays(default_view(extent), v.volume.info.spacing, 64, 56),
-                              perspective(centre + Vec3{0.3, -0.8, 0.5} * (2.0 * length(extent)), centre, {0, 0, 1}, 35, 64, 56)};
+    const auto views = skipping_views(v.volume.info, 64, 56);
     const std::string type(voxel_type_name(v.volume.info.type));
     for (const ViewRays& rays : views)
       for (const auto& [level, sampling] : {std::pair{0.4, 1.0}, {0.7, 1.0}, {0.5, 0.25}}) {

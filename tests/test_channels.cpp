@@ -119,9 +119,7 @@ TEST_F(Channels, SkippingNeverChangesABitInAnyMode) {
   VolumeRenderer renderer(shared_context());
   renderer.upload_channels(c.pointers(), c.mapping, 4);
   renderer.set_lut(c.luts);
-  const Vec3 extent = c.volumes[0].info.extent(), centre = extent * 0.5;
-  const ViewRays views[] = {make_view_rays(default_view(extent), c.volumes[0].info.spacing, 64, 56),
-                            perspective(centre + Vec3{0.3, -0.8, 0.5} * (2.0 * length(extent)), centre, {0, 0, 1}, 35, 64, 56)};
+  const auto views = skipping_views(c.volumes[0].info, 64, 56);
   for (const ViewRays& rays : views)
     for (const BlendMode mode : kModes)
       for (const bool ert : {true, false}) {

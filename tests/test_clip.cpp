@@ -131,9 +131,8 @@ TEST_F(ClipTest, SkippingNeverChangesABitUnderAClip) {
   renderer.set_options({.cell_skipping = true});
   renderer.upload_volume(v.volume, v.mapping, 4);
   renderer.set_lut(v.lut);
-  const Vec3 extent = v.volume.info.extent(), centre = extent * 0.5;
-  const ViewRays views[] = {make_view_rays(default_view(extent), v.volume.info.spacing, 64, 56),
-                            perspective(centre + Vec3{0.3, -0.8, 0.5} * (2.0 * length(extent)), centre, {0, 0, 1}, 35, 64, 56)};
+  const Vec3 extent = v.volume.info.extent();
+  const auto views = skipping_views(v.volume.info, 64, 56);
   Clip both = box_clip(extent);
   both.planes = plane_clip(extent).planes;
   for (const ViewRays& rays : views)

@@ -47,13 +47,17 @@ ValueMapping file_mapping(const ScvReader& reader) {
 }
 
 // The bricks a transfer function needs, from the file's block summaries alone.
-std::vector<uint8_t> needed_for(const ScvReader& reader, const ValueMapping& mapping, const std::vector<float>& lut) {
-  const auto summaries = reader.read_block_summaries(0);
-  std::vector<uint32_t> ranges(summaries.size());
-  for (size_t i = 0; i < ranges.size(); ++i) ranges[i] = pack_block_range(summaries[i].first, summaries[i].second, mapping);
+// The bricks that level 0's blocks of 4^3 occupied under `prefix` (a skip rule's table prefix)
+// need, with `apron` voxels of apron.
+std::vector<uint8_t> needed_for(const ScvReader& reader, const ValueMapping& mapping, const std::vector<uint32_t>& prefix,
+                                uint32_t apron = 1) {
   const Dims dims = reader.header().dims;
-  return needed_bricks(occupancy_map(ranges, opacity_prefix(lut)), make_block_grid(dims, 4),
-                       make_brick_grid(dims, reader.header().brick));
+  return needed_bricks(occupancy_map(reader.read_block_ranges(0, mapping), prefix), make_block_grid(dims, 4),
+                       make_brick_grid(dims, reader.header().brick), apron);
+}
+// ... occupied by the table's opacity (every blend mode but minip and iso).
+std::vector<uint8_t> needed_for(const ScvReader& reader, const ValueMapping& mapping, const std::vector<float>& lut) {
+  return needed_for(reader, mapping, opacity_prefix(lut));
 }
 
 // The largest channel difference of two float images, and how many channels differ by more than
@@ -313,9 +317,7 @@ TEST_F(Sparse, ShadedScenesRenderTheSamePixelsAsDense) {
   s.effects.gradient_points = {{0, 0.3}, {2000, 1}};
   const uint32_t apron = s.effects.apron_voxels();
   ASSERT_EQ(apron, shader::kEffectApronVoxels);
-  const auto summaries = reader.read_block_ranges(0, mapping);
-  const auto needed = needed_bricks(occupancy_map(summaries, opacity_prefix(lut)), make_block_grid(v.info.dims, 4),
-                                    make_brick_grid(v.info.dims, h.brick), apron);
+  const auto needed = needed_for(reader, mapping, opacity_prefix(lut), apron);
   ASSERT_GT(count(needed), 0u);
   ASSERT_LT(count(needed), needed.size()) << "some bricks must stay out, or the test proves nothing";
   VolumeRenderer dense(shared_context()), sparse(shared_context());
@@ -459,8 +461,7 @@ TEST_F(Sparse, AnIsosurfaceStreamedDrawsTheDenseVolumesBits) {
   s.iso_value = h.value_min + 0.5 * (h.value_max - h.value_min);
   s.effects.shading = true;
   const uint32_t apron = s.effects.apron_voxels();
-  const auto needed = needed_bricks(occupancy_map(reader.read_block_ranges(0, mapping), skip_prefix(lut, skip_rule(s, mapping))),
-                                    make_block_grid(v.info.dims, 4), make_brick_grid(v.info.dims, h.brick), apron);
+  const auto needed = needed_for(reader, mapping, skip_prefix(lut, skip_rule(s, mapping)), apron);
   ASSERT_GT(count(needed), 0u);
   ASSERT_LT(count(needed), needed.size()) << "some bricks must stay out, or the test proves nothing";
   VolumeRenderer dense(shared_context()), sparse(shared_context());
