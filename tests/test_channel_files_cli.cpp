@@ -79,27 +79,9 @@ z.attrs["multiscales"] = [{"version": "0.4", "axes": [{"name": "c", "type": "cha
 
 using Result = sparsecast::test_support::CommandResult;
 
-class ChannelFilesCli : public ::testing::Test {
+class ChannelFilesCli : public sparsecast::test_support::PythonFixtureSuite<ChannelFilesCli> {
  protected:
-  static void SetUpTestSuite() {
-    dir_ = new sparsecast::test_support::TempDir();
-    skip_ = sparsecast::test_support::python_missing({"numpy", "zarr", "tifffile", "nibabel"});
-    if (!skip_.empty()) return;
-    const std::string script = dir_->file("fixtures.py");
-    std::ofstream(script) << kFixtures;
-    const int rc = std::system(("/usr/bin/python3 " + script + " " + dir_->path().string() + " >" +
-                                dir_->file("python.log") + " 2>&1").c_str());
-    if (rc != 0) failed_ = "the fixture script failed: " + slurp(dir_->file("python.log"));
-  }
-  static void TearDownTestSuite() {
-    delete dir_;
-    dir_ = nullptr;
-  }
-  void SetUp() override {
-    if (!skip_.empty()) GTEST_SKIP() << skip_;
-    ASSERT_TRUE(failed_.empty()) << failed_;
-  }
-  static std::string at(const std::string& name) { return dir_->file(name); }
+  static void SetUpTestSuite() { write_fixtures(kFixtures, {"numpy", "zarr", "tifffile", "nibabel"}); }
   Result run(const std::string& args) {
     return sparsecast::test_support::run_shell(std::string(SPARSECAST_EXE) + " " + args, dir_->path());
   }
@@ -136,8 +118,6 @@ class ChannelFilesCli : public ::testing::Test {
     EXPECT_FALSE(fs::exists(out)) << args;
   }
 
-  static inline sparsecast::test_support::TempDir* dir_ = nullptr;
-  static inline std::string skip_, failed_;
 };
 
 const std::vector<std::string> kRaws = {"c0.raw", "c1.raw", "c2.raw"};

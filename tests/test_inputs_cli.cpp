@@ -63,16 +63,10 @@ g.attrs["omero"] = {"channels": [
     {"label": "membrane", "color": "00FF00", "window": {"start": 50, "end": 300, "min": 0, "max": 1000}, "active": True}]}
 )PY";
 
-class InputsFixture : public ::testing::Test {
+class InputsFixture : public sparsecast::test_support::PythonFixtureSuite<InputsFixture> {
  protected:
   static void SetUpTestSuite() {
-    dir_ = new sparsecast::test_support::TempDir();
-    skip_ = sparsecast::test_support::python_missing({"numpy", "nibabel", "tifffile", "zarr"});
-    if (!skip_.empty()) return;
-    if (!sparsecast::test_support::run_python(kFixtures, {dir_->path().string()})) {
-      failed_ = "the fixture script failed";
-      return;
-    }
+    if (!write_fixtures(kFixtures, {"numpy", "nibabel", "tifffile", "zarr"})) return;
     // The sharded v3 array, from the same voxels: shards of 16x32x32 holding 8x16x16 chunks, zstd.
     const std::string raw = slurp(at("v.raw"));
     sparsecast::test_support::V3Spec s;
@@ -81,15 +75,6 @@ class InputsFixture : public ::testing::Test {
     s.codec.level = 3;
     sparsecast::test_support::write_v3_array(at("v3.zarr"), s, std::vector<uint8_t>(raw.begin(), raw.end()));
   }
-  static void TearDownTestSuite() {
-    delete dir_;
-    dir_ = nullptr;
-  }
-  void SetUp() override {
-    if (!skip_.empty()) GTEST_SKIP() << skip_;
-    ASSERT_TRUE(failed_.empty()) << failed_;
-  }
-  static std::string at(const std::string& name) { return dir_->file(name); }
   static CommandResult run(const std::string& args) {
     return sparsecast::test_support::run_sparsecast(args, dir_->path());
   }
@@ -100,8 +85,6 @@ class InputsFixture : public ::testing::Test {
     EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << args << ": " << r.err;
     for (const auto& w : words) EXPECT_NE(r.err.find(w), std::string::npos) << "'" << w << "' in: " << r.err;
   }
-  static inline sparsecast::test_support::TempDir* dir_ = nullptr;
-  static inline std::string skip_, failed_;
 };
 
 class InputsCli : public InputsFixture, public ::testing::WithParamInterface<std::string> {};

@@ -77,27 +77,9 @@ arr("plain", rng.integers(0, 65535, (6, 7, 8), dtype=np.uint16), (3, 4, 5), comp
 using sparsecast::test_support::slurp;
 using Result = sparsecast::test_support::CommandResult;
 
-class ZarrCli : public ::testing::Test {
+class ZarrCli : public sparsecast::test_support::PythonFixtureSuite<ZarrCli> {
  protected:
-  static void SetUpTestSuite() {
-    dir_ = new sparsecast::test_support::TempDir();
-    const std::string script = dir_->file("fixtures.py");
-    std::ofstream(script) << kFixtures;
-    skip_ = sparsecast::test_support::python_missing({"zarr", "numcodecs", "numpy"});
-    if (!skip_.empty()) return;
-    const int rc = std::system(("/usr/bin/python3 " + script + " " + dir_->path().string() + " >" +
-                                dir_->file("python.log") + " 2>&1").c_str());
-    if (rc != 0) failed_ = "the fixture script failed: " + slurp(dir_->file("python.log"));
-  }
-  static void TearDownTestSuite() {
-    delete dir_;
-    dir_ = nullptr;
-  }
-  void SetUp() override {
-    if (!skip_.empty()) GTEST_SKIP() << skip_;
-    ASSERT_TRUE(failed_.empty()) << failed_;
-  }
-  static std::string at(const std::string& name) { return dir_->file(name); }
+  static void SetUpTestSuite() { write_fixtures(kFixtures, {"zarr", "numcodecs", "numpy"}); }
   Result run(const std::string& args) {
     return sparsecast::test_support::run_shell(std::string(SPARSECAST_EXE) + " " + args, dir_->path());
   }
@@ -137,8 +119,6 @@ class ZarrCli : public ::testing::Test {
   }
   static void write_text(const std::string& path, const std::string& text) { std::ofstream(path) << text; }
 
-  static inline sparsecast::test_support::TempDir* dir_ = nullptr;
-  static inline std::string skip_, failed_;
 };
 
 TEST_F(ZarrCli, V2ArraysRoundTripByteForByte) {
