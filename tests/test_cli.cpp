@@ -347,6 +347,9 @@ TEST_F(Cli, SparseResidencyReportBudgetAndCorruptBrick) {
   CommandResult r = run("render " + scv + " -o " + dir_.file("s.png") + " --size 48x40 --tf ramp:60:255 --filter exact --stats " + stats);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.err.find("sparse residency"), std::string::npos) << r.err;
+  // The default budget is lowered on lavapipe to the pages vm.max_map_count allows (where it is
+  // the kernel's default), but the note says so only where that leaves bricks out (issue 31).
+  EXPECT_EQ(r.err.find("vm.max_map_count"), std::string::npos) << r.err;
   auto j = nlohmann::json::parse(slurp(stats));
   EXPECT_EQ(j["residency"], "sparse");
   for (const char* key : {"bricks_total", "bricks_occupied", "bricks_resident", "bytes_dense", "bytes_resident",

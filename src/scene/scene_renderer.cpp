@@ -78,7 +78,8 @@ void SceneRenderer::start_stream(const Scene& scene, const RenderSettings& frame
   const auto& limits = context.properties().limits;
   StreamRequest request;
   const uint64_t page_bytes = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
-  request.budget_bytes = stream_budget(scene.budget_bytes, context, page_bytes);
+  const StreamBudget budget = stream_budget(scene.budget_bytes, context, page_bytes);
+  request.budget_bytes = budget.bytes;
   request.image_limit = scene.max_image_bytes ? scene.max_image_bytes
                                               : std::min<uint64_t>(limits.sparseAddressSpaceSize, 2ull << 30);
   request.max_image_dimension = limits.maxImageDimension3D;
@@ -105,6 +106,9 @@ void SceneRenderer::start_stream(const Scene& scene, const RenderSettings& frame
   overhead_bytes = sp.overhead_bytes;
   bytes_dense = uint64_t(make_brick_grid(h.dims, h.brick).brick_count()) * sp.page_bytes;
   residency_note = sp.note;
+  // The lowered budget matters only where it leaves something out: a plan that holds every
+  // needed brick of level 0 is what any larger budget would hold.
+  if (!budget.note.empty() && (sp.level > 0 || sp.plan.bricks_missing > 0)) std::fprintf(stderr, "%s\n", budget.note.c_str());
   std::fprintf(stderr, "%s\n", residency_note.c_str());
   if (sp.stand_in) coarse_level = sp.stand_in->level;
   volume_images = sp.split.images;

@@ -248,17 +248,16 @@ uint64_t device_heap_bytes(const gpu::Context& context) {
 
 }  // namespace
 
-uint64_t stream_budget(uint64_t asked, const gpu::Context& context, uint64_t page_bytes) {
-  uint64_t budget = asked ? asked : device_heap_bytes(context) / 2;
+StreamBudget stream_budget(uint64_t asked, const gpu::Context& context, uint64_t page_bytes) {
+  StreamBudget b{asked ? asked : device_heap_bytes(context) / 2, {}};
   const uint64_t max_pages = context.max_sparse_pages();
-  if (max_pages != UINT64_MAX && budget / page_bytes > max_pages) {
-    budget = max_pages * page_bytes;
-    std::fprintf(stderr,
-                 "note: budget lowered to %llu MiB: lavapipe maps every resident page on its own and vm.max_map_count "
-                 "allows about %llu pages here (sysctl -w vm.max_map_count=262144 raises it)\n",
-                 (unsigned long long)(budget >> 20), (unsigned long long)max_pages);
+  if (max_pages != UINT64_MAX && b.bytes / page_bytes > max_pages) {
+    b.bytes = max_pages * page_bytes;
+    b.note = "note: budget lowered to " + std::to_string(b.bytes >> 20) +
+             " MiB: lavapipe maps every resident page on its own and vm.max_map_count allows about " +
+             std::to_string(max_pages) + " pages here (sysctl -w vm.max_map_count=262144 raises it)";
   }
-  return budget;
+  return b;
 }
 
 }  // namespace sparsecast

@@ -53,7 +53,13 @@ class SummaryCache {
 // device-local heap, which lavapipe reports as host memory), lowered on lavapipe to the pages that
 // the process's memory mappings allow (gpu::Context::max_sparse_pages; counted as if the whole
 // budget were pages of `page_bytes`), saying so on stderr.
-uint64_t stream_budget(uint64_t asked, const gpu::Context& context, uint64_t page_bytes);
+// `note` (empty unless lowered) says so: the caller prints it only where the lowered budget
+// changes what is resident (stream_budget_note), not for a volume that fits it whole.
+struct StreamBudget {
+  uint64_t bytes = 0;
+  std::string note;
+};
+StreamBudget stream_budget(uint64_t asked, const gpu::Context& context, uint64_t page_bytes);
 
 struct StreamRequest {
   uint64_t budget_bytes = 0;         // everything resident: bricks, maps, block ranges
