@@ -107,6 +107,16 @@ file(GLOB IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp)
 add_library(sparsecast_io STATIC ${IO_SOURCES})
 target_link_libraries(sparsecast_io PUBLIC sparsecast_core PkgConfig::ZSTD ZLIB::ZLIB TIFF::TIFF sparsecast_openvdb)
 target_link_libraries(sparsecast_io PRIVATE pugixml::pugixml PkgConfig::BLOSC PkgConfig::ISAL)
+# Movies (io/video_writer, issue 33): H.264 and VP9 through Debian's FFmpeg libraries. Without
+# them the build still works; `movie` then writes PNG sequences only and says why for MP4/WebM.
+pkg_check_modules(FFMPEG IMPORTED_TARGET libavcodec libavformat libswscale libavutil)
+if(FFMPEG_FOUND)
+  target_link_libraries(sparsecast_io PRIVATE PkgConfig::FFMPEG)
+  set_source_files_properties(src/io/video_writer.cpp PROPERTIES COMPILE_DEFINITIONS SPARSECAST_HAVE_FFMPEG=1)
+else()
+  message(WARNING "sparsecast movie writes PNG sequences only: MP4/WebM need libavcodec-dev, libavformat-dev, libswscale-dev (tools/setup.sh)")
+  set_source_files_properties(src/io/video_writer.cpp PROPERTIES COMPILE_DEFINITIONS SPARSECAST_HAVE_FFMPEG=0)
+endif()
 
 file(GLOB CONVERT_SOURCES CONFIGURE_DEPENDS src/convert/*.cpp)
 add_library(sparsecast_convert STATIC ${CONVERT_SOURCES})

@@ -16,6 +16,7 @@ PACKAGES=(
   python3-dev pybind11-dev python3-pybind11 python3-pytest python3-dask python3-yaml
   clang libclang-rt-14-dev
   libglfw3-dev libimgui-dev libx11-dev xvfb xauth xdotool x11-apps imagemagick
+  libavcodec-dev libavformat-dev libswscale-dev libavutil-dev ffmpeg
 )
 # tools/setup.sh --peers also installs what tools/bench_peers.sh compares against: VTK 9.1 for
 # Debian's Python, and Xvfb for its OpenGL mapper on llvmpipe.

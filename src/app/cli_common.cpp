@@ -51,6 +51,7 @@ void add_commands(CLI::App& app) {
   add_stream_command(app);
   add_convert_commands(app);
   add_sweep_command(app);
+  add_movie_command(app);
   for (auto add : registered_commands()) add(app);
 }
 

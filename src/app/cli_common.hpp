@@ -33,5 +33,6 @@ void add_stream_command(CLI::App& app);  // cmd_stream.cpp
 void add_convert_commands(CLI::App& app);  // convert, info (add_info_command) and export
 void add_info_command(CLI::App& app);      // cmd_info.cpp
 void add_sweep_command(CLI::App& app);
+void add_movie_command(CLI::App& app);  // cmd_movie.cpp
 
 }  // namespace sparsecast::app

@@ -25,17 +25,17 @@ void ProgressLine::update(uint64_t done, uint64_t total) {
   const double s = seconds();
   if (s < options_.delay_s && last_ < 0) return;  // a short job (finished before the delay) stays silent
   const double fraction = total ? double(done) / double(total) : 1.0;
-  const double mbps = s > 0 ? fraction * total_bytes_ / 1e6 / s : 0.0;
+  const double mbps = s > 0 ? fraction * total_bytes_ / options_.rate_scale / s : 0.0;
   const double eta = fraction > 0 ? s * (1 - fraction) / fraction : 0.0;
   const int percent = int(100 * fraction);
   if (tty_) {
     if (percent != last_ || done == total) {
-      std::fprintf(stderr, "\r%s: %3d%% %8.1f MB/s  ETA %6.1f s ", label_.c_str(), percent, mbps, eta);
+      std::fprintf(stderr, "\r%s: %3d%% %8.1f %s  ETA %6.1f s ", label_.c_str(), percent, mbps, options_.rate_unit.c_str(), eta);
       shown_ = true;
     }
   } else if (options_.tenths ? (percent / 10 != last_ / 10 || done == total) : done == total) {
-    std::fprintf(stderr, "%s: %d%% (%llu of %llu %s, %.1f MB/s)\n", label_.c_str(), percent, (unsigned long long)done,
-                 (unsigned long long)total, options_.unit.c_str(), mbps);
+    std::fprintf(stderr, "%s: %d%% (%llu of %llu %s, %.1f %s, %.1f s left)\n", label_.c_str(), percent, (unsigned long long)done,
+                 (unsigned long long)total, options_.unit.c_str(), mbps, options_.rate_unit.c_str(), eta);
   }
   last_ = percent;
 }

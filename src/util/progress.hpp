@@ -16,6 +16,10 @@ class ProgressLine {
     bool tenths = true;      // not a terminal: a line per tenth (false: only the final line)
     double delay_s = 0.0;    // nothing shown before this many seconds (short jobs stay silent)
     std::string unit = "slices";  // what update() counts, named on the lines of a log
+    // The rate shown: total_bytes' share per second divided by rate_scale, named rate_unit
+    // (a movie: total_bytes = frames, scale 1, "frames/s").
+    double rate_scale = 1e6;
+    std::string rate_unit = "MB/s";
   };
   // `label` starts every line ("convert"); `total_bytes` is what the rate is a share of.
   ProgressLine(std::string label, double total_bytes, Options options);
