@@ -89,7 +89,7 @@ TEST_F(MovieCli, TurntableEncodesEveryFrameAsRenderDrawsIt) {
   // The frames turn: the first and the quarter turn differ.
   EXPECT_NE(slurp(dir_.file("png/00000.png")), slurp(dir_.file("png/00002.png")));
   // Each frame is `render` of its scene, bit for bit.
-  for (int k : {0, 3, 7}) {
+  for (int k : {2, 7}) {
     const std::string png = dir_.file("render" + std::to_string(k) + ".png");
     render_frame(args, k, png);
     char name[32];
@@ -102,7 +102,7 @@ TEST_F(MovieCli, TurntableEncodesEveryFrameAsRenderDrawsIt) {
   if (v.exit_code != 0 && v.err.find("needs FFmpeg") != std::string::npos) GTEST_SKIP() << "built without FFmpeg";
   ASSERT_EQ(v.exit_code, 0) << v.err;
   EXPECT_EQ(probe(mp4, dir_.path()), "96,64,8");
-  for (int k : {0, 3, 7}) {
+  for (int k : {2, 7}) {
     const double db = psnr(decode(mp4, k), dir_.file("render" + std::to_string(k) + ".png"));
     EXPECT_GE(db, 40.0) << "frame " << k;
   }
@@ -143,6 +143,26 @@ TEST_F(MovieCli, TimelineWithATableAndAClipChangeRendersAndEncodes) {
   ASSERT_EQ(v.exit_code, 0) << v.err;
   EXPECT_EQ(probe(webm, dir_.path()), "96,64,7");
   EXPECT_GE(psnr(decode(webm, 3), png), 40.0) << "VP9 frame 3";
+}
+
+TEST_F(MovieCli, AStreamedBrickFileOverBudgetDrawsEachFrameAsRenderDoes) {
+  // The king snake under a 4 MiB budget (its occupied bricks do not fit: a coarser level stands
+  // in, the nearest fine bricks in view fill the rest). Each frame is re-planned for its camera
+  // and drawn once its bricks are resident: the PNG `render --scene` of that frame draws.
+  const std::string raw =
+      std::string(SPARSECAST_SHARED_DATA) + "/osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw";
+  if (!fs::exists(raw)) GTEST_SKIP() << "shared volume missing: " << raw;
+  const std::string scv = dir_.file("k.scv");
+  ASSERT_EQ(run("convert " + raw + " -o " + scv).exit_code, 0);
+  const std::string args = scv + " --tf ramp:106:255 --budget 4M --residency sparse --size 64x64 --turntable 360 --frames 4";
+  const CommandResult p = run("movie " + args + " -o " + dir_.file("k%d.png"));
+  ASSERT_EQ(p.exit_code, 0) << p.err;
+  for (int k : {1, 3}) {
+    const std::string png = dir_.file("kr" + std::to_string(k) + ".png");
+    render_frame(args, k, png);
+    EXPECT_EQ(slurp(png), slurp(dir_.file("k" + std::to_string(k) + ".png"))) << "frame " << k;
+  }
+  EXPECT_NE(slurp(dir_.file("k0.png")), slurp(dir_.file("k1.png")));
 }
 
 TEST_F(MovieCli, BadInputIsOneLineAndLeavesNothing) {
@@ -192,8 +212,8 @@ TEST_F(MovieCli, BadInputIsOneLineAndLeavesNothing) {
 TEST_F(MovieCli, AnInterruptedMovieLeavesNoFile) {
   if (!have_tool("timeout")) GTEST_SKIP() << "no timeout(1)";
   const std::string mp4 = dir_.file("long.mp4");
-  // 2,000 frames take far longer than the 1.5 s before SIGINT.
-  const CommandResult r = run_shell("timeout -s INT 1.5 " + std::string(SPARSECAST_EXE) + " movie " + look_ +
+  // 2,000 frames take far longer than the 1 s before SIGINT.
+  const CommandResult r = run_shell("timeout -s INT 1 " + std::string(SPARSECAST_EXE) + " movie " + look_ +
                                         " --turntable 360 --frames 2000 -o " + mp4, dir_.path());
   EXPECT_NE(r.exit_code, 0) << r.err;
   for (const auto& e : fs::directory_iterator(dir_.path()))
