@@ -145,6 +145,30 @@ TEST_F(MovieCli, TimelineWithATableAndAClipChangeRendersAndEncodes) {
   EXPECT_GE(psnr(decode(webm, 3), png), 40.0) << "VP9 frame 3";
 }
 
+TEST_F(MovieCli, ChannelWindowsMoveAndEachFrameIsItsScene) {
+  // Two channels in one brick file (drawn together, MIP); channel 1's window narrows over 4 frames.
+  const std::string shells = dir_.file("s_40x36x32_uint8.raw"), scv = dir_.file("two.scv");
+  ASSERT_EQ(run("synth --shape shells --dims 40x36x32 --type uint8 -o " + shells).exit_code, 0);
+  ASSERT_EQ(run("convert " + vol_ + " " + shells + " -o " + scv).exit_code, 0);
+  const std::string timeline = dir_.file("windows.json");
+  std::ofstream(timeline) << R"({"keyframes": [{"time": 0, "channels": [{"index": 1, "window": [0, 255]}]},
+                                               {"time": 1, "channels": [{"index": 1, "window": [150, 200]}]}]})";
+  const std::string args = scv + " --size 64x64 --timeline " + timeline + " --frames 4";
+  const CommandResult p = run("movie " + args + " -o " + dir_.file("w%d.png"));
+  ASSERT_EQ(p.exit_code, 0) << p.err;
+  EXPECT_NE(slurp(dir_.file("w0.png")), slurp(dir_.file("w3.png")));
+  const std::string png = dir_.file("wr2.png");
+  render_frame(args, 2, png);
+  EXPECT_EQ(slurp(png), slurp(dir_.file("w2.png")));
+  // A window for a channel that is not drawn, and a table for a volume of several channels.
+  std::ofstream(dir_.file("w5.json")) << R"({"keyframes": [{"time": 0, "channels": [{"index": 5, "window": [0, 1]}]}]})";
+  std::ofstream(dir_.file("tf.json")) << R"({"keyframes": [{"time": 0, "transfer_function": {"points": [[0, 1, 1, 1, 1]]}}]})";
+  for (const char* bad : {"w5.json", "tf.json"}) {
+    const CommandResult r = run("movie " + scv + " --size 64x64 --timeline " + dir_.file(bad) + " -o " + dir_.file("x%d.png"));
+    EXPECT_EQ(r.exit_code, 1) << bad << ": " << r.err;
+  }
+}
+
 TEST_F(MovieCli, AStreamedBrickFileOverBudgetDrawsEachFrameAsRenderDoes) {
   // The king snake under a 4 MiB budget (its occupied bricks do not fit: a coarser level stands
   // in, the nearest fine bricks in view fill the rest). Each frame is re-planned for its camera
