@@ -109,8 +109,11 @@ target_link_libraries(sparsecast_io PUBLIC sparsecast_core PkgConfig::ZSTD ZLIB:
 target_link_libraries(sparsecast_io PRIVATE pugixml::pugixml PkgConfig::BLOSC PkgConfig::ISAL)
 # Movies (io/video_writer, issue 33): H.264 and VP9 through Debian's FFmpeg libraries. Without
 # them the build still works; `movie` then writes PNG sequences only and says why for MP4/WebM.
-pkg_check_modules(FFMPEG IMPORTED_TARGET libavcodec libavformat libswscale libavutil)
-if(FFMPEG_FOUND)
+option(SPARSECAST_WITH_FFMPEG "Write MP4/WebM movies with FFmpeg when it is found (OFF: PNG sequences only)" ON)
+if(SPARSECAST_WITH_FFMPEG)
+  pkg_check_modules(FFMPEG IMPORTED_TARGET libavcodec libavformat libswscale libavutil)
+endif()
+if(SPARSECAST_WITH_FFMPEG AND FFMPEG_FOUND)
   target_link_libraries(sparsecast_io PRIVATE PkgConfig::FFMPEG)
   set_source_files_properties(src/io/video_writer.cpp PROPERTIES COMPILE_DEFINITIONS SPARSECAST_HAVE_FFMPEG=1)
 else()

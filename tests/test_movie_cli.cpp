@@ -87,14 +87,14 @@ TEST_F(MovieCli, TurntableEncodesEveryFrameAsRenderDrawsIt) {
   for (int k = 0; k < 8; ++k) ASSERT_TRUE(fs::exists(dir_.file("png/" + std::string(5 - 1, '0') + std::to_string(k) + ".png")));
   EXPECT_FALSE(fs::exists(dir_.file("png/00008.png")));
   // The frames turn: the first and the quarter turn differ.
-  EXPECT_NE(slurp(dir_.file("png/00000.png")), slurp(dir_.file("png/00002.png")));
+  EXPECT_TRUE(slurp(dir_.file("png/00000.png")) != slurp(dir_.file("png/00002.png")));
   // Each frame is `render` of its scene, bit for bit.
   for (int k : {2, 7}) {
     const std::string png = dir_.file("render" + std::to_string(k) + ".png");
     render_frame(args, k, png);
     char name[32];
     std::snprintf(name, sizeof name, "png/%05d.png", k);
-    EXPECT_EQ(slurp(png), slurp(dir_.file(name))) << "frame " << k;
+    EXPECT_TRUE(slurp(png) == slurp(dir_.file(name))) << "frame " << k;
   }
   if (!have_tool("ffprobe") || !have_tool("ffmpeg")) GTEST_SKIP() << "ffmpeg/ffprobe not installed (the ffmpeg package)";
   const std::string mp4 = dir_.file("turn.mp4");
@@ -124,12 +124,12 @@ TEST_F(MovieCli, TimelineWithATableAndAClipChangeRendersAndEncodes) {
   ASSERT_EQ(p.exit_code, 0) << p.err;
   EXPECT_TRUE(fs::exists(dir_.file("t6.png")));
   EXPECT_FALSE(fs::exists(dir_.file("t7.png")));
-  EXPECT_NE(slurp(dir_.file("t0.png")), slurp(dir_.file("t6.png")));
+  EXPECT_TRUE(slurp(dir_.file("t0.png")) != slurp(dir_.file("t6.png")));
   // Frame 3 is half way through the table change and the clip change: the scene says so and
   // renders to the frame's bytes.
   const std::string png = dir_.file("r3.png");
   render_frame(args, 3, png);
-  EXPECT_EQ(slurp(png), slurp(dir_.file("t3.png")));
+  EXPECT_TRUE(slurp(png) == slurp(dir_.file("t3.png")));
   const auto scene = nlohmann::json::parse(slurp(dir_.file("scene3.json")));
   EXPECT_DOUBLE_EQ(scene["clip"]["box"][0][1].get<double>(), 30.0);                       // 40 -> 20, half way
   EXPECT_DOUBLE_EQ(scene["transfer_function"]["points"][0][0].get<double>(), 80.0);      // 40 -> 120, half way
@@ -156,10 +156,10 @@ TEST_F(MovieCli, ChannelWindowsMoveAndEachFrameIsItsScene) {
   const std::string args = scv + " --size 64x64 --timeline " + timeline + " --frames 4";
   const CommandResult p = run("movie " + args + " -o " + dir_.file("w%d.png"));
   ASSERT_EQ(p.exit_code, 0) << p.err;
-  EXPECT_NE(slurp(dir_.file("w0.png")), slurp(dir_.file("w3.png")));
+  EXPECT_TRUE(slurp(dir_.file("w0.png")) != slurp(dir_.file("w3.png")));
   const std::string png = dir_.file("wr2.png");
   render_frame(args, 2, png);
-  EXPECT_EQ(slurp(png), slurp(dir_.file("w2.png")));
+  EXPECT_TRUE(slurp(png) == slurp(dir_.file("w2.png")));
   // A window for a channel that is not drawn, and a table for a volume of several channels.
   std::ofstream(dir_.file("w5.json")) << R"({"keyframes": [{"time": 0, "channels": [{"index": 5, "window": [0, 1]}]}]})";
   std::ofstream(dir_.file("tf.json")) << R"({"keyframes": [{"time": 0, "transfer_function": {"points": [[0, 1, 1, 1, 1]]}}]})";
@@ -184,9 +184,9 @@ TEST_F(MovieCli, AStreamedBrickFileOverBudgetDrawsEachFrameAsRenderDoes) {
   for (int k : {1, 3}) {
     const std::string png = dir_.file("kr" + std::to_string(k) + ".png");
     render_frame(args, k, png);
-    EXPECT_EQ(slurp(png), slurp(dir_.file("k" + std::to_string(k) + ".png"))) << "frame " << k;
+    EXPECT_TRUE(slurp(png) == slurp(dir_.file("k" + std::to_string(k) + ".png"))) << "frame " << k;
   }
-  EXPECT_NE(slurp(dir_.file("k0.png")), slurp(dir_.file("k1.png")));
+  EXPECT_TRUE(slurp(dir_.file("k0.png")) != slurp(dir_.file("k1.png")));
 }
 
 TEST_F(MovieCli, BadInputIsOneLineAndLeavesNothing) {
