@@ -90,7 +90,11 @@ void main() {
   const uint li = gl_LocalInvocationIndex;
   const uvec2 local = uvec2((li & 1u) | ((li >> 1u) & 2u) | ((li >> 2u) & 4u),
                             ((li >> 1u) & 1u) | ((li >> 2u) & 2u) | ((li >> 3u) & 4u));
-  const uvec2 pixel = gl_WorkGroupID.xy * uvec2(kRayCastLocalSizeX, kRayCastLocalSizeY) + local;
+  // A tile's workgroups start at its origin (a multiple of 8): each pixel is traced exactly as in
+  // the untiled image (rays and jitter from the image's own coordinates), and stored at its place
+  // in the tile.
+  const uvec2 tile = uvec2(params.tile_x, params.tile_y);
+  const uvec2 pixel = tile + gl_WorkGroupID.xy * uvec2(kRayCastLocalSizeX, kRayCastLocalSizeY) + local;
   if (pixel.x >= params.image_size.x || pixel.y >= params.image_size.y) return;
 
   if (kFilter == kFilterLinear && kVolumeImages == 1u) gInverseVolumeSize = 1.0 / vec3(textureSize(volumeSampled, 0));
@@ -259,7 +263,7 @@ void main() {
   // channel's average is at most 1 already (n values of at most 1 sum to at most n, rounding
   // being monotone), and its code stays as it was.
   if (kBlend == kBlendAdditive || (kChannels > 1u && kBlend == kBlendAverage)) accumulated = min(accumulated, vec4(1.0));
-  imageStore(outputImage, ivec2(pixel), accumulated);
+  imageStore(outputImage, ivec2(pixel - tile), accumulated);
   if (kCountSamples) {
     addCounter(kCounterVolumeSamplesLow, samplesTaken);
     addCounter(kCounterMapSamplesLow, mapSamples);

@@ -173,6 +173,8 @@ struct RayCastParams {
   uint flags;           // kFlag*
   uint slab_depth;      // slices per volume image S of a split volume (0: one image)
   uint column_axis;     // anisotropic: the axis (0, 1, 2) of the octant map's column runs
+  uint tile_x;          // a tile of a large still (render --size over the tile): the image's pixel
+  uint tile_y;          // at output texel (0, 0); multiples of 8, so workgroups cover the same pixels
 };
 
 // Effect parameters (binding kBindingEffects, std430). Gradients are central differences of the

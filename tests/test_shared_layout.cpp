@@ -57,7 +57,8 @@ TEST(SharedLayout, RayCastParamsOffsetsMatchGlsl) {
       {10, offsetof(RayCastParams, coarse_dims)},  {11, offsetof(RayCastParams, coarse_scale)},
       {12, offsetof(RayCastParams, image_size)},   {13, offsetof(RayCastParams, lut_offset)},
       {14, offsetof(RayCastParams, flags)},        {15, offsetof(RayCastParams, slab_depth)},
-      {16, offsetof(RayCastParams, column_axis)}};
+      {16, offsetof(RayCastParams, column_axis)},  {17, offsetof(RayCastParams, tile_x)},
+      {18, offsetof(RayCastParams, tile_y)}};
   EXPECT_EQ(offsets, expected);
   EXPECT_EQ(sizeof(RayCastParams), offsets.rbegin()->second + 4u);
   EXPECT_LE(sizeof(RayCastParams), 128u) << "push constants beyond the guaranteed 128 bytes";

@@ -20,11 +20,41 @@ struct RenderOptions {
   SceneArgs scene;
   std::string output, stats;
   unsigned frames = 0, progressive = 0;
+  unsigned tile = 0;  // --tile N: tiles of N x N pixels (0: only images over kUntiledPixels, in kTile tiles)
 };
+
+// Large stills (issue 33): an image of more than kUntiledPixels is drawn in tiles of kTile x kTile
+// pixels, a band of kTile rows at a time written to the PNG, so memory is one band of 8-bit rows
+// and one tile of float pixels (8192x8192: 12 MiB and 4 MiB) instead of the 16 bytes a pixel of a
+// whole float image (1 GiB), on the device and in the host.
+constexpr uint64_t kUntiledPixels = uint64_t(4096) * 4096;
+constexpr unsigned kTile = 512;
+
+void write_tiled_png(VolumeRenderer& renderer, const ViewRays& rays, const RenderSettings& s, unsigned tile,
+                     const std::string& path) {
+  PngRowWriter png(path, s.width, s.height);
+  std::vector<uint8_t> band(size_t(s.width) * std::min(tile, s.height) * 3);
+  ImageRGBA part;
+  for (unsigned y = 0; y < s.height; y += tile) {
+    const unsigned rows = std::min(tile, s.height - y);
+    for (unsigned x = 0; x < s.width; x += tile) {
+      const unsigned cols = std::min(tile, s.width - x);
+      // Tiles start on the 8x8 grid (tile is a multiple of 8): the pixels of the whole image.
+      renderer.render_tile(rays, s, x, y, cols, rows, part);
+      for (unsigned r = 0; r < rows; ++r)
+        for (unsigned c = 0; c < cols; ++c)
+          for (int k = 0; k < 3; ++k)
+            band[(size_t(r) * s.width + x + c) * 3 + k] = quantize_channel(part.at(c, r)[k]);
+    }
+    png.write_rows(band.data(), rows);
+  }
+  png.finish();
+}
 
 void run_render(const RenderOptions& o) {
   check_count(o.frames, kMaxFrames, "--frames");
   check_count(o.progressive, kMaxBatches, "--progressive");
+  if (o.tile && (o.tile % 8 || o.tile > 16384)) throw Error("--tile must be a multiple of 8 up to 16384, not " + std::to_string(o.tile));
   Scene scene = load_scene(o.scene.desc(), {o.output, o.stats});
   scene.progressive = o.progressive;
   if (o.progressive && !scene.sparse) throw Error("--progressive streams a brick file with sparse residency");
@@ -34,7 +64,11 @@ void run_render(const RenderOptions& o) {
   VolumeRenderer& renderer = gpu.renderer;
   const MapBuildTimes& maps = gpu.maps;
   const auto t_frame = std::chrono::steady_clock::now();
-  ImageRGBA image = renderer.render(gpu.rays, settings);
+  // A large still (or --tile) in tiles, written as it is drawn; --progressive draws whole frames.
+  const bool tiled = !o.progressive && (o.tile || uint64_t(settings.width) * settings.height > kUntiledPixels);
+  ImageRGBA image;
+  if (!tiled) image = renderer.render(gpu.rays, settings);
+  else if (!o.output.empty()) write_tiled_png(renderer, gpu.rays, settings, o.tile ? o.tile : kTile, o.output);
   // Time to the first frame: device, upload, maps, one frame. Without --progressive that frame
   // is complete; with it, the first frame shows the coarse stand-in only.
   const double first_frame_ms =
@@ -113,7 +147,7 @@ void run_render(const RenderOptions& o) {
     complete_frame_ms =
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_frame).count() + gpu.setup_ms;
   }
-  if (!o.output.empty()) write_png(image, o.output);
+  if (!o.output.empty() && !tiled) write_png(image, o.output);
   if (scene.histogram && scene.tf.points.size() == 2)  // no table given: say what the rule chose
     std::printf("transfer function: default (docs/usage.md), grey ramp %.6g to %.6g, opacity 0 to %.6g\n",
                 scene.tf.points[0].value, scene.tf.points[1].value, scene.tf.points[1].rgba[3]);
@@ -200,6 +234,9 @@ void add_render_command(CLI::App& app) {
   cmd->add_option("-o,--output", o->output, "Output PNG");
   cmd->add_option("--frames", o->frames, "Time N frames after a warm-up (GPU timestamps)");
   cmd->add_option("--stats", o->stats, "Write statistics JSON");
+  cmd->add_option("--tile", o->tile,
+                  "Draw the image in tiles of N x N pixels (a multiple of 8), written to the PNG a band at a time; "
+                  "images over 4096x4096 pixels are drawn in 512 x 512 tiles anyway. The same pixels as untiled");
   cmd->add_option("--progressive", o->progressive,
                   "Stream the fine bricks in N batches, nearest first, rendering a frame after each (the first "
                   "frame shows the coarse stand-in); the output is the last frame");

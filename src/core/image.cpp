@@ -46,6 +46,49 @@ void write_png(const ImageRGBA& image, const std::string& path) {
   out.commit();
 }
 
+struct PngRowWriter::State {
+  std::string path;
+  AtomicFile out;
+  png_structp png = nullptr;
+  png_infop info = nullptr;
+  unsigned width, height, written = 0;
+  State(const std::string& p, unsigned w, unsigned h) : path(p), out(p), width(w), height(h) {}
+  ~State() { png_destroy_write_struct(&png, &info); }
+};
+
+PngRowWriter::PngRowWriter(const std::string& path, unsigned width, unsigned height) {
+  if (width == 0 || height == 0) throw Error("cannot write an empty image");
+  auto s = std::make_unique<State>(path, width, height);
+  s->png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
+  s->info = s->png ? png_create_info_struct(s->png) : nullptr;
+  if (!s->png || !s->info) throw Error("libpng could not be initialised");
+  if (setjmp(png_jmpbuf(s->png))) throw Error("writing PNG '" + path + "' failed (partial output removed)");
+  png_init_io(s->png, s->out.handle());
+  // The same header, compression and filters as write_png, so the same bytes.
+  png_set_IHDR(s->png, s->info, width, height, 8, PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT,
+               PNG_FILTER_TYPE_DEFAULT);
+  png_write_info(s->png, s->info);
+  state_ = s.release();
+}
+
+PngRowWriter::~PngRowWriter() { delete state_; }
+
+void PngRowWriter::write_rows(const uint8_t* rgb, unsigned rows) {
+  State& s = *state_;
+  if (rows > s.height - s.written) throw Error("internal error: more PNG rows than the image has");
+  if (setjmp(png_jmpbuf(s.png))) throw Error("writing PNG '" + s.path + "' failed (partial output removed)");
+  for (unsigned r = 0; r < rows; ++r) png_write_row(s.png, const_cast<png_bytep>(rgb + size_t(r) * s.width * 3));
+  s.written += rows;
+}
+
+void PngRowWriter::finish() {
+  State& s = *state_;
+  if (s.written != s.height) throw Error("internal error: a PNG finished before its last row");
+  if (setjmp(png_jmpbuf(s.png))) throw Error("writing PNG '" + s.path + "' failed (partial output removed)");
+  png_write_end(s.png, s.info);
+  s.out.commit();
+}
+
 std::vector<uint8_t> read_png_rgba8(const std::string& path, unsigned& width, unsigned& height) {
   std::unique_ptr<FILE, int (*)(FILE*)> file(std::fopen(path.c_str(), "rb"), &std::fclose);
   if (!file) throw Error("cannot open PNG '" + path + "'");

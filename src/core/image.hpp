@@ -22,6 +22,23 @@ uint8_t quantize_channel(float c);
 // Writes RGB 8-bit PNG (the colour over black; alpha is dropped). Atomic: temp file + rename.
 void write_png(const ImageRGBA& image, const std::string& path);
 
+// A PNG written a band of rows at a time (a tiled still: memory is one band, not the image),
+// through AtomicFile; the bytes are write_png's for the same pixels.
+class PngRowWriter {
+ public:
+  PngRowWriter(const std::string& path, unsigned width, unsigned height);
+  ~PngRowWriter();  // without finish(): the temporary is removed
+  PngRowWriter(const PngRowWriter&) = delete;
+  PngRowWriter& operator=(const PngRowWriter&) = delete;
+  // `rows` rows of 8-bit RGB (3 * width bytes each), the next ones of the image.
+  void write_rows(const uint8_t* rgb, unsigned rows);
+  void finish();  // all height rows written; renames the file into place
+
+ private:
+  struct State;
+  State* state_;
+};
+
 // How far an image is from a reference, over the colour channels as the PNG shows them
 // (clamped to [0, 1]; alpha is not shown): RMSE, max |difference|, PSNR = 20 log10(1 / RMSE)
 // (infinite when equal), and the share of pixels with some channel off by more than 1/255.

@@ -322,20 +322,29 @@ void RayCastPass::ensure_output(unsigned width, unsigned height) {
 }
 
 void RayCastPass::record(VkCommandBuffer cmd, const gpu::ComputePipeline& p, const PipelineKey& key,
-                         const RayCastInputs& in, const shader::RayCastParams& params) const {
+                         const RayCastInputs& in, const shader::RayCastParams& params, unsigned width,
+                         unsigned height) const {
   p.record(cmd, bindings(key, in), &params);
-  vkCmdDispatch(cmd, groups(params.image_size.x, shader::kRayCastLocalSizeX),
-                groups(params.image_size.y, shader::kRayCastLocalSizeY), 1);
+  vkCmdDispatch(cmd, groups(width ? width : params.image_size.x, shader::kRayCastLocalSizeX),
+                groups(height ? height : params.image_size.y, shader::kRayCastLocalSizeY), 1);
   compute_barrier(cmd);
 }
 
 void RayCastPass::render(const PipelineKey& key, const RayCastInputs& in, const shader::RayCastParams& params,
-                         ImageRGBA& image) {
-  const unsigned width = params.image_size.x, height = params.image_size.y;
+                         ImageRGBA& image, unsigned tile_width, unsigned tile_height) {
+  const unsigned width = tile_width ? tile_width : params.image_size.x;
+  const unsigned height = tile_height ? tile_height : params.image_size.y;
+  // A tile's workgroups must be the untiled image's (subgroups then hold the same pixels): its
+  // origin on the 8x8 grid, and it ends on that grid or at the image's edge.
+  if (params.tile_x % shader::kRayCastLocalSizeX || params.tile_y % shader::kRayCastLocalSizeY ||
+      params.tile_x + width > params.image_size.x || params.tile_y + height > params.image_size.y ||
+      ((params.tile_x + width) % shader::kRayCastLocalSizeX && params.tile_x + width != params.image_size.x) ||
+      ((params.tile_y + height) % shader::kRayCastLocalSizeY && params.tile_y + height != params.image_size.y))
+    throw Error("internal error: a tile off the ray caster's 8x8 grid");
   ensure_output(width, height);
   const auto& p = pipeline(key);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    record(cmd, p, key, in, params);
+    record(cmd, p, key, in, params, width, height);
     VkBufferImageCopy region{};
     region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
     region.imageExtent = {width, height, 1};

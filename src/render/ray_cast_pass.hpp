@@ -98,7 +98,9 @@ class RayCastPass {
   // caller uploads meanwhile); the next frame that needs it takes it.
   void prepare(const PipelineKey& key);
 
-  void render(const PipelineKey& key, const RayCastInputs& in, const shader::RayCastParams& params, ImageRGBA& image);
+  // `width` x `height` pixels from (params.tile_x, params.tile_y) into `image` (0: the whole image).
+  void render(const PipelineKey& key, const RayCastInputs& in, const shader::RayCastParams& params, ImageRGBA& image,
+              unsigned width = 0, unsigned height = 0);
   // One warm-up frame, then `frames` frames each timed with GPU timestamps (ms per frame).
   std::vector<double> time(const PipelineKey& key, const RayCastInputs& in, const shader::RayCastParams& params,
                            unsigned frames);
@@ -111,8 +113,9 @@ class RayCastPass {
   void join_prepared();
   gpu::Bindings bindings(const PipelineKey& key, const RayCastInputs& in) const;
   void ensure_output(unsigned width, unsigned height);
+  // Dispatches `width` x `height` pixels (0: the image's size) from the params' tile origin.
   void record(VkCommandBuffer cmd, const gpu::ComputePipeline& p, const PipelineKey& key, const RayCastInputs& in,
-              const shader::RayCastParams& params) const;
+              const shader::RayCastParams& params, unsigned width = 0, unsigned height = 0) const;
 
   gpu::Context& context_;
   VkSampler sampler_ = VK_NULL_HANDLE;         // nearest

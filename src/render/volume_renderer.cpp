@@ -281,6 +281,15 @@ void VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s, Image
   pass_.render(last_variant_, inputs(), params, image);
 }
 
+void VolumeRenderer::render_tile(const ViewRays& rays, const RenderSettings& s, unsigned x, unsigned y,
+                                 unsigned width, unsigned height, ImageRGBA& image) {
+  prepare_skipping(rays, s);
+  auto params = params_for(rays, s);
+  params.tile_x = x, params.tile_y = y;
+  last_variant_ = pipeline_key(false, s, volume_images(), multires());
+  pass_.render(last_variant_, inputs(), params, image, width, height);
+}
+
 std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const RenderSettings& s, unsigned frames) {
   prepare_skipping(rays, s);
   const auto params = params_for(rays, s);

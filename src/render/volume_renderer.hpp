@@ -88,6 +88,11 @@ class VolumeRenderer {
   ImageRGBA render(const ViewRays& rays, const RenderSettings& s);
   // The same into `image`, whose storage is reused (a viewer's frames allocate nothing).
   void render(const ViewRays& rays, const RenderSettings& s, ImageRGBA& image);
+  // The tile of `width` x `height` pixels at (x, y) of the s.width x s.height image (x, y multiples
+  // of 8; the tile ends on that grid or at the image's edge): the same pixels the whole image has
+  // there, bit for bit, with the device's output image only as large as the tile.
+  void render_tile(const ViewRays& rays, const RenderSettings& s, unsigned x, unsigned y, unsigned width,
+                   unsigned height, ImageRGBA& image);
   // One warm-up frame, then `frames` frames each timed with GPU timestamps (ms per frame).
   std::vector<double> time_frames(const ViewRays& rays, const RenderSettings& s, unsigned frames);
   // Per-frame counters from the counting variant of the shader (never the timed one).
