@@ -103,10 +103,12 @@ target_link_libraries(sparsecast_core PUBLIC PNG::PNG nlohmann_json::nlohmann_js
 # NIfTI (nifti_source.cpp) needs only zlib: its two fixed headers are decoded there, not by
 # libnifti2, which allocates header extensions from hostile sizes and is not fuzzed with our
 # sanitizers (see that file).
+# libcurl: Zarr stores read from http:// and https:// URLs (io/curl_transport.cpp).
+find_package(CURL REQUIRED)
 file(GLOB IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp)
 add_library(sparsecast_io STATIC ${IO_SOURCES})
 target_link_libraries(sparsecast_io PUBLIC sparsecast_core PkgConfig::ZSTD ZLIB::ZLIB TIFF::TIFF sparsecast_openvdb)
-target_link_libraries(sparsecast_io PRIVATE pugixml::pugixml PkgConfig::BLOSC PkgConfig::ISAL)
+target_link_libraries(sparsecast_io PRIVATE pugixml::pugixml PkgConfig::BLOSC PkgConfig::ISAL CURL::libcurl)
 
 file(GLOB CONVERT_SOURCES CONFIGURE_DEPENDS src/convert/*.cpp)
 add_library(sparsecast_convert STATIC ${CONVERT_SOURCES})

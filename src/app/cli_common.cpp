@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 
 #include "util/error.hpp"
+#include "io/chunk_store.hpp"
 
 namespace sparsecast::app {
 
@@ -45,6 +46,19 @@ std::vector<void (*)(CLI::App&)>& registered_commands() {
 CommandRegistration::CommandRegistration(void (*add)(CLI::App&)) { registered_commands().push_back(add); }
 
 void add_commands(CLI::App& app) {
+  // Every command that opens an input may open a Zarr URL: the option is the program's, given
+  // before or after the command (fallthrough, which the commands added below inherit).
+  app.fallthrough();
+  app.add_option_function<double>(
+         "--http-timeout",
+         [](double s) {
+           zarr::HttpOptions o = zarr::http_options();
+           o.timeout_s = s;
+           zarr::set_http_options(o);
+         },
+         "Seconds an HTTP(S) request of a Zarr URL may take in all, before it is tried again (default 30)")
+      ->check(CLI::Range(0.001, 86400.0))
+      ->trigger_on_parse();
   add_render_command(app);
   add_synth_command(app);
   add_bench_command(app);

@@ -11,6 +11,10 @@
 
 namespace sparsecast {
 
+namespace zarr {
+class ChunkStore;  // io/chunk_store.hpp
+}
+
 // A volume read front to back, z-slice by z-slice, so that converters never hold it whole.
 class SlabSource {
  public:
@@ -71,8 +75,12 @@ std::unique_ptr<SlabSource> open_vdb_source(const std::string& path, const std::
 // multiscale group, whose `options.level` (default 0) is read; `options.channel` and `timepoint`
 // pick the c and t axes (default 0; zarr_open.cpp, zarr_source.cpp). The group's `omero.channels`
 // give the channels' labels, colours, windows and "active".
+// `path` may be an http:// or https:// URL (io/chunk_store.hpp: read through libcurl).
 std::unique_ptr<SlabSource> open_zarr_source(const std::string& path, const RawReadOptions& options);
-// A directory holding .zarray, .zgroup, .zattrs or zarr.json, or one of those files.
+// The same, with the keys read from `store` (tests and the fuzzer give a fake transport's).
+std::unique_ptr<SlabSource> open_zarr_source(std::shared_ptr<zarr::ChunkStore> store, const std::string& path,
+                                             const RawReadOptions& options);
+// A directory holding .zarray, .zgroup, .zattrs or zarr.json, one of those files, or a URL.
 bool is_zarr_path(const std::string& path);
 
 // Throws an Error saying that `path` "is" what `is` says (e.g. "is not a TIFF") when `options` picks

@@ -12,6 +12,7 @@
 #include "util/error.hpp"
 #include "util/json_input.hpp"
 #include "io/raw_volume.hpp"
+#include "io/chunk_store.hpp"
 #include "io/zarr_json.hpp"
 
 namespace sparsecast::zarr {
@@ -22,19 +23,11 @@ namespace fs = std::filesystem;
 using json_field::member;
 using json_field::string_of;
 
-bool has_file(const fs::path& p) {
-  std::error_code ec;
-  // The name, not its target: a .zarray that is a symlink loop marks a Zarr directory, whose
-  // read then names it and the loop (fs::exists would say "no such file").
-  return fs::exists(fs::symlink_status(p, ec));
-}
-
-json read_json(const fs::path& p) {
-  const std::string path = p.string();
-  // A store's metadata is a regular file: a FIFO named .zarray would block the open (JSON from
-  // pipes is for scenes and transfer functions only).
-  require_regular_file(path);
-  return parse_json(read_json_file(path, "Zarr metadata"), "'" + path + "'");
+// A metadata file the store said exists (gone since: "no such file").
+json read_json(ChunkStore& store, const std::string& key) {
+  std::optional<json> j = store.read_json(key);
+  if (!j) throw Error("cannot open Zarr metadata '" + key + "': no such file");
+  return std::move(*j);
 }
 
 uint64_t u64_of(const json& v, const std::string& what) {
@@ -245,12 +238,12 @@ void check_shapes(ArrayMeta& m, const std::string& what) {
   }
 }
 
-ArrayMeta read_v2(const fs::path& dir) {
+ArrayMeta read_v2(ChunkStore& store, const std::string& dir) {
   ArrayMeta m;
-  m.dir = dir.string();
-  m.meta_file = (dir / ".zarray").string();
+  m.dir = dir;
+  m.meta_file = store.join(dir, ".zarray");
   const std::string what = "'" + m.meta_file + "'";
-  const json j = read_json(m.meta_file);
+  const json j = read_json(store, m.meta_file);
   if (!j.is_object()) throw Error(what + " is not a JSON object");
   if (u64_of(member(j, "zarr_format", what), what + " zarr_format") != 2) throw Error(what + ": zarr_format is not 2");
   m.shape = u64_list(member(j, "shape", what), what + " shape");
@@ -283,10 +276,10 @@ ArrayMeta read_v2(const fs::path& dir) {
   return m;
 }
 
-ArrayMeta read_v3(const fs::path& dir, const json& j) {
+ArrayMeta read_v3(const std::string& dir, const std::string& file, const json& j) {
   ArrayMeta m;
-  m.dir = dir.string();
-  m.meta_file = (dir / "zarr.json").string();
+  m.dir = dir;
+  m.meta_file = file;
   m.zarr_format = 3;
   const std::string what = "'" + m.meta_file + "'";
   m.shape = u64_list(member(j, "shape", what), what + " shape");
@@ -372,35 +365,37 @@ nlohmann::json v2_compressor_json(const Codec& c) {
   return nullptr;
 }
 
-ArrayMeta read_array_meta(const std::string& path) {
-  const fs::path dir(path);
-  if (has_file(dir / "zarr.json")) {
-    const std::string file = (dir / "zarr.json").string();
-    const json j = read_json(file);
+ArrayMeta read_array_meta(ChunkStore& store, const std::string& path) {
+  const std::string file = store.join(path, "zarr.json");
+  if (store.exists(file)) {
+    const json j = read_json(store, file);
     const std::string what = "'" + file + "'";
     if (!j.is_object()) throw Error(what + " is not a JSON object");
     if (u64_of(member(j, "zarr_format", what), what + " zarr_format") != 3) throw Error(what + ": zarr_format is not 3");
     if (string_of(member(j, "node_type", what), what + " node_type") != "array")
       throw Error(what + " is not an array (node_type " + j["node_type"].dump() + ")");
-    return read_v3(dir, j);
+    return read_v3(path, file, j);
   }
-  if (has_file(dir / ".zarray")) return read_v2(dir);
+  if (store.exists(store.join(path, ".zarray"))) return read_v2(store, path);
   throw Error("'" + path + "' is not a Zarr array (no .zarray or zarr.json)");
 }
 
-nlohmann::json read_attributes(const std::string& path, std::string* node_type) {
-  const fs::path dir(path);
+nlohmann::json read_attributes(ChunkStore& store, const std::string& path, std::string* node_type) {
   if (node_type) node_type->clear();
-  if (has_file(dir / "zarr.json")) {
-    const json j = read_json(dir / "zarr.json");
-    if (!j.is_object()) throw Error("'" + (dir / "zarr.json").string() + "' is not a JSON object");
+  const std::string v3 = store.join(path, "zarr.json");
+  if (store.exists(v3)) {
+    const json j = read_json(store, v3);
+    if (!j.is_object()) throw Error("'" + v3 + "' is not a JSON object");
     if (node_type && j.contains("node_type") && j["node_type"].is_string()) *node_type = j["node_type"].get<std::string>();
     return j.contains("attributes") && j["attributes"].is_object() ? j["attributes"] : json::object();
   }
-  if (node_type) *node_type = has_file(dir / ".zarray") ? "array" : has_file(dir / ".zgroup") ? "group" : "";
-  if (!has_file(dir / ".zattrs")) return json::object();
-  const json j = read_json(dir / ".zattrs");
-  if (!j.is_object()) throw Error("'" + (dir / ".zattrs").string() + "' is not a JSON object");
+  if (node_type)
+    *node_type = store.exists(store.join(path, ".zarray")) ? "array"
+                 : store.exists(store.join(path, ".zgroup")) ? "group" : "";
+  const std::string attrs = store.join(path, ".zattrs");
+  if (!store.exists(attrs)) return json::object();
+  const json j = read_json(store, attrs);
+  if (!j.is_object()) throw Error("'" + attrs + "' is not a JSON object");
   return j;
 }
 

@@ -20,13 +20,15 @@
 
 namespace sparsecast::zarr {
 
+class ChunkStore;  // io/chunk_store.hpp
+
 // Largest decoded chunk (or inner chunk of a shard) the reader accepts: one is held per thread.
 inline constexpr uint64_t kMaxChunkBytes = uint64_t(1) << 30;
 // Largest shard index read (16 bytes per inner chunk).
 inline constexpr uint64_t kMaxShardIndexBytes = uint64_t(256) << 20;
 
 struct ArrayMeta {
-  std::string dir;        // the array's directory
+  std::string dir;        // the array's directory or URL (a key of its ChunkStore)
   std::string meta_file;  // .zarray or zarr.json
   int zarr_format = 2;
   std::vector<uint64_t> shape;
@@ -63,9 +65,10 @@ Codec parse_v2_compressor(const nlohmann::json& compressor, const std::string& w
 // The compressor as numcodecs writes it (get_config): null, or the id and the codec's parameters.
 nlohmann::json v2_compressor_json(const Codec& codec);
 
-// Reads the array at `dir` (a directory holding .zarray or zarr.json with node_type "array").
-// Throws an Error naming the metadata file for anything unsupported or inconsistent.
-ArrayMeta read_array_meta(const std::string& dir);
+// Reads the array at `dir` of `store` (a directory or URL holding .zarray or zarr.json with
+// node_type "array"). Throws an Error naming the metadata file for anything unsupported or
+// inconsistent.
+ArrayMeta read_array_meta(ChunkStore& store, const std::string& dir);
 
 // One OME-NGFF axis.
 struct Axis {
@@ -97,7 +100,7 @@ nlohmann::json multiscales_attributes(const Multiscale& m);
 
 // The attributes of the group or array at `dir` (.zattrs, or zarr.json's "attributes"), or an
 // empty object; `node_type` is set to "group", "array" or "" from the metadata present.
-nlohmann::json read_attributes(const std::string& dir, std::string* node_type = nullptr);
+nlohmann::json read_attributes(ChunkStore& store, const std::string& dir, std::string* node_type = nullptr);
 
 // The first `count` (at most) channels of a group's `omero.channels` (OME-NGFF 0.4 attributes
 // "omero", 0.5 "ome": {"omero"}): label as the name, color "RRGGBB", window start..end, active as

@@ -8,11 +8,12 @@
 #include "core/checked.hpp"
 #include "util/error.hpp"
 #include "io/slab_source.hpp"
+#include "io/chunk_store.hpp"
 #include "io/zarr_metadata.hpp"
 
 namespace sparsecast {
 
-std::unique_ptr<SlabSource> make_zarr_source(zarr::ArrayMeta meta, VolumeInfo info, std::vector<uint64_t> position,
+std::unique_ptr<SlabSource> make_zarr_source(std::shared_ptr<zarr::ChunkStore> store, zarr::ArrayMeta meta, VolumeInfo info, std::vector<uint64_t> position,
                                              int ax_x, int ax_y, int ax_z, nlohmann::json metadata,
                                              std::string description, std::vector<ChannelDisplay> channels);
 
@@ -62,6 +63,7 @@ uint64_t pick(const std::optional<uint32_t>& option, uint64_t size, const char* 
 }  // namespace
 
 bool is_zarr_path(const std::string& path) {
+  if (zarr::is_url(path)) return true;  // what it is, the server says when it is opened
   const fs::path p(path);
   if (is_metadata_name(p)) return true;
   std::error_code ec;
@@ -70,14 +72,26 @@ bool is_zarr_path(const std::string& path) {
 }
 
 std::unique_ptr<SlabSource> open_zarr_source(const std::string& input, const RawReadOptions& options) {
-  fs::path dir(input);
-  if (is_metadata_name(dir)) dir = dir.parent_path().empty() ? fs::path(".") : dir.parent_path();
-  const std::string what = "'" + dir.string() + "'";
+  return open_zarr_source(zarr::open_store(input), input, options);
+}
+
+std::unique_ptr<SlabSource> open_zarr_source(std::shared_ptr<zarr::ChunkStore> store_ptr, const std::string& input,
+                                             const RawReadOptions& options) {
+  zarr::ChunkStore& store = *store_ptr;
+  std::string dir = input;
+  if (zarr::is_url(dir)) {
+    while (dir.size() > 1 && dir.back() == '/') dir.pop_back();
+    const std::string last = store.name(dir);
+    if (is_metadata_name(last)) dir = store.parent(dir);
+  } else if (is_metadata_name(fs::path(dir))) {
+    dir = fs::path(dir).parent_path().empty() ? std::string(".") : fs::path(dir).parent_path().string();
+  }
+  const std::string what = "'" + dir + "'";
   std::string node_type;
-  const nlohmann::json attributes = zarr::read_attributes(dir.string(), &node_type);
+  const nlohmann::json attributes = zarr::read_attributes(store, dir, &node_type);
   std::optional<zarr::Multiscale> ms;
   size_t level = 0;
-  fs::path array_dir = dir;
+  std::string array_dir = dir;
   std::string group;
   if (node_type == "array") {
     // The array of one level given directly: its group's multiscale, when the parent has one that
@@ -85,19 +99,17 @@ std::unique_ptr<SlabSource> open_zarr_source(const std::string& input, const Raw
     if (options.level)
       throw Error("--level picks a dataset of an OME-Zarr group, and " + what +
                   " is an array: give the group's directory");
-    fs::path abs = fs::absolute(dir).lexically_normal();
-    if (abs.filename().empty()) abs = abs.parent_path();  // "group/0/"
-    const fs::path parent = abs.parent_path();
-    const std::string name = abs.filename().string();
+    const std::string parent = store.parent(dir);
+    const std::string name = store.name(dir);
     std::string parent_type;
-    const nlohmann::json pa = zarr::read_attributes(parent.string(), &parent_type);
+    const nlohmann::json pa = parent.empty() ? nlohmann::json::object() : zarr::read_attributes(store, parent, &parent_type);
     if (parent_type == "group")
-      if (auto p = zarr::parse_multiscales(pa, "'" + parent.string() + "'"))
+      if (auto p = zarr::parse_multiscales(pa, "'" + parent + "'"))
         for (size_t i = 0; i < p->paths.size(); ++i)
           if (fs::path(p->paths[i]).lexically_normal() == fs::path(name)) {
             ms = p;
             level = i;
-            group = parent.string();
+            group = parent;
           }
   } else if (node_type == "group" || (node_type.empty() && zarr::parse_multiscales(attributes, what))) {
     ms = zarr::parse_multiscales(attributes, what);
@@ -107,13 +119,13 @@ std::unique_ptr<SlabSource> open_zarr_source(const std::string& input, const Raw
       throw Error(what + ": --level " + std::to_string(level) + " does not exist (the multiscale has " +
                   std::to_string(ms->paths.size()) + " level" + (ms->paths.size() == 1 ? "" : "s") + ", 0.." +
                   std::to_string(ms->paths.size() - 1) + ")");
-    array_dir = dir / ms->paths[level];
-    group = dir.string();
+    array_dir = store.join(dir, ms->paths[level]);
+    group = dir;
   } else {
     throw Error(what + " is neither a Zarr array nor a group (no .zarray, .zgroup or zarr.json with a node_type)");
   }
-  zarr::ArrayMeta meta = zarr::read_array_meta(array_dir.string());
-  const std::string awhat = "'" + array_dir.string() + "'";
+  zarr::ArrayMeta meta = zarr::read_array_meta(store, array_dir);
+  const std::string awhat = "'" + array_dir + "'";
   const size_t n = meta.ndim();
 
   // Axes: the multiscale's, else v3 dimension_names, else the last three are z, y, x.
@@ -165,7 +177,7 @@ std::unique_ptr<SlabSource> open_zarr_source(const std::string& input, const Raw
   nlohmann::json notes = nlohmann::json::array();
   md["format"] = ms ? "OME-Zarr " + (ms->version.empty() ? std::string("(no version)") : ms->version)
                     : "Zarr v" + std::to_string(meta.zarr_format) + " array";
-  md["array"] = array_dir.string();
+  md["array"] = array_dir;
   md["dtype"] = meta.dtype;
   md["shape"] = meta.shape;
   md["chunks"] = meta.chunk;
@@ -189,7 +201,7 @@ std::unique_ptr<SlabSource> open_zarr_source(const std::string& input, const Raw
     notes.push_back(std::string(sample_type_name(meta.format.type)) + " samples stored as " +
                     std::string(voxel_type_name(info.type)));
   if (!meta.fill_given) notes.push_back("fill_value null: missing chunks read as 0");
-  std::string description = "zarr v" + std::to_string(meta.zarr_format) + " " + array_dir.string();
+  std::string description = "zarr v" + std::to_string(meta.zarr_format) + " " + array_dir;
   if (ms) {
     md["group"] = group;
     md["level"] = level;
@@ -234,10 +246,10 @@ std::unique_ptr<SlabSource> open_zarr_source(const std::string& input, const Raw
   std::vector<ChannelDisplay> channels(channel_count);
   if (ms && ch >= 0) {
     const uint64_t first = options.channel ? position[ch] : 0;
-    const std::vector<ChannelDisplay> omero = zarr::omero_channels(zarr::read_attributes(group), first + channel_count);
+    const std::vector<ChannelDisplay> omero = zarr::omero_channels(zarr::read_attributes(store, group), first + channel_count);
     for (uint64_t c = first; c < omero.size(); ++c) channels[c - first] = omero[c];
   }
-  return make_zarr_source(std::move(meta), info, std::move(position), ax_x, ax_y, ax_z, md, description,
+  return make_zarr_source(std::move(store_ptr), std::move(meta), info, std::move(position), ax_x, ax_y, ax_z, md, description,
                           std::move(channels));
 }
 

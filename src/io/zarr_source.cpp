@@ -2,28 +2,23 @@
 // array axes are z, y, x (x fastest in sparsecast); leading channel and time axes are fixed by
 // --channel / --timepoint. Chunks are decoded one z-row at a time (chunk depth x the full XY
 // plane), in parallel, and the row is kept for the next read_slices call; the volume is never held.
-#include <fcntl.h>
-#include <sys/stat.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
-#include <unistd.h>
 
 #include <algorithm>
-#include <cerrno>
 #include <cmath>
 #include <cstring>
-#include <filesystem>
 #include <memory>
 
 #include "core/checked.hpp"
 #include "util/error.hpp"
+#include "io/chunk_store.hpp"
 #include "io/slab_source.hpp"
 #include "io/zarr_metadata.hpp"
 
 namespace sparsecast {
 namespace {
 
-namespace fs = std::filesystem;
 using zarr::ArrayMeta;
 
 // Rows larger than this are not kept: each read_slices call decodes the chunks it needs again.
@@ -33,41 +28,15 @@ constexpr uint64_t kDecodeBytes = uint64_t(4) << 30;
 // The shard indexes of one shard row, kept while the row is read, hold at most this much (16
 // bytes per inner chunk, set by the metadata, not by the files).
 constexpr uint64_t kMaxRowIndexBytes = uint64_t(1) << 30;
+// Reads are started this many stored bytes (at least one chunk, at most 256 chunks) ahead of the
+// decodes, so that a remote store has requests in flight while the row is decoded; two windows are
+// held at once.
+constexpr uint64_t kPrefetchBytes = uint64_t(64) << 20;
 
 // A stored chunk is at most its decoded size plus what a compressor may add to incompressible
 // data (zstd and deflate: well under 1/16 plus a header; blosc: 16 bytes), so a huge file named
 // like a chunk is refused before it is read.
 uint64_t max_stored(uint64_t decoded) { return decoded + decoded / 16 + 65536; }
-
-struct Fd {
-  int fd = -1;
-  ~Fd() {
-    if (fd >= 0) ::close(fd);
-  }
-};
-
-void pread_all(int fd, uint8_t* dst, uint64_t size, uint64_t offset, const std::string& what) {
-  for (uint64_t done = 0; done < size;) {
-    const ssize_t n = ::pread(fd, dst + done, size - done, off_t(offset + done));
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) throw Error(what + " is truncated or unreadable");
-    done += uint64_t(n);
-  }
-}
-
-// Opens `path` for reading: false when it does not exist (a missing chunk is the fill value).
-bool open_stored(const std::string& path, Fd& f, uint64_t& size, const std::string& what) {
-  // O_NONBLOCK: a FIFO named like a chunk must not block the open; it is refused below.
-  f.fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
-  if (f.fd < 0) {
-    if (errno == ENOENT || errno == ENOTDIR) return false;
-    throw Error(what + " cannot be opened: " + std::strerror(errno));
-  }
-  struct stat st {};
-  if (::fstat(f.fd, &st) != 0 || !S_ISREG(st.st_mode)) throw Error(what + " is not a regular file");
-  size = uint64_t(st.st_size);
-  return true;
-}
 
 uint64_t load_le(const uint8_t* p, int bytes, bool big) {
   uint64_t v = 0;
@@ -85,11 +54,20 @@ struct Shard {
   std::vector<uint64_t> entries;
 };
 
+// One unit's read, started ahead of its decode.
+struct UnitRead {
+  bool fill = false;  // not stored: the fill value
+  std::unique_ptr<zarr::Request> request;
+  std::string what;
+  bool inner = false;  // an inner chunk of a shard, of `nbytes` by its index
+  uint64_t nbytes = 0;
+};
+
 class ZarrSource : public SlabSource {
  public:
-  ZarrSource(ArrayMeta meta, VolumeInfo info, std::vector<uint64_t> position, int ax_x, int ax_y, int ax_z,
+  ZarrSource(std::shared_ptr<zarr::ChunkStore> store, ArrayMeta meta, VolumeInfo info, std::vector<uint64_t> position, int ax_x, int ax_y, int ax_z,
              nlohmann::json metadata, std::string description, std::vector<ChannelDisplay> channels)
-      : m_(std::move(meta)), info_(info), pos_(std::move(position)), ax_x_(ax_x), ax_y_(ax_y), ax_z_(ax_z),
+      : store_(std::move(store)), m_(std::move(meta)), info_(info), pos_(std::move(position)), ax_x_(ax_x), ax_y_(ax_y), ax_z_(ax_z),
         meta_(std::move(metadata)), description_(std::move(description)), channels_(std::move(channels)) {
     // The fill value as a sample of the stored type (little-endian), then as a voxel.
     uint8_t sample[8] = {};
@@ -154,9 +132,24 @@ class ZarrSource : public SlabSource {
     const int threads = int(std::clamp<uint64_t>(kDecodeBytes / (2 * unit_bytes_), 1,
                                                  uint64_t(tbb::this_task_arena::max_concurrency())));
     tbb::task_arena arena(threads);
-    arena.execute([&] {
-      tbb::parallel_for(uint64_t(0), nx * ny, [&](uint64_t k) { decode_unit(row, k / nx, k % nx, zlo, zhi, dst); });
-    });
+    const uint64_t total = nx * ny;
+    const uint64_t window = std::clamp<uint64_t>(kPrefetchBytes / max_stored(unit_bytes_), 1, 256);
+    // Started a window ahead; the handles left when a decode throws are dropped, which cancels them.
+    std::vector<UnitRead> reads(total);
+    const auto start = [&](uint64_t b) {
+      for (uint64_t k = b * window; k < std::min(total, (b + 1) * window); ++k)
+        reads[k] = start_unit(unit_index(row, k / nx, k % nx));
+    };
+    start(0);
+    for (uint64_t b = 0; b * window < total; ++b) {
+      if ((b + 1) * window < total) start(b + 1);
+      arena.execute([&] {
+        tbb::parallel_for(b * window, std::min(total, (b + 1) * window), [&](uint64_t k) {
+          decode_unit(row, k / nx, k % nx, zlo, zhi, dst, reads[k]);
+          reads[k] = {};
+        });
+      });
+    }
   }
 
   std::vector<uint64_t> unit_index(uint64_t row, uint64_t iy, uint64_t ix) const {
@@ -184,30 +177,51 @@ class ZarrSource : public SlabSource {
                   std::to_string(sx * sy * inner * 16) + " bytes (" + std::to_string(sx * sy) + " shards of " +
                   std::to_string(inner) + " inner chunks), more than 1 GiB");
     shards_.resize(sx * sy);
-    tbb::parallel_for(uint64_t(0), sx * sy, [&](uint64_t k) {
+    std::vector<std::unique_ptr<zarr::Request>> reads(sx * sy);
+    std::vector<std::string> keys(sx * sy);
+    for (uint64_t k = 0; k < sx * sy; ++k) {
       std::vector<uint64_t> s = unit_index(row, (k / sx) * m_.ratio[ax_y_], (k % sx) * m_.ratio[ax_x_]);
       for (size_t a = 0; a < m_.ndim(); ++a) s[a] /= m_.ratio[a];
-      shards_[k] = load_shard(m_.chunk_key(s));
-    });
+      keys[k] = m_.chunk_key(s);
+      reads[k] = store_->submit(index_request(keys[k]));
+    }
+    tbb::parallel_for(uint64_t(0), sx * sy, [&](uint64_t k) { shards_[k] = load_shard(keys[k], *reads[k]); });
     shard_row_ = shard_row;
   }
 
-  std::unique_ptr<Shard> load_shard(const std::string& key) const {
-    auto shard = std::make_unique<Shard>();
-    const std::string path = (fs::path(m_.dir) / key).string();
-    const std::string what = "'" + path + "' (shard " + key + ")";
-    Fd file;
-    if (!open_stored(path, file, shard->size, what)) return shard;
-    shard->missing = false;
-    shard->path = path;
+  uint64_t inner_count() const {
     uint64_t inner = 1;
     for (uint64_t r : m_.ratio) inner *= r;  // bounded by kMaxShardIndexBytes / 16 (checked at open)
-    const uint64_t index_bytes = inner * 16 + (m_.index_crc32c ? 4 : 0);
+    return inner;
+  }
+  uint64_t index_bytes() const { return inner_count() * 16 + (m_.index_crc32c ? 4 : 0); }
+
+  zarr::ReadRequest index_request(const std::string& key) const {
+    zarr::ReadRequest r;
+    r.key = store_->join(m_.dir, key);
+    r.what = "'" + r.key + "' (shard " + key + ")";
+    r.offset = 0;
+    r.length = index_bytes();
+    r.suffix = !m_.index_at_start;
+    r.max_bytes = r.length;
+    return r;
+  }
+
+  std::unique_ptr<Shard> load_shard(const std::string& key, zarr::Request& read) const {
+    auto shard = std::make_unique<Shard>();
+    const std::string path = store_->join(m_.dir, key);
+    const std::string what = "'" + path + "' (shard " + key + ")";
+    zarr::ReadResult res = read.wait();
+    if (res.missing) return shard;
+    shard->missing = false;
+    shard->path = path;
+    shard->size = res.object_size;
+    const uint64_t inner = inner_count(), index_bytes = this->index_bytes();
     if (index_bytes > shard->size)
       throw Error(what + " is " + std::to_string(shard->size) + " bytes, smaller than its index of " +
                   std::to_string(index_bytes) + " bytes");
-    std::vector<uint8_t> index(index_bytes);
-    pread_all(file.fd, index.data(), index_bytes, m_.index_at_start ? 0 : shard->size - index_bytes, what);
+    if (res.bytes.size() != index_bytes) throw Error(what + " is truncated or unreadable");
+    const std::vector<uint8_t>& index = res.bytes;
     if (m_.index_crc32c) {
       const uint32_t stored = uint32_t(load_le(index.data() + inner * 16, 4, false));
       if (zarr::crc32c(index.data(), inner * 16) != stored)
@@ -218,21 +232,18 @@ class ZarrSource : public SlabSource {
     return shard;
   }
 
-  // Reads the stored bytes of unit u into `blob`; false when the unit is not stored (fill value).
-  bool fetch(const std::vector<uint64_t>& u, std::vector<uint8_t>& blob, std::string& what) const {
+  // Starts the read of the stored bytes of unit u (nothing for a unit not stored: the fill value).
+  UnitRead start_unit(const std::vector<uint64_t>& u) const {
+    UnitRead out;
+    zarr::ReadRequest r;
     if (!m_.sharded) {
       const std::string key = m_.chunk_key(u);
-      const std::string path = (fs::path(m_.dir) / key).string();
-      what = "'" + path + "' (chunk " + key + ")";
-      Fd f;
-      uint64_t size = 0;
-      if (!open_stored(path, f, size, what)) return false;
-      if (size > max_stored(unit_bytes_))
-        throw Error(what + " is " + std::to_string(size) + " bytes, more than any encoding of the chunk's " +
-                    std::to_string(unit_bytes_));
-      blob.resize(size);
-      pread_all(f.fd, blob.data(), size, 0, what);
-      return true;
+      r.key = store_->join(m_.dir, key);
+      out.what = r.what = "'" + r.key + "' (chunk " + key + ")";
+      r.max_bytes = max_stored(unit_bytes_);
+      r.limit_text = "any encoding of the chunk's " + std::to_string(unit_bytes_);
+      out.request = store_->submit(std::move(r));
+      return out;
     }
     std::vector<uint64_t> s(m_.ndim()), inner_key(m_.ndim());
     uint64_t inner = 0;
@@ -244,29 +255,46 @@ class ZarrSource : public SlabSource {
     const uint64_t sx = checked::ceil_div(checked::ceil_div(uint64_t(info_.dims[0]), m_.unit[ax_x_]), m_.ratio[ax_x_]);
     const Shard& shard = *shards_[s[ax_y_] * sx + s[ax_x_]];
     const std::string key = m_.chunk_key(s);
-    what = "'" + (fs::path(m_.dir) / key).string() + "' (inner chunk " + zarr::ArrayMeta{}.chunk_key(inner_key) +
-           " of shard " + key + ")";
-    if (shard.missing) return false;
+    out.what = "'" + store_->join(m_.dir, key) + "' (inner chunk " + zarr::ArrayMeta{}.chunk_key(inner_key) +
+               " of shard " + key + ")";
+    out.fill = true;
+    if (shard.missing) return out;
     const uint64_t offset = shard.entries[inner * 2], nbytes = shard.entries[inner * 2 + 1];
-    if (offset == UINT64_MAX && nbytes == UINT64_MAX) return false;  // an empty inner chunk
+    if (offset == UINT64_MAX && nbytes == UINT64_MAX) return out;  // an empty inner chunk
+    const std::string& what = out.what;
     if (!checked::within(offset, nbytes, shard.size))
       throw Error(what + " at offset " + std::to_string(offset) + " (" + std::to_string(nbytes) +
                   " bytes) lies beyond the shard's " + std::to_string(shard.size) + " bytes");
     if (nbytes > max_stored(unit_bytes_))
       throw Error(what + " is " + std::to_string(nbytes) + " bytes, more than any encoding of the chunk's " +
                   std::to_string(unit_bytes_));
-    blob.resize(nbytes);
-    Fd file;
-    uint64_t size = 0;
+    out.fill = false;
+    out.inner = true;
+    out.nbytes = nbytes;
+    r.key = shard.path;
+    r.what = what;
+    r.offset = offset;
+    r.length = nbytes;
+    r.max_bytes = nbytes;
+    out.request = store_->submit(std::move(r));
+    return out;
+  }
+
+  // The stored bytes of a unit into `blob`; false when it is not stored (fill value).
+  bool finish_unit(UnitRead& read, std::vector<uint8_t>& blob) const {
+    if (read.fill) return false;
+    zarr::ReadResult res = read.request->wait();
+    read.request.reset();
     // Gone or replaced since its index was read: a truncated shard, not a missing one.
-    if (!open_stored(shard.path, file, size, what) || size < offset + nbytes)
-      throw Error(what + " is truncated or unreadable (the shard changed while it was read)");
-    pread_all(file.fd, blob.data(), nbytes, offset, what);
+    if (read.inner && (res.missing || res.bytes.size() != read.nbytes))
+      throw Error(read.what + " is truncated or unreadable (the shard changed while it was read)");
+    if (res.missing) return false;
+    blob = std::move(res.bytes);
     return true;
   }
 
-  void decode_unit(uint64_t row, uint64_t iy, uint64_t ix, uint64_t zlo, uint64_t zhi, uint8_t* dst) const {
-    const std::vector<uint64_t> u = unit_index(row, iy, ix);
+  void decode_unit(uint64_t row, uint64_t iy, uint64_t ix, uint64_t zlo, uint64_t zhi, uint8_t* dst,
+                   UnitRead& read) const {
     const uint64_t W = info_.dims[0], H = info_.dims[1];
     const uint64_t x0 = ix * m_.unit[ax_x_], x1 = std::min(W, x0 + m_.unit[ax_x_]);
     const uint64_t y0 = iy * m_.unit[ax_y_], y1 = std::min(H, y0 + m_.unit[ax_y_]);
@@ -274,8 +302,8 @@ class ZarrSource : public SlabSource {
     const size_t vsize = fill_.size(), nxv = size_t(x1 - x0);
     const auto out = [&](uint64_t z, uint64_t y) { return dst + (((z - zlo) * H + y) * W + x0) * vsize; };
     std::vector<uint8_t> blob;
-    std::string what;
-    if (!fetch(u, blob, what)) {
+    const std::string& what = read.what;
+    if (!finish_unit(read, blob)) {
       for (uint64_t z = zlo; z < zhi; ++z)
         for (uint64_t y = y0; y < y1; ++y) {
           uint8_t* p = out(z, y);
@@ -311,6 +339,7 @@ class ZarrSource : public SlabSource {
       }
   }
 
+  std::shared_ptr<zarr::ChunkStore> store_;
   ArrayMeta m_;
   VolumeInfo info_;
   std::vector<uint64_t> pos_;  // per axis: the index of a leading axis (channel, time), else 0
@@ -330,10 +359,10 @@ class ZarrSource : public SlabSource {
 }  // namespace
 
 // The source for an array, its axes and the multiscale it belongs to (zarr_open.cpp).
-std::unique_ptr<SlabSource> make_zarr_source(zarr::ArrayMeta meta, VolumeInfo info, std::vector<uint64_t> position,
+std::unique_ptr<SlabSource> make_zarr_source(std::shared_ptr<zarr::ChunkStore> store, zarr::ArrayMeta meta, VolumeInfo info, std::vector<uint64_t> position,
                                              int ax_x, int ax_y, int ax_z, nlohmann::json metadata,
                                              std::string description, std::vector<ChannelDisplay> channels) {
-  return std::make_unique<ZarrSource>(std::move(meta), info, std::move(position), ax_x, ax_y, ax_z,
+  return std::make_unique<ZarrSource>(std::move(store), std::move(meta), info, std::move(position), ax_x, ax_y, ax_z,
                                       std::move(metadata), std::move(description), std::move(channels));
 }
 
