@@ -59,6 +59,16 @@ void add_commands(CLI::App& app) {
          "Seconds an HTTP(S) request of a Zarr URL may take in all, before it is tried again (default 30)")
       ->check(CLI::Range(0.001, 86400.0))
       ->trigger_on_parse();
+  app.add_option_function<int>(
+         "--http-connections",
+         [](int n) {
+           zarr::HttpOptions o = zarr::http_options();
+           o.max_concurrent = n;
+           zarr::set_http_options(o);
+         },
+         "HTTP(S) requests of a Zarr URL in flight at once (default 6)")
+      ->check(CLI::Range(1, 256))
+      ->trigger_on_parse();
   add_render_command(app);
   add_synth_command(app);
   add_bench_command(app);

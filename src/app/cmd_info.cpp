@@ -16,6 +16,7 @@
 #include "maps/residency.hpp"
 #include "shared_types.h"
 #include "util/error.hpp"
+#include "io/chunk_store.hpp"
 #include "util/json_input.hpp"
 
 namespace sparsecast::app {
@@ -129,7 +130,8 @@ nlohmann::json describe_input(const std::string& path) {
                       {"spacing", {info.spacing.x, info.spacing.y, info.spacing.z}},
                       {"origin", {info.origin.x, info.origin.y, info.origin.z}},
                       {"value_range", nullptr},
-                      {"input_bytes", input_bytes(path)},
+                      // A URL's size is not listed by a web server: null.
+                      {"input_bytes", zarr::is_url(path) ? nlohmann::json(nullptr) : nlohmann::json(input_bytes(path))},
                       {"metadata", meta},
                       {"levels", nlohmann::json::array()}};
   uint64_t total_bricks = 0, raw = 0;
@@ -186,8 +188,11 @@ void print_info(const nlohmann::json& j, const std::string& tf) {
   const bool scv = j.contains("file_bytes");
   const auto& meta = j["metadata"];
   if (!scv) {
-    std::printf("input: %s, %.1f MiB on disk\n", meta["source"].get<std::string>().c_str(),
-                j["input_bytes"].get<double>() / 1048576.0);
+    if (j["input_bytes"].is_null())
+      std::printf("input: %s\n", meta["source"].get<std::string>().c_str());
+    else
+      std::printf("input: %s, %.1f MiB on disk\n", meta["source"].get<std::string>().c_str(),
+                  j["input_bytes"].get<double>() / 1048576.0);
     const auto& sm = meta.value("source_metadata", nlohmann::json::object());
     if (sm.contains("chunks")) std::printf("input chunks: %s\n", sm["chunks"].dump().c_str());
     if (j.contains("values_not_read")) std::printf("values not read: %s\n", j["values_not_read"].get<std::string>().c_str());

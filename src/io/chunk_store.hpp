@@ -52,7 +52,9 @@ class Request {
 struct HttpOptions {
   double connect_timeout_s = 10;  // per connection
   double timeout_s = 30;          // per request, the whole transfer (a body that never ends)
-  int max_concurrent = 16;        // requests in flight at once
+  // Requests in flight at once (a browser's per-host limit; python's http.server, with its listen
+  // backlog of 5, drops connections past about that many for a second).
+  int max_concurrent = 6;
   int max_attempts = 4;           // 5xx, dropped connections and time-outs are tried again
   double backoff_s = 0.1;         // before the second try; doubled for each one after
   int max_redirects = 5;

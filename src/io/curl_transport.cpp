@@ -8,6 +8,7 @@
 #include <curl/curl.h>
 #include <strings.h>
 
+#include <atomic>
 #include <chrono>
 #include <cstring>
 #include <deque>
@@ -91,7 +92,14 @@ class CurlTransport : public HttpTransport {
       stop_ = true;
     }
     curl_multi_wakeup(multi_);
-    worker_.join();
+    // The last owner may let go from an answer's callback, on the worker itself: it then returns
+    // after its callbacks without touching this object again (gone_).
+    if (std::this_thread::get_id() == worker_.get_id()) {
+      *gone_ = true;
+      worker_.detach();
+    } else {
+      worker_.join();
+    }
     for (auto& [id, job] : active_) {
       curl_multi_remove_handle(multi_, job->easy);
       curl_easy_cleanup(job->easy);
@@ -167,6 +175,7 @@ class CurlTransport : public HttpTransport {
   }
 
   void run() {
+    const std::shared_ptr<std::atomic<bool>> gone = gone_;
     std::vector<std::pair<std::function<void(HttpResponse)>, HttpResponse>> finished;
     for (;;) {
       Clock::time_point next = Clock::now() + std::chrono::milliseconds(50);
@@ -221,8 +230,12 @@ class CurlTransport : public HttpTransport {
         }
       }
       // Outside the lock: an answer may start the next try at once.
+      // A finished transfer frees a slot (and its callback may queue a retry): no wait then.
+      const bool any = !finished.empty();
       for (auto& [done, r] : finished) done(std::move(r));
       finished.clear();
+      if (*gone) return;
+      if (any) continue;
       const auto wait = std::chrono::duration_cast<std::chrono::milliseconds>(next - Clock::now()).count();
       curl_multi_poll(multi_, nullptr, 0, int(std::clamp<int64_t>(wait, 0, 50)), nullptr);
     }
@@ -236,6 +249,7 @@ class CurlTransport : public HttpTransport {
   std::deque<std::unique_ptr<Job>> queue_;
   std::unordered_map<uint64_t, std::unique_ptr<Job>> active_;
   std::unordered_set<uint64_t> cancelled_;
+  std::shared_ptr<std::atomic<bool>> gone_ = std::make_shared<std::atomic<bool>>(false);
   std::thread worker_;
 };
 

@@ -258,14 +258,16 @@ class HttpStore : public ChunkStore, public std::enable_shared_from_this<HttpSto
   }
 
   // Tries again after the backoff, or fails with `why` once the tries are spent.
-  void retry(const std::shared_ptr<State>& state, const std::shared_ptr<ReadRequest>& r, const std::string& why) {
+  void retry(const std::shared_ptr<State>& state, const std::shared_ptr<ReadRequest>& r, const std::string& why,
+             bool timed_out = false) {
     int attempt;
     {
       std::lock_guard lock(state->m);
       if (state->done) return;
       attempt = state->attempt;
     }
-    if (attempt >= options_.max_attempts) {
+    // A time-out has waited long already: tried twice at most.
+    if (attempt >= (timed_out ? std::min(2, options_.max_attempts) : options_.max_attempts)) {
       finish(state, {}, r->what + ": " + why + " (" + std::to_string(attempt) + " tries)");
       return;
     }
@@ -283,7 +285,8 @@ class HttpStore : public ChunkStore, public std::enable_shared_from_this<HttpSto
     }
     if (resp.status == 0) {
       if (resp.retryable) {
-        retry(state, r, resp.timed_out ? "no complete answer within the time-out (--http-timeout)" : resp.error);
+        retry(state, r, resp.timed_out ? "no complete answer within the time-out (--http-timeout)" : resp.error,
+              resp.timed_out);
       } else {
         finish(state, {}, what + ": " + resp.error);
       }

@@ -1,0 +1,223 @@
+// Zarr over HTTP end to end (issue 29 item 3): a Zarr v2 array (a chunk missing: the fill value),
+// an OME-Zarr 0.4 group (both written by zarr-python) and a sharded Zarr v3 array (written by
+// zarr_v3_fixture.hpp), served over loopback by `python3 -m http.server` (no Range support: the
+// shards come back whole) and by tests/http_test_server.py (Range, latency, 503s, dropped
+// connections, hostile answers). The URL must render the same bits, `info` say the same and
+// `export` give the numpy array; each hostile server is one line and a non-zero exit, never a hang
+// (every command runs under `timeout 30`).
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <poll.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "cli_runner.hpp"
+#include "python_fixture.hpp"
+#include "test_helpers.hpp"
+#include "zarr_v3_fixture.hpp"
+
+extern char** environ;
+
+namespace fs = std::filesystem;
+using sparsecast::test_support::slurp;
+using Result = sparsecast::test_support::CommandResult;
+
+namespace {
+
+const char* kFixtures = R"PY(
+import sys, os
+import numpy as np, zarr
+from numcodecs import Blosc, Zstd
+out = sys.argv[1]
+rng = np.random.default_rng(29)
+def save(name, a):
+    open(os.path.join(out, name + ".raw"), "wb").write(np.ascontiguousarray(a).astype(a.dtype.newbyteorder("<")).tobytes())
+z = zarr.open(os.path.join(out, "v2.zarr"), mode="w", shape=(24, 30, 36), chunks=(8, 10, 12), dtype=np.uint16,
+              fill_value=7, compressor=Blosc(cname="zstd", clevel=3))
+z[...] = rng.integers(0, 4000, (24, 30, 36), dtype=np.uint16)
+os.remove(os.path.join(out, "v2.zarr", "1.1.1"))  # a missing chunk: the fill value (404 over HTTP)
+save("v2", z[...])
+g = zarr.open_group(os.path.join(out, "ome.zarr"), mode="w")
+l0 = rng.integers(0, 255, (16, 24, 32), dtype=np.uint8)
+g.create_dataset("0", data=l0, chunks=(8, 8, 8), compressor=Zstd())
+g.create_dataset("1", data=l0[::2, ::2, ::2], chunks=(8, 8, 8), compressor=Zstd())
+axes = [{"name": n, "type": "space", "unit": "micrometer"} for n in "zyx"]
+g.attrs["multiscales"] = [{"version": "0.4", "axes": axes, "datasets": [
+    {"path": "0", "coordinateTransformations": [{"type": "scale", "scale": [2.0, 0.5, 0.5]}]},
+    {"path": "1", "coordinateTransformations": [{"type": "scale", "scale": [4.0, 1.0, 1.0]}]}]}]
+save("ome0", l0)
+)PY";
+
+// A server process on a free loopback port: started with `argv`, its port read from the first
+// line it prints ("... port N ..."), stopped (SIGTERM, then reaped) when the object goes.
+class Server {
+ public:
+  explicit Server(const std::vector<std::string>& argv) {
+    int fds[2];
+    if (::pipe(fds) != 0) return;
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_adddup2(&actions, fds[1], 1);
+    posix_spawn_file_actions_addclose(&actions, fds[0]);
+    posix_spawn_file_actions_addopen(&actions, 2, "/dev/null", O_WRONLY, 0);
+    std::vector<char*> args;
+    for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+    args.push_back(nullptr);
+    if (posix_spawn(&pid_, args[0], &actions, nullptr, args.data(), environ) != 0) pid_ = -1;
+    posix_spawn_file_actions_destroy(&actions);
+    ::close(fds[1]);
+    std::string line;
+    // At most 10 s for the first line.
+    for (pollfd p{fds[0], POLLIN, 0}; pid_ > 0 && ::poll(&p, 1, 10000) > 0;) {
+      char c;
+      if (::read(fds[0], &c, 1) != 1 || c == '\n') break;
+      line += c;
+    }
+    ::close(fds[0]);
+    const size_t at = line.find("port ");
+    if (at != std::string::npos) port_ = std::atoi(line.c_str() + at + 5);
+  }
+  ~Server() {
+    if (pid_ > 0) {
+      ::kill(pid_, SIGTERM);
+      ::waitpid(pid_, nullptr, 0);
+    }
+  }
+  int port() const { return port_; }
+  std::string url(const std::string& path) const { return "http://127.0.0.1:" + std::to_string(port_) + "/" + path; }
+
+ private:
+  pid_t pid_ = -1;
+  int port_ = 0;
+};
+
+class HttpCli : public sparsecast::test_support::PythonFixtureSuite<HttpCli> {
+ protected:
+  static void SetUpTestSuite() {
+    if (!write_fixtures(kFixtures, {"zarr", "numcodecs", "numpy"})) return;
+    // A sharded v3 array (zarr 2.13 writes no v3): 2 x 2 x 2 shards of 2 x 2 x 2 inner chunks,
+    // the index at the end with its CRC-32C.
+    sparsecast::test_support::V3Spec s;
+    s.shape = {20, 24, 28};
+    s.chunk = {10, 12, 14};
+    s.inner = {5, 6, 7};
+    s.codec.kind = sparsecast::zarr::Compressor::Zstd;
+    std::vector<uint8_t> data(20 * 24 * 28 * 2);
+    for (size_t i = 0; i < data.size(); ++i) data[i] = uint8_t((i * 2654435761u) >> 13);
+    sparsecast::test_support::write_v3_array(at("v3.zarr"), s, data);
+    // The same with inner chunk 3 of shard c/0/0/0 placed past the shard's end.
+    sparsecast::test_support::write_v3_array(at("beyond.zarr"), s, data);
+    std::string bytes = slurp(at("beyond.zarr/c/0/0/0"));
+    const size_t index = bytes.size() - 8 * 16 - 4;
+    bytes[index + 3 * 16 + 6] = 1;  // offset += 2^48
+    const uint32_t crc = sparsecast::zarr::crc32c(reinterpret_cast<const uint8_t*>(&bytes[index]), 8 * 16);
+    std::memcpy(&bytes[index + 8 * 16], &crc, 4);
+    std::ofstream(at("beyond.zarr/c/0/0/0"), std::ios::binary) << bytes;
+  }
+  static std::string python() { return sparsecast::test_support::fixture_python(); }
+  // python3 -m http.server over the fixtures' folder.
+  static Server plain_server() {
+    return Server({python(), "-u", "-m", "http.server", "--bind", "127.0.0.1", "--directory", dir_->path().string(), "0"});
+  }
+  static Server test_server(const std::vector<std::string>& options) {
+    std::vector<std::string> argv = {python(), "-u", std::string(SPARSECAST_SOURCE_DIR) + "/tests/http_test_server.py",
+                                     dir_->path().string()};
+    argv.insert(argv.end(), options.begin(), options.end());
+    return Server(argv);
+  }
+  Result run(const std::string& args) {
+    return sparsecast::test_support::run_shell("timeout 30 " + std::string(SPARSECAST_EXE) + " " + args, dir_->path());
+  }
+  // `info --json` without the fields that name where the input is.
+  nlohmann::json info(const std::string& input) {
+    const Result r = run("info --json " + input);
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    nlohmann::json j = nlohmann::json::parse(r.out, nullptr, false);
+    if (j.is_discarded()) return j;
+    j.erase("path");
+    j.erase("input_bytes");
+    if (j.contains("metadata")) {
+      j["metadata"].erase("source");
+      if (j["metadata"].contains("source_metadata")) {
+        j["metadata"]["source_metadata"].erase("array");
+        j["metadata"]["source_metadata"].erase("group");
+      }
+    }
+    return j;
+  }
+  // The URL renders the same PNG as the local path, and `info` says the same.
+  void expect_same(const std::string& url, const std::string& local, const std::string& options = "") {
+    const Result a = run("render " + url + " --size 64x48 -o " + at("url.png") + " " + options);
+    ASSERT_EQ(a.exit_code, 0) << a.err;
+    const Result b = run("render " + at(local) + " --size 64x48 -o " + at("local.png") + " " + options);
+    ASSERT_EQ(b.exit_code, 0) << b.err;
+    const std::string pa = slurp(at("url.png")), pb = slurp(at("local.png"));
+    EXPECT_FALSE(pa.empty());
+    EXPECT_TRUE(pa == pb) << url << " renders other bits than " << local;
+    EXPECT_EQ(info(url), info(at(local))) << url;
+  }
+  // Exit 1, one line on stderr with every one of `words`, within the time limit.
+  void expect_one_line(const std::string& args, const std::vector<std::string>& words) {
+    const Result r = run(args);
+    EXPECT_EQ(r.exit_code, 1) << args << ": " << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+    for (const auto& w : words) EXPECT_NE(r.err.find(w), std::string::npos) << "'" << w << "' in: " << r.err;
+  }
+};
+
+TEST_F(HttpCli, PlainHttpServerRendersTheSameBits) {
+  Server s = plain_server();
+  ASSERT_GT(s.port(), 0) << "python3 -m http.server did not start";
+  expect_same(s.url("v2.zarr"), "v2.zarr");
+  expect_same(s.url("ome.zarr"), "ome.zarr");
+  expect_same(s.url("v3.zarr"), "v3.zarr");  // shards read whole: http.server ignores Range
+  // The voxels: the numpy array, the missing chunk (404) as the fill value 7.
+  const Result e = run("export " + s.url("v2.zarr") + " -o " + at("v2.back.raw") + " --force");
+  ASSERT_EQ(e.exit_code, 0) << e.err;
+  EXPECT_TRUE(slurp(at("v2.back.raw")) == slurp(at("v2.raw")));
+  const Result c = run("convert " + s.url("ome.zarr") + " -o " + at("ome.scv") + " --force");
+  ASSERT_EQ(c.exit_code, 0) << c.err;
+  EXPECT_EQ(run("info " + s.url("ome.zarr")).out.find("on disk"), std::string::npos);
+}
+
+TEST_F(HttpCli, SlowFlakyServerStillRendersTheSameBits) {
+  const std::string log = at("flaky.log");
+  fs::remove(log);
+  Server s = test_server({"--latency-ms", "10", "--fail", "0.25", "--drop", "0.15", "--log", log});
+  ASSERT_GT(s.port(), 0);
+  expect_same(s.url("v2.zarr"), "v2.zarr");
+  expect_same(s.url("v3.zarr"), "v3.zarr");  // byte ranges: each shard's index, then its inner chunks
+  const std::string failures = slurp(log);
+  EXPECT_NE(failures.find("503 "), std::string::npos) << "no request was answered 503";
+  EXPECT_NE(failures.find("drop "), std::string::npos) << "no connection was dropped";
+}
+
+TEST_F(HttpCli, HostileServersGiveOneLineNeverAHang) {
+  const auto hostile = [&](const std::string& kind, const std::string& options, const std::vector<std::string>& words) {
+    SCOPED_TRACE(kind);
+    Server s = test_server({"--hostile", kind});
+    ASSERT_GT(s.port(), 0);
+    std::vector<std::string> w = words;
+    w.push_back(s.url("v2.zarr/"));
+    expect_one_line("info " + s.url("v2.zarr") + " " + options, w);
+  };
+  hostile("wrong-size", "", {"chunk"});
+  hostile("never-ends", "--http-timeout 0.5", {"time-out", "--http-timeout"});
+  hostile("endless", "", {"bytes, more than any encoding of the chunk's"});
+  hostile("redirect-loop", "", {"redirects"});
+  hostile("gzip-bomb", "", {"Content-Encoding \"gzip\""});
+  hostile("forbidden", "", {"HTTP 403", "access denied"});
+  hostile("unauthorized", "", {"HTTP 401"});
+  Server s = test_server({});
+  expect_one_line("info " + s.url("beyond.zarr"), {"beyond.zarr/c/0/0/0", "inner chunk 0.1.1", "beyond the shard"});
+  expect_one_line("info " + s.url("absent.zarr"), {"absent.zarr", "neither a Zarr array nor a group"});
+  expect_one_line("info http://127.0.0.1:1/x.zarr --http-timeout 1", {"127.0.0.1:1/x.zarr"});
+}
+
+}  // namespace
