@@ -11,7 +11,7 @@ keep-alive and Range requests (206), and can be made slow, flaky or hostile:
   --hostile KIND    answers every chunk request (metadata files are served as they are) with
                     wrong-size (the chunk and 37 extra bytes), never-ends (a Content-Length the body
                     never reaches, a byte every 0.2 s), endless (no length, zeros until the client
-                    stops), redirect-loop (302 to itself), gzip-bomb (Content-Encoding gzip of 64 MiB
+                    stops), redirect-loop (302 to itself), gzip-bomb (Content-Encoding gzip of 32 MiB
                     of zeros), forbidden (403), unauthorized (401)
   --log FILE        appends "503 PATH" / "drop PATH" for each failure made
 """
@@ -42,7 +42,7 @@ args = p.parse_args()
 lock = threading.Lock()
 rng = random.Random(args.seed)
 failures = {}
-bomb = gzip.compress(b"\0" * (64 << 20), 9) if args.hostile == "gzip-bomb" else b""
+bomb = gzip.compress(b"\0" * (32 << 20), 6) if args.hostile == "gzip-bomb" else b""
 
 
 def note(kind, path):

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Hardening checks run by CI after the test suite: the unit tests under AddressSanitizer and
 # UndefinedBehaviorSanitizer, and the libFuzzer targets for a bounded time each: the .scv reader
-# (raw bytes, and structure-aware edits behind valid CRCs), NRRD/TIFF, NIfTI, scene/TF JSON, Zarr arrays.
+# (raw bytes, and structure-aware edits behind valid CRCs), NRRD/TIFF, NIfTI, scene/TF JSON, Zarr arrays, Zarr over HTTP (a fake transport).
 #   FUZZ_RUNS (default 60000) inputs per target, from a fixed seed, so that CI is reproducible;
 #   FUZZ_SECONDS (default 60) caps each target on a slow machine (a prefix of the same sequence).
 set -euo pipefail
@@ -19,9 +19,9 @@ ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print
 echo "hardening: libFuzzer targets, ${FUZZ_RUNS} runs (at most ${FUZZ_SECONDS} s) each"
 cmake -S . -B build-fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
   -DSPARSECAST_FUZZ=ON -DSPARSECAST_BUILD_TESTS=OFF >/dev/null
-cmake --build build-fuzz -j 2 --target fuzz_scv_reader fuzz_nrrd_tiff fuzz_nifti_header fuzz_scv_records fuzz_scene_json fuzz_zarr
-rm -rf build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json build-fuzz/corpus-nifti build-fuzz/corpus-zarr
-mkdir -p build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json build-fuzz/corpus-nifti build-fuzz/corpus-zarr
+cmake --build build-fuzz -j 2 --target fuzz_scv_reader fuzz_nrrd_tiff fuzz_nifti_header fuzz_scv_records fuzz_scene_json fuzz_zarr fuzz_zarr_http
+rm -rf build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json build-fuzz/corpus-nifti build-fuzz/corpus-zarr build-fuzz/corpus-zarr-http
+mkdir -p build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json build-fuzz/corpus-nifti build-fuzz/corpus-zarr build-fuzz/corpus-zarr-http
 # Seeds: a real brick file and small NRRD/TIFF inputs, so the fuzzers start past the magic.
 ./build/sparsecast synth -o build-fuzz/seed_9x7x5_uint8.raw --dims 9x7x5 --shape blobs --occupancy 0.3 >/dev/null
 ./build/sparsecast convert build-fuzz/seed_9x7x5_uint8.raw -o build-fuzz/corpus-scv/seed.scv --force >/dev/null 2>&1
@@ -122,4 +122,39 @@ PY
 ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_zarr -runs=$((FUZZ_RUNS * 100)) \
   -max_total_time=$((FUZZ_SECONDS < 30 ? FUZZ_SECONDS : 30)) -seed=1 \
   -max_len=8192 -rss_limit_mb=2048 build-fuzz/corpus-zarr 2>&1 | tail -3
+# Zarr over HTTP through a fake transport (tests/fuzz/fuzz_zarr_http.cpp): a mode byte, the
+# metadata, then the server's answers (status selector, flags, length, body); seeds for a v2 array
+# answered 200 / 404 and a v3 shard answered by ranges (206).
+/usr/bin/python3 - build-fuzz/corpus-zarr-http <<'PY'
+import json, struct, sys
+out = sys.argv[1]
+def crc32c(b):
+    c = 0xFFFFFFFF
+    for x in b:
+        c ^= x
+        for _ in range(8): c = (c >> 1) ^ (0x82F63B78 if c & 1 else 0)
+    return c ^ 0xFFFFFFFF
+def answer(sel, flags, body): return bytes([sel, flags]) + struct.pack("<H", len(body)) + body
+def seed(name, mode, meta, answers):
+    m = json.dumps(meta).encode()
+    open(f"{out}/{name}", "wb").write(bytes([mode]) + struct.pack("<H", len(m)) + m + b"".join(answers))
+raw = bytes(range(2 * 3 * 4 * 2))
+v2 = {"zarr_format": 2, "shape": [2, 3, 7], "chunks": [2, 3, 4], "dtype": "<u2", "compressor": None,
+      "fill_value": 3, "filters": None, "order": "C"}
+seed("v2_200_404", 0, v2, [answer(0, 0, raw), answer(4, 0, b"")])
+seed("v2_503_then_200", 0, v2, [answer(5, 0, b""), answer(0, 0, raw), answer(11, 1, b""), answer(0, 0, raw)])
+bytes_le = {"name": "bytes", "configuration": {"endian": "little"}}
+index = struct.pack("<QQ", 0, 4) + struct.pack("<QQ", 2**64 - 1, 2**64 - 1)
+tail = index + struct.pack("<I", crc32c(index))
+sh = {"zarr_format": 3, "node_type": "array", "shape": [2, 3, 7], "data_type": "uint16", "fill_value": 0,
+      "chunk_grid": {"name": "regular", "configuration": {"chunk_shape": [2, 1, 2]}},
+      "codecs": [{"name": "sharding_indexed", "configuration": {"chunk_shape": [1, 1, 2], "codecs": [bytes_le],
+                  "index_codecs": [bytes_le, {"name": "crc32c"}], "index_location": "end"}}]}
+# The index by a suffix range (206, object size 36 + 4), then inner chunks by ranges.
+seed("v3_shard_ranges", 1, sh, [answer(1, 4 << 5, tail)] * 4 + [answer(1, 0, raw[:4])] * 8)
+seed("v3_shard_whole", 1, sh, [answer(0, 0, raw[:4] + tail)] * 4)
+PY
+ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_zarr_http -runs=$((FUZZ_RUNS * 100)) \
+  -max_total_time=$((FUZZ_SECONDS < 30 ? FUZZ_SECONDS : 30)) -seed=1 \
+  -max_len=8192 -rss_limit_mb=2048 build-fuzz/corpus-zarr-http 2>&1 | tail -3
 echo "hardening: clean"

@@ -237,13 +237,23 @@ class HttpStore : public ChunkStore, public std::enable_shared_from_this<HttpSto
     // without Range support, up to max_whole_object_bytes.
     t.max_body = whole(*r) ? r->max_bytes : std::max(r->length, options_.max_whole_object_bytes);
     std::weak_ptr<HttpStore> self = weak_from_this();
-    std::lock_guard lock(state->m);
-    if (state->cancelled) return;
-    ++state->attempt;
-    state->transfer = transport_->start(std::move(t), delay, [self, state, r](HttpResponse resp) {
+    {
+      std::lock_guard lock(state->m);
+      if (state->done) return;
+      ++state->attempt;
+    }
+    // Not under the state's lock: a transport may answer from start() itself (the fuzzer's does).
+    const uint64_t id = transport_->start(std::move(t), delay, [self, state, r](HttpResponse resp) {
       if (auto store = self.lock()) store->answer(state, r, std::move(resp));
       else finish(state, {}, "internal error: the store closed during a read");
     });
+    bool cancelled;
+    {
+      std::lock_guard lock(state->m);
+      state->transfer = id;
+      cancelled = state->cancelled;
+    }
+    if (cancelled) transport_->cancel(id);  // cancelled while it was being started
   }
 
   static void finish(const std::shared_ptr<State>& state, ReadResult result, std::string error) {
