@@ -58,10 +58,11 @@ struct HttpOptions {
   int max_attempts = 4;           // 5xx, dropped connections and time-outs are tried again
   double backoff_s = 0.1;         // before the second try; doubled for each one after
   int max_redirects = 5;
-  uint64_t cache_bytes = uint64_t(256) << 20;  // the in-memory LRU cache of objects and ranges
+  uint64_t cache_bytes = uint64_t(256) << 20;  // the in-memory LRU cache of answers
   // A server that ignores Range answers with the whole object: accepted (and cached, so that the
-  // other inner chunks of a shard are sliced from it) up to this size.
-  uint64_t max_whole_object_bytes = uint64_t(1) << 30;
+  // other inner chunks of a shard are sliced from it) up to this size, which with max_concurrent
+  // bounds the memory such answers take.
+  uint64_t max_whole_object_bytes = uint64_t(64) << 20;
 };
 
 // The options every store opened from now on uses (the --http-timeout option sets timeout_s).

@@ -289,8 +289,13 @@ class HttpStore : public ChunkStore, public std::enable_shared_from_this<HttpSto
     const ReadRequest& q = *r;
     const std::string& what = q.what;
     if (resp.too_large) {
-      finish(state, {}, what + " is more than " + std::to_string(whole(q) ? q.max_bytes : options_.max_whole_object_bytes) +
-                            " bytes" + (q.limit_text.empty() || !whole(q) ? "" : ", more than " + q.limit_text));
+      if (whole(q))
+        finish(state, {}, what + " is more than " + std::to_string(q.max_bytes) + " bytes" +
+                              (q.limit_text.empty() ? "" : ", more than " + q.limit_text));
+      else
+        finish(state, {}, what + ": the server sent more than " + std::to_string(options_.max_whole_object_bytes) +
+                              " bytes for a range of " + std::to_string(q.length) +
+                              " (a server without Range support may send a shard whole up to that size)");
       return;
     }
     if (resp.status == 0) {

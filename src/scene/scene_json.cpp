@@ -4,6 +4,7 @@
 
 #include "util/error.hpp"
 #include "util/json_input.hpp"
+#include "io/chunk_store.hpp"
 #include "scene/scene_desc.hpp"
 
 // The scene file (docs/scenes.md) <-> SceneDesc: the one parser and the one serialiser.
@@ -48,7 +49,8 @@ Vec3 vec3(const json& v, const std::string& where) {
 
 std::string resolve_path(const std::string& path, const std::filesystem::path& folder) {
   const std::filesystem::path p(path);
-  return p.is_absolute() ? path : (folder / p).lexically_normal().string();
+  // A Zarr URL is where it is; a path is relative to the scene file.
+  return p.is_absolute() || zarr::is_url(path) ? path : (folder / p).lexically_normal().string();
 }
 
 uint64_t byte_size(const json& v, const std::string& where) {
@@ -371,7 +373,9 @@ json to_json(const SceneDesc& d) {
   json doc = json::object();
   if (!d.description.empty()) doc["description"] = d.description;
   json volume = json::object();
-  if (!d.volume.path.empty()) volume["path"] = std::filesystem::absolute(d.volume.path).lexically_normal().string();
+  if (!d.volume.path.empty())
+    volume["path"] = zarr::is_url(d.volume.path) ? d.volume.path
+                                                 : std::filesystem::absolute(d.volume.path).lexically_normal().string();
   if (d.volume.dims) volume["dims"] = {(*d.volume.dims)[0], (*d.volume.dims)[1], (*d.volume.dims)[2]};
   if (d.volume.type) volume["type"] = std::string(voxel_type_name(*d.volume.type));
   if (d.volume.spacing) volume["spacing"] = vec_json(*d.volume.spacing);
