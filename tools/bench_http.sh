@@ -29,10 +29,12 @@ for k in range(0, n, 64):
 PY
 echo "data: $(du -sm "$DIR/vol.zarr" | cut -f1) MiB on disk, $(ls "$DIR/vol.zarr" | wc -l) files"
 serve() {  # serve NAME COMMAND...: starts a server, sets PORT
-  "$@" > "$DIR/$1.port" 2>/dev/null &
+  local name=$1
+  shift
+  "$@" > "$DIR/$name.port" 2>/dev/null &
   PIDS+=($!)
-  for _ in $(seq 50); do grep -q "port" "$DIR/$1.port" 2>/dev/null && break; sleep 0.1; done
-  PORT=$(grep -o 'port [0-9]*' "$DIR/$1.port" | head -1 | cut -d' ' -f2)
+  for _ in $(seq 50); do grep -q "port" "$DIR/$name.port" 2>/dev/null && break; sleep 0.1; done
+  PORT=$(grep -o 'port [0-9]*' "$DIR/$name.port" | head -1 | cut -d' ' -f2)
 }
 run() {  # run LABEL INPUT
   /usr/bin/time -f "%e %M" -o "$DIR/time" "$EXE" render "$2" -o "$DIR/$1.png" --size 256x256 >/dev/null 2>&1
