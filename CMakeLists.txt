@@ -12,6 +12,7 @@ endif()
 option(SPARSECAST_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(SPARSECAST_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(SPARSECAST_FUZZ "Build only the libFuzzer targets (needs clang)" OFF)
+option(SPARSECAST_MPI "Build with MPI (mpirun -np N sparsecast convert/export) where OpenMPI is found" ON)
 option(SPARSECAST_PYTHON "Build the Python module (python/: import sparsecast) where python3-dev and pybind11 are found" ON)
 
 # -Wno-missing-field-initializers: the Vulkan idiom `VkFooCreateInfo info{VK_STRUCTURE_TYPE_FOO}`
@@ -99,6 +100,20 @@ add_library(sparsecast_core STATIC ${CORE_SOURCES})
 set_source_files_properties(src/maps/distance_map.cpp src/maps/cell_map.cpp src/maps/block_grid.cpp PROPERTIES COMPILE_OPTIONS "-O3")
 target_include_directories(sparsecast_core PUBLIC src ${SHADER_DIR})
 target_link_libraries(sparsecast_core PUBLIC PNG::PNG nlohmann_json::nlohmann_json fmt::fmt TBB::tbb)
+# MPI (docs/mpi.md): `mpirun -np N sparsecast convert|export` where OpenMPI is found. The same
+# binary started without mpirun never initialises MPI (util/mpi.cpp).
+if(SPARSECAST_MPI AND NOT SPARSECAST_FUZZ)
+  # The C API only (the project enables C++ alone; OpenMPI's C++ bindings are not needed).
+  set(MPI_CXX_SKIP_MPICXX ON)
+  find_package(MPI COMPONENTS CXX)
+endif()
+if(MPI_CXX_FOUND)
+  target_link_libraries(sparsecast_core PRIVATE MPI::MPI_CXX)
+  set_source_files_properties(src/util/mpi.cpp PROPERTIES COMPILE_DEFINITIONS SPARSECAST_HAVE_MPI=1)
+  set(SPARSECAST_HAVE_MPI ON)
+else()
+  set(SPARSECAST_HAVE_MPI OFF)
+endif()
 
 # NIfTI (nifti_source.cpp) needs only zlib: its two fixed headers are decoded there, not by
 # libnifti2, which allocates header extensions from hostile sizes and is not fuzzed with our

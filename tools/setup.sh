@@ -11,7 +11,7 @@ PACKAGES=(
   libvulkan-dev vulkan-tools vulkan-validationlayers glslang-tools
   libtbb-dev libzstd-dev zstd libopenvdb-dev libboost-iostreams-dev libgtest-dev
   libcli11-dev nlohmann-json3-dev libfmt-dev libpng-dev libtiff-dev libpugixml-dev zlib1g-dev
-  libblosc-dev libisal-dev
+  libblosc-dev libisal-dev libopenmpi-dev openmpi-bin
   python3-numpy python3-tifffile python3-zarr python3-nibabel
   python3-dev pybind11-dev python3-pybind11 python3-pytest python3-dask python3-yaml
   clang libclang-rt-14-dev

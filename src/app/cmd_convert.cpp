@@ -20,6 +20,7 @@
 #include "util/progress.hpp"
 #include "maps/block_grid.hpp"
 #include "util/error.hpp"
+#include "util/mpi.hpp"
 #include "util/json_input.hpp"
 #include "maps/residency.hpp"
 #include "core/transfer_function.hpp"
@@ -41,7 +42,7 @@ struct ConvertCli {
   std::string output, dims, type, spacing;
   std::optional<uint32_t> channel, timepoint, pyramid_level;
   std::string pyramid = "mean";
-  bool force = false, allow_truncated = false;
+  bool force = false, allow_truncated = false, stats = false;
   int level = 3;
 };
 
@@ -164,7 +165,10 @@ ConvertResult run_convert_job(const ConvertJob& o) {
   options.pyramid = o.pyramid;
   options.spacing = o.spacing;
   options.progress = o.progress;
-  result.stats = convert_channels_to_scv(inputs, o.output, options);
+  if (mpi::distributed())
+    result.stats = convert_channels_to_scv_ranks(inputs, o.output, options, &result.ranks);
+  else
+    result.stats = convert_channels_to_scv(inputs, o.output, options);
   return result;
 }
 
@@ -186,8 +190,9 @@ void run_convert(const ConvertCli& o) {
   job.pyramid = scv::parse_pyramid_reduction(o.pyramid);
   const auto start = std::chrono::steady_clock::now();
   std::optional<ProgressLine> progress;  // once the job has opened the inputs (their bytes)
+  // Under mpirun, rank 0 alone reports (its share of the job standing for the whole).
   job.opened = [&](const VolumeInfo& info, uint32_t channels) {
-    progress.emplace("convert", double(info.byte_size()) * channels);
+    if (mpi::rank() == 0) progress.emplace("convert", double(info.byte_size()) * channels);
   };
   job.progress = [&](uint32_t done, uint32_t total) {
     if (progress) progress->update(done, total);
@@ -197,6 +202,7 @@ void run_convert(const ConvertCli& o) {
   const VolumeInfo& info = result.info;
   if (progress) progress->finish();
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (mpi::rank() != 0) return;
   const std::string channels = result.channels > 1 ? " x " + std::to_string(result.channels) + " channels" : "";
   std::printf("wrote %s: %s %s%s, %u levels (2x2x2 %s), %llu bricks (%llu empty), %.1f MiB -> %.1f MiB (ratio %.2f), "
               "%.2f s, %.1f MB/s, peak RSS %.0f MiB\n",
@@ -206,6 +212,16 @@ void run_convert(const ConvertCli& o) {
               stats.input_bytes / 1048576.0, stats.output_bytes / 1048576.0,
               double(stats.input_bytes) / double(stats.output_bytes), seconds,
               seconds > 0 ? stats.input_bytes / 1e6 / seconds : 0.0, peak_rss_mib());
+  if (o.stats) {
+    std::vector<RankFigures> ranks = result.ranks;
+    if (ranks.empty())  // one process: it read the whole input and wrote every non-empty brick
+      ranks.push_back({stats.input_bytes, stats.bricks - stats.empty_bricks, info.dims[2] * uint64_t(result.channels), seconds});
+    for (size_t r = 0; r < ranks.size(); ++r)
+      std::printf("rank %zu: read %llu bytes (%.1f %% of the input), %llu slices, wrote %llu bricks, %.2f s\n", r,
+                  (unsigned long long)ranks[r].bytes_read,
+                  stats.input_bytes ? 100.0 * double(ranks[r].bytes_read) / double(stats.input_bytes) : 0.0,
+                  (unsigned long long)ranks[r].slices, (unsigned long long)ranks[r].bricks_written, ranks[r].seconds);
+  }
 }
 
 struct ExportCli {
@@ -447,6 +463,9 @@ void add_convert_commands(CLI::App& app) {
   convert->add_option("--zstd-level", c->level, "zstd compression level of the bricks (block summaries: level 1)")
       ->capture_default_str();
   convert->add_flag("--force", c->force, "Overwrite an existing output");
+  convert->add_flag("--stats", c->stats,
+                    "After the summary line, one line per rank (one under mpirun -np N): bytes of the input read, "
+                    "slices, bricks written, seconds");
   convert->callback([c] { run_convert(*c); });
 
   add_info_command(app);  // cmd_info.cpp

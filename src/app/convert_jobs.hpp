@@ -13,6 +13,7 @@
 #include "convert/zarr_writer.hpp"
 #include "core/volume.hpp"
 #include "io/raw_volume.hpp"
+#include "convert/parallel_convert.hpp"
 
 namespace sparsecast::app {
 
@@ -34,7 +35,11 @@ struct ConvertResult {
   ConvertStats stats;
   VolumeInfo info;        // channel 0's dimensions and type
   uint32_t channels = 1;
+  // Under mpirun (util/mpi.hpp), on rank 0: every rank's figures (--stats); empty otherwise.
+  std::vector<RankFigures> ranks;
 };
+// Started by mpirun with several ranks, every rank runs it (convert_channels_to_scv_ranks); the
+// stats are rank 0's to report.
 ConvertResult run_convert_job(const ConvertJob& job);
 
 struct ExportJob {

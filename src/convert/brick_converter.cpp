@@ -4,9 +4,11 @@
 #include "convert/brick_converter.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <cstdlib>
 #include <ctime>
 #include <future>
 #include <memory>
@@ -14,6 +16,7 @@
 #include <vector>
 
 #include "convert/level_builder.hpp"
+#include "convert/scv_assembly.hpp"
 #include "core/checked.hpp"
 #include "util/error.hpp"
 #include "io/scv_format.hpp"
@@ -31,6 +34,7 @@
 namespace sparsecast {
 
 using convert_detail::BandRows;
+using convert_detail::ChannelLevels;
 using convert_detail::LevelBuilder;
 using convert_detail::Output;
 using convert_detail::Range;
@@ -38,15 +42,6 @@ using convert_detail::SlabBuffer;
 using convert_detail::Workspace;
 
 namespace {
-
-// One channel's levels as its pyramid left them: level records (raw and compressed bytes of that
-// channel; index offsets unset), brick and summary entries with absolute offsets.
-struct ChannelLevels {
-  std::vector<scv::Level> levels;
-  std::vector<std::vector<scv::BrickEntry>> bricks;
-  std::vector<std::vector<scv::SummaryEntry>> summaries;
-  Range range;
-};
 
 // Feeds `source` slab by slab through a fresh pyramid in `levels` (owned by the caller, declared
 // before `out`, so that on an error the writer thread stops before the buffers it may still be
@@ -62,7 +57,8 @@ ChannelLevels convert_channel(SlabSource& source, const scv::Header& header, Out
   levels.resize(header.level_count);
   for (int l = int(header.level_count) - 1; l >= 0; --l)
     levels[l] = std::make_unique<LevelBuilder>(level_dims[l], info.type, out, workspace,
-                                               l + 1 < int(header.level_count) ? levels[l + 1].get() : nullptr);
+                                               l + 1 < int(header.level_count) ? levels[l + 1].get() : nullptr,
+                                               uint32_t(l));
   // Progress as (slices, total) of all channels; both below 2^32 * 64, reported scaled into
   // uint32 when they pass it (the callback takes a fraction's two parts).
   const auto report = [&](uint32_t z) {
@@ -72,40 +68,7 @@ ChannelLevels convert_channel(SlabSource& source, const scv::Header& header, Out
     options.progress(uint32_t(done), uint32_t(total));
   };
 
-  LevelBuilder& top = *levels[0];
-  const uint32_t depth = top.slab_depth(), total = info.dims[2];
-  if (source.reads_rows()) {
-    // Each band task reads its own rows: pread copies them from the page cache into a buffer that
-    // stays in cache. On the 4 GiB benchmark volume a mapping of the page cache read at 3.5 GB/s
-    // on this VM and pread into a cache-sized buffer at 17 GB/s (docs/benchmarks.md).
-    const BandRows read{
-        [&source](uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) {
-          source.read_rows(z, count, y, rows, dst);
-        },
-        [&source](uint32_t z, uint32_t count, uint32_t y, uint32_t rows) { source.prepare_rows(z, count, y, rows); }};
-    for (uint32_t z = 0; z < total; z += depth) {
-      const uint32_t count = std::min(depth, total - z);
-      top.push_slab_rows(read, z, count);
-      report(z + count);
-    }
-  } else {
-    // Double-buffered: slab k + 1 is read on another thread while slab k is processed.
-    auto current = std::make_unique<SlabBuffer>(top.slice_bytes() * std::min(depth, total));
-    auto next = std::make_unique<SlabBuffer>(top.slice_bytes() * std::min(depth, total));
-    std::future<void> reading;  // declared after the buffers: its destructor waits for the read
-    source.read_slices(0, std::min(depth, total), current->data());
-    for (uint32_t z = 0; z < total; z += depth) {
-      const uint32_t count = std::min(depth, total - z), z_next = z + count;
-      if (z_next < total)
-        reading = std::async(std::launch::async, [&source, dst = next->data(), z_next, n = std::min(depth, total - z_next)] {
-          source.read_slices(z_next, n, dst);
-        });
-      top.push_slab(current->data(), z, count);
-      if (reading.valid()) reading.get();  // rethrows a read error
-      std::swap(current, next);
-      report(z_next);
-    }
-  }
+  feed_level0(source, *levels[0], 0, info.dims[2], report, nullptr);
   for (const auto& level : levels)
     if (!level->complete()) throw Error("internal error: pyramid level incomplete");
   // Everything this channel queued is in the file before its builders (whose buffers the writer
@@ -126,6 +89,145 @@ std::string describe(const VolumeInfo& info) {
 }
 
 }  // namespace
+
+namespace convert_detail {
+
+void feed_level0(SlabSource& source, LevelBuilder& top, uint32_t z_begin, uint32_t z_end,
+                 const std::function<void(uint32_t)>& report, std::atomic<uint64_t>* bytes_read) {
+  const size_t row_bytes = size_t(source.info().dims[0]) * voxel_size(source.info().type);
+  const uint32_t depth = top.slab_depth(), total = z_end;
+  if (source.reads_rows()) {
+    // Each band task reads its own rows: pread copies them from the page cache into a buffer that
+    // stays in cache. On the 4 GiB benchmark volume a mapping of the page cache read at 3.5 GB/s
+    // on this VM and pread into a cache-sized buffer at 17 GB/s (docs/benchmarks.md).
+    const BandRows read{
+        [&source, bytes_read, row_bytes](uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) {
+          source.read_rows(z, count, y, rows, dst);
+          if (bytes_read) *bytes_read += uint64_t(count) * rows * row_bytes;
+        },
+        [&source](uint32_t z, uint32_t count, uint32_t y, uint32_t rows) { source.prepare_rows(z, count, y, rows); }};
+    for (uint32_t z = z_begin; z < total; z += depth) {
+      const uint32_t count = std::min(depth, total - z);
+      top.push_slab_rows(read, z, count);
+      report(z + count);
+    }
+  } else {
+    // Double-buffered: slab k + 1 is read on another thread while slab k is processed.
+    auto current = std::make_unique<SlabBuffer>(top.slice_bytes() * std::min(depth, total - z_begin));
+    auto next = std::make_unique<SlabBuffer>(top.slice_bytes() * std::min(depth, total - z_begin));
+    std::future<void> reading;  // declared after the buffers: its destructor waits for the read
+    source.read_slices(z_begin, std::min(depth, total - z_begin), current->data());
+    if (bytes_read) *bytes_read += top.slice_bytes() * std::min(depth, total - z_begin);
+    for (uint32_t z = z_begin; z < total; z += depth) {
+      const uint32_t count = std::min(depth, total - z), z_next = z + count;
+      if (z_next < total)
+        reading = std::async(std::launch::async, [&source, dst = next->data(), z_next, n = std::min(depth, total - z_next)] {
+          source.read_slices(z_next, n, dst);
+        });
+      if (bytes_read && z_next < total) *bytes_read += top.slice_bytes() * std::min(depth, total - z_next);
+      top.push_slab(current->data(), z, count);
+      if (reading.valid()) reading.get();  // rethrows a read error
+      std::swap(current, next);
+      report(z_next);
+    }
+  }
+}
+
+scv::Header plan_header(const SlabSource& source, const ConvertOptions& options, uint32_t C) {
+  const VolumeInfo& info = source.info();
+  // Whatever the source (OpenVDB bounding boxes, OME-XML sizes): sizes and spacing that the
+  // reader would refuse (decode_header) are refused before anything is written.
+  checked::volume_bytes(info.dims, info.type, source.description() + ": volume " + format_dims(info.dims));
+  const Vec3 spacing = options.spacing ? *options.spacing : info.spacing;
+  for (int a = 0; a < 3; ++a)
+    if (!(std::isfinite(spacing[a]) && spacing[a] > 0))
+      throw Error(source.description() + ": spacing " + std::to_string(spacing[a]) + " is not finite and > 0");
+  scv::Header header;
+  header.type = info.type;
+  header.dims = info.dims;
+  header.brick = scv::brick_shape_for(info.type);
+  header.level_count = scv::level_count_for(info.dims, header.brick);
+  header.spacing = spacing;
+  for (int a = 0; a < 3; ++a)
+    if (!std::isfinite(info.origin[a])) throw Error(source.description() + ": the origin is not finite");
+  header.origin = info.origin;
+  header.channels = C;
+  return header;
+}
+
+std::vector<uint8_t> encode_tail(scv::Header& header, const std::vector<ChannelLevels>& channels, uint64_t at,
+                                 const std::string& description, const nlohmann::json& source_metadata,
+                                 const std::vector<ChannelDisplay>& display, ConvertStats& stats) {
+  const uint32_t C = uint32_t(channels.size());
+  std::vector<uint8_t> tail;
+  const auto put = [&](const void* data, size_t n) {
+    const uint64_t offset = at + tail.size();
+    tail.insert(tail.end(), static_cast<const uint8_t*>(data), static_cast<const uint8_t*>(data) + n);
+    return offset;
+  };
+  // Indexes, level by level: channel 0's entries, then channel 1's, ... (one channel: as before).
+  // The level record's byte counts are over all channels.
+  scv::Directory directory;
+  directory.channels = C;
+  for (uint32_t l = 0; l < header.level_count; ++l) {
+    scv::Level lv = channels[0].levels[l];
+    lv.raw_bytes = lv.compressed_bytes = 0;
+    std::vector<uint8_t> bytes;
+    for (const ChannelLevels& ch : channels) {
+      lv.raw_bytes += ch.levels[l].raw_bytes;
+      lv.compressed_bytes += ch.levels[l].compressed_bytes;
+      const size_t pos = bytes.size();
+      bytes.resize(pos + ch.bricks[l].size() * scv::kBrickEntryBytes);
+      for (size_t i = 0; i < ch.bricks[l].size(); ++i) {
+        scv::encode_brick_entry(ch.bricks[l][i], &bytes[pos + i * scv::kBrickEntryBytes]);
+        stats.empty_bricks += ch.bricks[l][i].bytes == 0;
+      }
+      stats.bricks += ch.bricks[l].size();
+    }
+    lv.brick_index_offset = put(bytes.data(), bytes.size());
+    bytes.clear();
+    for (const ChannelLevels& ch : channels) {
+      const size_t pos = bytes.size();
+      bytes.resize(pos + ch.summaries[l].size() * scv::kSummaryEntryBytes);
+      for (size_t i = 0; i < ch.summaries[l].size(); ++i)
+        scv::encode_summary_entry(ch.summaries[l][i], &bytes[pos + i * scv::kSummaryEntryBytes]);
+    }
+    lv.summary_index_offset = put(bytes.data(), bytes.size());
+    directory.levels.push_back(lv);
+  }
+  // The finite range over every channel (a channel of only non-finite voxels adds nothing).
+  double lo = INFINITY, hi = -INFINITY;
+  for (const ChannelLevels& ch : channels) {
+    if (std::isfinite(ch.range.lo)) lo = std::min(lo, ch.range.lo);
+    if (std::isfinite(ch.range.hi)) hi = std::max(hi, ch.range.hi);
+  }
+  header.value_min = std::isfinite(lo) ? lo : 0.0;
+  header.value_max = std::isfinite(hi) ? hi : 0.0;
+
+  // SOURCE_DATE_EPOCH (reproducible-builds.org): the time recorded, so that two converts of one
+  // input (one process and N ranks, in the tests) give the same bytes.
+  std::time_t now = std::time(nullptr);
+  if (const char* epoch = std::getenv("SOURCE_DATE_EPOCH"); epoch && *epoch) {
+    char* end = nullptr;
+    const long long t = std::strtoll(epoch, &end, 10);
+    if (*end || t < 0) throw Error("SOURCE_DATE_EPOCH must be a number of seconds, not '" + std::string(epoch) + "'");
+    now = std::time_t(t);
+  }
+  char created[32];
+  std::strftime(created, sizeof created, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&now));
+  nlohmann::json meta{{"source", description}, {"converter", "sparsecast 0.1.0"}, {"created", created}};
+  if (source_metadata.is_object() && !source_metadata.empty()) meta["source_metadata"] = source_metadata;
+  if (!display.empty()) meta["channels"] = scv::encode_channels(display);
+  const std::string metadata = meta.dump();
+  directory.metadata_offset = put(metadata.data(), metadata.size());
+  directory.metadata_bytes = metadata.size();
+  const std::vector<uint8_t> dir = scv::encode_directory(directory);
+  header.directory_offset = put(dir.data(), dir.size());
+
+  return tail;
+}
+
+}  // namespace convert_detail
 
 ConvertStats convert_to_scv(SlabSource& source, const std::string& output, const ConvertOptions& options) {
   ChannelInputs one;
@@ -158,23 +260,7 @@ ConvertStats convert_channels_to_scv(const ChannelInputs& inputs, const std::str
     throw Error("internal error: channel display entries do not match the channel count");
   std::unique_ptr<SlabSource> source = inputs.open(0);
   const VolumeInfo info = source->info();
-  // Whatever the source (OpenVDB bounding boxes, OME-XML sizes): sizes and spacing that the
-  // reader would refuse (decode_header) are refused before anything is written.
-  checked::volume_bytes(info.dims, info.type, source->description() + ": volume " + format_dims(info.dims));
-  const Vec3 spacing = options.spacing ? *options.spacing : info.spacing;
-  for (int a = 0; a < 3; ++a)
-    if (!(std::isfinite(spacing[a]) && spacing[a] > 0))
-      throw Error(source->description() + ": spacing " + std::to_string(spacing[a]) + " is not finite and > 0");
-  scv::Header header;
-  header.type = info.type;
-  header.dims = info.dims;
-  header.brick = scv::brick_shape_for(info.type);
-  header.level_count = scv::level_count_for(info.dims, header.brick);
-  header.spacing = spacing;
-  for (int a = 0; a < 3; ++a)
-    if (!std::isfinite(info.origin[a])) throw Error(source->description() + ": the origin is not finite");
-  header.origin = info.origin;
-  header.channels = C;
+  scv::Header header = convert_detail::plan_header(*source, options, C);
   const std::string description = inputs.description.empty() ? source->description() : inputs.description;
   const nlohmann::json source_metadata = source->metadata();
 
@@ -186,6 +272,7 @@ ConvertStats convert_channels_to_scv(const ChannelInputs& inputs, const std::str
   workspace.zstd_level = options.zstd_level;
   workspace.pyramid = options.pyramid;
   workspace.banding = options.banding;
+  workspace.level0_slabs = checked::ceil_div(info.dims[2], header.brick[2]);
   header.pyramid = options.pyramid;
   std::vector<ChannelLevels> channels;
   for (uint32_t c = 0; c < C; ++c) {
@@ -202,57 +289,10 @@ ConvertStats convert_channels_to_scv(const ChannelInputs& inputs, const std::str
   }
   levels.clear();
 
-  // Indexes, level by level: channel 0's entries, then channel 1's, ... (one channel: as before).
-  // The level record's byte counts are over all channels.
   ConvertStats stats;
-  scv::Directory directory;
-  directory.channels = C;
-  for (uint32_t l = 0; l < header.level_count; ++l) {
-    scv::Level lv = channels[0].levels[l];
-    lv.raw_bytes = lv.compressed_bytes = 0;
-    std::vector<uint8_t> bytes;
-    for (const ChannelLevels& ch : channels) {
-      lv.raw_bytes += ch.levels[l].raw_bytes;
-      lv.compressed_bytes += ch.levels[l].compressed_bytes;
-      const size_t at = bytes.size();
-      bytes.resize(at + ch.bricks[l].size() * scv::kBrickEntryBytes);
-      for (size_t i = 0; i < ch.bricks[l].size(); ++i) {
-        scv::encode_brick_entry(ch.bricks[l][i], &bytes[at + i * scv::kBrickEntryBytes]);
-        stats.empty_bricks += ch.bricks[l][i].bytes == 0;
-      }
-      stats.bricks += ch.bricks[l].size();
-    }
-    lv.brick_index_offset = out.append(bytes.data(), bytes.size());
-    bytes.clear();
-    for (const ChannelLevels& ch : channels) {
-      const size_t at = bytes.size();
-      bytes.resize(at + ch.summaries[l].size() * scv::kSummaryEntryBytes);
-      for (size_t i = 0; i < ch.summaries[l].size(); ++i)
-        scv::encode_summary_entry(ch.summaries[l][i], &bytes[at + i * scv::kSummaryEntryBytes]);
-    }
-    lv.summary_index_offset = out.append(bytes.data(), bytes.size());
-    directory.levels.push_back(lv);
-  }
-  // The finite range over every channel (a channel of only non-finite voxels adds nothing).
-  double lo = INFINITY, hi = -INFINITY;
-  for (const ChannelLevels& ch : channels) {
-    if (std::isfinite(ch.range.lo)) lo = std::min(lo, ch.range.lo);
-    if (std::isfinite(ch.range.hi)) hi = std::max(hi, ch.range.hi);
-  }
-  header.value_min = std::isfinite(lo) ? lo : 0.0;
-  header.value_max = std::isfinite(hi) ? hi : 0.0;
-
-  std::time_t now = std::time(nullptr);
-  char created[32];
-  std::strftime(created, sizeof created, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&now));
-  nlohmann::json meta{{"source", description}, {"converter", "sparsecast 0.1.0"}, {"created", created}};
-  if (source_metadata.is_object() && !source_metadata.empty()) meta["source_metadata"] = source_metadata;
-  if (!inputs.display.empty()) meta["channels"] = scv::encode_channels(inputs.display);
-  const std::string metadata = meta.dump();
-  directory.metadata_offset = out.append(metadata.data(), metadata.size());
-  directory.metadata_bytes = metadata.size();
-  const std::vector<uint8_t> dir = scv::encode_directory(directory);
-  header.directory_offset = out.append(dir.data(), dir.size());
+  const std::vector<uint8_t> tail =
+      convert_detail::encode_tail(header, channels, out.offset(), description, source_metadata, inputs.display, stats);
+  out.append(tail.data(), tail.size());
   stats.output_bytes = out.offset();
 
   out.finish();

@@ -3,6 +3,7 @@
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
+#include <algorithm>
 #include <exception>
 #include <mutex>
 #include <string>
@@ -13,6 +14,16 @@
 #include "io/scv_format.hpp"
 
 namespace sparsecast::convert_detail {
+
+// The order in which the one-process convert writes a level's slab: after level-0 slab k it
+// writes that slab's bricks and chunks, then those of each coarser level's slab that k completes
+// (level l's slab j covers level-0 slabs [j 2^l, (j + 1) 2^l)), level after level. So (k, l,
+// part) sorts the pieces as the file holds them; part 0: bricks, 1: chunks of block layers
+// finished where two ranks meet, 2: the slab's other chunks. level0_slabs: level 0's slab count.
+inline uint64_t segment_key(uint32_t level, uint32_t slab, int part, uint32_t level0_slabs) {
+  const uint64_t k = std::min<uint64_t>((uint64_t(slab) + 1) << level, level0_slabs) - 1;
+  return (k << 8) | (uint64_t(level) << 2) | uint64_t(part);  // level < 32, part < 4
+}
 
 // Appends to the output file, tracking the offset. Writing costs about 1 ns per byte here (the
 // page-cache copy), so a writer thread does it while the cores compress the next slab: append()
@@ -64,6 +75,15 @@ class Output {
   }
   uint64_t offset() const { return offset_; }
 
+  // Segment marks: `key` (segment_key) names the bytes appended from here to the next mark. A
+  // distributed convert (parallel_convert.cpp) places each rank's segments where the one-process
+  // run writes them; the one-process run records them and ignores them (a few per slab).
+  void mark(uint64_t key) { marks_.push_back({key, offset_}); }
+  struct Mark {
+    uint64_t key, offset;
+  };
+  const std::vector<Mark>& marks() const { return marks_; }
+
   // Waits until everything queued is in the file; then file() may be used directly.
   void finish() { wait_written(offset_); }
   AtomicFile& file() { return file_; }
@@ -113,6 +133,7 @@ class Output {
   }
 
   AtomicFile file_;
+  std::vector<Mark> marks_;
   uint64_t offset_ = 0;
   std::mutex mutex_;
   std::condition_variable wake_writer_, wake_producer_;

@@ -13,8 +13,9 @@
 
 namespace sparsecast::convert_detail {
 
-LevelBuilder::LevelBuilder(const Dims& dims, VoxelType type, Output& out, Workspace& ws, LevelBuilder* next)
-    : dims_(dims), type_(type), vs_(voxel_size(type)), brick_(scv::brick_shape_for(type)), out_(out), ws_(ws),
+LevelBuilder::LevelBuilder(const Dims& dims, VoxelType type, Output& out, Workspace& ws, LevelBuilder* next,
+                           uint32_t level)
+    : dims_(dims), level_index_(level), z_end_(dims[2]), type_(type), vs_(voxel_size(type)), brick_(scv::brick_shape_for(type)), out_(out), ws_(ws),
       next_(next) {
   grid_ = make_block_grid(dims, scv::kSummaryBlock);
   for (uint32_t bx = 0; bx < grid_.map[0]; ++bx) {
@@ -54,6 +55,49 @@ LevelBuilder::LevelBuilder(const Dims& dims, VoxelType type, Output& out, Worksp
                       : std::max<uint32_t>(8, 4 * uint32_t(tbb::this_task_arena::max_concurrency()));
 }
 
+void LevelBuilder::set_range(uint32_t z_begin, uint32_t z_end) {
+  if (next_z_ != z_begin_ || z_begin % brick_[2] != 0 || z_end > dims_[2] || z_begin >= z_end ||
+      (z_end % brick_[2] != 0 && z_end != dims_[2]))
+    throw Error("internal error: bad level range");
+  z_begin_ = next_z_ = z_begin;
+  z_end_ = z_end;
+  child_filled_z0_ = z_begin / 2;
+  // The first block layer whose apron reaches z_begin (aprons grow with the layer index).
+  uint32_t b = 0;
+  for (uint32_t lz0, lz1; b < level_.blocks[2]; ++b) {
+    grid_.apron_range(2, b, lz0, lz1);
+    if (lz1 >= z_begin) break;
+  }
+  first_layer_ = layers_done_ = b;
+}
+
+void LevelBuilder::set_child_sink(ChildSink sink) {
+  if (next_) throw Error("internal error: a level with a next level has no child sink");
+  sink_ = std::move(sink);
+  child_dims_ = scv::next_level_dims(dims_);
+  child_slice_bytes_ = size_t(child_dims_[0]) * child_dims_[1] * vs_;
+  child_slab_ = std::make_unique<SlabBuffer>(child_slice_bytes_ * std::min(brick_[2], child_dims_[2]));
+}
+
+std::vector<LevelBuilder::OpenLayer> LevelBuilder::take_handoff() {
+  std::vector<OpenLayer> open;
+  for (Partial& p : partial_pool_) {
+    if (p.layer < 0) continue;
+    OpenLayer o;
+    o.index = uint32_t(p.layer);
+    o.lo.assign(p.lo->data(), p.lo->data() + slice_bytes_);
+    o.hi.assign(p.hi->data(), p.hi->data() + slice_bytes_);
+    open.push_back(std::move(o));
+  }
+  std::sort(open.begin(), open.end(), [](const OpenLayer& a, const OpenLayer& b) { return a.index < b.index; });
+  partial_pool_.clear();
+  return open;
+}
+
+void LevelBuilder::mark(uint32_t slab, int part) {
+  out_.mark(segment_key(level_index_, slab, part, ws_.level0_slabs));
+}
+
 void LevelBuilder::begin_slab(const uint8_t* slab, const BandRows* read, uint32_t z0, uint32_t count,
                               uint8_t* releasable) {
   if (z0 != next_z_ || z0 % brick_[2] != 0 || (count != brick_[2] && z0 + count != dims_[2]))
@@ -89,6 +133,9 @@ void LevelBuilder::begin_slab(const uint8_t* slab, const BandRows* read, uint32_
     feeds_child_ = n == next_->slab_depth() || (last && n > 0);
     if (feeds_child_)
       next_->begin_slab(child_slab_->data(), nullptr, child_filled_z0_, n, window_child_ ? child_slab_->data() : nullptr);
+  } else if (sink_) {
+    child_filled_z0_ = z0 / 2;  // each slab's child slices go to the sink at its end
+    child_filled_to_ = (z0 + count + 1) / 2;
   }
 }
 
@@ -127,7 +174,7 @@ void LevelBuilder::run_bands(uint32_t b0, uint32_t b1) {
     }
     make_band_bricks(s, band);
     summarise_band(s, band);
-    if (next_) downsample_band(s, band);
+    if (next_ || sink_) downsample_band(s, band);
   });
 }
 
@@ -161,9 +208,11 @@ uint32_t LevelBuilder::block_rows_done() const {
 
 void LevelBuilder::end_slab() {
   if (bands_done_ != level_.bricks[1]) throw Error("internal error: slab ended before all its bands");
+  mark(slab_.z0 / brick_[2], 0);
   append_bricks(slab_.z0 / brick_[2]);
   finish_layers();
   current_->end = out_.offset();
+  if (sink_) sink_(child_slab_->data(), child_filled_z0_, child_filled_to_ - child_filled_z0_);
   if (feeds_child_) {
     next_->advance(child_dims_[1]);
     next_->end_slab();
@@ -190,6 +239,12 @@ void LevelBuilder::plan_layers(const Slab& s, bool last) {
     layer.z_first = std::max(lz0, s.z0);
     layer.z_last = std::min(lz1, z_end - 1);
     layer.complete = lz1 < z_end || last;
+    // Reaching below this part's range (set_range): this part's slices go into a partial, kept
+    // for finish_deferred (an apron is at most 10 slices, a slab at least 16: the first slab
+    // completes it).
+    layer.deferred = lz0 < z_begin_;
+    if (layer.deferred && !layer.complete) throw Error("internal error: a deferred block layer spans two slabs");
+    if (layer.deferred) layer.complete = false;
     layer.partial = find_partial(b);
     layer.has_partial = layer.partial >= 0;
     if (!layer.complete && !layer.has_partial) {
@@ -240,6 +295,14 @@ void LevelBuilder::finish_layers() {
     crcs[i] = scv::crc32(packed[i].data(), packed[i].size());
   });
   for (size_t i = 0; i < layers_.size(); ++i) {
+    if (!layers_[i].deferred) continue;
+    if (layers_[i].index != layers_done_) throw Error("internal error: block layers out of order");
+    Partial& p = partial_pool_[layers_[i].partial];
+    deferred_.push_back(Deferred{layers_done_++, slab_.z0 / brick_[2], std::move(p.lo), std::move(p.hi)});
+    p.layer = -1;
+  }
+  mark(slab_.z0 / brick_[2], 2);
+  for (size_t i = 0; i < layers_.size(); ++i) {
     if (!layers_[i].complete) continue;
     if (layers_[i].index != layers_done_) throw Error("internal error: block layers out of order");
     scv::SummaryEntry& e = summaries_[layers_done_++];
@@ -249,7 +312,8 @@ void LevelBuilder::finish_layers() {
     if (layers_[i].partial >= 0) partial_pool_[layers_[i].partial].layer = -1;  // free for reuse
   }
   layers_.clear();
-  if (next_z_ == dims_[2]) partial_pool_.clear(), chunk_area_.reset(), streams_.clear();
+  if (next_z_ == z_end_) chunk_area_.reset(), streams_.clear();
+  if (next_z_ == dims_[2]) partial_pool_.clear();  // elsewhere: take_handoff
 }
 
 // One write per band; bricks in brick-number order.

@@ -47,7 +47,29 @@ struct BandRows {
 // parent's before the child's.
 class LevelBuilder {
  public:
-  LevelBuilder(const Dims& dims, VoxelType type, Output& out, Workspace& ws, LevelBuilder* next);
+  // `level`: this level's number, for the file's segment marks (segment_key).
+  LevelBuilder(const Dims& dims, VoxelType type, Output& out, Workspace& ws, LevelBuilder* next, uint32_t level = 0);
+
+  // One rank's part of a distributed convert (parallel_convert.cpp): slices [z_begin, z_end) of
+  // this level, both multiples of the brick depth (z_end: or the level's end). Block layers whose
+  // apron reaches below z_begin are "deferred": this part's (min, max) of them is kept and
+  // finished with the previous part's (finish_deferred); layers still open at z_end are handed
+  // to the next part (take_handoff). Without a call, the whole level, as before. Called before
+  // the first slab.
+  void set_range(uint32_t z_begin, uint32_t z_end);
+  // Without a next level: the 2x downsampled slices of each slab are made all the same and
+  // handed to `sink` (slices [z0, z0 + count) of the next level) at the end of the slab.
+  using ChildSink = std::function<void(const uint8_t* slices, uint32_t z0, uint32_t count)>;
+  void set_child_sink(ChildSink sink);
+  // A block layer's per-(x, y) (min, max) over the part of its apron z range one rank saw.
+  struct OpenLayer {
+    uint32_t index = 0;
+    std::vector<uint8_t> lo, hi;  // one slice each
+  };
+  std::vector<OpenLayer> take_handoff();
+  // Merges the previous part's open layers into the deferred ones, writes their summary chunks
+  // (marked where the whole-volume run writes them) and records them.
+  void finish_deferred(const std::vector<OpenLayer>& previous);
 
   uint32_t slab_depth() const { return brick_[2]; }
   size_t slice_bytes() const { return slice_bytes_; }
@@ -74,7 +96,14 @@ class LevelBuilder {
   const std::vector<scv::BrickEntry>& bricks() const { return bricks_; }
   const std::vector<scv::SummaryEntry>& summaries() const { return summaries_; }
   const Range& value_range() const { return range_; }
-  bool complete() const { return next_z_ == dims_[2] && layers_done_ == level_.blocks[2]; }
+  bool complete() const {
+    return next_z_ == z_end_ && (z_begin_ > 0 || z_end_ < dims_[2] || layers_done_ == level_.blocks[2]);
+  }
+  uint32_t z_begin() const { return z_begin_; }
+  uint32_t z_end() const { return z_end_; }
+  // Block layers [first_layer(), layers_done()) are this part's (recorded in summaries()).
+  uint32_t first_layer() const { return first_layer_; }
+  uint32_t layers_done() const { return layers_done_; }
 
  private:
   // The slices [z0, z0 + count) a band task reads: a whole slab in memory (rows from 0, slices
@@ -103,6 +132,7 @@ class LevelBuilder {
   struct Layer {
     uint32_t index = 0, z_first = 0, z_last = 0;  // apron slices within this slab
     bool complete = false, has_partial = false;
+    bool deferred = false;  // its apron reaches below z_begin_ (set_range): finished later
     int partial = -1;
   };
   struct Partial {
@@ -139,6 +169,11 @@ class LevelBuilder {
   void downsample_band_as(const Slab& s, uint32_t band);
   void finish_layers();
   void append_bricks(uint32_t bz);
+  // The file's segment mark before the bricks (0), deferred chunks (1) and other chunks (2) of
+  // this level's slab `slab`: Output::mark.
+  void mark(uint32_t slab, int part);
+  template <typename T>
+  void chunk_from_partial_as(const T* plo, const T* phi, uint8_t* out);
 
   // Calls busy(x0, x1) for each run of non-uniform bricks of the band and flat(x0, x1, v) for
   // each uniform brick of value v, with [x0, x1) the voxel columns they cover. A uniform brick
@@ -170,6 +205,16 @@ class LevelBuilder {
   void band_rows_read(uint32_t band, uint32_t& y0, uint32_t& y1) const;
 
   Dims dims_;
+  uint32_t level_index_ = 0;
+  uint32_t z_begin_ = 0, z_end_ = 0, first_layer_ = 0;
+  ChildSink sink_;
+  // Deferred layers (set_range) completed in this part: their partials, and the slab whose
+  // chunks they belong before.
+  struct Deferred {
+    uint32_t index = 0, slab = 0;
+    std::unique_ptr<SlabBuffer> lo, hi;
+  };
+  std::vector<Deferred> deferred_;
   VoxelType type_;
   size_t vs_;
   Dims brick_;

@@ -8,6 +8,33 @@
 
 namespace sparsecast::convert_detail {
 
+namespace {
+
+// The (min, max) pair of each block of a block row from the (min, max) over its apron rows and
+// layers, per x (lo, hi): windows of four over x, then each block's x span.
+template <typename T>
+void block_row_pairs(const T* lo, const T* hi, uint32_t dx, const std::vector<std::pair<uint32_t, uint32_t>>& x_spans,
+                     T* wlo, T* whi, T* pairs) {
+  windows_of_four<T, false>(lo, dx, wlo);
+  windows_of_four<T, true>(hi, dx, whi);
+  for (size_t bx = 0; bx < x_spans.size(); ++bx) {
+    const auto [x0, x1] = x_spans[bx];
+    T m, M;
+    if (x1 - x0 >= 3) {  // a span of at least four voxels: windows (floats: NaN-free here,
+      m = wlo[x1 - 3];   // non-finite voxels are already +-inf in lo/hi)
+      M = whi[x1 - 3];
+      for (uint32_t x = x0; x + 3 < x1; x += 4) m = std::min(m, wlo[x]), M = std::max(M, whi[x]);
+    } else {
+      m = lo[x0], M = hi[x0];
+      for (uint32_t x = x0 + 1; x <= x1; ++x) m = std::min(m, lo[x]), M = std::max(M, hi[x]);
+    }
+    pairs[2 * bx] = m;
+    pairs[2 * bx + 1] = M;
+  }
+}
+
+}  // namespace
+
 // Block rows that start in this band (block rows are 4 voxels, brick rows 16 or 32), for every
 // layer of the slab: complete layers get their (min, max) pairs, the others accumulate this
 // slab's slices into the partial rows of the band.
@@ -75,22 +102,7 @@ void LevelBuilder::summarise_band_as(const Slab& s, uint32_t band) {
       } else {
         reduce_rows(rows.data(), rows.size(), dx, lo, hi);
       }
-      windows_of_four<T, false>(lo, dx, wlo);
-      windows_of_four<T, true>(hi, dx, whi);
-      for (uint32_t bx = 0; bx < bx_count; ++bx) {
-        const auto [x0, x1] = x_spans_[bx];
-        T m, M;
-        if (x1 - x0 >= 3) {  // a span of at least four voxels: windows (floats: NaN-free here,
-          m = wlo[x1 - 3];   // non-finite voxels are already +-inf in lo/hi)
-          M = whi[x1 - 3];
-          for (uint32_t x = x0; x + 3 < x1; x += 4) m = std::min(m, wlo[x]), M = std::max(M, whi[x]);
-        } else {
-          m = lo[x0], M = hi[x0];
-          for (uint32_t x = x0 + 1; x <= x1; ++x) m = std::min(m, lo[x]), M = std::max(M, hi[x]);
-        }
-        pairs[2 * bx] = m;
-        pairs[2 * bx + 1] = M;
-      }
+      block_row_pairs<T>(lo, hi, dx, x_spans_, wlo, whi, pairs);
       scv::encode_summary_pairs(pairs, bx_count, chunk(position) + size_t(by) * bx_count * 2 * sizeof(T));
     }
   }
@@ -98,6 +110,57 @@ void LevelBuilder::summarise_band_as(const Slab& s, uint32_t band) {
 
 void LevelBuilder::summarise_band(const Slab& s, uint32_t band) {
   scv::visit_voxel_type(type_, [&](auto tag) { summarise_band_as<decltype(tag)>(s, band); });
+}
+
+}  // namespace sparsecast::convert_detail
+
+namespace sparsecast::convert_detail {
+
+// A layer's chunk from its (min, max) per (x, y) over the whole of its apron's slices: what
+// summarise_band_as writes for a layer with a partial and no slices left (merging the partial's
+// apron rows, then the block spans: min and max are exact and order-free, floats included, as
+// non-finite voxels are +-inf in partials).
+template <typename T>
+void LevelBuilder::chunk_from_partial_as(const T* plo, const T* phi, uint8_t* out) {
+  const uint32_t dx = dims_[0], bx_count = level_.blocks[0];
+  std::vector<T> lo(dx), hi(dx), wlo(dx), whi(dx), pairs(size_t(bx_count) * 2);
+  for (uint32_t by = 0; by < level_.blocks[1]; ++by) {
+    uint32_t y0, y1;
+    grid_.apron_range(1, by, y0, y1);
+    std::fill(lo.begin(), lo.end(), std::numeric_limits<T>::max());
+    std::fill(hi.begin(), hi.end(), std::numeric_limits<T>::lowest());
+    for (uint32_t y = y0; y <= y1; ++y) merge(plo + size_t(y) * dx, phi + size_t(y) * dx, dx, lo.data(), hi.data());
+    block_row_pairs<T>(lo.data(), hi.data(), dx, x_spans_, wlo.data(), whi.data(), pairs.data());
+    scv::encode_summary_pairs(pairs.data(), bx_count, out + size_t(by) * bx_count * 2 * sizeof(T));
+  }
+}
+
+void LevelBuilder::finish_deferred(const std::vector<OpenLayer>& previous) {
+  if (previous.size() != deferred_.size())
+    throw Error("internal error: " + std::to_string(previous.size()) + " open block layers handed over for " +
+                std::to_string(deferred_.size()) + " deferred ones");
+  std::vector<uint8_t> chunk(chunk_bytes_);
+  for (size_t i = 0; i < deferred_.size(); ++i) {
+    Deferred& d = deferred_[i];
+    const OpenLayer& p = previous[i];
+    if (p.index != d.index || p.lo.size() != slice_bytes_ || p.hi.size() != slice_bytes_)
+      throw Error("internal error: the open block layers handed over do not match the deferred ones");
+    scv::visit_voxel_type(type_, [&](auto tag) {
+      using T = decltype(tag);
+      const size_t n = slice_bytes_ / sizeof(T);
+      merge(as<T>(p.lo.data()), as<T>(p.hi.data()), n, as<T>(d.lo->data()), as<T>(d.hi->data()));
+      chunk_from_partial_as<T>(as<T>(d.lo->data()), as<T>(d.hi->data()), chunk.data());
+    });
+    Bytes packed;
+    packed.reserve(ZSTD_compressBound(chunk_bytes_));
+    ws_.compress_into(chunk.data(), chunk_bytes_, packed, true);
+    scv::SummaryEntry& e = summaries_[d.index];
+    e.crc = scv::crc32(packed.data(), packed.size());
+    e.bytes = uint32_t(packed.size());
+    mark(d.slab, 1);
+    e.offset = out_.append(packed.data(), packed.size());
+  }
+  deferred_.clear();
 }
 
 }  // namespace sparsecast::convert_detail
