@@ -1,5 +1,6 @@
 // `convert`, `info` and `export`: the brick file (formats/scv.md) from the command line.
 #include <sys/resource.h>
+#include <tbb/global_control.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -44,6 +45,7 @@ struct ConvertCli {
   std::string pyramid = "mean";
   bool force = false, allow_truncated = false, stats = false;
   int level = 3;
+  uint32_t threads = 0;
 };
 
 // A channel's name from its input's file name: the name without its volume extensions
@@ -188,6 +190,9 @@ void run_convert(const ConvertCli& o) {
   job.force = o.force;
   job.zstd_level = o.level;
   job.pyramid = scv::parse_pyramid_reduction(o.pyramid);
+  // --threads N: at most N worker threads (per rank under mpirun); 0: every core allowed.
+  std::optional<tbb::global_control> threads;
+  if (o.threads) threads.emplace(tbb::global_control::max_allowed_parallelism, o.threads);
   const auto start = std::chrono::steady_clock::now();
   std::optional<ProgressLine> progress;  // once the job has opened the inputs (their bytes)
   // Under mpirun, rank 0 alone reports (its share of the job standing for the whole).
@@ -463,6 +468,9 @@ void add_convert_commands(CLI::App& app) {
   convert->add_option("--zstd-level", c->level, "zstd compression level of the bricks (block summaries: level 1)")
       ->capture_default_str();
   convert->add_flag("--force", c->force, "Overwrite an existing output");
+  convert->add_option("--threads", c->threads,
+                      "Worker threads (under mpirun: per rank); 0: as many as the cores this process may use")
+      ->capture_default_str();
   convert->add_flag("--stats", c->stats,
                     "After the summary line, one line per rank (one under mpirun -np N): bytes of the input read, "
                     "slices, bricks written, seconds");

@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cstring>
 #include <memory>
+#include <optional>
 
 #include "convert/level_builder.hpp"
 #include "convert/scv_assembly.hpp"
@@ -140,11 +141,9 @@ uint64_t global_offset(const std::vector<Segment>& segs, uint64_t offset) {
 }
 
 // Copies the segments from the spool into the shared file.
-void copy_segments(const std::string& spool, const std::vector<Segment>& segs, mpi::SharedFile& file) {
-  const int fd = ::open(spool.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) throw Error("cannot read back '" + spool + "': " + std::strerror(errno));
+void copy_segments(int fd, const std::string& spool, const std::vector<Segment>& segs, mpi::SharedFile& file) {
   std::vector<uint8_t> buffer(size_t(8) << 20);
-  try {
+  {
     for (const Segment& s : segs)
       for (uint64_t done = 0; done < s.size;) {
         const size_t n = size_t(std::min<uint64_t>(buffer.size(), s.size - done));
@@ -153,11 +152,7 @@ void copy_segments(const std::string& spool, const std::vector<Segment>& segs, m
         file.write_at(s.global + done, buffer.data(), size_t(got));
         done += uint64_t(got);
       }
-  } catch (...) {
-    ::close(fd);
-    throw;
   }
-  ::close(fd);
 }
 
 // A builder's level record, value range and entries (offsets in the file), for rank 0.
@@ -264,10 +259,21 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
     temp = file->temp_path();
   }
   temp = mpi::broadcast(temp, 0);
+  std::optional<SignalCleanup> temp_guard;  // rank 0 killed outright: the others remove its file
+  if (R != 0) temp_guard.emplace(temp);
 
   // Declared before `out`: the writer thread stops before the buffers it may borrow are freed.
   std::vector<std::unique_ptr<LevelBuilder>> local, top;
   Output out(output + ".rank" + std::to_string(R), true);  // this rank's spool
+  // Read back through its own descriptor and nameless from the start: a rank killed outright
+  // (SIGKILL, no handler runs) leaves nothing behind.
+  const int spool = ::open(out.file().temp_path().c_str(), O_RDONLY | O_CLOEXEC);
+  if (spool < 0) throw Error("cannot read back '" + out.file().temp_path() + "': " + std::strerror(errno));
+  struct CloseFd {
+    int fd;
+    ~CloseFd() { ::close(fd); }
+  } spool_closer{spool};
+  ::unlink(out.file().temp_path().c_str());
   Workspace ws;
   ws.zstd_level = options.zstd_level;
   ws.pyramid = options.pyramid;
@@ -385,7 +391,7 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
   std::vector<Segment> segs = segments_of(out);
   const uint64_t data_end = place(segs);
   mpi::SharedFile shared(temp);
-  copy_segments(out.file().temp_path(), segs, shared);
+  copy_segments(spool, out.file().temp_path(), segs, shared);
 
   Pack entries;
   for (uint32_t l = 0; l < local.size(); ++l) pack_level(entries, l, *local[l], segs, mine.bricks_written);

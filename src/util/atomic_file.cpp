@@ -228,6 +228,9 @@ void install_signal_cleanup() {
   }
 }
 
+SignalCleanup::SignalCleanup(const std::string& path, bool directory) : slot_(register_cleanup(path, directory)) {}
+SignalCleanup::~SignalCleanup() { unregister_cleanup(slot_); }
+
 AtomicFile::AtomicFile(const std::string& path, bool replace_any) : path_(path) {
   if (output_kind(path) == OutputKind::kStream) {
     stream_ = true;

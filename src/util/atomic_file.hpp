@@ -94,6 +94,21 @@ class AtomicDirectory {
   int cleanup_slot_ = -1;
 };
 
+// Another process's temporary output (a distributed convert's or export's, made by rank 0) that
+// this one's SIGINT, SIGTERM or SIGHUP removes too while the guard lives: under mpirun a rank
+// killed outright (SIGKILL) leaves its files, and the ranks that mpirun then stops remove them.
+// `directory`: a tree (AtomicDirectory's). Never removed by the destructor.
+class SignalCleanup {
+ public:
+  explicit SignalCleanup(const std::string& path, bool directory = false);
+  ~SignalCleanup();
+  SignalCleanup(const SignalCleanup&) = delete;
+  SignalCleanup& operator=(const SignalCleanup&) = delete;
+
+ private:
+  int slot_ = -1;
+};
+
 // Installs handlers for SIGINT, SIGTERM and SIGHUP that remove every live AtomicFile's temporary
 // file (and AtomicDirectory's temporary tree) and then die by the signal (a shell's $? is 128 + signal); signals the process started
 // with ignored (nohup) stay ignored. The front end calls it once at start.

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# mpirun as the tests, benchmarks and docs/mpi.md use it: OpenMPI 4.1's mpirun with what a
+# container or a CI runner needs, kept in this one place.
+#   --allow-run-as-root  containers run as root, which mpirun refuses without it;
+#   --oversubscribe      more ranks than cores (the tests run 4 ranks on 2 cores);
+#   --bind-to none       each rank may use every core (its TBB threads; --threads N limits them),
+#                        rather than OpenMPI's default of one core per rank for -np <= 2;
+#   --mca btl self,vader shared memory between ranks on one machine, no network probing;
+#   --quiet              no help banners: a failing rank's own one-line error is what remains.
+# A rank killed outright prints nothing itself; --quiet also drops mpirun's line about it, so this
+# script says it instead (mpirun exits 128 + the signal).
+# Usage: tools/mpirun.sh -np N build/sparsecast convert IN -o OUT.scv
+mpirun --allow-run-as-root --oversubscribe --bind-to none --mca btl self,vader --quiet "$@"
+status=$?
+if [ "$status" -gt 128 ]; then
+  echo "sparsecast: error: a rank was killed by signal $((status - 128)) (SIG$(kill -l $((status - 128)))); the job was stopped" >&2
+fi
+exit "$status"
