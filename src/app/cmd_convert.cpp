@@ -344,6 +344,9 @@ BrickFile brick_file_of(const std::string& input, const std::string& output) {
     b.path = input;
     return b;
   }
+  if (mpi::distributed())
+    throw Error("under mpirun, export reads a brick file: convert '" + input + "' first (mpirun ... sparsecast convert " +
+                input + " -o IN.scv), then export IN.scv");
   ConvertJob c;
   c.inputs = {input};
   VolumeInfo info;
@@ -368,6 +371,7 @@ ExportResult run_export_job(const ExportJob& o) {
   std::string format = o.format;
   if (format.empty()) format = ends_with(output, ".zarr") ? "ome-zarr" : "raw";  // .zarr and .ome.zarr
   if (format == "raw") {
+    if (mpi::distributed()) throw Error("a raw export is one file written in order: run it without mpirun");
     check_output(o.output, {.inputs = {o.input}, .force = o.force});
     const BrickFile scv = brick_file_of(o.input, o.output);
     return export_raw(o, scv.path, o.output);
@@ -408,7 +412,7 @@ void run_export(const ExportCli& o) {
   const bool tty = ::isatty(STDERR_FILENO);
   const auto start = std::chrono::steady_clock::now();
   int last_report = -1;
-  if (format == "ome-zarr")
+  if (format == "ome-zarr" && mpi::rank() == 0)  // under mpirun: rank 0's share
     job.progress = [&](uint64_t done, uint64_t total) {
       const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
       const double fraction = total ? double(done) / double(total) : 1.0;
@@ -424,6 +428,7 @@ void run_export(const ExportCli& o) {
       last_report = percent;
     };
   const ExportResult r = run_export_job(job);
+  if (mpi::rank() != 0) return;
   if (!r.zarr) {
     std::printf("wrote %s (%s %s%s, level %u)\n", r.output.c_str(), format_dims(r.dims).c_str(),
                 std::string(voxel_type_name(r.type)).c_str(),

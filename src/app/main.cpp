@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <exception>
 #include <new>
+#include <string>
 
 #include "app/cli_common.hpp"
 #include "util/atomic_file.hpp"
@@ -31,6 +32,11 @@ int run(int argc, char** argv) {
   app.set_version_flag("--version", "sparsecast 0.1.0");
   sparsecast::app::add_commands(app);
   try {
+    // Under mpirun only convert and export share the work; any other command would run N times.
+    if (sparsecast::mpi::distributed() && argc > 1 && std::string(argv[1]) != "convert" &&
+        std::string(argv[1]) != "export")
+      throw sparsecast::Error("under mpirun only convert and export run (on every rank, each doing its share); run '" +
+                              std::string(argv[1]) + "' without mpirun");
     app.parse(argc, argv);
     return 0;
   } catch (const CLI::CallForHelp&) {

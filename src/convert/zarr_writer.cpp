@@ -15,10 +15,12 @@
 #include <cstring>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <nlohmann/json.hpp>
 
 #include "util/atomic_file.hpp"
 #include "util/error.hpp"
+#include "util/mpi.hpp"
 #include "io/zarr_metadata.hpp"
 
 // How the work is cut (formats/ome-zarr.md): one unit is one output file, a chunk (Zarr v2) or a
@@ -176,18 +178,47 @@ class Writer {
       plans_.push_back(p);
       total_bytes_ += uint64_t(p.dims[0]) * p.dims[1] * p.dims[2] * vs_ * channels_;
     }
+    my_bytes_ = total_bytes_;
   }
 
-  ZarrExportStats run() {
-    write_metadata();
+  // Under mpirun (util/mpi.hpp) rank `rank` of `ranks` writes a contiguous run of the units,
+  // about 1/ranks of the voxels; rank 0 writes the metadata and makes the directories first.
+  ZarrExportStats run(int rank = 0, int ranks = 1) {
+    if (rank == 0) write_metadata();
     // First global unit number of each level; a level's units channel after channel.
     std::vector<size_t> first{0};
     for (const LevelPlan& p : plans_) {
-      for (uint32_t c = 0; c < channels_; ++c) make_directories(p, c);
+      if (rank == 0)
+        for (uint32_t c = 0; c < channels_; ++c) make_directories(p, c);
       first.push_back(first.back() + p.unit_count() * channels_);
     }
+    size_t begin = 0, end = first.back();
+    if (ranks > 1) {
+      mpi::barrier();  // the directories exist before any rank writes into them
+      // Unit u goes to rank floor(bytes before u * ranks / all bytes): nondecreasing in u, so each
+      // rank's units are one run, and each run about total / ranks bytes (within a unit).
+      uint64_t before = 0;
+      my_bytes_ = 0;
+      begin = end = 0;
+      for (size_t l = 0; l < plans_.size(); ++l) {
+        const LevelPlan& p = plans_[l];
+        for (size_t i = 0; i < p.unit_count() * channels_; ++i) {
+          const size_t k = i % p.unit_count();
+          const uint64_t ix = k % p.units[0], iy = k / p.units[0] % p.units[1], iz = k / (size_t(p.units[0]) * p.units[1]);
+          uint64_t bytes = vs_;
+          const uint64_t at[3] = {ix, iy, iz};
+          for (int a = 0; a < 3; ++a) bytes *= std::min<uint64_t>(p.unit[a], p.dims[a] - at[a] * p.unit[a]);
+          // (In doubles: nondecreasing in `before`, which is all the split needs.)
+          const int owner = std::min(ranks - 1, int(double(before) / double(total_bytes_) * ranks));
+          const size_t u = first[l] + i;
+          if (owner < rank) begin = end = u + 1;
+          if (owner == rank) end = u + 1, my_bytes_ += bytes;
+          before += bytes;
+        }
+      }
+    }
     tbb::parallel_for(
-        tbb::blocked_range<size_t>(0, first.back(), 1),
+        tbb::blocked_range<size_t>(begin, end, 1),
         [&](const tbb::blocked_range<size_t>& r) {
           for (size_t u = r.begin(); u != r.end(); ++u) {
             const size_t l = size_t(std::upper_bound(first.begin(), first.end(), u) - first.begin()) - 1;
@@ -407,7 +438,7 @@ class Writer {
     const uint64_t done = done_bytes_ += uint64_t(hi[0] - lo[0]) * (hi[1] - lo[1]) * (hi[2] - lo[2]) * vs_;
     if (o_.progress) {
       const std::lock_guard<std::mutex> lock(progress_mutex_);
-      o_.progress(done, total_bytes_);
+      o_.progress(done, my_bytes_);  // under mpirun: this rank's share
     }
   }
 
@@ -417,7 +448,7 @@ class Writer {
   const size_t vs_;
   const uint32_t channels_;  // C > 1: a c axis first, chunks of one channel
   std::vector<LevelPlan> plans_;
-  uint64_t total_bytes_ = 0;
+  uint64_t total_bytes_ = 0, my_bytes_ = 0;
   std::atomic<uint64_t> chunks_{0}, empty_{0}, files_{0}, out_bytes_{0}, done_bytes_{0};
   std::mutex progress_mutex_;
   tbb::enumerable_thread_specific<Scratch> scratch_;
@@ -478,12 +509,36 @@ ZarrExportOptions resolve_zarr_options(const ScvReader& reader, ZarrExportOption
 
 ZarrExportStats export_ome_zarr(const ScvReader& reader, const std::string& output, const ZarrExportOptions& options) {
   const ZarrExportOptions o = resolve_zarr_options(reader, options);
-  AtomicDirectory dir(output, o.replace_output);
   std::string name = output;
   while (name.size() > 1 && name.back() == '/') name.pop_back();
-  Writer writer(reader, o, dir.temp_path(), name);
-  const ZarrExportStats stats = writer.run();
-  dir.commit();
+  if (!mpi::distributed()) {
+    AtomicDirectory dir(output, o.replace_output);
+    Writer writer(reader, o, dir.temp_path(), name);
+    const ZarrExportStats stats = writer.run();
+    dir.commit();
+    return stats;
+  }
+  // Under mpirun: rank 0's temporary directory (its name to all, removed by any rank that a
+  // signal stops), every rank's chunks or shards in it, rank 0's rename once all are written.
+  const int R = mpi::rank();
+  std::unique_ptr<AtomicDirectory> dir;
+  std::string temp;
+  if (R == 0) dir = std::make_unique<AtomicDirectory>(output, o.replace_output), temp = dir->temp_path();
+  temp = mpi::broadcast(temp, 0);
+  std::optional<SignalCleanup> guard;
+  if (R != 0) guard.emplace(temp, true);
+  Writer writer(reader, o, temp, name);
+  ZarrExportStats stats = writer.run(R, mpi::size());
+  std::vector<uint8_t> mine(4 * sizeof(uint64_t));
+  const uint64_t counts[4] = {stats.chunks, stats.empty_chunks, stats.files, stats.output_bytes};
+  std::memcpy(mine.data(), counts, sizeof counts);
+  stats.chunks = stats.empty_chunks = stats.files = stats.output_bytes = 0;
+  for (const std::vector<uint8_t>& b : mpi::allgather(mine)) {  // also: every rank has written
+    uint64_t c[4];
+    std::memcpy(c, b.data(), sizeof c);
+    stats.chunks += c[0], stats.empty_chunks += c[1], stats.files += c[2], stats.output_bytes += c[3];
+  }
+  if (R == 0) dir->commit();
   return stats;
 }
 
