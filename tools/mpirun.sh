@@ -7,12 +7,17 @@
 #                        rather than OpenMPI's default of one core per rank for -np <= 2;
 #   --mca btl self,vader shared memory between ranks on one machine, no network probing;
 #   --quiet              no help banners: a failing rank's own one-line error is what remains.
-# A rank killed outright prints nothing itself; --quiet also drops mpirun's line about it, so this
-# script says it instead (mpirun exits 128 + the signal).
+# A rank killed outright prints nothing itself, nor do the ranks mpirun stops with SIGTERM after a
+# Ctrl-C; --quiet also drops mpirun's lines about either, so this script says it instead.
 # Usage: tools/mpirun.sh -np N build/sparsecast convert IN -o OUT.scv
+interrupted=0
+trap 'interrupted=1' INT  # Ctrl-C: mpirun (in the same process group) stops the job; then this
 mpirun --allow-run-as-root --oversubscribe --bind-to none --mca btl self,vader --quiet "$@"
 status=$?
-if [ "$status" -gt 128 ]; then
+if [ "$interrupted" = 1 ]; then
+  echo "sparsecast: error: interrupted (SIGINT): the job was stopped, nothing was written" >&2
+  [ "$status" = 0 ] && status=130  # the job had already ended
+elif [ "$status" -gt 128 ]; then
   echo "sparsecast: error: a rank was killed by signal $((status - 128)) (SIG$(kill -l $((status - 128)))); the job was stopped" >&2
 fi
 exit "$status"

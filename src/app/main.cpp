@@ -1,6 +1,10 @@
 // sparsecast: the command-line front end. Thin: parse, call the library, report.
 #include <CLI/CLI.hpp>
+#include <unistd.h>
+
+#include <chrono>
 #include <cstdio>
+#include <thread>
 #include <exception>
 #include <new>
 #include <string>
@@ -12,18 +16,26 @@
 
 namespace {
 
-// Under mpirun (docs/mpi.md) a failing rank says which it is, in one line, and ends the job
-// (MPI_Abort: every rank stops, mpirun exits non-zero; the others' temporary files go with the
-// SIGTERM that brings). One process: the status is returned as always.
-int failed(int status, const char* format, const char* what) {
-  if (sparsecast::mpi::distributed()) {
-    std::fprintf(stderr, "sparsecast: rank %d of %d: ", sparsecast::mpi::rank(), sparsecast::mpi::size());
-    std::fprintf(stderr, format, what);
-    sparsecast::mpi::abort_job(status);
+// Under mpirun (docs/mpi.md) a failing rank says which it is, in one line (one write, so that
+// lines of two ranks do not interleave), and ends the job (MPI_Abort: every rank stops, mpirun
+// exits non-zero; the others' temporary files go with the SIGTERM that brings). Ranks other
+// than 0 wait 0.3 s first: an error every rank meets (a bad input) is then rank 0's one line, as
+// its abort stops the others before they print. One process: the status is returned as always.
+int failed(int status, const char* kind, const char* what) {
+  const bool ranks = sparsecast::mpi::distributed();
+  std::string line = "sparsecast: ";
+  if (ranks)
+    line += "rank " + std::to_string(sparsecast::mpi::rank()) + " of " + std::to_string(sparsecast::mpi::size()) + ": ";
+  line += std::string(kind) + ": " + what + (status == 2 ? " (see --help)\n" : "\n");
+  if (!ranks) {
+    std::fputs(line.c_str(), stderr);
+    return status;
   }
-  std::fprintf(stderr, "sparsecast: ");
-  std::fprintf(stderr, format, what);
-  return status;
+  if (sparsecast::mpi::rank() != 0) std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  std::fflush(stderr);
+  if (::write(STDERR_FILENO, line.data(), line.size()) < 0) {
+  }  // nothing more to say where stderr is gone
+  sparsecast::mpi::abort_job(status);
 }
 
 int run(int argc, char** argv) {
@@ -49,13 +61,13 @@ int run(int argc, char** argv) {
     std::printf("%s\n", e.what());
     return 0;
   } catch (const CLI::ParseError& e) {
-    return failed(2, "error: %s (see --help)\n", e.what());
+    return failed(2, "error", e.what());
   } catch (const sparsecast::Error& e) {
-    return failed(1, "error: %s\n", e.what());
+    return failed(1, "error", e.what());
   } catch (const std::bad_alloc&) {
-    return failed(1, "error: %s\n", "out of host memory");
+    return failed(1, "error", "out of host memory");
   } catch (const std::exception& e) {
-    return failed(1, "internal error: %s\n", e.what());
+    return failed(1, "internal error", e.what());
   }
 }
 
