@@ -14,6 +14,7 @@
 
 #include "app/cli_common.hpp"
 #include "app/convert_jobs.hpp"
+#include "app/report.hpp"
 #include "scene/option_syntax.hpp"
 #include "convert/brick_converter.hpp"
 #include "convert/zarr_writer.hpp"
@@ -217,16 +218,7 @@ void run_convert(const ConvertCli& o) {
               stats.input_bytes / 1048576.0, stats.output_bytes / 1048576.0,
               double(stats.input_bytes) / double(stats.output_bytes), seconds,
               seconds > 0 ? stats.input_bytes / 1e6 / seconds : 0.0, peak_rss_mib());
-  if (o.stats) {
-    std::vector<RankFigures> ranks = result.ranks;
-    if (ranks.empty())  // one process: it read the whole input and wrote every non-empty brick
-      ranks.push_back({stats.input_bytes, stats.bricks - stats.empty_bricks, info.dims[2] * uint64_t(result.channels), seconds});
-    for (size_t r = 0; r < ranks.size(); ++r)
-      std::printf("rank %zu: read %llu bytes (%.1f %% of the input), %llu slices, wrote %llu bricks, %.2f s\n", r,
-                  (unsigned long long)ranks[r].bytes_read,
-                  stats.input_bytes ? 100.0 * double(ranks[r].bytes_read) / double(stats.input_bytes) : 0.0,
-                  (unsigned long long)ranks[r].slices, (unsigned long long)ranks[r].bricks_written, ranks[r].seconds);
-  }
+  if (o.stats) print_rank_figures(result, seconds);
 }
 
 struct ExportCli {

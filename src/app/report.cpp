@@ -44,4 +44,17 @@ void write_text_file(const std::string& path, const std::string& text) {
   out.commit();
 }
 
+void print_rank_figures(const ConvertResult& result, double seconds) {
+  const ConvertStats& stats = result.stats;
+  std::vector<RankFigures> ranks = result.ranks;
+  if (ranks.empty())
+    ranks.push_back({stats.input_bytes, stats.bricks - stats.empty_bricks, uint64_t(result.info.dims[2]) * result.channels,
+                     seconds});
+  for (size_t r = 0; r < ranks.size(); ++r)
+    std::printf("rank %zu: read %llu bytes (%.1f %% of the input), %llu slices, wrote %llu bricks, %.2f s\n", r,
+                (unsigned long long)ranks[r].bytes_read,
+                stats.input_bytes ? 100.0 * double(ranks[r].bytes_read) / double(stats.input_bytes) : 0.0,
+                (unsigned long long)ranks[r].slices, (unsigned long long)ranks[r].bricks_written, ranks[r].seconds);
+}
+
 }  // namespace sparsecast::app

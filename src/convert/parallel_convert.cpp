@@ -10,6 +10,8 @@
 #include <atomic>
 #include <cerrno>
 #include <chrono>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <memory>
 #include <optional>
@@ -313,6 +315,12 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
     mine.slices = ze - zb;
   }
   source.reset();
+  const auto phase = [&](const char* what) {
+    if (std::getenv("SPARSECAST_MPI_PHASES"))
+      std::fprintf(stderr, "rank %d: %s at %.3f s\n", R, what,
+                   std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  };
+  phase("local slabs done");
 
   // Open block layers to the next run's rank, then this run's deferred ones finished with the
   // previous run's (a chain: the last rank receives first).
@@ -324,7 +332,9 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
       for (const auto& o : open) p.put(o.index), p.put(uint64_t(o.lo.size())), p.put_bytes(o.lo.data(), o.lo.size()),
                                      p.put_bytes(o.hi.data(), o.hi.size());
     }
+    phase("handoff packed");
     mpi::send(next, kHandoff, p.bytes);
+    phase("handoff sent");
   }
   if (prev >= 0) {
     Pack p{mpi::recv(prev, kHandoff)};
@@ -338,8 +348,10 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
         const uint8_t* hi = p.get_bytes(n);
         o.hi.assign(hi, hi + n);
       }
+      if (l == 0) phase("handoff received");
       local[l]->finish_deferred(open);
     }
+    phase("deferred finished");
   }
 
   // Levels above K on rank 0, fed slab by slab from every run's next-level slices in order.
@@ -371,6 +383,7 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
           }
         }
       };
+      phase("top built");
       if (busy) take(sunk.data(), sunk_z0, sunk_count);
       std::vector<uint8_t>().swap(sunk);
       for (int r : active)
@@ -384,14 +397,17 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
     }
   }
 
+  phase("top levels done");
   // Every piece in its place: the segments' offsets from all ranks' lists, then the copies.
   out.finish();
+  phase("spool written");
   if (std::fflush(out.file().handle()) != 0)
     throw Error("writing '" + out.file().temp_path() + "' failed: " + std::strerror(errno));
   std::vector<Segment> segs = segments_of(out);
   const uint64_t data_end = place(segs);
   mpi::SharedFile shared(temp);
   copy_segments(spool, out.file().temp_path(), segs, shared);
+  phase("segments copied");
 
   Pack entries;
   for (uint32_t l = 0; l < local.size(); ++l) pack_level(entries, l, *local[l], segs, mine.bricks_written);
@@ -427,6 +443,7 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
   shared.close();
   mpi::barrier();  // every rank's bytes are in the file before it gets its name
   if (R == 0) file->commit();
+  phase("committed");
 
   mine.bytes_read = bytes_read;
   mine.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
