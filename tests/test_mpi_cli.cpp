@@ -253,14 +253,15 @@ pid_t wait_for_ranks(pid_t wrapper, std::vector<pid_t>& ranks_out) {
 // within seconds, non-zero, with one line, and leaves nothing (the killed rank's spool was nameless,
 // rank 0's temporary file is removed by the SIGTERM mpirun sends the others).
 TEST_F(MpiCli, KilledRankOrSigintEndsTheJob) {
-  // A slow convert: 8 MiB of noise at zstd level 19, about a second.
-  ASSERT_EQ(sh(std::string(SPARSECAST_EXE) + " synth -o " + at("slow.raw") + " --shape noise --dims 128x128x512").exit_code, 0);
+  // A slow convert: 24 MiB of noise at zstd level 19, about 3 s on two ranks (mpirun takes about
+  // a second to stop the ranks after a Ctrl-C).
+  ASSERT_EQ(sh(std::string(SPARSECAST_EXE) + " synth -o " + at("slow.raw") + " --shape noise --dims 128x128x1536").exit_code, 0);
   for (const bool kill_rank : {true, false}) {
     const auto before = listing(dir_->path().string());
     const std::string err = at("job.err");
     const auto t0 = std::chrono::steady_clock::now();
     const pid_t wrapper = start("-np 2 " + std::string(SPARSECAST_EXE) + " convert " + at("slow.raw") +
-                                    " --dims 128x128x512 --type uint8 -o " + at("slow.scv") + " --zstd-level 19",
+                                    " --dims 128x128x1536 --type uint8 -o " + at("slow.scv") + " --zstd-level 19",
                                 err);
     std::vector<pid_t> rank_pids;
     const pid_t mpirun = wait_for_ranks(wrapper, rank_pids);

@@ -2,6 +2,7 @@
 #include <CLI/CLI.hpp>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <thread>
@@ -18,9 +19,9 @@ namespace {
 
 // Under mpirun (docs/mpi.md) a failing rank says which it is, in one line (one write, so that
 // lines of two ranks do not interleave), and ends the job (MPI_Abort: every rank stops, mpirun
-// exits non-zero; the others' temporary files go with the SIGTERM that brings). Ranks other
-// than 0 wait 0.3 s first: an error every rank meets (a bad input) is then rank 0's one line, as
-// its abort stops the others before they print. One process: the status is returned as always.
+// exits non-zero; the others' temporary files go with the SIGTERM that brings). Rank r waits
+// r / 4 s first: an error every rank meets (a bad input) is then rank 0's one line, as its abort
+// stops the others before they print. One process: the status is returned as always.
 int failed(int status, const char* kind, const char* what) {
   const bool ranks = sparsecast::mpi::distributed();
   std::string line = "sparsecast: ";
@@ -31,7 +32,9 @@ int failed(int status, const char* kind, const char* what) {
     std::fputs(line.c_str(), stderr);
     return status;
   }
-  if (sparsecast::mpi::rank() != 0) std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  // Staggered (0.25 s per rank, at most 2 s): of several ranks failing at once, the lowest
+  // prints and its abort stops the others first.
+  std::this_thread::sleep_for(std::chrono::milliseconds(250 * std::min(sparsecast::mpi::rank(), 8)));
   std::fflush(stderr);
   if (::write(STDERR_FILENO, line.data(), line.size()) < 0) {
   }  // nothing more to say where stderr is gone
