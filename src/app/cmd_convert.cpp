@@ -1,5 +1,6 @@
 // `convert`, `info` and `export`: the brick file (formats/scv.md) from the command line.
 #include <sys/resource.h>
+#include <tbb/global_control.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -13,6 +14,7 @@
 
 #include "app/cli_common.hpp"
 #include "app/convert_jobs.hpp"
+#include "app/report.hpp"
 #include "scene/option_syntax.hpp"
 #include "convert/brick_converter.hpp"
 #include "convert/zarr_writer.hpp"
@@ -20,6 +22,7 @@
 #include "util/progress.hpp"
 #include "maps/block_grid.hpp"
 #include "util/error.hpp"
+#include "util/mpi.hpp"
 #include "util/json_input.hpp"
 #include "maps/residency.hpp"
 #include "core/transfer_function.hpp"
@@ -41,8 +44,9 @@ struct ConvertCli {
   std::string output, dims, type, spacing;
   std::optional<uint32_t> channel, timepoint, pyramid_level;
   std::string pyramid = "mean";
-  bool force = false, allow_truncated = false;
+  bool force = false, allow_truncated = false, stats = false;
   int level = 3;
+  uint32_t threads = 0;
 };
 
 // A channel's name from its input's file name: the name without its volume extensions
@@ -164,7 +168,10 @@ ConvertResult run_convert_job(const ConvertJob& o) {
   options.pyramid = o.pyramid;
   options.spacing = o.spacing;
   options.progress = o.progress;
-  result.stats = convert_channels_to_scv(inputs, o.output, options);
+  if (mpi::distributed())
+    result.stats = convert_channels_to_scv_ranks(inputs, o.output, options, &result.ranks);
+  else
+    result.stats = convert_channels_to_scv(inputs, o.output, options);
   return result;
 }
 
@@ -184,10 +191,14 @@ void run_convert(const ConvertCli& o) {
   job.force = o.force;
   job.zstd_level = o.level;
   job.pyramid = scv::parse_pyramid_reduction(o.pyramid);
+  // --threads N: at most N worker threads (per rank under mpirun); 0: every core allowed.
+  std::optional<tbb::global_control> threads;
+  if (o.threads) threads.emplace(tbb::global_control::max_allowed_parallelism, o.threads);
   const auto start = std::chrono::steady_clock::now();
   std::optional<ProgressLine> progress;  // once the job has opened the inputs (their bytes)
+  // Under mpirun, rank 0 alone reports (its share of the job standing for the whole).
   job.opened = [&](const VolumeInfo& info, uint32_t channels) {
-    progress.emplace("convert", double(info.byte_size()) * channels);
+    if (mpi::rank() == 0) progress.emplace("convert", double(info.byte_size()) * channels);
   };
   job.progress = [&](uint32_t done, uint32_t total) {
     if (progress) progress->update(done, total);
@@ -197,6 +208,7 @@ void run_convert(const ConvertCli& o) {
   const VolumeInfo& info = result.info;
   if (progress) progress->finish();
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (mpi::rank() != 0) return;
   const std::string channels = result.channels > 1 ? " x " + std::to_string(result.channels) + " channels" : "";
   std::printf("wrote %s: %s %s%s, %u levels (2x2x2 %s), %llu bricks (%llu empty), %.1f MiB -> %.1f MiB (ratio %.2f), "
               "%.2f s, %.1f MB/s, peak RSS %.0f MiB\n",
@@ -206,6 +218,7 @@ void run_convert(const ConvertCli& o) {
               stats.input_bytes / 1048576.0, stats.output_bytes / 1048576.0,
               double(stats.input_bytes) / double(stats.output_bytes), seconds,
               seconds > 0 ? stats.input_bytes / 1e6 / seconds : 0.0, peak_rss_mib());
+  if (o.stats) print_rank_figures(result, seconds);
 }
 
 struct ExportCli {
@@ -323,6 +336,9 @@ BrickFile brick_file_of(const std::string& input, const std::string& output) {
     b.path = input;
     return b;
   }
+  if (mpi::distributed())
+    throw Error("under mpirun, export reads a brick file: convert '" + input + "' first (mpirun ... sparsecast convert " +
+                input + " -o IN.scv), then export IN.scv");
   ConvertJob c;
   c.inputs = {input};
   VolumeInfo info;
@@ -347,6 +363,7 @@ ExportResult run_export_job(const ExportJob& o) {
   std::string format = o.format;
   if (format.empty()) format = ends_with(output, ".zarr") ? "ome-zarr" : "raw";  // .zarr and .ome.zarr
   if (format == "raw") {
+    if (mpi::distributed()) throw Error("a raw export is one file written in order: run it without mpirun");
     check_output(o.output, {.inputs = {o.input}, .force = o.force});
     const BrickFile scv = brick_file_of(o.input, o.output);
     return export_raw(o, scv.path, o.output);
@@ -387,7 +404,7 @@ void run_export(const ExportCli& o) {
   const bool tty = ::isatty(STDERR_FILENO);
   const auto start = std::chrono::steady_clock::now();
   int last_report = -1;
-  if (format == "ome-zarr")
+  if (format == "ome-zarr" && mpi::rank() == 0)  // under mpirun: rank 0's share
     job.progress = [&](uint64_t done, uint64_t total) {
       const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
       const double fraction = total ? double(done) / double(total) : 1.0;
@@ -403,6 +420,7 @@ void run_export(const ExportCli& o) {
       last_report = percent;
     };
   const ExportResult r = run_export_job(job);
+  if (mpi::rank() != 0) return;
   if (!r.zarr) {
     std::printf("wrote %s (%s %s%s, level %u)\n", r.output.c_str(), format_dims(r.dims).c_str(),
                 std::string(voxel_type_name(r.type)).c_str(),
@@ -447,6 +465,12 @@ void add_convert_commands(CLI::App& app) {
   convert->add_option("--zstd-level", c->level, "zstd compression level of the bricks (block summaries: level 1)")
       ->capture_default_str();
   convert->add_flag("--force", c->force, "Overwrite an existing output");
+  convert->add_option("--threads", c->threads,
+                      "Worker threads (under mpirun: per rank); 0: as many as the cores this process may use")
+      ->capture_default_str();
+  convert->add_flag("--stats", c->stats,
+                    "After the summary line, one line per rank (one under mpirun -np N): bytes of the input read, "
+                    "slices, bricks written, seconds");
   convert->callback([c] { run_convert(*c); });
 
   add_info_command(app);  // cmd_info.cpp

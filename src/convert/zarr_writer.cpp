@@ -15,10 +15,12 @@
 #include <cstring>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <nlohmann/json.hpp>
 
 #include "util/atomic_file.hpp"
 #include "util/error.hpp"
+#include "util/mpi.hpp"
 #include "io/zarr_metadata.hpp"
 
 // How the work is cut (formats/ome-zarr.md): one unit is one output file, a chunk (Zarr v2) or a
@@ -176,18 +178,47 @@ class Writer {
       plans_.push_back(p);
       total_bytes_ += uint64_t(p.dims[0]) * p.dims[1] * p.dims[2] * vs_ * channels_;
     }
+    my_bytes_ = total_bytes_;
   }
 
-  ZarrExportStats run() {
-    write_metadata();
+  // Under mpirun (util/mpi.hpp) rank `rank` of `ranks` writes a contiguous run of the units,
+  // about 1/ranks of the voxels; rank 0 writes the metadata and makes the directories first.
+  ZarrExportStats run(int rank = 0, int ranks = 1) {
+    if (rank == 0) write_metadata();
     // First global unit number of each level; a level's units channel after channel.
     std::vector<size_t> first{0};
     for (const LevelPlan& p : plans_) {
-      for (uint32_t c = 0; c < channels_; ++c) make_directories(p, c);
+      if (rank == 0)
+        for (uint32_t c = 0; c < channels_; ++c) make_directories(p, c);
       first.push_back(first.back() + p.unit_count() * channels_);
     }
+    size_t begin = 0, end = first.back();
+    if (ranks > 1) {
+      mpi::barrier();  // the directories exist before any rank writes into them
+      // Unit u goes to rank floor(bytes before u * ranks / all bytes): nondecreasing in u, so each
+      // rank's units are one run, and each run about total / ranks bytes (within a unit).
+      uint64_t before = 0;
+      my_bytes_ = 0;
+      begin = end = 0;
+      for (size_t l = 0; l < plans_.size(); ++l) {
+        const LevelPlan& p = plans_[l];
+        for (size_t i = 0; i < p.unit_count() * channels_; ++i) {
+          const size_t k = i % p.unit_count();
+          const uint64_t ix = k % p.units[0], iy = k / p.units[0] % p.units[1], iz = k / (size_t(p.units[0]) * p.units[1]);
+          uint64_t bytes = vs_;
+          const uint64_t at[3] = {ix, iy, iz};
+          for (int a = 0; a < 3; ++a) bytes *= std::min<uint64_t>(p.unit[a], p.dims[a] - at[a] * p.unit[a]);
+          // (In doubles: nondecreasing in `before`, which is all the split needs.)
+          const int owner = std::min(ranks - 1, int(double(before) / double(total_bytes_) * ranks));
+          const size_t u = first[l] + i;
+          if (owner < rank) begin = end = u + 1;
+          if (owner == rank) end = u + 1, my_bytes_ += bytes;
+          before += bytes;
+        }
+      }
+    }
     tbb::parallel_for(
-        tbb::blocked_range<size_t>(0, first.back(), 1),
+        tbb::blocked_range<size_t>(begin, end, 1),
         [&](const tbb::blocked_range<size_t>& r) {
           for (size_t u = r.begin(); u != r.end(); ++u) {
             const size_t l = size_t(std::upper_bound(first.begin(), first.end(), u) - first.begin()) - 1;
@@ -407,7 +438,7 @@ class Writer {
     const uint64_t done = done_bytes_ += uint64_t(hi[0] - lo[0]) * (hi[1] - lo[1]) * (hi[2] - lo[2]) * vs_;
     if (o_.progress) {
       const std::lock_guard<std::mutex> lock(progress_mutex_);
-      o_.progress(done, total_bytes_);
+      o_.progress(done, my_bytes_);  // under mpirun: this rank's share
     }
   }
 
@@ -417,7 +448,7 @@ class Writer {
   const size_t vs_;
   const uint32_t channels_;  // C > 1: a c axis first, chunks of one channel
   std::vector<LevelPlan> plans_;
-  uint64_t total_bytes_ = 0;
+  uint64_t total_bytes_ = 0, my_bytes_ = 0;
   std::atomic<uint64_t> chunks_{0}, empty_{0}, files_{0}, out_bytes_{0}, done_bytes_{0};
   std::mutex progress_mutex_;
   tbb::enumerable_thread_specific<Scratch> scratch_;
@@ -425,65 +456,38 @@ class Writer {
 
 }  // namespace
 
-ZarrExportOptions resolve_zarr_options(const ScvReader& reader, ZarrExportOptions o) {
-  const scv::Header& h = reader.header();
-  const size_t vs = voxel_size(h.type);
-  if (o.zarr_version != 2 && o.zarr_version != 3) throw Error("--zarr-version must be 2 (OME-NGFF 0.4) or 3 (0.5)");
-  if (o.chunk == Dims{0, 0, 0}) o.chunk = h.brick;
-  for (uint32_t c : o.chunk)
-    if (c == 0) throw Error("--chunk sizes must be positive");
-  const auto voxels = [](const Dims& d) { return uint64_t(d[0]) * d[1] * d[2]; };
-  // blosc takes at most 2^31 - 16 bytes; far smaller chunks are what Zarr tools expect anyway.
-  if (voxels(o.chunk) * vs > (uint64_t(256) << 20)) throw Error("--chunk is larger than 256 MiB");
-  if (o.zarr_version == 2) {
-    if (o.shard != Dims{0, 0, 0}) throw Error("--shard needs --zarr-version 3 (Zarr v2 has no shards)");
-  } else {
-    // The shard of level 0 as written: at most the chunks the level needs (Writer does the same).
-    const auto clamped = [&](const Dims& shard) {
-      Dims d;
-      for (int a = 0; a < 3; ++a)
-        d[a] = uint32_t(std::min<uint64_t>(shard[a], (uint64_t(h.dims[a]) + o.chunk[a] - 1) / o.chunk[a] * o.chunk[a]));
-      return d;
-    };
-    if (o.shard == Dims{0, 0, 0}) {
-      // 4 chunks per axis (64 chunks, 4 MiB for one-brick chunks), fewer for big chunks so that a
-      // shard stays within 256 MiB.
-      for (uint32_t k : {4u, 2u, 1u}) {
-        for (int a = 0; a < 3; ++a) o.shard[a] = uint32_t(std::min<uint64_t>(uint64_t(o.chunk[a]) * k, 1u << 31));
-        if (voxels(clamped(o.shard)) * vs <= (uint64_t(256) << 20)) break;
-      }
-    }
-    for (int a = 0; a < 3; ++a)
-      if (o.shard[a] == 0 || o.shard[a] % o.chunk[a] != 0)
-        throw Error("--shard " + std::to_string(o.shard[0]) + "," + std::to_string(o.shard[1]) + "," +
-                    std::to_string(o.shard[2]) + " is not a multiple of the chunk " + std::to_string(o.chunk[0]) +
-                    "," + std::to_string(o.chunk[1]) + "," + std::to_string(o.chunk[2]));
-    // A task holds a whole shard's voxels (and its encoded bytes).
-    if (voxels(clamped(o.shard)) * vs > (uint64_t(1) << 30)) throw Error("--shard is larger than 1 GiB");
-    if (o.codec.kind == zarr::Compressor::Zlib) throw Error("zlib is not a Zarr v3 codec (use gzip)");
-  }
-  using zarr::Compressor;
-  const int lv = o.codec.level;
-  if (o.codec.kind == Compressor::Zstd && (lv < 1 || lv > 22)) throw Error("zstd level must be 1..22");
-  if ((o.codec.kind == Compressor::Zlib || o.codec.kind == Compressor::Gzip || o.codec.kind == Compressor::Blosc) &&
-      (lv < 0 || lv > 9))
-    throw Error(std::string(zarr::compressor_name(o.codec.kind)) + " level must be 0..9");
-  o.codec.typesize = vs;
-  // One blosc block per chunk: one zstd stream over the whole chunk instead of blosc's automatic
-  // blocks (16-32 KiB here), 12 % less time for the 4 GiB export at the same size (measured,
-  // docs/benchmarks.md). Any reader decodes it: the block size is in each chunk's header.
-  o.codec.blosc_blocksize = size_t(voxels(o.chunk)) * vs;  // at most 256 MiB (checked above)
-  return o;
-}
-
 ZarrExportStats export_ome_zarr(const ScvReader& reader, const std::string& output, const ZarrExportOptions& options) {
   const ZarrExportOptions o = resolve_zarr_options(reader, options);
-  AtomicDirectory dir(output, o.replace_output);
   std::string name = output;
   while (name.size() > 1 && name.back() == '/') name.pop_back();
-  Writer writer(reader, o, dir.temp_path(), name);
-  const ZarrExportStats stats = writer.run();
-  dir.commit();
+  if (!mpi::distributed()) {
+    AtomicDirectory dir(output, o.replace_output);
+    Writer writer(reader, o, dir.temp_path(), name);
+    const ZarrExportStats stats = writer.run();
+    dir.commit();
+    return stats;
+  }
+  // Under mpirun: rank 0's temporary directory (its name to all, removed by any rank that a
+  // signal stops), every rank's chunks or shards in it, rank 0's rename once all are written.
+  const int R = mpi::rank();
+  std::unique_ptr<AtomicDirectory> dir;
+  std::string temp;
+  if (R == 0) dir = std::make_unique<AtomicDirectory>(output, o.replace_output), temp = dir->temp_path();
+  temp = mpi::broadcast(temp, 0);
+  std::optional<SignalCleanup> guard;
+  if (R != 0) guard.emplace(temp, true);
+  Writer writer(reader, o, temp, name);
+  ZarrExportStats stats = writer.run(R, mpi::size());
+  std::vector<uint8_t> mine(4 * sizeof(uint64_t));
+  const uint64_t counts[4] = {stats.chunks, stats.empty_chunks, stats.files, stats.output_bytes};
+  std::memcpy(mine.data(), counts, sizeof counts);
+  stats.chunks = stats.empty_chunks = stats.files = stats.output_bytes = 0;
+  for (const std::vector<uint8_t>& b : mpi::allgather(mine)) {  // also: every rank has written
+    uint64_t c[4];
+    std::memcpy(c, b.data(), sizeof c);
+    stats.chunks += c[0], stats.empty_chunks += c[1], stats.files += c[2], stats.output_bytes += c[3];
+  }
+  if (R == 0) dir->commit();
   return stats;
 }
 
