@@ -3,10 +3,11 @@
 # UndefinedBehaviorSanitizer, and the libFuzzer targets for a bounded time each: the .scv reader
 # (raw bytes, and structure-aware edits behind valid CRCs), NRRD/TIFF, NIfTI, scene/TF JSON, Zarr arrays, Zarr over HTTP (a fake transport).
 #   FUZZ_RUNS (default 60000) inputs per target, from a fixed seed, so that CI is reproducible;
-#   FUZZ_SECONDS (default 60) caps each target on a slow machine (a prefix of the same sequence).
+#   FUZZ_SECONDS (default 40) caps each target on a slow machine (a prefix of the same sequence);
+#   40 keeps CI within its 30 minutes now that it also builds and tests movies, HTTP and MPI.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-FUZZ_SECONDS=${FUZZ_SECONDS:-60}
+FUZZ_SECONDS=${FUZZ_SECONDS:-40}
 FUZZ_RUNS=${FUZZ_RUNS:-60000}
 
 echo "hardening: unit tests with ASan + UBSan"
