@@ -239,7 +239,10 @@ FrameLook timeline_look(const Timeline& tl, const std::vector<std::optional<Came
     }
     look.clip = c;
   }
-  for (const auto& [index, on] : with_window) {
+  for (const auto& entry : with_window) {
+    // Named, not a structured binding: clang 14 (the fuzz build) cannot capture those in lambdas.
+    const auto& index = entry.first;
+    const auto& on = entry.second;
     const Segment g = segment(tl, on, t);
     auto window_of = [&](size_t key) {
       for (const ChannelLook& c : tl.keys[key].look.channels.looks)
