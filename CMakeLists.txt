@@ -11,7 +11,7 @@ endif()
 
 option(SPARSECAST_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(SPARSECAST_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
-option(SPARSECAST_FUZZ "Build only the libFuzzer targets (needs clang)" OFF)
+option(SPARSECAST_FUZZ "Build the libFuzzer targets (needs clang); with SPARSECAST_BUILD_TESTS the unit tests too, on the same sanitized libraries" OFF)
 option(SPARSECAST_MPI "Build with MPI (mpirun -np N sparsecast convert/export) where OpenMPI is found" ON)
 option(SPARSECAST_PYTHON "Build the Python module (python/: import sparsecast) where python3-dev and pybind11 are found" ON)
 
@@ -210,6 +210,13 @@ install(TARGETS sparsecast RUNTIME DESTINATION bin)
 
 if(SPARSECAST_FUZZ)
   add_subdirectory(tests/fuzz)
+  # tools/test_hardening.sh runs the unit tests from this build: the libraries are compiled once,
+  # with ASan + UBSan (and the fuzzer's coverage hooks, which a program without libFuzzer's main
+  # leaves to the sanitizer runtime's defaults), for the unit tests and every fuzz target.
+  if(SPARSECAST_BUILD_TESTS)
+    enable_testing()
+    add_subdirectory(tests)
+  endif()
   return()
 endif()
 

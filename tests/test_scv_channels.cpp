@@ -279,7 +279,8 @@ TEST(ScvChannels, BadChannelEntriesAreErrorsNamingTheFile) {
       {with("visible", 1), "\"visible\" is not true or false"},
   };
   for (const auto& [meta, want] : bad) {
-    const std::string e = error_of([&] { scv::decode_channels(meta, 2, "f.scv"); });
+    const nlohmann::json& m = meta;  // clang 14 (the sanitized build) captures no structured binding
+    const std::string e = error_of([&] { scv::decode_channels(m, 2, "f.scv"); });
     EXPECT_NE(e.find("'f.scv'"), std::string::npos) << e;
     EXPECT_NE(e.find(want), std::string::npos) << meta.dump() << ": " << e;
   }

@@ -10,16 +10,17 @@ cd "$(dirname "$0")/.."
 FUZZ_SECONDS=${FUZZ_SECONDS:-40}
 FUZZ_RUNS=${FUZZ_RUNS:-60000}
 
+# One sanitized build (clang: ASan + UBSan, with the fuzzers' coverage hooks) for both: the
+# libraries are compiled once for the unit tests and the fuzz targets (CI's 30 minutes).
+cmake -S . -B build-fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
+  -DSPARSECAST_FUZZ=ON -DSPARSECAST_BUILD_TESTS=ON >/dev/null
 echo "hardening: unit tests with ASan + UBSan"
-cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DSPARSECAST_SANITIZE=ON >/dev/null
-cmake --build build-asan -j 2 --target unit_tests
+cmake --build build-fuzz -j 2 --target unit_tests
 # Leak checking on: TBB's worker threads are joined at exit, so a leak report is ours.
-ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
-  ./build-asan/tests/unit_tests --gtest_brief=1
+ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1:suppressions=tools/ubsan.supp \
+  ./build-fuzz/tests/unit_tests --gtest_brief=1
 
 echo "hardening: libFuzzer targets, ${FUZZ_RUNS} runs (at most ${FUZZ_SECONDS} s) each"
-cmake -S . -B build-fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
-  -DSPARSECAST_FUZZ=ON -DSPARSECAST_BUILD_TESTS=OFF >/dev/null
 cmake --build build-fuzz -j 2 --target fuzz_scv_reader fuzz_nrrd_tiff fuzz_nifti_header fuzz_scv_records fuzz_scene_json fuzz_zarr fuzz_zarr_http
 rm -rf build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json build-fuzz/corpus-nifti build-fuzz/corpus-zarr build-fuzz/corpus-zarr-http
 mkdir -p build-fuzz/corpus-scv build-fuzz/corpus-io build-fuzz/corpus-records build-fuzz/corpus-json build-fuzz/corpus-nifti build-fuzz/corpus-zarr build-fuzz/corpus-zarr-http
