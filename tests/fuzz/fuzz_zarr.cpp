@@ -13,6 +13,7 @@
 
 #include "util/error.hpp"
 #include "io/slab_source.hpp"
+#include "fuzz_common.hpp"
 
 namespace fs = std::filesystem;
 
@@ -48,20 +49,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   put(dir / (stem + "1"), data + meta + first, size - meta - first);
   try {
     auto source = sparsecast::open_slab_source(dir.string(), {});
-    const auto& info = source->info();
-    const size_t slice = size_t(info.dims[0]) * info.dims[1] * sparsecast::voxel_size(info.type);
-    // The reader keeps a row of chunks (chunk depth x the slice): read only where that is small.
-    const auto md = source->metadata();
-    uint64_t depth = 1;
-    if (md.contains("chunk_shape") && md["chunk_shape"].size() >= 3) depth = md["chunk_shape"][md["chunk_shape"].size() - 3];
-    if (slice < (256u << 10) && depth * slice < (16u << 20)) {
-      const uint32_t n = std::min<uint32_t>(2, info.dims[2]);
-      std::vector<uint8_t> buffer(slice * n);
-      source->read_slices(0, n, buffer.data());
-      if (info.dims[2] > 2) {
-        source->read_slices(info.dims[2] - 1, 1, buffer.data());
-      }
-    }
+    fuzz_read_bounded_slices(*source, true);
   } catch (const sparsecast::Error&) {
   }
   return 0;

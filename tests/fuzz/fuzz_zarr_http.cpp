@@ -14,6 +14,7 @@
 #include "util/error.hpp"
 #include "io/chunk_store.hpp"
 #include "io/slab_source.hpp"
+#include "fuzz_common.hpp"
 
 namespace {
 
@@ -88,15 +89,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   auto transport = std::make_shared<FakeTransport>(data + 3 + meta, size - 3 - meta, text, v3);
   try {
     auto source = sparsecast::open_zarr_source(http_store(transport, options), "http://fuzz/a.zarr", {});
-    const auto& info = source->info();
-    const size_t slice = size_t(info.dims[0]) * info.dims[1] * sparsecast::voxel_size(info.type);
-    const auto md = source->metadata();
-    uint64_t depth = 1;
-    if (md.contains("chunk_shape") && md["chunk_shape"].size() >= 3) depth = md["chunk_shape"][md["chunk_shape"].size() - 3];
-    if (slice < (256u << 10) && depth * slice < (16u << 20)) {
-      std::vector<uint8_t> buffer(slice * std::min<uint32_t>(2, info.dims[2]));
-      source->read_slices(0, std::min<uint32_t>(2, info.dims[2]), buffer.data());
-    }
+    fuzz_read_bounded_slices(*source, false);
   } catch (const sparsecast::Error&) {
   }
   return 0;
