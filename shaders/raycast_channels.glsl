@@ -40,11 +40,16 @@ vec4 sumChannelMaxima(vec4 channelMax[kMaxDrawnChannels]) {
 bool blendChannels(vec3 u, bool coarse, uint fetch, float stepLength, inout vec4 accumulated,
                    inout vec4 channelMax[kMaxDrawnChannels]) {
   vec4 c[kMaxDrawnChannels];
+  // Packed channels (a volume in memory, never `coarse`): one footprint for all of them, fetched
+  // where any channel may be visible; a channel whose bit is clear is still taken as transparent.
+  vec4 packed = vec4(0.0);
+  if (kPackedChannels && (fetch & ((1u << kChannels) - 1u)) != 0u) packed = sampleVolumePacked(u);
   for (uint k = 0u; k < kChannels; ++k) {
     c[k] = vec4(0.0);
     if ((fetch & (1u << k)) == 0u) continue;
-    const float value = coarse ? sampleCoarse(u * params.coarse_scale, int(channels.coarse_slice_offset[k]))
-                               : sampleVolume(u, int(channels.slice_offset[k]));
+    const float value = kPackedChannels ? packed[k]
+                        : coarse        ? sampleCoarse(u * params.coarse_scale, int(channels.coarse_slice_offset[k]))
+                                        : sampleVolume(u, int(channels.slice_offset[k]));
     c[k] = kBlend == kBlendMinIp ? lookupTransparency(value, int(k)) : lookupTable(value, int(k));
   }
   if (kBlend == kBlendMinIp) {  // per channel the most transparent sample, (rgb, t)

@@ -208,6 +208,35 @@ float sampleCoarse(vec3 u, int sliceOffset) {
   return trilinearMix(c000, c100, c010, c110, c001, c101, c011, c111, f);
 }
 
+// Channels packed as the components of one texel (kPackedChannels: one image, a volume in memory):
+// every channel's trilinear sample from one set of eight fetches. Each component goes through the
+// same clamp, weights and `precise` lerps as sampleVolume's exact path (GLSL's mix on vectors is
+// componentwise), so channel k's value has the bits that sampling it alone from stacked slices gives.
+vec4 sampleVolumePacked(vec3 u) {
+  const vec3 dimsMinusOne = params.dims - 1.0;
+  const vec3 x = clamp(u - 0.5, vec3(0.0), dimsMinusOne);
+  const vec3 base = floor(x);
+  const vec3 f = x - base;
+  const ivec3 i0 = floorIndex(base);
+  const ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
+  precise vec4 c000 = imageLoad(volumeTexture, ivec3(i0.x, i0.y, i0.z));
+  precise vec4 c100 = imageLoad(volumeTexture, ivec3(i1.x, i0.y, i0.z));
+  precise vec4 c010 = imageLoad(volumeTexture, ivec3(i0.x, i1.y, i0.z));
+  precise vec4 c110 = imageLoad(volumeTexture, ivec3(i1.x, i1.y, i0.z));
+  precise vec4 c001 = imageLoad(volumeTexture, ivec3(i0.x, i0.y, i1.z));
+  precise vec4 c101 = imageLoad(volumeTexture, ivec3(i1.x, i0.y, i1.z));
+  precise vec4 c011 = imageLoad(volumeTexture, ivec3(i0.x, i1.y, i1.z));
+  precise vec4 c111 = imageLoad(volumeTexture, ivec3(i1.x, i1.y, i1.z));
+  precise vec4 c00 = mix(c000, c100, f.x);
+  precise vec4 c10 = mix(c010, c110, f.x);
+  precise vec4 c01 = mix(c001, c101, f.x);
+  precise vec4 c11 = mix(c011, c111, f.x);
+  precise vec4 c0 = mix(c00, c10, f.y);
+  precise vec4 c1 = mix(c01, c11, f.y);
+  precise vec4 value = mix(c0, c1, f.z);
+  return value;
+}
+
 // Texel value -> LUT position -> linear interpolation between two entries of table `row`.
 vec4 lookupTable(float value, int row) {
   const float x = clamp(value * params.lut_scale + params.lut_offset, 0.0, float(kLutSize - 1u));

@@ -92,6 +92,10 @@ SC_CONST kSpecCellMargin = 12;         // float: the linear filter's cell margin
 SC_CONST kSpecColumnRuns = 13;         // bool: anisotropic skips also read the column map (column_runs_pay in skip_maps.hpp)
 SC_CONST kSpecBlend = 14;              // uint: kBlendComposite .. kBlendIso (core BlendMode)
 SC_CONST kSpecChannels = 15;           // uint: channels drawn, 1 .. kMaxDrawnChannels (1: no channel code)
+// bool: the 2 to 4 channels drawn of a volume in memory are the components of one texel (an RG or
+// RGBA image, exact filter, one image), read by one fetch per texel for every channel instead of
+// one per channel; ChannelParams' offsets are then unread.
+SC_CONST kSpecPackedChannels = 16;
 SC_CONST kFilterExact = 0;
 SC_CONST kFilterLinear = 1;
 // How samples along a ray combine (core/render_settings.hpp BlendMode, the same order).

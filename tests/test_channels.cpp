@@ -143,6 +143,53 @@ TEST_F(Channels, SkippingNeverChangesABitInAnyMode) {
       }
 }
 
+// 2 to 4 channels in memory are packed as the components of one texel (one fetch per texel for
+// all of them): the same bits as stacked along z, for every type, count and mode, with and without
+// skipping; 5 channels stay stacked.
+TEST_F(Channels, PackedTexelsDrawTheStackedChannelsBits) {
+  // Two renderers for every case (pipelines are compiled per renderer): every mode, with and
+  // without skipping, for 3 uint8 channels; MIP and composite with skipping elsewhere.
+  VolumeRenderer packed(shared_context()), stacked(shared_context());
+  RendererOptions off = stacked.options();
+  off.pack_channels = false;
+  stacked.set_options(off);
+  for (const VoxelType type : {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Int16, VoxelType::Float32}) {
+    Channeled c = make({36, 30, 26}, type, type == VoxelType::UInt16 ? 0.7 : 1.0);
+    c.volumes.push_back(shifted(c.volumes[1], 3));
+    c.volumes.push_back(shifted(c.volumes[1], 7));
+    const std::vector<float> table(c.luts.begin(), c.luts.begin() + 4 * shader::kLutSize);  // channel 0's
+    for (const uint32_t count : {2u, 3u, 4u, 5u}) {
+      const bool every = type == VoxelType::UInt8 && count == 3;
+      if (count == 5 && type != VoxelType::UInt8) continue;
+      std::vector<const DenseVolume*> drawn = c.pointers();
+      drawn.resize(count);
+      std::vector<float> luts(c.luts.begin(), c.luts.begin() + std::min<size_t>(count, 3) * 4 * shader::kLutSize);
+      while (luts.size() < count * 4 * shader::kLutSize) luts.insert(luts.end(), table.begin(), table.end());
+      packed.upload_channels(drawn, c.mapping, 4);
+      stacked.upload_channels(drawn, c.mapping, 4);
+      const ViewRays rays = make_view_rays(default_view(c.volumes[0].info.extent()), c.volumes[0].info.spacing, 40, 32);
+      for (const BlendMode mode : kModes) {
+        if (!every && mode != BlendMode::Mip && mode != BlendMode::Composite) continue;
+        for (const EssMode ess : {EssMode::None, EssMode::Chebyshev}) {
+          if (!every && ess == EssMode::None) continue;
+          RenderSettings s = settings(40, 32);
+          s.blend = mode;
+          s.ess = ess;
+          const std::vector<float> t = mode == BlendMode::MinIp ? inverted(luts) : luts;
+          packed.set_lut(t);
+          stacked.set_lut(t);
+          const ImageRGBA a = packed.render(rays, s), b = stacked.render(rays, s);
+          EXPECT_EQ(packed.last_variant().packed_channels, count <= 4) << count << " channels";
+          EXPECT_FALSE(stacked.last_variant().packed_channels);
+          EXPECT_TRUE(same_bits(a, b)) << voxel_type_name(type) << ", " << count << " channels, "
+                                       << blend_mode_name(mode) << ", " << ess_mode_name(ess)
+                                       << ": max 8-bit difference " << max_diff_8bit(a, b);
+        }
+      }
+    }
+  }
+}
+
 TEST_F(Channels, ATransparentChannelChangesNothingInTheSumModes) {
   const Channeled c = make({40, 36, 32}, VoxelType::UInt8);
   const std::vector<float> first(c.luts.begin(), c.luts.begin() + 4 * shader::kLutSize);

@@ -62,6 +62,7 @@ struct PipelineKey {
   bool cells = false, column_runs = false;
   BlendMode blend = BlendMode::Composite;
   uint32_t channels = 1;  // channels drawn (stacked along z, ChannelParams)
+  bool packed_channels = false;  // ... or the components of one texel (kSpecPackedChannels)
   auto operator<=>(const PipelineKey&) const = default;
 };
 

@@ -18,6 +18,22 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context), pass_
   cells_ = std::make_unique<CellMapImage>(context_);
 }
 
+namespace {
+// The 2- or 4-component format of a packed channel image: the single-channel format's type with
+// more components (UNORM reads normalise per component exactly as the R format does).
+VkFormat packed_image_format(VoxelType type, uint32_t components) {
+  const bool two = components == 2;
+  switch (type) {
+    case VoxelType::UInt8: return two ? VK_FORMAT_R8G8_UNORM : VK_FORMAT_R8G8B8A8_UNORM;
+    case VoxelType::UInt16:
+    case VoxelType::Int16: return two ? VK_FORMAT_R16G16_UNORM : VK_FORMAT_R16G16B16A16_UNORM;
+    case VoxelType::Float32: return two ? VK_FORMAT_R32G32_SFLOAT : VK_FORMAT_R32G32B32A32_SFLOAT;
+  }
+  return VK_FORMAT_R8G8B8A8_UNORM;
+}
+uint32_t packed_components(uint32_t channels) { return channels == 2 ? 2 : 4; }  // 3: RGBA, the fourth 0
+}  // namespace
+
 VolumeRenderer::~VolumeRenderer() { vkDeviceWaitIdle(context_.device()); }
 
 bool VolumeRenderer::filters_linearly(VoxelType type) const {
@@ -77,8 +93,17 @@ void VolumeRenderer::upload_channels(std::span<const DenseVolume* const> inputs,
   const auto& dims = volume.info.dims;
   const auto count = uint32_t(channels.size());
   const uint32_t limit = context_.properties().limits.maxImageDimension3D;
-  // The channels are stacked along z (ChannelParams): channel c's slice z is image slice c d + z.
-  if (dims[0] > limit || dims[1] > limit || uint64_t(dims[2]) * count > limit)
+  // 2 to 4 channels: the components of one texel (one fetch per texel for all of them). More, or
+  // with packing off: stacked along z (ChannelParams): channel c's slice z is image slice c d + z.
+  bool packed = options_.pack_channels && count >= 2 && count <= 4;
+  if (packed) {  // where the device can read the format as a storage image (lavapipe can)
+    VkFormatProperties props{};
+    vkGetPhysicalDeviceFormatProperties(context_.physical_device(),
+                                        packed_image_format(volume.info.type, packed_components(count)), &props);
+    packed = (props.optimalTilingFeatures & VK_FORMAT_FEATURE_STORAGE_IMAGE_BIT) != 0;
+  }
+  const uint32_t stacked = packed ? 1 : count;
+  if (dims[0] > limit || dims[1] > limit || uint64_t(dims[2]) * stacked > limit)
     throw Error("volume " + format_dims(dims) + (count > 1 ? " x " + std::to_string(count) + " channels" : "") +
                 " exceeds the device's 3D image limit of " + std::to_string(limit) +
                 " per axis (brick files with sparse residency lift this)");
@@ -87,7 +112,54 @@ void VolumeRenderer::upload_channels(std::span<const DenseVolume* const> inputs,
   mapping_ = mapping;
   grid_ = make_block_grid(dims, block_size);
   channels_ = count;
+  packed_channels_ = packed;
+  if (packed) {
+    upload_packed_channels(channels);
+  } else {
+    upload_stacked_channels(channels);
+  }
+  shader::ChannelParams where{};
+  for (uint32_t c = 0; c < count && !packed; ++c) where.slice_offset[c] = c * dims[2];
+  pass_.set_channels(where);
 
+  std::vector<uint32_t> ranges;
+  for (const DenseVolume* channel : channels) {
+    const std::vector<uint32_t> r = compute_block_ranges(*channel, grid_, mapping_);
+    ranges.insert(ranges.end(), r.begin(), r.end());
+  }
+  maps_->reset(grid_, std::move(ranges));
+  // Cell skipping needs B = 4 (125 bits per block), one channel and the caller's leave
+  // (options): the map keeps a copy of the voxels.
+  if (block_size == 4 && count == 1 && options_.cell_skipping) cells_->reset(volume, mapping_, grid_.map);
+}
+
+
+void VolumeRenderer::upload_packed_channels(const std::vector<const DenseVolume*>& channels) {
+  const auto& dims = info_.dims;
+  const auto count = uint32_t(channels.size());
+  const uint32_t components = packed_components(count);
+  const size_t size = voxel_size(info_.type), texel = size * components;
+  volume_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, packed_image_format(info_.type, components),
+                                         VkExtent3D{dims[0], dims[1], dims[2]}, render_detail::kVolumeImageUsage);
+  const size_t slice_voxels = size_t(dims[0]) * dims[1];
+  upload_3d(context_, *volume_, texel, [&](uint32_t z0, uint32_t slices, void* dst) {
+    auto* out = static_cast<uint8_t*>(dst);
+    std::memset(out, 0, size_t(slices) * slice_voxels * texel);
+    for (uint32_t c = 0; c < count; ++c) {
+      const uint8_t* src = channels[c]->data.data() + size_t(z0) * slice_voxels * size;
+      for (size_t i = 0; i < size_t(slices) * slice_voxels; ++i) {
+        uint8_t* o = out + i * texel + c * size;
+        std::memcpy(o, src + i * size, size);
+        if (info_.type == VoxelType::Int16) o[1] ^= 0x80;  // biased by +32768 in UNORM (texel_value)
+      }
+    }
+  }, render_detail::kVolumeImageLayout);
+}
+
+void VolumeRenderer::upload_stacked_channels(const std::vector<const DenseVolume*>& channels) {
+  const auto& dims = info_.dims;
+  const auto count = uint32_t(channels.size());
+  const DenseVolume& volume = *channels[0];
   volume_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, volume_image_format(volume.info.type),
                                          VkExtent3D{dims[0], dims[1], dims[2] * count},
                                          render_detail::kVolumeImageUsage);
@@ -108,19 +180,6 @@ void VolumeRenderer::upload_channels(std::span<const DenseVolume* const> inputs,
       }
     }
   }, render_detail::kVolumeImageLayout);
-  shader::ChannelParams where{};
-  for (uint32_t c = 0; c < count; ++c) where.slice_offset[c] = c * dims[2];
-  pass_.set_channels(where);
-
-  std::vector<uint32_t> ranges;
-  for (const DenseVolume* channel : channels) {
-    const std::vector<uint32_t> r = compute_block_ranges(*channel, grid_, mapping_);
-    ranges.insert(ranges.end(), r.begin(), r.end());
-  }
-  maps_->reset(grid_, std::move(ranges));
-  // Cell skipping needs B = 4 (125 bits per block), one channel and the caller's leave
-  // (options): the map keeps a copy of the voxels.
-  if (block_size == 4 && count == 1 && options_.cell_skipping) cells_->reset(volume, mapping_, grid_.map);
 }
 
 void VolumeRenderer::set_sparse_levels(const SparseLevels& sparse) {
@@ -128,6 +187,7 @@ void VolumeRenderer::set_sparse_levels(const SparseLevels& sparse) {
     throw Error("internal error: a sparse volume is drawn from one level and at most one stand-in");
   clear_volume();
   channels_ = 1;
+  packed_channels_ = false;
   info_ = sparse.info;
   mapping_ = sparse.mapping;
   grid_ = make_block_grid(info_.dims, sparse.block_size);
@@ -188,7 +248,7 @@ PipelineKey VolumeRenderer::pipeline_key(bool count_samples, const RenderSetting
   const bool cells = !multires && uses_cells(s);
   return {count_samples, s.early_ray_termination, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
           options_.without_effect_code, images, multires, s.filter, cells,
-          s.ess == EssMode::Anisotropic && column_runs_, s.blend, channels_};
+          s.ess == EssMode::Anisotropic && column_runs_, s.blend, channels_, packed_channels_};
 }
 
 void VolumeRenderer::prepare_pipeline(const RenderSettings& s, uint32_t images, bool multires) {

@@ -37,6 +37,10 @@ struct RendererOptions {
   // Sparse bricks written through the mapping where the start-up probe passes (tests run both
   // paths; SPARSECAST_COPY_UPLOAD=1 turns it off too).
   bool direct_upload = true;
+  // 2 to 4 channels of a volume in memory uploaded as the components of one texel (RG or RGBA:
+  // one fetch per texel for all of them; the same bits as stacked along z, which tests compare
+  // by turning this off). Before upload_channels.
+  bool pack_channels = true;
   // Which samples the maps let frames skip (the blend mode's SkipRule), set before set_lut, which
   // builds the maps by it; a frame of a mode with another rule rebuilds them by its own first.
   SkipRule skip{};
@@ -119,6 +123,9 @@ class VolumeRenderer {
 
  private:
   void clear_volume();
+  // upload_channels' two layouts (info_ set): components of one texel, or slices along z.
+  void upload_packed_channels(const std::vector<const DenseVolume*>& channels);
+  void upload_stacked_channels(const std::vector<const DenseVolume*>& channels);
   bool multires() const { return levels_.size() > 1; }
   uint32_t volume_images() const { return levels_.empty() ? 1u : levels_[0]->images(); }
   // Not for Iso: the cell map follows the table's opacity, the surface its value (SkipRule).
@@ -146,6 +153,7 @@ class VolumeRenderer {
   std::vector<std::unique_ptr<ResidentLevel>> levels_;  // a sparse one: the level drawn, then the stand-in
   uint32_t sparse_apron_ = 1;
   uint32_t channels_ = 1;  // channels drawn
+  bool packed_channels_ = false;  // as the components of one texel (kSpecPackedChannels)
   std::vector<float> lut_;  // the tables the maps were last built from (by options_.skip)
   std::unique_ptr<gpu::Image> lod_image_;
   std::unique_ptr<SkipMaps> maps_;
