@@ -7,7 +7,8 @@
 # through ../shared/peers/vtk_render.py under Xvfb (the GPU mapper on llvmpipe). Per case the
 # three renderers run in interleaved rounds; medians over the rounds. Prints a Markdown table
 # (frame ms, ratios, RMSE between the images) and writes a montage PNG of the images per size.
-#   tools/bench_peers.sh [ROUNDS] [SIZES]    (default: 3 rounds, "512 1024")
+#   tools/bench_peers.sh [ROUNDS] [SIZES]    (default: 3 rounds, "512 1024"); then the 1- and
+#   3-channel MIP against VTK (tools/bench_channels.sh) unless CHANNELS=0
 # Needs python3-vtk9, xvfb, xauth (tools/setup.sh --peers) and /usr/bin/python3 with numpy.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -119,3 +120,14 @@ for size in sizes:
     write_png(path, (np.clip(montage, 0, 1) * 255 + 0.5).astype(np.uint8))
     print(f"montage (rows: {', '.join(names)}; columns: sparsecast, VTK CPU, VTK GPU): {path}")
 PY
+
+# MIP of one and three channels against VTK's CPU MIP of one and three independent components
+# (issues 28 and 31): tools/bench_channels.sh, same rounds and sizes, its own Xvfb and table.
+# CHANNELS=0 leaves it out.
+if [ "${CHANNELS:-1}" != 0 ]; then
+  kill $XVFB 2> /dev/null || true
+  echo
+  echo "### MIP, 1 and 3 channels (tools/bench_channels.sh)"
+  echo
+  SIZES="$SIZES" ROUNDS="$ROUNDS" bash tools/bench_channels.sh
+fi
