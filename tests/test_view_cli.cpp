@@ -19,6 +19,7 @@
 
 #include "cli_runner.hpp"
 #include "python_fixture.hpp"
+#include "zarr_v3_fixture.hpp"
 #include "core/image.hpp"
 
 extern char** environ;
@@ -205,37 +206,65 @@ TEST_F(ViewCli, ReplayedDragAndTableEditChangeThePictureAndTheSavedSceneRendersT
 }
 
 // Issue 29: the viewer opens any input convert reads, read whole: SetUp's volume as a NIfTI
-// written by nibabel; its refined frame is what render draws from the scene the viewer saved.
-TEST_F(ViewCli, OpensANiftiAndItsFrameIsWhatRenderDraws) {
-  if (const std::string why = python_missing({"numpy", "nibabel"}); !why.empty()) GTEST_SKIP() << why;
-  const std::string nii = (dir_ / "b.nii.gz").string();
+// (nibabel), a TIFF stack (tifffile), a NRRD, a Zarr v2 array and an OME-Zarr 0.4 group of two
+// levels (zarr-python) and a sharded Zarr v3 array (zarr_v3_fixture.hpp); each one's refined
+// frame is what render draws from the scene the viewer saved (InputsCli: and render of each is
+// render of its converted .scv).
+TEST_F(ViewCli, OpensEveryInputFormatAndItsFrameIsWhatRenderDraws) {
+  if (const std::string why = python_missing({"numpy", "nibabel", "tifffile", "zarr"}); !why.empty()) GTEST_SKIP() << why;
+  const std::string raw = (dir_ / "b_96x80x64_uint8.raw").string();
   ASSERT_TRUE(run_python(R"PY(
-import sys, numpy as np, nibabel as nib
+import os, sys, numpy as np, nibabel as nib, tifffile, zarr
 d = np.fromfile(sys.argv[1], np.uint8).reshape(64, 80, 96)
-nib.save(nib.Nifti1Image(np.asfortranarray(d.transpose(2, 1, 0)), np.diag([1.0, 1.0, 1.5, 1.0])), sys.argv[2])
-)PY", {(dir_ / "b_96x80x64_uint8.raw").string(), nii}));
-  volume_ = nii;
+p = lambda name: os.path.join(sys.argv[2], name)
+nib.save(nib.Nifti1Image(np.asfortranarray(d.transpose(2, 1, 0)), np.diag([1.0, 1.0, 1.5, 1.0])), p("b.nii.gz"))
+tifffile.imwrite(p("b.tif"), d, photometric="minisblack")
+with open(p("b.nrrd"), "wb") as f:
+    f.write(b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 96 80 64\nspacings: 1 1 1.5\nencoding: raw\n\n" + d.tobytes())
+z = zarr.open(p("b.zarr"), mode="w", shape=d.shape, chunks=(16, 32, 32), dtype=d.dtype)
+z[...] = d
+g = zarr.open_group(p("b.ome.zarr"), mode="w")
+g.create_dataset("0", data=d, chunks=(16, 32, 32))
+g.create_dataset("1", data=d[::2, ::2, ::2], chunks=(16, 32, 32))
+g.attrs["multiscales"] = [{"version": "0.4", "name": "b",
+    "axes": [{"name": a, "type": "space", "unit": "micrometer"} for a in "zyx"],
+    "datasets": [{"path": "0", "coordinateTransformations": [{"type": "scale", "scale": [1.5, 1.0, 1.0]}]},
+                 {"path": "1", "coordinateTransformations": [{"type": "scale", "scale": [3.0, 2.0, 2.0]}]}]}]
+)PY", {raw, dir_.string()}));
+  {
+    const std::string bytes = slurp(raw);
+    V3Spec v3;
+    v3.shape = {64, 80, 96}, v3.chunk = {32, 32, 64}, v3.inner = {16, 16, 32};
+    v3.data_type = "uint8", v3.sample = 1;
+    v3.codec.kind = zarr::Compressor::Zstd;
+    v3.codec.level = 3;
+    write_v3_array(dir_ / "b3.zarr", v3, std::vector<uint8_t>(bytes.begin(), bytes.end()));
+  }
   XServer x(1);
   ASSERT_TRUE(x.up()) << "Xvfb did not start";
-  const pid_t viewer = start(x, R"([{"type": "wait_refined", "timeout": 90}, {"type": "screenshot", "path": "nii.png"},
-    {"type": "save_scene", "path": "nii.json"}, {"type": "close"}])");
-  ASSERT_GT(viewer, 0);
-  const int status = wait_for(viewer, 120);
-  const std::string err = slurp((dir_ / "err.txt").string());
-  ASSERT_EQ(status, 0) << err;
-  EXPECT_EQ(err.find("validation error"), std::string::npos) << err;
-  const CommandResult r = run_sparsecast("render --scene " + (dir_ / "nii.json").string() + " -o " + (dir_ / "again.png").string(), dir_);
-  ASSERT_EQ(r.exit_code, 0) << r.err;
-  unsigned w1, h1, w2, h2;
-  const auto viewed = read_png_rgba8((dir_ / "nii.png").string(), w1, h1);
-  const auto again = read_png_rgba8((dir_ / "again.png").string(), w2, h2);
-  EXPECT_EQ(w1, w2);
-  EXPECT_EQ(h1, h2);
-  EXPECT_TRUE(viewed == again) << "render --scene differs from the viewer's frame of the NIfTI";
-  size_t lit_pixels = 0;
-  for (size_t i = 0; i < viewed.size(); i += 4) lit_pixels += viewed[i] + viewed[i + 1] > 20;
-  EXPECT_GT(lit_pixels, 500u) << "the NIfTI is not visible in the viewer's frame";
-  EXPECT_NE(slurp((dir_ / "nii.json").string()).find("b.nii.gz"), std::string::npos) << "the saved scene names another volume";
+  for (const char* name : {"b.nii.gz", "b.tif", "b.nrrd", "b.zarr", "b.ome.zarr", "b3.zarr"}) {
+    SCOPED_TRACE(name);
+    volume_ = dir_ / name;
+    const pid_t viewer = start(x, R"([{"type": "wait_refined", "timeout": 90}, {"type": "screenshot", "path": "in.png"},
+      {"type": "save_scene", "path": "in.json"}, {"type": "close"}])");
+    ASSERT_GT(viewer, 0);
+    const int status = wait_for(viewer, 120);
+    const std::string err = slurp((dir_ / "err.txt").string());
+    ASSERT_EQ(status, 0) << err;
+    EXPECT_EQ(err.find("validation error"), std::string::npos) << err;
+    const CommandResult r = run_sparsecast("render --scene " + (dir_ / "in.json").string() + " -o " + (dir_ / "again.png").string(), dir_);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    unsigned w1, h1, w2, h2;
+    const auto viewed = read_png_rgba8((dir_ / "in.png").string(), w1, h1);
+    const auto again = read_png_rgba8((dir_ / "again.png").string(), w2, h2);
+    EXPECT_EQ(w1, w2);
+    EXPECT_EQ(h1, h2);
+    EXPECT_TRUE(viewed == again) << "render --scene differs from the viewer's frame";
+    size_t lit_pixels = 0;
+    for (size_t i = 0; i < viewed.size(); i += 4) lit_pixels += viewed[i] + viewed[i + 1] > 20;
+    EXPECT_GT(lit_pixels, 500u) << "the volume is not visible in the viewer's frame";
+    EXPECT_NE(slurp((dir_ / "in.json").string()).find(name), std::string::npos) << "the saved scene names another volume";
+  }
 }
 
 TEST_F(ViewCli, ResizeAndMinimiseKeepDrawingAndQuitExitsZero) {
