@@ -169,7 +169,8 @@ target_link_libraries(sparsecast_stream PUBLIC sparsecast_render sparsecast_io)
 # choices and the renderer every command and the viewer draw through.
 file(GLOB SCENE_SOURCES CONFIGURE_DEPENDS src/scene/*.cpp)
 add_library(sparsecast_scene STATIC ${SCENE_SOURCES})
-target_link_libraries(sparsecast_scene PUBLIC sparsecast_stream CLI11::CLI11)
+# convert: the in-place index of a Zarr input (convert/zarr_index), built when a scene needs it.
+target_link_libraries(sparsecast_scene PUBLIC sparsecast_stream sparsecast_convert CLI11::CLI11)
 
 file(GLOB APP_SOURCES CONFIGURE_DEPENDS src/app/*.cpp)
 list(REMOVE_ITEM APP_SOURCES ${CMAKE_SOURCE_DIR}/src/app/main.cpp)

@@ -52,6 +52,14 @@ g.attrs["multiscales"] = [{"version": "0.4", "axes": axes, "datasets": [
     {"path": "0", "coordinateTransformations": [{"type": "scale", "scale": [2.0, 0.5, 0.5]}]},
     {"path": "1", "coordinateTransformations": [{"type": "scale", "scale": [4.0, 1.0, 1.0]}]}]}]
 save("ome0", l0)
+# Chunks of whole 64x32x32 bricks: streamed in place (issue 29 item 2).
+g = zarr.open_group(os.path.join(out, "inplace.zarr"), mode="w")
+l0 = np.where(rng.random((64, 64, 128)) < 0.3, rng.integers(60, 255, (64, 64, 128)), 0).astype(np.uint8)
+g.create_dataset("0", data=l0, chunks=(32, 32, 64), compressor=Zstd())
+g.create_dataset("1", data=l0[::2, ::2, ::2], chunks=(32, 32, 64), compressor=Zstd())
+g.attrs["multiscales"] = [{"version": "0.4", "axes": axes, "datasets": [
+    {"path": "0", "coordinateTransformations": [{"type": "scale", "scale": [1.0, 1.0, 1.0]}]},
+    {"path": "1", "coordinateTransformations": [{"type": "scale", "scale": [2.0, 2.0, 2.0]}]}]}]
 )PY";
 
 // A server process on a free loopback port: started with `argv`, its port read from the first
@@ -184,6 +192,26 @@ TEST_F(HttpCli, PlainHttpServerRendersTheSameBits) {
   const Result c = run("convert " + s.url("ome.zarr") + " -o " + at("ome.scv") + " --force");
   ASSERT_EQ(c.exit_code, 0) << c.err;
   EXPECT_EQ(run("info " + s.url("ome.zarr")).out.find("on disk"), std::string::npos);
+}
+
+TEST_F(HttpCli, UrlStreamedInPlaceRendersTheLocalBits) {
+  Server s = test_server({"--latency-ms", "5"});
+  ASSERT_GT(s.port(), 0);
+  const std::string cache = at("xdg-inplace");
+  fs::remove_all(cache);
+  const std::string view = " --size 64x48 --residency sparse --device cpu -o ";
+  const Result a = sparsecast::test_support::run_shell("env XDG_CACHE_HOME=" + cache + " timeout 30 " +
+                                                           std::string(SPARSECAST_EXE) + " render " +
+                                                           s.url("inplace.zarr") + view + at("inplace_url.png"),
+                                                       dir_->path());
+  ASSERT_EQ(a.exit_code, 0) << a.err;
+  EXPECT_NE(a.err.find(cache + "/sparsecast/"), std::string::npos) << "a URL's index goes to the cache: " << a.err;
+  const Result b = run("convert " + at("inplace.zarr") + " -o " + at("inplace.scv") + " --force");
+  ASSERT_EQ(b.exit_code, 0) << b.err;
+  const Result c = run("render " + at("inplace.scv") + view + at("inplace_local.png"));
+  ASSERT_EQ(c.exit_code, 0) << c.err;
+  EXPECT_FALSE(slurp(at("inplace_url.png")).empty());
+  EXPECT_TRUE(slurp(at("inplace_url.png")) == slurp(at("inplace_local.png")));
 }
 
 TEST_F(HttpCli, SlowFlakyServerStillRendersTheSameBits) {

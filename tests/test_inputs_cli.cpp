@@ -188,7 +188,7 @@ TEST_F(InputsFixture, UnknownFormatsTooLargeInputsAndStreamAreOneLine) {
   expect_one_line("render " + at("v.nrrd") + " --residency sparse -o " + at("x.png"),
                   {"--residency sparse needs a brick file", "sparsecast convert " + at("v.nrrd") + " -o " + at("v.scv")});
   expect_one_line("stream " + at("two.ome.zarr"),
-                  {"stream needs a brick file", "sparsecast convert " + at("two.ome.zarr") + " -o " + at("two.scv")});
+                  {"streaming in place reads one", "sparsecast convert " + at("two.ome.zarr")});
 }
 
 }  // namespace

@@ -76,6 +76,7 @@ void add_commands(CLI::App& app) {
   add_convert_commands(app);
   add_sweep_command(app);
   add_movie_command(app);
+  add_index_command(app);
   for (auto add : registered_commands()) add(app);
 }
 

@@ -34,5 +34,6 @@ void add_convert_commands(CLI::App& app);  // convert, info (add_info_command) a
 void add_info_command(CLI::App& app);      // cmd_info.cpp
 void add_sweep_command(CLI::App& app);
 void add_movie_command(CLI::App& app);  // cmd_movie.cpp
+void add_index_command(CLI::App& app);  // cmd_index.cpp: the in-place index of a Zarr store
 
 }  // namespace sparsecast::app

@@ -17,6 +17,8 @@
 #include "shared_types.h"
 #include "util/error.hpp"
 #include "io/chunk_store.hpp"
+#include "io/slab_source.hpp"
+#include "convert/zarr_index.hpp"
 #include "util/json_input.hpp"
 
 namespace sparsecast::app {
@@ -106,6 +108,11 @@ nlohmann::json describe_scv(const ScvReader& reader, const std::string& path) {
   j["bytes_uncompressed"] = raw;
   j["bytes_compressed"] = compressed;
   j["compression_ratio"] = compressed ? double(raw) / double(compressed) : 0.0;
+  if (reader.is_in_place()) {
+    uint32_t external = 0;
+    for (const auto& lv : reader.levels()) external += lv.external();
+    j["in_place"] = {{"location", reader.external_location()}, {"external_levels", external}};
+  }
   return j;
 }
 
@@ -244,17 +251,27 @@ void print_info(const nlohmann::json& j, const std::string& tf) {
 }
 
 void run_info(const InfoCli& o) {
-  if (!ScvReader::is_scv(o.input)) {
+  // A Zarr store's residency under a table comes from its in-place index (used, or built first).
+  const std::string input = !o.tf.empty() && !ScvReader::is_scv(o.input) && is_zarr_path(o.input)
+                                ? ensure_zarr_index(o.input) : o.input;
+  if (!ScvReader::is_scv(input)) {
     if (!o.tf.empty())
       throw Error("info --tf counts a brick file's resident bricks from its block summaries: convert '" + o.input +
                   "' first (sparsecast convert " + o.input + " -o OUT.scv)");
-    const nlohmann::json j = describe_input(o.input);
+    nlohmann::json j = describe_input(o.input);
+    if (is_zarr_path(o.input)) {  // where its in-place index is, and whether it is fresh
+      const auto [path, state] = zarr_index_state(o.input);
+      j["in_place_index"] = {{"path", path}, {"state", state}};
+    }
     if (o.json) std::printf("%s", json_text(j).c_str());
     else print_info(j, "");
+    if (!o.json && j.contains("in_place_index"))
+      std::printf("in-place index: %s (%s)\n", j["in_place_index"]["path"].get<std::string>().c_str(),
+                  j["in_place_index"]["state"].get<std::string>().c_str());
     return;
   }
-  const ScvReader reader(o.input);
-  nlohmann::json j = describe_scv(reader, o.input);
+  const ScvReader reader(input);
+  nlohmann::json j = describe_scv(reader, input);
   if (!o.tf.empty()) {
     const scv::Header& h = reader.header();
     // Level-0 bricks that a non-transparent sample can touch: those overlapped by the apron range
@@ -286,6 +303,9 @@ void run_info(const InfoCli& o) {
     return;
   }
   print_info(j, o.tf);
+  if (j.contains("in_place"))
+    std::printf("in place: %u levels read from %s\n", j["in_place"]["external_levels"].get<uint32_t>(),
+                j["in_place"]["location"].get<std::string>().c_str());
 }
 
 }  // namespace

@@ -15,6 +15,7 @@
 #include "app/frame_timing.hpp"
 #include "app/report.hpp"
 #include "io/input.hpp"
+#include "io/slab_source.hpp"
 #include "scene/scene_options.hpp"
 #include "scene/scene_renderer.hpp"
 #include "util/error.hpp"
@@ -57,7 +58,8 @@ void run_stream(const StreamOptions& o) {
   if (desc.residency.mode == ResidencyMode::Dense) throw Error("stream needs --residency sparse or auto");
   desc.residency.mode = ResidencyMode::Sparse;
   // The engine measured streams a brick file's bricks; any other input is named with its convert.
-  if (!desc.volume.path.empty()) require_brick_file(desc.volume.path, "stream");
+  // An OME-Zarr group or Zarr array is streamed in place (its index, convert/zarr_index.hpp).
+  if (!desc.volume.path.empty() && !is_zarr_path(desc.volume.path)) require_brick_file(desc.volume.path, "stream");
   Scene scene = load_scene(desc, {o.json});
   if (!scene.reader) throw Error("stream needs a brick file (.scv): convert the volume first");
   scene.progressive = 1;  // frames draw while bricks arrive

@@ -157,7 +157,8 @@ scv::Header plan_header(const SlabSource& source, const ConvertOptions& options,
 
 std::vector<uint8_t> encode_tail(scv::Header& header, const std::vector<ChannelLevels>& channels, uint64_t at,
                                  const std::string& description, const nlohmann::json& source_metadata,
-                                 const std::vector<ChannelDisplay>& display, ConvertStats& stats) {
+                                 const std::vector<ChannelDisplay>& display, ConvertStats& stats,
+                                 const nlohmann::json& external) {
   const uint32_t C = uint32_t(channels.size());
   std::vector<uint8_t> tail;
   const auto put = [&](const void* data, size_t n) {
@@ -218,6 +219,7 @@ std::vector<uint8_t> encode_tail(scv::Header& header, const std::vector<ChannelL
   nlohmann::json meta{{"source", description}, {"converter", "sparsecast 0.1.0"}, {"created", created}};
   if (source_metadata.is_object() && !source_metadata.empty()) meta["source_metadata"] = source_metadata;
   if (!display.empty()) meta["channels"] = scv::encode_channels(display);
+  if (!external.is_null()) meta["external"] = external;
   const std::string metadata = meta.dump();
   directory.metadata_offset = put(metadata.data(), metadata.size());
   directory.metadata_bytes = metadata.size();

@@ -75,6 +75,9 @@ void LevelBuilder::make_band_bricks_as(const Slab& s, uint32_t band) {
       if (uniform) {
         out.uniform[bx] = 1;
         e.crc = ws_.crc_of_uniform(voxels, bytes, sizeof(T));  // no payload: CRC of the voxels
+      } else if (external_) {  // in the Zarr store: its voxels' CRC, checked when read from there
+        e.bytes = scv::kExternalSizeUnknown;
+        e.crc = scv::crc32(voxels, bytes);
       } else {
         e.offset = out.payload.size();
         const size_t n = ws_.compress_into(voxels, bytes, out.payload);

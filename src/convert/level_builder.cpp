@@ -326,6 +326,7 @@ void LevelBuilder::append_bricks(uint32_t bz) {
     for (uint32_t bx = 0; bx < nx; ++bx) {
       scv::BrickEntry& e = bricks_[size_t(bz) * per_layer + size_t(band) * nx + bx];
       e = out.entries[bx];
+      if (external_) continue;  // no payload (set_external)
       if (e.bytes) e.offset += base;
       level_.compressed_bytes += e.bytes;
     }

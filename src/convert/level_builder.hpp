@@ -71,6 +71,12 @@ class LevelBuilder {
   // (marked where the whole-volume run writes them) and records them.
   void finish_deferred(const std::vector<OpenLayer>& previous);
 
+  // An in-place index's external level (convert/zarr_index.cpp): bricks are ranged and
+  // checksummed (CRC-32 of the voxels) but not stored; a non-uniform brick's entry gets
+  // bytes = scv::kExternalSizeUnknown for the caller to replace by its chunk's size. Summaries and
+  // the next level are made as for a stored level. Called before the first slab.
+  void set_external(bool external) { external_ = external; }
+
   uint32_t slab_depth() const { return brick_[2]; }
   size_t slice_bytes() const { return slice_bytes_; }
 
@@ -205,6 +211,7 @@ class LevelBuilder {
   void band_rows_read(uint32_t band, uint32_t& y0, uint32_t& y1) const;
 
   Dims dims_;
+  bool external_ = false;
   uint32_t level_index_ = 0;
   uint32_t z_begin_ = 0, z_end_ = 0, first_layer_ = 0;
   ChildSink sink_;

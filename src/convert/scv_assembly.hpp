@@ -40,6 +40,7 @@ scv::Header plan_header(const SlabSource& source, const ConvertOptions& options,
 // offset `at`; sets header's directory offset and value range, and stats' brick counts.
 std::vector<uint8_t> encode_tail(scv::Header& header, const std::vector<ChannelLevels>& channels, uint64_t at,
                                  const std::string& description, const nlohmann::json& source_metadata,
-                                 const std::vector<ChannelDisplay>& display, ConvertStats& stats);
+                                 const std::vector<ChannelDisplay>& display, ConvertStats& stats,
+                                 const nlohmann::json& external = nullptr);  // the metadata's "external" (in-place indexes)
 
 }  // namespace sparsecast::convert_detail

@@ -49,7 +49,7 @@ void encode_header(const Header& h, uint8_t out[kHeaderBytes]) {
   std::memset(out, 0, kHeaderBytes);
   std::memcpy(out, kMagic, 8);
   put<uint16_t>(out + 8, kVersionMajor);
-  put<uint16_t>(out + 10, h.channels > 1 ? kVersionMinor : kVersionMinorSingleChannel);
+  put<uint16_t>(out + 10, h.external ? kVersionMinorExternal : h.channels > 1 ? kVersionMinor : kVersionMinorSingleChannel);
   put<uint32_t>(out + 12, kHeaderBytes);
   put<uint32_t>(out + 16, uint32_t(h.type));
   for (int a = 0; a < 3; ++a) {
@@ -61,7 +61,7 @@ void encode_header(const Header& h, uint8_t out[kHeaderBytes]) {
   put<uint32_t>(out + 44, h.block_size);
   put<uint32_t>(out + 48, h.level_count);
   put<uint32_t>(out + 52, (h.pyramid == PyramidReduction::Max ? kFlagMaxPyramid : 0u) |
-                              (h.channels > 1 ? kFlagChannels : 0u));
+                              (h.channels > 1 ? kFlagChannels : 0u) | (h.external ? kFlagExternal : 0u));
   put<double>(out + 104, h.value_min);
   put<double>(out + 112, h.value_max);
   put<uint64_t>(out + 120, h.directory_offset);
@@ -93,6 +93,7 @@ Header decode_header(const uint8_t in[kHeaderBytes], const std::string& path) {
   if (flags & ~kKnownFlags)
     throw Error("'" + path + "' has unknown header flags (" + std::to_string(flags) + "); it was written by a newer sparsecast");
   h.pyramid = (flags & kFlagMaxPyramid) ? PyramidReduction::Max : PyramidReduction::Mean;
+  h.external = flags & kFlagExternal;
   if (flags & kFlagChannels) {
     // Outside the header's CRC (offset 132 was reserved, and bytes 0..127 are what minor 1
     // checksums): checked for range here, and equal to the directory's copy (under its CRC) by
@@ -163,6 +164,7 @@ void encode_level(const Level& lv, uint8_t out[kLevelRecordBytes]) {
     put<uint32_t>(out + 12 + 4 * a, lv.bricks[a]);
     put<uint32_t>(out + 24 + 4 * a, lv.blocks[a]);
   }
+  put<uint32_t>(out + 36, lv.flags);
   put<uint64_t>(out + 40, lv.brick_index_offset);
   put<uint64_t>(out + 48, lv.summary_index_offset);
   put<uint64_t>(out + 56, lv.raw_bytes);
@@ -176,6 +178,7 @@ Level decode_level(const uint8_t in[kLevelRecordBytes]) {
     lv.bricks[a] = get<uint32_t>(in + 12 + 4 * a);
     lv.blocks[a] = get<uint32_t>(in + 24 + 4 * a);
   }
+  lv.flags = get<uint32_t>(in + 36);
   lv.brick_index_offset = get<uint64_t>(in + 40);
   lv.summary_index_offset = get<uint64_t>(in + 48);
   lv.raw_bytes = get<uint64_t>(in + 56);
@@ -229,6 +232,9 @@ void check_level(const Level& lv, const Header& h, uint32_t level, uint64_t file
   const Level want = expected_level_shape(h, level);
   if (lv.dims != want.dims || lv.bricks != want.bricks || lv.blocks != want.blocks)
     throw Error(where + " has inconsistent dimensions");
+  // Only an in-place index has external levels; a bit no reader knows changes what the level means.
+  if ((lv.flags & ~kKnownLevelFlags) || (lv.external() && !h.external))
+    throw Error(where + " has unknown or inconsistent level flags (" + std::to_string(lv.flags) + ")");
   // Bricks per axis are at most 2^28 (dims < 2^32, bricks >= 16 voxels), so the count can pass
   // 2^64 only through the product: checked, and bounded by what the file can index.
   const uint64_t bricks = checked::mul(checked::mul(lv.bricks[0], lv.bricks[1], where + " brick count"), lv.bricks[2],
@@ -243,7 +249,11 @@ void check_level(const Level& lv, const Header& h, uint32_t level, uint64_t file
 }
 
 void check_brick_entry(const BrickEntry& e, uint64_t voxel_bytes, uint64_t file_bytes, const std::string& path,
-                       const std::string& what) {
+                       const std::string& what, bool external) {
+  if (external) {  // no payload in the file: the chunk's size and the voxels' CRC are checked when read
+    if (!(e.min <= e.max)) throw Error("'" + path + "': " + what + " is corrupt (min > max or NaN)");
+    return;
+  }
   if (e.bytes != 0 && !checked::within(e.offset, e.bytes, file_bytes))
     throw Error("'" + path + "' is truncated (" + what + " beyond the end)");
   if (e.bytes > ZSTD_compressBound(voxel_bytes))
@@ -348,6 +358,35 @@ std::vector<ChannelDisplay> decode_channels(const nlohmann::json& metadata, uint
     }
   }
   return out;
+}
+
+nlohmann::json encode_external(const External& e) {
+  nlohmann::json levels = nlohmann::json::array();
+  for (const ExternalLevel& l : e.levels)
+    levels.push_back({{"level", l.level}, {"array", l.array}, {"metadata_crc", l.metadata_crc},
+                      {"chunk_sizes", l.chunk_sizes}});
+  return {{"format", "zarr"}, {"location", e.location}, {"levels", levels}};
+}
+
+External decode_external(const nlohmann::json& metadata, const std::string& path) {
+  const std::string where = "'" + path + "': the metadata's \"external\"";
+  if (!metadata.is_object() || !metadata.contains("external") || !metadata["external"].is_object())
+    throw Error(where + " is missing (an in-place index names its Zarr store there)");
+  const nlohmann::json& x = metadata["external"];
+  const auto str = [&](const nlohmann::json& o, const char* key) {
+    if (!o.contains(key) || !o[key].is_string()) throw Error(where + ": \"" + key + "\" is not a string");
+    return o[key].get<std::string>();
+  };
+  if (str(x, "format") != "zarr") throw Error(where + ": only \"format\": \"zarr\" is known");
+  External e;
+  e.location = str(x, "location");
+  if (!x.contains("levels") || !x["levels"].is_array()) throw Error(where + ": \"levels\" is not a list");
+  for (const nlohmann::json& l : x["levels"]) {
+    if (!l.is_object() || !l.contains("level") || !l["level"].is_number_unsigned())
+      throw Error(where + ": a level entry has no \"level\" number");
+    e.levels.push_back({l["level"].get<uint32_t>(), str(l, "array"), str(l, "metadata_crc"), str(l, "chunk_sizes")});
+  }
+  return e;
 }
 
 uint32_t level_count_for(const Dims& dims, const Dims& brick) {

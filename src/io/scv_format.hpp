@@ -36,7 +36,18 @@ inline constexpr uint32_t kFlagMaxPyramid = 1u;
 // A reader that does not know the bit rejects the file (the unknown-flag rule): it would read
 // channel 0's index as the whole level.
 inline constexpr uint32_t kFlagChannels = 2u;
-inline constexpr uint32_t kKnownFlags = kFlagMaxPyramid | kFlagChannels;
+// Bit 2: an in-place index (minor version 3): the levels whose record has kLevelExternal keep
+// their bricks in the external Zarr store that the metadata's "external" names (formats/scv.md).
+// A reader that does not know the bit rejects the file rather than read payloads that are not there.
+inline constexpr uint32_t kFlagExternal = 4u;
+inline constexpr uint32_t kKnownFlags = kFlagMaxPyramid | kFlagChannels | kFlagExternal;
+inline constexpr uint16_t kVersionMinorExternal = 3;
+// Level record flags (the u32 at offset 36, reserved and 0 before minor 3).
+inline constexpr uint32_t kLevelExternal = 1u;
+inline constexpr uint32_t kKnownLevelFlags = kLevelExternal;
+// The brick entry of an external brick whose chunk's stored size was not recorded (a remote
+// store: its sizes are checked by the brick's CRC alone).
+inline constexpr uint32_t kExternalSizeUnknown = UINT32_MAX;
 PyramidReduction parse_pyramid_reduction(const std::string& text);  // "mean" or "max"; throws Error
 const char* pyramid_reduction_name(PyramidReduction r);
 
@@ -52,6 +63,7 @@ struct Header {
   uint64_t directory_offset = 0;
   PyramidReduction pyramid = PyramidReduction::Mean;
   uint32_t channels = 1;  // 1..kMaxChannels; > 1 sets kFlagChannels
+  bool external = false;  // kFlagExternal: an in-place index of a Zarr store
 };
 
 struct BrickEntry {
@@ -71,6 +83,8 @@ struct Level {
   Dims dims{}, bricks{}, blocks{};
   uint64_t brick_index_offset = 0, summary_index_offset = 0;
   uint64_t raw_bytes = 0, compressed_bytes = 0;
+  uint32_t flags = 0;  // kLevelExternal: this level's bricks are read from the external store
+  bool external() const { return flags & kLevelExternal; }
   // Bricks of one channel; a level's brick index holds channels x brick_count() entries, channel
   // after channel. Exact once check_level passed (the index of that many entries fits in the file).
   size_t brick_count() const { return size_t(bricks[0]) * bricks[1] * bricks[2]; }
@@ -116,8 +130,11 @@ void check_level(const Level& lv, const Header& h, uint32_t level, uint64_t file
 // Payload within the file and no larger than zstd's bound for the brick's voxel bytes (so a
 // forged size never makes the reader allocate more than the brick); min <= max. `what` names the
 // brick ("brick (x, y, z) of level l").
+// An external level's entries (`external`) have no payload in the file: bytes is the stored size
+// of the Zarr chunk that holds the brick (kExternalSizeUnknown: not recorded), crc the CRC-32 of
+// the brick's voxels; only min <= max is checked here.
 void check_brick_entry(const BrickEntry& e, uint64_t voxel_bytes, uint64_t file_bytes, const std::string& path,
-                       const std::string& what);
+                       const std::string& what, bool external = false);
 void check_summary_entry(const SummaryEntry& e, uint64_t chunk_bytes, uint64_t file_bytes, const std::string& path,
                          const std::string& what);
 
@@ -161,6 +178,22 @@ nlohmann::json encode_channels(const std::vector<ChannelDisplay>& channels);
 // colour that is not three finite numbers in [0, 1], a window that is not two finite numbers
 // lo < hi, or a "visible" that is not a boolean.
 std::vector<ChannelDisplay> decode_channels(const nlohmann::json& metadata, uint32_t count, const std::string& path);
+
+// The metadata's "external" of an in-place index (header flag kFlagExternal): the Zarr store the
+// external levels read, and what the index was built from, for the staleness check.
+struct ExternalLevel {
+  uint32_t level = 0;       // the index's level (an external one)
+  std::string array;        // the Zarr array's key in the store (directory or URL)
+  std::string metadata_crc; // CRC-32 and size of the metadata files read ("crc32:bytes", hex)
+  std::string chunk_sizes;  // CRC-32 of every chunk's stored size, "" where not recorded (remote)
+};
+struct External {
+  std::string location;  // the dataset as opened: an absolute path or a URL
+  std::vector<ExternalLevel> levels;
+};
+nlohmann::json encode_external(const External& e);
+// Throws Error naming the file for a missing or malformed "external" (metadata: the parsed JSON).
+External decode_external(const nlohmann::json& metadata, const std::string& path);
 
 // Dimensions of level l + 1 from level l: ceil(d / 2), computed as d / 2 + d % 2 (d + 1 wraps
 // for d = 2^32 - 1).

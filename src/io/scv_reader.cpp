@@ -16,6 +16,7 @@
 #include "core/checked.hpp"
 #include "util/error.hpp"
 #include "util/json_input.hpp"
+#include "io/zarr_bricks.hpp"
 
 namespace sparsecast {
 namespace {
@@ -84,7 +85,7 @@ ScvReader::ScvReader(const std::string& path) : path_(path) {
           entries[i] = scv::decode_brick_entry(&raw[i * scv::kBrickEntryBytes]);
           const auto [bx, by, bz] = brick_coords(lv, i);
           scv::check_brick_entry(entries[i], brick_voxel_bytes(lv, bx, by, bz), file_bytes_, path,
-                                 brick_name(l, bx, by, bz, c, C));
+                                 brick_name(l, bx, by, bz, c, C), lv.external());
         }
         bricks_.push_back(std::move(entries));
       }
@@ -116,6 +117,10 @@ ScvReader::ScvReader(const std::string& path) : path_(path) {
       meta = nullptr;
     }
     channels_ = scv::decode_channels(meta, C, path);
+    if (header_.external) {
+      if (C != 1) throw Error("'" + path + "': an in-place index holds one channel");
+      external_ = std::make_shared<const ExternalBricks>(scv::decode_external(meta, path), header_, levels_, path);
+    }
   } catch (...) {
     std::fclose(file_);
     file_ = nullptr;
@@ -125,6 +130,11 @@ ScvReader::ScvReader(const std::string& path) : path_(path) {
 
 ScvReader::~ScvReader() {
   if (file_) std::fclose(file_);
+}
+
+const std::string& ScvReader::external_location() const {
+  static const std::string none;
+  return external_ ? external_->location() : none;
 }
 
 uint32_t ScvReader::check_channel(uint32_t channel) const {
@@ -217,6 +227,7 @@ std::vector<uint8_t> ScvReader::read_brick(uint32_t level, uint32_t bx, uint32_t
     if (scv::crc32(out.data(), out.size()) != e.crc) throw Error("'" + path_ + "': " + what + " is corrupt (checksum mismatch)");
     return out;
   }
+  if (lv.external()) return external_->read_brick(level, bx, by, bz, e, expected);
   return decompress(e.offset, e.bytes, expected, e.crc, what);
 }
 

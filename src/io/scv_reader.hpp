@@ -8,10 +8,14 @@
 
 #include "core/channel.hpp"
 
+#include <memory>
+
 #include "core/volume.hpp"
 #include "io/scv_format.hpp"
 
 namespace sparsecast {
+
+class ExternalBricks;  // io/zarr_bricks.hpp
 
 // Reads a .scv brick file (formats/scv.md). Opening validates the header, the directory and every
 // index against the file size; reading a brick verifies its size and CRC and names the brick on
@@ -35,6 +39,10 @@ class ScvReader {
   }
   const std::string& metadata() const { return metadata_; }
   uint64_t file_bytes() const { return file_bytes_; }
+  // An in-place index (header flag kFlagExternal): the Zarr store its external levels read, and
+  // opening checked it against the index (a StaleIndex, io/zarr_bricks.hpp, when it changed).
+  bool is_in_place() const { return header_.external; }
+  const std::string& external_location() const;
 
   uint32_t channel_count() const { return header_.channels; }
   // channel_count() entries: the metadata's "channels", default entries where it says nothing
@@ -96,6 +104,7 @@ class ScvReader {
   std::vector<std::vector<scv::SummaryEntry>> summaries_;
   std::string metadata_;
   std::vector<ChannelDisplay> channels_;
+  std::shared_ptr<const ExternalBricks> external_;  // the external levels' bricks (in-place indexes)
 };
 
 }  // namespace sparsecast

@@ -9,6 +9,7 @@
 #include "util/error.hpp"
 #include "io/slab_source.hpp"
 #include "io/chunk_store.hpp"
+#include "io/zarr_array.hpp"
 #include "io/zarr_metadata.hpp"
 
 namespace sparsecast {
@@ -77,6 +78,13 @@ std::unique_ptr<SlabSource> open_zarr_source(const std::string& input, const Raw
 
 std::unique_ptr<SlabSource> open_zarr_source(std::shared_ptr<zarr::ChunkStore> store_ptr, const std::string& input,
                                              const RawReadOptions& options) {
+  zarr::OpenedArray a = zarr::open_array(std::move(store_ptr), input, options);
+  return make_zarr_source(std::move(a.store), std::move(a.meta), a.info, std::move(a.position), a.ax_x, a.ax_y, a.ax_z,
+                          std::move(a.metadata), std::move(a.description), std::move(a.channels));
+}
+
+zarr::OpenedArray zarr::open_array(std::shared_ptr<zarr::ChunkStore> store_ptr, const std::string& input,
+                                   const RawReadOptions& options) {
   zarr::ChunkStore& store = *store_ptr;
   std::string dir = input;
   if (zarr::is_url(dir)) {
@@ -249,8 +257,19 @@ std::unique_ptr<SlabSource> open_zarr_source(std::shared_ptr<zarr::ChunkStore> s
     const std::vector<ChannelDisplay> omero = zarr::omero_channels(zarr::read_attributes(store, group), first + channel_count);
     for (uint64_t c = first; c < omero.size(); ++c) channels[c - first] = omero[c];
   }
-  return make_zarr_source(std::move(store_ptr), std::move(meta), info, std::move(position), ax_x, ax_y, ax_z, md, description,
-                          std::move(channels));
+  zarr::OpenedArray out;
+  out.store = std::move(store_ptr);
+  out.meta = std::move(meta);
+  out.info = info;
+  out.position = std::move(position);
+  out.ax_x = ax_x, out.ax_y = ax_y, out.ax_z = ax_z;
+  out.metadata = std::move(md);
+  out.description = std::move(description);
+  out.channels = std::move(channels);
+  out.group = group;
+  out.levels = ms ? ms->paths.size() : 1;
+  out.level = level;
+  return out;
 }
 
 }  // namespace sparsecast

@@ -11,6 +11,7 @@
 #include "util/atomic_file.hpp"
 #include "util/error.hpp"
 #include "io/input.hpp"
+#include "convert/zarr_index.hpp"
 #include "shared_types.h"
 #include "stream/sparse_volume.hpp"
 
@@ -96,6 +97,19 @@ void load_dense(Scene& scene, const SceneDesc& d, const RawReadOptions& raw, siz
                 [&](uint32_t c) { return std::move(in.channels.at(c)); }, replaced);
 }
 
+// The brick file a scene reads: a .scv, or the in-place index of an OME-Zarr group or Zarr array
+// (convert/zarr_index.hpp, used or built first) under --residency sparse, or under auto when it
+// does not fit the dense limit (an input that fits is read whole, as before); "" for the others.
+std::string brick_file_of(const std::string& path, ResidencyMode residency, uint64_t budget) {
+  if (ScvReader::is_scv(path)) return path;
+  if (residency == ResidencyMode::Dense || !is_zarr_path(path)) return "";
+  if (residency == ResidencyMode::Auto) {
+    const auto source = open_slab_source(path, {});
+    if (source->info().byte_size() * source->channel_count() <= (budget ? budget : default_dense_limit())) return "";
+  }
+  return ensure_zarr_index(path);
+}
+
 }  // namespace
 
 ValueHistogram scene_histogram(const Scene& scene) {
@@ -160,9 +174,10 @@ Scene load_scene_from(const SceneDesc& d, const std::vector<std::string>& output
     if (d.volume.spacing) scene.volume.info.spacing = *d.volume.spacing;
     replaced = replace_non_finite(scene.volume);
     scene.info = scene.volume.info;
-  } else if (ScvReader::is_scv(d.volume.path)) {
+  } else if (const std::string brick_file = brick_file_of(d.volume.path, residency, scene.budget_bytes);
+             !brick_file.empty()) {
     if (d.volume.dims || d.volume.type) throw Error("--dims and --type apply to raw input only");
-    scene.reader = std::make_shared<ScvReader>(d.volume.path);
+    scene.reader = std::make_shared<ScvReader>(brick_file);
     const auto& h = scene.reader->header();
     scene.info.dims = h.dims;
     scene.info.type = h.type;
