@@ -150,6 +150,7 @@ class HttpCli : public sparsecast::test_support::PythonFixtureSuite<HttpCli> {
     if (j.is_discarded()) return j;
     j.erase("path");
     j.erase("input_bytes");
+    j.erase("in_place_index");  // beside the local data, in the cache for a URL
     if (j.contains("metadata")) {
       j["metadata"].erase("source");
       if (j["metadata"].contains("source_metadata")) {

@@ -96,7 +96,7 @@ void expect_info_agrees(const nlohmann::json& input, const nlohmann::json& scv) 
                           "bricks_total", "bytes_uncompressed"})
     EXPECT_TRUE(input.contains(key) && !input[key].is_null()) << key << " missing from " << input.dump();
   for (const auto& [key, value] : input.items()) {
-    if (key == "path" || key == "input_bytes") continue;
+    if (key == "path" || key == "input_bytes" || key == "in_place_index") continue;
     ASSERT_TRUE(scv.contains(key)) << key;
     if (key == "levels") {
       ASSERT_EQ(value.size(), scv[key].size());

@@ -223,7 +223,7 @@ TEST(Scv, MaxPyramidLevelsAreTwoByTwoMaxima) {
   const std::string path = convert_volume(dir, v, "mean");
   EXPECT_EQ(ScvReader(path).header().pyramid, scv::PyramidReduction::Mean);
   std::vector<uint8_t> bytes = slurp_bytes(path);
-  bytes[52] = 6;
+  bytes[52] = 8;  // bit 3: unknown (bit 2 is the in-place flag of minor 3)
   const uint32_t crc = scv::crc32(bytes.data(), 128);
   std::memcpy(bytes.data() + 128, &crc, 4);
   write_bytes(path, bytes);

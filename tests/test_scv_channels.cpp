@@ -110,7 +110,7 @@ TEST(ScvChannels, HeaderCarriesTheCountUnderFlagTwoAndTheDirectoryRepeatsIt) {
   // A flag this reader does not know is still refused.
   h.channels = 1;
   scv::encode_header(h, b);
-  flags = 4;
+  flags = 8;  // bit 3 (bit 2 is the in-place flag of minor 3)
   std::memcpy(b + 52, &flags, 4);
   const uint32_t crc = scv::crc32(b, 128);
   std::memcpy(b + 128, &crc, 4);
