@@ -26,24 +26,24 @@ levels = 4
 arrays = [g.create_dataset(str(l), shape=(n >> l,) * 3, chunks=(c, c, c), dtype=np.uint8,
                            compressor=Blosc(cname="zstd", clevel=3, shuffle=Blosc.BITSHUFFLE), write_empty_chunks=False)
           for l in range(levels)]
-def field(z, y, x):  # coordinates in [0, 1): the wall of an ellipsoid and two inner walls
+def field(z, y, x):  # broadcast coordinates in [0, 1): the wall of an ellipsoid and two inner walls
     r = np.sqrt(((z - 0.5) / 0.42) ** 2 + ((y - 0.5) / 0.36) ** 2 + ((x - 0.5) / 0.45) ** 2)
-    wall = np.abs(r - 0.85) < 0.07
-    septum = (np.abs(x - 0.5) < 0.012) & (r < 0.85)
-    valve = (np.abs(z - 0.62) < 0.01) & (r < 0.6)
-    v = np.zeros(r.shape, np.uint8)
-    m = wall | septum | valve
-    noise = (np.sin(x * 431.0) * np.cos(y * 377.0) * np.sin(z * 293.0) * 40).astype(np.int16)
-    v[m] = (150 + noise[m]).astype(np.uint8)
-    return v
+    m = (np.abs(r - 0.85) < 0.07) | ((np.abs(x - 0.5) < 0.012) & (r < 0.85)) | ((np.abs(z - 0.62) < 0.01) & (r < 0.6))
+    noise = np.sin(x * 431.0) * np.cos(y * 377.0) * np.sin(z * 293.0) * 40
+    return np.where(m, 150 + noise, 0).astype(np.uint8)
+def nearest_r(lo, hi):  # r of the box's point nearest the centre: nothing beyond 0.92
+    c = [min(max(0.5, l), h) for l, h in zip(lo, hi)]
+    return np.sqrt(((c[0] - 0.5) / 0.42) ** 2 + ((c[1] - 0.5) / 0.36) ** 2 + ((c[2] - 0.5) / 0.45) ** 2)
 for l, a in enumerate(arrays):
     m = n >> l
     for z0 in range(0, m, c):
         for y0 in range(0, m, c):
             for x0 in range(0, m, c):
                 s = min(c, m - z0)
-                z, y, x = np.meshgrid(*[(np.arange(o, o + s) + 0.5) / m for o in (z0, y0, x0)], indexing="ij")
-                a[z0:z0 + s, y0:y0 + s, x0:x0 + s] = field(z, y, x)
+                if nearest_r([z0 / m, y0 / m, x0 / m], [(z0 + s) / m, (y0 + s) / m, (x0 + s) / m]) > 0.92:
+                    continue  # empty: not stored (the fill value, 0)
+                ax = [((np.arange(o, o + s) + 0.5) / m).astype(np.float32) for o in (z0, y0, x0)]
+                a[z0:z0 + s, y0:y0 + s, x0:x0 + s] = field(ax[0][:, None, None], ax[1][None, :, None], ax[2][None, None, :])
 axes = [{"name": k, "type": "space", "unit": "micrometer"} for k in "zyx"]
 g.attrs["multiscales"] = [{"version": "0.4", "name": "heart", "axes": axes, "datasets": [
     {"path": str(l), "coordinateTransformations": [{"type": "scale", "scale": [2.0 ** l] * 3}]} for l in range(levels)]}]
@@ -60,7 +60,7 @@ fi
 for input in "$DATA" "$WORK/heart.scv"; do
   name=$(basename "$input")
   t0=$(date +%s.%N)
-  $BIN stream "$input" $VIEW --budget $BUDGET --views 1 --frames 1 --json "$WORK/$name.stream.json" >/dev/null
+  $BIN stream "$input" $VIEW --budget $BUDGET --views 1 --tf-changes 0 --frames 1 --json "$WORK/$name.stream.json" >/dev/null
   t1=$(date +%s.%N)
   $BIN render "$input" $VIEW --budget $BUDGET --residency sparse -o "$WORK/$name.budget.png" --stats "$WORK/$name.stats.json"
   t2=$(date +%s.%N)
@@ -69,28 +69,28 @@ done
 $BIN render "$WORK/heart.scv" $VIEW --residency sparse -o "$WORK/full.png"
 /usr/bin/python3 - "$WORK" <<'PY'
 import sys, zlib, struct
-def alpha(path):  # 8-bit RGBA PNG -> alpha bytes (filters undone)
+def lit(path):  # 8-bit RGB PNG (render writes colour type 2 over black) -> per pixel: drawn or not
     data = open(path, "rb").read(); i = 8; idat = b""; w = h = 0
     while i < len(data):
         n, t = struct.unpack(">I4s", data[i:i + 8]); body = data[i + 8:i + 8 + n]; i += 12 + n
         if t == b"IHDR": w, h = struct.unpack(">II", body[:8])
         if t == b"IDAT": idat += body
-    raw = zlib.decompress(idat); out = []; prev = bytearray(w * 4); p = 0
+    raw = zlib.decompress(idat); out = []; prev = bytearray(w * 3); p = 0
     for y in range(h):
-        f = raw[p]; row = bytearray(raw[p + 1:p + 1 + w * 4]); p += 1 + w * 4
-        for x in range(w * 4):
-            a = row[x - 4] if x >= 4 else 0; b = prev[x]; c = prev[x - 4] if x >= 4 else 0
+        f = raw[p]; row = bytearray(raw[p + 1:p + 1 + w * 3]); p += 1 + w * 3
+        for x in range(w * 3):
+            a = row[x - 3] if x >= 3 else 0; b = prev[x]; c = prev[x - 3] if x >= 3 else 0
             if f == 1: row[x] = (row[x] + a) & 255
             elif f == 2: row[x] = (row[x] + b) & 255
             elif f == 3: row[x] = (row[x] + (a + b) // 2) & 255
             elif f == 4:
                 pa, pb, pc = abs(b - c), abs(a - c), abs(a + b - 2 * c)
                 row[x] = (row[x] + (a if pa <= pb and pa <= pc else b if pb <= pc else c)) & 255
-        out.append(bytes(row[3::4])); prev = row
-    return b"".join(out)
-full = alpha(sys.argv[1] + "/full.png")
+        out.extend(max(row[i:i + 3]) > 0 for i in range(0, w * 3, 3)); prev = row
+    return out
+full = lit(sys.argv[1] + "/full.png")
 for name in ("heart.zarr", "heart.scv"):
-    got = alpha(sys.argv[1] + "/" + name + ".budget.png")
-    lit = sum(1 for a in full if a); missing = sum(1 for a, b in zip(full, got) if a and not b)
-    print(f"{name}: {lit} pixels lit at full budget, {missing} of them dark at the 1/8 budget")
+    got = lit(sys.argv[1] + "/" + name + ".budget.png")
+    drawn = sum(full); missing = sum(1 for a, b in zip(full, got) if a and not b)
+    print(f"{name}: {drawn} pixels lit at full budget, {missing} of them dark at the 1/8 budget")
 PY
