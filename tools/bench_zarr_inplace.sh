@@ -94,3 +94,19 @@ for name in ("heart.zarr", "heart.scv"):
     drawn = sum(full); missing = sum(1 for a, b in zip(full, got) if a and not b)
     print(f"{name}: {drawn} pixels lit at full budget, {missing} of them dark at the 1/8 budget")
 PY
+# The same group over loopback HTTP with 50 ms before every answer (tests/http_test_server.py):
+# the index built from the URL into $XDG_CACHE_HOME, then the budget render with it present.
+if [ "${HTTP:-1}" = 1 ]; then
+  /usr/bin/python3 -u tests/http_test_server.py "$WORK" --latency-ms 50 > "$WORK/server.out" 2>/dev/null &
+  server=$!
+  trap 'kill $server 2>/dev/null || true' EXIT
+  for _ in $(seq 50); do grep -q port "$WORK/server.out" 2>/dev/null && break; sleep 0.1; done
+  URL="http://127.0.0.1:$(sed -n 's/.*port \([0-9]*\).*/\1/p' "$WORK/server.out" | head -1)/heart.zarr"
+  export XDG_CACHE_HOME=$WORK/xdg
+  rm -rf "$XDG_CACHE_HOME"; mkdir -p "$XDG_CACHE_HOME/sparsecast"
+  t0=$(date +%s.%N); $BIN index "$URL" >/dev/null; t1=$(date +%s.%N)
+  /usr/bin/time -f "%e s %M KiB" -o "$WORK/url.time" $BIN render "$URL" $VIEW --budget $BUDGET --residency sparse \
+    -o "$WORK/url.png" 2>/dev/null >/dev/null
+  echo "URL, 50 ms a request: index built in $(echo "$t1 - $t0" | bc) s; render --budget $BUDGET $(cat "$WORK/url.time") (wall, peak RSS);" \
+       "same bits as the local in-place render: $(cmp -s "$WORK/url.png" "$WORK/heart.zarr.budget.png" && echo yes || echo NO)"
+fi
