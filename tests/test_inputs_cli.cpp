@@ -96,7 +96,7 @@ void expect_info_agrees(const nlohmann::json& input, const nlohmann::json& scv) 
                           "bricks_total", "bytes_uncompressed"})
     EXPECT_TRUE(input.contains(key) && !input[key].is_null()) << key << " missing from " << input.dump();
   for (const auto& [key, value] : input.items()) {
-    if (key == "path" || key == "input_bytes") continue;
+    if (key == "path" || key == "input_bytes" || key == "in_place_index") continue;
     ASSERT_TRUE(scv.contains(key)) << key;
     if (key == "levels") {
       ASSERT_EQ(value.size(), scv[key].size());
@@ -188,7 +188,7 @@ TEST_F(InputsFixture, UnknownFormatsTooLargeInputsAndStreamAreOneLine) {
   expect_one_line("render " + at("v.nrrd") + " --residency sparse -o " + at("x.png"),
                   {"--residency sparse needs a brick file", "sparsecast convert " + at("v.nrrd") + " -o " + at("v.scv")});
   expect_one_line("stream " + at("two.ome.zarr"),
-                  {"stream needs a brick file", "sparsecast convert " + at("two.ome.zarr") + " -o " + at("two.scv")});
+                  {"streaming in place reads one", "sparsecast convert " + at("two.ome.zarr")});
 }
 
 }  // namespace
