@@ -14,6 +14,7 @@
 #include "app/frame_timing.hpp"
 #include "app/movie_output.hpp"
 #include "app/report.hpp"
+#include "scene/overlays.hpp"
 #include "scene/scene_options.hpp"
 #include "scene/scene_renderer.hpp"
 #include "scene/timeline.hpp"
@@ -209,6 +210,7 @@ void run_movie(const MovieOptions& o) {
     }
     const auto tf1 = std::chrono::steady_clock::now();
     ImageRGBA image = gpu.renderer.render(gpu.rays, gpu.settings);
+    draw_overlays(image, 0, 0, overlay_inputs(scene, gpu.settings));  // the frame's camera and tables
     const auto tf2 = std::chrono::steady_clock::now();
     paging_s += std::chrono::duration<double>(tf1 - tf0).count();
     render_s += std::chrono::duration<double>(tf2 - tf1).count();

@@ -7,6 +7,7 @@
 #include "app/cli_common.hpp"
 #include "app/frame_timing.hpp"
 #include "app/report.hpp"
+#include "scene/overlays.hpp"
 #include "scene/scene_options.hpp"
 #include "scene/scene_renderer.hpp"
 #include "util/error.hpp"
@@ -30,8 +31,9 @@ struct RenderOptions {
 constexpr uint64_t kUntiledPixels = uint64_t(4096) * 4096;
 constexpr unsigned kTile = 512;
 
+// Overlays (scene/overlays.hpp) are drawn into each tile with its offset: the untiled image's pixels.
 void write_tiled_png(VolumeRenderer& renderer, const ViewRays& rays, const RenderSettings& s, unsigned tile,
-                     const std::string& path) {
+                     const OverlayInputs& overlays, const std::string& path) {
   PngRowWriter png(path, s.width, s.height);
   std::vector<uint8_t> band(size_t(s.width) * std::min(tile, s.height) * 3);
   ImageRGBA part;
@@ -41,6 +43,7 @@ void write_tiled_png(VolumeRenderer& renderer, const ViewRays& rays, const Rende
       const unsigned cols = std::min(tile, s.width - x);
       // Tiles start on the 8x8 grid (tile is a multiple of 8): the pixels of the whole image.
       renderer.render_tile(rays, s, x, y, cols, rows, part);
+      draw_overlays(part, x, y, overlays);
       for (unsigned r = 0; r < rows; ++r)
         for (unsigned c = 0; c < cols; ++c)
           for (int k = 0; k < 3; ++k)
@@ -68,7 +71,8 @@ void run_render(const RenderOptions& o) {
   const bool tiled = !o.progressive && (o.tile || uint64_t(settings.width) * settings.height > kUntiledPixels);
   ImageRGBA image;
   if (!tiled) image = renderer.render(gpu.rays, settings);
-  else if (!o.output.empty()) write_tiled_png(renderer, gpu.rays, settings, o.tile ? o.tile : kTile, o.output);
+  else if (!o.output.empty())
+    write_tiled_png(renderer, gpu.rays, settings, o.tile ? o.tile : kTile, overlay_inputs(scene, settings), o.output);
   // Time to the first frame: device, upload, maps, one frame. Without --progressive that frame
   // is complete; with it, the first frame shows the coarse stand-in only.
   const double first_frame_ms =
@@ -147,7 +151,10 @@ void run_render(const RenderOptions& o) {
     complete_frame_ms =
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_frame).count() + gpu.setup_ms;
   }
-  if (!o.output.empty() && !tiled) write_png(image, o.output);
+  if (!o.output.empty() && !tiled) {
+    draw_overlays(image, 0, 0, overlay_inputs(scene, settings));  // over the frame as drawn (off by default)
+    write_png(image, o.output);
+  }
   if (scene.histogram && scene.tf.points.size() == 2)  // no table given: say what the rule chose
     std::printf("transfer function: default (docs/usage.md), grey ramp %.6g to %.6g, opacity 0 to %.6g\n",
                 scene.tf.points[0].value, scene.tf.points[1].value, scene.tf.points[1].rgba[3]);

@@ -172,4 +172,22 @@ std::vector<std::array<double, 2>> parse_gradient_points(const std::string& text
   return points;
 }
 
+OverlaySet parse_overlays(const std::string& text, const char* option) {
+  OverlaySet set;
+  if (text == "none") return set;
+  size_t start = 0;
+  while (true) {
+    const size_t comma = text.find(',', start);
+    const std::string item = text.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
+    if (item == "scale-bar" || item == "scale_bar") set.scale_bar = true;
+    else if (item == "axes") set.axes = true;
+    else if (item == "colorbar" || item == "colourbar") set.colorbar = true;
+    else
+      throw Error(std::string(option) + " takes scale-bar, axes, colorbar (comma-separated) or none, not '" + item + "'");
+    if (comma == std::string::npos) break;
+    start = comma + 1;
+  }
+  return set;
+}
+
 }  // namespace sparsecast

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "core/clip.hpp"
+#include "core/overlay.hpp"
 #include "core/render_settings.hpp"
 #include "core/vec.hpp"
 
@@ -49,5 +50,8 @@ JitterChoice parse_jitter(const std::string& text, const char* option = "--jitte
 // --gradient-opacity: "M:F,M:F,..." points, or "off" (an empty list).
 std::vector<std::array<double, 2>> parse_gradient_points(const std::string& text,
                                                          const char* option = "--gradient-opacity");
+
+// --overlay: a comma list of scale-bar, axes, colorbar (those drawn, the others not), or none.
+OverlaySet parse_overlays(const std::string& text, const char* option = "--overlay");
 
 }  // namespace sparsecast

@@ -11,6 +11,7 @@
 #include "util/atomic_file.hpp"
 #include "util/error.hpp"
 #include "io/input.hpp"
+#include "scene/overlays.hpp"
 #include "shared_types.h"
 #include "stream/sparse_volume.hpp"
 
@@ -80,6 +81,7 @@ void load_dense(Scene& scene, const SceneDesc& d, const RawReadOptions& raw, siz
                                    scene.budget_bytes ? "--budget" : "half this machine's memory");
   scene.info = in.channels[0].info;
   scene.info.spacing = d.volume.spacing.value_or(scene.info.spacing);
+  scene.unit = spacing_unit_of(in.metadata);
   if (in.channels.size() == 1) {
     scene.volume = std::move(in.channels[0]);
     scene.volume.info.spacing = scene.info.spacing;
@@ -167,6 +169,7 @@ Scene load_scene_from(const SceneDesc& d, const std::vector<std::string>& output
     scene.info.dims = h.dims;
     scene.info.type = h.type;
     scene.info.spacing = d.volume.spacing.value_or(h.spacing);
+    scene.unit = spacing_unit_of_scv(scene.reader->metadata());
     // auto: sparse when skipping is on (without a skip map every voxel is read); SceneRenderer
     // falls back to dense, saying so, on a device without sparse residency.
     scene.sparse = residency == ResidencyMode::Sparse ||
@@ -195,6 +198,9 @@ Scene load_scene_from(const SceneDesc& d, const std::vector<std::string>& output
     if (residency == ResidencyMode::Sparse) require_brick_file(d.volume.path, "--residency sparse");
     load_dense(scene, d, raw, replaced);
   }
+  // A spacing given here is in a unit the file does not know; the scene's overlays.unit says it.
+  if (d.volume.spacing) scene.unit = LengthUnit::Unknown;
+  if (d.overlays.unit) scene.unit = *d.overlays.unit;
   // The volume's world extent (voxels x spacing) places the default camera and bounds every ray;
   // a spacing that makes it overflow (1e308) failed later with a camera message.
   const Vec3 extent = scene.info.extent();

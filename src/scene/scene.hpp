@@ -41,6 +41,7 @@ struct Scene {
   std::vector<DenseVolume> channel_volumes;
   Camera camera;
   ViewRays rays;
+  LengthUnit unit = LengthUnit::Unknown;  // the spacing's (scene/overlays.hpp spacing_unit_of), for the scale bar
   // The quality asked for. Choices left to the device (ess, filter, block, cells "auto") are
   // below, unresolved; resolve_choices (scene/choices.hpp) makes them for a device.
   RenderSettings settings;

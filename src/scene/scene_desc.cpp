@@ -57,6 +57,9 @@ SceneDesc merge(const SceneDesc& over, const SceneDesc& under) {
   if (over.effects) m.effects = over.effects;
   else if (under.effects || under.effect_overrides.any()) m.effects = effective_effects(under);
   m.effect_overrides = over.effect_overrides;
+  const OverlaysDesc &oo = over.overlays, &ou = under.overlays;
+  m.overlays = {pick(oo.scale_bar, ou.scale_bar), pick(oo.axes, ou.axes), pick(oo.colorbar, ou.colorbar),
+                pick(oo.unit, ou.unit)};
   m.description = over.description.empty() ? under.description : over.description;
   m.file = over.file.empty() ? under.file : over.file;
   return m;

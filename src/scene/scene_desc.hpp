@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "core/effects.hpp"
+#include "core/overlay.hpp"
 #include "core/render_settings.hpp"
 #include "core/transfer_function.hpp"
 #include "core/vec.hpp"
@@ -79,6 +80,14 @@ struct ClipDesc {
   bool operator==(const ClipDesc&) const = default;
 };
 
+// Overlays (core/overlay.hpp; issue 33): each drawn or not (none given: off), and the unit of the
+// scale bar's label where the input does not say (or says otherwise).
+struct OverlaysDesc {
+  std::optional<bool> scale_bar, axes, colorbar;
+  std::optional<LengthUnit> unit;
+  bool operator==(const OverlaysDesc&) const = default;
+};
+
 struct SceneDesc {
   VolumeDesc volume;
   std::optional<TransferFunction> tf;  // 1D table; absent: a ramp over the upper 3/4 of the range
@@ -92,6 +101,7 @@ struct SceneDesc {
   ClipDesc clip;                   // none given: no clipping
   std::optional<Effects> effects;  // the scene file's effects object, whole
   EffectOverrides effect_overrides;
+  OverlaysDesc overlays;           // field by field in merge
   std::string description;  // free text, kept by saved scenes
   std::string file;         // the scene file it was read from (never an output; not written)
 };

@@ -261,7 +261,7 @@ json clip_json(const ClipDesc& d) {
 SceneDesc scene_desc_from_json(const json& doc, const std::filesystem::path& folder, const std::string& where) {
   SceneDesc d;
   check_keys(doc, where, {"volume", "transfer_function", "camera", "image", "quality", "residency", "device", "blend", "clip",
-                          "effects", "description", "channels", "shown_channels"});
+                          "effects", "description", "channels", "shown_channels", "overlays"});
   if (doc.contains("description")) d.description = text(doc["description"], "description");
   if (doc.contains("volume")) {
     const json& v = doc["volume"];
@@ -357,6 +357,14 @@ SceneDesc scene_desc_from_json(const json& doc, const std::filesystem::path& fol
   if (doc.contains("blend")) d.blend = parse_blend(text(doc["blend"], "blend"), "blend");
   if (doc.contains("clip")) d.clip = parse_clip_json(doc["clip"], "clip");
   if (doc.contains("effects")) d.effects = parse_effects_json(doc["effects"], "effects");
+  if (doc.contains("overlays")) {
+    const json& o = doc["overlays"];
+    check_keys(o, where + ": overlays", {"scale_bar", "axes", "colorbar", "unit"});
+    if (o.contains("scale_bar")) d.overlays.scale_bar = boolean(o["scale_bar"], "overlays.scale_bar");
+    if (o.contains("axes")) d.overlays.axes = boolean(o["axes"], "overlays.axes");
+    if (o.contains("colorbar")) d.overlays.colorbar = boolean(o["colorbar"], "overlays.colorbar");
+    if (o.contains("unit")) d.overlays.unit = parse_length_unit(text(o["unit"], "overlays.unit"), "overlays.unit");
+  }
   channels_from_json(doc, where, d.channels);
   validate(d);
   return d;
@@ -412,6 +420,12 @@ json to_json(const SceneDesc& d) {
   channels_to_json(d.channels, doc);
   if (d.clip.box || d.clip.planes) doc["clip"] = clip_json(d.clip);
   if (d.effects || d.effect_overrides.any()) doc["effects"] = effects_json(effective_effects(d));
+  json overlays = json::object();
+  if (d.overlays.scale_bar) overlays["scale_bar"] = *d.overlays.scale_bar;
+  if (d.overlays.axes) overlays["axes"] = *d.overlays.axes;
+  if (d.overlays.colorbar) overlays["colorbar"] = *d.overlays.colorbar;
+  if (d.overlays.unit) overlays["unit"] = length_unit_name(*d.overlays.unit);
+  if (!overlays.empty()) doc["overlays"] = overlays;
   return doc;
 }
 

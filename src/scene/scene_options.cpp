@@ -112,6 +112,15 @@ void add_scene_options(CLI::App& cmd, SceneArgs& a, const char* size_default) {
         [&d](const std::string& s) { d.effect_overrides.gradient_points = parse_gradient_points(s); });
   typed(cmd, "--jitter", "Jittered ray starts: on|off, or a seed (an integer)",
         [&d](const std::string& s) { d.effect_overrides.jitter = parse_jitter(s); });
+  typed(cmd, "--overlay",
+        "Overlays drawn over the volume: scale-bar (a round length in the spacing's unit), axes (x red, y green, "
+        "z blue), colorbar (the table, or each channel's window), comma-separated, or none (default none)",
+        [&d](const std::string& s) {
+          const OverlaySet o = parse_overlays(s);
+          d.overlays.scale_bar = o.scale_bar, d.overlays.axes = o.axes, d.overlays.colorbar = o.colorbar;
+        });
+  typed(cmd, "--scale-unit", "The scale bar's unit where the input does not say it: nm, um, mm, cm, m or units",
+        [&d](const std::string& s) { d.overlays.unit = parse_length_unit(s, "--scale-unit"); });
   typed(cmd, "--tf2d",
         "2D transfer function (value x gradient magnitude): JSON file {\"rows\": [{\"gradient\": G, \"points\": "
         "[[v,r,g,b,a],...]}, ...]}, or off",
