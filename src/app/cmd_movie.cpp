@@ -14,6 +14,7 @@
 #include "app/frame_timing.hpp"
 #include "app/movie_output.hpp"
 #include "app/report.hpp"
+#include "scene/frame_look.hpp"
 #include "scene/overlays.hpp"
 #include "scene/scene_options.hpp"
 #include "scene/scene_renderer.hpp"
@@ -34,10 +35,6 @@ struct MovieOptions {
   bool progressive = false;
   std::string chroma = "420";
 };
-
-bool camera_given(const CameraDesc& c) {
-  return c.view || c.eye || c.at || c.up || c.fov || c.ortho || c.ortho_height;
-}
 
 // The frames of one movie: how many, and the look of each over the scene as loaded.
 class Frames {
@@ -66,17 +63,8 @@ class Frames {
                       (scene.channels.empty() ? " window: this volume has one channel (give transfer_function)"
                                               : " is not drawn"));
       }
-      // A keyframe's camera over the scene's, by the scene layer's precedence (a view or eye
-      // replaces the camera, a projection alone refines it), placed for the volume.
-      if (camera_given(k.look.camera)) {
-        SceneDesc over, under;
-        over.camera = k.look.camera;
-        under.camera = scene.desc.camera;
-        cameras_.push_back(build_camera(merge(over, under).camera, scene.info, scene.settings));
-      } else {
-        cameras_.push_back(std::nullopt);
-      }
     }
+    cameras_ = keyframe_cameras(*timeline_, scene.desc.camera, scene.info, scene.settings);
     // Frames at --fps over the timeline's span, both ends included, unless --frames says.
     const double n = o.frames ? double(*o.frames) : std::floor(timeline_->duration() * double(o.fps) + 0.5) + 1;
     if (!(n >= 1 && n <= double(kMaxFrames)))
@@ -101,31 +89,6 @@ class Frames {
   std::vector<std::optional<Camera>> cameras_;
   unsigned count_ = 0;
 };
-
-// Puts one frame's look into the scene and the renderer: the camera (and its rays), the tables,
-// the clip. A streamed volume is re-planned for it. Returns whether the tables changed.
-bool apply_look(Scene& scene, SceneRenderer& gpu, const FrameLook& look) {
-  scene.camera = look.camera;
-  if (look.tf && scene.channels.empty()) scene.tf = *look.tf;
-  for (const auto& [index, window] : look.windows)
-    for (DrawnChannel& c : scene.channels)
-      if (c.index == index) {
-        // A window's table, as resolve_channels makes it from colour, window and gamma.
-        c.window = window;
-        c.tf = TransferFunction::window({c.color.x, c.color.y, c.color.z}, window.first, window.second, c.gamma);
-      }
-  if (look.clip) {
-    validate(*look.clip, "the timeline's clip");
-    gpu.settings.clip = *look.clip;
-  }
-  const std::vector<float> before = scene.lut;
-  if (!scene.settings.effects.transfer_2d) build_tables(scene);
-  const bool table_changed = scene.lut != before;
-  if (table_changed) gpu.set_table(scene.lut);
-  gpu.set_view(scene.camera);
-  gpu.rays = gpu.rays_for(scene.camera, gpu.settings.width, gpu.settings.height);
-  return table_changed;
-}
 
 // Frame k's scene, in the scene file's form: `render --scene` of it draws frame k.
 void write_frame_scene(const Scene& scene, const SceneRenderer& gpu, long long k, const std::string& path) {
@@ -186,7 +149,8 @@ void run_movie(const MovieOptions& o) {
   if (!o.scene_of_frame) out = std::make_unique<MovieOutput>(o.output, video);  // the file opens before the work
   SceneRenderer gpu(scene);
   if (o.scene_of_frame) {
-    apply_look(scene, gpu, frames.look(unsigned(*o.scene_of_frame)));
+    apply_look(scene, gpu, gpu.settings, frames.look(unsigned(*o.scene_of_frame)));
+    gpu.rays = gpu.rays_for(scene.camera, gpu.settings.width, gpu.settings.height);
     write_frame_scene(scene, gpu, *o.scene_of_frame, o.output);
     std::printf("wrote %s (the scene of frame %lld of %u)\n", o.output.c_str(), *o.scene_of_frame, frames.count());
     return;
@@ -200,7 +164,8 @@ void run_movie(const MovieOptions& o) {
   uint64_t failed = 0;
   for (unsigned k = 0; k < n; ++k) {
     const auto tf0 = std::chrono::steady_clock::now();
-    apply_look(scene, gpu, frames.look(k));
+    apply_look(scene, gpu, gpu.settings, frames.look(k));
+    gpu.rays = gpu.rays_for(scene.camera, gpu.settings.width, gpu.settings.height);
     if (gpu.streams()) {
       // Full quality: every brick the frame needs resident before it is drawn (the maps rebuilt by
       // the last pump). --progressive: what is resident now, as the viewer draws it.

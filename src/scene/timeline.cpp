@@ -6,6 +6,7 @@
 #include <map>
 #include <set>
 
+#include "scene/scene.hpp"
 #include "util/error.hpp"
 #include "util/json_input.hpp"
 
@@ -136,6 +137,39 @@ Timeline timeline_from_json(const json& doc, const std::filesystem::path& folder
     tl.keys.push_back(std::move(key));
   }
   return tl;
+}
+
+std::vector<std::optional<Camera>> keyframe_cameras(const Timeline& timeline, const CameraDesc& scene_camera,
+                                                    const VolumeInfo& info, const RenderSettings& settings) {
+  std::vector<std::optional<Camera>> cameras;
+  for (const Keyframe& k : timeline.keys) {
+    const CameraDesc& c = k.look.camera;
+    if (c.view || c.eye || c.at || c.up || c.fov || c.ortho || c.ortho_height) {
+      SceneDesc over, under;
+      over.camera = c;
+      under.camera = scene_camera;
+      cameras.push_back(build_camera(merge(over, under).camera, info, settings));
+    } else {
+      cameras.push_back(std::nullopt);
+    }
+  }
+  return cameras;
+}
+
+json timeline_to_json(const Timeline& timeline) {
+  json keys = json::array();
+  for (const Keyframe& k : timeline.keys) {
+    // Only the tracks a keyframe may give: the rest of a SceneDesc is not the timeline's.
+    SceneDesc look;
+    look.camera = k.look.camera;
+    look.tf = k.look.tf;
+    look.channels.looks = k.look.channels.looks;
+    look.clip = k.look.clip;
+    json key = to_json(look);
+    key["time"] = k.time;
+    keys.push_back(key);
+  }
+  return {{"keyframes", keys}};
 }
 
 Timeline read_timeline_file(const std::string& path) {

@@ -36,6 +36,10 @@ struct Timeline {
 inline constexpr size_t kMaxKeyframes = 10000;
 Timeline timeline_from_json(const nlohmann::json& doc, const std::filesystem::path& folder, const std::string& where);
 Timeline read_timeline_file(const std::string& path);  // bounded JSON (util/json_input)
+// The one serialiser (what the viewer saves): each keyframe's time and its look's camera,
+// transfer_function, channels and clip in the scene file's form (to_json);
+// timeline_from_json(timeline_to_json(t)) gives t's keyframes back.
+nlohmann::json timeline_to_json(const Timeline& timeline);
 
 // What one frame changes over the scene.
 struct FrameLook {
@@ -60,6 +64,12 @@ TransferFunction interpolate_table(const TransferFunction& a, const TransferFunc
 Camera turntable_camera(const Camera& base, double degrees, unsigned k, unsigned n);
 // The time of frame k of n over a timeline (the first keyframe at frame 0, the last at frame n-1).
 double frame_time(const Timeline& timeline, unsigned k, unsigned n);
+
+// Each keyframe's camera placed for the volume (build_camera) over the scene's camera by the scene
+// layer's precedence (a view or eye replaces it, a projection alone refines it); nullopt where a
+// keyframe gives none. What timeline_look takes as `cameras`.
+std::vector<std::optional<Camera>> keyframe_cameras(const Timeline& timeline, const CameraDesc& scene_camera,
+                                                    const VolumeInfo& info, const RenderSettings& settings);
 
 // The look at time t. `cameras[i]`: keyframe i's camera placed for the volume (build_camera), or
 // nullopt where the keyframe gives none; `base`: the scene's own look (held where no keyframe gives

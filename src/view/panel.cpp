@@ -159,6 +159,32 @@ void blend_and_clip(PanelState& s, PanelEdits& edits) {
 
 }  // namespace
 
+// The keyframes (issue 33): each one's time (edited in place) and a remove button; add one from
+// the view, play the timeline, save it (movie --timeline reads it), write the movie.
+static void keyframe_panel(PanelState& s, PanelEdits& edits) {
+  for (size_t i = 0; i < s.key_times.size(); ++i) {
+    ImGui::PushID(int(i));
+    float t = float(s.key_times[i]);
+    ImGui::SetNextItemWidth(120);
+    if (ImGui::InputFloat("s", &t, 0.1f, 1.0f, "%.2f", ImGuiInputTextFlags_EnterReturnsTrue))
+      edits.key_moved = int(i), edits.key_time = t;
+    ImGui::SameLine();
+    if (ImGui::Button("remove")) edits.key_remove = int(i);
+    ImGui::PopID();
+  }
+  if (ImGui::Button("add keyframe")) edits.key_add = true;
+  ImGui::SameLine();
+  if (ImGui::Button(s.playing ? "playing" : "play") && !s.playing) edits.play = true;
+  ImGui::InputText("timeline", s.timeline_path, sizeof s.timeline_path);
+  if (ImGui::Button("save timeline")) edits.save_timeline = true;
+  ImGui::InputText("movie", s.movie_path, sizeof s.movie_path);
+  ImGui::InputInt("frames (0: fps x span)", &s.movie_frames);
+  ImGui::InputInt("fps", &s.movie_fps);
+  s.movie_frames = std::clamp(s.movie_frames, 0, 100000);
+  s.movie_fps = std::clamp(s.movie_fps, 1, 240);
+  if (ImGui::Button("write movie")) edits.write_movie = true;
+}
+
 PanelEdits draw_panel(PanelState& s, float width, float height) {
   PanelEdits edits;
   RenderSettings& rs = *s.settings;
@@ -260,6 +286,12 @@ PanelEdits draw_panel(PanelState& s, float width, float height) {
     if (budget > 0) s.budget_mib = budget;
     if (ImGui::Button("apply budget")) edits.budget = true;
   }
+  if (ImGui::CollapsingHeader("Overlays")) {
+    edits.overlays |= ImGui::Checkbox("scale bar", &s.overlays.scale_bar);
+    edits.overlays |= ImGui::Checkbox("axes", &s.overlays.axes);
+    edits.overlays |= ImGui::Checkbox("colour bar", &s.overlays.colorbar);
+  }
+  if (ImGui::CollapsingHeader("Keyframes")) keyframe_panel(s, edits);
   ImGui::Separator();
   if (ImGui::Button("reset view")) edits.reset = true;
   ImGui::SameLine();

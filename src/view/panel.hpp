@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "core/overlay.hpp"
 #include "core/render_settings.hpp"
 #include "stream/volume_stream.hpp"
 #include "view/channel_list.hpp"
@@ -40,12 +41,26 @@ struct PanelState {
   bool editing = false;           // a widget is held (a window, gamma or clip slider dragged): frames as while moving
   std::string message;            // the last error or note, shown at the bottom
   LiveFigures live;
+  // Overlays and keyframes (issue 33): the overlays drawn, the keyframes' times, whether the
+  // timeline is playing, and the paths and frame count the buttons write to.
+  OverlaySet overlays;
+  std::vector<double> key_times;
+  bool playing = false;
+  char timeline_path[256] = "timeline.json";
+  char movie_path[256] = "movie.mp4";
+  int movie_frames = 0;  // 0: the timeline's span at movie_fps
+  int movie_fps = 30;
 };
 
 struct PanelEdits {
   bool tf = false, tf_released = false;  // points moved (still dragging / done)
   bool settings = false, budget = false, reset = false, screenshot = false, save_scene = false;
   std::optional<ChannelEdit> channel;  // a channel shown, hidden, recoloured, ... (applied by the viewer)
+  bool overlays = false;               // state.overlays changed
+  bool key_add = false, play = false, save_timeline = false, write_movie = false;
+  int key_remove = -1;                 // the keyframe removed
+  int key_moved = -1;                  // the keyframe whose time was edited (to key_time)
+  double key_time = 0;
 };
 
 // The panel docked at the window's left edge: width x height pixels, full height (it scrolls when

@@ -7,6 +7,8 @@
 #include <set>
 
 #include "util/error.hpp"
+#include "scene/option_syntax.hpp"
+#include "scene/timeline.hpp"
 #include "util/json_input.hpp"
 #include "view/window.hpp"
 
@@ -216,13 +218,38 @@ std::vector<ReplayEvent> read_replay(const std::string& path) {
       if (s[0] != std::floor(s[0]) || s[1] != std::floor(s[1])) throw Error(where + ": size must be whole pixels");
       check_window_size(long(s[0]), long(s[1]), where + ": size");
       r.width = int(s[0]), r.height = int(s[1]);
+    } else if (type == "overlays") {
+      check_keys(e, where, {"show"});
+      r.kind = K::Overlays;
+      r.overlays = parse_overlays(text(e, "show", where), (where + ": show").c_str());
+    } else if (type == "keyframe") {
+      check_keys(e, where, {"action", "index", "time"});
+      r.kind = K::Keyframe;
+      r.key = e.contains("action") ? text(e, "action", where) : "add";
+      if (r.key != "add" && r.key != "remove" && r.key != "time") throw Error(where + ": action must be add, remove or time");
+      r.index = int(number(e, "index", where, 0, 0, double(kMaxKeyframes)));
+      r.time = number(e, "time", where, -1, 0, 1e6);
+      if (r.key == "time" && r.time < 0) throw Error(where + ": action time needs a time");
+    } else if (type == "save_timeline") {
+      check_keys(e, where, {"path"});
+      r.kind = K::SaveTimeline;
+      r.text = text(e, "path", where);
+    } else if (type == "write_movie") {
+      check_keys(e, where, {"path", "frames", "fps"});
+      r.kind = K::WriteMovie;
+      r.text = text(e, "path", where);
+      r.index = int(number(e, "frames", where, 0, 0, 100000));
+      r.fps = number(e, "fps", where, 30, 1, 240);
+    } else if (type == "play") {
+      check_keys(e, where, {});
+      r.kind = K::Play;
     } else if (type == "minimise" || type == "restore" || type == "close") {
       check_keys(e, where, {});
       r.kind = type == "minimise" ? K::Minimise : type == "restore" ? K::Restore : K::Close;
     } else {
       throw Error(where + ": unknown type '" + type +
                   "' (known: drag, wheel, key, tf, channel, blend, clip, camera, wait_refined, wait_file, mark, screenshot, save_scene, resize, "
-                  "minimise, restore, close; or {\"random\": {...}})");
+                  "minimise, restore, close, overlays, keyframe, save_timeline, write_movie, play; or {\"random\": {...}})");
     }
     out.push_back(r);
   }
@@ -269,6 +296,14 @@ void Replay::step(double now, Handler& h) {
         break;
       case K::Screenshot: h.screenshot(e.text); break;
       case K::SaveScene: h.save_scene(e.text); break;
+      case K::Overlays: h.overlays(e.overlays); break;
+      case K::Keyframe:
+      case K::SaveTimeline:
+      case K::WriteMovie: h.keyframes(e); break;
+      case K::Play:
+        if (t == 0) h.keyframes(e);
+        finished = !h.playing();
+        break;
       default: h.window(e); break;
     }
     if (!finished) return;
@@ -277,7 +312,8 @@ void Replay::step(double now, Handler& h) {
     started_ = -1;
     // The next event's `after` counts from now; one that is due at once runs in the same frame
     // (a drag starts its press here, its motion in the frames that follow).
-    if (e.kind == K::Drag || e.kind == K::Mark || e.kind == K::WaitRefined || e.kind == K::WaitFile) return;
+    if (e.kind == K::Drag || e.kind == K::Mark || e.kind == K::WaitRefined || e.kind == K::WaitFile || e.kind == K::Play)
+      return;
   }
 }
 

@@ -9,13 +9,15 @@
 
 #include "core/camera.hpp"
 #include "core/clip.hpp"
+#include "core/overlay.hpp"
 #include "core/render_settings.hpp"
 #include "view/tf_model.hpp"
 
 namespace sparsecast::view {
 
 struct ReplayEvent {
-  enum class Kind { Drag, Wheel, Key, Tf, Channel, Blend, Clip, Camera, WaitRefined, WaitFile, Mark, Screenshot, SaveScene, Resize, Minimise, Restore, Close };
+  enum class Kind { Drag, Wheel, Key, Tf, Channel, Blend, Clip, Camera, WaitRefined, WaitFile, Mark, Screenshot, SaveScene, Resize, Minimise, Restore, Close,
+                    Overlays, Keyframe, SaveTimeline, WriteMovie, Play };
   Kind kind = Kind::Mark;
   double after = 0;     // seconds after the previous event ended
   double duration = 0;  // drag: seconds from `from` to `to`; mark: seconds held; waits: time-out
@@ -34,6 +36,11 @@ struct ReplayEvent {
   std::optional<ClipBox> box;   // clip (none: the box removed)
   Camera camera;        // camera
   int width = 0, height = 0;  // resize
+  OverlaySet overlays;        // overlays: those drawn
+  // keyframe: key "add" (at `time`, or after the last where negative), "remove" or "time" (keyframe
+  // `index` moved to `time`); write_movie: `index` frames (0: the timeline's span at `fps`).
+  int index = 0;
+  double time = -1, fps = 30;
 };
 
 // Reads and checks the file (bounded JSON; unknown keys and types fail with the event's index).
@@ -60,6 +67,10 @@ class Replay {
     virtual void screenshot(const std::string& path) = 0;
     virtual void save_scene(const std::string& path) = 0;
     virtual void window(const ReplayEvent& e) = 0;  // resize, minimise, restore, close
+    // Overlays and keyframes (issue 33): default no-ops for handlers that do not draw.
+    virtual void overlays(const OverlaySet&) {}
+    virtual void keyframes(const ReplayEvent&) {}  // keyframe, save_timeline, write_movie, play
+    virtual bool playing() const { return false; }  // a play event lasts while this is true
   };
   // Runs what is due at `now` (seconds); throws Error when a wait times out.
   void step(double now, Handler& h);

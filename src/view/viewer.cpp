@@ -10,6 +10,7 @@
 #include <filesystem>
 
 #include "app/cli_common.hpp"
+#include "scene/overlays.hpp"
 #include "util/error.hpp"
 #include "shared_types.h"
 #include "view/histogram.hpp"
@@ -83,6 +84,7 @@ Viewer::Viewer(Scene scene, const ViewOptions& o)
   panel_.sparse = gpu_->streams();
   panel_.has_tf2d = scene_.settings.effects.transfer_2d;
   panel_.extent = scene_.info.extent();
+  panel_.overlays = overlay_set(scene_.desc.overlays);
   if (!scene_.channels.empty()) {  // the renderer has the volumes: the list takes them over
     channels_ = std::make_unique<ChannelList>(scene_, 128);
     panel_.channels = channels_.get();
@@ -260,7 +262,9 @@ void Viewer::restart_stream() {
 ImageRGBA Viewer::render_full() {
   RenderSettings s = scene_.settings;
   s.width = presenter_->area_width(), s.height = presenter_->height();
-  return gpu_->renderer.render(rays_for(orbit_.camera(), s.width, s.height), s);
+  ImageRGBA image = gpu_->renderer.render(rays_for(orbit_.camera(), s.width, s.height), s);
+  draw_overlays(image, 0, 0, overlays_for(s));  // as render draws them (scene/overlays.hpp)
+  return image;
 }
 
 void Viewer::draw_volume(unsigned scale) {
@@ -278,6 +282,7 @@ void Viewer::draw_volume(unsigned scale) {
   const auto t0 = Clock::now();
   gpu_->renderer.render(rays, s, image_);
   const double ms = seconds_since(t0) * 1e3;
+  draw_overlays(image_, 0, 0, overlays_for(s));  // at the frame's (reduced) size
   panel_.live.render_ms = ms;
   presenter_->set_image(image_);
   shown_scale_ = scale;
@@ -311,6 +316,7 @@ void Viewer::frame() {
     return;
   }
   if (presenter_->resized()) image_dirty_ = true, refined_ = counted_ = false;
+  step_playback();
   // The image area: right of the docked panel (the whole window with the panel hidden). A new
   // area is a new image size and camera aspect: drawn again, and re-planned once still.
   if (presenter_->set_area(panel_width())) image_dirty_ = view_dirty_ = true, refined_ = counted_ = false;
@@ -377,6 +383,20 @@ void Viewer::apply_panel(const PanelEdits& edits) {
   if (edits.reset) orbit_.reset(), camera_moved();
   if (edits.screenshot) keys_.push_back("p");
   if (edits.save_scene) keys_.push_back("s");
+  if (edits.overlays) overlays(panel_.overlays);
+  // Keyframes: the same handler as the replay's events (errors in the panel's line).
+  ReplayEvent e;
+  e.kind = ReplayEvent::Kind::Keyframe;
+  if (edits.key_add) e.key = "add", keyframes(e);
+  if (edits.key_remove >= 0) e.key = "remove", e.index = edits.key_remove, keyframes(e);
+  if (edits.key_moved >= 0) e.key = "time", e.index = edits.key_moved, e.time = edits.key_time, keyframes(e);
+  if (edits.play) e.kind = ReplayEvent::Kind::Play, keyframes(e);
+  if (edits.save_timeline) e.kind = ReplayEvent::Kind::SaveTimeline, e.text = panel_.timeline_path, keyframes(e);
+  if (edits.write_movie) {
+    e.kind = ReplayEvent::Kind::WriteMovie, e.text = panel_.movie_path;
+    e.index = panel_.movie_frames, e.fps = panel_.movie_fps;
+    keyframes(e);
+  }
 }
 
 void Viewer::log_frame(double interval_ms, bool move) {

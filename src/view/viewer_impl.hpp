@@ -8,9 +8,12 @@
 #include <string>
 #include <vector>
 
+#include "core/overlay.hpp"
 #include "scene/scene_renderer.hpp"
+#include "scene/timeline.hpp"
 #include "util/atomic_file.hpp"
 #include "view/channel_list.hpp"
+#include "view/keyframes.hpp"
 #include "view/orbit.hpp"
 #include "view/panel.hpp"
 #include "view/presenter.hpp"
@@ -45,8 +48,29 @@ class Viewer final : public Replay::Handler {
   void screenshot(const std::string& path) override;
   void save_scene(const std::string& path) override;
   void window(const ReplayEvent& e) override;
+  void overlays(const OverlaySet& show) override;
+  void keyframes(const ReplayEvent& e) override;
+  bool playing() const override { return playback_.has_value(); }
 
  private:
+  // viewer_keyframes.cpp (issue 33): overlays, keyframes, playback, the movie.
+  struct SavedLook {  // what playing or writing the timeline changes, put back afterwards
+    Camera camera;
+    TransferFunction tf;
+    std::vector<DrawnChannel> channels;
+    Clip clip;
+    std::vector<float> lut;
+  };
+  SavedLook save_look() const;
+  void restore_look(const SavedLook& look);
+  FrameLook base_look() const;  // the view now, for the tracks no keyframe gives
+  OverlayInputs overlays_for(const RenderSettings& s) const;  // at s's size, the orbit's camera
+  void add_keyframe(double time);
+  void save_timeline(const std::string& path);
+  void write_movie(const std::string& path, unsigned frames, double fps);
+  void start_playback();
+  void step_playback();  // once a frame while playing
+  void sync_keyframe_panel();
   // viewer_input.cpp
   void install_callbacks();
   void handle_queued_keys();  // keys pressed in the window, handled between frames (never in a C callback)
@@ -110,6 +134,15 @@ class Viewer final : public Replay::Handler {
   bool replay_minimised_ = false;
   bool panel_shown_ = true;          // toggled by h (--no-panel: never shown)    // between a replayed minimise and restore
   int max_side_ = kMaxWindowSide;    // a window side: the cap and the device's maxImageDimension2D
+  KeyframeList keyframes_;
+  struct Playback {
+    Timeline timeline;
+    std::vector<std::optional<Camera>> cameras;
+    FrameLook base;
+    SavedLook saved;
+    Clock::time_point start;
+  };
+  std::optional<Playback> playback_;
 };
 
 }  // namespace sparsecast::view
