@@ -13,6 +13,7 @@
 #include "util/error.hpp"
 #include "shared_types.h"
 #include "view/orbit.hpp"
+#include "view/keyframes.hpp"
 #include "view/replay.hpp"
 #include "view/tf_model.hpp"
 
@@ -243,4 +244,66 @@ TEST(SceneJson, ASavedSceneLoadsBackIntoTheSameScene) {
   EXPECT_EQ(t.settings.ess, EssMode::Block);
   EXPECT_TRUE(t.settings.effects.shading);
   EXPECT_EQ(t.settings.effects.ambient, s.settings.effects.ambient);
+}
+
+// Issue 33 item 4: the viewer's keyframes stay sorted with times increasing, and what they save
+// is the timeline `movie --timeline` reads, each keyframe's look as it was kept.
+TEST(Keyframes, AddRemoveMoveAndSaveTheTimelineMovieReads) {
+  KeyframeList list;
+  EXPECT_THROW(list.timeline(), Error);  // nothing to save or play
+  Camera c;
+  c.eye = {1, 2, 3}, c.at = {4, 5, 6}, c.up = {0, 0, 1}, c.fov_deg = 40;
+  const TransferFunction ramp = TransferFunction::ramp(10, 200);
+  Clip clip;
+  clip.box = ClipBox{{{0, 5}, {1, 6}, {2, 7}}};
+  EXPECT_EQ(list.add(keyframe_of(list.next_time(), c, ramp, {}, clip)), 0u);
+  c.eye.x = 9;
+  EXPECT_EQ(list.add(keyframe_of(list.next_time(), c, std::nullopt, {{2, {3.0, 4.0}}}, Clip{})), 1u);
+  EXPECT_EQ(list.keys()[1].time, 1.0);
+  EXPECT_EQ(list.add(keyframe_of(0.5, c, ramp, {}, clip)), 1u);  // between them
+  EXPECT_EQ(list.add(keyframe_of(0.5, c, std::nullopt, {}, clip)), 1u);  // the same time: replaced
+  EXPECT_EQ(list.keys().size(), 3u);
+  EXPECT_FALSE(list.keys()[1].look.tf);
+  EXPECT_THROW(list.set_time(0, 1.0), Error);  // keyframe 2's time
+  EXPECT_THROW(list.set_time(0, -1), Error);
+  EXPECT_THROW(list.remove(3), Error);
+  EXPECT_EQ(list.set_time(0, 2.5), 2u);  // moved last
+  EXPECT_EQ(list.keys()[0].time, 0.5);
+  list.remove(0);
+  ASSERT_EQ(list.keys().size(), 2u);
+  // Saved and read back by the timeline parser: the same times and looks.
+  const Timeline tl = timeline_from_json(nlohmann::json::parse(list.json_text()), ".", "saved");
+  ASSERT_EQ(tl.keys.size(), 2u);
+  EXPECT_EQ(tl.keys[0].time, 1.0);
+  EXPECT_EQ(tl.keys[1].time, 2.5);
+  EXPECT_EQ(tl.keys[0].look.camera.eye->x, 9.0);
+  EXPECT_EQ(tl.keys[0].look.camera.eye->z, 3.0);
+  EXPECT_EQ(tl.keys[0].look.camera.fov, 40.0);
+  EXPECT_EQ(tl.keys[0].look.channels.looks.at(0).window, (std::pair{3.0, 4.0}));
+  EXPECT_FALSE(tl.keys[0].look.clip.box);  // no clip box: no clip track there
+  EXPECT_EQ(tl.keys[1].look.camera.eye->x, 1.0);
+  EXPECT_EQ(tl.keys[1].look.camera.up->z, 1.0);
+  EXPECT_EQ(tl.keys[1].look.tf->points.size(), 2u);
+  EXPECT_EQ(tl.keys[1].look.tf->points[1].value, 200.0);
+  EXPECT_EQ(tl.keys[1].look.clip.box, clip.box);
+  // The replay's events for them, checked when read.
+  const fs::path d = temp_dir("keyframes");
+  const auto write = [&](const std::string& text) {
+    std::ofstream(d / "k.json") << text;
+    return (d / "k.json").string();
+  };
+  const auto events = read_replay(write(R"([{"type": "keyframe"}, {"type": "keyframe", "action": "time", "index": 1, "time": 2},
+    {"type": "keyframe", "action": "remove", "index": 0}, {"type": "save_timeline", "path": "t.json"},
+    {"type": "write_movie", "path": "m/%05d.png", "frames": 4}, {"type": "play"}, {"type": "overlays", "show": "axes,colorbar"}])"));
+  ASSERT_EQ(events.size(), 7u);
+  EXPECT_EQ(events[0].key, "add");
+  EXPECT_EQ(events[0].time, -1);
+  EXPECT_EQ(events[1].time, 2);
+  EXPECT_EQ(events[2].key, "remove");
+  EXPECT_EQ(events[4].index, 4);
+  EXPECT_EQ(events[6].overlays, (OverlaySet{false, true, true}));
+  for (const char* bad : {R"([{"type": "keyframe", "action": "move"}])", R"([{"type": "keyframe", "action": "time", "index": 0}])",
+                          R"([{"type": "overlays", "show": "grid"}])", R"([{"type": "write_movie"}])",
+                          R"([{"type": "keyframe", "time": -2}])"})
+    EXPECT_THROW(read_replay(write(bad)), Error) << bad;
 }

@@ -558,3 +558,53 @@ TEST_F(ViewCli, ABlendModeThatSkipsByAnotherRuleStreamsTheBricksItNeeds) {
   EXPECT_EQ(w1, w2);
   EXPECT_TRUE(viewed == none) << "the minip frame of the streamed volume differs from every voxel read";
 }
+
+// Issue 33 item 4: keyframes added from the view (camera, table and clip changed between them),
+// the timeline saved, the movie written from the viewer; `sparsecast movie --timeline` of the saved
+// file (over the scene the viewer saved, overlays on) draws the same frames bit for bit, and
+// `render --scene` of a frame's scene the same frame.
+TEST_F(ViewCli, TheTimelineSavedByTheViewerPlaysBackToTheSameFrames) {
+  XServer x(0);
+  ASSERT_TRUE(x.up()) << "Xvfb did not start";
+  fs::create_directories(dir_ / "vm");
+  fs::create_directories(dir_ / "cm");
+  const pid_t viewer = start(x, R"([
+    {"type": "wait_refined", "timeout": 90}, {"type": "overlays", "show": "axes,scale-bar,colorbar"},
+    {"type": "clip", "box": [[0, 96], [0, 80], [0, 64]]}, {"type": "wait_refined", "timeout": 90},
+    {"type": "save_scene", "path": "base.json"}, {"type": "keyframe"},
+    {"type": "drag", "from": [500, 240], "to": [580, 260], "duration": 0.5},
+    {"type": "tf", "points": [[100, 0], [255, 1]], "colormap": "inferno"}, {"type": "wait_refined", "timeout": 90},
+    {"type": "keyframe"},
+    {"type": "wheel", "steps": 2}, {"type": "clip", "box": [[0, 96], [0, 80], [8, 40]]}, {"type": "wait_refined", "timeout": 90},
+    {"type": "keyframe", "time": 2.5}, {"type": "save_timeline", "path": "saved.json"},
+    {"type": "write_movie", "path": "vm/%05d.png", "frames": 5}, {"type": "play"},
+    {"type": "wait_refined", "timeout": 90}, {"type": "mark", "name": "done"}, {"type": "close"}])");
+  ASSERT_GT(viewer, 0);
+  const int status = wait_for(viewer, 180);
+  const std::string err = slurp((dir_ / "err.txt").string()), out = slurp((dir_ / "out.txt").string());
+  ASSERT_EQ(status, 0) << err;
+  EXPECT_EQ(err.find("sparsecast: warning"), std::string::npos) << err;  // no keyframe event refused
+  EXPECT_NE(out.find("played 2.500 s"), std::string::npos) << out;
+  EXPECT_NE(out.find("mark done"), std::string::npos) << out;
+  const nlohmann::json tl = nlohmann::json::parse(slurp((dir_ / "saved.json").string()));
+  ASSERT_EQ(tl["keyframes"].size(), 3u);
+  EXPECT_EQ(tl["keyframes"][2]["time"], 2.5);
+  EXPECT_NE(tl["keyframes"][0]["transfer_function"], tl["keyframes"][1]["transfer_function"]);  // a table change
+  EXPECT_NE(tl["keyframes"][1]["clip"], tl["keyframes"][2]["clip"]);                            // a clip change
+  const std::string movie = "movie --scene " + (dir_ / "base.json").string() + " --timeline " +
+                            (dir_ / "saved.json").string() + " --frames 5";
+  const CommandResult m = run_sparsecast(movie + " -o " + (dir_ / "cm/%05d.png").string(), dir_);
+  ASSERT_EQ(m.exit_code, 0) << m.err;
+  for (int k = 0; k < 5; ++k) {
+    char name[16];
+    std::snprintf(name, sizeof name, "%05d.png", k);
+    ASSERT_TRUE(fs::exists(dir_ / "vm" / name)) << name;
+    EXPECT_TRUE(slurp((dir_ / "vm" / name).string()) == slurp((dir_ / "cm" / name).string())) << "frame " << k;
+  }
+  EXPECT_FALSE(slurp((dir_ / "vm/00000.png").string()) == slurp((dir_ / "vm/00004.png").string()));
+  const CommandResult s = run_sparsecast(movie + " --scene-of-frame 2 -o " + (dir_ / "f2.json").string(), dir_);
+  ASSERT_EQ(s.exit_code, 0) << s.err;
+  const CommandResult r = run_sparsecast("render --scene " + (dir_ / "f2.json").string() + " -o " + (dir_ / "f2.png").string(), dir_);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_TRUE(slurp((dir_ / "f2.png").string()) == slurp((dir_ / "vm/00002.png").string())) << "render --scene of frame 2";
+}
