@@ -578,7 +578,8 @@ TEST_F(ViewCli, TheTimelineSavedByTheViewerPlaysBackToTheSameFrames) {
     {"type": "wheel", "steps": 2}, {"type": "clip", "box": [[0, 96], [0, 80], [8, 40]]}, {"type": "wait_refined", "timeout": 90},
     {"type": "keyframe", "time": 2.5}, {"type": "save_timeline", "path": "saved.json"},
     {"type": "write_movie", "path": "vm/%05d.png", "frames": 5}, {"type": "play"},
-    {"type": "wait_refined", "timeout": 90}, {"type": "mark", "name": "done"}, {"type": "close"}])");
+    {"type": "wait_refined", "timeout": 90}, {"type": "screenshot", "path": "shot.png"},
+    {"type": "save_scene", "path": "shot.json"}, {"type": "mark", "name": "done"}, {"type": "close"}])");
   ASSERT_GT(viewer, 0);
   const int status = wait_for(viewer, 180);
   const std::string err = slurp((dir_ / "err.txt").string()), out = slurp((dir_ / "out.txt").string());
@@ -607,4 +608,10 @@ TEST_F(ViewCli, TheTimelineSavedByTheViewerPlaysBackToTheSameFrames) {
   const CommandResult r = run_sparsecast("render --scene " + (dir_ / "f2.json").string() + " -o " + (dir_ / "f2.png").string(), dir_);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_TRUE(slurp((dir_ / "f2.png").string()) == slurp((dir_ / "vm/00002.png").string())) << "render --scene of frame 2";
+  // After the playback, the view it started from (the last keyframe's), overlays in the
+  // screenshot as render draws them from the saved scene.
+  const CommandResult again = run_sparsecast("render --scene " + (dir_ / "shot.json").string() + " -o " + (dir_ / "again.png").string(), dir_);
+  ASSERT_EQ(again.exit_code, 0) << again.err;
+  EXPECT_TRUE(slurp((dir_ / "again.png").string()) == slurp((dir_ / "shot.png").string())) << "the screenshot with overlays";
+  EXPECT_TRUE(slurp((dir_ / "shot.png").string()) == slurp((dir_ / "vm/00004.png").string())) << "back at the last keyframe's view";
 }
