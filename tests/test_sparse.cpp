@@ -527,3 +527,71 @@ TEST_F(Sparse, AClippedBrickFileDrawsTheDenseVolumesBits) {
     }
   }
 }
+
+// The page pool's slots (issue 31): a run of neighbouring pages takes neighbouring slots of one
+// block, continues a bound neighbour's slots where they are free, and freed slots are given out
+// again as whole runs. No device.
+TEST(PageSlots, RunsOfNeighbouringPagesTakeNeighbouringSlots) {
+  gpu::PageSlots slots;
+  ASSERT_EQ(slots.add_block(8), 0);
+  ASSERT_EQ(slots.add_block(8), 8);
+  std::vector<int32_t> a, b, c;
+  slots.take_run(3, -1, -1, a);  // the smallest run that holds 3: the first block
+  EXPECT_EQ(a, (std::vector<int32_t>{0, 1, 2}));
+  slots.take_run(2, a.back(), -1, b);  // continues slot 2
+  EXPECT_EQ(b, (std::vector<int32_t>{3, 4}));
+  for (size_t k = 1; k < b.size(); ++k) EXPECT_TRUE(slots.adjacent(b[k - 1], b[k]));
+  EXPECT_FALSE(slots.adjacent(7, 8)) << "slots of two blocks are not neighbours in memory";
+  // 5 pages: no run of block 0 holds them (3 left), block 1 does.
+  slots.take_run(5, -1, -1, c);
+  EXPECT_EQ(c, (std::vector<int32_t>{8, 9, 10, 11, 12}));
+  // A run that ends right before a bound page's slot joins it from below.
+  std::vector<int32_t> d;
+  slots.release(0);
+  slots.release(1);  // free: 0-1, 5-7, 13-15
+  slots.take_run(2, -1, 2, d);
+  EXPECT_EQ(d, (std::vector<int32_t>{0, 1}));
+  // Freed slots merge into one run again, given out whole.
+  for (int32_t s : c) slots.release(s);
+  std::vector<int32_t> e;
+  slots.take_run(8, -1, -1, e);
+  EXPECT_EQ(e, (std::vector<int32_t>{8, 9, 10, 11, 12, 13, 14, 15}));
+  EXPECT_EQ(slots.free_slots(), 3u);
+  EXPECT_THROW(slots.release(20), Error);
+}
+
+// Lavapipe's mappings follow the model (SparseImage::mappings): pages bound in scattered order
+// and in several batches end in one mapping per run of neighbouring pages (and one per gap), and
+// unbinding leaves none behind; /proc/self/maps is counted around each step.
+TEST_F(Sparse, NeighbouringPagesShareOneMappingOnLavapipe) {
+  gpu::Context& context = shared_context();
+  if (!context.is_lavapipe() || gpu::process_memory_mappings() == 0)
+    GTEST_SKIP() << "lavapipe's mappings are what this counts (device " << context.device_name() << ")";
+  const uint64_t before = gpu::process_memory_mappings();
+  gpu::SparseImage image(context, VK_FORMAT_R8_UNORM, {64 * 16, 32 * 4, 32 * 2}, VK_IMAGE_USAGE_SAMPLED_BIT);
+  ASSERT_EQ(image.page_shape().width, 64u);
+  ASSERT_TRUE(image.home_memory()) << "lavapipe's memory did not pass SparseImage::try_home's check";
+  EXPECT_EQ(image.mappings(), 1u);
+  // Two runs of 40 pages in the linear page order (x fastest), bound scattered over 3 batches:
+  // 5 mappings (gap, run, gap, run, gap), where a page on its own would take 2.
+  std::vector<gpu::SparseImage::Page> run;
+  for (uint32_t i = 10; i < 50; ++i) run.push_back({i % 16, i / 16 % 4, i / 64});
+  for (uint32_t i = 70; i < 110; ++i) run.push_back({i % 16, i / 16 % 4, i / 64});
+  std::vector<gpu::SparseImage::Page> batch[3];
+  for (size_t k = 0; k < run.size(); ++k) batch[k % 3].push_back(run[(k * 37) % run.size()]);
+  for (auto& b : batch) image.bind(b);
+  EXPECT_EQ(image.resident_pages(), 80u);
+  EXPECT_EQ(image.pool_bytes(), 80u * image.page_bytes());
+  EXPECT_EQ(image.mappings(), 5u);
+  // The image's mappings and its memory's one host mapping, and a few of the process's own.
+  const uint64_t slack = 16;  // lavapipe's first sparse bind maps some of its own (measured: 10)
+  EXPECT_LE(gpu::process_memory_mappings(), before + image.mappings() + 1 + slack);
+  // Unbound pages stay in their run's mapping (their memory freed), bound again likewise.
+  image.unbind({run.begin() + 10, run.begin() + 20});
+  image.unbind({run.begin(), run.begin() + 40});
+  EXPECT_EQ(image.resident_pages(), 40u);
+  EXPECT_EQ(image.pool_bytes(), 40u * image.page_bytes());
+  image.bind({run.begin() + 5, run.begin() + 15});
+  EXPECT_EQ(image.mappings(), 5u);
+  EXPECT_LE(gpu::process_memory_mappings(), before + image.mappings() + 1 + slack);
+}

@@ -288,18 +288,37 @@ uint64_t process_memory_mappings() {
   return n;
 }
 
-uint64_t Context::max_sparse_pages() const {
-  if (!is_cpu_device()) return UINT64_MAX;
-  if (max_sparse_pages_) return max_sparse_pages_;
+uint64_t Context::max_map_count() const {
   uint64_t limit = 65530;  // the kernel's default, where /proc does not say
   if (std::FILE* f = std::fopen("/proc/sys/vm/max_map_count", "r")) {
     unsigned long long v = 0;
     if (std::fscanf(f, "%llu", &v) == 1 && v > 0) limit = v;
     std::fclose(f);
   }
-  const uint64_t reserve = process_memory_mappings() + 4096;
-  max_sparse_pages_ = limit > reserve ? std::max<uint64_t>(1, (limit - reserve) / 2) : 1;
+  if (const char* e = std::getenv("SPARSECAST_MAX_MAP_COUNT")) {
+    const unsigned long long v = std::strtoull(e, nullptr, 10);
+    if (v > 0) limit = v;
+  }
+  return limit;
+}
+
+uint64_t Context::max_sparse_pages() const {
+  if (!is_cpu_device()) return UINT64_MAX;
+  if (max_sparse_pages_) return max_sparse_pages_;
+  const uint64_t limit = max_map_count(), reserve = process_memory_mappings() + kMappingMargin;
+  max_sparse_pages_ = limit > reserve ? limit - reserve : 1;
   return max_sparse_pages_;
+}
+
+uint64_t Context::sparse_pages_allowed(uint64_t pages) const {
+  if (!is_cpu_device() || pages == 0) return pages;
+  std::lock_guard<std::mutex> lock(mappings_mutex_);
+  const uint64_t limit = max_map_count();
+  auto room = [&] { return limit > mappings_bound_ + kMappingMargin ? (limit - mappings_bound_ - kMappingMargin) / 2 : 0; };
+  if (mappings_bound_ == 0 || room() < pages) mappings_bound_ = process_memory_mappings();
+  const uint64_t n = std::min(pages, room());
+  mappings_bound_ += 2 * n;
+  return n;
 }
 
 Context::~Context() { release(); }

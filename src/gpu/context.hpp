@@ -3,6 +3,7 @@
 
 #include <atomic>
 #include <functional>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -50,14 +51,29 @@ class Context {
   bool has_sparse() const { return sparse_enabled_; }
   // Invocations per subgroup (Vulkan 1.1 core; lavapipe: its SIMD width, 8 at 256 bits).
   uint32_t subgroup_size() const { return subgroup_size_; }
-  // How many sparse pages may be bound at once, all images together: lavapipe maps every bound
-  // page into the process on its own (mmap), and an unbound page between bound ones splits the
-  // reservation around it, so a resident set takes up to two memory mappings per page; the
-  // kernel refuses mappings beyond vm.max_map_count (65530 by default), and lavapipe then
-  // faults. So on a CPU device: half of what that limit leaves (less those in use and 4096 for
-  // everything else), measured at the first call (before any page is bound; later calls return
-  // the same, so a restarted stream does not count its predecessor's pages). Unlimited on a GPU.
+  bool is_lavapipe() const { return std::string(properties_.deviceName).find("llvmpipe") != std::string::npos; }
+  // The kernel's vm.max_map_count (65530 where /proc does not say; SPARSECAST_MAX_MAP_COUNT
+  // overrides it, for tests): lavapipe maps every bound sparse page into the process on its own
+  // (mmap), the kernel merges neighbouring mappings of neighbouring file offsets, refuses
+  // mappings past this count, and lavapipe then faults on the failed mapping.
+  uint64_t max_map_count() const;
+  // How many sparse pages a resident set may hold, all images together, for a budget to be
+  // planned with: one mapping per page of what the limit leaves (less the mappings in use at the
+  // first call and kMappingMargin), on a CPU device; unlimited on a GPU. One per page, not two:
+  // SparseImage gives neighbouring pages neighbouring memory, so a run of resident pages is one
+  // mapping and the gap before it another, at most one per page where runs average two pages;
+  // the streamed sets are blobs of far longer runs (docs/benchmarks.md "Lavapipe's mapping
+  // limit"). That is an estimate; what keeps a bind from passing the limit is
+  // sparse_pages_allowed. Measured once (a restarted stream does not count its predecessor's).
   uint64_t max_sparse_pages() const;
+  // Of `pages` sparse binds or unbinds about to be made (each replaces one page of a mapping:
+  // at most two mappings more, the one split and the new one), how many may be made without
+  // passing max_map_count: all of them while an upper bound of the process's mappings (the last
+  // count of /proc/self/maps plus two per page since) stays kMappingMargin below the limit, else
+  // what a fresh count leaves. The margin is for what other threads map meanwhile (allocations,
+  // code). Counts them as made. Thread-safe. `pages` on a GPU.
+  uint64_t sparse_pages_allowed(uint64_t pages) const;
+  static constexpr uint64_t kMappingMargin = 4096;
   bool validation_enabled() const { return validation_enabled_; }
   // Validation messages of severity error seen so far (tests assert this stays 0).
   uint32_t validation_errors() const { return validation_errors_.load(); }
@@ -95,6 +111,8 @@ class Context {
   bool validation_enabled_ = false;
   mutable std::atomic<uint32_t> validation_errors_{0};
   mutable uint64_t max_sparse_pages_ = 0;  // 0: not measured yet
+  mutable std::mutex mappings_mutex_;
+  mutable uint64_t mappings_bound_ = 0;  // see sparse_pages_allowed; 0: not counted yet
 };
 
 }  // namespace sparsecast::gpu

@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cstring>
 #include <string>
 
@@ -45,7 +46,8 @@ SparseImage::SparseImage(const Context& context, VkFormat format, VkExtent3D ext
     pages_[0] = (extent.width + page_.width - 1) / page_.width;
     pages_[1] = (extent.height + page_.height - 1) / page_.height;
     pages_[2] = (extent.depth + page_.depth - 1) / page_.depth;
-    slot_.assign(size_t(pages_[0]) * pages_[1] * pages_[2], -1);
+    slot_.assign(size_t(pages_[0]) * pages_[1] * pages_[2], kNeverBound);
+    if (context.is_lavapipe() && host_coherent_) try_home();
     view_ = create_color_view(device_, image_, VK_IMAGE_VIEW_TYPE_3D, format);
   } catch (...) {
     release();
@@ -59,12 +61,15 @@ void SparseImage::release() {
   if (view_) vkDestroyImageView(device_, view_, nullptr);
   if (image_) vkDestroyImage(device_, image_, nullptr);
   for (VkDeviceMemory m : chunks_) vkFreeMemory(device_, m, nullptr);  // also unmaps
+  if (home_) vkFreeMemory(device_, home_, nullptr);  // also unmaps
+  home_ = VK_NULL_HANDLE;
+  home_map_ = nullptr;
   mapped_.clear();
   view_ = VK_NULL_HANDLE;
   image_ = VK_NULL_HANDLE;
   chunks_.clear();
   chunk_pages_.clear();
-  slot_place_.clear();
+  slots_ = PageSlots();
 }
 
 void SparseImage::submit(const std::vector<VkSparseImageMemoryBind>& binds) const {
@@ -94,46 +99,82 @@ VkSparseImageMemoryBind SparseImage::page_region(const Page& p) const {
   return b;
 }
 
+void SparseImage::grow_pool(size_t lacking) {
+  while (slots_.free_slots() < lacking) {
+    // As many pages as this bind lacks, but at least 1/16 of the pool so far (at most 64 pages):
+    // binds of a page or two at a time (a viewer, --progressive at one brick per batch) would
+    // otherwise make one allocation each (drivers allow 4096). The pool then exceeds the most
+    // pages ever resident by under 6.25 % or 4 MiB of 64 KiB pages, whichever is smaller.
+    const size_t floor_pages = std::min<size_t>(64, slots_.slots() / 16);
+    const uint32_t n =
+        uint32_t(std::min<size_t>(kPagesPerChunk, std::max(lacking - slots_.free_slots(), floor_pages)));
+    VkMemoryAllocateInfo alloc{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
+    alloc.allocationSize = page_bytes_ * n;
+    alloc.memoryTypeIndex = memory_type_;
+    VkDeviceMemory memory;
+    check_vk(vkAllocateMemory(device_, &alloc, nullptr, &memory), "vkAllocateMemory (sparse page pool)");
+    chunks_.push_back(memory);
+    chunk_pages_.push_back(n);
+    void* ptr = nullptr;
+    if (host_coherent_) check_vk(vkMapMemory(device_, memory, 0, VK_WHOLE_SIZE, 0, &ptr), "vkMapMemory (sparse pool)");
+    mapped_.push_back(static_cast<uint8_t*>(ptr));
+    slots_.add_block(n);
+  }
+}
+
 void SparseImage::bind(const std::vector<Page>& pages) {
-  std::vector<VkSparseImageMemoryBind> binds;
-  binds.reserve(pages.size());
-  size_t lacking = 0;  // pages of this call without a slot yet
+  std::vector<size_t> lacking;  // page indices without a slot, in address order
+  lacking.reserve(pages.size());
   for (const Page& p : pages) {
     if (p.x >= pages_[0] || p.y >= pages_[1] || p.z >= pages_[2]) throw Error("internal error: page outside the image");
-    lacking += slot_[index(p)] < 0;
+    if (slot_[index(p)] < 0) lacking.push_back(index(p));
   }
-  for (const Page& p : pages) {
-    int32_t& slot = slot_[index(p)];
-    if (slot >= 0) continue;
-    if (free_slots_.empty()) {
-      // As many pages as this bind lacks, but at least 1/16 of the pool so far (at most 64 pages):
-      // binds of a page or two at a time (a viewer, --progressive at one brick per batch) would
-      // otherwise make one allocation each (drivers allow 4096). The pool then exceeds the most
-      // pages ever resident by under 6.25 % or 4 MiB of 64 KiB pages, whichever is smaller.
-      const size_t floor_pages = std::min<size_t>(64, slot_place_.size() / 16);
-      const uint32_t n = uint32_t(std::min<size_t>(kPagesPerChunk, std::max(lacking, floor_pages)));
-      VkMemoryAllocateInfo alloc{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
-      alloc.allocationSize = page_bytes_ * n;
-      alloc.memoryTypeIndex = memory_type_;
-      VkDeviceMemory memory;
-      check_vk(vkAllocateMemory(device_, &alloc, nullptr, &memory), "vkAllocateMemory (sparse page pool)");
-      const uint32_t chunk = uint32_t(chunks_.size());
-      const int32_t base = int32_t(slot_place_.size());
-      chunks_.push_back(memory);
-      chunk_pages_.push_back(n);
-      void* ptr = nullptr;
-      if (host_coherent_) check_vk(vkMapMemory(device_, memory, 0, VK_WHOLE_SIZE, 0, &ptr), "vkMapMemory (sparse pool)");
-      mapped_.push_back(static_cast<uint8_t*>(ptr));
-      for (uint32_t i = 0; i < n; ++i) slot_place_.push_back({chunk, i});
-      for (int32_t i = int32_t(n) - 1; i >= 0; --i) free_slots_.push_back(base + i);
+  std::sort(lacking.begin(), lacking.end());
+  lacking.erase(std::unique(lacking.begin(), lacking.end()), lacking.end());
+  if (home_) {
+    std::vector<VkSparseImageMemoryBind> binds;
+    for (size_t i : lacking) {
+      if (slot_[i] == kNeverBound) {  // a released page is still bound to its home memory
+        const Page p{uint32_t(i % pages_[0]), uint32_t(i / pages_[0] % pages_[1]), uint32_t(i / pages_[0] / pages_[1])};
+        VkSparseImageMemoryBind bind = page_region(p);
+        bind.memory = home_;
+        bind.memoryOffset = uint64_t(i) * page_bytes_;
+        binds.push_back(bind);
+      }
+      slot_[i] = 0;
     }
-    slot = free_slots_.back();
-    free_slots_.pop_back();
-    --lacking;
-    VkSparseImageMemoryBind b = page_region(p);
-    b.memory = chunks_[slot_place_[size_t(slot)].chunk];
-    b.memoryOffset = slot_place_[size_t(slot)].page * page_bytes_;
-    binds.push_back(b);
+    submit(binds);
+    resident_ += lacking.size();
+    return;
+  }
+  grow_pool(lacking.size());
+  // Lavapipe places page (x, y, z) at (x + (y + z * rows) * columns) x 64 KiB of the image's
+  // reservation (llvmpipe_get_texel_offset), the order of index(), and mmaps each bound page on
+  // its own at its slot's offset of the memory's file: neighbouring indices bound to
+  // neighbouring slots of one chunk are one mapping after the kernel merges them. So each run
+  // of neighbouring indices takes neighbouring slots, continuing a bound neighbour's where free.
+  std::vector<VkSparseImageMemoryBind> binds;
+  binds.reserve(lacking.size());
+  std::vector<int32_t> taken;
+  const size_t total = slot_.size();
+  for (size_t a = 0; a < lacking.size();) {
+    size_t b = a + 1;
+    while (b < lacking.size() && lacking[b] == lacking[b - 1] + 1) ++b;
+    const size_t first = lacking[a], end = lacking[b - 1] + 1;
+    const int32_t before = first > 0 && slot_[first - 1] >= 0 ? slot_[first - 1] : -1;
+    const int32_t after = end < total && slot_[end] >= 0 ? slot_[end] : -1;
+    taken.clear();
+    slots_.take_run(uint32_t(b - a), before, after, taken);
+    for (size_t k = 0; k < taken.size(); ++k) {
+      const size_t i = first + k;
+      slot_[i] = taken[k];
+      const Page p{uint32_t(i % pages_[0]), uint32_t(i / pages_[0] % pages_[1]), uint32_t(i / pages_[0] / pages_[1])};
+      VkSparseImageMemoryBind bind = page_region(p);
+      bind.memory = chunks_[slots_.block_of(taken[k])];
+      bind.memoryOffset = uint64_t(slots_.offset_in_block(taken[k])) * page_bytes_;
+      binds.push_back(bind);
+    }
+    a = b;
   }
   submit(binds);
   resident_ += binds.size();
@@ -142,17 +183,69 @@ void SparseImage::bind(const std::vector<Page>& pages) {
 void SparseImage::unbind(const std::vector<Page>& pages) {
   std::vector<VkSparseImageMemoryBind> binds;
   std::vector<int32_t> freed;
+  uint64_t released = 0;
   for (const Page& p : pages) {
     int32_t& slot = slot_[index(p)];
     if (slot < 0) continue;
-    VkSparseImageMemoryBind b = page_region(p);  // memory VK_NULL_HANDLE: unbind
-    binds.push_back(b);
+    if (home_) {
+      // Frees the page's memory; the image keeps its mapping (page_bytes_ is a multiple of the
+      // OS page: try_home checks). The caller waits for the device first (ResidentLevel).
+      uint8_t* base = home_map_ + uint64_t(index(p)) * page_bytes_;
+      if (::madvise(base, page_bytes_, MADV_REMOVE) != 0)
+        throw Error("madvise(MADV_REMOVE) failed on a sparse page's memory: " + std::string(std::strerror(errno)));
+      slot = kReleased;
+      ++released;
+      continue;
+    }
+    binds.push_back(page_region(p));  // memory VK_NULL_HANDLE: unbind
     freed.push_back(slot);
-    slot = -1;
+    slot = kNeverBound;
   }
   submit(binds);
-  free_slots_.insert(free_slots_.end(), freed.begin(), freed.end());
-  resident_ -= binds.size();
+  for (int32_t s : freed) slots_.release(s);
+  resident_ -= binds.size() + released;
+}
+
+uint64_t SparseImage::mappings() const {
+  // Two neighbouring pages share a mapping where both were never bound (the reservation), both
+  // were once bound to home memory (offsets = indices), or both are bound to neighbouring slots
+  // of one chunk: the kernel merges mappings of one file whose addresses and offsets both run on
+  // (a page's mmap is merged with either neighbour then). A pool's unbound page is mapped anew
+  // by lavapipe, anonymous: on its own (slot kNeverBound here, so this undercounts those).
+  uint64_t n = slot_.empty() ? 0 : 1;
+  for (size_t i = 1; i < slot_.size(); ++i) {
+    const int32_t a = slot_[i - 1], b = slot_[i];
+    const bool joined = (a == kNeverBound && b == kNeverBound) || (home_ && a != kNeverBound && b != kNeverBound) ||
+                        (!home_ && a >= 0 && slots_.adjacent(a, b));
+    n += !joined;
+  }
+  return n;
+}
+
+void SparseImage::try_home() {
+  const uint64_t bytes = page_bytes_ * slot_.size();
+  const uint64_t os_page = uint64_t(::sysconf(_SC_PAGESIZE));
+  if (page_bytes_ % os_page != 0) return;
+  VkMemoryAllocateInfo alloc{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
+  alloc.allocationSize = bytes;
+  alloc.memoryTypeIndex = memory_type_;
+  VkDeviceMemory memory;
+  if (vkAllocateMemory(device_, &alloc, nullptr, &memory) != VK_SUCCESS) return;  // a pool, then
+  void* ptr = nullptr;
+  if (vkMapMemory(device_, memory, 0, VK_WHOLE_SIZE, 0, &ptr) != VK_SUCCESS || !ptr) {
+    vkFreeMemory(device_, memory, nullptr);
+    return;
+  }
+  // The memory must be file-backed shared memory that MADV_REMOVE frees and that reads as zeros
+  // after it (else unbinding would keep the memory): a page's first byte written, removed, read.
+  uint8_t* map = static_cast<uint8_t*>(ptr);
+  map[0] = 0x5a;
+  if (::madvise(map, os_page, MADV_REMOVE) != 0 || map[0] != 0) {
+    vkFreeMemory(device_, memory, nullptr);
+    return;
+  }
+  home_ = memory;
+  home_map_ = map;
 }
 
 void SparseImage::write_page(const Page& p, const uint8_t* texels, VkExtent3D extent, size_t texel_bytes) {
@@ -162,9 +255,10 @@ void SparseImage::write_page(const Page& p, const uint8_t* texels, VkExtent3D ex
                 "," + std::to_string(p.z) + ")");
   const int32_t slot = slot_[index(p)];
   if (slot < 0 || !host_coherent_) throw Error("internal error: direct write to an unbound or unmapped page");
-  if (size_t(slot) >= slot_place_.size() || !mapped_[slot_place_[size_t(slot)].chunk])
+  if (!home_ && (size_t(slot) >= slots_.slots() || !mapped_[slots_.block_of(slot)]))
     throw Error("internal error: direct write to a page without a mapped slot (slot " + std::to_string(slot) + ")");
-  uint8_t* base = mapped_[slot_place_[size_t(slot)].chunk] + slot_place_[size_t(slot)].page * page_bytes_;
+  uint8_t* base = home_ ? home_map_ + uint64_t(index(p)) * page_bytes_
+                        : mapped_[slots_.block_of(slot)] + uint64_t(slots_.offset_in_block(slot)) * page_bytes_;
 #ifdef MADV_POPULATE_WRITE
   // One call maps the page's memory in for writing, instead of a fault per 4 KiB in the copy
   // below (in a VM each fault is a trap: 16 per 64 KiB brick took most of the upload time).
@@ -256,6 +350,10 @@ SparseImage::DirectWrites SparseImage::probe_direct_writes(const Context& contex
 
 void SparseImage::release_host_pages() {
   const uintptr_t page = uintptr_t(::sysconf(_SC_PAGESIZE));
+  if (home_) {  // page-aligned (a mapping's start), a page multiple (try_home)
+    ::madvise(home_map_, page_bytes_ * slot_.size(), MADV_DONTNEED);
+    return;
+  }
   for (size_t c = 0; c < mapped_.size(); ++c) {
     uint8_t* base = mapped_[c];
     if (!base) continue;

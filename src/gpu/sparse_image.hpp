@@ -4,6 +4,8 @@
 #include <cstdint>
 #include <vector>
 
+#include "gpu/page_slots.hpp"
+
 namespace sparsecast::gpu {
 class Context;
 
@@ -24,7 +26,9 @@ class SparseImage {
   VkExtent3D page_shape() const { return page_; }
   uint64_t page_bytes() const { return page_bytes_; }
   uint64_t resident_pages() const { return resident_; }
-  uint64_t pool_bytes() const { return uint64_t(slot_place_.size()) * page_bytes_; }
+  // Device memory that holds pages: the pool's chunks, or (home_, lavapipe) the resident pages.
+  uint64_t pool_bytes() const { return (home_ ? resident_ : uint64_t(slots_.slots())) * page_bytes_; }
+  bool home_memory() const { return home_ != VK_NULL_HANDLE; }
 
   // Pages are named by their page coordinates (origin / page shape).
   struct Page {
@@ -35,6 +39,11 @@ class SparseImage {
   void bind(const std::vector<Page>& pages);
   void unbind(const std::vector<Page>& pages);
   bool is_bound(const Page& p) const { return slot_[index(p)] >= 0; }
+  // The mappings lavapipe's way of binding makes of this image's address range, by the model in
+  // SparseImage::mappings (sparse_image.cpp): runs of neighbouring pages bound to neighbouring
+  // offsets of one memory are one mapping, so is each run of never-bound pages. For the stats
+  // and tests; the bind guard (Context::sparse_pages_allowed) does not rely on it.
+  uint64_t mappings() const;
 
   // Direct upload: where the page memory is host-visible and coherent (lavapipe), a bound page
   // can be written through the mapping, texels x fastest within the page, at 10+ GB/s instead of
@@ -78,18 +87,31 @@ class SparseImage {
   // Pool: chunks of at most kPagesPerChunk pages, each sized to the pages a bind still lacks (at
   // least 1/16 of the pool, at most 64 pages, so that small binds do not make an allocation each):
   // the pool stays within the most pages ever resident plus min(6.25 %, 64 pages), so a budget
-  // that counts resident pages counts the pool. slot_place_[slot] = {chunk, page in chunk}.
+  // that counts resident pages counts the pool. Slots are PageSlots' (one block per chunk), given
+  // to neighbouring pages in runs (see bind).
   static constexpr uint32_t kPagesPerChunk = 256;
-  struct SlotPlace {
-    uint32_t chunk, page;
-  };
+  void grow_pool(size_t lacking);
+  PageSlots slots_;
   std::vector<VkDeviceMemory> chunks_;
   std::vector<uint32_t> chunk_pages_;
-  std::vector<SlotPlace> slot_place_;
   std::vector<uint8_t*> mapped_;  // per chunk, when host_coherent_
   bool host_coherent_ = false;
-  std::vector<int32_t> free_slots_;
-  std::vector<int32_t> slot_;  // per page: its slot, or -1 when not bound
+  // Per page: its slot (home_: 0); kNeverBound; or kReleased (home_ only: unbound after being
+  // bound, still mapped to its home memory, which is freed).
+  static constexpr int32_t kNeverBound = -1, kReleased = -2;
+  std::vector<int32_t> slot_;
+  // Lavapipe only (where try_home's check passes): instead of a pool, one allocation as large as
+  // the image's pages, page i bound at offset i x page bytes. Lavapipe's device memory is a range
+  // of one memfd, allocated on first touch, so only written pages take memory; a page unbound is
+  // left mapped and its memory freed (madvise MADV_REMOVE through our mapping, which punches a
+  // hole in the file: it reads as zeros, as an unbound page does). Every page once bound then sits
+  // in one mapping with its once-bound neighbours (addresses and file offsets run on together),
+  // in whatever order the pages came: a resident set of r runs takes at most 2r + 1 mappings,
+  // where a pool takes up to two per page, and evictions leave none behind (lavapipe maps an
+  // unbound page anew, anonymous and shared: one mapping per page that never merges).
+  void try_home();
+  VkDeviceMemory home_ = VK_NULL_HANDLE;
+  uint8_t* home_map_ = nullptr;
 };
 
 }  // namespace sparsecast::gpu

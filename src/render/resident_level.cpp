@@ -91,17 +91,40 @@ VkExtent3D ResidentLevel::extent(uint32_t i) const {
                     std::min(g.brick[2], g.dims[2] - bz * g.brick[2])};
 }
 
-void ResidentLevel::change(const std::vector<uint32_t>& bricks, bool bind) {
-  if (bricks.empty()) return;
+std::vector<uint32_t> ResidentLevel::change(const std::vector<uint32_t>& bricks, bool bind) {
+  if (bricks.empty()) return {};
   vkDeviceWaitIdle(context_.device());  // no frame in flight reads a page that changes
   std::vector<std::vector<gpu::SparseImage::Page>> pages(images_.size());
-  for (uint32_t i : bricks)
-    for (const Placement& p : placements(i)) pages[p.image].push_back(p.page);
+  size_t total = 0;
+  for (uint32_t i : bricks) total += placements(i).size();
+  const uint64_t allowed = context_.sparse_pages_allowed(total);
+  if (!bind && allowed < total)
+    throw Error("unbinding " + std::to_string(total) + " sparse pages would take lavapipe past vm.max_map_count (" +
+                std::to_string(context_.max_map_count()) + " mappings; sysctl -w vm.max_map_count=262144 raises it)");
+  std::vector<uint32_t> refused;
+  size_t used = 0;
+  for (uint32_t i : bricks) {
+    const std::vector<Placement> where = placements(i);
+    if (used + where.size() > allowed) {  // from here on, none (the list's order is its priority)
+      refused.push_back(i);
+      used = allowed;
+      continue;
+    }
+    used += where.size();
+    for (const Placement& p : where) pages[p.image].push_back(p.page);
+  }
   for (size_t k = 0; k < pages.size(); ++k) bind ? images_[k]->bind(pages[k]) : images_[k]->unbind(pages[k]);
+  return refused;
 }
 
-void ResidentLevel::bind(const std::vector<uint32_t>& bricks) { change(bricks, true); }
+std::vector<uint32_t> ResidentLevel::bind(const std::vector<uint32_t>& bricks) { return change(bricks, true); }
 void ResidentLevel::unbind(const std::vector<uint32_t>& bricks) { change(bricks, false); }
+
+uint64_t ResidentLevel::mappings() const {
+  uint64_t n = 0;
+  for (const auto& image : images_) n += image->mappings();
+  return n;
+}
 
 uint64_t ResidentLevel::write(const std::vector<uint32_t>& list, const TexelSource& texels) {
   const size_t texel = voxel_size(type_);

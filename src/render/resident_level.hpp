@@ -54,9 +54,16 @@ class ResidentLevel {
   VkImageView view(uint32_t image) const { return images_[image]->view(); }
   bool direct_upload() const { return path_.direct; }
 
-  // Binds (unbinds) the pages of these bricks in every image that holds a part of them.
-  void bind(const std::vector<uint32_t>& bricks);
+  // Binds (unbinds) the pages of these bricks in every image that holds a part of them. Each
+  // page bound or unbound asks gpu::Context::sparse_pages_allowed first, so that lavapipe never
+  // maps past vm.max_map_count (it faults there): bind binds the bricks in the list's order
+  // while the mappings allow and returns the rest, unbound (empty where all fit); unbind throws
+  // Error where they do not (a viewer's re-plan unbinds before it binds; lavapipe's unbound pages
+  // merge, see gpu::SparseImage::unbind, so this is not expected).
+  std::vector<uint32_t> bind(const std::vector<uint32_t>& bricks);
   void unbind(const std::vector<uint32_t>& bricks);
+  // The mappings all images' address ranges take (gpu::SparseImage::mappings).
+  uint64_t mappings() const;
   // Writes bound bricks' texels, ~64 MiB at a time: each brick's texels are fetched and written
   // by one parallel task (through the mapping, or into one staging buffer), so they are written
   // while still in cache. Returns the bytes written.
@@ -78,7 +85,7 @@ class ResidentLevel {
   };
   std::vector<Placement> placements(uint32_t brick) const;
   VkExtent3D extent(uint32_t brick) const;  // clipped at the level's edge
-  void change(const std::vector<uint32_t>& bricks, bool bind);
+  std::vector<uint32_t> change(const std::vector<uint32_t>& bricks, bool bind);
 
   gpu::Context& context_;
   VoxelType type_;

@@ -150,14 +150,29 @@ ResidencyStats SparseVolume::update_level(size_t k, const std::vector<uint8_t>& 
   const auto t0 = Clock::now();
   ResidentLevel& images = renderer_.level(k);
   images.unbind(change.unbind);
-  images.bind(change.bind);
+  // Bricks past lavapipe's mapping limit (ResidentLevel::bind; the budget is planned to fit it,
+  // so only where that estimate was short) are left out like unreadable ones.
+  const std::vector<uint32_t> refused = images.bind(change.bind);
   const auto t1 = Clock::now();
   lv.resident = resident;
-  const Written written = write_bricks(k, change.bind, decoded);
+  std::vector<uint32_t> bound = change.bind;
+  if (!refused.empty()) {
+    std::vector<uint8_t> out(resident.size(), 0);
+    for (uint32_t i : refused) out[i] = 1;
+    std::erase_if(bound, [&](uint32_t i) { return out[i] != 0; });
+    for (uint32_t i : refused) lv.resident[i] = 0;
+  }
+  Written written = write_bricks(k, bound, decoded);
+  if (!refused.empty()) {
+    written.failed.insert(written.failed.end(), refused.begin(), refused.end());
+    if (written.first_error.empty())
+      written.first_error = "left out: lavapipe's mappings of sparse pages would pass vm.max_map_count "
+                            "(sysctl -w vm.max_map_count=262144 raises it)";
+  }
   // Bricks that could not be read (corrupt, truncated): unbound again and treated as missing, so
   // their blocks are skipped and the frame renders without them.
   for (uint32_t i : written.failed) lv.resident[i] = 0;
-  images.unbind(written.failed);
+  images.unbind(written.failed);  // the refused ones are not bound: left alone
   stats.bricks_bound = change.bind.size() - written.failed.size();
   stats.bricks_unbound = change.unbind.size();
   stats.bricks_failed = written.failed.size();
