@@ -95,3 +95,34 @@ TEST_F(StreamCli, ACorruptBrickIsWarnedAndCountedAsRenderDoes) {
 }
 
 }  // namespace
+
+// Lavapipe's mapping limit (issue 31): a limit that the merged mappings of the whole resident set
+// fit leaves every needed brick resident and prints no sysctl note, where two mappings per page
+// (the rule before) would have left about half of them out. SPARSECAST_MAX_MAP_COUNT stands for
+// vm.max_map_count: the limit is set 250 above what the process ends with, plus the guard's
+// margin (gpu::Context::kMappingMargin); on lavapipe the process makes about 90 mappings after
+// the first budget is taken, and a few dozen more for a while during the stream, while the
+// 288 pages (256 fine, 32 stand-in) would take 576 by the old rule.
+TEST_F(StreamCli, TheMappingLimitLeavesEveryBrickThatFitsResident) {
+  const std::string raw = dir_.file("m_256x256x256_uint8.raw"), scv = dir_.file("m.scv");
+  ASSERT_EQ(run("synth --shape noise --dims 256x256x256 --type uint8 -o " + raw).exit_code, 0);
+  ASSERT_EQ(run("convert " + raw + " -o " + scv).exit_code, 0);
+  const std::string args = "render " + scv + " -o " + dir_.file("m.png") + " --size 64x64 --tf ramp:60:255 --filter exact --stats ";
+  CommandResult r = run(args + dir_.file("m0.json"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j0 = nlohmann::json::parse(slurp(dir_.file("m0.json")));
+  if (!j0["host_memory"].contains("memory_mappings") || j0["device"].get<std::string>().find("llvmpipe") == std::string::npos)
+    GTEST_SKIP() << "lavapipe's mappings are what this counts";
+  const uint64_t mappings = j0["host_memory"]["memory_mappings"], needed = j0["bricks_occupied"];
+  ASSERT_EQ(j0["bricks_resident"], needed);
+  ASSERT_GE(needed, 200u);
+  const uint64_t limit = mappings + 4096 + 250;
+  r = run_sparsecast(args + dir_.file("m1.json"), dir_.path(), "SPARSECAST_MAX_MAP_COUNT=" + std::to_string(limit));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(r.err.find("vm.max_map_count"), std::string::npos) << r.err;
+  const auto j1 = nlohmann::json::parse(slurp(dir_.file("m1.json")));
+  EXPECT_EQ(j1["bricks_resident"], needed) << r.err;
+  EXPECT_EQ(j1["bricks_failed"], 0);
+  EXPECT_LE(j1["host_memory"]["memory_mappings"].get<uint64_t>(), limit);
+  EXPECT_EQ(slurp(dir_.file("m.png")).size() > 0, true);
+}

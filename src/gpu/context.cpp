@@ -306,7 +306,7 @@ uint64_t Context::max_sparse_pages() const {
   if (!is_cpu_device()) return UINT64_MAX;
   if (max_sparse_pages_) return max_sparse_pages_;
   const uint64_t limit = max_map_count(), reserve = process_memory_mappings() + kMappingMargin;
-  max_sparse_pages_ = limit > reserve ? limit - reserve : 1;
+  max_sparse_pages_ = limit > reserve ? 2 * (limit - reserve) : 1;
   return max_sparse_pages_;
 }
 

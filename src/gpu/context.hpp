@@ -58,13 +58,15 @@ class Context {
   // mappings past this count, and lavapipe then faults on the failed mapping.
   uint64_t max_map_count() const;
   // How many sparse pages a resident set may hold, all images together, for a budget to be
-  // planned with: one mapping per page of what the limit leaves (less the mappings in use at the
-  // first call and kMappingMargin), on a CPU device; unlimited on a GPU. One per page, not two:
-  // SparseImage gives neighbouring pages neighbouring memory, so a run of resident pages is one
-  // mapping and the gap before it another, at most one per page where runs average two pages;
-  // the streamed sets are blobs of far longer runs (docs/benchmarks.md "Lavapipe's mapping
-  // limit"). That is an estimate; what keeps a bind from passing the limit is
-  // sparse_pages_allowed. Measured once (a restarted stream does not count its predecessor's).
+  // planned with, on a CPU device (unlimited on a GPU): twice what the limit leaves (less the
+  // mappings in use at the first call and kMappingMargin). On lavapipe SparseImage binds every
+  // page at its own offset of one memory per image, so a resident set of r runs of neighbouring
+  // pages takes 2r + 1 mappings whatever the order of its binds: planned as runs of 4 pages on
+  // average (0.5 per page). The streamed sets are blobs of far longer runs (the pig-heart class
+  // at 4 GiB: 0.16 mappings per page, docs/benchmarks.md "Lavapipe's mapping limit"). That is
+  // an estimate: what keeps a bind from passing the limit is sparse_pages_allowed, which leaves
+  // out what does not fit (and says so). Measured once (a restarted stream does not count its
+  // predecessor's).
   uint64_t max_sparse_pages() const;
   // Of `pages` sparse binds or unbinds about to be made (each replaces one page of a mapping:
   // at most two mappings more, the one split and the new one), how many may be made without

@@ -94,27 +94,32 @@ VkExtent3D ResidentLevel::extent(uint32_t i) const {
 std::vector<uint32_t> ResidentLevel::change(const std::vector<uint32_t>& bricks, bool bind) {
   if (bricks.empty()) return {};
   vkDeviceWaitIdle(context_.device());  // no frame in flight reads a page that changes
-  std::vector<std::vector<gpu::SparseImage::Page>> pages(images_.size());
-  size_t total = 0;
-  for (uint32_t i : bricks) total += placements(i).size();
-  const uint64_t allowed = context_.sparse_pages_allowed(total);
-  if (!bind && allowed < total)
-    throw Error("unbinding " + std::to_string(total) + " sparse pages would take lavapipe past vm.max_map_count (" +
-                std::to_string(context_.max_map_count()) + " mappings; sysctl -w vm.max_map_count=262144 raises it)");
-  std::vector<uint32_t> refused;
-  size_t used = 0;
-  for (uint32_t i : bricks) {
-    const std::vector<Placement> where = placements(i);
-    if (used + where.size() > allowed) {  // from here on, none (the list's order is its priority)
-      refused.push_back(i);
-      used = allowed;
-      continue;
+  // Unbinding a page bound to home memory maps nothing (gpu::SparseImage::unbind).
+  const bool maps_nothing =
+      !bind && std::all_of(images_.begin(), images_.end(), [](const auto& im) { return im->home_memory(); });
+  // In prefixes of what the guard allows: it counts two mappings per page until it counts the
+  // process's mappings again, which the next round does, so this stops only at the real limit.
+  std::vector<uint32_t> rest = bricks;
+  while (!rest.empty()) {
+    size_t total = 0;
+    for (uint32_t i : rest) total += placements(i).size();
+    const uint64_t allowed = maps_nothing ? total : context_.sparse_pages_allowed(total);
+    if (!bind && allowed < total)
+      throw Error("unbinding " + std::to_string(total) + " sparse pages would take lavapipe past vm.max_map_count (" +
+                  std::to_string(context_.max_map_count()) + " mappings; sysctl -w vm.max_map_count=262144 raises it)");
+    std::vector<std::vector<gpu::SparseImage::Page>> pages(images_.size());
+    size_t used = 0, taken = 0;
+    for (; taken < rest.size(); ++taken) {  // the list's order is its priority
+      const std::vector<Placement> where = placements(rest[taken]);
+      if (used + where.size() > allowed) break;
+      used += where.size();
+      for (const Placement& p : where) pages[p.image].push_back(p.page);
     }
-    used += where.size();
-    for (const Placement& p : where) pages[p.image].push_back(p.page);
+    if (taken == 0) return rest;  // refused
+    for (size_t k = 0; k < pages.size(); ++k) bind ? images_[k]->bind(pages[k]) : images_[k]->unbind(pages[k]);
+    rest.erase(rest.begin(), rest.begin() + std::ptrdiff_t(taken));
   }
-  for (size_t k = 0; k < pages.size(); ++k) bind ? images_[k]->bind(pages[k]) : images_[k]->unbind(pages[k]);
-  return refused;
+  return {};
 }
 
 std::vector<uint32_t> ResidentLevel::bind(const std::vector<uint32_t>& bricks) { return change(bricks, true); }

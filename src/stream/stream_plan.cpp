@@ -254,8 +254,9 @@ StreamBudget stream_budget(uint64_t asked, const gpu::Context& context, uint64_t
   if (max_pages != UINT64_MAX && b.bytes / page_bytes > max_pages) {
     b.bytes = max_pages * page_bytes;
     b.note = "note: budget lowered to " + std::to_string(b.bytes >> 20) +
-             " MiB: lavapipe maps resident pages into the process (neighbouring ones merged) and vm.max_map_count "
-             "allows about " + std::to_string(max_pages) + " pages here (sysctl -w vm.max_map_count=262144 raises it)";
+             " MiB: lavapipe maps resident pages into the process (a run of neighbouring ones as one) and "
+             "vm.max_map_count allows about " + std::to_string(max_pages) +
+             " pages here in runs of 4 (sysctl -w vm.max_map_count=262144 raises it)";
   }
   return b;
 }
