@@ -533,30 +533,28 @@ TEST_F(Sparse, AClippedBrickFileDrawsTheDenseVolumesBits) {
 // again as whole runs. No device.
 TEST(PageSlots, RunsOfNeighbouringPagesTakeNeighbouringSlots) {
   gpu::PageSlots slots;
-  ASSERT_EQ(slots.add_block(8), 0);
-  ASSERT_EQ(slots.add_block(8), 8);
-  std::vector<int32_t> a, b, c;
-  slots.take_run(3, -1, -1, a);  // the smallest run that holds 3: the first block
-  EXPECT_EQ(a, (std::vector<int32_t>{0, 1, 2}));
-  slots.take_run(2, a.back(), -1, b);  // continues slot 2
-  EXPECT_EQ(b, (std::vector<int32_t>{3, 4}));
-  for (size_t k = 1; k < b.size(); ++k) EXPECT_TRUE(slots.adjacent(b[k - 1], b[k]));
+  ASSERT_EQ(slots.add_block(8), 0);  // slots 0-7
+  ASSERT_EQ(slots.add_block(4), 8);  // slots 8-11
+  std::vector<int32_t> a, b, c, d, e;
+  slots.take_run(3, -1, -1, a);  // the smallest free run that holds 3: the second block
+  EXPECT_EQ(a, (std::vector<int32_t>{8, 9, 10}));
   EXPECT_FALSE(slots.adjacent(7, 8)) << "slots of two blocks are not neighbours in memory";
-  // 5 pages: no run of block 0 holds them (3 left), block 1 does.
+  // Continues slot 10 (11 is free), the rest from the smallest run that holds it.
+  slots.take_run(2, a.back(), -1, b);
+  EXPECT_EQ(b, (std::vector<int32_t>{11, 0}));
   slots.take_run(5, -1, -1, c);
-  EXPECT_EQ(c, (std::vector<int32_t>{8, 9, 10, 11, 12}));
-  // A run that ends right before a bound page's slot joins it from below.
-  std::vector<int32_t> d;
-  slots.release(0);
-  slots.release(1);  // free: 0-1, 5-7, 13-15
-  slots.take_run(2, -1, 2, d);
-  EXPECT_EQ(d, (std::vector<int32_t>{0, 1}));
+  EXPECT_EQ(c, (std::vector<int32_t>{1, 2, 3, 4, 5}));
+  // Free 2-4 and 6-7: a run that ends right before the page bound at slot 5 joins it from below,
+  // though 6-7 fits it more closely.
+  for (int32_t s : {2, 3, 4}) slots.release(s);
+  slots.take_run(2, -1, 5, d);
+  EXPECT_EQ(d, (std::vector<int32_t>{3, 4}));
   // Freed slots merge into one run again, given out whole.
-  for (int32_t s : c) slots.release(s);
-  std::vector<int32_t> e;
+  for (int32_t s : {0, 1, 3, 4, 5}) slots.release(s);
+  EXPECT_EQ(slots.free_slots(), 8u);
   slots.take_run(8, -1, -1, e);
-  EXPECT_EQ(e, (std::vector<int32_t>{8, 9, 10, 11, 12, 13, 14, 15}));
-  EXPECT_EQ(slots.free_slots(), 3u);
+  EXPECT_EQ(e, (std::vector<int32_t>{0, 1, 2, 3, 4, 5, 6, 7}));
+  EXPECT_EQ(slots.free_slots(), 0u);
   EXPECT_THROW(slots.release(20), Error);
 }
 
