@@ -257,6 +257,11 @@ void SparseImage::write_page(const Page& p, const uint8_t* texels, VkExtent3D ex
   if (slot < 0 || !host_coherent_) throw Error("internal error: direct write to an unbound or unmapped page");
   if (!home_ && (size_t(slot) >= slots_.slots() || !mapped_[slots_.block_of(slot)]))
     throw Error("internal error: direct write to a page without a mapped slot (slot " + std::to_string(slot) + ")");
+  if (home_) {
+    const size_t i = index(p);
+    for (size_t lo = written_lo_.load(); i < lo && !written_lo_.compare_exchange_weak(lo, i);) {}
+    for (size_t hi = written_hi_.load(); i + 1 > hi && !written_hi_.compare_exchange_weak(hi, i + 1);) {}
+  }
   uint8_t* base = home_ ? home_map_ + uint64_t(index(p)) * page_bytes_
                         : mapped_[slots_.block_of(slot)] + uint64_t(slots_.offset_in_block(slot)) * page_bytes_;
 #ifdef MADV_POPULATE_WRITE
@@ -350,8 +355,9 @@ SparseImage::DirectWrites SparseImage::probe_direct_writes(const Context& contex
 
 void SparseImage::release_host_pages() {
   const uintptr_t page = uintptr_t(::sysconf(_SC_PAGESIZE));
-  if (home_) {  // page-aligned (a mapping's start), a page multiple (try_home)
-    ::madvise(home_map_, page_bytes_ * slot_.size(), MADV_DONTNEED);
+  if (home_) {  // the pages written since the last call: page-aligned, a page multiple (try_home)
+    const size_t lo = written_lo_.exchange(SIZE_MAX), hi = written_hi_.exchange(0);
+    if (lo < hi) ::madvise(home_map_ + lo * page_bytes_, (hi - lo) * page_bytes_, MADV_DONTNEED);
     return;
   }
   for (size_t c = 0; c < mapped_.size(); ++c) {

@@ -1,6 +1,7 @@
 #pragma once
 #include <vulkan/vulkan.h>
 
+#include <atomic>
 #include <cstdint>
 #include <vector>
 
@@ -112,6 +113,8 @@ class SparseImage {
   void try_home();
   VkDeviceMemory home_ = VK_NULL_HANDLE;
   uint8_t* home_map_ = nullptr;
+  // home_: the pages written since release_host_pages (write_page runs on several threads).
+  std::atomic<size_t> written_lo_{SIZE_MAX}, written_hi_{0};
 };
 
 }  // namespace sparsecast::gpu
