@@ -206,9 +206,18 @@ TEST_F(MpiCli, FullDiskEndsTheJob) {
   const CommandResult s = sh(std::string(SPARSECAST_EXE) + " synth -o " + at("noise.raw") + " --shape noise --dims 64x64x200");
   const CommandResult r = ranks(3, "convert " + at("noise.raw") + " --dims 64x64x200 --type uint8 -o " + mnt + "/o.scv");
   const auto left = listing(mnt);
-  ::umount(mnt.c_str());
-  fs::remove(mnt);
-  fs::remove(at("noise.raw"));
+  // A rank may still be exiting when mpirun has returned (seen under CI's load: EBUSY): give the
+  // job's processes 10 s to let go of the disk, then detach it whatever holds it.
+  bool unmounted = ::umount(mnt.c_str()) == 0;
+  for (int i = 0; i < 200 && !unmounted && errno == EBUSY; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    unmounted = ::umount(mnt.c_str()) == 0;
+  }
+  if (!unmounted) ::umount2(mnt.c_str(), MNT_DETACH);
+  std::error_code ec;
+  fs::remove(mnt, ec);
+  fs::remove(at("noise.raw"), ec);
+  EXPECT_TRUE(unmounted) << "a process still held the small disk 10 s after the job ended";
   ASSERT_EQ(s.exit_code, 0);
   expect_clean_failure(r, {}, left, {"rank ", "No space left on device"});
 }
