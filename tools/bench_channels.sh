@@ -1,13 +1,18 @@
 #!/usr/bin/env bash
 # Issue 28's channel benchmark: MIP of one channel and of three channels, sparsecast against
 # VTK 9.1's CPU ray caster (../shared/peers/vtk_render.py --blend mip --channel), interleaved
-# rounds, medians. Each volume is made into three channels: the volume itself (red) and two
-# copies shifted by +-SHIFT voxels along x (green, blue; numpy.roll), converted into one brick
-# file by one `convert` of three inputs. sparsecast draws the brick file with --filter exact
-# (several channels are sampled exactly), one channel with --channels 0; VTK gets the same three
-# raw volumes as independent components. Same camera (tools/peer_camera.py: sparsecast's default
+# rounds, medians. Each volume is made into three channels, converted into one brick file by one
+# `convert` of three inputs: the volume itself (red) and either two copies shifted by +-SHIFT
+# voxels along x (`shift`: green, blue; numpy.roll; the channels barely overlap, so three channels
+# occupy about 3x the positions of one) or two fields derived from it in place (`coloc`: green a
+# 3x3x3 maximum, i.e. the structure dilated by a voxel, blue a 3x3x3 mean; co-localised stains,
+# as a membrane and a cytoplasm marker of the same cells are) or two intensity maps of it
+# (`pointwise`: green 255 (v/255)^2, blue 0.8 v, rounded: the same structures, a contrast-stretched
+# and a dimmer stain, whose voxels inside the window are among the volume's own). sparsecast
+# draws the brick file with --filter exact (several channels are sampled exactly), one channel
+# with --channels 0; VTK gets the same three raw volumes as independent components. Same camera (tools/peer_camera.py: sparsecast's default
 # view), same sample distance (0.5 voxel along the central ray), same window.
-#   tools/bench_channels.sh            # 512 and 1024, 3 rounds; SIZES, ROUNDS, OUT override
+#   tools/bench_channels.sh            # 512 and 1024, 3 rounds; SIZES, ROUNDS, OUT, ONLY override
 # Needs python3-vtk9 and Xvfb (tools/setup.sh --peers): VTK's render window wants a display even
 # for its CPU mapper; this script starts its own Xvfb on :78.
 set -euo pipefail
@@ -30,22 +35,47 @@ sleep 1
 kill -0 $XVFB 2> /dev/null || { echo "bench_channels: Xvfb did not start on :78 (is it taken?)" >&2; exit 1; }
 export DISPLAY=:78
 CASES=(
-  "marmoset|osv_marmoset_neurons/osv_marmoset_neurons_512x256x79_uint8_from_zfp.raw|512x256x79|60:255"
-  "axons|osv_neocortical_layer_1_axons/osv_neocortical_layer_1_axons_732x259x19_uint8_from_zfp.raw|732x259x19|60:255"
+  "marmoset|osv_marmoset_neurons/osv_marmoset_neurons_512x256x79_uint8_from_zfp.raw|512x256x79|60:255|shift"
+  "axons|osv_neocortical_layer_1_axons/osv_neocortical_layer_1_axons_732x259x19_uint8_from_zfp.raw|732x259x19|60:255|shift"
+  "marmoset-coloc|osv_marmoset_neurons/osv_marmoset_neurons_512x256x79_uint8_from_zfp.raw|512x256x79|60:255|coloc"
+  "marmoset-pointwise|osv_marmoset_neurons/osv_marmoset_neurons_512x256x79_uint8_from_zfp.raw|512x256x79|60:255|pointwise"
+  "axons-pointwise|osv_neocortical_layer_1_axons/osv_neocortical_layer_1_axons_732x259x19_uint8_from_zfp.raw|732x259x19|60:255|pointwise"
 )
+if [ -n "${ONLY:-}" ]; then  # ONLY=name1,name2: those cases alone
+  kept=()
+  for c in "${CASES[@]}"; do [[ ",$ONLY," == *",${c%%|*},"* ]] && kept+=("$c"); done
+  [ ${#kept[@]} -gt 0 ] || { echo "bench_channels: ONLY=$ONLY names no case" >&2; exit 2; }
+  CASES=("${kept[@]}")
+fi
 RESULTS=$OUT/results.txt
 : > "$RESULTS"
 for c in "${CASES[@]}"; do
-  IFS='|' read -r name file dims ramp <<< "$c"
+  IFS='|' read -r name file dims ramp derive <<< "$c"
   raw=$DATA/$file
   [ -f "$raw" ] || { echo "bench_channels: $raw is missing" >&2; exit 1; }
-  /usr/bin/python3 - "$raw" "$dims" "$SHIFT" "$OUT/${name}_g_${dims}_uint8.raw" "$OUT/${name}_b_${dims}_uint8.raw" <<'PY'
+  /usr/bin/python3 - "$raw" "$dims" "$SHIFT" "$OUT/${name}_g_${dims}_uint8.raw" "$OUT/${name}_b_${dims}_uint8.raw" "$derive" <<'PY'
 import sys, numpy as np
-raw, dims, shift, g, b = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4], sys.argv[5]
+raw, dims, shift, g, b, derive = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4], sys.argv[5], sys.argv[6]
 nx, ny, nz = map(int, dims.split('x'))
 v = np.fromfile(raw, dtype=np.uint8).reshape(nz, ny, nx)
-np.roll(v, shift, axis=2).tofile(g)
-np.roll(v, -shift, axis=2).tofile(b)
+if derive == "shift":
+    np.roll(v, shift, axis=2).tofile(g)
+    np.roll(v, -shift, axis=2).tofile(b)
+elif derive == "pointwise":  # in float64, rounded: both in 0..255 and never above v
+    f = v.astype(np.float64) / 255.0
+    np.rint(255.0 * f ** 2).astype(np.uint8).tofile(g)
+    np.rint(204.0 * f).astype(np.uint8).tofile(b)
+else:  # coloc: separable 3x3x3 maximum and mean, edges clamped (np.pad edge)
+    def filt(a, reduce):
+        for axis in range(3):
+            p = np.pad(a, [(1, 1) if k == axis else (0, 0) for k in range(3)], mode="edge")
+            n = a.shape[axis]
+            a = reduce([np.take(p, np.arange(o, o + n), axis=axis) for o in range(3)])
+        return a
+    filt(v, lambda s: np.maximum(np.maximum(s[0], s[1]), s[2])).astype(np.uint8).tofile(g)
+    # the mean of 27 uint8 values, rounded: sums stay below 27*255 in int32
+    m = filt(v.astype(np.int32), lambda s: s[0] + s[1] + s[2])
+    ((m + 13) // 27).astype(np.uint8).tofile(b)
 PY
   cp "$raw" "$OUT/${name}_r_${dims}_uint8.raw"
   ./build/sparsecast convert "$OUT/${name}_r_${dims}_uint8.raw" "$OUT/${name}_g_${dims}_uint8.raw" \
@@ -53,7 +83,7 @@ PY
 done
 for size in $SIZES; do
   for c in "${CASES[@]}"; do
-    IFS='|' read -r name file dims ramp <<< "$c"
+    IFS='|' read -r name file dims ramp derive <<< "$c"
     lo=${ramp%:*} hi=${ramp#*:}
     read -r eye at sampling <<< "$(/usr/bin/python3 tools/peer_camera.py "$dims")"
     looks="--channel-color 0=1,0,0 --channel-color 1=0,1,0 --channel-color 2=0,0,1"
