@@ -161,6 +161,15 @@ TEST(OmeTiff, MixedUnitsBecomeMicrometresAndAMissingSizeStaysOne) {
   EXPECT_DOUBLE_EQ(s->info().spacing.y, 1.0);  // missing, in µm
   EXPECT_DOUBLE_EQ(s->info().spacing.z, 1.5);
   EXPECT_EQ(read_all(*s), v.data);
+  // The unit travels with the metadata (the scale bar's): µm after the conversion.
+  const nlohmann::json units = nlohmann::json{{"x", "\xC2\xB5m"}, {"y", "\xC2\xB5m"}, {"z", "\xC2\xB5m"}};
+  EXPECT_EQ(s->metadata()["units"], units) << s->metadata().dump();
+  const std::string nm = dir.file("nm.ome.tif");
+  write_tiff(nm, v, {},
+             ome_xml("XYZCT", 20, 16, 2, 1, 1,
+                     "PhysicalSizeX=\"250\" PhysicalSizeXUnit=\"nm\" PhysicalSizeY=\"250\" PhysicalSizeYUnit=\"nm\" "
+                     "PhysicalSizeZ=\"500\" PhysicalSizeZUnit=\"nm\""));
+  EXPECT_EQ(open_slab_source(nm, {})->metadata()["units"], (nlohmann::json{{"x", "nm"}, {"y", "nm"}, {"z", "nm"}}));
 }
 
 TEST(OmeTiff, TimepointZeroUnlessAskedAndTheOthersSaidToBeSkipped) {

@@ -149,6 +149,9 @@ class TiffSource : public SlabSource {
                     (converts_exactly(format_.sample) ? " (exact)" : " (rounded to nearest; exact up to 2^24)")};
     }
     if (truncated_) m["notes"].push_back(*truncated_);
+    // The spacing's unit, as OME-Zarr's axes give theirs (scene/overlays' spacing_unit_of reads
+    // both: the scale bar's unit). Mixed units were converted to µm when the XML was read.
+    if (ome_) m["units"] = {{"x", ome_->unit}, {"y", ome_->unit}, {"z", ome_->unit}};
     return m;
   }
   // Large pages by rows, each thread through a TIFF handle of its own.
