@@ -33,7 +33,8 @@ def render(source=None, **options):
     ``{'points': ...}`` or ``[(value, r, g, b, a), ...]``); ``range=(lo, hi)``; ``blend``;
     ``channels`` ([0, 2], or looks ``[{'index': 0, 'color': ..., 'window': ...}]``); ``sampling``,
     ``ess``, ``filter``, ``cells``, ``block``, ``ert``, ``ert_threshold``; ``shading``, ``jitter``,
-    ``gradient_opacity``, ``effects`` (the scene file's object); ``clip``; ``residency``,
+    ``gradient_opacity``, ``effects`` (the scene file's object); ``clip``; ``overlays``
+    (``('scale_bar', 'axes', 'colorbar')``, ``'scale-bar,axes'`` or ``'none'``) with ``scale_unit``; ``residency``,
     ``budget``, ``max_image_bytes``; ``device``; ``spacing`` (z, y, x); ``dims``, ``dtype`` (raw
     paths); ``scene=Scene`` supplies whatever these leave out. The GIL is released while it runs.
     """

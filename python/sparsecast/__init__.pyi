@@ -82,7 +82,8 @@ def render(source: _Source = ..., *, size: Tuple[int, int] = ..., view: str = ..
            channels: Sequence[Any] = ..., sampling: float = ..., ess: str = ..., filter: str = ...,
            cells: str = ..., block: int = ..., ert: bool = ..., ert_threshold: float = ...,
            shading: bool = ..., jitter: Union[bool, int] = ..., gradient_opacity: Any = ...,
-           effects: Mapping[str, Any] = ..., clip: Any = ..., residency: str = ...,
+           effects: Mapping[str, Any] = ..., clip: Any = ...,
+           overlays: Union[str, Sequence[str], Mapping[str, bool]] = ..., scale_unit: str = ..., residency: str = ...,
            budget: Union[int, str] = ..., max_image_bytes: Union[int, str] = ..., device: str = ...,
            spacing: _Vec3 = ..., dims: Tuple[int, int, int] = ..., dtype: npt.DTypeLike = ...,
            scene: Optional[Scene] = ..., description: str = ...) -> npt.NDArray[np.uint8]: ...

@@ -55,6 +55,25 @@ def scene_dict(options, where):
                 d["shown_channels"] = items  # which channels are drawn, in order
             else:
                 d["channels"] = items  # looks: [{"index": I, "color": ..., "window": ...}, ...]
+        elif key == "overlays":
+            # ("scale_bar", "axes", "colorbar"), "scale-bar,axes" as the command line writes it,
+            # "none", or the scene file's object ({"scale_bar": True, ...})
+            if isinstance(value, dict):
+                d.setdefault("overlays", {}).update(value)
+            else:
+                names = value.split(",") if isinstance(value, str) else list(value)
+                o = d.setdefault("overlays", {})
+                for n in ("scale_bar", "axes", "colorbar"):
+                    o[n] = False
+                for n in names:
+                    n = n.strip().replace("-", "_")
+                    if n == "none":
+                        continue
+                    if n not in o:
+                        raise ValueError(f"{where}: overlays are scale_bar, axes, colorbar or none, not '{n}'")
+                    o[n] = True
+        elif key == "scale_unit":
+            d.setdefault("overlays", {})["unit"] = value
         elif key == "clip":
             d["clip"] = value if isinstance(value, dict) else {"box": [list(r) for r in value]}
         elif key == "spacing":

@@ -12,6 +12,8 @@
 
 #include "app/cli_common.hpp"
 #include "core/image.hpp"
+#include "core/overlay.hpp"
+#include "scene/overlays.hpp"
 #include "scene/scene.hpp"
 #include "scene/scene_desc.hpp"
 #include "scene/scene_renderer.hpp"
@@ -298,6 +300,7 @@ class PyRenderer {
     const auto t0 = std::chrono::steady_clock::now();
     if (gpu_->stream) gpu_->stream->finish();  // every planned brick resident: the frame is complete
     gpu_->renderer.render(gpu_->rays, gpu_->settings, image_);
+    draw_overlays(image_, 0, 0, overlay_inputs(scene_, gpu_->settings));  // as render draws them (off by default)
     last_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     ++frames_;
   }
@@ -344,6 +347,7 @@ own keyword arguments leave them out.)")
       SceneRenderer gpu(scene);
       if (gpu.stream) gpu.stream->finish();
       gpu.renderer.render(gpu.rays, gpu.settings, image);
+      draw_overlays(image, 0, 0, overlay_inputs(scene, gpu.settings));
     }
     return rgba8(image);
   }, pyb::arg("source") = pyb::none(), "See sparsecast.render.");

@@ -122,3 +122,18 @@ def test_fast_quantize_equals_quantize_channel():
     rng = np.random.default_rng(1)
     a = np.concatenate(values + [np.array(near, np.float32), specials, rng.uniform(-0.5, 1.5, 10 ** 6).astype(np.float32)])
     assert np.array_equal(C._quantize(a), C._quantize_reference(a))
+
+
+def test_overlays_as_the_command_line_draws_them(data, tmp_path):
+    plain = sparsecast.render(data["scv"], size=(96, 80), tf="ramp:40:255")
+    image = sparsecast.render(data["scv"], size=(96, 80), tf="ramp:40:255", overlays=("scale_bar", "axes"),
+                              scale_unit="um")
+    png = cli_png(tmp_path, data["scv"], "--size", "96x80", "--tf", "ramp:40:255", "--overlay", "scale-bar,axes",
+                  "--scale-unit", "um")
+    assert np.array_equal(image[..., :3], png[..., :3])
+    assert not np.array_equal(image, plain)  # something was drawn over the frame
+    assert np.array_equal(sparsecast.render(data["scv"], size=(96, 80), tf="ramp:40:255", overlays="none"), plain)
+    r = sparsecast.Renderer(data["scv"], size=(96, 80), tf="ramp:40:255", overlays="scale-bar,axes", scale_unit="um")
+    assert np.array_equal(r.render(), image)
+    with pytest.raises(ValueError, match="overlays are scale_bar, axes, colorbar or none"):
+        sparsecast.render(data["scv"], size=(96, 80), overlays=("grid",))
