@@ -1,6 +1,7 @@
 // `convert`, `info` and `export`: the brick file (formats/scv.md) from the command line.
 #include <sys/resource.h>
 #include <tbb/global_control.h>
+#include <tbb/info.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -191,12 +192,17 @@ void run_convert(const ConvertCli& o) {
   job.force = o.force;
   job.zstd_level = o.level;
   job.pyramid = scv::parse_pyramid_reduction(o.pyramid);
-  // --threads N: at most N worker threads (per rank under mpirun); 0: every core allowed.
+  // --threads N: at most N worker threads (per rank under mpirun); 0: every core allowed, or
+  // under mpirun the machine's cores shared by the ranks on it (cores / ranks here, at least 1):
+  // 2 ranks on 2 cores with 2 threads each ran slower than with one (docs/benchmarks.md).
   std::optional<tbb::global_control> threads;
-  if (o.threads) threads.emplace(tbb::global_control::max_allowed_parallelism, o.threads);
+  size_t thread_count = o.threads;
+  if (!thread_count && mpi::distributed())
+    thread_count = size_t(std::max(1, tbb::info::default_concurrency() / std::max(1, mpi::local_size())));
+  if (thread_count) threads.emplace(tbb::global_control::max_allowed_parallelism, thread_count);
   const auto start = std::chrono::steady_clock::now();
   std::optional<ProgressLine> progress;  // once the job has opened the inputs (their bytes)
-  // Under mpirun, rank 0 alone reports (its share of the job standing for the whole).
+  // Under mpirun, rank 0 alone draws it, from every rank's slices done (the job's rate).
   job.opened = [&](const VolumeInfo& info, uint32_t channels) {
     if (mpi::rank() == 0) progress.emplace("convert", double(info.byte_size()) * channels);
   };

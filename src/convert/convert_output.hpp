@@ -20,9 +20,11 @@ namespace sparsecast::convert_detail {
 // (level l's slab j covers level-0 slabs [j 2^l, (j + 1) 2^l)), level after level. So (k, l,
 // part) sorts the pieces as the file holds them; part 0: bricks, 1: chunks of block layers
 // finished where two ranks meet, 2: the slab's other chunks. level0_slabs: level 0's slab count.
-inline uint64_t segment_key(uint32_t level, uint32_t slab, int part, uint32_t level0_slabs) {
+// Channel after channel (each channel's whole pyramid before the next's), so the channel leads:
+// k < 2^32 takes bits 8..39, a channel (< kMaxChannels = 64) bits 48 and up.
+inline uint64_t segment_key(uint32_t level, uint32_t slab, int part, uint32_t level0_slabs, uint32_t channel = 0) {
   const uint64_t k = std::min<uint64_t>((uint64_t(slab) + 1) << level, level0_slabs) - 1;
-  return (k << 8) | (uint64_t(level) << 2) | uint64_t(part);  // level < 32, part < 4
+  return (uint64_t(channel) << 48) | (k << 8) | (uint64_t(level) << 2) | uint64_t(part);  // level < 32, part < 4
 }
 
 // Appends to the output file, tracking the offset. Writing costs about 1 ns per byte here (the

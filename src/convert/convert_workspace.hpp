@@ -105,6 +105,7 @@ struct Workspace {
   scv::PyramidReduction pyramid = scv::PyramidReduction::Mean;
   ConvertBanding banding;
   uint32_t level0_slabs = 0;  // level 0's slab count, for segment_key
+  uint32_t channel = 0;       // the channel being converted, for segment_key
   tbb::enumerable_thread_specific<Scratch> scratch;
   // CRC-32 of a uniform brick depends only on its size and value: computed once per pair.
   std::mutex crc_mutex;

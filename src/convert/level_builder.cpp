@@ -85,8 +85,8 @@ std::vector<LevelBuilder::OpenLayer> LevelBuilder::take_handoff() {
     if (p.layer < 0) continue;
     OpenLayer o;
     o.index = uint32_t(p.layer);
-    o.lo.assign(p.lo->data(), p.lo->data() + slice_bytes_);
-    o.hi.assign(p.hi->data(), p.hi->data() + slice_bytes_);
+    o.lo = std::move(p.lo);
+    o.hi = std::move(p.hi);
     open.push_back(std::move(o));
   }
   std::sort(open.begin(), open.end(), [](const OpenLayer& a, const OpenLayer& b) { return a.index < b.index; });
@@ -95,7 +95,7 @@ std::vector<LevelBuilder::OpenLayer> LevelBuilder::take_handoff() {
 }
 
 void LevelBuilder::mark(uint32_t slab, int part) {
-  out_.mark(segment_key(level_index_, slab, part, ws_.level0_slabs));
+  out_.mark(segment_key(level_index_, slab, part, ws_.level0_slabs, ws_.channel));
 }
 
 void LevelBuilder::begin_slab(const uint8_t* slab, const BandRows* read, uint32_t z0, uint32_t count,

@@ -61,10 +61,11 @@ class LevelBuilder {
   // handed to `sink` (slices [z0, z0 + count) of the next level) at the end of the slab.
   using ChildSink = std::function<void(const uint8_t* slices, uint32_t z0, uint32_t count)>;
   void set_child_sink(ChildSink sink);
-  // A block layer's per-(x, y) (min, max) over the part of its apron z range one rank saw.
+  // A block layer's per-(x, y) (min, max) over the part of its apron z range one rank saw: the
+  // builder's own buffers, moved out (take_handoff), sent from and received into in place.
   struct OpenLayer {
     uint32_t index = 0;
-    std::vector<uint8_t> lo, hi;  // one slice each
+    std::unique_ptr<SlabBuffer> lo, hi;  // slice_bytes() each
   };
   std::vector<OpenLayer> take_handoff();
   // Merges the previous part's open layers into the deferred ones, writes their summary chunks

@@ -143,12 +143,12 @@ void LevelBuilder::finish_deferred(const std::vector<OpenLayer>& previous) {
   for (size_t i = 0; i < deferred_.size(); ++i) {
     Deferred& d = deferred_[i];
     const OpenLayer& p = previous[i];
-    if (p.index != d.index || p.lo.size() != slice_bytes_ || p.hi.size() != slice_bytes_)
+    if (p.index != d.index || !p.lo || !p.hi)
       throw Error("internal error: the open block layers handed over do not match the deferred ones");
     scv::visit_voxel_type(type_, [&](auto tag) {
       using T = decltype(tag);
       const size_t n = slice_bytes_ / sizeof(T);
-      merge(as<T>(p.lo.data()), as<T>(p.hi.data()), n, as<T>(d.lo->data()), as<T>(d.hi->data()));
+      merge(as<T>(p.lo->data()), as<T>(p.hi->data()), n, as<T>(d.lo->data()), as<T>(d.hi->data()));
       chunk_from_partial_as<T>(as<T>(d.lo->data()), as<T>(d.hi->data()), chunk.data());
     });
     Bytes packed;

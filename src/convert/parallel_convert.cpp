@@ -1,6 +1,6 @@
 // convert_channels_to_scv_ranks (parallel_convert.hpp): the ranks' runs of slabs, the hand-over
-// of open block layers, the top levels on rank 0, the placement of every rank's segments and the
-// one file written with MPI-IO.
+// of open block layers, the top levels on rank 0, channel after channel; then the placement of
+// every rank's segments (rank_segments.hpp) and rank 0's indexes, directory and header.
 #include "convert/parallel_convert.hpp"
 
 #include <fcntl.h>
@@ -15,8 +15,10 @@
 #include <cstring>
 #include <memory>
 #include <optional>
+#include <thread>
 
 #include "convert/level_builder.hpp"
+#include "convert/rank_segments.hpp"
 #include "convert/scv_assembly.hpp"
 #include "core/checked.hpp"
 #include "util/atomic_file.hpp"
@@ -29,7 +31,7 @@ using namespace convert_detail;
 
 namespace {
 
-enum Tag { kHandoff = 11, kSink = 12, kEntries = 13 };
+enum Tag { kHandoff = 11, kSink = 12, kEntries = 13, kProgress = 14 };
 
 // Bytes of a message, written and read in order (the same binary on every rank).
 struct Pack {
@@ -88,168 +90,332 @@ Plan plan_ranks(uint32_t S0, uint32_t dz, uint32_t D, uint32_t L, int N) {
   throw Error("internal error: no split of the slabs over the ranks");
 }
 
-// A rank's bytes of the output: from spool offset `spool`, `size` bytes, at `global` in the file.
-struct Segment {
-  uint64_t key = 0, spool = 0, size = 0, global = 0;
+// A builder's part of one level, kept after the builder is gone (the channel's pieces are in the
+// spool): its level record, value range and entries (offsets in the spool).
+struct LevelPart {
+  uint32_t channel = 0, level = 0;
+  scv::Level record;
+  Range range;
+  uint64_t first_brick = 0, first_summary = 0;
+  std::vector<scv::BrickEntry> bricks;
+  std::vector<scv::SummaryEntry> summaries;
 };
 
-std::vector<Segment> segments_of(const Output& out) {
-  std::vector<Segment> segs;
-  for (const Output::Mark& m : out.marks()) {
-    if (!segs.empty() && segs.back().key == m.key) continue;  // two deferred chunks: one piece
-    if (!segs.empty()) segs.back().size = m.offset - segs.back().spool;
-    segs.push_back({m.key, m.offset, 0, 0});
-  }
-  if (!segs.empty()) segs.back().size = out.offset() - segs.back().spool;
-  return segs;
-}
-
-// Every rank's segments in the file's order (segment_key); offsets from the header on. Returns
-// the end of the last one.
-uint64_t place(std::vector<Segment>& mine) {
-  Pack p;
-  for (const Segment& s : mine) p.put(s.key), p.put(s.size);
-  const std::vector<std::vector<uint8_t>> all = mpi::allgather(p.bytes);
-  struct Entry {
-    uint64_t key, size;
-    int rank;
-    size_t index;
-  };
-  std::vector<Entry> entries;
-  for (int r = 0; r < int(all.size()); ++r) {
-    Pack q{all[r]};
-    for (size_t i = 0; q.at < q.bytes.size(); ++i) {
-      const uint64_t key = q.get<uint64_t>(), size = q.get<uint64_t>();
-      entries.push_back({key, size, r, i});
-    }
-  }
-  std::sort(entries.begin(), entries.end(), [](const Entry& a, const Entry& b) { return a.key < b.key; });
-  uint64_t at = scv::kHeaderBytes;
-  for (size_t i = 0; i < entries.size(); ++i) {
-    if (i && entries[i].key == entries[i - 1].key) throw Error("internal error: two ranks wrote one piece of the file");
-    if (entries[i].rank == mpi::rank()) mine[entries[i].index].global = at;
-    at += entries[i].size;
-  }
-  return at;
-}
-
-// The file offset of spool offset `offset` (inside one of the segments, sorted by spool).
-uint64_t global_offset(const std::vector<Segment>& segs, uint64_t offset) {
-  auto it = std::upper_bound(segs.begin(), segs.end(), offset, [](uint64_t o, const Segment& s) { return o < s.spool; });
-  if (it == segs.begin() || offset >= std::prev(it)->spool + std::prev(it)->size)
-    throw Error("internal error: an entry outside every segment");
-  --it;
-  return it->global + (offset - it->spool);
-}
-
-// Copies the segments from the spool into the shared file.
-void copy_segments(int fd, const std::string& spool, const std::vector<Segment>& segs, mpi::SharedFile& file) {
-  std::vector<uint8_t> buffer(size_t(8) << 20);
-  {
-    for (const Segment& s : segs)
-      for (uint64_t done = 0; done < s.size;) {
-        const size_t n = size_t(std::min<uint64_t>(buffer.size(), s.size - done));
-        const ssize_t got = ::pread(fd, buffer.data(), n, off_t(s.spool + done));
-        if (got <= 0) throw Error("cannot read back '" + spool + "': " + (got < 0 ? std::strerror(errno) : "short file"));
-        file.write_at(s.global + done, buffer.data(), size_t(got));
-        done += uint64_t(got);
-      }
-  }
-}
-
-// A builder's level record, value range and entries (offsets in the file), for rank 0.
-void pack_level(Pack& p, uint32_t l, const LevelBuilder& b, const std::vector<Segment>& segs, uint64_t& bricks_written) {
-  const scv::Level& lv = b.level();
-  const size_t per_layer = size_t(lv.bricks[0]) * lv.bricks[1];
+LevelPart part_of(uint32_t channel, uint32_t l, const LevelBuilder& b) {
+  LevelPart p;
+  p.channel = channel, p.level = l;
+  p.record = b.level();
+  p.range = b.value_range();
+  const size_t per_layer = size_t(p.record.bricks[0]) * p.record.bricks[1];
   const uint32_t D = b.slab_depth();
   const size_t first = size_t(b.z_begin() / D) * per_layer;
   const size_t end = std::min(b.bricks().size(), size_t((b.z_end() + D - 1) / D) * per_layer);
-  p.put(l);
-  p.put(lv);
-  p.put(b.value_range());
-  p.put(uint64_t(first)), p.put(uint64_t(end - first));
+  p.first_brick = first;
+  p.bricks.assign(b.bricks().begin() + long(first), b.bricks().begin() + long(end));
+  p.first_summary = b.first_layer();
+  p.summaries.assign(b.summaries().begin() + b.first_layer(), b.summaries().begin() + b.layers_done());
+  return p;
+}
+
+// A level part for rank 0, its entries' offsets moved from the spool to the file.
+void pack_level(Pack& p, const LevelPart& part, const std::vector<Segment>& segs, uint64_t& bricks_written) {
+  p.put(part.channel), p.put(part.level);
+  p.put(part.record);
+  p.put(part.range);
+  p.put(part.first_brick), p.put(uint64_t(part.bricks.size()));
   uint8_t e[scv::kBrickEntryBytes];
-  for (size_t i = first; i < end; ++i) {
-    scv::BrickEntry entry = b.bricks()[i];
+  for (scv::BrickEntry entry : part.bricks) {
     if (entry.bytes) entry.offset = global_offset(segs, entry.offset), ++bricks_written;
     scv::encode_brick_entry(entry, e);
     p.put_bytes(e, sizeof e);
   }
-  p.put(uint64_t(b.first_layer())), p.put(uint64_t(b.layers_done() - b.first_layer()));
+  p.put(part.first_summary), p.put(uint64_t(part.summaries.size()));
   uint8_t s[scv::kSummaryEntryBytes];
-  for (uint32_t i = b.first_layer(); i < b.layers_done(); ++i) {
-    scv::SummaryEntry entry = b.summaries()[i];
+  for (scv::SummaryEntry entry : part.summaries) {
     entry.offset = global_offset(segs, entry.offset);
     scv::encode_summary_entry(entry, s);
     p.put_bytes(s, sizeof s);
   }
 }
 
-// Rank 0: one rank's levels into the channel's (record byte counts summed, entries placed).
-void unpack_levels(Pack& p, ChannelLevels& ch, std::vector<uint8_t>& seen_level, std::vector<uint64_t>& filled) {
-  while (p.at < p.bytes.size()) {
-    const uint32_t l = p.get<uint32_t>();
-    const scv::Level lv = p.get<scv::Level>();
-    const Range range = p.get<Range>();
-    if (l >= ch.levels.size()) throw Error("internal error: a level number out of range");
-    if (!seen_level[l]) {
-      ch.levels[l] = lv;
-      ch.levels[l].raw_bytes = ch.levels[l].compressed_bytes = 0;
-      ch.bricks[l].resize(lv.brick_count());
-      ch.summaries[l].resize(lv.blocks[2]);
-      seen_level[l] = 1;
-    }
-    ch.levels[l].raw_bytes += lv.raw_bytes;
-    ch.levels[l].compressed_bytes += lv.compressed_bytes;
-    if (l == 0) ch.range.merge(range);
-    const uint64_t first = p.get<uint64_t>(), count = p.get<uint64_t>();
-    if (first + count > ch.bricks[l].size()) throw Error("internal error: brick entries out of range");
-    for (uint64_t i = 0; i < count; ++i) ch.bricks[l][first + i] = scv::decode_brick_entry(p.get_bytes(scv::kBrickEntryBytes));
-    const uint64_t sfirst = p.get<uint64_t>(), scount = p.get<uint64_t>();
-    if (sfirst + scount > ch.summaries[l].size()) throw Error("internal error: summary entries out of range");
-    for (uint64_t i = 0; i < scount; ++i)
-      ch.summaries[l][sfirst + i] = scv::decode_summary_entry(p.get_bytes(scv::kSummaryEntryBytes));
-    filled[l] += count + scount;
+// Rank 0: one rank's levels into the channels' (record byte counts summed, entries placed).
+struct Assembly {
+  std::vector<ChannelLevels> channels;
+  std::vector<std::vector<uint8_t>> seen;    // per channel and level: a record arrived
+  std::vector<std::vector<uint64_t>> filled;  // entries placed
+  Assembly(uint32_t C, uint32_t L) : channels(C), seen(C, std::vector<uint8_t>(L, 0)), filled(C, std::vector<uint64_t>(L, 0)) {
+    for (ChannelLevels& ch : channels) ch.levels.resize(L), ch.bricks.resize(L), ch.summaries.resize(L);
   }
+  void unpack(Pack& p) {
+    while (p.at < p.bytes.size()) {
+      const uint32_t c = p.get<uint32_t>(), l = p.get<uint32_t>();
+      const scv::Level lv = p.get<scv::Level>();
+      const Range range = p.get<Range>();
+      if (c >= channels.size() || l >= channels[c].levels.size()) throw Error("internal error: a level number out of range");
+      ChannelLevels& ch = channels[c];
+      if (!seen[c][l]) {
+        ch.levels[l] = lv;
+        ch.levels[l].raw_bytes = ch.levels[l].compressed_bytes = 0;
+        ch.bricks[l].resize(lv.brick_count());
+        ch.summaries[l].resize(lv.blocks[2]);
+        seen[c][l] = 1;
+      }
+      ch.levels[l].raw_bytes += lv.raw_bytes;
+      ch.levels[l].compressed_bytes += lv.compressed_bytes;
+      if (l == 0) ch.range.merge(range);
+      const uint64_t first = p.get<uint64_t>(), count = p.get<uint64_t>();
+      if (first + count > ch.bricks[l].size()) throw Error("internal error: brick entries out of range");
+      for (uint64_t i = 0; i < count; ++i) ch.bricks[l][first + i] = scv::decode_brick_entry(p.get_bytes(scv::kBrickEntryBytes));
+      const uint64_t sfirst = p.get<uint64_t>(), scount = p.get<uint64_t>();
+      if (sfirst + scount > ch.summaries[l].size()) throw Error("internal error: summary entries out of range");
+      for (uint64_t i = 0; i < scount; ++i)
+        ch.summaries[l][sfirst + i] = scv::decode_summary_entry(p.get_bytes(scv::kSummaryEntryBytes));
+      filled[c][l] += count + scount;
+    }
+  }
+  void check_complete() const {
+    for (size_t c = 0; c < channels.size(); ++c)
+      for (size_t l = 0; l < channels[c].levels.size(); ++l)
+        if (!seen[c][l] || filled[c][l] != channels[c].bricks[l].size() + channels[c].summaries[l].size())
+          throw Error("internal error: level " + std::to_string(l) + "'s entries are not all placed");
+  }
+};
+
+// Everything one channel's convert needs that is the same for every channel.
+struct Job {
+  int R = 0, N = 1;
+  VolumeInfo info;
+  uint32_t L = 0, D = 0, K = 0, C = 1;
+  std::vector<Dims> dims;  // per level
+  Plan plan;
+  std::vector<int> active;  // the ranks with slices (all, unless N exceeds the units)
+  int prev = -1, next = -1;
+  bool busy = false;
+  std::chrono::steady_clock::time_point start;
+  // Rank r's slices of level l <= K: a multiple of the brick depth (or the level's end) at both ends.
+  void range_of(int r, uint32_t l, uint32_t& zb, uint32_t& ze) const {
+    const uint64_t per = uint64_t(plan.unit_slabs >> l) * D;
+    zb = uint32_t(std::min<uint64_t>(plan.unit_begin[r] * per, dims[l][2]));
+    ze = uint32_t(std::min<uint64_t>(plan.unit_begin[r + 1] * per, dims[l][2]));
+  }
+  uint32_t share(int r) const {
+    uint32_t zb, ze;
+    range_of(r, 0, zb, ze);
+    return ze - zb;
+  }
+  void phase(const char* what, uint32_t c) const {
+    if (std::getenv("SPARSECAST_MPI_PHASES"))
+      std::fprintf(stderr, "rank %d: channel %u: %s at %.3f s\n", R, c, what,
+                   std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  }
+};
+
+// The progress line on rank 0, for the job as a whole: every rank posts its slices done (all
+// channels) to the tally; rank 0 draws the sum of the latest counts over C x depth.
+struct GlobalProgress {
+  const ConvertOptions& options;
+  mpi::Tally tally{kProgress};
+  uint64_t total = 0;
+  void post(const Job& job, uint64_t done) {
+    tally.post(done);
+    if (job.R == 0) draw();
+  }
+  void draw() {
+    if (!options.progress) return;
+    uint64_t done = tally.poll(), all = total;
+    while (all > UINT32_MAX) done /= 2, all /= 2;  // the callback takes uint32 parts of a fraction
+    options.progress(uint32_t(done), uint32_t(all));
+  }
+  // Rank 0: until every rank's slabs up to channel c are done, the line goes on (the others'
+  // counts still arrive while rank 0 waits for their next-level slices).
+  void wait_for_slabs(const Job& job, uint32_t c) {
+    for (;;) {
+      tally.poll();
+      bool all_done = true;
+      for (int r : job.active) all_done = all_done && tally.of(r) >= uint64_t(c + 1) * job.share(r);
+      if (all_done) break;
+      draw();
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    draw();
+  }
+};
+
+// One channel's share of this rank: its run of slabs (levels 0..K), the hand-over of the open
+// block layers, on rank 0 the levels above K; its pieces spooled in `out`, its level parts
+// appended to `parts`.
+void convert_channel_share(const Job& job, uint32_t c, SlabSource& source, Output& out, Workspace& ws,
+                           GlobalProgress& progress, std::atomic<uint64_t>& bytes_read, RankFigures& mine,
+                           std::vector<LevelPart>& parts) {
+  const uint32_t K = job.K, L = job.L, D = job.D;
+  const int R = job.R;
+  ws.channel = c;
+  std::vector<std::unique_ptr<LevelBuilder>> local, top;
+  std::vector<uint8_t> sunk;  // level K + 1's slices made here, for rank 0
+  uint32_t sunk_z0 = 0, sunk_count = 0;
+  const size_t sink_slice = K + 1 < L ? size_t(job.dims[K + 1][0]) * job.dims[K + 1][1] * voxel_size(job.info.type) : 0;
+  uint32_t zb = 0, ze = 0;
+  job.range_of(R, 0, zb, ze);
+  if (job.busy) {
+    local.resize(K + 1);
+    for (int l = int(K); l >= 0; --l)
+      local[l] = std::make_unique<LevelBuilder>(job.dims[l], job.info.type, out, ws,
+                                                l < int(K) ? local[l + 1].get() : nullptr, uint32_t(l));
+    for (uint32_t l = 0; l <= K; ++l) {
+      uint32_t b, e;
+      job.range_of(R, l, b, e);
+      local[l]->set_range(b, e);
+    }
+    if (K + 1 < L)
+      local[K]->set_child_sink([&](const uint8_t* slices, uint32_t z0, uint32_t count) {
+        if (sunk_count == 0) sunk_z0 = z0;
+        if (z0 != sunk_z0 + sunk_count) throw Error("internal error: next-level slices out of order");
+        sunk.insert(sunk.end(), slices, slices + count * sink_slice);
+        sunk_count += count;
+      });
+    const uint64_t before = uint64_t(c) * (ze - zb);
+    feed_level0(source, *local[0], zb, ze, [&](uint32_t z) { progress.post(job, before + (z - zb)); }, &bytes_read);
+    for (const auto& level : local)
+      if (!level->complete()) throw Error("internal error: pyramid level incomplete");
+    mine.slices += ze - zb;
+  }
+  job.phase("local slabs done", c);
+
+  // Open block layers to the next run's rank, sent from the builders' own buffers while this
+  // rank goes on (the layers' indexes first, then each (min, max) slice in place).
+  mpi::Sends handoff;
+  std::vector<std::vector<LevelBuilder::OpenLayer>> open(local.size());
+  if (job.next >= 0) {
+    Pack p;
+    for (uint32_t l = 0; l <= K; ++l) {
+      open[l] = local[l]->take_handoff();
+      p.put(uint32_t(open[l].size()));
+      for (const auto& o : open[l]) p.put(o.index);
+    }
+    mpi::send(job.next, kHandoff, p.bytes);
+    for (uint32_t l = 0; l <= K; ++l)
+      for (const auto& o : open[l]) {
+        handoff.send(job.next, kHandoff, o.lo->data(), local[l]->slice_bytes());
+        handoff.send(job.next, kHandoff, o.hi->data(), local[l]->slice_bytes());
+      }
+  }
+
+  // Levels above K on rank 0, fed slab by slab from every run's next-level slices in order: its
+  // own first, while the others still build theirs.
+  uint32_t slab_z0 = 0, filled = 0;
+  std::vector<uint8_t> slab;
+  const auto take = [&](const uint8_t* p, uint32_t z0, uint32_t n) {
+    if (n && z0 != slab_z0 + filled) throw Error("internal error: next-level slices out of order");
+    const uint32_t depth = job.dims[K + 1][2];
+    while (n > 0) {
+      const uint32_t m = std::min(n, D - filled);
+      std::memcpy(slab.data() + filled * sink_slice, p, m * sink_slice);
+      filled += m, p += m * sink_slice, n -= m;
+      if (filled == D || slab_z0 + filled == depth) {
+        top[0]->push_slab(slab.data(), slab_z0, filled);
+        slab_z0 += filled, filled = 0;
+      }
+    }
+  };
+  if (R == 0 && K + 1 < L) {
+    top.resize(L - K - 1);
+    for (int l = int(L) - 1; l > int(K); --l)
+      top[l - K - 1] = std::make_unique<LevelBuilder>(job.dims[l], job.info.type, out, ws,
+                                                      l + 1 < int(L) ? top[l - K].get() : nullptr, uint32_t(l));
+    slab.resize(size_t(std::min(D, job.dims[K + 1][2])) * sink_slice);
+    if (job.busy) take(sunk.data(), sunk_z0, sunk_count);
+    std::vector<uint8_t>().swap(sunk);
+    job.phase("own top slices done", c);
+  }
+
+  if (job.prev >= 0) {
+    // The previous run's open layers: every level's indexes, then each (min, max) slice,
+    // received in place, merged into this run's deferred layers.
+    Pack p{mpi::recv(job.prev, kHandoff)};
+    std::vector<std::vector<LevelBuilder::OpenLayer>> previous(K + 1);
+    for (uint32_t l = 0; l <= K; ++l) {
+      previous[l].resize(p.get<uint32_t>());
+      for (auto& o : previous[l]) o.index = p.get<uint32_t>();
+    }
+    for (uint32_t l = 0; l <= K; ++l) {
+      for (auto& o : previous[l]) {
+        o.lo = std::make_unique<SlabBuffer>(local[l]->slice_bytes());
+        o.hi = std::make_unique<SlabBuffer>(local[l]->slice_bytes());
+        mpi::recv_raw(job.prev, kHandoff, o.lo->data(), local[l]->slice_bytes());
+        mpi::recv_raw(job.prev, kHandoff, o.hi->data(), local[l]->slice_bytes());
+      }
+      local[l]->finish_deferred(previous[l]);
+    }
+    job.phase("deferred finished", c);
+  }
+
+  if (K + 1 < L && R != 0 && job.busy) {
+    Pack p;
+    p.put(sunk_z0), p.put(sunk_count);
+    mpi::send(0, kSink, p.bytes);
+    mpi::send_raw(0, kSink, sunk.data(), size_t(sunk_count) * sink_slice);
+    std::vector<uint8_t>().swap(sunk);
+  }
+  if (R == 0) progress.wait_for_slabs(job, c);
+  if (R == 0 && K + 1 < L) {
+    std::vector<uint8_t> slices;
+    for (int r : job.active)
+      if (r != 0) {
+        Pack p{mpi::recv(r, kSink)};
+        const uint32_t z0 = p.get<uint32_t>(), count = p.get<uint32_t>();
+        slices.resize(size_t(count) * sink_slice);
+        mpi::recv_raw(r, kSink, slices.data(), slices.size());
+        take(slices.data(), z0, count);
+      }
+    for (const auto& level : top)
+      if (!level->complete()) throw Error("internal error: pyramid level incomplete");
+  }
+  handoff.wait();
+  job.phase("top levels done", c);
+  // Everything this channel queued is in the spool before its builders (whose buffers the
+  // writer may borrow) are freed.
+  out.finish();
+  for (uint32_t l = 0; l < local.size(); ++l) parts.push_back(part_of(c, l, *local[l]));
+  for (uint32_t i = 0; i < top.size(); ++i) parts.push_back(part_of(c, K + 1 + i, *top[i]));
+}
+
+std::string describe(const VolumeInfo& info) {
+  return format_dims(info.dims) + " " + std::string(voxel_type_name(info.type));
 }
 
 }  // namespace
 
 ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const std::string& output,
                                            const ConvertOptions& options, std::vector<RankFigures>* figures) {
-  const auto start = std::chrono::steady_clock::now();
-  const int R = mpi::rank(), N = mpi::size();
-  if (inputs.count != 1)
-    throw Error("a convert of " + std::to_string(inputs.count) +
-                " channels is not distributed (yet): run it without mpirun, or convert one channel (--channel N)");
+  Job job;
+  job.start = std::chrono::steady_clock::now();
+  job.R = mpi::rank(), job.N = mpi::size();
+  const int R = job.R, N = job.N;
+  const uint32_t C = inputs.count;
+  if (C == 0 || C > kMaxChannels)
+    throw Error("a brick file holds 1.." + std::to_string(kMaxChannels) + " channels, not " + std::to_string(C));
+  if (!inputs.display.empty() && inputs.display.size() != C)
+    throw Error("internal error: channel display entries do not match the channel count");
   std::unique_ptr<SlabSource> source = inputs.open(0);
-  const VolumeInfo info = source->info();
-  scv::Header header = plan_header(*source, options, 1);
+  job.info = source->info();
+  const VolumeInfo& info = job.info;
+  scv::Header header = plan_header(*source, options, C);
   header.pyramid = options.pyramid;
   const std::string description = inputs.description.empty() ? source->description() : inputs.description;
   const nlohmann::json source_metadata = source->metadata();
-  const uint32_t L = header.level_count, D = header.brick[2];
-  std::vector<Dims> dims{info.dims};
-  while (dims.size() < L) dims.push_back(scv::next_level_dims(dims.back()));
-  const uint32_t S0 = checked::ceil_div(info.dims[2], D);
-  const Plan plan = plan_ranks(S0, info.dims[2], D, L, N);
-  const uint32_t K = plan.K;
-  // Rank r's slices of level l <= K: a multiple of the brick depth (or the level's end) at both ends.
-  const auto range_of = [&](int r, uint32_t l, uint32_t& zb, uint32_t& ze) {
-    const uint64_t per = uint64_t(plan.unit_slabs >> l) * D;
-    zb = uint32_t(std::min<uint64_t>(plan.unit_begin[r] * per, dims[l][2]));
-    ze = uint32_t(std::min<uint64_t>(plan.unit_begin[r + 1] * per, dims[l][2]));
-  };
-  std::vector<int> active;
-  for (int r = 0; r < N; ++r) {
-    uint32_t zb, ze;
-    range_of(r, 0, zb, ze);
-    if (zb < ze) active.push_back(r);
-  }
-  const auto me = std::find(active.begin(), active.end(), R);
-  const bool busy = me != active.end();
-  const int prev = busy && me != active.begin() ? *std::prev(me) : -1;
-  const int next = busy && std::next(me) != active.end() ? *std::next(me) : -1;
+  job.C = C;
+  job.L = header.level_count, job.D = header.brick[2];
+  job.dims = {info.dims};
+  while (job.dims.size() < job.L) job.dims.push_back(scv::next_level_dims(job.dims.back()));
+  const uint32_t S0 = checked::ceil_div(info.dims[2], job.D);
+  job.plan = plan_ranks(S0, info.dims[2], job.D, job.L, N);
+  job.K = job.plan.K;
+  for (int r = 0; r < N; ++r)
+    if (job.share(r) > 0) job.active.push_back(r);
+  const auto me = std::find(job.active.begin(), job.active.end(), R);
+  job.busy = me != job.active.end();
+  job.prev = job.busy && me != job.active.begin() ? *std::prev(me) : -1;
+  job.next = job.busy && std::next(me) != job.active.end() ? *std::next(me) : -1;
 
   // The output's temporary file, made by rank 0 (removed on an error or a signal), named to all.
   std::unique_ptr<AtomicFile> file;
@@ -264,8 +430,6 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
   std::optional<SignalCleanup> temp_guard;  // rank 0 killed outright: the others remove its file
   if (R != 0) temp_guard.emplace(temp);
 
-  // Declared before `out`: the writer thread stops before the buffers it may borrow are freed.
-  std::vector<std::unique_ptr<LevelBuilder>> local, top;
   Output out(output + ".rank" + std::to_string(R), true);  // this rank's spool
   // Read back through its own descriptor and nameless from the start: a rank killed outright
   // (SIGKILL, no handler runs) leaves nothing behind.
@@ -282,159 +446,51 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
   ws.banding = options.banding;
   ws.level0_slabs = S0;
   std::atomic<uint64_t> bytes_read{0};
-  std::vector<uint8_t> sunk;  // level K + 1's slices made here, for rank 0
-  uint32_t sunk_z0 = 0, sunk_count = 0;
-  const size_t sink_slice = K + 1 < L ? size_t(dims[K + 1][0]) * dims[K + 1][1] * voxel_size(info.type) : 0;
   RankFigures mine;
-  if (busy) {
-    local.resize(K + 1);
-    for (int l = int(K); l >= 0; --l)
-      local[l] = std::make_unique<LevelBuilder>(dims[l], info.type, out, ws, l < int(K) ? local[l + 1].get() : nullptr,
-                                                uint32_t(l));
-    for (uint32_t l = 0; l <= K; ++l) {
-      uint32_t zb, ze;
-      range_of(R, l, zb, ze);
-      local[l]->set_range(zb, ze);
+  GlobalProgress progress{options};
+  progress.total = uint64_t(C) * info.dims[2];
+  std::vector<LevelPart> parts;
+  for (uint32_t c = 0; c < C; ++c) {
+    if (c > 0) {
+      source = inputs.open(c);
+      const VolumeInfo& ci = source->info();
+      if (ci.dims != info.dims || ci.type != info.type)
+        throw Error("channel " + std::to_string(c) + " (" + source->description() + ") is " + describe(ci) +
+                    " but channel 0 is " + describe(info) + ": every channel needs the same size and type");
     }
-    if (K + 1 < L)
-      local[K]->set_child_sink([&](const uint8_t* slices, uint32_t z0, uint32_t count) {
-        if (sunk_count == 0) sunk_z0 = z0;
-        if (z0 != sunk_z0 + sunk_count) throw Error("internal error: next-level slices out of order");
-        sunk.insert(sunk.end(), slices, slices + count * sink_slice);
-        sunk_count += count;
-      });
-    uint32_t zb, ze;
-    range_of(R, 0, zb, ze);
-    // Rank 0's share done stands for the whole: the ranks' runs are of one size (within a unit).
-    const auto report = [&](uint32_t z) {
-      if (R == 0 && options.progress) options.progress(z - zb, ze - zb);
-    };
-    feed_level0(*source, *local[0], zb, ze, report, &bytes_read);
-    for (const auto& level : local)
-      if (!level->complete()) throw Error("internal error: pyramid level incomplete");
-    mine.slices = ze - zb;
-  }
-  source.reset();
-  const auto phase = [&](const char* what) {
-    if (std::getenv("SPARSECAST_MPI_PHASES"))
-      std::fprintf(stderr, "rank %d: %s at %.3f s\n", R, what,
-                   std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
-  };
-  phase("local slabs done");
-
-  // Open block layers to the next run's rank, then this run's deferred ones finished with the
-  // previous run's (a chain: the last rank receives first).
-  if (next >= 0) {
-    Pack p;
-    for (uint32_t l = 0; l <= K; ++l) {
-      const std::vector<LevelBuilder::OpenLayer> open = local[l]->take_handoff();
-      p.put(uint32_t(open.size()));
-      for (const auto& o : open) p.put(o.index), p.put(uint64_t(o.lo.size())), p.put_bytes(o.lo.data(), o.lo.size()),
-                                     p.put_bytes(o.hi.data(), o.hi.size());
-    }
-    phase("handoff packed");
-    mpi::send(next, kHandoff, p.bytes);
-    phase("handoff sent");
-  }
-  if (prev >= 0) {
-    Pack p{mpi::recv(prev, kHandoff)};
-    for (uint32_t l = 0; l <= K; ++l) {
-      std::vector<LevelBuilder::OpenLayer> open(p.get<uint32_t>());
-      for (auto& o : open) {
-        o.index = p.get<uint32_t>();
-        const uint64_t n = p.get<uint64_t>();
-        const uint8_t* lo = p.get_bytes(n);
-        o.lo.assign(lo, lo + n);
-        const uint8_t* hi = p.get_bytes(n);
-        o.hi.assign(hi, hi + n);
-      }
-      if (l == 0) phase("handoff received");
-      local[l]->finish_deferred(open);
-    }
-    phase("deferred finished");
+    convert_channel_share(job, c, *source, out, ws, progress, bytes_read, mine, parts);
+    source.reset();
   }
 
-  // Levels above K on rank 0, fed slab by slab from every run's next-level slices in order.
-  if (K + 1 < L) {
-    if (R != 0 && busy) {
-      Pack p;
-      p.put(sunk_z0), p.put(sunk_count), p.put_bytes(sunk.data(), sunk.size());
-      std::vector<uint8_t>().swap(sunk);
-      mpi::send(0, kSink, p.bytes);
-    }
-    if (R == 0) {
-      top.resize(L - K - 1);
-      for (int l = int(L) - 1; l > int(K); --l)
-        top[l - K - 1] = std::make_unique<LevelBuilder>(dims[l], info.type, out, ws,
-                                                        l + 1 < int(L) ? top[l - K].get() : nullptr, uint32_t(l));
-      LevelBuilder& first = *top[0];
-      const uint32_t depth = dims[K + 1][2];
-      std::vector<uint8_t> slab(size_t(std::min(D, depth)) * sink_slice);
-      uint32_t slab_z0 = 0, filled = 0;
-      const auto take = [&](const uint8_t* p, uint32_t z0, uint32_t n) {
-        if (n && z0 != slab_z0 + filled) throw Error("internal error: next-level slices out of order");
-        while (n > 0) {
-          const uint32_t m = std::min(n, D - filled);
-          std::memcpy(slab.data() + filled * sink_slice, p, m * sink_slice);
-          filled += m, p += m * sink_slice, n -= m;
-          if (filled == D || slab_z0 + filled == depth) {
-            first.push_slab(slab.data(), slab_z0, filled);
-            slab_z0 += filled, filled = 0;
-          }
-        }
-      };
-      phase("top built");
-      if (busy) take(sunk.data(), sunk_z0, sunk_count);
-      std::vector<uint8_t>().swap(sunk);
-      for (int r : active)
-        if (r != 0) {
-          Pack p{mpi::recv(r, kSink)};
-          const uint32_t z0 = p.get<uint32_t>(), count = p.get<uint32_t>();
-          take(p.get_bytes(size_t(count) * sink_slice), z0, count);
-        }
-      for (const auto& level : top)
-        if (!level->complete()) throw Error("internal error: pyramid level incomplete");
-    }
-  }
-
-  phase("top levels done");
   // Every piece in its place: the segments' offsets from all ranks' lists, then the copies.
-  out.finish();
-  phase("spool written");
   if (std::fflush(out.file().handle()) != 0)
     throw Error("writing '" + out.file().temp_path() + "' failed: " + std::strerror(errno));
   std::vector<Segment> segs = segments_of(out);
   const uint64_t data_end = place(segs);
-  mpi::SharedFile shared(temp);
-  copy_segments(spool, out.file().temp_path(), segs, shared);
-  phase("segments copied");
+  RankFile shared(temp);
+  shared.copy_segments(spool, out.file().temp_path(), segs);
+  job.phase("segments copied", C - 1);
 
   Pack entries;
-  for (uint32_t l = 0; l < local.size(); ++l) pack_level(entries, l, *local[l], segs, mine.bricks_written);
-  for (uint32_t i = 0; i < top.size(); ++i) pack_level(entries, K + 1 + i, *top[i], segs, mine.bricks_written);
+  for (const LevelPart& part : parts) pack_level(entries, part, segs, mine.bricks_written);
   ConvertStats stats;
   if (R == 0) {
-    ChannelLevels ch;
-    ch.levels.resize(L), ch.bricks.resize(L), ch.summaries.resize(L);
-    std::vector<uint8_t> seen(L, 0);
-    std::vector<uint64_t> filled(L, 0);
-    unpack_levels(entries, ch, seen, filled);
+    Assembly all(C, job.L);
+    all.unpack(entries);
     for (int r = 1; r < N; ++r) {
       Pack p{mpi::recv(r, kEntries)};
-      unpack_levels(p, ch, seen, filled);
+      all.unpack(p);
     }
-    for (uint32_t l = 0; l < L; ++l)
-      if (!seen[l] || filled[l] != ch.bricks[l].size() + ch.summaries[l].size())
-        throw Error("internal error: level " + std::to_string(l) + "'s entries are not all placed");
+    all.check_complete();
     const std::vector<uint8_t> tail =
-        encode_tail(header, std::vector<ChannelLevels>{ch}, data_end, description, source_metadata, inputs.display, stats);
+        encode_tail(header, all.channels, data_end, description, source_metadata, inputs.display, stats);
     shared.write_at(data_end, tail.data(), tail.size());
     uint8_t header_bytes[scv::kHeaderBytes];
     scv::encode_header(header, header_bytes);
     shared.write_at(0, header_bytes, sizeof header_bytes);
     stats.output_bytes = data_end + tail.size();
-    stats.input_bytes = info.byte_size();
-    stats.levels = L;
+    stats.input_bytes = info.byte_size() * C;
+    stats.levels = job.L;
     stats.value_min = header.value_min;
     stats.value_max = header.value_max;
   } else {
@@ -443,10 +499,10 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
   shared.close();
   mpi::barrier();  // every rank's bytes are in the file before it gets its name
   if (R == 0) file->commit();
-  phase("committed");
+  job.phase("committed", C - 1);
 
   mine.bytes_read = bytes_read;
-  mine.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  mine.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - job.start).count();
   Pack f;
   f.put(mine);
   const std::vector<std::vector<uint8_t>> all = mpi::allgather(f.bytes);

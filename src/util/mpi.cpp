@@ -21,7 +21,7 @@ int env_int(const char* name) {
 }
 
 bool initialised = false;
-int my_rank = 0, my_size = 1;
+int my_rank = 0, my_size = 1, my_local_size = 1;
 
 #if SPARSECAST_HAVE_MPI
 constexpr size_t kPiece = size_t(1) << 30;  // MPI counts are int: bytes go in pieces of 1 GiB
@@ -56,6 +56,11 @@ void init(int* argc, char*** argv) {
   MPI_File_set_errhandler(MPI_FILE_NULL, MPI_ERRORS_RETURN);
   MPI_Comm_rank(MPI_COMM_WORLD, &my_rank);
   MPI_Comm_size(MPI_COMM_WORLD, &my_size);
+  MPI_Comm local = MPI_COMM_NULL;
+  if (MPI_Comm_split_type(MPI_COMM_WORLD, MPI_COMM_TYPE_SHARED, 0, MPI_INFO_NULL, &local) == MPI_SUCCESS) {
+    MPI_Comm_size(local, &my_local_size);
+    MPI_Comm_free(&local);
+  }
 #else
   (void)argc, (void)argv;
   throw Error("this sparsecast was built without MPI (SPARSECAST_MPI=OFF or no OpenMPI found), but was started as one of "
@@ -72,6 +77,7 @@ void finalize() {
 
 int rank() { return my_rank; }
 int size() { return my_size; }
+int local_size() { return my_local_size; }
 
 void abort_job(int code) {
   std::fflush(stderr);
@@ -101,6 +107,101 @@ std::vector<uint8_t> recv(int from, int tag) {
                    MPI_STATUS_IGNORE),
           "MPI_Recv");
   return bytes;
+}
+
+void send_raw(int to, int tag, const void* data, size_t bytes) {
+  const auto* p = static_cast<const uint8_t*>(data);
+  for (size_t at = 0; at < bytes; at += kPiece)
+    check(MPI_Send(p + at, int(std::min(kPiece, bytes - at)), MPI_BYTE, to, tag, MPI_COMM_WORLD), "MPI_Send");
+}
+
+void recv_raw(int from, int tag, void* data, size_t bytes) {
+  auto* p = static_cast<uint8_t*>(data);
+  for (size_t at = 0; at < bytes; at += kPiece) {
+    const int n = int(std::min(kPiece, bytes - at));
+    MPI_Status status;
+    check(MPI_Recv(p + at, n, MPI_BYTE, from, tag, MPI_COMM_WORLD, &status), "MPI_Recv");
+    int got = 0;
+    MPI_Get_count(&status, MPI_BYTE, &got);
+    if (got != n) throw Error("internal error: a message between ranks of an unexpected size");
+  }
+}
+
+void Sends::send(int to, int tag, const void* data, size_t bytes) {
+  const auto* p = static_cast<const uint8_t*>(data);
+  for (size_t at = 0; at < bytes; at += kPiece) {
+    auto* request = new MPI_Request(MPI_REQUEST_NULL);
+    requests_.push_back(request);
+    check(MPI_Isend(p + at, int(std::min(kPiece, bytes - at)), MPI_BYTE, to, tag, MPI_COMM_WORLD, request),
+          "MPI_Isend");
+  }
+}
+
+void Sends::wait() {
+  for (void*& r : requests_) {
+    auto* request = static_cast<MPI_Request*>(r);
+    const int code = MPI_Wait(request, MPI_STATUS_IGNORE);
+    delete request;
+    r = nullptr;
+    check(code, "MPI_Wait");
+  }
+  requests_.clear();
+}
+
+// Not waited for on an error (the receiver may be gone; abort_job ends the job next): the
+// requests are left to MPI_Abort.
+Sends::~Sends() = default;
+
+struct Tally::Pending {
+  MPI_Request request = MPI_REQUEST_NULL;
+  uint64_t count = 0;
+};
+
+Tally::Tally(int tag) : tag_(tag), latest_(size_t(my_size), 0) {}
+
+Tally::~Tally() {
+  // Sent counts are 8 bytes, sent eagerly: complete, or left to MPI_Abort on an error.
+  for (Pending* p : pending_) {
+    int done = 0;
+    MPI_Test(&p->request, &done, MPI_STATUS_IGNORE);
+    if (done) delete p;
+  }
+}
+
+void Tally::post(uint64_t count) {
+  latest_[size_t(my_rank)] = count;
+  if (my_rank == 0) return;
+  // Completed sends first (their buffers freed), then this one.
+  for (size_t i = 0; i < pending_.size();) {
+    int done = 0;
+    check(MPI_Test(&pending_[i]->request, &done, MPI_STATUS_IGNORE), "MPI_Test");
+    if (done) {
+      delete pending_[i];
+      pending_.erase(pending_.begin() + long(i));
+    } else {
+      ++i;
+    }
+  }
+  auto* p = new Pending;
+  p->count = count;
+  pending_.push_back(p);
+  check(MPI_Isend(&p->count, 1, MPI_UINT64_T, 0, tag_, MPI_COMM_WORLD, &p->request), "MPI_Isend");
+}
+
+uint64_t Tally::poll() {
+  for (;;) {
+    int flag = 0;
+    MPI_Status status;
+    check(MPI_Iprobe(MPI_ANY_SOURCE, tag_, MPI_COMM_WORLD, &flag, &status), "MPI_Iprobe");
+    if (!flag) break;
+    uint64_t count = 0;
+    check(MPI_Recv(&count, 1, MPI_UINT64_T, status.MPI_SOURCE, tag_, MPI_COMM_WORLD, MPI_STATUS_IGNORE), "MPI_Recv");
+    // Messages from one rank arrive in order (MPI's non-overtaking rule): the last is the latest.
+    latest_[size_t(status.MPI_SOURCE)] = count;
+  }
+  uint64_t sum = 0;
+  for (uint64_t c : latest_) sum += c;
+  return sum;
 }
 
 std::vector<std::vector<uint8_t>> allgather(const std::vector<uint8_t>& mine) {
@@ -140,58 +241,25 @@ bool all(bool ok) {
   return out != 0;
 }
 
-SharedFile::SharedFile(const std::string& path) : path_(path) {
-  MPI_File f = MPI_FILE_NULL;
-  const int code = MPI_File_open(MPI_COMM_WORLD, path.c_str(), MPI_MODE_WRONLY, MPI_INFO_NULL, &f);
-  if (code != MPI_SUCCESS) fail(("cannot open '" + path + "' with MPI-IO").c_str(), code);
-  file_ = new MPI_File(f);
-}
-
-SharedFile::~SharedFile() {
-  if (file_) {
-    MPI_File* f = static_cast<MPI_File*>(file_);
-    if (*f != MPI_FILE_NULL) MPI_File_close(f);  // after an error only: collective otherwise
-    delete f;
-  }
-}
-
-void SharedFile::write_at(uint64_t offset, const void* data, size_t bytes) {
-  MPI_File f = *static_cast<MPI_File*>(file_);
-  const auto* p = static_cast<const uint8_t*>(data);
-  for (size_t at = 0; at < bytes; at += kPiece) {
-    const int n = int(std::min(kPiece, bytes - at));
-    MPI_Status status;
-    const int code = MPI_File_write_at(f, MPI_Offset(offset + at), p + at, n, MPI_BYTE, &status);
-    int written = 0;
-    if (code == MPI_SUCCESS) MPI_Get_count(&status, MPI_BYTE, &written);
-    if (code != MPI_SUCCESS || written != n) {
-      int cls = 0;
-      if (code != MPI_SUCCESS) MPI_Error_class(code, &cls);
-      if (code == MPI_SUCCESS || cls == MPI_ERR_NO_SPACE)
-        throw Error("writing '" + path_ + "' failed: " + std::strerror(ENOSPC));
-      fail(("writing '" + path_ + "' failed").c_str(), code);
-    }
-  }
-}
-
-void SharedFile::close() {
-  MPI_File* f = static_cast<MPI_File*>(file_);
-  const int code = MPI_File_close(f);
-  if (code != MPI_SUCCESS) fail(("closing '" + path_ + "' failed").c_str(), code);
-}
 #else
 [[noreturn]] static void no_mpi() { throw Error("internal error: an MPI call in a build without MPI"); }
 void barrier() {}
 void send(int, int, const std::vector<uint8_t>&) { no_mpi(); }
 std::vector<uint8_t> recv(int, int) { no_mpi(); }
+void send_raw(int, int, const void*, size_t) { no_mpi(); }
+void recv_raw(int, int, void*, size_t) { no_mpi(); }
+void Sends::send(int, int, const void*, size_t) { no_mpi(); }
+void Sends::wait() {}
+Sends::~Sends() = default;
+struct Tally::Pending {};
+Tally::Tally(int tag) : tag_(tag), latest_(1, 0) {}
+Tally::~Tally() = default;
+void Tally::post(uint64_t count) { latest_[0] = count; }
+uint64_t Tally::poll() { return latest_[0]; }
 std::vector<std::vector<uint8_t>> allgather(const std::vector<uint8_t>& mine) { return {mine}; }
 std::string broadcast(const std::string& text, int) { return text; }
 double max_over_ranks(double value) { return value; }
 bool all(bool ok) { return ok; }
-SharedFile::SharedFile(const std::string& path) : path_(path) { no_mpi(); }
-SharedFile::~SharedFile() = default;
-void SharedFile::write_at(uint64_t, const void*, size_t) { no_mpi(); }
-void SharedFile::close() {}
 #endif
 
 }  // namespace sparsecast::mpi
