@@ -147,6 +147,41 @@ INSTANTIATE_TEST_SUITE_P(Inputs, MpiConvert,
                                                                      : std::string("omezarr");
                          });
 
+// Several channels (three raw inputs of one size) distribute too: at -np 2 and 3 the .scv is the
+// one-process file byte for byte, and each rank read only its share of every channel.
+TEST_F(MpiCli, ChannelsByteIdentical) {
+  std::string inputs;
+  const char* shapes[] = {"blobs", "shells", "noise"};
+  for (int c = 0; c < 3; ++c) {
+    const std::string raw = at("ch" + std::to_string(c) + "_64x48x100_uint16.raw");
+    ASSERT_EQ(sh(std::string(SPARSECAST_EXE) + " synth -o " + raw + " --shape " + shapes[c] +
+                 " --dims 64x48x100 --type uint16 --seed " + std::to_string(c + 1))
+                  .exit_code,
+              0);
+    inputs += raw + " ";
+  }
+  const std::string ref = at("channels.one.scv");
+  const CommandResult r1 = one("convert " + inputs + "-o " + ref + " --force");
+  ASSERT_EQ(r1.exit_code, 0) << r1.err;
+  ASSERT_NE(r1.out.find("x 3 channels"), std::string::npos) << r1.out;
+  const std::regex line(R"(rank (\d+): read (\d+) bytes \([^)]*\), (\d+) slices)");
+  for (int n : {2, 3}) {
+    const std::string out = at("channels.np" + std::to_string(n) + ".scv");
+    const CommandResult r = ranks(n, "convert " + inputs + "-o " + out + " --force --stats");
+    ASSERT_EQ(r.exit_code, 0) << "-np " << n << ": " << r.err;
+    EXPECT_TRUE(slurp(out) == slurp(ref)) << "-np " << n << ": " << out << " differs from the one-process " << ref;
+    uint64_t slices = 0;
+    std::istringstream lines(r.out);
+    for (std::string l; std::getline(lines, l);) {
+      std::smatch m;
+      if (!std::regex_search(l, m, line)) continue;
+      slices += std::stoull(m[3]);
+      EXPECT_LE(std::stoull(m[3]), 3u * ((100 + n - 1) / n + 32)) << "-np " << n << ": " << l;
+    }
+    EXPECT_EQ(slices, 3u * 100) << r.out;  // every channel's slices, each read by one rank
+  }
+}
+
 // Every file of the N-rank OME-Zarr export equals the one-process export's (Zarr v2 chunks and
 // v3 shards), and nothing else is there.
 TEST_F(MpiCli, ExportEqualFileByFile) {
