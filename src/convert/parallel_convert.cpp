@@ -4,6 +4,7 @@
 #include "convert/parallel_convert.hpp"
 
 #include <fcntl.h>
+#include <tbb/global_control.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -32,34 +33,6 @@ using namespace convert_detail;
 namespace {
 
 enum Tag { kHandoff = 11, kSink = 12, kEntries = 13, kProgress = 14 };
-
-// Bytes of a message, written and read in order (the same binary on every rank).
-struct Pack {
-  std::vector<uint8_t> bytes;
-  size_t at = 0;
-  template <typename T>
-  void put(const T& v) {
-    const auto* p = reinterpret_cast<const uint8_t*>(&v);
-    bytes.insert(bytes.end(), p, p + sizeof(T));
-  }
-  void put_bytes(const uint8_t* p, size_t n) { bytes.insert(bytes.end(), p, p + n); }
-  template <typename T>
-  T get() {
-    T v;
-    need(sizeof(T));
-    std::memcpy(&v, bytes.data() + at, sizeof(T));
-    at += sizeof(T);
-    return v;
-  }
-  const uint8_t* get_bytes(size_t n) {
-    need(n);
-    at += n;
-    return bytes.data() + at - n;
-  }
-  void need(size_t n) const {
-    if (bytes.size() - at < n) throw Error("internal error: a short message between ranks");
-  }
-};
 
 // Which level-0 slabs each rank takes: runs of units of 2^K slabs, so that levels 0..K of a run
 // are its rank's alone (level l's slab j covers level-0 slabs [j 2^l, (j + 1) 2^l)). The largest
@@ -90,97 +63,6 @@ Plan plan_ranks(uint32_t S0, uint32_t dz, uint32_t D, uint32_t L, int N) {
   throw Error("internal error: no split of the slabs over the ranks");
 }
 
-// A builder's part of one level, kept after the builder is gone (the channel's pieces are in the
-// spool): its level record, value range and entries (offsets in the spool).
-struct LevelPart {
-  uint32_t channel = 0, level = 0;
-  scv::Level record;
-  Range range;
-  uint64_t first_brick = 0, first_summary = 0;
-  std::vector<scv::BrickEntry> bricks;
-  std::vector<scv::SummaryEntry> summaries;
-};
-
-LevelPart part_of(uint32_t channel, uint32_t l, const LevelBuilder& b) {
-  LevelPart p;
-  p.channel = channel, p.level = l;
-  p.record = b.level();
-  p.range = b.value_range();
-  const size_t per_layer = size_t(p.record.bricks[0]) * p.record.bricks[1];
-  const uint32_t D = b.slab_depth();
-  const size_t first = size_t(b.z_begin() / D) * per_layer;
-  const size_t end = std::min(b.bricks().size(), size_t((b.z_end() + D - 1) / D) * per_layer);
-  p.first_brick = first;
-  p.bricks.assign(b.bricks().begin() + long(first), b.bricks().begin() + long(end));
-  p.first_summary = b.first_layer();
-  p.summaries.assign(b.summaries().begin() + b.first_layer(), b.summaries().begin() + b.layers_done());
-  return p;
-}
-
-// A level part for rank 0, its entries' offsets moved from the spool to the file.
-void pack_level(Pack& p, const LevelPart& part, const std::vector<Segment>& segs, uint64_t& bricks_written) {
-  p.put(part.channel), p.put(part.level);
-  p.put(part.record);
-  p.put(part.range);
-  p.put(part.first_brick), p.put(uint64_t(part.bricks.size()));
-  uint8_t e[scv::kBrickEntryBytes];
-  for (scv::BrickEntry entry : part.bricks) {
-    if (entry.bytes) entry.offset = global_offset(segs, entry.offset), ++bricks_written;
-    scv::encode_brick_entry(entry, e);
-    p.put_bytes(e, sizeof e);
-  }
-  p.put(part.first_summary), p.put(uint64_t(part.summaries.size()));
-  uint8_t s[scv::kSummaryEntryBytes];
-  for (scv::SummaryEntry entry : part.summaries) {
-    entry.offset = global_offset(segs, entry.offset);
-    scv::encode_summary_entry(entry, s);
-    p.put_bytes(s, sizeof s);
-  }
-}
-
-// Rank 0: one rank's levels into the channels' (record byte counts summed, entries placed).
-struct Assembly {
-  std::vector<ChannelLevels> channels;
-  std::vector<std::vector<uint8_t>> seen;    // per channel and level: a record arrived
-  std::vector<std::vector<uint64_t>> filled;  // entries placed
-  Assembly(uint32_t C, uint32_t L) : channels(C), seen(C, std::vector<uint8_t>(L, 0)), filled(C, std::vector<uint64_t>(L, 0)) {
-    for (ChannelLevels& ch : channels) ch.levels.resize(L), ch.bricks.resize(L), ch.summaries.resize(L);
-  }
-  void unpack(Pack& p) {
-    while (p.at < p.bytes.size()) {
-      const uint32_t c = p.get<uint32_t>(), l = p.get<uint32_t>();
-      const scv::Level lv = p.get<scv::Level>();
-      const Range range = p.get<Range>();
-      if (c >= channels.size() || l >= channels[c].levels.size()) throw Error("internal error: a level number out of range");
-      ChannelLevels& ch = channels[c];
-      if (!seen[c][l]) {
-        ch.levels[l] = lv;
-        ch.levels[l].raw_bytes = ch.levels[l].compressed_bytes = 0;
-        ch.bricks[l].resize(lv.brick_count());
-        ch.summaries[l].resize(lv.blocks[2]);
-        seen[c][l] = 1;
-      }
-      ch.levels[l].raw_bytes += lv.raw_bytes;
-      ch.levels[l].compressed_bytes += lv.compressed_bytes;
-      if (l == 0) ch.range.merge(range);
-      const uint64_t first = p.get<uint64_t>(), count = p.get<uint64_t>();
-      if (first + count > ch.bricks[l].size()) throw Error("internal error: brick entries out of range");
-      for (uint64_t i = 0; i < count; ++i) ch.bricks[l][first + i] = scv::decode_brick_entry(p.get_bytes(scv::kBrickEntryBytes));
-      const uint64_t sfirst = p.get<uint64_t>(), scount = p.get<uint64_t>();
-      if (sfirst + scount > ch.summaries[l].size()) throw Error("internal error: summary entries out of range");
-      for (uint64_t i = 0; i < scount; ++i)
-        ch.summaries[l][sfirst + i] = scv::decode_summary_entry(p.get_bytes(scv::kSummaryEntryBytes));
-      filled[c][l] += count + scount;
-    }
-  }
-  void check_complete() const {
-    for (size_t c = 0; c < channels.size(); ++c)
-      for (size_t l = 0; l < channels[c].levels.size(); ++l)
-        if (!seen[c][l] || filled[c][l] != channels[c].bricks[l].size() + channels[c].summaries[l].size())
-          throw Error("internal error: level " + std::to_string(l) + "'s entries are not all placed");
-  }
-};
-
 // Everything one channel's convert needs that is the same for every channel.
 struct Job {
   int R = 0, N = 1;
@@ -205,8 +87,9 @@ struct Job {
   }
   void phase(const char* what, uint32_t c) const {
     if (std::getenv("SPARSECAST_MPI_PHASES"))
-      std::fprintf(stderr, "rank %d: channel %u: %s at %.3f s\n", R, c, what,
-                   std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+      std::fprintf(stderr, "rank %d: channel %u: %s at %.3f s (%d threads)\n", R, c, what,
+                   std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(),
+                   int(tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism)));
   }
 };
 

@@ -65,6 +65,82 @@ uint64_t global_offset(const std::vector<Segment>& segs, uint64_t offset) {
   return it->global + (offset - it->spool);
 }
 
+LevelPart part_of(uint32_t channel, uint32_t l, const LevelBuilder& b) {
+  LevelPart p;
+  p.channel = channel, p.level = l;
+  p.record = b.level();
+  p.range = b.value_range();
+  const size_t per_layer = size_t(p.record.bricks[0]) * p.record.bricks[1];
+  const uint32_t D = b.slab_depth();
+  const size_t first = size_t(b.z_begin() / D) * per_layer;
+  const size_t end = std::min(b.bricks().size(), size_t((b.z_end() + D - 1) / D) * per_layer);
+  p.first_brick = first;
+  p.bricks.assign(b.bricks().begin() + long(first), b.bricks().begin() + long(end));
+  p.first_summary = b.first_layer();
+  p.summaries.assign(b.summaries().begin() + b.first_layer(), b.summaries().begin() + b.layers_done());
+  return p;
+}
+
+void pack_level(Pack& p, const LevelPart& part, const std::vector<Segment>& segs, uint64_t& bricks_written) {
+  p.put(part.channel), p.put(part.level);
+  p.put(part.record);
+  p.put(part.range);
+  p.put(part.first_brick), p.put(uint64_t(part.bricks.size()));
+  uint8_t e[scv::kBrickEntryBytes];
+  for (scv::BrickEntry entry : part.bricks) {
+    if (entry.bytes) entry.offset = global_offset(segs, entry.offset), ++bricks_written;
+    scv::encode_brick_entry(entry, e);
+    p.put_bytes(e, sizeof e);
+  }
+  p.put(part.first_summary), p.put(uint64_t(part.summaries.size()));
+  uint8_t s[scv::kSummaryEntryBytes];
+  for (scv::SummaryEntry entry : part.summaries) {
+    entry.offset = global_offset(segs, entry.offset);
+    scv::encode_summary_entry(entry, s);
+    p.put_bytes(s, sizeof s);
+  }
+}
+
+Assembly::Assembly(uint32_t C, uint32_t L)
+    : channels(C), seen(C, std::vector<uint8_t>(L, 0)), filled(C, std::vector<uint64_t>(L, 0)) {
+  for (ChannelLevels& ch : channels) ch.levels.resize(L), ch.bricks.resize(L), ch.summaries.resize(L);
+}
+
+void Assembly::unpack(Pack& p) {
+  while (p.at < p.bytes.size()) {
+    const uint32_t c = p.get<uint32_t>(), l = p.get<uint32_t>();
+    const scv::Level lv = p.get<scv::Level>();
+    const Range range = p.get<Range>();
+    if (c >= channels.size() || l >= channels[c].levels.size()) throw Error("internal error: a level number out of range");
+    ChannelLevels& ch = channels[c];
+    if (!seen[c][l]) {
+      ch.levels[l] = lv;
+      ch.levels[l].raw_bytes = ch.levels[l].compressed_bytes = 0;
+      ch.bricks[l].resize(lv.brick_count());
+      ch.summaries[l].resize(lv.blocks[2]);
+      seen[c][l] = 1;
+    }
+    ch.levels[l].raw_bytes += lv.raw_bytes;
+    ch.levels[l].compressed_bytes += lv.compressed_bytes;
+    if (l == 0) ch.range.merge(range);
+    const uint64_t first = p.get<uint64_t>(), count = p.get<uint64_t>();
+    if (first + count > ch.bricks[l].size()) throw Error("internal error: brick entries out of range");
+    for (uint64_t i = 0; i < count; ++i) ch.bricks[l][first + i] = scv::decode_brick_entry(p.get_bytes(scv::kBrickEntryBytes));
+    const uint64_t sfirst = p.get<uint64_t>(), scount = p.get<uint64_t>();
+    if (sfirst + scount > ch.summaries[l].size()) throw Error("internal error: summary entries out of range");
+    for (uint64_t i = 0; i < scount; ++i)
+      ch.summaries[l][sfirst + i] = scv::decode_summary_entry(p.get_bytes(scv::kSummaryEntryBytes));
+    filled[c][l] += count + scount;
+  }
+}
+
+void Assembly::check_complete() const {
+  for (size_t c = 0; c < channels.size(); ++c)
+    for (size_t l = 0; l < channels[c].levels.size(); ++l)
+      if (!seen[c][l] || filled[c][l] != channels[c].bricks[l].size() + channels[c].summaries[l].size())
+        throw Error("internal error: level " + std::to_string(l) + "'s entries are not all placed");
+}
+
 RankFile::RankFile(const std::string& path) : path_(path) {
   fd_ = ::open(path.c_str(), O_WRONLY | O_CLOEXEC);
   if (fd_ < 0) throw Error("cannot open '" + path + "' for writing: " + std::strerror(errno));

@@ -1,12 +1,17 @@
 #pragma once
 // Where a rank's pieces of a distributed convert go in the one file (parallel_convert.cpp): its
 // spool's segments (runs of pieces between two segment marks), placed by every rank's list in
-// segment_key order, and the copy of each into the shared temporary file.
+// segment_key order, and the copy of each into the shared temporary file; the level entries
+// that point into them, sent to rank 0 with their offsets in the file.
 #include <cstdint>
+#include <cstring>
 #include <string>
 #include <vector>
 
 #include "convert/convert_output.hpp"
+#include "convert/level_builder.hpp"
+#include "convert/scv_assembly.hpp"
+#include "util/error.hpp"
 
 namespace sparsecast::convert_detail {
 
@@ -23,6 +28,60 @@ std::vector<Segment> segments_of(const Output& out);
 uint64_t place(std::vector<Segment>& mine);
 // The file offset of spool offset `offset` (inside one of the segments, sorted by spool).
 uint64_t global_offset(const std::vector<Segment>& segs, uint64_t offset);
+
+// Bytes of a message, written and read in order (the same binary on every rank).
+struct Pack {
+  std::vector<uint8_t> bytes;
+  size_t at = 0;
+  template <typename T>
+  void put(const T& v) {
+    const auto* p = reinterpret_cast<const uint8_t*>(&v);
+    bytes.insert(bytes.end(), p, p + sizeof(T));
+  }
+  void put_bytes(const uint8_t* p, size_t n) { bytes.insert(bytes.end(), p, p + n); }
+  template <typename T>
+  T get() {
+    T v;
+    need(sizeof(T));
+    std::memcpy(&v, bytes.data() + at, sizeof(T));
+    at += sizeof(T);
+    return v;
+  }
+  const uint8_t* get_bytes(size_t n) {
+    need(n);
+    at += n;
+    return bytes.data() + at - n;
+  }
+  void need(size_t n) const {
+    if (bytes.size() - at < n) throw Error("internal error: a short message between ranks");
+  }
+};
+
+// A builder's part of one level, kept after the builder is gone (the channel's pieces are in the
+// spool): its level record, value range and entries (offsets in the spool).
+struct LevelPart {
+  uint32_t channel = 0, level = 0;
+  scv::Level record;
+  Range range;
+  uint64_t first_brick = 0, first_summary = 0;
+  std::vector<scv::BrickEntry> bricks;
+  std::vector<scv::SummaryEntry> summaries;
+};
+
+LevelPart part_of(uint32_t channel, uint32_t l, const LevelBuilder& b);
+// A level part for rank 0, its entries' offsets moved from the spool to the file (segs placed).
+void pack_level(Pack& p, const LevelPart& part, const std::vector<Segment>& segs, uint64_t& bricks_written);
+
+// Rank 0: every rank's level parts into the channels' levels (record byte counts summed,
+// entries placed), for encode_tail.
+struct Assembly {
+  std::vector<ChannelLevels> channels;
+  std::vector<std::vector<uint8_t>> seen;     // per channel and level: a record arrived
+  std::vector<std::vector<uint64_t>> filled;  // entries placed
+  Assembly(uint32_t C, uint32_t L);
+  void unpack(Pack& p);
+  void check_complete() const;  // throws Error where an entry is missing
+};
 
 // The shared temporary file as this rank writes it: its own descriptor (open O_WRONLY on the
 // file rank 0 made), positioned writes only, so that ranks on one machine or on a POSIX shared
