@@ -148,7 +148,8 @@ INSTANTIATE_TEST_SUITE_P(Inputs, MpiConvert,
                          });
 
 // Several channels (three raw inputs of one size) distribute too: at -np 2 and 3 the .scv is the
-// one-process file byte for byte, and each rank read only its share of every channel.
+// one-process file byte for byte, each rank read only its share of every channel, and rank 0's
+// progress line counts every rank's slices.
 TEST_F(MpiCli, ChannelsByteIdentical) {
   std::string inputs;
   const char* shapes[] = {"blobs", "shells", "noise"};
@@ -179,6 +180,19 @@ TEST_F(MpiCli, ChannelsByteIdentical) {
       EXPECT_LE(std::stoull(m[3]), 3u * ((100 + n - 1) / n + 32)) << "-np " << n << ": " << l;
     }
     EXPECT_EQ(slices, 3u * 100) << r.out;  // every channel's slices, each read by one rank
+    // One progress line, rank 0's, for the whole job: every rank's slices of every channel.
+    std::istringstream err(r.err);
+    std::string last;
+    int progress_lines = 0;
+    for (std::string l; std::getline(err, l);)
+      if (l.rfind("convert: ", 0) == 0) {
+        ++progress_lines;
+        EXPECT_NE(l.find(" of 300 slices"), std::string::npos) << l;
+        last = l;
+      }
+    EXPECT_GE(progress_lines, 1) << r.err;
+    EXPECT_LE(progress_lines, 11) << "a line per tenth, from rank 0 only: " << r.err;
+    EXPECT_EQ(last.rfind("convert: 100% (300 of 300 slices", 0), 0u) << r.err;
   }
 }
 

@@ -13,16 +13,17 @@ struct RankFigures {
   double seconds = 0;
 };
 
-// Every rank of the job calls it with the same inputs (one channel). The ranks take runs of
-// level-0 slabs (brick layers) aligned to 2^K slabs, so that levels 0..K of a run are built by
-// its rank alone; each reads only its run. Block layers where two runs meet are finished by the
-// later rank with the earlier one's partial (min, max); levels above K are built by rank 0 from
-// the level-K+1 slices the ranks send it. Each rank spools its pieces, tagged with where the
-// one-process convert writes them (segment_key); their offsets follow from every rank's list
-// (allgather), each rank copies its pieces into one temporary file with MPI-IO, rank 0 writes
-// indexes, directory and header and renames it. The file is the one-process convert's, byte for
-// byte (SOURCE_DATE_EPOCH fixes "created"). Returns the stats on rank 0 (others: zeros) and, on
-// rank 0, every rank's figures in `figures`.
+// Every rank of the job calls it with the same inputs (any number of channels, one after the
+// other). The ranks take runs of level-0 slabs (brick layers) aligned to 2^K slabs, so that levels
+// 0..K of a run are built by its rank alone; each reads only its run. Block layers where two runs
+// meet are finished by the later rank with the earlier one's partial (min, max); levels above K
+// are built by rank 0 from the level-K+1 slices the ranks send it. Each rank spools its pieces,
+// tagged with where the one-process convert writes them (segment_key); their offsets follow from
+// every rank's list (allgather), each rank copies its pieces into one temporary file
+// (copy_file_range, rank_segments.hpp), rank 0 writes indexes, directory and header and renames
+// it. The file is the one-process convert's, byte for byte (SOURCE_DATE_EPOCH fixes "created").
+// Progress: rank 0's options.progress sees every rank's slices. Returns the stats on rank 0
+// (others: zeros) and, on rank 0, every rank's figures in `figures`.
 ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const std::string& output,
                                            const ConvertOptions& options, std::vector<RankFigures>* figures);
 
