@@ -192,17 +192,12 @@ void run_convert(const ConvertCli& o) {
   job.force = o.force;
   job.zstd_level = o.level;
   job.pyramid = scv::parse_pyramid_reduction(o.pyramid);
-  // --threads N: at most N worker threads (per rank under mpirun); 0: every core allowed, or
-  // under mpirun the machine's cores shared by the ranks on it (cores / ranks here, at least 1):
-  // 2 ranks on 2 cores with 2 threads each ran slower than with one (docs/benchmarks.md).
+  // --threads N: at most N workers (per rank); 0: every core, under mpirun cores / ranks here.
   std::optional<tbb::global_control> threads;
-  size_t thread_count = o.threads;
-  if (!thread_count && mpi::distributed())
-    thread_count = size_t(std::max(1, tbb::info::default_concurrency() / std::max(1, mpi::local_size())));
-  if (thread_count) threads.emplace(tbb::global_control::max_allowed_parallelism, thread_count);
+  const int shared = mpi::distributed() ? std::max(1, tbb::info::default_concurrency() / mpi::local_size()) : 0;
+  if (o.threads || shared) threads.emplace(tbb::global_control::max_allowed_parallelism, o.threads ? o.threads : shared);
   const auto start = std::chrono::steady_clock::now();
-  std::optional<ProgressLine> progress;  // once the job has opened the inputs (their bytes)
-  // Under mpirun, rank 0 alone draws it, from every rank's slices done (the job's rate).
+  std::optional<ProgressLine> progress;  // from the opened inputs; under mpirun rank 0's, of all ranks
   job.opened = [&](const VolumeInfo& info, uint32_t channels) {
     if (mpi::rank() == 0) progress.emplace("convert", double(info.byte_size()) * channels);
   };
@@ -472,7 +467,7 @@ void add_convert_commands(CLI::App& app) {
       ->capture_default_str();
   convert->add_flag("--force", c->force, "Overwrite an existing output");
   convert->add_option("--threads", c->threads,
-                      "Worker threads (under mpirun: per rank); 0: as many as the cores this process may use")
+                      "Worker threads (under mpirun: per rank); 0: the cores this process may use (mpirun: / ranks here)")
       ->capture_default_str();
   convert->add_flag("--stats", c->stats,
                     "After the summary line, one line per rank (one under mpirun -np N): bytes of the input read, "
