@@ -1,6 +1,7 @@
 // `convert`, `info` and `export`: the brick file (formats/scv.md) from the command line.
 #include <sys/resource.h>
 #include <tbb/global_control.h>
+#include <tbb/info.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -191,12 +192,12 @@ void run_convert(const ConvertCli& o) {
   job.force = o.force;
   job.zstd_level = o.level;
   job.pyramid = scv::parse_pyramid_reduction(o.pyramid);
-  // --threads N: at most N worker threads (per rank under mpirun); 0: every core allowed.
+  // --threads N: at most N workers (per rank); 0: every core, under mpirun cores / ranks here.
   std::optional<tbb::global_control> threads;
-  if (o.threads) threads.emplace(tbb::global_control::max_allowed_parallelism, o.threads);
+  const int shared = mpi::distributed() ? std::max(1, tbb::info::default_concurrency() / mpi::local_size()) : 0;
+  if (o.threads || shared) threads.emplace(tbb::global_control::max_allowed_parallelism, o.threads ? o.threads : shared);
   const auto start = std::chrono::steady_clock::now();
-  std::optional<ProgressLine> progress;  // once the job has opened the inputs (their bytes)
-  // Under mpirun, rank 0 alone reports (its share of the job standing for the whole).
+  std::optional<ProgressLine> progress;  // from the opened inputs; under mpirun rank 0's, of all ranks
   job.opened = [&](const VolumeInfo& info, uint32_t channels) {
     if (mpi::rank() == 0) progress.emplace("convert", double(info.byte_size()) * channels);
   };
@@ -466,7 +467,7 @@ void add_convert_commands(CLI::App& app) {
       ->capture_default_str();
   convert->add_flag("--force", c->force, "Overwrite an existing output");
   convert->add_option("--threads", c->threads,
-                      "Worker threads (under mpirun: per rank); 0: as many as the cores this process may use")
+                      "Worker threads (under mpirun: per rank); 0: the cores this process may use (mpirun: / ranks here)")
       ->capture_default_str();
   convert->add_flag("--stats", c->stats,
                     "After the summary line, one line per rank (one under mpirun -np N): bytes of the input read, "
