@@ -122,6 +122,11 @@ SC_CONST kBlockValueLevels = 65535;
 // A packed range with min > max: a block whose apron touches a brick that is not resident in the
 // sparse volume. The occupancy pass marks it empty, so no sample ever reads an unbound page.
 SC_CONST kBlockNotResident = 0x0000ffffu;
+// Several channels streamed (issue 28): channel c's range in a block whose apron touches a brick
+// that is not bound for c (a brick that channel does not need, or one that could not be read). Also
+// min > max, but only that channel is left out there (its bit of the channel masks clear: it adds
+// nothing, in every blend mode); the other channels are still drawn. Built on the host only.
+SC_CONST kChannelAbsent = 0x0000fffeu;
 
 // Workgroup shapes of the map passes.
 SC_CONST kOccupancyLocalSize = 4;   // 4x4x4 blocks per workgroup

@@ -87,7 +87,6 @@ TEST_F(ChannelsCli, WhatCannotBeDrawnIsAOneLineError) {
       {"--channel-color 1=2,0,0", "colour"},
       {"--filter linear", "one channel"},
       {"--shading on", "one channel"},
-      {"--residency sparse", "several channels"},
   };
   for (const auto& [options, message] : cases) {
     const CommandResult r = run("render " + file_ + " --size 16x16 " + options + " -o " + dir_.file("x.png"));

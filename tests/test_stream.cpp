@@ -102,3 +102,85 @@ TEST_F(Stream, ANewTableIsDrawnOnlyOnceItsStandInIsResidentAndEveryFrameIsComple
   std::printf("[ stream ] 6 table changes: %u frames drawn with the previous table while its successor's stand-in "
               "streamed in; %u frames with blocks left out\n", pending_frames, uncovered_frames);
 }
+
+// Issue 28 item 5: showing and hiding channels of a streamed file of three through the same engine
+// (VolumeStream::set_channels, what the viewer's channel list calls): a channel shown is streamed
+// in, a hidden one's pages go, and each set draws what a fresh engine for it draws, bit for bit.
+TEST_F(Stream, ShowingAChannelStreamsItInWithoutANewEngine) {
+  TempDir dir;
+  std::vector<std::string> raws;
+  for (uint32_t c = 0; c < 3; ++c) {  // three different fields on one 128 x 64 x 70 grid
+    DenseVolume v;
+    v.info.dims = {128, 64, 70};
+    v.data.resize(v.info.byte_size());
+    for (size_t i = 0; i < v.data.size(); ++i) {
+      const size_t x = i % 128, y = i / 128 % 64, z = i / (128 * 64);
+      v.data[i] = uint8_t(c == 0 ? x * 2 : c == 1 ? (y * 4) ^ z : (x + y + z) % 200);
+    }
+    raws.push_back(dir.file("c" + std::to_string(c) + "_128x64x70_uint8.raw"));
+    std::ofstream(raws.back(), std::ios::binary).write(reinterpret_cast<const char*>(v.data.data()), std::streamsize(v.data.size()));
+  }
+  const std::string path = dir.file("three.scv");
+  convert_channels_to_scv({.count = 3, .open = [&](uint32_t c) { return open_raw_source(raws[c], {}); }}, path, {});
+  const ScvReader reader(path);
+  ASSERT_EQ(reader.channel_count(), 3u);
+  const auto& h = reader.header();
+  const ValueMapping mapping = make_value_mapping(h.type, h.value_min, h.value_max, shader::kLutSize);
+  auto tables = [&](const std::vector<uint32_t>& channels) {
+    std::vector<float> lut;
+    for (uint32_t c : channels) {
+      const std::vector<float> t = build_lut(TransferFunction::ramp(60.0 + 30.0 * c, 255.0), mapping, shader::kLutSize);
+      lut.insert(lut.end(), t.begin(), t.end());
+    }
+    return lut;
+  };
+  RenderSettings s = settings(48, 40);
+  s.ess = EssMode::Chebyshev;
+  s.blend = BlendMode::Mip;
+  StreamRequest request;
+  request.budget_bytes = 8u << 20;
+  request.image_limit = 2ull << 30;
+  request.max_image_dimension = shared_context().properties().limits.maxImageDimension3D;
+  request.max_images = shader::kMaxVolumeImages;
+  request.mapping = mapping;
+  request.camera = default_view(Vec3{128, 64, 70});
+  request.width = s.width;
+  request.height = s.height;
+  auto fresh = [&](const std::vector<uint32_t>& channels) {  // a new engine for the set
+    VolumeRenderer renderer(shared_context());
+    StreamRequest r = request;
+    r.channels = channels;
+    VolumeStream stream(renderer, reader, r, tables(channels));
+    stream.finish();
+    return renderer.render(stream.rays(), s).pixels;
+  };
+  auto pages_of = [](const VolumeStream& stream, size_t k) {  // drawn channel k's resident bricks
+    const LevelResidency& lv = stream.volume().drawn();
+    const size_t n = lv.bricks.brick_count();
+    return std::count(lv.resident.begin() + k * n, lv.resident.begin() + (k + 1) * n, uint8_t(1));
+  };
+
+  VolumeRenderer renderer(shared_context());
+  request.channels = {0, 2};
+  VolumeStream stream(renderer, reader, request, tables({0, 2}));
+  stream.finish();
+  const auto two = renderer.render(stream.rays(), s).pixels;
+  EXPECT_EQ(two, fresh({0, 2}));
+  EXPECT_EQ(stream.volume().drawn().resident.size(), 2 * stream.volume().drawn().bricks.brick_count())
+      << "the hidden channel has no brick slots";
+  const uint64_t uploads = stream.fresh_uploads();
+
+  stream.set_channels({0, 1, 2}, tables({0, 1, 2}), mapping);  // channel 1 shown
+  EXPECT_GT(stream.progress().bricks_pending, 0u) << "the channel shown streams in";
+  stream.finish();
+  EXPECT_EQ(stream.fresh_uploads(), uploads + 1);
+  EXPECT_GT(pages_of(stream, 1), 0);
+  const auto three = renderer.render(stream.rays(), s).pixels;
+  EXPECT_NE(three, two);
+  EXPECT_EQ(three, fresh({0, 1, 2})) << "the set shown later draws what an engine started with it draws";
+
+  stream.set_channels({0, 2}, tables({0, 2}), mapping);  // hidden again: its pages go
+  stream.finish();
+  EXPECT_EQ(stream.volume().channels(), (std::vector<uint32_t>{0, 2}));
+  EXPECT_EQ(renderer.render(stream.rays(), s).pixels, two);
+}

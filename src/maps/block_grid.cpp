@@ -229,6 +229,9 @@ void occupancy_map_channels(const std::vector<uint32_t>& ranges, const std::vect
       for (size_t c = 0; c < channels; ++c) {
         const uint32_t range = ranges[c * n + i];
         const uint32_t qmin = range & 0xffffu, qmax = range >> 16;
+        // kChannelAbsent: this channel's bricks are not bound here (a streamed channel that
+        // needs none of them): it adds nothing, the other channels are drawn.
+        if (range == shader::kChannelAbsent) continue;
         if (qmin > qmax) resident = false;  // a brick of this channel missing: no sample may read it
         else if (tables[c].at_max[qmax] > tables[c].at_min[qmin]) mask |= 1u << c;
       }

@@ -408,4 +408,21 @@ void multires_block_ranges(const std::vector<uint32_t>& fine_ranges, const Block
   });
 }
 
+std::vector<uint32_t> channel_block_ranges(const LevelResidency& level, const BlockGrid& grid, uint32_t apron) {
+  const size_t n = level.bricks.brick_count(), m = level.summary_grid.block_count();
+  if (level.resident.size() != level.slots() || level.summary_ranges.size() != m * level.channels)
+    throw Error("internal error: channel residency of the wrong size");
+  std::vector<uint32_t> out;
+  out.reserve(grid.block_count() * level.channels);
+  for (uint32_t c = 0; c < level.channels; ++c) {
+    const std::vector<uint32_t> summary(level.summary_ranges.begin() + c * m, level.summary_ranges.begin() + (c + 1) * m);
+    const std::vector<uint8_t> resident(level.resident.begin() + c * n, level.resident.begin() + (c + 1) * n);
+    std::vector<uint32_t> r = sparse_block_ranges(summary, level.summary_grid, grid, level.bricks, resident, apron);
+    for (uint32_t& x : r)
+      if (x == kBlockNotResident) x = shader::kChannelAbsent;
+    out.insert(out.end(), r.begin(), r.end());
+  }
+  return out;
+}
+
 }  // namespace sparsecast

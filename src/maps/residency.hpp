@@ -105,12 +105,18 @@ std::vector<uint32_t> merge_block_ranges(const std::vector<uint32_t>& summary_ra
 // One pyramid level as residency sees it, the same type for every level (the level drawn and any
 // coarser stand-in): its bricks, its block summaries (packed ranges over summary_grid: the file's
 // 4^3 blocks or merged ones, see LevelSummaries) and which bricks are resident.
+// Several channels streamed (issue 28): `channels` drawn channels share the brick grid; brick
+// slot c N + b (N = bricks.brick_count()) is drawn channel c's brick b, in `resident` and in the
+// images (stacked along z), and summary_ranges holds channel c's at [c M, (c + 1) M) (M =
+// summary_grid.block_count()).
 struct LevelResidency {
   uint32_t level = 0;
   BrickGrid bricks{};
   BlockGrid summary_grid{};
   std::vector<uint32_t> summary_ranges;
   std::vector<uint8_t> resident;
+  uint32_t channels = 1;
+  size_t slots() const { return bricks.brick_count() * channels; }
 };
 
 // Bricks to bind (resident in `after` only) and to unbind (in `before` only), in index order.
@@ -190,6 +196,13 @@ void multires_block_ranges(const std::vector<uint32_t>& fine_ranges, const Block
 inline std::vector<uint32_t> sparse_block_ranges(const LevelResidency& level, const BlockGrid& grid, uint32_t apron = 1) {
   return sparse_block_ranges(level.summary_ranges, level.summary_grid, grid, level.bricks, level.resident, apron);
 }
+// Several channels (level.channels > 1): channel c's ranges at [c blocks, (c + 1) blocks), each as
+// sparse_block_ranges gives them from that channel's summaries and brick slots, except that a
+// block whose apron touches a brick not bound for c gets shader::kChannelAbsent: channel c is not
+// fetched there (whatever the table), the others still are. Where c needs that brick (it is
+// occupied there) this leaves c out of the block; a plan that keeps every needed brick never does.
+std::vector<uint32_t> channel_block_ranges(const LevelResidency& level, const BlockGrid& grid, uint32_t apron = 1);
+
 inline void multires_block_ranges(const LevelResidency& fine, const LevelResidency& coarse, const BlockGrid& grid,
                                   double scale, std::vector<uint32_t>& ranges, std::vector<uint8_t>& lod,
                                   SampleApron apron = {}, const std::vector<uint32_t>* prefix = nullptr) {

@@ -51,14 +51,19 @@ UploadPath UploadPath::probe(gpu::Context& context, VoxelType type, bool allow_d
 }
 
 ResidentLevel::ResidentLevel(gpu::Context& context, VoxelType type, uint32_t level, const BrickGrid& bricks,
-                             const VolumeSplit& split, UploadPath path)
-    : context_(context), type_(type), level_(level), bricks_(bricks), split_(split), path_(path) {
+                             const VolumeSplit& split, UploadPath path, uint32_t channels)
+    : context_(context), type_(type), level_(level), bricks_(bricks), split_(split), path_(path), channels_(channels) {
   if (!split.possible) throw Error("the level cannot be split into sparse images: " + split.why_not);
   if (split.images > shader::kMaxVolumeImages) throw Error("internal error: too many volume images");
+  if (channels == 0 || (channels > 1 && split.slab_depth != 0))
+    throw Error("internal error: several channels are stacked in one sparse image");
   const Dims& dims = bricks.dims;
   for (uint32_t k = 0; k < split.images; ++k) {
+    // Stacked channels: whole bricks per channel (the shader's clamp keeps every sample within
+    // its channel's dims[2] slices, so the padding slices are never read).
+    const uint32_t depth = channels > 1 ? channels * stacked_depth() : split.depth(k, dims[2]);
     images_.push_back(std::make_unique<gpu::SparseImage>(context_, volume_image_format(type),
-                                                         VkExtent3D{dims[0], dims[1], split.depth(k, dims[2])},
+                                                         VkExtent3D{dims[0], dims[1], depth},
                                                          render_detail::kVolumeImageUsage));
     const VkExtent3D page = images_.back()->page_shape();
     if (page.width != bricks.brick[0] || page.height != bricks.brick[1] || page.depth != bricks.brick[2])
@@ -75,6 +80,11 @@ ResidentLevel::ResidentLevel(gpu::Context& context, VoxelType type, uint32_t lev
 // Brick i's own image and page, and for the first brick layer of images 1.. a one-slice copy in
 // the last page layer of the image below (the overlap).
 std::vector<ResidentLevel::Placement> ResidentLevel::placements(uint32_t i) const {
+  if (channels_ > 1) {  // one image, channel c's brick layers from layer c * count[2]
+    const auto n = uint32_t(bricks_.brick_count());
+    const auto [bx, by, bz] = bricks_.coords(i % n);
+    return {{0, {bx, by, i / n * bricks_.count[2] + bz}, 0}};
+  }
   const uint32_t layers_per_image = split_.slab_depth ? split_.slab_depth / bricks_.brick[2] : bricks_.count[2];
   const auto [bx, by, bz] = bricks_.coords(i);
   const uint32_t k = std::min(bz / layers_per_image, uint32_t(images_.size()) - 1);
@@ -86,7 +96,7 @@ std::vector<ResidentLevel::Placement> ResidentLevel::placements(uint32_t i) cons
 // Brick (bx, by, bz) clipped at the level's edge; bx < count, so bx * brick < dims (no wrap).
 VkExtent3D ResidentLevel::extent(uint32_t i) const {
   const BrickGrid& g = bricks_;
-  const auto [bx, by, bz] = g.coords(i);
+  const auto [bx, by, bz] = g.coords(i % g.brick_count());  // a channel's slot: its spatial brick
   return VkExtent3D{std::min(g.brick[0], g.dims[0] - bx * g.brick[0]), std::min(g.brick[1], g.dims[1] - by * g.brick[1]),
                     std::min(g.brick[2], g.dims[2] - bz * g.brick[2])};
 }

@@ -43,8 +43,14 @@ using TexelSource = std::function<const std::vector<uint8_t>*(size_t k, std::vec
 class ResidentLevel {
  public:
   // `level`: the pyramid level it holds (a level-l texel is 2^l texels of level 0).
+  // `channels` > 1 (issue 28): that many drawn channels stacked along z in one image (no split),
+  // channel c from slice c * stacked_depth() (the level's depth rounded up to whole bricks, so that
+  // every channel starts on a page); brick slot c N + b (N = bricks.brick_count()) is channel c's
+  // brick b in every call below.
   ResidentLevel(gpu::Context& context, VoxelType type, uint32_t level, const BrickGrid& bricks, const VolumeSplit& split,
-                UploadPath path);
+                UploadPath path, uint32_t channels = 1);
+  uint32_t channels() const { return channels_; }
+  uint32_t stacked_depth() const { return bricks_.count[2] * bricks_.brick[2]; }
 
   uint32_t level() const { return level_; }
 
@@ -93,6 +99,7 @@ class ResidentLevel {
   BrickGrid bricks_;
   VolumeSplit split_;
   UploadPath path_;
+  uint32_t channels_ = 1;
   std::vector<std::unique_ptr<gpu::SparseImage>> images_;  // along z
 };
 

@@ -185,8 +185,11 @@ void VolumeRenderer::upload_stacked_channels(const std::vector<const DenseVolume
 void VolumeRenderer::set_sparse_levels(const SparseLevels& sparse) {
   if (sparse.levels.empty() || sparse.levels.size() > 2)
     throw Error("internal error: a sparse volume is drawn from one level and at most one stand-in");
+  if (sparse.channels == 0 || sparse.channels > shader::kMaxDrawnChannels || (sparse.channels > 1 && sparse.levels.size() > 1))
+    throw Error("internal error: several streamed channels are drawn from one level, at most " +
+                std::to_string(shader::kMaxDrawnChannels));
   clear_volume();
-  channels_ = 1;
+  channels_ = sparse.channels;
   packed_channels_ = false;
   info_ = sparse.info;
   mapping_ = sparse.mapping;
@@ -196,14 +199,20 @@ void VolumeRenderer::set_sparse_levels(const SparseLevels& sparse) {
   for (const SparseLevels::Level& lv : sparse.levels) {
     if (!levels_.empty() && lv.level <= levels_.back()->level())
       throw Error("internal error: the coarse stand-in must be a coarser level of the file");
-    levels_.push_back(std::make_unique<ResidentLevel>(context_, info_.type, lv.level, lv.bricks, lv.split, path));
+    levels_.push_back(
+        std::make_unique<ResidentLevel>(context_, info_.type, lv.level, lv.bricks, lv.split, path, channels_));
   }
   if (levels_[0]->bricks().dims != info_.dims) throw Error("internal error: the level drawn has other dimensions");
+  // Stacked channels: drawn channel k from slice k * stacked_depth() (whole bricks), which the
+  // shader's per-channel clamp makes the same samples as the dense stack's k * depth.
+  shader::ChannelParams where{};
+  for (uint32_t k = 0; k < channels_; ++k) where.slice_offset[k] = k * levels_[0]->stacked_depth();
+  pass_.set_channels(where);
 }
 
 void VolumeRenderer::set_block_ranges(std::vector<uint32_t> ranges, const std::vector<uint8_t>& lod) {
   if (levels_.empty()) throw Error("internal error: block ranges are given for sparse volumes");
-  if (ranges.size() != grid_.block_count() || (multires() && lod.size() != grid_.block_count()))
+  if (ranges.size() != grid_.block_count() * channels_ || (multires() && lod.size() != grid_.block_count()))
     throw Error("internal error: block ranges of the wrong size");
   if (multires()) {
     const VkExtent3D map_extent{grid_.map[0], grid_.map[1], grid_.map[2]};

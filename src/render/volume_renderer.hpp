@@ -59,6 +59,10 @@ struct SparseLevels {
   unsigned block_size = 4;
   uint32_t apron = 1;  // voxels beyond a block that the residency's block ranges allow samples to read
   std::vector<Level> levels;
+  // Drawn channels (issue 28): more than one are stacked along z in one image of the level drawn
+  // (ResidentLevel), no stand-in; set_lut then takes one table per channel and set_block_ranges
+  // channel c's ranges at [c blocks, (c + 1) blocks) (kChannelAbsent where c's bricks are not bound).
+  uint32_t channels = 1;
 };
 
 class VolumeRenderer {

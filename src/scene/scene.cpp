@@ -42,24 +42,35 @@ namespace {
 
 // A volume of several channels (a brick file's, or an input read whole): the channels drawn
 // (`display`: the file's word on each, `range_of`: each one's finite range) and, densely, their
-// voxels (`read`). Streaming several channels is not built yet: they are held in memory (dense
-// residency).
+// voxels (`read`). A brick file's drawn channels are streamed (issue 28: residency per channel,
+// stream/stream_plan.hpp) under --residency sparse, or under auto when they do not fit the dense
+// limit (--budget, else half the memory); otherwise held in memory as before.
 void load_channels(Scene& scene, const SceneDesc& d, const std::vector<ChannelDisplay>& display,
                    const std::function<std::pair<double, double>(uint32_t)>& range_of,
-                   const std::function<DenseVolume(uint32_t)>& read, size_t& replaced) {
+                   const std::function<DenseVolume(uint32_t)>& read, size_t& replaced, ResidencyMode residency) {
   scene.channels = resolve_channels(d.channels, display, range_of, d.tf, shader::kMaxDrawnChannels);
-  if (scene.sparse_required)
-    throw Error("--residency sparse: streaming several channels is not available yet (issue 28); the channels drawn "
-                "are held in memory with --residency dense");
   if (scene.settings.blend == BlendMode::Iso && scene.channels.size() > 1)
     throw Error("--blend iso draws one channel's surface: choose the channel with --channels");
   if (scene.settings.effects.needs_gradient() && scene.channels.size() > 1)
     throw Error("shading, gradient opacity and 2D transfer functions draw one channel: choose it with --channels");
-  scene.sparse = false;
+  const uint64_t drawn_bytes = scene.info.byte_size() * scene.channels.size();
+  scene.sparse = scene.reader && (scene.sparse_required || (residency == ResidencyMode::Auto && scene.sparse &&
+                                                            drawn_bytes > (scene.budget_bytes ? scene.budget_bytes
+                                                                                              : default_dense_limit())));
   scene.volume = {};
   // Several channels are fluorescence-like data: drawn as a maximum-intensity projection unless
   // a blend mode is asked for (napari's default for images too).
   if (!d.blend) scene.settings.blend = BlendMode::Mip;
+  if (scene.sparse) {  // streamed: nothing read here; the table covers every drawn channel's range
+    if (!d.volume.range) {
+      scene.lo = std::numeric_limits<double>::infinity(), scene.hi = -scene.lo;
+      for (const DrawnChannel& c : scene.channels) {
+        const auto [lo, hi] = range_of(c.index);
+        scene.lo = std::min(scene.lo, lo), scene.hi = std::max(scene.hi, hi);
+      }
+    }
+    return;
+  }
   for (const DrawnChannel& c : scene.channels) {
     DenseVolume v = read(c.index);
     v.info.spacing = scene.info.spacing;
@@ -96,7 +107,7 @@ void load_dense(Scene& scene, const SceneDesc& d, const RawReadOptions& raw, siz
     ranges.push_back(std::isfinite(r.first) ? r : std::pair{0.0, 0.0});
   }
   load_channels(scene, d, in.display, [&](uint32_t c) { return ranges.at(c); },
-                [&](uint32_t c) { return std::move(in.channels.at(c)); }, replaced);
+                [&](uint32_t c) { return std::move(in.channels.at(c)); }, replaced, ResidencyMode::Dense);
 }
 
 // The brick file a scene reads: a .scv, or the in-place index of an OME-Zarr group or Zarr array
@@ -193,7 +204,7 @@ Scene load_scene_from(const SceneDesc& d, const std::vector<std::string>& output
     if (scene.reader->channel_count() > 1) {
       const ScvReader& reader = *scene.reader;
       load_channels(scene, d, reader.channels(), [&](uint32_t c) { return reader.channel_range(c); },
-                    [&](uint32_t c) { return reader.read_level(0, c); }, replaced);
+                    [&](uint32_t c) { return reader.read_level(0, c); }, replaced, residency);
     } else if (scene.sparse && scene.budget_bytes) {  // before the device starts: a budget too small for the maps
       // The smallest maps: a chosen block size, or 16 (what plan_stream falls back to).
       const unsigned block = scene.block.value_or(16);

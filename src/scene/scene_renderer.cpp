@@ -39,12 +39,17 @@ SceneRenderer::SceneRenderer(const Scene& scene, const gpu::ContextOptions& opti
   if (want_sparse && !context.has_sparse()) {
     residency_note = "dense residency: the device has no sparse 3D residency";
     std::fprintf(stderr, "%s\n", residency_note.c_str());
-    DenseVolume volume = scene.reader->read_level(0);
-    volume.info.spacing = scene.info.spacing;
-    if (const size_t n = replace_non_finite(volume))
-      std::fprintf(stderr, "warning: %zu NaN/Inf voxels replaced by the finite min/max\n", n);
-    renderer.upload_volume(volume, scene.mapping, block);
-  } else if (!scene.channels.empty()) {
+    std::vector<DenseVolume> volumes;  // channel 0, or the channels drawn
+    for (size_t k = 0; k < std::max<size_t>(1, scene.channels.size()); ++k) {
+      volumes.push_back(scene.reader->read_level(0, scene.channels.empty() ? 0 : scene.channels[k].index));
+      volumes.back().info.spacing = scene.info.spacing;
+      if (const size_t n = replace_non_finite(volumes.back()))
+        std::fprintf(stderr, "warning: %zu NaN/Inf voxels replaced by the finite min/max\n", n);
+    }
+    std::vector<const DenseVolume*> drawn;
+    for (const DenseVolume& v : volumes) drawn.push_back(&v);
+    renderer.upload_channels(drawn, scene.mapping, block);
+  } else if (!scene.channels.empty() && !want_sparse) {
     std::vector<const DenseVolume*> channels;
     for (const DenseVolume& v : scene.channel_volumes) channels.push_back(&v);
     renderer.upload_channels(channels, scene.mapping, block);
@@ -87,7 +92,10 @@ void SceneRenderer::start_stream(const Scene& scene, const RenderSettings& frame
   request.block = scene.block.value_or(0);
   request.apron = settings.effects.apron_voxels();
   request.mapping = scene.mapping;
-  request.prefix = skip_prefix(scene.lut, renderer.options().skip);
+  // A file of several channels: the channels drawn, each its own residency (issue 28).
+  if (reader.channel_count() > 1)
+    for (const DrawnChannel& c : scene.channels) request.channels.push_back(c.index);
+  request.prefix = stream_prefix(scene.lut, renderer.options().skip, uint32_t(std::max<size_t>(1, request.channels.size())));
   request.camera = scene.camera;
   request.spacing = scene.info.spacing;
   request.width = settings.width;
@@ -138,6 +146,16 @@ void SceneRenderer::set_table(const std::vector<float>& lut) {
   else maps = renderer.set_lut(lut);
 }
 
+void SceneRenderer::show_channels(const Scene& scene) {
+  if (!stream) throw Error("internal error: show_channels is for a streamed file (dense: upload_channels)");
+  std::vector<uint32_t> channels;
+  for (const DrawnChannel& c : scene.channels) channels.push_back(c.index);
+  stream->set_channels(std::move(channels), scene.lut, scene.mapping);
+  level = stream->plan().level;
+  rays = stream->plan().rays;
+  plan = stream->plan().plan;
+}
+
 bool SceneRenderer::pump(double slice_ms) { return stream && stream->pump(slice_ms).changed; }
 
 // A pump also re-derives the level's block ranges and a map rebuild follows: costs that do not
@@ -182,11 +200,41 @@ void warn_failed_bricks(uint64_t failed, const std::string& first_error) {
                  (unsigned long long)failed, first_error.c_str());
 }
 
+namespace {
+// The budget split of a streamed file of several channels (issue 28): per channel of the file, its
+// bricks needed and resident at the level drawn and their bytes (pages); a hidden channel, or one
+// whose bricks are all transparent, takes none.
+nlohmann::json channel_pages_json(const Scene& scene, const SceneRenderer& gpu) {
+  const SparseVolume& v = gpu.stream->volume();
+  const LevelResidency& lv = v.drawn();
+  const size_t n = lv.bricks.brick_count();
+  const uint64_t page = gpu.stream->plan().page_bytes;
+  nlohmann::json out = nlohmann::json::array();
+  for (uint32_t c = 0; c < scene.reader->channel_count(); ++c) {
+    const auto& drawn = v.channels();
+    const auto at = std::find(drawn.begin(), drawn.end(), c);
+    uint64_t resident = 0, needed = 0;
+    if (at != drawn.end()) {
+      const size_t k = size_t(at - drawn.begin());
+      resident = uint64_t(std::count(lv.resident.begin() + k * n, lv.resident.begin() + (k + 1) * n, uint8_t(1)));
+      needed = uint64_t(std::count(gpu.plan.needed.begin() + k * n, gpu.plan.needed.begin() + (k + 1) * n, uint8_t(1)));
+    }
+    out.push_back({{"index", c},
+                   {"name", scene.reader->channels()[c].name},
+                   {"drawn", at != drawn.end()},
+                   {"bricks_needed", needed},
+                   {"bricks_resident", resident},
+                   {"bytes_resident", resident * page}});
+  }
+  return out;
+}
+}  // namespace
+
 nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
   if (!gpu.stream)
     return {{"residency", "dense"}, {"residency_note", gpu.residency_note}, {"bytes_dense", scene.info.byte_size()}};
   const double upload_s = gpu.upload.upload_ms * 1e-3, bind_s = gpu.upload.bind_ms * 1e-3;
-  return {{"residency", "sparse"},
+  nlohmann::json out = {{"residency", "sparse"},
           {"residency_note", gpu.residency_note},
           {"level", gpu.level},
           {"volume_images", gpu.volume_images},
@@ -201,7 +249,7 @@ nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
           {"bricks_missing", gpu.plan.bricks_missing},
           {"bricks_failed", gpu.upload.bricks_failed},
           {"blocks_uncovered", gpu.stream->volume().uncovered_blocks()},
-          {"bytes_dense", gpu.bytes_dense},
+          {"bytes_dense", gpu.bytes_dense * std::max<size_t>(1, gpu.stream->volume().channels().size())},
           {"bytes_resident", gpu.stream->volume().resident_bytes()},
           {"budget_bytes", gpu.plan.budget_bytes},
           {"overhead_bytes", gpu.overhead_bytes},
@@ -212,6 +260,8 @@ nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
           {"upload_path", gpu.upload.direct ? "direct to mapped sparse memory (verified at start-up)"
                                             : "vkCmdCopyBufferToImage"},
           {"bind_ms", gpu.upload.bind_ms}};
+  if (!gpu.stream->volume().channels().empty()) out["channels"] = channel_pages_json(scene, gpu);
+  return out;
 }
 
 }  // namespace sparsecast

@@ -29,6 +29,10 @@ struct SceneRenderer {
   void set_view(const Camera& camera);
   // a new table (streamed: re-planned, drawn once its stand-in is resident; dense: maps rebuilt);
   void set_table(const std::vector<float>& lut);
+  // the scene's drawn channels changed (a file of several channels; issue 28): a streamed file's
+  // engine re-plans for them (VolumeStream::set_channels: a channel shown is streamed in, a hidden
+  // one's pages freed, nothing restarted); a dense one uploads them (channel_volumes, or read).
+  void show_channels(const Scene& scene);
   // bricks the engine decoded bound within `slice_ms` (dense: nothing to do, false);
   bool pump(double slice_ms);
   // the same as an interactive view pages (dense: false): while `moving` only a pending table's

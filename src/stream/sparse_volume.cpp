@@ -29,6 +29,23 @@ DecodedBrick decode_brick(const ScvReader& reader, uint32_t level, uint32_t bric
   return out;
 }
 
+DecodedBrick decode_brick(const ScvReader& reader, uint32_t level, uint32_t slot, const std::vector<uint32_t>& channels) {
+  if (channels.size() <= 1 && (channels.empty() || channels[0] == 0)) return decode_brick(reader, level, slot);
+  DecodedBrick out;
+  const BrickGrid g = make_brick_grid(reader.levels().at(level).dims, reader.header().brick);
+  const uint32_t channel = channels.at(slot / g.brick_count());
+  const auto [bx, by, bz] = g.coords(slot % g.brick_count());
+  try {
+    out.texels = reader.read_brick(level, bx, by, bz, channel);
+  } catch (const Error& e) {
+    out.error = e.what();
+    return out;
+  }
+  const auto [lo, hi] = reader.channel_range(channel);
+  prepare_image_texels(reader.header().type, out.texels, lo, hi);
+  return out;
+}
+
 uint64_t sparse_overhead_bytes(const Dims& dims, unsigned block_size, bool multires, const Dims& coarse_dims,
                                unsigned summary_block, unsigned coarse_summary_block, bool octant_maps) {
   const uint64_t blocks = make_block_grid(dims, block_size).block_count();
@@ -53,6 +70,8 @@ ResidencyStats SparseVolume::upload(uint32_t level, const ValueMapping& mapping,
   shape.mapping = mapping;
   shape.block_size = block_size;
   shape.apron = apron_;
+  shape.channels = drawn_channels();
+  if (shape.channels > 1 && coarse) throw Error("internal error: several streamed channels have no stand-in");
   shape.levels.push_back({level, make_brick_grid(dims, h.brick), split});
   if (coarse) shape.levels.push_back({coarse->level, make_brick_grid(reader_.levels()[coarse->level].dims, h.brick)});
   levels_.clear();
@@ -61,8 +80,15 @@ ResidencyStats SparseVolume::upload(uint32_t level, const ValueMapping& mapping,
   renderer_.set_sparse_levels(shape);
 
   auto summaries_of = [&](uint32_t lv, LevelSummaries given, const Dims& d) {
-    if (given.ranges.empty()) return LevelSummaries{make_block_grid(d, h.block_size), reader_.read_block_ranges(lv, mapping)};
-    return given;
+    if (!given.ranges.empty()) return given;
+    if (channels_.size() <= 1 && (channels_.empty() || channels_[0] == 0))
+      return LevelSummaries{make_block_grid(d, h.block_size), reader_.read_block_ranges(lv, mapping)};
+    LevelSummaries all{make_block_grid(d, h.block_size), {}};  // each drawn channel's, one after another
+    for (uint32_t c : channels_) {
+      const std::vector<uint32_t> r = reader_.read_block_ranges(lv, mapping, h.block_size, c);
+      all.ranges.insert(all.ranges.end(), r.begin(), r.end());
+    }
+    return all;
   };
   LevelResidency fine;
   fine.level = level;
@@ -70,13 +96,14 @@ ResidencyStats SparseVolume::upload(uint32_t level, const ValueMapping& mapping,
   LevelSummaries s0 = summaries_of(level, std::move(summaries), dims);
   fine.summary_grid = s0.grid;
   fine.summary_ranges = std::move(s0.ranges);
+  fine.channels = shape.channels;
   // Merged summaries may be no coarser than the renderer's blocks: a block's range is the merge
   // of the summary blocks that start in it.
   const BlockGrid& grid = renderer_.grid();
-  if (fine.summary_ranges.size() != fine.summary_grid.block_count() || fine.summary_grid.volume != dims ||
+  if (fine.summary_ranges.size() != fine.summary_grid.block_count() * fine.channels || fine.summary_grid.volume != dims ||
       fine.summary_grid.block > grid.block || grid.block % fine.summary_grid.block)
     throw Error("internal error: block summaries of the wrong size");
-  fine.resident.assign(fine.bricks.brick_count(), 0);
+  fine.resident.assign(fine.slots(), 0);
   levels_.push_back(std::move(fine));
 
   // The stand-in first: update(0) then derives the block ranges once, for both levels.
@@ -122,7 +149,7 @@ SparseVolume::Written SparseVolume::write_bricks(size_t k, const std::vector<uin
       }
       ++synchronous_reads_;  // a stream's pump should never get here
     }
-    DecodedBrick b = decode_brick(reader_, level, i);
+    DecodedBrick b = decode_brick(reader_, level, i, channels_);
     if (!b.error.empty()) return errors[j] = std::move(b.error), nullptr;
     scratch = std::move(b.texels);
     return &scratch;
@@ -144,7 +171,7 @@ ResidencyStats SparseVolume::update(size_t k, const std::vector<uint8_t>& reside
 ResidencyStats SparseVolume::update_level(size_t k, const std::vector<uint8_t>& resident, const DecodedBricks* decoded) {
   if (k >= levels_.size()) throw Error("internal error: no such resident level");
   LevelResidency& lv = levels_[k];
-  if (resident.size() != lv.bricks.brick_count()) throw Error("internal error: residency mask has the wrong size");
+  if (resident.size() != lv.slots()) throw Error("internal error: residency mask has the wrong size");
   ResidencyStats stats;
   const ResidencyChange change = residency_change(lv.resident, resident);
   const auto t0 = Clock::now();
@@ -193,6 +220,8 @@ void SparseVolume::derive_ranges() {
     const double scale = 1.0 / double(1u << (levels_[1].level - levels_[0].level));
     multires_block_ranges(levels_[0], levels_[1], grid, scale, ranges, lod_, SampleApron{apron_},
                           prefix_.empty() ? nullptr : &prefix_);
+  } else if (levels_[0].channels > 1) {
+    ranges = channel_block_ranges(levels_[0], grid, apron_);
   } else {
     ranges = sparse_block_ranges(levels_[0], grid, apron_);
   }
@@ -205,6 +234,20 @@ void SparseVolume::count_uncovered(const std::vector<uint32_t>& ranges) {
   if (prefix_.empty()) return;
   const LevelResidency& fine = levels_[0];
   const BlockGrid& grid = renderer_.grid();
+  if (fine.channels > 1) {  // a block counts once if any channel occupied there is absent
+    const size_t n = grid.block_count(), m = fine.summary_grid.block_count(), table = prefix_.size() / fine.channels;
+    std::vector<uint8_t> uncovered(n, 0);
+    for (uint32_t c = 0; c < fine.channels; ++c) {
+      const std::vector<uint32_t> own(fine.summary_ranges.begin() + c * m, fine.summary_ranges.begin() + (c + 1) * m);
+      const std::vector<uint32_t> summary = fine.summary_grid.block == grid.block ? own
+                                                                                   : merge_block_ranges(own, fine.summary_grid, grid);
+      const std::vector<uint32_t> prefix(prefix_.begin() + c * table, prefix_.begin() + (c + 1) * table);
+      for (size_t i = 0; i < n; ++i)
+        uncovered[i] |= range_occupied(summary[i], prefix) && ranges[c * n + i] == shader::kChannelAbsent;
+    }
+    uncovered_blocks_ = uint64_t(std::count(uncovered.begin(), uncovered.end(), uint8_t(1)));
+    return;
+  }
   // Summaries merged at the renderer's block size (what plan_stream gives) are used as they are.
   std::vector<uint32_t> merged;
   const std::vector<uint32_t>& summary = fine.summary_grid.block == grid.block

@@ -59,6 +59,10 @@ using DecodedBricks = std::unordered_map<uint64_t, DecodedBrick>;  // by brick_k
 inline uint64_t brick_key(uint32_t level, uint32_t brick) { return uint64_t(level) << 32 | brick; }
 // Safe from several threads (ScvReader reads with pread).
 DecodedBrick decode_brick(const ScvReader& reader, uint32_t level, uint32_t brick);
+// Several channels streamed (issue 28): brick slot c N + b (LevelResidency) is file channel
+// channels[c]'s brick b; empty `channels`: channel 0, slot = brick. Non-finite floats are replaced
+// by that channel's finite range (the dense path's rule for each channel).
+DecodedBrick decode_brick(const ScvReader& reader, uint32_t level, uint32_t slot, const std::vector<uint32_t>& channels);
 
 // Bytes a sparse volume holds besides the bricks: GPU maps (block ranges 4 B, occupancy, scratch,
 // distance 1 B each, LOD map 1 B, per renderer block) and on the host the summary ranges (4 B per
@@ -82,6 +86,12 @@ class SparseVolume {
   // nothing there; see multires_block_ranges). Empty: every non-resident block is substituted.
   // Set before upload, and again with each re-plan for a new table.
   void set_residency_prefix(std::vector<uint32_t> prefix) { prefix_ = std::move(prefix); }
+  // The file's channels drawn, in order (issue 28), set before upload: more than one are stacked
+  // in the level drawn (brick slots, see LevelResidency), with no stand-in; `prefix` above is then
+  // one prefix per channel, one after another. Empty (the default): channel 0 alone.
+  void set_channels(std::vector<uint32_t> channels) { channels_ = std::move(channels); }
+  const std::vector<uint32_t>& channels() const { return channels_; }
+  uint32_t drawn_channels() const { return channels_.empty() ? 1u : uint32_t(channels_.size()); }
 
   // Level `level` of the file with the bricks resident[i] != 0 bound and written; `split`
   // (plan_split) says how many images along z hold it; `coarse` (optional) a coarser level that
@@ -137,6 +147,7 @@ class SparseVolume {
   std::vector<uint8_t> lod_;
   uint32_t apron_ = 1;
   std::vector<uint32_t> prefix_;
+  std::vector<uint32_t> channels_;
   uint64_t uncovered_blocks_ = 0;
   std::atomic<uint64_t> synchronous_reads_{0};
 };

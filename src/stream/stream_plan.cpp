@@ -148,7 +148,83 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
   return out;
 }
 
+// Several channels at one level and block size: residency per channel, planned per spatial brick
+// (see stream_plan.hpp); complete or nothing.
+Attempt try_channels(const ScvReader& reader, const StreamRequest& r, uint32_t level, unsigned block,
+                     const VolumeSplit& split) {
+  Attempt out;
+  const auto& h = reader.header();
+  const uint64_t page = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
+  const Dims d = reader.levels()[level].dims;
+  const auto channels = uint32_t(r.channels.size());
+  const size_t table = shader::kLutSize + 1;
+  if (r.prefix.size() != table * channels) throw Error("internal error: one prefix per streamed channel");
+  StreamPlan p;
+  p.level = level;
+  p.block = block;
+  p.split = split;
+  p.page_bytes = page;
+  p.bricks = make_brick_grid(d, h.brick);
+  const BlockGrid grid = make_block_grid(d, block);
+  const size_t n = p.bricks.brick_count();
+  const bool octants = r.frames && r.frames->ess == EssMode::Anisotropic;
+  // One channel's maps and ranges (sparse_overhead_bytes), and per further channel its block ranges
+  // on the device and the host's summaries (4 B each per block), plus the channel masks (1 B).
+  const uint64_t overhead = sparse_overhead_bytes(d, block, false, d, block, 4, octants) + r.host_reserve_bytes +
+                            (channels - 1) * grid.block_count() * 8 + grid.block_count();
+  p.summaries.grid = grid;
+  std::vector<uint8_t> needed(n, 0), cost(n, 0);
+  std::vector<std::vector<uint8_t>> own(channels);
+  for (uint32_t c = 0; c < channels; ++c) {
+    const std::vector<uint32_t> ranges = reader.read_block_ranges(level, r.mapping, block, r.channels[c]);
+    const std::vector<uint32_t> prefix(r.prefix.begin() + c * table, r.prefix.begin() + (c + 1) * table);
+    own[c] = needed_bricks(occupancy_map(ranges, prefix), grid, p.bricks, r.apron);
+    for (size_t i = 0; i < n; ++i) needed[i] |= own[c][i], cost[i] += own[c][i];
+    p.summaries.ranges.insert(p.summaries.ranges.end(), ranges.begin(), ranges.end());
+  }
+  uint64_t pages_needed = 0;
+  for (uint8_t x : cost) pages_needed += x;
+  out.smallest = overhead + pages_needed * page;
+  p.rays = make_view_rays(r.camera, r.spacing * double(1u << level), r.width, r.height);
+  if (overhead >= r.budget_bytes) return out;
+  const ResidencyPlan spatial = plan_residency(needed, p.bricks, page, r.budget_bytes - overhead, p.rays.eye, &cost, &p.rays);
+  if (spatial.bricks_missing) return out;  // no stand-in for several channels: a coarser level, whole
+  // Per channel slot: needed where that channel needs the brick, resident where it is kept too;
+  // the order: each kept brick's channels together, nearest brick first.
+  ResidencyPlan& plan = p.plan;
+  plan.needed.assign(n * channels, 0);
+  plan.resident.assign(n * channels, 0);
+  for (uint32_t c = 0; c < channels; ++c)
+    for (size_t i = 0; i < n; ++i) {
+      plan.needed[c * n + i] = own[c][i];
+      plan.resident[c * n + i] = own[c][i] && spatial.resident[i];
+    }
+  for (uint32_t i : spatial.order)
+    for (uint32_t c = 0; c < channels; ++c)
+      if (own[c][i]) plan.order.push_back(uint32_t(c * n + i));
+  plan.bricks_needed = pages_needed;
+  plan.bricks_resident = plan.order.size();
+  plan.bytes_resident = plan.bricks_resident * page;
+  plan.budget_bytes = r.budget_bytes;
+  p.overhead_bytes = overhead;
+  out.plan = std::move(p);
+  return out;
+}
+
 }  // namespace
+
+std::vector<uint32_t> stream_prefix(const std::vector<float>& lut, SkipRule rule, uint32_t channels) {
+  if (channels <= 1) return skip_prefix(lut, rule);
+  const size_t table = 4 * size_t(shader::kLutSize);
+  if (lut.size() != table * channels) throw Error("internal error: one table per streamed channel");
+  std::vector<uint32_t> out;
+  for (uint32_t c = 0; c < channels; ++c) {
+    const std::vector<uint32_t> prefix =
+        skip_prefix(std::vector<float>(lut.begin() + c * table, lut.begin() + (c + 1) * table), rule);
+    out.insert(out.end(), prefix.begin(), prefix.end());
+  }
+  return out;
+}
 
 const std::vector<uint32_t>& SummaryCache::get(const ScvReader& reader, uint32_t level, const ValueMapping& mapping,
                                                unsigned block) {
@@ -171,13 +247,29 @@ StreamPlan plan_stream(const ScvReader& reader, const StreamRequest& r) {
   const auto& h = reader.header();
   const auto& levels = reader.levels();
   const uint64_t page = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
+  // Channels planned per channel: several, or one that is not channel 0 (try_level plans channel 0).
+  const bool several = r.channels.size() > 1 || (r.channels.size() == 1 && r.channels[0] != 0);
+  // How a level is split: several channels stack in one image (whole bricks per channel, see
+  // ResidentLevel), which must hold them all.
+  const auto split_of = [&](const Dims& d) {
+    BrickGrid g = make_brick_grid(d, h.brick);
+    if (!several) return plan_split(g, page, r.image_limit, r.max_image_dimension, r.max_images);
+    const uint64_t depth = uint64_t(g.count[2]) * h.brick[2] * r.channels.size();
+    if (depth > r.max_image_dimension) {
+      VolumeSplit none;
+      none.why_not = std::to_string(r.channels.size()) + " channels stacked are " + std::to_string(depth) +
+                     " slices, over the device's " + std::to_string(r.max_image_dimension);
+      return none;
+    }
+    g = make_brick_grid({d[0], d[1], uint32_t(depth)}, h.brick);
+    return plan_split(g, page, r.image_limit, r.max_image_dimension, 1);
+  };
   // The finest level that one sparse image, or up to max_images along z, can hold.
   std::string why;
   uint32_t first = 0;
   VolumeSplit split;
   for (; first < levels.size(); ++first) {
-    split = plan_split(make_brick_grid(levels[first].dims, h.brick), page, r.image_limit, r.max_image_dimension,
-                       r.max_images);
+    split = split_of(levels[first].dims);
     if (split.possible) break;
     why += "level " + std::to_string(first) + " (" + format_dims(levels[first].dims) + ") does not fit: " + split.why_not + "; ";
   }
@@ -186,9 +278,7 @@ StreamPlan plan_stream(const ScvReader& reader, const StreamRequest& r) {
   uint64_t smallest = std::numeric_limits<uint64_t>::max();
   for (uint32_t level = first; level < levels.size(); ++level) {
     const Dims d = levels[level].dims;
-    const VolumeSplit s = level == first ? split
-                                         : plan_split(make_brick_grid(d, h.brick), page, r.image_limit,
-                                                      r.max_image_dimension, r.max_images);
+    const VolumeSplit s = level == first ? split : split_of(d);
     if (!s.possible) continue;
     // Block sizes to try: the one given, or the smallest whose maps take at most kMetadataShare
     // of the budget, then (if that leaves no complete image) 16, whose maps are the smallest.
@@ -208,7 +298,7 @@ StreamPlan plan_stream(const ScvReader& reader, const StreamRequest& r) {
       blocks = chosen == 16 ? std::vector<unsigned>{16} : std::vector<unsigned>{chosen, 16};
     }
     for (unsigned block : blocks) {
-      Attempt a = try_level(reader, r, level, block, s);
+      Attempt a = several ? try_channels(reader, r, level, block, s) : try_level(reader, r, level, block, s);
       smallest = std::min(smallest, a.smallest);
       if (!a.plan) continue;
       StreamPlan& p = *a.plan;
@@ -218,9 +308,11 @@ StreamPlan plan_stream(const ScvReader& reader, const StreamRequest& r) {
                        : ", one image";
       std::string because = why.empty() ? "" : ", because " + why.substr(0, why.size() - 2);
       if (level > first) because += ", because level " + std::to_string(first) + " holds no complete image in the budget";
+      const std::string channel_note = several ? ", " + std::to_string(r.channels.size()) + " channels stacked" : "";
       p.note = "sparse residency: level " + std::to_string(level) + " (" + format_dims(d) + ")" + because + split_note +
+               channel_note +
                ", blocks of " + std::to_string(block) + "; " + std::to_string(p.plan.bricks_resident) + " of " +
-               std::to_string(p.bricks.brick_count()) + " bricks resident (" + std::to_string(p.plan.bricks_needed) +
+               std::to_string(p.plan.needed.size()) + (several ? " channel bricks" : " bricks") + " resident (" + std::to_string(p.plan.bricks_needed) +
                " needed), " + mib(p.plan.bytes_resident) + " of " + mib(r.budget_bytes) + " budget (" +
                mib(p.overhead_bytes) + " of it for maps and block ranges)" +
                (p.plan.bricks_missing ? "; " + std::to_string(p.plan.bricks_missing) +

@@ -69,7 +69,10 @@ struct StreamRequest {
   unsigned block = 0;                // renderer block size; 0: chosen by kMetadataShare
   uint32_t apron = 1;                // Effects::apron_voxels
   ValueMapping mapping;
-  std::vector<uint32_t> prefix;      // the table's opacity prefix (opacity_prefix)
+  std::vector<uint32_t> prefix;      // the table's opacity prefix (opacity_prefix); channels: one each
+  // The file's channels drawn (issue 28); more than one are planned together (plan_channels:
+  // one level, no stand-in). Empty: channel 0 alone.
+  std::vector<uint32_t> channels;
   Camera camera;
   Vec3 spacing{1, 1, 1};             // level 0's
   unsigned width = 1, height = 1;
@@ -100,6 +103,17 @@ struct StreamPlan {
   std::string note;                  // what was chosen and why, one line
 };
 
+// The prefixes a stream plans by: skip_prefix of each drawn channel's table in `lut` (one table of
+// 4 * kLutSize floats per channel, one after another), concatenated.
+std::vector<uint32_t> stream_prefix(const std::vector<float>& lut, SkipRule rule, uint32_t channels);
+
+// Several channels (request.channels > 1, issue 28): residency per channel over one brick grid.
+// Channel c needs the bricks its own table and summaries need (needed_bricks); each spatial brick
+// is planned once with page cost = the channels that need it (nearest first, as plan_residency),
+// and when kept every channel that needs it gets its page (brick slot c N + b, LevelResidency):
+// a channel that needs none (hidden, transparent there, or empty) takes no budget. All channels
+// are drawn from one level, stacked along z in one image (no split, no stand-in): a budget that
+// does not hold every needed page of a level draws the next coarser one whole.
 // Throws Error when no level fits the device's images, or when the budget holds no complete image
 // (the message names the smallest budget that does).
 StreamPlan plan_stream(const ScvReader& reader, const StreamRequest& request);

@@ -22,7 +22,7 @@ VolumeStream::VolumeStream(VolumeRenderer& renderer, const ScvReader& reader, St
                            std::vector<float> lut)
     : renderer_(renderer), reader_(reader), volume_(renderer, reader), request_(std::move(request)), lut_(std::move(lut)) {
   request_.progressive = true;
-  request_.prefix = skip_prefix(lut_, renderer_.options().skip);
+  request_.prefix = stream_prefix(lut_, renderer_.options().skip, uint32_t(std::max<size_t>(1, request_.channels.size())));
   // The decoded backlog is memory held for the volume: counted in the budget (1/16 of it, at most
   // kBytesInFlight, at least one brick).
   const auto& h = reader_.header();
@@ -50,8 +50,9 @@ VolumeStream::~VolumeStream() {
 void VolumeStream::start_fresh() {
   volume_.set_apron(request_.apron);
   volume_.set_residency_prefix(request_.prefix);
+  volume_.set_channels(request_.channels);
   if (request_.frames) renderer_.prepare_pipeline(*request_.frames, plan_.split.images, bool(plan_.stand_in));
-  const std::vector<uint8_t> none(plan_.bricks.brick_count(), 0);
+  const std::vector<uint8_t> none(plan_.plan.needed.size(), 0);  // brick slots (several channels: per channel)
   const ResidencyStats s = volume_.upload(plan_.level, request_.mapping, plan_.block, none,
                                                    plan_.split, plan_.stand_in ? &*plan_.stand_in : nullptr,
                                                    std::move(plan_.summaries));
@@ -59,7 +60,7 @@ void VolumeStream::start_fresh() {
   totals_.add(s);
   trim_summaries();
   stand_in_target_ = plan_.stand_in ? plan_.stand_in->resident : std::vector<uint8_t>{};
-  failed_[0].assign(plan_.bricks.brick_count(), 0);
+  failed_[0].assign(plan_.plan.needed.size(), 0);
   // The stand-in was uploaded whole: what is planned and not resident could not be read.
   failed_[1].assign(stand_in_target_.size(), 0);
   for (size_t i = 0; i < stand_in_target_.size(); ++i)
@@ -96,6 +97,7 @@ void VolumeStream::queue_missing() {
 
 void VolumeStream::worker() {
   constexpr size_t kBatch = 64;  // bricks decoded in one parallel loop
+  const std::vector<uint32_t> channels = request_.channels;  // fixed for the engine's life
   try {
     for (;;) {
       std::vector<uint64_t> batch;
@@ -115,7 +117,7 @@ void VolumeStream::worker() {
       }
       std::vector<DecodedBrick> out(batch.size());
       tbb::parallel_for(size_t(0), batch.size(), [&](size_t k) {
-        out[k] = decode_brick(reader_, key_level(batch[k]), key_brick(batch[k]));
+        out[k] = decode_brick(reader_, key_level(batch[k]), key_brick(batch[k]), channels);
       });
       {
         std::lock_guard<std::mutex> lock(mutex_);
@@ -315,8 +317,44 @@ void VolumeStream::set_transfer_function(std::vector<float> lut) {
     request_.hold_bricks = plan_.stand_in_own;
   }
   pending_lut_ = std::move(lut);
-  request_.prefix = skip_prefix(*pending_lut_, renderer_.options().skip);
+  request_.prefix =
+      stream_prefix(*pending_lut_, renderer_.options().skip, uint32_t(std::max<size_t>(1, request_.channels.size())));
   replan();
+}
+
+void VolumeStream::stop_worker() {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stop_ = true;
+  }
+  wake_.notify_all();
+  if (thread_.joinable()) thread_.join();
+  std::lock_guard<std::mutex> lock(mutex_);
+  stop_ = false;
+  queue_.clear();
+  ready_.clear();
+  ready_bytes_ = 0;
+  decoding_ = 0;
+  decoding_keys_.clear();
+}
+
+void VolumeStream::set_channels(std::vector<uint32_t> channels, std::vector<float> lut, const ValueMapping& mapping) {
+  // The worker decodes by the channel list it started with: it stops, and the next pump starts
+  // it again for the new one.
+  stop_worker();
+  request_.channels = std::move(channels);
+  request_.mapping = mapping;
+  lut_ = std::move(lut);
+  pending_lut_.reset();
+  request_.hold_level = ~0u;
+  request_.hold_bricks.clear();
+  request_.prefix = stream_prefix(lut_, renderer_.options().skip, uint32_t(std::max<size_t>(1, request_.channels.size())));
+  summaries_.keep_only({});  // summaries of the old mapping
+  lut_dirty_ = maps_dirty_ = false;
+  const auto t0 = Clock::now();
+  plan_ = plan_stream(reader_, request_);
+  timings_.plan_ms = ms_since(t0);
+  start_fresh();
 }
 
 void VolumeStream::finish() {

@@ -66,6 +66,12 @@ class VolumeStream {
   // budget holds both; otherwise it is drawn at once and blocks fill in as their bricks arrive).
   void set_view(const Camera& camera);
   void set_transfer_function(std::vector<float> lut);
+  // Another set of the file's channels drawn (issue 28; StreamRequest::channels), with one table
+  // per channel in `lut` and the value mapping they share: the same engine (its budget, camera and
+  // block size as asked) re-plans and uploads afresh, since the images stack exactly the channels
+  // drawn; a channel shown now is streamed in by the next pumps, a hidden one's pages are freed.
+  void set_channels(std::vector<uint32_t> channels, std::vector<float> lut, const ValueMapping& mapping);
+  const std::vector<uint32_t>& channels() const { return request_.channels; }
 
   // Applies decoded bricks for at most ~slice_ms (at least one batch when any is ready), unbinds
   // bricks the plan dropped, rebuilds the maps when anything changed. Never reads the file for
@@ -123,6 +129,7 @@ class VolumeStream {
   void queue_missing();               // (re)fills the worker's queue from the plan
   void worker();
   void start_worker();
+  void stop_worker();  // joins it and drops its queue and backlog
   void trim_summaries();
   void account(const ResidencyStats& s, const std::vector<uint32_t>& added, const std::vector<uint8_t>& resident,
                std::vector<uint8_t>& failed, StreamStep& step);

@@ -223,11 +223,17 @@ void Viewer::apply_channel(const ChannelEdit& edit) {
   // tables and the maps (set_table).
   if (set_changed) {
     try {
-      gpu_->renderer.upload_channels(channels_->volumes(), scene_.mapping, gpu_->block);
+      if (gpu_->streams()) {  // the engine streams the set drawn now (issue 28), not restarted
+        build_tables(scene_);
+        gpu_->show_channels(scene_);
+      } else {
+        gpu_->renderer.upload_channels(channels_->volumes(), scene_.mapping, gpu_->block);
+      }
     } catch (const Error& e) {  // e.g. the stacked channels past the device's 3D image limit
       // Checked before the previous volume is dropped: the drawn set goes back to it.
       channels_->apply(ChannelEdit{.index = edit.index, .visible = !*edit.visible}, false);
       scene_.channels = channels_->drawn();
+      if (gpu_->streams()) build_tables(scene_), gpu_->show_channels(scene_);
       panel_.message = e.what();
       std::fprintf(stderr, "sparsecast: warning: %s\n", e.what());
       return;
