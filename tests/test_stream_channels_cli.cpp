@@ -56,7 +56,7 @@ const char* kClip = " --clip 10.5:100.2,4:60.7,-3:50.5";
 TEST_F(StreamChannelsCli, AtFullBudgetTheStreamedImageIsTheDenseOne) {
   // Every skipping mode against the dense --ess none image in mip, and in composite with --clip
   // (the next test has every mode in both blend modes, with and without --clip).
-  for (const std::string look : {std::string(" --blend mip"), " --blend composite" + std::string(kClip)}) {
+  for (const std::string& look : {std::string(" --blend mip"), " --blend composite" + std::string(kClip)}) {
     const std::string dense = render("--residency dense --ess none" + look);
     for (const std::string ess : {"block", "chebyshev", "anisotropic"}) {
       nlohmann::json j;
@@ -72,7 +72,7 @@ TEST_F(StreamChannelsCli, UnderASmallBudgetEverySkippingModeGivesTheSameBits) {
   // Level 0 needs 36 pages of 64 KiB (2.3 MiB): 600 KiB holds level 1's 6 (two brick layers per
   // channel, the second padded), which is drawn whole.
   for (const std::string blend : {"mip", "composite"}) {
-    for (const std::string clip : {std::string(), std::string(kClip)}) {
+    for (const std::string& clip : {std::string(), std::string(kClip)}) {
       const std::string look = " --residency sparse --budget 600K --blend " + blend + clip;
       nlohmann::json j;
       const std::string first = render("--ess block" + look, &j);
