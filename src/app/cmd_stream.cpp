@@ -123,7 +123,11 @@ void run_stream(const StreamOptions& o) {
         // A ramp somewhere over the value range (a user dragging the window).
         const double a = lo + (hi - lo) * (0.1 + 0.5 * unit(rng)), w = (hi - lo) * (0.1 + 0.4 * unit(rng));
         const TransferFunction tf = TransferFunction::ramp(a, std::min(hi, a + w));
-        stream.set_transfer_function(build_lut(tf, scene.mapping, shader::kLutSize));
+        // Several channels streamed: the same ramp for each drawn channel (one table each).
+        const std::vector<float> one = build_lut(tf, scene.mapping, shader::kLutSize);
+        std::vector<float> lut;
+        for (uint32_t c = 0; c < stream.volume().drawn_channels(); ++c) lut.insert(lut.end(), one.begin(), one.end());
+        stream.set_transfer_function(std::move(lut));
         ++tf_changes;
       }
       // An orbit step with a random wobble: azimuth advances, elevation wanders.
@@ -163,7 +167,7 @@ void run_stream(const StreamOptions& o) {
     const LevelResidency& lv = coarse ? stream.volume().stand_in() : stream.volume().drawn();
     for (uint32_t i = 0; i < lv.resident.size() && pages_checked < o.verify_pages; ++i) {
       if (!lv.resident[i]) continue;
-      const auto decoded = decode_brick(*scene.reader, lv.level, i);
+      const auto decoded = decode_brick(*scene.reader, lv.level, i, stream.volume().channels());  // a brick slot (several channels)
       pages_wrong += stream.volume().read_resident_brick(coarse, i) != decoded.texels;
       ++pages_checked;
     }
