@@ -78,7 +78,9 @@ void occupancy_map(const std::vector<uint32_t>& block_ranges, const std::vector<
 // be visible in some channel, and elsewhere every channel's sample is exactly transparent.
 // `masks` (when given, at most 8 channels): per block bit c set where channel c's table has
 // opacity in its range (the channels a sample there must fetch; the others are exactly
-// transparent there).
+// transparent there). A range of shader::kChannelAbsent (a streamed channel whose bricks are not
+// bound there) counts as resident and transparent: that channel's bit stays clear, the others
+// decide.
 void occupancy_map_channels(const std::vector<uint32_t>& ranges, const std::vector<uint32_t>& prefixes,
                             std::vector<uint8_t>& out, std::vector<uint8_t>* masks = nullptr);
 
