@@ -5,7 +5,7 @@ include(GoogleTest)
 add_executable(unit_tests test_core.cpp test_io.cpp test_reference.cpp test_scv.cpp test_readers.cpp test_vdb.cpp test_residency.cpp
                           test_hostile_core.cpp test_hostile_readers.cpp test_tiff_formats.cpp test_hostile_tiff.cpp
                           test_sample_codec.cpp test_zarr.cpp test_zarr_writer.cpp test_distance_map.cpp test_cell_map.cpp
-                          test_convert_bands.cpp test_scv_channels.cpp)
+                          test_convert_bands.cpp test_scv_channels.cpp test_synth.cpp)
 target_link_libraries(unit_tests PRIVATE sparsecast_reference sparsecast_convert GTest::gtest_main)
 target_compile_definitions(unit_tests PRIVATE SPARSECAST_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 gtest_discover_tests(unit_tests PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
@@ -31,7 +31,7 @@ gtest_discover_tests(gpu_tests PROPERTIES LABELS "gpu" ENVIRONMENT "SPARSECAST_V
 
 # End-to-end tests of the sparsecast command.
 add_executable(cli_tests test_cli.cpp test_view_cli.cpp test_coverage_cli.cpp test_stream_cli.cpp test_hostile_cli.cpp test_outputs_cli.cpp test_nifti_cli.cpp test_zarr_cli.cpp test_zarr_export_cli.cpp test_hostile_inputs_cli.cpp test_one_picture_cli.cpp test_blend_cli.cpp test_channels_cli.cpp test_channel_files_cli.cpp test_clip_cli.cpp test_default_tf_cli.cpp test_inputs_cli.cpp test_movie_cli.cpp test_tiled_cli.cpp test_overlay_cli.cpp
-                         test_http_cli.cpp test_mpi_cli.cpp test_zarr_inplace_cli.cpp)
+                         test_http_cli.cpp test_mpi_cli.cpp test_zarr_inplace_cli.cpp test_synth_cli.cpp)
 target_compile_definitions(cli_tests PRIVATE SPARSECAST_EXE="$<TARGET_FILE:sparsecast>"
                                              SPARSECAST_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                                              SPARSECAST_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")

@@ -4,11 +4,23 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cerrno>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string>
 #include <numbers>
 #include <vector>
 
 #include "util/atomic_file.hpp"
 #include "util/error.hpp"
+
+// The CPU-specific clones of the synthetic volumes' row loops (the same IEEE operations, wider).
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__ELF__)
+#define SPARSECAST_SYNTH_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define SPARSECAST_SYNTH_CLONES
+#endif
 
 namespace sparsecast {
 namespace {
@@ -48,13 +60,10 @@ void store(VoxelType type, double v, uint8_t* out, size_t index) {
 
 class Field : public SynthField {
  public:
-  explicit Field(const SynthOptions& o) : o_(o) {}
-  void fill_slice(uint32_t z, uint8_t* out) const override {
-    size_t index = 0;
-    for (uint32_t y = 0; y < o_.dims[1]; ++y) {
-      prepare_row(y, z);
-      for (uint32_t x = 0; x < o_.dims[0]; ++x) store(o_.type, value(x, y, z), out, index++);
-    }
+  explicit Field(const SynthOptions& o) : SynthField(o), o_(o) {}
+  void fill_row(uint32_t y, uint32_t z, uint8_t* out) const override {
+    prepare_row(y, z);
+    for (uint32_t x = 0; x < o_.dims[0]; ++x) store(o_.type, value(x, y, z), out, x);
   }
 
  protected:
@@ -161,11 +170,89 @@ class NoiseField : public Field {
   }
 };
 
+// One row of the heart: its (y, z) terms and the chambers that matter in it (HeartField::fill_row).
+constexpr int kHeartChambers = 4;
+struct HeartRow {
+  double body_yz = 0, wave_yz = 0, sharpness = 1;
+  int count = 0;  // chambers that matter
+  const double* chamber[kHeartChambers] = {};
+  double chamber_yz[kHeartChambers] = {};
+};
+
+// value_at's expression over [x0, x1), where inside > 0, with the row's N chambers that matter.
+template <int N>
+[[gnu::always_inline]] inline void heart_span(const HeartRow& r, const double* __restrict body, const double* __restrict wave,
+                uint32_t x0, uint32_t x1, double* __restrict values) {
+  const double s = r.sharpness, body_yz = r.body_yz, wave_yz = r.wave_yz;
+  const double* ch[N > 0 ? N : 1];
+  double ch_yz[N > 0 ? N : 1];
+  for (int c = 0; c < N; ++c) ch[c] = r.chamber[c], ch_yz[c] = r.chamber_yz[c];
+  for (uint32_t x = x0; x < x1; ++x) {
+    const double inside = std::clamp((1.0 - body[x] - body_yz) * s, 0.0, 1.0);
+    double nearest = 1e9;
+    for (int c = 0; c < N; ++c) nearest = std::min(nearest, ch[c][x] + ch_yz[c]);
+    const double wall = std::clamp((nearest - 1.0) * s, 0.0, 1.0);
+    const double tissue = 0.62 + 0.2 * wave[x] * wave_yz;
+    values[x - x0] = inside * (wall * tissue + (1.0 - wall) * 0.12);
+  }
+}
+
+SPARSECAST_SYNTH_CLONES
+void heart_values(const HeartRow& r, const double* body, const double* wave, uint32_t x0, uint32_t x1,
+                              double* values) {
+  switch (r.count) {
+    case 0: heart_span<0>(r, body, wave, x0, x1, values); break;
+    case 1: heart_span<1>(r, body, wave, x0, x1, values); break;
+    case 2: heart_span<2>(r, body, wave, x0, x1, values); break;
+    case 3: heart_span<3>(r, body, wave, x0, x1, values); break;
+    default: heart_span<4>(r, body, wave, x0, x1, values); break;
+  }
+}
+
+// lround(clamp(v, 0, 1) * 255) (store's uint8 rule) without lround, so that it vectorises. Why
+// it is the same integer: q = clamp(v) * 255 is in [0, 255]; lround(q) = floor(q + 0.5) for q >= 0.
+// Below 0.5 both are 0 (q + 0.5 rounded may be 1.0 at q = 0.5 - 2^-54, hence the test). For q in
+// [2^k, 2^(k+1)), k >= -1, q is a multiple of 2^(k-52), and so is q + 0.5: exact while it stays
+// below 2^(k+1); past it the rounded sum stays in [2^(k+1), 2^(k+1) + 0.5], as the exact one does,
+// and both have the floor 2^(k+1). The truncating conversion is that floor (q + 0.5 > 0). The
+// same holds for uint16's 65535 (q < 2^16).
+SPARSECAST_SYNTH_CLONES
+void quantize_u8(const double* __restrict v, uint32_t n, uint8_t* __restrict out) {
+  for (uint32_t i = 0; i < n; ++i) {
+    const double q = std::clamp(v[i], 0.0, 1.0) * 255.0;
+    out[i] = uint8_t(q < 0.5 ? 0 : int32_t(q + 0.5));
+  }
+}
+SPARSECAST_SYNTH_CLONES
+void quantize_u16(const double* __restrict v, uint32_t n, uint8_t* __restrict out) {
+  for (uint32_t i = 0; i < n; ++i) {
+    const double q = std::clamp(v[i], 0.0, 1.0) * 65535.0;
+    const uint16_t u = uint16_t(q < 0.5 ? 0 : int32_t(q + 0.5));
+    std::memcpy(out + size_t(i) * 2, &u, 2);
+  }
+}
+
 // See SynthShape::Heart. Separable by construction (sums of per-axis terms, tabulated once), so
 // that the 2048 x 2048 x 2612 case (11 G voxels) is synthesised in minutes, not hours.
+//
+// Every voxel's value is the expression of value_at below, evaluated in the same order as ever (the
+// bytes of every size are those of the first version; tests/test_core.cpp keeps a per-voxel twin).
+// What makes a row fast without changing a bit:
+// - the span: a voxel is non-zero only where inside(x) > 0, and inside(x) is a non-increasing
+//   function of body_[0][x] (each rounded step -- the subtraction, the product by sharpness_ > 0,
+//   the clamp -- is monotone), and body_[0] falls, then rises along x (checked when tabulated: where
+//   it does not, rows are evaluated whole). So the voxels with inside > 0 are one run around the
+//   minimum, found by two binary searches on the exact predicate; the rest is the zero value;
+// - the chambers: the wall term clamp((nearest - 1) * s, 0, 1) is 1 wherever nearest is at least a
+//   threshold. A chamber whose (y, z) part alone reaches it (its x part is >= 0, so the rounded sum
+//   is too) can only change `nearest` where every other chamber's term is above the threshold as
+//   well, i.e. where the wall is 1 either way: it is left out of the row;
+// - the loops are branch-free over plain arrays, so the compiler vectorises them (AVX-512 / AVX2
+//   clones where the CPU has them; IEEE operations lane by lane, no contraction into FMA:
+//   -ffp-contract=off in CMakeLists.txt), and uint8 / uint16 are rounded without lround (quantize).
 class HeartField : public SynthField {
  public:
-  explicit HeartField(const SynthOptions& o) : o_(o) {
+  explicit HeartField(const SynthOptions& o) : SynthField(o), o_(o) {
     for (int a = 0; a < 3; ++a) {
       const double half = 0.5 * o.dims[a];
       body_[a].resize(o.dims[a]);
@@ -183,30 +270,79 @@ class HeartField : public SynthField {
     }
     // The surface transitions take ~3 voxels of the smallest axis.
     sharpness_ = std::min({o.dims[0], o.dims[1], o.dims[2]}) / 24.0;
+    // body_[0]: falling to its minimum at min_x_, rising after (else no span search).
+    const std::vector<double>& b = body_[0];
+    min_x_ = uint32_t(std::min_element(b.begin(), b.end()) - b.begin());
+    unimodal_ = true;
+    for (uint32_t x = 1; x < b.size(); ++x)
+      if (x <= min_x_ ? b[x] > b[x - 1] : b[x] < b[x - 1]) unimodal_ = false;
+    store(o.type, 0.0, zero_, 0);
   }
-  void fill_slice(uint32_t z, uint8_t* out) const override {
-    size_t index = 0;
-    for (uint32_t y = 0; y < o_.dims[1]; ++y) {
-      const double body_yz = body_[1][y] + body_[2][z], wave_yz = wave_[1][y] * wave_[2][z];
-      double chamber_yz[kChambers];
-      for (int c = 0; c < kChambers; ++c) chamber_yz[c] = chamber_[c][1][y] + chamber_[c][2][z];
-      for (uint32_t x = 0; x < o_.dims[0]; ++x, ++index) {
-        const double inside = std::clamp((1.0 - body_[0][x] - body_yz) * sharpness_, 0.0, 1.0);
-        if (inside <= 0.0) {
-          store(o_.type, 0.0, out, index);
-          continue;
+  void fill_row(uint32_t y, uint32_t z, uint8_t* out) const override {
+    const uint32_t W = o_.dims[0];
+    const size_t vs = voxel_size(o_.type);
+    HeartRow r;
+    r.body_yz = body_[1][y] + body_[2][z];
+    r.wave_yz = wave_[1][y] * wave_[2][z];
+    r.sharpness = sharpness_;
+    // The span [x0, x1) of inside > 0.
+    const auto inside_positive = [&](uint32_t x) {
+      return std::clamp((1.0 - body_[0][x] - r.body_yz) * sharpness_, 0.0, 1.0) > 0.0;
+    };
+    uint32_t x0 = 0, x1 = W;
+    if (unimodal_) {
+      if (!inside_positive(min_x_)) {
+        x0 = x1 = min_x_;
+      } else {
+        // First true in [0, min_x_]: false before it, true after (falling body_).
+        uint32_t lo = 0, hi = min_x_;
+        while (lo < hi) {
+          const uint32_t mid = lo + (hi - lo) / 2;
+          if (inside_positive(mid)) hi = mid; else lo = mid + 1;
         }
-        double nearest = 1e9;
-        for (int c = 0; c < kChambers; ++c) nearest = std::min(nearest, chamber_[c][0][x] + chamber_yz[c]);
-        const double wall = std::clamp((nearest - 1.0) * sharpness_, 0.0, 1.0);  // 0 in a chamber
-        const double tissue = 0.62 + 0.2 * wave_[0][x] * wave_yz;
-        store(o_.type, inside * (wall * tissue + (1.0 - wall) * 0.12), out, index);
+        x0 = lo;
+        // First false in (min_x_, W]: true before it (rising body_).
+        lo = min_x_ + 1, hi = W;
+        while (lo < hi) {
+          const uint32_t mid = lo + (hi - lo) / 2;
+          if (inside_positive(mid)) lo = mid + 1; else hi = mid;
+        }
+        x1 = lo;
       }
+    }
+    fill_zero(out, x0);
+    fill_zero(out + size_t(x1) * vs, W - x1);
+    if (x1 <= x0) return;
+    // The chambers that can matter in this row (see above): wall saturates at (n - 1) * s >= 1.
+    r.count = 0;
+    for (int c = 0; c < kChambers; ++c) {
+      const double yz = chamber_[c][1][y] + chamber_[c][2][z];
+      if (std::clamp((yz - 1.0) * sharpness_, 0.0, 1.0) >= 1.0) continue;
+      r.chamber[r.count] = chamber_[c][0].data();
+      r.chamber_yz[r.count++] = yz;
+    }
+    thread_local std::vector<double> values;
+    if (values.size() < W) values.resize(W);
+    heart_values(r, body_[0].data(), wave_[0].data(), x0, x1, values.data());
+    if (o_.type == VoxelType::UInt8) {
+      quantize_u8(values.data(), x1 - x0, out + x0);
+    } else if (o_.type == VoxelType::UInt16) {
+      quantize_u16(values.data(), x1 - x0, out + size_t(x0) * 2);
+    } else {
+      for (uint32_t x = x0; x < x1; ++x) store(o_.type, values[x - x0], out, x);
     }
   }
 
  private:
-  static constexpr int kChambers = 4;
+  static constexpr int kChambers = kHeartChambers;
+  void fill_zero(uint8_t* out, uint32_t n) const {
+    const size_t vs = voxel_size(o_.type);
+    if (std::all_of(zero_, zero_ + vs, [](uint8_t b) { return b == 0; })) {
+      std::memset(out, 0, size_t(n) * vs);
+    } else {
+      for (uint32_t i = 0; i < n; ++i) std::memcpy(out + size_t(i) * vs, zero_, vs);
+    }
+  }
   // Chamber centres and radii in units of the half extent (ventricles large, atria smaller).
   static constexpr double kCentre[kChambers][3] = {{-0.28, 0.05, -0.2}, {0.3, 0.0, -0.15}, {-0.25, -0.05, 0.5}, {0.28, -0.05, 0.5}};
   static constexpr double kRadius[kChambers][3] = {{0.36, 0.42, 0.5}, {0.3, 0.45, 0.46}, {0.29, 0.31, 0.24}, {0.27, 0.31, 0.24}};
@@ -214,9 +350,16 @@ class HeartField : public SynthField {
   std::vector<double> body_[3], wave_[3];
   std::vector<double> chamber_[kChambers][3];
   double sharpness_ = 1;
+  uint32_t min_x_ = 0;
+  bool unimodal_ = false;
+  uint8_t zero_[8] = {};  // the voxel type's encoding of 0.0 (int16: -1000)
 };
 
 }  // namespace
+
+void SynthField::fill_slice(uint32_t z, uint8_t* out) const {
+  for (uint32_t y = 0; y < dims_[1]; ++y) fill_row(y, z, out + size_t(y) * row_bytes_);
+}
 
 SynthShape parse_synth_shape(const std::string& name) {
   if (name == "shells") return SynthShape::Shells;
@@ -224,6 +367,85 @@ SynthShape parse_synth_shape(const std::string& name) {
   if (name == "noise") return SynthShape::Noise;
   if (name == "heart") return SynthShape::Heart;
   throw Error("unknown synthetic shape '" + name + "' (expected shells, blobs, noise or heart)");
+}
+
+bool is_synth_spec(const std::string& path) { return path.rfind("synth:", 0) == 0; }
+
+SynthOptions parse_synth_spec(const std::string& spec) {
+  const std::string syntax = "synth:SHAPE:WxHxD[:TYPE][:seed=N][:occupancy=F]";
+  const auto bad = [&](const std::string& why) {
+    return Error("bad synthetic source '" + spec + "': " + why + " (expected " + syntax + ")");
+  };
+  if (!is_synth_spec(spec)) throw bad("it does not start with synth:");
+  std::vector<std::string> parts;
+  for (size_t pos = 0;;) {
+    const size_t colon = spec.find(':', pos);
+    parts.push_back(spec.substr(pos, colon == std::string::npos ? std::string::npos : colon - pos));
+    if (colon == std::string::npos) break;
+    pos = colon + 1;
+  }
+  if (parts.size() < 3) throw bad("it needs a shape and dimensions");
+  SynthOptions o;
+  try {
+    o.shape = parse_synth_shape(parts[1]);
+    o.dims = parse_dims(parts[2]);
+  } catch (const Error& e) {
+    throw bad(e.what());
+  }
+  bool typed = false, seeded = false, occupied = false;
+  for (size_t i = 3; i < parts.size(); ++i) {
+    const std::string& p = parts[i];
+    const size_t eq = p.find('=');
+    if (eq == std::string::npos) {
+      if (typed) throw bad("the voxel type is given twice");
+      try {
+        o.type = parse_voxel_type(p);
+      } catch (const Error&) {
+        throw bad("'" + p + "' is neither a voxel type (uint8, uint16, int16, float32) nor seed=N or occupancy=F");
+      }
+      typed = true;
+      continue;
+    }
+    const std::string key = p.substr(0, eq), value = p.substr(eq + 1);
+    if (key == "seed" && !seeded) {
+      // Digits only, below 2^64 (no sign, no spaces: strtoull would take " -1").
+      if (value.empty() || value.size() > 20 || !std::all_of(value.begin(), value.end(), [](char c) { return c >= '0' && c <= '9'; }))
+        throw bad("seed must be a non-negative integer, not '" + value + "'");
+      errno = 0;
+      o.seed = std::strtoull(value.c_str(), nullptr, 10);
+      if (errno == ERANGE) throw bad("seed " + value + " is above 2^64 - 1");
+      seeded = true;
+    } else if (key == "occupancy" && !occupied) {
+      char* end = nullptr;
+      o.occupancy = std::strtod(value.c_str(), &end);
+      if (value.empty() || *end || !(o.occupancy > 0.0 && o.occupancy < 1.0))
+        throw bad("occupancy must be a number in (0, 1), not '" + value + "'");
+      if (o.shape != SynthShape::Blobs) throw bad("occupancy is for the blobs shape");
+      occupied = true;
+    } else if (key == "seed" || key == "occupancy") {
+      throw bad(key + " is given twice");
+    } else {
+      throw bad("unknown option '" + key + "' (seed or occupancy)");
+    }
+  }
+  return o;
+}
+
+std::string synth_spec(const SynthOptions& o) {
+  static const char* kShapes[] = {"shells", "blobs", "noise", "heart"};
+  std::string s = std::string("synth:") + kShapes[int(o.shape)] + ":" + format_dims(o.dims) + ":" +
+                  std::string(voxel_type_name(o.type));
+  if (o.seed != 1) s += ":seed=" + std::to_string(o.seed);
+  if (o.shape == SynthShape::Blobs && o.occupancy != 0.05) {
+    char text[32];
+    // The shortest of %.15g .. %.17g that reads back as the same double.
+    for (int digits = 15; digits <= 17; ++digits) {
+      std::snprintf(text, sizeof text, "%.*g", digits, o.occupancy);
+      if (std::strtod(text, nullptr) == o.occupancy) break;
+    }
+    s += ":occupancy=" + std::string(text);
+  }
+  return s;
 }
 
 std::unique_ptr<SynthField> make_synth_field(const SynthOptions& options) {

@@ -25,13 +25,31 @@ struct SynthOptions {
   double occupancy = 0.05;  // Blobs: target fraction of non-zero voxels
 };
 
+// Thread-safe: any rows of any slices may be filled from several threads at once.
 class SynthField {
  public:
   virtual ~SynthField() = default;
+  // Fills row y of slice z (dims[0] voxels of the chosen type).
+  virtual void fill_row(uint32_t y, uint32_t z, uint8_t* out) const = 0;
   // Fills one z-slice (dims[0] * dims[1] voxels of the chosen type, x fastest).
-  virtual void fill_slice(uint32_t z, uint8_t* out) const = 0;
+  void fill_slice(uint32_t z, uint8_t* out) const;
+
+ protected:
+  explicit SynthField(const SynthOptions& o) : dims_(o.dims), row_bytes_(size_t(o.dims[0]) * voxel_size(o.type)) {}
+
+ private:
+  Dims dims_;
+  size_t row_bytes_;
 };
 std::unique_ptr<SynthField> make_synth_field(const SynthOptions& options);
+
+// A synthetic volume named as an input, "synth:SHAPE:WxHxD[:TYPE][:seed=N][:occupancy=F]" (e.g.
+// "synth:heart:8192x8192x8192:uint8"; type uint8 unless given): is_synth_spec says whether a
+// path is one (the "synth:" prefix), parse_synth_spec reads it or throws one line naming the part.
+bool is_synth_spec(const std::string& path);
+SynthOptions parse_synth_spec(const std::string& spec);
+// The spec of `options`, as parse_synth_spec reads it back (the converter's "source").
+std::string synth_spec(const SynthOptions& options);
 
 // Whole volume in memory (tests). Slices are filled in parallel.
 DenseVolume synth_volume(const SynthOptions& options);

@@ -8,6 +8,7 @@
 #include <filesystem>
 
 #include "core/checked.hpp"
+#include "core/synth.hpp"
 #include "util/error.hpp"
 
 namespace sparsecast {
@@ -90,6 +91,7 @@ void refuse_plane_options(const RawReadOptions& options, const std::string& path
 }
 
 std::unique_ptr<SlabSource> open_slab_source(const std::string& path, const RawReadOptions& options) {
+  if (is_synth_spec(path)) return open_synth_source(path, options);
   if (is_zarr_path(path)) return open_zarr_source(path, options);
   if (options.level)
     throw Error("--level selects a dataset of an OME-Zarr multiscale, and '" + path + "' is not Zarr");

@@ -83,6 +83,11 @@ std::unique_ptr<SlabSource> open_zarr_source(std::shared_ptr<zarr::ChunkStore> s
 // A directory holding .zarray, .zgroup, .zattrs or zarr.json, one of those files, or a URL.
 bool is_zarr_path(const std::string& path);
 
+// A synthetic volume, "synth:SHAPE:WxHxD[:TYPE][:seed=N][:occupancy=F]" (core/synth.hpp), generated
+// row by row where it is read (synth_source.cpp): any rows, from several threads. Only spacing is
+// taken from `options`; --dims, --type and the plane options are refused.
+std::unique_ptr<SlabSource> open_synth_source(const std::string& spec, const RawReadOptions& options);
+
 // Throws an Error saying that `path` "is" what `is` says (e.g. "is not a TIFF") when `options` picks
 // OME-TIFF planes (--channel, --timepoint): other inputs have none to pick (NIfTI checks its own).
 void refuse_plane_options(const RawReadOptions& options, const std::string& path, const std::string& is);
@@ -91,7 +96,8 @@ void refuse_plane_options(const RawReadOptions& options, const std::string& path
 // given or in its name), naming the formats it recognises.
 std::string unknown_format_message(const std::string& path);
 
-// Picks the reader by content: a .vdb file is OpenVDB, a directory with Zarr metadata is Zarr, another
+// Picks the reader by content: a name starting "synth:" is a synthetic volume (open_synth_source; a
+// file of such a name is reached as ./synth:...), a .vdb file is OpenVDB, a directory with Zarr metadata is Zarr, another
 // directory is a TIFF stack, "NRRD000" starts a NRRD header, "II*\0" / "MM\0*" a TIFF and "II+\0" /
 // "MM\0+" a BigTIFF, a NIfTI magic (or a .nii/.nii.gz name) a NIfTI; anything else is raw. Spacing
 // from `options` overrides the file's when given (non-default); `options.channel` is for OME-TIFFs
