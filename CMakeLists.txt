@@ -99,8 +99,9 @@ add_library(sparsecast_core STATIC ${CORE_SOURCES})
 # fully only at -O3 (RelWithDebInfo is -O2: 3.5x slower there); so are the block ranges' passes.
 set_source_files_properties(src/maps/distance_map.cpp src/maps/cell_map.cpp src/maps/block_grid.cpp PROPERTIES COMPILE_OPTIONS "-O3")
 # core/synth.cpp: its row loops vectorised (and cloned for AVX2 / AVX-512); no FMA contraction, so
-# that every CPU and clone computes the same bits (issue 31 item 4).
-set_source_files_properties(src/core/synth.cpp PROPERTIES COMPILE_OPTIONS "-O3;-ffp-contract=off")
+# that every CPU and clone computes the same bits (issue 31 item 4); -fno-trapping-math (no value
+# changes, only FP exceptions not kept) lets it turn the clamps and selects into blends.
+set_source_files_properties(src/core/synth.cpp PROPERTIES COMPILE_OPTIONS "-O3;-ffp-contract=off;-fno-trapping-math")
 target_include_directories(sparsecast_core PUBLIC src ${SHADER_DIR})
 target_link_libraries(sparsecast_core PUBLIC PNG::PNG nlohmann_json::nlohmann_json fmt::fmt TBB::tbb)
 # MPI (docs/mpi.md): `mpirun -np N sparsecast convert|export` where OpenMPI is found. The same

@@ -179,6 +179,11 @@ struct HeartRow {
   double chamber_yz[kHeartChambers] = {};
 };
 
+// std::clamp(x, 0.0, 1.0) for every x that is not NaN, the sign of a zero included (std::max(x, 0)
+// is x < 0 ? 0 : x, std::min(m, 1) is 1 < m ? 1 : m: the same comparisons), written so that GCC
+// makes min/max instructions of it, not branches.
+inline double clamp01(double x) { return std::min(std::max(x, 0.0), 1.0); }
+
 // value_at's expression over [x0, x1), where inside > 0, with the row's N chambers that matter.
 template <int N>
 [[gnu::always_inline]] inline void heart_span(const HeartRow& r, const double* __restrict body, const double* __restrict wave,
@@ -188,10 +193,10 @@ template <int N>
   double ch_yz[N > 0 ? N : 1];
   for (int c = 0; c < N; ++c) ch[c] = r.chamber[c], ch_yz[c] = r.chamber_yz[c];
   for (uint32_t x = x0; x < x1; ++x) {
-    const double inside = std::clamp((1.0 - body[x] - body_yz) * s, 0.0, 1.0);
+    const double inside = clamp01((1.0 - body[x] - body_yz) * s);
     double nearest = 1e9;
     for (int c = 0; c < N; ++c) nearest = std::min(nearest, ch[c][x] + ch_yz[c]);
-    const double wall = std::clamp((nearest - 1.0) * s, 0.0, 1.0);
+    const double wall = clamp01((nearest - 1.0) * s);
     const double tissue = 0.62 + 0.2 * wave[x] * wave_yz;
     values[x - x0] = inside * (wall * tissue + (1.0 - wall) * 0.12);
   }
@@ -219,15 +224,17 @@ void heart_values(const HeartRow& r, const double* body, const double* wave, uin
 SPARSECAST_SYNTH_CLONES
 void quantize_u8(const double* __restrict v, uint32_t n, uint8_t* __restrict out) {
   for (uint32_t i = 0; i < n; ++i) {
-    const double q = std::clamp(v[i], 0.0, 1.0) * 255.0;
-    out[i] = uint8_t(q < 0.5 ? 0 : int32_t(q + 0.5));
+    const double q = clamp01(v[i]) * 255.0;
+    const int32_t r = int32_t(q + 0.5);
+    out[i] = uint8_t(q < 0.5 ? 0 : r);
   }
 }
 SPARSECAST_SYNTH_CLONES
 void quantize_u16(const double* __restrict v, uint32_t n, uint8_t* __restrict out) {
   for (uint32_t i = 0; i < n; ++i) {
-    const double q = std::clamp(v[i], 0.0, 1.0) * 65535.0;
-    const uint16_t u = uint16_t(q < 0.5 ? 0 : int32_t(q + 0.5));
+    const double q = clamp01(v[i]) * 65535.0;
+    const int32_t r = int32_t(q + 0.5);
+    const uint16_t u = uint16_t(q < 0.5 ? 0 : r);
     std::memcpy(out + size_t(i) * 2, &u, 2);
   }
 }
