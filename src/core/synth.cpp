@@ -179,10 +179,13 @@ struct HeartRow {
   double chamber_yz[kHeartChambers] = {};
 };
 
-// std::clamp(x, 0.0, 1.0) for every x that is not NaN, the sign of a zero included (std::max(x, 0)
-// is x < 0 ? 0 : x, std::min(m, 1) is 1 < m ? 1 : m: the same comparisons), written so that GCC
-// makes min/max instructions of it, not branches.
-inline double clamp01(double x) { return std::min(std::max(x, 0.0), 1.0); }
+// std::clamp(x, 0.0, 1.0) for every x that is not NaN, the sign of a zero included (std::clamp is
+// x < 0 ? 0 : 1 < x ? 1 : x: the same comparisons), by value, so that the vectoriser makes two
+// compares and blends of it (std::clamp's references made it reload and mask).
+inline double clamp01(double x) {
+  const double m = x < 0.0 ? 0.0 : x;
+  return 1.0 < m ? 1.0 : m;
+}
 
 // value_at's expression over [x0, x1), where inside > 0, with the row's N chambers that matter.
 template <int N>
@@ -225,16 +228,14 @@ SPARSECAST_SYNTH_CLONES
 void quantize_u8(const double* __restrict v, uint32_t n, uint8_t* __restrict out) {
   for (uint32_t i = 0; i < n; ++i) {
     const double q = clamp01(v[i]) * 255.0;
-    const int32_t r = int32_t(q + 0.5);
-    out[i] = uint8_t(q < 0.5 ? 0 : r);
+    out[i] = uint8_t(int32_t(q < 0.5 ? 0.0 : q + 0.5));  // the select on doubles: one blend
   }
 }
 SPARSECAST_SYNTH_CLONES
 void quantize_u16(const double* __restrict v, uint32_t n, uint8_t* __restrict out) {
   for (uint32_t i = 0; i < n; ++i) {
     const double q = clamp01(v[i]) * 65535.0;
-    const int32_t r = int32_t(q + 0.5);
-    const uint16_t u = uint16_t(q < 0.5 ? 0 : r);
+    const uint16_t u = uint16_t(int32_t(q < 0.5 ? 0.0 : q + 0.5));
     std::memcpy(out + size_t(i) * 2, &u, 2);
   }
 }
