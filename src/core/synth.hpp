@@ -50,6 +50,8 @@ bool is_synth_spec(const std::string& path);
 SynthOptions parse_synth_spec(const std::string& spec);
 // The spec of `options`, as parse_synth_spec reads it back (the converter's "source").
 std::string synth_spec(const SynthOptions& options);
+// parse_synth_spec's line for a bad spec, "" for a good one or a path that is no spec (a CLI check).
+std::string synth_spec_error(const std::string& input);
 
 // Whole volume in memory (tests). Slices are filled in parallel.
 DenseVolume synth_volume(const SynthOptions& options);
