@@ -26,6 +26,7 @@
 #include "util/mpi.hpp"
 #include "util/json_input.hpp"
 #include "maps/residency.hpp"
+#include "core/synth.hpp"
 #include "core/transfer_function.hpp"
 #include "io/scv_reader.hpp"
 #include "shared_types.h"
@@ -38,7 +39,6 @@ double peak_rss_mib() {
   getrusage(RUSAGE_SELF, &usage);
   return usage.ru_maxrss / 1024.0;  // ru_maxrss is in KiB on Linux
 }
-
 
 struct ConvertCli {
   std::vector<std::string> inputs;
@@ -446,9 +446,10 @@ void run_export(const ExportCli& o) {
 void add_convert_commands(CLI::App& app) {
   auto c = std::make_shared<ConvertCli>();
   CLI::App* convert = app.add_subcommand("convert", "Convert a volume (raw, NRRD, TIFF, NIfTI, OpenVDB, OME-Zarr) to a bricked, compressed .scv file");
+  // A bad synth: spec is a usage error (exit 2), before anything is opened.
   convert->add_option("input", c->inputs, "Input volume: raw, NRRD (raw/gzip), TIFF file or directory of TIFF slices, NIfTI-1/2 (.nii, .nii.gz), "
-                      "OpenVDB (.vdb), Zarr v2/v3 array or OME-Zarr 0.4/0.5 group (a directory); every channel of it is "
-                      "kept. Several inputs of equal size and type: one channel each, named after its file")->required();
+                      "OpenVDB (.vdb), Zarr v2/v3 array or OME-Zarr 0.4/0.5 group (a directory); every channel of it is kept. Several inputs of equal size and type: one channel each, named after its file. "
+                      "synth:SHAPE:WxHxD[:TYPE][:seed=N][:occupancy=F] (e.g. synth:heart:8192x8192x8192:uint8; shapes shells, blobs, noise, heart; type uint8 unless given): the volume `sparsecast synth` writes, generated in convert's threads, no raw file")->required()->check(synth_spec_error);
   convert->add_option("-o,--output", c->output, "Output .scv file")->required();
   convert->add_option("--dims", c->dims, "Raw dimensions WxHxD");
   convert->add_option("--type", c->type, "Raw voxel type");
