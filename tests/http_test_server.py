@@ -14,6 +14,8 @@ keep-alive and Range requests (206), and can be made slow, flaky or hostile:
                     stops), redirect-loop (302 to itself), gzip-bomb (Content-Encoding gzip of 32 MiB
                     of zeros), forbidden (403), unauthorized (401)
   --log FILE        appends "503 PATH" / "drop PATH" for each failure made
+  --access-log FILE appends "SECONDS PATH" (since the server started, when the request came) for
+                    every request: which objects a client fetches, in which order, how many at once
 """
 import argparse
 import gzip
@@ -37,11 +39,13 @@ p.add_argument("--max-failures", type=int, default=2)
 p.add_argument("--seed", type=int, default=1)
 p.add_argument("--hostile", default="")
 p.add_argument("--log", default="")
+p.add_argument("--access-log", default="")
 args = p.parse_args()
 
 lock = threading.Lock()
 rng = random.Random(args.seed)
 failures = {}
+started = time.monotonic()
 bomb = gzip.compress(b"\0" * (32 << 20), 6) if args.hostile == "gzip-bomb" else b""
 
 
@@ -53,6 +57,9 @@ def note(kind, path):
 
 class Handler(http.server.BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.1"
+    # The headers and the body go out as two writes: without TCP_NODELAY, Nagle's algorithm holds
+    # a small body until the client's delayed ACK (40 ms more per request than --latency-ms).
+    disable_nagle_algorithm = True
 
     def log_message(self, *a):
         pass
@@ -66,6 +73,9 @@ class Handler(http.server.BaseHTTPRequestHandler):
         self.wfile.write(body)
 
     def do_GET(self):
+        if args.access_log:
+            with lock, open(args.access_log, "a") as f:
+                f.write(f"{time.monotonic() - started:.3f} {self.path}\n")
         if args.latency_ms:
             time.sleep(args.latency_ms / 1000)
         rel = urllib.parse.unquote(urllib.parse.urlparse(self.path).path).lstrip("/")

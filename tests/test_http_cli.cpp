@@ -14,7 +14,9 @@
 #include <unistd.h>
 
 #include <filesystem>
+#include <algorithm>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include "cli_runner.hpp"
@@ -213,6 +215,49 @@ TEST_F(HttpCli, UrlStreamedInPlaceRendersTheLocalBits) {
   ASSERT_EQ(c.exit_code, 0) << c.err;
   EXPECT_FALSE(slurp(at("inplace_url.png")).empty());
   EXPECT_TRUE(slurp(at("inplace_url.png")) == slurp(at("inplace_local.png")));
+}
+
+// At a budget that leaves bricks out (a stand-in drawn for them), over a slow server: the URL's
+// still is the local in-place render's bits (whatever order the chunks arrive in), each chunk is
+// fetched once, and the chunks' reads overlap (started ahead of the decodes, more at once than the
+// decoding threads).
+TEST_F(HttpCli, UrlAtABudgetRendersTheLocalBitsFetchingEachChunkOnce) {
+  const std::string log = at("budget-access.log");
+  fs::remove(log);
+  Server s = test_server({"--latency-ms", "100", "--access-log", log});
+  ASSERT_GT(s.port(), 0);
+  const std::string cache = at("xdg-budget");
+  fs::remove_all(cache);
+  const std::string view = " --size 64x48 --residency sparse --device cpu --tf ramp:60:255 --budget 320K -o ";
+  const std::string env = "env XDG_CACHE_HOME=" + cache + " timeout 30 " + std::string(SPARSECAST_EXE);
+  const Result i = sparsecast::test_support::run_shell(env + " index " + s.url("inplace.zarr"), dir_->path());
+  ASSERT_EQ(i.exit_code, 0) << i.err;
+  fs::remove(log);  // the render's requests only
+  const Result a = sparsecast::test_support::run_shell(
+      env + " render " + s.url("inplace.zarr") + view + at("budget_url.png"), dir_->path());
+  ASSERT_EQ(a.exit_code, 0) << a.err;
+  EXPECT_NE(a.err.find("stands in"), std::string::npos) << "the budget should leave bricks out: " << a.err;
+  const Result b = run("render " + at("inplace.zarr") + view + at("budget_local.png"));
+  ASSERT_EQ(b.exit_code, 0) << b.err;
+  EXPECT_FALSE(slurp(at("budget_url.png")).empty());
+  EXPECT_TRUE(slurp(at("budget_url.png")) == slurp(at("budget_local.png")));
+  // "SECONDS PATH" per request: chunk requests of level 0 (8 chunks, one brick each).
+  std::ifstream in(log);
+  std::map<std::string, int> fetched;
+  std::vector<double> starts;
+  double t = 0;
+  std::string path;
+  while (in >> t >> path)
+    if (path.rfind("/inplace.zarr/0/", 0) == 0 && path.substr(path.rfind('/') + 1) != "zarr.json" &&
+        path[path.rfind('/') + 1] != '.') {
+      if (fetched[path]++ == 0) starts.push_back(t);
+    }
+  ASSERT_GE(fetched.size(), 3u) << slurp(log);
+  for (const auto& [p, n] : fetched) EXPECT_EQ(n, 1) << p << " fetched " << n << " times";
+  std::sort(starts.begin(), starts.end());
+  size_t together = 0;  // requests that came within 50 ms (half the latency) of the first
+  for (double x : starts) together += x - starts.front() < 0.05;
+  EXPECT_GE(together, 3u) << "the chunks' reads should overlap:\n" << slurp(log) << a.err;
 }
 
 TEST_F(HttpCli, SlowFlakyServerStillRendersTheSameBits) {

@@ -146,8 +146,20 @@ std::shared_ptr<ChunkStore> local_store() {
 
 std::shared_ptr<ChunkStore> open_store(const std::string& location) {
   if (!is_url(location)) return local_store();
+  // One HTTP store (its connections, its bounded pool of requests and its cache) for every URL a
+  // process opens while the options stay the same: the index check and the reader that follow it
+  // open the same dataset, one after the other, and its metadata is then read once. Kept to the
+  // end of the process (never destroyed: its transport's thread is not joined during exit).
+  static std::mutex mutex;
+  static auto* shared = new std::shared_ptr<ChunkStore>;
+  static HttpOptions shared_options;
   const HttpOptions options = http_options();
-  return http_store(curl_transport(options), options);
+  std::lock_guard lock(mutex);
+  if (!*shared || !(shared_options == options)) {
+    *shared = http_store(curl_transport(options), options);
+    shared_options = options;
+  }
+  return *shared;
 }
 
 }  // namespace sparsecast::zarr

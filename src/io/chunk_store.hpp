@@ -32,6 +32,9 @@ struct ReadRequest {
   // A whole-object read of more than max_bytes says this after "what is N bytes, more than" (e.g.
   // "any encoding of the chunk's 4096"); empty: the number of bytes.
   std::string limit_text;
+  // Whether an HTTP store keeps the answer in its cache: false for a chunk that its reader decodes
+  // once and keeps decoded (zarr_bricks, zarr_source), so that its stored bytes are not held twice.
+  bool cache = true;
 };
 
 struct ReadResult {
@@ -63,6 +66,7 @@ struct HttpOptions {
   // other inner chunks of a shard are sliced from it) up to this size, which with max_concurrent
   // bounds the memory such answers take.
   uint64_t max_whole_object_bytes = uint64_t(64) << 20;
+  bool operator==(const HttpOptions&) const = default;
 };
 
 // The options every store opened from now on uses (the --http-timeout option sets timeout_s).

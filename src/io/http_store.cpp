@@ -338,7 +338,7 @@ class HttpStore : public ChunkStore, public std::enable_shared_from_this<HttpSto
         ReadResult out;
         out.object_size = size;
         out.bytes = std::move(resp.body);
-        cache_.put(cache_key(q), Cached{false, std::make_shared<const std::vector<uint8_t>>(out.bytes), size});
+        if (q.cache) cache_.put(cache_key(q), Cached{false, std::make_shared<const std::vector<uint8_t>>(out.bytes), size});
         finish(state, std::move(out), "");
         return;
       }
@@ -385,7 +385,7 @@ class HttpStore : public ChunkStore, public std::enable_shared_from_this<HttpSto
     ReadResult out;
     out.object_size = total;
     out.bytes = std::move(resp.body);
-    cache_.put(cache_key(q), Cached{false, std::make_shared<const std::vector<uint8_t>>(out.bytes), total});
+    if (q.cache) cache_.put(cache_key(q), Cached{false, std::make_shared<const std::vector<uint8_t>>(out.bytes), total});
     finish(state, std::move(out), "");
   }
 

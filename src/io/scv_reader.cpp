@@ -231,6 +231,34 @@ std::vector<uint8_t> ScvReader::read_brick(uint32_t level, uint32_t bx, uint32_t
   return decompress(e.offset, e.bytes, expected, e.crc, what);
 }
 
+uint64_t ScvReader::brick_group(uint32_t level, uint32_t brick) const {
+  const scv::Level& lv = levels_.at(level);
+  if (!lv.external()) return brick;
+  const uint32_t nx = lv.bricks[0], ny = lv.bricks[1];
+  // A group number above any brick index (< 2^32) of an internal level: chunk numbers of external levels are
+  // below 2^56, so with the high bit set they never equal a brick index.
+  return external_->chunk_of({level, brick % nx, brick / nx % ny, brick / nx / ny}) | uint64_t(1) << 63;
+}
+
+void ScvReader::prefetch_bricks(const std::vector<std::pair<uint32_t, uint32_t>>& bricks) const {
+  if (!external_) return;
+  std::vector<ExternalBricks::BrickAt> list;
+  list.reserve(bricks.size());
+  for (const auto& [level, brick] : bricks) {
+    if (level >= levels_.size() || !levels_[level].external()) continue;
+    const scv::Level& lv = levels_[level];
+    if (brick >= bricks_[size_t(level) * header_.channels].size()) continue;
+    if (bricks_[size_t(level) * header_.channels][brick].bytes == 0) continue;  // empty: no chunk read
+    const uint32_t nx = lv.bricks[0], ny = lv.bricks[1];
+    list.push_back({level, brick % nx, brick / nx % ny, brick / nx / ny});
+  }
+  external_->prefetch(list);
+}
+
+void ScvReader::set_chunk_cache_bytes(uint64_t bytes) const {
+  if (external_) external_->set_cache_bytes(bytes);
+}
+
 std::vector<uint8_t> ScvReader::read_brick_slab(uint32_t level, uint32_t bz, uint32_t channel) const {
   const scv::Level& lv = levels_.at(level);
   check_channel(channel);

@@ -55,6 +55,15 @@ class ScvReader {
 
   // Voxels of brick (bx, by, bz) of a level, clipped shape, x fastest.
   std::vector<uint8_t> read_brick(uint32_t level, uint32_t bx, uint32_t by, uint32_t bz, uint32_t channel = 0) const;
+  // Bricks read together: those of one group (an in-place index's external level: one chunk; else
+  // each brick its own) cost one read where read one after the other.
+  uint64_t brick_group(uint32_t level, uint32_t brick) const;
+  // The bricks (level, index x fastest) about to be read, in that order: for an in-place index of
+  // a remote store their chunks' reads start ahead (ExternalBricks::prefetch), replacing the last
+  // list; nothing for other files (their reads are local).
+  void prefetch_bricks(const std::vector<std::pair<uint32_t, uint32_t>>& bricks) const;
+  // Bounds the decoded chunks an in-place index keeps (default 256 MiB); nothing for other files.
+  void set_chunk_cache_bytes(uint64_t bytes) const;
   // The slices [bz * S.z, ...) of one z-row of bricks, full level width (x fastest).
   std::vector<uint8_t> read_brick_slab(uint32_t level, uint32_t bz, uint32_t channel = 0) const;
   DenseVolume read_level(uint32_t level, uint32_t channel = 0) const;

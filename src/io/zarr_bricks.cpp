@@ -2,6 +2,7 @@
 // kept in an LRU bounded by bytes; the identity an index records of each level.
 #include "io/zarr_bricks.hpp"
 
+#include <algorithm>
 #include <cinttypes>
 #include <cstdio>
 #include <cstring>
@@ -10,6 +11,7 @@
 #include "core/checked.hpp"
 #include "io/sample_format.hpp"
 #include "io/zarr_codec.hpp"
+#include "io/zarr_unit.hpp"
 
 namespace sparsecast {
 namespace zarr {
@@ -17,7 +19,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-uint64_t load_le32(const uint8_t* p) { return uint64_t(p[0]) | uint64_t(p[1]) << 8 | uint64_t(p[2]) << 16 | uint64_t(p[3]) << 24; }
 
 // Chunks per spatial axis of `a` (x, y, z).
 std::array<uint64_t, 3> chunk_grid(const OpenedArray& a) {
@@ -67,7 +68,7 @@ std::string metadata_crc(const OpenedArray& a) {
     all.insert(all.end(), tag, tag + std::strlen(tag));
     all.insert(all.end(), res.bytes.begin(), res.bytes.end());
   };
-  add(a.store->join(a.meta.dir, a.meta.meta_file));
+  add(a.meta.meta_file);  // its full key already
   if (!a.group.empty()) add(a.store->join(a.group, a.meta.zarr_format == 2 ? ".zattrs" : "zarr.json"));
   return hex_crc(scv::crc32(all.data(), all.size()), all.size());
 }
@@ -129,23 +130,36 @@ ExternalBricks::ExternalBricks(const scv::External& external, const scv::Header&
     if (!why.empty()) throw StaleIndex(where + " is stale: level " + std::to_string(x.level) + ": " + why);
     arrays_[x.level] = std::move(a);
   }
-  for (size_t l = 0; l < levels.size(); ++l)
+  uint64_t largest = 1;  // the largest stored chunk any level may have
+  for (size_t l = 0; l < levels.size(); ++l) {
     if (levels[l].external() && !arrays_[l])
       throw Error("'" + index_path + "': external level " + std::to_string(l) + " has no entry in \"external\"");
+    if (arrays_[l]) largest = std::max(largest, chunk_request(*arrays_[l], 0, 0, 0).max_bytes);
+  }
+  // Reads ahead for a remote store: twice the requests in flight (one set answered while the next
+  // is on the way), fewer where their answers could pass kMaxPrefetchBytes.
+  if (zarr::is_url(external.location))
+    window_ = size_t(std::clamp<uint64_t>(kMaxPrefetchBytes / largest, 1,
+                                          uint64_t(std::max(4, 2 * zarr::http_options().max_concurrent))));
 }
 
-std::shared_ptr<const ExternalBricks::Chunk> ExternalBricks::decode(const zarr::OpenedArray& a, uint64_t ix,
-                                                                    uint64_t iy, uint64_t iz,
-                                                                    const std::string& brick) const {
+zarr::ReadRequest ExternalBricks::chunk_request(const zarr::OpenedArray& a, uint64_t ix, uint64_t iy,
+                                                uint64_t iz) const {
   const zarr::ArrayMeta& m = a.meta;
   const std::string key = m.chunk_key(zarr::chunk_index(a, ix, iy, iz));
   zarr::ReadRequest r;
   r.key = a.store->join(m.dir, key);
   r.what = "'" + r.key + "' (chunk " + key + ")";
-  const size_t ss = sample_size(m.format.type), vs = voxel_size(a.info.type);
-  const uint64_t unit_bytes = m.unit_elements() * ss;
+  const uint64_t unit_bytes = m.unit_elements() * sample_size(m.format.type);
   r.max_bytes = unit_bytes + unit_bytes / 16 + 65536;  // as zarr_source: any encoding of the chunk
-  zarr::ReadResult res = a.store->read(r);
+  r.cache = false;  // kept decoded here
+  return r;
+}
+
+std::shared_ptr<const ExternalBricks::Chunk> ExternalBricks::decode(const zarr::OpenedArray& a, uint64_t ix,
+                                                                    uint64_t iy, uint64_t iz, const std::string& brick,
+                                                                    zarr::ReadRequest r, zarr::ReadResult res) const {
+  const zarr::ArrayMeta& m = a.meta;
   if (res.missing)
     throw Error(r.what + ", which holds " + brick + ", is missing: the data changed since the index '" + index_path_ +
                 "' was built (run sparsecast index again)");
@@ -156,64 +170,157 @@ std::shared_ptr<const ExternalBricks::Chunk> ExternalBricks::decode(const zarr::
   c->ex = std::min<uint64_t>(m.unit[a.ax_x], a.info.dims[0] - c->x0);
   c->ey = std::min<uint64_t>(m.unit[a.ax_y], a.info.dims[1] - c->y0);
   c->ez = std::min<uint64_t>(uz, a.info.dims[2] - c->z0);
-  size_t size = res.bytes.size();
-  if (m.unit_crc32c) {
-    if (size < 4) throw Error(r.what + " is too short for its CRC-32C");
-    size -= 4;
-    if (zarr::crc32c(res.bytes.data(), size) != uint32_t(zarr::load_le32(res.bytes.data() + size)))
-      throw Error(r.what + " fails its CRC-32C check (corrupt chunk)");
-  }
-  std::unique_ptr<uint8_t[]> decoded(new uint8_t[unit_bytes]);
-  zarr::decode_chunk(m.codec, res.bytes.data(), size, decoded.get(), unit_bytes, r.what);
-  res.bytes = {};
-  // The element of (x, y, z) inside the chunk: base (the leading axes' position) + strides; every
-  // index is below unit_elements since each coordinate is below the chunk's extent.
-  uint64_t base = 0;
-  for (size_t k = 0; k < m.ndim(); ++k)
-    if (int(k) != a.ax_x && int(k) != a.ax_y && int(k) != a.ax_z) base += (a.position[k] % m.unit[k]) * m.strides[k];
-  const uint64_t sx = m.strides[a.ax_x], sy = m.strides[a.ax_y], sz = a.ax_z >= 0 ? m.strides[a.ax_z] : 0;
+  const size_t vs = voxel_size(a.info.type);
   c->voxels.resize(c->ex * c->ey * c->ez * vs);
-  std::vector<uint8_t> line(sx == 1 ? 0 : c->ex * ss);
-  for (uint64_t z = 0; z < c->ez; ++z)
-    for (uint64_t y = 0; y < c->ey; ++y) {
-      const uint64_t first = base + z * sz + y * sy;
-      const uint8_t* src = decoded.get() + first * ss;
-      if (sx != 1) {
-        for (uint64_t i = 0; i < c->ex; ++i) std::memcpy(&line[i * ss], decoded.get() + (first + i * sx) * ss, ss);
-        src = line.data();
-      }
-      convert_samples(m.format, src, c->ex, &c->voxels[((z * c->ey) + y) * c->ex * vs]);
-    }
+  zarr::UnitBox box;
+  box.nx = c->ex, box.ny = c->ey, box.nz = c->ez;
+  box.dst = c->voxels.data();
+  box.row_voxels = c->ex, box.rows_per_slice = c->ey;
+  zarr::decode_unit(m, zarr::unit_axes(m, a.position, a.ax_x, a.ax_y, a.ax_z), vs, std::move(res.bytes), r.what, box);
   return c;
 }
 
-std::shared_ptr<const ExternalBricks::Chunk> ExternalBricks::chunk(uint32_t level, uint64_t x, uint64_t y, uint64_t z,
-                                                                   const std::string& brick) const {
+ExternalBricks::Wanted ExternalBricks::wanted_at(uint32_t level, uint64_t x, uint64_t y, uint64_t z) const {
   const zarr::OpenedArray& a = *arrays_.at(level);
-  const uint64_t number = zarr::chunk_number(a, x, y, z);
-  const uint64_t key = uint64_t(level) << 56 | number;  // chunks per level < 2^56 (dims < 2^32 per axis, chunks >= 16)
-  {
-    std::lock_guard<std::mutex> lock(mutex_);
-    if (auto it = cache_.find(key); it != cache_.end()) {
-      lru_.splice(lru_.begin(), lru_, it->second.at);
-      return it->second.chunk;
-    }
-  }
-  // Decoded outside the lock (two threads may decode one chunk at once; both results are equal).
-  const uint64_t uz = a.ax_z >= 0 ? a.meta.unit[a.ax_z] : 1;
-  auto c = decode(a, x / a.meta.unit[a.ax_x], y / a.meta.unit[a.ax_y], z / uz, brick);
-  std::lock_guard<std::mutex> lock(mutex_);
-  if (cache_.count(key)) return c;
+  Wanted w;
+  w.level = level;
+  // Chunks per level < 2^56: dims < 2^32 per axis and chunks of at least the brick shape (16^3).
+  w.key = uint64_t(level) << 56 | zarr::chunk_number(a, x, y, z);
+  w.ix = x / a.meta.unit[a.ax_x], w.iy = y / a.meta.unit[a.ax_y], w.iz = z / (a.ax_z >= 0 ? a.meta.unit[a.ax_z] : 1);
+  return w;
+}
+
+uint64_t ExternalBricks::chunk_of(const BrickAt& b) const {
+  const Dims& S = header_.brick;
+  return wanted_at(b.level, uint64_t(b.bx) * S[0], uint64_t(b.by) * S[1], uint64_t(b.bz) * S[2]).key;
+}
+
+std::shared_ptr<const ExternalBricks::Chunk> ExternalBricks::cached_locked(uint64_t key) const {
+  auto it = cache_.find(key);
+  if (it == cache_.end()) return nullptr;
+  lru_.splice(lru_.begin(), lru_, it->second.at);
+  return it->second.chunk;
+}
+
+void ExternalBricks::cache_locked(uint64_t key, std::shared_ptr<const Chunk> c) const {
+  if (cache_.count(key)) return;
   lru_.push_front(key);
-  cache_[key] = {c, lru_.begin()};
   cached_bytes_ += c->voxels.size();
+  cache_[key] = {std::move(c), lru_.begin()};
   while (cached_bytes_ > cache_bytes_ && lru_.size() > 1) {
     const uint64_t old = lru_.back();
     lru_.pop_back();
     cached_bytes_ -= cache_[old].chunk->voxels.size();
     cache_.erase(old);
   }
-  return c;
+}
+
+void ExternalBricks::set_cache_bytes(uint64_t bytes) const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  cache_bytes_ = bytes;
+  while (cached_bytes_ > cache_bytes_ && lru_.size() > 1) {
+    const uint64_t old = lru_.back();
+    lru_.pop_back();
+    cached_bytes_ -= cache_[old].chunk->voxels.size();
+    cache_.erase(old);
+  }
+}
+
+void ExternalBricks::top_up_locked() const {
+  while (ahead_ < window_ && !wanted_.empty()) {
+    const Wanted w = wanted_.front();
+    wanted_.pop_front();
+    if (cache_.count(w.key) || fetches_.count(w.key)) continue;
+    const zarr::OpenedArray& a = *arrays_.at(w.level);
+    auto f = std::make_shared<Fetch>();
+    // submit() only queues the transfer (the transport's worker runs it): cheap under the lock.
+    f->request = a.store->submit(chunk_request(a, w.ix, w.iy, w.iz));
+    fetches_[w.key] = std::move(f);
+    ++ahead_;
+  }
+}
+
+void ExternalBricks::prefetch(const std::vector<BrickAt>& bricks) const {
+  if (window_ == 0) return;
+  const Dims& S = header_.brick;
+  std::deque<Wanted> wanted;
+  std::unordered_map<uint64_t, bool> seen;
+  for (const BrickAt& b : bricks) {
+    if (b.level >= arrays_.size() || !arrays_[b.level]) continue;  // not an external level
+    const Wanted w = wanted_at(b.level, uint64_t(b.bx) * S[0], uint64_t(b.by) * S[1], uint64_t(b.bz) * S[2]);
+    if (seen.emplace(w.key, true).second) wanted.push_back(w);
+  }
+  std::lock_guard<std::mutex> lock(mutex_);
+  // Reads started ahead that the new list does not want: cancelled (dropping the handle does it).
+  for (auto it = fetches_.begin(); it != fetches_.end();) {
+    if (it->second->request && !it->second->decoding && !seen.count(it->first)) {
+      --ahead_;
+      it = fetches_.erase(it);
+    } else {
+      ++it;
+    }
+  }
+  wanted_ = std::move(wanted);
+  top_up_locked();
+}
+
+std::shared_ptr<const ExternalBricks::Chunk> ExternalBricks::chunk(uint32_t level, uint64_t x, uint64_t y, uint64_t z,
+                                                                   const std::string& brick) const {
+  const zarr::OpenedArray& a = *arrays_.at(level);
+  const Wanted w = wanted_at(level, x, y, z);
+  std::shared_ptr<Fetch> f;
+  std::unique_ptr<zarr::Request> request;
+  {
+    std::unique_lock<std::mutex> lock(mutex_);
+    if (auto hit = cached_locked(w.key)) return hit;
+    auto it = fetches_.find(w.key);
+    if (it != fetches_.end() && it->second->decoding) {
+      // Another thread decodes this chunk: its result, not a second read of the same chunk.
+      f = it->second;
+      decoded_.wait(lock, [&] { return f->done; });
+      if (!f->error.empty()) throw Error(f->error);
+      return f->chunk;
+    }
+    if (it == fetches_.end()) it = fetches_.emplace(w.key, std::make_shared<Fetch>()).first;
+    f = it->second;
+    f->decoding = true;
+    if (f->request) --ahead_;
+    request = std::move(f->request);  // null: not started ahead
+  }
+  std::shared_ptr<const Chunk> c;
+  std::string error = "the read of the chunk holding " + brick + " failed (out of memory?)";
+  struct Done {  // whatever happens, waiters wake and the next reads start
+    const ExternalBricks& self;
+    const Wanted& w;
+    const std::shared_ptr<Fetch>& f;
+    std::shared_ptr<const Chunk>& c;
+    std::string& error;
+    ~Done() {
+      {
+        std::lock_guard<std::mutex> lock(self.mutex_);
+        f->done = true;
+        f->chunk = c;
+        f->error = c ? "" : error;
+        auto it = self.fetches_.find(w.key);
+        if (it != self.fetches_.end() && it->second == f) self.fetches_.erase(it);
+        if (c) self.cache_locked(w.key, c);
+        self.top_up_locked();
+      }
+      self.decoded_.notify_all();
+    }
+  } done{*this, w, f, c, error};
+  zarr::ReadRequest r = chunk_request(a, w.ix, w.iy, w.iz);
+  try {
+    zarr::ReadResult res = request ? request->wait() : a.store->read(r);
+    request.reset();
+    c = decode(a, w.ix, w.iy, w.iz, brick, std::move(r), std::move(res));
+  } catch (const Error& e) {
+    error = e.what();
+    throw;
+  }
+  // A copy: `return c` would move c out before `done` hands it to the waiters and the cache.
+  std::shared_ptr<const Chunk> out = c;
+  return out;
 }
 
 std::vector<uint8_t> ExternalBricks::read_brick(uint32_t level, uint32_t bx, uint32_t by, uint32_t bz,

@@ -15,6 +15,7 @@
 #include "io/chunk_store.hpp"
 #include "io/slab_source.hpp"
 #include "io/zarr_metadata.hpp"
+#include "io/zarr_unit.hpp"
 
 namespace sparsecast {
 namespace {
@@ -87,8 +88,7 @@ class ZarrSource : public SlabSource {
     fill_zero_ = std::all_of(fill_.begin(), fill_.end(), [](uint8_t b) { return b == 0; });
     unit_z_ = ax_z_ >= 0 ? m_.unit[ax_z_] : 1;
     unit_bytes_ = m_.unit_elements() * sample_size(m_.format.type);
-    for (size_t k = 0; k < m_.ndim(); ++k)
-      if (int(k) != ax_x_ && int(k) != ax_y_ && int(k) != ax_z_) base_ += (pos_[k] % m_.unit[k]) * m_.strides[k];
+    axes_ = zarr::unit_axes(m_, pos_, ax_x_, ax_y_, ax_z_);
   }
 
   const VolumeInfo& info() const override { return info_; }
@@ -241,6 +241,7 @@ class ZarrSource : public SlabSource {
       r.key = store_->join(m_.dir, key);
       out.what = r.what = "'" + r.key + "' (chunk " + key + ")";
       r.max_bytes = max_stored(unit_bytes_);
+      r.cache = false;  // decoded once, a row at a time
       r.limit_text = "any encoding of the chunk's " + std::to_string(unit_bytes_);
       out.request = store_->submit(std::move(r));
       return out;
@@ -312,31 +313,11 @@ class ZarrSource : public SlabSource {
         }
       return;
     }
-    size_t size = blob.size();
-    if (m_.unit_crc32c) {
-      if (size < 4) throw Error(what + " is too short for its CRC-32C");
-      size -= 4;
-      if (zarr::crc32c(blob.data(), size) != uint32_t(load_le(blob.data() + size, 4, false)))
-        throw Error(what + " fails its CRC-32C check (corrupt chunk)");
-    }
-    // Uninitialised: decode_chunk writes every byte or throws.
-    std::unique_ptr<uint8_t[]> decoded(new uint8_t[unit_bytes_]);
-    zarr::decode_chunk(m_.codec, blob.data(), size, decoded.get(), unit_bytes_, what);
-    blob = {};
-    const size_t ss = sample_size(m_.format.type);
-    const uint64_t sx = m_.strides[ax_x_], sy = m_.strides[ax_y_], sz = ax_z_ >= 0 ? m_.strides[ax_z_] : 0;
-    std::vector<uint8_t> line(sx == 1 ? 0 : nxv * ss);
-    for (uint64_t z = zlo; z < zhi; ++z)
-      for (uint64_t y = y0; y < y1; ++y) {
-        // Every element index is < unit_elements: each coordinate is below the unit's extent.
-        const uint64_t first = base_ + (z - uz0) * sz + (y - y0) * sy;
-        const uint8_t* src = decoded.get() + first * ss;
-        if (sx != 1) {
-          for (size_t i = 0; i < nxv; ++i) std::memcpy(&line[i * ss], decoded.get() + (first + i * sx) * ss, ss);
-          src = line.data();
-        }
-        convert_samples(m_.format, src, nxv, out(z, y));
-      }
+    zarr::UnitBox box;
+    box.nx = nxv, box.ny = y1 - y0, box.z0 = zlo - uz0, box.nz = zhi - zlo;
+    box.dst = out(zlo, y0);
+    box.row_voxels = W, box.rows_per_slice = H;
+    zarr::decode_unit(m_, axes_, vsize, std::move(blob), what, box);
   }
 
   std::shared_ptr<zarr::ChunkStore> store_;
@@ -349,7 +330,8 @@ class ZarrSource : public SlabSource {
   std::vector<ChannelDisplay> channels_;  // the c axis (one entry without one)
   std::vector<uint8_t> fill_;
   bool fill_zero_ = true;
-  uint64_t unit_z_ = 1, unit_bytes_ = 0, base_ = 0;
+  uint64_t unit_z_ = 1, unit_bytes_ = 0;
+  zarr::UnitAxes axes_;
   uint64_t cached_row_ = UINT64_MAX;
   std::vector<uint8_t> row_;
   uint64_t shard_row_ = UINT64_MAX;

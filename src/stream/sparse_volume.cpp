@@ -162,6 +162,12 @@ ResidencyStats SparseVolume::update_level(size_t k, const std::vector<uint8_t>& 
     std::erase_if(bound, [&](uint32_t i) { return out[i] != 0; });
     for (uint32_t i : refused) lv.resident[i] = 0;
   }
+  if (!decoded && !bound.empty()) {  // read here, all of them: a remote store starts their chunks' reads at once
+    std::vector<std::pair<uint32_t, uint32_t>> ahead;
+    ahead.reserve(bound.size());
+    for (uint32_t i : bound) ahead.emplace_back(lv.level, i);
+    reader_.prefetch_bricks(ahead);
+  }
   Written written = write_bricks(k, bound, decoded);
   if (!refused.empty()) {
     written.failed.insert(written.failed.end(), refused.begin(), refused.end());

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <unordered_map>
 
 #include "maps/block_grid.hpp"
 #include "util/error.hpp"
@@ -30,6 +31,9 @@ VolumeStream::VolumeStream(VolumeRenderer& renderer, const ScvReader& reader, St
   bytes_in_flight_ = std::clamp<uint64_t>(request_.budget_bytes / 16, page_bytes_, kBytesInFlight);
   request_.host_reserve_bytes = bytes_in_flight_;
   request_.cache = &summaries_;
+  // Decoded chunks of an in-place index: a quarter of the budget (the queue takes a chunk's bricks
+  // together, so few are needed at once), 32 MiB at least, the default 256 MiB at most.
+  reader_.set_chunk_cache_bytes(std::clamp<uint64_t>(request_.budget_bytes / 4, uint64_t(32) << 20, uint64_t(256) << 20));
   const auto t0 = Clock::now();
   plan_ = plan_stream(reader_, request_);
   timings_.plan_ms = ms_since(t0);
@@ -83,13 +87,30 @@ void VolumeStream::queue_missing() {
   if (plan_.stand_in)
     for (uint32_t i = 0; i < stand_in_target_.size(); ++i)
       if (stand_in_target_[i] && !coarse.resident[i] && !failed_[1][i]) queue.push_back(brick_key(coarse.level, i));
+  // Bricks read together (an in-place index's chunk) stay together, at the place of the first of
+  // them: a chunk is fetched and decoded once and its bricks follow while it is cached, however
+  // small the chunk cache (for a brick file each brick is its own group: the plan's order).
+  std::unordered_map<uint64_t, std::vector<uint32_t>> groups;
+  std::vector<uint64_t> group_order;
   for (uint32_t i : plan_.plan.order)
-    if (!fine.resident[i] && !failed_[0][i]) queue.push_back(brick_key(plan_.level, i));
+    if (!fine.resident[i] && !failed_[0][i]) {
+      const uint64_t g = reader_.brick_group(plan_.level, i);
+      auto [it, fresh] = groups.try_emplace(g);
+      if (fresh) group_order.push_back(g);
+      it->second.push_back(i);
+    }
+  for (uint64_t g : group_order)
+    for (uint32_t i : groups[g]) queue.push_back(brick_key(plan_.level, i));
   {
     std::lock_guard<std::mutex> lock(mutex_);
     // Not what is decoded already, nor what the worker is decoding now (it would come twice).
     std::erase_if(queue, [&](uint64_t k) { return ready_.count(k) != 0 || decoding_keys_.count(k) != 0; });
     queue_ = std::move(queue);
+    // A remote store starts the chunks' reads ahead, in the order the worker takes them.
+    std::vector<std::pair<uint32_t, uint32_t>> ahead;
+    ahead.reserve(queue_.size());
+    for (uint64_t k : queue_) ahead.emplace_back(key_level(k), key_brick(k));
+    reader_.prefetch_bricks(ahead);
   }
   wake_.notify_all();
 }
