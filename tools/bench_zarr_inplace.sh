@@ -107,6 +107,11 @@ if [ "${HTTP:-1}" = 1 ]; then
   t0=$(date +%s.%N); $BIN index "$URL" >/dev/null; t1=$(date +%s.%N)
   /usr/bin/time -f "%e s %M KiB" -o "$WORK/url.time" $BIN render "$URL" $VIEW --budget $BUDGET --residency sparse \
     -o "$WORK/url.png" 2>/dev/null >/dev/null
+  # The first image: the coarse stand-in's frame, since the process started (render --progressive).
+  $BIN render "$URL" $VIEW --budget $BUDGET --residency sparse --progressive 1 -o "$WORK/url_progressive.png" \
+    --stats "$WORK/url_progressive.json" 2>/dev/null >/dev/null
+  first=$(/usr/bin/python3 -c "import json,sys; print(round(json.load(open(sys.argv[1]))['first_frame_since_process_start_ms']))" "$WORK/url_progressive.json")
   echo "URL, 50 ms a request: index built in $(echo "$t1 - $t0" | bc) s; render --budget $BUDGET $(cat "$WORK/url.time") (wall, peak RSS);" \
+       "first image (stand-in) ${first} ms after start;" \
        "same bits as the local in-place render: $(cmp -s "$WORK/url.png" "$WORK/heart.zarr.budget.png" && echo yes || echo NO)"
 fi
