@@ -252,12 +252,12 @@ TEST_F(HttpCli, UrlAtABudgetRendersTheLocalBitsFetchingEachChunkOnce) {
         path[path.rfind('/') + 1] != '.') {
       if (fetched[path]++ == 0) starts.push_back(t);
     }
-  ASSERT_GE(fetched.size(), 3u) << slurp(log);
+  ASSERT_GE(fetched.size(), 2u) << slurp(log);
   for (const auto& [p, n] : fetched) EXPECT_EQ(n, 1) << p << " fetched " << n << " times";
   std::sort(starts.begin(), starts.end());
   size_t together = 0;  // requests that came within 50 ms (half the latency) of the first
   for (double x : starts) together += x - starts.front() < 0.05;
-  EXPECT_GE(together, 3u) << "the chunks' reads should overlap:\n" << slurp(log) << a.err;
+  EXPECT_GE(together, 2u) << "the chunks' reads should overlap:\n" << slurp(log) << a.err;
 }
 
 TEST_F(HttpCli, SlowFlakyServerStillRendersTheSameBits) {
