@@ -90,6 +90,15 @@ std::string describe(const VolumeInfo& info) {
 
 }  // namespace
 
+std::unique_ptr<SlabSource> open_channel(const ChannelInputs& inputs, uint32_t c, const VolumeInfo& first) {
+  std::unique_ptr<SlabSource> source = inputs.open(c);
+  const VolumeInfo& ci = source->info();
+  if (ci.dims != first.dims || ci.type != first.type)
+    throw Error("channel " + std::to_string(c) + " (" + source->description() + ") is " + describe(ci) +
+                " but channel 0 is " + describe(first) + ": every channel needs the same size and type");
+  return source;
+}
+
 namespace convert_detail {
 
 void feed_level0(SlabSource& source, LevelBuilder& top, uint32_t z_begin, uint32_t z_end,
@@ -278,13 +287,7 @@ ConvertStats convert_channels_to_scv(const ChannelInputs& inputs, const std::str
   header.pyramid = options.pyramid;
   std::vector<ChannelLevels> channels;
   for (uint32_t c = 0; c < C; ++c) {
-    if (c > 0) {
-      source = inputs.open(c);
-      const VolumeInfo& ci = source->info();
-      if (ci.dims != info.dims || ci.type != info.type)
-        throw Error("channel " + std::to_string(c) + " (" + source->description() + ") is " + describe(ci) +
-                    " but channel 0 is " + describe(info) + ": every channel needs the same size and type");
-    }
+    if (c > 0) source = open_channel(inputs, c, info);
     channels.push_back(convert_channel(*source, header, out, workspace, levels, options, uint64_t(c) * info.dims[2],
                                        uint64_t(C) * info.dims[2]));
     source.reset();

@@ -65,6 +65,11 @@ struct ChannelInputs {
   std::string description;  // the metadata's "source"; empty: channel 0's description
 };
 
+// Opens channel c > 0 of `inputs` and checks it against channel 0's `first` (the same dimensions
+// and voxel type, else one line naming both): the one check of the one-process and the
+// distributed convert.
+std::unique_ptr<SlabSource> open_channel(const ChannelInputs& inputs, uint32_t c, const VolumeInfo& first);
+
 // The same for several channels on one brick grid and pyramid (formats/scv.md): the pipeline
 // above runs once per channel into the same file, so memory is what one channel needs; a level's
 // brick and summary indexes hold every channel's entries, channel after channel. Spacing, origin

@@ -262,10 +262,6 @@ void convert_channel_share(const Job& job, uint32_t c, SlabSource& source, Outpu
   for (uint32_t i = 0; i < top.size(); ++i) parts.push_back(part_of(c, K + 1 + i, *top[i]));
 }
 
-std::string describe(const VolumeInfo& info) {
-  return format_dims(info.dims) + " " + std::string(voxel_type_name(info.type));
-}
-
 }  // namespace
 
 ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const std::string& output,
@@ -334,13 +330,7 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
   progress.total = uint64_t(C) * info.dims[2];
   std::vector<LevelPart> parts;
   for (uint32_t c = 0; c < C; ++c) {
-    if (c > 0) {
-      source = inputs.open(c);
-      const VolumeInfo& ci = source->info();
-      if (ci.dims != info.dims || ci.type != info.type)
-        throw Error("channel " + std::to_string(c) + " (" + source->description() + ") is " + describe(ci) +
-                    " but channel 0 is " + describe(info) + ": every channel needs the same size and type");
-    }
+    if (c > 0) source = open_channel(inputs, c, info);
     convert_channel_share(job, c, *source, out, ws, progress, bytes_read, mine, parts);
     source.reset();
   }
