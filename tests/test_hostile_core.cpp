@@ -420,13 +420,24 @@ TEST(AtomicFile, NeverReplacesAFileThatAppearedWhileItWrote) {
   }
   {  // --force: replace whatever is there
     const std::string out2 = dir.file("forced.bin");
-    AtomicFile c(out2, true);
+    AtomicFile c(out2, Replace::kAlways);
     c.write("mine", 4);
     std::ofstream(out2) << "theirs";
     c.commit();
     std::ifstream again(out2);
     again >> text;
     EXPECT_EQ(text, "mine");
+  }
+  {  // convert without --force checked that nothing was there; a file that appeared after that
+     // check but before this AtomicFile was made (the other convert finished first) stays too
+    const std::string out3 = dir.file("raced.bin");
+    std::ofstream(out3) << "theirs";
+    AtomicFile d(out3, Replace::kNever);
+    d.write("mine", 4);
+    EXPECT_THROW(d.commit(), Error);
+    std::ifstream again(out3);
+    again >> text;
+    EXPECT_EQ(text, "theirs");
   }
   EXPECT_THROW(AtomicFile(dir.path().string()), Error);  // -o DIR: refused before any work
 }

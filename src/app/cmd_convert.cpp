@@ -267,7 +267,7 @@ ExportResult export_raw(const ExportJob& o, const std::string& scv, const std::s
   if (o.level >= reader.levels().size())
     throw Error("level " + std::to_string(o.level) + " does not exist (the file has " +
                 std::to_string(reader.levels().size()) + ")");
-  AtomicFile out(output, o.force);
+  AtomicFile out(output, replace_if(o.force));
   const auto& lv = reader.levels()[o.level];
   // Several channels: channel after channel (C, z, y, x with x fastest, numpy's CZYX order).
   const uint32_t C = reader.channel_count();

@@ -29,7 +29,7 @@ struct ConvertBanding {
 struct ConvertOptions {
   int zstd_level = 3;
   std::optional<Vec3> spacing;  // overrides the source's spacing
-  bool replace_output = false;  // --force: replace `output` even if it appeared during the run
+  bool replace_output = false;  // --force: replace `output`; without it an output that exists (or appears) stays
   // Level l + 1 voxel from level l's 2x2x2: the mean (a faithful preview), or the maximum (each
   // coarse voxel at least every voxel it covers, so thin bright features stay visible in a
   // stand-in; per voxel, not per sample: trilinear sampling blends a maximum with its neighbours).

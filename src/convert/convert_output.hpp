@@ -36,7 +36,7 @@ inline uint64_t segment_key(uint32_t level, uint32_t slab, int part, uint32_t le
 // is rethrown by the next append, wait_written or finish.
 class Output {
  public:
-  Output(const std::string& path, bool replace_any) : file_(path, replace_any) {
+  Output(const std::string& path, bool force) : file_(path, replace_if(force)) {
     const uint8_t zeros[scv::kHeaderBytes] = {};
     file_.write(zeros, sizeof zeros);  // placeholder, rewritten at the end
     offset_ = written_ = sizeof zeros;

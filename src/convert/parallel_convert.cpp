@@ -300,7 +300,7 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
   std::unique_ptr<AtomicFile> file;
   std::string temp;
   if (R == 0) {
-    file = std::make_unique<AtomicFile>(output, options.replace_output);
+    file = std::make_unique<AtomicFile>(output, replace_if(options.replace_output));
     if (file->is_stream())
       throw Error("output '" + output + "' is not a regular file: the ranks of a distributed convert write into one file");
     temp = file->temp_path();

@@ -231,7 +231,7 @@ void install_signal_cleanup() {
 SignalCleanup::SignalCleanup(const std::string& path, bool directory) : slot_(register_cleanup(path, directory)) {}
 SignalCleanup::~SignalCleanup() { unregister_cleanup(slot_); }
 
-AtomicFile::AtomicFile(const std::string& path, bool replace_any) : path_(path) {
+AtomicFile::AtomicFile(const std::string& path, Replace replace) : path_(path) {
   if (output_kind(path) == OutputKind::kStream) {
     stream_ = true;
     file_ = open_stream(path);
@@ -240,7 +240,8 @@ AtomicFile::AtomicFile(const std::string& path, bool replace_any) : path_(path) 
   temp_path_ = path + ".tmp-" + std::to_string(::getpid());
   std::error_code ec;
   // symlink_status: a dangling symlink under the name exists too (and is replaced as before).
-  may_replace_ = replace_any || std::filesystem::exists(std::filesystem::symlink_status(path, ec));
+  may_replace_ = replace == Replace::kAlways ||
+                 (replace == Replace::kIfThere && std::filesystem::exists(std::filesystem::symlink_status(path, ec)));
   cleanup_slot_ = register_cleanup(temp_path_);
   file_ = std::fopen(temp_path_.c_str(), "wb");
   if (!file_) {

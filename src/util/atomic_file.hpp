@@ -41,13 +41,21 @@ void check_outputs(const std::vector<std::string>& paths, const OutputCheck& che
 // opened in place instead and commit() only flushes and closes it; a FIFO with no reader is
 // waited for (kFifoReaderWaitS), then refused, so that a run never hangs on one.
 //
-// One writer per output: without `replace_any`, commit() replaces PATH only if PATH already
-// existed when this AtomicFile was created (a render that overwrites its PNG); a file that
-// appeared under PATH while this run was writing (another convert to the same output) is never
-// replaced: commit() fails with a message that says so, and the other writer's file stays.
+// One writer per output, by `replace`:
+// - kIfThere (the default): commit() replaces PATH only if PATH already existed when this
+//   AtomicFile was created (a render that overwrites its PNG);
+// - kAlways: PATH is replaced whatever is there (--force);
+// - kNever: PATH is never replaced. A command whose check_output refused an existing PATH (convert
+//   without --force) says this: a file that appeared under PATH after that check, even before
+//   this AtomicFile was made (another convert to the same output that finished first), stays.
+// A file that appeared under PATH and is not to be replaced makes commit() fail with a message
+// that says so.
+enum class Replace { kIfThere, kAlways, kNever };
+inline Replace replace_if(bool force) { return force ? Replace::kAlways : Replace::kNever; }
+
 class AtomicFile {
  public:
-  explicit AtomicFile(const std::string& path, bool replace_any = false);
+  explicit AtomicFile(const std::string& path, Replace replace = Replace::kIfThere);
   ~AtomicFile();
   AtomicFile(const AtomicFile&) = delete;
   AtomicFile& operator=(const AtomicFile&) = delete;

@@ -53,7 +53,7 @@ Viewer::Viewer(Scene scene, const ViewOptions& o)
       orbit_(scene_.camera, scene_.info.extent()), tf_(scene_.channels.empty() ? scene_.tf : scene_.channels[0].tf, scene_.lo, scene_.hi) {
   if (!opt_.replay.empty()) replay_.emplace(read_replay(opt_.replay));
   if (!opt_.frames_log.empty()) {
-    log_ = std::make_unique<AtomicFile>(opt_.frames_log, true);
+    log_ = std::make_unique<AtomicFile>(opt_.frames_log, Replace::kAlways);
     g_log = log_.get();
     Window::on_lost_display([] {
       try {
