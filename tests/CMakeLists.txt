@@ -48,7 +48,7 @@ gtest_discover_tests(cli_tests PROPERTIES LABELS "cli" DISCOVERY_TIMEOUT 60)
 # The viewer's window-free parts (camera control, transfer-function model, replay files, saved
 # scenes); its window is tested end to end under Xvfb in cli_tests (test_view_cli.cpp).
 if(SPARSECAST_HAVE_VIEWER)
-  add_executable(view_tests test_view.cpp)
+  add_executable(view_tests test_view.cpp test_channel_list.cpp)
   target_link_libraries(view_tests PRIVATE sparsecast_view GTest::gtest_main)
   gtest_discover_tests(view_tests PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
 endif()

@@ -125,19 +125,19 @@ std::string brick_file_of(const std::string& path, ResidencyMode residency, uint
 
 }  // namespace
 
+uint32_t histogram_level(const ScvReader& reader) {
+  // Its finest level of at most kDefaultTfSamples voxels (level 0 when the volume is that small,
+  // so a small file counts what its raw counts), never the whole of a large file.
+  const auto& levels = reader.levels();
+  for (uint32_t l = 0; l < levels.size(); ++l)
+    if (uint64_t(levels[l].dims[0]) * levels[l].dims[1] * levels[l].dims[2] <= kDefaultTfSamples) return l;
+  return uint32_t(levels.size() - 1);
+}
+
 ValueHistogram scene_histogram(const Scene& scene) {
   if (!scene.reader) return value_histogram(scene.volume, scene.lo, scene.hi);
-  // A brick file: its finest level of at most kDefaultTfSamples voxels (level 0 when the volume is
-  // that small, so a small file counts what its raw counts), never the whole of a large file.
-  // Whether the file is read dense or sparse does not change it.
-  const auto& levels = scene.reader->levels();
-  uint32_t pick = uint32_t(levels.size() - 1);
-  for (uint32_t l = 0; l < levels.size(); ++l)
-    if (uint64_t(levels[l].dims[0]) * levels[l].dims[1] * levels[l].dims[2] <= kDefaultTfSamples) {
-      pick = l;
-      break;
-    }
-  return value_histogram(scene.reader->read_level(pick), scene.lo, scene.hi);
+  // A brick file: the level histogram_level picks, whether the file is read dense or sparse.
+  return value_histogram(scene.reader->read_level(histogram_level(*scene.reader)), scene.lo, scene.hi);
 }
 
 namespace {

@@ -71,6 +71,9 @@ void build_tables(Scene& scene);
 // memory counts its voxels; a brick file its finest pyramid level of at most kDefaultTfSamples
 // voxels. Over the scene's [lo, hi], kDefaultTfBins bins.
 ValueHistogram scene_histogram(const Scene& scene);
+// The level of a brick file that histograms are counted on: its finest of at most
+// kDefaultTfSamples voxels (so never the whole of a large file).
+uint32_t histogram_level(const ScvReader& reader);
 
 // The scene as it stands (the camera, table, image size and quality now, `settings` as given,
 // e.g. the settings a renderer resolved): the description a saved scene holds, which

@@ -36,8 +36,8 @@ void cover_every_channel(Scene& scene) {
   build_tables(scene);
 }
 
-ChannelList::ChannelList(Scene& scene, unsigned bins)
-    : reader_(scene.reader), spacing_(scene.info.spacing), lo_(scene.lo), hi_(scene.hi), bins_(bins) {
+ChannelList::ChannelList(Scene& scene, unsigned bins, bool streamed)
+    : reader_(scene.reader), streamed_(streamed), spacing_(scene.info.spacing), lo_(scene.lo), hi_(scene.hi), bins_(bins) {
   const ScvReader& reader = *reader_;
   // Every channel's look, by the scene layer's one rule (asked, else the file's, else the palette).
   ChannelsDesc every = scene.desc.channels;
@@ -70,6 +70,14 @@ size_t ChannelList::drawn_count() const {
 }
 
 void ChannelList::load(ViewChannel& c) {
+  if (streamed_) {  // the stream reads the bricks it needs; the panel's bins from a small level
+    if (c.histogram.empty()) {
+      DenseVolume v = reader_->read_level(histogram_level(*reader_), c.look.index);
+      replace_non_finite(v);
+      c.histogram = panel_histogram(value_histogram(v, lo_, hi_), bins_);
+    }
+    return;
+  }
   if (!c.voxels) {
     DenseVolume v = reader_->read_level(0, c.look.index);
     v.info.spacing = spacing_;
@@ -131,7 +139,10 @@ std::vector<DrawnChannel> ChannelList::drawn() const {
 std::vector<const DenseVolume*> ChannelList::volumes() {
   std::vector<const DenseVolume*> out;
   for (ViewChannel& c : list_)
-    if (c.visible) load(c), out.push_back(&*c.voxels);
+    if (c.visible) {
+      if (streamed_) throw Error("internal error: a streamed channel list has no volumes");
+      load(c), out.push_back(&*c.voxels);
+    }
   return out;
 }
 

@@ -35,7 +35,7 @@ struct ViewChannel {
   bool edited_table = false;  // look.tf is the editor's table (else colour x window x gamma)
   std::optional<TfModel> editor;
   std::vector<double> histogram;       // the panel's bins over [lo, hi] (empty until read)
-  std::optional<DenseVolume> voxels;   // level 0, read when first drawn or selected
+  std::optional<DenseVolume> voxels;   // level 0, read when first drawn or selected (not streamed)
 };
 
 class ChannelList {
@@ -43,7 +43,10 @@ class ChannelList {
   // From a loaded scene of several channels: its drawn channels first (their order, their looks),
   // then the file's others, hidden, each with the look the scene asked for or the file's or the
   // palette's (resolve_channels). Takes the scene's channel volumes (the renderer has them).
-  ChannelList(Scene& scene, unsigned bins);
+  // `streamed`: the engine streams the channels (VolumeStream::set_channels), so a channel's
+  // voxels are never read whole: its histogram comes from the level the scene's own comes from
+  // (histogram_level: the finest of at most kDefaultTfSamples voxels), and volumes() is not used.
+  ChannelList(Scene& scene, unsigned bins, bool streamed);
 
   size_t size() const { return list_.size(); }
   const ViewChannel& at(size_t k) const { return list_.at(k); }
@@ -72,6 +75,7 @@ class ChannelList {
   void rebuild(ViewChannel& c);  // the table and editor from colour x window x gamma
 
   std::shared_ptr<ScvReader> reader_;
+  bool streamed_;
   Vec3 spacing_;
   double lo_, hi_;
   unsigned bins_;

@@ -86,7 +86,7 @@ Viewer::Viewer(Scene scene, const ViewOptions& o)
   panel_.extent = scene_.info.extent();
   panel_.overlays = overlay_set(scene_.desc.overlays);
   if (!scene_.channels.empty()) {  // the renderer has the volumes: the list takes them over
-    channels_ = std::make_unique<ChannelList>(scene_, 128);
+    channels_ = std::make_unique<ChannelList>(scene_, 128, gpu_->streams());
     panel_.channels = channels_.get();
     panel_.histogram = channels_->histogram();
   } else {
