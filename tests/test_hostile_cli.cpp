@@ -266,6 +266,38 @@ TEST_F(Hostile, OutputsHaveOneWriterAndADirectoryIsRefusedUpFront) {
   EXPECT_EQ(run("info " + out).exit_code, 0);
 }
 
+// timeout(1) sends its signal to the child and then to the child's process group: the run gets
+// it twice. A second signal while the handler was still removing a large temporary store killed
+// the run before it had finished (the first handler had restored the default action): a partial
+// store was left behind. The signals wait now until the removals are done.
+TEST_F(Hostile, ASecondSignalWhileTheTemporariesAreRemovedWaitsForThem) {
+  const std::string vol = synth("n_256x256x64_uint8.raw", "--shape noise --dims 256x256x64");
+  const std::string scv = convert(vol, "n.scv");
+  const std::string out = dir_.file("many.zarr");
+  // 8^3 chunks: 8,192 chunk files at level 0, thousands of unlinks for the handler.
+  const pid_t pid = spawn("export " + scv + " -o " + out + " --format ome-zarr --chunk 8,8,8", dir_.file("log"));
+  auto files = [&] {
+    size_t n = 0;
+    std::error_code ec;
+    for (auto it = std::filesystem::recursive_directory_iterator(dir_.path(), ec);
+         !ec && it != std::filesystem::recursive_directory_iterator(); it.increment(ec))
+      n += it->path().string().find(".tmp-") != std::string::npos;
+    return n;
+  };
+  const auto t0 = std::chrono::steady_clock::now();
+  while (files() < 3000 && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(30))
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  ASSERT_GE(files(), 3000u) << slurp(dir_.file("log"));
+  kill(pid, SIGINT);
+  std::this_thread::sleep_for(std::chrono::milliseconds(2));  // the handler is unlinking by now
+  kill(pid, SIGINT);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  EXPECT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGINT) << slurp(dir_.file("log"));
+  EXPECT_FALSE(has_temporary(dir_.path())) << files() << " files of the temporary store left";
+  EXPECT_FALSE(std::filesystem::exists(out));
+}
+
 // A FIFO as the input: refused at once (the brick-file probe's open blocked before the readers
 // could say it is not a regular file).
 TEST_F(Hostile, AFifoInputIsRefusedNotWaitedOn) {

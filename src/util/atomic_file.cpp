@@ -80,8 +80,19 @@ extern "C" void remove_temporaries_and_exit(int signal_number) {
     if (state == 2) ::unlink(g_slot_path[i]);
     if (state == 3) remove_tree_at(AT_FDCWD, g_slot_path[i], 0);
   }
-  // Die by the signal (SA_RESETHAND restored the default action, SA_NODEFER lets it through), so
-  // that a shell sees it as such ($? = 128 + N, and a loop stops on Ctrl-C); _exit is the fallback.
+  // Die by the signal, so that a shell sees it as such ($? = 128 + N, and a loop stops on Ctrl-C):
+  // the default action back, the signal unblocked (sigaction and sigprocmask are async-signal-safe),
+  // raised; _exit is the fallback. The default action came back only now, after the removals: with
+  // SA_RESETHAND a second signal (timeout(1) sends its signal to the child and then to its process
+  // group, so the child gets two) killed the process before the handler had removed anything.
+  struct sigaction fallback {};
+  fallback.sa_handler = SIG_DFL;
+  sigemptyset(&fallback.sa_mask);
+  ::sigaction(signal_number, &fallback, nullptr);
+  sigset_t unblock;
+  sigemptyset(&unblock);
+  sigaddset(&unblock, signal_number);
+  ::sigprocmask(SIG_UNBLOCK, &unblock, nullptr);
   ::raise(signal_number);
   ::_exit(128 + signal_number);
 }
@@ -218,8 +229,11 @@ void check_outputs(const std::vector<std::string>& paths, const OutputCheck& che
 void install_signal_cleanup() {
   struct sigaction action {};
   action.sa_handler = remove_temporaries_and_exit;
-  action.sa_flags = SA_RESETHAND | SA_NODEFER;
+  action.sa_flags = 0;
+  // While the handler removes the temporaries, the three signals wait (in this thread; another
+  // thread that takes one runs the same removals, harmlessly twice, before it dies by it).
   sigemptyset(&action.sa_mask);
+  for (int s : {SIGINT, SIGTERM, SIGHUP}) sigaddset(&action.sa_mask, s);
   for (int s : {SIGINT, SIGTERM, SIGHUP}) {
     // A signal the process was started with ignored stays ignored (nohup, background jobs).
     struct sigaction old {};
