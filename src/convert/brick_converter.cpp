@@ -168,11 +168,24 @@ std::vector<uint8_t> encode_tail(scv::Header& header, const std::vector<ChannelL
                                  const std::string& description, const nlohmann::json& source_metadata,
                                  const std::vector<ChannelDisplay>& display, ConvertStats& stats,
                                  const nlohmann::json& external) {
-  const uint32_t C = uint32_t(channels.size());
   std::vector<uint8_t> tail;
+  write_tail(header, channels, at, description, source_metadata, display, stats, external, nullptr,
+             [&](const void* data, size_t n) {
+               tail.insert(tail.end(), static_cast<const uint8_t*>(data), static_cast<const uint8_t*>(data) + n);
+             });
+  return tail;
+}
+
+uint64_t write_tail(scv::Header& header, const std::vector<ChannelLevels>& channels, uint64_t at,
+                    const std::string& description, const nlohmann::json& source_metadata,
+                    const std::vector<ChannelDisplay>& display, ConvertStats& stats, const nlohmann::json& external,
+                    const IndexSpill* spill, const std::function<void(const void*, size_t)>& write) {
+  const uint32_t C = uint32_t(channels.size());
+  uint64_t end = at;
   const auto put = [&](const void* data, size_t n) {
-    const uint64_t offset = at + tail.size();
-    tail.insert(tail.end(), static_cast<const uint8_t*>(data), static_cast<const uint8_t*>(data) + n);
+    const uint64_t offset = end;
+    write(data, n);
+    end += n;
     return offset;
   };
   // Indexes, level by level: channel 0's entries, then channel 1's, ... (one channel: as before).
@@ -183,7 +196,19 @@ std::vector<uint8_t> encode_tail(scv::Header& header, const std::vector<ChannelL
     scv::Level lv = channels[0].levels[l];
     lv.raw_bytes = lv.compressed_bytes = 0;
     std::vector<uint8_t> bytes;
+    if (spill) {
+      lv.brick_index_offset = end;
+      for (uint32_t c = 0; c < C; ++c) {
+        lv.raw_bytes += channels[c].levels[l].raw_bytes;
+        lv.compressed_bytes += channels[c].levels[l].compressed_bytes;
+        if (spill->entries(c, l) != lv.brick_count()) throw Error("internal error: brick index spill incomplete");
+        end += spill->copy(c, l, write);
+        stats.bricks += spill->entries(c, l);
+        stats.empty_bricks += spill->empty(c, l);
+      }
+    }
     for (const ChannelLevels& ch : channels) {
+      if (spill) break;
       lv.raw_bytes += ch.levels[l].raw_bytes;
       lv.compressed_bytes += ch.levels[l].compressed_bytes;
       const size_t pos = bytes.size();
@@ -194,7 +219,7 @@ std::vector<uint8_t> encode_tail(scv::Header& header, const std::vector<ChannelL
       }
       stats.bricks += ch.bricks[l].size();
     }
-    lv.brick_index_offset = put(bytes.data(), bytes.size());
+    if (!spill) lv.brick_index_offset = put(bytes.data(), bytes.size());
     bytes.clear();
     for (const ChannelLevels& ch : channels) {
       const size_t pos = bytes.size();
@@ -234,8 +259,7 @@ std::vector<uint8_t> encode_tail(scv::Header& header, const std::vector<ChannelL
   directory.metadata_bytes = metadata.size();
   const std::vector<uint8_t> dir = scv::encode_directory(directory);
   header.directory_offset = put(dir.data(), dir.size());
-
-  return tail;
+  return end;
 }
 
 }  // namespace convert_detail
@@ -284,10 +308,14 @@ ConvertStats convert_channels_to_scv(const ChannelInputs& inputs, const std::str
   workspace.pyramid = options.pyramid;
   workspace.banding = options.banding;
   workspace.level0_slabs = checked::ceil_div(info.dims[2], header.brick[2]);
+  convert_detail::IndexSpill spill;
+  workspace.spill = &spill;
+  workspace.stream_top_bricks = true;
   header.pyramid = options.pyramid;
   std::vector<ChannelLevels> channels;
   for (uint32_t c = 0; c < C; ++c) {
     if (c > 0) source = open_channel(inputs, c, info);
+    workspace.channel = c;  // the spill's key (and segment_key's, unused here)
     channels.push_back(convert_channel(*source, header, out, workspace, levels, options, uint64_t(c) * info.dims[2],
                                        uint64_t(C) * info.dims[2]));
     source.reset();
@@ -295,12 +323,12 @@ ConvertStats convert_channels_to_scv(const ChannelInputs& inputs, const std::str
   levels.clear();
 
   ConvertStats stats;
-  const std::vector<uint8_t> tail =
-      convert_detail::encode_tail(header, channels, out.offset(), description, source_metadata, inputs.display, stats);
-  out.append(tail.data(), tail.size());
-  stats.output_bytes = out.offset();
-
+  // Everything queued is written first; the tail then goes straight to the file, in pieces.
   out.finish();
+  stats.output_bytes = convert_detail::write_tail(header, channels, out.offset(), description, source_metadata,
+                                                  inputs.display, stats, nullptr, &spill,
+                                                  [&](const void* data, size_t n) { out.file().write(data, n); });
+
   uint8_t header_bytes[scv::kHeaderBytes];
   scv::encode_header(header, header_bytes);
   // fseeko flushes what stdio still buffers: on a full disk that write is what fails (ENOSPC),

@@ -22,6 +22,8 @@
 
 namespace sparsecast::convert_detail {
 
+class IndexSpill;  // convert/index_spill.hpp
+
 // A growable byte buffer that, unlike std::vector, does not zero what it grows into.
 class Bytes {
  public:
@@ -106,6 +108,12 @@ struct Workspace {
   ConvertBanding banding;
   uint32_t level0_slabs = 0;  // level 0's slab count, for segment_key
   uint32_t channel = 0;       // the channel being converted, for segment_key
+  // The one-process convert (convert_channels_to_scv): each level's brick entries go to `spill`
+  // as its slabs end, not into LevelBuilder::bricks(); and level 0, whose slab no other level
+  // appends inside, appends its bricks after each wave of bands (LevelBuilder::stream_bricks_).
+  // Null / false elsewhere (the distributed convert and the in-place index read bricks()).
+  IndexSpill* spill = nullptr;
+  bool stream_top_bricks = false;
   tbb::enumerable_thread_specific<Scratch> scratch;
   // CRC-32 of a uniform brick depends only on its size and value: computed once per pair.
   std::mutex crc_mutex;

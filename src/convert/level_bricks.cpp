@@ -26,10 +26,11 @@ void LevelBuilder::make_band_bricks_as(const Slab& s, uint32_t band) {
   gather.resize(full_brick * std::min(group, nx));
 
   BandOut& out = current_->bands[band];
-  out.payload.clear();
+  Bytes& payload = payload_of(band);
+  payload.clear();
   // Room for the worst case at once (only what is written is ever touched): grown in steps, the
   // buffer was copied into fresh pages each time, and fresh pages are dear here (Output).
-  out.payload.reserve(size_t(nx) * ZSTD_compressBound(full_brick));
+  payload.reserve(size_t(nx) * ZSTD_compressBound(full_brick));
   out.entries.assign(nx, scv::BrickEntry{});
   out.uniform.assign(nx, 0);
   out.range = Range{};
@@ -79,10 +80,10 @@ void LevelBuilder::make_band_bricks_as(const Slab& s, uint32_t band) {
         e.bytes = scv::kExternalSizeUnknown;
         e.crc = scv::crc32(voxels, bytes);
       } else {
-        e.offset = out.payload.size();
-        const size_t n = ws_.compress_into(voxels, bytes, out.payload);
+        e.offset = payload.size();
+        const size_t n = ws_.compress_into(voxels, bytes, payload);
         e.bytes = uint32_t(n);
-        e.crc = scv::crc32(out.payload.data() + e.offset, n);
+        e.crc = scv::crc32(payload.data() + e.offset, n);
       }
     }
   }

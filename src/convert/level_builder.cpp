@@ -8,6 +8,7 @@
 
 #include <algorithm>
 
+#include "convert/index_spill.hpp"
 #include "core/checked.hpp"
 #include "util/error.hpp"
 
@@ -29,7 +30,10 @@ LevelBuilder::LevelBuilder(const Dims& dims, VoxelType type, Output& out, Worksp
     level_.blocks[a] = grid_.map[a];
   }
   slice_bytes_ = size_t(dims[0]) * dims[1] * vs_;
-  bricks_.resize(level_.brick_count());
+  if (ws_.spill)
+    slab_entries_.resize(size_t(level_.bricks[0]) * level_.bricks[1]);
+  else
+    bricks_.resize(level_.brick_count());
   summaries_.resize(level_.blocks[2]);
   if (next_) {
     child_dims_ = scv::next_level_dims(dims_);
@@ -53,6 +57,8 @@ LevelBuilder::LevelBuilder(const Dims& dims, VoxelType type, Output& out, Worksp
     wave_bands_ = ws_.banding.wave_bands
                       ? ws_.banding.wave_bands
                       : std::max<uint32_t>(8, 4 * uint32_t(tbb::this_task_arena::max_concurrency()));
+  stream_bricks_ = ws_.stream_top_bricks && level == 0 && wave_bands_ < level_.bricks[1];
+  if (stream_bricks_) ring_.resize(2 * size_t(wave_bands_));
 }
 
 void LevelBuilder::set_range(uint32_t z_begin, uint32_t z_end) {
@@ -150,6 +156,10 @@ void LevelBuilder::advance(uint32_t rows_ready) {
     }
     if (end == bands_done_) return;
     run_bands(bands_done_, end);
+    if (stream_bricks_) {
+      if (bands_done_ == 0) mark(slab_.z0 / brick_[2], 0);
+      append_bands(slab_.z0 / brick_[2], bands_done_, end);
+    }
     bands_done_ = end;
     after_wave();
   }
@@ -162,6 +172,9 @@ void LevelBuilder::run_bands(uint32_t b0, uint32_t b1) {
     band_rows_read(b1 - 1, first, last);
     read_->prepare(slab_.z0, slab_.count, y0, last - y0);
   }
+  // A ring slot is rewritten once the writer has written what it held (two waves back).
+  if (stream_bricks_)
+    for (uint32_t b = b0; b < b1; ++b) out_.wait_written(ring_[b % ring_.size()].end);
   tbb::parallel_for(b0, b1, [&](uint32_t band) {
     Slab s = slab_;
     if (read_) {
@@ -208,8 +221,11 @@ uint32_t LevelBuilder::block_rows_done() const {
 
 void LevelBuilder::end_slab() {
   if (bands_done_ != level_.bricks[1]) throw Error("internal error: slab ended before all its bands");
-  mark(slab_.z0 / brick_[2], 0);
-  append_bricks(slab_.z0 / brick_[2]);
+  if (!stream_bricks_) {
+    mark(slab_.z0 / brick_[2], 0);
+    append_bands(slab_.z0 / brick_[2], 0, level_.bricks[1]);
+  }
+  if (ws_.spill) ws_.spill->append(ws_.channel, level_index_, slab_entries_.data(), slab_entries_.size());
   finish_layers();
   current_->end = out_.offset();
   if (sink_) sink_(child_slab_->data(), child_filled_z0_, child_filled_to_ - child_filled_z0_);
@@ -317,14 +333,18 @@ void LevelBuilder::finish_layers() {
 }
 
 // One write per band; bricks in brick-number order.
-void LevelBuilder::append_bricks(uint32_t bz) {
+void LevelBuilder::append_bands(uint32_t bz, uint32_t b0, uint32_t b1) {
   const uint32_t nx = level_.bricks[0];
   const size_t per_layer = size_t(nx) * level_.bricks[1];
-  for (uint32_t band = 0; band < level_.bricks[1]; ++band) {
+  for (uint32_t band = b0; band < b1; ++band) {
     BandOut& out = current_->bands[band];
-    const uint64_t base = out_.append_borrowed(out.payload.data(), out.payload.size());
+    Bytes& payload = payload_of(band);
+    const uint64_t base = out_.append_borrowed(payload.data(), payload.size());
+    if (stream_bricks_) ring_[band % ring_.size()].end = base + payload.size();
+    scv::BrickEntry* row = ws_.spill ? slab_entries_.data() + size_t(band) * nx
+                                     : bricks_.data() + size_t(bz) * per_layer + size_t(band) * nx;
     for (uint32_t bx = 0; bx < nx; ++bx) {
-      scv::BrickEntry& e = bricks_[size_t(bz) * per_layer + size_t(band) * nx + bx];
+      scv::BrickEntry& e = row[bx];
       e = out.entries[bx];
       if (external_) continue;  // no payload (set_external)
       if (e.bytes) e.offset += base;

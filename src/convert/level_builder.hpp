@@ -175,7 +175,14 @@ class LevelBuilder {
   template <typename T>
   void downsample_band_as(const Slab& s, uint32_t band);
   void finish_layers();
-  void append_bricks(uint32_t bz);
+  // Appends the payloads of bands [b0, b1) of brick layer bz and records their entries (in
+  // bricks_, or in slab_entries_ for the spill).
+  void append_bands(uint32_t bz, uint32_t b0, uint32_t b1);
+  // Where band `band`'s compressed bricks are written: its BandOut's, or with stream_bricks_ a
+  // slot of the ring.
+  Bytes& payload_of(uint32_t band) {
+    return stream_bricks_ ? ring_[band % ring_.size()].bytes : current_->bands[band].payload;
+  }
   // The file's segment mark before the bricks (0), deferred chunks (1) and other chunks (2) of
   // this level's slab `slab`: Output::mark.
   void mark(uint32_t slab, int part);
@@ -265,7 +272,20 @@ class LevelBuilder {
   SlabOut slab_out_[2];
   int slab_parity_ = 0;
   SlabOut* current_ = nullptr;  // the set of the slab being processed
-  std::vector<scv::BrickEntry> bricks_;
+  std::vector<scv::BrickEntry> bricks_;  // empty with ws_.spill: the slabs' entries went there
+  std::vector<scv::BrickEntry> slab_entries_;  // with ws_.spill: the current slab's
+  // Level 0 of the one-process convert in waves (Workspace::stream_top_bricks): no other level
+  // appends between its begin_slab and end_slab (the levels below append in its end_slab, after
+  // it), so each wave's bricks are appended when the wave ends, at the offsets the slab's end
+  // would have given them, from a ring of 2 waves of payload buffers (each reused once the
+  // writer has written it). Otherwise a slab's compressed bricks were held until its end, twice
+  // (slab_out_): at 8192^2 a slab compresses to 100-300 MB.
+  bool stream_bricks_ = false;
+  struct PayloadSlot {
+    Bytes bytes;
+    uint64_t end = 0;  // the file offset after its last append
+  };
+  std::vector<PayloadSlot> ring_;
   std::vector<scv::SummaryEntry> summaries_;
   uint32_t next_z_ = 0, layers_done_ = 0;
   Range range_;

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "convert/brick_converter.hpp"
+#include "convert/index_spill.hpp"
 #include "convert/level_builder.hpp"
 #include "convert/range_kernels.hpp"
 #include "io/scv_format.hpp"
@@ -42,5 +43,13 @@ std::vector<uint8_t> encode_tail(scv::Header& header, const std::vector<ChannelL
                                  const std::string& description, const nlohmann::json& source_metadata,
                                  const std::vector<ChannelDisplay>& display, ConvertStats& stats,
                                  const nlohmann::json& external = nullptr);  // the metadata's "external" (in-place indexes)
+
+// The same bytes handed to `write` in pieces, the brick entries of every level taken from `spill`
+// where it is set (the one-process convert: ChannelLevels' bricks are empty then), so that the
+// index is never held whole; returns the offset after the tail.
+uint64_t write_tail(scv::Header& header, const std::vector<ChannelLevels>& channels, uint64_t at,
+                    const std::string& description, const nlohmann::json& source_metadata,
+                    const std::vector<ChannelDisplay>& display, ConvertStats& stats, const nlohmann::json& external,
+                    const IndexSpill* spill, const std::function<void(const void*, size_t)>& write);
 
 }  // namespace sparsecast::convert_detail
