@@ -72,25 +72,15 @@ ScvReader::ScvReader(const std::string& path) : path_(path) {
     if (directory.channels != C)
       throw Error("'" + path + "' has a corrupt header or directory (channel counts " + std::to_string(C) + " and " +
                   std::to_string(directory.channels) + " differ)");
+    bricks_.resize(size_t(L) * C);
+    bricks_loaded_ = std::make_unique<std::once_flag[]>(size_t(L) * C);
+    uint64_t entries = 0;
     for (uint32_t l = 0; l < L; ++l) {
       const scv::Level& lv = directory.levels[l];
       scv::check_level(lv, header_, l, file_bytes_, path);  // the indexes of all C channels in the file
-      // Channel c's entries follow channel c - 1's (formats/scv.md).
-      const size_t per_channel = lv.brick_count() * scv::kBrickEntryBytes;
-      std::vector<uint8_t> raw(per_channel);
-      for (uint32_t c = 0; c < C; ++c) {
-        read_at(lv.brick_index_offset + c * per_channel, raw.data(), raw.size());
-        std::vector<scv::BrickEntry> entries(lv.brick_count());
-        for (size_t i = 0; i < entries.size(); ++i) {
-          entries[i] = scv::decode_brick_entry(&raw[i * scv::kBrickEntryBytes]);
-          const auto [bx, by, bz] = brick_coords(lv, i);
-          scv::check_brick_entry(entries[i], brick_voxel_bytes(lv, bx, by, bz), file_bytes_, path,
-                                 brick_name(l, bx, by, bz, c, C), lv.external());
-        }
-        bricks_.push_back(std::move(entries));
-      }
+      entries += lv.brick_count() * C;  // check_level: each level's index lies in the file, so no wrap
       const size_t summary_bytes = size_t(lv.blocks[2]) * scv::kSummaryEntryBytes;
-      raw.resize(summary_bytes);
+      std::vector<uint8_t> raw(summary_bytes);
       const uint64_t chunk_bytes = scv::summary_chunk_bytes(lv, header_.type);
       for (uint32_t c = 0; c < C; ++c) {
         read_at(lv.summary_index_offset + c * summary_bytes, raw.data(), raw.size());
@@ -117,6 +107,9 @@ ScvReader::ScvReader(const std::string& path) : path_(path) {
       meta = nullptr;
     }
     channels_ = scv::decode_channels(meta, C, path);
+    if (entries <= kEagerBrickEntries)
+      for (uint32_t l = 0; l < L; ++l)
+        for (uint32_t c = 0; c < C; ++c) bricks(l, c);
     if (header_.external) {
       if (C != 1) throw Error("'" + path + "': an in-place index holds one channel");
       external_ = std::make_shared<const ExternalBricks>(scv::decode_external(meta, path), header_, levels_, path);
@@ -130,6 +123,32 @@ ScvReader::ScvReader(const std::string& path) : path_(path) {
 
 ScvReader::~ScvReader() {
   if (file_) std::fclose(file_);
+}
+
+const std::vector<scv::BrickEntry>& ScvReader::bricks(uint32_t level, uint32_t channel) const {
+  if (level >= levels_.size()) throw Error("internal error: level " + std::to_string(level) + " out of range");
+  const uint32_t c = check_channel(channel);
+  const size_t i = size_t(level) * header_.channels + c;
+  // An exception leaves the flag unset (std::call_once): the next call tries again and throws again.
+  std::call_once(bricks_loaded_[i], [&] { load_bricks(level, c); });
+  return bricks_[i];
+}
+
+void ScvReader::load_bricks(uint32_t l, uint32_t c) const {
+  const scv::Level& lv = levels_[l];
+  const uint32_t C = header_.channels;
+  // Channel c's entries follow channel c - 1's (formats/scv.md); check_level at open saw all C in the file.
+  const size_t per_channel = lv.brick_count() * scv::kBrickEntryBytes;
+  std::vector<uint8_t> raw(per_channel);
+  read_at(lv.brick_index_offset + c * per_channel, raw.data(), raw.size());
+  std::vector<scv::BrickEntry> entries(lv.brick_count());
+  for (size_t i = 0; i < entries.size(); ++i) {
+    entries[i] = scv::decode_brick_entry(&raw[i * scv::kBrickEntryBytes]);
+    const auto [bx, by, bz] = brick_coords(lv, i);
+    scv::check_brick_entry(entries[i], brick_voxel_bytes(lv, bx, by, bz), file_bytes_, path_,
+                           brick_name(l, bx, by, bz, c, C), lv.external());
+  }
+  bricks_[size_t(l) * C + c] = std::move(entries);
 }
 
 const std::string& ScvReader::external_location() const {

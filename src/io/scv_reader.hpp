@@ -9,6 +9,7 @@
 #include "core/channel.hpp"
 
 #include <memory>
+#include <mutex>
 
 #include "core/volume.hpp"
 #include "io/scv_format.hpp"
@@ -33,10 +34,13 @@ class ScvReader {
 
   const scv::Header& header() const { return header_; }
   const std::vector<scv::Level>& levels() const { return levels_; }
-  // The bricks of one channel of a level (brick-number order).
-  const std::vector<scv::BrickEntry>& bricks(uint32_t level, uint32_t channel = 0) const {
-    return bricks_.at(size_t(level) * header_.channels + check_channel(channel));
-  }
+  // The bricks of one channel of a level (brick-number order). A file of at most
+  // kEagerBrickEntries entries in all has them read and checked when opened; a larger one reads
+  // and checks a level's entries when they are first asked for (thread-safe), so that opening
+  // an 8192^3 file (9.6 M entries, 307 MB) reads none of them, and a renderer that draws level 1
+  // never holds level 0's 8.4 M (a corrupt entry is then an Error from this call).
+  const std::vector<scv::BrickEntry>& bricks(uint32_t level, uint32_t channel = 0) const;
+  static constexpr uint64_t kEagerBrickEntries = uint64_t(1) << 20;
   const std::string& metadata() const { return metadata_; }
   uint64_t file_bytes() const { return file_bytes_; }
   // An in-place index (header flag kFlagExternal): the Zarr store its external levels read, and
@@ -108,8 +112,11 @@ class ScvReader {
   uint64_t file_bytes_ = 0;
   scv::Header header_;
   std::vector<scv::Level> levels_;
-  // Per level and channel, at level * channels + channel.
-  std::vector<std::vector<scv::BrickEntry>> bricks_;
+  // Reads and checks the entries of bricks_[i] (level l, channel c) once.
+  void load_bricks(uint32_t l, uint32_t c) const;
+  // Per level and channel, at level * channels + channel; filled by load_bricks.
+  mutable std::vector<std::vector<scv::BrickEntry>> bricks_;
+  std::unique_ptr<std::once_flag[]> bricks_loaded_;
   std::vector<std::vector<scv::SummaryEntry>> summaries_;
   std::string metadata_;
   std::vector<ChannelDisplay> channels_;
