@@ -335,6 +335,40 @@ TEST(Scv, CorruptionIsDetectedAndNamed) {
   EXPECT_THROW(ScvReader(dir.file("dir.scv")).read_level(0), Error);
 }
 
+// A large file's brick entries are read and checked when first asked for (ScvReader's
+// eager_entries, here 0): opening succeeds with a corrupt level-0 entry, the level's entries are
+// then an Error naming the brick, every time, and the other levels read as before.
+TEST(Scv, DeferredBrickIndexIsCheckedWhenFirstRead) {
+  test_support::TempDir dir;
+  const DenseVolume v = test_support::synth(SynthShape::Noise, {64, 64, 40}, VoxelType::UInt16);
+  const std::string path = convert_volume(dir, v, "d");
+  auto bad = slurp_bytes(path);
+  uint64_t at = 0;
+  {
+    const ScvReader reader(path);
+    at = reader.levels()[0].brick_index_offset + 1 * scv::kBrickEntryBytes;  // brick (1, 0, 0)
+  }
+  for (int i = 0; i < 8; ++i) bad[at + i] = 0xff;  // its offset: far beyond the end
+  write_bytes(dir.file("bad.scv"), bad);
+  EXPECT_THROW(ScvReader(dir.file("bad.scv")), Error);  // small: checked at open
+  const ScvReader lazy(dir.file("bad.scv"), 0);
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    try {
+      lazy.bricks(0);
+      FAIL() << "corrupt entry not detected";
+    } catch (const Error& err) {
+      EXPECT_NE(std::string(err.what()).find("brick (1, 0, 0) of level 0"), std::string::npos) << err.what();
+    }
+  }
+  const ScvReader reader(path);
+  ASSERT_GT(lazy.levels().size(), 1u);
+  for (uint32_t l = 1; l < lazy.levels().size(); ++l) {
+    ASSERT_EQ(lazy.bricks(l).size(), reader.bricks(l).size());
+    for (size_t i = 0; i < reader.bricks(l).size(); ++i) EXPECT_EQ(lazy.bricks(l)[i].crc, reader.bricks(l)[i].crc);
+    EXPECT_EQ(lazy.read_level(l).data, reader.read_level(l).data);
+  }
+}
+
 TEST(Scv, SharedRawVolumesRoundTrip) {
   const std::string root = std::string(SPARSECAST_SOURCE_DIR) + "/../shared/data";
   if (!std::filesystem::exists(root)) GTEST_SKIP() << "shared data not found at " << root;

@@ -50,7 +50,7 @@ bool ScvReader::is_scv(const std::string& path) {
   return ok;
 }
 
-ScvReader::ScvReader(const std::string& path) : path_(path) {
+ScvReader::ScvReader(const std::string& path, uint64_t eager_entries) : path_(path) {
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec)) throw Error("input '" + path + "' does not exist or is not a file");
   file_bytes_ = std::filesystem::file_size(path, ec);
@@ -107,7 +107,7 @@ ScvReader::ScvReader(const std::string& path) : path_(path) {
       meta = nullptr;
     }
     channels_ = scv::decode_channels(meta, C, path);
-    if (entries <= kEagerBrickEntries)
+    if (entries <= eager_entries)
       for (uint32_t l = 0; l < L; ++l)
         for (uint32_t c = 0; c < C; ++c) bricks(l, c);
     if (header_.external) {

@@ -25,7 +25,9 @@ class ExternalBricks;  // io/zarr_bricks.hpp
 // one out of range.
 class ScvReader {
  public:
-  explicit ScvReader(const std::string& path);
+  // `eager_entries`: up to how many brick entries in all are read and checked at open (the tests
+  // pass 0 to see the deferred path on a small file).
+  explicit ScvReader(const std::string& path, uint64_t eager_entries = kEagerBrickEntries);
   ~ScvReader();
   ScvReader(const ScvReader&) = delete;
   ScvReader& operator=(const ScvReader&) = delete;
@@ -40,7 +42,7 @@ class ScvReader {
   // an 8192^3 file (9.6 M entries, 307 MB) reads none of them, and a renderer that draws level 1
   // never holds level 0's 8.4 M (a corrupt entry is then an Error from this call).
   const std::vector<scv::BrickEntry>& bricks(uint32_t level, uint32_t channel = 0) const;
-  static constexpr uint64_t kEagerBrickEntries = uint64_t(1) << 20;
+  static constexpr uint64_t kEagerBrickEntries = uint64_t(1) << 20;  // 32 MB of index
   const std::string& metadata() const { return metadata_; }
   uint64_t file_bytes() const { return file_bytes_; }
   // An in-place index (header flag kFlagExternal): the Zarr store its external levels read, and
