@@ -3,6 +3,7 @@
 // reads its share, the OME-Zarr export is the one-process export file by file, and a failing
 // rank (unreadable slice, full disk, killed, SIGINT) ends the job with one line and no output.
 #include <gtest/gtest.h>
+#include <sched.h>
 #include <signal.h>
 #include <sys/mount.h>
 #include <sys/wait.h>
@@ -17,6 +18,7 @@
 #include <set>
 #include <sstream>
 #include <thread>
+#include <tuple>
 
 #include "cli_runner.hpp"
 #include "python_fixture.hpp"
@@ -193,6 +195,40 @@ TEST_F(MpiCli, ChannelsByteIdentical) {
     EXPECT_GE(progress_lines, 1) << r.err;
     EXPECT_LE(progress_lines, 11) << "a line per tenth, from rank 0 only: " << r.err;
     EXPECT_EQ(last.rfind("convert: 100% (300 of 300 slices", 0), 0u) << r.err;
+  }
+}
+
+// Threads per rank (mpi::default_threads): by default each rank's share of the CPUs it may use
+// (mpirun.sh binds nothing, so every rank has this test's mask: CPUs / ranks, at least 1);
+// --threads N overrides it. --stats prints them with the rank's phases, which add up to at most
+// its seconds.
+TEST_F(MpiCli, DefaultThreadsShareTheCores) {
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  ASSERT_EQ(sched_getaffinity(0, sizeof set, &set), 0);
+  const int cpus = CPU_COUNT(&set);
+  const std::regex line(
+      R"(rank (\d+): .*, ([0-9.]+) s \((\d+) threads?: slabs ([0-9.]+) s, of which reading ([0-9.]+) s; hand-over and top levels ([0-9.]+) s; placing ([0-9.]+) s; indexes and rename ([0-9.]+) s\))");
+  const std::string input = at("v.raw") + " --dims 72x56x300 --type uint8";
+  for (const auto& [n, threads, expected] : {std::tuple{2, 0, std::max(1, cpus / 2)}, std::tuple{3, 0, std::max(1, cpus / 3)},
+                                             std::tuple{2, 3, 3}}) {
+    const std::string out = at("threads.np" + std::to_string(n) + ".scv");
+    const CommandResult r =
+        ranks(n, "convert " + input + " -o " + out + " --force --stats --threads " + std::to_string(threads));
+    ASSERT_EQ(r.exit_code, 0) << "-np " << n << ": " << r.err;
+    int rows = 0;
+    std::istringstream lines(r.out);
+    for (std::string l; std::getline(lines, l);) {
+      std::smatch m;
+      if (!std::regex_search(l, m, line)) continue;
+      ++rows;
+      EXPECT_EQ(std::stoi(m[3]), expected) << "-np " << n << " --threads " << threads << " on " << cpus << " CPUs: " << l;
+      double phases = 0;
+      for (int i : {4, 6, 7, 8}) phases += std::stod(m[i]);
+      EXPECT_LE(phases, std::stod(m[2]) + 0.02) << l;
+      EXPECT_LE(std::stod(m[5]), std::stod(m[4]) * expected + 0.02) << "reading is a part of the slabs' time: " << l;
+    }
+    EXPECT_EQ(rows, n) << r.out;
   }
 }
 

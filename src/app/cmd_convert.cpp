@@ -1,7 +1,6 @@
 // `convert`, `info` and `export`: the brick file (formats/scv.md) from the command line.
 #include <sys/resource.h>
 #include <tbb/global_control.h>
-#include <tbb/info.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -192,9 +191,10 @@ void run_convert(const ConvertCli& o) {
   job.force = o.force;
   job.zstd_level = o.level;
   job.pyramid = scv::parse_pyramid_reduction(o.pyramid);
-  // --threads N: at most N workers (per rank); 0: every core, under mpirun cores / ranks here.
+  // --threads N: at most N workers (per rank); 0: every core, under mpirun this rank's share of the
+  // cores it may use (mpi::default_threads).
   std::optional<tbb::global_control> threads;
-  const int shared = mpi::distributed() ? std::max(1, tbb::info::default_concurrency() / mpi::local_size()) : 0;
+  const int shared = mpi::distributed() ? mpi::default_threads() : 0;
   if (o.threads || shared) threads.emplace(tbb::global_control::max_allowed_parallelism, o.threads ? o.threads : shared);
   const auto start = std::chrono::steady_clock::now();
   std::optional<ProgressLine> progress;  // from the opened inputs; under mpirun rank 0's, of all ranks

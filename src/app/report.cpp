@@ -50,11 +50,18 @@ void print_rank_figures(const ConvertResult& result, double seconds) {
   if (ranks.empty())
     ranks.push_back({stats.input_bytes, stats.bricks - stats.empty_bricks, uint64_t(result.info.dims[2]) * result.channels,
                      seconds});
-  for (size_t r = 0; r < ranks.size(); ++r)
-    std::printf("rank %zu: read %llu bytes (%.1f %% of the input), %llu slices, wrote %llu bricks, %.2f s\n", r,
-                (unsigned long long)ranks[r].bytes_read,
-                stats.input_bytes ? 100.0 * double(ranks[r].bytes_read) / double(stats.input_bytes) : 0.0,
-                (unsigned long long)ranks[r].slices, (unsigned long long)ranks[r].bricks_written, ranks[r].seconds);
+  for (size_t r = 0; r < ranks.size(); ++r) {
+    const RankFigures& f = ranks[r];
+    std::printf("rank %zu: read %llu bytes (%.1f %% of the input), %llu slices, wrote %llu bricks, %.2f s", r,
+                (unsigned long long)f.bytes_read,
+                stats.input_bytes ? 100.0 * double(f.bytes_read) / double(stats.input_bytes) : 0.0,
+                (unsigned long long)f.slices, (unsigned long long)f.bricks_written, f.seconds);
+    if (f.threads)  // a rank of a distributed convert: its threads and phases (parallel_convert.hpp)
+      std::printf(" (%u thread%s: slabs %.2f s, of which reading %.2f s; hand-over and top levels %.2f s; "
+                  "placing %.2f s; indexes and rename %.2f s)",
+                  f.threads, f.threads == 1 ? "" : "s", f.slabs, f.reading, f.meeting, f.placing, f.finishing);
+    std::printf("\n");
+  }
 }
 
 }  // namespace sparsecast::app

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cerrno>
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <cstdlib>
@@ -102,17 +103,25 @@ std::unique_ptr<SlabSource> open_channel(const ChannelInputs& inputs, uint32_t c
 namespace convert_detail {
 
 void feed_level0(SlabSource& source, LevelBuilder& top, uint32_t z_begin, uint32_t z_end,
-                 const std::function<void(uint32_t)>& report, std::atomic<uint64_t>* bytes_read) {
+                 const std::function<void(uint32_t)>& report, ReadCounts* reads) {
   const size_t row_bytes = size_t(source.info().dims[0]) * voxel_size(source.info().type);
   const uint32_t depth = top.slab_depth(), total = z_end;
+  // A read, counted where `reads` is set (the one-process convert passes none: no clock reads).
+  const auto timed = [reads](uint64_t bytes, const auto& read) {
+    if (!reads) return read();
+    const auto start = std::chrono::steady_clock::now();
+    read();
+    reads->nanoseconds += uint64_t(
+        std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now() - start).count());
+    reads->bytes += bytes;
+  };
   if (source.reads_rows()) {
     // Each band task reads its own rows: pread copies them from the page cache into a buffer that
     // stays in cache. On the 4 GiB benchmark volume a mapping of the page cache read at 3.5 GB/s
     // on this VM and pread into a cache-sized buffer at 17 GB/s (docs/benchmarks.md).
     const BandRows read{
-        [&source, bytes_read, row_bytes](uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) {
-          source.read_rows(z, count, y, rows, dst);
-          if (bytes_read) *bytes_read += uint64_t(count) * rows * row_bytes;
+        [&source, &timed, row_bytes](uint32_t z, uint32_t count, uint32_t y, uint32_t rows, uint8_t* dst) {
+          timed(uint64_t(count) * rows * row_bytes, [&] { source.read_rows(z, count, y, rows, dst); });
         },
         [&source](uint32_t z, uint32_t count, uint32_t y, uint32_t rows) { source.prepare_rows(z, count, y, rows); }};
     for (uint32_t z = z_begin; z < total; z += depth) {
@@ -125,15 +134,14 @@ void feed_level0(SlabSource& source, LevelBuilder& top, uint32_t z_begin, uint32
     auto current = std::make_unique<SlabBuffer>(top.slice_bytes() * std::min(depth, total - z_begin));
     auto next = std::make_unique<SlabBuffer>(top.slice_bytes() * std::min(depth, total - z_begin));
     std::future<void> reading;  // declared after the buffers: its destructor waits for the read
-    source.read_slices(z_begin, std::min(depth, total - z_begin), current->data());
-    if (bytes_read) *bytes_read += top.slice_bytes() * std::min(depth, total - z_begin);
+    const uint32_t first = std::min(depth, total - z_begin);
+    timed(top.slice_bytes() * first, [&] { source.read_slices(z_begin, first, current->data()); });
     for (uint32_t z = z_begin; z < total; z += depth) {
       const uint32_t count = std::min(depth, total - z), z_next = z + count;
       if (z_next < total)
-        reading = std::async(std::launch::async, [&source, dst = next->data(), z_next, n = std::min(depth, total - z_next)] {
-          source.read_slices(z_next, n, dst);
+        reading = std::async(std::launch::async, [&source, &timed, &top, dst = next->data(), z_next, n = std::min(depth, total - z_next)] {
+          timed(top.slice_bytes() * n, [&] { source.read_slices(z_next, n, dst); });
         });
-      if (bytes_read && z_next < total) *bytes_read += top.slice_bytes() * std::min(depth, total - z_next);
       top.push_slab(current->data(), z, count);
       if (reading.valid()) reading.get();  // rethrows a read error
       std::swap(current, next);

@@ -34,6 +34,10 @@ namespace {
 
 enum Tag { kHandoff = 11, kSink = 12, kEntries = 13, kProgress = 14 };
 
+double seconds_between(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
+  return std::chrono::duration<double>(b - a).count();
+}
+
 // Which level-0 slabs each rank takes: runs of units of 2^K slabs, so that levels 0..K of a run
 // are its rank's alone (level l's slab j covers level-0 slabs [j 2^l, (j + 1) 2^l)). The largest
 // K whose split gives no rank more than ceil(depth / N) + one brick depth of slices: then levels
@@ -128,10 +132,11 @@ struct GlobalProgress {
 // block layers, on rank 0 the levels above K; its pieces spooled in `out`, its level parts
 // appended to `parts`.
 void convert_channel_share(const Job& job, uint32_t c, SlabSource& source, Output& out, Workspace& ws,
-                           GlobalProgress& progress, std::atomic<uint64_t>& bytes_read, RankFigures& mine,
+                           GlobalProgress& progress, ReadCounts& reads, RankFigures& mine,
                            std::vector<LevelPart>& parts) {
   const uint32_t K = job.K, L = job.L, D = job.D;
   const int R = job.R;
+  const auto began = std::chrono::steady_clock::now();
   ws.channel = c;
   std::vector<std::unique_ptr<LevelBuilder>> local, top;
   std::vector<uint8_t> sunk;  // level K + 1's slices made here, for rank 0
@@ -157,12 +162,14 @@ void convert_channel_share(const Job& job, uint32_t c, SlabSource& source, Outpu
         sunk_count += count;
       });
     const uint64_t before = uint64_t(c) * (ze - zb);
-    feed_level0(source, *local[0], zb, ze, [&](uint32_t z) { progress.post(job, before + (z - zb)); }, &bytes_read);
+    feed_level0(source, *local[0], zb, ze, [&](uint32_t z) { progress.post(job, before + (z - zb)); }, &reads);
     for (const auto& level : local)
       if (!level->complete()) throw Error("internal error: pyramid level incomplete");
     mine.slices += ze - zb;
   }
   job.phase("local slabs done", c);
+  const auto slabs_done = std::chrono::steady_clock::now();
+  mine.slabs += seconds_between(began, slabs_done);
 
   // Open block layers to the next run's rank, sent from the builders' own buffers while this
   // rank goes on (the layers' indexes first, then each (min, max) slice in place).
@@ -260,6 +267,7 @@ void convert_channel_share(const Job& job, uint32_t c, SlabSource& source, Outpu
   out.finish();
   for (uint32_t l = 0; l < local.size(); ++l) parts.push_back(part_of(c, l, *local[l]));
   for (uint32_t i = 0; i < top.size(); ++i) parts.push_back(part_of(c, K + 1 + i, *top[i]));
+  mine.meeting += seconds_between(slabs_done, std::chrono::steady_clock::now());
 }
 
 }  // namespace
@@ -324,18 +332,20 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
   ws.pyramid = options.pyramid;
   ws.banding = options.banding;
   ws.level0_slabs = S0;
-  std::atomic<uint64_t> bytes_read{0};
+  ReadCounts reads;
   RankFigures mine;
+  mine.threads = uint32_t(tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism));
   GlobalProgress progress{options};
   progress.total = uint64_t(C) * info.dims[2];
   std::vector<LevelPart> parts;
   for (uint32_t c = 0; c < C; ++c) {
     if (c > 0) source = open_channel(inputs, c, info);
-    convert_channel_share(job, c, *source, out, ws, progress, bytes_read, mine, parts);
+    convert_channel_share(job, c, *source, out, ws, progress, reads, mine, parts);
     source.reset();
   }
 
   // Every piece in its place: the segments' offsets from all ranks' lists, then the copies.
+  const auto placing = std::chrono::steady_clock::now();
   if (std::fflush(out.file().handle()) != 0)
     throw Error("writing '" + out.file().temp_path() + "' failed: " + std::strerror(errno));
   std::vector<Segment> segs = segments_of(out);
@@ -343,6 +353,8 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
   RankFile shared(temp);
   shared.copy_segments(spool, out.file().temp_path(), segs);
   job.phase("segments copied", C - 1);
+  const auto placed = std::chrono::steady_clock::now();
+  mine.placing = seconds_between(placing, placed);
 
   Pack entries;
   for (const LevelPart& part : parts) pack_level(entries, part, segs, mine.bricks_written);
@@ -374,8 +386,11 @@ ConvertStats convert_channels_to_scv_ranks(const ChannelInputs& inputs, const st
   if (R == 0) file->commit();
   job.phase("committed", C - 1);
 
-  mine.bytes_read = bytes_read;
-  mine.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - job.start).count();
+  const auto end = std::chrono::steady_clock::now();
+  mine.finishing = seconds_between(placed, end);
+  mine.bytes_read = reads.bytes;
+  mine.reading = double(reads.nanoseconds) * 1e-9;
+  mine.seconds = seconds_between(job.start, end);
   Pack f;
   f.put(mine);
   const std::vector<std::vector<uint8_t>> all = mpi::allgather(f.bytes);

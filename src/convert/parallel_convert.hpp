@@ -7,10 +7,16 @@
 
 namespace sparsecast {
 
-// What one rank did (--stats).
+// What one rank did (--stats), with its seconds by phase (every channel's summed): its own slabs
+// (levels 0..K), of which `reading` in the input's reads (summed over the threads that read);
+// `meeting`: the open layers handed over, the top levels (rank 0) or the wait for them, the
+// writer's queue drained; `placing`: the segments' offsets (allgather) and their copy into the
+// file; `finishing`: the indexes, directory and header (rank 0), the barrier and the rename.
 struct RankFigures {
   uint64_t bytes_read = 0, bricks_written = 0, slices = 0;
   double seconds = 0;
+  uint32_t threads = 0;
+  double slabs = 0, reading = 0, meeting = 0, placing = 0, finishing = 0;
 };
 
 // Every rank of the job calls it with the same inputs (any number of channels, one after the

@@ -27,10 +27,13 @@ struct ChannelLevels {
 
 // Feeds level 0's slices [z_begin, z_end) (z_begin a multiple of the brick depth) to `top` slab by
 // slab: rows read by the band tasks where the source reads rows, otherwise slabs double-buffered.
-// report(z) after each slab, with z the slices done up to; bytes_read (if set) counts the input's
-// bytes read.
+// report(z) after each slab, with z the slices done up to; `reads` (if set) counts the input's
+// bytes read and the time spent in the reads (summed over the threads that read).
+struct ReadCounts {
+  std::atomic<uint64_t> bytes{0}, nanoseconds{0};
+};
 void feed_level0(SlabSource& source, LevelBuilder& top, uint32_t z_begin, uint32_t z_end,
-                 const std::function<void(uint32_t)>& report, std::atomic<uint64_t>* bytes_read);
+                 const std::function<void(uint32_t)>& report, ReadCounts* reads);
 
 // The header of `C` channels shaped like `source` (its directory offset and value range unset);
 // throws Error for sizes, spacing or an origin the reader would refuse.

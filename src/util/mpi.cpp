@@ -1,9 +1,14 @@
 // util/mpi.hpp: OpenMPI where the build found it (SPARSECAST_HAVE_MPI), otherwise one rank.
 #include "util/mpi.hpp"
 
+#include <sched.h>
+
+#include <algorithm>
+#include <cerrno>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <thread>
 
 #include "util/error.hpp"
 
@@ -21,7 +26,33 @@ int env_int(const char* name) {
 }
 
 bool initialised = false;
-int my_rank = 0, my_size = 1, my_local_size = 1;
+int my_rank = 0, my_size = 1, my_local_size = 1, my_threads = 0;  // my_threads 0: not computed yet
+
+// This process's CPU mask as bits (bit i of byte i / 8: CPU i), from sched_getaffinity with a set
+// grown until the kernel's mask fits (machines of more than 1024 CPUs); where the call fails, every
+// CPU the library knows of.
+std::vector<uint8_t> own_cpu_mask() {
+  for (int cpus = 1024; cpus <= (1 << 20); cpus *= 2) {
+    cpu_set_t* set = CPU_ALLOC(cpus);
+    if (!set) break;
+    const size_t bytes = CPU_ALLOC_SIZE(cpus);
+    CPU_ZERO_S(bytes, set);
+    if (sched_getaffinity(0, bytes, set) == 0) {
+      std::vector<uint8_t> mask(size_t(cpus) / 8, 0);
+      for (int i = 0; i < cpus; ++i)
+        if (CPU_ISSET_S(i, bytes, set)) mask[size_t(i) / 8] |= uint8_t(1u << (i % 8));
+      CPU_FREE(set);
+      while (mask.size() > 1 && mask.back() == 0) mask.pop_back();
+      return mask;
+    }
+    CPU_FREE(set);
+    if (errno != EINVAL) break;  // EINVAL: the set is smaller than the kernel's mask
+  }
+  const unsigned n = std::max(1u, std::thread::hardware_concurrency());
+  std::vector<uint8_t> mask((n + 7) / 8, 0);
+  for (unsigned i = 0; i < n; ++i) mask[i / 8] |= uint8_t(1u << (i % 8));
+  return mask;
+}
 
 #if SPARSECAST_HAVE_MPI
 constexpr size_t kPiece = size_t(1) << 30;  // MPI counts are int: bytes go in pieces of 1 GiB
@@ -59,6 +90,22 @@ void init(int* argc, char*** argv) {
   MPI_Comm local = MPI_COMM_NULL;
   if (MPI_Comm_split_type(MPI_COMM_WORLD, MPI_COMM_TYPE_SHARED, 0, MPI_INFO_NULL, &local) == MPI_SUCCESS) {
     MPI_Comm_size(local, &my_local_size);
+    int me = 0;
+    MPI_Comm_rank(local, &me);
+    // Every local rank's CPU mask, padded to the longest, for default_threads().
+    std::vector<uint8_t> mask = own_cpu_mask();
+    int bytes = int(mask.size()), longest = 0;
+    std::vector<uint8_t> all;
+    if (MPI_Allreduce(&bytes, &longest, 1, MPI_INT, MPI_MAX, local) == MPI_SUCCESS) {
+      mask.resize(size_t(longest), 0);
+      all.resize(size_t(longest) * size_t(my_local_size));
+      if (MPI_Allgather(mask.data(), longest, MPI_BYTE, all.data(), longest, MPI_BYTE, local) == MPI_SUCCESS) {
+        auto masks = std::vector<std::vector<uint8_t>>(size_t(my_local_size));
+        for (size_t r = 0; r < masks.size(); ++r)
+          masks[r].assign(all.begin() + long(r * size_t(longest)), all.begin() + long((r + 1) * size_t(longest)));
+        my_threads = fair_share(masks, size_t(me));
+      }
+    }
     MPI_Comm_free(&local);
   }
 #else
@@ -78,6 +125,31 @@ void finalize() {
 int rank() { return my_rank; }
 int size() { return my_size; }
 int local_size() { return my_local_size; }
+
+int fair_share(const std::vector<std::vector<uint8_t>>& masks, size_t me) {
+  if (me >= masks.size()) return 1;
+  // The sum of 1 / k_i in double: at most a few thousand terms, each within 2^-53 of itself, so
+  // it is off by under 1e-9; + 1e-6 before the floor counts a whole share that came out a hair
+  // low (3 as 2.9999999999) as itself. A share that is not whole is a fraction of denominator
+  // lcm(1..local ranks), at least 1 / 360360 > 1e-6 below the next whole number for up to 13
+  // ranks a machine; with more, a share within 1e-6 of it may round up: one thread more at worst.
+  double share = 0;
+  const std::vector<uint8_t>& mine = masks[me];
+  for (size_t byte = 0; byte < mine.size(); ++byte)
+    for (int bit = 0; bit < 8; ++bit) {
+      if (!(mine[byte] >> bit & 1)) continue;
+      int holders = 0;
+      for (const auto& m : masks) holders += byte < m.size() && (m[byte] >> bit & 1);
+      share += 1.0 / holders;  // holders >= 1: my own mask holds the CPU
+    }
+  return std::max(1, int(share + 1e-6));
+}
+
+int default_threads() {
+  // Not set by init() (no MPI, or the masks' exchange failed): this process's CPUs over the local ranks.
+  if (my_threads == 0) my_threads = std::max(1, fair_share({own_cpu_mask()}, 0) / my_local_size);
+  return my_threads;
+}
 
 void abort_job(int code) {
   std::fflush(stderr);

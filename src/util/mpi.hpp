@@ -19,10 +19,19 @@ void init(int* argc, char*** argv);
 void finalize();
 int rank();
 int size();
-// The ranks of this job on this machine (MPI_Comm_split_type SHARED; 1 without MPI): with the
-// machine's cores, the default threads per rank (cores / local_size), so that ranks sharing a
-// machine do not oversubscribe it.
+// The ranks of this job on this machine (MPI_Comm_split_type SHARED; 1 without MPI).
 int local_size();
+// The worker threads a rank takes by default (convert --threads 0 under mpirun): its share of the
+// CPUs it may use (sched_getaffinity: mpirun or srun may bind it), each CPU shared equally by the
+// ranks on this machine whose masks hold it (fair_share over the local ranks' masks, exchanged in
+// init()). Unbound ranks: their CPUs / local_size(); ranks bound to disjoint cores: their own
+// cores. Without MPI (or one rank here): the CPUs of this process's mask.
+int default_threads();
+// The rule of default_threads() on given CPU masks (bit i of byte i / 8: CPU i), one per local
+// rank: rank `me`'s sum over its CPUs of 1 / (the ranks whose masks hold the CPU), rounded down,
+// at least 1. The ranks' shares add up to at most the CPUs of all masks: no machine is
+// oversubscribed by the defaults.
+int fair_share(const std::vector<std::vector<uint8_t>>& masks, size_t me);
 inline bool distributed() { return size() > 1; }
 // Ends every rank of the job (MPI_Abort) after this one's message went to stderr.
 [[noreturn]] void abort_job(int code);
