@@ -472,7 +472,7 @@ void add_convert_commands(CLI::App& app) {
       ->capture_default_str();
   convert->add_flag("--stats", c->stats,
                     "After the summary line, one line per rank (one under mpirun -np N): bytes of the input read, "
-                    "slices, bricks written, seconds");
+                    "slices, bricks written, seconds; under mpirun also its threads and seconds by phase");
   convert->callback([c] { run_convert(*c); });
 
   add_info_command(app);  // cmd_info.cpp
