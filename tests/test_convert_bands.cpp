@@ -122,6 +122,7 @@ TEST(ConvertBands, WavesWriteTheSameFileAsWholeSlabs) {
     SCOPED_TRACE(format_dims(c.dims) + " " + std::string(voxel_type_name(c.type)));
     ConvertOptions options;
     options.pyramid = c.pyramid;
+    options.replace_output = true;  // the waves' files are written again for every case
     const std::string want_path = dir.file("whole_" + format_dims(c.dims) + ".scv");
     auto source = open_raw_source(raw, {});
     convert_to_scv(*source, want_path, options);

@@ -346,7 +346,9 @@ TEST(Scv, SharedRawVolumesRoundTrip) {
       if (file.path().extension() != ".raw" || file.file_size() > (40u << 20)) continue;
       auto source = open_raw_source(file.path().string(), {});
       const std::string out = dir.file("shared.scv");
-      convert_to_scv(*source, out, {});
+      ConvertOptions options;
+      options.replace_output = true;  // one output path for every volume
+      convert_to_scv(*source, out, options);
       const auto original = slurp_bytes(file.path().string());
       const ScvReader reader(out);
       EXPECT_EQ(reader.read_level(0).data, original) << file.path();
