@@ -111,6 +111,7 @@ void run_stream(const StreamOptions& o) {
   std::vector<double> frame_ms, gap_ms, pump_ms, replan_ms{0.0};
   std::vector<uint64_t> rss;
   uint64_t tf_changes = 0, frames_done = 0;
+  double first_frame_since_start_ms = 0;  // the stand-in's frame, from exec (the first image)
   auto last_end = std::chrono::steady_clock::now();
   snapshot();
   const auto t_start = std::chrono::steady_clock::now();
@@ -149,7 +150,7 @@ void run_stream(const StreamOptions& o) {
       frame_ms.push_back(std::chrono::duration<double, std::milli>(t2 - t1).count());
       gap_ms.push_back(std::chrono::duration<double, std::milli>(t2 - last_end).count());
       last_end = t2;
-      ++frames_done;
+      if (frames_done++ == 0) first_frame_since_start_ms = ms_since_process_start();
       const StreamProgress p = stream.progress();
       over_budget_frames += p.bytes_resident + p.overhead_bytes > p.budget_bytes;
       uncovered_frames += p.blocks_uncovered > 0 && p.bricks_failed == 0;
@@ -165,8 +166,18 @@ void run_stream(const StreamOptions& o) {
   uint64_t pages_checked = 0, pages_wrong = 0;
   for (int coarse = 0; coarse < 2; ++coarse) {
     const LevelResidency& lv = coarse ? stream.volume().stand_in() : stream.volume().drawn();
-    for (uint32_t i = 0; i < lv.resident.size() && pages_checked < o.verify_pages; ++i) {
-      if (!lv.resident[i]) continue;
+    // The bricks of one group (an in-place index's chunk) one after the other, and a remote
+    // store's chunks fetched ahead through its pool: one read per chunk, not a round trip a brick.
+    std::vector<uint32_t> pages;
+    for (uint32_t i = 0; i < lv.resident.size() && pages.size() < o.verify_pages - pages_checked; ++i)
+      if (lv.resident[i]) pages.push_back(i);
+    std::stable_sort(pages.begin(), pages.end(), [&](uint32_t a, uint32_t b) {
+      return scene.reader->brick_group(lv.level, a) < scene.reader->brick_group(lv.level, b);
+    });
+    std::vector<std::pair<uint32_t, uint32_t>> ahead;
+    for (uint32_t i : pages) ahead.emplace_back(lv.level, i);
+    scene.reader->prefetch_bricks(ahead);
+    for (uint32_t i : pages) {
       const auto decoded = decode_brick(*scene.reader, lv.level, i, stream.volume().channels());  // a brick slot (several channels)
       pages_wrong += stream.volume().read_resident_brick(coarse, i) != decoded.texels;
       ++pages_checked;
@@ -191,6 +202,7 @@ void run_stream(const StreamOptions& o) {
       {"slice_ms", o.slice_ms},
       {"wall_s", wall_s},
       {"setup_ms", gpu.setup_ms},  // device, plan, stand-in upload and maps (before the first frame)
+      {"first_frame_since_process_start_ms", first_frame_since_start_ms},
       {"frame_ms_median", median(frame_ms)},
       {"frame_ms_max", *std::max_element(frame_ms.begin(), frame_ms.end())},
       {"pump_ms_median", median(pump_ms)},

@@ -87,6 +87,19 @@ class ChunkStore {
   virtual bool exists(const std::string& key) = 0;
   // A small JSON metadata file (at most kMaxJsonBytes), parsed, or nullopt when it does not exist.
   virtual std::optional<nlohmann::json> read_json(const std::string& key) = 0;
+  // Metadata files about to be asked for (exists, read_json), some perhaps absent: an HTTP store
+  // reads them all at once through its pool of concurrent requests into its cache (404s too), so
+  // that the reads one after the other that follow cost no round trip each (an OME-Zarr group of
+  // 4 levels: 16 probes, 0.8 s at 50 ms a request). Errors are left for those reads to report.
+  // A local store reads nothing ahead.
+  virtual void prefetch_json(const std::vector<std::string>& keys) { (void)keys; }
+  // The metadata files a Zarr node at `path` may have (v3 zarr.json; v2 .zarray, .zgroup, .zattrs).
+  void prefetch_node(const std::vector<std::string>& paths) {
+    std::vector<std::string> keys;
+    for (const std::string& p : paths)
+      for (const char* n : {"zarr.json", ".zarray", ".zgroup", ".zattrs"}) keys.push_back(join(p, n));
+    prefetch_json(keys);
+  }
 
   ReadResult read(ReadRequest request) { return submit(std::move(request))->wait(); }
 };

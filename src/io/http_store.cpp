@@ -166,26 +166,34 @@ class HttpStore : public ChunkStore, public std::enable_shared_from_this<HttpSto
   }
 
   // A GET of the object (cached, so that reading it next costs nothing): metadata files are small.
-  bool exists(const std::string& key) override {
-    ReadRequest r;
-    r.key = key;
-    r.what = "'" + key + "'";
-    r.max_bytes = kMaxJsonBytes;
-    r.limit_text = std::to_string(kMaxJsonBytes >> 20) + " MiB (at most that much JSON is read)";
-    return !read(std::move(r)).missing;
+  bool exists(const std::string& key) override { return !read(json_request(key)).missing; }
+  // The same requests as exists/read_json (the same cache key), all submitted before any is
+  // waited for; an answer that fails is not cached, and the read that follows reports it.
+  void prefetch_json(const std::vector<std::string>& keys) override {
+    std::vector<std::unique_ptr<Request>> pending;
+    for (const std::string& k : keys) pending.push_back(submit(json_request(k)));
+    for (auto& p : pending) {
+      try {
+        p->wait();
+      } catch (const Error&) {
+      }
+    }
   }
   std::optional<nlohmann::json> read_json(const std::string& key) override {
-    ReadRequest r;
-    r.key = key;
-    r.what = "'" + key + "'";
-    r.max_bytes = kMaxJsonBytes;
-    r.limit_text = std::to_string(kMaxJsonBytes >> 20) + " MiB (at most that much JSON is read)";
-    ReadResult res = read(std::move(r));
+    ReadResult res = read(json_request(key));
     if (res.missing) return std::nullopt;
     return parse_json(std::string(res.bytes.begin(), res.bytes.end()), "'" + key + "'");
   }
 
  private:
+  static ReadRequest json_request(const std::string& key) {
+    ReadRequest r;
+    r.key = key;
+    r.what = "'" + key + "'";
+    r.max_bytes = kMaxJsonBytes;
+    r.limit_text = std::to_string(kMaxJsonBytes >> 20) + " MiB (at most that much JSON is read)";
+    return r;
+  }
   static bool whole(const ReadRequest& r) { return !r.suffix && r.length == UINT64_MAX; }
   static std::string range_of(const ReadRequest& r) {
     if (whole(r)) return "";

@@ -7,6 +7,7 @@
 #include <unistd.h>
 #include <zstd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
@@ -287,6 +288,36 @@ DenseVolume ScvReader::read_level(uint32_t level, uint32_t channel) const {
   const double scale = double(1u << level);
   v.info.spacing = header_.spacing * scale;
   v.data.resize(v.info.byte_size());
+  if (lv.external() && external_) {
+    // An in-place index's external level (the default table's histogram of a remote store): its
+    // bricks read chunk by chunk (each chunk's bricks one after the other, so each chunk is read
+    // and decoded once however small the chunk cache), the chunks' reads all started ahead
+    // (prefetch_bricks: the transport's pool of concurrent requests, not one round trip a brick).
+    const Dims& S = header_.brick;
+    const size_t vs = voxel_size(header_.type);
+    const uint32_t count = lv.bricks[0] * lv.bricks[1] * lv.bricks[2];
+    std::vector<uint32_t> order(count);
+    for (uint32_t i = 0; i < count; ++i) order[i] = i;
+    std::stable_sort(order.begin(), order.end(),
+                     [&](uint32_t a, uint32_t b) { return brick_group(level, a) < brick_group(level, b); });
+    std::vector<std::pair<uint32_t, uint32_t>> ahead;
+    ahead.reserve(count);
+    for (uint32_t i : order) ahead.emplace_back(level, i);
+    prefetch_bricks(ahead);
+    for (uint32_t i : order) {
+      const uint32_t bx = i % lv.bricks[0], by = i / lv.bricks[0] % lv.bricks[1], bz = i / lv.bricks[0] / lv.bricks[1];
+      const auto brick = read_brick(level, bx, by, bz, channel);
+      // The brick's clipped shape, as read_brick_slab copies it.
+      const uint32_t w = std::min(S[0], lv.dims[0] - bx * S[0]), h = std::min(S[1], lv.dims[1] - by * S[1]),
+                     d = std::min(S[2], lv.dims[2] - bz * S[2]);
+      for (uint32_t z = 0; z < d; ++z)
+        for (uint32_t y = 0; y < h; ++y)
+          std::memcpy(&v.data[((size_t(bz * S[2] + z) * lv.dims[1] + by * S[1] + y) * lv.dims[0] + bx * S[0]) * vs],
+                      &brick[(size_t(z) * h + y) * w * vs], size_t(w) * vs);
+    }
+    prefetch_bricks({});
+    return v;
+  }
   size_t at = 0;
   for (uint32_t bz = 0; bz < lv.bricks[2]; ++bz) {
     const auto slab = read_brick_slab(level, bz, channel);

@@ -107,6 +107,11 @@ ExternalBricks::ExternalBricks(const scv::External& external, const scv::Header&
       cache_bytes_(cache_bytes) {
   std::shared_ptr<zarr::ChunkStore> store = zarr::open_store(external.location);
   const std::string where = "the in-place index '" + index_path + "' of '" + external.location + "'";
+  {  // every level's metadata and the group's at once (a URL), not 2 x 4 round trips a level
+    std::vector<std::string> nodes{external.location};
+    for (const scv::ExternalLevel& x : external.levels) nodes.push_back(x.array);
+    store->prefetch_node(nodes);
+  }
   for (const scv::ExternalLevel& x : external.levels) {
     if (x.level >= levels.size() || !levels[x.level].external() || arrays_[x.level])
       throw Error("'" + index_path + "': the metadata's \"external\" names level " + std::to_string(x.level) +

@@ -366,6 +366,7 @@ nlohmann::json v2_compressor_json(const Codec& c) {
 }
 
 ArrayMeta read_array_meta(ChunkStore& store, const std::string& path) {
+  store.prefetch_node({path});  // the probes below at once (a URL), not one round trip each
   const std::string file = store.join(path, "zarr.json");
   if (store.exists(file)) {
     const json j = read_json(store, file);
@@ -382,6 +383,7 @@ ArrayMeta read_array_meta(ChunkStore& store, const std::string& path) {
 
 nlohmann::json read_attributes(ChunkStore& store, const std::string& path, std::string* node_type) {
   if (node_type) node_type->clear();
+  store.prefetch_node({path});
   const std::string v3 = store.join(path, "zarr.json");
   if (store.exists(v3)) {
     const json j = read_json(store, v3);

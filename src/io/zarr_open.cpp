@@ -95,6 +95,8 @@ zarr::OpenedArray zarr::open_array(std::shared_ptr<zarr::ChunkStore> store_ptr, 
     dir = fs::path(dir).parent_path().empty() ? std::string(".") : fs::path(dir).parent_path().string();
   }
   const std::string what = "'" + dir + "'";
+  // The node and its parent (an array's group, for its multiscale) probed at once over HTTP.
+  if (const std::string up = store.parent(dir); !up.empty()) store.prefetch_node({dir, up});
   std::string node_type;
   const nlohmann::json attributes = zarr::read_attributes(store, dir, &node_type);
   std::optional<zarr::Multiscale> ms;
@@ -129,6 +131,10 @@ zarr::OpenedArray zarr::open_array(std::shared_ptr<zarr::ChunkStore> store_ptr, 
                   std::to_string(ms->paths.size() - 1) + ")");
     array_dir = store.join(dir, ms->paths[level]);
     group = dir;
+    // Every level's metadata at once: the levels opened next (an index, its reader) read it cached.
+    std::vector<std::string> paths;
+    for (const std::string& p : ms->paths) paths.push_back(store.join(dir, p));
+    store.prefetch_node(paths);
   } else {
     throw Error(what + " is neither a Zarr array nor a group (no .zarray, .zgroup or zarr.json with a node_type)");
   }
