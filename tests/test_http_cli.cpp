@@ -260,6 +260,60 @@ TEST_F(HttpCli, UrlAtABudgetRendersTheLocalBitsFetchingEachChunkOnce) {
   EXPECT_GE(together, 2u) << "the chunks' reads should overlap:\n" << slurp(log) << a.err;
 }
 
+// The first image of a URL streamed in place (issue 29): `render --progressive` over a slow server
+// with the default table (its histogram reads an external level of the store) draws a first frame
+// with bricks still missing and nothing uncovered (the stand-in), then ends on the local bits. The
+// metadata probes of the group and its levels go out together, and so do the histogram level's
+// chunks: a handful of round trips before the first chunk, not one per file.
+TEST_F(HttpCli, UrlProgressiveFirstImageComesEarlyAndEndsOnTheLocalBits) {
+  const std::string log = at("first-access.log");
+  Server s = test_server({"--latency-ms", "100", "--access-log", log});
+  ASSERT_GT(s.port(), 0);
+  const std::string cache = at("xdg-first");
+  fs::remove_all(cache);
+  const std::string env = "env XDG_CACHE_HOME=" + cache + " timeout 30 " + std::string(SPARSECAST_EXE);
+  const std::string view = " --size 64x48 --residency sparse --device cpu --budget 320K";
+  const Result i = sparsecast::test_support::run_shell(env + " index " + s.url("inplace.zarr"), dir_->path());
+  ASSERT_EQ(i.exit_code, 0) << i.err;
+  fs::remove(log);  // the render's requests only
+  const Result a = sparsecast::test_support::run_shell(env + " render " + s.url("inplace.zarr") + view +
+                                                           " --progressive 3 -o " + at("first_url.png") + " --stats " +
+                                                           at("first_url.json"),
+                                                       dir_->path());
+  ASSERT_EQ(a.exit_code, 0) << a.err;
+  const Result b = run("render " + at("inplace.zarr") + view + " -o " + at("first_local.png"));
+  ASSERT_EQ(b.exit_code, 0) << b.err;
+  EXPECT_FALSE(slurp(at("first_url.png")).empty());
+  EXPECT_TRUE(slurp(at("first_url.png")) == slurp(at("first_local.png"))) << "the last frame is not the local bits";
+  const nlohmann::json st = nlohmann::json::parse(slurp(at("first_url.json")), nullptr, false);
+  ASSERT_TRUE(st.contains("progressive")) << slurp(at("first_url.json"));
+  const nlohmann::json& p = st["progressive"];
+  ASSERT_GE(p.size(), 2u);
+  EXPECT_GT(p[0]["bricks_missing"].get<uint64_t>(), 0u) << "the first frame should come before the fine bricks";
+  EXPECT_EQ(p[0]["blocks_uncovered"].get<uint64_t>(), 0u) << "the first frame should be complete (the stand-in)";
+  EXPECT_GT(p.back()["bricks_resident"].get<uint64_t>(), p[0]["bricks_resident"].get<uint64_t>());
+  EXPECT_LT(p[0]["since_process_start_ms"].get<double>(), p.back()["since_process_start_ms"].get<double>());
+  // "SECONDS PATH" per request: metadata files, then chunks.
+  std::ifstream in(log);
+  std::vector<double> meta, chunks;
+  double t = 0;
+  std::string path;
+  while (in >> t >> path) {
+    const std::string name = path.substr(path.rfind('/') + 1);
+    (name == "zarr.json" || name[0] == '.' ? meta : chunks).push_back(t);
+  }
+  ASSERT_FALSE(meta.empty());
+  ASSERT_GE(chunks.size(), 2u) << slurp(log);
+  // 3 levels of nodes (the group's parent, the group, its 2 levels) probed 4 files each: one
+  // request after the other they take 12 x 100 ms; together, a few rounds.
+  const double first = *std::min_element(meta.begin(), meta.end());
+  EXPECT_LT(*std::max_element(meta.begin(), meta.end()) - first, 0.5) << "metadata read one file at a time:\n" << slurp(log);
+  std::sort(chunks.begin(), chunks.end());
+  size_t together = 0;  // the histogram's chunks: requests within 50 ms (half the latency) of the first
+  for (double x : chunks) together += x - chunks.front() < 0.05;
+  EXPECT_GE(together, 2u) << "the chunks' reads should overlap:\n" << slurp(log) << a.err;
+}
+
 TEST_F(HttpCli, SlowFlakyServerStillRendersTheSameBits) {
   const std::string log = at("flaky.log");
   fs::remove(log);
