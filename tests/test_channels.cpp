@@ -250,3 +250,55 @@ TEST_F(Channels, EffectsAndTheLinearFilterAreRefusedWithAClearError) {
   EXPECT_THROW(renderer.set_lut(std::vector<float>(c.luts.begin(), c.luts.begin() + 4 * shader::kLutSize)), Error)
       << "one table for three channels";
 }
+
+// One channel in memory on a CPU device is also uploaded as footprint texels (a voxel and its +x,
+// +y, +xy neighbours in one RGBA texel; kSpecFootprintTexels): the exact filter's sample is two
+// fetches instead of eight, with the same bits as the one-component image, for every type and
+// mode, with and without skipping and shading (the gradient's samples too), on dims whose last
+// texels clamp at the edge; and MIP and MinIP in the footprint path equal --ess none's bits.
+TEST_F(Channels, FootprintTexelsDrawTheEightFetchesBits) {
+  if (!shared_context().is_cpu_device()) GTEST_SKIP() << "footprint texels are uploaded on CPU devices only";
+  VolumeRenderer footprint(shared_context()), eight(shared_context());
+  RendererOptions off = eight.options();
+  off.footprint_texels = false;
+  eight.set_options(off);
+  for (const VoxelType type : {VoxelType::UInt8, VoxelType::UInt16, VoxelType::Int16, VoxelType::Float32}) {
+    const Channeled c = make({37, 29, 23}, type);
+    const std::vector<float> table(c.luts.begin(), c.luts.begin() + 4 * shader::kLutSize);
+    footprint.upload_volume(c.volumes[0], c.mapping, 1);
+    eight.upload_volume(c.volumes[0], c.mapping, 1);
+    const ViewRays rays = make_view_rays(default_view(c.volumes[0].info.extent()), c.volumes[0].info.spacing, 40, 32);
+    const bool every = type == VoxelType::UInt8;
+    for (const BlendMode mode : {BlendMode::Composite, BlendMode::Mip, BlendMode::MinIp, BlendMode::Average,
+                                 BlendMode::Additive, BlendMode::Iso}) {
+      if (!every && mode != BlendMode::Mip && mode != BlendMode::Composite) continue;
+      const std::vector<float> t = mode == BlendMode::MinIp ? inverted(table) : table;
+      footprint.set_lut(t);
+      eight.set_lut(t);
+      ImageRGBA none;
+      for (const EssMode ess : {EssMode::None, EssMode::Anisotropic}) {
+        RenderSettings s = settings(40, 32);
+        s.blend = mode;
+        s.ess = ess;
+        s.effects.shading = mode == BlendMode::Iso || (every && mode == BlendMode::Composite);
+        if (mode == BlendMode::Iso) s.iso_value = c.mapping.lo + 0.5 * (c.mapping.hi - c.mapping.lo);
+        const ImageRGBA a = footprint.render(rays, s), b = eight.render(rays, s);
+        EXPECT_TRUE(footprint.last_variant().footprint_texels);
+        EXPECT_FALSE(eight.last_variant().footprint_texels);
+        EXPECT_TRUE(same_bits(a, b)) << voxel_type_name(type) << ", " << blend_mode_name(mode) << ", "
+                                     << ess_mode_name(ess) << ": max 8-bit difference " << max_diff_8bit(a, b);
+        if (ess == EssMode::None) none = a;
+        else EXPECT_TRUE(same_bits(a, none)) << voxel_type_name(type) << ", " << blend_mode_name(mode)
+                                             << ": skipping changed the footprint path's image";
+      }
+    }
+    // The linear filter reads the one-component image through its sampler, not the footprint.
+    RenderSettings s = settings(40, 32);
+    s.filter = Filter::Linear;
+    footprint.set_lut(table);
+    if (type != VoxelType::Float32 || footprint.filters_linearly(type)) {
+      footprint.render(rays, s);
+      EXPECT_FALSE(footprint.last_variant().footprint_texels);
+    }
+  }
+}
