@@ -24,7 +24,6 @@ layout(constant_id = kSpecColumnRuns) const bool kColumnRuns = false;
 layout(constant_id = kSpecBlend) const uint kBlend = kBlendComposite;
 layout(constant_id = kSpecChannels) const uint kChannels = 1;
 layout(constant_id = kSpecPackedChannels) const bool kPackedChannels = false;
-layout(constant_id = kSpecFootprintTexels) const bool kFootprintTexels = false;
 #ifndef SPARSECAST_NO_EFFECTS
 layout(constant_id = kSpecShading) const bool kShading = false;
 layout(constant_id = kSpecGradientOpacity) const bool kGradientOpacity = false;

@@ -173,16 +173,6 @@ float sampleVolume(vec3 u, int sliceOffset) {
     i0.z -= zBase;
     i1.z -= zBase;
   }
-  // Footprint texels (kFootprintTexels, one image, one channel: sliceOffset 0): texel
-  // (x, y, z) holds the values at (x, y), (i1.x, y), (x, i1.y), (i1.x, i1.y) of slice z, with the
-  // same clamp min(i0 + 1, d - 1) as i1 here (VolumeRenderer::upload_footprint); each component is
-  // normalised as the one-component format's texel is (UNORM per component, or the float itself),
-  // so c000 .. c111 have the same bits as the eight fetches below, from two.
-  if (kFootprintTexels && kVolumeImages == 1u) {
-    const vec4 near = imageLoad(volumeTexture, i0);
-    const vec4 far = imageLoad(volumeTexture, ivec3(i0.x, i0.y, i1.z));
-    return trilinearMix(near.x, near.y, near.z, near.w, far.x, far.y, far.z, far.w, f);
-  }
   // `precise` (here and in the compositing) forbids the compiler to fuse or reorder these
   // operations; otherwise shader variants (with and without skipping) may round differently
   // and the bit-identical promise would depend on the optimiser's mood.

@@ -96,10 +96,6 @@ SC_CONST kSpecChannels = 15;           // uint: channels drawn, 1 .. kMaxDrawnCh
 // RGBA image, exact filter, one image), read by one fetch per texel for every channel instead of
 // one per channel; ChannelParams' offsets are then unread.
 SC_CONST kSpecPackedChannels = 16;
-// bool: one channel of a volume in memory, one image, exact filter, whose image holds in texel
-// (x, y, z) the four texels (x, y), (x1, y), (x, y1), (x1, y1) of slice z (x1 = min(x + 1, d - 1),
-// likewise y1) as RGBA: a trilinear footprint is two fetches instead of eight, the same values.
-SC_CONST kSpecFootprintTexels = 17;
 SC_CONST kFilterExact = 0;
 SC_CONST kFilterLinear = 1;
 // How samples along a ray combine (core/render_settings.hpp BlendMode, the same order).

@@ -229,8 +229,7 @@ gpu::Bindings RayCastPass::bindings(const PipelineKey& key, const RayCastInputs&
   p.buffer(shader::kBindingLut2D, lut2d_->handle(), lut2d_->size());
   p.buffer(shader::kBindingChannels, channels_->handle(), channels_->size());
   auto volume = [&](uint32_t k) { return in.volume[k < in.images ? k : 0]; };
-  // Footprint texels: component 0 of each is the voxel itself, so any read of .r stays right.
-  p.storage_image(shader::kBindingVolume, in.footprint ? in.footprint : volume(0));
+  p.storage_image(shader::kBindingVolume, volume(0));
   // Images 1.. of a split volume; unused slots repeat image 0 (valid descriptors, never read).
   for (uint32_t k = 1; k < shader::kMaxVolumeImages; ++k) p.storage_image(shader::kBindingVolume1 + k - 1, volume(k));
   // Multi-resolution bindings; without a stand-in they repeat valid images and are never read.
@@ -271,8 +270,7 @@ std::unique_ptr<gpu::ComputePipeline> RayCastPass::make_pipeline(const PipelineK
       {shader::kSpecColumnRuns, key.column_runs ? 1u : 0u},
       {shader::kSpecBlend, uint32_t(key.blend)},
       {shader::kSpecChannels, key.channels},
-      {shader::kSpecPackedChannels, key.packed_channels ? 1u : 0u},
-      {shader::kSpecFootprintTexels, key.footprint_texels ? 1u : 0u}};  // BlendMode's order is kBlendComposite's (static_assert below)
+      {shader::kSpecPackedChannels, key.packed_channels ? 1u : 0u}};  // BlendMode's order is kBlendComposite's (static_assert below)
   // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
   const std::span<const uint32_t> spirv = key.without_effect_code ? words(raycast_noeffects_spv) : words(raycast_spv);
   return std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,

@@ -63,7 +63,6 @@ struct PipelineKey {
   BlendMode blend = BlendMode::Composite;
   uint32_t channels = 1;  // channels drawn (stacked along z, ChannelParams)
   bool packed_channels = false;  // ... or the components of one texel (kSpecPackedChannels)
-  bool footprint_texels = false;  // one channel read two fetches a footprint (kSpecFootprintTexels)
   auto operator<=>(const PipelineKey&) const = default;
 };
 
@@ -72,9 +71,6 @@ struct RayCastInputs {
   std::array<VkImageView, shader::kMaxVolumeImages> volume{};  // the images along z (VolumeSplit)
   uint32_t images = 1;                                         // how many of them hold the volume
   VkImageView stand_in = VK_NULL_HANDLE;  // the coarse level (multi-resolution); null: volume[0]
-  // A dense volume's footprint texels (VolumeRenderer::upload_footprint), the storage image the
-  // exact path reads in place of volume[0] (whose sampler the linear filter keeps); null: none.
-  VkImageView footprint = VK_NULL_HANDLE;
   VkImageView lod = VK_NULL_HANDLE;       // the LOD map; null: any valid image (never read)
   const SkipMaps* maps = nullptr;
   const CellMapImage* cells = nullptr;

@@ -54,7 +54,6 @@ void VolumeRenderer::set_options(const RendererOptions& options) {
 void VolumeRenderer::clear_volume() {
   vkDeviceWaitIdle(context_.device());
   volume_.reset();
-  footprint_.reset();
   levels_.clear();
   maps_->clear();
   cells_->clear();
@@ -119,7 +118,6 @@ void VolumeRenderer::upload_channels(std::span<const DenseVolume* const> inputs,
   } else {
     upload_stacked_channels(channels);
   }
-  if (count == 1) upload_footprint(volume);
   shader::ChannelParams where{};
   for (uint32_t c = 0; c < count && !packed; ++c) where.slice_offset[c] = c * dims[2];
   pass_.set_channels(where);
@@ -155,43 +153,6 @@ void VolumeRenderer::upload_packed_channels(const std::vector<const DenseVolume*
         if (info_.type == VoxelType::Int16) o[1] ^= 0x80;  // biased by +32768 in UNORM (texel_value)
       }
     }
-  }, render_detail::kVolumeImageLayout);
-}
-
-// The footprint texels (shader kSpecFootprintTexels): texel (x, y, z) = the voxels (x, y),
-// (x1, y), (x, y1), (x1, y1) of slice z with x1 = min(x + 1, d_x - 1), y1 likewise: sampleVolume's
-// i0 and i1, so its footprint at i0 is texels i0 and (i0.x, i0.y, i1.z). Only where it pays and
-// fits: a CPU device (a GPU's texture cache makes eight fetches cheap), 4x the volume's bytes at
-// most kMaxFootprintBytes, a format the device reads as a storage image.
-void VolumeRenderer::upload_footprint(const DenseVolume& volume) {
-  constexpr uint64_t kMaxFootprintBytes = uint64_t(256) << 20;
-  const auto& dims = volume.info.dims;
-  const size_t size = voxel_size(volume.info.type), texel = 4 * size;
-  if (!options_.footprint_texels || !context_.is_cpu_device() || volume.info.voxel_count() * texel > kMaxFootprintBytes)
-    return;
-  const VkFormat format = packed_image_format(volume.info.type, 4);
-  VkFormatProperties props{};
-  vkGetPhysicalDeviceFormatProperties(context_.physical_device(), format, &props);
-  if ((props.optimalTilingFeatures & VK_FORMAT_FEATURE_STORAGE_IMAGE_BIT) == 0) return;
-  footprint_ = std::make_unique<gpu::Image>(context_, VK_IMAGE_TYPE_3D, format, VkExtent3D{dims[0], dims[1], dims[2]},
-                                            render_detail::kVolumeImageUsage);
-  const size_t row = dims[0], slice_voxels = size_t(dims[0]) * dims[1];
-  upload_3d(context_, *footprint_, texel, [&](uint32_t z0, uint32_t slices, void* dst) {
-    auto* out = static_cast<uint8_t*>(dst);
-    const uint8_t* src = volume.data.data() + size_t(z0) * slice_voxels * size;
-    for (size_t k = 0; k < slices; ++k)
-      for (size_t y = 0; y < dims[1]; ++y) {
-        const size_t y1 = std::min<size_t>(y + 1, dims[1] - 1);
-        for (size_t x = 0; x < row; ++x) {
-          const size_t x1 = std::min<size_t>(x + 1, row - 1);
-          const size_t from[4] = {y * row + x, y * row + x1, y1 * row + x, y1 * row + x1};
-          uint8_t* o = out + ((k * dims[1] + y) * row + x) * texel;
-          for (int c = 0; c < 4; ++c) {
-            std::memcpy(o + c * size, src + (k * slice_voxels + from[c]) * size, size);
-            if (volume.info.type == VoxelType::Int16) o[c * size + 1] ^= 0x80;  // biased as the stacked path's
-          }
-        }
-      }
   }, render_detail::kVolumeImageLayout);
 }
 
@@ -296,8 +257,7 @@ PipelineKey VolumeRenderer::pipeline_key(bool count_samples, const RenderSetting
   const bool cells = !multires && uses_cells(s);
   return {count_samples, s.early_ray_termination, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
           options_.without_effect_code, images, multires, s.filter, cells,
-          s.ess == EssMode::Anisotropic && column_runs_, s.blend, channels_, packed_channels_,
-          footprint_ != nullptr && s.filter == Filter::Exact && images == 1 && !multires};
+          s.ess == EssMode::Anisotropic && column_runs_, s.blend, channels_, packed_channels_};
 }
 
 void VolumeRenderer::prepare_pipeline(const RenderSettings& s, uint32_t images, bool multires) {
@@ -366,7 +326,6 @@ RayCastInputs VolumeRenderer::inputs() const {
   RayCastInputs in;
   if (levels_.empty()) {
     in.volume[0] = volume_->view();
-    if (footprint_) in.footprint = footprint_->view();
   } else {
     in.images = levels_[0]->images();
     for (uint32_t k = 0; k < in.images; ++k) in.volume[k] = levels_[0]->view(k);

@@ -41,11 +41,6 @@ struct RendererOptions {
   // one fetch per texel for all of them; the same bits as stacked along z, which tests compare
   // by turning this off). Before upload_channels.
   bool pack_channels = true;
-  // One channel of a volume in memory on a CPU device (footprint at most kMaxFootprintBytes) is
-  // also uploaded as footprint texels (RGBA: a voxel and its +x, +y, +xy neighbours), so that the
-  // exact filter's trilinear sample is two fetches instead of eight (on lavapipe each fetch is a
-  // call); the same bits, which tests compare by turning this off. Before upload_channels.
-  bool footprint_texels = true;
   // Which samples the maps let frames skip (the blend mode's SkipRule), set before set_lut, which
   // builds the maps by it; a frame of a mode with another rule rebuilds them by its own first.
   SkipRule skip{};
@@ -163,8 +158,6 @@ class VolumeRenderer {
   uint32_t sparse_apron_ = 1;
   uint32_t channels_ = 1;  // channels drawn
   bool packed_channels_ = false;  // as the components of one texel (kSpecPackedChannels)
-  std::unique_ptr<gpu::Image> footprint_;  // the dense volume's footprint texels (options_.footprint_texels)
-  void upload_footprint(const DenseVolume& volume);
   std::vector<float> lut_;  // the tables the maps were last built from (by options_.skip)
   std::unique_ptr<gpu::Image> lod_image_;
   std::unique_ptr<SkipMaps> maps_;
