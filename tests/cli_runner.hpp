@@ -46,6 +46,24 @@ inline CommandResult run_sparsecast(const std::string& args, const std::filesyst
                                     const std::string& env = "") {
   return run_shell((env.empty() ? "" : "env " + env + " ") + std::string(SPARSECAST_EXE) + " " + args, dir);
 }
+
+// The channel tests' fixture: three synthetic uint8 volumes of `dims` ("XxYxZ"; shells, blobs and
+// noise at `occupancy`) converted into one 3-channel brick file `scv` in `dir`. Returns the first
+// failing command's result, or the convert's.
+inline CommandResult three_channel_scv(const std::filesystem::path& dir, const std::string& dims,
+                                       const std::string& occupancy, const std::string& scv) {
+  const char* shapes[] = {"shells", "blobs", "noise"};
+  std::string inputs;
+  for (const char* shape : shapes) {
+    const std::string raw = (dir / (std::string(shape) + "_" + dims + "_uint8.raw")).string();
+    CommandResult r = run_sparsecast(std::string("synth --shape ") + shape + " --dims " + dims +
+                                         " --type uint8 --occupancy " + occupancy + " -o " + raw,
+                                     dir);
+    if (r.exit_code != 0) return r;
+    inputs += raw + " ";
+  }
+  return run_sparsecast("convert " + inputs + "-o " + scv, dir);
+}
 #endif
 
 }  // namespace sparsecast::test_support

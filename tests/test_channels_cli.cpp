@@ -21,16 +21,7 @@ using sparsecast::test_support::slurp;
 class ChannelsCli : public ::testing::Test {
  protected:
   void SetUp() override {
-    const char* shapes[] = {"shells", "blobs", "noise"};
-    std::string inputs;
-    for (int c = 0; c < 3; ++c) {
-      const std::string raw = dir_.file(std::string(shapes[c]) + "_40x36x32_uint8.raw");
-      ASSERT_EQ(run(std::string("synth --shape ") + shapes[c] + " --dims 40x36x32 --type uint8 --occupancy 0.15 -o " + raw)
-                    .exit_code,
-                0);
-      inputs += raw + " ";
-    }
-    const CommandResult r = run("convert " + inputs + "-o " + file_);
+    const CommandResult r = sparsecast::test_support::three_channel_scv(dir_.path(), "40x36x32", "0.15", file_);
     ASSERT_EQ(r.exit_code, 0) << r.err;
   }
   CommandResult run(const std::string& args) { return run_sparsecast(args, dir_.path()); }

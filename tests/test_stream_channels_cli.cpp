@@ -22,16 +22,7 @@ class StreamChannelsCli : public ::testing::Test {
   void SetUp() override {
     // 128 x 64 x 70: 2 x 2 x 3 bricks of 64 x 32 x 32 per channel, the last layer partial (so the
     // stacked channels are padded to whole bricks).
-    const char* shapes[] = {"shells", "blobs", "noise"};
-    std::string inputs;
-    for (int c = 0; c < 3; ++c) {
-      const std::string raw = dir_.file(std::string(shapes[c]) + "_128x64x70_uint8.raw");
-      ASSERT_EQ(run(std::string("synth --shape ") + shapes[c] + " --dims 128x64x70 --type uint8 --occupancy 0.1 -o " + raw)
-                    .exit_code,
-                0);
-      inputs += raw + " ";
-    }
-    const CommandResult r = run("convert " + inputs + "-o " + file_);
+    const CommandResult r = sparsecast::test_support::three_channel_scv(dir_.path(), "128x64x70", "0.1", file_);
     ASSERT_EQ(r.exit_code, 0) << r.err;
   }
   CommandResult run(const std::string& args) { return run_sparsecast(args, dir_.path()); }

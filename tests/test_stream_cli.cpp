@@ -86,11 +86,11 @@ TEST_F(StreamCli, ACorruptBrickIsWarnedAndCountedAsRenderDoes) {
   CommandResult r = run("stream " + dir_.file("bad.scv") + common + " --views 4 --tf-changes 0 --frames 8 --json " +
                         dir_.file("s.json"));
   EXPECT_EQ(r.exit_code, 0) << r.err;
-  EXPECT_NE(r.err.find("warning: 1 bricks could not be read and are not drawn (first: "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("warning: 1 bricks could not be read or bound and are not drawn (first: "), std::string::npos) << r.err;
   EXPECT_EQ(nlohmann::json::parse(slurp(dir_.file("s.json")))["bricks_failed"], 1);
   r = run("render " + dir_.file("bad.scv") + common + " -o " + dir_.file("b.png") + " --stats " + dir_.file("r.json"));
   EXPECT_EQ(r.exit_code, 0) << r.err;
-  EXPECT_NE(r.err.find("warning: 1 bricks could not be read and are not drawn (first: "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("warning: 1 bricks could not be read or bound and are not drawn (first: "), std::string::npos) << r.err;
   EXPECT_EQ(nlohmann::json::parse(slurp(dir_.file("r.json")))["bricks_failed"], 1);
 }
 

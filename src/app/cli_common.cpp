@@ -1,5 +1,6 @@
 #include "app/cli_common.hpp"
 
+#include <sys/resource.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -14,6 +15,12 @@
 #include "io/chunk_store.hpp"
 
 namespace sparsecast::app {
+
+double peak_rss_mib() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return usage.ru_maxrss / 1024.0;  // ru_maxrss is in KiB on Linux
+}
 
 double ms_since_process_start() {
   std::FILE* f = std::fopen("/proc/self/stat", "r");

@@ -41,6 +41,13 @@ struct ConvertResult {
 // Started by mpirun with several ranks, every rank runs it (convert_channels_to_scv_ranks); the
 // stats are rank 0's to report.
 ConvertResult run_convert_job(const ConvertJob& job);
+// What a convert turns into channels (every channel of its one input unless raw.channel picks one,
+// or one channel per input, named after its file), opening them; `info` gets channel 0's
+// dimensions and type. Export's scratch convert uses it too.
+ChannelInputs channel_inputs(const ConvertJob& job, VolumeInfo& info);
+// A channel's name from its input's file name: the name without its volume extensions
+// ("nuclei.ome.tif" and "nuclei.nii.gz" are "nuclei").
+std::string file_stem(std::string path);
 
 struct ExportJob {
   std::string input, output;

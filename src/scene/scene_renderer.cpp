@@ -196,7 +196,7 @@ double SceneRenderer::plan_ms() const { return stream ? stream->timings().plan_m
 
 void warn_failed_bricks(uint64_t failed, const std::string& first_error) {
   if (failed)
-    std::fprintf(stderr, "warning: %llu bricks could not be read and are not drawn (first: %s)\n",
+    std::fprintf(stderr, "warning: %llu bricks could not be read or bound and are not drawn (first: %s)\n",
                  (unsigned long long)failed, first_error.c_str());
 }
 

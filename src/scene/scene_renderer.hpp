@@ -75,8 +75,8 @@ struct SceneRenderer {
   uint64_t bound_since_draw_ = 0;  // bricks bound or unbound since the maps were rebuilt
 };
 
-// The one rule for bricks that could not be read (a CRC, a codec, an I/O error), in render and
-// stream alike: one warning with the count and the first error, bricks_failed in the stats, and
+// The one rule for bricks that could not be read (a CRC, a codec, an I/O error) or bound (past
+// lavapipe's vm.max_map_count: the first error then says so), in render and stream alike: one warning with the count and the first error, bricks_failed in the stats, and
 // exit status 0 (the frame is drawn without those bricks). Nothing is printed for 0.
 void warn_failed_bricks(uint64_t failed, const std::string& first_error);
 

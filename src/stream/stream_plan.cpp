@@ -29,6 +29,19 @@ struct Attempt {
   uint64_t smallest = std::numeric_limits<uint64_t>::max();  // the least budget this level and block need
 };
 
+// What every attempt at `level` and `block` starts from: the level, block size, split, page size
+// (one brick of one channel) and the level's brick grid.
+StreamPlan plan_head(const ScvReader& reader, uint32_t level, unsigned block, const VolumeSplit& split) {
+  const auto& h = reader.header();
+  StreamPlan p;
+  p.level = level;
+  p.block = block;
+  p.split = split;
+  p.page_bytes = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
+  p.bricks = make_brick_grid(reader.levels()[level].dims, h.brick);
+  return p;
+}
+
 // One level drawn at one block size: the fine plan and, when bricks are left out or frames start
 // coarse, the stand-in.
 Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t level, unsigned block,
@@ -36,14 +49,9 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
   Attempt out;
   const auto& h = reader.header();
   const auto& levels = reader.levels();
-  const uint64_t page = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
+  StreamPlan p = plan_head(reader, level, block, split);
+  const uint64_t page = p.page_bytes;
   const Dims d = levels[level].dims;
-  StreamPlan p;
-  p.level = level;
-  p.block = block;
-  p.split = split;
-  p.page_bytes = page;
-  p.bricks = make_brick_grid(d, h.brick);
   const BlockGrid grid = make_block_grid(d, block);
   const std::vector<uint8_t> page_cost = split_page_cost(p.bricks, split);
   // A cache keeps a second copy of the summaries the renderer holds (so re-plans read nothing).
@@ -153,18 +161,12 @@ Attempt try_level(const ScvReader& reader, const StreamRequest& r, uint32_t leve
 Attempt try_channels(const ScvReader& reader, const StreamRequest& r, uint32_t level, unsigned block,
                      const VolumeSplit& split) {
   Attempt out;
-  const auto& h = reader.header();
-  const uint64_t page = uint64_t(h.brick[0]) * h.brick[1] * h.brick[2] * voxel_size(h.type);
-  const Dims d = reader.levels()[level].dims;
   const auto channels = uint32_t(r.channels.size());
   const size_t table = shader::kLutSize + 1;
   if (r.prefix.size() != table * channels) throw Error("internal error: one prefix per streamed channel");
-  StreamPlan p;
-  p.level = level;
-  p.block = block;
-  p.split = split;
-  p.page_bytes = page;
-  p.bricks = make_brick_grid(d, h.brick);
+  StreamPlan p = plan_head(reader, level, block, split);
+  const uint64_t page = p.page_bytes;
+  const Dims d = reader.levels()[level].dims;
   const BlockGrid grid = make_block_grid(d, block);
   const size_t n = p.bricks.brick_count();
   const bool octants = r.frames && r.frames->ess == EssMode::Anisotropic;
