@@ -1,5 +1,6 @@
 // `mpirun -np N sparsecast convert|export` (docs/mpi.md) through tools/mpirun.sh: the .scv of
-// 1..4 ranks is the one-process file byte for byte (raw, TIFF stack, OME-Zarr inputs), each rank
+// 1..4 ranks is the one-process file byte for byte (raw, TIFF stack, OME-Zarr inputs, and float
+// +-0 whose summaries' zero signs follow the one-process fold order), each rank
 // reads its share, the OME-Zarr export is the one-process export file by file, and a failing
 // rank (unreadable slice, full disk, killed, SIGINT) ends the job with one line and no output.
 #include <gtest/gtest.h>
@@ -57,6 +58,11 @@ g = zarr.open_group(os.path.join(d, "v.ome.zarr"), mode="w")
 g.create_dataset("0", data=v, chunks=(16, 16, 16))
 g.attrs["multiscales"] = [{"version": "0.4", "axes": [{"name": a, "type": "space"} for a in "zyx"],
                           "datasets": [{"path": "0", "coordinateTransformations": [{"type": "scale", "scale": [1, 1, 1]}]}]}]
+# float32 +0, -0 and 1 at random: most blocks' minimum is a zero of either sign, and which one a
+# summary keeps depends on the order the apron's voxels are folded in, across the ranks' borders too.
+r = np.random.default_rng(7).integers(0, 3, size=(300, 56, 72))
+np.where(r == 0, np.float32(0.0), np.where(r == 1, np.float32(-0.0), np.float32(1.0))).astype("<f4").tofile(
+    os.path.join(d, "zeros.raw"))
 # For the fault tests: a deflate-compressed stack whose page 100 (of 128: rank 1's of 2) holds
 # garbage where its compressed strip is; only the rank that decodes it fails.
 bad = os.path.join(d, "bad.tif")
@@ -141,10 +147,12 @@ TEST_P(MpiConvert, ByteIdenticalForEveryRankCount) {
 INSTANTIATE_TEST_SUITE_P(Inputs, MpiConvert,
                          ::testing::Values(Input{"v.raw", "--dims 72x56x300 --type uint8", 300, 32, 72 * 56},
                                            Input{"stack.tif", "", 150, 32, 40 * 36 * 2},
-                                           Input{"v.ome.zarr", "", 200, 32, 48 * 40}),
+                                           Input{"v.ome.zarr", "", 200, 32, 48 * 40},
+                                           Input{"zeros.raw", "--dims 72x56x300 --type float32", 300, 16, 72 * 56 * 4}),
                          [](const auto& info) {
                            std::string n = info.param.name;
-                           return n.substr(n.find('.') + 1) == "raw" ? std::string("raw")
+                           return n == "zeros.raw"                             ? std::string("float_signed_zeros")
+                                  : n.substr(n.find('.') + 1) == "raw" ? std::string("raw")
                                   : n == "stack.tif"                 ? std::string("tiff")
                                                                      : std::string("omezarr");
                          });

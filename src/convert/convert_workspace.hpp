@@ -99,6 +99,7 @@ struct CCtxDeleter {
 struct Scratch {
   std::unique_ptr<ZSTD_CCtx, CCtxDeleter> cctx{ZSTD_createCCtx()}, chunk_cctx{ZSTD_createCCtx()};
   std::vector<uint8_t> gather, row_lo, row_hi, window_lo, window_hi, band_rows, summary_pairs;
+  Bytes parked;  // LevelBuilder::park_child's frame before it is copied to its exact size
 };
 
 // Shared by all levels of one conversion.

@@ -30,6 +30,7 @@ LevelBuilder::LevelBuilder(const Dims& dims, VoxelType type, Output& out, Worksp
     level_.blocks[a] = grid_.map[a];
   }
   slice_bytes_ = size_t(dims[0]) * dims[1] * vs_;
+  partial_bytes_ = size_t(dims[0]) * level_.blocks[1] * vs_;
   if (ws_.spill)
     slab_entries_.resize(size_t(level_.bricks[0]) * level_.bricks[1]);
   else
@@ -40,6 +41,7 @@ LevelBuilder::LevelBuilder(const Dims& dims, VoxelType type, Output& out, Worksp
     child_slice_bytes_ = size_t(child_dims_[0]) * child_dims_[1] * vs_;
     child_slab_ = std::make_unique<SlabBuffer>(child_slice_bytes_ * std::min(brick_[2], child_dims_[2]));
     window_child_ = child_slice_bytes_ * std::min(brick_[2], child_dims_[2]) > ws_.banding.window_bytes;
+    park_child_ = window_child_;
   }
   // A slab of d slices touches the layers whose apron [4b - 1, 4b + 4] meets it: at most
   // d / 4 + 2 of them.
@@ -113,7 +115,7 @@ void LevelBuilder::begin_slab(const uint8_t* slab, const BandRows* read, uint32_
   slab_ = Slab{slab, z0, count, 0, slice_bytes_, size_t(dims_[0]) * vs_};
   read_ = read;
   releasable_ = releasable;
-  bands_done_ = rows_released_ = 0;
+  bands_done_ = rows_released_ = parked_to_ = 0;
   plan_layers(slab_, last);
   // The bricks and chunks of two slabs back are in the file before their buffers are reused
   // (the writer thread writes them from these buffers; usually long done).
@@ -209,7 +211,48 @@ void LevelBuilder::after_wave() {
       release_span(releasable_ + k * slab_.slice_stride, rows_released_ * slab_.row_bytes, y0 * slab_.row_bytes);
     rows_released_ = y0;
   }
-  if (feeds_child_) next_->advance(bands_done_ * brick_[1] / 2);
+  const uint32_t child_rows = std::min(child_dims_[1], bands_done_ * brick_[1] / 2);
+  if (park_child_ && next_ && !feeds_child_) park_child(parked_to_, child_rows);
+  if (feeds_child_) {
+    restore_child(child_rows);
+    next_->advance(child_rows);
+  }
+}
+
+void LevelBuilder::park_child(uint32_t j0, uint32_t j1) {
+  if (j1 <= j0) return;
+  const uint32_t slot0 = slab_.z0 / 2 - child_filled_z0_, count = (slab_.count + 1) / 2;
+  const size_t row = size_t(child_dims_[0]) * vs_, first = parked_.size();
+  parked_.resize(first + count);
+  tbb::parallel_for(uint32_t(0), count, [&](uint32_t k) {
+    ParkedRows& p = parked_[first + k];
+    p.slot = slot0 + k, p.j0 = j0, p.j1 = j1;
+    uint8_t* slice = child_slab_->data() + size_t(p.slot) * child_slice_bytes_;
+    Bytes& packed = ws_.scratch.local().parked;
+    packed.clear();
+    ws_.compress_into(slice + j0 * row, (j1 - j0) * row, packed, true);
+    p.packed.assign(packed.data(), packed.data() + packed.size());
+    release_span(slice, j0 * row, j1 * row);
+  });
+  parked_to_ = j1;
+}
+
+void LevelBuilder::restore_child(uint32_t rows) {
+  size_t end = parked_restored_;
+  while (end < parked_.size() && parked_[end].j0 < rows) ++end;
+  if (end == parked_restored_) return;
+  const size_t row = size_t(child_dims_[0]) * vs_;
+  tbb::parallel_for(parked_restored_, end, [&](size_t i) {
+    ParkedRows& p = parked_[i];
+    uint8_t* dst = child_slab_->data() + size_t(p.slot) * child_slice_bytes_ + p.j0 * row;
+    const size_t bytes = (p.j1 - p.j0) * row;
+    thread_local std::unique_ptr<ZSTD_DCtx, decltype(&ZSTD_freeDCtx)> dctx{ZSTD_createDCtx(), &ZSTD_freeDCtx};
+    const size_t n = ZSTD_decompressDCtx(dctx.get(), dst, bytes, p.packed.data(), p.packed.size());
+    if (ZSTD_isError(n) || n != bytes) throw Error("internal error: parked child rows do not decompress");
+    std::vector<uint8_t>().swap(p.packed);
+  });
+  parked_restored_ = end;
+  if (parked_restored_ == parked_.size()) parked_.clear(), parked_restored_ = 0;
 }
 
 // Block rows whose pairs the bands done wrote: those that start in them (summarise_band).
@@ -221,6 +264,7 @@ uint32_t LevelBuilder::block_rows_done() const {
 
 void LevelBuilder::end_slab() {
   if (bands_done_ != level_.bricks[1]) throw Error("internal error: slab ended before all its bands");
+  if (park_child_ && next_ && !feeds_child_) park_child(parked_to_, child_dims_[1]);
   if (!stream_bricks_) {
     mark(slab_.z0 / brick_[2], 0);
     append_bands(slab_.z0 / brick_[2], 0, level_.bricks[1]);
@@ -230,6 +274,7 @@ void LevelBuilder::end_slab() {
   current_->end = out_.offset();
   if (sink_) sink_(child_slab_->data(), child_filled_z0_, child_filled_to_ - child_filled_z0_);
   if (feeds_child_) {
+    restore_child(child_dims_[1]);
     next_->advance(child_dims_[1]);
     next_->end_slab();
     child_filled_z0_ = child_filled_to_;
@@ -272,7 +317,7 @@ void LevelBuilder::plan_layers(const Slab& s, bool last) {
       }
       Partial& p = partial_pool_[layer.partial];
       p.layer = int(b);
-      if (!p.lo) p.lo = std::make_unique<SlabBuffer>(slice_bytes_), p.hi = std::make_unique<SlabBuffer>(slice_bytes_);
+      if (!p.lo) p.lo = std::make_unique<SlabBuffer>(partial_bytes_), p.hi = std::make_unique<SlabBuffer>(partial_bytes_);
     }
     if (layers_.size() == chunk_slots_) throw Error("internal error: more block layers in a slab than planned");
     layers_.push_back(layer);

@@ -61,11 +61,12 @@ class LevelBuilder {
   // handed to `sink` (slices [z0, z0 + count) of the next level) at the end of the slab.
   using ChildSink = std::function<void(const uint8_t* slices, uint32_t z0, uint32_t count)>;
   void set_child_sink(ChildSink sink);
-  // A block layer's per-(x, y) (min, max) over the part of its apron z range one rank saw: the
-  // builder's own buffers, moved out (take_handoff), sent from and received into in place.
+  // A block layer's per-(x, block row) (min, max) over its apron rows and the part of its apron z
+  // range one rank saw: the builder's own buffers, moved out (take_handoff), sent from and
+  // received into in place.
   struct OpenLayer {
     uint32_t index = 0;
-    std::unique_ptr<SlabBuffer> lo, hi;  // slice_bytes() each
+    std::unique_ptr<SlabBuffer> lo, hi;  // partial_bytes() each
   };
   std::vector<OpenLayer> take_handoff();
   // Merges the previous part's open layers into the deferred ones, writes their summary chunks
@@ -80,6 +81,8 @@ class LevelBuilder {
 
   uint32_t slab_depth() const { return brick_[2]; }
   size_t slice_bytes() const { return slice_bytes_; }
+  // One (min, max) buffer of an open block layer: a value per (x, block row), a quarter of a slice.
+  size_t partial_bytes() const { return partial_bytes_; }
 
   // Slices [z0, z0 + count) at `slab`: one brick layer, so z0 is a multiple of the brick depth
   // and count is the brick depth, or what is left at the end of the level.
@@ -134,8 +137,8 @@ class LevelBuilder {
   };
   // A block layer with slices in the current slab. `complete`: its whole z apron is available
   // now, and the band tasks write its (min, max) pairs into chunk(position); otherwise
-  // they accumulate the slab's slices into partial_pool_[partial] (one (min, max) per (x, y)),
-  // which the next slab starts from. Both pools keep their memory across slabs.
+  // they accumulate the slab's slices into partial_pool_[partial] (one (min, max) per (x, block
+  // row), over the block row's apron rows), which the next slab starts from. Both pools keep their memory across slabs.
   struct Layer {
     uint32_t index = 0, z_first = 0, z_last = 0;  // apron slices within this slab
     bool complete = false, has_partial = false;
@@ -144,7 +147,7 @@ class LevelBuilder {
   };
   struct Partial {
     int layer = -1;  // -1: free
-    std::unique_ptr<SlabBuffer> lo, hi;  // one slice each
+    std::unique_ptr<SlabBuffer> lo, hi;  // partial_bytes_ each
   };
 
   // Summary chunk of layers_[position] (the pairs of one block layer).
@@ -161,6 +164,11 @@ class LevelBuilder {
   void end_slab();
   void run_bands(uint32_t b0, uint32_t b1);
   void after_wave();
+  // park_child_: the child rows [j0, j1) of the slices this slab downsampled, compressed and
+  // released (a slab that does not begin the child's slab); restore_child(rows): the parked
+  // rows of the child's slab up to `rows`, back in place before the child's bands read them.
+  void park_child(uint32_t j0, uint32_t j1);
+  void restore_child(uint32_t rows);
   uint32_t block_rows_done() const;
   int find_partial(uint32_t layer) const;
   void plan_layers(const Slab& s, bool last);
@@ -239,7 +247,7 @@ class LevelBuilder {
   scv::Level level_;
   BlockGrid grid_;
   std::vector<std::pair<uint32_t, uint32_t>> x_spans_;  // apron x range of each block column
-  size_t slice_bytes_ = 0;
+  size_t slice_bytes_ = 0, partial_bytes_ = 0;
   std::vector<Layer> layers_;  // block layers touching the current slab
   std::vector<Partial> partial_pool_;  // layers continuing into the next slab (at most two)
   // Summary chunks of the layers of a slab, chunk_slots_ of chunk_bytes_.
@@ -249,6 +257,19 @@ class LevelBuilder {
   size_t child_slice_bytes_ = 0;
   std::unique_ptr<SlabBuffer> child_slab_;  // next level's slices [child_filled_z0_, ...)
   uint32_t child_filled_z0_ = 0;
+  // A slab that does not begin the child's slab (the first of each two) leaves its child slices
+  // in child_slab_ for the whole of the next slab: at 8192^2 uint8, 16 slices of 4096^2, 256 MiB.
+  // With park_child_ (window_child_) they are compressed after each wave (zstd, the chunks'
+  // level), their rows released, and decompressed back into place as the next slab's waves let
+  // the child run: a few waves' rows are resident, not the slices. The bytes are the same.
+  struct ParkedRows {
+    uint32_t slot = 0, j0 = 0, j1 = 0;  // child_slab_ slice, rows [j0, j1)
+    std::vector<uint8_t> packed;
+  };
+  bool park_child_ = false;
+  std::vector<ParkedRows> parked_;
+  size_t parked_restored_ = 0;  // parked_[0, parked_restored_) are back in place
+  uint32_t parked_to_ = 0;      // child rows of this slab parked so far
   // The slab being processed: its slices (data null where the band tasks read their rows), the
   // bands done, the rows of releasable_ released, whether it completes the child's slab (then the
   // child's slab is begun with it and runs behind its waves) and up to where.

@@ -37,7 +37,10 @@ void block_row_pairs(const T* lo, const T* hi, uint32_t dx, const std::vector<st
 
 // Block rows that start in this band (block rows are 4 voxels, brick rows 16 or 32), for every
 // layer of the slab: complete layers get their (min, max) pairs, the others accumulate this
-// slab's slices into the partial rows of the band.
+// slab's slices of each block row's apron rows into the partial row of that block row (one
+// (min, max) per (x, block row): a quarter of a slice). The partial row is the fold of the apron's
+// voxels in the order (slab, y, z), each min / max keeping the first of equal values, which is
+// the order the whole-slab pass below takes them in: the same bits, +-0 of floats included.
 template <typename T>
 void LevelBuilder::summarise_band_as(const Slab& s, uint32_t band) {
   uint32_t ry0, ry1;
@@ -61,29 +64,28 @@ void LevelBuilder::summarise_band_as(const Slab& s, uint32_t band) {
     const Layer& layer = layers_[position];
     T* plo = layer.partial >= 0 ? as<T>(partial_pool_[layer.partial].lo->data()) : nullptr;
     T* phi = layer.partial >= 0 ? as<T>(partial_pool_[layer.partial].hi->data()) : nullptr;
-    if (!layer.complete) {
-      for (uint32_t y = ry0; y < ry1; ++y) {
-        T* l = plo + size_t(y) * dx;
-        T* h = phi + size_t(y) * dx;
+    for (uint32_t by = by0; by < by1; ++by) {
+      uint32_t y0, y1;
+      grid_.apron_range(1, by, y0, y1);
+      rows.clear();
+      for (uint32_t y = y0; y <= y1; ++y)
+        for (uint32_t z = layer.z_first; z <= layer.z_last; ++z) rows.push_back(as<T>(s.row(z, y)));
+      if (!layer.complete) {
+        T* l = plo + size_t(by) * dx;
+        T* h = phi + size_t(by) * dx;
         if (!layer.has_partial) {
           std::fill(l, l + dx, std::numeric_limits<T>::max());
           std::fill(h, h + dx, std::numeric_limits<T>::lowest());
         }
-        rows.clear();
-        for (uint32_t z = layer.z_first; z <= layer.z_last; ++z) rows.push_back(as<T>(s.row(z, y)));
         reduce_rows(rows.data(), rows.size(), dx, l, h);
+        continue;
       }
-      continue;
-    }
-    for (uint32_t by = by0; by < by1; ++by) {
-      uint32_t y0, y1;
-      grid_.apron_range(1, by, y0, y1);
-      std::fill(lo, lo + dx, std::numeric_limits<T>::max());
-      std::fill(hi, hi + dx, std::numeric_limits<T>::lowest());
-      rows.clear();
-      for (uint32_t y = y0; y <= y1; ++y) {
-        if (layer.has_partial) merge(plo + size_t(y) * dx, phi + size_t(y) * dx, dx, lo, hi);
-        for (uint32_t z = layer.z_first; z <= layer.z_last; ++z) rows.push_back(as<T>(s.row(z, y)));
+      if (layer.has_partial) {
+        std::copy(plo + size_t(by) * dx, plo + size_t(by + 1) * dx, lo);
+        std::copy(phi + size_t(by) * dx, phi + size_t(by + 1) * dx, hi);
+      } else {
+        std::fill(lo, lo + dx, std::numeric_limits<T>::max());
+        std::fill(hi, hi + dx, std::numeric_limits<T>::lowest());
       }
       // The block row's apron rows inside this band and the layer's apron inside this slab
       // (no partial): the apron box lies in the band's bricks, so uniform ones are not read.
@@ -116,21 +118,14 @@ void LevelBuilder::summarise_band(const Slab& s, uint32_t band) {
 
 namespace sparsecast::convert_detail {
 
-// A layer's chunk from its (min, max) per (x, y) over the whole of its apron's slices: what
-// summarise_band_as writes for a layer with a partial and no slices left (merging the partial's
-// apron rows, then the block spans: min and max are exact and order-free, floats included, as
-// non-finite voxels are +-inf in partials).
+// A layer's chunk from its partial rows (one (min, max) per (x, block row)) over the whole of its
+// apron's slices: what summarise_band_as writes for a layer with a partial and no slices left.
 template <typename T>
 void LevelBuilder::chunk_from_partial_as(const T* plo, const T* phi, uint8_t* out) {
   const uint32_t dx = dims_[0], bx_count = level_.blocks[0];
-  std::vector<T> lo(dx), hi(dx), wlo(dx), whi(dx), pairs(size_t(bx_count) * 2);
+  std::vector<T> wlo(dx), whi(dx), pairs(size_t(bx_count) * 2);
   for (uint32_t by = 0; by < level_.blocks[1]; ++by) {
-    uint32_t y0, y1;
-    grid_.apron_range(1, by, y0, y1);
-    std::fill(lo.begin(), lo.end(), std::numeric_limits<T>::max());
-    std::fill(hi.begin(), hi.end(), std::numeric_limits<T>::lowest());
-    for (uint32_t y = y0; y <= y1; ++y) merge(plo + size_t(y) * dx, phi + size_t(y) * dx, dx, lo.data(), hi.data());
-    block_row_pairs<T>(lo.data(), hi.data(), dx, x_spans_, wlo.data(), whi.data(), pairs.data());
+    block_row_pairs<T>(plo + size_t(by) * dx, phi + size_t(by) * dx, dx, x_spans_, wlo.data(), whi.data(), pairs.data());
     scv::encode_summary_pairs(pairs.data(), bx_count, out + size_t(by) * bx_count * 2 * sizeof(T));
   }
 }
@@ -147,8 +142,15 @@ void LevelBuilder::finish_deferred(const std::vector<OpenLayer>& previous) {
       throw Error("internal error: the open block layers handed over do not match the deferred ones");
     scv::visit_voxel_type(type_, [&](auto tag) {
       using T = decltype(tag);
-      const size_t n = slice_bytes_ / sizeof(T);
-      merge(as<T>(p.lo->data()), as<T>(p.hi->data()), n, as<T>(d.lo->data()), as<T>(d.hi->data()));
+      // The previous part's slices come first (the one-process order: its partial, then this
+      // slab's), so that a value equal to the other part's keeps the previous part's bits.
+      const size_t n = partial_bytes_ / sizeof(T);
+      const T *plo = as<T>(p.lo->data()), *phi = as<T>(p.hi->data());
+      T *dlo = as<T>(d.lo->data()), *dhi = as<T>(d.hi->data());
+      for (size_t k = 0; k < n; ++k) {
+        dlo[k] = dlo[k] < plo[k] ? dlo[k] : plo[k];
+        dhi[k] = dhi[k] > phi[k] ? dhi[k] : phi[k];
+      }
       chunk_from_partial_as<T>(as<T>(d.lo->data()), as<T>(d.hi->data()), chunk.data());
     });
     Bytes packed;

@@ -172,7 +172,7 @@ void convert_channel_share(const Job& job, uint32_t c, SlabSource& source, Outpu
   mine.slabs += seconds_between(began, slabs_done);
 
   // Open block layers to the next run's rank, sent from the builders' own buffers while this
-  // rank goes on (the layers' indexes first, then each (min, max) slice in place).
+  // rank goes on (the layers' indexes first, then each (min, max) buffer in place).
   mpi::Sends handoff;
   std::vector<std::vector<LevelBuilder::OpenLayer>> open(local.size());
   if (job.next >= 0) {
@@ -185,8 +185,8 @@ void convert_channel_share(const Job& job, uint32_t c, SlabSource& source, Outpu
     mpi::send(job.next, kHandoff, p.bytes);
     for (uint32_t l = 0; l <= K; ++l)
       for (const auto& o : open[l]) {
-        handoff.send(job.next, kHandoff, o.lo->data(), local[l]->slice_bytes());
-        handoff.send(job.next, kHandoff, o.hi->data(), local[l]->slice_bytes());
+        handoff.send(job.next, kHandoff, o.lo->data(), local[l]->partial_bytes());
+        handoff.send(job.next, kHandoff, o.hi->data(), local[l]->partial_bytes());
       }
   }
 
@@ -219,7 +219,7 @@ void convert_channel_share(const Job& job, uint32_t c, SlabSource& source, Outpu
   }
 
   if (job.prev >= 0) {
-    // The previous run's open layers: every level's indexes, then each (min, max) slice,
+    // The previous run's open layers: every level's indexes, then each (min, max) buffer,
     // received in place, merged into this run's deferred layers.
     Pack p{mpi::recv(job.prev, kHandoff)};
     std::vector<std::vector<LevelBuilder::OpenLayer>> previous(K + 1);
@@ -229,10 +229,10 @@ void convert_channel_share(const Job& job, uint32_t c, SlabSource& source, Outpu
     }
     for (uint32_t l = 0; l <= K; ++l) {
       for (auto& o : previous[l]) {
-        o.lo = std::make_unique<SlabBuffer>(local[l]->slice_bytes());
-        o.hi = std::make_unique<SlabBuffer>(local[l]->slice_bytes());
-        mpi::recv_raw(job.prev, kHandoff, o.lo->data(), local[l]->slice_bytes());
-        mpi::recv_raw(job.prev, kHandoff, o.hi->data(), local[l]->slice_bytes());
+        o.lo = std::make_unique<SlabBuffer>(local[l]->partial_bytes());
+        o.hi = std::make_unique<SlabBuffer>(local[l]->partial_bytes());
+        mpi::recv_raw(job.prev, kHandoff, o.lo->data(), local[l]->partial_bytes());
+        mpi::recv_raw(job.prev, kHandoff, o.hi->data(), local[l]->partial_bytes());
       }
       local[l]->finish_deferred(previous[l]);
     }
