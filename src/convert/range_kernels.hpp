@@ -118,16 +118,6 @@ void reduce_rows(const T* const* rows, size_t count, size_t n, T* lo, T* hi) {
   for (size_t r = 0; r < count && x < n; ++r) accumulate(rows[r] + x, n - x, lo + x, hi + x);
 }
 
-// Element-wise lo = min(lo, plo), hi = max(hi, phi) of accumulated rows (already +-inf where a
-// voxel was non-finite, so plain min/max is right for floats too).
-template <typename T>
-void merge(const T* plo, const T* phi, size_t n, T* lo, T* hi) {
-  for (size_t i = 0; i < n; ++i) {
-    lo[i] = plo[i] < lo[i] ? plo[i] : lo[i];
-    hi[i] = phi[i] > hi[i] ? phi[i] : hi[i];
-  }
-}
-
 // w[x] = min (or max) of v[x .. x + 3], for x + 3 < n: two passes of pairwise min/max over
 // shifted rows, which the compiler vectorises. A block's x span [x0, x1] (5 or 6 voxels with its
 // apron, up to 8 for the last block) is then covered by windows at x0, x0 + 4, ... and x1 - 3
