@@ -5,24 +5,28 @@
 # (tools/bench_table1.sh: 1200x1200, --view +z, every skipping mode, ERT off and on). Rounds
 # alternate which binary runs first; prints per case the median frame ms of each and their ratio.
 #   tools/bench_ab.sh OLD_EXE NEW_EXE [ROUNDS] [FRAMES]      (default 3 rounds, 3 frames)
-# CASES=upsampled runs Table 1's five upsampled rows instead (x4 king snake, x2 beetle and heart,
+# CASES=peers runs only the peers' cases (PEERS="mri mri_dense" only those named); their two PNGs
+# are compared byte for byte each round (a difference is printed). CASES=upsampled runs Table 1's five upsampled rows instead (x4 king snake, x2 beetle and heart,
 # made once by build/sparsecast_upsample into out/bench/ as bench_table1.sh makes them; about 5
 # minutes per row and binary); CASES=all runs both.
 # Output files go to out/bench/ab/ (under the repository, ignored by git).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OLD=$1 NEW=$2 ROUNDS=${3:-3} FRAMES=${4:-3}
+PEERS_FILTER=${PEERS:-}
 OUT=out/bench/ab
 DATA=../shared/data
 mkdir -p "$OUT"
 RES=$OUT/results_${CASES:-preview}.txt
 : > "$RES"
 PEERS=(
-  "mri|niivue_chris_t1_mri/niivue_chris_t1_mri_188x256x190_uint8.raw|188x256x190|40:150"
-  "chest_ct|vtkjs_lidc2_chest_ct/vtkjs_lidc2_chest_ct_256x256x133_uint8.raw|256x256x133|100:220"
-  "stag_beetle|osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw|416x208x124|172:3614"
-  "kingsnake|osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw|256x256x199|106:255"
-  "marmoset|osv_marmoset_neurons/osv_marmoset_neurons_512x256x79_uint8_from_zfp.raw|512x256x79|60:255"
+  "mri|niivue_chris_t1_mri/niivue_chris_t1_mri_188x256x190_uint8.raw|188x256x190|40:150|30"
+  "chest_ct|vtkjs_lidc2_chest_ct/vtkjs_lidc2_chest_ct_256x256x133_uint8.raw|256x256x133|100:220|30"
+  "stag_beetle|osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw|416x208x124|172:3614|30"
+  "kingsnake|osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw|256x256x199|106:255|30"
+  "marmoset|osv_marmoset_neurons/osv_marmoset_neurons_512x256x79_uint8_from_zfp.raw|512x256x79|60:255|30"
+  "mri_dense|niivue_chris_t1_mri/niivue_chris_t1_mri_188x256x190_uint8.raw|188x256x190|20:1000|20"
+  "ct_soft|vtkjs_lidc2_chest_ct/vtkjs_lidc2_chest_ct_256x256x133_uint8.raw|256x256x133|10:120|30"
 )
 TABLE1=(
   "ks_0.67|osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw|ramp:106:255"
@@ -31,7 +35,9 @@ TABLE1=(
   "ph_7.23|osv_pig_heart/osv_pig_heart_256x256x164_int16_from_zfp.raw|ramp:483:5008"
   "ph_0.483|osv_pig_heart/osv_pig_heart_256x256x164_int16_from_zfp.raw|ramp:665:5008"
 )
-if [ "${CASES:-preview}" != preview ]; then
+if [ "${CASES:-preview}" = peers ]; then
+  TABLE1=()
+elif [ "${CASES:-preview}" != preview ]; then
   . tools/upsampled.sh
   ks4=$PWD/$(upsampled "$DATA/osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw" 4 out/bench)
   sb2=$PWD/$(upsampled "$DATA/osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw" 2 out/bench)
@@ -48,17 +54,19 @@ fi
 for round in $(seq "$ROUNDS"); do
   if [ $((round % 2)) = 1 ]; then order="old new"; else order="new old"; fi
   for c in ${PEERS[@]+"${PEERS[@]}"}; do
-    IFS='|' read -r name file dims ramp <<< "$c"
+    IFS='|' read -r name file dims ramp fov <<< "$c"
+    [ -z "$PEERS_FILTER" ] || [[ " $PEERS_FILTER " == *" $name "* ]] || continue
     read -r eye at sampling <<< "$(/usr/bin/python3 tools/peer_camera.py "$dims")"
     for who in $order; do
       exe=$OLD; [ "$who" = new ] && exe=$NEW
       "$exe" render "$DATA/$file" --tf "ramp:$ramp" --size 512x512 --sampling "$sampling" --eye "$eye" --at "$at" \
-        --up 0,-1,0 --fov 30 --frames 5 --stats "$OUT/p.json" -o "$OUT/p_$who.png" > /dev/null 2>&1
+        --up 0,-1,0 --fov "$fov" --frames 5 --stats "$OUT/p.json" -o "$OUT/p_$who.png" > /dev/null 2>&1
       ms=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frame_ms_median'])" "$OUT/p.json")
       echo "peers_$name $who $round $ms" >> "$RES"
     done
+    cmp -s "$OUT/p_old.png" "$OUT/p_new.png" || echo "bench_ab: $name: the two PNGs differ" >&2
   done
-  for c in "${TABLE1[@]}"; do
+  for c in ${TABLE1[@]+"${TABLE1[@]}"}; do
     IFS='|' read -r name file tf <<< "$c"
     vol=$file; [[ $file = /* ]] || vol=$DATA/$file
     for who in $order; do

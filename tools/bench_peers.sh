@@ -9,6 +9,8 @@
 # (frame ms, ratios, RMSE between the images) and writes a montage PNG of the images per size.
 #   tools/bench_peers.sh [ROUNDS] [SIZES]    (default: 3 rounds, "512 1024"); then the 1- and
 #   3-channel MIP against VTK (tools/bench_channels.sh) unless CHANNELS=0
+# CASES="mri mri_dense" runs only the named cases; MAPPERS=cpu leaves VTK's GPU mapper out (its
+# columns then read "-"); SPARSECAST=path/to/sparsecast times another binary.
 # Needs python3-vtk9, xvfb, xauth (tools/setup.sh --peers) and /usr/bin/python3 with numpy.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -18,7 +20,10 @@ OUT=out/bench/peers
 PEER=../shared/peers/vtk_render.py
 DATA=../shared/data
 mkdir -p "$OUT"
-[ -x build/sparsecast ] || bash tools/build.sh
+CASES_FILTER=${CASES:-}
+SPARSECAST=${SPARSECAST:-./build/sparsecast}
+MAPPERS=${MAPPERS:-cpu gpu}
+[ -x "$SPARSECAST" ] || bash tools/build.sh
 for need in Xvfb xauth; do
   command -v "$need" > /dev/null || { echo "bench_peers: $need is missing (run tools/setup.sh --peers)" >&2; exit 1; }
 done
@@ -32,38 +37,49 @@ sleep 1
 kill -0 $XVFB 2> /dev/null || { echo "bench_peers: Xvfb did not start on $DISPLAY_NUM (is it taken?)" >&2; exit 1; }
 export DISPLAY=$DISPLAY_NUM
 
-# name|raw file|dims|type|ramp (the cases of issue 14's table)
-CASES=(
-  "mri|niivue_chris_t1_mri/niivue_chris_t1_mri_188x256x190_uint8.raw|188x256x190|uint8|40:150"
-  "chest_ct|vtkjs_lidc2_chest_ct/vtkjs_lidc2_chest_ct_256x256x133_uint8.raw|256x256x133|uint8|100:220"
-  "stag_beetle|osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw|416x208x124|uint16|172:3614"
-  "kingsnake|osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw|256x256x199|uint8|106:255"
-  "marmoset|osv_marmoset_neurons/osv_marmoset_neurons_512x256x79_uint8_from_zfp.raw|512x256x79|uint8|60:255"
+# name|raw file|dims|type|ramp|fov (the cases of issue 14's table, then issue 31 item 1's two
+# dense ones: the MRI head semi-transparent (ramp 20:1000: opacity 0.13 per voxel at 150, the bright tissue) and nearer (fov 20),
+# so that it fills most of the view; the chest CT with a ramp over its soft tissue)
+ALL_CASES=(
+  "mri|niivue_chris_t1_mri/niivue_chris_t1_mri_188x256x190_uint8.raw|188x256x190|uint8|40:150|30"
+  "chest_ct|vtkjs_lidc2_chest_ct/vtkjs_lidc2_chest_ct_256x256x133_uint8.raw|256x256x133|uint8|100:220|30"
+  "stag_beetle|osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw|416x208x124|uint16|172:3614|30"
+  "kingsnake|osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw|256x256x199|uint8|106:255|30"
+  "marmoset|osv_marmoset_neurons/osv_marmoset_neurons_512x256x79_uint8_from_zfp.raw|512x256x79|uint8|60:255|30"
+  "mri_dense|niivue_chris_t1_mri/niivue_chris_t1_mri_188x256x190_uint8.raw|188x256x190|uint8|20:1000|20"
+  "ct_soft|vtkjs_lidc2_chest_ct/vtkjs_lidc2_chest_ct_256x256x133_uint8.raw|256x256x133|uint8|10:120|30"
 )
+CASES=()
+for c in "${ALL_CASES[@]}"; do
+  name=${c%%|*}
+  if [ -z "$CASES_FILTER" ] || [[ " $CASES_FILTER " == *" $name "* ]]; then CASES+=("$c"); fi
+done
+[ ${#CASES[@]} -gt 0 ] || { echo "bench_peers: CASES='$CASES_FILTER' names no case" >&2; exit 1; }
 RESULTS=$OUT/results.txt
 : > "$RESULTS"
 for size in $SIZES; do
   for c in "${CASES[@]}"; do
-    IFS='|' read -r name file dims type ramp <<< "$c"
+    IFS='|' read -r name file dims type ramp fov <<< "$c"
     raw=$DATA/$file
     [ -f "$raw" ] || { echo "bench_peers: $raw is missing" >&2; exit 1; }
-    # sparsecast's default view written out for VTK (tools/peer_camera.py): fov 30,
+    # sparsecast's default view written out for VTK (tools/peer_camera.py): fov 30 (the dense
+    # head: 20, same eye),
     # eye at 1.05 x the bounding sphere's radius / sin(15 deg) along -(0.45, 0.35, 1), up -y.
     cam=$(/usr/bin/python3 tools/peer_camera.py "$dims")
     read -r eye at sampling <<< "$cam"
     for round in $(seq "$ROUNDS"); do
       log=$OUT/${name}_${size}_sparsecast.log
-      ./build/sparsecast render "$raw" --dims "$dims" --type "$type" --tf "ramp:$ramp" --size "${size}x${size}" \
-        --sampling "$sampling" --eye "$eye" --at "$at" --up 0,-1,0 --fov 30 --frames 5 \
+      "$SPARSECAST" render "$raw" --dims "$dims" --type "$type" --tf "ramp:$ramp" --size "${size}x${size}" \
+        --sampling "$sampling" --eye "$eye" --at "$at" --up 0,-1,0 --fov "$fov" --frames 5 \
         -o "$OUT/${name}_${size}_sparsecast.png" --stats "$OUT/${name}_${size}_sparsecast.json" > "$log" 2>&1 ||
         { echo "bench_peers: sparsecast failed on $name at $size (see $log)" >&2; exit 1; }
       ms=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frame_ms_median'])" \
              "$OUT/${name}_${size}_sparsecast.json")
       echo "$size $name sparsecast $round $ms $sampling" >> "$RESULTS"
-      for mapper in cpu gpu; do
+      for mapper in $MAPPERS; do
         log=$OUT/${name}_${size}_vtk_$mapper.log
         json=$(/usr/bin/python3 "$PEER" "$raw" --dims "$dims" --type "$type" --ramp "$ramp" --eye="$eye" --at="$at" \
-                 --up=0,-1,0 --fov 30 --size "${size}x${size}" --sd 0.5 --mapper $mapper --frames 5 \
+                 --up=0,-1,0 --fov "$fov" --size "${size}x${size}" --sd 0.5 --mapper $mapper --frames 5 \
                  --png "$OUT/${name}_${size}_vtk_$mapper.png" 2> "$log" | tail -1) ||
           { echo "bench_peers: VTK's $mapper mapper failed on $name at $size (see $log)" >&2; exit 1; }
         ms=$(/usr/bin/python3 -c "import json,sys; print(json.loads(sys.argv[1])['frame_ms_median'])" "$json")
@@ -107,12 +123,17 @@ for size in sizes:
     tiles = []
     for n in names:
         s = statistics.median(t[(size, n, "sparsecast")]); c = statistics.median(t[(size, n, "vtk_cpu")])
-        g = statistics.median(t[(size, n, "vtk_gpu")])
-        ims = [read_png(os.path.join(out, f"{n}_{size}_{w}.png")) for w in ("sparsecast", "vtk_cpu", "vtk_gpu")]
-        rc = float(np.sqrt(np.mean((ims[0] - ims[1]) ** 2))); rg = float(np.sqrt(np.mean((ims[0] - ims[2]) ** 2)))
+        gpu = bool(t[(size, n, "vtk_gpu")])  # MAPPERS=cpu leaves it out
+        g = statistics.median(t[(size, n, "vtk_gpu")]) if gpu else float("nan")
+        ims = [read_png(os.path.join(out, f"{n}_{size}_{w}.png")) for w in ("sparsecast", "vtk_cpu", "vtk_gpu")[:3 if gpu else 2]]
+        rc = float(np.sqrt(np.mean((ims[0] - ims[1]) ** 2)))
+        rg = float(np.sqrt(np.mean((ims[0] - ims[2]) ** 2))) if gpu else float("nan")
         ratios.append(c / s)
         f = next(l.split()[5] for l in open(results) if l.split()[:3] == [size, n, "sparsecast"])
-        print(f"| {n} | {float(f):.3f} | {s:.1f} | {c:.1f} | {g:.1f} | {c/s:.2f} | {g/s:.2f} | {rc:.4f} | {rg:.4f} |")
+        gcols = f"{g:.1f} | {g/s:.2f}" if gpu else "- | -"
+        gms, gratio = gcols.split(" | ")
+        print(f"| {n} | {float(f):.3f} | {s:.1f} | {c:.1f} | {gms} | {c/s:.2f} | {gratio} | {rc:.4f} | {rg:.4f} |".replace("| nan |", "| - |"))
+        if not gpu: ims.append(np.zeros_like(ims[0]))
         tiles.append(np.concatenate(ims, axis=1))
     print(f"\nmedian VTK CPU / sparsecast over the cases: {statistics.median(ratios):.2f}; smallest {min(ratios):.2f}")
     montage = np.concatenate(tiles, axis=0)
