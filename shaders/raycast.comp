@@ -24,9 +24,6 @@ layout(constant_id = kSpecColumnRuns) const bool kColumnRuns = false;
 layout(constant_id = kSpecBlend) const uint kBlend = kBlendComposite;
 layout(constant_id = kSpecChannels) const uint kChannels = 1;
 layout(constant_id = kSpecPackedChannels) const bool kPackedChannels = false;
-layout(constant_id = kSpecOccupiedRuns) const bool kOccupiedRunsSpec = false;
-// Runs need no per-block state: the cell map and the channel masks are read per block.
-const bool kOccupiedRuns = kOccupiedRunsSpec && kEmptySpaceSkipping && !kCellMap && kChannels == 1u;
 #ifndef SPARSECAST_NO_EFFECTS
 layout(constant_id = kSpecShading) const bool kShading = false;
 layout(constant_id = kSpecGradientOpacity) const bool kGradientOpacity = false;
@@ -67,7 +64,6 @@ layout(set = 0, binding = kBindingOctantMap, r8ui) uniform readonly uimage3D oct
 layout(set = 0, binding = kBindingColumnMap, r8ui) uniform readonly uimage3D columnMap;
 layout(set = 0, binding = kBindingCellMap, rgba32ui) uniform readonly uimage3D cellMap;
 layout(set = 0, binding = kBindingChannelMasks, r8ui) uniform readonly uimage3D channelMasks;
-layout(set = 0, binding = kBindingOccupiedRuns, r8ui) uniform readonly uimage3D occupiedRuns;
 layout(std430, set = 0, binding = kBindingEffects) readonly buffer EffectBuffer { EffectParams effects; };
 layout(std430, set = 0, binding = kBindingLut2D) readonly buffer Lut2DBuffer { vec4 lut2d[]; };
 layout(std430, set = 0, binding = kBindingChannels) readonly buffer ChannelBuffer { ChannelParams channels; };
@@ -144,16 +140,12 @@ void main() {
     // kChannels > 1: the channels whose tables have opacity in block sampledCell's range (the
     // others are exactly transparent there and are not fetched); every channel without skipping.
     uint channelBits = 0xffu;
-    // kOccupiedRuns: samples i < runEnd lie, by blockOf, in occupied blocks (the cube of an
-    // occupied run, below), so the map is not read for them: they are exactly the samples the
-    // per-block reads would take.
-    uint runEnd = 0u;
     uint i = seg.firstSample;
     while (i < seg.sampleCount) {
       // Eqn 4: the position comes from the index, never from an accumulated sum, so that every
       // mode that visits sample i samples exactly the same point.
       precise vec3 u = seg.front + float(i) * seg.step;
-      if (kEmptySpaceSkipping && (!kOccupiedRuns || i >= runEnd)) {
+      if (kEmptySpaceSkipping) {
         const ivec3 cell = blockOf(u, params.inv_block_size, mapMax);
         if (any(notEqual(cell, sampledCell))) {
           const uint distance = kAnisotropic ? imageLoad(octantMap, cell + octantOffset).r : imageLoad(skipMap, cell).r;
@@ -171,18 +163,6 @@ void main() {
             continue;
           }
           sampledCell = cell;
-          if (kOccupiedRuns) {
-            // Occupied run R: every block within Chebyshev distance R - 1 of the cell is occupied.
-            // chebyshevSkip's count for that cube (the same geometry and rounding margin as a
-            // skip over an empty cube, raycast_common.glsl) is the number of samples from i on
-            // whose blockOf lies in it; R = 1 is the cell alone, which sampledCell covers.
-            const uint run = imageLoad(occupiedRuns, cell).r;
-            if (kCountSamples) {
-              ++mapSamples;
-              if (subgroupElect()) ++mapSteps;
-            }
-            if (run > 1u) runEnd = i + chebyshevSkip(seg, i, u * params.inv_block_size, stepInBlocks, inverseStep, run, margin);
-          }
           if (kCellMap) cellBits = imageLoad(cellMap, cell);
           if (kChannels > 1u) channelBits = imageLoad(channelMasks, cell).r;
         }

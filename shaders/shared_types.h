@@ -71,9 +71,6 @@ SC_CONST kMaxDrawnChannels = 8;
 // Channels with skipping: per block of the skip maps the channels a sample must fetch (R8_UINT,
 // bit k: drawn channel k's table has opacity in the block's range; SkipMaps::channel_masks).
 SC_CONST kBindingChannelMasks = 28;
-// Occupied runs (kSpecOccupiedRuns): per block the Chebyshev distance to the nearest empty block
-// (R8_UINT over blocks, 0 on empty ones; core/distance_map.hpp occupied_run_map).
-SC_CONST kBindingOccupiedRuns = 29;
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
@@ -99,10 +96,6 @@ SC_CONST kSpecChannels = 15;           // uint: channels drawn, 1 .. kMaxDrawnCh
 // RGBA image, exact filter, one image), read by one fetch per texel for every channel instead of
 // one per channel; ChannelParams' offsets are then unread.
 SC_CONST kSpecPackedChannels = 16;
-// bool: at an occupied block with occupied run R >= 2, the samples inside the cube of occupied
-// blocks within R - 1 of it are taken without reading the skip map at each block (one channel,
-// no cell map: those read per-block masks at every block).
-SC_CONST kSpecOccupiedRuns = 17;
 SC_CONST kFilterExact = 0;
 SC_CONST kFilterLinear = 1;
 // How samples along a ray combine (core/render_settings.hpp BlendMode, the same order).

@@ -1,8 +1,6 @@
 // The host-built skip maps (core/distance_map.hpp) against their definitions.
 #include <gtest/gtest.h>
 
-#include <algorithm>
-#include <cstdlib>
 #include <random>
 
 #include "maps/block_grid.hpp"
@@ -35,33 +33,6 @@ TEST(DistanceMap, ChebyshevDistanceMapEqualsBruteForce) {
       EXPECT_EQ(chebyshev_distance_map(occ, c.map), chebyshev_distance_brute_force(occ, c.map))
           << c.map[0] << "x" << c.map[1] << "x" << c.map[2] << " p " << c.p << " seed " << seed;
     }
-  }
-}
-
-// Occupied runs by their definition: the Chebyshev distance to the nearest empty block, 0 on
-// empty blocks, 255 when none is empty (the grid's outside is not empty).
-TEST(DistanceMap, OccupiedRunsAreTheDistanceToTheNearestEmptyBlock) {
-  struct Case { Dims map; double p; };
-  const Case cases[] = {{{23, 19, 17}, 0.98}, {{40, 8, 30}, 0.995}, {{9, 9, 9}, 1.0}, {{1, 1, 1}, 1.0},
-                        {{1, 1, 1}, 0.0},     {{12, 12, 12}, 0.5},  {{300, 2, 1}, 1.0}, {{17, 13, 11}, 0.9}};
-  uint32_t seed = 900;
-  for (const auto& c : cases) {
-    const auto occ = random_occupancy(c.map, c.p, seed++);
-    std::vector<uint8_t> runs;
-    occupied_run_map(occ, c.map, runs);
-    const int n[3] = {int(c.map[0]), int(c.map[1]), int(c.map[2])};
-    for (int z = 0; z < n[2]; ++z)
-      for (int y = 0; y < n[1]; ++y)
-        for (int x = 0; x < n[0]; ++x) {
-          int best = 255;
-          for (int qz = 0; qz < n[2]; ++qz)
-            for (int qy = 0; qy < n[1]; ++qy)
-              for (int qx = 0; qx < n[0]; ++qx)
-                if (occ[(size_t(qz) * n[1] + qy) * n[0] + qx] != 0)
-                  best = std::min(best, std::max({std::abs(qx - x), std::abs(qy - y), std::abs(qz - z)}));
-          const size_t i = (size_t(z) * n[1] + y) * n[0] + x;
-          ASSERT_EQ(int(runs[i]), best) << c.map[0] << "x" << c.map[1] << "x" << c.map[2] << " at " << x << "," << y << "," << z;
-        }
   }
 }
 

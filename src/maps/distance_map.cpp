@@ -176,12 +176,6 @@ std::vector<uint8_t> chebyshev_distance_map(const std::vector<uint8_t>& occupanc
   return d;
 }
 
-void occupied_run_map(const std::vector<uint8_t>& occupancy, const Dims& map, std::vector<uint8_t>& out) {
-  std::vector<uint8_t> complement(occupancy.size());
-  for (size_t i = 0; i < occupancy.size(); ++i) complement[i] = occupancy[i] == 0 ? 1 : 0;
-  chebyshev_distance_map(complement, map, out);
-}
-
 // Octant o (ray direction signs, bit j set: negative along axis j): D_o(b) = min over occupied
 // q with q_j - b_j of sign 0 or o_j on every axis of max_j |q_j - b_j|. Exact by one sweep: the
 // recurrence D_o(b) = 0 if occupied, else 1 + min over e in {0, 1}^3 \ 0 of D_o(b + o e) holds

@@ -18,14 +18,6 @@ std::vector<uint8_t> chebyshev_distance_map(const std::vector<uint8_t>& occupanc
 // The same into `out` (resized; a kept buffer saves the page faults of a fresh one per build).
 void chebyshev_distance_map(const std::vector<uint8_t>& occupancy, const Dims& map, std::vector<uint8_t>& out);
 
-// Occupied runs: the Chebyshev distance in blocks to the nearest empty block (occupancy != 0),
-// clamped at 255; 0 on empty blocks, 255 everywhere when none is empty. The distance map of the
-// complement: an occupied block with run R has every block within Chebyshev distance R - 1
-// occupied (blocks beyond the grid count as occupied: no sample lies there, and blockOf clamps
-// rounding errors to the edge's blocks), so the ray caster takes the samples of that cube
-// without reading the skip map at each block it enters (kSpecOccupiedRuns).
-void occupied_run_map(const std::vector<uint8_t>& occupancy, const Dims& map, std::vector<uint8_t>& out);
-
 // Anisotropic maps (Deakin and Knackstedt's 2020 follow-up, per octant): for each of the 8 ray
 // octants o (bit j of o set: the ray goes towards -j), the Chebyshev distance to the nearest
 // occupied block in that octant of each block (its own block and those ahead of it along every

@@ -51,7 +51,6 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingColumnMap (R8_UINT, stacked as the octant map)
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingChannels (ChannelParams)
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingChannelMasks (R8_UINT over blocks)
-    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingOccupiedRuns (R8_UINT over blocks)
 };
 // The Morton order of raycast.comp's main() decodes three bits per axis.
 static_assert(shader::kRayCastLocalSizeX == 8 && shader::kRayCastLocalSizeY == 8);
@@ -63,7 +62,7 @@ static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingVolumeSampled == 16 && shader::kBindingOctantMap == 24 &&
               shader::kBindingCellMap == 25 && shader::kBindingColumnMap == 26 &&
               shader::kBindingChannels == 27 && shader::kBindingChannelMasks == 28 &&
-              shader::kBindingOccupiedRuns == 29 && std::size(kRaycastBindings) == shader::kBindingOccupiedRuns + 1);
+              std::size(kRaycastBindings) == shader::kBindingChannelMasks + 1);
 
 static_assert(uint32_t(BlendMode::Composite) == shader::kBlendComposite && uint32_t(BlendMode::Mip) == shader::kBlendMip &&
               uint32_t(BlendMode::Average) == shader::kBlendAverage &&
@@ -249,7 +248,6 @@ gpu::Bindings RayCastPass::bindings(const PipelineKey& key, const RayCastInputs&
   p.storage_image(shader::kBindingCellMap, in.cells->image().view());
   p.storage_image(shader::kBindingSkipMap, map.view());
   p.storage_image(shader::kBindingChannelMasks, in.maps->channel_masks().view());
-  p.storage_image(shader::kBindingOccupiedRuns, in.maps->occupied_runs().view());
   p.storage_image(shader::kBindingOutput, output_->view());
   return p;
 }
@@ -272,8 +270,7 @@ std::unique_ptr<gpu::ComputePipeline> RayCastPass::make_pipeline(const PipelineK
       {shader::kSpecColumnRuns, key.column_runs ? 1u : 0u},
       {shader::kSpecBlend, uint32_t(key.blend)},
       {shader::kSpecChannels, key.channels},
-      {shader::kSpecPackedChannels, key.packed_channels ? 1u : 0u},
-      {shader::kSpecOccupiedRuns, key.occupied_runs ? 1u : 0u}};  // BlendMode's order is kBlendComposite's (static_assert below)
+      {shader::kSpecPackedChannels, key.packed_channels ? 1u : 0u}};  // BlendMode's order is kBlendComposite's (static_assert below)
   // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
   const std::span<const uint32_t> spirv = key.without_effect_code ? words(raycast_noeffects_spv) : words(raycast_spv);
   return std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,

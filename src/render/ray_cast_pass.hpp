@@ -63,7 +63,6 @@ struct PipelineKey {
   BlendMode blend = BlendMode::Composite;
   uint32_t channels = 1;  // channels drawn (stacked along z, ChannelParams)
   bool packed_channels = false;  // ... or the components of one texel (kSpecPackedChannels)
-  bool occupied_runs = false;    // kSpecOccupiedRuns (SkipMaps::occupied_runs)
   auto operator<=>(const PipelineKey&) const = default;
 };
 

@@ -102,10 +102,6 @@ void SkipMaps::reset(const BlockGrid& grid, std::vector<uint32_t> ranges) {
 }
 
 void SkipMaps::clear() {
-  occupied_runs_.reset();
-  occupied_runs_staging_.reset();
-  host_runs_ = {};
-  occupied_runs_built_ = false;
   octants_.reset();
   columns_.reset();
   octant_staging_.reset();
@@ -142,7 +138,6 @@ MapBuildTimes SkipMaps::build(const std::vector<uint32_t>& prefix) {
   if (prefix.size() != (shader::kLutSize + 1) * size_t(channels_))
     throw Error("internal error: opacity prefix of the wrong size");
   octants_built_ = 0;
-  occupied_runs_built_ = false;
   return host_ ? build_on_host(prefix) : build_on_device(prefix);
 }
 
@@ -254,23 +249,6 @@ double SkipMaps::build_octants(uint8_t mask, int column_axis) {
   for (int o : missing) octants_built_ |= uint8_t(1u << o);
   octant_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   return octant_ms_;
-}
-
-double SkipMaps::build_occupied_runs() {
-  if (!occupancy_) throw Error("internal error: occupied runs built before the maps were made");
-  const auto t0 = std::chrono::steady_clock::now();
-  std::vector<uint8_t> device_occupancy;
-  if (!host_) device_occupancy = read_occupancy();
-  const std::vector<uint8_t>& occupancy = host_ ? host_occupancy_ : device_occupancy;
-  const VkExtent3D extent{grid_.map[0], grid_.map[1], grid_.map[2]};
-  if (!occupied_runs_) occupied_runs_ = make_host_map_image(context_, VK_FORMAT_R8_UINT, extent);
-  // The host array and the staging buffer are kept for the next build (a table change): fresh
-  // pages' faults cost more than the sweep on a VM.
-  occupied_run_map(occupancy, grid_.map, host_runs_);
-  if (occupied_runs_staging_ && occupied_runs_staging_->size() < host_runs_.size()) occupied_runs_staging_.reset();
-  render_detail::upload_whole_image(context_, occupied_runs_staging_, host_runs_, *occupied_runs_);
-  occupied_runs_built_ = true;
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
 MapBuildTimes SkipMaps::build_on_host(const std::vector<uint32_t>& prefix) {

@@ -86,14 +86,6 @@ class SkipMaps {
   const gpu::Image& columns() const { return columns_ ? *columns_ : *octants_stand_in_; }
   int octant_column_axis() const { return column_axis_ < 0 ? 2 : column_axis_; }  // 2 until the first build
 
-  // Occupied runs (core/distance_map.hpp occupied_run_map, one byte per block), built from the
-  // occupancy map when a frame asks for them and the maps changed since (build() marks them
-  // stale).
-  bool occupied_runs_ready() const { return occupied_runs_ != nullptr && occupied_runs_built_; }
-  double build_occupied_runs();  // ms
-  // Stale or not built: the occupancy map, whose 0 on every occupied block reads as "no run".
-  const gpu::Image& occupied_runs() const { return occupied_runs_ready() ? *occupied_runs_ : *occupancy_; }
-
   const gpu::Image& occupancy() const { return *occupancy_; }
   // Several channels: per block the channels a sample must fetch (bit c: channel c's table has
   // opacity in the block's range; occupancy_map_channels). One channel: the occupancy map (never read).
@@ -114,10 +106,7 @@ class SkipMaps {
   uint32_t channels_ = 1;
   BlockGrid grid_{};
   gpu::ComputePipeline occupancy_pass_, distance_pass_;  // one distance pipeline, three dispatches
-  std::unique_ptr<gpu::Image> occupancy_, distance_, octants_, columns_, octants_stand_in_, occupied_runs_;
-  bool occupied_runs_built_ = false;            // occupied_runs_ holds the current maps' runs
-  std::vector<uint8_t> host_runs_;
-  std::unique_ptr<gpu::Buffer> occupied_runs_staging_;
+  std::unique_ptr<gpu::Image> occupancy_, distance_, octants_, columns_, octants_stand_in_;
   uint8_t octants_built_ = 0;                   // bit o: octant o's plane holds the current maps
   double octant_ms_ = 0;
   int column_axis_ = -1;                        // the axis of the planes' column runs

@@ -257,13 +257,7 @@ PipelineKey VolumeRenderer::pipeline_key(bool count_samples, const RenderSetting
   const bool cells = !multires && uses_cells(s);
   return {count_samples, s.early_ray_termination, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
           options_.without_effect_code, images, multires, s.filter, cells,
-          s.ess == EssMode::Anisotropic && column_runs_, s.blend, channels_, packed_channels_,
-          uses_occupied_runs(s, cells)};
-}
-
-// The shader takes runs only with one channel and no cell map (both read per-block state).
-bool VolumeRenderer::uses_occupied_runs(const RenderSettings& s, bool cells) const {
-  return options_.occupied_runs && s.ess != EssMode::None && !cells && channels_ == 1;
+          s.ess == EssMode::Anisotropic && column_runs_, s.blend, channels_, packed_channels_};
 }
 
 void VolumeRenderer::prepare_pipeline(const RenderSettings& s, uint32_t images, bool multires) {
@@ -286,10 +280,6 @@ void VolumeRenderer::prepare_skipping(const ViewRays& rays, const RenderSettings
   if (s.ess == EssMode::Anisotropic && maps_->ready() && !maps_->octants_ready(octants, axis)) {
     vkDeviceWaitIdle(context_.device());
     maps_->build_octants(octants, axis);
-  }
-  if (uses_occupied_runs(s, false) && maps_->ready() && !maps_->occupied_runs_ready()) {
-    vkDeviceWaitIdle(context_.device());
-    maps_->build_occupied_runs();
   }
   if (may_use_cells(s) && !cells_->ready() && cells_->has_table()) {
     vkDeviceWaitIdle(context_.device());

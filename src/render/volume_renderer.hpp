@@ -41,10 +41,6 @@ struct RendererOptions {
   // one fetch per texel for all of them; the same bits as stacked along z, which tests compare
   // by turning this off). Before upload_channels.
   bool pack_channels = true;
-  // Occupied runs (kSpecOccupiedRuns): inside a cube of occupied blocks the samples are taken
-  // without a skip-map read per block entered; the same samples and bits either way (tests
-  // compare by turning this off).
-  bool occupied_runs = true;
   // Which samples the maps let frames skip (the blend mode's SkipRule), set before set_lut, which
   // builds the maps by it; a frame of a mode with another rule rebuilds them by its own first.
   SkipRule skip{};
@@ -142,7 +138,6 @@ class VolumeRenderer {
            cells_->available();
   }
   // Only with a built map: until then the binding holds a stand-in that would skip everything.
-  bool uses_occupied_runs(const RenderSettings& s, bool cells) const;
   bool uses_cells(const RenderSettings& s) const {
     return may_use_cells(s) && cells_->ready() && (s.cells == CellSkipping::On || cells_->pays());
   }
