@@ -15,6 +15,7 @@
 
 #include <filesystem>
 #include <algorithm>
+#include <cctype>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -62,6 +63,17 @@ g.create_dataset("1", data=l0[::2, ::2, ::2], chunks=(32, 32, 64), compressor=Zs
 g.attrs["multiscales"] = [{"version": "0.4", "axes": axes, "datasets": [
     {"path": "0", "coordinateTransformations": [{"type": "scale", "scale": [1.0, 1.0, 1.0]}]},
     {"path": "1", "coordinateTransformations": [{"type": "scale", "scale": [2.0, 2.0, 2.0]}]}]}]
+# Wider: 4 x 4 x 4 chunks of whole bricks at level 0 (those outside an ellipsoid not stored), 3
+# levels; its index built over HTTP takes some 80 requests.
+g = zarr.open_group(os.path.join(out, "wide.zarr"), mode="w")
+zz, yy, xx = np.mgrid[0:128, 0:128, 0:256]
+inside = ((zz - 64) / 62.0) ** 2 + ((yy - 64) / 62.0) ** 2 + ((xx - 128) / 124.0) ** 2 < 1
+l0 = np.where(inside & (rng.random((128, 128, 256)) < 0.3), rng.integers(60, 255, (128, 128, 256)), 0).astype(np.uint8)
+levels = [l0, l0[::2, ::2, ::2], l0[::4, ::4, ::4]]
+for k, a in enumerate(levels):
+    g.create_dataset(str(k), data=a, chunks=(32, 32, 64), compressor=Zstd(), write_empty_chunks=False)
+g.attrs["multiscales"] = [{"version": "0.4", "axes": axes, "datasets": [
+    {"path": str(k), "coordinateTransformations": [{"type": "scale", "scale": [2.0 ** k] * 3}]} for k in range(3)]}]
 )PY";
 
 // A server process on a free loopback port: started with `argv`, its port read from the first
@@ -312,6 +324,72 @@ TEST_F(HttpCli, UrlProgressiveFirstImageComesEarlyAndEndsOnTheLocalBits) {
   size_t together = 0;  // the histogram's chunks: requests within 50 ms (half the latency) of the first
   for (double x : chunks) together += x - chunks.front() < 0.05;
   EXPECT_GE(together, 2u) << "the chunks' reads should overlap:\n" << slurp(log) << a.err;
+}
+
+// The first image of a URL with no index (issue 29): the index is built first, its chunks read
+// with many requests in flight -- more than the 6 a server gets at first, once it has kept
+// connections alive, and the reads of one row of chunks running on into the next -- so that it
+// takes a few round trips, not one per handful of chunks; the last frame is the local bits.
+TEST_F(HttpCli, UrlWithoutIndexBuildsItInFewRoundTripsAndEndsOnTheLocalBits) {
+  const std::string log = at("noindex-access.log");
+  fs::remove(log);
+  const double latency = 0.1;
+  Server s = test_server({"--latency-ms", "100", "--access-log", log});
+  ASSERT_GT(s.port(), 0);
+  const std::string cache = at("xdg-noindex");
+  fs::remove_all(cache);
+  const std::string env = "env XDG_CACHE_HOME=" + cache + " timeout 30 " + std::string(SPARSECAST_EXE);
+  const std::string view = " --size 64x48 --residency sparse --device cpu --tf ramp:60:255 --budget 1M";
+  const Result a = sparsecast::test_support::run_shell(env + " render " + s.url("wide.zarr") + view +
+                                                           " --progressive 3 -o " + at("noindex_url.png") +
+                                                           " --stats " + at("noindex_url.json"),
+                                                       dir_->path());
+  ASSERT_EQ(a.exit_code, 0) << a.err;
+  EXPECT_NE(a.err.find("index: built"), std::string::npos) << "the index should be built first: " << a.err;
+  const Result b = run("render " + at("wide.zarr") + view + " -o " + at("noindex_local.png"));
+  ASSERT_EQ(b.exit_code, 0) << b.err;
+  EXPECT_FALSE(slurp(at("noindex_url.png")).empty());
+  EXPECT_TRUE(slurp(at("noindex_url.png")) == slurp(at("noindex_local.png"))) << "the last frame is not the local bits";
+  const nlohmann::json st = nlohmann::json::parse(slurp(at("noindex_url.json")), nullptr, false);
+  ASSERT_TRUE(st.contains("progressive")) << slurp(at("noindex_url.json"));
+  // "SECONDS PATH" per request (when it arrived); the first request of each of level 0's chunks
+  // ("/wide.zarr/0/Z.Y.X") is the index build's.
+  std::ifstream in(log);
+  std::map<std::string, double> first_ask;
+  std::vector<double> all;
+  double t = 0;
+  std::string path;
+  while (in >> t >> path) {
+    all.push_back(t);
+    first_ask.emplace(path, t);
+  }
+  std::vector<std::pair<double, int>> level0;  // (arrival, z row of chunks)
+  for (const auto& [p, when] : first_ask)
+    if (p.rfind("/wide.zarr/0/", 0) == 0 && std::isdigit(uint8_t(p[13]))) level0.emplace_back(when, std::atoi(p.c_str() + 13));
+  std::sort(level0.begin(), level0.end());
+  ASSERT_GE(level0.size(), 40u) << slurp(log);
+  // Rounds: requests that arrived less than half a latency after the one before.
+  size_t rounds = 0, mixed = 0;  // rounds with chunks of more than one z row
+  for (size_t i = 0, j = 0; i < level0.size(); i = j) {
+    std::map<int, int> rows;
+    for (j = i; j < level0.size() && (j == i || level0[j].first - level0[j - 1].first < latency / 2); ++j)
+      ++rows[level0[j].second];
+    ++rounds;
+    mixed += rows.size() > 1;
+  }
+  // At 6 at once, a row of 16 chunks after the other, 64 chunks take 12 rounds; with 32 at once
+  // and the rows' reads run together, 3.
+  EXPECT_LE(rounds, 4u) << "level 0's chunks took " << rounds << " round trips:\n" << slurp(log);
+  EXPECT_GE(mixed, 1u) << "the next row's reads should start before the row's answers are in:\n" << slurp(log);
+  std::sort(all.begin(), all.end());
+  size_t most = 0;  // requests that arrived within half a latency of one another
+  for (size_t i = 0; i < all.size(); ++i)
+    most = std::max<size_t>(most, std::upper_bound(all.begin(), all.end(), all[i] + latency / 2) - all.begin() - i);
+  EXPECT_GT(most, 6u) << "more than 6 requests should be in flight once connections are kept alive:\n" << slurp(log);
+  // Metadata (4 rounds), the index's 3 levels, the render's chunks and the device: some 20
+  // latencies; 25 at most (at 6 at once, a row after the other, level 0 alone takes 12).
+  const double first_frame_s = st["progressive"][0]["since_process_start_ms"].get<double>() / 1000;
+  EXPECT_LT(first_frame_s, 25 * latency) << "the first image came late\n" << slurp(log);
 }
 
 TEST_F(HttpCli, SlowFlakyServerStillRendersTheSameBits) {

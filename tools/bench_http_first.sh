@@ -8,7 +8,9 @@
 # first_frame_since_process_start_ms; the process's wall and peak RSS), `render` (the complete
 # still), `stream --frames 1` (its first frame since the process started), `render --progressive 4`
 # with the default table (its histogram reads level 2 of the store); and with no index (built
-# first, whole): `render --progressive 4` at the default 6 and at 16 connections. Medians printed.
+# first, whole): `render --progressive 4` at the default connections (6, growing to 32 over kept-alive
+# connections) and at 16; and the local render with no index beside (built first: the no-index
+# runs' like-for-like baseline). Medians printed.
 # Run under the build lock: flock /tmp/sparsecast-build.lock tools/bench_http_first.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -44,6 +46,8 @@ timed() {  # timed NAME COMMAND...: "NAME wall_s rss_mib [first_ms]" appended to
 same() { cmp -s "$1" "$WORK/first.local.png" && echo yes || echo NO; }
 $BIN render "$WORK/heart.zarr" $VIEW -o "$WORK/first.local.png" >/dev/null 2>&1  # index beside, page cache
 for round in $(seq "$ROUNDS"); do
+  rm -f "$WORK/heart.zarr/.sparsecast-index.scv"
+  timed local_noindex $BIN render "$WORK/heart.zarr" $VIEW -o "$WORK/first.local.png"
   timed local $BIN render "$WORK/heart.zarr" $VIEW -o "$WORK/first.local.png"
   rm -rf "$XDG_CACHE_HOME"; mkdir -p "$XDG_CACHE_HOME/sparsecast"
   timed noindex_6 $BIN render "$URL" $VIEW --progressive 4 -o "$WORK/first.noindex.png" --stats "$WORK/first.json"
@@ -72,7 +76,7 @@ bound = int(sys.argv[2]) / 2**20 + 256
 print(f"medians of {len(rows['local'])} rounds (budget {int(sys.argv[2]) >> 20} MiB, + 256 MiB = {bound:.0f} MiB)")
 print("| run | first image | wall (x local) | peak RSS |")
 print("|---|---|---|---|")
-for k in ["local", "progressive", "still", "stream", "default_table", "noindex_6", "noindex_16"]:
+for k in ["local", "local_noindex", "progressive", "still", "stream", "default_table", "noindex_6", "noindex_16"]:
     first = f"{med(k, 2) / 1000:.2f} s" if len(rows[k][0]) > 2 else "-"
     print(f"| {k} | {first} | {med(k, 0):.2f} s ({med(k, 0) / local:.1f}x) | {med(k, 1):.0f} MiB |")
 PY

@@ -63,10 +63,10 @@ void add_commands(CLI::App& app) {
          "--http-connections",
          [](int n) {
            zarr::HttpOptions o = zarr::http_options();
-           o.max_concurrent = n;
+           o.max_concurrent = o.max_concurrent_kept_alive = n;
            zarr::set_http_options(o);
          },
-         "HTTP(S) requests of a Zarr URL in flight at once (default 6)")
+         "HTTP(S) requests of a Zarr URL in flight at once (default 6, growing to 32 while the server keeps connections alive)")
       ->check(CLI::Range(1, 256))
       ->trigger_on_parse();
   add_render_command(app);

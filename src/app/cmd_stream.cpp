@@ -164,6 +164,10 @@ void run_stream(const StreamOptions& o) {
 
   // Every resident page against its brick in the file.
   uint64_t pages_checked = 0, pages_wrong = 0;
+  // The pages are read grouped by chunk (below): one decoded chunk at a time is all the check
+  // needs, so the in-place reader's cache of decoded chunks (a quarter of the budget) is let go
+  // rather than refilled beside the resident pages.
+  scene.reader->set_chunk_cache_bytes(0);
   for (int coarse = 0; coarse < 2; ++coarse) {
     const LevelResidency& lv = coarse ? stream.volume().stand_in() : stream.volume().drawn();
     // The bricks of one group (an in-place index's chunk) one after the other, and a remote

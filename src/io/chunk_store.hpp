@@ -58,6 +58,12 @@ struct HttpOptions {
   // Requests in flight at once (a browser's per-host limit; python's http.server, with its listen
   // backlog of 5, drops connections past about that many for a second).
   int max_concurrent = 6;
+  // Where the server keeps connections alive (an answer came over a reused connection), one more
+  // request may be in flight for each such answer, up to this many: new connections are then
+  // opened a few at a time, and a server of one connection per request (python's http.server,
+  // HTTP/1.0) stays at max_concurrent. With 50 ms a request, 600 requests take 5 s at 6 in
+  // flight and 1 s at 32. --http-connections N fixes both at N.
+  int max_concurrent_kept_alive = 32;
   int max_attempts = 4;           // 5xx, dropped connections and time-outs are tried again
   double backoff_s = 0.1;         // before the second try; doubled for each one after
   int max_redirects = 5;

@@ -1,6 +1,8 @@
 // The libcurl transport of the HTTP chunk store: one worker thread drives a curl multi handle
 // with at most max_concurrent transfers at once (the rest wait in a queue, each no earlier than
-// its backoff allows); connections are kept alive and reused by the multi handle. Every transfer
+// its backoff allows); connections are kept alive and reused by the multi handle, and each answer
+// that came over a reused connection allows one more transfer at once, up to
+// max_concurrent_kept_alive (a server that closes every connection stays at max_concurrent). Every transfer
 // has connect and total time-outs, follows at most max_redirects redirects (http and https only,
 // never to file:// or another protocol), asks for no content coding and decodes none (so a gzip
 // bomb is never inflated), and is cut off as soon as its body passes its limit. A cancelled
@@ -8,6 +10,7 @@
 #include <curl/curl.h>
 #include <strings.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstring>
@@ -83,7 +86,10 @@ class CurlTransport : public HttpTransport {
     std::call_once(once, [] { curl_global_init(CURL_GLOBAL_DEFAULT); });
     multi_ = curl_multi_init();
     if (!multi_) throw Error("libcurl could not start (curl_multi_init)");
-    curl_multi_setopt(multi_, CURLMOPT_MAX_TOTAL_CONNECTIONS, long(options_.max_concurrent));
+    limit_ = std::max(1, options_.max_concurrent);
+    cap_ = std::max(limit_, options_.max_concurrent_kept_alive);
+    curl_multi_setopt(multi_, CURLMOPT_MAX_TOTAL_CONNECTIONS, long(cap_));
+    curl_multi_setopt(multi_, CURLMOPT_MAXCONNECTS, long(cap_));
     worker_ = std::thread([this] { run(); });
   }
   ~CurlTransport() override {
@@ -194,7 +200,7 @@ class CurlTransport : public HttpTransport {
         }
         cancelled_.clear();
         const Clock::time_point now = Clock::now();
-        for (auto it = queue_.begin(); it != queue_.end() && int(active_.size()) < options_.max_concurrent;) {
+        for (auto it = queue_.begin(); it != queue_.end() && int(active_.size()) < limit_;) {
           if ((*it)->not_before > now) {
             next = std::min(next, (*it)->not_before);
             ++it;
@@ -221,6 +227,10 @@ class CurlTransport : public HttpTransport {
           Job* j = nullptr;
           curl_easy_getinfo(msg->easy_handle, CURLINFO_PRIVATE, &j);
           HttpResponse r = response_of(*j, msg->data.result);
+          long connects = 1;
+          if (msg->data.result == CURLE_OK && curl_easy_getinfo(j->easy, CURLINFO_NUM_CONNECTS, &connects) == CURLE_OK &&
+              connects == 0)
+            limit_ = std::min(cap_, limit_ + 1);  // answered over a kept-alive connection
           if (msg->data.result == CURLE_TOO_MANY_REDIRECTS)
             r.error = "more than " + std::to_string(options_.max_redirects) + " redirects";
           curl_multi_remove_handle(multi_, j->easy);
@@ -243,6 +253,7 @@ class CurlTransport : public HttpTransport {
 
   HttpOptions options_;
   CURLM* multi_ = nullptr;
+  int limit_ = 1, cap_ = 1;  // transfers at once now, and at most (the worker's, under m_)
   std::mutex m_;
   bool stop_ = false;
   uint64_t next_id_ = 0;

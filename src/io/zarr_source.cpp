@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <deque>
 #include <memory>
 
 #include "core/checked.hpp"
@@ -136,19 +137,52 @@ class ZarrSource : public SlabSource {
     const uint64_t window = std::clamp<uint64_t>(kPrefetchBytes / max_stored(unit_bytes_), 1, 256);
     // Started a window ahead; the handles left when a decode throws are dropped, which cancels them.
     std::vector<UnitRead> reads(total);
-    const auto start = [&](uint64_t b) {
-      for (uint64_t k = b * window; k < std::min(total, (b + 1) * window); ++k)
-        reads[k] = start_unit(unit_index(row, k / nx, k % nx));
-    };
-    start(0);
-    for (uint64_t b = 0; b * window < total; ++b) {
-      if ((b + 1) * window < total) start(b + 1);
-      arena.execute([&] {
-        tbb::parallel_for(b * window, std::min(total, (b + 1) * window), [&](uint64_t k) {
-          decode_unit(row, k / nx, k % nx, zlo, zhi, dst, reads[k]);
-          reads[k] = {};
+    if (m_.sharded) {
+      const auto start = [&](uint64_t b) {
+        for (uint64_t k = b * window; k < std::min(total, (b + 1) * window); ++k)
+          reads[k] = start_unit(unit_index(row, k / nx, k % nx));
+      };
+      start(0);
+      for (uint64_t b = 0; b * window < total; ++b) {
+        if ((b + 1) * window < total) start(b + 1);
+        arena.execute([&] {
+          tbb::parallel_for(b * window, std::min(total, (b + 1) * window), [&](uint64_t k) {
+            decode_unit(row, k / nx, k % nx, zlo, zhi, dst, reads[k]);
+            reads[k] = {};
+          });
         });
-      });
+      }
+      return;
+    }
+    // Unsharded: the reads run on past the row's end into the next rows (a reader of consecutive
+    // rows -- convert, the index build -- keeps the store busy while a row is decoded and between
+    // rows); two windows ahead at most, in the order the units are decoded.
+    const uint64_t rows = ax_z_ >= 0 ? checked::ceil_div(uint64_t(info_.dims[2]), unit_z_) : 1;
+    const uint64_t first = row * total, end = rows * total;
+    if (ahead_.empty() || ahead_.front().first != first) ahead_.clear(), next_ahead_ = first;
+    const auto top_up = [&](uint64_t upto) {
+      for (; next_ahead_ < std::min(end, upto); ++next_ahead_)
+        ahead_.emplace_back(next_ahead_, start_unit(unit_index(next_ahead_ / total, next_ahead_ % total / nx,
+                                                               next_ahead_ % nx)));
+    };
+    try {
+      for (uint64_t b = 0; b * window < total; ++b) {
+        top_up(first + (b + 2) * window);
+        const uint64_t k1 = std::min(total, (b + 1) * window);
+        for (uint64_t k = b * window; k < k1; ++k) {
+          reads[k] = std::move(ahead_.front().second);
+          ahead_.pop_front();
+        }
+        arena.execute([&] {
+          tbb::parallel_for(b * window, k1, [&](uint64_t k) {
+            decode_unit(row, k / nx, k % nx, zlo, zhi, dst, reads[k]);
+            reads[k] = {};
+          });
+        });
+      }
+    } catch (...) {
+      ahead_.clear();  // cancelled
+      throw;
     }
   }
 
@@ -336,6 +370,10 @@ class ZarrSource : public SlabSource {
   std::vector<uint8_t> row_;
   uint64_t shard_row_ = UINT64_MAX;
   std::vector<std::unique_ptr<Shard>> shards_;
+  // Reads started ahead (unsharded arrays): (row * units per row + unit, its read), in order, and
+  // the next unit to start.
+  std::deque<std::pair<uint64_t, UnitRead>> ahead_;
+  uint64_t next_ahead_ = 0;
 };
 
 }  // namespace
