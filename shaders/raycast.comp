@@ -67,6 +67,7 @@ layout(set = 0, binding = kBindingChannelMasks, r8ui) uniform readonly uimage3D 
 layout(std430, set = 0, binding = kBindingEffects) readonly buffer EffectBuffer { EffectParams effects; };
 layout(std430, set = 0, binding = kBindingLut2D) readonly buffer Lut2DBuffer { vec4 lut2d[]; };
 layout(std430, set = 0, binding = kBindingChannels) readonly buffer ChannelBuffer { ChannelParams channels; };
+layout(std430, set = 0, binding = kBindingTiles) readonly buffer TileBuffer { uint tileList[]; };
 
 layout(push_constant) uniform PushConstants { RayCastParams params; };
 
@@ -94,8 +95,15 @@ void main() {
   // A tile's workgroups start at its origin (a multiple of 8): each pixel is traced exactly as in
   // the untiled image (rays and jitter from the image's own coordinates), and stored at its place
   // in the tile.
+  // Tile culling (kFlagTileList): workgroup k of the list's dispatch traces the listed workgroup
+  // of the 2-D grid, the same pixels with the same invocations as there (padding: past the image).
+  uvec2 group = gl_WorkGroupID.xy;
+  if ((params.flags & kFlagTileList) != 0u) {
+    const uint listed = tileList[gl_WorkGroupID.y * kTileListRow + gl_WorkGroupID.x];
+    group = uvec2(listed & 0xffffu, listed >> 16u);
+  }
   const uvec2 tile = uvec2(params.tile_x, params.tile_y);
-  const uvec2 pixel = tile + gl_WorkGroupID.xy * uvec2(kRayCastLocalSizeX, kRayCastLocalSizeY) + local;
+  const uvec2 pixel = tile + group * uvec2(kRayCastLocalSizeX, kRayCastLocalSizeY) + local;
   if (pixel.x >= params.image_size.x || pixel.y >= params.image_size.y) return;
 
   if (kFilter == kFilterLinear && kVolumeImages == 1u) gInverseVolumeSize = 1.0 / vec3(textureSize(volumeSampled, 0));

@@ -71,6 +71,13 @@ SC_CONST kMaxDrawnChannels = 8;
 // Channels with skipping: per block of the skip maps the channels a sample must fetch (R8_UINT,
 // bit k: drawn channel k's table has opacity in the block's range; SkipMaps::channel_masks).
 SC_CONST kBindingChannelMasks = 28;
+// Tile culling (kFlagTileList): the workgroups dispatched, one uint each (tx | ty << 16), the
+// dispatch's workgroup k tracing tile (tx, ty) of the frame's (or its tile's) 8x8 grid
+// (render/tile_cull.hpp); a storage buffer.
+SC_CONST kBindingTiles = 29;
+// The list's dispatch is kTileListRow workgroups wide (more rows where it is longer: a device
+// need not take more than 65535 along x), padded with 0xffffffff (a tile past any image: skipped).
+SC_CONST kTileListRow = 32768;
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
@@ -140,6 +147,9 @@ SC_CONST kBindingDistOutput = 1;    // distance pass: r8ui image written
 // Flags in RayCastParams.flags.
 SC_CONST kFlagOrthographic = 1u;
 SC_CONST kFlagClip = 2u;  // clipping (raycast_clip.glsl): EffectParams' clip_* fields hold the clip
+// A 1-D dispatch over the tiles listed at kBindingTiles (the others cleared to what a missing ray
+// stores); without it the dispatch is the 2-D grid of the frame's (or its tile's) workgroups.
+SC_CONST kFlagTileList = 4u;
 
 
 // Counter slots in the counters buffer. Sample counts are 64-bit: low word plus a carry word

@@ -7,7 +7,7 @@
 #   tools/bench_ab.sh OLD_EXE NEW_EXE [ROUNDS] [FRAMES]      (default 3 rounds, 3 frames)
 # CASES=upsampled runs Table 1's five upsampled rows instead (x4 king snake, x2 beetle and heart,
 # made once by build/sparsecast_upsample into out/bench/ as bench_table1.sh makes them; about 5
-# minutes per row and binary); CASES=all runs both.
+# minutes per row and binary); CASES=all runs both; CASES=peers the five bench_peers volumes alone.
 # Output files go to out/bench/ab/ (under the repository, ignored by git).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -31,7 +31,8 @@ TABLE1=(
   "ph_7.23|osv_pig_heart/osv_pig_heart_256x256x164_int16_from_zfp.raw|ramp:483:5008"
   "ph_0.483|osv_pig_heart/osv_pig_heart_256x256x164_int16_from_zfp.raw|ramp:665:5008"
 )
-if [ "${CASES:-preview}" != preview ]; then
+if [ "${CASES:-preview}" = peers ]; then TABLE1=(); fi
+if [ "${CASES:-preview}" != preview ] && [ "${CASES:-preview}" != peers ]; then
   . tools/upsampled.sh
   ks4=$PWD/$(upsampled "$DATA/osv_kingsnake/osv_kingsnake_256x256x199_uint8_from_zfp.raw" 4 out/bench)
   sb2=$PWD/$(upsampled "$DATA/osv_stag_beetle/osv_stag_beetle_416x208x124_uint16_from_zfp.raw" 2 out/bench)
@@ -58,7 +59,7 @@ for round in $(seq "$ROUNDS"); do
       echo "peers_$name $who $round $ms" >> "$RES"
     done
   done
-  for c in "${TABLE1[@]}"; do
+  for c in ${TABLE1[@]+"${TABLE1[@]}"}; do
     IFS='|' read -r name file tf <<< "$c"
     vol=$file; [[ $file = /* ]] || vol=$DATA/$file
     for who in $order; do

@@ -13,6 +13,8 @@
 # with --channels 0; VTK gets the same three raw volumes as independent components. Same camera (tools/peer_camera.py: sparsecast's default
 # view), same sample distance (0.5 voxel along the central ray), same window.
 #   tools/bench_channels.sh            # 512 and 1024, 3 rounds; SIZES, ROUNDS, OUT, ONLY override
+# OLD=path/to/another/sparsecast also runs that binary in every round, right after ./build's
+# (same files, same options), and prints a second table: old and new frame ms and VTK / each.
 # Needs python3-vtk9 and Xvfb (tools/setup.sh --peers): VTK's render window wants a display even
 # for its CPU mapper; this script starts its own Xvfb on :78.
 set -euo pipefail
@@ -98,6 +100,16 @@ for size in $SIZES; do
           { echo "bench_channels: sparsecast failed ($OUT/$tag.log)" >&2; exit 1; }
         ms=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frame_ms_median'])" "$OUT/$tag.json")
         echo "$size $name sc$k $round $ms" >> "$RESULTS"
+        if [ -n "${OLD:-}" ]; then
+          tag=${name}_${size}_old$k
+          "$OLD" render "$OUT/${name}3.scv" --channels "$shown" $looks --blend mip --filter exact \
+            --size "${size}x${size}" --sampling "$sampling" --eye "$eye" --at "$at" --up 0,-1,0 --fov 30 --frames 5 \
+            -o "$OUT/$tag.png" --stats "$OUT/$tag.json" > "$OUT/$tag.log" 2>&1 ||
+            { echo "bench_channels: $OLD failed ($OUT/$tag.log)" >&2; exit 1; }
+          ms=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frame_ms_median'])" "$OUT/$tag.json")
+          echo "$size $name old$k $round $ms" >> "$RESULTS"
+          cmp -s "$OUT/$tag.png" "$OUT/${name}_${size}_sc$k.png" || echo "bench_channels: $tag.png differs from ./build's" >&2
+        fi
         extra=()
         [ $k = 3 ] && extra=(--channel "$OUT/${name}_g_${dims}_uint8.raw:0,1,0" --channel "$OUT/${name}_b_${dims}_uint8.raw:0,0,1")
         tag=${name}_${size}_vtk$k
@@ -127,4 +139,12 @@ for size in sys.argv[2].split():
         m = {w: statistics.median(t[(size, n, w)]) for w in ("sc1", "sc3", "vtk1", "vtk3")}
         print(f"| {size} | {n} | {m['sc1']:.1f} | {m['sc3']:.1f} | {m['sc3'] / m['sc1']:.2f} | {m['vtk1']:.1f} | "
               f"{m['vtk3']:.1f} | {m['vtk1'] / m['sc1']:.2f} | {m['vtk3'] / m['sc3']:.2f} |")
+if any(k[2] == "old1" for k in t):
+    print("\n| size | volume | channels | old ms | new ms | new / old | VTK / old | VTK / new |")
+    print("|---|---|---|---|---|---|---|---|")
+    for size in sys.argv[2].split():
+        for n in names:
+            for k in ("1", "3"):
+                o, s, v = (statistics.median(t[(size, n, w + k)]) for w in ("old", "sc", "vtk"))
+                print(f"| {size} | {n} | {k} | {o:.2f} | {s:.2f} | {s / o:.3f} | {v / o:.2f} | {v / s:.2f} |")
 PY

@@ -1,7 +1,9 @@
 #include <algorithm>
 #include <bit>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
+#include <string>
 #include <iterator>
 
 #include "util/error.hpp"
@@ -11,6 +13,7 @@
 #include "raycast_spv.h"
 #include "render/gpu_passes.hpp"
 #include "render/ray_cast_pass.hpp"
+#include "render/tile_cull.hpp"
 
 // The ray-cast pass (ray_cast_pass.hpp): its parameters, bindings, pipelines (one per set of
 // specialisation constants, built ahead on a worker) and frames (render, time, count).
@@ -51,6 +54,7 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingColumnMap (R8_UINT, stacked as the octant map)
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingChannels (ChannelParams)
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingChannelMasks (R8_UINT over blocks)
+    VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingTiles (tile culling's list)
 };
 // The Morton order of raycast.comp's main() decodes three bits per axis.
 static_assert(shader::kRayCastLocalSizeX == 8 && shader::kRayCastLocalSizeY == 8);
@@ -62,7 +66,7 @@ static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingVolumeSampled == 16 && shader::kBindingOctantMap == 24 &&
               shader::kBindingCellMap == 25 && shader::kBindingColumnMap == 26 &&
               shader::kBindingChannels == 27 && shader::kBindingChannelMasks == 28 &&
-              std::size(kRaycastBindings) == shader::kBindingChannelMasks + 1);
+              shader::kBindingTiles == 29 && std::size(kRaycastBindings) == shader::kBindingTiles + 1);
 
 static_assert(uint32_t(BlendMode::Composite) == shader::kBlendComposite && uint32_t(BlendMode::Mip) == shader::kBlendMip &&
               uint32_t(BlendMode::Average) == shader::kBlendAverage &&
@@ -181,6 +185,9 @@ RayCastPass::RayCastPass(gpu::Context& context) : context_(context) {
   channels_ = std::make_unique<gpu::Buffer>(context_, sizeof(shader::ChannelParams), VK_BUFFER_USAGE_STORAGE_BUFFER_BIT,
                                             true);
   std::memset(channels_->mapped(), 0, channels_->size());
+  if (const char* e = std::getenv("SPARSECAST_TILE_CULLING")) culling_off_by_env_ = std::string(e) == "0";
+  tiles_ = std::make_unique<gpu::Buffer>(context_, sizeof(uint32_t) * shader::kTileListRow,
+                                         VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
   const uint32_t sub_texel_bits = std::min(context_.properties().limits.subTexelPrecisionBits, 16u);
   cell_margin_ = std::ldexp(1.0f, -int(sub_texel_bits));
 }
@@ -249,6 +256,7 @@ gpu::Bindings RayCastPass::bindings(const PipelineKey& key, const RayCastInputs&
   p.storage_image(shader::kBindingSkipMap, map.view());
   p.storage_image(shader::kBindingChannelMasks, in.maps->channel_masks().view());
   p.storage_image(shader::kBindingOutput, output_->view());
+  p.buffer(shader::kBindingTiles, tiles_->handle(), tiles_->size());
   return p;
 }
 
@@ -314,20 +322,102 @@ void RayCastPass::ensure_output(unsigned width, unsigned height) {
   vkDeviceWaitIdle(context_.device());
   output_ = std::make_unique<gpu::Image>(
       context_, VK_IMAGE_TYPE_2D, VK_FORMAT_R32G32B32A32_SFLOAT, VkExtent3D{width, height, 1},
-      VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_SRC_BIT);
+      VK_IMAGE_USAGE_STORAGE_BIT | VK_IMAGE_USAGE_TRANSFER_SRC_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT);
   readback_ = std::make_unique<gpu::Buffer>(context_, VkDeviceSize(width) * height * 16,
                                             VK_BUFFER_USAGE_TRANSFER_DST_BIT, true);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     output_->transition(cmd, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_GENERAL);
   });
+  // Tile culling's bookkeeping: a fresh image holds anything, so every tile may be non-zero.
+  tiles_w_ = groups(width, shader::kRayCastLocalSizeX), tiles_h_ = groups(height, shader::kRayCastLocalSizeY);
+  dirty_.assign(size_t(tiles_w_) * tiles_h_, 1);
+  // Zeros for one band of 8 rows across the image: the source of the copies that zero tiles.
+  zeros_ = std::make_unique<gpu::Buffer>(context_, VkDeviceSize(width) * shader::kRayCastLocalSizeY * 16,
+                                         VK_BUFFER_USAGE_TRANSFER_SRC_BIT, true);
+  std::memset(zeros_->mapped(), 0, zeros_->size());
+}
+
+void RayCastPass::mark_written(unsigned width, unsigned height) {
+  for (uint32_t ty = 0; ty < groups(height, shader::kRayCastLocalSizeY); ++ty)
+    std::fill_n(dirty_.begin() + size_t(ty) * tiles_w_, groups(width, shader::kRayCastLocalSizeX), uint8_t(1));
+}
+
+uint32_t RayCastPass::list_tiles(const shader::RayCastParams& params, unsigned width, unsigned height) {
+  width = width ? width : params.image_size.x, height = height ? height : params.image_size.y;
+  zero_regions_.clear();
+  const TileCull cull = tile_culling_ && !culling_off_by_env_ ? cull_tiles(params, width, height) : TileCull{};
+  if (cull.all) {
+    mark_written(width, height);
+    return last_listed_ = kAllTiles;
+  }
+  const size_t n = cull.tiles.size();
+  // The tiles left out must hold what a missing ray stores, (0, 0, 0, 0) in every mode
+  // (raycast.comp's end: no sample, no channel maximum, no average; Iso and the effects act only
+  // on hits). The output image keeps its texels between frames, and dirty_ says which tiles may
+  // be non-zero (written by rays, or fresh): only those are zeroed, by copies from a buffer of
+  // zeros (on lavapipe writing a pixel costs about what a missing ray does, and
+  // vkCmdClearColorImage writes every pixel), one copy per run of such tiles along a row. A still
+  // camera's frames after the first zero nothing; a moving one's the ring the box left.
+  std::vector<uint8_t> listed(size_t(cull.tiles_x) * cull.tiles_y, 0);
+  for (const uint32_t t : cull.tiles) listed[size_t(t >> 16) * cull.tiles_x + (t & 0xffff)] = 1;
+  const uint32_t lx = shader::kRayCastLocalSizeX, ly = shader::kRayCastLocalSizeY;
+  const VkExtent3D extent = output_->extent();
+  for (uint32_t ty = 0; ty < cull.tiles_y; ++ty) {
+    uint8_t* dirty = &dirty_[size_t(ty) * tiles_w_];
+    for (uint32_t tx = 0; tx < cull.tiles_x;) {
+      const bool zero = !listed[size_t(ty) * cull.tiles_x + tx] && dirty[tx];
+      if (!zero) {
+        dirty[tx] |= listed[size_t(ty) * cull.tiles_x + tx];
+        ++tx;
+        continue;
+      }
+      uint32_t end = tx;
+      while (end < cull.tiles_x && !listed[size_t(ty) * cull.tiles_x + end] && dirty[end]) dirty[end++] = 0;
+      // Whole tiles (to the image's edge, past the frame's if the image is larger), so that
+      // dirty_ holds for every texel of a tile.
+      VkBufferImageCopy region{};
+      region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+      region.imageOffset = {int32_t(lx * tx), int32_t(ly * ty), 0};
+      region.imageExtent = {std::min(lx * end, extent.width) - lx * tx, std::min(ly * (ty + 1), extent.height) - ly * ty, 1};
+      zero_regions_.push_back(region);
+      tx = end;
+    }
+  }
+  const size_t padded = std::max<size_t>(1, groups(uint32_t(n), shader::kTileListRow)) * shader::kTileListRow;
+  // Every frame of this pass waits for its submission (submit_and_wait), so no frame in flight
+  // reads the list being rewritten.
+  if (tiles_->size() < padded * sizeof(uint32_t)) {
+    vkDeviceWaitIdle(context_.device());
+    tiles_ = std::make_unique<gpu::Buffer>(context_, padded * sizeof(uint32_t), VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
+  }
+  auto* list = static_cast<uint32_t*>(tiles_->mapped());
+  std::copy(cull.tiles.begin(), cull.tiles.end(), list);
+  std::fill(list + n, list + padded, 0xffffffffu);  // past any image: those workgroups return
+  return last_listed_ = uint32_t(n);
 }
 
 void RayCastPass::record(VkCommandBuffer cmd, const gpu::ComputePipeline& p, const PipelineKey& key,
                          const RayCastInputs& in, const shader::RayCastParams& params, unsigned width,
-                         unsigned height) const {
-  p.record(cmd, bindings(key, in), &params);
-  vkCmdDispatch(cmd, groups(width ? width : params.image_size.x, shader::kRayCastLocalSizeX),
-                groups(height ? height : params.image_size.y, shader::kRayCastLocalSizeY), 1);
+                         unsigned height, uint32_t listed, std::span<const VkBufferImageCopy> zero_regions) const {
+  if (listed == kAllTiles) {
+    p.record(cmd, bindings(key, in), &params);
+    vkCmdDispatch(cmd, groups(width ? width : params.image_size.x, shader::kRayCastLocalSizeX),
+                  groups(height ? height : params.image_size.y, shader::kRayCastLocalSizeY), 1);
+    compute_barrier(cmd);
+    return;
+  }
+  // Tile culling: the tiles left out hold only rays that miss the box; those that may be
+  // non-zero are zeroed (list_tiles).
+  if (!zero_regions.empty()) {
+    vkCmdCopyBufferToImage(cmd, zeros_->handle(), output_->handle(), VK_IMAGE_LAYOUT_GENERAL, uint32_t(zero_regions.size()),
+                           zero_regions.data());
+    compute_barrier(cmd);
+  }
+  if (listed == 0) return;
+  shader::RayCastParams listed_params = params;
+  listed_params.flags |= shader::kFlagTileList;
+  p.record(cmd, bindings(key, in), &listed_params);
+  vkCmdDispatch(cmd, std::min(listed, shader::kTileListRow), groups(listed, shader::kTileListRow), 1);
   compute_barrier(cmd);
 }
 
@@ -344,8 +434,9 @@ void RayCastPass::render(const PipelineKey& key, const RayCastInputs& in, const 
     throw Error("internal error: a tile off the ray caster's 8x8 grid");
   ensure_output(width, height);
   const auto& p = pipeline(key);
+  const uint32_t listed = list_tiles(params, width, height);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
-    record(cmd, p, key, in, params, width, height);
+    record(cmd, p, key, in, params, width, height, listed, zero_regions_);
     VkBufferImageCopy region{};
     region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
     region.imageExtent = {width, height, 1};
@@ -364,13 +455,15 @@ std::vector<double> RayCastPass::time(const PipelineKey& key, const RayCastInput
                                       const shader::RayCastParams& params, unsigned frames) {
   ensure_output(params.image_size.x, params.image_size.y);
   const auto& p = pipeline(key);
-  context_.submit_and_wait([&](VkCommandBuffer cmd) { record(cmd, p, key, in, params); });  // warm-up
+  const uint32_t listed = list_tiles(params);
+  context_.submit_and_wait([&](VkCommandBuffer cmd) { record(cmd, p, key, in, params, 0, 0, listed, zero_regions_); });  // warm-up
   gpu::TimestampPool timestamps(context_, 2 * frames);
   context_.submit_and_wait([&](VkCommandBuffer cmd) {
     timestamps.record_reset(cmd);
     for (unsigned f = 0; f < frames; ++f) {
       timestamps.record(cmd, 2 * f, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT);
-      record(cmd, p, key, in, params);
+      // After the warm-up the tiles left out are zero already: the frames trace the listed tiles.
+      record(cmd, p, key, in, params, 0, 0, listed, {});
       timestamps.record(cmd, 2 * f + 1, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT);
     }
   });
@@ -382,7 +475,9 @@ FrameCounters RayCastPass::count(const PipelineKey& key, const RayCastInputs& in
   ensure_output(params.image_size.x, params.image_size.y);
   const auto& p = pipeline(key);
   std::memset(counters_->mapped(), 0, counters_->size());
-  context_.submit_and_wait([&](VkCommandBuffer cmd) { record(cmd, p, key, in, params); });
+  // Every ray of the frame, culled or not, so that the counts (rays among them) keep their meaning.
+  context_.submit_and_wait([&](VkCommandBuffer cmd) { record(cmd, p, key, in, params, 0, 0, kAllTiles, {}); });
+  mark_written(params.image_size.x, params.image_size.y);
   const auto* c = static_cast<const uint32_t*>(counters_->mapped());
   const auto wide = [&](uint32_t low) { return (uint64_t(c[low + 1]) << 32) | c[low]; };
   FrameCounters out;

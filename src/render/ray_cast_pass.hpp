@@ -105,8 +105,18 @@ class RayCastPass {
   // One warm-up frame, then `frames` frames each timed with GPU timestamps (ms per frame).
   std::vector<double> time(const PipelineKey& key, const RayCastInputs& in, const shader::RayCastParams& params,
                            unsigned frames);
-  // key.count_samples must be set: the counting variant, never the timed one.
+  // key.count_samples must be set: the counting variant, never the timed one. It traces every
+  // ray (no tile culling), so the counts, rays among them, are the frame's.
   FrameCounters count(const PipelineKey& key, const RayCastInputs& in, const shader::RayCastParams& params);
+
+  // Tile culling (render/tile_cull.hpp, on by default): render and time dispatch only the 8x8
+  // tiles whose rays may meet the volume's box and clear the rest to what a missing ray stores;
+  // the same bits either way (tests/test_tile_cull.cpp compares them).
+  void set_tile_culling(bool on) { tile_culling_ = on; }
+  bool tile_culling() const { return tile_culling_; }
+  static constexpr uint32_t kAllTiles = 0xffffffffu;
+  // The tiles the last frame rendered or timed dispatched from the list, or kAllTiles for the whole grid.
+  uint32_t last_listed_tiles() const { return last_listed_; }
 
  private:
   const gpu::ComputePipeline& pipeline(const PipelineKey& key);
@@ -114,9 +124,16 @@ class RayCastPass {
   void join_prepared();
   gpu::Bindings bindings(const PipelineKey& key, const RayCastInputs& in) const;
   void ensure_output(unsigned width, unsigned height);
-  // Dispatches `width` x `height` pixels (0: the image's size) from the params' tile origin.
+  // Writes the tile list of a frame of `width` x `height` pixels (0: the image's size) into
+  // tiles_: how many tiles it lists, or kAllTiles where every tile is dispatched.
+  uint32_t list_tiles(const shader::RayCastParams& params, unsigned width = 0, unsigned height = 0);
+  // Dispatches `width` x `height` pixels (0: the image's size) from the params' tile origin: the
+  // whole grid, or (`listed` tiles) clears the output and dispatches the tiles of tiles_.
   void record(VkCommandBuffer cmd, const gpu::ComputePipeline& p, const PipelineKey& key, const RayCastInputs& in,
-              const shader::RayCastParams& params, unsigned width = 0, unsigned height = 0) const;
+              const shader::RayCastParams& params, unsigned width, unsigned height, uint32_t listed,
+              std::span<const VkBufferImageCopy> zero_regions) const;
+  // The output tiles of a `width` x `height` frame were all written (dirty_).
+  void mark_written(unsigned width, unsigned height);
 
   gpu::Context& context_;
   VkSampler sampler_ = VK_NULL_HANDLE;         // nearest
@@ -125,6 +142,15 @@ class RayCastPass {
   float cell_margin_ = 0;
   std::unique_ptr<gpu::Image> lut_;  // the table the ray caster reads (kLutSize x 1, RGBA32F)
   std::unique_ptr<gpu::Buffer> counters_, effects_, lut2d_, channels_;
+  std::unique_ptr<gpu::Buffer> tiles_;  // tile culling's list (kBindingTiles), host-visible
+  bool tile_culling_ = true;
+  bool culling_off_by_env_ = false;  // SPARSECAST_TILE_CULLING=0 (for timing against no culling)
+  uint32_t last_listed_ = kAllTiles;
+  // Per 8x8 tile of the output image: 1 = it may hold non-zero texels (written by rays, or fresh).
+  std::vector<uint8_t> dirty_;
+  uint32_t tiles_w_ = 0, tiles_h_ = 0;
+  std::unique_ptr<gpu::Buffer> zeros_;               // zeros for one band of tiles (copy source)
+  std::vector<VkBufferImageCopy> zero_regions_;      // the next frame's tiles to zero (list_tiles)
   std::unique_ptr<gpu::Image> output_;
   std::unique_ptr<gpu::Buffer> readback_;
   std::map<PipelineKey, std::unique_ptr<gpu::ComputePipeline>> pipelines_;

@@ -48,6 +48,7 @@ void VolumeRenderer::set_options(const RendererOptions& options) {
     maps_ = std::make_unique<SkipMaps>(context_, pass_.nearest_sampler(), options.map_builder);
   }
   options_ = options;
+  pass_.set_tile_culling(options.tile_culling);
 }
 
 // Drops the current volume, dense or sparse, and its maps (the next volume's grid may differ).

@@ -44,6 +44,10 @@ struct RendererOptions {
   // Which samples the maps let frames skip (the blend mode's SkipRule), set before set_lut, which
   // builds the maps by it; a frame of a mode with another rule rebuilds them by its own first.
   SkipRule skip{};
+  // Screen-space tile culling of the ray cast (RayCastPass::set_tile_culling; the same bits on or
+  // off): off only to compare (tests/test_tile_cull.cpp) or time the frames without it
+  // (SPARSECAST_TILE_CULLING=0 turns it off too).
+  bool tile_culling = true;
 };
 
 // A sparse volume's levels: the level drawn first (its texel space is the renderer's), then at
@@ -119,6 +123,9 @@ class VolumeRenderer {
   // whether it skipped cells (for CellSkipping::Auto decided at the first such frame, which builds
   // the map and its verdict); what --stats reports.
   const PipelineKey& last_variant() const { return last_variant_; }
+  // The tiles the last frame rendered or timed dispatched from its culled list, or
+  // RayCastPass::kAllTiles where it dispatched every tile.
+  uint32_t last_listed_tiles() const { return pass_.last_listed_tiles(); }
   // Whether the device filters the images of a volume of this type linearly (Filter::Linear).
   bool filters_linearly(VoxelType type) const;
 
