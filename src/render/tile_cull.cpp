@@ -25,7 +25,7 @@
 // ndc move by at most 2 (|row_b| + |x| |row_a|) delta / a (perspective) or |row_b| delta
 // (orthographic). The hull is tested against each tile enlarged by that margin plus one pixel
 // (the pixel centres' own float ndc), so a tile left out holds only rays that miss in float too;
-// the margin costs a ring of at most one extra tile around the box's outline.
+// the margin costs a few pixels (so at most a ring of tiles) around the box's outline.
 namespace sparsecast {
 namespace {
 
