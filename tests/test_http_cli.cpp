@@ -185,6 +185,22 @@ class HttpCli : public sparsecast::test_support::PythonFixtureSuite<HttpCli> {
     EXPECT_TRUE(pa == pb) << url << " renders other bits than " << local;
     EXPECT_EQ(info(url), info(at(local))) << url;
   }
+  // The command line's head for a URL run with a cache of its own (`name`, emptied: no index or
+  // chunk left from another test) and a 30 s limit.
+  std::string url_env(const std::string& name) {
+    const std::string cache = at(name);
+    fs::remove_all(cache);
+    return "env XDG_CACHE_HOME=" + cache + " timeout 30 " + std::string(SPARSECAST_EXE);
+  }
+  // The test server's --access-log: (seconds, path) per request, in the order they arrived.
+  static std::vector<std::pair<double, std::string>> access_log(const std::string& log) {
+    std::ifstream in(log);
+    std::vector<std::pair<double, std::string>> out;
+    double t = 0;
+    std::string path;
+    while (in >> t >> path) out.emplace_back(t, path);
+    return out;
+  }
   // Exit 1, one line on stderr with every one of `words`, within the time limit.
   void expect_one_line(const std::string& args, const std::vector<std::string>& words) {
     const Result r = run(args);
@@ -213,12 +229,9 @@ TEST_F(HttpCli, UrlStreamedInPlaceRendersTheLocalBits) {
   Server s = test_server({"--latency-ms", "5"});
   ASSERT_GT(s.port(), 0);
   const std::string cache = at("xdg-inplace");
-  fs::remove_all(cache);
   const std::string view = " --size 64x48 --residency sparse --device cpu -o ";
-  const Result a = sparsecast::test_support::run_shell("env XDG_CACHE_HOME=" + cache + " timeout 30 " +
-                                                           std::string(SPARSECAST_EXE) + " render " +
-                                                           s.url("inplace.zarr") + view + at("inplace_url.png"),
-                                                       dir_->path());
+  const Result a = sparsecast::test_support::run_shell(
+      url_env("xdg-inplace") + " render " + s.url("inplace.zarr") + view + at("inplace_url.png"), dir_->path());
   ASSERT_EQ(a.exit_code, 0) << a.err;
   EXPECT_NE(a.err.find(cache + "/sparsecast/"), std::string::npos) << "a URL's index goes to the cache: " << a.err;
   const Result b = run("convert " + at("inplace.zarr") + " -o " + at("inplace.scv") + " --force");
@@ -238,10 +251,8 @@ TEST_F(HttpCli, UrlAtABudgetRendersTheLocalBitsFetchingEachChunkOnce) {
   fs::remove(log);
   Server s = test_server({"--latency-ms", "100", "--access-log", log});
   ASSERT_GT(s.port(), 0);
-  const std::string cache = at("xdg-budget");
-  fs::remove_all(cache);
   const std::string view = " --size 64x48 --residency sparse --device cpu --tf ramp:60:255 --budget 320K -o ";
-  const std::string env = "env XDG_CACHE_HOME=" + cache + " timeout 30 " + std::string(SPARSECAST_EXE);
+  const std::string env = url_env("xdg-budget");
   const Result i = sparsecast::test_support::run_shell(env + " index " + s.url("inplace.zarr"), dir_->path());
   ASSERT_EQ(i.exit_code, 0) << i.err;
   fs::remove(log);  // the render's requests only
@@ -254,12 +265,9 @@ TEST_F(HttpCli, UrlAtABudgetRendersTheLocalBitsFetchingEachChunkOnce) {
   EXPECT_FALSE(slurp(at("budget_url.png")).empty());
   EXPECT_TRUE(slurp(at("budget_url.png")) == slurp(at("budget_local.png")));
   // "SECONDS PATH" per request: chunk requests of level 0 (8 chunks, one brick each).
-  std::ifstream in(log);
   std::map<std::string, int> fetched;
   std::vector<double> starts;
-  double t = 0;
-  std::string path;
-  while (in >> t >> path)
+  for (const auto& [t, path] : access_log(log))
     if (path.rfind("/inplace.zarr/0/", 0) == 0 && path.substr(path.rfind('/') + 1) != "zarr.json" &&
         path[path.rfind('/') + 1] != '.') {
       if (fetched[path]++ == 0) starts.push_back(t);
@@ -281,9 +289,7 @@ TEST_F(HttpCli, UrlProgressiveFirstImageComesEarlyAndEndsOnTheLocalBits) {
   const std::string log = at("first-access.log");
   Server s = test_server({"--latency-ms", "100", "--access-log", log});
   ASSERT_GT(s.port(), 0);
-  const std::string cache = at("xdg-first");
-  fs::remove_all(cache);
-  const std::string env = "env XDG_CACHE_HOME=" + cache + " timeout 30 " + std::string(SPARSECAST_EXE);
+  const std::string env = url_env("xdg-first");
   const std::string view = " --size 64x48 --residency sparse --device cpu --budget 320K";
   const Result i = sparsecast::test_support::run_shell(env + " index " + s.url("inplace.zarr"), dir_->path());
   ASSERT_EQ(i.exit_code, 0) << i.err;
@@ -306,11 +312,8 @@ TEST_F(HttpCli, UrlProgressiveFirstImageComesEarlyAndEndsOnTheLocalBits) {
   EXPECT_GT(p.back()["bricks_resident"].get<uint64_t>(), p[0]["bricks_resident"].get<uint64_t>());
   EXPECT_LT(p[0]["since_process_start_ms"].get<double>(), p.back()["since_process_start_ms"].get<double>());
   // "SECONDS PATH" per request: metadata files, then chunks.
-  std::ifstream in(log);
   std::vector<double> meta, chunks;
-  double t = 0;
-  std::string path;
-  while (in >> t >> path) {
+  for (const auto& [t, path] : access_log(log)) {
     const std::string name = path.substr(path.rfind('/') + 1);
     (name == "zarr.json" || name[0] == '.' ? meta : chunks).push_back(t);
   }
@@ -336,9 +339,7 @@ TEST_F(HttpCli, UrlWithoutIndexBuildsItInFewRoundTripsAndEndsOnTheLocalBits) {
   const double latency = 0.1;
   Server s = test_server({"--latency-ms", "100", "--access-log", log});
   ASSERT_GT(s.port(), 0);
-  const std::string cache = at("xdg-noindex");
-  fs::remove_all(cache);
-  const std::string env = "env XDG_CACHE_HOME=" + cache + " timeout 30 " + std::string(SPARSECAST_EXE);
+  const std::string env = url_env("xdg-noindex");
   const std::string view = " --size 64x48 --residency sparse --device cpu --tf ramp:60:255 --budget 1M";
   const Result a = sparsecast::test_support::run_shell(env + " render " + s.url("wide.zarr") + view +
                                                            " --progressive 3 -o " + at("noindex_url.png") +
@@ -354,12 +355,9 @@ TEST_F(HttpCli, UrlWithoutIndexBuildsItInFewRoundTripsAndEndsOnTheLocalBits) {
   ASSERT_TRUE(st.contains("progressive")) << slurp(at("noindex_url.json"));
   // "SECONDS PATH" per request (when it arrived); the first request of each of level 0's chunks
   // ("/wide.zarr/0/Z.Y.X") is the index build's.
-  std::ifstream in(log);
   std::map<std::string, double> first_ask;
   std::vector<double> all;
-  double t = 0;
-  std::string path;
-  while (in >> t >> path) {
+  for (const auto& [t, path] : access_log(log)) {
     all.push_back(t);
     first_ask.emplace(path, t);
   }

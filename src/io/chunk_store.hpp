@@ -9,6 +9,7 @@
 // dropped, or cancel()ed, before it is done is cancelled (a remote transfer not yet started is
 // never sent, one in flight is stopped), so a reader that no longer needs a chunk -- a row that
 // failed, the streaming engine's bricks that left the view -- lets go of it by dropping its handle.
+#include <algorithm>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -64,6 +65,8 @@ struct HttpOptions {
   // HTTP/1.0) stays at max_concurrent. With 50 ms a request, 600 requests take 5 s at 6 in
   // flight and 1 s at 32. --http-connections N fixes both at N.
   int max_concurrent_kept_alive = 32;
+  // The most requests ever in flight at once (the transport's cap; a reader ahead sizes by it).
+  int most_in_flight() const { return std::max({1, max_concurrent, max_concurrent_kept_alive}); }
   int max_attempts = 4;           // 5xx, dropped connections and time-outs are tried again
   double backoff_s = 0.1;         // before the second try; doubled for each one after
   int max_redirects = 5;

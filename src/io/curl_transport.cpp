@@ -87,7 +87,7 @@ class CurlTransport : public HttpTransport {
     multi_ = curl_multi_init();
     if (!multi_) throw Error("libcurl could not start (curl_multi_init)");
     limit_ = std::max(1, options_.max_concurrent);
-    cap_ = std::max(limit_, options_.max_concurrent_kept_alive);
+    cap_ = options_.most_in_flight();
     curl_multi_setopt(multi_, CURLMOPT_MAX_TOTAL_CONNECTIONS, long(cap_));
     curl_multi_setopt(multi_, CURLMOPT_MAXCONNECTS, long(cap_));
     worker_ = std::thread([this] { run(); });

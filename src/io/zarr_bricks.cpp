@@ -145,8 +145,7 @@ ExternalBricks::ExternalBricks(const scv::External& external, const scv::Header&
   // is on the way), fewer where their answers could pass kMaxPrefetchBytes.
   if (zarr::is_url(external.location))
     window_ = size_t(std::clamp<uint64_t>(kMaxPrefetchBytes / largest, 1,
-                                          uint64_t(std::max(4, 2 * std::max(zarr::http_options().max_concurrent,
-                                                                            zarr::http_options().max_concurrent_kept_alive)))));
+                                          uint64_t(std::max(4, 2 * zarr::http_options().most_in_flight()))));
 }
 
 zarr::ReadRequest ExternalBricks::chunk_request(const zarr::OpenedArray& a, uint64_t ix, uint64_t iy,

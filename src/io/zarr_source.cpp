@@ -137,6 +137,15 @@ class ZarrSource : public SlabSource {
     const uint64_t window = std::clamp<uint64_t>(kPrefetchBytes / max_stored(unit_bytes_), 1, 256);
     // Started a window ahead; the handles left when a decode throws are dropped, which cancels them.
     std::vector<UnitRead> reads(total);
+    // Window b's units, whose reads have been started, decoded in parallel.
+    const auto decode_window = [&](uint64_t b) {
+      arena.execute([&] {
+        tbb::parallel_for(b * window, std::min(total, (b + 1) * window), [&](uint64_t k) {
+          decode_unit(row, k / nx, k % nx, zlo, zhi, dst, reads[k]);
+          reads[k] = {};
+        });
+      });
+    };
     if (m_.sharded) {
       const auto start = [&](uint64_t b) {
         for (uint64_t k = b * window; k < std::min(total, (b + 1) * window); ++k)
@@ -145,12 +154,7 @@ class ZarrSource : public SlabSource {
       start(0);
       for (uint64_t b = 0; b * window < total; ++b) {
         if ((b + 1) * window < total) start(b + 1);
-        arena.execute([&] {
-          tbb::parallel_for(b * window, std::min(total, (b + 1) * window), [&](uint64_t k) {
-            decode_unit(row, k / nx, k % nx, zlo, zhi, dst, reads[k]);
-            reads[k] = {};
-          });
-        });
+        decode_window(b);
       }
       return;
     }
@@ -168,17 +172,11 @@ class ZarrSource : public SlabSource {
     try {
       for (uint64_t b = 0; b * window < total; ++b) {
         top_up(first + (b + 2) * window);
-        const uint64_t k1 = std::min(total, (b + 1) * window);
-        for (uint64_t k = b * window; k < k1; ++k) {
+        for (uint64_t k = b * window; k < std::min(total, (b + 1) * window); ++k) {
           reads[k] = std::move(ahead_.front().second);
           ahead_.pop_front();
         }
-        arena.execute([&] {
-          tbb::parallel_for(b * window, k1, [&](uint64_t k) {
-            decode_unit(row, k / nx, k % nx, zlo, zhi, dst, reads[k]);
-            reads[k] = {};
-          });
-        });
+        decode_window(b);
       }
     } catch (...) {
       ahead_.clear();  // cancelled
