@@ -4,6 +4,8 @@
 #include <array>
 #include <cmath>
 
+#include "core/vec.hpp"
+
 // Screen-space tile culling (tile_cull.hpp). The box's 8 corners are projected with the camera
 // generateRay uses (shaders/raycast_common.glsl, the same float parameters, in double here):
 //   perspective:  pixel ndc (x, y) has the ray eye + s (F + x R + y U), s >= 0;
@@ -29,15 +31,7 @@
 namespace sparsecast {
 namespace {
 
-struct D3 {
-  double x, y, z;
-};
-D3 operator-(D3 a, D3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
-D3 operator*(D3 a, double s) { return {a.x * s, a.y * s, a.z * s}; }
-double dot(D3 a, D3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-D3 cross(D3 a, D3 b) { return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x}; }
-double norm(D3 a) { return std::sqrt(dot(a, a)); }
-D3 d3(shader::vec3 v) { return {double(v.x), double(v.y), double(v.z)}; }
+Vec3 d3(shader::vec3 v) { return {double(v.x), double(v.y), double(v.z)}; }
 
 struct P2 {
   double x, y;
@@ -83,41 +77,41 @@ TileCull cull_tiles(const shader::RayCastParams& params, unsigned width, unsigne
   const unsigned lx = shader::kRayCastLocalSizeX, ly = shader::kRayCastLocalSizeY;
   out.tiles_x = (width + lx - 1) / lx, out.tiles_y = (height + ly - 1) / ly;
   const bool ortho = (params.flags & shader::kFlagOrthographic) != 0u;
-  const D3 eye = d3(params.eye), f = d3(params.forward), r = d3(params.right), u = d3(params.up), dims = d3(params.dims);
+  const Vec3 eye = d3(params.eye), f = d3(params.forward), r = d3(params.right), u = d3(params.up), dims = d3(params.dims);
   const double det = dot(f, cross(r, u));
-  const double scale = norm(f) * norm(r) * norm(u);
+  const double scale = length(f) * length(r) * length(u);
   if (!(std::abs(det) > 1e-9 * scale) || !std::isfinite(det)) return out;
-  const D3 row_a = cross(r, u) * (1.0 / det), row_b = cross(u, f) * (1.0 / det), row_c = cross(f, r) * (1.0 / det);
+  const Vec3 row_a = cross(r, u) * (1.0 / det), row_b = cross(u, f) * (1.0 / det), row_c = cross(f, r) * (1.0 / det);
 
-  std::array<D3, 8> q;  // (a, b, c) of each corner
+  std::array<Vec3, 8> q;  // (a, b, c) of each corner
   double a_min = INFINITY, a_max = 0, a_max_signed = -INFINITY;
   for (int k = 0; k < 8; ++k) {
-    const D3 corner{k & 1 ? dims.x : 0.0, k & 2 ? dims.y : 0.0, k & 4 ? dims.z : 0.0};
-    const D3 d = corner - eye;
+    const Vec3 corner{k & 1 ? dims.x : 0.0, k & 2 ? dims.y : 0.0, k & 4 ? dims.z : 0.0};
+    const Vec3 d = corner - eye;
     q[k] = {dot(row_a, d), dot(row_b, d), dot(row_c, d)};
     a_min = std::min(a_min, q[k].x), a_max = std::max(a_max, std::abs(q[k].x)), a_max_signed = std::max(a_max_signed, q[k].x);
   }
-  const double s = norm(f) + norm(r) + norm(u);
-  const double delta = 1e-4 * (norm(eye) + norm(dims) + s + a_max * s);
+  const double s = length(f) + length(r) + length(u);
+  const double delta = 1e-4 * (length(eye) + length(dims) + s + a_max * s);
   if (!std::isfinite(delta)) return out;
-  double mx = norm(row_b) * delta, my = norm(row_c) * delta;  // orthographic
+  double mx = length(row_b) * delta, my = length(row_c) * delta;  // orthographic
   std::vector<P2> corners(8);
   if (ortho) {
     for (int k = 0; k < 8; ++k) corners[k] = {q[k].y, q[k].z};
   } else {
     // Every point of a perspective ray has a = s >= 0: a box wholly behind the eye's plane meets none.
-    if (a_max_signed < -2.0 * norm(row_a) * delta) {
+    if (a_max_signed < -2.0 * length(row_a) * delta) {
       out.all = false;
       return out;
     }
-    if (!(a_min > 2.0 * norm(row_a) * delta)) return out;  // the box reaches the eye's plane
+    if (!(a_min > 2.0 * length(row_a) * delta)) return out;  // the box reaches the eye's plane
     double x_abs = 0, y_abs = 0;
     for (int k = 0; k < 8; ++k) {
       corners[k] = {q[k].y / q[k].x, q[k].z / q[k].x};
       x_abs = std::max(x_abs, std::abs(corners[k].x)), y_abs = std::max(y_abs, std::abs(corners[k].y));
     }
-    mx = 2.0 * (norm(row_b) + x_abs * norm(row_a)) * delta / a_min;
-    my = 2.0 * (norm(row_c) + y_abs * norm(row_a)) * delta / a_min;
+    mx = 2.0 * (length(row_b) + x_abs * length(row_a)) * delta / a_min;
+    my = 2.0 * (length(row_c) + y_abs * length(row_a)) * delta / a_min;
   }
   // ndc -> pixel coordinates of pixel centres: x = 2 (px + .5) / W - 1, y = 1 - 2 (py + .5) / H.
   const double w = params.image_size.x, h = params.image_size.y;
