@@ -335,6 +335,21 @@ double identical_share(const std::vector<uint8_t>& g, unsigned gw, unsigned x0, 
   return pairs ? double(same) / double(pairs) : 1.0;
 }
 
+// Pixels along the last row and the last column of the area [x0, x1) x [0, h) of a grab that are
+// brighter (sum of R, G, B) than the pixel two inward by more than `by`: a line along the edge.
+// A smoothly enlarged frame changes little over two pixels; what an older, larger frame left
+// just past a small frame's texels (read by the linear blit) shows as such a line.
+size_t edge_line_pixels(const std::vector<uint8_t>& g, unsigned gw, unsigned x0, unsigned x1, unsigned h, int by) {
+  auto sum = [&](unsigned x, unsigned y) {
+    const uint8_t* p = &g[(size_t(y) * gw + x) * 4];
+    return int(p[0]) + p[1] + p[2];
+  };
+  size_t n = 0;
+  for (unsigned x = x0; x < x1; ++x) n += sum(x, h - 1) > sum(x, h - 3) + by;
+  for (unsigned y = 0; y < h; ++y) n += sum(x1 - 1, y) > sum(x1 - 3, y) + by;
+  return n;
+}
+
 }  // namespace
 
 // Issue 28 item 7: the panel is docked beside the image (never over it) and h hides it; frames
@@ -390,6 +405,10 @@ TEST_F(ViewCli, ThePanelIsDockedBesideTheImageAndMovingFramesAreEnlargedSmoothly
   EXPECT_GT(pairs, 2000u) << "too little of the volume in the moving grab";
   // Repeated pixels at the least enlargement (2) make >= 0.5 identical; linear made 0.0x here.
   EXPECT_LT(share, 0.25) << "the enlarged moving frame is a mosaic of repeated pixels";
+  // Nor with a line of the last full-size frame along the area's bottom and right edges.
+  const size_t line = edge_line_pixels(moving_grab, gw, panel_width(640), 640, 480, 24);
+  std::printf("moving grab: %zu of the edge pixels brighter than two inward\n", line);
+  EXPECT_LT(line, 8u) << "a line along the bottom or right edge of the enlarged moving frame";
 }
 
 TEST_F(ViewCli, ALostDisplayEndsWithOneLineAndNoHang) {

@@ -70,11 +70,18 @@ void Presenter::set_image(const ImageRGBA& image) {
   chain_->wait_idle();  // the frames in flight may still copy from the staging buffer
   image_w_ = std::min(image.width, frame_->extent().width);
   image_h_ = std::min(image.height, frame_->extent().height);
+  // One column and one row past the image repeat its last ones (where frame_ has room): the
+  // enlarging linear blit reads the texels just past its source region (vkCmdBlitImage clamps to
+  // the edge of the whole image, not of the region), and those must not be what an earlier,
+  // larger frame left there (a faint line of it along the area's bottom and right edges).
+  const bool empty = image_w_ == 0 || image_h_ == 0;
+  upload_w_ = empty ? 0 : std::min(image_w_ + 1, frame_->extent().width);
+  upload_h_ = empty ? 0 : std::min(image_h_ + 1, frame_->extent().height);
   uint8_t* out = static_cast<uint8_t*>(staging_->mapped());
-  for (unsigned y = 0; y < image_h_; ++y)
-    for (unsigned x = 0; x < image_w_; ++x) {
-      const float* p = image.at(x, y);
-      uint8_t* o = out + (size_t(y) * image_w_ + x) * 4;
+  for (unsigned y = 0; y < upload_h_; ++y)
+    for (unsigned x = 0; x < upload_w_; ++x) {
+      const float* p = image.at(std::min(x, image_w_ - 1), std::min(y, image_h_ - 1));
+      uint8_t* o = out + (size_t(y) * upload_w_ + x) * 4;
       // The colour over black, as write_png stores it: the screen shows what a screenshot holds.
       o[0] = quantize_channel(p[0]), o[1] = quantize_channel(p[1]), o[2] = quantize_channel(p[2]), o[3] = 255;
     }
@@ -92,9 +99,9 @@ bool Presenter::present() {
   if (upload_ && image_w_ && image_h_) {
     frame_->transition(cmd, VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL);
     VkBufferImageCopy copy{};
-    copy.bufferRowLength = image_w_;
+    copy.bufferRowLength = upload_w_;
     copy.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
-    copy.imageExtent = {image_w_, image_h_, 1};
+    copy.imageExtent = {upload_w_, upload_h_, 1};
     vkCmdCopyBufferToImage(cmd, staging_->handle(), frame_->handle(), VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, 1, &copy);
     frame_->transition(cmd, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL);
     upload_ = false;

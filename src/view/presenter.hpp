@@ -49,6 +49,7 @@ class Presenter {
   std::unique_ptr<gpu::Image> frame_;      // RGBA8, the window's size
   std::unique_ptr<gpu::Buffer> staging_;
   unsigned image_w_ = 0, image_h_ = 0;     // the part of frame_ that holds the image
+  unsigned upload_w_ = 0, upload_h_ = 0;   // what set_image staged: the image and its repeated edges
   unsigned area_x_ = 0;
   bool upload_ = false, out_of_date_ = true, resized_ = false;
 };
