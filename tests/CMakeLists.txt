@@ -30,7 +30,7 @@ gtest_discover_tests(gpu_tests PROPERTIES LABELS "gpu" ENVIRONMENT "SPARSECAST_V
                      DISCOVERY_TIMEOUT 60)
 
 # End-to-end tests of the sparsecast command.
-add_executable(cli_tests test_cli.cpp test_view_cli.cpp test_view_window_cli.cpp test_coverage_cli.cpp test_stream_cli.cpp test_hostile_cli.cpp test_outputs_cli.cpp test_nifti_cli.cpp test_zarr_cli.cpp test_zarr_export_cli.cpp test_hostile_inputs_cli.cpp test_one_picture_cli.cpp test_blend_cli.cpp test_channels_cli.cpp test_stream_channels_cli.cpp test_channel_files_cli.cpp test_clip_cli.cpp test_default_tf_cli.cpp test_inputs_cli.cpp test_movie_cli.cpp test_tiled_cli.cpp test_overlay_cli.cpp
+add_executable(cli_tests test_cli.cpp test_scene_cli.cpp test_view_cli.cpp test_view_window_cli.cpp test_coverage_cli.cpp test_stream_cli.cpp test_hostile_cli.cpp test_outputs_cli.cpp test_nifti_cli.cpp test_zarr_cli.cpp test_zarr_export_cli.cpp test_hostile_inputs_cli.cpp test_one_picture_cli.cpp test_blend_cli.cpp test_channels_cli.cpp test_stream_channels_cli.cpp test_channel_files_cli.cpp test_clip_cli.cpp test_default_tf_cli.cpp test_inputs_cli.cpp test_movie_cli.cpp test_tiled_cli.cpp test_overlay_cli.cpp
                          test_http_cli.cpp test_mpi_cli.cpp test_zarr_inplace_cli.cpp test_synth_cli.cpp)
 target_compile_definitions(cli_tests PRIVATE SPARSECAST_EXE="$<TARGET_FILE:sparsecast>"
                                              SPARSECAST_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
