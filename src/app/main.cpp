@@ -1,5 +1,6 @@
 // sparsecast: the command-line front end. Thin: parse, call the library, report.
 #include <CLI/CLI.hpp>
+#include <malloc.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -77,6 +78,12 @@ int run(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // glibc gives each new thread its own malloc arena, up to 8 per core: memory one thread freed
+  // stays resident in its arena while others allocate afresh. A URL rendered with no index built
+  // its index on TBB workers, reader and transport threads, then streamed on others: 380-390 MiB
+  // peak RSS at a 128 MiB budget, 345-357 MiB with one arena per hardware thread (same wall time;
+  // docs/benchmarks.md, issue 29). Set before any thread starts.
+  mallopt(M_ARENA_MAX, int(std::max(2u, std::thread::hardware_concurrency())));
   // SIGINT, SIGTERM, SIGHUP: temporary outputs removed, exit status 128 + signal.
   sparsecast::install_signal_cleanup();
   try {

@@ -2,6 +2,7 @@
 // LevelBuilder (external levels: ranges, CRCs, summaries, no payload), its staleness check.
 #include "convert/zarr_index.hpp"
 
+#include <malloc.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -242,6 +243,9 @@ std::string ensure_zarr_index(const std::string& data) {
   // One line, after the build (its progress line shows while it runs), so that a refusal stays
   // the only line of a failure.
   const IndexBuild b = build_zarr_index(data, path, true);
+  // The build's buffers (a chunk row, slabs, stored chunks) are freed; hand their pages back
+  // before the render that follows allocates its own (peak RSS of a URL with no index).
+  malloc_trim(0);
   std::fprintf(stderr, "index: built %s (%.1f KiB, %.2f s; the index there was %s)\n", b.path.c_str(),
                b.index_bytes / 1024.0, b.seconds, problem.c_str());
   return path;
