@@ -81,8 +81,9 @@ int main(int argc, char** argv) {
   // glibc gives each new thread its own malloc arena, up to 8 per core: memory one thread freed
   // stays resident in its arena while others allocate afresh. A URL rendered with no index built
   // its index on TBB workers, reader and transport threads, then streamed on others: 380-390 MiB
-  // peak RSS at a 128 MiB budget, 345-357 MiB with one arena per hardware thread (same wall time;
-  // docs/benchmarks.md, issue 29). Set before any thread starts.
+  // peak RSS at a 128 MiB budget, 353-359 MiB with one arena per hardware thread (345-357 with
+  // ensure_zarr_index's malloc_trim too; same wall time; docs/benchmarks.md, issue 29). Set before
+  // any thread starts.
   mallopt(M_ARENA_MAX, int(std::max(2u, std::thread::hardware_concurrency())));
   // SIGINT, SIGTERM, SIGHUP: temporary outputs removed, exit status 128 + signal.
   sparsecast::install_signal_cleanup();
