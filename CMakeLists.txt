@@ -135,8 +135,19 @@ if(SPARSECAST_WITH_FFMPEG)
   pkg_check_modules(FFMPEG IMPORTED_TARGET libavcodec libavformat libswscale libavutil)
 endif()
 if(SPARSECAST_WITH_FFMPEG AND FFMPEG_FOUND)
-  target_link_libraries(sparsecast_io PRIVATE PkgConfig::FFMPEG)
-  set_source_files_properties(src/io/video_writer.cpp PROPERTIES COMPILE_DEFINITIONS SPARSECAST_HAVE_FFMPEG=1)
+  # FFmpeg lives in a module of its own, loaded by io/video_writer only when a movie is written
+  # (io/video_encoder_abi.h): linked into the program it loaded ~110 shared objects at every start.
+  include(GNUInstallDirs)
+  add_library(sparsecast_ffmpeg MODULE src/io/ffmpeg/video_encoder.cpp)
+  target_include_directories(sparsecast_ffmpeg PRIVATE src)
+  target_link_libraries(sparsecast_ffmpeg PRIVATE PkgConfig::FFMPEG)
+  set_target_properties(sparsecast_ffmpeg PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}
+                                                     CXX_VISIBILITY_PRESET hidden)
+  install(TARGETS sparsecast_ffmpeg LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}/sparsecast)
+  add_dependencies(sparsecast_io sparsecast_ffmpeg)
+  target_link_libraries(sparsecast_io PRIVATE ${CMAKE_DL_LIBS})
+  set_source_files_properties(src/io/video_writer.cpp PROPERTIES COMPILE_DEFINITIONS
+    "SPARSECAST_HAVE_FFMPEG=1;SPARSECAST_VIDEO_MODULE_BUILD_DIR=\"${CMAKE_BINARY_DIR}\";SPARSECAST_VIDEO_MODULE_INSTALL_DIR=\"${CMAKE_INSTALL_FULL_LIBDIR}/sparsecast\"")
 else()
   message(WARNING "sparsecast movie writes PNG sequences only: MP4/WebM need libavcodec-dev, libavformat-dev, libswscale-dev (tools/setup.sh)")
   set_source_files_properties(src/io/video_writer.cpp PROPERTIES COMPILE_DEFINITIONS SPARSECAST_HAVE_FFMPEG=0)
