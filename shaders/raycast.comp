@@ -24,6 +24,7 @@ layout(constant_id = kSpecColumnRuns) const bool kColumnRuns = false;
 layout(constant_id = kSpecBlend) const uint kBlend = kBlendComposite;
 layout(constant_id = kSpecChannels) const uint kChannels = 1;
 layout(constant_id = kSpecPackedChannels) const bool kPackedChannels = false;
+layout(constant_id = kSpecOpacityTable) const bool kOpacityTable = false;
 #ifndef SPARSECAST_NO_EFFECTS
 layout(constant_id = kSpecShading) const bool kShading = false;
 layout(constant_id = kSpecGradientOpacity) const bool kGradientOpacity = false;
@@ -252,7 +253,8 @@ void main() {
           if (kEarlyRayTermination && all(greaterThanEqual(accumulated, vec4(1.0)))) break;
         }
       } else if (rgba.a > 0.0) {
-        const float alpha = correctOpacity(rgba.a, seg.stepLength);
+        // kOpacityTable: the entries were corrected for the view's nominal step on the host.
+        const float alpha = kOpacityTable ? rgba.a : correctOpacity(rgba.a, seg.stepLength);
         precise float weight = (1.0 - accumulated.a) * alpha;
         accumulated.rgb += weight * rgba.rgb;
         accumulated.a += weight;

@@ -103,6 +103,8 @@ SC_CONST kSpecChannels = 15;           // uint: channels drawn, 1 .. kMaxDrawnCh
 // RGBA image, exact filter, one image), read by one fetch per texel for every channel instead of
 // one per channel; ChannelParams' offsets are then unread.
 SC_CONST kSpecPackedChannels = 16;
+// bool: the table's opacity is corrected for the view's nominal step (--opacity-correction table): no pow per sample.
+SC_CONST kSpecOpacityTable = 17;
 SC_CONST kFilterExact = 0;
 SC_CONST kFilterLinear = 1;
 // How samples along a ray combine (core/render_settings.hpp BlendMode, the same order).

@@ -10,7 +10,8 @@
 #   tools/bench_peers.sh [ROUNDS] [SIZES]    (default: 3 rounds, "512 1024"); then the 1- and
 #   3-channel MIP against VTK (tools/bench_channels.sh) unless CHANNELS=0
 # CASES="mri mri_dense" runs only the named cases; MAPPERS=cpu leaves VTK's GPU mapper out (its
-# columns then read "-"); SPARSECAST=path/to/sparsecast times another binary.
+# columns then read "-"); SPARSECAST=path/to/sparsecast times another binary; SPARSECAST_FLAGS="..." adds
+# render options (e.g. "--opacity-correction table", a quality mode) to every sparsecast run.
 # Needs python3-vtk9, xvfb, xauth (tools/setup.sh --peers) and /usr/bin/python3 with numpy.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -70,7 +71,7 @@ for size in $SIZES; do
     for round in $(seq "$ROUNDS"); do
       log=$OUT/${name}_${size}_sparsecast.log
       "$SPARSECAST" render "$raw" --dims "$dims" --type "$type" --tf "ramp:$ramp" --size "${size}x${size}" \
-        --sampling "$sampling" --eye "$eye" --at "$at" --up 0,-1,0 --fov "$fov" --frames 5 \
+        --sampling "$sampling" --eye "$eye" --at "$at" --up 0,-1,0 --fov "$fov" --frames 5 ${SPARSECAST_FLAGS:-} \
         -o "$OUT/${name}_${size}_sparsecast.png" --stats "$OUT/${name}_${size}_sparsecast.json" > "$log" 2>&1 ||
         { echo "bench_peers: sparsecast failed on $name at $size (see $log)" >&2; exit 1; }
       ms=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frame_ms_median'])" \

@@ -194,6 +194,7 @@ void run_render(const RenderOptions& o) {
       {"samples_per_second", med > 0 ? counters.volume_samples / (med * 1e-3) : 0.0},
       {"ess", ess_mode_name(ran.ess)},        // as the timed frames ran (VolumeRenderer::last_variant)
       {"filter", filter_name(ran.filter)},
+      {"opacity_correction", ran.opacity_table ? "table" : "exact"},
       {"blend", blend_text({ran.blend, settings.iso_value})},
       {"cell_skipping", ran.cells},
       {"cell_map_ms", renderer.cells().ready() ? nlohmann::json({{"cells", renderer.cells().last_build().cells_ms},

@@ -224,6 +224,19 @@ void filter_rows(Axes& a, double finest) {
   }
 }
 
+// The opacity-correction rows (issue 31 item 1): the exact correction per sample against the
+// quality mode --opacity-correction table (VTK's way: the table corrected once for the view's
+// nominal step), both at the scene's f with its filter; composite scenes only.
+void opacity_rows(Axes& a) {
+  if (a.base.blend != BlendMode::Composite) return;
+  std::printf("opacity correction (f = %g):\n", a.base.sampling);
+  for (const bool table : {false, true}) {
+    RenderSettings s = a.base;
+    s.opacity_table = table;
+    a.add_row("opacity", table ? "table" : "exact", a.native(), a.block, s, table == a.base.opacity_table);
+  }
+}
+
 // Levels of 2x means down to --levels or until the smallest side would fall under 8 voxels.
 void level_rows(Axes& a) {
   std::printf("pyramid level (f = %g per level voxel):\n", a.base.sampling);
@@ -389,6 +402,7 @@ void run_sweep(const SweepOptions& o) {
   sampling_rows(axes, samplings);
   block_rows(axes);
   filter_rows(axes, *std::max_element(samplings.begin(), samplings.end()));
+  opacity_rows(axes);
   level_rows(axes);
   report.precision_note = precision_rows(axes);
   effects_and_free_check(axes, report);

@@ -38,6 +38,12 @@ Filter parse_filter(const std::string& text) {
   throw Error("--filter must be exact, linear or auto (got '" + text + "')");
 }
 
+bool parse_opacity_correction(const std::string& text, const std::string& option) {
+  if (text == "exact") return false;
+  if (text == "table") return true;
+  throw Error(option + " must be exact or table, got '" + text + "'");
+}
+
 const char* filter_name(Filter filter) { return filter == Filter::Linear ? "linear" : "exact"; }
 
 BlendChoice parse_blend(const std::string& text, const std::string& option) {
@@ -100,6 +106,8 @@ SkipRule skip_rule(const RenderSettings& s, const ValueMapping& mapping) {
 }
 
 void validate(const RenderSettings& s) {
+  if (s.opacity_table && s.blend != BlendMode::Composite)
+    throw Error("--opacity-correction table is for --blend composite (the other modes correct no opacity)");
   if (s.width == 0 || s.height == 0) throw Error("image size must be at least 1x1");
   if (s.width > 16384 || s.height > 16384) throw Error("image size is limited to 16384x16384");
   if (!std::isfinite(s.sampling) || !(s.sampling > 0.0) || s.sampling > 1024.0)

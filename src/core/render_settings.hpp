@@ -73,6 +73,8 @@ struct SkipRule {
 double iso_table_position(double value, const ValueMapping& mapping);
 enum class CellSkipping { Off, Auto, On };
 Filter parse_filter(const std::string& text);  // "exact", "linear"; throws Error
+// --opacity-correction: "exact" (false) or "table" (true, RenderSettings::opacity_table); throws Error naming `option`.
+bool parse_opacity_correction(const std::string& text, const std::string& option);
 const char* filter_name(Filter filter);
 
 // Quality settings shared by the GPU renderer and the CPU oracle.
@@ -88,6 +90,15 @@ struct RenderSettings {
   // cell_skipping_available); elsewhere it is ignored. Auto: where the table leaves at least
   // a quarter of the cells of the blocks with visible cells transparent (CellMapImage::pays).
   CellSkipping cells = CellSkipping::Off;
+  // Opacity correction (a quality mode, composite only): false, the exact one, each sample's
+  // interpolated opacity a corrected for its ray's step s as 1 - (1 - a)^s (what the oracle does);
+  // true (--opacity-correction table), as VTK does it: the table's entries corrected once for the
+  // view's nominal step (the central ray's, without Eqn 2's rounding up) and a sample's interpolated
+  // entry used as it is (no pow per sample: 0.83x the dense head's frame on lavapipe). The
+  // difference: interpolation after correction instead of before, and rays whose step differs from
+  // the nominal one (sparsecast sweep's "opacity" rows measure it). Skipping stays exact within the
+  // mode (a corrected entry is > 0 exactly where the entry is).
+  bool opacity_table = false;
   BlendMode blend = BlendMode::Composite;
   double iso_value = 0;  // Iso: the surface's value, in data units
   Effects effects;  // none by default (shading, gradient opacity and 2D tables: composite only; Iso shades)

@@ -63,6 +63,7 @@ struct PipelineKey {
   BlendMode blend = BlendMode::Composite;
   uint32_t channels = 1;  // channels drawn (stacked along z, ChannelParams)
   bool packed_channels = false;  // ... or the components of one texel (kSpecPackedChannels)
+  bool opacity_table = false;    // kSpecOpacityTable (RenderSettings::opacity_table)
   auto operator<=>(const PipelineKey&) const = default;
 };
 

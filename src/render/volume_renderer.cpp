@@ -3,9 +3,11 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <optional>
 #include <string>
 
+#include "core/vec.hpp"
 #include "util/error.hpp"
 #include "render/gpu_passes.hpp"
 
@@ -238,6 +240,7 @@ MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
   vkDeviceWaitIdle(context_.device());
   pass_.set_lut(lut);
   lut_ = lut;
+  table_step_ = 0.0;  // the table as given is on the device
   std::vector<uint32_t> prefixes;
   for (uint32_t c = 0; c < channels_; ++c) {
     const std::vector<uint32_t> prefix =
@@ -258,11 +261,41 @@ PipelineKey VolumeRenderer::pipeline_key(bool count_samples, const RenderSetting
   const bool cells = !multires && uses_cells(s);
   return {count_samples, s.early_ray_termination, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
           options_.without_effect_code, images, multires, s.filter, cells,
-          s.ess == EssMode::Anisotropic && column_runs_, s.blend, channels_, packed_channels_};
+          s.ess == EssMode::Anisotropic && column_runs_, s.blend, channels_, packed_channels_, s.opacity_table};
 }
 
 void VolumeRenderer::prepare_pipeline(const RenderSettings& s, uint32_t images, bool multires) {
   pass_.prepare(pipeline_key(false, s, images, multires));
+}
+
+// The table on the device for the frame: lut_ as it is, or (opacity_table) its opacities
+// corrected for the view's nominal step s0, 1 - (1 - a)^s0 in double; an entry > 0 stays > 0 (the
+// maps, built from lut_, skip exactly where the corrected table is transparent). s0 is the
+// central ray's step without Eqn 2's rounding up: 1 / (f max(d) |v / d|) for its unit direction v.
+void VolumeRenderer::sync_opacity_table(const ViewRays& rays, const RenderSettings& s) {
+  if (lut_.empty()) return;
+  double step = 0.0;
+  if (s.opacity_table) {
+    const Vec3 v = normalize(rays.forward);
+    const Dims& d = info_.dims;
+    const Vec3 per_dim{v.x / double(d[0]), v.y / double(d[1]), v.z / double(d[2])};
+    step = 1.0 / (s.sampling * double(std::max({d[0], d[1], d[2]})) * length(per_dim));
+    if (!std::isfinite(step) || !(step > 0.0)) throw Error("--opacity-correction table: the view has no step length");
+  }
+  if (step == table_step_) return;
+  vkDeviceWaitIdle(context_.device());
+  if (step == 0.0) {
+    pass_.set_lut(lut_);
+  } else {
+    std::vector<float> table = lut_;
+    for (size_t k = 3; k < table.size(); k += 4) {
+      const double a = std::clamp(double(lut_[k]), 0.0, 1.0);
+      const float corrected = float(1.0 - std::pow(1.0 - a, step));
+      table[k] = a > 0.0 ? std::max(corrected, std::numeric_limits<float>::min()) : 0.0f;
+    }
+    pass_.set_lut(table);
+  }
+  table_step_ = step;
 }
 
 void VolumeRenderer::prepare_skipping(const ViewRays& rays, const RenderSettings& s) {
@@ -273,6 +306,7 @@ void VolumeRenderer::prepare_skipping(const ViewRays& rays, const RenderSettings
     options_.skip = skip_rule(s, mapping_);
     set_lut(std::vector<float>(lut_));
   }
+  sync_opacity_table(rays, s);
   const uint8_t octants = view_octants(rays);
   const int axis = column_axis(rays);
   // The view picks the variant (kSpecColumnRuns): a branch on a push constant instead left the
@@ -304,6 +338,8 @@ shader::RayCastParams VolumeRenderer::params_for(const ViewRays& rays, const Ren
     throw Error("internal error: --blend iso is drawn shaded (settings.effects.shading)");
   if (channels_ > 1 && (s.effects.needs_gradient() || s.effects.transfer_2d))
     throw Error("shading, gradient opacity and 2D transfer functions draw one channel; choose one with --channels");
+  if (s.opacity_table && channels_ > 1)
+    throw Error("--opacity-correction table draws one channel (several are corrected per sample)");
   if (channels_ > 1 && s.filter == Filter::Linear)
     throw Error("several channels are drawn with --filter exact (the linear filter would blend channels at their "
                 "first and last slices)");

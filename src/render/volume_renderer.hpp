@@ -151,6 +151,7 @@ class VolumeRenderer {
   PipelineKey pipeline_key(bool count_samples, const RenderSettings& s, uint32_t images, bool multires) const;
   // Anisotropic skipping's octant maps and the cell map, built the first time a frame needs them.
   void prepare_skipping(const ViewRays& rays, const RenderSettings& s);
+  void sync_opacity_table(const ViewRays& rays, const RenderSettings& s);
   shader::RayCastParams params_for(const ViewRays& rays, const RenderSettings& s);
   RayCastInputs inputs() const;
 
@@ -166,6 +167,7 @@ class VolumeRenderer {
   uint32_t channels_ = 1;  // channels drawn
   bool packed_channels_ = false;  // as the components of one texel (kSpecPackedChannels)
   std::vector<float> lut_;  // the tables the maps were last built from (by options_.skip)
+  double table_step_ = 0.0;  // the nominal step the device's table is corrected for (0: lut_ as it is)
   std::unique_ptr<gpu::Image> lod_image_;
   std::unique_ptr<SkipMaps> maps_;
   std::unique_ptr<CellMapImage> cells_;

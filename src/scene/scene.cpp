@@ -155,6 +155,7 @@ Scene load_scene_from(const SceneDesc& d, const std::vector<std::string>& output
   settings.sampling = d.quality.sampling.value_or(1.0);
   settings.ert_threshold = d.quality.ert_threshold.value_or(0.99);
   settings.early_ray_termination = d.quality.ert.value_or(true);
+  settings.opacity_table = d.quality.opacity_table.value_or(false);
   settings.blend = BlendMode::Composite;
   scene.ess = d.quality.ess.value_or(AutoOr<EssMode>{});
   scene.filter = d.quality.filter.value_or(AutoOr<Filter>{});
@@ -315,6 +316,7 @@ SceneDesc describe(const Scene& scene, const RenderSettings& s) {
   d.quality.cells = scene.cells;
   d.quality.ert = s.early_ray_termination;
   d.quality.ert_threshold = s.ert_threshold;
+  if (s.opacity_table) d.quality.opacity_table = true;
   d.blend = BlendChoice{s.blend, s.iso_value};
   d.clip = clip_desc(s.clip);
   if (scene.budget_bytes) d.residency.budget_bytes = scene.budget_bytes;

@@ -44,7 +44,7 @@ SceneDesc merge(const SceneDesc& over, const SceneDesc& under) {
   const QualityDesc &qo = over.quality, &qu = under.quality;
   m.quality = {pick(qo.sampling, qu.sampling), pick(qo.ess, qu.ess),     pick(qo.filter, qu.filter),
                pick(qo.cells, qu.cells),       pick(qo.block, qu.block), pick(qo.ert, qu.ert),
-               pick(qo.ert_threshold, qu.ert_threshold)};
+               pick(qo.ert_threshold, qu.ert_threshold), pick(qo.opacity_table, qu.opacity_table)};
   const ResidencyDesc &ro = over.residency, &ru = under.residency;
   m.residency = {pick(ro.mode, ru.mode), pick(ro.budget_bytes, ru.budget_bytes),
                  pick(ro.max_image_bytes, ru.max_image_bytes)};

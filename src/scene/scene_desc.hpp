@@ -55,6 +55,7 @@ struct QualityDesc {
   std::optional<unsigned> block;      // 1, 2, 4, 8, 16
   std::optional<bool> ert;
   std::optional<double> ert_threshold;
+  std::optional<bool> opacity_table;  // --opacity-correction table (RenderSettings::opacity_table)
 };
 
 struct ResidencyDesc {

@@ -326,7 +326,7 @@ SceneDesc scene_desc_from_json(const json& doc, const std::filesystem::path& fol
   }
   if (doc.contains("quality")) {
     const json& q = doc["quality"];
-    check_keys(q, where + ": quality", {"sampling", "ess", "filter", "cells", "block", "ert", "ert_threshold"});
+    check_keys(q, where + ": quality", {"sampling", "ess", "filter", "cells", "block", "ert", "ert_threshold", "opacity_correction"});
     if (q.contains("sampling")) d.quality.sampling = number(q["sampling"], "quality.sampling");
     if (q.contains("ess")) {
       const std::string e = text(q["ess"], "quality.ess");
@@ -344,6 +344,9 @@ SceneDesc scene_desc_from_json(const json& doc, const std::filesystem::path& fol
     }
     if (q.contains("ert")) d.quality.ert = boolean(q["ert"], "quality.ert");
     if (q.contains("ert_threshold")) d.quality.ert_threshold = number(q["ert_threshold"], "quality.ert_threshold");
+    if (q.contains("opacity_correction"))
+      d.quality.opacity_table = parse_opacity_correction(text(q["opacity_correction"], "quality.opacity_correction"),
+                                                         "quality.opacity_correction");
   }
   if (doc.contains("residency")) {
     const json& r = doc["residency"];
@@ -409,6 +412,7 @@ json to_json(const SceneDesc& d) {
   if (q.block) quality["block"] = *q.block;
   if (q.ert) quality["ert"] = *q.ert;
   if (q.ert_threshold) quality["ert_threshold"] = *q.ert_threshold;
+  if (q.opacity_table) quality["opacity_correction"] = *q.opacity_table ? "table" : "exact";
   if (!quality.empty()) doc["quality"] = quality;
   json residency = json::object();
   if (d.residency.mode) residency["mode"] = residency_name(*d.residency.mode);

@@ -62,6 +62,11 @@ void add_scene_options(CLI::App& cmd, SceneArgs& a, const char* size_default) {
                                   "Sampling factor f of Eqn 2 (samples per voxel along the major axis; default 1)");
   typed(cmd, "--ert", "Early ray termination: on|off (default on)",
         [&d](const std::string& s) { d.quality.ert = parse_on_off(s, "--ert"); });
+  typed(cmd, "--opacity-correction",
+        "Opacity correction for the step length: exact (per sample, as the CPU oracle; default) or table (a "
+        "quality mode, composite only: the table corrected once for the view's nominal step, as VTK does; "
+        "faster on dense volumes; sparsecast sweep's \"opacity\" rows give its error)",
+        [&d](const std::string& s) { d.quality.opacity_table = parse_opacity_correction(s, "--opacity-correction"); });
   cmd.add_option_function<double>("--ert-threshold", [&d](double v) { d.quality.ert_threshold = v; },
                                   "Opacity at which rays stop (default 0.99)");
   typed(cmd, "--blend",
