@@ -216,12 +216,14 @@ TEST_F(Cli, SweepWritesTableJsonAndPlotAndErrorFallsWithSampling) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto report = nlohmann::json::parse(slurp(prefix + ".json"));
   std::map<std::string, double> rmse;
+  std::map<std::string, double> opacity;  // --opacity-correction exact / table, against the oracle
   std::set<std::string> parameters;
   double block_rmse = -1;
   for (const auto& row : report["rows"]) {
     parameters.insert(row["parameter"].get<std::string>());
     const double e = row["error"]["rmse"].get<double>();
     if (row["parameter"] == "sampling") rmse[row["value"].get<std::string>()] = e;
+    if (row["parameter"] == "opacity") opacity[row["value"].get<std::string>()] = e;
     if (row["parameter"] == "block") {
       // Skipping is exact: the block size changes time, never the image.
       if (block_rmse >= 0) {
@@ -231,7 +233,11 @@ TEST_F(Cli, SweepWritesTableJsonAndPlotAndErrorFallsWithSampling) {
     }
     EXPECT_GT(row["frame_ms_median"].get<double>(), 0.0);
   }
-  EXPECT_EQ(parameters, (std::set<std::string>{"sampling", "block", "filter", "level", "precision"}));
+  EXPECT_EQ(parameters, (std::set<std::string>{"sampling", "block", "filter", "level", "precision", "opacity"}));
+  // The quality mode's row: its error stays near the exact correction's (the table is corrected
+  // for the view's nominal step; rays whose step differs by the rounding of Eqn 2 differ a little).
+  ASSERT_EQ(opacity.size(), 2u);
+  EXPECT_LT(std::abs(opacity["table"] - opacity["exact"]), 0.015);
   ASSERT_EQ(rmse.size(), 3u);
   EXPECT_LT(rmse["2"], rmse["0.5"]);
   EXPECT_LT(rmse["8"], 0.01 * rmse["0.5"]) << "f = 8 is the reference's own rate: only float rounding is left";
