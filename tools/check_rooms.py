@@ -14,7 +14,9 @@ args = ap.parse_args()
 bad = 0
 for room in ORDER:
     folder = os.path.join(root, room)
-    for name in sorted(os.listdir(folder)):
+    # A room's files, its subfolders' too (io/ffmpeg: the encoder module, part of io).
+    names = sorted(os.path.relpath(os.path.join(d, f), folder) for d, _, fs in os.walk(folder) for f in fs)
+    for name in names:
         path = os.path.join(folder, name)
         text = open(path, encoding="utf-8").read()
         lines = text.count("\n")
