@@ -52,12 +52,20 @@ namespace {
 std::vector<std::string> module_candidates() {
   const std::string name = "libsparsecast_ffmpeg.so";
   std::vector<std::string> paths;
-  Dl_info info{};
-  if (dladdr(reinterpret_cast<void*>(&video_available), &info) && info.dli_fname) {
-    const std::filesystem::path dir = std::filesystem::path(info.dli_fname).parent_path();
+  auto near = [&](const std::filesystem::path& object) {
+    const std::filesystem::path dir = object.parent_path();
     paths.push_back((dir / name).string());
     paths.push_back((dir / ".." / "lib" / "sparsecast" / name).string());
-  }
+  };
+  // The object holding this code: the Python module's .so, or the program (for which dladdr gives
+  // argv[0], perhaps a bare name found on PATH: then /proc/self/exe).
+  Dl_info info{};
+  if (dladdr(reinterpret_cast<void*>(&video_available), &info) && info.dli_fname &&
+      std::string(info.dli_fname).find('/') != std::string::npos)
+    near(info.dli_fname);
+  std::error_code ec;
+  const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (!ec) near(exe);
   paths.push_back(std::string(SPARSECAST_VIDEO_MODULE_BUILD_DIR) + "/" + name);
   paths.push_back(std::string(SPARSECAST_VIDEO_MODULE_INSTALL_DIR) + "/" + name);
   return paths;
