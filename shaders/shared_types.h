@@ -105,6 +105,10 @@ SC_CONST kSpecChannels = 15;           // uint: channels drawn, 1 .. kMaxDrawnCh
 SC_CONST kSpecPackedChannels = 16;
 // bool: the table's opacity is corrected for the view's nominal step (--opacity-correction table): no pow per sample.
 SC_CONST kSpecOpacityTable = 17;
+// bool: after a visible sample the next is taken without reading the skip map (every texel is
+// resident: a dense volume; composite, one channel, no cells, one level). Exact: a sample in an
+// empty block that is taken anyway contributes exactly nothing, as skipping it would.
+SC_CONST kSpecVisibleRuns = 18;
 SC_CONST kFilterExact = 0;
 SC_CONST kFilterLinear = 1;
 // How samples along a ray combine (core/render_settings.hpp BlendMode, the same order).

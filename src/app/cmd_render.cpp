@@ -197,6 +197,7 @@ void run_render(const RenderOptions& o) {
       {"opacity_correction", ran.opacity_table ? "table" : "exact"},
       {"blend", blend_text({ran.blend, settings.iso_value})},
       {"cell_skipping", ran.cells},
+      {"visible_runs", ran.visible_runs},  // kSpecVisibleRuns: a dense volume reads the map less
       {"cell_map_ms", renderer.cells().ready() ? nlohmann::json({{"cells", renderer.cells().last_build().cells_ms},
                                                                   {"block_masks_and_upload", renderer.cells().last_build().masks_ms}})
                                                 : nlohmann::json(nullptr)},

@@ -279,7 +279,8 @@ std::unique_ptr<gpu::ComputePipeline> RayCastPass::make_pipeline(const PipelineK
       {shader::kSpecBlend, uint32_t(key.blend)},
       {shader::kSpecChannels, key.channels},
       {shader::kSpecPackedChannels, key.packed_channels ? 1u : 0u},
-      {shader::kSpecOpacityTable, key.opacity_table ? 1u : 0u}};  // BlendMode's order is kBlendComposite's (static_assert below)
+      {shader::kSpecOpacityTable, key.opacity_table ? 1u : 0u},
+      {shader::kSpecVisibleRuns, key.visible_runs ? 1u : 0u}};  // BlendMode's order is kBlendComposite's (static_assert below)
   // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
   const std::span<const uint32_t> spirv = key.without_effect_code ? words(raycast_noeffects_spv) : words(raycast_spv);
   return std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,

@@ -64,6 +64,7 @@ struct PipelineKey {
   uint32_t channels = 1;  // channels drawn (stacked along z, ChannelParams)
   bool packed_channels = false;  // ... or the components of one texel (kSpecPackedChannels)
   bool opacity_table = false;    // kSpecOpacityTable (RenderSettings::opacity_table)
+  bool visible_runs = false;     // kSpecVisibleRuns (VolumeRenderer::pipeline_key: a dense volume)
   auto operator<=>(const PipelineKey&) const = default;
 };
 

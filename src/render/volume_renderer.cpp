@@ -241,6 +241,8 @@ MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
   pass_.set_lut(lut);
   lut_ = lut;
   table_step_ = 0.0;  // the table as given is on the device
+  max_opacity_ = 0.0f;
+  for (size_t k = 3; k < table; k += 4) max_opacity_ = std::max(max_opacity_, lut[k]);  // channel 0's
   std::vector<uint32_t> prefixes;
   for (uint32_t c = 0; c < channels_; ++c) {
     const std::vector<uint32_t> prefix =
@@ -255,17 +257,25 @@ MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
 // Keyed by every specialisation constant, the volume's (split images, stand-in) included: a new
 // volume or table reuses the pipelines it finds (resources are given at record time).
 PipelineKey VolumeRenderer::pipeline_key(bool count_samples, const RenderSettings& s, uint32_t images,
-                                         bool multires) const {
+                                         bool multires, bool dense) const {
   const Effects& e = s.effects;
   // Cells only for a single-level volume (may_use_cells), whatever the volume held now.
   const bool cells = !multires && uses_cells(s);
+  // Visible runs (kSpecVisibleRuns) take samples in blocks the map was not asked about: only
+  // where every texel is resident. Composite only, one channel, no cells, and only for a
+  // semi-transparent table (every entry's opacity below kVisibleRunsMaxOpacity): there rays run
+  // long through visible matter (the dense head: 0.93x the frame); behind opaque surfaces they
+  // end a few samples in and the variant cost 1.02-1.05x the frame (docs/benchmarks.md, dense3).
+  const bool visible_runs = dense && !multires && !cells && channels_ == 1 && s.ess != EssMode::None &&
+                            s.blend == BlendMode::Composite && max_opacity_ < kVisibleRunsMaxOpacity;
   return {count_samples, s.early_ray_termination, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
           options_.without_effect_code, images, multires, s.filter, cells,
-          s.ess == EssMode::Anisotropic && column_runs_, s.blend, channels_, packed_channels_, s.opacity_table};
+          s.ess == EssMode::Anisotropic && column_runs_, s.blend, channels_, packed_channels_, s.opacity_table,
+          visible_runs};
 }
 
 void VolumeRenderer::prepare_pipeline(const RenderSettings& s, uint32_t images, bool multires) {
-  pass_.prepare(pipeline_key(false, s, images, multires));
+  pass_.prepare(pipeline_key(false, s, images, multires, false));  // a sparse volume's
 }
 
 // The table on the device for the frame: lut_ as it is, or (opacity_table) its opacities
@@ -383,7 +393,7 @@ ImageRGBA VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s) 
 void VolumeRenderer::render(const ViewRays& rays, const RenderSettings& s, ImageRGBA& image) {
   prepare_skipping(rays, s);
   const auto params = params_for(rays, s);
-  last_variant_ = pipeline_key(false, s, volume_images(), multires());
+  last_variant_ = pipeline_key(false, s, volume_images(), multires(), levels_.empty());
   pass_.render(last_variant_, inputs(), params, image);
 }
 
@@ -392,21 +402,21 @@ void VolumeRenderer::render_tile(const ViewRays& rays, const RenderSettings& s, 
   prepare_skipping(rays, s);
   auto params = params_for(rays, s);
   params.tile_x = x, params.tile_y = y;
-  last_variant_ = pipeline_key(false, s, volume_images(), multires());
+  last_variant_ = pipeline_key(false, s, volume_images(), multires(), levels_.empty());
   pass_.render(last_variant_, inputs(), params, image, width, height);
 }
 
 std::vector<double> VolumeRenderer::time_frames(const ViewRays& rays, const RenderSettings& s, unsigned frames) {
   prepare_skipping(rays, s);
   const auto params = params_for(rays, s);
-  last_variant_ = pipeline_key(false, s, volume_images(), multires());
+  last_variant_ = pipeline_key(false, s, volume_images(), multires(), levels_.empty());
   return pass_.time(last_variant_, inputs(), params, frames);
 }
 
 FrameCounters VolumeRenderer::count(const ViewRays& rays, const RenderSettings& s) {
   prepare_skipping(rays, s);
   const auto params = params_for(rays, s);
-  last_variant_ = pipeline_key(true, s, volume_images(), multires());
+  last_variant_ = pipeline_key(true, s, volume_images(), multires(), levels_.empty());
   return pass_.count(last_variant_, inputs(), params);
 }
 

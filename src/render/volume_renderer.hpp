@@ -148,7 +148,7 @@ class VolumeRenderer {
   bool uses_cells(const RenderSettings& s) const {
     return may_use_cells(s) && cells_->ready() && (s.cells == CellSkipping::On || cells_->pays());
   }
-  PipelineKey pipeline_key(bool count_samples, const RenderSettings& s, uint32_t images, bool multires) const;
+  PipelineKey pipeline_key(bool count_samples, const RenderSettings& s, uint32_t images, bool multires, bool dense) const;
   // Anisotropic skipping's octant maps and the cell map, built the first time a frame needs them.
   void prepare_skipping(const ViewRays& rays, const RenderSettings& s);
   void sync_opacity_table(const ViewRays& rays, const RenderSettings& s);
@@ -167,6 +167,8 @@ class VolumeRenderer {
   uint32_t channels_ = 1;  // channels drawn
   bool packed_channels_ = false;  // as the components of one texel (kSpecPackedChannels)
   std::vector<float> lut_;  // the tables the maps were last built from (by options_.skip)
+  float max_opacity_ = 1.0f;  // the largest opacity of lut_'s first table (visible runs: pipeline_key)
+  static constexpr float kVisibleRunsMaxOpacity = 0.5f;
   double table_step_ = 0.0;  // the nominal step the device's table is corrected for (0: lut_ as it is)
   std::unique_ptr<gpu::Image> lod_image_;
   std::unique_ptr<SkipMaps> maps_;

@@ -1,0 +1,81 @@
+// Visible runs (kSpecVisibleRuns, issue 31 item 1): on a dense volume with a semi-transparent
+// table, a sample after a visible one is taken without reading the skip map. Skipping must stay
+// exact: every ESS mode with the runs gives the float image of no skipping, bit for bit, at
+// every block size, in the exact and the table opacity correction. The variant is chosen only
+// for a dense, single-channel, composite volume whose table stays below the opacity bound.
+#include <gtest/gtest.h>
+
+#include <cstring>
+
+#include "gpu_test_support.hpp"
+#include "render/volume_renderer.hpp"
+#include "test_helpers.hpp"
+
+using namespace sparsecast;
+using namespace sparsecast::test_support;
+
+namespace {
+
+bool same_bits(const ImageRGBA& a, const ImageRGBA& b) {
+  return a.pixels.size() == b.pixels.size() &&
+         std::memcmp(a.pixels.data(), b.pixels.data(), a.pixels.size() * sizeof(float)) == 0;
+}
+
+class VisibleRuns : public GpuTest {};
+
+}  // namespace
+
+TEST_F(VisibleRuns, SkipExactlyAtEveryBlockSize) {
+  // Blobs in empty space, semi-transparent (opacity at most 0.29): rays cross visible matter,
+  // leave it into empty blocks and skip again, so the runs and the map alternate.
+  const DenseVolume volume = synth(SynthShape::Blobs, {44, 40, 36}, VoxelType::UInt8, 0.3, 11);
+  const auto [lo, hi] = value_range(volume);
+  const auto mapping = make_value_mapping(volume.info.type, lo, hi, shader::kLutSize);
+  const auto lut = build_lut(TransferFunction::ramp(lo + 0.2 * (hi - lo), hi + 2.0 * (hi - lo)), mapping, shader::kLutSize);
+  for (unsigned block : {1u, 2u, 4u}) {
+    VolumeRenderer renderer(shared_context());
+    renderer.upload_volume(volume, mapping, block);
+    renderer.set_lut(lut);
+    for (const ViewRays& rays : skipping_views(volume.info, 48, 40)) {
+      for (bool table : {false, true}) {
+        RenderSettings s = settings(48, 40, 1.7);
+        s.opacity_table = table;
+        s.ess = EssMode::None;
+        const ImageRGBA reference = renderer.render(rays, s);
+        EXPECT_FALSE(renderer.last_variant().visible_runs);  // nothing to skip: no runs
+        for (EssMode mode : {EssMode::Chebyshev, EssMode::Anisotropic}) {
+          s.ess = mode;
+          const ImageRGBA image = renderer.render(rays, s);
+          EXPECT_TRUE(renderer.last_variant().visible_runs) << "B = " << block;
+          EXPECT_TRUE(same_bits(reference, image))
+              << ess_mode_name(mode) << " with visible runs changed the image, B = " << block << ", table " << table;
+          // The runs are what is tested: the map is read at fewer samples than are taken.
+          const FrameCounters c = renderer.count(rays, s);
+          EXPECT_GT(c.volume_samples, 0u);
+          EXPECT_LT(c.map_samples, c.volume_samples) << ess_mode_name(mode) << ", B = " << block;
+        }
+      }
+    }
+  }
+}
+
+TEST_F(VisibleRuns, NotForOpaqueTablesOrOtherBlends) {
+  const DenseVolume volume = synth(SynthShape::Blobs, {24, 20, 18}, VoxelType::UInt8, 0.3, 5);
+  const auto [lo, hi] = value_range(volume);
+  const auto mapping = make_value_mapping(volume.info.type, lo, hi, shader::kLutSize);
+  VolumeRenderer renderer(shared_context());
+  renderer.upload_volume(volume, mapping, 1);
+  const ViewRays rays = skipping_views(volume.info, 16, 16)[0];
+  RenderSettings s = settings(16, 16, 1.0);
+  s.ess = EssMode::Anisotropic;
+  // Opacity 1 at the top of the range: rays end behind the surface, the runs do not pay.
+  renderer.set_lut(build_lut(TransferFunction::ramp(lo + 0.2 * (hi - lo), hi), mapping, shader::kLutSize));
+  renderer.render(rays, s);
+  EXPECT_FALSE(renderer.last_variant().visible_runs);
+  renderer.set_lut(build_lut(TransferFunction::ramp(lo + 0.2 * (hi - lo), hi + 2.0 * (hi - lo)), mapping, shader::kLutSize));
+  renderer.render(rays, s);
+  EXPECT_TRUE(renderer.last_variant().visible_runs);
+  s.blend = BlendMode::Mip;
+  renderer.render(rays, s);
+  EXPECT_FALSE(renderer.last_variant().visible_runs);
+}
