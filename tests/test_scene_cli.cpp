@@ -346,6 +346,10 @@ v[:, 1].tofile(sys.argv[2])
   const std::string all = dir_.file("cells_all.scv");
   ASSERT_EQ(run("convert " + tif + " -o " + all).exit_code, 0);
   EXPECT_EQ(nlohmann::json::parse(run("info --json " + all).out)["channels"].size(), 2u);
+  // The sweep measures one channel: a volume of two is refused in one line naming --channel.
+  std::ofstream(dir_.file("two.json")) << R"({"volume": {"path": ")" + tif + R"("}, "image": {"width": 8, "height": 8}})";
+  expect_clean_failure("sweep " + dir_.file("two.json") + " -o " + dir_.file("two_sweep"));
+  EXPECT_NE(run("sweep " + dir_.file("two.json") + " -o " + dir_.file("two_sweep")).err.find("convert --channel"), std::string::npos);
   ASSERT_EQ(run("convert " + tif + " -o " + scv + " --channel 1").exit_code, 0);
   const auto info = nlohmann::json::parse(run("info --json " + scv).out);
   EXPECT_EQ(info["spacing"], nlohmann::json({0.25, 0.5, 2.0}));

@@ -377,6 +377,10 @@ void run_sweep(const SweepOptions& o) {
   SceneDesc desc = read_scene_file(o.scene_file);
   desc.residency.mode = ResidencyMode::Dense;  // the reference and the variants need the voxels in memory
   Scene scene = load_scene(desc, outputs);
+  // The sweep's axes (levels, precision, the opacity table) and its oracle are those of one channel.
+  if (!scene.channels.empty())
+    throw Error("sweep measures a volume of one channel; " + scene.input +
+                " has several (`sparsecast convert --channel N` makes a file of one)");
   if (scene.volume.data.empty()) throw Error("sweep needs the volume in memory (dense residency)");
   Sweep sweep(scene, o);
   unsigned block = 0;
