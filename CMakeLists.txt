@@ -122,12 +122,27 @@ endif()
 # NIfTI (nifti_source.cpp) needs only zlib: its two fixed headers are decoded there, not by
 # libnifti2, which allocates header extensions from hostile sizes and is not fuzzed with our
 # sanitizers (see that file).
-# libcurl: Zarr stores read from http:// and https:// URLs (io/curl_transport.cpp).
+# Optional parts in modules of their own (util/module_loader: dlopen on first use): where a build
+# tree and an installed tree keep them.
+include(GNUInstallDirs)
+set_source_files_properties(src/util/module_loader.cpp PROPERTIES COMPILE_DEFINITIONS
+  "SPARSECAST_MODULE_BUILD_DIR=\"${CMAKE_BINARY_DIR}\";SPARSECAST_MODULE_INSTALL_DIR=\"${CMAKE_INSTALL_FULL_LIBDIR}/sparsecast\"")
+target_link_libraries(sparsecast_core PRIVATE ${CMAKE_DL_LIBS})
+
+# libcurl: Zarr stores read from http:// and https:// URLs, in the module libsparsecast_curl.so
+# (io/curl/curl_transport.cpp; io/curl_module.hpp): linked into the program, libcurl's ~25 shared
+# objects were loaded at every command's start.
 find_package(CURL REQUIRED)
 file(GLOB IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp)
 add_library(sparsecast_io STATIC ${IO_SOURCES})
 target_link_libraries(sparsecast_io PUBLIC sparsecast_core PkgConfig::ZSTD ZLIB::ZLIB TIFF::TIFF sparsecast_openvdb)
-target_link_libraries(sparsecast_io PRIVATE pugixml::pugixml PkgConfig::BLOSC PkgConfig::ISAL CURL::libcurl)
+target_link_libraries(sparsecast_io PRIVATE pugixml::pugixml PkgConfig::BLOSC PkgConfig::ISAL)
+add_library(sparsecast_curl MODULE src/io/curl/curl_transport.cpp)
+target_include_directories(sparsecast_curl PRIVATE src)
+target_link_libraries(sparsecast_curl PRIVATE CURL::libcurl)
+set_target_properties(sparsecast_curl PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR} CXX_VISIBILITY_PRESET hidden)
+install(TARGETS sparsecast_curl LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}/sparsecast)
+add_dependencies(sparsecast_io sparsecast_curl)
 # Movies (io/video_writer, issue 33): H.264 and VP9 through Debian's FFmpeg libraries. Without
 # them the build still works; `movie` then writes PNG sequences only and says why for MP4/WebM.
 option(SPARSECAST_WITH_FFMPEG "Write MP4/WebM movies with FFmpeg when it is found (OFF: PNG sequences only)" ON)
@@ -137,7 +152,6 @@ endif()
 if(SPARSECAST_WITH_FFMPEG AND FFMPEG_FOUND)
   # FFmpeg lives in a module of its own, loaded by io/video_writer only when a movie is written
   # (io/video_encoder_abi.h): linked into the program it loaded ~110 shared objects at every start.
-  include(GNUInstallDirs)
   add_library(sparsecast_ffmpeg MODULE src/io/ffmpeg/video_encoder.cpp)
   target_include_directories(sparsecast_ffmpeg PRIVATE src)
   target_link_libraries(sparsecast_ffmpeg PRIVATE PkgConfig::FFMPEG)
@@ -145,9 +159,7 @@ if(SPARSECAST_WITH_FFMPEG AND FFMPEG_FOUND)
                                                      CXX_VISIBILITY_PRESET hidden)
   install(TARGETS sparsecast_ffmpeg LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}/sparsecast)
   add_dependencies(sparsecast_io sparsecast_ffmpeg)
-  target_link_libraries(sparsecast_io PRIVATE ${CMAKE_DL_LIBS})
-  set_source_files_properties(src/io/video_writer.cpp PROPERTIES COMPILE_DEFINITIONS
-    "SPARSECAST_HAVE_FFMPEG=1;SPARSECAST_VIDEO_MODULE_BUILD_DIR=\"${CMAKE_BINARY_DIR}\";SPARSECAST_VIDEO_MODULE_INSTALL_DIR=\"${CMAKE_INSTALL_FULL_LIBDIR}/sparsecast\"")
+  set_source_files_properties(src/io/video_writer.cpp PROPERTIES COMPILE_DEFINITIONS SPARSECAST_HAVE_FFMPEG=1)
 else()
   message(WARNING "sparsecast movie writes PNG sequences only: MP4/WebM need libavcodec-dev, libavformat-dev, libswscale-dev (tools/setup.sh)")
   set_source_files_properties(src/io/video_writer.cpp PROPERTIES COMPILE_DEFINITIONS SPARSECAST_HAVE_FFMPEG=0)

@@ -425,3 +425,18 @@ TEST_F(HttpCli, HostileServersGiveOneLineNeverAHang) {
 }
 
 }  // namespace
+
+// libcurl and FFmpeg live in modules, loaded on the first URL or movie (util/module_loader): the
+// program links neither, so that no command loads their ~135 shared objects at start (issue 31
+// item 5). The URL tests above show the curl module found and working.
+TEST(OptionalModules, TheProgramLinksNeitherLibcurlNorFfmpeg) {
+  const fs::path dir = fs::temp_directory_path() / ("sparsecast-ldd-" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  const Result r = sparsecast::test_support::run_shell(std::string("ldd ") + SPARSECAST_EXE, dir);
+  fs::remove_all(dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  ASSERT_NE(r.out.find("libc.so"), std::string::npos) << r.out;  // ldd did list it
+  EXPECT_EQ(r.out.find("libcurl"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("libavcodec"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("libavformat"), std::string::npos) << r.out;
+}

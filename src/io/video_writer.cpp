@@ -2,8 +2,6 @@
 
 // The encoding itself is in the FFmpeg module (io/ffmpeg/video_encoder.cpp), loaded on the first
 // movie (io/video_encoder_abi.h says why); this side checks, quantises and owns the file.
-#include <dlfcn.h>
-
 #include <cctype>
 #include <cstdio>
 #include <filesystem>
@@ -12,6 +10,7 @@
 
 #include "util/atomic_file.hpp"
 #include "util/error.hpp"
+#include "util/module_loader.hpp"
 
 #include "io/video_encoder_abi.h"
 
@@ -46,50 +45,16 @@ void check_video_options(VideoCodec codec, const VideoOptions& o) {
 namespace {
 
 #if SPARSECAST_HAVE_FFMPEG
-// The encoder module's path: beside the program (the build tree, where tests run it), in
-// ../lib/sparsecast from it (an installed bin/sparsecast), then where CMake built and installs it
-// (the Python module, whose object lives elsewhere).
-std::vector<std::string> module_candidates() {
-  const std::string name = "libsparsecast_ffmpeg.so";
-  std::vector<std::string> paths;
-  auto near = [&](const std::filesystem::path& object) {
-    const std::filesystem::path dir = object.parent_path();
-    paths.push_back((dir / name).string());
-    paths.push_back((dir / ".." / "lib" / "sparsecast" / name).string());
-  };
-  // The object holding this code: the Python module's .so, or the program (for which dladdr gives
-  // argv[0], perhaps a bare name found on PATH: then /proc/self/exe).
-  Dl_info info{};
-  if (dladdr(reinterpret_cast<void*>(&video_available), &info) && info.dli_fname &&
-      std::string(info.dli_fname).find('/') != std::string::npos)
-    near(info.dli_fname);
-  std::error_code ec;
-  const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
-  if (!ec) near(exe);
-  paths.push_back(std::string(SPARSECAST_VIDEO_MODULE_BUILD_DIR) + "/" + name);
-  paths.push_back(std::string(SPARSECAST_VIDEO_MODULE_INSTALL_DIR) + "/" + name);
-  return paths;
-}
-
-// Loaded once, on the first movie; never unloaded (FFmpeg keeps global state).
+// Loaded once, on the first movie (util/module_loader); never unloaded (FFmpeg keeps global state).
 const SparsecastVideoApi& video_api() {
   static const SparsecastVideoApi* api = [] {
-    std::string tried;
-    for (const std::string& path : module_candidates()) {
-      if (!std::filesystem::exists(path)) {
-        tried += (tried.empty() ? "" : ", ") + path;
-        continue;
-      }
-      void* handle = dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
-      if (!handle) throw Error("writing MP4 or WebM: cannot load " + path + ": " + dlerror());
-      auto fn = reinterpret_cast<SparsecastVideoApiFn>(dlsym(handle, SPARSECAST_VIDEO_API_SYMBOL));
-      const SparsecastVideoApi* a = fn ? fn() : nullptr;
-      if (!a || a->abi != SPARSECAST_VIDEO_ABI)
-        throw Error("writing MP4 or WebM: " + path + " is not this sparsecast's encoder module (rebuild it)");
-      return a;
-    }
-    throw Error("writing MP4 or WebM needs the encoder module libsparsecast_ffmpeg.so, not found (looked in " + tried +
-                "); a PNG sequence (-o DIR/%05d.png) works without it");
+    const std::string what = "writing MP4 or WebM";
+    auto fn = reinterpret_cast<SparsecastVideoApiFn>(module_symbol(
+        "libsparsecast_ffmpeg.so", SPARSECAST_VIDEO_API_SYMBOL, what, "; a PNG sequence (-o DIR/%05d.png) works without it"));
+    const SparsecastVideoApi* a = fn();
+    if (!a || a->abi != SPARSECAST_VIDEO_ABI)
+      throw Error(what + ": libsparsecast_ffmpeg.so is not this sparsecast's encoder module (rebuild it)");
+    return a;
   }();
   return *api;
 }

@@ -1,5 +1,5 @@
-// The libcurl transport of the HTTP chunk store: one worker thread drives a curl multi handle
-// with at most max_concurrent transfers at once (the rest wait in a queue, each no earlier than
+// The libcurl transport of the HTTP chunk store, in a module of its own (io/curl_module.hpp says
+// why): one worker thread drives a curl multi handle with at most max_concurrent transfers at once (the rest wait in a queue, each no earlier than
 // its backoff allows); connections are kept alive and reused by the multi handle, and each answer
 // that came over a reused connection allows one more transfer at once, up to
 // max_concurrent_kept_alive (a server that closes every connection stays at max_concurrent). Every transfer
@@ -22,6 +22,7 @@
 
 #include "util/error.hpp"
 #include "io/chunk_store.hpp"
+#include "io/curl_module.hpp"
 
 namespace sparsecast::zarr {
 namespace {
@@ -264,10 +265,21 @@ class CurlTransport : public HttpTransport {
   std::thread worker_;
 };
 
-}  // namespace
-
-std::shared_ptr<HttpTransport> curl_transport(const HttpOptions& options) {
-  return std::make_shared<CurlTransport>(options);
+HttpTransport* make_transport(const HttpOptions& options, std::string* error) {
+  // Nothing thrown crosses into the program: the reason comes back as text.
+  try {
+    return new CurlTransport(options);
+  } catch (const std::exception& e) {
+    *error = e.what();
+  }
+  return nullptr;
 }
 
+const CurlModuleApi kApi{kCurlModuleAbi, sizeof(HttpOptions), sizeof(HttpResponse), sizeof(HttpTransfer), &make_transport};
+
+}  // namespace
 }  // namespace sparsecast::zarr
+
+extern "C" __attribute__((visibility("default"))) const sparsecast::zarr::CurlModuleApi* sparsecast_curl_api() {
+  return &sparsecast::zarr::kApi;
+}
