@@ -2,6 +2,7 @@
 
 #include <dlfcn.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <map>
 #include <mutex>
@@ -21,10 +22,17 @@ namespace {
 
 std::vector<std::string> candidates(const std::string& file) {
   std::vector<std::string> paths;
+  auto add = [&](const std::filesystem::path& p) {
+    // Absolute: dlopen searches the library path for a name without a '/'.
+    std::error_code ec;
+    const std::string s = std::filesystem::absolute(p, ec).lexically_normal().string();
+    if (ec) return;
+    if (std::find(paths.begin(), paths.end(), s) == paths.end()) paths.push_back(s);
+  };
   auto near = [&](const std::filesystem::path& object) {
     const std::filesystem::path dir = object.parent_path();
-    paths.push_back((dir / file).string());
-    paths.push_back((dir / ".." / "lib" / "sparsecast" / file).string());
+    add(dir / file);
+    add(dir / ".." / "lib" / "sparsecast" / file);
   };
   Dl_info info{};
   if (dladdr(reinterpret_cast<void*>(&module_symbol), &info) && info.dli_fname &&
@@ -33,8 +41,8 @@ std::vector<std::string> candidates(const std::string& file) {
   std::error_code ec;
   const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
   if (!ec) near(exe);
-  paths.push_back(std::string(SPARSECAST_MODULE_BUILD_DIR) + "/" + file);
-  paths.push_back(std::string(SPARSECAST_MODULE_INSTALL_DIR) + "/" + file);
+  add(std::filesystem::path(SPARSECAST_MODULE_BUILD_DIR) / file);
+  add(std::filesystem::path(SPARSECAST_MODULE_INSTALL_DIR) / file);
   return paths;
 }
 
