@@ -172,6 +172,8 @@ target_link_libraries(sparsecast_convert PUBLIC sparsecast_io)
 # file of convert_to_scv (all of src/convert but zarr_writer.cpp).
 set_source_files_properties(src/convert/brick_converter.cpp src/convert/level_builder.cpp src/convert/level_bricks.cpp
                             src/convert/level_summaries.cpp src/convert/downsample.cpp PROPERTIES COMPILE_OPTIONS -O3)
+# io/scv_format.cpp: the check of every summary pair read (decode_summary_pairs) vectorised.
+set_source_files_properties(src/io/scv_format.cpp PROPERTIES COMPILE_OPTIONS -O3)
 
 file(GLOB GPU_SOURCES CONFIGURE_DEPENDS src/gpu/*.cpp)
 add_library(sparsecast_gpu STATIC ${GPU_SOURCES})

@@ -291,10 +291,13 @@ void decode_summary_pairs(const uint8_t* in, size_t n, T* pairs, const std::stri
                           uint32_t layer) {
   // The values back to back, each get<T> (a memcpy on the little-endian host): one copy, then
   // one pass that only compares (one test after the loop, so that it vectorises).
+  // The test is written as an OR of "not ordered" into an unsigned so that -O3 (CMakeLists.txt)
+  // vectorises it; a bool AND stayed a scalar loop of one pair per step, 65 ms of CPU in the
+  // pig-heart's plan (docs/benchmarks.md, issue 31 item 5).
   std::memcpy(pairs, in, 2 * n * sizeof(T));
-  bool ordered = true;
-  for (size_t i = 0; i < n; ++i) ordered &= pairs[2 * i] <= pairs[2 * i + 1];  // false for a NaN too
-  if (!ordered)
+  unsigned disordered = 0;
+  for (size_t i = 0; i < n; ++i) disordered |= unsigned(!(pairs[2 * i] <= pairs[2 * i + 1]));  // a NaN too
+  if (disordered != 0)
     throw Error("'" + path + "': " + summary_chunk_name(level, layer) + " are corrupt (min > max or NaN)");
 }
 
