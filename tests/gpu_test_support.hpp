@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cstdlib>
+#include <cstring>
 #include <memory>
 
 #include "core/camera.hpp"
@@ -50,6 +51,12 @@ inline RenderSettings settings(unsigned w, unsigned h, double f = 1.0, bool ert 
 
 // The largest difference of two images in 8-bit PNG steps over the colour channels (alpha is not
 // in the PNG).
+// The same floats, bit for bit (exact modes: skipping never changes a bit).
+inline bool same_bits(const ImageRGBA& a, const ImageRGBA& b) {
+  return a.width == b.width && a.height == b.height && a.pixels.size() == b.pixels.size() &&
+         std::memcmp(a.pixels.data(), b.pixels.data(), a.pixels.size() * sizeof(float)) == 0;
+}
+
 inline int max_diff_8bit(const ImageRGBA& a, const ImageRGBA& b) {
   int worst = 0;
   for (size_t i = 0; i < a.pixels.size(); ++i)

@@ -22,11 +22,6 @@ class Blend : public GpuTest {};
 
 constexpr BlendMode kModes[] = {BlendMode::Mip, BlendMode::Average, BlendMode::Additive, BlendMode::MinIp};
 
-bool same_bits(const ImageRGBA& a, const ImageRGBA& b) {
-  return a.pixels.size() == b.pixels.size() &&
-         std::memcmp(a.pixels.data(), b.pixels.data(), a.pixels.size() * sizeof(float)) == 0;
-}
-
 struct Volume {
   DenseVolume volume;
   TransferFunction tf;

@@ -22,11 +22,6 @@ class Channels : public GpuTest {};
 constexpr BlendMode kModes[] = {BlendMode::Composite, BlendMode::Mip, BlendMode::Average, BlendMode::Additive,
                                 BlendMode::MinIp};
 
-bool same_bits(const ImageRGBA& a, const ImageRGBA& b) {
-  return a.pixels.size() == b.pixels.size() &&
-         std::memcmp(a.pixels.data(), b.pixels.data(), a.pixels.size() * sizeof(float)) == 0;
-}
-
 // Three channels of one grid: shells, blobs and a shifted copy of the shells (as a microscope's
 // channels overlap in part), each with its colour and a window over its upper values.
 struct Channeled {

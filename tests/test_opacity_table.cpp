@@ -20,11 +20,6 @@ using namespace sparsecast::test_support;
 
 namespace {
 
-bool same_bits(const ImageRGBA& a, const ImageRGBA& b) {
-  return a.pixels.size() == b.pixels.size() &&
-         std::memcmp(a.pixels.data(), b.pixels.data(), a.pixels.size() * sizeof(float)) == 0;
-}
-
 // RMSE over the colour channels (the PNG's), floats in [0, 1].
 double rmse(const ImageRGBA& a, const ImageRGBA& b) {
   double sum = 0;

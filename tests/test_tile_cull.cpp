@@ -22,11 +22,6 @@ namespace {
 
 class TileCulling : public GpuTest {};
 
-bool same_bits(const ImageRGBA& a, const ImageRGBA& b) {
-  return a.width == b.width && a.height == b.height && a.pixels.size() == b.pixels.size() &&
-         std::memcmp(a.pixels.data(), b.pixels.data(), a.pixels.size() * sizeof(float)) == 0;
-}
-
 size_t nonzero_pixels(const ImageRGBA& image) {
   size_t n = 0;
   for (size_t i = 0; i < image.pixels.size(); i += 4)

@@ -16,11 +16,6 @@ using namespace sparsecast::test_support;
 
 namespace {
 
-bool same_bits(const ImageRGBA& a, const ImageRGBA& b) {
-  return a.pixels.size() == b.pixels.size() &&
-         std::memcmp(a.pixels.data(), b.pixels.data(), a.pixels.size() * sizeof(float)) == 0;
-}
-
 class VisibleRuns : public GpuTest {};
 
 }  // namespace
