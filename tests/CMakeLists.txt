@@ -4,7 +4,7 @@ include(GoogleTest)
 # Unit tests of the rooms without Vulkan.
 add_executable(unit_tests test_core.cpp test_io.cpp test_reference.cpp test_scv.cpp test_readers.cpp test_vdb.cpp test_residency.cpp
                           test_hostile_core.cpp test_hostile_readers.cpp test_tiff_formats.cpp test_hostile_tiff.cpp
-                          test_sample_codec.cpp test_zarr.cpp test_zarr_writer.cpp test_distance_map.cpp test_cell_map.cpp
+                          test_sample_codec.cpp test_zarr.cpp test_zarr_writer.cpp test_zarr_index.cpp test_distance_map.cpp test_cell_map.cpp
                           test_convert_bands.cpp test_scv_channels.cpp test_synth.cpp test_mpi_share.cpp)
 target_link_libraries(unit_tests PRIVATE sparsecast_reference sparsecast_convert GTest::gtest_main)
 target_compile_definitions(unit_tests PRIVATE SPARSECAST_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

@@ -75,12 +75,18 @@ class Output {
     wake_producer_.wait(lock, [&] { return written_ >= end || error_; });
     if (error_) std::rethrow_exception(error_);
   }
-  uint64_t offset() const { return offset_; }
+  uint64_t offset() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return offset_;
+  }
 
   // Segment marks: `key` (segment_key) names the bytes appended from here to the next mark. A
   // distributed convert (parallel_convert.cpp) places each rank's segments where the one-process
   // run writes them; the one-process run records them and ignores them (a few per slab).
-  void mark(uint64_t key) { marks_.push_back({key, offset_}); }
+  void mark(uint64_t key) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    marks_.push_back({key, offset_});
+  }
   struct Mark {
     uint64_t key, offset;
   };
@@ -99,11 +105,13 @@ class Output {
   };
 
   uint64_t queue(Piece piece) {
-    const uint64_t at = offset_;
-    if (!piece.size) return at;
+    // Under the lock: the in-place index builds its coarse levels on a second thread
+    // (convert/zarr_index.cpp), both appending here.
     std::unique_lock<std::mutex> lock(mutex_);
+    if (!piece.size) return offset_;
     wake_producer_.wait(lock, [&] { return offset_ - written_ < kMaxQueued || error_; });
     if (error_) std::rethrow_exception(error_);
+    const uint64_t at = offset_;
     offset_ += piece.size;
     queue_.push_back(std::move(piece));
     lock.unlock();
@@ -137,7 +145,7 @@ class Output {
   AtomicFile file_;
   std::vector<Mark> marks_;
   uint64_t offset_ = 0;
-  std::mutex mutex_;
+  mutable std::mutex mutex_;
   std::condition_variable wake_writer_, wake_producer_;
   std::deque<Piece> queue_;
   uint64_t written_ = 0;  // bytes in the file (under mutex_); offset_ - written_ are queued

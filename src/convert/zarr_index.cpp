@@ -12,7 +12,11 @@
 #include <cstdlib>
 #include <filesystem>
 #include <memory>
+#include <mutex>
+#include <thread>
 #include <vector>
+
+#include <tbb/task_arena.h>
 
 #include "convert/level_builder.hpp"
 #include "convert/scv_assembly.hpp"
@@ -134,30 +138,61 @@ IndexBuild build_zarr_index(const std::string& data, const std::string& output, 
   const uint32_t K = uint32_t(arrays.size());
 
   std::vector<std::unique_ptr<LevelBuilder>> levels(L);
-  convert_detail::Output out(output, true);
-  convert_detail::Workspace ws;
-  ws.level0_slabs = checked::ceil_div(header.dims[2], header.brick[2]);
+  convert_detail::Output out(output, true);  // appended to from both threads (below)
+  // Level 0 and the coarser levels have a workspace each (its per-thread scratch is not shared).
+  convert_detail::Workspace ws, ws_coarse;
+  ws.level0_slabs = ws_coarse.level0_slabs = checked::ceil_div(header.dims[2], header.brick[2]);
   // Stored levels K.. below the last external one, which feeds them; external levels alone.
   for (int l = int(L) - 1; l >= 0; --l) {
     LevelBuilder* next = (uint32_t(l) + 1 >= K && uint32_t(l) + 1 < L) ? levels[l + 1].get() : nullptr;
-    levels[l] = std::make_unique<LevelBuilder>(dims[l], header.type, out, ws, next, uint32_t(l));
+    levels[l] = std::make_unique<LevelBuilder>(dims[l], header.type, out, l == 0 ? ws : ws_coarse, next, uint32_t(l));
     if (uint32_t(l) < K) levels[l]->set_external(true);
   }
-  uint64_t total = 0, done = 0, data_bytes = 0;
+  uint64_t total = 0, data_bytes = 0;
   for (uint32_t k = 0; k < K; ++k) total += dims[k][2], data_bytes += sources[k]->info().byte_size();
   std::optional<ProgressLine> progress;
   if (show_progress) progress.emplace("index", double(data_bytes), ProgressLine::Options{.tenths = false, .delay_s = 1.0});
   std::vector<std::vector<uint64_t>> sizes(K);
-  for (uint32_t k = 0; k < K; ++k) {
+  std::vector<uint64_t> slices_done(K, 0);  // per level, under progress_mutex
+  std::mutex progress_mutex;
+  const auto index_level = [&](uint32_t k) {
     sizes[k] = zarr::local_chunk_sizes(arrays[k]);
     convert_detail::feed_level0(*sources[k], *levels[k], 0, dims[k][2], [&](uint32_t z) {
-      if (progress) progress->update(done + z, total);
+      std::lock_guard<std::mutex> lock(progress_mutex);
+      slices_done[k] = z;
+      uint64_t done = 0;
+      for (const uint64_t n : slices_done) done += n;
+      if (progress) progress->update(done, total);
     }, nullptr);
-    done += dims[k][2];
     if (zarr::local_chunk_sizes(arrays[k]) != sizes[k])
       throw Error("'" + arrays[k].meta.dir + "' changed while it was indexed: index it again");
     sources[k].reset();
+  };
+  // The coarser external levels (an eighth of level 0's voxels and fewer, their reads mostly
+  // round trips over HTTP: 0.45 s of the heart's 1.9 s at 50 ms, docs/benchmarks.md) are read
+  // on a second thread, in a task arena of their own, while level 0 is: the two share the pool
+  // of requests and the cores, and the file's writer (Output appends under its lock).
+  std::exception_ptr coarse_error;
+  std::thread coarse;
+  if (K > 1)
+    coarse = std::thread([&] {
+      try {
+        tbb::task_arena arena;
+        arena.execute([&] {
+          for (uint32_t k = 1; k < K; ++k) index_level(k);
+        });
+      } catch (...) {
+        coarse_error = std::current_exception();
+      }
+    });
+  try {
+    index_level(0);
+  } catch (...) {
+    if (coarse.joinable()) coarse.join();
+    throw;
   }
+  if (coarse.joinable()) coarse.join();
+  if (coarse_error) std::rethrow_exception(coarse_error);
   for (const auto& level : levels)
     if (!level->complete()) throw Error("internal error: index level incomplete");
   out.finish();

@@ -31,8 +31,9 @@ struct IndexBuild {
 // Builds the index of `data` into `output` (temporary + rename). Each of the store's levels that
 // halves the one before (ceil(d / 2), as a brick file's pyramid) and whose chunks hold whole
 // bricks is an external level, read a chunk row at a time and summarised by convert's LevelBuilder
-// (bands in parallel, TBB); the first that does not end the store's levels used (a note says so),
-// and the levels below it are made from it by 2x2x2 means and stored. `progress`: util/progress's
+// (bands in parallel, TBB; level 0 on this thread while a second one reads the coarser store
+// levels and makes the levels below them); the first that does not end the store's levels used
+// (a note says so), and the levels below it are made from it by 2x2x2 means and stored. `progress`: util/progress's
 // line (a rate). Throws Error when level 0 cannot be streamed in place (sharded, chunks that are
 // not multiples of the brick shape, several channels), naming what to do instead.
 IndexBuild build_zarr_index(const std::string& data, const std::string& output, bool progress = true);
