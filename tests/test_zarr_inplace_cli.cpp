@@ -201,3 +201,29 @@ TEST_F(ZarrInPlaceCli, InfoOnAnInPlaceZarr) {
 }
 
 }  // namespace
+
+// With no index, render creates its device while the index is built (app/cmd_render,
+// ensure_zarr_index's `beside`): the device line once, the converted file's bits; and when the
+// build fails, its one line alone (the device made beside it says nothing).
+TEST_F(ZarrInPlaceCli, DeviceMadeBesideTheIndexBuildSpeaksOnceAndOnlyOnSuccess) {
+  const std::string data = copy("d.zarr");
+  Result r;
+  const std::string got = render(data, "d.png", &r);
+  EXPECT_NE(r.err.find("index: built"), std::string::npos) << r.err;
+  size_t devices = 0;
+  for (size_t at = r.err.find("device: "); at != std::string::npos; at = r.err.find("device: ", at + 1)) ++devices;
+  EXPECT_EQ(devices, 1u) << r.err;
+  EXPECT_TRUE(got == converted_png());
+
+  const std::string broken = copy("e.zarr");
+  for (const auto& f : fs::directory_iterator(broken + "/0"))
+    if (f.path().filename().string()[0] != '.') {
+      std::ofstream(f.path(), std::ios::binary | std::ios::trunc) << "not a chunk";
+      break;
+    }
+  const Result e = run("render " + broken + kView + " -o " + at("e.png"));
+  EXPECT_NE(e.exit_code, 0);
+  EXPECT_EQ(lines(e.err), 1u) << e.err;
+  EXPECT_EQ(e.err.find("device: "), std::string::npos) << e.err;
+  EXPECT_FALSE(fs::exists(at("e.png")));
+}

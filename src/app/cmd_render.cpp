@@ -58,10 +58,13 @@ void run_render(const RenderOptions& o) {
   check_count(o.frames, kMaxFrames, "--frames");
   check_count(o.progressive, kMaxBatches, "--progressive");
   if (o.tile && (o.tile % 8 || o.tile > 16384)) throw Error("--tile must be a multiple of 8 up to 16384, not " + std::to_string(o.tile));
-  Scene scene = load_scene(o.scene.desc(), {o.output, o.stats});
+  // A Zarr input without its in-place index: the device is created while the index is built.
+  std::unique_ptr<gpu::Context> made;
+  const SceneDesc desc = o.scene.desc();
+  Scene scene = load_scene(desc, {o.output, o.stats}, early_context(desc, made));
   scene.progressive = o.progressive;
   if (o.progressive && !scene.sparse) throw Error("--progressive streams a brick file with sparse residency");
-  SceneRenderer gpu(scene);
+  SceneRenderer gpu(scene, {}, std::move(made));
   const RenderSettings& settings = gpu.settings;  // as the device resolved the scene's choices
   gpu::Context& context = gpu.context;
   VolumeRenderer& renderer = gpu.renderer;

@@ -265,7 +265,7 @@ std::string index_problem(const std::string& path, const std::string& location) 
 
 }  // namespace
 
-std::string ensure_zarr_index(const std::string& data) {
+std::string ensure_zarr_index(const std::string& data, const std::function<void()>& beside) {
   const std::string location = dataset_location(data);
   const std::string path = index_path_for(data);
   const std::string problem = index_problem(path, location);
@@ -277,7 +277,22 @@ std::string ensure_zarr_index(const std::string& data) {
   }
   // One line, after the build (its progress line shows while it runs), so that a refusal stays
   // the only line of a failure.
-  const IndexBuild b = build_zarr_index(data, path, true);
+  std::thread beside_thread;
+  if (beside)
+    beside_thread = std::thread([&beside] {
+      try {
+        beside();
+      } catch (...) {
+      }
+    });
+  IndexBuild b;
+  try {
+    b = build_zarr_index(data, path, true);
+  } catch (...) {
+    if (beside_thread.joinable()) beside_thread.join();
+    throw;
+  }
+  if (beside_thread.joinable()) beside_thread.join();
   // The build's buffers (a chunk row, slabs, stored chunks) are freed; hand their pages back
   // before the render that follows allocates its own (peak RSS of a URL with no index).
   malloc_trim(0);

@@ -6,6 +6,7 @@
 // coarsest, are stored bricks as convert makes them. ScvReader reads it like any brick file, so
 // the streaming engine, info and the viewer draw the Zarr data where it lies.
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <string>
 
@@ -40,8 +41,11 @@ IndexBuild build_zarr_index(const std::string& data, const std::string& output, 
 
 // A fresh index of `data` (read-only use by render, view, stream): the one at index_path_for(data)
 // when it opens and matches the data, else built there first, with one line on stderr saying
-// why (absent, stale, unreadable) and where it went.
-std::string ensure_zarr_index(const std::string& data);
+// why (absent, stale, unreadable) and where it went. `beside`: work that needs no index (a
+// command's device creation), run on another thread while an index is built, and joined before
+// this returns (or throws); not run when the index is fresh. Its exceptions are dropped: it is
+// to leave its result for the caller to find, or nothing (the caller then does the work itself).
+std::string ensure_zarr_index(const std::string& data, const std::function<void()>& beside = {});
 
 // What `info DATA` says of the in-place index: its path and "fresh", "stale: ..." or "absent".
 std::pair<std::string, std::string> zarr_index_state(const std::string& data);

@@ -270,13 +270,15 @@ void Context::init(const ContextOptions& options) {
   pool_info.queueFamilyIndex = queue_family_;
   check_vk(vkCreateCommandPool(device_, &pool_info, nullptr, &command_pool_), "vkCreateCommandPool");
 
-  if (!options.quiet) {
-    std::fprintf(stderr, "device: %s (%s, Vulkan %u.%u%s)\n", properties_.deviceName,
-                 is_cpu_device() ? "lavapipe/CPU" : "GPU",
-                 VK_API_VERSION_MAJOR(properties_.apiVersion),
-                 VK_API_VERSION_MINOR(properties_.apiVersion),
-                 validation_enabled_ ? ", validation on" : "");
-  }
+  if (!options.quiet) print_device_line();
+}
+
+void Context::print_device_line() const {
+  std::fprintf(stderr, "device: %s (%s, Vulkan %u.%u%s)\n", properties_.deviceName,
+               is_cpu_device() ? "lavapipe/CPU" : "GPU",
+               VK_API_VERSION_MAJOR(properties_.apiVersion),
+               VK_API_VERSION_MINOR(properties_.apiVersion),
+               validation_enabled_ ? ", validation on" : "");
 }
 
 uint64_t process_memory_mappings() {

@@ -39,6 +39,9 @@ class Context {
   ~Context();
   Context(const Context&) = delete;
   Context& operator=(const Context&) = delete;
+  // The "device: NAME (lavapipe/CPU|GPU, Vulkan X.Y)" line on stderr that a context made without
+  // `quiet` prints (one made quietly ahead of its use prints it when used: SceneRenderer).
+  void print_device_line() const;
 
   VkInstance instance() const { return instance_; }
   VkDevice device() const { return device_; }

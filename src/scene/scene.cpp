@@ -113,14 +113,15 @@ void load_dense(Scene& scene, const SceneDesc& d, const RawReadOptions& raw, siz
 // The brick file a scene reads: a .scv, or the in-place index of an OME-Zarr group or Zarr array
 // (convert/zarr_index.hpp, used or built first) under --residency sparse, or under auto when it
 // does not fit the dense limit (an input that fits is read whole, as before); "" for the others.
-std::string brick_file_of(const std::string& path, ResidencyMode residency, uint64_t budget) {
+std::string brick_file_of(const std::string& path, ResidencyMode residency, uint64_t budget,
+                          const std::function<void()>& beside_index_build) {
   if (ScvReader::is_scv(path)) return path;
   if (residency == ResidencyMode::Dense || !is_zarr_path(path)) return "";
   if (residency == ResidencyMode::Auto) {
     const auto source = open_slab_source(path, {});
     if (source->info().byte_size() * source->channel_count() <= (budget ? budget : default_dense_limit())) return "";
   }
-  return ensure_zarr_index(path);
+  return ensure_zarr_index(path, beside_index_build);
 }
 
 }  // namespace
@@ -143,7 +144,8 @@ ValueHistogram scene_histogram(const Scene& scene) {
 namespace {
 
 // `memory`: a volume in memory (load_scene_from_memory) instead of d.volume.path.
-Scene load_scene_from(const SceneDesc& d, const std::vector<std::string>& outputs, DenseVolume* memory) {
+Scene load_scene_from(const SceneDesc& d, const std::vector<std::string>& outputs, DenseVolume* memory,
+                      const std::function<void()>& beside_index_build = {}) {
   validate(d);
   if (d.volume.path.empty() && !memory) throw Error("no volume: give INPUT, or --scene with volume.path");
   Scene scene;
@@ -188,7 +190,7 @@ Scene load_scene_from(const SceneDesc& d, const std::vector<std::string>& output
     if (d.volume.spacing) scene.volume.info.spacing = *d.volume.spacing;
     replaced = replace_non_finite(scene.volume);
     scene.info = scene.volume.info;
-  } else if (const std::string brick_file = brick_file_of(d.volume.path, residency, scene.budget_bytes);
+  } else if (const std::string brick_file = brick_file_of(d.volume.path, residency, scene.budget_bytes, beside_index_build);
              !brick_file.empty()) {
     if (d.volume.dims || d.volume.type) throw Error("--dims and --type apply to raw input only");
     scene.reader = std::make_shared<ScvReader>(brick_file);
@@ -281,8 +283,9 @@ Scene load_scene_from(const SceneDesc& d, const std::vector<std::string>& output
 
 }  // namespace
 
-Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs) {
-  return load_scene_from(d, outputs, nullptr);
+Scene load_scene(const SceneDesc& d, const std::vector<std::string>& outputs,
+                 const std::function<void()>& beside_index_build) {
+  return load_scene_from(d, outputs, nullptr, beside_index_build);
 }
 
 Scene load_scene_from_memory(const SceneDesc& d, DenseVolume volume) { return load_scene_from(d, {}, &volume); }

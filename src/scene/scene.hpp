@@ -1,6 +1,7 @@
 #pragma once
 // A loaded scene: the typed description (scene_desc.hpp) with its volume read, its table built,
 // its camera placed. What every command and the viewer render from.
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -54,7 +55,10 @@ struct Scene {
 
 // Checks everything that needs neither the volume nor the device (so that a typo fails in
 // milliseconds; `outputs` are paths whose folder must exist), then reads the volume.
-Scene load_scene(const SceneDesc& desc, const std::vector<std::string>& outputs);
+// `beside_index_build`: run on another thread while the in-place index of a Zarr input is built
+// (convert/zarr_index.hpp, ensure_zarr_index's `beside`): a command's device creation.
+Scene load_scene(const SceneDesc& desc, const std::vector<std::string>& outputs,
+                 const std::function<void()>& beside_index_build = {});
 // The same for a volume already in memory (the Python module's numpy arrays) instead of reading
 // desc.volume.path (which may then be empty): the volume's spacing unless the description gives
 // one, non-finite voxels replaced by the same rule.

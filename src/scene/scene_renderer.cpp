@@ -16,15 +16,32 @@
 namespace sparsecast {
 
 namespace {
-gpu::ContextOptions context_options_for(const Scene& scene, gpu::ContextOptions options) {
+std::unique_ptr<gpu::Context> context_for(const Scene& scene, gpu::ContextOptions options,
+                                          std::unique_ptr<gpu::Context> made) {
+  if (made && options.instance_extensions.empty() && !options.swapchain) {
+    if (!options.quiet) made->print_device_line();
+    return made;
+  }
   options.device = scene.device;
-  return options;
+  return std::make_unique<gpu::Context>(options);
 }
 }  // namespace
 
+std::function<void()> early_context(const SceneDesc& desc, std::unique_ptr<gpu::Context>& out) {
+  const gpu::DevicePreference device = desc.device.value_or(gpu::DevicePreference::Auto);
+  return [device, &out] {
+    try {
+      out = std::make_unique<gpu::Context>(gpu::ContextOptions{.device = device, .quiet = true});
+    } catch (const std::exception&) {
+      out.reset();
+    }
+  };
+}
 
-SceneRenderer::SceneRenderer(const Scene& scene, const gpu::ContextOptions& options)
-    : context(context_options_for(scene, options)), renderer(context), rays(scene.rays), spacing_(scene.info.spacing) {
+
+SceneRenderer::SceneRenderer(const Scene& scene, const gpu::ContextOptions& options,
+                             std::unique_ptr<gpu::Context> made)
+    : owned_context(context_for(scene, options, std::move(made))), context(*owned_context), renderer(context), rays(scene.rays), spacing_(scene.info.spacing) {
   const auto t0 = std::chrono::steady_clock::now();
   choices = resolve_choices(scene, {context.is_cpu_device(), context.has_sparse(), renderer.filters_linearly(scene.info.type)});
   settings = choices.settings;

@@ -16,7 +16,10 @@ namespace sparsecast {
 
 struct SceneRenderer {
   // `options`: the device's extras (a viewer's presentation); the device itself is the scene's.
-  explicit SceneRenderer(const Scene& scene, const gpu::ContextOptions& options = {});
+  // `made`: the scene's device already created (quietly; its line is printed here), e.g. while
+  // load_scene built an in-place index (early_context); used when `options` asks for no extras.
+  explicit SceneRenderer(const Scene& scene, const gpu::ContextOptions& options = {},
+                         std::unique_ptr<gpu::Context> made = nullptr);
   // Sparse brick files: (re)starts the streaming engine for the scene (its budget, camera, table,
   // image size) drawn with `settings`, replacing the running one; the fields below describe the
   // new plan.
@@ -46,7 +49,8 @@ struct SceneRenderer {
   double plan_ms() const;  // the last re-plan's time (0 for a dense volume)
   bool streams() const { return bool(stream); }
 
-  gpu::Context context;
+  std::unique_ptr<gpu::Context> owned_context;  // before `context`, which refers to it
+  gpu::Context& context;
   VolumeRenderer renderer;
   // What resolve_choices made of the scene's "auto" for this device, and the settings frames are
   // drawn with (its settings, cells clamped to what the renderer built).
@@ -74,6 +78,10 @@ struct SceneRenderer {
   std::chrono::steady_clock::time_point last_maps_ = std::chrono::steady_clock::now();  // pump_interactive
   uint64_t bound_since_draw_ = 0;  // bricks bound or unbound since the maps were rebuilt
 };
+
+// For load_scene's beside_index_build: creates, quietly, the device that `desc` asks for into
+// `out` (left empty when that fails; SceneRenderer then creates it and reports the error).
+std::function<void()> early_context(const SceneDesc& desc, std::unique_ptr<gpu::Context>& out);
 
 // The one rule for bricks that could not be read (a CRC, a codec, an I/O error) or bound (past
 // lavapipe's vm.max_map_count: the first error then says so), in render and stream alike: one warning with the count and the first error, bricks_failed in the stats, and
