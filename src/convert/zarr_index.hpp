@@ -6,6 +6,7 @@
 // coarsest, are stored bricks as convert makes them. ScvReader reads it like any brick file, so
 // the streaming engine, info and the viewer draw the Zarr data where it lies.
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <string>
 
@@ -31,16 +32,20 @@ struct IndexBuild {
 // Builds the index of `data` into `output` (temporary + rename). Each of the store's levels that
 // halves the one before (ceil(d / 2), as a brick file's pyramid) and whose chunks hold whole
 // bricks is an external level, read a chunk row at a time and summarised by convert's LevelBuilder
-// (bands in parallel, TBB); the first that does not end the store's levels used (a note says so),
-// and the levels below it are made from it by 2x2x2 means and stored. `progress`: util/progress's
+// (bands in parallel, TBB; level 0 on this thread while a second one reads the coarser store
+// levels and makes the levels below them); the first that does not end the store's levels used
+// (a note says so), and the levels below it are made from it by 2x2x2 means and stored. `progress`: util/progress's
 // line (a rate). Throws Error when level 0 cannot be streamed in place (sharded, chunks that are
 // not multiples of the brick shape, several channels), naming what to do instead.
 IndexBuild build_zarr_index(const std::string& data, const std::string& output, bool progress = true);
 
 // A fresh index of `data` (read-only use by render, view, stream): the one at index_path_for(data)
 // when it opens and matches the data, else built there first, with one line on stderr saying
-// why (absent, stale, unreadable) and where it went.
-std::string ensure_zarr_index(const std::string& data);
+// why (absent, stale, unreadable) and where it went. `beside`: work that needs no index (a
+// command's device creation), run on another thread while an index is built, and joined before
+// this returns (or throws); not run when the index is fresh. Its exceptions are dropped: it is
+// to leave its result for the caller to find, or nothing (the caller then does the work itself).
+std::string ensure_zarr_index(const std::string& data, const std::function<void()>& beside = {});
 
 // What `info DATA` says of the in-place index: its path and "fresh", "stale: ..." or "absent".
 std::pair<std::string, std::string> zarr_index_state(const std::string& data);
