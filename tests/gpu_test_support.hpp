@@ -8,6 +8,8 @@
 #include <cstdlib>
 #include <cstring>
 #include <memory>
+#include <tuple>
+#include <vector>
 
 #include "core/camera.hpp"
 #include "core/image.hpp"
@@ -15,6 +17,7 @@
 #include "core/synth.hpp"
 #include "core/transfer_function.hpp"
 #include "gpu/context.hpp"
+#include "shared_types.h"  // shader::kLutSize
 #include "test_helpers.hpp"
 
 namespace sparsecast::test_support {
@@ -51,6 +54,25 @@ inline RenderSettings settings(unsigned w, unsigned h, double f = 1.0, bool ert 
 
 // The largest difference of two images in 8-bit PNG steps over the colour channels (alpha is not
 // in the PNG).
+// A volume and the semi-transparent table of the dense-path tests (visible runs, the opacity
+// table): opacity from a fifth of the value range up to a third at its top (the ramp ends at
+// hi + 2 (hi - lo)), so that rays composite many samples and none is opaque.
+struct TabledVolume {
+  DenseVolume volume;
+  double lo = 0, hi = 0;
+  ValueMapping mapping;
+  std::vector<float> lut;
+};
+inline TabledVolume semi_transparent(DenseVolume volume) {
+  TabledVolume t;
+  std::tie(t.lo, t.hi) = value_range(volume);
+  t.mapping = make_value_mapping(volume.info.type, t.lo, t.hi, shader::kLutSize);
+  t.lut = build_lut(TransferFunction::ramp(t.lo + 0.2 * (t.hi - t.lo), t.hi + 2.0 * (t.hi - t.lo)), t.mapping,
+                    shader::kLutSize);
+  t.volume = std::move(volume);
+  return t;
+}
+
 // The same floats, bit for bit (exact modes: skipping never changes a bit).
 inline bool same_bits(const ImageRGBA& a, const ImageRGBA& b) {
   return a.width == b.width && a.height == b.height && a.pixels.size() == b.pixels.size() &&

@@ -35,10 +35,7 @@ class OpacityTable : public GpuTest {};
 
 TEST_F(OpacityTable, SkipsExactlyDiffersLittleAndLeavesTheExactModeAlone) {
   // A dense, semi-transparent volume: many samples composite, so the correction matters.
-  const DenseVolume volume = synth(SynthShape::Blobs, {44, 40, 36}, VoxelType::UInt8, 0.5, 7);
-  const auto [lo, hi] = value_range(volume);
-  const auto mapping = make_value_mapping(volume.info.type, lo, hi, shader::kLutSize);
-  const auto lut = build_lut(TransferFunction::ramp(lo + 0.2 * (hi - lo), hi + 2.0 * (hi - lo)), mapping, shader::kLutSize);
+  const auto [volume, lo, hi, mapping, lut] = semi_transparent(synth(SynthShape::Blobs, {44, 40, 36}, VoxelType::UInt8, 0.5, 7));
   VolumeRenderer renderer(shared_context());
   renderer.upload_volume(volume, mapping, 2);
   renderer.set_lut(lut);

@@ -23,10 +23,7 @@ class VisibleRuns : public GpuTest {};
 TEST_F(VisibleRuns, SkipExactlyAtEveryBlockSize) {
   // Blobs in empty space, semi-transparent (opacity at most 0.29): rays cross visible matter,
   // leave it into empty blocks and skip again, so the runs and the map alternate.
-  const DenseVolume volume = synth(SynthShape::Blobs, {44, 40, 36}, VoxelType::UInt8, 0.3, 11);
-  const auto [lo, hi] = value_range(volume);
-  const auto mapping = make_value_mapping(volume.info.type, lo, hi, shader::kLutSize);
-  const auto lut = build_lut(TransferFunction::ramp(lo + 0.2 * (hi - lo), hi + 2.0 * (hi - lo)), mapping, shader::kLutSize);
+  const auto [volume, lo, hi, mapping, lut] = semi_transparent(synth(SynthShape::Blobs, {44, 40, 36}, VoxelType::UInt8, 0.3, 11));
   for (unsigned block : {1u, 2u, 4u}) {
     VolumeRenderer renderer(shared_context());
     renderer.upload_volume(volume, mapping, block);
@@ -55,9 +52,7 @@ TEST_F(VisibleRuns, SkipExactlyAtEveryBlockSize) {
 }
 
 TEST_F(VisibleRuns, NotForOpaqueTablesOrOtherBlends) {
-  const DenseVolume volume = synth(SynthShape::Blobs, {24, 20, 18}, VoxelType::UInt8, 0.3, 5);
-  const auto [lo, hi] = value_range(volume);
-  const auto mapping = make_value_mapping(volume.info.type, lo, hi, shader::kLutSize);
+  const auto [volume, lo, hi, mapping, lut] = semi_transparent(synth(SynthShape::Blobs, {24, 20, 18}, VoxelType::UInt8, 0.3, 5));
   VolumeRenderer renderer(shared_context());
   renderer.upload_volume(volume, mapping, 1);
   const ViewRays rays = skipping_views(volume.info, 16, 16)[0];
@@ -67,7 +62,7 @@ TEST_F(VisibleRuns, NotForOpaqueTablesOrOtherBlends) {
   renderer.set_lut(build_lut(TransferFunction::ramp(lo + 0.2 * (hi - lo), hi), mapping, shader::kLutSize));
   renderer.render(rays, s);
   EXPECT_FALSE(renderer.last_variant().visible_runs);
-  renderer.set_lut(build_lut(TransferFunction::ramp(lo + 0.2 * (hi - lo), hi + 2.0 * (hi - lo)), mapping, shader::kLutSize));
+  renderer.set_lut(lut);
   renderer.render(rays, s);
   EXPECT_TRUE(renderer.last_variant().visible_runs);
   s.blend = BlendMode::Mip;
