@@ -26,6 +26,7 @@ layout(constant_id = kSpecChannels) const uint kChannels = 1;
 layout(constant_id = kSpecPackedChannels) const bool kPackedChannels = false;
 layout(constant_id = kSpecOpacityTable) const bool kOpacityTable = false;
 layout(constant_id = kSpecVisibleRuns) const bool kVisibleRuns = false;
+layout(constant_id = kSpecNeighbourTexels) const bool kNeighbourTexels = false;
 #ifndef SPARSECAST_NO_EFFECTS
 layout(constant_id = kSpecShading) const bool kShading = false;
 layout(constant_id = kSpecGradientOpacity) const bool kGradientOpacity = false;
@@ -54,6 +55,7 @@ layout(set = 0, binding = kBindingVolumeSampled + 5) uniform sampler3D volumeSam
 layout(set = 0, binding = kBindingVolumeSampled + 6) uniform sampler3D volumeSampled6;
 layout(set = 0, binding = kBindingVolumeSampled + 7) uniform sampler3D volumeSampled7;
 layout(set = 0, binding = kBindingCoarseVolume) uniform readonly image3D coarseTexture;
+layout(set = 0, binding = kBindingNeighbours) uniform readonly image3D neighbourTexels;
 layout(set = 0, binding = kBindingLodMap, r8ui) uniform readonly uimage3D lodMap;
 // The tables: a kLutSize x kMaxDrawnChannels RGBA32F storage image, row k drawn channel k's (imageLoad is faster than a storage buffer on
 // lavapipe, with the same bits).

@@ -78,6 +78,11 @@ SC_CONST kBindingTiles = 29;
 // The list's dispatch is kTileListRow workgroups wide (more rows where it is longer: a device
 // need not take more than 65535 along x), padded with 0xffffffff (a tile past any image: skipped).
 SC_CONST kTileListRow = 32768;
+// Neighbour texels (kSpecNeighbourTexels): a dense one-channel volume's copy whose texel (x, y, z)
+// holds the volume's texels (x, y), (x + 1, y), (x, y + 1), (x + 1, y + 1) of slice z, the + 1
+// clamped to the last texel (render/neighbour_texels.hpp): the exact filter's 8 fetches become
+// 2. An RGBA image of the volume's format, read without a format qualifier.
+SC_CONST kBindingNeighbours = 30;
 
 // Specialisation-constant ids of the ray-cast pipeline.
 SC_CONST kSpecCountSamples = 0;  // bool: count volume samples (stats variant, never timed)
@@ -109,6 +114,9 @@ SC_CONST kSpecOpacityTable = 17;
 // resident: a dense volume; composite, one channel, no cells, one level). Exact: a sample in an
 // empty block that is taken anyway contributes exactly nothing, as skipping it would.
 SC_CONST kSpecVisibleRuns = 18;
+// bool: the exact filter reads the neighbour texels (kBindingNeighbours): two fetches a sample
+// instead of eight, the same eight values in the same formula (the same bits).
+SC_CONST kSpecNeighbourTexels = 19;
 SC_CONST kFilterExact = 0;
 SC_CONST kFilterLinear = 1;
 // How samples along a ray combine (core/render_settings.hpp BlendMode, the same order).

@@ -23,7 +23,7 @@ target_link_libraries(layout_tests PRIVATE sparsecast_render GTest::gtest_main)
 gtest_discover_tests(layout_tests PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
 
 # GPU tests on the Vulkan device (lavapipe in CI), with the validation layer on.
-add_executable(gpu_tests test_gpu_oracle.cpp test_ess.cpp test_sparse.cpp test_stability.cpp test_stream.cpp test_golden.cpp test_blend.cpp test_channels.cpp test_clip.cpp test_tile_cull.cpp test_opacity_table.cpp test_visible_runs.cpp)
+add_executable(gpu_tests test_gpu_oracle.cpp test_ess.cpp test_sparse.cpp test_stability.cpp test_stream.cpp test_golden.cpp test_blend.cpp test_channels.cpp test_clip.cpp test_tile_cull.cpp test_opacity_table.cpp test_visible_runs.cpp test_neighbour_texels.cpp)
 target_link_libraries(gpu_tests PRIVATE sparsecast_stream sparsecast_convert sparsecast_reference GTest::gtest_main)
 target_compile_definitions(gpu_tests PRIVATE SPARSECAST_SOURCE_DIR="${CMAKE_SOURCE_DIR}")  # tests/golden
 gtest_discover_tests(gpu_tests PROPERTIES LABELS "gpu" ENVIRONMENT "SPARSECAST_VALIDATION=1"

@@ -156,6 +156,18 @@ TEST(SceneChoices, AutoIsResolvedPerDeviceWithoutTouchingTheScene) {
   EXPECT_FALSE(gpu.allow_cell_skipping);
   EXPECT_TRUE(scene.ess.is_auto());  // nothing written back
   EXPECT_TRUE(scene.filter.is_auto());
+  EXPECT_FALSE(cpu.neighbour_texels);  // the device could not hold them (the fourth trait)
+  // A CPU device that can hold the neighbour texels keeps them where the exact filter draws one
+  // channel in memory: asked for, or where the device does not filter linearly. The auto filter
+  // stays linear (a brick file of the volume, streamed, has no neighbour texels: one picture).
+  const RenderChoices linear = resolve_choices(scene, {true, true, true, true});
+  EXPECT_EQ(linear.settings.filter, Filter::Linear);
+  EXPECT_FALSE(linear.neighbour_texels);
+  EXPECT_TRUE(resolve_choices(scene, {true, true, false, true}).neighbour_texels);
+  SceneDesc exact = d;
+  exact.quality.filter = AutoOr<Filter>{Filter::Exact};
+  EXPECT_TRUE(resolve_choices(load_scene(exact, {}), {true, true, true, true}).neighbour_texels);
+  EXPECT_FALSE(resolve_choices(load_scene(exact, {}), {false, true, true, true}).neighbour_texels);  // not on a GPU
   SceneDesc on = d;
   on.quality.cells = CellSkipping::On;
   on.quality.ess = AutoOr<EssMode>{EssMode::None};

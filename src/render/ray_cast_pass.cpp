@@ -55,6 +55,7 @@ constexpr VkDescriptorType kRaycastBindings[] = {
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingChannels (ChannelParams)
     VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingChannelMasks (R8_UINT over blocks)
     VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,          // kBindingTiles (tile culling's list)
+    VK_DESCRIPTOR_TYPE_STORAGE_IMAGE,           // kBindingNeighbours (render/neighbour_texels.hpp)
 };
 // The Morton order of raycast.comp's main() decodes three bits per axis.
 static_assert(shader::kRayCastLocalSizeX == 8 && shader::kRayCastLocalSizeY == 8);
@@ -66,7 +67,8 @@ static_assert(shader::kBindingVolume == 0 && shader::kBindingLut == 1 &&
               shader::kBindingVolumeSampled == 16 && shader::kBindingOctantMap == 24 &&
               shader::kBindingCellMap == 25 && shader::kBindingColumnMap == 26 &&
               shader::kBindingChannels == 27 && shader::kBindingChannelMasks == 28 &&
-              shader::kBindingTiles == 29 && std::size(kRaycastBindings) == shader::kBindingTiles + 1);
+              shader::kBindingTiles == 29 && shader::kBindingNeighbours == 30 &&
+              std::size(kRaycastBindings) == shader::kBindingNeighbours + 1);
 
 static_assert(uint32_t(BlendMode::Composite) == shader::kBlendComposite && uint32_t(BlendMode::Mip) == shader::kBlendMip &&
               uint32_t(BlendMode::Average) == shader::kBlendAverage &&
@@ -257,6 +259,8 @@ gpu::Bindings RayCastPass::bindings(const PipelineKey& key, const RayCastInputs&
   p.storage_image(shader::kBindingChannelMasks, in.maps->channel_masks().view());
   p.storage_image(shader::kBindingOutput, output_->view());
   p.buffer(shader::kBindingTiles, tiles_->handle(), tiles_->size());
+  // Without the copy: any valid image, never read (kSpecNeighbourTexels off).
+  p.storage_image(shader::kBindingNeighbours, in.neighbours ? in.neighbours : volume(0));
   return p;
 }
 
@@ -280,7 +284,8 @@ std::unique_ptr<gpu::ComputePipeline> RayCastPass::make_pipeline(const PipelineK
       {shader::kSpecChannels, key.channels},
       {shader::kSpecPackedChannels, key.packed_channels ? 1u : 0u},
       {shader::kSpecOpacityTable, key.opacity_table ? 1u : 0u},
-      {shader::kSpecVisibleRuns, key.visible_runs ? 1u : 0u}};  // BlendMode's order is kBlendComposite's (static_assert below)
+      {shader::kSpecVisibleRuns, key.visible_runs ? 1u : 0u},
+      {shader::kSpecNeighbourTexels, key.neighbour_texels ? 1u : 0u}};  // BlendMode's order is kBlendComposite's (static_assert below)
   // The build without effect code has no constants 5..7 (Vulkan ignores unknown ids).
   const std::span<const uint32_t> spirv = key.without_effect_code ? words(raycast_noeffects_spv) : words(raycast_spv);
   return std::make_unique<gpu::ComputePipeline>(context_, spirv, kRaycastBindings,

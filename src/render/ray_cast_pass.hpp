@@ -65,6 +65,7 @@ struct PipelineKey {
   bool packed_channels = false;  // ... or the components of one texel (kSpecPackedChannels)
   bool opacity_table = false;    // kSpecOpacityTable (RenderSettings::opacity_table)
   bool visible_runs = false;     // kSpecVisibleRuns (VolumeRenderer::pipeline_key: a dense volume)
+  bool neighbour_texels = false; // kSpecNeighbourTexels (the exact filter from RayCastInputs::neighbours)
   auto operator<=>(const PipelineKey&) const = default;
 };
 
@@ -74,6 +75,7 @@ struct RayCastInputs {
   uint32_t images = 1;                                         // how many of them hold the volume
   VkImageView stand_in = VK_NULL_HANDLE;  // the coarse level (multi-resolution); null: volume[0]
   VkImageView lod = VK_NULL_HANDLE;       // the LOD map; null: any valid image (never read)
+  VkImageView neighbours = VK_NULL_HANDLE;  // the dense volume's neighbour texels; null: none
   const SkipMaps* maps = nullptr;
   const CellMapImage* cells = nullptr;
 };

@@ -25,6 +25,17 @@ VkFormat volume_image_format(VoxelType type) {
   return VK_FORMAT_R8_UNORM;
 }
 
+VkFormat packed_image_format(VoxelType type, uint32_t components) {
+  const bool two = components == 2;
+  switch (type) {
+    case VoxelType::UInt8: return two ? VK_FORMAT_R8G8_UNORM : VK_FORMAT_R8G8B8A8_UNORM;
+    case VoxelType::UInt16:
+    case VoxelType::Int16: return two ? VK_FORMAT_R16G16_UNORM : VK_FORMAT_R16G16B16A16_UNORM;
+    case VoxelType::Float32: return two ? VK_FORMAT_R32G32_SFLOAT : VK_FORMAT_R32G32B32A32_SFLOAT;
+  }
+  return VK_FORMAT_R8G8B8A8_UNORM;
+}
+
 void prepare_image_texels(VoxelType type, std::vector<uint8_t>& voxels, double value_min, double value_max) {
   if (type == VoxelType::Int16)
     for (size_t b = 0; b + 1 < voxels.size(); b += 2) voxels[b + 1] ^= 0x80;

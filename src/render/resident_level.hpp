@@ -21,6 +21,8 @@ namespace sparsecast {
 
 // The image format of a volume of this type (R8/R16 unorm, R32 float).
 VkFormat volume_image_format(VoxelType type);
+// The format of 2 or 4 (3 padded to 4) of those texels in one: RG or RGBA of the same kind.
+VkFormat packed_image_format(VoxelType type, uint32_t components);
 
 // What the volume images hold for a brick's voxels as a file stores them: int16 biased by +32768
 // (R16_UNORM, see texel_value), non-finite floats replaced by the file's finite min/max

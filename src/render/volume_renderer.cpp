@@ -21,18 +21,8 @@ VolumeRenderer::VolumeRenderer(gpu::Context& context) : context_(context), pass_
 }
 
 namespace {
-// The 2- or 4-component format of a packed channel image: the single-channel format's type with
-// more components (UNORM reads normalise per component exactly as the R format does).
-VkFormat packed_image_format(VoxelType type, uint32_t components) {
-  const bool two = components == 2;
-  switch (type) {
-    case VoxelType::UInt8: return two ? VK_FORMAT_R8G8_UNORM : VK_FORMAT_R8G8B8A8_UNORM;
-    case VoxelType::UInt16:
-    case VoxelType::Int16: return two ? VK_FORMAT_R16G16_UNORM : VK_FORMAT_R16G16B16A16_UNORM;
-    case VoxelType::Float32: return two ? VK_FORMAT_R32G32_SFLOAT : VK_FORMAT_R32G32B32A32_SFLOAT;
-  }
-  return VK_FORMAT_R8G8B8A8_UNORM;
-}
+// Components of a packed channel image (packed_image_format: UNORM reads normalise per
+// component exactly as the R format does).
 uint32_t packed_components(uint32_t channels) { return channels == 2 ? 2 : 4; }  // 3: RGBA, the fourth 0
 }  // namespace
 
@@ -58,6 +48,7 @@ void VolumeRenderer::clear_volume() {
   vkDeviceWaitIdle(context_.device());
   volume_.reset();
   levels_.clear();
+  neighbours_.reset();
   maps_->clear();
   cells_->clear();
   lod_image_.reset();
@@ -121,6 +112,8 @@ void VolumeRenderer::upload_channels(std::span<const DenseVolume* const> inputs,
   } else {
     upload_stacked_channels(channels);
   }
+  if (count == 1 && options_.neighbour_texels && NeighbourTexels::possible(context_, volume.info))
+    neighbours_ = std::make_unique<NeighbourTexels>(context_, volume);
   shader::ChannelParams where{};
   for (uint32_t c = 0; c < count && !packed; ++c) where.slice_offset[c] = c * dims[2];
   pass_.set_channels(where);
@@ -271,7 +264,7 @@ PipelineKey VolumeRenderer::pipeline_key(bool count_samples, const RenderSetting
   return {count_samples, s.early_ray_termination, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
           options_.without_effect_code, images, multires, s.filter, cells,
           s.ess == EssMode::Anisotropic && column_runs_, s.blend, channels_, packed_channels_, s.opacity_table,
-          visible_runs};
+          visible_runs, dense && neighbours_ && s.filter == Filter::Exact};
 }
 
 void VolumeRenderer::prepare_pipeline(const RenderSettings& s, uint32_t images, bool multires) {
@@ -373,6 +366,7 @@ RayCastInputs VolumeRenderer::inputs() const {
   RayCastInputs in;
   if (levels_.empty()) {
     in.volume[0] = volume_->view();
+    if (neighbours_) in.neighbours = neighbours_->view();
   } else {
     in.images = levels_[0]->images();
     for (uint32_t k = 0; k < in.images; ++k) in.volume[k] = levels_[0]->view(k);

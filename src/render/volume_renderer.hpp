@@ -18,6 +18,7 @@
 #include "gpu/image.hpp"
 #include "maps/block_grid.hpp"
 #include "render/cell_map_image.hpp"
+#include "render/neighbour_texels.hpp"
 #include "render/ray_cast_pass.hpp"
 #include "render/resident_level.hpp"
 #include "render/skip_maps.hpp"
@@ -41,6 +42,11 @@ struct RendererOptions {
   // one fetch per texel for all of them; the same bits as stacked along z, which tests compare
   // by turning this off). Before upload_channels.
   bool pack_channels = true;
+  // A dense one-channel volume's neighbour texels for the exact filter (render/neighbour_texels.hpp:
+  // two fetches a sample instead of eight, the same bits, four times the volume's bytes), where
+  // NeighbourTexels::possible. Off by default; SceneRenderer asks for it where the exact filter
+  // draws on a CPU device (RenderChoices::neighbour_texels). Before upload_channels.
+  bool neighbour_texels = false;
   // Which samples the maps let frames skip (the blend mode's SkipRule), set before set_lut, which
   // builds the maps by it; a frame of a mode with another rule rebuilds them by its own first.
   SkipRule skip{};
@@ -162,6 +168,7 @@ class VolumeRenderer {
   ValueMapping mapping_{};
   BlockGrid grid_{};
   std::unique_ptr<gpu::Image> volume_;                 // a dense volume
+  std::unique_ptr<NeighbourTexels> neighbours_;         // its exact filter's copy (options_.neighbour_texels)
   std::vector<std::unique_ptr<ResidentLevel>> levels_;  // a sparse one: the level drawn, then the stand-in
   uint32_t sparse_apron_ = 1;
   uint32_t channels_ = 1;  // channels drawn

@@ -16,6 +16,11 @@ RenderChoices resolve_choices(const Scene& scene, const DeviceTraits& device) {
     throw Error("--filter linear draws one channel (several are sampled with --filter exact)");
   s.filter = scene.filter.fixed.value_or(device.linear_filter && !channels ? Filter::Linear : Filter::Exact);
   c.streams = scene.reader && scene.sparse && device.sparse;
+  // The auto filter stays linear where the device filters, though exact from the neighbour
+  // texels is faster on dense, visible volumes (docs/benchmarks.md): the brick file of the same
+  // volume streams from sparse images, which hold no neighbour texels, and must draw the same
+  // picture (issue 26: one picture per volume).
+  c.neighbour_texels = device.cpu && device.neighbour_texels && !channels && !c.streams && s.filter == Filter::Exact;
   s.ess = scene.ess.fixed.value_or(auto_ess_mode(device.cpu, c.streams));
   s.cells = scene.cells;
   c.block = scene.block                     ? *scene.block

@@ -11,6 +11,7 @@ struct DeviceTraits {
   bool cpu = false;            // lavapipe: a CPU device
   bool sparse = false;         // sparse 3D residency
   bool linear_filter = false;  // filters the volume's format linearly
+  bool neighbour_texels = false;  // can hold the volume's neighbour texels (NeighbourTexels::possible)
 };
 
 struct RenderChoices {
@@ -20,6 +21,9 @@ struct RenderChoices {
   // Whether the renderer may keep a copy of the voxels for cell skipping. settings.cells stays as
   // asked; the renderer clamps it to Off where it builds no cell map (cell_skipping_available).
   bool allow_cell_skipping = false;
+  // Whether the renderer keeps the dense volume's neighbour texels (RendererOptions): on a CPU
+  // device, for one channel in memory (not streamed) drawn with the exact filter.
+  bool neighbour_texels = false;
 };
 
 // Resolves every "auto" of `scene` for `device`; writes nothing into the scene. Throws Error for

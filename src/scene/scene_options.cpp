@@ -84,9 +84,10 @@ void add_scene_options(CLI::App& cmd, SceneArgs& a, const char* size_default) {
         "memory on a CPU device, chebyshev otherwise)",
         [&d](const std::string& s) { d.quality.ess = auto_or<EssMode>(s, parse_ess_mode); });
   typed(cmd, "--filter",
-        "Volume interpolation: exact (trilinear in float, as the CPU oracle), linear (the device's filtering, "
-        "faster, RMSE within 1/255 on the sweep volumes) or auto (default: linear where the device filters the "
-        "volume's format)",
+        "Volume interpolation: exact (trilinear in float, as the CPU oracle; on a CPU device a volume in memory "
+        "keeps a copy of 4x its bytes, up to 1 GiB, that makes it about as fast as linear, faster on dense "
+        "volumes), linear (the device's filtering, RMSE within 1/255 on the sweep volumes) or auto (default: "
+        "linear where the device filters the volume's format)",
         [&d](const std::string& s) { d.quality.filter = auto_or<Filter>(s, parse_filter); });
   typed(cmd, "--cells",
         "Cell skipping: samples in trilinear cells the transfer function makes transparent are not fetched (same "

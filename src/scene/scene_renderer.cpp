@@ -43,13 +43,16 @@ SceneRenderer::SceneRenderer(const Scene& scene, const gpu::ContextOptions& opti
                              std::unique_ptr<gpu::Context> made)
     : owned_context(context_for(scene, options, std::move(made))), context(*owned_context), renderer(context), rays(scene.rays), spacing_(scene.info.spacing) {
   const auto t0 = std::chrono::steady_clock::now();
-  choices = resolve_choices(scene, {context.is_cpu_device(), context.has_sparse(), renderer.filters_linearly(scene.info.type)});
+  choices = resolve_choices(scene, {context.is_cpu_device(), context.has_sparse(), renderer.filters_linearly(scene.info.type),
+                                    NeighbourTexels::possible(context, scene.info)});
   settings = choices.settings;
   block = choices.block;
   const bool want_sparse = scene.reader && scene.sparse;
   // Cell skipping (--cells): the renderer keeps a copy of the voxels only where cells may be
   // skipped (CellMapImage::pays decides per table for auto).
-  renderer.set_options({.cell_skipping = choices.allow_cell_skipping, .skip = skip_rule(settings, scene.mapping)});
+  renderer.set_options({.cell_skipping = choices.allow_cell_skipping,
+                        .neighbour_texels = choices.neighbour_texels,
+                        .skip = skip_rule(settings, scene.mapping)});
   if (want_sparse && !context.has_sparse() && scene.sparse_required)
     throw Error("--residency sparse: the Vulkan device '" + context.device_name() +
                 "' has no sparse 3D residency (lavapipe needs Mesa >= 24.2; use --residency dense)");
