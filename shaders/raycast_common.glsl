@@ -162,7 +162,8 @@ float sampleVolume(vec3 u, int sliceOffset) {
   ivec3 i0 = floorIndex(base);
   ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
   if (kNeighbourTexels && kVolumeImages == 1u && kChannels == 1u) {
-    // One channel, one image (sliceOffset 0): texel (x, y, z) of the copy holds the volume's
+    // A dense volume of one channel, one image (sliceOffset 0; never multi-resolution, so
+    // sampleCoarse has no such path): texel (x, y, z) of the copy holds the volume's
     // (x, y), (i1.x, y), (x, i1.y), (i1.x, i1.y) of slice z, with i1 = min(i0 + 1, d - 1) as here,
     // converted from the same format as the volume's own fetches: the eight values below, in the
     // same formula.
@@ -204,15 +205,6 @@ float sampleCoarse(vec3 u, int sliceOffset) {
   const vec3 f = x - base;
   ivec3 i0 = floorIndex(base);
   ivec3 i1 = min(i0 + 1, ivec3(dimsMinusOne));
-  if (kNeighbourTexels && kVolumeImages == 1u && kChannels == 1u) {
-    // One channel, one image (sliceOffset 0): texel (x, y, z) of the copy holds the volume's
-    // (x, y), (i1.x, y), (x, i1.y), (i1.x, i1.y) of slice z, with i1 = min(i0 + 1, d - 1) as here,
-    // converted from the same format as the volume's own fetches: the eight values below, in the
-    // same formula.
-    precise vec4 lower = imageLoad(neighbourTexels, i0);
-    precise vec4 upper = imageLoad(neighbourTexels, ivec3(i0.x, i0.y, i1.z));
-    return trilinearMix(lower.x, lower.y, lower.z, lower.w, upper.x, upper.y, upper.z, upper.w, f);
-  }
   i0.z += sliceOffset;
   i1.z += sliceOffset;
   precise float c000 = imageLoad(coarseTexture, ivec3(i0.x, i0.y, i0.z)).r;

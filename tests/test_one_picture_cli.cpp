@@ -6,6 +6,7 @@
 // the 25,600 pixels of these two views differ, both runs reporting filter linear).
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -47,6 +48,39 @@ TEST(OnePicture, ABrickFileAtFullResidencyDrawsTheRawVolumesPictureBitForBit) {
         << view << ": the raw volume's default picture and its brick file's differ (filter " << ja["filter"] << ", ess "
         << ja["ess"] << " and " << jb["ess"] << ")";
   }
+}
+
+// The exact filter (issue 31 item 1): the raw volume's render reads its neighbour texels on a CPU
+// device (--stats: four times the volume's bytes), the brick file's its sparse images' eight
+// texels; the two pictures are the same, bit for bit, and the linear default keeps no copy.
+TEST(OnePicture, TheExactFiltersNeighbourTexelsDrawTheBrickFilesPicture) {
+  sparsecast::test_support::TempDir dir;
+  auto run = [&](const std::string& args) { return run_sparsecast(args, dir.path()); };
+  const std::string raw =
+      std::string(SPARSECAST_SHARED_DATA) + "/niivue_chris_t1_mri/niivue_chris_t1_mri_188x256x190_uint8.raw";
+  ASSERT_TRUE(std::filesystem::exists(raw)) << raw;
+  const std::string scv = dir.file("mri.scv");
+  ASSERT_EQ(run("convert " + raw + " -o " + scv).exit_code, 0);
+  const std::string common = " --tf ramp:20:1000 --size 160x160 --eye 300,-200,400 --filter exact";
+  const CommandResult a = run("render " + raw + common + " -o " + dir.file("raw.png") + " --stats " + dir.file("raw.json"));
+  ASSERT_EQ(a.exit_code, 0) << a.err;
+  const CommandResult b = run("render " + scv + common + " -o " + dir.file("scv.png") + " --stats " + dir.file("scv.json"));
+  ASSERT_EQ(b.exit_code, 0) << b.err;
+  const auto ja = nlohmann::json::parse(slurp(dir.file("raw.json")));
+  const auto jb = nlohmann::json::parse(slurp(dir.file("scv.json")));
+  ASSERT_EQ(ja["filter"], "exact");
+  ASSERT_EQ(jb["filter"], "exact");
+  ASSERT_EQ(jb["bricks_missing"], 0);
+  if (ja["device"].get<std::string>().find("llvmpipe") != std::string::npos)
+    EXPECT_EQ(ja["bytes_neighbour_texels"].get<uint64_t>(), 4 * ja["bytes_dense"].get<uint64_t>());
+  else
+    std::printf("[ skipped ] the neighbour texels' size: %s is not a CPU device\n", ja["device"].get<std::string>().c_str());
+  EXPECT_EQ(slurp(dir.file("raw.png")), slurp(dir.file("scv.png")))
+      << "the exact filter's picture from neighbour texels differs from the brick file's";
+  const CommandResult c = run("render " + raw + " --tf ramp:20:1000 --size 32x32 -o " + dir.file("lin.png") + " --stats " +
+                              dir.file("lin.json"));
+  ASSERT_EQ(c.exit_code, 0) << c.err;
+  EXPECT_EQ(nlohmann::json::parse(slurp(dir.file("lin.json")))["bytes_neighbour_texels"], 0);
 }
 
 }  // namespace

@@ -4,7 +4,8 @@
 // d_x - 1) and y1 = min(y + 1, d_y - 1), as the four components of an RGBA texel of the volume's
 // own kind (packed_image_format). A trilinear sample's eight texels are then two fetches, at
 // slices z0 and z1 of its cell, instead of eight: on lavapipe every image read is a call, and the
-// dense head's frame falls to 0.86x (docs/benchmarks.md). The values are the volume's, converted
+// exact filter's frames on bench_peers' cases fall to 0.61-0.79x (the dense head's to 0.92x the
+// linear filter's; docs/benchmarks.md). The values are the volume's, converted
 // by the same UNORM or float rule, so the sample has the same bits. Four times the volume's bytes.
 #include <cstdint>
 #include <memory>

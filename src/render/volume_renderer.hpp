@@ -125,6 +125,8 @@ class VolumeRenderer {
   // CellMapImage::kMaxVolumeBytes, B = 4 and options().cell_skipping; the map is built before
   // the first frame that asks for it after each table.
   const CellMapImage& cells() const { return *cells_; }
+  // The bytes of the dense volume's neighbour texels (RendererOptions::neighbour_texels; 0: none).
+  uint64_t neighbour_texel_bytes() const { return neighbours_ ? NeighbourTexels::bytes(info_) : 0; }
   // The variant the last frame (rendered, timed or counted) ran: its filter, skipping mode and
   // whether it skipped cells (for CellSkipping::Auto decided at the first such frame, which builds
   // the map and its verdict); what --stats reports.

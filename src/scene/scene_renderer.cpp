@@ -252,7 +252,8 @@ nlohmann::json channel_pages_json(const Scene& scene, const SceneRenderer& gpu) 
 
 nlohmann::json residency_json(const Scene& scene, const SceneRenderer& gpu) {
   if (!gpu.stream)
-    return {{"residency", "dense"}, {"residency_note", gpu.residency_note}, {"bytes_dense", scene.info.byte_size()}};
+    return {{"residency", "dense"}, {"residency_note", gpu.residency_note}, {"bytes_dense", scene.info.byte_size()},
+            {"bytes_neighbour_texels", gpu.renderer.neighbour_texel_bytes()}};
   const double upload_s = gpu.upload.upload_ms * 1e-3, bind_s = gpu.upload.bind_ms * 1e-3;
   nlohmann::json out = {{"residency", "sparse"},
           {"residency_note", gpu.residency_note},
