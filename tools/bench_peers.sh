@@ -12,6 +12,10 @@
 # CASES="mri mri_dense" runs only the named cases; MAPPERS=cpu leaves VTK's GPU mapper out (its
 # columns then read "-"); SPARSECAST=path/to/sparsecast times another binary; SPARSECAST_FLAGS="..." adds
 # render options (e.g. "--opacity-correction table", a quality mode) to every sparsecast run.
+# VARIANTS="exact=--filter exact;table=--filter exact --opacity-correction table" times several
+# option sets against the same VTK runs: in each round every variant runs once per case (their
+# order reversed every other round), one table each, then their ratios side by side (it replaces
+# SPARSECAST_FLAGS; an empty flags part, "default=", runs the defaults).
 # Needs python3-vtk9, xvfb, xauth (tools/setup.sh --peers) and /usr/bin/python3 with numpy.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -57,6 +61,12 @@ for c in "${ALL_CASES[@]}"; do
 done
 [ ${#CASES[@]} -gt 0 ] || { echo "bench_peers: CASES='$CASES_FILTER' names no case" >&2; exit 1; }
 RESULTS=$OUT/results.txt
+# label=flags;label=flags... (one unlabelled variant, "sparsecast", without VARIANTS)
+IFS=';' read -ra VARS <<< "${VARIANTS:-sparsecast=${SPARSECAST_FLAGS:-}}"
+for v in "${VARS[@]}"; do
+  [[ "$v" == *=* && -n "${v%%=*}" && "${v%%=*}" =~ ^[A-Za-z0-9_.-]+$ ]] ||
+    { echo "bench_peers: VARIANTS entry '$v' is not label=flags (label: letters, digits, _ . -)" >&2; exit 1; }
+done
 : > "$RESULTS"
 for size in $SIZES; do
   for c in "${CASES[@]}"; do
@@ -69,14 +79,22 @@ for size in $SIZES; do
     cam=$(/usr/bin/python3 tools/peer_camera.py "$dims")
     read -r eye at sampling <<< "$cam"
     for round in $(seq "$ROUNDS"); do
-      log=$OUT/${name}_${size}_sparsecast.log
-      "$SPARSECAST" render "$raw" --dims "$dims" --type "$type" --tf "ramp:$ramp" --size "${size}x${size}" \
-        --sampling "$sampling" --eye "$eye" --at "$at" --up 0,-1,0 --fov "$fov" --frames 5 ${SPARSECAST_FLAGS:-} \
-        -o "$OUT/${name}_${size}_sparsecast.png" --stats "$OUT/${name}_${size}_sparsecast.json" > "$log" 2>&1 ||
-        { echo "bench_peers: sparsecast failed on $name at $size (see $log)" >&2; exit 1; }
-      ms=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frame_ms_median'])" \
-             "$OUT/${name}_${size}_sparsecast.json")
-      echo "$size $name sparsecast $round $ms $sampling" >> "$RESULTS"
+      order=("${VARS[@]}")
+      if [ $((round % 2)) = 0 ]; then
+        order=(); for ((k = ${#VARS[@]} - 1; k >= 0; --k)); do order+=("${VARS[k]}"); done
+      fi
+      for v in "${order[@]}"; do
+        label=${v%%=*} flags=${v#*=}
+        who=sparsecast; [ -n "${VARIANTS:-}" ] && who=sparsecast-$label
+        log=$OUT/${name}_${size}_$who.log
+        "$SPARSECAST" render "$raw" --dims "$dims" --type "$type" --tf "ramp:$ramp" --size "${size}x${size}" \
+          --sampling "$sampling" --eye "$eye" --at "$at" --up 0,-1,0 --fov "$fov" --frames 5 $flags \
+          -o "$OUT/${name}_${size}_$who.png" --stats "$OUT/${name}_${size}_$who.json" > "$log" 2>&1 ||
+          { echo "bench_peers: sparsecast ($label) failed on $name at $size (see $log)" >&2; exit 1; }
+        ms=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frame_ms_median'])" \
+               "$OUT/${name}_${size}_$who.json")
+        echo "$size $name $who $round $ms $sampling" >> "$RESULTS"
+      done
       for mapper in $MAPPERS; do
         log=$OUT/${name}_${size}_vtk_$mapper.log
         json=$(/usr/bin/python3 "$PEER" "$raw" --dims "$dims" --type "$type" --ramp "$ramp" --eye="$eye" --at="$at" \
@@ -112,35 +130,49 @@ t = collections.defaultdict(list)
 for line in open(results):
     size, name, who, _, ms = line.split()[:5]
     t[(size, name, who)].append(float(ms))
-names = []
+names, variants = [], []
 for line in open(results):
-    n = line.split()[1]
+    n, who = line.split()[1:3]
     if n not in names: names.append(n)
-for size in sizes:
-    print(f"\n### {size}x{size}\n")
+    if who.startswith("sparsecast") and who not in variants: variants.append(who)
+summary = {}  # (size, variant) -> ratios per case
+for size, sc in [(size, sc) for size in sizes for sc in variants]:
+    flags = dict(v.split("=", 1) for v in os.environ.get("VARIANTS", "").split(";") if "=" in v)
+    label = sc[len("sparsecast-"):]
+    print(f"\n### {size}x{size}" + (f", {label}: `{flags.get(label, '').strip() or 'the defaults'}`" if sc != "sparsecast" else "") + "\n")
     print("| volume | sparsecast --sampling | sparsecast ms | VTK CPU ms | VTK GPU (llvmpipe) ms | VTK CPU / sparsecast | VTK GPU / sparsecast | RMSE vs VTK CPU | RMSE vs VTK GPU |")
     print("|---|---|---|---|---|---|---|---|---|")
     ratios = []
     tiles = []
     for n in names:
-        s = statistics.median(t[(size, n, "sparsecast")]); c = statistics.median(t[(size, n, "vtk_cpu")])
+        s = statistics.median(t[(size, n, sc)]); c = statistics.median(t[(size, n, "vtk_cpu")])
         gpu = bool(t[(size, n, "vtk_gpu")])  # MAPPERS=cpu leaves it out
         g = statistics.median(t[(size, n, "vtk_gpu")]) if gpu else float("nan")
-        ims = [read_png(os.path.join(out, f"{n}_{size}_{w}.png")) for w in ("sparsecast", "vtk_cpu", "vtk_gpu")[:3 if gpu else 2]]
+        ims = [read_png(os.path.join(out, f"{n}_{size}_{w}.png")) for w in (sc, "vtk_cpu", "vtk_gpu")[:3 if gpu else 2]]
         rc = float(np.sqrt(np.mean((ims[0] - ims[1]) ** 2)))
         rg = float(np.sqrt(np.mean((ims[0] - ims[2]) ** 2))) if gpu else float("nan")
         ratios.append(c / s)
-        f = next(l.split()[5] for l in open(results) if l.split()[:3] == [size, n, "sparsecast"])
+        f = next(l.split()[5] for l in open(results) if l.split()[:3] == [size, n, sc])
         gcols = f"{g:.1f} | {g/s:.2f}" if gpu else "- | -"
         gms, gratio = gcols.split(" | ")
         print(f"| {n} | {float(f):.3f} | {s:.1f} | {c:.1f} | {gms} | {c/s:.2f} | {gratio} | {rc:.4f} | {rg:.4f} |".replace("| nan |", "| - |"))
         if not gpu: ims.append(np.zeros_like(ims[0]))
         tiles.append(np.concatenate(ims, axis=1))
     print(f"\nmedian VTK CPU / sparsecast over the cases: {statistics.median(ratios):.2f}; smallest {min(ratios):.2f}")
+    summary[(size, sc)] = ratios
     montage = np.concatenate(tiles, axis=0)
-    path = os.path.join(out, f"montage_{size}.png")
+    path = os.path.join(out, f"montage_{size}{sc[len('sparsecast'):]}.png")
     write_png(path, (np.clip(montage, 0, 1) * 255 + 0.5).astype(np.uint8))
     print(f"montage (rows: {', '.join(names)}; columns: sparsecast, VTK CPU, VTK GPU): {path}")
+if len(variants) > 1:  # the variants' ratios side by side, from the same VTK runs
+    cols = [(size, sc) for size in sizes for sc in variants]
+    print("\n### VTK CPU / sparsecast, every variant (same VTK runs)\n")
+    print("| volume | " + " | ".join(f"{size} {sc[len('sparsecast-'):]}" for size, sc in cols) + " |")
+    print("|---|" + "---|" * len(cols))
+    for k, n in enumerate(names):
+        print(f"| {n} | " + " | ".join(f"{summary[c][k]:.2f}" for c in cols) + " |")
+    print("| median | " + " | ".join(f"{statistics.median(summary[c]):.2f}" for c in cols) + " |")
+    print("| smallest | " + " | ".join(f"{min(summary[c]):.2f}" for c in cols) + " |")
 PY
 
 # MIP of one and three channels against VTK's CPU MIP of one and three independent components
