@@ -89,13 +89,242 @@ void addCounter(uint lowSlot, uint value) {
   if (before + value < before) atomicAdd(counters[lowSlot + 1u], 1u);
 }
 
+// One ray's march between its steps: marchStep takes one step (a map read that may skip, or one
+// sample) of the loop every pixel's ray runs. The loop is `while (marching) marchStep()`, with no
+// break or continue in its body (each ends a step by returning): on llvmpipe that form ran the
+// same samples 1.05-1.2x faster than one loop with continue and break in its branches
+// (docs/benchmarks.md, 2026-12-25 "the loop as a step"), likely because every jump out of a
+// divergent branch keeps a mask of its own through the iteration.
+struct RayMarch {
+  uvec2 pixel;
+  bool inImage;   // the pixel lies in the image (else nothing is traced or stored)
+  bool hit;       // the ray meets the volume (inside the clip)
+  bool marching;  // samples are left (seg.firstSample <= i < seg.sampleCount, no termination)
+  RaySegment seg;
+  vec3 stepInBlocks;  // Eqn 6: delta u_M = (d / B) delta t
+  vec3 inverseStep;
+  float margin;
+  ivec3 octantOffset;
+  vec3 columnMask;
+  vec3 towardsEye;
+  vec4 accumulated;
+  vec4 channelMax[kMaxDrawnChannels];  // kChannels > 1, MIP: each channel's maximum (premultiplied)
+  bool afterVisible;
+  ivec3 sampledCell;
+  uvec4 cellBits;     // kCellMap: the cell masks of block sampledCell
+  uint channelBits;   // kChannels > 1: the channels whose tables have opacity in block sampledCell's range
+  uint i;
+  uint samplesTaken, mapSamples, skippedSamples, sampleSteps, mapSteps;
+};
+
+RayMarch startRay(uvec2 pixel) {
+  RayMarch r;
+  r.pixel = pixel;
+  r.inImage = pixel.x < params.image_size.x && pixel.y < params.image_size.y;
+  vec3 origin;
+  vec3 direction;
+  generateRay(pixel, origin, direction);
+  r.accumulated = vec4(0.0);
+  for (uint k = 0u; k < kMaxDrawnChannels; ++k) r.channelMax[k] = kBlend == kBlendMinIp && k < kChannels ? minIpStart(int(k)) : vec4(0.0);
+  if (kBlend == kBlendMinIp && kChannels == 1u) r.accumulated = minIpStart(0);  // (rgb, t) until the end
+  r.samplesTaken = 0u, r.mapSamples = 0u, r.skippedSamples = 0u, r.sampleSteps = 0u, r.mapSteps = 0u;
+  r.hit = r.inImage && intersectVolume(origin, direction, r.seg);
+  if (r.hit && (params.flags & kFlagClip) != 0u) r.hit = clipSegment(origin, direction, r.seg);
+  r.towardsEye = vec3(0.0);
+#ifndef SPARSECAST_NO_EFFECTS
+  if (kJitter && r.hit) jitterSegment(pixel, r.seg);
+  if (kShading && r.hit) r.towardsEye = -normalize(direction * effects.spacing.xyz);
+#endif
+  r.stepInBlocks = r.seg.step * params.inv_block_size;
+  r.margin = skipMargin(params.inv_block_size);
+  // Components below 1e-30 in magnitude are never used (chebyshevSkip leaves them out): their
+  // reciprocal may be inf, which no later operation meets.
+  r.inverseStep = 1.0 / r.stepInBlocks;
+  // Anisotropic: the ray's octant picks one of the 8 maps, stacked along z: octant o's block c
+  // is texel c + (0, 0, o d_M,z). The octant is the direction's signs (SkipMaps::view_octants
+  // builds the octants a view's directions take): step_j has the sign of direction_j or is 0
+  // (back and front are origin + s d with s_far > s_near, and rounding is monotone), and along
+  // an axis the ray does not move either side of the box holds its block.
+  const uint octant = (direction.x < 0.0 ? 1u : 0u) | (direction.y < 0.0 ? 2u : 0u) | (direction.z < 0.0 ? 4u : 0u);
+  r.octantOffset = ivec3(0, 0, int(octant) * imageSize(skipMap).z);
+  r.columnMask = vec3(equal(uvec3(0u, 1u, 2u), uvec3(params.column_axis)));
+  r.afterVisible = false;
+  r.sampledCell = ivec3(-1);
+  r.cellBits = uvec4(0u);
+  r.channelBits = 0xffu;
+  r.i = r.hit ? r.seg.firstSample : 0u;
+  r.marching = r.hit && r.i < r.seg.sampleCount;
+  return r;
+}
+
+// One step of the ray's loop: r.marching turns false when no sample is left or none can change the pixel.
+// The map is read at every block the ray enters: a block with D > 0 is skipped at once, so
+// every sample taken lies (by blockOf, the same lookup the occupancy test trusts) in an
+// occupied block. That matters for sparse residency: only occupied blocks' apron ranges are
+// guaranteed resident, and a sample in a block marked empty for want of bricks would read a
+// page that is not there. Within one occupied block the map is not read again.
+// kVisibleRuns (a dense volume: every texel resident): after a visible sample the next one is
+// taken without the map (on the dense head 14.7 M map reads a frame fall to 3.1 M). Should it
+// lie in an empty block, it is exactly transparent and adds exactly nothing (the branches
+// below), as if skipped; the next map read starts from the first transparent sample.
+// Only the map decides what is skipped, so the image keeps its bits.
+void marchStep(inout RayMarch r, ivec3 mapMax) {
+  const uint i = r.i;
+  // Eqn 4: the position comes from the index, never from an accumulated sum, so that every
+  // mode that visits sample i samples exactly the same point.
+  precise vec3 u = r.seg.front + float(i) * r.seg.step;
+  if (kEmptySpaceSkipping && !(kVisibleRuns && r.afterVisible)) {
+    const ivec3 cell = blockOf(u, params.inv_block_size, mapMax);
+    if (any(notEqual(cell, r.sampledCell))) {
+      const uint distance = kAnisotropic ? imageLoad(octantMap, cell + r.octantOffset).r : imageLoad(skipMap, cell).r;
+      if (kCountSamples) {
+        ++r.mapSamples;
+        if (subgroupElect()) ++r.mapSteps;  // one lane per subgroup step counts it
+      }
+      if (distance > 0u) {
+        const uint skip = kAnisotropic && kColumnRuns
+            ? anisotropicSkip(r.seg, i, u * params.inv_block_size, r.stepInBlocks, r.inverseStep, distance,
+                              imageLoad(columnMap, cell + r.octantOffset).r, r.columnMask, r.margin)
+            : chebyshevSkip(r.seg, i, u * params.inv_block_size, r.stepInBlocks, r.inverseStep, distance, r.margin);
+        if (kCountSamples) r.skippedSamples += skip;
+        r.i = i + skip;
+        r.marching = r.i < r.seg.sampleCount;
+        return;
+      }
+      r.sampledCell = cell;
+      if (kCellMap) r.cellBits = imageLoad(cellMap, cell);
+      if (kChannels > 1u) r.channelBits = imageLoad(channelMasks, cell).r;
+    }
+  }
+  r.i = i + 1u;
+  r.marching = r.i < r.seg.sampleCount;
+  // Multi-resolution: a block whose fine bricks are not resident samples the coarse level at
+  // the same point (coarse texel = u * scale); its occupancy came from the coarse summaries.
+  const bool coarse = kMultiResolution && imageLoad(lodMap, blockOf(u, params.inv_block_size, mapMax)).r != 0u;
+  // Cell skipping: samples in cells whose values the table maps to zero opacity are exactly
+  // transparent (they would add exactly nothing below), so they are stepped over unfetched.
+  if (kCellMap && !coarse && !cellVisible(u, r.sampledCell, r.cellBits)) {
+    if (kCountSamples) ++r.skippedSamples;
+    return;
+  }
+  if (kChannels > 1u) {
+    // Every drawn channel sampled at u, mapped through its table and blended
+    // (raycast_channels.glsl, the formulas there); false: no later sample can change the pixel.
+    if (kCountSamples) {
+      r.samplesTaken += bitCount(r.channelBits & ((1u << kChannels) - 1u));
+      if (subgroupElect()) ++r.sampleSteps;
+    }
+    precise vec4 accumulated = r.accumulated;  // as the sums below: nothing contracted
+    if (!blendChannels(u, coarse, r.channelBits, r.seg.stepLength, accumulated, r.channelMax)) r.marching = false;
+    r.accumulated = accumulated;
+    return;
+  }
+  const float value = coarse ? sampleCoarse(u * params.coarse_scale, 0) : sampleVolume(u, 0);
+  if (kCountSamples) {
+    ++r.samplesTaken;
+    if (subgroupElect()) ++r.sampleSteps;
+  }
+#ifndef SPARSECAST_NO_EFFECTS
+  // Iso (raycast_iso.glsl): the first sample at or above the value ends the ray, whether
+  // early ray termination is on or not (no later sample changes the pixel); the samples
+  // below it change nothing, so the blocks that skipping steps over (all below) are as if read.
+  if (kBlend == kBlendIso) {
+    if (isoReached(value)) {
+      r.accumulated = isoSurface(r.seg, i, coarse, mapMax, r.octantOffset, r.towardsEye);
+      r.marching = false;
+    }
+    return;
+  }
+#endif
+  vec4 rgba = lookupTransferFunction(value);
+  if (kVisibleRuns) r.afterVisible = rgba.a > 0.0;
+#ifndef SPARSECAST_NO_EFFECTS
+  // Effects change only samples that the value's transfer function makes visible, so the
+  // occupancy map (from values alone) stays conservative and skipping stays exact. The
+  // gradient is computed only here, and only in variants that ask for it.
+  if ((kShading || kGradientOpacity || kTransfer2D) && rgba.a > 0.0) {
+    const vec3 gradient = gradientAt(u, coarse);
+    // The 1D table (the 2D function's maximum over its rows, see transfer_2d in effects.hpp)
+    // decided visibility; the 2D table gives the sample's colour and opacity.
+    if (kTransfer2D) rgba = lookupTransfer2D(value, gradientLength(gradient) * effects.gradient_map.y);
+    if (kGradientOpacity) rgba.a *= gradientOpacity(gradientLength(gradient));
+    if (kShading) rgba.rgb = shade(rgba.rgb, gradient, r.towardsEye);
+  }
+#endif
+  // Exactly transparent samples contribute exactly nothing; the branch makes that a fact of
+  // the code rather than of pow() rounding, which empty-space skipping relies on (in every
+  // blend mode: BlendMode in core/render_settings.hpp; the oracle's trace() is the twin).
+  // `precise`: no operation on the sums is contracted (fused) or reordered, as in the oracle.
+  precise vec4 accumulated = r.accumulated;
+  if (kBlend == kBlendMinIp) {
+    const vec4 t = lookupTransparency(value, 0);
+    if (t.a > accumulated.a) {  // strictly more transparent: the first of equal minima stays
+      accumulated = t;
+      if (kEarlyRayTermination && t.a >= 1.0) r.marching = false;  // no later sample is less opaque
+    }
+  } else if (kBlend == kBlendMip) {
+    if (rgba.a > accumulated.a) {  // strictly larger: the first of equal maxima stays
+      accumulated = vec4(rgba.rgb * rgba.a, rgba.a);
+      if (kEarlyRayTermination && rgba.a >= 1.0) r.marching = false;  // no later sample is larger
+    }
+  } else if (kBlend == kBlendAverage) {
+    if (rgba.a > 0.0) accumulated += vec4(rgba.rgb * rgba.a, rgba.a);
+  } else if (kBlend == kBlendAdditive) {
+    if (rgba.a > 0.0) {
+      accumulated += vec4(rgba.rgb * rgba.a, rgba.a) * r.seg.stepLength;
+      // The sums only grow and are clamped to 1 at the end: once all four reach 1 the
+      // result is fixed.
+      if (kEarlyRayTermination && all(greaterThanEqual(accumulated, vec4(1.0)))) r.marching = false;
+    }
+  } else if (rgba.a > 0.0) {
+    // kOpacityTable: the entries were corrected for the view's nominal step on the host.
+    const float alpha = kOpacityTable ? rgba.a : correctOpacity(rgba.a, r.seg.stepLength);
+    precise float weight = (1.0 - accumulated.a) * alpha;
+    accumulated.rgb += weight * rgba.rgb;
+    accumulated.a += weight;
+    if (kEarlyRayTermination && accumulated.a >= params.ert_threshold) r.marching = false;
+  }
+  r.accumulated = accumulated;
+}
+
+// The pixel from the march's sums, stored in the tile; the stats variant's counts added.
+void finishRay(RayMarch r, uvec2 tile) {
+  if (!r.inImage) return;
+  vec4 accumulated = r.accumulated;
+  // A ray that misses the volume is black in MinIp too (its start is not a sample).
+  if (kChannels > 1u && (kBlend == kBlendMip || kBlend == kBlendMinIp)) accumulated = r.hit ? sumChannelMaxima(r.channelMax) : vec4(0.0);
+  else if (kBlend == kBlendMinIp) accumulated = r.hit ? minIpPixel(accumulated) : vec4(0.0);
+  // Average: over the n samples of Eqn 2 inside the clip (seg.firstSample .. seg.sampleCount - 1,
+  // taken or skipped alike); no ray, black.
+  if (kBlend == kBlendAverage && r.hit && r.seg.sampleCount > r.seg.firstSample)
+    accumulated = accumulated / float(r.seg.sampleCount - r.seg.firstSample);
+  // With several channels the sum of theirs is clamped too (the fluorescence convention); one
+  // channel's average is at most 1 already (n values of at most 1 sum to at most n, rounding
+  // being monotone), and its code stays as it was.
+  if (kBlend == kBlendAdditive || (kChannels > 1u && kBlend == kBlendAverage)) accumulated = min(accumulated, vec4(1.0));
+  imageStore(outputImage, ivec2(r.pixel - tile), accumulated);
+  if (kCountSamples) {
+    addCounter(kCounterVolumeSamplesLow, r.samplesTaken);
+    addCounter(kCounterMapSamplesLow, r.mapSamples);
+    addCounter(kCounterSkippedLow, r.skippedSamples);
+    addCounter(kCounterSampleStepsLow, r.sampleSteps);
+    addCounter(kCounterMapStepsLow, r.mapSteps);
+    atomicAdd(counters[kCounterRays], 1u);
+  }
+}
+
+// The pixel of Morton index m in the workgroup's 8x8 tile.
+uvec2 mortonPixel(uvec2 tile, uvec2 group, uint m) {
+  const uvec2 local = uvec2((m & 1u) | ((m >> 1u) & 2u) | ((m >> 2u) & 4u),
+                            ((m >> 1u) & 1u) | ((m >> 2u) & 2u) | ((m >> 3u) & 4u));
+  return tile + group * uvec2(kRayCastLocalSizeX, kRayCastLocalSizeY) + local;
+}
+
 void main() {
   // The 64 invocations of an 8x8 workgroup cover its 8x8 pixels in Morton order, so that the 8
   // lanes of a SIMD vector on llvmpipe (consecutive invocation indices) trace a 4x2 tile rather
   // than a row of 8: neighbouring rays skip and sample more alike.
   const uint li = gl_LocalInvocationIndex;
-  const uvec2 local = uvec2((li & 1u) | ((li >> 1u) & 2u) | ((li >> 2u) & 4u),
-                            ((li >> 1u) & 1u) | ((li >> 2u) & 2u) | ((li >> 3u) & 4u));
   // A tile's workgroups start at its origin (a multiple of 8): each pixel is traced exactly as in
   // the untiled image (rays and jitter from the image's own coordinates), and stored at its place
   // in the tile.
@@ -107,190 +336,9 @@ void main() {
     group = uvec2(listed & 0xffffu, listed >> 16u);
   }
   const uvec2 tile = uvec2(params.tile_x, params.tile_y);
-  const uvec2 pixel = tile + group * uvec2(kRayCastLocalSizeX, kRayCastLocalSizeY) + local;
-  if (pixel.x >= params.image_size.x || pixel.y >= params.image_size.y) return;
-
   if (kFilter == kFilterLinear && kVolumeImages == 1u) gInverseVolumeSize = 1.0 / vec3(textureSize(volumeSampled, 0));
-  vec3 origin;
-  vec3 direction;
-  generateRay(pixel, origin, direction);
-
-  precise vec4 accumulated = vec4(0.0);
-  vec4 channelMax[kMaxDrawnChannels];  // kChannels > 1, MIP: each channel's maximum (premultiplied)
-  for (uint k = 0u; k < kMaxDrawnChannels; ++k) channelMax[k] = kBlend == kBlendMinIp && k < kChannels ? minIpStart(int(k)) : vec4(0.0);
-  if (kBlend == kBlendMinIp && kChannels == 1u) accumulated = minIpStart(0);  // (rgb, t) until the end
-  uint samplesTaken = 0u, mapSamples = 0u, skippedSamples = 0u, sampleSteps = 0u, mapSteps = 0u;
-  RaySegment seg;
-  bool hit = intersectVolume(origin, direction, seg);
-  if (hit && (params.flags & kFlagClip) != 0u) hit = clipSegment(origin, direction, seg);
-#ifndef SPARSECAST_NO_EFFECTS
-  if (kJitter && hit) jitterSegment(pixel, seg);
-  const vec3 towardsEye = (kShading && hit) ? -normalize(direction * effects.spacing.xyz) : vec3(0.0);
-#endif
-  if (hit) {
-    const vec3 stepInBlocks = seg.step * params.inv_block_size;  // Eqn 6: delta u_M = (d / B) delta t
-    const float margin = skipMargin(params.inv_block_size);
-    // Components below 1e-30 in magnitude are never used (chebyshevSkip leaves them out): their
-    // reciprocal may be inf, which no later operation meets.
-    const vec3 inverseStep = 1.0 / stepInBlocks;
-    const ivec3 mapMax = imageSize(skipMap) - 1;
-    // Anisotropic: the ray's octant picks one of the 8 maps, stacked along z: octant o's block c
-    // is texel c + (0, 0, o d_M,z). The octant is the direction's signs (SkipMaps::view_octants
-    // builds the octants a view's directions take): step_j has the sign of direction_j or is 0
-    // (back and front are origin + s d with s_far > s_near, and rounding is monotone), and along
-    // an axis the ray does not move either side of the box holds its block.
-    const uint octant = (direction.x < 0.0 ? 1u : 0u) | (direction.y < 0.0 ? 2u : 0u) | (direction.z < 0.0 ? 4u : 0u);
-    const ivec3 octantOffset = ivec3(0, 0, int(octant) * (mapMax.z + 1));
-    const vec3 columnMask = vec3(equal(uvec3(0u, 1u, 2u), uvec3(params.column_axis)));
-    // The map is read at every block the ray enters: a block with D > 0 is skipped at once, so
-    // every sample taken lies (by blockOf, the same lookup the occupancy test trusts) in an
-    // occupied block. That matters for sparse residency: only occupied blocks' apron ranges are
-    // guaranteed resident, and a sample in a block marked empty for want of bricks would read a
-    // page that is not there. Within one occupied block the map is not read again.
-    // kVisibleRuns (a dense volume: every texel resident): after a visible sample the next one is
-    // taken without the map (on the dense head 14.7 M map reads a frame fall to 3.1 M). Should it
-    // lie in an empty block, it is exactly transparent and adds exactly nothing (the branches
-    // below), as if skipped; the next map read starts from the first transparent sample.
-    // Only the map decides what is skipped, so the image keeps its bits.
-    bool afterVisible = false;
-    ivec3 sampledCell = ivec3(-1);
-    uvec4 cellBits = uvec4(0u);  // kCellMap: the cell masks of block sampledCell
-    // kChannels > 1: the channels whose tables have opacity in block sampledCell's range (the
-    // others are exactly transparent there and are not fetched); every channel without skipping.
-    uint channelBits = 0xffu;
-    uint i = seg.firstSample;
-    while (i < seg.sampleCount) {
-      // Eqn 4: the position comes from the index, never from an accumulated sum, so that every
-      // mode that visits sample i samples exactly the same point.
-      precise vec3 u = seg.front + float(i) * seg.step;
-      if (kEmptySpaceSkipping && !(kVisibleRuns && afterVisible)) {
-        const ivec3 cell = blockOf(u, params.inv_block_size, mapMax);
-        if (any(notEqual(cell, sampledCell))) {
-          const uint distance = kAnisotropic ? imageLoad(octantMap, cell + octantOffset).r : imageLoad(skipMap, cell).r;
-          if (kCountSamples) {
-            ++mapSamples;
-            if (subgroupElect()) ++mapSteps;  // one lane per subgroup step counts it
-          }
-          if (distance > 0u) {
-            const uint skip = kAnisotropic && kColumnRuns
-                ? anisotropicSkip(seg, i, u * params.inv_block_size, stepInBlocks, inverseStep, distance,
-                                  imageLoad(columnMap, cell + octantOffset).r, columnMask, margin)
-                : chebyshevSkip(seg, i, u * params.inv_block_size, stepInBlocks, inverseStep, distance, margin);
-            if (kCountSamples) skippedSamples += skip;
-            i += skip;
-            continue;
-          }
-          sampledCell = cell;
-          if (kCellMap) cellBits = imageLoad(cellMap, cell);
-          if (kChannels > 1u) channelBits = imageLoad(channelMasks, cell).r;
-        }
-      }
-      // Multi-resolution: a block whose fine bricks are not resident samples the coarse level at
-      // the same point (coarse texel = u * scale); its occupancy came from the coarse summaries.
-      const bool coarse = kMultiResolution && imageLoad(lodMap, blockOf(u, params.inv_block_size, mapMax)).r != 0u;
-      // Cell skipping: samples in cells whose values the table maps to zero opacity are exactly
-      // transparent (they would add exactly nothing below), so they are stepped over unfetched.
-      if (kCellMap && !coarse && !cellVisible(u, sampledCell, cellBits)) {
-        if (kCountSamples) ++skippedSamples;
-        ++i;
-        continue;
-      }
-      if (kChannels > 1u) {
-        // Every drawn channel sampled at u, mapped through its table and blended
-        // (raycast_channels.glsl, the formulas there); false: no later sample can change the pixel.
-        if (kCountSamples) {
-          samplesTaken += bitCount(channelBits & ((1u << kChannels) - 1u));
-          if (subgroupElect()) ++sampleSteps;
-        }
-        if (!blendChannels(u, coarse, channelBits, seg.stepLength, accumulated, channelMax)) break;
-        ++i;
-        continue;
-      }
-      const float value = coarse ? sampleCoarse(u * params.coarse_scale, 0) : sampleVolume(u, 0);
-      if (kCountSamples) {
-        ++samplesTaken;
-        if (subgroupElect()) ++sampleSteps;
-      }
-#ifndef SPARSECAST_NO_EFFECTS
-      // Iso (raycast_iso.glsl): the first sample at or above the value ends the ray, whether
-      // early ray termination is on or not (no later sample changes the pixel); the samples
-      // below it change nothing, so the blocks that skipping steps over (all below) are as if read.
-      if (kBlend == kBlendIso) {
-        if (isoReached(value)) {
-          accumulated = isoSurface(seg, i, coarse, mapMax, octantOffset, towardsEye);
-          break;
-        }
-        ++i;
-        continue;
-      }
-#endif
-      vec4 rgba = lookupTransferFunction(value);
-      if (kVisibleRuns) afterVisible = rgba.a > 0.0;
-#ifndef SPARSECAST_NO_EFFECTS
-      // Effects change only samples that the value's transfer function makes visible, so the
-      // occupancy map (from values alone) stays conservative and skipping stays exact. The
-      // gradient is computed only here, and only in variants that ask for it.
-      if ((kShading || kGradientOpacity || kTransfer2D) && rgba.a > 0.0) {
-        const vec3 gradient = gradientAt(u, coarse);
-        // The 1D table (the 2D function's maximum over its rows, see transfer_2d in effects.hpp)
-        // decided visibility; the 2D table gives the sample's colour and opacity.
-        if (kTransfer2D) rgba = lookupTransfer2D(value, gradientLength(gradient) * effects.gradient_map.y);
-        if (kGradientOpacity) rgba.a *= gradientOpacity(gradientLength(gradient));
-        if (kShading) rgba.rgb = shade(rgba.rgb, gradient, towardsEye);
-      }
-#endif
-      // Exactly transparent samples contribute exactly nothing; the branch makes that a fact of
-      // the code rather than of pow() rounding, which empty-space skipping relies on (in every
-      // blend mode: BlendMode in core/render_settings.hpp; the oracle's trace() is the twin).
-      if (kBlend == kBlendMinIp) {
-        const vec4 t = lookupTransparency(value, 0);
-        if (t.a > accumulated.a) {  // strictly more transparent: the first of equal minima stays
-          accumulated = t;
-          if (kEarlyRayTermination && t.a >= 1.0) break;  // no later sample is less opaque
-        }
-      } else if (kBlend == kBlendMip) {
-        if (rgba.a > accumulated.a) {  // strictly larger: the first of equal maxima stays
-          accumulated = vec4(rgba.rgb * rgba.a, rgba.a);
-          if (kEarlyRayTermination && rgba.a >= 1.0) break;  // no later sample is larger
-        }
-      } else if (kBlend == kBlendAverage) {
-        if (rgba.a > 0.0) accumulated += vec4(rgba.rgb * rgba.a, rgba.a);
-      } else if (kBlend == kBlendAdditive) {
-        if (rgba.a > 0.0) {
-          accumulated += vec4(rgba.rgb * rgba.a, rgba.a) * seg.stepLength;
-          // The sums only grow and are clamped to 1 at the end: once all four reach 1 the
-          // result is fixed.
-          if (kEarlyRayTermination && all(greaterThanEqual(accumulated, vec4(1.0)))) break;
-        }
-      } else if (rgba.a > 0.0) {
-        // kOpacityTable: the entries were corrected for the view's nominal step on the host.
-        const float alpha = kOpacityTable ? rgba.a : correctOpacity(rgba.a, seg.stepLength);
-        precise float weight = (1.0 - accumulated.a) * alpha;
-        accumulated.rgb += weight * rgba.rgb;
-        accumulated.a += weight;
-        if (kEarlyRayTermination && accumulated.a >= params.ert_threshold) break;
-      }
-      ++i;
-    }
-  }
-  // A ray that misses the volume is black in MinIp too (its start is not a sample).
-  if (kChannels > 1u && (kBlend == kBlendMip || kBlend == kBlendMinIp)) accumulated = hit ? sumChannelMaxima(channelMax) : vec4(0.0);
-  else if (kBlend == kBlendMinIp) accumulated = hit ? minIpPixel(accumulated) : vec4(0.0);
-  // Average: over the n samples of Eqn 2 inside the clip (seg.firstSample .. seg.sampleCount - 1,
-  // taken or skipped alike); no ray, black.
-  if (kBlend == kBlendAverage && hit && seg.sampleCount > seg.firstSample)
-    accumulated = accumulated / float(seg.sampleCount - seg.firstSample);
-  // With several channels the sum of theirs is clamped too (the fluorescence convention); one
-  // channel's average is at most 1 already (n values of at most 1 sum to at most n, rounding
-  // being monotone), and its code stays as it was.
-  if (kBlend == kBlendAdditive || (kChannels > 1u && kBlend == kBlendAverage)) accumulated = min(accumulated, vec4(1.0));
-  imageStore(outputImage, ivec2(pixel - tile), accumulated);
-  if (kCountSamples) {
-    addCounter(kCounterVolumeSamplesLow, samplesTaken);
-    addCounter(kCounterMapSamplesLow, mapSamples);
-    addCounter(kCounterSkippedLow, skippedSamples);
-    addCounter(kCounterSampleStepsLow, sampleSteps);
-    addCounter(kCounterMapStepsLow, mapSteps);
-    atomicAdd(counters[kCounterRays], 1u);
-  }
+  const ivec3 mapMax = imageSize(skipMap) - 1;
+  RayMarch ray = startRay(mortonPixel(tile, group, li));
+  while (ray.marching) marchStep(ray, mapMax);
+  finishRay(ray, tile);
 }
