@@ -234,8 +234,6 @@ MapBuildTimes VolumeRenderer::set_lut(const std::vector<float>& lut) {
   pass_.set_lut(lut);
   lut_ = lut;
   table_step_ = 0.0;  // the table as given is on the device
-  max_opacity_ = 0.0f;
-  for (size_t k = 3; k < table; k += 4) max_opacity_ = std::max(max_opacity_, lut[k]);  // channel 0's
   std::vector<uint32_t> prefixes;
   for (uint32_t c = 0; c < channels_; ++c) {
     const std::vector<uint32_t> prefix =
@@ -255,12 +253,12 @@ PipelineKey VolumeRenderer::pipeline_key(bool count_samples, const RenderSetting
   // Cells only for a single-level volume (may_use_cells), whatever the volume held now.
   const bool cells = !multires && uses_cells(s);
   // Visible runs (kSpecVisibleRuns) take samples in blocks the map was not asked about: only
-  // where every texel is resident. Composite only, one channel, no cells, and only for a
-  // semi-transparent table (every entry's opacity below kVisibleRunsMaxOpacity): there rays run
-  // long through visible matter (the dense head: 0.93x the frame); behind opaque surfaces they
-  // end a few samples in and the variant cost 1.02-1.05x the frame (docs/benchmarks.md, dense3).
+  // where every texel is resident. Composite only, one channel, no cells; every table. Through
+  // semi-transparent matter rays run long (the dense head: 0.93x the frame); behind opaque
+  // surfaces they end a few samples in, and since the ray loop became a step (raycast.comp
+  // marchStep) the runs no longer cost there (docs/benchmarks.md, session 28).
   const bool visible_runs = dense && !multires && !cells && channels_ == 1 && s.ess != EssMode::None &&
-                            s.blend == BlendMode::Composite && max_opacity_ < kVisibleRunsMaxOpacity;
+                            s.blend == BlendMode::Composite;
   return {count_samples, s.early_ray_termination, s.ess, e.shading, e.gradient_opacity, e.jitter, e.transfer_2d,
           options_.without_effect_code, images, multires, s.filter, cells,
           s.ess == EssMode::Anisotropic && column_runs_, s.blend, channels_, packed_channels_, s.opacity_table,

@@ -176,8 +176,6 @@ class VolumeRenderer {
   uint32_t channels_ = 1;  // channels drawn
   bool packed_channels_ = false;  // as the components of one texel (kSpecPackedChannels)
   std::vector<float> lut_;  // the tables the maps were last built from (by options_.skip)
-  float max_opacity_ = 1.0f;  // the largest opacity of lut_'s first table (visible runs: pipeline_key)
-  static constexpr float kVisibleRunsMaxOpacity = 0.5f;
   double table_step_ = 0.0;  // the nominal step the device's table is corrected for (0: lut_ as it is)
   std::unique_ptr<gpu::Image> lod_image_;
   std::unique_ptr<SkipMaps> maps_;
