@@ -92,9 +92,9 @@ void addCounter(uint lowSlot, uint value) {
 // One ray's march between its steps: marchStep takes one step (a map read that may skip, or one
 // sample) of the loop every pixel's ray runs. The loop is `while (marching) marchStep()`, with no
 // break or continue in its body (each ends a step by returning): on llvmpipe that form ran the
-// same samples 1.05-1.2x faster than one loop with continue and break in its branches
-// (docs/benchmarks.md, 2026-12-25 "the loop as a step"), likely because every jump out of a
-// divergent branch keeps a mask of its own through the iteration.
+// same samples 0.93-1.25x as fast as one loop with continue and break in its branches (median
+// about 1.06, the dense head 1.11-1.25; docs/benchmarks.md, 2026-12-25 (session 28)), likely
+// because every jump out of a divergent branch keeps a mask of its own through the iteration.
 struct RayMarch {
   uvec2 pixel;
   bool inImage;   // the pixel lies in the image (else nothing is traced or stored)
