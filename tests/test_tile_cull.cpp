@@ -4,6 +4,7 @@
 // cameras), and a culled frame has the bits of an unculled one: views where the box covers a
 // small part of the image, grazing and orthographic views, every blend mode, with and without
 // skipping and jitter, tiles of a large still, and a camera inside the box (nothing culled).
+// The list dealt to lavapipe's threads (deal_tiles) holds every tile once and keeps the bits.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -276,4 +277,64 @@ TEST_F(TileCulling, AMovingCameraLeavesNothingBehind) {
     EXPECT_GT(nonzero_pixels(b), 0u) << "frame " << k;
   }
   EXPECT_GE(culled_frames, 7);
+}
+
+// The list dealt to T threads (deal_tiles): the same tiles, each once; the runs are the rows
+// ty mod T = 0, 1, .. T - 1 in that order, each in the list's own order.
+TEST(TileCull, DealingGivesEachThreadEveryTthRow) {
+  std::vector<uint32_t> list;
+  for (uint32_t ty = 0; ty < 11; ++ty)
+    for (uint32_t tx = ty % 3; tx < 13 - ty % 2; ++tx) list.push_back(tx | ty << 16);  // rows of unlike lengths
+  for (const unsigned threads : {1u, 2u, 3u, 4u, 7u, 16u}) {
+    std::vector<uint32_t> dealt = list;
+    deal_tiles(dealt, threads);
+    ASSERT_EQ(dealt.size(), list.size()) << threads;
+    EXPECT_EQ(std::multiset<uint32_t>(dealt.begin(), dealt.end()), std::multiset<uint32_t>(list.begin(), list.end()))
+        << threads << " threads";
+    if (threads == 1) EXPECT_EQ(dealt, list);
+    for (size_t k = 1; k < dealt.size(); ++k) {
+      const uint32_t run = (dealt[k] >> 16) % threads, before = (dealt[k - 1] >> 16) % threads;
+      EXPECT_LE(before, run) << threads << " threads, place " << k;
+      // Within a run, the list's row order (tx | ty << 16 grows along it).
+      if (run == before) EXPECT_LT(dealt[k - 1], dealt[k]) << threads << " threads, place " << k;
+    }
+  }
+  const std::vector<uint32_t> every = all_tiles(5, 3);
+  ASSERT_EQ(every.size(), 15u);
+  EXPECT_EQ(every[7], 2u | 1u << 16);
+}
+
+// Dealt to any number of threads, culled or not, a frame has the bits of the undealt grid's.
+// The output image keeps its texels between frames, so before each dealt frame the renderer
+// draws the other view: a tile the list left out would show that view's pixels.
+TEST_F(TileCulling, DealtListsKeepTheBits) {
+  const DenseVolume volume = synth(SynthShape::Blobs, {40, 36, 44}, VoxelType::UInt16, 0.12);
+  const auto [lo, hi] = value_range(volume);
+  const ValueMapping mapping = make_value_mapping(volume.info.type, lo, hi, shader::kLutSize);
+  const std::vector<float> lut = build_lut(colourful(lo, hi), mapping, shader::kLutSize);
+  VolumeRenderer grid(shared_context()), dealt(shared_context());
+  grid.set_options({.tile_culling = false, .dispatch_threads = 1});
+  for (VolumeRenderer* r : {&grid, &dealt}) r->upload_volume(volume, mapping, 4), r->set_lut(lut);
+  const Vec3 extent = volume.info.extent(), centre = extent * 0.5;
+  const unsigned w = 100, h = 84;
+  const ViewRays views[] = {perspective(centre + Vec3{0.4, -0.5, 0.7} * (3 * length(extent)), centre, {0, 0, 1}, 30, w, h),
+                            make_view_rays(default_view(extent), volume.info.spacing, w, h)};
+  for (int v = 0; v < 2; ++v)
+    for (const EssMode ess : {EssMode::None, EssMode::Anisotropic}) {
+      RenderSettings s = settings(w, h);
+      s.ess = ess;
+      const ImageRGBA expected = grid.render(views[v], s);
+      ASSERT_GT(nonzero_pixels(expected), size_t(w) * h / 20);
+      for (const bool culling : {false, true})
+        for (const unsigned threads : {2u, 3u, 7u}) {
+          dealt.set_options({.tile_culling = culling, .dispatch_threads = threads});
+          const ImageRGBA other = dealt.render(views[1 - v], s);
+          ASSERT_FALSE(same_bits(other, expected));
+          const ImageRGBA image = dealt.render(views[v], s);
+          if (!culling) EXPECT_EQ(dealt.last_listed_tiles(), RayCastPass::kAllTiles);
+          EXPECT_TRUE(same_bits(expected, image)) << "view " << v << ", " << threads << " threads, culling " << culling
+                                                  << ", " << ess_mode_name(ess) << ": max 8-bit difference "
+                                                  << max_diff_8bit(expected, image);
+        }
+    }
 }

@@ -7,6 +7,8 @@
 #include <cstdlib>
 #include <cstring>
 #include <vector>
+#include <sched.h>
+#include <unistd.h>
 
 #include "util/error.hpp"
 #include "gpu/vk_check.hpp"
@@ -302,6 +304,21 @@ uint64_t Context::max_map_count() const {
     if (v > 0) limit = v;
   }
   return limit;
+}
+
+unsigned Context::dispatch_threads() const {
+  if (!is_lavapipe()) return 1;
+  long threads = 0;
+  if (const char* e = std::getenv("LP_NUM_THREADS")) {
+    threads = std::strtol(e, nullptr, 0);
+  } else {
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    const long cpus = sched_getaffinity(0, sizeof(set), &set) == 0 ? CPU_COUNT(&set) : sysconf(_SC_NPROCESSORS_ONLN);
+    threads = cpus > 1 ? cpus : 0;
+  }
+  // 0 threads: llvmpipe runs the workgroups on the submitting thread, in order (one run).
+  return unsigned(std::clamp(threads, 1L, 32L));
 }
 
 uint64_t Context::max_sparse_pages() const {

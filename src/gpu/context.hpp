@@ -55,6 +55,11 @@ class Context {
   // Invocations per subgroup (Vulkan 1.1 core; lavapipe: its SIMD width, 8 at 256 bits).
   uint32_t subgroup_size() const { return subgroup_size_; }
   bool is_lavapipe() const { return std::string(properties_.deviceName).find("llvmpipe") != std::string::npos; }
+  // The threads a compute dispatch runs on: on lavapipe those of llvmpipe's compute thread pool
+  // (LP_NUM_THREADS where set, else the CPUs this process may run on when more than one, at
+  // most 32: llvmpipe_create_screen and LP_MAX_THREADS), each taking one contiguous run of the
+  // workgroups (render/tile_cull.hpp, deal_tiles); 1 on any other device (it schedules its own).
+  unsigned dispatch_threads() const;
   // The kernel's vm.max_map_count (65530 where /proc does not say; SPARSECAST_MAX_MAP_COUNT
   // overrides it, for tests): lavapipe maps every bound sparse page into the process on its own
   // (mmap), the kernel merges neighbouring mappings of neighbouring file offsets, refuses

@@ -188,6 +188,7 @@ RayCastPass::RayCastPass(gpu::Context& context) : context_(context) {
                                             true);
   std::memset(channels_->mapped(), 0, channels_->size());
   if (const char* e = std::getenv("SPARSECAST_TILE_CULLING")) culling_off_by_env_ = std::string(e) == "0";
+  dispatch_threads_ = context_.dispatch_threads();
   tiles_ = std::make_unique<gpu::Buffer>(context_, sizeof(uint32_t) * shader::kTileListRow,
                                          VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
   const uint32_t sub_texel_bits = std::min(context_.properties().limits.subTexelPrecisionBits, 16u);
@@ -352,7 +353,15 @@ void RayCastPass::mark_written(unsigned width, unsigned height) {
 uint32_t RayCastPass::list_tiles(const shader::RayCastParams& params, unsigned width, unsigned height) {
   width = width ? width : params.image_size.x, height = height ? height : params.image_size.y;
   zero_regions_.clear();
-  const TileCull cull = tile_culling_ && !culling_off_by_env_ ? cull_tiles(params, width, height) : TileCull{};
+  TileCull cull = tile_culling_ && !culling_off_by_env_ ? cull_tiles(params, width, height) : TileCull{};
+  // On lavapipe even a frame that culls nothing goes through the list, dealt to its threads
+  // (deal_tiles): the grid's own order gives each thread one band of rows.
+  const bool every_tile = cull.all;
+  if (cull.all && dispatch_threads_ > 1) {
+    cull.tiles_x = groups(width, shader::kRayCastLocalSizeX), cull.tiles_y = groups(height, shader::kRayCastLocalSizeY);
+    cull.tiles = all_tiles(cull.tiles_x, cull.tiles_y);
+    cull.all = false;
+  }
   if (cull.all) {
     mark_written(width, height);
     return last_listed_ = kAllTiles;
@@ -397,10 +406,16 @@ uint32_t RayCastPass::list_tiles(const shader::RayCastParams& params, unsigned w
     vkDeviceWaitIdle(context_.device());
     tiles_ = std::make_unique<gpu::Buffer>(context_, padded * sizeof(uint32_t), VK_BUFFER_USAGE_STORAGE_BUFFER_BIT, true);
   }
+  deal_tiles(cull.tiles, dispatch_threads_);
   auto* list = static_cast<uint32_t*>(tiles_->mapped());
   std::copy(cull.tiles.begin(), cull.tiles.end(), list);
   std::fill(list + n, list + padded, 0xffffffffu);  // past any image: those workgroups return
-  return last_listed_ = uint32_t(n);
+  last_listed_ = every_tile ? kAllTiles : uint32_t(n);
+  return uint32_t(n);
+}
+
+void RayCastPass::set_dispatch_threads(unsigned threads) {
+  dispatch_threads_ = threads ? threads : context_.dispatch_threads();
 }
 
 void RayCastPass::record(VkCommandBuffer cmd, const gpu::ComputePipeline& p, const PipelineKey& key,

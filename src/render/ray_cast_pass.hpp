@@ -118,8 +118,11 @@ class RayCastPass {
   // the same bits either way (tests/test_tile_cull.cpp compares them).
   void set_tile_culling(bool on) { tile_culling_ = on; }
   bool tile_culling() const { return tile_culling_; }
+  // The threads the list is dealt to (deal_tiles): 0 for the device's (gpu::Context::dispatch_threads).
+  void set_dispatch_threads(unsigned threads);
   static constexpr uint32_t kAllTiles = 0xffffffffu;
-  // The tiles the last frame rendered or timed dispatched from the list, or kAllTiles for the whole grid.
+  // The tiles the last frame rendered or timed dispatched from the list, or kAllTiles where it
+  // dispatched every tile (the whole grid, or on lavapipe every tile as a list dealt to its threads).
   uint32_t last_listed_tiles() const { return last_listed_; }
 
  private:
@@ -129,7 +132,7 @@ class RayCastPass {
   gpu::Bindings bindings(const PipelineKey& key, const RayCastInputs& in) const;
   void ensure_output(unsigned width, unsigned height);
   // Writes the tile list of a frame of `width` x `height` pixels (0: the image's size) into
-  // tiles_: how many tiles it lists, or kAllTiles where every tile is dispatched.
+  // tiles_: how many tiles it lists, or kAllTiles where the whole grid is dispatched.
   uint32_t list_tiles(const shader::RayCastParams& params, unsigned width = 0, unsigned height = 0);
   // Dispatches `width` x `height` pixels (0: the image's size) from the params' tile origin: the
   // whole grid, or (`listed` tiles) clears the output and dispatches the tiles of tiles_.
@@ -149,6 +152,7 @@ class RayCastPass {
   std::unique_ptr<gpu::Buffer> tiles_;  // tile culling's list (kBindingTiles), host-visible
   bool tile_culling_ = true;
   bool culling_off_by_env_ = false;  // SPARSECAST_TILE_CULLING=0 (for timing against no culling)
+  unsigned dispatch_threads_ = 1;     // the threads the list is dealt to (gpu::Context::dispatch_threads)
   uint32_t last_listed_ = kAllTiles;
   // Per 8x8 tile of the output image: 1 = it may hold non-zero texels (written by rays, or fresh).
   std::vector<uint8_t> dirty_;

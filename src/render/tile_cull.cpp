@@ -139,4 +139,20 @@ TileCull cull_tiles(const shader::RayCastParams& params, unsigned width, unsigne
   return out;
 }
 
+
+std::vector<uint32_t> all_tiles(uint32_t tiles_x, uint32_t tiles_y) {
+  std::vector<uint32_t> tiles;
+  tiles.reserve(size_t(tiles_x) * tiles_y);
+  for (uint32_t ty = 0; ty < tiles_y; ++ty)
+    for (uint32_t tx = 0; tx < tiles_x; ++tx) tiles.push_back(tx | ty << 16);
+  return tiles;
+}
+
+void deal_tiles(std::vector<uint32_t>& tiles, unsigned threads) {
+  if (threads < 2) return;
+  // Stable: each run keeps the list's own (row) order.
+  std::stable_sort(tiles.begin(), tiles.end(),
+                   [threads](uint32_t a, uint32_t b) { return (a >> 16) % threads < (b >> 16) % threads; });
+}
+
 }  // namespace sparsecast

@@ -41,6 +41,7 @@ void VolumeRenderer::set_options(const RendererOptions& options) {
   }
   options_ = options;
   pass_.set_tile_culling(options.tile_culling);
+  pass_.set_dispatch_threads(options.dispatch_threads);
 }
 
 // Drops the current volume, dense or sparse, and its maps (the next volume's grid may differ).

@@ -54,6 +54,10 @@ struct RendererOptions {
   // off): off only to compare (tests/test_tile_cull.cpp) or time the frames without it
   // (SPARSECAST_TILE_CULLING=0 turns it off too).
   bool tile_culling = true;
+  // The threads the tile list is dealt to (render/tile_cull.hpp, deal_tiles; the same bits
+  // whatever the order): 0 for the device's own (gpu::Context::dispatch_threads), others only
+  // to compare (tests/test_tile_cull.cpp).
+  unsigned dispatch_threads = 0;
 };
 
 // A sparse volume's levels: the level drawn first (its texel space is the renderer's), then at
