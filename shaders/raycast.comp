@@ -236,7 +236,17 @@ void marchStep(inout RayMarch r, ivec3 mapMax) {
     return;
   }
 #endif
-  vec4 rgba = lookupTransferFunction(value);
+  // Below effects.table_prefix.x the table's two entries (k and k + 1 <= n - 1, of the first n,
+  // which have opacity exactly 0) give opacity mix(0, 0, f) = 0 exactly: the sample is exactly
+  // transparent without reading the table. Every use of rgba below is gated on an opacity
+  // above 0 (or above the accumulated one, >= 0), so its colour, here 0, is never read. One
+  // position (one value) decides both, and the table's own reads, when taken, are the same as
+  // before. Most samples in occupied blocks are transparent ones (96 % of the king snake's), and
+  // on llvmpipe the table's two image reads are skipped where no lane of the SIMD vector takes
+  // them: 1.00-1.23x the frame (docs/benchmarks.md, 2026-12-25 (session 29)), the same bits.
+  const float position = tablePosition(value);
+  vec4 rgba = vec4(0.0);
+  if (position >= effects.table_prefix.x) rgba = lookupTableAt(position, 0);
   if (kVisibleRuns) r.afterVisible = rgba.a > 0.0;
 #ifndef SPARSECAST_NO_EFFECTS
   // Effects change only samples that the value's transfer function makes visible, so the

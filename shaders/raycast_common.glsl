@@ -247,14 +247,15 @@ vec4 sampleVolumePacked(vec3 u) {
   return value;
 }
 
-// Texel value -> LUT position -> linear interpolation between two entries of table `row`.
-vec4 lookupTable(float value, int row) {
-  const float x = clamp(value * params.lut_scale + params.lut_offset, 0.0, float(kLutSize - 1u));
+// Texel value -> LUT position (unclamped) -> linear interpolation between two entries of table `row`.
+float tablePosition(float value) { return value * params.lut_scale + params.lut_offset; }
+vec4 lookupTableAt(float position, int row) {
+  const float x = clamp(position, 0.0, float(kLutSize - 1u));
   const uint k = min(floorIndex(x), kLutSize - 2u);
   precise vec4 rgba = mix(imageLoad(lutImage, ivec2(k, row)), imageLoad(lutImage, ivec2(k + 1u, row)), x - float(k));
   return rgba;
 }
-vec4 lookupTransferFunction(float value) { return lookupTable(value, 0); }
+vec4 lookupTable(float value, int row) { return lookupTableAt(tablePosition(value), row); }
 // MinIp: (rgb, t) with the transparency t = 1 - alpha interpolated from the entries' own 1 - alpha,
 // so that between two fully opaque entries t is 0 exactly (1 - 1 = 0, and mix(0, 0, f) = 0),
 // which skipping relies on (SkipRule::Opaque).

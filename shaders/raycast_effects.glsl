@@ -33,7 +33,7 @@ float gradientLength(vec3 g) {
 }
 
 // The 2D transfer function at (value, |grad| in data units per world unit): each row's 1D table
-// read as lookupTransferFunction reads the 1D one, and the two rows around the magnitude mixed
+// read as lookupTable reads the 1D one, and the two rows around the magnitude mixed
 // linearly (clamped to the first and last row).
 vec4 lookupTransfer2D(float value, float magnitude) {
   const float x = clamp(value * params.lut_scale + params.lut_offset, 0.0, float(kLutSize - 1u));

@@ -238,6 +238,10 @@ struct EffectParams {
   vec4 clip_box_hi;                    // xyz: its upper corner
   vec4 clip_planes[kMaxClipPlanes];    // xyz: unit normal m, w: offset; keeps dot(m, u) + w >= 0
   uvec4 clip_counts;                   // x: planes; y: 1 = the box clips; zw: unused
+  // x: the table position below which table 0's lookups are exactly transparent (its entries
+  // 0 .. n - 1 have opacity 0, n >= 2: position n - 1; else -1, below every position), set with
+  // the table (RayCastPass::set_lut), read by the one-channel ray cast; yzw: unused.
+  vec4 table_prefix;
 };
 
 // Where each drawn channel lies in the volume images (binding kBindingChannels, std430: the

@@ -5,6 +5,7 @@
 // the same renderer afterwards gets its own bits back (the uncorrected table is restored).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -73,4 +74,53 @@ TEST_F(OpacityTable, OnlyForCompositing) {
   EXPECT_THROW(validate(s), Error);
   s.blend = BlendMode::Composite;
   EXPECT_NO_THROW(validate(s));
+}
+
+namespace {
+class TablePrefix : public GpuTest {};
+}  // namespace
+
+// The table's transparent prefix (EffectParams::table_prefix): a one-channel sample whose table
+// position lies below it is taken as exactly transparent without the table being read. A table
+// whose first n = 0.4 kLutSize entries have opacity 0 and entry n on 0.6 must give the bits of
+// the same table with entry 0 made visible (no prefix: every sample reads the table), where no
+// sample's position reaches entry 1 (the mapping starts below the data). Positions in
+// [n - 1, n) have opacity 0.6 f; a prefix that reached past n - 1 would lose them.
+TEST_F(TablePrefix, SamplesBelowItAreTheTablesOwnTransparentOnes) {
+  const DenseVolume volume = synth(SynthShape::Blobs, {40, 36, 32}, VoxelType::UInt8, 0.4, 3);
+  const auto [lo, hi] = value_range(volume);
+  // Texel value lo at table position 0.05 (kLutSize - 1): entries 0 and 1 are never read.
+  const ValueMapping mapping = make_value_mapping(volume.info.type, lo - 0.053 * (hi - lo), hi, shader::kLutSize);
+  const uint32_t n = 2 * shader::kLutSize / 5;
+  std::vector<float> prefixed(4 * size_t(shader::kLutSize));
+  for (uint32_t k = 0; k < shader::kLutSize; ++k) {
+    const float t = float(k) / float(shader::kLutSize - 1);
+    prefixed[4 * k + 0] = t, prefixed[4 * k + 1] = 1.0f - t, prefixed[4 * k + 2] = 0.5f;
+    prefixed[4 * k + 3] = k < n ? 0.0f : 0.6f;
+  }
+  std::vector<float> open = prefixed;
+  open[3] = 0.5f;  // entry 0 visible: no transparent prefix
+  VolumeRenderer renderer(shared_context());
+  renderer.upload_volume(volume, mapping, 2);
+  size_t compared = 0;
+  for (const ViewRays& rays : skipping_views(volume.info, 48, 40))
+    for (const BlendMode mode : {BlendMode::Composite, BlendMode::Mip, BlendMode::Average, BlendMode::Additive})
+      for (const Filter filter : {Filter::Exact, Filter::Linear})
+        for (const EssMode ess : {EssMode::None, EssMode::Anisotropic})
+          for (const bool shading : {false, true}) {
+            if (shading && mode != BlendMode::Composite) continue;
+            RenderSettings s = settings(48, 40, 1.7);
+            s.blend = mode, s.filter = filter, s.ess = ess, s.effects.shading = shading;
+            renderer.set_lut(open);
+            const ImageRGBA expected = renderer.render(rays, s);
+            renderer.set_lut(prefixed);
+            const ImageRGBA image = renderer.render(rays, s);
+            const std::string what = std::string(blend_mode_name(mode)) + ", " + filter_name(filter) +
+                                     ", " + ess_mode_name(ess) + (shading ? ", shading" : "");
+            ASSERT_GT(std::count_if(expected.pixels.begin(), expected.pixels.end(), [](float v) { return v > 0.0f; }), 200)
+                << what;
+            EXPECT_TRUE(same_bits(expected, image)) << what << ": max 8-bit difference " << max_diff_8bit(expected, image);
+            ++compared;
+          }
+  EXPECT_EQ(compared, 40u);
 }

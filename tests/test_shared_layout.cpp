@@ -74,9 +74,10 @@ TEST(SharedLayout, EffectParamsOffsetsMatchGlsl) {
       {6, offsetof(EffectParams, gradient_lut)},    {7, offsetof(EffectParams, transfer_2d)},
       {8, offsetof(EffectParams, transfer_2d_gradients)},
       {9, offsetof(EffectParams, clip_box_lo)},     {10, offsetof(EffectParams, clip_box_hi)},
-      {11, offsetof(EffectParams, clip_planes)},    {12, offsetof(EffectParams, clip_counts)}};
+      {11, offsetof(EffectParams, clip_planes)},    {12, offsetof(EffectParams, clip_counts)},
+      {13, offsetof(EffectParams, table_prefix)}};
   EXPECT_EQ(offsets, expected);
-  EXPECT_EQ(sizeof(EffectParams), offsetof(EffectParams, clip_counts) + 16u);
+  EXPECT_EQ(sizeof(EffectParams), offsetof(EffectParams, table_prefix) + 16u);
 }
 
 // The ray caster's binding table (RayCastPass::binding_types) is the layout every

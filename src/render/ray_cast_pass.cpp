@@ -179,6 +179,7 @@ RayCastPass::RayCastPass(gpu::Context& context) : context_(context) {
   effects_ = std::make_unique<gpu::Buffer>(context_, sizeof(shader::EffectParams), VK_BUFFER_USAGE_STORAGE_BUFFER_BIT,
                                            true);
   std::memset(effects_->mapped(), 0, effects_->size());
+  static_cast<shader::EffectParams*>(effects_->mapped())->table_prefix = {table_prefix_, 0, 0, 0};
   // Room for the largest 2D transfer function (kMaxTransfer2DRows tables), so that the binding
   // never changes.
   lut2d_ = std::make_unique<gpu::Buffer>(context_, sizeof(float) * 4 * shader::kLutSize * shader::kMaxTransfer2DRows,
@@ -212,6 +213,11 @@ void RayCastPass::set_lut(const std::vector<float>& lut) {
   // Rows past the tables given stay zero (never read: kChannels rows are).
   std::vector<float> rows(table * shader::kMaxDrawnChannels, 0.0f);
   std::copy(lut.begin(), lut.end(), rows.begin());
+  // Table 0's first n entries with opacity exactly 0 (shared_types.h, EffectParams::table_prefix).
+  uint32_t n = 0;
+  while (n < shader::kLutSize && lut[4 * size_t(n) + 3] == 0.0f) ++n;
+  table_prefix_ = n >= 2 ? float(n - 1) : -1.0f;
+  if (effects_) static_cast<shader::EffectParams*>(effects_->mapped())->table_prefix = {table_prefix_, 0, 0, 0};
   render_detail::upload_3d(context_, *lut_, 4 * sizeof(float), [&](uint32_t, uint32_t, void* dst) {
     std::memcpy(dst, rows.data(), rows.size() * sizeof(float));
   }, VK_IMAGE_LAYOUT_GENERAL);
@@ -225,6 +231,7 @@ void RayCastPass::set_effects(const ViewRays& rays, const ValueMapping& mapping,
   const Effects& effects = s.effects;
   if (effects.any() || s.clip.any() || s.blend == BlendMode::Iso)
     *static_cast<shader::EffectParams*>(effects_->mapped()) = make_effect_params(rays, mapping, s);
+  static_cast<shader::EffectParams*>(effects_->mapped())->table_prefix = {table_prefix_, 0, 0, 0};
   if (effects.transfer_2d) {
     const std::vector<float> lut2d = build_transfer_2d_lut(effects, mapping, shader::kLutSize);
     std::memcpy(lut2d_->mapped(), lut2d.data(), lut2d.size() * sizeof(float));

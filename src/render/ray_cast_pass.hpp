@@ -154,6 +154,8 @@ class RayCastPass {
   bool culling_off_by_env_ = false;  // SPARSECAST_TILE_CULLING=0 (for timing against no culling)
   unsigned dispatch_threads_ = 1;     // the threads the list is dealt to (gpu::Context::dispatch_threads)
   uint32_t last_listed_ = kAllTiles;
+  // EffectParams::table_prefix.x of the table set (set_lut), kept across set_effects' rewrites.
+  float table_prefix_ = -1.0f;
   // Per 8x8 tile of the output image: 1 = it may hold non-zero texels (written by rays, or fresh).
   std::vector<uint8_t> dirty_;
   uint32_t tiles_w_ = 0, tiles_h_ = 0;
