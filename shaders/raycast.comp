@@ -243,7 +243,8 @@ void marchStep(inout RayMarch r, ivec3 mapMax) {
   // position (one value) decides both, and the table's own reads, when taken, are the same as
   // before. Most samples in occupied blocks are transparent ones (96 % of the king snake's), and
   // on llvmpipe the table's two image reads are skipped where no lane of the SIMD vector takes
-  // them: 1.00-1.23x the frame (docs/benchmarks.md, 2026-12-25 (session 29)), the same bits.
+  // them: 0.94-1.26x as fast, median 1.11 (exact correction, 512^2, the seven bench_peers cases;
+  // docs/benchmarks.md, 2026-12-25 (session 29)), the same bits.
   const float position = tablePosition(value);
   vec4 rgba = vec4(0.0);
   if (position >= effects.table_prefix.x) rgba = lookupTableAt(position, 0);

@@ -33,14 +33,15 @@ std::vector<uint32_t> all_tiles(uint32_t tiles_x, uint32_t tiles_y);
 // gives each of its T threads the next n / T workgroups in one piece (and the n mod T left over
 // one at a time). A list in row order so puts the image's top rows on one thread and its bottom
 // rows on another, and the frame waits for the half with more of the volume in it: at 512^2 on
-// this 2-CPU VM the marmoset view's two threads were busy 97 % and 45 % of the time. Dealt, the
-// tiles of tile row ty go to run ty mod T (in their order): each thread takes every T-th row,
-// so a like share of every part of the image, and still walks each row's neighbouring tiles in
-// order. Rows measured as fast as bands of 2 rows and faster than dealing single tiles (which
-// splits each row's neighbours between threads) or 8x8-tile squares (docs/benchmarks.md,
-// 2026-12-25 (session 29)). A permutation, so the images keep their bits: each pixel is traced
-// by the same invocation of its workgroup wherever the workgroup stands in the list. The rows'
-// listed tiles may differ in number, so a thread's run may end a row early or late.
+// a 2-CPU VM the marmoset view kept the two threads 71-74 % busy together (97 % dealt). Dealt,
+// the tiles of tile row ty go to run ty mod T (in their order): each thread takes every T-th
+// row, so a like share of every part of the image, and still walks each row's neighbouring
+// tiles in order. Rows measured about as fast as bands of 2 or 4 rows and, on most cases,
+// faster than dealing single tiles (which splits each row's neighbours between threads) or
+// squares of 8x8 tiles (docs/benchmarks.md, 2026-12-25 (session 29)). A permutation, so the
+// images keep their bits: each pixel is traced by the same invocation of its workgroup wherever
+// the workgroup stands in the list. The rows' listed tiles may differ in number, so a thread's
+// run may end a row early or late.
 void deal_tiles(std::vector<uint32_t>& tiles, unsigned threads);
 
 }  // namespace sparsecast
