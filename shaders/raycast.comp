@@ -240,8 +240,8 @@ void marchStep(inout RayMarch r, ivec3 mapMax) {
   // which have opacity exactly 0) give opacity mix(0, 0, f) = 0 exactly: the sample is exactly
   // transparent without reading the table. Every use of rgba below is gated on an opacity
   // above 0 (or above the accumulated one, >= 0), so its colour, here 0, is never read. One
-  // position (one value) decides both, and the table's own reads, when taken, are the same as
-  // before. Most samples in occupied blocks are transparent ones (96 % of the king snake's), and
+  // position (one value, finite: non-finite voxels are replaced on load, core/volume.cpp)
+  // decides both, and the table's own reads, when taken, are the same as before. Most samples in occupied blocks are transparent ones (96 % of the king snake's), and
   // on llvmpipe the table's two image reads are skipped where no lane of the SIMD vector takes
   // them: 0.94-1.26x as fast, median 1.11 (exact correction, 512^2, the seven bench_peers cases;
   // docs/benchmarks.md, 2026-12-25 (session 29)), the same bits.

@@ -139,7 +139,6 @@ TileCull cull_tiles(const shader::RayCastParams& params, unsigned width, unsigne
   return out;
 }
 
-
 std::vector<uint32_t> all_tiles(uint32_t tiles_x, uint32_t tiles_y) {
   std::vector<uint32_t> tiles;
   tiles.reserve(size_t(tiles_x) * tiles_y);
